@@ -1,0 +1,75 @@
+//! The RIB front end: lexer (ASCII, gzip, binary), parser, declarations, archives, the
+//! [`RiTarget`] trait that receives every RI call with its source location, and a RIB writer.
+//!
+//! Entry points: [`parse_file`] and [`parse_bytes`]. Parsing streams: the lexer reads from a
+//! `BufRead`, so a large RIB is never held in memory whole.
+
+pub mod request;
+
+pub use request::*;
+
+use serde::{Deserialize, Serialize};
+
+/// How bad a diagnostic is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub enum Severity {
+    /// Informational (e.g. "framebuffer written as PNG").
+    Note,
+    /// Suspicious but renderable (unknown parameter, unsupported request).
+    Warning,
+    /// The request was wrong and was skipped (or parsing stopped).
+    Error,
+}
+
+/// A located message from the front end or a target.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Diagnostic {
+    /// How bad.
+    pub severity: Severity,
+    /// Where.
+    pub loc: SourceLoc,
+    /// What, in words for the user.
+    pub message: String,
+    /// A stable short code for tests and JSON output (e.g. `"unsupported"`, `"param-count"`).
+    pub code: &'static str,
+}
+
+impl std::fmt::Display for Diagnostic {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let sev = match self.severity {
+            Severity::Note => "note",
+            Severity::Warning => "warning",
+            Severity::Error => "error",
+        };
+        write!(f, "{}: {}: {}", self.loc, sev, self.message)
+    }
+}
+
+/// Receives each RI call the parser reads, with its source location.
+///
+/// The renderer's scene builder, the farm master, the [`RibWriter`](writer::RibWriter) and the
+/// checker are targets. A target returns `Err` only to abort parsing altogether (a fatal error);
+/// per-request problems are reported through [`RiTarget::diagnostic`] and parsing goes on, as
+/// RISpec's default error handler does.
+pub trait RiTarget {
+    /// One request, in file order.
+    fn request(&mut self, req: Request, loc: &SourceLoc) -> Result<(), TargetAbort>;
+    /// A diagnostic from the front end (the default drops it).
+    fn diagnostic(&mut self, diag: Diagnostic) {
+        let _ = diag;
+    }
+    /// A `##` structure comment (text after the `##`), kept as metadata.
+    fn structure_comment(&mut self, text: &str, loc: &SourceLoc) {
+        let _ = (text, loc);
+    }
+}
+
+/// A target's request to stop parsing, with the reason.
+#[derive(Clone, Debug, thiserror::Error, PartialEq)]
+#[error("{loc}: {message}")]
+pub struct TargetAbort {
+    /// Where the target gave up.
+    pub loc: SourceLoc,
+    /// Why.
+    pub message: String,
+}

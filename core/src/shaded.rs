@@ -1,0 +1,124 @@
+//! Shaded grids in raster space: what the hider samples, and what travels between buckets (as
+//! forwarded micropolygons, JUNK on a farm). Shading is never redone: only these travel.
+
+use crate::math::Rect;
+use glam::{Vec2, Vec3};
+use serde::{Deserialize, Serialize};
+
+/// A stable identity for everything derived from a primitive: scene-order id plus split path.
+///
+/// The hider breaks equal depths and orders transparent layers by this key, never by arrival
+/// order, so output does not depend on which worker or thread did what first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct PrimKey {
+    /// Primitive id in scene order (the n-th primitive made from the RIB).
+    pub id: u32,
+    /// Split path: a leading 1 bit, then one bit per binary split (0 = first child). Splits into
+    /// more than two children use several bits. Depth is capped so this never overflows.
+    pub path: u64,
+}
+
+impl PrimKey {
+    /// The key of an unsplit primitive.
+    pub fn root(id: u32) -> Self {
+        PrimKey { id, path: 1 }
+    }
+    /// Number of path bits used.
+    pub fn depth(&self) -> u32 {
+        63 - self.path.leading_zeros()
+    }
+    /// The key of child `index` of `count` children (`count` ≤ 16). Saturates at depth 60:
+    /// deeper children share their parent's path, which only costs tie-break uniqueness.
+    pub fn child(&self, index: u32, count: u32) -> Self {
+        let bits = 32 - count.saturating_sub(1).max(1).leading_zeros();
+        if self.depth() + bits > 60 {
+            return *self;
+        }
+        PrimKey { id: self.id, path: (self.path << bits) | u64::from(index) }
+    }
+}
+
+/// A diced, shaded grid projected to raster space.
+///
+/// Vertices are row-major, `(nu+1) × (nv+1)`; `pos` holds raster x, y and camera-space depth z.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ShadedGrid {
+    /// Identity of the primitive piece this grid was diced from.
+    pub key: PrimKey,
+    /// Micropolygons along u.
+    pub nu: u32,
+    /// Micropolygons along v.
+    pub nv: u32,
+    /// Raster position and depth per vertex.
+    pub pos: Vec<Vec3>,
+    /// Ci per vertex.
+    pub ci: Vec<Vec3>,
+    /// Oi per vertex.
+    pub oi: Vec<Vec3>,
+    /// Per micropolygon: false when culled (back-facing with Sides 1, or clipped). Empty means
+    /// all visible.
+    pub visible: Vec<bool>,
+    /// Matte object: occludes but contributes nothing (alpha 0, color 0).
+    pub matte: bool,
+    /// Smooth (Gouraud) interpolation of Ci/Oi; otherwise constant per micropolygon.
+    pub smooth: bool,
+    /// Raster bound of all visible micropolygons (x, y).
+    pub bound: Rect,
+}
+
+impl ShadedGrid {
+    /// Vertices per row.
+    #[inline]
+    pub fn row(&self) -> usize {
+        self.nu as usize + 1
+    }
+    /// True when micropolygon `i` (row-major over `nu × nv`) is to be sampled.
+    #[inline]
+    pub fn is_visible(&self, i: usize) -> bool {
+        self.visible.is_empty() || self.visible[i]
+    }
+    /// Recomputes [`ShadedGrid::bound`] from the visible micropolygons.
+    pub fn compute_bound(&mut self) {
+        let mut r = Rect::EMPTY;
+        let row = self.row();
+        for iv in 0..self.nv as usize {
+            for iu in 0..self.nu as usize {
+                if !self.is_visible(iv * self.nu as usize + iu) {
+                    continue;
+                }
+                for k in [iv * row + iu, iv * row + iu + 1, (iv + 1) * row + iu, (iv + 1) * row + iu + 1] {
+                    r.extend(Vec2::new(self.pos[k].x, self.pos[k].y));
+                }
+            }
+        }
+        self.bound = r;
+    }
+    /// Approximate heap size in bytes (for junk accounting).
+    pub fn byte_size(&self) -> usize {
+        self.pos.len() * 36 + self.visible.len() + 64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn child_keys_are_distinct_and_ordered() {
+        let k = PrimKey::root(7);
+        let a = k.child(0, 2);
+        let b = k.child(1, 2);
+        assert!(a < b && a != k && a.depth() == 1);
+        let q: Vec<_> = (0..4).map(|i| k.child(i, 4)).collect();
+        assert!(q.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    #[test]
+    fn deep_split_paths_saturate_instead_of_overflowing() {
+        let mut k = PrimKey::root(1);
+        for _ in 0..200 {
+            k = k.child(1, 2);
+        }
+        assert!(k.depth() <= 60);
+    }
+}
