@@ -17,6 +17,8 @@ pub mod grid;
 pub mod hider;
 pub mod math;
 pub mod output;
+pub mod render;
 pub mod rib;
+pub mod scene;
 pub mod shade;
 pub mod shaded;

@@ -1,1 +1,377 @@
-//! placeholder
+//! The seed's bucket scheduler as a pure state machine, shared by `reyes render`'s threads and the
+//! farm master's gRPC streams: one scheduler implementation, two transports.
+//!
+//! A frame is cut into `nx × ny` buckets. Bucket B(i, j) (column i, row j) becomes **ready** once
+//! B(i−1, j) and B(i, j−1) are done: work only ever flows right and down (see
+//! `shared/design-notes.md`), so after that nothing more can arrive for it. Ready buckets are handed
+//! out by priority i + j (then row, then column: a stable, deterministic tie-break).
+//!
+//! Every handed-out bucket carries a **lease**. Work items ("junk": split primitives and shaded
+//! micropolygons) sent from a bucket to later buckets are *staged* under the sender's lease and
+//! committed into the destinations' inboxes only when that lease completes. A lease that is revoked
+//! (worker lost, heartbeat timeout) drops its staged junk and its bucket is issued again under a new
+//! lease; anything arriving later under the old lease is refused (fencing). Nothing is applied twice.
+//!
+//! The state machine does no I/O and reads no clock: callers pass time in milliseconds.
+
+#![forbid(unsafe_code)]
+
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap};
+
+/// A bucket's coordinates: column `i` (x) and row `j` (y).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+pub struct BucketId {
+    /// Column.
+    pub i: u32,
+    /// Row.
+    pub j: u32,
+}
+
+impl BucketId {
+    /// Bucket at column `i`, row `j`.
+    pub fn new(i: u32, j: u32) -> Self {
+        BucketId { i, j }
+    }
+}
+
+impl std::fmt::Display for BucketId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "B({},{})", self.i, self.j)
+    }
+}
+
+/// A lease: the right to render one bucket, fenced by its id.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+pub struct LeaseId(pub u64);
+
+/// Who holds a lease (a worker on a farm, a thread in one process).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+pub struct WorkerId(pub u64);
+
+/// A granted lease.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Lease {
+    /// The lease id (send it back with junk and the result).
+    pub id: LeaseId,
+    /// The bucket to render.
+    pub bucket: BucketId,
+}
+
+/// Where a bucket is in its life.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BucketState {
+    /// Waiting for its left or upper neighbour.
+    Waiting,
+    /// Ready to be handed out.
+    Ready,
+    /// Being rendered under a lease.
+    Leased(LeaseId),
+    /// Its result is in.
+    Done,
+}
+
+/// Refusals. Every one leaves the state unchanged.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SchedError {
+    /// The lease is unknown, already completed, or was revoked (fencing).
+    #[error("lease {0:?} is not live (revoked, completed or unknown)")]
+    StaleLease(LeaseId),
+    /// A bucket outside the frame.
+    #[error("bucket {0} is outside the {1}x{2} frame")]
+    OutOfRange(BucketId, u32, u32),
+    /// Junk may only go right and/or down from its bucket (to a bucket not yet done).
+    #[error("junk from {from} to {to} would flow up or left, or to itself")]
+    BadDestination {
+        /// Sending bucket.
+        from: BucketId,
+        /// Destination.
+        to: BucketId,
+    },
+    /// Work filed for a bucket that is already leased or done.
+    #[error("bucket {0} no longer accepts work")]
+    Closed(BucketId),
+    /// The bucket's inbox was moved out, so the bucket cannot be issued again.
+    #[error("the inbox of {0} was taken; it cannot be re-issued")]
+    InboxTaken(BucketId),
+}
+
+#[derive(Debug)]
+struct LeaseInfo<J> {
+    bucket: BucketId,
+    worker: WorkerId,
+    deadline_ms: u64,
+    staged: Vec<(BucketId, J)>,
+}
+
+/// Counters for progress and statistics.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SchedStats {
+    /// Buckets done.
+    pub done: u32,
+    /// Buckets in the frame.
+    pub total: u32,
+    /// Leases granted.
+    pub leases_granted: u64,
+    /// Leases revoked or expired (buckets re-issued).
+    pub leases_revoked: u64,
+    /// Junk items committed into later buckets.
+    pub junk_committed: u64,
+    /// Junk items dropped with a revoked lease.
+    pub junk_discarded: u64,
+    /// Messages refused because their lease was stale.
+    pub fenced: u64,
+}
+
+/// What a completed lease changed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Completion {
+    /// The bucket that is now done.
+    pub bucket: BucketId,
+    /// Buckets that became ready because of it.
+    pub newly_ready: Vec<BucketId>,
+    /// Junk items committed.
+    pub committed: usize,
+}
+
+/// The scheduler for one frame. `J` is the work item type (primitives, shaded grids, or their
+/// encoded bytes on a farm).
+#[derive(Debug)]
+pub struct Scheduler<J> {
+    nx: u32,
+    ny: u32,
+    state: Vec<BucketState>,
+    inbox: Vec<Vec<J>>,
+    inbox_taken: Vec<bool>,
+    ready: BinaryHeap<Reverse<(u32, u32, u32)>>,
+    leases: BTreeMap<LeaseId, LeaseInfo<J>>,
+    next_lease: u64,
+    lease_ttl_ms: u64,
+    stats: SchedStats,
+}
+
+impl<J> Scheduler<J> {
+    /// A frame of `nx × ny` buckets (at least 1×1); B(0,0) starts ready. `lease_ttl_ms` is how long
+    /// a lease lives without a heartbeat (`u64::MAX` for never).
+    pub fn new(nx: u32, ny: u32, lease_ttl_ms: u64) -> Self {
+        let (nx, ny) = (nx.max(1), ny.max(1));
+        let n = nx as usize * ny as usize;
+        let mut s = Scheduler {
+            nx,
+            ny,
+            state: vec![BucketState::Waiting; n],
+            inbox: (0..n).map(|_| Vec::new()).collect(),
+            inbox_taken: vec![false; n],
+            ready: BinaryHeap::new(),
+            leases: BTreeMap::new(),
+            next_lease: 1,
+            lease_ttl_ms,
+            stats: SchedStats { total: n as u32, ..Default::default() },
+        };
+        s.make_ready(BucketId::new(0, 0));
+        s
+    }
+
+    /// Buckets across.
+    pub fn nx(&self) -> u32 {
+        self.nx
+    }
+    /// Buckets down.
+    pub fn ny(&self) -> u32 {
+        self.ny
+    }
+
+    fn idx(&self, b: BucketId) -> usize {
+        b.j as usize * self.nx as usize + b.i as usize
+    }
+
+    fn check(&self, b: BucketId) -> Result<usize, SchedError> {
+        if b.i < self.nx && b.j < self.ny { Ok(self.idx(b)) } else { Err(SchedError::OutOfRange(b, self.nx, self.ny)) }
+    }
+
+    fn make_ready(&mut self, b: BucketId) {
+        let k = self.idx(b);
+        self.state[k] = BucketState::Ready;
+        self.ready.push(Reverse((b.i + b.j, b.j, b.i)));
+    }
+
+    /// The state of a bucket.
+    pub fn state(&self, b: BucketId) -> Result<BucketState, SchedError> {
+        Ok(self.state[self.check(b)?])
+    }
+
+    /// Files initial work (primitives from the scene) into a bucket before it is leased.
+    pub fn file(&mut self, b: BucketId, item: J) -> Result<(), SchedError> {
+        let k = self.check(b)?;
+        match self.state[k] {
+            BucketState::Waiting | BucketState::Ready => {
+                self.inbox[k].push(item);
+                Ok(())
+            }
+            _ => Err(SchedError::Closed(b)),
+        }
+    }
+
+    /// ASK_BUCKET: leases the highest-priority ready bucket to `worker`, or `None` when no
+    /// bucket is ready now.
+    pub fn lease(&mut self, worker: WorkerId, now_ms: u64) -> Option<Lease> {
+        while let Some(Reverse((_, j, i))) = self.ready.pop() {
+            let b = BucketId::new(i, j);
+            let k = self.idx(b);
+            if self.state[k] != BucketState::Ready {
+                continue; // stale heap entry
+            }
+            let id = LeaseId(self.next_lease);
+            self.next_lease += 1;
+            self.state[k] = BucketState::Leased(id);
+            self.leases.insert(id, LeaseInfo { bucket: b, worker, deadline_ms: now_ms.saturating_add(self.lease_ttl_ms), staged: Vec::new() });
+            self.stats.leases_granted += 1;
+            return Some(Lease { id, bucket: b });
+        }
+        None
+    }
+
+    fn live(&mut self, lease: LeaseId) -> Result<&mut LeaseInfo<J>, SchedError> {
+        if self.leases.contains_key(&lease) {
+            // Re-borrow to satisfy the borrow checker without double lookup cost mattering.
+            Ok(self.leases.get_mut(&lease).ok_or(SchedError::StaleLease(lease))?)
+        } else {
+            self.stats.fenced += 1;
+            Err(SchedError::StaleLease(lease))
+        }
+    }
+
+    /// ASK_PRIMS: the committed work of a leased bucket (kept until the bucket is done, so a
+    /// re-issued bucket gets it again).
+    pub fn inbox(&mut self, lease: LeaseId) -> Result<&[J], SchedError> {
+        let b = self.live(lease)?.bucket;
+        let k = self.idx(b);
+        if self.inbox_taken[k] {
+            return Err(SchedError::InboxTaken(b));
+        }
+        Ok(&self.inbox[k])
+    }
+
+    /// Moves the work of a leased bucket out (for in-process rendering, where a lease cannot be
+    /// lost). The bucket can then no longer be re-issued.
+    pub fn take_inbox(&mut self, lease: LeaseId) -> Result<Vec<J>, SchedError> {
+        let b = self.live(lease)?.bucket;
+        let k = self.idx(b);
+        self.inbox_taken[k] = true;
+        Ok(std::mem::take(&mut self.inbox[k]))
+    }
+
+    /// JUNK: stages an item for bucket `dest` under `lease`. `dest` must lie right of and/or below
+    /// the leased bucket.
+    pub fn stage(&mut self, lease: LeaseId, dest: BucketId, item: J) -> Result<(), SchedError> {
+        self.check(dest)?;
+        let info = self.live(lease)?;
+        let from = info.bucket;
+        if dest.i < from.i || dest.j < from.j || dest == from {
+            return Err(SchedError::BadDestination { from, to: dest });
+        }
+        info.staged.push((dest, item));
+        Ok(())
+    }
+
+    /// Number of items staged under a live lease.
+    pub fn staged_len(&self, lease: LeaseId) -> Option<usize> {
+        self.leases.get(&lease).map(|l| l.staged.len())
+    }
+
+    /// Heartbeat: extends every lease held by `worker`.
+    pub fn heartbeat(&mut self, worker: WorkerId, now_ms: u64) {
+        let ttl = self.lease_ttl_ms;
+        for l in self.leases.values_mut().filter(|l| l.worker == worker) {
+            l.deadline_ms = now_ms.saturating_add(ttl);
+        }
+    }
+
+    /// RESULT: completes a lease, commits its staged junk into the destination inboxes, marks the
+    /// bucket done and readies its right and lower neighbours when their other neighbour is done.
+    pub fn complete(&mut self, lease: LeaseId) -> Result<Completion, SchedError> {
+        self.live(lease)?;
+        let info = self.leases.remove(&lease).ok_or(SchedError::StaleLease(lease))?;
+        let committed = info.staged.len();
+        for (dest, item) in info.staged {
+            let k = self.idx(dest);
+            self.inbox[k].push(item);
+        }
+        self.stats.junk_committed += committed as u64;
+        let b = info.bucket;
+        let k = self.idx(b);
+        self.state[k] = BucketState::Done;
+        self.inbox[k] = Vec::new(); // a finished bucket's work is freed at once
+        self.stats.done += 1;
+        let mut newly_ready = Vec::new();
+        for n in [BucketId::new(b.i + 1, b.j), BucketId::new(b.i, b.j + 1)] {
+            if n.i < self.nx && n.j < self.ny && self.state[self.idx(n)] == BucketState::Waiting && self.deps_done(n) {
+                self.make_ready(n);
+                newly_ready.push(n);
+            }
+        }
+        Ok(Completion { bucket: b, newly_ready, committed })
+    }
+
+    fn deps_done(&self, b: BucketId) -> bool {
+        let left = b.i == 0 || self.state[self.idx(BucketId::new(b.i - 1, b.j))] == BucketState::Done;
+        let up = b.j == 0 || self.state[self.idx(BucketId::new(b.i, b.j - 1))] == BucketState::Done;
+        left && up
+    }
+
+    /// Revokes a lease (worker lost): drops its staged junk and makes its bucket ready again.
+    pub fn revoke(&mut self, lease: LeaseId) -> Result<BucketId, SchedError> {
+        self.live(lease)?;
+        let info = self.leases.remove(&lease).ok_or(SchedError::StaleLease(lease))?;
+        self.stats.junk_discarded += info.staged.len() as u64;
+        self.stats.leases_revoked += 1;
+        let b = info.bucket;
+        if self.inbox_taken[self.idx(b)] {
+            // In-process leases never get here; keep the bucket leased-out forever rather than
+            // hand out an empty inbox.
+            return Err(SchedError::InboxTaken(b));
+        }
+        self.make_ready(b);
+        Ok(b)
+    }
+
+    /// Revokes every lease of a worker (its stream closed). Returns the re-issued buckets.
+    pub fn revoke_worker(&mut self, worker: WorkerId) -> Vec<BucketId> {
+        let ids: Vec<LeaseId> = self.leases.iter().filter(|(_, l)| l.worker == worker).map(|(id, _)| *id).collect();
+        ids.into_iter().filter_map(|id| self.revoke(id).ok()).collect()
+    }
+
+    /// Revokes every lease whose deadline is before `now_ms`. Returns (lease, bucket) pairs.
+    pub fn expire(&mut self, now_ms: u64) -> Vec<(LeaseId, BucketId)> {
+        let ids: Vec<LeaseId> = self.leases.iter().filter(|(_, l)| l.deadline_ms < now_ms).map(|(id, _)| *id).collect();
+        ids.into_iter().filter_map(|id| self.revoke(id).ok().map(|b| (id, b))).collect()
+    }
+
+    /// The bucket and holder of a live lease.
+    pub fn lease_info(&self, lease: LeaseId) -> Option<(BucketId, WorkerId)> {
+        self.leases.get(&lease).map(|l| (l.bucket, l.worker))
+    }
+
+    /// Number of live leases.
+    pub fn live_leases(&self) -> usize {
+        self.leases.len()
+    }
+
+    /// Number of buckets ready and not leased.
+    pub fn ready_count(&self) -> usize {
+        self.state.iter().filter(|s| **s == BucketState::Ready).count()
+    }
+
+    /// True when every bucket is done.
+    pub fn is_finished(&self) -> bool {
+        self.stats.done == self.stats.total
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> SchedStats {
+        self.stats
+    }
+}
+
+#[cfg(test)]
+mod tests;

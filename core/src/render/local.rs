@@ -1,0 +1,1 @@
+//! `reyes render`'s transport: worker threads in one process driving the shared scheduler.

@@ -1,0 +1,76 @@
+//! The scene builder: an [`RiTarget`](crate::rib::RiTarget) that keeps the graphics state
+//! (options, attribute and transform stacks, lights, retained objects) and turns each frame into a
+//! [`Frame`]: a [`FrameSetup`] and its camera-space primitives.
+
+use crate::geom::Prim;
+use crate::render::FrameSetup;
+use crate::rib::Diagnostic;
+
+/// One frame of a scene, ready to render.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Setup (camera, hider, attributes, lights, displays...).
+    pub setup: FrameSetup,
+    /// Primitives in scene order.
+    pub prims: Vec<Prim>,
+}
+
+/// A parsed scene: its frames and every diagnostic.
+#[derive(Clone, Debug, Default)]
+pub struct Scene {
+    /// Frames in file order.
+    pub frames: Vec<Frame>,
+    /// Located warnings and errors from the front end and the builder.
+    pub diagnostics: Vec<Diagnostic>,
+}
+
+/// How to load a scene.
+#[derive(Clone, Debug, Default)]
+pub struct LoadOptions {
+    /// Overrides applied after the scene's own options (command-line flags, sweep settings).
+    pub overrides: Overrides,
+    /// Confinement root for archives (default: the scene's folder).
+    pub root: Option<std::path::PathBuf>,
+}
+
+/// Settings that replace the scene's own (each `None` keeps the scene's value).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Overrides {
+    /// Bucket edge in pixels.
+    pub bucket_size: Option<u32>,
+    /// PixelSamples.
+    pub pixel_samples: Option<(u32, u32)>,
+    /// ShadingRate for every primitive.
+    pub shading_rate: Option<f32>,
+    /// PixelFilter name and widths.
+    pub filter: Option<(String, f32, f32)>,
+    /// Crop window in pixels: x0, x1, y0, y1.
+    pub crop_pixels: Option<[u32; 4]>,
+    /// First display's file name.
+    pub output: Option<std::path::PathBuf>,
+    /// Jitter on/off.
+    pub jitter: Option<bool>,
+    /// Eye split limit.
+    pub eye_splits: Option<u16>,
+    /// Grid size limit.
+    pub grid_size: Option<u32>,
+    /// Write unquantized float output (for references).
+    pub float_output: bool,
+}
+
+/// Fatal scene loading failures (per-request problems are diagnostics).
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The front end could not read the scene.
+    #[error("{0}")]
+    Parse(String),
+    /// The scene contains no frame with a WorldBegin/WorldEnd.
+    #[error("{0}: no WorldBegin/WorldEnd block: nothing to render")]
+    Empty(String),
+}
+
+/// Parses a scene file into frames (stub until the front end lands).
+pub fn load(path: &std::path::Path, opts: &LoadOptions) -> Result<Scene, SceneError> {
+    let _ = opts;
+    Err(SceneError::Empty(path.display().to_string()))
+}

@@ -1,0 +1,220 @@
+//! Scheduler tests without any network: readiness, priority, leases, fencing, junk staging, and
+//! random interleavings that must always end in the same committed work.
+
+use super::*;
+use proptest::prelude::*;
+
+const W: WorkerId = WorkerId(1);
+
+#[test]
+fn only_the_first_bucket_starts_ready() {
+    let s: Scheduler<u32> = Scheduler::new(3, 2, 1000);
+    assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready));
+    assert_eq!(s.state(BucketId::new(1, 0)), Ok(BucketState::Waiting));
+    assert_eq!(s.ready_count(), 1);
+}
+
+#[test]
+fn a_bucket_is_ready_only_when_left_and_upper_are_done() {
+    let mut s: Scheduler<u32> = Scheduler::new(2, 2, 1000);
+    let a = s.lease(W, 0).unwrap();
+    assert_eq!(a.bucket, BucketId::new(0, 0));
+    assert!(s.lease(W, 0).is_none(), "nothing else is ready yet");
+    let c = s.complete(a.id).unwrap();
+    assert_eq!(c.newly_ready, vec![BucketId::new(1, 0), BucketId::new(0, 1)]);
+    let b10 = s.lease(W, 0).unwrap();
+    let b01 = s.lease(W, 0).unwrap();
+    // Priority i+j ties broken by row first: (1,0) before (0,1).
+    assert_eq!((b10.bucket, b01.bucket), (BucketId::new(1, 0), BucketId::new(0, 1)));
+    let c = s.complete(b10.id).unwrap();
+    assert!(c.newly_ready.is_empty(), "(1,1) still waits for (0,1)");
+    let c = s.complete(b01.id).unwrap();
+    assert_eq!(c.newly_ready, vec![BucketId::new(1, 1)]);
+    let last = s.lease(W, 0).unwrap();
+    s.complete(last.id).unwrap();
+    assert!(s.is_finished());
+}
+
+#[test]
+fn ready_buckets_go_out_by_diagonal_priority() {
+    let mut s: Scheduler<u32> = Scheduler::new(4, 4, 1000);
+    let mut order = Vec::new();
+    while let Some(l) = s.lease(W, 0) {
+        order.push(l.bucket);
+        s.complete(l.id).unwrap();
+    }
+    assert_eq!(order.len(), 16);
+    assert!(order.windows(2).all(|w| w[0].i + w[0].j <= w[1].i + w[1].j));
+}
+
+#[test]
+fn junk_is_staged_until_result_then_committed() {
+    let mut s: Scheduler<&str> = Scheduler::new(2, 1, 1000);
+    s.file(BucketId::new(0, 0), "prim").unwrap();
+    let l = s.lease(W, 0).unwrap();
+    assert_eq!(s.inbox(l.id).unwrap(), &["prim"]);
+    s.stage(l.id, BucketId::new(1, 0), "junk").unwrap();
+    assert_eq!(s.staged_len(l.id), Some(1));
+    s.complete(l.id).unwrap();
+    let l2 = s.lease(W, 0).unwrap();
+    assert_eq!(s.inbox(l2.id).unwrap(), &["junk"]);
+    assert_eq!(s.stats().junk_committed, 1);
+}
+
+#[test]
+fn junk_may_not_flow_up_or_left_or_to_itself() {
+    let mut s: Scheduler<u8> = Scheduler::new(3, 3, 1000);
+    let a = s.lease(W, 0).unwrap();
+    s.complete(a.id).unwrap();
+    let b = s.lease(W, 0).unwrap(); // (1,0)
+    assert_eq!(b.bucket, BucketId::new(1, 0));
+    assert!(matches!(s.stage(b.id, BucketId::new(0, 1), 1), Err(SchedError::BadDestination { .. })));
+    assert!(matches!(s.stage(b.id, BucketId::new(1, 0), 1), Err(SchedError::BadDestination { .. })));
+    assert!(matches!(s.stage(b.id, BucketId::new(7, 0), 1), Err(SchedError::OutOfRange(..))));
+    assert!(s.stage(b.id, BucketId::new(2, 2), 1).is_ok());
+}
+
+#[test]
+fn revoked_lease_discards_junk_reissues_bucket_and_is_fenced() {
+    let mut s: Scheduler<u8> = Scheduler::new(2, 1, 1000);
+    s.file(BucketId::new(0, 0), 7).unwrap();
+    let l = s.lease(W, 0).unwrap();
+    s.stage(l.id, BucketId::new(1, 0), 9).unwrap();
+    assert_eq!(s.revoke(l.id), Ok(BucketId::new(0, 0)));
+    // Late messages from the dead lease are refused.
+    assert_eq!(s.stage(l.id, BucketId::new(1, 0), 9), Err(SchedError::StaleLease(l.id)));
+    assert_eq!(s.complete(l.id).unwrap_err(), SchedError::StaleLease(l.id));
+    assert_eq!(s.stats().fenced, 2);
+    let l2 = s.lease(WorkerId(2), 0).unwrap();
+    assert_eq!(l2.bucket, BucketId::new(0, 0));
+    assert_ne!(l2.id, l.id);
+    assert_eq!(s.inbox(l2.id).unwrap(), &[7], "the re-issued bucket gets its work again");
+    s.complete(l2.id).unwrap();
+    let l3 = s.lease(W, 0).unwrap();
+    assert!(s.inbox(l3.id).unwrap().is_empty(), "discarded junk is not applied");
+    assert_eq!(s.stats().junk_discarded, 1);
+}
+
+#[test]
+fn leases_expire_without_heartbeat_and_heartbeat_extends_them() {
+    let mut s: Scheduler<u8> = Scheduler::new(1, 2, 100);
+    let l = s.lease(W, 0).unwrap();
+    s.heartbeat(W, 90);
+    assert!(s.expire(150).is_empty(), "heartbeat at 90 keeps it alive until 190");
+    assert_eq!(s.expire(191), vec![(l.id, BucketId::new(0, 0))]);
+    assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready));
+}
+
+#[test]
+fn revoke_worker_reissues_all_its_buckets() {
+    let mut s: Scheduler<u8> = Scheduler::new(2, 2, 1000);
+    let a = s.lease(W, 0).unwrap();
+    s.complete(a.id).unwrap();
+    let _b = s.lease(WorkerId(5), 0).unwrap();
+    let _c = s.lease(WorkerId(5), 0).unwrap();
+    assert_eq!(s.revoke_worker(WorkerId(5)).len(), 2);
+    assert_eq!(s.live_leases(), 0);
+    assert_eq!(s.ready_count(), 2);
+}
+
+#[test]
+fn filing_into_a_leased_bucket_is_refused() {
+    let mut s: Scheduler<u8> = Scheduler::new(1, 1, 1000);
+    let _l = s.lease(W, 0).unwrap();
+    assert_eq!(s.file(BucketId::new(0, 0), 1), Err(SchedError::Closed(BucketId::new(0, 0))));
+}
+
+#[derive(Clone, Debug)]
+enum Step {
+    Ask(u8),
+    Complete(u8),
+    Kill(u8),
+    Expire,
+}
+
+fn step() -> impl Strategy<Value = Step> {
+    prop_oneof![
+        4 => (0u8..4).prop_map(Step::Ask),
+        4 => (0u8..8).prop_map(Step::Complete),
+        1 => (0u8..4).prop_map(Step::Kill),
+        1 => Just(Step::Expire),
+    ]
+}
+
+/// Simulates workers whose "rendering" of a bucket is a pure function of its inbox: it sends one
+/// junk item to the right and one down, each carrying a hash of everything the bucket received.
+/// The final per-bucket digests must not depend on the interleaving, on kills or on expiry.
+fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
+    let mut s: Scheduler<u64> = Scheduler::new(nx, ny, 50);
+    for j in 0..ny {
+        for i in 0..nx {
+            s.file(BucketId::new(i, j), u64::from(i * 131 + j * 7 + 1)).unwrap();
+        }
+    }
+    let mut held: Vec<(WorkerId, Lease)> = Vec::new();
+    let mut digest = vec![0u64; (nx * ny) as usize];
+    let mut now = 0u64;
+    let mut render = |s: &mut Scheduler<u64>, l: Lease, digest: &mut Vec<u64>| {
+        let mut items: Vec<u64> = s.inbox(l.id).unwrap().to_vec();
+        items.sort_unstable(); // the renderer's stable order: by key, never by arrival
+        let h = items.iter().fold(0xcbf29ce484222325u64, |h, x| (h ^ x).wrapping_mul(0x100000001b3));
+        let b = l.bucket;
+        if b.i + 1 < nx {
+            s.stage(l.id, BucketId::new(b.i + 1, b.j), h ^ 1).unwrap();
+        }
+        if b.j + 1 < ny {
+            s.stage(l.id, BucketId::new(b.i, b.j + 1), h ^ 2).unwrap();
+        }
+        s.complete(l.id).unwrap();
+        digest[(b.j * nx + b.i) as usize] = h;
+    };
+    for st in steps {
+        now += 10;
+        match st {
+            Step::Ask(w) => {
+                let w = WorkerId(u64::from(*w));
+                s.heartbeat(w, now);
+                if let Some(l) = s.lease(w, now) {
+                    held.push((w, l));
+                }
+            }
+            Step::Complete(k) if !held.is_empty() => {
+                let (_, l) = held.remove(*k as usize % held.len());
+                if s.lease_info(l.id).is_some() {
+                    render(&mut s, l, &mut digest);
+                } else {
+                    // Fenced: a result for a revoked lease changes nothing.
+                    assert!(s.complete(l.id).is_err());
+                }
+            }
+            Step::Complete(_) => {}
+            Step::Kill(w) => {
+                s.revoke_worker(WorkerId(u64::from(*w)));
+            }
+            Step::Expire => {
+                s.expire(now);
+            }
+        }
+    }
+    // Drain: one reliable worker finishes everything that is left.
+    held.retain(|(_, l)| s.lease_info(l.id).is_some());
+    for (_, l) in held.drain(..) {
+        render(&mut s, l, &mut digest);
+    }
+    while let Some(l) = s.lease(WorkerId(99), now) {
+        render(&mut s, l, &mut digest);
+    }
+    assert!(s.is_finished(), "every bucket completes");
+    assert_eq!(s.stats().done, nx * ny, "no bucket counted twice");
+    digest
+}
+
+proptest! {
+    #[test]
+    fn any_interleaving_of_asks_results_kills_and_expiry_gives_the_same_work(
+        nx in 1u32..5, ny in 1u32..5, steps in proptest::collection::vec(step(), 0..120)
+    ) {
+        let reference = run(nx, ny, &[]);
+        prop_assert_eq!(run(nx, ny, &steps), reference);
+    }
+}
