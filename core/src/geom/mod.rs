@@ -12,6 +12,8 @@ use crate::math::Bound3;
 use crate::rib::Request;
 use crate::shaded::PrimKey;
 use glam::Mat4;
+
+pub mod basis;
 use serde::{Deserialize, Serialize};
 
 /// What the scene builder knows when it turns a request into primitives.

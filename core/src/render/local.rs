@@ -1,1 +1,171 @@
 //! `reyes render`'s transport: worker threads in one process driving the shared scheduler.
+//!
+//! One process with N threads is simply a farm whose workers are threads: each thread leases a
+//! ready bucket from the same [`Scheduler`] the farm master uses, renders it with its own
+//! [`BucketRenderer`], stages what it forwards under its lease and completes the lease, which
+//! commits the junk and readies the next buckets. A finished bucket's work is freed at once.
+
+use super::frame::FrameAssembly;
+use super::{BucketRenderer, BucketSink, FrameSetup, RenderStats, WorkItem, file_prims};
+use crate::geom::Prim;
+use reyes_sched::{BucketId, Lease, Scheduler, WorkerId};
+use std::sync::{Condvar, Mutex};
+
+/// How to run a frame locally.
+#[derive(Clone, Debug, Default)]
+pub struct LocalOptions {
+    /// Worker threads (0 = all cores).
+    pub threads: usize,
+    /// Test-only: hand out ready buckets in a pseudo-random order drawn from this seed instead
+    /// of by priority, to prove the output does not depend on bucket order.
+    pub shuffle_seed: Option<u64>,
+    /// Render only this bucket's pixels (and the buckets above-left of it that can send it work).
+    pub only_bucket: Option<BucketId>,
+}
+
+/// What a local render produced.
+#[derive(Debug)]
+pub struct LocalResult {
+    /// The assembled frame (exposure not yet applied: call `finish`).
+    pub assembly: FrameAssembly,
+    /// Summed counters.
+    pub stats: RenderStats,
+    /// Primitives culled at filing time.
+    pub culled_at_filing: u64,
+    /// Buckets rendered.
+    pub buckets: u32,
+}
+
+struct Shared {
+    sched: Scheduler<WorkItem>,
+    assembly: FrameAssembly,
+    stats: RenderStats,
+    pool: Vec<Lease>,
+    rng: u64,
+    buckets: u32,
+    failed: Option<String>,
+}
+
+/// Collects forwarded items; they are staged under the lease when the bucket finishes.
+#[derive(Default)]
+struct VecSink(Vec<(BucketId, WorkItem)>);
+
+impl BucketSink for VecSink {
+    fn forward(&mut self, dest: BucketId, item: WorkItem) {
+        self.0.push((dest, item));
+    }
+}
+
+fn splitmix(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Renders one frame with worker threads and returns the assembled image.
+pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, progress: &(dyn Fn(u32, u32) + Sync)) -> Result<LocalResult, String> {
+    let (nx, ny) = setup.bucket_counts();
+    let mut sched: Scheduler<WorkItem> = Scheduler::new(nx, ny, u64::MAX);
+    let mut filing_error = None;
+    let culled = file_prims(setup, prims, |b, item| {
+        if let Err(e) = sched.file(b, item) {
+            filing_error.get_or_insert(e.to_string());
+        }
+    });
+    if let Some(e) = filing_error {
+        return Err(e);
+    }
+    let threads = if opts.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.threads };
+    let total = nx * ny;
+    let shared = Mutex::new(Shared {
+        sched,
+        assembly: FrameAssembly::new(setup),
+        stats: RenderStats::default(),
+        pool: Vec::new(),
+        rng: opts.shuffle_seed.unwrap_or(0),
+        buckets: 0,
+        failed: None,
+    });
+    let wake = Condvar::new();
+    let only = opts.only_bucket;
+    std::thread::scope(|scope| {
+        for t in 0..threads {
+            let shared = &shared;
+            let wake = &wake;
+            scope.spawn(move || {
+                let me = WorkerId(t as u64);
+                let mut renderer = BucketRenderer::new();
+                loop {
+                    // Lease a bucket (or wait until one is ready, or the frame is done).
+                    let (lease, work) = {
+                        let Ok(mut g) = shared.lock() else { return };
+                        loop {
+                            if g.sched.is_finished() || g.failed.is_some() {
+                                return;
+                            }
+                            let next = if opts.shuffle_seed.is_some() {
+                                while let Some(l) = g.sched.lease(me, 0) {
+                                    g.pool.push(l);
+                                }
+                                if g.pool.is_empty() {
+                                    None
+                                } else {
+                                    let k = (splitmix(&mut g.rng) % g.pool.len() as u64) as usize;
+                                    Some(g.pool.swap_remove(k))
+                                }
+                            } else {
+                                g.sched.lease(me, 0)
+                            };
+                            if let Some(l) = next {
+                                match g.sched.take_inbox(l.id) {
+                                    Ok(w) => break (l, w),
+                                    Err(e) => {
+                                        g.failed = Some(e.to_string());
+                                        wake.notify_all();
+                                        return;
+                                    }
+                                }
+                            }
+                            g = match wake.wait(g) {
+                                Ok(g) => g,
+                                Err(_) => return,
+                            };
+                        }
+                    };
+                    let b = lease.bucket;
+                    let wanted = only.is_none_or(|o| b.i <= o.i && b.j <= o.j);
+                    let mut sink = VecSink::default();
+                    let mut stats = RenderStats::default();
+                    let pixels = if wanted { Some(renderer.render_bucket(setup, b, work, &mut sink, &mut stats)) } else { None };
+                    let Ok(mut g) = shared.lock() else { return };
+                    for (dest, item) in sink.0 {
+                        if let Err(e) = g.sched.stage(lease.id, dest, item) {
+                            g.failed.get_or_insert(e.to_string());
+                        }
+                    }
+                    if let Err(e) = g.sched.complete(lease.id) {
+                        g.failed.get_or_insert(e.to_string());
+                    }
+                    if let Some(px) = pixels {
+                        if only.is_none_or(|o| o == b) {
+                            g.assembly.add(&px);
+                        }
+                        g.stats.add(&stats);
+                        g.buckets += 1;
+                    }
+                    let done = g.sched.stats().done;
+                    drop(g);
+                    progress(done, total);
+                    wake.notify_all();
+                }
+            });
+        }
+    });
+    let s = shared.into_inner().map_err(|_| "a render thread panicked".to_string())?;
+    if let Some(e) = s.failed {
+        return Err(e);
+    }
+    Ok(LocalResult { assembly: s.assembly, stats: s.stats, culled_at_filing: culled, buckets: s.buckets })
+}

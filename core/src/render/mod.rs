@@ -15,8 +15,16 @@ use crate::geom::Prim;
 use crate::hider::{BucketPixels, HiderConfig};
 use crate::output::{DisplaySpec, Exposure};
 use crate::shade::Light;
+use crate::attrs::Interpolation;
+use crate::geom::Decision;
+use crate::grid::Grid;
+use crate::hider::BucketHider;
+use crate::math::Rect;
+use crate::shade::shade_grid;
 use crate::shaded::ShadedGrid;
-use reyes_sched::BucketId;
+use glam::Vec3;
+pub use reyes_sched::BucketId;
+use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 /// One unit of bucket work: a primitive (or split piece) or an already shaded grid.
@@ -179,27 +187,283 @@ impl RenderStats {
     }
 }
 
-/// Files primitives into the buckets holding the top-left corner of their filter-grown raster
-/// bound; calls `file(bucket, item)` for each kept primitive and returns how many were culled.
-pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(BucketId, WorkItem)) -> u64 {
-    let _ = (setup, prims, &mut file);
-    0
+/// The bucket whose pixel rectangle holds the top-left corner of a filter-grown raster rectangle,
+/// clamped into the crop window; `None` when the rectangle misses the crop window entirely.
+pub fn home_bucket(setup: &FrameSetup, grown: &Rect) -> Option<BucketId> {
+    let crop = setup.camera.crop_rect();
+    if grown.is_empty() || !grown.overlaps(&crop) {
+        return None;
+    }
+    let (nx, ny) = setup.bucket_counts();
+    let bs = setup.bucket_size.max(1) as f32;
+    let fx = ((grown.min.x - crop.min.x) / bs).floor();
+    let fy = ((grown.min.y - crop.min.y) / bs).floor();
+    // Clamp in float first: a huge or negative coordinate must not wrap an integer.
+    let i = fx.clamp(0.0, (nx - 1) as f32) as u32;
+    let j = fy.clamp(0.0, (ny - 1) as f32) as u32;
+    Some(BucketId::new(i, j))
 }
 
-/// Per-thread (per-worker-slot) reusable state for rendering buckets.
+/// Where a primitive goes: its home bucket, the first bucket (it straddles the eye plane and
+/// must be split before its raster bound is known), or nowhere (culled).
+fn route(setup: &FrameSetup, prim: &Prim) -> Route {
+    let attrs = &setup.attrs[prim.attr as usize];
+    let b = prim.bound(attrs);
+    if b.is_empty() || !b.is_finite() || setup.camera.outside_depth_or_planes(&b) {
+        return Route::Cull;
+    }
+    match setup.camera.raster_bound(&b) {
+        None => Route::EyePlane,
+        Some(r) => {
+            let (rx, ry) = setup.hider.filter.radius();
+            match home_bucket(setup, &r.grown(rx, ry)) {
+                Some(h) => Route::Home(h),
+                None => Route::Cull,
+            }
+        }
+    }
+}
+
+enum Route {
+    Cull,
+    EyePlane,
+    Home(BucketId),
+}
+
+/// Files primitives into the buckets holding the top-left corner of their filter-grown raster
+/// bound; calls `file(bucket, item)` for each kept primitive and returns how many were culled.
+/// Primitives reaching the eye plane go to the first bucket, which splits them.
+pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(BucketId, WorkItem)) -> u64 {
+    let mut culled = 0;
+    for p in prims {
+        match route(setup, &p) {
+            Route::Cull => culled += 1,
+            Route::EyePlane => file(BucketId::new(0, 0), WorkItem::Prim(p)),
+            Route::Home(b) => file(b, WorkItem::Prim(p)),
+        }
+    }
+    culled
+}
+
+/// Per-thread (per-worker-slot) reusable state for rendering buckets: the scratch grid, the
+/// hider's sample buffers, the shaded-grid buffer and the work stack are kept between buckets, so
+/// the hot loops allocate nothing once warmed up.
 #[derive(Debug, Default)]
-pub struct BucketRenderer {}
+pub struct BucketRenderer {
+    grid: Grid,
+    shaded: Option<ShadedGrid>,
+    hider: BucketHider,
+    stack: Vec<Prim>,
+    children: Vec<Prim>,
+    pixels: BucketPixels,
+}
 
 impl BucketRenderer {
     /// A renderer with empty scratch buffers.
     pub fn new() -> Self {
         Self::default()
     }
+
     /// Renders one bucket from its work, forwarding spill to `sink`; returns its pixels.
+    ///
+    /// The result depends only on the *set* of work items, not their order: the hider breaks
+    /// ties by key, and dicing decisions depend only on the primitive and the camera.
     pub fn render_bucket(&mut self, setup: &FrameSetup, bucket: BucketId, work: Vec<WorkItem>, sink: &mut dyn BucketSink, stats: &mut RenderStats) -> BucketPixels {
-        let _ = (setup, bucket, work, sink, stats);
-        BucketPixels::default()
+        let (x0, y0, x1, y1) = setup.bucket_pixels(bucket);
+        let cfg = &setup.hider;
+        self.hider.begin(cfg, x0, y0, x1, y1);
+        self.stack.clear();
+        for item in work {
+            match item {
+                WorkItem::Grid(g) => {
+                    let t = Instant::now();
+                    self.hider.sample(cfg, &g);
+                    stats.ns_sample += t.elapsed().as_nanos() as u64;
+                }
+                WorkItem::Prim(p) => {
+                    stats.prims_in += 1;
+                    self.stack.push(p);
+                }
+            }
+        }
+        // Process in a stable order (largest key first off the stack = smallest key first).
+        self.stack.sort_by(|a, b| b.key.cmp(&a.key));
+        while let Some(prim) = self.stack.pop() {
+            self.process(setup, bucket, prim, sink, stats);
+        }
+        let t = Instant::now();
+        self.hider.resolve(cfg, &mut self.pixels);
+        stats.ns_filter += t.elapsed().as_nanos() as u64;
+        self.pixels.clone()
     }
+
+    fn process(&mut self, setup: &FrameSetup, bucket: BucketId, prim: Prim, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+        let t = Instant::now();
+        let route = route(setup, &prim);
+        let attrs = &setup.attrs[prim.attr as usize];
+        match route {
+            Route::Cull => {
+                stats.prims_culled += 1;
+                stats.ns_split += t.elapsed().as_nanos() as u64;
+            }
+            Route::EyePlane => {
+                if prim.eye_splits >= setup.limits.eye_splits || prim.key.depth() >= setup.limits.max_split_depth {
+                    stats.eye_split_culled += 1;
+                    stats.ns_split += t.elapsed().as_nanos() as u64;
+                    return;
+                }
+                stats.eye_splits += 1;
+                self.split(setup, prim, true, stats);
+                stats.ns_split += t.elapsed().as_nanos() as u64;
+            }
+            Route::Home(home) => {
+                // Never send anything up or left: a piece whose bound pokes (by rounding) into
+                // an earlier bucket stays here.
+                let home = BucketId::new(home.i.max(bucket.i), home.j.max(bucket.j));
+                if home != bucket {
+                    stats.prims_forwarded += 1;
+                    sink.forward(home, WorkItem::Prim(prim));
+                    stats.ns_split += t.elapsed().as_nanos() as u64;
+                    return;
+                }
+                let decision = if prim.key.depth() >= setup.limits.max_split_depth {
+                    // Split depth exhausted: dice at the grid cap whatever the size.
+                    let s = (setup.limits.grid_size as f32).sqrt().max(1.0) as u32;
+                    Decision::Dice { nu: s, nv: s }
+                } else {
+                    prim.decide(&setup.camera, attrs, setup.limits.grid_size)
+                };
+                match decision {
+                    Decision::Split => {
+                        self.split(setup, prim, false, stats);
+                        stats.ns_split += t.elapsed().as_nanos() as u64;
+                    }
+                    Decision::Dice { nu, nv } => {
+                        stats.ns_split += t.elapsed().as_nanos() as u64;
+                        self.dice_shade_sample(setup, bucket, &prim, nu, nv, sink, stats);
+                    }
+                }
+            }
+        }
+    }
+
+    fn split(&mut self, setup: &FrameSetup, prim: Prim, eye: bool, stats: &mut RenderStats) {
+        stats.splits += 1;
+        self.children.clear();
+        prim.split(&setup.camera, &mut self.children);
+        for mut c in self.children.drain(..) {
+            if eye {
+                c.eye_splits = prim.eye_splits + 1;
+            }
+            self.stack.push(c);
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn dice_shade_sample(&mut self, setup: &FrameSetup, bucket: BucketId, prim: &Prim, nu: u32, nv: u32, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+        let attrs = &setup.attrs[prim.attr as usize];
+        let t = Instant::now();
+        prim.dice(nu.max(1), nv.max(1), attrs, &mut self.grid);
+        stats.ns_dice += t.elapsed().as_nanos() as u64;
+        stats.grids += 1;
+        stats.micropolygons += u64::from(nu) * u64::from(nv);
+        let t = Instant::now();
+        let lights: smallvec::SmallVec<[&crate::shade::Light; 8]> = attrs.lights.iter().filter_map(|&i| setup.lights.get(i as usize)).collect();
+        shade_grid(&mut self.grid, &attrs.surface, &lights, !setup.camera.is_perspective());
+        let mut sg = self.shaded.take().unwrap_or_else(|| ShadedGrid {
+            key: prim.key,
+            nu: 0,
+            nv: 0,
+            pos: Vec::new(),
+            ci: Vec::new(),
+            oi: Vec::new(),
+            visible: Vec::new(),
+            matte: false,
+            smooth: true,
+            bound: Rect::EMPTY,
+        });
+        let any_visible = project_grid(&self.grid, setup, attrs, prim, &mut sg);
+        stats.ns_shade += t.elapsed().as_nanos() as u64;
+        if any_visible {
+            let t = Instant::now();
+            self.hider.sample(&setup.hider, &sg);
+            stats.ns_sample += t.elapsed().as_nanos() as u64;
+            // Forward the shaded grid to every later bucket whose sample region it touches.
+            let (rx, ry) = setup.hider.filter.radius();
+            let grown = sg.bound.grown(rx, ry);
+            if let Some(first) = home_bucket(setup, &grown) {
+                let last = last_bucket(setup, &grown);
+                for j in first.j.max(bucket.j)..=last.j {
+                    for i in first.i.max(bucket.i)..=last.i {
+                        let dest = BucketId::new(i, j);
+                        if dest != bucket {
+                            stats.grids_forwarded += 1;
+                            sink.forward(dest, WorkItem::Grid(sg.clone()));
+                        }
+                    }
+                }
+            }
+        }
+        self.shaded = Some(sg);
+    }
+}
+
+/// The bucket holding the bottom-right corner of a rectangle, clamped into the frame.
+fn last_bucket(setup: &FrameSetup, r: &Rect) -> BucketId {
+    let crop = setup.camera.crop_rect();
+    let (nx, ny) = setup.bucket_counts();
+    let bs = setup.bucket_size.max(1) as f32;
+    // A rectangle ending exactly on a bucket edge does not reach the next bucket's pixels.
+    let fx = ((r.max.x - crop.min.x) / bs).ceil() - 1.0;
+    let fy = ((r.max.y - crop.min.y) / bs).ceil() - 1.0;
+    BucketId::new(fx.clamp(0.0, (nx - 1) as f32) as u32, fy.clamp(0.0, (ny - 1) as f32) as u32)
+}
+
+/// Projects a shaded camera-space grid to raster space and culls back faces (Sides 1) and
+/// micropolygons entirely outside near/far. Returns false when nothing is left to sample.
+fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim, out: &mut ShadedGrid) -> bool {
+    let proj = setup.camera.projector();
+    out.key = prim.key;
+    out.nu = grid.nu as u32;
+    out.nv = grid.nv as u32;
+    out.matte = attrs.matte;
+    out.smooth = attrs.interpolation == Interpolation::Smooth;
+    out.pos.clear();
+    out.pos.extend(grid.p.iter().map(|&p| proj.project(p)));
+    out.ci.clear();
+    out.ci.extend_from_slice(&grid.ci);
+    out.oi.clear();
+    out.oi.extend_from_slice(&grid.oi);
+    out.visible.clear();
+    let row = grid.nu + 1;
+    let (near, far) = (setup.camera.near, setup.camera.far);
+    let one_sided = attrs.sides == 1;
+    let ortho = !setup.camera.is_perspective();
+    let mut all = true;
+    let mut any = false;
+    out.visible.reserve(grid.nu * grid.nv);
+    for iv in 0..grid.nv {
+        for iu in 0..grid.nu {
+            let k = iv * row + iu;
+            let quad = [k, k + 1, k + row, k + row + 1];
+            let zmin = quad.iter().map(|&q| grid.p[q].z).fold(f32::INFINITY, f32::min);
+            let zmax = quad.iter().map(|&q| grid.p[q].z).fold(f32::NEG_INFINITY, f32::max);
+            let mut vis = zmax >= near && zmin <= far && quad.iter().all(|&q| out.pos[q].is_finite());
+            if vis && one_sided {
+                let n: Vec3 = quad.iter().map(|&q| grid.ng[q]).sum();
+                let i = if ortho { Vec3::Z } else { grid.p[k] };
+                vis = n.dot(i) <= 0.0;
+            }
+            all &= vis;
+            any |= vis;
+            out.visible.push(vis);
+        }
+    }
+    if all {
+        out.visible.clear();
+    }
+    out.compute_bound();
+    any
 }
 
 /// Assembles bucket results into a frame image and writes its displays.

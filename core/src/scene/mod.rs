@@ -74,3 +74,5 @@ pub fn load(path: &std::path::Path, opts: &LoadOptions) -> Result<Scene, SceneEr
     let _ = opts;
     Err(SceneError::Empty(path.display().to_string()))
 }
+
+pub mod builder;

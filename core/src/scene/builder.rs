@@ -1,0 +1,977 @@
+//! The graphics state machine: options, attribute and transform stacks, lights, coordinate
+//! systems and retained objects, turned into [`Frame`]s at each `WorldEnd`.
+
+use super::{Frame, Overrides};
+use crate::attrs::{Attributes, Interpolation};
+use crate::camera::{Camera, ProjectionKind, default_screen_window};
+use crate::filter::{Filter, FilterKind};
+use crate::geom::{self, BuildCtx, Prim};
+use crate::hider::{DepthFilter, HiderConfig};
+use crate::output::{self, DisplayMode, DisplaySpec, Exposure, ImageFormat, Quantize};
+use crate::render::{Effects, FrameSetup, RenderLimits};
+use crate::rib::{BasisSpec, Diagnostic, LightHandle, ParamList, ParamValue, Request, RiTarget, Severity, SourceLoc, TargetAbort};
+use crate::shade::{Light, SurfaceShader};
+use glam::{Mat4, Vec3, Vec4};
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+/// Most samples per pixel side accepted; beyond this memory per bucket grows without bound.
+pub const MAX_PIXEL_SAMPLES: u32 = 64;
+/// Widest pixel filter accepted, in pixels.
+pub const MAX_FILTER_WIDTH: f32 = 16.0;
+/// Narrowest pixel filter accepted, in pixels.
+pub const MIN_FILTER_WIDTH: f32 = 1e-3;
+/// Largest image side accepted.
+pub const MAX_RESOLUTION: i32 = 1 << 16;
+
+/// Options: the state that is fixed for a frame at WorldBegin.
+#[derive(Clone, Debug)]
+struct Options {
+    xres: u32,
+    yres: u32,
+    pixel_aspect: f32,
+    frame_aspect: Option<f32>,
+    screen: Option<[f32; 4]>,
+    crop: [f32; 4],
+    projection: ProjectionKind,
+    near: f32,
+    far: f32,
+    clip_planes: Vec<(Vec3, Vec3)>,
+    samples: (u32, u32),
+    filter: Filter,
+    exposure: Exposure,
+    background: Option<[f32; 3]>,
+    quantize_rgba: Quantize,
+    quantize_z: Quantize,
+    displays: Vec<(String, String, String, ParamList)>,
+    jitter: bool,
+    depth_filter: DepthFilter,
+    bucket_size: u32,
+    limits: RenderLimits,
+    camera_transform: Mat4,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            xres: 640,
+            yres: 480,
+            pixel_aspect: 1.0,
+            frame_aspect: None,
+            screen: None,
+            crop: [0.0, 1.0, 0.0, 1.0],
+            projection: ProjectionKind::Orthographic,
+            near: f32::EPSILON,
+            far: f32::INFINITY,
+            clip_planes: Vec::new(),
+            samples: (2, 2),
+            filter: Filter { kind: FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 },
+            exposure: Exposure::default(),
+            background: None,
+            quantize_rgba: Quantize::default(),
+            quantize_z: Quantize { one: 0, min: 0, max: 0, dither: 0.0 },
+            displays: Vec::new(),
+            jitter: true,
+            depth_filter: DepthFilter::Min,
+            bucket_size: 16,
+            limits: RenderLimits::default(),
+            camera_transform: Mat4::IDENTITY,
+        }
+    }
+}
+
+/// Attribute state on the stack (the transform is kept beside it).
+#[derive(Clone, Debug)]
+struct AttrState {
+    attrs: Attributes,
+    /// Orientation is "rh"/"inside" relative to the default.
+    reverse_orientation: bool,
+    ubasis: Mat4,
+    vbasis: Mat4,
+    ustep: u32,
+    vstep: u32,
+}
+
+impl Default for AttrState {
+    fn default() -> Self {
+        AttrState {
+            attrs: Attributes::default(),
+            reverse_orientation: false,
+            ubasis: geom::basis::named("bezier").map(|b| b.0).unwrap_or(Mat4::IDENTITY),
+            vbasis: geom::basis::named("bezier").map(|b| b.0).unwrap_or(Mat4::IDENTITY),
+            ustep: 3,
+            vstep: 3,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Block {
+    Frame,
+    World,
+    Attribute,
+    Transform,
+    Solid,
+}
+
+/// Receives RI calls and builds frames.
+pub struct SceneBuilder {
+    overrides: Overrides,
+    options: Options,
+    frame_options: Vec<Options>,
+    attr: AttrState,
+    ctm: Mat4,
+    stack: Vec<(Block, AttrState, Mat4)>,
+    in_world: bool,
+    frame_number: i32,
+    frames_made: u32,
+    // per-world state
+    attr_table: Vec<Attributes>,
+    attr_index: HashMap<String, u32>,
+    lights: Vec<Light>,
+    light_handles: HashMap<LightHandle, u32>,
+    prims: Vec<Prim>,
+    next_prim_id: u32,
+    coord_systems: HashMap<String, Mat4>,
+    world_to_camera: Mat4,
+    // retained objects
+    objects: HashMap<LightHandle, Vec<(Request, SourceLoc)>>,
+    recording: Option<(LightHandle, Vec<(Request, SourceLoc)>)>,
+    instancing_depth: u32,
+    motion: Option<u32>,
+    /// Output.
+    pub frames: Vec<Frame>,
+    /// Diagnostics from the builder and the front end.
+    pub diagnostics: Vec<Diagnostic>,
+    /// Shader names that were unknown (fell back to defaultsurface), with counts.
+    pub unknown_shaders: HashMap<String, u32>,
+    /// Geometry requests the renderer cannot draw yet, with counts.
+    pub unsupported: HashMap<String, u32>,
+}
+
+fn diag(severity: Severity, loc: &SourceLoc, code: &'static str, message: impl Into<String>) -> Diagnostic {
+    Diagnostic { severity, loc: loc.clone(), message: message.into(), code }
+}
+
+fn finite_all(v: &[f32]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+impl SceneBuilder {
+    /// A builder applying `overrides` to every frame.
+    pub fn new(overrides: Overrides) -> Self {
+        SceneBuilder {
+            overrides,
+            options: Options::default(),
+            frame_options: Vec::new(),
+            attr: AttrState::default(),
+            ctm: Mat4::IDENTITY,
+            stack: Vec::new(),
+            in_world: false,
+            frame_number: 0,
+            frames_made: 0,
+            attr_table: Vec::new(),
+            attr_index: HashMap::new(),
+            lights: Vec::new(),
+            light_handles: HashMap::new(),
+            prims: Vec::new(),
+            next_prim_id: 0,
+            coord_systems: HashMap::new(),
+            world_to_camera: Mat4::IDENTITY,
+            objects: HashMap::new(),
+            recording: None,
+            instancing_depth: 0,
+            motion: None,
+            frames: Vec::new(),
+            diagnostics: Vec::new(),
+            unknown_shaders: HashMap::new(),
+            unsupported: HashMap::new(),
+        }
+    }
+
+    fn warn(&mut self, loc: &SourceLoc, code: &'static str, msg: impl Into<String>) {
+        self.diagnostics.push(diag(Severity::Warning, loc, code, msg));
+    }
+    fn error(&mut self, loc: &SourceLoc, code: &'static str, msg: impl Into<String>) {
+        self.diagnostics.push(diag(Severity::Error, loc, code, msg));
+    }
+
+    fn concat(&mut self, m: Mat4, loc: &SourceLoc) {
+        if !finite_all(&m.to_cols_array()) {
+            self.error(loc, "bad-number", "transform has non-finite entries; ignored");
+            return;
+        }
+        self.ctm *= m;
+    }
+
+    fn push(&mut self, b: Block) {
+        self.stack.push((b, self.attr.clone(), self.ctm));
+    }
+
+    fn pop(&mut self, want: Block, loc: &SourceLoc, name: &str) {
+        match self.stack.last() {
+            Some((b, _, _)) if *b == want => {
+                if let Some((_, a, m)) = self.stack.pop() {
+                    if want != Block::Transform {
+                        self.attr = a;
+                    }
+                    self.ctm = m;
+                }
+            }
+            _ => self.error(loc, "nesting", format!("{name} without a matching begin")),
+        }
+    }
+
+    /// Index of the current attribute snapshot in the frame's table (deduplicated).
+    fn current_attr_index(&mut self) -> u32 {
+        let mut a = self.attr.attrs.clone();
+        // Orientation vs the handedness of the current transform decides the normal flip.
+        a.flip_normals = (self.ctm.determinant() < 0.0) != self.attr.reverse_orientation;
+        if let Some(sr) = self.overrides.shading_rate {
+            a.shading_rate = sr;
+        }
+        let key = format!("{a:?}");
+        if let Some(&i) = self.attr_index.get(&key) {
+            return i;
+        }
+        let i = self.attr_table.len() as u32;
+        self.attr_table.push(a);
+        self.attr_index.insert(key, i);
+        i
+    }
+
+    fn basis(&mut self, spec: &BasisSpec, loc: &SourceLoc) -> Option<Mat4> {
+        match spec {
+            BasisSpec::Named(n) => match geom::basis::named(n) {
+                Some((m, _)) => Some(m),
+                None => {
+                    self.error(loc, "bad-basis", format!("unknown basis \"{n}\""));
+                    None
+                }
+            },
+            BasisSpec::Matrix(m) => Some(Mat4::from_cols_array(m)),
+        }
+    }
+
+    fn geometry(&mut self, req: &Request, loc: &SourceLoc) {
+        if !self.in_world {
+            self.error(loc, "nesting", format!("{} outside WorldBegin/WorldEnd; ignored", req.name()));
+            return;
+        }
+        let attr_index = self.current_attr_index();
+        let attrs = self.attr_table[attr_index as usize].clone();
+        let mut ctx = BuildCtx {
+            object_to_camera: self.ctm,
+            attrs: &attrs,
+            attr_index,
+            ubasis: self.attr.ubasis,
+            vbasis: self.attr.vbasis,
+            ustep: self.attr.ustep,
+            vstep: self.attr.vstep,
+            next_id: &mut self.next_prim_id,
+        };
+        if let Err(e) = geom::build(req, &mut ctx, &mut self.prims) {
+            match e {
+                geom::GeomError::Unsupported(_) => {
+                    *self.unsupported.entry(req.name().to_string()).or_default() += 1;
+                    self.warn(loc, "unsupported", format!("{e}; skipped"));
+                }
+                _ => self.error(loc, "bad-geometry", format!("{}: {e}; skipped", req.name())),
+            }
+        }
+    }
+
+    fn light(&mut self, name: &str, handle: &LightHandle, params: &ParamList, loc: &SourceLoc) {
+        let to_camera = self.ctm;
+        match Light::from_request(name, params, &to_camera) {
+            Ok(l) => {
+                let idx = self.lights.len() as u32;
+                self.lights.push(l);
+                self.light_handles.insert(handle.clone(), idx);
+                if !self.attr.attrs.lights.contains(&idx) {
+                    self.attr.attrs.lights.push(idx);
+                }
+            }
+            Err(msg) => {
+                *self.unknown_shaders.entry(name.to_string()).or_default() += 1;
+                self.warn(loc, "unknown-shader", format!("{msg}; light ignored"));
+            }
+        }
+    }
+
+    fn option(&mut self, name: &str, params: &ParamList, loc: &SourceLoc) {
+        match name {
+            "limits" => {
+                if let Some(v) = params.floats("bucketsize") {
+                    if let Some(&b) = v.first() {
+                        if b >= 1.0 && b <= 4096.0 {
+                            self.options.bucket_size = b as u32;
+                        } else {
+                            self.warn(loc, "bad-option", format!("bucketsize {b} out of range 1..4096; kept {}", self.options.bucket_size));
+                        }
+                    }
+                }
+                if let Some(v) = params.float("eyesplits") {
+                    self.options.limits.eye_splits = v.clamp(0.0, 32.0) as u16;
+                }
+                if let Some(v) = params.float("gridsize") {
+                    self.options.limits.grid_size = v.clamp(1.0, 65536.0) as u32;
+                }
+            }
+            "searchpath" | "statistics" | "render" | "shadow" | "trace" | "user" | "Ri" | "system" => {}
+            _ => {}
+        }
+    }
+
+    fn attribute(&mut self, name: &str, params: &ParamList, loc: &SourceLoc) {
+        match name {
+            "displacementbound" => {
+                if let Some(s) = params.float("sphere") {
+                    // Coordinate-system option ignored: the bound is taken in the current space
+                    // and scaled by the transform's largest axis scale into camera space.
+                    let m = self.ctm;
+                    let scale = [m.x_axis, m.y_axis, m.z_axis].iter().map(|a| a.truncate().length()).fold(0.0f32, f32::max);
+                    self.attr.attrs.displacement_bound = (s * scale).abs();
+                }
+            }
+            "identifier" => {
+                if let Some(n) = params.string("name") {
+                    self.attr.attrs.name = Some(n.to_string());
+                }
+            }
+            _ => {
+                let _ = loc;
+            }
+        }
+    }
+
+    fn display(&mut self, name: &str, driver: &str, mode: &str, params: &ParamList) {
+        if let Some(rest) = name.strip_prefix('+') {
+            self.options.displays.push((rest.to_string(), driver.to_string(), mode.to_string(), params.clone()));
+        } else {
+            self.options.displays.clear();
+            self.options.displays.push((name.to_string(), driver.to_string(), mode.to_string(), params.clone()));
+        }
+    }
+
+    fn world_begin(&mut self, loc: &SourceLoc) {
+        if self.in_world {
+            self.error(loc, "nesting", "WorldBegin inside a world block");
+            return;
+        }
+        self.push(Block::World);
+        self.in_world = true;
+        self.options.camera_transform = self.ctm;
+        self.world_to_camera = self.ctm;
+        self.coord_systems.insert("world".into(), self.ctm);
+        self.coord_systems.insert("camera".into(), Mat4::IDENTITY);
+        self.coord_systems.insert("screen".into(), Mat4::IDENTITY);
+        self.attr_table.clear();
+        self.attr_index.clear();
+        self.lights.clear();
+        self.light_handles.clear();
+        self.prims.clear();
+        self.next_prim_id = 0;
+    }
+
+    fn world_end(&mut self, loc: &SourceLoc) {
+        if !self.in_world {
+            self.error(loc, "nesting", "WorldEnd without WorldBegin");
+            return;
+        }
+        // Close anything left open inside the world, with a message.
+        while let Some((b, _, _)) = self.stack.last() {
+            if *b == Block::World {
+                break;
+            }
+            let b = *b;
+            self.error(loc, "nesting", format!("{b:?}Begin not closed before WorldEnd"));
+            self.stack.pop();
+        }
+        self.pop(Block::World, loc, "WorldEnd");
+        self.in_world = false;
+        let setup = self.frame_setup(loc);
+        let prims = std::mem::take(&mut self.prims);
+        self.frames.push(Frame { setup, prims });
+        self.frames_made += 1;
+    }
+
+    fn frame_setup(&mut self, loc: &SourceLoc) -> FrameSetup {
+        let o = self.options.clone();
+        let ov = self.overrides.clone();
+        let frame_aspect = o.frame_aspect.unwrap_or(o.xres as f32 * o.pixel_aspect / o.yres as f32);
+        let screen = o.screen.unwrap_or_else(|| default_screen_window(frame_aspect));
+        let mut crop = [
+            ((o.xres as f32 * o.crop[0]).ceil() as u32).min(o.xres),
+            ((o.xres as f32 * o.crop[1]).ceil() as u32).min(o.xres),
+            ((o.yres as f32 * o.crop[2]).ceil() as u32).min(o.yres),
+            ((o.yres as f32 * o.crop[3]).ceil() as u32).min(o.yres),
+        ];
+        if let Some(c) = ov.crop_pixels {
+            crop = [c[0].min(o.xres), c[1].min(o.xres), c[2].min(o.yres), c[3].min(o.yres)];
+        }
+        if crop[1] <= crop[0] || crop[3] <= crop[2] {
+            self.error(loc, "bad-option", "crop window is empty; rendering the whole image");
+            crop = [0, o.xres, 0, o.yres];
+        }
+        let camera = Camera {
+            projection: o.projection,
+            screen,
+            xres: o.xres,
+            yres: o.yres,
+            pixel_aspect: o.pixel_aspect,
+            near: o.near,
+            far: o.far,
+            crop,
+            clip_planes: o.clip_planes.clone(),
+        };
+        let (mut sx, mut sy) = ov.pixel_samples.unwrap_or(o.samples);
+        sx = sx.clamp(1, MAX_PIXEL_SAMPLES);
+        sy = sy.clamp(1, MAX_PIXEL_SAMPLES);
+        let mut filter = o.filter;
+        if let Some((name, xw, yw)) = &ov.filter {
+            if let Some(k) = Filter::kind_from_name(name) {
+                filter = Filter { kind: k, xwidth: *xw, ywidth: *yw };
+            }
+        }
+        filter.xwidth = filter.xwidth.clamp(MIN_FILTER_WIDTH, MAX_FILTER_WIDTH);
+        filter.ywidth = filter.ywidth.clamp(MIN_FILTER_WIDTH, MAX_FILTER_WIDTH);
+        let mut limits = o.limits;
+        if let Some(e) = ov.eye_splits {
+            limits.eye_splits = e;
+        }
+        if let Some(g) = ov.grid_size {
+            limits.grid_size = g.max(1);
+        }
+        let mut displays = Vec::new();
+        let raw = if o.displays.is_empty() {
+            vec![("reyes.tif".to_string(), "file".to_string(), "rgba".to_string(), ParamList::default())]
+        } else {
+            o.displays.clone()
+        };
+        for (k, (name, driver, mode, params)) in raw.iter().enumerate() {
+            let mut path = PathBuf::from(name);
+            if k == 0 {
+                if let Some(p) = &ov.output {
+                    path = p.clone();
+                }
+            }
+            let mut format = output::format_for(driver, &path);
+            if driver == "framebuffer" && (k > 0 || ov.output.is_none()) {
+                path.set_extension("png");
+                format = ImageFormat::Png;
+                self.diagnostics.push(diag(Severity::Note, loc, "framebuffer", format!("Display \"framebuffer\" written to {}", path.display())));
+            }
+            let mode = match mode.as_str() {
+                "rgb" => DisplayMode::Rgb,
+                "rgba" => DisplayMode::Rgba,
+                "z" => DisplayMode::Z,
+                "a" => DisplayMode::A,
+                "rgbaz" | "rgbz" => DisplayMode::Rgbaz,
+                other => {
+                    self.warn(loc, "bad-display", format!("display mode \"{other}\" not supported; writing rgba"));
+                    DisplayMode::Rgba
+                }
+            };
+            let mut quantize = if mode == DisplayMode::Z { o.quantize_z } else { o.quantize_rgba };
+            if let Some(q) = params.floats("quantize") {
+                if q.len() >= 4 {
+                    quantize = Quantize { one: q[1] as i32, min: q[2] as i32, max: q[3] as i32, dither: quantize.dither };
+                    quantize.one = q[1] as i32;
+                    quantize.min = q[2] as i32;
+                    quantize.max = q[3] as i32;
+                }
+            }
+            if ov.float_output {
+                quantize = Quantize { one: 0, min: 0, max: 0, dither: 0.0 };
+                if format == ImageFormat::ExrHalf {
+                    format = ImageFormat::ExrFloat;
+                }
+            }
+            displays.push(DisplaySpec { path, format, mode, quantize });
+        }
+        let effects = Effects {
+            transparency: self.attr_table.iter().any(|a| a.is_transparent()),
+            matte: self.attr_table.iter().any(|a| a.matte),
+            z_output: displays.iter().any(|d| matches!(d.mode, DisplayMode::Z | DisplayMode::Rgbaz)),
+        };
+        let seed = (self.frame_number as u32).wrapping_mul(0x9E37_79B9) ^ 0x5EED;
+        let hider = HiderConfig {
+            samples_x: sx,
+            samples_y: sy,
+            jitter: ov.jitter.unwrap_or(o.jitter),
+            seed,
+            filter,
+            transparency: effects.transparency,
+            depth_filter: o.depth_filter,
+            near: o.near,
+            far: o.far,
+        };
+        FrameSetup {
+            frame: self.frame_number,
+            camera,
+            hider,
+            bucket_size: ov.bucket_size.unwrap_or(o.bucket_size).clamp(1, 4096),
+            limits,
+            attrs: self.attr_table.clone(),
+            lights: self.lights.clone(),
+            exposure: o.exposure,
+            background: o.background,
+            displays,
+            effects,
+        }
+    }
+
+    fn handle(&mut self, req: Request, loc: &SourceLoc) {
+        // Retained objects: record everything between ObjectBegin and ObjectEnd.
+        if let Some((_, body)) = &mut self.recording {
+            match req {
+                Request::ObjectEnd => {
+                    if let Some((h, body)) = self.recording.take() {
+                        self.objects.insert(h, body);
+                    }
+                }
+                Request::ObjectBegin(_) => self.error(loc, "nesting", "ObjectBegin inside an object definition"),
+                other => body.push((other, loc.clone())),
+            }
+            return;
+        }
+        // Motion blocks: motion blur is not rendered yet, so only the first time sample is used.
+        if let Some(n) = &mut self.motion {
+            match req {
+                Request::MotionEnd => {
+                    self.motion = None;
+                    return;
+                }
+                Request::MotionBegin(_) => {
+                    self.error(loc, "nesting", "MotionBegin inside a motion block");
+                    return;
+                }
+                _ => {
+                    *n += 1;
+                    if *n > 1 {
+                        return;
+                    }
+                }
+            }
+        }
+        match req {
+            Request::Version(_) | Request::Declare { .. } | Request::ErrorHandler(_) | Request::ReadArchive { .. } => {}
+            Request::ArchiveBegin { .. } | Request::ArchiveEnd => {}
+            Request::IfBegin(_) | Request::ElseIf(_) | Request::Else | Request::IfEnd => {}
+            Request::FrameBegin(n) => {
+                self.frame_number = n;
+                self.frame_options.push(self.options.clone());
+                self.push(Block::Frame);
+            }
+            Request::FrameEnd => {
+                if self.in_world {
+                    self.error(loc, "nesting", "FrameEnd inside a world block: closing the world");
+                    self.world_end(loc);
+                }
+                self.pop(Block::Frame, loc, "FrameEnd");
+                if let Some(o) = self.frame_options.pop() {
+                    self.options = o;
+                }
+            }
+            Request::WorldBegin => self.world_begin(loc),
+            Request::WorldEnd => self.world_end(loc),
+            Request::AttributeBegin => self.push(Block::Attribute),
+            Request::AttributeEnd => self.pop(Block::Attribute, loc, "AttributeEnd"),
+            Request::TransformBegin => self.push(Block::Transform),
+            Request::TransformEnd => self.pop(Block::Transform, loc, "TransformEnd"),
+            Request::SolidBegin(op) => {
+                if op != "primitive" {
+                    *self.unsupported.entry(format!("SolidBegin \"{op}\"")).or_default() += 1;
+                    self.warn(loc, "unsupported", format!("CSG \"{op}\" is not supported yet: its primitives render as a union"));
+                }
+                self.push(Block::Solid);
+            }
+            Request::SolidEnd => self.pop(Block::Solid, loc, "SolidEnd"),
+            Request::ObjectBegin(h) => self.recording = Some((h, Vec::new())),
+            Request::ObjectEnd => self.error(loc, "nesting", "ObjectEnd without ObjectBegin"),
+            Request::ObjectInstance(h) => {
+                let Some(body) = self.objects.get(&h).cloned() else {
+                    self.error(loc, "unknown-object", format!("ObjectInstance of undefined object {h:?}"));
+                    return;
+                };
+                if self.instancing_depth > 16 {
+                    self.error(loc, "nesting", "object instances nested too deeply");
+                    return;
+                }
+                self.instancing_depth += 1;
+                self.push(Block::Attribute);
+                for (r, l) in body {
+                    self.handle(r, &l);
+                }
+                self.pop(Block::Attribute, loc, "ObjectInstance");
+                self.instancing_depth -= 1;
+            }
+            Request::MotionBegin(times) => {
+                if !self.unsupported.contains_key("MotionBegin") {
+                    self.warn(loc, "unsupported", "motion blur is not rendered yet: the first time sample of each motion block is used");
+                }
+                *self.unsupported.entry("MotionBegin".into()).or_default() += 1;
+                let _ = times;
+                self.motion = Some(0);
+            }
+            Request::MotionEnd => self.error(loc, "nesting", "MotionEnd without MotionBegin"),
+            // ---- options
+            Request::Format { xres, yres, pixel_aspect } => {
+                if !(1..=MAX_RESOLUTION).contains(&xres) || !(1..=MAX_RESOLUTION).contains(&yres) {
+                    self.error(loc, "bad-option", format!("Format {xres} {yres}: resolution must be 1..{MAX_RESOLUTION}; ignored"));
+                    return;
+                }
+                self.options.xres = xres as u32;
+                self.options.yres = yres as u32;
+                self.options.pixel_aspect = if pixel_aspect.is_finite() && pixel_aspect > 0.0 { pixel_aspect } else { 1.0 };
+            }
+            Request::FrameAspectRatio(a) => {
+                if a.is_finite() && a > 0.0 {
+                    self.options.frame_aspect = Some(a);
+                } else {
+                    self.error(loc, "bad-option", format!("FrameAspectRatio {a} must be positive; ignored"));
+                }
+            }
+            Request::ScreenWindow { left, right, bottom, top } => {
+                let ok = finite_all(&[left, right, bottom, top]) && (right - left).abs() > f32::MIN_POSITIVE && (top - bottom).abs() > f32::MIN_POSITIVE;
+                if ok {
+                    self.options.screen = Some([left, right, bottom, top]);
+                } else {
+                    self.error(loc, "bad-option", format!("ScreenWindow {left} {right} {bottom} {top} has zero or non-finite extent; ignored"));
+                }
+            }
+            Request::CropWindow { xmin, xmax, ymin, ymax } => {
+                let c = [xmin.clamp(0.0, 1.0), xmax.clamp(0.0, 1.0), ymin.clamp(0.0, 1.0), ymax.clamp(0.0, 1.0)];
+                if finite_all(&[xmin, xmax, ymin, ymax]) && c[1] > c[0] && c[3] > c[2] {
+                    self.options.crop = c;
+                } else {
+                    self.error(loc, "bad-option", "CropWindow is empty or non-finite; ignored");
+                }
+            }
+            Request::Projection { name, params } => match name.as_str() {
+                "perspective" => {
+                    let fov = params.float("fov").unwrap_or(90.0);
+                    if fov.is_finite() && fov > 0.0 && fov < 180.0 {
+                        self.options.projection = ProjectionKind::Perspective { fov };
+                    } else {
+                        self.error(loc, "bad-option", format!("perspective fov {fov} must be in (0, 180); using 90"));
+                        self.options.projection = ProjectionKind::Perspective { fov: 90.0 };
+                    }
+                    self.ctm = Mat4::IDENTITY;
+                }
+                "orthographic" => {
+                    self.options.projection = ProjectionKind::Orthographic;
+                    self.ctm = Mat4::IDENTITY;
+                }
+                other => {
+                    *self.unsupported.entry(format!("Projection \"{other}\"")).or_default() += 1;
+                    self.warn(loc, "unsupported", format!("projection \"{other}\" is not supported; using perspective"));
+                    self.options.projection = ProjectionKind::Perspective { fov: 90.0 };
+                }
+            },
+            Request::Clipping { near, far } => {
+                if near.is_finite() && near > 0.0 && far > near {
+                    self.options.near = near;
+                    self.options.far = far;
+                } else {
+                    self.error(loc, "bad-option", format!("Clipping {near} {far}: need 0 < near < far; ignored"));
+                }
+            }
+            Request::ClippingPlane { x, y, z, nx, ny, nz } => {
+                let p = self.ctm.transform_point3(Vec3::new(x, y, z));
+                // Normals transform by the inverse transpose.
+                let n = self.ctm.inverse().transpose().transform_vector3(Vec3::new(nx, ny, nz));
+                if p.is_finite() && n.is_finite() && n.length_squared() > 0.0 {
+                    self.options.clip_planes.push((p, n.normalize()));
+                } else {
+                    self.error(loc, "bad-option", "ClippingPlane with zero or non-finite normal; ignored");
+                }
+            }
+            Request::DepthOfField { fstop, .. } => {
+                if fstop.is_finite() {
+                    *self.unsupported.entry("DepthOfField".into()).or_default() += 1;
+                    self.warn(loc, "unsupported", "depth of field is not rendered yet: the image is in perfect focus");
+                }
+            }
+            Request::Shutter { .. } | Request::PixelVariance(_) | Request::RelativeDetail(_) | Request::ColorSamples { .. } | Request::Camera { .. } => {}
+            Request::PixelSamples { x, y } => {
+                let fix = |v: f32| if v.is_finite() { v.round().clamp(1.0, MAX_PIXEL_SAMPLES as f32) as u32 } else { 1 };
+                let (sx, sy) = (fix(x), fix(y));
+                if (sx as f32 - x).abs() > 0.5 || (sy as f32 - y).abs() > 0.5 {
+                    self.warn(loc, "clamped", format!("PixelSamples {x} {y} clamped to {sx} {sy}"));
+                }
+                self.options.samples = (sx, sy);
+            }
+            Request::PixelFilter { name, xwidth, ywidth } => {
+                let Some(kind) = Filter::kind_from_name(&name) else {
+                    self.warn(loc, "unsupported", format!("unknown pixel filter \"{name}\"; keeping the current one"));
+                    return;
+                };
+                let fix = |w: f32| if w.is_finite() { w.clamp(MIN_FILTER_WIDTH, MAX_FILTER_WIDTH) } else { 1.0 };
+                let (xw, yw) = (fix(xwidth), fix(ywidth));
+                if xw != xwidth || yw != ywidth {
+                    self.warn(loc, "clamped", format!("PixelFilter widths {xwidth} {ywidth} clamped to {xw} {yw}"));
+                }
+                self.options.filter = Filter { kind, xwidth: xw, ywidth: yw };
+            }
+            Request::Exposure { gain, gamma } => {
+                if gain.is_finite() && gamma.is_finite() && gamma > 0.0 {
+                    self.options.exposure = Exposure { gain, gamma };
+                } else {
+                    self.error(loc, "bad-option", format!("Exposure {gain} {gamma}: need finite gain and gamma > 0; ignored"));
+                }
+            }
+            Request::Imager { name, params } => match name.as_str() {
+                "background" => self.options.background = Some(params.float3("background").or_else(|| params.float3("bgcolor")).unwrap_or([0.0; 3])),
+                "null" | "" => self.options.background = None,
+                other => {
+                    *self.unsupported.entry(format!("Imager \"{other}\"")).or_default() += 1;
+                    self.warn(loc, "unsupported", format!("imager \"{other}\" is not supported; ignored"));
+                }
+            },
+            Request::Quantize { kind, one, min, max, dither } => {
+                let q = Quantize { one, min, max, dither: if dither.is_finite() { dither.max(0.0) } else { 0.0 } };
+                if min > max {
+                    self.error(loc, "bad-option", format!("Quantize min {min} > max {max}; ignored"));
+                    return;
+                }
+                match kind.as_str() {
+                    "rgba" => self.options.quantize_rgba = q,
+                    "z" => self.options.quantize_z = q,
+                    other => self.warn(loc, "bad-option", format!("Quantize \"{other}\" not understood; ignored")),
+                }
+            }
+            Request::Display { name, driver, mode, params } => self.display(&name, &driver, &mode, &params),
+            Request::Hider { name, params } => {
+                if name != "hidden" {
+                    self.warn(loc, "unsupported", format!("hider \"{name}\" is not supported; using \"hidden\""));
+                }
+                if let Some(j) = params.float("jitter") {
+                    self.options.jitter = j != 0.0;
+                }
+                if let Some(d) = params.string("depthfilter") {
+                    self.options.depth_filter = match d {
+                        "min" => DepthFilter::Min,
+                        "midpoint" => DepthFilter::Midpoint,
+                        "max" => DepthFilter::Max,
+                        "average" => DepthFilter::Average,
+                        other => {
+                            self.warn(loc, "bad-option", format!("depthfilter \"{other}\" unknown; using min"));
+                            DepthFilter::Min
+                        }
+                    };
+                }
+            }
+            Request::Option { name, params } => self.option(&name, &params, loc),
+            // ---- attributes
+            Request::Attribute { name, params } => self.attribute(&name, &params, loc),
+            Request::Color(c) => {
+                if finite_all(&c) {
+                    self.attr.attrs.color = c;
+                } else {
+                    self.error(loc, "bad-number", "Color has non-finite components; ignored");
+                }
+            }
+            Request::Opacity(c) => {
+                if finite_all(&c) {
+                    self.attr.attrs.opacity = c.map(|v| v.clamp(0.0, 1.0));
+                } else {
+                    self.error(loc, "bad-number", "Opacity has non-finite components; ignored");
+                }
+            }
+            Request::TextureCoordinates(tc) => {
+                if finite_all(&tc) {
+                    self.attr.attrs.texture_coords = tc;
+                }
+            }
+            Request::Surface { name, params } => {
+                let (s, warning) = SurfaceShader::from_request(&name, &params);
+                if let Some(w) = warning {
+                    *self.unknown_shaders.entry(name.clone()).or_default() += 1;
+                    self.warn(loc, "unknown-shader", w);
+                }
+                self.attr.attrs.surface = s;
+            }
+            Request::Displacement { name, .. } | Request::Atmosphere { name, .. } | Request::Interior { name, .. } | Request::Exterior { name, .. } => {
+                if name != "null" && !name.is_empty() {
+                    *self.unknown_shaders.entry(name.clone()).or_default() += 1;
+                    self.warn(loc, "unsupported", format!("shader \"{name}\" ({}) is not supported yet; ignored", req_kind(&name)));
+                }
+            }
+            Request::LightSource { name, handle, params } => self.light(&name, &handle, &params, loc),
+            Request::AreaLightSource { name, handle, params } => {
+                *self.unsupported.entry("AreaLightSource".into()).or_default() += 1;
+                self.warn(loc, "unsupported", "area lights are not supported: treated as a point light at the current origin");
+                self.light(&name, &handle, &params, loc);
+            }
+            Request::Illuminate { light, on } => match self.light_handles.get(&light).copied() {
+                Some(i) => {
+                    let l = &mut self.attr.attrs.lights;
+                    if on {
+                        if !l.contains(&i) {
+                            l.push(i);
+                            l.sort_unstable();
+                        }
+                    } else {
+                        l.retain(|&x| x != i);
+                    }
+                }
+                None => self.warn(loc, "unknown-light", format!("Illuminate of unknown light {light:?}")),
+            },
+            Request::ShadingRate(r) => {
+                if r.is_finite() && r > 0.0 {
+                    self.attr.attrs.shading_rate = r.clamp(1e-4, 1e6);
+                } else {
+                    self.error(loc, "bad-number", format!("ShadingRate {r} must be positive; ignored"));
+                }
+            }
+            Request::ShadingInterpolation(s) => {
+                self.attr.attrs.interpolation = if s == "constant" { Interpolation::Constant } else { Interpolation::Smooth };
+            }
+            Request::Matte(m) => self.attr.attrs.matte = m,
+            Request::Bound(_) | Request::Detail(_) | Request::DetailRange(_) | Request::GeometricApproximation { .. } => {}
+            Request::Orientation(o) => {
+                self.attr.reverse_orientation = match o.as_str() {
+                    "outside" => self.ctm.determinant() < 0.0,
+                    "inside" => self.ctm.determinant() >= 0.0,
+                    "lh" => false,
+                    "rh" => true,
+                    other => {
+                        self.warn(loc, "bad-attribute", format!("Orientation \"{other}\" unknown"));
+                        self.attr.reverse_orientation
+                    }
+                };
+            }
+            Request::ReverseOrientation => self.attr.reverse_orientation = !self.attr.reverse_orientation,
+            Request::Sides(n) => self.attr.attrs.sides = if n == 1 { 1 } else { 2 },
+            Request::Basis { ubasis, ustep, vbasis, vstep } => {
+                if let (Some(u), Some(v)) = (self.basis(&ubasis, loc), self.basis(&vbasis, loc)) {
+                    self.attr.ubasis = u;
+                    self.attr.vbasis = v;
+                    self.attr.ustep = ustep.clamp(1, 4) as u32;
+                    self.attr.vstep = vstep.clamp(1, 4) as u32;
+                }
+            }
+            Request::TrimCurve { .. } => {
+                *self.unsupported.entry("TrimCurve".into()).or_default() += 1;
+                self.warn(loc, "unsupported", "trim curves are not supported; ignored");
+            }
+            // ---- transforms
+            Request::Identity => self.ctm = if self.in_world { self.world_to_camera } else { Mat4::IDENTITY },
+            Request::Transform(m) => {
+                let m = Mat4::from_cols_array(&m);
+                if finite_all(&m.to_cols_array()) {
+                    self.ctm = if self.in_world { self.world_to_camera * m } else { m };
+                } else {
+                    self.error(loc, "bad-number", "Transform has non-finite entries; ignored");
+                }
+            }
+            Request::ConcatTransform(m) => self.concat(Mat4::from_cols_array(&m), loc),
+            Request::Perspective(fov) => {
+                if fov.is_finite() && fov > 0.0 && fov < 180.0 {
+                    *self.unsupported.entry("Perspective".into()).or_default() += 1;
+                    self.warn(loc, "unsupported", "Perspective in the transform stack is not supported; ignored");
+                }
+            }
+            Request::Translate(t) => self.concat(Mat4::from_translation(Vec3::from(t)), loc),
+            Request::Rotate { angle, axis } => {
+                let a = Vec3::from(axis);
+                if a.length_squared() > 0.0 && a.is_finite() && angle.is_finite() {
+                    self.concat(Mat4::from_axis_angle(a.normalize(), angle.to_radians()), loc);
+                } else {
+                    self.error(loc, "bad-number", "Rotate about a zero or non-finite axis; ignored");
+                }
+            }
+            Request::Scale(s) => self.concat(Mat4::from_scale(Vec3::from(s)), loc),
+            Request::Skew { angle, d1, d2 } => match skew_matrix(angle, Vec3::from(d1), Vec3::from(d2)) {
+                Some(m) => self.concat(m, loc),
+                None => self.error(loc, "bad-number", "Skew with degenerate directions or angle; ignored"),
+            },
+            Request::CoordinateSystem(n) | Request::ScopedCoordinateSystem(n) => {
+                self.coord_systems.insert(n, self.ctm);
+            }
+            Request::CoordSysTransform(n) => match self.coord_systems.get(&n) {
+                Some(m) => self.ctm = *m,
+                None => self.error(loc, "unknown-coordsys", format!("CoordSysTransform to undefined coordinate system \"{n}\"")),
+            },
+            // ---- geometry
+            r @ (Request::Polygon { .. }
+            | Request::GeneralPolygon { .. }
+            | Request::PointsPolygons { .. }
+            | Request::PointsGeneralPolygons { .. }
+            | Request::Patch { .. }
+            | Request::PatchMesh { .. }
+            | Request::NuPatch { .. }
+            | Request::SubdivisionMesh { .. }
+            | Request::Sphere { .. }
+            | Request::Cone { .. }
+            | Request::Cylinder { .. }
+            | Request::Hyperboloid { .. }
+            | Request::Paraboloid { .. }
+            | Request::Disk { .. }
+            | Request::Torus { .. }
+            | Request::Points { .. }
+            | Request::Curves { .. }
+            | Request::Blobby { .. }
+            | Request::Procedural { .. }
+            | Request::Geometry { .. }) => self.geometry(&r, loc),
+            Request::MakeTexture { .. } | Request::MakeLatLongEnvironment { .. } | Request::MakeCubeFaceEnvironment { .. } | Request::MakeShadow { .. } | Request::MakeBrickMap { .. } => {
+                *self.unsupported.entry("texture making".into()).or_default() += 1;
+                self.warn(loc, "unsupported", "texture-making requests are not supported yet; ignored");
+            }
+            Request::Unknown { name, .. } => {
+                *self.unsupported.entry(name).or_default() += 1;
+            }
+        }
+    }
+}
+
+fn req_kind(_name: &str) -> &'static str {
+    "displacement/volume"
+}
+
+/// RISpec `Skew`: shears so that vector `d1` rotates by `angle` degrees towards `d2`.
+fn skew_matrix(angle: f32, d1: Vec3, d2: Vec3) -> Option<Mat4> {
+    if !(angle.is_finite() && d1.is_finite() && d2.is_finite()) || d1.length_squared() == 0.0 || d2.length_squared() == 0.0 {
+        return None;
+    }
+    let d2n = d2.normalize();
+    let d1_par = d2n * d1.dot(d2n);
+    let d1_perp = d1 - d1_par;
+    if d1_perp.length_squared() == 0.0 {
+        return None;
+    }
+    let d1n = d1_perp.normalize();
+    let (x1, y1) = (d1.dot(d1n), d1.dot(d2n));
+    // Shear along d2n by s per unit of d1n so that d1's angle α grows by `angle`:
+    // tan(α + θ) = (y1 + s·x1) / x1  ⇒  s = tan(α + θ) − y1 / x1.
+    let rot = y1.atan2(x1) + angle.to_radians();
+    if rot.cos().abs() < 1e-6 || x1.abs() < 1e-12 {
+        return None;
+    }
+    let shear = d2n * (rot.tan() - y1 / x1);
+    // p' = p + shear * dot(p, d1n): column-vector matrix.
+    let m = Mat4::from_cols(
+        Vec4::new(1.0 + shear.x * d1n.x, shear.y * d1n.x, shear.z * d1n.x, 0.0),
+        Vec4::new(shear.x * d1n.y, 1.0 + shear.y * d1n.y, shear.z * d1n.y, 0.0),
+        Vec4::new(shear.x * d1n.z, shear.y * d1n.z, 1.0 + shear.z * d1n.z, 0.0),
+        Vec4::W,
+    );
+    m.to_cols_array().iter().all(|v| v.is_finite()).then_some(m)
+}
+
+impl RiTarget for SceneBuilder {
+    fn request(&mut self, req: Request, loc: &SourceLoc) -> Result<(), TargetAbort> {
+        self.handle(req, loc);
+        Ok(())
+    }
+    fn diagnostic(&mut self, d: Diagnostic) {
+        self.diagnostics.push(d);
+    }
+}
+
+#[allow(dead_code)]
+fn param_is_float(p: &ParamValue) -> bool {
+    matches!(p, ParamValue::Float(_))
+}
