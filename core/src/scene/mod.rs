@@ -69,10 +69,33 @@ pub enum SceneError {
     Empty(String),
 }
 
-/// Parses a scene file into frames (stub until the front end lands).
+/// Parses a scene file into frames. Per-request problems become diagnostics and the bad request
+/// is skipped (RISpec's default error handler); only a failure to read the scene at all, a limit
+/// exceeded, or a scene without any world block is an error.
 pub fn load(path: &std::path::Path, opts: &LoadOptions) -> Result<Scene, SceneError> {
-    let _ = opts;
-    Err(SceneError::Empty(path.display().to_string()))
+    let mut popts = crate::rib::ParseOptions::for_scene(path);
+    if let Some(root) = &opts.root {
+        popts.root = root.clone();
+    }
+    let mut b = builder::SceneBuilder::new(opts.overrides.clone());
+    crate::rib::parse_file(path, &popts, &mut b).map_err(|e| SceneError::Parse(e.to_string()))?;
+    finish(b, &path.display().to_string())
 }
 
-pub mod builder;
+/// Parses a scene held in memory (`name` is used in messages and to resolve archives).
+pub fn load_bytes(name: &str, bytes: &[u8], opts: &LoadOptions) -> Result<Scene, SceneError> {
+    let mut popts = crate::rib::ParseOptions::for_scene(std::path::Path::new(name));
+    if let Some(root) = &opts.root {
+        popts.root = root.clone();
+    }
+    let mut b = builder::SceneBuilder::new(opts.overrides.clone());
+    crate::rib::parse_bytes(name, bytes, &popts, &mut b).map_err(|e| SceneError::Parse(e.to_string()))?;
+    finish(b, name)
+}
+
+fn finish(b: builder::SceneBuilder, name: &str) -> Result<Scene, SceneError> {
+    if b.frames.is_empty() {
+        return Err(SceneError::Empty(name.to_string()));
+    }
+    Ok(Scene { frames: b.frames, diagnostics: b.diagnostics })
+}

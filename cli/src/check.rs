@@ -1,0 +1,23 @@
+//! `reyes check`: parse RIB files, print located errors and warnings and a summary.
+
+use anyhow::Result;
+use clap::Args;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `reyes check`.
+#[derive(Args, Debug)]
+pub struct CheckArgs {
+    /// RIB files to check.
+    #[arg(required = true)]
+    pub scenes: Vec<PathBuf>,
+    /// Output format.
+    #[arg(long, value_parser = ["text", "json"], default_value = "text")]
+    pub format: String,
+}
+
+/// Runs `reyes check`: exit 0 without errors, 1 with errors (2 is clap's usage error).
+pub fn run(args: CheckArgs) -> Result<ExitCode> {
+    let _ = &args;
+    anyhow::bail!("check is not wired yet")
+}

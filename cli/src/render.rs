@@ -1,0 +1,269 @@
+//! `reyes render`: the embedded default — parse, render every frame with local threads, write
+//! the displays, optionally print statistics.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use reyes_core::render::local::{LocalOptions, render_frame};
+use reyes_core::render::{BucketId, RenderStats};
+use reyes_core::rib::Severity;
+use reyes_core::scene::{self, LoadOptions, Overrides};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Quality presets chosen from the measured accuracy/time front (docs/accuracy.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// Fast look: 2×2 samples, shading rate 4.
+    Preview,
+    /// The scene's own settings.
+    Default,
+    /// Final frames: 6×6 samples, shading rate 0.5.
+    Final,
+}
+
+/// Arguments of `reyes render`.
+#[derive(Args, Debug, Clone)]
+pub struct RenderArgs {
+    /// The RIB scene.
+    pub scene: PathBuf,
+    /// Output file (overrides the first Display's name; the extension picks the format).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Bucket edge in pixels (default: the scene's, or 16).
+    #[arg(long)]
+    pub bucket_size: Option<u32>,
+    /// Crop window in pixels: x0,x1,y0,y1.
+    #[arg(long, value_delimiter = ',', num_args = 4)]
+    pub crop: Option<Vec<u32>>,
+    /// Render just this bucket (column,row), for debugging.
+    #[arg(long, value_delimiter = ',', num_args = 2)]
+    pub bucket: Option<Vec<u32>>,
+    /// PixelSamples override, e.g. `4` or `4,4`.
+    #[arg(long, value_delimiter = ',', num_args = 1..=2)]
+    pub pixel_samples: Option<Vec<u32>>,
+    /// ShadingRate override.
+    #[arg(long)]
+    pub shading_rate: Option<f32>,
+    /// Quality preset.
+    #[arg(long, value_enum)]
+    pub preset: Option<Preset>,
+    /// Print statistics (`--stats` for text, `--stats=json`).
+    #[arg(long, num_args = 0..=1, default_missing_value = "text", value_parser = ["text", "json"])]
+    pub stats: Option<String>,
+    /// No progress output.
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Test-only: hand out ready buckets in a shuffled order drawn from this seed.
+    #[arg(long, hide = true)]
+    pub shuffle_buckets: Option<u64>,
+}
+
+impl RenderArgs {
+    /// The scene overrides these flags ask for.
+    pub fn overrides(&self) -> Result<Overrides> {
+        let mut o = Overrides { output: self.output.clone(), bucket_size: self.bucket_size, shading_rate: self.shading_rate, ..Default::default() };
+        match self.preset {
+            Some(Preset::Preview) => {
+                o.pixel_samples = Some((2, 2));
+                o.shading_rate = o.shading_rate.or(Some(4.0));
+            }
+            Some(Preset::Final) => {
+                o.pixel_samples = Some((6, 6));
+                o.shading_rate = o.shading_rate.or(Some(0.5));
+            }
+            Some(Preset::Default) | None => {}
+        }
+        if let Some(ps) = &self.pixel_samples {
+            let x = ps[0];
+            let y = *ps.get(1).unwrap_or(&x);
+            o.pixel_samples = Some((x, y));
+        }
+        if let Some(c) = &self.crop {
+            if c[1] <= c[0] || c[3] <= c[2] {
+                bail!("--crop {},{},{},{}: need x0 < x1 and y0 < y1", c[0], c[1], c[2], c[3]);
+            }
+            o.crop_pixels = Some([c[0], c[1], c[2], c[3]]);
+        }
+        Ok(o)
+    }
+}
+
+/// Prints located diagnostics as `file:line:col: severity: message`.
+pub fn print_diagnostics(diags: &[reyes_core::rib::Diagnostic], quiet: bool) {
+    for d in diags {
+        if quiet && d.severity < Severity::Error {
+            continue;
+        }
+        eprintln!("{d}");
+    }
+}
+
+/// Runs `reyes render`.
+pub fn run(args: RenderArgs) -> Result<ExitCode> {
+    let overrides = args.overrides()?;
+    let t_parse = Instant::now();
+    let scene = scene::load(&args.scene, &LoadOptions { overrides, root: None }).with_context(|| format!("cannot render {}", args.scene.display()))?;
+    let parse_s = t_parse.elapsed().as_secs_f64();
+    print_diagnostics(&scene.diagnostics, args.quiet);
+    let only_bucket = args.bucket.as_ref().map(|b| BucketId::new(b[0], b[1]));
+    let interactive = std::io::stderr().is_terminal() && !args.quiet;
+    let mut all_stats = Vec::new();
+    for frame in scene.frames {
+        let setup = frame.setup;
+        let (nx, ny) = setup.bucket_counts();
+        if let Some(b) = only_bucket {
+            if b.i >= nx || b.j >= ny {
+                bail!("--bucket {},{} is outside the {}x{} buckets of frame {}", b.i, b.j, nx, ny, setup.frame);
+            }
+        }
+        let bar = if interactive {
+            let pb = ProgressBar::new(u64::from(nx * ny));
+            pb.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} buckets {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+            pb.set_message(format!("frame {}", setup.frame));
+            Some(pb)
+        } else {
+            None
+        };
+        let last_line = std::sync::Mutex::new(0u32);
+        let progress = |done: u32, total: u32| {
+            if let Some(pb) = &bar {
+                pb.set_position(u64::from(done));
+            } else if !args.quiet {
+                // Plain lines, every 10 %, when not on a terminal.
+                let tenth = done * 10 / total.max(1);
+                if let Ok(mut l) = last_line.lock() {
+                    if tenth > *l {
+                        *l = tenth;
+                        eprintln!("frame {}: {}% ({done}/{total} buckets)", setup.frame, tenth * 10);
+                    }
+                }
+            }
+        };
+        let t = Instant::now();
+        let opts = LocalOptions { threads: args.threads, shuffle_seed: args.shuffle_buckets, only_bucket };
+        let result = render_frame(&setup, frame.prims, &opts, &progress).map_err(|e| anyhow::anyhow!("frame {}: {e}", setup.frame))?;
+        if let Some(pb) = &bar {
+            pb.finish_and_clear();
+        }
+        let render_s = t.elapsed().as_secs_f64();
+        let culled = result.culled_at_filing;
+        let buckets = result.buckets;
+        let stats = result.stats.clone();
+        let written = result.assembly.finish(&setup).with_context(|| format!("frame {}", setup.frame))?;
+        if !args.quiet {
+            for w in &written {
+                eprintln!("wrote {} ({:.2} s)", w.display(), render_s);
+            }
+        }
+        all_stats.push(FrameReport { frame: setup.frame, parse_s, render_s, culled_at_filing: culled, buckets, effects: setup.effects.names(), stats, files: written, resolution: (setup.camera.xres, setup.camera.yres) });
+    }
+    match args.stats.as_deref() {
+        Some("json") => println!("{}", serde_json::to_string_pretty(&all_stats.iter().map(FrameReport::to_json).collect::<Vec<_>>())?),
+        Some(_) => {
+            for r in &all_stats {
+                println!("{}", r.to_text());
+            }
+        }
+        None => {}
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What `--stats` reports for one frame.
+pub struct FrameReport {
+    /// Frame number.
+    pub frame: i32,
+    /// Seconds parsing the scene.
+    pub parse_s: f64,
+    /// Seconds rendering the frame.
+    pub render_s: f64,
+    /// Primitives culled before any bucket.
+    pub culled_at_filing: u64,
+    /// Buckets rendered.
+    pub buckets: u32,
+    /// Effects in use.
+    pub effects: Vec<&'static str>,
+    /// Counters.
+    pub stats: RenderStats,
+    /// Files written.
+    pub files: Vec<PathBuf>,
+    /// Resolution.
+    pub resolution: (u32, u32),
+}
+
+/// Peak resident memory of this process in bytes (Linux: VmHWM), if known.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+impl FrameReport {
+    fn to_json(&self) -> serde_json::Value {
+        let s = &self.stats;
+        serde_json::json!({
+            "frame": self.frame,
+            "resolution": [self.resolution.0, self.resolution.1],
+            "parse_seconds": self.parse_s,
+            "render_seconds": self.render_s,
+            "buckets": self.buckets,
+            "effects": self.effects,
+            "primitives_read": s.prims_in,
+            "primitives_culled": s.prims_culled + self.culled_at_filing,
+            "splits": s.splits,
+            "eye_splits": s.eye_splits,
+            "eye_split_culled": s.eye_split_culled,
+            "grids": s.grids,
+            "micropolygons": s.micropolygons,
+            "samples": s.samples,
+            "primitives_forwarded": s.prims_forwarded,
+            "grids_forwarded": s.grids_forwarded,
+            "seconds": {
+                "split_bound": s.ns_split as f64 * 1e-9,
+                "dice": s.ns_dice as f64 * 1e-9,
+                "shade": s.ns_shade as f64 * 1e-9,
+                "sample": s.ns_sample as f64 * 1e-9,
+                "filter": s.ns_filter as f64 * 1e-9,
+            },
+            "peak_rss_bytes": peak_rss_bytes(),
+            "files": self.files,
+        })
+    }
+
+    fn to_text(&self) -> String {
+        let s = &self.stats;
+        let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
+        format!(
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} read, {} culled, {} split, {} eye-splits ({} culled at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  peak memory: {}",
+            self.frame,
+            self.resolution.0,
+            self.resolution.1,
+            self.render_s,
+            self.parse_s,
+            eff,
+            s.prims_in,
+            s.prims_culled + self.culled_at_filing,
+            s.splits,
+            s.eye_splits,
+            s.eye_split_culled,
+            s.grids,
+            s.micropolygons,
+            s.samples,
+            s.prims_forwarded,
+            s.grids_forwarded,
+            s.ns_split as f64 * 1e-9,
+            s.ns_dice as f64 * 1e-9,
+            s.ns_shade as f64 * 1e-9,
+            s.ns_sample as f64 * 1e-9,
+            s.ns_filter as f64 * 1e-9,
+            peak_rss_bytes().map(|b| format!("{:.1} MiB", b as f64 / 1048576.0)).unwrap_or_else(|| "unknown".into()),
+        )
+    }
+}
