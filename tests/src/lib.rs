@@ -1,1 +1,105 @@
-//! placeholder
+//! Helpers shared by the workspace-level tests: locating the public scenes, rendering a scene to
+//! an in-memory image, and checking images for non-finite values.
+
+#![forbid(unsafe_code)]
+
+use reyes_core::output::FrameImage;
+use reyes_core::render::local::{LocalOptions, render_frame};
+use reyes_core::render::{FrameSetup, RenderStats};
+use reyes_core::scene::{self, LoadOptions, Overrides};
+use std::path::{Path, PathBuf};
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// `../shared/scenes` beside the repository, when present.
+///
+/// When absent, prints a skip message and returns `None` — unless `REYES_REQUIRE_SHARED=1`, in
+/// which case it panics (CI makes the shared scenes mandatory).
+pub fn shared_scenes(test: &str) -> Option<PathBuf> {
+    let dir = repo_root().join("../shared/scenes");
+    if dir.is_dir() {
+        return Some(dir);
+    }
+    if std::env::var("REYES_REQUIRE_SHARED").is_ok_and(|v| v == "1") {
+        panic!("{test}: ../shared/scenes is required (REYES_REQUIRE_SHARED=1) but absent");
+    }
+    eprintln!("{test}: skipped: ../shared/scenes is absent");
+    None
+}
+
+/// `../shared/reference-aqsis` beside the repository, when present.
+pub fn shared_reference(test: &str) -> Option<PathBuf> {
+    shared_scenes(test).map(|s| s.join("../reference-aqsis"))
+}
+
+/// A scene shipped in this repository (`tests/scenes/...` or `examples/...`).
+pub fn project_scene(rel: &str) -> PathBuf {
+    repo_root().join(rel)
+}
+
+/// The result of rendering a scene's first frame in memory.
+pub struct Rendered {
+    /// The frame's setup.
+    pub setup: FrameSetup,
+    /// The image after exposure and imager (before quantization).
+    pub image: FrameImage,
+    /// Counters.
+    pub stats: RenderStats,
+    /// Diagnostics from loading the scene.
+    pub diagnostics: Vec<reyes_core::rib::Diagnostic>,
+}
+
+/// Renders the first frame of a scene with the given overrides, threads and bucket order,
+/// without writing any file.
+pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option<u64>) -> Rendered {
+    let scene = scene::load(path, &LoadOptions { overrides, root: None }).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let diagnostics = scene.diagnostics.clone();
+    let frame = scene.frames.into_iter().next().unwrap_or_else(|| panic!("{}: no frame", path.display()));
+    let opts = LocalOptions { threads, shuffle_seed: shuffle, only_bucket: None };
+    let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut image = r.assembly.image;
+    reyes_core::output::apply_exposure_and_background(&mut image, frame.setup.exposure, frame.setup.background);
+    assert_finite(&image, &path.display().to_string());
+    Rendered { setup: frame.setup, image, stats: r.stats, diagnostics }
+}
+
+/// Panics naming the first pixel with a NaN or infinite colour or alpha (depth may be +inf where
+/// nothing was hit, but never NaN). Every float image the tests produce goes through this.
+pub fn assert_finite(img: &FrameImage, what: &str) {
+    for (k, px) in img.rgba.iter().enumerate() {
+        if !px.iter().all(|c| c.is_finite()) {
+            panic!("{what}: pixel ({}, {}) is not finite: {px:?}", k as u32 % img.width, k as u32 / img.width);
+        }
+    }
+    for (k, z) in img.z.iter().enumerate() {
+        if z.is_nan() || *z == f32::NEG_INFINITY {
+            panic!("{what}: depth at ({}, {}) is {z}", k as u32 % img.width, k as u32 / img.width);
+        }
+    }
+}
+
+/// Bit-exact equality of two images (colour, alpha and depth).
+pub fn same_bits(a: &FrameImage, b: &FrameImage) -> bool {
+    a.width == b.width
+        && a.height == b.height
+        && a.rgba.iter().zip(&b.rgba).all(|(x, y)| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits()))
+        && a.z.iter().zip(&b.z).all(|(p, q)| p.to_bits() == q.to_bits())
+}
+
+/// Fraction of pixels with alpha above one half.
+pub fn coverage(img: &FrameImage) -> f64 {
+    img.rgba.iter().filter(|p| p[3] > 0.5).count() as f64 / img.rgba.len().max(1) as f64
+}
+
+/// Writes an image as an 8-bit PNG (for looking at test output).
+pub fn save_png(img: &FrameImage, path: &Path) {
+    let mut buf = image::RgbaImage::new(img.width, img.height);
+    for (k, p) in img.rgba.iter().enumerate() {
+        let q = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+        buf.put_pixel(k as u32 % img.width, k as u32 / img.width, image::Rgba([q(p[0]), q(p[1]), q(p[2]), q(p[3])]));
+    }
+    let _ = buf.save(path);
+}

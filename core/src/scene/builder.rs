@@ -975,3 +975,141 @@ impl RiTarget for SceneBuilder {
 fn param_is_float(p: &ParamValue) -> bool {
     matches!(p, ParamValue::Float(_))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn loc(line: u32) -> SourceLoc {
+        SourceLoc::new("t.rib", line, 1)
+    }
+
+    fn feed(b: &mut SceneBuilder, reqs: Vec<Request>) {
+        for (k, r) in reqs.into_iter().enumerate() {
+            b.handle(r, &loc(k as u32 + 1));
+        }
+    }
+
+    fn world(b: &mut SceneBuilder, inner: Vec<Request>) {
+        feed(b, vec![Request::WorldBegin]);
+        feed(b, inner);
+        feed(b, vec![Request::WorldEnd]);
+    }
+
+    #[test]
+    fn options_make_the_camera_and_outputs() {
+        let mut b = SceneBuilder::new(Overrides { output: Some("x.exr".into()), ..Default::default() });
+        feed(&mut b, vec![
+            Request::Format { xres: 320, yres: 200, pixel_aspect: 1.0 },
+            Request::CropWindow { xmin: 0.25, xmax: 0.75, ymin: 0.0, ymax: 0.5 },
+            Request::Projection { name: "perspective".into(), params: ParamList::default() },
+            Request::Display { name: "a.tif".into(), driver: "file".into(), mode: "rgba".into(), params: ParamList::default() },
+            Request::Display { name: "+a_z.exr".into(), driver: "exr".into(), mode: "z".into(), params: ParamList::default() },
+        ]);
+        world(&mut b, vec![]);
+        let f = &b.frames[0].setup;
+        assert_eq!((f.camera.xres, f.camera.yres), (320, 200));
+        assert_eq!(f.camera.crop, [80, 240, 0, 100]);
+        assert_eq!(f.displays.len(), 2);
+        assert_eq!(f.displays[0].path, PathBuf::from("x.exr"), "-o overrides the first display");
+        assert_eq!(f.displays[1].mode, DisplayMode::Z);
+        assert!(f.effects.z_output);
+        assert!(!f.effects.transparency);
+    }
+
+    #[test]
+    fn unmatched_attribute_end_is_a_located_error() {
+        let mut b = SceneBuilder::new(Overrides::default());
+        world(&mut b, vec![Request::AttributeEnd]);
+        let d = b.diagnostics.iter().find(|d| d.code == "nesting").expect("nesting error");
+        assert_eq!(d.severity, Severity::Error);
+        assert_eq!(d.loc.line, 1);
+    }
+
+    #[test]
+    fn attribute_blocks_restore_color_and_transform() {
+        let mut b = SceneBuilder::new(Overrides::default());
+        feed(&mut b, vec![Request::WorldBegin, Request::Color([1.0, 0.0, 0.0]), Request::AttributeBegin, Request::Color([0.0, 1.0, 0.0]), Request::Translate([1.0, 2.0, 3.0])]);
+        assert_eq!(b.attr.attrs.color, [0.0, 1.0, 0.0]);
+        feed(&mut b, vec![Request::AttributeEnd]);
+        assert_eq!(b.attr.attrs.color, [1.0, 0.0, 0.0]);
+        assert_eq!(b.ctm, Mat4::IDENTITY);
+    }
+
+    #[test]
+    fn negative_scale_flips_normals_and_reverse_orientation_flips_back() {
+        let mut b = SceneBuilder::new(Overrides::default());
+        feed(&mut b, vec![Request::WorldBegin, Request::Scale([-1.0, 1.0, 1.0])]);
+        let i = b.current_attr_index();
+        assert!(b.attr_table[i as usize].flip_normals);
+        feed(&mut b, vec![Request::ReverseOrientation]);
+        let i = b.current_attr_index();
+        assert!(!b.attr_table[i as usize].flip_normals);
+    }
+
+    #[test]
+    fn pixel_samples_and_filter_widths_are_clamped_with_a_warning() {
+        let mut b = SceneBuilder::new(Overrides::default());
+        feed(&mut b, vec![Request::PixelSamples { x: 1000.0, y: 0.0 }, Request::PixelFilter { name: "box".into(), xwidth: 0.0, ywidth: 1000.0 }]);
+        world(&mut b, vec![]);
+        let h = &b.frames[0].setup.hider;
+        assert_eq!((h.samples_x, h.samples_y), (MAX_PIXEL_SAMPLES, 1));
+        assert_eq!((h.filter.xwidth, h.filter.ywidth), (MIN_FILTER_WIDTH, MAX_FILTER_WIDTH));
+        assert_eq!(b.diagnostics.iter().filter(|d| d.code == "clamped").count(), 2);
+    }
+
+    #[test]
+    fn zero_width_screen_window_is_an_error_not_a_division_by_zero() {
+        let mut b = SceneBuilder::new(Overrides::default());
+        feed(&mut b, vec![Request::ScreenWindow { left: 1.0, right: 1.0, bottom: -1.0, top: 1.0 }]);
+        world(&mut b, vec![]);
+        assert!(b.diagnostics.iter().any(|d| d.severity == Severity::Error && d.message.contains("ScreenWindow")));
+        assert!(b.frames[0].setup.camera.screen.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn clipping_near_equal_far_is_refused() {
+        let mut b = SceneBuilder::new(Overrides::default());
+        feed(&mut b, vec![Request::Clipping { near: 1.0, far: 1.0 }]);
+        world(&mut b, vec![]);
+        assert!(b.diagnostics.iter().any(|d| d.message.contains("Clipping")));
+        let c = &b.frames[0].setup.camera;
+        assert!(c.far > c.near);
+    }
+
+    #[test]
+    fn frames_restore_options() {
+        let mut b = SceneBuilder::new(Overrides::default());
+        feed(&mut b, vec![Request::FrameBegin(1), Request::Format { xres: 10, yres: 10, pixel_aspect: 1.0 }]);
+        world(&mut b, vec![]);
+        feed(&mut b, vec![Request::FrameEnd, Request::FrameBegin(2)]);
+        world(&mut b, vec![]);
+        feed(&mut b, vec![Request::FrameEnd]);
+        assert_eq!(b.frames.len(), 2);
+        assert_eq!(b.frames[0].setup.camera.xres, 10);
+        assert_eq!(b.frames[1].setup.camera.xres, 640);
+        assert_eq!(b.frames[1].setup.frame, 2);
+    }
+
+    #[test]
+    fn illuminate_turns_lights_off_and_on_within_attribute_scope() {
+        let mut b = SceneBuilder::new(Overrides::default());
+        b.lights.push(Light { kind: crate::shade::LightKind::Ambient, intensity: 1.0, color: [1.0; 3], from: [0.0; 3], to: [0.0, 0.0, 1.0], cone_angle: 0.5, cone_delta_angle: 0.1, beam_distribution: 2.0 });
+        b.light_handles.insert(LightHandle::Int(1), 0);
+        b.attr.attrs.lights.push(0);
+        feed(&mut b, vec![Request::AttributeBegin, Request::Illuminate { light: LightHandle::Int(1), on: false }]);
+        assert!(b.attr.attrs.lights.is_empty());
+        feed(&mut b, vec![Request::AttributeEnd]);
+        assert_eq!(b.attr.attrs.lights, vec![0]);
+    }
+
+    #[test]
+    fn skew_moves_d1_by_the_angle_towards_d2() {
+        let m = skew_matrix(45.0, Vec3::X, Vec3::Y).expect("skew");
+        let v = m.transform_vector3(Vec3::X);
+        let ang = v.y.atan2(v.x).to_degrees();
+        assert!((ang - 45.0).abs() < 1e-3, "{ang}");
+        assert_eq!(m.transform_vector3(Vec3::Y), Vec3::Y, "points along d2 stay");
+        assert!(skew_matrix(45.0, Vec3::X, Vec3::X).is_none());
+    }
+}
