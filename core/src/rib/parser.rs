@@ -1,0 +1,1388 @@
+//! The RIB parser: tokens → typed [`Request`]s with located diagnostics, declarations, class-count
+//! checks, block nesting, archives (files and inline), confinement of every file access and
+//! resource limits.
+//!
+//! Error policy (RISpec's default error handler): a bad request is reported as a located error
+//! and skipped, the parser resynchronises at the next request name and goes on. Fatal problems
+//! (I/O on the main file, a limit exceeded, a target abort) end the parse with a [`ParseError`].
+
+use super::counts::{check_param_counts, class_counts_with_steps};
+use super::decl::DeclTable;
+use super::lexer::{LexError, LexErrorKind, Lexer, Token, maybe_gunzip};
+use super::limits::{ParseOptions, absolute, is_within, normalize};
+use super::request::*;
+use super::{Diagnostic, RiTarget, Severity, TargetAbort};
+use std::collections::HashMap;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Counters of one parse.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ParseStats {
+    /// Requests forwarded to the target (including replayed archive contents).
+    pub requests: u64,
+    /// Bytes read (after decompression), over all files.
+    pub bytes: u64,
+    /// Files opened (the main file and archives).
+    pub files: u32,
+    /// Archives read (files and inline).
+    pub archives: u32,
+    /// Error diagnostics emitted.
+    pub errors: u32,
+    /// Warning diagnostics emitted.
+    pub warnings: u32,
+}
+
+/// A fatal parse problem.
+#[derive(Debug, thiserror::Error)]
+pub enum ParseError {
+    /// The main file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A resource limit was exceeded (the located error was also sent as a diagnostic).
+    #[error("{loc}: {message}")]
+    Limit {
+        /// Where.
+        loc: SourceLoc,
+        /// Which limit.
+        message: String,
+    },
+    /// The main file lies outside the allowed folders.
+    #[error("{0}: outside the scene folder")]
+    Outside(PathBuf),
+    /// The target asked to stop.
+    #[error(transparent)]
+    Aborted(#[from] TargetAbort),
+    /// `ErrorHandler "abort"` was in effect and an error occurred.
+    #[error("{0}: parsing aborted by ErrorHandler \"abort\"")]
+    ErrorHandlerAbort(SourceLoc),
+}
+
+/// A per-request failure while reading arguments.
+enum Fail {
+    /// Reported as an error; the request is skipped.
+    Bad { line: u32, col: u32, code: &'static str, msg: String },
+    /// A lexer error (fatal ones end the parse).
+    Lex(LexError),
+}
+
+impl From<LexError> for Fail {
+    fn from(e: LexError) -> Self {
+        Fail::Lex(e)
+    }
+}
+
+type R<T> = Result<T, Fail>;
+
+/// One open source: a lexer and where it comes from.
+struct Source<'a> {
+    lx: Lexer<'a>,
+    file: Arc<str>,
+    /// Folder relative archive names are resolved against.
+    dir: PathBuf,
+}
+
+fn describe(t: Token, text: &str) -> String {
+    match t {
+        Token::Name => format!("request name {text}"),
+        Token::Str => format!("string \"{text}\""),
+        Token::Num(v) => format!("number {v}"),
+        Token::ArrayOpen => "'['".into(),
+        Token::ArrayClose => "']'".into(),
+        Token::FloatArray => "a float array".into(),
+        Token::Eof => "end of file".into(),
+    }
+}
+
+impl Source<'_> {
+    fn loc(&self, line: u32, col: u32) -> SourceLoc {
+        SourceLoc { file: self.file.clone(), line, col }
+    }
+
+    fn bad<T>(&self, code: &'static str, msg: String) -> R<T> {
+        Err(Fail::Bad { line: self.lx.tok_line, col: self.lx.tok_col, code, msg })
+    }
+
+    fn expected<T>(&mut self, what: &str) -> R<T> {
+        let t = self.lx.peek()?;
+        let found = describe(t, &self.lx.text);
+        self.bad("syntax", format!("expected {what}, found {found}"))
+    }
+
+    fn num(&mut self, what: &str) -> R<f64> {
+        match self.lx.peek()? {
+            Token::Num(v) => {
+                self.lx.bump();
+                Ok(v)
+            }
+            Token::ArrayOpen => {
+                // Tolerate a one-element array where a number is expected (`Sides [2]`).
+                self.lx.bump();
+                let mut v = Vec::new();
+                self.lx.scan_floats(&mut v)?;
+                match v.as_slice() {
+                    [x] => Ok(f64::from(*x)),
+                    _ => self.bad("syntax", format!("expected one number for {what}, found an array of {}", v.len())),
+                }
+            }
+            _ => self.expected(&format!("a number ({what})")),
+        }
+    }
+
+    fn f(&mut self, what: &str) -> R<f32> {
+        self.num(what).map(|v| v as f32)
+    }
+
+    fn int(&mut self, what: &str) -> R<i32> {
+        let v = self.num(what)?;
+        if v.fract() != 0.0 || v < f64::from(i32::MIN) || v > f64::from(i32::MAX) {
+            return self.bad("syntax", format!("expected an integer for {what}, found {v}"));
+        }
+        Ok(v as i32)
+    }
+
+    fn string(&mut self, what: &str) -> R<String> {
+        match self.lx.peek()? {
+            Token::Str => {
+                self.lx.bump();
+                Ok(self.lx.text.clone())
+            }
+            Token::ArrayOpen => {
+                self.lx.bump();
+                let mut v = Vec::new();
+                self.lx.scan_strings(&mut v)?;
+                match v.pop() {
+                    Some(s) if v.is_empty() => Ok(s),
+                    _ => self.bad("syntax", format!("expected one string for {what}")),
+                }
+            }
+            _ => self.expected(&format!("a string ({what})")),
+        }
+    }
+
+    /// Exactly `N` numbers, bare or in arrays (`Color 1 0 0` and `Color [1 0 0]`).
+    fn fixed<const N: usize>(&mut self, what: &str) -> R<[f32; N]> {
+        let mut out = [0f32; N];
+        let mut n = 0;
+        let mut tmp = Vec::new();
+        while n < N {
+            match self.lx.peek()? {
+                Token::Num(v) => {
+                    self.lx.bump();
+                    out[n] = v as f32;
+                    n += 1;
+                }
+                Token::ArrayOpen | Token::FloatArray => {
+                    tmp.clear();
+                    if self.lx.next_token()? == Token::ArrayOpen {
+                        self.lx.scan_floats(&mut tmp)?;
+                    } else {
+                        tmp.extend_from_slice(&self.lx.floats);
+                    }
+                    if n + tmp.len() > N {
+                        return self.bad("syntax", format!("expected {N} numbers for {what}, found {}", n + tmp.len()));
+                    }
+                    out[n..n + tmp.len()].copy_from_slice(&tmp);
+                    n += tmp.len();
+                }
+                _ => {
+                    let found = describe(self.lx.peek()?, &self.lx.text);
+                    return self.bad("syntax", format!("expected {N} numbers for {what}, found {n} then {found}"));
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn floats(&mut self, what: &str) -> R<Vec<f32>> {
+        let mut v = Vec::new();
+        match self.lx.peek()? {
+            Token::ArrayOpen => {
+                self.lx.bump();
+                self.lx.scan_floats(&mut v)?;
+            }
+            Token::FloatArray => {
+                self.lx.bump();
+                v.extend_from_slice(&self.lx.floats);
+            }
+            Token::Num(x) => {
+                self.lx.bump();
+                v.push(x as f32);
+            }
+            _ => return self.expected(&format!("an array of numbers ({what})")),
+        }
+        Ok(v)
+    }
+
+    fn ints(&mut self, what: &str) -> R<Vec<i32>> {
+        let mut v = Vec::new();
+        match self.lx.peek()? {
+            Token::ArrayOpen => {
+                self.lx.bump();
+                self.lx.scan_ints(&mut v)?;
+            }
+            Token::FloatArray => {
+                self.lx.bump();
+                v.extend(self.lx.floats.iter().map(|&f| f as i32));
+            }
+            Token::Num(x) => {
+                self.lx.bump();
+                v.push(x as i32);
+            }
+            _ => return self.expected(&format!("an array of integers ({what})")),
+        }
+        Ok(v)
+    }
+
+    fn strings(&mut self, what: &str) -> R<Vec<String>> {
+        let mut v = Vec::new();
+        match self.lx.peek()? {
+            Token::ArrayOpen => {
+                self.lx.bump();
+                self.lx.scan_strings(&mut v)?;
+            }
+            Token::Str => {
+                self.lx.bump();
+                v.push(self.lx.text.clone());
+            }
+            _ => return self.expected(&format!("an array of strings ({what})")),
+        }
+        Ok(v)
+    }
+
+    fn basis(&mut self, what: &str) -> R<BasisSpec> {
+        match self.lx.peek()? {
+            Token::Str => {
+                self.lx.bump();
+                Ok(BasisSpec::Named(self.lx.text.to_ascii_lowercase()))
+            }
+            _ => Ok(BasisSpec::Matrix(self.fixed::<16>(what)?)),
+        }
+    }
+
+    fn handle(&mut self, what: &str) -> R<LightHandle> {
+        match self.lx.peek()? {
+            Token::Str => {
+                self.lx.bump();
+                Ok(LightHandle::Name(self.lx.text.clone()))
+            }
+            _ => Ok(LightHandle::Int(self.int(what)?)),
+        }
+    }
+
+    /// True when the next token starts a new request (or the input ends).
+    fn at_request_end(&mut self) -> R<bool> {
+        Ok(matches!(self.lx.peek()?, Token::Name | Token::Eof))
+    }
+}
+
+/// Kinds of blocks checked for nesting.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Block {
+    Frame,
+    World,
+    Attribute,
+    Transform,
+    Solid,
+    Object,
+    Motion,
+    If,
+}
+
+impl Block {
+    fn begin_name(self) -> &'static str {
+        match self {
+            Block::Frame => "FrameBegin",
+            Block::World => "WorldBegin",
+            Block::Attribute => "AttributeBegin",
+            Block::Transform => "TransformBegin",
+            Block::Solid => "SolidBegin",
+            Block::Object => "ObjectBegin",
+            Block::Motion => "MotionBegin",
+            Block::If => "IfBegin",
+        }
+    }
+}
+
+struct OpenBlock {
+    kind: Block,
+    loc: SourceLoc,
+    /// Basis steps to restore when the block closes.
+    saved_steps: (i32, i32),
+}
+
+/// An inline archive being recorded.
+struct Recording {
+    name: String,
+    depth: u32,
+    requests: Vec<(Request, SourceLoc)>,
+}
+
+struct MotionState {
+    samples: usize,
+    seen: usize,
+}
+
+/// The parser state shared by all files of one parse.
+struct Parser<'o, 't> {
+    opts: &'o ParseOptions,
+    target: &'t mut dyn RiTarget,
+    decls: DeclTable,
+    stats: ParseStats,
+    blocks: Vec<OpenBlock>,
+    steps: (i32, i32),
+    /// `Option "searchpath" "archive"` entries (already split, `&` expanded).
+    archive_path: Vec<String>,
+    /// Canonical paths of the files being read (include-cycle detection).
+    open_files: Vec<PathBuf>,
+    /// Allowed folders, absolute and normalised (canonical when they exist).
+    allowed: Vec<PathBuf>,
+    inline_archives: HashMap<String, Arc<Vec<(Request, SourceLoc)>>>,
+    recording: Vec<Recording>,
+    replaying: Vec<String>,
+    motion: Option<MotionState>,
+    budget: u64,
+    abort_on_error: bool,
+    abort_at: Option<SourceLoc>,
+    auto_light: u32,
+    pending: Vec<Diagnostic>,
+}
+
+fn canonical_or_normal(p: &Path) -> PathBuf {
+    std::fs::canonicalize(p).unwrap_or_else(|_| absolute(p))
+}
+
+impl<'o, 't> Parser<'o, 't> {
+    fn new(opts: &'o ParseOptions, target: &'t mut dyn RiTarget) -> Self {
+        let mut allowed = vec![canonical_or_normal(&opts.root)];
+        allowed.extend(opts.search_paths.iter().map(|p| canonical_or_normal(p)));
+        Self {
+            opts,
+            target,
+            decls: DeclTable::new(),
+            stats: ParseStats::default(),
+            blocks: Vec::new(),
+            steps: (3, 3),
+            archive_path: Vec::new(),
+            open_files: Vec::new(),
+            allowed,
+            inline_archives: HashMap::new(),
+            recording: Vec::new(),
+            replaying: Vec::new(),
+            motion: None,
+            budget: opts.limits.max_total_values,
+            abort_on_error: false,
+            abort_at: None,
+            auto_light: 0,
+            pending: Vec::new(),
+        }
+    }
+
+    fn diag(&mut self, severity: Severity, loc: SourceLoc, code: &'static str, message: String) {
+        match severity {
+            Severity::Error => {
+                self.stats.errors += 1;
+                if self.abort_on_error && self.abort_at.is_none() {
+                    self.abort_at = Some(loc.clone());
+                }
+            }
+            Severity::Warning => self.stats.warnings += 1,
+            Severity::Note => {}
+        }
+        self.target.diagnostic(Diagnostic { severity, loc, message, code });
+    }
+
+    fn error(&mut self, loc: SourceLoc, code: &'static str, message: String) {
+        self.diag(Severity::Error, loc, code, message);
+    }
+
+    fn warn(&mut self, loc: SourceLoc, code: &'static str, message: String) {
+        self.diag(Severity::Warning, loc, code, message);
+    }
+
+    fn flush_pending(&mut self) {
+        for d in std::mem::take(&mut self.pending) {
+            self.diag(d.severity, d.loc, d.code, d.message);
+        }
+    }
+
+    fn check_abort(&self) -> Result<(), ParseError> {
+        match &self.abort_at {
+            Some(loc) => Err(ParseError::ErrorHandlerAbort(loc.clone())),
+            None => Ok(()),
+        }
+    }
+
+    /// Parses a whole source, forwarding its requests.
+    fn run(&mut self, src: &mut Source<'_>) -> Result<(), ParseError> {
+        src.lx.set_budget(self.budget, self.opts.limits.max_total_values);
+        let result = self.run_inner(src);
+        self.budget = src.lx.budget;
+        self.stats.bytes += src.lx.bytes_consumed();
+        self.flush_comments(src);
+        result
+    }
+
+    fn flush_comments(&mut self, src: &mut Source<'_>) {
+        for c in src.lx.comments.drain(..) {
+            let loc = SourceLoc { file: src.file.clone(), line: c.line, col: c.col };
+            self.target.structure_comment(&c.text, &loc);
+        }
+    }
+
+    fn fatal_lex(&mut self, src: &Source<'_>, e: LexError) -> ParseError {
+        let loc = src.loc(e.line, e.col);
+        let message = e.kind.to_string();
+        self.error(loc.clone(), "limit", message.clone());
+        match e.kind {
+            LexErrorKind::Io(source) => ParseError::Io { path: PathBuf::from(&*src.file), source },
+            _ => ParseError::Limit { loc, message },
+        }
+    }
+
+    /// Skips tokens up to the next request name.
+    fn resync(&mut self, src: &mut Source<'_>) -> Result<(), ParseError> {
+        loop {
+            match src.lx.peek() {
+                Ok(Token::Name | Token::Eof) => return Ok(()),
+                Ok(_) => src.lx.bump(),
+                Err(e) if e.is_fatal() => return Err(self.fatal_lex(src, e)),
+                Err(_) => {}
+            }
+        }
+    }
+
+    fn run_inner(&mut self, src: &mut Source<'_>) -> Result<(), ParseError> {
+        let mut name = String::new();
+        loop {
+            let tok = match src.lx.peek() {
+                Ok(t) => t,
+                Err(e) if e.is_fatal() => return Err(self.fatal_lex(src, e)),
+                Err(e) => {
+                    self.flush_comments(src);
+                    self.error(src.loc(e.line, e.col), "syntax", e.kind.to_string());
+                    self.check_abort()?;
+                    continue;
+                }
+            };
+            self.flush_comments(src);
+            let loc = src.loc(src.lx.tok_line, src.lx.tok_col);
+            match tok {
+                Token::Eof => return Ok(()),
+                Token::Name => {
+                    name.clear();
+                    name.push_str(&src.lx.text);
+                    src.lx.bump();
+                    let parsed = self.parse_request(src, &name, &loc);
+                    self.flush_pending();
+                    match parsed {
+                        Ok(req) => {
+                            self.budget = src.lx.budget;
+                            let dir = src.dir.clone();
+                            let r = self.deliver(req, loc, &dir);
+                            src.lx.budget = self.budget;
+                            r?;
+                        }
+                        Err(Fail::Lex(e)) if e.is_fatal() => return Err(self.fatal_lex(src, e)),
+                        Err(Fail::Lex(e)) => {
+                            self.error(src.loc(e.line, e.col), "syntax", format!("{name}: {}", e.kind));
+                            self.resync(src)?;
+                        }
+                        Err(Fail::Bad { line, col, code, msg }) => {
+                            self.error(src.loc(line, col), code, format!("{name}: {msg}"));
+                            self.resync(src)?;
+                        }
+                    }
+                }
+                other => {
+                    let found = describe(other, &src.lx.text);
+                    self.error(loc, "syntax", format!("expected a request name, found {found}"));
+                    src.lx.bump();
+                    self.resync(src)?;
+                }
+            }
+            self.check_abort()?;
+        }
+    }
+
+    /// Reads a parameter list up to the next request. `category` is the Option/Attribute name;
+    /// `first` a parameter name already read.
+    fn params(&mut self, src: &mut Source<'_>, category: Option<&str>, mut first: Option<(String, SourceLoc)>) -> R<ParamList> {
+        let mut list = Vec::new();
+        loop {
+            let (token, loc) = match first.take() {
+                Some(f) => f,
+                None => match src.lx.peek()? {
+                    Token::Str => {
+                        let loc = src.loc(src.lx.tok_line, src.lx.tok_col);
+                        src.lx.bump();
+                        (src.lx.text.clone(), loc)
+                    }
+                    Token::Name | Token::Eof => break,
+                    _ => return src.expected("a parameter name (string)"),
+                },
+            };
+            let (name, decl) = match self.decls.resolve(&token, category) {
+                Ok((n, d)) => (n.to_string(), d),
+                Err(e) => return Err(Fail::Bad { line: loc.line, col: loc.col, code: "bad-decl", msg: format!("parameter \"{token}\": {e}") }),
+            };
+            if decl.is_none() {
+                self.pending.push(Diagnostic {
+                    severity: Severity::Warning,
+                    loc: loc.clone(),
+                    message: format!("parameter \"{name}\" is not declared"),
+                    code: "unknown-param",
+                });
+            }
+            let value = match decl.map(|d| d.ty) {
+                Some(Type::Integer | Type::Bool) => ParamValue::Int(src.ints(&name)?),
+                Some(Type::String) => ParamValue::Str(src.strings(&name)?),
+                Some(_) => ParamValue::Float(src.floats(&name)?),
+                None => self.untyped_value(src, &name)?,
+            };
+            list.push(Param { name, decl, value });
+        }
+        Ok(ParamList(list))
+    }
+
+    /// The value of an undeclared parameter: strings or numbers by what the file holds.
+    fn untyped_value(&mut self, src: &mut Source<'_>, name: &str) -> R<ParamValue> {
+        match src.lx.peek()? {
+            Token::Str => Ok(ParamValue::Str(src.strings(name)?)),
+            Token::ArrayOpen => {
+                src.lx.bump();
+                match src.lx.peek()? {
+                    Token::Str => {
+                        let mut v = Vec::new();
+                        src.lx.scan_strings(&mut v)?;
+                        Ok(ParamValue::Str(v))
+                    }
+                    Token::ArrayClose => {
+                        src.lx.bump();
+                        Ok(ParamValue::Float(Vec::new()))
+                    }
+                    _ => {
+                        let mut v = Vec::new();
+                        if let Token::Num(x) = src.lx.next_token()? {
+                            v.push(x as f32);
+                            src.lx.scan_floats(&mut v)?;
+                            Ok(ParamValue::Float(v))
+                        } else {
+                            src.bad("syntax", format!("bad value for parameter \"{name}\""))
+                        }
+                    }
+                }
+            }
+            _ => Ok(ParamValue::Float(src.floats(name)?)),
+        }
+    }
+
+    fn light_args(&mut self, src: &mut Source<'_>) -> R<(String, LightHandle, ParamList)> {
+        let name = src.string("shader name")?;
+        let handle;
+        let mut first = None;
+        match src.lx.peek()? {
+            Token::Num(_) => handle = src.handle("light handle")?,
+            Token::Str => {
+                // A string handle (RISpec 3.3) or the first parameter name: it is a parameter
+                // when a value follows or when the name is declared.
+                let loc = src.loc(src.lx.tok_line, src.lx.tok_col);
+                src.lx.bump();
+                let s = src.lx.text.clone();
+                let value_follows = matches!(src.lx.peek()?, Token::Num(_) | Token::ArrayOpen | Token::FloatArray);
+                let declared = matches!(self.decls.resolve(&s, None), Ok((_, Some(_))));
+                if value_follows || declared {
+                    self.auto_light += 1;
+                    handle = LightHandle::Name(format!("__auto_light_{}", self.auto_light));
+                    first = Some((s, loc));
+                } else {
+                    handle = LightHandle::Name(s);
+                }
+            }
+            _ => {
+                self.auto_light += 1;
+                handle = LightHandle::Name(format!("__auto_light_{}", self.auto_light));
+            }
+        }
+        let params = self.params(src, None, first)?;
+        Ok((name, handle, params))
+    }
+
+    fn unknown_args(&mut self, src: &mut Source<'_>) -> R<Vec<Arg>> {
+        let mut args = Vec::new();
+        loop {
+            match src.lx.peek()? {
+                Token::Name | Token::Eof => return Ok(args),
+                Token::Num(v) => {
+                    src.lx.bump();
+                    args.push(Arg::Number(v));
+                }
+                Token::Str => {
+                    src.lx.bump();
+                    args.push(Arg::Str(src.lx.text.clone()));
+                }
+                Token::FloatArray => {
+                    src.lx.bump();
+                    args.push(Arg::Numbers(src.lx.floats.clone()));
+                }
+                Token::ArrayOpen => match self.untyped_value(src, "argument")? {
+                    ParamValue::Str(v) => args.push(Arg::Strings(v)),
+                    ParamValue::Float(v) => args.push(Arg::Numbers(v)),
+                    ParamValue::Int(v) => args.push(Arg::Numbers(v.into_iter().map(|i| i as f32).collect())),
+                },
+                Token::ArrayClose => return src.expected("an argument"),
+            }
+        }
+    }
+
+    fn parse_request(&mut self, s: &mut Source<'_>, name: &str, loc: &SourceLoc) -> R<Request> {
+        use Request as Q;
+        macro_rules! p {
+            () => {
+                self.params(s, None, None)?
+            };
+            ($cat:expr) => {
+                self.params(s, Some($cat), None)?
+            };
+        }
+        let req = match name {
+            "version" => Q::Version(s.f("version")?),
+            "Declare" => Q::Declare { name: s.string("name")?, declaration: s.string("declaration")? },
+            "FrameBegin" => Q::FrameBegin(if s.at_request_end()? { 0 } else { s.int("frame number")? }),
+            "FrameEnd" => Q::FrameEnd,
+            "WorldBegin" => Q::WorldBegin,
+            "WorldEnd" => Q::WorldEnd,
+            "AttributeBegin" => Q::AttributeBegin,
+            "AttributeEnd" => Q::AttributeEnd,
+            "TransformBegin" => Q::TransformBegin,
+            "TransformEnd" => Q::TransformEnd,
+            "SolidBegin" => Q::SolidBegin(s.string("operation")?),
+            "SolidEnd" => Q::SolidEnd,
+            "ObjectBegin" => Q::ObjectBegin(s.handle("object handle")?),
+            "ObjectEnd" => Q::ObjectEnd,
+            "ObjectInstance" => Q::ObjectInstance(s.handle("object handle")?),
+            "MotionBegin" => {
+                let mut times = Vec::new();
+                while !s.at_request_end()? {
+                    times.extend(s.floats("times")?);
+                }
+                Q::MotionBegin(times)
+            }
+            "MotionEnd" => Q::MotionEnd,
+            "ArchiveBegin" => {
+                let n = s.string("archive name")?;
+                Q::ArchiveBegin { name: n, params: p!() }
+            }
+            "ArchiveEnd" => Q::ArchiveEnd,
+            "ReadArchive" => {
+                let n = s.string("archive name")?;
+                Q::ReadArchive { name: n, params: p!() }
+            }
+            "IfBegin" => Q::IfBegin(s.string("condition")?),
+            "ElseIf" => Q::ElseIf(s.string("condition")?),
+            "Else" => Q::Else,
+            "IfEnd" => Q::IfEnd,
+            "ErrorHandler" => Q::ErrorHandler(s.string("handler")?),
+            "Format" => Q::Format { xres: s.int("xresolution")?, yres: s.int("yresolution")?, pixel_aspect: s.f("pixel aspect ratio")? },
+            "FrameAspectRatio" => Q::FrameAspectRatio(s.f("frame aspect ratio")?),
+            "ScreenWindow" => {
+                let [left, right, bottom, top] = s.fixed::<4>("ScreenWindow")?;
+                Q::ScreenWindow { left, right, bottom, top }
+            }
+            "CropWindow" => {
+                let [xmin, xmax, ymin, ymax] = s.fixed::<4>("CropWindow")?;
+                Q::CropWindow { xmin, xmax, ymin, ymax }
+            }
+            "Projection" => {
+                let n = s.string("projection")?;
+                Q::Projection { name: n, params: p!() }
+            }
+            "Clipping" => Q::Clipping { near: s.f("near")?, far: s.f("far")? },
+            "ClippingPlane" => {
+                let [x, y, z, nx, ny, nz] = s.fixed::<6>("ClippingPlane")?;
+                Q::ClippingPlane { x, y, z, nx, ny, nz }
+            }
+            "DepthOfField" => {
+                if s.at_request_end()? {
+                    Q::DepthOfField { fstop: f32::INFINITY, focal_length: 0.0, focal_distance: 0.0 }
+                } else {
+                    let [fstop, focal_length, focal_distance] = s.fixed::<3>("DepthOfField")?;
+                    Q::DepthOfField { fstop, focal_length, focal_distance }
+                }
+            }
+            "Shutter" => Q::Shutter { open: s.f("open")?, close: s.f("close")? },
+            "PixelVariance" => Q::PixelVariance(s.f("variation")?),
+            "PixelSamples" => Q::PixelSamples { x: s.f("xsamples")?, y: s.f("ysamples")? },
+            "PixelFilter" => Q::PixelFilter { name: s.string("filter")?, xwidth: s.f("xwidth")?, ywidth: s.f("ywidth")? },
+            "Exposure" => Q::Exposure { gain: s.f("gain")?, gamma: s.f("gamma")? },
+            "Imager" => {
+                let n = s.string("imager")?;
+                Q::Imager { name: n, params: p!() }
+            }
+            "Quantize" => Q::Quantize { kind: s.string("type")?, one: s.int("one")?, min: s.int("min")?, max: s.int("max")?, dither: s.f("dither amplitude")? },
+            "Display" => {
+                let n = s.string("display name")?;
+                let driver = s.string("display type")?;
+                let mode = s.string("display mode")?;
+                Q::Display { name: n, driver, mode, params: p!() }
+            }
+            "Hider" => {
+                let n = s.string("hider")?;
+                Q::Hider { params: self.params(s, Some(&n), None)?, name: n }
+            }
+            "ColorSamples" => Q::ColorSamples { n_rgb: s.floats("nRGB")?, rgb_n: s.floats("RGBn")? },
+            "RelativeDetail" => Q::RelativeDetail(s.f("relative detail")?),
+            "Option" => {
+                let n = s.string("option name")?;
+                Q::Option { params: self.params(s, Some(&n), None)?, name: n }
+            }
+            "Camera" => {
+                let n = s.string("camera name")?;
+                Q::Camera { name: n, params: p!() }
+            }
+            "Attribute" => {
+                let n = s.string("attribute name")?;
+                Q::Attribute { params: self.params(s, Some(&n), None)?, name: n }
+            }
+            "Color" => Q::Color(s.fixed::<3>("Color")?),
+            "Opacity" => Q::Opacity(s.fixed::<3>("Opacity")?),
+            "TextureCoordinates" => Q::TextureCoordinates(s.fixed::<8>("TextureCoordinates")?),
+            "Surface" | "Displacement" | "Atmosphere" | "Interior" | "Exterior" => {
+                let n = s.string("shader name")?;
+                let params = p!();
+                match name {
+                    "Surface" => Q::Surface { name: n, params },
+                    "Displacement" => Q::Displacement { name: n, params },
+                    "Atmosphere" => Q::Atmosphere { name: n, params },
+                    "Interior" => Q::Interior { name: n, params },
+                    _ => Q::Exterior { name: n, params },
+                }
+            }
+            "LightSource" => {
+                let (n, handle, params) = self.light_args(s)?;
+                Q::LightSource { name: n, handle, params }
+            }
+            "AreaLightSource" => {
+                let (n, handle, params) = self.light_args(s)?;
+                Q::AreaLightSource { name: n, handle, params }
+            }
+            "Illuminate" => Q::Illuminate { light: s.handle("light handle")?, on: s.int("onoff")? != 0 },
+            "ShadingRate" => Q::ShadingRate(s.f("shading rate")?),
+            "ShadingInterpolation" => Q::ShadingInterpolation(s.string("interpolation")?),
+            "Matte" => Q::Matte(s.int("onoff")? != 0),
+            "Bound" => Q::Bound(s.fixed::<6>("Bound")?),
+            "Detail" => Q::Detail(s.fixed::<6>("Detail")?),
+            "DetailRange" => Q::DetailRange(s.fixed::<4>("DetailRange")?),
+            "GeometricApproximation" => Q::GeometricApproximation { kind: s.string("type")?, value: s.f("value")? },
+            "Orientation" => Q::Orientation(s.string("orientation")?),
+            "ReverseOrientation" => Q::ReverseOrientation,
+            "Sides" => Q::Sides(s.int("sides")?),
+            "Basis" => Q::Basis { ubasis: s.basis("ubasis")?, ustep: s.int("ustep")?, vbasis: s.basis("vbasis")?, vstep: s.int("vstep")? },
+            "TrimCurve" => Q::TrimCurve {
+                ncurves: s.ints("ncurves")?,
+                order: s.ints("order")?,
+                knot: s.floats("knot")?,
+                min: s.floats("min")?,
+                max: s.floats("max")?,
+                n: s.ints("n")?,
+                u: s.floats("u")?,
+                v: s.floats("v")?,
+                w: s.floats("w")?,
+            },
+            "Identity" => Q::Identity,
+            "Transform" => Q::Transform(s.fixed::<16>("Transform")?),
+            "ConcatTransform" => Q::ConcatTransform(s.fixed::<16>("ConcatTransform")?),
+            "Perspective" => Q::Perspective(s.f("fov")?),
+            "Translate" => Q::Translate(s.fixed::<3>("Translate")?),
+            "Rotate" => {
+                let [angle, x, y, z] = s.fixed::<4>("Rotate")?;
+                Q::Rotate { angle, axis: [x, y, z] }
+            }
+            "Scale" => Q::Scale(s.fixed::<3>("Scale")?),
+            "Skew" => {
+                let [angle, a, b, c, d, e, f] = s.fixed::<7>("Skew")?;
+                Q::Skew { angle, d1: [a, b, c], d2: [d, e, f] }
+            }
+            "CoordinateSystem" => Q::CoordinateSystem(s.string("space name")?),
+            "ScopedCoordinateSystem" => Q::ScopedCoordinateSystem(s.string("space name")?),
+            "CoordSysTransform" => Q::CoordSysTransform(s.string("space name")?),
+            "Polygon" => Q::Polygon { params: p!() },
+            "GeneralPolygon" => {
+                let nverts = s.ints("nverts")?;
+                Q::GeneralPolygon { nverts, params: p!() }
+            }
+            "PointsPolygons" => {
+                let nverts = s.ints("nverts")?;
+                let verts = s.ints("vertices")?;
+                Q::PointsPolygons { nverts, verts, params: p!() }
+            }
+            "PointsGeneralPolygons" => {
+                let nloops = s.ints("nloops")?;
+                let nverts = s.ints("nverts")?;
+                let verts = s.ints("vertices")?;
+                Q::PointsGeneralPolygons { nloops, nverts, verts, params: p!() }
+            }
+            "Patch" => {
+                let kind = s.string("type")?;
+                Q::Patch { kind, params: p!() }
+            }
+            "PatchMesh" => {
+                let kind = s.string("type")?;
+                let nu = s.int("nu")?;
+                let uwrap = s.string("uwrap")?;
+                let nv = s.int("nv")?;
+                let vwrap = s.string("vwrap")?;
+                Q::PatchMesh { kind, nu, uwrap, nv, vwrap, params: p!() }
+            }
+            "NuPatch" => {
+                let nu = s.int("nu")?;
+                let uorder = s.int("uorder")?;
+                let uknot = s.floats("uknot")?;
+                let umin = s.f("umin")?;
+                let umax = s.f("umax")?;
+                let nv = s.int("nv")?;
+                let vorder = s.int("vorder")?;
+                let vknot = s.floats("vknot")?;
+                let vmin = s.f("vmin")?;
+                let vmax = s.f("vmax")?;
+                Q::NuPatch { nu, uorder, uknot, umin, umax, nv, vorder, vknot, vmin, vmax, params: p!() }
+            }
+            "SubdivisionMesh" => {
+                let scheme = s.string("scheme")?;
+                let nverts = s.ints("nvertices")?;
+                let verts = s.ints("vertices")?;
+                let (mut tags, mut nargs, mut intargs, mut floatargs) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+                if matches!(s.lx.peek()?, Token::ArrayOpen) {
+                    tags = s.strings("tags")?;
+                    nargs = s.ints("nargs")?;
+                    intargs = s.ints("intargs")?;
+                    floatargs = s.floats("floatargs")?;
+                }
+                Q::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params: p!() }
+            }
+            "Sphere" => {
+                let [radius, zmin, zmax, thetamax] = s.fixed::<4>("Sphere")?;
+                Q::Sphere { radius, zmin, zmax, thetamax, params: p!() }
+            }
+            "Cone" => {
+                let [height, radius, thetamax] = s.fixed::<3>("Cone")?;
+                Q::Cone { height, radius, thetamax, params: p!() }
+            }
+            "Cylinder" => {
+                let [radius, zmin, zmax, thetamax] = s.fixed::<4>("Cylinder")?;
+                Q::Cylinder { radius, zmin, zmax, thetamax, params: p!() }
+            }
+            "Hyperboloid" => {
+                let [a, b, c, d, e, f, thetamax] = s.fixed::<7>("Hyperboloid")?;
+                Q::Hyperboloid { p1: [a, b, c], p2: [d, e, f], thetamax, params: p!() }
+            }
+            "Paraboloid" => {
+                let [rmax, zmin, zmax, thetamax] = s.fixed::<4>("Paraboloid")?;
+                Q::Paraboloid { rmax, zmin, zmax, thetamax, params: p!() }
+            }
+            "Disk" => {
+                let [height, radius, thetamax] = s.fixed::<3>("Disk")?;
+                Q::Disk { height, radius, thetamax, params: p!() }
+            }
+            "Torus" => {
+                let [major_radius, minor_radius, phimin, phimax, thetamax] = s.fixed::<5>("Torus")?;
+                Q::Torus { major_radius, minor_radius, phimin, phimax, thetamax, params: p!() }
+            }
+            "Points" => Q::Points { params: p!() },
+            "Curves" => {
+                let kind = s.string("type")?;
+                let nvertices = s.ints("nvertices")?;
+                let wrap = s.string("wrap")?;
+                Q::Curves { kind, nvertices, wrap, params: p!() }
+            }
+            "Blobby" => {
+                let nleaf = s.int("nleaf")?;
+                let code = s.ints("code")?;
+                let floats = s.floats("floats")?;
+                let strings = s.strings("strings")?;
+                Q::Blobby { nleaf, code, floats, strings, params: p!() }
+            }
+            "Procedural" => Q::Procedural { kind: s.string("procedural")?, args: s.strings("arguments")?, bound: s.fixed::<6>("bound")? },
+            "Geometry" => {
+                let kind = s.string("type")?;
+                Q::Geometry { kind, params: p!() }
+            }
+            "MakeTexture" => {
+                let (picture, texture) = (s.string("picture")?, s.string("texture")?);
+                let (swrap, twrap, filter) = (s.string("swrap")?, s.string("twrap")?, s.string("filter")?);
+                let (swidth, twidth) = (s.f("swidth")?, s.f("twidth")?);
+                Q::MakeTexture { picture, texture, swrap, twrap, filter, swidth, twidth, params: p!() }
+            }
+            "MakeLatLongEnvironment" => {
+                let (picture, texture, filter) = (s.string("picture")?, s.string("texture")?, s.string("filter")?);
+                let (swidth, twidth) = (s.f("swidth")?, s.f("twidth")?);
+                Q::MakeLatLongEnvironment { picture, texture, filter, swidth, twidth, params: p!() }
+            }
+            "MakeCubeFaceEnvironment" => {
+                let mut faces = Vec::with_capacity(6);
+                for face in ["px", "nx", "py", "ny", "pz", "nz"] {
+                    faces.push(s.string(face)?);
+                }
+                let texture = s.string("texture")?;
+                let fov = s.f("fov")?;
+                let filter = s.string("filter")?;
+                let (swidth, twidth) = (s.f("swidth")?, s.f("twidth")?);
+                Q::MakeCubeFaceEnvironment { faces, texture, fov, filter, swidth, twidth, params: p!() }
+            }
+            "MakeShadow" => {
+                let (picture, texture) = (s.string("picture")?, s.string("texture")?);
+                Q::MakeShadow { picture, texture, params: p!() }
+            }
+            "MakeBrickMap" => {
+                let ptcs = s.strings("point clouds")?;
+                let brickmap = s.string("brick map")?;
+                Q::MakeBrickMap { ptcs, brickmap, params: p!() }
+            }
+            _ => {
+                self.pending.push(Diagnostic {
+                    severity: Severity::Warning,
+                    loc: loc.clone(),
+                    message: format!("unknown request {name}"),
+                    code: "unknown-request",
+                });
+                Q::Unknown { name: name.to_string(), args: self.unknown_args(s)? }
+            }
+        };
+        if !s.at_request_end()? {
+            return s.expected("the next request");
+        }
+        Ok(req)
+    }
+
+    /// Validates a geometry request's parameters against its class counts; false to skip it.
+    fn check_geometry(&mut self, req: &Request, loc: &SourceLoc) -> bool {
+        let params = match req {
+            Request::Polygon { params }
+            | Request::GeneralPolygon { params, .. }
+            | Request::PointsPolygons { params, .. }
+            | Request::PointsGeneralPolygons { params, .. }
+            | Request::Patch { params, .. }
+            | Request::PatchMesh { params, .. }
+            | Request::NuPatch { params, .. }
+            | Request::SubdivisionMesh { params, .. }
+            | Request::Points { params }
+            | Request::Curves { params, .. } => {
+                let has_pos = params.get("P").is_some()
+                    || params.get("Pw").is_some()
+                    || (matches!(req, Request::Patch { .. } | Request::PatchMesh { .. }) && params.get("Pz").is_some());
+                if !has_pos {
+                    self.error(loc.clone(), "missing-P", format!("{} has no \"P\" (or \"Pw\") parameter", req.name()));
+                    return false;
+                }
+                params
+            }
+            Request::Sphere { params, .. }
+            | Request::Cone { params, .. }
+            | Request::Cylinder { params, .. }
+            | Request::Hyperboloid { params, .. }
+            | Request::Paraboloid { params, .. }
+            | Request::Disk { params, .. }
+            | Request::Torus { params, .. }
+            | Request::Blobby { params, .. } => params,
+            _ => return true,
+        };
+        if let Some(msg) = structure_problem(req) {
+            self.error(loc.clone(), "geometry", format!("{}: {msg}", req.name()));
+            return false;
+        }
+        let Some(counts) = class_counts_with_steps(req, self.steps.0, self.steps.1) else { return true };
+        let bad = check_param_counts(params, &counts);
+        if bad.is_empty() {
+            return true;
+        }
+        for m in bad {
+            self.error(
+                loc.clone(),
+                "param-count",
+                format!("{}: parameter \"{}\" has {} values, expected {}", req.name(), m.name, m.got, m.expected),
+            );
+        }
+        false
+    }
+
+    /// Handles one parsed (or replayed) request: declarations, recording, nesting, state, then
+    /// forwarding to the target and expanding archives.
+    fn deliver(&mut self, req: Request, loc: SourceLoc, dir: &Path) -> Result<(), ParseError> {
+        if let Request::Declare { name, declaration } = &req {
+            if let Err(e) = self.decls.declare(name, declaration) {
+                self.error(loc, "bad-decl", format!("Declare \"{name}\": {e}"));
+                return Ok(());
+            }
+        }
+        if let Some(rec) = self.recording.last_mut() {
+            match &req {
+                Request::ArchiveBegin { .. } => rec.depth += 1,
+                Request::ArchiveEnd if rec.depth == 0 => {
+                    if let Some(rec) = self.recording.pop() {
+                        self.inline_archives.insert(rec.name, Arc::new(rec.requests));
+                    }
+                    return self.forward(req, &loc);
+                }
+                Request::ArchiveEnd => rec.depth -= 1,
+                _ => {}
+            }
+            if req.is_geometry() && !self.check_geometry(&req, &loc) {
+                return Ok(());
+            }
+            if let Some(rec) = self.recording.last_mut() {
+                rec.requests.push((req, loc));
+            }
+            return Ok(());
+        }
+        if !self.check_nesting(&req, &loc) {
+            return Ok(());
+        }
+        if req.is_geometry() && !self.check_geometry(&req, &loc) {
+            return Ok(());
+        }
+        match &req {
+            Request::Basis { ustep, vstep, .. } => self.steps = (*ustep, *vstep),
+            Request::ErrorHandler(h) => self.abort_on_error = h == "abort",
+            Request::Option { name, params } if name == "searchpath" => {
+                if let Some(path) = params.string("archive") {
+                    let previous = std::mem::take(&mut self.archive_path);
+                    for part in path.split(':').filter(|p| !p.is_empty()) {
+                        if part == "&" {
+                            self.archive_path.extend(previous.iter().cloned());
+                        } else {
+                            self.archive_path.push(part.to_string());
+                        }
+                    }
+                }
+            }
+            Request::Procedural { kind, .. } if (kind == "RunProgram" || kind == "DynamicLoad") && !self.opts.allow_programs => {
+                self.error(loc.clone(), "program", format!("Procedural \"{kind}\" runs a program; refused (programs are not allowed)"));
+            }
+            _ => {}
+        }
+        if let Some(m) = &mut self.motion {
+            if !matches!(req, Request::MotionBegin(_) | Request::MotionEnd) {
+                m.seen += 1;
+            }
+        }
+        match req {
+            Request::ArchiveBegin { ref name, .. } => {
+                self.recording.push(Recording { name: name.clone(), depth: 0, requests: Vec::new() });
+                self.forward(req, &loc)
+            }
+            Request::ReadArchive { ref name, .. } => {
+                let name = name.clone();
+                self.forward(req, &loc)?;
+                self.read_archive(&name, &loc, dir)
+            }
+            other => self.forward(other, &loc),
+        }
+    }
+
+    fn forward(&mut self, req: Request, loc: &SourceLoc) -> Result<(), ParseError> {
+        self.stats.requests += 1;
+        self.target.request(req, loc)?;
+        Ok(())
+    }
+
+    /// Checks block structure; false when the request must not be forwarded.
+    fn check_nesting(&mut self, req: &Request, loc: &SourceLoc) -> bool {
+        let begin = match req {
+            Request::FrameBegin(_) => Some(Block::Frame),
+            Request::WorldBegin => Some(Block::World),
+            Request::AttributeBegin => Some(Block::Attribute),
+            Request::TransformBegin => Some(Block::Transform),
+            Request::SolidBegin(_) => Some(Block::Solid),
+            Request::ObjectBegin(_) => Some(Block::Object),
+            Request::MotionBegin(_) => Some(Block::Motion),
+            Request::IfBegin(_) => Some(Block::If),
+            _ => None,
+        };
+        if let Some(kind) = begin {
+            let inside = |k: Block| self.blocks.iter().any(|b| b.kind == k);
+            let problem = match kind {
+                Block::Frame if inside(Block::Frame) || inside(Block::World) => Some("FrameBegin inside a frame or world block"),
+                Block::World if inside(Block::World) => Some("WorldBegin inside a world block"),
+                Block::Motion if inside(Block::Motion) => Some("MotionBegin inside a motion block"),
+                Block::Object if inside(Block::Object) => Some("ObjectBegin inside an object block"),
+                _ => None,
+            };
+            if let Some(p) = problem {
+                self.error(loc.clone(), "nesting", p.to_string());
+                return false;
+            }
+            if let Request::MotionBegin(times) = req {
+                self.motion = Some(MotionState { samples: times.len(), seen: 0 });
+            }
+            self.blocks.push(OpenBlock { kind, loc: loc.clone(), saved_steps: self.steps });
+            return true;
+        }
+        let end = match req {
+            Request::FrameEnd => Some(Block::Frame),
+            Request::WorldEnd => Some(Block::World),
+            Request::AttributeEnd => Some(Block::Attribute),
+            Request::TransformEnd => Some(Block::Transform),
+            Request::SolidEnd => Some(Block::Solid),
+            Request::ObjectEnd => Some(Block::Object),
+            Request::MotionEnd => Some(Block::Motion),
+            Request::IfEnd => Some(Block::If),
+            Request::ElseIf(_) | Request::Else => {
+                if self.blocks.last().is_some_and(|b| b.kind == Block::If) {
+                    return true;
+                }
+                self.error(loc.clone(), "nesting", format!("{} outside an IfBegin block", req.name()));
+                return false;
+            }
+            Request::ArchiveEnd => {
+                self.error(loc.clone(), "nesting", "ArchiveEnd without a matching ArchiveBegin".into());
+                return false;
+            }
+            _ => None,
+        };
+        let Some(kind) = end else { return true };
+        match self.blocks.last() {
+            Some(top) if top.kind == kind => {
+                if let Some(b) = self.blocks.pop() {
+                    if kind != Block::Transform && kind != Block::Motion && kind != Block::If {
+                        self.steps = b.saved_steps;
+                    }
+                }
+                if kind == Block::Motion {
+                    if let Some(m) = self.motion.take() {
+                        if m.seen != 1 {
+                            self.warn(loc.clone(), "motion", format!("motion block holds {} requests; expected exactly one (with {} time samples)", m.seen, m.samples));
+                        }
+                    }
+                }
+                true
+            }
+            Some(top) => {
+                let msg = format!("{} does not match {} at {}", req.name(), top.kind.begin_name(), top.loc);
+                self.error(loc.clone(), "nesting", msg);
+                false
+            }
+            None => {
+                self.error(loc.clone(), "nesting", format!("{} without a matching {}", req.name(), kind.begin_name()));
+                false
+            }
+        }
+    }
+
+    /// Expands `ReadArchive name`: an inline archive, or a file found relative to `dir` or on the
+    /// archive search path, confined to the allowed folders.
+    fn read_archive(&mut self, name: &str, loc: &SourceLoc, dir: &Path) -> Result<(), ParseError> {
+        let depth = self.open_files.len() + self.replaying.len();
+        if depth > self.opts.limits.max_archive_depth {
+            self.error(loc.clone(), "archive-depth", format!("archive \"{name}\" nested deeper than {} levels", self.opts.limits.max_archive_depth));
+            return Ok(());
+        }
+        if let Some(reqs) = self.inline_archives.get(name).cloned() {
+            if self.replaying.iter().any(|n| n == name) {
+                self.error(loc.clone(), "archive-cycle", format!("archive \"{name}\" reads itself (include cycle)"));
+                return Ok(());
+            }
+            self.stats.archives += 1;
+            self.replaying.push(name.to_string());
+            let r = reqs.iter().try_for_each(|(req, rloc)| self.deliver(req.clone(), rloc.clone(), dir));
+            self.replaying.pop();
+            return r;
+        }
+        let path = match self.resolve_file(name, dir) {
+            Ok(p) => p,
+            Err(msg) => {
+                self.error(loc.clone(), "archive", msg);
+                return Ok(());
+            }
+        };
+        if self.open_files.contains(&path) {
+            self.error(loc.clone(), "archive-cycle", format!("archive \"{name}\" is already being read (include cycle)"));
+            return Ok(());
+        }
+        let file = match std::fs::File::open(&path) {
+            Ok(f) => f,
+            Err(e) => {
+                self.error(loc.clone(), "archive", format!("cannot open archive \"{name}\": {e}"));
+                return Ok(());
+            }
+        };
+        let reader = match maybe_gunzip(BufReader::new(file)) {
+            Ok(r) => r,
+            Err(e) => {
+                self.error(loc.clone(), "archive", format!("cannot read archive \"{name}\": {e}"));
+                return Ok(());
+            }
+        };
+        self.stats.archives += 1;
+        self.stats.files += 1;
+        let lim = &self.opts.limits;
+        let mut src = Source {
+            lx: Lexer::new(reader, lim.max_string_len, lim.max_array_len),
+            file: Arc::from(path.to_string_lossy().as_ref()),
+            dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
+        };
+        self.open_files.push(path);
+        let r = self.run(&mut src);
+        self.open_files.pop();
+        match r {
+            // An unreadable archive is that request's error, not the whole parse's.
+            Err(ParseError::Io { path, source }) => {
+                self.error(loc.clone(), "archive", format!("reading archive {}: {source}", path.display()));
+                Ok(())
+            }
+            other => other,
+        }
+    }
+
+    /// Finds an archive file and checks it lies in an allowed folder. Returns its canonical path
+    /// or the message of a located error.
+    fn resolve_file(&self, name: &str, dir: &Path) -> Result<PathBuf, String> {
+        let given = Path::new(name);
+        let mut candidates = Vec::new();
+        if given.is_absolute() {
+            candidates.push(given.to_path_buf());
+        } else {
+            candidates.push(dir.join(given));
+            let root = &self.opts.root;
+            for entry in &self.archive_path {
+                let base = Path::new(entry);
+                let base = if base.is_absolute() { base.to_path_buf() } else { root.join(base) };
+                candidates.push(base.join(given));
+            }
+            for sp in &self.opts.search_paths {
+                candidates.push(sp.join(given));
+            }
+        }
+        let mut refused = None;
+        for c in candidates {
+            let lexical = absolute(&c);
+            if !is_within(&lexical, &self.allowed) {
+                refused.get_or_insert(lexical);
+                continue;
+            }
+            if let Ok(canon) = std::fs::canonicalize(&lexical) {
+                if !is_within(&canon, &self.allowed) {
+                    refused.get_or_insert(canon);
+                    continue;
+                }
+                if canon.is_file() {
+                    return Ok(canon);
+                }
+            }
+        }
+        match refused {
+            Some(p) => Err(format!("archive \"{name}\" refused: {} is outside the scene folder", normalize(&p).display())),
+            None => Err(format!("archive \"{name}\" not found")),
+        }
+    }
+
+    /// Reports blocks left open at the end of the parse.
+    fn finish(&mut self) {
+        for b in std::mem::take(&mut self.blocks) {
+            let msg = format!("{} is never closed", b.kind.begin_name());
+            self.warn(b.loc, "nesting", msg);
+        }
+        for r in std::mem::take(&mut self.recording) {
+            let loc = r.requests.first().map(|(_, l)| l.clone()).unwrap_or_else(|| SourceLoc::new("<inline>", 0, 0));
+            self.warn(loc, "nesting", format!("ArchiveBegin \"{}\" is never closed", r.name));
+        }
+    }
+}
+
+/// Structural problems of geometry arguments (index arrays out of range and such).
+fn structure_problem(req: &Request) -> Option<String> {
+    let n_verts = |v: &[i32]| v.iter().map(|&n| i64::from(n)).sum::<i64>();
+    match req {
+        Request::PointsPolygons { nverts, verts, .. } => {
+            if nverts.iter().any(|&n| n < 3) {
+                return Some("a polygon has fewer than 3 vertices".into());
+            }
+            if n_verts(nverts) != verts.len() as i64 {
+                return Some(format!("nverts sums to {} but {} vertex indices are given", n_verts(nverts), verts.len()));
+            }
+            verts.iter().any(|&v| v < 0).then(|| "negative vertex index".into())
+        }
+        Request::PointsGeneralPolygons { nloops, nverts, verts, .. } => {
+            if n_verts(nloops) != nverts.len() as i64 {
+                return Some(format!("nloops sums to {} but {} loops are given", n_verts(nloops), nverts.len()));
+            }
+            if n_verts(nverts) != verts.len() as i64 {
+                return Some(format!("nverts sums to {} but {} vertex indices are given", n_verts(nverts), verts.len()));
+            }
+            verts.iter().any(|&v| v < 0).then(|| "negative vertex index".into())
+        }
+        Request::SubdivisionMesh { nverts, verts, .. } => {
+            if n_verts(nverts) != verts.len() as i64 {
+                return Some(format!("nvertices sums to {} but {} vertex indices are given", n_verts(nverts), verts.len()));
+            }
+            verts.iter().any(|&v| v < 0).then(|| "negative vertex index".into())
+        }
+        Request::GeneralPolygon { nverts, params } => {
+            let n = super::counts::position_count(params)? as i64;
+            (n_verts(nverts) != n).then(|| format!("nverts sums to {} but P holds {n} points", n_verts(nverts)))
+        }
+        Request::PatchMesh { kind, nu, nv, .. } => {
+            let min = if kind == "bicubic" { 4 } else { 2 };
+            (*nu < min || *nv < min).then(|| format!("{kind} patch mesh needs at least {min}×{min} points, got {nu}×{nv}"))
+        }
+        Request::NuPatch { nu, uorder, uknot, nv, vorder, vknot, .. } => {
+            if uknot.len() as i64 != i64::from(*nu) + i64::from(*uorder) || vknot.len() as i64 != i64::from(*nv) + i64::from(*vorder) {
+                return Some("knot vector length is not n + order".into());
+            }
+            (*uorder < 1 || *vorder < 1 || nu < uorder || nv < vorder).then(|| "order larger than the number of control points".into())
+        }
+        _ => None,
+    }
+}
+
+fn run_main(parser: &mut Parser<'_, '_>, name: &str, reader: Box<dyn std::io::Read + '_>, dir: PathBuf) -> Result<(), ParseError> {
+    let lim = &parser.opts.limits;
+    let mut src = Source { lx: Lexer::new(reader, lim.max_string_len, lim.max_array_len), file: Arc::from(name), dir };
+    parser.stats.files += 1;
+    let r = parser.run(&mut src);
+    parser.finish();
+    r
+}
+
+/// Parses a RIB file (ASCII, binary or gzip-compressed), forwarding every request to `target`.
+pub fn parse_file(path: &Path, opts: &ParseOptions, target: &mut dyn RiTarget) -> Result<ParseStats, ParseError> {
+    let mut parser = Parser::new(opts, target);
+    let canon = std::fs::canonicalize(path).map_err(|source| ParseError::Io { path: path.to_path_buf(), source })?;
+    if !is_within(&canon, &parser.allowed) {
+        return Err(ParseError::Outside(path.to_path_buf()));
+    }
+    let file = std::fs::File::open(&canon).map_err(|source| ParseError::Io { path: path.to_path_buf(), source })?;
+    let reader = maybe_gunzip(BufReader::new(file)).map_err(|source| ParseError::Io { path: path.to_path_buf(), source })?;
+    parser.open_files.push(canon.clone());
+    let dir = canon.parent().map(Path::to_path_buf).unwrap_or_default();
+    run_main(&mut parser, &path.to_string_lossy(), reader, dir)?;
+    Ok(parser.stats)
+}
+
+/// Parses RIB held in memory (ASCII, binary or gzip). `name` labels locations; archives are
+/// resolved relative to `opts.root`.
+pub fn parse_bytes(name: &str, bytes: &[u8], opts: &ParseOptions, target: &mut dyn RiTarget) -> Result<ParseStats, ParseError> {
+    let mut parser = Parser::new(opts, target);
+    let reader = maybe_gunzip(bytes).map_err(|source| ParseError::Io { path: PathBuf::from(name), source })?;
+    run_main(&mut parser, name, reader, opts.root.clone())?;
+    Ok(parser.stats)
+}
+
+/// Reads an archive file into `target` on its own (for targets that expand
+/// `Procedural "DelayedReadArchive"` lazily). The path must lie under `opts.root` or a search
+/// path; relative paths are taken from `opts.root`.
+pub fn read_archive_into(path: &Path, opts: &ParseOptions, target: &mut dyn RiTarget) -> Result<ParseStats, ParseError> {
+    let full = if path.is_absolute() { path.to_path_buf() } else { opts.root.join(path) };
+    let lexical = absolute(&full);
+    let parser = Parser::new(opts, target);
+    if !is_within(&lexical, &parser.allowed) {
+        return Err(ParseError::Outside(path.to_path_buf()));
+    }
+    drop(parser);
+    parse_file(&full, opts, target)
+}
