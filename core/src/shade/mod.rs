@@ -1,15 +1,25 @@
 //! Built-in shading over whole grids: the RI standard surface and light shaders in Rust.
 //!
-//! CONTRACT (helper C fills the bodies; keep the signatures):
 //! - [`SurfaceShader::from_request`] builds a surface from `Surface "name" params`; an unknown
 //!   name falls back to `defaultsurface` and returns a warning.
 //! - [`Light::from_request`] builds a light from `LightSource "name" params`, with its
 //!   `from`/`to` points transformed into camera space by `shader_to_camera`.
-//! - [`shade_grid`] reads `p, n, ng, cs, os, s, t, u, v` of a diced grid and writes `ci, oi`.
+//! - [`shade_grid`] reads `p, n, ng, cs, os` (and user variables overriding shader parameters)
+//!   of a diced grid and writes `ci, oi`.
+//!
+//! The lighting functions follow RISpec 3.2 §15: `ambient()` sums the lights without an
+//! `illuminate`/`solar` statement, `diffuse(N)` and `specular(N, V, roughness)` sum the others
+//! inside `illuminance(P, N, PI/2)`, i.e. only lights on the front side of `N` contribute.
+
+mod eval;
+mod params;
+
+pub use eval::{ShadeOptions, SpecularConvention, shade_grid_with};
 
 use crate::grid::Grid;
 use crate::rib::ParamList;
-use glam::Mat4;
+use glam::{Mat4, Vec3};
+use params::ParamReader;
 use serde::{Deserialize, Serialize};
 
 /// Which built-in surface.
@@ -32,7 +42,41 @@ pub enum SurfaceKind {
     PaintedPlastic,
 }
 
+impl SurfaceKind {
+    /// The kind for a RIB shader name, if it is one of the built-ins.
+    pub fn from_name(name: &str) -> Option<SurfaceKind> {
+        Some(match name {
+            "defaultsurface" => SurfaceKind::DefaultSurface,
+            "constant" => SurfaceKind::Constant,
+            "matte" => SurfaceKind::Matte,
+            "metal" => SurfaceKind::Metal,
+            "shinymetal" => SurfaceKind::ShinyMetal,
+            "plastic" => SurfaceKind::Plastic,
+            "paintedplastic" => SurfaceKind::PaintedPlastic,
+            _ => return None,
+        })
+    }
+
+    /// The RIB name of this shader.
+    pub fn name(self) -> &'static str {
+        match self {
+            SurfaceKind::DefaultSurface => "defaultsurface",
+            SurfaceKind::Constant => "constant",
+            SurfaceKind::Matte => "matte",
+            SurfaceKind::Metal => "metal",
+            SurfaceKind::ShinyMetal => "shinymetal",
+            SurfaceKind::Plastic => "plastic",
+            SurfaceKind::PaintedPlastic => "paintedplastic",
+        }
+    }
+}
+
 /// A surface shader instance with its parameters resolved (defaults as in RISpec).
+///
+/// Only the parameters the shader declares are meaningful; the others keep neutral values.
+/// `shinymetal` accepts `Kr` and `texturename` but, with no environment maps yet, its reflection
+/// term `Kr * environment(texturename, R)` is zero, so it shades exactly as `metal`.
+/// `paintedplastic` accepts `texturename` but, with no textures yet, shades exactly as `plastic`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SurfaceShader {
     /// Which shader.
@@ -85,29 +129,132 @@ pub struct Light {
     pub beam_distribution: f32,
 }
 
+/// Smallest roughness accepted: the specular exponent is 1/roughness, so zero or negative values
+/// would give infinite or negative exponents (and NaN highlights).
+const MIN_ROUGHNESS: f32 = 1e-4;
+
 impl SurfaceShader {
+    /// The shader with RISpec's default parameters for `kind`.
+    pub fn with_defaults(kind: SurfaceKind) -> SurfaceShader {
+        let (ka, kd, ks, kr) = match kind {
+            SurfaceKind::DefaultSurface | SurfaceKind::Constant => (0.0, 0.0, 0.0, 0.0),
+            SurfaceKind::Matte => (1.0, 1.0, 0.0, 0.0),
+            SurfaceKind::Metal => (1.0, 0.0, 1.0, 0.0),
+            SurfaceKind::ShinyMetal => (1.0, 0.0, 1.0, 1.0),
+            SurfaceKind::Plastic | SurfaceKind::PaintedPlastic => (1.0, 0.5, 0.5, 0.0),
+        };
+        SurfaceShader { kind, ka, kd, ks, kr, roughness: 0.1, specular_color: [1.0; 3] }
+    }
+
     /// Builds a surface from its RIB name and parameters. Unknown names give `defaultsurface`
-    /// and `Some(warning text)`.
+    /// and `Some(warning text)`; parameters the shader does not declare, or with the wrong type,
+    /// are ignored and named in the warning text too.
     pub fn from_request(name: &str, params: &ParamList) -> (SurfaceShader, Option<String>) {
-        let _ = (name, params);
-        (SurfaceShader::default(), None)
+        let Some(kind) = SurfaceKind::from_name(name) else {
+            let warning = format!("unknown surface shader \"{name}\": using defaultsurface");
+            return (SurfaceShader::with_defaults(SurfaceKind::DefaultSurface), Some(warning));
+        };
+        let mut shader = SurfaceShader::with_defaults(kind);
+        let mut reader = ParamReader::new(name, params);
+        let uses_ka = !matches!(kind, SurfaceKind::DefaultSurface | SurfaceKind::Constant);
+        let uses_kd = matches!(kind, SurfaceKind::Matte | SurfaceKind::Plastic | SurfaceKind::PaintedPlastic);
+        let uses_ks = matches!(
+            kind,
+            SurfaceKind::Metal | SurfaceKind::ShinyMetal | SurfaceKind::Plastic | SurfaceKind::PaintedPlastic
+        );
+        let uses_specular_color = matches!(kind, SurfaceKind::Plastic | SurfaceKind::PaintedPlastic);
+        let uses_texture = matches!(kind, SurfaceKind::ShinyMetal | SurfaceKind::PaintedPlastic);
+        if uses_ka {
+            reader.float("Ka", &mut shader.ka);
+        }
+        if uses_kd {
+            reader.float("Kd", &mut shader.kd);
+        }
+        if uses_ks {
+            reader.float("Ks", &mut shader.ks);
+            reader.float("roughness", &mut shader.roughness);
+            if shader.roughness < MIN_ROUGHNESS {
+                reader.warn(format!("roughness {} is not positive: clamped to {MIN_ROUGHNESS}", shader.roughness));
+                shader.roughness = MIN_ROUGHNESS;
+            }
+        }
+        if kind == SurfaceKind::ShinyMetal {
+            reader.float("Kr", &mut shader.kr);
+        }
+        if uses_specular_color {
+            reader.color("specularcolor", &mut shader.specular_color);
+        }
+        if uses_texture {
+            // Accepted (so no warning) but unused until textures and environment maps exist.
+            let mut texture = String::new();
+            reader.string("texturename", &mut texture);
+        }
+        (shader, reader.finish())
     }
 }
 
 impl Light {
     /// Builds a light from its RIB name and parameters; `shader_to_camera` maps the light's
     /// shader space (the current transform at LightSource) to camera space.
-    /// Unknown names are an `Err(message)`.
+    /// Unknown names are an `Err(message)`. Parameters the light does not declare, or with the
+    /// wrong type, are ignored with a `tracing` warning.
     pub fn from_request(name: &str, params: &ParamList, shader_to_camera: &Mat4) -> Result<Light, String> {
-        let _ = (params, shader_to_camera);
-        Err(format!("unknown light shader \"{name}\""))
+        let kind = match name {
+            "ambientlight" => LightKind::Ambient,
+            "distantlight" => LightKind::Distant,
+            "pointlight" => LightKind::Point,
+            "spotlight" => LightKind::Spot,
+            _ => return Err(format!("unknown light shader \"{name}\"")),
+        };
+        let mut reader = ParamReader::new(name, params);
+        let mut intensity = 1.0;
+        let mut color = [1.0; 3];
+        let mut from = [0.0; 3];
+        let mut to = [0.0, 0.0, 1.0];
+        let mut cone_angle = 30f32.to_radians();
+        let mut cone_delta_angle = 5f32.to_radians();
+        let mut beam_distribution = 2.0;
+        reader.float("intensity", &mut intensity);
+        reader.color("lightcolor", &mut color);
+        if kind != LightKind::Ambient {
+            reader.point("from", &mut from);
+        }
+        if matches!(kind, LightKind::Distant | LightKind::Spot) {
+            reader.point("to", &mut to);
+        }
+        if kind == LightKind::Spot {
+            reader.float("coneangle", &mut cone_angle);
+            reader.float("conedeltaangle", &mut cone_delta_angle);
+            reader.float("beamdistribution", &mut beam_distribution);
+        }
+        let from_camera = shader_to_camera.transform_point3(Vec3::from(from));
+        let to_camera = shader_to_camera.transform_point3(Vec3::from(to));
+        if matches!(kind, LightKind::Distant | LightKind::Spot) && (to_camera - from_camera).length_squared() == 0.0 {
+            reader.warn("from and to coincide: the light has no direction and lights nothing".to_string());
+        }
+        if let Some(warning) = reader.finish() {
+            tracing::warn!("{warning}");
+        }
+        Ok(Light {
+            kind,
+            intensity,
+            color,
+            from: from_camera.to_array(),
+            to: to_camera.to_array(),
+            cone_angle,
+            cone_delta_angle,
+            beam_distribution,
+        })
     }
 }
 
 /// Shades a diced grid: writes `grid.ci` and `grid.oi` from the surface and the lights.
 /// `orthographic` selects the viewing vector I (camera rays along +z instead of through P).
+///
+/// Uses RISpec's specular exponent `1/roughness`; see [`shade_grid_with`] for Aqsis's.
 pub fn shade_grid(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Light], orthographic: bool) {
-    let _ = (surface, lights, orthographic);
-    grid.ci.clone_from(&grid.cs);
-    grid.oi.clone_from(&grid.os);
+    shade_grid_with(grid, surface, lights, orthographic, &ShadeOptions::default());
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,260 @@
+//! The shading loop: lights prepared once per grid, then one pass over the grid's vertices.
+
+use super::{Light, LightKind, SurfaceKind, SurfaceShader};
+use crate::grid::{Grid, GridVar};
+use glam::Vec3;
+use smallvec::SmallVec;
+
+/// How `specular()` turns roughness into a Blinn exponent.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SpecularConvention {
+    /// RISpec 3.2 §15: `pow(max(0, N·H), 1/roughness)`.
+    #[default]
+    RiSpec,
+    /// Aqsis (and BMRT, PRMan): `pow(max(0, N·H), 8/roughness)`, which gives much tighter
+    /// highlights for the same roughness. Use it to compare against Aqsis's images.
+    Aqsis,
+}
+
+impl SpecularConvention {
+    /// The exponent for `roughness`.
+    pub fn exponent(self, roughness: f32) -> f32 {
+        match self {
+            SpecularConvention::RiSpec => 1.0 / roughness,
+            SpecularConvention::Aqsis => 8.0 / roughness,
+        }
+    }
+}
+
+/// Options of [`shade_grid_with`] beyond RISpec's defaults.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ShadeOptions {
+    /// The specular exponent's convention.
+    pub specular: SpecularConvention,
+}
+
+/// The grid-invariant part of a non-ambient light.
+#[derive(Clone, Copy, Debug)]
+enum PreparedLight {
+    /// `solar(A, 0)`: the surface-to-light direction and color are the same everywhere.
+    Distant { to_light: Vec3, color: Vec3 },
+    /// `illuminate(from)` with 1/d² falloff.
+    Point { from: Vec3, color: Vec3 },
+    /// `illuminate(from, A, coneangle)` with beam distribution and smoothstep edge.
+    Spot { from: Vec3, axis: Vec3, cos_cone: f32, cos_inner: f32, beam: f32, color: Vec3 },
+}
+
+/// Most scenes have a handful of lights: keep them on the stack.
+type PreparedLights = SmallVec<[PreparedLight; 8]>;
+
+/// Splits lights into the summed ambient color and the prepared non-ambient lights.
+fn prepare_lights(lights: &[&Light]) -> (Vec3, PreparedLights) {
+    let mut ambient = Vec3::ZERO;
+    let mut prepared = PreparedLights::new();
+    for light in lights {
+        let color = Vec3::from(light.color) * light.intensity;
+        let from = Vec3::from(light.from);
+        let to = Vec3::from(light.to);
+        match light.kind {
+            LightKind::Ambient => ambient += color,
+            LightKind::Distant => {
+                // The light travels along to - from; the surface sees it coming from from - to.
+                let to_light = (from - to).normalize_or_zero();
+                if to_light != Vec3::ZERO {
+                    prepared.push(PreparedLight::Distant { to_light, color });
+                }
+            }
+            LightKind::Point => prepared.push(PreparedLight::Point { from, color }),
+            LightKind::Spot => {
+                let axis = (to - from).normalize_or_zero();
+                if axis != Vec3::ZERO {
+                    prepared.push(PreparedLight::Spot {
+                        from,
+                        axis,
+                        cos_cone: light.cone_angle.min(std::f32::consts::PI).cos(),
+                        cos_inner: (light.cone_angle - light.cone_delta_angle).cos(),
+                        beam: light.beam_distribution,
+                        color,
+                    });
+                }
+            }
+        }
+    }
+    (ambient, prepared)
+}
+
+/// RSL `smoothstep(min, max, x)`: 0 below `min`, 1 at or above `max`, Hermite in between.
+#[inline]
+pub(super) fn smoothstep(min: f32, max: f32, x: f32) -> f32 {
+    if x < min {
+        0.0
+    } else if x >= max {
+        1.0
+    } else {
+        let t = (x - min) / (max - min);
+        t * t * (3.0 - 2.0 * t)
+    }
+}
+
+impl PreparedLight {
+    /// The unit surface-to-light vector and `Cl` at `p`, or `None` where the light's
+    /// `illuminate`/`solar` statement does not reach `p`.
+    #[inline]
+    fn at(&self, p: Vec3) -> Option<(Vec3, Vec3)> {
+        match *self {
+            PreparedLight::Distant { to_light, color } => Some((to_light, color)),
+            PreparedLight::Point { from, color } => {
+                let to_light = from - p;
+                let d2 = to_light.length_squared();
+                (d2 > 0.0).then(|| (to_light / d2.sqrt(), color / d2))
+            }
+            PreparedLight::Spot { from, axis, cos_cone, cos_inner, beam, color } => {
+                let to_light = from - p;
+                let d2 = to_light.length_squared();
+                if d2 <= 0.0 {
+                    return None;
+                }
+                let distance = d2.sqrt();
+                // The light shader's L is P - from: the angle to the axis is measured on it.
+                let cos_angle = -to_light.dot(axis) / distance;
+                if cos_angle < cos_cone {
+                    return None;
+                }
+                let atten = cos_angle.max(0.0).powf(beam) / d2 * smoothstep(cos_cone, cos_inner, cos_angle);
+                Some((to_light / distance, color * atten))
+            }
+        }
+    }
+}
+
+/// Per-vertex overrides of shader parameters by primitive variables of the same name.
+struct Overrides<'a> {
+    ka: Option<&'a [f32]>,
+    kd: Option<&'a [f32]>,
+    ks: Option<&'a [f32]>,
+    roughness: Option<&'a [f32]>,
+    specular_color: Option<&'a [f32]>,
+}
+
+impl<'a> Overrides<'a> {
+    fn find(vars: &'a [GridVar], n: usize) -> Self {
+        let var = |name: &str, width: usize| {
+            vars
+                .iter()
+                .find(|v| v.name == name && v.width == width && v.values.len() >= n * width)
+                .map(|v| v.values.as_slice())
+        };
+        Overrides {
+            ka: var("Ka", 1),
+            kd: var("Kd", 1),
+            ks: var("Ks", 1),
+            roughness: var("roughness", 1),
+            specular_color: var("specularcolor", 3),
+        }
+    }
+}
+
+#[inline]
+fn pick(values: Option<&[f32]>, index: usize, uniform: f32) -> f32 {
+    values.map_or(uniform, |v| v[index])
+}
+
+/// [`super::shade_grid`] with explicit options.
+///
+/// Primitive variables named like a parameter of the surface (`Ka`, `Kd`, `Ks`, `roughness`
+/// as floats, `specularcolor` as a color) override it per vertex, as RISpec says.
+pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Light], orthographic: bool, options: &ShadeOptions) {
+    // Every array has grid.len() entries after Grid::reset; take the shortest anyway so a
+    // malformed grid cannot make shading index out of bounds.
+    let n = grid.len().min(grid.p.len()).min(grid.n.len()).min(grid.ng.len()).min(grid.cs.len()).min(grid.os.len());
+    grid.ci.resize(n, Vec3::ZERO);
+    grid.oi.resize(n, Vec3::ZERO);
+    grid.oi[..n].copy_from_slice(&grid.os[..n]);
+
+    let kind = surface.kind;
+    if kind == SurfaceKind::Constant {
+        for i in 0..n {
+            grid.ci[i] = grid.os[i] * grid.cs[i];
+        }
+        return;
+    }
+    if kind == SurfaceKind::DefaultSurface {
+        for i in 0..n {
+            let incident = if orthographic { Vec3::Z } else { grid.p[i].normalize_or_zero() };
+            let facing = grid.n[i].normalize_or_zero().dot(incident).abs();
+            grid.ci[i] = grid.os[i] * grid.cs[i] * (0.2 + 0.8 * facing);
+        }
+        return;
+    }
+
+    let (ambient, prepared) = prepare_lights(lights);
+    let wants_diffuse = matches!(kind, SurfaceKind::Matte | SurfaceKind::Plastic | SurfaceKind::PaintedPlastic);
+    let wants_specular = kind != SurfaceKind::Matte;
+    let colored_specular = matches!(kind, SurfaceKind::Plastic | SurfaceKind::PaintedPlastic);
+    let Grid { p: positions, n: normals, ng: geometric_normals, cs, os, ci: out_ci, vars, .. } = grid;
+    let overrides = Overrides::find(vars, n);
+
+    for i in 0..n {
+        let p = positions[i];
+        let incident = if orthographic { Vec3::Z } else { p };
+        let view = -incident.normalize_or_zero();
+        let nf = facing_normal(normals[i], geometric_normals[i], incident, view);
+
+        let mut diffuse = Vec3::ZERO;
+        let mut specular = Vec3::ZERO;
+        if !prepared.is_empty() {
+            let exponent = if wants_specular {
+                options.specular.exponent(pick(overrides.roughness, i, surface.roughness).max(super::MIN_ROUGHNESS))
+            } else {
+                0.0
+            };
+            for light in &prepared {
+                let Some((to_light, cl)) = light.at(p) else { continue };
+                // illuminance(P, N, PI/2): lights behind the surface contribute nothing.
+                let cos_light = nf.dot(to_light);
+                if cos_light <= 0.0 {
+                    continue;
+                }
+                if wants_diffuse {
+                    diffuse += cl * cos_light;
+                }
+                if wants_specular {
+                    let half = (to_light + view).normalize_or_zero();
+                    specular += cl * nf.dot(half).max(0.0).powf(exponent);
+                }
+            }
+        }
+
+        let ka = pick(overrides.ka, i, surface.ka);
+        let base = match kind {
+            SurfaceKind::Matte => ambient * ka + diffuse * pick(overrides.kd, i, surface.kd),
+            SurfaceKind::Metal | SurfaceKind::ShinyMetal => ambient * ka + specular * pick(overrides.ks, i, surface.ks),
+            _ => ambient * ka + diffuse * pick(overrides.kd, i, surface.kd),
+        };
+        let mut ci = cs[i] * base;
+        if colored_specular {
+            let spec_color = match overrides.specular_color {
+                Some(v) => Vec3::new(v[3 * i], v[3 * i + 1], v[3 * i + 2]),
+                None => Vec3::from(surface.specular_color),
+            };
+            ci += spec_color * pick(overrides.ks, i, surface.ks) * specular;
+        }
+        out_ci[i] = os[i] * ci;
+    }
+}
+
+/// `faceforward(normalize(N), I)` with RSL's default reference `Ng`: flips the shading normal
+/// when the geometric normal faces along I. Degenerate normals fall back to the other normal,
+/// then to the viewer, so the result is always unit length or the viewer direction.
+#[inline]
+fn facing_normal(n: Vec3, ng: Vec3, incident: Vec3, view: Vec3) -> Vec3 {
+    let mut shading = n.normalize_or_zero();
+    if shading == Vec3::ZERO {
+        shading = ng.normalize_or_zero();
+        if shading == Vec3::ZERO {
+            return view;
+        }
+    }
+    let reference = if ng == Vec3::ZERO { shading } else { ng };
+    if incident.dot(reference) > 0.0 { -shading } else { shading }
+}
