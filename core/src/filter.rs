@@ -3,8 +3,16 @@
 //!
 //! CONTRACT (helper E): [`Filter::weight`] is the filter value at offset (dx, dy) pixels from the
 //! pixel centre; zero outside `xwidth/2 × ywidth/2`.
+//!
+//! Weights need not be normalised: the hider divides by the sum of the weights it used. The
+//! formulas follow RISpec 3.2 Appendix E where it defines them (box, triangle, catmull-rom,
+//! gaussian, sinc); the others use their usual textbook definitions scaled to the filter box.
 
 use serde::{Deserialize, Serialize};
+
+/// Below this full width (pixels) an axis is treated as a point filter: the hider then uses a
+/// 1×1 box over the pixel's own samples, and no formula ever divides by a vanishing width.
+pub const POINT_FILTER_WIDTH: f32 = 1e-3;
 
 /// Which filter function.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -66,9 +74,221 @@ impl Filter {
     pub fn radius(&self) -> (f32, f32) {
         (self.xwidth * 0.5, self.ywidth * 0.5)
     }
+    /// True when either width is too small (or not a number) to filter with: the hider then
+    /// reconstructs each pixel from its own samples only, with equal weights.
+    pub fn is_point(&self) -> bool {
+        !(self.xwidth >= POINT_FILTER_WIDTH && self.ywidth >= POINT_FILTER_WIDTH)
+    }
     /// Filter weight at offset (dx, dy) from the pixel centre.
     pub fn weight(&self, dx: f32, dy: f32) -> f32 {
-        let (rx, ry) = self.radius();
-        if dx.abs() > rx || dy.abs() > ry { 0.0 } else { 1.0 }
+        // Guard every division below: a point filter has no extent but its centre.
+        let xw = self.xwidth.max(POINT_FILTER_WIDTH);
+        let yw = self.ywidth.max(POINT_FILTER_WIDTH);
+        let (rx, ry) = (xw * 0.5, yw * 0.5);
+        let (ax, ay) = (dx.abs(), dy.abs());
+        // `!(<=)` also rejects NaN offsets.
+        if !(ax <= rx && ay <= ry) {
+            return 0.0;
+        }
+        match self.kind {
+            FilterKind::Box => 1.0,
+            FilterKind::Triangle => ((rx - ax) / rx) * ((ry - ay) / ry),
+            FilterKind::Gaussian => {
+                // RISpec: offsets scaled so the half-width maps to 1, then exp(-2 r²).
+                let x = dx * 2.0 / xw;
+                let y = dy * 2.0 / yw;
+                (-2.0 * (x * x + y * y)).exp()
+            }
+            FilterKind::SeparableGaussian => gaussian_1d(dx * 2.0 / xw) * gaussian_1d(dy * 2.0 / yw),
+            FilterKind::CatmullRom => {
+                // RISpec: radial, in unscaled pixels, support r < 2 (then clipped by the box).
+                let r2 = dx * dx + dy * dy;
+                let r = r2.sqrt();
+                if r >= 2.0 {
+                    0.0
+                } else if r < 1.0 {
+                    3.0 * r * r2 - 5.0 * r2 + 2.0
+                } else {
+                    -r * r2 + 5.0 * r2 - 8.0 * r + 4.0
+                }
+            }
+            FilterKind::Sinc => windowed_sinc(dx, xw) * windowed_sinc(dy, yw),
+            FilterKind::Mitchell => {
+                // The cubic lives on [-2, 2]: map the half-width onto 2.
+                mitchell_1d(dx * 4.0 / xw) * mitchell_1d(dy * 4.0 / yw)
+            }
+            FilterKind::BlackmanHarris => blackman_harris_1d(dx, xw) * blackman_harris_1d(dy, yw),
+            FilterKind::Disk => {
+                let (x, y) = (dx / rx, dy / ry);
+                if x * x + y * y <= 1.0 { 1.0 } else { 0.0 }
+            }
+        }
+    }
+}
+
+fn gaussian_1d(x: f32) -> f32 {
+    (-2.0 * x * x).exp()
+}
+
+/// RISpec 3.2 sinc: `sin(πx)/(πx)` times a cosine window `cos(πx / (2·width))`.
+fn windowed_sinc(x: f32, width: f32) -> f32 {
+    if x == 0.0 {
+        return 1.0;
+    }
+    let px = x * std::f32::consts::PI;
+    (0.5 * px / width).cos() * px.sin() / px
+}
+
+/// Mitchell–Netravali cubic with B = C = 1/3, support |x| < 2.
+fn mitchell_1d(x: f32) -> f32 {
+    const B: f32 = 1.0 / 3.0;
+    const C: f32 = 1.0 / 3.0;
+    let x = x.abs();
+    let x2 = x * x;
+    let x3 = x2 * x;
+    let v = if x < 1.0 {
+        (12.0 - 9.0 * B - 6.0 * C) * x3 + (-18.0 + 12.0 * B + 6.0 * C) * x2 + (6.0 - 2.0 * B)
+    } else if x < 2.0 {
+        (-B - 6.0 * C) * x3 + (6.0 * B + 30.0 * C) * x2 + (-12.0 * B - 48.0 * C) * x + (8.0 * B + 24.0 * C)
+    } else {
+        0.0
+    };
+    v / 6.0
+}
+
+/// Four-term Blackman–Harris window stretched over the full width, peak at the centre.
+fn blackman_harris_1d(x: f32, width: f32) -> f32 {
+    const A0: f32 = 0.35875;
+    const A1: f32 = 0.48829;
+    const A2: f32 = 0.14128;
+    const A3: f32 = 0.01168;
+    // The textbook window over n/N = x/width + 1/2, rewritten around the centre (the half-period
+    // shift flips the odd terms' signs) so that it is exactly even in x.
+    let t = std::f32::consts::TAU * (x / width);
+    (A0 + A1 * t.cos() + A2 * (2.0 * t).cos() + A3 * (3.0 * t).cos()).max(0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const ALL: [FilterKind; 9] = [
+        FilterKind::Box,
+        FilterKind::Triangle,
+        FilterKind::Gaussian,
+        FilterKind::CatmullRom,
+        FilterKind::Sinc,
+        FilterKind::Mitchell,
+        FilterKind::SeparableGaussian,
+        FilterKind::BlackmanHarris,
+        FilterKind::Disk,
+    ];
+
+    fn f(kind: FilterKind, xw: f32, yw: f32) -> Filter {
+        Filter { kind, xwidth: xw, ywidth: yw }
+    }
+
+    fn close(a: f32, b: f32) -> bool {
+        (a - b).abs() <= 1e-5 * b.abs().max(1.0)
+    }
+
+    #[test]
+    fn names_parse() {
+        assert_eq!(Filter::kind_from_name("catmull-rom"), Some(FilterKind::CatmullRom));
+        assert_eq!(Filter::kind_from_name("separable-gaussian"), Some(FilterKind::SeparableGaussian));
+        assert_eq!(Filter::kind_from_name("blackman-harris"), Some(FilterKind::BlackmanHarris));
+        assert_eq!(Filter::kind_from_name("lanczos"), None);
+    }
+
+    #[test]
+    fn hand_computed_weights() {
+        // box
+        assert_eq!(f(FilterKind::Box, 1.0, 1.0).weight(0.49, -0.5), 1.0);
+        assert_eq!(f(FilterKind::Box, 1.0, 1.0).weight(0.51, 0.0), 0.0);
+        // triangle: linear falloff per axis
+        assert!(close(f(FilterKind::Triangle, 2.0, 2.0).weight(0.5, 0.0), 0.5));
+        assert!(close(f(FilterKind::Triangle, 2.0, 4.0).weight(0.5, 1.0), 0.5 * 0.5));
+        // gaussian: width 2 → x' = x, exp(-2·0.25) at 0.5
+        assert!(close(f(FilterKind::Gaussian, 2.0, 2.0).weight(0.5, 0.0), (-0.5f32).exp()));
+        // width 4 → x' = x/2: at (1, 1) exp(-2·(0.25+0.25)) = exp(-1)
+        assert!(close(f(FilterKind::Gaussian, 4.0, 4.0).weight(1.0, 1.0), (-1.0f32).exp()));
+        // catmull-rom (RISpec radial form, unscaled)
+        let cr = f(FilterKind::CatmullRom, 4.0, 4.0);
+        assert!(close(cr.weight(0.0, 0.0), 2.0));
+        assert!(close(cr.weight(0.5, 0.0), 1.125));
+        assert!(close(cr.weight(1.0, 0.0), 0.0));
+        assert!(close(cr.weight(1.5, 0.0), -0.125));
+        assert!(close(cr.weight(0.0, 1.5), -0.125));
+        // sinc: 1 at the centre; sin(π/2)/(π/2)·cos(π/16) at 0.5 with width 4
+        let s = f(FilterKind::Sinc, 4.0, 4.0);
+        assert_eq!(s.weight(0.0, 0.0), 1.0);
+        let expect = (std::f32::consts::PI / 16.0).cos() * 2.0 / std::f32::consts::PI;
+        assert!(close(s.weight(0.5, 0.0), expect));
+        assert!(s.weight(1.0, 0.0).abs() < 1e-6, "first zero of the sinc");
+        // mitchell (B = C = 1/3), width 4 → unscaled: 16/18 at 0, 1/18 at 1, 0 at 2
+        let m = f(FilterKind::Mitchell, 4.0, 4.0);
+        assert!(close(m.weight(0.0, 0.0), (16.0 / 18.0) * (16.0 / 18.0)));
+        assert!(close(m.weight(1.0, 0.0), (1.0 / 18.0) * (16.0 / 18.0)));
+        assert!(m.weight(2.0, 0.0).abs() < 1e-6);
+        // blackman-harris: peak a0+a1+a2+a3 = 1 at the centre, ~0 at the edge
+        let bh = f(FilterKind::BlackmanHarris, 3.0, 3.0);
+        assert!(close(bh.weight(0.0, 0.0), 1.0));
+        assert!(bh.weight(1.5, 0.0) < 1e-4);
+        // disk: an ellipse inscribed in the box
+        let d = f(FilterKind::Disk, 2.0, 2.0);
+        assert_eq!(d.weight(0.7, 0.7), 1.0);
+        assert_eq!(d.weight(0.8, 0.8), 0.0);
+    }
+
+    #[test]
+    fn separable_gaussian_matches_the_radial_form_inside_its_box() {
+        let a = f(FilterKind::Gaussian, 3.0, 2.0);
+        let b = f(FilterKind::SeparableGaussian, 3.0, 2.0);
+        for &(x, y) in &[(0.0, 0.0), (0.3, -0.7), (1.4, 0.9), (-1.5, 1.0)] {
+            assert!(close(a.weight(x, y), b.weight(x, y)));
+        }
+    }
+
+    #[test]
+    fn weights_vanish_outside_the_box() {
+        for kind in ALL {
+            let fl = f(kind, 2.0, 3.0);
+            assert_eq!(fl.weight(1.01, 0.0), 0.0, "{kind:?}");
+            assert_eq!(fl.weight(0.0, -1.51), 0.0, "{kind:?}");
+            assert_eq!(fl.weight(f32::NAN, 0.0), 0.0, "{kind:?}");
+        }
+    }
+
+    #[test]
+    fn zero_width_is_a_finite_point_filter() {
+        for kind in ALL {
+            let fl = f(kind, 0.0, 0.0);
+            assert!(fl.is_point());
+            assert!(fl.weight(0.0, 0.0).is_finite(), "{kind:?}");
+            assert_eq!(fl.weight(0.1, 0.0), 0.0, "{kind:?}");
+            assert!(f(kind, f32::NAN, 1.0).is_point());
+            assert!(!f(kind, 1.0, 1.0).is_point());
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn weights_are_symmetric_and_finite(
+            k in 0usize..9, xw in 0.5f32..8.0, yw in 0.5f32..8.0, dx in -5.0f32..5.0, dy in -5.0f32..5.0,
+        ) {
+            let fl = f(ALL[k], xw, yw);
+            let w = fl.weight(dx, dy);
+            prop_assert!(w.is_finite());
+            prop_assert_eq!(w, fl.weight(-dx, dy));
+            prop_assert_eq!(w, fl.weight(dx, -dy));
+            prop_assert_eq!(w, fl.weight(-dx, -dy));
+        }
+
+        #[test]
+        fn centre_weight_is_the_largest(k in 0usize..9, xw in 0.5f32..8.0, dx in -4.0f32..4.0, dy in -4.0f32..4.0) {
+            let fl = f(ALL[k], xw, xw);
+            prop_assert!(fl.weight(dx, dy) <= fl.weight(0.0, 0.0) + 1e-6);
+        }
     }
 }

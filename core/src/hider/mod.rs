@@ -8,10 +8,32 @@
 //! - [`BucketHider::sample`] samples every visible micropolygon of a grid that overlaps the
 //!   bucket's sample region; equal depths are broken by `ShadedGrid::key` then micropolygon index.
 //! - [`BucketHider::resolve`] filters the bucket's own pixels.
+//!
+//! Layout: the sample region (bucket grown by [`sample_margin`]) is one grid of strata,
+//! `samples_x` per pixel across and `samples_y` down, stored row-major. A micropolygon's raster
+//! bound maps to a rectangle of strata directly, so only samples that can be inside it are tested.
+//! Positions are kept relative to the region's top-left corner: small numbers, so the f32 jitter
+//! keeps its resolution anywhere in a large image.
+//!
+//! Determinism: what a sample holds depends only on the *set* of hits it received. Opaque hits
+//! are kept by the smallest (z, key, micropolygon index); visible points are sorted by the same
+//! order (then by their colour bits) before compositing; filtering sums samples in a fixed order.
+
+mod jitter;
+mod raster;
+
+pub use jitter::{mix64, sample_hash, sample_jitter};
 
 use crate::filter::Filter;
-use crate::shaded::ShadedGrid;
+use crate::shaded::{PrimKey, ShadedGrid};
+use glam::Vec3;
+use raster::{Triangle, strata_range};
 use serde::{Deserialize, Serialize};
+
+/// Largest number of strata per pixel along one axis; larger requests are clamped.
+pub const MAX_SAMPLES_PER_AXIS: u32 = 64;
+/// Largest sample margin (pixels) around a bucket; wider filters are clamped to it.
+pub const MAX_MARGIN: u32 = 16;
 
 /// How the z output combines the depths of a pixel's samples.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -67,6 +89,70 @@ pub struct BucketPixels {
     pub z: Vec<f32>,
 }
 
+/// Counters accumulated by a hider since it was made (for `--stats`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HiderStats {
+    /// Visible micropolygons whose bound met a sample region.
+    pub micropolygons: u64,
+    /// Point-in-micropolygon tests made.
+    pub sample_tests: u64,
+    /// Tests that hit (inside, within near/far).
+    pub sample_hits: u64,
+    /// Visible points stored in transparency lists.
+    pub visible_points: u64,
+}
+
+/// The sample margin in pixels (x, y) that a bucket adds on each side for `filter`.
+///
+/// Pixel `p` holds samples in `[p, p+1)`; a bucket pixel's filter reaches `radius` from its
+/// centre, so pixels up to `ceil(radius - 0.5)` away can contribute. A point filter needs none.
+pub fn sample_margin(filter: &Filter) -> (u32, u32) {
+    if filter.is_point() {
+        return (0, 0);
+    }
+    let (rx, ry) = filter.radius();
+    let m = |r: f32| ((r - 0.5).ceil().max(0.0) as u32).min(MAX_MARGIN);
+    (m(rx), m(ry))
+}
+
+/// Sentinel "no list" / "no hit" values.
+const NO_POINT: u32 = u32::MAX;
+const NO_HIT: u128 = u128::MAX;
+
+/// The total tie-break order of a hit after depth: primitive id, split path, micropolygon.
+#[inline]
+fn tie_key(key: PrimKey, mp: u32) -> u128 {
+    (u128::from(key.id) << 96) | (u128::from(key.path) << 32) | u128::from(mp)
+}
+
+/// A semi-transparent hit kept for compositing (transparent frames only).
+#[derive(Clone, Copy, Debug)]
+struct VisPoint {
+    z: f32,
+    matte: bool,
+    next: u32,
+    tie: u128,
+    ci: [f32; 3],
+    oi: [f32; 3],
+}
+
+impl VisPoint {
+    /// Depth, then key, then the colour bits: a total order, so sorting is deterministic even
+    /// when a scene repeats a key.
+    fn order(&self, o: &VisPoint) -> std::cmp::Ordering {
+        let bits = |p: &VisPoint| {
+            let mut b = [0u32; 7];
+            for k in 0..3 {
+                b[k] = p.ci[k].to_bits();
+                b[k + 3] = p.oi[k].to_bits();
+            }
+            b[6] = u32::from(p.matte);
+            b
+        };
+        self.z.total_cmp(&o.z).then(self.tie.cmp(&o.tie)).then_with(|| bits(self).cmp(&bits(o)))
+    }
+}
+
 /// Reusable per-bucket sampling state.
 #[derive(Debug, Default)]
 pub struct BucketHider {
@@ -74,6 +160,35 @@ pub struct BucketHider {
     y0: u32,
     x1: u32,
     y1: u32,
+    /// Region origin (absolute pixels, may be negative) and size in pixels.
+    ox: i64,
+    oy: i64,
+    margin_x: usize,
+    margin_y: usize,
+    region_w: usize,
+    region_h: usize,
+    /// Strata per pixel and per region row / column.
+    sx: usize,
+    sy: usize,
+    strata_w: usize,
+    strata_h: usize,
+    transparency: bool,
+    track_second: bool,
+    /// Per stratum: position relative to the region origin.
+    pos: Vec<[f32; 2]>,
+    /// Per stratum: nearest opaque hit.
+    z: Vec<f32>,
+    tie: Vec<u128>,
+    rgba: Vec<[f32; 4]>,
+    /// Per stratum: second-nearest opaque depth (only for `DepthFilter::Midpoint`).
+    z2: Vec<f32>,
+    /// Per stratum: head of its visible-point list (only in transparent frames).
+    heads: Vec<u32>,
+    points: Vec<VisPoint>,
+    /// Resolve scratch.
+    composite: Vec<[f32; 4]>,
+    sorted: Vec<VisPoint>,
+    stats: HiderStats,
 }
 
 impl BucketHider {
@@ -84,24 +199,385 @@ impl BucketHider {
     /// Starts a bucket covering pixels `x0..x1, y0..y1` (the sample region is that rectangle
     /// grown by the filter radius).
     pub fn begin(&mut self, cfg: &HiderConfig, x0: u32, y0: u32, x1: u32, y1: u32) {
-        let _ = cfg;
-        (self.x0, self.y0, self.x1, self.y1) = (x0, y0, x1, y1);
+        (self.x0, self.y0, self.x1, self.y1) = (x0, y0, x1.max(x0), y1.max(y0));
+        let (mx, my) = sample_margin(&cfg.filter);
+        self.margin_x = mx as usize;
+        self.margin_y = my as usize;
+        self.ox = i64::from(x0) - i64::from(mx);
+        self.oy = i64::from(y0) - i64::from(my);
+        self.region_w = (self.x1 - x0) as usize + 2 * self.margin_x;
+        self.region_h = (self.y1 - y0) as usize + 2 * self.margin_y;
+        if self.x1 == x0 || self.y1 == y0 {
+            self.region_w = 0;
+            self.region_h = 0;
+        }
+        self.sx = cfg.samples_x.clamp(1, MAX_SAMPLES_PER_AXIS) as usize;
+        self.sy = cfg.samples_y.clamp(1, MAX_SAMPLES_PER_AXIS) as usize;
+        self.strata_w = self.region_w * self.sx;
+        self.strata_h = self.region_h * self.sy;
+        self.transparency = cfg.transparency;
+        self.track_second = cfg.depth_filter == DepthFilter::Midpoint;
+        let n = self.strata_w * self.strata_h;
+
+        self.pos.clear();
+        self.pos.reserve(n);
+        let (sxf, syf) = (self.sx as f32, self.sy as f32);
+        for row in 0..self.strata_h {
+            let py = self.oy + (row / self.sy) as i64;
+            let j = row % self.sy;
+            for col in 0..self.strata_w {
+                let px = self.ox + (col / self.sx) as i64;
+                let i = col % self.sx;
+                let (jx, jy) = if cfg.jitter {
+                    sample_jitter(px, py, (j * self.sx + i) as u32, cfg.seed)
+                } else {
+                    (0.5, 0.5)
+                };
+                self.pos.push([
+                    inside_pixel((col as f32 + jx) / sxf, col / self.sx),
+                    inside_pixel((row as f32 + jy) / syf, row / self.sy),
+                ]);
+            }
+        }
+        reset(&mut self.z, n, f32::INFINITY);
+        reset(&mut self.tie, n, NO_HIT);
+        reset(&mut self.rgba, n, [0.0; 4]);
+        // Effects on demand: these stay empty (never allocated) unless the frame needs them.
+        reset(&mut self.z2, if self.track_second { n } else { 0 }, f32::INFINITY);
+        reset(&mut self.heads, if self.transparency { n } else { 0 }, NO_POINT);
+        self.points.clear();
     }
     /// Samples a shaded grid.
     pub fn sample(&mut self, cfg: &HiderConfig, grid: &ShadedGrid) {
-        let _ = (cfg, grid);
+        if self.strata_w == 0 || self.strata_h == 0 || grid.nu == 0 || grid.nv == 0 {
+            return;
+        }
+        let (nu, nv) = (grid.nu as usize, grid.nv as usize);
+        let nvert = (nu + 1) * (nv + 1);
+        let oi_ok = grid.oi.len() == nvert || grid.oi.is_empty();
+        if grid.pos.len() != nvert || grid.ci.len() != nvert || !oi_ok || !(grid.visible.is_empty() || grid.visible.len() == nu * nv) {
+            tracing::warn!(key = ?grid.key, nu, nv, "shaded grid with inconsistent array sizes skipped");
+            return;
+        }
+        let (ox, oy) = (self.ox as f32, self.oy as f32);
+        let (rw, rh) = (self.region_w as f32, self.region_h as f32);
+        if !grid.bound.is_empty() {
+            // Closed-interval test: a sample may sit exactly on the region's edge.
+            let b = grid.bound;
+            if b.max.x < ox || b.min.x > ox + rw || b.max.y < oy || b.min.y > oy + rh {
+                return;
+            }
+        }
+        let (near, far) = (cfg.near, cfg.far);
+        let row = nu + 1;
+        for iv in 0..nv {
+            for iu in 0..nu {
+                let mp = iv * nu + iu;
+                if !grid.is_visible(mp) {
+                    continue;
+                }
+                let k0 = iv * row + iu;
+                let verts = [k0, k0 + 1, k0 + row + 1, k0 + row];
+                let p = verts.map(|k| grid.pos[k]);
+                if !p.iter().all(|v| v.is_finite()) {
+                    continue;
+                }
+                let quad = p.map(|v| [v.x - ox, v.y - oy]);
+                let (mut minx, mut maxx, mut miny, mut maxy) = (quad[0][0], quad[0][0], quad[0][1], quad[0][1]);
+                let (mut minz, mut maxz) = (p[0].z, p[0].z);
+                for k in 1..4 {
+                    minx = minx.min(quad[k][0]);
+                    maxx = maxx.max(quad[k][0]);
+                    miny = miny.min(quad[k][1]);
+                    maxy = maxy.max(quad[k][1]);
+                    minz = minz.min(p[k].z);
+                    maxz = maxz.max(p[k].z);
+                }
+                if maxx < 0.0 || minx > rw || maxy < 0.0 || miny > rh || maxz < near || minz > far {
+                    continue;
+                }
+                let Some((clo, chi)) = strata_range(minx, maxx, self.sx as f32, self.strata_w) else { continue };
+                let Some((rlo, rhi)) = strata_range(miny, maxy, self.sy as f32, self.strata_h) else { continue };
+                let tris = [Triangle::new(&quad, [0, 1, 2]), Triangle::new(&quad, [0, 2, 3])];
+                if tris[0].is_none() && tris[1].is_none() {
+                    continue;
+                }
+                self.stats.micropolygons += 1;
+                let mpoly = Micropolygon { grid, verts, z: p.map(|v| v.z), tie: tie_key(grid.key, mp as u32), tris };
+                for r in rlo..=rhi {
+                    let base = r * self.strata_w;
+                    for c in clo..=chi {
+                        self.sample_one(&mpoly, base + c, near, far);
+                    }
+                }
+            }
+        }
+    }
+    /// Tests one sample against a micropolygon and records the hit.
+    #[inline]
+    fn sample_one(&mut self, mp: &Micropolygon<'_>, idx: usize, near: f32, far: f32) {
+        self.stats.sample_tests += 1;
+        let [x, y] = self.pos[idx];
+        let Some((tri, w)) = mp.tris.iter().flatten().find_map(|t| t.barycentric(x, y).map(|w| (t, w))) else {
+            return;
+        };
+        let c = tri.corners.map(|k| k as usize);
+        // Interpolated as offsets from the first corner so that a constant value stays exact.
+        let z0 = mp.z[c[0]];
+        let z = z0 + w[1] * (mp.z[c[1]] - z0) + w[2] * (mp.z[c[2]] - z0);
+        if !(z >= near && z <= far) {
+            return;
+        }
+        self.stats.sample_hits += 1;
+        let grid = mp.grid;
+        let interp = |attr: &[Vec3]| -> Vec3 {
+            if grid.smooth {
+                let a0 = attr[mp.verts[c[0]]];
+                a0 + w[1] * (attr[mp.verts[c[1]]] - a0) + w[2] * (attr[mp.verts[c[2]]] - a0)
+            } else {
+                attr[mp.verts[0]]
+            }
+        };
+        let opacity = if self.transparency && !grid.oi.is_empty() { Some(interp(&grid.oi).clamp(Vec3::ZERO, Vec3::ONE)) } else { None };
+        let nearer = z < self.z[idx] || (z == self.z[idx] && mp.tie < self.tie[idx]);
+        match opacity {
+            Some(oi) if oi.min_element() < 1.0 => {
+                // Semi-transparent: keep it unless an opaque hit already hides it.
+                if !nearer {
+                    return;
+                }
+                let Ok(index) = u32::try_from(self.points.len()) else { return };
+                if index == NO_POINT {
+                    return;
+                }
+                let ci = if grid.matte { Vec3::ZERO } else { interp(&grid.ci) };
+                self.points.push(VisPoint {
+                    z,
+                    matte: grid.matte,
+                    next: self.heads[idx],
+                    tie: mp.tie,
+                    ci: ci.to_array(),
+                    oi: oi.to_array(),
+                });
+                self.heads[idx] = index;
+                self.stats.visible_points += 1;
+            }
+            _ => {
+                if nearer {
+                    if self.track_second {
+                        self.z2[idx] = self.z[idx];
+                    }
+                    self.z[idx] = z;
+                    self.tie[idx] = mp.tie;
+                    self.rgba[idx] = if grid.matte { [0.0; 4] } else { interp(&grid.ci).extend(1.0).to_array() };
+                } else if self.track_second && z < self.z2[idx] {
+                    self.z2[idx] = z;
+                }
+            }
+        }
     }
     /// Filters the bucket's pixels into `out`.
     pub fn resolve(&mut self, cfg: &HiderConfig, out: &mut BucketPixels) {
-        let _ = cfg;
         out.x0 = self.x0;
         out.y0 = self.y0;
         out.width = self.x1 - self.x0;
         out.height = self.y1 - self.y0;
-        let n = (out.width * out.height) as usize;
+        let n = (out.width as usize) * (out.height as usize);
         out.rgba.clear();
         out.rgba.resize(n, [0.0; 4]);
         out.z.clear();
         out.z.resize(n, f32::INFINITY);
+        if n == 0 || self.strata_w == 0 {
+            return;
+        }
+        if self.transparency {
+            self.composite_lists();
+        }
+        let samples: &[[f32; 4]] = if self.transparency { &self.composite } else { &self.rgba };
+        let filter = cfg.filter;
+        let point = filter.is_point();
+        let (rx, ry) = filter.radius();
+        let (sxf, syf) = (self.sx as f32, self.sy as f32);
+        for by in 0..out.height as usize {
+            let ly = by + self.margin_y;
+            for bx in 0..out.width as usize {
+                let lx = bx + self.margin_x;
+                let own_cols = (lx * self.sx, (lx + 1) * self.sx - 1);
+                let own_rows = (ly * self.sy, (ly + 1) * self.sy - 1);
+                let (cx, cy) = (lx as f32 + 0.5, ly as f32 + 0.5);
+                let mut acc = [0.0f64; 4];
+                let mut wsum = 0.0f64;
+                if !point {
+                    let cols = strata_range(cx - rx, cx + rx, sxf, self.strata_w);
+                    let rows = strata_range(cy - ry, cy + ry, syf, self.strata_h);
+                    if let (Some((clo, chi)), Some((rlo, rhi))) = (cols, rows) {
+                        for r in rlo..=rhi {
+                            for c in clo..=chi {
+                                let idx = r * self.strata_w + c;
+                                let [x, y] = self.pos[idx];
+                                let w = filter.weight(x - cx, y - cy);
+                                if w != 0.0 {
+                                    let w = f64::from(w);
+                                    let s = samples[idx];
+                                    for k in 0..4 {
+                                        acc[k] += w * f64::from(s[k]);
+                                    }
+                                    wsum += w;
+                                }
+                            }
+                        }
+                    }
+                }
+                if wsum.is_nan() || wsum <= 1e-12 {
+                    // Point filter, or weights that cancel out: the pixel's own samples, equally.
+                    acc = [0.0; 4];
+                    wsum = 0.0;
+                    for r in own_rows.0..=own_rows.1 {
+                        for c in own_cols.0..=own_cols.1 {
+                            let s = samples[r * self.strata_w + c];
+                            for k in 0..4 {
+                                acc[k] += f64::from(s[k]);
+                            }
+                            wsum += 1.0;
+                        }
+                    }
+                }
+                let o = by * out.width as usize + bx;
+                out.rgba[o] = acc.map(|a| (a / wsum) as f32);
+                out.z[o] = self.pixel_depth(cfg.depth_filter, own_rows, own_cols);
+            }
+        }
+    }
+    /// Composites every sample's visible points front to back over its opaque hit.
+    fn composite_lists(&mut self) {
+        let n = self.heads.len();
+        self.composite.clear();
+        self.composite.reserve(n);
+        for idx in 0..n {
+            let mut p = self.heads[idx];
+            if p == NO_POINT {
+                self.composite.push(self.rgba[idx]);
+                continue;
+            }
+            self.sorted.clear();
+            while p != NO_POINT {
+                let vp = self.points[p as usize];
+                self.sorted.push(vp);
+                p = vp.next;
+            }
+            self.sorted.sort_unstable_by(VisPoint::order);
+            let (zb, tb) = (self.z[idx], self.tie[idx]);
+            let mut trans = Vec3::ONE;
+            let mut colour = Vec3::ZERO;
+            let mut alpha = 0.0f32;
+            for vp in &self.sorted {
+                // Points behind the final opaque hit were stored before it arrived: skip them.
+                if vp.z > zb || (vp.z == zb && vp.tie > tb) {
+                    continue;
+                }
+                let oi = Vec3::from_array(vp.oi);
+                if !vp.matte {
+                    colour += trans * Vec3::from_array(vp.ci);
+                    alpha += (trans * oi).element_sum() / 3.0;
+                }
+                trans *= Vec3::ONE - oi;
+                if trans.max_element() <= 0.0 {
+                    break;
+                }
+            }
+            if tb != NO_HIT {
+                let s = self.rgba[idx];
+                colour += trans * Vec3::new(s[0], s[1], s[2]);
+                alpha += trans.element_sum() / 3.0 * s[3];
+            }
+            self.composite.push(colour.extend(alpha).to_array());
+        }
+    }
+    /// The z output of one pixel from its own strata.
+    fn pixel_depth(&self, mode: DepthFilter, rows: (usize, usize), cols: (usize, usize)) -> f32 {
+        let mut best = match mode {
+            DepthFilter::Max => f32::NEG_INFINITY,
+            _ => f32::INFINITY,
+        };
+        let (mut sum, mut hits) = (0.0f64, 0u32);
+        for r in rows.0..=rows.1 {
+            for c in cols.0..=cols.1 {
+                let idx = r * self.strata_w + c;
+                let z = self.z[idx];
+                let hit = self.tie[idx] != NO_HIT;
+                match mode {
+                    DepthFilter::Min => best = best.min(z),
+                    DepthFilter::Max if hit => best = best.max(z),
+                    DepthFilter::Average if hit => {
+                        sum += f64::from(z);
+                        hits += 1;
+                    }
+                    DepthFilter::Midpoint if hit => {
+                        // No surface behind: the midpoint is at infinity (nothing to shadow).
+                        let z2 = self.z2.get(idx).copied().unwrap_or(f32::INFINITY);
+                        best = best.min(if z2.is_finite() { 0.5 * (z + z2) } else { f32::INFINITY });
+                    }
+                    _ => {}
+                }
+            }
+        }
+        match mode {
+            DepthFilter::Average if hits > 0 => (sum / f64::from(hits)) as f32,
+            DepthFilter::Average => f32::INFINITY,
+            DepthFilter::Max if best == f32::NEG_INFINITY => f32::INFINITY,
+            _ => best,
+        }
+    }
+    /// Cumulative counters since [`BucketHider::new`].
+    pub fn stats(&self) -> HiderStats {
+        self.stats
+    }
+    /// The current bucket's sample region in absolute pixels: `(x0, y0, x1, y1)`, exclusive
+    /// upper bounds; empty before the first [`BucketHider::begin`].
+    pub fn sample_region(&self) -> (i64, i64, i64, i64) {
+        (self.ox, self.oy, self.ox + self.region_w as i64, self.oy + self.region_h as i64)
+    }
+    /// Heap bytes held by the scratch buffers (capacity, for peak-memory accounting).
+    pub fn heap_bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.pos.capacity() * size_of::<[f32; 2]>()
+            + self.z.capacity() * size_of::<f32>()
+            + self.tie.capacity() * size_of::<u128>()
+            + self.rgba.capacity() * size_of::<[f32; 4]>()
+            + self.z2.capacity() * size_of::<f32>()
+            + self.composite.capacity() * size_of::<[f32; 4]>()
+            + self.visible_list_bytes()
+    }
+    /// Heap bytes held for visible-point lists: zero unless a transparent frame was sampled.
+    pub fn visible_list_bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.heads.capacity() * size_of::<u32>() + (self.points.capacity() + self.sorted.capacity()) * size_of::<VisPoint>()
     }
 }
+
+/// One micropolygon's per-sample inputs, set up once.
+struct Micropolygon<'a> {
+    grid: &'a ShadedGrid,
+    /// Grid vertex indices of corners (iu,iv), (iu+1,iv), (iu+1,iv+1), (iu,iv+1).
+    verts: [usize; 4],
+    z: [f32; 4],
+    tie: u128,
+    tris: [Option<Triangle>; 2],
+}
+
+/// Keeps a sample coordinate strictly inside its pixel `[p, p+1)`: rounding `(k + j) / s` can
+/// land exactly on `p + 1`, which would make a pixel-aligned edge cover 15 of 16 samples.
+#[inline]
+fn inside_pixel(v: f32, pixel: usize) -> f32 {
+    let end = (pixel + 1) as f32;
+    if v >= end { end.next_down() } else { v }
+}
+
+/// Clears `v` and refills it with `n` copies of `value`, keeping its capacity.
+fn reset<T: Copy>(v: &mut Vec<T>, n: usize, value: T) {
+    v.clear();
+    v.resize(n, value);
+}
+
+#[cfg(test)]
+mod tests;

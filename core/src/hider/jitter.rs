@@ -1,0 +1,74 @@
+//! Sample positions as a pure function of (pixel x, pixel y, sample index, frame seed).
+//!
+//! No random stream is shared between buckets or workers: whoever samples pixel (x, y) computes
+//! the same jitter for its n-th sample, which is what makes margin samples taken by two
+//! neighbouring buckets agree and output independent of scheduling.
+
+/// The splitmix64 finaliser: a bijective 64-bit mix with full avalanche.
+#[inline]
+pub fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// A 64-bit hash of one sample's identity.
+#[inline]
+pub fn sample_hash(px: i64, py: i64, sample: u32, seed: u32) -> u64 {
+    // Pixel coordinates are folded to 32 bits each: images are far smaller than 2^32 pixels.
+    let pixel = (px as u32 as u64) | ((py as u32 as u64) << 32);
+    let which = u64::from(sample) | (u64::from(seed) << 32);
+    mix64(pixel ^ mix64(which.wrapping_add(0x9e37_79b9_7f4a_7c15)))
+}
+
+/// Position of a sample inside its stratum, each coordinate in `[0, 1)` (24-bit resolution).
+#[inline]
+pub fn sample_jitter(px: i64, py: i64, sample: u32, seed: u32) -> (f32, f32) {
+    const SCALE: f32 = 1.0 / (1u32 << 24) as f32;
+    let h = sample_hash(px, py, sample, seed);
+    let jx = (h >> 40) as f32 * SCALE;
+    let jy = ((h >> 8) & 0x00ff_ffff) as f32 * SCALE;
+    (jx, jy)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jitter_is_a_pure_function_in_the_unit_square() {
+        for s in 0..64 {
+            let a = sample_jitter(17, -3, s, 99);
+            assert_eq!(a, sample_jitter(17, -3, s, 99));
+            assert!((0.0..1.0).contains(&a.0) && (0.0..1.0).contains(&a.1));
+        }
+        assert_ne!(sample_jitter(1, 2, 3, 4), sample_jitter(2, 1, 3, 4));
+        assert_ne!(sample_jitter(1, 2, 3, 4), sample_jitter(1, 2, 3, 5));
+    }
+
+    /// Chi-square of a 16×16 histogram of jitters over neighbouring pixels and sample indices.
+    /// 255 degrees of freedom: the 99.9 % quantile is about 330. The hash is fixed, so this
+    /// cannot flake; it fails if the mix is weak (e.g. without the inner mix it is in the 1000s).
+    #[test]
+    fn jitter_is_roughly_uniform_and_decorrelated() {
+        let mut hist = [0u32; 256];
+        let mut corr = 0.0f64;
+        let mut n = 0u32;
+        for py in 0..32 {
+            for px in 0..32 {
+                for s in 0..64 {
+                    let (x, y) = sample_jitter(px, py, s, 7);
+                    hist[((y * 16.0) as usize) * 16 + (x * 16.0) as usize] += 1;
+                    corr += f64::from(x - 0.5) * f64::from(y - 0.5);
+                    n += 1;
+                }
+            }
+        }
+        let expect = f64::from(n) / 256.0;
+        let chi2: f64 = hist.iter().map(|&c| (f64::from(c) - expect).powi(2) / expect).sum();
+        assert!(chi2 < 330.0, "chi2 {chi2}");
+        // Covariance of x and y: uniform independent → 0 ± ~1/(12·sqrt(n)).
+        let cov = corr / f64::from(n);
+        assert!(cov.abs() < 0.002, "cov {cov}");
+    }
+}
