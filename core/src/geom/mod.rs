@@ -13,6 +13,21 @@ use crate::rib::Request;
 use crate::shaded::PrimKey;
 use glam::Mat4;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+pub mod basis;
+pub mod dice;
+pub mod patch;
+pub mod polygon;
+pub mod primvar;
+pub mod quadric;
+#[cfg(test)]
+mod tests;
+
+pub use dice::Piece;
+pub use patch::PatchSet;
+pub use polygon::PolyMesh;
+pub use quadric::Quadric;
 
 /// What the scene builder knows when it turns a request into primitives.
 pub struct BuildCtx<'a> {
@@ -72,11 +87,94 @@ pub enum Decision {
     Split,
 }
 
-/// The shapes (filled by helper B).
+/// A rectangle of parameter space `[u0, u1] × [v0, v1]` of a primitive (a split piece).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ParamRange {
+    /// Start u.
+    pub u0: f32,
+    /// End u.
+    pub u1: f32,
+    /// Start v.
+    pub v0: f32,
+    /// End v.
+    pub v1: f32,
+}
+
+impl ParamRange {
+    /// The whole unit square.
+    pub const UNIT: ParamRange = ParamRange { u0: 0.0, u1: 1.0, v0: 0.0, v1: 1.0 };
+    /// Width along u.
+    pub fn du(&self) -> f32 {
+        self.u1 - self.u0
+    }
+    /// Width along v.
+    pub fn dv(&self) -> f32 {
+        self.v1 - self.v0
+    }
+    /// The two halves along u (`along_u`) or v.
+    pub fn halves(&self, along_u: bool) -> [ParamRange; 2] {
+        let mut a = *self;
+        let mut b = *self;
+        if along_u {
+            let m = 0.5 * (self.u0 + self.u1);
+            a.u1 = m;
+            b.u0 = m;
+        } else {
+            let m = 0.5 * (self.v0 + self.v1);
+            a.v1 = m;
+            b.v0 = m;
+        }
+        [a, b]
+    }
+}
+
+/// The shapes. Groups (`Patches`, `Faces`) split into their members first; members split in
+/// parameter space.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Shape {
-    /// Placeholder until the real shapes land.
-    Empty,
+    /// Patches `first..first+count` of a patch set, not yet separated.
+    Patches {
+        /// Shared patch data.
+        set: Arc<PatchSet>,
+        /// First patch.
+        first: u32,
+        /// Number of patches (≥ 2).
+        count: u32,
+    },
+    /// A parameter range of one bicubic Bezier patch (bilinear patches are degree-elevated).
+    Patch {
+        /// Shared patch data.
+        set: Arc<PatchSet>,
+        /// The patch.
+        index: u32,
+        /// Sub-range of the patch.
+        range: ParamRange,
+    },
+    /// Pieces `first..first+count` of a polygon mesh, not yet separated.
+    Faces {
+        /// Shared mesh data.
+        mesh: Arc<PolyMesh>,
+        /// First piece.
+        first: u32,
+        /// Number of pieces (≥ 2).
+        count: u32,
+    },
+    /// A parameter range of one bilinear piece of a polygon.
+    Face {
+        /// Shared mesh data.
+        mesh: Arc<PolyMesh>,
+        /// The piece.
+        index: u32,
+        /// Sub-range of the piece.
+        range: ParamRange,
+    },
+    /// A parameter range of a quadric.
+    Quadric {
+        /// The quadric.
+        quadric: Arc<Quadric>,
+        /// Sub-range (u along θ, v along the profile).
+        range: ParamRange,
+    },
 }
 
 /// A primitive (or a piece split from one), in camera space.
@@ -93,31 +191,156 @@ pub struct Prim {
 }
 
 /// Turns one geometry request into primitives appended to `out`.
+///
+/// Primitives with no surface (radius 0, sweep 0, only degenerate faces) add nothing and are not
+/// an error. Unimplemented geometry gives [`GeomError::Unsupported`].
 pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Result<(), GeomError> {
-    let _ = (ctx, out);
-    Err(GeomError::Unsupported(req.name().to_string()))
+    let shape = match req {
+        Request::Sphere { .. }
+        | Request::Cone { .. }
+        | Request::Cylinder { .. }
+        | Request::Hyperboloid { .. }
+        | Request::Paraboloid { .. }
+        | Request::Disk { .. }
+        | Request::Torus { .. } => {
+            quadric::build(req, ctx)?.map(|q| Shape::Quadric { quadric: Arc::new(q), range: ParamRange::UNIT })
+        }
+        Request::Patch { kind, params } => {
+            let n = if kind == "bilinear" { 2 } else { 4 };
+            patch::build_mesh(kind, n, "nonperiodic", n, "nonperiodic", params, ctx, true)?.map(patch_shape)
+        }
+        Request::PatchMesh { kind, nu, uwrap, nv, vwrap, params } => {
+            patch::build_mesh(kind, *nu, uwrap, *nv, vwrap, params, ctx, false)?.map(patch_shape)
+        }
+        Request::Polygon { params } => polygon::build(None, None, None, params, ctx)?.map(mesh_shape),
+        Request::GeneralPolygon { nverts, params } => polygon::build(None, Some(nverts), None, params, ctx)?.map(mesh_shape),
+        Request::PointsPolygons { nverts, verts, params } => {
+            polygon::build(None, Some(nverts), Some(verts), params, ctx)?.map(mesh_shape)
+        }
+        Request::PointsGeneralPolygons { nloops, nverts, verts, params } => {
+            polygon::build(Some(nloops), Some(nverts), Some(verts), params, ctx)?.map(mesh_shape)
+        }
+        other => return Err(GeomError::Unsupported(other.name().to_string())),
+    };
+    if let Some(shape) = shape {
+        out.push(Prim { key: PrimKey::root(*ctx.next_id), attr: ctx.attr_index, eye_splits: 0, shape });
+        *ctx.next_id += 1;
+    }
+    Ok(())
 }
 
+fn patch_shape(set: PatchSet) -> Shape {
+    let count = set.len() as u32;
+    let set = Arc::new(set);
+    if count == 1 { Shape::Patch { set, index: 0, range: ParamRange::UNIT } } else { Shape::Patches { set, first: 0, count } }
+}
+
+fn mesh_shape(mesh: PolyMesh) -> Shape {
+    let count = mesh.pieces.len() as u32;
+    let mesh = Arc::new(mesh);
+    if count == 1 { Shape::Face { mesh, index: 0, range: ParamRange::UNIT } } else { Shape::Faces { mesh, first: 0, count } }
+}
+
+/// Most children a group splits into at once ([`PrimKey::child`] allows 16).
+const GROUP_FANOUT: u32 = 16;
+
+/// Relative growth of every bound, covering f32 rounding between bounding and dicing.
+const BOUND_SLACK: f32 = 4e-6;
+
 impl Prim {
+    /// The parametric piece and its range, or `None` for a group.
+    pub fn piece(&self) -> Option<(Piece<'_>, ParamRange)> {
+        match &self.shape {
+            Shape::Patch { set, index, range } => Some((Piece::Patch(set, *index as usize), *range)),
+            Shape::Face { mesh, index, range } => Some((Piece::Face(mesh, *index as usize), *range)),
+            Shape::Quadric { quadric, range } => Some((Piece::Quadric(quadric), *range)),
+            Shape::Patches { .. } | Shape::Faces { .. } => None,
+        }
+    }
+
     /// Conservative camera-space bound (displacement bound included).
     pub fn bound(&self, attrs: &Attributes) -> Bound3 {
-        let _ = attrs;
-        Bound3::EMPTY
+        let b = match &self.shape {
+            Shape::Patches { set, first, count } => set.group_bound(*first as usize, *count as usize),
+            Shape::Faces { mesh, first, count } => mesh.group_bound(*first as usize, *count as usize),
+            _ => match self.piece() {
+                Some((piece, range)) => piece.bound(&range),
+                None => Bound3::EMPTY,
+            },
+        };
+        if b.is_empty() {
+            return b;
+        }
+        let scale = b.min.abs().max(b.max.abs()).max_element();
+        let disp = if attrs.displacement_bound.is_finite() { attrs.displacement_bound.max(0.0) } else { 0.0 };
+        b.grown(disp + BOUND_SLACK * scale)
     }
+
     /// Dice or split? `max_grid` is `Option "limits" "gridsize"` (micropolygons per grid).
     pub fn decide(&self, cam: &Camera, attrs: &Attributes, max_grid: u32) -> Decision {
-        let _ = (cam, attrs, max_grid);
-        Decision::Split
+        match self.piece() {
+            Some((piece, range)) => dice::decide(&piece, &range, cam, attrs, max_grid),
+            None => Decision::Split,
+        }
     }
+
     /// Splits into pieces appended to `out` (keys from [`PrimKey::child`]; `eye_splits` copied,
     /// the caller increments it for eye splits).
     pub fn split(&self, cam: &Camera, out: &mut Vec<Prim>) {
-        let _ = (cam, out);
+        let child = |i: u32, n: u32, shape: Shape| Prim { key: self.key.child(i, n), attr: self.attr, eye_splits: self.eye_splits, shape };
+        match &self.shape {
+            Shape::Patches { set, first, count } => {
+                let chunks = split_group(*first, *count);
+                let n = chunks.len() as u32;
+                for (i, (f, c)) in chunks.into_iter().enumerate() {
+                    let shape = if c == 1 {
+                        Shape::Patch { set: set.clone(), index: f, range: ParamRange::UNIT }
+                    } else {
+                        Shape::Patches { set: set.clone(), first: f, count: c }
+                    };
+                    out.push(child(i as u32, n, shape));
+                }
+            }
+            Shape::Faces { mesh, first, count } => {
+                let chunks = split_group(*first, *count);
+                let n = chunks.len() as u32;
+                for (i, (f, c)) in chunks.into_iter().enumerate() {
+                    let shape = if c == 1 {
+                        Shape::Face { mesh: mesh.clone(), index: f, range: ParamRange::UNIT }
+                    } else {
+                        Shape::Faces { mesh: mesh.clone(), first: f, count: c }
+                    };
+                    out.push(child(i as u32, n, shape));
+                }
+            }
+            _ => {
+                let Some((piece, range)) = self.piece() else { return };
+                let along_u = dice::split_along_u(&piece, &range, cam);
+                for (i, half) in range.halves(along_u).into_iter().enumerate() {
+                    let shape = match &self.shape {
+                        Shape::Patch { set, index, .. } => Shape::Patch { set: set.clone(), index: *index, range: half },
+                        Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: half },
+                        Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: half },
+                        Shape::Patches { .. } | Shape::Faces { .. } => return,
+                    };
+                    out.push(child(i as u32, 2, shape));
+                }
+            }
+        }
     }
+
     /// Dices into `grid` (resized by [`Grid::reset`]): p, n, ng, dpdu, dpdv, u, v, s, t, cs, os
-    /// and user variables.
+    /// and user variables. A group (which [`Prim::decide`] never dices) leaves an empty grid.
     pub fn dice(&self, nu: u32, nv: u32, attrs: &Attributes, grid: &mut Grid) {
-        grid.reset(nu as usize, nv as usize);
-        let _ = attrs;
+        match self.piece() {
+            Some((piece, range)) => dice::dice(&piece, &range, nu, nv, attrs, grid),
+            None => grid.reset(0, 0),
+        }
     }
+}
+
+/// Cuts `first..first+count` into at most [`GROUP_FANOUT`] consecutive chunks.
+fn split_group(first: u32, count: u32) -> Vec<(u32, u32)> {
+    let size = count.div_ceil(GROUP_FANOUT).max(1);
+    (0..count.div_ceil(size)).map(|i| (first + i * size, size.min(count - i * size))).collect()
 }

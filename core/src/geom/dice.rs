@@ -1,0 +1,231 @@
+//! The split/dice decision and dicing shared by every parametric piece: raster-size estimates,
+//! dice rates that cannot overflow, and normals that stay finite where derivatives vanish.
+
+use super::patch::PatchSet;
+use super::polygon::PolyMesh;
+use super::primvar::{self, Lookup, PrimVar};
+use super::quadric::Quadric;
+use super::{Decision, ParamRange};
+use crate::attrs::Attributes;
+use crate::camera::{Camera, EYE_EPSILON};
+use crate::grid::Grid;
+use crate::math::Bound3;
+use crate::rib::request::Class;
+use glam::Vec3;
+
+/// Narrowest parameter range that is still split (f32 parameters near 1 keep ~8 ulps).
+pub const MIN_WIDTH: f32 = 1.0 / 1_048_576.0;
+
+/// Points per side of the lattice used to estimate a piece's raster size.
+const SAMPLES: usize = 5;
+
+/// Largest dice rate considered before clamping (keeps products far from overflow).
+const RATE_CAP: f64 = 1e12;
+
+/// One parametric surface that can be evaluated, bounded and diced.
+#[derive(Clone, Copy)]
+pub enum Piece<'a> {
+    /// Patch `.1` of a patch set.
+    Patch(&'a PatchSet, usize),
+    /// Bilinear piece `.1` of a polygon mesh.
+    Face(&'a PolyMesh, usize),
+    /// A quadric.
+    Quadric(&'a Quadric),
+}
+
+impl Piece<'_> {
+    /// Camera-space position, ∂P/∂u, ∂P/∂v at piece parameters (u, v).
+    #[inline]
+    pub fn eval(&self, u: f32, v: f32) -> (Vec3, Vec3, Vec3) {
+        match *self {
+            Piece::Patch(s, i) => s.eval(i, u, v),
+            Piece::Face(m, i) => m.eval(i, u, v),
+            Piece::Quadric(q) => q.eval(u, v),
+        }
+    }
+    /// Conservative camera-space bound of the sub-range `r` (before any growth).
+    pub fn bound(&self, r: &ParamRange) -> Bound3 {
+        match *self {
+            Piece::Patch(s, i) => s.bound(i, r),
+            Piece::Face(m, i) => m.bound(i, r),
+            Piece::Quadric(q) => q.bound(r),
+        }
+    }
+    fn vars(&self) -> &[PrimVar] {
+        match *self {
+            Piece::Patch(s, _) => &s.vars,
+            Piece::Face(m, _) => &m.vars,
+            Piece::Quadric(q) => &q.vars,
+        }
+    }
+    fn lookup(&self, class: Class) -> Lookup {
+        match *self {
+            Piece::Patch(s, i) => s.lookup(i, class),
+            Piece::Face(m, i) => m.lookup(i, class),
+            Piece::Quadric(_) => Quadric::lookup(class),
+        }
+    }
+    fn dice_positions(&self, grid: &mut Grid) {
+        match *self {
+            Piece::Patch(s, i) => s.dice_positions(i, grid),
+            Piece::Face(m, i) => m.dice_positions(i, grid),
+            Piece::Quadric(q) => {
+                for k in 0..grid.len() {
+                    let (p, pu, pv) = q.eval(grid.u[k], grid.v[k]);
+                    grid.p[k] = p;
+                    grid.dpdu[k] = pu;
+                    grid.dpdv[k] = pv;
+                }
+            }
+        }
+    }
+}
+
+/// Estimated lengths of a piece along u and v, in raster pixels and in camera space.
+#[derive(Clone, Copy, Debug)]
+pub struct Extent {
+    /// Longest raster polyline along u (∞ when unmeasurable).
+    pub raster_u: f64,
+    /// Longest raster polyline along v.
+    pub raster_v: f64,
+    /// Longest camera-space polyline along u.
+    pub camera_u: f64,
+    /// Longest camera-space polyline along v.
+    pub camera_v: f64,
+    /// Some sample lies at or behind the eye plane (perspective).
+    pub behind: bool,
+}
+
+/// Measures a piece on a small lattice of projected points.
+pub fn extent(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> Extent {
+    let mut cam_pts = [[Vec3::ZERO; SAMPLES]; SAMPLES];
+    let mut ras = [[Vec3::ZERO; SAMPLES]; SAMPLES];
+    let persp = cam.is_perspective();
+    let mut behind = false;
+    let last = (SAMPLES - 1) as f32;
+    for j in 0..SAMPLES {
+        let v = r.v0 + r.dv() * (j as f32 / last);
+        for i in 0..SAMPLES {
+            let u = r.u0 + r.du() * (i as f32 / last);
+            let p = piece.eval(u, v).0;
+            cam_pts[j][i] = p;
+            let mut q = p;
+            if persp && !(q.z > EYE_EPSILON) {
+                behind = true;
+                q.z = EYE_EPSILON;
+            }
+            ras[j][i] = cam.project(q);
+        }
+    }
+    let seg = |a: Vec3, b: Vec3, xy: bool| {
+        let d = (b - a).as_dvec3();
+        let l = if xy { d.truncate().length() } else { d.length() };
+        if l.is_finite() { l } else { f64::INFINITY }
+    };
+    let mut e = Extent { raster_u: 0.0, raster_v: 0.0, camera_u: 0.0, camera_v: 0.0, behind };
+    for a in 0..SAMPLES {
+        let (mut ru, mut rv, mut cu, mut cv) = (0.0, 0.0, 0.0, 0.0);
+        for b in 0..SAMPLES - 1 {
+            ru += seg(ras[a][b], ras[a][b + 1], true);
+            rv += seg(ras[b][a], ras[b + 1][a], true);
+            cu += seg(cam_pts[a][b], cam_pts[a][b + 1], false);
+            cv += seg(cam_pts[b][a], cam_pts[b + 1][a], false);
+        }
+        e.raster_u = e.raster_u.max(ru);
+        e.raster_v = e.raster_v.max(rv);
+        e.camera_u = e.camera_u.max(cu);
+        e.camera_v = e.camera_v.max(cv);
+    }
+    e
+}
+
+/// Dice rate for a raster length: `ceil(len / sqrt(shading rate))`, at least 1, capped.
+fn rate(len: f64, step: f64) -> f64 {
+    let n = (len / step).ceil();
+    if n.is_finite() { n.clamp(1.0, RATE_CAP) } else { RATE_CAP }
+}
+
+/// Dice or split a piece.
+pub fn decide(piece: &Piece<'_>, r: &ParamRange, cam: &Camera, attrs: &Attributes, max_grid: u32) -> Decision {
+    let e = extent(piece, r, cam);
+    let sr = f64::from(attrs.shading_rate);
+    let step = if sr.is_finite() && sr > 1e-8 { sr.sqrt() } else { 1e-4 };
+    let (mut nu, mut nv) = (rate(e.raster_u, step), rate(e.raster_v, step));
+    let max = f64::from(max_grid.max(1));
+    let splittable = r.du() > MIN_WIDTH || r.dv() > MIN_WIDTH;
+    if (e.behind || nu * nv > max) && splittable {
+        return Decision::Split;
+    }
+    // Nothing left to split: clamp to the grid size limit (micropolygons get bigger, but the
+    // count stays bounded).
+    nu = nu.min(max);
+    nv = nv.min((max / nu).floor().max(1.0));
+    Decision::Dice { nu: nu as u32, nv: nv as u32 }
+}
+
+/// Which way to split: along u (`true`) or v. The longer raster direction, or the longer
+/// camera-space one when the piece reaches the eye plane.
+pub fn split_along_u(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> bool {
+    let (can_u, can_v) = (r.du() > MIN_WIDTH, r.dv() > MIN_WIDTH);
+    if can_u != can_v {
+        return can_u;
+    }
+    let e = extent(piece, r, cam);
+    let (lu, lv) = if e.behind { (e.camera_u, e.camera_v) } else { (e.raster_u, e.raster_v) };
+    // NaN-safe: ties and unmeasurable lengths go to u.
+    !(lv > lu)
+}
+
+/// True when a normal from `a × b` carries no direction: zero, not finite, or the derivatives
+/// are (nearly) parallel or one of them (nearly) vanishes.
+#[inline]
+fn degenerate(n: Vec3, a: Vec3, b: Vec3) -> bool {
+    let s = a.length_squared() + b.length_squared();
+    !(n.length_squared() > 1e-12 * s * s) || !n.is_finite()
+}
+
+/// A normal for a point whose derivatives carry none (a pole or collapsed edge): the normal
+/// a little way toward the middle of the primitive, where the surface is regular.
+fn repaired_normal(piece: &Piece<'_>, u: f32, v: f32) -> Option<Vec3> {
+    for t in [1e-4f32, 1e-3, 1e-2, 0.1, 0.5] {
+        let (uu, vv) = (u + t * (0.5 - u), v + t * (0.5 - v));
+        let (_, a, b) = piece.eval(uu, vv);
+        let n = a.cross(b);
+        if !degenerate(n, a, b) {
+            return Some(n.normalize());
+        }
+    }
+    None
+}
+
+/// Dices the range `r` of a piece into `grid`.
+pub fn dice(piece: &Piece<'_>, r: &ParamRange, nu: u32, nv: u32, attrs: &Attributes, grid: &mut Grid) {
+    let (nu, nv) = (nu.max(1) as usize, nv.max(1) as usize);
+    grid.reset(nu, nv);
+    let row = nu + 1;
+    for iv in 0..=nv {
+        // Exact end values so neighbouring pieces evaluate their shared edge identically.
+        let v = if iv == nv { r.v1 } else { r.v0 + r.dv() * (iv as f32 / nv as f32) };
+        for iu in 0..=nu {
+            let u = if iu == nu { r.u1 } else { r.u0 + r.du() * (iu as f32 / nu as f32) };
+            grid.u[iv * row + iu] = u;
+            grid.v[iv * row + iu] = v;
+        }
+    }
+    piece.dice_positions(grid);
+    let sign = if attrs.flip_normals { -1.0 } else { 1.0 };
+    for k in 0..grid.len() {
+        let (a, b) = (grid.dpdu[k], grid.dpdv[k]);
+        let n = a.cross(b);
+        grid.ng[k] = if !degenerate(n, a, b) {
+            sign * n
+        } else if let Some(n) = repaired_normal(piece, grid.u[k], grid.v[k]) {
+            sign * n
+        } else {
+            // No area anywhere near: face the eye (no orientation is meaningful).
+            let p = grid.p[k];
+            if p.length_squared() > 0.0 && p.is_finite() { -p.normalize() } else { Vec3::NEG_Z }
+        };
+    }
+    primvar::fill_grid(piece.vars(), &|c| piece.lookup(c), attrs, grid);
+}

@@ -1,0 +1,294 @@
+//! Polygons and polygon meshes: every face is cut into bilinear pieces (convex faces into a fan
+//! of quads, concave faces and faces with holes into triangles by `earcut` in their best-fit
+//! plane; a triangle is a quad with a collapsed edge). One shared [`PolyMesh`] holds the points,
+//! the face-corner table and the pieces, so a big mesh costs about 20 bytes per piece.
+
+use super::primvar::{self, ClassCounts, Lookup, PrimVar};
+use super::{BuildCtx, GeomError, ParamRange};
+use crate::math::Bound3;
+use crate::rib::request::{Class, ParamList};
+use glam::{DVec3, Vec3};
+use serde::{Deserialize, Serialize};
+
+/// One bilinear piece of a face.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FacePiece {
+    /// Face-corner indices at parametric corners (0,0), (1,0), (0,1), (1,1).
+    pub corners: [u32; 4],
+    /// The face it belongs to (uniform index).
+    pub face: u32,
+}
+
+/// Points, faces and primitive variables of one polygon request.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PolyMesh {
+    /// Vertex positions, camera space.
+    pub points: Vec<Vec3>,
+    /// Face corner → vertex index.
+    pub corner_vertex: Vec<u32>,
+    /// The bilinear pieces.
+    pub pieces: Vec<FacePiece>,
+    /// Primitive variables.
+    pub vars: Vec<PrimVar>,
+}
+
+/// Faces given as loops of face-corner indices (the first loop is the outline, the rest holes).
+struct FaceLoops<'a> {
+    /// Loop lengths per face, consecutive.
+    nloops: &'a [usize],
+    /// Corners per loop, consecutive.
+    nverts: &'a [usize],
+}
+
+fn non_negative(name: &str, v: &[i32]) -> Result<Vec<usize>, GeomError> {
+    v.iter().map(|&n| usize::try_from(n).map_err(|_| GeomError::Invalid(format!("negative value in {name}")))).collect()
+}
+
+/// Builds any of the four polygon requests. `verts` is `None` for Polygon/GeneralPolygon (the
+/// corners are the points in order).
+pub fn build(
+    nloops: Option<&[i32]>,
+    nverts: Option<&[i32]>,
+    verts: Option<&[i32]>,
+    params: &ParamList,
+    ctx: &BuildCtx<'_>,
+) -> Result<Option<PolyMesh>, GeomError> {
+    let npoints = primvar::position_count(params)?;
+    let general_polygon = nloops.is_none() && verts.is_none() && nverts.is_some();
+    let (nverts, corner_vertex): (Vec<usize>, Vec<u32>) = match (nverts, verts) {
+        (None, _) => (vec![npoints], (0..npoints as u32).collect()),
+        (Some(nv), None) => {
+            let nv = non_negative("nverts", nv)?;
+            let total: usize = nv.iter().sum();
+            if total != npoints {
+                return Err(GeomError::ParamCount { name: "P".into(), expected: total * 3, got: npoints * 3 });
+            }
+            (nv, (0..npoints as u32).collect())
+        }
+        (Some(nv), Some(vi)) => {
+            let nv = non_negative("nverts", nv)?;
+            let vi = non_negative("vertices", vi)?;
+            let total: usize = nv.iter().sum();
+            if total != vi.len() {
+                return Err(GeomError::Invalid(format!("nverts sum to {total} but {} vertex indices given", vi.len())));
+            }
+            if let Some(&bad) = vi.iter().find(|&&i| i >= npoints) {
+                return Err(GeomError::Invalid(format!("vertex index {bad} out of range ({npoints} points)")));
+            }
+            (nv, vi.into_iter().map(|i| i as u32).collect())
+        }
+    };
+    let nloops: Vec<usize> = match nloops {
+        Some(nl) => non_negative("nloops", nl)?,
+        // GeneralPolygon: one face whose loops are all of nverts.
+        None if general_polygon => vec![nverts.len()],
+        None => vec![1; nverts.len()],
+    };
+    if nloops.iter().sum::<usize>() != nverts.len() {
+        return Err(GeomError::Invalid("nloops do not match nverts".into()));
+    }
+    let nfaces = nloops.len();
+    let counts = ClassCounts { uniform: nfaces, varying: npoints, vertex: npoints, facevarying: corner_vertex.len() };
+    let mut points = primvar::positions(params, npoints, None)?;
+    primvar::to_camera(&mut points, &ctx.object_to_camera)?;
+    let vars = primvar::collect(params, &counts, &ctx.object_to_camera)?;
+    let mut mesh = PolyMesh { points, corner_vertex, pieces: Vec::new(), vars };
+    mesh.cut_faces(&FaceLoops { nloops: &nloops, nverts: &nverts });
+    if mesh.pieces.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(mesh))
+}
+
+impl PolyMesh {
+    fn pos(&self, corner: u32) -> Vec3 {
+        self.points[self.corner_vertex[corner as usize] as usize]
+    }
+
+    /// Cuts every face into pieces, skipping degenerate ones.
+    fn cut_faces(&mut self, faces: &FaceLoops<'_>) {
+        let mut earcut = earcut::Earcut::<f64>::new();
+        let mut tris: Vec<u32> = Vec::new();
+        let mut flat: Vec<[f64; 2]> = Vec::new();
+        let mut holes: Vec<u32> = Vec::new();
+        let mut loop_corners: Vec<u32> = Vec::new();
+        let (mut loop_i, mut corner) = (0usize, 0u32);
+        for (face, &nl) in faces.nloops.iter().enumerate() {
+            let face = face as u32;
+            loop_corners.clear();
+            holes.clear();
+            let mut outline_len = 0;
+            for l in 0..nl {
+                let n = faces.nverts[loop_i + l];
+                if l > 0 {
+                    holes.push(loop_corners.len() as u32);
+                } else {
+                    outline_len = n;
+                }
+                loop_corners.extend(corner..corner + n as u32);
+                corner += n as u32;
+            }
+            loop_i += nl;
+            let outline: Vec<u32> = self.dedup_loop(&loop_corners[..outline_len]);
+            if outline.len() < 3 {
+                continue;
+            }
+            let normal = newell(outline.iter().map(|&c| self.pos(c).as_dvec3()));
+            if normal.length_squared() == 0.0 || !normal.is_finite() {
+                continue;
+            }
+            if nl == 1 && self.is_convex(&outline, normal) {
+                // Fan of quads (0, i, i+1, i+2), and a last triangle when one corner is left.
+                let mut i = 1;
+                while i + 2 < outline.len() {
+                    let [a, b, c, d] = [outline[0], outline[i], outline[i + 1], outline[i + 2]];
+                    self.push_piece([a, b, d, c], face);
+                    i += 2;
+                }
+                if i + 1 < outline.len() {
+                    self.push_piece([outline[0], outline[i], outline[i + 1], outline[i + 1]], face);
+                }
+                continue;
+            }
+            // Concave or holed: triangulate in the plane, dropping the normal's largest axis.
+            let axis = normal.abs().max_position();
+            let (ax, ay) = ((axis + 1) % 3, (axis + 2) % 3);
+            flat.clear();
+            flat.extend(loop_corners.iter().map(|&c| {
+                let p = self.pos(c).as_dvec3();
+                [p[ax], p[ay]]
+            }));
+            earcut.earcut(flat.iter().copied(), &holes, &mut tris);
+            for t in tris.chunks_exact(3) {
+                let [a, b, c] = [t[0], t[1], t[2]].map(|i| loop_corners[i as usize]);
+                let (pa, pb, pc) = (self.pos(a).as_dvec3(), self.pos(b).as_dvec3(), self.pos(c).as_dvec3());
+                // Keep the outline's winding so normals face the same way across the face.
+                let (b, c) = if (pb - pa).cross(pc - pa).dot(normal) < 0.0 { (c, b) } else { (b, c) };
+                self.push_piece([a, b, c, c], face);
+            }
+        }
+    }
+
+    /// The loop without consecutive duplicate positions (duplicate vertices).
+    fn dedup_loop(&self, corners: &[u32]) -> Vec<u32> {
+        let mut out: Vec<u32> = Vec::with_capacity(corners.len());
+        for &c in corners {
+            if out.last().is_none_or(|&l| self.pos(l) != self.pos(c)) {
+                out.push(c);
+            }
+        }
+        while out.len() > 1 && out.first().map(|&c| self.pos(c)) == out.last().map(|&c| self.pos(c)) {
+            out.pop();
+        }
+        out
+    }
+
+    fn is_convex(&self, outline: &[u32], normal: DVec3) -> bool {
+        let n = outline.len();
+        let scale = normal.length();
+        (0..n).all(|i| {
+            let (a, b, c) = (self.pos(outline[i]).as_dvec3(), self.pos(outline[(i + 1) % n]).as_dvec3(), self.pos(outline[(i + 2) % n]).as_dvec3());
+            (b - a).cross(c - b).dot(normal) >= -1e-9 * scale * scale
+        })
+    }
+
+    /// Adds a piece unless it has no area.
+    fn push_piece(&mut self, corners: [u32; 4], face: u32) {
+        let [p00, p10, p01, p11] = corners.map(|c| self.pos(c).as_dvec3());
+        let (d1, d2) = (p11 - p00, p01 - p10);
+        let area = d1.cross(d2).length();
+        if area > 1e-12 * d1.length() * d2.length() && area > 0.0 {
+            self.pieces.push(FacePiece { corners, face });
+        }
+    }
+
+    /// The four corner positions of piece `i`.
+    #[inline]
+    pub fn piece_points(&self, i: usize) -> [Vec3; 4] {
+        self.pieces[i].corners.map(|c| self.pos(c))
+    }
+
+    /// Where the values of `class` live for piece `i`.
+    pub fn lookup(&self, i: usize, class: Class) -> Lookup {
+        let p = &self.pieces[i];
+        match class {
+            Class::Constant => Lookup::Single(0),
+            Class::Uniform => Lookup::Single(p.face as usize),
+            Class::Varying | Class::Vertex => Lookup::Corners(p.corners.map(|c| self.corner_vertex[c as usize] as usize)),
+            Class::FaceVarying | Class::FaceVertex => Lookup::Corners(p.corners.map(|c| c as usize)),
+        }
+    }
+
+    /// Position and derivatives of piece `i` at (u, v).
+    #[inline]
+    pub fn eval(&self, i: usize, u: f32, v: f32) -> (Vec3, Vec3, Vec3) {
+        let [a, b, c, d] = self.piece_points(i);
+        bilinear(a, b, c, d, u, v)
+    }
+
+    /// Fills `p`, `dpdu`, `dpdv` of a grid whose `u`, `v` are set.
+    pub fn dice_positions(&self, i: usize, grid: &mut crate::grid::Grid) {
+        let [a, b, c, d] = self.piece_points(i);
+        for k in 0..grid.len() {
+            let (p, pu, pv) = bilinear(a, b, c, d, grid.u[k], grid.v[k]);
+            grid.p[k] = p;
+            grid.dpdu[k] = pu;
+            grid.dpdv[k] = pv;
+        }
+    }
+
+    /// Bound of piece `i` over `r` (a bilinear patch lies in the hull of its corners).
+    pub fn bound(&self, i: usize, r: &ParamRange) -> Bound3 {
+        let [a, b, c, d] = self.piece_points(i);
+        let at = |u: f32, v: f32| bilinear(a, b, c, d, u, v).0;
+        Bound3::from_points([at(r.u0, r.v0), at(r.u1, r.v0), at(r.u0, r.v1), at(r.u1, r.v1)])
+    }
+
+    /// Bound of pieces `first..first+count`.
+    pub fn group_bound(&self, first: usize, count: usize) -> Bound3 {
+        let mut b = Bound3::EMPTY;
+        for i in first..first + count {
+            for p in self.piece_points(i) {
+                b.extend(p);
+            }
+        }
+        b
+    }
+}
+
+#[inline]
+fn bilinear(a: Vec3, b: Vec3, c: Vec3, d: Vec3, u: f32, v: f32) -> (Vec3, Vec3, Vec3) {
+    let bottom = a + u * (b - a);
+    let top = c + u * (d - c);
+    let p = bottom + v * (top - bottom);
+    let pu = (1.0 - v) * (b - a) + v * (d - c);
+    let pv = top - bottom;
+    (p, pu, pv)
+}
+
+/// Newell's normal of a loop (its length is twice the area).
+fn newell(pts: impl Iterator<Item = DVec3> + Clone) -> DVec3 {
+    let first = pts.clone().next().unwrap_or(DVec3::ZERO);
+    let mut n = DVec3::ZERO;
+    let mut prev: Option<DVec3> = None;
+    for p in pts.chain(std::iter::once(first)) {
+        if let Some(q) = prev {
+            let (q, p) = (q - first, p - first);
+            n += DVec3::new((q.y - p.y) * (q.z + p.z), (q.z - p.z) * (q.x + p.x), (q.x - p.x) * (q.y + p.y));
+        }
+        prev = Some(p);
+    }
+    n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn newell_normal_of_a_counter_clockwise_square_is_plus_z() {
+        let sq = [DVec3::new(0.0, 0.0, 0.0), DVec3::new(1.0, 0.0, 0.0), DVec3::new(1.0, 1.0, 0.0), DVec3::new(0.0, 1.0, 0.0)];
+        let n = newell(sq.iter().copied());
+        assert!((n - DVec3::new(0.0, 0.0, 2.0)).length() < 1e-12, "{n}");
+    }
+}
