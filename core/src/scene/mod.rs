@@ -99,3 +99,5 @@ fn finish(b: builder::SceneBuilder, name: &str) -> Result<Scene, SceneError> {
     }
     Ok(Scene { frames: b.frames, diagnostics: b.diagnostics })
 }
+
+pub mod builder;
