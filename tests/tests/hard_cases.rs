@@ -1,0 +1,181 @@
+//! The numerical hard cases (issue 5): each test is named after its case, renders a small scene
+//! from `tests/scenes/hard/` (or a shared scene) and checks the result. Every image goes through
+//! `reyes_tests::render`, which fails on any NaN or infinite pixel.
+
+use reyes_core::output::FrameImage;
+use reyes_core::rib::Severity;
+use reyes_core::scene::Overrides;
+use reyes_tests::{coverage, project_scene, render, shared_scenes};
+
+fn hard(name: &str) -> std::path::PathBuf {
+    project_scene(&format!("tests/scenes/hard/{name}.rib"))
+}
+
+fn luminance(p: &[f32; 4]) -> f32 {
+    0.2126 * p[0] + 0.7152 * p[1] + 0.0722 * p[2]
+}
+
+/// Fully covered pixels that are much darker than every one of their 8 fully covered
+/// neighbours: the "black speckles" of NaN or zero normals.
+fn speckles(img: &FrameImage) -> usize {
+    let (w, h) = (img.width as i64, img.height as i64);
+    let at = |x: i64, y: i64| &img.rgba[(y * w + x) as usize];
+    let mut n = 0;
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let c = at(x, y);
+            if c[3] < 0.999 {
+                continue;
+            }
+            let mut darkest_neighbour = f32::INFINITY;
+            let mut all_covered = true;
+            for (dx, dy) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+                let q = at(x + dx, y + dy);
+                all_covered &= q[3] >= 0.999;
+                darkest_neighbour = darkest_neighbour.min(luminance(q));
+            }
+            if all_covered && darkest_neighbour > 0.02 && luminance(c) < 0.35 * darkest_neighbour {
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+fn has_diag(diags: &[reyes_core::rib::Diagnostic], needle: &str) -> bool {
+    diags.iter().any(|d| d.severity >= Severity::Warning && d.message.contains(needle))
+}
+
+#[test]
+fn eye_plane_crossing_splits_then_culls_and_renders_the_visible_part() {
+    let r = render(&hard("eye_plane_crossing"), Overrides::default(), 2, None);
+    assert!(r.stats.eye_splits > 0, "the scene crosses the eye plane");
+    assert!(r.stats.eye_split_culled > 0, "what is left at the eyesplits limit is culled and counted");
+    // The camera sits inside the sphere: its inside fills the view.
+    assert!(coverage(&r.image) > 0.99, "coverage {}", coverage(&r.image));
+}
+
+#[test]
+fn eye_plane_split_limit_is_honoured() {
+    let few = render(&hard("eye_plane_crossing"), Overrides { eye_splits: Some(2), ..Default::default() }, 2, None);
+    let many = render(&hard("eye_plane_crossing"), Overrides { eye_splits: Some(10), ..Default::default() }, 2, None);
+    assert!(few.stats.eye_splits < many.stats.eye_splits);
+}
+
+#[test]
+fn eye_plane_shared_scenes_render_without_hanging() {
+    let Some(dir) = shared_scenes("eye_plane_shared_scenes_render_without_hanging") else { return };
+    let r = render(&dir.join("teapot/teapot_eyeplane.rib"), Overrides { crop_pixels: Some([160, 480, 120, 360]), ..Default::default() }, 2, None);
+    assert!(r.stats.eye_splits > 0);
+    assert!(coverage(&r.image) > 0.3, "the body and handle cover the right half of the view: {}", coverage(&r.image));
+    let r = render(&dir.join("aqsis-regression/RIBs/Misc/eyeplanetest.rib"), Overrides::default(), 2, None);
+    assert!(coverage(&r.image) > 0.2, "coverage {}", coverage(&r.image));
+}
+
+#[test]
+fn degenerate_patch_poles_have_finite_normals_and_no_speckles() {
+    let Some(dir) = shared_scenes("degenerate_patch_poles_have_finite_normals_and_no_speckles") else { return };
+    for scene in ["teapot/teapot_zoom_knob_pole.rib", "teapot/teapot_zoom_bottom_pole.rib"] {
+        let r = render(&dir.join(scene), Overrides { pixel_samples: Some((2, 2)), crop_pixels: Some([128, 384, 128, 384]), ..Default::default() }, 2, None);
+        assert!(coverage(&r.image) > 0.2, "{scene}: coverage {}", coverage(&r.image));
+        assert_eq!(speckles(&r.image), 0, "{scene}: dark speckles");
+    }
+}
+
+#[test]
+fn extreme_small_coordinates_render_like_unit_ones() {
+    let r = render(&hard("extreme_small_coordinates"), Overrides::default(), 2, None);
+    // A sphere of angular radius asin(1/3) in a 40° view covers π·(tan 19.47°/tan 20°)²/4 ≈ 0.74.
+    let c = coverage(&r.image);
+    assert!((c - 0.74).abs() < 0.04, "coverage {c}");
+}
+
+#[test]
+fn extreme_large_coordinates_render_like_unit_ones() {
+    let r = render(&hard("extreme_large_coordinates"), Overrides::default(), 2, None);
+    let c = coverage(&r.image);
+    assert!((c - 0.74).abs() < 0.04, "coverage {c}");
+}
+
+#[test]
+fn tiny_fov_fills_the_frame() {
+    let r = render(&hard("tiny_fov"), Overrides::default(), 2, None);
+    assert_eq!(coverage(&r.image), 1.0);
+}
+
+#[test]
+fn huge_primitive_and_extreme_shading_rates_stay_bounded() {
+    let r = render(&hard("huge_primitive"), Overrides::default(), 2, None);
+    assert_eq!(coverage(&r.image), 1.0, "the huge patch covers the frame");
+    // Micropolygons stay proportional to the pixels covered, not to the primitive's size.
+    assert!(r.stats.micropolygons < 2_000_000, "{} micropolygons", r.stats.micropolygons);
+    let red = r.image.rgba.iter().filter(|p| p[0] > 0.9 && p[1] < 0.1).count();
+    let green = r.image.rgba.iter().filter(|p| p[1] > 0.9 && p[0] < 0.1).count();
+    assert!(red > 20 && green > 20, "both spheres visible: red {red}, green {green}");
+}
+
+#[test]
+fn huge_format_with_crop_window_renders_only_the_crop() {
+    let r = render(&hard("huge_format_cropped"), Overrides::default(), 2, None);
+    assert!(r.image.width <= 70 && r.image.height <= 70, "{}x{}", r.image.width, r.image.height);
+    assert_eq!(coverage(&r.image), 1.0);
+}
+
+#[test]
+fn grazing_patch_dices_to_bounded_micropolygons() {
+    let r = render(&hard("grazing_patch"), Overrides::default(), 2, None);
+    assert!(r.stats.micropolygons < 500_000, "{} micropolygons", r.stats.micropolygons);
+}
+
+#[test]
+fn clipping_extremes_render() {
+    let r = render(&hard("clipping_extremes"), Overrides::default(), 2, None);
+    // π·(0.559·24)² px of 64×48: ≈ 0.18.
+    assert!(coverage(&r.image) > 0.15, "coverage {}", coverage(&r.image));
+}
+
+#[test]
+fn zero_width_screen_window_and_near_equal_far_are_clear_errors() {
+    let r = render(&hard("bad_screen_and_clipping"), Overrides::default(), 2, None);
+    assert!(has_diag(&r.diagnostics, "ScreenWindow"), "{:?}", r.diagnostics);
+    assert!(has_diag(&r.diagnostics, "Clipping"), "{:?}", r.diagnostics);
+    let d = r.diagnostics.iter().find(|d| d.message.contains("ScreenWindow")).expect("located");
+    assert_eq!(d.loc.line, 4, "the error names the line of the request");
+}
+
+#[test]
+fn bad_numbers_are_reported_and_never_reach_a_pixel() {
+    let r = render(&hard("bad_numbers"), Overrides::default(), 2, None);
+    let located = r.diagnostics.iter().filter(|d| d.severity >= Severity::Warning && d.loc.line >= 9).count();
+    assert!(located >= 2, "each bad request is reported at its line: {:?}", r.diagnostics);
+    assert!(coverage(&r.image) > 0.1, "the good sphere still renders");
+}
+
+#[test]
+fn quadric_edge_cases_render_finitely() {
+    let r = render(&hard("quadric_edge_cases"), Overrides::default(), 2, None);
+    assert!(coverage(&r.image) > 0.05);
+}
+
+#[test]
+fn polygon_edge_cases_render_finitely() {
+    let r = render(&hard("polygon_edge_cases"), Overrides::default(), 2, None);
+    assert!(coverage(&r.image) > 0.02);
+}
+
+#[test]
+fn sampling_limits_are_clamped_with_a_warning() {
+    let r = render(&hard("sampling_limits"), Overrides::default(), 2, None);
+    assert!(r.setup.hider.samples_x <= 64 && r.setup.hider.samples_y <= 64);
+    assert!(r.setup.hider.filter.xwidth <= 16.0);
+    assert!(r.diagnostics.iter().filter(|d| d.code == "clamped").count() >= 2);
+    assert!(coverage(&r.image) > 0.2, "coverage {}", coverage(&r.image));
+}
+
+#[test]
+fn zero_samples_and_zero_filter_width_are_clamped() {
+    let r = render(&hard("sampling_zero"), Overrides::default(), 2, None);
+    assert_eq!((r.setup.hider.samples_x, r.setup.hider.samples_y), (1, 1));
+    assert!(r.setup.hider.filter.xwidth > 0.0);
+    assert!(coverage(&r.image) > 0.2, "coverage {}", coverage(&r.image));
+}
