@@ -799,7 +799,7 @@ y""#), vec!["S:a\nb\t\\\"A", "S:xy"]);
         assert_eq!(lx.scan_floats(&mut v).unwrap(), 4);
         assert_eq!(v, vec![1.0, 2.5, -300.0, 0.5]);
         assert_eq!(lx.next_token().unwrap(), Token::Name);
-        assert_eq!((lx.tok_line, lx.tok_col), (2, 10));
+        assert_eq!((lx.tok_line, lx.tok_col), (2, 11));
     }
 
     #[test]

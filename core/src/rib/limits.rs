@@ -53,7 +53,8 @@ pub fn normalize(path: &Path) -> PathBuf {
         match c {
             Component::CurDir => {}
             Component::ParentDir => {
-                if !out.pop() {
+                let at_root = out.has_root() && out.parent().is_none();
+                if !at_root && !out.pop() {
                     out.push("..");
                 }
             }

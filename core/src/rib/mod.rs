@@ -4,17 +4,24 @@
 //! Entry points: [`parse_file`] and [`parse_bytes`]. Parsing streams: the lexer reads from a
 //! `BufRead`, so a large RIB is never held in memory whole.
 
+pub mod check;
 pub mod counts;
 pub mod decl;
 pub mod lexer;
 pub mod limits;
 pub mod parser;
 pub mod request;
+pub mod support;
+pub mod writer;
+
+#[cfg(test)]
+mod tests;
 
 pub use counts::{ClassCounts, class_counts, class_counts_with_steps};
 pub use limits::{Limits, ParseOptions};
 pub use parser::{ParseError, ParseStats, parse_bytes, parse_file, read_archive_into};
 pub use request::*;
+pub use writer::{BinaryRibWriter, RibWriter};
 
 use serde::{Deserialize, Serialize};
 

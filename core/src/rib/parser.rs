@@ -954,15 +954,20 @@ impl<'o, 't> Parser<'o, 't> {
                 Q::Unknown { name: name.to_string(), args: self.unknown_args(s)? }
             }
         };
-        if !s.at_request_end()? {
-            return s.expected("the next request");
+        // Whatever follows a complete request is reported by the main loop (it expects a request
+        // name there), so a stray token costs only itself, not the request before it.
+        if let Err(e) = s.lx.peek() {
+            if e.is_fatal() {
+                return Err(Fail::Lex(e));
+            }
+            self.pending.push(Diagnostic { severity: Severity::Error, loc: s.loc(e.line, e.col), message: e.kind.to_string(), code: "syntax" });
         }
         Ok(req)
     }
 
     /// Validates a geometry request's parameters against its class counts; false to skip it.
-    fn check_geometry(&mut self, req: &Request, loc: &SourceLoc) -> bool {
-        let params = match req {
+    fn check_geometry(&mut self, req: &mut Request, loc: &SourceLoc) -> bool {
+        let params = match &*req {
             Request::Polygon { params }
             | Request::GeneralPolygon { params, .. }
             | Request::PointsPolygons { params, .. }
@@ -997,7 +1002,34 @@ impl<'o, 't> Parser<'o, 't> {
             return false;
         }
         let Some(counts) = class_counts_with_steps(req, self.steps.0, self.steps.1) else { return true };
-        let bad = check_param_counts(params, &counts);
+        let mut bad = check_param_counts(params, &counts);
+        if bad.is_empty() {
+            return true;
+        }
+        // Exporters often give a predeclared varying name (typically "st") one value per face
+        // corner without declaring it facevarying; accept that with a warning.
+        let name = req.name().to_string();
+        if let Some(list) = geometry_params_mut(req) {
+            bad.retain(|m| {
+                let Some(p) = list.0.iter_mut().find(|p| p.name == m.name) else { return true };
+                let Some(d) = p.decl else { return true };
+                let facevarying = counts.facevarying * d.scalars_per_value();
+                let from_table = self.decls.lookup(&p.name, None) == Some(d);
+                if from_table && d.class == Class::Varying && p.value.len() == facevarying && facevarying > 0 {
+                    p.decl = Some(Decl { class: Class::FaceVarying, ..d });
+                    self.pending.push(Diagnostic {
+                        severity: Severity::Warning,
+                        loc: loc.clone(),
+                        message: format!("{name}: \"{}\" has one value per face corner; taken as facevarying (declare it \"facevarying\")", p.name),
+                        code: "param-class",
+                    });
+                    false
+                } else {
+                    true
+                }
+            });
+            self.flush_pending();
+        }
         if bad.is_empty() {
             return true;
         }
@@ -1013,7 +1045,7 @@ impl<'o, 't> Parser<'o, 't> {
 
     /// Handles one parsed (or replayed) request: declarations, recording, nesting, state, then
     /// forwarding to the target and expanding archives.
-    fn deliver(&mut self, req: Request, loc: SourceLoc, dir: &Path) -> Result<(), ParseError> {
+    fn deliver(&mut self, mut req: Request, loc: SourceLoc, dir: &Path) -> Result<(), ParseError> {
         if let Request::Declare { name, declaration } = &req {
             if let Err(e) = self.decls.declare(name, declaration) {
                 self.error(loc, "bad-decl", format!("Declare \"{name}\": {e}"));
@@ -1032,7 +1064,7 @@ impl<'o, 't> Parser<'o, 't> {
                 Request::ArchiveEnd => rec.depth -= 1,
                 _ => {}
             }
-            if req.is_geometry() && !self.check_geometry(&req, &loc) {
+            if req.is_geometry() && !self.check_geometry(&mut req, &loc) {
                 return Ok(());
             }
             if let Some(rec) = self.recording.last_mut() {
@@ -1043,7 +1075,7 @@ impl<'o, 't> Parser<'o, 't> {
         if !self.check_nesting(&req, &loc) {
             return Ok(());
         }
-        if req.is_geometry() && !self.check_geometry(&req, &loc) {
+        if req.is_geometry() && !self.check_geometry(&mut req, &loc) {
             return Ok(());
         }
         match &req {
@@ -1155,8 +1187,8 @@ impl<'o, 't> Parser<'o, 't> {
                 }
                 if kind == Block::Motion {
                     if let Some(m) = self.motion.take() {
-                        if m.seen != 1 {
-                            self.warn(loc.clone(), "motion", format!("motion block holds {} requests; expected exactly one (with {} time samples)", m.seen, m.samples));
+                        if m.seen != m.samples {
+                            self.warn(loc.clone(), "motion", format!("motion block holds {} requests for {} time samples", m.seen, m.samples));
                         }
                     }
                 }
@@ -1249,6 +1281,9 @@ impl<'o, 't> Parser<'o, 't> {
         } else {
             candidates.push(dir.join(given));
             let root = &self.opts.root;
+            // Renderers resolve archive names from the directory they run in, which for a scene
+            // is its folder: archives named relative to the main scene are found from nested ones.
+            candidates.push(root.join(given));
             for entry in &self.archive_path {
                 let base = Path::new(entry);
                 let base = if base.is_absolute() { base.to_path_buf() } else { root.join(base) };
@@ -1291,6 +1326,31 @@ impl<'o, 't> Parser<'o, 't> {
             let loc = r.requests.first().map(|(_, l)| l.clone()).unwrap_or_else(|| SourceLoc::new("<inline>", 0, 0));
             self.warn(loc, "nesting", format!("ArchiveBegin \"{}\" is never closed", r.name));
         }
+    }
+}
+
+/// The parameter list of a geometry request.
+fn geometry_params_mut(req: &mut Request) -> Option<&mut ParamList> {
+    match req {
+        Request::Polygon { params }
+        | Request::GeneralPolygon { params, .. }
+        | Request::PointsPolygons { params, .. }
+        | Request::PointsGeneralPolygons { params, .. }
+        | Request::Patch { params, .. }
+        | Request::PatchMesh { params, .. }
+        | Request::NuPatch { params, .. }
+        | Request::SubdivisionMesh { params, .. }
+        | Request::Points { params }
+        | Request::Curves { params, .. }
+        | Request::Sphere { params, .. }
+        | Request::Cone { params, .. }
+        | Request::Cylinder { params, .. }
+        | Request::Hyperboloid { params, .. }
+        | Request::Paraboloid { params, .. }
+        | Request::Disk { params, .. }
+        | Request::Torus { params, .. }
+        | Request::Blobby { params, .. } => Some(params),
+        _ => None,
     }
 }
 

@@ -1,0 +1,76 @@
+//! What the renderer implements: every request is [`Support::Supported`], [`Support::Ignored`]
+//! (accepted without effect, e.g. Detail) or [`Support::Unsupported`] with a reason. The checker
+//! turns unsupported requests into `"unsupported"` warnings.
+
+use super::request::Request;
+
+/// How the renderer treats a request.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Support {
+    /// Implemented.
+    Supported,
+    /// Parsed but not rendered, with the reason.
+    Unsupported(&'static str),
+    /// Accepted and deliberately without effect.
+    Ignored,
+}
+
+/// Surface shaders the renderer implements natively.
+pub const SURFACES: &[&str] = &["constant", "matte", "metal", "shinymetal", "plastic", "paintedplastic", "defaultsurface"];
+/// Light shaders the renderer implements natively.
+pub const LIGHTS: &[&str] = &["ambientlight", "distantlight", "pointlight", "spotlight"];
+
+/// The renderer's support for `req`.
+pub fn renderer_support(req: &Request) -> Support {
+    use Request as Q;
+    use Support::*;
+    match req {
+        Q::DepthOfField { fstop, .. } if fstop.is_finite() => Unsupported("depth of field is not implemented"),
+        Q::MotionBegin(_) | Q::MotionEnd => Unsupported("motion blur is not implemented"),
+        Q::Displacement { .. } => Unsupported("displacement shaders are not implemented"),
+        Q::Atmosphere { .. } => Unsupported("atmosphere shaders are not implemented"),
+        Q::Interior { .. } => Unsupported("interior shaders are not implemented"),
+        Q::Exterior { .. } => Unsupported("exterior shaders are not implemented"),
+        Q::AreaLightSource { .. } => Unsupported("area lights are not implemented"),
+        Q::Imager { name, .. } if name != "background" => Unsupported("only the \"background\" imager is implemented"),
+        Q::TrimCurve { .. } => Unsupported("trim curves are not implemented"),
+        Q::Detail(_) | Q::DetailRange(_) | Q::RelativeDetail(_) => Ignored,
+        Q::MakeTexture { .. } | Q::MakeLatLongEnvironment { .. } | Q::MakeCubeFaceEnvironment { .. } | Q::MakeShadow { .. } | Q::MakeBrickMap { .. } => {
+            Unsupported("texture making is not implemented")
+        }
+        Q::NuPatch { .. } => Unsupported("NURBS patches are not implemented"),
+        Q::SubdivisionMesh { .. } => Unsupported("subdivision meshes are not implemented"),
+        Q::Points { .. } => Unsupported("point primitives are not implemented"),
+        Q::Curves { .. } => Unsupported("curves are not implemented"),
+        Q::Blobby { .. } => Unsupported("blobbies are not implemented"),
+        Q::Procedural { .. } => Unsupported("procedurals are not expanded by the renderer"),
+        Q::Geometry { .. } => Unsupported("Geometry primitives are not implemented"),
+        Q::Surface { name, .. } if !SURFACES.contains(&name.as_str()) => Unsupported("surface shader not implemented (falls back to defaultsurface)"),
+        Q::LightSource { name, .. } if !LIGHTS.contains(&name.as_str()) => Unsupported("light shader not implemented (the light is skipped)"),
+        Q::Unknown { .. } => Unsupported("unknown request"),
+        Q::IfBegin(_) | Q::ElseIf(_) | Q::Else | Q::IfEnd => Ignored,
+        _ => Supported,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rib::request::{LightHandle, ParamList};
+
+    #[test]
+    fn support_table() {
+        assert_eq!(renderer_support(&Request::Sphere { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: ParamList::default() }), Support::Supported);
+        assert!(matches!(renderer_support(&Request::Points { params: ParamList::default() }), Support::Unsupported(_)));
+        assert_eq!(renderer_support(&Request::DepthOfField { fstop: f32::INFINITY, focal_length: 1.0, focal_distance: 1.0 }), Support::Supported);
+        assert!(matches!(renderer_support(&Request::DepthOfField { fstop: 2.8, focal_length: 1.0, focal_distance: 1.0 }), Support::Unsupported(_)));
+        assert_eq!(renderer_support(&Request::Surface { name: "plastic".into(), params: ParamList::default() }), Support::Supported);
+        assert!(matches!(renderer_support(&Request::Surface { name: "wood".into(), params: ParamList::default() }), Support::Unsupported(_)));
+        assert!(matches!(
+            renderer_support(&Request::LightSource { name: "arealight".into(), handle: LightHandle::Int(1), params: ParamList::default() }),
+            Support::Unsupported(_)
+        ));
+        assert_eq!(renderer_support(&Request::Imager { name: "background".into(), params: ParamList::default() }), Support::Supported);
+        assert_eq!(renderer_support(&Request::Detail([0.0; 6])), Support::Ignored);
+    }
+}
