@@ -192,6 +192,7 @@ pub fn check_param_counts(params: &ParamList, counts: &ClassCounts) -> Vec<Count
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::rib::request::{Decl, Param};

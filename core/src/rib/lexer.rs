@@ -735,6 +735,7 @@ pub fn maybe_gunzip<'a, R: std::io::BufRead + 'a>(mut src: R) -> std::io::Result
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

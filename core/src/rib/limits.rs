@@ -76,6 +76,7 @@ pub fn is_within(path: &Path, allowed: &[PathBuf]) -> bool {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

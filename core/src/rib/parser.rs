@@ -1046,11 +1046,11 @@ impl<'o, 't> Parser<'o, 't> {
     /// Handles one parsed (or replayed) request: declarations, recording, nesting, state, then
     /// forwarding to the target and expanding archives.
     fn deliver(&mut self, mut req: Request, loc: SourceLoc, dir: &Path) -> Result<(), ParseError> {
-        if let Request::Declare { name, declaration } = &req {
-            if let Err(e) = self.decls.declare(name, declaration) {
-                self.error(loc, "bad-decl", format!("Declare \"{name}\": {e}"));
-                return Ok(());
-            }
+        if let Request::Declare { name, declaration } = &req
+            && let Err(e) = self.decls.declare(name, declaration)
+        {
+            self.error(loc, "bad-decl", format!("Declare \"{name}\": {e}"));
+            return Ok(());
         }
         if let Some(rec) = self.recording.last_mut() {
             match &req {
@@ -1098,10 +1098,10 @@ impl<'o, 't> Parser<'o, 't> {
             }
             _ => {}
         }
-        if let Some(m) = &mut self.motion {
-            if !matches!(req, Request::MotionBegin(_) | Request::MotionEnd) {
-                m.seen += 1;
-            }
+        if let Some(m) = &mut self.motion
+            && !matches!(req, Request::MotionBegin(_) | Request::MotionEnd)
+        {
+            m.seen += 1;
         }
         match req {
             Request::ArchiveBegin { ref name, .. } => {
@@ -1180,17 +1180,18 @@ impl<'o, 't> Parser<'o, 't> {
         let Some(kind) = end else { return true };
         match self.blocks.last() {
             Some(top) if top.kind == kind => {
-                if let Some(b) = self.blocks.pop() {
-                    if kind != Block::Transform && kind != Block::Motion && kind != Block::If {
-                        self.steps = b.saved_steps;
-                    }
+                if let Some(b) = self.blocks.pop()
+                    && kind != Block::Transform
+                    && kind != Block::Motion
+                    && kind != Block::If
+                {
+                    self.steps = b.saved_steps;
                 }
-                if kind == Block::Motion {
-                    if let Some(m) = self.motion.take() {
-                        if m.seen != m.samples {
-                            self.warn(loc.clone(), "motion", format!("motion block holds {} requests for {} time samples", m.seen, m.samples));
-                        }
-                    }
+                if kind == Block::Motion
+                    && let Some(m) = self.motion.take()
+                    && m.seen != m.samples
+                {
+                    self.warn(loc.clone(), "motion", format!("motion block holds {} requests for {} time samples", m.seen, m.samples));
                 }
                 true
             }

@@ -54,6 +54,7 @@ pub fn renderer_support(req: &Request) -> Support {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::rib::request::{LightHandle, ParamList};

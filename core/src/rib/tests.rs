@@ -2,6 +2,8 @@
 //! location, archives and confinement, limits, gzip and binary RIB, writer round trips, and the
 //! checker over the shared scene collection.
 
+#![allow(clippy::unwrap_used)]
+
 use super::check::check_files;
 use super::writer::requests_to_string;
 use super::*;
