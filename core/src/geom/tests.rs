@@ -1,1 +1,667 @@
 //! Tests of the whole geometry stage through the public contract (build → bound/decide/split/dice).
+
+use super::*;
+use crate::rib::request::{Class, Decl, Param, ParamList, ParamValue, Type};
+use glam::{Quat, Vec3};
+use proptest::prelude::*;
+
+fn param(name: &str, class: Class, ty: Type, v: Vec<f32>) -> Param {
+    Param { name: name.into(), decl: Some(Decl { class, ty, array: 1 }), value: ParamValue::Float(v) }
+}
+
+fn points(p: &[[f32; 3]]) -> Param {
+    param("P", Class::Vertex, Type::Point, p.iter().flatten().copied().collect())
+}
+
+fn build_with(req: &Request, m: Mat4, ubasis: &str, vbasis: &str) -> Result<Vec<Prim>, GeomError> {
+    let attrs = Attributes::default();
+    let mut id = 0;
+    let (ub, us) = basis::named(ubasis).expect("basis");
+    let (vb, vs) = basis::named(vbasis).expect("basis");
+    let mut ctx = BuildCtx { object_to_camera: m, attrs: &attrs, attr_index: 0, ubasis: ub, vbasis: vb, ustep: us, vstep: vs, next_id: &mut id };
+    let mut out = Vec::new();
+    build(req, &mut ctx, &mut out)?;
+    Ok(out)
+}
+
+fn build_one(req: &Request, m: Mat4) -> Vec<Prim> {
+    build_with(req, m, "bezier", "bezier").expect("builds")
+}
+
+fn at_z(z: f32) -> Mat4 {
+    Mat4::from_translation(Vec3::new(0.0, 0.0, z))
+}
+
+fn sphere(radius: f32, zmin: f32, zmax: f32, thetamax: f32) -> Request {
+    Request::Sphere { radius, zmin, zmax, thetamax, params: ParamList(vec![]) }
+}
+
+fn diced(prim: &Prim, nu: u32, nv: u32) -> Grid {
+    let mut g = Grid::default();
+    prim.dice(nu, nv, &Attributes::default(), &mut g);
+    g
+}
+
+/// Splits like the renderer does until everything dices (culling what leaves the screen and
+/// giving up on the eye plane after 10 eye splits); returns (piece, nu, nv).
+fn leaves(prims: Vec<Prim>, cam: &Camera, max_grid: u32) -> Vec<(Prim, u32, u32)> {
+    let attrs = Attributes::default();
+    let mut stack = prims;
+    let mut out = Vec::new();
+    let mut steps = 0;
+    let screen = cam.crop_rect();
+    while let Some(p) = stack.pop() {
+        steps += 1;
+        assert!(steps < 200_000, "splitting does not terminate");
+        assert!(p.key.depth() < 60, "split depth unbounded");
+        let b = p.bound(&attrs);
+        assert!(b.is_finite(), "bound not finite: {b:?}");
+        let eye = match cam.raster_bound(&b) {
+            None => true,
+            Some(r) if !r.overlaps(&screen) => continue,
+            Some(_) => false,
+        };
+        if eye {
+            if p.eye_splits >= 10 {
+                continue;
+            }
+            let before = stack.len();
+            p.split(cam, &mut stack);
+            for c in &mut stack[before..] {
+                c.eye_splits += 1;
+            }
+            continue;
+        }
+        match p.decide(cam, &attrs, max_grid) {
+            Decision::Dice { nu, nv } => {
+                assert!(nu >= 1 && nv >= 1 && u64::from(nu) * u64::from(nv) <= u64::from(max_grid));
+                out.push((p, nu, nv));
+            }
+            Decision::Split => {
+                let before = stack.len();
+                p.split(cam, &mut stack);
+                assert!(stack.len() > before, "split made nothing");
+            }
+        }
+    }
+    out
+}
+
+fn assert_grid_in_bound(prim: &Prim, g: &Grid) {
+    let b = prim.bound(&Attributes::default());
+    assert!(g.is_finite(), "grid not finite");
+    for p in &g.p {
+        assert!(b.contains_approx(*p, 1e-6), "{p} outside {b:?}");
+    }
+}
+
+#[test]
+fn sphere_normals_point_outward_and_face_the_camera_at_the_near_point() {
+    let prims = build_one(&sphere(1.0, -1.0, 1.0, 360.0), at_z(5.0));
+    assert_eq!(prims.len(), 1);
+    let g = diced(&prims[0], 16, 16);
+    let centre = Vec3::new(0.0, 0.0, 5.0);
+    for k in 0..g.len() {
+        assert!(((g.p[k] - centre).length() - 1.0).abs() < 1e-5);
+        assert!(g.ng[k].normalize().dot((g.p[k] - centre).normalize()) > 0.99, "inward at {k}: {}", g.ng[k]);
+    }
+    // u = θ/θmax, v along latitude: v = 0.5, u = 0.5 is θ = π, φ = 0: the point (-1, 0, 5). The
+    // point nearest the camera is z = 4, where the sphere's own z is -1: v = 0 (the south pole).
+    let k = 8 * 17 + 8;
+    assert!((g.p[k] - Vec3::new(-1.0, 0.0, 5.0)).length() < 1e-5);
+    let near = (0..g.len()).min_by(|&a, &b| g.p[a].z.total_cmp(&g.p[b].z)).expect("points");
+    assert!(g.ng[near].z < 0.0 && g.ng[near].dot(g.p[near]) < 0.0, "near point must face the eye");
+}
+
+#[test]
+fn sphere_poles_have_finite_unit_direction_normals() {
+    let prims = build_one(&sphere(2.0, -2.0, 2.0, 360.0), at_z(10.0));
+    let g = diced(&prims[0], 8, 8);
+    for k in [0, 8, 9 * 8, 9 * 9 - 1] {
+        let n = g.ng[k].normalize();
+        assert!(n.is_finite() && n.z.abs() > 0.999, "pole normal {n}");
+    }
+    assert!(g.ng[0].z < 0.0 && g.ng[80].z > 0.0);
+}
+
+#[test]
+fn flip_normals_negates_ng() {
+    let prims = build_one(&sphere(1.0, -1.0, 1.0, 360.0), at_z(5.0));
+    let attrs = Attributes { flip_normals: true, ..Attributes::default() };
+    let mut g = Grid::default();
+    prims[0].dice(4, 4, &attrs, &mut g);
+    let plain = diced(&prims[0], 4, 4);
+    for k in 0..g.len() {
+        assert!((g.ng[k] + plain.ng[k]).length() < 1e-6);
+        assert_eq!(g.n[k], g.ng[k]);
+    }
+}
+
+#[test]
+fn every_quadric_is_outward_with_default_orientation() {
+    let params = || ParamList(vec![]);
+    let reqs = [
+        Request::Cone { height: 2.0, radius: 1.0, thetamax: 360.0, params: params() },
+        Request::Cylinder { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: params() },
+        Request::Hyperboloid { p1: [1.0, 0.0, -1.0], p2: [1.0, 0.0, 1.0], thetamax: 360.0, params: params() },
+        Request::Paraboloid { rmax: 1.0, zmin: 0.0, zmax: 2.0, thetamax: 360.0, params: params() },
+        Request::Torus { major_radius: 2.0, minor_radius: 0.5, phimin: 0.0, phimax: 360.0, thetamax: 360.0, params: params() },
+    ];
+    for req in &reqs {
+        let prims = build_one(req, Mat4::IDENTITY);
+        let g = diced(&prims[0], 12, 12);
+        for k in 0..g.len() {
+            let p = g.p[k];
+            // Outward: away from the axis (torus: away from the tube centre; paraboloid/cone:
+            // away from the axis and not upward-facing inside).
+            let axis_out = match req {
+                Request::Torus { .. } => p - Vec3::new(p.x, p.y, 0.0).normalize_or_zero() * 2.0,
+                _ => Vec3::new(p.x, p.y, 0.0),
+            };
+            if axis_out.length() > 1e-3 {
+                assert!(g.ng[k].dot(axis_out) > 0.0, "{} inward at {p}: {}", req.name(), g.ng[k]);
+            }
+            assert!(g.ng[k].is_finite() && g.ng[k].length() > 0.0);
+        }
+    }
+    let disk = build_one(&Request::Disk { height: 1.0, radius: 1.0, thetamax: 360.0, params: params() }, Mat4::IDENTITY);
+    let g = diced(&disk[0], 6, 6);
+    assert!(g.ng.iter().all(|n| n.normalize().z > 0.999), "disk faces +z");
+}
+
+#[test]
+fn quadric_edge_cases_follow_rispec() {
+    assert!(build_one(&sphere(0.0, -1.0, 1.0, 360.0), Mat4::IDENTITY).is_empty(), "radius 0");
+    assert!(build_one(&sphere(1.0, -1.0, 1.0, 0.0), Mat4::IDENTITY).is_empty(), "thetamax 0");
+    assert!(build_one(&sphere(1.0, 0.5, 0.5, 360.0), Mat4::IDENTITY).is_empty(), "zmin = zmax");
+    // zmin > zmax is swapped; thetamax beyond a turn is clamped.
+    let a = build_one(&sphere(1.0, 0.5, -0.5, 720.0), at_z(5.0));
+    let b = build_one(&sphere(1.0, -0.5, 0.5, 360.0), at_z(5.0));
+    assert_eq!(a[0].shape, b[0].shape);
+    // Negative radius: the RISpec formulas taken literally mirror the surface through the axis
+    // (θ → θ + π, φ runs from asin(zmin/r)); the sphere is the same, still outward-facing.
+    let neg = build_one(&sphere(-1.0, -1.0, 1.0, 360.0), at_z(5.0));
+    let g = diced(&neg[0], 8, 8);
+    let c = Vec3::new(0.0, 0.0, 5.0);
+    for k in 0..g.len() {
+        assert!(((g.p[k] - c).length() - 1.0).abs() < 1e-5);
+        assert!(g.ng[k].dot(g.p[k] - c) > 0.0);
+    }
+    assert!((g.p[0] - Vec3::new(0.0, 0.0, 4.0)).length() < 1e-5, "v = 0 is still z = zmin");
+    let half = build_one(&sphere(-1.0, 0.0, 1.0, 90.0), at_z(5.0));
+    let g = diced(&half[0], 4, 4);
+    assert!(g.p.iter().all(|p| p.x <= 1e-6 && p.y <= 1e-6 && p.z >= 5.0 - 1e-6), "mirrored quarter");
+    // A torus whose minor radius exceeds its major one is fine.
+    let t = build_one(&Request::Torus { major_radius: 0.5, minor_radius: 1.0, phimin: 0.0, phimax: 360.0, thetamax: 360.0, params: ParamList(vec![]) }, at_z(5.0));
+    let g = diced(&t[0], 16, 16);
+    assert!(g.is_finite() && g.ng.iter().all(|n| n.length() > 0.0));
+    assert_grid_in_bound(&t[0], &g);
+    // Non-finite arguments are invalid, not NaN later.
+    assert!(matches!(build_with(&sphere(f32::INFINITY, -1.0, 1.0, 360.0), Mat4::IDENTITY, "bezier", "bezier"), Err(GeomError::Invalid(_))));
+}
+
+#[test]
+fn partial_sphere_dices_its_range() {
+    let prims = build_one(&sphere(1.0, 0.0, 1.0, 90.0), Mat4::IDENTITY);
+    let g = diced(&prims[0], 4, 4);
+    // u = 1, v = 0: θ = 90°, φ = 0.
+    assert!((g.p[4] - Vec3::new(0.0, 1.0, 0.0)).length() < 1e-5, "{}", g.p[4]);
+    for p in &g.p {
+        assert!(p.x >= -1e-6 && p.y >= -1e-6 && p.z >= -1e-6);
+    }
+    assert_grid_in_bound(&prims[0], &g);
+}
+
+#[test]
+fn default_texture_coordinates_and_colors_come_from_attributes() {
+    let prims = build_one(&sphere(1.0, -1.0, 1.0, 360.0), at_z(5.0));
+    let attrs = Attributes { color: [0.2, 0.4, 0.6], texture_coords: [0.0, 0.0, 2.0, 0.0, 0.0, 4.0, 2.0, 4.0], ..Attributes::default() };
+    let mut g = Grid::default();
+    prims[0].dice(2, 2, &attrs, &mut g);
+    assert_eq!(g.cs[4], Vec3::new(0.2, 0.4, 0.6));
+    assert!((g.s[4] - 1.0).abs() < 1e-6 && (g.t[4] - 2.0).abs() < 1e-6);
+    assert!((g.s[8] - 2.0).abs() < 1e-6 && (g.t[8] - 4.0).abs() < 1e-6);
+}
+
+#[test]
+fn varying_and_user_variables_interpolate_on_quadrics() {
+    let req = Request::Cylinder {
+        radius: 1.0,
+        zmin: 0.0,
+        zmax: 1.0,
+        thetamax: 360.0,
+        params: ParamList(vec![
+            param("Cs", Class::Varying, Type::Color, vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0]),
+            param("foo", Class::Varying, Type::Float, vec![0.0, 1.0, 2.0, 3.0]),
+            param("bar", Class::Constant, Type::Float, vec![7.0]),
+        ]),
+    };
+    let prims = build_one(&req, Mat4::IDENTITY);
+    let g = diced(&prims[0], 2, 2);
+    assert_eq!(g.cs[0], Vec3::new(1.0, 0.0, 0.0));
+    assert_eq!(g.cs[8], Vec3::new(1.0, 1.0, 1.0));
+    assert!((g.cs[4] - Vec3::new(0.5, 0.5, 0.5)).length() < 1e-6);
+    let foo = g.vars.iter().find(|v| v.name == "foo").expect("foo carried");
+    assert_eq!(foo.width, 1);
+    assert!((foo.values[4] - 1.5).abs() < 1e-6 && (foo.values[2] - 1.0).abs() < 1e-6);
+    let bar = g.vars.iter().find(|v| v.name == "bar").expect("bar carried");
+    assert!(bar.values.iter().all(|&x| x == 7.0));
+}
+
+/// Direct evaluation of a bicubic patch in an arbitrary basis.
+fn direct(m: &basis::Basis, pts: &[[f32; 3]], u: f64, v: f64) -> Vec3 {
+    let (wu, wv) = (basis::basis_weights(m, u), basis::basis_weights(m, v));
+    let mut p = glam::DVec3::ZERO;
+    for j in 0..4 {
+        for i in 0..4 {
+            p += wu[i] * wv[j] * glam::DVec3::from(pts[j * 4 + i].map(f64::from));
+        }
+    }
+    p.as_vec3()
+}
+
+fn wavy_points() -> Vec<[f32; 3]> {
+    (0..16).map(|k| {
+        let (i, j) = ((k % 4) as f32, (k / 4) as f32);
+        [i, j, ((i * 1.3 + j * 0.7).sin() + 0.3 * i * j) * 0.5]
+    }).collect()
+}
+
+#[test]
+fn bicubic_patches_in_every_basis_match_direct_basis_evaluation() {
+    let pts = wavy_points();
+    for (name, m) in [("b-spline", basis::B_SPLINE), ("catmull-rom", basis::CATMULL_ROM), ("hermite", basis::HERMITE), ("power", basis::POWER), ("bezier", basis::BEZIER)] {
+        let req = Request::Patch { kind: "bicubic".into(), params: ParamList(vec![points(&pts)]) };
+        let prims = build_with(&req, Mat4::IDENTITY, name, name).expect("builds");
+        let g = diced(&prims[0], 4, 4);
+        for iv in 0..=4 {
+            for iu in 0..=4 {
+                let want = direct(&m, &pts, iu as f64 / 4.0, iv as f64 / 4.0);
+                let got = g.p[iv * 5 + iu];
+                assert!((want - got).length() < 1e-4, "{name} at ({iu},{iv}): {want} vs {got}");
+            }
+        }
+        assert_grid_in_bound(&prims[0], &g);
+    }
+}
+
+#[test]
+fn explicit_basis_matrix_equals_the_named_one() {
+    let pts = wavy_points();
+    let req = Request::Patch { kind: "bicubic".into(), params: ParamList(vec![points(&pts)]) };
+    let named = build_with(&req, Mat4::IDENTITY, "catmull-rom", "catmull-rom").expect("builds");
+    let attrs = Attributes::default();
+    let mut id = 0;
+    let m = basis::to_mat4(&basis::CATMULL_ROM);
+    let mut ctx = BuildCtx { object_to_camera: Mat4::IDENTITY, attrs: &attrs, attr_index: 0, ubasis: m, vbasis: m, ustep: 1, vstep: 1, next_id: &mut id };
+    let mut out = Vec::new();
+    build(&req, &mut ctx, &mut out).expect("builds");
+    assert_eq!(named[0].shape, out[0].shape);
+    assert_eq!(id, 1);
+}
+
+#[test]
+fn bilinear_patch_dices_to_the_bilinear_interpolant() {
+    let c = [[0.0, 0.0, 5.0], [2.0, 0.0, 5.0], [0.0, 1.0, 6.0], [2.0, 1.0, 4.0]];
+    let req = Request::Patch { kind: "bilinear".into(), params: ParamList(vec![points(&c)]) };
+    let prims = build_one(&req, Mat4::IDENTITY);
+    let g = diced(&prims[0], 2, 2);
+    let centre = (Vec3::from(c[0]) + Vec3::from(c[1]) + Vec3::from(c[2]) + Vec3::from(c[3])) / 4.0;
+    assert!((g.p[4] - centre).length() < 1e-5);
+    assert!((g.dpdu[0] - Vec3::new(2.0, 0.0, 0.0)).length() < 1e-5);
+}
+
+#[test]
+fn heightfield_patch_takes_z_from_pz() {
+    let req = Request::Patch { kind: "bilinear".into(), params: ParamList(vec![param("Pz", Class::Vertex, Type::Float, vec![1.0, 2.0, 3.0, 4.0])]) };
+    let prims = build_one(&req, Mat4::IDENTITY);
+    let g = diced(&prims[0], 1, 1);
+    assert_eq!(g.p[3], Vec3::new(1.0, 1.0, 4.0));
+}
+
+#[test]
+fn patch_meshes_make_the_rispec_number_of_patches() {
+    let cam = Camera::perspective(32, 32, 60.0);
+    let grid_pts = |nu: usize, nv: usize| -> Vec<[f32; 3]> {
+        (0..nu * nv).map(|k| [(k % nu) as f32, (k / nu) as f32, 20.0 + ((k * 7) % 3) as f32]).collect()
+    };
+    for (kind, nu, uwrap, nv, vwrap, basis_name, want) in [
+        ("bicubic", 7, "nonperiodic", 4, "nonperiodic", "bezier", 2),
+        ("bicubic", 6, "periodic", 5, "nonperiodic", "b-spline", 12),
+        ("bilinear", 3, "nonperiodic", 3, "periodic", "bezier", 6),
+    ] {
+        let req = Request::PatchMesh { kind: kind.into(), nu, uwrap: uwrap.into(), nv, vwrap: vwrap.into(), params: ParamList(vec![points(&grid_pts(nu as usize, nv as usize))]) };
+        let prims = build_with(&req, Mat4::IDENTITY, basis_name, basis_name).expect("builds");
+        let set = match &prims[0].shape {
+            Shape::Patches { set, .. } => set.clone(),
+            s => panic!("expected a group, got {s:?}"),
+        };
+        assert_eq!(set.len(), want, "{kind} {nu}×{nv}");
+        let all = leaves(prims, &cam, 256);
+        let mut seen: Vec<u32> = all.iter().filter_map(|(p, _, _)| match p.shape { Shape::Patch { index, .. } => Some(index), _ => None }).collect();
+        seen.sort_unstable();
+        seen.dedup();
+        assert_eq!(seen.len(), want);
+    }
+    let bad = Request::PatchMesh { kind: "bicubic".into(), nu: 5, uwrap: "nonperiodic".into(), nv: 4, vwrap: "nonperiodic".into(), params: ParamList(vec![points(&grid_pts(5, 4))]) };
+    assert!(matches!(build_with(&bad, Mat4::IDENTITY, "bezier", "bezier"), Err(GeomError::Invalid(_))));
+}
+
+/// Teapot patches 21 (lid knob: row 0 and row 2 collapsed) and 29 (bottom: row 0 collapsed).
+const KNOB: [[f32; 3]; 16] = [
+    [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15],
+    [0.8, 0.0, 3.15], [0.8, -0.45, 3.15], [0.45, -0.8, 3.15], [0.0, -0.8, 3.15],
+    [0.0, 0.0, 2.85], [0.0, 0.0, 2.85], [0.0, 0.0, 2.85], [0.0, 0.0, 2.85],
+    [0.2, 0.0, 2.7], [0.2, -0.112, 2.7], [0.112, -0.2, 2.7], [0.0, -0.2, 2.7],
+];
+const BOTTOM: [[f32; 3]; 16] = [
+    [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
+    [1.425, 0.0, 0.0], [1.425, 0.798, 0.0], [0.798, 1.425, 0.0], [0.0, 1.425, 0.0],
+    [1.5, 0.0, 0.075], [1.5, 0.84, 0.075], [0.84, 1.5, 0.075], [0.0, 1.5, 0.075],
+    [1.5, 0.0, 0.15], [1.5, 0.84, 0.15], [0.84, 1.5, 0.15], [0.0, 1.5, 0.15],
+];
+
+#[test]
+fn teapot_pole_normals_are_finite_and_continuous() {
+    let view = Mat4::from_translation(Vec3::new(0.0, -1.5, 8.0)) * Mat4::from_rotation_x(-1.2);
+    for (cps, pole_dir) in [(KNOB, Vec3::Z), (BOTTOM, Vec3::NEG_Z)] {
+        let req = Request::Patch { kind: "bicubic".into(), params: ParamList(vec![points(&cps)]) };
+        let prims = build_one(&req, view);
+        for n in [1, 3, 8, 16] {
+            let g = diced(&prims[0], n, n);
+            assert!(g.is_finite() && g.ng.iter().all(|x| x.is_finite() && x.length() > 0.0));
+            // The collapsed edge is v = 0: its normals point along the axis, as their neighbours.
+            let axis = view.transform_vector3(pole_dir);
+            for iu in 0..=n as usize {
+                let pole = g.ng[iu].normalize();
+                let next = g.ng[g.row() + iu].normalize();
+                assert!(n < 8 || pole.dot(next) > 0.5, "pole normal {pole} disagrees with neighbour {next}");
+                assert!(pole.dot(axis).abs() > 0.99, "pole normal {pole} not along the axis {axis}");
+            }
+        }
+    }
+}
+
+#[test]
+fn polygon_normals_follow_vertex_order_and_stay_faceted() {
+    // Counter-clockwise seen from the camera (x right, y up): cross(dPdu, dPdv) points away.
+    let sq = [[-1.0, -1.0, 5.0], [1.0, -1.0, 5.0], [1.0, 1.0, 5.0], [-1.0, 1.0, 5.0]];
+    let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&sq)]) }, Mat4::IDENTITY);
+    assert_eq!(prims.len(), 1);
+    let g = diced(&prims[0], 3, 3);
+    for k in 0..g.len() {
+        assert!(g.ng[k].normalize().z > 0.999);
+        assert_eq!(g.n[k], g.ng[k]);
+        assert!((g.p[k].z - 5.0).abs() < 1e-6);
+    }
+    assert_grid_in_bound(&prims[0], &g);
+}
+
+#[test]
+fn triangles_are_collapsed_quads_with_finite_normals() {
+    let tri = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [0.0, 1.0, 5.0]];
+    let req = Request::Polygon { params: ParamList(vec![points(&tri), param("Cs", Class::Varying, Type::Color, vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])]) };
+    let prims = build_one(&req, Mat4::IDENTITY);
+    let g = diced(&prims[0], 4, 4);
+    assert!(g.ng.iter().all(|n| n.is_finite() && n.normalize().z > 0.999));
+    // The collapsed edge (v = 1) is the third vertex, with its color.
+    assert!((g.p[g.len() - 1] - Vec3::new(0.0, 1.0, 5.0)).length() < 1e-6);
+    assert!((g.cs[g.len() - 1] - Vec3::new(0.0, 0.0, 1.0)).length() < 1e-6);
+}
+
+/// Area of a mesh's pieces (each a planar triangle or quad here).
+fn mesh_area(prims: &[Prim]) -> f32 {
+    let mesh = match &prims[0].shape {
+        Shape::Faces { mesh, .. } | Shape::Face { mesh, .. } => mesh.clone(),
+        s => panic!("not a mesh: {s:?}"),
+    };
+    (0..mesh.pieces.len()).map(|i| {
+        let [a, b, c, d] = mesh.piece_points(i);
+        0.5 * (d - a).cross(c - b).length()
+    }).sum()
+}
+
+#[test]
+fn concave_polygons_and_holes_are_triangulated_exactly() {
+    // An L shape (area 3) given to Polygon.
+    let l = [[0.0, 0.0, 5.0], [2.0, 0.0, 5.0], [2.0, 1.0, 5.0], [1.0, 1.0, 5.0], [1.0, 2.0, 5.0], [0.0, 2.0, 5.0]];
+    let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&l)]) }, Mat4::IDENTITY);
+    assert!((mesh_area(&prims) - 3.0).abs() < 1e-5);
+    // A 4×4 square with a 2×2 hole touching nothing, and one touching the border.
+    for hole in [[[1.0, 1.0], [1.0, 3.0], [3.0, 3.0], [3.0, 1.0]], [[0.0, 1.0], [0.0, 3.0], [2.0, 3.0], [2.0, 1.0]]] {
+        let mut p: Vec<[f32; 3]> = vec![[0.0, 0.0, 5.0], [4.0, 0.0, 5.0], [4.0, 4.0, 5.0], [0.0, 4.0, 5.0]];
+        p.extend(hole.iter().map(|h| [h[0], h[1], 5.0]));
+        let req = Request::GeneralPolygon { nverts: vec![4, 4], params: ParamList(vec![points(&p)]) };
+        let prims = build_one(&req, Mat4::IDENTITY);
+        assert!((mesh_area(&prims) - 12.0).abs() < 1e-4, "area {}", mesh_area(&prims));
+        let cam = Camera::perspective(64, 64, 60.0);
+        for (leaf, nu, nv) in leaves(prims, &cam, 256) {
+            let mut g = Grid::default();
+            leaf.dice(nu, nv, &Attributes::default(), &mut g);
+            assert!(g.ng.iter().all(|n| n.normalize().z > 0.999), "winding kept");
+            for q in &g.p {
+                let inside_hole = q.x > hole[0][0] + 1e-3 && q.x < hole[2][0] - 1e-3 && q.y > 1.0 + 1e-3 && q.y < 3.0 - 1e-3;
+                assert!(!inside_hole, "diced point {q} in the hole");
+            }
+        }
+    }
+}
+
+#[test]
+fn degenerate_polygons_are_skipped_quietly() {
+    let collinear = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [2.0, 0.0, 5.0]];
+    assert!(build_one(&Request::Polygon { params: ParamList(vec![points(&collinear)]) }, Mat4::IDENTITY).is_empty());
+    let same = [[1.0, 1.0, 5.0]; 4];
+    assert!(build_one(&Request::Polygon { params: ParamList(vec![points(&same)]) }, Mat4::IDENTITY).is_empty());
+    // Duplicate vertices leave a proper triangle.
+    let dup = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [1.0, 0.0, 5.0], [0.0, 1.0, 5.0]];
+    let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&dup)]) }, Mat4::IDENTITY);
+    let g = diced(&prims[0], 3, 3);
+    assert!(g.ng.iter().all(|n| n.is_finite() && n.normalize().z > 0.999));
+}
+
+#[test]
+fn points_polygons_share_points_and_check_counts_and_indices() {
+    let p = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [1.0, 1.0, 5.0], [0.0, 1.0, 5.0], [2.0, 0.0, 5.0]];
+    let ok = Request::PointsPolygons {
+        nverts: vec![4, 3],
+        verts: vec![0, 1, 2, 3, 1, 4, 2],
+        params: ParamList(vec![
+            points(&p),
+            param("N", Class::Varying, Type::Normal, [[0.0, 0.0, -1.0]; 5].iter().flatten().copied().collect()),
+            param("st", Class::FaceVarying, Type::Float, vec![0.0; 0]),
+        ]),
+    };
+    // "st" as declared here is a float with 1 value per corner: 7 expected, 0 given.
+    let err = build_with(&ok, Mat4::IDENTITY, "bezier", "bezier").unwrap_err();
+    assert_eq!(err, GeomError::ParamCount { name: "st".into(), expected: 7, got: 0 });
+    let mut good = ok.clone();
+    if let Request::PointsPolygons { params, .. } = &mut good {
+        params.0.pop();
+        params.0.push(param("k", Class::Uniform, Type::Float, vec![10.0, 20.0]));
+    }
+    let prims = build_one(&good, Mat4::IDENTITY);
+    let cam = Camera::perspective(16, 16, 60.0);
+    let all = leaves(prims, &cam, 256);
+    assert_eq!(all.len(), 2);
+    for (leaf, nu, nv) in &all {
+        let g = diced(leaf, *nu, *nv);
+        assert!(g.n.iter().all(|n| *n == Vec3::new(0.0, 0.0, -1.0)), "smooth N used as given");
+        let k = g.vars.iter().find(|v| v.name == "k").expect("uniform var");
+        assert!(k.values.iter().all(|&x| x == 10.0 || x == 20.0));
+    }
+    let bad = Request::PointsPolygons { nverts: vec![3], verts: vec![0, 1, 9], params: ParamList(vec![points(&p)]) };
+    assert!(matches!(build_with(&bad, Mat4::IDENTITY, "bezier", "bezier"), Err(GeomError::Invalid(_))));
+}
+
+#[test]
+fn bad_numbers_and_unsupported_requests_are_typed_errors() {
+    let inf = [[0.0, 0.0, 5.0], [1.0, f32::INFINITY, 5.0], [0.0, 1.0, 5.0]];
+    let r = build_with(&Request::Polygon { params: ParamList(vec![points(&inf)]) }, Mat4::IDENTITY, "bezier", "bezier");
+    assert!(matches!(r, Err(GeomError::Invalid(_))));
+    let r = build_with(&Request::Polygon { params: ParamList(vec![]) }, Mat4::IDENTITY, "bezier", "bezier");
+    assert_eq!(r.unwrap_err(), GeomError::Missing("P".into()));
+    let r = build_with(&Request::Points { params: ParamList(vec![]) }, Mat4::IDENTITY, "bezier", "bezier");
+    assert_eq!(r.unwrap_err(), GeomError::Unsupported("Points".into()));
+    // Overflow in camera space (1e38 scaled by 10) is invalid too.
+    let big = [[0.0, 0.0, 1e38], [1.0, 0.0, 5.0], [0.0, 1.0, 5.0]];
+    let r = build_with(&Request::Polygon { params: ParamList(vec![points(&big)]) }, Mat4::from_scale(Vec3::splat(10.0)), "bezier", "bezier");
+    assert!(matches!(r, Err(GeomError::Invalid(_))));
+}
+
+#[test]
+fn dice_rates_follow_raster_size_and_shading_rate() {
+    // A 2×2 square at z = 2 with fov 90 on 100×100: it spans half the screen, 50 pixels.
+    let sq = [[-1.0, -1.0, 2.0], [1.0, -1.0, 2.0], [1.0, 1.0, 2.0], [-1.0, 1.0, 2.0]];
+    let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&sq)]) }, Mat4::IDENTITY);
+    let cam = Camera::perspective(100, 100, 90.0);
+    assert_eq!(prims[0].decide(&cam, &Attributes::default(), 4096), Decision::Dice { nu: 50, nv: 50 });
+    let coarse = Attributes { shading_rate: 4.0, ..Attributes::default() };
+    assert_eq!(prims[0].decide(&cam, &coarse, 4096), Decision::Dice { nu: 25, nv: 25 });
+    assert_eq!(prims[0].decide(&cam, &Attributes::default(), 256), Decision::Split);
+}
+
+#[test]
+fn huge_raster_sizes_and_the_eye_plane_never_overflow_or_hang() {
+    // 1e9 pixels across: split until the parameter range is exhausted, then clamp.
+    let sq = [[-1e6, -1e6, 1.0], [1e6, -1e6, 1.0], [1e6, 1e6, 1.0], [-1e6, 1e6, 1.0]];
+    let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&sq)]) }, Mat4::IDENTITY);
+    let cam = Camera::perspective(1000, 1000, 90.0);
+    assert_eq!(prims[0].decide(&cam, &Attributes::default(), 256), Decision::Split);
+    let mut p = prims[0].clone();
+    let mut out = Vec::new();
+    for _ in 0..100 {
+        out.clear();
+        p.split(&cam, &mut out);
+        p = out[0].clone();
+        if let Decision::Dice { nu, nv } = p.decide(&cam, &Attributes::default(), 256) {
+            assert!(nu * nv <= 256);
+            break;
+        }
+    }
+    assert!(matches!(p.decide(&cam, &Attributes::default(), 256), Decision::Dice { .. }));
+    // Crossing the eye plane: a split, never NaN; shading rate 0 or NaN is survivable.
+    let cross = [[-1.0, -1.0, -1.0], [1.0, -1.0, -1.0], [1.0, 1.0, 3.0], [-1.0, 1.0, 3.0]];
+    let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&cross)]) }, Mat4::IDENTITY);
+    assert_eq!(prims[0].decide(&cam, &Attributes::default(), 256), Decision::Split);
+    let weird = Attributes { shading_rate: f32::NAN, ..Attributes::default() };
+    let _ = prims[0].decide(&cam, &weird, 0);
+    let mut out = Vec::new();
+    prims[0].split(&cam, &mut out);
+    // The eye plane is crossed along v: that is the direction split.
+    match (&out[0].shape, &out[1].shape) {
+        (Shape::Face { range: a, .. }, Shape::Face { range: b, .. }) => assert!(a.v1 == 0.5 && b.v0 == 0.5),
+        s => panic!("{s:?}"),
+    }
+}
+
+#[test]
+fn grazing_views_dice_to_bounded_grids() {
+    // A big square seen almost edge-on.
+    let sq = [[-10.0, 0.0, 2.0], [10.0, 0.0, 2.0], [10.0, 0.001, 60.0], [-10.0, 0.001, 60.0]];
+    let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&sq)]) }, Mat4::from_translation(Vec3::new(0.0, -0.3, 0.0)));
+    let cam = Camera::perspective(640, 480, 40.0);
+    let all = leaves(prims, &cam, 256);
+    let micropolygons: u64 = all.iter().map(|(_, nu, nv)| u64::from(*nu) * u64::from(*nv)).sum();
+    assert!(micropolygons < 640 * 480 * 4, "{micropolygons} micropolygons");
+    for (leaf, nu, nv) in &all {
+        let g = diced(leaf, *nu, *nv);
+        assert_grid_in_bound(leaf, &g);
+    }
+}
+
+#[test]
+fn meshes_split_into_their_faces_first() {
+    let n = 40usize;
+    let mut p = Vec::new();
+    for j in 0..=n {
+        for i in 0..=n {
+            p.push([i as f32 * 0.1, j as f32 * 0.1, 10.0]);
+        }
+    }
+    let mut verts = Vec::new();
+    for j in 0..n {
+        for i in 0..n {
+            let a = (j * (n + 1) + i) as i32;
+            verts.extend([a, a + 1, a + n as i32 + 2, a + n as i32 + 1]);
+        }
+    }
+    let req = Request::PointsPolygons { nverts: vec![4; n * n], verts, params: ParamList(vec![points(&p)]) };
+    let prims = build_one(&req, Mat4::IDENTITY);
+    assert_eq!(prims.len(), 1);
+    let root_bound = prims[0].bound(&Attributes::default());
+    let cam = Camera::perspective(64, 64, 60.0);
+    let all = leaves(prims, &cam, 256);
+    assert_eq!(all.len(), n * n);
+    let mut keys: Vec<_> = all.iter().map(|(p, _, _)| p.key).collect();
+    keys.sort();
+    keys.dedup();
+    assert_eq!(keys.len(), n * n, "child keys are distinct");
+    for (leaf, nu, nv) in &all {
+        let g = diced(leaf, *nu, *nv);
+        assert!(g.p.iter().all(|q| root_bound.contains_approx(*q, 1e-6)));
+    }
+}
+
+#[test]
+fn prims_round_trip_through_serde() {
+    let prims = build_one(&sphere(1.0, -1.0, 1.0, 270.0), at_z(5.0));
+    let bytes = postcard::to_allocvec(&prims[0]).expect("serialize");
+    let back: Prim = postcard::from_bytes(&bytes).expect("deserialize");
+    assert_eq!(back, prims[0]);
+}
+
+fn transform_strategy() -> impl Strategy<Value = Mat4> {
+    (-3.0f32..3.0, -3.0f32..3.0, -3.0f32..3.0, 0.0f32..6.3, 0.1f32..3.0, 5.0f32..40.0).prop_map(|(ax, ay, az, angle, s, z)| {
+        let axis = Vec3::new(ax, ay, az).try_normalize().unwrap_or(Vec3::Y);
+        Mat4::from_translation(Vec3::new(0.0, 0.0, z)) * Mat4::from_quat(Quat::from_axis_angle(axis, angle)) * Mat4::from_scale(Vec3::splat(s))
+    })
+}
+
+fn quadric_strategy() -> impl Strategy<Value = Request> {
+    let e = || ParamList(vec![]);
+    (0usize..7, -2.0f32..2.0, -2.0f32..2.0, -2.0f32..2.0, -400.0f32..400.0, -400.0f32..400.0).prop_map(move |(kind, a, b, c, t, phi)| match kind {
+        0 => Request::Sphere { radius: a, zmin: b, zmax: c, thetamax: t, params: e() },
+        1 => Request::Cone { height: a, radius: b, thetamax: t, params: e() },
+        2 => Request::Cylinder { radius: a, zmin: b, zmax: c, thetamax: t, params: e() },
+        3 => Request::Hyperboloid { p1: [a, b, c], p2: [b, c * 0.5, a], thetamax: t, params: e() },
+        4 => Request::Paraboloid { rmax: a, zmin: b, zmax: c, thetamax: t, params: e() },
+        5 => Request::Disk { height: a, radius: b, thetamax: t, params: e() },
+        _ => Request::Torus { major_radius: a, minor_radius: b, phimin: phi, phimax: phi * 0.3 + c * 50.0, thetamax: t, params: e() },
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    #[test]
+    fn every_diced_point_of_a_random_patch_lies_in_its_bound(
+        cps in prop::collection::vec(prop::array::uniform3(-5.0f32..5.0), 16),
+        m in transform_strategy(),
+        basis_name in prop::sample::select(vec!["bezier", "b-spline", "catmull-rom", "hermite"]),
+    ) {
+        let req = Request::Patch { kind: "bicubic".into(), params: ParamList(vec![points(&cps)]) };
+        let prims = build_with(&req, m, basis_name, basis_name).expect("builds");
+        let root = prims[0].bound(&Attributes::default());
+        let cam = Camera::perspective(48, 36, 50.0);
+        for (leaf, nu, nv) in leaves(prims, &cam, 64) {
+            let g = diced(&leaf, nu, nv);
+            assert_grid_in_bound(&leaf, &g);
+            prop_assert!(g.p.iter().all(|q| root.contains_approx(*q, 1e-6)));
+            prop_assert!(g.ng.iter().all(|n| n.is_finite() && n.length() > 0.0));
+        }
+    }
+
+    #[test]
+    fn every_diced_point_of_a_random_quadric_lies_in_its_bound(req in quadric_strategy(), m in transform_strategy()) {
+        let prims = build_one(&req, m);
+        let cam = Camera::perspective(40, 30, 60.0);
+        let Some(root) = prims.first().map(|p| p.bound(&Attributes::default())) else { return Ok(()) };
+        for (leaf, nu, nv) in leaves(prims, &cam, 64) {
+            let g = diced(&leaf, nu, nv);
+            assert_grid_in_bound(&leaf, &g);
+            prop_assert!(g.p.iter().all(|q| root.contains_approx(*q, 1e-6)));
+            prop_assert!(g.ng.iter().all(|n| n.is_finite() && n.length() > 0.0));
+        }
+    }
+}
