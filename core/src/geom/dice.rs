@@ -110,7 +110,7 @@ pub fn extent(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> Extent {
             let p = piece.eval(u, v).0;
             cam_pts[j][i] = p;
             let mut q = p;
-            if persp && !(q.z > EYE_EPSILON) {
+            if persp && !q.z.gt(&EYE_EPSILON) {
                 behind = true;
                 q.z = EYE_EPSILON;
             }
@@ -173,15 +173,16 @@ pub fn split_along_u(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> bool {
     let e = extent(piece, r, cam);
     let (lu, lv) = if e.behind { (e.camera_u, e.camera_v) } else { (e.raster_u, e.raster_v) };
     // NaN-safe: ties and unmeasurable lengths go to u.
-    !(lv > lu)
+    !lv.gt(&lu)
 }
 
 /// True when a normal from `a × b` carries no direction: zero, not finite, or the derivatives
 /// are (nearly) parallel or one of them (nearly) vanishes.
 #[inline]
 fn degenerate(n: Vec3, a: Vec3, b: Vec3) -> bool {
-    let s = a.length_squared() + b.length_squared();
-    !(n.length_squared() > 1e-12 * s * s) || !n.is_finite()
+    // In f64: at scales of 1e-10 or 1e10 the squares leave the f32 range.
+    let s = a.as_dvec3().length_squared() + b.as_dvec3().length_squared();
+    !n.as_dvec3().length_squared().gt(&(1e-12 * s * s)) || !n.is_finite()
 }
 
 /// A normal for a point whose derivatives carry none (a pole or collapsed edge): the normal

@@ -45,8 +45,8 @@ fn patch_count(n: usize, cubic: bool, step: usize, wrap: bool) -> Result<usize, 
         return Err(bad());
     }
     if wrap {
-        if n >= 4 && n % step == 0 { Ok(n / step) } else { Err(bad()) }
-    } else if n >= 4 && (n - 4) % step == 0 {
+        if n >= 4 && n.is_multiple_of(step) { Ok(n / step) } else { Err(bad()) }
+    } else if n >= 4 && (n - 4).is_multiple_of(step) {
         Ok((n - 4) / step + 1)
     } else {
         Err(bad())
@@ -113,9 +113,9 @@ pub fn build_mesh(
         for l in 0..4 {
             for k in 0..4 {
                 let mut s = 0.0;
-                for j in 0..order {
-                    for i in 0..order {
-                        s += cv[l][j] * cu[k][i] * get(ctrl(pi, pj, i, j));
+                for (j, cvj) in cv[l].iter().enumerate().take(order) {
+                    for (i, cui) in cu[k].iter().enumerate().take(order) {
+                        s += cvj * cui * get(ctrl(pi, pj, i, j));
                     }
                 }
                 out[l * 4 + k] = s;
@@ -131,8 +131,8 @@ pub fn build_mesh(
             for (c, t) in tmp.iter_mut().enumerate() {
                 convert(&|i| f64::from(pts[i][c]), pi, pj, t);
             }
-            for k in 0..16 {
-                let p = Vec3::new(tmp[0][k] as f32, tmp[1][k] as f32, tmp[2][k] as f32);
+            for ((x, y), z) in tmp[0].iter().zip(&tmp[1]).zip(&tmp[2]) {
+                let p = Vec3::new(*x as f32, *y as f32, *z as f32);
                 if !p.is_finite() {
                     return Err(GeomError::Invalid("patch control point not finite".into()));
                 }
@@ -218,14 +218,13 @@ impl PatchSet {
             let c = [0, 1, 2, 3].map(|i| cp[j * 4 + i].as_dvec3());
             rows[j] = restrict(c, f64::from(r.u0), f64::from(r.u1));
         }
-        let mut b = Bound3::EMPTY;
-        for i in 0..4 {
-            let col = restrict([rows[0][i], rows[1][i], rows[2][i], rows[3][i]], f64::from(r.v0), f64::from(r.v1));
-            for p in col {
-                b.extend(p.as_vec3());
+        let mut bound = Bound3::EMPTY;
+        for (((p0, p1), p2), p3) in rows[0].iter().zip(&rows[1]).zip(&rows[2]).zip(&rows[3]) {
+            for p in restrict([*p0, *p1, *p2, *p3], f64::from(r.v0), f64::from(r.v1)) {
+                bound.extend(p.as_vec3());
             }
         }
-        b
+        bound
     }
     /// Bound of whole patches `first..first+count`.
     pub fn group_bound(&self, first: usize, count: usize) -> Bound3 {

@@ -300,7 +300,7 @@ mod tests {
     fn count_mismatch_is_reported() {
         let pl = ParamList(vec![param("Cs", Class::Varying, Type::Color, vec![1.0; 9])]);
         let counts = ClassCounts { uniform: 1, varying: 4, vertex: 4, facevarying: 4 };
-        let e = collect(&pl, &counts, &Mat4::IDENTITY).unwrap_err();
+        let e = collect(&pl, &counts, &Mat4::IDENTITY).expect_err("must fail");
         assert_eq!(e, GeomError::ParamCount { name: "Cs".into(), expected: 12, got: 9 });
     }
 

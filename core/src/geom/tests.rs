@@ -383,6 +383,28 @@ fn teapot_pole_normals_are_finite_and_continuous() {
 }
 
 #[test]
+fn extreme_scales_keep_bounds_and_normals() {
+    for scale in [1e-6f32, 1e-3, 1.0, 1e4, 1e7] {
+        let m = Mat4::from_translation(Vec3::new(0.0, 0.0, 20.0 * scale)) * Mat4::from_scale(Vec3::splat(scale));
+        let req = Request::Patch { kind: "bicubic".into(), params: ParamList(vec![points(&KNOB)]) };
+        let knob = build_one(&req, m * Mat4::from_translation(Vec3::new(0.0, 0.0, -3.0)));
+        let ball = build_one(&sphere(1.0, -1.0, 1.0, 360.0), m);
+        for prim in knob.iter().chain(&ball) {
+            let g = diced(prim, 8, 8);
+            assert_grid_in_bound(prim, &g);
+            assert!(g.ng.iter().all(|n| n.is_finite() && n.length() > 0.0), "scale {scale}");
+        }
+        let g = diced(&ball[0], 8, 8);
+        let c = m.transform_point3(Vec3::ZERO);
+        for k in 0..g.len() {
+            assert!(g.ng[k].normalize().dot((g.p[k] - c).normalize()) > 0.99, "scale {scale}: {}", g.ng[k]);
+        }
+        let cam = Camera { projection: crate::camera::ProjectionKind::Perspective { fov: 0.05 }, ..Camera::perspective(256, 256, 0.05) };
+        let _ = leaves(ball, &cam, 256);
+    }
+}
+
+#[test]
 fn polygon_normals_follow_vertex_order_and_stay_faceted() {
     // Counter-clockwise seen from the camera (x right, y up): cross(dPdu, dPdv) points away.
     let sq = [[-1.0, -1.0, 5.0], [1.0, -1.0, 5.0], [1.0, 1.0, 5.0], [-1.0, 1.0, 5.0]];
@@ -473,7 +495,7 @@ fn points_polygons_share_points_and_check_counts_and_indices() {
         ]),
     };
     // "st" as declared here is a float with 1 value per corner: 7 expected, 0 given.
-    let err = build_with(&ok, Mat4::IDENTITY, "bezier", "bezier").unwrap_err();
+    let err = build_with(&ok, Mat4::IDENTITY, "bezier", "bezier").expect_err("must fail");
     assert_eq!(err, GeomError::ParamCount { name: "st".into(), expected: 7, got: 0 });
     let mut good = ok.clone();
     if let Request::PointsPolygons { params, .. } = &mut good {
@@ -500,9 +522,9 @@ fn bad_numbers_and_unsupported_requests_are_typed_errors() {
     let r = build_with(&Request::Polygon { params: ParamList(vec![points(&inf)]) }, Mat4::IDENTITY, "bezier", "bezier");
     assert!(matches!(r, Err(GeomError::Invalid(_))));
     let r = build_with(&Request::Polygon { params: ParamList(vec![]) }, Mat4::IDENTITY, "bezier", "bezier");
-    assert_eq!(r.unwrap_err(), GeomError::Missing("P".into()));
+    assert_eq!(r.expect_err("must fail"), GeomError::Missing("P".into()));
     let r = build_with(&Request::Points { params: ParamList(vec![]) }, Mat4::IDENTITY, "bezier", "bezier");
-    assert_eq!(r.unwrap_err(), GeomError::Unsupported("Points".into()));
+    assert_eq!(r.expect_err("must fail"), GeomError::Unsupported("Points".into()));
     // Overflow in camera space (1e38 scaled by 10) is invalid too.
     let big = [[0.0, 0.0, 1e38], [1.0, 0.0, 5.0], [0.0, 1.0, 5.0]];
     let r = build_with(&Request::Polygon { params: ParamList(vec![points(&big)]) }, Mat4::from_scale(Vec3::splat(10.0)), "bezier", "bezier");
