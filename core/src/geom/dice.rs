@@ -69,14 +69,7 @@ impl Piece<'_> {
         match *self {
             Piece::Patch(s, i) => s.dice_positions(i, grid),
             Piece::Face(m, i) => m.dice_positions(i, grid),
-            Piece::Quadric(q) => {
-                for k in 0..grid.len() {
-                    let (p, pu, pv) = q.eval(grid.u[k], grid.v[k]);
-                    grid.p[k] = p;
-                    grid.dpdu[k] = pu;
-                    grid.dpdv[k] = pv;
-                }
-            }
+            Piece::Quadric(q) => q.dice_positions(grid),
         }
     }
 }

@@ -277,6 +277,28 @@ impl Quadric {
         (m.transform_point3(p), m.transform_vector3(pu), m.transform_vector3(pv))
     }
 
+    /// Fills `p`, `dpdu`, `dpdv` of a grid whose `u`, `v` are set: one profile evaluation per
+    /// row and one sin/cos per column (kept in `grid.s`/`grid.t`, which are written later).
+    pub fn dice_positions(&self, grid: &mut crate::grid::Grid) {
+        let row = grid.row();
+        for iu in 0..row {
+            let (s, c) = (grid.u[iu] * self.thetamax).sin_cos();
+            grid.s[iu] = c;
+            grid.t[iu] = s;
+        }
+        let m = &self.to_camera;
+        for iv in 0..=grid.nv {
+            let ([a, b, z], [da, db, dz]) = self.profile(grid.v[iv * row]);
+            for iu in 0..row {
+                let (c, s) = (grid.s[iu], grid.t[iu]);
+                let k = iv * row + iu;
+                grid.p[k] = m.transform_point3(Vec3::new(a * c - b * s, a * s + b * c, z));
+                grid.dpdu[k] = m.transform_vector3(self.thetamax * Vec3::new(-a * s - b * c, a * c - b * s, 0.0));
+                grid.dpdv[k] = m.transform_vector3(Vec3::new(da * c - db * s, da * s + db * c, dz));
+            }
+        }
+    }
+
     /// Where the values of `class` live (4 corners, or the single value).
     pub fn lookup(class: Class) -> Lookup {
         match class {
