@@ -21,6 +21,7 @@ pub mod patch;
 pub mod polygon;
 pub mod primvar;
 pub mod quadric;
+pub mod wire;
 #[cfg(test)]
 mod tests;
 
@@ -131,6 +132,7 @@ impl ParamRange {
 /// The shapes. Groups (`Patches`, `Faces`) split into their members first; members split in
 /// parameter space.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(into = "wire::ShapeWire", from = "wire::ShapeWire")]
 pub enum Shape {
     /// Patches `first..first+count` of a patch set, not yet separated.
     Patches {

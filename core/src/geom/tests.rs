@@ -633,6 +633,76 @@ fn prims_round_trip_through_serde() {
     assert_eq!(back, prims[0]);
 }
 
+fn same_dice(a: &Prim, b: &Prim) {
+    let (ga, gb) = (diced(a, 3, 3), diced(b, 3, 3));
+    assert_eq!(ga.p, gb.p);
+    assert_eq!(ga.ng, gb.ng);
+    assert_eq!(ga.cs, gb.cs);
+    assert_eq!(ga.s, gb.s);
+    assert_eq!(ga.vars, gb.vars);
+    assert_eq!(a.bound(&Attributes::default()), b.bound(&Attributes::default()));
+}
+
+#[test]
+fn serialized_pieces_carry_only_their_own_mesh_data() {
+    let n = 30usize;
+    let mut p = Vec::new();
+    for j in 0..=n {
+        for i in 0..=n {
+            p.push([i as f32, j as f32, 40.0 + (i * j % 5) as f32]);
+        }
+    }
+    let mut verts = Vec::new();
+    for j in 0..n {
+        for i in 0..n {
+            let a = (j * (n + 1) + i) as i32;
+            verts.extend([a, a + 1, a + n as i32 + 2, a + n as i32 + 1]);
+        }
+    }
+    let nv = (n + 1) * (n + 1);
+    let req = Request::PointsPolygons {
+        nverts: vec![4; n * n],
+        verts: verts.clone(),
+        params: ParamList(vec![
+            points(&p),
+            param("Cs", Class::Varying, Type::Color, (0..nv * 3).map(|k| k as f32 / (nv * 3) as f32).collect()),
+            param("s", Class::FaceVarying, Type::Float, (0..verts.len()).map(|k| k as f32).collect()),
+            param("id", Class::Uniform, Type::Float, (0..n * n).map(|k| k as f32).collect()),
+        ]),
+    };
+    let prims = build_one(&req, Mat4::IDENTITY);
+    let whole = postcard::to_allocvec(&prims[0]).expect("serialize").len();
+    let mut kids = Vec::new();
+    prims[0].split(&Camera::perspective(64, 64, 60.0), &mut kids);
+    let mut faces = Vec::new();
+    kids[3].split(&Camera::perspective(64, 64, 60.0), &mut faces);
+    let mut quarters = Vec::new();
+    faces[2].split(&Camera::perspective(64, 64, 60.0), &mut quarters);
+    for piece in kids.iter().chain(&faces).chain(&quarters) {
+        let bytes = postcard::to_allocvec(piece).expect("serialize");
+        assert!(bytes.len() * 8 < whole, "{} bytes of {whole}", bytes.len());
+        let back: Prim = postcard::from_bytes(&bytes).expect("deserialize");
+        assert_eq!(back.key, piece.key);
+        match back.piece() {
+            Some(_) => same_dice(&back, piece),
+            None => assert_eq!(back.bound(&Attributes::default()), piece.bound(&Attributes::default())),
+        }
+    }
+    // Patch meshes too.
+    let pts: Vec<[f32; 3]> = (0..7 * 7).map(|k| [(k % 7) as f32, (k / 7) as f32, 30.0 + (k % 3) as f32]).collect();
+    let req = Request::PatchMesh {
+        kind: "bicubic".into(), nu: 7, uwrap: "nonperiodic".into(), nv: 7, vwrap: "nonperiodic".into(),
+        params: ParamList(vec![points(&pts), param("Os", Class::Varying, Type::Color, (0..27).map(|k| k as f32 / 27.0).collect())]),
+    };
+    let prims = build_one(&req, Mat4::IDENTITY);
+    let mut kids = Vec::new();
+    prims[0].split(&Camera::perspective(64, 64, 60.0), &mut kids);
+    for piece in &kids {
+        let back: Prim = postcard::from_bytes(&postcard::to_allocvec(piece).expect("serialize")).expect("deserialize");
+        same_dice(&back, piece);
+    }
+}
+
 fn transform_strategy() -> impl Strategy<Value = Mat4> {
     (-3.0f32..3.0, -3.0f32..3.0, -3.0f32..3.0, 0.0f32..6.3, 0.1f32..3.0, 5.0f32..40.0).prop_map(|(ax, ay, az, angle, s, z)| {
         let axis = Vec3::new(ax, ay, az).try_normalize().unwrap_or(Vec3::Y);
