@@ -169,13 +169,17 @@ pub fn split_along_u(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> bool {
     !lv.gt(&lu)
 }
 
-/// True when a normal from `a × b` carries no direction: zero, not finite, or the derivatives
-/// are (nearly) parallel or one of them (nearly) vanishes.
+/// True when a normal from `a × b` carries no direction: zero, not finite, the derivatives
+/// (nearly) parallel, or one of them vanishing next to the other. Evaluation makes derivatives
+/// exactly zero on collapsed edges and poles (hodograph forms, exact end parameters), so the
+/// "vanishing" threshold can be tiny and long thin surfaces keep their own normals.
 #[inline]
 fn degenerate(n: Vec3, a: Vec3, b: Vec3) -> bool {
     // In f64: at scales of 1e-10 or 1e10 the squares leave the f32 range.
-    let s = a.as_dvec3().length_squared() + b.as_dvec3().length_squared();
-    !n.as_dvec3().length_squared().gt(&(1e-12 * s * s)) || !n.is_finite()
+    let (la, lb) = (a.as_dvec3().length_squared(), b.as_dvec3().length_squared());
+    let nn = n.as_dvec3().length_squared();
+    let s = la + lb;
+    !nn.gt(&(1e-12 * la * lb)) || !nn.gt(&(1e-20 * s * s)) || !n.is_finite()
 }
 
 /// A normal for a point whose derivatives carry none (a pole or collapsed edge): the normal

@@ -197,7 +197,8 @@ impl PolyMesh {
         let [p00, p10, p01, p11] = corners.map(|c| self.pos(c).as_dvec3());
         let (d1, d2) = (p11 - p00, p01 - p10);
         let area = d1.cross(d2).length();
-        if area > 1e-12 * d1.length() * d2.length() && area > 0.0 {
+        // Diagonals less than a microradian apart: a sliver with no visible area.
+        if area > 1e-6 * d1.length() * d2.length() && area > 0.0 {
             self.pieces.push(FacePiece { corners, face });
         }
     }

@@ -238,18 +238,24 @@ impl Quadric {
         match self.profile {
             Profile::Sphere { r, phimin, phimax } => {
                 let d = phimax - phimin;
-                let (s, c) = (phimin + v * d).sin_cos();
+                let phi = phimin * (1.0 - v) + phimax * v;
+                let (s, mut c) = phi.sin_cos();
+                // cos(π/2) is 4e-8 in f32: make the poles exact so their derivative vanishes.
+                if phi.abs() >= std::f32::consts::FRAC_PI_2 {
+                    c = 0.0;
+                }
                 ([r * c, 0.0, r * s], [-r * s * d, 0.0, r * c * d])
             }
             Profile::Cone { h, r } => ([r * (1.0 - v), 0.0, h * v], [-r, 0.0, h]),
-            Profile::Cylinder { r, zmin, zmax } => ([r, 0.0, zmin + v * (zmax - zmin)], [0.0, 0.0, zmax - zmin]),
+            Profile::Cylinder { r, zmin, zmax } => ([r, 0.0, zmin * (1.0 - v) + zmax * v], [0.0, 0.0, zmax - zmin]),
             Profile::Hyperboloid { p1, p2 } => {
-                let d = [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]];
-                ([p1[0] + v * d[0], p1[1] + v * d[1], p1[2] + v * d[2]], d)
+                // Lerp form: exact end points (an end on the axis has exactly zero radius).
+                let at = |i: usize| p1[i] * (1.0 - v) + p2[i] * v;
+                ([at(0), at(1), at(2)], [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]])
             }
             Profile::Paraboloid { rmax, zmin, zmax } => {
                 let dz = zmax - zmin;
-                let z = zmin + v * dz;
+                let z = zmin * (1.0 - v) + zmax * v;
                 let q = (z / zmax).max(0.0).sqrt();
                 // At the apex the radius' derivative is unbounded: leave it 0 (the normal is
                 // repaired from the neighbourhood there).
@@ -259,7 +265,7 @@ impl Quadric {
             Profile::Disk { h, r } => ([r * (1.0 - v), 0.0, h], [-r, 0.0, 0.0]),
             Profile::Torus { major, minor, phimin, phimax } => {
                 let d = phimax - phimin;
-                let (s, c) = (phimin + v * d).sin_cos();
+                let (s, c) = (phimin * (1.0 - v) + phimax * v).sin_cos();
                 ([major + minor * c, 0.0, minor * s], [-minor * s * d, 0.0, minor * c * d])
             }
         }

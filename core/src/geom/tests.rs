@@ -376,7 +376,7 @@ fn teapot_pole_normals_are_finite_and_continuous() {
                 let pole = g.ng[iu].normalize();
                 let next = g.ng[g.row() + iu].normalize();
                 assert!(n < 8 || pole.dot(next) > 0.5, "pole normal {pole} disagrees with neighbour {next}");
-                assert!(pole.dot(axis).abs() > 0.99, "pole normal {pole} not along the axis {axis}");
+                assert!(pole.dot(axis) > 0.99, "pole normal {pole} not along the outward axis {axis}");
             }
         }
     }
@@ -402,6 +402,21 @@ fn extreme_scales_keep_bounds_and_normals() {
         let cam = Camera { projection: crate::camera::ProjectionKind::Perspective { fov: 0.05 }, ..Camera::perspective(256, 256, 0.05) };
         let _ = leaves(ball, &cam, 256);
     }
+}
+
+#[test]
+fn long_thin_surfaces_keep_their_own_normals() {
+    let pipe = Request::Cylinder { radius: 1e-4, zmin: 0.0, zmax: 1e3, thetamax: 360.0, params: ParamList(vec![]) };
+    let prims = build_one(&pipe, Mat4::IDENTITY);
+    let g = diced(&prims[0], 8, 8);
+    for k in 0..g.len() {
+        let radial = Vec3::new(g.p[k].x, g.p[k].y, 0.0).normalize();
+        assert!(g.ng[k].normalize().dot(radial) > 0.999, "{} at {}", g.ng[k], g.p[k]);
+    }
+    let strip = [[0.0, 0.0, 5.0], [1e3, 0.0, 5.0], [1e3, 1e-3, 5.0], [0.0, 1e-3, 5.0]];
+    let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&strip)]) }, Mat4::IDENTITY);
+    let g = diced(&prims[0], 8, 1);
+    assert!(g.ng.iter().all(|n| n.normalize().z > 0.999));
 }
 
 #[test]
