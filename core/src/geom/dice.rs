@@ -69,14 +69,7 @@ impl Piece<'_> {
         match *self {
             Piece::Patch(s, i) => s.dice_positions(i, grid),
             Piece::Face(m, i) => m.dice_positions(i, grid),
-            Piece::Quadric(q) => {
-                for k in 0..grid.len() {
-                    let (p, pu, pv) = q.eval(grid.u[k], grid.v[k]);
-                    grid.p[k] = p;
-                    grid.dpdu[k] = pu;
-                    grid.dpdv[k] = pv;
-                }
-            }
+            Piece::Quadric(q) => q.dice_positions(grid),
         }
     }
 }
@@ -110,7 +103,7 @@ pub fn extent(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> Extent {
             let p = piece.eval(u, v).0;
             cam_pts[j][i] = p;
             let mut q = p;
-            if persp && !(q.z > EYE_EPSILON) {
+            if persp && !q.z.gt(&EYE_EPSILON) {
                 behind = true;
                 q.z = EYE_EPSILON;
             }
@@ -173,15 +166,20 @@ pub fn split_along_u(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> bool {
     let e = extent(piece, r, cam);
     let (lu, lv) = if e.behind { (e.camera_u, e.camera_v) } else { (e.raster_u, e.raster_v) };
     // NaN-safe: ties and unmeasurable lengths go to u.
-    !(lv > lu)
+    !lv.gt(&lu)
 }
 
-/// True when a normal from `a × b` carries no direction: zero, not finite, or the derivatives
-/// are (nearly) parallel or one of them (nearly) vanishes.
+/// True when a normal from `a × b` carries no direction: zero, not finite, the derivatives
+/// (nearly) parallel, or one of them vanishing next to the other. Evaluation makes derivatives
+/// exactly zero on collapsed edges and poles (hodograph forms, exact end parameters), so the
+/// "vanishing" threshold can be tiny and long thin surfaces keep their own normals.
 #[inline]
 fn degenerate(n: Vec3, a: Vec3, b: Vec3) -> bool {
-    let s = a.length_squared() + b.length_squared();
-    !(n.length_squared() > 1e-12 * s * s) || !n.is_finite()
+    // In f64: at scales of 1e-10 or 1e10 the squares leave the f32 range.
+    let (la, lb) = (a.as_dvec3().length_squared(), b.as_dvec3().length_squared());
+    let nn = n.as_dvec3().length_squared();
+    let s = la + lb;
+    !nn.gt(&(1e-12 * la * lb)) || !nn.gt(&(1e-20 * s * s)) || !n.is_finite()
 }
 
 /// A normal for a point whose derivatives carry none (a pole or collapsed edge): the normal
