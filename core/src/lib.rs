@@ -16,6 +16,7 @@ pub mod geom;
 pub mod grid;
 pub mod hider;
 pub mod math;
+pub mod metrics;
 pub mod output;
 pub mod rib;
 pub mod shade;
