@@ -434,3 +434,327 @@ fn write_exr(img: &FrameImage, spec: &DisplaySpec, full_float: bool) -> Result<(
     let layer = Layer::new(size, LayerAttributes::default(), Encoding::FAST_LOSSLESS, AnyChannels::sort(channels));
     Image::from_layer(layer).write().to_file(&spec.path).map_err(|e| e.to_string())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::load_image_linear;
+    use crate::rib::{Param, ParamValue};
+    use proptest::prelude::*;
+
+    const NO_DITHER: Quantize = Quantize { one: 255, min: 0, max: 255, dither: 0.0 };
+
+    /// A 3×2 frame with distinct, exactly representable values and depths.
+    fn frame() -> FrameImage {
+        FrameImage {
+            width: 3,
+            height: 2,
+            rgba: vec![
+                [0.0, 0.25, 0.5, 1.0],
+                [1.0, 0.75, 0.125, 1.0],
+                [0.25, 0.25, 0.25, 0.5],
+                [0.0, 0.0, 0.0, 0.0],
+                [2.0, -1.0, 0.5, 1.0],
+                [0.0625, 0.375, 0.875, 0.75],
+            ],
+            z: vec![1.0, 2.5, 4.0, f32::INFINITY, 1.5, 3.0],
+        }
+    }
+
+    fn spec(path: PathBuf, format: ImageFormat, mode: DisplayMode, quantize: Quantize) -> DisplaySpec {
+        DisplaySpec { path, format, mode, quantize }
+    }
+
+    fn level(v: f32) -> u16 {
+        (v.clamp(0.0, 1.0) * 255.0).round() as u16
+    }
+
+    #[test]
+    fn format_follows_driver_then_extension() {
+        let p = |s: &str| PathBuf::from(s);
+        assert_eq!(format_for("file", &p("a.png")), ImageFormat::Tiff);
+        assert_eq!(format_for("tiff", &p("a")), ImageFormat::Tiff);
+        assert_eq!(format_for("png", &p("a.tif")), ImageFormat::Png);
+        assert_eq!(format_for("framebuffer", &p("a")), ImageFormat::Png);
+        assert_eq!(format_for("openexr", &p("a.tif")), ImageFormat::ExrHalf);
+        assert_eq!(format_for("exr", &p("a")), ImageFormat::ExrHalf);
+        assert_eq!(format_for("zfile", &p("a.EXR")), ImageFormat::ExrHalf);
+        assert_eq!(format_for("mydriver", &p("a.png")), ImageFormat::Png);
+        assert_eq!(format_for("mydriver", &p("a.tiff")), ImageFormat::Tiff);
+        assert_eq!(format_for("mydriver", &p("a.jpg")), ImageFormat::Tiff);
+        let float = ParamList(vec![Param { name: "type".into(), decl: None, value: ParamValue::Str(vec!["float".into()]) }]);
+        assert_eq!(format_for_display("openexr", &p("a.exr"), &float), ImageFormat::ExrFloat);
+        assert_eq!(format_for_display("openexr", &p("a.exr"), &ParamList::default()), ImageFormat::ExrHalf);
+        assert_eq!(format_for_display("png", &p("a.png"), &float), ImageFormat::Png);
+        assert_eq!(parse_display_mode("RGBA"), Some(DisplayMode::Rgba));
+        assert_eq!(parse_display_mode("rgbaz"), Some(DisplayMode::Rgbaz));
+        assert_eq!(parse_display_mode("cmyk"), None);
+    }
+
+    #[test]
+    fn exposure_applies_gain_then_inverse_gamma_to_colour_only() {
+        let mut img = FrameImage { width: 1, height: 1, rgba: vec![[0.25, 0.5, -0.5, 0.5]], z: vec![1.0] };
+        apply_exposure_and_background(&mut img, Exposure { gain: 2.0, gamma: 1.0 }, None);
+        assert_eq!(img.rgba[0], [0.5, 1.0, -1.0, 0.5]);
+        apply_exposure_and_background(&mut img, Exposure { gain: 0.5, gamma: 2.0 }, None);
+        assert_eq!(img.rgba[0], [0.5, 0.5f32.sqrt(), 0.0, 0.5]);
+    }
+
+    #[test]
+    fn background_goes_under_the_pixel_before_exposure() {
+        let mut img = FrameImage { width: 2, height: 1, rgba: vec![[0.2, 0.2, 0.2, 0.5], [0.0; 4]], z: vec![] };
+        apply_exposure_and_background(&mut img, Exposure { gain: 2.0, gamma: 1.0 }, Some([1.0, 0.0, 0.5]));
+        // (0.2 + 0.5 * bg) * 2, alpha 1.
+        assert_eq!(img.rgba[0], [1.4, 0.4, 0.9, 1.0]);
+        assert_eq!(img.rgba[1], [2.0, 0.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn quantize_rounds_and_clamps_without_dither() {
+        assert_eq!(quantize_value(0.5, 0, 0, 0, &NO_DITHER), 128);
+        assert_eq!(quantize_value(0.25, 0, 0, 0, &NO_DITHER), 64);
+        assert_eq!(quantize_value(1.2, 0, 0, 0, &NO_DITHER), 255);
+        assert_eq!(quantize_value(-0.1, 0, 0, 0, &NO_DITHER), 0);
+        assert_eq!(quantize_value(f32::NAN, 0, 0, 0, &NO_DITHER), 0);
+        assert_eq!(quantize_value(f32::INFINITY, 0, 0, 0, &NO_DITHER), 255);
+        let narrow = Quantize { one: 1000, min: 10, max: 900, dither: 0.0 };
+        assert_eq!(quantize_value(0.5, 0, 0, 0, &narrow), 500);
+        assert_eq!(quantize_value(0.0, 0, 0, 0, &narrow), 10);
+        assert_eq!(quantize_value(1.0, 0, 0, 0, &narrow), 900);
+    }
+
+    #[test]
+    fn dither_is_a_pure_function_of_pixel_and_channel() {
+        let mut seen = std::collections::HashSet::new();
+        for y in 0..64 {
+            for x in 0..64 {
+                for c in 0..4 {
+                    let n = dither_noise(x, y, c);
+                    assert_eq!(n, dither_noise(x, y, c));
+                    assert!((-1.0..1.0).contains(&n));
+                    seen.insert(n.to_bits());
+                }
+            }
+        }
+        // Essentially all distinct: no repeating pattern across pixels or channels.
+        assert!(seen.len() > 16_000, "{}", seen.len());
+    }
+
+    #[test]
+    fn dither_averages_to_the_exact_value() {
+        // one * v = 10.25: values are 10 or 11 and average close to 10.25 over many pixels.
+        let q = Quantize { one: 255, min: 0, max: 255, dither: 0.5 };
+        let v = 10.25 / 255.0;
+        let mut sum = 0i64;
+        for y in 0..100 {
+            for x in 0..100 {
+                let level = quantize_value(v, x, y, 0, &q);
+                assert!(level == 10 || level == 11, "{level}");
+                sum += i64::from(level);
+            }
+        }
+        let mean = sum as f64 / 10_000.0;
+        assert!((mean - 10.25).abs() < 0.03, "{mean}");
+    }
+
+    #[test]
+    fn quantized_buckets_match_the_whole_image() {
+        let q = Quantize::default();
+        let img = FrameImage {
+            width: 8,
+            height: 4,
+            rgba: (0..32).map(|i| [i as f32 / 32.0, 0.3, 0.7, 1.0]).collect(),
+            z: vec![],
+        };
+        let whole = quantize_rgba(&img, &q);
+        // The 4×2 region at (4, 2) quantized alone.
+        let region: Vec<[f32; 4]> = (2..4).flat_map(|y| (4..8).map(move |x| (x, y))).map(|(x, y)| img.rgba[y * 8 + x]).collect();
+        let part = quantize_pixels(&region, 4, (4, 2), &q);
+        let expected: Vec<u16> =
+            (2..4).flat_map(|y| (4..8).map(move |x| (x, y))).flat_map(|(x, y)| whole[(y * 8 + x) * 4..(y * 8 + x) * 4 + 4].to_vec()).collect();
+        assert_eq!(part, expected);
+    }
+
+    proptest! {
+        #[test]
+        fn quantized_values_stay_within_bounds(
+            v in -2.0f32..3.0, x in 0u32..4096, y in 0u32..4096, c in 0u32..4,
+            one in 1i32..70000, min in -10i32..100, span in 0i32..70000, dither in 0.0f32..2.0,
+        ) {
+            let q = Quantize { one, min, max: min + span, dither };
+            let level = quantize_value(v, x, y, c, &q);
+            prop_assert!(level >= q.min && level <= q.max);
+            prop_assert_eq!(level, quantize_value(v, x, y, c, &q));
+            // Dither moves a value by at most `dither` levels before rounding.
+            let exact = one as f32 * v;
+            let unclamped = level > q.min && level < q.max;
+            prop_assert!(!unclamped || (level as f32 - exact).abs() <= dither + 0.5 + exact.abs() * 1e-6);
+        }
+    }
+
+    #[test]
+    fn missing_directory_is_a_write_error_naming_the_path() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("no/such/dir/out.png");
+        let err = write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgb, NO_DITHER)).expect_err("fails");
+        assert!(matches!(&err, OutputError::Write { path: p, .. } if *p == path));
+        assert!(err.to_string().contains("out.png"));
+    }
+
+    #[test]
+    fn depth_modes_need_depth() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut img = frame();
+        img.z.clear();
+        let s = spec(dir.path().join("z.exr"), ImageFormat::ExrFloat, DisplayMode::Z, Quantize::FLOAT);
+        assert!(write_display(&img, &s).is_err());
+    }
+
+    #[test]
+    fn png_rgb_8bit_round_trips_exact_levels() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("out.png");
+        let img = frame();
+        write_display(&img, &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgb, NO_DITHER)).expect("written");
+        let read = image::open(&path).expect("png").into_rgb8();
+        assert_eq!(read.dimensions(), (3, 2));
+        for (p, expected) in read.pixels().zip(&img.rgba) {
+            assert_eq!(p.0, [level(expected[0]), level(expected[1]), level(expected[2])].map(|v| v as u8));
+        }
+    }
+
+    #[test]
+    fn png_rgba_stores_unpremultiplied_colour() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("out.png");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgba, NO_DITHER)).expect("written");
+        let read = image::open(&path).expect("png").into_rgba8();
+        // (0.25, 0.25, 0.25, 0.5): levels 64 and 128 → colour 64 * 255 / 128 = 127.5 → 128.
+        assert_eq!(read.get_pixel(2, 0).0, [128, 128, 128, 128]);
+        assert_eq!(read.get_pixel(0, 1).0, [0, 0, 0, 0]);
+        assert_eq!(read.get_pixel(0, 0).0, [0, 64, 128, 255]);
+        // Loading premultiplies again.
+        let back = load_image_linear(&path).expect("load");
+        assert!((back.rgba[2][0] - 128.0 / 255.0 * 128.0 / 255.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn png_16bit_and_float_fallback() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let q16 = Quantize { one: 65535, min: 0, max: 65535, dither: 0.0 };
+        for (name, q) in [("a.png", q16), ("b.png", Quantize::FLOAT)] {
+            let path = dir.path().join(name);
+            write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgb, q)).expect("written");
+            let read = image::open(&path).expect("png").into_rgb16();
+            assert_eq!(read.get_pixel(0, 0).0, [0, 16384, 32768]);
+            assert_eq!(read.get_pixel(1, 1).0, [65535, 0, 32768]);
+        }
+    }
+
+    #[test]
+    fn png_alpha_and_normalised_depth() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("a.png");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::A, NO_DITHER)).expect("written");
+        let alpha: Vec<u8> = image::open(&path).expect("png").into_luma8().into_raw();
+        assert_eq!(alpha, vec![255, 255, 128, 0, 255, 191]);
+        let path = dir.path().join("z.png");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Z, NO_DITHER)).expect("written");
+        let depth: Vec<u16> = image::open(&path).expect("png").into_luma16().into_raw();
+        // Depths 1..4 → 0..65535; the empty pixel → 65535.
+        assert_eq!(depth, vec![0, 32768, 65535, 65535, 10923, 43690]);
+    }
+
+    fn read_tiff(path: &Path) -> (tiff::ColorType, Option<Vec<u16>>, tiff::decoder::DecodingResult) {
+        let mut d = tiff::decoder::Decoder::new(std::io::BufReader::new(File::open(path).expect("open"))).expect("tiff");
+        let color = d.colortype().expect("colortype");
+        let extra = d.find_tag_unsigned_vec::<u16>(tiff::tags::Tag::ExtraSamples).expect("tag");
+        (color, extra, d.read_image().expect("pixels"))
+    }
+
+    #[test]
+    fn tiff_rgba_8bit_is_premultiplied_with_associated_alpha() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("out.tif");
+        let img = frame();
+        write_display(&img, &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Rgba, NO_DITHER)).expect("written");
+        let (color, extra, data) = read_tiff(&path);
+        assert_eq!(color, tiff::ColorType::RGBA(8));
+        assert_eq!(extra, Some(vec![1]));
+        let tiff::decoder::DecodingResult::U8(bytes) = data else { panic!("8-bit") };
+        let expected: Vec<u8> = img.rgba.iter().flat_map(|p| p.map(|v| level(v) as u8)).collect();
+        assert_eq!(bytes, expected);
+        let back = load_image_linear(&path).expect("load");
+        assert_eq!(back.rgba[2], [64.0 / 255.0, 64.0 / 255.0, 64.0 / 255.0, 128.0 / 255.0]);
+    }
+
+    #[test]
+    fn tiff_16bit_rgb_and_gray_alpha() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let q = Quantize { one: 65535, min: 0, max: 65535, dither: 0.0 };
+        let path = dir.path().join("rgb.tif");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Rgb, q)).expect("written");
+        let (color, _, data) = read_tiff(&path);
+        assert_eq!(color, tiff::ColorType::RGB(16));
+        let tiff::decoder::DecodingResult::U16(words) = data else { panic!("16-bit") };
+        assert_eq!(&words[..6], &[0, 16384, 32768, 65535, 49151, 8192]);
+        let path = dir.path().join("a.tif");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Tiff, DisplayMode::A, NO_DITHER)).expect("written");
+        let (color, _, data) = read_tiff(&path);
+        assert_eq!(color, tiff::ColorType::Gray(8));
+        let tiff::decoder::DecodingResult::U8(bytes) = data else { panic!("8-bit") };
+        assert_eq!(bytes, vec![255, 255, 128, 0, 255, 191]);
+    }
+
+    #[test]
+    fn tiff_float_colour_and_depth_are_exact() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let img = frame();
+        let path = dir.path().join("f.tif");
+        write_display(&img, &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Rgba, Quantize::FLOAT)).expect("written");
+        let (color, extra, data) = read_tiff(&path);
+        assert_eq!((color, extra), (tiff::ColorType::RGBA(32), Some(vec![1])));
+        let tiff::decoder::DecodingResult::F32(values) = data else { panic!("float") };
+        assert_eq!(values, img.rgba.iter().flatten().copied().collect::<Vec<_>>());
+        let path = dir.path().join("z.tif");
+        write_display(&img, &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Z, NO_DITHER)).expect("written");
+        let (color, _, data) = read_tiff(&path);
+        assert_eq!(color, tiff::ColorType::Gray(32));
+        let tiff::decoder::DecodingResult::F32(values) = data else { panic!("float") };
+        assert_eq!(values, img.z);
+    }
+
+    #[test]
+    fn exr_half_and_float_round_trip_with_depth() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let img = frame();
+        // Half: every test value is exactly representable.
+        let path = dir.path().join("h.exr");
+        write_display(&img, &spec(path.clone(), ImageFormat::ExrHalf, DisplayMode::Rgbaz, Quantize::default())).expect("written");
+        let back = load_image_linear(&path).expect("load");
+        assert_eq!((back.width, back.height), (3, 2));
+        assert_eq!(back.rgba, img.rgba);
+        assert_eq!(back.z, img.z);
+        // Float: arbitrary values survive bit for bit.
+        let mut odd = img.clone();
+        odd.rgba[0] = [0.1, 1.0 / 3.0, 1e-7, 0.999];
+        let path = dir.path().join("f.exr");
+        write_display(&odd, &spec(path.clone(), ImageFormat::ExrFloat, DisplayMode::Rgb, Quantize::default())).expect("written");
+        let back = load_image_linear(&path).expect("load");
+        assert_eq!(back.rgba[0], [0.1, 1.0 / 3.0, 1e-7, 1.0]);
+        assert!(back.z.is_empty());
+    }
+
+    #[test]
+    fn same_frame_gives_byte_identical_files() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        for (name, format) in [("a.png", ImageFormat::Png), ("a.tif", ImageFormat::Tiff), ("a.exr", ImageFormat::ExrHalf)] {
+            let first = dir.path().join(format!("1{name}"));
+            let second = dir.path().join(format!("2{name}"));
+            for path in [&first, &second] {
+                write_display(&frame(), &spec(path.clone(), format, DisplayMode::Rgba, Quantize::default())).expect("written");
+            }
+            assert_eq!(std::fs::read(&first).expect("read"), std::fs::read(&second).expect("read"), "{name}");
+        }
+    }
+}
