@@ -120,7 +120,7 @@ impl PreparedLight {
                 if cos_angle < cos_cone {
                     return None;
                 }
-                let atten = cos_angle.max(0.0).powf(beam) / d2 * smoothstep(cos_cone, cos_inner, cos_angle);
+                let atten = pow_unit(cos_angle, beam) / d2 * smoothstep(cos_cone, cos_inner, cos_angle);
                 Some((to_light / distance, color * atten))
             }
         }
@@ -152,6 +152,17 @@ impl<'a> Overrides<'a> {
             specular_color: var("specularcolor", 3),
         }
     }
+}
+
+/// `x^exponent` for `x` in [0, 1]; integral exponents (RISpec's 1/roughness is 10 for the default
+/// roughness) use repeated multiplication, several times faster than `powf`.
+#[inline]
+fn pow_unit(x: f32, exponent: f32) -> f32 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    let whole = exponent as i32;
+    if whole as f32 == exponent && (0..=64).contains(&whole) { x.powi(whole) } else { x.powf(exponent) }
 }
 
 #[inline]
@@ -220,7 +231,7 @@ pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Ligh
                 }
                 if wants_specular {
                     let half = (to_light + view).normalize_or_zero();
-                    specular += cl * nf.dot(half).max(0.0).powf(exponent);
+                    specular += cl * pow_unit(nf.dot(half), exponent);
                 }
             }
         }

@@ -198,6 +198,16 @@ fn plastic_matches_hand_computed_blinn() {
 }
 
 #[test]
+fn non_integral_specular_exponent_uses_the_exact_power() {
+    // As in the plastic test, N·H = 2/√5; roughness .3 → exponent 1/.3 (not an integer).
+    let mut g = vertex(Vec3::new(0.0, 0.0, 4.0), -Vec3::Z, Vec3::ONE, Vec3::ONE);
+    let s = surface("metal", vec![float_param("Ka", 0.0), float_param("roughness", 0.3)]);
+    let l = point_light([0.0, 4.0, 1.0], 25.0);
+    let expected = (2.0 / 5f64.sqrt()).powf(1.0 / 0.3) as f32;
+    assert_close(shade_one(&mut g, &s, &[&l]), Vec3::splat(expected));
+}
+
+#[test]
 fn plastic_specularcolor_tints_only_the_highlight() {
     let mut g = vertex(Vec3::new(0.0, 0.0, 4.0), -Vec3::Z, Vec3::new(1.0, 0.5, 0.0), Vec3::ONE);
     let s = surface(
