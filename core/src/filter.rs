@@ -80,6 +80,7 @@ impl Filter {
         !(self.xwidth >= POINT_FILTER_WIDTH && self.ywidth >= POINT_FILTER_WIDTH)
     }
     /// Filter weight at offset (dx, dy) from the pixel centre.
+    #[inline]
     pub fn weight(&self, dx: f32, dy: f32) -> f32 {
         // Guard every division below: a point filter has no extent but its centre.
         let xw = self.xwidth.max(POINT_FILTER_WIDTH);
@@ -124,6 +125,100 @@ impl Filter {
             }
         }
     }
+}
+
+/// Table entries per axis (over the half-width) of a [`FilterTable`].
+const TABLE_SIZE: usize = 1024;
+
+/// A filter prepared for evaluation at many offsets: separable kinds are tabulated per axis
+/// (linear interpolation, relative error below 1e-5 of the peak), the radial ones evaluated
+/// directly. The hider builds one per filter and reuses it across buckets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FilterTable {
+    filter: Filter,
+    rx: f32,
+    ry: f32,
+    /// Table steps per pixel of offset.
+    scale_x: f32,
+    scale_y: f32,
+    /// `TABLE_SIZE + 1` samples of the 1-D factor over `[0, r]`; empty when not separable.
+    tx: Vec<f32>,
+    ty: Vec<f32>,
+}
+
+impl FilterTable {
+    /// Tabulates `filter` (widths below [`POINT_FILTER_WIDTH`] are raised to it).
+    pub fn new(filter: &Filter) -> Self {
+        let xw = filter.xwidth.max(POINT_FILTER_WIDTH);
+        let yw = filter.ywidth.max(POINT_FILTER_WIDTH);
+        let (rx, ry) = (xw * 0.5, yw * 0.5);
+        let tabulate = |r: f32, w: f32| -> Vec<f32> {
+            (0..=TABLE_SIZE)
+                .filter_map(|i| profile(filter.kind, r * i as f32 / TABLE_SIZE as f32, w))
+                .collect()
+        };
+        let (tx, ty) = if profile(filter.kind, 0.0, xw).is_some() { (tabulate(rx, xw), tabulate(ry, yw)) } else { (Vec::new(), Vec::new()) };
+        FilterTable {
+            filter: *filter,
+            rx,
+            ry,
+            scale_x: TABLE_SIZE as f32 / rx,
+            scale_y: TABLE_SIZE as f32 / ry,
+            tx,
+            ty,
+        }
+    }
+    /// The filter this table was made from.
+    pub fn filter(&self) -> &Filter {
+        &self.filter
+    }
+    /// True when the weight is a product of tabulated per-axis factors.
+    pub fn is_separable(&self) -> bool {
+        !self.tx.is_empty()
+    }
+    /// Weight at offset (dx, dy): [`Filter::weight`] up to the table's interpolation error.
+    #[inline]
+    pub fn weight(&self, dx: f32, dy: f32) -> f32 {
+        if !self.is_separable() {
+            return self.filter.weight(dx, dy);
+        }
+        self.separable_weight(dx, dy)
+    }
+    /// The tabulated product weight, for hot loops that checked [`FilterTable::is_separable`]
+    /// once (a non-separable table gives 0 here).
+    #[inline]
+    pub fn separable_weight(&self, dx: f32, dy: f32) -> f32 {
+        let (ax, ay) = (dx.abs(), dy.abs());
+        if ax.is_nan() || ay.is_nan() || ax > self.rx || ay > self.ry {
+            return 0.0;
+        }
+        lerp_table(&self.tx, ax * self.scale_x) * lerp_table(&self.ty, ay * self.scale_y)
+    }
+}
+
+#[inline]
+fn lerp_table(t: &[f32], u: f32) -> f32 {
+    let i = (u as usize).min(TABLE_SIZE - 1);
+    let f = u - i as f32;
+    match (t.get(i), t.get(i + 1)) {
+        (Some(&a), Some(&b)) => a + f * (b - a),
+        _ => 0.0,
+    }
+}
+
+/// The per-axis factor of a separable filter at absolute offset `a` (within the half-width) for
+/// full width `w`; None for the radial kinds (catmull-rom, disk).
+fn profile(kind: FilterKind, a: f32, w: f32) -> Option<f32> {
+    let r = w * 0.5;
+    Some(match kind {
+        FilterKind::Box => 1.0,
+        FilterKind::Triangle => (r - a) / r,
+        FilterKind::Gaussian | FilterKind::SeparableGaussian => gaussian_1d(a * 2.0 / w),
+        FilterKind::Sinc => windowed_sinc(a, w),
+        FilterKind::Mitchell => mitchell_1d(a * 4.0 / w),
+        FilterKind::BlackmanHarris => blackman_harris_1d(a, w),
+        FilterKind::CatmullRom | FilterKind::Disk => return None,
+    })
 }
 
 fn gaussian_1d(x: f32) -> f32 {
@@ -269,6 +364,25 @@ mod tests {
             assert_eq!(fl.weight(0.1, 0.0), 0.0, "{kind:?}");
             assert!(f(kind, f32::NAN, 1.0).is_point());
             assert!(!f(kind, 1.0, 1.0).is_point());
+        }
+    }
+
+    #[test]
+    fn tables_match_the_direct_weights() {
+        for kind in ALL {
+            for &(xw, yw) in &[(2.0f32, 2.0f32), (3.0, 1.5), (4.0, 4.0), (0.0, 0.0)] {
+                let fl = f(kind, xw, yw);
+                let t = FilterTable::new(&fl);
+                assert_eq!(t.is_separable(), !matches!(kind, FilterKind::CatmullRom | FilterKind::Disk));
+                let peak = fl.weight(0.0, 0.0).abs();
+                for i in -40..=40 {
+                    for j in -40..=40 {
+                        let (dx, dy) = (i as f32 * xw / 80.0 * 1.1, j as f32 * yw / 80.0 * 1.1);
+                        let (a, b) = (fl.weight(dx, dy), t.weight(dx, dy));
+                        assert!((a - b).abs() <= 1e-5 * peak.max(1e-3), "{kind:?} {xw}x{yw} at {dx},{dy}: {a} vs {b}");
+                    }
+                }
+            }
         }
     }
 

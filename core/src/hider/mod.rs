@@ -24,7 +24,7 @@ mod raster;
 
 pub use jitter::{mix64, sample_hash, sample_jitter};
 
-use crate::filter::Filter;
+use crate::filter::{Filter, FilterKind, FilterTable};
 use crate::shaded::{PrimKey, ShadedGrid};
 use glam::Vec3;
 use raster::{Triangle, strata_range};
@@ -185,8 +185,11 @@ pub struct BucketHider {
     /// Per stratum: head of its visible-point list (only in transparent frames).
     heads: Vec<u32>,
     points: Vec<VisPoint>,
+    /// The pixel filter, tabulated (rebuilt only when the filter changes).
+    table: Option<FilterTable>,
     /// Resolve scratch.
     composite: Vec<[f32; 4]>,
+    scatter: Scatter,
     sorted: Vec<VisPoint>,
     stats: HiderStats,
 }
@@ -238,6 +241,9 @@ impl BucketHider {
                     inside_pixel((row as f32 + jy) / syf, row / self.sy),
                 ]);
             }
+        }
+        if self.table.as_ref().map(FilterTable::filter) != Some(&cfg.filter) {
+            self.table = Some(FilterTable::new(&cfg.filter));
         }
         reset(&mut self.z, n, f32::INFINITY);
         reset(&mut self.tie, n, NO_HIT);
@@ -393,58 +399,179 @@ impl BucketHider {
         if self.transparency {
             self.composite_lists();
         }
-        let samples: &[[f32; 4]] = if self.transparency { &self.composite } else { &self.rgba };
         let filter = cfg.filter;
-        let point = filter.is_point();
-        let (rx, ry) = filter.radius();
+        if self.table.as_ref().map(FilterTable::filter) != Some(&filter) {
+            self.table = Some(FilterTable::new(&filter));
+        }
+        let samples: &[[f32; 4]] = if self.transparency { &self.composite } else { &self.rgba };
+        let radius = filter.radius();
+        match &self.table {
+            _ if filter.is_point() => {
+                self.filter_pixels(samples, cfg.depth_filter, out, None::<&fn(f32, f32) -> f32>, (0.0, 0.0));
+            }
+            Some(t) if t.is_separable() => {
+                let mut scratch = std::mem::take(&mut self.scatter);
+                self.filter_separable(samples, t, radius, &mut scratch, out);
+                self.scatter = scratch;
+                self.fill_depth(cfg.depth_filter, out);
+            }
+            // The radial kinds are cheap to evaluate directly; fix the kind so the formula inlines.
+            _ if filter.kind == FilterKind::CatmullRom => {
+                let f = Filter { kind: FilterKind::CatmullRom, ..filter };
+                self.filter_pixels(samples, cfg.depth_filter, out, Some(&|dx, dy| f.weight(dx, dy)), radius);
+            }
+            _ => {
+                let f = Filter { kind: FilterKind::Disk, ..filter };
+                let f = if filter.kind == FilterKind::Disk { f } else { filter };
+                self.filter_pixels(samples, cfg.depth_filter, out, Some(&|dx, dy| f.weight(dx, dy)), radius);
+            }
+        }
+    }
+    /// Separable filters, scattered: each sample looks up its per-axis weights for the few
+    /// pixel columns and rows it reaches once, then adds their products to those pixels. This
+    /// costs 2K table look-ups per sample instead of K² (K ≈ filter width + 1). Samples are
+    /// visited in region order, so every pixel's sum has one fixed order.
+    fn filter_separable(&self, samples: &[[f32; 4]], table: &FilterTable, (rx, ry): (f32, f32), sc: &mut Scatter, out: &mut BucketPixels) {
+        let (w, h) = (out.width as usize, out.height as usize);
+        reset(&mut sc.acc, w * h, [0.0; 4]);
+        reset(&mut sc.wsum, w * h, 0.0);
+        let (mx, my) = (self.margin_x as f32, self.margin_y as f32);
+        // Bucket pixel column `i` (0-based) has its centre at local x = mx + i + 0.5.
+        // Columns (or rows) `lo..=hi` whose centre lies within `r` of `v`; casts stand in for
+        // floor and ceil (which are libm calls on baseline x86-64).
+        let reach = |v: f32, r: f32, m: f32, n: usize| -> Option<(usize, usize)> {
+            let (a, b) = (v - r - 0.5 - m, v + r - 0.5 - m);
+            if b.is_nan() || b < 0.0 || n == 0 {
+                return None;
+            }
+            let hi = (b as usize).min(n - 1);
+            let lo = if a <= 0.0 {
+                0
+            } else {
+                let t = a as usize;
+                if (t as f32) < a { t + 1 } else { t }
+            };
+            (lo <= hi).then_some((lo, hi))
+        };
+        for r in 0..self.strata_h {
+            let row_pos = &self.pos[r * self.strata_w..(r + 1) * self.strata_w];
+            let row_smp = &samples[r * self.strata_w..(r + 1) * self.strata_w];
+            for (&[x, y], s) in row_pos.iter().zip(row_smp) {
+                let (Some((ylo, yhi)), Some((xlo, xhi))) = (reach(y, ry, my, h), reach(x, rx, mx, w)) else { continue };
+                let cols = xhi - xlo + 1;
+                let mut wx_small = [0.0f32; 8];
+                let wx: &mut [f32] = if cols <= wx_small.len() {
+                    &mut wx_small[..cols]
+                } else {
+                    sc.wx.resize(cols, 0.0);
+                    &mut sc.wx[..cols]
+                };
+                for (k, v) in wx.iter_mut().enumerate() {
+                    *v = table.separable_weight(x - (mx + (xlo + k) as f32 + 0.5), 0.0);
+                }
+                for j in ylo..=yhi {
+                    let wy = table.separable_weight(0.0, y - (my + j as f32 + 0.5));
+                    if wy == 0.0 {
+                        continue;
+                    }
+                    let base = j * w + xlo;
+                    for ((acc, ws), &wx) in sc.acc[base..].iter_mut().zip(&mut sc.wsum[base..]).zip(wx.iter()) {
+                        let wt = wx * wy;
+                        for k in 0..4 {
+                            acc[k] += wt * s[k];
+                        }
+                        *ws += wt;
+                    }
+                }
+            }
+        }
+        for o in 0..w * h {
+            let wsum = sc.wsum[o];
+            out.rgba[o] = if wsum.is_nan() || wsum <= 1e-12 {
+                self.own_mean(samples, self.margin_x + o % w, self.margin_y + o / w)
+            } else {
+                sc.acc[o].map(|a| a / wsum)
+            };
+        }
+    }
+    /// Plain mean of a pixel's own samples (local pixel coordinates).
+    fn own_mean(&self, samples: &[[f32; 4]], lx: usize, ly: usize) -> [f32; 4] {
+        let mut acc = [0.0f32; 4];
+        let mut n = 0.0f32;
+        for r in ly * self.sy..(ly + 1) * self.sy {
+            let span = r * self.strata_w + lx * self.sx..r * self.strata_w + (lx + 1) * self.sx;
+            for s in &samples[span] {
+                for k in 0..4 {
+                    acc[k] += s[k];
+                }
+                n += 1.0;
+            }
+        }
+        acc.map(|a| a / n)
+    }
+    /// The z output of every bucket pixel.
+    fn fill_depth(&self, mode: DepthFilter, out: &mut BucketPixels) {
+        let w = out.width as usize;
+        for (o, z) in out.z.iter_mut().enumerate() {
+            let (lx, ly) = (self.margin_x + o % w, self.margin_y + o / w);
+            *z = self.pixel_depth(mode, (ly * self.sy, (ly + 1) * self.sy - 1), (lx * self.sx, (lx + 1) * self.sx - 1));
+        }
+    }
+    /// Filters every bucket pixel from `samples`: weighted by `weight` over the strata within
+    /// `radius` of its centre, or (no weight, or weights summing to nothing) the plain mean of
+    /// the pixel's own samples. Samples are visited in one fixed order.
+    fn filter_pixels<W: Fn(f32, f32) -> f32>(
+        &self,
+        samples: &[[f32; 4]],
+        depth_filter: DepthFilter,
+        out: &mut BucketPixels,
+        weight: Option<&W>,
+        (rx, ry): (f32, f32),
+    ) {
         let (sxf, syf) = (self.sx as f32, self.sy as f32);
+        let width = out.width as usize;
         for by in 0..out.height as usize {
             let ly = by + self.margin_y;
-            for bx in 0..out.width as usize {
+            let rows = strata_range(ly as f32 + 0.5 - ry, ly as f32 + 0.5 + ry, syf, self.strata_h);
+            for bx in 0..width {
                 let lx = bx + self.margin_x;
                 let own_cols = (lx * self.sx, (lx + 1) * self.sx - 1);
                 let own_rows = (ly * self.sy, (ly + 1) * self.sy - 1);
                 let (cx, cy) = (lx as f32 + 0.5, ly as f32 + 0.5);
-                let mut acc = [0.0f64; 4];
-                let mut wsum = 0.0f64;
-                if !point {
+                let mut acc = [0.0f32; 4];
+                let mut wsum = 0.0f32;
+                if let Some(weight) = weight {
                     let cols = strata_range(cx - rx, cx + rx, sxf, self.strata_w);
-                    let rows = strata_range(cy - ry, cy + ry, syf, self.strata_h);
                     if let (Some((clo, chi)), Some((rlo, rhi))) = (cols, rows) {
                         for r in rlo..=rhi {
-                            for c in clo..=chi {
-                                let idx = r * self.strata_w + c;
-                                let [x, y] = self.pos[idx];
-                                let w = filter.weight(x - cx, y - cy);
-                                if w != 0.0 {
-                                    let w = f64::from(w);
-                                    let s = samples[idx];
-                                    for k in 0..4 {
-                                        acc[k] += w * f64::from(s[k]);
-                                    }
-                                    wsum += w;
+                            let span = r * self.strata_w + clo..=r * self.strata_w + chi;
+                            for (&[x, y], s) in self.pos[span.clone()].iter().zip(&samples[span]) {
+                                let w = weight(x - cx, y - cy);
+                                for k in 0..4 {
+                                    acc[k] += w * s[k];
                                 }
+                                wsum += w;
                             }
                         }
                     }
                 }
                 if wsum.is_nan() || wsum <= 1e-12 {
-                    // Point filter, or weights that cancel out: the pixel's own samples, equally.
                     acc = [0.0; 4];
                     wsum = 0.0;
                     for r in own_rows.0..=own_rows.1 {
-                        for c in own_cols.0..=own_cols.1 {
-                            let s = samples[r * self.strata_w + c];
+                        let span = r * self.strata_w + own_cols.0..=r * self.strata_w + own_cols.1;
+                        for s in &samples[span] {
                             for k in 0..4 {
-                                acc[k] += f64::from(s[k]);
+                                acc[k] += s[k];
                             }
                             wsum += 1.0;
                         }
                     }
                 }
-                let o = by * out.width as usize + bx;
-                out.rgba[o] = acc.map(|a| (a / wsum) as f32);
-                out.z[o] = self.pixel_depth(cfg.depth_filter, own_rows, own_cols);
+                // Full coverage gives alpha exactly 1: Σw·1 and Σw are the same float sums.
+                let o = by * width + bx;
+                out.rgba[o] = acc.map(|a| a / wsum);
+                out.z[o] = self.pixel_depth(depth_filter, own_rows, own_cols);
             }
         }
     }
@@ -546,6 +673,8 @@ impl BucketHider {
             + self.rgba.capacity() * size_of::<[f32; 4]>()
             + self.z2.capacity() * size_of::<f32>()
             + self.composite.capacity() * size_of::<[f32; 4]>()
+            + self.scatter.acc.capacity() * size_of::<[f32; 4]>()
+            + (self.scatter.wsum.capacity() + self.scatter.wx.capacity()) * size_of::<f32>()
             + self.visible_list_bytes()
     }
     /// Heap bytes held for visible-point lists: zero unless a transparent frame was sampled.
@@ -553,6 +682,15 @@ impl BucketHider {
         use std::mem::size_of;
         self.heads.capacity() * size_of::<u32>() + (self.points.capacity() + self.sorted.capacity()) * size_of::<VisPoint>()
     }
+}
+
+/// Per-pixel accumulators of the scattered (separable) filter.
+#[derive(Debug, Default)]
+struct Scatter {
+    acc: Vec<[f32; 4]>,
+    wsum: Vec<f32>,
+    /// The current sample's x weights for the columns it reaches.
+    wx: Vec<f32>,
 }
 
 /// One micropolygon's per-sample inputs, set up once.

@@ -108,11 +108,12 @@ pub(crate) fn strata_range(min: f32, max: f32, s: f32, n: usize) -> Option<(usiz
         return None;
     }
     let last = n - 1;
-    let mut lo = ((min * s).floor().max(0.0) as usize).min(last);
+    // Truncating casts are floors here (values clamped at 0 first) and avoid libm calls.
+    let mut lo = ((min * s).max(0.0) as usize).min(last);
     while lo > 0 && lo as f32 / s >= min {
         lo -= 1;
     }
-    let mut hi = ((max * s).floor().max(0.0) as usize).min(last);
+    let mut hi = ((max * s).max(0.0) as usize).min(last);
     while hi < last && (hi + 1) as f32 / s <= max {
         hi += 1;
     }
