@@ -1,1 +1,208 @@
-//! placeholder
+//! The render-farm master: jobs and scenes, the seed's bucket scheduler behind a gRPC service.
+//!
+//! [`bind`] opens the data directory (jobs under `<data-dir>/jobs/<id>/`, records in
+//! `<data-dir>/master.redb`) and binds the listener; [`Master::serve`] runs the Worker and Client
+//! services (token-checked), grpc.health.v1 and reflection until the shutdown future resolves.
+//! The protocol and its fault-tolerance rules are described in `docs/farm.md`.
+
+#![forbid(unsafe_code)]
+
+pub mod error;
+pub mod manager;
+pub mod service;
+pub mod store;
+
+pub use error::MasterError;
+pub use manager::{SceneLoader, core_loader};
+
+use reyes_proto::v1 as pb;
+use service::{Auth, ClientService, Shared, WorkerService, lock};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio_util::sync::CancellationToken;
+
+/// TLS certificate and key (PEM files).
+#[derive(Clone, Debug)]
+pub struct TlsFiles {
+    /// Certificate chain.
+    pub cert: PathBuf,
+    /// Private key.
+    pub key: PathBuf,
+}
+
+/// Master settings.
+#[derive(Clone)]
+pub struct MasterConfig {
+    /// Address to listen on (`127.0.0.1:0` picks a free port).
+    pub listen: SocketAddr,
+    /// Jobs and the database live here.
+    pub data_dir: PathBuf,
+    /// Bearer token required on the Worker and Client services, when set.
+    pub token: Option<String>,
+    /// TLS, when set.
+    pub tls: Option<TlsFiles>,
+    /// A lease whose worker sends nothing for this long is revoked.
+    pub lease_timeout: Duration,
+    /// Leases a worker may hold beyond its thread slots (prefetch depth).
+    pub prefetch: u32,
+    /// Largest accepted upload (bytes).
+    pub max_upload_bytes: u64,
+    /// The scene parser.
+    pub loader: SceneLoader,
+}
+
+impl std::fmt::Debug for MasterConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MasterConfig")
+            .field("listen", &self.listen)
+            .field("data_dir", &self.data_dir)
+            .field("token", &self.token.as_ref().map(|_| "<set>"))
+            .field("tls", &self.tls)
+            .field("lease_timeout", &self.lease_timeout)
+            .field("prefetch", &self.prefetch)
+            .finish()
+    }
+}
+
+impl MasterConfig {
+    /// Defaults: no token, no TLS, 10 s lease timeout, prefetch depth 1, 1 GiB uploads.
+    pub fn new(listen: SocketAddr, data_dir: PathBuf) -> Self {
+        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), prefetch: 1, max_upload_bytes: 1 << 30, loader: core_loader() }
+    }
+}
+
+/// A bound master, not yet serving.
+pub struct Master {
+    listener: tokio::net::TcpListener,
+    addr: SocketAddr,
+    mgr: Shared,
+    cfg: MasterConfig,
+}
+
+impl std::fmt::Debug for Master {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Master").field("addr", &self.addr).finish()
+    }
+}
+
+/// Opens the data directory and binds the listener.
+pub async fn bind(cfg: MasterConfig) -> Result<Master, MasterError> {
+    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, prefetch: cfg.prefetch, loader: cfg.loader.clone() };
+    let mgr = tokio::task::spawn_blocking(move || manager::Manager::open(mcfg)).await.map_err(|e| MasterError::Store(e.to_string()))??;
+    let listener = tokio::net::TcpListener::bind(cfg.listen).await.map_err(|e| MasterError::io(std::path::Path::new(&cfg.listen.to_string()), e))?;
+    let addr = listener.local_addr().map_err(|e| MasterError::io(std::path::Path::new("listener"), e))?;
+    Ok(Master { listener, addr, mgr: Arc::new(Mutex::new(mgr)), cfg })
+}
+
+/// Binds and serves until `shutdown` resolves.
+pub async fn serve(cfg: MasterConfig, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), MasterError> {
+    bind(cfg).await?.serve(shutdown).await
+}
+
+impl Master {
+    /// The bound address.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Serves until `shutdown` resolves; worker streams are closed first so the server can stop.
+    pub async fn serve(self, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), MasterError> {
+        let stop = CancellationToken::new();
+        let driver = tokio::spawn(run_driver(self.mgr.clone(), stop.clone()));
+
+        let auth = Auth::new(self.cfg.token.as_deref());
+        let max = reyes_proto::MAX_MESSAGE_BYTES;
+        let worker = pb::worker_server::WorkerServer::new(WorkerService::new(self.mgr.clone(), stop.clone())).max_decoding_message_size(max).max_encoding_message_size(max);
+        let client = pb::client_server::ClientServer::new(ClientService::new(self.mgr.clone(), self.cfg.max_upload_bytes, stop.clone())).max_decoding_message_size(max).max_encoding_message_size(max);
+        let (health, health_svc) = tonic_health::server::health_reporter();
+        health.set_service_status("reyes.v1.Worker", tonic_health::ServingStatus::Serving).await;
+        health.set_service_status("reyes.v1.Client", tonic_health::ServingStatus::Serving).await;
+        health.set_service_status("", tonic_health::ServingStatus::Serving).await;
+        let reflection = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(reyes_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .build_v1()
+            .map_err(|e| MasterError::Transport(e.to_string()))?;
+
+        let mut builder = tonic::transport::Server::builder()
+            .http2_keepalive_interval(Some(Duration::from_secs(10)))
+            .http2_keepalive_timeout(Some(Duration::from_secs(20)))
+            .tcp_nodelay(true);
+        if let Some(tls) = &self.cfg.tls {
+            let cert = tokio::fs::read(&tls.cert).await.map_err(|e| MasterError::io(&tls.cert, e))?;
+            let key = tokio::fs::read(&tls.key).await.map_err(|e| MasterError::io(&tls.key, e))?;
+            let identity = tonic::transport::Identity::from_pem(cert, key);
+            builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity)).map_err(|e| MasterError::Transport(e.to_string()))?;
+        }
+        tracing::info!(addr = %self.addr, tls = self.cfg.tls.is_some(), auth = self.cfg.token.is_some(), data_dir = %self.cfg.data_dir.display(), "master serving");
+        let incoming = tonic::transport::server::TcpIncoming::from(self.listener).with_nodelay(Some(true));
+        let stop2 = stop.clone();
+        let result = builder
+            .add_service(health_svc)
+            .add_service(reflection)
+            .add_service(tonic::service::interceptor::InterceptedService::new(worker, auth.clone()))
+            .add_service(tonic::service::interceptor::InterceptedService::new(client, auth))
+            .serve_with_incoming_shutdown(incoming, async move {
+                shutdown.await;
+                tracing::info!("master shutting down");
+                // End the long-lived streams, or the graceful shutdown would wait for them forever.
+                stop2.cancel();
+            })
+            .await;
+        stop.cancel();
+        let _ = driver.await;
+        result.map_err(|e| MasterError::Transport(e.to_string()))
+    }
+
+    /// The manager (for in-process tests and tools).
+    pub fn manager(&self) -> Shared {
+        self.mgr.clone()
+    }
+}
+
+/// Prepares frames, writes finished ones and expires silent leases, outside the manager's lock.
+async fn run_driver(mgr: Shared, stop: CancellationToken) {
+    let (notify, loader) = {
+        let m = lock(&mgr);
+        (m.driver_notify(), m.config().loader.clone())
+    };
+    let mut tick = tokio::time::interval(Duration::from_millis(250));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        {
+            let mut m = lock(&mgr);
+            let now = m.now_ms();
+            m.expire(now);
+        }
+        let finished = lock(&mgr).take_finished();
+        if let Some(f) = finished {
+            let (job, frame, cpu) = (f.job.clone(), f.frame, f.cpu_start_ms());
+            match tokio::task::spawn_blocking(move || f.write()).await {
+                Ok(Ok(outputs)) => lock(&mgr).frame_written(&job, frame, cpu, outputs),
+                Ok(Err(e)) => lock(&mgr).fail(&job, &e),
+                Err(e) => lock(&mgr).fail(&job, &MasterError::Io { path: "display".into(), source: std::io::Error::other(e.to_string()) }),
+            }
+            continue;
+        }
+        let task = lock(&mgr).next_to_prepare();
+        if let Some(task) = task {
+            let job = task.job.clone();
+            let loader = loader.clone();
+            let span = tracing::info_span!("job", id = %job, frame = task.frame);
+            let prepared = tokio::task::spawn_blocking(move || span.in_scope(|| manager::prepare_frame(task, &loader))).await;
+            match prepared {
+                Ok(Ok(p)) => lock(&mgr).install(p),
+                Ok(Err(e)) => lock(&mgr).fail(&job, &e),
+                Err(e) => lock(&mgr).fail(&job, &MasterError::Codec(e.to_string())),
+            }
+            continue;
+        }
+        tokio::select! {
+            _ = notify.notified() => {}
+            _ = tick.tick() => {}
+            _ = stop.cancelled() => break,
+        }
+    }
+}

@@ -1,1 +1,30 @@
-//! placeholder
+//! The `reyes.v1` gRPC protocol: the seed's master/worker messages (INIT, ASK_BUCKET, BUCKET,
+//! ASK_PRIMS, PRIMS, JUNK, EOB, RESULT) on one bidirectional stream per worker, and the client
+//! service that submits, watches and fetches jobs.
+//!
+//! Scene payloads are postcard-encoded `reyes-core` types in `bytes` fields ([`bytes::Bytes`]).
+
+#![forbid(unsafe_code)]
+
+/// Generated messages and services of package `reyes.v1`.
+#[allow(missing_docs, clippy::all)]
+pub mod v1 {
+    tonic::include_proto!("reyes.v1");
+}
+
+/// The encoded file descriptor set of `reyes.v1`, for tonic-reflection.
+pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/reyes_descriptor.bin"));
+
+/// Wire protocol version: a worker whose version differs is refused with FAILED_PRECONDITION.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Build version string exchanged at registration (crate version).
+pub const BUILD_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Largest gRPC message either side accepts (bytes). Batches are cut well below it.
+pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
+
+/// Target size of one PRIMS or JUNK batch (bytes).
+pub const BATCH_BYTES: usize = 1024 * 1024;
+
+pub use bytes;

@@ -1,0 +1,113 @@
+//! Domain errors of the master and their one mapping to gRPC status codes.
+
+use tonic::{Code, Status};
+
+/// Everything the master can refuse or fail at.
+#[derive(Debug, thiserror::Error)]
+pub enum MasterError {
+    /// The scene did not parse or had errors (message carries file:line:col).
+    #[error("bad scene: {0}")]
+    BadScene(String),
+    /// A request field is malformed (bad upload path, missing scene, unknown message order...).
+    #[error("invalid request: {0}")]
+    InvalidRequest(String),
+    /// No job with that id.
+    #[error("unknown job {0}")]
+    UnknownJob(String),
+    /// The upload (or one message) exceeds the configured limit.
+    #[error("too large: {0}")]
+    TooLarge(String),
+    /// The worker's build or protocol version differs from the master's.
+    #[error("worker build mismatch: {0}")]
+    BuildMismatch(String),
+    /// The job is not in a state that allows the request (e.g. fetching an unfinished job).
+    #[error("job {id} is {state}: {why}")]
+    WrongState {
+        /// Job id.
+        id: String,
+        /// Its state.
+        state: &'static str,
+        /// What was asked.
+        why: &'static str,
+    },
+    /// The job database failed.
+    #[error("job database: {0}")]
+    Store(String),
+    /// File system failure under the data directory.
+    #[error("i/o on {path}: {source}")]
+    Io {
+        /// File or folder.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// A payload could not be encoded or decoded.
+    #[error("codec: {0}")]
+    Codec(String),
+    /// The gRPC transport failed (bind, TLS, serve).
+    #[error("transport: {0}")]
+    Transport(String),
+    /// The master is shutting down.
+    #[error("the master is shutting down")]
+    ShuttingDown,
+}
+
+impl MasterError {
+    /// An I/O error on `path`.
+    pub fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+        MasterError::Io { path: path.display().to_string(), source }
+    }
+}
+
+impl From<MasterError> for Status {
+    fn from(e: MasterError) -> Status {
+        let code = match &e {
+            MasterError::BadScene(_) | MasterError::InvalidRequest(_) => Code::InvalidArgument,
+            MasterError::UnknownJob(_) => Code::NotFound,
+            MasterError::TooLarge(_) => Code::ResourceExhausted,
+            MasterError::BuildMismatch(_) | MasterError::WrongState { .. } => Code::FailedPrecondition,
+            MasterError::Store(_) | MasterError::Io { .. } | MasterError::Codec(_) | MasterError::Transport(_) => Code::Internal,
+            MasterError::ShuttingDown => Code::Unavailable,
+        };
+        Status::new(code, e.to_string())
+    }
+}
+
+impl From<redb::Error> for MasterError {
+    fn from(e: redb::Error) -> Self {
+        MasterError::Store(e.to_string())
+    }
+}
+
+macro_rules! store_error_from {
+    ($($t:ty),*) => {$(
+        impl From<$t> for MasterError {
+            fn from(e: $t) -> Self {
+                MasterError::Store(e.to_string())
+            }
+        }
+    )*};
+}
+store_error_from!(redb::DatabaseError, redb::TransactionError, redb::TableError, redb::StorageError, redb::CommitError);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn domain_errors_map_to_their_status_codes() {
+        let cases = [
+            (MasterError::BadScene("a.rib:3:7: bad".into()), Code::InvalidArgument),
+            (MasterError::UnknownJob("j".into()), Code::NotFound),
+            (MasterError::TooLarge("x".into()), Code::ResourceExhausted),
+            (MasterError::BuildMismatch("0.1 vs 0.2".into()), Code::FailedPrecondition),
+            (MasterError::Store("x".into()), Code::Internal),
+        ];
+        for (e, code) in cases {
+            let s = Status::from(e);
+            assert_eq!(s.code(), code, "{s:?}");
+        }
+        let s = Status::from(MasterError::BadScene("a.rib:3:7: bad".into()));
+        assert!(s.message().contains("a.rib:3:7"));
+    }
+}

@@ -1,0 +1,939 @@
+//! The job manager: jobs, their queue, the active frame's scheduler and the connected workers.
+//!
+//! Everything here is synchronous and does no network I/O: the gRPC layer ([`crate::service`])
+//! locks the manager, applies one event (a worker message, a client request, a tick), and the
+//! manager queues the resulting master messages in each worker's outbox and wakes that worker's
+//! writer. Slow work (parsing a scene, writing images) happens outside the lock in
+//! [`prepare_frame`] and [`FinishedFrame::write`], driven by [`crate::driver`].
+//!
+//! One frame of one job is active at a time; jobs run by priority, then submission order.
+
+use crate::error::MasterError;
+use crate::store::{JobRecord, Store, StoredState};
+use bytes::Bytes;
+use reyes_core::hider::BucketPixels;
+use reyes_core::render::frame::FrameAssembly;
+use reyes_core::render::{FrameSetup, file_prims};
+use reyes_core::scene::{LoadOptions, Scene, SceneError};
+use reyes_proto::v1 as pb;
+use reyes_sched::{BucketId, LeaseId, Scheduler, WorkerId};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use tokio::sync::{Notify, broadcast};
+
+/// Parses a scene file (the core's `scene::load` by default; tests inject synthetic scenes).
+pub type SceneLoader = Arc<dyn Fn(&Path, &LoadOptions) -> Result<Scene, SceneError> + Send + Sync>;
+
+/// The default loader: `reyes_core::scene::load`.
+pub fn core_loader() -> SceneLoader {
+    Arc::new(|p: &Path, o: &LoadOptions| reyes_core::scene::load(p, o))
+}
+
+/// Settings of the manager.
+#[derive(Clone)]
+pub struct ManagerConfig {
+    /// Root of jobs and the database.
+    pub data_dir: PathBuf,
+    /// Lease lifetime without any message from its worker.
+    pub lease_ttl_ms: u64,
+    /// Extra leases a worker may hold beyond its thread slots.
+    pub prefetch: u32,
+    /// Scene parser.
+    pub loader: SceneLoader,
+}
+
+impl std::fmt::Debug for ManagerConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ManagerConfig").field("data_dir", &self.data_dir).field("lease_ttl_ms", &self.lease_ttl_ms).field("prefetch", &self.prefetch).finish()
+    }
+}
+
+/// A job event for watchers, tagged with the job id.
+pub type Event = Arc<(String, pb::JobEvent)>;
+
+/// Milliseconds since the Unix epoch.
+pub fn unix_ms() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
+}
+
+/// What a registering worker says about itself.
+#[derive(Clone, Debug, Default)]
+pub struct WorkerDesc {
+    /// Name.
+    pub name: String,
+    /// Cores.
+    pub cores: u32,
+    /// Memory bytes.
+    pub memory_bytes: u64,
+    /// Thread slots.
+    pub slots: u32,
+    /// Build version.
+    pub build_version: String,
+    /// Remote address.
+    pub address: String,
+}
+
+#[derive(Debug)]
+struct WorkerSlot {
+    desc: WorkerDesc,
+    max_leases: u32,
+    pending_asks: u32,
+    leases: BTreeSet<(u64, LeaseId)>,
+    inited_task: Option<u64>,
+    outbox: VecDeque<pb::MasterMessage>,
+    notify: Arc<Notify>,
+    buckets_done: u64,
+    last_seen_ms: u64,
+    draining: bool,
+}
+
+#[derive(Debug)]
+struct JobEntry {
+    rec: JobRecord,
+    /// The parsed scene, kept from submission until its frames are filed (re-parsed after a restart).
+    scene: Option<Scene>,
+}
+
+#[derive(Debug)]
+struct ActiveFrame {
+    task: u64,
+    job: String,
+    frame: u32,
+    setup: Arc<FrameSetup>,
+    setup_bytes: Bytes,
+    sched: Scheduler<Bytes>,
+    assembly: FrameAssembly,
+    cpu_start_ms: u64,
+}
+
+/// Work to prepare a frame outside the lock.
+#[derive(Debug)]
+pub struct PrepareTask {
+    /// Job id.
+    pub job: String,
+    /// Frame index.
+    pub frame: u32,
+    /// The scene, when still cached from submission.
+    pub scene: Option<Scene>,
+    /// Scene file on disk.
+    pub scene_path: PathBuf,
+    /// Confinement root (the job's scene folder).
+    pub root: PathBuf,
+    /// `-o` override.
+    pub output: Option<String>,
+    /// Where displays are written.
+    pub out_dir: PathBuf,
+    /// Lease lifetime.
+    pub lease_ttl_ms: u64,
+    /// Process CPU time when preparation started.
+    pub cpu_start_ms: u64,
+}
+
+/// A frame filed into its scheduler, ready to be installed.
+#[derive(Debug)]
+pub struct PreparedFrame {
+    /// Job id.
+    pub job: String,
+    /// Frame index.
+    pub frame: u32,
+    /// The frame's setup with display paths inside the job's output folder.
+    pub setup: Arc<FrameSetup>,
+    /// Its postcard encoding (sent in INIT).
+    pub setup_bytes: Bytes,
+    /// The scheduler with every primitive filed (as encoded work items).
+    pub sched: Scheduler<Bytes>,
+    /// The scene minus this frame's primitives, to prepare later frames without re-parsing.
+    pub scene: Option<Scene>,
+    /// Process CPU time when preparation started.
+    pub cpu_start_ms: u64,
+}
+
+/// A frame whose buckets are all in, to be written outside the lock.
+#[derive(Debug)]
+pub struct FinishedFrame {
+    /// Job id.
+    pub job: String,
+    /// Frame index.
+    pub frame: u32,
+    setup: Arc<FrameSetup>,
+    assembly: FrameAssembly,
+    cpu_start_ms: u64,
+}
+
+impl FinishedFrame {
+    /// Process CPU time when the frame's preparation started.
+    pub fn cpu_start_ms(&self) -> u64 {
+        self.cpu_start_ms
+    }
+
+    /// Applies exposure and writes the displays (the same code as `reyes render`). Returns the
+    /// file names written.
+    pub fn write(self) -> Result<Vec<String>, MasterError> {
+        let written = self.assembly.finish(&self.setup).map_err(|e| MasterError::Io { path: "display".into(), source: std::io::Error::other(e.to_string()) })?;
+        Ok(written.iter().filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned())).collect())
+    }
+}
+
+/// Reads a scene (when not cached), files one frame's primitives into a fresh scheduler and
+/// encodes everything the workers need. Runs on a blocking thread.
+pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<PreparedFrame, MasterError> {
+    let mut scene = match task.scene {
+        Some(s) => s,
+        None => load_scene(loader, &task.scene_path, &task.root, task.output.as_deref())?.0,
+    };
+    let n_frames = scene.frames.len();
+    let frame = scene.frames.get_mut(task.frame as usize).ok_or_else(|| MasterError::BadScene(format!("frame {} of {} missing", task.frame, n_frames)))?;
+    let mut setup = frame.setup.clone();
+    for d in &mut setup.displays {
+        let name = d.path.file_name().map(|n| n.to_os_string()).unwrap_or_else(|| "out".into());
+        d.path = task.out_dir.join(name);
+    }
+    let prims = std::mem::take(&mut frame.prims);
+    let (nx, ny) = setup.bucket_counts();
+    let mut sched = Scheduler::new(nx, ny, task.lease_ttl_ms);
+    let mut encode_error = None;
+    let culled = file_prims(&setup, prims, |b, item| match postcard::to_allocvec(&item) {
+        Ok(v) => {
+            if let Err(e) = sched.file(b, Bytes::from(v)) {
+                tracing::warn!(error = %e, "primitive filed outside the frame; dropped");
+            }
+        }
+        Err(e) => encode_error = Some(e.to_string()),
+    });
+    if let Some(e) = encode_error {
+        return Err(MasterError::Codec(e));
+    }
+    let setup_bytes = Bytes::from(postcard::to_allocvec(&setup).map_err(|e| MasterError::Codec(e.to_string()))?);
+    tracing::info!(job = %task.job, frame = task.frame, buckets = nx * ny, culled, "frame filed");
+    Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, sched, scene: Some(scene), cpu_start_ms: task.cpu_start_ms })
+}
+
+/// Parses a scene with the job's options; refuses fatal errors and error diagnostics with their
+/// locations. Returns the scene and its warnings.
+pub fn load_scene(loader: &SceneLoader, path: &Path, root: &Path, output: Option<&str>) -> Result<(Scene, Vec<String>), MasterError> {
+    let mut opts = LoadOptions { root: Some(root.to_path_buf()), ..Default::default() };
+    opts.overrides.output = output.map(PathBuf::from);
+    let scene = loader(path, &opts).map_err(|e| MasterError::BadScene(relative_text(&e.to_string(), root)))?;
+    let mut errors = Vec::new();
+    let mut warnings = Vec::new();
+    for d in &scene.diagnostics {
+        let text = relative_text(&d.to_string(), root);
+        match d.severity {
+            reyes_core::rib::Severity::Error => errors.push(text),
+            _ => warnings.push(text),
+        }
+    }
+    if !errors.is_empty() {
+        return Err(MasterError::BadScene(errors.join("\n")));
+    }
+    if scene.frames.is_empty() {
+        return Err(MasterError::BadScene("the scene has no frame to render".into()));
+    }
+    Ok((scene, warnings))
+}
+
+/// Shows paths relative to the job's scene folder (the user's file names, not the master's disk).
+fn relative_text(text: &str, root: &Path) -> String {
+    let mut prefix = root.display().to_string();
+    if !prefix.ends_with('/') {
+        prefix.push('/');
+    }
+    text.replace(&prefix, "")
+}
+
+/// Process CPU time (user + system) in ms, from `/proc/self/stat`; 0 where unavailable.
+pub fn process_cpu_ms() -> u64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else { return 0 };
+    parse_proc_stat_cpu_ms(&stat, 100).unwrap_or(0)
+}
+
+/// utime + stime of a `/proc/<pid>/stat` line in ms, given clock ticks per second.
+pub fn parse_proc_stat_cpu_ms(stat: &str, ticks_per_s: u64) -> Option<u64> {
+    // The command name may contain spaces and parentheses: fields resume after the last ')'.
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // After ')': state(0) ppid(1) ... utime is field 14 of the line, i.e. index 11 here.
+    let utime: u64 = fields.get(11)?.parse().ok()?;
+    let stime: u64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) * 1000 / ticks_per_s.max(1))
+}
+
+/// The job manager (see the module docs).
+#[derive(Debug)]
+pub struct Manager {
+    cfg: ManagerConfig,
+    store: Store,
+    jobs: BTreeMap<String, JobEntry>,
+    next_seq: u64,
+    active: Option<ActiveFrame>,
+    preparing: Option<String>,
+    finished: Option<FinishedFrame>,
+    task_jobs: BTreeMap<u64, String>,
+    next_task: u64,
+    workers: BTreeMap<WorkerId, WorkerSlot>,
+    next_worker: u64,
+    events: broadcast::Sender<Event>,
+    driver: Arc<Notify>,
+    clock: std::time::Instant,
+}
+
+fn msg(m: pb::master_message::Msg) -> pb::MasterMessage {
+    pb::MasterMessage { msg: Some(m) }
+}
+
+fn lease_ref(task: u64, lease: LeaseId) -> Option<pb::LeaseRef> {
+    Some(pb::LeaseRef { task, lease: lease.0 })
+}
+
+impl Manager {
+    /// Opens the data directory and the database; a job that was running is queued again (its
+    /// current frame restarts from scratch).
+    pub fn open(cfg: ManagerConfig) -> Result<Manager, MasterError> {
+        let jobs_dir = cfg.data_dir.join("jobs");
+        std::fs::create_dir_all(&jobs_dir).map_err(|e| MasterError::io(&jobs_dir, e))?;
+        let store = Store::open(&cfg.data_dir.join("master.redb"))?;
+        let mut jobs = BTreeMap::new();
+        let mut next_seq = 1;
+        for mut rec in store.all()? {
+            next_seq = next_seq.max(rec.seq + 1);
+            if rec.state == StoredState::Running {
+                rec.state = StoredState::Queued;
+                store.put(&rec)?;
+                tracing::info!(job = %rec.id, frame = rec.frames_done, "job was running at shutdown; its frame restarts");
+            }
+            jobs.insert(rec.id.clone(), JobEntry { rec, scene: None });
+        }
+        let (events, _) = broadcast::channel(4096);
+        Ok(Manager {
+            cfg,
+            store,
+            jobs,
+            next_seq,
+            active: None,
+            preparing: None,
+            finished: None,
+            task_jobs: BTreeMap::new(),
+            // Task epochs start from the wall clock so leases of a previous master run never match.
+            next_task: unix_ms().max(1),
+            workers: BTreeMap::new(),
+            next_worker: 1,
+            events,
+            driver: Arc::new(Notify::new()),
+            clock: std::time::Instant::now(),
+        })
+    }
+
+    /// Monotonic milliseconds since the manager opened.
+    pub fn now_ms(&self) -> u64 {
+        self.clock.elapsed().as_millis() as u64
+    }
+
+    /// The notifier that wakes the driver (frame preparation, writing, expiry).
+    pub fn driver_notify(&self) -> Arc<Notify> {
+        self.driver.clone()
+    }
+
+    /// Subscribes to job events.
+    pub fn subscribe(&self) -> broadcast::Receiver<Event> {
+        self.events.subscribe()
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ManagerConfig {
+        &self.cfg
+    }
+
+    /// Folder of a job.
+    pub fn job_dir(&self, id: &str) -> PathBuf {
+        self.cfg.data_dir.join("jobs").join(id)
+    }
+
+    fn emit(&self, job: &str, ev: pb::job_event::Event) {
+        // No receiver is not an error: nobody is watching.
+        let _ = self.events.send(Arc::new((job.to_string(), pb::JobEvent { event: Some(ev) })));
+    }
+
+    fn emit_state(&self, job: &str) {
+        if let Ok(info) = self.job_info(job) {
+            self.emit(job, pb::job_event::Event::State(info));
+        }
+    }
+
+    fn persist(&self, job: &str) {
+        if let Some(e) = self.jobs.get(job)
+            && let Err(err) = self.store.put(&e.rec)
+        {
+            tracing::error!(job, error = %err, "cannot persist job record");
+        }
+    }
+
+    fn push(&mut self, w: WorkerId, m: pb::MasterMessage) {
+        if let Some(slot) = self.workers.get_mut(&w) {
+            slot.outbox.push_back(m);
+            slot.notify.notify_one();
+        }
+    }
+
+    // ----- jobs ---------------------------------------------------------------------------
+
+    /// Reserves a new job id (its folder is `job_dir(id)`).
+    pub fn reserve_job(&mut self) -> (String, u64) {
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        (format!("job-{seq}"), seq)
+    }
+
+    /// Adds a validated job to the queue.
+    pub fn add_job(&mut self, rec: JobRecord, scene: Option<Scene>) -> Result<(), MasterError> {
+        self.store.put(&rec)?;
+        let id = rec.id.clone();
+        tracing::info!(job = %id, name = %rec.name, priority = rec.priority, frames = rec.frames, "job queued");
+        self.jobs.insert(id.clone(), JobEntry { rec, scene });
+        self.emit_state(&id);
+        self.driver.notify_one();
+        Ok(())
+    }
+
+    /// A job's public view.
+    pub fn job_info(&self, id: &str) -> Result<pb::JobInfo, MasterError> {
+        let e = self.jobs.get(id).ok_or_else(|| MasterError::UnknownJob(id.to_string()))?;
+        let r = &e.rec;
+        let mut stats = r.stats.clone();
+        let (mut done, mut total) = (0, 0);
+        if let Some(a) = self.active.as_ref().filter(|a| a.job == id) {
+            let s = a.sched.stats();
+            (done, total) = (s.done, s.total);
+            stats.junk_committed += s.junk_committed;
+            stats.junk_discarded += s.junk_discarded;
+            stats.buckets_reissued += s.leases_revoked;
+            stats.fenced += s.fenced;
+            stats.master_cpu_ms += process_cpu_ms().saturating_sub(a.cpu_start_ms);
+        }
+        let state = match r.state {
+            StoredState::Queued => pb::JobState::Queued,
+            StoredState::Running => pb::JobState::Running,
+            StoredState::Done => pb::JobState::Done,
+            StoredState::Failed => pb::JobState::Failed,
+            StoredState::Cancelled => pb::JobState::Cancelled,
+        };
+        let end = if r.ended_ms > 0 { r.ended_ms } else { unix_ms() };
+        let wall_ms = if r.started_ms > 0 { end.saturating_sub(r.started_ms) } else { 0 };
+        Ok(pb::JobInfo {
+            id: r.id.clone(),
+            name: r.name.clone(),
+            state: state as i32,
+            priority: r.priority,
+            frames: r.frames,
+            frames_done: r.frames_done,
+            buckets_done: done,
+            buckets_total: total,
+            outputs: r.outputs.clone(),
+            error: r.error.clone(),
+            submitted_ms: r.submitted_ms,
+            stats: Some(pb::JobStats {
+                prims_sent: stats.prims_sent,
+                prims_bytes: stats.prims_bytes,
+                junk_prims: stats.junk_prims,
+                junk_grids: stats.junk_grids,
+                junk_bytes: stats.junk_bytes,
+                junk_committed: stats.junk_committed,
+                junk_discarded: stats.junk_discarded,
+                buckets_reissued: stats.buckets_reissued,
+                fenced: stats.fenced,
+                buckets_per_worker: stats.buckets_per_worker.iter().map(|(w, n)| pb::WorkerBuckets { worker: w.clone(), buckets: *n }).collect(),
+                master_cpu_ms: stats.master_cpu_ms,
+                wall_ms,
+                micropolygons: stats.micropolygons,
+                render_ms: stats.render_ms,
+            }),
+        })
+    }
+
+    /// Every job, in submission order.
+    pub fn list_jobs(&self) -> Vec<pb::JobInfo> {
+        let mut ids: Vec<(&u64, &String)> = self.jobs.values().map(|e| (&e.rec.seq, &e.rec.id)).collect();
+        ids.sort();
+        ids.into_iter().filter_map(|(_, id)| self.job_info(id).ok()).collect()
+    }
+
+    /// A job's state (for watchers and fetch).
+    pub fn job_state(&self, id: &str) -> Result<StoredState, MasterError> {
+        self.jobs.get(id).map(|e| e.rec.state).ok_or_else(|| MasterError::UnknownJob(id.to_string()))
+    }
+
+    /// A job's output files (absolute paths), when it is done.
+    pub fn outputs(&self, id: &str) -> Result<Vec<(String, PathBuf)>, MasterError> {
+        let e = self.jobs.get(id).ok_or_else(|| MasterError::UnknownJob(id.to_string()))?;
+        if e.rec.state != StoredState::Done {
+            return Err(MasterError::WrongState { id: id.to_string(), state: e.rec.state.name(), why: "only a finished job's images can be fetched" });
+        }
+        let out = self.job_dir(id).join("out");
+        Ok(e.rec.outputs.iter().map(|n| (n.clone(), out.join(n))).collect())
+    }
+
+    /// Cancels a job; workers holding its buckets are told at once.
+    pub fn cancel(&mut self, id: &str) -> Result<pb::JobInfo, MasterError> {
+        let e = self.jobs.get_mut(id).ok_or_else(|| MasterError::UnknownJob(id.to_string()))?;
+        if !e.rec.state.is_terminal() {
+            e.rec.state = StoredState::Cancelled;
+            e.rec.ended_ms = unix_ms();
+            e.scene = None;
+            if self.active.as_ref().is_some_and(|a| a.job == id) {
+                self.drop_active();
+            }
+            if self.finished.as_ref().is_some_and(|f| f.job == id) {
+                self.finished = None;
+            }
+            tracing::info!(job = id, "job cancelled");
+            self.persist(id);
+            self.emit_state(id);
+            self.driver.notify_one();
+        }
+        self.job_info(id)
+    }
+
+    /// Drops the active frame, telling its workers to drop their leases.
+    fn drop_active(&mut self) {
+        let Some(a) = self.active.take() else { return };
+        self.fold_sched_stats(&a.job, &a.sched, Some(a.cpu_start_ms));
+        let cancel = msg(pb::master_message::Msg::Cancel(pb::Cancel { task: a.task, job_id: a.job.clone() }));
+        let holders: Vec<WorkerId> = self.workers.iter().filter(|(_, s)| s.leases.iter().any(|(t, _)| *t == a.task)).map(|(w, _)| *w).collect();
+        for w in holders {
+            if let Some(s) = self.workers.get_mut(&w) {
+                s.leases.retain(|(t, _)| *t != a.task);
+            }
+            self.push(w, cancel.clone());
+        }
+    }
+
+    fn fold_sched_stats(&mut self, job: &str, sched: &Scheduler<Bytes>, cpu_start_ms: Option<u64>) {
+        let s = sched.stats();
+        if let Some(e) = self.jobs.get_mut(job) {
+            let st = &mut e.rec.stats;
+            st.junk_committed += s.junk_committed;
+            st.junk_discarded += s.junk_discarded;
+            st.buckets_reissued += s.leases_revoked;
+            st.fenced += s.fenced;
+            if let Some(start) = cpu_start_ms {
+                st.master_cpu_ms += process_cpu_ms().saturating_sub(start);
+            }
+        }
+    }
+
+    // ----- the driver's side ----------------------------------------------------------------
+
+    /// The next frame to prepare, when none is active, being prepared or being written.
+    pub fn next_to_prepare(&mut self) -> Option<PrepareTask> {
+        if self.active.is_some() || self.preparing.is_some() || self.finished.is_some() {
+            return None;
+        }
+        let id = self
+            .jobs
+            .values()
+            .filter(|e| matches!(e.rec.state, StoredState::Queued | StoredState::Running))
+            .min_by_key(|e| (std::cmp::Reverse(e.rec.priority), e.rec.seq))
+            .map(|e| e.rec.id.clone())?;
+        let job_dir = self.job_dir(&id);
+        let lease_ttl_ms = self.cfg.lease_ttl_ms;
+        let e = self.jobs.get_mut(&id)?;
+        let was_queued = e.rec.state == StoredState::Queued;
+        e.rec.state = StoredState::Running;
+        if e.rec.started_ms == 0 {
+            e.rec.started_ms = unix_ms();
+        }
+        let task = PrepareTask {
+            job: id.clone(),
+            frame: e.rec.frames_done,
+            scene: e.scene.take(),
+            scene_path: job_dir.join("scene").join(&e.rec.scene),
+            root: job_dir.join("scene"),
+            output: e.rec.output.clone(),
+            out_dir: job_dir.join("out"),
+            lease_ttl_ms,
+            cpu_start_ms: process_cpu_ms(),
+        };
+        self.preparing = Some(id.clone());
+        if was_queued {
+            self.persist(&id);
+            self.emit_state(&id);
+        }
+        Some(task)
+    }
+
+    /// Installs a prepared frame (dropped if its job was cancelled meanwhile) and hands out work.
+    pub fn install(&mut self, p: PreparedFrame) {
+        self.preparing = None;
+        let Some(e) = self.jobs.get_mut(&p.job) else { return };
+        if e.rec.state != StoredState::Running {
+            return;
+        }
+        e.scene = p.scene;
+        let task = self.next_task;
+        self.next_task += 1;
+        self.task_jobs.insert(task, p.job.clone());
+        let assembly = FrameAssembly::new(&p.setup);
+        tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, "frame active");
+        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms });
+        self.emit_state(&p.job);
+        let now = self.now_ms();
+        self.dispatch(now);
+    }
+
+    /// Marks a job failed (its frame could not be prepared or written).
+    pub fn fail(&mut self, job: &str, err: &MasterError) {
+        if self.preparing.as_deref() == Some(job) {
+            self.preparing = None;
+        }
+        if self.active.as_ref().is_some_and(|a| a.job == job) {
+            self.drop_active();
+        }
+        if let Some(e) = self.jobs.get_mut(job) {
+            tracing::error!(job, error = %err, "job failed");
+            e.rec.state = StoredState::Failed;
+            e.rec.error = err.to_string();
+            e.rec.ended_ms = unix_ms();
+            e.scene = None;
+        }
+        self.persist(job);
+        self.emit_state(job);
+        self.driver.notify_one();
+    }
+
+    /// The finished frame waiting to be written, if any.
+    pub fn take_finished(&mut self) -> Option<FinishedFrame> {
+        self.finished.take()
+    }
+
+    /// Records a written frame; the job is done after its last frame.
+    pub fn frame_written(&mut self, job: &str, frame: u32, cpu_start_ms: u64, outputs: Vec<String>) {
+        let Some(e) = self.jobs.get_mut(job) else { return };
+        if e.rec.state != StoredState::Running {
+            return;
+        }
+        e.rec.stats.master_cpu_ms += process_cpu_ms().saturating_sub(cpu_start_ms);
+        for o in outputs {
+            if !e.rec.outputs.contains(&o) {
+                e.rec.outputs.push(o);
+            }
+        }
+        e.rec.frames_done = frame + 1;
+        if e.rec.frames_done >= e.rec.frames {
+            e.rec.state = StoredState::Done;
+            e.rec.ended_ms = unix_ms();
+            e.scene = None;
+            tracing::info!(job, outputs = ?e.rec.outputs, "job done");
+        }
+        self.persist(job);
+        self.emit_state(job);
+        self.driver.notify_one();
+    }
+
+
+    /// Revokes leases whose worker went silent; their buckets are handed out again.
+    pub fn expire(&mut self, now_ms: u64) {
+        let Some(a) = self.active.as_mut() else { return };
+        let task = a.task;
+        let expired = a.sched.expire(now_ms);
+        if expired.is_empty() {
+            return;
+        }
+        for (lease, bucket) in expired {
+            tracing::warn!(task, lease = lease.0, %bucket, "lease expired; bucket re-issued");
+            let holder = self.workers.iter().find(|(_, s)| s.leases.contains(&(task, lease))).map(|(w, _)| *w);
+            if let Some(w) = holder {
+                if let Some(s) = self.workers.get_mut(&w) {
+                    s.leases.remove(&(task, lease));
+                }
+                self.push(w, msg(pb::master_message::Msg::Revoke(pb::Revoke { lease: lease_ref(task, lease) })));
+            }
+        }
+        self.dispatch(now_ms);
+    }
+
+    // ----- the workers' side ----------------------------------------------------------------
+
+    /// A worker registers; refused when its build or protocol differs.
+    pub fn register(&mut self, reg: &pb::Register, address: String, now_ms: u64) -> Result<(WorkerId, pb::Registered, Arc<Notify>), MasterError> {
+        if reg.protocol_version != reyes_proto::PROTOCOL_VERSION || reg.build_version != reyes_proto::BUILD_VERSION {
+            return Err(MasterError::BuildMismatch(format!(
+                "worker {} runs build {} protocol {}, master runs build {} protocol {}",
+                reg.name,
+                reg.build_version,
+                reg.protocol_version,
+                reyes_proto::BUILD_VERSION,
+                reyes_proto::PROTOCOL_VERSION
+            )));
+        }
+        let id = WorkerId(self.next_worker);
+        self.next_worker += 1;
+        let slots = reg.slots.clamp(1, 1024);
+        let max_leases = slots + self.cfg.prefetch;
+        let notify = Arc::new(Notify::new());
+        let desc = WorkerDesc { name: reg.name.clone(), cores: reg.cores, memory_bytes: reg.memory_bytes, slots, build_version: reg.build_version.clone(), address };
+        tracing::info!(worker = id.0, name = %desc.name, slots, max_leases, "worker registered");
+        self.workers.insert(
+            id,
+            WorkerSlot { desc, max_leases, pending_asks: 0, leases: BTreeSet::new(), inited_task: None, outbox: VecDeque::new(), notify: notify.clone(), buckets_done: 0, last_seen_ms: now_ms, draining: false },
+        );
+        let registered = pb::Registered { worker_id: id.0, heartbeat_interval_ms: (self.cfg.lease_ttl_ms / 4).clamp(50, 5000), max_leases };
+        Ok((id, registered, notify))
+    }
+
+    /// Messages queued for a worker.
+    pub fn take_outbox(&mut self, w: WorkerId) -> Vec<pb::MasterMessage> {
+        self.workers.get_mut(&w).map(|s| s.outbox.drain(..).collect()).unwrap_or_default()
+    }
+
+    /// A worker's stream closed: every lease it held is revoked at once.
+    pub fn disconnect(&mut self, w: WorkerId, now_ms: u64) {
+        let Some(slot) = self.workers.remove(&w) else { return };
+        if let Some(a) = self.active.as_mut() {
+            let reissued = a.sched.revoke_worker(w);
+            if !reissued.is_empty() {
+                tracing::warn!(worker = w.0, name = %slot.desc.name, ?reissued, "worker lost; its buckets are re-issued");
+            }
+        }
+        tracing::info!(worker = w.0, name = %slot.desc.name, "worker left");
+        self.dispatch(now_ms);
+    }
+
+    fn touch(&mut self, w: WorkerId, now_ms: u64) {
+        if let Some(s) = self.workers.get_mut(&w) {
+            s.last_seen_ms = now_ms;
+        }
+        if let Some(a) = self.active.as_mut() {
+            a.sched.heartbeat(w, now_ms);
+        }
+    }
+
+    /// Applies one message from a worker. `pixels` is the decoded RESULT payload (decoded by the
+    /// caller outside the lock).
+    pub fn on_message(&mut self, w: WorkerId, m: pb::worker_message::Msg, pixels: Option<BucketPixels>, now_ms: u64) {
+        use pb::worker_message::Msg;
+        self.touch(w, now_ms);
+        match m {
+            Msg::Register(_) => tracing::warn!(worker = w.0, "second Register ignored"),
+            Msg::Heartbeat(_) => {}
+            Msg::Drain(_) => {
+                if let Some(s) = self.workers.get_mut(&w) {
+                    s.draining = true;
+                    s.pending_asks = 0;
+                }
+            }
+            Msg::AskBucket(_) => {
+                if let Some(s) = self.workers.get_mut(&w)
+                    && !s.draining
+                {
+                    if s.pending_asks + (s.leases.len() as u32) < s.max_leases {
+                        s.pending_asks += 1;
+                    } else {
+                        tracing::debug!(worker = w.0, "AskBucket beyond the worker's credit ignored");
+                    }
+                }
+                self.dispatch(now_ms);
+            }
+            Msg::AskPrims(ask) => self.ask_prims(w, ask.lease.unwrap_or_default()),
+            Msg::Junk(junk) => self.junk(w, junk),
+            Msg::Result(res) => self.result(w, res, pixels, now_ms),
+        }
+    }
+
+    fn live_lease(&self, w: WorkerId, l: &pb::LeaseRef) -> bool {
+        self.active.as_ref().is_some_and(|a| a.task == l.task) && self.workers.get(&w).is_some_and(|s| s.leases.contains(&(l.task, LeaseId(l.lease))))
+    }
+
+    fn fenced(&mut self, w: WorkerId, l: &pb::LeaseRef, what: &str) {
+        tracing::debug!(worker = w.0, task = l.task, lease = l.lease, what, "message under a dead lease refused");
+        if let Some(job) = self.task_jobs.get(&l.task).cloned()
+            && let Some(e) = self.jobs.get_mut(&job)
+        {
+            e.rec.stats.fenced += 1;
+        }
+    }
+
+    fn ask_prims(&mut self, w: WorkerId, l: pb::LeaseRef) {
+        if !self.live_lease(w, &l) {
+            self.fenced(w, &l, "ask_prims");
+            // Tell the worker, or it would wait for this bucket's EOB forever.
+            self.push(w, msg(pb::master_message::Msg::Revoke(pb::Revoke { lease: Some(l) })));
+            return;
+        }
+        let Some(a) = self.active.as_mut() else { return };
+        let Ok(items) = a.sched.inbox(LeaseId(l.lease)) else { return };
+        let mut batches = Vec::new();
+        let mut batch: Vec<Bytes> = Vec::new();
+        let mut batch_bytes = 0usize;
+        let (mut sent, mut bytes) = (0u64, 0u64);
+        for it in items {
+            if !batch.is_empty() && batch_bytes + it.len() > reyes_proto::BATCH_BYTES {
+                batches.push(std::mem::take(&mut batch));
+                batch_bytes = 0;
+            }
+            batch_bytes += it.len();
+            sent += 1;
+            bytes += it.len() as u64;
+            batch.push(it.clone());
+        }
+        if !batch.is_empty() {
+            batches.push(batch);
+        }
+        let job = a.job.clone();
+        if let Some(e) = self.jobs.get_mut(&job) {
+            e.rec.stats.prims_sent += sent;
+            e.rec.stats.prims_bytes += bytes;
+        }
+        for items in batches {
+            self.push(w, msg(pb::master_message::Msg::Prims(pb::Prims { lease: Some(l), items })));
+        }
+        self.push(w, msg(pb::master_message::Msg::Eob(pb::Eob { lease: Some(l) })));
+    }
+
+    fn junk(&mut self, w: WorkerId, junk: pb::Junk) {
+        let l = junk.lease.unwrap_or_default();
+        if !self.live_lease(w, &l) {
+            self.fenced(w, &l, "junk");
+            return;
+        }
+        let Some(a) = self.active.as_mut() else { return };
+        let (mut prims, mut grids, mut bytes) = (0u64, 0u64, 0u64);
+        for it in junk.items {
+            bytes += it.item.len() as u64;
+            match pb::ItemKind::try_from(it.kind) {
+                Ok(pb::ItemKind::Grid) => grids += 1,
+                _ => prims += 1,
+            }
+            if let Err(e) = a.sched.stage(LeaseId(l.lease), BucketId::new(it.i, it.j), it.item) {
+                tracing::warn!(worker = w.0, error = %e, "junk item refused");
+            }
+        }
+        let job = a.job.clone();
+        if let Some(e) = self.jobs.get_mut(&job) {
+            e.rec.stats.junk_prims += prims;
+            e.rec.stats.junk_grids += grids;
+            e.rec.stats.junk_bytes += bytes;
+        }
+    }
+
+    fn result(&mut self, w: WorkerId, res: pb::Result, pixels: Option<BucketPixels>, now_ms: u64) {
+        let l = res.lease.unwrap_or_default();
+        if !self.live_lease(w, &l) {
+            self.fenced(w, &l, "result");
+            return;
+        }
+        let Some(pixels) = pixels else {
+            tracing::warn!(worker = w.0, "RESULT without decodable pixels; lease revoked");
+            if let Some(a) = self.active.as_mut() {
+                let _ = a.sched.revoke(LeaseId(l.lease));
+            }
+            if let Some(s) = self.workers.get_mut(&w) {
+                s.leases.remove(&(l.task, LeaseId(l.lease)));
+            }
+            self.dispatch(now_ms);
+            return;
+        };
+        let Some(a) = self.active.as_mut() else { return };
+        let done = match a.sched.complete(LeaseId(l.lease)) {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::warn!(worker = w.0, error = %e, "RESULT refused");
+                return;
+            }
+        };
+        a.assembly.add(&pixels);
+        let (job, frame, st) = (a.job.clone(), a.frame, a.sched.stats());
+        let finished = a.sched.is_finished();
+        let name = match self.workers.get_mut(&w) {
+            Some(s) => {
+                s.leases.remove(&(l.task, LeaseId(l.lease)));
+                s.buckets_done += 1;
+                s.desc.name.clone()
+            }
+            None => String::new(),
+        };
+        let render_stats: Option<reyes_core::render::RenderStats> = postcard::from_bytes(&res.stats).ok();
+        let mut progress = None;
+        if let Some(e) = self.jobs.get_mut(&job) {
+            let s = &mut e.rec.stats;
+            *s.buckets_per_worker.entry(name.clone()).or_insert(0) += 1;
+            s.buckets_done += 1;
+            s.render_ms += res.render_ms;
+            if let Some(rs) = render_stats {
+                s.micropolygons += rs.micropolygons;
+            }
+            let elapsed_s = (unix_ms().saturating_sub(e.rec.started_ms)) as f64 / 1000.0;
+            let rate = if elapsed_s > 0.0 { s.buckets_done as f64 / elapsed_s } else { 0.0 };
+            let remaining = (st.total - st.done) as u64 + (e.rec.frames.saturating_sub(frame + 1) as u64) * st.total as u64;
+            let eta_ms = if rate > 0.0 { (remaining as f64 / rate * 1000.0) as u64 } else { 0 };
+            progress = Some(pb::Progress { frame, buckets_done: st.done, buckets_total: st.total, rate, eta_ms });
+        }
+        self.emit(
+            &job,
+            pb::job_event::Event::Bucket(pb::BucketDone {
+                frame,
+                i: done.bucket.i,
+                j: done.bucket.j,
+                x0: pixels.x0,
+                y0: pixels.y0,
+                width: pixels.width,
+                height: pixels.height,
+                pixels: res.pixels,
+                worker: name,
+            }),
+        );
+        if let Some(p) = progress {
+            self.emit(&job, pb::job_event::Event::Progress(p));
+        }
+        if finished && let Some(a) = self.active.take() {
+            // CPU time is counted in frame_written, once the images are written.
+            self.fold_sched_stats(&a.job, &a.sched, None);
+            tracing::info!(job = %a.job, frame = a.frame, "frame complete");
+            self.finished = Some(FinishedFrame { job: a.job, frame: a.frame, setup: a.setup, assembly: a.assembly, cpu_start_ms: a.cpu_start_ms });
+            self.driver.notify_one();
+        } else {
+            self.dispatch(now_ms);
+        }
+    }
+
+    /// Hands ready buckets to workers with credit, the least loaded first.
+    fn dispatch(&mut self, now_ms: u64) {
+        let Some(a) = self.active.as_mut() else { return };
+        loop {
+            let pick = self.workers.iter().filter(|(_, s)| s.pending_asks > 0 && !s.draining).min_by_key(|(w, s)| (s.leases.len(), **w)).map(|(w, _)| *w);
+            let Some(w) = pick else { break };
+            let Some(lease) = a.sched.lease(w, now_ms) else { break };
+            let Some(s) = self.workers.get_mut(&w) else { break };
+            s.pending_asks -= 1;
+            s.leases.insert((a.task, lease.id));
+            if s.inited_task != Some(a.task) {
+                s.inited_task = Some(a.task);
+                s.outbox.push_back(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone() })));
+            }
+            tracing::debug!(worker = w.0, bucket = %lease.bucket, lease = lease.id.0, "bucket leased");
+            s.outbox.push_back(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j })));
+            s.notify.notify_one();
+        }
+    }
+
+    /// Connected workers.
+    pub fn list_workers(&self, now_ms: u64) -> Vec<pb::WorkerInfo> {
+        self.workers
+            .iter()
+            .map(|(w, s)| pb::WorkerInfo {
+                id: w.0,
+                name: s.desc.name.clone(),
+                cores: s.desc.cores,
+                memory_bytes: s.desc.memory_bytes,
+                slots: s.desc.slots,
+                leases: s.leases.len() as u32,
+                buckets_done: s.buckets_done,
+                build_version: s.desc.build_version.clone(),
+                address: s.desc.address.clone(),
+                idle_ms: now_ms.saturating_sub(s.last_seen_ms),
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,1 @@
+//! Unit tests of the job manager (no network).

@@ -1,0 +1,440 @@
+//! The gRPC layer: a thin shell over [`Manager`](crate::manager::Manager).
+//!
+//! Each worker stream gets a reader task (applies messages to the manager, never waits on the
+//! network while doing so) and a writer task (drains the worker's outbox into a bounded channel).
+//! Keeping them apart means a worker that is slow to read can never stall the master's reading of
+//! its messages, so the two sides cannot deadlock on full buffers.
+
+use crate::error::MasterError;
+use crate::manager::{Manager, load_scene, unix_ms};
+use crate::store::{JobRecord, StoredState, StoredStats};
+use reyes_core::hider::BucketPixels;
+use reyes_proto::v1 as pb;
+use std::path::{Component, Path, PathBuf};
+use std::pin::Pin;
+use std::sync::{Arc, Mutex, MutexGuard};
+use tokio::io::AsyncWriteExt;
+use tokio::sync::mpsc;
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tokio_util::sync::CancellationToken;
+use tonic::{Request, Response, Status, Streaming};
+
+/// The shared manager.
+pub type Shared = Arc<Mutex<Manager>>;
+
+/// Locks the manager. A panic while holding the lock leaves consistent-enough state (every
+/// mutation is a few field updates), so a poisoned lock is recovered rather than propagated.
+pub fn lock(m: &Shared) -> MutexGuard<'_, Manager> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Checks `authorization: Bearer <token>` when a token is configured.
+#[derive(Clone, Debug)]
+pub struct Auth {
+    expected: Option<Arc<str>>,
+}
+
+impl Auth {
+    /// An interceptor for `token` (`None`: every call is allowed).
+    pub fn new(token: Option<&str>) -> Self {
+        Auth { expected: token.filter(|t| !t.is_empty()).map(|t| Arc::from(format!("Bearer {t}"))) }
+    }
+}
+
+/// Compares without an early exit, so timing does not reveal how much of a token matched.
+fn same_bytes(a: &[u8], b: &[u8]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+impl tonic::service::Interceptor for Auth {
+    fn call(&mut self, req: Request<()>) -> Result<Request<()>, Status> {
+        let Some(expected) = &self.expected else { return Ok(req) };
+        match req.metadata().get("authorization") {
+            Some(v) if same_bytes(v.as_bytes(), expected.as_bytes()) => Ok(req),
+            Some(_) => Err(Status::unauthenticated("wrong token")),
+            None => Err(Status::unauthenticated("a token is required (--token or REYES_TOKEN)")),
+        }
+    }
+}
+
+/// The Worker service.
+#[derive(Clone)]
+pub struct WorkerService {
+    mgr: Shared,
+    stop: CancellationToken,
+}
+
+impl WorkerService {
+    /// A service over `mgr`; `stop` ends every stream (master shutdown).
+    pub fn new(mgr: Shared, stop: CancellationToken) -> Self {
+        WorkerService { mgr, stop }
+    }
+}
+
+type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send + 'static>>;
+
+#[tonic::async_trait]
+impl pb::worker_server::Worker for WorkerService {
+    type WorkStream = BoxStream<pb::MasterMessage>;
+
+    async fn work(&self, req: Request<Streaming<pb::WorkerMessage>>) -> Result<Response<Self::WorkStream>, Status> {
+        let address = req.remote_addr().map(|a| a.to_string()).unwrap_or_default();
+        let mut inbound = req.into_inner();
+        let first = tokio::time::timeout(std::time::Duration::from_secs(10), inbound.message()).await.map_err(|_| Status::deadline_exceeded("no Register within 10 s"))??;
+        let Some(pb::WorkerMessage { msg: Some(pb::worker_message::Msg::Register(reg)) }) = first else {
+            return Err(MasterError::InvalidRequest("the first message of a worker stream must be Register".into()).into());
+        };
+        let (w, registered, notify) = {
+            let mut m = lock(&self.mgr);
+            let now = m.now_ms();
+            m.register(&reg, address, now)?
+        };
+        let (tx, rx) = mpsc::channel::<Result<pb::MasterMessage, Status>>(256);
+        tx.send(Ok(pb::MasterMessage { msg: Some(pb::master_message::Msg::Registered(registered)) })).await.map_err(|_| Status::cancelled("worker gone"))?;
+        let conn = self.stop.child_token();
+
+        // Writer: outbox -> stream.
+        let (mgr, stop) = (self.mgr.clone(), conn.clone());
+        tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    _ = notify.notified() => {}
+                    _ = stop.cancelled() => break,
+                }
+                let out = lock(&mgr).take_outbox(w);
+                for m in out {
+                    if tx.send(Ok(m)).await.is_err() {
+                        stop.cancel();
+                        return;
+                    }
+                }
+            }
+        });
+
+        // Reader: stream -> manager.
+        let (mgr, stop) = (self.mgr.clone(), conn);
+        tokio::spawn(async move {
+            let span = tracing::info_span!("worker", id = w.0, name = %reg.name);
+            let _g = span.enter();
+            loop {
+                let next = tokio::select! {
+                    r = inbound.message() => r,
+                    _ = stop.cancelled() => break,
+                };
+                match next {
+                    Ok(Some(pb::WorkerMessage { msg: Some(m) })) => {
+                        let pixels = match &m {
+                            pb::worker_message::Msg::Result(r) => postcard::from_bytes::<BucketPixels>(&r.pixels).ok(),
+                            _ => None,
+                        };
+                        let mut g = lock(&mgr);
+                        let now = g.now_ms();
+                        g.on_message(w, m, pixels, now);
+                    }
+                    Ok(Some(_)) => {}
+                    Ok(None) => break,
+                    Err(e) => {
+                        tracing::debug!(error = %e, "worker stream failed");
+                        break;
+                    }
+                }
+            }
+            stop.cancel();
+            let mut g = lock(&mgr);
+            let now = g.now_ms();
+            g.disconnect(w, now);
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}
+
+/// The Client service.
+#[derive(Clone)]
+pub struct ClientService {
+    mgr: Shared,
+    max_upload_bytes: u64,
+    stop: CancellationToken,
+}
+
+impl ClientService {
+    /// A service over `mgr` accepting uploads up to `max_upload_bytes`.
+    pub fn new(mgr: Shared, max_upload_bytes: u64, stop: CancellationToken) -> Self {
+        ClientService { mgr, max_upload_bytes, stop }
+    }
+}
+
+/// Checks an upload path: relative, only normal components (no `..`, no root, no prefix).
+pub fn safe_relative(path: &str) -> Result<PathBuf, MasterError> {
+    let p = Path::new(path);
+    if path.is_empty() || path.contains('\\') {
+        return Err(MasterError::InvalidRequest(format!("bad upload path {path:?}")));
+    }
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            Component::Normal(n) => out.push(n),
+            Component::CurDir => {}
+            _ => return Err(MasterError::InvalidRequest(format!("upload path {path:?} must be relative and stay inside the scene folder"))),
+        }
+    }
+    if out.as_os_str().is_empty() {
+        return Err(MasterError::InvalidRequest(format!("bad upload path {path:?}")));
+    }
+    Ok(out)
+}
+
+/// Receives the chunks of an upload into `scene_dir`; returns the job spec.
+async fn receive_upload(stream: &mut Streaming<pb::SubmitChunk>, scene_dir: &Path, max_bytes: u64) -> Result<pb::JobSpec, Status> {
+    let mut spec = None;
+    let mut current: Option<(PathBuf, tokio::fs::File)> = None;
+    let mut seen = std::collections::BTreeSet::new();
+    let mut total = 0u64;
+    while let Some(chunk) = stream.message().await? {
+        if let Some(s) = chunk.spec {
+            if spec.is_some() {
+                return Err(MasterError::InvalidRequest("the job spec must come once, first".into()).into());
+            }
+            spec = Some(s);
+        } else if spec.is_none() {
+            return Err(MasterError::InvalidRequest("the first chunk must carry the job spec".into()).into());
+        }
+        total += chunk.data.len() as u64;
+        if total > max_bytes {
+            return Err(MasterError::TooLarge(format!("upload exceeds {max_bytes} bytes")).into());
+        }
+        if !chunk.path.is_empty() && current.as_ref().is_none_or(|(p, _)| p != Path::new(&chunk.path)) {
+            let rel = safe_relative(&chunk.path)?;
+            if !seen.insert(rel.clone()) {
+                return Err(MasterError::InvalidRequest(format!("file {:?} uploaded twice", chunk.path)).into());
+            }
+            if let Some((_, mut f)) = current.take() {
+                f.flush().await.map_err(|e| MasterError::io(scene_dir, e))?;
+            }
+            let full = scene_dir.join(&rel);
+            if let Some(parent) = full.parent() {
+                tokio::fs::create_dir_all(parent).await.map_err(|e| MasterError::io(parent, e))?;
+            }
+            let f = tokio::fs::File::create(&full).await.map_err(|e| MasterError::io(&full, e))?;
+            current = Some((PathBuf::from(&chunk.path), f));
+        }
+        if !chunk.data.is_empty() {
+            let Some((_, f)) = current.as_mut() else {
+                return Err(MasterError::InvalidRequest("file data before any file path".into()).into());
+            };
+            f.write_all(&chunk.data).await.map_err(|e| MasterError::io(scene_dir, e))?;
+        }
+    }
+    if let Some((_, mut f)) = current.take() {
+        f.flush().await.map_err(|e| MasterError::io(scene_dir, e))?;
+    }
+    spec.ok_or_else(|| MasterError::InvalidRequest("empty upload".into()).into())
+}
+
+#[tonic::async_trait]
+impl pb::client_server::Client for ClientService {
+    async fn submit_job(&self, req: Request<Streaming<pb::SubmitChunk>>) -> Result<Response<pb::JobRef>, Status> {
+        let mut stream = req.into_inner();
+        let (id, seq, job_dir, loader) = {
+            let mut m = lock(&self.mgr);
+            let (id, seq) = m.reserve_job();
+            (id.clone(), seq, m.job_dir(&id), m.config().loader.clone())
+        };
+        let scene_dir = job_dir.join("scene");
+        let cleanup = |dir: PathBuf| async move {
+            let _ = tokio::fs::remove_dir_all(dir).await;
+        };
+        if let Err(e) = tokio::fs::create_dir_all(&scene_dir).await {
+            return Err(MasterError::io(&scene_dir, e).into());
+        }
+        let spec = match receive_upload(&mut stream, &scene_dir, self.max_upload_bytes).await {
+            Ok(s) => s,
+            Err(e) => {
+                cleanup(job_dir).await;
+                return Err(e);
+            }
+        };
+        let scene_rel = match safe_relative(&spec.scene) {
+            Ok(p) if scene_dir.join(&p).is_file() => p,
+            Ok(_) => {
+                cleanup(job_dir).await;
+                return Err(MasterError::InvalidRequest(format!("scene file {:?} was not uploaded", spec.scene)).into());
+            }
+            Err(e) => {
+                cleanup(job_dir).await;
+                return Err(e.into());
+            }
+        };
+        let output = Some(spec.output.clone()).filter(|o| !o.is_empty());
+        if let Some(o) = &output
+            && Path::new(o).file_name().is_none()
+        {
+            cleanup(job_dir).await;
+            return Err(MasterError::InvalidRequest(format!("bad output name {o:?}")).into());
+        }
+        let (path, root, out) = (scene_dir.join(&scene_rel), scene_dir.clone(), output.clone());
+        let parsed = tokio::task::spawn_blocking(move || load_scene(&loader, &path, &root, out.as_deref())).await.map_err(|e| Status::internal(e.to_string()))?;
+        let (scene, warnings) = match parsed {
+            Ok(s) => s,
+            Err(e) => {
+                cleanup(job_dir).await;
+                return Err(e.into());
+            }
+        };
+        let name = if spec.name.is_empty() { scene_rel.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default() } else { spec.name };
+        let rec = JobRecord {
+            id: id.clone(),
+            seq,
+            name,
+            scene: scene_rel.to_string_lossy().into_owned(),
+            priority: spec.priority,
+            output,
+            state: StoredState::Queued,
+            frames: scene.frames.len() as u32,
+            frames_done: 0,
+            outputs: vec![],
+            error: String::new(),
+            submitted_ms: unix_ms(),
+            started_ms: 0,
+            ended_ms: 0,
+            stats: StoredStats::default(),
+        };
+        let frames = rec.frames;
+        lock(&self.mgr).add_job(rec, Some(scene))?;
+        Ok(Response::new(pb::JobRef { id, frames, warnings }))
+    }
+
+    async fn get_job(&self, req: Request<pb::JobId>) -> Result<Response<pb::JobInfo>, Status> {
+        Ok(Response::new(lock(&self.mgr).job_info(&req.into_inner().id)?))
+    }
+
+    async fn list_jobs(&self, _req: Request<pb::ListJobsRequest>) -> Result<Response<pb::JobList>, Status> {
+        Ok(Response::new(pb::JobList { jobs: lock(&self.mgr).list_jobs() }))
+    }
+
+    type WatchJobStream = BoxStream<pb::JobEvent>;
+
+    async fn watch_job(&self, req: Request<pb::WatchJobRequest>) -> Result<Response<Self::WatchJobStream>, Status> {
+        let r = req.into_inner();
+        let (mut events, first) = {
+            let m = lock(&self.mgr);
+            (m.subscribe(), m.job_info(&r.id)?)
+        };
+        let (tx, rx) = mpsc::channel(256);
+        let (mgr, stop) = (self.mgr.clone(), self.stop.clone());
+        tokio::spawn(async move {
+            let terminal = |info: &pb::JobInfo| matches!(pb::JobState::try_from(info.state), Ok(pb::JobState::Done | pb::JobState::Failed | pb::JobState::Cancelled));
+            let done = terminal(&first);
+            if tx.send(Ok(pb::JobEvent { event: Some(pb::job_event::Event::State(first)) })).await.is_err() || done {
+                return;
+            }
+            loop {
+                let ev = tokio::select! {
+                    ev = events.recv() => ev,
+                    _ = stop.cancelled() => return,
+                };
+                let mut ev = match ev {
+                    Ok(ev) if ev.0 == r.id => ev.1.clone(),
+                    Ok(_) => continue,
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {
+                        let info = lock(&mgr).job_info(&r.id);
+                        match info {
+                            Ok(info) => pb::JobEvent { event: Some(pb::job_event::Event::State(info)) },
+                            Err(_) => return,
+                        }
+                    }
+                    Err(_) => return,
+                };
+                if let Some(pb::job_event::Event::Bucket(b)) = &mut ev.event
+                    && !r.with_pixels
+                {
+                    b.pixels = Default::default();
+                }
+                let end = matches!(&ev.event, Some(pb::job_event::Event::State(info)) if terminal(info));
+                if tx.send(Ok(ev)).await.is_err() || end {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    async fn cancel_job(&self, req: Request<pb::JobId>) -> Result<Response<pb::JobInfo>, Status> {
+        Ok(Response::new(lock(&self.mgr).cancel(&req.into_inner().id)?))
+    }
+
+    type FetchImageStream = BoxStream<pb::FileChunk>;
+
+    async fn fetch_image(&self, req: Request<pb::FetchImageRequest>) -> Result<Response<Self::FetchImageStream>, Status> {
+        let r = req.into_inner();
+        let mut files = lock(&self.mgr).outputs(&r.id)?;
+        if !r.name.is_empty() {
+            files.retain(|(n, _)| *n == r.name);
+            if files.is_empty() {
+                return Err(MasterError::InvalidRequest(format!("job {} has no output named {:?}", r.id, r.name)).into());
+            }
+        }
+        let (tx, rx) = mpsc::channel(16);
+        tokio::spawn(async move {
+            for (name, path) in files {
+                let data = match tokio::fs::read(&path).await {
+                    Ok(d) => d,
+                    Err(e) => {
+                        let _ = tx.send(Err(MasterError::io(&path, e).into())).await;
+                        return;
+                    }
+                };
+                let data = bytes::Bytes::from(data);
+                let mut off = 0;
+                loop {
+                    let end = (off + 256 * 1024).min(data.len());
+                    if tx.send(Ok(pb::FileChunk { name: name.clone(), data: data.slice(off..end) })).await.is_err() {
+                        return;
+                    }
+                    off = end;
+                    if off >= data.len() {
+                        break;
+                    }
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    async fn list_workers(&self, _req: Request<pb::ListWorkersRequest>) -> Result<Response<pb::WorkerList>, Status> {
+        let m = lock(&self.mgr);
+        let now = m.now_ms();
+        Ok(Response::new(pb::WorkerList { workers: m.list_workers(now) }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tonic::service::Interceptor;
+
+    #[test]
+    fn upload_paths_must_stay_inside_the_scene_folder() {
+        assert_eq!(safe_relative("a/b.rib").unwrap(), PathBuf::from("a/b.rib"));
+        assert_eq!(safe_relative("./a.rib").unwrap(), PathBuf::from("a.rib"));
+        for bad in ["", "/etc/passwd", "../x.rib", "a/../../x", "a\\..\\b", "."] {
+            assert!(safe_relative(bad).is_err(), "{bad:?} accepted");
+        }
+    }
+
+    #[test]
+    fn the_interceptor_refuses_a_wrong_or_missing_token() {
+        let mut auth = Auth::new(Some("s3cret"));
+        let mut ok = Request::new(());
+        ok.metadata_mut().insert("authorization", "Bearer s3cret".parse().unwrap());
+        assert!(auth.call(ok).is_ok());
+        let mut wrong = Request::new(());
+        wrong.metadata_mut().insert("authorization", "Bearer s3cre7".parse().unwrap());
+        assert_eq!(auth.call(wrong).unwrap_err().code(), tonic::Code::Unauthenticated);
+        assert_eq!(auth.call(Request::new(())).unwrap_err().code(), tonic::Code::Unauthenticated);
+        assert!(Auth::new(None).call(Request::new(())).is_ok());
+    }
+}
