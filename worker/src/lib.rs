@@ -1,1 +1,448 @@
-//! placeholder
+//! A render-farm worker: a stream loop around the REYES core.
+//!
+//! [`run`] connects to a master, registers (name, cores, memory, build and protocol version,
+//! thread slots) and then drives the seed's exchange with credits: it sends one ASK_BUCKET per
+//! lease it may hold (slots + the master's prefetch depth), asks the PRIMS of every bucket it is
+//! given at once (so the next bucket's work is already here when a slot frees up), renders each
+//! bucket on a blocking thread with [`BucketRenderer::render_bucket`], streams JUNK in
+//! byte-bounded batches while rendering, then sends RESULT and asks for another bucket.
+//!
+//! The worker holds nothing of a scene beyond its leased buckets and their frame setups. It
+//! reconnects with backoff when the master goes away, and drains on shutdown: it takes no new
+//! bucket, finishes the ones it holds, then closes its stream.
+
+#![forbid(unsafe_code)]
+
+pub mod connect;
+
+use bytes::Bytes;
+use connect::{MasterAddress, TokenInterceptor};
+use reyes_core::render::{BucketRenderer, BucketSink, FrameSetup, RenderStats, WorkItem};
+use reyes_proto::v1 as pb;
+use reyes_sched::BucketId;
+use std::collections::{HashMap, VecDeque};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+use tokio_util::sync::CancellationToken;
+
+/// Where a worker simulates a crash (for fault-tolerance tests): it stops talking at once, as if
+/// killed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CrashPoint {
+    /// Right after the first INIT.
+    AfterInit,
+    /// After receiving this many PRIMS messages (mid-PRIMS, before EOB when a bucket has more).
+    AfterPrims(u32),
+    /// After sending this many JUNK messages, before the bucket's RESULT.
+    AfterJunk(u32),
+}
+
+/// Worker settings.
+#[derive(Clone, Debug)]
+pub struct WorkerConfig {
+    /// The master.
+    pub master: MasterAddress,
+    /// Name shown by `reyes workers`.
+    pub name: String,
+    /// Buckets rendered at once.
+    pub threads: u32,
+    /// Reconnect when the master goes away (otherwise return the error).
+    pub reconnect: bool,
+    /// Junk batch size in bytes.
+    pub junk_batch_bytes: usize,
+    /// Simulated crash, for tests.
+    pub crash: Option<CrashPoint>,
+}
+
+impl WorkerConfig {
+    /// Defaults: host name, one thread per core, reconnecting, 1 MiB junk batches.
+    pub fn new(master: MasterAddress) -> Self {
+        let threads = std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1);
+        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None }
+    }
+}
+
+/// The host name, or `worker`.
+pub fn default_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_string()).ok().filter(|s| !s.is_empty()).unwrap_or_else(|| "worker".into())
+}
+
+/// Total memory from `/proc/meminfo` (0 when unknown).
+pub fn total_memory_bytes() -> u64 {
+    let Ok(info) = std::fs::read_to_string("/proc/meminfo") else { return 0 };
+    info.lines()
+        .find_map(|l| l.strip_prefix("MemTotal:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map(|kb| kb * 1024)
+        .unwrap_or(0)
+}
+
+/// Worker failures.
+#[derive(Debug, thiserror::Error)]
+pub enum WorkerError {
+    /// Could not connect (after retries, when reconnecting is off).
+    #[error(transparent)]
+    Connect(#[from] connect::ConnectError),
+    /// The master refused this worker for good (wrong token, build mismatch).
+    #[error("refused by the master: {0}")]
+    Refused(String),
+    /// The stream failed.
+    #[error("stream: {0}")]
+    Stream(String),
+    /// The master broke the protocol.
+    #[error("protocol: {0}")]
+    Protocol(String),
+    /// A simulated crash ([`CrashPoint`]) happened.
+    #[error("simulated crash")]
+    SimulatedCrash,
+}
+
+fn classify(status: tonic::Status) -> WorkerError {
+    match status.code() {
+        tonic::Code::Unauthenticated | tonic::Code::PermissionDenied | tonic::Code::FailedPrecondition | tonic::Code::InvalidArgument => WorkerError::Refused(format!("{}: {}", status.code(), status.message())),
+        _ => WorkerError::Stream(format!("{}: {}", status.code(), status.message())),
+    }
+}
+
+/// Connects, renders and reconnects until `shutdown` resolves (then drains) or the master refuses
+/// this worker.
+pub async fn run(cfg: WorkerConfig, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), WorkerError> {
+    let stop = CancellationToken::new();
+    let s2 = stop.clone();
+    tokio::spawn(async move {
+        shutdown.await;
+        s2.cancel();
+    });
+    let mut backoff = Duration::from_millis(100);
+    loop {
+        match session(&cfg, &stop).await {
+            Ok(Ended::Drained) => return Ok(()),
+            Ok(Ended::MasterClosed) => tracing::warn!("master closed the stream"),
+            Err(e @ (WorkerError::Refused(_) | WorkerError::SimulatedCrash)) => return Err(e),
+            Err(e) if !cfg.reconnect => return Err(e),
+            Err(e) => tracing::warn!(error = %e, "connection to the master lost"),
+        }
+        if stop.is_cancelled() {
+            return Ok(());
+        }
+        tracing::info!(delay_ms = backoff.as_millis() as u64, "reconnecting");
+        tokio::select! {
+            _ = tokio::time::sleep(backoff) => {}
+            _ = stop.cancelled() => return Ok(()),
+        }
+        backoff = (backoff * 2).min(Duration::from_secs(5));
+    }
+}
+
+enum Ended {
+    Drained,
+    MasterClosed,
+}
+
+type Key = (u64, u64);
+
+struct Held {
+    task: u64,
+    bucket: BucketId,
+    items: Vec<Bytes>,
+    running: bool,
+    cancelled: Arc<AtomicBool>,
+}
+
+/// What a render thread tells the stream loop.
+enum FromRender {
+    Junk(pb::Junk),
+    Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, crash: bool },
+}
+
+/// Forwards spill to the master in byte-bounded JUNK batches.
+struct JunkSink {
+    lease: pb::LeaseRef,
+    batch: Vec<pb::JunkItem>,
+    bytes: usize,
+    limit: usize,
+    out: mpsc::Sender<FromRender>,
+    cancelled: Arc<AtomicBool>,
+    junk_sent: Arc<AtomicU32>,
+    crash_after_junk: Option<u32>,
+    crashed: bool,
+}
+
+impl JunkSink {
+    fn flush(&mut self) {
+        if self.batch.is_empty() || self.crashed || self.cancelled.load(Ordering::Relaxed) {
+            self.batch.clear();
+            self.bytes = 0;
+            return;
+        }
+        let items = std::mem::take(&mut self.batch);
+        self.bytes = 0;
+        // A closed channel means the session is over; the result will be dropped too.
+        let _ = self.out.blocking_send(FromRender::Junk(pb::Junk { lease: Some(self.lease), items }));
+        let n = self.junk_sent.fetch_add(1, Ordering::SeqCst) + 1;
+        if self.crash_after_junk.is_some_and(|k| n >= k) {
+            self.crashed = true;
+        }
+    }
+}
+
+impl BucketSink for JunkSink {
+    fn forward(&mut self, dest: BucketId, item: WorkItem) {
+        if self.crashed {
+            return;
+        }
+        let kind = match item {
+            WorkItem::Prim(_) => pb::ItemKind::Prim,
+            WorkItem::Grid(_) => pb::ItemKind::Grid,
+        };
+        match postcard::to_allocvec(&item) {
+            Ok(v) => {
+                self.bytes += v.len();
+                self.batch.push(pb::JunkItem { i: dest.i, j: dest.j, kind: kind as i32, item: Bytes::from(v) });
+            }
+            Err(e) => tracing::error!(error = %e, "cannot encode a junk item"),
+        }
+        if self.bytes >= self.limit {
+            self.flush();
+        }
+    }
+}
+
+struct RenderJob {
+    key: Key,
+    lease: pb::LeaseRef,
+    setup: Arc<FrameSetup>,
+    bucket: BucketId,
+    items: Vec<Bytes>,
+    renderer: BucketRenderer,
+    sink: JunkSink,
+}
+
+/// Renders one bucket (on a blocking thread).
+fn render(job: RenderJob) {
+    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink } = job;
+    let span = tracing::info_span!("bucket", i = bucket.i, j = bucket.j, lease = lease.lease);
+    let _g = span.enter();
+    let t0 = Instant::now();
+    let mut work = Vec::with_capacity(items.len());
+    for b in &items {
+        match postcard::from_bytes::<WorkItem>(b) {
+            Ok(w) => work.push(w),
+            Err(e) => {
+                tracing::error!(error = %e, "undecodable work item; bucket abandoned");
+                let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false });
+                return;
+            }
+        }
+    }
+    drop(items);
+    let mut stats = RenderStats::default();
+    let px = renderer.render_bucket(&setup, bucket, work, &mut sink, &mut stats);
+    sink.flush();
+    let crash = sink.crashed;
+    let result = if crash || sink.cancelled.load(Ordering::Relaxed) {
+        None
+    } else {
+        match (postcard::to_allocvec(&px), postcard::to_allocvec(&stats)) {
+            (Ok(p), Ok(s)) => Some(pb::Result { lease: Some(lease), pixels: Bytes::from(p), stats: Bytes::from(s), render_ms: t0.elapsed().as_millis() as u64 }),
+            _ => None,
+        }
+    };
+    tracing::debug!(ms = t0.elapsed().as_millis() as u64, grids = stats.grids, "bucket rendered");
+    let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result, crash });
+}
+
+fn wmsg(m: pb::worker_message::Msg) -> pb::WorkerMessage {
+    pb::WorkerMessage { msg: Some(m) }
+}
+
+/// One connection: register, then serve buckets until drained or the stream ends.
+async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, WorkerError> {
+    let channel = connect::connect(&cfg.master).await?;
+    let max = reyes_proto::MAX_MESSAGE_BYTES;
+    let mut client = pb::worker_client::WorkerClient::with_interceptor(channel, TokenInterceptor::new(cfg.master.token.as_deref())?).max_decoding_message_size(max).max_encoding_message_size(max);
+    let (out, out_rx) = mpsc::channel::<pb::WorkerMessage>(256);
+    let threads = cfg.threads.max(1);
+    let register = pb::Register {
+        name: cfg.name.clone(),
+        cores: std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1),
+        memory_bytes: total_memory_bytes(),
+        build_version: reyes_proto::BUILD_VERSION.into(),
+        protocol_version: reyes_proto::PROTOCOL_VERSION,
+        slots: threads,
+    };
+    out.send(wmsg(pb::worker_message::Msg::Register(register))).await.map_err(|_| WorkerError::Stream("closed".into()))?;
+    let mut inbound = client.work(ReceiverStream::new(out_rx)).await.map_err(classify)?.into_inner();
+    let registered = match inbound.message().await.map_err(classify)? {
+        Some(pb::MasterMessage { msg: Some(pb::master_message::Msg::Registered(r)) }) => r,
+        other => return Err(WorkerError::Protocol(format!("expected Registered, got {other:?}"))),
+    };
+    tracing::info!(worker_id = registered.worker_id, max_leases = registered.max_leases, threads, "registered with the master");
+    let send = |m: pb::worker_message::Msg| {
+        let out = out.clone();
+        async move { out.send(wmsg(m)).await.map_err(|_| WorkerError::Stream("outbound stream closed".into())) }
+    };
+    for _ in 0..registered.max_leases.max(1) {
+        send(pb::worker_message::Msg::AskBucket(pb::AskBucket {})).await?;
+    }
+
+    let (render_tx, mut render_rx) = mpsc::channel::<FromRender>(64);
+    let mut setups: HashMap<u64, Arc<FrameSetup>> = HashMap::new();
+    let mut held: HashMap<Key, Held> = HashMap::new();
+    let mut ready: VecDeque<Key> = VecDeque::new();
+    let mut renderers: Vec<BucketRenderer> = Vec::new();
+    let mut running = 0u32;
+    let mut draining = false;
+    let mut prims_seen = 0u32;
+    let junk_sent = Arc::new(AtomicU32::new(0));
+    let mut heartbeat = tokio::time::interval(Duration::from_millis(registered.heartbeat_interval_ms.max(50)));
+    heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+
+    loop {
+        // Start every ready bucket a slot is free for.
+        while running < threads
+            && let Some(key) = ready.pop_front()
+        {
+            let Some(h) = held.get_mut(&key) else { continue };
+            let Some(setup) = setups.get(&h.task).cloned() else { continue };
+            h.running = true;
+            running += 1;
+            let sink = JunkSink {
+                lease: pb::LeaseRef { task: key.0, lease: key.1 },
+                batch: Vec::new(),
+                bytes: 0,
+                limit: cfg.junk_batch_bytes.max(1),
+                out: render_tx.clone(),
+                cancelled: h.cancelled.clone(),
+                junk_sent: junk_sent.clone(),
+                crash_after_junk: match cfg.crash {
+                    Some(CrashPoint::AfterJunk(n)) => Some(n),
+                    _ => None,
+                },
+                crashed: false,
+            };
+            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer: renderers.pop().unwrap_or_default(), sink };
+            tokio::task::spawn_blocking(move || render(job));
+        }
+        if draining && held.is_empty() && running == 0 {
+            tracing::info!("drained; leaving");
+            return Ok(Ended::Drained);
+        }
+
+        tokio::select! {
+            m = inbound.message() => {
+                let m = match m {
+                    Ok(Some(pb::MasterMessage { msg: Some(m) })) => m,
+                    Ok(Some(_)) => continue,
+                    Ok(None) => return Ok(Ended::MasterClosed),
+                    Err(s) => return Err(classify(s)),
+                };
+                use pb::master_message::Msg;
+                match m {
+                    Msg::Registered(_) | Msg::NoWork(_) => {}
+                    Msg::Init(init) => {
+                        let setup: FrameSetup = postcard::from_bytes(&init.setup).map_err(|e| WorkerError::Protocol(format!("bad INIT: {e}")))?;
+                        // Keep only setups some held bucket still needs, plus the new one.
+                        setups.retain(|t, _| held.values().any(|h| h.task == *t));
+                        setups.insert(init.task, Arc::new(setup));
+                        tracing::info!(job = %init.job_id, frame = init.frame, task = init.task, "INIT");
+                        if cfg.crash == Some(CrashPoint::AfterInit) {
+                            return Err(WorkerError::SimulatedCrash);
+                        }
+                    }
+                    Msg::Bucket(b) => {
+                        let l = b.lease.unwrap_or_default();
+                        if !setups.contains_key(&l.task) {
+                            return Err(WorkerError::Protocol(format!("BUCKET for task {} without INIT", l.task)));
+                        }
+                        held.insert((l.task, l.lease), Held { task: l.task, bucket: BucketId::new(b.i, b.j), items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)) });
+                        // Ask the work now, even when every slot is busy: that is the prefetch.
+                        send(Msg2::AskPrims(pb::AskPrims { lease: Some(l) })).await?;
+                    }
+                    Msg::Prims(p) => {
+                        let l = p.lease.unwrap_or_default();
+                        if let Some(h) = held.get_mut(&(l.task, l.lease)) {
+                            h.items.extend(p.items);
+                        }
+                        prims_seen += 1;
+                        if matches!(cfg.crash, Some(CrashPoint::AfterPrims(n)) if prims_seen >= n) {
+                            return Err(WorkerError::SimulatedCrash);
+                        }
+                    }
+                    Msg::Eob(e) => {
+                        let l = e.lease.unwrap_or_default();
+                        if held.contains_key(&(l.task, l.lease)) {
+                            ready.push_back((l.task, l.lease));
+                        }
+                    }
+                    Msg::Cancel(c) => {
+                        tracing::info!(job = %c.job_id, "job cancelled: dropping its buckets");
+                        let keys: Vec<Key> = held.keys().filter(|k| k.0 == c.task).copied().collect();
+                        for k in keys {
+                            drop_lease(&mut held, &mut ready, k, draining, &send).await?;
+                        }
+                        setups.remove(&c.task);
+                    }
+                    Msg::Revoke(r) => {
+                        let l = r.lease.unwrap_or_default();
+                        drop_lease(&mut held, &mut ready, (l.task, l.lease), draining, &send).await?;
+                    }
+                }
+            }
+            Some(ev) = render_rx.recv() => match ev {
+                FromRender::Junk(j) => send(Msg2::Junk(j)).await?,
+                FromRender::Done { key, renderer, result, crash } => {
+                    running -= 1;
+                    renderers.push(renderer);
+                    if crash {
+                        // Let the JUNK already queued reach the master, then vanish.
+                        tokio::time::sleep(Duration::from_millis(300)).await;
+                        return Err(WorkerError::SimulatedCrash);
+                    }
+                    let was_held = held.remove(&key).is_some();
+                    if let Some(r) = result.filter(|_| was_held) {
+                        send(Msg2::Result(r)).await?;
+                    }
+                    // A finished render always frees one credit, even when its lease was dropped.
+                    if !draining {
+                        send(Msg2::AskBucket(pb::AskBucket {})).await?;
+                    }
+                }
+            },
+            _ = heartbeat.tick() => {
+                send(Msg2::Heartbeat(pb::Heartbeat { busy_slots: running })).await?;
+            }
+            _ = stop.cancelled(), if !draining => {
+                tracing::info!(held = held.len(), "draining: finishing held buckets");
+                draining = true;
+                send(Msg2::Drain(pb::Drain {})).await?;
+            }
+        }
+    }
+}
+
+use pb::worker_message::Msg as Msg2;
+
+/// Drops a lease the master took back; a running bucket finishes but its output is discarded.
+async fn drop_lease<F, Fut>(held: &mut HashMap<Key, Held>, ready: &mut VecDeque<Key>, key: Key, draining: bool, send: &F) -> Result<(), WorkerError>
+where
+    F: Fn(Msg2) -> Fut,
+    Fut: Future<Output = Result<(), WorkerError>>,
+{
+    let Some(h) = held.get(&key) else { return Ok(()) };
+    if h.running {
+        // Its Done handler removes it and returns the credit.
+        h.cancelled.store(true, Ordering::Relaxed);
+        held.remove(&key);
+        return Ok(());
+    }
+    held.remove(&key);
+    ready.retain(|k| *k != key);
+    if !draining {
+        send(Msg2::AskBucket(pb::AskBucket {})).await?;
+    }
+    Ok(())
+}

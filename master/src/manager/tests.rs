@@ -1,1 +1,266 @@
-//! Unit tests of the job manager (no network).
+//! Unit tests of the job manager (no network): queue order, the message flow of one frame,
+//! junk staging and commit, fencing, lease expiry, worker loss and restart.
+
+use super::*;
+use crate::store::StoredStats;
+use pb::master_message::Msg as Out;
+use pb::worker_message::Msg as In;
+use reyes_core::camera::Camera;
+use reyes_core::filter::Filter;
+use reyes_core::hider::{DepthFilter, HiderConfig};
+use reyes_core::output::{DisplayMode, DisplaySpec, Exposure, ImageFormat, Quantize};
+use reyes_core::render::{Effects, RenderLimits};
+
+pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
+    FrameSetup {
+        frame: 0,
+        camera: Camera::perspective(w, h, 45.0),
+        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0 },
+        bucket_size: bucket,
+        limits: RenderLimits::default(),
+        attrs: vec![],
+        lights: vec![],
+        exposure: Exposure::default(),
+        background: None,
+        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default() }],
+        effects: Effects::default(),
+    }
+}
+
+fn manager(dir: &Path) -> Manager {
+    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, prefetch: 1, loader: core_loader() }).unwrap()
+}
+
+fn record(m: &mut Manager, priority: i32) -> JobRecord {
+    let (id, seq) = m.reserve_job();
+    JobRecord {
+        id,
+        seq,
+        name: "t".into(),
+        scene: "s.rib".into(),
+        priority,
+        output: None,
+        state: StoredState::Queued,
+        frames: 1,
+        frames_done: 0,
+        outputs: vec![],
+        error: String::new(),
+        submitted_ms: 0,
+        started_ms: 0,
+        ended_ms: 0,
+        stats: StoredStats::default(),
+    }
+}
+
+/// A 2×2-bucket frame with one item filed in B(0,0), installed for `job`.
+fn install_frame(m: &mut Manager, job: &str, filed: &[(BucketId, &'static [u8])]) {
+    let task = m.next_to_prepare().expect("a job to prepare");
+    assert_eq!(task.job, job);
+    let s = setup(32, 32, 16);
+    let mut sched = Scheduler::new(2, 2, 1000);
+    for (b, it) in filed {
+        sched.file(*b, Bytes::from_static(it)).unwrap();
+    }
+    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
+    m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, sched, scene: None, cpu_start_ms: 0 });
+}
+
+fn register(m: &mut Manager, name: &str, slots: u32) -> WorkerId {
+    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots };
+    m.register(&reg, "test".into(), 0).unwrap().0
+}
+
+fn lease_of(out: &[pb::MasterMessage]) -> Vec<(pb::LeaseRef, u32, u32)> {
+    out.iter()
+        .filter_map(|m| match &m.msg {
+            Some(Out::Bucket(b)) => Some((b.lease.unwrap(), b.i, b.j)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn pixels(x0: u32, y0: u32) -> BucketPixels {
+    BucketPixels { x0, y0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256] }
+}
+
+fn result(l: pb::LeaseRef) -> In {
+    In::Result(pb::Result { lease: Some(l), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1 })
+}
+
+#[test]
+fn jobs_run_by_priority_then_submission_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let a = record(&mut m, 0);
+    let b = record(&mut m, 5);
+    let c = record(&mut m, 5);
+    let (ida, idb, idc) = (a.id.clone(), b.id.clone(), c.id.clone());
+    for r in [a, b, c] {
+        m.add_job(r, None).unwrap();
+    }
+    let mut order = Vec::new();
+    while let Some(t) = m.next_to_prepare() {
+        order.push(t.job.clone());
+        // Cancelling while preparing makes install drop the frame and frees the queue.
+        m.cancel(&t.job).unwrap();
+        m.install(PreparedFrame { job: t.job, frame: 0, setup: Arc::new(setup(16, 16, 16)), setup_bytes: Bytes::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0 });
+    }
+    assert_eq!(order, vec![idb, idc, ida]);
+}
+
+#[test]
+fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let r = record(&mut m, 0);
+    let id = r.id.clone();
+    m.add_job(r, None).unwrap();
+    let w = register(&mut m, "w", 1);
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    // Two credits (1 slot + prefetch 1) but only B(0,0) is ready.
+    m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
+    m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
+    let out = m.take_outbox(w);
+    assert!(matches!(out[0].msg, Some(Out::Init(_))), "INIT comes first: {out:?}");
+    let leases = lease_of(&out);
+    assert_eq!(leases.len(), 1);
+    let (l0, i, j) = leases[0];
+    assert_eq!((i, j), (0, 0));
+
+    m.on_message(w, In::AskPrims(pb::AskPrims { lease: Some(l0) }), None, 2);
+    let out = m.take_outbox(w);
+    match (&out[0].msg, &out[1].msg) {
+        (Some(Out::Prims(p)), Some(Out::Eob(_))) => assert_eq!(p.items, vec![Bytes::from_static(b"prim-a")]),
+        other => panic!("expected PRIMS then EOB, got {other:?}"),
+    }
+    let junk = pb::Junk { lease: Some(l0), items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b") }] };
+    m.on_message(w, In::Junk(junk), None, 3);
+    m.on_message(w, In::Result(pb::Result { lease: Some(l0), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1 }), Some(pixels(0, 0)), 4);
+
+    // The second credit now gets B(1,0) (ties on i+j go row first), INIT not repeated.
+    let out = m.take_outbox(w);
+    assert!(!out.iter().any(|m| matches!(m.msg, Some(Out::Init(_)))));
+    let leases = lease_of(&out);
+    assert_eq!(leases.iter().map(|l| (l.1, l.2)).collect::<Vec<_>>(), vec![(1, 0)]);
+    m.on_message(w, In::AskPrims(pb::AskPrims { lease: Some(leases[0].0) }), None, 5);
+    let out = m.take_outbox(w);
+    match &out[0].msg {
+        Some(Out::Prims(p)) => assert_eq!(p.items, vec![Bytes::from_static(b"grid-b")], "committed junk reaches its bucket"),
+        other => panic!("expected PRIMS, got {other:?}"),
+    }
+    let info = m.job_info(&id).unwrap();
+    let st = info.stats.unwrap();
+    assert_eq!((st.junk_grids, st.junk_prims, st.junk_bytes, st.junk_committed), (1, 0, 6, 1));
+    assert_eq!(st.prims_sent, 2);
+    assert_eq!(info.buckets_done, 1);
+}
+
+#[test]
+fn a_lost_worker_loses_its_leases_and_late_messages_are_fenced() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let r = record(&mut m, 0);
+    let id = r.id.clone();
+    m.add_job(r, None).unwrap();
+    let a = register(&mut m, "a", 1);
+    let b = register(&mut m, "b", 1);
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
+    m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
+    let la = lease_of(&m.take_outbox(a))[0].0;
+    m.on_message(a, In::Junk(pb::Junk { lease: Some(la), items: vec![pb::JunkItem { i: 1, j: 1, kind: 1, item: Bytes::from_static(b"x") }] }), None, 2);
+    m.disconnect(a, 3);
+    // B asks and gets the same bucket under a new lease.
+    m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 4);
+    let (lb, i, j) = lease_of(&m.take_outbox(b))[0];
+    assert_eq!((i, j), (0, 0));
+    assert_ne!(lb, la);
+    // A's late RESULT (as if delivered after the loss) is refused.
+    m.on_message(a, result(la), Some(pixels(0, 0)), 5);
+    m.on_message(b, result(lb), Some(pixels(0, 0)), 6);
+    m.on_message(b, result(lb), Some(pixels(0, 0)), 7);
+    let info = m.job_info(&id).unwrap();
+    let st = info.stats.unwrap();
+    assert_eq!(info.buckets_done, 1, "the bucket is counted once");
+    assert_eq!(st.buckets_reissued, 1);
+    assert_eq!(st.junk_discarded, 1, "the lost lease's junk is dropped");
+    assert_eq!(st.junk_committed, 0);
+    assert!(st.fenced >= 2, "late and duplicate results are fenced: {st:?}");
+    assert_eq!(st.buckets_per_worker.iter().map(|w| (w.worker.as_str(), w.buckets)).collect::<Vec<_>>(), vec![("b", 1)]);
+}
+
+#[test]
+fn a_silent_lease_expires_and_its_worker_is_told() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let r = record(&mut m, 0);
+    let id = r.id.clone();
+    m.add_job(r, None).unwrap();
+    let w = register(&mut m, "w", 1);
+    install_frame(&mut m, &id, &[]);
+    let now = m.now_ms();
+    m.on_message(w, In::AskBucket(pb::AskBucket {}), None, now);
+    let l = lease_of(&m.take_outbox(w))[0].0;
+    // A heartbeat inside the timeout keeps it.
+    m.on_message(w, In::Heartbeat(pb::Heartbeat { busy_slots: 1 }), None, now + 900);
+    m.expire(now + 1500);
+    assert!(m.take_outbox(w).is_empty());
+    m.expire(now + 2000);
+    let out = m.take_outbox(w);
+    assert!(out.iter().any(|x| matches!(&x.msg, Some(Out::Revoke(r)) if r.lease == Some(l))), "{out:?}");
+    // Asking the prims of the dead lease gets another Revoke, never a silent hang.
+    m.on_message(w, In::AskPrims(pb::AskPrims { lease: Some(l) }), None, now + 2001);
+    assert!(m.take_outbox(w).iter().any(|x| matches!(x.msg, Some(Out::Revoke(_)))));
+}
+
+#[test]
+fn cancel_tells_the_workers_holding_its_buckets() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let r = record(&mut m, 0);
+    let id = r.id.clone();
+    m.add_job(r, None).unwrap();
+    let w = register(&mut m, "w", 1);
+    install_frame(&mut m, &id, &[]);
+    m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
+    m.take_outbox(w);
+    let info = m.cancel(&id).unwrap();
+    assert_eq!(info.state, pb::JobState::Cancelled as i32);
+    assert!(m.take_outbox(w).iter().any(|x| matches!(x.msg, Some(Out::Cancel(_)))));
+    assert!(m.next_to_prepare().is_none());
+}
+
+#[test]
+fn a_running_job_is_queued_again_after_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let id = {
+        let mut m = manager(dir.path());
+        let r = record(&mut m, 0);
+        let id = r.id.clone();
+        m.add_job(r, None).unwrap();
+        install_frame(&mut m, &id, &[]);
+        assert_eq!(m.job_state(&id).unwrap(), StoredState::Running);
+        id
+    };
+    let mut m = manager(dir.path());
+    assert_eq!(m.job_state(&id).unwrap(), StoredState::Queued);
+    let t = m.next_to_prepare().unwrap();
+    assert_eq!((t.job.as_str(), t.frame), (id.as_str(), 0));
+    // New ids do not collide with stored ones.
+    assert_ne!(m.reserve_job().0, id);
+}
+
+#[test]
+fn a_worker_with_another_build_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let reg = pb::Register { name: "old".into(), build_version: "0.0.1".into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1, ..Default::default() };
+    let err = m.register(&reg, String::new(), 0).unwrap_err();
+    assert_eq!(tonic::Status::from(err).code(), tonic::Code::FailedPrecondition);
+}
+
+#[test]
+fn proc_stat_cpu_time_is_parsed_after_the_command_name() {
+    let line = "1234 (re yes) (x) S 1 2 3 4 5 6 7 8 9 10 150 50 0 0 20 0 1 0 100 0 0";
+    assert_eq!(parse_proc_stat_cpu_ms(line, 100), Some(2000));
+    assert_eq!(parse_proc_stat_cpu_ms("garbage", 100), None);
+}
