@@ -1,0 +1,229 @@
+//! In-process gRPC tests: a master on 127.0.0.1:0 and worker tasks in one test process.
+//!
+//! The scene loader is replaced by a synthetic one (frames with no primitives), so these tests
+//! exercise the protocol, scheduling, auth and job life cycle independently of the renderer.
+
+use reyes_core::scene::{Frame, LoadOptions, Scene, SceneError};
+use reyes_master::{MasterConfig, SceneLoader};
+use reyes_proto::v1 as pb;
+use reyes_worker::connect::{MasterAddress, TokenInterceptor};
+use reyes_worker::{CrashPoint, WorkerConfig};
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio_util::sync::CancellationToken;
+
+
+fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
+    use reyes_core::camera::Camera;
+    use reyes_core::filter::Filter;
+    use reyes_core::hider::{DepthFilter, HiderConfig};
+    use reyes_core::output::{DisplayMode, DisplaySpec, Exposure, ImageFormat, Quantize};
+    use reyes_core::render::{Effects, FrameSetup, RenderLimits};
+    FrameSetup {
+        frame: 0,
+        camera: Camera::perspective(w, h, 45.0),
+        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0 },
+        bucket_size: bucket,
+        limits: RenderLimits::default(),
+        attrs: vec![],
+        lights: vec![],
+        exposure: Exposure::default(),
+        background: None,
+        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default() }],
+        effects: Effects::default(),
+    }
+}
+
+/// Two frames of 3×2 buckets; a file whose first line is `bad` fails with a location.
+fn synthetic_loader() -> SceneLoader {
+    Arc::new(|path: &Path, _o: &LoadOptions| {
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError::Parse(e.to_string()))?;
+        if text.starts_with("bad") {
+            return Err(SceneError::Parse(format!("{}:1:1: error: unknown request \"bad\"", path.display())));
+        }
+        let frame = Frame { setup: frame_setup(48, 32, 16), prims: vec![] };
+        Ok(Scene { frames: vec![frame.clone(), frame], diagnostics: vec![] })
+    })
+}
+
+struct Farm {
+    url: String,
+    stop: CancellationToken,
+    _dir: tempfile::TempDir,
+}
+
+async fn start_master(token: Option<&str>) -> Farm {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = MasterConfig::new("127.0.0.1:0".parse().unwrap(), dir.path().to_path_buf());
+    cfg.loader = synthetic_loader();
+    cfg.token = token.map(String::from);
+    cfg.lease_timeout = Duration::from_secs(2);
+    let master = reyes_master::bind(cfg).await.unwrap();
+    let url = format!("http://{}", master.local_addr());
+    let stop = CancellationToken::new();
+    let s = stop.clone();
+    tokio::spawn(master.serve(async move { s.cancelled().await }));
+    Farm { url, stop, _dir: dir }
+}
+
+fn addr(url: &str, token: Option<&str>) -> MasterAddress {
+    MasterAddress { url: url.into(), token: token.map(String::from), tls_ca: None }
+}
+
+fn spawn_worker(url: &str, token: Option<&str>, name: &str, crash: Option<CrashPoint>) -> (CancellationToken, tokio::task::JoinHandle<Result<(), reyes_worker::WorkerError>>) {
+    let mut cfg = WorkerConfig::new(addr(url, token));
+    cfg.name = name.into();
+    cfg.threads = 1;
+    cfg.crash = crash;
+    let stop = CancellationToken::new();
+    let s = stop.clone();
+    (stop, tokio::spawn(reyes_worker::run(cfg, async move { s.cancelled().await })))
+}
+
+type Client = pb::client_client::ClientClient<tonic::service::interceptor::InterceptedService<tonic::transport::Channel, TokenInterceptor>>;
+
+async fn client(url: &str, token: Option<&str>) -> Client {
+    let ch = reyes_worker::connect::connect(&addr(url, token)).await.unwrap();
+    pb::client_client::ClientClient::with_interceptor(ch, TokenInterceptor::new(token).unwrap())
+}
+
+async fn submit(c: &mut Client, text: &str) -> Result<pb::JobRef, tonic::Status> {
+    let chunks = vec![
+        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), priority: 0, output: String::new() }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: text.as_bytes().to_vec().into() },
+    ];
+    c.submit_job(tokio_stream::iter(chunks)).await.map(|r| r.into_inner())
+}
+
+async fn wait_state(c: &mut Client, id: &str, want: pb::JobState) -> pb::JobInfo {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let info = c.get_job(pb::JobId { id: id.into() }).await.unwrap().into_inner();
+        if info.state == want as i32 {
+            return info;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "job never reached {want:?}: {info:?}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_workers_render_every_bucket_of_every_frame_once() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let (s1, w1) = spawn_worker(&farm.url, None, "w1", None);
+    let (s2, w2) = spawn_worker(&farm.url, None, "w2", None);
+    let job = submit(&mut c, "scene").await.unwrap();
+    assert_eq!(job.frames, 2);
+    let info = wait_state(&mut c, &job.id, pb::JobState::Done).await;
+    let st = info.stats.unwrap();
+    let total: u64 = st.buckets_per_worker.iter().map(|w| w.buckets).sum();
+    assert_eq!(total, 12, "2 frames × 6 buckets, each counted once: {st:?}");
+    assert_eq!(info.frames_done, 2);
+    assert_eq!(info.outputs, vec!["out.png".to_string()]);
+    let workers = c.list_workers(pb::ListWorkersRequest {}).await.unwrap().into_inner();
+    assert_eq!(workers.workers.len(), 2);
+    s1.cancel();
+    s2.cancel();
+    w1.await.unwrap().unwrap();
+    w2.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_crashed_worker_is_replaced_and_the_job_completes() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let job = submit(&mut c, "scene").await.unwrap();
+    // This one vanishes right after its first INIT, holding leases.
+    let (_s0, w0) = spawn_worker(&farm.url, None, "doomed", Some(CrashPoint::AfterInit));
+    assert!(matches!(w0.await.unwrap(), Err(reyes_worker::WorkerError::SimulatedCrash)));
+    let (s1, w1) = spawn_worker(&farm.url, None, "w1", None);
+    let info = wait_state(&mut c, &job.id, pb::JobState::Done).await;
+    let st = info.stats.unwrap();
+    let total: u64 = st.buckets_per_worker.iter().map(|w| w.buckets).sum();
+    assert_eq!(total, 12);
+    assert!(st.buckets_reissued >= 1, "{st:?}");
+    s1.cancel();
+    w1.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_wrong_token_is_refused_on_both_services() {
+    let farm = start_master(Some("s3cret")).await;
+    let mut bad = client(&farm.url, Some("nope")).await;
+    let e = bad.list_jobs(pb::ListJobsRequest {}).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unauthenticated);
+    let mut none = client(&farm.url, None).await;
+    assert_eq!(none.list_jobs(pb::ListJobsRequest {}).await.unwrap_err().code(), tonic::Code::Unauthenticated);
+    let mut cfg = WorkerConfig::new(addr(&farm.url, Some("nope")));
+    cfg.threads = 1;
+    let r = reyes_worker::run(cfg, std::future::pending()).await;
+    assert!(matches!(r, Err(reyes_worker::WorkerError::Refused(_))), "{r:?}");
+    let mut good = client(&farm.url, Some("s3cret")).await;
+    assert!(good.list_jobs(pb::ListJobsRequest {}).await.is_ok());
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bad_scene_is_refused_with_its_location_and_unknown_jobs_are_not_found() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let e = submit(&mut c, "bad\n").await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(e.message().contains("scene.rib:1:1"), "{}", e.message());
+    assert!(!e.message().contains("/jobs/"), "master paths leak: {}", e.message());
+    let e = c.get_job(pb::JobId { id: "job-999".into() }).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::NotFound);
+    // Upload paths outside the scene folder are refused.
+    let chunks = vec![
+        pb::SubmitChunk { spec: Some(pb::JobSpec { scene: "scene.rib".into(), ..Default::default() }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk { spec: None, path: "../evil.rib".into(), data: b"x".to_vec().into() },
+    ];
+    assert_eq!(c.submit_job(tokio_stream::iter(chunks)).await.unwrap_err().code(), tonic::Code::InvalidArgument);
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn watch_reports_buckets_and_cancel_ends_the_job() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let job = submit(&mut c, "scene").await.unwrap();
+    let mut events = c.watch_job(pb::WatchJobRequest { id: job.id.clone(), with_pixels: false }).await.unwrap().into_inner();
+    let first = events.message().await.unwrap().unwrap();
+    assert!(matches!(first.event, Some(pb::job_event::Event::State(_))));
+    let info = c.cancel_job(pb::JobId { id: job.id.clone() }).await.unwrap().into_inner();
+    assert_eq!(info.state, pb::JobState::Cancelled as i32);
+    // The watch ends with the terminal state.
+    let mut last = None;
+    while let Some(ev) = events.message().await.unwrap() {
+        last = Some(ev);
+    }
+    assert!(matches!(last.and_then(|e| e.event), Some(pb::job_event::Event::State(s)) if s.state == pb::JobState::Cancelled as i32));
+    let e = c.fetch_image(pb::FetchImageRequest { id: job.id.clone(), name: String::new() }).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::FailedPrecondition);
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_and_reflection_are_served() {
+    let farm = start_master(Some("t")).await;
+    let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
+    let mut h = tonic_health::pb::health_client::HealthClient::new(ch.clone());
+    let r = h.check(tonic_health::pb::HealthCheckRequest { service: "reyes.v1.Client".into() }).await.unwrap().into_inner();
+    assert_eq!(r.status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+    use tonic_reflection::pb::v1::{ServerReflectionRequest, server_reflection_client::ServerReflectionClient, server_reflection_request::MessageRequest, server_reflection_response::MessageResponse};
+    let mut r = ServerReflectionClient::new(ch);
+    let req = ServerReflectionRequest { host: String::new(), message_request: Some(MessageRequest::ListServices(String::new())) };
+    let mut resp = r.server_reflection_info(tokio_stream::iter(vec![req])).await.unwrap().into_inner();
+    let names = match resp.message().await.unwrap().unwrap().message_response {
+        Some(MessageResponse::ListServicesResponse(l)) => l.service.into_iter().map(|s| s.name).collect::<Vec<_>>(),
+        other => panic!("{other:?}"),
+    };
+    for want in ["reyes.v1.Worker", "reyes.v1.Client", "grpc.health.v1.Health"] {
+        assert!(names.iter().any(|n| n == want), "{want} missing from {names:?}");
+    }
+    farm.stop.cancel();
+}
