@@ -1,0 +1,338 @@
+//! The farm commands: `reyes master`, `reyes worker`, `reyes submit`, `reyes jobs`, `reyes job`,
+//! `reyes watch`, `reyes cancel`, `reyes fetch`, `reyes workers` and `reyes cluster`.
+
+mod client;
+mod cluster;
+mod scan;
+
+use anyhow::{Context, Result};
+use reyes_worker::connect::MasterAddress;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Where the master is, and how to authenticate.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ConnArgs {
+    /// Master URL (`http://host:port`, `https://...`, or `host:port`).
+    #[arg(long, env = "REYES_MASTER", default_value = "http://127.0.0.1:50051")]
+    pub master: String,
+    /// Bearer token the master requires.
+    #[arg(long, env = "REYES_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// CA certificate (PEM) to trust for an https master.
+    #[arg(long)]
+    pub tls_ca: Option<PathBuf>,
+}
+
+impl ConnArgs {
+    fn address(&self) -> MasterAddress {
+        MasterAddress { url: self.master.clone(), token: self.token.clone(), tls_ca: self.tls_ca.clone() }
+    }
+}
+
+/// `reyes master`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct MasterArgs {
+    /// Address to listen on.
+    #[arg(long, default_value = "0.0.0.0:50051")]
+    pub listen: SocketAddr,
+    /// Jobs, their files and the job database live here.
+    #[arg(long, default_value = "reyes-data")]
+    pub data_dir: PathBuf,
+    /// Bearer token required from workers and clients.
+    #[arg(long, env = "REYES_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// TLS certificate (PEM); needs --tls-key.
+    #[arg(long, requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM).
+    #[arg(long, requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Seconds without any message from a worker before its leases are revoked.
+    #[arg(long, default_value_t = 10.0)]
+    pub lease_timeout: f64,
+    /// Buckets a worker may hold beyond its thread slots (prefetch depth).
+    #[arg(long, default_value_t = 1)]
+    pub prefetch: u32,
+    /// Largest accepted upload in MiB.
+    #[arg(long, default_value_t = 1024)]
+    pub max_upload_mib: u64,
+    /// Writes the bound address to this file once listening (for scripts using port 0).
+    #[arg(long, hide = true)]
+    pub addr_file: Option<PathBuf>,
+}
+
+/// `reyes worker`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct WorkerArgs {
+    #[command(flatten)]
+    conn: ConnArgs,
+    /// Buckets rendered at once (default: one per core).
+    #[arg(long)]
+    pub threads: Option<u32>,
+    /// Name shown by `reyes workers` (default: host name).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Exit with an error instead of reconnecting when the master goes away.
+    #[arg(long)]
+    pub no_reconnect: bool,
+    /// Test hook: vanish (exit at once, as if killed) right after the first INIT.
+    #[arg(long, hide = true)]
+    pub die_after_init: bool,
+    /// Test hook: vanish after receiving N PRIMS messages.
+    #[arg(long, hide = true)]
+    pub die_after_prims: Option<u32>,
+    /// Test hook: vanish after sending N JUNK messages, before that bucket's RESULT.
+    #[arg(long, hide = true)]
+    pub die_after_junk: Option<u32>,
+    /// Junk batch size in KiB.
+    #[arg(long, hide = true, default_value_t = 1024)]
+    pub junk_batch_kib: usize,
+}
+
+/// `reyes submit`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct SubmitArgs {
+    /// The RIB scene (files it references are uploaded with it).
+    pub scene: PathBuf,
+    #[command(flatten)]
+    conn: ConnArgs,
+    /// Higher runs first.
+    #[arg(long, default_value_t = 0)]
+    pub priority: i32,
+    /// Job name (default: the scene's file name).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Wait for the job with a progress bar, then download its images.
+    #[arg(long)]
+    pub wait: bool,
+    /// Output file (replaces the first Display's name; with --wait, downloaded here).
+    #[arg(short = 'o', long)]
+    pub output: Option<PathBuf>,
+}
+
+/// A job id and the master.
+#[derive(clap::Args, Clone, Debug)]
+pub struct JobArgs {
+    /// Job id (`job-N`).
+    pub id: String,
+    #[command(flatten)]
+    conn: ConnArgs,
+}
+
+/// `reyes fetch`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct FetchArgs {
+    /// Job id.
+    pub id: String,
+    #[command(flatten)]
+    conn: ConnArgs,
+    /// Write the (first, or --name) output to this file; default: every output into the current folder.
+    #[arg(short = 'o', long)]
+    pub output: Option<PathBuf>,
+    /// Which output to fetch.
+    #[arg(long)]
+    pub name: Option<String>,
+}
+
+/// `reyes cluster`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ClusterArgs {
+    /// The RIB scene.
+    pub scene: PathBuf,
+    /// Worker processes to start.
+    #[arg(long, default_value_t = 2)]
+    pub workers: u32,
+    /// Threads per worker.
+    #[arg(long, default_value_t = 1)]
+    pub threads: u32,
+    /// Output file (replaces the first Display's name); images land in the current folder otherwise.
+    #[arg(short = 'o', long)]
+    pub output: Option<PathBuf>,
+    /// Keep the master's data here (default: a temporary folder, removed afterwards).
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The farm's subcommands (flattened into `reyes`'s command list).
+#[derive(clap::Subcommand, Clone, Debug)]
+pub enum FarmCommand {
+    /// Run a render-farm master.
+    Master(MasterArgs),
+    /// Run a render-farm worker.
+    Worker(WorkerArgs),
+    /// Submit a scene to a master.
+    Submit(SubmitArgs),
+    /// List jobs.
+    Jobs(ConnArgs),
+    /// Show one job and its statistics.
+    Job(JobArgs),
+    /// Follow a job's events.
+    Watch(JobArgs),
+    /// Cancel a job.
+    Cancel(JobArgs),
+    /// Download a finished job's images.
+    Fetch(FetchArgs),
+    /// List connected workers.
+    Workers(ConnArgs),
+    /// Start a master and N workers on loopback, render a scene, stop them.
+    Cluster(ClusterArgs),
+}
+
+fn init_tracing(log_json: bool, default: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    let b = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    // Another subscriber (the main command's) may already be set: keep it.
+    let _ = if log_json { b.json().try_init() } else { b.try_init() };
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn terminate_signal() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = async {
+            match term.as_mut() {
+                Some(t) => { t.recv().await; }
+                None => std::future::pending::<()>().await,
+            }
+        } => {}
+    }
+}
+
+/// Runs a farm command (builds its own tokio runtime).
+pub fn run(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
+    let serving = matches!(cmd, FarmCommand::Master(_) | FarmCommand::Worker(_));
+    init_tracing(log_json, if serving { "info" } else { "warn" });
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")?;
+    rt.block_on(run_async(cmd, log_json))
+}
+
+async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
+    let mut stdout = std::io::stdout();
+    match cmd {
+        FarmCommand::Master(a) => {
+            let mut cfg = reyes_master::MasterConfig::new(a.listen, a.data_dir);
+            cfg.token = a.token.filter(|t| !t.is_empty());
+            cfg.tls = match (a.tls_cert, a.tls_key) {
+                (Some(cert), Some(key)) => Some(reyes_master::TlsFiles { cert, key }),
+                _ => None,
+            };
+            cfg.lease_timeout = Duration::from_secs_f64(a.lease_timeout.max(0.05));
+            cfg.prefetch = a.prefetch;
+            cfg.max_upload_bytes = a.max_upload_mib.saturating_mul(1 << 20);
+            let master = reyes_master::bind(cfg).await?;
+            let addr = master.local_addr();
+            if let Some(f) = a.addr_file {
+                // Written whole then renamed, so a reader never sees half an address.
+                let tmp = f.with_extension("tmp");
+                std::fs::write(&tmp, addr.to_string()).with_context(|| format!("writing {}", tmp.display()))?;
+                std::fs::rename(&tmp, &f)?;
+            }
+            master.serve(terminate_signal()).await?;
+            Ok(ExitCode::SUCCESS)
+        }
+        FarmCommand::Worker(a) => {
+            let mut cfg = reyes_worker::WorkerConfig::new(a.conn.address());
+            if let Some(t) = a.threads {
+                cfg.threads = t.max(1);
+            }
+            if let Some(n) = a.name {
+                cfg.name = n;
+            }
+            cfg.reconnect = !a.no_reconnect;
+            cfg.junk_batch_bytes = a.junk_batch_kib.max(1) * 1024;
+            cfg.crash = if a.die_after_init {
+                Some(reyes_worker::CrashPoint::AfterInit)
+            } else if let Some(n) = a.die_after_prims {
+                Some(reyes_worker::CrashPoint::AfterPrims(n))
+            } else {
+                a.die_after_junk.map(reyes_worker::CrashPoint::AfterJunk)
+            };
+            match reyes_worker::run(cfg, terminate_signal()).await {
+                Ok(()) => Ok(ExitCode::SUCCESS),
+                Err(reyes_worker::WorkerError::SimulatedCrash) => {
+                    tracing::warn!("simulated crash: exiting at once");
+                    // Like SIGKILL: no goodbye on the stream, the kernel closes the socket.
+                    std::process::exit(137)
+                }
+                Err(e) => Err(e.into()),
+            }
+        }
+        FarmCommand::Submit(a) => {
+            let mut c = client::connect(&a.conn.address()).await?;
+            let opts = client::SubmitOptions { name: a.name, priority: a.priority, output: a.output.clone() };
+            let job = client::submit(&mut c, &a.scene, &opts).await?;
+            for w in &job.warnings {
+                eprintln!("warning: {w}");
+            }
+            writeln!(stdout, "{}", job.id)?;
+            if !a.wait {
+                return Ok(ExitCode::SUCCESS);
+            }
+            let info = client::wait(&mut c, &job.id, !log_json).await?;
+            finish_wait(&mut c, &info, a.output.as_deref()).await
+        }
+        FarmCommand::Jobs(conn) => {
+            let mut c = client::connect(&conn.address()).await?;
+            client::print_jobs(&mut c, &mut stdout).await?;
+            Ok(ExitCode::SUCCESS)
+        }
+        FarmCommand::Job(a) => {
+            let mut c = client::connect(&a.conn.address()).await?;
+            let info = client::get_job(&mut c, &a.id).await?;
+            client::print_job(&info, &mut stdout)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        FarmCommand::Watch(a) => {
+            let mut c = client::connect(&a.conn.address()).await?;
+            let info = client::watch(&mut c, &a.id, &mut stdout).await?;
+            Ok(if info.state == reyes_proto::v1::JobState::Done as i32 { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
+        FarmCommand::Cancel(a) => {
+            let mut c = client::connect(&a.conn.address()).await?;
+            let info = client::cancel(&mut c, &a.id).await?;
+            writeln!(stdout, "{} {}", info.id, client::state_name(info.state))?;
+            Ok(ExitCode::SUCCESS)
+        }
+        FarmCommand::Fetch(a) => {
+            let mut c = client::connect(&a.conn.address()).await?;
+            let files = client::fetch(&mut c, &a.id, a.name.as_deref(), a.output.as_deref(), std::path::Path::new(".")).await?;
+            for f in files {
+                writeln!(stdout, "{}", f.display())?;
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        FarmCommand::Workers(conn) => {
+            let mut c = client::connect(&conn.address()).await?;
+            client::print_workers(&mut c, &mut stdout).await?;
+            Ok(ExitCode::SUCCESS)
+        }
+        FarmCommand::Cluster(a) => cluster::run(a, log_json).await,
+    }
+}
+
+/// After `--wait`: report, and download the images (to `-o`, or by name into the current folder).
+async fn finish_wait(c: &mut client::Client, info: &reyes_proto::v1::JobInfo, output: Option<&std::path::Path>) -> Result<ExitCode> {
+    if info.state != reyes_proto::v1::JobState::Done as i32 {
+        eprintln!("job {} {}: {}", info.id, client::state_name(info.state), info.error);
+        return Ok(ExitCode::FAILURE);
+    }
+    let files = client::fetch(c, &info.id, None, output, std::path::Path::new(".")).await?;
+    for f in files {
+        tracing::info!(file = %f.display(), "written");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A per-run value for the cluster's private token (not secret against local users who can read
+/// the process environment; it only keeps stray clients out of a loopback cluster).
+fn cluster_nonce() -> u128 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0)
+}

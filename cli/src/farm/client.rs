@@ -1,0 +1,254 @@
+//! The client side of the farm: submit (with upload and progress), jobs, watch, cancel, fetch,
+//! workers.
+
+use super::scan;
+use anyhow::{Context, Result, bail};
+use reyes_proto::v1 as pb;
+use reyes_worker::connect::{MasterAddress, TokenInterceptor};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
+
+/// A Client-service stub with the token attached.
+pub type Client = pb::client_client::ClientClient<InterceptedService<Channel, TokenInterceptor>>;
+
+/// Unary calls time out after this long (the master answers them from memory).
+const UNARY_DEADLINE: Duration = Duration::from_secs(30);
+
+/// Connects to the master's Client service.
+pub async fn connect(addr: &MasterAddress) -> Result<Client> {
+    let ch = reyes_worker::connect::connect(addr).await?;
+    let max = reyes_proto::MAX_MESSAGE_BYTES;
+    Ok(pb::client_client::ClientClient::with_interceptor(ch, TokenInterceptor::new(addr.token.as_deref())?).max_decoding_message_size(max).max_encoding_message_size(max))
+}
+
+fn unary<T>(msg: T) -> tonic::Request<T> {
+    let mut r = tonic::Request::new(msg);
+    r.set_timeout(UNARY_DEADLINE);
+    r
+}
+
+/// A gRPC status as a user-facing error (the message already carries file:line:col for scenes).
+pub fn status_error(s: tonic::Status) -> anyhow::Error {
+    anyhow::anyhow!("{}: {}", code_name(s.code()), s.message())
+}
+
+fn code_name(c: tonic::Code) -> &'static str {
+    match c {
+        tonic::Code::InvalidArgument => "invalid argument",
+        tonic::Code::NotFound => "not found",
+        tonic::Code::Unauthenticated => "unauthenticated",
+        tonic::Code::ResourceExhausted => "too large",
+        tonic::Code::FailedPrecondition => "failed precondition",
+        tonic::Code::Unavailable => "master unavailable",
+        tonic::Code::DeadlineExceeded => "deadline exceeded",
+        _ => "error",
+    }
+}
+
+/// Options of a submission.
+#[derive(Clone, Debug, Default)]
+pub struct SubmitOptions {
+    /// Job name.
+    pub name: Option<String>,
+    /// Priority.
+    pub priority: i32,
+    /// First display's file name override.
+    pub output: Option<PathBuf>,
+}
+
+/// Uploads `scene` and every file it references; returns the job.
+pub async fn submit(c: &mut Client, scene: &Path, opts: &SubmitOptions) -> Result<pb::JobRef> {
+    let (files, outside) = scan::referenced_files(scene).with_context(|| format!("reading {}", scene.display()))?;
+    for o in outside {
+        tracing::warn!(file = %o, "referenced file lies outside the scene folder and is not uploaded");
+    }
+    let root = scene.parent().map(Path::to_path_buf).unwrap_or_default();
+    let scene_name = files.first().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+    let output = opts.output.as_ref().and_then(|o| o.file_name()).map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let spec = pb::JobSpec { name: opts.name.clone().unwrap_or_default(), scene: scene_name, priority: opts.priority, output };
+    // Files are read and chunked lazily by a task feeding a bounded channel, so a large upload
+    // never sits in memory whole.
+    let (tx, rx) = tokio::sync::mpsc::channel::<pb::SubmitChunk>(8);
+    let reader = tokio::spawn(async move {
+        if tx.send(pb::SubmitChunk { spec: Some(spec), path: String::new(), data: Default::default() }).await.is_err() {
+            return Ok(());
+        }
+        for rel in files {
+            let data = tokio::fs::read(root.join(&rel)).await.with_context(|| format!("reading {}", root.join(&rel).display()))?;
+            let data = bytes::Bytes::from(data);
+            let path = rel.to_string_lossy().replace('\\', "/");
+            let mut off = 0;
+            loop {
+                let end = (off + reyes_proto::BATCH_BYTES).min(data.len());
+                if tx.send(pb::SubmitChunk { spec: None, path: path.clone(), data: data.slice(off..end) }).await.is_err() {
+                    return Ok(());
+                }
+                off = end;
+                if off >= data.len() {
+                    break;
+                }
+            }
+        }
+        anyhow::Ok(())
+    });
+    let r = c.submit_job(tokio_stream::wrappers::ReceiverStream::new(rx)).await;
+    reader.await??;
+    Ok(r.map_err(status_error)?.into_inner())
+}
+
+/// The state name of a job.
+pub fn state_name(s: i32) -> &'static str {
+    match pb::JobState::try_from(s) {
+        Ok(pb::JobState::Queued) => "queued",
+        Ok(pb::JobState::Running) => "running",
+        Ok(pb::JobState::Done) => "done",
+        Ok(pb::JobState::Failed) => "failed",
+        Ok(pb::JobState::Cancelled) => "cancelled",
+        _ => "unknown",
+    }
+}
+
+fn is_terminal(s: i32) -> bool {
+    matches!(pb::JobState::try_from(s), Ok(pb::JobState::Done | pb::JobState::Failed | pb::JobState::Cancelled))
+}
+
+/// Follows a job until it ends, with a progress bar (buckets done/total, rate, ETA) when `bar`.
+pub async fn wait(c: &mut Client, id: &str, bar: bool) -> Result<pb::JobInfo> {
+    let mut events = c.watch_job(pb::WatchJobRequest { id: id.into(), with_pixels: false }).await.map_err(status_error)?.into_inner();
+    let pb_bar = if bar { indicatif::ProgressBar::new(0) } else { indicatif::ProgressBar::hidden() };
+    pb_bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} buckets  {per_sec}  eta {eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "),
+    );
+    let mut last = None;
+    while let Some(ev) = events.message().await.map_err(status_error)? {
+        match ev.event {
+            Some(pb::job_event::Event::State(info)) => {
+                pb_bar.set_message(format!("{} {} frame {}/{}", info.id, state_name(info.state), (info.frames_done + 1).min(info.frames), info.frames));
+                if info.buckets_total > 0 {
+                    pb_bar.set_length(info.buckets_total as u64);
+                    pb_bar.set_position(info.buckets_done as u64);
+                }
+                let end = is_terminal(info.state);
+                last = Some(info);
+                if end {
+                    break;
+                }
+            }
+            Some(pb::job_event::Event::Progress(p)) => {
+                pb_bar.set_length(p.buckets_total as u64);
+                pb_bar.set_position(p.buckets_done as u64);
+            }
+            Some(pb::job_event::Event::Bucket(_)) | None => {}
+        }
+    }
+    pb_bar.finish_and_clear();
+    match last {
+        Some(info) if is_terminal(info.state) => Ok(info),
+        _ => {
+            // The stream ended early (master restart): ask once more.
+            let info = c.get_job(unary(pb::JobId { id: id.into() })).await.map_err(status_error)?.into_inner();
+            if is_terminal(info.state) { Ok(info) } else { bail!("lost the master while waiting for {id}") }
+        }
+    }
+}
+
+/// Downloads a finished job's outputs: all into `dir`, or only the first (or `name`) into `file`.
+pub async fn fetch(c: &mut Client, id: &str, name: Option<&str>, file: Option<&Path>, dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut stream = c.fetch_image(pb::FetchImageRequest { id: id.into(), name: name.unwrap_or_default().into() }).await.map_err(status_error)?.into_inner();
+    let mut written: Vec<PathBuf> = Vec::new();
+    let mut current: Option<(String, std::fs::File)> = None;
+    while let Some(chunk) = stream.message().await.map_err(status_error)? {
+        if current.as_ref().is_none_or(|(n, _)| *n != chunk.name) {
+            if file.is_some() && !written.is_empty() {
+                break; // only one file asked for
+            }
+            let base = Path::new(&chunk.name).file_name().map(PathBuf::from).context("the master sent a nameless file")?;
+            let path = match file {
+                Some(f) => f.to_path_buf(),
+                None => dir.join(base),
+            };
+            let f = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+            written.push(path);
+            current = Some((chunk.name.clone(), f));
+        }
+        if let Some((_, f)) = current.as_mut() {
+            f.write_all(&chunk.data)?;
+        }
+    }
+    Ok(written)
+}
+
+/// One line per job.
+pub async fn print_jobs(c: &mut Client, out: &mut impl Write) -> Result<()> {
+    let jobs = c.list_jobs(unary(pb::ListJobsRequest {})).await.map_err(status_error)?.into_inner().jobs;
+    writeln!(out, "{:<10} {:<10} {:>4} {:>7} {:>11}  NAME", "ID", "STATE", "PRIO", "FRAMES", "BUCKETS")?;
+    for j in jobs {
+        writeln!(out, "{:<10} {:<10} {:>4} {:>7} {:>11}  {}", j.id, state_name(j.state), j.priority, format!("{}/{}", j.frames_done, j.frames), format!("{}/{}", j.buckets_done, j.buckets_total), j.name)?;
+    }
+    Ok(())
+}
+
+/// A job in detail, with its statistics.
+pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
+    writeln!(out, "job {}  {}  ({})", info.id, state_name(info.state), info.name)?;
+    writeln!(out, "  priority {}  frames {}/{}  buckets {}/{} (current frame)", info.priority, info.frames_done, info.frames, info.buckets_done, info.buckets_total)?;
+    if !info.error.is_empty() {
+        writeln!(out, "  error: {}", info.error)?;
+    }
+    if !info.outputs.is_empty() {
+        writeln!(out, "  outputs: {}", info.outputs.join(", "))?;
+    }
+    if let Some(s) = &info.stats {
+        writeln!(out, "  primitives sent {} ({} bytes)", s.prims_sent, s.prims_bytes)?;
+        writeln!(out, "  junk: {} primitives, {} grids, {} bytes; committed {}, discarded {}", s.junk_prims, s.junk_grids, s.junk_bytes, s.junk_committed, s.junk_discarded)?;
+        writeln!(out, "  buckets re-issued {}  fenced messages {}", s.buckets_reissued, s.fenced)?;
+        writeln!(out, "  master cpu {} ms  wall {} ms  worker render {} ms  micropolygons {}", s.master_cpu_ms, s.wall_ms, s.render_ms, s.micropolygons)?;
+        for w in &s.buckets_per_worker {
+            writeln!(out, "  worker {}: {} buckets", w.worker, w.buckets)?;
+        }
+    }
+    Ok(())
+}
+
+/// Gets a job.
+pub async fn get_job(c: &mut Client, id: &str) -> Result<pb::JobInfo> {
+    Ok(c.get_job(unary(pb::JobId { id: id.into() })).await.map_err(status_error)?.into_inner())
+}
+
+/// Cancels a job.
+pub async fn cancel(c: &mut Client, id: &str) -> Result<pb::JobInfo> {
+    Ok(c.cancel_job(unary(pb::JobId { id: id.into() })).await.map_err(status_error)?.into_inner())
+}
+
+/// Follows a job, one line per event.
+pub async fn watch(c: &mut Client, id: &str, out: &mut impl Write) -> Result<pb::JobInfo> {
+    let mut events = c.watch_job(pb::WatchJobRequest { id: id.into(), with_pixels: false }).await.map_err(status_error)?.into_inner();
+    while let Some(ev) = events.message().await.map_err(status_error)? {
+        match ev.event {
+            Some(pb::job_event::Event::State(info)) => {
+                writeln!(out, "state {} frames {}/{}", state_name(info.state), info.frames_done, info.frames)?;
+                if is_terminal(info.state) {
+                    return Ok(info);
+                }
+            }
+            Some(pb::job_event::Event::Bucket(b)) => writeln!(out, "bucket frame {} ({},{}) by {}", b.frame, b.i, b.j, b.worker)?,
+            Some(pb::job_event::Event::Progress(p)) => writeln!(out, "progress {}/{} {:.1}/s eta {:.1}s", p.buckets_done, p.buckets_total, p.rate, p.eta_ms as f64 / 1000.0)?,
+            None => {}
+        }
+        out.flush()?;
+    }
+    get_job(c, id).await
+}
+
+/// One line per worker.
+pub async fn print_workers(c: &mut Client, out: &mut impl Write) -> Result<()> {
+    let ws = c.list_workers(unary(pb::ListWorkersRequest {})).await.map_err(status_error)?.into_inner().workers;
+    writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8}  ADDRESS", "ID", "NAME", "CORES", "SLOTS", "LEASES", "BUCKETS")?;
+    for w in ws {
+        writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8}  {}", w.id, w.name, w.cores, w.slots, w.leases, w.buckets_done, w.address)?;
+    }
+    Ok(())
+}
