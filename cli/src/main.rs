@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod check;
+mod farm;
 mod render;
 
 /// A distributed REYES renderer for RenderMan RIB scenes.
@@ -34,6 +35,8 @@ enum Command {
     Render(render::RenderArgs),
     /// Parse RIB files and report errors, warnings and a summary.
     Check(check::CheckArgs),
+    #[command(flatten)]
+    Farm(farm::FarmCommand),
 }
 
 fn init_tracing(format: LogFormat) {
@@ -54,10 +57,18 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    init_tracing(cli.log_format);
+    let log_json = cli.log_format == LogFormat::Json;
     let result: Result<ExitCode> = match cli.command {
-        Command::Render(a) => render::run(a),
-        Command::Check(a) => check::run(a),
+        Command::Render(a) => {
+            init_tracing(cli.log_format);
+            render::run(a)
+        }
+        Command::Check(a) => {
+            init_tracing(cli.log_format);
+            check::run(a)
+        }
+        // The farm commands set up their own tracing (spans per job and bucket).
+        Command::Farm(cmd) => farm::run(cmd, log_json),
     };
     match result {
         Ok(code) => code,
