@@ -42,6 +42,13 @@ pub fn named(name: &str) -> Option<(Mat4, u32)> {
     Some((to_mat4(&b), step))
 }
 
+/// An explicit `Basis` matrix from its 16 RIB numbers, in the layout [`BuildCtx`] expects.
+///
+/// [`BuildCtx`]: super::BuildCtx
+pub fn from_rib(m: &[f32; 16]) -> Mat4 {
+    Mat4::from_cols_array(m)
+}
+
 /// A basis as a [`Mat4`] in RIB order.
 pub fn to_mat4(b: &Basis) -> Mat4 {
     let mut a = [0.0f32; 16];

@@ -1,5 +1,17 @@
 //! Geometric primitives: one closed enum with bound, split and dice.
 //!
+//! Every primitive becomes a parametric piece over `[0,1]²` (or a group of them) in camera
+//! space: bicubic Bezier patches ([`patch`]: all bases and bilinear patches are converted at build
+//! time), bilinear pieces of polygons ([`polygon`]: convex faces as quad fans, concave faces and
+//! holes through `earcut`), and quadrics ([`quadric`]: analytic, with an object → camera matrix).
+//! Meshes and patch meshes share their data through `Arc`, and a split piece is that data plus a
+//! [`ParamRange`]. [`dice`] holds the shared decision and dicing code; [`primvar`] the primitive
+//! variables; [`wire`] the compact serialized form.
+//!
+//! Normal convention: `ng = dPdu × dPdv` in camera space, negated when
+//! `Attributes::flip_normals`. Where that cross product vanishes (poles, collapsed edges) the
+//! normal is taken a little way toward the primitive's parametric centre.
+//!
 //! CONTRACT (helper B fills this module; keep the public signatures):
 //! - [`build`] turns one geometry [`Request`] into primitives in camera space.
 //! - [`Prim::bound`] is conservative: every point [`Prim::dice`] produces lies inside it.

@@ -771,5 +771,31 @@ proptest! {
             prop_assert!(g.ng.iter().all(|n| n.is_finite() && n.length() > 0.0));
         }
     }
-}
 
+    #[test]
+    fn random_star_polygons_triangulate_to_their_area_and_stay_in_bound(
+        radii in prop::collection::vec(0.2f32..2.0, 3..24),
+        m in transform_strategy(),
+    ) {
+        // Star-shaped about the origin: simple, often concave.
+        let n = radii.len();
+        let pts: Vec<[f32; 3]> = radii.iter().enumerate().map(|(i, r)| {
+            let a = i as f32 / n as f32 * std::f32::consts::TAU;
+            [r * a.cos(), r * a.sin(), 0.0]
+        }).collect();
+        let shoelace: f32 = (0..n).map(|i| {
+            let (p, q) = (pts[i], pts[(i + 1) % n]);
+            0.5 * (p[0] * q[1] - q[0] * p[1])
+        }).sum();
+        let s = m.transform_vector3(Vec3::X).length();
+        let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&pts)]) }, m);
+        prop_assert!((mesh_area(&prims) - shoelace * s * s).abs() <= 1e-3 * shoelace * s * s, "{} vs {}", mesh_area(&prims), shoelace * s * s);
+        let cam = Camera::perspective(40, 30, 60.0);
+        let facing = m.transform_vector3(Vec3::Z).normalize();
+        for (leaf, nu, nv) in leaves(prims, &cam, 64) {
+            let g = diced(&leaf, nu, nv);
+            assert_grid_in_bound(&leaf, &g);
+            prop_assert!(g.ng.iter().all(|x| x.normalize().dot(facing) > 0.99), "normals keep the winding");
+        }
+    }
+}
