@@ -347,6 +347,53 @@ fn patch_meshes_make_the_rispec_number_of_patches() {
     assert!(matches!(build_with(&bad, Mat4::IDENTITY, "bezier", "bezier"), Err(GeomError::Invalid(_))));
 }
 
+#[test]
+fn periodic_patch_meshes_close_up() {
+    // A b-spline tube: 8 control points around, periodic in u; 4 along z.
+    let mut pts = Vec::new();
+    for j in 0..4 {
+        for i in 0..8 {
+            let a = i as f32 / 8.0 * std::f32::consts::TAU;
+            pts.push([a.cos(), a.sin(), j as f32 + 10.0]);
+        }
+    }
+    let req = Request::PatchMesh { kind: "bicubic".into(), nu: 8, uwrap: "periodic".into(), nv: 4, vwrap: "nonperiodic".into(), params: ParamList(vec![points(&pts)]) };
+    let prims = build_with(&req, Mat4::IDENTITY, "b-spline", "b-spline").expect("builds");
+    let set = match &prims[0].shape {
+        Shape::Patches { set, .. } => set.clone(),
+        s => panic!("{s:?}"),
+    };
+    assert_eq!(set.len(), 8);
+    for i in 0..8 {
+        let next = (i + 1) % 8;
+        for v in [0.0, 0.3, 1.0] {
+            let a = set.eval(i, 1.0, v).0;
+            let b = set.eval(next, 0.0, v).0;
+            assert!((a - b).length() < 1e-5, "seam between {i} and {next}: {a} vs {b}");
+        }
+    }
+}
+
+#[test]
+fn points_general_polygons_cut_holes_per_face() {
+    // Two faces: a square with a square hole, and a plain triangle.
+    let p = [
+        [0.0, 0.0, 5.0], [4.0, 0.0, 5.0], [4.0, 4.0, 5.0], [0.0, 4.0, 5.0],
+        [1.0, 1.0, 5.0], [1.0, 3.0, 5.0], [3.0, 3.0, 5.0], [3.0, 1.0, 5.0],
+        [5.0, 0.0, 5.0], [6.0, 0.0, 5.0], [5.0, 1.0, 5.0],
+    ];
+    let req = Request::PointsGeneralPolygons {
+        nloops: vec![2, 1],
+        nverts: vec![4, 4, 3],
+        verts: vec![0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10],
+        params: ParamList(vec![points(&p), param("k", Class::Uniform, Type::Float, vec![1.0, 2.0])]),
+    };
+    let prims = build_one(&req, Mat4::IDENTITY);
+    assert!((mesh_area(&prims) - 12.5).abs() < 1e-4, "area {}", mesh_area(&prims));
+    let bad = Request::PointsGeneralPolygons { nloops: vec![2], nverts: vec![4], verts: vec![0, 1, 2, 3], params: ParamList(vec![points(&p)]) };
+    assert!(matches!(build_with(&bad, Mat4::IDENTITY, "bezier", "bezier"), Err(GeomError::Invalid(_))));
+}
+
 /// Teapot patches 21 (lid knob: row 0 and row 2 collapsed) and 29 (bottom: row 0 collapsed).
 const KNOB: [[f32; 3]; 16] = [
     [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15],
