@@ -16,8 +16,11 @@ use glam::Vec3;
 /// Narrowest parameter range that is still split (f32 parameters near 1 keep ~8 ulps).
 pub const MIN_WIDTH: f32 = 1.0 / 1_048_576.0;
 
-/// Points per side of the lattice used to estimate a piece's raster size.
+/// Points per side of the lattice used to estimate a piece's raster size: enough for the
+/// curvature of a cubic or a quadric sweep; a bilinear piece needs fewer.
 const SAMPLES: usize = 5;
+/// Lattice points per side for bilinear pieces.
+const FACE_SAMPLES: usize = 3;
 
 /// Largest dice rate considered before clamping (keeps products far from overflow).
 const RATE_CAP: f64 = 1e12;
@@ -51,6 +54,14 @@ impl Piece<'_> {
             Piece::Quadric(q) => q.bound(r),
         }
     }
+    /// Camera-space position only.
+    #[inline]
+    pub fn eval_p(&self, u: f32, v: f32) -> Vec3 {
+        match *self {
+            Piece::Face(m, i) => m.eval_p(i, u, v),
+            _ => self.eval(u, v).0,
+        }
+    }
     fn vars(&self) -> &[PrimVar] {
         match *self {
             Piece::Patch(s, _) => &s.vars,
@@ -81,9 +92,9 @@ pub struct Extent {
     pub raster_u: f64,
     /// Longest raster polyline along v.
     pub raster_v: f64,
-    /// Longest camera-space polyline along u.
+    /// Longest camera-space polyline along u (measured only when `behind`, else 0).
     pub camera_u: f64,
-    /// Longest camera-space polyline along v.
+    /// Longest camera-space polyline along v (likewise).
     pub camera_v: f64,
     /// Some sample lies at or behind the eye plane (perspective).
     pub behind: bool,
@@ -91,23 +102,31 @@ pub struct Extent {
 
 /// Measures a piece on a small lattice of projected points.
 pub fn extent(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> Extent {
-    let mut cam_pts = [[Vec3::ZERO; SAMPLES]; SAMPLES];
-    let mut ras = [[Vec3::ZERO; SAMPLES]; SAMPLES];
+    match piece {
+        Piece::Face(..) => extent_n::<FACE_SAMPLES>(piece, r, cam),
+        _ => extent_n::<SAMPLES>(piece, r, cam),
+    }
+}
+
+fn extent_n<const N: usize>(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> Extent {
+    let mut cam_pts = [[Vec3::ZERO; N]; N];
+    let mut ras = [[Vec3::ZERO; N]; N];
     let persp = cam.is_perspective();
+    let proj = cam.projector();
     let mut behind = false;
-    let last = (SAMPLES - 1) as f32;
-    for j in 0..SAMPLES {
+    let last = (N - 1) as f32;
+    for j in 0..N {
         let v = r.v0 + r.dv() * (j as f32 / last);
-        for i in 0..SAMPLES {
+        for i in 0..N {
             let u = r.u0 + r.du() * (i as f32 / last);
-            let p = piece.eval(u, v).0;
+            let p = piece.eval_p(u, v);
             cam_pts[j][i] = p;
             let mut q = p;
             if persp && !q.z.gt(&EYE_EPSILON) {
                 behind = true;
                 q.z = EYE_EPSILON;
             }
-            ras[j][i] = cam.project(q);
+            ras[j][i] = proj.project(q);
         }
     }
     let seg = |a: Vec3, b: Vec3, xy: bool| {
@@ -116,13 +135,16 @@ pub fn extent(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> Extent {
         if l.is_finite() { l } else { f64::INFINITY }
     };
     let mut e = Extent { raster_u: 0.0, raster_v: 0.0, camera_u: 0.0, camera_v: 0.0, behind };
-    for a in 0..SAMPLES {
+    for a in 0..N {
         let (mut ru, mut rv, mut cu, mut cv) = (0.0, 0.0, 0.0, 0.0);
-        for b in 0..SAMPLES - 1 {
+        for b in 0..N - 1 {
             ru += seg(ras[a][b], ras[a][b + 1], true);
             rv += seg(ras[b][a], ras[b + 1][a], true);
-            cu += seg(cam_pts[a][b], cam_pts[a][b + 1], false);
-            cv += seg(cam_pts[b][a], cam_pts[b + 1][a], false);
+            // Camera-space lengths only matter at the eye plane.
+            if behind {
+                cu += seg(cam_pts[a][b], cam_pts[a][b + 1], false);
+                cv += seg(cam_pts[b][a], cam_pts[b + 1][a], false);
+            }
         }
         e.raster_u = e.raster_u.max(ru);
         e.raster_v = e.raster_v.max(rv);

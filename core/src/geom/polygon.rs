@@ -227,6 +227,13 @@ impl PolyMesh {
         bilinear(a, b, c, d, u, v)
     }
 
+    /// Position of piece `i` at (u, v).
+    #[inline]
+    pub fn eval_p(&self, i: usize, u: f32, v: f32) -> Vec3 {
+        let [a, b, c, d] = self.piece_points(i);
+        bilinear(a, b, c, d, u, v).0
+    }
+
     /// Fills `p`, `dpdu`, `dpdv` of a grid whose `u`, `v` are set.
     pub fn dice_positions(&self, i: usize, grid: &mut crate::grid::Grid) {
         let [a, b, c, d] = self.piece_points(i);
