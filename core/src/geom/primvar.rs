@@ -184,6 +184,12 @@ pub fn collect(params: &ParamList, counts: &ClassCounts, m: &Mat4) -> Result<Vec
                 c.copy_from_slice(&t.to_array());
             }
             check_finite(&p.name, &values)?;
+        } else if decl.ty == Type::HPoint {
+            for c in values.chunks_exact_mut(4) {
+                let t = *m * glam::Vec4::new(c[0], c[1], c[2], c[3]);
+                c.copy_from_slice(&t.to_array());
+            }
+            check_finite(&p.name, &values)?;
         }
         let role = match (p.name.as_str(), width) {
             ("Cs", 3) => VarRole::Cs,
@@ -317,6 +323,15 @@ mod tests {
         assert_eq!(v[0].values, vec![0.5, 0.25, 1.0]);
         assert_eq!(v[1].role, VarRole::User);
         assert_eq!(v[1].values, vec![1.0, 2.0, 13.0]);
+    }
+
+    #[test]
+    fn hpoints_are_transformed_homogeneously() {
+        let pl = ParamList(vec![param("Ph", Class::Constant, Type::HPoint, vec![1.0, 2.0, 3.0, 2.0])]);
+        let counts = ClassCounts { uniform: 1, varying: 4, vertex: 4, facevarying: 4 };
+        let m = Mat4::from_translation(Vec3::new(0.0, 0.0, 10.0));
+        let v = collect(&pl, &counts, &m).expect("valid");
+        assert_eq!(v[0].values, vec![1.0, 2.0, 23.0, 2.0]);
     }
 
     #[test]
