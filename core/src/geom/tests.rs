@@ -394,6 +394,33 @@ fn points_general_polygons_cut_holes_per_face() {
     assert!(matches!(build_with(&bad, Mat4::IDENTITY, "bezier", "bezier"), Err(GeomError::Invalid(_))));
 }
 
+#[test]
+fn split_halves_share_their_edge_vertices_exactly() {
+    let patch = build_one(&Request::Patch { kind: "bicubic".into(), params: ParamList(vec![points(&wavy_points())]) }, at_z(10.0));
+    let ball = build_one(&sphere(1.0, -1.0, 1.0, 300.0), at_z(5.0));
+    let quad = build_one(&Request::Polygon { params: ParamList(vec![points(&[[0.0, 0.0, 5.0], [3.0, 0.0, 6.0], [3.0, 1.0, 5.0], [0.0, 1.0, 4.0]])]) }, Mat4::IDENTITY);
+    let cam = Camera::perspective(64, 64, 60.0);
+    for prim in [&patch[0], &ball[0], &quad[0]] {
+        let mut kids = Vec::new();
+        prim.split(&cam, &mut kids);
+        assert_eq!(kids.len(), 2);
+        let along_u = match (&kids[0].shape, &kids[1].shape) {
+            (Shape::Patch { range: a, .. }, Shape::Patch { range: b, .. })
+            | (Shape::Face { range: a, .. }, Shape::Face { range: b, .. })
+            | (Shape::Quadric { range: a, .. }, Shape::Quadric { range: b, .. }) => {
+                assert!(a.u1 == b.u0 || a.v1 == b.v0);
+                a.u1 == b.u0 && a.v0 == b.v0
+            }
+            s => panic!("{s:?}"),
+        };
+        let (a, b) = (diced(&kids[0], 5, 5), diced(&kids[1], 5, 5));
+        for k in 0..=5 {
+            let (ia, ib) = if along_u { (k * 6 + 5, k * 6) } else { (5 * 6 + k, k) };
+            assert_eq!(a.p[ia], b.p[ib], "shared edge vertex {k} differs");
+        }
+    }
+}
+
 /// Teapot patches 21 (lid knob: row 0 and row 2 collapsed) and 29 (bottom: row 0 collapsed).
 const KNOB: [[f32; 3]; 16] = [
     [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15],
