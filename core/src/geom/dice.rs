@@ -167,8 +167,19 @@ pub fn decide(piece: &Piece<'_>, r: &ParamRange, cam: &Camera, attrs: &Attribute
     let step = if sr.is_finite() && sr > 1e-8 { sr.sqrt() } else { 1e-4 };
     let (mut nu, mut nv) = (rate(e.raster_u, step), rate(e.raster_v, step));
     let max = f64::from(max_grid.max(1));
-    let splittable = r.du() > MIN_WIDTH || r.dv() > MIN_WIDTH;
-    if (e.behind || nu * nv > max) && splittable {
+    let (can_u, can_v) = (r.du() > MIN_WIDTH, r.dv() > MIN_WIDTH);
+    if e.behind && (can_u || can_v) {
+        return Decision::Split;
+    }
+    // A direction that can no longer be split keeps its (clamped) rate; splitting the other
+    // one only helps while the product is too big, so this always terminates.
+    if !can_u {
+        nu = nu.min(max);
+    }
+    if !can_v {
+        nv = nv.min(max);
+    }
+    if nu * nv > max && (can_u || can_v) {
         return Decision::Split;
     }
     // Nothing left to split: clamp to the grid size limit (micropolygons get bigger, but the

@@ -24,6 +24,8 @@ fn build_with(req: &Request, m: Mat4, ubasis: &str, vbasis: &str) -> Result<Vec<
     Ok(out)
 }
 
+const MIN_WIDTH_FOR_TESTS: f32 = dice::MIN_WIDTH / 2.0;
+
 fn build_one(req: &Request, m: Mat4) -> Vec<Prim> {
     build_with(req, m, "bezier", "bezier").expect("builds")
 }
@@ -651,6 +653,13 @@ fn huge_raster_sizes_and_the_eye_plane_never_overflow_or_hang() {
         }
     }
     assert!(matches!(p.decide(&cam, &Attributes::default(), 256), Decision::Dice { .. }));
+    // A piece exhausted along u but huge along it: splitting v must stop once v fits.
+    let strip = Prim { shape: match &prims[0].shape {
+        Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: ParamRange { u0: 0.5, u1: 0.5 + MIN_WIDTH_FOR_TESTS, v0: 0.0, v1: 1.0 } },
+        s => panic!("{s:?}"),
+    }, ..prims[0].clone() };
+    let all = leaves(vec![strip], &cam, 256);
+    assert!(!all.is_empty() && all.len() < 4096, "{} pieces", all.len());
     // Crossing the eye plane: a split, never NaN; shading rate 0 or NaN is survivable.
     let cross = [[-1.0, -1.0, -1.0], [1.0, -1.0, -1.0], [1.0, 1.0, 3.0], [-1.0, 1.0, 3.0]];
     let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&cross)]) }, Mat4::IDENTITY);
