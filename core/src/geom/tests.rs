@@ -24,6 +24,8 @@ fn build_with(req: &Request, m: Mat4, ubasis: &str, vbasis: &str) -> Result<Vec<
     Ok(out)
 }
 
+const MIN_WIDTH_FOR_TESTS: f32 = dice::MIN_WIDTH / 2.0;
+
 fn build_one(req: &Request, m: Mat4) -> Vec<Prim> {
     build_with(req, m, "bezier", "bezier").expect("builds")
 }
@@ -347,6 +349,80 @@ fn patch_meshes_make_the_rispec_number_of_patches() {
     assert!(matches!(build_with(&bad, Mat4::IDENTITY, "bezier", "bezier"), Err(GeomError::Invalid(_))));
 }
 
+#[test]
+fn periodic_patch_meshes_close_up() {
+    // A b-spline tube: 8 control points around, periodic in u; 4 along z.
+    let mut pts = Vec::new();
+    for j in 0..4 {
+        for i in 0..8 {
+            let a = i as f32 / 8.0 * std::f32::consts::TAU;
+            pts.push([a.cos(), a.sin(), j as f32 + 10.0]);
+        }
+    }
+    let req = Request::PatchMesh { kind: "bicubic".into(), nu: 8, uwrap: "periodic".into(), nv: 4, vwrap: "nonperiodic".into(), params: ParamList(vec![points(&pts)]) };
+    let prims = build_with(&req, Mat4::IDENTITY, "b-spline", "b-spline").expect("builds");
+    let set = match &prims[0].shape {
+        Shape::Patches { set, .. } => set.clone(),
+        s => panic!("{s:?}"),
+    };
+    assert_eq!(set.len(), 8);
+    for i in 0..8 {
+        let next = (i + 1) % 8;
+        for v in [0.0, 0.3, 1.0] {
+            let a = set.eval(i, 1.0, v).0;
+            let b = set.eval(next, 0.0, v).0;
+            assert!((a - b).length() < 1e-5, "seam between {i} and {next}: {a} vs {b}");
+        }
+    }
+}
+
+#[test]
+fn points_general_polygons_cut_holes_per_face() {
+    // Two faces: a square with a square hole, and a plain triangle.
+    let p = [
+        [0.0, 0.0, 5.0], [4.0, 0.0, 5.0], [4.0, 4.0, 5.0], [0.0, 4.0, 5.0],
+        [1.0, 1.0, 5.0], [1.0, 3.0, 5.0], [3.0, 3.0, 5.0], [3.0, 1.0, 5.0],
+        [5.0, 0.0, 5.0], [6.0, 0.0, 5.0], [5.0, 1.0, 5.0],
+    ];
+    let req = Request::PointsGeneralPolygons {
+        nloops: vec![2, 1],
+        nverts: vec![4, 4, 3],
+        verts: vec![0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10],
+        params: ParamList(vec![points(&p), param("k", Class::Uniform, Type::Float, vec![1.0, 2.0])]),
+    };
+    let prims = build_one(&req, Mat4::IDENTITY);
+    assert!((mesh_area(&prims) - 12.5).abs() < 1e-4, "area {}", mesh_area(&prims));
+    let bad = Request::PointsGeneralPolygons { nloops: vec![2], nverts: vec![4], verts: vec![0, 1, 2, 3], params: ParamList(vec![points(&p)]) };
+    assert!(matches!(build_with(&bad, Mat4::IDENTITY, "bezier", "bezier"), Err(GeomError::Invalid(_))));
+}
+
+#[test]
+fn split_halves_share_their_edge_vertices_exactly() {
+    let patch = build_one(&Request::Patch { kind: "bicubic".into(), params: ParamList(vec![points(&wavy_points())]) }, at_z(10.0));
+    let ball = build_one(&sphere(1.0, -1.0, 1.0, 300.0), at_z(5.0));
+    let quad = build_one(&Request::Polygon { params: ParamList(vec![points(&[[0.0, 0.0, 5.0], [3.0, 0.0, 6.0], [3.0, 1.0, 5.0], [0.0, 1.0, 4.0]])]) }, Mat4::IDENTITY);
+    let cam = Camera::perspective(64, 64, 60.0);
+    for prim in [&patch[0], &ball[0], &quad[0]] {
+        let mut kids = Vec::new();
+        prim.split(&cam, &mut kids);
+        assert_eq!(kids.len(), 2);
+        let along_u = match (&kids[0].shape, &kids[1].shape) {
+            (Shape::Patch { range: a, .. }, Shape::Patch { range: b, .. })
+            | (Shape::Face { range: a, .. }, Shape::Face { range: b, .. })
+            | (Shape::Quadric { range: a, .. }, Shape::Quadric { range: b, .. }) => {
+                assert!(a.u1 == b.u0 || a.v1 == b.v0);
+                a.u1 == b.u0 && a.v0 == b.v0
+            }
+            s => panic!("{s:?}"),
+        };
+        let (a, b) = (diced(&kids[0], 5, 5), diced(&kids[1], 5, 5));
+        for k in 0..=5 {
+            let (ia, ib) = if along_u { (k * 6 + 5, k * 6) } else { (5 * 6 + k, k) };
+            assert_eq!(a.p[ia], b.p[ib], "shared edge vertex {k} differs");
+        }
+    }
+}
+
 /// Teapot patches 21 (lid knob: row 0 and row 2 collapsed) and 29 (bottom: row 0 collapsed).
 const KNOB: [[f32; 3]; 16] = [
     [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15],
@@ -577,6 +653,13 @@ fn huge_raster_sizes_and_the_eye_plane_never_overflow_or_hang() {
         }
     }
     assert!(matches!(p.decide(&cam, &Attributes::default(), 256), Decision::Dice { .. }));
+    // A piece exhausted along u but huge along it: splitting v must stop once v fits.
+    let strip = Prim { shape: match &prims[0].shape {
+        Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: ParamRange { u0: 0.5, u1: 0.5 + MIN_WIDTH_FOR_TESTS, v0: 0.0, v1: 1.0 } },
+        s => panic!("{s:?}"),
+    }, ..prims[0].clone() };
+    let all = leaves(vec![strip], &cam, 256);
+    assert!(!all.is_empty() && all.len() < 4096, "{} pieces", all.len());
     // Crossing the eye plane: a split, never NaN; shading rate 0 or NaN is survivable.
     let cross = [[-1.0, -1.0, -1.0], [1.0, -1.0, -1.0], [1.0, 1.0, 3.0], [-1.0, 1.0, 3.0]];
     let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&cross)]) }, Mat4::IDENTITY);
@@ -771,5 +854,31 @@ proptest! {
             prop_assert!(g.ng.iter().all(|n| n.is_finite() && n.length() > 0.0));
         }
     }
-}
 
+    #[test]
+    fn random_star_polygons_triangulate_to_their_area_and_stay_in_bound(
+        radii in prop::collection::vec(0.2f32..2.0, 3..24),
+        m in transform_strategy(),
+    ) {
+        // Star-shaped about the origin: simple, often concave.
+        let n = radii.len();
+        let pts: Vec<[f32; 3]> = radii.iter().enumerate().map(|(i, r)| {
+            let a = i as f32 / n as f32 * std::f32::consts::TAU;
+            [r * a.cos(), r * a.sin(), 0.0]
+        }).collect();
+        let shoelace: f32 = (0..n).map(|i| {
+            let (p, q) = (pts[i], pts[(i + 1) % n]);
+            0.5 * (p[0] * q[1] - q[0] * p[1])
+        }).sum();
+        let s = m.transform_vector3(Vec3::X).length();
+        let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&pts)]) }, m);
+        prop_assert!((mesh_area(&prims) - shoelace * s * s).abs() <= 1e-3 * shoelace * s * s, "{} vs {}", mesh_area(&prims), shoelace * s * s);
+        let cam = Camera::perspective(40, 30, 60.0);
+        let facing = m.transform_vector3(Vec3::Z).normalize();
+        for (leaf, nu, nv) in leaves(prims, &cam, 64) {
+            let g = diced(&leaf, nu, nv);
+            assert_grid_in_bound(&leaf, &g);
+            prop_assert!(g.ng.iter().all(|x| x.normalize().dot(facing) > 0.99), "normals keep the winding");
+        }
+    }
+}
