@@ -135,6 +135,56 @@ fn is_number_start(b: u8) -> bool {
     b.is_ascii_digit() || b == b'-' || b == b'+' || b == b'.'
 }
 
+/// Powers of ten exactly representable in f32.
+const POW10_F32: [f32; 11] = [1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10];
+
+/// Fast path for the short plain decimals that dominate RIB geometry (`-0.0378297`, `2.4`, `7`):
+/// when the digits form an integer below 2^24 and at most 10 of them follow the point, both the
+/// mantissa and the power of ten are exact in f32, so one IEEE division is correctly rounded
+/// (Clinger's fast path). Returns the value and the bytes used, or `None` to defer to the
+/// general parser (exponents, long mantissas, a number running to the end of `s`).
+#[inline]
+fn fast_decimal(s: &[u8]) -> Option<(f32, usize)> {
+    let mut i = 0;
+    let neg = match s.first()? {
+        b'-' => {
+            i = 1;
+            true
+        }
+        b'+' => {
+            i = 1;
+            false
+        }
+        _ => false,
+    };
+    let mut mantissa: u32 = 0;
+    let mut digits = 0;
+    let mut frac_digits = 0usize;
+    let mut seen_point = false;
+    while i < s.len() {
+        let c = s[i];
+        if c.is_ascii_digit() {
+            mantissa = mantissa.checked_mul(10)?.checked_add(u32::from(c - b'0'))?;
+            digits += 1;
+            if seen_point {
+                frac_digits += 1;
+            }
+        } else if c == b'.' && !seen_point {
+            seen_point = true;
+        } else {
+            break;
+        }
+        i += 1;
+    }
+    // The number must end before the buffer does, and not continue as an exponent.
+    let next = *s.get(i)?;
+    if digits == 0 || next == b'e' || next == b'E' || mantissa >= 1 << 24 || frac_digits > 10 {
+        return None;
+    }
+    let v = mantissa as f32 / POW10_F32[frac_digits];
+    Some((if neg { -v } else { v }, i))
+}
+
 fn is_name_byte(b: u8) -> bool {
     b.is_ascii_alphanumeric() || b == b'_' || b == b':'
 }
@@ -615,6 +665,12 @@ impl<'a> Lexer<'a> {
             if is_number_start(b) {
                 let avail = if self.end - self.pos >= NUMBER_LOOKAHEAD { self.end - self.pos } else { self.ensure(NUMBER_LOOKAHEAD)? };
                 let slice = &self.buf[self.pos..self.pos + avail];
+                if let Some((v, n)) = fast_decimal(slice) {
+                    self.pos += n;
+                    self.col += n as u32;
+                    out.push(v);
+                    continue;
+                }
                 match fast_float2::parse_partial::<f32, _>(slice) {
                     Ok((v, n)) if n > 0 && (n < avail || self.eof) && (slice[n - 1].is_ascii_digit() || slice[n - 1] == b'.') => {
                         self.pos += n;
@@ -879,6 +935,18 @@ y""#), vec!["S:a\nb\t\\\"A", "S:xy"]);
     }
 
     proptest::proptest! {
+        #[test]
+        fn fast_decimal_agrees_with_the_general_parser(m in 0u32..20_000_000, k in 0usize..12, neg: bool) {
+            let digits = format!("{m:0>width$}", width = k + 1);
+            let (int, frac) = digits.split_at(digits.len() - k);
+            let text = format!("{}{int}{}{frac} ", if neg { "-" } else { "" }, if k > 0 { "." } else { "" });
+            let exact: f32 = text.trim().parse().unwrap();
+            if let Some((v, n)) = fast_decimal(text.as_bytes()) {
+                proptest::prop_assert_eq!(v, exact, "{}", text);
+                proptest::prop_assert_eq!(n, text.len() - 1);
+            }
+        }
+
         #[test]
         fn floats_round_trip_through_text(xs in proptest::collection::vec(-1e30f32..1e30, 0..50)) {
             let mut s = String::from("[");

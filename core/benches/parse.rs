@@ -1,0 +1,51 @@
+//! Parse throughput (MB/s of RIB, one core) on the shared number-heavy scenes. Skips cleanly when
+//! the shared scene folder is absent. Run: `cargo bench -p reyes-core --bench parse`.
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use reyes_core::rib::{ParseOptions, Request, RiTarget, SourceLoc, TargetAbort, parse_bytes};
+use std::path::Path;
+
+/// Counts requests and keeps nothing, so the bench measures the front end alone.
+struct Count(u64);
+
+impl RiTarget for Count {
+    fn request(&mut self, req: Request, _loc: &SourceLoc) -> Result<(), TargetAbort> {
+        self.0 += 1;
+        drop(req);
+        Ok(())
+    }
+}
+
+fn bench_parse(c: &mut Criterion) {
+    let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/scenes");
+    let mut group = c.benchmark_group("parse");
+    group.sample_size(20);
+    for rel in ["stanford-bunny/bunny_full.rib", "teapot/teapot_grid_1080p.rib", "aqsis-regression/RIBs/Misc/many_teapots.rib"] {
+        let path = scenes.join(rel);
+        let Ok(bytes) = std::fs::read(&path) else {
+            eprintln!("skipping {rel}: not found at {}", path.display());
+            continue;
+        };
+        let opts = ParseOptions::for_scene(&path);
+        // Throughput counts every byte parsed, archives included (teapot_grid reads 240 archives).
+        let parsed = match parse_bytes(rel, &bytes, &opts, &mut Count(0)) {
+            Ok(stats) => stats.bytes,
+            Err(e) => {
+                eprintln!("skipping {rel}: {e}");
+                continue;
+            }
+        };
+        group.throughput(Throughput::Bytes(parsed));
+        group.bench_function(rel, |b| {
+            b.iter(|| {
+                let mut target = Count(0);
+                let _ = parse_bytes(rel, &bytes, &opts, &mut target);
+                target.0
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_parse);
+criterion_main!(benches);
