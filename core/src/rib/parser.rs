@@ -217,6 +217,8 @@ impl Source<'_> {
             }
             _ => return self.expected(&format!("an array of numbers ({what})")),
         }
+        // Growth by doubling may leave up to 2× capacity; parsed scenes keep these arrays.
+        v.shrink_to_fit();
         Ok(v)
     }
 
@@ -237,6 +239,7 @@ impl Source<'_> {
             }
             _ => return self.expected(&format!("an array of integers ({what})")),
         }
+        v.shrink_to_fit();
         Ok(v)
     }
 
@@ -480,21 +483,29 @@ impl<'o, 't> Parser<'o, 't> {
                     name.push_str(&src.lx.text);
                     src.lx.bump();
                     let parsed = self.parse_request(src, &name, &loc);
-                    self.flush_pending();
                     match parsed {
                         Ok(req) => {
                             self.budget = src.lx.budget;
                             let dir = src.dir.clone();
                             let r = self.deliver(req, loc, &dir);
                             src.lx.budget = self.budget;
+                            // After delivery, so diagnostics come out in source order: the
+                            // request's own errors (at its start), then those of its parameters
+                            // and of the token after it.
+                            self.flush_pending();
                             r?;
                         }
-                        Err(Fail::Lex(e)) if e.is_fatal() => return Err(self.fatal_lex(src, e)),
+                        Err(Fail::Lex(e)) if e.is_fatal() => {
+                            self.flush_pending();
+                            return Err(self.fatal_lex(src, e));
+                        }
                         Err(Fail::Lex(e)) => {
+                            self.flush_pending();
                             self.error(src.loc(e.line, e.col), "syntax", format!("{name}: {}", e.kind));
                             self.resync(src)?;
                         }
                         Err(Fail::Bad { line, col, code, msg }) => {
+                            self.flush_pending();
                             self.error(src.loc(line, col), code, format!("{name}: {msg}"));
                             self.resync(src)?;
                         }
@@ -1028,7 +1039,6 @@ impl<'o, 't> Parser<'o, 't> {
                     true
                 }
             });
-            self.flush_pending();
         }
         if bad.is_empty() {
             return true;
@@ -1111,6 +1121,7 @@ impl<'o, 't> Parser<'o, 't> {
             Request::ReadArchive { ref name, .. } => {
                 let name = name.clone();
                 self.forward(req, &loc)?;
+                self.flush_pending();
                 self.read_archive(&name, &loc, dir)
             }
             other => self.forward(other, &loc),

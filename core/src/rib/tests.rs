@@ -919,3 +919,47 @@ fn check_report_text_and_json() {
     assert_eq!(json["errors"], 1);
     assert_eq!(json["summary"]["unsupported"]["Curves: curves are not implemented"], 2);
 }
+
+// ---- fixtures in tests/scenes/rib ---------------------------------------------------------------
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes/rib").join(name)
+}
+
+#[test]
+fn fixture_with_every_request_family_parses_cleanly() {
+    let path = fixture("all_requests.rib");
+    let mut c = Collect::default();
+    let stats = parse_file(&path, &ParseOptions::for_scene(&path), &mut c).unwrap();
+    assert!(c.diags.is_empty(), "{:#?}", c.diags);
+    let names: std::collections::BTreeSet<&str> = c.reqs.iter().map(|(r, _)| r.name()).collect();
+    // Every variant except the catch-all appears.
+    assert_eq!(names.len(), 106, "missing some: {names:?}");
+    assert!(!names.contains("Frobnicate"));
+    assert_eq!((stats.files, stats.archives), (3, 3));
+    let last_sphere = c.reqs.iter().rev().find(|(r, _)| matches!(r, Request::Sphere { .. })).map(|(_, l)| l.clone()).unwrap();
+    assert!(last_sphere.file.ends_with("leaf.rib") && last_sphere.line == 2, "{last_sphere}");
+    assert_eq!(c.comments[0].0, "RenderMan RIB-Structure 1.1");
+}
+
+#[test]
+fn fixture_with_every_error_kind_reports_each_at_its_location() {
+    let path = fixture("errors.rib");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let expected: Vec<(u32, u32, String)> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("# expect "))
+        .map(|l| {
+            let (pos, code) = l.split_once(' ').unwrap();
+            let (line, col) = pos.split_once(':').unwrap();
+            (line.parse().unwrap(), col.parse().unwrap(), code.to_string())
+        })
+        .collect();
+    assert_eq!(expected.len(), 10);
+    let mut c = Collect::default();
+    parse_file(&path, &ParseOptions::for_scene(&path), &mut c).unwrap();
+    let got: Vec<(u32, u32, String)> = c.diags.iter().map(|d| (d.loc.line, d.loc.col, d.code.to_string())).collect();
+    assert_eq!(got, expected);
+    assert!(c.diags.iter().all(|d| d.loc.file.ends_with("errors.rib")));
+    assert!(c.diags[7].message.contains("outside the scene folder"), "{}", c.diags[7].message);
+}
