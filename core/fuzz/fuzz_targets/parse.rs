@@ -1,6 +1,6 @@
 //! Fuzz target: any bytes through the lexer and parser (ASCII, binary and gzip are all detected
 //! from the input), then the parsed requests through both writers and back through the parser.
-//! Nothing may panic, and what the writers produce must parse without errors.
+//! Nothing may panic or exhaust memory, whatever the bytes.
 
 #![no_main]
 
