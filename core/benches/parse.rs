@@ -1,6 +1,9 @@
 //! Parse throughput (MB/s of RIB, one core) on the shared number-heavy scenes. Skips cleanly when
 //! the shared scene folder is absent. Run: `cargo bench -p reyes-core --bench parse`.
 
+// criterion_group! generates an undocumented `benches` function.
+#![allow(missing_docs)]
+
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use reyes_core::rib::{ParseOptions, Request, RiTarget, SourceLoc, TargetAbort, parse_bytes};
 use std::path::Path;
