@@ -1,7 +1,10 @@
 //! Hider throughput: point-in-micropolygon sample tests per second for a 16×16 bucket with a
 //! gaussian 2×2 filter, and the cost of resolving (filtering) a bucket.
 
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+// criterion_group! generates an undocumented public function.
+#![allow(missing_docs)]
+
+use criterion::{Criterion, Throughput, criterion_group};
 use glam::Vec3;
 use reyes_core::filter::{Filter, FilterKind};
 use reyes_core::hider::{BucketHider, BucketPixels, DepthFilter, HiderConfig};
@@ -81,4 +84,31 @@ fn bench_hider(c: &mut Criterion) {
 }
 
 criterion_group!(benches, bench_hider);
-criterion_main!(benches);
+
+/// `HIDER_FIXED_ITERS=n` runs n opaque 4×4 buckets and nothing else, for counting cycles with
+/// `perf stat -e cycles:u` on a loaded machine (wall-clock timings there are unreliable).
+fn main() {
+    if let Some(n) = std::env::var("HIDER_FIXED_ITERS").ok().and_then(|v| v.parse::<u32>().ok()) {
+        let mode = std::env::var("HIDER_FIXED_MODE").unwrap_or_default();
+        let grids = [grid(1, 20, -2.0, 20.0, 5.0, 1.0), grid(2, 20, -1.0, 19.0, 5.5, 1.0)];
+        let cfg = config(4, mode == "transparent");
+        let mut hider = BucketHider::new();
+        let mut out = BucketPixels::default();
+        for _ in 0..n {
+            hider.begin(&cfg, 0, 0, 16, 16);
+            if mode == "begin" {
+                continue;
+            }
+            if mode != "resolve" {
+                for g in &grids {
+                    hider.sample(&cfg, black_box(g));
+                }
+            }
+            hider.resolve(&cfg, &mut out);
+        }
+        black_box(&out);
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

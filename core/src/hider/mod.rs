@@ -308,7 +308,9 @@ impl BucketHider {
                 if tris[0].is_none() && tris[1].is_none() {
                     continue;
                 }
+                let tris = tris.map(|t| t.unwrap_or(Triangle::EMPTY));
                 self.stats.micropolygons += 1;
+                self.stats.sample_tests += ((rhi - rlo + 1) * (chi - clo + 1)) as u64;
                 let mpoly = Micropolygon { grid, verts, z: p.map(|v| v.z), tie: tie_key(grid.key, mp as u32), tris };
                 for r in rlo..=rhi {
                     let base = r * self.strata_w;
@@ -322,11 +324,19 @@ impl BucketHider {
     /// Tests one sample against a micropolygon and records the hit.
     #[inline]
     fn sample_one(&mut self, mp: &Micropolygon<'_>, idx: usize, near: f32, far: f32) {
-        self.stats.sample_tests += 1;
         let [x, y] = self.pos[idx];
-        let Some((tri, w)) = mp.tris.iter().flatten().find_map(|t| t.barycentric(x, y).map(|w| (t, w))) else {
+        let (e0, in0) = mp.tris[0].edge_values(x, y);
+        let (e1, in1) = mp.tris[1].edge_values(x, y);
+        // A sample on the diagonal is in exactly one of the two (fill rule); in a bow-tie both
+        // triangles can hold it, and the first wins: one hit per micropolygon either way.
+        let (tri, e) = if in0 {
+            (&mp.tris[0], e0)
+        } else if in1 {
+            (&mp.tris[1], e1)
+        } else {
             return;
         };
+        let Some(w) = Triangle::weights(e) else { return };
         let c = tri.corners.map(|k| k as usize);
         // Interpolated as offsets from the first corner so that a constant value stays exact.
         let z0 = mp.z[c[0]];
@@ -700,7 +710,7 @@ struct Micropolygon<'a> {
     verts: [usize; 4],
     z: [f32; 4],
     tie: u128,
-    tris: [Option<Triangle>; 2],
+    tris: [Triangle; 2],
 }
 
 /// Keeps a sample coordinate strictly inside its pixel `[p, p+1)`: rounding `(k + j) / s` can

@@ -39,7 +39,7 @@ impl Edge {
     }
     #[inline]
     pub(crate) fn admits(&self, e: f32) -> bool {
-        e > 0.0 || (e == 0.0 && self.inclusive)
+        (e > 0.0) | ((e == 0.0) & self.inclusive)
     }
 }
 
@@ -70,8 +70,32 @@ impl Triangle {
         let (a, b, cc) = (v(corners[0]), v(corners[1]), v(corners[2]));
         Some(Triangle { edges: [Edge::new(b, cc), Edge::new(cc, a), Edge::new(a, b)], corners })
     }
-    /// Barycentric weights of `(x, y)` for the triangle's corners, or None when outside.
+    /// A triangle that holds no point (stands in for a degenerate one without branching).
+    pub(crate) const EMPTY: Triangle = Triangle {
+        edges: [Edge { ox: 0.0, oy: 0.0, dx: 0.0, dy: 0.0, inclusive: false }; 3],
+        corners: [0, 0, 0],
+    };
+    /// The three edge functions at `(x, y)` and whether the point is inside, evaluated without
+    /// early exits: inside/outside is unpredictable along a micropolygon's border, so one
+    /// branch on the combined result beats three mispredicted ones.
     #[inline]
+    pub(crate) fn edge_values(&self, x: f32, y: f32) -> ([f32; 3], bool) {
+        let e = [self.edges[0].eval(x, y), self.edges[1].eval(x, y), self.edges[2].eval(x, y)];
+        let inside = self.edges[0].admits(e[0]) & self.edges[1].admits(e[1]) & self.edges[2].admits(e[2]);
+        (e, inside)
+    }
+    /// Barycentric weights from inside edge values, or None when rounding left nothing usable.
+    #[inline]
+    pub(crate) fn weights(e: [f32; 3]) -> Option<[f32; 3]> {
+        let sum = e[0] + e[1] + e[2];
+        if sum.is_nan() || sum <= 0.0 || sum.is_infinite() {
+            return None;
+        }
+        let inv = 1.0 / sum;
+        Some([e[0] * inv, e[1] * inv, e[2] * inv])
+    }
+    /// Barycentric weights of `(x, y)` for the triangle's corners, or None when outside.
+    #[cfg(test)]
     pub(crate) fn barycentric(&self, x: f32, y: f32) -> Option<[f32; 3]> {
         let e0 = self.edges[0].eval(x, y);
         if !self.edges[0].admits(e0) {

@@ -496,3 +496,38 @@ proptest! {
         }
     }
 }
+
+/// The scattered, tabulated path for separable filters agrees with a direct gather of
+/// `Filter::weight` over the same samples.
+#[test]
+fn scattered_separable_filtering_matches_direct_weights() {
+    let grids = scene();
+    for (kind, width) in [
+        (FilterKind::Gaussian, 2.0),
+        (FilterKind::Gaussian, 3.5),
+        (FilterKind::Box, 1.0),
+        (FilterKind::Triangle, 2.0),
+        (FilterKind::Sinc, 4.0),
+        (FilterKind::Mitchell, 4.0),
+        (FilterKind::BlackmanHarris, 3.0),
+    ] {
+        let c = cfg(3, kind, width);
+        let mut h = BucketHider::new();
+        h.begin(&c, 2, 3, 9, 8);
+        for g in &grids {
+            h.sample(&c, g);
+        }
+        let mut fast = BucketPixels::default();
+        h.resolve(&c, &mut fast);
+        let mut direct = fast.clone();
+        let f = c.filter;
+        h.filter_pixels(&h.rgba, c.depth_filter, &mut direct, Some(&|dx, dy| f.weight(dx, dy)), f.radius());
+        assert!(fast.rgba.iter().any(|p| p[3] > 0.0));
+        for (a, b) in fast.rgba.iter().zip(&direct.rgba) {
+            for k in 0..4 {
+                assert!((a[k] - b[k]).abs() < 2e-5, "{kind:?} {width}: {a:?} vs {b:?}");
+            }
+        }
+        assert_eq!(fast.z, direct.z);
+    }
+}
