@@ -312,16 +312,36 @@ impl BucketHider {
                 self.stats.micropolygons += 1;
                 self.stats.sample_tests += ((rhi - rlo + 1) * (chi - clo + 1)) as u64;
                 let mpoly = Micropolygon { grid, verts, z: p.map(|v| v.z), tie: tie_key(grid.key, mp as u32), tris };
-                for r in rlo..=rhi {
-                    let base = r * self.strata_w;
-                    for c in clo..=chi {
-                        self.sample_one(&mpoly, base + c, near, far);
+                if self.transparency {
+                    for r in rlo..=rhi {
+                        let base = r * self.strata_w;
+                        for c in clo..=chi {
+                            self.sample_one(&mpoly, base + c, near, far);
+                        }
                     }
+                } else {
+                    let mut zb = OpaqueBuffers {
+                        pos: &self.pos,
+                        z: &mut self.z,
+                        tie: &mut self.tie,
+                        rgba: &mut self.rgba,
+                        z2: &mut self.z2,
+                        track_second: self.track_second,
+                    };
+                    let mut hits = 0u64;
+                    for r in rlo..=rhi {
+                        let base = r * self.strata_w;
+                        for idx in base + clo..=base + chi {
+                            hits += u64::from(zb.sample(&mpoly, idx, near, far));
+                        }
+                    }
+                    self.stats.sample_hits += hits;
                 }
             }
         }
     }
-    /// Tests one sample against a micropolygon and records the hit.
+    /// Tests one sample against a micropolygon and records the hit (transparent frames; opaque
+    /// ones take [`OpaqueBuffers::sample`]).
     #[inline]
     fn sample_one(&mut self, mp: &Micropolygon<'_>, idx: usize, near: f32, far: f32) {
         let [x, y] = self.pos[idx];
@@ -346,14 +366,7 @@ impl BucketHider {
         }
         self.stats.sample_hits += 1;
         let grid = mp.grid;
-        let interp = |attr: &[Vec3]| -> Vec3 {
-            if grid.smooth {
-                let a0 = attr[mp.verts[c[0]]];
-                a0 + w[1] * (attr[mp.verts[c[1]]] - a0) + w[2] * (attr[mp.verts[c[2]]] - a0)
-            } else {
-                attr[mp.verts[0]]
-            }
-        };
+        let interp = |attr: &[Vec3]| mp.colour(attr, c, w);
         let opacity = if self.transparency && !grid.oi.is_empty() { Some(interp(&grid.oi).clamp(Vec3::ZERO, Vec3::ONE)) } else { None };
         let nearer = z < self.z[idx] || (z == self.z[idx] && mp.tie < self.tie[idx]);
         match opacity {
@@ -694,6 +707,53 @@ impl BucketHider {
     }
 }
 
+/// The z-buffer of an opaque frame, borrowed field by field so that the hot loop keeps the
+/// slices in registers instead of reloading them through `self` after every store.
+struct OpaqueBuffers<'a> {
+    pos: &'a [[f32; 2]],
+    z: &'a mut [f32],
+    tie: &'a mut [u128],
+    rgba: &'a mut [[f32; 4]],
+    z2: &'a mut [f32],
+    track_second: bool,
+}
+
+impl OpaqueBuffers<'_> {
+    /// Tests sample `idx` against `mp`; true on a hit within near/far (kept or not).
+    #[inline(always)]
+    fn sample(&mut self, mp: &Micropolygon<'_>, idx: usize, near: f32, far: f32) -> bool {
+        let Some(&[x, y]) = self.pos.get(idx) else { return false };
+        let (e0, in0) = mp.tris[0].edge_values(x, y);
+        let (e1, in1) = mp.tris[1].edge_values(x, y);
+        let (tri, e) = if in0 {
+            (&mp.tris[0], e0)
+        } else if in1 {
+            (&mp.tris[1], e1)
+        } else {
+            return false;
+        };
+        let Some(w) = Triangle::weights(e) else { return false };
+        let c = tri.corners.map(|k| k as usize);
+        let z0 = mp.z[c[0]];
+        let z = z0 + w[1] * (mp.z[c[1]] - z0) + w[2] * (mp.z[c[2]] - z0);
+        if !(z >= near && z <= far) {
+            return false;
+        }
+        let (cur_z, cur_tie) = (self.z[idx], self.tie[idx]);
+        if z < cur_z || (z == cur_z && mp.tie < cur_tie) {
+            if self.track_second {
+                self.z2[idx] = cur_z;
+            }
+            self.z[idx] = z;
+            self.tie[idx] = mp.tie;
+            self.rgba[idx] = if mp.grid.matte { [0.0; 4] } else { mp.colour(&mp.grid.ci, c, w).extend(1.0).to_array() };
+        } else if self.track_second && z < self.z2[idx] {
+            self.z2[idx] = z;
+        }
+        true
+    }
+}
+
 /// Per-pixel accumulators of the scattered (separable) filter.
 #[derive(Debug, Default)]
 struct Scatter {
@@ -719,6 +779,20 @@ struct Micropolygon<'a> {
 fn inside_pixel(v: f32, pixel: usize) -> f32 {
     let end = (pixel + 1) as f32;
     if v >= end { end.next_down() } else { v }
+}
+
+impl Micropolygon<'_> {
+    /// A vertex attribute at barycentric `w` over corners `c` (smooth), or at the first corner.
+    #[inline(always)]
+    fn colour(&self, attr: &[Vec3], c: [usize; 3], w: [f32; 3]) -> Vec3 {
+        let at = |k: usize| attr.get(self.verts[k]).copied().unwrap_or(Vec3::ZERO);
+        if self.grid.smooth {
+            let a0 = at(c[0]);
+            a0 + w[1] * (at(c[1]) - a0) + w[2] * (at(c[2]) - a0)
+        } else {
+            at(0)
+        }
+    }
 }
 
 /// Clears `v` and refills it with `n` copies of `value`, keeping its capacity.
