@@ -184,6 +184,18 @@ impl FilterTable {
         }
         self.separable_weight(dx, dy)
     }
+    /// The tabulated x factor of a separable filter (0 outside the half-width).
+    #[inline]
+    pub fn weight_x(&self, dx: f32) -> f32 {
+        let a = dx.abs();
+        if a <= self.rx { lerp_table(&self.tx, a * self.scale_x) } else { 0.0 }
+    }
+    /// The tabulated y factor of a separable filter (0 outside the half-width).
+    #[inline]
+    pub fn weight_y(&self, dy: f32) -> f32 {
+        let a = dy.abs();
+        if a <= self.ry { lerp_table(&self.ty, a * self.scale_y) } else { 0.0 }
+    }
     /// The tabulated product weight, for hot loops that checked [`FilterTable::is_separable`]
     /// once (a non-separable table gives 0 here).
     #[inline]
@@ -198,7 +210,8 @@ impl FilterTable {
 
 #[inline]
 fn lerp_table(t: &[f32], u: f32) -> f32 {
-    let i = (u as usize).min(TABLE_SIZE - 1);
+    // An i32 cast is one instruction plus a saturation check; usize casts cost more on x86-64.
+    let i = (u as i32).clamp(0, TABLE_SIZE as i32 - 1) as usize;
     let f = u - i as f32;
     match (t.get(i), t.get(i + 1)) {
         (Some(&a), Some(&b)) => a + f * (b - a),

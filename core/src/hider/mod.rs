@@ -490,10 +490,10 @@ impl BucketHider {
                     &mut sc.wx[..cols]
                 };
                 for (k, v) in wx.iter_mut().enumerate() {
-                    *v = table.separable_weight(x - (mx + (xlo + k) as f32 + 0.5), 0.0);
+                    *v = table.weight_x(x - (mx + (xlo + k) as f32 + 0.5));
                 }
                 for j in ylo..=yhi {
-                    let wy = table.separable_weight(0.0, y - (my + j as f32 + 0.5));
+                    let wy = table.weight_y(y - (my + j as f32 + 0.5));
                     if wy == 0.0 {
                         continue;
                     }
