@@ -201,6 +201,11 @@ impl BucketHider {
     }
     /// Starts a bucket covering pixels `x0..x1, y0..y1` (the sample region is that rectangle
     /// grown by the filter radius).
+    ///
+    /// The sampling layout (strata, margin, transparency lists, second depths) is fixed here;
+    /// pass the same `cfg` to [`BucketHider::sample`] and [`BucketHider::resolve`].
+    /// Buffers are cleared and resized, never shrunk: after the first bucket of a given size
+    /// nothing is allocated.
     pub fn begin(&mut self, cfg: &HiderConfig, x0: u32, y0: u32, x1: u32, y1: u32) {
         (self.x0, self.y0, self.x1, self.y1) = (x0, y0, x1.max(x0), y1.max(y0));
         let (mx, my) = sample_margin(&cfg.filter);
@@ -254,6 +259,12 @@ impl BucketHider {
         self.points.clear();
     }
     /// Samples a shaded grid.
+    ///
+    /// Each visible micropolygon is split along its (iu,iv)–(iu+1,iv+1) diagonal into two
+    /// triangles; samples inside (top-left fill rule, so shared edges count once) and within
+    /// `near..=far` are hits, with depth and (smooth) colour interpolated barycentrically.
+    /// Micropolygons with a non-finite corner and grids whose arrays disagree with `nu × nv`
+    /// are skipped (the latter with a warning); an empty `oi` means opaque.
     pub fn sample(&mut self, cfg: &HiderConfig, grid: &ShadedGrid) {
         if self.strata_w == 0 || self.strata_h == 0 || grid.nu == 0 || grid.nv == 0 {
             return;
@@ -406,6 +417,14 @@ impl BucketHider {
         }
     }
     /// Filters the bucket's pixels into `out`.
+    ///
+    /// Each pixel is Σ weight·sample / Σ weight over the samples within the filter radius of
+    /// its centre (premultiplied RGBA; alpha = coverage·opacity; negative-lobed filters may
+    /// ring slightly outside [0, 1], unclamped). A point filter, or weights that sum to nothing,
+    /// gives the plain mean of the pixel's own samples. z follows `cfg.depth_filter` over the
+    /// pixel's own samples: a sample's depth is its nearest opaque hit (mattes included;
+    /// semi-transparent layers give no depth); Max and Average use only samples that hit;
+    /// Midpoint is the mean of the nearest two opaque depths, infinite when there is no second.
     pub fn resolve(&mut self, cfg: &HiderConfig, out: &mut BucketPixels) {
         out.x0 = self.x0;
         out.y0 = self.y0;
@@ -443,10 +462,12 @@ impl BucketHider {
                 let f = Filter { kind: FilterKind::CatmullRom, ..filter };
                 self.filter_pixels(samples, cfg.depth_filter, out, Some(&|dx, dy| f.weight(dx, dy)), radius);
             }
-            _ => {
+            _ if filter.kind == FilterKind::Disk => {
                 let f = Filter { kind: FilterKind::Disk, ..filter };
-                let f = if filter.kind == FilterKind::Disk { f } else { filter };
                 self.filter_pixels(samples, cfg.depth_filter, out, Some(&|dx, dy| f.weight(dx, dy)), radius);
+            }
+            _ => {
+                self.filter_pixels(samples, cfg.depth_filter, out, Some(&|dx, dy| filter.weight(dx, dy)), radius);
             }
         }
     }
