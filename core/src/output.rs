@@ -139,7 +139,11 @@ impl Quantize {
 pub fn format_for(driver: &str, path: &Path) -> ImageFormat {
     match driver.to_ascii_lowercase().as_str() {
         "file" | "tiff" => ImageFormat::Tiff,
-        "png" | "framebuffer" => ImageFormat::Png,
+        "png" => ImageFormat::Png,
+        "framebuffer" => {
+            tracing::info!(path = %path.display(), "Display \"framebuffer\": no window here, writing a PNG file");
+            ImageFormat::Png
+        }
         "exr" | "openexr" => ImageFormat::ExrHalf,
         _ => {
             let extension = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
@@ -149,6 +153,17 @@ pub fn format_for(driver: &str, path: &Path) -> ImageFormat {
                 _ => ImageFormat::Tiff,
             }
         }
+    }
+}
+
+/// The file a Display writes: its name, with ".png" appended for the "framebuffer" driver when
+/// the name has no extension (framebuffer names are window titles, not file names).
+pub fn display_path(name: &str, driver: &str) -> PathBuf {
+    let path = PathBuf::from(name);
+    if driver.eq_ignore_ascii_case("framebuffer") && path.extension().is_none() {
+        PathBuf::from(format!("{name}.png"))
+    } else {
+        path
     }
 }
 
@@ -486,6 +501,9 @@ mod tests {
         assert_eq!(format_for_display("openexr", &p("a.exr"), &float), ImageFormat::ExrFloat);
         assert_eq!(format_for_display("openexr", &p("a.exr"), &ParamList::default()), ImageFormat::ExrHalf);
         assert_eq!(format_for_display("png", &p("a.png"), &float), ImageFormat::Png);
+        assert_eq!(display_path("teapot", "framebuffer"), p("teapot.png"));
+        assert_eq!(display_path("out/teapot.png", "framebuffer"), p("out/teapot.png"));
+        assert_eq!(display_path("teapot", "file"), p("teapot"));
         assert_eq!(parse_display_mode("RGBA"), Some(DisplayMode::Rgba));
         assert_eq!(parse_display_mode("rgbaz"), Some(DisplayMode::Rgbaz));
         assert_eq!(parse_display_mode("cmyk"), None);

@@ -252,6 +252,10 @@ impl Light {
 /// `orthographic` selects the viewing vector I (camera rays along +z instead of through P).
 ///
 /// Uses RISpec's specular exponent `1/roughness`; see [`shade_grid_with`] for Aqsis's.
+///
+/// `N` is faceforwarded against I with `Ng` as the reference (RSL's default), so the dicer must
+/// orient `n` and `ng` consistently: a shading normal opposite to its geometric normal ends up
+/// facing away from the viewer, as in any RenderMan renderer.
 pub fn shade_grid(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Light], orthographic: bool) {
     shade_grid_with(grid, surface, lights, orthographic, &ShadeOptions::default());
 }
