@@ -195,7 +195,9 @@ impl SurfaceShader {
 
 impl Light {
     /// Builds a light from its RIB name and parameters; `shader_to_camera` maps the light's
-    /// shader space (the current transform at LightSource) to camera space.
+    /// shader space (the current transform at LightSource) to camera space. `shadowspot` is
+    /// accepted as an unshadowed `spotlight` (its shadow parameters ignored) until shadow maps
+    /// exist.
     /// Unknown names are an `Err(message)`. Parameters the light does not declare, or with the
     /// wrong type, are ignored with a `tracing` warning.
     pub fn from_request(name: &str, params: &ParamList, shader_to_camera: &Mat4) -> Result<Light, String> {
@@ -203,10 +205,21 @@ impl Light {
             "ambientlight" => LightKind::Ambient,
             "distantlight" => LightKind::Distant,
             "pointlight" => LightKind::Point,
-            "spotlight" => LightKind::Spot,
+            "spotlight" | "shadowspot" => LightKind::Spot,
             _ => return Err(format!("unknown light shader \"{name}\"")),
         };
         let mut reader = ParamReader::new(name, params);
+        if name == "shadowspot" {
+            // Aqsis's shadowspot is spotlight times (1 - shadow(shadowname, Ps)); with no shadow
+            // maps yet it is exactly an unshadowed spotlight.
+            tracing::warn!("shadowspot: shadow maps are not supported yet; lighting as an unshadowed spotlight");
+            let mut ignored_name = String::new();
+            reader.string("shadowname", &mut ignored_name);
+            for shadow_param in ["blur", "samples", "bias", "width"] {
+                let mut ignored = 0.0;
+                reader.float(shadow_param, &mut ignored);
+            }
+        }
         let mut intensity = 1.0;
         let mut color = [1.0; 3];
         let mut from = [0.0; 3];

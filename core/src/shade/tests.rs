@@ -382,3 +382,14 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn shadowspot_lights_as_an_unshadowed_spotlight() {
+    let shadow = vec![
+        Param { name: "shadowname".into(), decl: decl(Type::String), value: ParamValue::Str(vec!["shad1.shad".into()]) },
+        float_param("blur", 0.008),
+        float_param("coneangle", 0.35),
+    ];
+    let l = light("shadowspot", shadow);
+    assert_eq!((l.kind, l.cone_angle), (LightKind::Spot, 0.35));
+}
