@@ -206,7 +206,12 @@ pub fn apply_exposure_and_background(img: &mut FrameImage, exposure: Exposure, b
         return;
     }
     let gain = exposure.gain;
-    let inverse_gamma = 1.0 / exposure.gamma;
+    let inverse_gamma = if exposure.gamma > 0.0 && exposure.gamma.is_finite() {
+        1.0 / exposure.gamma
+    } else {
+        tracing::warn!(gamma = exposure.gamma, "Exposure gamma must be positive: using 1");
+        1.0
+    };
     for pixel in &mut img.rgba {
         for c in &mut pixel[..3] {
             *c = if inverse_gamma == 1.0 { *c * gain } else { (*c * gain).max(0.0).powf(inverse_gamma) };
@@ -516,6 +521,9 @@ mod tests {
         assert_eq!(img.rgba[0], [0.5, 1.0, -1.0, 0.5]);
         apply_exposure_and_background(&mut img, Exposure { gain: 0.5, gamma: 2.0 }, None);
         assert_eq!(img.rgba[0], [0.5, 0.5f32.sqrt(), 0.0, 0.5]);
+        // A non-positive gamma is ignored rather than producing NaN or infinities.
+        apply_exposure_and_background(&mut img, Exposure { gain: 2.0, gamma: 0.0 }, None);
+        assert_eq!(img.rgba[0], [1.0, 2.0 * 0.5f32.sqrt(), 0.0, 0.5]);
     }
 
     #[test]
