@@ -139,7 +139,11 @@ impl Quantize {
 pub fn format_for(driver: &str, path: &Path) -> ImageFormat {
     match driver.to_ascii_lowercase().as_str() {
         "file" | "tiff" => ImageFormat::Tiff,
-        "png" | "framebuffer" => ImageFormat::Png,
+        "png" => ImageFormat::Png,
+        "framebuffer" => {
+            tracing::info!(path = %path.display(), "Display \"framebuffer\": no window here, writing a PNG file");
+            ImageFormat::Png
+        }
         "exr" | "openexr" => ImageFormat::ExrHalf,
         _ => {
             let extension = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
@@ -149,6 +153,17 @@ pub fn format_for(driver: &str, path: &Path) -> ImageFormat {
                 _ => ImageFormat::Tiff,
             }
         }
+    }
+}
+
+/// The file a Display writes: its name, with ".png" appended for the "framebuffer" driver when
+/// the name has no extension (framebuffer names are window titles, not file names).
+pub fn display_path(name: &str, driver: &str) -> PathBuf {
+    let path = PathBuf::from(name);
+    if driver.eq_ignore_ascii_case("framebuffer") && path.extension().is_none() {
+        PathBuf::from(format!("{name}.png"))
+    } else {
+        path
     }
 }
 
@@ -191,7 +206,12 @@ pub fn apply_exposure_and_background(img: &mut FrameImage, exposure: Exposure, b
         return;
     }
     let gain = exposure.gain;
-    let inverse_gamma = 1.0 / exposure.gamma;
+    let inverse_gamma = if exposure.gamma > 0.0 && exposure.gamma.is_finite() {
+        1.0 / exposure.gamma
+    } else {
+        tracing::warn!(gamma = exposure.gamma, "Exposure gamma must be positive: using 1");
+        1.0
+    };
     for pixel in &mut img.rgba {
         for c in &mut pixel[..3] {
             *c = if inverse_gamma == 1.0 { *c * gain } else { (*c * gain).max(0.0).powf(inverse_gamma) };
@@ -486,6 +506,9 @@ mod tests {
         assert_eq!(format_for_display("openexr", &p("a.exr"), &float), ImageFormat::ExrFloat);
         assert_eq!(format_for_display("openexr", &p("a.exr"), &ParamList::default()), ImageFormat::ExrHalf);
         assert_eq!(format_for_display("png", &p("a.png"), &float), ImageFormat::Png);
+        assert_eq!(display_path("teapot", "framebuffer"), p("teapot.png"));
+        assert_eq!(display_path("out/teapot.png", "framebuffer"), p("out/teapot.png"));
+        assert_eq!(display_path("teapot", "file"), p("teapot"));
         assert_eq!(parse_display_mode("RGBA"), Some(DisplayMode::Rgba));
         assert_eq!(parse_display_mode("rgbaz"), Some(DisplayMode::Rgbaz));
         assert_eq!(parse_display_mode("cmyk"), None);
@@ -498,6 +521,9 @@ mod tests {
         assert_eq!(img.rgba[0], [0.5, 1.0, -1.0, 0.5]);
         apply_exposure_and_background(&mut img, Exposure { gain: 0.5, gamma: 2.0 }, None);
         assert_eq!(img.rgba[0], [0.5, 0.5f32.sqrt(), 0.0, 0.5]);
+        // A non-positive gamma is ignored rather than producing NaN or infinities.
+        apply_exposure_and_background(&mut img, Exposure { gain: 2.0, gamma: 0.0 }, None);
+        assert_eq!(img.rgba[0], [1.0, 2.0 * 0.5f32.sqrt(), 0.0, 0.5]);
     }
 
     #[test]
