@@ -1,0 +1,290 @@
+//! End-to-end farm tests with real processes on 127.0.0.1 (`reyes master`, `reyes worker`,
+//! `reyes submit`...).
+//!
+//! Tests marked `#[ignore = "needs the renderer ..."]` compare the farm's output with `reyes render`
+//! and so need the scene front end, the renderer and the `render` command (the lead's part). Run
+//! them with `cargo test -p reyes-cli --test farm -- --include-ignored` once those have landed.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const REYES: &str = env!("CARGO_BIN_EXE_reyes");
+
+fn scene(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes/farm").join(name)
+}
+
+/// A child process killed when dropped.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+struct Master {
+    proc: Proc,
+    url: String,
+    data: PathBuf,
+    token: Option<String>,
+}
+
+fn start_master(data: &Path, token: Option<&str>) -> Master {
+    let addr_file = data.join("addr");
+    let _ = std::fs::remove_file(&addr_file);
+    let mut cmd = Command::new(REYES);
+    cmd.args(["master", "--listen", "127.0.0.1:0", "--lease-timeout", "2", "--addr-file"]).arg(&addr_file).arg("--data-dir").arg(data.join("master")).env_remove("REYES_TOKEN").stdout(Stdio::null()).stderr(Stdio::null());
+    if let Some(t) = token {
+        cmd.args(["--token", t]);
+    }
+    let proc = Proc(cmd.spawn().unwrap());
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let addr = loop {
+        if let Ok(a) = std::fs::read_to_string(&addr_file) {
+            break a;
+        }
+        assert!(Instant::now() < deadline, "master did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    Master { proc, url: format!("http://{addr}"), data: data.to_path_buf(), token: token.map(String::from) }
+}
+
+impl Master {
+    fn cmd(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(REYES);
+        c.args(args).env("REYES_MASTER", &self.url).env_remove("REYES_TOKEN");
+        if let Some(t) = &self.token {
+            c.env("REYES_TOKEN", t);
+        }
+        c
+    }
+    fn run(&self, args: &[&str]) -> Output {
+        self.cmd(args).current_dir(&self.data).output().unwrap()
+    }
+    fn worker(&self, name: &str, extra: &[&str]) -> Proc {
+        let mut args = vec!["worker", "--threads", "1", "--name", name];
+        args.extend_from_slice(extra);
+        Proc(self.cmd(&args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap())
+    }
+    fn submit(&self, scene: &Path, extra: &[&str]) -> String {
+        let mut args = vec!["submit", scene.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let out = self.run(&args);
+        assert!(out.status.success(), "submit failed: {}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).lines().next().unwrap_or_default().trim().to_string()
+    }
+    fn job(&self, id: &str) -> String {
+        String::from_utf8_lossy(&self.run(&["job", id]).stdout).into_owned()
+    }
+    fn wait_state(&self, id: &str, state: &str, within: Duration) -> String {
+        let deadline = Instant::now() + within;
+        loop {
+            let j = self.job(id);
+            if j.lines().next().is_some_and(|l| l.contains(&format!("  {state}  "))) {
+                return j;
+            }
+            assert!(Instant::now() < deadline, "job {id} never became {state}:\n{j}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    fn fetch(&self, id: &str, out: &Path) {
+        let o = self.run(&["fetch", id, "-o", out.to_str().unwrap()]);
+        assert!(o.status.success(), "fetch failed: {}", String::from_utf8_lossy(&o.stderr));
+    }
+}
+
+/// `reyes render scene -o out` (the single-process reference).
+fn render_reference(scene: &Path, out: &Path) -> Vec<u8> {
+    let o = Command::new(REYES).arg("render").arg(scene).arg("-o").arg(out).output().unwrap();
+    assert!(o.status.success(), "reyes render failed: {}", String::from_utf8_lossy(&o.stderr));
+    std::fs::read(out).unwrap()
+}
+
+/// Bucket counts per worker from `reyes job` ("worker NAME: N buckets").
+fn buckets_per_worker(job: &str) -> Vec<(String, u64)> {
+    job.lines()
+        .filter_map(|l| {
+            let rest = l.trim().strip_prefix("worker ")?;
+            let (name, n) = rest.split_once(": ")?;
+            Some((name.to_string(), n.strip_suffix(" buckets")?.parse().ok()?))
+        })
+        .collect()
+}
+
+fn stat(job: &str, key: &str) -> u64 {
+    job.split_whitespace().collect::<Vec<_>>().windows(2).find(|w| w[0] == key).and_then(|w| w[1].parse().ok()).unwrap_or(0)
+}
+
+/// Junk bytes from `reyes job` ("junk: P primitives, G grids, B bytes; ...").
+fn junk_bytes(job: &str) -> u64 {
+    job.lines().find_map(|l| l.trim().strip_prefix("junk: ")).and_then(|l| l.split(", ").nth(2)).and_then(|b| b.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap_or(0)
+}
+
+/// The spheres scene is 160×120 in 16-pixel buckets.
+const SPHERES_BUCKETS: u64 = 10 * 8;
+
+#[test]
+fn a_wrong_token_is_refused_by_clients_and_workers() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = start_master(dir.path(), Some("right"));
+    let out = Command::new(REYES).args(["jobs", "--master", &m.url, "--token", "wrong"]).env_remove("REYES_TOKEN").output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unauthenticated"), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(REYES).args(["jobs", "--master", &m.url]).env_remove("REYES_TOKEN").output().unwrap();
+    assert!(!out.status.success(), "a missing token must be refused too");
+    // A worker with the wrong token gives up at once instead of retrying forever.
+    let mut w = Command::new(REYES).args(["worker", "--master", &m.url, "--token", "wrong", "--threads", "1"]).env_remove("REYES_TOKEN").stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let status = loop {
+        if let Some(s) = w.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "worker kept running with a wrong token");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(!status.success());
+    let mut err = String::new();
+    w.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    assert!(err.contains("refused") || err.contains("nauthenticated"), "{err}");
+    let ok = m.run(&["jobs"]);
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+}
+
+#[test]
+#[ignore = "needs the RIB front end (lead) to report parse errors with locations"]
+fn a_bad_rib_is_refused_with_its_location() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = start_master(dir.path(), None);
+    let out = m.run(&["submit", scene("bad.rib").to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("invalid argument"), "{err}");
+    // file:line:col, relative to the scene folder.
+    let loc = err.split("bad.rib:").nth(1).unwrap_or_else(|| panic!("no location in {err}"));
+    let mut parts = loc.split(':');
+    assert!(parts.next().is_some_and(|l| l.parse::<u32>().is_ok()), "{err}");
+    assert!(parts.next().is_some_and(|c| c.parse::<u32>().is_ok()), "{err}");
+}
+
+#[test]
+#[ignore = "needs the renderer and `reyes render` (lead)"]
+fn farm_output_is_byte_identical_to_render_for_1_2_and_5_workers() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
+    for n in [1usize, 2, 5] {
+        let m = start_master(&dir.path().join(format!("n{n}")), None);
+        std::fs::create_dir_all(&m.data).unwrap();
+        let _workers: Vec<Proc> = (0..n).map(|k| m.worker(&format!("w{k}"), &[])).collect();
+        let out = dir.path().join(format!("farm{n}.tif"));
+        let o = m.run(&["submit", scene("spheres.rib").to_str().unwrap(), "--wait", "-o", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(std::fs::read(&out).unwrap() == reference, "{n} workers: output differs from reyes render");
+        let job = m.job("job-1");
+        let counts = buckets_per_worker(&job);
+        assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), SPHERES_BUCKETS, "{job}");
+        assert!(junk_bytes(&job) > 0, "large primitives must spill into later buckets: {job}");
+    }
+}
+
+#[test]
+#[ignore = "needs the renderer and `reyes render` (lead)"]
+fn a_worker_killed_mid_job_is_replaced_and_the_output_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
+    // Three reproducible kill points (after INIT, mid-PRIMS, after JUNK before RESULT) and one
+    // real SIGKILL while rendering.
+    let kills: [&[&str]; 4] = [&["--die-after-init"], &["--die-after-prims", "2"], &["--die-after-junk", "1", "--junk-batch-kib", "1"], &[]];
+    for (k, flags) in kills.iter().enumerate() {
+        let m = start_master(&dir.path().join(format!("k{k}")), None);
+        std::fs::create_dir_all(&m.data).unwrap();
+        let mut doomed = m.worker("doomed", flags);
+        let id = m.submit(&scene("spheres.rib"), &[]);
+        if flags.is_empty() {
+            // Let it get going, then SIGKILL it.
+            let deadline = Instant::now() + Duration::from_secs(20);
+            while !m.job(&id).contains("worker doomed") {
+                assert!(Instant::now() < deadline);
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            doomed.0.kill().unwrap();
+        } else {
+            let s = doomed.0.wait().unwrap();
+            assert_eq!(s.code(), Some(137), "the crash hook fired");
+        }
+        let _rescue = m.worker("rescue", &[]);
+        let job = m.wait_state(&id, "done", Duration::from_secs(60));
+        let out = dir.path().join(format!("k{k}.tif"));
+        m.fetch(&id, &out);
+        assert!(std::fs::read(&out).unwrap() == reference, "kill {flags:?}: output differs");
+        let counts = buckets_per_worker(&job);
+        assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), SPHERES_BUCKETS, "no bucket counted twice: {job}");
+        assert!(stat(&job, "re-issued") >= 1 || flags.is_empty(), "{job}");
+    }
+}
+
+#[test]
+#[ignore = "needs the renderer (lead)"]
+fn a_worker_joining_mid_job_gets_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = start_master(dir.path(), None);
+    let _first = m.worker("first", &[]);
+    let id = m.submit(&scene("spheres.rib"), &[]);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !m.job(&id).contains("worker first") {
+        assert!(Instant::now() < deadline);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _late = m.worker("late", &[]);
+    let job = m.wait_state(&id, "done", Duration::from_secs(60));
+    let counts = buckets_per_worker(&job);
+    assert!(counts.iter().any(|(n, b)| n == "late" && *b > 0), "the late worker got no bucket: {job}");
+}
+
+#[test]
+#[ignore = "needs the renderer (lead)"]
+fn cancel_stops_the_workers_within_a_second() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = start_master(dir.path(), None);
+    let _w: Vec<Proc> = (0..2).map(|k| m.worker(&format!("w{k}"), &[])).collect();
+    let id = m.submit(&scene("spheres.rib"), &[]);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !m.job(&id).contains("buckets") || !m.job(&id).contains("worker ") {
+        assert!(Instant::now() < deadline);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let out = m.run(&["cancel", &id]);
+    assert!(out.status.success());
+    let t0 = Instant::now();
+    // Within a second every worker holds no lease.
+    loop {
+        let ws = String::from_utf8_lossy(&m.run(&["workers"]).stdout).into_owned();
+        let busy = ws.lines().skip(1).any(|l| l.split_whitespace().nth(4).is_some_and(|n| n != "0"));
+        if !busy {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(1), "workers still hold leases:\n{ws}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(m.job(&id).contains("cancelled"));
+}
+
+#[test]
+#[ignore = "needs the scene front end and renderer (lead)"]
+fn a_restarted_master_renders_its_queued_job() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
+    let m = start_master(dir.path(), None);
+    let id = m.submit(&scene("spheres.rib"), &[]);
+    drop(m); // SIGKILL, with the job queued
+    let m = start_master(dir.path(), None);
+    let _w = m.worker("w", &[]);
+    m.wait_state(&id, "done", Duration::from_secs(60));
+    let out = dir.path().join("restarted.tif");
+    m.fetch(&id, &out);
+    assert!(std::fs::read(&out).unwrap() == reference);
+    drop(m.proc);
+}
