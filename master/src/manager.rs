@@ -86,6 +86,7 @@ struct WorkerSlot {
     buckets_done: u64,
     last_seen_ms: u64,
     draining: bool,
+    peak_rss_bytes: u64,
 }
 
 #[derive(Debug)]
@@ -446,6 +447,7 @@ impl Manager {
                 wall_ms,
                 micropolygons: stats.micropolygons,
                 render_ms: stats.render_ms,
+                worker_peak_rss_bytes: stats.worker_peak_rss_bytes,
             }),
         })
     }
@@ -674,7 +676,7 @@ impl Manager {
         tracing::info!(worker = id.0, name = %desc.name, slots, max_leases, "worker registered");
         self.workers.insert(
             id,
-            WorkerSlot { desc, max_leases, pending_asks: 0, leases: BTreeSet::new(), inited_task: None, outbox: VecDeque::new(), notify: notify.clone(), buckets_done: 0, last_seen_ms: now_ms, draining: false },
+            WorkerSlot { desc, max_leases, pending_asks: 0, leases: BTreeSet::new(), inited_task: None, outbox: VecDeque::new(), notify: notify.clone(), buckets_done: 0, last_seen_ms: now_ms, draining: false, peak_rss_bytes: 0 },
         );
         let registered = pb::Registered { worker_id: id.0, heartbeat_interval_ms: (self.cfg.lease_ttl_ms / 4).clamp(50, 5000), max_leases };
         Ok((id, registered, notify))
@@ -714,7 +716,11 @@ impl Manager {
         self.touch(w, now_ms);
         match m {
             Msg::Register(_) => tracing::warn!(worker = w.0, "second Register ignored"),
-            Msg::Heartbeat(_) => {}
+            Msg::Heartbeat(h) => {
+                if let Some(s) = self.workers.get_mut(&w) {
+                    s.peak_rss_bytes = s.peak_rss_bytes.max(h.peak_rss_bytes);
+                }
+            }
             Msg::Drain(_) => {
                 if let Some(s) = self.workers.get_mut(&w) {
                     s.draining = true;
@@ -843,13 +849,14 @@ impl Manager {
         a.assembly.add(&pixels);
         let (job, frame, st) = (a.job.clone(), a.frame, a.sched.stats());
         let finished = a.sched.is_finished();
-        let name = match self.workers.get_mut(&w) {
+        let (name, rss) = match self.workers.get_mut(&w) {
             Some(s) => {
                 s.leases.remove(&(l.task, LeaseId(l.lease)));
                 s.buckets_done += 1;
-                s.desc.name.clone()
+                s.peak_rss_bytes = s.peak_rss_bytes.max(res.peak_rss_bytes);
+                (s.desc.name.clone(), s.peak_rss_bytes)
             }
-            None => String::new(),
+            None => (String::new(), 0),
         };
         let render_stats: Option<reyes_core::render::RenderStats> = postcard::from_bytes(&res.stats).ok();
         let mut progress = None;
@@ -858,6 +865,7 @@ impl Manager {
             *s.buckets_per_worker.entry(name.clone()).or_insert(0) += 1;
             s.buckets_done += 1;
             s.render_ms += res.render_ms;
+            s.worker_peak_rss_bytes = s.worker_peak_rss_bytes.max(rss);
             if let Some(rs) = render_stats {
                 s.micropolygons += rs.micropolygons;
             }
@@ -930,6 +938,7 @@ impl Manager {
                 build_version: s.desc.build_version.clone(),
                 address: s.desc.address.clone(),
                 idle_ms: now_ms.saturating_sub(s.last_seen_ms),
+                peak_rss_bytes: s.peak_rss_bytes,
             })
             .collect()
     }

@@ -42,6 +42,7 @@ impl StoredState {
 
 /// Per-job counters (see `JobStats` in the proto).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct StoredStats {
     /// Items sent in PRIMS.
     pub prims_sent: u64,
@@ -71,6 +72,8 @@ pub struct StoredStats {
     pub micropolygons: u64,
     /// Worker render time (ms).
     pub render_ms: u64,
+    /// Largest worker peak RSS seen while rendering this job (bytes).
+    pub worker_peak_rss_bytes: u64,
 }
 
 /// One job as stored.

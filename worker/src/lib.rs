@@ -80,6 +80,17 @@ pub fn total_memory_bytes() -> u64 {
         .unwrap_or(0)
 }
 
+/// Peak resident set size of this process (`VmHWM` in `/proc/self/status`; 0 when unknown).
+pub fn peak_rss_bytes() -> u64 {
+    let Ok(status) = std::fs::read_to_string("/proc/self/status") else { return 0 };
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map(|kb| kb * 1024)
+        .unwrap_or(0)
+}
+
 /// Worker failures.
 #[derive(Debug, thiserror::Error)]
 pub enum WorkerError {
@@ -247,7 +258,7 @@ fn render(job: RenderJob) {
         None
     } else {
         match (postcard::to_allocvec(&px), postcard::to_allocvec(&stats)) {
-            (Ok(p), Ok(s)) => Some(pb::Result { lease: Some(lease), pixels: Bytes::from(p), stats: Bytes::from(s), render_ms: t0.elapsed().as_millis() as u64 }),
+            (Ok(p), Ok(s)) => Some(pb::Result { lease: Some(lease), pixels: Bytes::from(p), stats: Bytes::from(s), render_ms: t0.elapsed().as_millis() as u64, peak_rss_bytes: peak_rss_bytes() }),
             _ => None,
         }
     };
@@ -413,7 +424,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                 }
             },
             _ = heartbeat.tick() => {
-                send(Msg2::Heartbeat(pb::Heartbeat { busy_slots: running })).await?;
+                send(Msg2::Heartbeat(pb::Heartbeat { busy_slots: running, peak_rss_bytes: peak_rss_bytes() })).await?;
             }
             _ = stop.cancelled(), if !draining => {
                 tracing::info!(held = held.len(), "draining: finishing held buckets");

@@ -206,6 +206,7 @@ pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
         writeln!(out, "  junk: {} primitives, {} grids, {} bytes; committed {}, discarded {}", s.junk_prims, s.junk_grids, s.junk_bytes, s.junk_committed, s.junk_discarded)?;
         writeln!(out, "  buckets re-issued {}  fenced messages {}", s.buckets_reissued, s.fenced)?;
         writeln!(out, "  master cpu {} ms  wall {} ms  worker render {} ms  micropolygons {}", s.master_cpu_ms, s.wall_ms, s.render_ms, s.micropolygons)?;
+        writeln!(out, "  worker peak rss {} MiB", s.worker_peak_rss_bytes / (1 << 20))?;
         for w in &s.buckets_per_worker {
             writeln!(out, "  worker {}: {} buckets", w.worker, w.buckets)?;
         }
@@ -246,9 +247,9 @@ pub async fn watch(c: &mut Client, id: &str, out: &mut impl Write) -> Result<pb:
 /// One line per worker.
 pub async fn print_workers(c: &mut Client, out: &mut impl Write) -> Result<()> {
     let ws = c.list_workers(unary(pb::ListWorkersRequest {})).await.map_err(status_error)?.into_inner().workers;
-    writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8}  ADDRESS", "ID", "NAME", "CORES", "SLOTS", "LEASES", "BUCKETS")?;
+    writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  ADDRESS", "ID", "NAME", "CORES", "SLOTS", "LEASES", "BUCKETS", "PEAK_MB")?;
     for w in ws {
-        writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8}  {}", w.id, w.name, w.cores, w.slots, w.leases, w.buckets_done, w.address)?;
+        writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  {}", w.id, w.name, w.cores, w.slots, w.leases, w.buckets_done, w.peak_rss_bytes >> 20, w.address)?;
     }
     Ok(())
 }

@@ -84,7 +84,7 @@ fn pixels(x0: u32, y0: u32) -> BucketPixels {
 }
 
 fn result(l: pb::LeaseRef) -> In {
-    In::Result(pb::Result { lease: Some(l), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1 })
+    In::Result(pb::Result { lease: Some(l), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 })
 }
 
 #[test]
@@ -135,7 +135,7 @@ fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
     }
     let junk = pb::Junk { lease: Some(l0), items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b") }] };
     m.on_message(w, In::Junk(junk), None, 3);
-    m.on_message(w, In::Result(pb::Result { lease: Some(l0), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1 }), Some(pixels(0, 0)), 4);
+    m.on_message(w, In::Result(pb::Result { lease: Some(l0), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 }), Some(pixels(0, 0)), 4);
 
     // The second credit now gets B(1,0) (ties on i+j go row first), INIT not repeated.
     let out = m.take_outbox(w);
@@ -201,7 +201,7 @@ fn a_silent_lease_expires_and_its_worker_is_told() {
     m.on_message(w, In::AskBucket(pb::AskBucket {}), None, now);
     let l = lease_of(&m.take_outbox(w))[0].0;
     // A heartbeat inside the timeout keeps it.
-    m.on_message(w, In::Heartbeat(pb::Heartbeat { busy_slots: 1 }), None, now + 900);
+    m.on_message(w, In::Heartbeat(pb::Heartbeat { busy_slots: 1, peak_rss_bytes: 1 }), None, now + 900);
     m.expire(now + 1500);
     assert!(m.take_outbox(w).is_empty());
     m.expire(now + 2000);
