@@ -72,23 +72,17 @@ pub fn default_name() -> String {
 
 /// Total memory from `/proc/meminfo` (0 when unknown).
 pub fn total_memory_bytes() -> u64 {
-    let Ok(info) = std::fs::read_to_string("/proc/meminfo") else { return 0 };
-    info.lines()
-        .find_map(|l| l.strip_prefix("MemTotal:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-        .map(|kb| kb * 1024)
-        .unwrap_or(0)
+    std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| kib_field(&t, "MemTotal:")).unwrap_or(0)
+}
+
+/// A `Key:   1234 kB` field of a /proc text file, in bytes.
+pub fn kib_field(text: &str, key: &str) -> Option<u64> {
+    text.lines().find_map(|l| l.strip_prefix(key)).and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok()).map(|kb| kb * 1024)
 }
 
 /// Peak resident set size of this process (`VmHWM` in `/proc/self/status`; 0 when unknown).
 pub fn peak_rss_bytes() -> u64 {
-    let Ok(status) = std::fs::read_to_string("/proc/self/status") else { return 0 };
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-        .map(|kb| kb * 1024)
-        .unwrap_or(0)
+    std::fs::read_to_string("/proc/self/status").ok().and_then(|t| kib_field(&t, "VmHWM:")).unwrap_or(0)
 }
 
 /// Worker failures.
@@ -456,4 +450,24 @@ where
         send(Msg2::AskBucket(pb::AskBucket {})).await?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn proc_kib_fields_are_read_in_bytes() {
+        let status = "Name:\treyes\nVmPeak:\t  200 kB\nVmHWM:\t    1536 kB\n";
+        assert_eq!(kib_field(status, "VmHWM:"), Some(1536 * 1024));
+        assert_eq!(kib_field(status, "VmRSS:"), None);
+        assert!(peak_rss_bytes() > 0, "this test process has a resident set");
+    }
+
+    #[test]
+    fn refusals_are_final_and_transport_errors_are_retried() {
+        assert!(matches!(classify(tonic::Status::unauthenticated("x")), WorkerError::Refused(_)));
+        assert!(matches!(classify(tonic::Status::failed_precondition("build")), WorkerError::Refused(_)));
+        assert!(matches!(classify(tonic::Status::unavailable("down")), WorkerError::Stream(_)));
+    }
 }
