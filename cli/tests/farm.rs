@@ -1,9 +1,9 @@
 //! End-to-end farm tests with real processes on 127.0.0.1 (`reyes master`, `reyes worker`,
 //! `reyes submit`...).
 //!
-//! Tests marked `#[ignore = "needs the renderer ..."]` compare the farm's output with `reyes render`
-//! and so need the scene front end, the renderer and the `render` command (the lead's part). Run
-//! them with `cargo test -p reyes-cli --test farm -- --include-ignored` once those have landed.
+//! The scenes are in `tests/scenes/farm/`: `spheres.rib` (160×120, 80 buckets, large primitives
+//! that spill right and down, an archive to upload), `spheres_big.rib` (the same, slow enough to
+//! cancel or join mid-job) and `bad.rib` (a located error).
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -155,7 +155,6 @@ fn a_wrong_token_is_refused_by_clients_and_workers() {
 }
 
 #[test]
-#[ignore = "needs the RIB front end (lead) to report parse errors with locations"]
 fn a_bad_rib_is_refused_with_its_location() {
     let dir = tempfile::tempdir().unwrap();
     let m = start_master(dir.path(), None);
@@ -166,12 +165,12 @@ fn a_bad_rib_is_refused_with_its_location() {
     // file:line:col, relative to the scene folder.
     let loc = err.split("bad.rib:").nth(1).unwrap_or_else(|| panic!("no location in {err}"));
     let mut parts = loc.split(':');
-    assert!(parts.next().is_some_and(|l| l.parse::<u32>().is_ok()), "{err}");
+    assert_eq!(parts.next().and_then(|l| l.parse::<u32>().ok()), Some(5), "{err}");
     assert!(parts.next().is_some_and(|c| c.parse::<u32>().is_ok()), "{err}");
+    assert!(!err.contains("/jobs/"), "the master's own paths must not leak: {err}");
 }
 
 #[test]
-#[ignore = "needs the renderer and `reyes render` (lead)"]
 fn farm_output_is_byte_identical_to_render_for_1_2_and_5_workers() {
     let dir = tempfile::tempdir().unwrap();
     let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
@@ -191,7 +190,6 @@ fn farm_output_is_byte_identical_to_render_for_1_2_and_5_workers() {
 }
 
 #[test]
-#[ignore = "needs the renderer and `reyes render` (lead)"]
 fn a_worker_killed_mid_job_is_replaced_and_the_output_is_unchanged() {
     let dir = tempfile::tempdir().unwrap();
     let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
@@ -227,12 +225,11 @@ fn a_worker_killed_mid_job_is_replaced_and_the_output_is_unchanged() {
 }
 
 #[test]
-#[ignore = "needs the renderer (lead)"]
 fn a_worker_joining_mid_job_gets_work() {
     let dir = tempfile::tempdir().unwrap();
     let m = start_master(dir.path(), None);
     let _first = m.worker("first", &[]);
-    let id = m.submit(&scene("spheres.rib"), &[]);
+    let id = m.submit(&scene("spheres_big.rib"), &[]);
     let deadline = Instant::now() + Duration::from_secs(30);
     while !m.job(&id).contains("worker first") {
         assert!(Instant::now() < deadline);
@@ -245,14 +242,13 @@ fn a_worker_joining_mid_job_gets_work() {
 }
 
 #[test]
-#[ignore = "needs the renderer (lead)"]
 fn cancel_stops_the_workers_within_a_second() {
     let dir = tempfile::tempdir().unwrap();
     let m = start_master(dir.path(), None);
     let _w: Vec<Proc> = (0..2).map(|k| m.worker(&format!("w{k}"), &[])).collect();
-    let id = m.submit(&scene("spheres.rib"), &[]);
+    let id = m.submit(&scene("spheres_big.rib"), &[]);
     let deadline = Instant::now() + Duration::from_secs(30);
-    while !m.job(&id).contains("buckets") || !m.job(&id).contains("worker ") {
+    while !m.job(&id).contains("worker ") {
         assert!(Instant::now() < deadline);
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -273,7 +269,6 @@ fn cancel_stops_the_workers_within_a_second() {
 }
 
 #[test]
-#[ignore = "needs the scene front end and renderer (lead)"]
 fn a_restarted_master_renders_its_queued_job() {
     let dir = tempfile::tempdir().unwrap();
     let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));

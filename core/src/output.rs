@@ -1,9 +1,17 @@
 //! From filtered pixels to files: Exposure, Imager "background", Quantize (with deterministic
 //! dither), and the display drivers (TIFF, PNG, EXR half/float; "framebuffer" → PNG).
 //!
-//! CONTRACT (helper E fills the bodies; keep the public signatures).
+//! Order (RISpec 3.2 §4.1.4): filtered premultiplied pixels → Imager "background" →
+//! Exposure → Quantize → display driver.
+//!
+//! Stored alpha conventions: TIFF and EXR keep premultiplied colour (TIFF tagged as associated
+//! alpha, as RenderMan writes it); PNG, whose specification says colour is not premultiplied,
+//! gets colour divided by alpha after quantization. EXR is a float format and ignores Quantize.
 
+use crate::rib::ParamList;
 use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// A whole frame's pixels after hiding and filtering (premultiplied linear RGBA, depth).
@@ -107,19 +115,646 @@ pub enum OutputError {
     },
 }
 
+impl Quantize {
+    /// `Quantize "rgba" 0 0 0 0`: float output, no quantization.
+    pub const FLOAT: Quantize = Quantize { one: 0, min: 0, max: 0, dither: 0.0 };
+    /// 16-bit quantization without dither: what integer-only formats (PNG) use for float output.
+    pub const SIXTEEN_BIT: Quantize = Quantize { one: 65535, min: 0, max: 65535, dither: 0.0 };
+
+    /// True when `one == 0`: values are written as floats.
+    pub fn is_float(&self) -> bool {
+        self.one == 0
+    }
+
+    /// True when the quantized values need more than 8 bits (`max > 255`).
+    pub fn is_wide(&self) -> bool {
+        self.max > 255
+    }
+}
+
 /// Picks a format from a display driver name and the file name's extension.
+///
+/// "file"/"tiff" → TIFF, "png" → PNG, "exr"/"openexr" → EXR half, "framebuffer" → PNG (there is
+/// no window to open); any other driver goes by the extension (.tif/.tiff/.png/.exr), else TIFF.
 pub fn format_for(driver: &str, path: &Path) -> ImageFormat {
-    let _ = (driver, path);
-    ImageFormat::Png
+    match driver.to_ascii_lowercase().as_str() {
+        "file" | "tiff" => ImageFormat::Tiff,
+        "png" | "framebuffer" => ImageFormat::Png,
+        "exr" | "openexr" => ImageFormat::ExrHalf,
+        _ => {
+            let extension = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+            match extension.as_deref() {
+                Some("png") => ImageFormat::Png,
+                Some("exr") => ImageFormat::ExrHalf,
+                _ => ImageFormat::Tiff,
+            }
+        }
+    }
+}
+
+/// [`format_for`], then EXR in full floats when the Display's parameters ask for it:
+/// `"string type" "float"` (PRMan's openexr driver) or `"string exrpixeltype" "float"` (Aqsis).
+pub fn format_for_display(driver: &str, path: &Path, params: &ParamList) -> ImageFormat {
+    let format = format_for(driver, path);
+    let wants_float = ["type", "exrpixeltype"].iter().any(|name| params.string(name).is_some_and(|v| v.eq_ignore_ascii_case("float")));
+    if format == ImageFormat::ExrHalf && wants_float { ImageFormat::ExrFloat } else { format }
+}
+
+/// Parses a Display mode string ("rgb", "rgba", "z", "a", "rgbaz"; case-insensitive).
+pub fn parse_display_mode(mode: &str) -> Option<DisplayMode> {
+    Some(match mode.to_ascii_lowercase().as_str() {
+        "rgb" => DisplayMode::Rgb,
+        "rgba" => DisplayMode::Rgba,
+        "z" => DisplayMode::Z,
+        "a" => DisplayMode::A,
+        "rgbaz" => DisplayMode::Rgbaz,
+        _ => return None,
+    })
 }
 
 /// Applies Exposure and Imager "background" (color under premultiplied pixels) in place.
+///
+/// RISpec order: the imager first (`Ci += (1 - alpha) * background; alpha = 1`, as the standard
+/// `background` imager does), then `c = (c * gain)^(1/gamma)` on the colour channels. Negative
+/// colours (from negative filter lobes) are clamped to 0 before a non-unit gamma.
 pub fn apply_exposure_and_background(img: &mut FrameImage, exposure: Exposure, background: Option<[f32; 3]>) {
-    let _ = (img, exposure, background);
+    if let Some(bg) = background {
+        for pixel in &mut img.rgba {
+            let uncovered = 1.0 - pixel[3];
+            for c in 0..3 {
+                pixel[c] += uncovered * bg[c];
+            }
+            pixel[3] = 1.0;
+        }
+    }
+    if exposure.gain == 1.0 && exposure.gamma == 1.0 {
+        return;
+    }
+    let gain = exposure.gain;
+    let inverse_gamma = 1.0 / exposure.gamma;
+    for pixel in &mut img.rgba {
+        for c in &mut pixel[..3] {
+            *c = if inverse_gamma == 1.0 { *c * gain } else { (*c * gain).max(0.0).powf(inverse_gamma) };
+        }
+    }
+}
+
+/// A deterministic pseudo-random number in `[-1, 1)` for pixel `(x, y)` and `channel`: a hash,
+/// not a random stream, so every worker and thread dithers a pixel identically.
+pub fn dither_noise(x: u32, y: u32, channel: u32) -> f32 {
+    let mut h = (u64::from(x) << 32 | u64::from(y)) ^ u64::from(channel).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    // SplitMix64 finaliser: every input bit affects every output bit.
+    h = (h ^ (h >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    h = (h ^ (h >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    h ^= h >> 31;
+    // 24 high bits → [0, 1) exactly representable in f32.
+    let unit = (h >> 40) as f32 / (1u32 << 24) as f32;
+    2.0 * unit - 1.0
+}
+
+/// RISpec's quantization of one channel value of pixel `(x, y)`:
+/// `round(one * v + dither * random(-1..1))` clamped to `[min, max]`. NaN counts as 0.
+/// With `one == 0` (float output) the value is returned unchanged, rounded to an integer.
+pub fn quantize_value(v: f32, x: u32, y: u32, channel: u32, q: &Quantize) -> i32 {
+    let v = if v.is_nan() { 0.0 } else { v };
+    let noise = if q.dither != 0.0 { q.dither * dither_noise(x, y, channel) } else { 0.0 };
+    let value = (q.one as f32 * v + noise).round();
+    if q.is_float() {
+        return value as i32;
+    }
+    // f32 → i32 saturates, so huge values cannot wrap before the clamp.
+    (value as i32).clamp(q.min, q.max.max(q.min))
+}
+
+/// Quantizes premultiplied RGBA pixels of a region whose top-left pixel is `origin` in the image
+/// (dither depends on image coordinates, so buckets quantized apart match the whole image).
+/// Four values per pixel, clamped to `0..=65535`. Float quantization (`one == 0`) falls back to
+/// [`Quantize::SIXTEEN_BIT`].
+pub fn quantize_pixels(pixels: &[[f32; 4]], width: u32, origin: (u32, u32), q: &Quantize) -> Vec<u16> {
+    let q = if q.is_float() { Quantize::SIXTEEN_BIT } else { *q };
+    let mut out = Vec::with_capacity(pixels.len() * 4);
+    let width = width.max(1) as usize;
+    for (index, pixel) in pixels.iter().enumerate() {
+        let x = origin.0 + (index % width) as u32;
+        let y = origin.1 + (index / width) as u32;
+        for (channel, &v) in pixel.iter().enumerate() {
+            out.push(quantize_value(v, x, y, channel as u32, &q).clamp(0, 65535) as u16);
+        }
+    }
+    out
+}
+
+/// Quantizes a whole frame's RGBA (see [`quantize_pixels`]): deterministic bytes for files and
+/// for the farm's RESULT message.
+pub fn quantize_rgba(img: &FrameImage, q: &Quantize) -> Vec<u16> {
+    quantize_pixels(&img.rgba, img.width, (0, 0), q)
+}
+
+/// Colour divided by alpha on quantized values, for formats storing unassociated alpha.
+fn unpremultiply(level: u16, alpha: u16, q: &Quantize) -> u16 {
+    if alpha == 0 {
+        return 0;
+    }
+    let straight = (f64::from(level) * f64::from(q.one) / f64::from(alpha)).round();
+    straight.clamp(f64::from(q.min.max(0)), f64::from(q.max.clamp(0, 65535))) as u16
 }
 
 /// Writes one display of a frame.
+///
+/// The parent directory must exist (it is not created). Errors name the path.
 pub fn write_display(img: &FrameImage, spec: &DisplaySpec) -> Result<(), OutputError> {
-    let _ = (img, spec);
-    Ok(())
+    let fail = |message: String| OutputError::Write { path: spec.path.clone(), message };
+    let pixels = img.width as usize * img.height as usize;
+    if img.width == 0 || img.height == 0 {
+        return Err(fail("the image is empty".into()));
+    }
+    if img.rgba.len() != pixels {
+        return Err(fail(format!("{} RGBA pixels for a {}x{} image", img.rgba.len(), img.width, img.height)));
+    }
+    if matches!(spec.mode, DisplayMode::Z | DisplayMode::Rgbaz) && img.z.len() != pixels {
+        return Err(fail(format!("mode needs depth but the frame has {} depth values for {pixels} pixels", img.z.len())));
+    }
+    if let Some(parent) = spec.path.parent()
+        && !parent.as_os_str().is_empty()
+        && !parent.is_dir()
+    {
+        return Err(fail(format!("directory {} does not exist", parent.display())));
+    }
+    match spec.format {
+        ImageFormat::Png => write_png(img, spec),
+        ImageFormat::Tiff => write_tiff(img, spec),
+        ImageFormat::ExrHalf => write_exr(img, spec, false),
+        ImageFormat::ExrFloat => write_exr(img, spec, true),
+    }
+    .map_err(fail)
+}
+
+/// Depth mapped to 16 bits for integer formats: the nearest finite depth → 0, the farthest → 65535;
+/// empty pixels (infinite or huge depth) → 65535.
+fn normalized_depth(z: &[f32]) -> Vec<u16> {
+    let is_hit = |d: f32| d.is_finite() && d < 1e30;
+    let (near, far) = z.iter().copied().filter(|&d| is_hit(d)).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), d| (lo.min(d), hi.max(d)));
+    let range = far - near;
+    z.iter()
+        .map(|&d| {
+            if !is_hit(d) {
+                65535
+            } else if range > 0.0 {
+                ((d - near) / range * 65535.0).round() as u16
+            } else {
+                0
+            }
+        })
+        .collect()
+}
+
+fn warn_depth_dropped(spec: &DisplaySpec) {
+    tracing::warn!(path = %spec.path.display(), "rgbaz: this format stores no depth channel; writing rgba (use EXR for z)");
+}
+
+fn write_png(img: &FrameImage, spec: &DisplaySpec) -> Result<(), String> {
+    let (w, h) = (img.width, img.height);
+    let save16 = |data: Vec<u16>, channels: usize| -> Result<(), String> {
+        let result = match channels {
+            1 => image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, data).map(|b| b.save_with_format(&spec.path, image::ImageFormat::Png)),
+            3 => image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, data).map(|b| b.save_with_format(&spec.path, image::ImageFormat::Png)),
+            _ => image::ImageBuffer::<image::Rgba<u16>, _>::from_raw(w, h, data).map(|b| b.save_with_format(&spec.path, image::ImageFormat::Png)),
+        };
+        result.ok_or_else(|| "pixel buffer size mismatch".to_string())?.map_err(|e| e.to_string())
+    };
+    let save8 = |data: Vec<u16>, channels: usize| -> Result<(), String> {
+        let bytes: Vec<u8> = data.into_iter().map(|v| v.min(255) as u8).collect();
+        let color = match channels {
+            1 => image::ExtendedColorType::L8,
+            3 => image::ExtendedColorType::Rgb8,
+            _ => image::ExtendedColorType::Rgba8,
+        };
+        image::save_buffer_with_format(&spec.path, &bytes, w, h, color, image::ImageFormat::Png).map_err(|e| e.to_string())
+    };
+
+    if spec.mode == DisplayMode::Z {
+        tracing::info!(path = %spec.path.display(), "PNG cannot store float depth: z normalised to 16 bits (nearest 0, farthest and empty 65535)");
+        return save16(normalized_depth(&img.z), 1);
+    }
+    let q = if spec.quantize.is_float() {
+        tracing::info!(path = %spec.path.display(), "PNG cannot store floats: Quantize one=0 written as 16 bits");
+        Quantize::SIXTEEN_BIT
+    } else {
+        spec.quantize
+    };
+    if spec.mode == DisplayMode::Rgbaz {
+        warn_depth_dropped(spec);
+    }
+    let levels = quantize_rgba(img, &q);
+    let (data, channels): (Vec<u16>, usize) = match spec.mode {
+        DisplayMode::Rgb => (levels.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(), 3),
+        DisplayMode::A => (levels.chunks_exact(4).map(|p| p[3]).collect(), 1),
+        _ => (
+            levels
+                .chunks_exact(4)
+                .flat_map(|p| [unpremultiply(p[0], p[3], &q), unpremultiply(p[1], p[3], &q), unpremultiply(p[2], p[3], &q), p[3]])
+                .collect(),
+            4,
+        ),
+    };
+    if q.is_wide() { save16(data, channels) } else { save8(data, channels) }
+}
+
+/// Writes one TIFF image of colour type `C`; `alpha` adds an associated-alpha extra sample.
+fn tiff_image<C: tiff::encoder::colortype::ColorType>(path: &Path, w: u32, h: u32, data: &[C::Inner], alpha: bool) -> Result<(), String>
+where
+    [C::Inner]: tiff::encoder::TiffValue,
+{
+    let file = File::create(path).map_err(|e| e.to_string())?;
+    let mut encoder = tiff::encoder::TiffEncoder::new(BufWriter::new(file))
+        .map_err(|e| e.to_string())?
+        .with_compression(tiff::encoder::Compression::Lzw);
+    let mut image = encoder.new_image::<C>(w, h).map_err(|e| e.to_string())?;
+    if alpha {
+        image.extra_samples(&[tiff::tags::ExtraSamples::AssociatedAlpha]).map_err(|e| e.to_string())?;
+    }
+    image.write_data(data).map_err(|e| e.to_string())
+}
+
+fn write_tiff(img: &FrameImage, spec: &DisplaySpec) -> Result<(), String> {
+    use tiff::encoder::colortype::{Gray8, Gray16, Gray32Float, RGB8, RGB16, RGB32Float};
+    let (w, h, path) = (img.width, img.height, spec.path.as_path());
+    if spec.mode == DisplayMode::Rgbaz {
+        warn_depth_dropped(spec);
+    }
+    let with_alpha = matches!(spec.mode, DisplayMode::Rgba | DisplayMode::Rgbaz);
+    if spec.mode == DisplayMode::Z {
+        return tiff_image::<Gray32Float>(path, w, h, &img.z, false);
+    }
+    if spec.quantize.is_float() {
+        return match spec.mode {
+            DisplayMode::A => tiff_image::<Gray32Float>(path, w, h, &img.rgba.iter().map(|p| p[3]).collect::<Vec<_>>(), false),
+            DisplayMode::Rgb => tiff_image::<RGB32Float>(path, w, h, &img.rgba.iter().flat_map(|p| [p[0], p[1], p[2]]).collect::<Vec<_>>(), false),
+            _ => tiff_image::<RGB32Float>(path, w, h, &img.rgba.iter().flatten().copied().collect::<Vec<_>>(), true),
+        };
+    }
+    let levels = quantize_rgba(img, &spec.quantize);
+    let data: Vec<u16> = match spec.mode {
+        DisplayMode::A => levels.chunks_exact(4).map(|p| p[3]).collect(),
+        DisplayMode::Rgb => levels.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
+        _ => levels,
+    };
+    let gray = spec.mode == DisplayMode::A;
+    if spec.quantize.is_wide() {
+        if gray { tiff_image::<Gray16>(path, w, h, &data, false) } else { tiff_image::<RGB16>(path, w, h, &data, with_alpha) }
+    } else {
+        let bytes: Vec<u8> = data.into_iter().map(|v| v.min(255) as u8).collect();
+        if gray { tiff_image::<Gray8>(path, w, h, &bytes, false) } else { tiff_image::<RGB8>(path, w, h, &bytes, with_alpha) }
+    }
+}
+
+fn write_exr(img: &FrameImage, spec: &DisplaySpec, full_float: bool) -> Result<(), String> {
+    use exr::prelude::{AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec, WritableImage, f16};
+    let color = |index: usize| -> FlatSamples {
+        if full_float {
+            FlatSamples::F32(img.rgba.iter().map(|p| p[index]).collect())
+        } else {
+            FlatSamples::F16(img.rgba.iter().map(|p| f16::from_f32(p[index])).collect())
+        }
+    };
+    let mut channels: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
+    if matches!(spec.mode, DisplayMode::Rgb | DisplayMode::Rgba | DisplayMode::Rgbaz) {
+        for (index, name) in ["R", "G", "B"].into_iter().enumerate() {
+            channels.push(AnyChannel::new(name, color(index)));
+        }
+    }
+    if matches!(spec.mode, DisplayMode::Rgba | DisplayMode::Rgbaz | DisplayMode::A) {
+        channels.push(AnyChannel::new("A", color(3)));
+    }
+    if matches!(spec.mode, DisplayMode::Z | DisplayMode::Rgbaz) {
+        // Depth is always full float: half floats would band depth badly.
+        channels.push(AnyChannel::new("Z", FlatSamples::F32(img.z.clone())));
+    }
+    let size = (img.width as usize, img.height as usize);
+    let layer = Layer::new(size, LayerAttributes::default(), Encoding::FAST_LOSSLESS, AnyChannels::sort(channels));
+    Image::from_layer(layer).write().to_file(&spec.path).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::load_image_linear;
+    use crate::rib::{Param, ParamValue};
+    use proptest::prelude::*;
+
+    const NO_DITHER: Quantize = Quantize { one: 255, min: 0, max: 255, dither: 0.0 };
+
+    /// A 3×2 frame with distinct, exactly representable values and depths.
+    fn frame() -> FrameImage {
+        FrameImage {
+            width: 3,
+            height: 2,
+            rgba: vec![
+                [0.0, 0.25, 0.5, 1.0],
+                [1.0, 0.75, 0.125, 1.0],
+                [0.25, 0.25, 0.25, 0.5],
+                [0.0, 0.0, 0.0, 0.0],
+                [2.0, -1.0, 0.5, 1.0],
+                [0.0625, 0.375, 0.875, 0.75],
+            ],
+            z: vec![1.0, 2.5, 4.0, f32::INFINITY, 1.5, 3.0],
+        }
+    }
+
+    fn spec(path: PathBuf, format: ImageFormat, mode: DisplayMode, quantize: Quantize) -> DisplaySpec {
+        DisplaySpec { path, format, mode, quantize }
+    }
+
+    fn level(v: f32) -> u16 {
+        (v.clamp(0.0, 1.0) * 255.0).round() as u16
+    }
+
+    #[test]
+    fn format_follows_driver_then_extension() {
+        let p = |s: &str| PathBuf::from(s);
+        assert_eq!(format_for("file", &p("a.png")), ImageFormat::Tiff);
+        assert_eq!(format_for("tiff", &p("a")), ImageFormat::Tiff);
+        assert_eq!(format_for("png", &p("a.tif")), ImageFormat::Png);
+        assert_eq!(format_for("framebuffer", &p("a")), ImageFormat::Png);
+        assert_eq!(format_for("openexr", &p("a.tif")), ImageFormat::ExrHalf);
+        assert_eq!(format_for("exr", &p("a")), ImageFormat::ExrHalf);
+        assert_eq!(format_for("zfile", &p("a.EXR")), ImageFormat::ExrHalf);
+        assert_eq!(format_for("mydriver", &p("a.png")), ImageFormat::Png);
+        assert_eq!(format_for("mydriver", &p("a.tiff")), ImageFormat::Tiff);
+        assert_eq!(format_for("mydriver", &p("a.jpg")), ImageFormat::Tiff);
+        let float = ParamList(vec![Param { name: "type".into(), decl: None, value: ParamValue::Str(vec!["float".into()]) }]);
+        assert_eq!(format_for_display("openexr", &p("a.exr"), &float), ImageFormat::ExrFloat);
+        assert_eq!(format_for_display("openexr", &p("a.exr"), &ParamList::default()), ImageFormat::ExrHalf);
+        assert_eq!(format_for_display("png", &p("a.png"), &float), ImageFormat::Png);
+        assert_eq!(parse_display_mode("RGBA"), Some(DisplayMode::Rgba));
+        assert_eq!(parse_display_mode("rgbaz"), Some(DisplayMode::Rgbaz));
+        assert_eq!(parse_display_mode("cmyk"), None);
+    }
+
+    #[test]
+    fn exposure_applies_gain_then_inverse_gamma_to_colour_only() {
+        let mut img = FrameImage { width: 1, height: 1, rgba: vec![[0.25, 0.5, -0.5, 0.5]], z: vec![1.0] };
+        apply_exposure_and_background(&mut img, Exposure { gain: 2.0, gamma: 1.0 }, None);
+        assert_eq!(img.rgba[0], [0.5, 1.0, -1.0, 0.5]);
+        apply_exposure_and_background(&mut img, Exposure { gain: 0.5, gamma: 2.0 }, None);
+        assert_eq!(img.rgba[0], [0.5, 0.5f32.sqrt(), 0.0, 0.5]);
+    }
+
+    #[test]
+    fn background_goes_under_the_pixel_before_exposure() {
+        let mut img = FrameImage { width: 2, height: 1, rgba: vec![[0.2, 0.2, 0.2, 0.5], [0.0; 4]], z: vec![] };
+        apply_exposure_and_background(&mut img, Exposure { gain: 2.0, gamma: 1.0 }, Some([1.0, 0.0, 0.5]));
+        // (0.2 + 0.5 * bg) * 2, alpha 1.
+        assert_eq!(img.rgba[0], [1.4, 0.4, 0.9, 1.0]);
+        assert_eq!(img.rgba[1], [2.0, 0.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn quantize_rounds_and_clamps_without_dither() {
+        assert_eq!(quantize_value(0.5, 0, 0, 0, &NO_DITHER), 128);
+        assert_eq!(quantize_value(0.25, 0, 0, 0, &NO_DITHER), 64);
+        assert_eq!(quantize_value(1.2, 0, 0, 0, &NO_DITHER), 255);
+        assert_eq!(quantize_value(-0.1, 0, 0, 0, &NO_DITHER), 0);
+        assert_eq!(quantize_value(f32::NAN, 0, 0, 0, &NO_DITHER), 0);
+        assert_eq!(quantize_value(f32::INFINITY, 0, 0, 0, &NO_DITHER), 255);
+        let narrow = Quantize { one: 1000, min: 10, max: 900, dither: 0.0 };
+        assert_eq!(quantize_value(0.5, 0, 0, 0, &narrow), 500);
+        assert_eq!(quantize_value(0.0, 0, 0, 0, &narrow), 10);
+        assert_eq!(quantize_value(1.0, 0, 0, 0, &narrow), 900);
+    }
+
+    #[test]
+    fn dither_is_a_pure_function_of_pixel_and_channel() {
+        let mut seen = std::collections::HashSet::new();
+        for y in 0..64 {
+            for x in 0..64 {
+                for c in 0..4 {
+                    let n = dither_noise(x, y, c);
+                    assert_eq!(n, dither_noise(x, y, c));
+                    assert!((-1.0..1.0).contains(&n));
+                    seen.insert(n.to_bits());
+                }
+            }
+        }
+        // Essentially all distinct: no repeating pattern across pixels or channels.
+        assert!(seen.len() > 16_000, "{}", seen.len());
+    }
+
+    #[test]
+    fn dither_averages_to_the_exact_value() {
+        // one * v = 10.25: values are 10 or 11 and average close to 10.25 over many pixels.
+        let q = Quantize { one: 255, min: 0, max: 255, dither: 0.5 };
+        let v = 10.25 / 255.0;
+        let mut sum = 0i64;
+        for y in 0..100 {
+            for x in 0..100 {
+                let level = quantize_value(v, x, y, 0, &q);
+                assert!(level == 10 || level == 11, "{level}");
+                sum += i64::from(level);
+            }
+        }
+        let mean = sum as f64 / 10_000.0;
+        assert!((mean - 10.25).abs() < 0.03, "{mean}");
+    }
+
+    #[test]
+    fn quantized_buckets_match_the_whole_image() {
+        let q = Quantize::default();
+        let img = FrameImage {
+            width: 8,
+            height: 4,
+            rgba: (0..32).map(|i| [i as f32 / 32.0, 0.3, 0.7, 1.0]).collect(),
+            z: vec![],
+        };
+        let whole = quantize_rgba(&img, &q);
+        // The 4×2 region at (4, 2) quantized alone.
+        let region: Vec<[f32; 4]> = (2..4).flat_map(|y| (4..8).map(move |x| (x, y))).map(|(x, y)| img.rgba[y * 8 + x]).collect();
+        let part = quantize_pixels(&region, 4, (4, 2), &q);
+        let expected: Vec<u16> =
+            (2..4).flat_map(|y| (4..8).map(move |x| (x, y))).flat_map(|(x, y)| whole[(y * 8 + x) * 4..(y * 8 + x) * 4 + 4].to_vec()).collect();
+        assert_eq!(part, expected);
+    }
+
+    proptest! {
+        #[test]
+        fn quantized_values_stay_within_bounds(
+            v in -2.0f32..3.0, x in 0u32..4096, y in 0u32..4096, c in 0u32..4,
+            one in 1i32..70000, min in -10i32..100, span in 0i32..70000, dither in 0.0f32..2.0,
+        ) {
+            let q = Quantize { one, min, max: min + span, dither };
+            let level = quantize_value(v, x, y, c, &q);
+            prop_assert!(level >= q.min && level <= q.max);
+            prop_assert_eq!(level, quantize_value(v, x, y, c, &q));
+            // Dither moves a value by at most `dither` levels before rounding.
+            let exact = one as f32 * v;
+            let unclamped = level > q.min && level < q.max;
+            prop_assert!(!unclamped || (level as f32 - exact).abs() <= dither + 0.5 + exact.abs() * 1e-6);
+        }
+    }
+
+    #[test]
+    fn missing_directory_is_a_write_error_naming_the_path() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("no/such/dir/out.png");
+        let err = write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgb, NO_DITHER)).expect_err("fails");
+        assert!(matches!(&err, OutputError::Write { path: p, .. } if *p == path));
+        assert!(err.to_string().contains("out.png"));
+    }
+
+    #[test]
+    fn depth_modes_need_depth() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut img = frame();
+        img.z.clear();
+        let s = spec(dir.path().join("z.exr"), ImageFormat::ExrFloat, DisplayMode::Z, Quantize::FLOAT);
+        assert!(write_display(&img, &s).is_err());
+    }
+
+    #[test]
+    fn png_rgb_8bit_round_trips_exact_levels() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("out.png");
+        let img = frame();
+        write_display(&img, &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgb, NO_DITHER)).expect("written");
+        let read = image::open(&path).expect("png").into_rgb8();
+        assert_eq!(read.dimensions(), (3, 2));
+        for (p, expected) in read.pixels().zip(&img.rgba) {
+            assert_eq!(p.0, [level(expected[0]), level(expected[1]), level(expected[2])].map(|v| v as u8));
+        }
+    }
+
+    #[test]
+    fn png_rgba_stores_unpremultiplied_colour() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("out.png");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgba, NO_DITHER)).expect("written");
+        let read = image::open(&path).expect("png").into_rgba8();
+        // (0.25, 0.25, 0.25, 0.5): levels 64 and 128 → colour 64 * 255 / 128 = 127.5 → 128.
+        assert_eq!(read.get_pixel(2, 0).0, [128, 128, 128, 128]);
+        assert_eq!(read.get_pixel(0, 1).0, [0, 0, 0, 0]);
+        assert_eq!(read.get_pixel(0, 0).0, [0, 64, 128, 255]);
+        // Loading premultiplies again.
+        let back = load_image_linear(&path).expect("load");
+        assert!((back.rgba[2][0] - 128.0 / 255.0 * 128.0 / 255.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn png_16bit_and_float_fallback() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let q16 = Quantize { one: 65535, min: 0, max: 65535, dither: 0.0 };
+        for (name, q) in [("a.png", q16), ("b.png", Quantize::FLOAT)] {
+            let path = dir.path().join(name);
+            write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgb, q)).expect("written");
+            let read = image::open(&path).expect("png").into_rgb16();
+            assert_eq!(read.get_pixel(0, 0).0, [0, 16384, 32768]);
+            assert_eq!(read.get_pixel(1, 1).0, [65535, 0, 32768]);
+        }
+    }
+
+    #[test]
+    fn png_alpha_and_normalised_depth() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("a.png");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::A, NO_DITHER)).expect("written");
+        let alpha: Vec<u8> = image::open(&path).expect("png").into_luma8().into_raw();
+        assert_eq!(alpha, vec![255, 255, 128, 0, 255, 191]);
+        let path = dir.path().join("z.png");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Z, NO_DITHER)).expect("written");
+        let depth: Vec<u16> = image::open(&path).expect("png").into_luma16().into_raw();
+        // Depths 1..4 → 0..65535; the empty pixel → 65535.
+        assert_eq!(depth, vec![0, 32768, 65535, 65535, 10923, 43690]);
+    }
+
+    fn read_tiff(path: &Path) -> (tiff::ColorType, Option<Vec<u16>>, tiff::decoder::DecodingResult) {
+        let mut d = tiff::decoder::Decoder::new(std::io::BufReader::new(File::open(path).expect("open"))).expect("tiff");
+        let color = d.colortype().expect("colortype");
+        let extra = d.find_tag_unsigned_vec::<u16>(tiff::tags::Tag::ExtraSamples).expect("tag");
+        (color, extra, d.read_image().expect("pixels"))
+    }
+
+    #[test]
+    fn tiff_rgba_8bit_is_premultiplied_with_associated_alpha() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("out.tif");
+        let img = frame();
+        write_display(&img, &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Rgba, NO_DITHER)).expect("written");
+        let (color, extra, data) = read_tiff(&path);
+        assert_eq!(color, tiff::ColorType::RGBA(8));
+        assert_eq!(extra, Some(vec![1]));
+        let tiff::decoder::DecodingResult::U8(bytes) = data else { panic!("8-bit") };
+        let expected: Vec<u8> = img.rgba.iter().flat_map(|p| p.map(|v| level(v) as u8)).collect();
+        assert_eq!(bytes, expected);
+        let back = load_image_linear(&path).expect("load");
+        assert_eq!(back.rgba[2], [64.0 / 255.0, 64.0 / 255.0, 64.0 / 255.0, 128.0 / 255.0]);
+    }
+
+    #[test]
+    fn tiff_16bit_rgb_and_gray_alpha() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let q = Quantize { one: 65535, min: 0, max: 65535, dither: 0.0 };
+        let path = dir.path().join("rgb.tif");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Rgb, q)).expect("written");
+        let (color, _, data) = read_tiff(&path);
+        assert_eq!(color, tiff::ColorType::RGB(16));
+        let tiff::decoder::DecodingResult::U16(words) = data else { panic!("16-bit") };
+        assert_eq!(&words[..6], &[0, 16384, 32768, 65535, 49151, 8192]);
+        let path = dir.path().join("a.tif");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Tiff, DisplayMode::A, NO_DITHER)).expect("written");
+        let (color, _, data) = read_tiff(&path);
+        assert_eq!(color, tiff::ColorType::Gray(8));
+        let tiff::decoder::DecodingResult::U8(bytes) = data else { panic!("8-bit") };
+        assert_eq!(bytes, vec![255, 255, 128, 0, 255, 191]);
+    }
+
+    #[test]
+    fn tiff_float_colour_and_depth_are_exact() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let img = frame();
+        let path = dir.path().join("f.tif");
+        write_display(&img, &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Rgba, Quantize::FLOAT)).expect("written");
+        let (color, extra, data) = read_tiff(&path);
+        assert_eq!((color, extra), (tiff::ColorType::RGBA(32), Some(vec![1])));
+        let tiff::decoder::DecodingResult::F32(values) = data else { panic!("float") };
+        assert_eq!(values, img.rgba.iter().flatten().copied().collect::<Vec<_>>());
+        let path = dir.path().join("z.tif");
+        write_display(&img, &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Z, NO_DITHER)).expect("written");
+        let (color, _, data) = read_tiff(&path);
+        assert_eq!(color, tiff::ColorType::Gray(32));
+        let tiff::decoder::DecodingResult::F32(values) = data else { panic!("float") };
+        assert_eq!(values, img.z);
+    }
+
+    #[test]
+    fn exr_half_and_float_round_trip_with_depth() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let img = frame();
+        // Half: every test value is exactly representable.
+        let path = dir.path().join("h.exr");
+        write_display(&img, &spec(path.clone(), ImageFormat::ExrHalf, DisplayMode::Rgbaz, Quantize::default())).expect("written");
+        let back = load_image_linear(&path).expect("load");
+        assert_eq!((back.width, back.height), (3, 2));
+        assert_eq!(back.rgba, img.rgba);
+        assert_eq!(back.z, img.z);
+        // Float: arbitrary values survive bit for bit.
+        let mut odd = img.clone();
+        odd.rgba[0] = [0.1, 1.0 / 3.0, 1e-7, 0.999];
+        let path = dir.path().join("f.exr");
+        write_display(&odd, &spec(path.clone(), ImageFormat::ExrFloat, DisplayMode::Rgb, Quantize::default())).expect("written");
+        let back = load_image_linear(&path).expect("load");
+        assert_eq!(back.rgba[0], [0.1, 1.0 / 3.0, 1e-7, 1.0]);
+        assert!(back.z.is_empty());
+    }
+
+    #[test]
+    fn same_frame_gives_byte_identical_files() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        for (name, format) in [("a.png", ImageFormat::Png), ("a.tif", ImageFormat::Tiff), ("a.exr", ImageFormat::ExrHalf)] {
+            let first = dir.path().join(format!("1{name}"));
+            let second = dir.path().join(format!("2{name}"));
+            for path in [&first, &second] {
+                write_display(&frame(), &spec(path.clone(), format, DisplayMode::Rgba, Quantize::default())).expect("written");
+            }
+            assert_eq!(std::fs::read(&first).expect("read"), std::fs::read(&second).expect("read"), "{name}");
+        }
+    }
 }

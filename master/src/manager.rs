@@ -186,6 +186,7 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     let n_frames = scene.frames.len();
     let frame = scene.frames.get_mut(task.frame as usize).ok_or_else(|| MasterError::BadScene(format!("frame {} of {} missing", task.frame, n_frames)))?;
     let mut setup = frame.setup.clone();
+    std::fs::create_dir_all(&task.out_dir).map_err(|e| MasterError::io(&task.out_dir, e))?;
     for d in &mut setup.displays {
         let name = d.path.file_name().map(|n| n.to_os_string()).unwrap_or_else(|| "out".into());
         d.path = task.out_dir.join(name);
