@@ -227,3 +227,38 @@ async fn health_and_reflection_are_served() {
     }
     farm.stop.cancel();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tls_serves_clients_that_trust_the_ca_and_workers_render_over_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let tls = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tls");
+    let mut cfg = MasterConfig::new("127.0.0.1:0".parse().unwrap(), dir.path().to_path_buf());
+    cfg.loader = synthetic_loader();
+    cfg.tls = Some(reyes_master::TlsFiles { cert: tls.join("server.pem"), key: tls.join("server.key") });
+    let master = reyes_master::bind(cfg).await.unwrap();
+    let url = format!("https://{}", master.local_addr());
+    let stop = CancellationToken::new();
+    let s = stop.clone();
+    tokio::spawn(master.serve(async move { s.cancelled().await }));
+    let secure = MasterAddress { url: url.clone(), token: None, tls_ca: Some(tls.join("ca.pem")) };
+    let ch = reyes_worker::connect::connect(&secure).await.unwrap();
+    let mut c = pb::client_client::ClientClient::with_interceptor(ch, TokenInterceptor::new(None).unwrap());
+    let mut wcfg = WorkerConfig::new(secure.clone());
+    wcfg.threads = 1;
+    let ws = CancellationToken::new();
+    let w2 = ws.clone();
+    let worker = tokio::spawn(reyes_worker::run(wcfg, async move { w2.cancelled().await }));
+    let job = submit(&mut c, "scene").await.unwrap();
+    let info = wait_state(&mut c, &job.id, pb::JobState::Done).await;
+    assert_eq!(info.frames_done, 2);
+    // Plain-text clients cannot talk to a TLS master.
+    let plain = MasterAddress { url: url.replace("https", "http"), token: None, tls_ca: None };
+    let refused = match reyes_worker::connect::connect(&plain).await {
+        Err(_) => true,
+        Ok(ch) => pb::client_client::ClientClient::new(ch).list_jobs(pb::ListJobsRequest {}).await.is_err(),
+    };
+    assert!(refused);
+    ws.cancel();
+    worker.await.unwrap().unwrap();
+    stop.cancel();
+}
