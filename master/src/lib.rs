@@ -179,7 +179,10 @@ async fn run_driver(mgr: Shared, stop: CancellationToken) {
         let finished = lock(&mgr).take_finished();
         if let Some(f) = finished {
             let (job, frame, cpu) = (f.job.clone(), f.frame, f.cpu_start_ms());
-            match tokio::task::spawn_blocking(move || f.write()).await {
+            let cpu_before = manager::process_cpu_ms();
+            let written = tokio::task::spawn_blocking(move || f.write()).await;
+            tracing::info!(job = %job, frame, cpu_ms = manager::process_cpu_ms().saturating_sub(cpu_before), frame_cpu_ms = manager::process_cpu_ms().saturating_sub(cpu), "frame written");
+            match written {
                 Ok(Ok(outputs)) => lock(&mgr).frame_written(&job, frame, cpu, outputs),
                 Ok(Err(e)) => lock(&mgr).fail(&job, &e),
                 Err(e) => lock(&mgr).fail(&job, &MasterError::Io { path: "display".into(), source: std::io::Error::other(e.to_string()) }),
@@ -191,7 +194,9 @@ async fn run_driver(mgr: Shared, stop: CancellationToken) {
             let job = task.job.clone();
             let loader = loader.clone();
             let span = tracing::info_span!("job", id = %job, frame = task.frame);
+            let cpu_before = manager::process_cpu_ms();
             let prepared = tokio::task::spawn_blocking(move || span.in_scope(|| manager::prepare_frame(task, &loader))).await;
+            tracing::info!(job = %job, cpu_ms = manager::process_cpu_ms().saturating_sub(cpu_before), "frame prepared");
             match prepared {
                 Ok(Ok(p)) => lock(&mgr).install(p),
                 Ok(Err(e)) => lock(&mgr).fail(&job, &e),
