@@ -5,6 +5,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod bench;
 mod check;
 mod farm;
 mod render;
@@ -35,6 +36,8 @@ enum Command {
     Render(render::RenderArgs),
     /// Parse RIB files and report errors, warnings and a summary.
     Check(check::CheckArgs),
+    /// Measure wall time, throughput and memory on the benchmark scenes.
+    Bench(bench::BenchArgs),
     #[command(flatten)]
     Farm(farm::FarmCommand),
 }
@@ -66,6 +69,10 @@ fn main() -> ExitCode {
         Command::Check(a) => {
             init_tracing(cli.log_format);
             check::run(a)
+        }
+        Command::Bench(a) => {
+            init_tracing(cli.log_format);
+            bench::run(a)
         }
         // The farm commands set up their own tracing (spans per job and bucket).
         Command::Farm(cmd) => farm::run(cmd, log_json),

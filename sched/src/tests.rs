@@ -154,7 +154,7 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
     let mut held: Vec<(WorkerId, Lease)> = Vec::new();
     let mut digest = vec![0u64; (nx * ny) as usize];
     let mut now = 0u64;
-    let mut render = |s: &mut Scheduler<u64>, l: Lease, digest: &mut Vec<u64>| {
+    let render = |s: &mut Scheduler<u64>, l: Lease, digest: &mut Vec<u64>| {
         let mut items: Vec<u64> = s.inbox(l.id).unwrap().to_vec();
         items.sort_unstable(); // the renderer's stable order: by key, never by arrival
         let h = items.iter().fold(0xcbf29ce484222325u64, |h, x| (h ^ x).wrapping_mul(0x100000001b3));

@@ -160,12 +160,38 @@ fn rate(len: f64, step: f64) -> f64 {
     if n.is_finite() { n.clamp(1.0, RATE_CAP) } else { RATE_CAP }
 }
 
+/// Fewest segments along u and v that keep a curved piece recognisable: one per 45° of sweep
+/// for quadrics (and of latitude for spheres and tori); none for flat or polynomial pieces,
+/// whose dice rates follow their raster size alone.
+fn min_rates(piece: &Piece<'_>, r: &ParamRange) -> (f64, f64) {
+    const PER_SEGMENT: f64 = std::f64::consts::FRAC_PI_4;
+    match piece {
+        Piece::Quadric(q) => {
+            let seg = |angle: f64| (angle.abs() / PER_SEGMENT).ceil().clamp(1.0, 8.0);
+            let u = seg(f64::from(q.thetamax) * f64::from(r.du()));
+            let v = match q.profile {
+                super::quadric::Profile::Sphere { phimin, phimax, .. } | super::quadric::Profile::Torus { phimin, phimax, .. } => {
+                    seg(f64::from(phimax - phimin) * f64::from(r.dv()))
+                }
+                _ => 1.0,
+            };
+            (u, v)
+        }
+        _ => (1.0, 1.0),
+    }
+}
+
 /// Dice or split a piece.
 pub fn decide(piece: &Piece<'_>, r: &ParamRange, cam: &Camera, attrs: &Attributes, max_grid: u32) -> Decision {
     let e = extent(piece, r, cam);
     let sr = f64::from(attrs.shading_rate);
     let step = if sr.is_finite() && sr > 1e-8 { sr.sqrt() } else { 1e-4 };
     let (mut nu, mut nv) = (rate(e.raster_u, step), rate(e.raster_v, step));
+    // Curved directions need a few segments however coarse the shading rate: a sphere diced 1×1
+    // is a line (its corners are the poles and the seam) and would vanish.
+    let (min_u, min_v) = min_rates(piece, r);
+    nu = nu.max(min_u);
+    nv = nv.max(min_v);
     let max = f64::from(max_grid.max(1));
     let (can_u, can_v) = (r.du() > MIN_WIDTH, r.dv() > MIN_WIDTH);
     if e.behind && (can_u || can_v) {

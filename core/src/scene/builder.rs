@@ -397,8 +397,12 @@ impl SceneBuilder {
     }
 
     fn frame_setup(&mut self, loc: &SourceLoc) -> FrameSetup {
-        let o = self.options.clone();
+        let mut o = self.options.clone();
         let ov = self.overrides.clone();
+        if let Some((x, y)) = ov.resolution {
+            o.xres = x.clamp(1, MAX_RESOLUTION as u32);
+            o.yres = y.clamp(1, MAX_RESOLUTION as u32);
+        }
         let frame_aspect = o.frame_aspect.unwrap_or(o.xres as f32 * o.pixel_aspect / o.yres as f32);
         let screen = o.screen.unwrap_or_else(|| default_screen_window(frame_aspect));
         let mut crop = [

@@ -56,6 +56,8 @@ pub struct Overrides {
     pub grid_size: Option<u32>,
     /// Write unquantized float output (for references).
     pub float_output: bool,
+    /// Image resolution (replaces Format's; the crop window scales with it).
+    pub resolution: Option<(u32, u32)>,
 }
 
 /// Fatal scene loading failures (per-request problems are diagnostics).
