@@ -8,6 +8,7 @@
 //! filtered pixels. The same code serves `reyes render`'s threads ([`local`]) and farm workers.
 
 pub mod local;
+pub mod stitch;
 
 use crate::attrs::Attributes;
 use crate::camera::Camera;
@@ -73,11 +74,13 @@ pub struct RenderLimits {
     pub grid_size: u32,
     /// Hard cap on splits of any piece (guards against runaway splitting).
     pub max_split_depth: u32,
+    /// Crack prevention: stitch grid boundaries to canonical edge polylines (see [`stitch`]).
+    pub stitch_edges: bool,
 }
 
 impl Default for RenderLimits {
     fn default() -> Self {
-        RenderLimits { eye_splits: 10, grid_size: 256, max_split_depth: 48 }
+        RenderLimits { eye_splits: 10, grid_size: 256, max_split_depth: 48, stitch_edges: true }
     }
 }
 
@@ -256,6 +259,7 @@ pub struct BucketRenderer {
     stack: Vec<Prim>,
     children: Vec<Prim>,
     pixels: BucketPixels,
+    edge_points: Vec<Vec3>,
 }
 
 impl BucketRenderer {
@@ -363,7 +367,16 @@ impl BucketRenderer {
     fn dice_shade_sample(&mut self, setup: &FrameSetup, bucket: BucketId, prim: &Prim, nu: u32, nv: u32, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         let attrs = &setup.attrs[prim.attr as usize];
         let t = Instant::now();
+        let rates = if setup.limits.stitch_edges {
+            stitch::edge_rates(prim, &setup.camera.projector(), attrs.shading_rate, setup.limits.grid_size.max(nu).max(nv))
+        } else {
+            None
+        };
+        let (nu, nv) = rates.as_ref().map_or((nu, nv), |r| r.raise(nu, nv));
         prim.dice(nu.max(1), nv.max(1), attrs, &mut self.grid);
+        if let Some(r) = &rates {
+            r.stitch(prim, &mut self.grid, &mut self.edge_points);
+        }
         stats.ns_dice += t.elapsed().as_nanos() as u64;
         stats.grids += 1;
         stats.micropolygons += u64::from(nu) * u64::from(nv);

@@ -1,0 +1,179 @@
+//! Scenes against Aqsis's own renders: the gallery (docs/gallery.md) and tolerance tests.
+//!
+//! `gallery_against_aqsis` (ignored, run in release by `.ci/run`) renders every Aqsis regression
+//! scene that uses only features the renderer implements, plus the teapot, bunny and vase, and
+//! compares each with Aqsis's reference image (RMSE and SSIM over RGB composited on black). With
+//! `REYES_WRITE_GALLERY=1` it also writes docs/gallery.md and small PNGs into docs/gallery/.
+
+use reyes_core::metrics::{compare, load_image_linear};
+use reyes_core::output::FrameImage;
+use reyes_core::rib::ParseOptions;
+use reyes_core::rib::check::check_files;
+use reyes_core::scene::Overrides;
+use reyes_tests::{render, repo_root, shared_scenes};
+use std::path::{Path, PathBuf};
+
+const SURFACES: &[&str] = &["constant", "matte", "metal", "shinymetal", "plastic", "paintedplastic", "defaultsurface"];
+const LIGHTS: &[&str] = &["ambientlight", "distantlight", "pointlight", "spotlight"];
+
+/// True when the scene uses only implemented requests and built-in shaders.
+fn supported(scene: &Path) -> bool {
+    let report = check_files(&[scene.to_path_buf()], ParseOptions::for_scene);
+    if report.has_errors() || !report.summary.unsupported.is_empty() || report.summary.worlds == 0 {
+        return false;
+    }
+    report.summary.shaders.iter().all(|s| {
+        let mut it = s.split_whitespace();
+        match (it.next(), it.next()) {
+            (Some("surface"), Some(n)) => SURFACES.contains(&n.trim_matches('"')),
+            (Some("light"), Some(n)) => LIGHTS.contains(&n.trim_matches('"')),
+            _ => false,
+        }
+    })
+}
+
+/// RGB composited on black (both images are premultiplied), alpha dropped.
+fn on_black(img: &FrameImage) -> FrameImage {
+    let mut out = img.clone();
+    for p in &mut out.rgba {
+        p[3] = 1.0;
+    }
+    out
+}
+
+fn thumbnail(img: &FrameImage, path: &Path) {
+    let mut buf = image::RgbImage::new(img.width, img.height);
+    for (k, p) in img.rgba.iter().enumerate() {
+        let q = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+        buf.put_pixel(k as u32 % img.width, k as u32 / img.width, image::Rgb([q(p[0]), q(p[1]), q(p[2])]));
+    }
+    let w = 240u32.min(img.width);
+    let h = (img.height as u64 * u64::from(w) / u64::from(img.width.max(1))) as u32;
+    let small = image::imageops::resize(&buf, w, h.max(1), image::imageops::FilterType::Triangle);
+    small.save(path).expect("write thumbnail");
+}
+
+struct Row {
+    name: String,
+    scene: String,
+    reference: Option<String>,
+    rmse: Option<f64>,
+    ssim: Option<f64>,
+    seconds: f64,
+}
+
+fn render_and_compare(scenes: &Path, rel: &str, reference: Option<PathBuf>, out: Option<&Path>) -> Row {
+    let path = scenes.join(rel);
+    let t = std::time::Instant::now();
+    let r = render(&path, Overrides::default(), 2, None);
+    let seconds = t.elapsed().as_secs_f64();
+    let name = rel.trim_end_matches(".rib").replace('/', "_");
+    let mut row = Row { name: name.clone(), scene: rel.to_string(), reference: None, rmse: None, ssim: None, seconds };
+    if let Some(refp) = reference.filter(|p| p.is_file()) {
+        if let Ok(ref_img) = load_image_linear(&refp) {
+            if ref_img.width == r.image.width && ref_img.height == r.image.height {
+                if let Ok(e) = compare(&on_black(&r.image), &on_black(&ref_img)) {
+                    row.rmse = Some(e.rmse);
+                    row.ssim = Some(e.ssim);
+                }
+            }
+            if let Some(dir) = out {
+                thumbnail(&ref_img, &dir.join(format!("{name}.aqsis.png")));
+                row.reference = Some(format!("{name}.aqsis.png"));
+            }
+        }
+    }
+    if let Some(dir) = out {
+        thumbnail(&r.image, &dir.join(format!("{name}.png")));
+    }
+    row
+}
+
+/// Aqsis's reference for a scene: the file its first Display names, in `reference/`.
+fn regression_reference(scenes: &Path, scene: &Path) -> Option<PathBuf> {
+    let text = std::fs::read_to_string(scene).ok()?;
+    let line = text.lines().find(|l| l.trim_start().starts_with("Display"))?;
+    let name = line.split('"').nth(1)?;
+    let file = Path::new(name).file_name()?;
+    Some(scenes.join("aqsis-regression/reference").join(file))
+}
+
+fn rib_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    let mut entries: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            rib_files(&p, out);
+        } else if p.extension().is_some_and(|e| e == "rib") {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn teapot_and_bunny_match_aqsis_within_tolerance() {
+    let Some(scenes) = shared_scenes("teapot_and_bunny_match_aqsis_within_tolerance") else { return };
+    let refs = scenes.join("../reference-aqsis");
+    for (rel, reference, max_rmse, min_ssim) in [
+        ("teapot/teapot_plastic.rib", "teapot_plastic__teapot_plastic.png", 0.06, 0.90),
+        ("stanford-bunny/bunny_res2_plastic.rib", "bunny_res2_plastic__bunny_res2_plastic.png", 0.06, 0.90),
+    ] {
+        let row = render_and_compare(&scenes, rel, Some(refs.join(reference)), None);
+        let (rmse, ssim) = (row.rmse.expect("comparable"), row.ssim.expect("comparable"));
+        assert!(rmse < max_rmse && ssim > min_ssim, "{rel}: RMSE {rmse:.4}, SSIM {ssim:.4}");
+    }
+}
+
+#[test]
+#[ignore = "renders every supported Aqsis regression scene; run in release"]
+fn gallery_against_aqsis() {
+    let Some(scenes) = shared_scenes("gallery_against_aqsis") else { return };
+    let write = std::env::var("REYES_WRITE_GALLERY").is_ok_and(|v| v == "1");
+    let dir = repo_root().join("docs/gallery");
+    if write {
+        std::fs::create_dir_all(&dir).expect("docs/gallery");
+    }
+    let out = write.then_some(dir.as_path());
+    let refs = scenes.join("../reference-aqsis");
+    let mut rows = vec![
+        render_and_compare(&scenes, "teapot/teapot_plastic.rib", Some(refs.join("teapot_plastic__teapot_plastic.png")), out),
+        render_and_compare(&scenes, "stanford-bunny/bunny_res2_plastic.rib", Some(refs.join("bunny_res2_plastic__bunny_res2_plastic.png")), out),
+        render_and_compare(&scenes, "aqsis-examples/vase.rib", Some(refs.join("vase__vase.png")), out),
+    ];
+    let mut ribs = Vec::new();
+    rib_files(&scenes.join("aqsis-regression/RIBs"), &mut ribs);
+    let mut skipped = Vec::new();
+    for rib in ribs {
+        let rel = rib.strip_prefix(&scenes).expect("inside").to_string_lossy().to_string();
+        if !supported(&rib) {
+            skipped.push(rel);
+            continue;
+        }
+        let reference = regression_reference(&scenes, &rib);
+        rows.push(render_and_compare(&scenes, &rel, reference, out));
+    }
+    let mut md = String::from("# Gallery\n\nOur renders (left) beside Aqsis 1.8's reference images (right) where one exists, with the RMSE and SSIM of RGB on black between the two (8-bit references read as values/255, no gamma). Generated by `REYES_WRITE_GALLERY=1 cargo test --release -p reyes-tests --test gallery -- --ignored`. Aqsis's images are one renderer's answer, not ground truth: its specular exponent convention and filtering differ from ours (see docs/benchmarks.md).\n\n| scene | ours | Aqsis | RMSE | SSIM | render s (2 threads) |\n|---|---|---|---|---|---|\n");
+    for r in &rows {
+        let refcell = r.reference.as_ref().map(|f| format!("![]({})", format!("gallery/{f}"))).unwrap_or_else(|| "—".into());
+        md.push_str(&format!(
+            "| `{}` | ![](gallery/{}.png) | {} | {} | {} | {:.2} |\n",
+            r.scene,
+            r.name,
+            refcell,
+            r.rmse.map(|v| format!("{v:.4}")).unwrap_or_else(|| "—".into()),
+            r.ssim.map(|v| format!("{v:.3}")).unwrap_or_else(|| "—".into()),
+            r.seconds
+        ));
+    }
+    md.push_str(&format!("\n{} Aqsis regression scenes use features not implemented yet (motion blur, depth of field, textures, NURBS, subdivision, curves, points, blobbies, procedurals, programmable shaders) and are not rendered here:\n\n", skipped.len()));
+    for s in &skipped {
+        md.push_str(&format!("- `{s}`\n"));
+    }
+    if write {
+        std::fs::write(repo_root().join("docs/gallery.md"), md).expect("docs/gallery.md");
+    } else {
+        eprintln!("{md}");
+    }
+    assert!(rows.len() >= 3);
+}
