@@ -331,7 +331,8 @@ impl<'a> Lexer<'a> {
                             break;
                         }
                         self.advance(c);
-                        if structure {
+                        // Structure comments are metadata: keep at most a string's worth.
+                        if structure && self.bytes.len() < self.max_string_len {
                             self.bytes.push(c);
                         }
                     }
@@ -395,6 +396,9 @@ impl<'a> Lexer<'a> {
                         }
                         self.advance(c);
                         self.text.push(c as char);
+                        if self.text.len() > self.max_string_len {
+                            return Err(self.err(LexErrorKind::StringTooLong(self.max_string_len)));
+                        }
                     }
                     return Ok(Token::Name);
                 }
@@ -875,6 +879,14 @@ y""#), vec!["S:a\nb\t\\\"A", "S:xy"]);
         let mut v = Vec::new();
         let e = lx.scan_floats(&mut v).unwrap_err();
         assert_eq!((e.line, e.col), (1, 4));
+    }
+
+    #[test]
+    fn names_and_structure_comments_are_bounded() {
+        let long = format!("##{}\n{}", "c".repeat(50), "N".repeat(50));
+        let mut lx = Lexer::new(Box::new(long.as_bytes()), 10, 100);
+        assert!(matches!(lx.next_token().unwrap_err().kind, LexErrorKind::StringTooLong(10)));
+        assert_eq!(lx.comments[0].text.len(), 10);
     }
 
     #[test]

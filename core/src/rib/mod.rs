@@ -62,7 +62,7 @@ impl std::fmt::Display for Diagnostic {
 
 /// Receives each RI call the parser reads, with its source location.
 ///
-/// The renderer's scene builder, the farm master, the [`RibWriter`](writer::RibWriter) and the
+/// The renderer's scene builder, the farm master, the [`RibWriter`] and the
 /// checker are targets. A target returns `Err` only to abort parsing altogether (a fatal error);
 /// per-request problems are reported through [`RiTarget::diagnostic`] and parsing goes on, as
 /// RISpec's default error handler does.

@@ -1094,7 +1094,8 @@ impl<'o, 't> Parser<'o, 't> {
             Request::Option { name, params } if name == "searchpath" => {
                 if let Some(path) = params.string("archive") {
                     let previous = std::mem::take(&mut self.archive_path);
-                    for part in path.split(':').filter(|p| !p.is_empty()) {
+                    // `@` is the renderer's built-in default, which for archives is empty.
+                    for part in path.split(':').filter(|p| !p.is_empty() && *p != "@") {
                         if part == "&" {
                             self.archive_path.extend(previous.iter().cloned());
                         } else {
