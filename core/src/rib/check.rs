@@ -28,8 +28,8 @@ pub struct CheckSummary {
     pub lights: u64,
     /// Shader names used, as `"kind name"` (e.g. `"surface plastic"`).
     pub shaders: BTreeSet<String>,
-    /// Archives read (ReadArchive names).
-    pub archives: Vec<String>,
+    /// Archives read: ReadArchive name → times read.
+    pub archives: BTreeMap<String, u64>,
     /// Requests the renderer does not implement: `"Name: reason"` → count.
     pub unsupported: BTreeMap<String, u64>,
 }
@@ -75,7 +75,8 @@ impl CheckReport {
         let _ = writeln!(s, "primitives: {}", if prims.is_empty() { "none".into() } else { prims.join(", ") });
         let shaders: Vec<&str> = m.shaders.iter().map(String::as_str).collect();
         let _ = writeln!(s, "shaders: {}", if shaders.is_empty() { "none".into() } else { shaders.join(", ") });
-        let _ = writeln!(s, "archives read: {}", if m.archives.is_empty() { "none".into() } else { m.archives.join(", ") });
+        let archives: Vec<String> = m.archives.iter().map(|(k, v)| if *v == 1 { k.clone() } else { format!("{k} ×{v}") }).collect();
+        let _ = writeln!(s, "archives read: {}", if archives.is_empty() { "none".into() } else { archives.join(", ") });
         if m.unsupported.is_empty() {
             let _ = writeln!(s, "unsupported: none");
         } else {
@@ -127,7 +128,7 @@ impl RiTarget for Checker<'_> {
             Request::Imager { name, .. } => {
                 m.shaders.insert(format!("imager {name}"));
             }
-            Request::ReadArchive { name, .. } => m.archives.push(name.clone()),
+            Request::ReadArchive { name, .. } => *m.archives.entry(name.clone()).or_default() += 1,
             _ => {}
         }
         if req.is_geometry() {

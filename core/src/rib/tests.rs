@@ -918,6 +918,17 @@ fn check_report_text_and_json() {
     assert_eq!(json["summary"]["primitives"]["Sphere"], 1);
     assert_eq!(json["errors"], 1);
     assert_eq!(json["summary"]["unsupported"]["Curves: curves are not implemented"], 2);
+    assert!(text.contains("archives read: none"), "{text}");
+}
+
+#[test]
+fn check_report_counts_archives_read() {
+    let d = scene_dir(&[("s.rib", "ReadArchive \"a.rib\"\nReadArchive \"a.rib\"\nReadArchive \"b.rib\"\n"), ("a.rib", "Sphere 1 -1 1 360\n"), ("b.rib", "")]);
+    let report = check_files(&[d.path().join("s.rib")], ParseOptions::for_scene);
+    assert!(!report.has_errors(), "{}", report.to_text());
+    assert!(report.to_text().contains("archives read: a.rib ×2, b.rib"), "{}", report.to_text());
+    assert_eq!(report.summary.primitives.get("Sphere"), Some(&2));
+    assert_eq!(report.to_json()["summary"]["archives"]["a.rib"], 2);
 }
 
 // ---- fixtures in tests/scenes/rib ---------------------------------------------------------------
