@@ -5,6 +5,8 @@
 //! that spill right and down, an archive to upload), `spheres_big.rib` (the same, slow enough to
 //! cancel or join mid-job) and `bad.rib` (a located error).
 
+#![allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
+
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};

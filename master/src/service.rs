@@ -412,6 +412,7 @@ impl pb::client_server::Client for ClientService {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 mod tests {
     use super::*;
     use tonic::service::Interceptor;

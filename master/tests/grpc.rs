@@ -3,6 +3,8 @@
 //! The scene loader is replaced by a synthetic one (frames with no primitives), so these tests
 //! exercise the protocol, scheduling, auth and job life cycle independently of the renderer.
 
+#![allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
+
 use reyes_core::scene::{Frame, LoadOptions, Scene, SceneError};
 use reyes_master::{MasterConfig, SceneLoader};
 use reyes_proto::v1 as pb;

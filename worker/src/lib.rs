@@ -158,6 +158,8 @@ struct Held {
 }
 
 /// What a render thread tells the stream loop.
+// One Done per bucket: its size does not matter, and boxing would only add an allocation.
+#[allow(clippy::large_enum_variant)]
 enum FromRender {
     Junk(pb::Junk),
     Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, crash: bool },
@@ -453,6 +455,7 @@ where
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 mod tests {
     use super::*;
 

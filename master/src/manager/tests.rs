@@ -1,5 +1,6 @@
 //! Unit tests of the job manager (no network): queue order, the message flow of one frame,
 //! junk staging and commit, fencing, lease expiry, worker loss and restart.
+#![allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 
 use super::*;
 use crate::store::StoredStats;
