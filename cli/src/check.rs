@@ -2,6 +2,8 @@
 
 use anyhow::Result;
 use clap::Args;
+use reyes_core::rib::ParseOptions;
+use reyes_core::rib::check::check_files;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -18,6 +20,11 @@ pub struct CheckArgs {
 
 /// Runs `reyes check`: exit 0 without errors, 1 with errors (2 is clap's usage error).
 pub fn run(args: CheckArgs) -> Result<ExitCode> {
-    let _ = &args;
-    anyhow::bail!("check is not wired yet")
+    let report = check_files(&args.scenes, ParseOptions::for_scene);
+    if args.format == "json" {
+        println!("{}", serde_json::to_string_pretty(&report.to_json())?);
+    } else {
+        print!("{}", report.to_text());
+    }
+    Ok(if report.has_errors() { ExitCode::from(1) } else { ExitCode::SUCCESS })
 }

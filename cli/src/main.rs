@@ -57,11 +57,18 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    init_tracing(cli.log_format);
+    let log_json = cli.log_format == LogFormat::Json;
     let result: Result<ExitCode> = match cli.command {
-        Command::Render(a) => render::run(a),
-        Command::Check(a) => check::run(a),
-        Command::Farm(cmd) => farm::run(cmd, cli.log_format == LogFormat::Json),
+        Command::Render(a) => {
+            init_tracing(cli.log_format);
+            render::run(a)
+        }
+        Command::Check(a) => {
+            init_tracing(cli.log_format);
+            check::run(a)
+        }
+        // The farm commands set up their own tracing (spans per job and bucket).
+        Command::Farm(cmd) => farm::run(cmd, log_json),
     };
     match result {
         Ok(code) => code,

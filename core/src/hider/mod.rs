@@ -201,6 +201,11 @@ impl BucketHider {
     }
     /// Starts a bucket covering pixels `x0..x1, y0..y1` (the sample region is that rectangle
     /// grown by the filter radius).
+    ///
+    /// The sampling layout (strata, margin, transparency lists, second depths) is fixed here;
+    /// pass the same `cfg` to [`BucketHider::sample`] and [`BucketHider::resolve`].
+    /// Buffers are cleared and resized, never shrunk: after the first bucket of a given size
+    /// nothing is allocated.
     pub fn begin(&mut self, cfg: &HiderConfig, x0: u32, y0: u32, x1: u32, y1: u32) {
         (self.x0, self.y0, self.x1, self.y1) = (x0, y0, x1.max(x0), y1.max(y0));
         let (mx, my) = sample_margin(&cfg.filter);
@@ -254,6 +259,12 @@ impl BucketHider {
         self.points.clear();
     }
     /// Samples a shaded grid.
+    ///
+    /// Each visible micropolygon is split along its (iu,iv)–(iu+1,iv+1) diagonal into two
+    /// triangles; samples inside (top-left fill rule, so shared edges count once) and within
+    /// `near..=far` are hits, with depth and (smooth) colour interpolated barycentrically.
+    /// Micropolygons with a non-finite corner and grids whose arrays disagree with `nu × nv`
+    /// are skipped (the latter with a warning); an empty `oi` means opaque.
     pub fn sample(&mut self, cfg: &HiderConfig, grid: &ShadedGrid) {
         if self.strata_w == 0 || self.strata_h == 0 || grid.nu == 0 || grid.nv == 0 {
             return;
@@ -308,25 +319,55 @@ impl BucketHider {
                 if tris[0].is_none() && tris[1].is_none() {
                     continue;
                 }
+                let tris = tris.map(|t| t.unwrap_or(Triangle::EMPTY));
                 self.stats.micropolygons += 1;
+                self.stats.sample_tests += ((rhi - rlo + 1) * (chi - clo + 1)) as u64;
                 let mpoly = Micropolygon { grid, verts, z: p.map(|v| v.z), tie: tie_key(grid.key, mp as u32), tris };
-                for r in rlo..=rhi {
-                    let base = r * self.strata_w;
-                    for c in clo..=chi {
-                        self.sample_one(&mpoly, base + c, near, far);
+                if self.transparency {
+                    for r in rlo..=rhi {
+                        let base = r * self.strata_w;
+                        for c in clo..=chi {
+                            self.sample_one(&mpoly, base + c, near, far);
+                        }
                     }
+                } else {
+                    let mut zb = OpaqueBuffers {
+                        pos: &self.pos,
+                        z: &mut self.z,
+                        tie: &mut self.tie,
+                        rgba: &mut self.rgba,
+                        z2: &mut self.z2,
+                        track_second: self.track_second,
+                    };
+                    let mut hits = 0u64;
+                    for r in rlo..=rhi {
+                        let base = r * self.strata_w;
+                        for idx in base + clo..=base + chi {
+                            hits += u64::from(zb.sample(&mpoly, idx, near, far));
+                        }
+                    }
+                    self.stats.sample_hits += hits;
                 }
             }
         }
     }
-    /// Tests one sample against a micropolygon and records the hit.
+    /// Tests one sample against a micropolygon and records the hit (transparent frames; opaque
+    /// ones take [`OpaqueBuffers::sample`]).
     #[inline]
     fn sample_one(&mut self, mp: &Micropolygon<'_>, idx: usize, near: f32, far: f32) {
-        self.stats.sample_tests += 1;
         let [x, y] = self.pos[idx];
-        let Some((tri, w)) = mp.tris.iter().flatten().find_map(|t| t.barycentric(x, y).map(|w| (t, w))) else {
+        let (e0, in0) = mp.tris[0].edge_values(x, y);
+        let (e1, in1) = mp.tris[1].edge_values(x, y);
+        // A sample on the diagonal is in exactly one of the two (fill rule); in a bow-tie both
+        // triangles can hold it, and the first wins: one hit per micropolygon either way.
+        let (tri, e) = if in0 {
+            (&mp.tris[0], e0)
+        } else if in1 {
+            (&mp.tris[1], e1)
+        } else {
             return;
         };
+        let Some(w) = Triangle::weights(e) else { return };
         let c = tri.corners.map(|k| k as usize);
         // Interpolated as offsets from the first corner so that a constant value stays exact.
         let z0 = mp.z[c[0]];
@@ -336,14 +377,7 @@ impl BucketHider {
         }
         self.stats.sample_hits += 1;
         let grid = mp.grid;
-        let interp = |attr: &[Vec3]| -> Vec3 {
-            if grid.smooth {
-                let a0 = attr[mp.verts[c[0]]];
-                a0 + w[1] * (attr[mp.verts[c[1]]] - a0) + w[2] * (attr[mp.verts[c[2]]] - a0)
-            } else {
-                attr[mp.verts[0]]
-            }
-        };
+        let interp = |attr: &[Vec3]| mp.colour(attr, c, w);
         let opacity = if self.transparency && !grid.oi.is_empty() { Some(interp(&grid.oi).clamp(Vec3::ZERO, Vec3::ONE)) } else { None };
         let nearer = z < self.z[idx] || (z == self.z[idx] && mp.tie < self.tie[idx]);
         match opacity {
@@ -383,6 +417,14 @@ impl BucketHider {
         }
     }
     /// Filters the bucket's pixels into `out`.
+    ///
+    /// Each pixel is Σ weight·sample / Σ weight over the samples within the filter radius of
+    /// its centre (premultiplied RGBA; alpha = coverage·opacity; negative-lobed filters may
+    /// ring slightly outside [0, 1], unclamped). A point filter, or weights that sum to nothing,
+    /// gives the plain mean of the pixel's own samples. z follows `cfg.depth_filter` over the
+    /// pixel's own samples: a sample's depth is its nearest opaque hit (mattes included;
+    /// semi-transparent layers give no depth); Max and Average use only samples that hit;
+    /// Midpoint is the mean of the nearest two opaque depths, infinite when there is no second.
     pub fn resolve(&mut self, cfg: &HiderConfig, out: &mut BucketPixels) {
         out.x0 = self.x0;
         out.y0 = self.y0;
@@ -420,10 +462,12 @@ impl BucketHider {
                 let f = Filter { kind: FilterKind::CatmullRom, ..filter };
                 self.filter_pixels(samples, cfg.depth_filter, out, Some(&|dx, dy| f.weight(dx, dy)), radius);
             }
-            _ => {
+            _ if filter.kind == FilterKind::Disk => {
                 let f = Filter { kind: FilterKind::Disk, ..filter };
-                let f = if filter.kind == FilterKind::Disk { f } else { filter };
                 self.filter_pixels(samples, cfg.depth_filter, out, Some(&|dx, dy| f.weight(dx, dy)), radius);
+            }
+            _ => {
+                self.filter_pixels(samples, cfg.depth_filter, out, Some(&|dx, dy| filter.weight(dx, dy)), radius);
             }
         }
     }
@@ -467,10 +511,10 @@ impl BucketHider {
                     &mut sc.wx[..cols]
                 };
                 for (k, v) in wx.iter_mut().enumerate() {
-                    *v = table.separable_weight(x - (mx + (xlo + k) as f32 + 0.5), 0.0);
+                    *v = table.weight_x(x - (mx + (xlo + k) as f32 + 0.5));
                 }
                 for j in ylo..=yhi {
-                    let wy = table.separable_weight(0.0, y - (my + j as f32 + 0.5));
+                    let wy = table.weight_y(y - (my + j as f32 + 0.5));
                     if wy == 0.0 {
                         continue;
                     }
@@ -684,6 +728,53 @@ impl BucketHider {
     }
 }
 
+/// The z-buffer of an opaque frame, borrowed field by field so that the hot loop keeps the
+/// slices in registers instead of reloading them through `self` after every store.
+struct OpaqueBuffers<'a> {
+    pos: &'a [[f32; 2]],
+    z: &'a mut [f32],
+    tie: &'a mut [u128],
+    rgba: &'a mut [[f32; 4]],
+    z2: &'a mut [f32],
+    track_second: bool,
+}
+
+impl OpaqueBuffers<'_> {
+    /// Tests sample `idx` against `mp`; true on a hit within near/far (kept or not).
+    #[inline(always)]
+    fn sample(&mut self, mp: &Micropolygon<'_>, idx: usize, near: f32, far: f32) -> bool {
+        let Some(&[x, y]) = self.pos.get(idx) else { return false };
+        let (e0, in0) = mp.tris[0].edge_values(x, y);
+        let (e1, in1) = mp.tris[1].edge_values(x, y);
+        let (tri, e) = if in0 {
+            (&mp.tris[0], e0)
+        } else if in1 {
+            (&mp.tris[1], e1)
+        } else {
+            return false;
+        };
+        let Some(w) = Triangle::weights(e) else { return false };
+        let c = tri.corners.map(|k| k as usize);
+        let z0 = mp.z[c[0]];
+        let z = z0 + w[1] * (mp.z[c[1]] - z0) + w[2] * (mp.z[c[2]] - z0);
+        if !(z >= near && z <= far) {
+            return false;
+        }
+        let (cur_z, cur_tie) = (self.z[idx], self.tie[idx]);
+        if z < cur_z || (z == cur_z && mp.tie < cur_tie) {
+            if self.track_second {
+                self.z2[idx] = cur_z;
+            }
+            self.z[idx] = z;
+            self.tie[idx] = mp.tie;
+            self.rgba[idx] = if mp.grid.matte { [0.0; 4] } else { mp.colour(&mp.grid.ci, c, w).extend(1.0).to_array() };
+        } else if self.track_second && z < self.z2[idx] {
+            self.z2[idx] = z;
+        }
+        true
+    }
+}
+
 /// Per-pixel accumulators of the scattered (separable) filter.
 #[derive(Debug, Default)]
 struct Scatter {
@@ -700,7 +791,7 @@ struct Micropolygon<'a> {
     verts: [usize; 4],
     z: [f32; 4],
     tie: u128,
-    tris: [Option<Triangle>; 2],
+    tris: [Triangle; 2],
 }
 
 /// Keeps a sample coordinate strictly inside its pixel `[p, p+1)`: rounding `(k + j) / s` can
@@ -709,6 +800,20 @@ struct Micropolygon<'a> {
 fn inside_pixel(v: f32, pixel: usize) -> f32 {
     let end = (pixel + 1) as f32;
     if v >= end { end.next_down() } else { v }
+}
+
+impl Micropolygon<'_> {
+    /// A vertex attribute at barycentric `w` over corners `c` (smooth), or at the first corner.
+    #[inline(always)]
+    fn colour(&self, attr: &[Vec3], c: [usize; 3], w: [f32; 3]) -> Vec3 {
+        let at = |k: usize| attr.get(self.verts[k]).copied().unwrap_or(Vec3::ZERO);
+        if self.grid.smooth {
+            let a0 = at(c[0]);
+            a0 + w[1] * (at(c[1]) - a0) + w[2] * (at(c[2]) - a0)
+        } else {
+            at(0)
+        }
+    }
 }
 
 /// Clears `v` and refills it with `n` copies of `value`, keeping its capacity.
