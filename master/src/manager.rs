@@ -276,6 +276,9 @@ pub struct Manager {
     workers: BTreeMap<WorkerId, WorkerSlot>,
     next_worker: u64,
     events: broadcast::Sender<Event>,
+    /// Watchers that asked for bucket pixels; without any, events carry no pixels, so the event
+    /// ring never keeps bucket images alive.
+    pixel_watchers: Arc<std::sync::atomic::AtomicUsize>,
     driver: Arc<Notify>,
     clock: std::time::Instant,
 }
@@ -306,7 +309,7 @@ impl Manager {
             }
             jobs.insert(rec.id.clone(), JobEntry { rec, scene: None });
         }
-        let (events, _) = broadcast::channel(4096);
+        let (events, _) = broadcast::channel(1024);
         Ok(Manager {
             cfg,
             store,
@@ -321,6 +324,7 @@ impl Manager {
             workers: BTreeMap::new(),
             next_worker: 1,
             events,
+            pixel_watchers: Arc::new(std::sync::atomic::AtomicUsize::new(0)),
             driver: Arc::new(Notify::new()),
             clock: std::time::Instant::now(),
         })
@@ -339,6 +343,11 @@ impl Manager {
     /// Subscribes to job events.
     pub fn subscribe(&self) -> broadcast::Receiver<Event> {
         self.events.subscribe()
+    }
+
+    /// The count of watchers that want bucket pixels (a watcher increments it while it runs).
+    pub fn pixel_watchers(&self) -> Arc<std::sync::atomic::AtomicUsize> {
+        self.pixel_watchers.clone()
     }
 
     /// The configuration.
@@ -886,7 +895,7 @@ impl Manager {
                 y0: pixels.y0,
                 width: pixels.width,
                 height: pixels.height,
-                pixels: res.pixels,
+                pixels: if self.pixel_watchers.load(std::sync::atomic::Ordering::Relaxed) > 0 { res.pixels } else { Bytes::new() },
                 worker: name,
             }),
         );

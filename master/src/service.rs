@@ -152,6 +152,22 @@ impl pb::worker_server::Worker for WorkerService {
     }
 }
 
+/// Counts a pixel-wanting watcher for as long as it lives.
+struct PixelWatch(Arc<std::sync::atomic::AtomicUsize>);
+
+impl PixelWatch {
+    fn new(n: Arc<std::sync::atomic::AtomicUsize>) -> Self {
+        n.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        PixelWatch(n)
+    }
+}
+
+impl Drop for PixelWatch {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
 /// The Client service.
 #[derive(Clone)]
 pub struct ClientService {
@@ -319,13 +335,15 @@ impl pb::client_server::Client for ClientService {
 
     async fn watch_job(&self, req: Request<pb::WatchJobRequest>) -> Result<Response<Self::WatchJobStream>, Status> {
         let r = req.into_inner();
-        let (mut events, first) = {
+        let (mut events, first, pixel_watchers) = {
             let m = lock(&self.mgr);
-            (m.subscribe(), m.job_info(&r.id)?)
+            (m.subscribe(), m.job_info(&r.id)?, m.pixel_watchers())
         };
         let (tx, rx) = mpsc::channel(256);
         let (mgr, stop) = (self.mgr.clone(), self.stop.clone());
+        let guard = r.with_pixels.then(|| PixelWatch::new(pixel_watchers));
         tokio::spawn(async move {
+            let _guard = guard;
             let terminal = |info: &pb::JobInfo| matches!(pb::JobState::try_from(info.state), Ok(pb::JobState::Done | pb::JobState::Failed | pb::JobState::Cancelled));
             let done = terminal(&first);
             if tx.send(Ok(pb::JobEvent { event: Some(pb::job_event::Event::State(first)) })).await.is_err() || done {

@@ -264,3 +264,36 @@ async fn tls_serves_clients_that_trust_the_ca_and_workers_render_over_it() {
     worker.await.unwrap().unwrap();
     stop.cancel();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn watch_with_pixels_streams_every_finished_bucket_for_a_preview() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let job = submit(&mut c, "scene").await.unwrap();
+    let mut events = c.watch_job(pb::WatchJobRequest { id: job.id.clone(), with_pixels: true }).await.unwrap().into_inner();
+    let (s1, w1) = spawn_worker(&farm.url, None, "w1", None);
+    let (mut buckets, mut progress_seen) = (Vec::new(), false);
+    while let Some(ev) = events.message().await.unwrap() {
+        match ev.event {
+            Some(pb::job_event::Event::Bucket(b)) => {
+                let px: reyes_core::hider::BucketPixels = postcard::from_bytes(&b.pixels).unwrap();
+                assert_eq!((px.x0, px.y0, px.width, px.height), (b.x0, b.y0, b.width, b.height));
+                assert_eq!(px.rgba.len(), (b.width * b.height) as usize);
+                buckets.push((b.frame, b.i, b.j));
+            }
+            Some(pb::job_event::Event::Progress(p)) => {
+                progress_seen = true;
+                assert!(p.buckets_done <= p.buckets_total);
+            }
+            Some(pb::job_event::Event::State(s)) if s.state == pb::JobState::Done as i32 => break,
+            _ => {}
+        }
+    }
+    buckets.sort();
+    buckets.dedup();
+    assert_eq!(buckets.len(), 12, "every bucket of both frames, once");
+    assert!(progress_seen);
+    s1.cancel();
+    w1.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
