@@ -68,7 +68,7 @@ fn dense_mask(file: &str, to_camera: Mat4, fov_deg: f32, w: usize, h: usize) -> 
 
 /// Renders `scene` and compares it with the dense mask of `data`: returns (inner pixels not fully
 /// covered, covered pixels outside), after asserting the mask is substantial.
-fn check_silhouette(scene: &str, data: &str, to_world_camera: Mat4, fov: f32) -> (Vec<(usize, usize, f32)>, Vec<(usize, usize, f32)>) {
+fn check_silhouette(scene: &str, data: &str, to_world_camera: Mat4, fov: f32, erode: usize) -> (Vec<(usize, usize, f32)>, Vec<(usize, usize, f32)>) {
     let r = render(&project_scene(scene), Overrides::default(), 2, None);
     let (w, h) = (r.image.width as usize, r.image.height as usize);
     let object = Mat4::from_rotation_x((-90f32).to_radians()) * Mat4::from_translation(Vec3::new(-0.2625, 0.0, -1.575));
@@ -77,16 +77,28 @@ fn check_silhouette(scene: &str, data: &str, to_world_camera: Mat4, fov: f32) ->
     let mut cracks = Vec::new();
     let mut spill = Vec::new();
     let mut inside = 0;
-    for y in 1..h - 1 {
-        for x in 1..w - 1 {
-            let nb = [(x - 1, y - 1), (x, y - 1), (x + 1, y - 1), (x - 1, y), (x, y), (x + 1, y), (x - 1, y + 1), (x, y + 1), (x + 1, y + 1)];
+    // "Inside" pixels have the whole (2·erode+1)² neighbourhood in the mask, "outside" ones none
+    // of it: the margin absorbs the flat-micropolygon (chord) approximation of a curved
+    // silhouette, which grows with the shading rate and is not a crack.
+    let e = erode as isize;
+    for y in erode..h - erode {
+        for x in erode..w - erode {
+            let mut all = true;
+            let mut none = true;
+            for dy in -e..=e {
+                for dx in -e..=e {
+                    let m = at(&mask, (x as isize + dx) as usize, (y as isize + dy) as usize);
+                    all &= m;
+                    none &= !m;
+                }
+            }
             let alpha = r.image.rgba[y * w + x][3];
-            if nb.iter().all(|&(a, b)| at(&mask, a, b)) {
+            if all {
                 inside += 1;
                 if alpha < 0.999 {
                     cracks.push((x, y, alpha));
                 }
-            } else if nb.iter().all(|&(a, b)| !at(&mask, a, b)) && alpha > 0.0 {
+            } else if none && alpha > 0.0 {
                 spill.push((x, y, alpha));
             }
         }
@@ -98,7 +110,7 @@ fn check_silhouette(scene: &str, data: &str, to_world_camera: Mat4, fov: f32) ->
 #[test]
 fn teapot_silhouette_matches_dense_bezier_evaluation() {
     let cam = Mat4::from_translation(Vec3::new(0.0, 0.0, 12.0)) * Mat4::from_rotation_x((-25f32).to_radians()) * Mat4::from_rotation_y(35f32.to_radians());
-    let (gaps, spill) = check_silhouette("tests/scenes/teapot_silhouette.rib", "tests/scenes/newell_teapot.rib", cam, 30.0);
+    let (gaps, spill) = check_silhouette("tests/scenes/teapot_silhouette.rib", "tests/scenes/newell_teapot.rib", cam, 30.0, 1);
     assert!(spill.is_empty(), "{} covered pixels outside the silhouette, e.g. {:?}", spill.len(), &spill[..spill.len().min(8)]);
     // The Newell model itself is not watertight where the handle, spout and lid meet the body;
     // the crack test below uses the closed body alone.
@@ -108,7 +120,7 @@ fn teapot_silhouette_matches_dense_bezier_evaluation() {
 #[test]
 fn no_cracks_between_grids_at_a_grazing_view() {
     let cam = Mat4::from_translation(Vec3::new(0.0, -0.4, 7.0)) * Mat4::from_rotation_x((-2f32).to_radians()) * Mat4::from_rotation_y(80f32.to_radians());
-    let (cracks, spill) = check_silhouette("tests/scenes/teapot_grazing.rib", "tests/scenes/teapot_body.rib", cam, 45.0);
+    let (cracks, spill) = check_silhouette("tests/scenes/teapot_grazing.rib", "tests/scenes/teapot_body.rib", cam, 45.0, 2);
     assert!(cracks.is_empty(), "{} background pixels inside the silhouette, e.g. {:?}", cracks.len(), &cracks[..cracks.len().min(8)]);
     assert!(spill.is_empty(), "{} covered pixels outside the silhouette, e.g. {:?}", spill.len(), &spill[..spill.len().min(8)]);
 }
@@ -116,7 +128,7 @@ fn no_cracks_between_grids_at_a_grazing_view() {
 #[test]
 fn no_cracks_on_the_closed_body_at_the_default_view() {
     let cam = Mat4::from_translation(Vec3::new(0.0, 0.0, 12.0)) * Mat4::from_rotation_x((-25f32).to_radians()) * Mat4::from_rotation_y(35f32.to_radians());
-    let (cracks, spill) = check_silhouette("tests/scenes/teapot_body_view.rib", "tests/scenes/teapot_body.rib", cam, 30.0);
+    let (cracks, spill) = check_silhouette("tests/scenes/teapot_body_view.rib", "tests/scenes/teapot_body.rib", cam, 30.0, 1);
     assert!(cracks.is_empty(), "{} background pixels inside the silhouette, e.g. {:?}", cracks.len(), &cracks[..cracks.len().min(8)]);
     assert!(spill.is_empty(), "{} covered pixels outside", spill.len());
 }
