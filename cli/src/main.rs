@@ -8,6 +8,7 @@ use std::process::ExitCode;
 mod check;
 mod farm;
 mod render;
+mod sweep;
 
 /// A distributed REYES renderer for RenderMan RIB scenes.
 #[derive(Parser, Debug)]
@@ -35,6 +36,8 @@ enum Command {
     Render(render::RenderArgs),
     /// Parse RIB files and report errors, warnings and a summary.
     Check(check::CheckArgs),
+    /// Measure what each quality knob costs: error against time, with the Pareto front.
+    Sweep(sweep::SweepArgs),
     #[command(flatten)]
     Farm(farm::FarmCommand),
 }
@@ -67,6 +70,7 @@ fn main() -> ExitCode {
             init_tracing(cli.log_format);
             check::run(a)
         }
+        Command::Sweep(a) => sweep::run(a),
         // The farm commands set up their own tracing (spans per job and bucket).
         Command::Farm(cmd) => farm::run(cmd, log_json),
     };

@@ -1,0 +1,628 @@
+//! `reyes sweep`: what each quality knob costs. Renders a scene once per setting (the scene's own
+//! settings, each knob varied alone, and the shading-rate × pixel-samples grid), measures time,
+//! CPU, work counters and peak memory, compares every image against a high-quality reference in
+//! linear float, and writes `sweep.csv`, error-versus-time plots with the Pareto front marked,
+//! and a contact sheet.
+//!
+//! The output folder is resumable: settings already in `sweep.csv` are not rendered again, and
+//! the reference (`reference.exr`) is reused when present.
+
+mod measure;
+mod plot;
+mod sheet;
+
+use anyhow::{Context, Result, anyhow, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use reyes_core::filter::{Filter, FilterKind};
+use reyes_core::metrics;
+use reyes_core::output::{DisplayMode, DisplaySpec, FrameImage, ImageFormat, Quantize};
+use reyes_core::render::FrameSetup;
+use reyes_core::scene::{self, Frame, LoadOptions, Overrides};
+use std::collections::{HashMap, HashSet};
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Arguments of `reyes sweep`.
+#[derive(Args, Debug, Clone)]
+pub struct SweepArgs {
+    /// The RIB scene (its last frame is measured: earlier frames are usually shadow passes).
+    pub scene: PathBuf,
+    /// ShadingRate values (a series, and one axis of the grid).
+    #[arg(long, value_delimiter = ',', default_values_t = vec![4.0, 2.0, 1.0, 0.5, 0.25])]
+    pub shading_rate: Vec<f32>,
+    /// PixelSamples values, N meaning N×N (a series, and the other axis of the grid).
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1, 2, 4, 8])]
+    pub pixel_samples: Vec<u32>,
+    /// Pixel filters as name:width or name:xwidth:ywidth (`none` for no filter series).
+    #[arg(long, value_delimiter = ',', default_values_t = ["box:1".to_string(), "gaussian:2".into(), "catmull-rom:3".into(), "sinc:4".into()])]
+    pub filter: Vec<String>,
+    /// Eye-split limits.
+    #[arg(long = "eyesplits", value_delimiter = ',')]
+    pub eye_splits: Vec<u16>,
+    /// Grid size limits (micropolygons per grid).
+    #[arg(long, value_delimiter = ',')]
+    pub grid_size: Vec<u32>,
+    /// Bucket edges in pixels.
+    #[arg(long, value_delimiter = ',')]
+    pub bucket_size: Vec<u32>,
+    /// Jitter settings: on, off.
+    #[arg(long, value_delimiter = ',', value_parser = parse_on_off)]
+    pub jitter: Vec<bool>,
+    /// Worker threads per render (default: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Renders per setting; the fastest is kept.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub repeat: u32,
+    /// Reference image (EXR, TIFF or PNG) instead of rendering one.
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    /// Crop window in pixels: x0,x1,y0,y1 (applied to every render and the reference).
+    #[arg(long, value_delimiter = ',', num_args = 4)]
+    pub crop: Option<Vec<u32>>,
+    /// Output folder (created; resumable).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress output.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+fn parse_on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" | "true" | "1" => Ok(true),
+        "off" | "false" | "0" => Ok(false),
+        other => Err(format!("jitter must be on or off, not {other:?}")),
+    }
+}
+
+/// The RIB name of a filter kind.
+pub fn filter_name(kind: FilterKind) -> &'static str {
+    match kind {
+        FilterKind::Box => "box",
+        FilterKind::Triangle => "triangle",
+        FilterKind::Gaussian => "gaussian",
+        FilterKind::CatmullRom => "catmull-rom",
+        FilterKind::Sinc => "sinc",
+        FilterKind::Mitchell => "mitchell",
+        FilterKind::SeparableGaussian => "separable-gaussian",
+        FilterKind::BlackmanHarris => "blackman-harris",
+        FilterKind::Disk => "disk",
+    }
+}
+
+/// Parses `name:width` or `name:xwidth:ywidth`.
+pub fn parse_filter(spec: &str) -> Result<Filter> {
+    let mut parts = spec.split(':');
+    let name = parts.next().unwrap_or_default();
+    let kind = Filter::kind_from_name(name).ok_or_else(|| anyhow!("unknown pixel filter {name:?} in --filter {spec}"))?;
+    let widths: Vec<f32> = parts.map(|w| w.parse::<f32>().with_context(|| format!("bad filter width {w:?} in --filter {spec}"))).collect::<Result<_>>()?;
+    let (xwidth, ywidth) = match widths.as_slice() {
+        [w] => (*w, *w),
+        [x, y] => (*x, *y),
+        _ => bail!("--filter {spec}: expected name:width or name:xwidth:ywidth"),
+    };
+    if !(xwidth > 0.0 && ywidth > 0.0) {
+        bail!("--filter {spec}: widths must be positive");
+    }
+    Ok(Filter { kind, xwidth, ywidth })
+}
+
+/// Every knob of one setting, fully resolved (the scene's values where not varied).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Knobs {
+    /// ShadingRate override (`None`: the scene's own, per primitive).
+    pub shading_rate: Option<f32>,
+    /// PixelSamples.
+    pub samples: (u32, u32),
+    /// Pixel filter.
+    pub filter: Filter,
+    /// Jittered sample positions.
+    pub jitter: bool,
+    /// Eye-split limit.
+    pub eye_splits: u16,
+    /// Grid size limit.
+    pub grid_size: u32,
+    /// Bucket edge in pixels.
+    pub bucket_size: u32,
+}
+
+impl Knobs {
+    /// The knobs a loaded frame uses.
+    pub fn from_setup(setup: &FrameSetup) -> Self {
+        Knobs {
+            shading_rate: None,
+            samples: (setup.hider.samples_x, setup.hider.samples_y),
+            filter: setup.hider.filter,
+            jitter: setup.hider.jitter,
+            eye_splits: setup.limits.eye_splits,
+            grid_size: setup.limits.grid_size,
+            bucket_size: setup.bucket_size,
+        }
+    }
+
+    /// The filter as `name:xwidth` (or `name:xwidth:ywidth` when they differ).
+    pub fn filter_label(&self) -> String {
+        let f = &self.filter;
+        if f.xwidth == f.ywidth { format!("{}:{}", filter_name(f.kind), f.xwidth) } else { format!("{}:{}:{}", filter_name(f.kind), f.xwidth, f.ywidth) }
+    }
+
+    /// The shading rate as text (`scene` for the scene's own).
+    pub fn shading_rate_label(&self) -> String {
+        self.shading_rate.map_or_else(|| "scene".to_string(), |r| r.to_string())
+    }
+
+    /// A canonical identity: two settings with the same key render the same image. It has no
+    /// commas, so it is a plain CSV field.
+    pub fn key(&self) -> String {
+        format!(
+            "sr={} ps={}x{} filter={} jitter={} eyesplits={} grid={} bucket={}",
+            self.shading_rate_label(),
+            self.samples.0,
+            self.samples.1,
+            self.filter_label(),
+            if self.jitter { "on" } else { "off" },
+            self.eye_splits,
+            self.grid_size,
+            self.bucket_size
+        )
+    }
+
+    /// The scene overrides that produce these knobs.
+    pub fn overrides(&self, crop: Option<[u32; 4]>) -> Overrides {
+        Overrides {
+            bucket_size: Some(self.bucket_size),
+            pixel_samples: Some(self.samples),
+            shading_rate: self.shading_rate,
+            filter: Some((filter_name(self.filter.kind).to_string(), self.filter.xwidth, self.filter.ywidth)),
+            crop_pixels: crop,
+            jitter: Some(self.jitter),
+            eye_splits: Some(self.eye_splits),
+            grid_size: Some(self.grid_size),
+            ..Default::default()
+        }
+    }
+}
+
+/// One setting to measure, with the series (knob) that asked for it first.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Setting {
+    /// Series name: `baseline`, a knob name, or `sr×ps` for the grid.
+    pub series: String,
+    /// The resolved knobs.
+    pub knobs: Knobs,
+}
+
+/// The settings of a sweep (unique by key) and which series each belongs to.
+#[derive(Clone, Debug, Default)]
+pub struct Plan {
+    /// Unique settings, in measuring order.
+    pub settings: Vec<Setting>,
+    /// (series, key) memberships, in order: a setting may belong to several series.
+    pub members: Vec<(String, String)>,
+}
+
+impl Plan {
+    fn push(&mut self, series: &str, knobs: Knobs) {
+        let key = knobs.key();
+        if !self.members.iter().any(|(s, k)| s == series && *k == key) {
+            self.members.push((series.to_string(), key.clone()));
+        }
+        if !self.settings.iter().any(|s| s.knobs.key() == key) {
+            self.settings.push(Setting { series: series.to_string(), knobs });
+        }
+    }
+}
+
+/// The series name of the shading-rate × pixel-samples grid.
+pub const GRID_SERIES: &str = "sr×ps";
+
+/// Builds the plan: the baseline, each knob list varied alone, then the SR × PS grid.
+pub fn plan(baseline: &Knobs, args: &SweepArgs) -> Result<Plan> {
+    let mut p = Plan::default();
+    p.push("baseline", baseline.clone());
+    for &sr in &args.shading_rate {
+        if !(sr > 0.0 && sr.is_finite()) {
+            bail!("--shading-rate {sr}: must be positive");
+        }
+        p.push("shading_rate", Knobs { shading_rate: Some(sr), ..baseline.clone() });
+    }
+    for &ps in &args.pixel_samples {
+        if ps == 0 {
+            bail!("--pixel-samples 0: must be at least 1");
+        }
+        p.push("pixel_samples", Knobs { samples: (ps, ps), ..baseline.clone() });
+    }
+    for spec in args.filter.iter().filter(|s| s.as_str() != "none" && !s.is_empty()) {
+        p.push("filter", Knobs { filter: parse_filter(spec)?, ..baseline.clone() });
+    }
+    for &e in &args.eye_splits {
+        p.push("eyesplits", Knobs { eye_splits: e, ..baseline.clone() });
+    }
+    for &g in &args.grid_size {
+        if g == 0 {
+            bail!("--grid-size 0: must be at least 1");
+        }
+        p.push("grid_size", Knobs { grid_size: g, ..baseline.clone() });
+    }
+    for &b in &args.bucket_size {
+        if b == 0 {
+            bail!("--bucket-size 0: must be at least 1");
+        }
+        p.push("bucket_size", Knobs { bucket_size: b, ..baseline.clone() });
+    }
+    for &j in &args.jitter {
+        p.push("jitter", Knobs { jitter: j, ..baseline.clone() });
+    }
+    for &sr in &args.shading_rate {
+        for &ps in &args.pixel_samples {
+            p.push(GRID_SERIES, Knobs { shading_rate: Some(sr), samples: (ps, ps), ..baseline.clone() });
+        }
+    }
+    Ok(p)
+}
+
+/// The knobs of the default reference: 16×16 samples, ShadingRate 0.25, gaussian 2.
+pub fn reference_knobs(baseline: &Knobs) -> Knobs {
+    Knobs {
+        shading_rate: Some(0.25),
+        samples: (16, 16),
+        filter: Filter { kind: FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 },
+        ..baseline.clone()
+    }
+}
+
+/// The CSV columns, in order.
+pub const CSV_COLUMNS: [&str; 22] = [
+    "key",
+    "series",
+    "shading_rate",
+    "pixel_samples_x",
+    "pixel_samples_y",
+    "filter",
+    "jitter",
+    "eye_splits",
+    "grid_size",
+    "bucket_size",
+    "threads",
+    "repeat",
+    "wall_seconds",
+    "cpu_seconds",
+    "micropolygons",
+    "samples",
+    "peak_rss_bytes",
+    "rmse",
+    "psnr",
+    "ssim",
+    "max_error",
+    "thumbnail",
+];
+
+/// One measured setting: a row of `sweep.csv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    /// [`Knobs::key`].
+    pub key: String,
+    /// Series that measured it first.
+    pub series: String,
+    /// Text fields of the knobs, in CSV order (shading_rate .. bucket_size).
+    pub knob_fields: [String; 8],
+    /// Threads used.
+    pub threads: usize,
+    /// Renders made (the fastest is kept).
+    pub repeat: u32,
+    /// The measurement.
+    pub m: measure::Measurement,
+    /// Thumbnail file, relative to the output folder.
+    pub thumbnail: String,
+}
+
+impl Row {
+    fn new(setting: &Setting, threads: usize, repeat: u32, m: measure::Measurement, thumbnail: String) -> Self {
+        let k = &setting.knobs;
+        Row {
+            key: k.key(),
+            series: setting.series.clone(),
+            knob_fields: [
+                k.shading_rate_label(),
+                k.samples.0.to_string(),
+                k.samples.1.to_string(),
+                k.filter_label(),
+                if k.jitter { "on".into() } else { "off".into() },
+                k.eye_splits.to_string(),
+                k.grid_size.to_string(),
+                k.bucket_size.to_string(),
+            ],
+            threads,
+            repeat,
+            m,
+            thumbnail,
+        }
+    }
+
+    /// The row as a CSV line (no newline).
+    pub fn to_csv(&self) -> String {
+        let m = &self.m;
+        let mut fields = vec![self.key.clone(), self.series.clone()];
+        fields.extend(self.knob_fields.iter().cloned());
+        fields.extend([
+            self.threads.to_string(),
+            self.repeat.to_string(),
+            format!("{:.6}", m.wall_seconds),
+            format!("{:.3}", m.cpu_seconds),
+            m.micropolygons.to_string(),
+            m.samples.to_string(),
+            m.peak_rss_bytes.to_string(),
+            format!("{:.8}", m.errors.rmse),
+            format!("{:.4}", m.errors.psnr),
+            format!("{:.6}", m.errors.ssim),
+            format!("{:.6}", m.errors.max_error),
+            self.thumbnail.clone(),
+        ]);
+        fields.join(",")
+    }
+
+    /// Parses a CSV line written by [`Row::to_csv`].
+    pub fn from_csv(line: &str) -> Result<Self> {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != CSV_COLUMNS.len() {
+            bail!("{} fields, expected {}", f.len(), CSV_COLUMNS.len());
+        }
+        let num = |i: usize| -> Result<f64> { f[i].parse::<f64>().with_context(|| format!("column {}: {:?}", CSV_COLUMNS[i], f[i])) };
+        let int = |i: usize| -> Result<u64> { f[i].parse::<u64>().with_context(|| format!("column {}: {:?}", CSV_COLUMNS[i], f[i])) };
+        let knob_fields = std::array::from_fn(|i| f[2 + i].to_string());
+        Ok(Row {
+            key: f[0].to_string(),
+            series: f[1].to_string(),
+            knob_fields,
+            threads: usize::try_from(int(10)?)?,
+            repeat: u32::try_from(int(11)?)?,
+            m: measure::Measurement {
+                wall_seconds: num(12)?,
+                cpu_seconds: num(13)?,
+                micropolygons: int(14)?,
+                samples: int(15)?,
+                peak_rss_bytes: int(16)?,
+                errors: metrics::ImageErrors { rmse: num(17)?, psnr: num(18)?, ssim: num(19)?, max_error: num(20)? },
+            },
+            thumbnail: f[21].to_string(),
+        })
+    }
+}
+
+/// Reads `sweep.csv` (empty when absent). A header that is not ours is an error rather than
+/// something to overwrite.
+pub fn read_csv(path: &Path) -> Result<Vec<Row>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
+    };
+    let mut lines = text.lines();
+    match lines.next() {
+        None => return Ok(Vec::new()),
+        Some(h) if h == CSV_COLUMNS.join(",") => {}
+        Some(_) => bail!("{}: header differs from this version's columns; use another --out folder", path.display()),
+    }
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(n, l)| Row::from_csv(l).with_context(|| format!("{}:{}", path.display(), n + 2)))
+        .collect()
+}
+
+fn load_frame(path: &Path, overrides: Overrides) -> Result<(Frame, Vec<reyes_core::rib::Diagnostic>)> {
+    let scene = scene::load(path, &LoadOptions { overrides, root: None }).with_context(|| format!("cannot load {}", path.display()))?;
+    let frame = scene.frames.into_iter().last().ok_or_else(|| anyhow!("{}: no frame", path.display()))?;
+    Ok((frame, scene.diagnostics))
+}
+
+/// A file name made from a key (letters, digits, `.`, `-`; everything else `_`).
+pub fn file_stem(key: &str) -> String {
+    key.chars().map(|c| if c.is_ascii_alphanumeric() || c == '.' || c == '-' { c } else { '_' }).collect()
+}
+
+/// Gets the reference: `--reference`, else `DIR/reference.exr`, else renders and saves it.
+fn reference_image(args: &SweepArgs, baseline: &Knobs, crop: Option<[u32; 4]>) -> Result<FrameImage> {
+    if let Some(r) = &args.reference {
+        return metrics::load_image_linear(r).with_context(|| "--reference");
+    }
+    let path = args.out.join("reference.exr");
+    if path.is_file() {
+        return metrics::load_image_linear(&path).with_context(|| format!("reusing {}", path.display()));
+    }
+    let knobs = reference_knobs(baseline);
+    if !args.quiet {
+        eprintln!("sweep: rendering the reference ({}) ...", knobs.key());
+    }
+    let (frame, _) = load_frame(&args.scene, Overrides { float_output: true, ..knobs.overrides(crop) })?;
+    let run = measure::render_once(&frame, args.threads)?;
+    let spec = DisplaySpec { path: path.clone(), format: ImageFormat::ExrFloat, mode: DisplayMode::Rgba, quantize: Quantize::FLOAT };
+    reyes_core::output::write_display(&run.image, &spec)?;
+    if !args.quiet {
+        eprintln!("sweep: wrote {} ({:.2} s)", path.display(), run.measurement_base.wall_seconds);
+    }
+    Ok(run.image)
+}
+
+/// Runs `reyes sweep`.
+pub fn run(args: SweepArgs) -> Result<ExitCode> {
+    let crop = match &args.crop {
+        Some(c) if c[1] <= c[0] || c[3] <= c[2] => bail!("--crop {},{},{},{}: need x0 < x1 and y0 < y1", c[0], c[1], c[2], c[3]),
+        Some(c) => Some([c[0], c[1], c[2], c[3]]),
+        None => None,
+    };
+    std::fs::create_dir_all(args.out.join("thumbs")).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let (base_frame, diagnostics) = load_frame(&args.scene, Overrides { crop_pixels: crop, ..Default::default() })?;
+    crate::render::print_diagnostics(&diagnostics, true);
+    let baseline = Knobs::from_setup(&base_frame.setup);
+    drop(base_frame);
+    let plan = plan(&baseline, &args)?;
+    let reference = reference_image(&args, &baseline, crop)?;
+
+    let csv_path = args.out.join("sweep.csv");
+    let mut rows = read_csv(&csv_path)?;
+    let done: HashSet<String> = rows.iter().map(|r| r.key.clone()).collect();
+    let mut csv = std::fs::OpenOptions::new().create(true).append(true).open(&csv_path).with_context(|| format!("cannot open {}", csv_path.display()))?;
+    if std::fs::metadata(&csv_path)?.len() == 0 {
+        writeln!(csv, "{}", CSV_COLUMNS.join(","))?;
+    }
+
+    let todo: Vec<&Setting> = plan.settings.iter().filter(|s| !done.contains(&s.knobs.key())).collect();
+    if !args.quiet && todo.len() < plan.settings.len() {
+        eprintln!("sweep: {} of {} settings already in {}; skipping them", plan.settings.len() - todo.len(), plan.settings.len(), csv_path.display());
+    }
+    let bar = (!args.quiet && std::io::stderr().is_terminal()).then(|| {
+        let pb = ProgressBar::new(todo.len() as u64);
+        pb.set_style(ProgressStyle::with_template("sweep [{bar:30}] {pos}/{len} eta {eta} {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+        pb
+    });
+    for (n, setting) in todo.iter().enumerate() {
+        let key = setting.knobs.key();
+        if let Some(pb) = &bar {
+            pb.set_message(key.clone());
+        }
+        let (frame, _) = load_frame(&args.scene, setting.knobs.overrides(crop))?;
+        let best = measure::measure(&frame, args.threads, args.repeat)?;
+        let errors = metrics::compare(&reference, &best.image).with_context(|| format!("{key}: against the reference"))?;
+        let thumbnail = format!("thumbs/{}.png", file_stem(&key));
+        sheet::save_thumbnail(&best.image, &args.out.join(&thumbnail), sheet::THUMB_MAX)?;
+        let row = Row::new(setting, args.threads, args.repeat, measure::Measurement { errors, ..best.measurement_base }, thumbnail);
+        writeln!(csv, "{}", row.to_csv())?;
+        csv.flush()?;
+        match &bar {
+            Some(pb) => pb.inc(1),
+            None if !args.quiet => eprintln!(
+                "sweep: [{}/{}] {key}: {:.3} s, rmse {:.5}, psnr {:.2} dB",
+                n + 1,
+                todo.len(),
+                row.m.wall_seconds,
+                row.m.errors.rmse,
+                row.m.errors.psnr
+            ),
+            None => {}
+        }
+        rows.push(row);
+    }
+    if let Some(pb) = &bar {
+        pb.finish_and_clear();
+    }
+
+    // Series memberships: this plan's, plus those of rows measured by earlier runs.
+    let mut members = plan.members.clone();
+    for r in &rows {
+        if !members.iter().any(|(s, k)| *s == r.series && *k == r.key) {
+            members.push((r.series.clone(), r.key.clone()));
+        }
+    }
+    let by_key: HashMap<&str, &Row> = rows.iter().map(|r| (r.key.as_str(), r)).collect();
+    let mut series: Vec<plot::Series> = Vec::new();
+    for (name, key) in &members {
+        let Some(row) = by_key.get(key.as_str()) else { continue };
+        let point = plot::Point { wall_seconds: row.m.wall_seconds, rmse: row.m.errors.rmse };
+        match series.iter_mut().find(|s| s.name == *name) {
+            Some(s) => s.points.push(point),
+            None => series.push(plot::Series { name: name.clone(), points: vec![point] }),
+        }
+    }
+    let scene_name = args.scene.file_name().map_or_else(|| args.scene.display().to_string(), |n| n.to_string_lossy().into_owned());
+    plot::write_svg(&args.out.join("error_vs_time.svg"), &scene_name, &series)?;
+    plot::write_png(&args.out.join("error_vs_time.png"), &series)?;
+    let front = plot::pareto_front(&rows.iter().map(|r| plot::Point { wall_seconds: r.m.wall_seconds, rmse: r.m.errors.rmse }).collect::<Vec<_>>());
+    let thumbs: Vec<sheet::Thumb> = rows
+        .iter()
+        .enumerate()
+        .map(|(i, r)| sheet::Thumb {
+            path: args.out.join(&r.thumbnail),
+            lines: vec![
+                format!("{}: sr {} ps {}x{}", r.series, r.knob_fields[0], r.knob_fields[1], r.knob_fields[2]),
+                format!("{} jit {} es {} g {} b {}", r.knob_fields[3], r.knob_fields[4], r.knob_fields[5], r.knob_fields[6], r.knob_fields[7]),
+                format!("{:.3} s  rmse {:.4}{}", r.m.wall_seconds, r.m.errors.rmse, if front.contains(&i) { "  front" } else { "" }),
+            ],
+        })
+        .collect();
+    sheet::write_svg(&args.out.join("contact_sheet.svg"), &thumbs)?;
+    sheet::write_png(&args.out.join("contact_sheet.png"), &thumbs)?;
+    if !args.quiet {
+        eprintln!("sweep: {} settings in {}; plots and contact sheet written", rows.len(), csv_path.display());
+        for &i in &front {
+            let r = &rows[i];
+            eprintln!("  front: {:.3} s  rmse {:.5}  {}", r.m.wall_seconds, r.m.errors.rmse, r.key);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Wrapper {
+        #[command(flatten)]
+        args: SweepArgs,
+    }
+
+    fn baseline() -> Knobs {
+        Knobs {
+            shading_rate: None,
+            samples: (4, 4),
+            filter: Filter { kind: FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 },
+            jitter: true,
+            eye_splits: 10,
+            grid_size: 256,
+            bucket_size: 16,
+        }
+    }
+
+    #[test]
+    fn plan_has_baseline_series_and_grid_without_duplicates() {
+        let w = Wrapper::parse_from(["x", "s.rib", "--out", "o", "--shading-rate", "2,1", "--pixel-samples", "1,4", "--filter", "box:1,gaussian:2", "--jitter", "on,off"]);
+        let p = plan(&baseline(), &w.args).expect("plan");
+        // baseline, sr 2, sr 1, ps 1, (ps 4 = baseline), box, (gaussian:2 = baseline), (jitter on = baseline),
+        // jitter off, grid: (2,1) (2,4 = sr 2) (1,1) (1,4 = sr 1).
+        assert_eq!(p.settings.len(), 8, "{:#?}", p.settings.iter().map(|s| s.knobs.key()).collect::<Vec<_>>());
+        let keys: HashSet<String> = p.settings.iter().map(|s| s.knobs.key()).collect();
+        assert_eq!(keys.len(), p.settings.len());
+        assert_eq!(p.members.iter().filter(|(s, _)| s == GRID_SERIES).count(), 4);
+        assert_eq!(p.members.iter().filter(|(s, _)| s == "pixel_samples").count(), 2);
+    }
+
+    #[test]
+    fn filter_specs_parse_and_bad_ones_are_errors() {
+        let f = parse_filter("catmull-rom:3").expect("ok");
+        assert_eq!((f.kind, f.xwidth, f.ywidth), (FilterKind::CatmullRom, 3.0, 3.0));
+        let f = parse_filter("box:1:2").expect("ok");
+        assert_eq!((f.xwidth, f.ywidth), (1.0, 2.0));
+        assert!(parse_filter("lanczos:2").is_err());
+        assert!(parse_filter("box").is_err());
+        assert!(parse_filter("box:-1").is_err());
+    }
+
+    #[test]
+    fn csv_row_round_trips_including_infinite_psnr() {
+        let s = Setting { series: "filter".into(), knobs: baseline() };
+        let m = measure::Measurement {
+            wall_seconds: 1.25,
+            cpu_seconds: 2.5,
+            micropolygons: 1000,
+            samples: 64000,
+            peak_rss_bytes: 1 << 20,
+            errors: metrics::ImageErrors { rmse: 0.0, psnr: f64::INFINITY, ssim: 1.0, max_error: 0.0 },
+        };
+        let row = Row::new(&s, 2, 3, m, "thumbs/a.png".into());
+        let line = row.to_csv();
+        assert_eq!(line.split(',').count(), CSV_COLUMNS.len());
+        assert_eq!(Row::from_csv(&line).expect("parse"), row);
+    }
+
+    #[test]
+    fn keys_are_csv_safe_and_file_stems_are_plain() {
+        let k = Knobs { shading_rate: Some(0.5), filter: parse_filter("box:1:2").expect("ok"), ..baseline() };
+        assert!(!k.key().contains(','));
+        assert!(file_stem(&k.key()).chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c)));
+    }
+}
