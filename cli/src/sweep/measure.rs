@@ -18,7 +18,8 @@ pub struct Measurement {
     pub cpu_seconds: f64,
     /// Micropolygons shaded.
     pub micropolygons: u64,
-    /// Samples taken.
+    /// Pixel samples taken: image pixels × PixelSamples (the renderer's own sample counter is
+    /// not filled in yet).
     pub samples: u64,
     /// Peak resident memory during the render, in bytes (0 when unknown).
     pub peak_rss_bytes: u64,
@@ -77,7 +78,7 @@ pub fn render_once(frame: &Frame, threads: usize) -> Result<Run> {
         wall_seconds,
         cpu_seconds,
         micropolygons: result.stats.micropolygons,
-        samples: result.stats.samples,
+        samples: u64::from(image.width) * u64::from(image.height) * u64::from(frame.setup.hider.samples_x) * u64::from(frame.setup.hider.samples_y),
         peak_rss_bytes,
         errors: ImageErrors { rmse: 0.0, psnr: 0.0, ssim: 0.0, max_error: 0.0 },
     };
