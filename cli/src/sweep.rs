@@ -65,6 +65,10 @@ pub struct SweepArgs {
     /// Output folder (created; resumable).
     #[arg(long)]
     pub out: PathBuf,
+    /// Time on the plots' axis and for the Pareto front: CPU time is the default because the
+    /// machine may be shared (other load stretches wall time, not CPU time).
+    #[arg(long, value_enum, default_value_t = plot::TimeAxis::Cpu)]
+    pub plot_time: plot::TimeAxis,
     /// No progress output.
     #[arg(long, short)]
     pub quiet: bool,
@@ -518,19 +522,26 @@ pub fn run(args: SweepArgs) -> Result<ExitCode> {
         }
     }
     let by_key: HashMap<&str, &Row> = rows.iter().map(|r| (r.key.as_str(), r)).collect();
+    let point = |r: &Row| plot::Point {
+        seconds: match args.plot_time {
+            plot::TimeAxis::Cpu => r.m.cpu_seconds,
+            plot::TimeAxis::Wall => r.m.wall_seconds,
+        },
+        rmse: r.m.errors.rmse,
+    };
     let mut series: Vec<plot::Series> = Vec::new();
     for (name, key) in &members {
         let Some(row) = by_key.get(key.as_str()) else { continue };
-        let point = plot::Point { wall_seconds: row.m.wall_seconds, rmse: row.m.errors.rmse };
+        let point = point(row);
         match series.iter_mut().find(|s| s.name == *name) {
             Some(s) => s.points.push(point),
             None => series.push(plot::Series { name: name.clone(), points: vec![point] }),
         }
     }
     let scene_name = args.scene.file_name().map_or_else(|| args.scene.display().to_string(), |n| n.to_string_lossy().into_owned());
-    plot::write_svg(&args.out.join("error_vs_time.svg"), &scene_name, &series)?;
+    plot::write_svg(&args.out.join("error_vs_time.svg"), &scene_name, args.plot_time, &series)?;
     plot::write_png(&args.out.join("error_vs_time.png"), &series)?;
-    let front = plot::pareto_front(&rows.iter().map(|r| plot::Point { wall_seconds: r.m.wall_seconds, rmse: r.m.errors.rmse }).collect::<Vec<_>>());
+    let front = plot::pareto_front(&rows.iter().map(point).collect::<Vec<_>>());
     let thumbs: Vec<sheet::Thumb> = rows
         .iter()
         .enumerate()
@@ -539,7 +550,7 @@ pub fn run(args: SweepArgs) -> Result<ExitCode> {
             lines: vec![
                 format!("{}: sr {} ps {}x{}", r.series, r.knob_fields[0], r.knob_fields[1], r.knob_fields[2]),
                 format!("{} jit {} es {} g {} b {}", r.knob_fields[3], r.knob_fields[4], r.knob_fields[5], r.knob_fields[6], r.knob_fields[7]),
-                format!("{:.3} s  rmse {:.4}{}", r.m.wall_seconds, r.m.errors.rmse, if front.contains(&i) { "  front" } else { "" }),
+                format!("{:.2} s wall {:.2} cpu  rmse {:.4}{}", r.m.wall_seconds, r.m.cpu_seconds, r.m.errors.rmse, if front.contains(&i) { "  front" } else { "" }),
             ],
         })
         .collect();
@@ -549,7 +560,7 @@ pub fn run(args: SweepArgs) -> Result<ExitCode> {
         eprintln!("sweep: {} settings in {}; plots and contact sheet written", rows.len(), csv_path.display());
         for &i in &front {
             let r = &rows[i];
-            eprintln!("  front: {:.3} s  rmse {:.5}  {}", r.m.wall_seconds, r.m.errors.rmse, r.key);
+            eprintln!("  front: {:.3} s wall, {:.2} s cpu, rmse {:.5}  {}", r.m.wall_seconds, r.m.cpu_seconds, r.m.errors.rmse, r.key);
         }
     }
     Ok(ExitCode::SUCCESS)

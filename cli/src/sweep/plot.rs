@@ -13,8 +13,8 @@ use std::path::Path;
 /// One measured setting on the plot.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Point {
-    /// Render wall time in seconds.
-    pub wall_seconds: f64,
+    /// Render time in seconds (wall or CPU: see [`TimeAxis`]).
+    pub seconds: f64,
     /// RMSE against the reference.
     pub rmse: f64,
 }
@@ -33,10 +33,10 @@ pub struct Series {
 pub fn pareto_front(points: &[Point]) -> Vec<usize> {
     let dominated = |i: usize| {
         let p = points[i];
-        points.iter().any(|q| q.wall_seconds <= p.wall_seconds && q.rmse <= p.rmse && (q.wall_seconds < p.wall_seconds || q.rmse < p.rmse))
+        points.iter().any(|q| q.seconds <= p.seconds && q.rmse <= p.rmse && (q.seconds < p.seconds || q.rmse < p.rmse))
     };
     let mut front: Vec<usize> = (0..points.len()).filter(|&i| !dominated(i)).collect();
-    front.sort_by(|&a, &b| points[a].wall_seconds.total_cmp(&points[b].wall_seconds).then(a.cmp(&b)));
+    front.sort_by(|&a, &b| points[a].seconds.total_cmp(&points[b].seconds).then(a.cmp(&b)));
     // Exact duplicates are all non-dominated: keep one of each.
     front.dedup_by(|a, b| points[*a] == points[*b]);
     front
@@ -49,8 +49,8 @@ fn bounds(series: &[Series]) -> ((f64, f64), (f64, f64)) {
     let all = series.iter().flat_map(|s| s.points.iter());
     let (mut t0, mut t1, mut e0, mut e1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for p in all {
-        t0 = t0.min(p.wall_seconds.max(1e-6));
-        t1 = t1.max(p.wall_seconds.max(1e-6));
+        t0 = t0.min(p.seconds.max(1e-6));
+        t1 = t1.max(p.seconds.max(1e-6));
         e0 = e0.min(p.rmse.max(RMSE_FLOOR));
         e1 = e1.max(p.rmse.max(RMSE_FLOOR));
     }
@@ -67,7 +67,26 @@ fn colour(i: usize) -> RGBColor {
     RGBColor(c.0, c.1, c.2)
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: Option<&str>, series: &[Series]) -> Result<()>
+/// Which time the plots use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum TimeAxis {
+    /// Process CPU seconds: what the render costs, little disturbed by other load on the machine.
+    Cpu,
+    /// Wall-clock seconds (fastest of K).
+    Wall,
+}
+
+impl TimeAxis {
+    /// The axis description.
+    pub fn describe(self) -> &'static str {
+        match self {
+            TimeAxis::Cpu => "render CPU time (s, user+system, fastest run of K)",
+            TimeAxis::Wall => "render wall time (s, fastest of K)",
+        }
+    }
+}
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: Option<(&str, TimeAxis)>, series: &[Series]) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -77,20 +96,20 @@ where
     let labelled = title.is_some();
     let mut builder = ChartBuilder::on(root);
     builder.margin(20);
-    if let Some(t) = title {
+    if let Some((t, _)) = title {
         builder.caption(t, ("sans-serif", 22)).x_label_area_size(45).y_label_area_size(70);
     }
     let mut chart = builder.build_cartesian_2d((t0..t1).log_scale(), (e0..e1).log_scale()).map_err(err)?;
     let mut mesh = chart.configure_mesh();
-    if labelled {
-        mesh.x_desc("render wall time (s, fastest of K)").y_desc("RMSE against the reference (linear)").x_label_formatter(&|v| format!("{v:.3}")).y_label_formatter(&|v| format!("{v:.0e}"));
+    if let Some((_, axis)) = title {
+        mesh.x_desc(axis.describe()).y_desc("RMSE against the reference (linear)").x_label_formatter(&|v| format!("{v:.3}")).y_label_formatter(&|v| format!("{v:.0e}"));
     } else {
         mesh.x_labels(0).y_labels(0);
     }
     mesh.draw().map_err(err)?;
     for (i, s) in series.iter().enumerate() {
         let c = colour(i);
-        let pts: Vec<(f64, f64)> = s.points.iter().map(|p| (p.wall_seconds.max(1e-6), p.rmse.max(RMSE_FLOOR))).collect();
+        let pts: Vec<(f64, f64)> = s.points.iter().map(|p| (p.seconds.max(1e-6), p.rmse.max(RMSE_FLOOR))).collect();
         // The grid is a cloud, not a curve: points only. Knob series are joined in knob order.
         if s.name != super::GRID_SERIES && pts.len() > 1 {
             chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map_err(err)?;
@@ -101,7 +120,7 @@ where
         }
     }
     let all: Vec<Point> = series.iter().flat_map(|s| s.points.iter().copied()).collect();
-    let front: Vec<(f64, f64)> = pareto_front(&all).into_iter().map(|i| (all[i].wall_seconds.max(1e-6), all[i].rmse.max(RMSE_FLOOR))).collect();
+    let front: Vec<(f64, f64)> = pareto_front(&all).into_iter().map(|i| (all[i].seconds.max(1e-6), all[i].rmse.max(RMSE_FLOOR))).collect();
     // Staircase: from each front point right to the next one's time, then down.
     let mut stairs = Vec::new();
     for (k, &p) in front.iter().enumerate() {
@@ -126,9 +145,9 @@ where
 pub const PLOT_SIZE: (u32, u32) = (960, 640);
 
 /// Writes the labelled SVG plot.
-pub fn write_svg(path: &Path, scene: &str, series: &[Series]) -> Result<()> {
+pub fn write_svg(path: &Path, scene: &str, axis: TimeAxis, series: &[Series]) -> Result<()> {
     let root = SVGBackend::new(path, PLOT_SIZE).into_drawing_area();
-    draw(&root, Some(&format!("{scene}: error against time")), series)
+    draw(&root, Some((&format!("{scene}: error against time"), axis)), series)
 }
 
 /// Writes the text-free PNG plot (see the module docs).
@@ -148,7 +167,7 @@ mod tests {
     use super::*;
 
     fn p(t: f64, e: f64) -> Point {
-        Point { wall_seconds: t, rmse: e }
+        Point { seconds: t, rmse: e }
     }
 
     #[test]
@@ -170,7 +189,7 @@ mod tests {
             Series { name: "shading_rate".into(), points: vec![p(0.1, 0.05), p(0.3, 0.02)] },
             Series { name: super::super::GRID_SERIES.into(), points: vec![p(0.2, 0.04), p(0.5, 0.0)] },
         ];
-        write_svg(&dir.path().join("a.svg"), "scene.rib", &series).expect("svg");
+        write_svg(&dir.path().join("a.svg"), "scene.rib", TimeAxis::Cpu, &series).expect("svg");
         write_png(&dir.path().join("a.png"), &series).expect("png");
         let svg = std::fs::read_to_string(dir.path().join("a.svg")).expect("read");
         assert!(svg.contains("Pareto front") && svg.contains("shading_rate"));

@@ -66,8 +66,19 @@ fn cell_size(thumbs: &[(image::RgbImage, &Thumb)]) -> (u32, u32) {
     (w.max(230) + 10, h + 10)
 }
 
-fn load(thumbs: &[Thumb]) -> Result<Vec<(image::RgbImage, &Thumb)>> {
-    thumbs.iter().map(|t| Ok((image::open(&t.path).with_context(|| format!("thumbnail {}", t.path.display()))?.to_rgb8(), t))).collect()
+/// Loads the thumbnails; a missing or unreadable one is left out with a warning (a resumed
+/// folder may have lost them) rather than failing the whole sweep.
+fn load(thumbs: &[Thumb]) -> Vec<(image::RgbImage, &Thumb)> {
+    thumbs
+        .iter()
+        .filter_map(|t| match image::open(&t.path) {
+            Ok(img) => Some((img.to_rgb8(), t)),
+            Err(e) => {
+                tracing::warn!(path = %t.path.display(), "contact sheet: thumbnail left out: {e}");
+                None
+            }
+        })
+        .collect()
 }
 
 fn escape(s: &str) -> String {
@@ -76,7 +87,7 @@ fn escape(s: &str) -> String {
 
 /// Writes the labelled SVG contact sheet.
 pub fn write_svg(path: &Path, thumbs: &[Thumb]) -> Result<()> {
-    let cells = load(thumbs)?;
+    let cells = load(thumbs);
     let (cw, ch) = cell_size(&cells);
     let label_h = LINE * cells.iter().map(|(_, t)| t.lines.len() as u32).max().unwrap_or(0) + 6;
     let rows = cells.len().div_ceil(COLUMNS) as u32;
@@ -98,7 +109,7 @@ pub fn write_svg(path: &Path, thumbs: &[Thumb]) -> Result<()> {
 
 /// Writes the text-free PNG contact sheet (same order as the SVG and the CSV).
 pub fn write_png(path: &Path, thumbs: &[Thumb]) -> Result<()> {
-    let cells = load(thumbs)?;
+    let cells = load(thumbs);
     let (_, ch) = cell_size(&cells);
     let cw = cells.iter().map(|(i, _)| i.width()).max().unwrap_or(1) + 6;
     let rows = cells.len().div_ceil(COLUMNS).max(1) as u32;
@@ -128,7 +139,7 @@ mod tests {
     }
 
     #[test]
-    fn contact_sheet_svg_embeds_every_thumbnail_with_its_label() {
+    fn contact_sheet_svg_embeds_every_thumbnail_with_its_label_and_skips_missing_ones() {
         let dir = tempfile::tempdir().expect("tmp");
         let img = FrameImage { width: 8, height: 6, rgba: vec![[0.5, 0.2, 0.1, 1.0]; 48], z: vec![] };
         let mut thumbs = Vec::new();
@@ -137,11 +148,13 @@ mod tests {
             save_thumbnail(&img, &p, THUMB_MAX).expect("thumb");
             thumbs.push(Thumb { path: p, lines: vec![format!("setting <{k}>")] });
         }
+        // A lost thumbnail is left out, not fatal.
+        thumbs.push(Thumb { path: dir.path().join("missing.png"), lines: vec!["gone".into()] });
         write_svg(&dir.path().join("s.svg"), &thumbs).expect("svg");
         write_png(&dir.path().join("s.png"), &thumbs).expect("png");
         let svg = std::fs::read_to_string(dir.path().join("s.svg")).expect("read");
         assert_eq!(svg.matches("data:image/png;base64,").count(), 7);
-        assert!(svg.contains("setting &lt;6&gt;"));
+        assert!(svg.contains("setting &lt;6&gt;") && !svg.contains("gone"));
         let png = image::open(dir.path().join("s.png")).expect("decodes");
         assert!(png.width() >= 5 * 8 && png.height() >= 2 * 6);
     }
