@@ -9,6 +9,7 @@ mod bench;
 mod check;
 mod farm;
 mod render;
+mod sweep;
 
 /// A distributed REYES renderer for RenderMan RIB scenes.
 #[derive(Parser, Debug)]
@@ -38,6 +39,8 @@ enum Command {
     Check(check::CheckArgs),
     /// Measure wall time, throughput and memory on the benchmark scenes.
     Bench(bench::BenchArgs),
+    /// Measure what each quality knob costs: error against time, with the Pareto front.
+    Sweep(sweep::SweepArgs),
     #[command(flatten)]
     Farm(farm::FarmCommand),
 }
@@ -74,6 +77,7 @@ fn main() -> ExitCode {
             init_tracing(cli.log_format);
             bench::run(a)
         }
+        Command::Sweep(a) => sweep::run(a),
         // The farm commands set up their own tracing (spans per job and bucket).
         Command::Farm(cmd) => farm::run(cmd, log_json),
     };
