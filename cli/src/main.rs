@@ -77,7 +77,10 @@ fn main() -> ExitCode {
             init_tracing(cli.log_format);
             bench::run(a)
         }
-        Command::Sweep(a) => sweep::run(a),
+        Command::Sweep(a) => {
+            init_tracing(cli.log_format);
+            sweep::run(a)
+        }
         // The farm commands set up their own tracing (spans per job and bucket).
         Command::Farm(cmd) => farm::run(cmd, log_json),
     };

@@ -39,13 +39,13 @@ pub struct RenderArgs {
     #[arg(long)]
     pub bucket_size: Option<u32>,
     /// Crop window in pixels: x0,x1,y0,y1.
-    #[arg(long, value_delimiter = ',', num_args = 4)]
+    #[arg(long, value_delimiter = ',')]
     pub crop: Option<Vec<u32>>,
     /// Render just this bucket (column,row), for debugging.
-    #[arg(long, value_delimiter = ',', num_args = 2)]
+    #[arg(long, value_delimiter = ',')]
     pub bucket: Option<Vec<u32>>,
     /// PixelSamples override, e.g. `4` or `4,4`.
-    #[arg(long, value_delimiter = ',', num_args = 1..=2)]
+    #[arg(long, value_delimiter = ',')]
     pub pixel_samples: Option<Vec<u32>>,
     /// ShadingRate override.
     #[arg(long)]
@@ -80,11 +80,17 @@ impl RenderArgs {
             Some(Preset::Default) | None => {}
         }
         if let Some(ps) = &self.pixel_samples {
+            if ps.is_empty() || ps.len() > 2 {
+                bail!("--pixel-samples takes one or two numbers, e.g. 4 or 4,4");
+            }
             let x = ps[0];
             let y = *ps.get(1).unwrap_or(&x);
             o.pixel_samples = Some((x, y));
         }
         if let Some(c) = &self.crop {
+            if c.len() != 4 {
+                bail!("--crop takes four numbers: x0,x1,y0,y1");
+            }
             if c[1] <= c[0] || c[3] <= c[2] {
                 bail!("--crop {},{},{},{}: need x0 < x1 and y0 < y1", c[0], c[1], c[2], c[3]);
             }
@@ -111,7 +117,11 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
     let scene = scene::load(&args.scene, &LoadOptions { overrides, root: None }).with_context(|| format!("cannot render {}", args.scene.display()))?;
     let parse_s = t_parse.elapsed().as_secs_f64();
     print_diagnostics(&scene.diagnostics, args.quiet);
-    let only_bucket = args.bucket.as_ref().map(|b| BucketId::new(b[0], b[1]));
+    let only_bucket = match args.bucket.as_deref() {
+        None => None,
+        Some([i, j]) => Some(BucketId::new(*i, *j)),
+        Some(_) => bail!("--bucket takes two numbers: column,row"),
+    };
     let interactive = std::io::stderr().is_terminal() && !args.quiet;
     let mut all_stats = Vec::new();
     for frame in scene.frames {

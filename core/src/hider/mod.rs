@@ -153,6 +153,11 @@ impl VisPoint {
     }
 }
 
+/// A pixel whose filter weights sum to less than this fraction of their absolute sum (negative
+/// lobes cancelling the positive ones, as catmull-rom or sinc with one sample per pixel can) is
+/// the plain mean of its own samples instead.
+const NEGATIVE_LOBE_GUARD: f32 = 0.25;
+
 /// Reusable per-bucket sampling state.
 #[derive(Debug, Default)]
 pub struct BucketHider {
@@ -479,6 +484,7 @@ impl BucketHider {
         let (w, h) = (out.width as usize, out.height as usize);
         reset(&mut sc.acc, w * h, [0.0; 4]);
         reset(&mut sc.wsum, w * h, 0.0);
+        reset(&mut sc.wabs, w * h, 0.0);
         let (mx, my) = (self.margin_x as f32, self.margin_y as f32);
         // Bucket pixel column `i` (0-based) has its centre at local x = mx + i + 0.5.
         // Columns (or rows) `lo..=hi` whose centre lies within `r` of `v`; casts stand in for
@@ -519,19 +525,20 @@ impl BucketHider {
                         continue;
                     }
                     let base = j * w + xlo;
-                    for ((acc, ws), &wx) in sc.acc[base..].iter_mut().zip(&mut sc.wsum[base..]).zip(wx.iter()) {
+                    for (((acc, ws), wa), &wx) in sc.acc[base..].iter_mut().zip(&mut sc.wsum[base..]).zip(&mut sc.wabs[base..]).zip(wx.iter()) {
                         let wt = wx * wy;
                         for k in 0..4 {
                             acc[k] += wt * s[k];
                         }
                         *ws += wt;
+                        *wa += wt.abs();
                     }
                 }
             }
         }
         for o in 0..w * h {
             let wsum = sc.wsum[o];
-            out.rgba[o] = if wsum.is_nan() || wsum <= 1e-12 {
+            out.rgba[o] = if wsum.is_nan() || wsum <= 1e-12 || wsum < NEGATIVE_LOBE_GUARD * sc.wabs[o] {
                 self.own_mean(samples, self.margin_x + o % w, self.margin_y + o / w)
             } else {
                 sc.acc[o].map(|a| a / wsum)
@@ -584,6 +591,7 @@ impl BucketHider {
                 let (cx, cy) = (lx as f32 + 0.5, ly as f32 + 0.5);
                 let mut acc = [0.0f32; 4];
                 let mut wsum = 0.0f32;
+                let mut wabs = 0.0f32;
                 if let Some(weight) = weight {
                     let cols = strata_range(cx - rx, cx + rx, sxf, self.strata_w);
                     if let (Some((clo, chi)), Some((rlo, rhi))) = (cols, rows) {
@@ -595,11 +603,12 @@ impl BucketHider {
                                     acc[k] += w * s[k];
                                 }
                                 wsum += w;
+                                wabs += w.abs();
                             }
                         }
                     }
                 }
-                if wsum.is_nan() || wsum <= 1e-12 {
+                if wsum.is_nan() || wsum <= 1e-12 || wsum < NEGATIVE_LOBE_GUARD * wabs {
                     acc = [0.0; 4];
                     wsum = 0.0;
                     for r in own_rows.0..=own_rows.1 {
@@ -780,6 +789,9 @@ impl OpaqueBuffers<'_> {
 struct Scatter {
     acc: Vec<[f32; 4]>,
     wsum: Vec<f32>,
+    /// Σ|w| per pixel: with few samples, a filter's negative lobes can cancel nearly all of its
+    /// weight, and dividing by the tiny remainder would blow a pixel up.
+    wabs: Vec<f32>,
     /// The current sample's x weights for the columns it reaches.
     wx: Vec<f32>,
 }

@@ -275,6 +275,7 @@ impl BucketRenderer {
     pub fn render_bucket(&mut self, setup: &FrameSetup, bucket: BucketId, work: Vec<WorkItem>, sink: &mut dyn BucketSink, stats: &mut RenderStats) -> BucketPixels {
         let (x0, y0, x1, y1) = setup.bucket_pixels(bucket);
         let cfg = &setup.hider;
+        let tests_before = self.hider.stats().sample_tests;
         self.hider.begin(cfg, x0, y0, x1, y1);
         self.stack.clear();
         for item in work {
@@ -298,6 +299,7 @@ impl BucketRenderer {
         let t = Instant::now();
         self.hider.resolve(cfg, &mut self.pixels);
         stats.ns_filter += t.elapsed().as_nanos() as u64;
+        stats.samples += self.hider.stats().sample_tests.saturating_sub(tests_before);
         self.pixels.clone()
     }
 

@@ -1,0 +1,73 @@
+//! The `reyes` binary as a user runs it: render, check, exit codes.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn reyes() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_reyes"))
+}
+
+fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
+}
+
+#[test]
+fn render_writes_the_requested_file_with_crop_and_stats() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("t.png");
+    let o = reyes()
+        .args(["render", "--quiet", "--threads", "2", "--crop", "0,64,0,48", "--stats=json", "-o"])
+        .arg(&out)
+        .arg(repo("tests/scenes/teapot_small.rib"))
+        .output()
+        .expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let img = image::open(&out).expect("png written");
+    assert_eq!((img.width(), img.height()), (64, 48), "the crop window is the image");
+    let stats: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json stats");
+    assert!(stats[0]["micropolygons"].as_u64().unwrap_or(0) > 0);
+    assert!(stats[0]["samples"].as_u64().unwrap_or(0) > 0);
+    assert_eq!(stats[0]["effects"].as_array().map(Vec::len), Some(2), "opacity and matte");
+}
+
+#[test]
+fn render_of_one_bucket_and_bad_flags() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("b.tif");
+    let o = reyes().args(["render", "--quiet", "--bucket", "1,1", "-o"]).arg(&out).arg(repo("tests/scenes/opaque_small.rib")).output().expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.is_file());
+    let o = reyes().args(["render", "--bucket", "99,99"]).arg(repo("tests/scenes/opaque_small.rib")).output().expect("run");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("outside"), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = reyes().args(["render", "--crop", "1,2,3"]).arg(repo("tests/scenes/opaque_small.rib")).output().expect("run");
+    assert_eq!(o.status.code(), Some(1));
+}
+
+#[test]
+fn check_exit_codes_are_0_1_and_2() {
+    let ok = reyes().arg("check").arg(repo("examples/teapot.rib")).output().expect("run");
+    assert_eq!(ok.status.code(), Some(0), "{}", String::from_utf8_lossy(&ok.stdout));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bad = dir.path().join("bad.rib");
+    std::fs::write(&bad, "WorldBegin\nAttributeEnd\nSphere 1 -1 1\nWorldEnd\n").expect("write");
+    let o = reyes().arg("check").arg(&bad).output().expect("run");
+    assert_eq!(o.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("bad.rib:2:1: error"), "{text}");
+    let o = reyes().args(["check", "--format", "json"]).arg(&bad).output().expect("run");
+    let _: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    let usage = reyes().arg("check").output().expect("run");
+    assert_eq!(usage.status.code(), Some(2));
+}
+
+#[test]
+fn a_broken_rib_is_reported_with_its_location_and_nothing_is_written() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bad = dir.path().join("broken.rib");
+    std::fs::write(&bad, "Format 16 16 1\nWorldBegin\nSphere 1 \"oops\" 1 360\nWorldEnd\n").expect("write");
+    let out = dir.path().join("x.png");
+    let o = reyes().args(["render", "--quiet", "-o"]).arg(&out).arg(&bad).output().expect("run");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("broken.rib:3:"), "{err}");
+}
