@@ -40,7 +40,7 @@ pub fn project_scene(rel: &str) -> PathBuf {
     repo_root().join(rel)
 }
 
-/// The result of rendering a scene's first frame in memory.
+/// The result of rendering a scene's last frame in memory.
 pub struct Rendered {
     /// The frame's setup.
     pub setup: FrameSetup,
@@ -52,12 +52,12 @@ pub struct Rendered {
     pub diagnostics: Vec<reyes_core::rib::Diagnostic>,
 }
 
-/// Renders the first frame of a scene with the given overrides, threads and bucket order,
-/// without writing any file.
+/// Renders the last frame of a scene (earlier frames of multi-frame scenes are usually shadow
+/// or setup passes) with the given overrides, threads and bucket order, without writing any file.
 pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option<u64>) -> Rendered {
     let scene = scene::load(path, &LoadOptions { overrides, root: None }).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let diagnostics = scene.diagnostics.clone();
-    let frame = scene.frames.into_iter().next().unwrap_or_else(|| panic!("{}: no frame", path.display()));
+    let frame = scene.frames.into_iter().next_back().unwrap_or_else(|| panic!("{}: no frame", path.display()));
     let opts = LocalOptions { threads, shuffle_seed: shuffle, only_bucket: None };
     let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut image = r.assembly.image;

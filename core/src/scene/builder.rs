@@ -139,6 +139,9 @@ pub struct SceneBuilder {
     recording: Option<(LightHandle, Vec<(Request, SourceLoc)>)>,
     instancing_depth: u32,
     motion: Option<u32>,
+    /// How the scene is parsed, for archives read later (DelayedReadArchive).
+    parse_opts: Option<crate::rib::ParseOptions>,
+    delayed_depth: u32,
     /// Output.
     pub frames: Vec<Frame>,
     /// Diagnostics from the builder and the front end.
@@ -182,11 +185,50 @@ impl SceneBuilder {
             recording: None,
             instancing_depth: 0,
             motion: None,
+            parse_opts: None,
+            delayed_depth: 0,
             frames: Vec::new(),
             diagnostics: Vec::new(),
             unknown_shaders: HashMap::new(),
             unsupported: HashMap::new(),
         }
+    }
+
+    /// Remembers the parse options, so archives named by `Procedural "DelayedReadArchive"` are
+    /// read with the same confinement and limits.
+    pub fn set_parse_options(&mut self, opts: crate::rib::ParseOptions) {
+        self.parse_opts = Some(opts);
+    }
+
+    /// `Procedural "DelayedReadArchive" [file] [bound]`: the archive is read only when its bound
+    /// can be seen (not wholly behind the near plane or beyond the far plane).
+    fn delayed_read_archive(&mut self, args: &[String], bound: &[f32; 6], loc: &SourceLoc) {
+        let Some(file) = args.first() else {
+            self.error(loc, "bad-procedural", "DelayedReadArchive needs a file name");
+            return;
+        };
+        let b = crate::math::Bound3 { min: Vec3::new(bound[0], bound[2], bound[4]), max: Vec3::new(bound[1], bound[3], bound[5]) };
+        if b.is_finite() && !b.is_empty() {
+            let cb = b.transformed(&self.ctm);
+            if cb.max.z < self.options.near || cb.min.z > self.options.far {
+                return; // never needed: nothing of it can be seen
+            }
+        }
+        let Some(opts) = self.parse_opts.clone() else {
+            self.error(loc, "bad-procedural", format!("DelayedReadArchive \"{file}\": no scene folder to read it from"));
+            return;
+        };
+        if self.delayed_depth >= 16 {
+            self.error(loc, "nesting", format!("DelayedReadArchive \"{file}\": nested too deeply"));
+            return;
+        }
+        self.delayed_depth += 1;
+        self.push(Block::Attribute);
+        if let Err(e) = crate::rib::read_archive_into(std::path::Path::new(file), &opts, self) {
+            self.error(loc, "archive", format!("DelayedReadArchive \"{file}\": {e}"));
+        }
+        self.pop(Block::Attribute, loc, "DelayedReadArchive");
+        self.delayed_depth -= 1;
     }
 
     fn warn(&mut self, loc: &SourceLoc, code: &'static str, msg: impl Into<String>) {
@@ -900,6 +942,13 @@ impl SceneBuilder {
                 None => self.error(loc, "unknown-coordsys", format!("CoordSysTransform to undefined coordinate system \"{n}\"")),
             },
             // ---- geometry
+            Request::Procedural { kind, args, bound } if kind == "DelayedReadArchive" => {
+                if self.in_world {
+                    self.delayed_read_archive(&args, &bound, loc);
+                } else {
+                    self.error(loc, "nesting", "Procedural outside WorldBegin/WorldEnd; ignored");
+                }
+            }
             r @ (Request::Polygon { .. }
             | Request::GeneralPolygon { .. }
             | Request::PointsPolygons { .. }

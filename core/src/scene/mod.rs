@@ -80,6 +80,7 @@ pub fn load(path: &std::path::Path, opts: &LoadOptions) -> Result<Scene, SceneEr
         popts.root = root.clone();
     }
     let mut b = builder::SceneBuilder::new(opts.overrides.clone());
+    b.set_parse_options(popts.clone());
     crate::rib::parse_file(path, &popts, &mut b).map_err(|e| SceneError::Parse(e.to_string()))?;
     finish(b, &path.display().to_string())
 }
@@ -91,6 +92,7 @@ pub fn load_bytes(name: &str, bytes: &[u8], opts: &LoadOptions) -> Result<Scene,
         popts.root = root.clone();
     }
     let mut b = builder::SceneBuilder::new(opts.overrides.clone());
+    b.set_parse_options(popts.clone());
     crate::rib::parse_bytes(name, bytes, &popts, &mut b).map_err(|e| SceneError::Parse(e.to_string()))?;
     finish(b, name)
 }
