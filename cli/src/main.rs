@@ -64,24 +64,15 @@ fn main() -> ExitCode {
         }
     };
     let log_json = cli.log_format == LogFormat::Json;
+    // The farm commands set up their own tracing (spans per job and bucket); the others share one.
+    if !matches!(cli.command, Command::Farm(_)) {
+        init_tracing(cli.log_format);
+    }
     let result: Result<ExitCode> = match cli.command {
-        Command::Render(a) => {
-            init_tracing(cli.log_format);
-            render::run(a)
-        }
-        Command::Check(a) => {
-            init_tracing(cli.log_format);
-            check::run(a)
-        }
-        Command::Bench(a) => {
-            init_tracing(cli.log_format);
-            bench::run(a)
-        }
-        Command::Sweep(a) => {
-            init_tracing(cli.log_format);
-            sweep::run(a)
-        }
-        // The farm commands set up their own tracing (spans per job and bucket).
+        Command::Render(a) => render::run(a),
+        Command::Check(a) => check::run(a),
+        Command::Bench(a) => bench::run(a),
+        Command::Sweep(a) => sweep::run(a),
         Command::Farm(cmd) => farm::run(cmd, log_json),
     };
     match result {

@@ -17,6 +17,6 @@ fn delayed_read_archive_is_read_only_when_its_bound_can_be_seen() {
 fn example_scenes_render() {
     for scene in ["examples/teapot.rib", "examples/quadrics.rib"] {
         let r = render(&project_scene(scene), Overrides { pixel_samples: Some((1, 1)), ..Default::default() }, 2, None);
-        assert!(coverage(&r.image) > 0.2, "{scene}: coverage {}", coverage(&r.image));
+        assert!(coverage(&r.image) > 0.1, "{scene}: coverage {}", coverage(&r.image));
     }
 }

@@ -502,7 +502,9 @@ impl SceneBuilder {
                     path = p.clone();
                 }
             }
-            let mut format = output::format_for(driver, &path);
+            // `-o FILE` picks the format from FILE's extension, whatever the scene's driver.
+            let overridden = k == 0 && ov.output.is_some();
+            let mut format = output::format_for(if overridden { "" } else { driver.as_str() }, &path);
             if driver == "framebuffer" && (k > 0 || ov.output.is_none()) {
                 path.set_extension("png");
                 format = ImageFormat::Png;
