@@ -60,7 +60,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub reference: Option<PathBuf>,
     /// Crop window in pixels: x0,x1,y0,y1 (applied to every render and the reference).
-    #[arg(long, value_delimiter = ',', num_args = 4)]
+    #[arg(long, value_delimiter = ',')]
     pub crop: Option<Vec<u32>>,
     /// Output folder (created; resumable).
     #[arg(long)]
@@ -454,6 +454,7 @@ fn reference_image(args: &SweepArgs, baseline: &Knobs, crop: Option<[u32; 4]>) -
 /// Runs `reyes sweep`.
 pub fn run(args: SweepArgs) -> Result<ExitCode> {
     let crop = match &args.crop {
+        Some(c) if c.len() != 4 => bail!("--crop takes x0,x1,y0,y1 (4 values), got {}", c.len()),
         Some(c) if c[1] <= c[0] || c[3] <= c[2] => bail!("--crop {},{},{},{}: need x0 < x1 and y0 < y1", c[0], c[1], c[2], c[3]),
         Some(c) => Some([c[0], c[1], c[2], c[3]]),
         None => None,
