@@ -360,8 +360,9 @@ impl SceneBuilder {
                     self.options.limits.grid_size = v.clamp(1.0, 65536.0) as u32;
                 }
             }
+            // Handled by the front end (searchpath) or meaningless for this renderer's output.
             "searchpath" | "statistics" | "render" | "shadow" | "trace" | "user" | "Ri" | "system" => {}
-            _ => {}
+            other => self.warn(loc, "unused-param", format!("Option \"{other}\" is not used by this renderer; ignored")),
         }
     }
 
@@ -381,9 +382,9 @@ impl SceneBuilder {
                     self.attr.attrs.name = Some(n.to_string());
                 }
             }
-            _ => {
-                let _ = loc;
-            }
+            // Attributes of features not rendered yet, or with no effect on this renderer.
+            "dice" | "trimcurve" | "render" | "visibility" | "shadow" | "trace" | "irradiance" | "user" | "light" | "cull" | "stochastic" | "sides" | "displacement" | "autoshadows" => {}
+            other => self.warn(loc, "unused-param", format!("Attribute \"{other}\" is not used by this renderer; ignored")),
         }
     }
 
