@@ -16,11 +16,11 @@ use std::time::Instant;
 /// Quality presets chosen from the measured accuracy/time front (docs/accuracy.md).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Preset {
-    /// Fast look: 2×2 samples, shading rate 4.
+    /// Fast look: 2×2 samples, shading rate 4 (on the measured front, docs/accuracy.md).
     Preview,
     /// The scene's own settings.
     Default,
-    /// Final frames: 6×6 samples, shading rate 0.5.
+    /// Final frames: 8×8 samples, shading rate 0.5 (on the measured front, docs/accuracy.md).
     Final,
 }
 
@@ -74,7 +74,7 @@ impl RenderArgs {
                 o.shading_rate = o.shading_rate.or(Some(4.0));
             }
             Some(Preset::Final) => {
-                o.pixel_samples = Some((6, 6));
+                o.pixel_samples = Some((8, 8));
                 o.shading_rate = o.shading_rate.or(Some(0.5));
             }
             Some(Preset::Default) | None => {}
