@@ -363,8 +363,14 @@ fn canonical_or_normal(p: &Path) -> PathBuf {
 
 impl<'o, 't> Parser<'o, 't> {
     fn new(opts: &'o ParseOptions, target: &'t mut dyn RiTarget) -> Self {
-        let mut allowed = vec![canonical_or_normal(&opts.root)];
-        allowed.extend(opts.search_paths.iter().map(|p| canonical_or_normal(p)));
+        // Each allowed folder in both forms: as named (lexical paths are checked against it, so a
+        // scene folder reached through a symlink still holds its archives) and canonical
+        // (resolved paths are checked against it, so a symlink inside cannot escape).
+        let mut allowed = Vec::new();
+        for root in std::iter::once(&opts.root).chain(&opts.search_paths) {
+            allowed.push(canonical_or_normal(root));
+            allowed.push(absolute(root));
+        }
         Self {
             opts,
             target,

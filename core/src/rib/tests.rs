@@ -974,3 +974,20 @@ fn fixture_with_every_error_kind_reports_each_at_its_location() {
     assert!(c.diags.iter().all(|d| d.loc.file.ends_with("errors.rib")));
     assert!(c.diags[7].message.contains("outside the scene folder"), "{}", c.diags[7].message);
 }
+
+#[test]
+fn archives_of_a_scene_folder_reached_through_a_symlink_are_allowed() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let real = dir.path().join("real");
+    std::fs::create_dir_all(real.join("parts")).expect("mkdir");
+    std::fs::write(real.join("parts/a.rib"), "Sphere 1 -1 1 360\n").expect("write");
+    std::fs::write(real.join("scene.rib"), "WorldBegin\nReadArchive \"parts/a.rib\"\nWorldEnd\n").expect("write");
+    let link = dir.path().join("link");
+    #[cfg(unix)]
+    std::os::unix::fs::symlink(&real, &link).expect("symlink");
+    #[cfg(not(unix))]
+    return;
+    let report = check_files(&[link.join("scene.rib")], ParseOptions::for_scene);
+    assert!(!report.has_errors(), "{}", report.to_text());
+    assert_eq!(report.summary.archives.len(), 1);
+}
