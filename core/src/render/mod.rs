@@ -217,6 +217,9 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
     }
     match setup.camera.raster_bound(&b) {
         None => Route::EyePlane,
+        // A raster bound that overflowed (extreme projections) cannot be filed or diced: treat
+        // it like the eye plane, so the piece is split a bounded number of times, then culled.
+        Some(r) if !(r.min.is_finite() && r.max.is_finite()) => Route::EyePlane,
         Some(r) => {
             let (rx, ry) = setup.hider.filter.radius();
             match home_bucket(setup, &r.grown(rx, ry)) {

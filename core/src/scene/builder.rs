@@ -21,6 +21,10 @@ pub const MAX_PIXEL_SAMPLES: u32 = 64;
 pub const MAX_FILTER_WIDTH: f32 = 16.0;
 /// Narrowest pixel filter accepted, in pixels.
 pub const MIN_FILTER_WIDTH: f32 = 1e-3;
+/// Narrowest perspective field of view accepted, in degrees (narrower overflows raster space).
+pub const MIN_FOV: f32 = 1e-4;
+/// Widest perspective field of view accepted, in degrees.
+pub const MAX_FOV: f32 = 179.9;
 /// Largest image side accepted.
 pub const MAX_RESOLUTION: i32 = 1 << 16;
 
@@ -701,10 +705,10 @@ impl SceneBuilder {
             Request::Projection { name, params } => match name.as_str() {
                 "perspective" => {
                     let fov = params.float("fov").unwrap_or(90.0);
-                    if fov.is_finite() && fov > 0.0 && fov < 180.0 {
+                    if fov.is_finite() && (MIN_FOV..=MAX_FOV).contains(&fov) {
                         self.options.projection = ProjectionKind::Perspective { fov };
                     } else {
-                        self.error(loc, "bad-option", format!("perspective fov {fov} must be in (0, 180); using 90"));
+                        self.error(loc, "bad-option", format!("perspective fov {fov} must be in [{MIN_FOV}, {MAX_FOV}] degrees; using 90"));
                         self.options.projection = ProjectionKind::Perspective { fov: 90.0 };
                     }
                     self.ctm = Mat4::IDENTITY;
