@@ -9,7 +9,7 @@ use crate::geom::{self, BuildCtx, Prim};
 use crate::hider::{DepthFilter, HiderConfig};
 use crate::output::{self, DisplayMode, DisplaySpec, Exposure, ImageFormat, Quantize};
 use crate::render::{Effects, FrameSetup, RenderLimits};
-use crate::rib::{BasisSpec, Diagnostic, LightHandle, ParamList, ParamValue, Request, RiTarget, Severity, SourceLoc, TargetAbort};
+use crate::rib::{BasisSpec, Diagnostic, LightHandle, ParamList, Request, RiTarget, Severity, SourceLoc, TargetAbort};
 use crate::shade::{Light, SurfaceShader};
 use glam::{Mat4, Vec3, Vec4};
 use std::collections::HashMap;
@@ -849,7 +849,7 @@ impl SceneBuilder {
             Request::Displacement { name, .. } | Request::Atmosphere { name, .. } | Request::Interior { name, .. } | Request::Exterior { name, .. } => {
                 if name != "null" && !name.is_empty() {
                     *self.unknown_shaders.entry(name.clone()).or_default() += 1;
-                    self.warn(loc, "unsupported", format!("shader \"{name}\" ({}) is not supported yet; ignored", req_kind(&name)));
+                    self.warn(loc, "unsupported", format!("shader \"{name}\" (displacement or volume) is not supported yet; ignored"));
                 }
             }
             Request::LightSource { name, handle, params } => self.light(&name, &handle, &params, loc),
@@ -987,9 +987,6 @@ impl SceneBuilder {
     }
 }
 
-fn req_kind(_name: &str) -> &'static str {
-    "displacement/volume"
-}
 
 /// RISpec `Skew`: shears so that vector `d1` rotates by `angle` degrees towards `d2`.
 fn skew_matrix(angle: f32, d1: Vec3, d2: Vec3) -> Option<Mat4> {
@@ -1031,10 +1028,6 @@ impl RiTarget for SceneBuilder {
     }
 }
 
-#[allow(dead_code)]
-fn param_is_float(p: &ParamValue) -> bool {
-    matches!(p, ParamValue::Float(_))
-}
 
 #[cfg(test)]
 mod tests {
