@@ -8,6 +8,7 @@ use std::process::ExitCode;
 mod bench;
 mod check;
 mod farm;
+mod farm_sim;
 mod render;
 mod sweep;
 
@@ -41,6 +42,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Measure what each quality knob costs: error against time, with the Pareto front.
     Sweep(sweep::SweepArgs),
+    /// Measure a scene's buckets once and simulate N ideal farm workers under both readiness rules.
+    FarmSim(farm_sim::FarmSimArgs),
     #[command(flatten)]
     Farm(farm::FarmCommand),
 }
@@ -73,6 +76,7 @@ fn main() -> ExitCode {
         Command::Check(a) => check::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Sweep(a) => sweep::run(a),
+        Command::FarmSim(a) => farm_sim::run(a),
         Command::Farm(cmd) => farm::run(cmd, log_json),
     };
     match result {

@@ -8,7 +8,8 @@
 use super::frame::FrameAssembly;
 use super::{BucketRenderer, BucketSink, FrameSetup, RenderStats, WorkItem, file_prims};
 use crate::geom::Prim;
-use reyes_sched::{BucketId, Lease, Scheduler, WorkerId};
+use reyes_sched::simulate::BucketCost;
+use reyes_sched::{BucketId, Lease, Readiness, Scheduler, WorkerId};
 use std::sync::{Condvar, Mutex};
 
 /// How to run a frame locally.
@@ -21,6 +22,8 @@ pub struct LocalOptions {
     pub shuffle_seed: Option<u64>,
     /// Render only this bucket's pixels (and the buckets above-left of it that can send it work).
     pub only_bucket: Option<BucketId>,
+    /// When a bucket becomes ready (the image is the same under either rule).
+    pub readiness: Readiness,
 }
 
 /// What a local render produced.
@@ -34,6 +37,9 @@ pub struct LocalResult {
     pub culled_at_filing: u64,
     /// Buckets rendered.
     pub buckets: u32,
+    /// Each rendered bucket's reach and wall time in nanoseconds, for
+    /// [`reyes_sched::simulate::makespan`].
+    pub bucket_costs: Vec<BucketCost>,
 }
 
 struct Shared {
@@ -43,16 +49,17 @@ struct Shared {
     pool: Vec<Lease>,
     rng: u64,
     buckets: u32,
+    bucket_costs: Vec<BucketCost>,
     failed: Option<String>,
 }
 
 /// Collects forwarded items; they are staged under the lease when the bucket finishes.
 #[derive(Default)]
-struct VecSink(Vec<(BucketId, WorkItem)>);
+struct VecSink(Vec<(BucketId, BucketId, WorkItem)>);
 
 impl BucketSink for VecSink {
-    fn forward(&mut self, dest: BucketId, item: WorkItem) {
-        self.0.push((dest, item));
+    fn forward(&mut self, dest: BucketId, reach: BucketId, item: WorkItem) {
+        self.0.push((dest, reach, item));
     }
 }
 
@@ -67,10 +74,10 @@ fn splitmix(state: &mut u64) -> u64 {
 /// Renders one frame with worker threads and returns the assembled image.
 pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, progress: &(dyn Fn(u32, u32) + Sync)) -> Result<LocalResult, String> {
     let (nx, ny) = setup.bucket_counts();
-    let mut sched: Scheduler<WorkItem> = Scheduler::new(nx, ny, u64::MAX);
+    let mut sched: Scheduler<WorkItem> = Scheduler::with_readiness(nx, ny, u64::MAX, opts.readiness);
     let mut filing_error = None;
-    let culled = file_prims(setup, prims, |b, item| {
-        if let Err(e) = sched.file(b, item) {
+    let culled = file_prims(setup, prims, |b, reach, item| {
+        if let Err(e) = sched.file(b, reach, item) {
             filing_error.get_or_insert(e.to_string());
         }
     });
@@ -86,6 +93,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
         pool: Vec::new(),
         rng: opts.shuffle_seed.unwrap_or(0),
         buckets: 0,
+        bucket_costs: Vec::new(),
         failed: None,
     });
     let wake = Condvar::new();
@@ -138,10 +146,11 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                     let wanted = only.is_none_or(|o| b.i <= o.i && b.j <= o.j);
                     let mut sink = VecSink::default();
                     let mut stats = RenderStats::default();
-                    let pixels = if wanted { Some(renderer.render_bucket(setup, b, work, &mut sink, &mut stats)) } else { None };
+                    let started = std::time::Instant::now();
+                    let pixels = if wanted { Some(renderer.render_bucket(setup, b, lease.reach, work, &mut sink, &mut stats)) } else { None };
                     let Ok(mut g) = shared.lock() else { return };
-                    for (dest, item) in sink.0 {
-                        if let Err(e) = g.sched.stage(lease.id, dest, item) {
+                    for (dest, reach, item) in sink.0 {
+                        if let Err(e) = g.sched.stage(lease.id, dest, reach, item) {
                             g.failed.get_or_insert(e.to_string());
                         }
                     }
@@ -154,6 +163,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                         }
                         g.stats.add(&stats);
                         g.buckets += 1;
+                        g.bucket_costs.push(BucketCost { bucket: b, reach: lease.reach, cost: started.elapsed().as_nanos() as u64 });
                     }
                     let done = g.sched.stats().done;
                     drop(g);
@@ -167,5 +177,5 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
     if let Some(e) = s.failed {
         return Err(e);
     }
-    Ok(LocalResult { assembly: s.assembly, stats: s.stats, culled_at_filing: culled, buckets: s.buckets })
+    Ok(LocalResult { assembly: s.assembly, stats: s.stats, culled_at_filing: culled, buckets: s.buckets, bucket_costs: s.bucket_costs })
 }

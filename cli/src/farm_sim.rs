@@ -1,0 +1,79 @@
+//! `reyes farm-sim`: what each readiness rule allows a farm of N ideal workers to do on a scene.
+//!
+//! Renders the scene once in this process under the reach rule (which records each bucket's real
+//! reach), keeps every bucket's measured wall time, then list-schedules those buckets on N
+//! workers with no communication cost under both rules ([`reyes_sched::simulate::makespan`]).
+//! The resulting efficiency T1 / (N · TN) is the ceiling a real farm can approach; the gap
+//! between the rules is what the seed's diagonal rule costs by itself.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use reyes_core::render::local::{LocalOptions, render_frame};
+use reyes_core::scene::{self, LoadOptions, Overrides};
+use reyes_sched::Readiness;
+use reyes_sched::simulate::makespan;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `reyes farm-sim`.
+#[derive(Args, Debug)]
+pub struct FarmSimArgs {
+    /// The scene (its last frame is measured).
+    pub scene: PathBuf,
+    /// Image size `WxH` (replaces the scene's Format).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+    /// Bucket edge in pixels.
+    #[arg(long)]
+    pub bucket_size: Option<u32>,
+    /// Worker counts to simulate.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16")]
+    pub workers: Vec<usize>,
+    /// Render threads for the measuring render (bucket times are wall times of one bucket).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    /// Also print every bucket's reach and cost (ms).
+    #[arg(long)]
+    pub buckets: bool,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once('x').ok_or_else(|| format!("expected WxH, got {s:?}"))?;
+    let w: u32 = w.parse().map_err(|_| format!("bad width in {s:?}"))?;
+    let h: u32 = h.parse().map_err(|_| format!("bad height in {s:?}"))?;
+    if w == 0 || h == 0 {
+        return Err(format!("{s:?}: width and height must be positive"));
+    }
+    Ok((w, h))
+}
+
+/// Runs `reyes farm-sim`; prints a Markdown table.
+pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
+    let overrides = Overrides { resolution: args.size, bucket_size: args.bucket_size, ..Default::default() };
+    let loaded = scene::load(&args.scene, &LoadOptions { overrides, root: None }).with_context(|| format!("loading {}", args.scene.display()))?;
+    let frame = loaded.frames.into_iter().next_back().with_context(|| format!("{}: no frame", args.scene.display()))?;
+    let (nx, ny) = frame.setup.bucket_counts();
+    let opts = LocalOptions { threads: args.threads, readiness: Readiness::Reach, ..Default::default() };
+    let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).map_err(|e| anyhow::anyhow!(e))?;
+    let costs = r.bucket_costs;
+    let total: u64 = costs.iter().map(|c| c.cost).sum();
+    let busiest = costs.iter().map(|c| c.cost).max().unwrap_or(0);
+    println!("{}: {}x{} buckets, bucket work {:.3} s in all, slowest bucket {:.3} s", args.scene.display(), nx, ny, total as f64 * 1e-9, busiest as f64 * 1e-9);
+    if args.buckets {
+        let mut sorted = costs.clone();
+        sorted.sort_by_key(|c| (c.bucket.j, c.bucket.i));
+        for c in &sorted {
+            println!("{} reach {} {:.1} ms", c.bucket, c.reach, c.cost as f64 * 1e-6);
+        }
+    }
+    println!();
+    println!("| workers | seed rule: makespan s | seed rule: efficiency | reach rule: makespan s | reach rule: efficiency |");
+    println!("|---|---|---|---|---|");
+    for &n in &args.workers {
+        let seed = makespan(nx, ny, &costs, Readiness::Seed, n);
+        let reach = makespan(nx, ny, &costs, Readiness::Reach, n);
+        let eff = |t: u64| if t == 0 { 1.0 } else { total as f64 / (n as f64 * t as f64) };
+        println!("| {n} | {:.3} | {:.3} | {:.3} | {:.3} |", seed as f64 * 1e-9, eff(seed), reach as f64 * 1e-9, eff(reach));
+    }
+    Ok(ExitCode::SUCCESS)
+}
