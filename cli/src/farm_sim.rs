@@ -11,7 +11,7 @@ use clap::Args;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::scene::{self, LoadOptions, Overrides};
 use reyes_sched::Readiness;
-use reyes_sched::simulate::makespan;
+use reyes_sched::simulate::{makespan, makespan_early_start};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -32,6 +32,9 @@ pub struct FarmSimArgs {
     /// Render threads for the measuring render (bucket times are wall times of one bucket).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Early start: started buckets a worker may hold while they wait for their last junk.
+    #[arg(long, default_value_t = 2)]
+    pub parked: usize,
     /// Also print every bucket's reach and cost (ms).
     #[arg(long)]
     pub buckets: bool,
@@ -67,13 +70,18 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
         }
     }
     println!();
-    println!("| workers | seed rule: makespan s | seed rule: efficiency | reach rule: makespan s | reach rule: efficiency |");
-    println!("|---|---|---|---|---|");
+    let late: u64 = costs.iter().map(|c| c.late).sum();
+    println!("late parts (filtering, sampling forwarded grids): {:.3} s in all", late as f64 * 1e-9);
+    println!();
+    println!("| workers | seed rule s | efficiency | reach rule s | efficiency | seed rule + early start s | efficiency |");
+    println!("|---|---|---|---|---|---|---|");
     for &n in &args.workers {
         let seed = makespan(nx, ny, &costs, Readiness::Seed, n);
         let reach = makespan(nx, ny, &costs, Readiness::Reach, n);
+        let early = makespan_early_start(nx, ny, &costs, Readiness::Seed, n, args.parked);
         let eff = |t: u64| if t == 0 { 1.0 } else { total as f64 / (n as f64 * t as f64) };
-        println!("| {n} | {:.3} | {:.3} | {:.3} | {:.3} |", seed as f64 * 1e-9, eff(seed), reach as f64 * 1e-9, eff(reach));
+        let s = |t: u64| t as f64 * 1e-9;
+        println!("| {n} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |", s(seed), eff(seed), s(reach), eff(reach), s(early), eff(early));
     }
     Ok(ExitCode::SUCCESS)
 }

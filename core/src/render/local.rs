@@ -163,7 +163,9 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                         }
                         g.stats.add(&stats);
                         g.buckets += 1;
-                        g.bucket_costs.push(BucketCost { bucket: b, reach: lease.reach, cost: started.elapsed().as_nanos() as u64 });
+                        // Sampling the forwarded grids and filtering must follow the last junk; the rest
+                        // could run early.
+                        g.bucket_costs.push(BucketCost { bucket: b, reach: lease.reach, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded });
                     }
                     let done = g.sched.stats().done;
                     drop(g);

@@ -167,6 +167,8 @@ pub struct RenderStats {
     pub ns_shade: u64,
     /// Sampling time.
     pub ns_sample: u64,
+    /// Part of `ns_sample` spent on grids forwarded from earlier buckets.
+    pub ns_sample_forwarded: u64,
     /// Filtering time.
     pub ns_filter: u64,
 }
@@ -188,6 +190,7 @@ impl RenderStats {
         self.ns_dice += o.ns_dice;
         self.ns_shade += o.ns_shade;
         self.ns_sample += o.ns_sample;
+        self.ns_sample_forwarded += o.ns_sample_forwarded;
         self.ns_filter += o.ns_filter;
     }
 }
@@ -302,7 +305,9 @@ impl BucketRenderer {
                 WorkItem::Grid(g) => {
                     let t = Instant::now();
                     self.hider.sample(cfg, &g);
-                    stats.ns_sample += t.elapsed().as_nanos() as u64;
+                    let ns = t.elapsed().as_nanos() as u64;
+                    stats.ns_sample += ns;
+                    stats.ns_sample_forwarded += ns;
                 }
                 WorkItem::Prim(p) => {
                     stats.prims_in += 1;
