@@ -57,10 +57,6 @@ pub struct MasterArgs {
     /// Buckets a worker may hold beyond its thread slots (prefetch depth).
     #[arg(long, default_value_t = 1)]
     pub prefetch: u32,
-    /// When a bucket may be handed out: `reach` (once no unfinished bucket can send it work) or
-    /// `seed` (once its left and upper neighbours are done). The image is the same.
-    #[arg(long, default_value = "reach")]
-    pub readiness: reyes_sched::Readiness,
     /// Largest accepted upload in MiB.
     #[arg(long, default_value_t = 1024)]
     pub max_upload_mib: u64,
@@ -231,7 +227,6 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             };
             cfg.lease_timeout = Duration::from_secs_f64(a.lease_timeout.max(0.05));
             cfg.prefetch = a.prefetch;
-            cfg.readiness = a.readiness;
             cfg.max_upload_bytes = a.max_upload_mib.saturating_mul(1 << 20);
             let master = reyes_master::bind(cfg).await?;
             let addr = master.local_addr();

@@ -1,16 +1,15 @@
-//! `reyes farm-sim`: what each readiness rule allows a farm of N ideal workers to do on a scene.
+//! `reyes farm-sim`: what the seed's readiness rule allows a farm of N ideal workers to do on a
+//! scene, with and without early start.
 //!
-//! Renders the scene once in this process under the reach rule (which records each bucket's real
-//! reach), keeps every bucket's measured wall time, then list-schedules those buckets on N
-//! workers with no communication cost under both rules ([`reyes_sched::simulate::makespan`]).
-//! The resulting efficiency T1 / (N · TN) is the ceiling a real farm can approach; the gap
-//! between the rules is what the seed's diagonal rule costs by itself.
+//! Renders the scene once in this process, keeps every bucket's measured wall time (and the part
+//! of it that must follow the bucket's last junk), then list-schedules those buckets on N workers
+//! with no communication cost ([`reyes_sched::simulate`]). The efficiency T1 / (N · TN) is the
+//! ceiling a real farm can approach: what the diagonal readiness chain costs by itself.
 
 use anyhow::{Context, Result};
 use clap::Args;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::scene::{self, LoadOptions, Overrides};
-use reyes_sched::Readiness;
 use reyes_sched::simulate::{makespan, makespan_early_start};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,7 +34,7 @@ pub struct FarmSimArgs {
     /// Early start: started buckets a worker may hold while they wait for their last junk.
     #[arg(long, default_value_t = 2)]
     pub parked: usize,
-    /// Also print every bucket's reach and cost (ms).
+    /// Also print every bucket's cost and late part (ms).
     #[arg(long)]
     pub buckets: bool,
 }
@@ -56,7 +55,7 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
     let loaded = scene::load(&args.scene, &LoadOptions { overrides, root: None }).with_context(|| format!("loading {}", args.scene.display()))?;
     let frame = loaded.frames.into_iter().next_back().with_context(|| format!("{}: no frame", args.scene.display()))?;
     let (nx, ny) = frame.setup.bucket_counts();
-    let opts = LocalOptions { threads: args.threads, readiness: Readiness::Reach, ..Default::default() };
+    let opts = LocalOptions { threads: args.threads, ..Default::default() };
     let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).map_err(|e| anyhow::anyhow!(e))?;
     let costs = r.bucket_costs;
     let total: u64 = costs.iter().map(|c| c.cost).sum();
@@ -66,22 +65,21 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
         let mut sorted = costs.clone();
         sorted.sort_by_key(|c| (c.bucket.j, c.bucket.i));
         for c in &sorted {
-            println!("{} reach {} {:.1} ms", c.bucket, c.reach, c.cost as f64 * 1e-6);
+            println!("{} {:.1} ms, late {:.1} ms", c.bucket, c.cost as f64 * 1e-6, c.late as f64 * 1e-6);
         }
     }
     println!();
     let late: u64 = costs.iter().map(|c| c.late).sum();
     println!("late parts (filtering, sampling forwarded grids): {:.3} s in all", late as f64 * 1e-9);
     println!();
-    println!("| workers | seed rule s | efficiency | reach rule s | efficiency | seed rule + early start s | efficiency |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| workers | seed rule: makespan s | efficiency | with early start: makespan s | efficiency |");
+    println!("|---|---|---|---|---|");
     for &n in &args.workers {
-        let seed = makespan(nx, ny, &costs, Readiness::Seed, n);
-        let reach = makespan(nx, ny, &costs, Readiness::Reach, n);
-        let early = makespan_early_start(nx, ny, &costs, Readiness::Seed, n, args.parked);
+        let seed = makespan(nx, ny, &costs, n);
+        let early = makespan_early_start(nx, ny, &costs, n, args.parked);
         let eff = |t: u64| if t == 0 { 1.0 } else { total as f64 / (n as f64 * t as f64) };
         let s = |t: u64| t as f64 * 1e-9;
-        println!("| {n} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |", s(seed), eff(seed), s(reach), eff(reach), s(early), eff(early));
+        println!("| {n} | {:.3} | {:.3} | {:.3} | {:.3} |", s(seed), eff(seed), s(early), eff(early));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -62,10 +62,6 @@ pub struct RenderArgs {
     /// Test-only: hand out ready buckets in a shuffled order drawn from this seed.
     #[arg(long, hide = true)]
     pub shuffle_buckets: Option<u64>,
-    /// When a bucket may start: `reach` (once no unfinished bucket can send it work) or `seed`
-    /// (once its left and upper neighbours are done). The image is the same.
-    #[arg(long, default_value = "reach")]
-    pub readiness: reyes_sched::Readiness,
 }
 
 impl RenderArgs {
@@ -160,7 +156,7 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
             }
         };
         let t = Instant::now();
-        let opts = LocalOptions { threads: args.threads, shuffle_seed: args.shuffle_buckets, only_bucket, readiness: args.readiness };
+        let opts = LocalOptions { threads: args.threads, shuffle_seed: args.shuffle_buckets, only_bucket };
         let result = render_frame(&setup, frame.prims, &opts, &progress).map_err(|e| anyhow::anyhow!("frame {}: {e}", setup.frame))?;
         if let Some(pb) = &bar {
             pb.finish_and_clear();

@@ -71,3 +71,26 @@ fn a_broken_rib_is_reported_with_its_location_and_nothing_is_written() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("broken.rib:3:"), "{err}");
 }
+
+/// `reyes farm-sim` measures every bucket and simulates the readiness rule: one worker is fully
+/// efficient and no schedule beats perfect sharing.
+#[test]
+fn farm_sim_prints_efficiencies_that_obey_the_bounds() {
+    let out = reyes().args(["farm-sim"]).arg(repo("tests/scenes/teapot_small.rib")).args(["--bucket-size", "16", "--workers", "1,4"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| workers"))
+        .map(|l| l.split('|').filter_map(|c| c.trim().parse().ok()).collect())
+        .collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    assert_eq!(rows[0][2], 1.0, "one worker: efficiency 1 ({text})");
+    assert_eq!(rows[0][4], 1.0, "{text}");
+    for r in &rows {
+        assert!(r[2] > 0.0 && r[2] <= 1.0 && r[4] > 0.0 && r[4] <= 1.0, "{text}");
+    }
+    let bad = reyes().args(["farm-sim", "missing.rib"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("missing.rib"));
+}

@@ -47,8 +47,6 @@ pub struct MasterConfig {
     pub lease_timeout: Duration,
     /// Leases a worker may hold beyond its thread slots (prefetch depth).
     pub prefetch: u32,
-    /// When a bucket becomes ready (default: the reach rule; the seed's rule for comparison).
-    pub readiness: reyes_sched::Readiness,
     /// Largest accepted upload (bytes).
     pub max_upload_bytes: u64,
     /// The scene parser.
@@ -64,7 +62,6 @@ impl std::fmt::Debug for MasterConfig {
             .field("tls", &self.tls)
             .field("lease_timeout", &self.lease_timeout)
             .field("prefetch", &self.prefetch)
-            .field("readiness", &self.readiness)
             .finish()
     }
 }
@@ -72,7 +69,7 @@ impl std::fmt::Debug for MasterConfig {
 impl MasterConfig {
     /// Defaults: no token, no TLS, 10 s lease timeout, prefetch depth 1, 1 GiB uploads.
     pub fn new(listen: SocketAddr, data_dir: PathBuf) -> Self {
-        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), prefetch: 1, readiness: reyes_sched::Readiness::default(), max_upload_bytes: 1 << 30, loader: core_loader() }
+        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), prefetch: 1, max_upload_bytes: 1 << 30, loader: core_loader() }
     }
 }
 
@@ -92,7 +89,7 @@ impl std::fmt::Debug for Master {
 
 /// Opens the data directory and binds the listener.
 pub async fn bind(cfg: MasterConfig) -> Result<Master, MasterError> {
-    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, prefetch: cfg.prefetch, readiness: cfg.readiness, loader: cfg.loader.clone() };
+    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, prefetch: cfg.prefetch, loader: cfg.loader.clone() };
     let mgr = tokio::task::spawn_blocking(move || manager::Manager::open(mcfg)).await.map_err(|e| MasterError::Store(e.to_string()))??;
     let listener = tokio::net::TcpListener::bind(cfg.listen).await.map_err(|e| MasterError::io(std::path::Path::new(&cfg.listen.to_string()), e))?;
     let addr = listener.local_addr().map_err(|e| MasterError::io(std::path::Path::new("listener"), e))?;

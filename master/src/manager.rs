@@ -16,7 +16,7 @@ use reyes_core::render::frame::FrameAssembly;
 use reyes_core::render::{FrameSetup, file_prims};
 use reyes_core::scene::{LoadOptions, Scene, SceneError};
 use reyes_proto::v1 as pb;
-use reyes_sched::{BucketId, LeaseId, Readiness, Scheduler, WorkerId};
+use reyes_sched::{BucketId, LeaseId, Scheduler, WorkerId};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -39,15 +39,13 @@ pub struct ManagerConfig {
     pub lease_ttl_ms: u64,
     /// Extra leases a worker may hold beyond its thread slots.
     pub prefetch: u32,
-    /// When a bucket becomes ready (the image is the same under either rule).
-    pub readiness: Readiness,
     /// Scene parser.
     pub loader: SceneLoader,
 }
 
 impl std::fmt::Debug for ManagerConfig {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ManagerConfig").field("data_dir", &self.data_dir).field("lease_ttl_ms", &self.lease_ttl_ms).field("prefetch", &self.prefetch).field("readiness", &self.readiness).finish()
+        f.debug_struct("ManagerConfig").field("data_dir", &self.data_dir).field("lease_ttl_ms", &self.lease_ttl_ms).field("prefetch", &self.prefetch).finish()
     }
 }
 
@@ -129,8 +127,6 @@ pub struct PrepareTask {
     pub out_dir: PathBuf,
     /// Lease lifetime.
     pub lease_ttl_ms: u64,
-    /// Readiness rule.
-    pub readiness: Readiness,
     /// Process CPU time when preparation started.
     pub cpu_start_ms: u64,
 }
@@ -197,11 +193,11 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     }
     let prims = std::mem::take(&mut frame.prims);
     let (nx, ny) = setup.bucket_counts();
-    let mut sched = Scheduler::with_readiness(nx, ny, task.lease_ttl_ms, task.readiness);
+    let mut sched = Scheduler::new(nx, ny, task.lease_ttl_ms);
     let mut encode_error = None;
-    let culled = file_prims(&setup, prims, |b, reach, item| match postcard::to_allocvec(&item) {
+    let culled = file_prims(&setup, prims, |b, item| match postcard::to_allocvec(&item) {
         Ok(v) => {
-            if let Err(e) = sched.file(b, reach, Bytes::from(v)) {
+            if let Err(e) = sched.file(b, Bytes::from(v)) {
                 tracing::warn!(error = %e, "primitive filed outside the frame; dropped");
             }
         }
@@ -567,7 +563,6 @@ impl Manager {
             output: e.rec.output.clone(),
             out_dir: job_dir.join("out"),
             lease_ttl_ms,
-            readiness: self.cfg.readiness,
             cpu_start_ms: process_cpu_ms(),
         };
         self.preparing = Some(id.clone());
@@ -824,9 +819,8 @@ impl Manager {
                 Ok(pb::ItemKind::Grid) => grids += 1,
                 _ => prims += 1,
             }
-            if let Err(e) = a.sched.stage(LeaseId(l.lease), BucketId::new(it.i, it.j), BucketId::new(it.reach_i, it.reach_j), it.item) {
-                // A correct worker never sends this (it clamps to the lease's reach).
-                tracing::error!(worker = w.0, error = %e, "junk item refused");
+            if let Err(e) = a.sched.stage(LeaseId(l.lease), BucketId::new(it.i, it.j), it.item) {
+                tracing::warn!(worker = w.0, error = %e, "junk item refused");
             }
         }
         let job = a.job.clone();
@@ -934,7 +928,7 @@ impl Manager {
                 s.outbox.push_back(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone() })));
             }
             tracing::debug!(worker = w.0, bucket = %lease.bucket, lease = lease.id.0, "bucket leased");
-            s.outbox.push_back(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j, reach_i: lease.reach.i, reach_j: lease.reach.j })));
+            s.outbox.push_back(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j })));
             s.notify.notify_one();
         }
     }

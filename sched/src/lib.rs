@@ -1,26 +1,10 @@
 //! The seed's bucket scheduler as a pure state machine, shared by `reyes render`'s threads and the
 //! farm master's gRPC streams: one scheduler implementation, two transports.
 //!
-//! A frame is cut into `nx × ny` buckets. Work only ever flows right and down (see
-//! `shared/design-notes.md`), so a bucket may be rendered once nothing more can arrive for it.
-//! Two readiness rules decide when that is:
-//!
-//! - [`Readiness::Seed`], the seed's rule: B(i, j) is ready once B(i−1, j) and B(i, j−1) are done
-//!   (and so, transitively, everything above-left of it).
-//! - [`Readiness::Reach`] (the default), the same argument made precise: every work item carries
-//!   its **reach**, the bottom-right bucket of the filter-grown raster bound of the primitive it
-//!   came from. Split pieces and diced grids lie inside their parent's bound, so an item in bucket
-//!   A can only ever send work into the rectangle [A, reach]. Each bucket's reach is the largest
-//!   over its items, and B is ready once no unfinished bucket A ≠ B has B inside [A, reach(A)].
-//!   That is exactly "nothing more can arrive", so the image is the same as under the seed's rule,
-//!   but a bucket no longer waits for an unrelated chain of buckets above-left of it: the seed's
-//!   rule makes a 13×10 frame a chain 22 buckets long, which caps the speed-up of any number of
-//!   workers near 130/22 ≈ 6 and lower still when the costly buckets lie on the chain.
-//!   Renderers must keep what they forward inside the lease's reach ([`Lease::reach`]); staging
-//!   outside it is refused, so the invariant holds whatever a worker sends.
-//!
-//! Ready buckets are handed out by priority i + j (then row, then column: a stable, deterministic
-//! tie-break).
+//! A frame is cut into `nx × ny` buckets. Bucket B(i, j) (column i, row j) becomes **ready** once
+//! B(i−1, j) and B(i, j−1) are done: work only ever flows right and down (see
+//! `shared/design-notes.md`), so after that nothing more can arrive for it. Ready buckets are handed
+//! out by priority i + j (then row, then column: a stable, deterministic tie-break).
 //!
 //! Every handed-out bucket carries a **lease**. Work items ("junk": split primitives and shaded
 //! micropolygons) sent from a bucket to later buckets are *staged* under the sender's lease and
@@ -74,30 +58,6 @@ pub struct Lease {
     pub id: LeaseId,
     /// The bucket to render.
     pub bucket: BucketId,
-    /// The bottom-right bucket this lease may forward work to (inclusive): staged junk must stay
-    /// inside [bucket, reach].
-    pub reach: BucketId,
-}
-
-/// When a bucket becomes ready (see the crate docs).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum Readiness {
-    /// The seed's rule: left and upper neighbours done.
-    Seed,
-    /// No unfinished bucket can still forward work to it (from the items' reaches).
-    #[default]
-    Reach,
-}
-
-impl std::str::FromStr for Readiness {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "seed" => Ok(Readiness::Seed),
-            "reach" => Ok(Readiness::Reach),
-            other => Err(format!("unknown readiness rule {other:?} (expected seed or reach)")),
-        }
-    }
 }
 
 /// Where a bucket is in its life.
@@ -122,27 +82,14 @@ pub enum SchedError {
     /// A bucket outside the frame.
     #[error("bucket {0} is outside the {1}x{2} frame")]
     OutOfRange(BucketId, u32, u32),
-    /// Junk may only go right and/or down from its bucket, inside the lease's reach.
-    #[error("junk from {from} to {to} would flow up or left, to itself, or beyond the lease's reach")]
+    /// Junk may only go right and/or down from its bucket (to a bucket not yet done).
+    #[error("junk from {from} to {to} would flow up or left, or to itself")]
     BadDestination {
         /// Sending bucket.
         from: BucketId,
         /// Destination.
         to: BucketId,
     },
-    /// A work item's reach must lie between its bucket and the sender's reach.
-    #[error("junk for {to} claims reach {reach}, outside [{to}, {limit}]")]
-    BadReach {
-        /// Destination.
-        to: BucketId,
-        /// The item's claimed reach.
-        reach: BucketId,
-        /// The sender's reach.
-        limit: BucketId,
-    },
-    /// Work filed after buckets were handed out (readiness was already decided on the filed work).
-    #[error("work filed for {0} after the first lease")]
-    Sealed(BucketId),
     /// Work filed for a bucket that is already leased or done.
     #[error("bucket {0} no longer accepts work")]
     Closed(BucketId),
@@ -156,7 +103,7 @@ struct LeaseInfo<J> {
     bucket: BucketId,
     worker: WorkerId,
     deadline_ms: u64,
-    staged: Vec<(BucketId, BucketId, J)>,
+    staged: Vec<(BucketId, J)>,
 }
 
 /// Counters for progress and statistics.
@@ -195,13 +142,7 @@ pub struct Completion {
 pub struct Scheduler<J> {
     nx: u32,
     ny: u32,
-    readiness: Readiness,
     state: Vec<BucketState>,
-    /// Per bucket: the bottom-right bucket its work can reach (itself when it holds nothing).
-    reach: Vec<BucketId>,
-    /// Per bucket: unfinished buckets other than itself whose reach covers it ([`Readiness::Reach`]).
-    blockers: Vec<u32>,
-    sealed: bool,
     inbox: Vec<Vec<J>>,
     inbox_taken: Vec<bool>,
     ready: BinaryHeap<Reverse<(u32, u32, u32)>>,
@@ -212,25 +153,15 @@ pub struct Scheduler<J> {
 }
 
 impl<J> Scheduler<J> {
-    /// A frame of `nx × ny` buckets (at least 1×1) under the default [`Readiness::Reach`] rule.
-    /// `lease_ttl_ms` is how long a lease lives without a heartbeat (`u64::MAX` for never).
+    /// A frame of `nx × ny` buckets (at least 1×1); B(0,0) starts ready. `lease_ttl_ms` is how long
+    /// a lease lives without a heartbeat (`u64::MAX` for never).
     pub fn new(nx: u32, ny: u32, lease_ttl_ms: u64) -> Self {
-        Self::with_readiness(nx, ny, lease_ttl_ms, Readiness::default())
-    }
-
-    /// A frame under an explicit readiness rule. Under [`Readiness::Seed`] B(0,0) starts ready;
-    /// under [`Readiness::Reach`] every bucket does until filed work covers it.
-    pub fn with_readiness(nx: u32, ny: u32, lease_ttl_ms: u64, readiness: Readiness) -> Self {
         let (nx, ny) = (nx.max(1), ny.max(1));
         let n = nx as usize * ny as usize;
         let mut s = Scheduler {
             nx,
             ny,
-            readiness,
             state: vec![BucketState::Waiting; n],
-            reach: (0..n).map(|k| BucketId::new(k as u32 % nx, k as u32 / nx)).collect(),
-            blockers: vec![0; n],
-            sealed: false,
             inbox: (0..n).map(|_| Vec::new()).collect(),
             inbox_taken: vec![false; n],
             ready: BinaryHeap::new(),
@@ -239,64 +170,8 @@ impl<J> Scheduler<J> {
             lease_ttl_ms,
             stats: SchedStats { total: n as u32, ..Default::default() },
         };
-        match readiness {
-            Readiness::Seed => s.make_ready(BucketId::new(0, 0)),
-            Readiness::Reach => {
-                for j in 0..ny {
-                    for i in 0..nx {
-                        s.make_ready(BucketId::new(i, j));
-                    }
-                }
-            }
-        }
+        s.make_ready(BucketId::new(0, 0));
         s
-    }
-
-    /// The readiness rule in force.
-    pub fn readiness(&self) -> Readiness {
-        self.readiness
-    }
-
-    /// The bottom-right bucket of the frame.
-    pub fn last_bucket(&self) -> BucketId {
-        BucketId::new(self.nx - 1, self.ny - 1)
-    }
-
-    /// The reach of a bucket's work so far (see [`Lease::reach`]).
-    pub fn reach(&self, b: BucketId) -> Result<BucketId, SchedError> {
-        let k = self.check(b)?;
-        Ok(match self.readiness {
-            Readiness::Seed => self.last_bucket(),
-            Readiness::Reach => self.reach[k],
-        })
-    }
-
-    /// Grows bucket `a`'s reach to cover `to` (clamped into the frame), blocking the buckets that
-    /// enter its rectangle.
-    fn grow_reach(&mut self, a: BucketId, to: BucketId) {
-        if self.readiness == Readiness::Seed {
-            return;
-        }
-        let ka = self.idx(a);
-        let old = self.reach[ka];
-        let new = BucketId::new(to.i.min(self.nx - 1).max(old.i), to.j.min(self.ny - 1).max(old.j));
-        if new == old {
-            return;
-        }
-        for j in a.j..=new.j {
-            for i in a.i..=new.i {
-                if i <= old.i && j <= old.j {
-                    continue; // already covered (includes `a` itself)
-                }
-                let k = self.idx(BucketId::new(i, j));
-                self.blockers[k] += 1;
-                if self.state[k] == BucketState::Ready {
-                    // Only while filing: a covered bucket waits again (its heap entry goes stale).
-                    self.state[k] = BucketState::Waiting;
-                }
-            }
-        }
-        self.reach[ka] = new;
     }
 
     /// Buckets across.
@@ -327,18 +202,12 @@ impl<J> Scheduler<J> {
         Ok(self.state[self.check(b)?])
     }
 
-    /// Files initial work (primitives from the scene) into a bucket before any bucket is leased.
-    /// `reach` is the bottom-right bucket of the item's filter-grown raster bound (the whole frame
-    /// for a primitive whose bound cannot be projected yet).
-    pub fn file(&mut self, b: BucketId, reach: BucketId, item: J) -> Result<(), SchedError> {
+    /// Files initial work (primitives from the scene) into a bucket before it is leased.
+    pub fn file(&mut self, b: BucketId, item: J) -> Result<(), SchedError> {
         let k = self.check(b)?;
-        if self.sealed {
-            return Err(SchedError::Sealed(b));
-        }
         match self.state[k] {
             BucketState::Waiting | BucketState::Ready => {
                 self.inbox[k].push(item);
-                self.grow_reach(b, BucketId::new(reach.i.max(b.i), reach.j.max(b.j)));
                 Ok(())
             }
             _ => Err(SchedError::Closed(b)),
@@ -348,7 +217,6 @@ impl<J> Scheduler<J> {
     /// ASK_BUCKET: leases the highest-priority ready bucket to `worker`, or `None` when no
     /// bucket is ready now.
     pub fn lease(&mut self, worker: WorkerId, now_ms: u64) -> Option<Lease> {
-        self.sealed = true;
         while let Some(Reverse((_, j, i))) = self.ready.pop() {
             let b = BucketId::new(i, j);
             let k = self.idx(b);
@@ -360,8 +228,7 @@ impl<J> Scheduler<J> {
             self.state[k] = BucketState::Leased(id);
             self.leases.insert(id, LeaseInfo { bucket: b, worker, deadline_ms: now_ms.saturating_add(self.lease_ttl_ms), staged: Vec::new() });
             self.stats.leases_granted += 1;
-            let reach = self.reach(b).unwrap_or(b);
-            return Some(Lease { id, bucket: b, reach });
+            return Some(Lease { id, bucket: b });
         }
         None
     }
@@ -397,25 +264,15 @@ impl<J> Scheduler<J> {
     }
 
     /// JUNK: stages an item for bucket `dest` under `lease`. `dest` must lie right of and/or below
-    /// the leased bucket and inside its reach; the item's own `reach` must lie between `dest` and
-    /// the lease's reach (a shaded grid, which forwards nothing, has `reach == dest`).
-    pub fn stage(&mut self, lease: LeaseId, dest: BucketId, reach: BucketId, item: J) -> Result<(), SchedError> {
+    /// the leased bucket.
+    pub fn stage(&mut self, lease: LeaseId, dest: BucketId, item: J) -> Result<(), SchedError> {
         self.check(dest)?;
-        let from = self.live(lease)?.bucket;
-        let limit = self.reach(from)?;
-        if dest.i < from.i || dest.j < from.j || dest == from || dest.i > limit.i || dest.j > limit.j {
+        let info = self.live(lease)?;
+        let from = info.bucket;
+        if dest.i < from.i || dest.j < from.j || dest == from {
             return Err(SchedError::BadDestination { from, to: dest });
         }
-        let reach = match self.readiness {
-            Readiness::Seed => limit,
-            Readiness::Reach => {
-                if reach.i < dest.i || reach.j < dest.j || reach.i > limit.i || reach.j > limit.j {
-                    return Err(SchedError::BadReach { to: dest, reach, limit });
-                }
-                reach
-            }
-        };
-        self.live(lease)?.staged.push((dest, reach, item));
+        info.staged.push((dest, item));
         Ok(())
     }
 
@@ -433,19 +290,14 @@ impl<J> Scheduler<J> {
     }
 
     /// RESULT: completes a lease, commits its staged junk into the destination inboxes, marks the
-    /// bucket done and readies the buckets nothing unfinished can send work to any more.
+    /// bucket done and readies its right and lower neighbours when their other neighbour is done.
     pub fn complete(&mut self, lease: LeaseId) -> Result<Completion, SchedError> {
         self.live(lease)?;
         let info = self.leases.remove(&lease).ok_or(SchedError::StaleLease(lease))?;
         let committed = info.staged.len();
-        for (dest, reach, item) in info.staged {
+        for (dest, item) in info.staged {
             let k = self.idx(dest);
-            // Every destination lies in this bucket's reach, so it is still waiting for it.
-            debug_assert_eq!(self.state[k], BucketState::Waiting, "junk committed into {dest} after it was released");
             self.inbox[k].push(item);
-            // Commit before releasing this bucket's own cover: the destination's new reach lies
-            // inside it, so no bucket is released early.
-            self.grow_reach(dest, reach);
         }
         self.stats.junk_committed += committed as u64;
         let b = info.bucket;
@@ -454,31 +306,10 @@ impl<J> Scheduler<J> {
         self.inbox[k] = Vec::new(); // a finished bucket's work is freed at once
         self.stats.done += 1;
         let mut newly_ready = Vec::new();
-        match self.readiness {
-            Readiness::Seed => {
-                for n in [BucketId::new(b.i + 1, b.j), BucketId::new(b.i, b.j + 1)] {
-                    if n.i < self.nx && n.j < self.ny && self.state[self.idx(n)] == BucketState::Waiting && self.deps_done(n) {
-                        self.make_ready(n);
-                        newly_ready.push(n);
-                    }
-                }
-            }
-            Readiness::Reach => {
-                let r = self.reach[k];
-                for j in b.j..=r.j {
-                    for i in b.i..=r.i {
-                        let n = BucketId::new(i, j);
-                        if n == b {
-                            continue;
-                        }
-                        let kn = self.idx(n);
-                        self.blockers[kn] -= 1;
-                        if self.blockers[kn] == 0 && self.state[kn] == BucketState::Waiting {
-                            self.make_ready(n);
-                            newly_ready.push(n);
-                        }
-                    }
-                }
+        for n in [BucketId::new(b.i + 1, b.j), BucketId::new(b.i, b.j + 1)] {
+            if n.i < self.nx && n.j < self.ny && self.state[self.idx(n)] == BucketState::Waiting && self.deps_done(n) {
+                self.make_ready(n);
+                newly_ready.push(n);
             }
         }
         Ok(Completion { bucket: b, newly_ready, committed })

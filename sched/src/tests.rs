@@ -6,17 +6,9 @@ use proptest::prelude::*;
 
 const W: WorkerId = WorkerId(1);
 
-/// A scheduler under the seed's rule (most tests below pin that rule's behaviour).
-fn seed<J>(nx: u32, ny: u32, ttl: u64) -> Scheduler<J> {
-    Scheduler::with_readiness(nx, ny, ttl, Readiness::Seed)
-}
-
-/// Anywhere: the reach argument the seed's rule ignores.
-const FAR: BucketId = BucketId { i: 99, j: 99 };
-
 #[test]
 fn only_the_first_bucket_starts_ready() {
-    let s: Scheduler<u32> = seed(3, 2, 1000);
+    let s: Scheduler<u32> = Scheduler::new(3, 2, 1000);
     assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready));
     assert_eq!(s.state(BucketId::new(1, 0)), Ok(BucketState::Waiting));
     assert_eq!(s.ready_count(), 1);
@@ -24,7 +16,7 @@ fn only_the_first_bucket_starts_ready() {
 
 #[test]
 fn a_bucket_is_ready_only_when_left_and_upper_are_done() {
-    let mut s: Scheduler<u32> = seed(2, 2, 1000);
+    let mut s: Scheduler<u32> = Scheduler::new(2, 2, 1000);
     let a = s.lease(W, 0).unwrap();
     assert_eq!(a.bucket, BucketId::new(0, 0));
     assert!(s.lease(W, 0).is_none(), "nothing else is ready yet");
@@ -45,7 +37,7 @@ fn a_bucket_is_ready_only_when_left_and_upper_are_done() {
 
 #[test]
 fn ready_buckets_go_out_by_diagonal_priority() {
-    let mut s: Scheduler<u32> = seed(4, 4, 1000);
+    let mut s: Scheduler<u32> = Scheduler::new(4, 4, 1000);
     let mut order = Vec::new();
     while let Some(l) = s.lease(W, 0) {
         order.push(l.bucket);
@@ -57,11 +49,11 @@ fn ready_buckets_go_out_by_diagonal_priority() {
 
 #[test]
 fn junk_is_staged_until_result_then_committed() {
-    let mut s: Scheduler<&str> = seed(2, 1, 1000);
-    s.file(BucketId::new(0, 0), FAR, "prim").unwrap();
+    let mut s: Scheduler<&str> = Scheduler::new(2, 1, 1000);
+    s.file(BucketId::new(0, 0), "prim").unwrap();
     let l = s.lease(W, 0).unwrap();
     assert_eq!(s.inbox(l.id).unwrap(), &["prim"]);
-    s.stage(l.id, BucketId::new(1, 0), BucketId::new(1, 0), "junk").unwrap();
+    s.stage(l.id, BucketId::new(1, 0), "junk").unwrap();
     assert_eq!(s.staged_len(l.id), Some(1));
     s.complete(l.id).unwrap();
     let l2 = s.lease(W, 0).unwrap();
@@ -71,26 +63,26 @@ fn junk_is_staged_until_result_then_committed() {
 
 #[test]
 fn junk_may_not_flow_up_or_left_or_to_itself() {
-    let mut s: Scheduler<u8> = seed(3, 3, 1000);
+    let mut s: Scheduler<u8> = Scheduler::new(3, 3, 1000);
     let a = s.lease(W, 0).unwrap();
     s.complete(a.id).unwrap();
     let b = s.lease(W, 0).unwrap(); // (1,0)
     assert_eq!(b.bucket, BucketId::new(1, 0));
-    assert!(matches!(s.stage(b.id, BucketId::new(0, 1), BucketId::new(0, 1), 1), Err(SchedError::BadDestination { .. })));
-    assert!(matches!(s.stage(b.id, BucketId::new(1, 0), BucketId::new(1, 0), 1), Err(SchedError::BadDestination { .. })));
-    assert!(matches!(s.stage(b.id, BucketId::new(7, 0), BucketId::new(7, 0), 1), Err(SchedError::OutOfRange(..))));
-    assert!(s.stage(b.id, BucketId::new(2, 2), BucketId::new(2, 2), 1).is_ok());
+    assert!(matches!(s.stage(b.id, BucketId::new(0, 1), 1), Err(SchedError::BadDestination { .. })));
+    assert!(matches!(s.stage(b.id, BucketId::new(1, 0), 1), Err(SchedError::BadDestination { .. })));
+    assert!(matches!(s.stage(b.id, BucketId::new(7, 0), 1), Err(SchedError::OutOfRange(..))));
+    assert!(s.stage(b.id, BucketId::new(2, 2), 1).is_ok());
 }
 
 #[test]
 fn revoked_lease_discards_junk_reissues_bucket_and_is_fenced() {
-    let mut s: Scheduler<u8> = seed(2, 1, 1000);
-    s.file(BucketId::new(0, 0), FAR, 7).unwrap();
+    let mut s: Scheduler<u8> = Scheduler::new(2, 1, 1000);
+    s.file(BucketId::new(0, 0), 7).unwrap();
     let l = s.lease(W, 0).unwrap();
-    s.stage(l.id, BucketId::new(1, 0), BucketId::new(1, 0), 9).unwrap();
+    s.stage(l.id, BucketId::new(1, 0), 9).unwrap();
     assert_eq!(s.revoke(l.id), Ok(BucketId::new(0, 0)));
     // Late messages from the dead lease are refused.
-    assert_eq!(s.stage(l.id, BucketId::new(1, 0), BucketId::new(1, 0), 9), Err(SchedError::StaleLease(l.id)));
+    assert_eq!(s.stage(l.id, BucketId::new(1, 0), 9), Err(SchedError::StaleLease(l.id)));
     assert_eq!(s.complete(l.id).unwrap_err(), SchedError::StaleLease(l.id));
     assert_eq!(s.stats().fenced, 2);
     let l2 = s.lease(WorkerId(2), 0).unwrap();
@@ -105,7 +97,7 @@ fn revoked_lease_discards_junk_reissues_bucket_and_is_fenced() {
 
 #[test]
 fn leases_expire_without_heartbeat_and_heartbeat_extends_them() {
-    let mut s: Scheduler<u8> = seed(1, 2, 100);
+    let mut s: Scheduler<u8> = Scheduler::new(1, 2, 100);
     let l = s.lease(W, 0).unwrap();
     s.heartbeat(W, 90);
     assert!(s.expire(150).is_empty(), "heartbeat at 90 keeps it alive until 190");
@@ -115,7 +107,7 @@ fn leases_expire_without_heartbeat_and_heartbeat_extends_them() {
 
 #[test]
 fn revoke_worker_reissues_all_its_buckets() {
-    let mut s: Scheduler<u8> = seed(2, 2, 1000);
+    let mut s: Scheduler<u8> = Scheduler::new(2, 2, 1000);
     let a = s.lease(W, 0).unwrap();
     s.complete(a.id).unwrap();
     let _b = s.lease(WorkerId(5), 0).unwrap();
@@ -126,62 +118,10 @@ fn revoke_worker_reissues_all_its_buckets() {
 }
 
 #[test]
-fn filing_after_the_first_lease_is_refused() {
-    for rule in [Readiness::Seed, Readiness::Reach] {
-        let mut s: Scheduler<u8> = Scheduler::with_readiness(2, 1, 1000, rule);
-        let _l = s.lease(W, 0).unwrap();
-        assert_eq!(s.file(BucketId::new(1, 0), FAR, 1), Err(SchedError::Sealed(BucketId::new(1, 0))), "{rule:?}");
-    }
-}
-
-#[test]
-fn reach_rule_holds_back_only_the_buckets_unfinished_work_can_reach() {
-    let mut s: Scheduler<u8> = Scheduler::new(3, 3, 1000);
-    s.file(BucketId::new(0, 0), BucketId::new(1, 0), 1).unwrap();
-    s.file(BucketId::new(1, 1), BucketId::new(2, 2), 2).unwrap();
-    let waiting: Vec<BucketId> = (0..9).map(|k| BucketId::new(k % 3, k / 3)).filter(|&b| s.state(b) == Ok(BucketState::Waiting)).collect();
-    assert_eq!(waiting, vec![BucketId::new(1, 0), BucketId::new(2, 1), BucketId::new(1, 2), BucketId::new(2, 2)]);
-    let first = s.lease(W, 0).unwrap();
-    assert_eq!((first.bucket, first.reach), (BucketId::new(0, 0), BucketId::new(1, 0)));
-    let c = s.complete(first.id).unwrap();
-    assert_eq!(c.newly_ready, vec![BucketId::new(1, 0)]);
-}
-
-#[test]
-fn committed_junk_grows_the_destination_reach_before_the_sender_releases() {
-    let mut s: Scheduler<u8> = Scheduler::new(3, 3, 1000);
-    s.file(BucketId::new(0, 0), BucketId::new(2, 2), 1).unwrap();
-    assert_eq!(s.ready_count(), 1, "everything else lies in B(0,0)'s reach");
-    let l = s.lease(W, 0).unwrap();
-    s.stage(l.id, BucketId::new(1, 0), BucketId::new(1, 2), 7).unwrap();
-    let c = s.complete(l.id).unwrap();
-    let released: Vec<BucketId> = c.newly_ready;
-    assert!(released.contains(&BucketId::new(1, 0)) && released.contains(&BucketId::new(2, 2)) && released.contains(&BucketId::new(0, 2)));
-    for held in [BucketId::new(1, 1), BucketId::new(1, 2)] {
-        assert_eq!(s.state(held), Ok(BucketState::Waiting), "{held} can still get work from B(1,0)");
-    }
-    assert_eq!(s.reach(BucketId::new(1, 0)), Ok(BucketId::new(1, 2)));
-}
-
-#[test]
-fn junk_outside_the_lease_reach_is_refused() {
-    let mut s: Scheduler<u8> = Scheduler::new(4, 4, 1000);
-    s.file(BucketId::new(0, 0), BucketId::new(2, 1), 1).unwrap();
-    let l = s.lease(W, 0).unwrap();
-    assert_eq!(l.reach, BucketId::new(2, 1));
-    assert!(matches!(s.stage(l.id, BucketId::new(3, 0), BucketId::new(3, 0), 1), Err(SchedError::BadDestination { .. })));
-    assert!(matches!(s.stage(l.id, BucketId::new(0, 2), BucketId::new(0, 2), 1), Err(SchedError::BadDestination { .. })));
-    assert!(matches!(s.stage(l.id, BucketId::new(1, 0), BucketId::new(1, 3), 1), Err(SchedError::BadReach { .. })));
-    assert!(matches!(s.stage(l.id, BucketId::new(1, 1), BucketId::new(0, 1), 1), Err(SchedError::BadReach { .. })));
-    assert!(s.stage(l.id, BucketId::new(2, 1), BucketId::new(2, 1), 1).is_ok());
-    assert_eq!(s.staged_len(l.id), Some(1), "refused items are not staged");
-}
-
-#[test]
-fn readiness_rule_parses_from_its_name() {
-    assert_eq!("seed".parse::<Readiness>(), Ok(Readiness::Seed));
-    assert_eq!("reach".parse::<Readiness>(), Ok(Readiness::Reach));
-    assert!("diagonal".parse::<Readiness>().is_err());
+fn filing_into_a_leased_bucket_is_refused() {
+    let mut s: Scheduler<u8> = Scheduler::new(1, 1, 1000);
+    let _l = s.lease(W, 0).unwrap();
+    assert_eq!(s.file(BucketId::new(0, 0), 1), Err(SchedError::Closed(BucketId::new(0, 0))));
 }
 
 #[derive(Clone, Debug)]
@@ -201,40 +141,29 @@ fn step() -> impl Strategy<Value = Step> {
     ]
 }
 
-/// An item of the simulation: a value and its reach.
-type Item = (u64, BucketId);
-
-/// Simulates workers whose "rendering" of a bucket is a pure function of its inbox: every item
-/// whose reach extends right or down forwards a piece one bucket that way (with the part of its
-/// reach that lies there), carrying a hash of everything the bucket received. A bucket rendered
-/// before its inbox was complete would get a different hash, so the final per-bucket digests
-/// prove readiness was never premature, and they must not depend on the rule, the interleaving,
-/// kills or expiry.
-fn run(nx: u32, ny: u32, rule: Readiness, filed: &[(u8, u8, u8, u8)], steps: &[Step]) -> Vec<u64> {
-    let mut s: Scheduler<Item> = Scheduler::with_readiness(nx, ny, 50, rule);
-    for (k, &(i, j, di, dj)) in filed.iter().enumerate() {
-        let (i, j) = (u32::from(i) % nx, u32::from(j) % ny);
-        let reach = BucketId::new((i + u32::from(di)).min(nx - 1), (j + u32::from(dj)).min(ny - 1));
-        s.file(BucketId::new(i, j), reach, (k as u64 * 131 + 1, reach)).unwrap();
+/// Simulates workers whose "rendering" of a bucket is a pure function of its inbox: it sends one
+/// junk item to the right and one down, each carrying a hash of everything the bucket received.
+/// The final per-bucket digests must not depend on the interleaving, on kills or on expiry.
+fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
+    let mut s: Scheduler<u64> = Scheduler::new(nx, ny, 50);
+    for j in 0..ny {
+        for i in 0..nx {
+            s.file(BucketId::new(i, j), u64::from(i * 131 + j * 7 + 1)).unwrap();
+        }
     }
     let mut held: Vec<(WorkerId, Lease)> = Vec::new();
     let mut digest = vec![0u64; (nx * ny) as usize];
     let mut now = 0u64;
-    let render = |s: &mut Scheduler<Item>, l: Lease, digest: &mut Vec<u64>| {
-        let mut items: Vec<Item> = s.inbox(l.id).unwrap().to_vec();
+    let render = |s: &mut Scheduler<u64>, l: Lease, digest: &mut Vec<u64>| {
+        let mut items: Vec<u64> = s.inbox(l.id).unwrap().to_vec();
         items.sort_unstable(); // the renderer's stable order: by key, never by arrival
-        let h = items.iter().fold(0xcbf29ce484222325u64, |h, x| (h ^ x.0).wrapping_mul(0x100000001b3));
+        let h = items.iter().fold(0xcbf29ce484222325u64, |h, x| (h ^ x).wrapping_mul(0x100000001b3));
         let b = l.bucket;
-        for (v, r) in items {
-            if r.i > b.i {
-                let dest = BucketId::new(b.i + 1, b.j);
-                s.stage(l.id, dest, r, (h ^ v ^ 1, r)).unwrap();
-            }
-            if r.j > b.j {
-                let dest = BucketId::new(b.i, b.j + 1);
-                let reach = BucketId::new(b.i, r.j);
-                s.stage(l.id, dest, reach, (h ^ v ^ 2, reach)).unwrap();
-            }
+        if b.i + 1 < nx {
+            s.stage(l.id, BucketId::new(b.i + 1, b.j), h ^ 1).unwrap();
+        }
+        if b.j + 1 < ny {
+            s.stage(l.id, BucketId::new(b.i, b.j + 1), h ^ 2).unwrap();
         }
         s.complete(l.id).unwrap();
         digest[(b.j * nx + b.i) as usize] = h;
@@ -283,12 +212,9 @@ fn run(nx: u32, ny: u32, rule: Readiness, filed: &[(u8, u8, u8, u8)], steps: &[S
 proptest! {
     #[test]
     fn any_interleaving_of_asks_results_kills_and_expiry_gives_the_same_work(
-        nx in 1u32..6, ny in 1u32..6,
-        filed in proptest::collection::vec((0u8..6, 0u8..6, 0u8..4, 0u8..4), 0..12),
-        steps in proptest::collection::vec(step(), 0..120)
+        nx in 1u32..5, ny in 1u32..5, steps in proptest::collection::vec(step(), 0..120)
     ) {
-        let reference = run(nx, ny, Readiness::Seed, &filed, &[]);
-        prop_assert_eq!(&run(nx, ny, Readiness::Seed, &filed, &steps), &reference);
-        prop_assert_eq!(&run(nx, ny, Readiness::Reach, &filed, &steps), &reference);
+        let reference = run(nx, ny, &[]);
+        prop_assert_eq!(run(nx, ny, &steps), reference);
     }
 }

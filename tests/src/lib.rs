@@ -55,15 +55,11 @@ pub struct Rendered {
 /// Renders the last frame of a scene (earlier frames of multi-frame scenes are usually shadow
 /// or setup passes) with the given overrides, threads and bucket order, without writing any file.
 pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option<u64>) -> Rendered {
-    render_with(path, overrides, &LocalOptions { threads, shuffle_seed: shuffle, ..Default::default() })
-}
-
-/// [`render`] with every local option (readiness rule, single bucket, ...).
-pub fn render_with(path: &Path, overrides: Overrides, opts: &LocalOptions) -> Rendered {
     let scene = scene::load(path, &LoadOptions { overrides, root: None }).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let diagnostics = scene.diagnostics.clone();
     let frame = scene.frames.into_iter().next_back().unwrap_or_else(|| panic!("{}: no frame", path.display()));
-    let r = render_frame(&frame.setup, frame.prims, opts, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let opts = LocalOptions { threads, shuffle_seed: shuffle, only_bucket: None };
+    let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut image = r.assembly.image;
     reyes_core::output::apply_exposure_and_background(&mut image, frame.setup.exposure, frame.setup.background);
     assert_finite(&image, &path.display().to_string());

@@ -1,10 +1,8 @@
 //! Determinism: the same scene gives bit-identical pixels whatever the number of threads and
 //! whatever order the ready buckets are processed in.
 
-use reyes_core::render::Readiness;
-use reyes_core::render::local::LocalOptions;
 use reyes_core::scene::Overrides;
-use reyes_tests::{project_scene, render, render_with, same_bits};
+use reyes_tests::{project_scene, render, same_bits};
 
 #[test]
 fn output_is_identical_for_any_thread_count_and_shuffled_bucket_order() {
@@ -33,26 +31,4 @@ fn an_all_opaque_scene_uses_no_optional_effects() {
     let r = render(&project_scene("tests/scenes/opaque_small.rib"), Overrides::default(), 2, None);
     assert!(r.setup.effects.names().is_empty(), "effects in use: {:?}", r.setup.effects.names());
     assert!(!r.setup.hider.transparency);
-}
-
-/// The reach rule releases buckets earlier than the seed's rule, but only once nothing more can
-/// arrive for them: every bucket must see exactly the work it sees under the seed's rule.
-#[test]
-fn reach_readiness_gives_the_seed_rule_image_bit_for_bit() {
-    for (rel, bucket) in [
-        ("tests/scenes/teapot_small.rib", 8),
-        ("tests/scenes/teapot_grazing.rib", 16),
-        ("tests/scenes/hard/eye_plane_crossing.rib", 8),
-        ("tests/scenes/hard/huge_primitive.rib", 8),
-        ("examples/quadrics.rib", 16),
-    ] {
-        let scene = project_scene(rel);
-        let overrides = || Overrides { bucket_size: Some(bucket), resolution: Some((96, 72)), ..Default::default() };
-        let seed = render_with(&scene, overrides(), &LocalOptions { threads: 1, readiness: Readiness::Seed, ..Default::default() });
-        for (threads, shuffle) in [(1, None), (3, Some(5)), (2, Some(77))] {
-            let reach = render_with(&scene, overrides(), &LocalOptions { threads, shuffle_seed: shuffle, readiness: Readiness::Reach, ..Default::default() });
-            assert!(same_bits(&seed.image, &reach.image), "{rel}: reach rule (threads {threads}, shuffle {shuffle:?}) changed the pixels");
-            assert_eq!(seed.stats.grids_forwarded, reach.stats.grids_forwarded, "{rel}: the same grids travel");
-        }
-    }
 }

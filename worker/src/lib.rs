@@ -152,8 +152,6 @@ type Key = (u64, u64);
 struct Held {
     task: u64,
     bucket: BucketId,
-    /// The lease's reach: junk stays inside [bucket, reach].
-    reach: BucketId,
     items: Vec<Bytes>,
     running: bool,
     cancelled: Arc<AtomicBool>,
@@ -199,7 +197,7 @@ impl JunkSink {
 }
 
 impl BucketSink for JunkSink {
-    fn forward(&mut self, dest: BucketId, reach: BucketId, item: WorkItem) {
+    fn forward(&mut self, dest: BucketId, item: WorkItem) {
         if self.crashed {
             return;
         }
@@ -210,7 +208,7 @@ impl BucketSink for JunkSink {
         match postcard::to_allocvec(&item) {
             Ok(v) => {
                 self.bytes += v.len();
-                self.batch.push(pb::JunkItem { i: dest.i, j: dest.j, kind: kind as i32, item: Bytes::from(v), reach_i: reach.i, reach_j: reach.j });
+                self.batch.push(pb::JunkItem { i: dest.i, j: dest.j, kind: kind as i32, item: Bytes::from(v) });
             }
             Err(e) => tracing::error!(error = %e, "cannot encode a junk item"),
         }
@@ -225,7 +223,6 @@ struct RenderJob {
     lease: pb::LeaseRef,
     setup: Arc<FrameSetup>,
     bucket: BucketId,
-    reach: BucketId,
     items: Vec<Bytes>,
     renderer: BucketRenderer,
     sink: JunkSink,
@@ -233,7 +230,7 @@ struct RenderJob {
 
 /// Renders one bucket (on a blocking thread).
 fn render(job: RenderJob) {
-    let RenderJob { key, lease, setup, bucket, reach, items, mut renderer, mut sink } = job;
+    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink } = job;
     let span = tracing::info_span!("bucket", i = bucket.i, j = bucket.j, lease = lease.lease);
     let _g = span.enter();
     let t0 = Instant::now();
@@ -250,7 +247,7 @@ fn render(job: RenderJob) {
     }
     drop(items);
     let mut stats = RenderStats::default();
-    let px = renderer.render_bucket(&setup, bucket, reach, work, &mut sink, &mut stats);
+    let px = renderer.render_bucket(&setup, bucket, work, &mut sink, &mut stats);
     sink.flush();
     let crash = sink.crashed;
     let result = if crash || sink.cancelled.load(Ordering::Relaxed) {
@@ -334,7 +331,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                 },
                 crashed: false,
             };
-            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, reach: h.reach, items: std::mem::take(&mut h.items), renderer: renderers.pop().unwrap_or_default(), sink };
+            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer: renderers.pop().unwrap_or_default(), sink };
             tokio::task::spawn_blocking(move || render(job));
         }
         if draining && held.is_empty() && running == 0 {
@@ -368,7 +365,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                         if !setups.contains_key(&l.task) {
                             return Err(WorkerError::Protocol(format!("BUCKET for task {} without INIT", l.task)));
                         }
-                        held.insert((l.task, l.lease), Held { task: l.task, bucket: BucketId::new(b.i, b.j), reach: BucketId::new(b.reach_i, b.reach_j), items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)) });
+                        held.insert((l.task, l.lease), Held { task: l.task, bucket: BucketId::new(b.i, b.j), items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)) });
                         // Ask the work now, even when every slot is busy: that is the prefetch.
                         send(Msg2::AskPrims(pb::AskPrims { lease: Some(l) })).await?;
                     }

@@ -64,7 +64,7 @@ pub fn render_once(frame: &Frame, threads: usize) -> Result<Run> {
     reset_peak_rss();
     let cpu_before = cpu_seconds();
     let start = Instant::now();
-    let opts = LocalOptions { threads, ..Default::default() };
+    let opts = LocalOptions { threads, shuffle_seed: None, only_bucket: None };
     let result = render_frame(&frame.setup, prims, &opts, &|_, _| {}).map_err(|e| anyhow!("frame {}: {e}", frame.setup.frame))?;
     let mut image = result.assembly.image;
     reyes_core::output::apply_exposure_and_background(&mut image, frame.setup.exposure, frame.setup.background);

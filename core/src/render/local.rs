@@ -9,7 +9,7 @@ use super::frame::FrameAssembly;
 use super::{BucketRenderer, BucketSink, FrameSetup, RenderStats, WorkItem, file_prims};
 use crate::geom::Prim;
 use reyes_sched::simulate::BucketCost;
-use reyes_sched::{BucketId, Lease, Readiness, Scheduler, WorkerId};
+use reyes_sched::{BucketId, Lease, Scheduler, WorkerId};
 use std::sync::{Condvar, Mutex};
 
 /// How to run a frame locally.
@@ -22,8 +22,6 @@ pub struct LocalOptions {
     pub shuffle_seed: Option<u64>,
     /// Render only this bucket's pixels (and the buckets above-left of it that can send it work).
     pub only_bucket: Option<BucketId>,
-    /// When a bucket becomes ready (the image is the same under either rule).
-    pub readiness: Readiness,
 }
 
 /// What a local render produced.
@@ -37,8 +35,8 @@ pub struct LocalResult {
     pub culled_at_filing: u64,
     /// Buckets rendered.
     pub buckets: u32,
-    /// Each rendered bucket's reach and wall time in nanoseconds, for
-    /// [`reyes_sched::simulate::makespan`].
+    /// Each rendered bucket's wall time in nanoseconds and the part of it that must follow its
+    /// last junk, for [`reyes_sched::simulate`].
     pub bucket_costs: Vec<BucketCost>,
 }
 
@@ -55,11 +53,11 @@ struct Shared {
 
 /// Collects forwarded items; they are staged under the lease when the bucket finishes.
 #[derive(Default)]
-struct VecSink(Vec<(BucketId, BucketId, WorkItem)>);
+struct VecSink(Vec<(BucketId, WorkItem)>);
 
 impl BucketSink for VecSink {
-    fn forward(&mut self, dest: BucketId, reach: BucketId, item: WorkItem) {
-        self.0.push((dest, reach, item));
+    fn forward(&mut self, dest: BucketId, item: WorkItem) {
+        self.0.push((dest, item));
     }
 }
 
@@ -74,10 +72,10 @@ fn splitmix(state: &mut u64) -> u64 {
 /// Renders one frame with worker threads and returns the assembled image.
 pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, progress: &(dyn Fn(u32, u32) + Sync)) -> Result<LocalResult, String> {
     let (nx, ny) = setup.bucket_counts();
-    let mut sched: Scheduler<WorkItem> = Scheduler::with_readiness(nx, ny, u64::MAX, opts.readiness);
+    let mut sched: Scheduler<WorkItem> = Scheduler::new(nx, ny, u64::MAX);
     let mut filing_error = None;
-    let culled = file_prims(setup, prims, |b, reach, item| {
-        if let Err(e) = sched.file(b, reach, item) {
+    let culled = file_prims(setup, prims, |b, item| {
+        if let Err(e) = sched.file(b, item) {
             filing_error.get_or_insert(e.to_string());
         }
     });
@@ -147,10 +145,10 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                     let mut sink = VecSink::default();
                     let mut stats = RenderStats::default();
                     let started = std::time::Instant::now();
-                    let pixels = if wanted { Some(renderer.render_bucket(setup, b, lease.reach, work, &mut sink, &mut stats)) } else { None };
+                    let pixels = if wanted { Some(renderer.render_bucket(setup, b, work, &mut sink, &mut stats)) } else { None };
                     let Ok(mut g) = shared.lock() else { return };
-                    for (dest, reach, item) in sink.0 {
-                        if let Err(e) = g.sched.stage(lease.id, dest, reach, item) {
+                    for (dest, item) in sink.0 {
+                        if let Err(e) = g.sched.stage(lease.id, dest, item) {
                             g.failed.get_or_insert(e.to_string());
                         }
                     }
@@ -163,9 +161,9 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                         }
                         g.stats.add(&stats);
                         g.buckets += 1;
-                        // Sampling the forwarded grids and filtering must follow the last junk; the rest
-                        // could run early.
-                        g.bucket_costs.push(BucketCost { bucket: b, reach: lease.reach, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded });
+                        // Sampling the forwarded grids and filtering must follow the last junk;
+                        // the rest could run early.
+                        g.bucket_costs.push(BucketCost { bucket: b, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded });
                     }
                     let done = g.sched.stats().done;
                     drop(g);

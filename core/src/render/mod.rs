@@ -24,7 +24,7 @@ use crate::math::Rect;
 use crate::shade::shade_grid;
 use crate::shaded::ShadedGrid;
 use glam::Vec3;
-pub use reyes_sched::{BucketId, Readiness};
+pub use reyes_sched::BucketId;
 use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
@@ -130,10 +130,8 @@ impl FrameSetup {
 
 /// Where a bucket sends what spills into later buckets.
 pub trait BucketSink {
-    /// Forwards `item` to bucket `dest` (right of and/or below the current bucket, inside its
-    /// lease's reach). `reach` is the bottom-right bucket the item itself can still send work to
-    /// (`dest` for a shaded grid): the scheduler holds back exactly the buckets inside it.
-    fn forward(&mut self, dest: BucketId, reach: BucketId, item: WorkItem);
+    /// Forwards `item` to bucket `dest` (right of and/or below the current bucket).
+    fn forward(&mut self, dest: BucketId, item: WorkItem);
 }
 
 /// Counters of one bucket or one frame (they add up).
@@ -212,8 +210,8 @@ pub fn home_bucket(setup: &FrameSetup, grown: &Rect) -> Option<BucketId> {
     Some(BucketId::new(i, j))
 }
 
-/// Where a primitive goes: its home bucket and reach, the first bucket (it straddles the eye
-/// plane and must be split before its raster bound is known), or nowhere (culled).
+/// Where a primitive goes: its home bucket, the first bucket (it straddles the eye plane and
+/// must be split before its raster bound is known), or nowhere (culled).
 fn route(setup: &FrameSetup, prim: &Prim) -> Route {
     let attrs = &setup.attrs[prim.attr as usize];
     let b = prim.bound(attrs);
@@ -227,9 +225,8 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
         Some(r) if !(r.min.is_finite() && r.max.is_finite()) => Route::EyePlane,
         Some(r) => {
             let (rx, ry) = setup.hider.filter.radius();
-            let grown = r.grown(rx, ry);
-            match home_bucket(setup, &grown) {
-                Some(h) => Route::Home(h, last_bucket(setup, &grown)),
+            match home_bucket(setup, &r.grown(rx, ry)) {
+                Some(h) => Route::Home(h),
                 None => Route::Cull,
             }
         }
@@ -239,31 +236,22 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
 enum Route {
     Cull,
     EyePlane,
-    /// Home bucket and reach (the bucket holding the bound's bottom-right corner).
-    Home(BucketId, BucketId),
+    Home(BucketId),
 }
 
 /// Files primitives into the buckets holding the top-left corner of their filter-grown raster
-/// bound; calls `file(bucket, reach, item)` for each kept primitive, `reach` being the bucket
-/// holding the bound's bottom-right corner, and returns how many were culled. Primitives reaching
-/// the eye plane go to the first bucket, which splits them; their reach is the whole frame.
-pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(BucketId, BucketId, WorkItem)) -> u64 {
-    let (nx, ny) = setup.bucket_counts();
-    let whole_frame = BucketId::new(nx - 1, ny - 1);
+/// bound; calls `file(bucket, item)` for each kept primitive and returns how many were culled.
+/// Primitives reaching the eye plane go to the first bucket, which splits them.
+pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(BucketId, WorkItem)) -> u64 {
     let mut culled = 0;
     for p in prims {
         match route(setup, &p) {
             Route::Cull => culled += 1,
-            Route::EyePlane => file(BucketId::new(0, 0), whole_frame, WorkItem::Prim(p)),
-            Route::Home(b, reach) => file(b, reach, WorkItem::Prim(p)),
+            Route::EyePlane => file(BucketId::new(0, 0), WorkItem::Prim(p)),
+            Route::Home(b) => file(b, WorkItem::Prim(p)),
         }
     }
     culled
-}
-
-/// Clamps `b` componentwise into the rectangle [`lo`, `hi`].
-fn clamp_bucket(b: BucketId, lo: BucketId, hi: BucketId) -> BucketId {
-    BucketId::new(b.i.clamp(lo.i, hi.i.max(lo.i)), b.j.clamp(lo.j, hi.j.max(lo.j)))
 }
 
 /// Per-thread (per-worker-slot) reusable state for rendering buckets: the scratch grid, the
@@ -286,15 +274,11 @@ impl BucketRenderer {
         Self::default()
     }
 
-    /// Renders one bucket from its work, forwarding spill to `sink` but never beyond `reach`
-    /// (the lease's reach: conservative bounds keep everything inside it, and clamping makes
-    /// rounding unable to break the scheduler's invariant); returns its pixels.
+    /// Renders one bucket from its work, forwarding spill to `sink`; returns its pixels.
     ///
     /// The result depends only on the *set* of work items, not their order: the hider breaks
     /// ties by key, and dicing decisions depend only on the primitive and the camera.
-    #[allow(clippy::too_many_arguments)]
-    pub fn render_bucket(&mut self, setup: &FrameSetup, bucket: BucketId, reach: BucketId, work: Vec<WorkItem>, sink: &mut dyn BucketSink, stats: &mut RenderStats) -> BucketPixels {
-        let reach = BucketId::new(reach.i.max(bucket.i), reach.j.max(bucket.j));
+    pub fn render_bucket(&mut self, setup: &FrameSetup, bucket: BucketId, work: Vec<WorkItem>, sink: &mut dyn BucketSink, stats: &mut RenderStats) -> BucketPixels {
         let (x0, y0, x1, y1) = setup.bucket_pixels(bucket);
         let cfg = &setup.hider;
         let tests_before = self.hider.stats().sample_tests;
@@ -318,7 +302,7 @@ impl BucketRenderer {
         // Process in a stable order (largest key first off the stack = smallest key first).
         self.stack.sort_by(|a, b| b.key.cmp(&a.key));
         while let Some(prim) = self.stack.pop() {
-            self.process(setup, bucket, reach, prim, sink, stats);
+            self.process(setup, bucket, prim, sink, stats);
         }
         let t = Instant::now();
         self.hider.resolve(cfg, &mut self.pixels);
@@ -327,8 +311,7 @@ impl BucketRenderer {
         self.pixels.clone()
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn process(&mut self, setup: &FrameSetup, bucket: BucketId, reach: BucketId, prim: Prim, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+    fn process(&mut self, setup: &FrameSetup, bucket: BucketId, prim: Prim, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         let t = Instant::now();
         let route = route(setup, &prim);
         let attrs = &setup.attrs[prim.attr as usize];
@@ -347,13 +330,13 @@ impl BucketRenderer {
                 self.split(setup, prim, true, stats);
                 stats.ns_split += t.elapsed().as_nanos() as u64;
             }
-            Route::Home(home, last) => {
-                // Never send anything up or left, nor beyond the lease's reach: a piece whose
-                // bound pokes out by rounding stays inside.
-                let home = clamp_bucket(home, bucket, reach);
+            Route::Home(home) => {
+                // Never send anything up or left: a piece whose bound pokes (by rounding) into
+                // an earlier bucket stays here.
+                let home = BucketId::new(home.i.max(bucket.i), home.j.max(bucket.j));
                 if home != bucket {
                     stats.prims_forwarded += 1;
-                    sink.forward(home, clamp_bucket(last, home, reach), WorkItem::Prim(prim));
+                    sink.forward(home, WorkItem::Prim(prim));
                     stats.ns_split += t.elapsed().as_nanos() as u64;
                     return;
                 }
@@ -371,7 +354,7 @@ impl BucketRenderer {
                     }
                     Decision::Dice { nu, nv } => {
                         stats.ns_split += t.elapsed().as_nanos() as u64;
-                        self.dice_shade_sample(setup, (bucket, reach), &prim, nu, nv, sink, stats);
+                        self.dice_shade_sample(setup, bucket, &prim, nu, nv, sink, stats);
                     }
                 }
             }
@@ -391,7 +374,7 @@ impl BucketRenderer {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn dice_shade_sample(&mut self, setup: &FrameSetup, (bucket, reach): (BucketId, BucketId), prim: &Prim, nu: u32, nv: u32, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+    fn dice_shade_sample(&mut self, setup: &FrameSetup, bucket: BucketId, prim: &Prim, nu: u32, nv: u32, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         let attrs = &setup.attrs[prim.attr as usize];
         let t = Instant::now();
         let rates = if setup.limits.stitch_edges {
@@ -433,12 +416,12 @@ impl BucketRenderer {
             let grown = sg.bound.grown(rx, ry);
             if let Some(first) = home_bucket(setup, &grown) {
                 let last = last_bucket(setup, &grown);
-                for j in first.j.max(bucket.j)..=last.j.min(reach.j) {
-                    for i in first.i.max(bucket.i)..=last.i.min(reach.i) {
+                for j in first.j.max(bucket.j)..=last.j {
+                    for i in first.i.max(bucket.i)..=last.i {
                         let dest = BucketId::new(i, j);
                         if dest != bucket {
                             stats.grids_forwarded += 1;
-                            sink.forward(dest, dest, WorkItem::Grid(sg.clone()));
+                            sink.forward(dest, WorkItem::Grid(sg.clone()));
                         }
                     }
                 }

@@ -29,7 +29,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
 }
 
 fn manager(dir: &Path) -> Manager {
-    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, prefetch: 1, readiness: Default::default(), loader: core_loader() }).unwrap()
+    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, prefetch: 1, loader: core_loader() }).unwrap()
 }
 
 fn record(m: &mut Manager, priority: i32) -> JobRecord {
@@ -58,10 +58,9 @@ fn install_frame(m: &mut Manager, job: &str, filed: &[(BucketId, &'static [u8])]
     let task = m.next_to_prepare().expect("a job to prepare");
     assert_eq!(task.job, job);
     let s = setup(32, 32, 16);
-    // The seed's rule: these tests pin its hand-out order.
-    let mut sched = Scheduler::with_readiness(2, 2, 1000, reyes_sched::Readiness::Seed);
+    let mut sched = Scheduler::new(2, 2, 1000);
     for (b, it) in filed {
-        sched.file(*b, BucketId::new(1, 1), Bytes::from_static(it)).unwrap();
+        sched.file(*b, Bytes::from_static(it)).unwrap();
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, sched, scene: None, cpu_start_ms: 0 });
@@ -135,7 +134,7 @@ fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
         (Some(Out::Prims(p)), Some(Out::Eob(_))) => assert_eq!(p.items, vec![Bytes::from_static(b"prim-a")]),
         other => panic!("expected PRIMS then EOB, got {other:?}"),
     }
-    let junk = pb::Junk { lease: Some(l0), items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b"), reach_i: 1, reach_j: 0 }] };
+    let junk = pb::Junk { lease: Some(l0), items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b") }] };
     m.on_message(w, In::Junk(junk), None, 3);
     m.on_message(w, In::Result(pb::Result { lease: Some(l0), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 }), Some(pixels(0, 0)), 4);
 
@@ -169,7 +168,7 @@ fn a_lost_worker_loses_its_leases_and_late_messages_are_fenced() {
     install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
     m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
     let la = lease_of(&m.take_outbox(a))[0].0;
-    m.on_message(a, In::Junk(pb::Junk { lease: Some(la), items: vec![pb::JunkItem { i: 1, j: 1, kind: 1, item: Bytes::from_static(b"x"), reach_i: 1, reach_j: 1 }] }), None, 2);
+    m.on_message(a, In::Junk(pb::Junk { lease: Some(la), items: vec![pb::JunkItem { i: 1, j: 1, kind: 1, item: Bytes::from_static(b"x") }] }), None, 2);
     m.disconnect(a, 3);
     // B asks and gets the same bucket under a new lease.
     m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 4);
