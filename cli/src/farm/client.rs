@@ -62,8 +62,8 @@ pub struct SubmitOptions {
 /// Uploads `scene` and every file it references; returns the job.
 pub async fn submit(c: &mut Client, scene: &Path, opts: &SubmitOptions) -> Result<pb::JobRef> {
     let (files, outside) = scan::referenced_files(scene).with_context(|| format!("reading {}", scene.display()))?;
-    for o in outside {
-        tracing::warn!(file = %o, "referenced file lies outside the scene folder and is not uploaded");
+    for problem in outside {
+        tracing::warn!("not uploaded: {problem}");
     }
     let root = scene.parent().map(Path::to_path_buf).unwrap_or_default();
     let scene_name = files.first().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();

@@ -1,120 +1,122 @@
-//! Finds the files a RIB scene references (archives, textures...) so `reyes submit` can upload
-//! them with the scene.
+//! Finds the files a RIB scene references (archives, delayed archives, textures) so
+//! `reyes submit` can upload them with the scene.
 //!
-//! Until the full RIB parser is wired in here, this is a lexical scan: it tokenizes the RIB
-//! (strings, comments, brackets), and every quoted string that names an existing file inside the
-//! scene's folder is uploaded, except display names (outputs). Referenced `.rib` files are scanned
-//! the same way, recursively.
+//! The scene is parsed with the core front end, with the same confinement the master applies:
+//! every archive the parser opens for `ReadArchive` is reported to the target
+//! ([`RiTarget::archive_opened`]), `Procedural "DelayedReadArchive"` files are read the same way
+//! (all of them: the client cannot know which the camera will need), and string parameters of
+//! shaders and texture-making requests that name files in the scene's folder (texture maps) are
+//! taken too. Display names are outputs and never uploaded.
 
+use reyes_core::rib::{self, Diagnostic, ParamList, ParseOptions, Request, RiTarget, Severity, SourceLoc, TargetAbort};
 use std::collections::BTreeSet;
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
 
-/// The quoted strings of a RIB text, in order, with the request word that precedes each (the
-/// last bare word before it).
-pub fn quoted_strings(text: &str) -> Vec<(String, String)> {
-    let mut out = Vec::new();
-    let mut request = String::new();
-    let mut chars = text.chars().peekable();
-    while let Some(c) = chars.next() {
-        match c {
-            '#' => {
-                for c in chars.by_ref() {
-                    if c == '\n' {
-                        break;
+/// Collects references while the parser walks the scene.
+struct References {
+    root: PathBuf,
+    files: Vec<PathBuf>,
+    seen: BTreeSet<PathBuf>,
+    delayed: Vec<String>,
+    problems: Vec<String>,
+}
+
+impl References {
+    /// Records a file given by its path (absolute or relative to the scene folder) when it lies
+    /// inside the scene folder; otherwise notes it as not uploadable.
+    fn add(&mut self, path: &Path) {
+        let full = if path.is_absolute() { path.to_path_buf() } else { self.root.join(path) };
+        let Ok(canon) = full.canonicalize() else { return };
+        if !canon.is_file() {
+            return;
+        }
+        match canon.strip_prefix(&self.root) {
+            Ok(rel) => {
+                if self.seen.insert(rel.to_path_buf()) {
+                    self.files.push(rel.to_path_buf());
+                }
+            }
+            Err(_) => self.problems.push(format!("{} lies outside the scene folder and is not uploaded", canon.display())),
+        }
+    }
+
+    /// String parameters that name files in the scene folder (texture maps and the like).
+    fn add_named_files(&mut self, params: &ParamList) {
+        for p in &params.0 {
+            if let rib::ParamValue::Str(values) = &p.value {
+                for v in values {
+                    if !v.is_empty() && v.len() <= 4096 && !Path::new(v).is_absolute() && self.root.join(v).is_file() {
+                        self.add(Path::new(v));
                     }
                 }
             }
-            '"' => {
-                let mut s = String::new();
-                while let Some(c) = chars.next() {
-                    match c {
-                        '"' => break,
-                        '\\' => {
-                            if let Some(n) = chars.next() {
-                                s.push(n);
-                            }
-                        }
-                        _ => s.push(c),
-                    }
+        }
+    }
+}
+
+impl RiTarget for References {
+    fn request(&mut self, req: Request, _loc: &SourceLoc) -> Result<(), TargetAbort> {
+        match &req {
+            Request::Procedural { kind, args, .. } if kind == "DelayedReadArchive" => {
+                if let Some(name) = args.first() {
+                    self.delayed.push(name.clone());
                 }
-                out.push((request.clone(), s));
             }
-            c if c.is_ascii_alphabetic() => {
-                let mut w = String::from(c);
-                while let Some(&n) = chars.peek() {
-                    if n.is_ascii_alphanumeric() || n == '_' {
-                        w.push(n);
-                        chars.next();
-                    } else {
-                        break;
-                    }
-                }
-                if w.chars().next().is_some_and(|c| c.is_ascii_uppercase()) {
-                    request = w;
+            Request::Surface { params, .. }
+            | Request::Displacement { params, .. }
+            | Request::Atmosphere { params, .. }
+            | Request::Interior { params, .. }
+            | Request::Exterior { params, .. }
+            | Request::Imager { params, .. }
+            | Request::LightSource { params, .. }
+            | Request::AreaLightSource { params, .. } => self.add_named_files(params),
+            Request::MakeTexture { picture, .. } | Request::MakeLatLongEnvironment { picture, .. } | Request::MakeShadow { picture, .. } => {
+                let p = PathBuf::from(picture);
+                self.add(&p);
+            }
+            Request::MakeCubeFaceEnvironment { faces, .. } => {
+                for f in faces.clone() {
+                    self.add(Path::new(&f));
                 }
             }
             _ => {}
         }
+        Ok(())
     }
-    out
-}
 
-/// A relative path that stays inside its folder (no root, no `..`).
-fn confined(p: &str) -> Option<PathBuf> {
-    let path = Path::new(p);
-    let mut out = PathBuf::new();
-    for c in path.components() {
-        match c {
-            Component::Normal(n) => out.push(n),
-            Component::CurDir => {}
-            _ => return None,
+    fn diagnostic(&mut self, diag: Diagnostic) {
+        // Missing or refused archives matter to the user now; other errors are the master's to
+        // report (it parses the scene again and refuses it with the location).
+        if diag.severity == Severity::Error && diag.code.starts_with("archive") {
+            self.problems.push(diag.to_string());
         }
     }
-    (!out.as_os_str().is_empty()).then_some(out)
+
+    fn archive_opened(&mut self, path: &Path, _loc: &SourceLoc) {
+        self.add(path);
+    }
 }
 
-/// Files referenced by `scene` (relative to its folder), the scene itself first. Strings that
-/// look like files but point outside the folder are returned in the second list (not uploaded).
-pub fn referenced_files(scene: &Path) -> std::io::Result<(Vec<PathBuf>, Vec<String>)> {
-    let root = scene.parent().map(Path::to_path_buf).unwrap_or_default();
-    let name = scene.file_name().map(PathBuf::from).ok_or_else(|| std::io::Error::other("the scene path has no file name"))?;
-    let mut files = vec![name.clone()];
-    let mut seen: BTreeSet<PathBuf> = BTreeSet::from([name.clone()]);
-    let mut outside = Vec::new();
-    let mut queue = vec![name];
-    while let Some(rel) = queue.pop() {
-        let bytes = std::fs::read(root.join(&rel))?;
-        let text = String::from_utf8_lossy(&bytes);
-        let here = rel.parent().map(Path::to_path_buf).unwrap_or_default();
-        for (request, s) in quoted_strings(&text) {
-            if request == "Display" || s.is_empty() || s.len() > 4096 {
-                continue;
-            }
-            // RIB archives resolve against the scene folder; also try the including file's folder.
-            let candidates = [confined(&s), confined(&here.join(&s).to_string_lossy())];
-            let mut found = false;
-            for c in candidates.into_iter().flatten() {
-                if root.join(&c).is_file() {
-                    found = true;
-                    if seen.insert(c.clone()) {
-                        files.push(c.clone());
-                        if is_rib(&c) {
-                            queue.push(c);
-                        }
-                    }
-                    break;
-                }
-            }
-            if !found && confined(&s).is_none() && Path::new(&s).is_file() {
-                outside.push(s);
-            }
+/// Files referenced by `scene` (relative to its folder), the scene itself first, and messages
+/// about references that cannot be uploaded (outside the folder, missing, refused).
+pub fn referenced_files(scene: &Path) -> Result<(Vec<PathBuf>, Vec<String>), rib::ParseError> {
+    let opts = ParseOptions::for_scene(scene);
+    let root = opts.root.canonicalize().map_err(|source| rib::ParseError::Io { path: opts.root.clone(), source })?;
+    let opts = ParseOptions { root: root.clone(), ..opts };
+    let mut refs = References { root, files: Vec::new(), seen: BTreeSet::new(), delayed: Vec::new(), problems: Vec::new() };
+    refs.add(scene);
+    rib::parse_file(scene, &opts, &mut refs)?;
+    let mut read = BTreeSet::new();
+    while let Some(name) = refs.delayed.pop() {
+        if !read.insert(name.clone()) {
+            continue; // read already (or a cycle)
+        }
+        match rib::read_archive_into(Path::new(&name), &opts, &mut refs) {
+            Ok(_) => refs.add(Path::new(&name)),
+            Err(e) => refs.problems.push(format!("DelayedReadArchive \"{name}\": {e}")),
         }
     }
-    Ok((files, outside))
-}
-
-fn is_rib(p: &Path) -> bool {
-    p.extension().is_some_and(|e| e.eq_ignore_ascii_case("rib"))
+    Ok((refs.files, refs.problems))
 }
 
 #[cfg(test)]
@@ -123,27 +125,29 @@ mod tests {
     use super::*;
 
     #[test]
-    fn strings_carry_their_request_and_comments_are_skipped() {
-        let t = "# ReadArchive \"no.rib\"\nDisplay \"out.tif\" \"file\" \"rgba\"\nReadArchive \"a\\\"b.rib\"\nSurface \"plastic\" \"Ks\" [0.5]";
-        let s = quoted_strings(t);
-        assert_eq!(s[0], ("Display".into(), "out.tif".into()));
-        assert_eq!(s[3], ("ReadArchive".into(), "a\"b.rib".into()));
-        assert_eq!(s[4], ("Surface".into(), "plastic".into()));
-        assert!(!s.iter().any(|(_, v)| v == "no.rib"));
-    }
-
-    #[test]
     fn archives_are_found_recursively_and_outputs_and_escapes_are_not_uploaded() {
         let dir = std::env::temp_dir().join(format!("reyes-scan-test-{}", std::process::id()));
         std::fs::create_dir_all(dir.join("sub")).unwrap();
-        std::fs::write(dir.join("main.rib"), "Display \"out.tif\" \"file\" \"rgb\"\nWorldBegin\nReadArchive \"sub/a.rib\"\nReadArchive \"../x.rib\"\nWorldEnd\n").unwrap();
+        std::fs::write(
+            dir.join("main.rib"),
+            "# ReadArchive \"comment.rib\"\nDisplay \"out.tif\" \"file\" \"rgb\"\nWorldBegin\nReadArchive \"sub/a.rib\"\nReadArchive \"../x.rib\"\n\
+             Procedural \"DelayedReadArchive\" [\"sub/lazy.rib\"] [-1 1 -1 1 -1 1]\nReadArchive \"missing.rib\"\nWorldEnd\n",
+        )
+        .unwrap();
+        // Archives resolve against the scene folder, as in the master's parser.
         std::fs::write(dir.join("sub/a.rib"), "ReadArchive \"sub/b.rib\"\nSurface \"paintedplastic\" \"texturename\" \"tex.tif\"\n").unwrap();
         std::fs::write(dir.join("sub/b.rib"), "Sphere 1 -1 1 360\n").unwrap();
-        std::fs::write(dir.join("tex.tif"), "x").unwrap();
-        std::fs::write(dir.join("out.tif"), "old output").unwrap();
-        let (files, _) = referenced_files(&dir.join("main.rib")).unwrap();
+        std::fs::write(dir.join("sub/lazy.rib"), "ReadArchive \"sub/c.rib\"\n").unwrap();
+        std::fs::write(dir.join("sub/c.rib"), "Sphere 1 -1 1 360\n").unwrap();
+        for f in ["tex.tif", "comment.rib", "out.tif"] {
+            std::fs::write(dir.join(f), "x").unwrap();
+        }
+        let (files, problems) = referenced_files(&dir.join("main.rib")).unwrap();
         let names: Vec<String> = files.iter().map(|p| p.to_string_lossy().into_owned()).collect();
-        assert_eq!(names, vec!["main.rib", "sub/a.rib", "sub/b.rib", "tex.tif"]);
+        assert_eq!(names, vec!["main.rib", "sub/a.rib", "sub/b.rib", "tex.tif", "sub/c.rib", "sub/lazy.rib"]);
+        assert_eq!(problems.len(), 2, "{problems:?}");
+        assert!(problems.iter().any(|p| p.contains("../x.rib")), "{problems:?}");
+        assert!(problems.iter().any(|p| p.contains("missing.rib") && p.contains("main.rib:")), "located: {problems:?}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

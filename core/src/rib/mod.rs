@@ -77,6 +77,12 @@ pub trait RiTarget {
     fn structure_comment(&mut self, text: &str, loc: &SourceLoc) {
         let _ = (text, loc);
     }
+    /// An archive file the parser resolved (inside the allowed folders) and opened for
+    /// `ReadArchive` at `loc`; `path` is canonical. Lets a client upload exactly what the
+    /// master's parser will read.
+    fn archive_opened(&mut self, path: &std::path::Path, loc: &SourceLoc) {
+        let _ = (path, loc);
+    }
 }
 
 /// A target's request to stop parsing, with the reason.

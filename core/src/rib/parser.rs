@@ -1271,6 +1271,7 @@ impl<'o, 't> Parser<'o, 't> {
         };
         self.stats.archives += 1;
         self.stats.files += 1;
+        self.target.archive_opened(&path, loc);
         let lim = &self.opts.limits;
         let mut src = Source {
             lx: Lexer::new(reader, lim.max_string_len, lim.max_array_len),
