@@ -1,5 +1,7 @@
-//! Parse throughput (MB/s of RIB, one core) on the shared number-heavy scenes. Skips cleanly when
-//! the shared scene folder is absent. Run: `cargo bench -p reyes-core --bench parse`.
+//! Parse throughput (MB/s of RIB, one core) on the shared number-heavy scenes, and the memory
+//! the loaded scenes hold against their numbers as f32 (issue #2's 1.5× target; exact accounting
+//! by `reyes_core::scene::memory`). Skips cleanly when the shared scene folder is absent.
+//! Run: `cargo bench -p reyes-core --bench parse`.
 
 // criterion_group! generates an undocumented `benches` function.
 #![allow(missing_docs)]
@@ -50,5 +52,27 @@ fn bench_parse(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_parse);
+/// Not timed: prints the loaded scenes' memory against their numbers as f32.
+fn report_memory(_c: &mut Criterion) {
+    let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/scenes");
+    for rel in ["stanford-bunny/bunny_full_1080p.rib", "teapot/teapot_grid_1080p.rib"] {
+        match reyes_core::scene::memory::measure_file(&scenes.join(rel)) {
+            Ok(r) => eprintln!(
+                "memory {rel}: {} numbers = {} bytes as f32; loaded {} bytes (prims {}, shapes {}, setup {}; {} prims, {} shared shapes): {:.3}x",
+                r.numbers,
+                r.numbers * 4,
+                r.memory.total(),
+                r.memory.prims,
+                r.memory.shapes,
+                r.memory.setup,
+                r.memory.prim_count,
+                r.memory.shape_count,
+                r.ratio()
+            ),
+            Err(e) => eprintln!("skipping memory of {rel}: {e}"),
+        }
+    }
+}
+
+criterion_group!(benches, bench_parse, report_memory);
 criterion_main!(benches);

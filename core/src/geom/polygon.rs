@@ -1,7 +1,8 @@
 //! Polygons and polygon meshes: every face is cut into bilinear pieces (convex faces into a fan
 //! of quads, concave faces and faces with holes into triangles by `earcut` in their best-fit
 //! plane; a triangle is a quad with a collapsed edge). One shared [`PolyMesh`] holds the points,
-//! the face-corner table and the pieces, so a big mesh costs about 20 bytes per piece.
+//! the face-corner table and the pieces ([`Pieces`]: 12 bytes a piece), so a triangle mesh holds
+//! about as many bytes as its RIB has numbers as f32 (issue #2: at most 1.5×).
 
 use super::primvar::{self, ClassCounts, Lookup, PrimVar};
 use super::{BuildCtx, GeomError, ParamRange};
@@ -19,6 +20,82 @@ pub struct FacePiece {
     pub face: u32,
 }
 
+/// A piece as stored: its corners as small offsets from the lowest one. The corners of a piece
+/// all belong to one face, so for every face of fewer than 255 corners they fit in a byte each.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+struct PackedPiece {
+    face: u32,
+    /// The lowest corner, or (with [`WIDE`] offsets) an index into [`Pieces::wide`].
+    base: u32,
+    offsets: [u8; 4],
+}
+
+/// Offsets marking a piece whose corners are in [`Pieces::wide`]. No real piece has four equal
+/// corners (it would have no area), so the marker is unambiguous.
+const WIDE: [u8; 4] = [u8::MAX; 4];
+
+/// The bilinear pieces of a mesh, 12 bytes each (20 for pieces of faces with 255 corners or
+/// more, whose corners are kept whole).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pieces {
+    packed: Vec<PackedPiece>,
+    wide: Vec<[u32; 4]>,
+}
+
+impl Pieces {
+    /// Number of pieces.
+    pub fn len(&self) -> usize {
+        self.packed.len()
+    }
+
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.packed.is_empty()
+    }
+
+    /// Piece `i`.
+    #[inline]
+    pub fn get(&self, i: usize) -> FacePiece {
+        let p = self.packed[i];
+        let corners = if p.offsets == WIDE { self.wide[p.base as usize] } else { p.offsets.map(|o| p.base + u32::from(o)) };
+        FacePiece { corners, face: p.face }
+    }
+
+    /// Appends a piece.
+    pub fn push(&mut self, piece: FacePiece) {
+        let base = piece.corners.iter().copied().min().unwrap_or(0);
+        let offsets = piece.corners.map(|c| u8::try_from(c - base).unwrap_or(u8::MAX));
+        if offsets.contains(&u8::MAX) {
+            self.packed.push(PackedPiece { face: piece.face, base: self.wide.len() as u32, offsets: WIDE });
+            self.wide.push(piece.corners);
+        } else {
+            self.packed.push(PackedPiece { face: piece.face, base, offsets });
+        }
+    }
+
+    /// Drops growth slack.
+    pub fn shrink_to_fit(&mut self) {
+        self.packed.shrink_to_fit();
+        self.wide.shrink_to_fit();
+    }
+
+    /// Heap bytes held, by capacity.
+    pub fn heap_bytes(&self) -> u64 {
+        (self.packed.capacity() * std::mem::size_of::<PackedPiece>() + self.wide.capacity() * std::mem::size_of::<[u32; 4]>()) as u64
+    }
+}
+
+impl FromIterator<FacePiece> for Pieces {
+    fn from_iter<I: IntoIterator<Item = FacePiece>>(iter: I) -> Self {
+        let mut pieces = Pieces::default();
+        for p in iter {
+            pieces.push(p);
+        }
+        pieces.shrink_to_fit();
+        pieces
+    }
+}
+
 /// Points, faces and primitive variables of one polygon request.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PolyMesh {
@@ -27,7 +104,7 @@ pub struct PolyMesh {
     /// Face corner → vertex index.
     pub corner_vertex: Vec<u32>,
     /// The bilinear pieces.
-    pub pieces: Vec<FacePiece>,
+    pub pieces: Pieces,
     /// Primitive variables.
     pub vars: Vec<PrimVar>,
 }
@@ -92,11 +169,19 @@ pub fn build(
     let mut points = primvar::positions(params, npoints, None)?;
     primvar::to_camera(&mut points, &ctx.object_to_camera)?;
     let vars = primvar::collect(params, &counts, &ctx.object_to_camera)?;
-    let mut mesh = PolyMesh { points, corner_vertex, pieces: Vec::new(), vars };
+    let mut mesh = PolyMesh { points, corner_vertex, pieces: Pieces::default(), vars };
     mesh.cut_faces(&FaceLoops { nloops: &nloops, nverts: &nverts });
     if mesh.pieces.is_empty() {
         return Ok(None);
     }
+    // The mesh lives as long as the frame: no growth slack.
+    mesh.points.shrink_to_fit();
+    mesh.corner_vertex.shrink_to_fit();
+    mesh.pieces.shrink_to_fit();
+    for v in &mut mesh.vars {
+        v.values.shrink_to_fit();
+    }
+    mesh.vars.shrink_to_fit();
     Ok(Some(mesh))
 }
 
@@ -203,15 +288,22 @@ impl PolyMesh {
         }
     }
 
+    /// Heap bytes of the mesh's own arrays (points, corner table, pieces; not the primitive
+    /// variables), by capacity.
+    pub fn heap_bytes(&self) -> u64 {
+        (self.points.capacity() * std::mem::size_of::<Vec3>() + self.corner_vertex.capacity() * std::mem::size_of::<u32>()) as u64
+            + self.pieces.heap_bytes()
+    }
+
     /// The four corner positions of piece `i`.
     #[inline]
     pub fn piece_points(&self, i: usize) -> [Vec3; 4] {
-        self.pieces[i].corners.map(|c| self.pos(c))
+        self.pieces.get(i).corners.map(|c| self.pos(c))
     }
 
     /// Where the values of `class` live for piece `i`.
     pub fn lookup(&self, i: usize, class: Class) -> Lookup {
-        let p = &self.pieces[i];
+        let p = self.pieces.get(i);
         match class {
             Class::Constant => Lookup::Single(0),
             Class::Uniform => Lookup::Single(p.face as usize),
@@ -292,6 +384,24 @@ fn newell(pts: impl Iterator<Item = DVec3> + Clone) -> DVec3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pieces_pack_small_offsets_and_keep_wide_ones_whole() {
+        let list = [
+            FacePiece { corners: [10, 11, 13, 12], face: 3 },
+            FacePiece { corners: [7, 8, 9, 9], face: 4 },
+            // A piece of a face with more than 255 corners (earcut of a big outline).
+            FacePiece { corners: [0, 300, 1000, 1000], face: 5 },
+            FacePiece { corners: [u32::MAX - 3, u32::MAX - 1, u32::MAX, u32::MAX - 2], face: u32::MAX },
+        ];
+        let pieces: Pieces = list.iter().copied().collect();
+        assert_eq!(pieces.len(), 4);
+        for (i, p) in list.iter().enumerate() {
+            assert_eq!(pieces.get(i), *p);
+        }
+        assert_eq!(pieces.wide.len(), 1, "only the big face's piece is stored whole");
+        assert_eq!(std::mem::size_of::<PackedPiece>(), 12);
+    }
 
     #[test]
     fn newell_normal_of_a_counter_clockwise_square_is_plus_z() {

@@ -3,7 +3,7 @@
 //! mesh. Deserializing gives a standalone piece (its own small shared data, index 0).
 
 use super::patch::PatchSet;
-use super::polygon::{FacePiece, PolyMesh};
+use super::polygon::{FacePiece, Pieces, PolyMesh};
 use super::primvar::PrimVar;
 use super::{ParamRange, Quadric, Shape};
 use crate::rib::request::Class;
@@ -102,9 +102,11 @@ impl PolyMesh {
     /// Pieces `first..first+count` as a standalone mesh.
     pub fn extract(&self, first: u32, count: u32) -> PolyMesh {
         let (mut corner, mut vertex, mut face) = (Remap::default(), Remap::default(), Remap::default());
-        let pieces: Vec<FacePiece> = self.pieces[first as usize..(first + count) as usize]
-            .iter()
-            .map(|p| FacePiece { corners: p.corners.map(|c| corner.get(c)), face: face.get(p.face) })
+        let pieces: Pieces = (first as usize..(first + count) as usize)
+            .map(|i| {
+                let p = self.pieces.get(i);
+                FacePiece { corners: p.corners.map(|c| corner.get(c)), face: face.get(p.face) }
+            })
             .collect();
         let corner_vertex: Vec<u32> = corner.old.iter().map(|&c| vertex.get(self.corner_vertex[c as usize])).collect();
         let points = vertex.old.iter().map(|&v| self.points[v as usize]).collect();

@@ -134,6 +134,9 @@ impl RiTarget for Checker<'_> {
         if req.is_geometry() {
             *m.primitives.entry(req.name().to_string()).or_default() += 1;
         }
+        if let Some(warning) = shader_param_warning(&req) {
+            self.report.diagnostics.push(Diagnostic { severity: Severity::Warning, loc: loc.clone(), message: warning, code: "shader-param" });
+        }
         if let Support::Unsupported(reason) = renderer_support(&req) {
             let label = match &req {
                 Request::Surface { name, .. } | Request::LightSource { name, .. } => format!("{} \"{name}\"", req.name()),
@@ -154,6 +157,21 @@ impl RiTarget for Checker<'_> {
 
     fn diagnostic(&mut self, diag: Diagnostic) {
         self.report.diagnostics.push(diag);
+    }
+}
+
+/// The parameters a built-in surface or light shader ignores (undeclared by it, or mistyped), as
+/// the scene builder reports them when rendering; `None` for other requests and unknown shaders
+/// (those are `unsupported`).
+fn shader_param_warning(req: &Request) -> Option<String> {
+    match req {
+        Request::Surface { name, params } if crate::shade::SurfaceKind::from_name(name).is_some() => {
+            crate::shade::SurfaceShader::from_request(name, params).1
+        }
+        Request::LightSource { name, params, .. } | Request::AreaLightSource { name, params, .. } => {
+            crate::shade::Light::from_request(name, params, &glam::Mat4::IDENTITY).ok().and_then(|(_, warning)| warning)
+        }
+        _ => None,
     }
 }
 

@@ -5,6 +5,7 @@
 //! `BufRead`, so a large RIB is never held in memory whole.
 
 pub mod check;
+pub mod cond;
 pub mod counts;
 pub mod decl;
 pub mod lexer;

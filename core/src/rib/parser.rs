@@ -6,6 +6,7 @@
 //! and skipped, the parser resynchronises at the next request name and goes on. Fatal problems
 //! (I/O on the main file, a limit exceeded, a target abort) end the parse with a [`ParseError`].
 
+use super::cond;
 use super::counts::{check_param_counts, class_counts_with_steps};
 use super::decl::DeclTable;
 use super::lexer::{LexError, LexErrorKind, Lexer, Token, maybe_gunzip};
@@ -327,6 +328,19 @@ struct Recording {
     requests: Vec<(Request, SourceLoc)>,
 }
 
+/// One open `IfBegin` block.
+struct CondBlock {
+    loc: SourceLoc,
+    /// The current branch's requests are delivered.
+    active: bool,
+    /// No later branch may be taken (one was, or a condition was malformed).
+    done: bool,
+    /// `Else` was seen.
+    else_seen: bool,
+    /// The whole block lies in a branch not taken: nothing in it is evaluated.
+    dead: bool,
+}
+
 struct MotionState {
     samples: usize,
     seen: usize,
@@ -355,6 +369,14 @@ struct Parser<'o, 't> {
     abort_at: Option<SourceLoc>,
     auto_light: u32,
     pending: Vec<Diagnostic>,
+    /// Open conditional blocks, innermost last.
+    conds: Vec<CondBlock>,
+    /// Option values seen so far, as `category:name` (for `$category:name` in conditions).
+    option_values: HashMap<String, ParamValue>,
+    /// Option values and frame number saved at each open FrameBegin (restored at FrameEnd).
+    frame_saves: Vec<(HashMap<String, ParamValue>, Option<i32>)>,
+    /// The enclosing FrameBegin's number (`$Frame`).
+    frame: Option<i32>,
 }
 
 fn canonical_or_normal(p: &Path) -> PathBuf {
@@ -390,6 +412,10 @@ impl<'o, 't> Parser<'o, 't> {
             abort_at: None,
             auto_light: 0,
             pending: Vec::new(),
+            conds: Vec::new(),
+            option_values: HashMap::new(),
+            frame_saves: Vec::new(),
+            frame: None,
         }
     }
 
@@ -1062,6 +1088,11 @@ impl<'o, 't> Parser<'o, 't> {
     /// Handles one parsed (or replayed) request: declarations, recording, nesting, state, then
     /// forwarding to the target and expanding archives.
     fn deliver(&mut self, mut req: Request, loc: SourceLoc, dir: &Path) -> Result<(), ParseError> {
+        // Conditionals are resolved here, so only the taken branch reaches the target. Inside an
+        // inline archive definition they are recorded as written and evaluated on replay.
+        if self.recording.is_empty() && !self.conditional(&req, &loc) {
+            return Ok(());
+        }
         if let Request::Declare { name, declaration } = &req
             && let Err(e) = self.decls.declare(name, declaration)
         {
@@ -1097,8 +1128,13 @@ impl<'o, 't> Parser<'o, 't> {
         match &req {
             Request::Basis { ustep, vstep, .. } => self.steps = (*ustep, *vstep),
             Request::ErrorHandler(h) => self.abort_on_error = h == "abort",
-            Request::Option { name, params } if name == "searchpath" => {
-                if let Some(path) = params.string("archive") {
+            Request::Option { name, params } => {
+                for p in &params.0 {
+                    self.option_values.insert(format!("{name}:{}", p.name), p.value.clone());
+                }
+                if name == "searchpath"
+                    && let Some(path) = params.string("archive")
+                {
                     let previous = std::mem::take(&mut self.archive_path);
                     // `@` is the renderer's built-in default, which for archives is empty.
                     for part in path.split(':').filter(|p| !p.is_empty() && *p != "@") {
@@ -1108,6 +1144,16 @@ impl<'o, 't> Parser<'o, 't> {
                             self.archive_path.push(part.to_string());
                         }
                     }
+                }
+            }
+            Request::FrameBegin(n) => {
+                self.frame_saves.push((self.option_values.clone(), self.frame));
+                self.frame = Some(*n);
+            }
+            Request::FrameEnd => {
+                if let Some((values, frame)) = self.frame_saves.pop() {
+                    self.option_values = values;
+                    self.frame = frame;
                 }
             }
             Request::Procedural { kind, .. } if (kind == "RunProgram" || kind == "DynamicLoad") && !self.opts.allow_programs => {
@@ -1135,6 +1181,109 @@ impl<'o, 't> Parser<'o, 't> {
         }
     }
 
+    /// Conditional RIB: tracks `IfBegin`/`ElseIf`/`Else`/`IfEnd` (never forwarded) and tells
+    /// whether any other request lies in a taken branch.
+    fn conditional(&mut self, req: &Request, loc: &SourceLoc) -> bool {
+        let live = self.conds.last().is_none_or(|c| c.active);
+        let top_is_if = |blocks: &[OpenBlock]| blocks.last().is_some_and(|b| b.kind == Block::If);
+        match req {
+            Request::IfBegin(expr) => {
+                if !live {
+                    self.conds.push(CondBlock { loc: loc.clone(), active: false, done: true, else_seen: false, dead: true });
+                    return false;
+                }
+                let taken = self.condition("IfBegin", expr, loc);
+                self.blocks.push(OpenBlock { kind: Block::If, loc: loc.clone(), saved_steps: self.steps });
+                self.conds.push(CondBlock { loc: loc.clone(), active: taken == Some(true), done: taken != Some(false), else_seen: false, dead: false });
+                false
+            }
+            Request::ElseIf(_) | Request::Else | Request::IfEnd => {
+                let name = req.name();
+                let Some((dead, done, else_seen, opened_at)) = self.conds.last().map(|c| (c.dead, c.done, c.else_seen, c.loc.clone())) else {
+                    let begin = if matches!(req, Request::IfEnd) { "a matching IfBegin" } else { "an IfBegin block" };
+                    self.error(loc.clone(), "nesting", format!("{name} without {begin}"));
+                    return false;
+                };
+                if dead {
+                    if matches!(req, Request::IfEnd) {
+                        self.conds.pop();
+                    }
+                    return false;
+                }
+                if !top_is_if(&self.blocks)
+                    && let Some(open) = self.blocks.last()
+                {
+                    let msg = format!("{name} inside {} at {}, which is still open", open.kind.begin_name(), open.loc);
+                    self.error(loc.clone(), "nesting", msg);
+                }
+                match req {
+                    Request::IfEnd => {
+                        self.conds.pop();
+                        // Crossed blocks were reported above; the If block still ends here.
+                        if let Some(i) = self.blocks.iter().rposition(|b| b.kind == Block::If) {
+                            self.blocks.remove(i);
+                        }
+                    }
+                    _ if else_seen => {
+                        self.error(loc.clone(), "nesting", format!("{name} after Else (block opened at {opened_at}); skipped"));
+                        if let Some(top) = self.conds.last_mut() {
+                            (top.active, top.done) = (false, true);
+                        }
+                    }
+                    Request::ElseIf(expr) => {
+                        let taken = if done { Some(false) } else { self.condition("ElseIf", expr, loc) };
+                        if let Some(top) = self.conds.last_mut() {
+                            top.active = !top.done && taken == Some(true);
+                            top.done |= taken != Some(false);
+                        }
+                    }
+                    _ => {
+                        if let Some(top) = self.conds.last_mut() {
+                            (top.active, top.done, top.else_seen) = (!top.done, true, true);
+                        }
+                    }
+                }
+                false
+            }
+            _ => live,
+        }
+    }
+
+    /// Evaluates a condition: `None` (with a located error) when it is malformed.
+    fn condition(&mut self, name: &str, expr: &str, loc: &SourceLoc) -> Option<bool> {
+        let mut undefined: Vec<String> = Vec::new();
+        let (option_values, frame) = (&self.option_values, self.frame);
+        let mut lookup = |var: &str, _at: usize| -> Option<cond::Value> {
+            let found = match var {
+                "Frame" => frame.map(|f| cond::Value::Num(f64::from(f))),
+                _ => {
+                    let key = var.strip_prefix("Option:").unwrap_or(var);
+                    option_values.get(key).and_then(|v| match v {
+                        ParamValue::Float(f) => f.first().map(|&x| cond::Value::Num(f64::from(x))),
+                        ParamValue::Int(i) => i.first().map(|&x| cond::Value::Num(f64::from(x))),
+                        ParamValue::Str(s) => s.first().map(|x| cond::Value::Str(x.clone())),
+                    })
+                }
+            };
+            if found.is_none() && !undefined.iter().any(|u| u == var) {
+                undefined.push(var.to_string());
+            }
+            found
+        };
+        let result = cond::evaluate(expr, &mut lookup);
+        for var in undefined {
+            let what = if var == "Frame" { "outside a frame block" } else { "not set by an Option" };
+            self.warn(loc.clone(), "condition", format!("{name} \"{expr}\": ${var} is {what}: taken as the empty string"));
+        }
+        match result {
+            Ok(b) => Some(b),
+            Err(e) => {
+                self.error(loc.clone(), "condition", format!("{name} \"{expr}\": {e}; the block is skipped"));
+                None
+            }
+        }
+    }
+
     fn forward(&mut self, req: Request, loc: &SourceLoc) -> Result<(), ParseError> {
         self.stats.requests += 1;
         self.target.request(req, loc)?;
@@ -1151,7 +1300,6 @@ impl<'o, 't> Parser<'o, 't> {
             Request::SolidBegin(_) => Some(Block::Solid),
             Request::ObjectBegin(_) => Some(Block::Object),
             Request::MotionBegin(_) => Some(Block::Motion),
-            Request::IfBegin(_) => Some(Block::If),
             _ => None,
         };
         if let Some(kind) = begin {
@@ -1181,14 +1329,6 @@ impl<'o, 't> Parser<'o, 't> {
             Request::SolidEnd => Some(Block::Solid),
             Request::ObjectEnd => Some(Block::Object),
             Request::MotionEnd => Some(Block::Motion),
-            Request::IfEnd => Some(Block::If),
-            Request::ElseIf(_) | Request::Else => {
-                if self.blocks.last().is_some_and(|b| b.kind == Block::If) {
-                    return true;
-                }
-                self.error(loc.clone(), "nesting", format!("{} outside an IfBegin block", req.name()));
-                return false;
-            }
             Request::ArchiveEnd => {
                 self.error(loc.clone(), "nesting", "ArchiveEnd without a matching ArchiveBegin".into());
                 return false;
@@ -1201,7 +1341,6 @@ impl<'o, 't> Parser<'o, 't> {
                 if let Some(b) = self.blocks.pop()
                     && kind != Block::Transform
                     && kind != Block::Motion
-                    && kind != Block::If
                 {
                     self.steps = b.saved_steps;
                 }
@@ -1340,6 +1479,10 @@ impl<'o, 't> Parser<'o, 't> {
         for b in std::mem::take(&mut self.blocks) {
             let msg = format!("{} is never closed", b.kind.begin_name());
             self.warn(b.loc, "nesting", msg);
+        }
+        // Live IfBegins are among the blocks above; those in branches not taken are not.
+        for c in std::mem::take(&mut self.conds).into_iter().filter(|c| c.dead) {
+            self.warn(c.loc, "nesting", "IfBegin is never closed".into());
         }
         for r in std::mem::take(&mut self.recording) {
             let loc = r.requests.first().map(|(_, l)| l.clone()).unwrap_or_else(|| SourceLoc::new("<inline>", 0, 0));

@@ -77,7 +77,7 @@ fn structure_requests_parse() {
     let r = parse_ok(
         "version 3.03\nFrameBegin 1\nWorldBegin\nAttributeBegin\nTransformBegin\nTransformEnd\nAttributeEnd\n\
          SolidBegin \"union\"\nSolidEnd\nObjectBegin 1\nObjectEnd\nObjectBegin \"tree\"\nObjectEnd\n\
-         ObjectInstance 1\nMotionBegin [0 1]\nTranslate 1 0 0\nTranslate 2 0 0\nMotionEnd\nIfBegin \"$a == 1\"\nElseIf \"1\"\nElse\nIfEnd\n\
+         ObjectInstance 1\nMotionBegin [0 1]\nTranslate 1 0 0\nTranslate 2 0 0\nMotionEnd\nIfBegin \"0\"\nTranslate 9 9 9\nElseIf \"1\"\nTranslate 3 0 0\nElse\nTranslate 9 9 9\nIfEnd\n\
          ErrorHandler \"print\"\nWorldEnd\nFrameEnd\n",
     );
     use Request::*;
@@ -102,15 +102,100 @@ fn structure_requests_parse() {
             Translate([1.0, 0.0, 0.0]),
             Translate([2.0, 0.0, 0.0]),
             MotionEnd,
-            IfBegin("$a == 1".into()),
-            ElseIf("1".into()),
-            Else,
-            IfEnd,
+            Translate([3.0, 0.0, 0.0]),
             ErrorHandler("print".into()),
             WorldEnd,
             FrameEnd,
         ]
     );
+}
+
+// ---- conditional RIB ---------------------------------------------------------------------------
+
+/// The x of each `Translate` that reached the target: which branches were taken.
+fn taken(c: &Collect) -> Vec<f32> {
+    c.requests().iter().filter_map(|r| if let Request::Translate(t) = r { Some(t[0]) } else { None }).collect()
+}
+
+#[test]
+fn only_the_taken_branch_reaches_the_target() {
+    let c = parse(
+        "Option \"user\" \"string pass\" \"shadow\" \"float level\" [2]\nFrameBegin 7\n\
+         IfBegin \"$user:pass == 'beauty'\"\nTranslate 1 0 0\nElseIf \"$user:pass =~ 'sha*' && $Frame == 7\"\nTranslate 2 0 0\nElse\nTranslate 3 0 0\nIfEnd\n\
+         IfBegin \"$user:level >= 2\"\nTranslate 4 0 0\nIfEnd\n\
+         IfBegin \"!($Frame < 7) || 0\"\nTranslate 5 0 0\nElse\nTranslate 6 0 0\nIfEnd\n\
+         IfBegin \"$Frame != 7\"\nTranslate 7 0 0\nElse\nTranslate 8 0 0\nIfEnd\nFrameEnd\n",
+    );
+    assert!(c.diags.is_empty(), "{:#?}", c.diags);
+    assert_eq!(taken(&c), vec![2.0, 4.0, 5.0, 8.0]);
+    assert!(!c.requests().iter().any(|r| matches!(r, Request::IfBegin(_) | Request::ElseIf(_) | Request::Else | Request::IfEnd)));
+}
+
+#[test]
+fn nested_conditionals_and_branches_not_taken_are_not_evaluated() {
+    let c = parse(
+        "Option \"user\" \"int quality\" [2]\n\
+         IfBegin \"$user:quality > 1\"\n  IfBegin \"$user:quality > 2\"\n    Translate 1 0 0\n  Else\n    Translate 2 0 0\n  IfEnd\n\
+         Else\n  IfBegin \"this is not evaluated\"\n    Translate 3 0 0\n  ElseIf \"nor (this\"\n  Else\n    Translate 4 0 0\n  IfEnd\n  Translate 5 0 0\nIfEnd\nTranslate 6 0 0\n",
+    );
+    assert!(c.diags.is_empty(), "{:#?}", c.diags);
+    assert_eq!(taken(&c), vec![2.0, 6.0]);
+}
+
+#[test]
+fn options_set_in_a_frame_are_restored_at_frame_end() {
+    let c = parse(
+        "FrameBegin 1\nOption \"user\" \"string pass\" \"a\"\nIfBegin \"$user:pass == 'a'\"\nTranslate 1 0 0\nIfEnd\nFrameEnd\n\
+         IfBegin \"$user:pass == 'a'\"\nTranslate 2 0 0\nIfEnd\n",
+    );
+    assert_eq!(taken(&c), vec![1.0]);
+    assert_eq!(c.codes(), vec![("condition", 7, 1)], "$user:pass is unset after FrameEnd: {:#?}", c.diags);
+    assert!(c.diags[0].message.contains("$user:pass is not set by an Option"), "{}", c.diags[0].message);
+}
+
+#[test]
+fn requests_in_a_branch_not_taken_have_no_effect() {
+    let d = scene_dir(&[("s.rib", "IfBegin \"0\"\nDeclare \"foo\" \"uniform float\"\nReadArchive \"missing.rib\"\nOption \"user\" \"string pass\" \"x\"\nAttributeBegin\nIfEnd\nSurface \"plastic\" \"foo\" 1\nIfBegin \"$user:pass == 'x'\"\nTranslate 1 0 0\nIfEnd\n")]);
+    let mut c = Collect::default();
+    parse_file(&d.path().join("s.rib"), &ParseOptions::for_scene(&d.path().join("s.rib")), &mut c).expect("parse");
+    // No archive error, no unclosed AttributeBegin; "foo" stays undeclared; the Option was not set.
+    assert_eq!(c.codes(), vec![("unknown-param", 7, 19), ("condition", 8, 1)], "{:#?}", c.diags);
+    assert_eq!(taken(&c), Vec::<f32>::new());
+}
+
+#[test]
+fn malformed_conditions_are_located_errors_and_skip_the_block() {
+    let c = parse(
+        "IfBegin \"$Frame = 1\"\nTranslate 1 0 0\nElseIf \"1\"\nTranslate 2 0 0\nElse\nTranslate 3 0 0\nIfEnd\n\
+         IfBegin \"0\"\nTranslate 4 0 0\nElseIf \"(1\"\nTranslate 5 0 0\nElse\nTranslate 6 0 0\nIfEnd\n\
+         Translate 7 0 0\n",
+    );
+    assert_eq!(taken(&c), vec![7.0]);
+    let errors: Vec<String> = c.errors().iter().map(|d| format!("{}:{}: {}", d.loc.line, d.loc.col, d.message)).collect();
+    assert_eq!(errors, vec![
+        "1:1: IfBegin \"$Frame = 1\": '=' is not an operator (use '==' or '=~') at offset 7 of the condition; the block is skipped".to_string(),
+        "10:1: ElseIf \"(1\": expected ')' at offset 2 of the condition; the block is skipped".to_string(),
+    ]);
+}
+
+#[test]
+fn conditional_nesting_errors_are_located() {
+    let c = parse("Else\nIfEnd\nElseIf \"1\"\nIfBegin \"1\"\nElse\nElse\nTranslate 1 0 0\nIfEnd\nIfBegin \"1\"\nAttributeBegin\nIfEnd\nAttributeEnd\nIfBegin \"0\"\nIfBegin \"1\"\n");
+    assert_eq!(
+        c.codes(),
+        vec![
+            ("nesting", 1, 1),   // Else without IfBegin
+            ("nesting", 2, 1),   // IfEnd without IfBegin
+            ("nesting", 3, 1),   // ElseIf without IfBegin
+            ("nesting", 6, 1),   // second Else
+            ("nesting", 11, 1),  // IfEnd inside an open AttributeBegin
+            ("nesting", 13, 1),  // never closed (live IfBegin)
+            ("nesting", 14, 1),  // never closed (IfBegin in a branch not taken)
+        ],
+        "{:#?}",
+        c.diags
+    );
+    assert_eq!(taken(&c), Vec::<f32>::new(), "a second Else skips the rest of the block");
 }
 
 #[test]
@@ -922,6 +1007,18 @@ fn check_report_text_and_json() {
 }
 
 #[test]
+fn check_reports_shader_parameters_the_built_in_shaders_ignore() {
+    let d = scene_dir(&[("s.rib", "WorldBegin\nLightSource \"distantlight\" 1 \"Ks\" 1\nSurface \"matte\" \"Kd\" 1 \"roughness\" .1\nSurface \"wood\" \"Kd\" 1\nWorldEnd\n")]);
+    let report = check_files(&[d.path().join("s.rib")], ParseOptions::for_scene);
+    let found: Vec<String> = report.diagnostics.iter().filter(|d| d.code == "shader-param").map(|d| format!("{}:{} {}", d.loc.line, d.loc.col, d.message)).collect();
+    assert_eq!(found, vec![
+        "2:1 distantlight: unknown parameter \"Ks\": ignored".to_string(),
+        "3:1 matte: unknown parameter \"roughness\": ignored".to_string(),
+    ]);
+    assert!(!report.has_errors());
+}
+
+#[test]
 fn check_report_counts_archives_read() {
     let d = scene_dir(&[("s.rib", "ReadArchive \"a.rib\"\nReadArchive \"a.rib\"\nReadArchive \"b.rib\"\n"), ("a.rib", "Sphere 1 -1 1 360\n"), ("b.rib", "")]);
     let report = check_files(&[d.path().join("s.rib")], ParseOptions::for_scene);
@@ -944,9 +1041,11 @@ fn fixture_with_every_request_family_parses_cleanly() {
     let stats = parse_file(&path, &ParseOptions::for_scene(&path), &mut c).unwrap();
     assert!(c.diags.is_empty(), "{:#?}", c.diags);
     let names: std::collections::BTreeSet<&str> = c.reqs.iter().map(|(r, _)| r.name()).collect();
-    // Every variant except the catch-all appears.
-    assert_eq!(names.len(), 106, "missing some: {names:?}");
-    assert!(!names.contains("Frobnicate"));
+    // Every variant except the catch-all appears, but for the four conditionals, which the
+    // front end resolves (the branches not taken hold unknown requests: never forwarded).
+    assert_eq!(names.len(), 102, "missing some: {names:?}");
+    assert!(!names.contains("Frobnicate") && !names.contains("IfBegin") && !names.contains("Else"));
+    assert!(!c.requests().iter().any(|r| matches!(r, Request::Disk { radius, .. } if *radius > 1.5)), "branches not taken are skipped");
     assert_eq!((stats.files, stats.archives), (3, 3));
     let last_sphere = c.reqs.iter().rev().find(|(r, _)| matches!(r, Request::Sphere { .. })).map(|(_, l)| l.clone()).unwrap();
     assert!(last_sphere.file.ends_with("leaf.rib") && last_sphere.line == 2, "{last_sphere}");

@@ -330,7 +330,10 @@ impl SceneBuilder {
     fn light(&mut self, name: &str, handle: &LightHandle, params: &ParamList, loc: &SourceLoc) {
         let to_camera = self.ctm;
         match Light::from_request(name, params, &to_camera) {
-            Ok(l) => {
+            Ok((l, warning)) => {
+                if let Some(w) = warning {
+                    self.warn(loc, "shader-param", w);
+                }
                 let idx = self.lights.len() as u32;
                 self.lights.push(l);
                 self.light_handles.insert(handle.clone(), idx);
@@ -438,7 +441,8 @@ impl SceneBuilder {
         self.pop(Block::World, loc, "WorldEnd");
         self.in_world = false;
         let setup = self.frame_setup(loc);
-        let prims = std::mem::take(&mut self.prims);
+        let mut prims = std::mem::take(&mut self.prims);
+        super::memory::pack_prims(&mut prims);
         self.frames.push(Frame { setup, prims });
         self.frames_made += 1;
     }
@@ -841,8 +845,12 @@ impl SceneBuilder {
             Request::Surface { name, params } => {
                 let (s, warning) = SurfaceShader::from_request(&name, &params);
                 if let Some(w) = warning {
-                    *self.unknown_shaders.entry(name.clone()).or_default() += 1;
-                    self.warn(loc, "unknown-shader", w);
+                    if crate::shade::SurfaceKind::from_name(&name).is_some() {
+                        self.warn(loc, "shader-param", w);
+                    } else {
+                        *self.unknown_shaders.entry(name.clone()).or_default() += 1;
+                        self.warn(loc, "unknown-shader", w);
+                    }
                 }
                 self.attr.attrs.surface = s;
             }
@@ -1154,6 +1162,19 @@ mod tests {
         assert!(b.attr.attrs.lights.is_empty());
         feed(&mut b, vec![Request::AttributeEnd]);
         assert_eq!(b.attr.attrs.lights, vec![0]);
+    }
+
+    #[test]
+    fn light_parameters_the_light_ignores_are_located_warnings() {
+        let rib = b"WorldBegin\nLightSource \"pointlight\" 1 \"intensity\" 2 \"Kd\" .5\n  LightSource \"shadowspot\" 2 \"shadowname\" \"s.shd\"\nWorldEnd\n";
+        let scene = super::super::load_bytes("t.rib", rib, &super::super::LoadOptions::default()).expect("loads");
+        let found: Vec<String> = scene.diagnostics.iter().filter(|d| d.code == "shader-param").map(ToString::to_string).collect();
+        assert_eq!(found, vec![
+            "t.rib:2:1: warning: pointlight: unknown parameter \"Kd\": ignored".to_string(),
+            "t.rib:3:3: warning: shadowspot: shadow maps are not supported yet; lighting as an unshadowed spotlight".to_string(),
+        ]);
+        assert_eq!(scene.frames[0].setup.lights.len(), 2, "both lights are kept");
+        assert_eq!(scene.frames[0].setup.lights[0].intensity, 2.0);
     }
 
     #[test]

@@ -105,3 +105,4 @@ fn finish(b: builder::SceneBuilder, name: &str) -> Result<Scene, SceneError> {
 }
 
 pub mod builder;
+pub mod memory;

@@ -199,8 +199,9 @@ impl Light {
     /// accepted as an unshadowed `spotlight` (its shadow parameters ignored) until shadow maps
     /// exist.
     /// Unknown names are an `Err(message)`. Parameters the light does not declare, or with the
-    /// wrong type, are ignored with a `tracing` warning.
-    pub fn from_request(name: &str, params: &ParamList, shader_to_camera: &Mat4) -> Result<Light, String> {
+    /// wrong type, are ignored and named in the returned warning text (as for surfaces), which
+    /// the scene builder turns into a located warning.
+    pub fn from_request(name: &str, params: &ParamList, shader_to_camera: &Mat4) -> Result<(Light, Option<String>), String> {
         let kind = match name {
             "ambientlight" => LightKind::Ambient,
             "distantlight" => LightKind::Distant,
@@ -212,7 +213,7 @@ impl Light {
         if name == "shadowspot" {
             // Aqsis's shadowspot is spotlight times (1 - shadow(shadowname, Ps)); with no shadow
             // maps yet it is exactly an unshadowed spotlight.
-            tracing::warn!("shadowspot: shadow maps are not supported yet; lighting as an unshadowed spotlight");
+            reader.warn("shadowspot: shadow maps are not supported yet; lighting as an unshadowed spotlight".to_string());
             let mut ignored_name = String::new();
             reader.string("shadowname", &mut ignored_name);
             for shadow_param in ["blur", "samples", "bias", "width"] {
@@ -245,10 +246,8 @@ impl Light {
         if matches!(kind, LightKind::Distant | LightKind::Spot) && (to_camera - from_camera).length_squared() == 0.0 {
             reader.warn("from and to coincide: the light has no direction and lights nothing".to_string());
         }
-        if let Some(warning) = reader.finish() {
-            tracing::warn!("{warning}");
-        }
-        Ok(Light {
+        let warning = reader.finish();
+        let light = Light {
             kind,
             intensity,
             color,
@@ -257,7 +256,8 @@ impl Light {
             cone_angle,
             cone_delta_angle,
             beam_distribution,
-        })
+        };
+        Ok((light, warning))
     }
 }
 

@@ -34,7 +34,9 @@ fn vertex(p: Vec3, n: Vec3, cs: Vec3, os: Vec3) -> Grid {
 }
 
 fn light(name: &str, list: Vec<Param>) -> Light {
-    Light::from_request(name, &params(list), &Mat4::IDENTITY).expect("known light")
+    let (light, warning) = Light::from_request(name, &params(list), &Mat4::IDENTITY).expect("known light");
+    assert_eq!(warning, None, "{name}");
+    light
 }
 
 fn ambient(intensity: f32) -> Light {
@@ -120,6 +122,17 @@ fn unknown_light_is_an_error() {
 }
 
 #[test]
+fn light_parameters_it_does_not_declare_or_mistypes_are_named_in_the_warning() {
+    let list = vec![float_param("intensity", 2.0), float_param("Kd", 0.5), float_param("lightcolor", 1.0)];
+    let (light, warning) = Light::from_request("pointlight", &params(list), &Mat4::IDENTITY).expect("pointlight");
+    assert_eq!((light.intensity, light.color), (2.0, [1.0; 3]));
+    let warning = warning.expect("warned");
+    assert!(warning.contains("unknown parameter \"Kd\""), "{warning}");
+    assert!(warning.contains("\"lightcolor\" must be a color"), "{warning}");
+    assert!(!warning.contains("intensity"), "{warning}");
+}
+
+#[test]
 fn light_defaults_follow_rispec() {
     let spot = light("spotlight", vec![]);
     assert_eq!((spot.kind, spot.intensity, spot.color), (LightKind::Spot, 1.0, [1.0; 3]));
@@ -139,7 +152,8 @@ fn light_points_are_transformed_from_shader_to_camera_space() {
         &params(vec![triple_param("to", Type::Point, [0.0, 1.0, 0.0])]),
         &m,
     )
-    .expect("spotlight");
+    .expect("spotlight")
+    .0;
     assert_eq!(l.from, [1.0, 2.0, 3.0]);
     assert_eq!(l.to, [1.0, 4.0, 3.0]);
 }
@@ -390,6 +404,7 @@ fn shadowspot_lights_as_an_unshadowed_spotlight() {
         float_param("blur", 0.008),
         float_param("coneangle", 0.35),
     ];
-    let l = light("shadowspot", shadow);
+    let (l, warning) = Light::from_request("shadowspot", &params(shadow), &Mat4::IDENTITY).expect("shadowspot");
     assert_eq!((l.kind, l.cone_angle), (LightKind::Spot, 0.35));
+    assert_eq!(warning.as_deref(), Some("shadowspot: shadow maps are not supported yet; lighting as an unshadowed spotlight"), "the shadow parameters are known");
 }
