@@ -1,7 +1,7 @@
 //! The farm commands: `reyes master`, `reyes worker`, `reyes submit`, `reyes jobs`, `reyes job`,
 //! `reyes watch`, `reyes cancel`, `reyes fetch`, `reyes workers` and `reyes cluster`.
 
-mod client;
+pub(crate) mod client;
 mod cluster;
 mod scan;
 

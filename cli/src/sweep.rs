@@ -7,6 +7,8 @@
 //! The output folder is resumable: settings already in `sweep.csv` are not rendered again, and
 //! the reference (`reference.exr`) is reused when present.
 
+mod farm;
+mod font;
 mod measure;
 mod plot;
 mod sheet;
@@ -72,6 +74,16 @@ pub struct SweepArgs {
     /// No progress output.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Render each setting as a job on this farm master (`http://host:port`) instead of in this
+    /// process; the CSV then also records junk traffic and bucket counts.
+    #[arg(long, env = "REYES_MASTER")]
+    pub master: Option<String>,
+    /// Bearer token the master requires.
+    #[arg(long, env = "REYES_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// CA certificate (PEM) to trust for an https master.
+    #[arg(long)]
+    pub tls_ca: Option<PathBuf>,
 }
 
 fn parse_on_off(s: &str) -> Result<bool, String> {
@@ -278,8 +290,11 @@ pub fn reference_knobs(baseline: &Knobs) -> Knobs {
     }
 }
 
+/// The CSV columns of earlier versions (before the farm columns), still read for resuming.
+const CSV_COLUMNS_V1: usize = 22;
+
 /// The CSV columns, in order.
-pub const CSV_COLUMNS: [&str; 22] = [
+pub const CSV_COLUMNS: [&str; 31] = [
     "key",
     "series",
     "shading_rate",
@@ -302,6 +317,15 @@ pub const CSV_COLUMNS: [&str; 22] = [
     "ssim",
     "max_error",
     "thumbnail",
+    "runner",
+    "workers",
+    "junk_bytes",
+    "junk_prims",
+    "junk_grids",
+    "prims_sent",
+    "prims_bytes",
+    "buckets_done",
+    "buckets_reissued",
 ];
 
 /// One measured setting: a row of `sweep.csv`.
@@ -321,10 +345,12 @@ pub struct Row {
     pub m: measure::Measurement,
     /// Thumbnail file, relative to the output folder.
     pub thumbnail: String,
+    /// Where it was rendered: `local`, or `farm` with the job's statistics.
+    pub farm: Option<farm::FarmStats>,
 }
 
 impl Row {
-    fn new(setting: &Setting, threads: usize, repeat: u32, m: measure::Measurement, thumbnail: String) -> Self {
+    fn new(setting: &Setting, threads: usize, repeat: u32, m: measure::Measurement, thumbnail: String, farm: Option<farm::FarmStats>) -> Self {
         let k = &setting.knobs;
         Row {
             key: k.key(),
@@ -343,7 +369,13 @@ impl Row {
             repeat,
             m,
             thumbnail,
+            farm,
         }
+    }
+
+    /// `local` or `farm`.
+    pub fn runner(&self) -> &'static str {
+        if self.farm.is_some() { "farm" } else { "local" }
     }
 
     /// The row as a CSV line (no newline).
@@ -364,14 +396,19 @@ impl Row {
             format!("{:.6}", m.errors.ssim),
             format!("{:.6}", m.errors.max_error),
             self.thumbnail.clone(),
+            self.runner().to_string(),
         ]);
+        let f = self.farm.unwrap_or_default();
+        fields.extend(
+            [f.workers, f.junk_bytes, f.junk_prims, f.junk_grids, f.prims_sent, f.prims_bytes, f.buckets_done, f.buckets_reissued].map(|v| v.to_string()),
+        );
         fields.join(",")
     }
 
     /// Parses a CSV line written by [`Row::to_csv`].
     pub fn from_csv(line: &str) -> Result<Self> {
         let f: Vec<&str> = line.split(',').collect();
-        if f.len() != CSV_COLUMNS.len() {
+        if f.len() != CSV_COLUMNS.len() && f.len() != CSV_COLUMNS_V1 {
             bail!("{} fields, expected {}", f.len(), CSV_COLUMNS.len());
         }
         let num = |i: usize| -> Result<f64> { f[i].parse::<f64>().with_context(|| format!("column {}: {:?}", CSV_COLUMNS[i], f[i])) };
@@ -392,6 +429,20 @@ impl Row {
                 errors: metrics::ImageErrors { rmse: num(17)?, psnr: num(18)?, ssim: num(19)?, max_error: num(20)? },
             },
             thumbnail: f[21].to_string(),
+            farm: match f.get(22).copied() {
+                None | Some("local") => None,
+                Some("farm") => Some(farm::FarmStats {
+                    workers: int(23)?,
+                    junk_bytes: int(24)?,
+                    junk_prims: int(25)?,
+                    junk_grids: int(26)?,
+                    prims_sent: int(27)?,
+                    prims_bytes: int(28)?,
+                    buckets_done: int(29)?,
+                    buckets_reissued: int(30)?,
+                }),
+                Some(other) => bail!("column runner: {other:?} (expected local or farm)"),
+            },
         })
     }
 }
@@ -405,16 +456,27 @@ pub fn read_csv(path: &Path) -> Result<Vec<Row>> {
         Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
     };
     let mut lines = text.lines();
-    match lines.next() {
+    let old_format = match lines.next() {
         None => return Ok(Vec::new()),
-        Some(h) if h == CSV_COLUMNS.join(",") => {}
+        Some(h) if h == CSV_COLUMNS.join(",") => false,
+        Some(h) if h == CSV_COLUMNS[..CSV_COLUMNS_V1].join(",") => true,
         Some(_) => bail!("{}: header differs from this version's columns; use another --out folder", path.display()),
-    }
-    lines
+    };
+    let rows = lines
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(n, l)| Row::from_csv(l).with_context(|| format!("{}:{}", path.display(), n + 2)))
-        .collect()
+        .collect::<Result<Vec<Row>>>()?;
+    if old_format {
+        // Rewritten with this version's columns, so new rows can be appended.
+        let mut text = CSV_COLUMNS.join(",") + "\n";
+        for r in &rows {
+            text.push_str(&r.to_csv());
+            text.push('\n');
+        }
+        std::fs::write(path, text).with_context(|| format!("rewriting {} with the farm columns", path.display()))?;
+    }
+    Ok(rows)
 }
 
 fn load_frame(path: &Path, overrides: Overrides) -> Result<(Frame, Vec<reyes_core::rib::Diagnostic>)> {
@@ -465,10 +527,26 @@ pub fn run(args: SweepArgs) -> Result<ExitCode> {
     let baseline = Knobs::from_setup(&base_frame.setup);
     drop(base_frame);
     let plan = plan(&baseline, &args)?;
-    let reference = reference_image(&args, &baseline, crop)?;
-
     let csv_path = args.out.join("sweep.csv");
     let mut rows = read_csv(&csv_path)?;
+    let runner = if args.master.is_some() { "farm" } else { "local" };
+    if let Some(other) = rows.iter().find(|r| r.runner() != runner) {
+        bail!("{} holds settings measured {} ({}); a {runner} sweep needs another --out folder", csv_path.display(), other.runner(), other.key);
+    }
+    let reference = reference_image(&args, &baseline, crop)?;
+
+    let mut farm_client = match &args.master {
+        Some(url) => {
+            if crop.is_some() {
+                bail!("--crop is not supported with --master (the farm renders the scene's own crop window)");
+            }
+            let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")?;
+            let client = rt.block_on(farm::connect(url, args.token.clone(), args.tls_ca.clone()))?;
+            std::fs::create_dir_all(args.out.join("farm")).with_context(|| format!("cannot create {}", args.out.join("farm").display()))?;
+            Some((rt, client))
+        }
+        None => None,
+    };
     let done: HashSet<String> = rows.iter().map(|r| r.key.clone()).collect();
     let mut csv = std::fs::OpenOptions::new().create(true).append(true).open(&csv_path).with_context(|| format!("cannot open {}", csv_path.display()))?;
     if std::fs::metadata(&csv_path)?.len() == 0 {
@@ -489,23 +567,36 @@ pub fn run(args: SweepArgs) -> Result<ExitCode> {
         if let Some(pb) = &bar {
             pb.set_message(key.clone());
         }
-        let (frame, _) = load_frame(&args.scene, setting.knobs.overrides(crop))?;
-        let best = measure::measure(&frame, args.threads, args.repeat)?;
-        let errors = metrics::compare(&reference, &best.image).with_context(|| format!("{key}: against the reference"))?;
+        let (image, base, farm_stats) = match &mut farm_client {
+            Some((rt, client)) => {
+                let dir = args.out.join("farm");
+                let rib = dir.join(format!("{}.rib", file_stem(&key)));
+                farm::write_setting_rib(&args.scene, &setting.knobs, &rib)?;
+                let run = rt.block_on(farm::measure(client, &rib, &key, args.repeat, &dir))?;
+                (run.image, run.measurement_base, Some(run.stats))
+            }
+            None => {
+                let (frame, _) = load_frame(&args.scene, setting.knobs.overrides(crop))?;
+                let best = measure::measure(&frame, args.threads, args.repeat)?;
+                (best.image, best.measurement_base, None)
+            }
+        };
+        let errors = metrics::compare(&reference, &image).with_context(|| format!("{key}: against the reference"))?;
         let thumbnail = format!("thumbs/{}.png", file_stem(&key));
-        sheet::save_thumbnail(&best.image, &args.out.join(&thumbnail), sheet::THUMB_MAX)?;
-        let row = Row::new(setting, args.threads, args.repeat, measure::Measurement { errors, ..best.measurement_base }, thumbnail);
+        sheet::save_thumbnail(&image, &args.out.join(&thumbnail), sheet::THUMB_MAX)?;
+        let row = Row::new(setting, args.threads, args.repeat, measure::Measurement { errors, ..base }, thumbnail, farm_stats);
         writeln!(csv, "{}", row.to_csv())?;
         csv.flush()?;
         match &bar {
             Some(pb) => pb.inc(1),
             None if !args.quiet => eprintln!(
-                "sweep: [{}/{}] {key}: {:.3} s, rmse {:.5}, psnr {:.2} dB",
+                "sweep: [{}/{}] {key}: {:.3} s, rmse {:.5}, psnr {:.2} dB{}",
                 n + 1,
                 todo.len(),
                 row.m.wall_seconds,
                 row.m.errors.rmse,
-                row.m.errors.psnr
+                row.m.errors.psnr,
+                row.farm.map_or_else(String::new, |f| format!(", junk {} bytes, {} buckets ({} re-issued)", f.junk_bytes, f.buckets_done, f.buckets_reissued))
             ),
             None => {}
         }
@@ -541,7 +632,7 @@ pub fn run(args: SweepArgs) -> Result<ExitCode> {
     }
     let scene_name = args.scene.file_name().map_or_else(|| args.scene.display().to_string(), |n| n.to_string_lossy().into_owned());
     plot::write_svg(&args.out.join("error_vs_time.svg"), &scene_name, args.plot_time, &series)?;
-    plot::write_png(&args.out.join("error_vs_time.png"), &series)?;
+    plot::write_png(&args.out.join("error_vs_time.png"), &scene_name, args.plot_time, &series)?;
     let front = plot::pareto_front(&rows.iter().map(point).collect::<Vec<_>>());
     let thumbs: Vec<sheet::Thumb> = rows
         .iter()
@@ -625,10 +716,37 @@ mod tests {
             peak_rss_bytes: 1 << 20,
             errors: metrics::ImageErrors { rmse: 0.0, psnr: f64::INFINITY, ssim: 1.0, max_error: 0.0 },
         };
-        let row = Row::new(&s, 2, 3, m, "thumbs/a.png".into());
+        let row = Row::new(&s, 2, 3, m, "thumbs/a.png".into(), None);
         let line = row.to_csv();
         assert_eq!(line.split(',').count(), CSV_COLUMNS.len());
         assert_eq!(Row::from_csv(&line).expect("parse"), row);
+        let stats = farm::FarmStats { workers: 2, junk_bytes: 1234, junk_prims: 5, junk_grids: 6, prims_sent: 7, prims_bytes: 8, buckets_done: 9, buckets_reissued: 1 };
+        let farm_row = Row::new(&s, 0, 1, m, "thumbs/b.png".into(), Some(stats));
+        let line = farm_row.to_csv();
+        assert!(line.contains(",farm,2,1234,5,6,7,8,9,1"), "{line}");
+        assert_eq!(Row::from_csv(&line).expect("parse"), farm_row);
+    }
+
+    #[test]
+    fn a_csv_without_the_farm_columns_is_read_and_rewritten() {
+        let s = Setting { series: "baseline".into(), knobs: baseline() };
+        let m = measure::Measurement {
+            wall_seconds: 1.0,
+            cpu_seconds: 1.0,
+            micropolygons: 1,
+            samples: 1,
+            peak_rss_bytes: 1,
+            errors: metrics::ImageErrors { rmse: 0.5, psnr: 6.0, ssim: 0.5, max_error: 1.0 },
+        };
+        let row = Row::new(&s, 1, 1, m, "thumbs/a.png".into(), None);
+        let old_line: Vec<String> = row.to_csv().split(',').take(CSV_COLUMNS_V1).map(str::to_string).collect();
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("sweep.csv");
+        std::fs::write(&path, format!("{}\n{}\n", CSV_COLUMNS[..CSV_COLUMNS_V1].join(","), old_line.join(","))).expect("write");
+        assert_eq!(read_csv(&path).expect("read"), vec![row.clone()]);
+        let text = std::fs::read_to_string(&path).expect("read");
+        assert!(text.starts_with(&CSV_COLUMNS.join(",")), "{text}");
+        assert_eq!(read_csv(&path).expect("read again"), vec![row]);
     }
 
     #[test]

@@ -1,8 +1,10 @@
-//! `reyes sweep` end to end on small scenes: the CSV's rows and columns, resuming, and that more
-//! pixel samples bring the image closer to the reference.
+//! `reyes sweep` end to end on small scenes: the CSV's rows and columns, resuming, that more
+//! pixel samples bring the image closer to the reference, and a sweep on a real farm (master
+//! and worker processes on 127.0.0.1).
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
 
 fn scene(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
@@ -10,13 +12,13 @@ fn scene(rel: &str) -> PathBuf {
 
 /// Runs `reyes sweep` and returns its stderr; panics when it fails.
 fn sweep(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_reyes")).arg("sweep").args(args).output().expect("run reyes");
+    let out = Command::new(env!("CARGO_BIN_EXE_reyes")).arg("sweep").args(args).env_remove("REYES_MASTER").env_remove("REYES_TOKEN").output().expect("run reyes");
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(out.status.success(), "reyes sweep {args:?} failed:\n{stderr}");
     stderr
 }
 
-const COLUMNS: &str = "key,series,shading_rate,pixel_samples_x,pixel_samples_y,filter,jitter,eye_splits,grid_size,bucket_size,threads,repeat,wall_seconds,cpu_seconds,micropolygons,samples,peak_rss_bytes,rmse,psnr,ssim,max_error,thumbnail";
+const COLUMNS: &str = "key,series,shading_rate,pixel_samples_x,pixel_samples_y,filter,jitter,eye_splits,grid_size,bucket_size,threads,repeat,wall_seconds,cpu_seconds,micropolygons,samples,peak_rss_bytes,rmse,psnr,ssim,max_error,thumbnail,runner,workers,junk_bytes,junk_prims,junk_grids,prims_sent,prims_bytes,buckets_done,buckets_reissued";
 
 /// Rows of a sweep CSV as maps column → value.
 fn rows(csv: &str) -> Vec<std::collections::HashMap<String, String>> {
@@ -112,4 +114,101 @@ fn a_reference_of_another_size_is_an_error() {
         .expect("run");
     assert!(!result.status.success());
     assert!(String::from_utf8_lossy(&result.stderr).contains("sizes differ"), "{}", String::from_utf8_lossy(&result.stderr));
+}
+
+/// A child process killed when dropped.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `reyes master` on a free loopback port with a token; returns it and its URL.
+fn start_master(data: &Path, token: &str) -> (Proc, String) {
+    let addr_file = data.join("addr");
+    let proc = Proc(
+        Command::new(env!("CARGO_BIN_EXE_reyes"))
+            .args(["master", "--listen", "127.0.0.1:0", "--token", token, "--addr-file"])
+            .arg(&addr_file)
+            .arg("--data-dir")
+            .arg(data.join("master"))
+            .env_remove("REYES_TOKEN")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn master"),
+    );
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Ok(addr) = std::fs::read_to_string(&addr_file) {
+            return (proc, format!("http://{addr}"));
+        }
+        assert!(Instant::now() < deadline, "master did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn sweep_on_the_farm_records_job_costs_and_matches_the_local_errors() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (_master, url) = start_master(dir.path(), "sweep-secret");
+    let _worker = Proc(
+        Command::new(env!("CARGO_BIN_EXE_reyes"))
+            .args(["worker", "--threads", "1", "--name", "w1", "--master", &url, "--token", "sweep-secret"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn worker"),
+    );
+    let scene = scene("tests/scenes/opaque_small.rib");
+    // Two settings: the scene's own (ShadingRate 1, 2x2 samples) and ShadingRate 1 forced on
+    // every primitive (the sr x ps grid point coincides with it).
+    let knobs = ["--shading-rate", "1", "--pixel-samples", "2", "--filter", "none"];
+    let local = dir.path().join("local");
+    sweep(&[&knobs[..], &["--out", local.to_str().expect("utf-8"), scene.to_str().expect("utf-8")]].concat());
+    let farm = dir.path().join("farm");
+    // The master comes from REYES_MASTER, the token from --token.
+    let out = Command::new(env!("CARGO_BIN_EXE_reyes"))
+        .arg("sweep")
+        .args(knobs)
+        .args(["--token", "sweep-secret", "--reference"])
+        .arg(local.join("reference.exr"))
+        .arg("--out")
+        .arg(&farm)
+        .arg(&scene)
+        .env("REYES_MASTER", &url)
+        .env_remove("REYES_TOKEN")
+        .output()
+        .expect("run reyes");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "farm sweep failed:\n{stderr}");
+    let csv = std::fs::read_to_string(farm.join("sweep.csv")).expect("csv");
+    assert_eq!(csv.lines().next(), Some(COLUMNS));
+    let farm_rows = rows(&csv);
+    let local_rows = rows(&std::fs::read_to_string(local.join("sweep.csv")).expect("csv"));
+    assert_eq!(farm_rows.len(), 2, "{csv}");
+    for r in &farm_rows {
+        assert_eq!(r["runner"], "farm", "{r:?}");
+        assert_eq!(num(r, "workers"), 1.0, "{r:?}");
+        // 96x64 pixels in 16-pixel buckets, no worker lost.
+        assert_eq!((num(r, "buckets_done"), num(r, "buckets_reissued")), (24.0, 0.0), "{r:?}");
+        assert!(num(r, "prims_sent") > 0.0 && num(r, "prims_bytes") > 0.0, "{r:?}");
+        // The sphere and the cylinder span many buckets: their pieces travel as junk.
+        assert!(num(r, "junk_bytes") > 0.0 && num(r, "junk_prims") + num(r, "junk_grids") > 0.0, "{r:?}");
+        assert!(num(r, "wall_seconds") > 0.0 && num(r, "micropolygons") > 0.0, "{r:?}");
+        assert!(farm.join(&r["thumbnail"]).is_file());
+        // The farm renders what the local renderer renders: the same error against the reference.
+        let same = local_rows.iter().find(|l| l["key"] == r["key"]).unwrap_or_else(|| panic!("no local row for {}", r["key"]));
+        assert_eq!(same["runner"], "local");
+        for column in ["rmse", "psnr", "ssim", "max_error", "micropolygons", "samples"] {
+            assert_eq!(r[column], same[column], "{column} of {}", r["key"]);
+        }
+    }
+    // Resuming a farm folder without the master is refused, not silently run locally.
+    let again = Command::new(env!("CARGO_BIN_EXE_reyes")).arg("sweep").args(knobs).arg("--out").arg(&farm).arg(&scene).env_remove("REYES_MASTER").output().expect("run");
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("measured farm"), "{}", String::from_utf8_lossy(&again.stderr));
 }

@@ -1,9 +1,8 @@
 //! Error-versus-time plots: one series per knob on log–log axes, the Pareto front (no other
 //! setting is both faster and more accurate) drawn as a black staircase with ringed points.
 //!
-//! The SVG is labelled. The PNG has no text: plotters' bitmap backend needs a font feature
-//! (ttf/ab_glyph) that this workspace does not build, so the PNG shows the same curves, with
-//! the same colours, for quick viewing; the SVG is the one to read.
+//! The SVG and the PNG carry the same title, axis labels and legend: the PNG's text is drawn
+//! with the built-in font ([`super::font`]).
 
 use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
@@ -86,26 +85,25 @@ impl TimeAxis {
     }
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: Option<(&str, TimeAxis)>, series: &[Series]) -> Result<()>
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, axis: TimeAxis, series: &[Series]) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
+    super::font::register()?;
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plot: {e}");
     root.fill(&WHITE).map_err(err)?;
     let ((t0, t1), (e0, e1)) = bounds(series);
-    let labelled = title.is_some();
     let mut builder = ChartBuilder::on(root);
     builder.margin(20);
-    if let Some((t, _)) = title {
-        builder.caption(t, ("sans-serif", 22)).x_label_area_size(45).y_label_area_size(70);
-    }
+    builder.caption(title, (super::font::FAMILY, 22)).x_label_area_size(45).y_label_area_size(70);
     let mut chart = builder.build_cartesian_2d((t0..t1).log_scale(), (e0..e1).log_scale()).map_err(err)?;
     let mut mesh = chart.configure_mesh();
-    if let Some((_, axis)) = title {
-        mesh.x_desc(axis.describe()).y_desc("RMSE against the reference (linear)").x_label_formatter(&|v| format!("{v:.3}")).y_label_formatter(&|v| format!("{v:.0e}"));
-    } else {
-        mesh.x_labels(0).y_labels(0);
-    }
+    mesh.label_style((super::font::FAMILY, 12))
+        .axis_desc_style((super::font::FAMILY, 14))
+        .x_desc(axis.describe())
+        .y_desc("RMSE against the reference (linear)")
+        .x_label_formatter(&|v| format!("{v:.3}"))
+        .y_label_formatter(&|v| format!("{v:.0e}"));
     mesh.draw().map_err(err)?;
     for (i, s) in series.iter().enumerate() {
         let c = colour(i);
@@ -115,9 +113,7 @@ where
             chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map_err(err)?;
         }
         let drawn = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled()))).map_err(err)?;
-        if labelled {
-            drawn.label(s.name.clone()).legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
-        }
+        drawn.label(s.name.clone()).legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
     }
     let all: Vec<Point> = series.iter().flat_map(|s| s.points.iter().copied()).collect();
     let front: Vec<(f64, f64)> = pareto_front(&all).into_iter().map(|i| (all[i].seconds.max(1e-6), all[i].rmse.max(RMSE_FLOOR))).collect();
@@ -133,10 +129,15 @@ where
         chart.draw_series(LineSeries::new(stairs, BLACK.stroke_width(1))).map_err(err)?;
     }
     let rings = chart.draw_series(front.iter().map(|&p| Circle::new(p, 8, BLACK.stroke_width(2)))).map_err(err)?;
-    if labelled {
-        rings.label("Pareto front").legend(|(x, y)| Circle::new((x + 10, y), 6, BLACK.stroke_width(2)));
-        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::UpperRight).draw().map_err(err)?;
-    }
+    rings.label("Pareto front").legend(|(x, y)| Circle::new((x + 10, y), 6, BLACK.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .label_font((super::font::FAMILY, 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)?;
     root.present().map_err(err)?;
     Ok(())
 }
@@ -144,19 +145,19 @@ where
 /// Plot size in pixels.
 pub const PLOT_SIZE: (u32, u32) = (960, 640);
 
-/// Writes the labelled SVG plot.
+/// Writes the SVG plot.
 pub fn write_svg(path: &Path, scene: &str, axis: TimeAxis, series: &[Series]) -> Result<()> {
     let root = SVGBackend::new(path, PLOT_SIZE).into_drawing_area();
-    draw(&root, Some((&format!("{scene}: error against time"), axis)), series)
+    draw(&root, &format!("{scene}: error against time"), axis, series)
 }
 
-/// Writes the text-free PNG plot (see the module docs).
-pub fn write_png(path: &Path, series: &[Series]) -> Result<()> {
+/// Writes the PNG plot (the same as the SVG, text included).
+pub fn write_png(path: &Path, scene: &str, axis: TimeAxis, series: &[Series]) -> Result<()> {
     let (w, h) = PLOT_SIZE;
     let mut buf = vec![0u8; w as usize * h as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut buf, PLOT_SIZE).into_drawing_area();
-        draw(&root, None, series)?;
+        draw(&root, &format!("{scene}: error against time"), axis, series)?;
     }
     let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| anyhow!("plot buffer size"))?;
     img.save_with_format(path, image::ImageFormat::Png).map_err(|e| anyhow!("cannot write {}: {e}", path.display()))
@@ -190,10 +191,26 @@ mod tests {
             Series { name: super::super::GRID_SERIES.into(), points: vec![p(0.2, 0.04), p(0.5, 0.0)] },
         ];
         write_svg(&dir.path().join("a.svg"), "scene.rib", TimeAxis::Cpu, &series).expect("svg");
-        write_png(&dir.path().join("a.png"), &series).expect("png");
+        write_png(&dir.path().join("a.png"), "scene.rib", TimeAxis::Cpu, &series).expect("png");
         let svg = std::fs::read_to_string(dir.path().join("a.svg")).expect("read");
         assert!(svg.contains("Pareto front") && svg.contains("shading_rate"));
         let png = image::open(dir.path().join("a.png")).expect("png decodes");
         assert_eq!((png.width(), png.height()), PLOT_SIZE);
+    }
+
+    /// Dark pixels in a band of rows: text and lines drawn there.
+    fn ink(img: &image::RgbImage, rows: std::ops::Range<u32>) -> usize {
+        rows.flat_map(|y| (0..img.width()).map(move |x| (x, y))).filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&c| c < 100)).count()
+    }
+
+    #[test]
+    fn the_png_plot_carries_the_title_text() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let series = vec![Series { name: "shading_rate".into(), points: vec![p(0.1, 0.05), p(0.3, 0.02)] }];
+        write_png(&dir.path().join("titled.png"), "scene.rib", TimeAxis::Cpu, &series).expect("png");
+        let png = image::open(dir.path().join("titled.png")).expect("decodes").to_rgb8();
+        // The caption sits in the top margin, above the chart's frame: nothing else is drawn there.
+        assert!(ink(&png, 20..42) > 200, "title glyphs: {} dark pixels", ink(&png, 20..42));
+        assert_eq!(ink(&png, 0..18), 0, "the margin above the title stays blank");
     }
 }

@@ -1,6 +1,6 @@
 //! Thumbnails and the contact sheet: every measured image, small, with its settings. The SVG
-//! embeds the thumbnails as base64 PNG under their labels; the PNG version is the same grid
-//! without text (no font is built into the bitmap path), in the same order as `sweep.csv`.
+//! embeds the thumbnails as base64 PNG under their labels; the PNG version is the same grid with
+//! the same labels (drawn with the built-in font), in the same order as `sweep.csv`.
 
 use anyhow::{Context, Result, anyhow};
 use base64::Engine;
@@ -107,16 +107,37 @@ pub fn write_svg(path: &Path, thumbs: &[Thumb]) -> Result<()> {
     std::fs::write(path, svg).with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// Writes the text-free PNG contact sheet (same order as the SVG and the CSV).
+/// Writes the PNG contact sheet: the SVG's layout and labels (same order as the CSV).
 pub fn write_png(path: &Path, thumbs: &[Thumb]) -> Result<()> {
+    use plotters::prelude::*;
+    super::font::register()?;
     let cells = load(thumbs);
-    let (_, ch) = cell_size(&cells);
-    let cw = cells.iter().map(|(i, _)| i.width()).max().unwrap_or(1) + 6;
+    let (cw, ch) = cell_size(&cells);
+    let label_h = LINE * cells.iter().map(|(_, t)| t.lines.len() as u32).max().unwrap_or(0) + 6;
     let rows = cells.len().div_ceil(COLUMNS).max(1) as u32;
-    let mut sheet = image::RgbImage::from_pixel(cw * COLUMNS.min(cells.len().max(1)) as u32, ch * rows, image::Rgb([255, 255, 255]));
+    let (w, h) = (cw * COLUMNS.min(cells.len().max(1)) as u32, (ch + label_h) * rows);
+    let mut sheet = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
+    let origin = |k: usize| ((k % COLUMNS) as u32 * cw + 5, (k / COLUMNS) as u32 * (ch + label_h) + 5);
     for (k, (img, _)) in cells.iter().enumerate() {
-        let (x, y) = ((k % COLUMNS) as u32 * cw + 3, (k / COLUMNS) as u32 * ch + 5);
+        let (x, y) = origin(k);
         image::imageops::replace(&mut sheet, img, i64::from(x), i64::from(y));
+    }
+    {
+        let raw: &mut [u8] = &mut sheet;
+        let root = BitMapBackend::with_buffer(raw, (w, h)).into_drawing_area();
+        let style = TextStyle::from((super::font::FAMILY, 11).into_font()).color(&BLACK).pos(plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Left,
+            plotters::style::text_anchor::VPos::Bottom,
+        ));
+        for (k, (img, t)) in cells.iter().enumerate() {
+            let (x, y) = origin(k);
+            for (n, line) in t.lines.iter().enumerate() {
+                // Baseline positions as in the SVG (text `y` is the baseline there).
+                let baseline = y + img.height() + LINE * (n as u32 + 1);
+                root.draw_text(line, &style, (x as i32, baseline as i32)).map_err(|e| anyhow!("contact sheet text: {e}"))?;
+            }
+        }
+        root.present().map_err(|e| anyhow!("contact sheet: {e}"))?;
     }
     sheet.save_with_format(path, image::ImageFormat::Png).with_context(|| format!("cannot write {}", path.display()))
 }
@@ -155,7 +176,10 @@ mod tests {
         let svg = std::fs::read_to_string(dir.path().join("s.svg")).expect("read");
         assert_eq!(svg.matches("data:image/png;base64,").count(), 7);
         assert!(svg.contains("setting &lt;6&gt;") && !svg.contains("gone"));
-        let png = image::open(dir.path().join("s.png")).expect("decodes");
+        let png = image::open(dir.path().join("s.png")).expect("decodes").to_rgb8();
         assert!(png.width() >= 5 * 8 && png.height() >= 2 * 6);
+        // Label text under the first thumbnail (at y 5..11): dark glyph pixels in the label band.
+        let dark = (12..5 + 6 + LINE + 4).flat_map(|y| (0..200).map(move |x| (x, y))).filter(|&(x, y)| png.get_pixel(x, y).0.iter().all(|&c| c < 110)).count();
+        assert!(dark > 20, "label glyphs under the first thumbnail: {dark} dark pixels");
     }
 }
