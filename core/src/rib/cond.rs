@@ -424,13 +424,13 @@ pub fn glob_match(pattern: &[u8], text: &[u8]) -> bool {
                     }
                     None => {}
                 },
-                b'\\' if p + 1 < pattern.len() => {
-                    if pattern[p + 1] == text[t] {
-                        p += 2;
-                        t += 1;
-                        continue;
-                    }
+                b'\\' if p + 1 < pattern.len() && pattern[p + 1] == text[t] => {
+                    p += 2;
+                    t += 1;
+                    continue;
                 }
+                // An escaped byte that differs: no match here (not a literal backslash).
+                b'\\' if p + 1 < pattern.len() => {}
                 c if c == text[t] => {
                     p += 1;
                     t += 1;
@@ -529,6 +529,7 @@ mod tests {
         assert!(!eval_str("$user:pass =~ 'sha'"), "the whole string must match");
         assert!(eval_str("$Frame =~ '1[0-9]'"));
         assert!(glob_match(b"a\\*b", b"a*b") && !glob_match(b"a\\*b", b"axb"));
+        assert!(!glob_match(b"\\a", b"\\"), "an escape is not a literal backslash");
         assert!(glob_match(b"*a*b*c*", b"xxaxxbxxc") && !glob_match(b"*a*b*c*", b"xxaxxcxxb"));
         assert!(glob_match(b"[a", b"[a"), "an unclosed set is literal");
     }

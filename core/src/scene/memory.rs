@@ -46,10 +46,8 @@ pub fn pack_prims(prims: &mut Vec<crate::geom::Prim>) {
             }
         }
         let pool = std::sync::Arc::new(PatchSet { cps, corners, vars: Vec::new() });
-        let mut index = 0;
-        for p in prims.iter_mut().filter(|p| lone(&p.shape)) {
-            p.shape = Shape::Patch { set: pool.clone(), index, range: ParamRange::UNIT };
-            index += 1;
+        for (index, p) in prims.iter_mut().filter(|p| lone(&p.shape)).enumerate() {
+            p.shape = Shape::Patch { set: pool.clone(), index: index as u32, range: ParamRange::UNIT };
         }
     }
     prims.shrink_to_fit();
