@@ -572,7 +572,7 @@ pub fn run(args: SweepArgs) -> Result<ExitCode> {
                 let dir = args.out.join("farm");
                 let rib = dir.join(format!("{}.rib", file_stem(&key)));
                 farm::write_setting_rib(&args.scene, &setting.knobs, &rib)?;
-                let run = rt.block_on(farm::measure(client, &rib, &key, args.repeat, &dir))?;
+                let run = rt.block_on(farm::measure(client, &rib, &setting.knobs, args.repeat, &dir))?;
                 (run.image, run.measurement_base, Some(run.stats))
             }
             None => {

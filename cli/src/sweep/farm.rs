@@ -147,9 +147,13 @@ pub struct FarmRun {
     pub stats: FarmStats,
 }
 
-/// Submits the setting's RIB `repeat` times and keeps the job with the shortest wall time.
-/// `work_dir` receives the fetched image.
-pub async fn measure(c: &mut Client, rib: &Path, key: &str, repeat: u32, work_dir: &Path) -> Result<FarmRun> {
+/// Submits the setting's RIB (written for `knobs`) `repeat` times and keeps the job with the
+/// shortest wall time. `work_dir` receives the fetched image.
+pub async fn measure(c: &mut Client, rib: &Path, knobs: &Knobs, repeat: u32, work_dir: &Path) -> Result<FarmRun> {
+    let key = knobs.key();
+    // As the scene builder clamps them.
+    let max = reyes_core::scene::builder::MAX_PIXEL_SAMPLES;
+    let (sx, sy) = (u64::from(knobs.samples.0.clamp(1, max)), u64::from(knobs.samples.1.clamp(1, max)));
     let mut best: Option<FarmRun> = None;
     for attempt in 0..repeat.max(1) {
         let opts = SubmitOptions { name: Some(format!("sweep {key}")), ..Default::default() };
@@ -158,14 +162,13 @@ pub async fn measure(c: &mut Client, rib: &Path, key: &str, repeat: u32, work_di
         if client::state_name(info.state) != "done" {
             bail!("job {} for {key} ended {}: {}", job.id, client::state_name(info.state), info.error);
         }
-        let image_path: PathBuf = work_dir.join(format!("{}.tif", super::file_stem(key)));
+        let image_path: PathBuf = work_dir.join(format!("{}.tif", super::file_stem(&key)));
         let fetched = client::fetch(c, &job.id, Some(DISPLAY), Some(&image_path), work_dir).await?;
         if fetched.is_empty() {
             bail!("job {} for {key}: the master sent no image", job.id);
         }
         let image = metrics::load_image_linear(&image_path).with_context(|| format!("reading {}", image_path.display()))?;
         let stats = info.stats.unwrap_or_default();
-        let (sx, sy) = sample_counts(rib)?;
         let m = Measurement {
             wall_seconds: stats.wall_ms as f64 / 1000.0,
             // Worker bucket render time (threads busy rendering) plus the master's CPU time.
@@ -182,13 +185,6 @@ pub async fn measure(c: &mut Client, rib: &Path, key: &str, repeat: u32, work_di
         }
     }
     best.context("no run")
-}
-
-/// PixelSamples of the (last) frame of a setting's RIB, as the renderer clamps them.
-fn sample_counts(rib: &Path) -> Result<(u64, u64)> {
-    let scene = reyes_core::scene::load(rib, &reyes_core::scene::LoadOptions::default()).with_context(|| format!("loading {}", rib.display()))?;
-    let frame = scene.frames.last().context("no frame")?;
-    Ok((u64::from(frame.setup.hider.samples_x), u64::from(frame.setup.hider.samples_y)))
 }
 
 /// Connects to the master.
