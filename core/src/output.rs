@@ -214,7 +214,9 @@ pub fn apply_exposure_and_background(img: &mut FrameImage, exposure: Exposure, b
     };
     for pixel in &mut img.rgba {
         for c in &mut pixel[..3] {
-            *c = if inverse_gamma == 1.0 { *c * gain } else { (*c * gain).max(0.0).powf(inverse_gamma) };
+            let v = if inverse_gamma == 1.0 { *c * gain } else { (*c * gain).max(0.0).powf(inverse_gamma) };
+            // A huge gain on a bright pixel must not leave infinities (or NaN) in the image.
+            *c = if v.is_nan() { 0.0 } else { v.clamp(-f32::MAX, f32::MAX) };
         }
     }
 }

@@ -179,3 +179,14 @@ fn zero_samples_and_zero_filter_width_are_clamped() {
     assert!(r.setup.hider.filter.xwidth > 0.0);
     assert!(coverage(&r.image) > 0.2, "coverage {}", coverage(&r.image));
 }
+
+/// Found by the random-number property test: a light of intensity 3.4e38 gave an infinite pixel.
+/// Shading bounds radiance (`MAX_RADIANCE`) and exposure clamps, so the image stays finite
+/// (`render` checks every pixel) and the lit spheres are as bright as floats allow.
+#[test]
+fn huge_radiance_stays_finite_through_filter_and_exposure() {
+    let r = render(&hard("huge_radiance"), Overrides::default(), 2, None);
+    assert!(coverage(&r.image) > 0.2, "both spheres render");
+    let brightest = r.image.rgba.iter().map(|p| p[0]).fold(0.0f32, f32::max);
+    assert!(brightest > 1e30, "clamped, not zeroed: {brightest}");
+}

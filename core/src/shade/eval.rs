@@ -185,7 +185,7 @@ pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Ligh
     let kind = surface.kind;
     if kind == SurfaceKind::Constant {
         for i in 0..n {
-            grid.ci[i] = grid.os[i] * grid.cs[i];
+            grid.ci[i] = bounded_radiance(grid.os[i] * grid.cs[i]);
         }
         return;
     }
@@ -193,7 +193,7 @@ pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Ligh
         for i in 0..n {
             let incident = if orthographic { Vec3::Z } else { grid.p[i].normalize_or_zero() };
             let facing = grid.n[i].normalize_or_zero().dot(incident).abs();
-            grid.ci[i] = grid.os[i] * grid.cs[i] * (0.2 + 0.8 * facing);
+            grid.ci[i] = bounded_radiance(grid.os[i] * grid.cs[i] * (0.2 + 0.8 * facing));
         }
         return;
     }
@@ -250,8 +250,20 @@ pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Ligh
             };
             ci += spec_color * pick(overrides.ks, i, surface.ks) * specular;
         }
-        out_ci[i] = os[i] * ci;
+        out_ci[i] = bounded_radiance(os[i] * ci);
     }
+}
+
+/// Largest colour magnitude a shaded point may carry. Far below `f32::MAX`, so the pixel filter's
+/// weighted sums (thousands of samples) cannot overflow to infinity; far above any real radiance.
+pub const MAX_RADIANCE: f32 = 1e30;
+
+/// Keeps a shaded colour finite and filterable: NaN becomes 0 and magnitudes beyond
+/// [`MAX_RADIANCE`] are clamped (lights of intensity 3e38 are legal RIB).
+#[inline]
+pub fn bounded_radiance(c: Vec3) -> Vec3 {
+    let fix = |v: f32| if v.is_nan() { 0.0 } else { v.clamp(-MAX_RADIANCE, MAX_RADIANCE) };
+    Vec3::new(fix(c.x), fix(c.y), fix(c.z))
 }
 
 /// `faceforward(normalize(N), I)` with RSL's default reference `Ng`: flips the shading normal

@@ -408,3 +408,12 @@ fn shadowspot_lights_as_an_unshadowed_spotlight() {
     assert_eq!((l.kind, l.cone_angle), (LightKind::Spot, 0.35));
     assert_eq!(warning.as_deref(), Some("shadowspot: shadow maps are not supported yet; lighting as an unshadowed spotlight"), "the shadow parameters are known");
 }
+
+#[test]
+fn bounded_radiance_clamps_huge_values_and_zeroes_nan() {
+    use super::eval::{MAX_RADIANCE, bounded_radiance};
+    let c = bounded_radiance(Vec3::new(f32::INFINITY, f32::NAN, -3e38));
+    assert_eq!(c, Vec3::new(MAX_RADIANCE, 0.0, -MAX_RADIANCE));
+    let ordinary = Vec3::new(0.25, 1.5, 0.0);
+    assert_eq!(bounded_radiance(ordinary), ordinary, "ordinary colours pass untouched");
+}
