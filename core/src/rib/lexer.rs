@@ -636,36 +636,44 @@ impl<'a> Lexer<'a> {
         }
     }
 
+    /// Inside a numeric array after `count` elements: skips whitespace over the buffered bytes
+    /// (the fast inner loop), then returns the next byte, or `None` once the closing `]` is
+    /// consumed and the elements are charged to the memory budget.
+    #[inline(always)]
+    fn next_array_element(&mut self, count: usize) -> Result<Option<u8>, LexError> {
+        while self.pos < self.end {
+            let b = self.buf[self.pos];
+            if b == b' ' || b == b'\t' || b == b'\r' {
+                self.pos += 1;
+                self.col += 1;
+            } else if b == b'\n' {
+                self.pos += 1;
+                self.line += 1;
+                self.col = 1;
+            } else {
+                break;
+            }
+        }
+        let Some(b) = self.peek_byte()? else {
+            return Err(self.err_here(LexErrorKind::NotANumber));
+        };
+        if b == b']' {
+            self.advance(b);
+            self.charge(count as u64)?;
+            return Ok(None);
+        }
+        if count >= self.max_array_len {
+            return Err(self.err_here(LexErrorKind::ArrayTooLong(self.max_array_len)));
+        }
+        Ok(Some(b))
+    }
+
     /// After a consumed `[`: scans numbers into `out` until `]` (consumed). Returns the count.
     pub fn scan_floats(&mut self, out: &mut Vec<f32>) -> Result<usize, LexError> {
         debug_assert!(self.peeked.is_none());
         let start = out.len();
         loop {
-            // Fast inner loop over the buffered bytes: whitespace, then one number.
-            while self.pos < self.end {
-                let b = self.buf[self.pos];
-                if b == b' ' || b == b'\t' || b == b'\r' {
-                    self.pos += 1;
-                    self.col += 1;
-                } else if b == b'\n' {
-                    self.pos += 1;
-                    self.line += 1;
-                    self.col = 1;
-                } else {
-                    break;
-                }
-            }
-            let Some(b) = self.peek_byte()? else {
-                return Err(self.err_here(LexErrorKind::NotANumber));
-            };
-            if b == b']' {
-                self.advance(b);
-                self.charge((out.len() - start) as u64)?;
-                return Ok(out.len() - start);
-            }
-            if out.len() - start >= self.max_array_len {
-                return Err(self.err_here(LexErrorKind::ArrayTooLong(self.max_array_len)));
-            }
+            let Some(b) = self.next_array_element(out.len() - start)? else { return Ok(out.len() - start) };
             if is_number_start(b) {
                 let avail = if self.end - self.pos >= NUMBER_LOOKAHEAD { self.end - self.pos } else { self.ensure(NUMBER_LOOKAHEAD)? };
                 let slice = &self.buf[self.pos..self.pos + avail];
@@ -706,30 +714,7 @@ impl<'a> Lexer<'a> {
         debug_assert!(self.peeked.is_none());
         let start = out.len();
         loop {
-            while self.pos < self.end {
-                let b = self.buf[self.pos];
-                if b == b' ' || b == b'\t' || b == b'\r' {
-                    self.pos += 1;
-                    self.col += 1;
-                } else if b == b'\n' {
-                    self.pos += 1;
-                    self.line += 1;
-                    self.col = 1;
-                } else {
-                    break;
-                }
-            }
-            let Some(b) = self.peek_byte()? else {
-                return Err(self.err_here(LexErrorKind::NotANumber));
-            };
-            if b == b']' {
-                self.advance(b);
-                self.charge((out.len() - start) as u64)?;
-                return Ok(out.len() - start);
-            }
-            if out.len() - start >= self.max_array_len {
-                return Err(self.err_here(LexErrorKind::ArrayTooLong(self.max_array_len)));
-            }
+            let Some(b) = self.next_array_element(out.len() - start)? else { return Ok(out.len() - start) };
             if b.is_ascii_digit() {
                 // Fast path: plain unsigned decimal integer.
                 let avail = if self.end - self.pos >= NUMBER_LOOKAHEAD { self.end - self.pos } else { self.ensure(NUMBER_LOOKAHEAD)? };

@@ -202,44 +202,32 @@ impl Source<'_> {
     }
 
     fn floats(&mut self, what: &str) -> R<Vec<f32>> {
-        let mut v = Vec::new();
-        match self.lx.peek()? {
-            Token::ArrayOpen => {
-                self.lx.bump();
-                self.lx.scan_floats(&mut v)?;
-            }
-            Token::FloatArray => {
-                self.lx.bump();
-                v.extend_from_slice(&self.lx.floats);
-            }
-            Token::Num(x) => {
-                self.lx.bump();
-                v.push(x as f32);
-            }
-            _ => return self.expected(&format!("an array of numbers ({what})")),
-        }
-        // Growth by doubling may leave up to 2× capacity; parsed scenes keep these arrays.
-        v.shrink_to_fit();
-        Ok(v)
+        self.numbers(what)
     }
 
     fn ints(&mut self, what: &str) -> R<Vec<i32>> {
+        self.numbers(what)
+    }
+
+    /// An array of numbers, a binary float array, or a single number, as `T`.
+    fn numbers<T: RibNumber>(&mut self, what: &str) -> R<Vec<T>> {
         let mut v = Vec::new();
         match self.lx.peek()? {
             Token::ArrayOpen => {
                 self.lx.bump();
-                self.lx.scan_ints(&mut v)?;
+                T::scan(&mut self.lx, &mut v)?;
             }
             Token::FloatArray => {
                 self.lx.bump();
-                v.extend(self.lx.floats.iter().map(|&f| f as i32));
+                v.extend(self.lx.floats.iter().map(|&f| T::from_f32(f)));
             }
             Token::Num(x) => {
                 self.lx.bump();
-                v.push(x as i32);
+                v.push(T::from_f64(x));
             }
-            _ => return self.expected(&format!("an array of integers ({what})")),
+            _ => return self.expected(&format!("an array of {} ({what})", T::PLURAL)),
         }
+        // Growth by doubling may leave up to 2× capacity; parsed scenes keep these arrays.
         v.shrink_to_fit();
         Ok(v)
     }
@@ -377,6 +365,41 @@ struct Parser<'o, 't> {
     frame_saves: Vec<(HashMap<String, ParamValue>, Option<i32>)>,
     /// The enclosing FrameBegin's number (`$Frame`).
     frame: Option<i32>,
+}
+
+/// The number types RIB arrays are read as (floats, and integers truncated as RIB readers do).
+trait RibNumber: Sized {
+    /// "numbers" or "integers", for messages.
+    const PLURAL: &'static str;
+    fn from_f64(x: f64) -> Self;
+    fn from_f32(x: f32) -> Self;
+    fn scan(lx: &mut Lexer<'_>, out: &mut Vec<Self>) -> Result<usize, LexError>;
+}
+
+impl RibNumber for f32 {
+    const PLURAL: &'static str = "numbers";
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+    fn from_f32(x: f32) -> Self {
+        x
+    }
+    fn scan(lx: &mut Lexer<'_>, out: &mut Vec<Self>) -> Result<usize, LexError> {
+        lx.scan_floats(out)
+    }
+}
+
+impl RibNumber for i32 {
+    const PLURAL: &'static str = "integers";
+    fn from_f64(x: f64) -> Self {
+        x as i32
+    }
+    fn from_f32(x: f32) -> Self {
+        x as i32
+    }
+    fn scan(lx: &mut Lexer<'_>, out: &mut Vec<Self>) -> Result<usize, LexError> {
+        lx.scan_ints(out)
+    }
 }
 
 fn canonical_or_normal(p: &Path) -> PathBuf {
