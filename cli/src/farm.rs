@@ -57,6 +57,11 @@ pub struct MasterArgs {
     /// Buckets a worker may hold beyond its thread slots (prefetch depth).
     #[arg(long, default_value_t = 1)]
     pub prefetch: u32,
+    /// Early start: MiB per worker thread slot for the samples of buckets started before they
+    /// are ready (they render what is known and wait for their last junk); 0 turns early start
+    /// off. The image is the same either way.
+    #[arg(long, default_value_t = 64)]
+    pub early_start_mib: u32,
     /// Largest accepted upload in MiB.
     #[arg(long, default_value_t = 1024)]
     pub max_upload_mib: u64,
@@ -227,6 +232,7 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             };
             cfg.lease_timeout = Duration::from_secs_f64(a.lease_timeout.max(0.05));
             cfg.prefetch = a.prefetch;
+            cfg.early_start_mib = a.early_start_mib;
             cfg.max_upload_bytes = a.max_upload_mib.saturating_mul(1 << 20);
             let master = reyes_master::bind(cfg).await?;
             let addr = master.local_addr();

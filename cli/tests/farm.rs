@@ -188,6 +188,9 @@ fn farm_output_is_byte_identical_to_render_for_1_2_and_5_workers() {
         let counts = buckets_per_worker(&job);
         assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), SPHERES_BUCKETS, "{job}");
         assert!(junk_bytes(&job) > 0, "large primitives must spill into later buckets: {job}");
+        if n > 1 {
+            assert!(stat(&job, "early") > 0, "several workers start buckets early (and the bytes above are unchanged): {job}");
+        }
     }
 }
 

@@ -84,12 +84,12 @@ def job_field(text, pattern):
     return int(m.group(1)) if m else 0
 
 
-def run_one(reyes, scene, n, share, scratch):
+def run_one(reyes, scene, n, share, scratch, master_args=()):
     data = os.path.join(scratch, f"master-{n}")
     addr_file = os.path.join(scratch, f"addr-{n}")
     env = dict(os.environ)
     env.pop("REYES_TOKEN", None)
-    master = subprocess.Popen([reyes, "master", "--listen", "127.0.0.1:0", "--addr-file", addr_file, "--data-dir", data], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    master = subprocess.Popen([reyes, "master", "--listen", "127.0.0.1:0", "--addr-file", addr_file, "--data-dir", data, *master_args], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     while not os.path.exists(addr_file):
         time.sleep(0.02)
     url = "http://" + open(addr_file).read()
@@ -188,6 +188,7 @@ def main():
     p.add_argument("--size", default="3200x2400")
     p.add_argument("--bucket", type=int, default=256)
     p.add_argument("--out", default="scaling")
+    p.add_argument("--master-arg", action="append", default=[], help="extra argument for reyes master (repeatable), e.g. --master-arg=--early-start=0")
     args = p.parse_args()
     if not os.path.isdir(CG):
         sys.exit(f"{CG} not found: cgroup v1 cpu controller needed")
@@ -199,7 +200,7 @@ def main():
             scene = prepare_scene(path, size, args.bucket, scratch)
             results[name] = []
             for n in [int(v) for v in args.workers.split(",")]:
-                r = run_one(os.path.abspath(args.reyes), scene, n, args.share, scratch)
+                r = run_one(os.path.abspath(args.reyes), scene, n, args.share, scratch, args.master_arg)
                 print(json.dumps({"scene": name, **r}), flush=True)
                 results[name].append(r)
     with open(args.out + ".json", "w") as f:

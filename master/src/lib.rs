@@ -47,6 +47,9 @@ pub struct MasterConfig {
     pub lease_timeout: Duration,
     /// Leases a worker may hold beyond its thread slots (prefetch depth).
     pub prefetch: u32,
+    /// Early start: MiB per worker thread slot for the samples of started buckets that are not
+    /// ready yet (0: off).
+    pub early_start_mib: u32,
     /// Largest accepted upload (bytes).
     pub max_upload_bytes: u64,
     /// The scene parser.
@@ -62,6 +65,7 @@ impl std::fmt::Debug for MasterConfig {
             .field("tls", &self.tls)
             .field("lease_timeout", &self.lease_timeout)
             .field("prefetch", &self.prefetch)
+            .field("early_start_mib", &self.early_start_mib)
             .finish()
     }
 }
@@ -69,7 +73,7 @@ impl std::fmt::Debug for MasterConfig {
 impl MasterConfig {
     /// Defaults: no token, no TLS, 10 s lease timeout, prefetch depth 1, 1 GiB uploads.
     pub fn new(listen: SocketAddr, data_dir: PathBuf) -> Self {
-        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), prefetch: 1, max_upload_bytes: 1 << 30, loader: core_loader() }
+        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), prefetch: 1, early_start_mib: 64, max_upload_bytes: 1 << 30, loader: core_loader() }
     }
 }
 
@@ -89,7 +93,7 @@ impl std::fmt::Debug for Master {
 
 /// Opens the data directory and binds the listener.
 pub async fn bind(cfg: MasterConfig) -> Result<Master, MasterError> {
-    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, prefetch: cfg.prefetch, loader: cfg.loader.clone() };
+    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, prefetch: cfg.prefetch, early_start_mib: cfg.early_start_mib, loader: cfg.loader.clone() };
     let mgr = tokio::task::spawn_blocking(move || manager::Manager::open(mcfg)).await.map_err(|e| MasterError::Store(e.to_string()))??;
     let listener = tokio::net::TcpListener::bind(cfg.listen).await.map_err(|e| MasterError::io(std::path::Path::new(&cfg.listen.to_string()), e))?;
     let addr = listener.local_addr().map_err(|e| MasterError::io(std::path::Path::new("listener"), e))?;

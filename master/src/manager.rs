@@ -17,7 +17,7 @@ use reyes_core::render::{FrameSetup, file_prims};
 use reyes_core::scene::{LoadOptions, Scene, SceneError};
 use reyes_proto::v1 as pb;
 use reyes_sched::{BucketId, LeaseId, Scheduler, WorkerId};
-use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tokio::sync::{Notify, broadcast};
@@ -39,13 +39,17 @@ pub struct ManagerConfig {
     pub lease_ttl_ms: u64,
     /// Extra leases a worker may hold beyond its thread slots.
     pub prefetch: u32,
+    /// Early start: memory (MiB per worker thread slot) for the samples of started buckets that
+    /// are not ready yet; how many a slot may hold follows from each frame's bucket size and
+    /// samples (0: off).
+    pub early_start_mib: u32,
     /// Scene parser.
     pub loader: SceneLoader,
 }
 
 impl std::fmt::Debug for ManagerConfig {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ManagerConfig").field("data_dir", &self.data_dir).field("lease_ttl_ms", &self.lease_ttl_ms).field("prefetch", &self.prefetch).finish()
+        f.debug_struct("ManagerConfig").field("data_dir", &self.data_dir).field("lease_ttl_ms", &self.lease_ttl_ms).field("prefetch", &self.prefetch).field("early_start_mib", &self.early_start_mib).finish()
     }
 }
 
@@ -106,6 +110,29 @@ struct ActiveFrame {
     sched: Scheduler<Bytes>,
     assembly: FrameAssembly,
     cpu_start_ms: u64,
+    /// Items already sent to the holder of each lease that asked for its work (early leases
+    /// receive their inbox in parts).
+    sent: HashMap<LeaseId, usize>,
+    /// Early start: started, not yet final buckets a worker may hold per thread slot.
+    early_per_slot: u32,
+}
+
+/// Most started-early buckets per worker thread slot, whatever the memory budget.
+const MAX_EARLY_PER_SLOT: u32 = 8;
+
+/// Bytes of hider state per sample: position, depth, tie key and colour (see
+/// `reyes_core::hider::BucketHider`), for sizing early start.
+const SAMPLE_BYTES: u64 = 8 + 4 + 16 + 16;
+
+/// How many started-early buckets fit a slot's budget for a frame's bucket size and samples.
+fn early_per_slot(setup: &FrameSetup, budget_mib: u32) -> u32 {
+    let (rx, ry) = setup.hider.filter.radius();
+    let bs = u64::from(setup.bucket_size.max(1));
+    let w = bs + 2 * rx.max(0.0).ceil() as u64;
+    let h = bs + 2 * ry.max(0.0).ceil() as u64;
+    let samples = w * h * u64::from(setup.hider.samples_x.max(1)) * u64::from(setup.hider.samples_y.max(1));
+    let per_bucket = (samples * SAMPLE_BYTES).max(1);
+    ((u64::from(budget_mib) << 20) / per_bucket).min(u64::from(MAX_EARLY_PER_SLOT)) as u32
 }
 
 /// Work to prepare a frame outside the lock.
@@ -419,6 +446,7 @@ impl Manager {
             stats.junk_discarded += s.junk_discarded;
             stats.buckets_reissued += s.leases_revoked;
             stats.fenced += s.fenced;
+            stats.early_leases += s.early_leases;
             stats.master_cpu_ms += process_cpu_ms().saturating_sub(a.cpu_start_ms);
         }
         let state = match r.state {
@@ -452,6 +480,7 @@ impl Manager {
                 junk_discarded: stats.junk_discarded,
                 buckets_reissued: stats.buckets_reissued,
                 fenced: stats.fenced,
+                early_leases: stats.early_leases,
                 buckets_per_worker: stats.buckets_per_worker.iter().map(|(w, n)| pb::WorkerBuckets { worker: w.clone(), buckets: *n }).collect(),
                 master_cpu_ms: stats.master_cpu_ms,
                 wall_ms,
@@ -527,6 +556,7 @@ impl Manager {
             st.junk_discarded += s.junk_discarded;
             st.buckets_reissued += s.leases_revoked;
             st.fenced += s.fenced;
+            st.early_leases += s.early_leases;
             if let Some(start) = cpu_start_ms {
                 st.master_cpu_ms += process_cpu_ms().saturating_sub(start);
             }
@@ -586,7 +616,8 @@ impl Manager {
         self.task_jobs.insert(task, p.job.clone());
         let assembly = FrameAssembly::new(&p.setup);
         tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, "frame active");
-        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms });
+        let early_per_slot = if self.cfg.early_start_mib > 0 { early_per_slot(&p.setup, self.cfg.early_start_mib) } else { 0 };
+        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot });
         self.emit_state(&p.job);
         let now = self.now_ms();
         self.dispatch(now);
@@ -680,7 +711,8 @@ impl Manager {
         let id = WorkerId(self.next_worker);
         self.next_worker += 1;
         let slots = reg.slots.clamp(1, 1024);
-        let max_leases = slots + self.cfg.prefetch;
+        let early = if self.cfg.early_start_mib > 0 { slots * MAX_EARLY_PER_SLOT } else { 0 };
+        let max_leases = slots + self.cfg.prefetch + early;
         let notify = Arc::new(Notify::new());
         let desc = WorkerDesc { name: reg.name.clone(), cores: reg.cores, memory_bytes: reg.memory_bytes, slots, build_version: reg.build_version.clone(), address };
         tracing::info!(worker = id.0, name = %desc.name, slots, max_leases, "worker registered");
@@ -775,8 +807,18 @@ impl Manager {
             self.push(w, msg(pb::master_message::Msg::Revoke(pb::Revoke { lease: Some(l) })));
             return;
         }
+        self.send_work(w, l);
+    }
+
+    /// Sends a lease's work not sent yet, then EOB (`more` while the bucket is not final).
+    fn send_work(&mut self, w: WorkerId, l: pb::LeaseRef) {
         let Some(a) = self.active.as_mut() else { return };
-        let Ok(items) = a.sched.inbox(LeaseId(l.lease)) else { return };
+        let lease = LeaseId(l.lease);
+        let last = a.sched.is_final(lease);
+        let Ok(all) = a.sched.inbox(lease) else { return };
+        let from = a.sent.get(&lease).copied().unwrap_or(0).min(all.len());
+        let items = &all[from..];
+        a.sent.insert(lease, all.len());
         let mut batches = Vec::new();
         let mut batch: Vec<Bytes> = Vec::new();
         let mut batch_bytes = 0usize;
@@ -802,7 +844,7 @@ impl Manager {
         for items in batches {
             self.push(w, msg(pb::master_message::Msg::Prims(pb::Prims { lease: Some(l), items })));
         }
-        self.push(w, msg(pb::master_message::Msg::Eob(pb::Eob { lease: Some(l) })));
+        self.push(w, msg(pb::master_message::Msg::Eob(pb::Eob { lease: Some(l), more: !last })));
     }
 
     fn junk(&mut self, w: WorkerId, junk: pb::Junk) {
@@ -856,6 +898,19 @@ impl Manager {
                 return;
             }
         };
+        a.sent.remove(&LeaseId(l.lease));
+        // Early-started buckets that got junk or became final: send what is new (to holders
+        // that have asked for their work; the others get it all when they ask).
+        let task = a.task;
+        let mut updates: Vec<(WorkerId, pb::LeaseRef)> = Vec::new();
+        for lease in done.grown.iter().chain(&done.finalized) {
+            if a.sent.contains_key(lease)
+                && let Some((_, holder)) = a.sched.lease_info(*lease)
+                && !updates.iter().any(|(_, r)| r.lease == lease.0)
+            {
+                updates.push((holder, pb::LeaseRef { task, lease: lease.0 }));
+            }
+        }
         a.assembly.add(&pixels);
         let (job, frame, st) = (a.job.clone(), a.frame, a.sched.stats());
         let finished = a.sched.is_finished();
@@ -902,6 +957,9 @@ impl Manager {
         if let Some(p) = progress {
             self.emit(&job, pb::job_event::Event::Progress(p));
         }
+        for (holder, lease) in updates {
+            self.send_work(holder, lease);
+        }
         if finished && let Some(a) = self.active.take() {
             // CPU time is counted in frame_written, once the images are written.
             self.fold_sched_stats(&a.job, &a.sched, None);
@@ -913,13 +971,36 @@ impl Manager {
         }
     }
 
-    /// Hands ready buckets to workers with credit, the least loaded first.
+    /// Hands ready buckets to workers with credit, the least loaded first; when none is ready,
+    /// waiting buckets to workers with room to start them early.
+    ///
+    /// A worker takes ready buckets while its leases that are *not* parked (started early and
+    /// not final) stay within its slots plus prefetch, so parked buckets never keep it from the
+    /// ready bucket they may be waiting for; and it takes waiting buckets while its parked ones
+    /// stay within the frame's early-start room.
     fn dispatch(&mut self, now_ms: u64) {
         let Some(a) = self.active.as_mut() else { return };
         loop {
-            let pick = self.workers.iter().filter(|(_, s)| s.pending_asks > 0 && !s.draining).min_by_key(|(w, s)| (s.leases.len(), **w)).map(|(w, _)| *w);
-            let Some(w) = pick else { break };
-            let Some(lease) = a.sched.lease(w, now_ms) else { break };
+            let mut candidates: Vec<(usize, WorkerId)> = self.workers.iter().filter(|(_, s)| s.pending_asks > 0 && !s.draining).map(|(w, s)| (s.leases.len(), *w)).collect();
+            candidates.sort_unstable();
+            let mut granted = None;
+            for (_, w) in candidates {
+                let Some(s) = self.workers.get(&w) else { continue };
+                let slots = s.desc.slots.max(1);
+                let parked = s.leases.iter().filter(|(t, l)| *t == a.task && !a.sched.is_final(*l)).count() as u32;
+                let others = s.leases.len() as u32 - parked;
+                let lease = if others < slots + self.cfg.prefetch { a.sched.lease(w, now_ms) } else { None };
+                let lease = match lease {
+                    Some(l) => Some(l),
+                    None if parked < a.early_per_slot * slots => a.sched.lease_early(w, now_ms),
+                    None => None,
+                };
+                if let Some(l) = lease {
+                    granted = Some((w, l));
+                    break;
+                }
+            }
+            let Some((w, lease)) = granted else { break };
             let Some(s) = self.workers.get_mut(&w) else { break };
             s.pending_asks -= 1;
             s.leases.insert((a.task, lease.id));

@@ -62,6 +62,8 @@ pub struct StoredStats {
     pub buckets_reissued: u64,
     /// Fenced messages.
     pub fenced: u64,
+    /// Buckets leased before they were ready (early start).
+    pub early_leases: u64,
     /// Buckets accepted per worker name.
     pub buckets_per_worker: BTreeMap<String, u64>,
     /// Buckets accepted in the job (all frames).

@@ -12,6 +12,12 @@
 //! (worker lost, heartbeat timeout) drops its staged junk and its bucket is issued again under a new
 //! lease; anything arriving later under the old lease is refused (fencing). Nothing is applied twice.
 //!
+//! **Early start** (the seed's second wish): when nothing is ready, a waiting bucket may be leased
+//! early ([`Scheduler::lease_early`]). Its holder renders the work known so far and keeps its
+//! samples; junk committed into it later is reported ([`Completion::grown`]), and once its
+//! neighbours are done it is final ([`Completion::finalized`]) and may complete. The hider is
+//! order-independent, so the image is the same as when the bucket waits.
+//!
 //! The state machine does no I/O and reads no clock: callers pass time in milliseconds.
 
 #![forbid(unsafe_code)]
@@ -96,6 +102,9 @@ pub enum SchedError {
     /// The bucket's inbox was moved out, so the bucket cannot be issued again.
     #[error("the inbox of {0} was taken; it cannot be re-issued")]
     InboxTaken(BucketId),
+    /// A result for an early-leased bucket whose neighbours are not done yet.
+    #[error("{0} cannot complete before its left and upper neighbours are done")]
+    NotFinal(BucketId),
 }
 
 #[derive(Debug)]
@@ -115,6 +124,8 @@ pub struct SchedStats {
     pub total: u32,
     /// Leases granted.
     pub leases_granted: u64,
+    /// Of those, leases of buckets not yet ready (early start).
+    pub early_leases: u64,
     /// Leases revoked or expired (buckets re-issued).
     pub leases_revoked: u64,
     /// Junk items committed into later buckets.
@@ -134,6 +145,10 @@ pub struct Completion {
     pub newly_ready: Vec<BucketId>,
     /// Junk items committed.
     pub committed: usize,
+    /// Early leases whose buckets received committed junk (send them the new work).
+    pub grown: Vec<LeaseId>,
+    /// Early leases whose buckets became final (send their last work, then EOB).
+    pub finalized: Vec<LeaseId>,
 }
 
 /// The scheduler for one frame. `J` is the work item type (primitives, shaded grids, or their
@@ -223,14 +238,37 @@ impl<J> Scheduler<J> {
             if self.state[k] != BucketState::Ready {
                 continue; // stale heap entry
             }
-            let id = LeaseId(self.next_lease);
-            self.next_lease += 1;
-            self.state[k] = BucketState::Leased(id);
-            self.leases.insert(id, LeaseInfo { bucket: b, worker, deadline_ms: now_ms.saturating_add(self.lease_ttl_ms), staged: Vec::new() });
-            self.stats.leases_granted += 1;
-            return Some(Lease { id, bucket: b });
+            return Some(self.grant(b, worker, now_ms));
         }
         None
+    }
+
+    /// Early start: leases the highest-priority bucket that is still waiting (not ready, not
+    /// leased). Its inbox may still grow, and it completes only once final. Callers try
+    /// [`Self::lease`] first: ready buckets should not wait behind early ones.
+    pub fn lease_early(&mut self, worker: WorkerId, now_ms: u64) -> Option<Lease> {
+        let b = (0..self.nx + self.ny - 1)
+            .flat_map(|d| (0..self.ny).filter_map(move |j| d.checked_sub(j).map(|i| BucketId::new(i, j))))
+            .filter(|b| b.i < self.nx)
+            .find(|&b| self.state[self.idx(b)] == BucketState::Waiting)?;
+        let l = self.grant(b, worker, now_ms);
+        self.stats.early_leases += 1;
+        Some(l)
+    }
+
+    fn grant(&mut self, b: BucketId, worker: WorkerId, now_ms: u64) -> Lease {
+        let k = self.idx(b);
+        let id = LeaseId(self.next_lease);
+        self.next_lease += 1;
+        self.state[k] = BucketState::Leased(id);
+        self.leases.insert(id, LeaseInfo { bucket: b, worker, deadline_ms: now_ms.saturating_add(self.lease_ttl_ms), staged: Vec::new() });
+        self.stats.leases_granted += 1;
+        Lease { id, bucket: b }
+    }
+
+    /// True when a live lease's bucket can receive no more work (its neighbours are done).
+    pub fn is_final(&self, lease: LeaseId) -> bool {
+        self.leases.get(&lease).is_some_and(|l| self.deps_done(l.bucket))
     }
 
     fn live(&mut self, lease: LeaseId) -> Result<&mut LeaseInfo<J>, SchedError> {
@@ -292,12 +330,22 @@ impl<J> Scheduler<J> {
     /// RESULT: completes a lease, commits its staged junk into the destination inboxes, marks the
     /// bucket done and readies its right and lower neighbours when their other neighbour is done.
     pub fn complete(&mut self, lease: LeaseId) -> Result<Completion, SchedError> {
-        self.live(lease)?;
+        let b = self.live(lease)?.bucket;
+        if !self.deps_done(b) {
+            return Err(SchedError::NotFinal(b));
+        }
         let info = self.leases.remove(&lease).ok_or(SchedError::StaleLease(lease))?;
         let committed = info.staged.len();
+        let mut grown = Vec::new();
         for (dest, item) in info.staged {
             let k = self.idx(dest);
             self.inbox[k].push(item);
+            if let BucketState::Leased(l) = self.state[k]
+                && grown.last() != Some(&l)
+                && !grown.contains(&l)
+            {
+                grown.push(l);
+            }
         }
         self.stats.junk_committed += committed as u64;
         let b = info.bucket;
@@ -306,13 +354,20 @@ impl<J> Scheduler<J> {
         self.inbox[k] = Vec::new(); // a finished bucket's work is freed at once
         self.stats.done += 1;
         let mut newly_ready = Vec::new();
+        let mut finalized = Vec::new();
         for n in [BucketId::new(b.i + 1, b.j), BucketId::new(b.i, b.j + 1)] {
-            if n.i < self.nx && n.j < self.ny && self.state[self.idx(n)] == BucketState::Waiting && self.deps_done(n) {
-                self.make_ready(n);
-                newly_ready.push(n);
+            if n.i < self.nx && n.j < self.ny && self.deps_done(n) {
+                match self.state[self.idx(n)] {
+                    BucketState::Waiting => {
+                        self.make_ready(n);
+                        newly_ready.push(n);
+                    }
+                    BucketState::Leased(l) => finalized.push(l),
+                    _ => {}
+                }
             }
         }
-        Ok(Completion { bucket: b, newly_ready, committed })
+        Ok(Completion { bucket: b, newly_ready, committed, grown, finalized })
     }
 
     fn deps_done(&self, b: BucketId) -> bool {
@@ -333,7 +388,12 @@ impl<J> Scheduler<J> {
             // hand out an empty inbox.
             return Err(SchedError::InboxTaken(b));
         }
-        self.make_ready(b);
+        if self.deps_done(b) {
+            self.make_ready(b);
+        } else {
+            let k = self.idx(b);
+            self.state[k] = BucketState::Waiting; // an early lease: it waits again
+        }
         Ok(b)
     }
 

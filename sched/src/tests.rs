@@ -127,6 +127,7 @@ fn filing_into_a_leased_bucket_is_refused() {
 #[derive(Clone, Debug)]
 enum Step {
     Ask(u8),
+    AskEarly(u8),
     Complete(u8),
     Kill(u8),
     Expire,
@@ -135,6 +136,7 @@ enum Step {
 fn step() -> impl Strategy<Value = Step> {
     prop_oneof![
         4 => (0u8..4).prop_map(Step::Ask),
+        2 => (0u8..4).prop_map(Step::AskEarly),
         4 => (0u8..8).prop_map(Step::Complete),
         1 => (0u8..4).prop_map(Step::Kill),
         1 => Just(Step::Expire),
@@ -178,8 +180,21 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
                     held.push((w, l));
                 }
             }
+            Step::AskEarly(w) => {
+                let w = WorkerId(u64::from(*w));
+                s.heartbeat(w, now);
+                if let Some(l) = s.lease(w, now).or_else(|| s.lease_early(w, now)) {
+                    held.push((w, l));
+                }
+            }
             Step::Complete(k) if !held.is_empty() => {
-                let (_, l) = held.remove(*k as usize % held.len());
+                let pick = *k as usize % held.len();
+                if s.lease_info(held[pick].1.id).is_some() && !s.is_final(held[pick].1.id) {
+                    // An early bucket waits for its neighbours (its holder keeps its samples).
+                    assert_eq!(s.complete(held[pick].1.id), Err(SchedError::NotFinal(held[pick].1.bucket)));
+                    continue;
+                }
+                let (_, l) = held.remove(pick);
                 if s.lease_info(l.id).is_some() {
                     render(&mut s, l, &mut digest);
                 } else {
@@ -198,12 +213,17 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
     }
     // Drain: one reliable worker finishes everything that is left.
     held.retain(|(_, l)| s.lease_info(l.id).is_some());
-    for (_, l) in held.drain(..) {
-        render(&mut s, l, &mut digest);
+    loop {
+        if let Some(k) = held.iter().position(|(_, l)| s.is_final(l.id)) {
+            let (_, l) = held.remove(k);
+            render(&mut s, l, &mut digest);
+        } else if let Some(l) = s.lease(WorkerId(99), now) {
+            render(&mut s, l, &mut digest);
+        } else {
+            break;
+        }
     }
-    while let Some(l) = s.lease(WorkerId(99), now) {
-        render(&mut s, l, &mut digest);
-    }
+    assert!(held.is_empty(), "every early bucket becomes final once the others finish");
     assert!(s.is_finished(), "every bucket completes");
     assert_eq!(s.stats().done, nx * ny, "no bucket counted twice");
     digest
@@ -217,4 +237,48 @@ proptest! {
         let reference = run(nx, ny, &[]);
         prop_assert_eq!(run(nx, ny, &steps), reference);
     }
+}
+
+#[test]
+fn early_lease_takes_a_waiting_bucket_only_when_nothing_is_ready() {
+    let mut s: Scheduler<u8> = Scheduler::new(2, 2, 1000);
+    let early = s.lease_early(W, 0).unwrap();
+    assert_eq!(early.bucket, BucketId::new(1, 0), "the waiting bucket of best priority, not the ready one");
+    assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready));
+    assert!(!s.is_final(early.id));
+    assert_eq!(s.complete(early.id), Err(SchedError::NotFinal(BucketId::new(1, 0))));
+    assert!(s.lease_info(early.id).is_some(), "a refused result leaves the lease alive");
+    assert_eq!(s.stats().early_leases, 1);
+}
+
+#[test]
+fn junk_into_an_early_bucket_is_reported_and_it_becomes_final_with_its_neighbours() {
+    let mut s: Scheduler<&str> = Scheduler::new(2, 1, 1000);
+    s.file(BucketId::new(1, 0), "own").unwrap();
+    let a = s.lease(W, 0).unwrap();
+    let early = s.lease_early(WorkerId(2), 0).unwrap();
+    assert_eq!(s.inbox(early.id).unwrap(), &["own"], "the early holder renders what is known");
+    s.stage(a.id, BucketId::new(1, 0), "junk").unwrap();
+    let c = s.complete(a.id).unwrap();
+    assert_eq!(c.grown, vec![early.id]);
+    assert_eq!(c.finalized, vec![early.id]);
+    assert!(c.newly_ready.is_empty(), "it is leased already");
+    assert_eq!(s.inbox(early.id).unwrap(), &["own", "junk"]);
+    assert!(s.is_final(early.id));
+    s.complete(early.id).unwrap();
+    assert!(s.is_finished());
+}
+
+#[test]
+fn a_revoked_early_lease_waits_again_and_keeps_its_work() {
+    let mut s: Scheduler<u8> = Scheduler::new(2, 1, 1000);
+    s.file(BucketId::new(1, 0), 5).unwrap();
+    let a = s.lease(W, 0).unwrap();
+    let early = s.lease_early(WorkerId(2), 0).unwrap();
+    s.revoke_worker(WorkerId(2));
+    assert_eq!(s.state(early.bucket), Ok(BucketState::Waiting));
+    s.complete(a.id).unwrap();
+    let again = s.lease(W, 0).unwrap();
+    assert_eq!(again.bucket, early.bucket);
+    assert_eq!(s.inbox(again.id).unwrap(), &[5]);
 }

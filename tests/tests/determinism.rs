@@ -32,3 +32,35 @@ fn an_all_opaque_scene_uses_no_optional_effects() {
     assert!(r.setup.effects.names().is_empty(), "effects in use: {:?}", r.setup.effects.names());
     assert!(!r.setup.hider.transparency);
 }
+
+/// Early start renders a bucket's work in parts (what is known, then the late junk): the pixels
+/// must be those of one pass over all of it, whatever the split.
+#[test]
+fn a_bucket_rendered_in_parts_equals_one_pass() {
+    use reyes_core::render::{BucketRenderer, BucketSink, BucketId, RenderStats, WorkItem, file_prims};
+    struct Drop;
+    impl BucketSink for Drop {
+        fn forward(&mut self, _: BucketId, _: WorkItem) {}
+    }
+    let path = project_scene("tests/scenes/teapot_small.rib");
+    let overrides = Overrides { bucket_size: Some(4096), ..Default::default() };
+    let scene = reyes_core::scene::load(&path, &reyes_core::scene::LoadOptions { overrides, root: None }).unwrap();
+    let frame = scene.frames.into_iter().next_back().unwrap();
+    let mut work = Vec::new();
+    file_prims(&frame.setup, frame.prims, |_, item| work.push(item));
+    assert!(work.len() > 8, "the scene has enough primitives to split");
+    let bucket = BucketId::new(0, 0);
+    let whole = BucketRenderer::new().render_bucket(&frame.setup, bucket, work.clone(), &mut Drop, &mut RenderStats::default());
+    for split in [1, work.len() / 3, work.len() - 1] {
+        let mut r = BucketRenderer::new();
+        let mut stats = RenderStats::default();
+        r.begin_bucket(&frame.setup, bucket);
+        // The late part first in the list, to make the order differ as well.
+        let (early, late) = work.split_at(split);
+        r.add_work(&frame.setup, late.to_vec(), &mut Drop, &mut stats);
+        r.add_work(&frame.setup, early.to_vec(), &mut Drop, &mut stats);
+        let parts = r.finish_bucket(&frame.setup, &mut stats);
+        let bits = |p: &reyes_core::hider::BucketPixels| p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&parts), bits(&whole), "split at {split} changed the pixels");
+    }
+}

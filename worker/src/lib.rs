@@ -152,9 +152,50 @@ type Key = (u64, u64);
 struct Held {
     task: u64,
     bucket: BucketId,
+    /// Work received and not yet rendered.
     items: Vec<Bytes>,
     running: bool,
     cancelled: Arc<AtomicBool>,
+    /// An EOB arrived: the work so far may be rendered.
+    eob: bool,
+    /// The final EOB arrived: no more work comes; the bucket may finish.
+    last: bool,
+    /// Early start: the bucket's early part is rendered; its samples wait here for the rest.
+    parked: Option<(BucketRenderer, RenderStats)>,
+}
+
+/// Slot steps, most pressing first.
+const FINISH: u8 = 0;
+const WHOLE: u8 = 1;
+const EARLY_AGAIN: u8 = 2;
+const EARLY: u8 = 3;
+
+impl Held {
+    fn new(task: u64, bucket: BucketId) -> Self {
+        Held { task, bucket, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None }
+    }
+
+    /// What a free thread slot should do with this bucket now (`None`: nothing yet). Finishing a
+    /// parked bucket comes first (it is on the chain of buckets others wait for), then whole
+    /// buckets, then early parts.
+    fn next_step(&self) -> Option<u8> {
+        if self.running || !self.eob {
+            return None;
+        }
+        match (self.last, self.parked.is_some()) {
+            (true, true) => Some(FINISH),
+            (true, false) => Some(WHOLE),
+            // Parked with early work left over: go on with it (its samples are held already).
+            (false, true) if !self.items.is_empty() => Some(EARLY_AGAIN),
+            (false, true) => None, // parked, waiting for its last junk
+            (false, false) => Some(EARLY),
+        }
+    }
+
+    /// A parked bucket that can finish now.
+    fn urgent(&self) -> bool {
+        !self.running && self.last && self.parked.is_some()
+    }
 }
 
 /// What a render thread tells the stream loop.
@@ -163,6 +204,9 @@ struct Held {
 enum FromRender {
     Junk(pb::Junk),
     Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, crash: bool },
+    /// An early part is rendered; the bucket waits for its last junk. `rest` is early work left
+    /// for later because a finished neighbour made another bucket urgent.
+    Parked { key: Key, renderer: BucketRenderer, stats: RenderStats, rest: Vec<Bytes> },
 }
 
 /// Forwards spill to the master in byte-bounded JUNK batches.
@@ -176,6 +220,8 @@ struct JunkSink {
     junk_sent: Arc<AtomicU32>,
     crash_after_junk: Option<u32>,
     crashed: bool,
+    /// Set while a parked bucket has become final and waits for a slot.
+    urgent: Arc<AtomicBool>,
 }
 
 impl JunkSink {
@@ -226,28 +272,54 @@ struct RenderJob {
     items: Vec<Bytes>,
     renderer: BucketRenderer,
     sink: JunkSink,
+    /// Early start: `Some(stats)` continues a parked bucket; `early` renders only a first part.
+    resumed: Option<RenderStats>,
+    early: bool,
 }
 
-/// Renders one bucket (on a blocking thread).
+/// Renders one bucket, or one part of it (on a blocking thread).
 fn render(job: RenderJob) {
-    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink } = job;
+    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink, resumed, early } = job;
     let span = tracing::info_span!("bucket", i = bucket.i, j = bucket.j, lease = lease.lease);
     let _g = span.enter();
     let t0 = Instant::now();
-    let mut work = Vec::with_capacity(items.len());
-    for b in &items {
-        match postcard::from_bytes::<WorkItem>(b) {
-            Ok(w) => work.push(w),
-            Err(e) => {
-                tracing::error!(error = %e, "undecodable work item; bucket abandoned");
+    let decode = |b: &Bytes| postcard::from_bytes::<WorkItem>(b).map_err(|e| tracing::error!(error = %e, "undecodable work item; bucket abandoned"));
+    let resuming = resumed.is_some();
+    let mut stats = resumed.unwrap_or_default();
+    if !resuming {
+        renderer.begin_bucket(&setup, bucket);
+    }
+    if early {
+        // Item by item, so a parked bucket that became final (it is on the chain others wait
+        // for) gets this slot soon: the rest of the early work goes back with the bucket.
+        let mut rest = Vec::new();
+        for (k, b) in items.iter().enumerate() {
+            if sink.urgent.load(Ordering::Relaxed) {
+                rest = items[k..].to_vec();
+                break;
+            }
+            let Ok(w) = decode(b) else {
                 let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false });
                 return;
-            }
+            };
+            renderer.add_work(&setup, vec![w], &mut sink, &mut stats);
         }
+        sink.flush();
+        tracing::debug!(ms = t0.elapsed().as_millis() as u64, left = rest.len(), "early part rendered; bucket parked");
+        let _ = sink.out.blocking_send(FromRender::Parked { key, renderer, stats, rest });
+        return;
+    }
+    let mut work = Vec::with_capacity(items.len());
+    for b in &items {
+        let Ok(w) = decode(b) else {
+            let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false });
+            return;
+        };
+        work.push(w);
     }
     drop(items);
-    let mut stats = RenderStats::default();
-    let px = renderer.render_bucket(&setup, bucket, work, &mut sink, &mut stats);
+    renderer.add_work(&setup, work, &mut sink, &mut stats);
+    let px = renderer.finish_bucket(&setup, &mut stats);
     sink.flush();
     let crash = sink.crashed;
     let result = if crash || sink.cancelled.load(Ordering::Relaxed) {
@@ -308,13 +380,24 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
     let mut heartbeat = tokio::time::interval(Duration::from_millis(registered.heartbeat_interval_ms.max(50)));
     heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
 
+    let urgent = Arc::new(AtomicBool::new(false));
     loop {
-        // Start every ready bucket a slot is free for.
-        while running < threads
-            && let Some(key) = ready.pop_front()
-        {
+        // Early parts running now yield to parked buckets that can finish.
+        urgent.store(held.values().any(Held::urgent), Ordering::Relaxed);
+        // Start every runnable bucket a slot is free for: the master's order for whole buckets,
+        // then parked buckets to finish, whole buckets and early parts, oldest lease first.
+        while running < threads {
+            let key = match ready.pop_front() {
+                Some(k) => k,
+                None => match held.iter().filter_map(|(k, h)| h.next_step().map(|s| (s, *k))).min() {
+                    Some((_, k)) => k,
+                    None => break,
+                },
+            };
             let Some(h) = held.get_mut(&key) else { continue };
-            let Some(setup) = setups.get(&h.task).cloned() else { continue };
+            let Some(step) = h.next_step() else { continue };
+            // Every BUCKET follows its INIT, so this cannot fail; stop rather than spin if it does.
+            let Some(setup) = setups.get(&h.task).cloned() else { break };
             h.running = true;
             running += 1;
             let sink = JunkSink {
@@ -330,10 +413,16 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                     _ => None,
                 },
                 crashed: false,
+                urgent: urgent.clone(),
             };
-            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer: renderers.pop().unwrap_or_default(), sink };
+            let (renderer, resumed) = match h.parked.take() {
+                Some((r, s)) => (r, Some(s)),
+                None => (renderers.pop().unwrap_or_default(), None),
+            };
+            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN };
             tokio::task::spawn_blocking(move || render(job));
         }
+        urgent.store(held.values().any(Held::urgent), Ordering::Relaxed);
         if draining && held.is_empty() && running == 0 {
             tracing::info!("drained; leaving");
             return Ok(Ended::Drained);
@@ -365,7 +454,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                         if !setups.contains_key(&l.task) {
                             return Err(WorkerError::Protocol(format!("BUCKET for task {} without INIT", l.task)));
                         }
-                        held.insert((l.task, l.lease), Held { task: l.task, bucket: BucketId::new(b.i, b.j), items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)) });
+                        held.insert((l.task, l.lease), Held::new(l.task, BucketId::new(b.i, b.j)));
                         // Ask the work now, even when every slot is busy: that is the prefetch.
                         send(Msg2::AskPrims(pb::AskPrims { lease: Some(l) })).await?;
                     }
@@ -381,8 +470,12 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                     }
                     Msg::Eob(e) => {
                         let l = e.lease.unwrap_or_default();
-                        if held.contains_key(&(l.task, l.lease)) {
-                            ready.push_back((l.task, l.lease));
+                        if let Some(h) = held.get_mut(&(l.task, l.lease)) {
+                            h.eob = true;
+                            h.last |= !e.more;
+                            if h.last && h.parked.is_none() && !h.running {
+                                ready.push_back((l.task, l.lease));
+                            }
                         }
                     }
                     Msg::Cancel(c) => {
@@ -401,6 +494,27 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
             }
             Some(ev) = render_rx.recv() => match ev {
                 FromRender::Junk(j) => send(Msg2::Junk(j)).await?,
+                FromRender::Parked { key, renderer, stats, rest } => {
+                    running -= 1;
+                    match held.get_mut(&key) {
+                        Some(h) if !h.cancelled.load(Ordering::Relaxed) => {
+                            h.running = false;
+                            h.parked = Some((renderer, stats));
+                            h.items.extend(rest);
+                            if h.last {
+                                ready.push_back(key);
+                            }
+                        }
+                        _ => {
+                            // Dropped while its early part ran: the credit comes back now.
+                            held.remove(&key);
+                            renderers.push(renderer);
+                            if !draining {
+                                send(Msg2::AskBucket(pb::AskBucket {})).await?;
+                            }
+                        }
+                    }
+                }
                 FromRender::Done { key, renderer, result, crash } => {
                     running -= 1;
                     renderers.push(renderer);
@@ -410,6 +524,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                         return Err(WorkerError::SimulatedCrash);
                     }
                     let was_held = held.remove(&key).is_some();
+                    ready.retain(|k| *k != key);
                     if let Some(r) = result.filter(|_| was_held) {
                         send(Msg2::Result(r)).await?;
                     }

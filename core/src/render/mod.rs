@@ -266,6 +266,9 @@ pub struct BucketRenderer {
     children: Vec<Prim>,
     pixels: BucketPixels,
     edge_points: Vec<Vec3>,
+    /// The bucket being rendered (between [`BucketRenderer::begin_bucket`] and
+    /// [`BucketRenderer::finish_bucket`]) and the hider's sample-test count at its start.
+    current: Option<(BucketId, u64)>,
 }
 
 impl BucketRenderer {
@@ -279,10 +282,31 @@ impl BucketRenderer {
     /// The result depends only on the *set* of work items, not their order: the hider breaks
     /// ties by key, and dicing decisions depend only on the primitive and the camera.
     pub fn render_bucket(&mut self, setup: &FrameSetup, bucket: BucketId, work: Vec<WorkItem>, sink: &mut dyn BucketSink, stats: &mut RenderStats) -> BucketPixels {
+        self.begin_bucket(setup, bucket);
+        self.add_work(setup, work, sink, stats);
+        self.finish_bucket(setup, stats)
+    }
+
+    /// Starts a bucket: clears the hider's samples for its pixels. Work may then be added in any
+    /// number of parts ([`Self::add_work`]) before [`Self::finish_bucket`] filters the pixels;
+    /// the result is the same as one [`Self::render_bucket`] of all the parts (early start).
+    pub fn begin_bucket(&mut self, setup: &FrameSetup, bucket: BucketId) {
         let (x0, y0, x1, y1) = setup.bucket_pixels(bucket);
+        self.current = Some((bucket, self.hider.stats().sample_tests));
+        self.hider.begin(&setup.hider, x0, y0, x1, y1);
+    }
+
+    /// The bucket begun and not yet finished, if any.
+    pub fn current_bucket(&self) -> Option<BucketId> {
+        self.current.map(|c| c.0)
+    }
+
+    /// Splits, dices, shades and samples one part of the current bucket's work, forwarding what
+    /// spills right or down to `sink`. Without a begun bucket there is nothing to add to and the
+    /// work is ignored.
+    pub fn add_work(&mut self, setup: &FrameSetup, work: Vec<WorkItem>, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+        let Some((bucket, _)) = self.current else { return };
         let cfg = &setup.hider;
-        let tests_before = self.hider.stats().sample_tests;
-        self.hider.begin(cfg, x0, y0, x1, y1);
         self.stack.clear();
         for item in work {
             match item {
@@ -304,8 +328,13 @@ impl BucketRenderer {
         while let Some(prim) = self.stack.pop() {
             self.process(setup, bucket, prim, sink, stats);
         }
+    }
+
+    /// Filters the current bucket's pixels and ends it.
+    pub fn finish_bucket(&mut self, setup: &FrameSetup, stats: &mut RenderStats) -> BucketPixels {
+        let tests_before = self.current.take().map_or(self.hider.stats().sample_tests, |c| c.1);
         let t = Instant::now();
-        self.hider.resolve(cfg, &mut self.pixels);
+        self.hider.resolve(&setup.hider, &mut self.pixels);
         stats.ns_filter += t.elapsed().as_nanos() as u64;
         stats.samples += self.hider.stats().sample_tests.saturating_sub(tests_before);
         self.pixels.clone()

@@ -29,7 +29,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
 }
 
 fn manager(dir: &Path) -> Manager {
-    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, prefetch: 1, loader: core_loader() }).unwrap()
+    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, prefetch: 1, early_start_mib: 0, loader: core_loader() }).unwrap()
 }
 
 fn record(m: &mut Manager, priority: i32) -> JobRecord {
@@ -264,4 +264,17 @@ fn proc_stat_cpu_time_is_parsed_after_the_command_name() {
     let line = "1234 (re yes) (x) S 1 2 3 4 5 6 7 8 9 10 150 50 0 0 20 0 1 0 100 0 0";
     assert_eq!(parse_proc_stat_cpu_ms(line, 100), Some(2000));
     assert_eq!(parse_proc_stat_cpu_ms("garbage", 100), None);
+}
+
+#[test]
+fn early_start_room_follows_bucket_size_and_samples() {
+    // 4×4 samples, gaussian 2 (radius 1): a 130×130-pixel sample region per 128² bucket.
+    let mut s = setup(1024, 1024, 128);
+    s.hider.samples_x = 4;
+    s.hider.samples_y = 4;
+    s.hider.filter = Filter { kind: reyes_core::filter::FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 };
+    let per_bucket = 130 * 130 * 16 * SAMPLE_BYTES;
+    assert_eq!(early_per_slot(&s, 64), ((64u64 << 20) / per_bucket) as u32);
+    assert_eq!(early_per_slot(&s, 0), 0, "no budget, no early start");
+    assert_eq!(early_per_slot(&setup(64, 64, 8), 1024), MAX_EARLY_PER_SLOT, "capped");
 }
