@@ -86,7 +86,9 @@ fn bench_hider(c: &mut Criterion) {
 criterion_group!(benches, bench_hider);
 
 /// `HIDER_FIXED_ITERS=n` runs n opaque 4×4 buckets and nothing else, for counting cycles with
-/// `perf stat -e cycles:u` on a loaded machine (wall-clock timings there are unreliable).
+/// `perf stat -e cycles:u` or instructions with callgrind on a loaded machine (wall-clock
+/// timings there are unreliable). `HIDER_FIXED_MODE=resolve` filters one sampled bucket n
+/// times; `transparent` keeps visible-point lists.
 fn main() {
     if let Some(n) = std::env::var("HIDER_FIXED_ITERS").ok().and_then(|v| v.parse::<u32>().ok()) {
         let mode = std::env::var("HIDER_FIXED_MODE").unwrap_or_default();
@@ -94,12 +96,15 @@ fn main() {
         let cfg = config(4, mode == "transparent");
         let mut hider = BucketHider::new();
         let mut out = BucketPixels::default();
+        // "resolve" samples one bucket and filters it n times; otherwise each of the n buckets
+        // is begun, sampled and filtered.
+        hider.begin(&cfg, 0, 0, 16, 16);
+        for g in &grids {
+            hider.sample(&cfg, black_box(g));
+        }
         for _ in 0..n {
-            hider.begin(&cfg, 0, 0, 16, 16);
-            if mode == "begin" {
-                continue;
-            }
             if mode != "resolve" {
+                hider.begin(&cfg, 0, 0, 16, 16);
                 for g in &grids {
                     hider.sample(&cfg, black_box(g));
                 }

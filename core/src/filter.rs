@@ -141,9 +141,11 @@ pub struct FilterTable {
     /// Table steps per pixel of offset.
     scale_x: f32,
     scale_y: f32,
-    /// `TABLE_SIZE + 1` samples of the 1-D factor over `[0, r]`; empty when not separable.
-    tx: Vec<f32>,
-    ty: Vec<f32>,
+    /// Per step `i` of the 1-D factor over `[0, r]` (tabulated at `TABLE_SIZE + 1` points): its
+    /// value at `i` and the difference to `i + 1`, so one look-up serves the interpolation.
+    /// Empty when not separable.
+    tx: Vec<[f32; 2]>,
+    ty: Vec<[f32; 2]>,
 }
 
 impl FilterTable {
@@ -152,10 +154,9 @@ impl FilterTable {
         let xw = filter.xwidth.max(POINT_FILTER_WIDTH);
         let yw = filter.ywidth.max(POINT_FILTER_WIDTH);
         let (rx, ry) = (xw * 0.5, yw * 0.5);
-        let tabulate = |r: f32, w: f32| -> Vec<f32> {
-            (0..=TABLE_SIZE)
-                .filter_map(|i| profile(filter.kind, r * i as f32 / TABLE_SIZE as f32, w))
-                .collect()
+        let tabulate = |r: f32, w: f32| -> Vec<[f32; 2]> {
+            let values: Vec<f32> = (0..=TABLE_SIZE).filter_map(|i| profile(filter.kind, r * i as f32 / TABLE_SIZE as f32, w)).collect();
+            values.windows(2).map(|p| [p[0], p[1] - p[0]]).collect()
         };
         let (tx, ty) = if profile(filter.kind, 0.0, xw).is_some() { (tabulate(rx, xw), tabulate(ry, yw)) } else { (Vec::new(), Vec::new()) };
         FilterTable {
@@ -209,13 +210,14 @@ impl FilterTable {
 }
 
 #[inline]
-fn lerp_table(t: &[f32], u: f32) -> f32 {
+fn lerp_table(t: &[[f32; 2]], u: f32) -> f32 {
     // An i32 cast is one instruction plus a saturation check; usize casts cost more on x86-64.
-    let i = (u as i32).clamp(0, TABLE_SIZE as i32 - 1) as usize;
+    // `u` is never negative here (an absolute offset times a positive scale; NaN casts to 0).
+    let i = (u as i32).min(TABLE_SIZE as i32 - 1).max(0) as usize;
     let f = u - i as f32;
-    match (t.get(i), t.get(i + 1)) {
-        (Some(&a), Some(&b)) => a + f * (b - a),
-        _ => 0.0,
+    match t.get(i) {
+        Some(&[a, d]) => a + f * d,
+        None => 0.0,
     }
 }
 

@@ -15,17 +15,36 @@ pub fn mix64(mut z: u64) -> u64 {
 /// A 64-bit hash of one sample's identity.
 #[inline]
 pub fn sample_hash(px: i64, py: i64, sample: u32, seed: u32) -> u64 {
+    pixel_hash(px, py, sample_salt(sample, seed))
+}
+
+/// The part of [`sample_hash`] that depends only on the sample index and the seed: a bucket
+/// computes it once per sample index instead of once per stratum.
+#[inline]
+pub fn sample_salt(sample: u32, seed: u32) -> u64 {
+    let which = u64::from(sample) | (u64::from(seed) << 32);
+    mix64(which.wrapping_add(0x9e37_79b9_7f4a_7c15))
+}
+
+/// [`sample_hash`] from the sample's [`sample_salt`].
+#[inline]
+fn pixel_hash(px: i64, py: i64, salt: u64) -> u64 {
     // Pixel coordinates are folded to 32 bits each: images are far smaller than 2^32 pixels.
     let pixel = (px as u32 as u64) | ((py as u32 as u64) << 32);
-    let which = u64::from(sample) | (u64::from(seed) << 32);
-    mix64(pixel ^ mix64(which.wrapping_add(0x9e37_79b9_7f4a_7c15)))
+    mix64(pixel ^ salt)
 }
 
 /// Position of a sample inside its stratum, each coordinate in `[0, 1)` (24-bit resolution).
 #[inline]
 pub fn sample_jitter(px: i64, py: i64, sample: u32, seed: u32) -> (f32, f32) {
+    salted_jitter(px, py, sample_salt(sample, seed))
+}
+
+/// [`sample_jitter`] from the sample's [`sample_salt`].
+#[inline]
+pub fn salted_jitter(px: i64, py: i64, salt: u64) -> (f32, f32) {
     const SCALE: f32 = 1.0 / (1u32 << 24) as f32;
-    let h = sample_hash(px, py, sample, seed);
+    let h = pixel_hash(px, py, salt);
     let jx = (h >> 40) as f32 * SCALE;
     let jy = ((h >> 8) & 0x00ff_ffff) as f32 * SCALE;
     (jx, jy)
@@ -44,6 +63,15 @@ mod tests {
         }
         assert_ne!(sample_jitter(1, 2, 3, 4), sample_jitter(2, 1, 3, 4));
         assert_ne!(sample_jitter(1, 2, 3, 4), sample_jitter(1, 2, 3, 5));
+    }
+
+    #[test]
+    fn salted_jitter_is_the_same_function() {
+        for s in 0..70 {
+            for (px, py) in [(0i64, 0i64), (17, -3), (-1, 4000), (1919, 1079)] {
+                assert_eq!(salted_jitter(px, py, sample_salt(s, 12345)), sample_jitter(px, py, s, 12345));
+            }
+        }
     }
 
     /// Chi-square of a 16×16 histogram of jitters over neighbouring pixels and sample indices.

@@ -22,12 +22,12 @@
 mod jitter;
 mod raster;
 
-pub use jitter::{mix64, sample_hash, sample_jitter};
+pub use jitter::{mix64, salted_jitter, sample_hash, sample_jitter, sample_salt};
 
 use crate::filter::{Filter, FilterKind, FilterTable};
 use crate::shaded::{PrimKey, ShadedGrid};
-use glam::Vec3;
-use raster::{Triangle, strata_range};
+use glam::{Vec3, Vec4};
+use raster::{Chunk, Kernel, LANES, Triangle, lane_mask, strata_range};
 use serde::{Deserialize, Serialize};
 
 /// Largest number of strata per pixel along one axis; larger requests are clamped.
@@ -179,8 +179,21 @@ pub struct BucketHider {
     strata_h: usize,
     transparency: bool,
     track_second: bool,
+    /// Jitter on/off and seed of the current bucket (positions are made on first use).
+    jitter: bool,
+    seed: u32,
+    /// The sample buffers of the current bucket are laid out (some grid reached its region).
+    prepared: bool,
+    /// Hits taken in the current bucket: none means every buffer is still in its reset state.
+    bucket_hits: u64,
     /// Per stratum: position relative to the region origin.
     pos: Vec<[f32; 2]>,
+    /// The same positions as separate x and y arrays for the chunked test, followed by
+    /// [`LANES`] NaN entries so that a chunk starting at any stratum can be read whole.
+    xs: Vec<f32>,
+    ys: Vec<f32>,
+    /// [`sample_salt`] per sample index of a pixel.
+    salts: Vec<u64>,
     /// Per stratum: nearest opaque hit.
     z: Vec<f32>,
     tie: Vec<u128>,
@@ -230,31 +243,50 @@ impl BucketHider {
         self.strata_h = self.region_h * self.sy;
         self.transparency = cfg.transparency;
         self.track_second = cfg.depth_filter == DepthFilter::Midpoint;
-        let n = self.strata_w * self.strata_h;
-
-        self.pos.clear();
-        self.pos.reserve(n);
-        let (sxf, syf) = (self.sx as f32, self.sy as f32);
-        for row in 0..self.strata_h {
-            let py = self.oy + (row / self.sy) as i64;
-            let j = row % self.sy;
-            for col in 0..self.strata_w {
-                let px = self.ox + (col / self.sx) as i64;
-                let i = col % self.sx;
-                let (jx, jy) = if cfg.jitter {
-                    sample_jitter(px, py, (j * self.sx + i) as u32, cfg.seed)
-                } else {
-                    (0.5, 0.5)
-                };
-                self.pos.push([
-                    inside_pixel((col as f32 + jx) / sxf, col / self.sx),
-                    inside_pixel((row as f32 + jy) / syf, row / self.sy),
-                ]);
-            }
-        }
+        self.jitter = cfg.jitter;
+        self.seed = cfg.seed;
+        self.prepared = false;
+        self.bucket_hits = 0;
         if self.table.as_ref().map(FilterTable::filter) != Some(&cfg.filter) {
             self.table = Some(FilterTable::new(&cfg.filter));
         }
+        self.points.clear();
+    }
+    /// Lays out the bucket's sample positions and resets its buffers. Called when the first
+    /// grid reaches the sample region: a bucket that no grid reaches (background) skips it,
+    /// and [`BucketHider::resolve`] then writes the empty result directly.
+    fn prepare(&mut self) {
+        self.prepared = true;
+        let n = self.strata_w * self.strata_h;
+        self.pos.clear();
+        self.pos.reserve(n);
+        let (sxf, syf) = (self.sx as f32, self.sy as f32);
+        self.salts.clear();
+        self.salts.extend((0..self.sx * self.sy).map(|s| sample_salt(s as u32, self.seed)));
+        for row in 0..self.strata_h {
+            let (pixel_row, j) = (row / self.sy, row % self.sy);
+            let py = self.oy + pixel_row as i64;
+            let fy = row as f32;
+            for pixel_col in 0..self.region_w {
+                let px = self.ox + pixel_col as i64;
+                for i in 0..self.sx {
+                    let col = pixel_col * self.sx + i;
+                    let salt = self.salts.get(j * self.sx + i).copied();
+                    let (jx, jy) = match salt {
+                        Some(salt) if self.jitter => salted_jitter(px, py, salt),
+                        _ => (0.5, 0.5),
+                    };
+                    self.pos.push([inside_pixel((col as f32 + jx) / sxf, pixel_col), inside_pixel((fy + jy) / syf, pixel_row)]);
+                }
+            }
+        }
+        self.xs.clear();
+        self.ys.clear();
+        self.xs.extend(self.pos.iter().map(|p| p[0]));
+        self.ys.extend(self.pos.iter().map(|p| p[1]));
+        // NaN padding: every edge test fails on it, so a chunk overrunning the region hits nothing.
+        self.xs.extend([f32::NAN; LANES]);
+        self.ys.extend([f32::NAN; LANES]);
         reset(&mut self.z, n, f32::INFINITY);
         reset(&mut self.tie, n, NO_HIT);
         reset(&mut self.rgba, n, [0.0; 4]);
@@ -289,6 +321,9 @@ impl BucketHider {
             if b.max.x < ox || b.min.x > ox + rw || b.max.y < oy || b.min.y > oy + rh {
                 return;
             }
+        }
+        if !self.prepared {
+            self.prepare();
         }
         let (near, far) = (cfg.near, cfg.far);
         let row = nu + 1;
@@ -327,60 +362,45 @@ impl BucketHider {
                 let tris = tris.map(|t| t.unwrap_or(Triangle::EMPTY));
                 self.stats.micropolygons += 1;
                 self.stats.sample_tests += ((rhi - rlo + 1) * (chi - clo + 1)) as u64;
-                let mpoly = Micropolygon { grid, verts, z: p.map(|v| v.z), tie: tie_key(grid.key, mp as u32), tris };
-                if self.transparency {
-                    for r in rlo..=rhi {
-                        let base = r * self.strata_w;
-                        for c in clo..=chi {
-                            self.sample_one(&mpoly, base + c, near, far);
+                let z = p.map(|v| v.z);
+                let mpoly = Micropolygon { grid, verts, tie: tie_key(grid.key, mp as u32), tris, kernel: Kernel::new(&tris, z) };
+                let mut hits = 0u64;
+                let mut chunk = Chunk::default();
+                for r in rlo..=rhi {
+                    let base = r * self.strata_w;
+                    let mut c = clo;
+                    while c <= chi {
+                        let start = base + c;
+                        let lanes = (chi + 1 - c).min(LANES);
+                        c += LANES;
+                        let (Some(xs), Some(ys)) = (self.xs.get(start..).and_then(<[f32]>::first_chunk), self.ys.get(start..).and_then(<[f32]>::first_chunk)) else { continue };
+                        mpoly.kernel.test(xs, ys, near, far, &mut chunk);
+                        let mut mask = chunk.mask & lane_mask(lanes);
+                        hits += u64::from(mask.count_ones());
+                        while mask != 0 {
+                            let lane = mask.trailing_zeros() as usize;
+                            mask &= mask - 1;
+                            let hit = Hit { z: chunk.z[lane], w: [chunk.w1[lane], chunk.w2[lane]], second: chunk.second & (1 << lane) != 0 };
+                            if self.transparency {
+                                self.record_transparent(&mpoly, start + lane, &hit);
+                            } else {
+                                self.record_opaque(&mpoly, start + lane, &hit);
+                            }
                         }
                     }
-                } else {
-                    let mut zb = OpaqueBuffers {
-                        pos: &self.pos,
-                        z: &mut self.z,
-                        tie: &mut self.tie,
-                        rgba: &mut self.rgba,
-                        z2: &mut self.z2,
-                        track_second: self.track_second,
-                    };
-                    let mut hits = 0u64;
-                    for r in rlo..=rhi {
-                        let base = r * self.strata_w;
-                        for idx in base + clo..=base + chi {
-                            hits += u64::from(zb.sample(&mpoly, idx, near, far));
-                        }
-                    }
-                    self.stats.sample_hits += hits;
                 }
+                self.stats.sample_hits += hits;
+                self.bucket_hits += hits;
             }
         }
     }
-    /// Tests one sample against a micropolygon and records the hit (transparent frames; opaque
-    /// ones take [`OpaqueBuffers::sample`]).
+    /// Records a hit of sample `idx` in a transparent frame: a semi-transparent one goes on the
+    /// sample's visible-point list, an opaque one into its z-buffer entry.
     #[inline]
-    fn sample_one(&mut self, mp: &Micropolygon<'_>, idx: usize, near: f32, far: f32) {
-        let [x, y] = self.pos[idx];
-        let (e0, in0) = mp.tris[0].edge_values(x, y);
-        let (e1, in1) = mp.tris[1].edge_values(x, y);
-        // A sample on the diagonal is in exactly one of the two (fill rule); in a bow-tie both
-        // triangles can hold it, and the first wins: one hit per micropolygon either way.
-        let (tri, e) = if in0 {
-            (&mp.tris[0], e0)
-        } else if in1 {
-            (&mp.tris[1], e1)
-        } else {
-            return;
-        };
-        let Some(w) = Triangle::weights(e) else { return };
-        let c = tri.corners.map(|k| k as usize);
-        // Interpolated as offsets from the first corner so that a constant value stays exact.
-        let z0 = mp.z[c[0]];
-        let z = z0 + w[1] * (mp.z[c[1]] - z0) + w[2] * (mp.z[c[2]] - z0);
-        if !(z >= near && z <= far) {
-            return;
-        }
-        self.stats.sample_hits += 1;
+    fn record_transparent(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
+        let z = hit.z;
+        let c = mp.corners(hit.second);
+        let w = [0.0, hit.w[0], hit.w[1]];
         let grid = mp.grid;
         let interp = |attr: &[Vec3]| mp.colour(attr, c, w);
         let opacity = if self.transparency && !grid.oi.is_empty() { Some(interp(&grid.oi).clamp(Vec3::ZERO, Vec3::ONE)) } else { None };
@@ -421,6 +441,23 @@ impl BucketHider {
             }
         }
     }
+    /// Records a hit of sample `idx` in an opaque frame: kept when nearer than the sample's
+    /// current hit (depth, then key); colour is interpolated only then.
+    #[inline(always)]
+    fn record_opaque(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
+        let z = hit.z;
+        let (Some(&cur_z), Some(&cur_tie)) = (self.z.get(idx), self.tie.get(idx)) else { return };
+        if z < cur_z || (z == cur_z && mp.tie < cur_tie) {
+            if self.track_second {
+                self.z2[idx] = cur_z;
+            }
+            self.z[idx] = z;
+            self.tie[idx] = mp.tie;
+            self.rgba[idx] = if mp.grid.matte { [0.0; 4] } else { mp.colour(&mp.grid.ci, mp.corners(hit.second), [0.0, hit.w[0], hit.w[1]]).extend(1.0).to_array() };
+        } else if self.track_second && z < self.z2[idx] {
+            self.z2[idx] = z;
+        }
+    }
     /// Filters the bucket's pixels into `out`.
     ///
     /// Each pixel is Σ weight·sample / Σ weight over the samples within the filter radius of
@@ -440,7 +477,9 @@ impl BucketHider {
         out.rgba.resize(n, [0.0; 4]);
         out.z.clear();
         out.z.resize(n, f32::INFINITY);
-        if n == 0 || self.strata_w == 0 {
+        // Nothing hit (or nothing reached the region): every sample is still empty, and every
+        // path below would give exactly these zeros and infinite depths.
+        if n == 0 || self.strata_w == 0 || !self.prepared || self.bucket_hits == 0 {
             return;
         }
         if self.transparency {
@@ -482,35 +521,68 @@ impl BucketHider {
     /// visited in region order, so every pixel's sum has one fixed order.
     fn filter_separable(&self, samples: &[[f32; 4]], table: &FilterTable, (rx, ry): (f32, f32), sc: &mut Scatter, out: &mut BucketPixels) {
         let (w, h) = (out.width as usize, out.height as usize);
-        reset(&mut sc.acc, w * h, [0.0; 4]);
-        reset(&mut sc.wsum, w * h, 0.0);
-        reset(&mut sc.wabs, w * h, 0.0);
+        reset(&mut sc.acc, w * h, PixelSum::default());
+        if w == 0 || h == 0 {
+            return;
+        }
         let (mx, my) = (self.margin_x as f32, self.margin_y as f32);
         // Bucket pixel column `i` (0-based) has its centre at local x = mx + i + 0.5.
-        // Columns (or rows) `lo..=hi` whose centre lies within `r` of `v`; casts stand in for
-        // floor and ceil (which are libm calls on baseline x86-64).
-        let reach = |v: f32, r: f32, m: f32, n: usize| -> Option<(usize, usize)> {
+        // Columns (or rows) `lo..=hi` whose centre lies within `r` of `v`; i32 casts stand in
+        // for floor and ceil (libm calls on baseline x86-64; usize casts cost several
+        // instructions more), taken only below `n`: anything at or past it gives `hi = n - 1`,
+        // or (for `lo`) an empty range.
+        #[inline(always)]
+        fn reach(v: f32, r: f32, m: f32, n: usize) -> Option<(usize, usize)> {
             let (a, b) = (v - r - 0.5 - m, v + r - 0.5 - m);
-            if b.is_nan() || b < 0.0 || n == 0 {
+            let nf = n as f32;
+            if !(b >= 0.0) || a >= nf {
                 return None;
             }
-            let hi = (b as usize).min(n - 1);
+            let hi = if b < nf { (b as i32 as usize).min(n - 1) } else { n - 1 };
             let lo = if a <= 0.0 {
                 0
             } else {
-                let t = a as usize;
-                if (t as f32) < a { t + 1 } else { t }
+                let t = a as i32;
+                (if (t as f32) < a { t + 1 } else { t }) as usize
             };
             (lo <= hi).then_some((lo, hi))
-        };
-        for r in 0..self.strata_h {
-            let row_pos = &self.pos[r * self.strata_w..(r + 1) * self.strata_w];
-            let row_smp = &samples[r * self.strata_w..(r + 1) * self.strata_w];
+        }
+        let mut wx_small = [0.0f32; MAX_REACH];
+        for (row_pos, row_smp) in self.pos.chunks_exact(self.strata_w).zip(samples.chunks_exact(self.strata_w)) {
             for (&[x, y], s) in row_pos.iter().zip(row_smp) {
                 let (Some((ylo, yhi)), Some((xlo, xhi))) = (reach(y, ry, my, h), reach(x, rx, mx, w)) else { continue };
+                // An empty sample adds exactly nothing to a colour sum (which starts at +0 and so
+                // never becomes -0): only its weights count.
+                let colour = Vec4::from_array(*s);
+                let empty = colour.cmpeq(Vec4::ZERO).all();
+                let add = |p: &mut PixelSum, wt: f32| {
+                    if !empty {
+                        p.colour += colour * wt;
+                    }
+                    p.wsum += wt;
+                    p.wabs += wt.abs();
+                };
+                if xhi == xlo + 1 && yhi == ylo + 1 {
+                    // The common case (a 2-pixel-wide filter away from the bucket's edges): two
+                    // columns by two rows, the same updates as the general loop below without its
+                    // bookkeeping.
+                    let wx = [table.weight_x(x - (mx + xlo as f32 + 0.5)), table.weight_x(x - (mx + (xlo + 1) as f32 + 0.5))];
+                    let wy = [table.weight_y(y - (my + ylo as f32 + 0.5)), table.weight_y(y - (my + (ylo + 1) as f32 + 0.5))];
+                    let base = ylo * w + xlo;
+                    let Some(px) = sc.acc.get_mut(base..base + w + 2) else { continue };
+                    for (row, wy) in [0, w].into_iter().zip(wy) {
+                        if wy == 0.0 {
+                            continue;
+                        }
+                        if let Some([p0, p1]) = px.get_mut(row..row + 2).and_then(|p| p.first_chunk_mut()) {
+                            add(p0, wx[0] * wy);
+                            add(p1, wx[1] * wy);
+                        }
+                    }
+                    continue;
+                }
                 let cols = xhi - xlo + 1;
-                let mut wx_small = [0.0f32; 8];
-                let wx: &mut [f32] = if cols <= wx_small.len() {
+                let wx: &mut [f32] = if cols <= MAX_REACH {
                     &mut wx_small[..cols]
                 } else {
                     sc.wx.resize(cols, 0.0);
@@ -525,23 +597,19 @@ impl BucketHider {
                         continue;
                     }
                     let base = j * w + xlo;
-                    for (((acc, ws), wa), &wx) in sc.acc[base..].iter_mut().zip(&mut sc.wsum[base..]).zip(&mut sc.wabs[base..]).zip(wx.iter()) {
-                        let wt = wx * wy;
-                        for k in 0..4 {
-                            acc[k] += wt * s[k];
-                        }
-                        *ws += wt;
-                        *wa += wt.abs();
+                    let Some(px) = sc.acc.get_mut(base..base + cols) else { continue };
+                    for (p, &wx) in px.iter_mut().zip(wx.iter()) {
+                        add(p, wx * wy);
                     }
                 }
             }
         }
-        for o in 0..w * h {
-            let wsum = sc.wsum[o];
-            out.rgba[o] = if wsum.is_nan() || wsum <= 1e-12 || wsum < NEGATIVE_LOBE_GUARD * sc.wabs[o] {
+        for (o, p) in sc.acc.iter().enumerate() {
+            let wsum = p.wsum;
+            out.rgba[o] = if wsum.is_nan() || wsum <= 1e-12 || wsum < NEGATIVE_LOBE_GUARD * p.wabs {
                 self.own_mean(samples, self.margin_x + o % w, self.margin_y + o / w)
             } else {
-                sc.acc[o].map(|a| a / wsum)
+                (p.colour / wsum).to_array()
             };
         }
     }
@@ -721,13 +789,14 @@ impl BucketHider {
     pub fn heap_bytes(&self) -> usize {
         use std::mem::size_of;
         self.pos.capacity() * size_of::<[f32; 2]>()
+            + (self.xs.capacity() + self.ys.capacity()) * size_of::<f32>()
             + self.z.capacity() * size_of::<f32>()
             + self.tie.capacity() * size_of::<u128>()
             + self.rgba.capacity() * size_of::<[f32; 4]>()
             + self.z2.capacity() * size_of::<f32>()
             + self.composite.capacity() * size_of::<[f32; 4]>()
-            + self.scatter.acc.capacity() * size_of::<[f32; 4]>()
-            + (self.scatter.wsum.capacity() + self.scatter.wx.capacity()) * size_of::<f32>()
+            + self.scatter.acc.capacity() * size_of::<PixelSum>()
+            + self.scatter.wx.capacity() * size_of::<f32>()
             + self.visible_list_bytes()
     }
     /// Heap bytes held for visible-point lists: zero unless a transparent frame was sampled.
@@ -737,73 +806,49 @@ impl BucketHider {
     }
 }
 
-/// The z-buffer of an opaque frame, borrowed field by field so that the hot loop keeps the
-/// slices in registers instead of reloading them through `self` after every store.
-struct OpaqueBuffers<'a> {
-    pos: &'a [[f32; 2]],
-    z: &'a mut [f32],
-    tie: &'a mut [u128],
-    rgba: &'a mut [[f32; 4]],
-    z2: &'a mut [f32],
-    track_second: bool,
-}
-
-impl OpaqueBuffers<'_> {
-    /// Tests sample `idx` against `mp`; true on a hit within near/far (kept or not).
-    #[inline(always)]
-    fn sample(&mut self, mp: &Micropolygon<'_>, idx: usize, near: f32, far: f32) -> bool {
-        let Some(&[x, y]) = self.pos.get(idx) else { return false };
-        let (e0, in0) = mp.tris[0].edge_values(x, y);
-        let (e1, in1) = mp.tris[1].edge_values(x, y);
-        let (tri, e) = if in0 {
-            (&mp.tris[0], e0)
-        } else if in1 {
-            (&mp.tris[1], e1)
-        } else {
-            return false;
-        };
-        let Some(w) = Triangle::weights(e) else { return false };
-        let c = tri.corners.map(|k| k as usize);
-        let z0 = mp.z[c[0]];
-        let z = z0 + w[1] * (mp.z[c[1]] - z0) + w[2] * (mp.z[c[2]] - z0);
-        if !(z >= near && z <= far) {
-            return false;
-        }
-        let (cur_z, cur_tie) = (self.z[idx], self.tie[idx]);
-        if z < cur_z || (z == cur_z && mp.tie < cur_tie) {
-            if self.track_second {
-                self.z2[idx] = cur_z;
-            }
-            self.z[idx] = z;
-            self.tie[idx] = mp.tie;
-            self.rgba[idx] = if mp.grid.matte { [0.0; 4] } else { mp.colour(&mp.grid.ci, c, w).extend(1.0).to_array() };
-        } else if self.track_second && z < self.z2[idx] {
-            self.z2[idx] = z;
-        }
-        true
-    }
-}
-
 /// Per-pixel accumulators of the scattered (separable) filter.
 #[derive(Debug, Default)]
 struct Scatter {
-    acc: Vec<[f32; 4]>,
-    wsum: Vec<f32>,
-    /// Σ|w| per pixel: with few samples, a filter's negative lobes can cancel nearly all of its
-    /// weight, and dividing by the tiny remainder would blow a pixel up.
-    wabs: Vec<f32>,
-    /// The current sample's x weights for the columns it reaches.
+    acc: Vec<PixelSum>,
+    /// x weights of a sample reaching more columns than fit on the stack (huge filters).
     wx: Vec<f32>,
 }
+
+/// One pixel's filter sums, kept together so that a sample's update touches one place.
+#[derive(Clone, Copy, Debug, Default)]
+struct PixelSum {
+    /// Σ w·sample (premultiplied RGBA).
+    colour: Vec4,
+    /// Σ w.
+    wsum: f32,
+    /// Σ |w|: with few samples, a filter's negative lobes can cancel nearly all of its weight,
+    /// and dividing by the tiny remainder would blow a pixel up.
+    wabs: f32,
+}
+
+/// Pixel columns one sample's x weights can cover on the stack: a filter radius up to
+/// [`MAX_MARGIN`] + 1/2 (the widest margin) reaches at most this many pixel centres; wider
+/// filters use [`Scatter::wx`].
+const MAX_REACH: usize = 2 * MAX_MARGIN as usize + 2;
 
 /// One micropolygon's per-sample inputs, set up once.
 struct Micropolygon<'a> {
     grid: &'a ShadedGrid,
     /// Grid vertex indices of corners (iu,iv), (iu+1,iv), (iu+1,iv+1), (iu,iv+1).
     verts: [usize; 4],
-    z: [f32; 4],
     tie: u128,
     tris: [Triangle; 2],
+    /// The triangles flattened for the chunked sample test.
+    kernel: Kernel,
+}
+
+/// One sample's hit on a micropolygon, from [`Kernel::test`].
+struct Hit {
+    z: f32,
+    /// Barycentric weights of the triangle's second and third corners.
+    w: [f32; 2],
+    /// The hit is in the micropolygon's second triangle.
+    second: bool,
 }
 
 /// Keeps a sample coordinate strictly inside its pixel `[p, p+1)`: rounding `(k + j) / s` can
@@ -815,6 +860,11 @@ fn inside_pixel(v: f32, pixel: usize) -> f32 {
 }
 
 impl Micropolygon<'_> {
+    /// Corner indices (into `verts`) of the first or second triangle.
+    #[inline(always)]
+    fn corners(&self, second: bool) -> [usize; 3] {
+        self.tris[usize::from(second)].corners.map(usize::from)
+    }
     /// A vertex attribute at barycentric `w` over corners `c` (smooth), or at the first corner.
     #[inline(always)]
     fn colour(&self, attr: &[Vec3], c: [usize; 3], w: [f32; 3]) -> Vec3 {
