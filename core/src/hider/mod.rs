@@ -326,6 +326,7 @@ impl BucketHider {
             self.prepare();
         }
         let (near, far) = (cfg.near, cfg.far);
+        let (sxf, syf) = (self.sx as f32, self.sy as f32);
         let row = nu + 1;
         for iv in 0..nv {
             for iu in 0..nu {
@@ -336,25 +337,29 @@ impl BucketHider {
                 let k0 = iv * row + iu;
                 let verts = [k0, k0 + 1, k0 + row + 1, k0 + row];
                 let p = verts.map(|k| grid.pos[k]);
-                if !p.iter().all(|v| v.is_finite()) {
+                // Without short-circuits: one branch instead of twelve.
+                if !p.iter().fold(true, |ok, v| ok & v.x.is_finite() & v.y.is_finite() & v.z.is_finite()) {
                     continue;
                 }
                 let quad = p.map(|v| [v.x - ox, v.y - oy]);
                 let (mut minx, mut maxx, mut miny, mut maxy) = (quad[0][0], quad[0][0], quad[0][1], quad[0][1]);
                 let (mut minz, mut maxz) = (p[0].z, p[0].z);
+                // Plain comparisons: every value is finite here, so f32::min's NaN handling is
+                // not needed.
                 for k in 1..4 {
-                    minx = minx.min(quad[k][0]);
-                    maxx = maxx.max(quad[k][0]);
-                    miny = miny.min(quad[k][1]);
-                    maxy = maxy.max(quad[k][1]);
-                    minz = minz.min(p[k].z);
-                    maxz = maxz.max(p[k].z);
+                    let (x, y, z) = (quad[k][0], quad[k][1], p[k].z);
+                    minx = if x < minx { x } else { minx };
+                    maxx = if x > maxx { x } else { maxx };
+                    miny = if y < miny { y } else { miny };
+                    maxy = if y > maxy { y } else { maxy };
+                    minz = if z < minz { z } else { minz };
+                    maxz = if z > maxz { z } else { maxz };
                 }
                 if maxx < 0.0 || minx > rw || maxy < 0.0 || miny > rh || maxz < near || minz > far {
                     continue;
                 }
-                let Some((clo, chi)) = strata_range(minx, maxx, self.sx as f32, self.strata_w) else { continue };
-                let Some((rlo, rhi)) = strata_range(miny, maxy, self.sy as f32, self.strata_h) else { continue };
+                let Some((clo, chi)) = strata_range(minx, maxx, sxf, self.strata_w) else { continue };
+                let Some((rlo, rhi)) = strata_range(miny, maxy, syf, self.strata_h) else { continue };
                 let tris = [Triangle::new(&quad, [0, 1, 2]), Triangle::new(&quad, [0, 2, 3])];
                 if tris[0].is_none() && tris[1].is_none() {
                     continue;
@@ -532,9 +537,8 @@ impl BucketHider {
         // instructions more), taken only below `n`: anything at or past it gives `hi = n - 1`,
         // or (for `lo`) an empty range.
         #[inline(always)]
-        fn reach(v: f32, r: f32, m: f32, n: usize) -> Option<(usize, usize)> {
+        fn reach(v: f32, r: f32, m: f32, (n, nf): (usize, f32)) -> Option<(usize, usize)> {
             let (a, b) = (v - r - 0.5 - m, v + r - 0.5 - m);
-            let nf = n as f32;
             if !(b >= 0.0) || a >= nf {
                 return None;
             }
@@ -547,10 +551,12 @@ impl BucketHider {
             };
             (lo <= hi).then_some((lo, hi))
         }
+        // (Converted once: a usize to f32 conversion takes several instructions.)
+        let (wn, hn) = ((w, w as f32), (h, h as f32));
         let mut wx_small = [0.0f32; MAX_REACH];
         for (row_pos, row_smp) in self.pos.chunks_exact(self.strata_w).zip(samples.chunks_exact(self.strata_w)) {
             for (&[x, y], s) in row_pos.iter().zip(row_smp) {
-                let (Some((ylo, yhi)), Some((xlo, xhi))) = (reach(y, ry, my, h), reach(x, rx, mx, w)) else { continue };
+                let (Some((ylo, yhi)), Some((xlo, xhi))) = (reach(y, ry, my, hn), reach(x, rx, mx, wn)) else { continue };
                 // An empty sample adds exactly nothing to a colour sum (which starts at +0 and so
                 // never becomes -0): only its weights count.
                 let colour = Vec4::from_array(*s);
