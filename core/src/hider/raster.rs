@@ -20,7 +20,9 @@ pub(crate) struct Edge {
 impl Edge {
     #[inline]
     pub(crate) fn new(a: [f32; 2], b: [f32; 2]) -> Edge {
-        let forward = (a[0], a[1]) < (b[0], b[1]);
+        // Lexicographic order, spelled out: the tuple comparison goes through partial_cmp and
+        // costs several branches more (same result for every input, NaN included).
+        let forward = a[0] < b[0] || (a[0] == b[0] && a[1] < b[1]);
         let (p, q) = if forward { (a, b) } else { (b, a) };
         let (mut dx, mut dy) = (q[0] - p[0], q[1] - p[1]);
         if !forward {
