@@ -45,8 +45,10 @@ pub fn sample_jitter(px: i64, py: i64, sample: u32, seed: u32) -> (f32, f32) {
 pub fn salted_jitter(px: i64, py: i64, salt: u64) -> (f32, f32) {
     const SCALE: f32 = 1.0 / (1u32 << 24) as f32;
     let h = pixel_hash(px, py, salt);
-    let jx = (h >> 40) as f32 * SCALE;
-    let jy = ((h >> 8) & 0x00ff_ffff) as f32 * SCALE;
+    // 24-bit values: converting them as u32 gives the same floats as from u64, in one
+    // instruction instead of x86-64's unsigned 64-bit sequence.
+    let jx = ((h >> 40) as u32) as f32 * SCALE;
+    let jy = (((h >> 8) & 0x00ff_ffff) as u32) as f32 * SCALE;
     (jx, jy)
 }
 

@@ -266,7 +266,7 @@ impl BucketHider {
         for row in 0..self.strata_h {
             let (pixel_row, j) = (row / self.sy, row % self.sy);
             let py = self.oy + pixel_row as i64;
-            let fy = row as f32;
+            let fy = row as u32 as f32;
             for pixel_col in 0..self.region_w {
                 let px = self.ox + pixel_col as i64;
                 for i in 0..self.sx {
@@ -276,7 +276,7 @@ impl BucketHider {
                         Some(salt) if self.jitter => salted_jitter(px, py, salt),
                         _ => (0.5, 0.5),
                     };
-                    self.pos.push([inside_pixel((col as f32 + jx) / sxf, pixel_col), inside_pixel((fy + jy) / syf, pixel_row)]);
+                    self.pos.push([inside_pixel((col as u32 as f32 + jx) / sxf, pixel_col), inside_pixel((fy + jy) / syf, pixel_row)]);
                 }
             }
         }
@@ -861,7 +861,8 @@ struct Hit {
 /// land exactly on `p + 1`, which would make a pixel-aligned edge cover 15 of 16 samples.
 #[inline]
 fn inside_pixel(v: f32, pixel: usize) -> f32 {
-    let end = (pixel + 1) as f32;
+    // (Region sizes fit in u32, whose conversion to f32 is cheaper than usize's.)
+    let end = (pixel + 1) as u32 as f32;
     if v >= end { end.next_down() } else { v }
 }
 
