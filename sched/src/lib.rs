@@ -341,7 +341,6 @@ impl<J> Scheduler<J> {
             let k = self.idx(dest);
             self.inbox[k].push(item);
             if let BucketState::Leased(l) = self.state[k]
-                && grown.last() != Some(&l)
                 && !grown.contains(&l)
             {
                 grown.push(l);

@@ -20,7 +20,7 @@ use connect::{MasterAddress, TokenInterceptor};
 use reyes_core::render::{BucketRenderer, BucketSink, FrameSetup, RenderStats, WorkItem};
 use reyes_proto::v1 as pb;
 use reyes_sched::BucketId;
-use std::collections::{HashMap, VecDeque};
+use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::time::{Duration, Instant};
@@ -371,7 +371,6 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
     let (render_tx, mut render_rx) = mpsc::channel::<FromRender>(64);
     let mut setups: HashMap<u64, Arc<FrameSetup>> = HashMap::new();
     let mut held: HashMap<Key, Held> = HashMap::new();
-    let mut ready: VecDeque<Key> = VecDeque::new();
     let mut renderers: Vec<BucketRenderer> = Vec::new();
     let mut running = 0u32;
     let mut draining = false;
@@ -382,20 +381,11 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
 
     let urgent = Arc::new(AtomicBool::new(false));
     loop {
-        // Early parts running now yield to parked buckets that can finish.
-        urgent.store(held.values().any(Held::urgent), Ordering::Relaxed);
-        // Start every runnable bucket a slot is free for: the master's order for whole buckets,
-        // then parked buckets to finish, whole buckets and early parts, oldest lease first.
+        // Start every runnable bucket a slot is free for: parked buckets to finish, then whole
+        // buckets, then early parts, each oldest lease first (the master's order).
         while running < threads {
-            let key = match ready.pop_front() {
-                Some(k) => k,
-                None => match held.iter().filter_map(|(k, h)| h.next_step().map(|s| (s, *k))).min() {
-                    Some((_, k)) => k,
-                    None => break,
-                },
-            };
-            let Some(h) = held.get_mut(&key) else { continue };
-            let Some(step) = h.next_step() else { continue };
+            let Some((step, key)) = held.iter().filter_map(|(k, h)| h.next_step().map(|s| (s, *k))).min() else { break };
+            let Some(h) = held.get_mut(&key) else { break };
             // Every BUCKET follows its INIT, so this cannot fail; stop rather than spin if it does.
             let Some(setup) = setups.get(&h.task).cloned() else { break };
             h.running = true;
@@ -422,6 +412,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
             let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN };
             tokio::task::spawn_blocking(move || render(job));
         }
+        // Early parts running now yield to parked buckets that can finish but found no slot.
         urgent.store(held.values().any(Held::urgent), Ordering::Relaxed);
         if draining && held.is_empty() && running == 0 {
             tracing::info!("drained; leaving");
@@ -473,22 +464,19 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                         if let Some(h) = held.get_mut(&(l.task, l.lease)) {
                             h.eob = true;
                             h.last |= !e.more;
-                            if h.last && h.parked.is_none() && !h.running {
-                                ready.push_back((l.task, l.lease));
-                            }
                         }
                     }
                     Msg::Cancel(c) => {
                         tracing::info!(job = %c.job_id, "job cancelled: dropping its buckets");
                         let keys: Vec<Key> = held.keys().filter(|k| k.0 == c.task).copied().collect();
                         for k in keys {
-                            drop_lease(&mut held, &mut ready, k, draining, &send).await?;
+                            drop_lease(&mut held, k, draining, &send).await?;
                         }
                         setups.remove(&c.task);
                     }
                     Msg::Revoke(r) => {
                         let l = r.lease.unwrap_or_default();
-                        drop_lease(&mut held, &mut ready, (l.task, l.lease), draining, &send).await?;
+                        drop_lease(&mut held, (l.task, l.lease), draining, &send).await?;
                     }
                 }
             }
@@ -501,9 +489,6 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                             h.running = false;
                             h.parked = Some((renderer, stats));
                             h.items.extend(rest);
-                            if h.last {
-                                ready.push_back(key);
-                            }
                         }
                         _ => {
                             // Dropped while its early part ran: the credit comes back now.
@@ -524,7 +509,6 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                         return Err(WorkerError::SimulatedCrash);
                     }
                     let was_held = held.remove(&key).is_some();
-                    ready.retain(|k| *k != key);
                     if let Some(r) = result.filter(|_| was_held) {
                         send(Msg2::Result(r)).await?;
                     }
@@ -549,7 +533,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
 use pb::worker_message::Msg as Msg2;
 
 /// Drops a lease the master took back; a running bucket finishes but its output is discarded.
-async fn drop_lease<F, Fut>(held: &mut HashMap<Key, Held>, ready: &mut VecDeque<Key>, key: Key, draining: bool, send: &F) -> Result<(), WorkerError>
+async fn drop_lease<F, Fut>(held: &mut HashMap<Key, Held>, key: Key, draining: bool, send: &F) -> Result<(), WorkerError>
 where
     F: Fn(Msg2) -> Fut,
     Fut: Future<Output = Result<(), WorkerError>>,
@@ -562,7 +546,6 @@ where
         return Ok(());
     }
     held.remove(&key);
-    ready.retain(|k| *k != key);
     if !draining {
         send(Msg2::AskBucket(pb::AskBucket {})).await?;
     }

@@ -158,6 +158,11 @@ impl VisPoint {
 /// the plain mean of its own samples instead.
 const NEGATIVE_LOBE_GUARD: f32 = 0.25;
 
+/// Bytes of per-sample state a bucket holds in an opaque frame: the position (as a pair and again
+/// in the split x and y arrays), the nearest depth, its tie key and the colour. For memory budgets
+/// such as the farm's early start; kept beside the fields it counts.
+pub const BYTES_PER_SAMPLE: usize = size_of::<[f32; 2]>() + 2 * size_of::<f32>() + size_of::<f32>() + size_of::<u128>() + size_of::<[f32; 4]>();
+
 /// Reusable per-bucket sampling state.
 #[derive(Debug, Default)]
 pub struct BucketHider {

@@ -296,11 +296,6 @@ impl BucketRenderer {
         self.hider.begin(&setup.hider, x0, y0, x1, y1);
     }
 
-    /// The bucket begun and not yet finished, if any.
-    pub fn current_bucket(&self) -> Option<BucketId> {
-        self.current.map(|c| c.0)
-    }
-
     /// Splits, dices, shades and samples one part of the current bucket's work, forwarding what
     /// spills right or down to `sink`. Without a begun bucket there is nothing to add to and the
     /// work is ignored.
