@@ -273,8 +273,10 @@ fn early_start_room_follows_bucket_size_and_samples() {
     s.hider.samples_x = 4;
     s.hider.samples_y = 4;
     s.hider.filter = Filter { kind: reyes_core::filter::FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 };
-    let per_bucket = 130 * 130 * 16 * SAMPLE_BYTES;
-    assert_eq!(early_per_slot(&s, 64), ((64u64 << 20) / per_bucket) as u32);
+    // 130² × 16 samples × 52 bytes = 14.06 MB a bucket: four fit 64 MiB, not five.
+    assert_eq!(SAMPLE_BYTES, 52, "the hider's per-sample state changed: re-check the budgets in docs/scaling.md");
+    assert_eq!(early_per_slot(&s, 64), 4);
+    assert_eq!(early_per_slot(&s, 13), 0, "less than one bucket's samples: no early start");
     assert_eq!(early_per_slot(&s, 0), 0, "no budget, no early start");
     assert_eq!(early_per_slot(&setup(64, 64, 8), 1024), MAX_EARLY_PER_SLOT, "capped");
 }
