@@ -104,7 +104,9 @@ pub fn referenced_files(scene: &Path) -> Result<(Vec<PathBuf>, Vec<String>), rib
     let root = opts.root.canonicalize().map_err(|source| rib::ParseError::Io { path: opts.root.clone(), source })?;
     let opts = ParseOptions { root: root.clone(), ..opts };
     let mut refs = References { root, files: Vec::new(), seen: BTreeSet::new(), delayed: Vec::new(), problems: Vec::new() };
-    refs.add(scene);
+    // The scene may be given relative to the working directory, not to its own folder.
+    let scene_abs = scene.canonicalize().map_err(|source| rib::ParseError::Io { path: scene.to_path_buf(), source })?;
+    refs.add(&scene_abs);
     rib::parse_file(scene, &opts, &mut refs)?;
     let mut read = BTreeSet::new();
     while let Some(name) = refs.delayed.pop() {
@@ -148,6 +150,23 @@ mod tests {
         assert_eq!(problems.len(), 2, "{problems:?}");
         assert!(problems.iter().any(|p| p.contains("../x.rib")), "{problems:?}");
         assert!(problems.iter().any(|p| p.contains("missing.rib") && p.contains("main.rib:")), "located: {problems:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_scene_given_relative_to_the_working_directory_is_listed_first() {
+        let dir = std::env::temp_dir().join(format!("reyes-scan-rel-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("main.rib"), "WorldBegin\nReadArchive \"a.rib\"\nWorldEnd\n").unwrap();
+        std::fs::write(dir.join("a.rib"), "Sphere 1 -1 1 360\n").unwrap();
+        // The same folder, reached from the working directory by a relative path.
+        let cwd = std::env::current_dir().unwrap();
+        let up = "../".repeat(cwd.components().count() - 1);
+        let relative = PathBuf::from(up).join(dir.strip_prefix("/").unwrap()).join("main.rib");
+        assert!(relative.is_relative());
+        let (files, problems) = referenced_files(&relative).unwrap();
+        let names: Vec<String> = files.iter().map(|p| p.to_string_lossy().into_owned()).collect();
+        assert_eq!(names, vec!["main.rib", "a.rib"], "{problems:?}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
