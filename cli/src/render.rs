@@ -4,6 +4,7 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use reyes_core::render::frame::Keep;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::render::{BucketId, RenderStats};
 use reyes_core::rib::Severity;
@@ -156,7 +157,7 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
             }
         };
         let t = Instant::now();
-        let opts = LocalOptions { threads: args.threads, shuffle_seed: args.shuffle_buckets, only_bucket };
+        let opts = LocalOptions { threads: args.threads, shuffle_seed: args.shuffle_buckets, only_bucket, keep: Keep::Displays };
         let result = render_frame(&setup, frame.prims, &opts, &progress).map_err(|e| anyhow::anyhow!("frame {}: {e}", setup.frame))?;
         if let Some(pb) = &bar {
             pb.finish_and_clear();

@@ -52,6 +52,9 @@ pub struct SweepArgs {
     /// Jitter settings: on, off.
     #[arg(long, value_delimiter = ',', value_parser = parse_on_off)]
     pub jitter: Vec<bool>,
+    /// Crack-prevention methods: stitch (grid edges snapped to shared polylines), none.
+    #[arg(long, value_delimiter = ',', value_parser = parse_crack_prevention)]
+    pub crack_prevention: Vec<bool>,
     /// Worker threads per render (default: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -92,6 +95,20 @@ fn parse_on_off(s: &str) -> Result<bool, String> {
         "off" | "false" | "0" => Ok(false),
         other => Err(format!("jitter must be on or off, not {other:?}")),
     }
+}
+
+/// `stitch` or `none`, as `Option "reyes" "crackprevention"` takes them.
+fn parse_crack_prevention(s: &str) -> Result<bool, String> {
+    match s {
+        "stitch" => Ok(true),
+        "none" => Ok(false),
+        other => Err(format!("crack prevention must be stitch or none, not {other:?}")),
+    }
+}
+
+/// The name of a crack-prevention setting.
+pub fn crack_prevention_name(stitch: bool) -> &'static str {
+    if stitch { "stitch" } else { "none" }
 }
 
 /// The RIB name of a filter kind.
@@ -143,6 +160,8 @@ pub struct Knobs {
     pub grid_size: u32,
     /// Bucket edge in pixels.
     pub bucket_size: u32,
+    /// Crack prevention by edge stitching.
+    pub stitch_edges: bool,
 }
 
 impl Knobs {
@@ -156,6 +175,7 @@ impl Knobs {
             eye_splits: setup.limits.eye_splits,
             grid_size: setup.limits.grid_size,
             bucket_size: setup.bucket_size,
+            stitch_edges: setup.limits.stitch_edges,
         }
     }
 
@@ -171,8 +191,10 @@ impl Knobs {
     }
 
     /// A canonical identity: two settings with the same key render the same image. It has no
-    /// commas, so it is a plain CSV field.
+    /// commas, so it is a plain CSV field. Stitching, the default, adds nothing, so keys written
+    /// before the knob existed still match.
     pub fn key(&self) -> String {
+        let cracks = if self.stitch_edges { "" } else { " cracks=none" };
         format!(
             "sr={} ps={}x{} filter={} jitter={} eyesplits={} grid={} bucket={}",
             self.shading_rate_label(),
@@ -183,7 +205,7 @@ impl Knobs {
             self.eye_splits,
             self.grid_size,
             self.bucket_size
-        )
+        ) + cracks
     }
 
     /// The scene overrides that produce these knobs.
@@ -197,6 +219,7 @@ impl Knobs {
             jitter: Some(self.jitter),
             eye_splits: Some(self.eye_splits),
             grid_size: Some(self.grid_size),
+            stitch_edges: Some(self.stitch_edges),
             ..Default::default()
         }
     }
@@ -272,6 +295,9 @@ pub fn plan(baseline: &Knobs, args: &SweepArgs) -> Result<Plan> {
     for &j in &args.jitter {
         p.push("jitter", Knobs { jitter: j, ..baseline.clone() });
     }
+    for &c in &args.crack_prevention {
+        p.push("crack_prevention", Knobs { stitch_edges: c, ..baseline.clone() });
+    }
     for &sr in &args.shading_rate {
         for &ps in &args.pixel_samples {
             p.push(GRID_SERIES, Knobs { shading_rate: Some(sr), samples: (ps, ps), ..baseline.clone() });
@@ -290,11 +316,13 @@ pub fn reference_knobs(baseline: &Knobs) -> Knobs {
     }
 }
 
-/// The CSV columns of earlier versions (before the farm columns), still read for resuming.
+/// The CSV columns of earlier versions, still read for resuming: before the farm columns, and
+/// before the crack-prevention column (those rows were stitched).
 const CSV_COLUMNS_V1: usize = 22;
+const CSV_COLUMNS_V2: usize = 31;
 
 /// The CSV columns, in order.
-pub const CSV_COLUMNS: [&str; 31] = [
+pub const CSV_COLUMNS: [&str; 32] = [
     "key",
     "series",
     "shading_rate",
@@ -326,6 +354,7 @@ pub const CSV_COLUMNS: [&str; 31] = [
     "prims_bytes",
     "buckets_done",
     "buckets_reissued",
+    "crack_prevention",
 ];
 
 /// One measured setting: a row of `sweep.csv`.
@@ -347,6 +376,8 @@ pub struct Row {
     pub thumbnail: String,
     /// Where it was rendered: `local`, or `farm` with the job's statistics.
     pub farm: Option<farm::FarmStats>,
+    /// Crack-prevention method (`stitch`, `none`).
+    pub crack_prevention: String,
 }
 
 impl Row {
@@ -370,6 +401,7 @@ impl Row {
             m,
             thumbnail,
             farm,
+            crack_prevention: crack_prevention_name(k.stitch_edges).to_string(),
         }
     }
 
@@ -402,13 +434,14 @@ impl Row {
         fields.extend(
             [f.workers, f.junk_bytes, f.junk_prims, f.junk_grids, f.prims_sent, f.prims_bytes, f.buckets_done, f.buckets_reissued].map(|v| v.to_string()),
         );
+        fields.push(self.crack_prevention.clone());
         fields.join(",")
     }
 
     /// Parses a CSV line written by [`Row::to_csv`].
     pub fn from_csv(line: &str) -> Result<Self> {
         let f: Vec<&str> = line.split(',').collect();
-        if f.len() != CSV_COLUMNS.len() && f.len() != CSV_COLUMNS_V1 {
+        if ![CSV_COLUMNS.len(), CSV_COLUMNS_V2, CSV_COLUMNS_V1].contains(&f.len()) {
             bail!("{} fields, expected {}", f.len(), CSV_COLUMNS.len());
         }
         let num = |i: usize| -> Result<f64> { f[i].parse::<f64>().with_context(|| format!("column {}: {:?}", CSV_COLUMNS[i], f[i])) };
@@ -443,6 +476,11 @@ impl Row {
                 }),
                 Some(other) => bail!("column runner: {other:?} (expected local or farm)"),
             },
+            crack_prevention: match f.get(31).copied() {
+                None | Some("stitch") => "stitch".to_string(),
+                Some("none") => "none".to_string(),
+                Some(other) => bail!("column crack_prevention: {other:?} (expected stitch or none)"),
+            },
         })
     }
 }
@@ -459,7 +497,7 @@ pub fn read_csv(path: &Path) -> Result<Vec<Row>> {
     let old_format = match lines.next() {
         None => return Ok(Vec::new()),
         Some(h) if h == CSV_COLUMNS.join(",") => false,
-        Some(h) if h == CSV_COLUMNS[..CSV_COLUMNS_V1].join(",") => true,
+        Some(h) if h == CSV_COLUMNS[..CSV_COLUMNS_V1].join(",") || h == CSV_COLUMNS[..CSV_COLUMNS_V2].join(",") => true,
         Some(_) => bail!("{}: header differs from this version's columns; use another --out folder", path.display()),
     };
     let rows = lines
@@ -474,7 +512,7 @@ pub fn read_csv(path: &Path) -> Result<Vec<Row>> {
             text.push_str(&r.to_csv());
             text.push('\n');
         }
-        std::fs::write(path, text).with_context(|| format!("rewriting {} with the farm columns", path.display()))?;
+        std::fs::write(path, text).with_context(|| format!("rewriting {} with this version's columns", path.display()))?;
     }
     Ok(rows)
 }
@@ -678,6 +716,7 @@ mod tests {
             eye_splits: 10,
             grid_size: 256,
             bucket_size: 16,
+            stitch_edges: true,
         }
     }
 
@@ -747,6 +786,42 @@ mod tests {
         let text = std::fs::read_to_string(&path).expect("read");
         assert!(text.starts_with(&CSV_COLUMNS.join(",")), "{text}");
         assert_eq!(read_csv(&path).expect("read again"), vec![row]);
+    }
+
+    #[test]
+    fn a_csv_without_the_crack_prevention_column_reads_as_stitched() {
+        let s = Setting { series: "baseline".into(), knobs: baseline() };
+        let m = measure::Measurement {
+            wall_seconds: 1.0,
+            cpu_seconds: 1.0,
+            micropolygons: 1,
+            samples: 1,
+            peak_rss_bytes: 1,
+            errors: metrics::ImageErrors { rmse: 0.5, psnr: 6.0, ssim: 0.5, max_error: 1.0 },
+        };
+        let row = Row::new(&s, 1, 1, m, "thumbs/a.png".into(), None);
+        let old_line: Vec<String> = row.to_csv().split(',').take(CSV_COLUMNS_V2).map(str::to_string).collect();
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("sweep.csv");
+        std::fs::write(&path, format!("{}\n{}\n", CSV_COLUMNS[..CSV_COLUMNS_V2].join(","), old_line.join(","))).expect("write");
+        assert_eq!(read_csv(&path).expect("read"), vec![row.clone()]);
+        assert!(std::fs::read_to_string(&path).expect("read").starts_with(&CSV_COLUMNS.join(",")));
+        // An unstitched setting has its own key and column value; the stitched key is unchanged.
+        let none = Knobs { stitch_edges: false, ..baseline() };
+        assert_eq!(none.key(), format!("{} cracks=none", baseline().key()));
+        assert!(!baseline().key().contains("cracks"));
+        let row = Row::new(&Setting { series: "crack_prevention".into(), knobs: none }, 1, 1, m, "thumbs/b.png".into(), None);
+        assert!(row.to_csv().ends_with(",none"));
+        assert_eq!(Row::from_csv(&row.to_csv()).expect("parse"), row);
+    }
+
+    #[test]
+    fn crack_prevention_settings_form_a_series() {
+        let w = Wrapper::parse_from(["x", "s.rib", "--out", "o", "--shading-rate", "1", "--pixel-samples", "4", "--filter", "none", "--crack-prevention", "stitch,none"]);
+        let p = plan(&baseline(), &w.args).expect("plan");
+        assert!(p.settings.iter().any(|s| !s.knobs.stitch_edges && s.series == "crack_prevention"));
+        assert_eq!(p.members.iter().filter(|(s, _)| s == "crack_prevention").count(), 2);
+        assert!(Wrapper::try_parse_from(["x", "s.rib", "--out", "o", "--crack-prevention", "glue"]).is_err());
     }
 
     #[test]

@@ -18,7 +18,7 @@ fn sweep(args: &[&str]) -> String {
     stderr
 }
 
-const COLUMNS: &str = "key,series,shading_rate,pixel_samples_x,pixel_samples_y,filter,jitter,eye_splits,grid_size,bucket_size,threads,repeat,wall_seconds,cpu_seconds,micropolygons,samples,peak_rss_bytes,rmse,psnr,ssim,max_error,thumbnail,runner,workers,junk_bytes,junk_prims,junk_grids,prims_sent,prims_bytes,buckets_done,buckets_reissued";
+const COLUMNS: &str = "key,series,shading_rate,pixel_samples_x,pixel_samples_y,filter,jitter,eye_splits,grid_size,bucket_size,threads,repeat,wall_seconds,cpu_seconds,micropolygons,samples,peak_rss_bytes,rmse,psnr,ssim,max_error,thumbnail,runner,workers,junk_bytes,junk_prims,junk_grids,prims_sent,prims_bytes,buckets_done,buckets_reissued,crack_prevention";
 
 /// Rows of a sweep CSV as maps column → value.
 fn rows(csv: &str) -> Vec<std::collections::HashMap<String, String>> {
@@ -38,17 +38,19 @@ fn sweep_csv_has_one_row_per_unique_setting_and_resuming_skips_done_rows() {
     let out_s = out.to_str().expect("utf-8 path");
     let scene = scene("tests/scenes/opaque_small.rib");
     let scene_s = scene.to_str().expect("utf-8 path");
-    let base = ["--shading-rate", "2,1", "--filter", "box:1", "--jitter", "off", "--threads", "2", "--out", out_s, scene_s];
+    let base = ["--shading-rate", "2,1", "--filter", "box:1", "--jitter", "off", "--crack-prevention", "stitch,none", "--threads", "2", "--out", out_s, scene_s];
     sweep(&[&["--pixel-samples", "1,2"], &base[..]].concat());
     let csv = std::fs::read_to_string(out.join("sweep.csv")).expect("csv");
     assert_eq!(csv.lines().next(), Some(COLUMNS));
     let first = rows(&csv);
     // The scene has PixelSamples 2 2, ShadingRate 1, gaussian 2, jitter on: baseline, sr 2, sr 1,
-    // ps 1, box:1, jitter off, and the grid's (sr 2, ps 1) and (sr 1, ps 1) — the rest coincide.
-    assert_eq!(first.len(), 8, "{csv}");
+    // ps 1, box:1, jitter off, no crack prevention, and the grid's (sr 2, ps 1) and (sr 1, ps 1) —
+    // the rest coincide.
+    assert_eq!(first.len(), 9, "{csv}");
     let keys: std::collections::HashSet<&String> = first.iter().map(|r| &r["key"]).collect();
-    assert_eq!(keys.len(), 8);
-    for series in ["baseline", "shading_rate", "pixel_samples", "filter", "jitter", "sr×ps"] {
+    assert_eq!(keys.len(), 9);
+    assert_eq!(first.iter().filter(|r| r["crack_prevention"] == "none").map(|r| r["series"].as_str()).collect::<Vec<_>>(), vec!["crack_prevention"]);
+    for series in ["baseline", "shading_rate", "pixel_samples", "filter", "jitter", "crack_prevention", "sr×ps"] {
         assert!(first.iter().any(|r| r["series"] == series), "no {series} row:\n{csv}");
     }
     for r in &first {
@@ -70,15 +72,15 @@ fn sweep_csv_has_one_row_per_unique_setting_and_resuming_skips_done_rows() {
 
     // Rerun: nothing is rendered again, the CSV is unchanged byte for byte.
     let stderr = sweep(&[&["--pixel-samples", "1,2"], &base[..]].concat());
-    assert!(stderr.contains("8 of 8 settings already"), "{stderr}");
+    assert!(stderr.contains("9 of 9 settings already"), "{stderr}");
     assert_eq!(std::fs::read_to_string(out.join("sweep.csv")).expect("csv"), csv);
 
     // A longer list adds only the new settings (ps 4 alone and in the grid) after the old rows.
     let stderr = sweep(&[&["--pixel-samples", "1,2,4"], &base[..]].concat());
-    assert!(stderr.contains("8 of 11 settings already"), "{stderr}");
+    assert!(stderr.contains("9 of 12 settings already"), "{stderr}");
     let grown = std::fs::read_to_string(out.join("sweep.csv")).expect("csv");
     assert!(grown.starts_with(&csv));
-    assert_eq!(rows(&grown).len(), 11);
+    assert_eq!(rows(&grown).len(), 12);
 }
 
 #[test]

@@ -11,8 +11,8 @@
 use crate::error::MasterError;
 use crate::store::{JobRecord, Store, StoredState};
 use bytes::Bytes;
-use reyes_core::hider::BucketPixels;
-use reyes_core::render::frame::FrameAssembly;
+use reyes_core::output::EncodedRegion;
+use reyes_core::render::frame::{FrameAssembly, Keep};
 use reyes_core::render::{FrameSetup, file_prims};
 use reyes_core::scene::{LoadOptions, Scene, SceneError};
 use reyes_proto::v1 as pb;
@@ -613,7 +613,7 @@ impl Manager {
         let task = self.next_task;
         self.next_task += 1;
         self.task_jobs.insert(task, p.job.clone());
-        let assembly = FrameAssembly::new(&p.setup);
+        let assembly = FrameAssembly::new(&p.setup, Keep::Displays);
         tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, "frame active");
         let early_per_slot = if self.cfg.early_start_mib > 0 { early_per_slot(&p.setup, self.cfg.early_start_mib) } else { 0 };
         self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot });
@@ -752,7 +752,7 @@ impl Manager {
 
     /// Applies one message from a worker. `pixels` is the decoded RESULT payload (decoded by the
     /// caller outside the lock).
-    pub fn on_message(&mut self, w: WorkerId, m: pb::worker_message::Msg, pixels: Option<BucketPixels>, now_ms: u64) {
+    pub fn on_message(&mut self, w: WorkerId, m: pb::worker_message::Msg, pixels: Option<EncodedRegion>, now_ms: u64) {
         use pb::worker_message::Msg;
         self.touch(w, now_ms);
         match m {
@@ -872,14 +872,24 @@ impl Manager {
         }
     }
 
-    fn result(&mut self, w: WorkerId, res: pb::Result, pixels: Option<BucketPixels>, now_ms: u64) {
+    fn result(&mut self, w: WorkerId, res: pb::Result, pixels: Option<EncodedRegion>, now_ms: u64) {
         let l = res.lease.unwrap_or_default();
         if !self.live_lease(w, &l) {
             self.fenced(w, &l, "result");
             return;
         }
-        let Some(pixels) = pixels else {
-            tracing::warn!(worker = w.0, "RESULT without decodable pixels; lease revoked");
+        // The pixels must be the bucket's rectangle encoded for this frame's displays; anything
+        // else is a broken worker: its lease is revoked and the bucket re-issued.
+        let problem = match (&pixels, self.active.as_ref()) {
+            (None, _) => Some("RESULT without decodable pixels".to_string()),
+            (Some(region), Some(a)) => match a.sched.lease_info(LeaseId(l.lease)) {
+                Some((bucket, _)) => a.assembly.check_encoded(&a.setup, bucket, region).err().map(|e| format!("RESULT pixels do not fit: {e}")),
+                None => None,
+            },
+            (Some(_), None) => None,
+        };
+        if let Some(problem) = problem {
+            tracing::warn!(worker = w.0, "{problem}; lease revoked");
             if let Some(a) = self.active.as_mut() {
                 let _ = a.sched.revoke(LeaseId(l.lease));
             }
@@ -888,7 +898,8 @@ impl Manager {
             }
             self.dispatch(now_ms);
             return;
-        };
+        }
+        let Some(pixels) = pixels else { return };
         let Some(a) = self.active.as_mut() else { return };
         let done = match a.sched.complete(LeaseId(l.lease)) {
             Ok(c) => c,
@@ -910,7 +921,10 @@ impl Manager {
                 updates.push((holder, pb::LeaseRef { task, lease: lease.0 }));
             }
         }
-        a.assembly.add(&pixels);
+        if let Err(e) = a.assembly.add_encoded(&pixels) {
+            // Checked above, so this cannot happen; the frame would miss a bucket, so say so.
+            tracing::error!(worker = w.0, error = %e, "RESULT pixels could not be placed");
+        }
         let (job, frame, st) = (a.job.clone(), a.frame, a.sched.stats());
         let finished = a.sched.is_finished();
         let (name, rss) = match self.workers.get_mut(&w) {

@@ -8,7 +8,7 @@
 use crate::error::MasterError;
 use crate::manager::{Manager, load_scene, unix_ms};
 use crate::store::{JobRecord, StoredState, StoredStats};
-use reyes_core::hider::BucketPixels;
+use reyes_core::output::EncodedRegion;
 use reyes_proto::v1 as pb;
 use std::path::{Component, Path, PathBuf};
 use std::pin::Pin;
@@ -128,7 +128,7 @@ impl pb::worker_server::Worker for WorkerService {
                 match next {
                     Ok(Some(pb::WorkerMessage { msg: Some(m) })) => {
                         let pixels = match &m {
-                            pb::worker_message::Msg::Result(r) => postcard::from_bytes::<BucketPixels>(&r.pixels).ok(),
+                            pb::worker_message::Msg::Result(r) => postcard::from_bytes::<EncodedRegion>(&r.pixels).ok(),
                             _ => None,
                         };
                         let mut g = lock(&mgr);

@@ -276,9 +276,10 @@ async fn watch_with_pixels_streams_every_finished_bucket_for_a_preview() {
     while let Some(ev) = events.message().await.unwrap() {
         match ev.event {
             Some(pb::job_event::Event::Bucket(b)) => {
-                let px: reyes_core::hider::BucketPixels = postcard::from_bytes(&b.pixels).unwrap();
+                let px: reyes_core::output::EncodedRegion = postcard::from_bytes(&b.pixels).unwrap();
                 assert_eq!((px.x0, px.y0, px.width, px.height), (b.x0, b.y0, b.width, b.height));
-                assert_eq!(px.rgba.len(), (b.width * b.height) as usize);
+                let plane = &px.planes[0];
+                assert_eq!(plane.samples.len(), (b.width * b.height) as usize * usize::from(plane.channels));
                 buckets.push((b.frame, b.i, b.j));
             }
             Some(pb::job_event::Event::Progress(p)) => {

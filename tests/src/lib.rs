@@ -4,6 +4,7 @@
 #![forbid(unsafe_code)]
 
 use reyes_core::output::FrameImage;
+use reyes_core::render::frame::Keep;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::render::{FrameSetup, RenderStats};
 use reyes_core::scene::{self, LoadOptions, Overrides};
@@ -58,9 +59,9 @@ pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option
     let scene = scene::load(path, &LoadOptions { overrides, root: None }).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let diagnostics = scene.diagnostics.clone();
     let frame = scene.frames.into_iter().next_back().unwrap_or_else(|| panic!("{}: no frame", path.display()));
-    let opts = LocalOptions { threads, shuffle_seed: shuffle, only_bucket: None };
+    let opts = LocalOptions { threads, shuffle_seed: shuffle, only_bucket: None, keep: Keep::FloatImage };
     let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut image = r.assembly.image;
+    let mut image = r.assembly.image.unwrap_or_default();
     reyes_core::output::apply_exposure_and_background(&mut image, frame.setup.exposure, frame.setup.background);
     assert_finite(&image, &path.display().to_string());
     Rendered { setup: frame.setup, image, stats: r.stats, diagnostics }

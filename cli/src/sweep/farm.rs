@@ -87,6 +87,14 @@ impl<W: std::io::Write> SettingWriter<W> {
                 name: "hidden".into(),
                 params: ParamList(vec![Param { name: "jitter".into(), decl: uniform(Type::Integer, 1), value: ParamValue::Int(vec![i32::from(k.jitter)]) }]),
             },
+            Request::Option {
+                name: "reyes".into(),
+                params: ParamList(vec![Param {
+                    name: "crackprevention".into(),
+                    decl: uniform(Type::String, 1),
+                    value: ParamValue::Str(vec![super::crack_prevention_name(k.stitch_edges).into()]),
+                }]),
+            },
             Request::Quantize { kind: "rgba".into(), one: 0, min: 0, max: 0, dither: 0.0 },
             Request::Display { name: DISPLAY.into(), driver: "file".into(), mode: "rgba".into(), params: ParamList::default() },
         ]
@@ -112,6 +120,13 @@ impl<W: std::io::Write> RiTarget for SettingWriter<W> {
                 Request::Option { name, params }
             }
             Request::Hider { name, params } => Request::Hider { name, params: without(params, &["jitter"]) },
+            Request::Option { name, params } if name == "reyes" => {
+                let params = without(params, &["crackprevention"]);
+                if params.is_empty() {
+                    return Ok(());
+                }
+                Request::Option { name, params }
+            }
             Request::WorldBegin => {
                 for s in self.settings() {
                     self.out.request(s, loc)?;
@@ -205,7 +220,7 @@ mod tests {
         std::fs::write(
             &scene,
             "Display \"s.tif\" \"file\" \"rgba\"\nPixelSamples 2 2\nPixelFilter \"box\" 1 1\nQuantize \"rgba\" 255 0 255 .5\n\
-             Option \"limits\" \"bucketsize\" [32 32] \"othersize\" [3]\nHider \"hidden\" \"jitter\" [1] \"depthfilter\" \"max\"\n\
+             Option \"limits\" \"bucketsize\" [32 32] \"othersize\" [3]\nOption \"reyes\" \"crackprevention\" \"stitch\"\nHider \"hidden\" \"jitter\" [1] \"depthfilter\" \"max\"\n\
              Format 32 24 1\nWorldBegin\nShadingRate 4\nSphere 1 -1 1 360\nWorldEnd\n",
         )
         .expect("write");
@@ -217,6 +232,7 @@ mod tests {
             eye_splits: 7,
             grid_size: 64,
             bucket_size: 8,
+            stitch_edges: false,
         };
         let out = dir.path().join("setting.rib");
         write_setting_rib(&scene, &knobs, &out).expect("written");
@@ -225,7 +241,7 @@ mod tests {
         let setup = &frame.setup;
         assert_eq!((setup.hider.samples_x, setup.hider.samples_y, setup.hider.jitter), (3, 5, false));
         assert_eq!(setup.hider.filter.kind, FilterKind::CatmullRom);
-        assert_eq!((setup.bucket_size, setup.limits.grid_size, setup.limits.eye_splits), (8, 64, 7));
+        assert_eq!((setup.bucket_size, setup.limits.grid_size, setup.limits.eye_splits, setup.limits.stitch_edges), (8, 64, 7, false));
         assert_eq!(setup.displays.len(), 1);
         assert_eq!(setup.displays[0].path, PathBuf::from(DISPLAY));
         assert!(setup.displays[0].quantize.is_float());

@@ -5,6 +5,7 @@
 use anyhow::{Result, anyhow};
 use reyes_core::metrics::ImageErrors;
 use reyes_core::output::FrameImage;
+use reyes_core::render::frame::Keep;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::scene::Frame;
 use std::time::Instant;
@@ -64,9 +65,10 @@ pub fn render_once(frame: &Frame, threads: usize) -> Result<Run> {
     reset_peak_rss();
     let cpu_before = cpu_seconds();
     let start = Instant::now();
-    let opts = LocalOptions { threads, shuffle_seed: None, only_bucket: None };
+    // The sweep measures error on the linear float image and writes no display files.
+    let opts = LocalOptions { threads, keep: Keep::FloatImage, ..Default::default() };
     let result = render_frame(&frame.setup, prims, &opts, &|_, _| {}).map_err(|e| anyhow!("frame {}: {e}", frame.setup.frame))?;
-    let mut image = result.assembly.image;
+    let mut image = result.assembly.image.unwrap_or_default();
     reyes_core::output::apply_exposure_and_background(&mut image, frame.setup.exposure, frame.setup.background);
     let wall_seconds = start.elapsed().as_secs_f64();
     let cpu_seconds = match (cpu_before, cpu_seconds()) {

@@ -5,7 +5,7 @@
 //! [`BucketRenderer`], stages what it forwards under its lease and completes the lease, which
 //! commits the junk and readies the next buckets. A finished bucket's work is freed at once.
 
-use super::frame::FrameAssembly;
+use super::frame::{FrameAssembly, Keep, encode_bucket};
 use super::{BucketRenderer, BucketSink, FrameSetup, RenderStats, WorkItem, file_prims};
 use crate::geom::Prim;
 use reyes_sched::simulate::BucketCost;
@@ -22,12 +22,15 @@ pub struct LocalOptions {
     pub shuffle_seed: Option<u64>,
     /// Render only this bucket's pixels (and the buckets above-left of it that can send it work).
     pub only_bucket: Option<BucketId>,
+    /// What the frame assembly keeps: the displays' samples (to write files), the float image
+    /// (to measure), or both.
+    pub keep: Keep,
 }
 
 /// What a local render produced.
 #[derive(Debug)]
 pub struct LocalResult {
-    /// The assembled frame (exposure not yet applied: call `finish`).
+    /// The assembled frame (call `finish` to write its displays).
     pub assembly: FrameAssembly,
     /// Summed counters.
     pub stats: RenderStats,
@@ -86,7 +89,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
     let total = nx * ny;
     let shared = Mutex::new(Shared {
         sched,
-        assembly: FrameAssembly::new(setup),
+        assembly: FrameAssembly::new(setup, opts.keep),
         stats: RenderStats::default(),
         pool: Vec::new(),
         rng: opts.shuffle_seed.unwrap_or(0),
@@ -96,6 +99,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
     });
     let wake = Condvar::new();
     let only = opts.only_bucket;
+    let keep = opts.keep;
     std::thread::scope(|scope| {
         for t in 0..threads {
             let shared = &shared;
@@ -146,6 +150,9 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                     let mut stats = RenderStats::default();
                     let started = std::time::Instant::now();
                     let pixels = if wanted { Some(renderer.render_bucket(setup, b, work, &mut sink, &mut stats)) } else { None };
+                    // Encoded here, in parallel, as a farm worker does; the lock only copies rows.
+                    let shown = pixels.as_ref().filter(|_| only.is_none_or(|o| o == b));
+                    let encoded = shown.filter(|_| keep != Keep::FloatImage).map(|px| encode_bucket(setup, px));
                     let Ok(mut g) = shared.lock() else { return };
                     for (dest, item) in sink.0 {
                         if let Err(e) = g.sched.stage(lease.id, dest, item) {
@@ -155,10 +162,15 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                     if let Err(e) = g.sched.complete(lease.id) {
                         g.failed.get_or_insert(e.to_string());
                     }
-                    if let Some(px) = pixels {
-                        if only.is_none_or(|o| o == b) {
-                            g.assembly.add(&px);
-                        }
+                    if let Some(region) = &encoded
+                        && let Err(e) = g.assembly.add_encoded(region)
+                    {
+                        g.failed.get_or_insert(e.to_string());
+                    }
+                    if let Some(px) = shown {
+                        g.assembly.add_float(px);
+                    }
+                    if pixels.is_some() {
                         g.stats.add(&stats);
                         g.buckets += 1;
                         // Sampling the forwarded grids and filtering must follow the last junk;

@@ -190,6 +190,8 @@ const NAMESPACED: &[(&str, &str)] = &[
     ("limits:gridsize", "uniform integer"),
     ("limits:texturememory", "uniform integer"),
     ("limits:eyesplits", "uniform integer"),
+    // This renderer's own: "stitch" (the default) or "none".
+    ("reyes:crackprevention", "uniform string"),
     ("limits:zthreshold", "uniform color"),
     ("limits:othreshold", "uniform color"),
     ("statistics:endofframe", "uniform integer"),

@@ -367,6 +367,16 @@ impl SceneBuilder {
                     self.options.limits.grid_size = v.clamp(1.0, 65536.0) as u32;
                 }
             }
+            // This renderer's own options.
+            "reyes" => {
+                if let Some(v) = params.string("crackprevention") {
+                    match v {
+                        "stitch" => self.options.limits.stitch_edges = true,
+                        "none" => self.options.limits.stitch_edges = false,
+                        other => self.warn(loc, "bad-option", format!("crackprevention \"{other}\": expected \"stitch\" or \"none\"; kept {}", if self.options.limits.stitch_edges { "stitch" } else { "none" })),
+                    }
+                }
+            }
             // Handled by the front end (searchpath) or meaningless for this renderer's output.
             "searchpath" | "statistics" | "render" | "shadow" | "trace" | "user" | "Ri" | "system" => {}
             other => self.warn(loc, "unused-param", format!("Option \"{other}\" is not used by this renderer; ignored")),
@@ -497,6 +507,9 @@ impl SceneBuilder {
         }
         if let Some(g) = ov.grid_size {
             limits.grid_size = g.max(1);
+        }
+        if let Some(s) = ov.stitch_edges {
+            limits.stitch_edges = s;
         }
         let mut displays = Vec::new();
         let raw = if o.displays.is_empty() {
@@ -1162,6 +1175,19 @@ mod tests {
         assert!(b.attr.attrs.lights.is_empty());
         feed(&mut b, vec![Request::AttributeEnd]);
         assert_eq!(b.attr.attrs.lights, vec![0]);
+    }
+
+    #[test]
+    fn crack_prevention_option_turns_stitching_off_and_bad_values_are_located() {
+        let load = |rib: &[u8]| super::super::load_bytes("t.rib", rib, &super::super::LoadOptions::default()).expect("loads");
+        let on = load(b"WorldBegin\nWorldEnd\n");
+        assert!(on.frames[0].setup.limits.stitch_edges, "stitching is the default");
+        let off = load(b"Option \"reyes\" \"crackprevention\" \"none\"\nWorldBegin\nWorldEnd\n");
+        assert!(!off.frames[0].setup.limits.stitch_edges);
+        assert!(off.diagnostics.is_empty(), "{:?}", off.diagnostics);
+        let bad = load(b"\nOption \"reyes\" \"crackprevention\" \"glue\"\nWorldBegin\nWorldEnd\n");
+        assert!(bad.frames[0].setup.limits.stitch_edges);
+        assert!(bad.diagnostics.iter().any(|d| d.to_string().starts_with("t.rib:2:1:") && d.message.contains("glue")), "{:?}", bad.diagnostics);
     }
 
     #[test]

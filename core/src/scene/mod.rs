@@ -54,6 +54,8 @@ pub struct Overrides {
     pub eye_splits: Option<u16>,
     /// Grid size limit.
     pub grid_size: Option<u32>,
+    /// Crack prevention: stitch grid edges (true) or not (false).
+    pub stitch_edges: Option<bool>,
     /// Write unquantized float output (for references).
     pub float_output: bool,
     /// Image resolution (replaces Format's; the crop window scales with it).

@@ -80,8 +80,10 @@ fn lease_of(out: &[pb::MasterMessage]) -> Vec<(pb::LeaseRef, u32, u32)> {
         .collect()
 }
 
-fn pixels(x0: u32, y0: u32) -> BucketPixels {
-    BucketPixels { x0, y0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256] }
+/// Bucket (x0/16, y0/16)'s pixels of [`install_frame`]'s frame, encoded as a worker sends them.
+fn pixels(x0: u32, y0: u32) -> EncodedRegion {
+    let px = reyes_core::hider::BucketPixels { x0, y0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256] };
+    reyes_core::render::frame::encode_bucket(&setup(32, 32, 16), &px)
 }
 
 fn result(l: pb::LeaseRef) -> In {
@@ -187,6 +189,36 @@ fn a_lost_worker_loses_its_leases_and_late_messages_are_fenced() {
     assert_eq!(st.junk_committed, 0);
     assert!(st.fenced >= 2, "late and duplicate results are fenced: {st:?}");
     assert_eq!(st.buckets_per_worker.iter().map(|w| (w.worker.as_str(), w.buckets)).collect::<Vec<_>>(), vec![("b", 1)]);
+}
+
+#[test]
+fn a_result_whose_pixels_do_not_fit_its_bucket_revokes_the_lease() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let r = record(&mut m, 0);
+    let id = r.id.clone();
+    m.add_job(r, None).unwrap();
+    let w = register(&mut m, "w", 1);
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
+    m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
+    let (l, ..) = lease_of(&m.take_outbox(w))[0];
+    // Another bucket's rectangle, then the right rectangle with a plane of the wrong type: each
+    // time nothing is committed and the bucket goes out again under a new lease.
+    let mut wrong_type = pixels(0, 0);
+    wrong_type.planes[0].samples = reyes_core::output::Samples::U16(vec![0; 16 * 16 * 4]);
+    let mut lease = l;
+    for (k, bad) in [pixels(16, 0), wrong_type].into_iter().enumerate() {
+        let now = 2 + 2 * k as u64;
+        m.on_message(w, result(lease), Some(bad), now);
+        assert_eq!(m.job_info(&id).unwrap().buckets_done, 0, "case {k}: nothing committed");
+        m.on_message(w, In::AskBucket(pb::AskBucket {}), None, now + 1);
+        let again = lease_of(&m.take_outbox(w));
+        assert_eq!(again.iter().map(|l| (l.1, l.2)).collect::<Vec<_>>(), vec![(0, 0)], "case {k}: the bucket is re-issued");
+        assert_ne!(again[0].0, lease);
+        lease = again[0].0;
+    }
+    m.on_message(w, result(lease), Some(pixels(0, 0)), 10);
+    assert_eq!(m.job_info(&id).unwrap().buckets_done, 1, "the good RESULT commits");
 }
 
 #[test]

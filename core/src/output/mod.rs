@@ -8,6 +8,10 @@
 //! alpha, as RenderMan writes it); PNG, whose specification says colour is not premultiplied,
 //! gets colour divided by alpha after quantization. EXR is a float format and ignores Quantize.
 
+pub mod encode;
+
+pub use encode::{DisplayFrame, EncodedRegion, PixelTransform, Plane, PlacementError, Samples, encode_region};
+
 use crate::rib::ParamList;
 use serde::{Deserialize, Serialize};
 use std::fs::File;
@@ -193,8 +197,14 @@ pub fn parse_display_mode(mode: &str) -> Option<DisplayMode> {
 /// `background` imager does), then `c = (c * gain)^(1/gamma)` on the colour channels. Negative
 /// colours (from negative filter lobes) are clamped to 0 before a non-unit gamma.
 pub fn apply_exposure_and_background(img: &mut FrameImage, exposure: Exposure, background: Option<[f32; 3]>) {
+    transform_pixels(&mut img.rgba, exposure, background);
+}
+
+/// [`apply_exposure_and_background`] on a slice of pixels. A gamma that is not positive and
+/// finite counts as 1 (the scene builder refuses such an Exposure with its location).
+fn transform_pixels(pixels: &mut [[f32; 4]], exposure: Exposure, background: Option<[f32; 3]>) {
     if let Some(bg) = background {
-        for pixel in &mut img.rgba {
+        for pixel in pixels.iter_mut() {
             let uncovered = 1.0 - pixel[3];
             for c in 0..3 {
                 pixel[c] += uncovered * bg[c];
@@ -206,13 +216,8 @@ pub fn apply_exposure_and_background(img: &mut FrameImage, exposure: Exposure, b
         return;
     }
     let gain = exposure.gain;
-    let inverse_gamma = if exposure.gamma > 0.0 && exposure.gamma.is_finite() {
-        1.0 / exposure.gamma
-    } else {
-        tracing::warn!(gamma = exposure.gamma, "Exposure gamma must be positive: using 1");
-        1.0
-    };
-    for pixel in &mut img.rgba {
+    let inverse_gamma = if exposure.gamma > 0.0 && exposure.gamma.is_finite() { 1.0 / exposure.gamma } else { 1.0 };
+    for pixel in pixels.iter_mut() {
         for c in &mut pixel[..3] {
             let v = if inverse_gamma == 1.0 { *c * gain } else { (*c * gain).max(0.0).powf(inverse_gamma) };
             // A huge gain on a bright pixel must not leave infinities (or NaN) in the image.
@@ -281,7 +286,7 @@ fn unpremultiply(level: u16, alpha: u16, q: &Quantize) -> u16 {
     straight.clamp(f64::from(q.min.max(0)), f64::from(q.max.clamp(0, 65535))) as u16
 }
 
-/// Writes one display of a frame.
+/// Writes one display of a frame (exposure already applied).
 ///
 /// The parent directory must exist (it is not created). Errors name the path.
 pub fn write_display(img: &FrameImage, spec: &DisplaySpec) -> Result<(), OutputError> {
@@ -296,17 +301,34 @@ pub fn write_display(img: &FrameImage, spec: &DisplaySpec) -> Result<(), OutputE
     if matches!(spec.mode, DisplayMode::Z | DisplayMode::Rgbaz) && img.z.len() != pixels {
         return Err(fail(format!("mode needs depth but the frame has {} depth values for {pixels} pixels", img.z.len())));
     }
+    write_plane(&encode::encode_image(img, spec), img.width, img.height, spec)
+}
+
+/// Writes one display from its encoded samples for the whole image (see [`encode`]).
+///
+/// The parent directory must exist (it is not created). Errors name the path.
+pub fn write_plane(plane: &Plane, width: u32, height: u32, spec: &DisplaySpec) -> Result<(), OutputError> {
+    let fail = |message: String| OutputError::Write { path: spec.path.clone(), message };
+    if width == 0 || height == 0 {
+        return Err(fail("the image is empty".into()));
+    }
+    if plane.samples.len() != width as usize * height as usize * usize::from(plane.channels) {
+        return Err(fail(format!("{} samples of {} channels for a {width}x{height} image", plane.samples.len(), plane.channels)));
+    }
     if let Some(parent) = spec.path.parent()
         && !parent.as_os_str().is_empty()
         && !parent.is_dir()
     {
         return Err(fail(format!("directory {} does not exist", parent.display())));
     }
+    if spec.mode == DisplayMode::Rgbaz && spec.format != ImageFormat::ExrHalf && spec.format != ImageFormat::ExrFloat {
+        warn_depth_dropped(spec);
+    }
     match spec.format {
-        ImageFormat::Png => write_png(img, spec),
-        ImageFormat::Tiff => write_tiff(img, spec),
-        ImageFormat::ExrHalf => write_exr(img, spec, false),
-        ImageFormat::ExrFloat => write_exr(img, spec, true),
+        ImageFormat::Png => write_png(plane, width, height, spec),
+        ImageFormat::Tiff => write_tiff(plane, width, height, spec),
+        ImageFormat::ExrHalf => write_exr(plane, width, height, spec, false),
+        ImageFormat::ExrFloat => write_exr(plane, width, height, spec, true),
     }
     .map_err(fail)
 }
@@ -334,9 +356,8 @@ fn warn_depth_dropped(spec: &DisplaySpec) {
     tracing::warn!(path = %spec.path.display(), "rgbaz: this format stores no depth channel; writing rgba (use EXR for z)");
 }
 
-fn write_png(img: &FrameImage, spec: &DisplaySpec) -> Result<(), String> {
-    let (w, h) = (img.width, img.height);
-    let save16 = |data: Vec<u16>, channels: usize| -> Result<(), String> {
+fn write_png(plane: &Plane, w: u32, h: u32, spec: &DisplaySpec) -> Result<(), String> {
+    let save16 = |data: Vec<u16>, channels: u8| -> Result<(), String> {
         let result = match channels {
             1 => image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, data).map(|b| b.save_with_format(&spec.path, image::ImageFormat::Png)),
             3 => image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, data).map(|b| b.save_with_format(&spec.path, image::ImageFormat::Png)),
@@ -344,42 +365,26 @@ fn write_png(img: &FrameImage, spec: &DisplaySpec) -> Result<(), String> {
         };
         result.ok_or_else(|| "pixel buffer size mismatch".to_string())?.map_err(|e| e.to_string())
     };
-    let save8 = |data: Vec<u16>, channels: usize| -> Result<(), String> {
-        let bytes: Vec<u8> = data.into_iter().map(|v| v.min(255) as u8).collect();
-        let color = match channels {
-            1 => image::ExtendedColorType::L8,
-            3 => image::ExtendedColorType::Rgb8,
-            _ => image::ExtendedColorType::Rgba8,
-        };
-        image::save_buffer_with_format(&spec.path, &bytes, w, h, color, image::ImageFormat::Png).map_err(|e| e.to_string())
-    };
-
     if spec.mode == DisplayMode::Z {
         tracing::info!(path = %spec.path.display(), "PNG cannot store float depth: z normalised to 16 bits (nearest 0, farthest and empty 65535)");
-        return save16(normalized_depth(&img.z), 1);
+        let Samples::F32(z) = &plane.samples else { return Err("depth plane is not float".into()) };
+        return save16(normalized_depth(z), 1);
     }
-    let q = if spec.quantize.is_float() {
+    if spec.quantize.is_float() {
         tracing::info!(path = %spec.path.display(), "PNG cannot store floats: Quantize one=0 written as 16 bits");
-        Quantize::SIXTEEN_BIT
-    } else {
-        spec.quantize
-    };
-    if spec.mode == DisplayMode::Rgbaz {
-        warn_depth_dropped(spec);
     }
-    let levels = quantize_rgba(img, &q);
-    let (data, channels): (Vec<u16>, usize) = match spec.mode {
-        DisplayMode::Rgb => (levels.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(), 3),
-        DisplayMode::A => (levels.chunks_exact(4).map(|p| p[3]).collect(), 1),
-        _ => (
-            levels
-                .chunks_exact(4)
-                .flat_map(|p| [unpremultiply(p[0], p[3], &q), unpremultiply(p[1], p[3], &q), unpremultiply(p[2], p[3], &q), p[3]])
-                .collect(),
-            4,
-        ),
-    };
-    if q.is_wide() { save16(data, channels) } else { save8(data, channels) }
+    match &plane.samples {
+        Samples::U16(levels) => save16(levels.clone(), plane.channels),
+        Samples::U8(bytes) => {
+            let color = match plane.channels {
+                1 => image::ExtendedColorType::L8,
+                3 => image::ExtendedColorType::Rgb8,
+                _ => image::ExtendedColorType::Rgba8,
+            };
+            image::save_buffer_with_format(&spec.path, bytes, w, h, color, image::ImageFormat::Png).map_err(|e| e.to_string())
+        }
+        Samples::F32(_) => Err("PNG colour plane is float".into()),
+    }
 }
 
 /// Writes one TIFF image of colour type `C`; `alpha` adds an associated-alpha extra sample.
@@ -398,61 +403,49 @@ where
     image.write_data(data).map_err(|e| e.to_string())
 }
 
-fn write_tiff(img: &FrameImage, spec: &DisplaySpec) -> Result<(), String> {
+fn write_tiff(plane: &Plane, w: u32, h: u32, spec: &DisplaySpec) -> Result<(), String> {
     use tiff::encoder::colortype::{Gray8, Gray16, Gray32Float, RGB8, RGB16, RGB32Float};
-    let (w, h, path) = (img.width, img.height, spec.path.as_path());
-    if spec.mode == DisplayMode::Rgbaz {
-        warn_depth_dropped(spec);
-    }
-    let with_alpha = matches!(spec.mode, DisplayMode::Rgba | DisplayMode::Rgbaz);
-    if spec.mode == DisplayMode::Z {
-        return tiff_image::<Gray32Float>(path, w, h, &img.z, false);
-    }
-    if spec.quantize.is_float() {
-        return match spec.mode {
-            DisplayMode::A => tiff_image::<Gray32Float>(path, w, h, &img.rgba.iter().map(|p| p[3]).collect::<Vec<_>>(), false),
-            DisplayMode::Rgb => tiff_image::<RGB32Float>(path, w, h, &img.rgba.iter().flat_map(|p| [p[0], p[1], p[2]]).collect::<Vec<_>>(), false),
-            _ => tiff_image::<RGB32Float>(path, w, h, &img.rgba.iter().flatten().copied().collect::<Vec<_>>(), true),
-        };
-    }
-    let levels = quantize_rgba(img, &spec.quantize);
-    let data: Vec<u16> = match spec.mode {
-        DisplayMode::A => levels.chunks_exact(4).map(|p| p[3]).collect(),
-        DisplayMode::Rgb => levels.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
-        _ => levels,
-    };
-    let gray = spec.mode == DisplayMode::A;
-    if spec.quantize.is_wide() {
-        if gray { tiff_image::<Gray16>(path, w, h, &data, false) } else { tiff_image::<RGB16>(path, w, h, &data, with_alpha) }
-    } else {
-        let bytes: Vec<u8> = data.into_iter().map(|v| v.min(255) as u8).collect();
-        if gray { tiff_image::<Gray8>(path, w, h, &bytes, false) } else { tiff_image::<RGB8>(path, w, h, &bytes, with_alpha) }
+    let path = spec.path.as_path();
+    let alpha = plane.channels == 4;
+    match (&plane.samples, plane.channels) {
+        (Samples::F32(v), 1) => tiff_image::<Gray32Float>(path, w, h, v, false),
+        (Samples::F32(v), _) => tiff_image::<RGB32Float>(path, w, h, v, alpha),
+        (Samples::U16(v), 1) => tiff_image::<Gray16>(path, w, h, v, false),
+        (Samples::U16(v), _) => tiff_image::<RGB16>(path, w, h, v, alpha),
+        (Samples::U8(v), 1) => tiff_image::<Gray8>(path, w, h, v, false),
+        (Samples::U8(v), _) => tiff_image::<RGB8>(path, w, h, v, alpha),
     }
 }
 
-fn write_exr(img: &FrameImage, spec: &DisplaySpec, full_float: bool) -> Result<(), String> {
+fn write_exr(plane: &Plane, w: u32, h: u32, spec: &DisplaySpec, full_float: bool) -> Result<(), String> {
     use exr::prelude::{AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec, WritableImage, f16};
-    let color = |index: usize| -> FlatSamples {
-        if full_float {
-            FlatSamples::F32(img.rgba.iter().map(|p| p[index]).collect())
-        } else {
-            FlatSamples::F16(img.rgba.iter().map(|p| f16::from_f32(p[index])).collect())
-        }
+    let Samples::F32(values) = &plane.samples else { return Err("EXR plane is not float".into()) };
+    let stride = usize::from(plane.channels);
+    let channel = |index: usize, full: bool| -> FlatSamples {
+        let it = values.iter().skip(index).step_by(stride).copied();
+        if full { FlatSamples::F32(it.collect()) } else { FlatSamples::F16(it.map(f16::from_f32).collect()) }
     };
     let mut channels: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
-    if matches!(spec.mode, DisplayMode::Rgb | DisplayMode::Rgba | DisplayMode::Rgbaz) {
+    let (colour, alpha, depth) = match spec.mode {
+        DisplayMode::Rgb => (true, None, None),
+        DisplayMode::Rgba => (true, Some(3), None),
+        DisplayMode::Rgbaz => (true, Some(3), Some(4)),
+        DisplayMode::A => (false, Some(0), None),
+        DisplayMode::Z => (false, None, Some(0)),
+    };
+    if colour {
         for (index, name) in ["R", "G", "B"].into_iter().enumerate() {
-            channels.push(AnyChannel::new(name, color(index)));
+            channels.push(AnyChannel::new(name, channel(index, full_float)));
         }
     }
-    if matches!(spec.mode, DisplayMode::Rgba | DisplayMode::Rgbaz | DisplayMode::A) {
-        channels.push(AnyChannel::new("A", color(3)));
+    if let Some(a) = alpha {
+        channels.push(AnyChannel::new("A", channel(a, full_float)));
     }
-    if matches!(spec.mode, DisplayMode::Z | DisplayMode::Rgbaz) {
+    if let Some(z) = depth {
         // Depth is always full float: half floats would band depth badly.
-        channels.push(AnyChannel::new("Z", FlatSamples::F32(img.z.clone())));
+        channels.push(AnyChannel::new("Z", channel(z, true)));
     }
-    let size = (img.width as usize, img.height as usize);
+    let size = (w as usize, h as usize);
     let layer = Layer::new(size, LayerAttributes::default(), Encoding::FAST_LOSSLESS, AnyChannels::sort(channels));
     Image::from_layer(layer).write().to_file(&spec.path).map_err(|e| e.to_string())
 }
