@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 mod bench;
 mod check;
+mod compare;
 mod farm;
 mod farm_sim;
 mod render;
@@ -40,6 +41,8 @@ enum Command {
     Check(check::CheckArgs),
     /// Measure wall time, throughput and memory on the benchmark scenes.
     Bench(bench::BenchArgs),
+    /// Compare two images: RMSE, PSNR, SSIM and the largest difference, in linear float.
+    Compare(compare::CompareArgs),
     /// Measure what each quality knob costs: error against time, with the Pareto front.
     Sweep(sweep::SweepArgs),
     /// Measure a scene's buckets once and simulate N ideal farm workers under both readiness rules.
@@ -75,6 +78,7 @@ fn main() -> ExitCode {
         Command::Render(a) => render::run(a),
         Command::Check(a) => check::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Compare(a) => compare::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::FarmSim(a) => farm_sim::run(a),
         Command::Farm(cmd) => farm::run(cmd, log_json),

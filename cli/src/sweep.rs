@@ -543,7 +543,7 @@ fn reference_image(args: &SweepArgs, baseline: &Knobs, crop: Option<[u32; 4]>) -
     }
     let (frame, _) = load_frame(&args.scene, Overrides { float_output: true, ..knobs.overrides(crop) })?;
     let run = measure::render_once(&frame, args.threads)?;
-    let spec = DisplaySpec { path: path.clone(), format: ImageFormat::ExrFloat, mode: DisplayMode::Rgba, quantize: Quantize::FLOAT };
+    let spec = DisplaySpec { path: path.clone(), format: ImageFormat::ExrFloat, mode: DisplayMode::Rgba, quantize: Quantize::FLOAT, tile: 0 };
     reyes_core::output::write_display(&run.image, &spec)?;
     if !args.quiet {
         eprintln!("sweep: wrote {} ({:.2} s)", path.display(), run.measurement_base.wall_seconds);
@@ -766,46 +766,41 @@ mod tests {
         assert_eq!(Row::from_csv(&line).expect("parse"), farm_row);
     }
 
-    #[test]
-    fn a_csv_without_the_farm_columns_is_read_and_rewritten() {
-        let s = Setting { series: "baseline".into(), knobs: baseline() };
-        let m = measure::Measurement {
+    /// Writes `row` as a CSV of an older version with only its first `columns` columns, reads it
+    /// back (which rewrites it in this version's columns) and checks the row and the header.
+    fn old_csv_round_trip(row: &Row, columns: usize) {
+        let old_line: Vec<String> = row.to_csv().split(',').take(columns).map(str::to_string).collect();
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("sweep.csv");
+        std::fs::write(&path, format!("{}\n{}\n", CSV_COLUMNS[..columns].join(","), old_line.join(","))).expect("write");
+        assert_eq!(read_csv(&path).expect("read"), vec![row.clone()]);
+        let text = std::fs::read_to_string(&path).expect("read");
+        assert!(text.starts_with(&CSV_COLUMNS.join(",")), "{text}");
+        assert_eq!(read_csv(&path).expect("read again"), vec![row.clone()]);
+    }
+
+    fn unit_measurement() -> measure::Measurement {
+        measure::Measurement {
             wall_seconds: 1.0,
             cpu_seconds: 1.0,
             micropolygons: 1,
             samples: 1,
             peak_rss_bytes: 1,
             errors: metrics::ImageErrors { rmse: 0.5, psnr: 6.0, ssim: 0.5, max_error: 1.0 },
-        };
-        let row = Row::new(&s, 1, 1, m, "thumbs/a.png".into(), None);
-        let old_line: Vec<String> = row.to_csv().split(',').take(CSV_COLUMNS_V1).map(str::to_string).collect();
-        let dir = tempfile::tempdir().expect("tempdir");
-        let path = dir.path().join("sweep.csv");
-        std::fs::write(&path, format!("{}\n{}\n", CSV_COLUMNS[..CSV_COLUMNS_V1].join(","), old_line.join(","))).expect("write");
-        assert_eq!(read_csv(&path).expect("read"), vec![row.clone()]);
-        let text = std::fs::read_to_string(&path).expect("read");
-        assert!(text.starts_with(&CSV_COLUMNS.join(",")), "{text}");
-        assert_eq!(read_csv(&path).expect("read again"), vec![row]);
+        }
+    }
+
+    #[test]
+    fn a_csv_without_the_farm_columns_is_read_and_rewritten() {
+        let row = Row::new(&Setting { series: "baseline".into(), knobs: baseline() }, 1, 1, unit_measurement(), "thumbs/a.png".into(), None);
+        old_csv_round_trip(&row, CSV_COLUMNS_V1);
     }
 
     #[test]
     fn a_csv_without_the_crack_prevention_column_reads_as_stitched() {
-        let s = Setting { series: "baseline".into(), knobs: baseline() };
-        let m = measure::Measurement {
-            wall_seconds: 1.0,
-            cpu_seconds: 1.0,
-            micropolygons: 1,
-            samples: 1,
-            peak_rss_bytes: 1,
-            errors: metrics::ImageErrors { rmse: 0.5, psnr: 6.0, ssim: 0.5, max_error: 1.0 },
-        };
-        let row = Row::new(&s, 1, 1, m, "thumbs/a.png".into(), None);
-        let old_line: Vec<String> = row.to_csv().split(',').take(CSV_COLUMNS_V2).map(str::to_string).collect();
-        let dir = tempfile::tempdir().expect("tempdir");
-        let path = dir.path().join("sweep.csv");
-        std::fs::write(&path, format!("{}\n{}\n", CSV_COLUMNS[..CSV_COLUMNS_V2].join(","), old_line.join(","))).expect("write");
-        assert_eq!(read_csv(&path).expect("read"), vec![row.clone()]);
-        assert!(std::fs::read_to_string(&path).expect("read").starts_with(&CSV_COLUMNS.join(",")));
+        let m = unit_measurement();
+        let row = Row::new(&Setting { series: "baseline".into(), knobs: baseline() }, 1, 1, m, "thumbs/a.png".into(), None);
+        old_csv_round_trip(&row, CSV_COLUMNS_V2);
         // An unstitched setting has its own key and column value; the stitched key is unchanged.
         let none = Knobs { stitch_edges: false, ..baseline() };
         assert_eq!(none.key(), format!("{} cracks=none", baseline().key()));

@@ -94,3 +94,39 @@ fn farm_sim_prints_efficiencies_that_obey_the_bounds() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("missing.rib"));
 }
+
+#[test]
+fn tiled_and_striped_tiffs_of_one_scene_compare_identical() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let render = |bucket: &str, name: &str| {
+        let out = dir.path().join(name);
+        let o = reyes().args(["render", "--quiet", "--threads", "2", "--bucket-size", bucket, "-o"]).arg(&out).arg(repo("tests/scenes/opaque_small.rib")).output().expect("run");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    // 64-pixel buckets are stored as TIFF tiles, 16-pixel ones as strips: same pixels.
+    let (tiled, striped) = (render("64", "tiled.tif"), render("16", "striped.tif"));
+    assert_ne!(std::fs::read(&tiled).expect("read"), std::fs::read(&striped).expect("read"), "different layouts");
+    let o = reyes().args(["compare", "--max-error", "0"]).arg(&tiled).arg(&striped).output().expect("run");
+    assert_eq!(o.status.code(), Some(0), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("identical pixels"));
+    // Against an image with other pixels (fewer samples): an error, and status 1 over the threshold.
+    let scene = std::fs::read_to_string(repo("tests/scenes/opaque_small.rib")).expect("read").replace("PixelSamples 2 2", "PixelSamples 1 1");
+    let coarse_scene = dir.path().join("coarse.rib");
+    std::fs::write(&coarse_scene, scene).expect("write");
+    let coarse = dir.path().join("coarse.tif");
+    let o = reyes().args(["render", "--quiet", "-o"]).arg(&coarse).arg(&coarse_scene).output().expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = reyes().args(["compare", "--json", "--max-error", "0"]).arg(&tiled).arg(&coarse).output().expect("run");
+    assert_eq!(o.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    assert!(v["max_error"].as_f64().unwrap_or(0.0) > 0.0 && v["identical"] == false, "{v}");
+    // Images of different sizes are an error naming both files.
+    let small = dir.path().join("small.png");
+    let o = reyes().args(["render", "--quiet", "--crop", "0,32,0,32", "-o"]).arg(&small).arg(repo("tests/scenes/opaque_small.rib")).output().expect("run");
+    assert!(o.status.success());
+    let o = reyes().arg("compare").arg(&tiled).arg(&small).output().expect("run");
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("tiled.tif") && err.contains("small.png"), "{err}");
+}

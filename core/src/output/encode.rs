@@ -6,9 +6,24 @@
 //! of them), so a frame encoded bucket by bucket — on farm workers or on render threads — equals
 //! the frame encoded whole, byte for byte. This is what lets the farm master receive quantized
 //! samples (a quarter of the float pixels' bytes at 8 bits) and spend no time on quantization.
+//!
+//! TIFF displays of frames with buckets of at least [`MIN_TIFF_TILE`] pixels (a multiple of 16)
+//! are stored as tiles, one per bucket, LZW-compressed where the bucket was rendered: the master
+//! then only writes compressed bytes, and the compression runs in parallel with the render.
 
 use super::{DisplayMode, DisplaySpec, Exposure, FrameImage, ImageFormat, Quantize};
 use serde::{Deserialize, Serialize};
+use tiff::encoder::compression::{CompressionAlgorithm, Lzw};
+
+/// Smallest bucket edge stored as TIFF tiles: smaller tiles compress poorly and make long tile
+/// tables, so frames with small buckets write strips, compressed when the frame is written.
+pub const MIN_TIFF_TILE: u32 = 64;
+
+/// The TIFF tile edge for a frame with buckets of `bucket_size` pixels: the bucket size when it
+/// is a multiple of 16 (TIFF's rule) and at least [`MIN_TIFF_TILE`], else 0 (strips).
+pub fn tiff_tile_for(bucket_size: u32) -> u32 {
+    if bucket_size >= MIN_TIFF_TILE && bucket_size % 16 == 0 { bucket_size } else { 0 }
+}
 
 /// The samples of one plane, interleaved by channel, row-major.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -19,13 +34,16 @@ pub enum Samples {
     U16(Vec<u16>),
     /// Floats (unquantized colour, depth, EXR).
     F32(Vec<f32>),
+    /// One TIFF tile: the samples padded to the tile's full size, in native byte order,
+    /// LZW-compressed as the file stores them.
+    Tile(#[serde(with = "serde_bytes")] Vec<u8>),
 }
 
 impl Samples {
-    /// Number of samples held.
+    /// Number of samples held (compressed bytes for a tile).
     pub fn len(&self) -> usize {
         match self {
-            Samples::U8(v) => v.len(),
+            Samples::U8(v) | Samples::Tile(v) => v.len(),
             Samples::U16(v) => v.len(),
             Samples::F32(v) => v.len(),
         }
@@ -34,8 +52,8 @@ impl Samples {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
-    /// Copies `count` samples from `src[from..]` to `self[to..]`; false when the types differ or
-    /// a range is out of bounds.
+    /// Copies `count` samples from `src[from..]` to `self[to..]`; false when the types differ,
+    /// a range is out of bounds, or either is a compressed tile.
     fn copy_run(&mut self, to: usize, src: &Samples, from: usize, count: usize) -> bool {
         fn run<T: Copy>(d: &mut [T], to: usize, s: &[T], from: usize, count: usize) -> bool {
             match (d.get_mut(to..to + count), s.get(from..from + count)) {
@@ -51,6 +69,15 @@ impl Samples {
             (Samples::U16(d), Samples::U16(s)) => run(d, to, s, from, count),
             (Samples::F32(d), Samples::F32(s)) => run(d, to, s, from, count),
             _ => false,
+        }
+    }
+    /// The samples as bytes in native order (what TIFF tiles hold before compression).
+    fn append_ne_bytes(&self, from: usize, count: usize, out: &mut Vec<u8>) {
+        match self {
+            Samples::U8(v) => out.extend_from_slice(&v[from..from + count]),
+            Samples::U16(v) => v[from..from + count].iter().for_each(|x| out.extend_from_slice(&x.to_ne_bytes())),
+            Samples::F32(v) => v[from..from + count].iter().for_each(|x| out.extend_from_slice(&x.to_ne_bytes())),
+            Samples::Tile(_) => {}
         }
     }
 }
@@ -125,6 +152,23 @@ enum Kind {
     F32,
 }
 
+impl Kind {
+    fn bits(self) -> u16 {
+        match self {
+            Kind::U8 => 8,
+            Kind::U16 => 16,
+            Kind::F32 => 32,
+        }
+    }
+    fn zeros(self, n: usize) -> Samples {
+        match self {
+            Kind::U8 => Samples::U8(vec![0; n]),
+            Kind::U16 => Samples::U16(vec![0; n]),
+            Kind::F32 => Samples::F32(vec![0.0; n]),
+        }
+    }
+}
+
 fn layout(spec: &DisplaySpec) -> (u8, Kind) {
     match spec.format {
         ImageFormat::ExrHalf | ImageFormat::ExrFloat => (
@@ -159,6 +203,11 @@ fn layout(spec: &DisplaySpec) -> (u8, Kind) {
     }
 }
 
+/// The tile edge a display stores (0: not tiled).
+fn tile_of(spec: &DisplaySpec) -> u32 {
+    if spec.format == ImageFormat::Tiff { spec.tile } else { 0 }
+}
+
 /// The quantization a display's integer samples use: its own, except that PNG cannot store
 /// floats and takes 16 bits instead.
 pub(super) fn stored_quantize(spec: &DisplaySpec) -> Quantize {
@@ -182,21 +231,58 @@ impl PixelTransform {
 /// Encodes the pixels of a `width`-wide rectangle whose top-left pixel is `origin` in image
 /// coordinates, for every display in `displays`. `rgba` holds filtered premultiplied linear
 /// pixels; `z` their depths (may be empty when no display stores depth).
+///
+/// For a tiled TIFF display the rectangle must be one tile (its origin on the tile grid, at most
+/// a tile wide and high), as a bucket is; otherwise that display's plane holds plain samples,
+/// which a tiled frame refuses.
 pub fn encode_region(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32), transform: &PixelTransform, displays: &[DisplaySpec]) -> EncodedRegion {
     let width_px = width.max(1) as usize;
     let height = (rgba.len() / width_px) as u32;
+    let width = if rgba.is_empty() { 0 } else { width };
     let mut exposed = rgba.to_vec();
     super::transform_pixels(&mut exposed, transform.exposure, transform.background);
-    let planes = displays.iter().map(|d| encode_plane(&exposed, z, width_px, origin, d)).collect();
-    EncodedRegion { x0: origin.0, y0: origin.1, width: if rgba.is_empty() { 0 } else { width }, height, planes }
+    let planes = displays.iter().map(|d| encode_plane(&exposed, z, width_px, origin, d, (width, height))).collect();
+    EncodedRegion { x0: origin.0, y0: origin.1, width, height, planes }
 }
 
-/// Encodes a whole (exposed) frame image for one display.
-pub(super) fn encode_image(img: &FrameImage, spec: &DisplaySpec) -> Plane {
-    encode_plane(&img.rgba, &img.z, img.width.max(1) as usize, (0, 0), spec)
+/// Encodes `rgba` (exposed) of a `size` rectangle at `origin` for one display: plain samples, or
+/// a compressed tile when the display is tiled and the rectangle is one tile.
+fn encode_plane(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32), spec: &DisplaySpec, size: (u32, u32)) -> Plane {
+    let plane = plain_samples(rgba, z, width, origin, spec);
+    let tile = tile_of(spec);
+    let is_one_tile = tile > 0 && origin.0 % tile == 0 && origin.1 % tile == 0 && size.0 <= tile && size.1 <= tile && size.0 > 0 && size.1 > 0;
+    if !is_one_tile {
+        return plane;
+    }
+    Plane { channels: plane.channels, samples: Samples::Tile(compress_tile(&plane, size, tile)) }
 }
 
-fn encode_plane(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32), spec: &DisplaySpec) -> Plane {
+/// Pads a rectangle's samples to a full tile (zeros right and below), in native byte order, and
+/// compresses it with TIFF's LZW.
+fn compress_tile(plane: &Plane, size: (u32, u32), tile: u32) -> Vec<u8> {
+    let c = usize::from(plane.channels);
+    let bytes_per_sample = match plane.samples {
+        Samples::U16(_) => 2,
+        Samples::F32(_) => 4,
+        _ => 1,
+    };
+    let (w, h, t) = (size.0 as usize, size.1 as usize, tile as usize);
+    let mut raw = Vec::with_capacity(t * t * c * bytes_per_sample);
+    for y in 0..h {
+        plane.samples.append_ne_bytes(y * w * c, w * c, &mut raw);
+        raw.resize((y + 1) * t * c * bytes_per_sample, 0);
+    }
+    raw.resize(t * t * c * bytes_per_sample, 0);
+    let mut out = Vec::with_capacity(raw.len() / 2);
+    // Writing into memory cannot fail; an empty tile would be refused when placed.
+    match Lzw.write_to(&mut out, &raw) {
+        Ok(_) => out,
+        Err(_) => Vec::new(),
+    }
+}
+
+/// The plain (uncompressed) samples of a rectangle for one display.
+fn plain_samples(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32), spec: &DisplaySpec) -> Plane {
     let (channels, kind) = layout(spec);
     let depth = |i: usize| z.get(i).copied().unwrap_or(f32::INFINITY);
     if kind == Kind::F32 {
@@ -237,15 +323,41 @@ fn encode_plane(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32), 
     Plane { channels, samples }
 }
 
-/// A frame's displays assembled from encoded regions: each display's samples for the whole image.
+/// One display of a frame being assembled.
+#[derive(Clone, Debug, PartialEq)]
+pub enum FramePlane {
+    /// The display's samples for the whole image.
+    Whole(Plane),
+    /// A tiled TIFF display: its compressed tiles, row-major (empty: not placed yet).
+    Tiles(TiledPlane),
+}
+
+/// The compressed tiles of a tiled TIFF display.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TiledPlane {
+    /// Samples per pixel.
+    pub channels: u8,
+    /// Bits per sample (8, 16 or 32).
+    pub bits: u16,
+    /// True for float samples.
+    pub float: bool,
+    /// Tile edge in pixels.
+    pub tile: u32,
+    /// Tiles across.
+    pub across: u32,
+    /// Tiles, row-major.
+    pub tiles: Vec<Vec<u8>>,
+}
+
+/// A frame's displays assembled from encoded regions.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DisplayFrame {
     /// Image width.
     pub width: u32,
     /// Image height.
     pub height: u32,
-    /// One plane per display, `width * height` pixels each.
-    pub planes: Vec<Plane>,
+    /// One plane per display.
+    pub planes: Vec<FramePlane>,
     /// Regions placed so far (to find pixels no region covered).
     placed: Vec<[u32; 4]>,
     covered: u64,
@@ -259,19 +371,20 @@ impl DisplayFrame {
             .iter()
             .map(|d| {
                 let (channels, kind) = layout(d);
-                let len = n * usize::from(channels);
-                let samples = match kind {
-                    Kind::U8 => Samples::U8(vec![0; len]),
-                    Kind::U16 => Samples::U16(vec![0; len]),
-                    Kind::F32 => Samples::F32(vec![0.0; len]),
-                };
-                Plane { channels, samples }
+                match tile_of(d) {
+                    0 => FramePlane::Whole(Plane { channels, samples: kind.zeros(n * usize::from(channels)) }),
+                    tile => {
+                        let (across, down) = (width.div_ceil(tile), height.div_ceil(tile));
+                        FramePlane::Tiles(TiledPlane { channels, bits: kind.bits(), float: kind == Kind::F32, tile, across, tiles: vec![Vec::new(); (across * down) as usize] })
+                    }
+                }
             })
             .collect();
         DisplayFrame { width, height, planes, placed: Vec::new(), covered: 0 }
     }
 
-    /// Checks that a region fits the image and has one plane of the right layout per display.
+    /// Checks that a region fits the image and has one plane of the right layout per display
+    /// (a whole tile for a tiled display).
     pub fn check(&self, r: &EncodedRegion) -> Result<(), PlacementError> {
         let fits = r.x0.checked_add(r.width).is_some_and(|x1| x1 <= self.width) && r.y0.checked_add(r.height).is_some_and(|y1| y1 <= self.height);
         if !fits {
@@ -282,9 +395,23 @@ impl DisplayFrame {
         }
         let pixels = r.width as usize * r.height as usize;
         for (index, (dst, src)) in self.planes.iter().zip(&r.planes).enumerate() {
-            let same_type = std::mem::discriminant(&dst.samples) == std::mem::discriminant(&src.samples);
-            if dst.channels != src.channels || !same_type || src.samples.len() != pixels * usize::from(src.channels) {
-                return Err(PlacementError::Layout { index, what: format!("{} channels, {} samples; expected {} channels of the display's type", src.channels, src.samples.len(), dst.channels) });
+            let fail = |what: String| Err(PlacementError::Layout { index, what });
+            match dst {
+                FramePlane::Whole(dst) => {
+                    let same_type = std::mem::discriminant(&dst.samples) == std::mem::discriminant(&src.samples);
+                    if dst.channels != src.channels || !same_type || src.samples.len() != pixels * usize::from(src.channels) {
+                        return fail(format!("{} channels, {} samples; expected {} channels of the display's type", src.channels, src.samples.len(), dst.channels));
+                    }
+                }
+                FramePlane::Tiles(t) => {
+                    let whole_tile = r.x0 % t.tile == 0 && r.y0 % t.tile == 0 && r.width == t.tile.min(self.width - r.x0) && r.height == t.tile.min(self.height - r.y0);
+                    if !whole_tile {
+                        return fail(format!("a {}x{} region at ({}, {}) is not one {}-pixel tile", r.width, r.height, r.x0, r.y0, t.tile));
+                    }
+                    if src.channels != t.channels || !matches!(&src.samples, Samples::Tile(b) if !b.is_empty()) {
+                        return fail(format!("expected a compressed tile of {} channels", t.channels));
+                    }
+                }
             }
         }
         Ok(())
@@ -295,13 +422,22 @@ impl DisplayFrame {
         self.check(r)?;
         let pixels = r.width as usize * r.height as usize;
         for (dst, src) in self.planes.iter_mut().zip(&r.planes) {
-            let c = usize::from(dst.channels);
-            let row = r.width as usize * c;
-            for y in 0..r.height as usize {
-                let to = ((r.y0 as usize + y) * self.width as usize + r.x0 as usize) * c;
-                // Bounds were checked above, so the copy cannot fail.
-                let copied = dst.samples.copy_run(to, &src.samples, y * row, row);
-                debug_assert!(copied);
+            match (dst, &src.samples) {
+                (FramePlane::Tiles(t), Samples::Tile(bytes)) => {
+                    let index = ((r.y0 / t.tile) * t.across + r.x0 / t.tile) as usize;
+                    t.tiles[index] = bytes.clone();
+                }
+                (FramePlane::Whole(dst), _) => {
+                    let c = usize::from(dst.channels);
+                    let row = r.width as usize * c;
+                    for y in 0..r.height as usize {
+                        let to = ((r.y0 as usize + y) * self.width as usize + r.x0 as usize) * c;
+                        // Bounds were checked above, so the copy cannot fail.
+                        let copied = dst.samples.copy_run(to, &src.samples, y * row, row);
+                        debug_assert!(copied);
+                    }
+                }
+                (FramePlane::Tiles(_), _) => {} // refused by the check
             }
         }
         self.placed.push([r.x0, r.y0, r.width, r.height]);
@@ -324,30 +460,83 @@ impl DisplayFrame {
                 covered[start..start + w as usize].iter_mut().for_each(|c| *c = true);
             }
         }
-        let w = self.width as usize;
-        // Row runs of uncovered pixels, each encoded as a one-row region.
-        for y in 0..self.height as usize {
-            let mut x = 0;
-            while x < w {
-                if covered[y * w + x] {
-                    x += 1;
-                    continue;
-                }
-                let start = x;
-                while x < w && !covered[y * w + x] {
-                    x += 1;
-                }
-                let len = x - start;
-                let empty = encode_region(&vec![[0.0; 4]; len], &vec![f32::INFINITY; len], len as u32, (start as u32, y as u32), transform, displays);
-                for (dst, src) in self.planes.iter_mut().zip(&empty.planes) {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let empty = |len: usize| {
+            let mut px = vec![[0.0f32; 4]; len];
+            super::transform_pixels(&mut px, transform.exposure, transform.background);
+            px
+        };
+        for (plane, spec) in self.planes.iter_mut().zip(displays) {
+            match plane {
+                FramePlane::Whole(dst) => {
+                    // Row runs of uncovered pixels, each encoded as a one-row rectangle.
                     let c = usize::from(dst.channels);
-                    let copied = dst.samples.copy_run((y * w + start) * c, &src.samples, 0, len * c);
-                    debug_assert!(copied);
+                    for y in 0..h {
+                        let mut x = 0;
+                        while x < w {
+                            if covered[y * w + x] {
+                                x += 1;
+                                continue;
+                            }
+                            let start = x;
+                            while x < w && !covered[y * w + x] {
+                                x += 1;
+                            }
+                            let len = x - start;
+                            let run = plain_samples(&empty(len), &vec![f32::INFINITY; len], len, (start as u32, y as u32), spec);
+                            let copied = dst.samples.copy_run((y * w + start) * c, &run.samples, 0, len * c);
+                            debug_assert!(copied);
+                        }
+                    }
+                }
+                FramePlane::Tiles(t) => {
+                    for (index, bytes) in t.tiles.iter_mut().enumerate().filter(|(_, b)| b.is_empty()) {
+                        let (x0, y0) = ((index as u32 % t.across) * t.tile, (index as u32 / t.across) * t.tile);
+                        let size = (t.tile.min(self.width - x0), t.tile.min(self.height - y0));
+                        let len = (size.0 * size.1) as usize;
+                        let plane = encode_plane(&empty(len), &vec![f32::INFINITY; len], size.0 as usize, (x0, y0), spec, size);
+                        if let Samples::Tile(b) = plane.samples {
+                            *bytes = b;
+                        }
+                    }
                 }
             }
         }
         self.covered = n as u64;
     }
+
+    /// Encodes a whole (exposed) image for `displays` and places it, tile by tile where a display
+    /// is tiled.
+    pub fn from_image(img: &FrameImage, displays: &[DisplaySpec]) -> Result<Self, PlacementError> {
+        let mut frame = DisplayFrame::new(img.width, img.height, displays);
+        let step = displays.iter().map(tile_of).filter(|&t| t > 0).min().unwrap_or(0);
+        if step == 0 {
+            frame.place(&encode_region(&img.rgba, &img.z, img.width, (0, 0), &PixelTransform::IDENTITY, displays))?;
+            return Ok(frame);
+        }
+        // Tiled displays share the frame's one tile size (the bucket size).
+        for ty in (0..img.height).step_by(step as usize) {
+            for tx in (0..img.width).step_by(step as usize) {
+                let (tw, th) = (step.min(img.width - tx), step.min(img.height - ty));
+                let mut rgba = Vec::with_capacity((tw * th) as usize);
+                let mut z = Vec::with_capacity((tw * th) as usize);
+                for y in ty..ty + th {
+                    let start = (y * img.width + tx) as usize;
+                    rgba.extend_from_slice(&img.rgba[start..start + tw as usize]);
+                    if !img.z.is_empty() {
+                        z.extend_from_slice(&img.z[start..start + tw as usize]);
+                    }
+                }
+                frame.place(&encode_region(&rgba, &z, tw, (tx, ty), &PixelTransform::IDENTITY, displays))?;
+            }
+        }
+        Ok(frame)
+    }
+}
+
+/// Encodes a whole (exposed) frame image for one untiled display.
+pub(super) fn encode_image(img: &FrameImage, spec: &DisplaySpec) -> Plane {
+    plain_samples(&img.rgba, &img.z, img.width.max(1) as usize, (0, 0), spec)
 }
 
 #[cfg(test)]
@@ -375,7 +564,7 @@ mod tests {
         for format in [ImageFormat::Tiff, ImageFormat::Png, ImageFormat::ExrHalf, ImageFormat::ExrFloat] {
             for mode in [DisplayMode::Rgb, DisplayMode::Rgba, DisplayMode::Z, DisplayMode::A, DisplayMode::Rgbaz] {
                 for quantize in quantizes {
-                    out.push(DisplaySpec { path: PathBuf::from("unused"), format, mode, quantize });
+                    out.push(DisplaySpec { path: PathBuf::from("unused"), format, mode, quantize, tile: 0 });
                 }
             }
         }
@@ -407,14 +596,14 @@ mod tests {
             assembled.place(r).unwrap();
         }
         for (k, (a, b)) in assembled.planes.iter().zip(&whole).enumerate() {
-            assert_eq!(a, b, "display {k}: {:?}", specs[k]);
+            assert_eq!(a, &FramePlane::Whole(b.clone()), "display {k}: {:?}", specs[k]);
         }
     }
 
     #[test]
     fn layouts_match_what_each_format_stores() {
         let img = frame(2, 1);
-        let spec = |format, mode, quantize| DisplaySpec { path: PathBuf::from("x"), format, mode, quantize };
+        let spec = |format, mode, quantize| DisplaySpec { path: PathBuf::from("x"), format, mode, quantize, tile: 0 };
         let p = encode_image(&img, &spec(ImageFormat::Tiff, DisplayMode::Rgba, Quantize::default()));
         assert!(matches!(&p.samples, Samples::U8(v) if v.len() == 8) && p.channels == 4);
         let p = encode_image(&img, &spec(ImageFormat::Png, DisplayMode::Rgb, Quantize::FLOAT));
@@ -447,7 +636,7 @@ mod tests {
         }
         super::super::apply_exposure_and_background(&mut img, transform.exposure, transform.background);
         for (k, plane) in frame.planes.iter().enumerate() {
-            assert_eq!(plane, &encode_image(&img, &specs[k]), "display {k}");
+            assert_eq!(plane, &FramePlane::Whole(encode_image(&img, &specs[k])), "display {k}");
         }
     }
 
@@ -472,5 +661,101 @@ mod tests {
         }
         assert!(matches!(frame.place(&truncated), Err(PlacementError::Layout { index: 0, .. })));
         assert_eq!(frame, before);
+    }
+
+    /// TIFF displays of every sample type and channel count, tiled by `tile`.
+    fn tiff_displays(dir: &std::path::Path, tile: u32) -> Vec<DisplaySpec> {
+        let mut out = Vec::new();
+        for (k, (mode, quantize)) in [
+            (DisplayMode::Rgba, Quantize::default()),
+            (DisplayMode::Rgb, Quantize { one: 65535, min: 0, max: 65535, dither: 0.5 }),
+            (DisplayMode::A, Quantize::default()),
+            (DisplayMode::Rgba, Quantize::FLOAT),
+            (DisplayMode::Z, Quantize::FLOAT),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            out.push(DisplaySpec { path: dir.join(format!("d{k}-{tile}.tif")), format: ImageFormat::Tiff, mode, quantize, tile });
+        }
+        out
+    }
+
+    fn decode_tiff(path: &std::path::Path) -> (tiff::ColorType, tiff::decoder::DecodingResult) {
+        let mut d = tiff::decoder::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap())).unwrap();
+        (d.colortype().unwrap(), d.read_image().unwrap())
+    }
+
+    #[test]
+    fn tiled_tiffs_from_buckets_decode_to_the_pixels_of_striped_tiffs() {
+        let dir = tempfile::tempdir().unwrap();
+        // 150x100 with 64-pixel tiles: partial tiles on the right and at the bottom.
+        let (w, h, tile) = (150, 100, 64);
+        let img = frame(w, h);
+        let tiled = tiff_displays(dir.path(), tile);
+        let striped = tiff_displays(dir.path(), 0);
+        // Buckets encoded apart and placed in reverse order, as a farm may deliver them.
+        let mut frame_tiles = DisplayFrame::new(w, h, &tiled);
+        let mut regions = Vec::new();
+        for ty in (0..h).step_by(tile as usize) {
+            for tx in (0..w).step_by(tile as usize) {
+                let (tw, th) = (tile.min(w - tx), tile.min(h - ty));
+                let at = |y: u32| (y * w + tx) as usize..(y * w + tx + tw) as usize;
+                let rgba: Vec<[f32; 4]> = (ty..ty + th).flat_map(|y| img.rgba[at(y)].to_vec()).collect();
+                let z: Vec<f32> = (ty..ty + th).flat_map(|y| img.z[at(y)].to_vec()).collect();
+                regions.push(encode_region(&rgba, &z, tw, (tx, ty), &PixelTransform::IDENTITY, &tiled));
+            }
+        }
+        for r in regions.iter().rev() {
+            frame_tiles.place(r).unwrap();
+        }
+        for (k, (t, s)) in tiled.iter().zip(&striped).enumerate() {
+            super::super::write_frame_plane(&frame_tiles.planes[k], w, h, t).unwrap();
+            super::super::write_display(&img, s).unwrap();
+            let (ct, pt) = decode_tiff(&t.path);
+            let (cs, ps) = decode_tiff(&s.path);
+            assert_eq!(ct, cs, "display {k}");
+            assert!(format!("{pt:?}") == format!("{ps:?}"), "display {k}: tiled and striped pixels differ");
+            // The whole-image writer makes the same tiled file, byte for byte.
+            let whole = DisplaySpec { path: dir.path().join(format!("whole{k}.tif")), ..t.clone() };
+            super::super::write_display(&img, &whole).unwrap();
+            assert_eq!(std::fs::read(&whole.path).unwrap(), std::fs::read(&t.path).unwrap(), "display {k}");
+        }
+    }
+
+    #[test]
+    fn a_tiled_display_refuses_plain_samples_and_partial_tiles() {
+        let dir = tempfile::tempdir().unwrap();
+        let specs = tiff_displays(dir.path(), 64);
+        let mut frame = DisplayFrame::new(100, 100, &specs);
+        // A 32x32 region at the origin is a part of a tile; one off the tile grid is plain samples.
+        let part = frame_region(0, 0, 32, 32, &PixelTransform::IDENTITY, &specs);
+        assert!(matches!(frame.place(&part), Err(PlacementError::Layout { index: 0, .. })));
+        let off_grid = frame_region(8, 0, 64, 64, &PixelTransform::IDENTITY, &specs);
+        assert!(matches!(off_grid.planes[0].samples, Samples::U8(_)));
+        assert!(matches!(frame.place(&off_grid), Err(PlacementError::Layout { index: 0, .. })));
+        let whole = frame_region(64, 64, 36, 36, &PixelTransform::IDENTITY, &specs);
+        assert!(matches!(whole.planes[0].samples, Samples::Tile(_)));
+        frame.place(&whole).unwrap();
+        // Missing tiles are filled as empty pixels; the file then has every tile.
+        frame.fill_uncovered(&PixelTransform::IDENTITY, &specs);
+        let FramePlane::Tiles(t) = &frame.planes[0] else { panic!("tiled") };
+        assert!(t.tiles.iter().all(|b| !b.is_empty()));
+        super::super::write_frame_plane(&frame.planes[0], 100, 100, &specs[0]).unwrap();
+        let (_, pixels) = decode_tiff(&specs[0].path);
+        let tiff::decoder::DecodingResult::U8(v) = pixels else { panic!("8-bit") };
+        assert_eq!(v.len(), 100 * 100 * 4);
+        assert_eq!(&v[..4], &[0, 0, 0, 0], "uncovered pixels are empty");
+        let last = &v[(99 * 100 + 99) * 4..];
+        assert!(last[..3].iter().all(|&c| (127..=128).contains(&c)) && last[3] == 255, "the placed tile's (dithered) pixels: {last:?}");
+    }
+
+    #[test]
+    fn tiles_are_used_only_for_buckets_that_make_good_tiff_tiles() {
+        assert_eq!(tiff_tile_for(256), 256);
+        assert_eq!(tiff_tile_for(64), 64);
+        assert_eq!(tiff_tile_for(48), 0, "smaller than the minimum");
+        assert_eq!(tiff_tile_for(100), 0, "not a multiple of 16");
+        assert_eq!(tiff_tile_for(16), 0);
     }
 }

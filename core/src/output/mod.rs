@@ -10,7 +10,7 @@
 
 pub mod encode;
 
-pub use encode::{DisplayFrame, EncodedRegion, PixelTransform, Plane, PlacementError, Samples, encode_region};
+pub use encode::{DisplayFrame, EncodedRegion, FramePlane, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_region};
 
 use crate::rib::ParamList;
 use serde::{Deserialize, Serialize};
@@ -104,6 +104,10 @@ pub struct DisplaySpec {
     pub mode: DisplayMode,
     /// Quantization for this display (the frame's unless the display overrides it).
     pub quantize: Quantize,
+    /// TIFF only: tile edge in pixels, 0 for strips. Tiles are the frame's buckets (see
+    /// [`encode::tiff_tile_for`]), compressed where each bucket is rendered.
+    #[serde(default)]
+    pub tile: u32,
 }
 
 /// Output failures.
@@ -301,7 +305,79 @@ pub fn write_display(img: &FrameImage, spec: &DisplaySpec) -> Result<(), OutputE
     if matches!(spec.mode, DisplayMode::Z | DisplayMode::Rgbaz) && img.z.len() != pixels {
         return Err(fail(format!("mode needs depth but the frame has {} depth values for {pixels} pixels", img.z.len())));
     }
-    write_plane(&encode::encode_image(img, spec), img.width, img.height, spec)
+    if encode::tiff_tile_for(spec.tile) == 0 {
+        return write_plane(&encode::encode_image(img, spec), img.width, img.height, spec);
+    }
+    let frame = DisplayFrame::from_image(img, std::slice::from_ref(spec)).map_err(|e| fail(e.to_string()))?;
+    match frame.planes.first() {
+        Some(plane) => write_frame_plane(plane, img.width, img.height, spec),
+        None => Err(fail("no plane encoded".into())),
+    }
+}
+
+/// Writes one display of an assembled frame (see [`DisplayFrame`]).
+pub fn write_frame_plane(plane: &FramePlane, width: u32, height: u32, spec: &DisplaySpec) -> Result<(), OutputError> {
+    match plane {
+        FramePlane::Whole(p) => write_plane(p, width, height, spec),
+        FramePlane::Tiles(t) => {
+            let fail = |message: String| OutputError::Write { path: spec.path.clone(), message };
+            check_parent(spec).map_err(fail)?;
+            if spec.mode == DisplayMode::Rgbaz {
+                warn_depth_dropped(spec);
+            }
+            write_tiled_tiff(t, width, height, &spec.path).map_err(fail)
+        }
+    }
+}
+
+/// The parent directory of a display's file must exist (it is not created).
+fn check_parent(spec: &DisplaySpec) -> Result<(), String> {
+    match spec.path.parent() {
+        Some(parent) if !parent.as_os_str().is_empty() && !parent.is_dir() => Err(format!("directory {} does not exist", parent.display())),
+        _ => Ok(()),
+    }
+}
+
+/// Writes a tiled TIFF from compressed tiles: the same tags the strip writer uses, with tiles.
+fn write_tiled_tiff(t: &TiledPlane, width: u32, height: u32, path: &Path) -> Result<(), String> {
+    use tiff::tags::{CompressionMethod, PhotometricInterpretation, PlanarConfiguration, Predictor, ResolutionUnit, SampleFormat, Tag};
+    let err = |e: tiff::TiffError| e.to_string();
+    if t.tiles.iter().any(Vec::is_empty) {
+        return Err("a tile is missing".into());
+    }
+    let file = File::create(path).map_err(|e| e.to_string())?;
+    let mut encoder = tiff::encoder::TiffEncoder::new(BufWriter::new(file)).map_err(err)?;
+    let mut dir = encoder.image_directory().map_err(err)?;
+    let channels = usize::from(t.channels);
+    dir.write_tag(Tag::ImageWidth, width).map_err(err)?;
+    dir.write_tag(Tag::ImageLength, height).map_err(err)?;
+    dir.write_tag(Tag::Compression, CompressionMethod::LZW.to_u16()).map_err(err)?;
+    dir.write_tag(Tag::Predictor, Predictor::None.to_u16()).map_err(err)?;
+    let photometric = if channels == 1 { PhotometricInterpretation::BlackIsZero } else { PhotometricInterpretation::RGB };
+    dir.write_tag(Tag::PhotometricInterpretation, photometric.to_u16()).map_err(err)?;
+    dir.write_tag(Tag::SamplesPerPixel, t.channels as u16).map_err(err)?;
+    dir.write_tag(Tag::BitsPerSample, &vec![t.bits; channels][..]).map_err(err)?;
+    let format = if t.float { SampleFormat::IEEEFP } else { SampleFormat::Uint };
+    dir.write_tag(Tag::SampleFormat, &vec![format.to_u16(); channels][..]).map_err(err)?;
+    if channels == 4 {
+        dir.write_tag(Tag::ExtraSamples, &[tiff::tags::ExtraSamples::AssociatedAlpha.to_u16()][..]).map_err(err)?;
+    }
+    dir.write_tag(Tag::PlanarConfiguration, PlanarConfiguration::Chunky.to_u16()).map_err(err)?;
+    dir.write_tag(Tag::XResolution, tiff::encoder::Rational { n: 1, d: 1 }).map_err(err)?;
+    dir.write_tag(Tag::YResolution, tiff::encoder::Rational { n: 1, d: 1 }).map_err(err)?;
+    dir.write_tag(Tag::ResolutionUnit, ResolutionUnit::None.to_u16()).map_err(err)?;
+    dir.write_tag(Tag::TileWidth, t.tile).map_err(err)?;
+    dir.write_tag(Tag::TileLength, t.tile).map_err(err)?;
+    let mut offsets = Vec::with_capacity(t.tiles.len());
+    let mut counts = Vec::with_capacity(t.tiles.len());
+    for tile in &t.tiles {
+        let offset = dir.write_data(&tile[..]).map_err(err)?;
+        offsets.push(u32::try_from(offset).map_err(|_| "the image is too large for a classic TIFF (over 4 GiB)".to_string())?);
+        counts.push(u32::try_from(tile.len()).map_err(|_| "a tile is over 4 GiB".to_string())?);
+    }
+    dir.write_tag(Tag::TileOffsets, &offsets[..]).map_err(err)?;
+    dir.write_tag(Tag::TileByteCounts, &counts[..]).map_err(err)?;
+    dir.finish().map_err(err)
 }
 
 /// Writes one display from its encoded samples for the whole image (see [`encode`]).
@@ -315,12 +391,7 @@ pub fn write_plane(plane: &Plane, width: u32, height: u32, spec: &DisplaySpec) -
     if plane.samples.len() != width as usize * height as usize * usize::from(plane.channels) {
         return Err(fail(format!("{} samples of {} channels for a {width}x{height} image", plane.samples.len(), plane.channels)));
     }
-    if let Some(parent) = spec.path.parent()
-        && !parent.as_os_str().is_empty()
-        && !parent.is_dir()
-    {
-        return Err(fail(format!("directory {} does not exist", parent.display())));
-    }
+    check_parent(spec).map_err(fail)?;
     if spec.mode == DisplayMode::Rgbaz && spec.format != ImageFormat::ExrHalf && spec.format != ImageFormat::ExrFloat {
         warn_depth_dropped(spec);
     }
@@ -383,7 +454,7 @@ fn write_png(plane: &Plane, w: u32, h: u32, spec: &DisplaySpec) -> Result<(), St
             };
             image::save_buffer_with_format(&spec.path, bytes, w, h, color, image::ImageFormat::Png).map_err(|e| e.to_string())
         }
-        Samples::F32(_) => Err("PNG colour plane is float".into()),
+        Samples::F32(_) | Samples::Tile(_) => Err("PNG colour plane is not integer samples".into()),
     }
 }
 
@@ -414,6 +485,7 @@ fn write_tiff(plane: &Plane, w: u32, h: u32, spec: &DisplaySpec) -> Result<(), S
         (Samples::U16(v), _) => tiff_image::<RGB16>(path, w, h, v, alpha),
         (Samples::U8(v), 1) => tiff_image::<Gray8>(path, w, h, v, false),
         (Samples::U8(v), _) => tiff_image::<RGB8>(path, w, h, v, alpha),
+        (Samples::Tile(_), _) => Err("a single tile is not an image".into()),
     }
 }
 
@@ -477,7 +549,7 @@ mod tests {
     }
 
     fn spec(path: PathBuf, format: ImageFormat, mode: DisplayMode, quantize: Quantize) -> DisplaySpec {
-        DisplaySpec { path, format, mode, quantize }
+        DisplaySpec { path, format, mode, quantize, tile: 0 }
     }
 
     fn level(v: f32) -> u16 {

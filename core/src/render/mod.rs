@@ -660,7 +660,7 @@ pub mod frame {
             displays.fill_uncovered(&transform(setup), &setup.displays);
             let mut written = Vec::new();
             for (d, plane) in setup.displays.iter().zip(&displays.planes) {
-                crate::output::write_plane(plane, displays.width, displays.height, d)?;
+                crate::output::write_frame_plane(plane, displays.width, displays.height, d)?;
                 written.push(d.path.clone());
             }
             Ok(written)

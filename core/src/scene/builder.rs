@@ -558,7 +558,8 @@ impl SceneBuilder {
                     format = ImageFormat::ExrFloat;
                 }
             }
-            displays.push(DisplaySpec { path, format, mode, quantize });
+            let tile = if format == ImageFormat::Tiff { crate::output::encode::tiff_tile_for(ov.bucket_size.unwrap_or(o.bucket_size).clamp(1, 4096)) } else { 0 };
+            displays.push(DisplaySpec { path, format, mode, quantize, tile });
         }
         let effects = Effects {
             transparency: self.attr_table.iter().any(|a| a.is_transparent()),

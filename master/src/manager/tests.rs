@@ -23,7 +23,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         lights: vec![],
         exposure: Exposure::default(),
         background: None,
-        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default() }],
+        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0 }],
         effects: Effects::default(),
     }
 }
@@ -64,6 +64,14 @@ fn install_frame(m: &mut Manager, job: &str, filed: &[(BucketId, &'static [u8])]
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, sched, scene: None, cpu_start_ms: 0 });
+}
+
+/// Adds a job of priority 0 and returns its id.
+fn queued_job(m: &mut Manager) -> String {
+    let r = record(m, 0);
+    let id = r.id.clone();
+    m.add_job(r, None).unwrap();
+    id
 }
 
 fn register(m: &mut Manager, name: &str, slots: u32) -> WorkerId {
@@ -115,9 +123,7 @@ fn jobs_run_by_priority_then_submission_order() {
 fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
     let dir = tempfile::tempdir().unwrap();
     let mut m = manager(dir.path());
-    let r = record(&mut m, 0);
-    let id = r.id.clone();
-    m.add_job(r, None).unwrap();
+    let id = queued_job(&mut m);
     let w = register(&mut m, "w", 1);
     install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
     // Two credits (1 slot + prefetch 1) but only B(0,0) is ready.
@@ -162,9 +168,7 @@ fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
 fn a_lost_worker_loses_its_leases_and_late_messages_are_fenced() {
     let dir = tempfile::tempdir().unwrap();
     let mut m = manager(dir.path());
-    let r = record(&mut m, 0);
-    let id = r.id.clone();
-    m.add_job(r, None).unwrap();
+    let id = queued_job(&mut m);
     let a = register(&mut m, "a", 1);
     let b = register(&mut m, "b", 1);
     install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
@@ -195,9 +199,7 @@ fn a_lost_worker_loses_its_leases_and_late_messages_are_fenced() {
 fn a_result_whose_pixels_do_not_fit_its_bucket_revokes_the_lease() {
     let dir = tempfile::tempdir().unwrap();
     let mut m = manager(dir.path());
-    let r = record(&mut m, 0);
-    let id = r.id.clone();
-    m.add_job(r, None).unwrap();
+    let id = queued_job(&mut m);
     let w = register(&mut m, "w", 1);
     install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
     m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
@@ -225,9 +227,7 @@ fn a_result_whose_pixels_do_not_fit_its_bucket_revokes_the_lease() {
 fn a_silent_lease_expires_and_its_worker_is_told() {
     let dir = tempfile::tempdir().unwrap();
     let mut m = manager(dir.path());
-    let r = record(&mut m, 0);
-    let id = r.id.clone();
-    m.add_job(r, None).unwrap();
+    let id = queued_job(&mut m);
     let w = register(&mut m, "w", 1);
     install_frame(&mut m, &id, &[]);
     let now = m.now_ms();
@@ -249,9 +249,7 @@ fn a_silent_lease_expires_and_its_worker_is_told() {
 fn cancel_tells_the_workers_holding_its_buckets() {
     let dir = tempfile::tempdir().unwrap();
     let mut m = manager(dir.path());
-    let r = record(&mut m, 0);
-    let id = r.id.clone();
-    m.add_job(r, None).unwrap();
+    let id = queued_job(&mut m);
     let w = register(&mut m, "w", 1);
     install_frame(&mut m, &id, &[]);
     m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
