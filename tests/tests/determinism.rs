@@ -50,7 +50,7 @@ fn a_bucket_rendered_in_parts_equals_one_pass() {
     file_prims(&frame.setup, frame.prims, |_, item| work.push(item));
     assert!(work.len() > 8, "the scene has enough primitives to split");
     let bucket = BucketId::new(0, 0);
-    let whole = BucketRenderer::new().render_bucket(&frame.setup, bucket, work.clone(), &mut Drop, &mut RenderStats::default());
+    let whole = BucketRenderer::new().render_bucket(&frame.setup, bucket, work.clone(), &mut Drop, &mut RenderStats::default()).clone();
     for split in [1, work.len() / 3, work.len() - 1] {
         let mut r = BucketRenderer::new();
         let mut stats = RenderStats::default();
@@ -59,7 +59,7 @@ fn a_bucket_rendered_in_parts_equals_one_pass() {
         let (early, late) = work.split_at(split);
         r.add_work(&frame.setup, late.to_vec(), &mut Drop, &mut stats);
         r.add_work(&frame.setup, early.to_vec(), &mut Drop, &mut stats);
-        let parts = r.finish_bucket(&frame.setup, &mut stats);
+        let parts = r.finish_bucket(&frame.setup, &mut stats).clone();
         let bits = |p: &reyes_core::hider::BucketPixels| p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&parts), bits(&whole), "split at {split} changed the pixels");
     }

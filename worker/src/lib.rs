@@ -327,7 +327,7 @@ fn render(job: RenderJob) {
     } else {
         // Exposure, quantize and the displays' channels are applied here, as the seed's slaves
         // do: the master only copies the samples into place.
-        let encoded = reyes_core::render::frame::encode_bucket(&setup, &px);
+        let encoded = reyes_core::render::frame::encode_bucket(&setup, px);
         match (postcard::to_allocvec(&encoded), postcard::to_allocvec(&stats)) {
             (Ok(p), Ok(s)) => Some(pb::Result { lease: Some(lease), pixels: Bytes::from(p), stats: Bytes::from(s), render_ms: t0.elapsed().as_millis() as u64, peak_rss_bytes: peak_rss_bytes() }),
             _ => None,

@@ -13,7 +13,6 @@
 
 use super::{DisplayMode, DisplaySpec, Exposure, FrameImage, ImageFormat, Quantize};
 use serde::{Deserialize, Serialize};
-use tiff::encoder::compression::{CompressionAlgorithm, Lzw};
 
 /// Smallest bucket edge stored as TIFF tiles: smaller tiles compress poorly and make long tile
 /// tables, so frames with small buckets write strips, compressed when the frame is written.
@@ -239,8 +238,14 @@ pub fn encode_region(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32
     let width_px = width.max(1) as usize;
     let height = (rgba.len() / width_px) as u32;
     let width = if rgba.is_empty() { 0 } else { width };
-    let mut exposed = rgba.to_vec();
-    super::transform_pixels(&mut exposed, transform.exposure, transform.background);
+    // Copied only when the imager or exposure changes the pixels.
+    let exposed: std::borrow::Cow<'_, [[f32; 4]]> = if *transform == PixelTransform::IDENTITY {
+        std::borrow::Cow::Borrowed(rgba)
+    } else {
+        let mut copy = rgba.to_vec();
+        super::transform_pixels(&mut copy, transform.exposure, transform.background);
+        std::borrow::Cow::Owned(copy)
+    };
     let planes = displays.iter().map(|d| encode_plane(&exposed, z, width_px, origin, d, (width, height))).collect();
     EncodedRegion { x0: origin.0, y0: origin.1, width, height, planes }
 }
@@ -267,15 +272,30 @@ fn compress_tile(plane: &Plane, size: (u32, u32), tile: u32) -> Vec<u8> {
         _ => 1,
     };
     let (w, h, t) = (size.0 as usize, size.1 as usize, tile as usize);
+    if let Samples::U8(bytes) = &plane.samples
+        && (w, h) == (t, t)
+    {
+        // A full 8-bit tile is already the bytes to compress.
+        return tiff_lzw(bytes);
+    }
     let mut raw = Vec::with_capacity(t * t * c * bytes_per_sample);
     for y in 0..h {
         plane.samples.append_ne_bytes(y * w * c, w * c, &mut raw);
         raw.resize((y + 1) * t * c * bytes_per_sample, 0);
     }
     raw.resize(t * t * c * bytes_per_sample, 0);
-    let mut out = Vec::with_capacity(raw.len() / 2);
-    // Writing into memory cannot fail; an empty tile would be refused when placed.
-    match Lzw.write_to(&mut out, &raw) {
+    tiff_lzw(&raw)
+}
+
+/// TIFF's LZW (MSB first, 8-bit codes, early code-size switch), as the tiff crate writes it,
+/// but encoding straight into a vector: the crate's writer goes through a stream that allocates
+/// and zeroes a 16 MiB buffer per call, which per bucket cost more than the compression and made
+/// workers' memory grow. Encoding into memory cannot fail; an empty result would be refused when
+/// placed.
+pub(super) fn tiff_lzw(raw: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(raw.len() / 2 + 64);
+    let mut encoder = weezl::encode::Encoder::with_tiff_size_switch(weezl::BitOrder::Msb, 8);
+    match encoder.into_vec(&mut out).encode_all(raw).status {
         Ok(_) => out,
         Err(_) => Vec::new(),
     }
@@ -305,22 +325,34 @@ fn plain_samples(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32),
     let q = stored_quantize(spec);
     let straight_alpha = spec.format == ImageFormat::Png && channels == 4;
     let mut levels = Vec::with_capacity(rgba.len() * usize::from(channels));
+    let mut push = |v: u16| levels.push(v);
+    if kind == Kind::U8 {
+        // 8-bit output straight into bytes (no 16-bit buffer in between).
+        let mut bytes = Vec::with_capacity(rgba.len() * usize::from(channels));
+        quantize_into(rgba, width, origin, &q, channels, straight_alpha, &mut |v| bytes.push(v.min(255) as u8));
+        return Plane { channels, samples: Samples::U8(bytes) };
+    }
+    quantize_into(rgba, width, origin, &q, channels, straight_alpha, &mut push);
+    Plane { channels, samples: Samples::U16(levels) }
+}
+
+/// Quantizes pixels to `channels` levels each (see [`plain_samples`]), handing them to `out`.
+fn quantize_into(rgba: &[[f32; 4]], width: usize, origin: (u32, u32), q: &Quantize, channels: u8, straight_alpha: bool, out: &mut dyn FnMut(u16)) {
     for (i, p) in rgba.iter().enumerate() {
         let x = origin.0 + (i % width) as u32;
         let y = origin.1 + (i / width) as u32;
-        let level = |c: usize| super::quantize_value(p[c], x, y, c as u32, &q).clamp(0, 65535) as u16;
+        let level = |c: usize| super::quantize_value(p[c], x, y, c as u32, q).clamp(0, 65535) as u16;
         match channels {
-            1 => levels.push(level(3)),
-            3 => levels.extend([level(0), level(1), level(2)]),
+            1 => out(level(3)),
+            3 => (0..3).for_each(|c| out(level(c))),
             _ if straight_alpha => {
                 let a = level(3);
-                levels.extend([super::unpremultiply(level(0), a, &q), super::unpremultiply(level(1), a, &q), super::unpremultiply(level(2), a, &q), a]);
+                (0..3).for_each(|c| out(super::unpremultiply(level(c), a, q)));
+                out(a);
             }
-            _ => levels.extend([level(0), level(1), level(2), level(3)]),
+            _ => (0..4).for_each(|c| out(level(c))),
         }
     }
-    let samples = if kind == Kind::U16 { Samples::U16(levels) } else { Samples::U8(levels.into_iter().map(|v| v.min(255) as u8).collect()) };
-    Plane { channels, samples }
 }
 
 /// One display of a frame being assembled.
@@ -757,5 +789,14 @@ mod tests {
         assert_eq!(tiff_tile_for(48), 0, "smaller than the minimum");
         assert_eq!(tiff_tile_for(100), 0, "not a multiple of 16");
         assert_eq!(tiff_tile_for(16), 0);
+    }
+
+    #[test]
+    fn tile_compression_is_the_tiff_crates_lzw() {
+        use tiff::encoder::compression::{CompressionAlgorithm, Lzw};
+        let data: Vec<u8> = (0..70_000u32).map(|i| ((i * 7919) % 251) as u8 ^ (i / 300) as u8).collect();
+        let mut expected = Vec::new();
+        Lzw.write_to(&mut expected, &data).unwrap();
+        assert_eq!(tiff_lzw(&data), expected);
     }
 }

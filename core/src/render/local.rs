@@ -151,7 +151,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                     let started = std::time::Instant::now();
                     let pixels = if wanted { Some(renderer.render_bucket(setup, b, work, &mut sink, &mut stats)) } else { None };
                     // Encoded here, in parallel, as a farm worker does; the lock only copies rows.
-                    let shown = pixels.as_ref().filter(|_| only.is_none_or(|o| o == b));
+                    let shown = pixels.filter(|_| only.is_none_or(|o| o == b));
                     let encoded = shown.filter(|_| keep != Keep::FloatImage).map(|px| encode_bucket(setup, px));
                     let Ok(mut g) = shared.lock() else { return };
                     for (dest, item) in sink.0 {

@@ -281,7 +281,7 @@ impl BucketRenderer {
     ///
     /// The result depends only on the *set* of work items, not their order: the hider breaks
     /// ties by key, and dicing decisions depend only on the primitive and the camera.
-    pub fn render_bucket(&mut self, setup: &FrameSetup, bucket: BucketId, work: Vec<WorkItem>, sink: &mut dyn BucketSink, stats: &mut RenderStats) -> BucketPixels {
+    pub fn render_bucket(&mut self, setup: &FrameSetup, bucket: BucketId, work: Vec<WorkItem>, sink: &mut dyn BucketSink, stats: &mut RenderStats) -> &BucketPixels {
         self.begin_bucket(setup, bucket);
         self.add_work(setup, work, sink, stats);
         self.finish_bucket(setup, stats)
@@ -325,14 +325,16 @@ impl BucketRenderer {
         }
     }
 
-    /// Filters the current bucket's pixels and ends it.
-    pub fn finish_bucket(&mut self, setup: &FrameSetup, stats: &mut RenderStats) -> BucketPixels {
+    /// Filters the current bucket's pixels and ends it. The pixels live in the renderer (reused
+    /// from bucket to bucket, so a long-running worker does not allocate them per bucket) until
+    /// the next bucket.
+    pub fn finish_bucket(&mut self, setup: &FrameSetup, stats: &mut RenderStats) -> &BucketPixels {
         let tests_before = self.current.take().map_or(self.hider.stats().sample_tests, |c| c.1);
         let t = Instant::now();
         self.hider.resolve(&setup.hider, &mut self.pixels);
         stats.ns_filter += t.elapsed().as_nanos() as u64;
         stats.samples += self.hider.stats().sample_tests.saturating_sub(tests_before);
-        self.pixels.clone()
+        &self.pixels
     }
 
     fn process(&mut self, setup: &FrameSetup, bucket: BucketId, prim: Prim, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
@@ -559,6 +561,11 @@ pub mod frame {
         let (x0, x1) = (px.x0.max(cx0), (px.x0 + px.width).min(cx1));
         let (y0, y1) = (px.y0.max(cy0), (px.y0 + px.height).min(cy1));
         let (w, h) = (x1.saturating_sub(x0), y1.saturating_sub(y0));
+        let complete = px.rgba.len() == px.width as usize * px.height as usize && px.z.len() == px.rgba.len();
+        if complete && (x0, y0, w, h) == (px.x0, px.y0, px.width, px.height) {
+            // The usual case: the bucket lies inside the crop window, nothing to cut out.
+            return encode_region(&px.rgba, &px.z, w, (x0 - cx0, y0 - cy0), &transform(setup), &setup.displays);
+        }
         let mut rgba = Vec::with_capacity(w as usize * h as usize);
         let mut z = Vec::with_capacity(w as usize * h as usize);
         for y in y0..y0 + h {
