@@ -474,6 +474,7 @@ impl Manager {
                 prims_bytes: stats.prims_bytes,
                 junk_prims: stats.junk_prims,
                 junk_grids: stats.junk_grids,
+                junk_micropolygons: stats.junk_micropolygons,
                 junk_bytes: stats.junk_bytes,
                 junk_committed: stats.junk_committed,
                 junk_discarded: stats.junk_discarded,
@@ -853,11 +854,14 @@ impl Manager {
             return;
         }
         let Some(a) = self.active.as_mut() else { return };
-        let (mut prims, mut grids, mut bytes) = (0u64, 0u64, 0u64);
+        let (mut prims, mut grids, mut micropolygons, mut bytes) = (0u64, 0u64, 0u64, 0u64);
         for it in junk.items {
             bytes += it.item.len() as u64;
             match pb::ItemKind::try_from(it.kind) {
-                Ok(pb::ItemKind::Grid) => grids += 1,
+                Ok(pb::ItemKind::Grid) => {
+                    grids += 1;
+                    micropolygons += u64::from(it.micropolygons);
+                }
                 _ => prims += 1,
             }
             if let Err(e) = a.sched.stage(LeaseId(l.lease), BucketId::new(it.i, it.j), it.item) {
@@ -868,6 +872,7 @@ impl Manager {
         if let Some(e) = self.jobs.get_mut(&job) {
             e.rec.stats.junk_prims += prims;
             e.rec.stats.junk_grids += grids;
+            e.rec.stats.junk_micropolygons += micropolygons;
             e.rec.stats.junk_bytes += bytes;
         }
     }

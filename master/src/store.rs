@@ -52,6 +52,8 @@ pub struct StoredStats {
     pub junk_prims: u64,
     /// Junk grids received.
     pub junk_grids: u64,
+    /// Micropolygons in those grids.
+    pub junk_micropolygons: u64,
     /// Junk bytes received.
     pub junk_bytes: u64,
     /// Junk items committed.

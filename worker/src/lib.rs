@@ -247,14 +247,14 @@ impl BucketSink for JunkSink {
         if self.crashed {
             return;
         }
-        let kind = match item {
-            WorkItem::Prim(_) => pb::ItemKind::Prim,
-            WorkItem::Grid(_) => pb::ItemKind::Grid,
+        let (kind, micropolygons) = match &item {
+            WorkItem::Prim(_) => (pb::ItemKind::Prim, 0),
+            WorkItem::Grid(g) => (pb::ItemKind::Grid, g.nu.saturating_mul(g.nv)),
         };
         match postcard::to_allocvec(&item) {
             Ok(v) => {
                 self.bytes += v.len();
-                self.batch.push(pb::JunkItem { i: dest.i, j: dest.j, kind: kind as i32, item: Bytes::from(v) });
+                self.batch.push(pb::JunkItem { i: dest.i, j: dest.j, kind: kind as i32, item: Bytes::from(v), micropolygons });
             }
             Err(e) => tracing::error!(error = %e, "cannot encode a junk item"),
         }

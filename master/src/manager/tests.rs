@@ -142,7 +142,7 @@ fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
         (Some(Out::Prims(p)), Some(Out::Eob(_))) => assert_eq!(p.items, vec![Bytes::from_static(b"prim-a")]),
         other => panic!("expected PRIMS then EOB, got {other:?}"),
     }
-    let junk = pb::Junk { lease: Some(l0), items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b") }] };
+    let junk = pb::Junk { lease: Some(l0), items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b"), micropolygons: 12 }] };
     m.on_message(w, In::Junk(junk), None, 3);
     m.on_message(w, In::Result(pb::Result { lease: Some(l0), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 }), Some(pixels(0, 0)), 4);
 
@@ -159,7 +159,7 @@ fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
     }
     let info = m.job_info(&id).unwrap();
     let st = info.stats.unwrap();
-    assert_eq!((st.junk_grids, st.junk_prims, st.junk_bytes, st.junk_committed), (1, 0, 6, 1));
+    assert_eq!((st.junk_grids, st.junk_micropolygons, st.junk_prims, st.junk_bytes, st.junk_committed), (1, 12, 0, 6, 1));
     assert_eq!(st.prims_sent, 2);
     assert_eq!(info.buckets_done, 1);
 }
@@ -174,7 +174,7 @@ fn a_lost_worker_loses_its_leases_and_late_messages_are_fenced() {
     install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
     m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
     let la = lease_of(&m.take_outbox(a))[0].0;
-    m.on_message(a, In::Junk(pb::Junk { lease: Some(la), items: vec![pb::JunkItem { i: 1, j: 1, kind: 1, item: Bytes::from_static(b"x") }] }), None, 2);
+    m.on_message(a, In::Junk(pb::Junk { lease: Some(la), items: vec![pb::JunkItem { i: 1, j: 1, kind: 1, item: Bytes::from_static(b"x"), micropolygons: 0 }] }), None, 2);
     m.disconnect(a, 3);
     // B asks and gets the same bucket under a new lease.
     m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 4);
