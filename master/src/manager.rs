@@ -120,8 +120,9 @@ struct ActiveFrame {
 /// Most started-early buckets per worker thread slot, whatever the memory budget.
 const MAX_EARLY_PER_SLOT: u32 = 8;
 
-/// Bytes of hider state per sample, for sizing early start.
-const SAMPLE_BYTES: u64 = reyes_core::hider::BYTES_PER_SAMPLE as u64;
+/// Bytes per sample a parked bucket holds (the worker parks started-early buckets with
+/// `BucketRenderer::park`), for sizing early start.
+const SAMPLE_BYTES: u64 = reyes_core::hider::PARKED_BYTES_PER_SAMPLE as u64;
 
 /// How many started-early buckets fit a slot's budget for a frame's bucket size and samples.
 fn early_per_slot(setup: &FrameSetup, budget_mib: u32) -> u32 {

@@ -58,6 +58,11 @@ fn a_bucket_rendered_in_parts_equals_one_pass() {
         // The late part first in the list, to make the order differ as well.
         let (early, late) = work.split_at(split);
         r.add_work(&frame.setup, late.to_vec(), &mut Drop, &mut stats);
+        // Parked in between, as a worker's early start does: positions and scratch are rebuilt.
+        r.park();
+        if split % 2 == 0 {
+            r.resume();
+        }
         r.add_work(&frame.setup, early.to_vec(), &mut Drop, &mut stats);
         let parts = r.finish_bucket(&frame.setup, &mut stats);
         let bits = |p: &reyes_core::hider::BucketPixels| p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect::<Vec<_>>();

@@ -286,7 +286,9 @@ fn render(job: RenderJob) {
     let decode = |b: &Bytes| postcard::from_bytes::<WorkItem>(b).map_err(|e| tracing::error!(error = %e, "undecodable work item; bucket abandoned"));
     let resuming = resumed.is_some();
     let mut stats = resumed.unwrap_or_default();
-    if !resuming {
+    if resuming {
+        renderer.resume();
+    } else {
         renderer.begin_bucket(&setup, bucket);
     }
     if early {
@@ -305,6 +307,8 @@ fn render(job: RenderJob) {
             renderer.add_work(&setup, vec![w], &mut sink, &mut stats);
         }
         sink.flush();
+        // Only the samples wait for the rest: positions and scratch are rebuilt on resume.
+        renderer.park();
         tracing::debug!(ms = t0.elapsed().as_millis() as u64, left = rest.len(), "early part rendered; bucket parked");
         let _ = sink.out.blocking_send(FromRender::Parked { key, renderer, stats, rest });
         return;
@@ -412,6 +416,9 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
             let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN };
             tokio::task::spawn_blocking(move || render(job));
         }
+        // An idle renderer keeps a whole bucket's buffers; one beyond the free slots (a resumed
+        // parked bucket brought its own) would only add to the peak: drop it.
+        renderers.truncate(threads.saturating_sub(running) as usize);
         // Early parts running now yield to parked buckets that can finish but found no slot.
         urgent.store(held.values().any(Held::urgent), Ordering::Relaxed);
         if draining && held.is_empty() && running == 0 {

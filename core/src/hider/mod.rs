@@ -117,12 +117,28 @@ pub fn sample_margin(filter: &Filter) -> (u32, u32) {
 
 /// Sentinel "no list" / "no hit" values.
 const NO_POINT: u32 = u32::MAX;
-const NO_HIT: u128 = u128::MAX;
+const NO_HIT: u32 = u32::MAX;
+/// The full tie order of "no hit": after every real hit ([`tie_key`] never reaches it, as a
+/// split path stays below 2^61).
+const NO_HIT_ORDER: u128 = u128::MAX;
 
 /// The total tie-break order of a hit after depth: primitive id, split path, micropolygon.
 #[inline]
 fn tie_key(key: PrimKey, mp: u32) -> u128 {
     (u128::from(key.id) << 96) | (u128::from(key.path) << 32) | u128::from(mp)
+}
+
+/// One run of the bucket's compact tie numbers: tie `base + k` stands for micropolygon
+/// `first_mp + k` of the grid keyed `key`.
+///
+/// A sample stores only its 4-byte tie number; equal depths (rare) are resolved by looking the
+/// number up here and comparing the full [`tie_key`] order, so the winner is the same whatever
+/// order the grids arrive in (the numbers themselves follow arrival order).
+#[derive(Clone, Copy, Debug)]
+struct TieRun {
+    base: u32,
+    first_mp: u32,
+    key: PrimKey,
 }
 
 /// A semi-transparent hit kept for compositing (transparent frames only).
@@ -158,10 +174,15 @@ impl VisPoint {
 /// the plain mean of its own samples instead.
 const NEGATIVE_LOBE_GUARD: f32 = 0.25;
 
-/// Bytes of per-sample state a bucket holds in an opaque frame: the position (as a pair and again
-/// in the split x and y arrays), the nearest depth, its tie key and the colour. For memory budgets
-/// such as the farm's early start; kept beside the fields it counts.
-pub const BYTES_PER_SAMPLE: usize = size_of::<[f32; 2]>() + 2 * size_of::<f32>() + size_of::<f32>() + size_of::<u128>() + size_of::<[f32; 4]>();
+/// Bytes of per-sample state a parked bucket keeps in an opaque frame (see
+/// [`BucketHider::park`]): the nearest depth, its compact tie number and the colour. Positions
+/// are rebuilt on resume. For memory budgets such as the farm's early start; kept beside the
+/// fields it counts.
+pub const PARKED_BYTES_PER_SAMPLE: usize = size_of::<f32>() + size_of::<u32>() + size_of::<[f32; 4]>();
+
+/// Bytes of per-sample state a bucket being sampled holds in an opaque frame: the parked state
+/// plus the sample position (split x and y arrays).
+pub const BYTES_PER_SAMPLE: usize = PARKED_BYTES_PER_SAMPLE + 2 * size_of::<f32>();
 
 /// Reusable per-bucket sampling state.
 #[derive(Debug, Default)]
@@ -189,20 +210,29 @@ pub struct BucketHider {
     seed: u32,
     /// The sample buffers of the current bucket are laid out (some grid reached its region).
     prepared: bool,
+    /// `xs`, `ys` and `salts` hold the current bucket's positions (false after
+    /// [`BucketHider::park`] until they are rebuilt).
+    positioned: bool,
     /// Hits taken in the current bucket: none means every buffer is still in its reset state.
     bucket_hits: u64,
-    /// Per stratum: position relative to the region origin.
-    pos: Vec<[f32; 2]>,
-    /// The same positions as separate x and y arrays for the chunked test, followed by
-    /// [`LANES`] NaN entries so that a chunk starting at any stratum can be read whole.
+    /// Per stratum: position relative to the region origin, as separate x and y arrays for the
+    /// chunked test, followed by [`LANES`] NaN entries so that a chunk starting at any stratum
+    /// can be read whole.
     xs: Vec<f32>,
     ys: Vec<f32>,
     /// [`sample_salt`] per sample index of a pixel.
     salts: Vec<u64>,
-    /// Per stratum: nearest opaque hit.
+    /// Per stratum: nearest opaque hit (its tie number is [`NO_HIT`] when there is none).
     z: Vec<f32>,
-    tie: Vec<u128>,
+    tie: Vec<u32>,
     rgba: Vec<[f32; 4]>,
+    /// What the current bucket's tie numbers stand for, by ascending `base`.
+    tie_runs: Vec<TieRun>,
+    /// The next free tie number.
+    next_tie: u32,
+    /// Tie numbers available per bucket; 0 means all below [`NO_HIT`]. Tests lower it to
+    /// exercise renumbering.
+    tie_space: u32,
     /// Per stratum: second-nearest opaque depth (only for `DepthFilter::Midpoint`).
     z2: Vec<f32>,
     /// Per stratum: head of its visible-point list (only in transparent frames).
@@ -251,7 +281,10 @@ impl BucketHider {
         self.jitter = cfg.jitter;
         self.seed = cfg.seed;
         self.prepared = false;
+        self.positioned = false;
         self.bucket_hits = 0;
+        self.tie_runs.clear();
+        self.next_tie = 0;
         if self.table.as_ref().map(FilterTable::filter) != Some(&cfg.filter) {
             self.table = Some(FilterTable::new(&cfg.filter));
         }
@@ -263,8 +296,26 @@ impl BucketHider {
     fn prepare(&mut self) {
         self.prepared = true;
         let n = self.strata_w * self.strata_h;
-        self.pos.clear();
-        self.pos.reserve(n);
+        self.lay_out_positions();
+        reset(&mut self.z, n, f32::INFINITY);
+        reset(&mut self.tie, n, NO_HIT);
+        reset(&mut self.rgba, n, [0.0; 4]);
+        // Effects on demand: these stay empty (never allocated) unless the frame needs them.
+        reset(&mut self.z2, if self.track_second { n } else { 0 }, f32::INFINITY);
+        reset(&mut self.heads, if self.transparency { n } else { 0 }, NO_POINT);
+        self.points.clear();
+        self.tie_runs.clear();
+        self.next_tie = 0;
+    }
+    /// Computes the current bucket's sample positions (a pure function of the layout and the
+    /// seed, so a parked bucket can drop them and get the same bits back).
+    fn lay_out_positions(&mut self) {
+        self.positioned = true;
+        let n = self.strata_w * self.strata_h;
+        self.xs.clear();
+        self.ys.clear();
+        self.xs.reserve(n + LANES);
+        self.ys.reserve(n + LANES);
         let (sxf, syf) = (self.sx as f32, self.sy as f32);
         self.salts.clear();
         self.salts.extend((0..self.sx * self.sy).map(|s| sample_salt(s as u32, self.seed)));
@@ -281,24 +332,87 @@ impl BucketHider {
                         Some(salt) if self.jitter => salted_jitter(px, py, salt),
                         _ => (0.5, 0.5),
                     };
-                    self.pos.push([inside_pixel((col as u32 as f32 + jx) / sxf, pixel_col), inside_pixel((fy + jy) / syf, pixel_row)]);
+                    self.xs.push(inside_pixel((col as u32 as f32 + jx) / sxf, pixel_col));
+                    self.ys.push(inside_pixel((fy + jy) / syf, pixel_row));
                 }
             }
         }
-        self.xs.clear();
-        self.ys.clear();
-        self.xs.extend(self.pos.iter().map(|p| p[0]));
-        self.ys.extend(self.pos.iter().map(|p| p[1]));
         // NaN padding: every edge test fails on it, so a chunk overrunning the region hits nothing.
         self.xs.extend([f32::NAN; LANES]);
         self.ys.extend([f32::NAN; LANES]);
-        reset(&mut self.z, n, f32::INFINITY);
-        reset(&mut self.tie, n, NO_HIT);
-        reset(&mut self.rgba, n, [0.0; 4]);
-        // Effects on demand: these stay empty (never allocated) unless the frame needs them.
-        reset(&mut self.z2, if self.track_second { n } else { 0 }, f32::INFINITY);
-        reset(&mut self.heads, if self.transparency { n } else { 0 }, NO_POINT);
-        self.points.clear();
+    }
+    /// Parks the current bucket: keeps what its samples hold (depths, tie numbers, colours,
+    /// visible points) and releases everything that can be rebuilt — sample positions, salts
+    /// and the resolve scratch. Sampling or resolving afterwards rebuilds the positions first
+    /// (or call [`BucketHider::resume`]), with the same bits, so a parked bucket's result is
+    /// unchanged. Used by the farm's early start, where a worker holds buckets waiting for
+    /// their last work.
+    pub fn park(&mut self) {
+        self.xs = Vec::new();
+        self.ys = Vec::new();
+        self.salts = Vec::new();
+        self.composite = Vec::new();
+        self.sorted = Vec::new();
+        self.scatter = Scatter::default();
+        self.positioned = false;
+    }
+    /// Rebuilds what [`BucketHider::park`] released (nothing when the bucket was not parked or
+    /// no grid reached it yet).
+    pub fn resume(&mut self) {
+        if self.prepared && !self.positioned {
+            self.lay_out_positions();
+        }
+    }
+    /// The first of `count` consecutive tie numbers for a grid keyed `key`, renumbering the
+    /// bucket's live ties when the numbers run out; `None` if even that leaves too few.
+    fn tie_base(&mut self, key: PrimKey, count: u64) -> Option<u32> {
+        let space = if self.tie_space == 0 { NO_HIT } else { self.tie_space.min(NO_HIT) };
+        if u64::from(self.next_tie) + count > u64::from(space) {
+            self.renumber_ties();
+            if u64::from(self.next_tie) + count > u64::from(space) {
+                return None;
+            }
+        }
+        let base = self.next_tie;
+        self.tie_runs.push(TieRun { base, first_mp: 0, key });
+        // Fits: checked against `space` above.
+        self.next_tie = base + count as u32;
+        Some(base)
+    }
+    /// Gives the tie numbers still held by samples consecutive new numbers in the same order
+    /// (so comparisons through [`BucketHider::tie_order`] are unchanged) and drops the rest.
+    /// Only a bucket sampling billions of micropolygons gets here.
+    fn renumber_ties(&mut self) {
+        let mut live: Vec<u32> = self.tie.iter().copied().filter(|&t| t != NO_HIT).collect();
+        live.sort_unstable();
+        live.dedup();
+        let runs: Vec<TieRun> = live
+            .iter()
+            .enumerate()
+            .map(|(rank, &t)| {
+                let old = self.tie_run(t);
+                TieRun { base: rank as u32, first_mp: old.map_or(0, |r| r.first_mp + (t - r.base)), key: old.map_or(PrimKey { id: u32::MAX, path: u64::MAX }, |r| r.key) }
+            })
+            .collect();
+        for t in self.tie.iter_mut().filter(|t| **t != NO_HIT) {
+            // Every live number is in `live`.
+            *t = live.binary_search(t).map_or(NO_HIT, |rank| rank as u32);
+        }
+        tracing::debug!(live = live.len(), was = self.next_tie, "tie numbers renumbered");
+        self.next_tie = live.len() as u32;
+        self.tie_runs = runs;
+    }
+    /// The run a tie number belongs to.
+    fn tie_run(&self, t: u32) -> Option<&TieRun> {
+        let i = self.tie_runs.partition_point(|r| r.base <= t);
+        self.tie_runs.get(i.checked_sub(1)?)
+    }
+    /// The full tie-break order of a stored tie number ([`tie_key`]; [`NO_HIT_ORDER`] for none).
+    fn tie_order(&self, t: u32) -> u128 {
+        if t == NO_HIT {
+            return NO_HIT_ORDER;
+        }
+        self.tie_run(t).map_or(NO_HIT_ORDER, |r| tie_key(r.key, r.first_mp + (t - r.base)))
     }
     /// Samples a shaded grid.
     ///
@@ -329,7 +443,13 @@ impl BucketHider {
         }
         if !self.prepared {
             self.prepare();
+        } else if !self.positioned {
+            self.lay_out_positions();
         }
+        let Some(tie_base) = self.tie_base(grid.key, u64::from(grid.nu) * u64::from(grid.nv)) else {
+            tracing::warn!(key = ?grid.key, "too many micropolygons in one bucket to order ties; grid skipped");
+            return;
+        };
         let (near, far) = (cfg.near, cfg.far);
         let (sxf, syf) = (self.sx as f32, self.sy as f32);
         let row = nu + 1;
@@ -373,7 +493,7 @@ impl BucketHider {
                 self.stats.micropolygons += 1;
                 self.stats.sample_tests += ((rhi - rlo + 1) * (chi - clo + 1)) as u64;
                 let z = p.map(|v| v.z);
-                let mpoly = Micropolygon { grid, verts, tie: tie_key(grid.key, mp as u32), tris, kernel: Kernel::new(&tris, z) };
+                let mpoly = Micropolygon { grid, verts, tie: tie_base + mp as u32, order: tie_key(grid.key, mp as u32), tris, kernel: Kernel::new(&tris, z) };
                 let mut hits = 0u64;
                 let mut chunk = Chunk::default();
                 for r in rlo..=rhi {
@@ -414,7 +534,7 @@ impl BucketHider {
         let grid = mp.grid;
         let interp = |attr: &[Vec3]| mp.colour(attr, c, w);
         let opacity = if self.transparency && !grid.oi.is_empty() { Some(interp(&grid.oi).clamp(Vec3::ZERO, Vec3::ONE)) } else { None };
-        let nearer = z < self.z[idx] || (z == self.z[idx] && mp.tie < self.tie[idx]);
+        let nearer = z < self.z[idx] || (z == self.z[idx] && mp.order < self.tie_order(self.tie[idx]));
         match opacity {
             Some(oi) if oi.min_element() < 1.0 => {
                 // Semi-transparent: keep it unless an opaque hit already hides it.
@@ -430,7 +550,7 @@ impl BucketHider {
                     z,
                     matte: grid.matte,
                     next: self.heads[idx],
-                    tie: mp.tie,
+                    tie: mp.order,
                     ci: ci.to_array(),
                     oi: oi.to_array(),
                 });
@@ -457,7 +577,8 @@ impl BucketHider {
     fn record_opaque(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
         let z = hit.z;
         let (Some(&cur_z), Some(&cur_tie)) = (self.z.get(idx), self.tie.get(idx)) else { return };
-        if z < cur_z || (z == cur_z && mp.tie < cur_tie) {
+        // Equal depths are rare: only they look the current tie up.
+        if z < cur_z || (z == cur_z && mp.order < self.tie_order(cur_tie)) {
             if self.track_second {
                 self.z2[idx] = cur_z;
             }
@@ -491,6 +612,9 @@ impl BucketHider {
         // path below would give exactly these zeros and infinite depths.
         if n == 0 || self.strata_w == 0 || !self.prepared || self.bucket_hits == 0 {
             return;
+        }
+        if !self.positioned {
+            self.lay_out_positions();
         }
         if self.transparency {
             self.composite_lists();
@@ -559,8 +683,10 @@ impl BucketHider {
         // (Converted once: a usize to f32 conversion takes several instructions.)
         let (wn, hn) = ((w, w as f32), (h, h as f32));
         let mut wx_small = [0.0f32; MAX_REACH];
-        for (row_pos, row_smp) in self.pos.chunks_exact(self.strata_w).zip(samples.chunks_exact(self.strata_w)) {
-            for (&[x, y], s) in row_pos.iter().zip(row_smp) {
+        let n = samples.len();
+        let (xs, ys) = (self.xs.get(..n).unwrap_or_default(), self.ys.get(..n).unwrap_or_default());
+        for ((row_x, row_y), row_smp) in xs.chunks_exact(self.strata_w).zip(ys.chunks_exact(self.strata_w)).zip(samples.chunks_exact(self.strata_w)) {
+            for ((&x, &y), s) in row_x.iter().zip(row_y).zip(row_smp) {
                 let (Some((ylo, yhi)), Some((xlo, xhi))) = (reach(y, ry, my, hn), reach(x, rx, mx, wn)) else { continue };
                 // An empty sample adds exactly nothing to a colour sum (which starts at +0 and so
                 // never becomes -0): only its weights count.
@@ -676,7 +802,7 @@ impl BucketHider {
                     if let (Some((clo, chi)), Some((rlo, rhi))) = (cols, rows) {
                         for r in rlo..=rhi {
                             let span = r * self.strata_w + clo..=r * self.strata_w + chi;
-                            for (&[x, y], s) in self.pos[span.clone()].iter().zip(&samples[span]) {
+                            for ((&x, &y), s) in self.xs[span.clone()].iter().zip(&self.ys[span.clone()]).zip(&samples[span]) {
                                 let w = weight(x - cx, y - cy);
                                 for k in 0..4 {
                                     acc[k] += w * s[k];
@@ -725,7 +851,8 @@ impl BucketHider {
                 p = vp.next;
             }
             self.sorted.sort_unstable_by(VisPoint::order);
-            let (zb, tb) = (self.z[idx], self.tie[idx]);
+            let (zb, tie) = (self.z[idx], self.tie[idx]);
+            let tb = self.tie_order(tie);
             let mut trans = Vec3::ONE;
             let mut colour = Vec3::ZERO;
             let mut alpha = 0.0f32;
@@ -744,7 +871,7 @@ impl BucketHider {
                     break;
                 }
             }
-            if tb != NO_HIT {
+            if tie != NO_HIT {
                 let s = self.rgba[idx];
                 colour += trans * Vec3::new(s[0], s[1], s[2]);
                 alpha += trans.element_sum() / 3.0 * s[3];
@@ -799,10 +926,11 @@ impl BucketHider {
     /// Heap bytes held by the scratch buffers (capacity, for peak-memory accounting).
     pub fn heap_bytes(&self) -> usize {
         use std::mem::size_of;
-        self.pos.capacity() * size_of::<[f32; 2]>()
-            + (self.xs.capacity() + self.ys.capacity()) * size_of::<f32>()
+        (self.xs.capacity() + self.ys.capacity()) * size_of::<f32>()
+            + self.salts.capacity() * size_of::<u64>()
             + self.z.capacity() * size_of::<f32>()
-            + self.tie.capacity() * size_of::<u128>()
+            + self.tie.capacity() * size_of::<u32>()
+            + self.tie_runs.capacity() * size_of::<TieRun>()
             + self.rgba.capacity() * size_of::<[f32; 4]>()
             + self.z2.capacity() * size_of::<f32>()
             + self.composite.capacity() * size_of::<[f32; 4]>()
@@ -847,7 +975,9 @@ struct Micropolygon<'a> {
     grid: &'a ShadedGrid,
     /// Grid vertex indices of corners (iu,iv), (iu+1,iv), (iu+1,iv+1), (iu,iv+1).
     verts: [usize; 4],
-    tie: u128,
+    /// Its compact tie number in the bucket, and the full order that number stands for.
+    tie: u32,
+    order: u128,
     tris: [Triangle; 2],
     /// The triangles flattened for the chunked sample test.
     kernel: Kernel,

@@ -492,7 +492,7 @@ proptest! {
                 count += 1;
                 p = h.points[p as usize].next;
             }
-            prop_assert_eq!(count, 1, "sample {} at {:?}", idx, h.pos[idx]);
+            prop_assert_eq!(count, 1, "sample {} at {:?}", idx, (h.xs[idx], h.ys[idx]));
         }
     }
 }
@@ -530,4 +530,109 @@ fn scattered_separable_filtering_matches_direct_weights() {
         }
         assert_eq!(fast.z, direct.z);
     }
+}
+
+/// Tie numbers are a bucket-local shorthand: renumbering them when they run out (here forced by
+/// a tiny tie space) must not change which hit wins, in any grid order or transparency mode.
+#[test]
+fn renumbered_ties_give_identical_bits_in_any_order() {
+    let mut grids = scene();
+    // Hidden backdrops, in pairs at equal depth: most of their tie numbers die, so renumbering
+    // always makes room, and the survivors still need the full order to break their ties.
+    for k in 0..30u32 {
+        let colour = Vec3::new(0.1 * (k % 7) as f32, 0.5, 0.05 * (k % 5) as f32);
+        grids.push(rect_grid(100 + k, 5, 4, (-2.0, -2.0, 12.0, 12.0), 100.0 + (k / 2) as f32, colour, WHITE));
+    }
+    let per_grid = 5 * 4;
+    let requested = per_grid * grids.len() as u32;
+    // Live numbers: at most every micropolygon of the scene and of the nearest backdrop pair.
+    let space = per_grid * (7 + 2) + per_grid;
+    for transparency in [false, true] {
+        for depth_filter in [DepthFilter::Min, DepthFilter::Midpoint] {
+            let mut c = cfg(3, FilterKind::Gaussian, 2.5);
+            c.transparency = transparency;
+            c.depth_filter = depth_filter;
+            let refs: Vec<&ShadedGrid> = grids.iter().collect();
+            let base = render(&c, (0, 0, 8, 8), &refs);
+            for perm in 0..4u64 {
+                let mut order: Vec<usize> = (0..grids.len()).collect();
+                order.sort_by_key(|&i| mix64(perm * 31 + i as u64));
+                let mut h = BucketHider::new();
+                h.tie_space = space;
+                h.begin(&c, 0, 0, 8, 8);
+                for &i in &order {
+                    h.sample(&c, &grids[i]);
+                }
+                assert!(requested > space && h.next_tie <= space, "renumbering happened");
+                let mut out = BucketPixels::default();
+                h.resolve(&c, &mut out);
+                assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, perm {perm}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_grid_too_large_for_the_tie_space_is_skipped_not_wrapped() {
+    let c = cfg(2, FilterKind::Box, 1.0);
+    let g = rect_grid(1, 4, 4, (0.0, 0.0, 4.0, 4.0), 1.0, WHITE, WHITE);
+    let mut h = BucketHider::new();
+    h.tie_space = 15;
+    h.begin(&c, 0, 0, 4, 4);
+    h.sample(&c, &g);
+    assert_eq!(h.stats().sample_hits, 0);
+    let mut out = BucketPixels::default();
+    h.resolve(&c, &mut out);
+    assert!(out.rgba.iter().all(|p| *p == [0.0; 4]));
+}
+
+/// Parking drops the positions and scratch and keeps the samples; sampling on and resolving give
+/// the same bits as a bucket that was never parked, for every frame kind.
+#[test]
+fn a_parked_bucket_resumes_with_identical_bits() {
+    let grids = scene();
+    for transparency in [false, true] {
+        for depth_filter in [DepthFilter::Min, DepthFilter::Midpoint] {
+            let mut c = cfg(3, FilterKind::Gaussian, 2.5);
+            c.transparency = transparency;
+            c.depth_filter = depth_filter;
+            let refs: Vec<&ShadedGrid> = grids.iter().collect();
+            let base = render(&c, (0, 0, 8, 8), &refs);
+            for (split, explicit_resume) in [(0, false), (3, true), (3, false), (grids.len(), true), (grids.len(), false)] {
+                let mut h = BucketHider::new();
+                let mut out = BucketPixels::default();
+                // A used hider: its scratch is warm, as in a worker.
+                h.begin(&c, 8, 8, 16, 16);
+                refs.iter().for_each(|g| h.sample(&c, g));
+                h.resolve(&c, &mut out);
+                h.begin(&c, 0, 0, 8, 8);
+                refs[..split].iter().for_each(|g| h.sample(&c, g));
+                h.park();
+                assert!(h.xs.capacity() == 0 && h.ys.capacity() == 0 && h.salts.capacity() == 0 && h.scatter.acc.capacity() == 0);
+                if explicit_resume {
+                    h.resume();
+                }
+                refs[split..].iter().for_each(|g| h.sample(&c, g));
+                h.resolve(&c, &mut out);
+                assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, split {split}");
+            }
+        }
+    }
+}
+
+/// The per-sample byte figures the farm budgets with are what the buffers hold.
+#[test]
+fn bytes_per_sample_match_the_buffers() {
+    let c = cfg(4, FilterKind::Gaussian, 2.0);
+    let mut h = BucketHider::new();
+    h.begin(&c, 0, 0, 16, 16);
+    for g in &scene() {
+        h.sample(&c, g);
+    }
+    let n = h.strata_w * h.strata_h;
+    let extras = |h: &BucketHider| h.tie_runs.capacity() * size_of::<TieRun>() + h.salts.capacity() * size_of::<u64>() + 2 * LANES * size_of::<f32>() * usize::from(h.xs.capacity() > 0);
+    assert_eq!(h.heap_bytes() - extras(&h), n * BYTES_PER_SAMPLE);
+    h.park();
+    assert_eq!(h.heap_bytes() - extras(&h), n * PARKED_BYTES_PER_SAMPLE);
+    assert_eq!((BYTES_PER_SAMPLE, PARKED_BYTES_PER_SAMPLE), (32, 24));
 }

@@ -325,6 +325,31 @@ impl BucketRenderer {
         }
     }
 
+    /// Parks the current bucket between parts of its work (the farm's early start): keeps what
+    /// its samples hold and releases every buffer that is rebuilt on demand — the hider's sample
+    /// positions and resolve scratch ([`BucketHider::park`]), the dicing grid, the shaded-grid
+    /// buffer, the work stacks and the pixel buffer. A parked bucket holds about
+    /// [`crate::hider::PARKED_BYTES_PER_SAMPLE`] bytes per sample instead of
+    /// [`crate::hider::BYTES_PER_SAMPLE`] plus scratch.
+    ///
+    /// Call [`Self::resume`] before adding more work or finishing (both also rebuild on their
+    /// own); the pixels are the same bits as without parking.
+    pub fn park(&mut self) {
+        self.hider.park();
+        self.grid = Grid::default();
+        self.shaded = None;
+        self.stack = Vec::new();
+        self.children = Vec::new();
+        self.pixels = BucketPixels::default();
+        self.edge_points = Vec::new();
+    }
+
+    /// Rebuilds what [`Self::park`] released that the next part needs at once (the sample
+    /// positions, from the frame's seed); the scratch buffers regrow as they are used.
+    pub fn resume(&mut self) {
+        self.hider.resume();
+    }
+
     /// Filters the current bucket's pixels and ends it.
     pub fn finish_bucket(&mut self, setup: &FrameSetup, stats: &mut RenderStats) -> BucketPixels {
         let tests_before = self.current.take().map_or(self.hider.stats().sample_tests, |c| c.1);

@@ -273,10 +273,16 @@ fn early_start_room_follows_bucket_size_and_samples() {
     s.hider.samples_x = 4;
     s.hider.samples_y = 4;
     s.hider.filter = Filter { kind: reyes_core::filter::FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 };
-    // 130² × 16 samples × 52 bytes = 14.06 MB a bucket: four fit 64 MiB, not five.
-    assert_eq!(SAMPLE_BYTES, 52, "the hider's per-sample state changed: re-check the budgets in docs/scaling.md");
-    assert_eq!(early_per_slot(&s, 64), 4);
-    assert_eq!(early_per_slot(&s, 13), 0, "less than one bucket's samples: no early start");
+    // A parked bucket keeps 24 bytes a sample (depth, tie number, colour): 130² × 16 × 24 bytes
+    // = 6.19 MiB a bucket, so three fit 24 MiB, not four.
+    assert_eq!(SAMPLE_BYTES, 24, "the parked hider's per-sample state changed: re-check the default budget and docs/scaling.md");
+    assert_eq!(early_per_slot(&s, 24), 3);
+    assert_eq!(early_per_slot(&s, 6), 0, "less than one bucket's samples: no early start");
+    // The seed set-up (256² buckets, 258² × 16 samples, 24.4 MiB parked each).
+    let mut seed = s.clone();
+    seed.bucket_size = 256;
+    assert_eq!(early_per_slot(&seed, 48), 1);
+    assert_eq!(early_per_slot(&seed, 49), 2);
     assert_eq!(early_per_slot(&s, 0), 0, "no budget, no early start");
     assert_eq!(early_per_slot(&setup(64, 64, 8), 1024), MAX_EARLY_PER_SLOT, "capped");
 }
