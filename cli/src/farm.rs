@@ -60,8 +60,9 @@ pub struct MasterArgs {
     /// Early start: MiB per worker thread slot for the samples of buckets started before they
     /// are ready (they render what is known and wait for their last junk); 0 turns early start
     /// off. The image is the same either way. At 256² buckets and 4×4 samples a parked bucket
-    /// holds about 55 MB: 128 allows two (docs/scaling.md measures the gain and the memory).
-    #[arg(long, default_value_t = 128)]
+    /// holds 24.4 MiB: 80 allows three, which keeps a one-thread worker within 128 MiB
+    /// (docs/scaling.md measures the gain and the memory).
+    #[arg(long, default_value_t = 80)]
     pub early_start_mib: u32,
     /// Largest accepted upload in MiB.
     #[arg(long, default_value_t = 1024)]

@@ -73,7 +73,7 @@ impl std::fmt::Debug for MasterConfig {
 impl MasterConfig {
     /// Defaults: no token, no TLS, 10 s lease timeout, prefetch depth 1, 1 GiB uploads.
     pub fn new(listen: SocketAddr, data_dir: PathBuf) -> Self {
-        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), prefetch: 1, early_start_mib: 128, max_upload_bytes: 1 << 30, loader: core_loader() }
+        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), prefetch: 1, early_start_mib: 80, max_upload_bytes: 1 << 30, loader: core_loader() }
     }
 }
 

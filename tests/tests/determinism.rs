@@ -59,9 +59,9 @@ fn a_bucket_rendered_in_parts_equals_one_pass() {
         let (early, late) = work.split_at(split);
         r.add_work(&frame.setup, late.to_vec(), &mut Drop, &mut stats);
         // Parked in between, as a worker's early start does: positions and scratch are rebuilt.
-        r.park();
+        let scratch = r.park();
         if split % 2 == 0 {
-            r.resume();
+            r.resume(scratch);
         }
         r.add_work(&frame.setup, early.to_vec(), &mut Drop, &mut stats);
         let parts = r.finish_bucket(&frame.setup, &mut stats);

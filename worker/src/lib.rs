@@ -17,7 +17,7 @@ pub mod connect;
 
 use bytes::Bytes;
 use connect::{MasterAddress, TokenInterceptor};
-use reyes_core::render::{BucketRenderer, BucketSink, FrameSetup, RenderStats, WorkItem};
+use reyes_core::render::{BucketRenderer, BucketSink, FrameSetup, RenderScratch, RenderStats, WorkItem};
 use reyes_proto::v1 as pb;
 use reyes_sched::BucketId;
 use std::collections::HashMap;
@@ -206,7 +206,8 @@ enum FromRender {
     Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, crash: bool },
     /// An early part is rendered; the bucket waits for its last junk. `rest` is early work left
     /// for later because a finished neighbour made another bucket urgent.
-    Parked { key: Key, renderer: BucketRenderer, stats: RenderStats, rest: Vec<Bytes> },
+    /// `scratch` is the parked renderer's rebuildable buffers, for the next bucket to start.
+    Parked { key: Key, renderer: BucketRenderer, stats: RenderStats, rest: Vec<Bytes>, scratch: RenderScratch },
 }
 
 /// Forwards spill to the master in byte-bounded JUNK batches.
@@ -275,20 +276,23 @@ struct RenderJob {
     /// Early start: `Some(stats)` continues a parked bucket; `early` renders only a first part.
     resumed: Option<RenderStats>,
     early: bool,
+    /// Buffers for a renderer that has none (parked, or new), taken from a parked one.
+    scratch: Option<RenderScratch>,
 }
 
 /// Renders one bucket, or one part of it (on a blocking thread).
 fn render(job: RenderJob) {
-    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink, resumed, early } = job;
+    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink, resumed, early, scratch } = job;
     let span = tracing::info_span!("bucket", i = bucket.i, j = bucket.j, lease = lease.lease);
     let _g = span.enter();
     let t0 = Instant::now();
     let decode = |b: &Bytes| postcard::from_bytes::<WorkItem>(b).map_err(|e| tracing::error!(error = %e, "undecodable work item; bucket abandoned"));
     let resuming = resumed.is_some();
     let mut stats = resumed.unwrap_or_default();
-    if resuming {
-        renderer.resume();
-    } else {
+    if let Some(scratch) = scratch {
+        renderer.resume(scratch);
+    }
+    if !resuming {
         renderer.begin_bucket(&setup, bucket);
     }
     if early {
@@ -307,10 +311,10 @@ fn render(job: RenderJob) {
             renderer.add_work(&setup, vec![w], &mut sink, &mut stats);
         }
         sink.flush();
-        // Only the samples wait for the rest: positions and scratch are rebuilt on resume.
-        renderer.park();
+        // Only the samples wait for the rest: positions and scratch go to the next bucket.
+        let scratch = renderer.park();
         tracing::debug!(ms = t0.elapsed().as_millis() as u64, left = rest.len(), "early part rendered; bucket parked");
-        let _ = sink.out.blocking_send(FromRender::Parked { key, renderer, stats, rest });
+        let _ = sink.out.blocking_send(FromRender::Parked { key, renderer, stats, rest, scratch });
         return;
     }
     let mut work = Vec::with_capacity(items.len());
@@ -376,6 +380,10 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
     let mut setups: HashMap<u64, Arc<FrameSetup>> = HashMap::new();
     let mut held: HashMap<Key, Held> = HashMap::new();
     let mut renderers: Vec<BucketRenderer> = Vec::new();
+    // Buffers handed out by parked buckets. Renderers and buffers are never dropped: moving them
+    // allocates and frees nothing, so the worker's memory is bounded by what it holds at once
+    // (glibc would keep freed blocks around). At most `threads` scratch sets exist.
+    let mut spare_scratch: Vec<RenderScratch> = Vec::new();
     let mut running = 0u32;
     let mut draining = false;
     let mut prims_seen = 0u32;
@@ -413,12 +421,15 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                 Some((r, s)) => (r, Some(s)),
                 None => (renderers.pop().unwrap_or_default(), None),
             };
-            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN };
+            // A parked or new renderer has no scratch: a parked bucket's, else an idle renderer's.
+            let scratch = if renderer.holds_scratch() {
+                None
+            } else {
+                spare_scratch.pop().or_else(|| renderers.iter_mut().find(|r| r.holds_scratch()).map(BucketRenderer::park))
+            };
+            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, scratch };
             tokio::task::spawn_blocking(move || render(job));
         }
-        // An idle renderer keeps a whole bucket's buffers; one beyond the free slots (a resumed
-        // parked bucket brought its own) would only add to the peak: drop it.
-        renderers.truncate(threads.saturating_sub(running) as usize);
         // Early parts running now yield to parked buckets that can finish but found no slot.
         urgent.store(held.values().any(Held::urgent), Ordering::Relaxed);
         if draining && held.is_empty() && running == 0 {
@@ -489,8 +500,9 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
             }
             Some(ev) = render_rx.recv() => match ev {
                 FromRender::Junk(j) => send(Msg2::Junk(j)).await?,
-                FromRender::Parked { key, renderer, stats, rest } => {
+                FromRender::Parked { key, renderer, stats, rest, scratch } => {
                     running -= 1;
+                    spare_scratch.push(scratch);
                     match held.get_mut(&key) {
                         Some(h) if !h.cancelled.load(Ordering::Relaxed) => {
                             h.running = false;

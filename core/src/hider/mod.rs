@@ -184,6 +184,19 @@ pub const PARKED_BYTES_PER_SAMPLE: usize = size_of::<f32>() + size_of::<u32>() +
 /// plus the sample position (split x and y arrays).
 pub const BYTES_PER_SAMPLE: usize = PARKED_BYTES_PER_SAMPLE + 2 * size_of::<f32>();
 
+/// A hider's rebuildable buffers (sample positions, salts, resolve scratch), moved out of a
+/// parked bucket by [`BucketHider::park`] and into the next one by [`BucketHider::resume`], so
+/// that parking and resuming allocate and free nothing once warmed up.
+#[derive(Debug, Default)]
+pub struct HiderScratch {
+    xs: Vec<f32>,
+    ys: Vec<f32>,
+    salts: Vec<u64>,
+    composite: Vec<[f32; 4]>,
+    sorted: Vec<VisPoint>,
+    scatter: Scatter,
+}
+
 /// Reusable per-bucket sampling state.
 #[derive(Debug, Default)]
 pub struct BucketHider {
@@ -342,26 +355,40 @@ impl BucketHider {
         self.ys.extend([f32::NAN; LANES]);
     }
     /// Parks the current bucket: keeps what its samples hold (depths, tie numbers, colours,
-    /// visible points) and releases everything that can be rebuilt — sample positions, salts
-    /// and the resolve scratch. Sampling or resolving afterwards rebuilds the positions first
-    /// (or call [`BucketHider::resume`]), with the same bits, so a parked bucket's result is
-    /// unchanged. Used by the farm's early start, where a worker holds buckets waiting for
-    /// their last work.
-    pub fn park(&mut self) {
-        self.xs = Vec::new();
-        self.ys = Vec::new();
-        self.salts = Vec::new();
-        self.composite = Vec::new();
-        self.sorted = Vec::new();
-        self.scatter = Scatter::default();
+    /// visible points) and hands out everything that can be rebuilt — sample positions, salts
+    /// and the resolve scratch — for another bucket to use. Sampling or resolving afterwards
+    /// rebuilds the positions first (or call [`BucketHider::resume`]), with the same bits, so a
+    /// parked bucket's result is unchanged. Used by the farm's early start, where a worker
+    /// holds buckets waiting for their last work.
+    pub fn park(&mut self) -> HiderScratch {
         self.positioned = false;
+        HiderScratch {
+            xs: std::mem::take(&mut self.xs),
+            ys: std::mem::take(&mut self.ys),
+            salts: std::mem::take(&mut self.salts),
+            composite: std::mem::take(&mut self.composite),
+            sorted: std::mem::take(&mut self.sorted),
+            scatter: std::mem::take(&mut self.scatter),
+        }
     }
-    /// Rebuilds what [`BucketHider::park`] released (nothing when the bucket was not parked or
-    /// no grid reached it yet).
-    pub fn resume(&mut self) {
+    /// Takes `scratch` (any hider's, e.g. from [`BucketHider::park`]; its contents do not
+    /// matter) as this hider's buffers and rebuilds the parked bucket's positions in it.
+    pub fn resume(&mut self, scratch: HiderScratch) {
+        self.install_scratch(scratch);
         if self.prepared && !self.positioned {
             self.lay_out_positions();
         }
+    }
+    /// Takes `scratch` as this hider's buffers without laying anything out (an idle hider: the
+    /// next [`BucketHider::begin`] starts afresh).
+    pub(crate) fn install_scratch(&mut self, scratch: HiderScratch) {
+        let HiderScratch { xs, ys, salts, composite, sorted, scatter } = scratch;
+        (self.xs, self.ys, self.salts, self.composite, self.sorted, self.scatter) = (xs, ys, salts, composite, sorted, scatter);
+        self.positioned = false;
+    }
+    /// The hider holds position buffers (it was not parked since they were last used).
+    pub fn holds_scratch(&self) -> bool {
+        self.xs.capacity() > 0
     }
     /// The first of `count` consecutive tie numbers for a grid keyed `key`, renumbering the
     /// bucket's live ties when the numbers run out; `None` if even that leaves too few.

@@ -598,7 +598,9 @@ fn a_parked_bucket_resumes_with_identical_bits() {
             c.depth_filter = depth_filter;
             let refs: Vec<&ShadedGrid> = grids.iter().collect();
             let base = render(&c, (0, 0, 8, 8), &refs);
-            for (split, explicit_resume) in [(0, false), (3, true), (3, false), (grids.len(), true), (grids.len(), false)] {
+            // How the bucket comes back: 0 its own scratch, 1 another hider's used scratch,
+            // 2 no resume (sampling rebuilds on its own).
+            for (split, how) in [(0, 2), (3, 0), (3, 1), (3, 2), (grids.len(), 0), (grids.len(), 1), (grids.len(), 2)] {
                 let mut h = BucketHider::new();
                 let mut out = BucketPixels::default();
                 // A used hider: its scratch is warm, as in a worker.
@@ -607,14 +609,21 @@ fn a_parked_bucket_resumes_with_identical_bits() {
                 h.resolve(&c, &mut out);
                 h.begin(&c, 0, 0, 8, 8);
                 refs[..split].iter().for_each(|g| h.sample(&c, g));
-                h.park();
+                let own = h.park();
                 assert!(h.xs.capacity() == 0 && h.ys.capacity() == 0 && h.salts.capacity() == 0 && h.scatter.acc.capacity() == 0);
-                if explicit_resume {
-                    h.resume();
+                assert!(!h.holds_scratch());
+                let mut other = BucketHider::new();
+                other.begin(&c, 3, 5, 20, 17);
+                refs.iter().for_each(|g| other.sample(&c, g));
+                other.resolve(&c, &mut out);
+                match how {
+                    0 => h.resume(own),
+                    1 => h.resume(other.park()),
+                    _ => {}
                 }
                 refs[split..].iter().for_each(|g| h.sample(&c, g));
                 h.resolve(&c, &mut out);
-                assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, split {split}");
+                assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, split {split}, how {how}");
             }
         }
     }
@@ -632,7 +641,9 @@ fn bytes_per_sample_match_the_buffers() {
     let n = h.strata_w * h.strata_h;
     let extras = |h: &BucketHider| h.tie_runs.capacity() * size_of::<TieRun>() + h.salts.capacity() * size_of::<u64>() + 2 * LANES * size_of::<f32>() * usize::from(h.xs.capacity() > 0);
     assert_eq!(h.heap_bytes() - extras(&h), n * BYTES_PER_SAMPLE);
-    h.park();
+    let scratch = h.park();
     assert_eq!(h.heap_bytes() - extras(&h), n * PARKED_BYTES_PER_SAMPLE);
+    h.resume(scratch);
+    assert_eq!(h.heap_bytes() - extras(&h), n * BYTES_PER_SAMPLE, "the same buffers come back");
     assert_eq!((BYTES_PER_SAMPLE, PARKED_BYTES_PER_SAMPLE), (32, 24));
 }

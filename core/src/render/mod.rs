@@ -254,6 +254,19 @@ pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(Buc
     culled
 }
 
+/// A renderer's rebuildable buffers, handed from a parked bucket to the next one
+/// ([`BucketRenderer::park`], [`BucketRenderer::resume`]).
+#[derive(Debug, Default)]
+pub struct RenderScratch {
+    hider: crate::hider::HiderScratch,
+    grid: Grid,
+    shaded: Option<ShadedGrid>,
+    stack: Vec<Prim>,
+    children: Vec<Prim>,
+    pixels: BucketPixels,
+    edge_points: Vec<Vec3>,
+}
+
 /// Per-thread (per-worker-slot) reusable state for rendering buckets: the scratch grid, the
 /// hider's sample buffers, the shaded-grid buffer and the work stack are kept between buckets, so
 /// the hot loops allocate nothing once warmed up.
@@ -326,28 +339,44 @@ impl BucketRenderer {
     }
 
     /// Parks the current bucket between parts of its work (the farm's early start): keeps what
-    /// its samples hold and releases every buffer that is rebuilt on demand — the hider's sample
-    /// positions and resolve scratch ([`BucketHider::park`]), the dicing grid, the shaded-grid
-    /// buffer, the work stacks and the pixel buffer. A parked bucket holds about
+    /// its samples hold and hands out every buffer that is rebuilt on demand — the hider's
+    /// sample positions and resolve scratch ([`BucketHider::park`]), the dicing grid, the
+    /// shaded-grid buffer, the work stacks and the pixel buffer. A parked bucket holds
     /// [`crate::hider::PARKED_BYTES_PER_SAMPLE`] bytes per sample instead of
     /// [`crate::hider::BYTES_PER_SAMPLE`] plus scratch.
     ///
-    /// Call [`Self::resume`] before adding more work or finishing (both also rebuild on their
-    /// own); the pixels are the same bits as without parking.
-    pub fn park(&mut self) {
-        self.hider.park();
-        self.grid = Grid::default();
-        self.shaded = None;
-        self.stack = Vec::new();
-        self.children = Vec::new();
-        self.pixels = BucketPixels::default();
-        self.edge_points = Vec::new();
+    /// Give the scratch to the next bucket started or resumed ([`Self::resume`]) rather than
+    /// dropping it: moving buffers between renderers frees and allocates nothing, which keeps
+    /// the allocator from holding freed memory (glibc keeps large freed blocks once it has seen
+    /// some). On a renderer with no bucket in progress this just takes its buffers.
+    pub fn park(&mut self) -> RenderScratch {
+        RenderScratch {
+            hider: self.hider.park(),
+            grid: std::mem::take(&mut self.grid),
+            shaded: self.shaded.take(),
+            stack: std::mem::take(&mut self.stack),
+            children: std::mem::take(&mut self.children),
+            pixels: std::mem::take(&mut self.pixels),
+            edge_points: std::mem::take(&mut self.edge_points),
+        }
     }
 
-    /// Rebuilds what [`Self::park`] released that the next part needs at once (the sample
-    /// positions, from the frame's seed); the scratch buffers regrow as they are used.
-    pub fn resume(&mut self) {
-        self.hider.resume();
+    /// Takes `scratch` (any renderer's; its contents do not matter) as this renderer's buffers
+    /// and, for a parked bucket, rebuilds its sample positions (from the frame's seed, the same
+    /// bits). Adding work or finishing without it works too: the buffers then regrow as used.
+    pub fn resume(&mut self, scratch: RenderScratch) {
+        let RenderScratch { hider, grid, shaded, stack, children, pixels, edge_points } = scratch;
+        if self.current.is_some() {
+            self.hider.resume(hider);
+        } else {
+            self.hider.install_scratch(hider);
+        }
+        (self.grid, self.shaded, self.stack, self.children, self.pixels, self.edge_points) = (grid, shaded, stack, children, pixels, edge_points);
+    }
+
+    /// The renderer holds its scratch buffers (it was not parked since it last rendered).
+    pub fn holds_scratch(&self) -> bool {
+        self.hider.holds_scratch()
     }
 
     /// Filters the current bucket's pixels and ends it.

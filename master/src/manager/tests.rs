@@ -283,6 +283,9 @@ fn early_start_room_follows_bucket_size_and_samples() {
     seed.bucket_size = 256;
     assert_eq!(early_per_slot(&seed, 48), 1);
     assert_eq!(early_per_slot(&seed, 49), 2);
+    // The default (80 MiB): three parked, measured within 128 MiB of worker RSS (docs/scaling.md).
+    assert_eq!(early_per_slot(&seed, 80), 3);
+    assert_eq!(early_per_slot(&seed, 98), 4, "four measured 141 MiB: above the target");
     assert_eq!(early_per_slot(&s, 0), 0, "no budget, no early start");
     assert_eq!(early_per_slot(&setup(64, 64, 8), 1024), MAX_EARLY_PER_SLOT, "capped");
 }
