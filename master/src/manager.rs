@@ -120,8 +120,9 @@ struct ActiveFrame {
 /// Most started-early buckets per worker thread slot, whatever the memory budget.
 const MAX_EARLY_PER_SLOT: u32 = 8;
 
-/// Bytes per sample a parked bucket holds (the worker parks started-early buckets with
-/// `BucketRenderer::park`), for sizing early start.
+/// Bytes per sample a parked bucket holds in an opaque frame (the worker parks started-early
+/// buckets with `BucketRenderer::park`); [`early_per_slot`] adds what the frame's effects keep.
+#[cfg(test)]
 const SAMPLE_BYTES: u64 = reyes_core::hider::PARKED_BYTES_PER_SAMPLE as u64;
 
 /// How many started-early buckets fit a slot's budget for a frame's bucket size and samples.
@@ -131,7 +132,7 @@ fn early_per_slot(setup: &FrameSetup, budget_mib: u32) -> u32 {
     let w = bs + 2 * rx.max(0.0).ceil() as u64;
     let h = bs + 2 * ry.max(0.0).ceil() as u64;
     let samples = w * h * u64::from(setup.hider.samples_x.max(1)) * u64::from(setup.hider.samples_y.max(1));
-    let per_bucket = (samples * SAMPLE_BYTES).max(1);
+    let per_bucket = (samples * reyes_core::hider::parked_bytes_per_sample(&setup.hider) as u64).max(1);
     ((u64::from(budget_mib) << 20) / per_bucket).min(u64::from(MAX_EARLY_PER_SLOT)) as u32
 }
 

@@ -184,6 +184,15 @@ pub const PARKED_BYTES_PER_SAMPLE: usize = size_of::<f32>() + size_of::<u32>() +
 /// plus the sample position (split x and y arrays).
 pub const BYTES_PER_SAMPLE: usize = PARKED_BYTES_PER_SAMPLE + 2 * size_of::<f32>();
 
+/// Bytes per sample a parked bucket keeps under `cfg`: [`PARKED_BYTES_PER_SAMPLE`], plus the
+/// second depth of `DepthFilter::Midpoint` and the list head of transparent frames. (The
+/// visible points themselves depend on the scene and are not counted.)
+pub fn parked_bytes_per_sample(cfg: &HiderConfig) -> usize {
+    let second = if cfg.depth_filter == DepthFilter::Midpoint { size_of::<f32>() } else { 0 };
+    let head = if cfg.transparency { size_of::<u32>() } else { 0 };
+    PARKED_BYTES_PER_SAMPLE + second + head
+}
+
 /// A hider's rebuildable buffers (sample positions, salts, resolve scratch), moved out of a
 /// parked bucket by [`BucketHider::park`] and into the next one by [`BucketHider::resume`], so
 /// that parking and resuming allocate and free nothing once warmed up.

@@ -646,4 +646,18 @@ fn bytes_per_sample_match_the_buffers() {
     h.resume(scratch);
     assert_eq!(h.heap_bytes() - extras(&h), n * BYTES_PER_SAMPLE, "the same buffers come back");
     assert_eq!((BYTES_PER_SAMPLE, PARKED_BYTES_PER_SAMPLE), (32, 24));
+    assert_eq!(parked_bytes_per_sample(&c), PARKED_BYTES_PER_SAMPLE);
+    // Effects on demand add theirs.
+    let mut m = c.clone();
+    m.depth_filter = DepthFilter::Midpoint;
+    m.transparency = true;
+    let mut h = BucketHider::new();
+    h.begin(&m, 0, 0, 16, 16);
+    for g in &scene() {
+        h.sample(&m, g);
+    }
+    let scratch = h.park();
+    let lists = (h.points.capacity() + h.sorted.capacity()) * size_of::<VisPoint>();
+    assert_eq!(h.heap_bytes() - lists - extras(&h), n * parked_bytes_per_sample(&m));
+    drop(scratch);
 }

@@ -286,6 +286,10 @@ fn early_start_room_follows_bucket_size_and_samples() {
     // The default (80 MiB): three parked, measured within 128 MiB of worker RSS (docs/scaling.md).
     assert_eq!(early_per_slot(&seed, 80), 3);
     assert_eq!(early_per_slot(&seed, 98), 4, "four measured 141 MiB: above the target");
+    // Midpoint depth and transparency keep 8 bytes more a sample: 32.5 MiB a bucket.
+    seed.hider.depth_filter = DepthFilter::Midpoint;
+    seed.hider.transparency = true;
+    assert_eq!(early_per_slot(&seed, 80), 2);
     assert_eq!(early_per_slot(&s, 0), 0, "no budget, no early start");
     assert_eq!(early_per_slot(&setup(64, 64, 8), 1024), MAX_EARLY_PER_SLOT, "capped");
 }
