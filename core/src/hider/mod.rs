@@ -402,7 +402,7 @@ impl BucketHider {
     /// The first of `count` consecutive tie numbers for a grid keyed `key`, renumbering the
     /// bucket's live ties when the numbers run out; `None` if even that leaves too few.
     fn tie_base(&mut self, key: PrimKey, count: u64) -> Option<u32> {
-        let space = if self.tie_space == 0 { NO_HIT } else { self.tie_space.min(NO_HIT) };
+        let space = if self.tie_space == 0 { NO_HIT } else { self.tie_space };
         if u64::from(self.next_tie) + count > u64::from(space) {
             self.renumber_ties();
             if u64::from(self.next_tie) + count > u64::from(space) {
