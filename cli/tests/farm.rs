@@ -195,6 +195,25 @@ fn farm_output_is_byte_identical_to_render_for_1_2_and_5_workers() {
 }
 
 #[test]
+fn a_tiled_tiff_from_the_farm_is_byte_identical_to_render() {
+    // 64-pixel buckets: each bucket is a TIFF tile compressed by its worker.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene("spheres_tiled.rib");
+    let reference = render_reference(&scene, &dir.path().join("ref.tif"));
+    let m = start_master(&dir.path().join("m"), None);
+    std::fs::create_dir_all(&m.data).unwrap();
+    let _workers: Vec<Proc> = (0..2).map(|k| m.worker(&format!("w{k}"), &[])).collect();
+    let out = dir.path().join("farm.tif");
+    let o = m.run(&["submit", scene.to_str().unwrap(), "--wait", "-o", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(&out).unwrap() == reference, "tiled output differs from reyes render");
+    let mut d = tiff::decoder::Decoder::new(std::fs::File::open(&out).unwrap()).unwrap();
+    assert_eq!(d.get_chunk_type(), tiff::decoder::ChunkType::Tile);
+    assert_eq!(d.chunk_dimensions(), (64, 64));
+    assert_eq!(d.dimensions().unwrap(), (160, 120));
+}
+
+#[test]
 fn a_worker_killed_mid_job_is_replaced_and_the_output_is_unchanged() {
     let dir = tempfile::tempdir().unwrap();
     let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
