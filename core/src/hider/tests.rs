@@ -175,9 +175,9 @@ fn scene() -> Vec<ShadedGrid> {
     grids
 }
 
-#[test]
-fn shuffled_and_split_grids_give_identical_bits() {
-    let grids = scene();
+/// Runs `check` for opaque and transparent frames with min and midpoint depth, with the frame's
+/// config, `grids` as references and the bucket (0, 0)-(8, 8) rendered from them in one pass.
+fn each_frame_kind(grids: &[ShadedGrid], mut check: impl FnMut(&HiderConfig, &[&ShadedGrid], &BucketPixels)) {
     for transparency in [false, true] {
         for depth_filter in [DepthFilter::Min, DepthFilter::Midpoint] {
             let mut c = cfg(3, FilterKind::Gaussian, 2.5);
@@ -185,30 +185,38 @@ fn shuffled_and_split_grids_give_identical_bits() {
             c.depth_filter = depth_filter;
             let refs: Vec<&ShadedGrid> = grids.iter().collect();
             let base = render(&c, (0, 0, 8, 8), &refs);
-            assert!(base.rgba.iter().any(|p| p[3] > 0.0));
-            for perm in 0..6u64 {
-                let mut order: Vec<usize> = (0..grids.len()).collect();
-                order.sort_by_key(|&i| mix64(perm * 100 + i as u64));
-                // Split every grid into two calls with complementary visibility masks.
-                let mut pieces = Vec::new();
-                for &i in &order {
-                    let g = &grids[i];
-                    let n = (g.nu * g.nv) as usize;
-                    for half in [false, true] {
-                        let mut piece = g.clone();
-                        piece.visible = (0..n).map(|m| (mix64(m as u64 + perm) & 1 == 1) == half).collect();
-                        pieces.push(piece);
-                    }
-                }
-                order.sort_by_key(|&i| mix64(perm * 7 + i as u64));
-                let whole: Vec<&ShadedGrid> = order.iter().map(|&i| &grids[i]).collect();
-                assert_eq!(bits(&base), bits(&render(&c, (0, 0, 8, 8), &whole)), "perm {perm}");
-                pieces.reverse();
-                let split: Vec<&ShadedGrid> = pieces.iter().collect();
-                assert_eq!(bits(&base), bits(&render(&c, (0, 0, 8, 8), &split)), "split perm {perm}");
-            }
+            check(&c, &refs, &base);
         }
     }
+}
+
+#[test]
+fn shuffled_and_split_grids_give_identical_bits() {
+    let grids = scene();
+    each_frame_kind(&grids, |c, _, base| {
+        assert!(base.rgba.iter().any(|p| p[3] > 0.0));
+        for perm in 0..6u64 {
+            let mut order: Vec<usize> = (0..grids.len()).collect();
+            order.sort_by_key(|&i| mix64(perm * 100 + i as u64));
+            // Split every grid into two calls with complementary visibility masks.
+            let mut pieces = Vec::new();
+            for &i in &order {
+                let g = &grids[i];
+                let n = (g.nu * g.nv) as usize;
+                for half in [false, true] {
+                    let mut piece = g.clone();
+                    piece.visible = (0..n).map(|m| (mix64(m as u64 + perm) & 1 == 1) == half).collect();
+                    pieces.push(piece);
+                }
+            }
+            order.sort_by_key(|&i| mix64(perm * 7 + i as u64));
+            let whole: Vec<&ShadedGrid> = order.iter().map(|&i| &grids[i]).collect();
+            assert_eq!(bits(&base), bits(&render(&c, (0, 0, 8, 8), &whole)), "perm {perm}");
+            pieces.reverse();
+            let split: Vec<&ShadedGrid> = pieces.iter().collect();
+            assert_eq!(bits(&base), bits(&render(&c, (0, 0, 8, 8), &split)), "split perm {perm}");
+        }
+    });
 }
 
 #[test]
@@ -591,42 +599,36 @@ fn a_grid_too_large_for_the_tie_space_is_skipped_not_wrapped() {
 #[test]
 fn a_parked_bucket_resumes_with_identical_bits() {
     let grids = scene();
-    for transparency in [false, true] {
-        for depth_filter in [DepthFilter::Min, DepthFilter::Midpoint] {
-            let mut c = cfg(3, FilterKind::Gaussian, 2.5);
-            c.transparency = transparency;
-            c.depth_filter = depth_filter;
-            let refs: Vec<&ShadedGrid> = grids.iter().collect();
-            let base = render(&c, (0, 0, 8, 8), &refs);
-            // How the bucket comes back: 0 its own scratch, 1 another hider's used scratch,
-            // 2 no resume (sampling rebuilds on its own).
-            for (split, how) in [(0, 2), (3, 0), (3, 1), (3, 2), (grids.len(), 0), (grids.len(), 1), (grids.len(), 2)] {
-                let mut h = BucketHider::new();
-                let mut out = BucketPixels::default();
-                // A used hider: its scratch is warm, as in a worker.
-                h.begin(&c, 8, 8, 16, 16);
-                refs.iter().for_each(|g| h.sample(&c, g));
-                h.resolve(&c, &mut out);
-                h.begin(&c, 0, 0, 8, 8);
-                refs[..split].iter().for_each(|g| h.sample(&c, g));
-                let own = h.park();
-                assert!(h.xs.capacity() == 0 && h.ys.capacity() == 0 && h.salts.capacity() == 0 && h.scatter.acc.capacity() == 0);
-                assert!(!h.holds_scratch());
-                let mut other = BucketHider::new();
-                other.begin(&c, 3, 5, 20, 17);
-                refs.iter().for_each(|g| other.sample(&c, g));
-                other.resolve(&c, &mut out);
-                match how {
-                    0 => h.resume(own),
-                    1 => h.resume(other.park()),
-                    _ => {}
-                }
-                refs[split..].iter().for_each(|g| h.sample(&c, g));
-                h.resolve(&c, &mut out);
-                assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, split {split}, how {how}");
+    each_frame_kind(&grids, |c, refs, base| {
+        let (transparency, depth_filter) = (c.transparency, c.depth_filter);
+        // How the bucket comes back: 0 its own scratch, 1 another hider's used scratch,
+        // 2 no resume (sampling rebuilds on its own).
+        for (split, how) in [(0, 2), (3, 0), (3, 1), (3, 2), (grids.len(), 0), (grids.len(), 1), (grids.len(), 2)] {
+            let mut h = BucketHider::new();
+            let mut out = BucketPixels::default();
+            // A used hider: its scratch is warm, as in a worker.
+            h.begin(&c, 8, 8, 16, 16);
+            refs.iter().for_each(|g| h.sample(&c, g));
+            h.resolve(&c, &mut out);
+            h.begin(&c, 0, 0, 8, 8);
+            refs[..split].iter().for_each(|g| h.sample(&c, g));
+            let own = h.park();
+            assert!(h.xs.capacity() == 0 && h.ys.capacity() == 0 && h.salts.capacity() == 0 && h.scatter.acc.capacity() == 0);
+            assert!(!h.holds_scratch());
+            let mut other = BucketHider::new();
+            other.begin(&c, 3, 5, 20, 17);
+            refs.iter().for_each(|g| other.sample(&c, g));
+            other.resolve(&c, &mut out);
+            match how {
+                0 => h.resume(own),
+                1 => h.resume(other.park()),
+                _ => {}
             }
+            refs[split..].iter().for_each(|g| h.sample(&c, g));
+            h.resolve(&c, &mut out);
+            assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, split {split}, how {how}");
         }
-    }
+    });
 }
 
 /// The per-sample byte figures the farm budgets with are what the buffers hold.
