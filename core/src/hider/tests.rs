@@ -555,29 +555,23 @@ fn renumbered_ties_give_identical_bits_in_any_order() {
     let requested = per_grid * grids.len() as u32;
     // Live numbers: at most every micropolygon of the scene and of the nearest backdrop pair.
     let space = per_grid * (7 + 2) + per_grid;
-    for transparency in [false, true] {
-        for depth_filter in [DepthFilter::Min, DepthFilter::Midpoint] {
-            let mut c = cfg(3, FilterKind::Gaussian, 2.5);
-            c.transparency = transparency;
-            c.depth_filter = depth_filter;
-            let refs: Vec<&ShadedGrid> = grids.iter().collect();
-            let base = render(&c, (0, 0, 8, 8), &refs);
-            for perm in 0..4u64 {
-                let mut order: Vec<usize> = (0..grids.len()).collect();
-                order.sort_by_key(|&i| mix64(perm * 31 + i as u64));
-                let mut h = BucketHider::new();
-                h.tie_space = space;
-                h.begin(&c, 0, 0, 8, 8);
-                for &i in &order {
-                    h.sample(&c, &grids[i]);
-                }
-                assert!(requested > space && h.next_tie <= space, "renumbering happened");
-                let mut out = BucketPixels::default();
-                h.resolve(&c, &mut out);
-                assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, perm {perm}");
+    each_frame_kind(&grids, |c, _, base| {
+        let (transparency, depth_filter) = (c.transparency, c.depth_filter);
+        for perm in 0..4u64 {
+            let mut order: Vec<usize> = (0..grids.len()).collect();
+            order.sort_by_key(|&i| mix64(perm * 31 + i as u64));
+            let mut h = BucketHider::new();
+            h.tie_space = space;
+            h.begin(&c, 0, 0, 8, 8);
+            for &i in &order {
+                h.sample(&c, &grids[i]);
             }
+            assert!(requested > space && h.next_tie <= space, "renumbering happened");
+            let mut out = BucketPixels::default();
+            h.resolve(&c, &mut out);
+            assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, perm {perm}");
         }
-    }
+    });
 }
 
 #[test]
