@@ -21,7 +21,7 @@ pub const MIN_TIFF_TILE: u32 = 64;
 /// The TIFF tile edge for a frame with buckets of `bucket_size` pixels: the bucket size when it
 /// is a multiple of 16 (TIFF's rule) and at least [`MIN_TIFF_TILE`], else 0 (strips).
 pub fn tiff_tile_for(bucket_size: u32) -> u32 {
-    if bucket_size >= MIN_TIFF_TILE && bucket_size % 16 == 0 { bucket_size } else { 0 }
+    if bucket_size >= MIN_TIFF_TILE && bucket_size.is_multiple_of(16) { bucket_size } else { 0 }
 }
 
 /// The samples of one plane, interleaved by channel, row-major.
@@ -255,7 +255,7 @@ pub fn encode_region(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32
 fn encode_plane(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32), spec: &DisplaySpec, size: (u32, u32)) -> Plane {
     let plane = plain_samples(rgba, z, width, origin, spec);
     let tile = tile_of(spec);
-    let is_one_tile = tile > 0 && origin.0 % tile == 0 && origin.1 % tile == 0 && size.0 <= tile && size.1 <= tile && size.0 > 0 && size.1 > 0;
+    let is_one_tile = tile > 0 && origin.0.is_multiple_of(tile) && origin.1.is_multiple_of(tile) && size.0 <= tile && size.1 <= tile && size.0 > 0 && size.1 > 0;
     if !is_one_tile {
         return plane;
     }
@@ -436,7 +436,7 @@ impl DisplayFrame {
                     }
                 }
                 FramePlane::Tiles(t) => {
-                    let whole_tile = r.x0 % t.tile == 0 && r.y0 % t.tile == 0 && r.width == t.tile.min(self.width - r.x0) && r.height == t.tile.min(self.height - r.y0);
+                    let whole_tile = r.x0.is_multiple_of(t.tile) && r.y0.is_multiple_of(t.tile) && r.width == t.tile.min(self.width - r.x0) && r.height == t.tile.min(self.height - r.y0);
                     if !whole_tile {
                         return fail(format!("a {}x{} region at ({}, {}) is not one {}-pixel tile", r.width, r.height, r.x0, r.y0, t.tile));
                     }
