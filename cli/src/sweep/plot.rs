@@ -56,9 +56,16 @@ fn bounds(series: &[Series]) -> ((f64, f64), (f64, f64)) {
     if !t0.is_finite() {
         return ((0.01, 1.0), (0.001, 1.0));
     }
-    // A margin of a fifth of a decade around the data.
+    // A margin of a fifth of a decade around the data, widened to whole decades when it would
+    // hold fewer than two powers of ten: a log axis labels only those.
     let pad = 10f64.powf(0.2);
-    ((t0 / pad, t1 * pad), (e0 / pad, e1 * pad))
+    (whole_decades(t0 / pad, t1 * pad), whole_decades(e0 / pad, e1 * pad))
+}
+
+/// `(lo, hi)`, or the decades enclosing it when it contains fewer than two powers of ten.
+fn whole_decades(lo: f64, hi: f64) -> (f64, f64) {
+    let (a, b) = (lo.log10().ceil(), hi.log10().floor());
+    if b > a { (lo, hi) } else { (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil().max(lo.log10().floor() + 1.0))) }
 }
 
 fn colour(i: usize) -> RGBColor {
@@ -169,6 +176,19 @@ mod tests {
 
     fn p(t: f64, e: f64) -> Point {
         Point { seconds: t, rmse: e }
+    }
+
+    #[test]
+    fn narrow_ranges_widen_to_whole_decades_so_the_log_axes_get_labels() {
+        // The crack sweep's times: 0.50 to 0.54 s, padded, hold no power of ten.
+        assert_eq!(whole_decades(0.316, 0.855), (0.1, 1.0));
+        assert_eq!(whole_decades(1.0, 5.0), (1.0, 10.0));
+        assert_eq!(whole_decades(0.5, 20.0), (0.5, 20.0), "two powers of ten inside: kept");
+        let ((t0, t1), (e0, e1)) = bounds(&[Series { name: "s".into(), points: vec![p(0.50, 0.00119), p(0.54, 0.00118)] }]);
+        for (lo, hi) in [(t0, t1), (e0, e1)] {
+            let powers = (lo.log10().ceil() as i32..=hi.log10().floor() as i32).count();
+            assert!(powers >= 2, "({lo}, {hi}) holds {powers} powers of ten");
+        }
     }
 
     #[test]
