@@ -227,6 +227,22 @@ impl PixelTransform {
     pub const IDENTITY: PixelTransform = PixelTransform { exposure: Exposure { gain: 1.0, gamma: 1.0 }, background: None };
 }
 
+/// The pixels (and depths, when `z` has any) of the `size` rectangle at `at` inside a block of
+/// pixels `stride` wide, row by row; `None` when the block does not hold the whole rectangle.
+pub fn sub_rect(rgba: &[[f32; 4]], z: &[f32], stride: u32, at: (u32, u32), size: (u32, u32)) -> Option<(Vec<[f32; 4]>, Vec<f32>)> {
+    let n = size.0 as usize * size.1 as usize;
+    let (mut out_rgba, mut out_z) = (Vec::with_capacity(n), Vec::with_capacity(if z.is_empty() { 0 } else { n }));
+    for y in at.1..at.1 + size.1 {
+        let start = (y as usize) * stride as usize + at.0 as usize;
+        let row = start..start + size.0 as usize;
+        out_rgba.extend_from_slice(rgba.get(row.clone())?);
+        if !z.is_empty() {
+            out_z.extend_from_slice(z.get(row)?);
+        }
+    }
+    Some((out_rgba, out_z))
+}
+
 /// Encodes the pixels of a `width`-wide rectangle whose top-left pixel is `origin` in image
 /// coordinates, for every display in `displays`. `rgba` holds filtered premultiplied linear
 /// pixels; `z` their depths (may be empty when no display stores depth).
@@ -307,13 +323,13 @@ fn plain_samples(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32),
     let depth = |i: usize| z.get(i).copied().unwrap_or(f32::INFINITY);
     if kind == Kind::F32 {
         let mut out = Vec::with_capacity(rgba.len() * usize::from(channels));
-        let exr = matches!(spec.format, ImageFormat::ExrHalf | ImageFormat::ExrFloat);
         for (i, p) in rgba.iter().enumerate() {
             match (spec.mode, channels) {
                 (DisplayMode::Z, _) => out.push(depth(i)),
                 (DisplayMode::A, _) => out.push(p[3]),
                 (_, 3) => out.extend_from_slice(&p[..3]),
-                (DisplayMode::Rgbaz, 5) if exr => {
+                // Only EXR keeps depth beside colour (5 channels).
+                (DisplayMode::Rgbaz, 5) => {
                     out.extend_from_slice(p);
                     out.push(depth(i));
                 }
@@ -324,15 +340,15 @@ fn plain_samples(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32),
     }
     let q = stored_quantize(spec);
     let straight_alpha = spec.format == ImageFormat::Png && channels == 4;
-    let mut levels = Vec::with_capacity(rgba.len() * usize::from(channels));
-    let mut push = |v: u16| levels.push(v);
+    let n = rgba.len() * usize::from(channels);
     if kind == Kind::U8 {
         // 8-bit output straight into bytes (no 16-bit buffer in between).
-        let mut bytes = Vec::with_capacity(rgba.len() * usize::from(channels));
+        let mut bytes = Vec::with_capacity(n);
         quantize_into(rgba, width, origin, &q, channels, straight_alpha, &mut |v| bytes.push(v.min(255) as u8));
         return Plane { channels, samples: Samples::U8(bytes) };
     }
-    quantize_into(rgba, width, origin, &q, channels, straight_alpha, &mut push);
+    let mut levels = Vec::with_capacity(n);
+    quantize_into(rgba, width, origin, &q, channels, straight_alpha, &mut |v| levels.push(v));
     Plane { channels, samples: Samples::U16(levels) }
 }
 
@@ -381,6 +397,21 @@ pub struct TiledPlane {
     pub tiles: Vec<Vec<u8>>,
 }
 
+impl TiledPlane {
+    /// A tiled plane of `spec`'s layout for a `width` × `height` image, no tile placed yet.
+    fn empty(spec: &DisplaySpec, tile: u32, width: u32, height: u32) -> Self {
+        let (channels, kind) = layout(spec);
+        let (across, down) = (width.div_ceil(tile), height.div_ceil(tile));
+        TiledPlane { channels, bits: kind.bits(), float: kind == Kind::F32, tile, across, tiles: vec![Vec::new(); (across * down) as usize] }
+    }
+
+    /// Origin and size of tile `index` in a `width` × `height` image (edge tiles are cut).
+    fn tile_rect(&self, index: usize, width: u32, height: u32) -> ((u32, u32), (u32, u32)) {
+        let at = ((index as u32 % self.across) * self.tile, (index as u32 / self.across) * self.tile);
+        (at, (self.tile.min(width - at.0), self.tile.min(height - at.1)))
+    }
+}
+
 /// A frame's displays assembled from encoded regions.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DisplayFrame {
@@ -405,10 +436,7 @@ impl DisplayFrame {
                 let (channels, kind) = layout(d);
                 match tile_of(d) {
                     0 => FramePlane::Whole(Plane { channels, samples: kind.zeros(n * usize::from(channels)) }),
-                    tile => {
-                        let (across, down) = (width.div_ceil(tile), height.div_ceil(tile));
-                        FramePlane::Tiles(TiledPlane { channels, bits: kind.bits(), float: kind == Kind::F32, tile, across, tiles: vec![Vec::new(); (across * down) as usize] })
-                    }
+                    tile => FramePlane::Tiles(TiledPlane::empty(d, tile, width, height)),
                 }
             })
             .collect();
@@ -522,13 +550,14 @@ impl DisplayFrame {
                     }
                 }
                 FramePlane::Tiles(t) => {
-                    for (index, bytes) in t.tiles.iter_mut().enumerate().filter(|(_, b)| b.is_empty()) {
-                        let (x0, y0) = ((index as u32 % t.across) * t.tile, (index as u32 / t.across) * t.tile);
-                        let size = (t.tile.min(self.width - x0), t.tile.min(self.height - y0));
+                    for index in 0..t.tiles.len() {
+                        if !t.tiles[index].is_empty() {
+                            continue;
+                        }
+                        let (at, size) = t.tile_rect(index, self.width, self.height);
                         let len = (size.0 * size.1) as usize;
-                        let plane = encode_plane(&empty(len), &vec![f32::INFINITY; len], size.0 as usize, (x0, y0), spec, size);
-                        if let Samples::Tile(b) = plane.samples {
-                            *bytes = b;
+                        if let Samples::Tile(b) = encode_plane(&empty(len), &vec![f32::INFINITY; len], size.0 as usize, at, spec, size).samples {
+                            t.tiles[index] = b;
                         }
                     }
                 }
@@ -537,38 +566,29 @@ impl DisplayFrame {
         self.covered = n as u64;
     }
 
-    /// Encodes a whole (exposed) image for `displays` and places it, tile by tile where a display
-    /// is tiled.
-    pub fn from_image(img: &FrameImage, displays: &[DisplaySpec]) -> Result<Self, PlacementError> {
-        let mut frame = DisplayFrame::new(img.width, img.height, displays);
-        let step = displays.iter().map(tile_of).filter(|&t| t > 0).min().unwrap_or(0);
-        if step == 0 {
-            frame.place(&encode_region(&img.rgba, &img.z, img.width, (0, 0), &PixelTransform::IDENTITY, displays))?;
-            return Ok(frame);
-        }
-        // Tiled displays share the frame's one tile size (the bucket size).
-        for ty in (0..img.height).step_by(step as usize) {
-            for tx in (0..img.width).step_by(step as usize) {
-                let (tw, th) = (step.min(img.width - tx), step.min(img.height - ty));
-                let mut rgba = Vec::with_capacity((tw * th) as usize);
-                let mut z = Vec::with_capacity((tw * th) as usize);
-                for y in ty..ty + th {
-                    let start = (y * img.width + tx) as usize;
-                    rgba.extend_from_slice(&img.rgba[start..start + tw as usize]);
-                    if !img.z.is_empty() {
-                        z.extend_from_slice(&img.z[start..start + tw as usize]);
+    /// Encodes a whole (exposed) image for `displays`: untiled displays in one pass, tiled ones
+    /// tile by tile, as their buckets would be.
+    pub fn from_image(img: &FrameImage, displays: &[DisplaySpec]) -> Self {
+        let (w, h) = (img.width, img.height);
+        let planes = displays
+            .iter()
+            .map(|d| match tile_of(d) {
+                0 => FramePlane::Whole(plain_samples(&img.rgba, &img.z, w.max(1) as usize, (0, 0), d)),
+                tile => {
+                    let mut t = TiledPlane::empty(d, tile, w, h);
+                    for index in 0..t.tiles.len() {
+                        let (at, size) = t.tile_rect(index, w, h);
+                        let (rgba, z) = sub_rect(&img.rgba, &img.z, w, at, size).unwrap_or_default();
+                        if let Samples::Tile(b) = encode_plane(&rgba, &z, size.0 as usize, at, d, size).samples {
+                            t.tiles[index] = b;
+                        }
                     }
+                    FramePlane::Tiles(t)
                 }
-                frame.place(&encode_region(&rgba, &z, tw, (tx, ty), &PixelTransform::IDENTITY, displays))?;
-            }
-        }
-        Ok(frame)
+            })
+            .collect();
+        DisplayFrame { width: w, height: h, planes, placed: vec![[0, 0, w, h]], covered: u64::from(w) * u64::from(h) }
     }
-}
-
-/// Encodes a whole (exposed) frame image for one untiled display.
-pub(super) fn encode_image(img: &FrameImage, spec: &DisplaySpec) -> Plane {
-    plain_samples(&img.rgba, &img.z, img.width.max(1) as usize, (0, 0), spec)
 }
 
 #[cfg(test)]
@@ -576,6 +596,11 @@ pub(super) fn encode_image(img: &FrameImage, spec: &DisplaySpec) -> Plane {
 mod tests {
     use super::*;
     use std::path::PathBuf;
+
+    /// A whole (exposed) image's plain samples for one display.
+    fn encode_image(img: &FrameImage, spec: &DisplaySpec) -> Plane {
+        plain_samples(&img.rgba, &img.z, img.width.max(1) as usize, (0, 0), spec)
+    }
 
     /// A frame with colours over and under 0..1, partial alpha, empty pixels and depths.
     fn frame(w: u32, h: u32) -> FrameImage {
@@ -618,9 +643,7 @@ mod tests {
         for y0 in (0..h).step_by(4) {
             for x0 in (0..w).step_by(5) {
                 let (rw, rh) = ((w - x0).min(5), (h - y0).min(4));
-                let at = |x: u32, y: u32| ((y0 + y) * w + x0 + x) as usize;
-                let rgba: Vec<[f32; 4]> = (0..rh).flat_map(|y| (0..rw).map(move |x| (x, y))).map(|(x, y)| img.rgba[at(x, y)]).collect();
-                let z: Vec<f32> = (0..rh).flat_map(|y| (0..rw).map(move |x| (x, y))).map(|(x, y)| img.z[at(x, y)]).collect();
+                let (rgba, z) = sub_rect(&img.rgba, &img.z, w, (x0, y0), (rw, rh)).unwrap();
                 regions.push(encode_region(&rgba, &z, rw, (x0, y0), &transform, &specs));
             }
         }
@@ -732,9 +755,7 @@ mod tests {
         for ty in (0..h).step_by(tile as usize) {
             for tx in (0..w).step_by(tile as usize) {
                 let (tw, th) = (tile.min(w - tx), tile.min(h - ty));
-                let at = |y: u32| (y * w + tx) as usize..(y * w + tx + tw) as usize;
-                let rgba: Vec<[f32; 4]> = (ty..ty + th).flat_map(|y| img.rgba[at(y)].to_vec()).collect();
-                let z: Vec<f32> = (ty..ty + th).flat_map(|y| img.z[at(y)].to_vec()).collect();
+                let (rgba, z) = sub_rect(&img.rgba, &img.z, w, (tx, ty), (tw, th)).unwrap();
                 regions.push(encode_region(&rgba, &z, tw, (tx, ty), &PixelTransform::IDENTITY, &tiled));
             }
         }

@@ -10,7 +10,7 @@
 
 pub mod encode;
 
-pub use encode::{DisplayFrame, EncodedRegion, FramePlane, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_region};
+pub use encode::{DisplayFrame, EncodedRegion, FramePlane, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_region, sub_rect};
 
 use crate::rib::ParamList;
 use serde::{Deserialize, Serialize};
@@ -257,30 +257,6 @@ pub fn quantize_value(v: f32, x: u32, y: u32, channel: u32, q: &Quantize) -> i32
     (value as i32).clamp(q.min, q.max.max(q.min))
 }
 
-/// Quantizes premultiplied RGBA pixels of a region whose top-left pixel is `origin` in the image
-/// (dither depends on image coordinates, so buckets quantized apart match the whole image).
-/// Four values per pixel, clamped to `0..=65535`. Float quantization (`one == 0`) falls back to
-/// [`Quantize::SIXTEEN_BIT`].
-pub fn quantize_pixels(pixels: &[[f32; 4]], width: u32, origin: (u32, u32), q: &Quantize) -> Vec<u16> {
-    let q = if q.is_float() { Quantize::SIXTEEN_BIT } else { *q };
-    let mut out = Vec::with_capacity(pixels.len() * 4);
-    let width = width.max(1) as usize;
-    for (index, pixel) in pixels.iter().enumerate() {
-        let x = origin.0 + (index % width) as u32;
-        let y = origin.1 + (index / width) as u32;
-        for (channel, &v) in pixel.iter().enumerate() {
-            out.push(quantize_value(v, x, y, channel as u32, &q).clamp(0, 65535) as u16);
-        }
-    }
-    out
-}
-
-/// Quantizes a whole frame's RGBA (see [`quantize_pixels`]): deterministic bytes for files and
-/// for the farm's RESULT message.
-pub fn quantize_rgba(img: &FrameImage, q: &Quantize) -> Vec<u16> {
-    quantize_pixels(&img.rgba, img.width, (0, 0), q)
-}
-
 /// Colour divided by alpha on quantized values, for formats storing unassociated alpha.
 fn unpremultiply(level: u16, alpha: u16, q: &Quantize) -> u16 {
     if alpha == 0 {
@@ -305,10 +281,7 @@ pub fn write_display(img: &FrameImage, spec: &DisplaySpec) -> Result<(), OutputE
     if matches!(spec.mode, DisplayMode::Z | DisplayMode::Rgbaz) && img.z.len() != pixels {
         return Err(fail(format!("mode needs depth but the frame has {} depth values for {pixels} pixels", img.z.len())));
     }
-    if encode::tiff_tile_for(spec.tile) == 0 {
-        return write_plane(&encode::encode_image(img, spec), img.width, img.height, spec);
-    }
-    let frame = DisplayFrame::from_image(img, std::slice::from_ref(spec)).map_err(|e| fail(e.to_string()))?;
+    let frame = DisplayFrame::from_image(img, std::slice::from_ref(spec));
     match frame.planes.first() {
         Some(plane) => write_frame_plane(plane, img.width, img.height, spec),
         None => Err(fail("no plane encoded".into())),
@@ -659,11 +632,12 @@ mod tests {
             rgba: (0..32).map(|i| [i as f32 / 32.0, 0.3, 0.7, 1.0]).collect(),
             z: vec![],
         };
-        let whole = quantize_rgba(&img, &q);
+        let specs = [spec(PathBuf::from("x.tif"), ImageFormat::Tiff, DisplayMode::Rgba, q)];
+        let Samples::U8(whole) = encode_region(&img.rgba, &[], 8, (0, 0), &PixelTransform::IDENTITY, &specs).planes.remove(0).samples else { panic!("8-bit") };
         // The 4×2 region at (4, 2) quantized alone.
         let region: Vec<[f32; 4]> = (2..4).flat_map(|y| (4..8).map(move |x| (x, y))).map(|(x, y)| img.rgba[y * 8 + x]).collect();
-        let part = quantize_pixels(&region, 4, (4, 2), &q);
-        let expected: Vec<u16> =
+        let Samples::U8(part) = encode_region(&region, &[], 4, (4, 2), &PixelTransform::IDENTITY, &specs).planes.remove(0).samples else { panic!("8-bit") };
+        let expected: Vec<u8> =
             (2..4).flat_map(|y| (4..8).map(move |x| (x, y))).flat_map(|(x, y)| whole[(y * 8 + x) * 4..(y * 8 + x) * 4 + 4].to_vec()).collect();
         assert_eq!(part, expected);
     }

@@ -577,7 +577,7 @@ fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim
 pub mod frame {
     use super::FrameSetup;
     use crate::hider::BucketPixels;
-    use crate::output::{DisplayFrame, EncodedRegion, FrameImage, OutputError, PixelTransform, PlacementError, encode_region};
+    use crate::output::{DisplayFrame, EncodedRegion, FrameImage, OutputError, PixelTransform, PlacementError, encode_region, sub_rect};
 
     /// What a frame assembly keeps.
     #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -615,29 +615,16 @@ pub mod frame {
         let (x0, x1) = (px.x0.max(cx0), (px.x0 + px.width).min(cx1));
         let (y0, y1) = (px.y0.max(cy0), (px.y0 + px.height).min(cy1));
         let (w, h) = (x1.saturating_sub(x0), y1.saturating_sub(y0));
+        let origin = (x0 - cx0, y0 - cy0);
         let complete = px.rgba.len() == px.width as usize * px.height as usize && px.z.len() == px.rgba.len();
         if complete && (x0, y0, w, h) == (px.x0, px.y0, px.width, px.height) {
             // The usual case: the bucket lies inside the crop window, nothing to cut out.
-            return encode_region(&px.rgba, &px.z, w, (x0 - cx0, y0 - cy0), &transform(setup), &setup.displays);
+            return encode_region(&px.rgba, &px.z, w, origin, &transform(setup), &setup.displays);
         }
-        let mut rgba = Vec::with_capacity(w as usize * h as usize);
-        let mut z = Vec::with_capacity(w as usize * h as usize);
-        for y in y0..y0 + h {
-            let start = ((y - px.y0) * px.width + (x0 - px.x0)) as usize;
-            let end = start + w as usize;
-            rgba.extend_from_slice(px.rgba.get(start..end).unwrap_or_default());
-            z.extend_from_slice(px.z.get(start..end).unwrap_or_default());
-        }
-        if rgba.len() != w as usize * h as usize {
-            // A malformed bucket (fewer pixels than its rectangle): encode nothing of it.
-            rgba.clear();
-            z.clear();
-        }
-        let mut region = encode_region(&rgba, &z, w, (x0 - cx0, y0 - cy0), &transform(setup), &setup.displays);
-        if rgba.is_empty() {
-            region.height = 0;
-        }
-        region
+        // A malformed bucket (fewer pixels than its rectangle) encodes as nothing, which the
+        // master refuses as the wrong rectangle.
+        let (rgba, z) = sub_rect(&px.rgba, &px.z, px.width, (x0 - px.x0, y0 - px.y0), (w, h)).unwrap_or_default();
+        encode_region(&rgba, &z, w, origin, &transform(setup), &setup.displays)
     }
 
     impl FrameAssembly {
@@ -649,15 +636,6 @@ pub mod frame {
             let displays = (keep != Keep::FloatImage).then(|| DisplayFrame::new(w, h, &setup.displays));
             let image = (keep != Keep::Displays).then(|| FrameImage { width: w, height: h, rgba: vec![[0.0; 4]; n], z: vec![f32::INFINITY; n] });
             FrameAssembly { displays, image, x0, y0 }
-        }
-
-        /// What is kept.
-        pub fn keeps(&self) -> Keep {
-            match (self.displays.is_some(), self.image.is_some()) {
-                (true, true) => Keep::Both,
-                (false, true) => Keep::FloatImage,
-                _ => Keep::Displays,
-            }
         }
 
         /// Checks that `region` is exactly bucket `b`'s pixels, encoded for this frame's displays
