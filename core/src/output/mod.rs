@@ -272,9 +272,6 @@ fn unpremultiply(level: u16, alpha: u16, q: &Quantize) -> u16 {
 pub fn write_display(img: &FrameImage, spec: &DisplaySpec) -> Result<(), OutputError> {
     let fail = |message: String| OutputError::Write { path: spec.path.clone(), message };
     let pixels = img.width as usize * img.height as usize;
-    if img.width == 0 || img.height == 0 {
-        return Err(fail("the image is empty".into()));
-    }
     if img.rgba.len() != pixels {
         return Err(fail(format!("{} RGBA pixels for a {}x{} image", img.rgba.len(), img.width, img.height)));
     }
@@ -289,18 +286,22 @@ pub fn write_display(img: &FrameImage, spec: &DisplaySpec) -> Result<(), OutputE
 }
 
 /// Writes one display of an assembled frame (see [`DisplayFrame`]).
+///
+/// The parent directory must exist (it is not created). Errors name the path.
 pub fn write_frame_plane(plane: &FramePlane, width: u32, height: u32, spec: &DisplaySpec) -> Result<(), OutputError> {
+    let fail = |message: String| OutputError::Write { path: spec.path.clone(), message };
+    if width == 0 || height == 0 {
+        return Err(fail("the image is empty".into()));
+    }
+    check_parent(spec).map_err(fail)?;
+    if spec.mode == DisplayMode::Rgbaz && spec.format != ImageFormat::ExrHalf && spec.format != ImageFormat::ExrFloat {
+        warn_depth_dropped(spec);
+    }
     match plane {
         FramePlane::Whole(p) => write_plane(p, width, height, spec),
-        FramePlane::Tiles(t) => {
-            let fail = |message: String| OutputError::Write { path: spec.path.clone(), message };
-            check_parent(spec).map_err(fail)?;
-            if spec.mode == DisplayMode::Rgbaz {
-                warn_depth_dropped(spec);
-            }
-            write_tiled_tiff(t, width, height, &spec.path).map_err(fail)
-        }
+        FramePlane::Tiles(t) => write_tiled_tiff(t, width, height, &spec.path),
     }
+    .map_err(fail)
 }
 
 /// The parent directory of a display's file must exist (it is not created).
@@ -353,20 +354,10 @@ fn write_tiled_tiff(t: &TiledPlane, width: u32, height: u32, path: &Path) -> Res
     dir.finish().map_err(err)
 }
 
-/// Writes one display from its encoded samples for the whole image (see [`encode`]).
-///
-/// The parent directory must exist (it is not created). Errors name the path.
-pub fn write_plane(plane: &Plane, width: u32, height: u32, spec: &DisplaySpec) -> Result<(), OutputError> {
-    let fail = |message: String| OutputError::Write { path: spec.path.clone(), message };
-    if width == 0 || height == 0 {
-        return Err(fail("the image is empty".into()));
-    }
+/// Writes one display from its samples for the whole image (checked by [`write_frame_plane`]).
+fn write_plane(plane: &Plane, width: u32, height: u32, spec: &DisplaySpec) -> Result<(), String> {
     if plane.samples.len() != width as usize * height as usize * usize::from(plane.channels) {
-        return Err(fail(format!("{} samples of {} channels for a {width}x{height} image", plane.samples.len(), plane.channels)));
-    }
-    check_parent(spec).map_err(fail)?;
-    if spec.mode == DisplayMode::Rgbaz && spec.format != ImageFormat::ExrHalf && spec.format != ImageFormat::ExrFloat {
-        warn_depth_dropped(spec);
+        return Err(format!("{} samples of {} channels for a {width}x{height} image", plane.samples.len(), plane.channels));
     }
     match spec.format {
         ImageFormat::Png => write_png(plane, width, height, spec),
@@ -374,7 +365,6 @@ pub fn write_plane(plane: &Plane, width: u32, height: u32, spec: &DisplaySpec) -
         ImageFormat::ExrHalf => write_exr(plane, width, height, spec, false),
         ImageFormat::ExrFloat => write_exr(plane, width, height, spec, true),
     }
-    .map_err(fail)
 }
 
 /// Depth mapped to 16 bits for integer formats: the nearest finite depth → 0, the farthest → 65535;
