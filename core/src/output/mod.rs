@@ -481,7 +481,10 @@ fn write_exr(plane: &Plane, w: u32, h: u32, spec: &DisplaySpec, full_float: bool
         channels.push(AnyChannel::new("Z", channel(z, true)));
     }
     let size = (w as usize, h as usize);
-    let layer = Layer::new(size, LayerAttributes::default(), Encoding::FAST_LOSSLESS, AnyChannels::sort(channels));
+    // Blocks in increasing order: with the default (unspecified) order the parallel compressor
+    // writes them as they finish, so the same image gave different file bytes run to run.
+    let encoding = Encoding { line_order: exr::prelude::LineOrder::Increasing, ..Encoding::FAST_LOSSLESS };
+    let layer = Layer::new(size, LayerAttributes::default(), encoding, AnyChannels::sort(channels));
     Image::from_layer(layer).write().to_file(&spec.path).map_err(|e| e.to_string())
 }
 
@@ -611,6 +614,23 @@ mod tests {
         }
         let mean = sum as f64 / 10_000.0;
         assert!((mean - 10.25).abs() < 0.03, "{mean}");
+    }
+
+    #[test]
+    fn exr_files_are_byte_identical_run_to_run() {
+        // Many 64-pixel blocks, so the parallel compressor finishes them in varying order.
+        let (w, h) = (512u32, 384u32);
+        let n = (w * h) as usize;
+        let img = FrameImage { width: w, height: h, rgba: (0..n).map(|i| [(i % 97) as f32 / 97.0, (i % 13) as f32 / 13.0, 0.5, 1.0]).collect(), z: (0..n).map(|i| i as f32).collect() };
+        let dir = tempfile::tempdir().expect("tempdir");
+        let bytes: Vec<Vec<u8>> = (0..4)
+            .map(|k| {
+                let path = dir.path().join(format!("{k}.exr"));
+                write_display(&img, &spec(path.clone(), ImageFormat::ExrHalf, DisplayMode::Rgbaz, Quantize::default())).expect("written");
+                std::fs::read(&path).expect("read")
+            })
+            .collect();
+        assert!(bytes.iter().all(|b| *b == bytes[0]), "the same image wrote different EXR bytes");
     }
 
     #[test]
