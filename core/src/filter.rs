@@ -146,6 +146,8 @@ pub struct FilterTable {
     /// Empty when not separable.
     tx: Vec<[f32; 2]>,
     ty: Vec<[f32; 2]>,
+    /// Every tabulated value is ≥ 0, so every interpolated weight is too.
+    nonnegative: bool,
 }
 
 impl FilterTable {
@@ -159,7 +161,9 @@ impl FilterTable {
             values.windows(2).map(|p| [p[0], p[1] - p[0]]).collect()
         };
         let (tx, ty) = if profile(filter.kind, 0.0, xw).is_some() { (tabulate(rx, xw), tabulate(ry, yw)) } else { (Vec::new(), Vec::new()) };
+        let nonnegative = tx.iter().chain(&ty).all(|&[a, d]| a >= 0.0 && a + d >= 0.0);
         FilterTable {
+            nonnegative,
             filter: *filter,
             rx,
             ry,
@@ -176,6 +180,11 @@ impl FilterTable {
     /// True when the weight is a product of tabulated per-axis factors.
     pub fn is_separable(&self) -> bool {
         !self.tx.is_empty()
+    }
+    /// True when a separable table has no negative lobes (box, triangle, gaussian,
+    /// blackman-harris): then Σ|w| = Σw.
+    pub fn is_nonnegative(&self) -> bool {
+        self.is_separable() && self.nonnegative
     }
     /// Weight at offset (dx, dy): [`Filter::weight`] up to the table's interpolation error.
     #[inline]
@@ -380,6 +389,20 @@ mod tests {
             assert!(f(kind, f32::NAN, 1.0).is_point());
             assert!(!f(kind, 1.0, 1.0).is_point());
         }
+    }
+
+    #[test]
+    fn only_filters_with_negative_lobes_are_signed_tables() {
+        for kind in ALL {
+            for &(xw, yw) in &[(2.0f32, 2.0f32), (3.0, 1.5), (4.0, 4.0)] {
+                let t = FilterTable::new(&f(kind, xw, yw));
+                // Dense probe of the direct weights: any negative one makes the table signed.
+                let negative = (0..=400).any(|i| (0..=400).any(|j| f(kind, xw, yw).weight(xw * 0.5 * i as f32 / 400.0, yw * 0.5 * j as f32 / 400.0) < 0.0));
+                assert_eq!(t.is_nonnegative(), t.is_separable() && !negative, "{kind:?} {xw}x{yw}");
+            }
+        }
+        assert!(FilterTable::new(&f(FilterKind::Gaussian, 2.0, 2.0)).is_nonnegative());
+        assert!(!FilterTable::new(&f(FilterKind::Sinc, 4.0, 4.0)).is_nonnegative());
     }
 
     #[test]

@@ -689,7 +689,16 @@ impl BucketHider {
     /// pixel columns and rows it reaches once, then adds their products to those pixels. This
     /// costs 2K table look-ups per sample instead of K² (K ≈ filter width + 1). Samples are
     /// visited in region order, so every pixel's sum has one fixed order.
-    fn filter_separable(&self, samples: &[[f32; 4]], table: &FilterTable, (rx, ry): (f32, f32), sc: &mut Scatter, out: &mut BucketPixels) {
+    fn filter_separable(&self, samples: &[[f32; 4]], table: &FilterTable, radius: (f32, f32), sc: &mut Scatter, out: &mut BucketPixels) {
+        if table.is_nonnegative() {
+            self.scatter_separable::<false>(samples, table, radius, sc, out);
+        } else {
+            self.scatter_separable::<true>(samples, table, radius, sc, out);
+        }
+    }
+    /// [`Self::filter_separable`] for filters with (`SIGNED`) or without negative lobes: only
+    /// the former need Σ|w| for the guard against cancelled weights.
+    fn scatter_separable<const SIGNED: bool>(&self, samples: &[[f32; 4]], table: &FilterTable, (rx, ry): (f32, f32), sc: &mut Scatter, out: &mut BucketPixels) {
         let (w, h) = (out.width as usize, out.height as usize);
         reset(&mut sc.acc, w * h, PixelSum::default());
         if w == 0 || h == 0 {
@@ -704,6 +713,14 @@ impl BucketHider {
         #[inline(always)]
         fn reach(v: f32, r: f32, m: f32, (n, nf): (usize, f32)) -> Option<(usize, usize)> {
             let (a, b) = (v - r - 0.5 - m, v + r - 0.5 - m);
+            if a > 0.0 && b < nf {
+                // Inside the region on both sides (most samples): the clamps below cannot bite,
+                // and `b < n` already keeps `hi` at most `n - 1`.
+                let t = a as i32;
+                let lo = if (t as f32) < a { t + 1 } else { t };
+                let hi = b as i32;
+                return (lo <= hi).then_some((lo as usize, hi as usize));
+            }
             if !(b >= 0.0) || a >= nf {
                 return None;
             }
@@ -733,7 +750,9 @@ impl BucketHider {
                         p.colour += colour * wt;
                     }
                     p.wsum += wt;
-                    p.wabs += wt.abs();
+                    if SIGNED {
+                        p.wabs += wt.abs();
+                    }
                 };
                 if xhi == xlo + 1 && yhi == ylo + 1 {
                     // The common case (a 2-pixel-wide filter away from the bucket's edges): two
@@ -779,7 +798,9 @@ impl BucketHider {
         }
         for (o, p) in sc.acc.iter().enumerate() {
             let wsum = p.wsum;
-            out.rgba[o] = if wsum.is_nan() || wsum <= 1e-12 || wsum < NEGATIVE_LOBE_GUARD * p.wabs {
+            // Without negative lobes Σ|w| is Σw, which the guard never rejects.
+            let wabs = if SIGNED { p.wabs } else { wsum };
+            out.rgba[o] = if wsum.is_nan() || wsum <= 1e-12 || wsum < NEGATIVE_LOBE_GUARD * wabs {
                 self.own_mean(samples, self.margin_x + o % w, self.margin_y + o / w)
             } else {
                 (p.colour / wsum).to_array()
