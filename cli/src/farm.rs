@@ -95,6 +95,10 @@ pub struct WorkerArgs {
     /// Test hook: vanish after sending N JUNK messages, before that bucket's RESULT.
     #[arg(long, hide = true)]
     pub die_after_junk: Option<u32>,
+    /// Test hook: vanish after the first FORWARDED (its junk committed early), before that
+    /// bucket's RESULT.
+    #[arg(long, hide = true)]
+    pub die_after_forwarded: bool,
     /// Junk batch size in KiB.
     #[arg(long, hide = true, default_value_t = 1024)]
     pub junk_batch_kib: usize,
@@ -261,6 +265,8 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
                 Some(reyes_worker::CrashPoint::AfterInit)
             } else if let Some(n) = a.die_after_prims {
                 Some(reyes_worker::CrashPoint::AfterPrims(n))
+            } else if a.die_after_forwarded {
+                Some(reyes_worker::CrashPoint::AfterForwarded)
             } else {
                 a.die_after_junk.map(reyes_worker::CrashPoint::AfterJunk)
             };

@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::scene::{self, LoadOptions, Overrides};
-use reyes_sched::simulate::{makespan, makespan_early_start};
+use reyes_sched::simulate::{BucketCost, makespan, makespan_early_start};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -65,21 +65,22 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
         let mut sorted = costs.clone();
         sorted.sort_by_key(|c| (c.bucket.j, c.bucket.i));
         for c in &sorted {
-            println!("{} {:.1} ms, late {:.1} ms", c.bucket, c.cost as f64 * 1e-6, c.late as f64 * 1e-6);
+            println!("{} {:.1} ms, late {:.1} ms, junk out after {:.1} ms", c.bucket, c.cost as f64 * 1e-6, c.late as f64 * 1e-6, c.forwarded as f64 * 1e-6);
         }
     }
     println!();
     let late: u64 = costs.iter().map(|c| c.late).sum();
     println!("late parts (filtering, sampling forwarded grids): {:.3} s in all", late as f64 * 1e-9);
     println!();
-    println!("| workers | seed rule: makespan s | efficiency | with early start: makespan s | efficiency |");
-    println!("|---|---|---|---|---|");
+    // The seed's rule forwards junk with the result; early forwarding as soon as it is out.
+    let at_end: Vec<BucketCost> = costs.iter().map(|c| BucketCost { forwarded: c.cost, ..*c }).collect();
+    println!("| workers | seed rule: makespan s | efficiency | early start | efficiency | early forwarding | efficiency | both | efficiency |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for &n in &args.workers {
-        let seed = makespan(nx, ny, &costs, n);
-        let early = makespan_early_start(nx, ny, &costs, n, args.parked);
+        let runs = [makespan(nx, ny, &at_end, n), makespan_early_start(nx, ny, &at_end, n, args.parked), makespan(nx, ny, &costs, n), makespan_early_start(nx, ny, &costs, n, args.parked)];
         let eff = |t: u64| if t == 0 { 1.0 } else { total as f64 / (n as f64 * t as f64) };
-        let s = |t: u64| t as f64 * 1e-9;
-        println!("| {n} | {:.3} | {:.3} | {:.3} | {:.3} |", s(seed), eff(seed), s(early), eff(early));
+        let cells: Vec<String> = runs.iter().map(|&t| format!("{:.3} | {:.3}", t as f64 * 1e-9, eff(t))).collect();
+        println!("| {n} | {} |", cells.join(" | "));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -188,6 +188,8 @@ fn farm_output_is_byte_identical_to_render_for_1_2_and_5_workers() {
         let counts = buckets_per_worker(&job);
         assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), SPHERES_BUCKETS, "{job}");
         assert!(junk_bytes(&job) > 0, "large primitives must spill into later buckets: {job}");
+        let forwarded = job.split("junk forwarded early ").nth(1).and_then(|r| r.split_whitespace().next()).and_then(|v| v.parse::<u64>().ok());
+        assert_eq!(forwarded, Some(SPHERES_BUCKETS), "every bucket commits its junk before its RESULT: {job}");
         if n > 1 {
             assert!(stat(&job, "early") > 0, "several workers start buckets early (and the bytes above are unchanged): {job}");
         }
@@ -217,9 +219,10 @@ fn a_tiled_tiff_from_the_farm_is_byte_identical_to_render() {
 fn a_worker_killed_mid_job_is_replaced_and_the_output_is_unchanged() {
     let dir = tempfile::tempdir().unwrap();
     let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
-    // Three reproducible kill points (after INIT, mid-PRIMS, after JUNK before RESULT) and one
-    // real SIGKILL while rendering.
-    let kills: [&[&str]; 4] = [&["--die-after-init"], &["--die-after-prims", "2"], &["--die-after-junk", "1", "--junk-batch-kib", "1"], &[]];
+    // Four reproducible kill points (after INIT, mid-PRIMS, after JUNK before RESULT, after
+    // FORWARDED — its junk already committed — before RESULT) and one real SIGKILL while
+    // rendering.
+    let kills: [&[&str]; 5] = [&["--die-after-init"], &["--die-after-prims", "2"], &["--die-after-junk", "1", "--junk-batch-kib", "1"], &["--die-after-forwarded"], &[]];
     for (k, flags) in kills.iter().enumerate() {
         let m = start_master(&dir.path().join(format!("k{k}")), None);
         std::fs::create_dir_all(&m.data).unwrap();

@@ -46,6 +46,13 @@ def make_cgroup(name, share):
     return path
 
 
+def cgroup_throttled_s(path):
+    """Seconds the group's tasks waited for quota (cgroup v1 cpu.stat throttled_time, ns)."""
+    with open(os.path.join(path, "cpu.stat")) as f:
+        stat = dict(line.split() for line in f if line.strip())
+    return int(stat.get("throttled_time", 0)) / 1e9
+
+
 def confine(cgroup, pid):
     with open(os.path.join(cgroup, "cgroup.procs"), "w") as f:
         f.write(str(pid))
@@ -84,12 +91,29 @@ def job_field(text, pattern):
     return int(m.group(1)) if m else 0
 
 
-def run_one(reyes, scene, n, share, scratch, master_args=()):
+def log_sink(log_dir, name):
+    """Where a process's diagnostics go: a file under `log_dir` (JSON lines), or nowhere."""
+    if not log_dir:
+        return subprocess.DEVNULL
+    os.makedirs(log_dir, exist_ok=True)
+    return open(os.path.join(log_dir, name + ".jsonl"), "w")
+
+
+def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_tag=""):
     data = os.path.join(scratch, f"master-{n}")
     addr_file = os.path.join(scratch, f"addr-{n}")
+    if os.path.exists(addr_file):
+        os.remove(addr_file)
+    shutil.rmtree(data, ignore_errors=True)
     env = dict(os.environ)
     env.pop("REYES_TOKEN", None)
-    master = subprocess.Popen([reyes, "master", "--listen", "127.0.0.1:0", "--addr-file", addr_file, "--data-dir", data, *master_args], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log_args = []
+    if log_dir:
+        # Per-bucket timeline: the master's lease events and the workers' bucket events.
+        env["REYES_LOG"] = "info,reyes_master=debug,reyes_worker=debug"
+        log_args = ["--log-format", "json"]
+        log_dir = os.path.join(log_dir, f"{run_tag}n{n}")
+    master = subprocess.Popen([reyes, "master", "--listen", "127.0.0.1:0", "--addr-file", addr_file, "--data-dir", data, *log_args, *master_args], env=env, stdout=subprocess.DEVNULL, stderr=log_sink(log_dir, "master"))
     while not os.path.exists(addr_file):
         time.sleep(0.02)
     url = "http://" + open(addr_file).read()
@@ -98,7 +122,7 @@ def run_one(reyes, scene, n, share, scratch, master_args=()):
     try:
         for k in range(n):
             g = make_cgroup(f"reyes-bench-w{k}", share)
-            w = subprocess.Popen([reyes, "worker", "--threads", "1", "--name", f"w{k}"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            w = subprocess.Popen([reyes, "worker", "--threads", "1", "--name", f"w{k}", *log_args], env=env, stdout=subprocess.DEVNULL, stderr=log_sink(log_dir, f"w{k}"))
             confine(g, w.pid)
             workers.append(w)
             groups.append(g)
@@ -118,6 +142,7 @@ def run_one(reyes, scene, n, share, scratch, master_args=()):
         job_id = sub.stdout.split()[0]
         info = subprocess.run([reyes, "job", job_id], env=env, capture_output=True, text=True).stdout
         w_cpu = sum(cpu_seconds(w.pid) for w in workers) - w_cpu0
+        throttled_s = sum(cgroup_throttled_s(g) for g in groups)
         m_cpu = cpu_seconds(master.pid) - m_cpu0
         return {
             "n": n,
@@ -126,6 +151,7 @@ def run_one(reyes, scene, n, share, scratch, master_args=()):
             "master_cpu_s": m_cpu,
             "workers_cpu_s": w_cpu,
             "master_cpu_share": m_cpu / max(m_cpu + w_cpu, 1e-9),
+            "workers_throttled_s": throttled_s,
             "junk_bytes": job_field(info, r"grids(?: \(\d+ micropolygons\))?, (\d+) bytes"),
             "junk_micropolygons": job_field(info, r"\((\d+) micropolygons\)"),
             "prims_bytes": job_field(info, r"primitives sent \d+ \((\d+) bytes\)"),
@@ -140,6 +166,12 @@ def run_one(reyes, scene, n, share, scratch, master_args=()):
         master.wait()
         for g in groups:
             remove_cgroup(g)
+
+
+def efficiency(rs, r):
+    """T1 / (N · TN), with T1 from the same round as `r` (the machine's speed drifts between rounds)."""
+    t1 = next(q["job_wall_s"] for q in rs if q["n"] == 1 and q.get("round", 0) == r.get("round", 0))
+    return t1 / (r["n"] * r["job_wall_s"])
 
 
 def svg_plot(results, path):
@@ -158,8 +190,7 @@ def svg_plot(results, path):
     out.append(f'<text x="{(W+L)/2}" y="{H-12}" text-anchor="middle">workers N</text>')
     out.append(f'<text x="16" y="{(H-B)/2}" transform="rotate(-90 16 {(H-B)/2})" text-anchor="middle">efficiency T1/(N·TN)</text>')
     for i, (name, rs) in enumerate(results.items()):
-        t1 = next(r["job_wall_s"] for r in rs if r["n"] == 1)
-        pts = [(x(r["n"]), y(t1 / (r["n"] * r["job_wall_s"]))) for r in sorted(rs, key=lambda r: r["n"])]
+        pts = [(x(r["n"]), y(efficiency(rs, r))) for r in sorted(rs, key=lambda r: (r["n"], r.get("round", 0)))]
         c = colours[i % len(colours)]
         out.append('<polyline fill="none" stroke="%s" stroke-width="2" points="%s"/>' % (c, " ".join(f"{a:.1f},{b:.1f}" for a, b in pts)))
         for a, b in pts:
@@ -173,9 +204,8 @@ def svg_plot(results, path):
 def markdown(results, args):
     lines = ["| scene | N | T_N (s) | efficiency | master CPU share | junk bytes | prims bytes | re-issued | worker peak RSS (MiB) |", "|---|---|---|---|---|---|---|---|---|"]
     for name, rs in results.items():
-        t1 = next(r["job_wall_s"] for r in rs if r["n"] == 1)
-        for r in sorted(rs, key=lambda r: r["n"]):
-            eff = t1 / (r["n"] * r["job_wall_s"])
+        for r in sorted(rs, key=lambda r: (r["n"], r.get("round", 0))):
+            eff = efficiency(rs, r)
             lines.append(f"| {name} | {r['n']} | {r['job_wall_s']:.2f} | {eff:.3f} | {100*r['master_cpu_share']:.2f}% | {r['junk_bytes']} | {r['prims_bytes']} | {r['reissued']} | {r['worker_peak_rss_mib']} |")
     return "\n".join(lines)
 
@@ -190,6 +220,8 @@ def main():
     p.add_argument("--bucket", type=int, default=256)
     p.add_argument("--out", default="scaling")
     p.add_argument("--master-arg", action="append", default=[], help="extra argument for reyes master (repeatable), e.g. --master-arg=--early-start=0")
+    p.add_argument("--rounds", type=int, default=1, help="run the whole --workers list this many times, interleaved; each round's efficiency uses that round's own T1")
+    p.add_argument("--log-dir", help="keep every process's JSON log (per-bucket timeline) under this folder")
     args = p.parse_args()
     if not os.path.isdir(CG):
         sys.exit(f"{CG} not found: cgroup v1 cpu controller needed")
@@ -200,10 +232,13 @@ def main():
         with tempfile.TemporaryDirectory(prefix="reyes-bench-") as scratch:
             scene = prepare_scene(path, size, args.bucket, scratch)
             results[name] = []
-            for n in [int(v) for v in args.workers.split(",")]:
-                r = run_one(os.path.abspath(args.reyes), scene, n, args.share, scratch, args.master_arg)
-                print(json.dumps({"scene": name, **r}), flush=True)
-                results[name].append(r)
+            for rnd in range(args.rounds):
+                for n in [int(v) for v in args.workers.split(",")]:
+                    tag = f"{name.replace(' ', '_')}-r{rnd}-"
+                    r = run_one(os.path.abspath(args.reyes), scene, n, args.share, scratch, args.master_arg, args.log_dir, tag)
+                    r["round"] = rnd
+                    print(json.dumps({"scene": name, **r}), flush=True)
+                    results[name].append(r)
     with open(args.out + ".json", "w") as f:
         json.dump({"args": vars(args), "results": results}, f, indent=1)
     svg_plot(results, args.out + ".svg")

@@ -16,7 +16,7 @@ use reyes_core::render::frame::{FrameAssembly, Keep};
 use reyes_core::render::{FrameSetup, file_prims};
 use reyes_core::scene::{LoadOptions, Scene, SceneError};
 use reyes_proto::v1 as pb;
-use reyes_sched::{BucketId, LeaseId, Scheduler, WorkerId};
+use reyes_sched::{BucketId, Completion, LeaseId, Scheduler, WorkerId};
 use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -448,6 +448,7 @@ impl Manager {
             stats.buckets_reissued += s.leases_revoked;
             stats.fenced += s.fenced;
             stats.early_leases += s.early_leases;
+            stats.forwarded_early += s.forwarded_early;
             stats.master_cpu_ms += process_cpu_ms().saturating_sub(a.cpu_start_ms);
         }
         let state = match r.state {
@@ -483,6 +484,7 @@ impl Manager {
                 buckets_reissued: stats.buckets_reissued,
                 fenced: stats.fenced,
                 early_leases: stats.early_leases,
+                forwarded_early: stats.forwarded_early,
                 buckets_per_worker: stats.buckets_per_worker.iter().map(|(w, n)| pb::WorkerBuckets { worker: w.clone(), buckets: *n }).collect(),
                 master_cpu_ms: stats.master_cpu_ms,
                 wall_ms,
@@ -559,6 +561,7 @@ impl Manager {
             st.buckets_reissued += s.leases_revoked;
             st.fenced += s.fenced;
             st.early_leases += s.early_leases;
+            st.forwarded_early += s.forwarded_early;
             if let Some(start) = cpu_start_ms {
                 st.master_cpu_ms += process_cpu_ms().saturating_sub(start);
             }
@@ -786,6 +789,7 @@ impl Manager {
             Msg::AskPrims(ask) => self.ask_prims(w, ask.lease.unwrap_or_default()),
             Msg::Junk(junk) => self.junk(w, junk),
             Msg::Result(res) => self.result(w, res, pixels, now_ms),
+            Msg::Forwarded(f) => self.forwarded(w, f, now_ms),
         }
     }
 
@@ -879,6 +883,46 @@ impl Manager {
         }
     }
 
+    /// FORWARDED: commits a final bucket's junk before its RESULT, so that its neighbours can
+    /// start while it samples and filters.
+    fn forwarded(&mut self, w: WorkerId, f: pb::Forwarded, now_ms: u64) {
+        let l = f.lease.unwrap_or_default();
+        if !self.live_lease(w, &l) {
+            self.fenced(w, &l, "forwarded");
+            return;
+        }
+        let Some(a) = self.active.as_mut() else { return };
+        let c = match a.sched.forward(LeaseId(l.lease)) {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::warn!(worker = w.0, error = %e, "FORWARDED refused");
+                return;
+            }
+        };
+        tracing::debug!(worker = w.0, bucket = %c.bucket, lease = l.lease, committed = c.committed, "junk forwarded");
+        self.send_updates(&c);
+        self.dispatch(now_ms);
+    }
+
+    /// Sends early-started buckets that got junk or became final what is new (to holders that
+    /// have asked for their work; the others get it all when they ask).
+    fn send_updates(&mut self, c: &Completion) {
+        let Some(a) = self.active.as_ref() else { return };
+        let task = a.task;
+        let mut updates: Vec<(WorkerId, pb::LeaseRef)> = Vec::new();
+        for lease in c.grown.iter().chain(&c.finalized) {
+            if a.sent.contains_key(lease)
+                && let Some((_, holder)) = a.sched.lease_info(*lease)
+                && !updates.iter().any(|(_, r)| r.lease == lease.0)
+            {
+                updates.push((holder, pb::LeaseRef { task, lease: lease.0 }));
+            }
+        }
+        for (holder, lease) in updates {
+            self.send_work(holder, lease);
+        }
+    }
+
     fn result(&mut self, w: WorkerId, res: pb::Result, pixels: Option<EncodedRegion>, now_ms: u64) {
         let l = res.lease.unwrap_or_default();
         if !self.live_lease(w, &l) {
@@ -916,18 +960,6 @@ impl Manager {
             }
         };
         a.sent.remove(&LeaseId(l.lease));
-        // Early-started buckets that got junk or became final: send what is new (to holders
-        // that have asked for their work; the others get it all when they ask).
-        let task = a.task;
-        let mut updates: Vec<(WorkerId, pb::LeaseRef)> = Vec::new();
-        for lease in done.grown.iter().chain(&done.finalized) {
-            if a.sent.contains_key(lease)
-                && let Some((_, holder)) = a.sched.lease_info(*lease)
-                && !updates.iter().any(|(_, r)| r.lease == lease.0)
-            {
-                updates.push((holder, pb::LeaseRef { task, lease: lease.0 }));
-            }
-        }
         if let Err(e) = a.assembly.add_encoded(&pixels) {
             // Checked above, so this cannot happen; the frame would miss a bucket, so say so.
             tracing::error!(worker = w.0, error = %e, "RESULT pixels could not be placed");
@@ -977,9 +1009,7 @@ impl Manager {
         if let Some(p) = progress {
             self.emit(&job, pb::job_event::Event::Progress(p));
         }
-        for (holder, lease) in updates {
-            self.send_work(holder, lease);
-        }
+        self.send_updates(&done);
         if finished && let Some(a) = self.active.take() {
             // CPU time is counted in frame_written, once the images are written.
             self.fold_sched_stats(&a.job, &a.sched, None);

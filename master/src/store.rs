@@ -66,6 +66,8 @@ pub struct StoredStats {
     pub fenced: u64,
     /// Buckets leased before they were ready (early start).
     pub early_leases: u64,
+    /// Buckets whose junk was committed before their result (early forwarding).
+    pub forwarded_early: u64,
     /// Buckets accepted per worker name.
     pub buckets_per_worker: BTreeMap<String, u64>,
     /// Buckets accepted in the job (all frames).

@@ -18,6 +18,14 @@
 //! neighbours are done it is final ([`Completion::finalized`]) and may complete. The hider is
 //! order-independent, so the image is the same as when the bucket waits.
 //!
+//! **Early forwarding**: a final bucket's junk is complete as soon as its holder has split,
+//! diced and shaded everything it was given — before sampling and filtering, the bulk of the
+//! work. [`Scheduler::forward`] commits it then, and the bucket counts as settled for its
+//! neighbours' readiness while its holder goes on to sample and filter; [`Scheduler::complete`]
+//! (RESULT) only marks it done. Should the lease be lost after that, the bucket is re-issued
+//! with its junk already delivered: what the new holder sends again is dropped, so nothing is
+//! applied twice. The rendering is a pure function of a bucket's work, so the junk is the same.
+//!
 //! The state machine does no I/O and reads no clock: callers pass time in milliseconds.
 
 #![forbid(unsafe_code)]
@@ -102,7 +110,7 @@ pub enum SchedError {
     /// The bucket's inbox was moved out, so the bucket cannot be issued again.
     #[error("the inbox of {0} was taken; it cannot be re-issued")]
     InboxTaken(BucketId),
-    /// A result for an early-leased bucket whose neighbours are not done yet.
+    /// A result (or forwarding) for an early-leased bucket whose neighbours are not settled yet.
     #[error("{0} cannot complete before its left and upper neighbours are done")]
     NotFinal(BucketId),
 }
@@ -130,16 +138,19 @@ pub struct SchedStats {
     pub leases_revoked: u64,
     /// Junk items committed into later buckets.
     pub junk_committed: u64,
-    /// Junk items dropped with a revoked lease.
+    /// Junk items dropped with a revoked lease, or sent again by a re-issued bucket whose junk
+    /// had already been forwarded.
     pub junk_discarded: u64,
+    /// Buckets whose junk was committed before their result (early forwarding).
+    pub forwarded_early: u64,
     /// Messages refused because their lease was stale.
     pub fenced: u64,
 }
 
-/// What a completed lease changed.
+/// What a completed (or forwarded) lease changed.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Completion {
-    /// The bucket that is now done.
+    /// The bucket that is now done (or forwarded).
     pub bucket: BucketId,
     /// Buckets that became ready because of it.
     pub newly_ready: Vec<BucketId>,
@@ -160,6 +171,9 @@ pub struct Scheduler<J> {
     state: Vec<BucketState>,
     inbox: Vec<Vec<J>>,
     inbox_taken: Vec<bool>,
+    /// The bucket's junk is committed (early forwarding, or its result): it no longer holds up
+    /// its neighbours.
+    forwarded: Vec<bool>,
     ready: BinaryHeap<Reverse<(u32, u32, u32)>>,
     leases: BTreeMap<LeaseId, LeaseInfo<J>>,
     next_lease: u64,
@@ -179,6 +193,7 @@ impl<J> Scheduler<J> {
             state: vec![BucketState::Waiting; n],
             inbox: (0..n).map(|_| Vec::new()).collect(),
             inbox_taken: vec![false; n],
+            forwarded: vec![false; n],
             ready: BinaryHeap::new(),
             leases: BTreeMap::new(),
             next_lease: 1,
@@ -302,7 +317,8 @@ impl<J> Scheduler<J> {
     }
 
     /// JUNK: stages an item for bucket `dest` under `lease`. `dest` must lie right of and/or below
-    /// the leased bucket.
+    /// the leased bucket. Junk of a bucket whose junk was already forwarded (a re-issued bucket
+    /// rendering again) is dropped: it was delivered once.
     pub fn stage(&mut self, lease: LeaseId, dest: BucketId, item: J) -> Result<(), SchedError> {
         self.check(dest)?;
         let info = self.live(lease)?;
@@ -310,7 +326,12 @@ impl<J> Scheduler<J> {
         if dest.i < from.i || dest.j < from.j || dest == from {
             return Err(SchedError::BadDestination { from, to: dest });
         }
-        info.staged.push((dest, item));
+        let k = self.idx(from);
+        if self.forwarded[k] {
+            self.stats.junk_discarded += 1;
+            return Ok(());
+        }
+        self.leases.get_mut(&lease).ok_or(SchedError::StaleLease(lease))?.staged.push((dest, item));
         Ok(())
     }
 
@@ -327,17 +348,54 @@ impl<J> Scheduler<J> {
         }
     }
 
-    /// RESULT: completes a lease, commits its staged junk into the destination inboxes, marks the
-    /// bucket done and readies its right and lower neighbours when their other neighbour is done.
+    /// Early forwarding: the holder of a final bucket has sent all of its junk (it has split,
+    /// diced and shaded all its work; sampling and filtering remain). Commits the junk and
+    /// settles the bucket for its neighbours, exactly as [`Self::complete`] would, but keeps the
+    /// lease until the result. Forwarding a bucket again (a re-issued one) changes nothing.
+    pub fn forward(&mut self, lease: LeaseId) -> Result<Completion, SchedError> {
+        let b = self.live(lease)?.bucket;
+        if !self.deps_done(b) {
+            return Err(SchedError::NotFinal(b));
+        }
+        let k = self.idx(b);
+        if self.forwarded[k] {
+            return Ok(Completion { bucket: b, newly_ready: Vec::new(), committed: 0, grown: Vec::new(), finalized: Vec::new() });
+        }
+        let staged = std::mem::take(&mut self.leases.get_mut(&lease).ok_or(SchedError::StaleLease(lease))?.staged);
+        self.stats.forwarded_early += 1;
+        Ok(self.settle(b, staged))
+    }
+
+    /// RESULT: completes a lease, commits its staged junk into the destination inboxes (unless
+    /// [`Self::forward`] did), marks the bucket done and readies its right and lower neighbours
+    /// when their other neighbour is settled too.
     pub fn complete(&mut self, lease: LeaseId) -> Result<Completion, SchedError> {
         let b = self.live(lease)?.bucket;
         if !self.deps_done(b) {
             return Err(SchedError::NotFinal(b));
         }
         let info = self.leases.remove(&lease).ok_or(SchedError::StaleLease(lease))?;
-        let committed = info.staged.len();
+        let b = info.bucket;
+        let k = self.idx(b);
+        let was_forwarded = self.forwarded[k];
+        self.state[k] = BucketState::Done;
+        self.inbox[k] = Vec::new(); // a finished bucket's work is freed at once
+        self.stats.done += 1;
+        if was_forwarded {
+            self.stats.junk_discarded += info.staged.len() as u64;
+            return Ok(Completion { bucket: b, newly_ready: Vec::new(), committed: 0, grown: Vec::new(), finalized: Vec::new() });
+        }
+        Ok(self.settle(b, info.staged))
+    }
+
+    /// Commits a bucket's junk and settles it: neighbours whose other neighbour is settled too
+    /// become ready (or, leased early, final).
+    fn settle(&mut self, b: BucketId, staged: Vec<(BucketId, J)>) -> Completion {
+        let k = self.idx(b);
+        self.forwarded[k] = true;
+        let committed = staged.len();
         let mut grown = Vec::new();
-        for (dest, item) in info.staged {
+        for (dest, item) in staged {
             let k = self.idx(dest);
             self.inbox[k].push(item);
             if let BucketState::Leased(l) = self.state[k]
@@ -347,11 +405,6 @@ impl<J> Scheduler<J> {
             }
         }
         self.stats.junk_committed += committed as u64;
-        let b = info.bucket;
-        let k = self.idx(b);
-        self.state[k] = BucketState::Done;
-        self.inbox[k] = Vec::new(); // a finished bucket's work is freed at once
-        self.stats.done += 1;
         let mut newly_ready = Vec::new();
         let mut finalized = Vec::new();
         for n in [BucketId::new(b.i + 1, b.j), BucketId::new(b.i, b.j + 1)] {
@@ -366,13 +419,21 @@ impl<J> Scheduler<J> {
                 }
             }
         }
-        Ok(Completion { bucket: b, newly_ready, committed, grown, finalized })
+        Completion { bucket: b, newly_ready, committed, grown, finalized }
     }
 
+    /// True when nothing more can arrive for `b`: its left and upper neighbours are settled
+    /// (their junk committed; by induction so is every bucket up and left of them).
     fn deps_done(&self, b: BucketId) -> bool {
-        let left = b.i == 0 || self.state[self.idx(BucketId::new(b.i - 1, b.j))] == BucketState::Done;
-        let up = b.j == 0 || self.state[self.idx(BucketId::new(b.i, b.j - 1))] == BucketState::Done;
+        let left = b.i == 0 || self.forwarded[self.idx(BucketId::new(b.i - 1, b.j))];
+        let up = b.j == 0 || self.forwarded[self.idx(BucketId::new(b.i, b.j - 1))];
         left && up
+    }
+
+    /// True when a live lease's junk has been committed ([`Self::forward`]): anything it sends
+    /// now is dropped.
+    pub fn is_forwarded(&self, lease: LeaseId) -> bool {
+        self.leases.get(&lease).is_some_and(|l| self.forwarded[self.idx(l.bucket)])
     }
 
     /// Revokes a lease (worker lost): drops its staged junk and makes its bucket ready again.

@@ -12,6 +12,9 @@
 //! sampling hider is order-independent (nearest depth, ties and layers by key), so this would keep
 //! the output byte-identical; only the part that must follow the last junk (sampling forwarded
 //! grids and the pixel filter) stays on the chain of buckets.
+//!
+//! *Early forwarding* lets a bucket's neighbours go once its junk is out ([`BucketCost::forwarded`]),
+//! while it samples and filters; `cost` there gives the plain rule.
 
 use crate::BucketId;
 use std::cmp::Reverse;
@@ -27,6 +30,9 @@ pub struct BucketCost {
     /// The part of `cost` that must follow the arrival of its last junk (at least the pixel
     /// filter); the rest could run early, before the bucket is ready.
     pub late: u64,
+    /// Early forwarding: how far into the bucket its junk was all out (its neighbours may start
+    /// then); `cost` or more when it forwards at its end.
+    pub forwarded: u64,
 }
 
 /// The makespan of `buckets` (one entry per bucket of an `nx × ny` frame; missing buckets cost
@@ -59,13 +65,18 @@ fn simulate(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize, early: Opt
     let n = nx * ny;
     let mut cost = vec![0u64; n];
     let mut late = vec![0u64; n];
+    let mut forwarded = vec![0u64; n];
     for b in buckets {
         if (b.bucket.i as usize) < nx && (b.bucket.j as usize) < ny {
             let k = b.bucket.j as usize * nx + b.bucket.i as usize;
             cost[k] = b.cost;
             late[k] = b.late.min(b.cost);
+            forwarded[k] = b.forwarded.min(b.cost);
         }
     }
+    // When a part starting at `t` puts the bucket's junk out: a whole bucket at its forwarding
+    // point, a late part as far into it as that point lies past the early part.
+    let forward_at = |k: usize, t: u64, whole: bool| if whole { t + forwarded[k] } else { t + forwarded[k].saturating_sub(cost[k] - late[k]).min(late[k]) };
     let dependants = |k: usize| {
         let (i, j) = (k % nx, k / nx);
         [(i + 1 < nx).then_some(k + 1), (j + 1 < ny).then_some(k + nx)].into_iter().flatten()
@@ -78,19 +89,25 @@ fn simulate(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize, early: Opt
     let mut late_ready: BinaryHeap<_> = BinaryHeap::new();
     let mut untouched: BinaryHeap<_> = (0..n).map(prio).collect();
     let mut started = 0usize; // early parts running or parked
-    // Running tasks by finish time: (time, bucket, is an early part).
-    let mut running: BinaryHeap<Reverse<(u64, usize, bool)>> = BinaryHeap::new();
+    // Events by time: (time, bucket, what). A part's end frees its worker; forwarding frees
+    // the bucket's neighbours.
+    const FORWARD: u8 = 0;
+    const EARLY_END: u8 = 1;
+    const END: u8 = 2;
+    let mut running: BinaryHeap<Reverse<(u64, usize, u8)>> = BinaryHeap::new();
     let (mut now, mut idle, mut finished) = (0u64, workers, 0usize);
     while finished < n {
         while idle > 0 {
             if let Some(Reverse((_, _, _, k))) = late_ready.pop() {
-                running.push(Reverse((now + late[k], k, false)));
+                running.push(Reverse((forward_at(k, now, false), k, FORWARD)));
+                running.push(Reverse((now + late[k], k, END)));
             } else if let Some(Reverse((_, _, _, k))) = ready.pop() {
                 if phase[k] != Phase::Untouched {
                     continue; // started early: its late part is queued when it parks
                 }
                 phase[k] = Phase::Finishing;
-                running.push(Reverse((now + cost[k], k, false)));
+                running.push(Reverse((forward_at(k, now, true), k, FORWARD)));
+                running.push(Reverse((now + cost[k], k, END)));
             } else if early.is_some_and(|cap| started < cap * workers) {
                 let Some(Reverse((_, _, _, k))) = untouched.pop() else { break };
                 if phase[k] != Phase::Untouched {
@@ -98,16 +115,22 @@ fn simulate(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize, early: Opt
                 }
                 phase[k] = Phase::EarlyRunning;
                 started += 1;
-                running.push(Reverse((now + cost[k] - late[k], k, true)));
+                running.push(Reverse((now + cost[k] - late[k], k, EARLY_END)));
             } else {
                 break;
             }
             idle -= 1;
         }
-        let Some(Reverse((t, k, early_part))) = running.pop() else { break };
+        let Some(Reverse((t, k, what))) = running.pop() else { break };
         now = t;
-        idle += 1;
-        if early_part {
+        if what == END {
+            idle += 1;
+            phase[k] = Phase::Done;
+            finished += 1;
+            continue;
+        }
+        if what == EARLY_END {
+            idle += 1;
             phase[k] = Phase::Parked;
             if waits[k] == 0 {
                 phase[k] = Phase::Finishing;
@@ -116,8 +139,6 @@ fn simulate(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize, early: Opt
             }
             continue;
         }
-        phase[k] = Phase::Done;
-        finished += 1;
         for d in dependants(k) {
             waits[d] -= 1;
             if waits[d] == 0 {
@@ -143,7 +164,7 @@ mod tests {
 
     /// Buckets of cost 10 whose last 1 must follow their junk.
     fn uniform(nx: u32, ny: u32) -> Vec<BucketCost> {
-        (0..ny).flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j))).map(|b| BucketCost { bucket: b, cost: 10, late: 1 }).collect()
+        (0..ny).flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j))).map(|b| BucketCost { bucket: b, cost: 10, late: 1, forwarded: 10 }).collect()
     }
 
     #[test]
@@ -175,7 +196,22 @@ mod tests {
 
     #[test]
     fn missing_buckets_cost_nothing_but_still_gate_their_neighbours() {
-        let b = vec![BucketCost { bucket: BucketId::new(1, 1), cost: 5, late: 5 }];
+        let b = vec![BucketCost { bucket: BucketId::new(1, 1), cost: 5, late: 5, forwarded: 5 }];
         assert_eq!(makespan(2, 2, &b, 4), 5);
+    }
+
+    #[test]
+    fn early_forwarding_takes_sampling_off_the_chain() {
+        // Junk out after 3 of 10: with enough workers the chain is 21 forwarding points plus
+        // the last bucket whole.
+        let mut b = uniform(13, 10);
+        for c in &mut b {
+            c.forwarded = 3;
+        }
+        assert_eq!(makespan(13, 10, &b, 1000), 21 * 3 + 10);
+        assert_eq!(makespan(13, 10, &b, 1), 1300, "the same work");
+        let eight = makespan(13, 10, &b, 8);
+        assert!(eight < makespan(13, 10, &uniform(13, 10), 8), "{eight}");
+        assert!(eight >= 1300 / 8, "{eight}");
     }
 }

@@ -129,6 +129,7 @@ enum Step {
     Ask(u8),
     AskEarly(u8),
     Complete(u8),
+    Forward(u8),
     Kill(u8),
     Expire,
 }
@@ -138,6 +139,7 @@ fn step() -> impl Strategy<Value = Step> {
         4 => (0u8..4).prop_map(Step::Ask),
         2 => (0u8..4).prop_map(Step::AskEarly),
         4 => (0u8..8).prop_map(Step::Complete),
+        2 => (0u8..8).prop_map(Step::Forward),
         1 => (0u8..4).prop_map(Step::Kill),
         1 => Just(Step::Expire),
     ]
@@ -156,7 +158,8 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
     let mut held: Vec<(WorkerId, Lease)> = Vec::new();
     let mut digest = vec![0u64; (nx * ny) as usize];
     let mut now = 0u64;
-    let render = |s: &mut Scheduler<u64>, l: Lease, digest: &mut Vec<u64>| {
+    // The junk part of rendering: everything a bucket forwards is a function of its inbox.
+    let send_junk = |s: &mut Scheduler<u64>, l: Lease| -> u64 {
         let mut items: Vec<u64> = s.inbox(l.id).unwrap().to_vec();
         items.sort_unstable(); // the renderer's stable order: by key, never by arrival
         let h = items.iter().fold(0xcbf29ce484222325u64, |h, x| (h ^ x).wrapping_mul(0x100000001b3));
@@ -167,7 +170,13 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
         if b.j + 1 < ny {
             s.stage(l.id, BucketId::new(b.i, b.j + 1), h ^ 2).unwrap();
         }
+        h
+    };
+    // A whole bucket: junk (dropped by the scheduler when forwarded before), then RESULT.
+    let render = |s: &mut Scheduler<u64>, l: Lease, digest: &mut Vec<u64>| {
+        let h = send_junk(s, l);
         s.complete(l.id).unwrap();
+        let b = l.bucket;
         digest[(b.j * nx + b.i) as usize] = h;
     };
     for st in steps {
@@ -203,6 +212,17 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
                 }
             }
             Step::Complete(_) => {}
+            Step::Forward(k) if !held.is_empty() => {
+                // Early forwarding: the junk goes out and is committed; sampling goes on, and
+                // the RESULT (which sends the junk again) comes with a later Complete.
+                let l = held[*k as usize % held.len()].1;
+                if s.lease_info(l.id).is_some() && s.is_final(l.id) && !s.is_forwarded(l.id) {
+                    send_junk(&mut s, l);
+                    s.forward(l.id).unwrap();
+                    assert!(s.is_forwarded(l.id));
+                }
+            }
+            Step::Forward(_) => {}
             Step::Kill(w) => {
                 s.revoke_worker(WorkerId(u64::from(*w)));
             }
@@ -226,12 +246,14 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
     assert!(held.is_empty(), "every early bucket becomes final once the others finish");
     assert!(s.is_finished(), "every bucket completes");
     assert_eq!(s.stats().done, nx * ny, "no bucket counted twice");
+    let commits = u64::from((nx - 1) * ny + nx * (ny - 1));
+    assert_eq!(s.stats().junk_committed, commits, "every junk item committed exactly once");
     digest
 }
 
 proptest! {
     #[test]
-    fn any_interleaving_of_asks_results_kills_and_expiry_gives_the_same_work(
+    fn any_interleaving_of_asks_results_forwards_kills_and_expiry_gives_the_same_work(
         nx in 1u32..5, ny in 1u32..5, steps in proptest::collection::vec(step(), 0..120)
     ) {
         let reference = run(nx, ny, &[]);
@@ -281,4 +303,60 @@ fn a_revoked_early_lease_waits_again_and_keeps_its_work() {
     let again = s.lease(W, 0).unwrap();
     assert_eq!(again.bucket, early.bucket);
     assert_eq!(s.inbox(again.id).unwrap(), &[5]);
+}
+
+#[test]
+fn forwarding_commits_junk_and_readies_neighbours_before_the_result() {
+    let mut s: Scheduler<&str> = Scheduler::new(2, 2, 1000);
+    let a = s.lease(W, 0).unwrap();
+    s.stage(a.id, BucketId::new(1, 0), "right").unwrap();
+    s.stage(a.id, BucketId::new(0, 1), "down").unwrap();
+    let c = s.forward(a.id).unwrap();
+    assert_eq!(c.committed, 2);
+    assert_eq!(c.newly_ready, vec![BucketId::new(1, 0), BucketId::new(0, 1)]);
+    assert_eq!(s.state(a.bucket), Ok(BucketState::Leased(a.id)), "still leased until its RESULT");
+    assert!(s.is_forwarded(a.id));
+    let right = s.lease(WorkerId(2), 0).unwrap();
+    assert_eq!(s.inbox(right.id).unwrap(), &["right"]);
+    assert!(s.is_final(right.id), "nothing more can arrive for it");
+    // Junk sent after forwarding (or again) is dropped, not committed twice.
+    s.stage(a.id, BucketId::new(1, 0), "right").unwrap();
+    let done = s.complete(a.id).unwrap();
+    assert_eq!((done.committed, done.newly_ready.len()), (0, 0));
+    assert_eq!(s.inbox(right.id).unwrap(), &["right"]);
+    assert_eq!(s.stats().junk_committed, 2);
+    assert_eq!(s.stats().forwarded_early, 1);
+    assert_eq!(s.state(a.bucket), Ok(BucketState::Done));
+}
+
+#[test]
+fn forwarding_an_early_bucket_before_it_is_final_is_refused() {
+    let mut s: Scheduler<u8> = Scheduler::new(2, 1, 1000);
+    let _a = s.lease(W, 0).unwrap();
+    let early = s.lease_early(WorkerId(2), 0).unwrap();
+    assert_eq!(s.forward(early.id), Err(SchedError::NotFinal(early.bucket)));
+    assert!(!s.is_forwarded(early.id));
+}
+
+#[test]
+fn a_bucket_lost_after_forwarding_is_reissued_with_its_junk_delivered_once() {
+    let mut s: Scheduler<&str> = Scheduler::new(2, 1, 1000);
+    s.file(BucketId::new(0, 0), "own").unwrap();
+    let a = s.lease(W, 0).unwrap();
+    s.stage(a.id, BucketId::new(1, 0), "junk").unwrap();
+    s.forward(a.id).unwrap();
+    let right = s.lease(WorkerId(2), 0).unwrap();
+    s.revoke_worker(W);
+    assert_eq!(s.state(a.bucket), Ok(BucketState::Ready), "its neighbours are settled: ready at once");
+    let again = s.lease(WorkerId(3), 0).unwrap();
+    assert_eq!(again.bucket, a.bucket);
+    assert_eq!(s.inbox(again.id).unwrap(), &["own"], "the same work, so the same pixels");
+    assert!(s.is_forwarded(again.id));
+    s.stage(again.id, BucketId::new(1, 0), "junk").unwrap();
+    assert_eq!(s.forward(again.id).unwrap().committed, 0);
+    s.complete(again.id).unwrap();
+    s.complete(right.id).unwrap();
+    assert!(s.is_finished());
+    assert_eq!(s.stats().junk_committed, 1);
+    assert_eq!(s.stats().done, 2);
 }

@@ -38,6 +38,8 @@ pub enum CrashPoint {
     AfterPrims(u32),
     /// After sending this many JUNK messages, before the bucket's RESULT.
     AfterJunk(u32),
+    /// After the first FORWARDED (its junk committed), before that bucket's RESULT.
+    AfterForwarded,
 }
 
 /// Worker settings.
@@ -203,6 +205,8 @@ impl Held {
 #[allow(clippy::large_enum_variant)]
 enum FromRender {
     Junk(pb::Junk),
+    /// A final bucket's junk is all out (early forwarding); sampling and filtering follow.
+    Forwarded(pb::Forwarded),
     Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, crash: bool },
     /// An early part is rendered; the bucket waits for its last junk. `rest` is early work left
     /// for later because a finished neighbour made another bucket urgent.
@@ -226,6 +230,15 @@ struct JunkSink {
 }
 
 impl JunkSink {
+    /// Sends what is batched, then FORWARDED: the bucket will send no more junk.
+    fn forwarded(&mut self) {
+        self.flush();
+        if self.crashed || self.cancelled.load(Ordering::Relaxed) {
+            return;
+        }
+        let _ = self.out.blocking_send(FromRender::Forwarded(pb::Forwarded { lease: Some(self.lease) }));
+    }
+
     fn flush(&mut self) {
         if self.batch.is_empty() || self.crashed || self.cancelled.load(Ordering::Relaxed) {
             self.batch.clear();
@@ -326,9 +339,14 @@ fn render(job: RenderJob) {
         work.push(w);
     }
     drop(items);
+    // The bucket is final: split, dice and shade all that is left, hand the junk over so the
+    // master can start the neighbours, and only then sample and filter (early forwarding).
+    renderer.defer_sampling();
     renderer.add_work(&setup, work, &mut sink, &mut stats);
+    sink.forwarded();
+    stats.ns_until_forwarded += t0.elapsed().as_nanos() as u64;
+    renderer.sample_deferred(&setup, &mut stats);
     let px = renderer.finish_bucket(&setup, &mut stats);
-    sink.flush();
     let crash = sink.crashed;
     let result = if crash || sink.cancelled.load(Ordering::Relaxed) {
         None
@@ -503,6 +521,14 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
             }
             Some(ev) = render_rx.recv() => match ev {
                 FromRender::Junk(j) => send(Msg2::Junk(j)).await?,
+                FromRender::Forwarded(f) => {
+                    send(Msg2::Forwarded(f)).await?;
+                    if cfg.crash == Some(CrashPoint::AfterForwarded) {
+                        // Let FORWARDED reach the master, then vanish before the RESULT.
+                        tokio::time::sleep(Duration::from_millis(300)).await;
+                        return Err(WorkerError::SimulatedCrash);
+                    }
+                }
                 FromRender::Parked { key, renderer, stats, rest, scratch } => {
                     running -= 1;
                     spare_scratch.push(scratch);

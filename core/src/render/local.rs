@@ -149,7 +149,30 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                     let mut sink = VecSink::default();
                     let mut stats = RenderStats::default();
                     let started = std::time::Instant::now();
-                    let pixels = if wanted { Some(renderer.render_bucket(setup, b, work, &mut sink, &mut stats)) } else { None };
+                    let pixels = if wanted {
+                        // Early forwarding: split, dice and shade everything first, commit the
+                        // junk so that the neighbours can start, then sample and filter.
+                        renderer.begin_bucket(setup, b);
+                        renderer.defer_sampling();
+                        renderer.add_work(setup, work, &mut sink, &mut stats);
+                        stats.ns_until_forwarded = started.elapsed().as_nanos() as u64;
+                        {
+                            let Ok(mut g) = shared.lock() else { return };
+                            for (dest, item) in sink.0.drain(..) {
+                                if let Err(e) = g.sched.stage(lease.id, dest, item) {
+                                    g.failed.get_or_insert(e.to_string());
+                                }
+                            }
+                            if let Err(e) = g.sched.forward(lease.id) {
+                                g.failed.get_or_insert(e.to_string());
+                            }
+                        }
+                        wake.notify_all();
+                        renderer.sample_deferred(setup, &mut stats);
+                        Some(renderer.finish_bucket(setup, &mut stats))
+                    } else {
+                        None
+                    };
                     // Encoded here, in parallel, as a farm worker does; the lock only copies rows.
                     let shown = pixels.filter(|_| only.is_none_or(|o| o == b));
                     let encoded = shown.filter(|_| keep != Keep::FloatImage).map(|px| encode_bucket(setup, px));
@@ -175,7 +198,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                         g.buckets += 1;
                         // Sampling the forwarded grids and filtering must follow the last junk;
                         // the rest could run early.
-                        g.bucket_costs.push(BucketCost { bucket: b, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded });
+                        g.bucket_costs.push(BucketCost { bucket: b, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded, forwarded: stats.ns_until_forwarded });
                     }
                     let done = g.sched.stats().done;
                     drop(g);

@@ -169,6 +169,12 @@ pub struct RenderStats {
     pub ns_sample_forwarded: u64,
     /// Filtering time.
     pub ns_filter: u64,
+    /// Time from a bucket's start until its junk was out (early forwarding), for
+    /// [`reyes_sched::simulate`]; summed like the other times.
+    pub ns_until_forwarded: u64,
+    /// Most bytes of shaded grids held back at once for sampling after the junk was out
+    /// (early forwarding; the largest over the buckets added together).
+    pub peak_deferred_bytes: u64,
 }
 
 impl RenderStats {
@@ -182,6 +188,7 @@ impl RenderStats {
         self.grids += o.grids;
         self.micropolygons += o.micropolygons;
         self.samples += o.samples;
+        self.peak_deferred_bytes = self.peak_deferred_bytes.max(o.peak_deferred_bytes);
         self.prims_forwarded += o.prims_forwarded;
         self.grids_forwarded += o.grids_forwarded;
         self.ns_split += o.ns_split;
@@ -190,6 +197,7 @@ impl RenderStats {
         self.ns_sample += o.ns_sample;
         self.ns_sample_forwarded += o.ns_sample_forwarded;
         self.ns_filter += o.ns_filter;
+        self.ns_until_forwarded += o.ns_until_forwarded;
     }
 }
 
@@ -265,6 +273,7 @@ pub struct RenderScratch {
     children: Vec<Prim>,
     pixels: BucketPixels,
     edge_points: Vec<Vec3>,
+    spare_grids: Vec<ShadedGrid>,
 }
 
 /// Per-thread (per-worker-slot) reusable state for rendering buckets: the scratch grid, the
@@ -282,6 +291,24 @@ pub struct BucketRenderer {
     /// The bucket being rendered (between [`BucketRenderer::begin_bucket`] and
     /// [`BucketRenderer::finish_bucket`]) and the hider's sample-test count at its start.
     current: Option<(BucketId, u64)>,
+    /// Early forwarding: shaded grids kept for sampling after the bucket's junk is out
+    /// ([`BucketRenderer::defer_sampling`]), their bytes, and buffers of sampled ones for reuse.
+    deferring: bool,
+    deferred: Vec<ShadedGrid>,
+    deferred_bytes: usize,
+    spare_grids: Vec<ShadedGrid>,
+}
+
+/// Shaded grids a renderer holds back for sampling after its junk is out, at most: past it,
+/// grids are sampled at once (the junk then simply goes out later).
+pub const DEFER_LIMIT_BYTES: usize = 24 << 20;
+
+/// Spare shaded-grid buffers a renderer keeps for deferred grids.
+const SPARE_GRIDS: usize = 64;
+
+/// Approximate heap bytes of a shaded grid (its per-vertex and per-micropolygon arrays).
+fn grid_bytes(g: &ShadedGrid) -> usize {
+    (g.pos.capacity() + g.ci.capacity() + g.oi.capacity()) * std::mem::size_of::<Vec3>() + g.visible.capacity()
 }
 
 impl BucketRenderer {
@@ -304,6 +331,8 @@ impl BucketRenderer {
     /// number of parts ([`Self::add_work`]) before [`Self::finish_bucket`] filters the pixels;
     /// the result is the same as one [`Self::render_bucket`] of all the parts (early start).
     pub fn begin_bucket(&mut self, setup: &FrameSetup, bucket: BucketId) {
+        debug_assert!(self.deferred.is_empty(), "the last bucket was finished, which samples what it held back");
+        self.deferring = false;
         let (x0, y0, x1, y1) = setup.bucket_pixels(bucket);
         self.current = Some((bucket, self.hider.stats().sample_tests));
         self.hider.begin(&setup.hider, x0, y0, x1, y1);
@@ -318,12 +347,17 @@ impl BucketRenderer {
         self.stack.clear();
         for item in work {
             match item {
+                WorkItem::Grid(g) if self.deferring && self.deferred_bytes < DEFER_LIMIT_BYTES => {
+                    self.deferred_bytes += grid_bytes(&g);
+                    self.deferred.push(g);
+                }
                 WorkItem::Grid(g) => {
                     let t = Instant::now();
                     self.hider.sample(cfg, &g);
                     let ns = t.elapsed().as_nanos() as u64;
                     stats.ns_sample += ns;
                     stats.ns_sample_forwarded += ns;
+                    self.recycle(g);
                 }
                 WorkItem::Prim(p) => {
                     stats.prims_in += 1;
@@ -335,6 +369,38 @@ impl BucketRenderer {
         self.stack.sort_by(|a, b| b.key.cmp(&a.key));
         while let Some(prim) = self.stack.pop() {
             self.process(setup, bucket, prim, sink, stats);
+        }
+    }
+
+    /// Early forwarding: from now until [`Self::sample_deferred`], work added to the current
+    /// bucket is split, diced, shaded and forwarded at once, but its grids are sampled only
+    /// then. Everything the bucket sends to others is therefore out when [`Self::add_work`]
+    /// returns, before the sampling and filtering that are most of a bucket's time, and its
+    /// neighbours need not wait for those. (Up to [`DEFER_LIMIT_BYTES`] of grids wait; later
+    /// ones are sampled at once.) The pixels are the same: sampling is order-independent.
+    pub fn defer_sampling(&mut self) {
+        self.deferring = true;
+    }
+
+    /// Samples the grids held back since [`Self::defer_sampling`] and ends deferral.
+    pub fn sample_deferred(&mut self, setup: &FrameSetup, stats: &mut RenderStats) {
+        self.deferring = false;
+        stats.peak_deferred_bytes = stats.peak_deferred_bytes.max(self.deferred_bytes as u64);
+        self.deferred_bytes = 0;
+        let t = Instant::now();
+        let mut grids = std::mem::take(&mut self.deferred);
+        for g in grids.drain(..) {
+            self.hider.sample(&setup.hider, &g);
+            self.recycle(g);
+        }
+        self.deferred = grids;
+        stats.ns_sample += t.elapsed().as_nanos() as u64;
+    }
+
+    /// Keeps a sampled grid's buffers for the next deferred grid.
+    fn recycle(&mut self, g: ShadedGrid) {
+        if self.spare_grids.len() < SPARE_GRIDS {
+            self.spare_grids.push(g);
         }
     }
 
@@ -350,6 +416,7 @@ impl BucketRenderer {
     /// the allocator from holding freed memory (glibc keeps large freed blocks once it has seen
     /// some). On a renderer with no bucket in progress this just takes its buffers.
     pub fn park(&mut self) -> RenderScratch {
+        debug_assert!(self.deferred.is_empty(), "a bucket is parked only between early parts, which sample at once");
         RenderScratch {
             hider: self.hider.park(),
             grid: std::mem::take(&mut self.grid),
@@ -358,6 +425,7 @@ impl BucketRenderer {
             children: std::mem::take(&mut self.children),
             pixels: std::mem::take(&mut self.pixels),
             edge_points: std::mem::take(&mut self.edge_points),
+            spare_grids: std::mem::take(&mut self.spare_grids),
         }
     }
 
@@ -365,13 +433,13 @@ impl BucketRenderer {
     /// and, for a parked bucket, rebuilds its sample positions (from the frame's seed, the same
     /// bits). Adding work or finishing without it works too: the buffers then regrow as used.
     pub fn resume(&mut self, scratch: RenderScratch) {
-        let RenderScratch { hider, grid, shaded, stack, children, pixels, edge_points } = scratch;
+        let RenderScratch { hider, grid, shaded, stack, children, pixels, edge_points, spare_grids } = scratch;
         if self.current.is_some() {
             self.hider.resume(hider);
         } else {
             self.hider.install_scratch(hider);
         }
-        (self.grid, self.shaded, self.stack, self.children, self.pixels, self.edge_points) = (grid, shaded, stack, children, pixels, edge_points);
+        (self.grid, self.shaded, self.stack, self.children, self.pixels, self.edge_points, self.spare_grids) = (grid, shaded, stack, children, pixels, edge_points, spare_grids);
     }
 
     /// The renderer holds its scratch buffers (it was not parked since it last rendered).
@@ -383,6 +451,9 @@ impl BucketRenderer {
     /// from bucket to bucket, so a long-running worker does not allocate them per bucket) until
     /// the next bucket.
     pub fn finish_bucket(&mut self, setup: &FrameSetup, stats: &mut RenderStats) -> &BucketPixels {
+        if self.deferring || !self.deferred.is_empty() {
+            self.sample_deferred(setup, stats);
+        }
         let tests_before = self.current.take().map_or(self.hider.stats().sample_tests, |c| c.1);
         let t = Instant::now();
         self.hider.resolve(&setup.hider, &mut self.pixels);
@@ -473,7 +544,7 @@ impl BucketRenderer {
         let t = Instant::now();
         let lights: smallvec::SmallVec<[&crate::shade::Light; 8]> = attrs.lights.iter().filter_map(|&i| setup.lights.get(i as usize)).collect();
         shade_grid(&mut self.grid, &attrs.surface, &lights, !setup.camera.is_perspective());
-        let mut sg = self.shaded.take().unwrap_or_else(|| ShadedGrid {
+        let mut sg = self.shaded.take().or_else(|| self.spare_grids.pop()).unwrap_or_else(|| ShadedGrid {
             key: prim.key,
             nu: 0,
             nv: 0,
@@ -488,9 +559,6 @@ impl BucketRenderer {
         let any_visible = project_grid(&self.grid, setup, attrs, prim, &mut sg);
         stats.ns_shade += t.elapsed().as_nanos() as u64;
         if any_visible {
-            let t = Instant::now();
-            self.hider.sample(&setup.hider, &sg);
-            stats.ns_sample += t.elapsed().as_nanos() as u64;
             // Forward the shaded grid to every later bucket whose sample region it touches.
             let (rx, ry) = setup.hider.filter.radius();
             let grown = sg.bound.grown(rx, ry);
@@ -506,6 +574,14 @@ impl BucketRenderer {
                     }
                 }
             }
+            if self.deferring && self.deferred_bytes < DEFER_LIMIT_BYTES {
+                self.deferred_bytes += grid_bytes(&sg);
+                self.deferred.push(sg);
+                return;
+            }
+            let t = Instant::now();
+            self.hider.sample(&setup.hider, &sg);
+            stats.ns_sample += t.elapsed().as_nanos() as u64;
         }
         self.shaded = Some(sg);
     }
