@@ -69,3 +69,49 @@ fn a_bucket_rendered_in_parts_equals_one_pass() {
         assert_eq!(bits(&parts), bits(&whole), "split at {split} changed the pixels");
     }
 }
+
+/// Early forwarding: with sampling deferred, a bucket has sent all of its junk when `add_work`
+/// returns (nothing more comes from `finish_deferred`), the junk is the same set, and so are the
+/// pixels.
+#[test]
+fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
+    use reyes_core::render::{BucketId, BucketRenderer, BucketSink, RenderStats, WorkItem, file_prims};
+    #[derive(Default)]
+    struct Record(Vec<(BucketId, bool, String)>);
+    impl BucketSink for Record {
+        fn forward(&mut self, dest: BucketId, item: WorkItem) {
+            let (grid, key) = match &item {
+                WorkItem::Prim(p) => (false, format!("{:?}", p.key)),
+                WorkItem::Grid(g) => (true, format!("{:?}", g.key)),
+            };
+            self.0.push((dest, grid, key));
+        }
+    }
+    let path = project_scene("tests/scenes/teapot_small.rib");
+    let overrides = Overrides { bucket_size: Some(32), ..Default::default() };
+    let scene = reyes_core::scene::load(&path, &reyes_core::scene::LoadOptions { overrides, root: None }).unwrap();
+    let frame = scene.frames.into_iter().next_back().unwrap();
+    let mut filed: std::collections::BTreeMap<BucketId, Vec<WorkItem>> = Default::default();
+    file_prims(&frame.setup, frame.prims, |b, item| filed.entry(b).or_default().push(item));
+    // The bucket with the most filed work (it splits, and spills right and down).
+    let (&bucket, work) = filed.iter().max_by_key(|(_, w)| w.len()).unwrap();
+    let bits = |p: &reyes_core::hider::BucketPixels| p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect::<Vec<_>>();
+    let mut plain_junk = Record::default();
+    let plain = bits(BucketRenderer::new().render_bucket(&frame.setup, bucket, work.clone(), &mut plain_junk, &mut RenderStats::default()));
+    let mut r = BucketRenderer::new();
+    let (mut junk, mut after, mut stats) = (Record::default(), Record::default(), RenderStats::default());
+    r.begin_bucket(&frame.setup, bucket);
+    r.defer_sampling();
+    r.add_work(&frame.setup, work.clone(), &mut junk, &mut stats);
+    r.finish_deferred(&frame.setup, &mut after, &mut stats);
+    let deferred = bits(r.finish_bucket(&frame.setup, &mut stats));
+    assert!(!plain_junk.0.is_empty() && plain_junk.0.iter().any(|j| j.1) && plain_junk.0.iter().any(|j| !j.1), "the bucket forwards grids and primitives");
+    assert!(after.0.is_empty(), "junk after the commit: {:?}", after.0);
+    let sorted = |mut v: Vec<(BucketId, bool, String)>| {
+        v.sort();
+        v
+    };
+    assert_eq!(sorted(junk.0), sorted(plain_junk.0), "the same junk");
+    assert_eq!(deferred, plain, "the same pixels");
+    assert!(stats.peak_deferred_bytes > 0, "grids were held back");
+}

@@ -345,7 +345,8 @@ fn render(job: RenderJob) {
     renderer.add_work(&setup, work, &mut sink, &mut stats);
     sink.forwarded();
     stats.ns_until_forwarded += t0.elapsed().as_nanos() as u64;
-    renderer.sample_deferred(&setup, &mut stats);
+    renderer.finish_deferred(&setup, &mut sink, &mut stats);
+    sink.flush();
     let px = renderer.finish_bucket(&setup, &mut stats);
     let crash = sink.crashed;
     let result = if crash || sink.cancelled.load(Ordering::Relaxed) {

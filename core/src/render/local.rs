@@ -168,7 +168,10 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                             }
                         }
                         wake.notify_all();
-                        renderer.sample_deferred(setup, &mut stats);
+                        // Anything forwarded now would come after the commit (finish_deferred
+                        // logs it as the bug it is); the scheduler would drop it, as the farm's does.
+                        renderer.finish_deferred(setup, &mut sink, &mut stats);
+                        debug_assert!(sink.0.is_empty(), "{b}: junk after the bucket's junk was committed");
                         Some(renderer.finish_bucket(setup, &mut stats))
                     } else {
                         None

@@ -234,7 +234,7 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
         Some(r) => {
             let (rx, ry) = setup.hider.filter.radius();
             match home_bucket(setup, &r.grown(rx, ry)) {
-                Some(h) => Route::Home(h),
+                Some(h) => Route::Home(h, r),
                 None => Route::Cull,
             }
         }
@@ -244,7 +244,18 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
 enum Route {
     Cull,
     EyePlane,
-    Home(BucketId),
+    /// The bucket to file in, and the raster bound (before the filter's growth).
+    Home(BucketId, Rect),
+}
+
+/// Drops what it is given, with an error: for primitives that cannot spill, processed where no
+/// junk may go any more (it would be a bug in the bound that said so).
+struct NoSpill;
+
+impl BucketSink for NoSpill {
+    fn forward(&mut self, dest: BucketId, _item: WorkItem) {
+        tracing::error!(%dest, "a primitive bounded inside its bucket spilled after the bucket's junk was committed; dropped");
+    }
 }
 
 /// Files primitives into the buckets holding the top-left corner of their filter-grown raster
@@ -256,7 +267,7 @@ pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(Buc
         match route(setup, &p) {
             Route::Cull => culled += 1,
             Route::EyePlane => file(BucketId::new(0, 0), WorkItem::Prim(p)),
-            Route::Home(b) => file(b, WorkItem::Prim(p)),
+            Route::Home(b, _) => file(b, WorkItem::Prim(p)),
         }
     }
     culled
@@ -296,6 +307,8 @@ pub struct BucketRenderer {
     deferring: bool,
     deferred: Vec<ShadedGrid>,
     deferred_bytes: usize,
+    /// Primitives that cannot spill into another bucket, processed after the junk is out.
+    deferred_prims: Vec<Prim>,
     spare_grids: Vec<ShadedGrid>,
 }
 
@@ -372,19 +385,36 @@ impl BucketRenderer {
         }
     }
 
-    /// Early forwarding: from now until [`Self::sample_deferred`], work added to the current
+    /// Early forwarding: from now until [`Self::finish_deferred`], work added to the current
     /// bucket is split, diced, shaded and forwarded at once, but its grids are sampled only
-    /// then. Everything the bucket sends to others is therefore out when [`Self::add_work`]
-    /// returns, before the sampling and filtering that are most of a bucket's time, and its
-    /// neighbours need not wait for those. (Up to [`DEFER_LIMIT_BYTES`] of grids wait; later
-    /// ones are sampled at once.) The pixels are the same: sampling is order-independent.
+    /// then, and primitives that cannot spill into another bucket (their filter-grown bound,
+    /// with a pixel to spare, ends inside this one) wait whole. Everything the bucket sends to
+    /// others is therefore out when [`Self::add_work`] returns, before the sampling and
+    /// filtering that are most of a bucket's time, and its neighbours need not wait for those.
+    /// (Up to [`DEFER_LIMIT_BYTES`] of grids wait; later ones are sampled at once.) The pixels
+    /// are the same: sampling is order-independent.
     pub fn defer_sampling(&mut self) {
         self.deferring = true;
     }
 
-    /// Samples the grids held back since [`Self::defer_sampling`] and ends deferral.
-    pub fn sample_deferred(&mut self, setup: &FrameSetup, stats: &mut RenderStats) {
+    /// Renders what was held back since [`Self::defer_sampling`] — the primitives that cannot
+    /// spill (whatever they forward anyway goes to `sink`, with an error: it would come after
+    /// the junk was committed), then the grids — and ends deferral.
+    pub fn finish_deferred(&mut self, setup: &FrameSetup, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         self.deferring = false;
+        if let Some((bucket, _)) = self.current {
+            let before = stats.prims_forwarded + stats.grids_forwarded;
+            self.stack.clear();
+            self.stack.append(&mut self.deferred_prims);
+            self.stack.sort_by(|a, b| b.key.cmp(&a.key));
+            while let Some(prim) = self.stack.pop() {
+                self.process(setup, bucket, prim, sink, stats);
+            }
+            if stats.prims_forwarded + stats.grids_forwarded != before {
+                tracing::error!(%bucket, "primitives bounded inside their bucket spilled after its junk was committed");
+            }
+        }
+        self.deferred_prims.clear();
         stats.peak_deferred_bytes = stats.peak_deferred_bytes.max(self.deferred_bytes as u64);
         self.deferred_bytes = 0;
         let t = Instant::now();
@@ -451,8 +481,8 @@ impl BucketRenderer {
     /// from bucket to bucket, so a long-running worker does not allocate them per bucket) until
     /// the next bucket.
     pub fn finish_bucket(&mut self, setup: &FrameSetup, stats: &mut RenderStats) -> &BucketPixels {
-        if self.deferring || !self.deferred.is_empty() {
-            self.sample_deferred(setup, stats);
+        if self.deferring || !self.deferred.is_empty() || !self.deferred_prims.is_empty() {
+            self.finish_deferred(setup, &mut NoSpill, stats);
         }
         let tests_before = self.current.take().map_or(self.hider.stats().sample_tests, |c| c.1);
         let t = Instant::now();
@@ -481,7 +511,7 @@ impl BucketRenderer {
                 self.split(setup, prim, true, stats);
                 stats.ns_split += t.elapsed().as_nanos() as u64;
             }
-            Route::Home(home) => {
+            Route::Home(home, raster) => {
                 // Never send anything up or left: a piece whose bound pokes (by rounding) into
                 // an earlier bucket stays here.
                 let home = BucketId::new(home.i.max(bucket.i), home.j.max(bucket.j));
@@ -490,6 +520,17 @@ impl BucketRenderer {
                     sink.forward(home, WorkItem::Prim(prim));
                     stats.ns_split += t.elapsed().as_nanos() as u64;
                     return;
+                }
+                if self.deferring {
+                    // Early forwarding: a piece whose grids cannot reach another bucket's
+                    // samples (its filter-grown bound, with a pixel to spare for rounding, ends
+                    // in this bucket) forwards nothing, so it can wait until the junk is out.
+                    let (rx, ry) = setup.hider.filter.radius();
+                    if last_bucket(setup, &raster.grown(rx + 1.0, ry + 1.0)) == bucket {
+                        self.deferred_prims.push(prim);
+                        stats.ns_split += t.elapsed().as_nanos() as u64;
+                        return;
+                    }
                 }
                 let decision = if prim.key.depth() >= setup.limits.max_split_depth {
                     // Split depth exhausted: dice at the grid cap whatever the size.
