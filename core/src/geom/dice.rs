@@ -271,6 +271,14 @@ pub fn dice(piece: &Piece<'_>, r: &ParamRange, nu: u32, nv: u32, attrs: &Attribu
     }
     piece.dice_positions(grid);
     let sign = if attrs.flip_normals { -1.0 } else { 1.0 };
+    if let Piece::Face(m, i) = piece
+        && let Some(n) = m.piece_normal(*i)
+    {
+        // Flat: the face's plane normal, well conditioned however thin the piece.
+        grid.ng.fill(sign * n);
+        primvar::fill_grid(piece.vars(), &|c| piece.lookup(c), attrs, grid);
+        return;
+    }
     for k in 0..grid.len() {
         let (a, b) = (grid.dpdu[k], grid.dpdv[k]);
         let n = a.cross(b);

@@ -107,6 +107,10 @@ pub struct PolyMesh {
     pub pieces: Pieces,
     /// Primitive variables.
     pub vars: Vec<PrimVar>,
+    /// Unit normal of each face's plane (Newell's, of its whole outline; zero for a skipped
+    /// face). Pieces use it as their geometric normal: a sliver triangle's own derivatives,
+    /// from rounded camera-space points, can point tens of degrees off.
+    pub face_normals: Vec<Vec3>,
 }
 
 /// Faces given as loops of face-corner indices (the first loop is the outline, the rest holes).
@@ -169,7 +173,7 @@ pub fn build(
     let mut points = primvar::positions(params, npoints, None)?;
     primvar::to_camera(&mut points, &ctx.object_to_camera)?;
     let vars = primvar::collect(params, &counts, &ctx.object_to_camera)?;
-    let mut mesh = PolyMesh { points, corner_vertex, pieces: Pieces::default(), vars };
+    let mut mesh = PolyMesh { points, corner_vertex, pieces: Pieces::default(), vars, face_normals: Vec::new() };
     mesh.cut_faces(&FaceLoops { nloops: &nloops, nverts: &nverts });
     if mesh.pieces.is_empty() {
         return Ok(None);
@@ -219,9 +223,11 @@ impl PolyMesh {
                 continue;
             }
             let normal = newell(outline.iter().map(|&c| self.pos(c).as_dvec3()));
+            self.face_normals.resize(face as usize + 1, Vec3::ZERO);
             if normal.length_squared() == 0.0 || !normal.is_finite() {
                 continue;
             }
+            self.face_normals[face as usize] = normal.normalize().as_vec3();
             if nl == 1 && self.is_convex(&outline, normal) {
                 // Fan of quads (0, i, i+1, i+2), and a last triangle when one corner is left.
                 let mut i = 1;
@@ -324,6 +330,13 @@ impl PolyMesh {
     pub fn eval_p(&self, i: usize, u: f32, v: f32) -> Vec3 {
         let [a, b, c, d] = self.piece_points(i);
         bilinear(a, b, c, d, u, v).0
+    }
+
+    /// The geometric normal of piece `i`: its face's plane normal (unit), or `None` when the
+    /// face has none (never for a piece that was kept).
+    pub fn piece_normal(&self, i: usize) -> Option<Vec3> {
+        let n = *self.face_normals.get(self.pieces.get(i).face as usize)?;
+        (n != Vec3::ZERO && n.is_finite()).then_some(n)
     }
 
     /// Fills `p`, `dpdu`, `dpdv` of a grid whose `u`, `v` are set.

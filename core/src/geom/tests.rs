@@ -882,3 +882,38 @@ proptest! {
         }
     }
 }
+
+
+/// Found by `random_star_polygons_triangulate_to_their_area_and_stay_in_bound`: a star polygon
+/// far from the camera triangulates into sliver triangles whose derivative cross products, from
+/// rounded camera-space points, pointed 20° off the face. Pieces now take the face's plane normal.
+#[test]
+fn sliver_triangles_of_a_distant_star_polygon_keep_the_face_normal() {
+    let radii = [1.5163877f32, 1.5236684, 1.0152094, 1.2427495, 0.7677744, 0.7200089, 0.2, 0.2, 0.444217, 0.20264222, 0.2, 0.2, 0.2, 0.2, 0.2, 1.7778248, 1.4185774, 1.3949736];
+    let m = Mat4::from_cols(
+        glam::Vec4::new(0.08206619, -0.043101728, 0.03751508, 0.0),
+        glam::Vec4::new(0.022844791, 0.084926166, 0.047598977, 0.0),
+        glam::Vec4::new(-0.0523761, -0.030492425, 0.07954217, 0.0),
+        glam::Vec4::new(0.0, 0.0, 39.875954, 1.0),
+    );
+    let n = radii.len();
+    let pts: Vec<[f32; 3]> = radii
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let a = i as f32 / n as f32 * std::f32::consts::TAU;
+            [r * a.cos(), r * a.sin(), 0.0]
+        })
+        .collect();
+    let prims = build_one(&Request::Polygon { params: ParamList(vec![points(&pts)]) }, m);
+    let facing = m.transform_vector3(Vec3::Z).normalize();
+    let cam = Camera::perspective(40, 30, 60.0);
+    let mut checked = 0;
+    for (leaf, nu, nv) in leaves(prims, &cam, 64) {
+        for ng in diced(&leaf, nu, nv).ng {
+            assert!(ng.normalize().dot(facing) > 0.9999, "{ng} vs {facing}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 0);
+}

@@ -6,6 +6,7 @@ use super::patch::PatchSet;
 use super::polygon::{FacePiece, Pieces, PolyMesh};
 use super::primvar::PrimVar;
 use super::{ParamRange, Quadric, Shape};
+use glam::Vec3;
 use crate::rib::request::Class;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -116,7 +117,8 @@ impl PolyMesh {
             Class::Varying | Class::Vertex => gather(v, &vertex.old),
             Class::FaceVarying | Class::FaceVertex => gather(v, &corner.old),
         }).collect();
-        PolyMesh { points, corner_vertex, pieces, vars }
+        let face_normals = face.old.iter().map(|&f| self.face_normals.get(f as usize).copied().unwrap_or(Vec3::ZERO)).collect();
+        PolyMesh { points, corner_vertex, pieces, vars, face_normals }
     }
 }
 
