@@ -3,7 +3,9 @@
 
 For every scene and N it starts `reyes master` (unconfined, its CPU time measured) and N
 `reyes worker --threads 1` processes, each in its own cgroup `cpu/reyes-bench-wK` with
-`cpu.cfs_quota_us = share * cpu.cfs_period_us`, submits the scene, waits, and records:
+`cpu.cfs_quota_us = share * cpu.cfs_period_us`, submits the scene, waits, and records (besides
+efficiency, the "quota used": the workers' CPU seconds over N · share · TN, the share of their
+quota the workers could use, which does not depend on how much work a CPU-second did that run):
   T_N (job wall time), efficiency T_1 / (N * T_N), master CPU share of all CPU used,
   junk bytes, worker peak RSS.
 Scenes are rewritten into a scratch folder with the requested Format and bucket size (the
@@ -36,9 +38,17 @@ def cpu_seconds(pid):
     return (int(rest[11]) + int(rest[12])) / TICKS
 
 
-def make_cgroup(name, share):
+def make_cgroup(name, share, period_us=None):
+    """A cgroup allowed `share` cores: `share * period` of CPU time per CFS period (the
+    kernel's default period, 100 ms, unless `period_us` is given)."""
     path = os.path.join(CG, name)
     os.makedirs(path, exist_ok=True)
+    if period_us:
+        # The kernel refuses a period shorter than the group's current quota: clear it first.
+        with open(os.path.join(path, "cpu.cfs_quota_us"), "w") as f:
+            f.write("-1")
+        with open(os.path.join(path, "cpu.cfs_period_us"), "w") as f:
+            f.write(str(period_us))
     with open(os.path.join(path, "cpu.cfs_period_us")) as f:
         period = int(f.read())
     with open(os.path.join(path, "cpu.cfs_quota_us"), "w") as f:
@@ -99,7 +109,7 @@ def log_sink(log_dir, name):
     return open(os.path.join(log_dir, name + ".jsonl"), "w")
 
 
-def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_tag=""):
+def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_tag="", period_us=None):
     data = os.path.join(scratch, f"master-{n}")
     addr_file = os.path.join(scratch, f"addr-{n}")
     if os.path.exists(addr_file):
@@ -121,7 +131,7 @@ def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_t
     workers, groups = [], []
     try:
         for k in range(n):
-            g = make_cgroup(f"reyes-bench-w{k}", share)
+            g = make_cgroup(f"reyes-bench-w{k}", share, period_us)
             w = subprocess.Popen([reyes, "worker", "--threads", "1", "--name", f"w{k}", *log_args], env=env, stdout=subprocess.DEVNULL, stderr=log_sink(log_dir, f"w{k}"))
             confine(g, w.pid)
             workers.append(w)
@@ -202,11 +212,12 @@ def svg_plot(results, path):
 
 
 def markdown(results, args):
-    lines = ["| scene | N | T_N (s) | efficiency | master CPU share | junk bytes | prims bytes | re-issued | worker peak RSS (MiB) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scene | N | T_N (s) | efficiency | workers' CPU s | quota used | master CPU share | junk bytes | prims bytes | re-issued | worker peak RSS (MiB) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, rs in results.items():
         for r in sorted(rs, key=lambda r: (r["n"], r.get("round", 0))):
             eff = efficiency(rs, r)
-            lines.append(f"| {name} | {r['n']} | {r['job_wall_s']:.2f} | {eff:.3f} | {100*r['master_cpu_share']:.2f}% | {r['junk_bytes']} | {r['prims_bytes']} | {r['reissued']} | {r['worker_peak_rss_mib']} |")
+            used = r["workers_cpu_s"] / (r["n"] * args.share * r["job_wall_s"])
+            lines.append(f"| {name} | {r['n']} | {r['job_wall_s']:.2f} | {eff:.3f} | {r['workers_cpu_s']:.2f} | {used:.3f} | {100*r['master_cpu_share']:.2f}% | {r['junk_bytes']} | {r['prims_bytes']} | {r['reissued']} | {r['worker_peak_rss_mib']} |")
     return "\n".join(lines)
 
 
@@ -222,6 +233,7 @@ def main():
     p.add_argument("--master-arg", action="append", default=[], help="extra argument for reyes master (repeatable), e.g. --master-arg=--early-start=0")
     p.add_argument("--rounds", type=int, default=1, help="run the whole --workers list this many times, interleaved; each round's efficiency uses that round's own T1")
     p.add_argument("--log-dir", help="keep every process's JSON log (per-bucket timeline) under this folder")
+    p.add_argument("--period-us", type=int, help="CFS period of the workers' groups (default: the kernel's, 100000); the quota stays share x period")
     args = p.parse_args()
     if not os.path.isdir(CG):
         sys.exit(f"{CG} not found: cgroup v1 cpu controller needed")
@@ -235,7 +247,7 @@ def main():
             for rnd in range(args.rounds):
                 for n in [int(v) for v in args.workers.split(",")]:
                     tag = f"{name.replace(' ', '_')}-r{rnd}-"
-                    r = run_one(os.path.abspath(args.reyes), scene, n, args.share, scratch, args.master_arg, args.log_dir, tag)
+                    r = run_one(os.path.abspath(args.reyes), scene, n, args.share, scratch, args.master_arg, args.log_dir, tag, args.period_us)
                     r["round"] = rnd
                     print(json.dumps({"scene": name, **r}), flush=True)
                     results[name].append(r)
