@@ -114,4 +114,26 @@ fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
     assert_eq!(sorted(junk.0), sorted(plain_junk.0), "the same junk");
     assert_eq!(deferred, plain, "the same pixels");
     assert!(stats.peak_deferred_bytes > 0, "grids were held back");
+
+    // A worker's sampling after FORWARDED yields its slot and is parked, then goes on: the same
+    // pixels, whatever the number of stops.
+    for every in [1usize, 2, 5] {
+        let mut r = BucketRenderer::new();
+        let (mut junk, mut stats) = (Record::default(), RenderStats::default());
+        r.begin_bucket(&frame.setup, bucket);
+        r.defer_sampling();
+        r.add_work(&frame.setup, work.clone(), &mut junk, &mut stats);
+        let calls = std::cell::Cell::new(0usize);
+        let mut stops = 0;
+        while !r.finish_deferred_until(&frame.setup, &mut junk, &mut stats, &|| {
+            calls.set(calls.get() + 1);
+            calls.get().is_multiple_of(every + 1)
+        }) {
+            stops += 1;
+            let scratch = r.park();
+            r.resume(scratch);
+        }
+        assert!(stops > 0, "every {every}: it stopped");
+        assert_eq!(bits(r.finish_bucket(&frame.setup, &mut stats)), plain, "stopping every {every} changed the pixels");
+    }
 }

@@ -163,18 +163,25 @@ struct Held {
     /// The final EOB arrived: no more work comes; the bucket may finish.
     last: bool,
     /// Early start: the bucket's early part is rendered; its samples wait here for the rest.
+    /// Also a bucket whose junk is out (FORWARDED sent), parked mid-sampling for a more
+    /// pressing one (`sampling`).
     parked: Option<(BucketRenderer, RenderStats)>,
+    /// The parked bucket has forwarded its junk; what is left is sampling and filtering.
+    sampling: bool,
 }
 
-/// Slot steps, most pressing first.
+/// Slot steps, most pressing first: finishing a parked bucket and rendering a ready one put
+/// their junk out, which other buckets wait for; sampling after FORWARDED holds up only this
+/// bucket's RESULT; early parts only prepare.
 const FINISH: u8 = 0;
 const WHOLE: u8 = 1;
-const EARLY_AGAIN: u8 = 2;
-const EARLY: u8 = 3;
+const SAMPLE: u8 = 2;
+const EARLY_AGAIN: u8 = 3;
+const EARLY: u8 = 4;
 
 impl Held {
     fn new(task: u64, bucket: BucketId) -> Self {
-        Held { task, bucket, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None }
+        Held { task, bucket, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None, sampling: false }
     }
 
     /// What a free thread slot should do with this bucket now (`None`: nothing yet). Finishing a
@@ -183,6 +190,9 @@ impl Held {
     fn next_step(&self) -> Option<u8> {
         if self.running || !self.eob {
             return None;
+        }
+        if self.sampling {
+            return self.parked.is_some().then_some(SAMPLE);
         }
         match (self.last, self.parked.is_some()) {
             (true, true) => Some(FINISH),
@@ -194,9 +204,11 @@ impl Held {
         }
     }
 
-    /// A parked bucket that can finish now.
+    /// A parked bucket that can finish now (others wait for its junk). Early parts and
+    /// sampling after FORWARDED yield to it. (Not to a ready bucket not started yet: that would
+    /// hold one more bucket's samples at once.)
     fn urgent(&self) -> bool {
-        !self.running && self.last && self.parked.is_some()
+        self.next_step() == Some(FINISH)
     }
 }
 
@@ -211,7 +223,8 @@ enum FromRender {
     /// An early part is rendered; the bucket waits for its last junk. `rest` is early work left
     /// for later because a finished neighbour made another bucket urgent.
     /// `scratch` is the parked renderer's rebuildable buffers, for the next bucket to start.
-    Parked { key: Key, renderer: BucketRenderer, stats: RenderStats, rest: Vec<Bytes>, scratch: RenderScratch },
+    /// `sampling`: the bucket had forwarded its junk and yielded its slot mid-sampling.
+    Parked { key: Key, renderer: BucketRenderer, stats: RenderStats, rest: Vec<Bytes>, scratch: RenderScratch, sampling: bool },
 }
 
 /// Forwards spill to the master in byte-bounded JUNK batches.
@@ -286,16 +299,18 @@ struct RenderJob {
     items: Vec<Bytes>,
     renderer: BucketRenderer,
     sink: JunkSink,
-    /// Early start: `Some(stats)` continues a parked bucket; `early` renders only a first part.
+    /// Early start: `Some(stats)` continues a parked bucket; `early` renders only a first part;
+    /// `sampling` goes on sampling a bucket that forwarded its junk already.
     resumed: Option<RenderStats>,
     early: bool,
+    sampling: bool,
     /// Buffers for a renderer that has none (parked, or new), taken from a parked one.
     scratch: Option<RenderScratch>,
 }
 
 /// Renders one bucket, or one part of it (on a blocking thread).
 fn render(job: RenderJob) {
-    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink, resumed, early, scratch } = job;
+    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink, resumed, early, sampling, scratch } = job;
     let span = tracing::info_span!("bucket", i = bucket.i, j = bucket.j, lease = lease.lease);
     let _g = span.enter();
     let t0 = Instant::now();
@@ -327,7 +342,7 @@ fn render(job: RenderJob) {
         // Only the samples wait for the rest: positions and scratch go to the next bucket.
         let scratch = renderer.park();
         tracing::debug!(ms = t0.elapsed().as_millis() as u64, left = rest.len(), "early part rendered; bucket parked");
-        let _ = sink.out.blocking_send(FromRender::Parked { key, renderer, stats, rest, scratch });
+        let _ = sink.out.blocking_send(FromRender::Parked { key, renderer, stats, rest, scratch, sampling: false });
         return;
     }
     let mut work = Vec::with_capacity(items.len());
@@ -339,13 +354,25 @@ fn render(job: RenderJob) {
         work.push(w);
     }
     drop(items);
-    // The bucket is final: split, dice and shade all that is left, hand the junk over so the
-    // master can start the neighbours, and only then sample and filter (early forwarding).
-    renderer.defer_sampling();
-    renderer.add_work(&setup, work, &mut sink, &mut stats);
-    sink.forwarded();
-    stats.ns_until_forwarded += t0.elapsed().as_nanos() as u64;
-    renderer.finish_deferred(&setup, &mut sink, &mut stats);
+    if !sampling {
+        // The bucket is final: split, dice and shade all that is left, hand the junk over so
+        // the master can start the neighbours, and only then sample and filter (early
+        // forwarding).
+        renderer.defer_sampling();
+        renderer.add_work(&setup, work, &mut sink, &mut stats);
+        sink.forwarded();
+        stats.ns_until_forwarded += t0.elapsed().as_nanos() as u64;
+    }
+    // Sampling holds up only this bucket's RESULT: it yields the slot to a bucket whose junk
+    // others wait for, and goes on later.
+    let urgent = sink.urgent.clone();
+    if !renderer.finish_deferred_until(&setup, &mut sink, &mut stats, &|| urgent.load(Ordering::Relaxed)) {
+        sink.flush();
+        let scratch = renderer.park();
+        tracing::debug!(ms = t0.elapsed().as_millis() as u64, "sampling yields its slot; bucket parked");
+        let _ = sink.out.blocking_send(FromRender::Parked { key, renderer, stats, rest: Vec::new(), scratch, sampling: true });
+        return;
+    }
     sink.flush();
     let px = renderer.finish_bucket(&setup, &mut stats);
     let crash = sink.crashed;
@@ -449,7 +476,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
             } else {
                 spare_scratch.pop().or_else(|| renderers.iter_mut().find(|r| r.holds_scratch()).map(BucketRenderer::park))
             };
-            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, scratch };
+            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, sampling: step == SAMPLE, scratch };
             tokio::task::spawn_blocking(move || render(job));
         }
         // Early parts running now yield to parked buckets that can finish but found no slot.
@@ -530,13 +557,14 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                         return Err(WorkerError::SimulatedCrash);
                     }
                 }
-                FromRender::Parked { key, renderer, stats, rest, scratch } => {
+                FromRender::Parked { key, renderer, stats, rest, scratch, sampling } => {
                     running -= 1;
                     spare_scratch.push(scratch);
                     match held.get_mut(&key) {
                         Some(h) if !h.cancelled.load(Ordering::Relaxed) => {
                             h.running = false;
                             h.parked = Some((renderer, stats));
+                            h.sampling = sampling;
                             h.items.extend(rest);
                         }
                         _ => {

@@ -401,14 +401,29 @@ impl BucketRenderer {
     /// spill (whatever they forward anyway goes to `sink`, with an error: it would come after
     /// the junk was committed), then the grids — and ends deferral.
     pub fn finish_deferred(&mut self, setup: &FrameSetup, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+        self.finish_deferred_until(setup, sink, stats, &|| false);
+    }
+
+    /// [`Self::finish_deferred`], stopping between primitives and grids once `stop()` says so
+    /// (a worker's slot is wanted by a bucket others wait for). Returns true when everything
+    /// held back is rendered; otherwise the rest stays held (the bucket may be parked and
+    /// resumed) and calling it again goes on.
+    pub fn finish_deferred_until(&mut self, setup: &FrameSetup, sink: &mut dyn BucketSink, stats: &mut RenderStats, stop: &dyn Fn() -> bool) -> bool {
         self.deferring = false;
         if let Some((bucket, _)) = self.current {
             let before = stats.prims_forwarded + stats.grids_forwarded;
-            self.stack.clear();
-            self.stack.append(&mut self.deferred_prims);
-            self.stack.sort_by(|a, b| b.key.cmp(&a.key));
-            while let Some(prim) = self.stack.pop() {
-                self.process(setup, bucket, prim, sink, stats);
+            // Smallest key first, as add_work does (the order does not change the pixels).
+            self.deferred_prims.sort_by(|a, b| b.key.cmp(&a.key));
+            while let Some(prim) = self.deferred_prims.pop() {
+                if stop() {
+                    self.deferred_prims.push(prim);
+                    return false;
+                }
+                self.stack.clear();
+                self.stack.push(prim);
+                while let Some(p) = self.stack.pop() {
+                    self.process(setup, bucket, p, sink, stats);
+                }
             }
             if stats.prims_forwarded + stats.grids_forwarded != before {
                 tracing::error!(%bucket, "primitives bounded inside their bucket spilled after its junk was committed");
@@ -419,12 +434,19 @@ impl BucketRenderer {
         self.deferred_bytes = 0;
         let t = Instant::now();
         let mut grids = std::mem::take(&mut self.deferred);
-        for g in grids.drain(..) {
+        let mut finished = true;
+        while let Some(g) = grids.pop() {
+            if stop() {
+                grids.push(g);
+                finished = false;
+                break;
+            }
             self.hider.sample(&setup.hider, &g);
             self.recycle(g);
         }
         self.deferred = grids;
         stats.ns_sample += t.elapsed().as_nanos() as u64;
+        finished
     }
 
     /// Keeps a sampled grid's buffers for the next deferred grid.
@@ -446,7 +468,6 @@ impl BucketRenderer {
     /// the allocator from holding freed memory (glibc keeps large freed blocks once it has seen
     /// some). On a renderer with no bucket in progress this just takes its buffers.
     pub fn park(&mut self) -> RenderScratch {
-        debug_assert!(self.deferred.is_empty(), "a bucket is parked only between early parts, which sample at once");
         RenderScratch {
             hider: self.hider.park(),
             grid: std::mem::take(&mut self.grid),
