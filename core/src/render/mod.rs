@@ -305,7 +305,8 @@ pub struct BucketRenderer {
     /// Early forwarding: shaded grids kept for sampling after the bucket's junk is out
     /// ([`BucketRenderer::defer_sampling`]), their bytes, and buffers of sampled ones for reuse.
     deferring: bool,
-    deferred: Vec<ShadedGrid>,
+    /// Held-back grids, each with whether it was forwarded here from an earlier bucket.
+    deferred: Vec<(ShadedGrid, bool)>,
     deferred_bytes: usize,
     /// Primitives that cannot spill into another bucket, processed after the junk is out.
     deferred_prims: Vec<Prim>,
@@ -362,7 +363,7 @@ impl BucketRenderer {
             match item {
                 WorkItem::Grid(g) if self.deferring && self.deferred_bytes < DEFER_LIMIT_BYTES => {
                     self.deferred_bytes += grid_bytes(&g);
-                    self.deferred.push(g);
+                    self.deferred.push((g, true));
                 }
                 WorkItem::Grid(g) => {
                     let t = Instant::now();
@@ -379,7 +380,7 @@ impl BucketRenderer {
             }
         }
         // Process in a stable order (largest key first off the stack = smallest key first).
-        self.stack.sort_by(|a, b| b.key.cmp(&a.key));
+        self.stack.sort_by_key(|p| std::cmp::Reverse(p.key));
         while let Some(prim) = self.stack.pop() {
             self.process(setup, bucket, prim, sink, stats);
         }
@@ -413,7 +414,7 @@ impl BucketRenderer {
         if let Some((bucket, _)) = self.current {
             let before = stats.prims_forwarded + stats.grids_forwarded;
             // Smallest key first, as add_work does (the order does not change the pixels).
-            self.deferred_prims.sort_by(|a, b| b.key.cmp(&a.key));
+            self.deferred_prims.sort_by_key(|p| std::cmp::Reverse(p.key));
             while let Some(prim) = self.deferred_prims.pop() {
                 if stop() {
                     self.deferred_prims.push(prim);
@@ -432,20 +433,24 @@ impl BucketRenderer {
         self.deferred_prims.clear();
         stats.peak_deferred_bytes = stats.peak_deferred_bytes.max(self.deferred_bytes as u64);
         self.deferred_bytes = 0;
-        let t = Instant::now();
         let mut grids = std::mem::take(&mut self.deferred);
         let mut finished = true;
-        while let Some(g) = grids.pop() {
+        while let Some((g, forwarded)) = grids.pop() {
             if stop() {
-                grids.push(g);
+                grids.push((g, forwarded));
                 finished = false;
                 break;
             }
+            let t = Instant::now();
             self.hider.sample(&setup.hider, &g);
+            let ns = t.elapsed().as_nanos() as u64;
+            stats.ns_sample += ns;
+            if forwarded {
+                stats.ns_sample_forwarded += ns;
+            }
             self.recycle(g);
         }
         self.deferred = grids;
-        stats.ns_sample += t.elapsed().as_nanos() as u64;
         finished
     }
 
@@ -638,7 +643,7 @@ impl BucketRenderer {
             }
             if self.deferring && self.deferred_bytes < DEFER_LIMIT_BYTES {
                 self.deferred_bytes += grid_bytes(&sg);
-                self.deferred.push(sg);
+                self.deferred.push((sg, false));
                 return;
             }
             let t = Instant::now();
