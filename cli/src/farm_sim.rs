@@ -55,7 +55,8 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
     let loaded = scene::load(&args.scene, &LoadOptions { overrides, root: None }).with_context(|| format!("loading {}", args.scene.display()))?;
     let frame = loaded.frames.into_iter().next_back().with_context(|| format!("{}: no frame", args.scene.display()))?;
     let (nx, ny) = frame.setup.bucket_counts();
-    let opts = LocalOptions { threads: args.threads, ..Default::default() };
+    // Buckets measured as farm workers render them: grids held back until the junk is out.
+    let opts = LocalOptions { threads: args.threads, defer_sampling: true, ..Default::default() };
     let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).map_err(|e| anyhow::anyhow!(e))?;
     let costs = r.bucket_costs;
     let total: u64 = costs.iter().map(|c| c.cost).sum();

@@ -157,7 +157,7 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
             }
         };
         let t = Instant::now();
-        let opts = LocalOptions { threads: args.threads, shuffle_seed: args.shuffle_buckets, only_bucket, keep: Keep::Displays };
+        let opts = LocalOptions { threads: args.threads, shuffle_seed: args.shuffle_buckets, only_bucket, keep: Keep::Displays, defer_sampling: false };
         let result = render_frame(&setup, frame.prims, &opts, &progress).map_err(|e| anyhow::anyhow!("frame {}: {e}", setup.frame))?;
         if let Some(pb) = &bar {
             pb.finish_and_clear();

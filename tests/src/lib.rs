@@ -59,7 +59,7 @@ pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option
     let scene = scene::load(path, &LoadOptions { overrides, root: None }).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let diagnostics = scene.diagnostics.clone();
     let frame = scene.frames.into_iter().next_back().unwrap_or_else(|| panic!("{}: no frame", path.display()));
-    let opts = LocalOptions { threads, shuffle_seed: shuffle, only_bucket: None, keep: Keep::FloatImage };
+    let opts = LocalOptions { threads, shuffle_seed: shuffle, only_bucket: None, keep: Keep::FloatImage, defer_sampling: false };
     let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut image = r.assembly.image.unwrap_or_default();
     reyes_core::output::apply_exposure_and_background(&mut image, frame.setup.exposure, frame.setup.background);

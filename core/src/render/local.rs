@@ -25,6 +25,12 @@ pub struct LocalOptions {
     /// What the frame assembly keeps: the displays' samples (to write files), the float image
     /// (to measure), or both.
     pub keep: Keep,
+    /// Hold grids back until a bucket's junk is committed, as farm workers do
+    /// ([`BucketRenderer::defer_sampling`]). Off for `reyes render`: threads in one process
+    /// are not short of ready buckets, and grids sampled while still in cache are cheaper;
+    /// `reyes farm-sim` turns it on to measure buckets as the farm renders them. The junk is
+    /// committed once the bucket's work is added either way, and the pixels are the same.
+    pub defer_sampling: bool,
 }
 
 /// What a local render produced.
@@ -153,7 +159,9 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                         // Early forwarding: split, dice and shade everything first, commit the
                         // junk so that the neighbours can start, then sample and filter.
                         renderer.begin_bucket(setup, b);
-                        renderer.defer_sampling();
+                        if opts.defer_sampling {
+                            renderer.defer_sampling();
+                        }
                         renderer.add_work(setup, work, &mut sink, &mut stats);
                         stats.ns_until_forwarded = started.elapsed().as_nanos() as u64;
                         {
