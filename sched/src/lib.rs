@@ -162,6 +162,13 @@ pub struct Completion {
     pub finalized: Vec<LeaseId>,
 }
 
+impl Completion {
+    /// A completion that changed nothing but `bucket` (its junk was committed before).
+    fn nothing(bucket: BucketId) -> Self {
+        Completion { bucket, newly_ready: Vec::new(), committed: 0, grown: Vec::new(), finalized: Vec::new() }
+    }
+}
+
 /// The scheduler for one frame. `J` is the work item type (primitives, shaded grids, or their
 /// encoded bytes on a farm).
 #[derive(Debug)]
@@ -359,7 +366,7 @@ impl<J> Scheduler<J> {
         }
         let k = self.idx(b);
         if self.forwarded[k] {
-            return Ok(Completion { bucket: b, newly_ready: Vec::new(), committed: 0, grown: Vec::new(), finalized: Vec::new() });
+            return Ok(Completion::nothing(b));
         }
         let staged = std::mem::take(&mut self.leases.get_mut(&lease).ok_or(SchedError::StaleLease(lease))?.staged);
         self.stats.forwarded_early += 1;
@@ -383,7 +390,7 @@ impl<J> Scheduler<J> {
         self.stats.done += 1;
         if was_forwarded {
             self.stats.junk_discarded += info.staged.len() as u64;
-            return Ok(Completion { bucket: b, newly_ready: Vec::new(), committed: 0, grown: Vec::new(), finalized: Vec::new() });
+            return Ok(Completion::nothing(b));
         }
         Ok(self.settle(b, info.staged))
     }

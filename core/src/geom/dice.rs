@@ -76,6 +76,14 @@ impl Piece<'_> {
             Piece::Quadric(_) => Quadric::lookup(class),
         }
     }
+    /// The normal of a flat piece's plane (polygon pieces: their face's), which serves better
+    /// than derivatives however thin the piece; `None` for curved pieces.
+    fn plane_normal(&self) -> Option<Vec3> {
+        match *self {
+            Piece::Face(m, i) => m.piece_normal(i),
+            Piece::Patch(..) | Piece::Quadric(_) => None,
+        }
+    }
     fn dice_positions(&self, grid: &mut Grid) {
         match *self {
             Piece::Patch(s, i) => s.dice_positions(i, grid),
@@ -271,14 +279,16 @@ pub fn dice(piece: &Piece<'_>, r: &ParamRange, nu: u32, nv: u32, attrs: &Attribu
     }
     piece.dice_positions(grid);
     let sign = if attrs.flip_normals { -1.0 } else { 1.0 };
-    if let Piece::Face(m, i) = piece
-        && let Some(n) = m.piece_normal(*i)
-    {
-        // Flat: the face's plane normal, well conditioned however thin the piece.
+    if let Some(n) = piece.plane_normal() {
         grid.ng.fill(sign * n);
-        primvar::fill_grid(piece.vars(), &|c| piece.lookup(c), attrs, grid);
-        return;
+    } else {
+        derivative_normals(piece, sign, grid);
     }
+    primvar::fill_grid(piece.vars(), &|c| piece.lookup(c), attrs, grid);
+}
+
+/// Geometric normals from ∂P/∂u × ∂P/∂v, repaired where they carry no direction.
+fn derivative_normals(piece: &Piece<'_>, sign: f32, grid: &mut Grid) {
     for k in 0..grid.len() {
         let (a, b) = (grid.dpdu[k], grid.dpdv[k]);
         let n = a.cross(b);
@@ -292,5 +302,4 @@ pub fn dice(piece: &Piece<'_>, r: &ParamRange, nu: u32, nv: u32, attrs: &Attribu
             if p.length_squared() > 0.0 && p.is_finite() { -p.normalize() } else { Vec3::NEG_Z }
         };
     }
-    primvar::fill_grid(piece.vars(), &|c| piece.lookup(c), attrs, grid);
 }

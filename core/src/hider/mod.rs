@@ -712,25 +712,23 @@ impl BucketHider {
         // or (for `lo`) an empty range.
         #[inline(always)]
         fn reach(v: f32, r: f32, m: f32, (n, nf): (usize, f32)) -> Option<(usize, usize)> {
+            // The ceiling of a positive value (for which an i32 cast is the floor).
+            let ceil_positive = |a: f32| {
+                let t = a as i32;
+                if (t as f32) < a { t + 1 } else { t }
+            };
             let (a, b) = (v - r - 0.5 - m, v + r - 0.5 - m);
             if a > 0.0 && b < nf {
                 // Inside the region on both sides (most samples): the clamps below cannot bite,
                 // and `b < n` already keeps `hi` at most `n - 1`.
-                let t = a as i32;
-                let lo = if (t as f32) < a { t + 1 } else { t };
-                let hi = b as i32;
+                let (lo, hi) = (ceil_positive(a), b as i32);
                 return (lo <= hi).then_some((lo as usize, hi as usize));
             }
             if !(b >= 0.0) || a >= nf {
                 return None;
             }
             let hi = if b < nf { (b as i32 as usize).min(n - 1) } else { n - 1 };
-            let lo = if a <= 0.0 {
-                0
-            } else {
-                let t = a as i32;
-                (if (t as f32) < a { t + 1 } else { t }) as usize
-            };
+            let lo = if a <= 0.0 { 0 } else { ceil_positive(a) as usize };
             (lo <= hi).then_some((lo, hi))
         }
         // (Converted once: a usize to f32 conversion takes several instructions.)

@@ -381,6 +381,11 @@ impl BucketRenderer {
         }
         // Process in a stable order (largest key first off the stack = smallest key first).
         self.stack.sort_by_key(|p| std::cmp::Reverse(p.key));
+        self.drain_stack(setup, bucket, sink, stats);
+    }
+
+    /// Processes the work stack until it is empty (splitting pushes the pieces back on it).
+    fn drain_stack(&mut self, setup: &FrameSetup, bucket: BucketId, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         while let Some(prim) = self.stack.pop() {
             self.process(setup, bucket, prim, sink, stats);
         }
@@ -422,9 +427,7 @@ impl BucketRenderer {
                 }
                 self.stack.clear();
                 self.stack.push(prim);
-                while let Some(p) = self.stack.pop() {
-                    self.process(setup, bucket, p, sink, stats);
-                }
+                self.drain_stack(setup, bucket, sink, stats);
             }
             if stats.prims_forwarded + stats.grids_forwarded != before {
                 tracing::error!(%bucket, "primitives bounded inside their bucket spilled after its junk was committed");
