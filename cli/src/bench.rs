@@ -1,6 +1,8 @@
 //! `reyes bench`: wall time of the benchmark scenes at 1 and 2 threads (best of K, in this
 //! process), micropolygons shaded per second per core, the 2-thread speed-up, the ratio to
-//! Aqsis 1.8.4's times read from `../shared/reference-aqsis/TIMINGS.md`, and peak memory.
+//! Aqsis 1.8.4's times read from `../shared/reference-aqsis/TIMINGS.md`, how busy the threads
+//! were (the structure's own limit on the speed-up), the machine's own ceiling for it (N
+//! independent one-thread copies at once), and peak memory.
 //! Prints a Markdown table (for docs/benchmarks.md). Renders stay in memory: no file is written.
 
 use anyhow::{Context, Result};
@@ -64,47 +66,109 @@ fn reset_peak_rss() {
     let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
 
+/// The best run of one case at one thread count.
+#[derive(Clone, Copy)]
+struct Best {
+    wall: f64,
+    micropolygons: u64,
+    busy: f64,
+    peak: u64,
+    resolution: (u32, u32),
+}
+
+/// Loads and renders `path` once in memory; the wall time includes loading, as Aqsis's does.
+fn render_once(path: &Path, overrides: &Overrides, threads: usize) -> Result<Best> {
+    reset_peak_rss();
+    let t = Instant::now();
+    let sc = scene::load(path, &LoadOptions { overrides: overrides.clone(), root: None }).with_context(|| format!("{}", path.display()))?;
+    let (mut micropolygons, mut busy, mut resolution) = (0, 0.0, (0, 0));
+    for frame in sc.frames {
+        resolution = (frame.setup.camera.xres, frame.setup.camera.yres);
+        let r = render_frame(&frame.setup, frame.prims, &LocalOptions { threads, ..Default::default() }, &|_, _| {}).map_err(|e| anyhow::anyhow!(e))?;
+        micropolygons = r.stats.micropolygons;
+        busy = r.occupancy.busy_fraction();
+    }
+    let wall = t.elapsed().as_secs_f64();
+    Ok(Best { wall, micropolygons, busy, peak: crate::render::peak_rss_bytes().unwrap_or(0), resolution })
+}
+
+/// Wall time of `copies` one-thread renders of `path` running at once, each in its own thread
+/// with its own scene: perfectly parallel work, so `copies · T1 / this` is the speed-up this
+/// machine can give `copies` cores at the moment, whatever the renderer does (shared caches,
+/// memory bandwidth, a host busy with other guests).
+fn render_copies(path: &Path, overrides: &Overrides, copies: usize) -> Result<f64> {
+    let t = Instant::now();
+    std::thread::scope(|scope| {
+        let runs: Vec<_> = (0..copies).map(|_| scope.spawn(|| render_once(path, overrides, 1))).collect();
+        runs.into_iter().try_for_each(|r| r.join().map_err(|_| anyhow::anyhow!("a benchmark thread panicked"))?.map(drop))
+    })?;
+    Ok(t.elapsed().as_secs_f64())
+}
+
 /// Runs `reyes bench`.
+///
+/// The thread counts alternate within each round (1, 2, 1, 2, …), so that a change in the
+/// machine's speed during the run (it is shared) reaches every count alike and the speed-up,
+/// a ratio of two best times, compares like with like. Each round also times N independent
+/// one-thread copies at once for every N > 1 ([`render_copies`]): the machine's own ceiling
+/// for the speed-up, measured in the same run.
 pub fn run(args: BenchArgs) -> Result<ExitCode> {
     let aqsis = aqsis_times(&args.scenes);
-    println!("| case | resolution | threads | best wall s | micropolygons | Mmp/s per core | speed-up vs 1 thread | Aqsis 1 thread s | Aqsis / ours | peak RSS MiB |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("| case | resolution | threads | best wall s | micropolygons | Mmp/s per core | speed-up vs 1 thread | machine ceiling | threads busy % | Aqsis 1 thread s | Aqsis / ours | peak RSS MiB |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for case in CASES {
         if args.only.as_deref().is_some_and(|o| !case.name.contains(o)) {
             continue;
         }
         let path = args.scenes.join(case.scene);
         let overrides = Overrides { resolution: case.resolution, ..Default::default() };
-        let mut one_thread = None;
-        for &threads in &args.threads {
-            let mut best = f64::INFINITY;
-            let mut mps = 0;
-            let mut peak = 0u64;
-            let mut res = (0, 0);
-            for _ in 0..args.repeat.max(1) {
-                reset_peak_rss();
-                let t = Instant::now();
-                let sc = scene::load(&path, &LoadOptions { overrides: overrides.clone(), root: None }).with_context(|| format!("{}", path.display()))?;
-                for frame in sc.frames {
-                    res = (frame.setup.camera.xres, frame.setup.camera.yres);
-                    let r = render_frame(&frame.setup, frame.prims, &LocalOptions { threads, ..Default::default() }, &|_, _| {}).map_err(|e| anyhow::anyhow!(e))?;
-                    mps = r.stats.micropolygons;
+        let mut best: Vec<Option<Best>> = vec![None; args.threads.len()];
+        let mut copies_best = vec![f64::INFINITY; args.threads.len()];
+        for _ in 0..args.repeat.max(1) {
+            for (slot, &threads) in copies_best.iter_mut().zip(&args.threads) {
+                if threads > 1 {
+                    *slot = slot.min(render_copies(&path, &overrides, threads)?);
                 }
-                best = best.min(t.elapsed().as_secs_f64());
-                peak = peak.max(crate::render::peak_rss_bytes().unwrap_or(0));
             }
-            if threads == 1 {
-                one_thread = Some(best);
+            for (slot, &threads) in best.iter_mut().zip(&args.threads) {
+                let run = render_once(&path, &overrides, threads)?;
+                let peak = slot.map_or(0, |b| b.peak).max(run.peak);
+                if slot.is_none_or(|b| run.wall < b.wall) {
+                    *slot = Some(run);
+                }
+                if let Some(b) = slot.as_mut() {
+                    b.peak = peak;
+                }
             }
-            let speedup = one_thread.map(|t1| format!("{:.2}", t1 / best)).unwrap_or_else(|| "-".into());
+        }
+        let one_thread = args.threads.iter().zip(&best).find(|(t, _)| **t == 1).and_then(|(_, b)| b.map(|b| b.wall));
+        for ((b, &threads), &copies) in best.iter().zip(&args.threads).zip(&copies_best) {
+            let Some(b) = b else { continue };
+            let speedup = one_thread.map(|t1| format!("{:.2}", t1 / b.wall)).unwrap_or_else(|| "-".into());
+            let ceiling = match one_thread {
+                Some(t1) if copies.is_finite() => format!("{:.2}", threads as f64 * t1 / copies),
+                _ => "-".into(),
+            };
             let (aq, ratio) = match (aqsis.get(case.name), case.resolution) {
-                (Some(&a), None) => (format!("{a:.2}"), format!("{:.2}", a / best)),
+                (Some(&a), None) => (format!("{a:.2}"), format!("{:.2}", a / b.wall)),
                 _ => ("-".into(), "-".into()),
             };
-            let per_core = mps as f64 / best / threads as f64 / 1e6;
+            let per_core = b.micropolygons as f64 / b.wall / threads as f64 / 1e6;
             println!(
-                "| {} | {}x{} | {} | {:.3} | {} | {:.2} | {} | {} | {} | {:.1} |",
-                case.name, res.0, res.1, threads, best, mps, per_core, speedup, aq, ratio, peak as f64 / 1048576.0
+                "| {} | {}x{} | {} | {:.3} | {} | {:.2} | {} | {} | {:.1} | {} | {} | {:.1} |",
+                case.name,
+                b.resolution.0,
+                b.resolution.1,
+                threads,
+                b.wall,
+                b.micropolygons,
+                per_core,
+                speedup,
+                ceiling,
+                100.0 * b.busy,
+                aq,
+                ratio,
+                b.peak as f64 / 1048576.0
             );
         }
     }

@@ -5,7 +5,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use reyes_core::render::frame::Keep;
-use reyes_core::render::local::{LocalOptions, render_frame};
+use reyes_core::render::local::{LocalOptions, Occupancy, render_frame};
 use reyes_core::render::{BucketId, RenderStats};
 use reyes_core::rib::Severity;
 use reyes_core::scene::{self, LoadOptions, Overrides};
@@ -166,13 +166,14 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
         let culled = result.culled_at_filing;
         let buckets = result.buckets;
         let stats = result.stats.clone();
+        let occupancy = result.occupancy;
         let written = result.assembly.finish(&setup).with_context(|| format!("frame {}", setup.frame))?;
         if !args.quiet {
             for w in &written {
                 eprintln!("wrote {} ({:.2} s)", w.display(), render_s);
             }
         }
-        all_stats.push(FrameReport { frame: setup.frame, parse_s, render_s, culled_at_filing: culled, buckets, effects: setup.effects.names(), stats, files: written, resolution: (setup.camera.xres, setup.camera.yres) });
+        all_stats.push(FrameReport { frame: setup.frame, parse_s, render_s, culled_at_filing: culled, buckets, effects: setup.effects.names(), stats, occupancy, files: written, resolution: (setup.camera.xres, setup.camera.yres) });
     }
     match args.stats.as_deref() {
         Some("json") => println!("{}", serde_json::to_string_pretty(&all_stats.iter().map(FrameReport::to_json).collect::<Vec<_>>())?),
@@ -202,6 +203,8 @@ pub struct FrameReport {
     pub effects: Vec<&'static str>,
     /// Counters.
     pub stats: RenderStats,
+    /// How busy the render threads were.
+    pub occupancy: Occupancy,
     /// Files written.
     pub files: Vec<PathBuf>,
     /// Resolution.
@@ -243,6 +246,13 @@ impl FrameReport {
                 "sample": s.ns_sample as f64 * 1e-9,
                 "filter": s.ns_filter as f64 * 1e-9,
             },
+            "threads": {
+                "count": self.occupancy.threads,
+                "filing_seconds": self.occupancy.ns_filing as f64 * 1e-9,
+                "busy_thread_seconds": self.occupancy.ns_busy as f64 * 1e-9,
+                "idle_thread_seconds": self.occupancy.ns_idle as f64 * 1e-9,
+                "busy_fraction": self.occupancy.busy_fraction(),
+            },
             "peak_rss_bytes": peak_rss_bytes(),
             "files": self.files,
         })
@@ -252,7 +262,7 @@ impl FrameReport {
         let s = &self.stats;
         let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
         format!(
-            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} read, {} culled, {} split, {} eye-splits ({} culled at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  peak memory: {}",
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} read, {} culled, {} split, {} eye-splits ({} culled at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
             self.frame,
             self.resolution.0,
             self.resolution.1,
@@ -274,6 +284,10 @@ impl FrameReport {
             s.ns_shade as f64 * 1e-9,
             s.ns_sample as f64 * 1e-9,
             s.ns_filter as f64 * 1e-9,
+            self.occupancy.threads,
+            100.0 * self.occupancy.busy_fraction(),
+            self.occupancy.ns_idle as f64 * 1e-9,
+            self.occupancy.ns_filing as f64 * 1e-9,
             peak_rss_bytes().map(|b| format!("{:.1} MiB", b as f64 / 1048576.0)).unwrap_or_else(|| "unknown".into()),
         )
     }

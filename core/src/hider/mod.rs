@@ -334,34 +334,40 @@ impl BucketHider {
     fn lay_out_positions(&mut self) {
         self.positioned = true;
         let n = self.strata_w * self.strata_h;
-        self.xs.clear();
-        self.ys.clear();
-        self.xs.reserve(n + LANES);
-        self.ys.reserve(n + LANES);
-        let (sxf, syf) = (self.sx as f32, self.sy as f32);
+        // NaN padding after the region: every edge test fails on it, so a chunk overrunning
+        // the region hits nothing. (The region itself is overwritten below.)
+        reset(&mut self.xs, n + LANES, f32::NAN);
+        reset(&mut self.ys, n + LANES, f32::NAN);
+        let (sx, sy) = (self.sx, self.sy);
         self.salts.clear();
-        self.salts.extend((0..self.sx * self.sy).map(|s| sample_salt(s as u32, self.seed)));
-        for row in 0..self.strata_h {
-            let (pixel_row, j) = (row / self.sy, row % self.sy);
+        self.salts.extend((0..sx * sy).map(|s| sample_salt(s as u32, self.seed)));
+        // `(k + j) / s` as a product when `1/s` is exact (s a power of two, as 1, 2, 4, 8 are):
+        // the same bits, without a division per coordinate.
+        let exact_inverse = |s: usize| s.is_power_of_two().then(|| 1.0 / s as f32);
+        let (sxf, syf) = (sx as f32, sy as f32);
+        let (inv_x, inv_y) = (exact_inverse(sx), exact_inverse(sy));
+        let scale = |v: f32, s: f32, inv: Option<f32>| match inv {
+            Some(i) => v * i,
+            None => v / s,
+        };
+        let (strata_w, region_w) = (self.strata_w, self.region_w);
+        let rows = self.xs.chunks_exact_mut(strata_w).zip(self.ys.chunks_exact_mut(strata_w)).take(self.strata_h);
+        for (row, (row_x, row_y)) in rows.enumerate() {
+            let (pixel_row, j) = (row / sy, row % sy);
             let py = self.oy + pixel_row as i64;
             let fy = row as u32 as f32;
-            for pixel_col in 0..self.region_w {
+            let salts = self.salts.get(j * sx..(j + 1) * sx).unwrap_or_default();
+            let pixels = row_x.chunks_exact_mut(sx).zip(row_y.chunks_exact_mut(sx)).take(region_w);
+            for (pixel_col, (px_x, px_y)) in pixels.enumerate() {
                 let px = self.ox + pixel_col as i64;
-                for i in 0..self.sx {
-                    let col = pixel_col * self.sx + i;
-                    let salt = self.salts.get(j * self.sx + i).copied();
-                    let (jx, jy) = match salt {
-                        Some(salt) if self.jitter => salted_jitter(px, py, salt),
-                        _ => (0.5, 0.5),
-                    };
-                    self.xs.push(inside_pixel((col as u32 as f32 + jx) / sxf, pixel_col));
-                    self.ys.push(inside_pixel((fy + jy) / syf, pixel_row));
+                let first_col = (pixel_col * sx) as u32 as f32;
+                for (i, ((x, y), &salt)) in px_x.iter_mut().zip(px_y.iter_mut()).zip(salts).enumerate() {
+                    let (jx, jy) = if self.jitter { salted_jitter(px, py, salt) } else { (0.5, 0.5) };
+                    *x = inside_pixel(scale(first_col + i as f32 + jx, sxf, inv_x), pixel_col);
+                    *y = inside_pixel(scale(fy + jy, syf, inv_y), pixel_row);
                 }
             }
         }
-        // NaN padding: every edge test fails on it, so a chunk overrunning the region hits nothing.
-        self.xs.extend([f32::NAN; LANES]);
-        self.ys.extend([f32::NAN; LANES]);
     }
     /// Parks the current bucket: keeps what its samples hold (depths, tie numbers, colours,
     /// visible points) and hands out everything that can be rebuilt — sample positions, salts
@@ -529,7 +535,7 @@ impl BucketHider {
                 self.stats.micropolygons += 1;
                 self.stats.sample_tests += ((rhi - rlo + 1) * (chi - clo + 1)) as u64;
                 let z = p.map(|v| v.z);
-                let mpoly = Micropolygon { grid, verts, tie: tie_base + mp as u32, order: tie_key(grid.key, mp as u32), tris, kernel: Kernel::new(&tris, z) };
+                let mpoly = Micropolygon { grid, verts, tie: tie_base + mp as u32, order: tie_key(grid.key, mp as u32), corners: tris.map(|t| t.corners), kernel: Kernel::new(&tris, z) };
                 let mut hits = 0u64;
                 let mut chunk = Chunk::default();
                 for r in rlo..=rhi {
@@ -1033,7 +1039,8 @@ struct Micropolygon<'a> {
     /// Its compact tie number in the bucket, and the full order that number stands for.
     tie: u32,
     order: u128,
-    tris: [Triangle; 2],
+    /// Which of the four corners each triangle's vertices are.
+    corners: [[u8; 3]; 2],
     /// The triangles flattened for the chunked sample test.
     kernel: Kernel,
 }
@@ -1060,7 +1067,7 @@ impl Micropolygon<'_> {
     /// Corner indices (into `verts`) of the first or second triangle.
     #[inline(always)]
     fn corners(&self, second: bool) -> [usize; 3] {
-        self.tris[usize::from(second)].corners.map(usize::from)
+        self.corners[usize::from(second)].map(usize::from)
     }
     /// A vertex attribute at barycentric `w` over corners `c` (smooth), or at the first corner.
     #[inline(always)]

@@ -18,7 +18,7 @@ pub(crate) struct Edge {
 }
 
 impl Edge {
-    #[inline]
+    #[inline(always)]
     pub(crate) fn new(a: [f32; 2], b: [f32; 2]) -> Edge {
         // Lexicographic order, spelled out: the tuple comparison goes through partial_cmp and
         // costs several branches more (same result for every input, NaN included).
@@ -59,7 +59,8 @@ pub(crate) struct Triangle {
 
 impl Triangle {
     /// The triangle of corners `c` of `quad`, or None when it has no area (it can hold no sample).
-    #[inline]
+    // Always inlined: called twice per sampled micropolygon, and a call costs a tenth of it.
+    #[inline(always)]
     pub(crate) fn new(quad: &[[f32; 2]; 4], c: [u8; 3]) -> Option<Triangle> {
         let v = |k: u8| quad[k as usize];
         let (a, b, cc) = (v(c[0]), v(c[1]), v(c[2]));
@@ -142,7 +143,8 @@ pub(crate) struct Kernel {
     oy: [[f32; 3]; 2],
     dx: [[f32; 3]; 2],
     dy: [[f32; 3]; 2],
-    inclusive: [[bool; 3]; 2],
+    /// The least edge value that admits a sample ([`admit_threshold`]).
+    threshold: [[f32; 3]; 2],
     z0: [f32; 2],
     dz1: [f32; 2],
     dz2: [f32; 2],
@@ -168,10 +170,10 @@ impl Kernel {
     /// depths `z` of the micropolygon.
     #[inline]
     pub(crate) fn new(tris: &[Triangle; 2], z: [f32; 4]) -> Kernel {
-        let mut k = Kernel { ox: [[0.0; 3]; 2], oy: [[0.0; 3]; 2], dx: [[0.0; 3]; 2], dy: [[0.0; 3]; 2], inclusive: [[false; 3]; 2], z0: [0.0; 2], dz1: [0.0; 2], dz2: [0.0; 2] };
+        let mut k = Kernel { ox: [[0.0; 3]; 2], oy: [[0.0; 3]; 2], dx: [[0.0; 3]; 2], dy: [[0.0; 3]; 2], threshold: [[0.0; 3]; 2], z0: [0.0; 2], dz1: [0.0; 2], dz2: [0.0; 2] };
         for (t, tri) in tris.iter().enumerate() {
             for (j, e) in tri.edges.iter().enumerate() {
-                (k.ox[t][j], k.oy[t][j], k.dx[t][j], k.dy[t][j], k.inclusive[t][j]) = (e.ox, e.oy, e.dx, e.dy, e.inclusive);
+                (k.ox[t][j], k.oy[t][j], k.dx[t][j], k.dy[t][j], k.threshold[t][j]) = (e.ox, e.oy, e.dx, e.dy, admit_threshold(e.inclusive));
             }
             let c = tri.corners.map(usize::from);
             k.z0[t] = z[c[0]];
@@ -195,13 +197,12 @@ impl Kernel {
         let mut inside = [[u32::MAX; LANES]; 2];
         for t in 0..2 {
             for k in 0..3 {
-                let (ox, oy, dx, dy) = (self.ox[t][k], self.oy[t][k], self.dx[t][k], self.dy[t][k]);
-                let inclusive = mask(self.inclusive[t][k]);
+                let (ox, oy, dx, dy, threshold) = (self.ox[t][k], self.oy[t][k], self.dx[t][k], self.dy[t][k], self.threshold[t][k]);
                 let (ek, ik) = (&mut e[t][k], &mut inside[t]);
                 for i in 0..LANES {
                     let v = dx * (ys[i] - oy) - dy * (xs[i] - ox);
                     ek[i] = v;
-                    ik[i] &= mask(v > 0.0) | (mask(v == 0.0) & inclusive);
+                    ik[i] &= mask(v >= threshold);
                 }
             }
         }
@@ -228,6 +229,15 @@ impl Kernel {
         out.mask = hit;
         out.second = second;
     }
+}
+
+/// The least edge value an edge admits, so that one comparison `v >= threshold` is
+/// [`Edge::admits`]: `v > 0` is `v >= ` the smallest positive (subnormal) f32, since nothing lies
+/// between them, and `v > 0 || v == 0` is `v >= 0` (-0 included); NaN fails both. (Rust never
+/// sets flush-to-zero, so subnormals compare exactly.)
+#[inline]
+fn admit_threshold(inclusive: bool) -> f32 {
+    if inclusive { 0.0 } else { f32::from_bits(1) }
 }
 
 /// All ones when `c` holds, else zero.
@@ -344,6 +354,17 @@ mod tests {
     /// each other), or anywhere.
     fn coord() -> impl Strategy<Value = f32> {
         prop_oneof![(-4i32..28).prop_map(|k| k as f32 / 8.0), -0.5f32..3.5]
+    }
+
+    #[test]
+    fn one_comparison_with_the_threshold_is_the_fill_rule() {
+        let values = [0.0f32, -0.0, f32::from_bits(1), -f32::from_bits(1), f32::from_bits(2), 1e-38, -1e-38, 1.0, -1.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY];
+        for inclusive in [false, true] {
+            let e = Edge { ox: 0.0, oy: 0.0, dx: 0.0, dy: 0.0, inclusive };
+            for v in values {
+                assert_eq!(v >= admit_threshold(inclusive), e.admits(v), "{v:e} inclusive {inclusive}");
+            }
+        }
     }
 
     #[test]

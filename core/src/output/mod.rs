@@ -243,13 +243,35 @@ pub fn dither_noise(x: u32, y: u32, channel: u32) -> f32 {
     2.0 * unit - 1.0
 }
 
+/// `x.round()` (halves away from zero) for a value about to become an integer: the same
+/// integer after `as i32`, without the libm call that `round` is on baseline x86-64 (which has
+/// no rounding instruction); it ran once per channel of every pixel. The sign of a zero result
+/// may differ, which no integer conversion sees.
+#[inline]
+pub fn round_to_integer(x: f32) -> f32 {
+    // From 2^23 up every f32 is an integer already; NaN and infinities pass through too.
+    if !(x.abs() < 8_388_608.0) {
+        return x;
+    }
+    // Truncation is exact below 2^23, and so is the fraction left over.
+    let whole = x as i32 as f32;
+    let fraction = x - whole;
+    if fraction >= 0.5 {
+        whole + 1.0
+    } else if fraction <= -0.5 {
+        whole - 1.0
+    } else {
+        whole
+    }
+}
+
 /// RISpec's quantization of one channel value of pixel `(x, y)`:
 /// `round(one * v + dither * random(-1..1))` clamped to `[min, max]`. NaN counts as 0.
 /// With `one == 0` (float output) the value is returned unchanged, rounded to an integer.
 pub fn quantize_value(v: f32, x: u32, y: u32, channel: u32, q: &Quantize) -> i32 {
     let v = if v.is_nan() { 0.0 } else { v };
     let noise = if q.dither != 0.0 { q.dither * dither_noise(x, y, channel) } else { 0.0 };
-    let value = (q.one as f32 * v + noise).round();
+    let value = round_to_integer(q.one as f32 * v + noise);
     if q.is_float() {
         return value as i32;
     }
@@ -497,6 +519,33 @@ mod tests {
 
     const NO_DITHER: Quantize = Quantize { one: 255, min: 0, max: 255, dither: 0.0 };
 
+    /// Every value next to a half (k/2 and its neighbours one ulp either side, both signs) up
+    /// to 2^17, the exact halves and integers around 2^23, and the specials round to the same
+    /// integer as `f32::round`.
+    #[test]
+    fn round_to_integer_matches_round_at_every_half() {
+        let check = |x: f32| {
+            assert_eq!(round_to_integer(x) as i32, x.round() as i32, "{x:e}");
+            assert_eq!(round_to_integer(x).is_nan(), x.is_nan());
+        };
+        for k in 0..(1u32 << 18) {
+            let half = k as f32 * 0.5;
+            for x in [half, half.next_up(), half.next_down()] {
+                check(x);
+                check(-x);
+            }
+        }
+        for k in -64i32..64 {
+            let x = 8_388_608.0f32 + k as f32 * 0.5;
+            check(x);
+            check(-x);
+            check(x.next_down());
+        }
+        for x in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, f32::MIN, f32::MIN_POSITIVE, -0.0, 0.49999997, -0.49999997] {
+            check(x);
+        }
+    }
+
     /// A 3×2 frame with distinct, exactly representable values and depths.
     fn frame() -> FrameImage {
         FrameImage {
@@ -653,6 +702,11 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn round_to_integer_matches_round(x in proptest::num::f32::ANY) {
+            prop_assert_eq!(round_to_integer(x) as i32, x.round() as i32);
+        }
+
         #[test]
         fn quantized_values_stay_within_bounds(
             v in -2.0f32..3.0, x in 0u32..4096, y in 0u32..4096, c in 0u32..4,

@@ -47,6 +47,34 @@ pub struct LocalResult {
     /// Each rendered bucket's wall time in nanoseconds and the part of it that must follow its
     /// last junk, for [`reyes_sched::simulate`].
     pub bucket_costs: Vec<BucketCost>,
+    /// Where the threads' time went: what bounds the speed-up a second core can give.
+    pub occupancy: Occupancy,
+}
+
+/// How busy the render threads were, measured inside the render: the structure's own limit on
+/// the speed-up (a loaded machine slows busy threads down but does not add to `ns_idle`,
+/// except where a slowed thread holds back a bucket the others wait for).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Occupancy {
+    /// Threads that rendered.
+    pub threads: u32,
+    /// Filing the primitives into buckets, before any thread starts (serial).
+    pub ns_filing: u64,
+    /// Wall time from the threads' start until the last one ended.
+    pub ns_threads_wall: u64,
+    /// Summed over threads: time inside a bucket (rendering, encoding, committing).
+    pub ns_busy: u64,
+    /// Summed over threads: time waiting for a ready bucket or for the shared lock.
+    pub ns_idle: u64,
+}
+
+impl Occupancy {
+    /// Busy thread time over what the threads could have given from the start of filing to the
+    /// end (1.0: no thread ever waited and filing took no time).
+    pub fn busy_fraction(&self) -> f64 {
+        let offered = f64::from(self.threads.max(1)) * (self.ns_filing + self.ns_threads_wall) as f64;
+        if offered > 0.0 { self.ns_busy as f64 / offered } else { 0.0 }
+    }
 }
 
 struct Shared {
@@ -57,6 +85,7 @@ struct Shared {
     rng: u64,
     buckets: u32,
     bucket_costs: Vec<BucketCost>,
+    occupancy: Occupancy,
     failed: Option<String>,
 }
 
@@ -82,6 +111,7 @@ fn splitmix(state: &mut u64) -> u64 {
 pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, progress: &(dyn Fn(u32, u32) + Sync)) -> Result<LocalResult, String> {
     let (nx, ny) = setup.bucket_counts();
     let mut sched: Scheduler<WorkItem> = Scheduler::new(nx, ny, u64::MAX);
+    let filing_started = std::time::Instant::now();
     let mut filing_error = None;
     let culled = file_prims(setup, prims, |b, item| {
         if let Err(e) = sched.file(b, item) {
@@ -91,6 +121,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
     if let Some(e) = filing_error {
         return Err(e);
     }
+    let ns_filing = filing_started.elapsed().as_nanos() as u64;
     let threads = if opts.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.threads };
     let total = nx * ny;
     let shared = Mutex::new(Shared {
@@ -101,11 +132,13 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
         rng: opts.shuffle_seed.unwrap_or(0),
         buckets: 0,
         bucket_costs: Vec::new(),
+        occupancy: Occupancy { threads: threads as u32, ns_filing, ..Occupancy::default() },
         failed: None,
     });
     let wake = Condvar::new();
     let only = opts.only_bucket;
     let keep = opts.keep;
+    let threads_started = std::time::Instant::now();
     std::thread::scope(|scope| {
         for t in 0..threads {
             let shared = &shared;
@@ -113,12 +146,24 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
             scope.spawn(move || {
                 let me = WorkerId(t as u64);
                 let mut renderer = BucketRenderer::new();
+                let thread_started = std::time::Instant::now();
+                let mut ns_busy = 0u64;
+                // Counted whichever way the thread leaves the loop.
+                let account = |ns_busy: u64| {
+                    let lifetime = thread_started.elapsed().as_nanos() as u64;
+                    if let Ok(mut g) = shared.lock() {
+                        g.occupancy.ns_busy += ns_busy;
+                        g.occupancy.ns_idle += lifetime.saturating_sub(ns_busy);
+                    }
+                };
                 loop {
                     // Lease a bucket (or wait until one is ready, or the frame is done).
                     let (lease, work) = {
                         let Ok(mut g) = shared.lock() else { return };
                         loop {
                             if g.sched.is_finished() || g.failed.is_some() {
+                                drop(g);
+                                account(ns_busy);
                                 return;
                             }
                             let next = if opts.shuffle_seed.is_some() {
@@ -213,15 +258,18 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                     }
                     let done = g.sched.stats().done;
                     drop(g);
+                    ns_busy += started.elapsed().as_nanos() as u64;
                     progress(done, total);
                     wake.notify_all();
                 }
             });
         }
     });
+    let ns_threads_wall = threads_started.elapsed().as_nanos() as u64;
     let s = shared.into_inner().map_err(|_| "a render thread panicked".to_string())?;
     if let Some(e) = s.failed {
         return Err(e);
     }
-    Ok(LocalResult { assembly: s.assembly, stats: s.stats, culled_at_filing: culled, buckets: s.buckets, bucket_costs: s.bucket_costs })
+    let occupancy = Occupancy { ns_threads_wall, ..s.occupancy };
+    Ok(LocalResult { assembly: s.assembly, stats: s.stats, culled_at_filing: culled, buckets: s.buckets, bucket_costs: s.bucket_costs, occupancy })
 }
