@@ -29,6 +29,11 @@ pub struct BenchArgs {
     /// Only cases whose name contains this.
     #[arg(long)]
     pub only: Option<String>,
+    /// Internal: time this many independent one-thread copies of the case named by `--only`
+    /// in this process and print the seconds (the parent runs it as a child process, so that
+    /// the copies' memory does not stay in the parent and inflate its peak RSS figures).
+    #[arg(long, hide = true)]
+    pub copies: Option<usize>,
 }
 
 struct Case {
@@ -96,13 +101,30 @@ fn render_once(path: &Path, overrides: &Overrides, threads: usize) -> Result<Bes
 /// with its own scene: perfectly parallel work, so `copies · T1 / this` is the speed-up this
 /// machine can give `copies` cores at the moment, whatever the renderer does (shared caches,
 /// memory bandwidth, a host busy with other guests).
-fn render_copies(path: &Path, overrides: &Overrides, copies: usize) -> Result<f64> {
+fn render_copies_here(path: &Path, overrides: &Overrides, copies: usize) -> Result<f64> {
     let t = Instant::now();
     std::thread::scope(|scope| {
         let runs: Vec<_> = (0..copies).map(|_| scope.spawn(|| render_once(path, overrides, 1))).collect();
         runs.into_iter().try_for_each(|r| r.join().map_err(|_| anyhow::anyhow!("a benchmark thread panicked"))?.map(drop))
     })?;
     Ok(t.elapsed().as_secs_f64())
+}
+
+/// [`render_copies_here`] in a child process of this binary (see [`BenchArgs::copies`]).
+fn render_copies(scenes: &Path, case: &Case, copies: usize) -> Result<f64> {
+    let exe = std::env::current_exe().context("finding this program to time the copies")?;
+    let out = std::process::Command::new(exe)
+        .arg("bench")
+        .arg("--scenes")
+        .arg(scenes)
+        .args(["--only", case.name, "--copies", &copies.to_string()])
+        .output()
+        .context("running the copies")?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    if !out.status.success() {
+        anyhow::bail!("timing {copies} copies of {} failed: {}", case.name, String::from_utf8_lossy(&out.stderr).trim());
+    }
+    text.trim().parse::<f64>().with_context(|| format!("the copies' time for {}: {text:?}", case.name))
 }
 
 /// Runs `reyes bench`.
@@ -113,6 +135,12 @@ fn render_copies(path: &Path, overrides: &Overrides, copies: usize) -> Result<f6
 /// one-thread copies at once for every N > 1 ([`render_copies`]): the machine's own ceiling
 /// for the speed-up, measured in the same run.
 pub fn run(args: BenchArgs) -> Result<ExitCode> {
+    if let Some(copies) = args.copies {
+        let case = CASES.iter().find(|c| Some(c.name) == args.only.as_deref()).context("--copies needs --only with an exact case name")?;
+        let overrides = Overrides { resolution: case.resolution, ..Default::default() };
+        println!("{}", render_copies_here(&args.scenes.join(case.scene), &overrides, copies)?);
+        return Ok(ExitCode::SUCCESS);
+    }
     let aqsis = aqsis_times(&args.scenes);
     println!("| case | resolution | threads | best wall s | micropolygons | Mmp/s per core | speed-up vs 1 thread | machine ceiling | threads busy % | Aqsis 1 thread s | Aqsis / ours | peak RSS MiB |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
@@ -127,7 +155,7 @@ pub fn run(args: BenchArgs) -> Result<ExitCode> {
         for _ in 0..args.repeat.max(1) {
             for (slot, &threads) in copies_best.iter_mut().zip(&args.threads) {
                 if threads > 1 {
-                    *slot = slot.min(render_copies(&path, &overrides, threads)?);
+                    *slot = slot.min(render_copies(&args.scenes, case, threads)?);
                 }
             }
             for (slot, &threads) in best.iter_mut().zip(&args.threads) {
