@@ -85,7 +85,8 @@ struct Best {
 fn render_once(path: &Path, overrides: &Overrides, threads: usize) -> Result<Best> {
     reset_peak_rss();
     let t = Instant::now();
-    let sc = scene::load(path, &LoadOptions { overrides: overrides.clone(), root: None }).with_context(|| format!("{}", path.display()))?;
+    // The loader's errors name the file.
+    let sc = scene::load(path, &LoadOptions { overrides: overrides.clone(), root: None }).context("loading a benchmark scene")?;
     let (mut micropolygons, mut busy, mut resolution) = (0, 0.0, (0, 0));
     for frame in sc.frames {
         resolution = (frame.setup.camera.xres, frame.setup.camera.yres);
@@ -140,6 +141,12 @@ pub fn run(args: BenchArgs) -> Result<ExitCode> {
         let overrides = Overrides { resolution: case.resolution, ..Default::default() };
         println!("{}", render_copies_here(&args.scenes.join(case.scene), &overrides, copies)?);
         return Ok(ExitCode::SUCCESS);
+    }
+    if !args.scenes.is_dir() {
+        anyhow::bail!(
+            "{}: no such folder; the benchmark scenes (teapot, Stanford bunny) are public scenes kept outside this repository: point --scenes at the folder holding teapot/ and stanford-bunny/",
+            args.scenes.display()
+        );
     }
     let aqsis = aqsis_times(&args.scenes);
     println!("| case | resolution | threads | best wall s | micropolygons | Mmp/s per core | speed-up vs 1 thread | machine ceiling | threads busy % | Aqsis 1 thread s | Aqsis / ours | peak RSS MiB |");

@@ -18,9 +18,26 @@ pub struct CheckArgs {
     pub format: String,
 }
 
+/// Adds the errors only building the scene finds (a request well formed but unusable, such as
+/// `ShadingRate 0`), so that `check` refuses what `render` and the farm refuse. Errors already
+/// reported at the same place are not repeated.
+fn add_scene_errors(report: &mut reyes_core::rib::check::CheckReport, scenes: &[std::path::PathBuf]) {
+    for path in scenes {
+        // A file without a world block (an archive) has nothing to build; its parse errors are
+        // in the report already.
+        let Ok(scene) = reyes_core::scene::load(path, &reyes_core::scene::LoadOptions::default()) else { continue };
+        for d in scene.diagnostics.into_iter().filter(|d| d.severity == reyes_core::rib::Severity::Error) {
+            if !report.diagnostics.iter().any(|r| r.severity == d.severity && r.loc == d.loc) {
+                report.diagnostics.push(d);
+            }
+        }
+    }
+}
+
 /// Runs `reyes check`: exit 0 without errors, 1 with errors (2 is clap's usage error).
 pub fn run(args: CheckArgs) -> Result<ExitCode> {
-    let report = check_files(&args.scenes, ParseOptions::for_scene);
+    let mut report = check_files(&args.scenes, ParseOptions::for_scene);
+    add_scene_errors(&mut report, &args.scenes);
     if args.format == "json" {
         println!("{}", serde_json::to_string_pretty(&report.to_json())?);
     } else {

@@ -120,8 +120,9 @@ pub struct SubmitArgs {
     /// Wait for the job with a progress bar, then download its images.
     #[arg(long)]
     pub wait: bool,
-    /// Output file (replaces the first Display's name; with --wait, downloaded here).
-    #[arg(short = 'o', long)]
+    /// Output file (replaces the first Display's name; with --wait, downloaded here). The
+    /// extension picks the format: .png, .tif/.tiff or .exr.
+    #[arg(short = 'o', long, value_parser = crate::render::image_path)]
     pub output: Option<PathBuf>,
 }
 
@@ -160,14 +161,15 @@ pub struct ClusterArgs {
     /// Threads per worker.
     #[arg(long, default_value_t = 1)]
     pub threads: u32,
-    /// Output file (replaces the first Display's name); images land in the current folder otherwise.
-    #[arg(short = 'o', long)]
+    /// Output file (replaces the first Display's name; the extension picks the format: .png,
+    /// .tif/.tiff or .exr); images land in the current folder otherwise.
+    #[arg(short = 'o', long, value_parser = crate::render::image_path)]
     pub output: Option<PathBuf>,
     /// Keep the master's data here (default: a temporary folder, removed afterwards).
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
+    /// No progress bar, and only warnings and errors from the master and workers.
+    #[arg(long, short)]
     pub quiet: bool,
 }
 

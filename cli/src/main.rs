@@ -86,8 +86,71 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("reyes: error: {e:#}");
-            ExitCode::from(1)
+            eprintln!("reyes: error: {}", describe(&e));
+            // A bad combination of arguments is a usage error, as clap's own are (README).
+            ExitCode::from(if e.downcast_ref::<UsageError>().is_some() { 2 } else { 1 })
         }
+    }
+}
+
+/// An argument the command line parser accepted but the command cannot use (exit code 2).
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+/// An error and its causes on one line, leaving out a cause whose text its parent already
+/// repeats (some libraries' messages include their source's, which `{:#}` would print twice).
+#[must_use]
+fn describe(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if text.is_empty() || line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    // A cause may also repeat the last part of its parent's text ("tcp connect error: tcp
+    // connect error: …"): drop a part equal to the one before it.
+    let mut parts: Vec<&str> = line.split(": ").collect();
+    parts.dedup();
+    parts.join(": ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::describe;
+
+    #[derive(Debug)]
+    struct Repeating(&'static str, Option<Box<Repeating>>);
+    impl std::fmt::Display for Repeating {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str(self.0)
+        }
+    }
+    impl std::error::Error for Repeating {
+        fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+            self.1.as_deref().map(|e| e as _)
+        }
+    }
+
+    #[test]
+    fn describe_prints_each_cause_once() {
+        let inner = Repeating("tcp connect error: Connection refused", None);
+        let middle = Repeating("tcp connect error", Some(Box::new(inner)));
+        let e = anyhow::Error::new(Repeating("transport error", Some(Box::new(middle)))).context("cannot connect");
+        assert_eq!(describe(&e), "cannot connect: transport error: tcp connect error: Connection refused");
+        let io = anyhow::Error::new(std::io::Error::other("No such file")).context("No such file");
+        assert_eq!(describe(&io), "No such file");
     }
 }

@@ -9,6 +9,7 @@ use reyes_core::render::local::{LocalOptions, Occupancy, render_frame};
 use reyes_core::render::{BucketId, RenderStats};
 use reyes_core::rib::Severity;
 use reyes_core::scene::{self, LoadOptions, Overrides};
+use crate::UsageError;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -30,14 +31,15 @@ pub enum Preset {
 pub struct RenderArgs {
     /// The RIB scene.
     pub scene: PathBuf,
-    /// Output file (overrides the first Display's name; the extension picks the format).
-    #[arg(short, long)]
+    /// Output file (overrides the first Display's name; the extension picks the format:
+    /// .png, .tif/.tiff or .exr).
+    #[arg(short, long, value_parser = image_path)]
     pub output: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Bucket edge in pixels (default: the scene's, or 16).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub bucket_size: Option<u32>,
     /// Crop window in pixels: x0,x1,y0,y1.
     #[arg(long, value_delimiter = ',')]
@@ -46,10 +48,10 @@ pub struct RenderArgs {
     #[arg(long, value_delimiter = ',')]
     pub bucket: Option<Vec<u32>>,
     /// PixelSamples override, e.g. `4` or `4,4`.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u32).range(1..=64))]
     pub pixel_samples: Option<Vec<u32>>,
-    /// ShadingRate override.
-    #[arg(long)]
+    /// ShadingRate override (a positive number of pixels per micropolygon).
+    #[arg(long, value_parser = positive_number)]
     pub shading_rate: Option<f32>,
     /// Quality preset.
     #[arg(long, value_enum)]
@@ -63,6 +65,25 @@ pub struct RenderArgs {
     /// Test-only: hand out ready buckets in a shuffled order drawn from this seed.
     #[arg(long, hide = true)]
     pub shuffle_buckets: Option<u64>,
+}
+
+/// An image file name whose extension names a format we write (what `-o` accepts).
+pub fn image_path(s: &str) -> Result<PathBuf, String> {
+    let path = PathBuf::from(s);
+    let extension = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    match extension.as_deref() {
+        Some("png" | "tif" | "tiff" | "exr") => Ok(path),
+        _ => Err("the extension picks the format: use .png, .tif, .tiff or .exr".to_string()),
+    }
+}
+
+/// A finite number above zero (a shading rate of 0 would dice without end).
+fn positive_number(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(_) => Err("must be a finite number above 0".to_string()),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 impl RenderArgs {
@@ -82,7 +103,7 @@ impl RenderArgs {
         }
         if let Some(ps) = &self.pixel_samples {
             if ps.is_empty() || ps.len() > 2 {
-                bail!("--pixel-samples takes one or two numbers, e.g. 4 or 4,4");
+                return Err(UsageError("--pixel-samples takes one or two numbers, e.g. 4 or 4,4".into()).into());
             }
             let x = ps[0];
             let y = *ps.get(1).unwrap_or(&x);
@@ -90,10 +111,10 @@ impl RenderArgs {
         }
         if let Some(c) = &self.crop {
             if c.len() != 4 {
-                bail!("--crop takes four numbers: x0,x1,y0,y1");
+                return Err(UsageError("--crop takes four numbers: x0,x1,y0,y1".into()).into());
             }
             if c[1] <= c[0] || c[3] <= c[2] {
-                bail!("--crop {},{},{},{}: need x0 < x1 and y0 < y1", c[0], c[1], c[2], c[3]);
+                return Err(UsageError(format!("--crop {},{},{},{}: need x0 < x1 and y0 < y1", c[0], c[1], c[2], c[3])).into());
             }
             o.crop_pixels = Some([c[0], c[1], c[2], c[3]]);
         }
@@ -115,13 +136,20 @@ pub fn print_diagnostics(diags: &[reyes_core::rib::Diagnostic], quiet: bool) {
 pub fn run(args: RenderArgs) -> Result<ExitCode> {
     let overrides = args.overrides()?;
     let t_parse = Instant::now();
-    let scene = scene::load(&args.scene, &LoadOptions { overrides, root: None }).with_context(|| format!("cannot render {}", args.scene.display()))?;
+    // The loader's errors name the file (and line and column) themselves.
+    let scene = scene::load(&args.scene, &LoadOptions { overrides, root: None }).context("cannot render")?;
     let parse_s = t_parse.elapsed().as_secs_f64();
     print_diagnostics(&scene.diagnostics, args.quiet);
+    // As the farm master does: a scene with errors is refused rather than rendered without the
+    // requests that failed (each was skipped, so the image would be wrong without saying so).
+    let errors = scene.diagnostics.iter().filter(|d| d.severity == Severity::Error).count();
+    if errors > 0 {
+        bail!("{}: {errors} error(s) above; nothing rendered (`reyes check` lists them too)", args.scene.display());
+    }
     let only_bucket = match args.bucket.as_deref() {
         None => None,
         Some([i, j]) => Some(BucketId::new(*i, *j)),
-        Some(_) => bail!("--bucket takes two numbers: column,row"),
+        Some(_) => return Err(UsageError("--bucket takes two numbers: column,row".into()).into()),
     };
     let interactive = std::io::stderr().is_terminal() && !args.quiet;
     let mut all_stats = Vec::new();
@@ -230,6 +258,8 @@ impl FrameReport {
             "buckets": self.buckets,
             "effects": self.effects,
             "primitives_read": s.prims_in,
+            // The same count under a name that says what it is (the old key stays for scripts).
+            "primitives_received_by_buckets": s.prims_in,
             "primitives_culled": s.prims_culled + self.culled_at_filing,
             "splits": s.splits,
             "eye_splits": s.eye_splits,
@@ -262,7 +292,7 @@ impl FrameReport {
         let s = &self.stats;
         let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
         format!(
-            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} read, {} culled, {} split, {} eye-splits ({} culled at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} culled at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
             self.frame,
             self.resolution.0,
             self.resolution.1,

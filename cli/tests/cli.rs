@@ -40,8 +40,14 @@ fn render_of_one_bucket_and_bad_flags() {
     let o = reyes().args(["render", "--bucket", "99,99"]).arg(repo("tests/scenes/opaque_small.rib")).output().expect("run");
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("outside"), "{}", String::from_utf8_lossy(&o.stderr));
+    // Flags the command cannot use are usage errors (2), as clap's own are.
     let o = reyes().args(["render", "--crop", "1,2,3"]).arg(repo("tests/scenes/opaque_small.rib")).output().expect("run");
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
+    for bad in [&["--shading-rate", "0"][..], &["--bucket-size", "0"], &["--pixel-samples", "0"], &["-o", "x.jpg"], &["-o", "noextension"]] {
+        let o = reyes().arg("render").args(bad).arg(repo("tests/scenes/opaque_small.rib")).current_dir(dir.path()).output().expect("run");
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert!(!dir.path().join("x.jpg").exists() && !dir.path().join("noextension").exists());
 }
 
 #[test]
@@ -59,6 +65,15 @@ fn check_exit_codes_are_0_1_and_2() {
     let _: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
     let usage = reyes().arg("check").output().expect("run");
     assert_eq!(usage.status.code(), Some(2));
+    // Well formed but unusable: only building the scene finds it, and check reports it as
+    // render refuses it.
+    let unusable = dir.path().join("sr0.rib");
+    std::fs::write(&unusable, "Format 16 16 1\nShadingRate 0\nWorldBegin\nSphere 1 -1 1 360\nWorldEnd\n").expect("write");
+    let o = reyes().arg("check").arg(&unusable).output().expect("run");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("sr0.rib:2:1: error: ShadingRate 0"), "{}", String::from_utf8_lossy(&o.stdout));
+    let o = reyes().args(["render", "--quiet"]).arg(&unusable).current_dir(dir.path()).output().expect("run");
+    assert_eq!(o.status.code(), Some(1));
 }
 
 #[test]
@@ -70,6 +85,16 @@ fn a_broken_rib_is_reported_with_its_location_and_nothing_is_written() {
     let o = reyes().args(["render", "--quiet", "-o"]).arg(&out).arg(&bad).output().expect("run");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("broken.rib:3:"), "{err}");
+    assert_eq!(o.status.code(), Some(1), "a scene with errors is refused, as the farm refuses it");
+    assert!(!out.exists(), "nothing is written for a scene with errors");
+    // An error that ends the file early (here an unterminated string) is the one reported, not
+    // the missing world block it leaves behind.
+    std::fs::write(&bad, "Format 16 16 1\nWorldBegin\nSurface \"plastic\" \"Ka\" \"oops\nSphere 1 -1 1 360\nWorldEnd\n").expect("write");
+    let o = reyes().args(["render", "--quiet", "-o"]).arg(&out).arg(&bad).output().expect("run");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("broken.rib:3:") && err.contains("unterminated string"), "{err}");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(!out.exists());
 }
 
 /// `reyes farm-sim` measures every bucket and simulates the readiness rule: one worker is fully

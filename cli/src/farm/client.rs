@@ -181,12 +181,22 @@ pub async fn fetch(c: &mut Client, id: &str, name: Option<&str>, file: Option<&P
     Ok(written)
 }
 
+/// A job's buckets for the listings: done/total of the frame being rendered while it runs, and
+/// afterwards the buckets rendered in all its frames (there is no current frame then).
+fn bucket_progress(j: &pb::JobInfo) -> String {
+    if j.state == pb::JobState::Running as i32 {
+        return format!("{}/{}", j.buckets_done, j.buckets_total);
+    }
+    let rendered: u64 = j.stats.as_ref().map_or(0, |s| s.buckets_per_worker.iter().map(|w| w.buckets).sum());
+    if rendered == 0 { "-".to_string() } else { rendered.to_string() }
+}
+
 /// One line per job.
 pub async fn print_jobs(c: &mut Client, out: &mut impl Write) -> Result<()> {
     let jobs = c.list_jobs(unary(pb::ListJobsRequest {})).await.map_err(status_error)?.into_inner().jobs;
     writeln!(out, "{:<10} {:<10} {:>4} {:>7} {:>11}  NAME", "ID", "STATE", "PRIO", "FRAMES", "BUCKETS")?;
     for j in jobs {
-        writeln!(out, "{:<10} {:<10} {:>4} {:>7} {:>11}  {}", j.id, state_name(j.state), j.priority, format!("{}/{}", j.frames_done, j.frames), format!("{}/{}", j.buckets_done, j.buckets_total), j.name)?;
+        writeln!(out, "{:<10} {:<10} {:>4} {:>7} {:>11}  {}", j.id, state_name(j.state), j.priority, format!("{}/{}", j.frames_done, j.frames), bucket_progress(&j), j.name)?;
     }
     Ok(())
 }
@@ -194,7 +204,8 @@ pub async fn print_jobs(c: &mut Client, out: &mut impl Write) -> Result<()> {
 /// A job in detail, with its statistics.
 pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
     writeln!(out, "job {}  {}  ({})", info.id, state_name(info.state), info.name)?;
-    writeln!(out, "  priority {}  frames {}/{}  buckets {}/{} (current frame)", info.priority, info.frames_done, info.frames, info.buckets_done, info.buckets_total)?;
+    let buckets = if info.state == pb::JobState::Running as i32 { format!("{} (current frame)", bucket_progress(info)) } else { format!("{} (all frames)", bucket_progress(info)) };
+    writeln!(out, "  priority {}  frames {}/{}  buckets {buckets}", info.priority, info.frames_done, info.frames)?;
     if !info.error.is_empty() {
         writeln!(out, "  error: {}", info.error)?;
     }

@@ -58,12 +58,19 @@ pub async fn run(a: ClusterArgs, log_json: bool) -> Result<ExitCode> {
         .arg(&data_dir)
         .env("REYES_TOKEN", &token)
         .kill_on_drop(true);
+    if a.quiet {
+        // Quiet: the master and workers say only what went wrong.
+        master.env("REYES_LOG", "warn");
+    }
     let mut procs = Procs(vec![master.spawn().context("starting the master")?]);
     let addr = wait_for_addr(&addr_file, &mut procs.0[0]).await?;
     let url = format!("http://{addr}");
     for k in 0..a.workers.max(1) {
         let mut w = Command::new(&exe);
         w.args(["--log-format", log, "worker", "--master", &url, "--threads", &a.threads.max(1).to_string(), "--name", &format!("cluster-{k}")]).env("REYES_TOKEN", &token).kill_on_drop(true);
+        if a.quiet {
+            w.env("REYES_LOG", "warn");
+        }
         procs.0.push(w.spawn().context("starting a worker")?);
     }
 
@@ -79,11 +86,10 @@ pub async fn run(a: ClusterArgs, log_json: bool) -> Result<ExitCode> {
         let files = client::fetch(&mut c, &job.id, None, a.output.as_deref(), Path::new(".")).await?;
         let st = info.stats.clone().unwrap_or_default();
         eprintln!(
-            "{} done in {:.2} s with {} workers: {} files ({}), master cpu {} ms, junk {} bytes",
+            "{} done in {:.2} s with {} workers: wrote {}, master cpu {} ms, junk {} bytes",
             job.id,
             st.wall_ms as f64 / 1000.0,
             a.workers,
-            files.len(),
             files.iter().map(|f: &PathBuf| f.display().to_string()).collect::<Vec<_>>().join(", "),
             st.master_cpu_ms,
             st.junk_bytes

@@ -70,7 +70,8 @@ impl CheckReport {
             self.count(Severity::Error),
             self.count(Severity::Warning)
         );
-        let _ = writeln!(s, "frames: {}  worlds: {}  lights: {}", m.frames, m.worlds, m.lights);
+        // A world outside any FrameBegin is a frame too: report what renders.
+        let _ = writeln!(s, "frames: {}  worlds: {}  lights: {}", m.frames.max(m.worlds), m.worlds, m.lights);
         let prims: Vec<String> = m.primitives.iter().map(|(k, v)| format!("{k} {v}")).collect();
         let _ = writeln!(s, "primitives: {}", if prims.is_empty() { "none".into() } else { prims.join(", ") });
         let shaders: Vec<&str> = m.shaders.iter().map(String::as_str).collect();

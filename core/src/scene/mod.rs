@@ -71,6 +71,15 @@ pub enum SceneError {
     /// The scene contains no frame with a WorldBegin/WorldEnd.
     #[error("{0}: no WorldBegin/WorldEnd block: nothing to render")]
     Empty(String),
+    /// No frame survived the scene's errors (an unterminated string, say, ends the file early):
+    /// the first of them, which is what to fix.
+    #[error("{first} ({count} error(s) in all; no frame left to render)")]
+    NoFrameAfterErrors {
+        /// The first error, located (`file:line:col: error: …`).
+        first: String,
+        /// How many errors the scene has.
+        count: usize,
+    },
 }
 
 /// Parses a scene file into frames. Per-request problems become diagnostics and the bad request
@@ -101,6 +110,10 @@ pub fn load_bytes(name: &str, bytes: &[u8], opts: &LoadOptions) -> Result<Scene,
 
 fn finish(b: builder::SceneBuilder, name: &str) -> Result<Scene, SceneError> {
     if b.frames.is_empty() {
+        let mut errors = b.diagnostics.iter().filter(|d| d.severity == crate::rib::Severity::Error);
+        if let Some(first) = errors.next() {
+            return Err(SceneError::NoFrameAfterErrors { first: first.to_string(), count: 1 + errors.count() });
+        }
         return Err(SceneError::Empty(name.to_string()));
     }
     Ok(Scene { frames: b.frames, diagnostics: b.diagnostics })
