@@ -315,7 +315,12 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
         FarmCommand::Cancel(a) => {
             let mut c = client::connect(&a.conn.address()).await?;
             let info = client::cancel(&mut c, &a.id).await?;
-            writeln!(stdout, "{} {}", info.id, client::state_name(info.state))?;
+            if info.state == reyes_proto::v1::JobState::Cancelled as i32 {
+                writeln!(stdout, "{} cancelled", info.id)?;
+            } else {
+                // Finished or failed before the request: nothing was stopped.
+                writeln!(stdout, "{} already {}: nothing to cancel", info.id, client::state_name(info.state))?;
+            }
             Ok(ExitCode::SUCCESS)
         }
         FarmCommand::Fetch(a) => {
@@ -343,7 +348,7 @@ async fn finish_wait(c: &mut client::Client, info: &reyes_proto::v1::JobInfo, ou
     }
     let files = client::fetch(c, &info.id, None, output, std::path::Path::new(".")).await?;
     for f in files {
-        tracing::info!(file = %f.display(), "written");
+        eprintln!("wrote {}", f.display());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -3,7 +3,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use reyes_core::render::frame::Keep;
 use reyes_core::render::local::{LocalOptions, Occupancy, render_frame};
 use reyes_core::render::{BucketId, RenderStats};
@@ -163,7 +163,7 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
         }
         let bar = if interactive {
             let pb = ProgressBar::new(u64::from(nx * ny));
-            pb.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} buckets {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+            pb.set_style(crate::bucket_bar_style("{msg} [{bar:40}] {pos}/{len} buckets {rate} eta {eta}"));
             pb.set_message(format!("frame {}", setup.frame));
             Some(pb)
         } else {

@@ -67,6 +67,9 @@ pub fn normalise_url(url: &str) -> String {
 /// The endpoint for `addr` with keepalive and a connect timeout.
 pub fn endpoint(addr: &MasterAddress) -> Result<Endpoint, ConnectError> {
     let url = normalise_url(&addr.url);
+    if !(url.starts_with("http://") || url.starts_with("https://")) {
+        return Err(ConnectError::BadUrl(url, "a master is reached over http:// or https://".to_string()));
+    }
     let mut ep = Endpoint::from_shared(url.clone())
         .map_err(|e| ConnectError::BadUrl(url.clone(), e.to_string()))?
         .connect_timeout(Duration::from_secs(5))

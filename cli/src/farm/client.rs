@@ -120,7 +120,7 @@ pub async fn wait(c: &mut Client, id: &str, bar: bool) -> Result<pb::JobInfo> {
     let mut events = c.watch_job(pb::WatchJobRequest { id: id.into(), with_pixels: false }).await.map_err(status_error)?.into_inner();
     let pb_bar = if bar { indicatif::ProgressBar::new(0) } else { indicatif::ProgressBar::hidden() };
     pb_bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} buckets  {per_sec}  eta {eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "),
+        crate::bucket_bar_style("{spinner} {msg} [{bar:40}] {pos}/{len} buckets  {rate}  eta {eta}").progress_chars("=> "),
     );
     let mut last = None;
     while let Some(ev) = events.message().await.map_err(status_error)? {

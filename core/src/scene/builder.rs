@@ -474,6 +474,9 @@ impl SceneBuilder {
         ];
         if let Some(c) = ov.crop_pixels {
             crop = [c[0].min(o.xres), c[1].min(o.xres), c[2].min(o.yres), c[3].min(o.yres)];
+            if crop != c {
+                self.warn(loc, "bad-option", format!("crop window {},{},{},{} reaches past the {}x{} image; rendering {},{},{},{}", c[0], c[1], c[2], c[3], o.xres, o.yres, crop[0], crop[1], crop[2], crop[3]));
+            }
         }
         if crop[1] <= crop[0] || crop[3] <= crop[2] {
             self.error(loc, "bad-option", "crop window is empty; rendering the whole image");
