@@ -179,9 +179,10 @@ def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_t
 
 
 def efficiency(rs, r):
-    """T1 / (N · TN), with T1 from the same round as `r` (the machine's speed drifts between rounds)."""
-    t1 = next(q["job_wall_s"] for q in rs if q["n"] == 1 and q.get("round", 0) == r.get("round", 0))
-    return t1 / (r["n"] * r["job_wall_s"])
+    """T1 / (N · TN), with T1 from the same round as `r` (the machine's speed drifts between rounds);
+    None when that round has no N = 1 run (`--workers 8` alone measures quota used only)."""
+    t1 = next((q["job_wall_s"] for q in rs if q["n"] == 1 and q.get("round", 0) == r.get("round", 0)), None)
+    return None if t1 is None else t1 / (r["n"] * r["job_wall_s"])
 
 
 def svg_plot(results, path):
@@ -200,7 +201,7 @@ def svg_plot(results, path):
     out.append(f'<text x="{(W+L)/2}" y="{H-12}" text-anchor="middle">workers N</text>')
     out.append(f'<text x="16" y="{(H-B)/2}" transform="rotate(-90 16 {(H-B)/2})" text-anchor="middle">efficiency T1/(N·TN)</text>')
     for i, (name, rs) in enumerate(results.items()):
-        pts = [(x(r["n"]), y(efficiency(rs, r))) for r in sorted(rs, key=lambda r: (r["n"], r.get("round", 0)))]
+        pts = [(x(r["n"]), y(e)) for r in sorted(rs, key=lambda r: (r["n"], r.get("round", 0))) if (e := efficiency(rs, r)) is not None]
         c = colours[i % len(colours)]
         out.append('<polyline fill="none" stroke="%s" stroke-width="2" points="%s"/>' % (c, " ".join(f"{a:.1f},{b:.1f}" for a, b in pts)))
         for a, b in pts:
@@ -217,7 +218,8 @@ def markdown(results, args):
         for r in sorted(rs, key=lambda r: (r["n"], r.get("round", 0))):
             eff = efficiency(rs, r)
             used = r["workers_cpu_s"] / (r["n"] * args.share * r["job_wall_s"])
-            lines.append(f"| {name} | {r['n']} | {r['job_wall_s']:.2f} | {eff:.3f} | {r['workers_cpu_s']:.2f} | {used:.3f} | {100*r['master_cpu_share']:.2f}% | {r['junk_bytes']} | {r['prims_bytes']} | {r['reissued']} | {r['worker_peak_rss_mib']} |")
+            eff = "-" if eff is None else f"{eff:.3f}"
+            lines.append(f"| {name} | {r['n']} | {r['job_wall_s']:.2f} | {eff} | {r['workers_cpu_s']:.2f} | {used:.3f} | {100*r['master_cpu_share']:.2f}% | {r['junk_bytes']} | {r['prims_bytes']} | {r['reissued']} | {r['worker_peak_rss_mib']} |")
     return "\n".join(lines)
 
 
