@@ -57,10 +57,10 @@ fn aqsis_times(scenes: &Path) -> HashMap<String, f64> {
     for line in text.lines() {
         let cols: Vec<&str> = line.split('|').map(str::trim).collect();
         // | case | scene | resolution | samples | shading rate | bucket | wall s | ...
-        if cols.len() > 7 {
-            if let Ok(t) = cols[7].parse::<f64>() {
-                m.insert(cols[1].to_string(), t);
-            }
+        if cols.len() > 7
+            && let Ok(t) = cols[7].parse::<f64>()
+        {
+            m.insert(cols[1].to_string(), t);
         }
     }
     m

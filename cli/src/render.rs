@@ -156,10 +156,10 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
     for frame in scene.frames {
         let setup = frame.setup;
         let (nx, ny) = setup.bucket_counts();
-        if let Some(b) = only_bucket {
-            if b.i >= nx || b.j >= ny {
-                bail!("--bucket {},{} is outside the {}x{} buckets of frame {}", b.i, b.j, nx, ny, setup.frame);
-            }
+        if let Some(b) = only_bucket
+            && (b.i >= nx || b.j >= ny)
+        {
+            bail!("--bucket {},{} is outside the {}x{} buckets of frame {}", b.i, b.j, nx, ny, setup.frame);
         }
         let bar = if interactive {
             let pb = ProgressBar::new(u64::from(nx * ny));
@@ -176,11 +176,11 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
             } else if !args.quiet {
                 // Plain lines, every 10 %, when not on a terminal.
                 let tenth = done * 10 / total.max(1);
-                if let Ok(mut l) = last_line.lock() {
-                    if tenth > *l {
-                        *l = tenth;
-                        eprintln!("frame {}: {}% ({done}/{total} buckets)", setup.frame, tenth * 10);
-                    }
+                if let Ok(mut l) = last_line.lock()
+                    && tenth > *l
+                {
+                    *l = tenth;
+                    eprintln!("frame {}: {}% ({done}/{total} buckets)", setup.frame, tenth * 10);
                 }
             }
         };

@@ -250,7 +250,7 @@ pub fn dither_noise(x: u32, y: u32, channel: u32) -> f32 {
 #[inline]
 pub fn round_to_integer(x: f32) -> f32 {
     // From 2^23 up every f32 is an integer already; NaN and infinities pass through too.
-    if !(x.abs() < 8_388_608.0) {
+    if x.is_nan() || x.abs() >= 8_388_608.0 {
         return x;
     }
     // Truncation is exact below 2^23, and so is the fraction left over.
