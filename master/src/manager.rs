@@ -117,6 +117,12 @@ struct ActiveFrame {
     early_per_slot: u32,
 }
 
+/// A root span for a job's own events: they are told in the job's name, not in the span of the
+/// worker (or client) whose message happened to cause them.
+fn job_span(job: &str) -> tracing::Span {
+    tracing::info_span!(parent: None, "job", id = %job)
+}
+
 /// Most started-early buckets per worker thread slot, whatever the memory budget.
 const MAX_EARLY_PER_SLOT: u32 = 8;
 
@@ -235,7 +241,7 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
         return Err(MasterError::Codec(e));
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&setup).map_err(|e| MasterError::Codec(e.to_string()))?);
-    tracing::info!(job = %task.job, frame = task.frame, buckets = nx * ny, culled, "frame filed");
+    job_span(&task.job).in_scope(|| tracing::info!(job = %task.job, frame = task.frame, buckets = nx * ny, culled, "frame filed"));
     Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, sched, scene: Some(scene), cpu_start_ms: task.cpu_start_ms })
 }
 
@@ -333,7 +339,7 @@ impl Manager {
             if rec.state == StoredState::Running {
                 rec.state = StoredState::Queued;
                 store.put(&rec)?;
-                tracing::info!(job = %rec.id, frame = rec.frames_done, "job was running at shutdown; its frame restarts");
+                job_span(&rec.id).in_scope(|| tracing::info!(job = %rec.id, frame = rec.frames_done, "job was running at shutdown; its frame restarts"));
             }
             jobs.insert(rec.id.clone(), JobEntry { rec, scene: None });
         }
@@ -427,7 +433,7 @@ impl Manager {
     pub fn add_job(&mut self, rec: JobRecord, scene: Option<Scene>) -> Result<(), MasterError> {
         self.store.put(&rec)?;
         let id = rec.id.clone();
-        tracing::info!(job = %id, name = %rec.name, priority = rec.priority, frames = rec.frames, "job queued");
+        job_span(&id).in_scope(|| tracing::info!(job = %id, name = %rec.name, priority = rec.priority, frames = rec.frames, "job queued"));
         self.jobs.insert(id.clone(), JobEntry { rec, scene });
         self.emit_state(&id);
         self.driver.notify_one();
@@ -530,7 +536,7 @@ impl Manager {
             if self.finished.as_ref().is_some_and(|f| f.job == id) {
                 self.finished = None;
             }
-            tracing::info!(job = id, "job cancelled");
+            job_span(&id).in_scope(|| tracing::info!(job = id, "job cancelled"));
             self.persist(id);
             self.emit_state(id);
             self.driver.notify_one();
@@ -620,7 +626,7 @@ impl Manager {
         self.next_task += 1;
         self.task_jobs.insert(task, p.job.clone());
         let assembly = FrameAssembly::new(&p.setup, Keep::Displays);
-        tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, "frame active");
+        job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, "frame active"));
         let early_per_slot = if self.cfg.early_start_mib > 0 { early_per_slot(&p.setup, self.cfg.early_start_mib) } else { 0 };
         self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot });
         self.emit_state(&p.job);
@@ -670,7 +676,7 @@ impl Manager {
             e.rec.state = StoredState::Done;
             e.rec.ended_ms = unix_ms();
             e.scene = None;
-            tracing::info!(job, outputs = ?e.rec.outputs, "job done");
+            job_span(&job).in_scope(|| tracing::info!(job, outputs = ?e.rec.outputs, "job done"));
         }
         self.persist(job);
         self.emit_state(job);
@@ -1013,7 +1019,7 @@ impl Manager {
         if finished && let Some(a) = self.active.take() {
             // CPU time is counted in frame_written, once the images are written.
             self.fold_sched_stats(&a.job, &a.sched, None);
-            tracing::info!(job = %a.job, frame = a.frame, "frame complete");
+            job_span(&a.job).in_scope(|| tracing::info!(job = %a.job, frame = a.frame, "frame complete"));
             self.finished = Some(FinishedFrame { job: a.job, frame: a.frame, setup: a.setup, assembly: a.assembly, cpu_start_ms: a.cpu_start_ms });
             self.driver.notify_one();
         } else {
