@@ -140,11 +140,19 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
     let scene = scene::load(&args.scene, &LoadOptions { overrides, root: None }).context("cannot render")?;
     let parse_s = t_parse.elapsed().as_secs_f64();
     print_diagnostics(&scene.diagnostics, args.quiet);
-    // As the farm master does: a scene with errors is refused rather than rendered without the
-    // requests that failed (each was skipped, so the image would be wrong without saying so).
+    // A syntax error means the file itself is malformed: where one request ends and the next
+    // begins was guessed, and what follows may be misread (an unclosed `[` swallows the rest of
+    // the file). Such a scene is refused. Any other error is a well-formed request that cannot
+    // be used; RISpec's default error handler (RiErrorPrint) prints it, skips the request and
+    // goes on, and so does this command (`ErrorHandler "abort"` in the scene stops at the first
+    // error instead). The farm refuses both at submission, before a farm's time is spent.
     let errors = scene.diagnostics.iter().filter(|d| d.severity == Severity::Error).count();
-    if errors > 0 {
-        bail!("{}: {errors} error(s) above; nothing rendered (`reyes check` lists them too)", args.scene.display());
+    let syntax_errors = scene.diagnostics.iter().filter(|d| d.severity == Severity::Error && d.code == "syntax").count();
+    if syntax_errors > 0 {
+        bail!("{}: {syntax_errors} syntax error(s) above; nothing rendered", args.scene.display());
+    }
+    if errors > 0 && !args.quiet {
+        eprintln!("{}: {errors} error(s) above: those requests are skipped and the rest is rendered", args.scene.display());
     }
     let only_bucket = match args.bucket.as_deref() {
         None => None,

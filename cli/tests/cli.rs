@@ -72,8 +72,18 @@ fn check_exit_codes_are_0_1_and_2() {
     let o = reyes().arg("check").arg(&unusable).output().expect("run");
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stdout).contains("sr0.rib:2:1: error: ShadingRate 0"), "{}", String::from_utf8_lossy(&o.stdout));
-    let o = reyes().args(["render", "--quiet"]).arg(&unusable).current_dir(dir.path()).output().expect("run");
-    assert_eq!(o.status.code(), Some(1));
+    // Render follows RISpec's default error handler: the unusable request is skipped, with its
+    // error, and the frame renders; `ErrorHandler "abort"` stops it instead.
+    let out = dir.path().join("sr0.png");
+    let o = reyes().args(["render", "-o"]).arg(&out).arg(&unusable).output().expect("run");
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("sr0.rib:2:1: error: ShadingRate 0"));
+    assert!(out.is_file());
+    std::fs::write(&unusable, "ErrorHandler \"abort\"\nFormat 16 16 1\nShadingRate 0\nWorldBegin\nSphere 1 -1 1 360\nWorldEnd\n").expect("write");
+    std::fs::remove_file(&out).expect("remove");
+    let o = reyes().args(["render", "-o"]).arg(&out).arg(&unusable).output().expect("run");
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!out.exists());
 }
 
 #[test]
@@ -85,8 +95,8 @@ fn a_broken_rib_is_reported_with_its_location_and_nothing_is_written() {
     let o = reyes().args(["render", "--quiet", "-o"]).arg(&out).arg(&bad).output().expect("run");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("broken.rib:3:"), "{err}");
-    assert_eq!(o.status.code(), Some(1), "a scene with errors is refused, as the farm refuses it");
-    assert!(!out.exists(), "nothing is written for a scene with errors");
+    assert_eq!(o.status.code(), Some(1), "a malformed scene (a syntax error) is refused");
+    assert!(!out.exists(), "nothing is written for a malformed scene");
     // An error that ends the file early (here an unterminated string) is the one reported, not
     // the missing world block it leaves behind.
     std::fs::write(&bad, "Format 16 16 1\nWorldBegin\nSurface \"plastic\" \"Ka\" \"oops\nSphere 1 -1 1 360\nWorldEnd\n").expect("write");

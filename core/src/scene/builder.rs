@@ -121,6 +121,9 @@ enum Block {
 /// Receives RI calls and builds frames.
 pub struct SceneBuilder {
     overrides: Overrides,
+    /// `ErrorHandler "abort"` is in effect: the first error the builder itself finds (a
+    /// well-formed request it cannot use) ends the scene, as the parser's own errors do.
+    abort_on_error: bool,
     options: Options,
     frame_options: Vec<Options>,
     attr: AttrState,
@@ -169,6 +172,7 @@ impl SceneBuilder {
     pub fn new(overrides: Overrides) -> Self {
         SceneBuilder {
             overrides,
+            abort_on_error: false,
             options: Options::default(),
             frame_options: Vec::new(),
             attr: AttrState::default(),
@@ -1045,7 +1049,16 @@ fn skew_matrix(angle: f32, d1: Vec3, d2: Vec3) -> Option<Mat4> {
 
 impl RiTarget for SceneBuilder {
     fn request(&mut self, req: Request, loc: &SourceLoc) -> Result<(), TargetAbort> {
+        if let Request::ErrorHandler(h) = &req {
+            self.abort_on_error = h == "abort";
+        }
+        let before = self.diagnostics.len();
         self.handle(req, loc);
+        if self.abort_on_error
+            && let Some(e) = self.diagnostics[before..].iter().find(|d| d.severity == Severity::Error)
+        {
+            return Err(TargetAbort { loc: e.loc.clone(), message: format!("ErrorHandler \"abort\": {}", e.message) });
+        }
         Ok(())
     }
     fn diagnostic(&mut self, d: Diagnostic) {
