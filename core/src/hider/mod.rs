@@ -351,6 +351,10 @@ impl BucketHider {
             None => v / s,
         };
         let (strata_w, region_w) = (self.strata_w, self.region_w);
+        if strata_w == 0 {
+            // An empty region (chunks of zero would panic): only the padding.
+            return;
+        }
         let rows = self.xs.chunks_exact_mut(strata_w).zip(self.ys.chunks_exact_mut(strata_w)).take(self.strata_h);
         for (row, (row_x, row_y)) in rows.enumerate() {
             let (pixel_row, j) = (row / sy, row % sy);
