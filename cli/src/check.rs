@@ -19,8 +19,8 @@ pub struct CheckArgs {
 }
 
 /// Adds the errors only building the scene finds (a request well formed but unusable, such as
-/// `ShadingRate 0`), so that `check` refuses what `render` and the farm refuse. Errors already
-/// reported at the same place are not repeated.
+/// `ShadingRate 0`), so that `check` reports what the farm refuses and `render` skips with an
+/// error. Errors already reported at the same place are not repeated.
 fn add_scene_errors(report: &mut reyes_core::rib::check::CheckReport, scenes: &[std::path::PathBuf]) {
     for path in scenes {
         // A file without a world block (an archive) has nothing to build; its parse errors are

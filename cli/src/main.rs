@@ -86,7 +86,8 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("reyes: error: {}", describe(&e));
+            // Each cause once (the worker's connection errors are joined the same way).
+            eprintln!("reyes: error: {}", reyes_worker::connect::error_chain(e.as_ref()));
             // A bad combination of arguments is a usage error, as clap's own are (README).
             ExitCode::from(if e.downcast_ref::<UsageError>().is_some() { 2 } else { 1 })
         }
@@ -115,31 +116,14 @@ impl std::fmt::Display for UsageError {
 
 impl std::error::Error for UsageError {}
 
-/// An error and its causes on one line, leaving out a cause whose text its parent already
-/// repeats (some libraries' messages include their source's, which `{:#}` would print twice).
-#[must_use]
-fn describe(e: &anyhow::Error) -> String {
-    let mut line = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if text.is_empty() || line.contains(&text) {
-            continue;
-        }
-        if !line.is_empty() {
-            line.push_str(": ");
-        }
-        line.push_str(&text);
-    }
-    // A cause may also repeat the last part of its parent's text ("tcp connect error: tcp
-    // connect error: …"): drop a part equal to the one before it.
-    let mut parts: Vec<&str> = line.split(": ").collect();
-    parts.dedup();
-    parts.join(": ")
-}
-
 #[cfg(test)]
 mod tests {
-    use super::describe;
+    use reyes_worker::connect::error_chain;
+
+    /// What `main` prints for an error.
+    fn describe(e: &anyhow::Error) -> String {
+        error_chain(e.as_ref())
+    }
 
     #[derive(Debug)]
     struct Repeating(&'static str, Option<Box<Repeating>>);

@@ -147,7 +147,7 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
     // goes on, and so does this command (`ErrorHandler "abort"` in the scene stops at the first
     // error instead). The farm refuses both at submission, before a farm's time is spent.
     let errors = scene.diagnostics.iter().filter(|d| d.severity == Severity::Error).count();
-    let syntax_errors = scene.diagnostics.iter().filter(|d| d.severity == Severity::Error && d.code == "syntax").count();
+    let syntax_errors = scene.diagnostics.iter().filter(|d| d.is_syntax_error()).count();
     if syntax_errors > 0 {
         bail!("{}: {syntax_errors} syntax error(s) above; nothing rendered", args.scene.display());
     }

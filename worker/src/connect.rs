@@ -94,14 +94,24 @@ pub async fn connect(addr: &MasterAddress) -> Result<Channel, ConnectError> {
     ep.connect().await.map_err(|e| ConnectError::Connect(addr.url.clone(), error_chain(&e)))
 }
 
-/// An error and its sources, joined (transport errors hide the useful part in a source).
+/// An error and its sources on one line (transport errors hide the useful part in a source),
+/// each said once: a source whose text is already in the line is left out, and so is a part
+/// equal to the one before it (some libraries' messages repeat their source's, as hyper's
+/// "tcp connect error: tcp connect error: …").
 pub fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
+    let mut line = String::new();
+    let mut cur = Some(e);
     while let Some(c) = cur {
-        s.push_str(": ");
-        s.push_str(&c.to_string());
+        let text = c.to_string();
+        if !text.is_empty() && !line.contains(&text) {
+            if !line.is_empty() {
+                line.push_str(": ");
+            }
+            line.push_str(&text);
+        }
         cur = c.source();
     }
-    s
+    let mut parts: Vec<&str> = line.split(": ").collect();
+    parts.dedup();
+    parts.join(": ")
 }

@@ -50,6 +50,18 @@ pub struct Diagnostic {
     pub code: &'static str,
 }
 
+/// The code of the parser's diagnostics for malformed input: a request it could not read, so
+/// that where it ends and the next begins had to be guessed.
+pub const SYNTAX_CODE: &str = "syntax";
+
+impl Diagnostic {
+    /// The input itself is malformed here ([`SYNTAX_CODE`]), not merely a request that cannot
+    /// be used: what follows it may have been misread.
+    pub fn is_syntax_error(&self) -> bool {
+        self.severity == Severity::Error && self.code == SYNTAX_CODE
+    }
+}
+
 impl std::fmt::Display for Diagnostic {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let sev = match self.severity {

@@ -12,7 +12,7 @@ use super::decl::DeclTable;
 use super::lexer::{LexError, LexErrorKind, Lexer, Token, maybe_gunzip};
 use super::limits::{ParseOptions, absolute, is_within, normalize};
 use super::request::*;
-use super::{Diagnostic, RiTarget, Severity, TargetAbort};
+use super::{Diagnostic, RiTarget, SYNTAX_CODE, Severity, TargetAbort};
 use std::collections::HashMap;
 use std::io::BufReader;
 use std::path::{Path, PathBuf};
@@ -113,7 +113,7 @@ impl Source<'_> {
     fn expected<T>(&mut self, what: &str) -> R<T> {
         let t = self.lx.peek()?;
         let found = describe(t, &self.lx.text);
-        self.bad("syntax", format!("expected {what}, found {found}"))
+        self.bad(SYNTAX_CODE, format!("expected {what}, found {found}"))
     }
 
     fn num(&mut self, what: &str) -> R<f64> {
@@ -129,7 +129,7 @@ impl Source<'_> {
                 self.lx.scan_floats(&mut v)?;
                 match v.as_slice() {
                     [x] => Ok(f64::from(*x)),
-                    _ => self.bad("syntax", format!("expected one number for {what}, found an array of {}", v.len())),
+                    _ => self.bad(SYNTAX_CODE, format!("expected one number for {what}, found an array of {}", v.len())),
                 }
             }
             _ => self.expected(&format!("a number ({what})")),
@@ -143,7 +143,7 @@ impl Source<'_> {
     fn int(&mut self, what: &str) -> R<i32> {
         let v = self.num(what)?;
         if v.fract() != 0.0 || v < f64::from(i32::MIN) || v > f64::from(i32::MAX) {
-            return self.bad("syntax", format!("expected an integer for {what}, found {v}"));
+            return self.bad(SYNTAX_CODE, format!("expected an integer for {what}, found {v}"));
         }
         Ok(v as i32)
     }
@@ -160,7 +160,7 @@ impl Source<'_> {
                 self.lx.scan_strings(&mut v)?;
                 match v.pop() {
                     Some(s) if v.is_empty() => Ok(s),
-                    _ => self.bad("syntax", format!("expected one string for {what}")),
+                    _ => self.bad(SYNTAX_CODE, format!("expected one string for {what}")),
                 }
             }
             _ => self.expected(&format!("a string ({what})")),
@@ -187,14 +187,14 @@ impl Source<'_> {
                         tmp.extend_from_slice(&self.lx.floats);
                     }
                     if n + tmp.len() > N {
-                        return self.bad("syntax", format!("expected {N} numbers for {what}, found {}", n + tmp.len()));
+                        return self.bad(SYNTAX_CODE, format!("expected {N} numbers for {what}, found {}", n + tmp.len()));
                     }
                     out[n..n + tmp.len()].copy_from_slice(&tmp);
                     n += tmp.len();
                 }
                 _ => {
                     let found = describe(self.lx.peek()?, &self.lx.text);
-                    return self.bad("syntax", format!("expected {N} numbers for {what}, found {n} then {found}"));
+                    return self.bad(SYNTAX_CODE, format!("expected {N} numbers for {what}, found {n} then {found}"));
                 }
             }
         }
@@ -524,7 +524,7 @@ impl<'o, 't> Parser<'o, 't> {
                 Err(e) if e.is_fatal() => return Err(self.fatal_lex(src, e)),
                 Err(e) => {
                     self.flush_comments(src);
-                    self.error(src.loc(e.line, e.col), "syntax", e.kind.to_string());
+                    self.error(src.loc(e.line, e.col), SYNTAX_CODE, e.kind.to_string());
                     self.check_abort()?;
                     continue;
                 }
@@ -556,7 +556,7 @@ impl<'o, 't> Parser<'o, 't> {
                         }
                         Err(Fail::Lex(e)) => {
                             self.flush_pending();
-                            self.error(src.loc(e.line, e.col), "syntax", format!("{name}: {}", e.kind));
+                            self.error(src.loc(e.line, e.col), SYNTAX_CODE, format!("{name}: {}", e.kind));
                             self.resync(src)?;
                         }
                         Err(Fail::Bad { line, col, code, msg }) => {
@@ -568,7 +568,7 @@ impl<'o, 't> Parser<'o, 't> {
                 }
                 other => {
                     let found = describe(other, &src.lx.text);
-                    self.error(loc, "syntax", format!("expected a request name, found {found}"));
+                    self.error(loc, SYNTAX_CODE, format!("expected a request name, found {found}"));
                     src.lx.bump();
                     self.resync(src)?;
                 }
@@ -640,7 +640,7 @@ impl<'o, 't> Parser<'o, 't> {
                             src.lx.scan_floats(&mut v)?;
                             Ok(ParamValue::Float(v))
                         } else {
-                            src.bad("syntax", format!("bad value for parameter \"{name}\""))
+                            src.bad(SYNTAX_CODE, format!("bad value for parameter \"{name}\""))
                         }
                     }
                 }
@@ -1026,7 +1026,7 @@ impl<'o, 't> Parser<'o, 't> {
             if e.is_fatal() {
                 return Err(Fail::Lex(e));
             }
-            self.pending.push(Diagnostic { severity: Severity::Error, loc: s.loc(e.line, e.col), message: e.kind.to_string(), code: "syntax" });
+            self.pending.push(Diagnostic { severity: Severity::Error, loc: s.loc(e.line, e.col), message: e.kind.to_string(), code: SYNTAX_CODE });
         }
         Ok(req)
     }
