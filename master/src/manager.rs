@@ -536,7 +536,7 @@ impl Manager {
             if self.finished.as_ref().is_some_and(|f| f.job == id) {
                 self.finished = None;
             }
-            job_span(&id).in_scope(|| tracing::info!(job = id, "job cancelled"));
+            job_span(id).in_scope(|| tracing::info!(job = id, "job cancelled"));
             self.persist(id);
             self.emit_state(id);
             self.driver.notify_one();
@@ -676,7 +676,7 @@ impl Manager {
             e.rec.state = StoredState::Done;
             e.rec.ended_ms = unix_ms();
             e.scene = None;
-            job_span(&job).in_scope(|| tracing::info!(job, outputs = ?e.rec.outputs, "job done"));
+            job_span(job).in_scope(|| tracing::info!(job, outputs = ?e.rec.outputs, "job done"));
         }
         self.persist(job);
         self.emit_state(job);
