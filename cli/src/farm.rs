@@ -57,11 +57,12 @@ pub struct MasterArgs {
     /// Buckets a worker may hold beyond its thread slots (prefetch depth).
     #[arg(long, default_value_t = 1)]
     pub prefetch: u32,
-    /// Early start: MiB per worker thread slot for the samples of buckets started before they
-    /// are ready (they render what is known and wait for their last junk); 0 turns early start
-    /// off. The image is the same either way. At 256² buckets and 4×4 samples a parked bucket
-    /// holds 24.4 MiB: 80 allows three, which keeps a one-thread worker within 128 MiB
-    /// (docs/scaling.md measures the gain and the memory).
+    /// MiB per worker thread slot for the samples of parked buckets: started before they are
+    /// ready (early start: they render what is known and wait for their last junk) or stopped
+    /// mid-sampling to let a final bucket go first (one, once two fit); 0 turns both off. The
+    /// image is the same either way. At 256² buckets and 4×4 samples a parked bucket holds
+    /// 24.4 MiB: 80 allows two started early and one yielded, which keeps a one-thread worker
+    /// within 128 MiB (docs/scaling.md measures the gain and the memory).
     #[arg(long, default_value_t = 80)]
     pub early_start_mib: u32,
     /// Largest accepted upload in MiB.
@@ -102,6 +103,9 @@ pub struct WorkerArgs {
     /// Junk batch size in KiB.
     #[arg(long, hide = true, default_value_t = 1024)]
     pub junk_batch_kib: usize,
+    /// Test hook: sleep this many milliseconds before each bucket's last part (a slow worker).
+    #[arg(long, hide = true)]
+    pub slow_last_part_ms: Option<u64>,
 }
 
 /// `reyes submit`.
@@ -263,6 +267,7 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             }
             cfg.reconnect = !a.no_reconnect;
             cfg.junk_batch_bytes = a.junk_batch_kib.max(1) * 1024;
+            cfg.slow_last_part = a.slow_last_part_ms.map(std::time::Duration::from_millis);
             cfg.crash = if a.die_after_init {
                 Some(reyes_worker::CrashPoint::AfterInit)
             } else if let Some(n) = a.die_after_prims {

@@ -252,6 +252,27 @@ fn a_worker_killed_mid_job_is_replaced_and_the_output_is_unchanged() {
 }
 
 #[test]
+fn buckets_stuck_behind_a_slow_worker_are_stolen_and_the_output_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
+    let m = start_master(&dir.path().join("m"), None);
+    std::fs::create_dir_all(&m.data).unwrap();
+    // The slow worker takes a bucket and a prefetched one; while it dawdles over the first's last
+    // part, the fast ones run out of ready work and take the second.
+    let _slow = m.worker("slow", &["--slow-last-part-ms", "150"]);
+    let _fast: Vec<Proc> = (0..2).map(|k| m.worker(&format!("fast{k}"), &[])).collect();
+    let out = dir.path().join("farm.tif");
+    let o = m.run(&["submit", scene("spheres.rib").to_str().unwrap(), "--wait", "-o", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(&out).unwrap() == reference, "output differs from reyes render");
+    let job = m.job("job-1");
+    assert!(stat(&job, "stolen") >= 1, "{job}");
+    assert_eq!(stat(&job, "re-issued"), 0, "a steal is not a loss: {job}");
+    let counts = buckets_per_worker(&job);
+    assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), SPHERES_BUCKETS, "no bucket counted twice: {job}");
+}
+
+#[test]
 fn a_worker_joining_mid_job_gets_work() {
     let dir = tempfile::tempdir().unwrap();
     let m = start_master(dir.path(), None);

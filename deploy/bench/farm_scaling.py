@@ -166,6 +166,7 @@ def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_t
             "junk_micropolygons": job_field(info, r"\((\d+) micropolygons\)"),
             "prims_bytes": job_field(info, r"primitives sent \d+ \((\d+) bytes\)"),
             "reissued": job_field(info, r"re-issued (\d+)"),
+            "stolen": job_field(info, r"stolen (\d+)"),
             "worker_peak_rss_mib": job_field(info, r"worker peak rss (\d+) MiB"),
         }
     finally:
@@ -213,13 +214,13 @@ def svg_plot(results, path):
 
 
 def markdown(results, args):
-    lines = ["| scene | N | T_N (s) | efficiency | workers' CPU s | quota used | master CPU share | junk bytes | prims bytes | re-issued | worker peak RSS (MiB) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scene | N | T_N (s) | efficiency | workers' CPU s | quota used | master CPU share | junk bytes | prims bytes | re-issued | stolen | worker peak RSS (MiB) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, rs in results.items():
         for r in sorted(rs, key=lambda r: (r["n"], r.get("round", 0))):
             eff = efficiency(rs, r)
             used = r["workers_cpu_s"] / (r["n"] * args.share * r["job_wall_s"])
             eff = "-" if eff is None else f"{eff:.3f}"
-            lines.append(f"| {name} | {r['n']} | {r['job_wall_s']:.2f} | {eff} | {r['workers_cpu_s']:.2f} | {used:.3f} | {100*r['master_cpu_share']:.2f}% | {r['junk_bytes']} | {r['prims_bytes']} | {r['reissued']} | {r['worker_peak_rss_mib']} |")
+            lines.append(f"| {name} | {r['n']} | {r['job_wall_s']:.2f} | {eff} | {r['workers_cpu_s']:.2f} | {used:.3f} | {100*r['master_cpu_share']:.2f}% | {r['junk_bytes']} | {r['prims_bytes']} | {r['reissued']} | {r.get('stolen', '-')} | {r['worker_peak_rss_mib']} |")
     return "\n".join(lines)
 
 

@@ -9,15 +9,15 @@
 //! One frame of one job is active at a time; jobs run by priority, then submission order.
 
 use crate::error::MasterError;
-use crate::store::{JobRecord, Store, StoredState};
+use crate::store::{JobRecord, Store, StoredState, StoredStats};
 use bytes::Bytes;
 use reyes_core::output::EncodedRegion;
 use reyes_core::render::frame::{FrameAssembly, Keep};
 use reyes_core::render::{FrameSetup, file_prims};
 use reyes_core::scene::{LoadOptions, Scene, SceneError};
 use reyes_proto::v1 as pb;
-use reyes_sched::{BucketId, Completion, LeaseId, Scheduler, WorkerId};
-use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
+use reyes_sched::{BucketId, Completion, LeaseId, SchedStats, Scheduler, WorkerId};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tokio::sync::{Notify, broadcast};
@@ -115,6 +115,48 @@ struct ActiveFrame {
     sent: HashMap<LeaseId, usize>,
     /// Early start: started, not yet final buckets a worker may hold per thread slot.
     early_per_slot: u32,
+    /// Buckets per slot that may park mid-sampling ([`parking_room`]).
+    sampling_yields: u32,
+    /// Leases whose holder has begun the bucket's last part (`Started`): they are not moved.
+    started: HashSet<LeaseId>,
+}
+
+/// The final bucket (best priority first) that another worker than `thief` holds but cannot
+/// start soon: not begun (`Started` not received), not forwarded, and its holder's slots all
+/// busy with work that will not yield to it. A bucket's last part never yields; sampling after
+/// FORWARDED yields to a last part unless the frame's `sampling_yields` per slot have yielded
+/// already, so a holder with that many more begun, unfinished buckets than slots has none to spare.
+fn stuck_lease(a: &ActiveFrame, workers: &BTreeMap<WorkerId, WorkerSlot>, thief: WorkerId) -> Option<(WorkerId, LeaseId)> {
+    let mut best: Option<((u32, u32, u32), WorkerId, LeaseId)> = None;
+    for (&holder, s) in workers.iter().filter(|(w, _)| **w != thief) {
+        let mine = || s.leases.iter().filter(|(t, _)| *t == a.task).map(|(_, l)| *l);
+        let begun = mine().filter(|l| a.started.contains(l)).count() as u32;
+        let last_parts = mine().filter(|l| a.started.contains(l) && !a.sched.is_forwarded(*l)).count() as u32;
+        let slots = s.desc.slots.max(1);
+        if last_parts < slots && begun < slots * (1 + a.sampling_yields) {
+            continue;
+        }
+        for l in mine().filter(|l| !a.started.contains(l) && a.sched.is_final(*l) && !a.sched.is_forwarded(*l)) {
+            if let Some((b, _)) = a.sched.lease_info(l) {
+                let key = (b.i + b.j, b.j, b.i);
+                if best.as_ref().is_none_or(|(k, _, _)| key < *k) {
+                    best = Some((key, holder, l));
+                }
+            }
+        }
+    }
+    best.map(|(_, w, l)| (w, l))
+}
+
+/// Adds a frame's scheduler counters to its job's.
+fn add_sched_stats(st: &mut StoredStats, s: &SchedStats) {
+    st.junk_committed += s.junk_committed;
+    st.junk_discarded += s.junk_discarded;
+    st.buckets_reissued += s.leases_revoked;
+    st.fenced += s.fenced;
+    st.early_leases += s.early_leases;
+    st.forwarded_early += s.forwarded_early;
+    st.buckets_stolen += s.leases_stolen;
 }
 
 /// A root span for a job's own events: they are told in the job's name, not in the span of the
@@ -127,19 +169,24 @@ fn job_span(job: &str) -> tracing::Span {
 const MAX_EARLY_PER_SLOT: u32 = 8;
 
 /// Bytes per sample a parked bucket holds in an opaque frame (the worker parks started-early
-/// buckets with `BucketRenderer::park`); [`early_per_slot`] adds what the frame's effects keep.
+/// buckets with `BucketRenderer::park`); [`parking_room`] adds what the frame's effects keep.
 #[cfg(test)]
 const SAMPLE_BYTES: u64 = reyes_core::hider::PARKED_BYTES_PER_SAMPLE as u64;
 
-/// How many started-early buckets fit a slot's budget for a frame's bucket size and samples.
-fn early_per_slot(setup: &FrameSetup, budget_mib: u32) -> u32 {
+/// A slot's parking room for a frame: (started-early buckets, buckets that may yield
+/// mid-sampling), as many bucket sample sets as fit the budget for the frame's bucket size and
+/// samples. One set goes to yielding once two fit: sampling that yields keeps its samples while
+/// the last part it yields to renders, so it costs memory as a parked bucket does.
+fn parking_room(setup: &FrameSetup, budget_mib: u32) -> (u32, u32) {
     let (rx, ry) = setup.hider.filter.radius();
     let bs = u64::from(setup.bucket_size.max(1));
     let w = bs + 2 * rx.max(0.0).ceil() as u64;
     let h = bs + 2 * ry.max(0.0).ceil() as u64;
     let samples = w * h * u64::from(setup.hider.samples_x.max(1)) * u64::from(setup.hider.samples_y.max(1));
     let per_bucket = (samples * reyes_core::hider::parked_bytes_per_sample(&setup.hider) as u64).max(1);
-    ((u64::from(budget_mib) << 20) / per_bucket).min(u64::from(MAX_EARLY_PER_SLOT)) as u32
+    let room = ((u64::from(budget_mib) << 20) / per_bucket) as u32;
+    let yields = u32::from(room >= 2);
+    ((room - yields).min(MAX_EARLY_PER_SLOT), yields)
 }
 
 /// Work to prepare a frame outside the lock.
@@ -449,12 +496,7 @@ impl Manager {
         if let Some(a) = self.active.as_ref().filter(|a| a.job == id) {
             let s = a.sched.stats();
             (done, total) = (s.done, s.total);
-            stats.junk_committed += s.junk_committed;
-            stats.junk_discarded += s.junk_discarded;
-            stats.buckets_reissued += s.leases_revoked;
-            stats.fenced += s.fenced;
-            stats.early_leases += s.early_leases;
-            stats.forwarded_early += s.forwarded_early;
+            add_sched_stats(&mut stats, &s);
             stats.master_cpu_ms += process_cpu_ms().saturating_sub(a.cpu_start_ms);
         }
         let state = match r.state {
@@ -491,6 +533,7 @@ impl Manager {
                 fenced: stats.fenced,
                 early_leases: stats.early_leases,
                 forwarded_early: stats.forwarded_early,
+                buckets_stolen: stats.buckets_stolen,
                 buckets_per_worker: stats.buckets_per_worker.iter().map(|(w, n)| pb::WorkerBuckets { worker: w.clone(), buckets: *n }).collect(),
                 master_cpu_ms: stats.master_cpu_ms,
                 wall_ms,
@@ -562,12 +605,7 @@ impl Manager {
         let s = sched.stats();
         if let Some(e) = self.jobs.get_mut(job) {
             let st = &mut e.rec.stats;
-            st.junk_committed += s.junk_committed;
-            st.junk_discarded += s.junk_discarded;
-            st.buckets_reissued += s.leases_revoked;
-            st.fenced += s.fenced;
-            st.early_leases += s.early_leases;
-            st.forwarded_early += s.forwarded_early;
+            add_sched_stats(st, &s);
             if let Some(start) = cpu_start_ms {
                 st.master_cpu_ms += process_cpu_ms().saturating_sub(start);
             }
@@ -627,8 +665,8 @@ impl Manager {
         self.task_jobs.insert(task, p.job.clone());
         let assembly = FrameAssembly::new(&p.setup, Keep::Displays);
         job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, "frame active"));
-        let early_per_slot = if self.cfg.early_start_mib > 0 { early_per_slot(&p.setup, self.cfg.early_start_mib) } else { 0 };
-        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot });
+        let (early_per_slot, sampling_yields) = parking_room(&p.setup, self.cfg.early_start_mib);
+        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new() });
         self.emit_state(&p.job);
         let now = self.now_ms();
         self.dispatch(now);
@@ -772,6 +810,18 @@ impl Manager {
             Msg::Heartbeat(h) => {
                 if let Some(s) = self.workers.get_mut(&w) {
                     s.peak_rss_bytes = s.peak_rss_bytes.max(h.peak_rss_bytes);
+                }
+                // A worker also sends one when a slot goes idle: it may take a stuck bucket.
+                if h.busy_slots < self.workers.get(&w).map_or(0, |s| s.desc.slots) {
+                    self.dispatch(now_ms);
+                }
+            }
+            Msg::Started(st) => {
+                let l = st.lease.unwrap_or_default();
+                if !self.live_lease(w, &l) {
+                    self.fenced(w, &l, "started");
+                } else if let Some(a) = self.active.as_mut() {
+                    a.started.insert(LeaseId(l.lease));
                 }
             }
             Msg::Drain(_) => {
@@ -966,6 +1016,7 @@ impl Manager {
             }
         };
         a.sent.remove(&LeaseId(l.lease));
+        a.started.remove(&LeaseId(l.lease));
         if let Err(e) = a.assembly.add_encoded(&pixels) {
             // Checked above, so this cannot happen; the frame would miss a bucket, so say so.
             tracing::error!(worker = w.0, error = %e, "RESULT pixels could not be placed");
@@ -1027,42 +1078,72 @@ impl Manager {
         }
     }
 
-    /// Hands ready buckets to workers with credit, the least loaded first; when none is ready,
-    /// waiting buckets to workers with room to start them early.
+    /// Hands ready buckets to workers with credit, the least busy first; when none is ready, a
+    /// final bucket stuck behind its busy holder to a worker with a free slot (work stealing);
+    /// else waiting buckets to workers with room to start them early.
     ///
     /// A worker takes ready buckets while its leases that are *not* parked (started early and
     /// not final) stay within its slots plus prefetch, so parked buckets never keep it from the
-    /// ready bucket they may be waiting for; and it takes waiting buckets while its parked ones
-    /// stay within the frame's early-start room.
+    /// ready bucket they may be waiting for; it steals while those leases leave a slot free; and
+    /// it takes waiting buckets while its parked ones stay within the frame's early-start room.
     fn dispatch(&mut self, now_ms: u64) {
         let Some(a) = self.active.as_mut() else { return };
         loop {
-            let mut candidates: Vec<(usize, WorkerId)> = self.workers.iter().filter(|(_, s)| s.pending_asks > 0 && !s.draining).map(|(w, s)| (s.leases.len(), *w)).collect();
+            // Least busy first: a ready bucket goes to a worker that can start it now rather
+            // than queue behind what a busy worker is rendering (ready buckets are on the chain
+            // the frame waits for). Parked buckets do not keep a slot busy, so they count only to
+            // break ties.
+            let mut candidates: Vec<(u64, usize, WorkerId, u32, u32)> = self
+                .workers
+                .iter()
+                .filter(|(_, s)| s.pending_asks > 0 && !s.draining)
+                .map(|(w, s)| {
+                    let slots = s.desc.slots.max(1);
+                    let parked = s.leases.iter().filter(|(t, l)| *t == a.task && !a.sched.is_final(*l)).count() as u32;
+                    let others = s.leases.len() as u32 - parked;
+                    (u64::from(others) * 1024 / u64::from(slots), s.leases.len(), *w, slots, parked)
+                })
+                .collect();
             candidates.sort_unstable();
             let mut granted = None;
-            for (_, w) in candidates {
-                let Some(s) = self.workers.get(&w) else { continue };
-                let slots = s.desc.slots.max(1);
-                let parked = s.leases.iter().filter(|(t, l)| *t == a.task && !a.sched.is_final(*l)).count() as u32;
-                let others = s.leases.len() as u32 - parked;
-                let lease = if others < slots + self.cfg.prefetch { a.sched.lease(w, now_ms) } else { None };
-                let lease = match lease {
-                    Some(l) => Some(l),
-                    None if parked < a.early_per_slot * slots => a.sched.lease_early(w, now_ms),
-                    None => None,
-                };
+            for (_, leases, w, slots, parked) in candidates {
+                let others = leases as u32 - parked;
+                let mut stolen_from = None;
+                let mut lease = if others < slots + self.cfg.prefetch { a.sched.lease(w, now_ms) } else { None };
+                if lease.is_none()
+                    && others < slots
+                    && let Some((victim, old)) = stuck_lease(a, &self.workers, w)
+                    && let Ok(l) = a.sched.steal(old, w, now_ms)
+                {
+                    lease = Some(l);
+                    stolen_from = Some((victim, old));
+                }
+                if lease.is_none() && parked < a.early_per_slot * slots {
+                    lease = a.sched.lease_early(w, now_ms);
+                }
                 if let Some(l) = lease {
-                    granted = Some((w, l));
+                    granted = Some((w, l, stolen_from));
                     break;
                 }
             }
-            let Some((w, lease)) = granted else { break };
+            let Some((w, lease, stolen_from)) = granted else { break };
+            if let Some((victim, old)) = stolen_from {
+                // The old holder drops the bucket (and whatever it kept of an early part); the
+                // scheduler fences anything it still sends.
+                a.sent.remove(&old);
+                tracing::debug!(from = victim.0, to = w.0, bucket = %lease.bucket, old = old.0, lease = lease.id.0, "bucket stolen");
+                if let Some(v) = self.workers.get_mut(&victim) {
+                    v.leases.remove(&(a.task, old));
+                    v.outbox.push_back(msg(pb::master_message::Msg::Revoke(pb::Revoke { lease: lease_ref(a.task, old) })));
+                    v.notify.notify_one();
+                }
+            }
             let Some(s) = self.workers.get_mut(&w) else { break };
             s.pending_asks -= 1;
             s.leases.insert((a.task, lease.id));
             if s.inited_task != Some(a.task) {
                 s.inited_task = Some(a.task);
-                s.outbox.push_back(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone() })));
+                s.outbox.push_back(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone(), sampling_yields: a.sampling_yields })));
             }
             tracing::debug!(worker = w.0, bucket = %lease.bucket, lease = lease.id.0, "bucket leased");
             s.outbox.push_back(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j })));

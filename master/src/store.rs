@@ -68,6 +68,8 @@ pub struct StoredStats {
     pub early_leases: u64,
     /// Buckets whose junk was committed before their result (early forwarding).
     pub forwarded_early: u64,
+    /// Final buckets moved to an idle worker (work stealing).
+    pub buckets_stolen: u64,
     /// Buckets accepted per worker name.
     pub buckets_per_worker: BTreeMap<String, u64>,
     /// Buckets accepted in the job (all frames).

@@ -16,7 +16,7 @@ pub mod v1 {
 pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/reyes_descriptor.bin"));
 
 /// Wire protocol version: a worker whose version differs is refused with FAILED_PRECONDITION.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Build version string exchanged at registration (crate version).
 pub const BUILD_VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -26,6 +26,10 @@
 //! with its junk already delivered: what the new holder sends again is dropped, so nothing is
 //! applied twice. The rendering is a pure function of a bucket's work, so the junk is the same.
 //!
+//! **Work stealing**: a final bucket queued behind a busy holder's other work holds up every
+//! bucket after it, while other workers may be idle. [`Scheduler::steal`] moves it, under a new
+//! lease, to a worker that can start it now; the old lease is fenced like a revoked one.
+//!
 //! The state machine does no I/O and reads no clock: callers pass time in milliseconds.
 
 #![forbid(unsafe_code)]
@@ -113,6 +117,9 @@ pub enum SchedError {
     /// A result (or forwarding) for an early-leased bucket whose neighbours are not settled yet.
     #[error("{0} cannot complete before its left and upper neighbours are done")]
     NotFinal(BucketId),
+    /// Only a final bucket whose junk is not committed yet may move to another worker.
+    #[error("{0} cannot be stolen: it is not final, or its junk is already forwarded")]
+    NotStealable(BucketId),
 }
 
 #[derive(Debug)]
@@ -145,6 +152,9 @@ pub struct SchedStats {
     pub forwarded_early: u64,
     /// Messages refused because their lease was stale.
     pub fenced: u64,
+    /// Final buckets moved from a busy holder to an idle worker ([`Scheduler::steal`]); not
+    /// counted in `leases_revoked`.
+    pub leases_stolen: u64,
 }
 
 /// What a completed (or forwarded) lease changed.
@@ -462,6 +472,26 @@ impl<J> Scheduler<J> {
             self.state[k] = BucketState::Waiting; // an early lease: it waits again
         }
         Ok(b)
+    }
+
+    /// Work stealing: moves a final bucket whose holder has not begun it (it is busy with other
+    /// buckets) to `worker`, under a new lease. The old lease is fenced from now on and its staged
+    /// junk is dropped: the new holder renders the bucket's whole inbox and sends it again. A
+    /// bucket whose junk is already committed stays where it is (only its sampling is left, and
+    /// nothing waits for that).
+    pub fn steal(&mut self, lease: LeaseId, worker: WorkerId, now_ms: u64) -> Result<Lease, SchedError> {
+        let b = self.live(lease)?.bucket;
+        let k = self.idx(b);
+        if !self.deps_done(b) || self.forwarded[k] {
+            return Err(SchedError::NotStealable(b));
+        }
+        if self.inbox_taken[k] {
+            return Err(SchedError::InboxTaken(b));
+        }
+        let info = self.leases.remove(&lease).ok_or(SchedError::StaleLease(lease))?;
+        self.stats.junk_discarded += info.staged.len() as u64;
+        self.stats.leases_stolen += 1;
+        Ok(self.grant(b, worker, now_ms))
     }
 
     /// Revokes every lease of a worker (its stream closed). Returns the re-issued buckets.

@@ -130,6 +130,7 @@ enum Step {
     AskEarly(u8),
     Complete(u8),
     Forward(u8),
+    Steal(u8, u8),
     Kill(u8),
     Expire,
 }
@@ -140,6 +141,7 @@ fn step() -> impl Strategy<Value = Step> {
         2 => (0u8..4).prop_map(Step::AskEarly),
         4 => (0u8..8).prop_map(Step::Complete),
         2 => (0u8..8).prop_map(Step::Forward),
+        2 => (0u8..8, 0u8..4).prop_map(|(k, w)| Step::Steal(k, w)),
         1 => (0u8..4).prop_map(Step::Kill),
         1 => Just(Step::Expire),
     ]
@@ -223,6 +225,27 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
                 }
             }
             Step::Forward(_) => {}
+            Step::Steal(k, w) if !held.is_empty() => {
+                // A final, not yet forwarded bucket moves to another worker; its old lease is
+                // fenced and its staged junk dropped.
+                let pick = *k as usize % held.len();
+                let old = held[pick].1;
+                let thief = WorkerId(u64::from(*w));
+                if s.lease_info(old.id).is_some() && s.is_final(old.id) && !s.is_forwarded(old.id) {
+                    // Junk staged by the old holder (an early part's) must vanish with it.
+                    if old.bucket.j + 1 < ny {
+                        s.stage(old.id, BucketId::new(old.bucket.i, old.bucket.j + 1), u64::MAX).unwrap();
+                    }
+                    let new = s.steal(old.id, thief, now).unwrap();
+                    assert_eq!(new.bucket, old.bucket);
+                    assert!(s.lease_info(old.id).is_none(), "the old lease is fenced");
+                    assert!(s.complete(old.id).is_err());
+                    held[pick] = (thief, new);
+                } else if s.lease_info(old.id).is_some() {
+                    assert!(s.steal(old.id, thief, now).is_err(), "only final buckets not forwarded move");
+                }
+            }
+            Step::Steal(..) => {}
             Step::Kill(w) => {
                 s.revoke_worker(WorkerId(u64::from(*w)));
             }
@@ -253,7 +276,7 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
 
 proptest! {
     #[test]
-    fn any_interleaving_of_asks_results_forwards_kills_and_expiry_gives_the_same_work(
+    fn any_interleaving_of_asks_results_forwards_steals_kills_and_expiry_gives_the_same_work(
         nx in 1u32..5, ny in 1u32..5, steps in proptest::collection::vec(step(), 0..120)
     ) {
         let reference = run(nx, ny, &[]);
@@ -359,4 +382,35 @@ fn a_bucket_lost_after_forwarding_is_reissued_with_its_junk_delivered_once() {
     assert!(s.is_finished());
     assert_eq!(s.stats().junk_committed, 1);
     assert_eq!(s.stats().done, 2);
+}
+
+#[test]
+fn a_stolen_bucket_moves_with_its_whole_inbox_and_fences_its_old_lease() {
+    let mut s: Scheduler<&str> = Scheduler::new(2, 2, 1000);
+    s.file(BucketId::new(1, 0), "own").unwrap();
+    let a = s.lease(W, 0).unwrap();
+    let early = s.lease_early(WorkerId(2), 0).unwrap();
+    assert_eq!(early.bucket, BucketId::new(1, 0));
+    assert_eq!(s.steal(early.id, WorkerId(3), 0), Err(SchedError::NotStealable(early.bucket)), "not final yet");
+    s.stage(early.id, BucketId::new(1, 1), "early junk").unwrap();
+    s.stage(a.id, BucketId::new(1, 0), "junk").unwrap();
+    s.forward(a.id).unwrap();
+    let moved = s.steal(early.id, WorkerId(3), 5).unwrap();
+    assert_eq!(moved.bucket, early.bucket);
+    assert_eq!(s.lease_info(moved.id), Some((early.bucket, WorkerId(3))));
+    assert_eq!(s.state(early.bucket), Ok(BucketState::Leased(moved.id)));
+    assert_eq!(s.inbox(moved.id).unwrap(), &["own", "junk"], "everything the bucket has, for a render from scratch");
+    assert_eq!(s.complete(early.id), Err(SchedError::StaleLease(early.id)), "the old holder is fenced");
+    assert_eq!(s.stats().junk_discarded, 1, "the old holder's staged junk is dropped");
+    assert_eq!((s.stats().leases_stolen, s.stats().leases_revoked), (1, 0));
+    s.forward(moved.id).unwrap();
+    assert_eq!(s.steal(moved.id, W, 6), Err(SchedError::NotStealable(early.bucket)), "its junk is out: it stays");
+    s.complete(moved.id).unwrap();
+    s.complete(a.id).unwrap();
+    let below = s.lease(W, 7).unwrap();
+    assert_eq!(below.bucket, BucketId::new(0, 1));
+    s.complete(below.id).unwrap();
+    let last = s.lease(W, 8).unwrap();
+    assert_eq!(last.bucket, BucketId::new(1, 1));
+    assert!(s.inbox(last.id).unwrap().is_empty(), "the old holder's junk never arrives");
 }

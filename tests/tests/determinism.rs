@@ -137,3 +137,33 @@ fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
         assert_eq!(bits(r.finish_bucket(&frame.setup, &mut stats)), plain, "stopping every {every} changed the pixels");
     }
 }
+
+/// A worker whose lease was taken away mid-sampling (the bucket moved to another worker) reuses
+/// its renderer: the grids that bucket held back must not reach the next one.
+#[test]
+fn a_renderer_abandoned_mid_sampling_renders_its_next_bucket_as_a_fresh_one() {
+    use reyes_core::render::{BucketId, BucketRenderer, BucketSink, RenderStats, WorkItem, file_prims};
+    struct Drop;
+    impl BucketSink for Drop {
+        fn forward(&mut self, _: BucketId, _: WorkItem) {}
+    }
+    let path = project_scene("tests/scenes/teapot_small.rib");
+    let overrides = Overrides { bucket_size: Some(32), ..Default::default() };
+    let scene = reyes_core::scene::load(&path, &reyes_core::scene::LoadOptions { overrides, root: None }).unwrap();
+    let frame = scene.frames.into_iter().next_back().unwrap();
+    let mut filed: std::collections::BTreeMap<BucketId, Vec<WorkItem>> = Default::default();
+    file_prims(&frame.setup, frame.prims, |b, item| filed.entry(b).or_default().push(item));
+    let mut by_size: Vec<_> = filed.into_iter().collect();
+    by_size.sort_by_key(|(_, w)| std::cmp::Reverse(w.len()));
+    let ((lost, lost_work), (next, next_work)) = (&by_size[0], &by_size[1]);
+    let bits = |p: &reyes_core::hider::BucketPixels| p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect::<Vec<_>>();
+    let fresh = bits(BucketRenderer::new().render_bucket(&frame.setup, *next, next_work.clone(), &mut Drop, &mut RenderStats::default()));
+    let mut r = BucketRenderer::new();
+    let mut stats = RenderStats::default();
+    r.begin_bucket(&frame.setup, *lost);
+    r.defer_sampling();
+    r.add_work(&frame.setup, lost_work.clone(), &mut Drop, &mut stats);
+    assert!(!r.finish_deferred_until(&frame.setup, &mut Drop, &mut stats, &|| true), "it stops with grids held back");
+    r.abandon_bucket();
+    assert_eq!(bits(r.render_bucket(&frame.setup, *next, next_work.clone(), &mut Drop, &mut RenderStats::default())), fresh);
+}

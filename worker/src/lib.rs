@@ -57,13 +57,16 @@ pub struct WorkerConfig {
     pub junk_batch_bytes: usize,
     /// Simulated crash, for tests.
     pub crash: Option<CrashPoint>,
+    /// Test hook: sleep this long before each bucket's last part (a slow worker, whose queued
+    /// buckets idle workers take).
+    pub slow_last_part: Option<Duration>,
 }
 
 impl WorkerConfig {
     /// Defaults: host name, one thread per core, reconnecting, 1 MiB junk batches.
     pub fn new(master: MasterAddress) -> Self {
         let threads = std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1);
-        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None }
+        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None, slow_last_part: None }
     }
 }
 
@@ -170,9 +173,12 @@ struct Held {
     sampling: bool,
 }
 
-/// Slot steps, most pressing first: finishing a parked bucket and rendering a ready one put
-/// their junk out, which other buckets wait for; sampling after FORWARDED holds up only this
-/// bucket's RESULT; early parts only prepare.
+/// Slot steps, most pressing first. A bucket's last part (finishing a parked bucket, or
+/// rendering a final one whole) puts its junk out, which other buckets wait for; among last parts
+/// the bucket of best priority (i + j) goes first, as the master hands them out. Sampling after
+/// FORWARDED holds up only its own RESULT: it yields to a waiting last part (as many buckets
+/// per slot as the master's INIT allows: they keep their samples) and resumes before early
+/// parts, which only prepare.
 const FINISH: u8 = 0;
 const WHOLE: u8 = 1;
 const SAMPLE: u8 = 2;
@@ -184,9 +190,8 @@ impl Held {
         Held { task, bucket, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None, sampling: false }
     }
 
-    /// What a free thread slot should do with this bucket now (`None`: nothing yet). Finishing a
-    /// parked bucket comes first (it is on the chain of buckets others wait for), then whole
-    /// buckets, then early parts.
+    /// What a free thread slot should do with this bucket now (`None`: nothing yet), as one of
+    /// the steps above.
     fn next_step(&self) -> Option<u8> {
         if self.running || !self.eob {
             return None;
@@ -204,12 +209,35 @@ impl Held {
         }
     }
 
-    /// A parked bucket that can finish now (others wait for its junk). Early parts and
-    /// sampling after FORWARDED yield to it. (Not to a ready bucket not started yet: that would
-    /// hold one more bucket's samples at once.)
-    fn urgent(&self) -> bool {
-        self.next_step() == Some(FINISH)
+    /// The order in which free slots take steps: last parts by bucket priority, then the rest
+    /// by step, each oldest lease first (`None`: nothing to do yet).
+    fn order(&self, key: Key) -> Option<(u8, u32, u32, u32, Key)> {
+        let step = self.next_step()?;
+        let class = if step == WHOLE { FINISH } else { step };
+        let b = self.bucket;
+        Some(if class == FINISH { (class, b.i + b.j, b.j, b.i, key) } else { (class, 0, 0, 0, key) })
     }
+
+    /// A bucket's last part waits for a slot (others wait for its junk): running early parts
+    /// and sampling yield to it.
+    fn last_part_waits(&self) -> bool {
+        matches!(self.next_step(), Some(FINISH | WHOLE))
+    }
+
+    /// Parked mid-sampling (it yielded its slot).
+    fn yielded(&self) -> bool {
+        self.sampling && self.parked.is_some()
+    }
+}
+
+/// When running parts should yield their slot, read by them between items.
+#[derive(Default)]
+struct Waiting {
+    /// A last part waits: early parts yield.
+    for_early: AtomicBool,
+    /// A last part waits and fewer buckets than the frame allows have yielded mid-sampling:
+    /// sampling yields.
+    for_sampling: AtomicBool,
 }
 
 /// What a render thread tells the stream loop.
@@ -225,6 +253,8 @@ enum FromRender {
     /// `scratch` is the parked renderer's rebuildable buffers, for the next bucket to start.
     /// `sampling`: the bucket had forwarded its junk and yielded its slot mid-sampling.
     Parked { key: Key, renderer: BucketRenderer, stats: RenderStats, rest: Vec<Bytes>, scratch: RenderScratch, sampling: bool },
+    /// A render thread panicked.
+    Panicked(Key),
 }
 
 /// Forwards spill to the master in byte-bounded JUNK batches.
@@ -238,8 +268,8 @@ struct JunkSink {
     junk_sent: Arc<AtomicU32>,
     crash_after_junk: Option<u32>,
     crashed: bool,
-    /// Set while a parked bucket has become final and waits for a slot.
-    urgent: Arc<AtomicBool>,
+    /// What waits for a slot while this part runs.
+    waiting: Arc<Waiting>,
 }
 
 impl JunkSink {
@@ -306,11 +336,13 @@ struct RenderJob {
     sampling: bool,
     /// Buffers for a renderer that has none (parked, or new), taken from a parked one.
     scratch: Option<RenderScratch>,
+    /// See [`WorkerConfig::slow_last_part`].
+    slow_last_part: Option<Duration>,
 }
 
 /// Renders one bucket, or one part of it (on a blocking thread).
 fn render(job: RenderJob) {
-    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink, resumed, early, sampling, scratch } = job;
+    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink, resumed, early, sampling, scratch, slow_last_part } = job;
     let span = tracing::info_span!("bucket", i = bucket.i, j = bucket.j, lease = lease.lease);
     let _g = span.enter();
     let t0 = Instant::now();
@@ -328,7 +360,7 @@ fn render(job: RenderJob) {
         // for) gets this slot soon: the rest of the early work goes back with the bucket.
         let mut rest = Vec::new();
         for (k, b) in items.iter().enumerate() {
-            if sink.urgent.load(Ordering::Relaxed) {
+            if sink.waiting.for_early.load(Ordering::Relaxed) {
                 rest = items[k..].to_vec();
                 break;
             }
@@ -355,6 +387,9 @@ fn render(job: RenderJob) {
     }
     drop(items);
     if !sampling {
+        if let Some(d) = slow_last_part {
+            std::thread::sleep(d);
+        }
         // The bucket is final: split, dice and shade all that is left, hand the junk over so
         // the master can start the neighbours, and only then sample and filter (early
         // forwarding).
@@ -365,8 +400,8 @@ fn render(job: RenderJob) {
     }
     // Sampling holds up only this bucket's RESULT: it yields the slot to a bucket whose junk
     // others wait for, and goes on later.
-    let urgent = sink.urgent.clone();
-    if !renderer.finish_deferred_until(&setup, &mut sink, &mut stats, &|| urgent.load(Ordering::Relaxed)) {
+    let waiting = sink.waiting.clone();
+    if !renderer.finish_deferred_until(&setup, &mut sink, &mut stats, &|| waiting.for_sampling.load(Ordering::Relaxed)) {
         sink.flush();
         let scratch = renderer.park();
         tracing::debug!(ms = t0.elapsed().as_millis() as u64, "sampling yields its slot; bucket parked");
@@ -440,13 +475,15 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
     let mut heartbeat = tokio::time::interval(Duration::from_millis(registered.heartbeat_interval_ms.max(50)));
     heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
 
-    let urgent = Arc::new(AtomicBool::new(false));
+    let waiting = Arc::new(Waiting::default());
+    // Buckets per slot that may park mid-sampling, from the latest INIT.
+    let mut sampling_yields = 0u32;
     loop {
-        // Start every runnable bucket a slot is free for: parked buckets to finish, then whole
-        // buckets, then early parts, each oldest lease first (the master's order).
+        // Start every runnable bucket a slot is free for, in the order of the steps above.
         while running < threads {
-            let Some((step, key)) = held.iter().filter_map(|(k, h)| h.next_step().map(|s| (s, *k))).min() else { break };
+            let Some((_, _, _, _, key)) = held.iter().filter_map(|(k, h)| h.order(*k)).min() else { break };
             let Some(h) = held.get_mut(&key) else { break };
+            let Some(step) = h.next_step() else { break };
             // Every BUCKET follows its INIT, so this cannot fail; stop rather than spin if it does.
             let Some(setup) = setups.get(&h.task).cloned() else { break };
             h.running = true;
@@ -464,7 +501,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                     _ => None,
                 },
                 crashed: false,
-                urgent: urgent.clone(),
+                waiting: waiting.clone(),
             };
             let (renderer, resumed) = match h.parked.take() {
                 Some((r, s)) => (r, Some(s)),
@@ -476,11 +513,27 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
             } else {
                 spare_scratch.pop().or_else(|| renderers.iter_mut().find(|r| r.holds_scratch()).map(BucketRenderer::park))
             };
-            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, sampling: step == SAMPLE, scratch };
-            tokio::task::spawn_blocking(move || render(job));
+            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, sampling: step == SAMPLE, scratch, slow_last_part: cfg.slow_last_part };
+            // A render that panics (a bug) sends nothing back: its slot would stay busy and its
+            // lease alive forever. End the session instead; the master then re-issues every lease.
+            let render_task = tokio::task::spawn_blocking(move || render(job));
+            let panicked = render_tx.clone();
+            tokio::spawn(async move {
+                if render_task.await.is_err() {
+                    let _ = panicked.send(FromRender::Panicked(key)).await;
+                }
+            });
+            if matches!(step, FINISH | WHOLE) {
+                // From now on the master leaves this bucket here (it may move a final bucket
+                // that has not started to an idle worker).
+                send(Msg2::Started(pb::Started { lease: Some(pb::LeaseRef { task: key.0, lease: key.1 }) })).await?;
+            }
         }
-        // Early parts running now yield to parked buckets that can finish but found no slot.
-        urgent.store(held.values().any(Held::urgent), Ordering::Relaxed);
+        // Parts running now yield to final buckets that found no slot.
+        let last_part_waits = held.values().any(Held::last_part_waits);
+        waiting.for_early.store(last_part_waits, Ordering::Relaxed);
+        let may_yield = held.values().filter(|h| h.yielded()).count() < (threads * sampling_yields) as usize;
+        waiting.for_sampling.store(last_part_waits && may_yield, Ordering::Relaxed);
         if draining && held.is_empty() && running == 0 {
             tracing::info!("drained; leaving");
             return Ok(Ended::Drained);
@@ -502,6 +555,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                         // Keep only setups some held bucket still needs, plus the new one.
                         setups.retain(|t, _| held.values().any(|h| h.task == *t));
                         setups.insert(init.task, Arc::new(setup));
+                        sampling_yields = init.sampling_yields;
                         tracing::info!(job = %init.job_id, frame = init.frame, task = init.task, "INIT");
                         if cfg.crash == Some(CrashPoint::AfterInit) {
                             return Err(WorkerError::SimulatedCrash);
@@ -537,17 +591,20 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                         tracing::info!(job = %c.job_id, "job cancelled: dropping its buckets");
                         let keys: Vec<Key> = held.keys().filter(|k| k.0 == c.task).copied().collect();
                         for k in keys {
-                            drop_lease(&mut held, k, draining, &send).await?;
+                            renderers.extend(drop_lease(&mut held, k, draining, &send).await?);
                         }
                         setups.remove(&c.task);
                     }
                     Msg::Revoke(r) => {
                         let l = r.lease.unwrap_or_default();
-                        drop_lease(&mut held, (l.task, l.lease), draining, &send).await?;
+                        renderers.extend(drop_lease(&mut held, (l.task, l.lease), draining, &send).await?);
                     }
                 }
             }
             Some(ev) = render_rx.recv() => match ev {
+                FromRender::Panicked(key) => {
+                    return Err(WorkerError::Stream(format!("rendering the bucket of lease {} failed (a bug: see the panic above); leaving so that the master re-issues it", key.1)));
+                }
                 FromRender::Junk(j) => send(Msg2::Junk(j)).await?,
                 FromRender::Forwarded(f) => {
                     send(Msg2::Forwarded(f)).await?;
@@ -557,8 +614,11 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                         return Err(WorkerError::SimulatedCrash);
                     }
                 }
-                FromRender::Parked { key, renderer, stats, rest, scratch, sampling } => {
+                FromRender::Parked { key, mut renderer, stats, rest, scratch, sampling } => {
                     running -= 1;
+                    // A slot went idle without a RESULT: say so, so that the master can move a
+                    // final bucket stuck behind a busy worker here.
+                    send(Msg2::Heartbeat(pb::Heartbeat { busy_slots: running, peak_rss_bytes: peak_rss_bytes() })).await?;
                     spare_scratch.push(scratch);
                     match held.get_mut(&key) {
                         Some(h) if !h.cancelled.load(Ordering::Relaxed) => {
@@ -568,8 +628,10 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                             h.items.extend(rest);
                         }
                         _ => {
-                            // Dropped while its early part ran: the credit comes back now.
+                            // Dropped while its part ran: the credit comes back now, and the
+                            // renderer forgets the bucket (and any grids it held back).
                             held.remove(&key);
+                            renderer.abandon_bucket();
                             renderers.push(renderer);
                             if !draining {
                                 send(Msg2::AskBucket(pb::AskBucket {})).await?;
@@ -609,24 +671,28 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
 
 use pb::worker_message::Msg as Msg2;
 
-/// Drops a lease the master took back; a running bucket finishes but its output is discarded.
-async fn drop_lease<F, Fut>(held: &mut HashMap<Key, Held>, key: Key, draining: bool, send: &F) -> Result<(), WorkerError>
+/// Drops a lease the master took back; a running bucket finishes but its output is discarded. A
+/// parked bucket's renderer comes back, reset, for the next bucket.
+async fn drop_lease<F, Fut>(held: &mut HashMap<Key, Held>, key: Key, draining: bool, send: &F) -> Result<Option<BucketRenderer>, WorkerError>
 where
     F: Fn(Msg2) -> Fut,
     Fut: Future<Output = Result<(), WorkerError>>,
 {
-    let Some(h) = held.get(&key) else { return Ok(()) };
+    let Some(h) = held.get(&key) else { return Ok(None) };
     if h.running {
         // Its Done handler removes it and returns the credit.
         h.cancelled.store(true, Ordering::Relaxed);
         held.remove(&key);
-        return Ok(());
+        return Ok(None);
     }
-    held.remove(&key);
+    let parked = held.remove(&key).and_then(|h| h.parked).map(|(mut r, _)| {
+        r.abandon_bucket();
+        r
+    });
     if !draining {
         send(Msg2::AskBucket(pb::AskBucket {})).await?;
     }
-    Ok(())
+    Ok(parked)
 }
 
 #[cfg(test)]

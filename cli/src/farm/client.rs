@@ -219,7 +219,7 @@ pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
             "  junk: {} primitives, {} grids ({} micropolygons), {} bytes; committed {}, discarded {}",
             s.junk_prims, s.junk_grids, s.junk_micropolygons, s.junk_bytes, s.junk_committed, s.junk_discarded
         )?;
-        writeln!(out, "  buckets re-issued {}  fenced messages {}  started early {}  junk forwarded early {}", s.buckets_reissued, s.fenced, s.early_leases, s.forwarded_early)?;
+        writeln!(out, "  buckets re-issued {}  fenced messages {}  started early {}  junk forwarded early {}  stolen {}", s.buckets_reissued, s.fenced, s.early_leases, s.forwarded_early, s.buckets_stolen)?;
         writeln!(out, "  master cpu {} ms  wall {} ms  worker render {} ms  micropolygons {}", s.master_cpu_ms, s.wall_ms, s.render_ms, s.micropolygons)?;
         writeln!(out, "  worker peak rss {} MiB", s.worker_peak_rss_bytes / (1 << 20))?;
         for w in &s.buckets_per_worker {

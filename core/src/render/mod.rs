@@ -457,6 +457,19 @@ impl BucketRenderer {
         finished
     }
 
+    /// Drops the current bucket and the work it held back (its lease was lost while it ran or
+    /// was parked), so that the renderer can start another one: without this, a grid held back
+    /// for one bucket would be sampled into the next.
+    pub fn abandon_bucket(&mut self) {
+        for (g, _) in std::mem::take(&mut self.deferred) {
+            self.recycle(g);
+        }
+        self.deferred_prims.clear();
+        self.deferred_bytes = 0;
+        self.deferring = false;
+        self.current = None;
+    }
+
     /// Keeps a sampled grid's buffers for the next deferred grid.
     fn recycle(&mut self, g: ShadedGrid) {
         if self.spare_grids.len() < SPARE_GRIDS {

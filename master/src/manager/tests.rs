@@ -29,7 +29,11 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
 }
 
 fn manager(dir: &Path) -> Manager {
-    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, prefetch: 1, early_start_mib: 0, loader: core_loader() }).unwrap()
+    manager_with_early_start(dir, 0)
+}
+
+fn manager_with_early_start(dir: &Path, early_start_mib: u32) -> Manager {
+    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, prefetch: 1, early_start_mib, loader: core_loader() }).unwrap()
 }
 
 fn record(m: &mut Manager, priority: i32) -> JobRecord {
@@ -297,29 +301,138 @@ fn proc_stat_cpu_time_is_parsed_after_the_command_name() {
 }
 
 #[test]
-fn early_start_room_follows_bucket_size_and_samples() {
+fn parking_room_follows_bucket_size_and_samples() {
     // 4×4 samples, gaussian 2 (radius 1): a 130×130-pixel sample region per 128² bucket.
     let mut s = setup(1024, 1024, 128);
     s.hider.samples_x = 4;
     s.hider.samples_y = 4;
     s.hider.filter = Filter { kind: reyes_core::filter::FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 };
     // A parked bucket keeps 24 bytes a sample (depth, tie number, colour): 130² × 16 × 24 bytes
-    // = 6.19 MiB a bucket, so three fit 24 MiB, not four.
+    // = 6.19 MiB a bucket, so three fit 24 MiB, not four: two start early, one may yield.
     assert_eq!(SAMPLE_BYTES, 24, "the parked hider's per-sample state changed: re-check the default budget and docs/scaling.md");
-    assert_eq!(early_per_slot(&s, 24), 3);
-    assert_eq!(early_per_slot(&s, 6), 0, "less than one bucket's samples: no early start");
+    assert_eq!(parking_room(&s, 24), (2, 1));
+    assert_eq!(parking_room(&s, 6), (0, 0), "less than one bucket's samples: no parking");
+    assert_eq!(parking_room(&s, 7), (1, 0), "one: it starts early, sampling does not yield");
     // The seed set-up (256² buckets, 258² × 16 samples, 24.4 MiB parked each).
     let mut seed = s.clone();
     seed.bucket_size = 256;
-    assert_eq!(early_per_slot(&seed, 48), 1);
-    assert_eq!(early_per_slot(&seed, 49), 2);
-    // The default (80 MiB): three parked, measured within 128 MiB of worker RSS (docs/scaling.md).
-    assert_eq!(early_per_slot(&seed, 80), 3);
-    assert_eq!(early_per_slot(&seed, 98), 4, "four measured 141 MiB: above the target");
+    assert_eq!(parking_room(&seed, 48), (1, 0));
+    assert_eq!(parking_room(&seed, 49), (1, 1));
+    // The default (80 MiB): three sets, measured within 128 MiB of worker RSS (docs/scaling.md).
+    assert_eq!(parking_room(&seed, 80), (2, 1));
+    assert_eq!(parking_room(&seed, 98), (3, 1), "four sets measured 141 MiB: above the target");
     // Midpoint depth and transparency keep 8 bytes more a sample: 32.5 MiB a bucket.
     seed.hider.depth_filter = DepthFilter::Midpoint;
     seed.hider.transparency = true;
-    assert_eq!(early_per_slot(&seed, 80), 2);
-    assert_eq!(early_per_slot(&s, 0), 0, "no budget, no early start");
-    assert_eq!(early_per_slot(&setup(64, 64, 8), 1024), MAX_EARLY_PER_SLOT, "capped");
+    assert_eq!(parking_room(&seed, 80), (1, 1));
+    assert_eq!(parking_room(&s, 0), (0, 0), "no budget, no parking");
+    assert_eq!(parking_room(&setup(64, 64, 8), 1024).0, MAX_EARLY_PER_SLOT, "capped");
+}
+
+fn started(l: pb::LeaseRef) -> In {
+    In::Started(pb::Started { lease: Some(l) })
+}
+
+fn forwarded(l: pb::LeaseRef) -> In {
+    In::Forwarded(pb::Forwarded { lease: Some(l) })
+}
+
+fn revoked(out: &[pb::MasterMessage]) -> Vec<pb::LeaseRef> {
+    out.iter()
+        .filter_map(|m| match &m.msg {
+            Some(Out::Revoke(r)) => r.lease,
+            _ => None,
+        })
+        .collect()
+}
+
+/// A has rendered B(0,0) and holds B(1,0) and B(0,1) (its slot and its prefetch credit); B has
+/// no credit yet. Returns (manager, job, A, B, A's leases of B(1,0) and B(0,1)).
+fn two_buckets_on_one_worker(mut m: Manager) -> (Manager, String, WorkerId, WorkerId, pb::LeaseRef, pb::LeaseRef) {
+    let id = queued_job(&mut m);
+    let a = register(&mut m, "a", 1);
+    let b = register(&mut m, "b", 1);
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
+    m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
+    let l00 = lease_of(&m.take_outbox(a))[0].0;
+    for msg in [started(l00), forwarded(l00)] {
+        m.on_message(a, msg, None, 2);
+    }
+    m.on_message(a, result(l00), Some(pixels(0, 0)), 3);
+    m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 4);
+    m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 4);
+    let leases = lease_of(&m.take_outbox(a));
+    assert_eq!(leases.iter().map(|l| (l.1, l.2)).collect::<Vec<_>>(), vec![(1, 0), (0, 1)]);
+    (m, id, a, b, leases[0].0, leases[1].0)
+}
+
+#[test]
+fn an_idle_worker_steals_a_final_bucket_queued_behind_a_busy_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut m, id, a, b, l10, l01) = two_buckets_on_one_worker(manager(dir.path()));
+    // A renders B(1,0)'s last part, which does not yield: B(0,1) waits behind it.
+    m.on_message(a, started(l10), None, 5);
+    m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 6);
+    let moved = lease_of(&m.take_outbox(b));
+    assert_eq!(moved.iter().map(|l| (l.1, l.2)).collect::<Vec<_>>(), vec![(0, 1)], "B takes B(0,1)");
+    assert_ne!(moved[0].0, l01, "under a new lease");
+    assert_eq!(revoked(&m.take_outbox(a)), vec![l01], "A is told to drop it");
+    // A's late work under the old lease is refused; B's counts once.
+    m.on_message(a, started(l01), None, 7);
+    m.on_message(a, result(l01), Some(pixels(0, 16)), 8);
+    m.on_message(b, In::AskPrims(pb::AskPrims { lease: Some(moved[0].0) }), None, 9);
+    let out = m.take_outbox(b);
+    assert!(matches!(out.last().and_then(|m| m.msg.as_ref()), Some(Out::Eob(e)) if !e.more), "the whole bucket, final: {out:?}");
+    m.on_message(b, result(moved[0].0), Some(pixels(0, 16)), 10);
+    let info = m.job_info(&id).unwrap();
+    let st = info.stats.unwrap();
+    assert_eq!(info.buckets_done, 2);
+    assert_eq!((st.buckets_stolen, st.buckets_reissued), (1, 0));
+    assert!(st.fenced >= 2, "{st:?}");
+    assert_eq!(st.buckets_per_worker.iter().map(|w| (w.worker.as_str(), w.buckets)).collect::<Vec<_>>(), vec![("a", 1), ("b", 1)]);
+}
+
+/// Asserts that B, asking now, gets none of A's buckets (at most B(1,1), early) and A keeps them.
+fn assert_nothing_moves(m: &mut Manager, id: &str, a: WorkerId, b: WorkerId) {
+    m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 20);
+    assert!(lease_of(&m.take_outbox(b)).iter().all(|l| (l.1, l.2) == (1, 1)));
+    assert!(revoked(&m.take_outbox(a)).is_empty());
+    assert_eq!(m.job_info(id).unwrap().stats.unwrap().buckets_stolen, 0);
+}
+
+#[test]
+fn a_bucket_its_holder_has_started_is_not_stolen() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut m, id, a, b, l10, l01) = two_buckets_on_one_worker(manager(dir.path()));
+    m.on_message(a, started(l10), None, 5);
+    m.on_message(a, started(l01), None, 5);
+    assert_nothing_moves(&mut m, &id, a, b);
+}
+
+#[test]
+fn a_bucket_behind_sampling_is_stolen_only_when_sampling_may_not_yield() {
+    // B(1,0) forwarded and samples. With parking room, INIT lets it yield its slot to B(0,1)'s
+    // last part; without (no early start), B(0,1) waits for it unless moved.
+    let dir = tempfile::tempdir().unwrap();
+    let (mut m, id, a, b, l10, _) = two_buckets_on_one_worker(manager_with_early_start(&dir.path().join("room"), 1));
+    let init = m.active.as_ref().map(|f| f.sampling_yields);
+    assert_eq!(init, Some(1));
+    m.on_message(a, started(l10), None, 5);
+    m.on_message(a, forwarded(l10), None, 5);
+    assert_nothing_moves(&mut m, &id, a, b);
+
+    let (mut m, id, a, b, l10, l01) = two_buckets_on_one_worker(manager(&dir.path().join("none")));
+    m.on_message(a, started(l10), None, 5);
+    m.on_message(a, forwarded(l10), None, 5);
+    m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 6);
+    assert_eq!(lease_of(&m.take_outbox(b)).iter().map(|l| (l.1, l.2)).collect::<Vec<_>>(), vec![(0, 1)]);
+    assert_eq!(revoked(&m.take_outbox(a)), vec![l01]);
+    assert_eq!(m.job_info(&id).unwrap().stats.unwrap().buckets_stolen, 1);
+}
+
+#[test]
+fn a_bucket_whose_holder_is_idle_is_not_stolen() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut m, id, a, b, _, _) = two_buckets_on_one_worker(manager(dir.path()));
+    assert_nothing_moves(&mut m, &id, a, b);
 }
