@@ -33,39 +33,52 @@ fn an_all_opaque_scene_uses_no_optional_effects() {
     assert!(!r.setup.hider.transparency);
 }
 
+/// A sink that drops what a bucket forwards.
+struct DropSink;
+impl reyes_core::render::BucketSink for DropSink {
+    fn forward(&mut self, _: reyes_core::render::BucketId, _: reyes_core::render::WorkItem) {}
+}
+
+/// The small teapot scene's last frame with its primitives filed into `bucket_size` buckets.
+fn filed_teapot(bucket_size: u32) -> (reyes_core::render::FrameSetup, std::collections::BTreeMap<reyes_core::render::BucketId, Vec<reyes_core::render::WorkItem>>) {
+    let path = project_scene("tests/scenes/teapot_small.rib");
+    let overrides = Overrides { bucket_size: Some(bucket_size), ..Default::default() };
+    let scene = reyes_core::scene::load(&path, &reyes_core::scene::LoadOptions { overrides, root: None }).unwrap();
+    let frame = scene.frames.into_iter().next_back().unwrap();
+    let mut filed: std::collections::BTreeMap<_, Vec<_>> = Default::default();
+    reyes_core::render::file_prims(&frame.setup, frame.prims, |b, item| filed.entry(b).or_default().push(item));
+    (frame.setup, filed)
+}
+
+/// A bucket's pixels as bits, for exact comparison.
+fn bits(p: &reyes_core::hider::BucketPixels) -> Vec<u32> {
+    p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect()
+}
+
 /// Early start renders a bucket's work in parts (what is known, then the late junk): the pixels
 /// must be those of one pass over all of it, whatever the split.
 #[test]
 fn a_bucket_rendered_in_parts_equals_one_pass() {
-    use reyes_core::render::{BucketRenderer, BucketSink, BucketId, RenderStats, WorkItem, file_prims};
-    struct Drop;
-    impl BucketSink for Drop {
-        fn forward(&mut self, _: BucketId, _: WorkItem) {}
-    }
-    let path = project_scene("tests/scenes/teapot_small.rib");
-    let overrides = Overrides { bucket_size: Some(4096), ..Default::default() };
-    let scene = reyes_core::scene::load(&path, &reyes_core::scene::LoadOptions { overrides, root: None }).unwrap();
-    let frame = scene.frames.into_iter().next_back().unwrap();
-    let mut work = Vec::new();
-    file_prims(&frame.setup, frame.prims, |_, item| work.push(item));
-    assert!(work.len() > 8, "the scene has enough primitives to split");
+    use reyes_core::render::{BucketId, BucketRenderer, RenderStats};
+    let (setup, filed) = filed_teapot(4096);
     let bucket = BucketId::new(0, 0);
-    let whole = BucketRenderer::new().render_bucket(&frame.setup, bucket, work.clone(), &mut Drop, &mut RenderStats::default()).clone();
+    let work = filed.get(&bucket).cloned().unwrap_or_default();
+    assert!(work.len() > 8, "the scene has enough primitives to split");
+    let whole = BucketRenderer::new().render_bucket(&setup, bucket, work.clone(), &mut DropSink, &mut RenderStats::default()).clone();
     for split in [1, work.len() / 3, work.len() - 1] {
         let mut r = BucketRenderer::new();
         let mut stats = RenderStats::default();
-        r.begin_bucket(&frame.setup, bucket);
+        r.begin_bucket(&setup, bucket);
         // The late part first in the list, to make the order differ as well.
         let (early, late) = work.split_at(split);
-        r.add_work(&frame.setup, late.to_vec(), &mut Drop, &mut stats);
+        r.add_work(&setup, late.to_vec(), &mut DropSink, &mut stats);
         // Parked in between, as a worker's early start does: positions and scratch are rebuilt.
         let scratch = r.park();
         if split % 2 == 0 {
             r.resume(scratch);
         }
-        r.add_work(&frame.setup, early.to_vec(), &mut Drop, &mut stats);
-        let parts = r.finish_bucket(&frame.setup, &mut stats).clone();
-        let bits = |p: &reyes_core::hider::BucketPixels| p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect::<Vec<_>>();
+        r.add_work(&setup, early.to_vec(), &mut DropSink, &mut stats);
+        let parts = r.finish_bucket(&setup, &mut stats).clone();
         assert_eq!(bits(&parts), bits(&whole), "split at {split} changed the pixels");
     }
 }
@@ -75,7 +88,7 @@ fn a_bucket_rendered_in_parts_equals_one_pass() {
 /// pixels.
 #[test]
 fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
-    use reyes_core::render::{BucketId, BucketRenderer, BucketSink, RenderStats, WorkItem, file_prims};
+    use reyes_core::render::{BucketId, BucketRenderer, BucketSink, RenderStats, WorkItem};
     #[derive(Default)]
     struct Record(Vec<(BucketId, bool, String)>);
     impl BucketSink for Record {
@@ -87,24 +100,18 @@ fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
             self.0.push((dest, grid, key));
         }
     }
-    let path = project_scene("tests/scenes/teapot_small.rib");
-    let overrides = Overrides { bucket_size: Some(32), ..Default::default() };
-    let scene = reyes_core::scene::load(&path, &reyes_core::scene::LoadOptions { overrides, root: None }).unwrap();
-    let frame = scene.frames.into_iter().next_back().unwrap();
-    let mut filed: std::collections::BTreeMap<BucketId, Vec<WorkItem>> = Default::default();
-    file_prims(&frame.setup, frame.prims, |b, item| filed.entry(b).or_default().push(item));
+    let (setup, filed) = filed_teapot(32);
     // The bucket with the most filed work (it splits, and spills right and down).
     let (&bucket, work) = filed.iter().max_by_key(|(_, w)| w.len()).unwrap();
-    let bits = |p: &reyes_core::hider::BucketPixels| p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect::<Vec<_>>();
     let mut plain_junk = Record::default();
-    let plain = bits(BucketRenderer::new().render_bucket(&frame.setup, bucket, work.clone(), &mut plain_junk, &mut RenderStats::default()));
+    let plain = bits(BucketRenderer::new().render_bucket(&setup, bucket, work.clone(), &mut plain_junk, &mut RenderStats::default()));
     let mut r = BucketRenderer::new();
     let (mut junk, mut after, mut stats) = (Record::default(), Record::default(), RenderStats::default());
-    r.begin_bucket(&frame.setup, bucket);
+    r.begin_bucket(&setup, bucket);
     r.defer_sampling();
-    r.add_work(&frame.setup, work.clone(), &mut junk, &mut stats);
-    r.finish_deferred(&frame.setup, &mut after, &mut stats);
-    let deferred = bits(r.finish_bucket(&frame.setup, &mut stats));
+    r.add_work(&setup, work.clone(), &mut junk, &mut stats);
+    r.finish_deferred(&setup, &mut after, &mut stats);
+    let deferred = bits(r.finish_bucket(&setup, &mut stats));
     assert!(!plain_junk.0.is_empty() && plain_junk.0.iter().any(|j| j.1) && plain_junk.0.iter().any(|j| !j.1), "the bucket forwards grids and primitives");
     assert!(after.0.is_empty(), "junk after the commit: {:?}", after.0);
     let sorted = |mut v: Vec<(BucketId, bool, String)>| {
@@ -120,12 +127,12 @@ fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
     for every in [1usize, 2, 5] {
         let mut r = BucketRenderer::new();
         let (mut junk, mut stats) = (Record::default(), RenderStats::default());
-        r.begin_bucket(&frame.setup, bucket);
+        r.begin_bucket(&setup, bucket);
         r.defer_sampling();
-        r.add_work(&frame.setup, work.clone(), &mut junk, &mut stats);
+        r.add_work(&setup, work.clone(), &mut junk, &mut stats);
         let calls = std::cell::Cell::new(0usize);
         let mut stops = 0;
-        while !r.finish_deferred_until(&frame.setup, &mut junk, &mut stats, &|| {
+        while !r.finish_deferred_until(&setup, &mut junk, &mut stats, &|| {
             calls.set(calls.get() + 1);
             calls.get().is_multiple_of(every + 1)
         }) {
@@ -134,7 +141,7 @@ fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
             r.resume(scratch);
         }
         assert!(stops > 0, "every {every}: it stopped");
-        assert_eq!(bits(r.finish_bucket(&frame.setup, &mut stats)), plain, "stopping every {every} changed the pixels");
+        assert_eq!(bits(r.finish_bucket(&setup, &mut stats)), plain, "stopping every {every} changed the pixels");
     }
 }
 
@@ -142,28 +149,18 @@ fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
 /// its renderer: the grids that bucket held back must not reach the next one.
 #[test]
 fn a_renderer_abandoned_mid_sampling_renders_its_next_bucket_as_a_fresh_one() {
-    use reyes_core::render::{BucketId, BucketRenderer, BucketSink, RenderStats, WorkItem, file_prims};
-    struct Drop;
-    impl BucketSink for Drop {
-        fn forward(&mut self, _: BucketId, _: WorkItem) {}
-    }
-    let path = project_scene("tests/scenes/teapot_small.rib");
-    let overrides = Overrides { bucket_size: Some(32), ..Default::default() };
-    let scene = reyes_core::scene::load(&path, &reyes_core::scene::LoadOptions { overrides, root: None }).unwrap();
-    let frame = scene.frames.into_iter().next_back().unwrap();
-    let mut filed: std::collections::BTreeMap<BucketId, Vec<WorkItem>> = Default::default();
-    file_prims(&frame.setup, frame.prims, |b, item| filed.entry(b).or_default().push(item));
+    use reyes_core::render::{BucketRenderer, RenderStats};
+    let (setup, filed) = filed_teapot(32);
     let mut by_size: Vec<_> = filed.into_iter().collect();
     by_size.sort_by_key(|(_, w)| std::cmp::Reverse(w.len()));
     let ((lost, lost_work), (next, next_work)) = (&by_size[0], &by_size[1]);
-    let bits = |p: &reyes_core::hider::BucketPixels| p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect::<Vec<_>>();
-    let fresh = bits(BucketRenderer::new().render_bucket(&frame.setup, *next, next_work.clone(), &mut Drop, &mut RenderStats::default()));
+    let fresh = bits(BucketRenderer::new().render_bucket(&setup, *next, next_work.clone(), &mut DropSink, &mut RenderStats::default()));
     let mut r = BucketRenderer::new();
     let mut stats = RenderStats::default();
-    r.begin_bucket(&frame.setup, *lost);
+    r.begin_bucket(&setup, *lost);
     r.defer_sampling();
-    r.add_work(&frame.setup, lost_work.clone(), &mut Drop, &mut stats);
-    assert!(!r.finish_deferred_until(&frame.setup, &mut Drop, &mut stats, &|| true), "it stops with grids held back");
+    r.add_work(&setup, lost_work.clone(), &mut DropSink, &mut stats);
+    assert!(!r.finish_deferred_until(&setup, &mut DropSink, &mut stats, &|| true), "it stops with grids held back");
     r.abandon_bucket();
-    assert_eq!(bits(r.render_bucket(&frame.setup, *next, next_work.clone(), &mut Drop, &mut RenderStats::default())), fresh);
+    assert_eq!(bits(r.render_bucket(&setup, *next, next_work.clone(), &mut DropSink, &mut RenderStats::default())), fresh);
 }
