@@ -186,28 +186,43 @@ def efficiency(rs, r):
     return None if t1 is None else t1 / (r["n"] * r["job_wall_s"])
 
 
-def svg_plot(results, path):
-    """Efficiency vs workers, one line per scene (hand-written SVG: no plotting library needed)."""
+def quota_used(r, share):
+    """The part of their CPU quota the workers used: CPU seconds over N x share x T_N."""
+    return r["workers_cpu_s"] / (r["n"] * share * r["job_wall_s"])
+
+
+def svg_plot(results, path, share):
+    """Efficiency (solid) and quota used (dashed) vs workers, one colour per scene (hand-written
+    SVG: no plotting library needed). The scale grows past 1 when a value does."""
     W, H, L, B = 560, 360, 60, 50
     ns = sorted({r["n"] for rs in results.values() for r in rs})
     xmax = max(ns)
     colours = ["#c0392b", "#2471a3", "#229954", "#7d3c98"]
+    series = []
+    for name, rs in results.items():
+        rows = sorted(rs, key=lambda r: (r["n"], r.get("round", 0)))
+        eff = [(r["n"], e) for r in rows if (e := efficiency(rs, r)) is not None]
+        used = [(r["n"], quota_used(r, share)) for r in rows]
+        series.append((name, eff, used))
+    top = max([1.1] + [v * 1.05 for _, eff, used in series for _, v in eff + used])
     x = lambda n: L + (W - L - 20) * (n - 1) / max(xmax - 1, 1)
-    y = lambda e: H - B - (H - B - 20) * e / 1.1
+    y = lambda e: H - B - (H - B - 20) * e / top
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-family="sans-serif" font-size="12">', f'<rect width="{W}" height="{H}" fill="white"/>']
-    for e in [0, 0.2, 0.4, 0.6, 0.8, 1.0]:
+    for k in range(int(top / 0.2) + 1):
+        e = 0.2 * k
         out.append(f'<line x1="{L}" y1="{y(e):.1f}" x2="{W-20}" y2="{y(e):.1f}" stroke="#ddd"/><text x="{L-8}" y="{y(e)+4:.1f}" text-anchor="end">{e:.1f}</text>')
     for n in ns:
         out.append(f'<text x="{x(n):.1f}" y="{H-B+18}" text-anchor="middle">{n}</text>')
     out.append(f'<text x="{(W+L)/2}" y="{H-12}" text-anchor="middle">workers N</text>')
-    out.append(f'<text x="16" y="{(H-B)/2}" transform="rotate(-90 16 {(H-B)/2})" text-anchor="middle">efficiency T1/(N·TN)</text>')
-    for i, (name, rs) in enumerate(results.items()):
-        pts = [(x(r["n"]), y(e)) for r in sorted(rs, key=lambda r: (r["n"], r.get("round", 0))) if (e := efficiency(rs, r)) is not None]
+    out.append(f'<text x="16" y="{(H-B)/2}" transform="rotate(-90 16 {(H-B)/2})" text-anchor="middle">efficiency T1/(N·TN) (solid), quota used (dashed)</text>')
+    for i, (name, eff, used) in enumerate(series):
         c = colours[i % len(colours)]
-        out.append('<polyline fill="none" stroke="%s" stroke-width="2" points="%s"/>' % (c, " ".join(f"{a:.1f},{b:.1f}" for a, b in pts)))
-        for a, b in pts:
-            out.append(f'<circle cx="{a:.1f}" cy="{b:.1f}" r="3" fill="{c}"/>')
-        out.append(f'<text x="{L+10}" y="{20+16*(i+1)}" fill="{c}">{name}</text>')
+        for pts, dash in [(eff, ""), (used, ' stroke-dasharray="5,4"')]:
+            xy = [(x(n), y(v)) for n, v in pts]
+            out.append('<polyline fill="none" stroke="%s" stroke-width="2"%s points="%s"/>' % (c, dash, " ".join(f"{a:.1f},{b:.1f}" for a, b in xy)))
+            for a, b in xy:
+                out.append(f'<circle cx="{a:.1f}" cy="{b:.1f}" r="3" fill="{c}"/>')
+        out.append(f'<text x="{L+10}" y="{H-B-10-16*(len(series)-1-i)}" fill="{c}">{name}</text>')
     out.append("</svg>")
     with open(path, "w") as f:
         f.write("\n".join(out))
@@ -218,7 +233,7 @@ def markdown(results, args):
     for name, rs in results.items():
         for r in sorted(rs, key=lambda r: (r["n"], r.get("round", 0))):
             eff = efficiency(rs, r)
-            used = r["workers_cpu_s"] / (r["n"] * args.share * r["job_wall_s"])
+            used = quota_used(r, args.share)
             eff = "-" if eff is None else f"{eff:.3f}"
             lines.append(f"| {name} | {r['n']} | {r['job_wall_s']:.2f} | {eff} | {r['workers_cpu_s']:.2f} | {used:.3f} | {100*r['master_cpu_share']:.2f}% | {r['junk_bytes']} | {r['prims_bytes']} | {r['reissued']} | {r.get('stolen', '-')} | {r['worker_peak_rss_mib']} |")
     return "\n".join(lines)
@@ -256,7 +271,7 @@ def main():
                     results[name].append(r)
     with open(args.out + ".json", "w") as f:
         json.dump({"args": vars(args), "results": results}, f, indent=1)
-    svg_plot(results, args.out + ".svg")
+    svg_plot(results, args.out + ".svg", args.share)
     with open(args.out + ".md", "w") as f:
         f.write(markdown(results, args) + "\n")
     print(markdown(results, args))
