@@ -7,6 +7,8 @@
 //! [`prepare_frame`] and [`FinishedFrame::write`], driven by [`crate::driver`].
 //!
 //! One frame of one job is active at a time; jobs run by priority, then submission order.
+//! Buckets go to the least busy worker; a final bucket stuck behind its busy holder moves to a
+//! worker with a free slot (work stealing, [`Scheduler::steal`]; see `docs/farm.md`).
 
 use crate::error::MasterError;
 use crate::store::{JobRecord, Store, StoredState, StoredStats};

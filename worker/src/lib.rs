@@ -7,6 +7,10 @@
 //! bucket on a blocking thread with [`BucketRenderer::render_bucket`], streams JUNK in
 //! byte-bounded batches while rendering, then sends RESULT and asks for another bucket.
 //!
+//! It tells the master with `Started` when a final bucket's last part begins; a bucket not begun
+//! yet may be taken back with `Revoke` and given to an idle worker (work stealing), and its parked
+//! samples are dropped.
+//!
 //! The worker holds nothing of a scene beyond its leased buckets and their frame setups. It
 //! reconnects with backoff when the master goes away, and drains on shutdown: it takes no new
 //! bucket, finishes the ones it holds, then closes its stream.
