@@ -38,6 +38,19 @@ def cpu_seconds(pid):
     return (int(rest[11]) + int(rest[12])) / TICKS
 
 
+def context_switches(pid):
+    """Voluntary + involuntary context switches of a process's live threads (each one a wake-up
+    or a preemption: what the master's CPU goes to when it has little work)."""
+    total = 0
+    for task in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{task}/status") as f:
+                total += sum(int(l.split()[1]) for l in f if l.startswith(("voluntary_ctxt_switches", "nonvoluntary_ctxt_switches")))
+        except FileNotFoundError:
+            pass  # the thread ended
+    return total
+
+
 def make_cgroup(name, share, period_us=None):
     """A cgroup allowed `share` cores: `share * period` of CPU time per CFS period (the
     kernel's default period, 100 ms, unless `period_us` is given)."""
@@ -144,6 +157,7 @@ def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_t
             time.sleep(0.05)
         w_cpu0 = sum(cpu_seconds(w.pid) for w in workers)
         m_cpu0 = cpu_seconds(master.pid)
+        m_ctx0 = context_switches(master.pid)
         t0 = time.monotonic()
         sub = subprocess.run([reyes, "submit", scene, "--wait", "-o", os.path.join(scratch, f"out-{n}.tif")], env=env, capture_output=True, text=True, cwd=scratch)
         wall = time.monotonic() - t0
@@ -154,6 +168,7 @@ def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_t
         w_cpu = sum(cpu_seconds(w.pid) for w in workers) - w_cpu0
         throttled_s = sum(cgroup_throttled_s(g) for g in groups)
         m_cpu = cpu_seconds(master.pid) - m_cpu0
+        m_ctx = context_switches(master.pid) - m_ctx0
         return {
             "n": n,
             "job_wall_s": job_field(info, r"wall (\d+) ms") / 1000.0,
@@ -161,6 +176,7 @@ def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_t
             "master_cpu_s": m_cpu,
             "workers_cpu_s": w_cpu,
             "master_cpu_share": m_cpu / max(m_cpu + w_cpu, 1e-9),
+            "master_context_switches": m_ctx,
             "workers_throttled_s": throttled_s,
             "junk_bytes": job_field(info, r"grids(?: \(\d+ micropolygons\))?, (\d+) bytes"),
             "junk_micropolygons": job_field(info, r"\((\d+) micropolygons\)"),
