@@ -123,14 +123,14 @@ struct ActiveFrame {
     started: HashSet<LeaseId>,
 }
 
-/// The final bucket (best priority first) that another worker than `thief` holds but cannot
-/// start soon: not begun (`Started` not received), not forwarded, and its holder's slots all
-/// busy with work that will not yield to it. A bucket's last part never yields; sampling after
+/// The final buckets whose holders cannot start them soon, best priority first, as (priority,
+/// holder, lease): not begun (`Started` not received), not forwarded, and the holder's slots all
+/// busy with work that will not yield to them. A bucket's last part never yields; sampling after
 /// FORWARDED yields to a last part unless the frame's `sampling_yields` per slot have yielded
 /// already, so a holder with that many more begun, unfinished buckets than slots has none to spare.
-fn stuck_lease(a: &ActiveFrame, workers: &BTreeMap<WorkerId, WorkerSlot>, thief: WorkerId) -> Option<(WorkerId, LeaseId)> {
-    let mut best: Option<((u32, u32, u32), WorkerId, LeaseId)> = None;
-    for (&holder, s) in workers.iter().filter(|(w, _)| **w != thief) {
+fn stuck_leases(a: &ActiveFrame, workers: &BTreeMap<WorkerId, WorkerSlot>) -> Vec<((u32, u32, u32), WorkerId, LeaseId)> {
+    let mut stuck = Vec::new();
+    for (&holder, s) in workers {
         let mine = || s.leases.iter().filter(|(t, _)| *t == a.task).map(|(_, l)| *l);
         let begun = mine().filter(|l| a.started.contains(l)).count() as u32;
         let last_parts = mine().filter(|l| a.started.contains(l) && !a.sched.is_forwarded(*l)).count() as u32;
@@ -140,14 +140,12 @@ fn stuck_lease(a: &ActiveFrame, workers: &BTreeMap<WorkerId, WorkerSlot>, thief:
         }
         for l in mine().filter(|l| !a.started.contains(l) && a.sched.is_final(*l) && !a.sched.is_forwarded(*l)) {
             if let Some((b, _)) = a.sched.lease_info(l) {
-                let key = (b.i + b.j, b.j, b.i);
-                if best.as_ref().is_none_or(|(k, _, _)| key < *k) {
-                    best = Some((key, holder, l));
-                }
+                stuck.push(((b.i + b.j, b.j, b.i), holder, l));
             }
         }
     }
-    best.map(|(_, w, l)| (w, l))
+    stuck.sort_unstable();
+    stuck
 }
 
 /// Adds a frame's scheduler counters to its job's.
@@ -1108,13 +1106,15 @@ impl Manager {
                 .collect();
             candidates.sort_unstable();
             let mut granted = None;
+            // Found once per grant, when a candidate first needs it: O(leases), not per worker.
+            let mut stuck: Option<Vec<_>> = None;
             for (_, leases, w, slots, parked) in candidates {
                 let others = leases as u32 - parked;
                 let mut stolen_from = None;
                 let mut lease = if others < slots + self.cfg.prefetch { a.sched.lease(w, now_ms) } else { None };
                 if lease.is_none()
                     && others < slots
-                    && let Some((victim, old)) = stuck_lease(a, &self.workers, w)
+                    && let Some(&(_, victim, old)) = stuck.get_or_insert_with(|| stuck_leases(a, &self.workers)).iter().find(|(_, holder, _)| *holder != w)
                     && let Ok(l) = a.sched.steal(old, w, now_ms)
                 {
                     lease = Some(l);
