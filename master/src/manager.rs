@@ -95,6 +95,20 @@ struct WorkerSlot {
     peak_rss_bytes: u64,
 }
 
+impl WorkerSlot {
+    /// Queues a message for the worker and wakes its writer.
+    fn send(&mut self, m: pb::MasterMessage) {
+        self.outbox.push_back(m);
+        self.notify.notify_one();
+    }
+
+    /// Takes a lease back (expired, or its bucket moved to another worker) and tells the worker.
+    fn take_back(&mut self, task: u64, lease: LeaseId) {
+        self.leases.remove(&(task, lease));
+        self.send(msg(pb::master_message::Msg::Revoke(pb::Revoke { lease: lease_ref(task, lease) })));
+    }
+}
+
 #[derive(Debug)]
 struct JobEntry {
     rec: JobRecord,
@@ -462,8 +476,7 @@ impl Manager {
 
     fn push(&mut self, w: WorkerId, m: pb::MasterMessage) {
         if let Some(slot) = self.workers.get_mut(&w) {
-            slot.outbox.push_back(m);
-            slot.notify.notify_one();
+            slot.send(m);
         }
     }
 
@@ -732,12 +745,8 @@ impl Manager {
         }
         for (lease, bucket) in expired {
             tracing::warn!(task, lease = lease.0, %bucket, "lease expired; bucket re-issued");
-            let holder = self.workers.iter().find(|(_, s)| s.leases.contains(&(task, lease))).map(|(w, _)| *w);
-            if let Some(w) = holder {
-                if let Some(s) = self.workers.get_mut(&w) {
-                    s.leases.remove(&(task, lease));
-                }
-                self.push(w, msg(pb::master_message::Msg::Revoke(pb::Revoke { lease: lease_ref(task, lease) })));
+            if let Some(s) = self.workers.values_mut().find(|s| s.leases.contains(&(task, lease))) {
+                s.take_back(task, lease);
             }
         }
         self.dispatch(now_ms);
@@ -808,11 +817,10 @@ impl Manager {
         match m {
             Msg::Register(_) => tracing::warn!(worker = w.0, "second Register ignored"),
             Msg::Heartbeat(h) => {
-                if let Some(s) = self.workers.get_mut(&w) {
-                    s.peak_rss_bytes = s.peak_rss_bytes.max(h.peak_rss_bytes);
-                }
+                let Some(s) = self.workers.get_mut(&w) else { return };
+                s.peak_rss_bytes = s.peak_rss_bytes.max(h.peak_rss_bytes);
                 // A worker also sends one when a slot goes idle: it may take a stuck bucket.
-                if h.busy_slots < self.workers.get(&w).map_or(0, |s| s.desc.slots) {
+                if h.busy_slots < s.desc.slots {
                     self.dispatch(now_ms);
                 }
             }
@@ -1135,9 +1143,7 @@ impl Manager {
                 a.sent.remove(&old);
                 tracing::debug!(from = victim.0, to = w.0, bucket = %lease.bucket, old = old.0, lease = lease.id.0, "bucket stolen");
                 if let Some(v) = self.workers.get_mut(&victim) {
-                    v.leases.remove(&(a.task, old));
-                    v.outbox.push_back(msg(pb::master_message::Msg::Revoke(pb::Revoke { lease: lease_ref(a.task, old) })));
-                    v.notify.notify_one();
+                    v.take_back(a.task, old);
                 }
             }
             let Some(s) = self.workers.get_mut(&w) else { break };
@@ -1145,11 +1151,10 @@ impl Manager {
             s.leases.insert((a.task, lease.id));
             if s.inited_task != Some(a.task) {
                 s.inited_task = Some(a.task);
-                s.outbox.push_back(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone(), sampling_yields: a.sampling_yields })));
+                s.send(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone(), sampling_yields: a.sampling_yields })));
             }
             tracing::debug!(worker = w.0, bucket = %lease.bucket, lease = lease.id.0, "bucket leased");
-            s.outbox.push_back(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j })));
-            s.notify.notify_one();
+            s.send(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j })));
         }
     }
 

@@ -189,6 +189,11 @@ const SAMPLE: u8 = 2;
 const EARLY_AGAIN: u8 = 3;
 const EARLY: u8 = 4;
 
+/// A bucket's last part: splitting, dicing and shading all its work, then FORWARDED.
+fn is_last_part(step: u8) -> bool {
+    matches!(step, FINISH | WHOLE)
+}
+
 impl Held {
     fn new(task: u64, bucket: BucketId) -> Self {
         Held { task, bucket, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None, sampling: false }
@@ -217,15 +222,14 @@ impl Held {
     /// by step, each oldest lease first (`None`: nothing to do yet).
     fn order(&self, key: Key) -> Option<(u8, u32, u32, u32, Key)> {
         let step = self.next_step()?;
-        let class = if step == WHOLE { FINISH } else { step };
         let b = self.bucket;
-        Some(if class == FINISH { (class, b.i + b.j, b.j, b.i, key) } else { (class, 0, 0, 0, key) })
+        Some(if is_last_part(step) { (FINISH, b.i + b.j, b.j, b.i, key) } else { (step, 0, 0, 0, key) })
     }
 
     /// A bucket's last part waits for a slot (others wait for its junk): running early parts
     /// and sampling yield to it.
     fn last_part_waits(&self) -> bool {
-        matches!(self.next_step(), Some(FINISH | WHOLE))
+        self.next_step().is_some_and(is_last_part)
     }
 
     /// Parked mid-sampling (it yielded its slot).
@@ -527,7 +531,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken) -> Result<Ended, 
                     let _ = panicked.send(FromRender::Panicked(key)).await;
                 }
             });
-            if matches!(step, FINISH | WHOLE) {
+            if is_last_part(step) {
                 // From now on the master leaves this bucket here (it may move a final bucket
                 // that has not started to an idle worker).
                 send(Msg2::Started(pb::Started { lease: Some(pb::LeaseRef { task: key.0, lease: key.1 }) })).await?;
