@@ -1,10 +1,18 @@
-# One master and N workers:
+# One master and N workers (Docker Compose v2):
 #
-#   REYES_TOKEN=$(openssl rand -hex 16) docker compose -f deploy/docker-compose.yml up -d --scale worker=4
-#   docker compose -f deploy/docker-compose.yml run --rm client submit /scenes/teapot.rib --wait -o /out/teapot.exr
+#   export REYES_TOKEN=$(openssl rand -hex 16)
+#   docker compose -f deploy/docker-compose.yml up -d --scale worker=4
+#   mkdir -p deploy/scenes deploy/out && cp examples/*.rib examples/*.txt deploy/scenes/
+#   docker compose -f deploy/docker-compose.yml run --rm --user "$(id -u):$(id -g)" client \
+#       submit /scenes/teapot.rib --wait -o /out/teapot.exr
 #
+# The client reads scenes from deploy/scenes and writes images to deploy/out; `--user` makes it
+# write them as you (the image's own user, uid 10001, may not write to your folder).
 # Workers are stateless and may be scaled up or down at any time (`--scale worker=N`); a worker
-# removed mid-bucket loses its leases and the master re-issues those buckets.
+# removed mid-bucket loses its leases and the master re-issues those buckets. A restarted master
+# keeps its jobs, and a waiting `submit --wait` reconnects to it.
+# deploy/compose-check.sh runs all of this and checks the images against `reyes render`.
+# The old Python docker-compose (v1) rejects the `name:` line; drop it and pass `-p reyes-farm`.
 name: reyes-farm
 
 x-reyes: &reyes

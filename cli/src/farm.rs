@@ -351,7 +351,9 @@ async fn finish_wait(c: &mut client::Client, info: &reyes_proto::v1::JobInfo, ou
         eprintln!("job {} {}: {}", info.id, client::state_name(info.state), info.error);
         return Ok(ExitCode::FAILURE);
     }
-    let files = client::fetch(c, &info.id, None, output, std::path::Path::new(".")).await?;
+    let files = client::fetch(c, &info.id, None, output, std::path::Path::new("."))
+        .await
+        .with_context(|| format!("fetching {}'s images (they stay on the master: `reyes fetch {} -o FILE`)", info.id, info.id))?;
     for f in files {
         eprintln!("wrote {}", f.display());
     }

@@ -36,10 +36,15 @@ struct Master {
 }
 
 fn start_master(data: &Path, token: Option<&str>) -> Master {
+    start_master_at(data, token, "127.0.0.1:0")
+}
+
+/// A master listening on `listen` (a fixed port, to restart it where its clients left it).
+fn start_master_at(data: &Path, token: Option<&str>, listen: &str) -> Master {
     let addr_file = data.join("addr");
     let _ = std::fs::remove_file(&addr_file);
     let mut cmd = Command::new(REYES);
-    cmd.args(["master", "--listen", "127.0.0.1:0", "--lease-timeout", "2", "--addr-file"]).arg(&addr_file).arg("--data-dir").arg(data.join("master")).env_remove("REYES_TOKEN").stdout(Stdio::null()).stderr(Stdio::null());
+    cmd.args(["master", "--listen", listen, "--lease-timeout", "2", "--addr-file"]).arg(&addr_file).arg("--data-dir").arg(data.join("master")).env_remove("REYES_TOKEN").stdout(Stdio::null()).stderr(Stdio::null());
     if let Some(t) = token {
         cmd.args(["--token", t]);
     }
@@ -330,4 +335,41 @@ fn a_restarted_master_renders_its_queued_job() {
     m.fetch(&id, &out);
     assert!(std::fs::read(&out).unwrap() == reference);
     drop(m.proc);
+}
+
+#[test]
+fn a_submit_waiting_through_a_master_restart_gets_its_image() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
+    let m = start_master(dir.path(), None);
+    let out = dir.path().join("waited.tif");
+    // No worker yet: the job stays queued while the master goes down and comes back.
+    let waiting = m.cmd(&["submit", scene("spheres.rib").to_str().unwrap(), "--wait", "-o", out.to_str().unwrap()]).current_dir(&m.data).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !m.run(&["jobs"]).stdout.windows(5).any(|w| w == b"job-1") {
+        assert!(Instant::now() < deadline, "the job was never submitted");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let listen = m.url.trim_start_matches("http://").to_string();
+    drop(m); // SIGKILL, with the client following the job
+    std::thread::sleep(Duration::from_millis(500));
+    let m = start_master_at(dir.path(), None, &listen);
+    let _w = m.worker("w", &[]);
+    let o = waiting.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "submit --wait failed across the restart: {stderr}");
+    assert!(stderr.contains("lost the master") && stderr.contains("reconnected"), "the client did not say it reconnected: {stderr}");
+    assert!(std::fs::read(&out).unwrap() == reference);
+}
+
+#[test]
+fn following_an_unknown_job_fails_at_once_with_not_found() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = start_master(dir.path(), None);
+    let started = Instant::now();
+    let o = m.run(&["watch", "job-99"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && stderr.contains("not found") && stderr.contains("job-99"), "{stderr}");
+    // Not retried as if the master were away (that would take RECONNECT_FOR, 120 s).
+    assert!(started.elapsed() < Duration::from_secs(30), "took {:?}", started.elapsed());
 }

@@ -115,44 +115,92 @@ fn is_terminal(s: i32) -> bool {
     matches!(pb::JobState::try_from(s), Ok(pb::JobState::Done | pb::JobState::Failed | pb::JobState::Cancelled))
 }
 
+/// How long `wait` and `watch` keep trying to reach a master that went away: a restarted master
+/// keeps its jobs (and restarts a running frame), so a follower should ride out the restart.
+const RECONNECT_FOR: Duration = Duration::from_secs(120);
+/// The first pause before trying again; it doubles up to `RECONNECT_MAX_PAUSE`.
+const RECONNECT_FIRST_PAUSE: Duration = Duration::from_millis(200);
+const RECONNECT_MAX_PAUSE: Duration = Duration::from_secs(5);
+
+/// Errors of a transport that went away (a master restarting or unreachable), worth retrying.
+fn is_transient(s: &tonic::Status) -> bool {
+    matches!(s.code(), tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled)
+}
+
+/// Follows a job's events until it ends, handing each to `on_event`, and returns its final
+/// state. When the master goes away (stream broken, or ended before the job did) it reconnects
+/// with backoff for up to `RECONNECT_FOR` since the last event; other errors end the wait.
+async fn follow(c: &mut Client, id: &str, mut on_event: impl FnMut(&pb::job_event::Event) -> Result<()>) -> Result<pb::JobInfo> {
+    let mut lost_since: Option<std::time::Instant> = None;
+    let mut pause = RECONNECT_FIRST_PAUSE;
+    loop {
+        let lost = match c.watch_job(pb::WatchJobRequest { id: id.into(), with_pixels: false }).await {
+            Ok(r) => {
+                let mut events = r.into_inner();
+                loop {
+                    match events.message().await {
+                        Ok(Some(ev)) => {
+                            if lost_since.take().is_some() {
+                                eprintln!("reconnected to the master; following {id}");
+                            }
+                            pause = RECONNECT_FIRST_PAUSE;
+                            let Some(ev) = ev.event else { continue };
+                            on_event(&ev)?;
+                            if let pb::job_event::Event::State(info) = ev
+                                && is_terminal(info.state)
+                            {
+                                return Ok(info);
+                            }
+                        }
+                        // The master ended the stream before the job ended: it is shutting down.
+                        Ok(None) => break tonic::Status::unavailable("the master closed the stream"),
+                        Err(s) => break s,
+                    }
+                }
+            }
+            Err(s) => s,
+        };
+        if !is_transient(&lost) {
+            return Err(status_error(lost));
+        }
+        let since = *lost_since.get_or_insert_with(|| {
+            eprintln!("lost the master ({}); retrying for up to {} s", lost.message(), RECONNECT_FOR.as_secs());
+            std::time::Instant::now()
+        });
+        if since.elapsed() >= RECONNECT_FOR {
+            bail!("lost the master while following {id}: no answer for {} s ({})", RECONNECT_FOR.as_secs(), lost.message());
+        }
+        tokio::time::sleep(pause).await;
+        pause = (pause * 2).min(RECONNECT_MAX_PAUSE);
+    }
+}
+
 /// Follows a job until it ends, with a progress bar (buckets done/total, rate, ETA) when `bar`.
 pub async fn wait(c: &mut Client, id: &str, bar: bool) -> Result<pb::JobInfo> {
-    let mut events = c.watch_job(pb::WatchJobRequest { id: id.into(), with_pixels: false }).await.map_err(status_error)?.into_inner();
     let pb_bar = if bar { indicatif::ProgressBar::new(0) } else { indicatif::ProgressBar::hidden() };
     pb_bar.set_style(
         crate::bucket_bar_style("{spinner} {msg} [{bar:40}] {pos}/{len} buckets  {rate}  eta {eta}").progress_chars("=> "),
     );
-    let mut last = None;
-    while let Some(ev) = events.message().await.map_err(status_error)? {
-        match ev.event {
-            Some(pb::job_event::Event::State(info)) => {
+    let info = follow(c, id, |ev| {
+        match ev {
+            pb::job_event::Event::State(info) => {
                 pb_bar.set_message(format!("{} {} frame {}/{}", info.id, state_name(info.state), (info.frames_done + 1).min(info.frames), info.frames));
                 if info.buckets_total > 0 {
                     pb_bar.set_length(info.buckets_total as u64);
                     pb_bar.set_position(info.buckets_done as u64);
                 }
-                let end = is_terminal(info.state);
-                last = Some(info);
-                if end {
-                    break;
-                }
             }
-            Some(pb::job_event::Event::Progress(p)) => {
+            pb::job_event::Event::Progress(p) => {
                 pb_bar.set_length(p.buckets_total as u64);
                 pb_bar.set_position(p.buckets_done as u64);
             }
-            Some(pb::job_event::Event::Bucket(_)) | None => {}
+            pb::job_event::Event::Bucket(_) => {}
         }
-    }
+        Ok(())
+    })
+    .await;
     pb_bar.finish_and_clear();
-    match last {
-        Some(info) if is_terminal(info.state) => Ok(info),
-        _ => {
-            // The stream ended early (master restart): ask once more.
-            let info = c.get_job(unary(pb::JobId { id: id.into() })).await.map_err(status_error)?.into_inner();
-            if is_terminal(info.state) { Ok(info) } else { bail!("lost the master while waiting for {id}") }
-        }
-    }
+    info
 }
 
 /// Downloads a finished job's outputs: all into `dir`, or only the first (or `name`) into `file`.
@@ -241,22 +289,15 @@ pub async fn cancel(c: &mut Client, id: &str) -> Result<pb::JobInfo> {
 
 /// Follows a job, one line per event.
 pub async fn watch(c: &mut Client, id: &str, out: &mut impl Write) -> Result<pb::JobInfo> {
-    let mut events = c.watch_job(pb::WatchJobRequest { id: id.into(), with_pixels: false }).await.map_err(status_error)?.into_inner();
-    while let Some(ev) = events.message().await.map_err(status_error)? {
-        match ev.event {
-            Some(pb::job_event::Event::State(info)) => {
-                writeln!(out, "state {} frames {}/{}", state_name(info.state), info.frames_done, info.frames)?;
-                if is_terminal(info.state) {
-                    return Ok(info);
-                }
-            }
-            Some(pb::job_event::Event::Bucket(b)) => writeln!(out, "bucket frame {} ({},{}) by {}", b.frame, b.i, b.j, b.worker)?,
-            Some(pb::job_event::Event::Progress(p)) => writeln!(out, "progress {}/{} {:.1}/s eta {:.1}s", p.buckets_done, p.buckets_total, p.rate, p.eta_ms as f64 / 1000.0)?,
-            None => {}
+    follow(c, id, |ev| {
+        match ev {
+            pb::job_event::Event::State(info) => writeln!(out, "state {} frames {}/{}", state_name(info.state), info.frames_done, info.frames)?,
+            pb::job_event::Event::Bucket(b) => writeln!(out, "bucket frame {} ({},{}) by {}", b.frame, b.i, b.j, b.worker)?,
+            pb::job_event::Event::Progress(p) => writeln!(out, "progress {}/{} {:.1}/s eta {:.1}s", p.buckets_done, p.buckets_total, p.rate, p.eta_ms as f64 / 1000.0)?,
         }
-        out.flush()?;
-    }
-    get_job(c, id).await
+        Ok(out.flush()?)
+    })
+    .await
 }
 
 /// One line per worker.
