@@ -228,7 +228,13 @@ pub async fn terminate_signal() {
 pub fn run(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
     let serving = matches!(cmd, FarmCommand::Master(_) | FarmCommand::Worker(_));
     init_tracing(log_json, if serving { "info" } else { "warn" });
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")?;
+    let mut rt = tokio::runtime::Builder::new_multi_thread();
+    if matches!(cmd, FarmCommand::Master(_)) {
+        // The master's async work is light; one runtime thread (heavy parsing and image writing
+        // go to the blocking pool) spares the wake-ups of a second thread stealing each task.
+        rt.worker_threads(1);
+    }
+    let rt = rt.enable_all().build().context("starting the async runtime")?;
     rt.block_on(run_async(cmd, log_json))
 }
 

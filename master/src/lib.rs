@@ -133,6 +133,9 @@ impl Master {
         let mut builder = tonic::transport::Server::builder()
             .http2_keepalive_interval(Some(Duration::from_secs(10)))
             .http2_keepalive_timeout(Some(Duration::from_secs(20)))
+            .initial_stream_window_size(reyes_proto::STREAM_WINDOW_BYTES)
+            .initial_connection_window_size(reyes_proto::CONNECTION_WINDOW_BYTES)
+            .max_frame_size(reyes_proto::MAX_FRAME_BYTES)
             .tcp_nodelay(true);
         if let Some(tls) = &self.cfg.tls {
             let cert = tokio::fs::read(&tls.cert).await.map_err(|e| MasterError::io(&tls.cert, e))?;

@@ -27,4 +27,12 @@ pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 /// Target size of one PRIMS or JUNK batch (bytes).
 pub const BATCH_BYTES: usize = 1024 * 1024;
 
+/// HTTP/2 frame size both ends accept: a whole batch fits in one DATA frame, so a batch is
+/// written and read in one piece rather than as 64 frames of the default 16 KiB.
+pub const MAX_FRAME_BYTES: u32 = 1024 * 1024;
+/// HTTP/2 flow-control window per stream: a few batches in flight before the sender waits.
+pub const STREAM_WINDOW_BYTES: u32 = 4 * 1024 * 1024;
+/// HTTP/2 flow-control window per connection.
+pub const CONNECTION_WINDOW_BYTES: u32 = 8 * 1024 * 1024;
+
 pub use bytes;

@@ -76,6 +76,9 @@ pub fn endpoint(addr: &MasterAddress) -> Result<Endpoint, ConnectError> {
         .http2_keep_alive_interval(Duration::from_secs(10))
         .keep_alive_timeout(Duration::from_secs(20))
         .keep_alive_while_idle(true)
+        .initial_stream_window_size(reyes_proto::STREAM_WINDOW_BYTES)
+        .initial_connection_window_size(reyes_proto::CONNECTION_WINDOW_BYTES)
+        .max_frame_size(reyes_proto::MAX_FRAME_BYTES)
         .tcp_nodelay(true);
     if url.starts_with("https://") || addr.tls_ca.is_some() {
         let mut tls = ClientTlsConfig::new();
