@@ -81,7 +81,7 @@ pub struct WorkerArgs {
     /// Buckets rendered at once (default: one per core).
     #[arg(long)]
     pub threads: Option<u32>,
-    /// Name shown by `reyes workers` (default: host name).
+    /// Name shown by `reyes workers` and in job stats (default: HOST-PID).
     #[arg(long)]
     pub name: Option<String>,
     /// Exit with an error instead of reconnecting when the master goes away.

@@ -192,6 +192,10 @@ pub struct Scheduler<J> {
     /// its neighbours.
     forwarded: Vec<bool>,
     ready: BinaryHeap<Reverse<(u32, u32, u32)>>,
+    /// No bucket on a diagonal `i + j` below this one is Waiting: early start searches from here,
+    /// so finding the next early bucket does not rescan the finished part of the frame (a
+    /// 2560×1920 frame in 16² buckets has 19 200 of them).
+    first_waiting_diagonal: u32,
     leases: BTreeMap<LeaseId, LeaseInfo<J>>,
     next_lease: u64,
     lease_ttl_ms: u64,
@@ -212,6 +216,7 @@ impl<J> Scheduler<J> {
             inbox_taken: vec![false; n],
             forwarded: vec![false; n],
             ready: BinaryHeap::new(),
+            first_waiting_diagonal: 0,
             leases: BTreeMap::new(),
             next_lease: 1,
             lease_ttl_ms,
@@ -279,10 +284,16 @@ impl<J> Scheduler<J> {
     /// leased). Its inbox may still grow, and it completes only once final. Callers try
     /// [`Self::lease`] first: ready buckets should not wait behind early ones.
     pub fn lease_early(&mut self, worker: WorkerId, now_ms: u64) -> Option<Lease> {
-        let b = (0..self.nx + self.ny - 1)
-            .flat_map(|d| (0..self.ny).filter_map(move |j| d.checked_sub(j).map(|i| BucketId::new(i, j))))
-            .filter(|b| b.i < self.nx)
-            .find(|&b| self.state[self.idx(b)] == BucketState::Waiting)?;
+        let mut found = None;
+        while found.is_none() && self.first_waiting_diagonal < self.nx + self.ny - 1 {
+            let d = self.first_waiting_diagonal;
+            // Bucket (i, j) with i + j = d, in order of j (the priority's tie-break).
+            found = (d.saturating_sub(self.nx - 1)..=d.min(self.ny - 1)).map(|j| BucketId::new(d - j, j)).find(|&b| self.state[self.idx(b)] == BucketState::Waiting);
+            if found.is_none() {
+                self.first_waiting_diagonal += 1;
+            }
+        }
+        let b = found?;
         let l = self.grant(b, worker, now_ms);
         self.stats.early_leases += 1;
         Some(l)
@@ -470,6 +481,7 @@ impl<J> Scheduler<J> {
         } else {
             let k = self.idx(b);
             self.state[k] = BucketState::Waiting; // an early lease: it waits again
+            self.first_waiting_diagonal = self.first_waiting_diagonal.min(b.i + b.j);
         }
         Ok(b)
     }

@@ -329,6 +329,22 @@ fn a_revoked_early_lease_waits_again_and_keeps_its_work() {
 }
 
 #[test]
+fn early_leases_go_by_diagonal_and_a_revoked_one_is_found_again() {
+    let mut s: Scheduler<u8> = Scheduler::new(4, 3, 1000);
+    // B(0,0) is ready, so early start takes every other bucket, diagonal by diagonal, j first.
+    let leases: Vec<Lease> = std::iter::from_fn(|| s.lease_early(W, 0)).collect();
+    let order: Vec<BucketId> = leases.iter().map(|l| l.bucket).collect();
+    let expected: Vec<BucketId> = (1..6u32).flat_map(|d| (0..3u32).filter(move |&j| j <= d && d - j < 4).map(move |j| BucketId::new(d - j, j))).collect();
+    assert_eq!(order, expected);
+    // Losing the early lease of B(0,1) (diagonal 1) makes it the next early bucket again, even
+    // though the search had moved past its diagonal.
+    let b01 = leases.iter().find(|l| l.bucket == BucketId::new(0, 1)).unwrap();
+    s.revoke(b01.id).unwrap();
+    assert_eq!(s.lease_early(WorkerId(2), 0).map(|l| l.bucket), Some(BucketId::new(0, 1)));
+    assert_eq!(s.lease_early(WorkerId(2), 0), None);
+}
+
+#[test]
 fn forwarding_commits_junk_and_readies_neighbours_before_the_result() {
     let mut s: Scheduler<&str> = Scheduler::new(2, 2, 1000);
     let a = s.lease(W, 0).unwrap();

@@ -67,16 +67,18 @@ pub struct WorkerConfig {
 }
 
 impl WorkerConfig {
-    /// Defaults: host name, one thread per core, reconnecting, 1 MiB junk batches.
+    /// Defaults: `HOST-PID` as the name, one thread per core, reconnecting, 1 MiB junk batches.
     pub fn new(master: MasterAddress) -> Self {
         let threads = std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1);
         WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None, slow_last_part: None }
     }
 }
 
-/// The host name, or `worker`.
+/// `HOST-PID`: the host name (or `worker`) and the process id, so that several workers on one
+/// host keep apart in `reyes workers` and in a job's buckets-per-worker counts.
 pub fn default_name() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_string()).ok().filter(|s| !s.is_empty()).unwrap_or_else(|| "worker".into())
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_string()).ok().filter(|s| !s.is_empty()).unwrap_or_else(|| "worker".into());
+    format!("{host}-{}", std::process::id())
 }
 
 /// Total memory from `/proc/meminfo` (0 when unknown).
