@@ -128,6 +128,10 @@ pub struct SubmitArgs {
     /// extension picks the format: .png, .tif/.tiff or .exr.
     #[arg(short = 'o', long, value_parser = crate::render::image_path)]
     pub output: Option<PathBuf>,
+    /// Bucket edge in pixels (default: the scene's, or 16). The farm pays per bucket: 64 or more
+    /// suits it far better than 16. The size changes the image (REYES splits by bucket).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub bucket_size: Option<u32>,
 }
 
 /// A job id and the master.
@@ -169,6 +173,9 @@ pub struct ClusterArgs {
     /// .tif/.tiff or .exr); images land in the current folder otherwise.
     #[arg(short = 'o', long, value_parser = crate::render::image_path)]
     pub output: Option<PathBuf>,
+    /// Bucket edge in pixels (default: the scene's, or 16), as for `reyes submit`.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub bucket_size: Option<u32>,
     /// Keep the master's data here (default: a temporary folder, removed afterwards).
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
@@ -295,7 +302,7 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
         }
         FarmCommand::Submit(a) => {
             let mut c = client::connect(&a.conn.address()).await?;
-            let opts = client::SubmitOptions { name: a.name, priority: a.priority, output: a.output.clone() };
+            let opts = client::SubmitOptions { name: a.name, priority: a.priority, output: a.output.clone(), bucket_size: a.bucket_size };
             let job = client::submit(&mut c, &a.scene, &opts).await?;
             for w in &job.warnings {
                 eprintln!("warning: {w}");

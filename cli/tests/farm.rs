@@ -373,3 +373,19 @@ fn following_an_unknown_job_fails_at_once_with_not_found() {
     // Not retried as if the master were away (that would take RECONNECT_FOR, 120 s).
     assert!(started.elapsed() < Duration::from_secs(30), "took {:?}", started.elapsed());
 }
+
+#[test]
+fn a_bucket_size_given_at_submission_is_rendered_as_reyes_render_renders_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = dir.path().join("ref32.tif");
+    let o = Command::new(REYES).arg("render").arg(scene("spheres.rib")).args(["--bucket-size", "32", "-o"]).arg(&reference).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = start_master(dir.path(), None);
+    let _w = m.worker("w", &[]);
+    let out = dir.path().join("farm32.tif");
+    let id = m.submit(&scene("spheres.rib"), &["--bucket-size", "32", "--wait", "-o", out.to_str().unwrap()]);
+    let job = m.job(&id);
+    // 160×120 in 32-pixel buckets: 5 × 4.
+    assert!(job.contains("buckets 20 "), "{job}");
+    assert!(std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap());
+}

@@ -218,6 +218,8 @@ pub struct PrepareTask {
     pub root: PathBuf,
     /// `-o` override.
     pub output: Option<String>,
+    /// `--bucket-size` override.
+    pub bucket_size: Option<u32>,
     /// Where displays are written.
     pub out_dir: PathBuf,
     /// Lease lifetime.
@@ -276,7 +278,7 @@ impl FinishedFrame {
 pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<PreparedFrame, MasterError> {
     let mut scene = match task.scene {
         Some(s) => s,
-        None => load_scene(loader, &task.scene_path, &task.root, task.output.as_deref())?.0,
+        None => load_scene(loader, &task.scene_path, &task.root, task.output.as_deref(), task.bucket_size)?.0,
     };
     let n_frames = scene.frames.len();
     let frame = scene.frames.get_mut(task.frame as usize).ok_or_else(|| MasterError::BadScene(format!("frame {} of {} missing", task.frame, n_frames)))?;
@@ -308,9 +310,10 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
 
 /// Parses a scene with the job's options; refuses fatal errors and error diagnostics with their
 /// locations. Returns the scene and its warnings.
-pub fn load_scene(loader: &SceneLoader, path: &Path, root: &Path, output: Option<&str>) -> Result<(Scene, Vec<String>), MasterError> {
+pub fn load_scene(loader: &SceneLoader, path: &Path, root: &Path, output: Option<&str>, bucket_size: Option<u32>) -> Result<(Scene, Vec<String>), MasterError> {
     let mut opts = LoadOptions { root: Some(root.to_path_buf()), ..Default::default() };
     opts.overrides.output = output.map(PathBuf::from);
+    opts.overrides.bucket_size = bucket_size;
     let scene = loader(path, &opts).map_err(|e| MasterError::BadScene(relative_text(&e.to_string(), root)))?;
     let mut errors = Vec::new();
     let mut warnings = Vec::new();
@@ -653,6 +656,7 @@ impl Manager {
             scene_path: job_dir.join("scene").join(&e.rec.scene),
             root: job_dir.join("scene"),
             output: e.rec.output.clone(),
+            bucket_size: e.rec.bucket_size,
             out_dir: job_dir.join("out"),
             lease_ttl_ms,
             cpu_start_ms: process_cpu_ms(),

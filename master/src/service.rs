@@ -15,6 +15,9 @@ use std::pin::Pin;
 use std::sync::{Arc, Mutex, MutexGuard};
 use tokio::io::AsyncWriteExt;
 use tokio::sync::mpsc;
+
+/// The largest bucket edge a job may ask for (as `reyes render --bucket-size`).
+const MAX_BUCKET_SIZE: u32 = 4096;
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;
@@ -291,8 +294,13 @@ impl pb::client_server::Client for ClientService {
             cleanup(job_dir).await;
             return Err(MasterError::InvalidRequest(format!("bad output name {o:?}")).into());
         }
+        let bucket_size = Some(spec.bucket_size).filter(|&b| b > 0);
+        if bucket_size.is_some_and(|b| b > MAX_BUCKET_SIZE) {
+            cleanup(job_dir).await;
+            return Err(MasterError::InvalidRequest(format!("bucket size {} is over the limit of {MAX_BUCKET_SIZE} pixels", spec.bucket_size)).into());
+        }
         let (path, root, out) = (scene_dir.join(&scene_rel), scene_dir.clone(), output.clone());
-        let parsed = tokio::task::spawn_blocking(move || load_scene(&loader, &path, &root, out.as_deref())).await.map_err(|e| Status::internal(e.to_string()))?;
+        let parsed = tokio::task::spawn_blocking(move || load_scene(&loader, &path, &root, out.as_deref(), bucket_size)).await.map_err(|e| Status::internal(e.to_string()))?;
         let (scene, warnings) = match parsed {
             Ok(s) => s,
             Err(e) => {
@@ -308,6 +316,7 @@ impl pb::client_server::Client for ClientService {
             scene: scene_rel.to_string_lossy().into_owned(),
             priority: spec.priority,
             output,
+            bucket_size,
             state: StoredState::Queued,
             frames: scene.frames.len() as u32,
             frames_done: 0,

@@ -99,6 +99,9 @@ pub struct JobRecord {
     pub priority: i32,
     /// `-o` override of the first display's file name.
     pub output: Option<String>,
+    /// `--bucket-size` override (absent in records of older masters).
+    #[serde(default)]
+    pub bucket_size: Option<u32>,
     /// State.
     pub state: StoredState,
     /// Frames in the scene.
@@ -176,6 +179,7 @@ mod tests {
             scene: "a.rib".into(),
             priority: 0,
             output: None,
+            bucket_size: None,
             state: StoredState::Queued,
             frames: 1,
             frames_done: 0,

@@ -92,7 +92,7 @@ async fn client(url: &str, token: Option<&str>) -> Client {
 
 async fn submit(c: &mut Client, text: &str) -> Result<pb::JobRef, tonic::Status> {
     let chunks = vec![
-        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), priority: 0, output: String::new() }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0 }), path: String::new(), data: Default::default() },
         pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: text.as_bytes().to_vec().into() },
     ];
     c.submit_job(tokio_stream::iter(chunks)).await.map(|r| r.into_inner())
@@ -185,6 +185,14 @@ async fn a_bad_scene_is_refused_with_its_location_and_unknown_jobs_are_not_found
         pb::SubmitChunk { spec: None, path: "../evil.rib".into(), data: b"x".to_vec().into() },
     ];
     assert_eq!(c.submit_job(tokio_stream::iter(chunks)).await.unwrap_err().code(), tonic::Code::InvalidArgument);
+    // So is a bucket size past the limit, by its value.
+    let chunks = vec![
+        pb::SubmitChunk { spec: Some(pb::JobSpec { scene: "scene.rib".into(), bucket_size: 5000, ..Default::default() }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: b"WorldBegin\nWorldEnd\n".to_vec().into() },
+    ];
+    let e = c.submit_job(tokio_stream::iter(chunks)).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(e.message().contains("bucket size 5000"), "{}", e.message());
     farm.stop.cancel();
 }
 

@@ -57,6 +57,8 @@ pub struct SubmitOptions {
     pub priority: i32,
     /// First display's file name override.
     pub output: Option<PathBuf>,
+    /// Bucket size override.
+    pub bucket_size: Option<u32>,
 }
 
 /// Uploads `scene` and every file it references; returns the job.
@@ -68,7 +70,7 @@ pub async fn submit(c: &mut Client, scene: &Path, opts: &SubmitOptions) -> Resul
     let root = scene.parent().map(Path::to_path_buf).unwrap_or_default();
     let scene_name = files.first().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
     let output = opts.output.as_ref().and_then(|o| o.file_name()).map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let spec = pb::JobSpec { name: opts.name.clone().unwrap_or_default(), scene: scene_name, priority: opts.priority, output };
+    let spec = pb::JobSpec { name: opts.name.clone().unwrap_or_default(), scene: scene_name, priority: opts.priority, output, bucket_size: opts.bucket_size.unwrap_or(0) };
     // Files are read and chunked lazily by a task feeding a bounded channel, so a large upload
     // never sits in memory whole.
     let (tx, rx) = tokio::sync::mpsc::channel::<pb::SubmitChunk>(8);

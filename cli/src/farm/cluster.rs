@@ -76,7 +76,7 @@ pub async fn run(a: ClusterArgs, log_json: bool) -> Result<ExitCode> {
 
     let addr = reyes_worker::connect::MasterAddress { url, token: Some(token), tls_ca: None };
     let mut c = client::connect(&addr).await?;
-    let opts = client::SubmitOptions { name: None, priority: 0, output: a.output.clone() };
+    let opts = client::SubmitOptions { name: None, priority: 0, output: a.output.clone(), bucket_size: a.bucket_size };
     let job = client::submit(&mut c, &a.scene, &opts).await?;
     for w in &job.warnings {
         eprintln!("warning: {w}");

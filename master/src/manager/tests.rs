@@ -45,6 +45,7 @@ fn record(m: &mut Manager, priority: i32) -> JobRecord {
         scene: "s.rib".into(),
         priority,
         output: None,
+        bucket_size: None,
         state: StoredState::Queued,
         frames: 1,
         frames_done: 0,
