@@ -130,7 +130,7 @@ pub struct SubmitArgs {
     pub output: Option<PathBuf>,
     /// Bucket edge in pixels (default: the scene's, or 16). The farm pays per bucket: 64 or more
     /// suits it far better than 16. The size changes the image (REYES splits by bucket).
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=i64::from(reyes_core::scene::MAX_BUCKET_SIZE)))]
     pub bucket_size: Option<u32>,
 }
 
@@ -174,7 +174,7 @@ pub struct ClusterArgs {
     #[arg(short = 'o', long, value_parser = crate::render::image_path)]
     pub output: Option<PathBuf>,
     /// Bucket edge in pixels (default: the scene's, or 16), as for `reyes submit`.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=i64::from(reyes_core::scene::MAX_BUCKET_SIZE)))]
     pub bucket_size: Option<u32>,
     /// Keep the master's data here (default: a temporary folder, removed afterwards).
     #[arg(long)]

@@ -39,7 +39,7 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Bucket edge in pixels (default: the scene's, or 16).
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=i64::from(reyes_core::scene::MAX_BUCKET_SIZE)))]
     pub bucket_size: Option<u32>,
     /// Crop window in pixels: x0,x1,y0,y1.
     #[arg(long, value_delimiter = ',')]

@@ -9,15 +9,13 @@ use crate::error::MasterError;
 use crate::manager::{Manager, load_scene, unix_ms};
 use crate::store::{JobRecord, StoredState, StoredStats};
 use reyes_core::output::EncodedRegion;
+use reyes_core::scene::MAX_BUCKET_SIZE;
 use reyes_proto::v1 as pb;
 use std::path::{Component, Path, PathBuf};
 use std::pin::Pin;
 use std::sync::{Arc, Mutex, MutexGuard};
 use tokio::io::AsyncWriteExt;
 use tokio::sync::mpsc;
-
-/// The largest bucket edge a job may ask for (as `reyes render --bucket-size`).
-const MAX_BUCKET_SIZE: u32 = 4096;
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;

@@ -1,7 +1,7 @@
 //! The graphics state machine: options, attribute and transform stacks, lights, coordinate
 //! systems and retained objects, turned into [`Frame`]s at each `WorldEnd`.
 
-use super::{Frame, Overrides};
+use super::{Frame, MAX_BUCKET_SIZE, Overrides};
 use crate::attrs::{Attributes, Interpolation};
 use crate::camera::{Camera, ProjectionKind, default_screen_window};
 use crate::filter::{Filter, FilterKind};
@@ -357,10 +357,10 @@ impl SceneBuilder {
             "limits" => {
                 if let Some(v) = params.floats("bucketsize") {
                     if let Some(&b) = v.first() {
-                        if b >= 1.0 && b <= 4096.0 {
+                        if b >= 1.0 && b <= MAX_BUCKET_SIZE as f32 {
                             self.options.bucket_size = b as u32;
                         } else {
-                            self.warn(loc, "bad-option", format!("bucketsize {b} out of range 1..4096; kept {}", self.options.bucket_size));
+                            self.warn(loc, "bad-option", format!("bucketsize {b} out of range 1..{MAX_BUCKET_SIZE}; kept {}", self.options.bucket_size));
                         }
                     }
                 }
@@ -565,7 +565,7 @@ impl SceneBuilder {
                     format = ImageFormat::ExrFloat;
                 }
             }
-            let tile = if format == ImageFormat::Tiff { crate::output::encode::tiff_tile_for(ov.bucket_size.unwrap_or(o.bucket_size).clamp(1, 4096)) } else { 0 };
+            let tile = if format == ImageFormat::Tiff { crate::output::encode::tiff_tile_for(ov.bucket_size.unwrap_or(o.bucket_size).clamp(1, MAX_BUCKET_SIZE)) } else { 0 };
             displays.push(DisplaySpec { path, format, mode, quantize, tile });
         }
         let effects = Effects {
@@ -589,7 +589,7 @@ impl SceneBuilder {
             frame: self.frame_number,
             camera,
             hider,
-            bucket_size: ov.bucket_size.unwrap_or(o.bucket_size).clamp(1, 4096),
+            bucket_size: ov.bucket_size.unwrap_or(o.bucket_size).clamp(1, MAX_BUCKET_SIZE),
             limits,
             attrs: self.attr_table.clone(),
             lights: self.lights.clone(),

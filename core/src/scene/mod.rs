@@ -33,6 +33,10 @@ pub struct LoadOptions {
     pub root: Option<std::path::PathBuf>,
 }
 
+/// The largest bucket edge in pixels, from the scene (`Option "limits" "bucketsize"`) or from
+/// any override (`--bucket-size`, a farm job's).
+pub const MAX_BUCKET_SIZE: u32 = 4096;
+
 /// Settings that replace the scene's own (each `None` keeps the scene's value).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Overrides {
