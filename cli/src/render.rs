@@ -277,6 +277,7 @@ impl FrameReport {
             "samples": s.samples,
             "primitives_forwarded": s.prims_forwarded,
             "grids_forwarded": s.grids_forwarded,
+            "micropolygons_forwarded": s.micropolygons_forwarded,
             "seconds": {
                 "split_bound": s.ns_split as f64 * 1e-9,
                 "dice": s.ns_dice as f64 * 1e-9,
@@ -300,7 +301,7 @@ impl FrameReport {
         let s = &self.stats;
         let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
         format!(
-            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} culled at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} culled at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
             self.frame,
             self.resolution.0,
             self.resolution.1,
@@ -317,6 +318,7 @@ impl FrameReport {
             s.samples,
             s.prims_forwarded,
             s.grids_forwarded,
+            s.micropolygons_forwarded,
             s.ns_split as f64 * 1e-9,
             s.ns_dice as f64 * 1e-9,
             s.ns_shade as f64 * 1e-9,

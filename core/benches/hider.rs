@@ -50,6 +50,8 @@ fn grid(id: u32, n: u32, x0: f32, size: f32, z: f32, opacity: f32) -> ShadedGrid
         matte: false,
         smooth: true,
         bound: Rect::EMPTY,
+        first_mp: 0,
+        mp_stride: n,
     };
     g.compute_bound();
     g

@@ -64,6 +64,12 @@ pub struct ShadedGrid {
     pub smooth: bool,
     /// Raster bound of all visible micropolygons (x, y).
     pub bound: Rect,
+    /// Number, in the grid as diced, of micropolygon (0, 0) here. A piece cut out for a later
+    /// bucket ([`ShadedGrid::piece_into`]) keeps its micropolygons' numbers, which the hider's
+    /// tie-break uses: micropolygon (iu, iv) here is `first_mp + iv * mp_stride + iu` there.
+    pub first_mp: u32,
+    /// Micropolygons per row of the grid as diced (`nu` for a whole grid).
+    pub mp_stride: u32,
 }
 
 impl ShadedGrid {
@@ -92,6 +98,52 @@ impl ShadedGrid {
             }
         }
         self.bound = r;
+    }
+    /// Number, in the grid as diced, of micropolygon `i` (row-major over `nu × nv`) of this one.
+    #[inline]
+    pub fn diced_index(&self, i: usize) -> u32 {
+        let nu = self.nu.max(1) as usize;
+        self.first_mp + ((i / nu) * self.mp_stride as usize + i % nu) as u32
+    }
+    /// True when the micropolygon numbering is consistent: rows no longer than the diced grid's.
+    pub fn indexing_ok(&self) -> bool {
+        self.mp_stride >= self.nu
+            && u64::from(self.first_mp) + u64::from(self.nv.saturating_sub(1)) * u64::from(self.mp_stride) + u64::from(self.nu) <= u64::from(u32::MAX)
+    }
+    /// Writes the micropolygons `iu0..iu1` × `iv0..iv1` (columns, rows) into `out` as a grid of
+    /// their own: their vertices, colours and visibility copied, the bound recomputed, their
+    /// numbers kept. What a later bucket needs of a grid that only grazes it, for a fraction of
+    /// the bytes. The ranges must lie inside the grid and be non-empty.
+    pub fn piece_into(&self, (iu0, iu1): (u32, u32), (iv0, iv1): (u32, u32), out: &mut ShadedGrid) {
+        debug_assert!(iu0 < iu1 && iu1 <= self.nu && iv0 < iv1 && iv1 <= self.nv);
+        let row = self.row();
+        let (u0, u1, v0, v1) = (iu0 as usize, iu1 as usize, iv0 as usize, iv1 as usize);
+        out.key = self.key;
+        out.nu = iu1 - iu0;
+        out.nv = iv1 - iv0;
+        out.matte = self.matte;
+        out.smooth = self.smooth;
+        out.first_mp = self.first_mp + iv0 * self.mp_stride + iu0;
+        out.mp_stride = self.mp_stride;
+        let copy_rows = |src: &[Vec3], dst: &mut Vec<Vec3>| {
+            dst.clear();
+            if !src.is_empty() {
+                for v in v0..=v1 {
+                    dst.extend_from_slice(&src[v * row + u0..=v * row + u1]);
+                }
+            }
+        };
+        copy_rows(&self.pos, &mut out.pos);
+        copy_rows(&self.ci, &mut out.ci);
+        copy_rows(&self.oi, &mut out.oi);
+        out.visible.clear();
+        if !self.visible.is_empty() {
+            let nu = self.nu as usize;
+            for v in v0..v1 {
+                out.visible.extend_from_slice(&self.visible[v * nu + u0..v * nu + u1]);
+            }
+        }
+        out.compute_bound();
     }
     /// Approximate heap size in bytes (for junk accounting).
     pub fn byte_size(&self) -> usize {

@@ -409,9 +409,10 @@ impl BucketHider {
     pub fn holds_scratch(&self) -> bool {
         self.xs.capacity() > 0
     }
-    /// The first of `count` consecutive tie numbers for a grid keyed `key`, renumbering the
-    /// bucket's live ties when the numbers run out; `None` if even that leaves too few.
-    fn tie_base(&mut self, key: PrimKey, count: u64) -> Option<u32> {
+    /// The first of `count` consecutive tie numbers for micropolygons `first_mp..` of a grid
+    /// keyed `key`, renumbering the bucket's live ties when the numbers run out; `None` if even
+    /// that leaves too few.
+    fn tie_base(&mut self, key: PrimKey, first_mp: u32, count: u64) -> Option<u32> {
         let space = if self.tie_space == 0 { NO_HIT } else { self.tie_space };
         if u64::from(self.next_tie) + count > u64::from(space) {
             self.renumber_ties();
@@ -420,7 +421,7 @@ impl BucketHider {
             }
         }
         let base = self.next_tie;
-        self.tie_runs.push(TieRun { base, first_mp: 0, key });
+        self.tie_runs.push(TieRun { base, first_mp, key });
         // Fits: checked against `space` above.
         self.next_tie = base + count as u32;
         Some(base)
@@ -474,7 +475,7 @@ impl BucketHider {
         let (nu, nv) = (grid.nu as usize, grid.nv as usize);
         let nvert = (nu + 1) * (nv + 1);
         let oi_ok = grid.oi.len() == nvert || grid.oi.is_empty();
-        if grid.pos.len() != nvert || grid.ci.len() != nvert || !oi_ok || !(grid.visible.is_empty() || grid.visible.len() == nu * nv) {
+        if grid.pos.len() != nvert || grid.ci.len() != nvert || !oi_ok || !(grid.visible.is_empty() || grid.visible.len() == nu * nv) || !grid.indexing_ok() {
             tracing::warn!(key = ?grid.key, nu, nv, "shaded grid with inconsistent array sizes skipped");
             return;
         }
@@ -492,7 +493,11 @@ impl BucketHider {
         } else if !self.positioned {
             self.lay_out_positions();
         }
-        let Some(tie_base) = self.tie_base(grid.key, u64::from(grid.nu) * u64::from(grid.nv)) else {
+        // Tie numbers follow the micropolygons' numbers in the grid as diced, so a piece of a grid
+        // (forwarded to a later bucket) breaks ties exactly as the whole grid would.
+        let stride = grid.mp_stride as usize;
+        let span = u64::from(grid.nv - 1) * u64::from(grid.mp_stride) + u64::from(grid.nu);
+        let Some(tie_base) = self.tie_base(grid.key, grid.first_mp, span) else {
             tracing::warn!(key = ?grid.key, "too many micropolygons in one bucket to order ties; grid skipped");
             return;
         };
@@ -539,7 +544,8 @@ impl BucketHider {
                 self.stats.micropolygons += 1;
                 self.stats.sample_tests += ((rhi - rlo + 1) * (chi - clo + 1)) as u64;
                 let z = p.map(|v| v.z);
-                let mpoly = Micropolygon { grid, verts, tie: tie_base + mp as u32, order: tie_key(grid.key, mp as u32), corners: tris.map(|t| t.corners), kernel: Kernel::new(&tris, z) };
+                let local = (iv * stride + iu) as u32;
+                let mpoly = Micropolygon { grid, verts, tie: tie_base + local, order: tie_key(grid.key, grid.first_mp + local), corners: tris.map(|t| t.corners), kernel: Kernel::new(&tris, z) };
                 let mut hits = 0u64;
                 let mut chunk = Chunk::default();
                 for r in rlo..=rhi {

@@ -46,6 +46,8 @@ fn from_positions(id: u32, nu: u32, nv: u32, pos: Vec<Vec3>, ci: Vec3, oi: Vec3)
         matte: false,
         smooth: true,
         bound: Rect::EMPTY,
+        first_mp: 0,
+        mp_stride: nu,
     };
     g.compute_bound();
     g

@@ -9,6 +9,8 @@
 
 pub mod local;
 pub mod stitch;
+#[cfg(test)]
+mod tests;
 
 use crate::attrs::Attributes;
 use crate::camera::Camera;
@@ -155,8 +157,10 @@ pub struct RenderStats {
     pub samples: u64,
     /// Primitives forwarded to later buckets.
     pub prims_forwarded: u64,
-    /// Shaded grids forwarded to later buckets.
+    /// Shaded grids (whole, or the pieces later buckets need) forwarded to later buckets.
     pub grids_forwarded: u64,
+    /// Micropolygons in the forwarded grids.
+    pub micropolygons_forwarded: u64,
     /// Nanoseconds spent splitting/bounding, dicing, shading, sampling, filtering.
     pub ns_split: u64,
     /// Dicing time.
@@ -191,6 +195,7 @@ impl RenderStats {
         self.peak_deferred_bytes = self.peak_deferred_bytes.max(o.peak_deferred_bytes);
         self.prims_forwarded += o.prims_forwarded;
         self.grids_forwarded += o.grids_forwarded;
+        self.micropolygons_forwarded += o.micropolygons_forwarded;
         self.ns_split += o.ns_split;
         self.ns_dice += o.ns_dice;
         self.ns_shade += o.ns_shade;
@@ -311,6 +316,9 @@ pub struct BucketRenderer {
     /// Primitives that cannot spill into another bucket, processed after the junk is out.
     deferred_prims: Vec<Prim>,
     spare_grids: Vec<ShadedGrid>,
+    /// Per micropolygon of the grid being forwarded: its raster bound (scratch of
+    /// [`forward_pieces`]).
+    mp_bounds: Vec<Rect>,
 }
 
 /// Shaded grids a renderer holds back for sampling after its junk is out, at most: past it,
@@ -638,25 +646,13 @@ impl BucketRenderer {
             matte: false,
             smooth: true,
             bound: Rect::EMPTY,
+            first_mp: 0,
+            mp_stride: 0,
         });
         let any_visible = project_grid(&self.grid, setup, attrs, prim, &mut sg);
         stats.ns_shade += t.elapsed().as_nanos() as u64;
         if any_visible {
-            // Forward the shaded grid to every later bucket whose sample region it touches.
-            let (rx, ry) = setup.hider.filter.radius();
-            let grown = sg.bound.grown(rx, ry);
-            if let Some(first) = home_bucket(setup, &grown) {
-                let last = last_bucket(setup, &grown);
-                for j in first.j.max(bucket.j)..=last.j {
-                    for i in first.i.max(bucket.i)..=last.i {
-                        let dest = BucketId::new(i, j);
-                        if dest != bucket {
-                            stats.grids_forwarded += 1;
-                            sink.forward(dest, WorkItem::Grid(sg.clone()));
-                        }
-                    }
-                }
-            }
+            forward_pieces(setup, bucket, &sg, &mut self.mp_bounds, sink, stats);
             if self.deferring && self.deferred_bytes < DEFER_LIMIT_BYTES {
                 self.deferred_bytes += grid_bytes(&sg);
                 self.deferred.push((sg, false));
@@ -667,6 +663,74 @@ impl BucketRenderer {
             stats.ns_sample += t.elapsed().as_nanos() as u64;
         }
         self.shaded = Some(sg);
+    }
+}
+
+/// Forwards a shaded grid to every later bucket whose sample region it touches: to each, only
+/// the rectangle of micropolygons (in grid rows and columns) that can reach that region, so a
+/// grid that grazes a bucket costs that bucket, and the farm's junk, a few rows rather than the
+/// whole grid. Sampling a piece gives the same samples as sampling the whole grid there: the
+/// micropolygons left out cannot cover the region's samples, and the piece keeps its
+/// micropolygons' numbers for tie-breaks.
+fn forward_pieces(setup: &FrameSetup, bucket: BucketId, sg: &ShadedGrid, mp_bounds: &mut Vec<Rect>, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+    let (rx, ry) = setup.hider.filter.radius();
+    let grown = sg.bound.grown(rx, ry);
+    let Some(first) = home_bucket(setup, &grown) else { return };
+    let last = last_bucket(setup, &grown);
+    let (i0, j0) = (first.i.max(bucket.i), first.j.max(bucket.j));
+    if (i0, j0) == (last.i, last.j) && (i0, j0) == (bucket.i, bucket.j) {
+        return;
+    }
+    // Each micropolygon's bound, once for all destinations; culled ones get an empty one.
+    let (nu, nv) = (sg.nu as usize, sg.nv as usize);
+    let row = sg.row();
+    mp_bounds.clear();
+    for iv in 0..nv {
+        for iu in 0..nu {
+            let mut r = Rect::EMPTY;
+            if sg.is_visible(iv * nu + iu) {
+                for k in [iv * row + iu, iv * row + iu + 1, (iv + 1) * row + iu, (iv + 1) * row + iu + 1] {
+                    r.extend(glam::Vec2::new(sg.pos[k].x, sg.pos[k].y));
+                }
+            }
+            mp_bounds.push(r);
+        }
+    }
+    // The hider samples the bucket grown by its sample margin; an eighth of a pixel more absorbs
+    // rounding (the hider tests positions relative to the region's corner). Taking a
+    // micropolygon too many never changes a sample; taking one too few would.
+    let (mx, my) = crate::hider::sample_margin(&setup.hider.filter);
+    let (mx, my) = (mx as f32 + 0.125, my as f32 + 0.125);
+    for j in j0..=last.j {
+        for i in i0..=last.i {
+            let dest = BucketId::new(i, j);
+            if dest == bucket {
+                continue;
+            }
+            let (x0, y0, x1, y1) = setup.bucket_pixels(dest);
+            let (x0, y0, x1, y1) = (x0 as f32 - mx, y0 as f32 - my, x1 as f32 + mx, y1 as f32 + my);
+            let (mut u0, mut u1, mut v0, mut v1) = (usize::MAX, 0, usize::MAX, 0);
+            for (m, r) in mp_bounds.iter().enumerate() {
+                // Closed-interval overlap; false for an empty (culled) or non-finite bound.
+                if r.max.x >= x0 && r.min.x <= x1 && r.max.y >= y0 && r.min.y <= y1 {
+                    let (iu, iv) = (m % nu, m / nu);
+                    (u0, u1, v0, v1) = (u0.min(iu), u1.max(iu + 1), v0.min(iv), v1.max(iv + 1));
+                }
+            }
+            if u0 >= u1 || v0 >= v1 {
+                continue;
+            }
+            let piece = if (u0, u1, v0, v1) == (0, nu, 0, nv) {
+                sg.clone()
+            } else {
+                let mut p = ShadedGrid { pos: Vec::new(), ci: Vec::new(), oi: Vec::new(), visible: Vec::new(), ..*sg };
+                sg.piece_into((u0 as u32, u1 as u32), (v0 as u32, v1 as u32), &mut p);
+                p
+            };
+            stats.grids_forwarded += 1;
+            stats.micropolygons_forwarded += u64::from(piece.nu) * u64::from(piece.nv);
+            sink.forward(dest, WorkItem::Grid(piece));
+        }
     }
 }
 
@@ -688,6 +752,8 @@ fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim
     out.key = prim.key;
     out.nu = grid.nu as u32;
     out.nv = grid.nv as u32;
+    out.first_mp = 0;
+    out.mp_stride = out.nu;
     out.matte = attrs.matte;
     out.smooth = attrs.interpolation == Interpolation::Smooth;
     out.pos.clear();

@@ -1,0 +1,198 @@
+//! Forwarding tests: what a later bucket receives of a shaded grid (the piece of it that can
+//! reach the bucket's samples) samples exactly as the whole grid would there.
+
+use super::*;
+use crate::hider::{BucketHider, BucketPixels};
+use crate::shaded::PrimKey;
+use proptest::prelude::*;
+
+/// A frame of 48×40 pixels with the given filter and bucket size, 3×3 samples.
+fn frame(filter: &str, bucket: u32, transparency: bool) -> FrameSetup {
+    let rib = format!("Format 48 40 1\nOption \"limits\" \"bucketsize\" [{bucket} {bucket}]\nPixelSamples 3 3\nPixelFilter {filter}\nWorldBegin\nWorldEnd\n");
+    let scene = crate::scene::load_bytes("forward.rib", rib.as_bytes(), &crate::scene::LoadOptions::default()).expect("the test scene parses");
+    let mut setup = scene.frames.into_iter().next().expect("one frame").setup;
+    setup.hider.transparency = transparency;
+    setup
+}
+
+#[derive(Default)]
+struct Recorder(Vec<(BucketId, WorkItem)>);
+
+impl BucketSink for Recorder {
+    fn forward(&mut self, dest: BucketId, item: WorkItem) {
+        self.0.push((dest, item));
+    }
+}
+
+/// Shape of a test grid: micropolygons across and down, raster origin and size, rotation,
+/// depth tilt (0: flat, so overlapping micropolygons tie).
+#[derive(Clone, Copy, Debug)]
+struct Shape {
+    nu: u32,
+    nv: u32,
+    origin: (f32, f32),
+    size: (f32, f32),
+    angle: f32,
+    tilt: f32,
+}
+
+fn grid(key: PrimKey, s: Shape, seed: u64, opacity: f32) -> ShadedGrid {
+    let (sin, cos) = s.angle.sin_cos();
+    let mut pos = Vec::new();
+    let mut ci = Vec::new();
+    for v in 0..=s.nv {
+        for u in 0..=s.nu {
+            let (a, b) = (s.size.0 * u as f32 / s.nu as f32, s.size.1 * v as f32 / s.nv as f32);
+            pos.push(Vec3::new(s.origin.0 + a * cos - b * sin, s.origin.1 + a * sin + b * cos, 5.0 + s.tilt * (u + v) as f32));
+            let h = crate::hider::mix64(seed ^ u64::from(v * 1000 + u));
+            ci.push(Vec3::new((h & 0xff) as f32 / 255.0, ((h >> 8) & 0xff) as f32 / 255.0, ((h >> 16) & 0xff) as f32 / 255.0));
+        }
+    }
+    let n = pos.len();
+    // Some micropolygons culled (back-facing, say).
+    let visible = (0..s.nu * s.nv).map(|m| crate::hider::mix64(seed + u64::from(m)) % 7 != 0).collect();
+    let mut g = ShadedGrid {
+        key,
+        nu: s.nu,
+        nv: s.nv,
+        pos,
+        ci,
+        oi: if opacity < 1.0 { vec![Vec3::splat(opacity); n] } else { Vec::new() },
+        visible,
+        matte: false,
+        smooth: seed % 2 == 0,
+        bound: Rect::EMPTY,
+        first_mp: 0,
+        mp_stride: s.nu,
+    };
+    g.compute_bound();
+    g
+}
+
+/// The bits of bucket `b` after sampling `grids` in order.
+fn bucket_bits(setup: &FrameSetup, b: BucketId, grids: &[&ShadedGrid]) -> Vec<u32> {
+    let (x0, y0, x1, y1) = setup.bucket_pixels(b);
+    let mut h = BucketHider::new();
+    h.begin(&setup.hider, x0, y0, x1, y1);
+    for g in grids {
+        h.sample(&setup.hider, g);
+    }
+    let mut out = BucketPixels::default();
+    h.resolve(&setup.hider, &mut out);
+    out.rgba.iter().flatten().chain(out.z.iter()).map(|v| v.to_bits()).collect()
+}
+
+fn shape() -> impl Strategy<Value = Shape> {
+    (1u32..12, 1u32..12, (-6.0f32..44.0, -6.0f32..36.0), (1.0f32..40.0, 1.0f32..40.0), -0.8f32..0.8, prop_oneof![Just(0.0f32), -0.05f32..0.05])
+        .prop_map(|(nu, nv, origin, size, angle, tilt)| Shape { nu, nv, origin, size, angle, tilt })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(96))]
+
+    /// Every later bucket a grid reaches gets the piece of it that covers its samples: sampled
+    /// there beside another grid (at the same depth when both are flat, under the same key when
+    /// `same_key`, as saturated split paths give), the piece leaves the same bits as the whole
+    /// grid; and a bucket that got nothing is one the whole grid leaves untouched.
+    #[test]
+    fn forwarded_pieces_sample_as_the_whole_grid(
+        a in shape(),
+        b in shape(),
+        seed in any::<u64>(),
+        filter in prop_oneof![Just("\"box\" 1 1"), Just("\"gaussian\" 2.5 2.5"), Just("\"catmull-rom\" 4 4"), Just("\"sinc\" 7 3")],
+        bucket in prop_oneof![Just(4u32), Just(8), Just(16)],
+        transparency in any::<bool>(),
+        same_key in any::<bool>(),
+    ) {
+        let setup = frame(filter, bucket, transparency);
+        let opacity = if transparency { 0.6 } else { 1.0 };
+        let ka = PrimKey::root(3);
+        let whole = grid(ka, a, seed, opacity);
+        let other = grid(if same_key { ka } else { PrimKey::root(4) }, b, seed.rotate_left(17), opacity);
+        let (rx, ry) = setup.hider.filter.radius();
+        let Some(home) = home_bucket(&setup, &whole.bound.grown(rx, ry)) else { return Ok(()) };
+        let last = last_bucket(&setup, &whole.bound.grown(rx, ry));
+        let mut sink = Recorder::default();
+        let mut stats = RenderStats::default();
+        forward_pieces(&setup, home, &whole, &mut Vec::new(), &mut sink, &mut stats);
+        prop_assert_eq!(stats.grids_forwarded as usize, sink.0.len());
+        let (nx, ny) = setup.bucket_counts();
+        for j in home.j..ny {
+            for i in home.i..nx {
+                let dest = BucketId::new(i, j);
+                if dest == home {
+                    continue;
+                }
+                let got: Vec<&ShadedGrid> = sink.0.iter().filter(|(d, _)| *d == dest).map(|(_, item)| match item {
+                    WorkItem::Grid(g) => g,
+                    WorkItem::Prim(_) => unreachable!("only grids are forwarded here"),
+                }).collect();
+                prop_assert!(got.len() <= 1, "one piece per bucket");
+                prop_assert!(got.is_empty() || (i <= last.i && j <= last.j), "forwarded beyond the grid's reach");
+                // In both orders: grids repeating a key *and* a micropolygon number tie for
+                // good, and then arrival order decides, the same for a piece as for the whole.
+                let before = bucket_bits(&setup, dest, &[&whole, &other]);
+                let after = bucket_bits(&setup, dest, &[&other, &whole]);
+                match got.first() {
+                    Some(piece) => {
+                        prop_assert!(piece.nu * piece.nv <= whole.nu * whole.nv);
+                        prop_assert_eq!(&bucket_bits(&setup, dest, &[piece, &other]), &before, "bucket {}", dest);
+                        prop_assert_eq!(&bucket_bits(&setup, dest, &[&other, piece]), &after, "bucket {}, other first", dest);
+                    }
+                    None => {
+                        let alone = bucket_bits(&setup, dest, &[&other]);
+                        prop_assert!(alone == before && alone == after, "bucket {} got nothing but the grid reaches it", dest);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_piece_keeps_its_vertices_visibility_and_micropolygon_numbers() {
+    let s = Shape { nu: 5, nv: 4, origin: (0.0, 0.0), size: (10.0, 8.0), angle: 0.0, tilt: 0.0 };
+    let whole = grid(PrimKey::root(1), s, 9, 0.5);
+    let mut piece = ShadedGrid { pos: Vec::new(), ci: Vec::new(), oi: Vec::new(), visible: Vec::new(), ..whole };
+    whole.piece_into((2, 5), (1, 3), &mut piece);
+    assert_eq!((piece.nu, piece.nv, piece.first_mp, piece.mp_stride), (3, 2, 7, 5));
+    // Vertex (u, v) of the piece is vertex (u + 2, v + 1) of the whole.
+    for v in 0..=2usize {
+        for u in 0..=3usize {
+            assert_eq!(piece.pos[v * 4 + u], whole.pos[(v + 1) * 6 + u + 2]);
+            assert_eq!(piece.ci[v * 4 + u], whole.ci[(v + 1) * 6 + u + 2]);
+            assert_eq!(piece.oi[v * 4 + u], whole.oi[(v + 1) * 6 + u + 2]);
+        }
+    }
+    for m in 0..6usize {
+        let (u, v) = (m % 3, m / 3);
+        let there = (v + 1) * 5 + u + 2;
+        assert_eq!(piece.diced_index(m), there as u32);
+        assert_eq!(piece.visible[m], whole.visible[there]);
+    }
+    // A piece of a piece still counts in the grid as diced.
+    let mut inner = piece.clone();
+    piece.piece_into((1, 3), (1, 2), &mut inner);
+    assert_eq!((inner.first_mp, inner.diced_index(1)), (13, 14));
+    assert!(piece.indexing_ok() && inner.indexing_ok());
+    assert!(piece.bound.min.x >= 4.0 - 1e-5 && piece.bound.max.x <= 10.0 + 1e-5);
+}
+
+/// The farm's junk and the in-process forwarding carry a grazing grid's few micropolygons, not
+/// the whole grid.
+#[test]
+fn a_grid_grazing_the_next_bucket_forwards_only_the_columns_that_reach_it() {
+    let setup = frame("\"box\" 1 1", 16, false);
+    // 12 columns over x 2..14.5 in bucket (0, 0): only the last reaches x ≥ 16 − margin.
+    let s = Shape { nu: 12, nv: 3, origin: (2.0, 2.0), size: (14.5, 6.0), angle: 0.0, tilt: 0.0 };
+    let mut g = grid(PrimKey::root(1), s, 2, 1.0);
+    g.visible.clear();
+    let mut sink = Recorder::default();
+    let mut stats = RenderStats::default();
+    forward_pieces(&setup, BucketId::new(0, 0), &g, &mut Vec::new(), &mut sink, &mut stats);
+    assert_eq!(sink.0.len(), 1);
+    let (dest, WorkItem::Grid(piece)) = &sink.0[0] else { panic!("a grid") };
+    assert_eq!(*dest, BucketId::new(1, 0));
+    assert_eq!((piece.nu, piece.nv, piece.first_mp), (1, 3, 11));
+    assert_eq!(stats.micropolygons_forwarded, 3);
+}
