@@ -175,14 +175,21 @@ async fn run_driver(mgr: Shared, stop: CancellationToken) {
         let m = lock(&mgr);
         (m.driver_notify(), m.config().loader.clone())
     };
-    let mut tick = tokio::time::interval(Duration::from_millis(250));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
-        {
+        // Expiry is due at the earliest lease deadline, not on a tick: an idle or trickling
+        // master would otherwise wake four times a second for nothing, and on a VM each wake-up
+        // costs a hundred microseconds or more (docs/scaling.md, "The master's CPU at N = 1").
+        let next_expiry = {
             let mut m = lock(&mgr);
             let now = m.now_ms();
             m.expire(now);
-        }
+            // A lease granted while the driver sleeps ends no sooner than one lease time from
+            // now, so sleeping at most that long never misses one.
+            let cap = now.saturating_add(m.config().lease_ttl_ms);
+            let due = m.next_expiry_ms().map_or(cap, |d| d.min(cap));
+            // `expire` revokes deadlines strictly before `now`: wake just after.
+            tokio::time::Instant::now() + Duration::from_millis(due.saturating_sub(now) + 1)
+        };
         let finished = lock(&mgr).take_finished();
         if let Some(f) = finished {
             let (job, frame, cpu) = (f.job.clone(), f.frame, f.cpu_start_ms());
@@ -213,7 +220,7 @@ async fn run_driver(mgr: Shared, stop: CancellationToken) {
         }
         tokio::select! {
             _ = notify.notified() => {}
-            _ = tick.tick() => {}
+            _ = tokio::time::sleep_until(next_expiry) => {}
             _ = stop.cancelled() => break,
         }
     }

@@ -738,6 +738,11 @@ impl Manager {
         self.driver.notify_one();
     }
 
+    /// When [`Manager::expire`] may next have a lease to expire (ms on [`Manager::now_ms`]'s
+    /// clock); `None` without live leases.
+    pub fn next_expiry_ms(&self) -> Option<u64> {
+        self.active.as_ref().and_then(|a| a.sched.next_deadline_ms())
+    }
 
     /// Revokes leases whose worker went silent; their buckets are handed out again.
     pub fn expire(&mut self, now_ms: u64) {

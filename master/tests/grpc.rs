@@ -152,6 +152,50 @@ async fn a_crashed_worker_is_replaced_and_the_job_completes() {
     farm.stop.cancel();
 }
 
+/// A worker that stays connected but falls silent (hung, say) sends no heartbeat: its lease ends
+/// after the lease timeout with no message arriving to wake the master, and the bucket goes to
+/// a worker that joins later.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_worker_loses_its_lease_after_the_timeout_with_nothing_else_happening() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let job = submit(&mut c, "scene").await.unwrap();
+    let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
+    let mut w = pb::worker_client::WorkerClient::new(ch);
+    let (tx, rx) = tokio::sync::mpsc::channel(8);
+    let wmsg = |m| pb::WorkerMessage { msg: Some(m) };
+    let reg = pb::Register { name: "silent".into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1 };
+    tx.send(wmsg(pb::worker_message::Msg::Register(reg))).await.unwrap();
+    // One credit only: once its lease is gone, nothing goes back to it.
+    tx.send(wmsg(pb::worker_message::Msg::AskBucket(pb::AskBucket {}))).await.unwrap();
+    let mut inbound = w.work(tokio_stream::wrappers::ReceiverStream::new(rx)).await.unwrap().into_inner();
+    loop {
+        let m = inbound.message().await.unwrap().unwrap();
+        if matches!(m.msg, Some(pb::master_message::Msg::Bucket(_))) {
+            break;
+        }
+    }
+    let leased = tokio::time::Instant::now();
+    // Nothing is sent from here on, and the stream stays open (`tx` lives).
+    loop {
+        let st = c.get_job(pb::JobId { id: job.id.clone() }).await.unwrap().into_inner().stats.unwrap();
+        if st.buckets_reissued >= 1 {
+            break;
+        }
+        assert!(leased.elapsed() < Duration::from_secs(8), "the silent worker's lease never expired (timeout 2 s): {st:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(leased.elapsed() >= Duration::from_millis(1900), "expired before the lease timeout");
+    let (s1, w1) = spawn_worker(&farm.url, None, "w1", None);
+    let info = wait_state(&mut c, &job.id, pb::JobState::Done).await;
+    let total: u64 = info.stats.unwrap().buckets_per_worker.iter().map(|w| w.buckets).sum();
+    assert_eq!(total, 12);
+    drop(tx);
+    s1.cancel();
+    w1.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_wrong_token_is_refused_on_both_services() {
     let farm = start_master(Some("s3cret")).await;

@@ -16,7 +16,10 @@ pub mod v1 {
 pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/reyes_descriptor.bin"));
 
 /// Wire protocol version: a worker whose version differs is refused with FAILED_PRECONDITION.
-pub const PROTOCOL_VERSION: u32 = 3;
+/// It covers the postcard payloads too (work items, frame setup, pixels, stats), whose layout
+/// the crate version does not pin: 4 added the micropolygon numbering of forwarded grid pieces
+/// and the forwarded-micropolygon count of the render stats.
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// Build version string exchanged at registration (crate version).
 pub const BUILD_VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -512,6 +512,12 @@ impl<J> Scheduler<J> {
         ids.into_iter().filter_map(|id| self.revoke(id).ok()).collect()
     }
 
+    /// The earliest deadline of a live lease (ms): [`Scheduler::expire`] has nothing to do
+    /// before it.
+    pub fn next_deadline_ms(&self) -> Option<u64> {
+        self.leases.values().map(|l| l.deadline_ms).min()
+    }
+
     /// Revokes every lease whose deadline is before `now_ms`. Returns (lease, bucket) pairs.
     pub fn expire(&mut self, now_ms: u64) -> Vec<(LeaseId, BucketId)> {
         let ids: Vec<LeaseId> = self.leases.iter().filter(|(_, l)| l.deadline_ms < now_ms).map(|(id, _)| *id).collect();

@@ -105,6 +105,26 @@ fn leases_expire_without_heartbeat_and_heartbeat_extends_them() {
     assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready));
 }
 
+/// The master's driver sleeps until the next deadline instead of polling: that deadline must
+/// follow grants, heartbeats and revocations, and nothing may expire before it.
+#[test]
+fn the_next_deadline_is_the_earliest_live_lease_and_nothing_expires_before_it() {
+    let mut s: Scheduler<u8> = Scheduler::new(2, 1, 100);
+    assert_eq!(s.next_deadline_ms(), None);
+    let a = s.lease(W, 10).unwrap();
+    assert_eq!(s.next_deadline_ms(), Some(110));
+    s.heartbeat(W, 50);
+    assert_eq!(s.next_deadline_ms(), Some(150));
+    let other = WorkerId(2);
+    let b = s.lease_early(other, 60).unwrap();
+    assert_eq!(s.next_deadline_ms(), Some(150), "b ends at 160");
+    assert!(s.expire(150).is_empty(), "a deadline is expired only once passed");
+    s.revoke(a.id).unwrap();
+    assert_eq!(s.next_deadline_ms(), Some(160));
+    assert_eq!(s.expire(161), vec![(b.id, b.bucket)]);
+    assert_eq!(s.next_deadline_ms(), None);
+}
+
 #[test]
 fn revoke_worker_reissues_all_its_buckets() {
     let mut s: Scheduler<u8> = Scheduler::new(2, 2, 1000);
