@@ -277,6 +277,52 @@ fn buckets_stuck_behind_a_slow_worker_are_stolen_and_the_output_is_unchanged() {
     assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), SPHERES_BUCKETS, "no bucket counted twice: {job}");
 }
 
+/// SIGTERM drains the farm's only worker mid-job: it finishes what it can, gives back the buckets
+/// it started early, and leaves; a worker that joins later finishes the job, with the bytes of
+/// `reyes render` and no bucket counted twice. (The deadlock this guards against, early buckets
+/// waiting for a bucket nobody takes, depends on timing here; the manager's unit test
+/// `a_draining_worker_gives_back_its_early_buckets_and_finishes_the_rest` pins it.)
+#[test]
+fn the_only_worker_drained_mid_job_leaves_and_a_later_one_finishes_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = render_reference(&scene("spheres.rib"), &dir.path().join("ref.tif"));
+    let m = start_master(&dir.path().join("m"), None);
+    std::fs::create_dir_all(&m.data).unwrap();
+    // Slow last parts keep the job going while the worker is stopped; one worker with credits to
+    // spare starts waiting buckets early.
+    let mut leaving = m.worker("leaving", &["--slow-last-part-ms", "100"]);
+    let id = m.submit(&scene("spheres.rib"), &[]);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let j = m.job(&id);
+        if stat(&j, "early") >= 1 && j.contains("worker leaving: ") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no bucket was started early:\n{j}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let term = Command::new("kill").args(["-TERM", &leaving.0.id().to_string()]).status().unwrap();
+    assert!(term.success());
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        if let Some(status) = leaving.0.try_wait().unwrap() {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "the draining worker never left:\n{}", m.job(&id));
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "drained worker exit: {status}");
+    let j = m.job(&id);
+    assert!(j.lines().next().is_some_and(|l| l.contains("  running  ")), "the job ended before the worker left, so nothing was given back:\n{j}");
+    let _rescue = m.worker("rescue", &[]);
+    let job = m.wait_state(&id, "done", Duration::from_secs(60));
+    let out = dir.path().join("farm.tif");
+    m.fetch(&id, &out);
+    assert!(std::fs::read(&out).unwrap() == reference, "output differs from reyes render");
+    let counts = buckets_per_worker(&job);
+    assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), SPHERES_BUCKETS, "no bucket counted twice: {job}");
+}
+
 #[test]
 fn a_worker_joining_mid_job_gets_work() {
     let dir = tempfile::tempdir().unwrap();

@@ -846,6 +846,7 @@ impl Manager {
                     s.draining = true;
                     s.pending_asks = 0;
                 }
+                self.give_back_early_leases(w, now_ms);
             }
             Msg::AskBucket(_) => {
                 if let Some(s) = self.workers.get_mut(&w)
@@ -864,6 +865,22 @@ impl Manager {
             Msg::Result(res) => self.result(w, res, pixels, now_ms),
             Msg::Forwarded(f) => self.forwarded(w, f, now_ms),
         }
+    }
+
+    /// A draining worker takes no new bucket, so the buckets it started early would wait for
+    /// their neighbours forever if it were the last worker (and keep a drain from ending): take
+    /// them back, to start again elsewhere. It keeps its final buckets and finishes them.
+    fn give_back_early_leases(&mut self, w: WorkerId, now_ms: u64) {
+        let (Some(a), Some(s)) = (self.active.as_mut(), self.workers.get_mut(&w)) else { return };
+        let early: Vec<LeaseId> = s.leases.iter().filter(|(t, l)| *t == a.task && !a.sched.is_final(*l)).map(|(_, l)| *l).collect();
+        for lease in early {
+            if let Ok(bucket) = a.sched.revoke(lease) {
+                a.sent.remove(&lease);
+                tracing::info!(worker = w.0, %bucket, lease = lease.0, "draining worker gives back a bucket it started early");
+                s.take_back(a.task, lease);
+            }
+        }
+        self.dispatch(now_ms);
     }
 
     fn live_lease(&self, w: WorkerId, l: &pb::LeaseRef) -> bool {

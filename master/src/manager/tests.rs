@@ -437,3 +437,43 @@ fn a_bucket_whose_holder_is_idle_is_not_stolen() {
     let (mut m, id, a, b, _, _) = two_buckets_on_one_worker(manager(dir.path()));
     assert_nothing_moves(&mut m, &id, a, b);
 }
+
+/// A draining worker keeps the bucket it can finish and gives back the ones it started early:
+/// they wait for buckets it will not take, so as the last worker it would wait forever.
+#[test]
+fn a_draining_worker_gives_back_its_early_buckets_and_finishes_the_rest() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager_with_early_start(dir.path(), 80);
+    let id = queued_job(&mut m);
+    let a = register(&mut m, "a", 1);
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
+    for _ in 0..4 {
+        m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
+    }
+    let leases = lease_of(&m.take_outbox(a));
+    let at = |i, j| leases.iter().find(|l| (l.1, l.2) == (i, j)).map(|l| l.0);
+    let (l00, l10, l01) = (at(0, 0).unwrap(), at(1, 0), at(0, 1));
+    assert!(l10.is_some() && l01.is_some(), "B(1,0) and B(0,1) started early: {leases:?}");
+    m.on_message(a, In::Drain(pb::Drain {}), None, 2);
+    let mut back = revoked(&m.take_outbox(a));
+    back.sort_by_key(|l| l.lease);
+    let mut early: Vec<pb::LeaseRef> = leases.iter().filter(|l| (l.1, l.2) != (0, 0)).map(|l| l.0).collect();
+    early.sort_by_key(|l| l.lease);
+    assert_eq!(back, early, "every early bucket is given back, B(0,0) is kept");
+    // A finishes B(0,0); the buckets it gave back go to the next worker, once each.
+    m.on_message(a, result(l00), Some(pixels(0, 0)), 3);
+    m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 3);
+    assert!(lease_of(&m.take_outbox(a)).is_empty(), "a draining worker gets nothing new");
+    let c = register(&mut m, "c", 1);
+    let mut done = 1;
+    for t in 4..20 {
+        m.on_message(c, In::AskBucket(pb::AskBucket {}), None, t);
+        for (l, i, j) in lease_of(&m.take_outbox(c)) {
+            m.on_message(c, result(l), Some(pixels(i * 16, j * 16)), t);
+            done += 1;
+        }
+    }
+    let st = m.job_info(&id).unwrap().stats.unwrap();
+    assert_eq!(done, 4);
+    assert_eq!(st.buckets_per_worker.iter().map(|w| (w.worker.as_str(), w.buckets)).collect::<Vec<_>>(), vec![("a", 1), ("c", 3)], "{st:?}");
+}
