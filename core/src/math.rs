@@ -91,6 +91,10 @@ impl Rect {
         self.min = self.min.min(p);
         self.max = self.max.max(p);
     }
+    /// The smallest rectangle holding both.
+    pub fn union(&self, o: &Rect) -> Rect {
+        Rect { min: self.min.min(o.min), max: self.max.max(o.max) }
+    }
     /// True when no point is inside.
     pub fn is_empty(&self) -> bool {
         self.min.x > self.max.x || self.min.y > self.max.y

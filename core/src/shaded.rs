@@ -83,17 +83,23 @@ impl ShadedGrid {
     pub fn is_visible(&self, i: usize) -> bool {
         self.visible.is_empty() || self.visible[i]
     }
+    /// Raster bound (x, y) of micropolygon (`iu`, `iv`)'s four corners, visible or not.
+    #[inline]
+    pub fn micropolygon_bound(&self, iu: usize, iv: usize) -> Rect {
+        let row = self.row();
+        let mut r = Rect::EMPTY;
+        for k in [iv * row + iu, iv * row + iu + 1, (iv + 1) * row + iu, (iv + 1) * row + iu + 1] {
+            r.extend(Vec2::new(self.pos[k].x, self.pos[k].y));
+        }
+        r
+    }
     /// Recomputes [`ShadedGrid::bound`] from the visible micropolygons.
     pub fn compute_bound(&mut self) {
         let mut r = Rect::EMPTY;
-        let row = self.row();
         for iv in 0..self.nv as usize {
             for iu in 0..self.nu as usize {
-                if !self.is_visible(iv * self.nu as usize + iu) {
-                    continue;
-                }
-                for k in [iv * row + iu, iv * row + iu + 1, (iv + 1) * row + iu, (iv + 1) * row + iu + 1] {
-                    r.extend(Vec2::new(self.pos[k].x, self.pos[k].y));
+                if self.is_visible(iv * self.nu as usize + iu) {
+                    r = r.union(&self.micropolygon_bound(iu, iv));
                 }
             }
         }

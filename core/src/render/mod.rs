@@ -683,19 +683,8 @@ fn forward_pieces(setup: &FrameSetup, bucket: BucketId, sg: &ShadedGrid, mp_boun
     }
     // Each micropolygon's bound, once for all destinations; culled ones get an empty one.
     let (nu, nv) = (sg.nu as usize, sg.nv as usize);
-    let row = sg.row();
     mp_bounds.clear();
-    for iv in 0..nv {
-        for iu in 0..nu {
-            let mut r = Rect::EMPTY;
-            if sg.is_visible(iv * nu + iu) {
-                for k in [iv * row + iu, iv * row + iu + 1, (iv + 1) * row + iu, (iv + 1) * row + iu + 1] {
-                    r.extend(glam::Vec2::new(sg.pos[k].x, sg.pos[k].y));
-                }
-            }
-            mp_bounds.push(r);
-        }
-    }
+    mp_bounds.extend((0..nu * nv).map(|m| if sg.is_visible(m) { sg.micropolygon_bound(m % nu, m / nu) } else { Rect::EMPTY }));
     // The hider samples the bucket grown by its sample margin; an eighth of a pixel more absorbs
     // rounding (the hider tests positions relative to the region's corner). Taking a
     // micropolygon too many never changes a sample; taking one too few would.
