@@ -11,7 +11,7 @@ use reyes_core::rib::Severity;
 use reyes_core::scene::{self, LoadOptions, Overrides};
 use crate::UsageError;
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -162,7 +162,13 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
     };
     let interactive = std::io::stderr().is_terminal() && !args.quiet;
     let mut all_stats = Vec::new();
-    for frame in scene.frames {
+    let places = reyes_core::shadow::LocalPlaces { scene_dir: args.scene.parent().map(Path::to_path_buf).unwrap_or_default() };
+    for mut frame in scene.frames {
+        for message in frame.prepare_files(&places) {
+            if !args.quiet {
+                eprintln!("{message}");
+            }
+        }
         let setup = frame.setup;
         let (nx, ny) = setup.bucket_counts();
         if let Some(b) = only_bucket

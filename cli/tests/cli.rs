@@ -184,3 +184,40 @@ fn tiled_and_striped_tiffs_of_one_scene_compare_identical() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("tiled.tif") && err.contains("small.png"), "{err}");
 }
+
+/// Renders `tests/scenes/shadows.rib` in `dir` (its files are written where the scene names them)
+/// and returns the beauty image's bytes.
+fn render_shadow_scene(dir: &Path, extra: &[&str]) -> Vec<u8> {
+    let o = reyes().args(["render", "--quiet"]).args(extra).arg(repo("tests/scenes/shadows.rib")).current_dir(dir).output().expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::read(dir.join("shadows.tif")).expect("the beauty pass wrote shadows.tif")
+}
+
+#[test]
+fn a_shadow_pass_and_make_shadow_darken_what_the_square_hides_from_the_light() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bytes = render_shadow_scene(dir.path(), &["--threads", "1"]);
+    assert!(dir.path().join("shadows.z").is_file() && dir.path().join("shadows.shad").is_file(), "the depth pass and MakeShadow wrote their files");
+    let img = image::load_from_memory(&bytes).expect("tiff").to_rgba8();
+    let level = |x: u32| img.get_pixel(x, 32)[0];
+    // The wall behind the square's shadow gets the ambient light only: 0.1 of white (25.5,
+    // dithered to 25 or 26).
+    for x in 37..44 {
+        assert!((25..=26).contains(&level(x)), "shadowed wall at {x},32: {}", level(x));
+    }
+    // Beside the shadow the spot lights the wall fully; the square itself is constant red.
+    assert!(level(33) > 240, "lit wall at 33,32: {}", level(33));
+    assert_eq!(img.get_pixel(50, 32).0, [255, 0, 0, 255], "the square");
+    // The same bytes whatever the threads and bucket order.
+    let other = tempfile::tempdir().expect("tempdir");
+    assert!(render_shadow_scene(other.path(), &["--threads", "2", "--shuffle-buckets", "7"]) == bytes, "threads and bucket order change nothing");
+    // Without its map a light shines unshadowed, and the render says which map is missing where.
+    let scene = dir.path().join("absent.rib");
+    std::fs::write(&scene, "Format 8 8 1\nDisplay \"absent.tif\" \"file\" \"rgba\"\nWorldBegin\nLightSource \"shadowdistant\" 1 \"shadowname\" \"absent.shad\"\nSurface \"matte\"\nPolygon \"P\" [-1 -1 1 1 -1 1 1 1 1 -1 1 1]\nWorldEnd\n").expect("write");
+    let o = reyes().arg("render").arg(&scene).current_dir(dir.path()).output().expect("run");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("absent.rib:4:1: warning: shadow map \"absent.shad\" not found"), "{err}");
+    let lit = image::open(dir.path().join("absent.tif")).expect("tiff").to_rgba8();
+    assert_eq!(lit.get_pixel(4, 4).0, [255, 255, 255, 255], "the unshadowed distant light lights the facing square fully");
+}

@@ -474,3 +474,22 @@ fn a_several_frame_job_writes_numbered_images_as_render_does() {
     }
     assert!(!farm.join("two.png").exists(), "no unnumbered image");
 }
+
+#[test]
+fn a_shadow_map_made_on_the_farm_lights_the_beauty_pass_as_reyes_render_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes/shadows.rib");
+    let local = dir.path().join("local");
+    let farm = dir.path().join("farm");
+    std::fs::create_dir_all(&local).unwrap();
+    std::fs::create_dir_all(&farm).unwrap();
+    let o = Command::new(REYES).arg("render").arg(&scene).current_dir(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = start_master(&dir.path().join("m"), None);
+    let _w1 = m.worker("w1", &[]);
+    let _w2 = m.worker("w2", &[]);
+    m.submit(&scene, &["--wait", "-o", farm.join("shadows.tif").to_str().unwrap()]);
+    let a = std::fs::read(local.join("shadows.tif")).unwrap();
+    let b = std::fs::read(farm.join("shadows.tif")).unwrap_or_else(|e| panic!("the farm wrote no shadows.tif: {e}"));
+    assert!(a == b, "the farm's shadowed image differs from reyes render's");
+}

@@ -23,4 +23,5 @@ pub mod render;
 pub mod rib;
 pub mod scene;
 pub mod shade;
+pub mod shadow;
 pub mod shaded;

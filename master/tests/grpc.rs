@@ -32,8 +32,10 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         lights: vec![],
         exposure: Exposure::default(),
         background: None,
-        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0 }],
+        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None }],
         effects: Effects::default(),
+        shadow_bias: 0.0,
+        shadow_maps: Vec::new(),
     }
 }
 
@@ -44,7 +46,7 @@ fn synthetic_loader() -> SceneLoader {
         if text.starts_with("bad") {
             return Err(SceneError::Parse(format!("{}:1:1: error: unknown request \"bad\"", path.display())));
         }
-        let frame = Frame { setup: frame_setup(48, 32, 16), prims: vec![] };
+        let frame = Frame { setup: frame_setup(48, 32, 16), prims: vec![], make_shadows: vec![] };
         Ok(Scene { frames: vec![frame.clone(), frame], diagnostics: vec![] })
     })
 }

@@ -20,8 +20,9 @@ pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "
 /// the crate version does not pin: 4 added the micropolygon numbering of forwarded grid pieces
 /// and the forwarded-micropolygon count of the render stats; 5 the level-of-detail window and
 /// solid leaf of attributes and shaded grids, the frame's solids in the hider settings, and the
-/// level-of-detail and solids effects.
-pub const PROTOCOL_VERSION: u32 = 5;
+/// level-of-detail and solids effects; 6 the shadow lookups of lights, the frame's shadow maps
+/// and bias, depth-map displays and the shadows effect.
+pub const PROTOCOL_VERSION: u32 = 6;
 
 /// Build version string exchanged at registration (crate version).
 pub const BUILD_VERSION: &str = env!("CARGO_PKG_VERSION");

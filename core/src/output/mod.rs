@@ -91,6 +91,9 @@ pub enum ImageFormat {
     ExrHalf,
     /// OpenEXR, full floats.
     ExrFloat,
+    /// A depth map for shadows ("zfile", "shadow"): float OpenEXR depth with the camera's
+    /// `worldToCamera` and `worldToNDC` (see [`crate::shadow`]).
+    DepthMap,
 }
 
 /// One Display of a frame, resolved.
@@ -108,6 +111,9 @@ pub struct DisplaySpec {
     /// [`encode::tiff_tile_for`]), compressed where each bucket is rendered.
     #[serde(default)]
     pub tile: u32,
+    /// Depth maps only: the camera the depths are seen from.
+    #[serde(default)]
+    pub depth_camera: Option<crate::shadow::DepthCamera>,
 }
 
 /// Output failures.
@@ -143,9 +149,11 @@ impl Quantize {
 /// Picks a format from a display driver name and the file name's extension.
 ///
 /// "file"/"tiff" → TIFF, "png" → PNG, "exr"/"openexr" → EXR half, "framebuffer" → PNG (there is
-/// no window to open); any other driver goes by the extension (.tif/.tiff/.png/.exr), else TIFF.
+/// no window to open), "zfile"/"shadow" → a depth map; any other driver goes by the extension
+/// (.tif/.tiff/.png/.exr), else TIFF.
 pub fn format_for(driver: &str, path: &Path) -> ImageFormat {
     match driver.to_ascii_lowercase().as_str() {
+        "zfile" | "shadow" => ImageFormat::DepthMap,
         "file" | "tiff" => ImageFormat::Tiff,
         "png" => ImageFormat::Png,
         "framebuffer" => {
@@ -316,7 +324,7 @@ pub fn write_frame_plane(plane: &FramePlane, width: u32, height: u32, spec: &Dis
         return Err(fail("the image is empty".into()));
     }
     check_parent(spec).map_err(fail)?;
-    if spec.mode == DisplayMode::Rgbaz && spec.format != ImageFormat::ExrHalf && spec.format != ImageFormat::ExrFloat {
+    if spec.mode == DisplayMode::Rgbaz && !matches!(spec.format, ImageFormat::ExrHalf | ImageFormat::ExrFloat | ImageFormat::DepthMap) {
         warn_depth_dropped(spec);
     }
     match plane {
@@ -386,6 +394,11 @@ fn write_plane(plane: &Plane, width: u32, height: u32, spec: &DisplaySpec) -> Re
         ImageFormat::Tiff => write_tiff(plane, width, height, spec),
         ImageFormat::ExrHalf => write_exr(plane, width, height, spec, false),
         ImageFormat::ExrFloat => write_exr(plane, width, height, spec, true),
+        ImageFormat::DepthMap => {
+            let Samples::F32(depth) = &plane.samples else { return Err("depth map plane is not float".into()) };
+            let camera = spec.depth_camera.ok_or("a depth map needs its camera")?;
+            crate::shadow::write_depth_exr(&spec.path, width, height, depth, &camera)
+        }
     }
 }
 
@@ -564,7 +577,7 @@ mod tests {
     }
 
     fn spec(path: PathBuf, format: ImageFormat, mode: DisplayMode, quantize: Quantize) -> DisplaySpec {
-        DisplaySpec { path, format, mode, quantize, tile: 0 }
+        DisplaySpec { path, format, mode, quantize, tile: 0, depth_camera: None }
     }
 
     fn level(v: f32) -> u16 {
@@ -580,7 +593,9 @@ mod tests {
         assert_eq!(format_for("framebuffer", &p("a")), ImageFormat::Png);
         assert_eq!(format_for("openexr", &p("a.tif")), ImageFormat::ExrHalf);
         assert_eq!(format_for("exr", &p("a")), ImageFormat::ExrHalf);
-        assert_eq!(format_for("zfile", &p("a.EXR")), ImageFormat::ExrHalf);
+        assert_eq!(format_for("zfile", &p("a.EXR")), ImageFormat::DepthMap);
+        assert_eq!(format_for("shadow", &p("a.tif")), ImageFormat::DepthMap);
+        assert_eq!(format_for("Mydriver", &p("a.EXR")), ImageFormat::ExrHalf);
         assert_eq!(format_for("mydriver", &p("a.png")), ImageFormat::Png);
         assert_eq!(format_for("mydriver", &p("a.tiff")), ImageFormat::Tiff);
         assert_eq!(format_for("mydriver", &p("a.jpg")), ImageFormat::Tiff);

@@ -54,6 +54,9 @@ pub struct Effects {
     pub solids: bool,
     /// A display asks for depth.
     pub z_output: bool,
+    /// Some light looks up a shadow map.
+    #[serde(default)]
+    pub shadows: bool,
 }
 
 impl Effects {
@@ -74,6 +77,9 @@ impl Effects {
         }
         if self.z_output {
             v.push("z-output");
+        }
+        if self.shadows {
+            v.push("shadows");
         }
         v
     }
@@ -123,9 +129,26 @@ pub struct FrameSetup {
     pub displays: Vec<DisplaySpec>,
     /// Effects in use.
     pub effects: Effects,
+    /// `Option "shadow" "bias"`: the depth bias of shadow lookups whose light gives none.
+    #[serde(default)]
+    pub shadow_bias: f32,
+    /// The shadow maps the lights use, found and loaded just before the frame renders
+    /// ([`FrameSetup::resolve_shadows`]); shipped to farm workers with the setup.
+    #[serde(default)]
+    pub shadow_maps: Vec<crate::shadow::ShadowMap>,
 }
 
 impl FrameSetup {
+    /// Finds and loads the shadow maps the frame's lights name, gives each light its lookup and
+    /// records the `shadows` effect when one was found. Returns located messages for maps that
+    /// could not be found or read (those lights are unshadowed).
+    pub fn resolve_shadows(&mut self, places: &dyn crate::shadow::FilePlaces) -> Vec<String> {
+        self.shadow_maps.clear();
+        let messages = crate::shadow::resolve_shadow_maps(&mut self.lights, &mut self.shadow_maps, self.shadow_bias, places);
+        self.effects.shadows = self.lights.iter().any(|l| l.shadow.as_ref().is_some_and(|s| s.lookup.is_some()));
+        messages
+    }
+
     /// Buckets across and down for the crop window.
     pub fn bucket_counts(&self) -> (u32, u32) {
         let [x0, x1, y0, y1] = self.camera.crop;
@@ -650,7 +673,7 @@ impl BucketRenderer {
         stats.micropolygons += u64::from(nu) * u64::from(nv);
         let t = Instant::now();
         let lights: smallvec::SmallVec<[&crate::shade::Light; 8]> = attrs.lights.iter().filter_map(|&i| setup.lights.get(i as usize)).collect();
-        shade_grid(&mut self.grid, &attrs.surface, &lights, !setup.camera.is_perspective());
+        shade_grid(&mut self.grid, &attrs.surface, &lights, &setup.shadow_maps, !setup.camera.is_perspective());
         let mut sg = self.shaded.take().or_else(|| self.spare_grids.pop()).unwrap_or_else(|| ShadedGrid {
             key: prim.key,
             nu: 0,

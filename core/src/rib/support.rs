@@ -18,7 +18,7 @@ pub enum Support {
 /// Surface shaders the renderer implements natively.
 pub const SURFACES: &[&str] = &["constant", "matte", "metal", "shinymetal", "plastic", "paintedplastic", "defaultsurface"];
 /// Light shaders the renderer implements natively.
-pub const LIGHTS: &[&str] = &["ambientlight", "distantlight", "pointlight", "spotlight"];
+pub const LIGHTS: &[&str] = &["ambientlight", "distantlight", "pointlight", "spotlight", "shadowspot", "shadowdistant"];
 
 /// The renderer's support for `req`.
 pub fn renderer_support(req: &Request) -> Support {
@@ -34,7 +34,7 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::AreaLightSource { .. } => Unsupported("area lights are not implemented"),
         Q::Imager { name, .. } if name != "background" => Unsupported("only the \"background\" imager is implemented"),
         Q::TrimCurve { .. } => Unsupported("trim curves are not implemented"),
-        Q::MakeTexture { .. } | Q::MakeLatLongEnvironment { .. } | Q::MakeCubeFaceEnvironment { .. } | Q::MakeShadow { .. } | Q::MakeBrickMap { .. } => {
+        Q::MakeTexture { .. } | Q::MakeLatLongEnvironment { .. } | Q::MakeCubeFaceEnvironment { .. } | Q::MakeBrickMap { .. } => {
             Unsupported("texture making is not implemented")
         }
         Q::NuPatch { .. } => Unsupported("NURBS patches are not implemented"),

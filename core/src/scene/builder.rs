@@ -56,6 +56,8 @@ struct Options {
     camera_transform: Mat4,
     /// `RelativeDetail`: scales every level-of-detail measure.
     relative_detail: f32,
+    /// `Option "shadow" "bias"`.
+    shadow_bias: f32,
 }
 
 impl Default for Options {
@@ -84,6 +86,7 @@ impl Default for Options {
             limits: RenderLimits::default(),
             camera_transform: Mat4::IDENTITY,
             relative_detail: 1.0,
+            shadow_bias: 0.0,
         }
     }
 }
@@ -163,6 +166,10 @@ pub struct SceneBuilder {
     /// How the scene is parsed, for archives read later (DelayedReadArchive).
     parse_opts: Option<crate::rib::ParseOptions>,
     delayed_depth: u32,
+    /// `MakeShadow` requests since the last frame: they run before the next one renders.
+    make_shadows: Vec<crate::shadow::MakeShadowJob>,
+    /// Per frame made: `-o` named one of its displays.
+    output_overridden: Vec<bool>,
     /// Output.
     pub frames: Vec<Frame>,
     /// Diagnostics from the builder and the front end.
@@ -212,6 +219,8 @@ impl SceneBuilder {
             motion: None,
             parse_opts: None,
             delayed_depth: 0,
+            make_shadows: Vec::new(),
+            output_overridden: Vec::new(),
             frames: Vec::new(),
             diagnostics: Vec::new(),
             unknown_shaders: HashMap::new(),
@@ -356,16 +365,18 @@ impl SceneBuilder {
     /// when the scene repeats a frame number: otherwise every frame would overwrite one file.
     pub(super) fn number_overridden_outputs(&mut self) {
         let Some(out) = self.overrides.output.clone() else { return };
-        if self.frames.len() < 2 {
+        // Only frames with an image display take -o (a shadow pass writes only its depth map).
+        let overridden: Vec<usize> = (0..self.frames.len()).filter(|&k| self.output_overridden.get(k).copied().unwrap_or(false)).collect();
+        if overridden.len() < 2 {
             return;
         }
-        let numbers: Vec<i64> = self.frames.iter().map(|f| i64::from(f.setup.frame)).collect();
+        let numbers: Vec<i64> = overridden.iter().map(|&k| i64::from(self.frames[k].setup.frame)).collect();
         let distinct = numbers.iter().collect::<std::collections::HashSet<_>>().len() == numbers.len();
         let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         let ext = out.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
-        for (k, frame) in self.frames.iter_mut().enumerate() {
-            let n = if distinct { numbers[k] } else { k as i64 + 1 };
-            if let Some(d) = frame.setup.displays.first_mut() {
+        for (ordinal, &k) in overridden.iter().enumerate() {
+            let n = if distinct { numbers[ordinal] } else { ordinal as i64 + 1 };
+            if let Some(d) = self.frames[k].setup.displays.iter_mut().find(|d| d.format != ImageFormat::DepthMap) {
                 d.path = out.with_file_name(format!("{stem}.{n:04}{ext}"));
             }
         }
@@ -443,9 +454,13 @@ impl SceneBuilder {
     fn light(&mut self, name: &str, handle: &LightHandle, params: &ParamList, loc: &SourceLoc) {
         let to_camera = self.ctm;
         match Light::from_request(name, params, &to_camera) {
-            Ok((l, warning)) => {
+            Ok((mut l, warning)) => {
                 if let Some(w) = warning {
                     self.warn(loc, "shader-param", w);
+                }
+                if let Some(shadow) = &mut l.shadow {
+                    shadow.origin = loc.to_string();
+                    shadow.camera_to_world = self.world_to_camera.inverse();
                 }
                 let idx = self.lights.len() as u32;
                 self.lights.push(l);
@@ -490,8 +505,17 @@ impl SceneBuilder {
                     }
                 }
             }
+            "shadow" => {
+                if let Some(bias) = params.floats("bias").and_then(|v| v.first().copied()) {
+                    if bias.is_finite() {
+                        self.options.shadow_bias = bias;
+                    } else {
+                        self.error(loc, "bad-option", "Option \"shadow\" \"bias\" must be a finite number; ignored");
+                    }
+                }
+            }
             // Handled by the front end (searchpath) or meaningless for this renderer's output.
-            "searchpath" | "statistics" | "render" | "shadow" | "trace" | "user" | "Ri" | "system" => {}
+            "searchpath" | "statistics" | "render" | "trace" | "user" | "Ri" | "system" => {}
             other => self.warn(loc, "unused-param", format!("Option \"{other}\" is not used by this renderer; ignored")),
         }
     }
@@ -572,7 +596,8 @@ impl SceneBuilder {
         let setup = self.frame_setup(loc);
         let mut prims = std::mem::take(&mut self.prims);
         super::memory::pack_prims(&mut prims);
-        self.frames.push(Frame { setup, prims });
+        let make_shadows = std::mem::take(&mut self.make_shadows);
+        self.frames.push(Frame { setup, prims, make_shadows });
         self.frames_made += 1;
     }
 
@@ -633,22 +658,32 @@ impl SceneBuilder {
         } else {
             o.displays.clone()
         };
+        // `-o FILE` names the first image display: depth maps for shadows keep their names,
+        // since the frames that read them look them up by those names.
+        let is_depth_map = |driver: &str| matches!(driver.to_ascii_lowercase().as_str(), "zfile" | "shadow");
+        let overridden_index = ov.output.as_ref().and_then(|_| raw.iter().position(|(_, driver, _, _)| !is_depth_map(driver)));
+        self.output_overridden.push(overridden_index.is_some());
         for (k, (name, driver, mode, params)) in raw.iter().enumerate() {
             let mut path = PathBuf::from(name);
-            if k == 0 {
+            let overridden = Some(k) == overridden_index;
+            if overridden {
                 if let Some(p) = &ov.output {
                     path = p.clone();
                 }
             }
             // `-o FILE` picks the format from FILE's extension, whatever the scene's driver.
-            let overridden = k == 0 && ov.output.is_some();
             let mut format = output::format_for(if overridden { "" } else { driver.as_str() }, &path);
-            if driver == "framebuffer" && (k > 0 || ov.output.is_none()) {
+            if driver == "framebuffer" && !overridden {
                 path.set_extension("png");
                 format = ImageFormat::Png;
                 self.diagnostics.push(diag(Severity::Note, loc, "framebuffer", format!("Display \"framebuffer\" written to {}", path.display())));
             }
-            let mode = match mode.as_str() {
+            let depth_map = format == ImageFormat::DepthMap;
+            if depth_map && !mode.eq_ignore_ascii_case("z") {
+                self.warn(loc, "bad-display", format!("Display \"{name}\" \"{driver}\" writes depth for shadows: mode \"{mode}\" taken as \"z\""));
+            }
+            let mode = if depth_map { "z" } else { mode.as_str() };
+            let mode = match mode {
                 "rgb" => DisplayMode::Rgb,
                 "rgba" => DisplayMode::Rgba,
                 "z" => DisplayMode::Z,
@@ -675,7 +710,8 @@ impl SceneBuilder {
                 }
             }
             let tile = if format == ImageFormat::Tiff { crate::output::encode::tiff_tile_for(ov.bucket_size.unwrap_or(o.bucket_size).clamp(1, MAX_BUCKET_SIZE)) } else { 0 };
-            displays.push(DisplaySpec { path, format, mode, quantize, tile });
+            let depth_camera = depth_map.then(|| crate::shadow::DepthCamera::for_frame(self.world_to_camera, &camera));
+            displays.push(DisplaySpec { path, format, mode, quantize, tile, depth_camera });
         }
         let effects = Effects {
             transparency: self.attr_table.iter().any(|a| a.is_transparent()),
@@ -683,6 +719,8 @@ impl SceneBuilder {
             level_of_detail: self.attr_table.iter().any(|a| a.lod.is_some()),
             solids: self.attr_table.iter().any(|a| a.solid.is_some()),
             z_output: displays.iter().any(|d| matches!(d.mode, DisplayMode::Z | DisplayMode::Rgbaz)),
+            // Known once the frame's maps are found (FrameSetup::resolve_shadows).
+            shadows: false,
         };
         let seed = (self.frame_number as u32).wrapping_mul(0x9E37_79B9) ^ 0x5EED;
         let hider = HiderConfig {
@@ -710,6 +748,8 @@ impl SceneBuilder {
             background: o.background,
             displays,
             effects,
+            shadow_bias: o.shadow_bias,
+            shadow_maps: Vec::new(),
         }
     }
 
@@ -1126,7 +1166,14 @@ impl SceneBuilder {
             | Request::Blobby { .. }
             | Request::Procedural { .. }
             | Request::Geometry { .. }) => self.geometry(&r, loc),
-            Request::MakeTexture { .. } | Request::MakeLatLongEnvironment { .. } | Request::MakeCubeFaceEnvironment { .. } | Request::MakeShadow { .. } | Request::MakeBrickMap { .. } => {
+            Request::MakeShadow { picture, texture, .. } => {
+                if self.in_world {
+                    self.error(loc, "nesting", "MakeShadow inside a world block; ignored");
+                } else {
+                    self.make_shadows.push(crate::shadow::MakeShadowJob { picture: picture.into(), texture: texture.into(), loc: loc.clone() });
+                }
+            }
+            Request::MakeTexture { .. } | Request::MakeLatLongEnvironment { .. } | Request::MakeCubeFaceEnvironment { .. } | Request::MakeBrickMap { .. } => {
                 *self.unsupported.entry("texture making".into()).or_default() += 1;
                 self.warn(loc, "unsupported", "texture-making requests are not supported yet; ignored");
             }
@@ -1336,7 +1383,7 @@ mod tests {
     #[test]
     fn illuminate_turns_lights_off_and_on_within_attribute_scope() {
         let mut b = SceneBuilder::new(Overrides::default());
-        b.lights.push(Light { kind: crate::shade::LightKind::Ambient, intensity: 1.0, color: [1.0; 3], from: [0.0; 3], to: [0.0, 0.0, 1.0], cone_angle: 0.5, cone_delta_angle: 0.1, beam_distribution: 2.0 });
+        b.lights.push(Light { kind: crate::shade::LightKind::Ambient, intensity: 1.0, color: [1.0; 3], from: [0.0; 3], to: [0.0, 0.0, 1.0], cone_angle: 0.5, cone_delta_angle: 0.1, beam_distribution: 2.0, shadow: None });
         b.light_handles.insert(LightHandle::Int(1), 0);
         b.attr.attrs.lights.push(0);
         feed(&mut b, vec![Request::AttributeBegin, Request::Illuminate { light: LightHandle::Int(1), on: false }]);
@@ -1359,16 +1406,34 @@ mod tests {
     }
 
     #[test]
+    fn shadow_passes_write_depth_maps_that_keep_their_names_under_an_output_override() {
+        let rib = b"Option \"shadow\" \"bias\" 0.3\nFrameBegin 1\nDisplay \"l.z\" \"zfile\" \"rgba\"\nFormat 8 4 1\nTranslate 0 0 1\nWorldBegin\nWorldEnd\nFrameEnd\nMakeShadow \"l.z\" \"l.shad\"\nFrameBegin 2\nDisplay \"b.tif\" \"file\" \"rgba\"\nWorldBegin\nWorldEnd\nFrameEnd\n";
+        let opts = super::super::LoadOptions { overrides: Overrides { output: Some("out.png".into()), ..Overrides::default() }, root: None };
+        let scene = super::super::load_bytes("t.rib", rib, &opts).expect("loads");
+        let found: Vec<String> = scene.diagnostics.iter().map(ToString::to_string).collect();
+        assert_eq!(found, ["t.rib:7:1: warning: Display \"l.z\" \"zfile\" writes depth for shadows: mode \"rgba\" taken as \"z\""]);
+        let (pass, beauty) = (&scene.frames[0], &scene.frames[1]);
+        let d = &pass.setup.displays[0];
+        assert_eq!((d.path.to_str(), d.format, d.mode), (Some("l.z"), ImageFormat::DepthMap, DisplayMode::Z), "-o names the image, not the depth map");
+        let camera = d.depth_camera.expect("the depth map records its camera");
+        assert_eq!(camera.world_to_camera, Mat4::from_translation(Vec3::new(0.0, 0.0, 1.0)));
+        assert!(pass.make_shadows.is_empty());
+        assert_eq!(beauty.make_shadows.iter().map(|j| (j.picture.to_str(), j.texture.to_str(), j.loc.line)).collect::<Vec<_>>(), [(Some("l.z"), Some("l.shad"), 9)]);
+        assert_eq!(beauty.setup.displays[0].path.to_str(), Some("out.png"), "one image frame: no number");
+        assert_eq!(beauty.setup.shadow_bias, 0.3);
+    }
+
+    #[test]
     fn light_parameters_the_light_ignores_are_located_warnings() {
         let rib = b"WorldBegin\nLightSource \"pointlight\" 1 \"intensity\" 2 \"Kd\" .5\n  LightSource \"shadowspot\" 2 \"shadowname\" \"s.shd\"\nWorldEnd\n";
         let scene = super::super::load_bytes("t.rib", rib, &super::super::LoadOptions::default()).expect("loads");
         let found: Vec<String> = scene.diagnostics.iter().filter(|d| d.code == "shader-param").map(ToString::to_string).collect();
-        assert_eq!(found, vec![
-            "t.rib:2:1: warning: pointlight: unknown parameter \"Kd\": ignored".to_string(),
-            "t.rib:3:3: warning: shadowspot: shadow maps are not supported yet; lighting as an unshadowed spotlight".to_string(),
-        ]);
-        assert_eq!(scene.frames[0].setup.lights.len(), 2, "both lights are kept");
-        assert_eq!(scene.frames[0].setup.lights[0].intensity, 2.0);
+        assert_eq!(found, vec!["t.rib:2:1: warning: pointlight: unknown parameter \"Kd\": ignored".to_string()]);
+        let lights = &scene.frames[0].setup.lights;
+        assert_eq!(lights.len(), 2, "both lights are kept");
+        assert_eq!(lights[0].intensity, 2.0);
+        let shadow = lights[1].shadow.as_ref().expect("shadowspot looks up a map");
+        assert_eq!((shadow.name.as_str(), shadow.origin.as_str()), ("s.shd", "t.rib:3:3"), "named and located for its messages");
     }
 
     #[test]

@@ -13,6 +13,19 @@ pub struct Frame {
     pub setup: FrameSetup,
     /// Primitives in scene order.
     pub prims: Vec<Prim>,
+    /// `MakeShadow` requests between the previous frame and this one: run before it renders.
+    pub make_shadows: Vec<crate::shadow::MakeShadowJob>,
+}
+
+impl Frame {
+    /// What must happen just before the frame renders, in order: its `MakeShadow` jobs, then
+    /// finding the shadow maps its lights name. Returns located warnings (a failed job or a
+    /// missing map leaves the lights concerned unshadowed; the frame renders).
+    pub fn prepare_files(&mut self, places: &dyn crate::shadow::FilePlaces) -> Vec<String> {
+        let mut messages = crate::shadow::run_make_shadows(&self.make_shadows, places);
+        messages.extend(self.setup.resolve_shadows(places));
+        messages
+    }
 }
 
 /// A parsed scene: its frames and every diagnostic.

@@ -2,6 +2,7 @@
 
 use super::{Light, LightKind, SurfaceKind, SurfaceShader};
 use crate::grid::{Grid, GridVar};
+use crate::shadow::{ShadowLookup, ShadowMap};
 use glam::Vec3;
 use smallvec::SmallVec;
 
@@ -33,9 +34,16 @@ pub struct ShadeOptions {
     pub specular: SpecularConvention,
 }
 
-/// The grid-invariant part of a non-ambient light.
+/// The grid-invariant part of a non-ambient light, with its shadow map when it has one.
 #[derive(Clone, Copy, Debug)]
-enum PreparedLight {
+struct PreparedLight<'a> {
+    emission: Emission,
+    shadow: Option<(&'a ShadowMap, &'a ShadowLookup)>,
+}
+
+/// How a non-ambient light reaches a point.
+#[derive(Clone, Copy, Debug)]
+enum Emission {
     /// `solar(A, 0)`: the surface-to-light direction and color are the same everywhere.
     Distant { to_light: Vec3, color: Vec3 },
     /// `illuminate(from)` with 1/d² falloff.
@@ -45,13 +53,16 @@ enum PreparedLight {
 }
 
 /// Most scenes have a handful of lights: keep them on the stack.
-type PreparedLights = SmallVec<[PreparedLight; 8]>;
+type PreparedLights<'a> = SmallVec<[PreparedLight<'a>; 8]>;
 
-/// Splits lights into the summed ambient color and the prepared non-ambient lights.
-fn prepare_lights(lights: &[&Light]) -> (Vec3, PreparedLights) {
+/// Splits lights into the summed ambient color and the prepared non-ambient lights; a light's
+/// shadow lookup finds its map in `maps`.
+fn prepare_lights<'a>(lights: &[&'a Light], maps: &'a [ShadowMap]) -> (Vec3, PreparedLights<'a>) {
     let mut ambient = Vec3::ZERO;
     let mut prepared = PreparedLights::new();
     for light in lights {
+        let shadow = light.shadow.as_ref().and_then(|s| s.lookup.as_ref()).and_then(|l| maps.get(l.map as usize).map(|m| (m, l)));
+        let mut push = |emission| prepared.push(PreparedLight { emission, shadow });
         let color = Vec3::from(light.color) * light.intensity;
         let from = Vec3::from(light.from);
         let to = Vec3::from(light.to);
@@ -61,14 +72,14 @@ fn prepare_lights(lights: &[&Light]) -> (Vec3, PreparedLights) {
                 // The light travels along to - from; the surface sees it coming from from - to.
                 let to_light = (from - to).normalize_or_zero();
                 if to_light != Vec3::ZERO {
-                    prepared.push(PreparedLight::Distant { to_light, color });
+                    push(Emission::Distant { to_light, color });
                 }
             }
-            LightKind::Point => prepared.push(PreparedLight::Point { from, color }),
+            LightKind::Point => push(Emission::Point { from, color }),
             LightKind::Spot => {
                 let axis = (to - from).normalize_or_zero();
                 if axis != Vec3::ZERO {
-                    prepared.push(PreparedLight::Spot {
+                    push(Emission::Spot {
                         from,
                         axis,
                         cos_cone: light.cone_angle.min(std::f32::consts::PI).cos(),
@@ -96,19 +107,31 @@ pub(super) fn smoothstep(min: f32, max: f32, x: f32) -> f32 {
     }
 }
 
-impl PreparedLight {
+impl PreparedLight<'_> {
     /// The unit surface-to-light vector and `Cl` at `p`, or `None` where the light's
-    /// `illuminate`/`solar` statement does not reach `p`.
+    /// `illuminate`/`solar` statement does not reach `p`; a shadowed light's `Cl` is scaled by
+    /// `1 - shadow(shadowname, Ps)`.
+    #[inline]
+    fn at(&self, p: Vec3) -> Option<(Vec3, Vec3)> {
+        let (to_light, cl) = self.emission.at(p)?;
+        match self.shadow {
+            None => Some((to_light, cl)),
+            Some((map, lookup)) => Some((to_light, cl * (1.0 - map.occlusion(lookup, p)))),
+        }
+    }
+}
+
+impl Emission {
     #[inline]
     fn at(&self, p: Vec3) -> Option<(Vec3, Vec3)> {
         match *self {
-            PreparedLight::Distant { to_light, color } => Some((to_light, color)),
-            PreparedLight::Point { from, color } => {
+            Emission::Distant { to_light, color } => Some((to_light, color)),
+            Emission::Point { from, color } => {
                 let to_light = from - p;
                 let d2 = to_light.length_squared();
                 (d2 > 0.0).then(|| (to_light / d2.sqrt(), color / d2))
             }
-            PreparedLight::Spot { from, axis, cos_cone, cos_inner, beam, color } => {
+            Emission::Spot { from, axis, cos_cone, cos_inner, beam, color } => {
                 let to_light = from - p;
                 let d2 = to_light.length_squared();
                 if d2 <= 0.0 {
@@ -174,7 +197,9 @@ fn pick(values: Option<&[f32]>, index: usize, uniform: f32) -> f32 {
 ///
 /// Primitive variables named like a parameter of the surface (`Ka`, `Kd`, `Ks`, `roughness`
 /// as floats, `specularcolor` as a color) override it per vertex, as RISpec says.
-pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Light], orthographic: bool, options: &ShadeOptions) {
+///
+/// Shadowed lights look their maps up in `maps` (the frame's [`crate::render::FrameSetup::shadow_maps`]).
+pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Light], maps: &[ShadowMap], orthographic: bool, options: &ShadeOptions) {
     // Every array has grid.len() entries after Grid::reset; take the shortest anyway so a
     // malformed grid cannot make shading index out of bounds.
     let n = grid.len().min(grid.p.len()).min(grid.n.len()).min(grid.ng.len()).min(grid.cs.len()).min(grid.os.len());
@@ -198,7 +223,7 @@ pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Ligh
         return;
     }
 
-    let (ambient, prepared) = prepare_lights(lights);
+    let (ambient, prepared) = prepare_lights(lights, maps);
     let wants_diffuse = matches!(kind, SurfaceKind::Matte | SurfaceKind::Plastic | SurfaceKind::PaintedPlastic);
     let wants_specular = kind != SurfaceKind::Matte;
     let colored_specular = matches!(kind, SurfaceKind::Plastic | SurfaceKind::PaintedPlastic);

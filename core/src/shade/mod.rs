@@ -127,6 +127,9 @@ pub struct Light {
     pub cone_delta_angle: f32,
     /// spotlight beamdistribution
     pub beam_distribution: f32,
+    /// `shadowspot`/`shadowdistant`: the light's `shadow()` lookup.
+    #[serde(default)]
+    pub shadow: Option<crate::shadow::LightShadow>,
 }
 
 /// Smallest roughness accepted: the specular exponent is 1/roughness, so zero or negative values
@@ -195,32 +198,42 @@ impl SurfaceShader {
 
 impl Light {
     /// Builds a light from its RIB name and parameters; `shader_to_camera` maps the light's
-    /// shader space (the current transform at LightSource) to camera space. `shadowspot` is
-    /// accepted as an unshadowed `spotlight` (its shadow parameters ignored) until shadow maps
-    /// exist.
+    /// shader space (the current transform at LightSource) to camera space. `shadowspot` and
+    /// `shadowdistant` are `spotlight` and `distantlight` times `1 - shadow(shadowname, Ps)`:
+    /// their shadow parameters go in [`Light::shadow`], which the scene builder completes with
+    /// the frame's camera and the renderer with the map ([`crate::shadow::resolve_shadow_maps`]).
     /// Unknown names are an `Err(message)`. Parameters the light does not declare, or with the
     /// wrong type, are ignored and named in the returned warning text (as for surfaces), which
     /// the scene builder turns into a located warning.
     pub fn from_request(name: &str, params: &ParamList, shader_to_camera: &Mat4) -> Result<(Light, Option<String>), String> {
         let kind = match name {
             "ambientlight" => LightKind::Ambient,
-            "distantlight" => LightKind::Distant,
+            "distantlight" | "shadowdistant" => LightKind::Distant,
             "pointlight" => LightKind::Point,
             "spotlight" | "shadowspot" => LightKind::Spot,
             _ => return Err(format!("unknown light shader \"{name}\"")),
         };
         let mut reader = ParamReader::new(name, params);
-        if name == "shadowspot" {
-            // Aqsis's shadowspot is spotlight times (1 - shadow(shadowname, Ps)); with no shadow
-            // maps yet it is exactly an unshadowed spotlight.
-            reader.warn("shadowspot: shadow maps are not supported yet; lighting as an unshadowed spotlight".to_string());
-            let mut ignored_name = String::new();
-            reader.string("shadowname", &mut ignored_name);
-            for shadow_param in ["blur", "samples", "bias", "width"] {
-                let mut ignored = 0.0;
-                reader.float(shadow_param, &mut ignored);
-            }
-        }
+        let shadow = matches!(name, "shadowspot" | "shadowdistant").then(|| {
+            let mut shadow = crate::shadow::LightShadow {
+                name: String::new(),
+                origin: String::new(),
+                blur: 0.0,
+                samples: 16.0,
+                width: 1.0,
+                bias: None,
+                camera_to_world: Mat4::IDENTITY,
+                lookup: None,
+            };
+            reader.string("shadowname", &mut shadow.name);
+            reader.float("blur", &mut shadow.blur);
+            reader.float("samples", &mut shadow.samples);
+            reader.float("width", &mut shadow.width);
+            let mut bias = f32::NAN;
+            reader.float("bias", &mut bias);
+            shadow.bias = bias.is_finite().then_some(bias);
+            shadow
+        });
         let mut intensity = 1.0;
         let mut color = [1.0; 3];
         let mut from = [0.0; 3];
@@ -256,6 +269,7 @@ impl Light {
             cone_angle,
             cone_delta_angle,
             beam_distribution,
+            shadow,
         };
         Ok((light, warning))
     }
@@ -269,8 +283,8 @@ impl Light {
 /// `N` is faceforwarded against I with `Ng` as the reference (RSL's default), so the dicer must
 /// orient `n` and `ng` consistently: a shading normal opposite to its geometric normal ends up
 /// facing away from the viewer, as in any RenderMan renderer.
-pub fn shade_grid(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Light], orthographic: bool) {
-    shade_grid_with(grid, surface, lights, orthographic, &ShadeOptions::default());
+pub fn shade_grid(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Light], maps: &[crate::shadow::ShadowMap], orthographic: bool) {
+    shade_grid_with(grid, surface, lights, maps, orthographic, &ShadeOptions::default());
 }
 
 #[cfg(test)]

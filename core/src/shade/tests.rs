@@ -58,7 +58,7 @@ fn assert_close(actual: Vec3, expected: Vec3) {
 }
 
 fn shade_one(g: &mut Grid, s: &SurfaceShader, lights: &[&Light]) -> Vec3 {
-    shade_grid(g, s, lights, false);
+    shade_grid(g, s, lights, &[], false);
     g.ci[0]
 }
 
@@ -207,7 +207,7 @@ fn plastic_matches_hand_computed_blinn() {
     // Aqsis's convention: exponent 8/.5 = 16 → .8^8.
     g.os[0] = Vec3::ONE;
     let options = ShadeOptions { specular: SpecularConvention::Aqsis };
-    shade_grid_with(&mut g, &s, &[&l], false, &options);
+    shade_grid_with(&mut g, &s, &[&l], &[], false, &options);
     assert_close(g.ci[0], Vec3::new(0.3, 0.15, 0.0) + Vec3::splat(0.5 * 0.8f32.powi(8)));
 }
 
@@ -278,10 +278,10 @@ fn orthographic_view_vector_is_plus_z() {
     let n = Vec3::new(-1.0, 0.0, -0.2);
     let mut g = vertex(Vec3::new(10.0, 0.0, 1.0), n, Vec3::ONE, Vec3::ONE);
     let s = SurfaceShader::default();
-    shade_grid(&mut g, &s, &[], true);
+    shade_grid(&mut g, &s, &[], &[], true);
     let ortho = 0.2 + 0.8 * n.normalize().dot(Vec3::Z).abs();
     assert_close(g.ci[0], Vec3::splat(ortho));
-    shade_grid(&mut g, &s, &[], false);
+    shade_grid(&mut g, &s, &[], &[], false);
     let persp = 0.2 + 0.8 * n.normalize().dot(Vec3::new(10.0, 0.0, 1.0).normalize()).abs();
     assert_close(g.ci[0], Vec3::splat(persp));
 }
@@ -348,7 +348,7 @@ fn primitive_variables_override_shader_parameters_per_vertex() {
     }
     g.vars.push(crate::grid::GridVar { name: "Kd".into(), width: 1, values: vec![0.25, 0.75] });
     let distant = light("distantlight", vec![]);
-    shade_grid(&mut g, &surface("matte", vec![]), &[&distant], false);
+    shade_grid(&mut g, &surface("matte", vec![]), &[&distant], &[], false);
     assert_close(g.ci[0], Vec3::splat(0.25));
     assert_close(g.ci[1], Vec3::splat(0.75));
 }
@@ -386,7 +386,7 @@ proptest! {
         let s = surface("matte", vec![]);
         let distant = light("distantlight", vec![triple_param("to", Type::Point, [0.3, -0.5, 1.0])]);
         let a = ambient(amb);
-        shade_grid(&mut g, &s, &[&distant, &a], false);
+        shade_grid(&mut g, &s, &[&distant, &a], &[], false);
         for i in 0..verts.len() {
             let mut one = vertex(g.p[i], g.n[i], g.cs[i], g.os[i]);
             let ci = shade_one(&mut one, &s, &[&distant, &a]);
@@ -398,15 +398,25 @@ proptest! {
 }
 
 #[test]
-fn shadowspot_lights_as_an_unshadowed_spotlight() {
+fn shadowspot_is_a_spotlight_with_its_shadow_parameters() {
     let shadow = vec![
         Param { name: "shadowname".into(), decl: decl(Type::String), value: ParamValue::Str(vec!["shad1.shad".into()]) },
         float_param("blur", 0.008),
+        float_param("samples", 4.0),
+        float_param("bias", 0.05),
         float_param("coneangle", 0.35),
     ];
     let (l, warning) = Light::from_request("shadowspot", &params(shadow), &Mat4::IDENTITY).expect("shadowspot");
     assert_eq!((l.kind, l.cone_angle), (LightKind::Spot, 0.35));
-    assert_eq!(warning.as_deref(), Some("shadowspot: shadow maps are not supported yet; lighting as an unshadowed spotlight"), "the shadow parameters are known");
+    assert_eq!(warning, None, "the shadow parameters are known");
+    let s = l.shadow.expect("a shadow lookup");
+    assert_eq!((s.name.as_str(), s.blur, s.samples, s.width, s.bias), ("shad1.shad", 0.008, 4.0, 1.0, Some(0.05)));
+    assert!(s.lookup.is_none(), "the map is found when the frame renders");
+    let (d, _) = Light::from_request("shadowdistant", &params(vec![]), &Mat4::IDENTITY).expect("shadowdistant");
+    assert_eq!(d.kind, LightKind::Distant);
+    assert_eq!(d.shadow.map(|s| (s.name, s.bias)), Some((String::new(), None)), "no map named: unshadowed");
+    let (plain, _) = Light::from_request("spotlight", &params(vec![]), &Mat4::IDENTITY).expect("spotlight");
+    assert!(plain.shadow.is_none());
 }
 
 #[test]

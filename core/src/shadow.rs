@@ -1,0 +1,376 @@
+//! Shadow maps (RISpec 3.2 §8.2): a depth image rendered from a light (`Display "zfile"` or
+//! `"shadow"`, mode `z`), made into a map by `MakeShadow`, and looked up by the `shadowspot` and
+//! `shadowdistant` lights with percentage-closer filtering.
+//!
+//! - **File format.** Depth files and shadow maps are both OpenEXR images with one float `Z`
+//!   channel and OpenEXR's standard `worldToCamera` and `worldToNDC` attributes, so other tools
+//!   read them. `MakeShadow` checks its input is such a file and writes the map.
+//! - **Lookup.** A shading point (render camera space) goes to the map's camera space for its
+//!   depth and to the map's NDC for its texel. The filter box is `blur` (a fraction of the map)
+//!   plus `width` texels wide; `samples` points on a fixed stratified pattern inside it each
+//!   compare the point's depth minus `bias` with their texel's depth. The result is the share
+//!   in shadow. The pattern is fixed, not random, so every bucket, thread and worker gives a
+//!   point the same answer. Points outside the map or behind its camera are lit.
+//! - **Cost on demand.** Only lights that found their map carry a lookup; a scene without
+//!   shadowed lights shades exactly as before.
+
+use crate::camera::{Camera, ProjectionKind};
+use crate::rib::SourceLoc;
+use glam::{Mat4, Vec3, Vec4};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Where a depth image was seen from: OpenEXR's `worldToCamera` and `worldToNDC`.
+///
+/// NDC here is the written image's: (0, 0) its top-left corner and (1, 1) its bottom-right (a
+/// crop window's image covers only its part of the frame).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DepthCamera {
+    /// World space → the depth camera's space (z: depth).
+    pub world_to_camera: Mat4,
+    /// World space → NDC of the written image (homogeneous: divide x and y by w).
+    pub world_to_ndc: Mat4,
+}
+
+impl DepthCamera {
+    /// The depth camera of a frame whose camera is `camera` and whose world-to-camera transform
+    /// is `world_to_camera`, for the image of its crop window.
+    pub fn for_frame(world_to_camera: Mat4, camera: &Camera) -> DepthCamera {
+        let [l, r, b, t] = camera.screen;
+        // Camera space → screen-window fractions (0..1 left to right, top to bottom).
+        let camera_to_window = match camera.projection {
+            ProjectionKind::Perspective { fov } => {
+                let f = 1.0 / (fov.to_radians() * 0.5).tan();
+                // x' = (x f / z - l) / (r - l), y' = (t - y f / z) / (t - b), w = z.
+                Mat4::from_cols(
+                    Vec4::new(f / (r - l), 0.0, 0.0, 0.0),
+                    Vec4::new(0.0, -f / (t - b), 0.0, 0.0),
+                    Vec4::new(-l / (r - l), t / (t - b), 1.0, 1.0),
+                    Vec4::ZERO,
+                )
+            }
+            ProjectionKind::Orthographic => Mat4::from_cols(
+                Vec4::new(1.0 / (r - l), 0.0, 0.0, 0.0),
+                Vec4::new(0.0, -1.0 / (t - b), 0.0, 0.0),
+                Vec4::new(0.0, 0.0, 1.0, 0.0),
+                Vec4::new(-l / (r - l), t / (t - b), 0.0, 1.0),
+            ),
+        };
+        // Frame fractions → fractions of the crop window's image.
+        let [x0, x1, y0, y1] = camera.crop;
+        let (xres, yres) = (camera.xres.max(1) as f32, camera.yres.max(1) as f32);
+        let (w, h) = ((x1.saturating_sub(x0)).max(1) as f32, (y1.saturating_sub(y0)).max(1) as f32);
+        let window_to_image = Mat4::from_cols(
+            Vec4::new(xres / w, 0.0, 0.0, 0.0),
+            Vec4::new(0.0, yres / h, 0.0, 0.0),
+            Vec4::new(0.0, 0.0, 1.0, 0.0),
+            Vec4::new(-(x0 as f32) / w, -(y0 as f32) / h, 0.0, 1.0),
+        );
+        // Its offset column multiplies w, so it lands after the perspective divide as it should.
+        let camera_to_ndc = window_to_image * camera_to_window;
+        DepthCamera { world_to_camera, world_to_ndc: camera_to_ndc * world_to_camera }
+    }
+}
+
+/// Failures reading or writing depth files and shadow maps. Each names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ShadowError {
+    /// The file could not be read or is not an OpenEXR image.
+    #[error("cannot read {path}: {message}")]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// The file is an image but not a depth image with its camera.
+    #[error("{path} is not a depth image: {message}")]
+    NotDepth {
+        /// File.
+        path: PathBuf,
+        /// What is missing.
+        message: String,
+    },
+    /// Writing failed.
+    #[error("cannot write {path}: {message}")]
+    Write {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+}
+
+/// A shadow map: depths seen from a light, with the camera they were seen from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ShadowMap {
+    /// Width in texels.
+    pub width: u32,
+    /// Height in texels.
+    pub height: u32,
+    /// Where the depths were seen from.
+    pub camera: DepthCamera,
+    /// Depth per texel, row-major from the top-left; infinite where nothing was seen.
+    pub depth: Vec<f32>,
+}
+
+/// The `Z` channel name OpenEXR uses for depth.
+const DEPTH_CHANNEL: &str = "Z";
+
+impl ShadowMap {
+    /// Writes the map (or depth file) as a float OpenEXR image with its camera attributes.
+    pub fn write(&self, path: &Path) -> Result<(), ShadowError> {
+        write_depth_exr(path, self.width, self.height, &self.depth, &self.camera).map_err(|message| ShadowError::Write { path: path.to_path_buf(), message })
+    }
+
+    /// Reads a depth file or shadow map written by [`ShadowMap::write`] (or any OpenEXR image
+    /// with a `Z` channel and `worldToCamera`/`worldToNDC` attributes).
+    pub fn read(path: &Path) -> Result<ShadowMap, ShadowError> {
+        use exr::prelude::{ReadChannels, ReadLayers};
+        let read_error = |message: String| ShadowError::Read { path: path.to_path_buf(), message };
+        let not_depth = |message: &str| ShadowError::NotDepth { path: path.to_path_buf(), message: message.to_string() };
+        let image = exr::prelude::read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .first_valid_layer()
+            .all_attributes()
+            .from_file(path)
+            .map_err(|e| read_error(e.to_string()))?;
+        let layer = image.layer_data;
+        let attributes = &layer.attributes;
+        let (Some(world_to_camera), Some(world_to_ndc)) = (attributes.world_to_camera, attributes.world_to_normalized_device) else {
+            return Err(not_depth("it has no worldToCamera and worldToNDC attributes (render it with Display \"zfile\" or \"shadow\")"));
+        };
+        let channels = &layer.channel_data.list;
+        let channel = channels
+            .iter()
+            .find(|c| c.name.to_string() == DEPTH_CHANNEL)
+            .or_else(|| (channels.len() == 1).then(|| &channels[0]))
+            .ok_or_else(|| not_depth("it has no Z channel"))?;
+        let depth: Vec<f32> = channel.sample_data.values_as_f32().collect();
+        let (width, height) = (layer.size.0, layer.size.1);
+        if depth.len() != width * height || width == 0 || height == 0 {
+            return Err(not_depth("its Z channel does not cover the image"));
+        }
+        let camera = DepthCamera { world_to_camera: Mat4::from_cols_array(&world_to_camera), world_to_ndc: Mat4::from_cols_array(&world_to_ndc) };
+        if !camera.world_to_camera.is_finite() || !camera.world_to_ndc.is_finite() {
+            return Err(not_depth("its camera matrices are not finite"));
+        }
+        let size = |v: usize| u32::try_from(v).map_err(|_| not_depth("it is too large"));
+        Ok(ShadowMap { width: size(width)?, height: size(height)?, camera, depth })
+    }
+
+    /// Depth of texel `(x, y)`, clamped to the map.
+    #[inline]
+    fn texel(&self, x: i64, y: i64) -> f32 {
+        let x = x.clamp(0, i64::from(self.width) - 1) as usize;
+        let y = y.clamp(0, i64::from(self.height) - 1) as usize;
+        self.depth[y * self.width as usize + x]
+    }
+
+    /// The share (0..1) of the filter box around `p` (render camera space) that is in shadow.
+    pub fn occlusion(&self, lookup: &ShadowLookup, p: Vec3) -> f32 {
+        let depth = lookup.to_map_camera.transform_point3(p).z;
+        let h = lookup.to_map_ndc * p.extend(1.0);
+        // Behind the map's camera (perspective w ≤ 0) or not a number: nothing to compare with.
+        if !(h.w > 0.0) || !depth.is_finite() {
+            return 0.0;
+        }
+        let (u, v) = (h.x / h.w, h.y / h.w);
+        if !(0.0..=1.0).contains(&u) || !(0.0..=1.0).contains(&v) {
+            return 0.0;
+        }
+        let (w, ht) = (self.width as f32, self.height as f32);
+        // Filter box in texels: blur is a fraction of the map, width adds texels.
+        let box_u = lookup.blur * w + lookup.width;
+        let box_v = lookup.blur * ht + lookup.width;
+        let side = lookup.samples_per_side.max(1);
+        let compared = depth - lookup.bias;
+        let mut shadowed = 0u32;
+        for j in 0..side {
+            let fv = (j as f32 + 0.5) / side as f32 - 0.5;
+            let y = (v * ht + fv * box_v).floor() as i64;
+            for i in 0..side {
+                let fu = (i as f32 + 0.5) / side as f32 - 0.5;
+                let x = (u * w + fu * box_u).floor() as i64;
+                if compared > self.texel(x, y) {
+                    shadowed += 1;
+                }
+            }
+        }
+        shadowed as f32 / (side * side) as f32
+    }
+}
+
+/// Writes depths as a float OpenEXR image with one `Z` channel and the camera attributes.
+pub(crate) fn write_depth_exr(path: &Path, width: u32, height: u32, depth: &[f32], camera: &DepthCamera) -> Result<(), String> {
+    use exr::prelude::{AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec, WritableImage};
+    if depth.len() != width as usize * height as usize {
+        return Err(format!("{} depths for a {width}x{height} image", depth.len()));
+    }
+    let mut channels: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
+    channels.push(AnyChannel::new(DEPTH_CHANNEL, FlatSamples::F32(depth.to_vec())));
+    let attributes = LayerAttributes {
+        // Imath's row-vector matrices laid out row by row are glam's column-vector ones
+        // laid out column by column: the same sixteen numbers.
+        world_to_camera: Some(camera.world_to_camera.to_cols_array()),
+        world_to_normalized_device: Some(camera.world_to_ndc.to_cols_array()),
+        ..LayerAttributes::default()
+    };
+    let encoding = Encoding { line_order: exr::prelude::LineOrder::Increasing, ..Encoding::FAST_LOSSLESS };
+    let layer = Layer::new((width as usize, height as usize), attributes, encoding, AnyChannels::sort(channels));
+    Image::from_layer(layer).write().to_file(path).map_err(|e| e.to_string())
+}
+
+/// A light's `shadow()` call: its parameters as the scene gave them, and once the frame's maps
+/// are found, which map and how to reach it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LightShadow {
+    /// `shadowname` as written in the scene.
+    pub name: String,
+    /// Where the light was declared, for messages.
+    pub origin: String,
+    /// `blur`: extra filter width, as a fraction of the map.
+    pub blur: f32,
+    /// `samples`: comparisons per lookup (rounded to a square).
+    pub samples: f32,
+    /// `width`: filter width in texels.
+    pub width: f32,
+    /// `bias`, if the light gives one (else `Option "shadow" "bias"`).
+    pub bias: Option<f32>,
+    /// Render camera space → world space (the frame's).
+    pub camera_to_world: Mat4,
+    /// The lookup, once the map is found ([`resolve_shadow_maps`]).
+    pub lookup: Option<ShadowLookup>,
+}
+
+/// A resolved shadow lookup.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ShadowLookup {
+    /// Index into the frame's shadow maps.
+    pub map: u32,
+    /// Render camera space → the map camera's space.
+    pub to_map_camera: Mat4,
+    /// Render camera space → the map's NDC.
+    pub to_map_ndc: Mat4,
+    /// Blur (fraction of the map).
+    pub blur: f32,
+    /// Width (texels).
+    pub width: f32,
+    /// Comparison points per side of the filter box.
+    pub samples_per_side: u32,
+    /// Depth bias.
+    pub bias: f32,
+}
+
+/// A `MakeShadow picture texture` to run before a frame renders.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MakeShadowJob {
+    /// The depth file (`Display "zfile"`), as named in the scene.
+    pub picture: PathBuf,
+    /// The shadow map to write, as named in the scene.
+    pub texture: PathBuf,
+    /// Where the request is.
+    pub loc: SourceLoc,
+}
+
+/// Where a frame's files are: what the scene writes, and where it may find what it reads.
+pub trait FilePlaces {
+    /// Where a file the scene writes (a Display, a MakeShadow target) named `name` goes.
+    fn written(&self, name: &Path) -> PathBuf;
+    /// Where to look, in order, for a map the scene names `name`.
+    fn candidates(&self, name: &str) -> Vec<PathBuf>;
+}
+
+/// Files of a render on this machine: written where the scene names them (relative to the
+/// working directory, as Display files are), maps read from there or else from the scene's
+/// folder.
+#[derive(Clone, Debug, Default)]
+pub struct LocalPlaces {
+    /// The scene file's folder.
+    pub scene_dir: PathBuf,
+}
+
+impl FilePlaces for LocalPlaces {
+    fn written(&self, name: &Path) -> PathBuf {
+        name.to_path_buf()
+    }
+    fn candidates(&self, name: &str) -> Vec<PathBuf> {
+        let mut v = vec![PathBuf::from(name)];
+        let beside_scene = self.scene_dir.join(name);
+        if beside_scene != v[0] {
+            v.push(beside_scene);
+        }
+        v
+    }
+}
+
+/// Runs a frame's `MakeShadow` jobs: each reads its depth file and writes the map. A failure is
+/// a located message; the other jobs and the frame go on (a light whose map is missing is then
+/// unshadowed, with its own message).
+pub fn run_make_shadows(jobs: &[MakeShadowJob], places: &dyn FilePlaces) -> Vec<String> {
+    let mut messages = Vec::new();
+    for job in jobs {
+        let source = places.written(&job.picture);
+        let target = places.written(&job.texture);
+        let made = ShadowMap::read(&source).and_then(|map| map.write(&target));
+        match made {
+            Ok(()) => tracing::info!(picture = %source.display(), texture = %target.display(), "MakeShadow"),
+            Err(e) => messages.push(format!("{}: warning: MakeShadow: {e}", job.loc)),
+        }
+    }
+    messages
+}
+
+/// Finds the shadow maps a frame's lights name, loads each once into `maps` and gives each
+/// light its lookup. A map that cannot be found or read leaves its light unshadowed, with a
+/// message naming the light and the file. Returns the messages.
+pub fn resolve_shadow_maps(lights: &mut [crate::shade::Light], maps: &mut Vec<ShadowMap>, default_bias: f32, places: &dyn FilePlaces) -> Vec<String> {
+    let mut messages = Vec::new();
+    let mut loaded: Vec<(PathBuf, u32)> = Vec::new();
+    for light in lights.iter_mut() {
+        let Some(shadow) = light.shadow.as_mut() else { continue };
+        shadow.lookup = None;
+        if shadow.name.is_empty() {
+            continue;
+        }
+        let candidates = places.candidates(&shadow.name);
+        let Some(path) = candidates.iter().find(|p| p.is_file()) else {
+            let tried: Vec<String> = candidates.iter().map(|p| p.display().to_string()).collect();
+            messages.push(format!("{}: warning: shadow map \"{}\" not found (looked for {}); the light is unshadowed", shadow.origin, shadow.name, tried.join(", ")));
+            continue;
+        };
+        let index = match loaded.iter().find(|(p, _)| p == path) {
+            Some(&(_, index)) => index,
+            None => match ShadowMap::read(path) {
+                Ok(map) => {
+                    let index = maps.len() as u32;
+                    maps.push(map);
+                    loaded.push((path.clone(), index));
+                    index
+                }
+                Err(e) => {
+                    messages.push(format!("{}: warning: {e}; the light is unshadowed", shadow.origin));
+                    continue;
+                }
+            },
+        };
+        let camera = &maps[index as usize].camera;
+        let samples = if shadow.samples.is_finite() { shadow.samples.clamp(1.0, 1024.0) } else { 16.0 };
+        shadow.lookup = Some(ShadowLookup {
+            map: index,
+            to_map_camera: camera.world_to_camera * shadow.camera_to_world,
+            to_map_ndc: camera.world_to_ndc * shadow.camera_to_world,
+            blur: shadow.blur.max(0.0),
+            width: shadow.width.max(0.0),
+            samples_per_side: samples.sqrt().round().max(1.0) as u32,
+            bias: shadow.bias.unwrap_or(default_bias),
+        });
+    }
+    messages
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests;

@@ -1,0 +1,164 @@
+use super::*;
+use crate::camera::Camera;
+use crate::shade::Light;
+use proptest::prelude::*;
+
+/// A map seen by a camera at the origin looking down +z (world = camera), 90° field of view.
+fn map_with(width: u32, height: u32, depth: impl Fn(u32, u32) -> f32) -> ShadowMap {
+    let camera = DepthCamera::for_frame(Mat4::IDENTITY, &Camera::perspective(width, height, 90.0));
+    let depth = (0..height).flat_map(|y| (0..width).map(move |x| (x, y))).map(|(x, y)| depth(x, y)).collect();
+    ShadowMap { width, height, camera, depth }
+}
+
+fn lookup(map: &ShadowMap, width: f32, samples_per_side: u32, bias: f32) -> ShadowLookup {
+    ShadowLookup { map: 0, to_map_camera: map.camera.world_to_camera, to_map_ndc: map.camera.world_to_ndc, blur: 0.0, width, samples_per_side, bias }
+}
+
+proptest! {
+    /// The depth camera's NDC is the camera's own raster position divided by the image size,
+    /// for perspective and orthographic cameras, with and without a crop window.
+    #[test]
+    fn depth_camera_ndc_matches_the_camera_projection(x in -3.0f32..3.0, y in -3.0f32..3.0, z in 0.5f32..50.0, ortho in any::<bool>(), crop in any::<bool>()) {
+        let mut camera = Camera::perspective(96, 64, 50.0);
+        if ortho {
+            camera.projection = ProjectionKind::Orthographic;
+        }
+        if crop {
+            camera.crop = [16, 80, 8, 40];
+        }
+        let world_to_camera = Mat4::from_translation(Vec3::new(0.5, -1.0, 2.0)) * Mat4::from_rotation_y(0.3);
+        let dc = DepthCamera::for_frame(world_to_camera, &camera);
+        let p_camera = Vec3::new(x, y, z);
+        let p_world = world_to_camera.inverse().transform_point3(p_camera);
+        let raster = camera.project(p_camera);
+        let [x0, x1, y0, y1] = camera.crop;
+        let want = ((raster.x - x0 as f32) / (x1 - x0) as f32, (raster.y - y0 as f32) / (y1 - y0) as f32);
+        let h = dc.world_to_ndc * p_world.extend(1.0);
+        let got = (h.x / h.w, h.y / h.w);
+        let tolerance = 1e-3 * (1.0 + want.0.abs() + want.1.abs());
+        prop_assert!((got.0 - want.0).abs() < tolerance && (got.1 - want.1).abs() < tolerance, "got {got:?}, want {want:?}");
+        prop_assert!((dc.world_to_camera.transform_point3(p_world).z - z).abs() < 1e-3 * z);
+    }
+}
+
+#[test]
+fn a_point_behind_its_occluder_is_shadowed_and_one_in_front_is_lit() {
+    let map = map_with(8, 8, |_, _| 5.0);
+    let l = lookup(&map, 1.0, 4, 0.0);
+    assert_eq!(map.occlusion(&l, Vec3::new(0.0, 0.0, 6.0)), 1.0);
+    assert_eq!(map.occlusion(&l, Vec3::new(0.0, 0.0, 4.0)), 0.0);
+    // A bias moves the comparison toward the light.
+    assert_eq!(map.occlusion(&lookup(&map, 1.0, 4, 2.0), Vec3::new(0.0, 0.0, 6.0)), 0.0);
+}
+
+#[test]
+fn points_outside_the_map_or_behind_its_camera_are_lit() {
+    let map = map_with(8, 8, |_, _| 1.0);
+    let l = lookup(&map, 1.0, 4, 0.0);
+    assert_eq!(map.occlusion(&l, Vec3::new(0.0, 0.0, 6.0)), 1.0);
+    assert_eq!(map.occlusion(&l, Vec3::new(20.0, 0.0, 6.0)), 0.0, "outside the field of view");
+    assert_eq!(map.occlusion(&l, Vec3::new(0.0, 0.0, -6.0)), 0.0, "behind the map's camera");
+    assert_eq!(map.occlusion(&l, Vec3::new(f32::NAN, 0.0, 6.0)), 0.0);
+    let empty = map_with(8, 8, |_, _| f32::INFINITY);
+    assert_eq!(empty.occlusion(&l, Vec3::new(0.0, 0.0, 1e30)), 0.0, "nothing seen: nothing casts");
+}
+
+#[test]
+fn the_filter_box_gives_the_share_of_an_edge_in_shadow() {
+    // Left half of the map occluded at depth 1, right half empty.
+    let map = map_with(16, 16, |x, _| if x < 8 { 1.0 } else { f32::INFINITY });
+    // On the edge (u = 0.5), a box 4 texels wide straddles it evenly: half the samples shadowed.
+    let l = lookup(&map, 4.0, 8, 0.0);
+    assert_eq!(map.occlusion(&l, Vec3::new(0.0, 0.0, 3.0)), 0.5);
+    // Well inside either half the answer is whole.
+    assert_eq!(map.occlusion(&l, Vec3::new(-1.5, 0.0, 3.0)), 1.0);
+    assert_eq!(map.occlusion(&l, Vec3::new(1.5, 0.0, 3.0)), 0.0);
+    // Blur widens the box by a share of the map: a quarter of the map, centred a sixteenth of
+    // the map into the lit half, has a quarter of its samples in shadow.
+    let blurred = ShadowLookup { blur: 0.25, width: 0.0, ..l };
+    let u = 0.5 + 1.0 / 16.0;
+    let x = (2.0 * u - 1.0) * 3.0;
+    assert_eq!(map.occlusion(&blurred, Vec3::new(x, 0.0, 3.0)), 0.25);
+}
+
+#[test]
+fn maps_round_trip_through_openexr_with_their_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.shad");
+    let mut map = map_with(5, 3, |x, y| (x + 10 * y) as f32 * 0.5);
+    map.depth[7] = f32::INFINITY;
+    map.camera = DepthCamera::for_frame(Mat4::from_translation(Vec3::new(1.0, 2.0, 3.0)), &Camera::perspective(5, 3, 40.0));
+    map.write(&path).unwrap();
+    assert_eq!(ShadowMap::read(&path).unwrap(), map);
+}
+
+#[test]
+fn reading_what_is_not_a_depth_map_names_the_file_and_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.z");
+    let e = ShadowMap::read(&missing).unwrap_err().to_string();
+    assert!(e.starts_with("cannot read ") && e.contains("missing.z"), "{e}");
+    let garbage = dir.path().join("garbage.z");
+    std::fs::write(&garbage, b"not an image").unwrap();
+    assert!(matches!(ShadowMap::read(&garbage), Err(ShadowError::Read { .. })));
+    // A colour EXR without the camera attributes.
+    let colour = dir.path().join("colour.exr");
+    let spec = crate::output::DisplaySpec {
+        path: colour.clone(),
+        format: crate::output::ImageFormat::ExrFloat,
+        mode: crate::output::DisplayMode::Z,
+        quantize: crate::output::Quantize::FLOAT,
+        tile: 0,
+        depth_camera: None,
+    };
+    let img = crate::output::FrameImage { width: 2, height: 1, rgba: vec![[0.0; 4]; 2], z: vec![1.0, 2.0] };
+    crate::output::write_display(&img, &spec).unwrap();
+    let e = ShadowMap::read(&colour).unwrap_err().to_string();
+    assert!(e.contains("colour.exr is not a depth image") && e.contains("worldToCamera"), "{e}");
+}
+
+/// Every file in one folder.
+struct InFolder(PathBuf);
+
+impl FilePlaces for InFolder {
+    fn written(&self, name: &Path) -> PathBuf {
+        self.0.join(name)
+    }
+    fn candidates(&self, name: &str) -> Vec<PathBuf> {
+        vec![self.0.join(name)]
+    }
+}
+
+fn shadow_light(name: &str) -> Light {
+    let params = crate::rib::ParamList(vec![crate::rib::Param { name: "shadowname".into(), decl: None, value: crate::rib::ParamValue::Str(vec![name.into()]) }]);
+    let (mut light, _) = Light::from_request("shadowspot", &params, &Mat4::IDENTITY).unwrap();
+    if let Some(s) = &mut light.shadow {
+        s.origin = "scene.rib:7:1".into();
+    }
+    light
+}
+
+#[test]
+fn make_shadow_then_resolve_loads_each_map_once_and_names_what_is_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let places = InFolder(dir.path().to_path_buf());
+    map_with(4, 4, |_, _| 2.0).write(&dir.path().join("pass.z")).unwrap();
+    let loc = crate::rib::SourceLoc { file: "scene.rib".into(), line: 3, col: 1 };
+    let jobs = vec![
+        MakeShadowJob { picture: "pass.z".into(), texture: "pass.shad".into(), loc: loc.clone() },
+        MakeShadowJob { picture: "nowhere.z".into(), texture: "nowhere.shad".into(), loc },
+    ];
+    let messages = run_make_shadows(&jobs, &places);
+    assert_eq!(messages.len(), 1, "{messages:?}");
+    assert!(messages[0].starts_with("scene.rib:3:1: warning: MakeShadow: cannot read") && messages[0].contains("nowhere.z"), "{messages:?}");
+    assert_eq!(ShadowMap::read(&dir.path().join("pass.shad")).unwrap(), map_with(4, 4, |_, _| 2.0));
+
+    let mut lights = vec![shadow_light("pass.shad"), shadow_light("pass.shad"), shadow_light("nowhere.shad"), shadow_light("")];
+    let mut maps = Vec::new();
+    let messages = resolve_shadow_maps(&mut lights, &mut maps, 0.25, &places);
+    assert_eq!(maps.len(), 1, "one map, loaded once for both lights");
+    let lookups: Vec<Option<(u32, f32, u32)>> = lights.iter().map(|l| l.shadow.as_ref().and_then(|s| s.lookup).map(|k| (k.map, k.bias, k.samples_per_side))).collect();
+    assert_eq!(lookups, [Some((0, 0.25, 4)), Some((0, 0.25, 4)), None, None]);
+    assert_eq!(messages.len(), 1, "{messages:?}");
+    assert!(messages[0].starts_with("scene.rib:7:1: warning: shadow map \"nowhere.shad\" not found"), "{messages:?}");
+}
