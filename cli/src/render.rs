@@ -149,8 +149,17 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
     // error instead). The farm refuses both at submission, before a farm's time is spent.
     let errors = scene.diagnostics.iter().filter(|d| d.severity == Severity::Error).count();
     let syntax_errors = scene.diagnostics.iter().filter(|d| d.is_syntax_error()).count();
+    // Frames complete before the first syntax error were read from well-formed text: they are
+    // rendered (a truncated export keeps its finished frames), the rest is not, and the command
+    // still fails.
+    let mut scene = scene;
+    let complete = scene.frames_before_syntax_error;
     if syntax_errors > 0 {
-        bail!("{}: {syntax_errors} syntax error(s) above; nothing rendered", args.scene.display());
+        if complete == 0 {
+            bail!("{}: {syntax_errors} syntax error(s) above; nothing rendered", args.scene.display());
+        }
+        eprintln!("{}: {syntax_errors} syntax error(s) above: rendering the {complete} frame(s) complete before the first one, and nothing after it", args.scene.display());
+        scene.frames.truncate(complete);
     }
     if errors > 0 && !args.quiet {
         eprintln!("{}: {errors} error(s) above: those requests are skipped and the rest is rendered", args.scene.display());
@@ -226,6 +235,9 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
             }
         }
         None => {}
+    }
+    if syntax_errors > 0 {
+        bail!("{}: {syntax_errors} syntax error(s); only the frames before the first were rendered", args.scene.display());
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -308,7 +320,7 @@ impl FrameReport {
         let s = &self.stats;
         let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
         format!(
-            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} culled at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
             self.frame,
             self.resolution.0,
             self.resolution.1,

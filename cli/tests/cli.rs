@@ -221,3 +221,17 @@ fn a_shadow_pass_and_make_shadow_darken_what_the_square_hides_from_the_light() {
     let lit = image::open(dir.path().join("absent.tif")).expect("tiff").to_rgba8();
     assert_eq!(lit.get_pixel(4, 4).0, [255, 255, 255, 255], "the unshadowed distant light lights the facing square fully");
 }
+
+#[test]
+fn a_truncated_file_keeps_the_frames_completed_before_it_breaks() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = dir.path().join("cut.rib");
+    let frame = |n: u32| format!("FrameBegin {n}\nFormat 8 8 1\nDisplay \"f{n}.tif\" \"file\" \"rgba\"\nWorldBegin\nTranslate 0 0 5\nSphere 1 -1 1 360\nWorldEnd\nFrameEnd\n");
+    // The export stopped inside frame 3's polygon.
+    std::fs::write(&scene, format!("{}{}FrameBegin 3\nWorldBegin\nPolygon \"P\" [0 0 1  1 0", frame(1), frame(2))).expect("write");
+    let o = reyes().arg("render").arg(&scene).current_dir(dir.path()).output().expect("run");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "the scene is broken: {err}");
+    assert!(err.contains("rendering the 2 frame(s) complete before the first one"), "{err}");
+    assert!(dir.path().join("f1.tif").is_file() && dir.path().join("f2.tif").is_file(), "the finished frames are written: {err}");
+}

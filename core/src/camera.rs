@@ -110,6 +110,24 @@ impl Camera {
         self.raster_rect(&b.corners())
     }
 
+    /// Raster bound of the part of a camera-space box in front of the near clipping plane (and
+    /// of the eye plane), or `None` when no part is.
+    pub fn raster_bound_in_front(&self, b: &Bound3) -> Option<Rect> {
+        let mut front = *b;
+        front.min.z = front.min.z.max(self.near).max(2.0 * EYE_EPSILON);
+        if front.is_empty() || front.min.z > front.max.z {
+            return None;
+        }
+        self.raster_rect(&front.corners())
+    }
+
+    /// True when a raster rectangle overlaps the pixels this frame renders (its crop window).
+    pub fn overlaps_crop(&self, r: &Rect) -> bool {
+        let [x0, x1, y0, y1] = self.crop;
+        // NaN bounds overlap: they cannot prove anything invisible.
+        !(r.max.x < x0 as f32 || r.min.x > x1 as f32 || r.max.y < y0 as f32 || r.min.y > y1 as f32)
+    }
+
     /// Raster bound of camera-space points, or `None` when one reaches to or behind the eye
     /// plane (perspective only).
     pub fn raster_rect(&self, points: &[Vec3]) -> Option<Rect> {

@@ -50,9 +50,22 @@ fn has_diag(diags: &[reyes_core::rib::Diagnostic], needle: &str) -> bool {
 fn eye_plane_crossing_splits_then_culls_and_renders_the_visible_part() {
     let r = render(&hard("eye_plane_crossing"), Overrides::default(), 2, None);
     assert!(r.stats.eye_splits > 0, "the scene crosses the eye plane");
-    assert!(r.stats.eye_split_culled > 0, "what is left at the eyesplits limit is culled and counted");
     // The camera sits inside the sphere: its inside fills the view.
     assert!(coverage(&r.image) > 0.99, "coverage {}", coverage(&r.image));
+}
+
+#[test]
+fn a_ground_plane_under_the_camera_covers_the_lower_half_of_the_image() {
+    let r = render(&hard("ground_plane_under_camera"), Overrides::default(), 2, None);
+    let img = &r.image;
+    let row_coverage = |y: u32| (0..img.width).filter(|&x| img.rgba[(y * img.width + x) as usize][3] > 0.5).count();
+    // The horizon is the middle row boundary; the plane reaches 1e4 away, a 0.006° gap above it.
+    for y in 0..23 {
+        assert_eq!(row_coverage(y), 0, "sky at row {y}");
+    }
+    for y in 25..48 {
+        assert_eq!(row_coverage(y), 64, "ground at row {y} ({} eye splits, {} diced at the limit)", r.stats.eye_splits, r.stats.eye_split_culled);
+    }
 }
 
 #[test]

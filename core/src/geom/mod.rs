@@ -344,6 +344,25 @@ impl Prim {
         }
     }
 
+    /// Splits a piece that straddles the eye plane into quarters (halves in both directions),
+    /// so each of the `eyesplits` allowed halves its size both ways; groups split as usual.
+    pub fn split_at_eye(&self, cam: &Camera, out: &mut Vec<Prim>) {
+        let Some((_, range)) = self.piece() else {
+            self.split(cam, out);
+            return;
+        };
+        let quarters = range.halves(true).into_iter().flat_map(|h| h.halves(false));
+        for (i, quarter) in quarters.enumerate() {
+            let shape = match &self.shape {
+                Shape::Patch { set, index, .. } => Shape::Patch { set: set.clone(), index: *index, range: quarter },
+                Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: quarter },
+                Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: quarter },
+                Shape::Patches { .. } | Shape::Faces { .. } => return,
+            };
+            out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, shape });
+        }
+    }
+
     /// Dices into `grid` (resized by [`Grid::reset`]): p, n, ng, dpdu, dpdv, u, v, s, t, cs, os
     /// and user variables. A group (which [`Prim::decide`] never dices) leaves an empty grid.
     pub fn dice(&self, nu: u32, nv: u32, attrs: &Attributes, grid: &mut Grid) {

@@ -183,7 +183,8 @@ pub struct RenderStats {
     pub splits: u64,
     /// Splits made because a piece straddled the eye plane.
     pub eye_splits: u64,
-    /// Pieces culled because eye splits ran out.
+    /// Pieces still at the eye plane (and in view) when eye splits ran out: diced as they are,
+    /// their micropolygons at or behind the eye dropped.
     pub eye_split_culled: u64,
     /// Grids diced and shaded.
     pub grids: u64,
@@ -271,7 +272,16 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
         return Route::Cull;
     }
     match setup.camera.raster_bound(&b) {
-        None => Route::EyePlane,
+        // Straddling the eye plane: only its part in front of the near plane can be seen. When
+        // that part's raster bound misses the image the piece is invisible (a ground plane's
+        // pieces beside and behind the camera); otherwise it must be split.
+        None => {
+            let (rx, ry) = setup.hider.filter.radius();
+            match setup.camera.raster_bound_in_front(&b) {
+                Some(r) if !setup.camera.overlaps_crop(&r.grown(rx, ry)) => Route::Cull,
+                _ => Route::EyePlane,
+            }
+        }
         // A raster bound that overflowed (extreme projections) cannot be filed or diced: treat
         // it like the eye plane, so the piece is split a bounded number of times, then culled.
         Some(r) if !(r.min.is_finite() && r.max.is_finite()) => Route::EyePlane,
@@ -592,8 +602,14 @@ impl BucketRenderer {
             }
             Route::EyePlane => {
                 if prim.eye_splits >= setup.limits.eye_splits || prim.key.depth() >= setup.limits.max_split_depth {
+                    // Still straddling the eye plane, and its part in front of it still in view
+                    // (invisible ones are culled by `route`): dice it at the grid cap, and the
+                    // projection drops the micropolygons that reach to or behind the eye. Culling
+                    // the whole piece instead lost the near part of big ground planes.
                     stats.eye_split_culled += 1;
                     stats.ns_split += t.elapsed().as_nanos() as u64;
+                    let s = (setup.limits.grid_size as f32).sqrt().max(1.0) as u32;
+                    self.dice_shade_sample(setup, bucket, &prim, s, s, sink, stats);
                     return;
                 }
                 stats.eye_splits += 1;
@@ -645,7 +661,11 @@ impl BucketRenderer {
     fn split(&mut self, setup: &FrameSetup, prim: Prim, eye: bool, stats: &mut RenderStats) {
         stats.splits += 1;
         self.children.clear();
-        prim.split(&setup.camera, &mut self.children);
+        if eye {
+            prim.split_at_eye(&setup.camera, &mut self.children);
+        } else {
+            prim.split(&setup.camera, &mut self.children);
+        }
         for mut c in self.children.drain(..) {
             if eye {
                 c.eye_splits = prim.eye_splits + 1;
@@ -658,7 +678,8 @@ impl BucketRenderer {
     fn dice_shade_sample(&mut self, setup: &FrameSetup, bucket: BucketId, prim: &Prim, nu: u32, nv: u32, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         let attrs = &setup.attrs[prim.attr as usize];
         let t = Instant::now();
-        let rates = if setup.limits.stitch_edges {
+        // Edge rates need every edge projected: not for a piece still at the eye plane.
+        let rates = if setup.limits.stitch_edges && setup.camera.raster_bound(&prim.bound(attrs)).is_some() {
             stitch::edge_rates(prim, &setup.camera.projector(), attrs.shading_rate, setup.limits.grid_size.max(nu).max(nv))
         } else {
             None
@@ -813,7 +834,10 @@ fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim
             let quad = [k, k + 1, k + row, k + row + 1];
             let zmin = quad.iter().map(|&q| grid.p[q].z).fold(f32::INFINITY, f32::min);
             let zmax = quad.iter().map(|&q| grid.p[q].z).fold(f32::NEG_INFINITY, f32::max);
-            let mut vis = zmax >= near && zmin <= far && quad.iter().all(|&q| out.pos[q].is_finite());
+            // A perspective micropolygon reaching to or behind the eye plane has no projection
+            // (its corners' divisions flip or blow up): dropped.
+            let in_front = ortho || zmin > crate::camera::EYE_EPSILON;
+            let mut vis = in_front && zmax >= near && zmin <= far && quad.iter().all(|&q| out.pos[q].is_finite());
             if vis && one_sided {
                 let n: Vec3 = quad.iter().map(|&q| grid.ng[q]).sum();
                 let i = if ortho { Vec3::Z } else { grid.p[k] };

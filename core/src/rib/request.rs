@@ -352,6 +352,31 @@ pub enum LightHandle {
 pub type ObjectHandle = LightHandle;
 
 impl Request {
+    /// The parameter list of a geometry request (primitive variables), `None` for the others.
+    pub fn geometry_params(&self) -> Option<&ParamList> {
+        match self {
+            Request::Polygon { params }
+            | Request::GeneralPolygon { params, .. }
+            | Request::PointsPolygons { params, .. }
+            | Request::PointsGeneralPolygons { params, .. }
+            | Request::Patch { params, .. }
+            | Request::PatchMesh { params, .. }
+            | Request::NuPatch { params, .. }
+            | Request::SubdivisionMesh { params, .. }
+            | Request::Points { params }
+            | Request::Curves { params, .. }
+            | Request::Sphere { params, .. }
+            | Request::Cone { params, .. }
+            | Request::Cylinder { params, .. }
+            | Request::Hyperboloid { params, .. }
+            | Request::Paraboloid { params, .. }
+            | Request::Disk { params, .. }
+            | Request::Torus { params, .. }
+            | Request::Blobby { params, .. } => Some(params),
+            _ => None,
+        }
+    }
+
     /// The RIB request name, as written in a file.
     pub fn name(&self) -> &str {
         // Derived from the Debug name of the variant, which matches RIB spelling.

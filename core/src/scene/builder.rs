@@ -170,6 +170,10 @@ pub struct SceneBuilder {
     make_shadows: Vec<crate::shadow::MakeShadowJob>,
     /// Per frame made: `-o` named one of its displays.
     output_overridden: Vec<bool>,
+    /// The world has geometry with an `Os` variable below 1.
+    primvar_opacity: bool,
+    /// Per frame made: how many diagnostics there were when it was complete.
+    pub(super) frame_marks: Vec<usize>,
     /// Output.
     pub frames: Vec<Frame>,
     /// Diagnostics from the builder and the front end.
@@ -221,6 +225,8 @@ impl SceneBuilder {
             delayed_depth: 0,
             make_shadows: Vec::new(),
             output_overridden: Vec::new(),
+            primvar_opacity: false,
+            frame_marks: Vec::new(),
             frames: Vec::new(),
             diagnostics: Vec::new(),
             unknown_shaders: HashMap::new(),
@@ -336,6 +342,11 @@ impl SceneBuilder {
         }
         if self.attr.attrs.solid.is_none() && self.solid_stack.iter().any(Option::is_some) {
             self.warn(loc, "bad-solid", format!("{} inside a SolidBegin block but outside any SolidBegin \"primitive\" is drawn as ordinary geometry", req.name()));
+        }
+        // Opacity given per primitive (an `Os` variable below 1) needs the visible-point lists
+        // as much as an Opacity attribute does.
+        if req.geometry_params().and_then(|p| p.floats("Os")).is_some_and(|os| os.iter().any(|&o| o < 1.0)) {
+            self.primvar_opacity = true;
         }
         let attr_index = self.current_attr_index();
         let attrs = self.attr_table[attr_index as usize].clone();
@@ -573,6 +584,7 @@ impl SceneBuilder {
         self.next_prim_id = 0;
         self.solids = SolidTable::default();
         self.solid_stack.clear();
+        self.primvar_opacity = false;
     }
 
     fn world_end(&mut self, loc: &SourceLoc) {
@@ -598,6 +610,7 @@ impl SceneBuilder {
         super::memory::pack_prims(&mut prims);
         let make_shadows = std::mem::take(&mut self.make_shadows);
         self.frames.push(Frame { setup, prims, make_shadows });
+        self.frame_marks.push(self.diagnostics.len());
         self.frames_made += 1;
     }
 
@@ -714,7 +727,7 @@ impl SceneBuilder {
             displays.push(DisplaySpec { path, format, mode, quantize, tile, depth_camera });
         }
         let effects = Effects {
-            transparency: self.attr_table.iter().any(|a| a.is_transparent()),
+            transparency: self.primvar_opacity || self.attr_table.iter().any(|a| a.is_transparent()),
             matte: self.attr_table.iter().any(|a| a.matte),
             level_of_detail: self.attr_table.iter().any(|a| a.lod.is_some()),
             solids: self.attr_table.iter().any(|a| a.solid.is_some()),
@@ -1403,6 +1416,15 @@ mod tests {
         let bad = load(b"\nOption \"reyes\" \"crackprevention\" \"glue\"\nWorldBegin\nWorldEnd\n");
         assert!(bad.frames[0].setup.limits.stitch_edges);
         assert!(bad.diagnostics.iter().any(|d| d.to_string().starts_with("t.rib:2:1:") && d.message.contains("glue")), "{:?}", bad.diagnostics);
+    }
+
+    #[test]
+    fn an_os_variable_below_one_keeps_visible_point_lists_like_an_opacity_attribute() {
+        let load = |os: &str| super::super::load_bytes("t.rib", format!("WorldBegin\nPolygon \"P\" [0 0 1 1 0 1 1 1 1] {os}\nWorldEnd\n").as_bytes(), &super::super::LoadOptions::default()).expect("loads");
+        assert!(load("\"constant color Os\" [0.5 0.5 0.5]").frames[0].setup.effects.transparency);
+        assert!(load("\"varying color Os\" [1 1 1 1 1 1 1 0.25 1]").frames[0].setup.hider.transparency);
+        assert!(!load("\"constant color Os\" [1 1 1]").frames[0].setup.effects.transparency, "opaque Os costs nothing");
+        assert!(!load("").frames[0].setup.effects.transparency);
     }
 
     #[test]

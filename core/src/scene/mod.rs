@@ -35,6 +35,9 @@ pub struct Scene {
     pub frames: Vec<Frame>,
     /// Located warnings and errors from the front end and the builder.
     pub diagnostics: Vec<Diagnostic>,
+    /// How many of the frames were complete before the first syntax error (all of them when
+    /// there is none): those were read from well-formed text and can be trusted.
+    pub frames_before_syntax_error: usize,
 }
 
 /// How to load a scene.
@@ -134,7 +137,9 @@ fn finish(mut b: builder::SceneBuilder, name: &str) -> Result<Scene, SceneError>
         }
         return Err(SceneError::Empty(name.to_string()));
     }
-    Ok(Scene { frames: b.frames, diagnostics: b.diagnostics })
+    let first_syntax_error = b.diagnostics.iter().position(Diagnostic::is_syntax_error).unwrap_or(usize::MAX);
+    let frames_before_syntax_error = b.frame_marks.iter().take_while(|&&mark| mark <= first_syntax_error).count();
+    Ok(Scene { frames: b.frames, diagnostics: b.diagnostics, frames_before_syntax_error })
 }
 
 pub mod builder;
