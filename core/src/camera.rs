@@ -37,7 +37,8 @@ pub struct Camera {
     /// Pixel range actually rendered: x0..x1, y0..y1 (from CropWindow).
     pub crop: [u32; 4],
     /// Extra clipping planes in camera space: (point, normal); points with
-    /// `dot(p - point, normal) < 0` are clipped away (RISpec: the normal points to the kept side).
+    /// `dot(p - point, normal) > 0` are clipped away (RISpec 3.2 `RiClippingPlane`: all geometry
+    /// on the positive side of the plane, the way its normal points, is clipped).
     pub clip_planes: Vec<(Vec3, Vec3)>,
 }
 
@@ -110,6 +111,12 @@ impl Camera {
         self.raster_rect(&b.corners())
     }
 
+    /// True when a camera-space point is clipped away by one of the clipping planes.
+    #[inline]
+    pub fn clipped_by_planes(&self, p: Vec3) -> bool {
+        self.clip_planes.iter().any(|(pt, n)| (p - *pt).dot(*n) > 0.0)
+    }
+
     /// Raster bound of the part of a camera-space box in front of the near clipping plane (and
     /// of the eye plane), or `None` when no part is.
     pub fn raster_bound_in_front(&self, b: &Bound3) -> Option<Rect> {
@@ -155,7 +162,7 @@ impl Camera {
         if b.max.z < self.near || b.min.z > self.far {
             return true;
         }
-        self.clip_planes.iter().any(|(pt, n)| b.corners().iter().all(|c| (*c - *pt).dot(*n) < 0.0))
+        self.clip_planes.iter().any(|(pt, n)| b.corners().iter().all(|c| (*c - *pt).dot(*n) > 0.0))
     }
 }
 

@@ -8,6 +8,7 @@ use reyes_core::render::frame::Keep;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::render::{FrameSetup, RenderStats};
 use reyes_core::scene::{self, LoadOptions, Overrides};
+use reyes_core::shadow::FilePlaces;
 use std::path::{Path, PathBuf};
 
 /// The repository root.
@@ -54,11 +55,30 @@ pub struct Rendered {
 }
 
 /// Renders the last frame of a scene (earlier frames of multi-frame scenes are usually shadow
-/// or setup passes) with the given overrides, threads and bucket order, without writing any file.
+/// or setup passes) with the given overrides, threads and bucket order. When the scene makes
+/// shadow maps, the earlier frames are rendered first, their files (depth maps, MakeShadow's
+/// maps) written into a temporary folder the last frame reads its maps from; otherwise no file
+/// is written.
 pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option<u64>) -> Rendered {
     let scene = scene::load(path, &LoadOptions { overrides, root: None }).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let diagnostics = scene.diagnostics.clone();
-    let frame = scene.frames.into_iter().next_back().unwrap_or_else(|| panic!("{}: no frame", path.display()));
+    let makes_maps = scene.frames.iter().any(|f| !f.make_shadows.is_empty() || f.setup.displays.iter().any(|d| d.format == reyes_core::output::ImageFormat::DepthMap));
+    let files = tempfile::tempdir().unwrap_or_else(|e| panic!("tempdir: {e}"));
+    let places = PassFiles { dir: files.path().to_path_buf(), scene_dir: path.parent().map(Path::to_path_buf).unwrap_or_default() };
+    let mut frames = scene.frames;
+    let mut frame = frames.pop().unwrap_or_else(|| panic!("{}: no frame", path.display()));
+    if makes_maps {
+        for mut pass in frames {
+            pass.prepare_files(&places);
+            for d in &mut pass.setup.displays {
+                d.path = places.written(&d.path);
+            }
+            let opts = LocalOptions { threads, shuffle_seed: shuffle, ..LocalOptions::default() };
+            let r = render_frame(&pass.setup, pass.prims, &opts, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            r.assembly.finish(&pass.setup).unwrap_or_else(|e| panic!("{}: frame {}: {e}", path.display(), pass.setup.frame));
+        }
+        frame.prepare_files(&places);
+    }
     let opts = LocalOptions { threads, shuffle_seed: shuffle, only_bucket: None, keep: Keep::FloatImage, defer_sampling: false };
     let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut image = r.assembly.image.unwrap_or_default();
@@ -68,6 +88,22 @@ pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option
     let mut stats = r.stats;
     stats.prims_culled += r.culled_at_filing;
     Rendered { setup: frame.setup, image, stats, diagnostics }
+}
+
+/// Where [`render`]'s passes put their files: by file name in one folder; maps are looked up
+/// there, then beside the scene.
+struct PassFiles {
+    dir: PathBuf,
+    scene_dir: PathBuf,
+}
+
+impl reyes_core::shadow::FilePlaces for PassFiles {
+    fn written(&self, name: &Path) -> PathBuf {
+        self.dir.join(name.file_name().unwrap_or(name.as_os_str()))
+    }
+    fn candidates(&self, name: &str) -> Vec<PathBuf> {
+        vec![self.written(Path::new(name)), self.scene_dir.join(name)]
+    }
 }
 
 /// Panics naming the first pixel with a NaN or infinite colour or alpha (depth may be +inf where

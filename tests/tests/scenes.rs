@@ -86,3 +86,28 @@ fn solids_show_only_the_surfaces_of_their_set_operations() {
     assert!(reyes_tests::same_bits(img, &other.image), "solids render the same whatever the threads and bucket order");
 }
 
+
+#[test]
+fn clipping_planes_clip_the_side_their_normal_points_to_at_micropolygon_resolution() {
+    let r = render(&project_scene("tests/scenes/clipping_plane.rib"), Overrides::default(), 2, None);
+    let img = &r.image;
+    let alpha = |x: u32, y: u32| img.rgba[(y * img.width + x) as usize][3];
+    // Kept: camera-space x < 0 (left of the centre) and x + y > 0 (above the diagonal through
+    // the centre rising to the left); cx, cy are a pixel centre's offsets from the image centre,
+    // in pixels, y up.
+    let mut wrong = 0;
+    for y in 0..64u32 {
+        for x in 0..64u32 {
+            let (cx, cy) = (x as f32 + 0.5 - 32.0, 32.0 - (y as f32 + 0.5));
+            let kept = cx < 0.0 && cx + cy > 0.0;
+            // A pixel the plane does not cross is wholly in or out; those within about a
+            // pixel of a plane may be partly covered.
+            let near_plane = cx.abs() < 1.5 || (cx + cy).abs() < 2.2;
+            if !near_plane && (alpha(x, y) > 0.5) != kept {
+                wrong += 1;
+            }
+        }
+    }
+    assert_eq!(wrong, 0, "pixels on the wrong side of a clipping plane");
+    assert!(alpha(8, 4) == 1.0 && alpha(40, 4) == 0.0 && alpha(8, 60) == 0.0, "the kept and clipped regions");
+}

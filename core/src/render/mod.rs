@@ -838,6 +838,12 @@ fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim
             // (its corners' divisions flip or blow up): dropped.
             let in_front = ortho || zmin > crate::camera::EYE_EPSILON;
             let mut vis = in_front && zmax >= near && zmin <= far && quad.iter().all(|&q| out.pos[q].is_finite());
+            // Clipping planes cut at micropolygon resolution: a micropolygon whose centre is on
+            // a plane's clipped side is dropped (bounds only cull whole pieces).
+            if vis && !setup.camera.clip_planes.is_empty() {
+                let centre = quad.iter().map(|&q| grid.p[q]).sum::<Vec3>() * 0.25;
+                vis = !setup.camera.clipped_by_planes(centre);
+            }
             if vis && one_sided {
                 let n: Vec3 = quad.iter().map(|&q| grid.ng[q]).sum();
                 let i = if ortho { Vec3::Z } else { grid.p[k] };

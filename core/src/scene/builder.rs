@@ -172,6 +172,8 @@ pub struct SceneBuilder {
     output_overridden: Vec<bool>,
     /// The world has geometry with an `Os` variable below 1.
     primvar_opacity: bool,
+    /// How many of `lights` were declared outside any world (they come first).
+    lights_outside_world: usize,
     /// Per frame made: how many diagnostics there were when it was complete.
     pub(super) frame_marks: Vec<usize>,
     /// Output.
@@ -226,6 +228,7 @@ impl SceneBuilder {
             make_shadows: Vec::new(),
             output_overridden: Vec::new(),
             primvar_opacity: false,
+            lights_outside_world: 0,
             frame_marks: Vec::new(),
             frames: Vec::new(),
             diagnostics: Vec::new(),
@@ -471,13 +474,22 @@ impl SceneBuilder {
                 }
                 if let Some(shadow) = &mut l.shadow {
                     shadow.origin = loc.to_string();
-                    shadow.camera_to_world = self.world_to_camera.inverse();
+                }
+                if !self.in_world {
+                    // A light before WorldBegin belongs to every world that follows (its space
+                    // is the camera's, as the transform stood): keep it apart from the lights of
+                    // the last world, which the next WorldBegin drops.
+                    self.lights.truncate(self.lights_outside_world);
+                    self.light_handles.retain(|_, &mut i| (i as usize) < self.lights_outside_world);
                 }
                 let idx = self.lights.len() as u32;
                 self.lights.push(l);
                 self.light_handles.insert(handle.clone(), idx);
                 if !self.attr.attrs.lights.contains(&idx) {
                     self.attr.attrs.lights.push(idx);
+                }
+                if !self.in_world {
+                    self.lights_outside_world = self.lights.len();
                 }
             }
             Err(msg) => {
@@ -578,8 +590,9 @@ impl SceneBuilder {
         self.coord_systems.insert("screen".into(), Mat4::IDENTITY);
         self.attr_table.clear();
         self.attr_index.clear();
-        self.lights.clear();
-        self.light_handles.clear();
+        self.lights.truncate(self.lights_outside_world);
+        let kept = self.lights_outside_world;
+        self.light_handles.retain(|_, &mut i| (i as usize) < kept);
         self.prims.clear();
         self.next_prim_id = 0;
         self.solids = SolidTable::default();
@@ -756,7 +769,7 @@ impl SceneBuilder {
             bucket_size: ov.bucket_size.unwrap_or(o.bucket_size).clamp(1, MAX_BUCKET_SIZE),
             limits,
             attrs: self.attr_table.clone(),
-            lights: self.lights.clone(),
+            lights: self.lights_for_frame(),
             exposure: o.exposure,
             background: o.background,
             displays,
@@ -764,6 +777,16 @@ impl SceneBuilder {
             shadow_bias: o.shadow_bias,
             shadow_maps: Vec::new(),
         }
+    }
+
+    /// The world's lights, shadowed ones told where the world's camera is.
+    fn lights_for_frame(&self) -> Vec<Light> {
+        let camera_to_world = self.world_to_camera.inverse();
+        let mut lights = self.lights.clone();
+        for shadow in lights.iter_mut().filter_map(|l| l.shadow.as_mut()) {
+            shadow.camera_to_world = camera_to_world;
+        }
+        lights
     }
 
     fn handle(&mut self, req: Request, loc: &SourceLoc) {
@@ -1416,6 +1439,22 @@ mod tests {
         let bad = load(b"\nOption \"reyes\" \"crackprevention\" \"glue\"\nWorldBegin\nWorldEnd\n");
         assert!(bad.frames[0].setup.limits.stitch_edges);
         assert!(bad.diagnostics.iter().any(|d| d.to_string().starts_with("t.rib:2:1:") && d.message.contains("glue")), "{:?}", bad.diagnostics);
+    }
+
+    #[test]
+    fn a_light_before_world_begin_lights_every_world_that_follows() {
+        let rib = b"LightSource \"ambientlight\" 1 \"intensity\" 0.5\nFrameBegin 1\nWorldBegin\nLightSource \"distantlight\" 2\nSphere 1 -1 1 360\nWorldEnd\nFrameEnd\nFrameBegin 2\nWorldBegin\nSphere 1 -1 1 360\nIlluminate 2 1\nWorldEnd\nFrameEnd\n";
+        let scene = super::super::load_bytes("t.rib", rib, &super::super::LoadOptions::default()).expect("loads");
+        let lit_by = |f: usize| -> Vec<(crate::shade::LightKind, f32)> {
+            let setup = &scene.frames[f].setup;
+            setup.attrs[scene.frames[f].prims[0].attr as usize].lights.iter().map(|&i| (setup.lights[i as usize].kind, setup.lights[i as usize].intensity)).collect()
+        };
+        use crate::shade::LightKind::{Ambient, Distant};
+        assert_eq!(lit_by(0), [(Ambient, 0.5), (Distant, 1.0)]);
+        assert_eq!(lit_by(1), [(Ambient, 0.5)], "the first world's distant light is gone with its world");
+        let found: Vec<String> = scene.diagnostics.iter().map(ToString::to_string).collect();
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert!(found[0].starts_with("t.rib:11:1:"), "Illuminate of the first world's light is an unknown handle: {found:?}");
     }
 
     #[test]
