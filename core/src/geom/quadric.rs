@@ -46,14 +46,17 @@ pub enum Profile {
         /// Second end.
         p2: [f32; 3],
     },
-    /// Paraboloid `r = rmax·sqrt(z / zmax)`.
+    /// Paraboloid `r = rmax·sqrt(z / zref)`.
     Paraboloid {
-        /// Radius at zmax.
+        /// Radius at `zref`.
         rmax: f32,
         /// Start z.
         zmin: f32,
         /// End z.
         zmax: f32,
+        /// The request's own zmax, where the radius is rmax (RISpec's equations use it even
+        /// when zmin > zmax, which changes the shape, not just the direction).
+        zref: f32,
     },
     /// Disk at height `h`.
     Disk {
@@ -199,7 +202,7 @@ pub fn build(req: &Request, ctx: &BuildCtx<'_>) -> Result<Option<Quadric>, GeomE
                 return Ok(None);
             }
             let (a, b) = if *zmax > 0.0 { (z0, z1) } else { (z1, z0) };
-            (Profile::Paraboloid { rmax: *rmax, zmin: a, zmax: b }, *thetamax, params)
+            (Profile::Paraboloid { rmax: *rmax, zmin: a, zmax: b, zref: *zmax }, *thetamax, params)
         }
         Request::Disk { height, radius, thetamax, params } => {
             finite(&[*height, *radius, *thetamax])?;
@@ -253,13 +256,13 @@ impl Quadric {
                 let at = |i: usize| p1[i] * (1.0 - v) + p2[i] * v;
                 ([at(0), at(1), at(2)], [p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]])
             }
-            Profile::Paraboloid { rmax, zmin, zmax } => {
+            Profile::Paraboloid { rmax, zmin, zmax, zref } => {
                 let dz = zmax - zmin;
                 let z = zmin * (1.0 - v) + zmax * v;
-                let q = (z / zmax).max(0.0).sqrt();
+                let q = (z / zref).max(0.0).sqrt();
                 // At the apex the radius' derivative is unbounded: leave it 0 (the normal is
                 // repaired from the neighbourhood there).
-                let da = if q > 1e-12 { rmax * dz / zmax / (2.0 * q) } else { 0.0 };
+                let da = if q > 1e-12 { rmax * dz / zref / (2.0 * q) } else { 0.0 };
                 ([rmax * q, 0.0, z], [da, 0.0, dz])
             }
             Profile::Disk { h, r } => ([r * (1.0 - v), 0.0, h], [-r, 0.0, 0.0]),
@@ -327,9 +330,9 @@ impl Quadric {
             Profile::Cone { h, r } => (lin(r, 0.0), zero, lin(0.0, h)),
             Profile::Cylinder { r, zmin, zmax } => (Iv::new(f64::from(r), f64::from(r)), zero, lin(zmin, zmax)),
             Profile::Hyperboloid { p1, p2 } => (lin(p1[0], p2[0]), lin(p1[1], p2[1]), lin(p1[2], p2[2])),
-            Profile::Paraboloid { rmax, zmin, zmax } => {
+            Profile::Paraboloid { rmax, zmin, zmax, zref } => {
                 let z = lin(zmin, zmax);
-                let rad = |z: f64| f64::from(rmax) * (z / f64::from(zmax)).max(0.0).sqrt();
+                let rad = |z: f64| f64::from(rmax) * (z / f64::from(zref)).max(0.0).sqrt();
                 (Iv::new(rad(z.lo), rad(z.hi)), zero, z)
             }
             Profile::Disk { h, r } => (lin(r, 0.0), zero, Iv::new(f64::from(h), f64::from(h))),

@@ -193,6 +193,14 @@ fn quadric_edge_cases_follow_rispec() {
     let half = build_one(&sphere(-1.0, 0.0, 1.0, 90.0), at_z(5.0));
     let g = diced(&half[0], 4, 4);
     assert!(g.p.iter().all(|p| p.x <= 1e-6 && p.y <= 1e-6 && p.z >= 5.0 - 1e-6), "mirrored quarter");
+    // A paraboloid's radius is rmax at the request's own zmax (RISpec: x = rmax·sqrt(z/zmax)
+    // cos θ), also when zmin > zmax: Paraboloid 1 1.5 0.2 is a wider cup than 1 0.2 1.5.
+    let wide = build_one(&Request::Paraboloid { rmax: 1.0, zmin: 1.5, zmax: 0.2, thetamax: 360.0, params: ParamList(vec![]) }, Mat4::IDENTITY);
+    let g = diced(&wide[0], 8, 8);
+    let widest = g.p.iter().map(|p| Vec3::new(p.x, p.y, 0.0).length()).fold(0.0f32, f32::max);
+    assert!((widest - (1.5f32 / 0.2).sqrt()).abs() < 1e-3, "radius at z = 1.5: {widest}");
+    assert!(g.p.iter().all(|p| (Vec3::new(p.x, p.y, 0.0).length() - (p.z / 0.2).sqrt()).abs() < 1e-3), "r = sqrt(z / 0.2) everywhere");
+    assert_grid_in_bound(&wide[0], &g);
     // A torus whose minor radius exceeds its major one is fine.
     let t = build_one(&Request::Torus { major_radius: 0.5, minor_radius: 1.0, phimin: 0.0, phimax: 360.0, thetamax: 360.0, params: ParamList(vec![]) }, at_z(5.0));
     let g = diced(&t[0], 16, 16);

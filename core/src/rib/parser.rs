@@ -630,6 +630,21 @@ impl<'o, 't> Parser<'o, 't> {
                     code: "unknown-param",
                 });
             }
+            // A string where the declaration wants numbers is a well-formed value of the wrong
+            // type: the parameter is dropped with a located error and the request kept, as
+            // wrongly typed shader parameters are (not a syntax error that refuses the file).
+            if decl.is_some_and(|d| d.ty != Type::String) && matches!(src.lx.peek()?, Token::Str) {
+                let loc = src.loc(src.lx.tok_line, src.lx.tok_col);
+                let got = src.strings(&name)?;
+                let ty = decl.map(|d| d.ty);
+                self.pending.push(Diagnostic {
+                    severity: Severity::Error,
+                    loc,
+                    message: format!("parameter \"{name}\" is declared {} but given the string \"{}\": parameter ignored", ty.map_or("numeric", type_name), got.first().map(String::as_str).unwrap_or_default()),
+                    code: "param-type",
+                });
+                continue;
+            }
             let value = match decl.map(|d| d.ty) {
                 Some(Type::Integer | Type::Bool) => ParamValue::Int(src.ints(&name)?),
                 Some(Type::String) => ParamValue::Str(src.strings(&name)?),
@@ -1591,6 +1606,22 @@ fn geometry_params_mut(req: &mut Request) -> Option<&mut ParamList> {
     }
 }
 
+/// A declared type's RIB name, for messages.
+fn type_name(ty: Type) -> &'static str {
+    match ty {
+        Type::Float => "float",
+        Type::Integer => "integer",
+        Type::Bool => "bool",
+        Type::String => "string",
+        Type::Color => "color",
+        Type::Point => "point",
+        Type::Vector => "vector",
+        Type::Normal => "normal",
+        Type::HPoint => "hpoint",
+        Type::Matrix => "matrix",
+    }
+}
+
 /// Structural problems of geometry arguments (index arrays out of range and such).
 fn structure_problem(req: &Request) -> Option<String> {
     let n_verts = |v: &[i32]| v.iter().map(|&n| i64::from(n)).sum::<i64>();
@@ -1619,7 +1650,14 @@ fn structure_problem(req: &Request) -> Option<String> {
             }
             verts.iter().any(|&v| v < 0).then(|| "negative vertex index".into())
         }
+        Request::Polygon { params } => {
+            let n = super::counts::position_count(params)?;
+            (n < 3).then(|| format!("a polygon needs at least 3 vertices, P holds {n}"))
+        }
         Request::GeneralPolygon { nverts, params } => {
+            if nverts.first().is_some_and(|&n| n < 3) {
+                return Some("a polygon's outer loop has fewer than 3 vertices".into());
+            }
             let n = super::counts::position_count(params)? as i64;
             (n_verts(nverts) != n).then(|| format!("nverts sums to {} but P holds {n} points", n_verts(nverts)))
         }

@@ -1107,3 +1107,17 @@ fn archives_of_a_scene_folder_reached_through_a_symlink_are_allowed() {
     assert!(!report.has_errors(), "{}", report.to_text());
     assert_eq!(report.summary.archives.len(), 1);
 }
+
+#[test]
+fn a_string_for_a_numeric_parameter_drops_the_parameter_with_a_located_error_not_a_syntax_error() {
+    let c = parse("Surface \"matte\" \"Kd\" \"abc\" \"Ka\" 0.5\nPolygon \"P\" [0 0 1 1 0 1]\nPolygon \"P\" \"oops\"\n");
+    assert_eq!(c.codes(), [("param-type", 1, 22), ("geometry", 2, 1), ("missing-P", 3, 1), ("param-type", 3, 13)]);
+    assert!(c.errors().iter().all(|d| !d.is_syntax_error()), "the file itself is well formed");
+    match &c.requests()[..] {
+        [Request::Surface { name, params }] => {
+            assert_eq!(name, "matte");
+            assert_eq!(params.0.iter().map(|p| p.name.as_str()).collect::<Vec<_>>(), ["Ka"], "the wrong parameter is dropped, the request kept");
+        }
+        other => panic!("{other:?}"),
+    }
+}

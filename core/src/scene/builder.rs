@@ -1128,6 +1128,9 @@ impl SceneBuilder {
                 if let (Some(u), Some(v)) = (self.basis(&ubasis, loc), self.basis(&vbasis, loc)) {
                     self.attr.ubasis = u;
                     self.attr.vbasis = v;
+                    if !(1..=4).contains(&ustep) || !(1..=4).contains(&vstep) {
+                        self.error(loc, "bad-basis", format!("Basis steps must be 1 to 4 (a patch mesh's next patch starts that many control points on); {ustep} and {vstep} taken as {} and {}", ustep.clamp(1, 4), vstep.clamp(1, 4)));
+                    }
                     self.attr.ustep = ustep.clamp(1, 4) as u32;
                     self.attr.vstep = vstep.clamp(1, 4) as u32;
                 }
