@@ -89,13 +89,18 @@ fn render_and_compare(scenes: &Path, rel: &str, reference: Option<PathBuf>, out:
     row
 }
 
-/// Aqsis's reference for a scene: the file its first Display names, in `reference/`.
+/// Aqsis's reference for a scene's last frame (the one rendered): the last file a Display
+/// names that has a reference in `reference/` (an animation has references for some frames
+/// only; shadow passes come before the beauty pass).
 fn regression_reference(scenes: &Path, scene: &Path) -> Option<PathBuf> {
     let text = std::fs::read_to_string(scene).ok()?;
-    let line = text.lines().find(|l| l.trim_start().starts_with("Display"))?;
-    let name = line.split('"').nth(1)?;
-    let file = Path::new(name).file_name()?;
-    Some(scenes.join("aqsis-regression/reference").join(file))
+    let dir = scenes.join("aqsis-regression/reference");
+    text.lines()
+        .rev()
+        .filter(|l| l.trim_start().starts_with("Display"))
+        .filter_map(|l| l.split('"').nth(1))
+        .filter_map(|name| Path::new(name.trim_start_matches('+')).file_name().map(|f| dir.join(f)))
+        .find(|p| p.is_file())
 }
 
 fn rib_files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -196,4 +201,22 @@ fn gallery_against_aqsis() {
         eprintln!("{md}");
     }
     assert!(rows.len() >= 3);
+}
+
+/// Shadow maps and lights declared before `WorldBegin` against Aqsis's renders. Before, the
+/// vase's two shadowspots shone unshadowed (RMSE 0.264; the teapot's displacement is still not
+/// rendered, hence the remaining error), and anim.rib's only key light, declared before its
+/// frames, was dropped: RMSE 0.061 against the reference of the frame it rendered.
+#[test]
+fn shadow_maps_and_lights_before_the_world_match_aqsis_within_tolerance() {
+    let Some(scenes) = shared_scenes("shadow_maps_and_lights_before_the_world_match_aqsis_within_tolerance") else { return };
+    let anim = "aqsis-regression/RIBs/Misc/anim.rib";
+    for (rel, reference, max_rmse, min_ssim) in [
+        ("aqsis-examples/vase.rib", Some(scenes.join("../reference-aqsis/vase__vase.png")), 0.25, 0.85),
+        (anim, regression_reference(&scenes, &scenes.join(anim)), 0.01, 0.99),
+    ] {
+        let row = render_and_compare(&scenes, rel, reference, None);
+        let (rmse, ssim) = (row.rmse.expect("comparable"), row.ssim.expect("comparable"));
+        assert!(rmse < max_rmse && ssim > min_ssim, "{rel}: RMSE {rmse:.4}, SSIM {ssim:.4}");
+    }
 }

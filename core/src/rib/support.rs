@@ -34,6 +34,7 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::AreaLightSource { .. } => Unsupported("area lights are not implemented"),
         Q::Imager { name, .. } if name != "background" => Unsupported("only the \"background\" imager is implemented"),
         Q::TrimCurve { .. } => Unsupported("trim curves are not implemented"),
+        Q::Perspective(_) => Unsupported("Perspective in the transform stack is not implemented (ignored)"),
         Q::MakeTexture { .. } | Q::MakeLatLongEnvironment { .. } | Q::MakeCubeFaceEnvironment { .. } | Q::MakeBrickMap { .. } => {
             Unsupported("texture making is not implemented")
         }
@@ -72,6 +73,7 @@ mod tests {
         ));
         assert_eq!(renderer_support(&Request::Imager { name: "background".into(), params: ParamList::default() }), Support::Supported);
         assert_eq!(renderer_support(&Request::Detail([0.0; 6])), Support::Supported);
+        assert!(matches!(renderer_support(&Request::Perspective(45.0)), Support::Unsupported(_)), "reyes check lists it as render warns of it");
         assert_eq!(renderer_support(&Request::IfBegin("true".into())), Support::Ignored);
     }
 }
