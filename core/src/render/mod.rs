@@ -283,7 +283,8 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
             }
         }
         // A raster bound that overflowed (extreme projections) cannot be filed or diced: treat
-        // it like the eye plane, so the piece is split a bounded number of times, then culled.
+        // it like the eye plane, so the piece is split a bounded number of times, then diced as
+        // it is (non-finite micropolygons dropped).
         Some(r) if !(r.min.is_finite() && r.max.is_finite()) => Route::EyePlane,
         Some(r) => {
             let (rx, ry) = setup.hider.filter.radius();
@@ -595,26 +596,27 @@ impl BucketRenderer {
         let t = Instant::now();
         let route = route(setup, &prim);
         let attrs = &setup.attrs[prim.attr as usize];
-        match route {
+        // What to dice, if anything: the rate and whether the piece still reaches the eye plane.
+        // One call site below, so the dicing, shading and sampling stay inlined here.
+        let dice = match route {
             Route::Cull => {
                 stats.prims_culled += 1;
-                stats.ns_split += t.elapsed().as_nanos() as u64;
+                None
+            }
+            Route::EyePlane if prim.eye_splits >= setup.limits.eye_splits || prim.key.depth() >= setup.limits.max_split_depth => {
+                // Still straddling the eye plane, and its part in front of it still in view
+                // (invisible ones are culled by `route`): dice it at the grid cap, and the
+                // projection drops the micropolygons that reach to or behind the eye. Culling
+                // the whole piece instead lost the near part of big ground planes.
+                stats.eye_split_culled += 1;
+                let s = (setup.limits.grid_size as f32).sqrt().max(1.0) as u32;
+                Some(((s, s), true))
             }
             Route::EyePlane => {
-                if prim.eye_splits >= setup.limits.eye_splits || prim.key.depth() >= setup.limits.max_split_depth {
-                    // Still straddling the eye plane, and its part in front of it still in view
-                    // (invisible ones are culled by `route`): dice it at the grid cap, and the
-                    // projection drops the micropolygons that reach to or behind the eye. Culling
-                    // the whole piece instead lost the near part of big ground planes.
-                    stats.eye_split_culled += 1;
-                    stats.ns_split += t.elapsed().as_nanos() as u64;
-                    let s = (setup.limits.grid_size as f32).sqrt().max(1.0) as u32;
-                    self.dice_shade_sample(setup, bucket, &prim, s, s, sink, stats);
-                    return;
-                }
                 stats.eye_splits += 1;
                 self.split(setup, prim, true, stats);
                 stats.ns_split += t.elapsed().as_nanos() as u64;
+                return;
             }
             Route::Home(home, raster) => {
                 // Never send anything up or left: a piece whose bound pokes (by rounding) into
@@ -648,13 +650,15 @@ impl BucketRenderer {
                     Decision::Split => {
                         self.split(setup, prim, false, stats);
                         stats.ns_split += t.elapsed().as_nanos() as u64;
+                        return;
                     }
-                    Decision::Dice { nu, nv } => {
-                        stats.ns_split += t.elapsed().as_nanos() as u64;
-                        self.dice_shade_sample(setup, bucket, &prim, nu, nv, sink, stats);
-                    }
+                    Decision::Dice { nu, nv } => Some(((nu, nv), false)),
                 }
             }
+        };
+        stats.ns_split += t.elapsed().as_nanos() as u64;
+        if let Some((rate, at_eye)) = dice {
+            self.dice_shade_sample(setup, bucket, &prim, rate, at_eye, sink, stats);
         }
     }
 
@@ -674,12 +678,13 @@ impl BucketRenderer {
         }
     }
 
+    /// Dices `prim` at `(nu, nv)`, shades and samples the grid; `at_eye`: the piece still
+    /// reaches the eye plane (its edges cannot all be projected, so they are not stitched).
     #[allow(clippy::too_many_arguments)]
-    fn dice_shade_sample(&mut self, setup: &FrameSetup, bucket: BucketId, prim: &Prim, nu: u32, nv: u32, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+    fn dice_shade_sample(&mut self, setup: &FrameSetup, bucket: BucketId, prim: &Prim, (nu, nv): (u32, u32), at_eye: bool, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         let attrs = &setup.attrs[prim.attr as usize];
         let t = Instant::now();
-        // Edge rates need every edge projected: not for a piece still at the eye plane.
-        let rates = if setup.limits.stitch_edges && setup.camera.raster_bound(&prim.bound(attrs)).is_some() {
+        let rates = if setup.limits.stitch_edges && !at_eye {
             stitch::edge_rates(prim, &setup.camera.projector(), attrs.shading_rate, setup.limits.grid_size.max(nu).max(nv))
         } else {
             None

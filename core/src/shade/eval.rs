@@ -108,20 +108,20 @@ pub(super) fn smoothstep(min: f32, max: f32, x: f32) -> f32 {
 }
 
 impl PreparedLight<'_> {
-    /// The unit surface-to-light vector and `Cl` at `p`, or `None` where the light's
-    /// `illuminate`/`solar` statement does not reach `p`; a shadowed light's `Cl` is scaled by
-    /// `1 - shadow(shadowname, Ps)`.
+    /// `Cl` of a shadowed light scaled by `1 - shadow(shadowname, Ps)`; asked only where the
+    /// light reaches the front of the surface, so no lookup is spent on the others.
     #[inline]
-    fn at(&self, p: Vec3) -> Option<(Vec3, Vec3)> {
-        let (to_light, cl) = self.emission.at(p)?;
+    fn shadowed(&self, cl: Vec3, p: Vec3) -> Vec3 {
         match self.shadow {
-            None => Some((to_light, cl)),
-            Some((map, lookup)) => Some((to_light, cl * (1.0 - map.occlusion(lookup, p)))),
+            None => cl,
+            Some((map, lookup)) => cl * (1.0 - map.occlusion(lookup, p)),
         }
     }
 }
 
 impl Emission {
+    /// The unit surface-to-light vector and `Cl` at `p`, or `None` where the light's
+    /// `illuminate`/`solar` statement does not reach `p`.
     #[inline]
     fn at(&self, p: Vec3) -> Option<(Vec3, Vec3)> {
         match *self {
@@ -245,12 +245,13 @@ pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Ligh
                 0.0
             };
             for light in &prepared {
-                let Some((to_light, cl)) = light.at(p) else { continue };
+                let Some((to_light, cl)) = light.emission.at(p) else { continue };
                 // illuminance(P, N, PI/2): lights behind the surface contribute nothing.
                 let cos_light = nf.dot(to_light);
                 if cos_light <= 0.0 {
                     continue;
                 }
+                let cl = light.shadowed(cl, p);
                 if wants_diffuse {
                     diffuse += cl * cos_light;
                 }
