@@ -524,12 +524,14 @@ impl BucketHider {
                 }
                 let k0 = iv * row + iu;
                 let verts = [k0, k0 + 1, k0 + row + 1, k0 + row];
-                let p = verts.map(|k| grid.pos[k]);
+                // Arrays written out, not `array::map`: whether the compiler inlined map's
+                // generic try_map here changed with unrelated code (4-5 % of wall time).
+                let p = [grid.pos[verts[0]], grid.pos[verts[1]], grid.pos[verts[2]], grid.pos[verts[3]]];
                 // Without short-circuits: one branch instead of twelve.
                 if !p.iter().fold(true, |ok, v| ok & v.x.is_finite() & v.y.is_finite() & v.z.is_finite()) {
                     continue;
                 }
-                let quad = p.map(|v| [v.x - ox, v.y - oy]);
+                let quad = [[p[0].x - ox, p[0].y - oy], [p[1].x - ox, p[1].y - oy], [p[2].x - ox, p[2].y - oy], [p[3].x - ox, p[3].y - oy]];
                 let (mut minx, mut maxx, mut miny, mut maxy) = (quad[0][0], quad[0][0], quad[0][1], quad[0][1]);
                 let (mut minz, mut maxz) = (p[0].z, p[0].z);
                 // Plain comparisons: every value is finite here, so f32::min's NaN handling is
@@ -552,12 +554,12 @@ impl BucketHider {
                 if tris[0].is_none() && tris[1].is_none() {
                     continue;
                 }
-                let tris = tris.map(|t| t.unwrap_or(Triangle::EMPTY));
+                let tris = [tris[0].unwrap_or(Triangle::EMPTY), tris[1].unwrap_or(Triangle::EMPTY)];
                 self.stats.micropolygons += 1;
                 self.stats.sample_tests += ((rhi - rlo + 1) * (chi - clo + 1)) as u64;
-                let z = p.map(|v| v.z);
+                let z = [p[0].z, p[1].z, p[2].z, p[3].z];
                 let local = (iv * stride + iu) as u32;
-                let mpoly = Micropolygon { grid, verts, tie: tie_base + local, order: tie_key(grid.key, grid.first_mp + local), corners: tris.map(|t| t.corners), kernel: Kernel::new(&tris, z) };
+                let mpoly = Micropolygon { grid, verts, tie: tie_base + local, order: tie_key(grid.key, grid.first_mp + local), corners: [tris[0].corners, tris[1].corners], kernel: Kernel::new(&tris, z) };
                 let mut hits = 0u64;
                 let mut chunk = Chunk::default();
                 for r in rlo..=rhi {
