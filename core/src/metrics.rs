@@ -246,17 +246,16 @@ fn load_tiff(path: &Path) -> Result<FrameImage, String> {
     Ok(FrameImage { width, height, rgba, z: Vec::new() })
 }
 
-fn load_exr(path: &Path) -> Result<FrameImage, String> {
+/// The first valid layer of an OpenEXR file, every channel, at full resolution, with its
+/// attributes.
+pub(crate) fn read_exr_layer(path: &Path) -> Result<exr::prelude::Layer<exr::prelude::AnyChannels<exr::prelude::FlatSamples>>, String> {
     use exr::prelude::{ReadChannels, ReadLayers, read};
-    let image = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .first_valid_layer()
-        .all_attributes()
-        .from_file(path)
-        .map_err(|e| e.to_string())?;
-    let layer = &image.layer_data;
+    let image = read().no_deep_data().largest_resolution_level().all_channels().first_valid_layer().all_attributes().from_file(path).map_err(|e| e.to_string())?;
+    Ok(image.layer_data)
+}
+
+fn load_exr(path: &Path) -> Result<FrameImage, String> {
+    let layer = &read_exr_layer(path)?;
     let (w, h) = (layer.size.width(), layer.size.height());
     let pixels = w * h;
     let channel = |name: &str| -> Option<Vec<f32>> {

@@ -126,18 +126,8 @@ impl ShadowMap {
     /// Reads a depth file or shadow map written by [`ShadowMap::write`] (or any OpenEXR image
     /// with a `Z` channel and `worldToCamera`/`worldToNDC` attributes).
     pub fn read(path: &Path) -> Result<ShadowMap, ShadowError> {
-        use exr::prelude::{ReadChannels, ReadLayers};
-        let read_error = |message: String| ShadowError::Read { path: path.to_path_buf(), message };
         let not_depth = |message: &str| ShadowError::NotDepth { path: path.to_path_buf(), message: message.to_string() };
-        let image = exr::prelude::read()
-            .no_deep_data()
-            .largest_resolution_level()
-            .all_channels()
-            .first_valid_layer()
-            .all_attributes()
-            .from_file(path)
-            .map_err(|e| read_error(e.to_string()))?;
-        let layer = image.layer_data;
+        let layer = crate::metrics::read_exr_layer(path).map_err(|message| ShadowError::Read { path: path.to_path_buf(), message })?;
         let attributes = &layer.attributes;
         let (Some(world_to_camera), Some(world_to_ndc)) = (attributes.world_to_camera, attributes.world_to_normalized_device) else {
             return Err(not_depth("it has no worldToCamera and worldToNDC attributes (render it with Display \"zfile\" or \"shadow\")"));
@@ -301,6 +291,32 @@ impl FilePlaces for LocalPlaces {
         let beside_scene = self.scene_dir.join(name);
         if beside_scene != v[0] {
             v.push(beside_scene);
+        }
+        v
+    }
+}
+
+/// Files of a render kept in one folder (a farm job's output folder, a test's temporary one):
+/// what the scene writes goes there by file name, as its Displays do; maps are looked up there
+/// first, then in the scene's folder, for names that stay inside it.
+#[derive(Clone, Debug)]
+pub struct FolderPlaces {
+    /// Where written files go.
+    pub out_dir: PathBuf,
+    /// The scene's folder.
+    pub scene_dir: PathBuf,
+}
+
+impl FilePlaces for FolderPlaces {
+    fn written(&self, name: &Path) -> PathBuf {
+        self.out_dir.join(name.file_name().unwrap_or(name.as_os_str()))
+    }
+    fn candidates(&self, name: &str) -> Vec<PathBuf> {
+        let path = Path::new(name);
+        let mut v = vec![self.written(path)];
+        let stays_inside = path.components().all(|c| matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir));
+        if stays_inside {
+            v.push(self.scene_dir.join(path));
         }
         v
     }

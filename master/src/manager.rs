@@ -283,7 +283,9 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     let n_frames = scene.frames.len();
     let frame = scene.frames.get_mut(task.frame as usize).ok_or_else(|| MasterError::BadScene(format!("frame {} of {} missing", task.frame, n_frames)))?;
     std::fs::create_dir_all(&task.out_dir).map_err(|e| MasterError::io(&task.out_dir, e))?;
-    let places = JobPlaces { out_dir: task.out_dir.clone(), root: task.root.clone() };
+    // Everything the scene writes goes into the job's output folder by file name (as its
+    // Displays do); maps are read from there, then from the job's scene folder.
+    let places = reyes_core::shadow::FolderPlaces { out_dir: task.out_dir.clone(), scene_dir: task.root.clone() };
     for message in frame.prepare_files(&places) {
         job_span(&task.job).in_scope(|| tracing::warn!(job = %task.job, frame = task.frame, "{}", relative_text(&message, &task.root)));
     }
@@ -310,29 +312,6 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     let setup_bytes = Bytes::from(postcard::to_allocvec(&setup).map_err(|e| MasterError::Codec(e.to_string()))?);
     job_span(&task.job).in_scope(|| tracing::info!(job = %task.job, frame = task.frame, buckets = nx * ny, culled, "frame filed"));
     Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, sched, scene: Some(scene), cpu_start_ms: task.cpu_start_ms })
-}
-
-/// Where a job's files are: everything the scene writes goes into the job's output folder by
-/// its file name (as its Displays do), and maps are read from there first, then from the job's
-/// scene folder (names that would leave it are not looked up there).
-struct JobPlaces {
-    out_dir: PathBuf,
-    root: PathBuf,
-}
-
-impl reyes_core::shadow::FilePlaces for JobPlaces {
-    fn written(&self, name: &Path) -> PathBuf {
-        self.out_dir.join(name.file_name().unwrap_or(name.as_os_str()))
-    }
-    fn candidates(&self, name: &str) -> Vec<PathBuf> {
-        let path = Path::new(name);
-        let mut v = vec![self.written(path)];
-        let stays_inside = path.components().all(|c| matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir));
-        if stays_inside {
-            v.push(self.root.join(path));
-        }
-        v
-    }
 }
 
 /// Parses a scene with the job's options; refuses fatal errors and error diagnostics with their

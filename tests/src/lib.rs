@@ -8,7 +8,7 @@ use reyes_core::render::frame::Keep;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::render::{FrameSetup, RenderStats};
 use reyes_core::scene::{self, LoadOptions, Overrides};
-use reyes_core::shadow::FilePlaces;
+use reyes_core::shadow::{FilePlaces, FolderPlaces};
 use std::path::{Path, PathBuf};
 
 /// The repository root.
@@ -64,7 +64,7 @@ pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option
     let diagnostics = scene.diagnostics.clone();
     let makes_maps = scene.frames.iter().any(|f| !f.make_shadows.is_empty() || f.setup.displays.iter().any(|d| d.format == reyes_core::output::ImageFormat::DepthMap));
     let files = tempfile::tempdir().unwrap_or_else(|e| panic!("tempdir: {e}"));
-    let places = PassFiles { dir: files.path().to_path_buf(), scene_dir: path.parent().map(Path::to_path_buf).unwrap_or_default() };
+    let places = FolderPlaces { out_dir: files.path().to_path_buf(), scene_dir: path.parent().map(Path::to_path_buf).unwrap_or_default() };
     let mut frames = scene.frames;
     let mut frame = frames.pop().unwrap_or_else(|| panic!("{}: no frame", path.display()));
     if makes_maps {
@@ -88,22 +88,6 @@ pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option
     let mut stats = r.stats;
     stats.prims_culled += r.culled_at_filing;
     Rendered { setup: frame.setup, image, stats, diagnostics }
-}
-
-/// Where [`render`]'s passes put their files: by file name in one folder; maps are looked up
-/// there, then beside the scene.
-struct PassFiles {
-    dir: PathBuf,
-    scene_dir: PathBuf,
-}
-
-impl reyes_core::shadow::FilePlaces for PassFiles {
-    fn written(&self, name: &Path) -> PathBuf {
-        self.dir.join(name.file_name().unwrap_or(name.as_os_str()))
-    }
-    fn candidates(&self, name: &str) -> Vec<PathBuf> {
-        vec![self.written(Path::new(name)), self.scene_dir.join(name)]
-    }
 }
 
 /// Panics naming the first pixel with a NaN or infinite colour or alpha (depth may be +inf where

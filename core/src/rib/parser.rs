@@ -1114,7 +1114,7 @@ impl<'o, 't> Parser<'o, 't> {
         // Exporters often give a predeclared varying name (typically "st") one value per face
         // corner without declaring it facevarying; accept that with a warning.
         let name = req.name().to_string();
-        if let Some(list) = geometry_params_mut(req) {
+        if let Some(list) = req.geometry_params_mut() {
             bad.retain(|m| {
                 let Some(p) = list.0.iter_mut().find(|p| p.name == m.name) else { return true };
                 let Some(d) = p.decl else { return true };
@@ -1578,31 +1578,6 @@ impl<'o, 't> Parser<'o, 't> {
             let loc = r.requests.first().map(|(_, l)| l.clone()).unwrap_or_else(|| SourceLoc::new("<inline>", 0, 0));
             self.warn(loc, "nesting", format!("ArchiveBegin \"{}\" is never closed", r.name));
         }
-    }
-}
-
-/// The parameter list of a geometry request.
-fn geometry_params_mut(req: &mut Request) -> Option<&mut ParamList> {
-    match req {
-        Request::Polygon { params }
-        | Request::GeneralPolygon { params, .. }
-        | Request::PointsPolygons { params, .. }
-        | Request::PointsGeneralPolygons { params, .. }
-        | Request::Patch { params, .. }
-        | Request::PatchMesh { params, .. }
-        | Request::NuPatch { params, .. }
-        | Request::SubdivisionMesh { params, .. }
-        | Request::Points { params }
-        | Request::Curves { params, .. }
-        | Request::Sphere { params, .. }
-        | Request::Cone { params, .. }
-        | Request::Cylinder { params, .. }
-        | Request::Hyperboloid { params, .. }
-        | Request::Paraboloid { params, .. }
-        | Request::Disk { params, .. }
-        | Request::Torus { params, .. }
-        | Request::Blobby { params, .. } => Some(params),
-        _ => None,
     }
 }
 

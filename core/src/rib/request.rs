@@ -351,10 +351,11 @@ pub enum LightHandle {
 /// Handle of a retained object (ObjectBegin/ObjectInstance).
 pub type ObjectHandle = LightHandle;
 
-impl Request {
-    /// The parameter list of a geometry request (primitive variables), `None` for the others.
-    pub fn geometry_params(&self) -> Option<&ParamList> {
-        match self {
+/// The `params` of every geometry request, by reference of either kind: one list of variants
+/// for [`Request::geometry_params`] and [`Request::geometry_params_mut`].
+macro_rules! geometry_params {
+    ($req:expr) => {
+        match $req {
             Request::Polygon { params }
             | Request::GeneralPolygon { params, .. }
             | Request::PointsPolygons { params, .. }
@@ -375,6 +376,18 @@ impl Request {
             | Request::Blobby { params, .. } => Some(params),
             _ => None,
         }
+    };
+}
+
+impl Request {
+    /// The parameter list of a geometry request (primitive variables), `None` for the others.
+    pub fn geometry_params(&self) -> Option<&ParamList> {
+        geometry_params!(self)
+    }
+
+    /// [`Request::geometry_params`], mutable.
+    pub fn geometry_params_mut(&mut self) -> Option<&mut ParamList> {
+        geometry_params!(self)
     }
 
     /// The RIB request name, as written in a file.
