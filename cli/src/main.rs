@@ -51,8 +51,9 @@ enum Command {
     Farm(farm::FarmCommand),
 }
 
-fn init_tracing(format: LogFormat) {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("REYES_LOG").unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+/// Logs to stderr at `default_level` unless `REYES_LOG` says otherwise.
+fn init_tracing(format: LogFormat, default_level: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("REYES_LOG").unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_level));
     let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
     match format {
         LogFormat::Json => builder.json().init(),
@@ -72,7 +73,9 @@ fn main() -> ExitCode {
     let log_json = cli.log_format == LogFormat::Json;
     // The farm commands set up their own tracing (spans per job and bucket); the others share one.
     if !matches!(cli.command, Command::Farm(_)) {
-        init_tracing(cli.log_format);
+        // `render --quiet` hides warnings, the logged ones too (errors still show).
+        let level = if matches!(&cli.command, Command::Render(a) if a.quiet) { "error" } else { "warn" };
+        init_tracing(cli.log_format, level);
     }
     let result: Result<ExitCode> = match cli.command {
         Command::Render(a) => render::run(a),

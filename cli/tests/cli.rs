@@ -235,3 +235,16 @@ fn a_truncated_file_keeps_the_frames_completed_before_it_breaks() {
     assert!(err.contains("rendering the 2 frame(s) complete before the first one"), "{err}");
     assert!(dir.path().join("f1.tif").is_file() && dir.path().join("f2.tif").is_file(), "the finished frames are written: {err}");
 }
+
+#[test]
+fn quiet_hides_logged_warnings_too() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = dir.path().join("z.rib");
+    // rgbaz into a PNG logs a warning (PNG stores no depth channel).
+    std::fs::write(&scene, "Format 8 8 1\nDisplay \"z.png\" \"png\" \"rgbaz\"\nWorldBegin\nSphere 1 -1 1 360\nWorldEnd\n").expect("write");
+    let loud = reyes().arg("render").arg(&scene).current_dir(dir.path()).env_remove("REYES_LOG").output().expect("run");
+    assert!(String::from_utf8_lossy(&loud.stderr).contains("stores no depth channel"), "{}", String::from_utf8_lossy(&loud.stderr));
+    let quiet = reyes().args(["render", "--quiet"]).arg(&scene).current_dir(dir.path()).env_remove("REYES_LOG").output().expect("run");
+    assert!(quiet.status.success());
+    assert_eq!(String::from_utf8_lossy(&quiet.stderr), "", "--quiet prints nothing for a clean render with a warning");
+}
