@@ -1072,36 +1072,24 @@ impl<'o, 't> Parser<'o, 't> {
 
     /// Validates a geometry request's parameters against its class counts; false to skip it.
     fn check_geometry(&mut self, req: &mut Request, loc: &SourceLoc) -> bool {
-        let params = match &*req {
-            Request::Polygon { params }
-            | Request::GeneralPolygon { params, .. }
-            | Request::PointsPolygons { params, .. }
-            | Request::PointsGeneralPolygons { params, .. }
-            | Request::Patch { params, .. }
-            | Request::PatchMesh { params, .. }
-            | Request::NuPatch { params, .. }
-            | Request::SubdivisionMesh { params, .. }
-            | Request::Points { params }
-            | Request::Curves { params, .. } => {
-                let has_pos = params.get("P").is_some()
-                    || params.get("Pw").is_some()
-                    || (matches!(req, Request::Patch { .. } | Request::PatchMesh { .. }) && params.get("Pz").is_some());
-                if !has_pos {
-                    self.error(loc.clone(), "missing-P", format!("{} has no \"P\" (or \"Pw\") parameter", req.name()));
-                    return false;
-                }
-                params
-            }
-            Request::Sphere { params, .. }
-            | Request::Cone { params, .. }
-            | Request::Cylinder { params, .. }
-            | Request::Hyperboloid { params, .. }
-            | Request::Paraboloid { params, .. }
-            | Request::Disk { params, .. }
-            | Request::Torus { params, .. }
-            | Request::Blobby { params, .. } => params,
-            _ => return true,
-        };
+        let Some(params) = req.geometry_params() else { return true };
+        // Quadrics and blobbies are defined by their arguments; every other primitive by positions.
+        let needs_positions = !matches!(
+            req,
+            Request::Sphere { .. }
+                | Request::Cone { .. }
+                | Request::Cylinder { .. }
+                | Request::Hyperboloid { .. }
+                | Request::Paraboloid { .. }
+                | Request::Disk { .. }
+                | Request::Torus { .. }
+                | Request::Blobby { .. }
+        );
+        let has_pos = params.get("P").is_some() || params.get("Pw").is_some() || (matches!(req, Request::Patch { .. } | Request::PatchMesh { .. }) && params.get("Pz").is_some());
+        if needs_positions && !has_pos {
+            self.error(loc.clone(), "missing-P", format!("{} has no \"P\" (or \"Pw\") parameter", req.name()));
+            return false;
+        }
         if let Some(msg) = structure_problem(req) {
             self.error(loc.clone(), "geometry", format!("{}: {msg}", req.name()));
             return false;
