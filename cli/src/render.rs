@@ -297,6 +297,8 @@ impl FrameReport {
             "primitives_forwarded": s.prims_forwarded,
             "grids_forwarded": s.grids_forwarded,
             "micropolygons_forwarded": s.micropolygons_forwarded,
+            "grids_occluded": s.grids_occluded,
+            "primitives_occluded": s.prims_occluded,
             "seconds": {
                 "split_bound": s.ns_split as f64 * 1e-9,
                 "dice": s.ns_dice as f64 * 1e-9,
@@ -320,7 +322,7 @@ impl FrameReport {
         let s = &self.stats;
         let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
         format!(
-            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  hidden by nearer surfaces: {} primitives not diced, {} grids not sampled in a bucket\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
             self.frame,
             self.resolution.0,
             self.resolution.1,
@@ -335,6 +337,8 @@ impl FrameReport {
             s.grids,
             s.micropolygons,
             s.samples,
+            s.prims_occluded,
+            s.grids_occluded,
             s.prims_forwarded,
             s.grids_forwarded,
             s.micropolygons_forwarded,

@@ -84,6 +84,10 @@ impl ShadedGrid {
     pub fn row(&self) -> usize {
         self.nu as usize + 1
     }
+    /// The nearest depth of any vertex (NaN skipped; infinity when there is none).
+    pub fn nearest_depth(&self) -> f32 {
+        self.pos.iter().fold(f32::INFINITY, |m, p| m.min(p.z))
+    }
     /// True when micropolygon `i` (row-major over `nu × nv`) is to be sampled.
     #[inline]
     pub fn is_visible(&self, i: usize) -> bool {

@@ -41,7 +41,12 @@ impl reyes_core::render::BucketSink for DropSink {
 
 /// The small teapot scene's last frame with its primitives filed into `bucket_size` buckets.
 fn filed_teapot(bucket_size: u32) -> (reyes_core::render::FrameSetup, std::collections::BTreeMap<reyes_core::render::BucketId, Vec<reyes_core::render::WorkItem>>) {
-    let path = project_scene("tests/scenes/teapot_small.rib");
+    filed_scene("tests/scenes/teapot_small.rib", bucket_size)
+}
+
+/// A project scene's last frame with its primitives filed into `bucket_size` buckets.
+fn filed_scene(rel: &str, bucket_size: u32) -> (reyes_core::render::FrameSetup, std::collections::BTreeMap<reyes_core::render::BucketId, Vec<reyes_core::render::WorkItem>>) {
+    let path = project_scene(rel);
     let overrides = Overrides { bucket_size: Some(bucket_size), ..Default::default() };
     let scene = reyes_core::scene::load(&path, &reyes_core::scene::LoadOptions { overrides, root: None }).unwrap();
     let frame = scene.frames.into_iter().next_back().unwrap();
@@ -88,6 +93,13 @@ fn a_bucket_rendered_in_parts_equals_one_pass() {
 /// pixels.
 #[test]
 fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
+    // Transparent (visible-point lists) and opaque (occlusion culling).
+    for rel in ["tests/scenes/teapot_small.rib", "tests/scenes/teapot_body_view.rib"] {
+        deferred_sampling_keeps_junk_and_pixels(rel);
+    }
+}
+
+fn deferred_sampling_keeps_junk_and_pixels(rel: &str) {
     use reyes_core::render::{BucketId, BucketRenderer, BucketSink, RenderStats, WorkItem};
     #[derive(Default)]
     struct Record(Vec<(BucketId, bool, String)>);
@@ -100,7 +112,7 @@ fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
             self.0.push((dest, grid, key));
         }
     }
-    let (setup, filed) = filed_teapot(32);
+    let (setup, filed) = filed_scene(rel, 32);
     // The bucket with the most filed work (it splits, and spills right and down).
     let (&bucket, work) = filed.iter().max_by_key(|(_, w)| w.len()).unwrap();
     let mut plain_junk = Record::default();
@@ -112,15 +124,15 @@ fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
     r.add_work(&setup, work.clone(), &mut junk, &mut stats);
     r.finish_deferred(&setup, &mut after, &mut stats);
     let deferred = bits(r.finish_bucket(&setup, &mut stats));
-    assert!(!plain_junk.0.is_empty() && plain_junk.0.iter().any(|j| j.1) && plain_junk.0.iter().any(|j| !j.1), "the bucket forwards grids and primitives");
-    assert!(after.0.is_empty(), "junk after the commit: {:?}", after.0);
+    assert!(!plain_junk.0.is_empty() && plain_junk.0.iter().any(|j| j.1) && plain_junk.0.iter().any(|j| !j.1), "{rel}: the bucket forwards grids and primitives");
+    assert!(after.0.is_empty(), "{rel}: junk after the commit: {:?}", after.0);
     let sorted = |mut v: Vec<(BucketId, bool, String)>| {
         v.sort();
         v
     };
-    assert_eq!(sorted(junk.0), sorted(plain_junk.0), "the same junk");
-    assert_eq!(deferred, plain, "the same pixels");
-    assert!(stats.peak_deferred_bytes > 0, "grids were held back");
+    assert_eq!(sorted(junk.0), sorted(plain_junk.0), "{rel}: the same junk");
+    assert_eq!(deferred, plain, "{rel}: the same pixels");
+    assert!(stats.peak_deferred_bytes > 0, "{rel}: grids were held back");
 
     // A worker's sampling after FORWARDED yields its slot and is parked, then goes on: the same
     // pixels, whatever the number of stops.
@@ -140,8 +152,8 @@ fn deferred_sampling_sends_all_junk_first_and_keeps_the_pixels() {
             let scratch = r.park();
             r.resume(scratch);
         }
-        assert!(stops > 0, "every {every}: it stopped");
-        assert_eq!(bits(r.finish_bucket(&setup, &mut stats)), plain, "stopping every {every} changed the pixels");
+        assert!(stops > 0, "{rel}, every {every}: it stopped");
+        assert_eq!(bits(r.finish_bucket(&setup, &mut stats)), plain, "{rel}: stopping every {every} changed the pixels");
     }
 }
 
@@ -163,4 +175,33 @@ fn a_renderer_abandoned_mid_sampling_renders_its_next_bucket_as_a_fresh_one() {
     assert!(!r.finish_deferred_until(&setup, &mut DropSink, &mut stats, &|| true), "it stops with grids held back");
     r.abandon_bucket();
     assert_eq!(bits(r.render_bucket(&setup, *next, next_work.clone(), &mut DropSink, &mut RenderStats::default())), fresh);
+}
+
+/// Occlusion culling skips grids (and primitives) hidden behind nearer opaque surfaces. It must
+/// change no bit of any image, in any bucket order, and it must actually skip something where
+/// surfaces hide others (the teapot's far side behind its near side).
+#[test]
+fn occlusion_culling_skips_hidden_surfaces_and_changes_no_pixel() {
+    let off = Overrides { occlusion_culling: Some(false), ..Default::default() };
+    for (rel, hides) in [
+        ("tests/scenes/teapot_body_view.rib", true),
+        ("tests/scenes/teapot_grazing.rib", true),
+        ("examples/quadrics.rib", false),
+        ("tests/scenes/level_of_detail.rib", false),
+        ("tests/scenes/clipping_plane.rib", false),
+        ("tests/scenes/hard/eye_plane_crossing.rib", false),
+        ("tests/scenes/hard/ground_plane_under_camera.rib", false),
+    ] {
+        let scene = project_scene(rel);
+        let plain = render(&scene, off.clone(), 1, None);
+        assert_eq!((plain.stats.grids_occluded, plain.stats.prims_occluded), (0, 0), "{rel}: culling was off");
+        for (threads, shuffle) in [(1, None), (2, Some(5))] {
+            let culled = render(&scene, Overrides::default(), threads, shuffle);
+            assert!(same_bits(&plain.image, &culled.image), "{rel}: occlusion culling changed the pixels (threads {threads}, shuffle {shuffle:?})");
+            if hides {
+                assert!(culled.stats.grids_occluded > 0, "{rel}: nothing was culled");
+                assert!(culled.stats.samples < plain.stats.samples, "{rel}: culling saved no sample tests");
+            }
+        }
+    }
 }

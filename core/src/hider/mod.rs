@@ -26,6 +26,7 @@ pub use jitter::{mix64, salted_jitter, salted_lod_number, sample_hash, sample_ji
 
 use crate::attrs::LodWindow;
 use crate::filter::{Filter, FilterKind, FilterTable};
+use crate::math::Rect;
 use crate::shaded::{PrimKey, ShadedGrid};
 use glam::{Vec3, Vec4};
 use raster::{Chunk, Kernel, LANES, Triangle, lane_mask, strata_range};
@@ -101,6 +102,9 @@ pub struct HiderStats {
     pub sample_tests: u64,
     /// Tests that hit (inside, within near/far).
     pub sample_hits: u64,
+    /// Grids (or pieces) skipped whole because every sample they could reach already held a
+    /// nearer opaque hit ([`BucketHider::set_occlusion_culling`]).
+    pub grids_occluded: u64,
     /// Visible points stored in transparency lists.
     pub visible_points: u64,
 }
@@ -246,6 +250,8 @@ pub struct BucketHider {
     positioned: bool,
     /// Hits taken in the current bucket: none means every buffer is still in its reset state.
     bucket_hits: u64,
+    /// Occlusion culling turned off ([`BucketHider::set_occlusion_culling`]).
+    no_occlusion_culling: bool,
     /// Per stratum: position relative to the region origin, as separate x and y arrays for the
     /// chunked test, followed by [`LANES`] NaN entries so that a chunk starting at any stratum
     /// can be read whole.
@@ -504,6 +510,10 @@ impl BucketHider {
         } else if !self.positioned {
             self.lay_out_positions();
         }
+        if self.bucket_hits > 0 && self.culls_occluded(cfg) && self.occluded(&grid.bound, grid.nearest_depth()) {
+            self.stats.grids_occluded += 1;
+            return;
+        }
         // Tie numbers follow the micropolygons' numbers in the grid as diced, so a piece of a grid
         // (forwarded to a later bucket) breaks ties exactly as the whole grid would.
         let stride = grid.mp_stride as usize;
@@ -592,6 +602,47 @@ impl BucketHider {
                 self.bucket_hits += hits;
             }
         }
+    }
+    /// Turns occlusion culling on (the default) or off. Either way the samples are the same,
+    /// bit for bit: culling only skips grids that could not change them. Off serves tests and
+    /// measurements.
+    pub fn set_occlusion_culling(&mut self, on: bool) {
+        self.no_occlusion_culling = !on;
+    }
+    /// Whether grids hidden behind the samples' opaque hits may be skipped in this frame: only
+    /// when a sample keeps nothing but its nearest opaque hit. Visible-point lists (partial
+    /// opacity, solids) keep hits behind others, and midpoint depth keeps the second-nearest.
+    #[inline]
+    fn culls_occluded(&self, cfg: &HiderConfig) -> bool {
+        !self.no_occlusion_culling && !self.transparency && !self.track_second && cfg.solids.is_empty()
+    }
+    /// True when occlusion culling is on in this frame and anything with raster bound `b` and
+    /// no depth nearer than `near` would change none of the current bucket's samples
+    /// ([`Self::occluded`]).
+    pub fn hides(&self, cfg: &HiderConfig, b: &Rect, near: f32) -> bool {
+        self.bucket_hits > 0 && self.culls_occluded(cfg) && self.occluded(b, near)
+    }
+    /// True when every stratum that raster bound `b` can reach already holds an opaque hit
+    /// strictly nearer than `zmin`. Depths only ever decrease, and a hit replaces another only
+    /// when nearer or equally near, so a grid within `b` and no nearer than `zmin` would lose
+    /// every test. The strata are those [`strata_range`] gives for `b`, a superset of each
+    /// micropolygon's own.
+    fn occluded(&self, b: &Rect, zmin: f32) -> bool {
+        if b.is_empty() || !self.prepared {
+            return false;
+        }
+        let (ox, oy) = (self.ox as f32, self.oy as f32);
+        let Some((clo, chi)) = strata_range(b.min.x - ox, b.max.x - ox, self.sx as f32, self.strata_w) else { return false };
+        let Some((rlo, rhi)) = strata_range(b.min.y - oy, b.max.y - oy, self.sy as f32, self.strata_h) else { return false };
+        for r in rlo..=rhi {
+            let base = r * self.strata_w;
+            let Some(row) = self.z.get(base + clo..=base + chi) else { return false };
+            // Without an early exit inside the row, so the comparison runs as SIMD.
+            if !row.iter().fold(true, |all, &z| all & (z < zmin)) {
+                return false;
+            }
+        }
+        true
     }
     /// Clears from `mask` the lanes (strata `start + lane`) whose level-of-detail number is
     /// outside `window`: those samples see another level of the model.

@@ -662,3 +662,59 @@ fn bytes_per_sample_match_the_buffers() {
     assert_eq!(h.heap_bytes() - lists - extras(&h), n * parked_bytes_per_sample(&m));
     drop(scratch);
 }
+
+/// Samples `grids` in order into bucket `(0, 0)–(8, 8)` with occlusion culling `on` or off;
+/// returns the pixels and how many grids were skipped.
+fn render_culling(cfg: &HiderConfig, on: bool, grids: &[&ShadedGrid]) -> (BucketPixels, u64) {
+    let mut h = BucketHider::new();
+    h.set_occlusion_culling(on);
+    h.begin(cfg, 0, 0, 8, 8);
+    for g in grids {
+        h.sample(cfg, g);
+    }
+    let mut out = BucketPixels::default();
+    h.resolve(cfg, &mut out);
+    (out, h.stats().grids_occluded)
+}
+
+#[test]
+fn a_grid_behind_opaque_cover_is_skipped_and_changes_no_bit() {
+    let c = cfg(4, FilterKind::Gaussian, 2.0);
+    // The wall covers the whole sample region (margin included); the square lies behind it.
+    let wall = rect_grid(1, 6, 6, (-2.0, -2.0, 10.0, 10.0), 5.0, Vec3::new(0.2, 0.4, 0.6), WHITE);
+    let behind = rect_grid(2, 4, 4, (1.0, 1.0, 6.0, 6.0), 7.0, WHITE, WHITE);
+    let (on, skipped) = render_culling(&c, true, &[&wall, &behind]);
+    let (off, none) = render_culling(&c, false, &[&wall, &behind]);
+    assert_eq!((skipped, none), (1, 0));
+    assert_eq!(bits(&on), bits(&off));
+    // Sampled first, the far square is not hidden yet: nothing is skipped, same pixels.
+    let (first, skipped) = render_culling(&c, true, &[&behind, &wall]);
+    assert_eq!(skipped, 0);
+    assert_eq!(bits(&first), bits(&on));
+}
+
+#[test]
+fn occlusion_culling_keeps_ties_partial_cover_and_transparency() {
+    let c = cfg(2, FilterKind::Box, 1.0);
+    let wall = rect_grid(5, 4, 4, (-1.0, -1.0, 9.0, 9.0), 5.0, WHITE, WHITE);
+    // At exactly the wall's depth, a smaller key wins the tie: it must be sampled.
+    let tie = rect_grid(1, 2, 2, (2.0, 2.0, 4.0, 4.0), 5.0, Vec3::new(1.0, 0.0, 0.0), WHITE);
+    let (on, skipped) = render_culling(&c, true, &[&wall, &tie]);
+    assert_eq!(skipped, 0);
+    assert_eq!(bits(&on), bits(&render_culling(&c, false, &[&wall, &tie]).0));
+    assert_eq!(on.rgba[2 * 8 + 2], [1.0, 0.0, 0.0, 1.0], "the tie went to the smaller key");
+    // A grid reaching past the cover is sampled.
+    let half = rect_grid(6, 4, 4, (-1.0, -1.0, 9.0, 4.0), 5.0, WHITE, WHITE);
+    let far = rect_grid(2, 2, 2, (1.0, 1.0, 7.0, 7.0), 9.0, Vec3::new(0.0, 1.0, 0.0), WHITE);
+    assert_eq!(render_culling(&c, true, &[&half, &far]).1, 0);
+    // Visible-point lists keep what is behind: nothing is skipped with transparency.
+    let mut t = c.clone();
+    t.transparency = true;
+    assert_eq!(render_culling(&t, true, &[&wall, &far]).1, 0);
+    // Nor with midpoint depth, which keeps the second-nearest surface.
+    let mut m = c.clone();
+    m.depth_filter = DepthFilter::Midpoint;
+    let (mid, skipped) = render_culling(&m, true, &[&wall, &far]);
+    assert_eq!(skipped, 0);
+    assert_eq!(mid.z[2 * 8 + 2], 7.0, "midpoint of the wall (5) and the square (9)");
+}

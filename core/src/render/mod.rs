@@ -15,7 +15,7 @@ mod tests;
 use crate::attrs::Attributes;
 use crate::camera::Camera;
 use crate::geom::Prim;
-use crate::hider::{BucketPixels, HiderConfig};
+use crate::hider::{BucketPixels, HiderConfig, HiderStats};
 use crate::output::{DisplaySpec, Exposure};
 use crate::shade::Light;
 use crate::attrs::Interpolation;
@@ -96,11 +96,19 @@ pub struct RenderLimits {
     pub max_split_depth: u32,
     /// Crack prevention: stitch grid boundaries to canonical edge polylines (see [`stitch`]).
     pub stitch_edges: bool,
+    /// Skip sampling grids hidden behind nearer opaque surfaces (and primitives whose every
+    /// grid would be). The image is the same either way; off serves tests and measurements.
+    #[serde(default = "yes")]
+    pub occlusion_culling: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for RenderLimits {
     fn default() -> Self {
-        RenderLimits { eye_splits: 10, grid_size: 256, max_split_depth: 48, stitch_edges: true }
+        RenderLimits { eye_splits: 10, grid_size: 256, max_split_depth: 48, stitch_edges: true, occlusion_culling: true }
     }
 }
 
@@ -198,6 +206,14 @@ pub struct RenderStats {
     pub grids_forwarded: u64,
     /// Micropolygons in the forwarded grids.
     pub micropolygons_forwarded: u64,
+    /// Grids (or forwarded pieces) not sampled in a bucket because everything they could reach
+    /// there was already covered by nearer opaque surfaces (occlusion culling).
+    #[serde(default)]
+    pub grids_occluded: u64,
+    /// Primitives dropped unsplit and undiced because they could reach only this bucket and
+    /// were hidden there (occlusion culling).
+    #[serde(default)]
+    pub prims_occluded: u64,
     /// Nanoseconds spent splitting/bounding, dicing, shading, sampling, filtering.
     pub ns_split: u64,
     /// Dicing time.
@@ -233,6 +249,8 @@ impl RenderStats {
         self.prims_forwarded += o.prims_forwarded;
         self.grids_forwarded += o.grids_forwarded;
         self.micropolygons_forwarded += o.micropolygons_forwarded;
+        self.grids_occluded += o.grids_occluded;
+        self.prims_occluded += o.prims_occluded;
         self.ns_split += o.ns_split;
         self.ns_dice += o.ns_dice;
         self.ns_shade += o.ns_shade;
@@ -289,7 +307,7 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
         Some(r) => {
             let (rx, ry) = setup.hider.filter.radius();
             match home_bucket(setup, &r.grown(rx, ry)) {
-                Some(h) => Route::Home(h, r),
+                Some(h) => Route::Home(h, r, b.min.z),
                 None => Route::Cull,
             }
         }
@@ -299,8 +317,9 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
 enum Route {
     Cull,
     EyePlane,
-    /// The bucket to file in, and the raster bound (before the filter's growth).
-    Home(BucketId, Rect),
+    /// The bucket to file in, the raster bound (before the filter's growth) and the nearest
+    /// camera-space depth.
+    Home(BucketId, Rect, f32),
 }
 
 /// Drops what it is given, with an error: for primitives that cannot spill, processed where no
@@ -322,7 +341,7 @@ pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(Buc
         match route(setup, &p) {
             Route::Cull => culled += 1,
             Route::EyePlane => file(BucketId::new(0, 0), WorkItem::Prim(p)),
-            Route::Home(b, _) => file(b, WorkItem::Prim(p)),
+            Route::Home(b, ..) => file(b, WorkItem::Prim(p)),
         }
     }
     culled
@@ -335,7 +354,7 @@ pub struct RenderScratch {
     hider: crate::hider::HiderScratch,
     grid: Grid,
     shaded: Option<ShadedGrid>,
-    stack: Vec<Prim>,
+    stack: Vec<(f32, Prim)>,
     children: Vec<Prim>,
     pixels: BucketPixels,
     edge_points: Vec<Vec3>,
@@ -350,13 +369,18 @@ pub struct BucketRenderer {
     grid: Grid,
     shaded: Option<ShadedGrid>,
     hider: BucketHider,
-    stack: Vec<Prim>,
+    /// Primitives to process, each with its nearest depth; the nearest is on top.
+    stack: Vec<(f32, Prim)>,
     children: Vec<Prim>,
+    /// Grids forwarded from earlier buckets, waiting to be sampled among the primitives in
+    /// order of nearest depth (the nearest last), so that occlusion culling finds their
+    /// occluders already sampled.
+    pending: Vec<(f32, ShadedGrid)>,
     pixels: BucketPixels,
     edge_points: Vec<Vec3>,
     /// The bucket being rendered (between [`BucketRenderer::begin_bucket`] and
-    /// [`BucketRenderer::finish_bucket`]) and the hider's sample-test count at its start.
-    current: Option<(BucketId, u64)>,
+    /// [`BucketRenderer::finish_bucket`]) and the hider's counters at its start.
+    current: Option<(BucketId, HiderStats)>,
     /// Early forwarding: shaded grids kept for sampling after the bucket's junk is out
     /// ([`BucketRenderer::defer_sampling`]), their bytes, and buffers of sampled ones for reuse.
     deferring: bool,
@@ -406,7 +430,8 @@ impl BucketRenderer {
         debug_assert!(self.deferred.is_empty(), "the last bucket was finished, which samples what it held back");
         self.deferring = false;
         let (x0, y0, x1, y1) = setup.bucket_pixels(bucket);
-        self.current = Some((bucket, self.hider.stats().sample_tests));
+        self.current = Some((bucket, self.hider.stats()));
+        self.hider.set_occlusion_culling(setup.limits.occlusion_culling);
         self.hider.begin(&setup.hider, x0, y0, x1, y1);
     }
 
@@ -415,37 +440,50 @@ impl BucketRenderer {
     /// work is ignored.
     pub fn add_work(&mut self, setup: &FrameSetup, work: Vec<WorkItem>, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         let Some((bucket, _)) = self.current else { return };
-        let cfg = &setup.hider;
         self.stack.clear();
+        self.pending.clear();
         for item in work {
             match item {
                 WorkItem::Grid(g) if self.deferring && self.deferred_bytes < DEFER_LIMIT_BYTES => {
                     self.deferred_bytes += grid_bytes(&g);
                     self.deferred.push((g, true));
                 }
-                WorkItem::Grid(g) => {
+                WorkItem::Grid(g) => self.pending.push((g.nearest_depth(), g)),
+                WorkItem::Prim(p) => {
+                    stats.prims_in += 1;
+                    self.stack.push((nearest_depth(setup, &p), p));
+                }
+            }
+        }
+        // Nearest first, so that what hides others is sampled before them (occlusion culling);
+        // equal depths in a stable order. The pixels do not depend on the order.
+        self.stack.sort_by(|(za, a), (zb, b)| zb.total_cmp(za).then(b.key.cmp(&a.key)));
+        self.pending.sort_by(|(za, a), (zb, b)| zb.total_cmp(za).then((b.key, b.first_mp).cmp(&(a.key, a.first_mp))));
+        self.drain_stack(setup, bucket, sink, stats);
+    }
+
+    /// Processes the work stack until it is empty (splitting pushes the pieces back on it),
+    /// sampling each waiting forwarded grid once no primitive left is nearer than it.
+    fn drain_stack(&mut self, setup: &FrameSetup, bucket: BucketId, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+        loop {
+            let grid_first = match (self.pending.last(), self.stack.last()) {
+                (None, None) => break,
+                (Some(_), None) => true,
+                (None, Some(_)) => false,
+                (Some((zg, _)), Some((zp, _))) => zg <= zp,
+            };
+            if grid_first {
+                if let Some((_, g)) = self.pending.pop() {
                     let t = Instant::now();
-                    self.hider.sample(cfg, &g);
+                    self.hider.sample(&setup.hider, &g);
                     let ns = t.elapsed().as_nanos() as u64;
                     stats.ns_sample += ns;
                     stats.ns_sample_forwarded += ns;
                     self.recycle(g);
                 }
-                WorkItem::Prim(p) => {
-                    stats.prims_in += 1;
-                    self.stack.push(p);
-                }
+            } else if let Some((_, prim)) = self.stack.pop() {
+                self.process(setup, bucket, prim, sink, stats);
             }
-        }
-        // Process in a stable order (largest key first off the stack = smallest key first).
-        self.stack.sort_by_key(|p| std::cmp::Reverse(p.key));
-        self.drain_stack(setup, bucket, sink, stats);
-    }
-
-    /// Processes the work stack until it is empty (splitting pushes the pieces back on it).
-    fn drain_stack(&mut self, setup: &FrameSetup, bucket: BucketId, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
-        while let Some(prim) = self.stack.pop() {
-            self.process(setup, bucket, prim, sink, stats);
         }
     }
 
@@ -476,15 +514,15 @@ impl BucketRenderer {
         self.deferring = false;
         if let Some((bucket, _)) = self.current {
             let before = stats.prims_forwarded + stats.grids_forwarded;
-            // Smallest key first, as add_work does (the order does not change the pixels).
-            self.deferred_prims.sort_by_key(|p| std::cmp::Reverse(p.key));
+            // Nearest first, as add_work does (the order does not change the pixels).
+            self.deferred_prims.sort_by_cached_key(|p| std::cmp::Reverse((OrderedDepth::of(nearest_depth(setup, p)), p.key)));
             while let Some(prim) = self.deferred_prims.pop() {
                 if stop() {
                     self.deferred_prims.push(prim);
                     return false;
                 }
                 self.stack.clear();
-                self.stack.push(prim);
+                self.stack.push((f32::NEG_INFINITY, prim));
                 self.drain_stack(setup, bucket, sink, stats);
             }
             if stats.prims_forwarded + stats.grids_forwarded != before {
@@ -495,6 +533,8 @@ impl BucketRenderer {
         stats.peak_deferred_bytes = stats.peak_deferred_bytes.max(self.deferred_bytes as u64);
         self.deferred_bytes = 0;
         let mut grids = std::mem::take(&mut self.deferred);
+        // Nearest last (popped first), as add_work orders its work, for occlusion culling.
+        grids.sort_by_cached_key(|(g, _)| std::cmp::Reverse((OrderedDepth::of(g.nearest_depth()), g.key, g.first_mp)));
         let mut finished = true;
         while let Some((g, forwarded)) = grids.pop() {
             if stop() {
@@ -523,6 +563,9 @@ impl BucketRenderer {
             self.recycle(g);
         }
         self.deferred_prims.clear();
+        for (_, g) in std::mem::take(&mut self.pending) {
+            self.recycle(g);
+        }
         self.deferred_bytes = 0;
         self.deferring = false;
         self.current = None;
@@ -584,11 +627,13 @@ impl BucketRenderer {
         if self.deferring || !self.deferred.is_empty() || !self.deferred_prims.is_empty() {
             self.finish_deferred(setup, &mut NoSpill, stats);
         }
-        let tests_before = self.current.take().map_or(self.hider.stats().sample_tests, |c| c.1);
+        let before = self.current.take().map_or(self.hider.stats(), |c| c.1);
         let t = Instant::now();
         self.hider.resolve(&setup.hider, &mut self.pixels);
         stats.ns_filter += t.elapsed().as_nanos() as u64;
-        stats.samples += self.hider.stats().sample_tests.saturating_sub(tests_before);
+        let after = self.hider.stats();
+        stats.samples += after.sample_tests.saturating_sub(before.sample_tests);
+        stats.grids_occluded += after.grids_occluded.saturating_sub(before.grids_occluded);
         &self.pixels
     }
 
@@ -618,7 +663,7 @@ impl BucketRenderer {
                 stats.ns_split += t.elapsed().as_nanos() as u64;
                 return;
             }
-            Route::Home(home, raster) => {
+            Route::Home(home, raster, near) => {
                 // Never send anything up or left: a piece whose bound pokes (by rounding) into
                 // an earlier bucket stays here.
                 let home = BucketId::new(home.i.max(bucket.i), home.j.max(bucket.j));
@@ -628,16 +673,24 @@ impl BucketRenderer {
                     stats.ns_split += t.elapsed().as_nanos() as u64;
                     return;
                 }
-                if self.deferring {
-                    // Early forwarding: a piece whose grids cannot reach another bucket's
-                    // samples (its filter-grown bound, with a pixel to spare for rounding, ends
-                    // in this bucket) forwards nothing, so it can wait until the junk is out.
-                    let (rx, ry) = setup.hider.filter.radius();
-                    if last_bucket(setup, &raster.grown(rx + 1.0, ry + 1.0)) == bucket {
-                        self.deferred_prims.push(prim);
-                        stats.ns_split += t.elapsed().as_nanos() as u64;
-                        return;
-                    }
+                // A piece whose grids cannot reach another bucket's samples: its filter-grown
+                // bound, with a pixel to spare for rounding, ends in this bucket.
+                let (rx, ry) = setup.hider.filter.radius();
+                let stays_here = last_bucket(setup, &raster.grown(rx + 1.0, ry + 1.0)) == bucket;
+                // Occlusion culling: such a piece hidden here is hidden everywhere, and need
+                // not be split, diced or shaded. The bound is widened by an eighth of a pixel and
+                // the depth brought nearer by a millionth, for the rounding of its grids.
+                if stays_here && self.hider.hides(&setup.hider, &raster.grown(0.125, 0.125), near - near.abs() * 1e-6) {
+                    stats.prims_occluded += 1;
+                    stats.ns_split += t.elapsed().as_nanos() as u64;
+                    return;
+                }
+                if self.deferring && stays_here {
+                    // Early forwarding: a piece that forwards nothing can wait until the junk
+                    // is out.
+                    self.deferred_prims.push(prim);
+                    stats.ns_split += t.elapsed().as_nanos() as u64;
+                    return;
                 }
                 let decision = if prim.key.depth() >= setup.limits.max_split_depth {
                     // Split depth exhausted: dice at the grid cap whatever the size.
@@ -670,11 +723,16 @@ impl BucketRenderer {
         } else {
             prim.split(&setup.camera, &mut self.children);
         }
+        let first = self.stack.len();
         for mut c in self.children.drain(..) {
             if eye {
                 c.eye_splits = prim.eye_splits + 1;
             }
-            self.stack.push(c);
+            self.stack.push((nearest_depth(setup, &c), c));
+        }
+        // The nearest piece on top; equal depths in key order.
+        if let Some(pieces) = self.stack.get_mut(first..) {
+            pieces.sort_by(|(za, a), (zb, b)| zb.total_cmp(za).then(b.key.cmp(&a.key)));
         }
     }
 
@@ -787,6 +845,24 @@ fn forward_pieces(setup: &FrameSetup, bucket: BucketId, sg: &ShadedGrid, mp_boun
             stats.micropolygons_forwarded += u64::from(piece.nu) * u64::from(piece.nv);
             sink.forward(dest, WorkItem::Grid(piece));
         }
+    }
+}
+
+/// The nearest camera-space depth a primitive can reach (its bound's near face); minus
+/// infinity when unbounded, so that such a piece is processed (and culled) early.
+fn nearest_depth(setup: &FrameSetup, prim: &Prim) -> f32 {
+    let b = prim.bound(&setup.attrs[prim.attr as usize]);
+    if b.min.z.is_nan() { f32::NEG_INFINITY } else { b.min.z }
+}
+
+/// A depth as a totally ordered sort key (IEEE total order, as `f32::total_cmp`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+struct OrderedDepth(i32);
+
+impl OrderedDepth {
+    fn of(z: f32) -> Self {
+        let b = z.to_bits() as i32;
+        OrderedDepth(b ^ (((b >> 31) as u32) >> 1) as i32)
     }
 }
 

@@ -196,6 +196,7 @@ const NAMESPACED: &[(&str, &str)] = &[
     ("limits:eyesplits", "uniform integer"),
     // This renderer's own: "stitch" (the default) or "none".
     ("reyes:crackprevention", "uniform string"),
+    ("reyes:occlusionculling", "uniform integer"),
     ("limits:zthreshold", "uniform color"),
     ("limits:othreshold", "uniform color"),
     ("statistics:endofframe", "uniform integer"),

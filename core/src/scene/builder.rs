@@ -541,6 +541,10 @@ impl SceneBuilder {
                         other => self.warn(loc, "bad-option", format!("crackprevention \"{other}\": expected \"stitch\" or \"none\"; kept {}", if self.options.limits.stitch_edges { "stitch" } else { "none" })),
                     }
                 }
+                if let Some(v) = params.float("occlusionculling") {
+                    // Either way the image is the same; off only costs time (for measurements).
+                    self.options.limits.occlusion_culling = v != 0.0;
+                }
             }
             "shadow" => {
                 if let Some(bias) = params.floats("bias").and_then(|v| v.first().copied()) {
@@ -692,6 +696,9 @@ impl SceneBuilder {
         }
         if let Some(s) = ov.stitch_edges {
             limits.stitch_edges = s;
+        }
+        if let Some(c) = ov.occlusion_culling {
+            limits.occlusion_culling = c;
         }
         let mut displays = Vec::new();
         let raw = if o.displays.is_empty() {

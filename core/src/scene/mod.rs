@@ -76,6 +76,8 @@ pub struct Overrides {
     pub grid_size: Option<u32>,
     /// Crack prevention: stitch grid edges (true) or not (false).
     pub stitch_edges: Option<bool>,
+    /// Occlusion culling on or off (the image is the same; off costs time).
+    pub occlusion_culling: Option<bool>,
     /// Write unquantized float output (for references).
     pub float_output: bool,
     /// Image resolution (replaces Format's; the crop window scales with it).
