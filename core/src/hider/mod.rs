@@ -109,6 +109,15 @@ pub struct HiderStats {
     pub visible_points: u64,
 }
 
+/// A depth no sample of `grid` can be nearer than: barycentric interpolation may round a few
+/// units in the last place below the nearest vertex, so the nearest finite vertex depth is
+/// lowered by four millionths of the largest magnitude (about thirty such units). Occlusion
+/// culling compares against it, strictly.
+fn grid_cut(grid: &ShadedGrid) -> f32 {
+    let (lo, hi) = grid.pos.iter().filter(|p| p.z.is_finite()).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)));
+    if lo > hi { f32::INFINITY } else { lo - 4e-6 * lo.abs().max(hi.abs()) }
+}
+
 /// The sample margin in pixels (x, y) that a bucket adds on each side for `filter`.
 ///
 /// Pixel `p` holds samples in `[p, p+1)`; a bucket pixel's filter reaches `radius` from its
@@ -510,7 +519,7 @@ impl BucketHider {
         } else if !self.positioned {
             self.lay_out_positions();
         }
-        if self.bucket_hits > 0 && self.culls_occluded(cfg) && self.occluded(&grid.bound, grid.nearest_depth()) {
+        if self.bucket_hits > 0 && self.culls_occluded(cfg) && self.occluded(&grid.bound, grid_cut(grid)) {
             self.stats.grids_occluded += 1;
             return;
         }
@@ -819,40 +828,21 @@ impl BucketHider {
             return;
         }
         let (mx, my) = (self.margin_x as f32, self.margin_y as f32);
-        // Bucket pixel column `i` (0-based) has its centre at local x = mx + i + 0.5.
-        // Columns (or rows) `lo..=hi` whose centre lies within `r` of `v`; i32 casts stand in
-        // for floor and ceil (libm calls on baseline x86-64; usize casts cost several
-        // instructions more), taken only below `n`: anything at or past it gives `hi = n - 1`,
-        // or (for `lo`) an empty range.
-        #[inline(always)]
-        fn reach(v: f32, r: f32, m: f32, (n, nf): (usize, f32)) -> Option<(usize, usize)> {
-            // The ceiling of a positive value (for which an i32 cast is the floor).
-            let ceil_positive = |a: f32| {
-                let t = a as i32;
-                if (t as f32) < a { t + 1 } else { t }
-            };
-            let (a, b) = (v - r - 0.5 - m, v + r - 0.5 - m);
-            if a > 0.0 && b < nf {
-                // Inside the region on both sides (most samples): the clamps below cannot bite,
-                // and `b < n` already keeps `hi` at most `n - 1`.
-                let (lo, hi) = (ceil_positive(a), b as i32);
-                return (lo <= hi).then_some((lo as usize, hi as usize));
-            }
-            if !(b >= 0.0) || a >= nf {
-                return None;
-            }
-            let hi = if b < nf { (b as i32 as usize).min(n - 1) } else { n - 1 };
-            let lo = if a <= 0.0 { 0 } else { ceil_positive(a) as usize };
-            (lo <= hi).then_some((lo, hi))
-        }
         // (Converted once: a usize to f32 conversion takes several instructions.)
         let (wn, hn) = ((w, w as f32), (h, h as f32));
+        // What each stratum column (row) reaches, worked out once per bucket.
+        stratum_reaches(&mut sc.cols, self.strata_w, self.sx, rx, mx, wn);
+        stratum_reaches(&mut sc.rows, self.strata_h, self.sy, ry, my, hn);
         let mut wx_small = [0.0f32; MAX_REACH];
         let n = samples.len();
         let (xs, ys) = (self.xs.get(..n).unwrap_or_default(), self.ys.get(..n).unwrap_or_default());
-        for ((row_x, row_y), row_smp) in xs.chunks_exact(self.strata_w).zip(ys.chunks_exact(self.strata_w)).zip(samples.chunks_exact(self.strata_w)) {
-            for ((&x, &y), s) in row_x.iter().zip(row_y).zip(row_smp) {
-                let (Some((ylo, yhi)), Some((xlo, xhi))) = (reach(y, ry, my, hn), reach(x, rx, mx, wn)) else { continue };
+        let rows = xs.chunks_exact(self.strata_w).zip(ys.chunks_exact(self.strata_w)).zip(samples.chunks_exact(self.strata_w));
+        for (((row_x, row_y), row_smp), &row_reach) in rows.zip(&sc.rows) {
+            if row_reach == StratumReach::Nothing {
+                continue;
+            }
+            for (((&x, &y), s), &col_reach) in row_x.iter().zip(row_y).zip(row_smp).zip(&sc.cols) {
+                let (Some((ylo, yhi)), Some((xlo, xhi))) = (row_reach.of(y, ry, my, hn), col_reach.of(x, rx, mx, wn)) else { continue };
                 // An empty sample adds exactly nothing to a colour sum (which starts at +0 and so
                 // never becomes -0): only its weights count.
                 let colour = Vec4::from_array(*s);
@@ -1141,8 +1131,88 @@ impl BucketHider {
 #[derive(Debug, Default)]
 struct Scatter {
     acc: Vec<PixelSum>,
+    /// Per stratum column and row of the region: what its samples reach.
+    cols: Vec<StratumReach>,
+    rows: Vec<StratumReach>,
     /// x weights of a sample reaching more columns than fit on the stack (huge filters).
     wx: Vec<f32>,
+}
+
+/// Bucket pixel column `i` (0-based) has its centre at local x = `m + i + 0.5` (`m` the
+/// margin). The columns (or rows) `lo..=hi` whose centre lies within `r` of `v`, of `n`; i32
+/// casts stand in for floor and ceil (libm calls on baseline x86-64; usize casts cost several
+/// instructions more), taken only below `n`: anything at or past it gives `hi = n - 1`, or (for
+/// `lo`) an empty range. Neither end ever decreases as `v` grows (every step is monotonic).
+#[inline(always)]
+fn reach(v: f32, r: f32, m: f32, (n, nf): (usize, f32)) -> Option<(usize, usize)> {
+    // The ceiling of a positive value (for which an i32 cast is the floor).
+    let ceil_positive = |a: f32| {
+        let t = a as i32;
+        if (t as f32) < a { t + 1 } else { t }
+    };
+    let (a, b) = (v - r - 0.5 - m, v + r - 0.5 - m);
+    if a > 0.0 && b < nf {
+        // Inside the region on both sides (most samples): the clamps below cannot bite,
+        // and `b < n` already keeps `hi` at most `n - 1`.
+        let (lo, hi) = (ceil_positive(a), b as i32);
+        return (lo <= hi).then_some((lo as usize, hi as usize));
+    }
+    if !(b >= 0.0) || a >= nf {
+        return None;
+    }
+    let hi = if b < nf { (b as i32 as usize).min(n - 1) } else { n - 1 };
+    let lo = if a <= 0.0 { 0 } else { ceil_positive(a) as usize };
+    (lo <= hi).then_some((lo, hi))
+}
+
+/// The least position a sample of stratum `k` (of `s` per pixel) can take, and the most one of
+/// stratum `k - 1` can: `k / s`, computed as [`BucketHider::lay_out_positions`] scales.
+#[inline]
+fn stratum_start(k: usize, s: usize) -> f32 {
+    let v = k as u32 as f32;
+    if s.is_power_of_two() { v * (1.0 / s as f32) } else { v / s as f32 }
+}
+
+/// What each of `count` stratum columns (rows), `s` per pixel, reaches ([`reach`] with `r`, `m`,
+/// `nn`), from the extent its samples' positions can take: neither end of a reach decreases as
+/// the position grows, so equal reaches at both ends of the extent hold for every sample in
+/// it. Only strata that a reach boundary crosses are left to look their samples up one by one.
+fn stratum_reaches(out: &mut Vec<StratumReach>, count: usize, s: usize, r: f32, m: f32, nn: (usize, f32)) {
+    out.clear();
+    out.extend((0..count).map(|k| {
+        let (lo, hi) = (stratum_start(k, s), stratum_start(k + 1, s));
+        match (reach(lo, r, m, nn), reach(hi, r, m, nn)) {
+            (Some(a), Some(b)) if a == b => StratumReach::Fixed(a.0, a.1),
+            // Left of the pixels, or right of them, for every position in between ([`reach`]'s
+            // own test, at the extent's ends).
+            (None, None) if !(hi + r - 0.5 - m >= 0.0) || lo - r - 0.5 - m >= nn.1 => StratumReach::Nothing,
+            _ => StratumReach::Varies,
+        }
+    }));
+}
+
+/// What the samples of one stratum column (or row) reach in the filter ([`reach`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+enum StratumReach {
+    /// No bucket pixel, whatever the sample's position.
+    #[default]
+    Nothing,
+    /// These pixel columns (rows), whatever the position.
+    Fixed(usize, usize),
+    /// A reach boundary crosses the stratum: ask per sample.
+    Varies,
+}
+
+impl StratumReach {
+    /// The reach of a sample at `v` in this stratum.
+    #[inline(always)]
+    fn of(self, v: f32, r: f32, m: f32, nn: (usize, f32)) -> Option<(usize, usize)> {
+        match self {
+            StratumReach::Nothing => None,
+            StratumReach::Fixed(lo, hi) => Some((lo, hi)),
+            StratumReach::Varies => reach(v, r, m, nn),
+        }
+    }
 }
 
 /// One pixel's filter sums, kept together so that a sample's update touches one place.

@@ -718,3 +718,46 @@ fn occlusion_culling_keeps_ties_partial_cover_and_transparency() {
     assert_eq!(skipped, 0);
     assert_eq!(mid.z[2 * 8 + 2], 7.0, "midpoint of the wall (5) and the square (9)");
 }
+
+proptest! {
+    /// A stratum's tabulated reach is what `reach` gives for every position its samples can
+    /// take, the extremes included (the filter trusts the table instead of asking per sample).
+    #[test]
+    fn stratum_reach_tables_agree_with_the_per_sample_reach(
+        s in 1usize..9, r in prop_oneof![Just(0.5f32), Just(1.0), Just(1.5), Just(2.0), 0.01f32..4.0],
+        margin in 0u32..5, pixels in 1usize..20, t in proptest::collection::vec(0.0f32..1.0, 8),
+    ) {
+        let m = margin as f32;
+        let count = (pixels + 2 * margin as usize) * s;
+        let nn = (pixels, pixels as f32);
+        let mut table = Vec::new();
+        stratum_reaches(&mut table, count, s, r, m, nn);
+        prop_assert_eq!(table.len(), count);
+        for (k, entry) in table.iter().enumerate() {
+            let (lo, hi) = (stratum_start(k, s), stratum_start(k + 1, s));
+            let mut positions = vec![lo, hi, hi.next_down(), lo.next_up()];
+            positions.extend(t.iter().map(|&f| lo + (hi - lo) * f));
+            for v in positions.into_iter().filter(|v| (lo..=hi).contains(v)) {
+                prop_assert_eq!(entry.of(v, r, m, nn), reach(v, r, m, nn), "stratum {} at {}", k, v);
+            }
+        }
+    }
+}
+
+#[test]
+fn every_sample_lies_within_its_strata_extent() {
+    for s in [1u32, 2, 3, 4, 5, 7, 8] {
+        let c = cfg(s, FilterKind::Gaussian, 2.0);
+        let mut h = BucketHider::new();
+        h.begin(&c, 16, 32, 32, 48);
+        h.prepare();
+        for row in 0..h.strata_h {
+            for col in 0..h.strata_w {
+                let (x, y) = (h.xs[row * h.strata_w + col], h.ys[row * h.strata_w + col]);
+                let (sx, sy) = (h.sx, h.sy);
+                assert!((stratum_start(col, sx)..=stratum_start(col + 1, sx)).contains(&x), "{s} samples: x {x} outside stratum column {col}");
+                assert!((stratum_start(row, sy)..=stratum_start(row + 1, sy)).contains(&y), "{s} samples: y {y} outside stratum row {row}");
+            }
+        }
+    }
+}

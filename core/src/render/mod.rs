@@ -307,7 +307,9 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
         Some(r) => {
             let (rx, ry) = setup.hider.filter.radius();
             match home_bucket(setup, &r.grown(rx, ry)) {
-                Some(h) => Route::Home(h, r, b.min.z),
+                // Its grids' depths come from dicing and transforming, which round: the cut is
+                // lowered by a ten-thousandth of the bound's largest coordinate.
+                Some(h) => Route::Home(h, r, b.min.z - 1e-4 * b.min.abs().max(b.max.abs()).max_element()),
                 None => Route::Cull,
             }
         }
@@ -317,8 +319,8 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
 enum Route {
     Cull,
     EyePlane,
-    /// The bucket to file in, the raster bound (before the filter's growth) and the nearest
-    /// camera-space depth.
+    /// The bucket to file in, the raster bound (before the filter's growth) and a depth its
+    /// grids cannot be nearer than (occlusion culling).
     Home(BucketId, Rect, f32),
 }
 
@@ -663,7 +665,7 @@ impl BucketRenderer {
                 stats.ns_split += t.elapsed().as_nanos() as u64;
                 return;
             }
-            Route::Home(home, raster, near) => {
+            Route::Home(home, raster, cut) => {
                 // Never send anything up or left: a piece whose bound pokes (by rounding) into
                 // an earlier bucket stays here.
                 let home = BucketId::new(home.i.max(bucket.i), home.j.max(bucket.j));
@@ -678,9 +680,9 @@ impl BucketRenderer {
                 let (rx, ry) = setup.hider.filter.radius();
                 let stays_here = last_bucket(setup, &raster.grown(rx + 1.0, ry + 1.0)) == bucket;
                 // Occlusion culling: such a piece hidden here is hidden everywhere, and need
-                // not be split, diced or shaded. The bound is widened by an eighth of a pixel and
-                // the depth brought nearer by a millionth, for the rounding of its grids.
-                if stays_here && self.hider.hides(&setup.hider, &raster.grown(0.125, 0.125), near - near.abs() * 1e-6) {
+                // not be split, diced or shaded. The bound is widened by an eighth of a pixel,
+                // for the rounding of its grids.
+                if stays_here && self.hider.hides(&setup.hider, &raster.grown(0.125, 0.125), cut) {
                     stats.prims_occluded += 1;
                     stats.ns_split += t.elapsed().as_nanos() as u64;
                     return;
