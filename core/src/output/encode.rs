@@ -345,29 +345,33 @@ fn plain_samples(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32),
     if kind == Kind::U8 {
         // 8-bit output straight into bytes (no 16-bit buffer in between).
         let mut bytes = Vec::with_capacity(n);
-        quantize_into(rgba, width, origin, &q, channels, straight_alpha, &mut |v| bytes.push(v.min(255) as u8));
+        quantize_into(rgba, width, origin, &q, channels, straight_alpha, |v| bytes.push(v.min(255) as u8));
         return Plane { channels, samples: Samples::U8(bytes) };
     }
     let mut levels = Vec::with_capacity(n);
-    quantize_into(rgba, width, origin, &q, channels, straight_alpha, &mut |v| levels.push(v));
+    quantize_into(rgba, width, origin, &q, channels, straight_alpha, |v| levels.push(v));
     Plane { channels, samples: Samples::U16(levels) }
 }
 
-/// Quantizes pixels to `channels` levels each (see [`plain_samples`]), handing them to `out`.
-fn quantize_into(rgba: &[[f32; 4]], width: usize, origin: (u32, u32), q: &Quantize, channels: u8, straight_alpha: bool, out: &mut dyn FnMut(u16)) {
-    for (i, p) in rgba.iter().enumerate() {
-        let x = origin.0 + (i % width) as u32;
-        let y = origin.1 + (i / width) as u32;
-        let level = |c: usize| super::quantize_value(p[c], x, y, c as u32, q).clamp(0, 65535) as u16;
-        match channels {
-            1 => out(level(3)),
-            3 => (0..3).for_each(|c| out(level(c))),
-            _ if straight_alpha => {
-                let a = level(3);
-                (0..3).for_each(|c| out(super::unpremultiply(level(c), a, q)));
-                out(a);
+/// Quantizes pixels to `channels` levels each (see [`plain_samples`]), handing them to `out`
+/// (generic, so the hand-off inlines: it runs for every channel of every pixel).
+fn quantize_into(rgba: &[[f32; 4]], width: usize, origin: (u32, u32), q: &Quantize, channels: u8, straight_alpha: bool, mut out: impl FnMut(u16)) {
+    // Rows, not `i / width`: no division per pixel.
+    for (row, line) in rgba.chunks(width.max(1)).enumerate() {
+        let y = origin.1 + row as u32;
+        for (col, p) in line.iter().enumerate() {
+            let x = origin.0 + col as u32;
+            let level = |c: usize| super::quantize_value(p[c], x, y, c as u32, q).clamp(0, 65535) as u16;
+            match channels {
+                1 => out(level(3)),
+                3 => (0..3).for_each(|c| out(level(c))),
+                _ if straight_alpha => {
+                    let a = level(3);
+                    (0..3).for_each(|c| out(super::unpremultiply(level(c), a, q)));
+                    out(a);
+                }
+                _ => (0..4).for_each(|c| out(level(c))),
             }
-            _ => (0..4).for_each(|c| out(level(c))),
         }
     }
 }
