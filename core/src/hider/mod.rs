@@ -131,6 +131,21 @@ pub fn sample_margin(filter: &Filter) -> (u32, u32) {
     (m(rx), m(ry))
 }
 
+/// How far (x, y), in pixels, outside a bucket a sample can still be weighed into one of its
+/// pixels: the filter's radius less the half pixel to the outermost centres (at least the
+/// pixels' own extent, which a point filter and the fallback to a pixel's own samples use),
+/// within [`sample_margin`]. Samples farther out in the margin are never looked at, so the
+/// hider does not sample them and a grid need not be forwarded to reach them.
+pub fn reach_margin(filter: &Filter) -> (f32, f32) {
+    if filter.is_point() {
+        return (0.0, 0.0);
+    }
+    let (rx, ry) = filter.radius();
+    let (mx, my) = sample_margin(filter);
+    let m = |r: f32, cap: u32| (r.max(0.5) - 0.5).min(cap as f32);
+    (m(rx, mx), m(ry, my))
+}
+
 /// Sentinel "no list" / "no hit" values.
 const NO_POINT: u32 = u32::MAX;
 const NO_HIT: u32 = u32::MAX;
@@ -240,6 +255,10 @@ pub struct BucketHider {
     oy: i64,
     margin_x: usize,
     margin_y: usize,
+    /// The strata columns and rows of the region whose samples a bucket pixel can use
+    /// ([`reach_margin`]): the only ones sampled.
+    useful_cols: (usize, usize),
+    useful_rows: (usize, usize),
     region_w: usize,
     region_h: usize,
     /// Strata per pixel and per region row / column.
@@ -324,6 +343,13 @@ impl BucketHider {
         self.sy = cfg.samples_y.clamp(1, MAX_SAMPLES_PER_AXIS) as usize;
         self.strata_w = self.region_w * self.sx;
         self.strata_h = self.region_h * self.sy;
+        // The pixels' own strata and those within reach of their centres (strata_range keeps
+        // every stratum whose extent can hold a sample of the interval, rounding included).
+        let (ux, uy) = reach_margin(&cfg.filter);
+        let (bw, bh) = ((self.x1 - x0) as f32, (self.y1 - y0) as f32);
+        let useful = |m: usize, u: f32, len: f32, s: usize, n: usize| strata_range(m as f32 - u, m as f32 + len + u, s as f32, n).unwrap_or((1, 0));
+        self.useful_cols = useful(self.margin_x, ux, bw, self.sx, self.strata_w);
+        self.useful_rows = useful(self.margin_y, uy, bh, self.sy, self.strata_h);
         self.transparency = cfg.transparency;
         self.track_second = cfg.depth_filter == DepthFilter::Midpoint;
         self.jitter = cfg.jitter;
@@ -569,6 +595,12 @@ impl BucketHider {
                 }
                 let Some((clo, chi)) = strata_range(minx, maxx, sxf, self.strata_w) else { continue };
                 let Some((rlo, rhi)) = strata_range(miny, maxy, syf, self.strata_h) else { continue };
+                // Only the strata a bucket pixel can use.
+                let (clo, chi) = (clo.max(self.useful_cols.0), chi.min(self.useful_cols.1));
+                let (rlo, rhi) = (rlo.max(self.useful_rows.0), rhi.min(self.useful_rows.1));
+                if clo > chi || rlo > rhi {
+                    continue;
+                }
                 let tris = [Triangle::new(&quad, [0, 1, 2]), Triangle::new(&quad, [0, 2, 3])];
                 if tris[0].is_none() && tris[1].is_none() {
                     continue;
@@ -631,8 +663,8 @@ impl BucketHider {
     pub fn hides(&self, cfg: &HiderConfig, b: &Rect, near: f32) -> bool {
         self.bucket_hits > 0 && self.culls_occluded(cfg) && self.occluded(b, near)
     }
-    /// True when every stratum that raster bound `b` can reach already holds an opaque hit
-    /// strictly nearer than `zmin`. Depths only ever decrease, and a hit replaces another only
+    /// True when every sampled stratum that raster bound `b` can reach (none: true) already
+    /// holds an opaque hit strictly nearer than `zmin`. Depths only ever decrease, and a hit replaces another only
     /// when nearer or equally near, so a grid within `b` and no nearer than `zmin` would lose
     /// every test. The strata are those [`strata_range`] gives for `b`, a superset of each
     /// micropolygon's own.
@@ -643,6 +675,9 @@ impl BucketHider {
         let (ox, oy) = (self.ox as f32, self.oy as f32);
         let Some((clo, chi)) = strata_range(b.min.x - ox, b.max.x - ox, self.sx as f32, self.strata_w) else { return false };
         let Some((rlo, rhi)) = strata_range(b.min.y - oy, b.max.y - oy, self.sy as f32, self.strata_h) else { return false };
+        // Only the strata that are sampled (the others stay empty whatever is in front).
+        let (clo, chi) = (clo.max(self.useful_cols.0), chi.min(self.useful_cols.1));
+        let (rlo, rhi) = (rlo.max(self.useful_rows.0), rhi.min(self.useful_rows.1));
         for r in rlo..=rhi {
             let base = r * self.strata_w;
             let Some(row) = self.z.get(base + clo..=base + chi) else { return false };

@@ -812,11 +812,11 @@ fn forward_pieces(setup: &FrameSetup, bucket: BucketId, sg: &ShadedGrid, mp_boun
     let (nu, nv) = (sg.nu as usize, sg.nv as usize);
     mp_bounds.clear();
     mp_bounds.extend((0..nu * nv).map(|m| if sg.is_visible(m) { sg.micropolygon_bound(m % nu, m / nu) } else { Rect::EMPTY }));
-    // The hider samples the bucket grown by its sample margin; an eighth of a pixel more absorbs
-    // rounding (the hider tests positions relative to the region's corner). Taking a
+    // The hider samples the bucket grown by the filter's reach; an eighth of a pixel more
+    // absorbs rounding (the hider tests positions relative to the region's corner). Taking a
     // micropolygon too many never changes a sample; taking one too few would.
-    let (mx, my) = crate::hider::sample_margin(&setup.hider.filter);
-    let (mx, my) = (mx as f32 + 0.125, my as f32 + 0.125);
+    let (mx, my) = crate::hider::reach_margin(&setup.hider.filter);
+    let (mx, my) = (mx + 0.125, my + 0.125);
     for j in j0..=last.j {
         for i in i0..=last.i {
             let dest = BucketId::new(i, j);
