@@ -1216,11 +1216,18 @@ fn stratum_reaches(out: &mut Vec<StratumReach>, count: usize, s: usize, r: f32, 
     out.clear();
     out.extend((0..count).map(|k| {
         let (lo, hi) = (stratum_start(k, s), stratum_start(k + 1, s));
-        match (reach(lo, r, m, nn), reach(hi, r, m, nn)) {
-            (Some(a), Some(b)) if a == b => StratumReach::Fixed(a.0, a.1),
-            // Left of the pixels, or right of them, for every position in between ([`reach`]'s
-            // own test, at the extent's ends).
-            (None, None) if !(hi + r - 0.5 - m >= 0.0) || lo - r - 0.5 - m >= nn.1 => StratumReach::Nothing,
+        // Left of the pixels, or right of them, for every position in between ([`reach`]'s own
+        // test, at the extent's ends).
+        if !(hi + r - 0.5 - m >= 0.0) || lo - r - 0.5 - m >= nn.1 {
+            return StratumReach::Nothing;
+        }
+        // Strata edges often fall on reach boundaries (a radius of a whole or half pixel), and
+        // a sample lies exactly on its stratum's edge only rarely: the ends are left out.
+        let (inner_lo, inner_hi) = (lo.next_up(), hi.next_down());
+        // Both ends of a reach are monotonic, so equal reaches at two positions hold between
+        // them; "no reach" is not (it is either side of the pixels), so it proves nothing.
+        match reach(inner_lo, r, m, nn) {
+            Some(inner) if inner_lo <= inner_hi && reach(inner_hi, r, m, nn) == Some(inner) => StratumReach::Inside { lo, hi, reach: inner },
             _ => StratumReach::Varies,
         }
     }));
@@ -1232,8 +1239,8 @@ enum StratumReach {
     /// No bucket pixel, whatever the sample's position.
     #[default]
     Nothing,
-    /// These pixel columns (rows), whatever the position.
-    Fixed(usize, usize),
+    /// This reach for every position strictly between `lo` and `hi` (the ends ask [`reach`]).
+    Inside { lo: f32, hi: f32, reach: (usize, usize) },
     /// A reach boundary crosses the stratum: ask per sample.
     Varies,
 }
@@ -1244,8 +1251,8 @@ impl StratumReach {
     fn of(self, v: f32, r: f32, m: f32, nn: (usize, f32)) -> Option<(usize, usize)> {
         match self {
             StratumReach::Nothing => None,
-            StratumReach::Fixed(lo, hi) => Some((lo, hi)),
-            StratumReach::Varies => reach(v, r, m, nn),
+            StratumReach::Inside { lo, hi, reach: inner } if v > lo && v < hi => Some(inner),
+            StratumReach::Inside { .. } | StratumReach::Varies => reach(v, r, m, nn),
         }
     }
 }
