@@ -868,6 +868,14 @@ impl BucketHider {
         // What each stratum column (row) reaches, worked out once per bucket.
         stratum_reaches(&mut sc.cols, self.strata_w, self.sx, rx, mx, wn);
         stratum_reaches(&mut sc.rows, self.strata_h, self.sy, ry, my, hn);
+        // Pixel centres, as the weights below take them (one past the last, for `lo + 1`).
+        let centres = |out: &mut Vec<f32>, m: f32, n: usize| {
+            out.clear();
+            out.extend((0..=n).map(|k| m + k as f32 + 0.5));
+        };
+        centres(&mut sc.centre_x, mx, w);
+        centres(&mut sc.centre_y, my, h);
+        let (cx, cy) = (&sc.centre_x, &sc.centre_y);
         let mut wx_small = [0.0f32; MAX_REACH];
         let n = samples.len();
         let (xs, ys) = (self.xs.get(..n).unwrap_or_default(), self.ys.get(..n).unwrap_or_default());
@@ -895,8 +903,9 @@ impl BucketHider {
                     // The common case (a 2-pixel-wide filter away from the bucket's edges): two
                     // columns by two rows, the same updates as the general loop below without its
                     // bookkeeping.
-                    let wx = [table.weight_x(x - (mx + xlo as f32 + 0.5)), table.weight_x(x - (mx + (xlo + 1) as f32 + 0.5))];
-                    let wy = [table.weight_y(y - (my + ylo as f32 + 0.5)), table.weight_y(y - (my + (ylo + 1) as f32 + 0.5))];
+                    let (Some(&[cx0, cx1]), Some(&[cy0, cy1])) = (cx.get(xlo..).and_then(<[f32]>::first_chunk), cy.get(ylo..).and_then(<[f32]>::first_chunk)) else { continue };
+                    let wx = [table.weight_x(x - cx0), table.weight_x(x - cx1)];
+                    let wy = [table.weight_y(y - cy0), table.weight_y(y - cy1)];
                     let base = ylo * w + xlo;
                     let Some(px) = sc.acc.get_mut(base..base + w + 2) else { continue };
                     for (row, wy) in [0, w].into_iter().zip(wy) {
@@ -917,11 +926,11 @@ impl BucketHider {
                     sc.wx.resize(cols, 0.0);
                     &mut sc.wx[..cols]
                 };
-                for (k, v) in wx.iter_mut().enumerate() {
-                    *v = table.weight_x(x - (mx + (xlo + k) as f32 + 0.5));
+                for (v, &c) in wx.iter_mut().zip(cx.get(xlo..).unwrap_or_default()) {
+                    *v = table.weight_x(x - c);
                 }
-                for j in ylo..=yhi {
-                    let wy = table.weight_y(y - (my + j as f32 + 0.5));
+                for (j, &c) in (ylo..=yhi).zip(cy.get(ylo..).unwrap_or_default()) {
+                    let wy = table.weight_y(y - c);
                     if wy == 0.0 {
                         continue;
                     }
@@ -1169,6 +1178,9 @@ struct Scatter {
     /// Per stratum column and row of the region: what its samples reach.
     cols: Vec<StratumReach>,
     rows: Vec<StratumReach>,
+    /// Bucket pixel centres in region coordinates, per column and row.
+    centre_x: Vec<f32>,
+    centre_y: Vec<f32>,
     /// x weights of a sample reaching more columns than fit on the stack (huge filters).
     wx: Vec<f32>,
 }
