@@ -11,7 +11,12 @@
 //!
 //! Layout: the sample region (bucket grown by [`sample_margin`]) is one grid of strata,
 //! `samples_x` per pixel across and `samples_y` down, stored row-major. A micropolygon's raster
-//! bound maps to a rectangle of strata directly, so only samples that can be inside it are tested.
+//! bound maps to a rectangle of strata directly, so only samples that can be inside it are tested,
+//! and only strata within the filter's reach of a bucket pixel ([`reach_margin`]) are sampled.
+//!
+//! Occlusion culling: where a sample keeps only its nearest opaque hit, a grid whose every
+//! reachable stratum already holds a strictly nearer one is skipped whole (it could not change a
+//! bit).
 //! Positions are kept relative to the region's top-left corner: small numbers, so the f32 jitter
 //! keeps its resolution anywhere in a large image.
 //!

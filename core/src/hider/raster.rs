@@ -206,6 +206,12 @@ impl Kernel {
                 }
             }
         }
+        // No lane inside either triangle (a chunk at the corner of the bound, or the padding):
+        // nothing to weigh.
+        if inside[0].iter().zip(&inside[1]).fold(0u32, |any, (a, b)| any | a | b) == 0 {
+            out.mask = 0;
+            return;
+        }
         let mut hit = 0u32;
         let mut second = 0u32;
         for i in 0..LANES {

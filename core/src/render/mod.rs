@@ -6,6 +6,10 @@
 //! (primitives filed there, split pieces and shaded grids forwarded to it), splits, dices, shades,
 //! samples, forwards what spills right or down to a [`BucketSink`], and returns the bucket's
 //! filtered pixels. The same code serves `reyes render`'s threads ([`local`]) and farm workers.
+//!
+//! Within a bucket, work goes nearest first, so that occlusion culling finds what hides a grid
+//! already sampled: a grid (or a primitive that cannot leave the bucket) behind opaque hits at
+//! every sample it can reach is skipped. The pixels do not depend on the order either way.
 
 pub mod local;
 pub mod stitch;
