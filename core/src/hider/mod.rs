@@ -13,12 +13,12 @@
 //! `samples_x` per pixel across and `samples_y` down, stored row-major. A micropolygon's raster
 //! bound maps to a rectangle of strata directly, so only samples that can be inside it are tested,
 //! and only strata within the filter's reach of a bucket pixel ([`reach_margin`]) are sampled.
+//! Positions are kept relative to the region's top-left corner: small numbers, so the f32 jitter
+//! keeps its resolution anywhere in a large image.
 //!
 //! Occlusion culling: where a sample keeps only its nearest opaque hit, a grid whose every
 //! reachable stratum already holds a strictly nearer one is skipped whole (it could not change a
 //! bit).
-//! Positions are kept relative to the region's top-left corner: small numbers, so the f32 jitter
-//! keeps its resolution anywhere in a large image.
 //!
 //! Determinism: what a sample holds depends only on the *set* of hits it received. Opaque hits
 //! are kept by the smallest (z, key, micropolygon index); visible points are sorted by the same
@@ -669,10 +669,10 @@ impl BucketHider {
         self.bucket_hits > 0 && self.culls_occluded(cfg) && self.occluded(b, near)
     }
     /// True when every sampled stratum that raster bound `b` can reach (none: true) already
-    /// holds an opaque hit strictly nearer than `zmin`. Depths only ever decrease, and a hit replaces another only
-    /// when nearer or equally near, so a grid within `b` and no nearer than `zmin` would lose
-    /// every test. The strata are those [`strata_range`] gives for `b`, a superset of each
-    /// micropolygon's own.
+    /// holds an opaque hit strictly nearer than `zmin`. Depths only ever decrease, and a hit
+    /// replaces another only when nearer or equally near, so a grid within `b` and no nearer
+    /// than `zmin` would lose every test. The strata are those [`strata_range`] gives for `b`,
+    /// a superset of each micropolygon's own.
     fn occluded(&self, b: &Rect, zmin: f32) -> bool {
         if b.is_empty() || !self.prepared {
             return false;
