@@ -84,9 +84,14 @@ impl ShadedGrid {
     pub fn row(&self) -> usize {
         self.nu as usize + 1
     }
-    /// The nearest depth of any vertex (NaN skipped; infinity when there is none).
+    /// The nearest and farthest finite vertex depths (infinity and minus infinity when there is
+    /// none).
+    pub fn depth_range(&self) -> (f32, f32) {
+        self.pos.iter().filter(|p| p.z.is_finite()).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)))
+    }
+    /// The nearest finite vertex depth (infinity when there is none).
     pub fn nearest_depth(&self) -> f32 {
-        self.pos.iter().fold(f32::INFINITY, |m, p| m.min(p.z))
+        self.depth_range().0
     }
     /// True when micropolygon `i` (row-major over `nu × nv`) is to be sampled.
     #[inline]

@@ -211,15 +211,7 @@ pub struct Prim {
 /// an error. Unimplemented geometry gives [`GeomError::Unsupported`].
 pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Result<(), GeomError> {
     let shape = match req {
-        Request::Sphere { .. }
-        | Request::Cone { .. }
-        | Request::Cylinder { .. }
-        | Request::Hyperboloid { .. }
-        | Request::Paraboloid { .. }
-        | Request::Disk { .. }
-        | Request::Torus { .. } => {
-            quadric::build(req, ctx)?.map(|q| Shape::Quadric { quadric: Arc::new(q), range: ParamRange::UNIT })
-        }
+        r if r.is_quadric() => quadric::build(r, ctx)?.map(|q| Shape::Quadric { quadric: Arc::new(q), range: ParamRange::UNIT }),
         Request::Patch { kind, params } => {
             let n = if kind == "bilinear" { 2 } else { 4 };
             patch::build_mesh(kind, n, "nonperiodic", n, "nonperiodic", params, ctx, true)?.map(patch_shape)

@@ -119,7 +119,7 @@ pub struct HiderStats {
 /// lowered by four millionths of the largest magnitude (about thirty such units). Occlusion
 /// culling compares against it, strictly.
 fn grid_cut(grid: &ShadedGrid) -> f32 {
-    let (lo, hi) = grid.pos.iter().filter(|p| p.z.is_finite()).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)));
+    let (lo, hi) = grid.depth_range();
     if lo > hi { f32::INFINITY } else { lo - 4e-6 * lo.abs().max(hi.abs()) }
 }
 
