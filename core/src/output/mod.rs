@@ -261,16 +261,14 @@ pub fn round_to_integer(x: f32) -> f32 {
     if x.is_nan() || x.abs() >= 8_388_608.0 {
         return x;
     }
-    // Truncation is exact below 2^23, and so is the fraction left over.
+    // Truncation is exact below 2^23, and so is the fraction left over. The two steps are
+    // selects, not branches: with dither the fraction is random, and a branch on it was
+    // mispredicted about every other channel.
     let whole = x as i32 as f32;
     let fraction = x - whole;
-    if fraction >= 0.5 {
-        whole + 1.0
-    } else if fraction <= -0.5 {
-        whole - 1.0
-    } else {
-        whole
-    }
+    let up = if fraction >= 0.5 { 1.0 } else { 0.0 };
+    let down = if fraction <= -0.5 { 1.0 } else { 0.0 };
+    whole + up - down
 }
 
 /// RISpec's quantization of one channel value of pixel `(x, y)`:
@@ -292,8 +290,14 @@ fn unpremultiply(level: u16, alpha: u16, q: &Quantize) -> u16 {
     if alpha == 0 {
         return 0;
     }
-    let straight = (f64::from(level) * f64::from(q.one) / f64::from(alpha)).round();
-    straight.clamp(f64::from(q.min.max(0)), f64::from(q.max.clamp(0, 65535))) as u16
+    // round(level · one / alpha), halves up, in integers: the same value as in floating point
+    // (a quotient of integers this small is never within rounding of a half unless it is one),
+    // without the libm `round` call per channel.
+    let (level, alpha) = (i64::from(level), i64::from(alpha));
+    let straight = if q.one <= 0 { 0 } else { (2 * level * i64::from(q.one) + alpha) / (2 * alpha) };
+    let low = i64::from(q.min.max(0));
+    // (A minimum above the maximum must not panic the clamp.)
+    straight.clamp(low, i64::from(q.max.clamp(0, 65535)).max(low)).min(65535) as u16
 }
 
 /// Writes one display of a frame (exposure already applied).
@@ -720,6 +724,18 @@ mod tests {
         #[test]
         fn round_to_integer_matches_round(x in proptest::num::f32::ANY) {
             prop_assert_eq!(round_to_integer(x) as i32, x.round() as i32);
+        }
+
+        #[test]
+        fn unpremultiply_rounds_as_floating_point_does(level in 0u16..=65535, alpha in 0u16..=65535, one in -5i32..70000, min in -10i32..300, max in -10i32..70000) {
+            let q = Quantize { one, min, max, dither: 0.0 };
+            let low = f64::from(min.max(0));
+            let expected = if alpha == 0 {
+                0
+            } else {
+                (f64::from(level) * f64::from(one) / f64::from(alpha)).round().clamp(low, f64::from(max.clamp(0, 65535)).max(low)).min(65535.0) as u16
+            };
+            prop_assert_eq!(unpremultiply(level, alpha, &q), expected);
         }
 
         #[test]
