@@ -861,9 +861,18 @@ impl BucketHider {
     }
     /// [`Self::filter_separable`] for filters with (`SIGNED`) or without negative lobes: only
     /// the former need Σ|w| for the guard against cancelled weights.
+    ///
+    /// The sums live in an accumulator padded by one pixel on every side. Then a sample in a
+    /// stratum whose samples all reach the same two neighbouring pixels, or one pixel at the
+    /// bucket's edge and the padding beyond it, takes the short path ([`PairReach`]): two x
+    /// by two y weights, four updates, no bookkeeping. With a 2-pixel-wide filter that is
+    /// nearly every sample. The padding's sums are never read, and a real pixel gets exactly
+    /// the updates the general path gives it: each pixel gets at most one update per sample,
+    /// in region order whichever path a sample takes, so the sums keep their one fixed order.
     fn scatter_separable<const SIGNED: bool>(&self, samples: &[[f32; 4]], table: &FilterTable, (rx, ry): (f32, f32), sc: &mut Scatter, out: &mut BucketPixels) {
         let (w, h) = (out.width as usize, out.height as usize);
-        reset(&mut sc.acc, w * h, PixelSum::default());
+        let pw = w + 2;
+        reset(&mut sc.acc, pw * (h + 2), PixelSum::default());
         if w == 0 || h == 0 {
             return;
         }
@@ -880,74 +889,44 @@ impl BucketHider {
         };
         centres(&mut sc.centre_x, mx, w);
         centres(&mut sc.centre_y, my, h);
-        let (cx, cy) = (&sc.centre_x, &sc.centre_y);
-        let mut wx_small = [0.0f32; MAX_REACH];
+        let no_pairs = sc.no_pairs;
+        let pairs = |out: &mut Vec<PairReach>, reaches: &[StratumReach], centres: &[f32], n: usize| {
+            out.clear();
+            out.extend(reaches.iter().map(|&r| if no_pairs { PairReach::NONE } else { PairReach::of(r, centres, n) }));
+        };
+        pairs(&mut sc.pair_cols, &sc.cols, &sc.centre_x, w);
+        pairs(&mut sc.pair_rows, &sc.rows, &sc.centre_y, h);
+        let general = General { table, rx, ry, mx, my, wn, hn, pw, cx: &sc.centre_x, cy: &sc.centre_y };
         let n = samples.len();
         let (xs, ys) = (self.xs.get(..n).unwrap_or_default(), self.ys.get(..n).unwrap_or_default());
         let rows = xs.chunks_exact(self.strata_w).zip(ys.chunks_exact(self.strata_w)).zip(samples.chunks_exact(self.strata_w));
-        for (((row_x, row_y), row_smp), &row_reach) in rows.zip(&sc.rows) {
+        for ((((row_x, row_y), row_smp), &row_reach), pr) in rows.zip(&sc.rows).zip(&sc.pair_rows) {
             if row_reach == StratumReach::Nothing {
                 continue;
             }
-            for (((&x, &y), s), &col_reach) in row_x.iter().zip(row_y).zip(row_smp).zip(&sc.cols) {
-                let (Some((ylo, yhi)), Some((xlo, xhi))) = (row_reach.of(y, ry, my, hn), col_reach.of(x, rx, mx, wn)) else { continue };
-                // An empty sample adds exactly nothing to a colour sum (which starts at +0 and so
-                // never becomes -0): only its weights count.
-                let colour = Vec4::from_array(*s);
-                let empty = colour.cmpeq(Vec4::ZERO).all();
-                let add = |p: &mut PixelSum, wt: f32| {
-                    if !empty {
-                        p.colour += colour * wt;
-                    }
-                    p.wsum += wt;
-                    if SIGNED {
-                        p.wabs += wt.abs();
-                    }
-                };
-                if xhi == xlo + 1 && yhi == ylo + 1 {
-                    // The common case (a 2-pixel-wide filter away from the bucket's edges): two
-                    // columns by two rows, the same updates as the general loop below without its
-                    // bookkeeping.
-                    let (Some(&[cx0, cx1]), Some(&[cy0, cy1])) = (cx.get(xlo..).and_then(<[f32]>::first_chunk), cy.get(ylo..).and_then(<[f32]>::first_chunk)) else { continue };
-                    let wx = [table.weight_x(x - cx0), table.weight_x(x - cx1)];
-                    let wy = [table.weight_y(y - cy0), table.weight_y(y - cy1)];
-                    let base = ylo * w + xlo;
-                    let Some(px) = sc.acc.get_mut(base..base + w + 2) else { continue };
-                    for (row, wy) in [0, w].into_iter().zip(wy) {
-                        if wy == 0.0 {
-                            continue;
-                        }
-                        if let Some([p0, p1]) = px.get_mut(row..row + 2).and_then(|p| p.first_chunk_mut()) {
-                            add(p0, wx[0] * wy);
-                            add(p1, wx[1] * wy);
-                        }
-                    }
+            let strata = row_x.iter().zip(row_y).zip(row_smp).zip(sc.cols.iter().zip(&sc.pair_cols));
+            for (((&x, &y), s), (&col_reach, pc)) in strata {
+                if !(pc.holds(x) && pr.holds(y)) {
+                    general.scatter::<SIGNED>(x, y, s, row_reach, col_reach, &mut sc.acc, &mut sc.wx);
                     continue;
                 }
-                let cols = xhi - xlo + 1;
-                let wx: &mut [f32] = if cols <= MAX_REACH {
-                    &mut wx_small[..cols]
-                } else {
-                    sc.wx.resize(cols, 0.0);
-                    &mut sc.wx[..cols]
-                };
-                for (v, &c) in wx.iter_mut().zip(cx.get(xlo..).unwrap_or_default()) {
-                    *v = table.weight_x(x - c);
+                let wx = [table.weight_x(x - pc.c0), table.weight_x(x - pc.c1)];
+                let wy = [table.weight_y(y - pr.c0), table.weight_y(y - pr.c1)];
+                let base = pr.at * pw + pc.at;
+                let Some(px) = sc.acc.get_mut(base..base + pw + 2) else { continue };
+                let sample = PixelSum::sample(s);
+                if wy[0] != 0.0 {
+                    px[0].add::<SIGNED>(sample, wx[0] * wy[0]);
+                    px[1].add::<SIGNED>(sample, wx[1] * wy[0]);
                 }
-                for (j, &c) in (ylo..=yhi).zip(cy.get(ylo..).unwrap_or_default()) {
-                    let wy = table.weight_y(y - c);
-                    if wy == 0.0 {
-                        continue;
-                    }
-                    let base = j * w + xlo;
-                    let Some(px) = sc.acc.get_mut(base..base + cols) else { continue };
-                    for (p, &wx) in px.iter_mut().zip(wx.iter()) {
-                        add(p, wx * wy);
-                    }
+                if wy[1] != 0.0 {
+                    px[pw].add::<SIGNED>(sample, wx[0] * wy[1]);
+                    px[pw + 1].add::<SIGNED>(sample, wx[1] * wy[1]);
                 }
             }
         }
-        for (o, p) in sc.acc.iter().enumerate() {
+        let sums = sc.acc.chunks_exact(pw).skip(1).take(h).flat_map(|row| &row[1..=w]);
+        for (o, p) in sums.enumerate() {
             let wsum = p.wsum;
             // Without negative lobes Σ|w| is Σw, which the guard never rejects.
             let wabs = if SIGNED { p.wabs } else { wsum };
@@ -1188,6 +1167,11 @@ struct Scatter {
     centre_y: Vec<f32>,
     /// x weights of a sample reaching more columns than fit on the stack (huge filters).
     wx: Vec<f32>,
+    /// Per stratum column and row: the pixel pair its samples reach, if one ([`PairReach`]).
+    pair_cols: Vec<PairReach>,
+    pair_rows: Vec<PairReach>,
+    /// Tests turn the short path off, to compare it with the general one bit for bit.
+    no_pairs: bool,
 }
 
 /// Bucket pixel column `i` (0-based) has its centre at local x = `m + i + 0.5` (`m` the
@@ -1284,6 +1268,121 @@ struct PixelSum {
     /// Σ |w|: with few samples, a filter's negative lobes can cancel nearly all of its weight,
     /// and dividing by the tiny remainder would blow a pixel up.
     wabs: f32,
+}
+
+impl PixelSum {
+    /// A sample's colour for [`PixelSum::add`], and whether it is empty.
+    #[inline(always)]
+    fn sample(s: &[f32; 4]) -> (Vec4, bool) {
+        let colour = Vec4::from_array(*s);
+        (colour, colour.cmpeq(Vec4::ZERO).all())
+    }
+    /// Adds a sample with weight `wt`. An empty sample adds exactly nothing to the colour sum
+    /// (which starts at +0 and so never becomes -0): only its weight counts.
+    #[inline(always)]
+    fn add<const SIGNED: bool>(&mut self, (colour, empty): (Vec4, bool), wt: f32) {
+        if !empty {
+            self.colour += colour * wt;
+        }
+        self.wsum += wt;
+        if SIGNED {
+            self.wabs += wt.abs();
+        }
+    }
+}
+
+/// A stratum column (or row) all of whose samples strictly between `lo` and `hi` reach the
+/// same two neighbouring pixels of the padded accumulator, `at` and `at + 1` (a bucket pixel
+/// `k` is `k + 1` there), centred at `c0` and `c1`. Either both are bucket pixels, or one is
+/// and the other is padding at the bucket's edge, on the side of the pixel's centre the
+/// stratum lies on (so the padding is the neighbour the sample would reach next). Any other
+/// stratum is [`PairReach::NONE`], which no position holds.
+#[derive(Clone, Copy, Debug)]
+struct PairReach {
+    lo: f32,
+    hi: f32,
+    c0: f32,
+    c1: f32,
+    at: usize,
+}
+
+impl PairReach {
+    const NONE: PairReach = PairReach { lo: f32::INFINITY, hi: f32::NEG_INFINITY, c0: 0.0, c1: 0.0, at: 0 };
+
+    /// Whether a sample at `v` takes this pair.
+    #[inline(always)]
+    fn holds(&self, v: f32) -> bool {
+        v > self.lo && v < self.hi
+    }
+
+    /// The pair of a stratum that reaches `reach`, with the bucket's `n` pixel centres (and
+    /// the one past the last) in `centres`.
+    fn of(reach: StratumReach, centres: &[f32], n: usize) -> PairReach {
+        let StratumReach::Inside { lo, hi, reach: (a, b) } = reach else { return Self::NONE };
+        let centre = |k: usize| centres.get(k).copied();
+        let pair = if b == a + 1 {
+            centre(a).zip(centre(b)).map(|(c0, c1)| (a + 1, c0, c1))
+        } else if a == 0 && b == 0 && centre(0).is_some_and(|c| hi <= c) {
+            // Left of the first centre: the padding column before it (its weight never read).
+            centre(0).map(|c1| (0, c1 - 1.0, c1))
+        } else if a == b && b + 1 == n && centre(b).is_some_and(|c| lo >= c) {
+            // Right of the last centre: the padding column after it.
+            centre(b).zip(centre(n)).map(|(c0, c1)| (n, c0, c1))
+        } else {
+            None
+        };
+        pair.map_or(Self::NONE, |(at, c0, c1)| PairReach { lo, hi, c0, c1, at })
+    }
+}
+
+/// What [`General::scatter`] needs of the bucket: the filter, the margins and pixel counts
+/// ([`reach`]'s inputs), the padded accumulator's row length and the pixel centres.
+struct General<'a> {
+    table: &'a FilterTable,
+    rx: f32,
+    ry: f32,
+    mx: f32,
+    my: f32,
+    wn: (usize, f32),
+    hn: (usize, f32),
+    pw: usize,
+    cx: &'a [f32],
+    cy: &'a [f32],
+}
+
+impl General<'_> {
+    /// Adds one sample to every pixel its reach covers: the path of samples that take no
+    /// [`PairReach`] (near a reach boundary, or filters wider than two pixels). Kept out of
+    /// line, so that the short path's loop keeps its values in registers.
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn scatter<const SIGNED: bool>(&self, x: f32, y: f32, s: &[f32; 4], row_reach: StratumReach, col_reach: StratumReach, acc: &mut [PixelSum], wx_big: &mut Vec<f32>) {
+        let (Some((ylo, yhi)), Some((xlo, xhi))) = (row_reach.of(y, self.ry, self.my, self.hn), col_reach.of(x, self.rx, self.mx, self.wn)) else { return };
+        let sample = PixelSum::sample(s);
+        let cols = xhi - xlo + 1;
+        let mut wx_small = [0.0f32; MAX_REACH];
+        let wx: &mut [f32] = if cols <= MAX_REACH {
+            &mut wx_small[..cols]
+        } else {
+            wx_big.resize(cols, 0.0);
+            &mut wx_big[..cols]
+        };
+        for (v, &c) in wx.iter_mut().zip(self.cx.get(xlo..).unwrap_or_default()) {
+            *v = self.table.weight_x(x - c);
+        }
+        for (j, &c) in (ylo..=yhi).zip(self.cy.get(ylo..).unwrap_or_default()) {
+            let wy = self.table.weight_y(y - c);
+            if wy == 0.0 {
+                continue;
+            }
+            // Bucket pixel (i, j) is (i + 1, j + 1) in the padded accumulator.
+            let base = (j + 1) * self.pw + xlo + 1;
+            let Some(px) = acc.get_mut(base..base + cols) else { continue };
+            for (p, &wx) in px.iter_mut().zip(wx.iter()) {
+                p.add::<SIGNED>(sample, wx * wy);
+            }
+        }
+    }
 }
 
 /// Pixel columns one sample's x weights can cover on the stack: a filter radius up to

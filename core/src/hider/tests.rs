@@ -545,6 +545,51 @@ fn scattered_separable_filtering_matches_direct_weights() {
     }
 }
 
+/// The short path of the scattered filter (a sample reaching one pair of pixels per axis,
+/// padding included) gives the same bits as the general path, for filters it serves and
+/// filters it does not, on buckets of every shape, jittered or not.
+#[test]
+fn the_pixel_pair_path_of_the_scatter_changes_no_bit() {
+    let grids = scene();
+    let filters = [
+        (4, FilterKind::Gaussian, 2.0),
+        (3, FilterKind::Gaussian, 2.0),
+        (2, FilterKind::Gaussian, 1.5),
+        (4, FilterKind::Box, 1.0),
+        (4, FilterKind::Triangle, 2.0),
+        (4, FilterKind::SeparableGaussian, 2.0),
+        (3, FilterKind::Mitchell, 4.0),
+    ];
+    let (mut pairs_seen, mut pads_seen) = (false, false);
+    for (samples, kind, width) in filters {
+        for jitter in [true, false] {
+            for (x0, y0, x1, y1) in [(2, 3, 9, 8), (0, 0, 1, 1), (5, 1, 6, 7), (0, 0, 16, 16)] {
+                let mut c = cfg(samples, kind, width);
+                c.jitter = jitter;
+                let resolved = |no_pairs: bool| {
+                    let mut h = BucketHider::new();
+                    h.scatter.no_pairs = no_pairs;
+                    h.begin(&c, x0, y0, x1, y1);
+                    for g in &grids {
+                        h.sample(&c, g);
+                    }
+                    let mut out = BucketPixels::default();
+                    h.resolve(&c, &mut out);
+                    let pairs: Vec<usize> = h.scatter.pair_cols.iter().chain(&h.scatter.pair_rows).filter(|p| p.lo.is_finite()).map(|p| p.at).collect();
+                    (out, pairs)
+                };
+                let ((short, pairs), (general, none)) = (resolved(false), resolved(true));
+                assert!(none.is_empty());
+                assert!(general.rgba.iter().any(|p| p[3] > 0.0), "{kind:?} {width} on {:?}: something is hit", (x0, y0, x1, y1));
+                assert_eq!(bits(&short), bits(&general), "{kind:?} {width}, {samples}x{samples}, jitter {jitter}, bucket {:?}", (x0, y0, x1, y1));
+                pairs_seen |= !pairs.is_empty();
+                pads_seen |= pairs.contains(&0);
+            }
+        }
+    }
+    assert!(pairs_seen && pads_seen, "the short path ran, padding included");
+}
+
 /// Tie numbers are a bucket-local shorthand: renumbering them when they run out (here forced by
 /// a tiny tie space) must not change which hit wins, in any grid order or transparency mode.
 #[test]
