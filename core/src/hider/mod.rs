@@ -900,11 +900,16 @@ impl BucketHider {
         let n = samples.len();
         let (xs, ys) = (self.xs.get(..n).unwrap_or_default(), self.ys.get(..n).unwrap_or_default());
         let rows = xs.chunks_exact(self.strata_w).zip(ys.chunks_exact(self.strata_w)).zip(samples.chunks_exact(self.strata_w));
+        // The columns that reach anything: the margins' outer strata reach no pixel.
+        let reaching = |r: &StratumReach| *r != StratumReach::Nothing;
+        let first = sc.cols.iter().position(reaching).unwrap_or(sc.cols.len());
+        let last = sc.cols.iter().rposition(reaching).map_or(first, |k| k + 1);
         for ((((row_x, row_y), row_smp), &row_reach), pr) in rows.zip(&sc.rows).zip(&sc.pair_rows) {
             if row_reach == StratumReach::Nothing {
                 continue;
             }
-            let strata = row_x.iter().zip(row_y).zip(row_smp).zip(sc.cols.iter().zip(&sc.pair_cols));
+            let cols = sc.cols.get(first..last).unwrap_or_default().iter().zip(sc.pair_cols.get(first..last).unwrap_or_default());
+            let strata = row_x.get(first..).unwrap_or_default().iter().zip(row_y.get(first..).unwrap_or_default()).zip(row_smp.get(first..).unwrap_or_default()).zip(cols);
             for (((&x, &y), s), (&col_reach, pc)) in strata {
                 if !(pc.holds(x) && pr.holds(y)) {
                     general.scatter::<SIGNED>(x, y, s, row_reach, col_reach, &mut sc.acc, &mut sc.wx);
@@ -1225,13 +1230,51 @@ fn stratum_reaches(out: &mut Vec<StratumReach>, count: usize, s: usize, r: f32, 
         // Strata edges often fall on reach boundaries (a radius of a whole or half pixel), and
         // a sample lies exactly on its stratum's edge only rarely: the ends are left out.
         let (inner_lo, inner_hi) = (lo.next_up(), hi.next_down());
-        // Both ends of a reach are monotonic, so equal reaches at two positions hold between
-        // them; "no reach" is not (it is either side of the pixels), so it proves nothing.
-        match reach(inner_lo, r, m, nn) {
-            Some(inner) if inner_lo <= inner_hi && reach(inner_hi, r, m, nn) == Some(inner) => StratumReach::Inside { lo, hi, reach: inner },
+        // Both ends of a reach are monotonic, so the positions sharing one reach form an
+        // interval, and equal reaches at two positions hold between them; "no reach" is not (it
+        // is either side of the pixels), so it proves nothing. The stratum's middle gives the
+        // reach; rounding in `reach` can move a boundary a few steps into the stratum from
+        // its end, so the interval is searched for, not assumed to be the whole stratum.
+        let mid = (lo + hi) * 0.5;
+        match reach(mid, r, m, nn) {
+            Some(inner) if inner_lo <= mid && mid <= inner_hi => {
+                let same = |v: f32| reach(v, r, m, nn) == Some(inner);
+                let (first, last) = (first_where(inner_lo, mid, same), last_where(mid, inner_hi, same));
+                StratumReach::Inside { lo: first.next_down(), hi: last.next_up(), reach: inner }
+            }
             _ => StratumReach::Varies,
         }
     }));
+}
+
+/// The greatest of the positions from `from` to `to` (`0 ≤ from ≤ to`) where `holds` does,
+/// given that it holds at `from` and, as the position grows, stops holding at most once: a
+/// binary search over the floats in between (for non-negative floats, the order of their
+/// bits is the order of their values).
+fn last_where(from: f32, to: f32, holds: impl Fn(f32) -> bool) -> f32 {
+    if holds(to) {
+        return to;
+    }
+    let (mut yes, mut no) = (from.to_bits(), to.to_bits());
+    while no - yes > 1 {
+        let probe = yes + (no - yes) / 2;
+        if holds(f32::from_bits(probe)) { yes = probe } else { no = probe }
+    }
+    f32::from_bits(yes)
+}
+
+/// The least of the positions from `from` to `to` (`0 ≤ from ≤ to`) where `holds` does,
+/// given that it holds at `to` and, as the position falls, stops holding at most once.
+fn first_where(from: f32, to: f32, holds: impl Fn(f32) -> bool) -> f32 {
+    if holds(from) {
+        return from;
+    }
+    let (mut no, mut yes) = (from.to_bits(), to.to_bits());
+    while yes - no > 1 {
+        let probe = no + (yes - no) / 2;
+        if holds(f32::from_bits(probe)) { yes = probe } else { no = probe }
+    }
+    f32::from_bits(yes)
 }
 
 /// What the samples of one stratum column (or row) reach in the filter ([`reach`]).

@@ -780,8 +780,12 @@ proptest! {
         prop_assert_eq!(table.len(), count);
         for (k, entry) in table.iter().enumerate() {
             let (lo, hi) = (stratum_start(k, s), stratum_start(k + 1, s));
-            let mut positions = vec![lo, hi, hi.next_down(), lo.next_up()];
+            let mut positions = vec![lo, hi, hi.next_down(), lo.next_up(), hi.next_down().next_down(), lo.next_up().next_up()];
             positions.extend(t.iter().map(|&f| lo + (hi - lo) * f));
+            // Either side of where the entry's interval ends, when it has one.
+            if let StratumReach::Inside { lo: a, hi: b, .. } = *entry {
+                positions.extend([a, a.next_up(), a.next_up().next_up(), b, b.next_down(), b.next_down().next_down(), b.next_up()]);
+            }
             for v in positions.into_iter().filter(|v| (lo..=hi).contains(v)) {
                 prop_assert_eq!(entry.of(v, r, m, nn), reach(v, r, m, nn), "stratum {} at {}", k, v);
             }
