@@ -1239,7 +1239,7 @@ fn stratum_reaches(out: &mut Vec<StratumReach>, count: usize, s: usize, r: f32, 
         match reach(mid, r, m, nn) {
             Some(inner) if inner_lo <= mid && mid <= inner_hi => {
                 let same = |v: f32| reach(v, r, m, nn) == Some(inner);
-                let (first, last) = (first_where(inner_lo, mid, same), last_where(mid, inner_hi, same));
+                let (first, last) = (last_holding(mid, inner_lo, same), last_holding(mid, inner_hi, same));
                 StratumReach::Inside { lo: first.next_down(), hi: last.next_up(), reach: inner }
             }
             _ => StratumReach::Varies,
@@ -1247,31 +1247,17 @@ fn stratum_reaches(out: &mut Vec<StratumReach>, count: usize, s: usize, r: f32, 
     }));
 }
 
-/// The greatest of the positions from `from` to `to` (`0 ≤ from ≤ to`) where `holds` does,
-/// given that it holds at `from` and, as the position grows, stops holding at most once: a
-/// binary search over the floats in between (for non-negative floats, the order of their
+/// Of the positions from `from` to `to` (both non-negative, in either order), the one nearest
+/// `to` where `holds` does, given that it holds at `from` and changes at most once on the way:
+/// a binary search over the floats in between (for non-negative floats, the order of their
 /// bits is the order of their values).
-fn last_where(from: f32, to: f32, holds: impl Fn(f32) -> bool) -> f32 {
+fn last_holding(from: f32, to: f32, holds: impl Fn(f32) -> bool) -> f32 {
     if holds(to) {
         return to;
     }
     let (mut yes, mut no) = (from.to_bits(), to.to_bits());
-    while no - yes > 1 {
-        let probe = yes + (no - yes) / 2;
-        if holds(f32::from_bits(probe)) { yes = probe } else { no = probe }
-    }
-    f32::from_bits(yes)
-}
-
-/// The least of the positions from `from` to `to` (`0 ≤ from ≤ to`) where `holds` does,
-/// given that it holds at `to` and, as the position falls, stops holding at most once.
-fn first_where(from: f32, to: f32, holds: impl Fn(f32) -> bool) -> f32 {
-    if holds(from) {
-        return from;
-    }
-    let (mut no, mut yes) = (from.to_bits(), to.to_bits());
-    while yes - no > 1 {
-        let probe = no + (yes - no) / 2;
+    while yes.abs_diff(no) > 1 {
+        let probe = yes.min(no) + yes.abs_diff(no) / 2;
         if holds(f32::from_bits(probe)) { yes = probe } else { no = probe }
     }
     f32::from_bits(yes)
