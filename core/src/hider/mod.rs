@@ -398,20 +398,33 @@ impl BucketHider {
         let (sx, sy) = (self.sx, self.sy);
         self.salts.clear();
         self.salts.extend((0..sx * sy).map(|s| sample_salt(s as u32, self.seed)));
-        // `(k + j) / s` as a product when `1/s` is exact (s a power of two, as 1, 2, 4, 8 are):
-        // the same bits, without a division per coordinate.
-        let exact_inverse = |s: usize| s.is_power_of_two().then(|| 1.0 / s as f32);
-        let (sxf, syf) = (sx as f32, sy as f32);
-        let (inv_x, inv_y) = (exact_inverse(sx), exact_inverse(sy));
-        let scale = |v: f32, s: f32, inv: Option<f32>| match inv {
-            Some(i) => v * i,
-            None => v / s,
-        };
-        let (strata_w, region_w) = (self.strata_w, self.region_w);
-        if strata_w == 0 {
+        if self.strata_w == 0 {
             // An empty region (chunks of zero would panic): only the padding.
             return;
         }
+        // `(k + j) / s` as a product when `1/s` is exact (s a power of two, as 1, 2, 4, 8 are):
+        // the same bits, without a division per coordinate. The common case (jittered, powers
+        // of two) gets its own copy of the loop, with nothing left to decide per sample.
+        let exact_inverse = |s: usize| s.is_power_of_two().then(|| 1.0 / s as f32);
+        let (sxf, syf) = (sx as f32, sy as f32);
+        match (self.jitter, exact_inverse(sx), exact_inverse(sy)) {
+            (true, Some(ix), Some(iy)) => self.place_samples(salted_jitter, |v| v * ix, |v| v * iy),
+            (jitter, inv_x, inv_y) => {
+                let scale = |s: f32, inv: Option<f32>| move |v: f32| match inv {
+                    Some(i) => v * i,
+                    None => v / s,
+                };
+                let jitter = move |px, py, salt| if jitter { salted_jitter(px, py, salt) } else { (0.5, 0.5) };
+                self.place_samples(jitter, scale(sxf, inv_x), scale(syf, inv_y));
+            }
+        }
+    }
+    /// Writes every stratum's position: stratum column `k` (of pixel column `k / sx`) at
+    /// `scale_x(k + jx)`, row `r` at `scale_y(r + jy)`, with `(jx, jy)` the jitter of the
+    /// sample's pixel and salt, kept inside its pixel ([`inside_pixel`]).
+    #[inline(always)]
+    fn place_samples(&mut self, jitter: impl Fn(i64, i64, u64) -> (f32, f32), scale_x: impl Fn(f32) -> f32, scale_y: impl Fn(f32) -> f32) {
+        let (sx, sy, strata_w, region_w) = (self.sx, self.sy, self.strata_w, self.region_w);
         let rows = self.xs.chunks_exact_mut(strata_w).zip(self.ys.chunks_exact_mut(strata_w)).take(self.strata_h);
         for (row, (row_x, row_y)) in rows.enumerate() {
             let (pixel_row, j) = (row / sy, row % sy);
@@ -421,11 +434,14 @@ impl BucketHider {
             let pixels = row_x.chunks_exact_mut(sx).zip(row_y.chunks_exact_mut(sx)).take(region_w);
             for (pixel_col, (px_x, px_y)) in pixels.enumerate() {
                 let px = self.ox + pixel_col as i64;
-                let first_col = (pixel_col * sx) as u32 as f32;
-                for (i, ((x, y), &salt)) in px_x.iter_mut().zip(px_y.iter_mut()).zip(salts).enumerate() {
-                    let (jx, jy) = if self.jitter { salted_jitter(px, py, salt) } else { (0.5, 0.5) };
-                    *x = inside_pixel(scale(first_col + i as f32 + jx, sxf, inv_x), pixel_col);
-                    *y = inside_pixel(scale(fy + jy, syf, inv_y), pixel_row);
+                // The stratum column as a float, counted up: the same integers as converting
+                // each index (all below 2^24), without a usize conversion per sample.
+                let mut col = (pixel_col * sx) as u32 as f32;
+                for ((x, y), &salt) in px_x.iter_mut().zip(px_y.iter_mut()).zip(salts) {
+                    let (jx, jy) = jitter(px, py, salt);
+                    *x = inside_pixel(scale_x(col + jx), pixel_col);
+                    *y = inside_pixel(scale_y(fy + jy), pixel_row);
+                    col += 1.0;
                 }
             }
         }
