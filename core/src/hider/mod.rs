@@ -898,7 +898,8 @@ impl BucketHider {
         // What each stratum column (row) reaches, worked out once per bucket.
         stratum_reaches(&mut sc.cols, self.strata_w, self.sx, rx, mx, wn);
         stratum_reaches(&mut sc.rows, self.strata_h, self.sy, ry, my, hn);
-        // Pixel centres, as the weights below take them (one past the last, for `lo + 1`).
+        // Pixel centres, as the weights below take them, and one past the last (the right
+        // padding's, for the pixel-pair path).
         let centres = |out: &mut Vec<f32>, m: f32, n: usize| {
             out.clear();
             out.extend((0..=n).map(|k| m + k as f32 + 0.5));

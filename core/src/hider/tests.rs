@@ -560,7 +560,7 @@ fn the_pixel_pair_path_of_the_scatter_changes_no_bit() {
         (4, FilterKind::SeparableGaussian, 2.0),
         (3, FilterKind::Mitchell, 4.0),
     ];
-    let (mut pairs_seen, mut pads_seen) = (false, false);
+    let (mut pairs_seen, mut pads_before, mut pads_after) = (false, false, false);
     for (samples, kind, width) in filters {
         for jitter in [true, false] {
             for (x0, y0, x1, y1) in [(2, 3, 9, 8), (0, 0, 1, 1), (5, 1, 6, 7), (0, 0, 16, 16)] {
@@ -575,7 +575,9 @@ fn the_pixel_pair_path_of_the_scatter_changes_no_bit() {
                     }
                     let mut out = BucketPixels::default();
                     h.resolve(&c, &mut out);
-                    let pairs: Vec<usize> = h.scatter.pair_cols.iter().chain(&h.scatter.pair_rows).filter(|p| p.lo.is_finite()).map(|p| p.at).collect();
+                    // Each pair's start, and whether it is the padding after the last pixel.
+                    let starts = |pairs: &[PairReach], n: u32| pairs.iter().filter(|p| p.lo.is_finite()).map(|p| (p.at, p.at == n as usize)).collect::<Vec<_>>();
+                    let pairs = [starts(&h.scatter.pair_cols, x1 - x0), starts(&h.scatter.pair_rows, y1 - y0)].concat();
                     (out, pairs)
                 };
                 let ((short, pairs), (general, none)) = (resolved(false), resolved(true));
@@ -583,11 +585,12 @@ fn the_pixel_pair_path_of_the_scatter_changes_no_bit() {
                 assert!(general.rgba.iter().any(|p| p[3] > 0.0), "{kind:?} {width} on {:?}: something is hit", (x0, y0, x1, y1));
                 assert_eq!(bits(&short), bits(&general), "{kind:?} {width}, {samples}x{samples}, jitter {jitter}, bucket {:?}", (x0, y0, x1, y1));
                 pairs_seen |= !pairs.is_empty();
-                pads_seen |= pairs.contains(&0);
+                pads_before |= pairs.iter().any(|&(at, _)| at == 0);
+                pads_after |= pairs.iter().any(|&(_, after)| after);
             }
         }
     }
-    assert!(pairs_seen && pads_seen, "the short path ran, padding included");
+    assert!(pairs_seen && pads_before && pads_after, "the short path ran, with the padding on both sides");
 }
 
 /// Tie numbers are a bucket-local shorthand: renumbering them when they run out (here forced by
