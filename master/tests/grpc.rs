@@ -32,6 +32,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         lights: vec![],
         exposure: Exposure::default(),
         background: None,
+        imager: None,
         displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None }],
         effects: Effects::default(),
         shadow_bias: 0.0,

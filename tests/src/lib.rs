@@ -82,7 +82,7 @@ pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option
     let opts = LocalOptions { threads, shuffle_seed: shuffle, only_bucket: None, keep: Keep::FloatImage, defer_sampling: false };
     let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut image = r.assembly.image.unwrap_or_default();
-    reyes_core::output::apply_exposure_and_background(&mut image, frame.setup.exposure, frame.setup.background);
+    reyes_core::output::apply_exposure_and_background(&mut image, &frame.setup.pixel_transform());
     assert_finite(&image, &path.display().to_string());
     // Counted as `reyes render --stats` reports them: culls at filing time included.
     let mut stats = r.stats;

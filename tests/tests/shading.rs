@@ -110,3 +110,75 @@ fn a_shader_that_does_not_compile_is_a_located_error_and_the_surface_falls_back(
     assert!(messages.iter().any(|m| m.contains("broken.sl:2:") && m.contains("scene.rib:")), "{messages:?}");
     assert!(reyes_tests::coverage(&r.image) > 0.1, "the sphere is still drawn (defaultsurface)");
 }
+
+/// Equal to within filter rounding.
+fn assert_close(got: &[f32], want: &[f32], what: &str) {
+    assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-5), "{what}: got {got:?}, want {want:?}");
+}
+
+#[test]
+fn an_imager_shader_sees_raster_positions_and_coverage() {
+    // Red and green carry the pixel's raster position, blue its coverage.
+    let imager = "imager where() { Ci = color(xcomp(P) / 64, ycomp(P) / 64, alpha); Oi = 1; }";
+    let scene = format!("{CAMERA}Surface \"constant\"\nSphere 1 -1 1 360\nWorldEnd\n");
+    let scene = scene.replace("WorldBegin", "Imager \"where\"\nWorldBegin");
+    let (r, _d) = render_in_folder(&[("scene.rib", &scene), ("where.sl", imager)]);
+    let at = |x: usize, y: usize| r.image.rgba[y * 64 + x];
+    assert_eq!(at(10, 20), [10.0 / 64.0, 20.0 / 64.0, 0.0, 1.0], "a background pixel: P is (x, y, 0), coverage 0");
+    assert_close(&at(32, 32), &[0.5, 0.5, 1.0, 1.0], "the sphere covers the centre");
+}
+
+#[test]
+fn an_imager_shader_in_a_crop_window_sees_full_frame_raster_positions() {
+    let imager = "imager where() { Ci = color(xcomp(P) / 64, ycomp(P) / 64, 0); Oi = 1; }";
+    let scene = format!("{CAMERA}WorldEnd\n").replace("WorldBegin", "CropWindow 0.5 1 0.25 1\nImager \"where\"\nWorldBegin");
+    let (r, _d) = render_in_folder(&[("scene.rib", &scene), ("where.sl", imager)]);
+    assert_eq!((r.image.width, r.image.height), (32, 48));
+    assert_eq!(r.image.rgba[0], [32.0 / 64.0, 16.0 / 64.0, 0.0, 1.0], "the crop's first pixel is raster (32, 16)");
+}
+
+#[test]
+fn the_background_imager_compiled_from_its_source_matches_the_builtin() {
+    let Some(scenes) = shared_scenes("the_background_imager_compiled_from_its_source_matches_the_builtin") else { return };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = format!("{CAMERA}Surface \"constant\"\nOpacity [0.5 0.5 0.5]\nSphere 1 -1 1 360\nWorldEnd\n")
+        .replace("WorldBegin", "Imager \"background\" \"bgcolor\" [0.2 0.4 0.6]\nWorldBegin");
+    let path = dir.path().join("scene.rib");
+    std::fs::write(&path, scene).expect("write");
+    let builtin = render(&path, Overrides { builtin_shaders: Some(true), ..Default::default() }, 2, None);
+    let compiled = render(
+        &path,
+        Overrides { builtin_shaders: Some(false), shader_dirs: vec![scenes.join("aqsis-shaders-standard")], ..Default::default() },
+        2,
+        None,
+    );
+    assert!(compiled.setup.imager.is_some(), "background.sl ran as a compiled imager");
+    assert!(builtin.setup.imager.is_none() && builtin.setup.background.is_some());
+    let rmse = compare(&builtin.image, &compiled.image).map(|m| m.rmse).unwrap_or(f64::INFINITY);
+    assert!(rmse < 1e-6, "RMSE {rmse}");
+    assert_eq!(compiled.image.rgba[0], [0.2, 0.4, 0.6, 1.0]);
+}
+
+/// A surface whose colour is what it read by message passing (red: found, green: the value).
+#[test]
+fn a_surface_reads_its_lights_and_displacement_parameters_by_message_passing() {
+    let light = "light keyed(float intensity = 1; output float key = 0.25;) { illuminate(point \"shader\" (0, 0, -4)) { Cl = intensity; } }";
+    let disp = "displacement tagged(output float tag = 0;) { tag = 0.75; }";
+    let surface = "surface reader() { float k = 0, t = 0, found = 0; illuminance(P) { found += lightsource(\"key\", k); } float got = displacement(\"tag\", t); Ci = color(found, k, t * got); Oi = 1; }";
+    let scene = format!("{CAMERA}LightSource \"keyed\" 1\nDisplacement \"tagged\"\nSurface \"reader\"\nSphere 1 -1 1 360\nWorldEnd\n");
+    let (r, _d) = render_in_folder(&[("scene.rib", &scene), ("keyed.sl", light), ("tagged.sl", disp), ("reader.sl", surface)]);
+    let centre = r.image.rgba[32 * 64 + 32];
+    assert_close(&centre[..3], &[1.0, 0.25, 0.75], "lightsource() found the light's output once, displacement() its tag");
+}
+
+#[test]
+fn lights_and_the_atmosphere_read_the_surface_parameters_by_message_passing() {
+    // The light shines with the surface's Kd; the atmosphere adds the surface's tint in blue.
+    let light = "light askkd() { float kd = 0; float ok = surface(\"Kd\", kd); illuminate(point \"shader\" (0, 0, -4)) { Cl = kd * ok; } }";
+    let surface = "surface lit(float Kd = 1; output float tint = 0;) { tint = 0.5; color c = 0; illuminance(P) { c += Cl; } Ci = c; Oi = 1; }";
+    let volume = "volume addtint() { float t = 0; if (surface(\"tint\", t) != 0) { Ci += color(0, 0, t); } }";
+    let scene = format!("{CAMERA}LightSource \"askkd\" 1\nAtmosphere \"addtint\"\nSurface \"lit\" \"Kd\" 0.625\nSphere 1 -1 1 360\nWorldEnd\n");
+    let (r, _d) = render_in_folder(&[("scene.rib", &scene), ("askkd.sl", light), ("lit.sl", surface), ("addtint.sl", volume)]);
+    let centre = r.image.rgba[32 * 64 + 32];
+    assert_close(&centre[..3], &[0.625, 0.625, 1.125], "the light read Kd 0.625; the atmosphere read tint 0.5");
+}

@@ -69,7 +69,7 @@ pub fn render_once(frame: &Frame, threads: usize) -> Result<Run> {
     let opts = LocalOptions { threads, keep: Keep::FloatImage, ..Default::default() };
     let result = render_frame(&frame.setup, prims, &opts, &|_, _| {}).map_err(|e| anyhow!("frame {}: {e}", frame.setup.frame))?;
     let mut image = result.assembly.image.unwrap_or_default();
-    reyes_core::output::apply_exposure_and_background(&mut image, frame.setup.exposure, frame.setup.background);
+    reyes_core::output::apply_exposure_and_background(&mut image, &frame.setup.pixel_transform());
     let wall_seconds = start.elapsed().as_secs_f64();
     let cpu_seconds = match (cpu_before, cpu_seconds()) {
         (Some(a), Some(b)) => b - a,

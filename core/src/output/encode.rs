@@ -214,18 +214,40 @@ pub(super) fn stored_quantize(spec: &DisplaySpec) -> Quantize {
     if spec.format == ImageFormat::Png && spec.quantize.is_float() { Quantize::SIXTEEN_BIT } else { spec.quantize }
 }
 
-/// Imager "background" and Exposure, as [`super::apply_exposure_and_background`] defines them.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PixelTransform {
+/// A programmable imager (an Imager shader): changes a rectangle of filtered, premultiplied
+/// pixels before Exposure.
+pub trait PixelImager: Sync {
+    /// `pixels` is a rectangle `width` wide whose top-left pixel is `origin` in image
+    /// coordinates.
+    fn apply(&self, pixels: &mut [[f32; 4]], width: usize, origin: (u32, u32));
+}
+
+/// The imager (Imager "background", or a shader) and Exposure, as
+/// [`super::apply_exposure_and_background`] defines them.
+#[derive(Clone, Copy)]
+pub struct PixelTransform<'a> {
     /// Exposure.
     pub exposure: Exposure,
     /// Imager "background" colour.
     pub background: Option<[f32; 3]>,
+    /// An imager shader (it replaces `background`).
+    pub imager: Option<&'a dyn PixelImager>,
 }
 
-impl PixelTransform {
+impl std::fmt::Debug for PixelTransform<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PixelTransform").field("exposure", &self.exposure).field("background", &self.background).field("imager", &self.imager.is_some()).finish()
+    }
+}
+
+impl PixelTransform<'_> {
     /// No imager, unit exposure.
-    pub const IDENTITY: PixelTransform = PixelTransform { exposure: Exposure { gain: 1.0, gamma: 1.0 }, background: None };
+    pub const IDENTITY: PixelTransform<'static> = PixelTransform { exposure: Exposure { gain: 1.0, gamma: 1.0 }, background: None, imager: None };
+
+    /// Leaves every pixel as it is.
+    pub fn is_identity(&self) -> bool {
+        self.imager.is_none() && self.background.is_none() && self.exposure == Exposure::default()
+    }
 }
 
 /// The pixels (and depths, when `z` has any) of the `size` rectangle at `at` inside a block of
@@ -256,11 +278,11 @@ pub fn encode_region(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32
     let height = (rgba.len() / width_px) as u32;
     let width = if rgba.is_empty() { 0 } else { width };
     // Copied only when the imager or exposure changes the pixels.
-    let exposed: std::borrow::Cow<'_, [[f32; 4]]> = if *transform == PixelTransform::IDENTITY {
+    let exposed: std::borrow::Cow<'_, [[f32; 4]]> = if transform.is_identity() {
         std::borrow::Cow::Borrowed(rgba)
     } else {
         let mut copy = rgba.to_vec();
-        super::transform_pixels(&mut copy, transform.exposure, transform.background);
+        super::transform_pixels(&mut copy, width_px, origin, transform);
         std::borrow::Cow::Owned(copy)
     };
     let planes = displays.iter().map(|d| encode_plane(&exposed, z, width_px, origin, d, (width, height))).collect();
@@ -526,9 +548,9 @@ impl DisplayFrame {
             }
         }
         let (w, h) = (self.width as usize, self.height as usize);
-        let empty = |len: usize| {
+        let empty = |len: usize, width: usize, origin: (u32, u32)| {
             let mut px = vec![[0.0f32; 4]; len];
-            super::transform_pixels(&mut px, transform.exposure, transform.background);
+            super::transform_pixels(&mut px, width, origin, transform);
             px
         };
         for (plane, spec) in self.planes.iter_mut().zip(displays) {
@@ -548,7 +570,7 @@ impl DisplayFrame {
                                 x += 1;
                             }
                             let len = x - start;
-                            let run = plain_samples(&empty(len), &vec![f32::INFINITY; len], len, (start as u32, y as u32), spec);
+                            let run = plain_samples(&empty(len, len, (start as u32, y as u32)), &vec![f32::INFINITY; len], len, (start as u32, y as u32), spec);
                             let copied = dst.samples.copy_run((y * w + start) * c, &run.samples, 0, len * c);
                             debug_assert!(copied);
                         }
@@ -561,7 +583,7 @@ impl DisplayFrame {
                         }
                         let (at, size) = t.tile_rect(index, self.width, self.height);
                         let len = (size.0 * size.1) as usize;
-                        if let Samples::Tile(b) = encode_plane(&empty(len), &vec![f32::INFINITY; len], size.0 as usize, at, spec, size).samples {
+                        if let Samples::Tile(b) = encode_plane(&empty(len, size.0 as usize, at), &vec![f32::INFINITY; len], size.0 as usize, at, spec, size).samples {
                             t.tiles[index] = b;
                         }
                     }
@@ -638,9 +660,9 @@ mod tests {
         let (w, h) = (13, 9);
         let img = frame(w, h);
         let specs = displays();
-        let transform = PixelTransform { exposure: Exposure { gain: 1.7, gamma: 2.2 }, background: Some([0.1, 0.2, 0.3]) };
+        let transform = PixelTransform { exposure: Exposure { gain: 1.7, gamma: 2.2 }, background: Some([0.1, 0.2, 0.3]), imager: None };
         let mut exposed = img.clone();
-        super::super::apply_exposure_and_background(&mut exposed, transform.exposure, transform.background);
+        super::super::apply_exposure_and_background(&mut exposed, &transform);
         let whole: Vec<Plane> = specs.iter().map(|d| encode_image(&exposed, d)).collect();
         // Uneven 5x4 regions, placed in reverse order.
         let mut assembled = DisplayFrame::new(w, h, &specs);
@@ -680,7 +702,7 @@ mod tests {
     #[test]
     fn uncovered_pixels_are_written_as_empty_pixels() {
         let specs = displays();
-        let transform = PixelTransform { exposure: Exposure::default(), background: Some([0.5, 0.25, 0.0]) };
+        let transform = PixelTransform { exposure: Exposure::default(), background: Some([0.5, 0.25, 0.0]), imager: None };
         let (w, h) = (6, 3);
         let mut frame = DisplayFrame::new(w, h, &specs);
         let covered = frame_region(2, 1, 3, 2, &transform, &specs);
@@ -694,7 +716,7 @@ mod tests {
                 img.z[(y * w + x) as usize] = 2.0;
             }
         }
-        super::super::apply_exposure_and_background(&mut img, transform.exposure, transform.background);
+        super::super::apply_exposure_and_background(&mut img, &transform);
         for (k, plane) in frame.planes.iter().enumerate() {
             assert_eq!(plane, &FramePlane::Whole(encode_image(&img, &specs[k])), "display {k}");
         }

@@ -11,7 +11,7 @@
 
 pub mod encode;
 
-pub use encode::{DisplayFrame, EncodedRegion, FramePlane, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_region, sub_rect};
+pub use encode::{DisplayFrame, EncodedRegion, FramePlane, PixelImager, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_region, sub_rect};
 
 use crate::rib::ParamList;
 use serde::{Deserialize, Serialize};
@@ -196,14 +196,19 @@ pub fn parse_display_mode(mode: &str) -> Option<DisplayMode> {
 /// RISpec order: the imager first (`Ci += (1 - alpha) * background; alpha = 1`, as the standard
 /// `background` imager does), then `c = (c * gain)^(1/gamma)` on the colour channels. Negative
 /// colours (from negative filter lobes) are clamped to 0 before a non-unit gamma.
-pub fn apply_exposure_and_background(img: &mut FrameImage, exposure: Exposure, background: Option<[f32; 3]>) {
-    transform_pixels(&mut img.rgba, exposure, background);
+pub fn apply_exposure_and_background(img: &mut FrameImage, transform: &PixelTransform) {
+    let width = img.width as usize;
+    transform_pixels(&mut img.rgba, width, (0, 0), transform);
 }
 
-/// [`apply_exposure_and_background`] on a slice of pixels. A gamma that is not positive and
-/// finite counts as 1 (the scene builder refuses such an Exposure with its location).
-fn transform_pixels(pixels: &mut [[f32; 4]], exposure: Exposure, background: Option<[f32; 3]>) {
-    if let Some(bg) = background {
+/// [`apply_exposure_and_background`] on a rectangle of pixels `width` wide at `origin` in
+/// image coordinates. A gamma that is not positive and finite counts as 1 (the scene builder
+/// refuses such an Exposure with its location).
+fn transform_pixels(pixels: &mut [[f32; 4]], width: usize, origin: (u32, u32), transform: &PixelTransform) {
+    let (exposure, background) = (transform.exposure, transform.background);
+    if let Some(imager) = transform.imager {
+        imager.apply(pixels, width, origin);
+    } else if let Some(bg) = background {
         for pixel in pixels.iter_mut() {
             let uncovered = 1.0 - pixel[3];
             for c in 0..3 {
@@ -606,19 +611,19 @@ mod tests {
     #[test]
     fn exposure_applies_gain_then_inverse_gamma_to_colour_only() {
         let mut img = FrameImage { width: 1, height: 1, rgba: vec![[0.25, 0.5, -0.5, 0.5]], z: vec![1.0] };
-        apply_exposure_and_background(&mut img, Exposure { gain: 2.0, gamma: 1.0 }, None);
+        apply_exposure_and_background(&mut img, &PixelTransform { exposure: Exposure { gain: 2.0, gamma: 1.0 }, background: None, imager: None });
         assert_eq!(img.rgba[0], [0.5, 1.0, -1.0, 0.5]);
-        apply_exposure_and_background(&mut img, Exposure { gain: 0.5, gamma: 2.0 }, None);
+        apply_exposure_and_background(&mut img, &PixelTransform { exposure: Exposure { gain: 0.5, gamma: 2.0 }, background: None, imager: None });
         assert_eq!(img.rgba[0], [0.5, 0.5f32.sqrt(), 0.0, 0.5]);
         // A non-positive gamma is ignored rather than producing NaN or infinities.
-        apply_exposure_and_background(&mut img, Exposure { gain: 2.0, gamma: 0.0 }, None);
+        apply_exposure_and_background(&mut img, &PixelTransform { exposure: Exposure { gain: 2.0, gamma: 0.0 }, background: None, imager: None });
         assert_eq!(img.rgba[0], [1.0, 2.0 * 0.5f32.sqrt(), 0.0, 0.5]);
     }
 
     #[test]
     fn background_goes_under_the_pixel_before_exposure() {
         let mut img = FrameImage { width: 2, height: 1, rgba: vec![[0.2, 0.2, 0.2, 0.5], [0.0; 4]], z: vec![] };
-        apply_exposure_and_background(&mut img, Exposure { gain: 2.0, gamma: 1.0 }, Some([1.0, 0.0, 0.5]));
+        apply_exposure_and_background(&mut img, &PixelTransform { exposure: Exposure { gain: 2.0, gamma: 1.0 }, background: Some([1.0, 0.0, 0.5]), imager: None });
         // (0.2 + 0.5 * bg) * 2, alpha 1.
         assert_eq!(img.rgba[0], [1.4, 0.4, 0.9, 1.0]);
         assert_eq!(img.rgba[1], [2.0, 0.0, 1.0, 1.0]);

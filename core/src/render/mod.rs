@@ -148,6 +148,8 @@ pub struct FrameSetup {
     pub exposure: Exposure,
     /// Imager "background" colour, if any.
     pub background: Option<[f32; 3]>,
+    /// An Imager shader, if any (it replaces `background`).
+    pub imager: Option<Box<crate::shading::instance::ShaderRef>>,
     /// The displays to write.
     pub displays: Vec<DisplaySpec>,
     /// Effects in use.
@@ -857,29 +859,12 @@ impl BucketRenderer {
 /// lights evaluated once), atmosphere.
 fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light], grid: &mut Grid, scratch: &mut crate::shading::run::ShadingScratch) {
     use crate::shading::run;
-    let camera = &setup.camera;
-    let orthographic = !camera.is_perspective();
     let object = attrs.object_to_camera.map_or(glam::Mat4::IDENTITY, |m| glam::Mat4::from_cols_array(&m));
-    let world = glam::Mat4::from_cols_array(&setup.spaces.world_to_camera);
     let lookups = crate::shadow::MapLookups { maps: &setup.shadow_maps, names: &setup.shadow_names, bias: setup.shadow_bias };
-    let messages = |func: crate::shading::builtins::Builtin, name: &str| frame_query(setup, attrs, func, name);
-    let frame = run::FrameShading {
-        messages: &messages,
-        programs: &setup.shaders,
-        spaces: crate::shading::exec::Spaces {
-            world: if world == glam::Mat4::ZERO { glam::Mat4::IDENTITY } else { world },
-            object,
-            shader: glam::Mat4::IDENTITY,
-            screen_from_camera: camera.screen_from_camera(),
-            ndc_from_screen: camera.ndc_from_screen(),
-            raster_from_ndc: camera.raster_from_ndc(),
-            named: &setup.spaces.named,
-            clip: (camera.near, camera.far),
-        },
-        options: crate::shading::exec::ExecOptions { specular: setup.limits.specular, orthographic },
-        lookups: &lookups,
-        maps: &setup.shadow_maps,
-    };
+    let messages = |func: crate::shading::builtins::Builtin, name: &str| frame_query(setup, Some(attrs), func, name);
+    let mut frame = frame_shading(setup, &lookups, &messages);
+    frame.spaces.object = object;
+    scratch.begin_grid();
     let prim = run::PrimContext { object_to_camera: object, flip_normals: attrs.flip_normals };
     if let Some(d) = &attrs.displacement {
         let moved = run::displace(grid, d, &frame, &prim, scratch);
@@ -897,19 +882,64 @@ fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light]
     }
 }
 
+/// What compiled shaders need from the frame ("object" space is the camera's until a
+/// primitive sets it).
+fn frame_shading<'a>(setup: &'a FrameSetup, lookups: &'a crate::shadow::MapLookups<'a>, messages: &'a crate::shading::exec::MessageFn<'a>) -> crate::shading::run::FrameShading<'a> {
+    let camera = &setup.camera;
+    let world = glam::Mat4::from_cols_array(&setup.spaces.world_to_camera);
+    crate::shading::run::FrameShading {
+        messages,
+        programs: &setup.shaders,
+        spaces: crate::shading::exec::Spaces {
+            world: if world == glam::Mat4::ZERO { glam::Mat4::IDENTITY } else { world },
+            object: glam::Mat4::IDENTITY,
+            shader: glam::Mat4::IDENTITY,
+            screen_from_camera: camera.screen_from_camera(),
+            ndc_from_screen: camera.ndc_from_screen(),
+            raster_from_ndc: camera.raster_from_ndc(),
+            named: &setup.spaces.named,
+            clip: (camera.near, camera.far),
+        },
+        options: crate::shading::exec::ExecOptions { specular: setup.limits.specular, orthographic: !camera.is_perspective() },
+        lookups,
+        maps: &setup.shadow_maps,
+        reads: crate::shading::ir::MessageReads::of(setup.shaders.iter().map(|p| &**p)),
+    }
+}
+
+impl crate::output::PixelImager for FrameSetup {
+    /// Runs the frame's Imager shader; `origin` is in image (crop window) coordinates.
+    fn apply(&self, pixels: &mut [[f32; 4]], width: usize, origin: (u32, u32)) {
+        let Some(shader) = &self.imager else { return };
+        let lookups = crate::shadow::MapLookups { maps: &self.shadow_maps, names: &self.shadow_names, bias: self.shadow_bias };
+        let messages = |func: crate::shading::builtins::Builtin, name: &str| frame_query(self, None, func, name);
+        let frame = frame_shading(self, &lookups, &messages);
+        let raster = (origin.0 + self.camera.crop[0], origin.1 + self.camera.crop[2]);
+        crate::shading::run::shade_imager(pixels, width, raster, shader, &frame);
+    }
+}
+
+impl FrameSetup {
+    /// The frame's imager (Imager "background" or a shader) and Exposure.
+    pub fn pixel_transform(&self) -> crate::output::PixelTransform<'_> {
+        let imager = self.imager.is_some().then_some(self as &dyn crate::output::PixelImager);
+        crate::output::PixelTransform { exposure: self.exposure, background: self.background, imager }
+    }
+}
+
 /// `option()` and `attribute()` for compiled shaders: the numeric options and attributes
-/// RISpec names that this renderer keeps.
-fn frame_query(setup: &FrameSetup, attrs: &Attributes, func: crate::shading::builtins::Builtin, name: &str) -> Option<(Vec<f32>, bool)> {
+/// RISpec names that this renderer keeps (no attributes for an imager).
+fn frame_query(setup: &FrameSetup, attrs: Option<&Attributes>, func: crate::shading::builtins::Builtin, name: &str) -> Option<(Vec<f32>, bool)> {
     use crate::shading::builtins::Builtin;
     let camera = &setup.camera;
     let values = match (func, name) {
         (Builtin::OptionQuery, "Format") => vec![camera.xres as f32, camera.yres as f32, camera.pixel_aspect],
         (Builtin::OptionQuery, "Clipping") => vec![camera.near, camera.far],
         (Builtin::OptionQuery, "PixelSamples") => vec![setup.hider.samples_x as f32, setup.hider.samples_y as f32],
-        (Builtin::Attribute, "ShadingRate") => vec![attrs.shading_rate],
-        (Builtin::Attribute, "Sides") => vec![f32::from(attrs.sides)],
-        (Builtin::Attribute, "Matte") => vec![f32::from(u8::from(attrs.matte))],
-        (Builtin::Attribute, "displacementbound:sphere") => vec![attrs.displacement_bound],
+        (Builtin::Attribute, "ShadingRate") => vec![attrs?.shading_rate],
+        (Builtin::Attribute, "Sides") => vec![f32::from(attrs?.sides)],
+        (Builtin::Attribute, "Matte") => vec![f32::from(u8::from(attrs?.matte))],
+        (Builtin::Attribute, "displacementbound:sphere") => vec![attrs?.displacement_bound],
         _ => return None,
     };
     Some((values, false))
@@ -1070,7 +1100,7 @@ fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim
 pub mod frame {
     use super::FrameSetup;
     use crate::hider::BucketPixels;
-    use crate::output::{DisplayFrame, EncodedRegion, FrameImage, OutputError, PixelTransform, PlacementError, encode_region, sub_rect};
+    use crate::output::{DisplayFrame, EncodedRegion, FrameImage, OutputError, PlacementError, encode_region, sub_rect};
 
     /// What a frame assembly keeps.
     #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -1095,10 +1125,6 @@ pub mod frame {
         y0: u32,
     }
 
-    /// The pixel transform (imager, exposure) of a frame.
-    fn transform(setup: &FrameSetup) -> PixelTransform {
-        PixelTransform { exposure: setup.exposure, background: setup.background }
-    }
 
     /// Encodes a bucket's pixels for every display of the frame: the part of a bucket's result
     /// that the farm's RESULT carries, computed where the bucket was rendered. Pixels outside the
@@ -1112,12 +1138,12 @@ pub mod frame {
         let complete = px.rgba.len() == px.width as usize * px.height as usize && px.z.len() == px.rgba.len();
         if complete && (x0, y0, w, h) == (px.x0, px.y0, px.width, px.height) {
             // The usual case: the bucket lies inside the crop window, nothing to cut out.
-            return encode_region(&px.rgba, &px.z, w, origin, &transform(setup), &setup.displays);
+            return encode_region(&px.rgba, &px.z, w, origin, &setup.pixel_transform(), &setup.displays);
         }
         // A malformed bucket (fewer pixels than its rectangle) encodes as nothing, which the
         // master refuses as the wrong rectangle.
         let (rgba, z) = sub_rect(&px.rgba, &px.z, px.width, (x0 - px.x0, y0 - px.y0), (w, h)).unwrap_or_default();
-        encode_region(&rgba, &z, w, origin, &transform(setup), &setup.displays)
+        encode_region(&rgba, &z, w, origin, &setup.pixel_transform(), &setup.displays)
     }
 
     impl FrameAssembly {
@@ -1182,14 +1208,14 @@ pub mod frame {
                 None => {
                     // Only floats were kept: encode them whole.
                     let mut image = self.image.unwrap_or_default();
-                    crate::output::apply_exposure_and_background(&mut image, setup.exposure, setup.background);
+                    crate::output::apply_exposure_and_background(&mut image, &setup.pixel_transform());
                     for d in &setup.displays {
                         crate::output::write_display(&image, d)?;
                     }
                     return Ok(setup.displays.iter().map(|d| d.path.clone()).collect());
                 }
             };
-            displays.fill_uncovered(&transform(setup), &setup.displays);
+            displays.fill_uncovered(&setup.pixel_transform(), &setup.displays);
             let mut written = Vec::new();
             for (d, plane) in setup.displays.iter().zip(&displays.planes) {
                 crate::output::write_frame_plane(plane, displays.width, displays.height, d)?;

@@ -144,10 +144,11 @@ fn shader_of(req: &Request) -> Option<(&str, ShaderKind)> {
         Request::Displacement { name, .. } => (name, ShaderKind::Displacement),
         Request::Atmosphere { name, .. } => (name, ShaderKind::Volume),
         Request::LightSource { name, .. } | Request::AreaLightSource { name, .. } => (name, ShaderKind::Light),
+        Request::Imager { name, .. } => (name, ShaderKind::Imager),
         _ => return None,
     };
-    // "null" (or nothing) turns a displacement or atmosphere off.
-    let off = matches!(kind, ShaderKind::Displacement | ShaderKind::Volume) && (name.is_empty() || name == "null");
+    // "null" (or nothing) turns a displacement, atmosphere or imager off.
+    let off = matches!(kind, ShaderKind::Displacement | ShaderKind::Volume | ShaderKind::Imager) && (name.is_empty() || name == "null");
     (!off).then_some((name.as_str(), kind))
 }
 
@@ -156,6 +157,7 @@ fn builtins_of(kind: ShaderKind) -> &'static [&'static str] {
     match kind {
         ShaderKind::Surface => super::support::SURFACES,
         ShaderKind::Light => super::support::LIGHTS,
+        ShaderKind::Imager => &["background"],
         _ => &[],
     }
 }
@@ -279,7 +281,7 @@ impl RiTarget for Checker<'_> {
         let support = match &req {
             Request::AreaLightSource { .. } => renderer_support(&req),
             // Resolved above, or "null" (turned off).
-            Request::Displacement { .. } | Request::Atmosphere { .. } => Support::Supported,
+            Request::Displacement { .. } | Request::Atmosphere { .. } | Request::Imager { .. } => Support::Supported,
             // A built-in surface may still ignore a parameter (paintedplastic's texturename).
             Request::Surface { name, .. } if !compiled && crate::shade::SurfaceKind::from_name(name).is_some() => renderer_support(&req),
             _ if shader.is_some() => Support::Supported,

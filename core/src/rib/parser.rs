@@ -441,6 +441,9 @@ struct Parser<'o, 't> {
     abort_on_error: bool,
     abort_at: Option<SourceLoc>,
     auto_light: u32,
+    /// Reading the parameters of a shader that is not built in: an undeclared name is typed
+    /// by the shader's own declaration (the scene builder reports names it lacks).
+    shader_declares: bool,
     pending: Vec<Diagnostic>,
     /// Open conditional blocks, innermost last.
     conds: Vec<CondBlock>,
@@ -537,6 +540,7 @@ impl<'o, 't> Parser<'o, 't> {
             abort_on_error: false,
             abort_at: None,
             auto_light: 0,
+            shader_declares: false,
             pending: Vec::new(),
             conds: Vec::new(),
             option_values: HashMap::new(),
@@ -709,6 +713,16 @@ impl<'o, 't> Parser<'o, 't> {
         }
     }
 
+    /// A shader request's parameter list: undeclared names are left to the shader's own
+    /// declarations unless the shader is built in.
+    fn shader_params(&mut self, src: &mut Source<'_>, shader: &str, first: Option<(String, SourceLoc)>) -> R<ParamList> {
+        use super::support::{LIGHTS, SURFACES};
+        self.shader_declares = !SURFACES.contains(&shader) && !LIGHTS.contains(&shader) && shader != "background";
+        let params = self.params(src, None, first);
+        self.shader_declares = false;
+        params
+    }
+
     /// Reads a parameter list up to the next request. `category` is the Option/Attribute name;
     /// `first` a parameter name already read.
     fn params(&mut self, src: &mut Source<'_>, category: Option<&str>, mut first: Option<(String, SourceLoc)>) -> R<ParamList> {
@@ -730,7 +744,7 @@ impl<'o, 't> Parser<'o, 't> {
                 Ok((n, d)) => (n.to_string(), d),
                 Err(e) => return Err(Fail::Bad { line: loc.line, col: loc.col, code: "bad-decl", msg: format!("parameter \"{token}\": {e}") }),
             };
-            if decl.is_none() {
+            if decl.is_none() && !self.shader_declares {
                 self.pending.push(Diagnostic {
                     severity: Severity::Warning,
                     loc: loc.clone(),
@@ -850,7 +864,7 @@ impl<'o, 't> Parser<'o, 't> {
                 handle = LightHandle::Name(format!("__auto_light_{}", self.auto_light));
             }
         }
-        let params = self.params(src, None, first)?;
+        let params = self.shader_params(src, &name, first)?;
         Ok((name, handle, params))
     }
 
@@ -963,7 +977,7 @@ impl<'o, 't> Parser<'o, 't> {
             "Exposure" => Q::Exposure { gain: s.f("gain")?, gamma: s.f("gamma")? },
             "Imager" => {
                 let n = s.string("imager")?;
-                Q::Imager { name: n, params: p!() }
+                Q::Imager { params: self.shader_params(s, &n, None)?, name: n }
             }
             "Quantize" => Q::Quantize { kind: s.string("type")?, one: s.int("one")?, min: s.int("min")?, max: s.int("max")?, dither: s.f("dither amplitude")? },
             "Display" => {
@@ -995,7 +1009,7 @@ impl<'o, 't> Parser<'o, 't> {
             "TextureCoordinates" => Q::TextureCoordinates(s.fixed::<8>("TextureCoordinates")?),
             "Surface" | "Displacement" | "Atmosphere" | "Interior" | "Exterior" => {
                 let n = s.string("shader name")?;
-                let params = p!();
+                let params = self.shader_params(s, &n, None)?;
                 match name {
                     "Surface" => Q::Surface { name: n, params },
                     "Displacement" => Q::Displacement { name: n, params },

@@ -44,7 +44,7 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Interior { .. } => Unsupported("interior shaders are not implemented"),
         Q::Exterior { .. } => Unsupported("exterior shaders are not implemented"),
         Q::AreaLightSource { .. } => Unsupported("area lights are not implemented"),
-        Q::Imager { name, .. } if name != "background" => Unsupported("only the \"background\" imager is implemented"),
+        Q::Imager { name, .. } if !matches!(name.as_str(), "background" | "null" | "") => Unsupported("imager shaders other than \"background\" need a .sl file"),
         Q::TrimCurve { .. } => Unsupported("trim curves are not implemented"),
         Q::Perspective(_) => Unsupported("Perspective in the transform stack is not implemented (ignored)"),
         Q::MakeTexture { .. } | Q::MakeLatLongEnvironment { .. } | Q::MakeCubeFaceEnvironment { .. } | Q::MakeBrickMap { .. } => {

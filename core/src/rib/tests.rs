@@ -1259,3 +1259,10 @@ fn a_comment_directly_before_the_closing_bracket_of_an_array_is_legal() {
     let Request::PointsPolygons { nverts, verts, .. } = &reqs[1] else { panic!("{:?}", reqs[1]) };
     assert_eq!((nverts.as_slice(), verts.as_slice()), (&[3][..], &[0, 1, 2][..]));
 }
+
+#[test]
+fn an_undeclared_parameter_of_a_shader_that_is_not_built_in_is_left_to_its_declarations() {
+    // The shader's own parameter list types "glow"; the scene builder reports names it lacks.
+    let c = parse("Surface \"myshader\" \"glow\" [1 2]\nLightSource \"mylight\" 1 \"beam\" 3\nImager \"vignette\" \"falloff\" 2\nSurface \"plastic\" \"glow\" 1\n");
+    assert_eq!(c.codes(), vec![("unknown-param", 4, 19)], "{:#?}", c.diags);
+}

@@ -47,6 +47,8 @@ struct Options {
     filter: Filter,
     exposure: Exposure,
     background: Option<[f32; 3]>,
+    /// An Imager shader (compiled); it replaces `background`.
+    imager: Option<crate::shading::instance::ShaderRef>,
     quantize_rgba: Quantize,
     quantize_z: Quantize,
     /// Name, driver, mode, parameters and where the Display request is.
@@ -79,6 +81,7 @@ impl Default for Options {
             filter: Filter { kind: FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 },
             exposure: Exposure::default(),
             background: None,
+            imager: None,
             quantize_rgba: Quantize::default(),
             quantize_z: Quantize { one: 0, min: 0, max: 0, dither: 0.0 },
             displays: Vec::new(),
@@ -523,6 +526,28 @@ impl SceneBuilder {
         tracing::debug!(%loc, detail, range = ?r, window = ?self.attr.attrs.lod, "level of detail");
     }
 
+    /// `Imager`: a compiled shader found for the name, else the built-in "background" ("null"
+    /// turns the imager off).
+    fn imager(&mut self, name: &str, params: &ParamList, loc: &SourceLoc) {
+        self.options.background = None;
+        self.options.imager = None;
+        if name == "null" || name.is_empty() {
+            return;
+        }
+        match self.program_shader(name, params, loc, ShaderKind::Imager) {
+            Some(Ok(r)) => self.options.imager = Some(r),
+            Some(Err(())) => *self.unknown_shaders.entry(name.to_string()).or_default() += 1,
+            None if name == "background" => {
+                self.options.background = Some(params.float3("background").or_else(|| params.float3("bgcolor")).unwrap_or([0.0; 3]));
+            }
+            None => {
+                if self.count_unknown_shader(name) {
+                    self.warn(loc, "unknown-shader", format!("unknown imager shader \"{name}\": ignored (later uses of it are not reported again)"));
+                }
+            }
+        }
+    }
+
     /// `Displacement` and `Atmosphere`: compiled shaders only ("null" turns them off).
     fn displacement_or_atmosphere(&mut self, name: &str, params: &ParamList, loc: &SourceLoc, is_displacement: bool) {
         let kind = if is_displacement { ShaderKind::Displacement } else { ShaderKind::Volume };
@@ -943,6 +968,7 @@ impl SceneBuilder {
             lights: self.lights_for_frame(),
             exposure: o.exposure,
             background: o.background,
+            imager: o.imager.clone().map(Box::new),
             displays,
             effects,
             shadow_bias: o.shadow_bias,
@@ -1182,14 +1208,7 @@ impl SceneBuilder {
                     self.error(loc, "bad-option", format!("Exposure {gain} {gamma}: need finite gain and gamma > 0; ignored"));
                 }
             }
-            Request::Imager { name, params } => match name.as_str() {
-                "background" => self.options.background = Some(params.float3("background").or_else(|| params.float3("bgcolor")).unwrap_or([0.0; 3])),
-                "null" | "" => self.options.background = None,
-                other => {
-                    *self.unsupported.entry(format!("Imager \"{other}\"")).or_default() += 1;
-                    self.warn(loc, "unsupported", format!("imager \"{other}\" is not supported; ignored"));
-                }
-            },
+            Request::Imager { name, params } => self.imager(&name, &params, loc),
             Request::Quantize { kind, one, min, max, dither } => {
                 let q = Quantize { one, min, max, dither: if dither.is_finite() { dither.max(0.0) } else { 0.0 } };
                 if min > max {

@@ -46,6 +46,7 @@ pub fn compile(unit: &ast::Unit, name: Option<&str>) -> Result<Program, SlError>
         body: c.code,
         has_illuminate: c.has_illuminate,
         uses_derivatives: c.uses_derivatives,
+        reads: c.reads,
     })
 }
 
@@ -99,6 +100,7 @@ struct Compiler<'u> {
     init: Vec<Inst>,
     has_illuminate: bool,
     uses_derivatives: bool,
+    reads: crate::shading::ir::MessageReads,
     float_consts: HashMap<u32, Reg>,
     inlined: usize,
 }
@@ -131,6 +133,7 @@ impl<'u> Compiler<'u> {
             init: Vec::new(),
             has_illuminate: false,
             uses_derivatives: false,
+            reads: Default::default(),
             float_consts: HashMap::new(),
             inlined: 0,
         }
@@ -880,6 +883,13 @@ impl<'u> Compiler<'u> {
         }
         if sig.func.needs_topology() {
             self.uses_derivatives = true;
+        }
+        match sig.func {
+            Builtin::MsgSurface => self.reads.surface = true,
+            Builtin::MsgDisplacement => self.reads.displacement = true,
+            Builtin::MsgLightsource => self.reads.lightsource = true,
+            Builtin::MsgAtmosphere => self.reads.atmosphere = true,
+            _ => {}
         }
         if matches!(sig.func, Builtin::Ambient | Builtin::Diffuse | Builtin::Specular | Builtin::Phong | Builtin::SpecularBrdf)
             && !matches!(self.kind, ShaderKind::Surface | ShaderKind::Volume)

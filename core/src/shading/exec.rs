@@ -127,6 +127,35 @@ pub struct LightSample {
     pub cl: Vec<Vec3>,
     /// Whether the light reaches each point.
     pub reach: Vec<bool>,
+    /// The light's parameters after it ran, when a surface reads them (`lightsource()`).
+    pub params: ParamValues,
+}
+
+/// A shader's parameters as they stood after it ran: what message passing (`surface("Kd",
+/// x)`, `lightsource(…)`, …) reads from another shader of the same primitive.
+#[derive(Clone, Debug, Default)]
+pub struct ParamValues {
+    entries: Vec<(Arc<str>, Slot)>,
+}
+
+impl ParamValues {
+    /// No parameters (nothing exported).
+    pub fn clear(&mut self) {
+        self.entries.clear();
+    }
+    /// The parameter named `name`.
+    fn get(&self, name: &str) -> Option<&Slot> {
+        self.entries.iter().find(|(n, _)| &**n == name).map(|(_, s)| s)
+    }
+}
+
+/// The parameter values of the primitive's other shaders that this run may read.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Passed<'a> {
+    /// The surface's (for lights and the atmosphere).
+    pub surface: Option<&'a ParamValues>,
+    /// The displacement's (for the surface and the atmosphere).
+    pub displacement: Option<&'a ParamValues>,
 }
 
 /// The lights of one grid, evaluated at most once.
@@ -141,8 +170,9 @@ pub struct LightCache {
 /// Produces the lights' samples at the given surface positions and normals (the render layer
 /// implements it for built-in and compiled lights).
 pub trait LightSource {
-    /// Fills `cache.lights` for points `p` with normals `n`.
-    fn evaluate(&mut self, p: &[Vec3], n: &[Vec3], cache: &mut LightCache);
+    /// Fills `cache.lights` for points `p` with normals `n`; `surface` holds the calling
+    /// surface's parameters when a light reads them (`surface()` in a light shader).
+    fn evaluate(&mut self, p: &[Vec3], n: &[Vec3], surface: &ParamValues, cache: &mut LightCache);
 }
 
 /// Options that change what the standard functions compute.
@@ -181,9 +211,12 @@ pub struct Env<'a> {
     pub flip_normals: bool,
     /// Warnings raised while running (the caller reports each once).
     pub warnings: &'a mut Vec<String>,
-    /// Message passing: values another shader of the primitive left (`surface("Kd", x)`, …),
-    /// as (shader kind, parameter name) → per-point floats (uniform when one element).
+    /// `attribute()` and `option()`: the frame's answers by name.
     pub messages: &'a MessageFn<'a>,
+    /// Message passing: the parameters other shaders of the primitive left.
+    pub passed: Passed<'a>,
+    /// The lights read the surface's parameters: export them before evaluating lights.
+    pub lights_read_surface: bool,
 }
 
 /// Answers a query by kind and name: per-point floats (uniform when `false`), or `None`.
@@ -225,6 +258,10 @@ pub struct Machine {
     light_points: (Vec<Vec3>, Vec<Vec3>),
     /// Scratch for the lighting functions' per-point arguments.
     pub(super) light_args: (Vec<Vec3>, Vec<Vec3>, Vec<f32>),
+    /// Inside `illuminance`: the current light's parameters (`lightsource()`).
+    light_params: ParamValues,
+    /// The surface's parameters handed to its lights (when they read them).
+    caller_params: ParamValues,
 }
 
 /// Why a run stopped early.
@@ -903,7 +940,13 @@ impl Machine {
             self.get_vec3(r, &mut nn);
         }
         if let Some(lights) = env.lights.as_deref_mut() {
-            lights.evaluate(&p, &nn, &mut self.lights);
+            let mut caller = std::mem::take(&mut self.caller_params);
+            caller.clear();
+            if env.lights_read_surface {
+                self.export_params(program, &mut caller);
+            }
+            lights.evaluate(&p, &nn, &caller, &mut self.lights);
+            self.caller_params = caller;
         } else {
             self.lights.lights.clear();
         }
@@ -919,10 +962,10 @@ impl Machine {
         entry.copy_from_slice(mask);
         let mut gone = self.empty_mask();
         let mut stopped = self.empty_mask();
-        let lights = std::mem::take(&mut self.lights.lights);
+        let mut lights = std::mem::take(&mut self.lights.lights);
         let mut result = Ok(());
         let n = self.n;
-        for light in &lights {
+        for light in &mut lights {
             if light.ambient || category.as_deref().is_some_and(|c| !category_matches(c, &light.category)) {
                 continue;
             }
@@ -961,7 +1004,10 @@ impl Machine {
             let broken = self.empty_mask();
             let continued = self.empty_mask();
             self.frames.push(CtlFrame { kind: FrameKind::Loop, broken, continued });
+            // `lightsource()` in the body reads this light's parameters.
+            std::mem::swap(&mut self.light_params, &mut light.params);
             result = self.block(body, &mut lm, program, env);
+            std::mem::swap(&mut self.light_params, &mut light.params);
             if let Some(f) = self.frames.pop() {
                 for i in 0..n {
                     // Points that left by `return` (or an outer break) stop for all lights and
@@ -1223,6 +1269,11 @@ impl Machine {
     pub(super) fn put_num(&mut self, dst: Reg, data: Vec<f32>, varying: bool) {
         self.put(dst, Slot::Num { data, varying });
     }
+    pub(super) fn copy_reg(&mut self, dst: Reg, src: Reg) {
+        if let Some(slot) = self.slots.get(src as usize).cloned() {
+            self.put(dst, slot);
+        }
+    }
     pub(super) fn put_str(&mut self, dst: Reg, s: String) {
         self.put(dst, Slot::Str(vec![Arc::from(s.as_str())]));
     }
@@ -1232,6 +1283,46 @@ impl Machine {
     pub(super) fn light_cache(&mut self, pos: Reg, program: &Program, env: &mut Env) -> &LightCache {
         self.ensure_lights(pos, program, env);
         &self.lights
+    }
+    /// The current light's parameter `name` (inside `illuminance`), as numbers per point
+    /// (uniform when `false`) or a string.
+    pub(super) fn light_param(&self, name: &str) -> Option<PassedValue> {
+        self.light_params.get(name).map(passed_value)
+    }
+}
+
+/// A passed parameter, copied out for the standard library.
+pub(super) enum PassedValue {
+    /// Floats, per point when varying.
+    Num(Vec<f32>, bool),
+    /// The first string.
+    Str(String),
+}
+
+fn passed_value(slot: &Slot) -> PassedValue {
+    match slot {
+        Slot::Num { data, varying } => PassedValue::Num(data.clone(), *varying),
+        Slot::Str(s) => PassedValue::Str(s.first().map(|s| s.to_string()).unwrap_or_default()),
+    }
+}
+
+impl ParamValues {
+    /// Parameter `name`, copied out for the standard library.
+    pub(super) fn value(&self, name: &str) -> Option<PassedValue> {
+        self.get(name).map(passed_value)
+    }
+}
+
+impl Machine {
+    /// Copies the values every parameter of `program` holds now into `out` (message passing:
+    /// another shader of the primitive may read them).
+    pub fn export_params(&self, program: &Program, out: &mut ParamValues) {
+        out.entries.clear();
+        for p in &program.params {
+            if let Some(slot) = self.slots.get(p.reg as usize) {
+                out.entries.push((Arc::from(p.name.as_str()), slot.clone()));
+            }
+        }
     }
 }
 

@@ -493,6 +493,34 @@ pub struct Program {
     /// The builtins the program calls that need grid topology (Du, Dv, area, …), so the
     /// executor knows to keep it; also a quick "reads derivatives" test.
     pub uses_derivatives: bool,
+    /// The other shaders whose parameters this one reads by message passing.
+    pub reads: MessageReads,
+}
+
+/// Which shaders' parameters a program reads (`surface("Kd", x)`, `lightsource(…)`, …), so
+/// the shaders it reads from export their values only when someone asks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MessageReads {
+    /// `surface()`
+    pub surface: bool,
+    /// `displacement()`
+    pub displacement: bool,
+    /// `lightsource()`
+    pub lightsource: bool,
+    /// `atmosphere()`
+    pub atmosphere: bool,
+}
+
+impl MessageReads {
+    /// What any of `programs` reads.
+    pub fn of<'a>(programs: impl IntoIterator<Item = &'a Program>) -> Self {
+        programs.into_iter().fold(Self::default(), |a, p| MessageReads {
+            surface: a.surface || p.reads.surface,
+            displacement: a.displacement || p.reads.displacement,
+            lightsource: a.lightsource || p.reads.lightsource,
+            atmosphere: a.atmosphere || p.reads.atmosphere,
+        })
+    }
 }
 
 impl Program {

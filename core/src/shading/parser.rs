@@ -711,6 +711,15 @@ impl Parser<'_> {
                     ExprKind::Ident(name)
                 }
             }
+            // The message-passing functions `surface()` and `displacement()` share their names
+            // with shader-type keywords.
+            Tok::Kw(k @ (Kw::Surface | Kw::Displacement)) if matches!(&self.token(1).tok, Tok::P(Punct::LParen)) => {
+                self.bump();
+                self.bump();
+                let args = self.args()?;
+                let name = if k == Kw::Surface { "surface" } else { "displacement" };
+                ExprKind::Call { name: name.to_string(), args }
+            }
             Tok::P(Punct::LParen) => {
                 self.bump();
                 let first = self.nested(Self::assign)?;

@@ -5,9 +5,9 @@
 //! Only the globals a program uses are filled ([`Program::globals`]): a shader that never
 //! reads `dPdu` or `s` costs nothing for them.
 
-use super::exec::{Env, ExecOptions, LightCache, LightSample, LightSource, Lookups, Machine, Spaces, Topology};
+use super::exec::{Env, ExecOptions, LightCache, LightSample, LightSource, Lookups, Machine, ParamValues, Passed, Spaces, Topology};
 use super::instance::ShaderRef;
-use super::ir::{Const, Global, Program};
+use super::ir::{Const, Global, MessageReads, Program};
 use crate::grid::Grid;
 use crate::shade::{Light, SurfaceShader};
 use crate::shadow::ShadowMap;
@@ -22,6 +22,18 @@ pub struct ShadingScratch {
     lights: LightCache,
     warnings: Vec<String>,
     buf: Vec<Vec3>,
+    /// The grid's displacement parameters after it ran, when a shader reads them.
+    displaced: ParamValues,
+    /// The grid's surface parameters after it ran, when the atmosphere reads them.
+    surfaced: ParamValues,
+}
+
+impl ShadingScratch {
+    /// Forgets what the previous grid's shaders passed on: call before shading a grid.
+    pub fn begin_grid(&mut self) {
+        self.displaced.clear();
+        self.surfaced.clear();
+    }
 }
 
 /// What shading needs from the frame.
@@ -36,8 +48,40 @@ pub struct FrameShading<'a> {
     pub lookups: &'a dyn Lookups,
     /// The frame's shadow maps (for built-in shadowed lights).
     pub maps: &'a [ShadowMap],
-    /// Answers `attribute()`, `option()` and the message-passing functions.
+    /// Answers `attribute()` and `option()`.
     pub messages: &'a super::exec::MessageFn<'a>,
+    /// Which shaders' parameters the frame's programs read by message passing (those shaders
+    /// export their values; the others pay nothing).
+    pub reads: MessageReads,
+}
+
+impl FrameShading<'_> {
+    /// The coordinate systems for a shader: "object" is the primitive's (camera space for
+    /// lights and volumes), "shader" the instance's.
+    fn spaces_for(&self, object: Option<glam::Mat4>, shader: &ShaderRef) -> Spaces<'_> {
+        let mut spaces = self.spaces.clone();
+        if let Some(object) = object {
+            spaces.object = object;
+        }
+        spaces.shader = shader.shader_space();
+        spaces
+    }
+
+    /// A run's environment without lights or passed values.
+    fn env<'a>(&'a self, spaces: Spaces<'a>, topology: Topology, warnings: &'a mut Vec<String>, flip_normals: bool) -> Env<'a> {
+        Env {
+            spaces,
+            lookups: self.lookups,
+            lights: None,
+            options: self.options,
+            topology,
+            warnings,
+            messages: self.messages,
+            flip_normals,
+            passed: Passed::default(),
+            lights_read_surface: self.reads.surface,
+        }
+    }
 }
 
 /// What shading needs from the primitive being shaded.
@@ -167,11 +211,8 @@ pub fn displace(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShading, prim:
     let (object, flip_normals, orthographic) = (prim.object_to_camera, prim.flip_normals, frame.options.orthographic);
     let Some(program) = frame.programs.get(shader.program as usize) else { return 0.0 };
     let n = grid.len();
-    let mut spaces = frame.spaces.clone();
-    spaces.object = object;
-    spaces.shader = shader.shader_space();
-    let ShadingScratch { surface: m, warnings, buf, .. } = scratch;
-    let mut env = Env { spaces, lookups: frame.lookups, lights: None, options: frame.options, topology: topology(grid), warnings, messages: frame.messages, flip_normals };
+    let ShadingScratch { surface: m, warnings, buf, displaced, .. } = scratch;
+    let mut env = frame.env(frame.spaces_for(Some(object), shader), topology(grid), warnings, flip_normals);
     m.prepare(program, n);
     m.seed(seed_of(grid));
     bind_globals(m, program, grid, orthographic, buf);
@@ -194,6 +235,9 @@ pub fn displace(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShading, prim:
         if let Some(r) = program.global(Global::N) {
             m.get_vec3(r, &mut grid.n[..n]);
         }
+        if frame.reads.displacement {
+            m.export_params(program, displaced);
+        }
     }
     report(&program.name, env.warnings);
     moved
@@ -208,18 +252,19 @@ struct GridLights<'a, 'b> {
 }
 
 impl LightSource for GridLights<'_, '_> {
-    fn evaluate(&mut self, p: &[Vec3], n: &[Vec3], cache: &mut LightCache) {
+    fn evaluate(&mut self, p: &[Vec3], n: &[Vec3], surface: &ParamValues, cache: &mut LightCache) {
         cache.lights.resize_with(self.lights.len(), LightSample::default);
         for (light, out) in self.lights.iter().zip(cache.lights.iter_mut()) {
+            out.params.clear();
             match &light.program {
                 None => crate::shade::builtin_light_sample(light, self.frame.maps, p, out),
-                Some(shader) => run_light(shader, self.frame, self.machine, p, n, out, self.warnings),
+                Some(shader) => run_light(shader, self.frame, self.machine, (p, n), surface, out, self.warnings),
             }
         }
     }
 }
 
-fn run_light(shader: &ShaderRef, frame: &FrameShading, m: &mut Machine, p: &[Vec3], n: &[Vec3], out: &mut LightSample, warnings: &mut Vec<String>) {
+fn run_light(shader: &ShaderRef, frame: &FrameShading, m: &mut Machine, (p, n): (&[Vec3], &[Vec3]), surface: &ParamValues, out: &mut LightSample, warnings: &mut Vec<String>) {
     let count = p.len();
     out.category.clone_from(&shader.category);
     out.l.clear();
@@ -232,19 +277,9 @@ fn run_light(shader: &ShaderRef, frame: &FrameShading, m: &mut Machine, p: &[Vec
         out.reach.resize(count, false);
         return;
     };
-    let mut spaces = frame.spaces.clone();
-    spaces.shader = shader.shader_space();
     let mut local = Vec::new();
-    let mut env = Env {
-        spaces,
-        lookups: frame.lookups,
-        lights: None,
-        options: frame.options,
-        topology: Topology { row: count, rows: 1 },
-        warnings: &mut local,
-        messages: frame.messages,
-        flip_normals: false,
-    };
+    let mut env = frame.env(frame.spaces_for(None, shader), Topology { row: count, rows: 1 }, &mut local, false);
+    env.passed.surface = Some(surface);
     m.prepare(program, count);
     for &(g, reg) in &program.globals {
         match g {
@@ -271,6 +306,9 @@ fn run_light(shader: &ShaderRef, frame: &FrameShading, m: &mut Machine, p: &[Vec
         if let Some(r) = program.global(Global::Cl) {
             m.get_vec3(r, &mut out.cl);
         }
+        if frame.reads.lightsource {
+            m.export_params(program, &mut out.params);
+        }
     }
     if program.has_illuminate {
         out.reach.extend_from_slice(m.reached());
@@ -286,32 +324,22 @@ fn run_light(shader: &ShaderRef, frame: &FrameShading, m: &mut Machine, p: &[Vec
 pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame: &FrameShading, prim: &PrimContext, scratch: &mut ShadingScratch) {
     let (object, flip_normals, orthographic) = (prim.object_to_camera, prim.flip_normals, frame.options.orthographic);
     let n = grid.len();
-    let ShadingScratch { surface: m, light, lights: cache, warnings, buf } = scratch;
+    let ShadingScratch { surface: m, light, lights: cache, warnings, buf, displaced, surfaced } = scratch;
     match surface {
         Surface::Builtin(s) => {
             let mut gl = GridLights { lights, frame, machine: light, warnings };
-            gl.evaluate(&grid.p[..n], &grid.n[..n], cache);
+            gl.evaluate(&grid.p[..n], &grid.n[..n], &ParamValues::default(), cache);
             let opts = crate::shade::ShadeOptions { specular: frame.options.specular };
             crate::shade::shade_builtin_from_lights(grid, s, &cache.lights, orthographic, &opts);
             report(s.kind.name(), warnings);
         }
         Surface::Program(shader) => {
             let Some(program) = frame.programs.get(shader.program as usize) else { return };
-            let mut spaces = frame.spaces.clone();
-            spaces.object = object;
-            spaces.shader = shader.shader_space();
-                    let mut local = Vec::new();
+            let mut local = Vec::new();
             let mut gl = GridLights { lights, frame, machine: light, warnings };
-            let mut env = Env {
-                spaces,
-                lookups: frame.lookups,
-                lights: Some(&mut gl),
-                options: frame.options,
-                topology: topology(grid),
-                warnings: &mut local,
-                messages: frame.messages,
-                flip_normals,
-            };
+            let mut env = frame.env(frame.spaces_for(Some(object), shader), topology(grid), &mut local, flip_normals);
+            env.lights = Some(&mut gl);
+            env.passed.displacement = Some(displaced);
             m.prepare(program, n);
             m.seed(seed_of(grid));
             bind_globals(m, program, grid, orthographic, buf);
@@ -339,6 +367,9 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
             for o in &mut grid.oi[..n] {
                 *o = crate::shade::bounded_radiance(*o);
             }
+            if frame.reads.surface {
+                m.export_params(program, surfaced);
+            }
             let _ = env;
             local.append(gl.warnings);
             report(&program.name, &mut local);
@@ -351,10 +382,9 @@ pub fn shade_atmosphere(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShadin
     let orthographic = frame.options.orthographic;
     let Some(program) = frame.programs.get(shader.program as usize) else { return };
     let n = grid.len();
-    let mut spaces = frame.spaces.clone();
-    spaces.shader = shader.shader_space();
-    let ShadingScratch { surface: m, warnings, buf, .. } = scratch;
-    let mut env = Env { spaces, lookups: frame.lookups, lights: None, options: frame.options, topology: topology(grid), warnings, messages: frame.messages, flip_normals: false };
+    let ShadingScratch { surface: m, warnings, buf, displaced, surfaced, .. } = scratch;
+    let mut env = frame.env(frame.spaces_for(None, shader), topology(grid), warnings, false);
+    env.passed = Passed { surface: Some(surfaced), displacement: Some(displaced) };
     m.prepare(program, n);
     bind_globals(m, program, grid, orthographic, buf);
     // The surface's results are the volume's input.
@@ -385,4 +415,61 @@ pub fn shade_atmosphere(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShadin
 /// same whichever thread or worker dices it.
 fn seed_of(grid: &Grid) -> u64 {
     grid.p.first().map_or(0, |p| (u64::from(p.x.to_bits()) << 32) ^ u64::from(p.y.to_bits()) ^ (u64::from(p.z.to_bits()) << 16))
+}
+
+/// Runs an imager shader over a rectangle of filtered, premultiplied pixels, `width` wide,
+/// whose top-left pixel is `raster` in raster coordinates.
+///
+/// As Aqsis (and BMRT and 3Delight, which it follows) run imagers: `P` is the pixel's raster
+/// position `(x, y, 0)`, `s, t` its centre, `Ci` the premultiplied colour, `Oi` the coverage as
+/// a grey opacity and `alpha` the coverage; afterwards the pixel is `Ci` with alpha the mean
+/// of `Oi`, so an imager that sets `Oi = 1` makes the image opaque.
+pub fn shade_imager(pixels: &mut [[f32; 4]], width: usize, raster: (u32, u32), shader: &ShaderRef, frame: &FrameShading) {
+    let Some(program) = frame.programs.get(shader.program as usize) else { return };
+    let n = pixels.len();
+    if n == 0 || width == 0 {
+        return;
+    }
+    let mut m = Machine::default();
+    let mut warnings = Vec::new();
+    let mut env = frame.env(frame.spaces_for(None, shader), Topology { row: width, rows: n.div_ceil(width) }, &mut warnings, false);
+    m.prepare(program, n);
+    let at = |i: usize| ((raster.0 as usize + i % width) as f32, (raster.1 as usize + i / width) as f32);
+    for &(g, reg) in &program.globals {
+        let values: Vec<f32> = match g {
+            Global::P | Global::Ps => (0..n).flat_map(|i| [at(i).0, at(i).1, 0.0]).collect(),
+            Global::Ci => pixels.iter().flat_map(|p| [p[0], p[1], p[2]]).collect(),
+            Global::Oi | Global::Os => pixels.iter().flat_map(|p| [p[3]; 3]).collect(),
+            Global::alpha => pixels.iter().map(|p| p[3]).collect(),
+            Global::s => (0..n).map(|i| at(i).0 + 0.5).collect(),
+            Global::t => (0..n).map(|i| at(i).1 + 0.5).collect(),
+            Global::ncomps => vec![4.0],
+            _ => continue,
+        };
+        m.set(reg, &values);
+    }
+    if bind_params(&mut m, program, shader, None, &mut env) {
+        if let Err(e) = m.run(program, &mut env) {
+            env.warnings.push(e.to_string());
+        }
+        let mut ci = vec![Vec3::ZERO; n];
+        let mut oi = vec![Vec3::ZERO; n];
+        if let Some(r) = program.global(Global::Ci) {
+            m.get_vec3(r, &mut ci);
+        }
+        if let Some(r) = program.global(Global::Oi) {
+            m.get_vec3(r, &mut oi);
+        }
+        for (i, px) in pixels.iter_mut().enumerate() {
+            if program.global(Global::Ci).is_some() {
+                let c = crate::shade::bounded_radiance(ci[i]);
+                px[..3].copy_from_slice(&c.to_array());
+            }
+            if program.global(Global::Oi).is_some() {
+                let o = crate::shade::bounded_radiance(oi[i]);
+                px[3] = (o.x + o.y + o.z) / 3.0;
+            }
+        }
+    }
+    report(&program.name, env.warnings);
 }

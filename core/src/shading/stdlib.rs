@@ -254,7 +254,8 @@ pub(super) fn call(m: &mut Machine, func: Builtin, dst: Option<Reg>, args: &[Reg
         }
         Bake => {}
         MsgSurface | MsgDisplacement | MsgLightsource | MsgAtmosphere | MsgIncident | MsgOpposite | Attribute | OptionQuery | RendererInfo => {
-            message(m, func, d, a(0), outs.first().copied(), env);
+            let out = outs.first().copied().zip(args.get(1).copied());
+            message(m, func, d, a(0), out, env);
         }
     }
 }
@@ -807,35 +808,45 @@ fn global_value_at(m: &Machine, program: &Program, g: Global, i: usize) -> f32 {
 }
 
 /// Message passing and queries: writes the value into `out` and returns 1 when found.
-fn message(m: &mut Machine, func: Builtin, dst: Reg, name: Reg, out: Option<Reg>, env: &mut Env) {
+///
+/// A parameter passed from another shader must have the output variable's type (RISpec: the
+/// value is not converted); `attribute()`/`option()` answers fill the variable's width.
+/// `out` is the output register and the variable it is stored into afterwards: a value not
+/// found leaves the variable as it was (RISpec).
+fn message(m: &mut Machine, func: Builtin, dst: Reg, name: Reg, out: Option<(Reg, Reg)>, env: &mut Env) {
+    let (out, variable) = (out.map(|(o, _)| o), out.map(|(_, v)| v));
+    use super::exec::PassedValue;
     let key = m.arg_str(name);
-    let found = match func {
-        Builtin::RendererInfo => match &*key {
-            "renderer" => Some(Err("reyes-farm".to_string())),
-            "version" => Some(Ok((vec![0.0, 1.0, 0.0, 0.0], false))),
-            "versionstring" => Some(Err(env!("CARGO_PKG_VERSION").to_string())),
-            _ => None,
-        },
-        _ => (env.messages)(func, &key).map(Ok),
+    let (found, exact) = match func {
+        Builtin::RendererInfo => (
+            match &*key {
+                "renderer" => Some(PassedValue::Str("reyes-farm".to_string())),
+                "version" => Some(PassedValue::Num(vec![0.0, 1.0, 0.0, 0.0], false)),
+                "versionstring" => Some(PassedValue::Str(env!("CARGO_PKG_VERSION").to_string())),
+                _ => None,
+            },
+            false,
+        ),
+        Builtin::MsgSurface => (env.passed.surface.and_then(|p| p.value(&key)), true),
+        Builtin::MsgDisplacement => (env.passed.displacement.and_then(|p| p.value(&key)), true),
+        Builtin::MsgLightsource => (m.light_param(&key), true),
+        Builtin::MsgAtmosphere => {
+            // The atmosphere runs after the surface and the lights: nothing to read yet.
+            env.warnings.push(format!("atmosphere(\"{key}\"): the atmosphere shader runs after this one: returns 0"));
+            (None, true)
+        }
+        Builtin::MsgIncident | Builtin::MsgOpposite => {
+            let fname = if func == Builtin::MsgIncident { "incident" } else { "opposite" };
+            env.warnings.push(format!("{fname}(\"{key}\"): interior and exterior volume shaders are not run: returns 0"));
+            (None, true)
+        }
+        _ => ((env.messages)(func, &key).map(|(v, varying)| PassedValue::Num(v, varying)), false),
     };
-    let passing = match func {
-        Builtin::MsgSurface => Some("surface"),
-        Builtin::MsgDisplacement => Some("displacement"),
-        Builtin::MsgLightsource => Some("lightsource"),
-        Builtin::MsgAtmosphere => Some("atmosphere"),
-        Builtin::MsgIncident => Some("incident"),
-        Builtin::MsgOpposite => Some("opposite"),
-        _ => None,
-    };
-    if let Some(fname) = passing {
-        // Reported once per shader and name (the caller de-duplicates), never silently 0.
-        env.warnings.push(format!("{fname}(\"{key}\"): message passing between shaders is not supported yet: returns 0"));
-    }
     let ok = match (found, out) {
-        (Some(Ok((values, varying))), Some(o)) if !m.is_str(o) => {
+        (Some(PassedValue::Num(values, varying)), Some(o)) if !m.is_str(o) => {
             let w = m.reg_width(o);
             let per = if varying { values.len() / m.n().max(1) } else { values.len() };
-            if per >= w {
+            if per == w || (!exact && per > w) {
                 let cnt = if varying { m.n() } else { 1 };
                 let mut buf = m.out_buf(o, varying);
                 for i in 0..cnt {
@@ -847,12 +858,15 @@ fn message(m: &mut Machine, func: Builtin, dst: Reg, name: Reg, out: Option<Reg>
                 false
             }
         }
-        (Some(Err(s)), Some(o)) if m.is_str(o) => {
+        (Some(PassedValue::Str(s)), Some(o)) if m.is_str(o) => {
             m.put_str(o, s);
             true
         }
         _ => false,
     };
+    if !ok && let (Some(o), Some(v)) = (out, variable) {
+        m.copy_reg(o, v);
+    }
     let mut buf = m.out_buf(dst, false);
     buf[0] = f32::from(u8::from(ok));
     m.put_num(dst, buf, false);

@@ -23,6 +23,8 @@ fn test_env<'a>(n: usize, warnings: &'a mut Vec<String>, lights: Option<&'a mut 
         warnings,
         messages: &no_messages,
         flip_normals: false,
+        passed: Default::default(),
+        lights_read_surface: false,
     }
 }
 
@@ -258,7 +260,7 @@ fn break_in_illuminance_ends_the_loop_over_lights_but_not_the_shader() {
     // Two lights; each point breaks after the first, then still sets Oi after the statement.
     struct TwoLights;
     impl super::exec::LightSource for TwoLights {
-        fn evaluate(&mut self, p: &[glam::Vec3], _n: &[glam::Vec3], cache: &mut super::exec::LightCache) {
+        fn evaluate(&mut self, p: &[glam::Vec3], _n: &[glam::Vec3], _surface: &super::exec::ParamValues, cache: &mut super::exec::LightCache) {
             cache.lights = (0..2)
                 .map(|k| super::exec::LightSample {
                     ambient: false,
@@ -266,6 +268,7 @@ fn break_in_illuminance_ends_the_loop_over_lights_but_not_the_shader() {
                     l: vec![glam::Vec3::Z; p.len()],
                     cl: vec![glam::Vec3::splat(k as f32 + 1.0); p.len()],
                     reach: vec![true; p.len()],
+                    params: Default::default(),
                 })
                 .collect();
         }
@@ -287,13 +290,17 @@ fn break_in_illuminance_ends_the_loop_over_lights_but_not_the_shader() {
 }
 
 #[test]
-fn message_passing_warns_by_name_instead_of_passing_silently() {
-    let p = program("surface m() { float kd = 0; float found = lightsource(\"intensity\", kd); Ci = found; }");
+fn message_passing_outside_illuminance_or_from_volumes_never_run_finds_nothing() {
+    // No light is current outside illuminance; interior shaders are never run: 0, and said.
+    let p = program("surface m() { float kd = 7; float a = lightsource(\"intensity\", kd); float b = incident(\"x\", kd); Ci = color(a, b, kd); }");
     let mut m = Machine::default();
     m.prepare(&p, 1);
     let mut warnings = Vec::new();
     let mut env = test_env(1, &mut warnings, None);
     m.run_init(&p, &mut env).expect("init");
     m.run(&p, &mut env).expect("run");
-    assert!(warnings.iter().any(|w| w.contains("lightsource(\"intensity\")") && w.contains("not supported")), "{warnings:?}");
+    let mut ci = [glam::Vec3::ZERO; 1];
+    m.get_vec3(p.global(Global::Ci).expect("Ci"), &mut ci);
+    assert_eq!(ci[0], glam::Vec3::new(0.0, 0.0, 7.0), "not found: 0, and the variable untouched");
+    assert!(warnings.iter().any(|w| w.contains("incident(\"x\")") && w.contains("not run")), "{warnings:?}");
 }

@@ -478,3 +478,10 @@ fn fuzz_target_setup() {
         Some((vec!["in.sl".to_string(), "inc/f.h".to_string(), "inc/m.h".to_string()], 1))
     );
 }
+
+#[test]
+fn message_passing_calls_named_like_shader_types_parse_as_calls() {
+    let u = ok("light l() { float kd = 0; float a = surface(\"Kd\", kd); displacement(\"x\", kd); }");
+    let text = format!("{:?}", u.shaders[0].body);
+    assert!(text.contains("name: \"surface\"") && text.contains("name: \"displacement\""), "{text}");
+}
