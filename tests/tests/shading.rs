@@ -182,3 +182,24 @@ fn lights_and_the_atmosphere_read_the_surface_parameters_by_message_passing() {
     let centre = r.image.rgba[32 * 64 + 32];
     assert_close(&centre[..3], &[0.625, 0.625, 1.125], "the light read Kd 0.625; the atmosphere read tint 0.5");
 }
+
+/// The imager shaders of the Aqsis regression suite (sky ramps, gradients, film grain, a
+/// blue screen, exposure) run on a frame: finite pixels, and the image changes.
+#[test]
+fn the_suites_imager_shaders_run_and_change_the_image() {
+    let Some(scenes) = shared_scenes("the_suites_imager_shaders_run_and_change_the_image") else { return };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("scene.rib");
+    let render_with = |imager: &str| {
+        let scene = format!("{CAMERA}Surface \"constant\"\nColor [0.5 0.3 0.2]\nSphere 1 -1 1 360\nWorldEnd\n").replace("WorldBegin", &format!("{imager}\nWorldBegin"));
+        std::fs::write(&path, scene).expect("write");
+        render(&path, Overrides { shader_dirs: vec![scenes.join("aqsis-regression/shaders")], ..Default::default() }, 2, None)
+    };
+    let plain = render_with("");
+    for name in ["bluescreen", "exposure", "fakesky", "filmgrain", "gradient", "iramp"] {
+        let r = render_with(&format!("Imager \"{name}\""));
+        assert!(r.setup.imager.is_some(), "{name}: compiled and bound");
+        let rmse = compare(&plain.image, &r.image).map(|m| m.rmse).unwrap_or(0.0);
+        assert!(rmse > 1e-3, "{name}: the imager changed nothing (RMSE {rmse})");
+    }
+}
