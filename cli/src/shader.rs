@@ -12,7 +12,7 @@ use anyhow::Result;
 use clap::{Args, Subcommand};
 use reyes_core::shading::SlError;
 use reyes_core::shading::ast::Unit;
-use reyes_core::shading::exec::{Env, ExecOptions, Machine, NoLookups, Spaces, Topology};
+use reyes_core::shading::exec::{Env, Machine, Topology};
 use reyes_core::shading::ir::{ParamInfo, Program, Ty};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -177,16 +177,7 @@ pub fn describe(program: &Program) -> Result<ShaderDescription> {
     m.prepare(program, 1);
     let mut warnings = Vec::new();
     let no_messages = |_: reyes_core::shading::builtins::Builtin, _: &str| None;
-    let mut env = Env {
-        spaces: Spaces::default(),
-        lookups: &NoLookups,
-        lights: None,
-        options: ExecOptions::default(),
-        topology: Topology { row: 1, rows: 1 },
-        warnings: &mut warnings,
-        messages: &no_messages,
-        flip_normals: false,
-    };
+    let mut env = Env::detached(Topology { row: 1, rows: 1 }, &mut warnings, &no_messages);
     m.run_init(program, &mut env)?;
     for w in &warnings {
         tracing::warn!("{}: computing the defaults: {w}", program.file);

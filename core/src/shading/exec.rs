@@ -219,6 +219,25 @@ pub struct Env<'a> {
     pub lights_read_surface: bool,
 }
 
+impl<'a> Env<'a> {
+    /// An environment with no frame around it: identity spaces, no files, no lights, nothing
+    /// passed (parameter defaults, tests).
+    pub fn detached(topology: Topology, warnings: &'a mut Vec<String>, messages: &'a MessageFn<'a>) -> Self {
+        Env {
+            spaces: Spaces::default(),
+            lookups: &NoLookups,
+            lights: None,
+            options: ExecOptions::default(),
+            topology,
+            flip_normals: false,
+            warnings,
+            messages,
+            passed: Passed::default(),
+            lights_read_surface: false,
+        }
+    }
+}
+
 /// Answers a query by kind and name: per-point floats (uniform when `false`), or `None`.
 pub type MessageFn<'a> = dyn Fn(Builtin, &str) -> Option<(Vec<f32>, bool)> + 'a;
 

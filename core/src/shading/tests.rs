@@ -2,7 +2,7 @@
 
 use super::ast::ShaderKind;
 use super::compile::compile;
-use super::exec::{Env, ExecOptions, Machine, NoLookups, Spaces, Topology};
+use super::exec::{Env, Machine, Topology};
 use super::ir::{Global, Program};
 use super::parser::parse;
 use super::preprocess::NoIncludes;
@@ -14,18 +14,9 @@ fn no_messages(_: super::builtins::Builtin, _: &str) -> Option<(Vec<f32>, bool)>
 
 /// A run's environment for `n` points in a row, with every space the identity and no files.
 fn test_env<'a>(n: usize, warnings: &'a mut Vec<String>, lights: Option<&'a mut dyn super::exec::LightSource>) -> Env<'a> {
-    Env {
-        spaces: Spaces::default(),
-        lookups: &NoLookups,
-        lights,
-        options: ExecOptions::default(),
-        topology: Topology { row: n, rows: 1 },
-        warnings,
-        messages: &no_messages,
-        flip_normals: false,
-        passed: Default::default(),
-        lights_read_surface: false,
-    }
+    let mut env = Env::detached(Topology { row: n, rows: 1 }, warnings, &no_messages);
+    env.lights = lights;
+    env
 }
 
 fn shared(dir: &str) -> Option<PathBuf> {
