@@ -73,6 +73,13 @@ pub struct MasterArgs {
     /// Largest accepted upload in MiB.
     #[arg(long, default_value_t = 1024)]
     pub max_upload_mib: u64,
+    /// Distinct workers a bucket may fail on (cannot decode or render its work, sends
+    /// undecodable junk, dies or stalls holding it) before its frame and job fail.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    pub bucket_attempts: u32,
+    /// Buckets of one job a worker may fail before it gets no more of that job's buckets.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    pub worker_failure_limit: u32,
     /// Writes the bound address to this file once listening (for scripts using port 0).
     #[arg(long, hide = true)]
     pub addr_file: Option<PathBuf>,
@@ -264,6 +271,7 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             cfg.prefetch = a.prefetch;
             cfg.early_start_mib = a.early_start_mib;
             cfg.max_upload_bytes = a.max_upload_mib.saturating_mul(1 << 20);
+            cfg.failure_limits = reyes_master::failures::FailureLimits { bucket_attempts: a.bucket_attempts, worker_failures: a.worker_failure_limit };
             let master = reyes_master::bind(cfg).await?;
             let addr = master.local_addr();
             if let Some(f) = a.addr_file {

@@ -50,6 +50,9 @@ pub enum MasterError {
     /// The master is shutting down.
     #[error("the master is shutting down")]
     ShuttingDown,
+    /// A frame cannot finish: its buckets failed on too many workers, or no worker may take them.
+    #[error("frame failed: {0}")]
+    FrameFailed(String),
 }
 
 impl MasterError {
@@ -68,6 +71,7 @@ impl From<MasterError> for Status {
             MasterError::BuildMismatch(_) | MasterError::WrongState { .. } => Code::FailedPrecondition,
             MasterError::Store(_) | MasterError::Io { .. } | MasterError::Codec(_) | MasterError::Transport(_) => Code::Internal,
             MasterError::ShuttingDown => Code::Unavailable,
+            MasterError::FrameFailed(_) => Code::Aborted,
         };
         Status::new(code, e.to_string())
     }

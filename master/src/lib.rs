@@ -8,6 +8,7 @@
 #![forbid(unsafe_code)]
 
 pub mod error;
+pub mod failures;
 pub mod manager;
 pub mod service;
 pub mod store;
@@ -57,6 +58,8 @@ pub struct MasterConfig {
     pub max_upload_bytes: u64,
     /// The scene parser.
     pub loader: SceneLoader,
+    /// When failed buckets end a frame or bar a worker from a job.
+    pub failure_limits: crate::failures::FailureLimits,
 }
 
 impl std::fmt::Debug for MasterConfig {
@@ -70,6 +73,7 @@ impl std::fmt::Debug for MasterConfig {
             .field("stall_timeout", &self.stall_timeout)
             .field("prefetch", &self.prefetch)
             .field("early_start_mib", &self.early_start_mib)
+            .field("failure_limits", &self.failure_limits)
             .finish()
     }
 }
@@ -78,7 +82,7 @@ impl MasterConfig {
     /// Defaults: no token, no TLS, 10 s lease timeout, 300 s stall timeout, prefetch depth 1,
     /// 1 GiB uploads.
     pub fn new(listen: SocketAddr, data_dir: PathBuf) -> Self {
-        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), stall_timeout: Some(Duration::from_secs(300)), prefetch: 1, early_start_mib: 80, max_upload_bytes: 1 << 30, loader: core_loader() }
+        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), stall_timeout: Some(Duration::from_secs(300)), prefetch: 1, early_start_mib: 80, max_upload_bytes: 1 << 30, loader: core_loader(), failure_limits: Default::default() }
     }
 }
 
@@ -98,7 +102,7 @@ impl std::fmt::Debug for Master {
 
 /// Opens the data directory and binds the listener.
 pub async fn bind(cfg: MasterConfig) -> Result<Master, MasterError> {
-    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, stall_ttl_ms: cfg.stall_timeout.map_or(u64::MAX, |d| d.as_millis() as u64), prefetch: cfg.prefetch, early_start_mib: cfg.early_start_mib, loader: cfg.loader.clone() };
+    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, stall_ttl_ms: cfg.stall_timeout.map_or(u64::MAX, |d| d.as_millis() as u64), prefetch: cfg.prefetch, early_start_mib: cfg.early_start_mib, loader: cfg.loader.clone(), failure_limits: cfg.failure_limits };
     let mgr = tokio::task::spawn_blocking(move || manager::Manager::open(mcfg)).await.map_err(|e| MasterError::Store(e.to_string()))??;
     let listener = tokio::net::TcpListener::bind(cfg.listen).await.map_err(|e| MasterError::io(std::path::Path::new(&cfg.listen.to_string()), e))?;
     let addr = listener.local_addr().map_err(|e| MasterError::io(std::path::Path::new("listener"), e))?;
@@ -129,11 +133,14 @@ impl Master {
         health.set_service_status("reyes.v1.Worker", tonic_health::ServingStatus::Serving).await;
         health.set_service_status("reyes.v1.Client", tonic_health::ServingStatus::Serving).await;
         health.set_service_status("", tonic_health::ServingStatus::Serving).await;
-        let reflection = tonic_reflection::server::Builder::configure()
-            .register_encoded_file_descriptor_set(reyes_proto::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-            .build_v1()
-            .map_err(|e| MasterError::Transport(e.to_string()))?;
+        // v1 and v1alpha: Python's grpcio-reflection and older grpcurl speak only v1alpha.
+        let reflection_builder = || {
+            tonic_reflection::server::Builder::configure()
+                .register_encoded_file_descriptor_set(reyes_proto::FILE_DESCRIPTOR_SET)
+                .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        };
+        let reflection = reflection_builder().build_v1().map_err(|e| MasterError::Transport(e.to_string()))?;
+        let reflection_v1alpha = reflection_builder().build_v1alpha().map_err(|e| MasterError::Transport(e.to_string()))?;
 
         let mut builder = tonic::transport::Server::builder()
             .http2_keepalive_interval(Some(Duration::from_secs(10)))
@@ -154,6 +161,7 @@ impl Master {
         let result = builder
             .add_service(health_svc)
             .add_service(reflection)
+            .add_service(reflection_v1alpha)
             .add_service(tonic::service::interceptor::InterceptedService::new(worker, auth.clone()))
             .add_service(tonic::service::interceptor::InterceptedService::new(client, auth))
             .serve_with_incoming_shutdown(incoming, async move {

@@ -11,6 +11,7 @@
 //! worker with a free slot (work stealing, [`Scheduler::steal`]; see `docs/farm.md`).
 
 use crate::error::MasterError;
+use crate::failures::{FailureLimits, JobFailures};
 use crate::store::{JobRecord, Store, StoredState, StoredStats};
 use bytes::Bytes;
 use reyes_core::output::EncodedRegion;
@@ -50,6 +51,8 @@ pub struct ManagerConfig {
     pub early_start_mib: u32,
     /// Scene parser.
     pub loader: SceneLoader,
+    /// When failures end a frame or bar a worker from a job.
+    pub failure_limits: FailureLimits,
 }
 
 impl std::fmt::Debug for ManagerConfig {
@@ -391,6 +394,17 @@ pub struct Manager {
     pixel_watchers: Arc<std::sync::atomic::AtomicUsize>,
     driver: Arc<Notify>,
     clock: std::time::Instant,
+    /// Failed buckets and blocklisted workers, per job.
+    failures: HashMap<String, JobFailures>,
+}
+
+/// At most `max` bytes of `s` (a worker's message is not trusted to be short), cut at a char.
+fn truncate(s: &str, max: usize) -> String {
+    let mut end = s.len().min(max);
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    s[..end].to_string()
 }
 
 fn msg(m: pb::master_message::Msg) -> pb::MasterMessage {
@@ -437,6 +451,7 @@ impl Manager {
             pixel_watchers: Arc::new(std::sync::atomic::AtomicUsize::new(0)),
             driver: Arc::new(Notify::new()),
             clock: std::time::Instant::now(),
+            failures: HashMap::new(),
         })
     }
 
@@ -765,14 +780,23 @@ impl Manager {
         if expired.is_empty() {
             return;
         }
+        let mut failed = Vec::new();
         for (lease, bucket, stalled) in expired {
-            if stalled {
+            let reason = if stalled {
                 tracing::warn!(task, lease = lease.0, %bucket, "lease made no progress (its worker is alive but not rendering it); bucket re-issued");
+                "made no progress on it"
             } else {
                 tracing::warn!(task, lease = lease.0, %bucket, "lease expired; bucket re-issued");
-            }
-            if let Some(s) = self.workers.values_mut().find(|s| s.leases.contains(&(task, lease))) {
+                "went silent holding it"
+            };
+            if let Some((&w, s)) = self.workers.iter_mut().find(|(_, s)| s.leases.contains(&(task, lease))) {
                 s.take_back(task, lease);
+                failed.push((w, bucket, reason.to_string()));
+            }
+        }
+        for (w, bucket, reason) in failed {
+            if !self.count_failure(w, bucket, reason) {
+                return;
             }
         }
         self.dispatch(now_ms);
@@ -816,13 +840,24 @@ impl Manager {
     /// A worker's stream closed: every lease it held is revoked at once.
     pub fn disconnect(&mut self, w: WorkerId, now_ms: u64) {
         let Some(slot) = self.workers.remove(&w) else { return };
+        let mut reissued = Vec::new();
         if let Some(a) = self.active.as_mut() {
-            let reissued = a.sched.revoke_worker(w);
+            reissued = a.sched.revoke_worker(w);
             if !reissued.is_empty() {
                 tracing::warn!(worker = w.0, name = %slot.desc.name, ?reissued, "worker lost; its buckets are re-issued");
             }
         }
         tracing::info!(worker = w.0, name = %slot.desc.name, "worker left");
+        // Counted against the buckets (a bucket that kills every worker must end), not the
+        // worker, which is gone anyway.
+        for bucket in reissued {
+            if !self.record_failure(w, &slot.desc.name, bucket, "was lost holding it".to_string()) {
+                return;
+            }
+        }
+        if self.all_workers_blocklisted() {
+            return;
+        }
         self.dispatch(now_ms);
     }
 
@@ -895,7 +930,84 @@ impl Manager {
             Msg::Junk(junk) => self.junk(w, junk),
             Msg::Result(res) => self.result(w, res, pixels, now_ms),
             Msg::Forwarded(f) => self.forwarded(w, f, now_ms),
+            Msg::Failed(f) => {
+                let l = f.lease.unwrap_or_default();
+                if !self.live_lease(w, &l) {
+                    self.fenced(w, &l, "failed");
+                    return;
+                }
+                let reason = if f.reason.is_empty() { "failed (no reason given)".to_string() } else { truncate(&f.reason, 2000) };
+                self.lease_failed(w, LeaseId(l.lease), reason, now_ms);
+            }
         }
+    }
+
+    /// The worker sent JUNK that does not decode (checked by the service before it reaches
+    /// here): the lease's staged junk is dropped and its bucket re-issued, as for any failure.
+    pub fn junk_undecodable(&mut self, w: WorkerId, lease: pb::LeaseRef, reason: &str, now_ms: u64) {
+        self.touch(w, now_ms);
+        if !self.live_lease(w, &lease) {
+            self.fenced(w, &lease, "junk");
+            return;
+        }
+        tracing::warn!(worker = w.0, lease = lease.lease, reason, "undecodable junk; lease revoked, its junk discarded");
+        self.lease_failed(w, LeaseId(lease.lease), format!("sent undecodable junk: {reason}"), now_ms);
+    }
+
+    /// A live lease failed on its worker: revoke it (dropping its staged junk), re-issue the
+    /// bucket, count the failure. The worker is told to drop the bucket.
+    fn lease_failed(&mut self, w: WorkerId, lease: LeaseId, reason: String, now_ms: u64) {
+        let Some(a) = self.active.as_mut() else { return };
+        let task = a.task;
+        let Ok(bucket) = a.sched.revoke(lease) else { return };
+        a.sent.remove(&lease);
+        a.started.remove(&lease);
+        if let Some(s) = self.workers.get_mut(&w) {
+            s.take_back(task, lease);
+        }
+        tracing::warn!(worker = w.0, %bucket, lease = lease.0, reason = %reason, "bucket failed; re-issued");
+        if self.count_failure(w, bucket, reason) {
+            self.dispatch(now_ms);
+        }
+    }
+
+    /// Records a failure of `bucket` on connected worker `w`. Returns false when the frame (and
+    /// its job) failed because of it.
+    fn count_failure(&mut self, w: WorkerId, bucket: BucketId, reason: String) -> bool {
+        let name = self.workers.get(&w).map(|s| s.desc.name.clone()).unwrap_or_default();
+        self.record_failure(w, &name, bucket, reason) && !self.all_workers_blocklisted()
+    }
+
+    /// Records a failure in the active job's ledger; fails the job when the bucket has failed
+    /// on too many workers. Returns false when it did.
+    fn record_failure(&mut self, w: WorkerId, name: &str, bucket: BucketId, reason: String) -> bool {
+        let Some(a) = self.active.as_ref() else { return true };
+        let (job, frame) = (a.job.clone(), a.frame);
+        let out = self.failures.entry(job.clone()).or_default().record(self.cfg.failure_limits, frame, bucket, w, name, reason);
+        if out.newly_blocklisted {
+            job_span(&job).in_scope(|| tracing::warn!(job = %job, worker = w.0, name, "worker blocklisted for the job: it failed too many of its buckets"));
+        }
+        match out.frame_fails {
+            Some(message) => {
+                self.fail(&job, &MasterError::FrameFailed(message));
+                false
+            }
+            None => true,
+        }
+    }
+
+    /// When every connected worker is blocklisted for the active job, the job fails (with every
+    /// failure) rather than wait, and the queue moves on. Returns true when it did.
+    fn all_workers_blocklisted(&mut self) -> bool {
+        let Some(a) = self.active.as_ref() else { return false };
+        let job = a.job.clone();
+        let Some(f) = self.failures.get(&job) else { return false };
+        if self.workers.is_empty() || !self.workers.keys().all(|w| f.is_blocklisted(*w)) {
+            return false;
+        }
+        let message = format!("every connected worker is blocklisted for the job: {}", f.summary());
+        self.fail(&job, &MasterError::FrameFailed(message));
+        true
     }
 
     /// A draining worker takes no new bucket, so the buckets it started early would wait for
@@ -1065,14 +1177,7 @@ impl Manager {
             (Some(_), None) => None,
         };
         if let Some(problem) = problem {
-            tracing::warn!(worker = w.0, "{problem}; lease revoked");
-            if let Some(a) = self.active.as_mut() {
-                let _ = a.sched.revoke(LeaseId(l.lease));
-            }
-            if let Some(s) = self.workers.get_mut(&w) {
-                s.leases.remove(&(l.task, LeaseId(l.lease)));
-            }
-            self.dispatch(now_ms);
+            self.lease_failed(w, LeaseId(l.lease), problem, now_ms);
             return;
         }
         let Some(pixels) = pixels else { return };
@@ -1162,10 +1267,11 @@ impl Manager {
             // than queue behind what a busy worker is rendering (ready buckets are on the chain
             // the frame waits for). Parked buckets do not keep a slot busy, so they count only to
             // break ties.
+            let failures = self.failures.get(&a.job);
             let mut candidates: Vec<(u64, usize, WorkerId, u32, u32)> = self
                 .workers
                 .iter()
-                .filter(|(_, s)| s.pending_asks > 0 && !s.draining)
+                .filter(|(w, s)| s.pending_asks > 0 && !s.draining && !failures.is_some_and(|f| f.is_blocklisted(**w)))
                 .map(|(w, s)| {
                     let slots = s.desc.slots.max(1);
                     let parked = s.leases.iter().filter(|(t, l)| *t == a.task && !a.sched.is_final(*l)).count() as u32;
@@ -1180,7 +1286,17 @@ impl Manager {
             for (_, leases, w, slots, parked) in candidates {
                 let others = leases as u32 - parked;
                 let mut stolen_from = None;
-                let mut lease = if others < slots + self.cfg.prefetch { a.sched.lease(w, now_ms) } else { None };
+                // A bucket that failed on this worker goes to another one, when another may take it.
+                let avoid = |b: BucketId| {
+                    failures.is_some_and(|f| {
+                        f.failed_on(a.frame, b, w) && self.workers.keys().any(|&o| o != w && !f.is_blocklisted(o) && !f.failed_on(a.frame, b, o))
+                    })
+                };
+                let mut lease = if others < slots + self.cfg.prefetch {
+                    if failures.is_some_and(|f| f.any_in_frame(a.frame)) { a.sched.lease_avoiding(w, now_ms, avoid) } else { a.sched.lease(w, now_ms) }
+                } else {
+                    None
+                };
                 if lease.is_none()
                     && others < slots
                     && let Some(&(_, victim, old)) = stuck.get_or_insert_with(|| stuck_leases(a, &self.workers)).iter().find(|(_, holder, _)| *holder != w)
@@ -1235,6 +1351,7 @@ impl Manager {
                 address: s.desc.address.clone(),
                 idle_ms: now_ms.saturating_sub(s.last_seen_ms),
                 peak_rss_bytes: s.peak_rss_bytes,
+                blocklisted_jobs: self.failures.iter().filter(|(_, f)| f.is_blocklisted(*w)).map(|(j, _)| j.clone()).collect(),
             })
             .collect()
     }

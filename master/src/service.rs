@@ -30,7 +30,8 @@ pub fn lock(m: &Shared) -> MutexGuard<'_, Manager> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Checks `authorization: Bearer <token>` when a token is configured.
+/// Checks `authorization: Bearer <token>` when a token is configured (the scheme in any case,
+/// as RFC 7235 says schemes are case-insensitive).
 #[derive(Clone, Debug)]
 pub struct Auth {
     expected: Option<Arc<str>>,
@@ -39,8 +40,15 @@ pub struct Auth {
 impl Auth {
     /// An interceptor for `token` (`None`: every call is allowed).
     pub fn new(token: Option<&str>) -> Self {
-        Auth { expected: token.filter(|t| !t.is_empty()).map(|t| Arc::from(format!("Bearer {t}"))) }
+        Auth { expected: token.filter(|t| !t.is_empty()).map(Arc::from) }
     }
+}
+
+/// The credentials of an `authorization` value whose scheme is Bearer (any case).
+fn bearer_token(value: &[u8]) -> Option<&[u8]> {
+    let space = value.iter().position(|&b| b == b' ')?;
+    let (scheme, rest) = value.split_at(space);
+    scheme.eq_ignore_ascii_case(b"bearer").then(|| rest.trim_ascii())
 }
 
 /// Compares without an early exit, so timing does not reveal how much of a token matched.
@@ -54,10 +62,18 @@ fn same_bytes(a: &[u8], b: &[u8]) -> bool {
 impl tonic::service::Interceptor for Auth {
     fn call(&mut self, req: Request<()>) -> Result<Request<()>, Status> {
         let Some(expected) = &self.expected else { return Ok(req) };
+        let peer = req.remote_addr().map_or_else(|| "unknown".to_string(), |a| a.to_string());
         match req.metadata().get("authorization") {
-            Some(v) if same_bytes(v.as_bytes(), expected.as_bytes()) => Ok(req),
-            Some(_) => Err(Status::unauthenticated("wrong token")),
-            None => Err(Status::unauthenticated("a token is required (--token or REYES_TOKEN)")),
+            Some(v) if bearer_token(v.as_bytes()).is_some_and(|t| same_bytes(t, expected.as_bytes())) => Ok(req),
+            Some(_) => {
+                // The peer, never the token.
+                tracing::warn!(%peer, "authentication failed: wrong token or not a Bearer token");
+                Err(Status::unauthenticated("wrong token"))
+            }
+            None => {
+                tracing::warn!(%peer, "authentication failed: no token");
+                Err(Status::unauthenticated("a token is required (--token or REYES_TOKEN)"))
+            }
         }
     }
 }
@@ -130,13 +146,22 @@ impl pb::worker_server::Worker for WorkerService {
                 };
                 match next {
                     Ok(Some(pb::WorkerMessage { msg: Some(m) })) => {
+                        // Payloads are decoded here, outside the lock: RESULT pixels, and every
+                        // JUNK item, so undecodable junk never reaches another worker.
                         let pixels = match &m {
                             pb::worker_message::Msg::Result(r) => postcard::from_bytes::<EncodedRegion>(&r.pixels).ok(),
                             _ => None,
                         };
+                        let bad_junk = match &m {
+                            pb::worker_message::Msg::Junk(j) => undecodable_junk(j).map(|reason| (j.lease.unwrap_or_default(), reason)),
+                            _ => None,
+                        };
                         let mut g = lock(&mgr);
                         let now = g.now_ms();
-                        g.on_message(w, m, pixels, now);
+                        match bad_junk {
+                            Some((lease, reason)) => g.junk_undecodable(w, lease, &reason, now),
+                            None => g.on_message(w, m, pixels, now),
+                        }
                     }
                     Ok(Some(_)) => {}
                     Ok(None) => break,
@@ -153,6 +178,14 @@ impl pb::worker_server::Worker for WorkerService {
         }, span));
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
+}
+
+/// Why a JUNK message's items cannot be routed: the first item that does not decode as a work
+/// item, or lies outside the frame's bucket grid (checked by the scheduler).
+fn undecodable_junk(junk: &pb::Junk) -> Option<String> {
+    junk.items.iter().enumerate().find_map(|(k, it)| {
+        postcard::from_bytes::<reyes_core::render::WorkItem>(&it.item).err().map(|e| format!("item {k} for bucket ({}, {}), {} bytes: {e}", it.i, it.j, it.item.len()))
+    })
 }
 
 /// Counts a pixel-wanting watcher for as long as it lives.
@@ -189,7 +222,7 @@ impl ClientService {
 /// Checks an upload path: relative, only normal components (no `..`, no root, no prefix).
 pub fn safe_relative(path: &str) -> Result<PathBuf, MasterError> {
     let p = Path::new(path);
-    if path.is_empty() || path.contains('\\') {
+    if path.is_empty() || path.contains('\\') || path.chars().any(char::is_control) {
         return Err(MasterError::InvalidRequest(format!("bad upload path {path:?}")));
     }
     let mut out = PathBuf::new();
@@ -448,7 +481,7 @@ mod tests {
     fn upload_paths_must_stay_inside_the_scene_folder() {
         assert_eq!(safe_relative("a/b.rib").unwrap(), PathBuf::from("a/b.rib"));
         assert_eq!(safe_relative("./a.rib").unwrap(), PathBuf::from("a.rib"));
-        for bad in ["", "/etc/passwd", "../x.rib", "a/../../x", "a\\..\\b", "."] {
+        for bad in ["", "/etc/passwd", "../x.rib", "a/../../x", "a\\..\\b", ".", "a\0b.rib", "x\n.rib"] {
             assert!(safe_relative(bad).is_err(), "{bad:?} accepted");
         }
     }
@@ -464,5 +497,11 @@ mod tests {
         assert_eq!(auth.call(wrong).unwrap_err().code(), tonic::Code::Unauthenticated);
         assert_eq!(auth.call(Request::new(())).unwrap_err().code(), tonic::Code::Unauthenticated);
         assert!(Auth::new(None).call(Request::new(())).is_ok());
+        // RFC 7235: the scheme is case-insensitive; the token is not.
+        for (value, accepted) in [("bearer s3cret", true), ("BEARER s3cret", true), ("Bearer  s3cret", true), ("Basic s3cret", false), ("Bearer S3CRET", false), ("Bearers3cret", false)] {
+            let mut r = Request::new(());
+            r.metadata_mut().insert("authorization", value.parse().unwrap());
+            assert_eq!(auth.call(r).is_ok(), accepted, "{value:?}");
+        }
     }
 }

@@ -285,6 +285,19 @@ async fn health_and_reflection_are_served() {
     for want in ["reyes.v1.Worker", "reyes.v1.Client", "grpc.health.v1.Health"] {
         assert!(names.iter().any(|n| n == want), "{want} missing from {names:?}");
     }
+    // The older v1alpha protocol too (Python's grpcio-reflection, older grpcurl).
+    {
+        use tonic_reflection::pb::v1alpha::{ServerReflectionRequest, server_reflection_client::ServerReflectionClient, server_reflection_request::MessageRequest, server_reflection_response::MessageResponse};
+        let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
+        let mut r = ServerReflectionClient::new(ch);
+        let req = ServerReflectionRequest { host: String::new(), message_request: Some(MessageRequest::ListServices(String::new())) };
+        let mut resp = r.server_reflection_info(tokio_stream::iter(vec![req])).await.unwrap().into_inner();
+        let names = match resp.message().await.unwrap().unwrap().message_response {
+            Some(MessageResponse::ListServicesResponse(l)) => l.service.into_iter().map(|s| s.name).collect::<Vec<_>>(),
+            other => panic!("{other:?}"),
+        };
+        assert!(names.iter().any(|n| n == "reyes.v1.Client"), "v1alpha lists {names:?}");
+    }
     farm.stop.cancel();
 }
 

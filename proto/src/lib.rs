@@ -21,11 +21,14 @@ pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "
 /// and the forwarded-micropolygon count of the render stats; 5 the level-of-detail window and
 /// solid leaf of attributes and shaded grids, the frame's solids in the hider settings, and the
 /// level-of-detail and solids effects; 6 the shadow lookups of lights, the frame's shadow maps
-/// and bias, depth-map displays and the shadows effect.
-pub const PROTOCOL_VERSION: u32 = 6;
+/// and bias, depth-map displays and the shadows effect; 7 the worker's Failed message, compiled
+/// shaders in attributes and lights, and the frame's imager shader.
+pub const PROTOCOL_VERSION: u32 = 7;
 
-/// Build version string exchanged at registration (crate version).
-pub const BUILD_VERSION: &str = env!("CARGO_PKG_VERSION");
+/// Build id exchanged at registration: the crate version and a hash of the sources that define
+/// the protocol, the payloads and how they are rendered (proto/build.rs), so builds with the same
+/// version but different code refuse each other.
+pub const BUILD_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+src.", env!("REYES_SOURCE_HASH"));
 
 /// Largest gRPC message either side accepts (bytes). Batches are cut well below it.
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;

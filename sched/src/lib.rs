@@ -280,15 +280,30 @@ impl<J> Scheduler<J> {
     /// ASK_BUCKET: leases the highest-priority ready bucket to `worker`, or `None` when no
     /// bucket is ready now.
     pub fn lease(&mut self, worker: WorkerId, now_ms: u64) -> Option<Lease> {
-        while let Some(Reverse((_, j, i))) = self.ready.pop() {
+        self.lease_avoiding(worker, now_ms, |_| false)
+    }
+
+    /// [`Self::lease`], passing over ready buckets for which `avoid` is true (a bucket that
+    /// failed on this worker before): they stay ready for another worker.
+    pub fn lease_avoiding(&mut self, worker: WorkerId, now_ms: u64, avoid: impl Fn(BucketId) -> bool) -> Option<Lease> {
+        let mut passed = Vec::new();
+        let mut found = None;
+        while let Some(Reverse(entry)) = self.ready.pop() {
+            let (_, j, i) = entry;
             let b = BucketId::new(i, j);
             let k = self.idx(b);
             if self.state[k] != BucketState::Ready {
                 continue; // stale heap entry
             }
-            return Some(self.grant(b, worker, now_ms));
+            if avoid(b) {
+                passed.push(entry);
+                continue;
+            }
+            found = Some(self.grant(b, worker, now_ms));
+            break;
         }
-        None
+        self.ready.extend(passed.into_iter().map(Reverse));
+        found
     }
 
     /// Early start: leases the highest-priority bucket that is still waiting (not ready, not

@@ -483,3 +483,16 @@ fn a_stolen_bucket_moves_with_its_whole_inbox_and_fences_its_old_lease() {
     assert_eq!(last.bucket, BucketId::new(1, 1));
     assert!(s.inbox(last.id).unwrap().is_empty(), "the old holder's junk never arrives");
 }
+
+#[test]
+fn a_bucket_passed_over_stays_ready_for_another_worker() {
+    let mut s: Scheduler<u32> = Scheduler::new(2, 2, 1000);
+    let a = s.lease(W, 0).unwrap();
+    s.complete(a.id).unwrap();
+    // (1,0) and (0,1) are ready; a worker that failed (1,0) gets (0,1), then nothing.
+    let avoid = |b: BucketId| b == BucketId::new(1, 0);
+    assert_eq!(s.lease_avoiding(W, 0, avoid).map(|l| l.bucket), Some(BucketId::new(0, 1)));
+    assert!(s.lease_avoiding(W, 0, avoid).is_none());
+    assert_eq!(s.ready_count(), 1);
+    assert_eq!(s.lease(WorkerId(2), 0).map(|l| l.bucket), Some(BucketId::new(1, 0)), "another worker takes it");
+}

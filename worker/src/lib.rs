@@ -264,7 +264,8 @@ enum FromRender {
     Junk(pb::Junk),
     /// A final bucket's junk is all out (early forwarding); sampling and filtering follow.
     Forwarded(pb::Forwarded),
-    Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, crash: bool },
+    /// `failure` says why the bucket could not be rendered (the master re-issues it elsewhere).
+    Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, crash: bool, failure: Option<String> },
     /// An early part is rendered; the bucket waits for its last junk. `rest` is early work left
     /// for later because a finished neighbour made another bucket urgent.
     /// `scratch` is the parked renderer's rebuildable buffers, for the next bucket to start.
@@ -363,7 +364,12 @@ fn render(job: RenderJob) {
     let span = tracing::info_span!("bucket", i = bucket.i, j = bucket.j, lease = lease.lease);
     let _g = span.enter();
     let t0 = Instant::now();
-    let decode = |b: &Bytes| postcard::from_bytes::<WorkItem>(b).map_err(|e| tracing::error!(error = %e, "undecodable work item; bucket abandoned"));
+    let decode = |b: &Bytes| {
+        postcard::from_bytes::<WorkItem>(b).map_err(|e| {
+            tracing::error!(error = %e, "undecodable work item; bucket given back");
+            format!("bucket {bucket}: undecodable work item ({} bytes): {e}", b.len())
+        })
+    };
     let resuming = resumed.is_some();
     let mut stats = resumed.unwrap_or_default();
     if let Some(scratch) = scratch {
@@ -381,9 +387,12 @@ fn render(job: RenderJob) {
                 rest = items[k..].to_vec();
                 break;
             }
-            let Ok(w) = decode(b) else {
-                let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false });
-                return;
+            let w = match decode(b) {
+                Ok(w) => w,
+                Err(failure) => {
+                    let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false, failure: Some(failure) });
+                    return;
+                }
             };
             renderer.add_work(&setup, vec![w], &mut sink, &mut stats);
         }
@@ -396,11 +405,13 @@ fn render(job: RenderJob) {
     }
     let mut work = Vec::with_capacity(items.len());
     for b in &items {
-        let Ok(w) = decode(b) else {
-            let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false });
-            return;
-        };
-        work.push(w);
+        match decode(b) {
+            Ok(w) => work.push(w),
+            Err(failure) => {
+                let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false, failure: Some(failure) });
+                return;
+            }
+        }
     }
     drop(items);
     if !sampling {
@@ -440,7 +451,7 @@ fn render(job: RenderJob) {
         }
     };
     tracing::debug!(ms = t0.elapsed().as_millis() as u64, grids = stats.grids, "bucket rendered");
-    let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result, crash });
+    let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result, crash, failure: None });
 }
 
 fn wmsg(m: pb::worker_message::Msg) -> pb::WorkerMessage {
@@ -657,7 +668,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                         }
                     }
                 }
-                FromRender::Done { key, renderer, result, crash } => {
+                FromRender::Done { key, renderer, result, crash, failure } => {
                     running -= 1;
                     renderers.push(renderer);
                     if crash {
@@ -668,6 +679,9 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                     let was_held = held.remove(&key).is_some();
                     if let Some(r) = result.filter(|_| was_held) {
                         send(Msg2::Result(r)).await?;
+                    }
+                    if let Some(reason) = failure.filter(|_| was_held) {
+                        send(Msg2::Failed(pb::Failed { lease: Some(pb::LeaseRef { task: key.0, lease: key.1 }), reason })).await?;
                     }
                     // A finished render always frees one credit, even when its lease was dropped.
                     if !draining {

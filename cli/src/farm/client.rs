@@ -313,7 +313,8 @@ pub async fn print_workers(c: &mut Client, out: &mut impl Write) -> Result<()> {
     let ws = c.list_workers(unary(pb::ListWorkersRequest {})).await.map_err(status_error)?.into_inner().workers;
     writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  ADDRESS", "ID", "NAME", "CORES", "SLOTS", "LEASES", "BUCKETS", "PEAK_MB")?;
     for w in ws {
-        writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  {}", w.id, w.name, w.cores, w.slots, w.leases, w.buckets_done, w.peak_rss_bytes >> 20, w.address)?;
+        let blocked = if w.blocklisted_jobs.is_empty() { String::new() } else { format!("  blocklisted for {}", w.blocklisted_jobs.join(", ")) };
+        writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  {}{blocked}", w.id, w.name, w.cores, w.slots, w.leases, w.buckets_done, w.peak_rss_bytes >> 20, w.address)?;
     }
     Ok(())
 }

@@ -39,7 +39,7 @@ fn manager(dir: &Path) -> Manager {
 }
 
 fn manager_with_early_start(dir: &Path, early_start_mib: u32) -> Manager {
-    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib, loader: core_loader() }).unwrap()
+    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib, loader: core_loader(), failure_limits: Default::default() }).unwrap()
 }
 
 fn record(m: &mut Manager, priority: i32) -> JobRecord {
@@ -263,7 +263,7 @@ fn a_silent_lease_expires_and_its_worker_is_told() {
 #[test]
 fn a_worker_alive_but_not_rendering_loses_its_bucket_at_the_stall_timeout() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: 3000, prefetch: 1, early_start_mib: 0, loader: core_loader() }).unwrap();
+    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: 3000, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default() }).unwrap();
     let id = queued_job(&mut m);
     let zombie = register(&mut m, "zombie", 1);
     install_frame(&mut m, &id, &[]);
@@ -512,4 +512,87 @@ fn a_draining_worker_gives_back_its_early_buckets_and_finishes_the_rest() {
     let st = m.job_info(&id).unwrap().stats.unwrap();
     assert_eq!(done, 4);
     assert_eq!(st.buckets_per_worker.iter().map(|w| (w.worker.as_str(), w.buckets)).collect::<Vec<_>>(), vec![("a", 1), ("c", 3)], "{st:?}");
+}
+
+fn failed(l: pb::LeaseRef, reason: &str) -> In {
+    In::Failed(pb::Failed { lease: Some(l), reason: reason.into() })
+}
+
+/// Asks for a bucket as `w` and returns the lease it got (or was given since it last looked).
+fn ask(m: &mut Manager, w: WorkerId, now: u64) -> Option<(pb::LeaseRef, u32, u32)> {
+    m.on_message(w, In::AskBucket(pb::AskBucket {}), None, now);
+    lease_of(&m.take_outbox(w)).into_iter().next()
+}
+
+#[test]
+fn a_bucket_failing_on_three_workers_fails_the_job_and_the_queue_moves_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let id = queued_job(&mut m);
+    let next = queued_job(&mut m);
+    let workers: Vec<WorkerId> = ["a", "b", "c"].iter().map(|n| register(&mut m, n, 1)).collect();
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    for (k, &w) in workers.iter().enumerate() {
+        let (l, i, j) = ask(&mut m, w, 1).expect("B(0,0) is offered to a worker that has not failed it");
+        assert_eq!((i, j), (0, 0));
+        m.on_message(w, failed(l, &format!("cannot decode item {k}")), None, 2);
+        // The failed worker is told to drop the bucket (the last one's job is cancelled).
+        let told = m.take_outbox(w);
+        assert!(told.iter().any(|o| matches!(&o.msg, Some(Out::Revoke(r)) if r.lease == Some(l))) || k == 2, "{told:?}");
+    }
+    let info = m.job_info(&id).unwrap();
+    assert_eq!(info.state, pb::JobState::Failed as i32);
+    for part in ["B(0,0)", "3 workers", "cannot decode item 0", "cannot decode item 2", "(b)"] {
+        assert!(info.error.contains(part), "{part:?} missing from {}", info.error);
+    }
+    assert_eq!(m.next_to_prepare().map(|t| t.job), Some(next), "the next job runs");
+}
+
+#[test]
+fn a_failed_bucket_goes_to_another_worker_and_a_worker_failing_three_is_blocklisted() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let id = queued_job(&mut m);
+    let (bad, good) = (register(&mut m, "bad", 1), register(&mut m, "good", 1));
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    let (l, ..) = ask(&mut m, bad, 1).expect("a bucket");
+    m.on_message(bad, failed(l, "boom"), None, 2);
+    assert!(ask(&mut m, bad, 3).is_none(), "B(0,0) is kept for a worker that has not failed it");
+    let (l, i, j) = ask(&mut m, good, 4).expect("the other worker gets it");
+    assert_eq!((i, j), (0, 0));
+    assert_ne!(m.job_info(&id).unwrap().state, pb::JobState::Failed as i32);
+    // The bad worker fails two more buckets: blocklisted, and `reyes workers` says so.
+    m.on_message(good, In::AskPrims(pb::AskPrims { lease: Some(l) }), None, 5);
+    m.on_message(good, result(l), Some(pixels(0, 0)), 6);
+    // (it is given B(1,0) and B(0,1), credit for two).
+    m.on_message(bad, In::AskBucket(pb::AskBucket {}), None, 7);
+    let held = lease_of(&m.take_outbox(bad));
+    assert_eq!(held.len(), 2, "{held:?}");
+    for (now, (l, ..)) in [8, 9].into_iter().zip(held) {
+        m.on_message(bad, failed(l, "boom"), None, now);
+    }
+    let infos = m.list_workers(10);
+    let listed = |name: &str| infos.iter().find(|w| w.name == name).map(|w| w.blocklisted_jobs.clone()).unwrap_or_default();
+    assert_eq!(listed("bad"), vec![id.clone()]);
+    assert!(listed("good").is_empty());
+    assert!(ask(&mut m, bad, 11).is_none(), "a blocklisted worker gets no bucket of the job");
+    assert!(ask(&mut m, good, 12).is_some(), "the good worker goes on");
+}
+
+#[test]
+fn undecodable_junk_discards_the_lease_and_re_renders_its_bucket_elsewhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let id = queued_job(&mut m);
+    let (bad, good) = (register(&mut m, "bad", 1), register(&mut m, "good", 1));
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    let (l, ..) = ask(&mut m, bad, 1).expect("a bucket");
+    m.on_message(bad, In::AskPrims(pb::AskPrims { lease: Some(l) }), None, 2);
+    m.junk_undecodable(bad, l, "item 0: unexpected end of input", 3);
+    // Its later messages are fenced; the bucket is re-rendered by the other worker.
+    m.on_message(bad, In::Forwarded(pb::Forwarded { lease: Some(l) }), None, 4);
+    let (l2, i, j) = ask(&mut m, good, 5).expect("re-issued");
+    assert_eq!((i, j), (0, 0));
+    assert_ne!(l2.lease, l.lease);
+    assert!(m.job_info(&id).unwrap().stats.map_or(0, |s| s.fenced) >= 1, "the old lease's FORWARDED was fenced");
 }
