@@ -202,6 +202,54 @@ async fn a_silent_worker_loses_its_lease_after_the_timeout_with_nothing_else_hap
     farm.stop.cancel();
 }
 
+/// The issue's case: a registered worker sends random bytes as JUNK, then FORWARDED. The master
+/// finds the junk undecodable as it arrives, discards that lease's junk, re-issues its bucket,
+/// and a good worker finishes the job: nothing undecodable reaches it, nothing hangs.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn undecodable_junk_from_a_worker_is_discarded_and_the_job_still_finishes() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let job = submit(&mut c, "scene").await.unwrap();
+    let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
+    let mut w = pb::worker_client::WorkerClient::new(ch);
+    let (tx, rx) = tokio::sync::mpsc::channel(8);
+    let wmsg = |m| pb::WorkerMessage { msg: Some(m) };
+    let reg = pb::Register { name: "garbage".into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1 };
+    tx.send(wmsg(pb::worker_message::Msg::Register(reg))).await.unwrap();
+    tx.send(wmsg(pb::worker_message::Msg::AskBucket(pb::AskBucket {}))).await.unwrap();
+    let mut inbound = w.work(tokio_stream::wrappers::ReceiverStream::new(rx)).await.unwrap().into_inner();
+    let lease = loop {
+        if let Some(pb::master_message::Msg::Bucket(b)) = inbound.message().await.unwrap().unwrap().msg {
+            break b.lease;
+        }
+    };
+    let noise: Vec<u8> = (0..512u32).map(|k| (k.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+    let junk = pb::Junk { lease, items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: noise.into(), micropolygons: 1 }] };
+    tx.send(wmsg(pb::worker_message::Msg::Junk(junk))).await.unwrap();
+    tx.send(wmsg(pb::worker_message::Msg::Forwarded(pb::Forwarded { lease }))).await.unwrap();
+    // The bad lease is revoked at once (no timeout needed).
+    let revoked = tokio::time::timeout(Duration::from_secs(5), async {
+        loop {
+            if let Some(pb::master_message::Msg::Revoke(r)) = inbound.message().await.unwrap().unwrap().msg {
+                break r.lease;
+            }
+        }
+    })
+    .await
+    .expect("the lease that sent undecodable junk is revoked");
+    assert_eq!(revoked, lease);
+    let (s1, w1) = spawn_worker(&farm.url, None, "good", None);
+    let info = wait_state(&mut c, &job.id, pb::JobState::Done).await;
+    let st = info.stats.unwrap();
+    assert_eq!(st.buckets_per_worker.iter().map(|w| w.buckets).sum::<u64>(), 12);
+    assert!(st.buckets_per_worker.iter().all(|w| w.worker == "good"), "{st:?}");
+    assert!(st.fenced >= 1, "the FORWARDED of the revoked lease was fenced: {st:?}");
+    drop(tx);
+    s1.cancel();
+    w1.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_wrong_token_is_refused_on_both_services() {
     let farm = start_master(Some("s3cret")).await;
