@@ -183,24 +183,43 @@ async fn follow(c: &mut Client, id: &str, mut on_event: impl FnMut(&pb::job_even
     }
 }
 
-/// Follows a job until it ends, with a progress bar (buckets done/total, rate, ETA) when `bar`.
-pub async fn wait(c: &mut Client, id: &str, bar: bool) -> Result<pb::JobInfo> {
-    let pb_bar = if bar { indicatif::ProgressBar::new(0) } else { indicatif::ProgressBar::hidden() };
+/// Follows a job until it ends. With `show` on a terminal: a progress bar (buckets done/total,
+/// rate, ETA), drawn once the frame is cut into buckets; with `show` off a terminal (a log, a
+/// CI job): a line on stderr per state change and per tenth of each frame's buckets.
+pub async fn wait(c: &mut Client, id: &str, show: bool) -> Result<pb::JobInfo> {
+    use std::io::IsTerminal;
+    let on_terminal = show && std::io::stderr().is_terminal();
+    // Hidden until the frame has buckets: a bar full at 0/0 says nothing.
+    let pb_bar = indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::hidden());
     pb_bar.set_style(
         crate::bucket_bar_style("{spinner} {msg} [{bar:40}] {pos}/{len} buckets  {rate}  eta {eta}").progress_chars("=> "),
     );
+    let mut lines = ProgressLines::default();
     let info = follow(c, id, |ev| {
         match ev {
             pb::job_event::Event::State(info) => {
-                pb_bar.set_message(format!("{} {} frame {}/{}", info.id, state_name(info.state), (info.frames_done + 1).min(info.frames), info.frames));
+                let frame = (info.frames_done + 1).min(info.frames);
+                pb_bar.set_message(format!("{} {} frame {}/{}", info.id, state_name(info.state), frame, info.frames));
                 if info.buckets_total > 0 {
+                    if on_terminal && pb_bar.is_hidden() {
+                        pb_bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                    }
                     pb_bar.set_length(info.buckets_total as u64);
                     pb_bar.set_position(info.buckets_done as u64);
                 }
+                if show && !on_terminal && let Some(line) = lines.state(info) {
+                    eprintln!("{line}");
+                }
             }
             pb::job_event::Event::Progress(p) => {
+                if p.buckets_total > 0 && on_terminal && pb_bar.is_hidden() {
+                    pb_bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                }
                 pb_bar.set_length(p.buckets_total as u64);
                 pb_bar.set_position(p.buckets_done as u64);
+                if show && !on_terminal && let Some(line) = lines.progress(id, p) {
+                    eprintln!("{line}");
+                }
             }
             pb::job_event::Event::Bucket(_) => {}
         }
@@ -209,6 +228,45 @@ pub async fn wait(c: &mut Client, id: &str, bar: bool) -> Result<pb::JobInfo> {
     .await;
     pb_bar.finish_and_clear();
     info
+}
+
+/// Progress as log lines: one per state (or frame) change and per tenth of a frame's buckets.
+#[derive(Debug, Default)]
+struct ProgressLines {
+    /// The state and frame last told.
+    told: Option<(i32, u32)>,
+    /// The frame of the last progress, and how many of its tenths were told.
+    frame: Option<u32>,
+    tenths: u32,
+}
+
+impl ProgressLines {
+    fn state(&mut self, info: &pb::JobInfo) -> Option<String> {
+        let now = (info.state, info.frames_done);
+        if self.told == Some(now) {
+            return None;
+        }
+        self.told = Some(now);
+        let frame = (info.frames_done + 1).min(info.frames);
+        Some(format!("{}: {} (frame {frame}/{})", info.id, state_name(info.state), info.frames))
+    }
+
+    fn progress(&mut self, id: &str, p: &pb::Progress) -> Option<String> {
+        if p.buckets_total == 0 {
+            return None;
+        }
+        if self.frame != Some(p.frame) {
+            self.frame = Some(p.frame);
+            self.tenths = 0;
+        }
+        let tenths = (u64::from(p.buckets_done) * 10 / u64::from(p.buckets_total)) as u32;
+        if tenths <= self.tenths {
+            return None;
+        }
+        self.tenths = tenths;
+        let eta = if p.buckets_done < p.buckets_total { format!(", eta {:.0} s", p.eta_ms as f64 / 1000.0) } else { String::new() };
+        Some(format!("{id}: {}% ({}/{} buckets, {:.1}/s{eta})", tenths * 10, p.buckets_done, p.buckets_total, p.rate))
+    }
 }
 
 /// Downloads a finished job's outputs: all into `dir`, or only the first (or `name`) into `file`.
@@ -296,12 +354,23 @@ pub async fn cancel(c: &mut Client, id: &str) -> Result<pb::JobInfo> {
 }
 
 /// Follows a job, one line per event.
+///
+/// One line per state change, and progress at most once a second (and when a frame's last
+/// bucket is in), not a line per bucket.
 pub async fn watch(c: &mut Client, id: &str, out: &mut impl Write) -> Result<pb::JobInfo> {
+    let mut last_progress: Option<std::time::Instant> = None;
     follow(c, id, |ev| {
         match ev {
             pb::job_event::Event::State(info) => writeln!(out, "state {} frames {}/{}", state_name(info.state), info.frames_done, info.frames)?,
-            pb::job_event::Event::Bucket(b) => writeln!(out, "bucket frame {} ({},{}) by {}", b.frame, b.i, b.j, b.worker)?,
-            pb::job_event::Event::Progress(p) => writeln!(out, "progress {}/{} {:.1}/s eta {:.1}s", p.buckets_done, p.buckets_total, p.rate, p.eta_ms as f64 / 1000.0)?,
+            pb::job_event::Event::Bucket(_) => return Ok(()),
+            pb::job_event::Event::Progress(p) => {
+                let frame_done = p.buckets_total > 0 && p.buckets_done >= p.buckets_total;
+                if !frame_done && last_progress.is_some_and(|t| t.elapsed() < std::time::Duration::from_secs(1)) {
+                    return Ok(());
+                }
+                last_progress = Some(std::time::Instant::now());
+                writeln!(out, "progress frame {} {}/{} {:.1}/s eta {:.1}s", p.frame, p.buckets_done, p.buckets_total, p.rate, p.eta_ms as f64 / 1000.0)?
+            }
         }
         Ok(out.flush()?)
     })
@@ -317,4 +386,24 @@ pub async fn print_workers(c: &mut Client, out: &mut impl Write) -> Result<()> {
         writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  {}{blocked}", w.id, w.name, w.cores, w.slots, w.leases, w.buckets_done, w.peak_rss_bytes >> 20, w.address)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod progress_tests {
+    use super::*;
+
+    #[test]
+    fn progress_off_a_terminal_is_a_line_per_tenth_of_each_frame() {
+        let mut l = ProgressLines::default();
+        let p = |frame, done| pb::Progress { frame, buckets_done: done, buckets_total: 100, rate: 2.0, eta_ms: 5000 };
+        let told: Vec<String> = (0..=100).filter_map(|d| l.progress("job-1", &p(0, d))).collect();
+        assert_eq!(told.len(), 10, "{told:?}");
+        assert_eq!(told[0], "job-1: 10% (10/100 buckets, 2.0/s, eta 5 s)");
+        assert_eq!(told[9], "job-1: 100% (100/100 buckets, 2.0/s)");
+        assert!(l.progress("job-1", &p(0, 100)).is_none(), "told once");
+        assert!(l.progress("job-1", &p(1, 15)).is_some_and(|s| s.contains("10%")), "a new frame starts again");
+        let info = pb::JobInfo { id: "job-1".into(), state: pb::JobState::Running as i32, frames: 2, ..Default::default() };
+        assert_eq!(l.state(&info).as_deref(), Some("job-1: running (frame 1/2)"));
+        assert!(l.state(&info).is_none(), "the same state is told once");
+    }
 }
