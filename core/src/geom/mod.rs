@@ -34,6 +34,7 @@ pub mod patch;
 pub mod polygon;
 pub mod primvar;
 pub mod quadric;
+pub mod subdiv;
 pub mod wire;
 #[cfg(test)]
 mod tests;
@@ -226,6 +227,10 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
         }
         Request::PointsGeneralPolygons { nloops, nverts, verts, params } => {
             polygon::build(Some(nloops), Some(nverts), Some(verts), params, ctx)?.map(mesh_shape)
+        }
+        Request::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params } => {
+            let tags = subdiv::split_tags(tags, nargs, 2, intargs, floatargs)?;
+            subdiv::build(scheme, nverts, verts, &tags, params, ctx)?.map(patch_shape)
         }
         other => return Err(GeomError::Unsupported(other.name().to_string())),
     };

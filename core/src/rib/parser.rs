@@ -1106,6 +1106,20 @@ impl<'o, 't> Parser<'o, 't> {
                 }
                 Q::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params: p!() }
             }
+            // The hierarchical form adds string arguments (three counts per tag); no tag the
+            // renderer knows takes strings, so it becomes the plain form with two counts per tag.
+            "HierarchicalSubdivisionMesh" => {
+                let scheme = s.string("scheme")?;
+                let nverts = s.ints("nvertices")?;
+                let verts = s.ints("vertices")?;
+                let tags = s.strings("tags")?;
+                let nargs3 = s.ints("nargs")?;
+                let intargs = s.ints("intargs")?;
+                let floatargs = s.floats("floatargs")?;
+                let _stringargs = s.strings("stringargs")?;
+                let nargs = nargs3.chunks(3).flat_map(|c| c.iter().take(2).copied()).collect();
+                Q::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params: p!() }
+            }
             "Sphere" => {
                 let [radius, zmin, zmax, thetamax] = s.fixed::<4>("Sphere")?;
                 Q::Sphere { radius, zmin, zmax, thetamax, params: p!() }

@@ -51,7 +51,7 @@ pub fn renderer_support(req: &Request) -> Support {
             Unsupported("texture making is not implemented")
         }
         Q::NuPatch { .. } => Unsupported("NURBS patches are not implemented"),
-        Q::SubdivisionMesh { .. } => Unsupported("subdivision meshes are not implemented"),
+        Q::SubdivisionMesh { scheme, .. } if scheme != "catmull-clark" => Unsupported("only catmull-clark subdivision meshes are implemented"),
         Q::Points { .. } => Unsupported("point primitives are not implemented"),
         Q::Curves { .. } => Unsupported("curves are not implemented"),
         Q::Blobby { .. } => Unsupported("blobbies are not implemented"),
