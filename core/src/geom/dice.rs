@@ -1,6 +1,7 @@
 //! The split/dice decision and dicing shared by every parametric piece: raster-size estimates,
 //! dice rates that cannot overflow, and normals that stay finite where derivatives vanish.
 
+use super::nurbs::NurbsSet;
 use super::patch::PatchSet;
 use super::polygon::PolyMesh;
 use super::primvar::{self, Lookup, PrimVar};
@@ -34,6 +35,8 @@ pub enum Piece<'a> {
     Face(&'a PolyMesh, usize),
     /// A quadric.
     Quadric(&'a Quadric),
+    /// Rational Bezier span `.1` of a NURBS patch.
+    Nurbs(&'a NurbsSet, usize),
 }
 
 impl Piece<'_> {
@@ -44,6 +47,7 @@ impl Piece<'_> {
             Piece::Patch(s, i) => s.eval(i, u, v),
             Piece::Face(m, i) => m.eval(i, u, v),
             Piece::Quadric(q) => q.eval(u, v),
+            Piece::Nurbs(s, i) => s.eval(i, u, v),
         }
     }
     /// Conservative camera-space bound of the sub-range `r` (before any growth).
@@ -52,6 +56,7 @@ impl Piece<'_> {
             Piece::Patch(s, i) => s.bound(i, r),
             Piece::Face(m, i) => m.bound(i, r),
             Piece::Quadric(q) => q.bound(r),
+            Piece::Nurbs(s, i) => s.bound(i, r),
         }
     }
     /// Camera-space position only.
@@ -67,6 +72,7 @@ impl Piece<'_> {
             Piece::Patch(s, _) => &s.vars,
             Piece::Face(m, _) => &m.vars,
             Piece::Quadric(q) => &q.vars,
+            Piece::Nurbs(s, _) => &s.vars,
         }
     }
     fn lookup(&self, class: Class) -> Lookup {
@@ -74,6 +80,7 @@ impl Piece<'_> {
             Piece::Patch(s, i) => s.lookup(i, class),
             Piece::Face(m, i) => m.lookup(i, class),
             Piece::Quadric(_) => Quadric::lookup(class),
+            Piece::Nurbs(s, i) => s.lookup(i, class),
         }
     }
     /// The normal of a flat piece's plane (polygon pieces: their face's), which serves better
@@ -81,7 +88,7 @@ impl Piece<'_> {
     fn plane_normal(&self) -> Option<Vec3> {
         match *self {
             Piece::Face(m, i) => m.piece_normal(i),
-            Piece::Patch(..) | Piece::Quadric(_) => None,
+            Piece::Patch(..) | Piece::Quadric(_) | Piece::Nurbs(..) => None,
         }
     }
     fn dice_positions(&self, grid: &mut Grid) {
@@ -89,6 +96,7 @@ impl Piece<'_> {
             Piece::Patch(s, i) => s.dice_positions(i, grid),
             Piece::Face(m, i) => m.dice_positions(i, grid),
             Piece::Quadric(q) => q.dice_positions(grid),
+            Piece::Nurbs(s, i) => s.dice_positions(i, grid),
         }
     }
 }

@@ -30,16 +30,19 @@ use std::sync::Arc;
 
 pub mod basis;
 pub mod dice;
+pub mod nurbs;
 pub mod patch;
 pub mod polygon;
 pub mod primvar;
 pub mod quadric;
 pub mod subdiv;
+pub mod trim;
 pub mod wire;
 #[cfg(test)]
 mod tests;
 
 pub use dice::Piece;
+pub use nurbs::NurbsSet;
 pub use patch::PatchSet;
 pub use polygon::PolyMesh;
 pub use quadric::Quadric;
@@ -184,6 +187,24 @@ pub enum Shape {
         /// Sub-range of the piece.
         range: ParamRange,
     },
+    /// Spans `first..first+count` of a NURBS patch, not yet separated.
+    NurbsSpans {
+        /// Shared NURBS data.
+        set: Arc<NurbsSet>,
+        /// First span.
+        first: u32,
+        /// Number of spans (≥ 2).
+        count: u32,
+    },
+    /// A parameter range of one rational Bezier span of a NURBS patch.
+    NurbsSpan {
+        /// Shared NURBS data.
+        set: Arc<NurbsSet>,
+        /// The span.
+        index: u32,
+        /// Sub-range of the span.
+        range: ParamRange,
+    },
     /// A parameter range of a quadric.
     Quadric {
         /// The quadric.
@@ -232,6 +253,9 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
             let tags = subdiv::split_tags(tags, nargs, 2, intargs, floatargs)?;
             subdiv::build(scheme, nverts, verts, &tags, params, ctx)?.map(patch_shape)
         }
+        Request::NuPatch { nu, uorder, uknot, umin, umax, nv, vorder, vknot, vmin, vmax, params } => {
+            nurbs::build(*nu, *uorder, uknot, *umin, *umax, *nv, *vorder, vknot, *vmin, *vmax, params, ctx)?.map(nurbs_shape)
+        }
         other => return Err(GeomError::Unsupported(other.name().to_string())),
     };
     if let Some(shape) = shape {
@@ -245,6 +269,12 @@ fn patch_shape(set: PatchSet) -> Shape {
     let count = set.len() as u32;
     let set = Arc::new(set);
     if count == 1 { Shape::Patch { set, index: 0, range: ParamRange::UNIT } } else { Shape::Patches { set, first: 0, count } }
+}
+
+fn nurbs_shape(set: NurbsSet) -> Shape {
+    let count = set.len() as u32;
+    let set = Arc::new(set);
+    if count == 1 { Shape::NurbsSpan { set, index: 0, range: ParamRange::UNIT } } else { Shape::NurbsSpans { set, first: 0, count } }
 }
 
 fn mesh_shape(mesh: PolyMesh) -> Shape {
@@ -266,7 +296,8 @@ impl Prim {
             Shape::Patch { set, index, range } => Some((Piece::Patch(set, *index as usize), *range)),
             Shape::Face { mesh, index, range } => Some((Piece::Face(mesh, *index as usize), *range)),
             Shape::Quadric { quadric, range } => Some((Piece::Quadric(quadric), *range)),
-            Shape::Patches { .. } | Shape::Faces { .. } => None,
+            Shape::NurbsSpan { set, index, range } => Some((Piece::Nurbs(set, *index as usize), *range)),
+            Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } => None,
         }
     }
 
@@ -275,6 +306,7 @@ impl Prim {
         let b = match &self.shape {
             Shape::Patches { set, first, count } => set.group_bound(*first as usize, *count as usize),
             Shape::Faces { mesh, first, count } => mesh.group_bound(*first as usize, *count as usize),
+            Shape::NurbsSpans { set, first, count } => set.group_bound(*first as usize, *count as usize),
             _ => match self.piece() {
                 Some((piece, range)) => piece.bound(&range),
                 None => Bound3::EMPTY,
@@ -325,6 +357,18 @@ impl Prim {
                     out.push(child(i as u32, n, shape));
                 }
             }
+            Shape::NurbsSpans { set, first, count } => {
+                let chunks = split_group(*first, *count);
+                let n = chunks.len() as u32;
+                for (i, (f, c)) in chunks.into_iter().enumerate() {
+                    let shape = if c == 1 {
+                        Shape::NurbsSpan { set: set.clone(), index: f, range: ParamRange::UNIT }
+                    } else {
+                        Shape::NurbsSpans { set: set.clone(), first: f, count: c }
+                    };
+                    out.push(child(i as u32, n, shape));
+                }
+            }
             _ => {
                 let Some((piece, range)) = self.piece() else { return };
                 let along_u = dice::split_along_u(&piece, &range, cam);
@@ -333,7 +377,8 @@ impl Prim {
                         Shape::Patch { set, index, .. } => Shape::Patch { set: set.clone(), index: *index, range: half },
                         Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: half },
                         Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: half },
-                        Shape::Patches { .. } | Shape::Faces { .. } => return,
+                        Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: half },
+                        Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } => return,
                     };
                     out.push(child(i as u32, 2, shape));
                 }
@@ -354,7 +399,8 @@ impl Prim {
                 Shape::Patch { set, index, .. } => Shape::Patch { set: set.clone(), index: *index, range: quarter },
                 Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: quarter },
                 Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: quarter },
-                Shape::Patches { .. } | Shape::Faces { .. } => return,
+                Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: quarter },
+                Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } => return,
             };
             out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, shape });
         }

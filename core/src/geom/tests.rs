@@ -959,3 +959,92 @@ fn sliver_triangles_of_a_distant_star_polygon_keep_the_face_normal() {
     }
     assert!(checked > 0);
 }
+
+/// A 5×4 order-3×4 rational NURBS (a bumpy sheet with a repeated interior u knot) with a varying
+/// colour, in front of the camera.
+fn nurbs_sheet(weight: f32) -> Request {
+    let (nu, nv) = (5usize, 4usize);
+    let mut pw = Vec::new();
+    for j in 0..nv {
+        for i in 0..nu {
+            let w = if (i + j) % 2 == 0 { 1.0 } else { weight };
+            pw.extend([i as f32 * w, j as f32 * w, ((i * j) % 3) as f32 * 0.3 * w, w]);
+        }
+    }
+    let uknot = vec![0.0, 0.0, 0.0, 1.0, 1.0, 2.0, 2.0, 2.0];
+    let vknot = vec![0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0];
+    // Segments: 3 in u (one of zero length) and 1 in v: varying is 4 × 2.
+    let cs = param("Cs", Class::Varying, Type::Color, (0..8).flat_map(|k| [k as f32 / 8.0, 0.5, 1.0]).collect());
+    Request::NuPatch {
+        nu: nu as i32,
+        uorder: 3,
+        uknot,
+        umin: 0.0,
+        umax: 2.0,
+        nv: nv as i32,
+        vorder: 4,
+        vknot,
+        vmin: 0.0,
+        vmax: 1.0,
+        params: ParamList(vec![param("Pw", Class::Vertex, Type::HPoint, pw), cs]),
+    }
+}
+
+/// A cube as a subdivision mesh with a crease and a facevarying st.
+fn subdivision_cube() -> Request {
+    let p = [[-1.0, -1.0, -1.0], [1.0, -1.0, -1.0], [1.0, 1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0], [1.0, -1.0, 1.0], [1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]];
+    let verts = vec![0, 3, 2, 1, 4, 5, 6, 7, 0, 1, 5, 4, 1, 2, 6, 5, 2, 3, 7, 6, 3, 0, 4, 7];
+    let st = param("st", Class::FaceVarying, Type::Float, (0..24).flat_map(|k| [(k % 4) as f32 / 4.0, (k / 4) as f32 / 6.0]).collect());
+    let st = Param { decl: Some(Decl { class: Class::FaceVarying, ty: Type::Float, array: 2 }), ..st };
+    Request::SubdivisionMesh {
+        scheme: "catmull-clark".into(),
+        nverts: vec![4; 6],
+        verts,
+        tags: vec!["crease".into()],
+        nargs: vec![2, 1],
+        intargs: vec![0, 1],
+        floatargs: vec![2.5],
+        params: ParamList(vec![points(&p), st]),
+    }
+}
+
+#[test]
+fn nurbs_and_subdivision_pieces_round_trip_the_wire_and_stay_in_their_bounds() {
+    let cam = Camera::perspective(64, 64, 60.0);
+    for (req, m) in [(nurbs_sheet(0.5), at_z(8.0)), (subdivision_cube(), at_z(6.0))] {
+        let prims = build_one(&req, m);
+        assert_eq!(prims.len(), 1);
+        let root = prims[0].bound(&Attributes::default());
+        // The whole group and every leaf survive the wire and dice identically.
+        let bytes = postcard::to_allocvec(&prims[0]).expect("serialize");
+        let back: Prim = postcard::from_bytes(&bytes).expect("deserialize");
+        assert_eq!(back, prims[0]);
+        let all = leaves(prims, &cam, 64);
+        assert!(all.len() > 1);
+        for (leaf, nu, nv) in &all {
+            let bytes = postcard::to_allocvec(leaf).expect("serialize");
+            let back: Prim = postcard::from_bytes(&bytes).expect("deserialize");
+            same_dice(leaf, &back);
+            let g = diced(leaf, *nu, *nv);
+            let b = leaf.bound(&Attributes::default());
+            assert!(g.p.iter().all(|q| b.contains_approx(*q, 1e-5) && root.contains_approx(*q, 1e-5)), "diced point outside its bound");
+            assert!(g.ng.iter().chain(&g.n).all(|n| n.is_finite()));
+        }
+    }
+}
+
+#[test]
+fn nurbs_with_repeated_interior_knots_and_zero_weights_gives_no_nan() {
+    // Repeated interior knots: finite everywhere.
+    let prims = build_one(&nurbs_sheet(0.25), at_z(8.0));
+    let all = leaves(prims, &Camera::perspective(64, 64, 60.0), 64);
+    for (leaf, nu, nv) in &all {
+        let g = diced(leaf, *nu, *nv);
+        assert!(g.p.iter().chain(&g.ng).all(|x| x.is_finite()));
+    }
+    // A zero (or negative) weight has no point: a clear error, never a NaN.
+    let e = build_with(&nurbs_sheet(0.0), at_z(8.0), "bezier", "bezier").expect_err("zero weight");
+    assert!(e.to_string().contains("weight"), "{e}");
+    let e = build_with(&nurbs_sheet(-1.0), at_z(8.0), "bezier", "bezier").expect_err("negative weight");
+    assert!(e.to_string().contains("weight"), "{e}");
+}

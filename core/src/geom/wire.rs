@@ -2,6 +2,7 @@
 //! data, so forwarding one face of a 70k-face mesh to another worker does not ship the whole
 //! mesh. Deserializing gives a standalone piece (its own small shared data, index 0).
 
+use super::nurbs::NurbsSet;
 use super::patch::PatchSet;
 use super::polygon::{FacePiece, Pieces, PolyMesh};
 use super::primvar::PrimVar;
@@ -36,6 +37,18 @@ pub enum ShapeWire {
     Face {
         /// The one piece.
         mesh: Arc<PolyMesh>,
+        /// Sub-range.
+        range: ParamRange,
+    },
+    /// All spans of `set`.
+    NurbsSpans {
+        /// Compacted spans.
+        set: Arc<NurbsSet>,
+    },
+    /// Span 0 of `set`.
+    NurbsSpan {
+        /// The one span.
+        set: Arc<NurbsSet>,
         /// Sub-range.
         range: ParamRange,
     },
@@ -142,6 +155,14 @@ impl From<Shape> for ShapeWire {
                 ShapeWire::Face { mesh, range }
             }
             Shape::Quadric { quadric, range } => ShapeWire::Quadric { quadric, range },
+            Shape::NurbsSpans { set, first, count } => {
+                let set = if full(set.len(), first, count) { set } else { Arc::new(set.extract(first, count)) };
+                ShapeWire::NurbsSpans { set }
+            }
+            Shape::NurbsSpan { set, index, range } => {
+                let set = if set.len() == 1 { set } else { Arc::new(set.extract(index, 1)) };
+                ShapeWire::NurbsSpan { set, range }
+            }
         }
     }
 }
@@ -160,6 +181,11 @@ impl From<ShapeWire> for Shape {
             }
             ShapeWire::Face { mesh, range } => Shape::Face { mesh, index: 0, range },
             ShapeWire::Quadric { quadric, range } => Shape::Quadric { quadric, range },
+            ShapeWire::NurbsSpans { set } => {
+                let count = set.len() as u32;
+                Shape::NurbsSpans { set, first: 0, count }
+            }
+            ShapeWire::NurbsSpan { set, range } => Shape::NurbsSpan { set, index: 0, range },
         }
     }
 }

@@ -1030,6 +1030,10 @@ fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim
     // A solid's back faces are where rays leave it: they are kept whatever Sides says.
     let one_sided = attrs.sides == 1 && attrs.solid.is_none();
     let ortho = !setup.camera.is_perspective();
+    let trim = match &prim.shape {
+        crate::geom::Shape::NurbsSpan { set, index, .. } if set.trim.is_some() => Some((set.as_ref(), *index as usize)),
+        _ => None,
+    };
     let mut all = true;
     let mut any = false;
     out.visible.reserve(grid.nu * grid.nv);
@@ -1048,6 +1052,12 @@ fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim
             if vis && !setup.camera.clip_planes.is_empty() {
                 let centre = quad.iter().map(|&q| grid.p[q]).sum::<Vec3>() * 0.25;
                 vis = !setup.camera.clipped_by_planes(centre);
+            }
+            // Trim curves cut at micropolygon resolution too, by the centre's parameters.
+            if let (true, Some((set, i))) = (vis, trim) {
+                let (u, v) = quad.iter().fold((0.0, 0.0), |(u, v), &q| (u + grid.u[q], v + grid.v[q]));
+                let (u, v) = set.knot_params(i, 0.25 * u, 0.25 * v);
+                vis = set.trim.as_ref().is_none_or(|t| t.keeps(u, v));
             }
             if vis && one_sided {
                 let n: Vec3 = quad.iter().map(|&q| grid.ng[q]).sum();

@@ -45,12 +45,10 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Exterior { .. } => Unsupported("exterior shaders are not implemented"),
         Q::AreaLightSource { .. } => Unsupported("area lights are not implemented"),
         Q::Imager { name, .. } if name != "background" => Unsupported("only the \"background\" imager is implemented"),
-        Q::TrimCurve { .. } => Unsupported("trim curves are not implemented"),
         Q::Perspective(_) => Unsupported("Perspective in the transform stack is not implemented (ignored)"),
         Q::MakeTexture { .. } | Q::MakeLatLongEnvironment { .. } | Q::MakeCubeFaceEnvironment { .. } | Q::MakeBrickMap { .. } => {
             Unsupported("texture making is not implemented")
         }
-        Q::NuPatch { .. } => Unsupported("NURBS patches are not implemented"),
         Q::SubdivisionMesh { scheme, .. } if scheme != "catmull-clark" => Unsupported("only catmull-clark subdivision meshes are implemented"),
         Q::Points { .. } => Unsupported("point primitives are not implemented"),
         Q::Curves { .. } => Unsupported("curves are not implemented"),

@@ -105,6 +105,8 @@ struct AttrState {
     vstep: u32,
     /// The `Detail` box's corners in camera space (transformed when it was given).
     detail_box: Option<[Vec3; 8]>,
+    /// The current `TrimCurve` loops, for the NuPatches that follow.
+    trim: Option<std::sync::Arc<geom::trim::TrimSet>>,
 }
 
 impl Default for AttrState {
@@ -117,6 +119,7 @@ impl Default for AttrState {
             ustep: 3,
             vstep: 3,
             detail_box: None,
+            trim: None,
         }
     }
 }
@@ -421,7 +424,19 @@ impl SceneBuilder {
             vstep: self.attr.vstep,
             next_id: &mut self.next_prim_id,
         };
-        if let Err(e) = geom::build(req, &mut ctx, &mut self.prims) {
+        let before = self.prims.len();
+        let result = geom::build(req, &mut ctx, &mut self.prims);
+        if let Some(trim) = &self.attr.trim {
+            for prim in &mut self.prims[before..] {
+                // Freshly built, so the set is not shared yet.
+                if let geom::Shape::NurbsSpans { set, .. } | geom::Shape::NurbsSpan { set, .. } = &mut prim.shape
+                    && let Some(set) = std::sync::Arc::get_mut(set)
+                {
+                    set.trim = Some(trim.clone());
+                }
+            }
+        }
+        if let Err(e) = result {
             match e {
                 geom::GeomError::Unsupported(_) => {
                     *self.unsupported.entry(req.name().to_string()).or_default() += 1;
@@ -1346,9 +1361,12 @@ impl SceneBuilder {
                     self.attr.vstep = vstep.clamp(1, 4) as u32;
                 }
             }
-            Request::TrimCurve { .. } => {
-                *self.unsupported.entry("TrimCurve".into()).or_default() += 1;
-                self.warn(loc, "unsupported", "trim curves are not supported; ignored");
+            Request::TrimCurve { ncurves, order, knot, min, max, n, u, v, w } => {
+                let args = geom::trim::TrimArgs { ncurves: &ncurves, order: &order, knot: &knot, min: &min, max: &max, n: &n, u: &u, v: &v, w: &w };
+                match geom::trim::TrimSet::new(&args) {
+                    Ok(t) => self.attr.trim = Some(std::sync::Arc::new(t)),
+                    Err(e) => self.error(loc, "bad-geometry", format!("TrimCurve: {e}; ignored")),
+                }
             }
             // ---- transforms
             Request::Identity => self.ctm = if self.in_world { self.world_to_camera } else { Mat4::IDENTITY },

@@ -135,6 +135,10 @@ fn mesh_bytes(mesh: &PolyMesh) -> u64 {
     ARC_COUNTERS + size_of::<PolyMesh>() as u64 + mesh.heap_bytes() + vars_bytes(&mesh.vars)
 }
 
+fn nurbs_bytes(set: &crate::geom::NurbsSet) -> u64 {
+    ARC_COUNTERS + size_of::<crate::geom::NurbsSet>() as u64 + vec_bytes(&set.cps) + vec_bytes(&set.spans) + vars_bytes(&set.vars)
+}
+
 fn quadric_bytes(q: &Quadric) -> u64 {
     ARC_COUNTERS + size_of::<Quadric>() as u64 + vars_bytes(&q.vars)
 }
@@ -153,6 +157,7 @@ pub fn scene_memory(scene: &Scene) -> SceneMemory {
                 }
                 Shape::Faces { mesh, .. } | Shape::Face { mesh, .. } => (std::sync::Arc::as_ptr(mesh) as usize, mesh_bytes(mesh)),
                 Shape::Quadric { quadric, .. } => (std::sync::Arc::as_ptr(quadric) as usize, quadric_bytes(quadric)),
+                Shape::NurbsSpans { set, .. } | Shape::NurbsSpan { set, .. } => (std::sync::Arc::as_ptr(set) as usize, nurbs_bytes(set)),
             };
             if seen.insert(ptr) {
                 m.shapes += bytes;
