@@ -1041,6 +1041,48 @@ mod tests {
         assert!(all < 5e-3, "largest distance to the limit surface {all}");
     }
 
+    /// Boundary curves (4 control points each) of every patch.
+    fn boundary_curves(out: &Out) -> Vec<[DVec3; 4]> {
+        let p = |k: usize, i: usize, j: usize| {
+            let o = (k * 16 + j * 4 + i) * 3;
+            DVec3::new(out.bez[o], out.bez[o + 1], out.bez[o + 2])
+        };
+        let mut curves = Vec::new();
+        for k in 0..out.origin.len() {
+            curves.push([0, 1, 2, 3].map(|i| p(k, i, 0)));
+            curves.push([0, 1, 2, 3].map(|i| p(k, i, 3)));
+            curves.push([0, 1, 2, 3].map(|j| p(k, 0, j)));
+            curves.push([0, 1, 2, 3].map(|j| p(k, 3, j)));
+        }
+        curves
+    }
+
+    #[test]
+    fn neighbouring_patches_share_their_edge_curves() {
+        // Exact B-spline patches, Coons patches and creases side by side, from separate local
+        // subdivisions: wherever two patches meet along a whole edge, the edge's Bezier control
+        // points agree (to rounding), so the surface has no crack before dicing.
+        let mut m = cube();
+        m.creases.insert((0, 1), 2.5);
+        m.creases.insert((4, 5), INFINITELY_SHARP);
+        let out = limit_patches(&mut m).expect("patches");
+        let curves = boundary_curves(&out);
+        let (mut pairs, mut worst) = (0usize, 0.0f64);
+        for (i, a) in curves.iter().enumerate() {
+            for b in &curves[i + 1..] {
+                let reversed = [b[3], b[2], b[1], b[0]];
+                for c in [*b, reversed] {
+                    if (a[0] - c[0]).length() < 1e-9 && (a[3] - c[3]).length() < 1e-9 {
+                        pairs += 1;
+                        worst = worst.max((a[1] - c[1]).length()).max((a[2] - c[2]).length());
+                    }
+                }
+            }
+        }
+        assert!(pairs > 200, "{pairs} shared edges found");
+        assert!(worst < 1e-9, "shared edges differ by {worst}");
+    }
+
     #[test]
     fn semi_sharp_and_infinitely_sharp_creases_stay_near_the_limit_surface() {
         let mut m = cube();

@@ -368,6 +368,23 @@ fn geometry_requests_parse() {
 }
 
 #[test]
+fn hierarchical_subdivision_mesh_reads_as_a_subdivision_mesh_without_string_arguments() {
+    let r = parse_ok(
+        "HierarchicalSubdivisionMesh \"catmull-clark\" [4] [0 1 2 3] [\"crease\" \"interpolateboundary\"] [2 1 0 0 0 0] [0 1] [3] [] \"P\" [0 0 0 1 0 0 1 1 0 0 1 0]\n",
+    );
+    match &r[0] {
+        Request::SubdivisionMesh { scheme, tags, nargs, intargs, floatargs, .. } => {
+            assert_eq!(scheme, "catmull-clark");
+            assert_eq!(tags.len(), 2);
+            assert_eq!(nargs, &vec![2, 1, 0, 0]);
+            assert_eq!(intargs, &vec![0, 1]);
+            assert_eq!(floatargs, &vec![3.0]);
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
 fn texture_requests_parse() {
     let r = parse_ok(
         "MakeTexture \"a.tif\" \"a.tx\" \"periodic\" \"clamp\" \"gaussian\" 2 2\nMakeLatLongEnvironment \"e.tif\" \"e.env\" \"box\" 1 1\n\
