@@ -45,13 +45,11 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Exterior { .. } => Unsupported("exterior shaders are not implemented"),
         Q::AreaLightSource { .. } => Unsupported("area lights are not implemented"),
         Q::Imager { name, .. } if !matches!(name.as_str(), "background" | "null" | "") => Unsupported("imager shaders other than \"background\" need a .sl file"),
-        Q::TrimCurve { .. } => Unsupported("trim curves are not implemented"),
         Q::Perspective(_) => Unsupported("Perspective in the transform stack is not implemented (ignored)"),
         Q::MakeTexture { .. } | Q::MakeLatLongEnvironment { .. } | Q::MakeCubeFaceEnvironment { .. } | Q::MakeBrickMap { .. } => {
             Unsupported("texture making is not implemented")
         }
-        Q::NuPatch { .. } => Unsupported("NURBS patches are not implemented"),
-        Q::SubdivisionMesh { .. } => Unsupported("subdivision meshes are not implemented"),
+        Q::SubdivisionMesh { scheme, .. } if scheme != "catmull-clark" => Unsupported("only catmull-clark subdivision meshes are implemented"),
         Q::Points { .. } => Unsupported("point primitives are not implemented"),
         Q::Curves { .. } => Unsupported("curves are not implemented"),
         Q::Blobby { .. } => Unsupported("blobbies are not implemented"),
