@@ -107,6 +107,119 @@ fn load_tiff(path: &Path) -> Result<FrameImage, String> {
     Ok(FrameImage { width, height, rgba, z: Vec::new() })
 }
 
+/// How a file stored its samples (what a texture made from it keeps).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SampleDepth {
+    /// 8-bit integers.
+    U8,
+    /// 16-bit integers.
+    U16,
+    /// 32-bit floats (also half floats, widened).
+    F32,
+}
+
+/// An image with every channel it has, as stored: no premultiplication, integers divided by
+/// their maximum. Samples interleaved, rows from the top.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelImage {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// Channels per pixel (1 or more).
+    pub channels: usize,
+    /// How the file stored them.
+    pub depth: SampleDepth,
+    /// `width * height * channels` values.
+    pub data: Vec<f32>,
+}
+
+/// Reads a PNG, TIFF (8/16-bit, float; any channel count; strips or tiles) or EXR file with all
+/// its channels as stored (for textures). EXR channels come R, G, B, A first (or Y), then the
+/// others by name.
+pub fn read_image_channels(path: &Path) -> Result<ChannelImage, ImageReadError> {
+    let extension = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let image = match extension.as_deref() {
+        Some("exr") => exr_channels(path),
+        Some("png" | "jpg" | "jpeg") => png_channels(path),
+        // TIFF whatever the name says (textures are often named .tx, .map, .temp).
+        _ => tiff_channels(path).or_else(|tiff_error| png_channels(path).map_err(|_| tiff_error)),
+    }
+    .map_err(ImageReadError)?;
+    let expected = image.width as usize * image.height as usize * image.channels;
+    if image.width == 0 || image.height == 0 || image.channels == 0 {
+        return Err(ImageReadError(format!("empty image ({}x{}, {} channels)", image.width, image.height, image.channels)));
+    }
+    if image.data.len() < expected {
+        return Err(ImageReadError(format!("{} samples for {}x{}x{}", image.data.len(), image.width, image.height, image.channels)));
+    }
+    Ok(image)
+}
+
+fn png_channels(path: &Path) -> Result<ChannelImage, String> {
+    let decoded = image::open(path).map_err(|e| e.to_string())?;
+    let channels = usize::from(decoded.color().channel_count());
+    let depth = if decoded.color().bytes_per_pixel() as usize / channels.max(1) >= 2 { SampleDepth::U16 } else { SampleDepth::U8 };
+    let (width, height) = (decoded.width(), decoded.height());
+    let data: Vec<f32> = match channels {
+        1 => decoded.to_luma32f().into_raw(),
+        2 => decoded.to_luma_alpha32f().into_raw(),
+        3 => decoded.into_rgb32f().into_raw(),
+        _ => decoded.into_rgba32f().into_raw(),
+    };
+    Ok(ChannelImage { width, height, channels: channels.min(4), depth, data })
+}
+
+fn tiff_channels(path: &Path) -> Result<ChannelImage, String> {
+    use tiff::ColorType;
+    use tiff::decoder::{Decoder, DecodingResult};
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let mut decoder = Decoder::new(std::io::BufReader::new(file)).map_err(|e| e.to_string())?;
+    let (width, height) = decoder.dimensions().map_err(|e| e.to_string())?;
+    let channels = match decoder.colortype().map_err(|e| e.to_string())? {
+        ColorType::Gray(_) => 1,
+        ColorType::GrayA(_) => 2,
+        ColorType::RGB(_) => 3,
+        ColorType::RGBA(_) => 4,
+        ColorType::Multiband { num_samples, .. } => usize::from(num_samples),
+        other => return Err(format!("unsupported TIFF colour type {other:?}")),
+    };
+    let (depth, data) = match decoder.read_image().map_err(|e| e.to_string())? {
+        DecodingResult::U8(v) => (SampleDepth::U8, v.into_iter().map(|x| f32::from(x) / 255.0).collect()),
+        DecodingResult::U16(v) => (SampleDepth::U16, v.into_iter().map(|x| f32::from(x) / 65535.0).collect()),
+        DecodingResult::F16(v) => (SampleDepth::F32, v.into_iter().map(f32::from).collect()),
+        DecodingResult::F32(v) => (SampleDepth::F32, v),
+        DecodingResult::F64(v) => (SampleDepth::F32, v.into_iter().map(|x| x as f32).collect()),
+        _ => return Err("unsupported TIFF sample format".into()),
+    };
+    Ok(ChannelImage { width, height, channels, depth, data })
+}
+
+fn exr_channels(path: &Path) -> Result<ChannelImage, String> {
+    let layer = exr_layer(path)?;
+    let (w, h) = (layer.size.width(), layer.size.height());
+    let rank = |name: &str| match name {
+        "R" | "Y" => 0,
+        "G" => 1,
+        "B" => 2,
+        "A" => 3,
+        _ => 4,
+    };
+    let mut list: Vec<(String, Vec<f32>)> =
+        layer.channel_data.list.iter().map(|c| (c.name.to_string(), c.sample_data.values_as_f32().collect::<Vec<f32>>())).filter(|(_, v)| v.len() == w * h).collect();
+    list.sort_by(|a, b| rank(&a.0).cmp(&rank(&b.0)).then(a.0.cmp(&b.0)));
+    let channels = list.len();
+    let mut data = vec![0.0; w * h * channels];
+    for (c, (_, values)) in list.iter().enumerate() {
+        for (i, v) in values.iter().enumerate() {
+            data[i * channels + c] = *v;
+        }
+    }
+    let width = u32::try_from(w).map_err(|e| e.to_string())?;
+    let height = u32::try_from(h).map_err(|e| e.to_string())?;
+    Ok(ChannelImage { width, height, channels, depth: SampleDepth::F32, data })
+}
+
 /// The first valid layer of an OpenEXR file, every channel, at full resolution, with its
 /// attributes.
 pub fn read_exr_layer(path: &Path) -> Result<ExrLayer, ImageReadError> {

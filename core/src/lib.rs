@@ -27,3 +27,4 @@ pub mod shade;
 pub mod shading;
 pub mod shadow;
 pub mod shaded;
+pub mod texture;

@@ -271,6 +271,9 @@ pub trait FilePlaces {
     fn written(&self, name: &Path) -> PathBuf;
     /// Where to look, in order, for a map the scene names `name`.
     fn candidates(&self, name: &str) -> Vec<PathBuf>;
+    /// The folders names are read from, in order (what texture names are looked for in, each
+    /// texture searchpath entry relative to each).
+    fn read_dirs(&self) -> Vec<PathBuf>;
 }
 
 /// Files of a render on this machine: written where the scene names them (relative to the
@@ -291,6 +294,14 @@ impl FilePlaces for LocalPlaces {
         let beside_scene = self.scene_dir.join(name);
         if beside_scene != v[0] {
             v.push(beside_scene);
+        }
+        v
+    }
+    fn read_dirs(&self) -> Vec<PathBuf> {
+        // The working directory (an empty path joins to the name itself), then the scene's.
+        let mut v = vec![PathBuf::new()];
+        if !self.scene_dir.as_os_str().is_empty() {
+            v.push(self.scene_dir.clone());
         }
         v
     }
@@ -319,6 +330,9 @@ impl FilePlaces for FolderPlaces {
             v.push(self.scene_dir.join(path));
         }
         v
+    }
+    fn read_dirs(&self) -> Vec<PathBuf> {
+        vec![self.out_dir.clone(), self.scene_dir.clone()]
     }
 }
 

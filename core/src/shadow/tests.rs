@@ -127,6 +127,9 @@ impl FilePlaces for InFolder {
     fn candidates(&self, name: &str) -> Vec<PathBuf> {
         vec![self.0.join(name)]
     }
+    fn read_dirs(&self) -> Vec<PathBuf> {
+        vec![self.0.clone()]
+    }
 }
 
 fn shadow_light(name: &str) -> Light {

@@ -1,0 +1,270 @@
+//! Texture maps and environment maps: the file format, making them, the process's tile cache,
+//! and filtered lookups.
+//!
+//! - **Format** ([`format`]): a tiled TIFF, one directory per mip level (per cube face), 64×64
+//!   deflate-compressed tiles, samples at the input's depth. TIFF rather than tiled OpenEXR
+//!   because the `tiff` crate gives direct access to each directory's tags (tile offsets), so a
+//!   tile is one seek, one read and one inflate with no per-read parsing, 8- and 16-bit inputs
+//!   stay 8- and 16-bit (EXR would store them as half or float: 2-4× the bytes), and Aqsis's and
+//!   PRMan's `.tx` files are TIFF too (docs/textures.md has the measurement).
+//! - **Making** ([`make`]): `MakeTexture`, `MakeLatLongEnvironment`, `MakeCubeFaceEnvironment`
+//!   and `reyes maketexture`; inputs TIFF (8/16-bit, float, any channel count, strips or tiles),
+//!   PNG, EXR. A plain image named by a lookup is converted on first use (with a warning) into
+//!   the temporary folder, keyed by its path, time and size.
+//! - **Cache** ([`cache`]): one per process ([`cache::global`]), bounded by
+//!   `Option "limits" "texturememory"` (KiB) or `--texture-memory`; tiles on demand, least
+//!   recently used evicted; lazily opened files, a bound on open handles. Pixels never depend on
+//!   the bound.
+//! - **Lookups** ([`filter`], [`environment`]): EWA (gaussian) or box filtering over the
+//!   footprint, the mip level from its minor axis, blended between levels; lat-long and
+//!   cube-face environments by direction. [`Textures`] is what the shading language's
+//!   `Lookups` and the built-in `paintedplastic`/`shinymetal` call.
+
+pub mod cache;
+pub mod environment;
+pub mod filter;
+pub mod format;
+pub mod make;
+
+pub use filter::{FilterKind, Footprint, LookupOptions};
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Why a texture could not be made or read. Each names the file.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum TextureError {
+    /// Reading failed or the file is not a usable image.
+    #[error("cannot read texture {path}: {message}")]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// Writing failed.
+    #[error("cannot write texture {path}: {message}")]
+    Write {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+}
+
+/// What happens past a texture's edge.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Wrap {
+    /// Repeat.
+    #[default]
+    Periodic,
+    /// The edge texel continues.
+    Clamp,
+    /// Zero.
+    Black,
+}
+
+impl Wrap {
+    /// From a RIB name (`periodic`, `clamp`, `black`).
+    pub fn from_name(name: &str) -> Option<Wrap> {
+        Some(match name {
+            "periodic" => Wrap::Periodic,
+            "clamp" => Wrap::Clamp,
+            "black" => Wrap::Black,
+            _ => return None,
+        })
+    }
+    /// The RIB name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Wrap::Periodic => "periodic",
+            Wrap::Clamp => "clamp",
+            Wrap::Black => "black",
+        }
+    }
+}
+
+/// What a texture file is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MapKind {
+    /// A texture looked up by (s, t).
+    Texture,
+    /// An environment by longitude and latitude.
+    LatLong,
+    /// An environment of six cube faces.
+    CubeFace,
+}
+
+impl MapKind {
+    /// The name in the file's description.
+    pub fn name(self) -> &'static str {
+        match self {
+            MapKind::Texture => "texture",
+            MapKind::LatLong => "latlong",
+            MapKind::CubeFace => "cube",
+        }
+    }
+    /// From the file's description.
+    pub fn from_name(name: &str) -> Option<MapKind> {
+        Some(match name {
+            "texture" => MapKind::Texture,
+            "latlong" => MapKind::LatLong,
+            "cube" => MapKind::CubeFace,
+            _ => return None,
+        })
+    }
+}
+
+/// A frame's texture settings: where names are looked for and the cache's bound.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameTextures {
+    /// `Option "searchpath" "texture"` as the scene gave it (`:`-separated; `&` the previous
+    /// value, `@` the default places).
+    pub searchpath: Vec<String>,
+    /// The folders looked in, in order, filled just before the frame renders
+    /// ([`FrameTextures::resolve_dirs`]).
+    pub dirs: Vec<PathBuf>,
+    /// `Option "limits" "texturememory"` in KiB.
+    pub memory_kib: Option<u64>,
+}
+
+impl FrameTextures {
+    /// Fills [`FrameTextures::dirs`] from the searchpath and the frame's file places: each
+    /// searchpath folder relative to each place, then the places themselves.
+    pub fn resolve_dirs(&mut self, places: &dyn crate::shadow::FilePlaces) {
+        let bases = places.read_dirs();
+        let mut dirs: Vec<PathBuf> = Vec::new();
+        let mut push = |d: PathBuf| {
+            if !dirs.contains(&d) {
+                dirs.push(d);
+            }
+        };
+        for entry in &self.searchpath {
+            let path = Path::new(entry);
+            if entry == "@" || entry == "&" {
+                continue;
+            }
+            if path.is_absolute() {
+                push(path.to_path_buf());
+            } else {
+                for base in &bases {
+                    push(base.join(path));
+                }
+            }
+        }
+        for base in bases {
+            push(base);
+        }
+        self.dirs = dirs;
+    }
+
+    /// Applies a `searchpath` option value (`&` keeps the previous entries in its place).
+    pub fn set_searchpath(&mut self, value: &str) {
+        let previous = std::mem::take(&mut self.searchpath);
+        for part in value.split([':', ';']).filter(|p| !p.is_empty()) {
+            if part == "&" {
+                self.searchpath.extend(previous.iter().cloned());
+            } else {
+                self.searchpath.push(part.to_string());
+            }
+        }
+    }
+}
+
+/// The first of `dirs` holding `name` (an absolute name as it is).
+pub fn find_in(name: &str, dirs: &[PathBuf]) -> Option<PathBuf> {
+    let path = Path::new(name);
+    if path.is_absolute() || dirs.is_empty() {
+        return path.is_file().then(|| path.to_path_buf());
+    }
+    dirs.iter().map(|d| d.join(path)).find(|p| p.is_file())
+}
+
+/// Where an input image named `name` is: among the frame's places first, then the dirs.
+pub fn locate(name: &str, places: &dyn crate::shadow::FilePlaces, dirs: &[PathBuf]) -> Option<PathBuf> {
+    places.candidates(name).into_iter().find(|p| p.is_file()).or_else(|| find_in(name, dirs))
+}
+
+/// Converts a plain image to a texture in the temporary folder (once per path, time and size).
+fn convert_on_first_use(path: &Path, identity: &(PathBuf, Option<std::time::SystemTime>, u64)) -> Result<PathBuf, TextureError> {
+    // FNV-1a: a stable name for the same input on every run.
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    let stamp = identity.1.and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
+    for byte in path.display().to_string().bytes().chain(stamp.to_le_bytes()).chain(identity.2.to_le_bytes()) {
+        hash = (hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+    }
+    let dir = std::env::temp_dir().join("reyes-textures");
+    std::fs::create_dir_all(&dir).map_err(|e| TextureError::Write { path: dir.clone(), message: e.to_string() })?;
+    let out = dir.join(format!("{hash:016x}.tx"));
+    if out.is_file() && matches!(format::TextureHeader::open(&out), Ok(Some(_))) {
+        return Ok(out);
+    }
+    tracing::warn!(texture = %path.display(), converted = %out.display(), "texture is not mipmapped: converted on first use (make it with MakeTexture or `reyes maketexture` to skip this)");
+    make::make_texture_file(&[path.to_path_buf()], &out, &make::MakeKind::Texture { swrap: Wrap::Clamp, twrap: Wrap::Clamp }, &make::MipFilter::default())?;
+    Ok(out)
+}
+
+/// What `textureinfo()` answers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TextureInfo {
+    /// Full-resolution width and height.
+    pub resolution: [f32; 2],
+    /// Channels.
+    pub channels: f32,
+    /// `"texture"` or `"environment"`.
+    pub kind: &'static str,
+}
+
+/// Lookups in the textures of one frame (the folders its names are looked for in), through a
+/// cache.
+#[derive(Clone, Copy)]
+pub struct Textures<'a> {
+    /// The cache.
+    pub cache: &'a cache::TextureCache,
+    /// The frame's folders.
+    pub dirs: &'a [PathBuf],
+}
+
+impl<'a> Textures<'a> {
+    /// The process's cache, the frame's folders.
+    pub fn global(dirs: &'a [PathBuf]) -> Textures<'a> {
+        Textures { cache: cache::global(), dirs }
+    }
+
+    /// `texture(name, ...)` over `footprints`: `out` gets `width` values per footprint. Err:
+    /// the map cannot be had (the caller fills and warns).
+    pub fn texture(&self, name: &str, options: &LookupOptions, footprints: &[Footprint], width: usize, out: &mut [f32]) -> Result<(), String> {
+        let (file, header) = self.cache.resolve(name, self.dirs)?;
+        let mut reader = filter::TexelReader::new(self.cache, file, &header);
+        for (fp, o) in footprints.iter().zip(out.chunks_mut(width)) {
+            filter::filter_face(&mut reader, 0, fp, options, o).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
+    /// `environment(name, R, ...)` for directions `dirs` (each with its change along the two
+    /// grid directions).
+    pub fn environment(&self, name: &str, options: &LookupOptions, directions: &[[glam::Vec3; 3]], width: usize, out: &mut [f32]) -> Result<(), String> {
+        let (file, header) = self.cache.resolve(name, self.dirs)?;
+        let mut reader = filter::TexelReader::new(self.cache, file, &header);
+        for (d, o) in directions.iter().zip(out.chunks_mut(width)) {
+            environment::lookup(&mut reader, d, options, o).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
+    /// `textureinfo(name, ...)`.
+    pub fn info(&self, name: &str) -> Option<TextureInfo> {
+        let (_, header) = self.cache.resolve(name, self.dirs).ok()?;
+        let base = header.level(0, 0)?;
+        Some(TextureInfo {
+            resolution: [base.width as f32, base.height as f32],
+            channels: header.channels as f32,
+            kind: if header.kind == MapKind::Texture { "texture" } else { "environment" },
+        })
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests;

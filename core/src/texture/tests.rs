@@ -1,0 +1,150 @@
+use super::cache::TextureCache;
+use super::make::{MakeKind, MipFilter, make_texture_file};
+use super::*;
+use crate::image_read::{ChannelImage, SampleDepth};
+
+/// Writes an 8-bit RGB TIFF of `w`×`h` whose texel (x, y) is `f(x, y)`.
+fn write_tiff(path: &Path, w: u32, h: u32, f: impl Fn(u32, u32) -> [u8; 3]) {
+    let mut data = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            data.extend_from_slice(&f(x, y));
+        }
+    }
+    image::RgbImage::from_raw(w, h, data).unwrap().save(path).unwrap();
+}
+
+fn checker(x: u32, y: u32) -> [u8; 3] {
+    if (x / 8 + y / 8) % 2 == 0 { [255, 255, 255] } else { [0, 0, 0] }
+}
+
+fn lookup(textures: &Textures, name: &str, options: &LookupOptions, fp: Footprint) -> [f32; 3] {
+    let mut out = [0.0; 3];
+    textures.texture(name, options, &[fp], 3, &mut out).unwrap();
+    out
+}
+
+fn point(s: f32, t: f32, size: f32) -> Footprint {
+    Footprint { st: [s, t], a: [size, 0.0], b: [0.0, size] }
+}
+
+#[test]
+fn a_made_texture_reads_back_its_texels_and_averages_when_minified() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("c.tif");
+    write_tiff(&input, 200, 130, checker);
+    let output = dir.path().join("c.tx");
+    make_texture_file(&[input], &output, &MakeKind::Texture { swrap: Wrap::Periodic, twrap: Wrap::Periodic }, &MipFilter::default()).unwrap();
+    let header = format::TextureHeader::open(&output).unwrap().unwrap();
+    assert_eq!((header.channels, header.depth, header.levels_per_face), (3, SampleDepth::U8, 9));
+    let cache = TextureCache::new(1 << 20);
+    let dirs = [dir.path().to_path_buf()];
+    let textures = Textures { cache: &cache, dirs: &dirs };
+    for filter in [FilterKind::Box, FilterKind::Gaussian] {
+        let options = LookupOptions { filter, ..LookupOptions::default() };
+        // The centre of a white square, magnified: white.
+        let white = lookup(&textures, "c.tx", &options, point(4.0 / 200.0, 4.0 / 130.0, 1e-4));
+        assert!(white.iter().all(|&v| v > 0.9), "{filter:?} {white:?}");
+        let black = lookup(&textures, "c.tx", &options, point(12.0 / 200.0, 4.0 / 130.0, 1e-4));
+        assert!(black.iter().all(|&v| v < 0.1), "{filter:?} {black:?}");
+        // A footprint of many squares: grey.
+        let grey = lookup(&textures, "c.tx", &options, point(0.5, 0.5, 0.3));
+        assert!(grey.iter().all(|&v| (v - 0.5).abs() < 0.1), "{filter:?} {grey:?}");
+    }
+    let stats = cache.stats();
+    assert!(stats.misses > 0 && stats.hits > 0, "{stats:?}");
+}
+
+#[test]
+fn pixels_do_not_depend_on_the_cache_bound_and_the_bound_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("n.tif");
+    write_tiff(&input, 512, 512, |x, y| [(x * 7 + y * 3) as u8, (x ^ y) as u8, (x * y) as u8]);
+    let output = dir.path().join("n.tx");
+    make_texture_file(&[input], &output, &MakeKind::Texture { swrap: Wrap::Periodic, twrap: Wrap::Clamp }, &MipFilter::from_request("gaussian", 2.0, 2.0)).unwrap();
+    let dirs = [dir.path().to_path_buf()];
+    let footprints: Vec<Footprint> = (0..4000).map(|i| point((i as f32 * 0.618).fract(), (i as f32 * 0.377).fract(), 0.002 * (1 + i % 5) as f32)).collect();
+    let run = |limit: u64| {
+        let cache = TextureCache::new(limit);
+        let mut out = vec![0.0; 3 * footprints.len()];
+        Textures { cache: &cache, dirs: &dirs }.texture("n.tx", &LookupOptions::default(), &footprints, 3, &mut out).unwrap();
+        (out, cache.stats())
+    };
+    let (big, big_stats) = run(64 << 20);
+    // The whole texture is ~4.2 MB of tiles as floats; a tenth of it:
+    let bound = 420_000;
+    let (small, small_stats) = run(bound);
+    assert_eq!(big, small);
+    assert!(small_stats.peak_bytes <= bound, "{small_stats:?}");
+    assert!(small_stats.evictions > 0 && small_stats.misses > big_stats.misses, "{small_stats:?} {big_stats:?}");
+}
+
+#[test]
+fn channel_selection_and_fill() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("g.tif");
+    write_tiff(&input, 16, 16, |_, _| [10, 128, 250]);
+    let cache = TextureCache::new(1 << 20);
+    let dirs = [dir.path().to_path_buf()];
+    let textures = Textures { cache: &cache, dirs: &dirs };
+    // A plain TIFF is converted on first use.
+    let options = LookupOptions { first: 1, fill: 0.25, ..LookupOptions::default() };
+    let mut out = [0.0; 3];
+    textures.texture("g.tif", &options, &[point(0.5, 0.5, 0.01)], 3, &mut out).unwrap();
+    assert!((out[0] - 128.0 / 255.0).abs() < 1e-3 && (out[1] - 250.0 / 255.0).abs() < 1e-3 && out[2] == 0.25, "{out:?}");
+}
+
+#[test]
+fn bad_files_are_errors_naming_them_never_panics() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = TextureCache::new(1 << 20);
+    let dirs = [dir.path().to_path_buf()];
+    let textures = Textures { cache: &cache, dirs: &dirs };
+    let mut out = [0.0; 3];
+    let e = textures.texture("missing.tx", &LookupOptions::default(), &[point(0.5, 0.5, 0.1)], 3, &mut out).unwrap_err();
+    assert!(e.contains("missing.tx") && e.contains("not found"), "{e}");
+    std::fs::write(dir.path().join("junk.tx"), b"II*\0garbage").unwrap();
+    assert!(textures.texture("junk.tx", &LookupOptions::default(), &[point(0.5, 0.5, 0.1)], 3, &mut out).unwrap_err().contains("junk.tx"));
+    // A truncated texture: the header reads, a tile does not.
+    let input = dir.path().join("t.tif");
+    write_tiff(&input, 300, 300, checker);
+    let full = dir.path().join("full.tx");
+    make_texture_file(&[input], &full, &MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }, &MipFilter::default()).unwrap();
+    let bytes = std::fs::read(&full).unwrap();
+    for cut in [bytes.len() / 3, bytes.len() / 2, bytes.len() - 10] {
+        let path = dir.path().join(format!("cut{cut}.tx"));
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        let _ = textures.texture(&format!("cut{cut}.tx"), &LookupOptions::default(), &[point(0.1, 0.1, 0.0), point(0.9, 0.9, 0.5)], 3, &mut [0.0; 6]);
+    }
+    // 0×0 and absurd sizes are refused by the reader.
+    let empty = ChannelImage { width: 0, height: 0, channels: 3, depth: SampleDepth::U8, data: vec![] };
+    let levels = make::mip_levels(&ChannelImage { width: 1, height: 1, data: vec![0.0; 3], ..empty }, &MipFilter::default(), Wrap::Clamp, Wrap::Clamp);
+    assert_eq!(levels.levels.len(), 1);
+}
+
+#[test]
+fn a_cube_environment_answers_each_face_colour_by_direction() {
+    let dir = tempfile::tempdir().unwrap();
+    let colours = [[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 0], [0, 255, 255], [255, 0, 255]];
+    let names: Vec<PathBuf> = colours
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let p = dir.path().join(format!("f{k}.tif"));
+            write_tiff(&p, 32, 32, |_, _| *c);
+            p
+        })
+        .collect();
+    let env = dir.path().join("e.env");
+    make_texture_file(&names, &env, &MakeKind::CubeFace { fov: 90.0 }, &MipFilter::default()).unwrap();
+    let cache = TextureCache::new(1 << 20);
+    let dirs = [dir.path().to_path_buf()];
+    let textures = Textures { cache: &cache, dirs: &dirs };
+    let axes = [glam::Vec3::X, glam::Vec3::NEG_X, glam::Vec3::Y, glam::Vec3::NEG_Y, glam::Vec3::Z, glam::Vec3::NEG_Z];
+    for (axis, colour) in axes.iter().zip(colours) {
+        let mut out = [0.0; 3];
+        textures.environment("e.env", &LookupOptions::default(), &[[*axis, glam::Vec3::ZERO, glam::Vec3::ZERO]], 3, &mut out).unwrap();
+        let want = colour.map(|c| f32::from(c) / 255.0);
+        assert!(out.iter().zip(want).all(|(o, w)| (o - w).abs() < 1e-3), "{axis}: {out:?} vs {want:?}");
+    }
+}
