@@ -37,6 +37,7 @@ mod check;
 mod compare;
 mod farm;
 mod farm_sim;
+mod maketexture;
 mod render;
 mod shader;
 mod sweep;
@@ -71,6 +72,8 @@ enum Command {
     Shader(shader::ShaderArgs),
     /// Measure wall time, throughput and memory on the benchmark scenes.
     Bench(bench::BenchArgs),
+    /// Make a mipmapped, tiled texture (or environment) file from images, as MakeTexture does.
+    Maketexture(maketexture::MakeTextureArgs),
     /// Compare two images: RMSE, PSNR, SSIM and the largest difference, in linear float.
     Compare(compare::CompareArgs),
     /// Measure what each quality knob costs: error against time, with the Pareto front.
@@ -123,6 +126,7 @@ fn main() -> ExitCode {
         Command::Shader(a) => shader::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Compare(a) => compare::run(a),
+        Command::Maketexture(a) => maketexture::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::FarmSim(a) => farm_sim::run(a),
         Command::Farm(cmd) => farm::run(cmd, log_json),

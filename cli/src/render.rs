@@ -88,6 +88,10 @@ pub struct RenderArgs {
     /// Print statistics (`--stats` for text, `--stats=json`).
     #[arg(long, num_args = 0..=1, default_missing_value = "text", value_parser = ["text", "json"])]
     pub stats: Option<String>,
+    /// The texture cache's memory bound in KiB (replaces the scene's `Option "limits"
+    /// "texturememory"`; default 262144, 256 MiB). Images are the same whatever it is.
+    #[arg(long, value_name = "KIB", value_parser = clap::value_parser!(u64).range(1..))]
+    pub texture_memory: Option<u64>,
     /// No progress output, and no warnings or notes (errors and the one-line summary of
     /// skipped features are still printed; `reyes check` lists the warnings).
     #[arg(long, short)]
@@ -235,6 +239,9 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
                 d.path = places.written(&d.path);
             }
         }
+        if let Some(kib) = args.texture_memory {
+            frame.setup.textures.memory_kib = Some(kib);
+        }
         for message in frame.prepare_files(places.as_ref()) {
             if !args.quiet {
                 eprintln!("{message}");
@@ -287,7 +294,7 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
                 eprintln!("wrote {} ({:.2} s)", w.display(), render_s);
             }
         }
-        all_stats.push(FrameReport { frame: setup.frame, parse_s, render_s, culled_at_filing: culled, buckets, effects: setup.effects.names(), stats, occupancy, files: written, resolution: (setup.camera.xres, setup.camera.yres) });
+        all_stats.push(FrameReport { frame: setup.frame, parse_s, render_s, culled_at_filing: culled, buckets, effects: setup.effects.names(), stats, occupancy, files: written, resolution: (setup.camera.xres, setup.camera.yres), textures: reyes_core::texture::cache::global().stats() });
     }
     match args.stats.as_deref() {
         Some("json") => outln!("{}", serde_json::to_string_pretty(&all_stats.iter().map(FrameReport::to_json).collect::<Vec<_>>())?),
@@ -326,6 +333,27 @@ pub struct FrameReport {
     pub files: Vec<PathBuf>,
     /// Resolution.
     pub resolution: (u32, u32),
+    /// The texture cache so far (the process's, so counts add up over frames).
+    pub textures: reyes_core::texture::cache::CacheStats,
+}
+
+/// The texture cache's line of `--stats` (nothing when no texture was read).
+fn texture_line(t: &reyes_core::texture::cache::CacheStats) -> String {
+    if t.hits + t.misses == 0 {
+        return String::new();
+    }
+    let mib = |b: u64| b as f64 / 1048576.0;
+    format!(
+        "\n  textures: {} tile hits, {} misses ({:.2} % hits), {:.1} MiB read, {} evictions, peak {:.1} MiB of a {:.1} MiB bound, {} file opens",
+        t.hits,
+        t.misses,
+        100.0 * t.hits as f64 / (t.hits + t.misses) as f64,
+        mib(t.bytes_read),
+        t.evictions,
+        mib(t.peak_bytes),
+        mib(t.limit_bytes),
+        t.opens
+    )
 }
 
 /// Peak resident memory of this process in bytes (Linux: VmHWM), if known.
@@ -376,6 +404,15 @@ impl FrameReport {
                 "busy_fraction": self.occupancy.busy_fraction(),
             },
             "peak_rss_bytes": peak_rss_bytes(),
+            "textures": {
+                "tile_hits": self.textures.hits,
+                "tile_misses": self.textures.misses,
+                "bytes_read": self.textures.bytes_read,
+                "evictions": self.textures.evictions,
+                "peak_bytes": self.textures.peak_bytes,
+                "limit_bytes": self.textures.limit_bytes,
+                "files_opened": self.textures.opens,
+            },
             "files": self.files,
         })
     }
@@ -384,7 +421,7 @@ impl FrameReport {
         let s = &self.stats;
         let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
         format!(
-            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  hidden by nearer surfaces: {} primitives not diced, {} grids not sampled in a bucket\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}",
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  hidden by nearer surfaces: {} primitives not diced, {} grids not sampled in a bucket\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}{}",
             self.frame,
             self.resolution.0,
             self.resolution.1,
@@ -414,6 +451,7 @@ impl FrameReport {
             self.occupancy.ns_idle as f64 * 1e-9,
             self.occupancy.ns_filing as f64 * 1e-9,
             peak_rss_bytes().map(|b| format!("{:.1} MiB", b as f64 / 1048576.0)).unwrap_or_else(|| "unknown".into()),
+            texture_line(&self.textures),
         )
     }
 }

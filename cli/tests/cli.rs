@@ -331,7 +331,8 @@ fn unknown_shaders_are_reported_once_each_summarised_under_quiet_and_refused_by_
     assert!(o.status.success(), "{err}");
     assert_eq!(err.matches("unknown surface shader \"wood\"").count(), 1, "once per name: {err}");
     assert!(err.contains("s.rib:4:1: warning:"), "located at its first use: {err}");
-    assert!(err.contains("s.rib:8:1: warning:") && err.contains("texturename"), "{err}");
+    // paintedplastic's texture is looked up now: a missing one is a warning naming it.
+    assert!(err.contains("texture \"grid.tex\" not found"), "{err}");
     // --quiet keeps the one-line summary of what was skipped.
     std::fs::remove_file(dir.path().join("s.png")).expect("rendered");
     let o = reyes().args(["render", "--quiet"]).arg(&scene).current_dir(dir.path()).env_remove("REYES_LOG").output().expect("run");
@@ -339,7 +340,7 @@ fn unknown_shaders_are_reported_once_each_summarised_under_quiet_and_refused_by_
     assert!(o.status.success(), "{err}");
     let lines: Vec<&str> = err.lines().collect();
     assert_eq!(lines.len(), 1, "{err}");
-    assert!(lines[0].contains("skipped") && lines[0].contains("shader \"wood\" ×2") && lines[0].contains("texturename"), "{err}");
+    assert!(lines[0].contains("skipped") && lines[0].contains("shader \"wood\" ×2") && !lines[0].contains("texturename"), "{err}");
     // --strict: exit 1 before rendering, naming each.
     std::fs::remove_file(dir.path().join("s.png")).expect("rendered");
     let o = reyes().args(["render", "--strict"]).arg(&scene).current_dir(dir.path()).output().expect("run");
@@ -355,13 +356,41 @@ fn unknown_shaders_are_reported_once_each_summarised_under_quiet_and_refused_by_
 }
 
 #[test]
-fn check_lists_paintedplastic_texturename_as_unsupported() {
+fn check_no_longer_lists_paintedplastic_texturename_as_unsupported() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let (_, o) = check_scene(&dir, "t.rib", "WorldBegin\nSurface \"paintedplastic\" \"texturename\" \"grid.tex\"\nSphere 1 -1 1 360\nWorldEnd\n");
+    let (_, o) = check_scene(&dir, "t.rib", "MakeTexture \"a.tif\" \"a.tx\" \"periodic\" \"clamp\" \"box\" 1 1\nWorldBegin\nSurface \"paintedplastic\" \"texturename\" \"grid.tex\"\nSphere 1 -1 1 360\nWorldEnd\n");
     assert_eq!(o.status.code(), Some(0));
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(out.contains("t.rib:2:1: warning: Surface \"paintedplastic\": parameter \"texturename\" is ignored"), "{out}");
-    assert!(out.contains("unsupported:\n  Surface \"paintedplastic\": parameter \"texturename\" is ignored"), "{out}");
+    assert!(!out.contains("texturename") && !out.contains("MakeTexture"), "{out}");
+}
+
+#[test]
+fn maketexture_makes_a_texture_that_renders_identically_whatever_the_cache_bound() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // A 512x512 checker with a gradient: its tiles as floats are ~4 MiB; 64 KiB holds 1/64.
+    let mut pixels = Vec::new();
+    for y in 0..512u32 {
+        for x in 0..512u32 {
+            let on = (x / 16 + y / 16) % 2 == 0;
+            pixels.extend_from_slice(&[if on { 250 } else { 10 }, (x / 2) as u8, (y / 2) as u8]);
+        }
+    }
+    image::RgbImage::from_raw(512, 512, pixels).expect("image").save(dir.path().join("c.tif")).expect("write");
+    let o = reyes().args(["maketexture", "c.tif", "c.tx", "--wrap", "periodic,clamp", "--filter", "gaussian", "--width", "2"]).current_dir(dir.path()).output().expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let scene = "Format 96 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 60\nTranslate 0 -1 3\nRotate -70 1 0 0\nWorldBegin\nLightSource \"ambientlight\" 1 \"intensity\" 1\nSurface \"paintedplastic\" \"texturename\" \"c.tx\" \"Ka\" 1 \"Kd\" 0\nPatch \"bilinear\" \"P\" [-8 -8 0 8 -8 0 -8 8 0 8 8 0] \"st\" [0 0 8 0 0 8 8 8]\nWorldEnd\n";
+    std::fs::write(dir.path().join("p.rib"), scene).expect("write");
+    let render = |out: &str, memory: &str| {
+        let o = reyes().args(["render", "p.rib", "--threads", "2", "--stats=json", "-o", out, "--texture-memory", memory]).current_dir(dir.path()).output().expect("run");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let stats: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+        (std::fs::read(dir.path().join(out)).expect("image"), stats[0]["textures"].clone())
+    };
+    let (big, big_stats) = render("big.tif", "1048576");
+    let (small, small_stats) = render("small.tif", "64");
+    assert!(big == small, "the image does not depend on the texture cache's bound");
+    assert!(small_stats["peak_bytes"].as_u64().expect("peak") <= 65536, "{small_stats}");
+    assert!(small_stats["evictions"].as_u64().expect("evictions") > 0 && big_stats["evictions"].as_u64() == Some(0), "{small_stats} {big_stats}");
 }
 
 #[test]

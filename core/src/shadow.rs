@@ -436,7 +436,7 @@ pub fn resolve_program_shadow_maps(names: &[String], maps: &mut Vec<ShadowMap>, 
     (out, messages)
 }
 
-/// Shadow lookups for compiled shaders, by map name.
+/// File lookups for compiled shaders: shadow maps by name, and the frame's textures.
 pub struct MapLookups<'a> {
     /// The frame's maps.
     pub maps: &'a [ShadowMap],
@@ -444,6 +444,8 @@ pub struct MapLookups<'a> {
     pub names: &'a [(String, ShadowLookup)],
     /// `Option "shadow" "bias"`.
     pub bias: f32,
+    /// Textures and environments.
+    pub textures: crate::texture::Textures<'a>,
 }
 
 impl crate::shading::exec::Lookups for MapLookups<'_> {
@@ -454,11 +456,14 @@ impl crate::shading::exec::Lookups for MapLookups<'_> {
         let lookup = ShadowLookup { blur: blur.max(0.0), samples_per_side: samples.sqrt().round().max(1.0) as u32, bias: bias.unwrap_or(self.bias), ..*base };
         Some(map.occlusion(&lookup, p))
     }
-    fn texture(&self, _: &str, _: usize, _: f32, _: f32, _: &mut [f32]) -> Option<()> {
-        None
+    fn texture(&self, name: &str, options: &crate::texture::LookupOptions, footprints: &[crate::texture::Footprint], width: usize, out: &mut [f32]) -> Result<(), String> {
+        self.textures.texture(name, options, footprints, width, out)
     }
-    fn environment(&self, _: &str, _: usize, _: Vec3, _: &mut [f32]) -> Option<()> {
-        None
+    fn environment(&self, name: &str, options: &crate::texture::LookupOptions, directions: &[[Vec3; 3]], width: usize, out: &mut [f32]) -> Result<(), String> {
+        self.textures.environment(name, options, directions, width, out)
+    }
+    fn texture_info(&self, name: &str) -> Option<crate::texture::TextureInfo> {
+        self.textures.info(name)
     }
 }
 

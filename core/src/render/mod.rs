@@ -155,6 +155,9 @@ pub struct FrameSetup {
     /// `Option "shadow" "bias"`: the depth bias of shadow lookups whose light gives none.
     #[serde(default)]
     pub shadow_bias: f32,
+    /// Where texture names are looked for, and the texture cache's bound.
+    #[serde(default)]
+    pub textures: crate::texture::FrameTextures,
     /// The shadow maps the lights use, found and loaded just before the frame renders
     /// ([`FrameSetup::resolve_shadows`]); shipped to farm workers with the setup.
     #[serde(default)]
@@ -490,6 +493,9 @@ impl BucketRenderer {
         self.current = Some((bucket, self.hider.stats()));
         self.hider.set_occlusion_culling(setup.limits.occlusion_culling);
         self.hider.begin(&setup.hider, x0, y0, x1, y1);
+        if let Some(kib) = setup.textures.memory_kib {
+            crate::texture::cache::global().set_limit(kib.saturating_mul(1024));
+        }
     }
 
     /// Splits, dices, shades and samples one part of the current bucket's work, forwarding what
@@ -814,11 +820,20 @@ impl BucketRenderer {
         stats.micropolygons += u64::from(nu) * u64::from(nv);
         let t = Instant::now();
         let lights: smallvec::SmallVec<[&crate::shade::Light; 8]> = attrs.lights.iter().filter_map(|&i| setup.lights.get(i as usize)).collect();
+        let builtin_maps = attrs.surface_program.is_none() && crate::texture::builtin::uses_maps(&attrs.surface);
+        if builtin_maps {
+            crate::texture::builtin::paint_surface_colour(&mut self.grid, &attrs.surface, &crate::texture::Textures::global(&setup.textures.dirs));
+        }
         if attrs.has_programs() || lights.iter().any(|l| l.program.is_some()) {
             shade_with_programs(setup, attrs, &lights, &mut self.grid, &mut self.shading);
         } else {
             let shade_options = crate::shade::ShadeOptions { specular: setup.limits.specular };
             shade_grid_with(&mut self.grid, &attrs.surface, &lights, &setup.shadow_maps, !setup.camera.is_perspective(), &shade_options);
+        }
+        if builtin_maps {
+            let world = glam::Mat4::from_cols_array(&setup.spaces.world_to_camera);
+            let camera_to_world = if world == glam::Mat4::ZERO { glam::Mat4::IDENTITY } else { world.inverse() };
+            crate::texture::builtin::add_environment(&mut self.grid, &attrs.surface, &crate::texture::Textures::global(&setup.textures.dirs), camera_to_world, !setup.camera.is_perspective());
         }
         let mut sg = self.shaded.take().or_else(|| self.spare_grids.pop()).unwrap_or_else(|| ShadedGrid {
             key: prim.key,
@@ -861,7 +876,7 @@ fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light]
     let orthographic = !camera.is_perspective();
     let object = attrs.object_to_camera.map_or(glam::Mat4::IDENTITY, |m| glam::Mat4::from_cols_array(&m));
     let world = glam::Mat4::from_cols_array(&setup.spaces.world_to_camera);
-    let lookups = crate::shadow::MapLookups { maps: &setup.shadow_maps, names: &setup.shadow_names, bias: setup.shadow_bias };
+    let lookups = crate::shadow::MapLookups { maps: &setup.shadow_maps, names: &setup.shadow_names, bias: setup.shadow_bias, textures: crate::texture::Textures::global(&setup.textures.dirs) };
     let messages = |func: crate::shading::builtins::Builtin, name: &str| frame_query(setup, attrs, func, name);
     let frame = run::FrameShading {
         messages: &messages,

@@ -20,18 +20,6 @@ pub const SURFACES: &[&str] = &["constant", "matte", "metal", "shinymetal", "pla
 /// Light shaders the renderer implements natively.
 pub const LIGHTS: &[&str] = &["ambientlight", "distantlight", "pointlight", "spotlight", "shadowspot", "shadowdistant"];
 
-/// A parameter of a built-in surface that is accepted but has no effect, with the reason:
-/// `texturename` of `paintedplastic` and `shinymetal` (no textures or environment maps yet).
-/// `None` when the shader uses every parameter it is given (or names none of these).
-pub fn ignored_surface_param(name: &str, params: &super::ParamList) -> Option<(&'static str, &'static str)> {
-    let reason = match name {
-        "paintedplastic" => "textures are not implemented (shades as plastic)",
-        "shinymetal" => "environment maps are not implemented (shades as metal)",
-        _ => return None,
-    };
-    params.string("texturename").is_some_and(|t| !t.is_empty()).then_some(("texturename", reason))
-}
-
 /// The renderer's support for `req`.
 pub fn renderer_support(req: &Request) -> Support {
     use Request as Q;
@@ -47,9 +35,7 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Imager { name, .. } if name != "background" => Unsupported("only the \"background\" imager is implemented"),
         Q::TrimCurve { .. } => Unsupported("trim curves are not implemented"),
         Q::Perspective(_) => Unsupported("Perspective in the transform stack is not implemented (ignored)"),
-        Q::MakeTexture { .. } | Q::MakeLatLongEnvironment { .. } | Q::MakeCubeFaceEnvironment { .. } | Q::MakeBrickMap { .. } => {
-            Unsupported("texture making is not implemented")
-        }
+        Q::MakeBrickMap { .. } => Unsupported("brick maps are not implemented"),
         Q::NuPatch { .. } => Unsupported("NURBS patches are not implemented"),
         Q::SubdivisionMesh { .. } => Unsupported("subdivision meshes are not implemented"),
         Q::Points { .. } => Unsupported("point primitives are not implemented"),
@@ -58,11 +44,6 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Procedural { kind, .. } if kind != "DelayedReadArchive" => Unsupported("only DelayedReadArchive procedurals are expanded by the renderer"),
         Q::Geometry { .. } => Unsupported("Geometry primitives are not implemented"),
         Q::Surface { name, .. } if !SURFACES.contains(&name.as_str()) => Unsupported("surface shader not implemented (falls back to defaultsurface)"),
-        Q::Surface { name, params } => match ignored_surface_param(name, params) {
-            Some(_) if name == "shinymetal" => Unsupported("parameter \"texturename\" is ignored: environment maps are not implemented (shades as metal)"),
-            Some(_) => Unsupported("parameter \"texturename\" is ignored: textures are not implemented (shades as plastic)"),
-            None => Supported,
-        },
         Q::LightSource { name, .. } if !LIGHTS.contains(&name.as_str()) => Unsupported("light shader not implemented (the light is skipped)"),
         Q::Unknown { .. } => Unsupported("unknown request"),
         Q::IfBegin(_) | Q::ElseIf(_) | Q::Else | Q::IfEnd => Ignored,
@@ -95,21 +76,14 @@ mod tests {
     }
 
     #[test]
-    fn texturename_of_paintedplastic_and_shinymetal_is_an_unsupported_parameter() {
+    fn texturename_of_paintedplastic_and_shinymetal_and_texture_making_are_supported() {
         use crate::rib::request::{Class, Decl, Param, ParamValue, Type};
-        let texture = |name: &str| {
-            let decl = Some(Decl { class: Class::Uniform, ty: Type::String, array: 1 });
-            ParamList(vec![Param { name: "texturename".into(), decl, value: ParamValue::Str(vec![name.into()]) }])
-        };
+        let decl = Some(Decl { class: Class::Uniform, ty: Type::String, array: 1 });
+        let texture = ParamList(vec![Param { name: "texturename".into(), decl, value: ParamValue::Str(vec!["wood.tex".into()]) }]);
         for shader in ["paintedplastic", "shinymetal"] {
-            let req = Request::Surface { name: shader.into(), params: texture("wood.tex") };
-            let Support::Unsupported(reason) = renderer_support(&req) else { panic!("{shader}: {:?}", renderer_support(&req)) };
-            assert!(reason.contains("texturename"), "{reason}");
-            assert_eq!(ignored_surface_param(shader, &texture("wood.tex")).map(|p| p.0), Some("texturename"));
-            // No texture named (RISpec's default ""), nothing is ignored.
-            assert_eq!(renderer_support(&Request::Surface { name: shader.into(), params: texture("") }), Support::Supported);
-            assert_eq!(renderer_support(&Request::Surface { name: shader.into(), params: ParamList::default() }), Support::Supported);
+            assert_eq!(renderer_support(&Request::Surface { name: shader.into(), params: texture.clone() }), Support::Supported);
         }
-        assert_eq!(ignored_surface_param("plastic", &texture("wood.tex")), None, "plastic declares no texturename (a shader-param warning instead)");
+        let make = Request::MakeTexture { picture: "a.tif".into(), texture: "a.tx".into(), swrap: "periodic".into(), twrap: "clamp".into(), filter: "box".into(), swidth: 1.0, twidth: 1.0, params: ParamList::default() };
+        assert_eq!(renderer_support(&make), Support::Supported);
     }
 }

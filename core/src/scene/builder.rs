@@ -60,6 +60,8 @@ struct Options {
     relative_detail: f32,
     /// `Option "shadow" "bias"`.
     shadow_bias: f32,
+    /// Texture searchpath and memory bound.
+    textures: crate::texture::FrameTextures,
 }
 
 impl Default for Options {
@@ -89,6 +91,7 @@ impl Default for Options {
             camera_transform: Mat4::IDENTITY,
             relative_detail: 1.0,
             shadow_bias: 0.0,
+            textures: crate::texture::FrameTextures::default(),
         }
     }
 }
@@ -176,6 +179,9 @@ pub struct SceneBuilder {
     delayed_depth: u32,
     /// `MakeShadow` requests since the last frame: they run before the next one renders.
     make_shadows: Vec<crate::shadow::MakeShadowJob>,
+    /// `MakeTexture` and the environment-making requests since the last frame: they run before
+    /// the next one renders.
+    make_textures: Vec<crate::texture::make::MakeTextureJob>,
     /// Per frame made: `-o` named one of its displays.
     output_overridden: Vec<bool>,
     /// The world has geometry with an `Os` variable below 1.
@@ -240,6 +246,7 @@ impl SceneBuilder {
             parse_opts: None,
             delayed_depth: 0,
             make_shadows: Vec::new(),
+            make_textures: Vec::new(),
             output_overridden: Vec::new(),
             primvar_opacity: false,
             framebuffer_noted: false,
@@ -638,6 +645,17 @@ impl SceneBuilder {
         }
     }
 
+    /// Queues a texture-making request for the next frame (outside a world block only).
+    #[allow(clippy::too_many_arguments)]
+    fn make_texture(&mut self, inputs: Vec<String>, output: String, kind: crate::texture::make::MakeKind, filter: &str, swidth: f32, twidth: f32, loc: &SourceLoc) {
+        if self.in_world {
+            self.error(loc, "nesting", "texture-making request inside a world block; ignored");
+            return;
+        }
+        let filter = crate::texture::make::MipFilter::from_request(filter, swidth, twidth);
+        self.make_textures.push(crate::texture::make::MakeTextureJob { inputs, output, kind, filter, loc: loc.clone() });
+    }
+
     fn option(&mut self, name: &str, params: &ParamList, loc: &SourceLoc) {
         match name {
             "limits" => {
@@ -655,6 +673,13 @@ impl SceneBuilder {
                 }
                 if let Some(v) = params.float("gridsize") {
                     self.options.limits.grid_size = v.clamp(1.0, 65536.0) as u32;
+                }
+                if let Some(v) = params.float("texturememory") {
+                    if v.is_finite() && v >= 1.0 {
+                        self.options.textures.memory_kib = Some(v as u64);
+                    } else {
+                        self.warn(loc, "bad-option", format!("texturememory {v} KiB: must be at least 1; ignored"));
+                    }
                 }
             }
             // This renderer's own options.
@@ -686,6 +711,9 @@ impl SceneBuilder {
             "searchpath" => {
                 if let Some(v) = params.string("shader") {
                     self.shaders.set_searchpath(v);
+                }
+                if let Some(v) = params.string("texture") {
+                    self.options.textures.set_searchpath(v);
                 }
             }
             "shadow" => {
@@ -783,7 +811,8 @@ impl SceneBuilder {
         let mut prims = std::mem::take(&mut self.prims);
         super::memory::pack_prims(&mut prims);
         let make_shadows = std::mem::take(&mut self.make_shadows);
-        self.frames.push(Frame { setup, prims, make_shadows });
+        let make_textures = std::mem::take(&mut self.make_textures);
+        self.frames.push(Frame { setup, prims, make_shadows, make_textures });
         self.frame_marks.push(self.diagnostics.len());
         self.frames_made += 1;
     }
@@ -946,6 +975,7 @@ impl SceneBuilder {
             displays,
             effects,
             shadow_bias: o.shadow_bias,
+            textures: o.textures.clone(),
             shadow_maps: Vec::new(),
             shadow_names: Vec::new(),
             shaders: self.shaders.programs().to_vec(),
@@ -1268,14 +1298,6 @@ impl SceneBuilder {
                             self.warn(loc, "unknown-shader", format!("{w} (later uses of it are not reported again)"));
                         }
                     }
-                    if let Some((param, reason)) = crate::rib::support::ignored_surface_param(&name, &params) {
-                        let feature = format!("Surface \"{name}\" parameter \"{param}\"");
-                        let first = !self.unsupported.contains_key(&feature);
-                        *self.unsupported.entry(feature).or_default() += 1;
-                        if first {
-                            self.warn(loc, "unsupported", format!("{name}: parameter \"{param}\" is ignored: {reason}"));
-                        }
-                    }
                     self.attr.attrs.surface_program = None;
                     self.attr.attrs.surface = s;
                 }
@@ -1423,9 +1445,29 @@ impl SceneBuilder {
                     self.make_shadows.push(crate::shadow::MakeShadowJob { picture: picture.into(), texture: texture.into(), loc: loc.clone() });
                 }
             }
-            Request::MakeTexture { .. } | Request::MakeLatLongEnvironment { .. } | Request::MakeCubeFaceEnvironment { .. } | Request::MakeBrickMap { .. } => {
-                *self.unsupported.entry("texture making".into()).or_default() += 1;
-                self.warn(loc, "unsupported", "texture-making requests are not supported yet; ignored");
+            Request::MakeTexture { picture, texture, swrap, twrap, filter, swidth, twidth, .. } => {
+                let mut wrap = |name: &str| {
+                    crate::texture::Wrap::from_name(name).unwrap_or_else(|| {
+                        self.warn(loc, "bad-parameter", format!("MakeTexture wrap mode \"{name}\": expected periodic, clamp or black; periodic used"));
+                        crate::texture::Wrap::Periodic
+                    })
+                };
+                let kind = crate::texture::make::MakeKind::Texture { swrap: wrap(&swrap), twrap: wrap(&twrap) };
+                self.make_texture(vec![picture], texture, kind, &filter, swidth, twidth, loc);
+            }
+            Request::MakeLatLongEnvironment { picture, texture, filter, swidth, twidth, .. } => {
+                self.make_texture(vec![picture], texture, crate::texture::make::MakeKind::LatLong, &filter, swidth, twidth, loc);
+            }
+            Request::MakeCubeFaceEnvironment { faces, texture, fov, filter, swidth, twidth, .. } => {
+                if faces.len() == 6 {
+                    self.make_texture(faces, texture, crate::texture::make::MakeKind::CubeFace { fov }, &filter, swidth, twidth, loc);
+                } else {
+                    self.error(loc, "bad-request", format!("MakeCubeFaceEnvironment needs six faces, not {}; ignored", faces.len()));
+                }
+            }
+            Request::MakeBrickMap { .. } => {
+                *self.unsupported.entry("MakeBrickMap".into()).or_default() += 1;
+                self.warn(loc, "unsupported", "MakeBrickMap is not supported; ignored");
             }
             Request::Unknown { name, .. } => {
                 *self.unsupported.entry(name).or_default() += 1;
@@ -1719,13 +1761,13 @@ mod tests {
         let scene = super::super::load_bytes("t.rib", rib, &super::super::LoadOptions::default()).expect("loads");
         let found: Vec<String> = scene.diagnostics.iter().map(ToString::to_string).collect();
         let at: Vec<u32> = scene.diagnostics.iter().map(|d| d.loc.line).collect();
-        assert_eq!(at, [2, 5, 6, 8], "{found:#?}");
+        // paintedplastic's texturename is looked up now: nothing to warn of at parse time.
+        assert_eq!(at, [2, 5, 8], "{found:#?}");
         assert!(found[0].contains("\"wood\"") && found[0].contains("defaultsurface"), "{found:?}");
-        assert!(found[2].contains("texturename") && found[2].contains("ignored"), "{found:?}");
         let skipped: Vec<(&str, u32)> = scene.skipped.iter().map(|(k, v)| (k.as_str(), *v)).collect();
         assert_eq!(
             skipped,
-            [("Surface \"paintedplastic\" parameter \"texturename\"", 2), ("shader \"arealight2\"", 2), ("shader \"marble\"", 1), ("shader \"wood\"", 2)]
+            [("shader \"arealight2\"", 2), ("shader \"marble\"", 1), ("shader \"wood\"", 2)]
         );
         // A scene that skips nothing says so.
         let clean = super::super::load_bytes("t.rib", b"WorldBegin\nSurface \"plastic\"\nWorldEnd\n", &super::super::LoadOptions::default()).expect("loads");

@@ -15,14 +15,23 @@ pub struct Frame {
     pub prims: Vec<Prim>,
     /// `MakeShadow` requests between the previous frame and this one: run before it renders.
     pub make_shadows: Vec<crate::shadow::MakeShadowJob>,
+    /// `MakeTexture`, `MakeLatLongEnvironment`, `MakeCubeFaceEnvironment` requests between the
+    /// previous frame and this one: run before it renders, before its `MakeShadow` jobs.
+    pub make_textures: Vec<crate::texture::make::MakeTextureJob>,
 }
 
 impl Frame {
-    /// What must happen just before the frame renders, in order: its `MakeShadow` jobs, then
-    /// finding the shadow maps its lights name. Returns located warnings (a failed job or a
-    /// missing map leaves the lights concerned unshadowed; the frame renders).
+    /// What must happen just before the frame renders, in order: finding the folders texture
+    /// names are read from, its texture-making jobs, its `MakeShadow` jobs, then finding the
+    /// shadow maps its lights name. Returns located warnings (a failed job or a missing map
+    /// leaves the lights concerned unshadowed, the lookups concerned at their fill value; the
+    /// frame renders).
     pub fn prepare_files(&mut self, places: &dyn crate::shadow::FilePlaces) -> Vec<String> {
-        let mut messages = crate::shadow::run_make_shadows(&self.make_shadows, places);
+        self.setup.textures.resolve_dirs(places);
+        let mut messages = crate::texture::make::run_make_textures(&self.make_textures, places, &self.setup.textures.dirs);
+        // Names may resolve to files just made.
+        crate::texture::cache::global().forget_names();
+        messages.extend(crate::shadow::run_make_shadows(&self.make_shadows, places));
         messages.extend(self.setup.resolve_shadows(places));
         messages
     }

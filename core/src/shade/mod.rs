@@ -75,9 +75,9 @@ impl SurfaceKind {
 /// A surface shader instance with its parameters resolved (defaults as in RISpec).
 ///
 /// Only the parameters the shader declares are meaningful; the others keep neutral values.
-/// `shinymetal` accepts `Kr` and `texturename` but, with no environment maps yet, its reflection
-/// term `Kr * environment(texturename, R)` is zero, so it shades exactly as `metal`.
-/// `paintedplastic` accepts `texturename` but, with no textures yet, shades exactly as `plastic`.
+/// `shinymetal` adds `Kr * environment(texturename, R)` to `metal` and `paintedplastic`
+/// multiplies `plastic`'s `Cs` by `texture(texturename)`: with no texture named they shade
+/// exactly as `metal` and `plastic`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SurfaceShader {
     /// Which shader.
@@ -94,6 +94,9 @@ pub struct SurfaceShader {
     pub roughness: f32,
     /// specularcolor
     pub specular_color: [f32; 3],
+    /// texturename (paintedplastic, shinymetal); empty: none.
+    #[serde(default)]
+    pub texture_name: String,
 }
 
 /// Which built-in light.
@@ -151,7 +154,7 @@ impl SurfaceShader {
             SurfaceKind::ShinyMetal => (1.0, 0.0, 1.0, 1.0),
             SurfaceKind::Plastic | SurfaceKind::PaintedPlastic => (1.0, 0.5, 0.5, 0.0),
         };
-        SurfaceShader { kind, ka, kd, ks, kr, roughness: 0.1, specular_color: [1.0; 3] }
+        SurfaceShader { kind, ka, kd, ks, kr, roughness: 0.1, specular_color: [1.0; 3], texture_name: String::new() }
     }
 
     /// Builds a surface from its RIB name and parameters. Unknown names give `defaultsurface`
@@ -193,11 +196,9 @@ impl SurfaceShader {
             reader.color("specularcolor", &mut shader.specular_color);
         }
         if uses_texture {
-            // Accepted (no shader-param warning) but unused until textures and environment maps
-            // exist: the scene builder and `reyes check` report a non-empty one as unsupported
-            // (`rib::support::ignored_surface_param`).
-            let mut texture = String::new();
-            reader.string("texturename", &mut texture);
+            // paintedplastic's texture map, shinymetal's environment map (looked up by the
+            // renderer around the lighting: `crate::texture::builtin`).
+            reader.string("texturename", &mut shader.texture_name);
         }
         (shader, reader.finish())
     }

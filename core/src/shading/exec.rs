@@ -87,15 +87,17 @@ impl Default for Spaces<'static> {
     }
 }
 
-/// Lookups into files a shader names: shadow maps now, textures when they exist.
+/// Lookups into files a shader names: shadow maps, textures, environments.
 pub trait Lookups {
     /// `1 - visibility` of `p` (camera space) in shadow map `name`, `None` when there is none.
     fn shadow(&self, name: &str, p: Vec3, blur: f32, samples: f32, bias: Option<f32>) -> Option<f32>;
-    /// A filtered texture lookup of `channels` channels from `first`, `None` when the map
-    /// cannot be had.
-    fn texture(&self, name: &str, first: usize, s: f32, t: f32, out: &mut [f32]) -> Option<()>;
-    /// An environment lookup in direction `r` (camera space).
-    fn environment(&self, name: &str, first: usize, r: Vec3, out: &mut [f32]) -> Option<()>;
+    /// Filtered texture lookups over `footprints`: `width` channels each into `out`. `Err`
+    /// (why) when the map cannot be had; the caller fills.
+    fn texture(&self, name: &str, options: &crate::texture::LookupOptions, footprints: &[crate::texture::Footprint], width: usize, out: &mut [f32]) -> Result<(), String>;
+    /// Environment lookups by direction (each with its change along u and along v).
+    fn environment(&self, name: &str, options: &crate::texture::LookupOptions, directions: &[[Vec3; 3]], width: usize, out: &mut [f32]) -> Result<(), String>;
+    /// What `textureinfo()` tells about `name`.
+    fn texture_info(&self, name: &str) -> Option<crate::texture::TextureInfo>;
 }
 
 /// A [`Lookups`] with no files: every lookup fails.
@@ -105,10 +107,13 @@ impl Lookups for NoLookups {
     fn shadow(&self, _: &str, _: Vec3, _: f32, _: f32, _: Option<f32>) -> Option<f32> {
         None
     }
-    fn texture(&self, _: &str, _: usize, _: f32, _: f32, _: &mut [f32]) -> Option<()> {
-        None
+    fn texture(&self, name: &str, _: &crate::texture::LookupOptions, _: &[crate::texture::Footprint], _: usize, _: &mut [f32]) -> Result<(), String> {
+        Err(format!("texture \"{name}\": no texture files here"))
     }
-    fn environment(&self, _: &str, _: usize, _: Vec3, _: &mut [f32]) -> Option<()> {
+    fn environment(&self, name: &str, _: &crate::texture::LookupOptions, _: &[[Vec3; 3]], _: usize, _: &mut [f32]) -> Result<(), String> {
+        Err(format!("environment \"{name}\": no texture files here"))
+    }
+    fn texture_info(&self, _: &str) -> Option<crate::texture::TextureInfo> {
         None
     }
 }

@@ -10,6 +10,7 @@ use super::builtins::Builtin;
 use super::exec::{Env, Machine, m4, put_m4, v3};
 use super::ir::{Global, Program, Reg};
 use glam::{Mat4, Vec3};
+use std::sync::Arc;
 
 /// Runs `func`.
 #[allow(clippy::too_many_arguments)]
@@ -247,10 +248,14 @@ pub(super) fn call(m: &mut Machine, func: Builtin, dst: Option<Reg>, args: &[Reg
         Shadow => shadow(m, d, args, env),
         Texture | Environment | Bump => lookup(m, func, d, args, program, env),
         TextureInfo => {
-            let name = m.arg_str(a(0));
-            env.warnings.push(format!("textureinfo(\"{name}\"): textures are not available yet: returns 0"));
-            let out = m.out_buf(d, false);
-            m.put_num(d, out, false);
+            let (name, what) = (m.arg_str(a(0)), m.arg_str(a(1)));
+            let found = env.lookups.texture_info(&name).and_then(|info| match &*what {
+                "resolution" => Some(Ok((info.resolution.to_vec(), false))),
+                "channels" => Some(Ok((vec![info.channels], false))),
+                "type" => Some(Err(info.kind.to_string())),
+                _ => None,
+            });
+            answer(m, d, found, outs.first().copied());
         }
         Bake => {}
         MsgSurface | MsgDisplacement | MsgLightsource | MsgAtmosphere | MsgIncident | MsgOpposite | Attribute | OptionQuery | RendererInfo => {
@@ -713,13 +718,16 @@ fn add3(out: &mut [f32], i: usize, c: Vec3) {
     }
 }
 
-/// Reads the `"name", value` option pairs after a lookup's fixed arguments.
-fn lookup_options(m: &Machine, opts: &[Reg]) -> Vec<(String, f32)> {
+/// Reads the `"name", value` option pairs after a lookup's fixed arguments (numbers at the
+/// first point; string values, such as `"filter"`, in the second field).
+fn lookup_options(m: &Machine, opts: &[Reg]) -> Vec<(String, f32, Option<Arc<str>>)> {
     let mut out = Vec::new();
     let mut k = 0;
     while k + 1 < opts.len() {
         if m.is_str(opts[k]) {
-            out.push((m.arg_str(opts[k]).to_string(), f(m, opts[k + 1], 0)));
+            let value = opts[k + 1];
+            let text = m.is_str(value).then(|| m.arg_str(value));
+            out.push((m.arg_str(opts[k]).to_string(), if text.is_some() { 0.0 } else { f(m, value, 0) }, text));
             k += 2;
         } else {
             k += 1;
@@ -734,7 +742,7 @@ fn shadow(m: &mut Machine, dst: Reg, args: &[Reg], env: &mut Env) {
     let p = args.get(2).copied().unwrap_or(0);
     let rest_start = if args.len() >= 6 && (3..6).all(|k| !m.is_str(args[k])) { 6 } else { 3 };
     let opts = lookup_options(m, args.get(rest_start..).unwrap_or(&[]));
-    let get = |k: &str| opts.iter().find(|(n, _)| n == k).map(|&(_, v)| v);
+    let get = |k: &str| opts.iter().find(|(n, _, _)| n == k).map(|&(_, v, _)| v);
     let blur = get("blur").unwrap_or(0.0);
     let samples = get("samples").unwrap_or(16.0);
     let bias = get("bias");
@@ -767,44 +775,100 @@ fn lookup(m: &mut Machine, func: Builtin, dst: Reg, args: &[Reg], program: &Prog
     let mut out = m.out_buf(dst, true);
     let coords: Vec<Reg> = args[2..].iter().copied().take_while(|&r| !m.is_str(r)).collect();
     let opts = lookup_options(m, &args[2 + coords.len()..]);
-    let fill = opts.iter().find(|(k, _)| k == "fill").map_or(0.0, |&(_, v)| v);
-    let mut missing = false;
-    let mut texel = [0.0f32; 3];
-    for i in 0..n {
-        let found = match func {
-            Builtin::Texture => {
-                let (s, t) = match coords.as_slice() {
-                    [s, t, ..] => (f(m, *s, i), f(m, *t, i)),
-                    _ => (global_value_at(m, program, Global::s, i), global_value_at(m, program, Global::t, i)),
-                };
-                env.lookups.texture(&name, first, s, t, &mut texel[..w])
-            }
-            Builtin::Environment => {
-                let r = coords.first().map_or(Vec3::Z, |&r| fv3(m, r, i));
-                env.lookups.environment(&name, first, r, &mut texel[..w])
-            }
-            _ => None,
-        };
-        if found.is_none() {
-            missing = true;
-            texel[..w].fill(fill);
-        }
-        out[i * w..i * w + w].copy_from_slice(&texel[..w]);
+    let get = |k: &str| opts.iter().find(|(n, _, _)| n == k).map(|&(_, v, _)| v).filter(|v| v.is_finite());
+    let mut options = crate::texture::LookupOptions { first, fill: get("fill").unwrap_or(0.0), ..Default::default() };
+    if let Some(b) = get("blur") {
+        (options.sblur, options.tblur) = (b, b);
     }
-    if missing {
+    options.sblur = get("sblur").unwrap_or(options.sblur);
+    options.tblur = get("tblur").unwrap_or(options.tblur);
+    if let Some(wd) = get("width") {
+        (options.swidth, options.twidth) = (wd, wd);
+    }
+    options.swidth = get("swidth").unwrap_or(options.swidth);
+    options.twidth = get("twidth").unwrap_or(options.twidth);
+    if let Some((_, _, Some(filter))) = opts.iter().find(|(k, _, _)| k == "filter") {
+        match &**filter {
+            "box" => options.filter = crate::texture::FilterKind::Box,
+            "gaussian" | "ewa" => options.filter = crate::texture::FilterKind::Gaussian,
+            other => env.warnings.push(format!("texture filter \"{other}\": box and gaussian are supported; gaussian used")),
+        }
+    }
+    // "samples" asks for stochastic sampling; the filters here are deterministic sums over
+    // texels, so it is accepted and needs nothing.
+    let result = match func {
+        Builtin::Texture => {
+            let footprints = texture_footprints(m, &coords, program, env);
+            env.lookups.texture(&name, &options, &footprints, w, &mut out)
+        }
+        Builtin::Environment => {
+            let directions = environment_directions(m, &coords, env);
+            env.lookups.environment(&name, &options, &directions, w, &mut out)
+        }
+        _ => Err(format!("bump(\"{name}\"): bump maps are not supported")),
+    };
+    if let Err(why) = result {
+        out.fill(options.fill);
         let what = match func {
             Builtin::Texture => "texture",
             Builtin::Environment => "environment",
             _ => "bump",
         };
-        env.warnings.push(format!("{what}(\"{name}\"): texture maps are not available yet: the lookup gives its fill value {fill}"));
+        env.warnings.push(format!("{what}(\"{name}\"): {why}: the lookup gives its fill value {}", options.fill));
+    }
+    if out.len() < n * w {
+        out.resize(n * w, options.fill);
     }
     m.put_num(dst, out, true);
 }
 
-fn global_value_at(m: &Machine, program: &Program, g: Global, i: usize) -> f32 {
-    program.global(g).map_or(0.0, |r| f(m, r, i))
+/// Each point's texture footprint: the four-point form's quadrilateral, or (s, t) (given, or
+/// the globals) with its change over one grid step along u and along v.
+fn texture_footprints(m: &Machine, coords: &[Reg], program: &Program, env: &Env) -> Vec<crate::texture::Footprint> {
+    let n = m.n();
+    if let [s1, t1, s2, t2, s3, t3, s4, t4, ..] = *coords {
+        return (0..n)
+            .map(|i| crate::texture::Footprint::from_corners([[f(m, s1, i), f(m, t1, i)], [f(m, s2, i), f(m, t2, i)], [f(m, s3, i), f(m, t3, i)], [f(m, s4, i), f(m, t4, i)]]))
+            .collect();
+    }
+    let (s, t) = match *coords {
+        [s, t, ..] => (Some(s), Some(t)),
+        _ => (program.global(Global::s), program.global(Global::t)),
+    };
+    let mut steps = vec![0.0; 4 * n];
+    let (su, rest) = steps.split_at_mut(n);
+    let (sv, rest) = rest.split_at_mut(n);
+    let (tu, tv) = rest.split_at_mut(n);
+    if let Some(s) = s {
+        diff_into(m, s, true, env, 1, su);
+        diff_into(m, s, false, env, 1, sv);
+    }
+    if let Some(t) = t {
+        diff_into(m, t, true, env, 1, tu);
+        diff_into(m, t, false, env, 1, tv);
+    }
+    let at = |r: Option<Reg>, i: usize| r.map_or(0.0, |r| f(m, r, i));
+    (0..n).map(|i| crate::texture::Footprint { st: [at(s, i), at(t, i)], a: [su[i], tu[i]], b: [sv[i], tv[i]] }).collect()
 }
+
+/// Each point's direction with its change along u and v (the four-direction form: the first
+/// and its differences to the second and third).
+fn environment_directions(m: &Machine, coords: &[Reg], env: &Env) -> Vec<[Vec3; 3]> {
+    let n = m.n();
+    let Some(&r) = coords.first() else { return vec![[Vec3::ZERO; 3]; n] };
+    if let [r1, r2, r3, _, ..] = *coords {
+        return (0..n).map(|i| {
+            let d = fv3(m, r1, i);
+            [d, fv3(m, r2, i) - d, fv3(m, r3, i) - d]
+        }).collect();
+    }
+    let mut du = vec![Vec3::ZERO; n];
+    let mut dv = vec![Vec3::ZERO; n];
+    diff_vec3(m, r, true, env, &mut du);
+    diff_vec3(m, r, false, env, &mut dv);
+    (0..n).map(|i| [fv3(m, r, i), du[i], dv[i]]).collect()
+}
+
 
 /// Message passing and queries: writes the value into `out` and returns 1 when found.
 fn message(m: &mut Machine, func: Builtin, dst: Reg, name: Reg, out: Option<Reg>, env: &mut Env) {
@@ -831,6 +895,12 @@ fn message(m: &mut Machine, func: Builtin, dst: Reg, name: Reg, out: Option<Reg>
         // Reported once per shader and name (the caller de-duplicates), never silently 0.
         env.warnings.push(format!("{fname}(\"{key}\"): message passing between shaders is not supported yet: returns 0"));
     }
+    answer(m, dst, found, out);
+}
+
+/// Writes a query's answer (numbers, uniform or varying, or a string) into `out` when its type
+/// fits, and 1 (written) or 0 into `dst`.
+fn answer(m: &mut Machine, dst: Reg, found: Option<Result<(Vec<f32>, bool), String>>, out: Option<Reg>) {
     let ok = match (found, out) {
         (Some(Ok((values, varying))), Some(o)) if !m.is_str(o) => {
             let w = m.reg_width(o);

@@ -20,6 +20,7 @@
 //!   cube-face environments by direction. [`Textures`] is what the shading language's
 //!   `Lookups` and the built-in `paintedplastic`/`shinymetal` call.
 
+pub mod builtin;
 pub mod cache;
 pub mod environment;
 pub mod filter;

@@ -26,6 +26,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None }],
         effects: Effects::default(),
         shadow_bias: 0.0,
+        textures: Default::default(),
         shadow_maps: Vec::new(),
         shadow_names: Vec::new(),
         shaders: Vec::new(),
