@@ -23,6 +23,9 @@ pub const DEFAULT_MEMORY_BYTES: u64 = 256 << 20;
 /// A tile: file, directory (face × level), tile index.
 type TileKey = (u32, u32, u32);
 
+/// What a name resolved to: the file's id and header, or why not.
+type Resolved = Result<(u32, Arc<TextureHeader>), String>;
+
 /// A resident tile's texels.
 pub type Tile = Arc<Vec<f32>>;
 
@@ -40,7 +43,7 @@ struct Files {
     by_identity: HashMap<(PathBuf, Option<std::time::SystemTime>, u64), u32>,
     headers: Vec<Arc<TextureHeader>>,
     /// (name, search dirs) → what it resolved to.
-    names: HashMap<(String, Vec<PathBuf>), Result<(u32, Arc<TextureHeader>), String>>,
+    names: HashMap<(String, Vec<PathBuf>), Resolved>,
 }
 
 #[derive(Default)]

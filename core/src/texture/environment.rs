@@ -47,7 +47,7 @@ fn latlong_st(d: Vec3) -> [f32; 2] {
 /// `dir[1]`, `dir[2]` into `out`.
 pub fn lookup(reader: &mut TexelReader, dir: &[Vec3; 3], options: &LookupOptions, out: &mut [f32]) -> Result<(), TextureError> {
     let d = dir[0];
-    if !(d.length_squared() > 0.0) || !d.is_finite() {
+    if d.length_squared() <= 0.0 || !d.is_finite() {
         out.fill(options.fill);
         return Ok(());
     }

@@ -107,6 +107,7 @@ impl<'a> TexelReader<'a> {
     /// Adds `weight` × texel (x, y) of directory `image` (whose tiles are `tiles_x` across)
     /// into `sum`, channels `first..first + sum.len()`.
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     fn accumulate(&mut self, image: u32, tiles_x: u32, x: u32, y: u32, weight: f32, first: usize, sum: &mut [f32]) -> Result<(), TextureError> {
         let index = (y / TILE) * tiles_x + x / TILE;
         let slot = match self.recent.iter().position(|r| matches!(r, Some((i, t, _)) if *i == image && *t == index)) {
@@ -228,7 +229,7 @@ fn ewa(reader: &mut TexelReader, image: u32, (w, h, tiles_x): (u32, u32, u32), (
     cyy /= scale;
     cxy /= scale;
     let det = cxx * cyy - cxy * cxy;
-    if !(det > 0.0) || !det.is_finite() {
+    if det <= 0.0 || !det.is_finite() {
         return Ok(0.0);
     }
     // The quadratic form of the inverse covariance: r² = A dx² + B dx dy + C dy².
