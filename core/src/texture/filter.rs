@@ -228,6 +228,10 @@ fn ewa(reader: &mut TexelReader, image: u32, (w, h, tiles_x): (u32, u32, u32), (
     cxx /= scale;
     cyy /= scale;
     cxy /= scale;
+    // Shrinking must not leave the minor axis under a texel (no texel centre could fall inside).
+    let reconstruction = (1.0 - cxx.min(cyy)).max(0.0);
+    cxx += reconstruction;
+    cyy += reconstruction;
     let det = cxx * cyy - cxy * cxy;
     if det <= 0.0 || !det.is_finite() {
         return Ok(0.0);

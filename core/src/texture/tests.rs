@@ -148,3 +148,20 @@ fn a_cube_environment_answers_each_face_colour_by_direction() {
         assert!(out.iter().zip(want).all(|(o, w)| (o - w).abs() < 1e-3), "{axis}: {out:?} vs {want:?}");
     }
 }
+
+#[test]
+fn a_footprint_far_longer_than_wide_averages_instead_of_going_black() {
+    // A plane at grazing angle: one grid step covers a hair of s and many repeats of t.
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("c.tif");
+    write_tiff(&input, 512, 512, |x, y| if (x / 32 + y / 32) % 2 == 0 { [255, 255, 255] } else { [0, 0, 0] });
+    make_texture_file(&[input], &dir.path().join("c.tx"), &MakeKind::Texture { swrap: Wrap::Periodic, twrap: Wrap::Periodic }, &MipFilter::default()).unwrap();
+    let cache = TextureCache::new(1 << 24);
+    let dirs = [dir.path().to_path_buf()];
+    let textures = Textures { cache: &cache, dirs: &dirs };
+    for tlen in [0.5f32, 3.0, 40.0] {
+        let fp = Footprint { st: [0.37, 0.61], a: [0.0005, 0.0], b: [0.0, tlen] };
+        let v = lookup(&textures, "c.tx", &LookupOptions::default(), fp);
+        assert!((v[0] - 0.5).abs() < 0.2, "t length {tlen}: {v:?}");
+    }
+}
