@@ -35,6 +35,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None }],
         effects: Effects::default(),
         shadow_bias: 0.0,
+        textures: Default::default(),
         shadow_maps: Vec::new(),
         shadow_names: Vec::new(),
         shaders: Vec::new(),
@@ -49,7 +50,7 @@ fn synthetic_loader() -> SceneLoader {
         if text.starts_with("bad") {
             return Err(SceneError::Parse(format!("{}:1:1: error: unknown request \"bad\"", path.display())));
         }
-        let frame = Frame { setup: frame_setup(48, 32, 16), prims: vec![], make_shadows: vec![] };
+        let frame = Frame { setup: frame_setup(48, 32, 16), prims: vec![], make_shadows: vec![], make_textures: vec![] };
         Ok(Scene { frames: vec![frame.clone(), frame], diagnostics: vec![], frames_before_syntax_error: 2, ..Default::default() })
     })
 }
