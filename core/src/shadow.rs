@@ -271,6 +271,9 @@ pub trait FilePlaces {
     fn written(&self, name: &Path) -> PathBuf;
     /// Where to look, in order, for a map the scene names `name`.
     fn candidates(&self, name: &str) -> Vec<PathBuf>;
+    /// The folders names are read from, in order (what texture names are looked for in, each
+    /// texture searchpath entry relative to each).
+    fn read_dirs(&self) -> Vec<PathBuf>;
 }
 
 /// Files of a render on this machine: written where the scene names them (relative to the
@@ -291,6 +294,14 @@ impl FilePlaces for LocalPlaces {
         let beside_scene = self.scene_dir.join(name);
         if beside_scene != v[0] {
             v.push(beside_scene);
+        }
+        v
+    }
+    fn read_dirs(&self) -> Vec<PathBuf> {
+        // The working directory (an empty path joins to the name itself), then the scene's.
+        let mut v = vec![PathBuf::new()];
+        if !self.scene_dir.as_os_str().is_empty() {
+            v.push(self.scene_dir.clone());
         }
         v
     }
@@ -319,6 +330,9 @@ impl FilePlaces for FolderPlaces {
             v.push(self.scene_dir.join(path));
         }
         v
+    }
+    fn read_dirs(&self) -> Vec<PathBuf> {
+        vec![self.out_dir.clone(), self.scene_dir.clone()]
     }
 }
 
@@ -422,7 +436,7 @@ pub fn resolve_program_shadow_maps(names: &[String], maps: &mut Vec<ShadowMap>, 
     (out, messages)
 }
 
-/// Shadow lookups for compiled shaders, by map name.
+/// File lookups for compiled shaders: shadow maps by name, and the frame's textures.
 pub struct MapLookups<'a> {
     /// The frame's maps.
     pub maps: &'a [ShadowMap],
@@ -430,6 +444,8 @@ pub struct MapLookups<'a> {
     pub names: &'a [(String, ShadowLookup)],
     /// `Option "shadow" "bias"`.
     pub bias: f32,
+    /// Textures and environments.
+    pub textures: crate::texture::Textures<'a>,
 }
 
 impl crate::shading::exec::Lookups for MapLookups<'_> {
@@ -440,11 +456,14 @@ impl crate::shading::exec::Lookups for MapLookups<'_> {
         let lookup = ShadowLookup { blur: blur.max(0.0), samples_per_side: samples.sqrt().round().max(1.0) as u32, bias: bias.unwrap_or(self.bias), ..*base };
         Some(map.occlusion(&lookup, p))
     }
-    fn texture(&self, _: &str, _: usize, _: f32, _: f32, _: &mut [f32]) -> Option<()> {
-        None
+    fn texture(&self, name: &str, options: &crate::texture::LookupOptions, footprints: &[crate::texture::Footprint], width: usize, out: &mut [f32]) -> Result<(), String> {
+        self.textures.texture(name, options, footprints, width, out)
     }
-    fn environment(&self, _: &str, _: usize, _: Vec3, _: &mut [f32]) -> Option<()> {
-        None
+    fn environment(&self, name: &str, options: &crate::texture::LookupOptions, directions: &[[Vec3; 3]], width: usize, out: &mut [f32]) -> Result<(), String> {
+        self.textures.environment(name, options, directions, width, out)
+    }
+    fn texture_info(&self, name: &str) -> Option<crate::texture::TextureInfo> {
+        self.textures.info(name)
     }
 }
 
