@@ -5,6 +5,7 @@ use super::patch::PatchSet;
 use super::polygon::PolyMesh;
 use super::primvar::{self, Lookup, PrimVar};
 use super::quadric::Quadric;
+use super::curves::CurveSet;
 use super::{Decision, ParamRange};
 use crate::attrs::Attributes;
 use crate::camera::{Camera, EYE_EPSILON};
@@ -34,6 +35,8 @@ pub enum Piece<'a> {
     Face(&'a PolyMesh, usize),
     /// A quadric.
     Quadric(&'a Quadric),
+    /// Segment `.1` of a curve set.
+    Curve(&'a CurveSet, usize),
 }
 
 impl Piece<'_> {
@@ -44,6 +47,7 @@ impl Piece<'_> {
             Piece::Patch(s, i) => s.eval(i, u, v),
             Piece::Face(m, i) => m.eval(i, u, v),
             Piece::Quadric(q) => q.eval(u, v),
+            Piece::Curve(c, i) => c.eval(i, u, v),
         }
     }
     /// Conservative camera-space bound of the sub-range `r` (before any growth).
@@ -52,6 +56,7 @@ impl Piece<'_> {
             Piece::Patch(s, i) => s.bound(i, r),
             Piece::Face(m, i) => m.bound(i, r),
             Piece::Quadric(q) => q.bound(r),
+            Piece::Curve(c, i) => c.bound(i, r),
         }
     }
     /// Camera-space position only.
@@ -67,6 +72,7 @@ impl Piece<'_> {
             Piece::Patch(s, _) => &s.vars,
             Piece::Face(m, _) => &m.vars,
             Piece::Quadric(q) => &q.vars,
+            Piece::Curve(c, _) => &c.vars,
         }
     }
     fn lookup(&self, class: Class) -> Lookup {
@@ -74,6 +80,7 @@ impl Piece<'_> {
             Piece::Patch(s, i) => s.lookup(i, class),
             Piece::Face(m, i) => m.lookup(i, class),
             Piece::Quadric(_) => Quadric::lookup(class),
+            Piece::Curve(c, i) => c.lookup(i, class),
         }
     }
     /// The normal of a flat piece's plane (polygon pieces: their face's), which serves better
@@ -81,7 +88,7 @@ impl Piece<'_> {
     fn plane_normal(&self) -> Option<Vec3> {
         match *self {
             Piece::Face(m, i) => m.piece_normal(i),
-            Piece::Patch(..) | Piece::Quadric(_) => None,
+            Piece::Patch(..) | Piece::Quadric(_) | Piece::Curve(..) => None,
         }
     }
     fn dice_positions(&self, grid: &mut Grid) {
@@ -89,6 +96,8 @@ impl Piece<'_> {
             Piece::Patch(s, i) => s.dice_positions(i, grid),
             Piece::Face(m, i) => m.dice_positions(i, grid),
             Piece::Quadric(q) => q.dice_positions(grid),
+            // Curves dice whole (see `dice`).
+            Piece::Curve(..) => {}
         }
     }
 }
@@ -265,6 +274,10 @@ fn repaired_normal(piece: &Piece<'_>, u: f32, v: f32) -> Option<Vec3> {
 
 /// Dices the range `r` of a piece into `grid`.
 pub fn dice(piece: &Piece<'_>, r: &ParamRange, nu: u32, nv: u32, attrs: &Attributes, grid: &mut Grid) {
+    if let Piece::Curve(c, i) = *piece {
+        // Ribbons have their own normals, curve-wide v and coverage.
+        return c.dice(i, r, nu, nv, attrs, grid);
+    }
     let (nu, nv) = (nu.max(1) as usize, nv.max(1) as usize);
     grid.reset(nu, nv);
     let row = nu + 1;

@@ -29,8 +29,10 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 pub mod basis;
+pub mod curves;
 pub mod dice;
 pub mod patch;
+pub mod points;
 pub mod polygon;
 pub mod primvar;
 pub mod quadric;
@@ -38,8 +40,10 @@ pub mod wire;
 #[cfg(test)]
 mod tests;
 
+pub use curves::CurveSet;
 pub use dice::Piece;
 pub use patch::PatchSet;
+pub use points::PointSet;
 pub use polygon::PolyMesh;
 pub use quadric::Quadric;
 
@@ -61,6 +65,9 @@ pub struct BuildCtx<'a> {
     pub vstep: u32,
     /// Next primitive id to hand out (incremented per primitive made).
     pub next_id: &'a mut u32,
+    /// The frame's camera, for primitives that face it or measure pixels (curves); `None`
+    /// outside a world block and in tests (perspective, nothing widened).
+    pub camera: Option<&'a Camera>,
 }
 
 /// Why a request could not become primitives.
@@ -190,6 +197,34 @@ pub enum Shape {
         /// Sub-range (u along θ, v along the profile).
         range: ParamRange,
     },
+    /// Segments `first..first+count` of a curve set, not yet separated.
+    Curves {
+        /// Shared curve data.
+        set: Arc<CurveSet>,
+        /// First segment.
+        first: u32,
+        /// Number of segments (≥ 2).
+        count: u32,
+    },
+    /// Points `first..first+count` of a point set: split into runs until one grid holds them,
+    /// then diced whole.
+    Points {
+        /// Shared point data.
+        set: Arc<PointSet>,
+        /// First point.
+        first: u32,
+        /// Number of points (≥ 1).
+        count: u32,
+    },
+    /// A parameter range of one curve segment (u across the ribbon, v along it).
+    Curve {
+        /// Shared curve data.
+        set: Arc<CurveSet>,
+        /// The segment.
+        index: u32,
+        /// Sub-range of the segment.
+        range: ParamRange,
+    },
 }
 
 /// A primitive (or a piece split from one), in camera space.
@@ -219,6 +254,11 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
         Request::PatchMesh { kind, nu, uwrap, nv, vwrap, params } => {
             patch::build_mesh(kind, *nu, uwrap, *nv, vwrap, params, ctx, false)?.map(patch_shape)
         }
+        Request::Curves { kind, nvertices, wrap, params } => curves::build(kind, nvertices, wrap, params, ctx)?.map(curve_shape),
+        Request::Points { params } => points::build(params, ctx)?.map(|set| {
+            let count = set.len() as u32;
+            Shape::Points { set: Arc::new(set), first: 0, count }
+        }),
         Request::Polygon { params } => polygon::build(None, None, None, params, ctx)?.map(mesh_shape),
         Request::GeneralPolygon { nverts, params } => polygon::build(None, Some(nverts), None, params, ctx)?.map(mesh_shape),
         Request::PointsPolygons { nverts, verts, params } => {
@@ -242,6 +282,23 @@ fn patch_shape(set: PatchSet) -> Shape {
     if count == 1 { Shape::Patch { set, index: 0, range: ParamRange::UNIT } } else { Shape::Patches { set, first: 0, count } }
 }
 
+fn curve_shape(set: CurveSet) -> Shape {
+    let count = set.len() as u32;
+    let set = Arc::new(set);
+    if count == 1 { Shape::Curve { set, index: 0, range: ParamRange::UNIT } } else { Shape::Curves { set, first: 0, count } }
+}
+
+impl Shape {
+    /// True for shapes that may lower their opacity below the attributes' (curves widened
+    /// below a pixel): the frame then needs the transparent hider.
+    pub fn lowers_opacity(&self) -> bool {
+        match self {
+            Shape::Curves { set, .. } | Shape::Curve { set, .. } => set.widen.is_some(),
+            _ => false,
+        }
+    }
+}
+
 fn mesh_shape(mesh: PolyMesh) -> Shape {
     let count = mesh.pieces.len() as u32;
     let mesh = Arc::new(mesh);
@@ -250,6 +307,9 @@ fn mesh_shape(mesh: PolyMesh) -> Shape {
 
 /// Most children a group splits into at once ([`PrimKey::child`] allows 16).
 const GROUP_FANOUT: u32 = 16;
+
+/// Point runs at most this long split in halves rather than sixteenths.
+const POINT_HALVING: u32 = 1024;
 
 /// Relative growth of every bound, covering f32 rounding between bounding and dicing.
 const BOUND_SLACK: f32 = 4e-6;
@@ -261,7 +321,8 @@ impl Prim {
             Shape::Patch { set, index, range } => Some((Piece::Patch(set, *index as usize), *range)),
             Shape::Face { mesh, index, range } => Some((Piece::Face(mesh, *index as usize), *range)),
             Shape::Quadric { quadric, range } => Some((Piece::Quadric(quadric), *range)),
-            Shape::Patches { .. } | Shape::Faces { .. } => None,
+            Shape::Curve { set, index, range } => Some((Piece::Curve(set, *index as usize), *range)),
+            Shape::Patches { .. } | Shape::Faces { .. } | Shape::Curves { .. } | Shape::Points { .. } => None,
         }
     }
 
@@ -270,6 +331,8 @@ impl Prim {
         let b = match &self.shape {
             Shape::Patches { set, first, count } => set.group_bound(*first as usize, *count as usize),
             Shape::Faces { mesh, first, count } => mesh.group_bound(*first as usize, *count as usize),
+            Shape::Curves { set, first, count } => set.group_bound(*first as usize, *count as usize),
+            Shape::Points { set, first, count } => set.bound(*first as usize, *count as usize),
             _ => match self.piece() {
                 Some((piece, range)) => piece.bound(&range),
                 None => Bound3::EMPTY,
@@ -285,6 +348,9 @@ impl Prim {
 
     /// Dice or split? `max_grid` is `Option "limits" "gridsize"` (micropolygons per grid).
     pub fn decide(&self, cam: &Camera, attrs: &Attributes, max_grid: u32) -> Decision {
+        if let Shape::Points { count, .. } = &self.shape {
+            return if *count <= PointSet::per_grid(max_grid) { Decision::Dice { nu: 1, nv: PointSet::grid_rows(*count) } } else { Decision::Split };
+        }
         match self.piece() {
             Some((piece, range)) => dice::decide(&piece, &range, cam, attrs, max_grid),
             None => Decision::Split,
@@ -320,6 +386,31 @@ impl Prim {
                     out.push(child(i as u32, n, shape));
                 }
             }
+            Shape::Points { set, first, count } => {
+                // Halves once a few grids' worth is left, so that runs end near the grid size
+                // (at worst half full); a single point (split only at the eye plane) stays itself.
+                let chunks = match *count {
+                    1 => vec![(*first, 1)],
+                    c if c <= POINT_HALVING => vec![(*first, c / 2), (*first + c / 2, c - c / 2)],
+                    c => split_group(*first, c),
+                };
+                let n = chunks.len() as u32;
+                for (i, (f, c)) in chunks.into_iter().enumerate() {
+                    out.push(child(i as u32, n, Shape::Points { set: set.clone(), first: f, count: c }));
+                }
+            }
+            Shape::Curves { set, first, count } => {
+                let chunks = split_group(*first, *count);
+                let n = chunks.len() as u32;
+                for (i, (f, c)) in chunks.into_iter().enumerate() {
+                    let shape = if c == 1 {
+                        Shape::Curve { set: set.clone(), index: f, range: ParamRange::UNIT }
+                    } else {
+                        Shape::Curves { set: set.clone(), first: f, count: c }
+                    };
+                    out.push(child(i as u32, n, shape));
+                }
+            }
             _ => {
                 let Some((piece, range)) = self.piece() else { return };
                 let along_u = dice::split_along_u(&piece, &range, cam);
@@ -328,7 +419,8 @@ impl Prim {
                         Shape::Patch { set, index, .. } => Shape::Patch { set: set.clone(), index: *index, range: half },
                         Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: half },
                         Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: half },
-                        Shape::Patches { .. } | Shape::Faces { .. } => return,
+                        Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: half },
+                        Shape::Patches { .. } | Shape::Faces { .. } | Shape::Curves { .. } | Shape::Points { .. } => return,
                     };
                     out.push(child(i as u32, 2, shape));
                 }
@@ -349,7 +441,8 @@ impl Prim {
                 Shape::Patch { set, index, .. } => Shape::Patch { set: set.clone(), index: *index, range: quarter },
                 Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: quarter },
                 Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: quarter },
-                Shape::Patches { .. } | Shape::Faces { .. } => return,
+                Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: quarter },
+                Shape::Patches { .. } | Shape::Faces { .. } | Shape::Curves { .. } | Shape::Points { .. } => return,
             };
             out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, shape });
         }
@@ -358,6 +451,10 @@ impl Prim {
     /// Dices into `grid` (resized by [`Grid::reset`]): p, n, ng, dpdu, dpdv, u, v, s, t, cs, os
     /// and user variables. A group (which [`Prim::decide`] never dices) leaves an empty grid.
     pub fn dice(&self, nu: u32, nv: u32, attrs: &Attributes, grid: &mut Grid) {
+        if let Shape::Points { set, first, count } = &self.shape {
+            // Points have their own layout whatever the rate asked.
+            return set.dice(*first as usize, *count as usize, attrs, grid);
+        }
         match self.piece() {
             Some((piece, range)) => dice::dice(&piece, &range, nu, nv, attrs, grid),
             None => grid.reset(0, 0),

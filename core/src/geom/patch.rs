@@ -291,7 +291,7 @@ fn hodograph(t: f32, c: &[Vec3; 4]) -> Vec3 {
 }
 
 /// Bezier control points of the cubic `c` restricted to `[a, b]` (by blossoming).
-fn restrict(c: [DVec3; 4], a: f64, b: f64) -> [DVec3; 4] {
+pub(super) fn restrict(c: [DVec3; 4], a: f64, b: f64) -> [DVec3; 4] {
     let blossom = |t: [f64; 3]| {
         let l1 = [c[0].lerp(c[1], t[0]), c[1].lerp(c[2], t[0]), c[2].lerp(c[3], t[0])];
         let l2 = [l1[0].lerp(l1[1], t[1]), l1[1].lerp(l1[2], t[1])];

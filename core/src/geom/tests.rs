@@ -18,7 +18,7 @@ fn build_with(req: &Request, m: Mat4, ubasis: &str, vbasis: &str) -> Result<Vec<
     let mut id = 0;
     let (ub, us) = basis::named(ubasis).expect("basis");
     let (vb, vs) = basis::named(vbasis).expect("basis");
-    let mut ctx = BuildCtx { object_to_camera: m, attrs: &attrs, attr_index: 0, ubasis: ub, vbasis: vb, ustep: us, vstep: vs, next_id: &mut id };
+    let mut ctx = BuildCtx { object_to_camera: m, attrs: &attrs, attr_index: 0, ubasis: ub, vbasis: vb, ustep: us, vstep: vs, next_id: &mut id, camera: None };
     let mut out = Vec::new();
     build(req, &mut ctx, &mut out)?;
     Ok(out)
@@ -337,7 +337,7 @@ fn explicit_basis_matrix_equals_the_named_one() {
     let attrs = Attributes::default();
     let mut id = 0;
     let m = basis::to_mat4(&basis::CATMULL_ROM);
-    let mut ctx = BuildCtx { object_to_camera: Mat4::IDENTITY, attrs: &attrs, attr_index: 0, ubasis: m, vbasis: m, ustep: 1, vstep: 1, next_id: &mut id };
+    let mut ctx = BuildCtx { object_to_camera: Mat4::IDENTITY, attrs: &attrs, attr_index: 0, ubasis: m, vbasis: m, ustep: 1, vstep: 1, next_id: &mut id, camera: None };
     let mut out = Vec::new();
     build(&req, &mut ctx, &mut out).expect("builds");
     assert_eq!(named[0].shape, out[0].shape);
@@ -657,7 +657,10 @@ fn bad_numbers_and_unsupported_requests_are_typed_errors() {
     let r = build_with(&Request::Polygon { params: ParamList(vec![]) }, Mat4::IDENTITY, "bezier", "bezier");
     assert_eq!(r.expect_err("must fail"), GeomError::Missing("P".into()));
     let r = build_with(&Request::Points { params: ParamList(vec![]) }, Mat4::IDENTITY, "bezier", "bezier");
-    assert_eq!(r.expect_err("must fail"), GeomError::Unsupported("Points".into()));
+    assert_eq!(r.expect_err("must fail"), GeomError::Missing("P".into()));
+    let blobby = Request::Blobby { nleaf: 0, code: vec![], floats: vec![], strings: vec![], params: ParamList(vec![]) };
+    let r = build_with(&blobby, Mat4::IDENTITY, "bezier", "bezier");
+    assert_eq!(r.expect_err("must fail"), GeomError::Unsupported("Blobby".into()));
     // Overflow in camera space (1e38 scaled by 10) is invalid too.
     let big = [[0.0, 0.0, 1e38], [1.0, 0.0, 5.0], [0.0, 1.0, 5.0]];
     let r = build_with(&Request::Polygon { params: ParamList(vec![points(&big)]) }, Mat4::from_scale(Vec3::splat(10.0)), "bezier", "bezier");

@@ -5,7 +5,7 @@
 use super::patch::PatchSet;
 use super::polygon::{FacePiece, Pieces, PolyMesh};
 use super::primvar::PrimVar;
-use super::{ParamRange, Quadric, Shape};
+use super::{CurveSet, ParamRange, PointSet, Quadric, Shape};
 use glam::Vec3;
 use crate::rib::request::Class;
 use serde::{Deserialize, Serialize};
@@ -46,17 +46,34 @@ pub enum ShapeWire {
         /// Sub-range.
         range: ParamRange,
     },
+    /// All points of `set`.
+    Points {
+        /// Compacted points.
+        set: Arc<PointSet>,
+    },
+    /// All segments of `set`.
+    Curves {
+        /// Compacted segments.
+        set: Arc<CurveSet>,
+    },
+    /// Segment 0 of `set`.
+    Curve {
+        /// The one segment.
+        set: Arc<CurveSet>,
+        /// Sub-range.
+        range: ParamRange,
+    },
 }
 
 /// Index remapping in first-use order.
 #[derive(Default)]
-struct Remap {
+pub(super) struct Remap {
     map: HashMap<u32, u32>,
-    old: Vec<u32>,
+    pub(super) old: Vec<u32>,
 }
 
 impl Remap {
-    fn get(&mut self, i: u32) -> u32 {
+    pub(super) fn get(&mut self, i: u32) -> u32 {
         let next = self.old.len() as u32;
         *self.map.entry(i).or_insert_with(|| {
             self.old.push(i);
@@ -66,7 +83,7 @@ impl Remap {
 }
 
 /// Values of `var` at the old value indices `old` (in that order).
-fn gather(var: &PrimVar, old: &[u32]) -> PrimVar {
+pub(super) fn gather(var: &PrimVar, old: &[u32]) -> PrimVar {
     let w = var.width as usize;
     let mut values = Vec::with_capacity(old.len() * w);
     for &i in old {
@@ -142,6 +159,18 @@ impl From<Shape> for ShapeWire {
                 ShapeWire::Face { mesh, range }
             }
             Shape::Quadric { quadric, range } => ShapeWire::Quadric { quadric, range },
+            Shape::Curves { set, first, count } => {
+                let set = if full(set.len(), first, count) { set } else { Arc::new(set.extract(first, count)) };
+                ShapeWire::Curves { set }
+            }
+            Shape::Points { set, first, count } => {
+                let set = if full(set.len(), first, count) { set } else { Arc::new(set.extract(first, count)) };
+                ShapeWire::Points { set }
+            }
+            Shape::Curve { set, index, range } => {
+                let set = if set.len() == 1 { set } else { Arc::new(set.extract(index, 1)) };
+                ShapeWire::Curve { set, range }
+            }
         }
     }
 }
@@ -160,6 +189,15 @@ impl From<ShapeWire> for Shape {
             }
             ShapeWire::Face { mesh, range } => Shape::Face { mesh, index: 0, range },
             ShapeWire::Quadric { quadric, range } => Shape::Quadric { quadric, range },
+            ShapeWire::Curves { set } => {
+                let count = set.len() as u32;
+                Shape::Curves { set, first: 0, count }
+            }
+            ShapeWire::Curve { set, range } => Shape::Curve { set, index: 0, range },
+            ShapeWire::Points { set } => {
+                let count = set.len() as u32;
+                Shape::Points { set, first: 0, count }
+            }
         }
     }
 }

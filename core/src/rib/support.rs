@@ -52,8 +52,6 @@ pub fn renderer_support(req: &Request) -> Support {
         }
         Q::NuPatch { .. } => Unsupported("NURBS patches are not implemented"),
         Q::SubdivisionMesh { .. } => Unsupported("subdivision meshes are not implemented"),
-        Q::Points { .. } => Unsupported("point primitives are not implemented"),
-        Q::Curves { .. } => Unsupported("curves are not implemented"),
         Q::Blobby { .. } => Unsupported("blobbies are not implemented"),
         Q::Procedural { kind, .. } if kind != "DelayedReadArchive" => Unsupported("only DelayedReadArchive procedurals are expanded by the renderer"),
         Q::Geometry { .. } => Unsupported("Geometry primitives are not implemented"),
@@ -79,7 +77,7 @@ mod tests {
     #[test]
     fn support_table() {
         assert_eq!(renderer_support(&Request::Sphere { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: ParamList::default() }), Support::Supported);
-        assert!(matches!(renderer_support(&Request::Points { params: ParamList::default() }), Support::Unsupported(_)));
+        assert_eq!(renderer_support(&Request::Points { params: ParamList::default() }), Support::Supported);
         assert_eq!(renderer_support(&Request::DepthOfField { fstop: f32::INFINITY, focal_length: 1.0, focal_distance: 1.0 }), Support::Supported);
         assert!(matches!(renderer_support(&Request::DepthOfField { fstop: 2.8, focal_length: 1.0, focal_distance: 1.0 }), Support::Unsupported(_)));
         assert_eq!(renderer_support(&Request::Surface { name: "plastic".into(), params: ParamList::default() }), Support::Supported);

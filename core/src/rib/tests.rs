@@ -1086,19 +1086,19 @@ fn checker_passes_every_shared_scene() {
 
 #[test]
 fn check_report_text_and_json() {
-    let d = scene_dir(&[("s.rib", "WorldBegin\nLightSource \"pointlight\" 1\nSurface \"wood\"\nSphere 1 -1 1 360\nCurves \"linear\" [2] \"nonperiodic\" \"P\" [0 0 0 1 1 1]\nCurves \"linear\" [2] \"nonperiodic\" \"P\" [0 0 0 1 1 1]\nAttributeEnd\nWorldEnd\n")]);
+    let d = scene_dir(&[("s.rib", "WorldBegin\nLightSource \"pointlight\" 1\nSurface \"wood\"\nSphere 1 -1 1 360\nInterior \"water\"\nCurves \"linear\" [2] \"nonperiodic\" \"P\" [0 0 0 1 1 1]\nCurves \"linear\" [2] \"nonperiodic\" \"P\" [0 0 0 1 1 1]\nAttributeEnd\nWorldEnd\n")]);
     let report = check_files(&[d.path().join("s.rib")], ParseOptions::for_scene);
     assert!(report.has_errors());
     let text = report.to_text();
-    assert!(text.contains("s.rib:7:1: error: AttributeEnd does not match WorldBegin at"), "{text}");
-    assert!(text.contains("s.rib:5:1: warning: Curves: curves are not implemented"), "{text}");
+    assert!(text.contains("s.rib:8:1: error: AttributeEnd does not match WorldBegin at"), "{text}");
+    assert!(text.contains("s.rib:5:1: warning: Interior: interior shaders are not implemented"), "{text}");
     assert!(text.contains("Curves 2"), "{text}");
     assert!(text.contains("light pointlight"), "{text}");
     let json = report.to_json();
     assert_eq!(json["summary"]["lights"], 1);
     assert_eq!(json["summary"]["primitives"]["Sphere"], 1);
     assert_eq!(json["errors"], 1);
-    assert_eq!(json["summary"]["unsupported"]["Curves: curves are not implemented"], 2);
+    assert_eq!(json["summary"]["unsupported"]["Interior: interior shaders are not implemented"], 1);
     assert!(text.contains("archives read: none"), "{text}");
 }
 

@@ -420,8 +420,14 @@ impl SceneBuilder {
             ustep: self.attr.ustep,
             vstep: self.attr.vstep,
             next_id: &mut self.next_prim_id,
+            camera: self.world_camera.as_ref(),
         };
-        if let Err(e) = geom::build(req, &mut ctx, &mut self.prims) {
+        let first_new = self.prims.len();
+        let built = geom::build(req, &mut ctx, &mut self.prims);
+        if self.prims[first_new..].iter().any(|p| p.shape.lowers_opacity()) {
+            self.primvar_opacity = true;
+        }
+        if let Err(e) = built {
             match e {
                 geom::GeomError::Unsupported(_) => {
                     *self.unsupported.entry(req.name().to_string()).or_default() += 1;

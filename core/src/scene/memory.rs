@@ -135,6 +135,10 @@ fn mesh_bytes(mesh: &PolyMesh) -> u64 {
     ARC_COUNTERS + size_of::<PolyMesh>() as u64 + mesh.heap_bytes() + vars_bytes(&mesh.vars)
 }
 
+fn curve_set_bytes(c: &crate::geom::CurveSet) -> u64 {
+    ARC_COUNTERS + size_of::<crate::geom::CurveSet>() as u64 + vec_bytes(&c.cps) + vec_bytes(&c.widths) + vec_bytes(&c.normals) + vec_bytes(&c.sides) + vec_bytes(&c.segments) + vars_bytes(&c.vars)
+}
+
 fn quadric_bytes(q: &Quadric) -> u64 {
     ARC_COUNTERS + size_of::<Quadric>() as u64 + vars_bytes(&q.vars)
 }
@@ -153,6 +157,8 @@ pub fn scene_memory(scene: &Scene) -> SceneMemory {
                 }
                 Shape::Faces { mesh, .. } | Shape::Face { mesh, .. } => (std::sync::Arc::as_ptr(mesh) as usize, mesh_bytes(mesh)),
                 Shape::Quadric { quadric, .. } => (std::sync::Arc::as_ptr(quadric) as usize, quadric_bytes(quadric)),
+                Shape::Curves { set, .. } | Shape::Curve { set, .. } => (std::sync::Arc::as_ptr(set) as usize, curve_set_bytes(set)),
+                Shape::Points { set, .. } => (std::sync::Arc::as_ptr(set) as usize, ARC_COUNTERS + size_of::<crate::geom::PointSet>() as u64 + vec_bytes(&set.positions) + vec_bytes(&set.widths) + vars_bytes(&set.vars)),
             };
             if seen.insert(ptr) {
                 m.shapes += bytes;
