@@ -55,7 +55,21 @@ pub fn build(params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Option<PointSet>,
     primvar::check_finite("width", &widths)?;
     vars.retain(|v| v.name != "width" && v.name != "constantwidth");
     let perspective = ctx.camera.is_none_or(Camera::is_perspective);
-    Ok(Some(PointSet { positions, widths, vars, perspective }))
+    let mut set = PointSet { positions, widths, vars, perspective };
+    set.sort_by_screen_position();
+    Ok(Some(set))
+}
+
+/// Interleaves the low 16 bits of `x` and `y` (a Morton code).
+fn morton(x: u32, y: u32) -> u64 {
+    let spread = |v: u32| {
+        let mut v = u64::from(v & 0xffff);
+        v = (v | (v << 8)) & 0x00ff_00ff;
+        v = (v | (v << 4)) & 0x0f0f_0f0f;
+        v = (v | (v << 2)) & 0x3333_3333;
+        (v | (v << 1)) & 0x5555_5555
+    };
+    spread(x) | (spread(y) << 1)
 }
 
 impl PointSet {
@@ -71,6 +85,37 @@ impl PointSet {
     fn width(&self, i: usize) -> f32 {
         if self.widths.len() == 1 { self.widths[0] } else { self.widths.get(i).copied().unwrap_or(0.0) }
     }
+    /// Reorders the points along a Morton curve of their screen position, so that a run of
+    /// consecutive points (one grid) is compact on screen: otherwise a run of scattered points
+    /// has a bound covering the frame, and its grid is sampled (or forwarded) everywhere. The
+    /// order is a deterministic function of the data (ties keep the scene's order).
+    fn sort_by_screen_position(&mut self) {
+        let screen = |p: Vec3| if self.perspective && p.z > 0.0 { (p.x / p.z, p.y / p.z) } else { (p.x, p.y) };
+        let pts: Vec<(f32, f32)> = self.positions.iter().map(|&p| screen(p)).collect();
+        let finite = pts.iter().filter(|p| p.0.is_finite() && p.1.is_finite());
+        let (mut lo, mut hi) = ((f32::INFINITY, f32::INFINITY), (f32::NEG_INFINITY, f32::NEG_INFINITY));
+        for p in finite {
+            lo = (lo.0.min(p.0), lo.1.min(p.1));
+            hi = (hi.0.max(p.0), hi.1.max(p.1));
+        }
+        let quant = |v: f32, a: f32, b: f32| if v.is_finite() && b > a { (((v - a) / (b - a)).clamp(0.0, 1.0) * 65535.0) as u32 } else { 0 };
+        let mut order: Vec<(u64, u32)> = pts.iter().enumerate().map(|(i, p)| (morton(quant(p.0, lo.0, hi.0), quant(p.1, lo.1, hi.1)), i as u32)).collect();
+        order.sort_unstable();
+        let perm: Vec<usize> = order.iter().map(|&(_, i)| i as usize).collect();
+        self.positions = perm.iter().map(|&i| self.positions[i]).collect();
+        if self.widths.len() > 1 {
+            self.widths = perm.iter().map(|&i| self.widths.get(i).copied().unwrap_or(0.0)).collect();
+        }
+        for var in self.vars.iter_mut().filter(|v| !matches!(v.class, Class::Constant | Class::Uniform)) {
+            let w = var.width as usize;
+            let mut values = Vec::with_capacity(var.values.len());
+            for &i in &perm {
+                values.extend_from_slice(var.values.get(i * w..(i + 1) * w).unwrap_or(&[]));
+            }
+            var.values = values;
+        }
+    }
+
     /// Most points one grid of `max_grid` micropolygons holds (at least one).
     pub fn per_grid(max_grid: u32) -> u32 {
         ((max_grid as usize + 3) / ROWS_PER_POINT).max(1) as u32
