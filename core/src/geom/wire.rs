@@ -6,7 +6,7 @@ use super::nurbs::NurbsSet;
 use super::patch::PatchSet;
 use super::polygon::{FacePiece, Pieces, PolyMesh};
 use super::primvar::PrimVar;
-use super::{ParamRange, Quadric, Shape};
+use super::{CurveSet, ParamRange, PointSet, Quadric, Shape};
 use glam::Vec3;
 use crate::rib::request::Class;
 use serde::{Deserialize, Serialize};
@@ -59,17 +59,34 @@ pub enum ShapeWire {
         /// Sub-range.
         range: ParamRange,
     },
+    /// All points of `set`.
+    Points {
+        /// Compacted points.
+        set: Arc<PointSet>,
+    },
+    /// All segments of `set`.
+    Curves {
+        /// Compacted segments.
+        set: Arc<CurveSet>,
+    },
+    /// Segment 0 of `set`.
+    Curve {
+        /// The one segment.
+        set: Arc<CurveSet>,
+        /// Sub-range.
+        range: ParamRange,
+    },
 }
 
 /// Index remapping in first-use order.
 #[derive(Default)]
-struct Remap {
+pub(super) struct Remap {
     map: HashMap<u32, u32>,
-    old: Vec<u32>,
+    pub(super) old: Vec<u32>,
 }
 
 impl Remap {
-    fn get(&mut self, i: u32) -> u32 {
+    pub(super) fn get(&mut self, i: u32) -> u32 {
         let next = self.old.len() as u32;
         *self.map.entry(i).or_insert_with(|| {
             self.old.push(i);
@@ -79,7 +96,7 @@ impl Remap {
 }
 
 /// Values of `var` at the old value indices `old` (in that order).
-fn gather(var: &PrimVar, old: &[u32]) -> PrimVar {
+pub(super) fn gather(var: &PrimVar, old: &[u32]) -> PrimVar {
     let w = var.width as usize;
     let mut values = Vec::with_capacity(old.len() * w);
     for &i in old {
@@ -163,6 +180,18 @@ impl From<Shape> for ShapeWire {
                 let set = if set.len() == 1 { set } else { Arc::new(set.extract(index, 1)) };
                 ShapeWire::NurbsSpan { set, range }
             }
+            Shape::Curves { set, first, count } => {
+                let set = if full(set.len(), first, count) { set } else { Arc::new(set.extract(first, count)) };
+                ShapeWire::Curves { set }
+            }
+            Shape::Points { set, first, count } => {
+                let set = if full(set.len(), first, count) { set } else { Arc::new(set.extract(first, count)) };
+                ShapeWire::Points { set }
+            }
+            Shape::Curve { set, index, range } => {
+                let set = if set.len() == 1 { set } else { Arc::new(set.extract(index, 1)) };
+                ShapeWire::Curve { set, range }
+            }
         }
     }
 }
@@ -186,6 +215,15 @@ impl From<ShapeWire> for Shape {
                 Shape::NurbsSpans { set, first: 0, count }
             }
             ShapeWire::NurbsSpan { set, range } => Shape::NurbsSpan { set, index: 0, range },
+            ShapeWire::Curves { set } => {
+                let count = set.len() as u32;
+                Shape::Curves { set, first: 0, count }
+            }
+            ShapeWire::Curve { set, range } => Shape::Curve { set, index: 0, range },
+            ShapeWire::Points { set } => {
+                let count = set.len() as u32;
+                Shape::Points { set, first: 0, count }
+            }
         }
     }
 }

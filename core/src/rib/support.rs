@@ -36,8 +36,6 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Perspective(_) => Unsupported("Perspective in the transform stack is not implemented (ignored)"),
         Q::MakeBrickMap { .. } => Unsupported("brick maps are not implemented"),
         Q::SubdivisionMesh { scheme, .. } if scheme != "catmull-clark" => Unsupported("only catmull-clark subdivision meshes are implemented"),
-        Q::Points { .. } => Unsupported("point primitives are not implemented"),
-        Q::Curves { .. } => Unsupported("curves are not implemented"),
         Q::Blobby { .. } => Unsupported("blobbies are not implemented"),
         Q::Procedural { kind, .. } if kind != "DelayedReadArchive" => Unsupported("only DelayedReadArchive procedurals are expanded by the renderer"),
         Q::Geometry { .. } => Unsupported("Geometry primitives are not implemented"),
@@ -58,7 +56,7 @@ mod tests {
     #[test]
     fn support_table() {
         assert_eq!(renderer_support(&Request::Sphere { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: ParamList::default() }), Support::Supported);
-        assert!(matches!(renderer_support(&Request::Points { params: ParamList::default() }), Support::Unsupported(_)));
+        assert_eq!(renderer_support(&Request::Points { params: ParamList::default() }), Support::Supported);
         assert_eq!(renderer_support(&Request::DepthOfField { fstop: f32::INFINITY, focal_length: 1.0, focal_distance: 1.0 }), Support::Supported);
         assert!(matches!(renderer_support(&Request::DepthOfField { fstop: 2.8, focal_length: 1.0, focal_distance: 1.0 }), Support::Unsupported(_)));
         assert_eq!(renderer_support(&Request::Surface { name: "plastic".into(), params: ParamList::default() }), Support::Supported);

@@ -433,6 +433,7 @@ impl SceneBuilder {
             ustep: self.attr.ustep,
             vstep: self.attr.vstep,
             next_id: &mut self.next_prim_id,
+            camera: self.world_camera.as_ref(),
         };
         let before = self.prims.len();
         let result = geom::build(req, &mut ctx, &mut self.prims);
@@ -445,6 +446,9 @@ impl SceneBuilder {
                     set.trim = Some(trim.clone());
                 }
             }
+        }
+        if self.prims[before..].iter().any(|p| p.shape.lowers_opacity()) {
+            self.primvar_opacity = true;
         }
         if let Err(e) = result {
             match e {
