@@ -24,6 +24,7 @@ fn config(samples: u32, transparency: bool) -> HiderConfig {
         depth_filter: DepthFilter::Min,
         near: 0.01,
         far: 1.0e6,
+        blur: None,
     }
 }
 
@@ -55,6 +56,7 @@ fn grid(id: u32, n: u32, x0: f32, size: f32, z: f32, opacity: f32) -> ShadedGrid
         mp_stride: n,
         lod: None,
         solid: None,
+        blur: None,
     };
     g.compute_bound();
     g

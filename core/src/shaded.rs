@@ -76,6 +76,38 @@ pub struct ShadedGrid {
     pub lod: Option<LodWindow>,
     /// The solid leaf this grid's surface bounds (see [`crate::csg`]), if any.
     pub solid: Option<u32>,
+    /// Motion keys and lens of a frame with motion blur or depth of field (`None` otherwise:
+    /// the grid is where `pos` says at every sample).
+    #[serde(default)]
+    pub blur: Option<Box<GridBlur>>,
+}
+
+/// What a grid needs for motion blur and depth of field: its vertices at the later motion keys
+/// and the frame's lens. Shading happened once, at the first key; only positions move.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GridBlur {
+    /// Key times (increasing); `times[0]` is `ShadedGrid::pos`'s. One time: no motion.
+    pub times: Vec<f32>,
+    /// Raster positions and depths at keys `1..times.len()`, key after key, each laid out as
+    /// `ShadedGrid::pos`.
+    pub keys: Vec<Vec3>,
+    /// The lens, when the frame has depth of field.
+    pub lens: Option<crate::lens::Lens>,
+}
+
+impl GridBlur {
+    /// Grows a raster rectangle holding `z`-deep points (depths `zmin..=zmax`) by the lens's
+    /// circle of confusion there.
+    #[inline]
+    pub fn widen(&self, r: Rect, zmin: f32, zmax: f32) -> Rect {
+        match &self.lens {
+            Some(lens) if !r.is_empty() => {
+                let (rx, ry) = lens.max_radius_over(zmin, zmax);
+                r.grown(rx, ry)
+            }
+            _ => r,
+        }
+    }
 }
 
 impl ShadedGrid {
@@ -87,7 +119,8 @@ impl ShadedGrid {
     /// The nearest and farthest finite vertex depths (infinity and minus infinity when there is
     /// none).
     pub fn depth_range(&self) -> (f32, f32) {
-        self.pos.iter().filter(|p| p.z.is_finite()).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)))
+        let keys = self.blur.as_ref().map_or(&[][..], |b| &b.keys[..]);
+        self.pos.iter().chain(keys).filter(|p| p.z.is_finite()).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)))
     }
     /// The nearest finite vertex depth (infinity when there is none).
     pub fn nearest_depth(&self) -> f32 {
@@ -98,15 +131,34 @@ impl ShadedGrid {
     pub fn is_visible(&self, i: usize) -> bool {
         self.visible.is_empty() || self.visible[i]
     }
-    /// Raster bound (x, y) of micropolygon (`iu`, `iv`)'s four corners, visible or not.
+    /// Raster bound (x, y) of micropolygon (`iu`, `iv`)'s four corners, visible or not: over
+    /// the whole shutter and widened by the circle of confusion when the grid is blurred.
     #[inline]
     pub fn micropolygon_bound(&self, iu: usize, iv: usize) -> Rect {
         let row = self.row();
+        let corners = [iv * row + iu, iv * row + iu + 1, (iv + 1) * row + iu, (iv + 1) * row + iu + 1];
         let mut r = Rect::EMPTY;
-        for k in [iv * row + iu, iv * row + iu + 1, (iv + 1) * row + iu, (iv + 1) * row + iu + 1] {
+        for k in corners {
             r.extend(Vec2::new(self.pos[k].x, self.pos[k].y));
         }
+        if let Some(b) = &self.blur {
+            return self.blurred_bound(b, corners, r);
+        }
         r
+    }
+    /// [`Self::micropolygon_bound`] of a blurred grid, from the first key's rectangle `r`.
+    fn blurred_bound(&self, b: &GridBlur, corners: [usize; 4], mut r: Rect) -> Rect {
+        let n = self.pos.len();
+        let (mut zmin, mut zmax) = (f32::INFINITY, f32::NEG_INFINITY);
+        for key in std::iter::once(&self.pos[..]).chain(b.keys.chunks_exact(n.max(1))) {
+            for k in corners {
+                let p = key[k];
+                r.extend(Vec2::new(p.x, p.y));
+                zmin = zmin.min(p.z);
+                zmax = zmax.max(p.z);
+            }
+        }
+        b.widen(r, zmin, zmax)
     }
     /// Recomputes [`ShadedGrid::bound`] from the visible micropolygons.
     pub fn compute_bound(&mut self) {
@@ -157,6 +209,16 @@ impl ShadedGrid {
             }
         };
         copy_rows(&self.pos, &mut out.pos);
+        out.blur = self.blur.as_ref().map(|b| {
+            let n = self.pos.len().max(1);
+            let mut keys = Vec::with_capacity(b.keys.len() / n * out.pos.len().max(1));
+            let mut rows = Vec::new();
+            for key in b.keys.chunks_exact(n) {
+                copy_rows(key, &mut rows);
+                keys.extend_from_slice(&rows);
+            }
+            Box::new(GridBlur { times: b.times.clone(), keys, lens: b.lens })
+        });
         copy_rows(&self.ci, &mut out.ci);
         copy_rows(&self.oi, &mut out.oi);
         out.visible.clear();
@@ -170,7 +232,7 @@ impl ShadedGrid {
     }
     /// Approximate heap size in bytes (for junk accounting).
     pub fn byte_size(&self) -> usize {
-        self.pos.len() * 36 + self.visible.len() + 64
+        self.pos.len() * 36 + self.blur.as_ref().map_or(0, |b| b.keys.len() * 12) + self.visible.len() + 64
     }
 }
 

@@ -203,3 +203,76 @@ fn huge_radiance_stays_finite_through_filter_and_exposure() {
     let brightest = r.image.rgba.iter().map(|p| p[0]).fold(0.0f32, f32::max);
     assert!(brightest > 1e30, "clamped, not zeroed: {brightest}");
 }
+
+// ---- motion blur and depth of field (issue 21)
+
+/// Mean alpha over the image: how much of it the geometry covers.
+fn mean_alpha(img: &FrameImage) -> f64 {
+    img.rgba.iter().map(|p| f64::from(p[3])).sum::<f64>() / img.rgba.len().max(1) as f64
+}
+
+#[test]
+fn an_object_moving_1000_pixels_in_the_shutter_smears_thinly_without_nan() {
+    let r = render(&hard("motion_1000_pixels"), Overrides::default(), 2, None);
+    assert!(r.setup.effects.motion_blur);
+    // The sphere (about 26 pixels across) spends about 1/15 of the shutter crossing the image:
+    // a faint streak across the whole width, nowhere near opaque.
+    let img = &r.image;
+    let row = img.height as usize / 2;
+    let streak: Vec<f32> = (0..img.width as usize).map(|x| img.rgba[row * img.width as usize + x][3]).collect();
+    assert!(streak.iter().all(|&a| a < 0.5), "{streak:?}");
+    assert!(streak.iter().filter(|&&a| a > 0.0).count() > img.width as usize / 2, "{streak:?}");
+}
+
+#[test]
+fn depth_of_field_focused_at_the_eye_stays_finite_and_bounded() {
+    let r = render(&hard("dof_focus_at_eye"), Overrides::default(), 2, None);
+    assert!(r.setup.effects.depth_of_field);
+    // Every point is blurred over the whole image: a faint, even veil.
+    assert!(mean_alpha(&r.image) < 0.5, "alpha {}", mean_alpha(&r.image));
+}
+
+#[test]
+fn depth_of_field_focused_at_distance_zero_is_a_located_error_and_renders_in_focus() {
+    let r = render(&hard("dof_focus_zero"), Overrides::default(), 2, None);
+    assert!(!r.setup.effects.depth_of_field);
+    assert!(r.diagnostics.iter().any(|d| d.severity == Severity::Error && d.to_string().contains("dof_focus_zero.rib:6:1") && d.message.contains("DepthOfField")), "{:?}", r.diagnostics);
+    assert!(coverage(&r.image) > 0.05);
+}
+
+#[test]
+fn an_fstop_of_1e_minus_3_blurs_everything_without_nan_or_hang() {
+    let r = render(&hard("dof_fstop_1e-3"), Overrides::default(), 2, None);
+    assert!(r.setup.effects.depth_of_field);
+    assert!(mean_alpha(&r.image) < 0.5, "alpha {}", mean_alpha(&r.image));
+}
+
+#[test]
+fn an_fstop_of_1e6_is_a_pinhole_and_matches_the_sharp_image() {
+    let blurred = render(&hard("dof_fstop_1e6"), Overrides::default(), 2, None);
+    assert!(blurred.setup.effects.depth_of_field);
+    let sharp = render(&hard("dof_focus_zero"), Overrides::default(), 2, None);
+    // Circles of confusion of a millionth of a pixel: the same coverage as without a lens.
+    assert!((mean_alpha(&blurred.image) - mean_alpha(&sharp.image)).abs() < 0.01, "{} vs {}", mean_alpha(&blurred.image), mean_alpha(&sharp.image));
+}
+
+#[test]
+fn a_zero_length_shutter_draws_the_motion_block_sharp_at_the_shutter_time() {
+    let r = render(&hard("shutter_zero_length"), Overrides::default(), 2, None);
+    assert!(!r.setup.effects.motion_blur, "nothing moves while the shutter is shut");
+    // At time 0.5 the sphere is halfway between its keys: centred.
+    let img = &r.image;
+    let (w, h) = (img.width as usize, img.height as usize);
+    assert!(img.rgba[(h / 2) * w + w / 2][3] > 0.99);
+    let left: f64 = (0..h).flat_map(|y| (0..w / 2).map(move |x| (x, y))).map(|(x, y)| f64::from(img.rgba[y * w + x][3])).sum();
+    let right: f64 = (0..h).flat_map(|y| (w / 2..w).map(move |x| (x, y))).map(|(x, y)| f64::from(img.rgba[y * w + x][3])).sum();
+    assert!((left - right).abs() < 0.05 * (left + right), "{left} vs {right}");
+}
+
+#[test]
+fn motion_keys_out_of_order_are_a_located_error_and_the_first_key_is_drawn() {
+    let r = render(&hard("motion_keys_out_of_order"), Overrides::default(), 2, None);
+    assert!(r.diagnostics.iter().any(|d| d.severity == Severity::Error && d.to_string().contains("motion_keys_out_of_order.rib:10:5") && d.message.contains("strictly increasing")), "{:?}", r.diagnostics);
+    assert!(!r.setup.effects.motion_blur);
+    assert!(coverage(&r.image) > 0.05);
+}

@@ -192,6 +192,31 @@ pub enum Shape {
     },
 }
 
+impl Shape {
+    /// This shape's piece (group members, parameter range) over `other`'s data: what the same
+    /// split gives at another motion key, whose data has the same topology. Shapes of different
+    /// kinds (which a motion block's checks rule out) give this shape unchanged.
+    pub fn over_data_of(&self, other: &Shape) -> Shape {
+        let patches = |o: &Shape| match o {
+            Shape::Patches { set, .. } | Shape::Patch { set, .. } => Some(set.clone()),
+            _ => None,
+        };
+        let mesh = |o: &Shape| match o {
+            Shape::Faces { mesh, .. } | Shape::Face { mesh, .. } => Some(mesh.clone()),
+            _ => None,
+        };
+        match (self, other) {
+            (Shape::Patches { first, count, .. }, o) => patches(o).map(|set| Shape::Patches { set, first: *first, count: *count }),
+            (Shape::Patch { index, range, .. }, o) => patches(o).map(|set| Shape::Patch { set, index: *index, range: *range }),
+            (Shape::Faces { first, count, .. }, o) => mesh(o).map(|mesh| Shape::Faces { mesh, first: *first, count: *count }),
+            (Shape::Face { index, range, .. }, o) => mesh(o).map(|mesh| Shape::Face { mesh, index: *index, range: *range }),
+            (Shape::Quadric { range, .. }, Shape::Quadric { quadric, .. }) => Some(Shape::Quadric { quadric: quadric.clone(), range: *range }),
+            _ => None,
+        }
+        .unwrap_or_else(|| self.clone())
+    }
+}
+
 /// A primitive (or a piece split from one), in camera space.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Prim {
@@ -201,8 +226,31 @@ pub struct Prim {
     pub attr: u32,
     /// Splits made so far because the primitive straddled the eye plane.
     pub eye_splits: u16,
-    /// The geometry.
+    /// The geometry (at the first motion key when the primitive moves).
     pub shape: Shape,
+    /// Further motion keys, when the primitive moves within the shutter (`None`: static, the
+    /// only case scenes without motion blur ever see).
+    #[serde(default)]
+    pub motion: Option<Box<PrimMotion>>,
+}
+
+/// A moving primitive's later motion keys: the same topology as [`Prim::shape`] at each key
+/// time, so every key splits with the same parameters and dices at the same rates. Positions
+/// between keys are piecewise linear ([`crate::motion`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PrimMotion {
+    /// Key times, increasing; `times[0]` is [`Prim::shape`]'s, `times[k]` is `shapes[k - 1]`'s.
+    pub times: Arc<[f32]>,
+    /// The shapes at the keys after the first.
+    pub shapes: Vec<Shape>,
+}
+
+impl PrimMotion {
+    /// The keys of a piece cut from the primitive: `child` (a shape split from the first key)
+    /// re-expressed over every later key's data.
+    fn of_child(&self, child: &Shape) -> Box<PrimMotion> {
+        Box::new(PrimMotion { times: self.times.clone(), shapes: self.shapes.iter().map(|k| child.over_data_of(k)).collect() })
+    }
 }
 
 /// Turns one geometry request into primitives appended to `out`.
@@ -230,7 +278,7 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
         other => return Err(GeomError::Unsupported(other.name().to_string())),
     };
     if let Some(shape) = shape {
-        out.push(Prim { key: PrimKey::root(*ctx.next_id), attr: ctx.attr_index, eye_splits: 0, shape });
+        out.push(Prim { key: PrimKey::root(*ctx.next_id), attr: ctx.attr_index, eye_splits: 0, shape, motion: None });
         *ctx.next_id += 1;
     }
     Ok(())
@@ -267,14 +315,14 @@ impl Prim {
 
     /// Conservative camera-space bound (displacement bound included).
     pub fn bound(&self, attrs: &Attributes) -> Bound3 {
-        let b = match &self.shape {
-            Shape::Patches { set, first, count } => set.group_bound(*first as usize, *count as usize),
-            Shape::Faces { mesh, first, count } => mesh.group_bound(*first as usize, *count as usize),
-            _ => match self.piece() {
-                Some((piece, range)) => piece.bound(&range),
-                None => Bound3::EMPTY,
-            },
-        };
+        let mut b = shape_bound(&self.shape);
+        // A moving piece: every position between two keys is a blend of the two, inside the
+        // union of the keys' boxes, so the union bounds the whole shutter.
+        if let Some(m) = &self.motion {
+            for s in &m.shapes {
+                b = b.union(&shape_bound(s));
+            }
+        }
         if b.is_empty() {
             return b;
         }
@@ -294,7 +342,7 @@ impl Prim {
     /// Splits into pieces appended to `out` (keys from [`PrimKey::child`]; `eye_splits` copied,
     /// the caller increments it for eye splits).
     pub fn split(&self, cam: &Camera, out: &mut Vec<Prim>) {
-        let child = |i: u32, n: u32, shape: Shape| Prim { key: self.key.child(i, n), attr: self.attr, eye_splits: self.eye_splits, shape };
+        let child = |i: u32, n: u32, shape: Shape| Prim { key: self.key.child(i, n), attr: self.attr, eye_splits: self.eye_splits, motion: self.motion.as_ref().map(|m| m.of_child(&shape)), shape };
         match &self.shape {
             Shape::Patches { set, first, count } => {
                 let chunks = split_group(*first, *count);
@@ -351,7 +399,7 @@ impl Prim {
                 Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: quarter },
                 Shape::Patches { .. } | Shape::Faces { .. } => return,
             };
-            out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, shape });
+            out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, motion: self.motion.as_ref().map(|m| m.of_child(&shape)), shape });
         }
     }
 
@@ -362,6 +410,33 @@ impl Prim {
             Some((piece, range)) => dice::dice(&piece, &range, nu, nv, attrs, grid),
             None => grid.reset(0, 0),
         }
+    }
+}
+
+/// True when two motion keys of a primitive have the same topology: the same kind of shape
+/// over data of the same sizes (patches, control points, pieces, points), so that one split or
+/// dice applies to both.
+pub fn same_topology(a: &Shape, b: &Shape) -> bool {
+    let patches = |x: &PatchSet, y: &PatchSet| x.len() == y.len() && x.cps.len() == y.cps.len() && x.corners == y.corners;
+    let meshes = |x: &PolyMesh, y: &PolyMesh| x.pieces.len() == y.pieces.len() && x.points.len() == y.points.len() && x.corner_vertex == y.corner_vertex;
+    match (a, b) {
+        (Shape::Patches { set: x, first: f1, count: c1 }, Shape::Patches { set: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && patches(x, y),
+        (Shape::Patch { set: x, index: i1, .. }, Shape::Patch { set: y, index: i2, .. }) => i1 == i2 && patches(x, y),
+        (Shape::Faces { mesh: x, first: f1, count: c1 }, Shape::Faces { mesh: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && meshes(x, y),
+        (Shape::Face { mesh: x, index: i1, .. }, Shape::Face { mesh: y, index: i2, .. }) => i1 == i2 && meshes(x, y),
+        (Shape::Quadric { .. }, Shape::Quadric { .. }) => true,
+        _ => false,
+    }
+}
+
+/// The bound of one shape (one motion key), before displacement and slack.
+fn shape_bound(shape: &Shape) -> Bound3 {
+    match shape {
+        Shape::Patches { set, first, count } => set.group_bound(*first as usize, *count as usize),
+        Shape::Faces { mesh, first, count } => mesh.group_bound(*first as usize, *count as usize),
+        Shape::Patch { set, index, range } => Piece::Patch(set, *index as usize).bound(range),
+        Shape::Face { mesh, index, range } => Piece::Face(mesh, *index as usize).bound(range),
+        Shape::Quadric { quadric, range } => Piece::Quadric(quadric).bound(range),
     }
 }
 

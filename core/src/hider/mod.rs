@@ -24,6 +24,7 @@
 //! are kept by the smallest (z, key, micropolygon index); visible points are sorted by the same
 //! order (then by their colour bits) before compositing; filtering sums samples in a fixed order.
 
+mod blur;
 mod jitter;
 mod raster;
 
@@ -79,6 +80,20 @@ pub struct HiderConfig {
     pub near: f32,
     /// Far clipping depth.
     pub far: f32,
+    /// Motion blur and depth of field (`None`: neither, and the hider runs its sharp path).
+    #[serde(default)]
+    pub blur: Option<BlurConfig>,
+}
+
+/// The frame's blur: what chooses the hider's blurred variant ([`blur`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BlurConfig {
+    /// Shutter open and close times (equal: no motion).
+    pub shutter: [f32; 2],
+    /// Some primitive moves within the shutter.
+    pub motion: bool,
+    /// The lens, for depth of field.
+    pub lens: Option<crate::lens::Lens>,
 }
 
 /// A bucket's filtered pixels: premultiplied RGBA and depth, row-major.
@@ -317,6 +332,9 @@ pub struct BucketHider {
     /// Which solids the ray being composited is inside.
     walk: crate::csg::SolidWalk,
     stats: HiderStats,
+    /// The frame's blur (motion, lens) and the bucket's sample times and lens positions.
+    blur: Option<BlurConfig>,
+    blur_samples: blur::BlurSamples,
 }
 
 impl BucketHider {
@@ -359,6 +377,7 @@ impl BucketHider {
         self.track_second = cfg.depth_filter == DepthFilter::Midpoint;
         self.jitter = cfg.jitter;
         self.seed = cfg.seed;
+        self.blur = cfg.blur;
         self.prepared = false;
         self.positioned = false;
         self.bucket_hits = 0;
@@ -376,6 +395,9 @@ impl BucketHider {
         self.prepared = true;
         let n = self.strata_w * self.strata_h;
         self.lay_out_positions();
+        if let Some(blur) = self.blur {
+            self.lay_out_blur(&blur);
+        }
         reset(&mut self.z, n, f32::INFINITY);
         reset(&mut self.tie, n, NO_HIT);
         reset(&mut self.rgba, n, [0.0; 4]);
@@ -578,6 +600,10 @@ impl BucketHider {
             tracing::warn!(key = ?grid.key, "too many micropolygons in one bucket to order ties; grid skipped");
             return;
         };
+        if let Some(blur) = &grid.blur {
+            self.sample_blurred(cfg, grid, blur, tie_base);
+            return;
+        }
         let (near, far) = (cfg.near, cfg.far);
         let (sxf, syf) = (self.sx as f32, self.sy as f32);
         let row = nu + 1;

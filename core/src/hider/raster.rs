@@ -36,12 +36,10 @@ impl Edge {
         Edge { ox: p[0], oy: p[1], dx, dy, inclusive }
     }
     /// The edge function at `(x, y)` (the scalar form of [`Kernel::test`]'s arithmetic).
-    #[cfg(test)]
     #[inline]
     pub(crate) fn eval(&self, x: f32, y: f32) -> f32 {
         self.dx * (y - self.oy) - self.dy * (x - self.ox)
     }
-    #[cfg(test)]
     #[inline]
     pub(crate) fn admits(&self, e: f32) -> bool {
         (e > 0.0) | ((e == 0.0) & self.inclusive)
@@ -102,8 +100,9 @@ impl Triangle {
         let inv = 1.0 / sum;
         Some([e[0] * inv, e[1] * inv, e[2] * inv])
     }
-    /// Barycentric weights of `(x, y)` for the triangle's corners, or None when outside.
-    #[cfg(test)]
+    /// Barycentric weights of `(x, y)` for the triangle's corners, or None when outside (the
+    /// blurred hider's one-sample test; the sharp one tests chunks with [`Kernel::test`]).
+    #[inline]
     pub(crate) fn barycentric(&self, x: f32, y: f32) -> Option<[f32; 3]> {
         let e0 = self.edges[0].eval(x, y);
         if !self.edges[0].admits(e0) {

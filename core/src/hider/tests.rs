@@ -19,6 +19,7 @@ fn cfg(samples: u32, kind: FilterKind, width: f32) -> HiderConfig {
         depth_filter: DepthFilter::Min,
         near: 0.01,
         far: 1.0e6,
+        blur: None,
     }
 }
 
@@ -51,6 +52,7 @@ fn from_positions(id: u32, nu: u32, nv: u32, pos: Vec<Vec3>, ci: Vec3, oi: Vec3)
         mp_stride: nu,
         lod: None,
         solid: None,
+        blur: None,
     };
     g.compute_bound();
     g

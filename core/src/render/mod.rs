@@ -61,6 +61,12 @@ pub struct Effects {
     /// Some light looks up a shadow map.
     #[serde(default)]
     pub shadows: bool,
+    /// Some primitive moves while the shutter is open.
+    #[serde(default)]
+    pub motion_blur: bool,
+    /// The camera has a lens (`DepthOfField`).
+    #[serde(default)]
+    pub depth_of_field: bool,
 }
 
 impl Effects {
@@ -84,6 +90,12 @@ impl Effects {
         }
         if self.shadows {
             v.push("shadows");
+        }
+        if self.motion_blur {
+            v.push("motion-blur");
+        }
+        if self.depth_of_field {
+            v.push("depth-of-field");
         }
         v
     }
@@ -358,6 +370,14 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
         // it is (non-finite micropolygons dropped).
         Some(r) if !(r.min.is_finite() && r.max.is_finite()) => Route::EyePlane,
         Some(r) => {
+            // Depth of field: the circle of confusion over the bound's depths widens it.
+            let r = match setup.hider.blur.and_then(|b| b.lens) {
+                Some(lens) => {
+                    let (cx, cy) = lens.max_radius_over(b.min.z.max(crate::camera::EYE_EPSILON), b.max.z);
+                    r.grown(cx, cy)
+                }
+                None => r,
+            };
             let (rx, ry) = setup.hider.filter.radius();
             match home_bucket(setup, &r.grown(rx, ry)) {
                 // Its grids' depths come from dicing and transforming, which round: the cut is
@@ -450,7 +470,13 @@ pub struct BucketRenderer {
     mp_bounds: Vec<Rect>,
     /// The shading-language machines, for primitives with compiled shaders.
     shading: crate::shading::run::ShadingScratch,
+    /// Motion blur: the dicing grid of a later motion key, the camera-space positions of every
+    /// later key of the grid being shaded, and its first key's positions before shading.
+    key_grid: Grid,
+    motion_keys: Vec<Vec3>,
+    unshaded_p: Vec<Vec3>,
 }
+
 
 /// Shaded grids a renderer holds back for sampling after its junk is out, at most: past it,
 /// grids are sampled at once (the junk then simply goes out later).
@@ -809,6 +835,21 @@ impl BucketRenderer {
         if let Some(r) = &rates {
             r.stitch(prim, &mut self.grid, &mut self.edge_points);
         }
+        // A moving piece: every later key diced at the same rates (positions only are kept).
+        let moving = prim.motion.as_deref().filter(|_| setup.effects.motion_blur);
+        if let Some(motion) = moving {
+            self.motion_keys.clear();
+            for shape in &motion.shapes {
+                let key = Prim { shape: shape.clone(), motion: None, ..*prim };
+                key.dice(nu.max(1), nv.max(1), attrs, &mut self.key_grid);
+                if let Some(r) = &rates {
+                    r.stitch(&key, &mut self.key_grid, &mut self.edge_points);
+                }
+                self.motion_keys.extend_from_slice(&self.key_grid.p);
+            }
+            self.unshaded_p.clear();
+            self.unshaded_p.extend_from_slice(&self.grid.p);
+        }
         stats.ns_dice += t.elapsed().as_nanos() as u64;
         stats.grids += 1;
         stats.micropolygons += u64::from(nu) * u64::from(nv);
@@ -835,8 +876,22 @@ impl BucketRenderer {
             mp_stride: 0,
             lod: None,
             solid: None,
+            blur: None,
         });
-        let any_visible = project_grid(&self.grid, setup, attrs, prim, &mut sg);
+        if moving.is_some() {
+            // Displacement moved the first key's points: every key moves with them (shading,
+            // displacement included, happens once, at the first key).
+            let n = self.grid.p.len();
+            if self.unshaded_p.len() == n && self.grid.p != self.unshaded_p {
+                for key in self.motion_keys.chunks_exact_mut(n.max(1)) {
+                    for ((k, &after), &before) in key.iter_mut().zip(&self.grid.p).zip(&self.unshaded_p) {
+                        *k += after - before;
+                    }
+                }
+            }
+        }
+        let keys = moving.map(|m| (&m.times[..], &self.motion_keys[..]));
+        let any_visible = project_grid(&self.grid, keys, setup, attrs, prim, &mut sg);
         stats.ns_shade += t.elapsed().as_nanos() as u64;
         if any_visible {
             forward_pieces(setup, bucket, &sg, &mut self.mp_bounds, sink, stats);
@@ -961,7 +1016,7 @@ fn forward_pieces(setup: &FrameSetup, bucket: BucketId, sg: &ShadedGrid, mp_boun
             let piece = if (u0, u1, v0, v1) == (0, nu, 0, nv) {
                 sg.clone()
             } else {
-                let mut p = ShadedGrid { pos: Vec::new(), ci: Vec::new(), oi: Vec::new(), visible: Vec::new(), ..*sg };
+                let mut p = ShadedGrid { pos: Vec::new(), ci: Vec::new(), oi: Vec::new(), visible: Vec::new(), blur: None, ..*sg };
                 sg.piece_into((u0 as u32, u1 as u32), (v0 as u32, v1 as u32), &mut p);
                 p
             };
@@ -1003,7 +1058,10 @@ fn last_bucket(setup: &FrameSetup, r: &Rect) -> BucketId {
 
 /// Projects a shaded camera-space grid to raster space and culls back faces (Sides 1) and
 /// micropolygons entirely outside near/far. Returns false when nothing is left to sample.
-fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim, out: &mut ShadedGrid) -> bool {
+/// `keys`: a moving grid's key times and later keys' camera-space positions (each laid out as
+/// `grid.p`); a micropolygon is kept when it is in front of the eye at every key and within
+/// near/far at some (back faces are judged at the first key, where it was shaded).
+fn project_grid(grid: &Grid, keys: Option<(&[f32], &[Vec3])>, setup: &FrameSetup, attrs: &Attributes, prim: &Prim, out: &mut ShadedGrid) -> bool {
     let proj = setup.camera.projector();
     out.key = prim.key;
     out.nu = grid.nu as u32;
@@ -1016,6 +1074,15 @@ fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim
     out.solid = attrs.solid;
     out.pos.clear();
     out.pos.extend(grid.p.iter().map(|&p| proj.project(p)));
+    out.blur = setup.hider.blur.and_then(|blur| {
+        let lens = blur.lens;
+        match keys {
+            Some((times, later)) => Some(Box::new(crate::shaded::GridBlur { times: times.to_vec(), keys: later.iter().map(|&p| proj.project(p)).collect(), lens })),
+            None => lens.map(|lens| Box::new(crate::shaded::GridBlur { times: vec![blur.shutter[0]], keys: Vec::new(), lens: Some(lens) })),
+        }
+    });
+    let n = grid.p.len();
+    let later: &[Vec3] = keys.map_or(&[], |k| k.1);
     out.ci.clear();
     out.ci.extend_from_slice(&grid.ci);
     out.oi.clear();
@@ -1037,12 +1104,23 @@ fn project_grid(grid: &Grid, setup: &FrameSetup, attrs: &Attributes, prim: &Prim
         for iu in 0..grid.nu {
             let k = iv * row + iu;
             let quad = [k, k + 1, k + row, k + row + 1];
-            let zmin = quad.iter().map(|&q| grid.p[q].z).fold(f32::INFINITY, f32::min);
-            let zmax = quad.iter().map(|&q| grid.p[q].z).fold(f32::NEG_INFINITY, f32::max);
+            let mut zmin = quad.iter().map(|&q| grid.p[q].z).fold(f32::INFINITY, f32::min);
+            let mut zmax = quad.iter().map(|&q| grid.p[q].z).fold(f32::NEG_INFINITY, f32::max);
+            let mut finite = quad.iter().all(|&q| out.pos[q].is_finite());
+            if !later.is_empty() {
+                let projected = out.blur.as_ref().map_or(&[][..], |b| &b.keys[..]);
+                for (key, raster) in later.chunks_exact(n.max(1)).zip(projected.chunks_exact(n.max(1))) {
+                    for &q in &quad {
+                        zmin = zmin.min(key[q].z);
+                        zmax = zmax.max(key[q].z);
+                        finite &= raster[q].is_finite();
+                    }
+                }
+            }
             // A perspective micropolygon reaching to or behind the eye plane has no projection
             // (its corners' divisions flip or blow up): dropped.
             let in_front = ortho || zmin > crate::camera::EYE_EPSILON;
-            let mut vis = in_front && zmax >= near && zmin <= far && quad.iter().all(|&q| out.pos[q].is_finite());
+            let mut vis = in_front && zmax >= near && zmin <= far && finite;
             // Clipping planes cut at micropolygon resolution: a micropolygon whose centre is on
             // a plane's clipped side is dropped (bounds only cull whole pieces).
             if vis && !setup.camera.clip_planes.is_empty() {

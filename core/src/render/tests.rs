@@ -66,6 +66,7 @@ fn grid(key: PrimKey, s: Shape, seed: u64, opacity: f32) -> ShadedGrid {
         mp_stride: s.nu,
         lod: None,
         solid: None,
+        blur: None,
     };
     g.compute_bound();
     g

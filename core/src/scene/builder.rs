@@ -60,6 +60,11 @@ struct Options {
     relative_detail: f32,
     /// `Option "shadow" "bias"`.
     shadow_bias: f32,
+    /// `Shutter open close` (RISpec's default 0 0: no motion blur), `Option "shutter" "offset"`
+    /// added.
+    shutter: [f32; 2],
+    /// `DepthOfField fstop focallength focaldistance`, when the aperture is finite.
+    depth_of_field: Option<[f32; 3]>,
 }
 
 impl Default for Options {
@@ -89,8 +94,33 @@ impl Default for Options {
             camera_transform: Mat4::IDENTITY,
             relative_detail: 1.0,
             shadow_bias: 0.0,
+            shutter: [0.0, 0.0],
+            depth_of_field: None,
         }
     }
+}
+
+impl Options {
+    /// The shutter is open for a while: motion blocks blur.
+    fn shutter_open(&self) -> bool {
+        self.shutter[1] > self.shutter[0]
+    }
+}
+
+/// The current transform at each key of a motion block that moved it (the builder's `ctm`
+/// holds its value at shutter open for everything that does not move).
+#[derive(Clone, Debug, PartialEq)]
+struct MovingTransform {
+    times: Vec<f32>,
+    mats: Vec<Mat4>,
+}
+
+/// A `MotionBegin` block being collected: its times, where it began, and its requests.
+#[derive(Debug)]
+struct MotionBlock {
+    times: Vec<f32>,
+    loc: SourceLoc,
+    requests: Vec<(Request, SourceLoc)>,
 }
 
 /// Attribute state on the stack (the transform is kept beside it).
@@ -144,7 +174,7 @@ pub struct SceneBuilder {
     frame_options: Vec<Options>,
     attr: AttrState,
     ctm: Mat4,
-    stack: Vec<(Block, AttrState, Mat4)>,
+    stack: Vec<(Block, AttrState, Mat4, Option<MovingTransform>)>,
     in_world: bool,
     frame_number: i32,
     frames_made: u32,
@@ -170,7 +200,14 @@ pub struct SceneBuilder {
     objects: HashMap<LightHandle, Vec<(Request, SourceLoc)>>,
     recording: Option<(LightHandle, Vec<(Request, SourceLoc)>)>,
     instancing_depth: u32,
-    motion: Option<u32>,
+    /// The motion block being collected.
+    motion: Option<MotionBlock>,
+    /// The current transform's motion keys, when a motion block moved it (or the camera).
+    moving_ctm: Option<MovingTransform>,
+    /// The camera's motion keys (world to camera), fixed at WorldBegin.
+    moving_world: Option<MovingTransform>,
+    /// "Moving attributes are treated as constant" was said (once per scene).
+    constant_motion_noted: bool,
     /// How the scene is parsed, for archives read later (DelayedReadArchive).
     parse_opts: Option<crate::rib::ParseOptions>,
     delayed_depth: u32,
@@ -237,6 +274,9 @@ impl SceneBuilder {
             recording: None,
             instancing_depth: 0,
             motion: None,
+            moving_ctm: None,
+            moving_world: None,
+            constant_motion_noted: false,
             parse_opts: None,
             delayed_depth: 0,
             make_shadows: Vec::new(),
@@ -331,20 +371,139 @@ impl SceneBuilder {
             return;
         }
         self.ctm *= m;
+        if let Some(moving) = &mut self.moving_ctm {
+            for k in &mut moving.mats {
+                *k *= m;
+            }
+        }
+    }
+
+    /// The current transform at time `t`.
+    fn ctm_at(&self, t: f32) -> Mat4 {
+        self.moving_ctm.as_ref().map_or(self.ctm, |m| crate::motion::blend_matrices(&m.times, &m.mats, t))
+    }
+
+    /// The transform `Identity` (and `Transform`'s base) sets at time `t`: world to camera in a
+    /// world (moving with the camera), the identity outside one.
+    fn base_at(&self, t: f32) -> Mat4 {
+        if !self.in_world {
+            return Mat4::IDENTITY;
+        }
+        self.moving_world.as_ref().map_or(self.world_to_camera, |m| crate::motion::blend_matrices(&m.times, &m.mats, t))
+    }
+
+    /// The matrix a relative transform request (Translate, Rotate, Scale, Skew,
+    /// ConcatTransform) multiplies the current one by, or `None` (with an error) when it is
+    /// degenerate or not one of those.
+    fn relative_matrix(&mut self, req: &Request, loc: &SourceLoc) -> Option<Mat4> {
+        match req {
+            Request::Translate(t) => Some(Mat4::from_translation(Vec3::from(*t))),
+            Request::Scale(s) => Some(Mat4::from_scale(Vec3::from(*s))),
+            Request::ConcatTransform(m) => Some(Mat4::from_cols_array(m)),
+            Request::Rotate { angle, axis } => {
+                let a = Vec3::from(*axis);
+                if a.length_squared() > 0.0 && a.is_finite() && angle.is_finite() {
+                    Some(Mat4::from_axis_angle(a.normalize(), angle.to_radians()))
+                } else {
+                    self.error(loc, "bad-number", "Rotate about a zero or non-finite axis; ignored");
+                    None
+                }
+            }
+            Request::Skew { angle, d1, d2 } => {
+                let m = skew_matrix(*angle, Vec3::from(*d1), Vec3::from(*d2));
+                if m.is_none() {
+                    self.error(loc, "bad-number", "Skew with degenerate directions or angle; ignored");
+                }
+                m
+            }
+            _ => None,
+        }
+    }
+
+    /// Ends a motion block: checks it (times increasing, one request per time, all of one
+    /// kind) and applies it — transforms become the current transform's keys, geometry a
+    /// moving primitive, anything else its first request (RISpec lets a renderer treat moving
+    /// attributes as constant; said once). A block that fails a check is reported where it
+    /// went wrong and its first request applied, so nothing before it is lost.
+    fn motion_end(&mut self, block: MotionBlock, end: &SourceLoc) {
+        let MotionBlock { times, loc, mut requests } = block;
+        if requests.is_empty() {
+            self.warn(&loc, "motion", "empty motion block; ignored");
+            return;
+        }
+        let problem = if !finite_all(&times) || times.windows(2).any(|w| w[0] >= w[1]) {
+            Some((loc.clone(), format!("MotionBegin times {} must be finite and strictly increasing", rib_floats(&times))))
+        } else if requests.len() != times.len() {
+            Some((end.clone(), format!("motion block holds {} requests for {} times {}", requests.len(), times.len(), rib_floats(&times))))
+        } else if let Some((r, l)) = requests.iter().find(|(r, _)| r.name() != requests[0].0.name()) {
+            Some((l.clone(), format!("motion block mixes {} with {}", requests[0].0.name(), r.name())))
+        } else {
+            None
+        };
+        if let Some((at, message)) = problem {
+            self.error(&at, "motion", format!("{message}; only its first request is used"));
+            let (first, first_loc) = requests.swap_remove(0);
+            self.handle(first, &first_loc);
+            return;
+        }
+        let kind = &requests[0].0;
+        let is_transform = matches!(
+            kind,
+            Request::Translate(_) | Request::Rotate { .. } | Request::Scale(_) | Request::Skew { .. } | Request::ConcatTransform(_) | Request::Transform(_) | Request::Identity
+        );
+        if is_transform {
+            self.motion_transform(times, &requests);
+        } else if kind.geometry_params().is_some() || kind.is_quadric() {
+            let keys: Vec<(&Request, f32)> = requests.iter().map(|(r, _)| r).zip(times.iter().copied()).collect();
+            self.geometry_keyed(&keys, &requests[0].1);
+        } else {
+            if !self.constant_motion_noted {
+                self.constant_motion_noted = true;
+                self.warn(&loc, "motion", format!("{} in a motion block is treated as constant over the shutter (its first value is used; said once)", kind.name()));
+            }
+            let (first, first_loc) = requests.swap_remove(0);
+            self.handle(first, &first_loc);
+        }
+    }
+
+    /// A motion block of transforms: the current transform gets one key per time.
+    fn motion_transform(&mut self, times: Vec<f32>, requests: &[(Request, SourceLoc)]) {
+        let mut mats = Vec::with_capacity(times.len());
+        for ((req, loc), &t) in requests.iter().zip(&times) {
+            let before = self.ctm_at(t);
+            let m = match req {
+                Request::Identity => self.base_at(t),
+                Request::Transform(m) => {
+                    let m = Mat4::from_cols_array(m);
+                    if finite_all(&m.to_cols_array()) { self.base_at(t) * m } else { before }
+                }
+                r => match self.relative_matrix(r, loc) {
+                    Some(m) if finite_all(&m.to_cols_array()) => before * m,
+                    _ => before,
+                },
+            };
+            mats.push(m);
+        }
+        let moving = MovingTransform { times, mats };
+        // Everything that does not move (attributes, coordinate systems, lights) sees the
+        // transform at shutter open; a closed shutter keeps only that.
+        self.ctm = crate::motion::blend_matrices(&moving.times, &moving.mats, self.options.shutter[0]);
+        self.moving_ctm = self.options.shutter_open().then_some(moving);
     }
 
     fn push(&mut self, b: Block) {
-        self.stack.push((b, self.attr.clone(), self.ctm));
+        self.stack.push((b, self.attr.clone(), self.ctm, self.moving_ctm.clone()));
     }
 
     fn pop(&mut self, want: Block, loc: &SourceLoc, name: &str) {
         match self.stack.last() {
-            Some((b, _, _)) if *b == want => {
-                if let Some((_, a, m)) = self.stack.pop() {
+            Some((b, ..)) if *b == want => {
+                if let Some((_, a, m, moving)) = self.stack.pop() {
                     if want != Block::Transform {
                         self.attr = a;
                     }
                     self.ctm = m;
+                    self.moving_ctm = moving;
                 }
             }
             _ => self.error(loc, "nesting", format!("{name} without a matching begin")),
@@ -397,6 +556,36 @@ impl SceneBuilder {
     }
 
     fn geometry(&mut self, req: &Request, loc: &SourceLoc) {
+        match self.moving_ctm.as_ref().map(|m| m.times.clone()) {
+            // Under a moving transform: the same request at every key of the transform.
+            Some(times) => {
+                let keys: Vec<(&Request, f32)> = times.into_iter().map(|t| (req, t)).collect();
+                self.geometry_keyed(&keys, loc);
+            }
+            None => self.geometry_at_keys(&[(req, self.ctm)], None, loc),
+        }
+    }
+
+    /// Geometry with motion keys: request and time per key. With the shutter closed, only the
+    /// key nearest the shutter's time is drawn, where the transform is then.
+    fn geometry_keyed(&mut self, keys: &[(&Request, f32)], loc: &SourceLoc) {
+        let open = self.options.shutter[0];
+        if !self.options.shutter_open() || keys.len() < 2 {
+            let nearest = keys.iter().min_by(|a, b| (a.1 - open).abs().total_cmp(&(b.1 - open).abs()));
+            if let Some(&(req, _)) = nearest {
+                self.geometry_at_keys(&[(req, self.ctm_at(open))], None, loc);
+            }
+            return;
+        }
+        let with_matrices: Vec<(&Request, Mat4)> = keys.iter().map(|&(r, t)| (r, self.ctm_at(t))).collect();
+        let times: std::sync::Arc<[f32]> = keys.iter().map(|k| k.1).collect();
+        self.geometry_at_keys(&with_matrices, Some(times), loc);
+    }
+
+    /// Builds the primitive of `keys` (request and object → camera matrix per motion key; the
+    /// key times given when there are several): one primitive, moving when there are keys.
+    fn geometry_at_keys(&mut self, keys: &[(&Request, Mat4)], times: Option<std::sync::Arc<[f32]>>, loc: &SourceLoc) {
+        let Some(&(req, object_to_camera)) = keys.first() else { return };
         if !self.in_world {
             self.error(loc, "nesting", format!("{} outside WorldBegin/WorldEnd; ignored", req.name()));
             return;
@@ -411,8 +600,9 @@ impl SceneBuilder {
         }
         let attr_index = self.current_attr_index();
         let attrs = self.attr_table[attr_index as usize].clone();
+        let first_id = self.next_prim_id;
         let mut ctx = BuildCtx {
-            object_to_camera: self.ctm,
+            object_to_camera,
             attrs: &attrs,
             attr_index,
             ubasis: self.attr.ubasis,
@@ -421,6 +611,7 @@ impl SceneBuilder {
             vstep: self.attr.vstep,
             next_id: &mut self.next_prim_id,
         };
+        let first_prim = self.prims.len();
         if let Err(e) = geom::build(req, &mut ctx, &mut self.prims) {
             match e {
                 geom::GeomError::Unsupported(_) => {
@@ -429,6 +620,40 @@ impl SceneBuilder {
                 }
                 _ => self.error(loc, "bad-geometry", format!("{}: {e}; skipped", req.name())),
             }
+            return;
+        }
+        let Some(times) = times else { return };
+        // The later keys: built the same way (the same primitive id), each checked to have
+        // the first key's topology.
+        let mut shapes = Vec::with_capacity(keys.len() - 1);
+        for &(key_req, key_matrix) in &keys[1..] {
+            let mut next_id = first_id;
+            let mut ctx = BuildCtx {
+                object_to_camera: key_matrix,
+                attrs: &attrs,
+                attr_index,
+                ubasis: self.attr.ubasis,
+                vbasis: self.attr.vbasis,
+                ustep: self.attr.ustep,
+                vstep: self.attr.vstep,
+                next_id: &mut next_id,
+            };
+            let mut made = Vec::new();
+            let built = geom::build(key_req, &mut ctx, &mut made);
+            match (built, made.pop(), self.prims.get(first_prim)) {
+                (Ok(()), Some(p), Some(first)) if made.is_empty() && geom::same_topology(&first.shape, &p.shape) => shapes.push(p.shape),
+                (Err(e), ..) => {
+                    self.error(loc, "motion", format!("{} motion key: {e}; drawn unmoving at its first key", req.name()));
+                    return;
+                }
+                _ => {
+                    self.error(loc, "motion", format!("{} motion keys differ in topology (vertex counts, sizes); drawn unmoving at its first key", req.name()));
+                    return;
+                }
+            }
+        }
+        if let Some(first) = self.prims.get_mut(first_prim) {
+            first.motion = Some(Box::new(geom::PrimMotion { times, shapes }));
         }
     }
 
@@ -743,6 +968,7 @@ impl SceneBuilder {
         self.in_world = true;
         self.options.camera_transform = self.ctm;
         self.world_to_camera = self.ctm;
+        self.moving_world = self.moving_ctm.clone();
         let o = self.effective_options();
         self.world_camera = Some(frame_camera(&o, [0, o.xres, 0, o.yres]));
         self.coord_systems.insert("world".into(), self.ctm);
@@ -767,7 +993,7 @@ impl SceneBuilder {
             return;
         }
         // Close anything left open inside the world, with a message.
-        while let Some((b, _, _)) = self.stack.last() {
+        while let Some((b, ..)) = self.stack.last() {
             if *b == Block::World {
                 break;
             }
@@ -918,7 +1144,14 @@ impl SceneBuilder {
             z_output: displays.iter().any(|d| matches!(d.mode, DisplayMode::Z | DisplayMode::Rgbaz)),
             // Known once the frame's maps are found (FrameSetup::resolve_shadows).
             shadows: false,
+            motion_blur: o.shutter_open() && self.prims.iter().any(|p| p.motion.is_some()),
+            depth_of_field: false,
         };
+        // A shadow pass (a depth map) renders through a pinhole.
+        let lens = o.depth_of_field.filter(|_| !displays.iter().any(|d| d.format == ImageFormat::DepthMap)).and_then(|[fstop, length, distance]| crate::lens::Lens::new(fstop, length, distance, &camera));
+        let mut effects = effects;
+        effects.depth_of_field = lens.is_some();
+        let blur = (effects.motion_blur || lens.is_some()).then_some(crate::hider::BlurConfig { shutter: o.shutter, motion: effects.motion_blur, lens });
         let seed = (self.frame_number as u32).wrapping_mul(0x9E37_79B9) ^ 0x5EED;
         let hider = HiderConfig {
             samples_x: sx,
@@ -932,6 +1165,7 @@ impl SceneBuilder {
             depth_filter: o.depth_filter,
             near: o.near,
             far: o.far,
+            blur,
         };
         FrameSetup {
             frame: self.frame_number,
@@ -989,24 +1223,18 @@ impl SceneBuilder {
             }
             return;
         }
-        // Motion blocks: motion blur is not rendered yet, so only the first time sample is used.
-        if let Some(n) = &mut self.motion {
+        // Motion blocks: collected whole, then applied together (see `motion_end`).
+        if let Some(block) = &mut self.motion {
             match req {
                 Request::MotionEnd => {
-                    self.motion = None;
-                    return;
-                }
-                Request::MotionBegin(_) => {
-                    self.error(loc, "nesting", "MotionBegin inside a motion block");
-                    return;
-                }
-                _ => {
-                    *n += 1;
-                    if *n > 1 {
-                        return;
+                    if let Some(block) = self.motion.take() {
+                        self.motion_end(block, loc);
                     }
                 }
+                Request::MotionBegin(_) => self.error(loc, "nesting", "MotionBegin inside a motion block"),
+                other => block.requests.push((other, loc.clone())),
             }
+            return;
         }
         match req {
             Request::Version(_) | Request::Declare { .. } | Request::ErrorHandler(_) | Request::ReadArchive { .. } => {}
@@ -1035,7 +1263,7 @@ impl SceneBuilder {
             Request::TransformEnd => self.pop(Block::Transform, loc, "TransformEnd"),
             Request::SolidBegin(op) => self.solid_begin(&op, loc),
             Request::SolidEnd => {
-                if matches!(self.stack.last(), Some((Block::Solid, _, _))) {
+                if matches!(self.stack.last(), Some((Block::Solid, ..))) {
                     self.solid_stack.pop();
                 }
                 self.pop(Block::Solid, loc, "SolidEnd");
@@ -1059,14 +1287,7 @@ impl SceneBuilder {
                 self.pop(Block::Attribute, loc, "ObjectInstance");
                 self.instancing_depth -= 1;
             }
-            Request::MotionBegin(times) => {
-                if !self.unsupported.contains_key("MotionBegin") {
-                    self.warn(loc, "unsupported", "motion blur is not rendered yet: the first time sample of each motion block is used");
-                }
-                *self.unsupported.entry("MotionBegin".into()).or_default() += 1;
-                let _ = times;
-                self.motion = Some(0);
-            }
+            Request::MotionBegin(times) => self.motion = Some(MotionBlock { times, loc: loc.clone(), requests: Vec::new() }),
             Request::MotionEnd => self.error(loc, "nesting", "MotionEnd without MotionBegin"),
             // ---- options
             Request::Format { xres, yres, pixel_aspect } => {
@@ -1111,10 +1332,12 @@ impl SceneBuilder {
                         self.options.projection = ProjectionKind::Perspective { fov: 90.0 };
                     }
                     self.ctm = Mat4::IDENTITY;
+                    self.moving_ctm = None;
                 }
                 "orthographic" => {
                     self.options.projection = ProjectionKind::Orthographic;
                     self.ctm = Mat4::IDENTITY;
+                    self.moving_ctm = None;
                 }
                 other => {
                     *self.unsupported.entry(format!("Projection \"{other}\"")).or_default() += 1;
@@ -1140,10 +1363,20 @@ impl SceneBuilder {
                     self.error(loc, "bad-option", "ClippingPlane with zero or non-finite normal; ignored");
                 }
             }
-            Request::DepthOfField { fstop, .. } => {
-                if fstop.is_finite() {
-                    *self.unsupported.entry("DepthOfField".into()).or_default() += 1;
-                    self.warn(loc, "unsupported", "depth of field is not rendered yet: the image is in perfect focus");
+            Request::DepthOfField { fstop, focal_length, focal_distance } => {
+                if !fstop.is_finite() {
+                    self.options.depth_of_field = None;
+                } else if fstop > 0.0 && focal_length.is_finite() && focal_length > 0.0 && focal_distance.is_finite() && focal_distance > 0.0 {
+                    self.options.depth_of_field = Some([fstop, focal_length, focal_distance]);
+                } else {
+                    self.error(loc, "bad-option", format!("DepthOfField {fstop} {focal_length} {focal_distance}: need fstop, focal length and focal distance > 0; ignored"));
+                }
+            }
+            Request::Shutter { open, close } => {
+                if open.is_finite() && close.is_finite() && close >= open {
+                    self.options.shutter = [open, close];
+                } else {
+                    self.error(loc, "bad-option", format!("Shutter {open} {close}: need finite times with open ≤ close; ignored"));
                 }
             }
             Request::RelativeDetail(v) => {
@@ -1153,7 +1386,7 @@ impl SceneBuilder {
                     self.error(loc, "bad-number", format!("RelativeDetail {v} must be positive; ignored"));
                 }
             }
-            Request::Shutter { .. } | Request::PixelVariance(_) | Request::ColorSamples { .. } | Request::Camera { .. } => {}
+            Request::PixelVariance(_) | Request::ColorSamples { .. } | Request::Camera { .. } => {}
             Request::PixelSamples { x, y } => {
                 let fix = |v: f32| if v.is_finite() { v.round().clamp(1.0, MAX_PIXEL_SAMPLES as f32) as u32 } else { 1 };
                 let (sx, sy) = (fix(x), fix(y));
@@ -1351,11 +1584,20 @@ impl SceneBuilder {
                 self.warn(loc, "unsupported", "trim curves are not supported; ignored");
             }
             // ---- transforms
-            Request::Identity => self.ctm = if self.in_world { self.world_to_camera } else { Mat4::IDENTITY },
+            Request::Identity => {
+                self.ctm = if self.in_world { self.world_to_camera } else { Mat4::IDENTITY };
+                self.moving_ctm = if self.in_world { self.moving_world.clone() } else { None };
+            }
             Request::Transform(m) => {
                 let m = Mat4::from_cols_array(&m);
                 if finite_all(&m.to_cols_array()) {
                     self.ctm = if self.in_world { self.world_to_camera * m } else { m };
+                    self.moving_ctm = if self.in_world { self.moving_world.clone() } else { None };
+                    if let Some(moving) = &mut self.moving_ctm {
+                        for k in &mut moving.mats {
+                            *k *= m;
+                        }
+                    }
                 } else {
                     self.error(loc, "bad-number", "Transform has non-finite entries; ignored");
                 }
@@ -1367,25 +1609,19 @@ impl SceneBuilder {
                     self.warn(loc, "unsupported", "Perspective in the transform stack is not supported; ignored");
                 }
             }
-            Request::Translate(t) => self.concat(Mat4::from_translation(Vec3::from(t)), loc),
-            Request::Rotate { angle, axis } => {
-                let a = Vec3::from(axis);
-                if a.length_squared() > 0.0 && a.is_finite() && angle.is_finite() {
-                    self.concat(Mat4::from_axis_angle(a.normalize(), angle.to_radians()), loc);
-                } else {
-                    self.error(loc, "bad-number", "Rotate about a zero or non-finite axis; ignored");
+            r @ (Request::Translate(_) | Request::Rotate { .. } | Request::Scale(_) | Request::Skew { .. }) => {
+                if let Some(m) = self.relative_matrix(&r, loc) {
+                    self.concat(m, loc);
                 }
             }
-            Request::Scale(s) => self.concat(Mat4::from_scale(Vec3::from(s)), loc),
-            Request::Skew { angle, d1, d2 } => match skew_matrix(angle, Vec3::from(d1), Vec3::from(d2)) {
-                Some(m) => self.concat(m, loc),
-                None => self.error(loc, "bad-number", "Skew with degenerate directions or angle; ignored"),
-            },
             Request::CoordinateSystem(n) | Request::ScopedCoordinateSystem(n) => {
                 self.coord_systems.insert(n, self.ctm);
             }
             Request::CoordSysTransform(n) => match self.coord_systems.get(&n) {
-                Some(m) => self.ctm = *m,
+                Some(m) => {
+                    self.ctm = *m;
+                    self.moving_ctm = None;
+                }
                 None => self.error(loc, "unknown-coordsys", format!("CoordSysTransform to undefined coordinate system \"{n}\"")),
             },
             // ---- geometry
@@ -1648,6 +1884,74 @@ mod tests {
         assert!(b.attr.attrs.lights.is_empty());
         feed(&mut b, vec![Request::AttributeEnd]);
         assert_eq!(b.attr.attrs.lights, vec![0]);
+    }
+
+    fn load_rib(rib: &str) -> super::super::Scene {
+        super::super::load_bytes("t.rib", rib.as_bytes(), &super::super::LoadOptions::default()).expect("loads")
+    }
+
+    #[test]
+    fn a_motion_block_of_transforms_makes_a_moving_primitive_with_its_keys() {
+        let scene = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [0 0.5 1]\nTranslate 0 0 0\nTranslate 1 0 0\nTranslate 3 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
+        let f = &scene.frames[0];
+        assert!(f.setup.effects.motion_blur && f.setup.hider.blur.is_some());
+        let m = f.prims[0].motion.as_ref().expect("moving");
+        assert_eq!(&m.times[..], &[0.0, 0.5, 1.0]);
+        assert_eq!(m.shapes.len(), 2);
+        // The bound covers every key.
+        let b = f.prims[0].bound(&f.setup.attrs[0]);
+        assert!(b.min.x <= -1.0 && b.max.x >= 4.0, "{b:?}");
+    }
+
+    #[test]
+    fn without_an_open_shutter_motion_blocks_draw_one_sharp_key() {
+        let scene = load_rib("WorldBegin\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        let f = &scene.frames[0];
+        assert!(f.prims[0].motion.is_none() && !f.setup.effects.motion_blur && f.setup.hider.blur.is_none());
+    }
+
+    #[test]
+    fn a_deforming_primitive_keeps_one_shape_per_key_and_mismatched_topology_is_located() {
+        let scene = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [0 1]\nPolygon \"P\" [0 0 1 1 0 1 1 1 1]\nPolygon \"P\" [0 0 1 2 0 1 2 2 1]\nMotionEnd\nWorldEnd\n");
+        assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
+        assert!(scene.frames[0].prims[0].motion.is_some());
+        let bad = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [0 1]\nPolygon \"P\" [0 0 1 1 0 1 1 1 1]\nPolygon \"P\" [0 0 1 2 0 1 2 2 1 0 2 1]\nMotionEnd\nWorldEnd\n");
+        assert!(bad.diagnostics.iter().any(|d| d.message.contains("topology")), "{:?}", bad.diagnostics);
+        assert!(bad.frames[0].prims[0].motion.is_none(), "drawn at its first key");
+    }
+
+    #[test]
+    fn malformed_motion_blocks_are_located_errors_that_keep_the_first_request() {
+        let count = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [0 1]\nTranslate 0 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert!(count.diagnostics.iter().any(|d| d.to_string().starts_with("t.rib:5:1:") && d.message.contains("1 requests for 2 times")), "{:?}", count.diagnostics);
+        assert_eq!(count.frames[0].prims.len(), 1);
+        let mixed = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [0 1]\nTranslate 0 0 0\nScale 2 2 2\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert!(mixed.diagnostics.iter().any(|d| d.to_string().starts_with("t.rib:5:1:") && d.message.contains("mixes Translate with Scale")), "{:?}", mixed.diagnostics);
+        let order = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [1 0]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert!(order.diagnostics.iter().any(|d| d.to_string().starts_with("t.rib:3:1:") && d.message.contains("strictly increasing")), "{:?}", order.diagnostics);
+        assert!(order.frames[0].prims[0].motion.is_none());
+    }
+
+    #[test]
+    fn camera_motion_and_motion_inside_objects_move_the_primitives() {
+        let camera = load_rib("Shutter 0 1\nMotionBegin [0 1]\nTranslate 0 0 5\nTranslate 1 0 5\nMotionEnd\nWorldBegin\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert!(camera.frames[0].prims[0].motion.is_some(), "{:?}", camera.diagnostics);
+        let object = load_rib("Shutter 0 1\nWorldBegin\nObjectBegin 1\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nObjectEnd\nObjectInstance 1\nWorldEnd\n");
+        assert!(object.frames[0].prims[0].motion.is_some(), "{:?}", object.diagnostics);
+        // A moving transform restored by AttributeEnd stops moving.
+        let scoped = load_rib("Shutter 0 1\nWorldBegin\nAttributeBegin\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nAttributeEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert!(scoped.frames[0].prims[0].motion.is_none());
+    }
+
+    #[test]
+    fn depth_of_field_gives_the_frame_a_lens_except_in_a_shadow_pass() {
+        let dof = load_rib("Projection \"perspective\"\nDepthOfField 2.8 1 10\nWorldBegin\nWorldEnd\n");
+        assert!(dof.frames[0].setup.effects.depth_of_field && dof.frames[0].setup.hider.blur.and_then(|b| b.lens).is_some());
+        let shadow = load_rib("Projection \"perspective\"\nDepthOfField 2.8 1 10\nDisplay \"m.z\" \"zfile\" \"z\"\nWorldBegin\nWorldEnd\n");
+        assert!(!shadow.frames[0].setup.effects.depth_of_field);
+        let pinhole = load_rib("DepthOfField 2.8 1 10\nDepthOfField\nWorldBegin\nWorldEnd\n");
+        assert!(pinhole.frames[0].setup.hider.blur.is_none(), "DepthOfField with no arguments turns it off");
     }
 
     #[test]

@@ -34,11 +34,13 @@ pub fn pack_prims(prims: &mut Vec<crate::geom::Prim>) {
         Shape::Patch { set, index: 0, range } => set.len() == 1 && set.cps.len() == 16 && set.vars.is_empty() && *range == ParamRange::UNIT,
         _ => false,
     };
-    let count = prims.iter().filter(|p| lone(&p.shape)).count();
+    // Moving primitives keep their own data: their later keys index it as the first does.
+    let lone = |p: &crate::geom::Prim| p.motion.is_none() && lone(&p.shape);
+    let count = prims.iter().filter(|p| lone(p)).count();
     if count >= 2 {
         let mut cps = Vec::with_capacity(count * 16);
         let mut corners = Vec::with_capacity(count);
-        for p in prims.iter().filter(|p| lone(&p.shape)) {
+        for p in prims.iter().filter(|p| lone(p)) {
             if let Shape::Patch { set, .. } = &p.shape {
                 let offset = 4 * corners.len() as u32;
                 cps.extend_from_slice(&set.cps);
@@ -46,7 +48,7 @@ pub fn pack_prims(prims: &mut Vec<crate::geom::Prim>) {
             }
         }
         let pool = std::sync::Arc::new(PatchSet { cps, corners, vars: Vec::new() });
-        for (index, p) in prims.iter_mut().filter(|p| lone(&p.shape)).enumerate() {
+        for (index, p) in prims.iter_mut().filter(|p| lone(p)).enumerate() {
             p.shape = Shape::Patch { set: pool.clone(), index: index as u32, range: ParamRange::UNIT };
         }
     }

@@ -16,7 +16,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
     FrameSetup {
         frame: 0,
         camera: Camera::perspective(w, h, 45.0),
-        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, solids: Default::default(), depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0 },
+        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, solids: Default::default(), depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0, blur: None },
         bucket_size: bucket,
         limits: RenderLimits::default(),
         attrs: vec![],

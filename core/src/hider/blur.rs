@@ -1,0 +1,470 @@
+//! The hider's blurred variant: motion blur and depth of field, chosen by the frame's effects
+//! (`HiderConfig::blur`); frames without either never enter this file.
+//!
+//! Every sample gets a time in the shutter and a position on the lens, deterministic functions
+//! of its pixel, sample index and the frame seed (as its position is), so that neighbouring
+//! buckets and farm workers agree bit for bit. The samples of a pixel are dealt into *classes*
+//! by a per-pixel permutation: class `c` holds time slice `c / L` and lens cell `c % L` (`L`
+//! lens cells, `T` time slices, `T·L` classes). Time is stratified over all the pixel's
+//! samples (each slice's samples take distinct sub-strata, permuted again so that a sample's
+//! time does not follow its lens cell or its place in the pixel); lens positions are stratified
+//! over the cells and mapped to the unit disk (Shirley and Chiu's concentric map).
+//!
+//! A micropolygon is tested, class by class, only against the samples of that class in the
+//! pixels its sub-bound reaches: its corners over the class's time range (the keys inside it
+//! included) widened by its circle of confusion over the class's lens positions. So a moving
+//! micropolygon costs its path's length and the number of slices, not the samples of its whole
+//! swept bound. Each sample then sees the micropolygon at its own time (keys blended linearly)
+//! through its own lens position, and hits are kept exactly as the sharp path keeps them.
+
+use super::raster::{Kernel, Triangle};
+use super::{BlurConfig, BucketHider, Hit, Micropolygon, mix64, tie_key};
+use crate::lens::Lens;
+use crate::motion::{lerp3, segment};
+use crate::shaded::{GridBlur, ShadedGrid};
+use glam::Vec3;
+
+/// Most sample classes per pixel (time slices × lens cells): more would cost a micropolygon
+/// more sub-bounds than it saves tests.
+pub const MAX_CLASSES: usize = 64;
+
+/// Hash streams of the time and lens numbers (apart from the position jitter's).
+const CLASS_STREAM: u64 = 0x4d42_434c_4153_5321;
+const TIME_STREAM: u64 = 0x4d42_5449_4d45_5f31;
+const LENS_STREAM: u64 = 0x4d42_4c45_4e53_5f31;
+
+/// One sample as the blurred test reads it: position (region-relative), time, lens position
+/// and its stratum.
+#[derive(Clone, Copy, Debug, Default)]
+struct BlurSample {
+    x: f32,
+    y: f32,
+    t: f32,
+    lens: [f32; 2],
+    idx: u32,
+}
+
+/// The per-bucket sample times, lens positions and classes of a blurred frame.
+#[derive(Debug, Default)]
+pub(super) struct BlurSamples {
+    /// The region's samples class by class, each class's row by row (`per_class` per pixel),
+    /// so that the pixels of a sub-bound's row are read in one run.
+    samples: Vec<BlurSample>,
+    /// Per class: the range of its samples' times and the box of their lens positions, over
+    /// the bucket's region.
+    class_time: Vec<[f32; 2]>,
+    class_lens: Vec<[f32; 4]>,
+    classes: usize,
+    per_class: usize,
+    /// Scratch: a pixel's permutations.
+    rank: Vec<u32>,
+    sub: Vec<u32>,
+}
+
+/// The largest divisor of `n` not above `cap` (at least 1).
+fn divisor_at_most(n: usize, cap: usize) -> usize {
+    (1..=cap.min(n).max(1)).rev().find(|d| n % d == 0).unwrap_or(1)
+}
+
+/// Time slices and lens cells (across, down) for `n` samples per pixel.
+pub(super) fn class_layout(n: usize, blur: &BlurConfig) -> (usize, (usize, usize)) {
+    let classes = divisor_at_most(n, MAX_CLASSES);
+    let lens = match (blur.motion, blur.lens.is_some()) {
+        (_, false) => 1,
+        (false, true) => classes,
+        // Both: about as many lens cells as time slices.
+        (true, true) => divisor_at_most(classes, (classes as f32).sqrt().ceil() as usize),
+    };
+    let across = divisor_at_most(lens, (lens as f32).sqrt().floor() as usize);
+    (classes / lens, (across, lens / across))
+}
+
+/// A deterministic permutation of `0..out.len()` for one pixel and stream (Fisher-Yates driven
+/// by a hash chain).
+fn permutation(px: i64, py: i64, seed: u32, stream: u64, out: &mut [u32]) {
+    for (i, v) in out.iter_mut().enumerate() {
+        *v = i as u32;
+    }
+    let mut h = mix64(((px as u32 as u64) | ((py as u32 as u64) << 32)) ^ mix64(stream ^ u64::from(seed)));
+    for i in (1..out.len()).rev() {
+        h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15));
+        let j = (h % (i as u64 + 1)) as usize;
+        out.swap(i, j);
+    }
+}
+
+/// A number in `[0, 1)` for one sample of one pixel and stream (24-bit resolution).
+fn unit(px: i64, py: i64, sample: usize, seed: u32, stream: u64) -> f32 {
+    let h = mix64(((px as u32 as u64) | ((py as u32 as u64) << 32)) ^ mix64(stream ^ ((sample as u64) << 32) ^ u64::from(seed)));
+    ((h >> 40) as u32) as f32 * (1.0 / (1u32 << 24) as f32)
+}
+
+/// Shirley and Chiu's concentric map of the unit square onto the unit disk (strata stay
+/// compact, unlike the polar map's).
+pub fn concentric_disk(u: f32, v: f32) -> [f32; 2] {
+    let (a, b) = (2.0 * u - 1.0, 2.0 * v - 1.0);
+    if a == 0.0 && b == 0.0 {
+        return [0.0, 0.0];
+    }
+    let quarter = std::f32::consts::FRAC_PI_4;
+    let (r, phi) = if a.abs() > b.abs() { (a, quarter * (b / a)) } else { (b, 2.0 * quarter - quarter * (a / b)) };
+    [r * phi.cos(), r * phi.sin()]
+}
+
+/// The raster shift range `[lo, hi]` of `scale · factor · l` for factors in `f` and lens
+/// coordinates in `l` (both ranges).
+#[inline]
+fn shift_range(scale: f32, f: [f32; 2], l: [f32; 2]) -> [f32; 2] {
+    let p = [f[0] * l[0], f[0] * l[1], f[1] * l[0], f[1] * l[1]];
+    let lo = p.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = p.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    [scale * lo, scale * hi]
+}
+
+impl BucketHider {
+    /// Lays out the current bucket's sample times, lens positions and classes (blurred frames
+    /// only; called with the positions).
+    pub(super) fn lay_out_blur(&mut self, blur: &BlurConfig) {
+        let n = self.sx * self.sy;
+        let (slices, (lx, ly)) = class_layout(n, blur);
+        let lens_cells = lx * ly;
+        let classes = slices * lens_cells;
+        let per_class = n / classes;
+        let per_slice = n / slices;
+        let [open, close] = blur.shutter;
+        let strata = self.strata_w * self.strata_h;
+        let b = &mut self.blur_samples;
+        b.classes = classes;
+        b.per_class = per_class;
+        let _ = strata;
+        let pixels = self.region_w * self.region_h;
+        super::reset(&mut b.samples, pixels * n, BlurSample::default());
+        super::reset(&mut b.class_time, classes, [f32::INFINITY, f32::NEG_INFINITY]);
+        super::reset(&mut b.class_lens, classes, [f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY]);
+        super::reset(&mut b.rank, n, 0);
+        super::reset(&mut b.sub, per_slice, 0);
+        let seed = self.seed;
+        for prow in 0..self.region_h {
+            for pcol in 0..self.region_w {
+                let (px, py) = (self.ox + pcol as i64, self.oy + prow as i64);
+                permutation(px, py, seed, CLASS_STREAM, &mut b.rank);
+                permutation(px, py, seed, TIME_STREAM, &mut b.sub);
+                let pixel = prow * self.region_w + pcol;
+                for s in 0..n {
+                    let idx = (prow * self.sy + s / self.sx) * self.strata_w + pcol * self.sx + s % self.sx;
+                    let r = b.rank[s] as usize;
+                    let (class, within) = (r / per_class, r % per_class);
+                    let (slice, cell) = (class / lens_cells, class % lens_cells);
+                    let t = if blur.motion {
+                        let stratum = slice * per_slice + b.sub[cell * per_class + within] as usize;
+                        let u = (stratum as f32 + unit(px, py, s, seed, TIME_STREAM)) / n as f32;
+                        open + (close - open) * u.min(1.0)
+                    } else {
+                        open
+                    };
+                    let l = if blur.lens.is_some() {
+                        let (cx, cy) = (cell % lx, cell / lx);
+                        let u = (cx as f32 + unit(px, py, s, seed, LENS_STREAM)) / lx as f32;
+                        let v = (cy as f32 + unit(px, py, s, seed, LENS_STREAM ^ 1)) / ly as f32;
+                        concentric_disk(u, v)
+                    } else {
+                        [0.0, 0.0]
+                    };
+                    let (x, y) = (self.xs.get(idx).copied().unwrap_or(f32::NAN), self.ys.get(idx).copied().unwrap_or(f32::NAN));
+                    b.samples[(class * pixels + pixel) * per_class + within] = BlurSample { x, y, t, lens: l, idx: idx as u32 };
+                    let ct = &mut b.class_time[class];
+                    *ct = [ct[0].min(t), ct[1].max(t)];
+                    let cl = &mut b.class_lens[class];
+                    *cl = [cl[0].min(l[0]), cl[1].max(l[0]), cl[2].min(l[1]), cl[3].max(l[1])];
+                }
+            }
+        }
+    }
+
+    /// Samples a blurred grid (see the module docs); `tie_base` as [`BucketHider::sample`]
+    /// took it.
+    pub(super) fn sample_blurred(&mut self, cfg: &super::HiderConfig, grid: &ShadedGrid, blur: &GridBlur, tie_base: u32) {
+        let n = grid.pos.len();
+        let keys = blur.times.len().max(1);
+        if blur.keys.len() != n * (keys - 1) {
+            tracing::warn!(key = ?grid.key, "blurred grid with inconsistent motion keys skipped");
+            return;
+        }
+        let key = |k: usize| if k == 0 { &grid.pos[..] } else { &blur.keys[(k - 1) * n..k * n] };
+        let (ox, oy) = (self.ox as f32, self.oy as f32);
+        let (rw, rh) = (self.region_w as f32, self.region_h as f32);
+        let (near, far) = (cfg.near, cfg.far);
+        let (nu, nv) = (grid.nu as usize, grid.nv as usize);
+        let row = nu + 1;
+        let stride = grid.mp_stride as usize;
+        let lens = blur.lens;
+        // The pixels holding useful strata.
+        let (pc0, pc1) = (self.useful_cols.0 / self.sx, self.useful_cols.1 / self.sx);
+        let (pr0, pr1) = (self.useful_rows.0 / self.sy, self.useful_rows.1 / self.sy);
+        if pc0 > pc1 || pr0 > pr1 {
+            return;
+        }
+        let (classes, per_class) = (self.blur_samples.classes, self.blur_samples.per_class);
+        let dummy_kernel = Kernel::new(&[Triangle::EMPTY, Triangle::EMPTY], [0.0; 4]);
+        // A micropolygon's corners at every key (region-relative x, y; depth), and their box.
+        let mut corners = vec![[Vec3::ZERO; 4]; keys];
+        let mut boxes = vec![[Vec3::ZERO; 2]; keys];
+        // Taken out while sampling (recording hits needs the hider), put back below.
+        let samples = std::mem::take(&mut self.blur_samples.samples);
+        for iv in 0..nv {
+            for iu in 0..nu {
+                let mp = iv * nu + iu;
+                if !grid.is_visible(mp) {
+                    continue;
+                }
+                let k0 = iv * row + iu;
+                let verts = [k0, k0 + 1, k0 + row + 1, k0 + row];
+                let mut finite = true;
+                let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+                for (k, (c, bx)) in corners.iter_mut().zip(boxes.iter_mut()).enumerate() {
+                    let pos = key(k);
+                    let (mut klo, mut khi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+                    for (q, &v) in c.iter_mut().zip(&verts) {
+                        let p = pos[v];
+                        *q = Vec3::new(p.x - ox, p.y - oy, p.z);
+                        finite &= q.is_finite();
+                        klo = klo.min(*q);
+                        khi = khi.max(*q);
+                    }
+                    *bx = [klo, khi];
+                    lo = lo.min(klo);
+                    hi = hi.max(khi);
+                }
+                if !finite || hi.z < near || lo.z > far {
+                    continue;
+                }
+                // The whole shutter, the whole lens: a cheap first cull.
+                let (gx, gy) = lens.map_or((0.0, 0.0), |l| l.max_radius_over(lo.z, hi.z));
+                if hi.x + gx < 0.0 || lo.x - gx > rw || hi.y + gy < 0.0 || lo.y - gy > rh {
+                    continue;
+                }
+                self.stats.micropolygons += 1;
+                let local = (iv * stride + iu) as u32;
+                let mut mpoly = Micropolygon { grid, verts, tie: tie_base + local, order: tie_key(grid.key, grid.first_mp + local), corners: [[0, 1, 2], [0, 2, 3]], kernel: dummy_kernel };
+                let mut hits = 0u64;
+                for class in 0..classes {
+                    let [t0, t1] = self.blur_samples.class_time[class];
+                    if t0 > t1 {
+                        continue;
+                    }
+                    // The corners over the class's times: at both ends and every key between.
+                    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+                    let mut extend = |q: Vec3| {
+                        lo = lo.min(q);
+                        hi = hi.max(q);
+                    };
+                    for t in [t0, t1] {
+                        let (a, b, w) = segment(&blur.times, t);
+                        for c in 0..4 {
+                            extend(lerp3(corners[a][c], corners[b][c], w));
+                        }
+                    }
+                    for (k, &kt) in blur.times.iter().enumerate() {
+                        if kt > t0 && kt < t1 {
+                            corners[k].iter().for_each(|&q| extend(q));
+                        }
+                    }
+                    if hi.z < near || lo.z > far {
+                        continue;
+                    }
+                    let (mut x0, mut x1, mut y0, mut y1) = (lo.x, hi.x, lo.y, hi.y);
+                    // The blur factors over the class's depths, for the per-sample quick reject.
+                    let mut factors = [0.0, 0.0];
+                    if let Some(l) = &lens {
+                        let f = [l.factor(hi.z), l.factor(lo.z)];
+                        factors = f;
+                        let cl = self.blur_samples.class_lens[class];
+                        let sx = shift_range(l.scale[0], f, [cl[0], cl[1]]);
+                        let sy = shift_range(l.scale[1], f, [cl[2], cl[3]]);
+                        (x0, x1, y0, y1) = (x0 + sx[0], x1 + sx[1], y0 + sy[0], y1 + sy[1]);
+                    }
+                    if !(x1 >= 0.0 && x0 <= rw && y1 >= 0.0 && y0 <= rh) {
+                        continue;
+                    }
+                    // Pixels whose samples can lie in the sub-bound (a sample sits in [p, p+1)).
+                    let col = |v: f32| (v.max(0.0) as usize).min(self.region_w - 1);
+                    let rowp = |v: f32| (v.max(0.0) as usize).min(self.region_h - 1);
+                    let (c0, c1) = (col(x0).max(pc0), col(x1).min(pc1));
+                    let (r0, r1) = (rowp(y0).max(pr0), rowp(y1).min(pr1));
+                    let quick = QuickBox::new(&boxes, &blur.times, [t0, t1], lens.as_ref(), factors);
+                    let pixels = self.region_w * self.region_h;
+                    for pr in r0..=r1 {
+                        let run = (class * pixels + pr * self.region_w) * per_class;
+                        let Some(row) = samples.get(run + c0 * per_class..run + (c1 + 1) * per_class) else { continue };
+                        self.stats.sample_tests += row.len() as u64;
+                        for smp in row {
+                            if !quick.may_hit(smp, &boxes, &blur.times) {
+                                continue;
+                            }
+                            let Some((hit, tris)) = test_blurred(&corners, blur, lens.as_ref(), smp, near, far) else { continue };
+                            let idx = smp.idx as usize;
+                            if let Some(window) = grid.lod
+                                && !window.admits(self.lod_number(idx))
+                            {
+                                continue;
+                            }
+                            mpoly.corners = tris;
+                            hits += 1;
+                            if self.transparency {
+                                self.record_transparent(&mpoly, idx, &hit);
+                            } else {
+                                self.record_opaque(&mpoly, idx, &hit);
+                            }
+                        }
+                    }
+                }
+                self.stats.sample_hits += hits;
+                self.bucket_hits += hits;
+            }
+        }
+        self.blur_samples.samples = samples;
+    }
+
+}
+
+/// A micropolygon's quick, conservative test for the samples of one class: its box per key at
+/// the sample's time (boxes blend as their corners do: the blend of two boxes holds the blend
+/// of any two points in them), shifted by the sample's lens position times the class's blur
+/// factor range. When the class's times lie between two keys, the box is a linear function of
+/// time, set up once here.
+struct QuickBox {
+    /// `lo + dlo·t` and `hi + dhi·t` (x, y) when linear in time.
+    linear: Option<([f32; 2], [f32; 2], [f32; 2], [f32; 2])>,
+    /// The lens shift per unit of lens position at the two ends of the factor range (x, y).
+    k0: [f32; 2],
+    k1: [f32; 2],
+}
+
+/// Slack for the blends' rounding (pixels).
+const QUICK_SLACK: f32 = 1e-3;
+
+impl QuickBox {
+    fn new(boxes: &[[Vec3; 2]], times: &[f32], [t0, t1]: [f32; 2], lens: Option<&Lens>, factors: [f32; 2]) -> QuickBox {
+        let (a0, b0, _) = segment(times, t0);
+        let (a1, b1, _) = segment(times, t1);
+        let linear = if (a0, b0) == (a1, b1) {
+            if a0 == b0 {
+                let (lo, hi) = (boxes[a0][0], boxes[a0][1]);
+                Some(([lo.x, lo.y], [0.0, 0.0], [hi.x, hi.y], [0.0, 0.0]))
+            } else {
+                let (ta, tb) = (times[a0], times[b0]);
+                let inv = 1.0 / (tb - ta);
+                let line = |a: Vec3, b: Vec3| {
+                    let d = (b - a) * inv;
+                    ([a.x - d.x * ta, a.y - d.y * ta], [d.x, d.y])
+                };
+                let (lo, dlo) = line(boxes[a0][0], boxes[b0][0]);
+                let (hi, dhi) = line(boxes[a0][1], boxes[b0][1]);
+                Some((lo, dlo, hi, dhi))
+            }
+        } else {
+            None
+        };
+        let (k0, k1) = match lens {
+            Some(l) => ([l.scale[0] * factors[0], l.scale[1] * factors[0]], [l.scale[0] * factors[1], l.scale[1] * factors[1]]),
+            None => ([0.0; 2], [0.0; 2]),
+        };
+        QuickBox { linear, k0, k1 }
+    }
+
+    /// False only when the full test would miss `s`.
+    #[inline(always)]
+    fn may_hit(&self, s: &BlurSample, boxes: &[[Vec3; 2]], times: &[f32]) -> bool {
+        let (lo, hi) = match self.linear {
+            Some((lo, dlo, hi, dhi)) => ([lo[0] + dlo[0] * s.t, lo[1] + dlo[1] * s.t], [hi[0] + dhi[0] * s.t, hi[1] + dhi[1] * s.t]),
+            None => {
+                let (a, b, w) = segment(times, s.t);
+                let (l, h) = (lerp3(boxes[a][0], boxes[b][0], w), lerp3(boxes[a][1], boxes[b][1], w));
+                ([l.x, l.y], [h.x, h.y])
+            }
+        };
+        let mut ok = true;
+        for k in 0..2 {
+            let (p, q) = (self.k0[k] * s.lens[k], self.k1[k] * s.lens[k]);
+            let (shift_lo, shift_hi) = if p < q { (p, q) } else { (q, p) };
+            let v = if k == 0 { s.x } else { s.y };
+            ok &= v >= lo[k] + shift_lo - QUICK_SLACK && v <= hi[k] + shift_hi + QUICK_SLACK;
+        }
+        ok
+    }
+}
+
+/// Tests sample `s` against a micropolygon (corners per key) seen at the sample's time through
+/// its lens position: the hit and the corners of the two triangles as tested.
+#[inline]
+fn test_blurred(corners: &[[Vec3; 4]], blur: &GridBlur, lens: Option<&Lens>, s: &BlurSample, near: f32, far: f32) -> Option<(Hit, [[u8; 3]; 2])> {
+    let (a, b, w) = segment(&blur.times, s.t);
+    let mut q = [Vec3::ZERO; 4];
+    for c in 0..4 {
+        q[c] = lerp3(corners[a][c], corners[b][c], w);
+    }
+    if let Some(l) = lens {
+        for p in &mut q {
+            let f = l.factor(p.z);
+            p.x += f * l.scale[0] * s.lens[0];
+            p.y += f * l.scale[1] * s.lens[1];
+        }
+    }
+    let quad = [[q[0].x, q[0].y], [q[1].x, q[1].y], [q[2].x, q[2].y], [q[3].x, q[3].y]];
+    let tris = [Triangle::new(&quad, [0, 1, 2]), Triangle::new(&quad, [0, 2, 3])];
+    let corners_of = [tris[0].map_or([0, 1, 2], |t| t.corners), tris[1].map_or([0, 2, 3], |t| t.corners)];
+    for (second, tri) in tris.iter().enumerate() {
+        let Some(tri) = tri else { continue };
+        let Some(wt) = tri.barycentric(s.x, s.y) else { continue };
+        let c = tri.corners.map(usize::from);
+        let z = q[c[0]].z + wt[1] * (q[c[1]].z - q[c[0]].z) + wt[2] * (q[c[2]].z - q[c[0]].z);
+        if !(z >= near && z <= far) {
+            return None;
+        }
+        return Some((Hit { z, w: [wt[1], wt[2]], second: second == 1 }, corners_of));
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn class_layouts_divide_the_pixel() {
+        let both = BlurConfig { shutter: [0.0, 1.0], motion: true, lens: Some(Lens { scale: [1.0, 1.0], inv_focal: 0.1, max_radius: 100.0 }) };
+        let motion = BlurConfig { lens: None, ..both };
+        let lens = BlurConfig { motion: false, ..both };
+        assert_eq!(class_layout(16, &motion), (16, (1, 1)));
+        assert_eq!(class_layout(16, &lens), (1, (4, 4)));
+        assert_eq!(class_layout(16, &both), (4, (2, 2)));
+        assert_eq!(class_layout(4096, &motion).0, 64);
+        assert_eq!(class_layout(1, &both), (1, (1, 1)));
+        for n in 1..70 {
+            let (t, (a, b)) = class_layout(n, &both);
+            assert_eq!(n % (t * a * b), 0, "{n}");
+        }
+    }
+
+    #[test]
+    fn permutations_are_permutations_and_differ_by_pixel() {
+        let mut a = vec![0; 16];
+        let mut b = vec![0; 16];
+        permutation(3, 4, 7, CLASS_STREAM, &mut a);
+        permutation(4, 3, 7, CLASS_STREAM, &mut b);
+        let mut sorted = a.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..16).collect::<Vec<_>>());
+        assert_ne!(a, b);
+    }
+
+    #[test]
+    fn concentric_map_stays_in_the_disk() {
+        for i in 0..=32 {
+            for j in 0..=32 {
+                let [x, y] = concentric_disk(i as f32 / 32.0, j as f32 / 32.0);
+                assert!(x * x + y * y <= 1.0 + 1e-5 && x.is_finite() && y.is_finite());
+            }
+        }
+    }
+}
