@@ -39,6 +39,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         shadow_names: Vec::new(),
         shaders: Vec::new(),
         spaces: Default::default(),
+        motion: Default::default(),
     }
 }
 

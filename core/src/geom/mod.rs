@@ -228,28 +228,46 @@ pub struct Prim {
     pub eye_splits: u16,
     /// The geometry (at the first motion key when the primitive moves).
     pub shape: Shape,
-    /// Further motion keys, when the primitive moves within the shutter (`None`: static, the
-    /// only case scenes without motion blur ever see).
-    #[serde(default)]
-    pub motion: Option<Box<PrimMotion>>,
 }
 
 /// A moving primitive's later motion keys: the same topology as [`Prim::shape`] at each key
 /// time, so every key splits with the same parameters and dices at the same rates. Positions
-/// between keys are piecewise linear ([`crate::motion`]).
+/// between keys are piecewise linear ([`crate::motion`]). Kept once per primitive id in the
+/// frame's [`MotionTable`], not in [`Prim`] (which stays as small as a still scene needs): a
+/// piece split from the primitive finds its keys as its own shape over each key's data
+/// ([`Shape::over_data_of`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PrimMotion {
-    /// Key times, increasing; `times[0]` is [`Prim::shape`]'s, `times[k]` is `shapes[k - 1]`'s.
+    /// Key times, increasing; `times[0]` is the first key's, `times[k]` is `shapes[k - 1]`'s.
     pub times: Arc<[f32]>,
-    /// The shapes at the keys after the first.
+    /// The unsplit primitive's shapes at the keys after the first.
     pub shapes: Vec<Shape>,
 }
 
-impl PrimMotion {
-    /// The keys of a piece cut from the primitive: `child` (a shape split from the first key)
-    /// re-expressed over every later key's data.
-    fn of_child(&self, child: &Shape) -> Box<PrimMotion> {
-        Box::new(PrimMotion { times: self.times.clone(), shapes: self.shapes.iter().map(|k| child.over_data_of(k)).collect() })
+/// The frame's moving primitives' keys, by primitive id (empty in a frame without motion).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MotionTable {
+    /// By ascending id.
+    entries: Vec<(u32, Arc<PrimMotion>)>,
+}
+
+impl MotionTable {
+    /// Records primitive `id`'s keys (ids are handed out in increasing order).
+    pub fn insert(&mut self, id: u32, motion: PrimMotion) {
+        let at = self.entries.partition_point(|e| e.0 < id);
+        self.entries.insert(at, (id, Arc::new(motion)));
+    }
+    /// The keys of primitive `id` (and of every piece split from it), if it moves.
+    #[inline]
+    pub fn get(&self, id: u32) -> Option<&PrimMotion> {
+        if self.entries.is_empty() {
+            return None;
+        }
+        self.entries.binary_search_by_key(&id, |e| e.0).ok().map(|i| &*self.entries[i].1)
+    }
+    /// True when nothing moves.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
     }
 }
 
@@ -278,7 +296,7 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
         other => return Err(GeomError::Unsupported(other.name().to_string())),
     };
     if let Some(shape) = shape {
-        out.push(Prim { key: PrimKey::root(*ctx.next_id), attr: ctx.attr_index, eye_splits: 0, shape, motion: None });
+        out.push(Prim { key: PrimKey::root(*ctx.next_id), attr: ctx.attr_index, eye_splits: 0, shape });
         *ctx.next_id += 1;
     }
     Ok(())
@@ -315,12 +333,17 @@ impl Prim {
 
     /// Conservative camera-space bound (displacement bound included).
     pub fn bound(&self, attrs: &Attributes) -> Bound3 {
+        self.bound_over(attrs, None)
+    }
+
+    /// [`Prim::bound`] over the whole shutter when the primitive moves (`motion`: its keys):
+    /// every position between two keys is a blend of the two, inside the union of the keys'
+    /// boxes.
+    pub fn bound_over(&self, attrs: &Attributes, motion: Option<&PrimMotion>) -> Bound3 {
         let mut b = shape_bound(&self.shape);
-        // A moving piece: every position between two keys is a blend of the two, inside the
-        // union of the keys' boxes, so the union bounds the whole shutter.
-        if let Some(m) = &self.motion {
+        if let Some(m) = motion {
             for s in &m.shapes {
-                b = b.union(&shape_bound(s));
+                b = b.union(&shape_bound(&self.shape.over_data_of(s)));
             }
         }
         if b.is_empty() {
@@ -342,7 +365,7 @@ impl Prim {
     /// Splits into pieces appended to `out` (keys from [`PrimKey::child`]; `eye_splits` copied,
     /// the caller increments it for eye splits).
     pub fn split(&self, cam: &Camera, out: &mut Vec<Prim>) {
-        let child = |i: u32, n: u32, shape: Shape| Prim { key: self.key.child(i, n), attr: self.attr, eye_splits: self.eye_splits, motion: self.motion.as_ref().map(|m| m.of_child(&shape)), shape };
+        let child = |i: u32, n: u32, shape: Shape| Prim { key: self.key.child(i, n), attr: self.attr, eye_splits: self.eye_splits, shape };
         match &self.shape {
             Shape::Patches { set, first, count } => {
                 let chunks = split_group(*first, *count);
@@ -399,7 +422,7 @@ impl Prim {
                 Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: quarter },
                 Shape::Patches { .. } | Shape::Faces { .. } => return,
             };
-            out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, motion: self.motion.as_ref().map(|m| m.of_child(&shape)), shape });
+            out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, shape });
         }
     }
 

@@ -3,12 +3,12 @@
 //!
 //! Every sample gets a time in the shutter and a position on the lens, deterministic functions
 //! of its pixel, sample index and the frame seed (as its position is), so that neighbouring
-//! buckets and farm workers agree bit for bit. The samples of a pixel are dealt into *classes*
-//! by a per-pixel permutation: class `c` holds time slice `c / L` and lens cell `c % L` (`L`
-//! lens cells, `T` time slices, `T·L` classes). Time is stratified over all the pixel's
-//! samples (each slice's samples take distinct sub-strata, permuted again so that a sample's
-//! time does not follow its lens cell or its place in the pixel); lens positions are stratified
-//! over the cells and mapped to the unit disk (Shirley and Chiu's concentric map).
+//! buckets and farm workers agree bit for bit. A pixel's samples take distinct time strata and
+//! distinct lens cells (an `sx × sy` grid over the lens, mapped to the unit disk by Shirley and
+//! Chiu's concentric map), each dealt by its own per-pixel permutation, so time, lens and
+//! position are stratified and decorrelated. The samples are then grouped into *classes* in a
+//! few ways ([`groupings`]: time slices × lens cells), and each grid uses the grouping with the
+//! fewest expected tests for its motion and circle of confusion.
 //!
 //! A micropolygon is tested, class by class, only against the samples of that class in the
 //! pixels its sub-bound reaches: its corners over the class's time range (the keys inside it
@@ -44,21 +44,54 @@ struct BlurSample {
     idx: u32,
 }
 
-/// The per-bucket sample times, lens positions and classes of a blurred frame.
+/// One way of grouping the bucket's samples into classes: `slices` time slices of the shutter
+/// times a `lens.0 × lens.1` grid of cells over the lens. Every sample has one time and lens
+/// position whatever the grouping; a grid picks the grouping that suits its motion and blur
+/// ([`BucketHider::sample_blurred`]).
 #[derive(Debug, Default)]
-pub(super) struct BlurSamples {
-    /// The region's samples class by class, each class's row by row (`per_class` per pixel),
-    /// so that the pixels of a sub-bound's row are read in one run.
+struct Grouping {
+    slices: usize,
+    lens: (usize, usize),
+    /// The region's samples class by class, each class's pixels row by row.
     samples: Vec<BlurSample>,
-    /// Per class: the range of its samples' times and the box of their lens positions, over
-    /// the bucket's region.
+    /// Where each (class, pixel)'s samples start in `samples` (one more entry at the end).
+    starts: Vec<u32>,
+    /// Per class: the range of its samples' times and the box of their lens positions.
     class_time: Vec<[f32; 2]>,
     class_lens: Vec<[f32; 4]>,
-    classes: usize,
-    per_class: usize,
+}
+
+impl Grouping {
+    fn classes(&self) -> usize {
+        self.slices * self.lens.0 * self.lens.1
+    }
+    /// The class of a sample with normalised time `u` in `[0, 1)` and lens position `l`.
+    fn class_of(&self, u: f32, l: [f32; 2]) -> usize {
+        let cell = |v: f32, n: usize| (((v + 1.0) * 0.5 * n as f32) as usize).min(n - 1);
+        let slice = ((u * self.slices as f32) as usize).min(self.slices - 1);
+        (slice * self.lens.1 + cell(l[1], self.lens.1)) * self.lens.0 + cell(l[0], self.lens.0)
+    }
+    /// Tests per micropolygon of about `size` pixels moving `motion` pixels (x, y) over the
+    /// shutter with a circle of confusion of `coc`, plus the classes' own cost.
+    fn cost(&self, size: f32, motion: (f32, f32), coc: (f32, f32), samples: usize) -> f32 {
+        let t = self.slices as f32;
+        let (lx, ly) = (self.lens.0 as f32, self.lens.1 as f32);
+        let area = (size + motion.0 / t + 2.0 * coc.0 / lx) * (size + motion.1 / t + 2.0 * coc.1 / ly);
+        area * samples as f32 + 8.0 * self.classes() as f32
+    }
+}
+
+/// The per-bucket sample times, lens positions and groupings of a blurred frame.
+#[derive(Debug, Default)]
+pub(super) struct BlurSamples {
+    /// Per region pixel, sample by sample (pixel-major): the samples as laid out.
+    all: Vec<BlurSample>,
+    /// Per sample: its normalised time.
+    unit_time: Vec<f32>,
+    groupings: Vec<Grouping>,
     /// Scratch: a pixel's permutations.
-    rank: Vec<u32>,
-    sub: Vec<u32>,
+    time_rank: Vec<u32>,
+    lens_rank: Vec<u32>,
 }
 
 /// The largest divisor of `n` not above `cap` (at least 1).
@@ -66,17 +99,32 @@ fn divisor_at_most(n: usize, cap: usize) -> usize {
     (1..=cap.min(n).max(1)).rev().find(|d| n % d == 0).unwrap_or(1)
 }
 
-/// Time slices and lens cells (across, down) for `n` samples per pixel.
-pub(super) fn class_layout(n: usize, blur: &BlurConfig) -> (usize, (usize, usize)) {
+/// A `cells`-cell lens grid as (across, down), as square as `cells`'s divisors allow.
+fn lens_grid(cells: usize) -> (usize, usize) {
+    let across = divisor_at_most(cells, (cells as f32).sqrt().floor() as usize);
+    (cells / across, across)
+}
+
+/// The groupings (time slices, lens grid) offered for `n` samples per pixel: pure time slices
+/// for motion, pure lens cells for depth of field, and with both, mixes in between.
+pub(super) fn groupings(n: usize, blur: &BlurConfig) -> Vec<(usize, (usize, usize))> {
     let classes = divisor_at_most(n, MAX_CLASSES);
-    let lens = match (blur.motion, blur.lens.is_some()) {
-        (_, false) => 1,
-        (false, true) => classes,
-        // Both: about as many lens cells as time slices.
-        (true, true) => divisor_at_most(classes, (classes as f32).sqrt().ceil() as usize),
-    };
-    let across = divisor_at_most(lens, (lens as f32).sqrt().floor() as usize);
-    (classes / lens, (across, lens / across))
+    match (blur.motion, blur.lens.is_some()) {
+        (true, false) => vec![(classes, (1, 1))],
+        (false, _) => vec![(1, lens_grid(classes))],
+        (true, true) => {
+            let mut v = vec![(classes, (1, 1))];
+            let mut lens = 4;
+            while lens < classes {
+                if classes % lens == 0 {
+                    v.push((classes / lens, lens_grid(lens)));
+                }
+                lens *= 4;
+            }
+            v.push((1, lens_grid(classes)));
+            v
+        }
+    }
 }
 
 /// A deterministic permutation of `0..out.len()` for one pixel and stream (Fisher-Yates driven
@@ -122,61 +170,71 @@ fn shift_range(scale: f32, f: [f32; 2], l: [f32; 2]) -> [f32; 2] {
 }
 
 impl BucketHider {
-    /// Lays out the current bucket's sample times, lens positions and classes (blurred frames
-    /// only; called with the positions).
+    /// Lays out the current bucket's sample times, lens positions and groupings (blurred
+    /// frames only; called with the positions). Each pixel's samples take distinct time strata
+    /// and distinct lens cells (an `sx × sy` grid over the lens), each by its own permutation,
+    /// so time, lens and position are stratified and decorrelated.
     pub(super) fn lay_out_blur(&mut self, blur: &BlurConfig) {
         let n = self.sx * self.sy;
-        let (slices, (lx, ly)) = class_layout(n, blur);
-        let lens_cells = lx * ly;
-        let classes = slices * lens_cells;
-        let per_class = n / classes;
-        let per_slice = n / slices;
         let [open, close] = blur.shutter;
-        let strata = self.strata_w * self.strata_h;
-        let b = &mut self.blur_samples;
-        b.classes = classes;
-        b.per_class = per_class;
-        let _ = strata;
         let pixels = self.region_w * self.region_h;
-        super::reset(&mut b.samples, pixels * n, BlurSample::default());
-        super::reset(&mut b.class_time, classes, [f32::INFINITY, f32::NEG_INFINITY]);
-        super::reset(&mut b.class_lens, classes, [f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY]);
-        super::reset(&mut b.rank, n, 0);
-        super::reset(&mut b.sub, per_slice, 0);
         let seed = self.seed;
+        let (sx, sy) = (self.sx, self.sy);
+        let b = &mut self.blur_samples;
+        super::reset(&mut b.all, pixels * n, BlurSample::default());
+        super::reset(&mut b.unit_time, pixels * n, 0.0);
+        super::reset(&mut b.time_rank, n, 0);
+        super::reset(&mut b.lens_rank, n, 0);
         for prow in 0..self.region_h {
             for pcol in 0..self.region_w {
                 let (px, py) = (self.ox + pcol as i64, self.oy + prow as i64);
-                permutation(px, py, seed, CLASS_STREAM, &mut b.rank);
-                permutation(px, py, seed, TIME_STREAM, &mut b.sub);
+                permutation(px, py, seed, TIME_STREAM, &mut b.time_rank);
+                permutation(px, py, seed, LENS_STREAM, &mut b.lens_rank);
                 let pixel = prow * self.region_w + pcol;
                 for s in 0..n {
-                    let idx = (prow * self.sy + s / self.sx) * self.strata_w + pcol * self.sx + s % self.sx;
-                    let r = b.rank[s] as usize;
-                    let (class, within) = (r / per_class, r % per_class);
-                    let (slice, cell) = (class / lens_cells, class % lens_cells);
-                    let t = if blur.motion {
-                        let stratum = slice * per_slice + b.sub[cell * per_class + within] as usize;
-                        let u = (stratum as f32 + unit(px, py, s, seed, TIME_STREAM)) / n as f32;
-                        open + (close - open) * u.min(1.0)
-                    } else {
-                        open
-                    };
+                    let idx = (prow * sy + s / sx) * self.strata_w + pcol * sx + s % sx;
+                    let u = if blur.motion { ((b.time_rank[s] as f32 + unit(px, py, s, seed, TIME_STREAM)) / n as f32).min(1.0f32.next_down()) } else { 0.0 };
                     let l = if blur.lens.is_some() {
-                        let (cx, cy) = (cell % lx, cell / lx);
-                        let u = (cx as f32 + unit(px, py, s, seed, LENS_STREAM)) / lx as f32;
-                        let v = (cy as f32 + unit(px, py, s, seed, LENS_STREAM ^ 1)) / ly as f32;
-                        concentric_disk(u, v)
+                        let cell = b.lens_rank[s] as usize;
+                        let (cx, cy) = (cell % sx, cell / sx);
+                        concentric_disk((cx as f32 + unit(px, py, s, seed, LENS_STREAM)) / sx as f32, (cy as f32 + unit(px, py, s, seed, CLASS_STREAM)) / sy as f32)
                     } else {
                         [0.0, 0.0]
                     };
                     let (x, y) = (self.xs.get(idx).copied().unwrap_or(f32::NAN), self.ys.get(idx).copied().unwrap_or(f32::NAN));
-                    b.samples[(class * pixels + pixel) * per_class + within] = BlurSample { x, y, t, lens: l, idx: idx as u32 };
-                    let ct = &mut b.class_time[class];
-                    *ct = [ct[0].min(t), ct[1].max(t)];
-                    let cl = &mut b.class_lens[class];
-                    *cl = [cl[0].min(l[0]), cl[1].max(l[0]), cl[2].min(l[1]), cl[3].max(l[1])];
+                    b.all[pixel * n + s] = BlurSample { x, y, t: open + (close - open) * u, lens: l, idx: idx as u32 };
+                    b.unit_time[pixel * n + s] = u;
                 }
+            }
+        }
+        let wanted = groupings(n, blur);
+        b.groupings.resize_with(wanted.len(), Grouping::default);
+        for (g, &(slices, lens)) in b.groupings.iter_mut().zip(&wanted) {
+            g.slices = slices;
+            g.lens = lens;
+            let classes = g.classes();
+            // Counting sort by (class, pixel).
+            super::reset(&mut g.starts, classes * pixels + 1, 0);
+            for (k, smp) in b.all.iter().enumerate() {
+                let slot = g.class_of(b.unit_time[k], smp.lens) * pixels + k / n;
+                g.starts[slot + 1] += 1;
+            }
+            for k in 1..g.starts.len() {
+                g.starts[k] += g.starts[k - 1];
+            }
+            super::reset(&mut g.samples, b.all.len(), BlurSample::default());
+            super::reset(&mut g.class_time, classes, [f32::INFINITY, f32::NEG_INFINITY]);
+            super::reset(&mut g.class_lens, classes, [f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY]);
+            let mut fill = g.starts.clone();
+            for (k, smp) in b.all.iter().enumerate() {
+                let class = g.class_of(b.unit_time[k], smp.lens);
+                let slot = class * pixels + k / n;
+                g.samples[fill[slot] as usize] = *smp;
+                fill[slot] += 1;
+                let ct = &mut g.class_time[class];
+                *ct = [ct[0].min(smp.t), ct[1].max(smp.t)];
+                let cl = &mut g.class_lens[class];
+                *cl = [cl[0].min(smp.lens[0]), cl[1].max(smp.lens[0]), cl[2].min(smp.lens[1]), cl[3].max(smp.lens[1])];
             }
         }
     }
@@ -204,13 +262,31 @@ impl BucketHider {
         if pc0 > pc1 || pr0 > pr1 {
             return;
         }
-        let (classes, per_class) = (self.blur_samples.classes, self.blur_samples.per_class);
+        // The grouping with the fewest expected tests for this grid's motion and blur.
+        let (mut mx, mut my) = (0.0f32, 0.0f32);
+        for k in blur.keys.chunks_exact(n.max(1)) {
+            for (a, b) in grid.pos.iter().zip(k) {
+                mx = mx.max((b.x - a.x).abs());
+                my = my.max((b.y - a.y).abs());
+            }
+        }
+        let (zlo, zhi) = grid.depth_range();
+        let coc = lens.map_or((0.0, 0.0), |l| l.max_radius_over(zlo, zhi));
+        let Some(choice) = (0..self.blur_samples.groupings.len()).min_by(|&a, &b| {
+            let g = &self.blur_samples.groupings;
+            let samples = self.sx * self.sy;
+            g[a].cost(1.0, (mx, my), coc, samples).total_cmp(&g[b].cost(1.0, (mx, my), coc, samples))
+        }) else {
+            return;
+        };
+        let pixels = self.region_w * self.region_h;
         let dummy_kernel = Kernel::new(&[Triangle::EMPTY, Triangle::EMPTY], [0.0; 4]);
         // A micropolygon's corners at every key (region-relative x, y; depth), and their box.
         let mut corners = vec![[Vec3::ZERO; 4]; keys];
         let mut boxes = vec![[Vec3::ZERO; 2]; keys];
         // Taken out while sampling (recording hits needs the hider), put back below.
-        let samples = std::mem::take(&mut self.blur_samples.samples);
+        let grouping = std::mem::take(&mut self.blur_samples.groupings[choice]);
+        let classes = grouping.classes();
         for iv in 0..nv {
             for iu in 0..nu {
                 let mp = iv * nu + iu;
@@ -248,7 +324,7 @@ impl BucketHider {
                 let mut mpoly = Micropolygon { grid, verts, tie: tie_base + local, order: tie_key(grid.key, grid.first_mp + local), corners: [[0, 1, 2], [0, 2, 3]], kernel: dummy_kernel };
                 let mut hits = 0u64;
                 for class in 0..classes {
-                    let [t0, t1] = self.blur_samples.class_time[class];
+                    let [t0, t1] = grouping.class_time[class];
                     if t0 > t1 {
                         continue;
                     }
@@ -278,7 +354,7 @@ impl BucketHider {
                     if let Some(l) = &lens {
                         let f = [l.factor(hi.z), l.factor(lo.z)];
                         factors = f;
-                        let cl = self.blur_samples.class_lens[class];
+                        let cl = grouping.class_lens[class];
                         let sx = shift_range(l.scale[0], f, [cl[0], cl[1]]);
                         let sy = shift_range(l.scale[1], f, [cl[2], cl[3]]);
                         (x0, x1, y0, y1) = (x0 + sx[0], x1 + sx[1], y0 + sy[0], y1 + sy[1]);
@@ -292,10 +368,10 @@ impl BucketHider {
                     let (c0, c1) = (col(x0).max(pc0), col(x1).min(pc1));
                     let (r0, r1) = (rowp(y0).max(pr0), rowp(y1).min(pr1));
                     let quick = QuickBox::new(&boxes, &blur.times, [t0, t1], lens.as_ref(), factors);
-                    let pixels = self.region_w * self.region_h;
                     for pr in r0..=r1 {
-                        let run = (class * pixels + pr * self.region_w) * per_class;
-                        let Some(row) = samples.get(run + c0 * per_class..run + (c1 + 1) * per_class) else { continue };
+                        let run = class * pixels + pr * self.region_w;
+                        let (Some(&from), Some(&to)) = (grouping.starts.get(run + c0), grouping.starts.get(run + c1 + 1)) else { continue };
+                        let Some(row) = grouping.samples.get(from as usize..to as usize) else { continue };
                         self.stats.sample_tests += row.len() as u64;
                         for smp in row {
                             if !quick.may_hit(smp, &boxes, &blur.times) {
@@ -322,7 +398,7 @@ impl BucketHider {
                 self.bucket_hits += hits;
             }
         }
-        self.blur_samples.samples = samples;
+        self.blur_samples.groupings[choice] = grouping;
     }
 
 }
@@ -431,19 +507,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn class_layouts_divide_the_pixel() {
+    fn groupings_cover_pure_time_pure_lens_and_mixes() {
         let both = BlurConfig { shutter: [0.0, 1.0], motion: true, lens: Some(Lens { scale: [1.0, 1.0], inv_focal: 0.1, max_radius: 100.0 }) };
         let motion = BlurConfig { lens: None, ..both };
         let lens = BlurConfig { motion: false, ..both };
-        assert_eq!(class_layout(16, &motion), (16, (1, 1)));
-        assert_eq!(class_layout(16, &lens), (1, (4, 4)));
-        assert_eq!(class_layout(16, &both), (4, (2, 2)));
-        assert_eq!(class_layout(4096, &motion).0, 64);
-        assert_eq!(class_layout(1, &both), (1, (1, 1)));
-        for n in 1..70 {
-            let (t, (a, b)) = class_layout(n, &both);
-            assert_eq!(n % (t * a * b), 0, "{n}");
-        }
+        assert_eq!(groupings(16, &motion), vec![(16, (1, 1))]);
+        assert_eq!(groupings(16, &lens), vec![(1, (4, 4))]);
+        assert_eq!(groupings(64, &both), vec![(64, (1, 1)), (16, (2, 2)), (4, (4, 4)), (1, (8, 8))]);
+        assert_eq!(groupings(4096, &motion), vec![(64, (1, 1))]);
+        assert_eq!(groupings(1, &both), vec![(1, (1, 1)), (1, (1, 1))]);
+        // A moving sharp grid takes pure time slices; a still blurred one pure lens cells.
+        let g = |slices, lens| Grouping { slices, lens, ..Grouping::default() };
+        let (time, lens_only) = (g(64, (1, 1)), g(1, (8, 8)));
+        assert!(time.cost(1.0, (80.0, 0.0), (0.0, 0.0), 64) < lens_only.cost(1.0, (80.0, 0.0), (0.0, 0.0), 64));
+        assert!(lens_only.cost(1.0, (0.0, 0.0), (6.0, 6.0), 64) < time.cost(1.0, (0.0, 0.0), (6.0, 6.0), 64));
     }
 
     #[test]

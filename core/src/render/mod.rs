@@ -181,6 +181,9 @@ pub struct FrameSetup {
     /// Coordinate systems for compiled shaders.
     #[serde(default)]
     pub spaces: FrameSpaces,
+    /// The moving primitives' motion keys (empty without motion blur).
+    #[serde(default)]
+    pub motion: crate::geom::MotionTable,
 }
 
 /// The frame's coordinate systems, as compiled shaders name them.
@@ -350,7 +353,7 @@ fn route(setup: &FrameSetup, prim: &Prim) -> Route {
     if attrs.lod.is_some_and(|w| w.is_hidden()) {
         return Route::Cull;
     }
-    let b = prim.bound(attrs);
+    let b = prim.bound_over(attrs, setup.motion.get(prim.key.id));
     if b.is_empty() || !b.is_finite() || setup.camera.outside_depth_or_planes(&b) {
         return Route::Cull;
     }
@@ -836,11 +839,11 @@ impl BucketRenderer {
             r.stitch(prim, &mut self.grid, &mut self.edge_points);
         }
         // A moving piece: every later key diced at the same rates (positions only are kept).
-        let moving = prim.motion.as_deref().filter(|_| setup.effects.motion_blur);
+        let moving = setup.motion.get(prim.key.id).filter(|_| setup.effects.motion_blur);
         if let Some(motion) = moving {
             self.motion_keys.clear();
             for shape in &motion.shapes {
-                let key = Prim { shape: shape.clone(), motion: None, ..*prim };
+                let key = Prim { shape: prim.shape.over_data_of(shape), ..*prim };
                 key.dice(nu.max(1), nv.max(1), attrs, &mut self.key_grid);
                 if let Some(r) = &rates {
                     r.stitch(&key, &mut self.key_grid, &mut self.edge_points);
@@ -1030,7 +1033,7 @@ fn forward_pieces(setup: &FrameSetup, bucket: BucketId, sg: &ShadedGrid, mp_boun
 /// The nearest camera-space depth a primitive can reach (its bound's near face); minus
 /// infinity when unbounded, so that such a piece is processed (and culled) early.
 fn nearest_depth(setup: &FrameSetup, prim: &Prim) -> f32 {
-    let b = prim.bound(&setup.attrs[prim.attr as usize]);
+    let b = prim.bound_over(&setup.attrs[prim.attr as usize], setup.motion.get(prim.key.id));
     if b.min.z.is_nan() { f32::NEG_INFINITY } else { b.min.z }
 }
 

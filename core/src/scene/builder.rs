@@ -208,6 +208,8 @@ pub struct SceneBuilder {
     moving_world: Option<MovingTransform>,
     /// "Moving attributes are treated as constant" was said (once per scene).
     constant_motion_noted: bool,
+    /// The world's moving primitives' keys.
+    motion_table: geom::MotionTable,
     /// How the scene is parsed, for archives read later (DelayedReadArchive).
     parse_opts: Option<crate::rib::ParseOptions>,
     delayed_depth: u32,
@@ -277,6 +279,7 @@ impl SceneBuilder {
             moving_ctm: None,
             moving_world: None,
             constant_motion_noted: false,
+            motion_table: geom::MotionTable::default(),
             parse_opts: None,
             delayed_depth: 0,
             make_shadows: Vec::new(),
@@ -652,8 +655,8 @@ impl SceneBuilder {
                 }
             }
         }
-        if let Some(first) = self.prims.get_mut(first_prim) {
-            first.motion = Some(Box::new(geom::PrimMotion { times, shapes }));
+        if let Some(first) = self.prims.get(first_prim) {
+            self.motion_table.insert(first.key.id, geom::PrimMotion { times, shapes });
         }
     }
 
@@ -981,6 +984,7 @@ impl SceneBuilder {
         let kept = self.lights_outside_world;
         self.light_handles.retain(|_, &mut i| (i as usize) < kept);
         self.prims.clear();
+        self.motion_table = geom::MotionTable::default();
         self.next_prim_id = 0;
         self.solids = SolidTable::default();
         self.solid_stack.clear();
@@ -1007,7 +1011,7 @@ impl SceneBuilder {
         self.solid_stack.clear();
         let setup = self.frame_setup(loc);
         let mut prims = std::mem::take(&mut self.prims);
-        super::memory::pack_prims(&mut prims);
+        super::memory::pack_prims(&mut prims, &setup.motion);
         let make_shadows = std::mem::take(&mut self.make_shadows);
         self.frames.push(Frame { setup, prims, make_shadows });
         self.frame_marks.push(self.diagnostics.len());
@@ -1144,7 +1148,7 @@ impl SceneBuilder {
             z_output: displays.iter().any(|d| matches!(d.mode, DisplayMode::Z | DisplayMode::Rgbaz)),
             // Known once the frame's maps are found (FrameSetup::resolve_shadows).
             shadows: false,
-            motion_blur: o.shutter_open() && self.prims.iter().any(|p| p.motion.is_some()),
+            motion_blur: o.shutter_open() && !self.motion_table.is_empty(),
             depth_of_field: false,
         };
         // A shadow pass (a depth map) renders through a pinhole.
@@ -1184,6 +1188,7 @@ impl SceneBuilder {
             shadow_names: Vec::new(),
             shaders: self.shaders.programs().to_vec(),
             spaces: self.frame_spaces(),
+            motion: std::mem::take(&mut self.motion_table),
         }
     }
 
@@ -1896,11 +1901,11 @@ mod tests {
         assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
         let f = &scene.frames[0];
         assert!(f.setup.effects.motion_blur && f.setup.hider.blur.is_some());
-        let m = f.prims[0].motion.as_ref().expect("moving");
+        let m = f.setup.motion.get(f.prims[0].key.id).expect("moving");
         assert_eq!(&m.times[..], &[0.0, 0.5, 1.0]);
         assert_eq!(m.shapes.len(), 2);
         // The bound covers every key.
-        let b = f.prims[0].bound(&f.setup.attrs[0]);
+        let b = f.prims[0].bound_over(&f.setup.attrs[0], Some(m));
         assert!(b.min.x <= -1.0 && b.max.x >= 4.0, "{b:?}");
     }
 
@@ -1908,17 +1913,17 @@ mod tests {
     fn without_an_open_shutter_motion_blocks_draw_one_sharp_key() {
         let scene = load_rib("WorldBegin\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
         let f = &scene.frames[0];
-        assert!(f.prims[0].motion.is_none() && !f.setup.effects.motion_blur && f.setup.hider.blur.is_none());
+        assert!(f.setup.motion.is_empty() && !f.setup.effects.motion_blur && f.setup.hider.blur.is_none());
     }
 
     #[test]
     fn a_deforming_primitive_keeps_one_shape_per_key_and_mismatched_topology_is_located() {
         let scene = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [0 1]\nPolygon \"P\" [0 0 1 1 0 1 1 1 1]\nPolygon \"P\" [0 0 1 2 0 1 2 2 1]\nMotionEnd\nWorldEnd\n");
         assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
-        assert!(scene.frames[0].prims[0].motion.is_some());
+        assert!(!scene.frames[0].setup.motion.is_empty());
         let bad = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [0 1]\nPolygon \"P\" [0 0 1 1 0 1 1 1 1]\nPolygon \"P\" [0 0 1 2 0 1 2 2 1 0 2 1]\nMotionEnd\nWorldEnd\n");
         assert!(bad.diagnostics.iter().any(|d| d.message.contains("topology")), "{:?}", bad.diagnostics);
-        assert!(bad.frames[0].prims[0].motion.is_none(), "drawn at its first key");
+        assert!(bad.frames[0].setup.motion.is_empty(), "drawn at its first key");
     }
 
     #[test]
@@ -1930,18 +1935,18 @@ mod tests {
         assert!(mixed.diagnostics.iter().any(|d| d.to_string().starts_with("t.rib:5:1:") && d.message.contains("mixes Translate with Scale")), "{:?}", mixed.diagnostics);
         let order = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [1 0]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
         assert!(order.diagnostics.iter().any(|d| d.to_string().starts_with("t.rib:3:1:") && d.message.contains("strictly increasing")), "{:?}", order.diagnostics);
-        assert!(order.frames[0].prims[0].motion.is_none());
+        assert!(order.frames[0].setup.motion.is_empty());
     }
 
     #[test]
     fn camera_motion_and_motion_inside_objects_move_the_primitives() {
         let camera = load_rib("Shutter 0 1\nMotionBegin [0 1]\nTranslate 0 0 5\nTranslate 1 0 5\nMotionEnd\nWorldBegin\nSphere 1 -1 1 360\nWorldEnd\n");
-        assert!(camera.frames[0].prims[0].motion.is_some(), "{:?}", camera.diagnostics);
+        assert!(!camera.frames[0].setup.motion.is_empty(), "{:?}", camera.diagnostics);
         let object = load_rib("Shutter 0 1\nWorldBegin\nObjectBegin 1\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nObjectEnd\nObjectInstance 1\nWorldEnd\n");
-        assert!(object.frames[0].prims[0].motion.is_some(), "{:?}", object.diagnostics);
+        assert!(!object.frames[0].setup.motion.is_empty(), "{:?}", object.diagnostics);
         // A moving transform restored by AttributeEnd stops moving.
         let scoped = load_rib("Shutter 0 1\nWorldBegin\nAttributeBegin\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nAttributeEnd\nSphere 1 -1 1 360\nWorldEnd\n");
-        assert!(scoped.frames[0].prims[0].motion.is_none());
+        assert!(scoped.frames[0].setup.motion.is_empty());
     }
 
     #[test]

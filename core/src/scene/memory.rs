@@ -28,14 +28,14 @@ use std::mem::size_of;
 /// control points; pooled, it costs its control points and corner indices only. A pooled patch is
 /// the same piece (same control points, same key), so splitting, dicing and the wire form (which
 /// extracts a piece's own patch) are unchanged.
-pub fn pack_prims(prims: &mut Vec<crate::geom::Prim>) {
+pub fn pack_prims(prims: &mut Vec<crate::geom::Prim>, motion: &crate::geom::MotionTable) {
     use crate::geom::ParamRange;
     let lone = |shape: &Shape| match shape {
         Shape::Patch { set, index: 0, range } => set.len() == 1 && set.cps.len() == 16 && set.vars.is_empty() && *range == ParamRange::UNIT,
         _ => false,
     };
     // Moving primitives keep their own data: their later keys index it as the first does.
-    let lone = |p: &crate::geom::Prim| p.motion.is_none() && lone(&p.shape);
+    let lone = |p: &crate::geom::Prim| motion.get(p.key.id).is_none() && lone(&p.shape);
     let count = prims.iter().filter(|p| lone(p)).count();
     if count >= 2 {
         let mut cps = Vec::with_capacity(count * 16);

@@ -30,6 +30,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         shadow_names: Vec::new(),
         shaders: Vec::new(),
         spaces: Default::default(),
+        motion: Default::default(),
     }
 }
 
