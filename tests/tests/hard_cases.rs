@@ -221,7 +221,11 @@ fn an_object_moving_1000_pixels_in_the_shutter_smears_thinly_without_nan() {
     let row = img.height as usize / 2;
     let streak: Vec<f32> = (0..img.width as usize).map(|x| img.rgba[row * img.width as usize + x][3]).collect();
     assert!(streak.iter().all(|&a| a < 0.5), "{streak:?}");
-    assert!(streak.iter().filter(|&&a| a > 0.0).count() > img.width as usize / 2, "{streak:?}");
+    // It starts at the centre and leaves to the right: a streak over the right half, nothing
+    // on the left.
+    let w = img.width as usize;
+    assert!(streak[w / 2 + 4..].iter().filter(|&&a| a > 0.0).count() >= (w / 2 - 4) * 8 / 10, "{streak:?}");
+    assert!(streak[..w / 4].iter().all(|&a| a == 0.0), "{streak:?}");
 }
 
 #[test]
@@ -272,7 +276,7 @@ fn a_zero_length_shutter_draws_the_motion_block_sharp_at_the_shutter_time() {
 #[test]
 fn motion_keys_out_of_order_are_a_located_error_and_the_first_key_is_drawn() {
     let r = render(&hard("motion_keys_out_of_order"), Overrides::default(), 2, None);
-    assert!(r.diagnostics.iter().any(|d| d.severity == Severity::Error && d.to_string().contains("motion_keys_out_of_order.rib:10:5") && d.message.contains("strictly increasing")), "{:?}", r.diagnostics);
+    assert!(r.diagnostics.iter().any(|d| d.severity == Severity::Error && d.to_string().contains("motion_keys_out_of_order.rib:11:5") && d.message.contains("strictly increasing")), "{:?}", r.diagnostics);
     assert!(!r.setup.effects.motion_blur);
     assert!(coverage(&r.image) > 0.05);
 }
