@@ -14,7 +14,8 @@ use glam::{Mat4, Vec3};
 #[inline]
 pub fn segment(times: &[f32], t: f32) -> (usize, usize, f32) {
     let n = times.len();
-    if n < 2 || !(t > times[0]) {
+    // NaN compares false: it takes the first key.
+    if n < 2 || t.partial_cmp(&times[0]) != Some(std::cmp::Ordering::Greater) {
         return (0, 0, 0.0);
     }
     if t >= times[n - 1] {

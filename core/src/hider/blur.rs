@@ -96,7 +96,7 @@ pub(super) struct BlurSamples {
 
 /// The largest divisor of `n` not above `cap` (at least 1).
 fn divisor_at_most(n: usize, cap: usize) -> usize {
-    (1..=cap.min(n).max(1)).rev().find(|d| n % d == 0).unwrap_or(1)
+    (1..=cap.min(n).max(1)).rev().find(|&d| n.is_multiple_of(d)).unwrap_or(1)
 }
 
 /// A `cells`-cell lens grid as (across, down), as square as `cells`'s divisors allow.
@@ -116,7 +116,7 @@ pub(super) fn groupings(n: usize, blur: &BlurConfig) -> Vec<(usize, (usize, usiz
             let mut v = vec![(classes, (1, 1))];
             let mut lens = 4;
             while lens < classes {
-                if classes % lens == 0 {
+                if classes.is_multiple_of(lens) {
                     v.push((classes / lens, lens_grid(lens)));
                 }
                 lens *= 4;
@@ -408,9 +408,12 @@ impl BucketHider {
 /// of any two points in them), shifted by the sample's lens position times the class's blur
 /// factor range. When the class's times lie between two keys, the box is a linear function of
 /// time, set up once here.
+/// `lo`, `dlo`, `hi`, `dhi` (x, y each) of a box `lo + dlo·t` .. `hi + dhi·t`.
+type LinearBox = ([f32; 2], [f32; 2], [f32; 2], [f32; 2]);
+
 struct QuickBox {
-    /// `lo + dlo·t` and `hi + dhi·t` (x, y) when linear in time.
-    linear: Option<([f32; 2], [f32; 2], [f32; 2], [f32; 2])>,
+    /// The box as a linear function of time, when it is one over the class.
+    linear: Option<LinearBox>,
     /// The lens shift per unit of lens position at the two ends of the factor range (x, y).
     k0: [f32; 2],
     k1: [f32; 2],
@@ -476,8 +479,8 @@ impl QuickBox {
 fn test_blurred(corners: &[[Vec3; 4]], blur: &GridBlur, lens: Option<&Lens>, s: &BlurSample, near: f32, far: f32) -> Option<(Hit, [[u8; 3]; 2])> {
     let (a, b, w) = segment(&blur.times, s.t);
     let mut q = [Vec3::ZERO; 4];
-    for c in 0..4 {
-        q[c] = lerp3(corners[a][c], corners[b][c], w);
+    for (c, out) in q.iter_mut().enumerate() {
+        *out = lerp3(corners[a][c], corners[b][c], w);
     }
     if let Some(l) = lens {
         for p in &mut q {
