@@ -249,6 +249,44 @@ pub enum Shape {
     },
 }
 
+impl Shape {
+    /// This shape's piece (group members, parameter range) over `other`'s data: what the same
+    /// split gives at another motion key, whose data has the same topology. Shapes of different
+    /// kinds (which a motion block's checks rule out) give this shape unchanged.
+    pub fn over_data_of(&self, other: &Shape) -> Shape {
+        let patches = |o: &Shape| match o {
+            Shape::Patches { set, .. } | Shape::Patch { set, .. } => Some(set.clone()),
+            _ => None,
+        };
+        let mesh = |o: &Shape| match o {
+            Shape::Faces { mesh, .. } | Shape::Face { mesh, .. } => Some(mesh.clone()),
+            _ => None,
+        };
+        let nurbs = |o: &Shape| match o {
+            Shape::NurbsSpans { set, .. } | Shape::NurbsSpan { set, .. } => Some(set.clone()),
+            _ => None,
+        };
+        let curves = |o: &Shape| match o {
+            Shape::Curves { set, .. } | Shape::Curve { set, .. } => Some(set.clone()),
+            _ => None,
+        };
+        match (self, other) {
+            (Shape::Patches { first, count, .. }, o) => patches(o).map(|set| Shape::Patches { set, first: *first, count: *count }),
+            (Shape::Patch { index, range, .. }, o) => patches(o).map(|set| Shape::Patch { set, index: *index, range: *range }),
+            (Shape::Faces { first, count, .. }, o) => mesh(o).map(|mesh| Shape::Faces { mesh, first: *first, count: *count }),
+            (Shape::Face { index, range, .. }, o) => mesh(o).map(|mesh| Shape::Face { mesh, index: *index, range: *range }),
+            (Shape::Quadric { range, .. }, Shape::Quadric { quadric, .. }) => Some(Shape::Quadric { quadric: quadric.clone(), range: *range }),
+            (Shape::NurbsSpans { first, count, .. }, o) => nurbs(o).map(|set| Shape::NurbsSpans { set, first: *first, count: *count }),
+            (Shape::NurbsSpan { index, range, .. }, o) => nurbs(o).map(|set| Shape::NurbsSpan { set, index: *index, range: *range }),
+            (Shape::Curves { first, count, .. }, o) => curves(o).map(|set| Shape::Curves { set, first: *first, count: *count }),
+            (Shape::Curve { index, range, .. }, o) => curves(o).map(|set| Shape::Curve { set, index: *index, range: *range }),
+            (Shape::Points { first, count, .. }, Shape::Points { set, .. }) => Some(Shape::Points { set: set.clone(), first: *first, count: *count }),
+            _ => None,
+        }
+        .unwrap_or_else(|| self.clone())
+    }
+}
+
 /// A primitive (or a piece split from one), in camera space.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Prim {
@@ -258,8 +296,49 @@ pub struct Prim {
     pub attr: u32,
     /// Splits made so far because the primitive straddled the eye plane.
     pub eye_splits: u16,
-    /// The geometry.
+    /// The geometry (at the first motion key when the primitive moves).
     pub shape: Shape,
+}
+
+/// A moving primitive's later motion keys: the same topology as [`Prim::shape`] at each key
+/// time, so every key splits with the same parameters and dices at the same rates. Positions
+/// between keys are piecewise linear ([`crate::motion`]). Kept once per primitive id in the
+/// frame's [`MotionTable`], not in [`Prim`] (which stays as small as a still scene needs): a
+/// piece split from the primitive finds its keys as its own shape over each key's data
+/// ([`Shape::over_data_of`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PrimMotion {
+    /// Key times, increasing; `times[0]` is the first key's, `times[k]` is `shapes[k - 1]`'s.
+    pub times: Arc<[f32]>,
+    /// The unsplit primitive's shapes at the keys after the first.
+    pub shapes: Vec<Shape>,
+}
+
+/// The frame's moving primitives' keys, by primitive id (empty in a frame without motion).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MotionTable {
+    /// By ascending id.
+    entries: Vec<(u32, Arc<PrimMotion>)>,
+}
+
+impl MotionTable {
+    /// Records primitive `id`'s keys (ids are handed out in increasing order).
+    pub fn insert(&mut self, id: u32, motion: PrimMotion) {
+        let at = self.entries.partition_point(|e| e.0 < id);
+        self.entries.insert(at, (id, Arc::new(motion)));
+    }
+    /// The keys of primitive `id` (and of every piece split from it), if it moves.
+    #[inline]
+    pub fn get(&self, id: u32) -> Option<&PrimMotion> {
+        if self.entries.is_empty() {
+            return None;
+        }
+        self.entries.binary_search_by_key(&id, |e| e.0).ok().map(|i| &*self.entries[i].1)
+    }
+    /// True when nothing moves.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
 }
 
 /// Turns one geometry request into primitives appended to `out`.
@@ -364,17 +443,19 @@ impl Prim {
 
     /// Conservative camera-space bound (displacement bound included).
     pub fn bound(&self, attrs: &Attributes) -> Bound3 {
-        let b = match &self.shape {
-            Shape::Patches { set, first, count } => set.group_bound(*first as usize, *count as usize),
-            Shape::Faces { mesh, first, count } => mesh.group_bound(*first as usize, *count as usize),
-            Shape::NurbsSpans { set, first, count } => set.group_bound(*first as usize, *count as usize),
-            Shape::Curves { set, first, count } => set.group_bound(*first as usize, *count as usize),
-            Shape::Points { set, first, count } => set.bound(*first as usize, *count as usize),
-            _ => match self.piece() {
-                Some((piece, range)) => piece.bound(&range),
-                None => Bound3::EMPTY,
-            },
-        };
+        self.bound_over(attrs, None)
+    }
+
+    /// [`Prim::bound`] over the whole shutter when the primitive moves (`motion`: its keys):
+    /// every position between two keys is a blend of the two, inside the union of the keys'
+    /// boxes.
+    pub fn bound_over(&self, attrs: &Attributes, motion: Option<&PrimMotion>) -> Bound3 {
+        let mut b = shape_bound(&self.shape);
+        if let Some(m) = motion {
+            for s in &m.shapes {
+                b = b.union(&shape_bound(&self.shape.over_data_of(s)));
+            }
+        }
         if b.is_empty() {
             return b;
         }
@@ -510,6 +591,43 @@ impl Prim {
             Some((piece, range)) => dice::dice(&piece, &range, nu, nv, attrs, grid),
             None => grid.reset(0, 0),
         }
+    }
+}
+
+/// True when two motion keys of a primitive have the same topology: the same kind of shape
+/// over data of the same sizes (patches, control points, pieces, points), so that one split or
+/// dice applies to both.
+pub fn same_topology(a: &Shape, b: &Shape) -> bool {
+    let patches = |x: &PatchSet, y: &PatchSet| x.len() == y.len() && x.cps.len() == y.cps.len() && x.corners == y.corners;
+    let meshes = |x: &PolyMesh, y: &PolyMesh| x.pieces.len() == y.pieces.len() && x.points.len() == y.points.len() && x.corner_vertex == y.corner_vertex;
+    match (a, b) {
+        (Shape::Patches { set: x, first: f1, count: c1 }, Shape::Patches { set: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && patches(x, y),
+        (Shape::Patch { set: x, index: i1, .. }, Shape::Patch { set: y, index: i2, .. }) => i1 == i2 && patches(x, y),
+        (Shape::Faces { mesh: x, first: f1, count: c1 }, Shape::Faces { mesh: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && meshes(x, y),
+        (Shape::Face { mesh: x, index: i1, .. }, Shape::Face { mesh: y, index: i2, .. }) => i1 == i2 && meshes(x, y),
+        (Shape::Quadric { .. }, Shape::Quadric { .. }) => true,
+        (Shape::NurbsSpans { set: x, first: f1, count: c1 }, Shape::NurbsSpans { set: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && x.len() == y.len() && x.cps.len() == y.cps.len(),
+        (Shape::NurbsSpan { set: x, index: i1, .. }, Shape::NurbsSpan { set: y, index: i2, .. }) => i1 == i2 && x.len() == y.len() && x.cps.len() == y.cps.len(),
+        (Shape::Curves { set: x, first: f1, count: c1 }, Shape::Curves { set: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && x.len() == y.len() && x.cps.len() == y.cps.len(),
+        (Shape::Curve { set: x, index: i1, .. }, Shape::Curve { set: y, index: i2, .. }) => i1 == i2 && x.len() == y.len() && x.cps.len() == y.cps.len(),
+        (Shape::Points { set: x, first: f1, count: c1 }, Shape::Points { set: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && x.positions.len() == y.positions.len(),
+        _ => false,
+    }
+}
+
+/// The bound of one shape (one motion key), before displacement and slack.
+fn shape_bound(shape: &Shape) -> Bound3 {
+    match shape {
+        Shape::Patches { set, first, count } => set.group_bound(*first as usize, *count as usize),
+        Shape::Faces { mesh, first, count } => mesh.group_bound(*first as usize, *count as usize),
+        Shape::Patch { set, index, range } => Piece::Patch(set, *index as usize).bound(range),
+        Shape::Face { mesh, index, range } => Piece::Face(mesh, *index as usize).bound(range),
+        Shape::Quadric { quadric, range } => Piece::Quadric(quadric).bound(range),
+        Shape::NurbsSpans { set, first, count } => set.group_bound(*first as usize, *count as usize),
+        Shape::NurbsSpan { set, index, range } => Piece::Nurbs(set, *index as usize).bound(range),
+        Shape::Curves { set, first, count } => set.group_bound(*first as usize, *count as usize),
+        Shape::Curve { set, index, range } => Piece::Curve(set, *index as usize).bound(range),
+        Shape::Points { set, first, count } => set.bound(*first as usize, *count as usize),
     }
 }
 
