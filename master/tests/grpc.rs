@@ -160,6 +160,20 @@ async fn a_crashed_worker_is_replaced_and_the_job_completes() {
     farm.stop.cancel();
 }
 
+/// A worker driven by hand: registered with one slot and one credit (AskBucket sent); returns
+/// its outgoing messages' sender and the master's stream.
+async fn hand_worker(farm: &Farm, name: &str) -> (tokio::sync::mpsc::Sender<pb::WorkerMessage>, tonic::Streaming<pb::MasterMessage>) {
+    let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
+    let mut w = pb::worker_client::WorkerClient::new(ch);
+    let (tx, rx) = tokio::sync::mpsc::channel(8);
+    let wmsg = |m| pb::WorkerMessage { msg: Some(m) };
+    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1 };
+    tx.send(wmsg(pb::worker_message::Msg::Register(reg))).await.unwrap();
+    tx.send(wmsg(pb::worker_message::Msg::AskBucket(pb::AskBucket {}))).await.unwrap();
+    let inbound = w.work(tokio_stream::wrappers::ReceiverStream::new(rx)).await.unwrap().into_inner();
+    (tx, inbound)
+}
+
 /// A worker that stays connected but falls silent (hung, say) sends no heartbeat: its lease ends
 /// after the lease timeout with no message arriving to wake the master, and the bucket goes to
 /// a worker that joins later.
@@ -168,15 +182,8 @@ async fn a_silent_worker_loses_its_lease_after_the_timeout_with_nothing_else_hap
     let farm = start_master(None).await;
     let mut c = client(&farm.url, None).await;
     let job = submit(&mut c, "scene").await.unwrap();
-    let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
-    let mut w = pb::worker_client::WorkerClient::new(ch);
-    let (tx, rx) = tokio::sync::mpsc::channel(8);
-    let wmsg = |m| pb::WorkerMessage { msg: Some(m) };
-    let reg = pb::Register { name: "silent".into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1 };
-    tx.send(wmsg(pb::worker_message::Msg::Register(reg))).await.unwrap();
     // One credit only: once its lease is gone, nothing goes back to it.
-    tx.send(wmsg(pb::worker_message::Msg::AskBucket(pb::AskBucket {}))).await.unwrap();
-    let mut inbound = w.work(tokio_stream::wrappers::ReceiverStream::new(rx)).await.unwrap().into_inner();
+    let (tx, mut inbound) = hand_worker(&farm, "silent").await;
     loop {
         let m = inbound.message().await.unwrap().unwrap();
         if matches!(m.msg, Some(pb::master_message::Msg::Bucket(_))) {
@@ -212,14 +219,8 @@ async fn undecodable_junk_from_a_worker_is_discarded_and_the_job_still_finishes(
     let farm = start_master(None).await;
     let mut c = client(&farm.url, None).await;
     let job = submit(&mut c, "scene").await.unwrap();
-    let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
-    let mut w = pb::worker_client::WorkerClient::new(ch);
-    let (tx, rx) = tokio::sync::mpsc::channel(8);
+    let (tx, mut inbound) = hand_worker(&farm, "garbage").await;
     let wmsg = |m| pb::WorkerMessage { msg: Some(m) };
-    let reg = pb::Register { name: "garbage".into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1 };
-    tx.send(wmsg(pb::worker_message::Msg::Register(reg))).await.unwrap();
-    tx.send(wmsg(pb::worker_message::Msg::AskBucket(pb::AskBucket {}))).await.unwrap();
-    let mut inbound = w.work(tokio_stream::wrappers::ReceiverStream::new(rx)).await.unwrap().into_inner();
     let lease = loop {
         if let Some(pb::master_message::Msg::Bucket(b)) = inbound.message().await.unwrap().unwrap().msg {
             break b.lease;
