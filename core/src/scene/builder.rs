@@ -145,6 +145,14 @@ struct AttrState {
     trim: Option<std::sync::Arc<geom::trim::TrimSet>>,
 }
 
+impl AttrState {
+    /// The context geometry is built in under this state (every motion key of a primitive is
+    /// built in the same one, with its own matrix).
+    fn build_ctx<'a>(&self, object_to_camera: Mat4, attrs: &'a Attributes, attr_index: u32, next_id: &'a mut u32, camera: Option<&'a Camera>) -> BuildCtx<'a> {
+        BuildCtx { object_to_camera, attrs, attr_index, ubasis: self.ubasis, vbasis: self.vbasis, ustep: self.ustep, vstep: self.vstep, next_id, camera }
+    }
+}
+
 impl Default for AttrState {
     fn default() -> Self {
         AttrState {
@@ -617,17 +625,7 @@ impl SceneBuilder {
         let attr_index = self.current_attr_index();
         let attrs = self.attr_table[attr_index as usize].clone();
         let first_id = self.next_prim_id;
-        let mut ctx = BuildCtx {
-            object_to_camera,
-            attrs: &attrs,
-            attr_index,
-            ubasis: self.attr.ubasis,
-            vbasis: self.attr.vbasis,
-            ustep: self.attr.ustep,
-            vstep: self.attr.vstep,
-            next_id: &mut self.next_prim_id,
-            camera: self.world_camera.as_ref(),
-        };
+        let mut ctx = self.attr.build_ctx(object_to_camera, &attrs, attr_index, &mut self.next_prim_id, self.world_camera.as_ref());
         let first_prim = self.prims.len();
         let result = geom::build(req, &mut ctx, &mut self.prims);
         if let Some(trim) = &self.attr.trim {
@@ -659,17 +657,7 @@ impl SceneBuilder {
         let mut shapes = Vec::with_capacity(keys.len() - 1);
         for &(key_req, key_matrix) in &keys[1..] {
             let mut next_id = first_id;
-            let mut ctx = BuildCtx {
-                object_to_camera: key_matrix,
-                attrs: &attrs,
-                attr_index,
-                ubasis: self.attr.ubasis,
-                vbasis: self.attr.vbasis,
-                ustep: self.attr.ustep,
-                vstep: self.attr.vstep,
-                next_id: &mut next_id,
-                camera: self.world_camera.as_ref(),
-            };
+            let mut ctx = self.attr.build_ctx(key_matrix, &attrs, attr_index, &mut next_id, self.world_camera.as_ref());
             let mut made = Vec::new();
             let built = geom::build(key_req, &mut ctx, &mut made);
             match (built, made.pop(), self.prims.get(first_prim)) {
