@@ -17,6 +17,8 @@ use glam::{Mat4, Vec3, Vec4};
 use std::collections::HashMap;
 use std::path::PathBuf;
 
+mod autoshadow;
+
 /// Most samples per pixel side accepted; beyond this memory per bucket grows without bound.
 pub const MAX_PIXEL_SAMPLES: u32 = 64;
 /// Widest pixel filter accepted, in pixels.
@@ -69,6 +71,8 @@ struct Options {
     shutter: [f32; 2],
     /// `DepthOfField fstop focallength focaldistance`, when the aperture is finite.
     depth_of_field: Option<[f32; 3]>,
+    /// `Option "render" "multipass" 1`: automatic shadow passes (Aqsis), see [`autoshadow`].
+    multipass: bool,
 }
 
 impl Default for Options {
@@ -102,6 +106,7 @@ impl Default for Options {
             textures: crate::texture::FrameTextures::default(),
             shutter: [0.0, 0.0],
             depth_of_field: None,
+            multipass: false,
         }
     }
 }
@@ -143,6 +148,8 @@ struct AttrState {
     detail_box: Option<[Vec3; 8]>,
     /// The current `TrimCurve` loops, for the NuPatches that follow.
     trim: Option<std::sync::Arc<geom::trim::TrimSet>>,
+    /// `Attribute "autoshadows"`, read by the lights declared under it.
+    autoshadow: autoshadow::AutoShadowAttr,
 }
 
 impl AttrState {
@@ -164,6 +171,7 @@ impl Default for AttrState {
             vstep: 3,
             detail_box: None,
             trim: None,
+            autoshadow: autoshadow::AutoShadowAttr::default(),
         }
     }
 }
@@ -245,6 +253,10 @@ pub struct SceneBuilder {
     lights_outside_world: usize,
     /// Per frame made: how many diagnostics there were when it was complete.
     pub(super) frame_marks: Vec<usize>,
+    /// The world's requests, recorded for automatic shadow passes (multipass scenes only).
+    world_log: Option<autoshadow::WorldLog>,
+    /// An automatic shadow pass is replaying the world.
+    replaying_world: bool,
     /// Output.
     pub frames: Vec<Frame>,
     /// Diagnostics from the builder and the front end.
@@ -309,6 +321,8 @@ impl SceneBuilder {
             framebuffer_noted: false,
             lights_outside_world: 0,
             frame_marks: Vec::new(),
+            world_log: None,
+            replaying_world: false,
             frames: Vec::new(),
             diagnostics: Vec::new(),
             unknown_shaders: HashMap::new(),
@@ -896,6 +910,7 @@ impl SceneBuilder {
                 if !self.in_world {
                     self.lights_outside_world = self.lights.len();
                 }
+                self.autoshadow_light(to_camera, loc);
             }
             Err(msg) => {
                 if self.count_unknown_shader(name) {
@@ -985,8 +1000,13 @@ impl SceneBuilder {
                     }
                 }
             }
+            "render" | "Render" => {
+                if let Some(m) = params.float("multipass") {
+                    self.options.multipass = m != 0.0;
+                }
+            }
             // Handled by the front end (searchpath) or meaningless for this renderer's output.
-            "statistics" | "render" | "trace" | "user" | "Ri" | "system" => {}
+            "statistics" | "trace" | "user" | "Ri" | "system" => {}
             other => self.warn(loc, "unused-param", format!("Option \"{other}\" is not used by this renderer; ignored")),
         }
     }
@@ -1008,7 +1028,8 @@ impl SceneBuilder {
                 }
             }
             // Attributes of features not rendered yet, or with no effect on this renderer.
-            "dice" | "trimcurve" | "render" | "visibility" | "shadow" | "trace" | "irradiance" | "user" | "light" | "cull" | "stochastic" | "sides" | "displacement" | "autoshadows" => {}
+            "dice" | "trimcurve" | "render" | "visibility" | "shadow" | "trace" | "irradiance" | "user" | "light" | "cull" | "stochastic" | "sides" | "displacement" => {}
+            "autoshadows" => self.autoshadow_attribute(params, loc),
             other => self.warn(loc, "unused-param", format!("Attribute \"{other}\" is not used by this renderer; ignored")),
         }
     }
@@ -1032,6 +1053,7 @@ impl SceneBuilder {
         self.options.camera_transform = self.ctm;
         self.world_to_camera = self.ctm;
         self.moving_world = self.moving_ctm.clone();
+        self.autoshadow_world_begin();
         let o = self.effective_options();
         self.world_camera = Some(frame_camera(&o, [0, o.xres, 0, o.yres]));
         self.coord_systems.insert("world".into(), self.ctm);
@@ -1077,6 +1099,7 @@ impl SceneBuilder {
         self.frames.push(Frame { setup, prims, make_shadows, make_textures });
         self.frame_marks.push(self.diagnostics.len());
         self.frames_made += 1;
+        self.autoshadow_world_end(loc);
     }
 
     /// The options in effect: the scene's, with the resolution override applied.
@@ -1278,6 +1301,7 @@ impl SceneBuilder {
     }
 
     fn handle(&mut self, req: Request, loc: &SourceLoc) {
+        self.autoshadow_record(&req, loc);
         // Retained objects: record everything between ObjectBegin and ObjectEnd.
         if let Some((_, body)) = &mut self.recording {
             match req {
@@ -2309,5 +2333,31 @@ mod tests {
         assert_eq!(paths, vec![PathBuf::from("out/img.0001.png"), PathBuf::from("out/img.0002.png")]);
         let scene = super::super::load_bytes("t.rib", b"WorldBegin\nWorldEnd\n", &opts).expect("loads");
         assert_eq!(scene.frames[0].setup.displays[0].path, PathBuf::from("out/img.png"));
+    }
+
+    #[test]
+    fn multipass_autoshadows_render_a_depth_pass_from_each_light_before_the_world() {
+        let world = "Projection \"perspective\" \"fov\" 40\nFormat 64 48 1\nPixelSamples 3 3\nDisplay \"beauty.tif\" \"file\" \"rgba\"\nTranslate 0 0 10\n\
+            WorldBegin\nAttributeBegin\nAttribute \"autoshadows\" \"string shadowmapname\" [\"a.map\"] \"integer res\" [128]\n\
+            Translate 0 0 -5\nLightSource \"shadowspot\" 1 \"shadowname\" [\"a.map\"]\nAttributeEnd\nSphere 1 -1 1 360\nWorldEnd\n";
+        let scene = load_rib(&format!("Option \"render\" \"integer multipass\" [1]\n{world}"));
+        assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
+        assert_eq!(scene.frames.len(), 2, "the light's pass, then the world's frame");
+        let (pass, beauty) = (&scene.frames[0].setup, &scene.frames[1].setup);
+        assert_eq!((pass.displays.len(), pass.displays[0].path.to_str(), pass.displays[0].format), (1, Some("a.map"), ImageFormat::DepthMap));
+        assert_eq!((pass.camera.xres, pass.camera.yres, pass.camera.screen), (128, 128, [-1.0, 1.0, -1.0, 1.0]));
+        assert_eq!((pass.hider.samples_x, pass.hider.samples_y, pass.hider.jitter, pass.hider.depth_filter), (1, 1, false, DepthFilter::Midpoint));
+        assert_eq!(beauty.displays[0].path.to_str(), Some("beauty.tif"));
+        assert_eq!((beauty.camera.xres, beauty.hider.samples_x), (64, 3));
+        // The sphere is 5 units in front of the light and 10 in front of the camera.
+        let depth = |f: &super::super::Frame| {
+            let b = f.prims[0].bound(&f.setup.attrs[f.prims[0].attr as usize]);
+            0.5 * (b.min.z + b.max.z)
+        };
+        assert!((depth(&scene.frames[0]) - 5.0).abs() < 1e-3, "{}", depth(&scene.frames[0]));
+        assert!((depth(&scene.frames[1]) - 10.0).abs() < 1e-3, "{}", depth(&scene.frames[1]));
+        // Without multipass the attribute makes nothing.
+        let single = load_rib(world);
+        assert_eq!(single.frames.len(), 1);
     }
 }
