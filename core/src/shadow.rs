@@ -159,8 +159,28 @@ impl ShadowMap {
         self.depth[y * self.width as usize + x]
     }
 
-    /// The share (0..1) of the filter box around `p` (render camera space) that is in shadow.
+    /// The share (0..1) of the filter box around `p` (render camera space) that is in shadow:
+    /// the lookup's blur (a share of the map) plus its width in texels.
     pub fn occlusion(&self, lookup: &ShadowLookup, p: Vec3) -> f32 {
+        let (w, ht) = (self.width as f32, self.height as f32);
+        self.occlusion_over(lookup, p, [lookup.blur * w + lookup.width, lookup.blur * ht + lookup.width])
+    }
+
+    /// The extent in texels (x, y) of the parallelogram `p`, `p + dp[0]`, `p + dp[1]` (render
+    /// camera space) in this map; zero where it cannot be projected.
+    pub fn footprint_texels(&self, lookup: &ShadowLookup, p: Vec3, dp: [Vec3; 2]) -> [f32; 2] {
+        let project = |q: Vec3| {
+            let h = lookup.to_map_ndc * q.extend(1.0);
+            (h.w > 0.0).then(|| [h.x / h.w * self.width as f32, h.y / h.w * self.height as f32])
+        };
+        let (Some(c), Some(a), Some(b)) = (project(p), project(p + dp[0]), project(p + dp[1])) else { return [0.0; 2] };
+        let extent = |k: usize| (a[k] - c[k]).abs() + (b[k] - c[k]).abs();
+        let e = [extent(0), extent(1)];
+        if e.iter().all(|x| x.is_finite()) { e } else { [0.0; 2] }
+    }
+
+    /// The share (0..1) of a filter box `box_texels` wide around `p` that is in shadow.
+    pub fn occlusion_over(&self, lookup: &ShadowLookup, p: Vec3, box_texels: [f32; 2]) -> f32 {
         let depth = lookup.to_map_camera.transform_point3(p).z;
         let h = lookup.to_map_ndc * p.extend(1.0);
         // Behind the map's camera (perspective w ≤ 0) or not a number: nothing to compare with.
@@ -172,11 +192,14 @@ impl ShadowMap {
             return 0.0;
         }
         let (w, ht) = (self.width as f32, self.height as f32);
-        // Filter box in texels: blur is a fraction of the map, width adds texels.
-        let box_u = lookup.blur * w + lookup.width;
-        let box_v = lookup.blur * ht + lookup.width;
+        let [box_u, box_v] = box_texels;
         let side = lookup.samples_per_side.max(1);
         let compared = depth - lookup.bias;
+        // Samples further apart than a texel would skip texels and band as the point moves:
+        // there each sample is a bilinear percentage-closer test of its four texels instead.
+        if box_u > side as f32 || box_v > side as f32 {
+            return self.occlusion_bilinear(compared, [u * w, v * ht], [box_u, box_v], side);
+        }
         let mut shadowed = 0u32;
         for j in 0..side {
             let fv = (j as f32 + 0.5) / side as f32 - 0.5;
@@ -190,6 +213,29 @@ impl ShadowMap {
             }
         }
         shadowed as f32 / (side * side) as f32
+    }
+
+    /// [`Self::occlusion_over`] with each of the `side`² samples weighing its four nearest
+    /// texels' tests bilinearly: smooth in the point's position however wide the box.
+    fn occlusion_bilinear(&self, compared: f32, centre: [f32; 2], box_texels: [f32; 2], side: u32) -> f32 {
+        let mut shadowed = 0.0f32;
+        let test = |x: i64, y: i64| if compared > self.texel(x, y) { 1.0f32 } else { 0.0 };
+        for j in 0..side {
+            let fv = (j as f32 + 0.5) / side as f32 - 0.5;
+            // Texel centres sit at +0.5: weigh the four around the sample point.
+            let y = centre[1] + fv * box_texels[1] - 0.5;
+            let (y0, ty) = (y.floor(), y - y.floor());
+            for i in 0..side {
+                let fu = (i as f32 + 0.5) / side as f32 - 0.5;
+                let x = centre[0] + fu * box_texels[0] - 0.5;
+                let (x0, tx) = (x.floor(), x - x.floor());
+                let (xi, yi) = (x0 as i64, y0 as i64);
+                let top = test(xi, yi) * (1.0 - tx) + test(xi + 1, yi) * tx;
+                let bottom = test(xi, yi + 1) * (1.0 - tx) + test(xi + 1, yi + 1) * tx;
+                shadowed += top * (1.0 - ty) + bottom * ty;
+            }
+        }
+        shadowed / (side * side) as f32
     }
 }
 
@@ -252,6 +298,23 @@ pub struct ShadowLookup {
     pub samples_per_side: u32,
     /// Depth bias.
     pub bias: f32,
+}
+
+/// Widest shadow filter box accepted, in texels (a wider one costs no more samples, but its
+/// reads stray over the whole map).
+pub const MAX_FILTER_TEXELS: f32 = 4096.0;
+
+/// The options of one RSL `shadow()` call.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShadowOptions {
+    /// `"blur"`: added filter width, a share of the map.
+    pub blur: f32,
+    /// `"samples"`: comparisons in the filter box.
+    pub samples: f32,
+    /// `"bias"`, when given (else the light's or the frame's).
+    pub bias: Option<f32>,
+    /// `"swidth"`, `"twidth"` (or `"width"`): multipliers of the shaded area's extent in the map.
+    pub width: [f32; 2],
 }
 
 /// A `MakeShadow picture texture` to run before a frame renders.
@@ -449,12 +512,16 @@ pub struct MapLookups<'a> {
 }
 
 impl crate::shading::exec::Lookups for MapLookups<'_> {
-    fn shadow(&self, name: &str, p: Vec3, blur: f32, samples: f32, bias: Option<f32>) -> Option<f32> {
+    fn shadow(&self, name: &str, p: Vec3, dp: [Vec3; 2], options: &ShadowOptions) -> Option<f32> {
         let (_, base) = self.names.iter().find(|(n, _)| n == name)?;
         let map = self.maps.get(base.map as usize)?;
-        let samples = if samples.is_finite() { samples.clamp(1.0, 1024.0) } else { 16.0 };
-        let lookup = ShadowLookup { blur: blur.max(0.0), samples_per_side: samples.sqrt().round().max(1.0) as u32, bias: bias.unwrap_or(self.bias), ..*base };
-        Some(map.occlusion(&lookup, p))
+        let samples = if options.samples.is_finite() { options.samples.clamp(1.0, 1024.0) } else { 16.0 };
+        let blur = if options.blur.is_finite() { options.blur.max(0.0) } else { 0.0 };
+        let lookup = ShadowLookup { blur, samples_per_side: samples.sqrt().round().max(1.0) as u32, bias: options.bias.unwrap_or(self.bias), ..*base };
+        let area = map.footprint_texels(&lookup, p, dp);
+        // At least one texel (the built-in lights' filter), else the shaded area times width.
+        let width = |k: usize| if options.width[k].is_finite() { (options.width[k].max(0.0) * area[k]).clamp(1.0, MAX_FILTER_TEXELS) } else { 1.0 };
+        Some(map.occlusion_over(&lookup, p, [blur * map.width as f32 + width(0), blur * map.height as f32 + width(1)]))
     }
     fn texture(&self, name: &str, options: &crate::texture::LookupOptions, footprints: &[crate::texture::Footprint], width: usize, out: &mut [f32]) -> Result<(), String> {
         self.textures.texture(name, options, footprints, width, out)

@@ -90,7 +90,9 @@ impl Default for Spaces<'static> {
 /// Lookups into files a shader names: shadow maps, textures, environments.
 pub trait Lookups {
     /// `1 - visibility` of `p` (camera space) in shadow map `name`, `None` when there is none.
-    fn shadow(&self, name: &str, p: Vec3, blur: f32, samples: f32, bias: Option<f32>) -> Option<f32>;
+    /// `dp` is `p`'s change over one grid step along u and along v: with `options.width` it
+    /// sizes the filter, as RISpec's shadow() filters over the shaded area.
+    fn shadow(&self, name: &str, p: Vec3, dp: [Vec3; 2], options: &crate::shadow::ShadowOptions) -> Option<f32>;
     /// Filtered texture lookups over `footprints`: `width` channels each into `out`. `Err`
     /// (why) when the map cannot be had; the caller fills.
     fn texture(&self, name: &str, options: &crate::texture::LookupOptions, footprints: &[crate::texture::Footprint], width: usize, out: &mut [f32]) -> Result<(), String>;
@@ -104,7 +106,7 @@ pub trait Lookups {
 pub struct NoLookups;
 
 impl Lookups for NoLookups {
-    fn shadow(&self, _: &str, _: Vec3, _: f32, _: f32, _: Option<f32>) -> Option<f32> {
+    fn shadow(&self, _: &str, _: Vec3, _: [Vec3; 2], _: &crate::shadow::ShadowOptions) -> Option<f32> {
         None
     }
     fn texture(&self, name: &str, _: &crate::texture::LookupOptions, _: &[crate::texture::Footprint], _: usize, _: &mut [f32]) -> Result<(), String> {

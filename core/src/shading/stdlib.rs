@@ -745,16 +745,27 @@ fn shadow(m: &mut Machine, dst: Reg, args: &[Reg], env: &mut Env) {
     let rest_start = if args.len() >= 6 && (3..6).all(|k| !m.is_str(args[k])) { 6 } else { 3 };
     let opts = lookup_options(m, args.get(rest_start..).unwrap_or(&[]));
     let get = |k: &str| opts.iter().find(|(n, _, _)| n == k).map(|&(_, v, _)| v);
-    let blur = get("blur").unwrap_or(0.0);
-    let samples = get("samples").unwrap_or(16.0);
-    let bias = get("bias");
+    let width = get("width").unwrap_or(1.0);
+    let options = crate::shadow::ShadowOptions {
+        blur: get("blur").unwrap_or(0.0),
+        samples: get("samples").unwrap_or(16.0),
+        bias: get("bias"),
+        width: [get("swidth").unwrap_or(width), get("twidth").unwrap_or(width)],
+    };
     let w = m.reg_width(dst);
     let n = m.n();
     let mut out = m.out_buf(dst, true);
     let mut missing = false;
+    // The shaded area: P's change over one grid step each way (zero on a one-point grid).
+    let mut du = vec![Vec3::ZERO; n];
+    let mut dv = vec![Vec3::ZERO; n];
+    if !m.is_str(p) && m.reg_width(p) == 3 {
+        diff_vec3(m, p, true, env, &mut du);
+        diff_vec3(m, p, false, env, &mut dv);
+    }
     for i in 0..n {
         let pt = fv3(m, p, i);
-        let v = match env.lookups.shadow(&name, pt, blur, samples, bias) {
+        let v = match env.lookups.shadow(&name, pt, [du[i], dv[i]], &options) {
             Some(v) => v,
             None => {
                 missing = true;

@@ -165,3 +165,32 @@ fn make_shadow_then_resolve_loads_each_map_once_and_names_what_is_missing() {
     assert_eq!(messages.len(), 1, "{messages:?}");
     assert!(messages[0].starts_with("scene.rib:7:1: warning: shadow map \"nowhere.shad\" not found"), "{messages:?}");
 }
+
+#[test]
+fn a_wide_shadow_filter_is_smooth_across_an_edge_instead_of_banding() {
+    // Left half occluded: sweep a point across the edge with a box of 24 texels and 4×4
+    // samples (6 texels apart). Point sampling steps by 1/4 whenever a column of samples
+    // crosses the edge; the bilinear tests change by at most 1/4 × 0.16 per 0.16-texel move.
+    let map = map_with(64, 64, |x, _| if x < 32 { 1.0 } else { f32::INFINITY });
+    let l = lookup(&map, 1.0, 4, 0.0);
+    let at = |u: f32| map.occlusion_over(&l, Vec3::new((2.0 * u - 1.0) * 6.0, 0.0, 6.0), [24.0, 24.0]);
+    let mut last = at(0.25);
+    assert!((last - 1.0).abs() < 1e-6, "well inside the shadow: {last}");
+    for k in 1..=200 {
+        let now = at(0.25 + 0.5 * k as f32 / 200.0);
+        assert!((now - last).abs() <= 0.05, "step {k}: {last} → {now}");
+        last = now;
+    }
+    assert!(last.abs() < 1e-6, "well outside: {last}");
+}
+
+#[test]
+fn the_shaded_area_sets_the_shadow_filter_through_width() {
+    let map = map_with(64, 64, |_, _| 5.0);
+    let l = lookup(&map, 1.0, 4, 0.0);
+    // At depth 6 with a 90° camera the map spans 12 units over 64 texels: 0.75 unit is 4 texels.
+    let area = map.footprint_texels(&l, Vec3::new(0.0, 0.0, 6.0), [Vec3::new(0.75, 0.0, 0.0), Vec3::new(0.0, 0.375, 0.0)]);
+    assert!((area[0] - 4.0).abs() < 1e-3 && (area[1] - 2.0).abs() < 1e-3, "{area:?}");
+    // Behind the map's camera there is no area.
+    assert_eq!(map.footprint_texels(&l, Vec3::new(0.0, 0.0, -6.0), [Vec3::X, Vec3::Y]), [0.0, 0.0]);
+}
