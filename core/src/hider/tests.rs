@@ -2,6 +2,7 @@
 //! degenerate micropolygons, depth filters and effects on demand.
 
 use super::*;
+use super::filtering::{PairReach, StratumReach, reach, stratum_reaches, stratum_start};
 use crate::filter::{Filter, FilterKind};
 use crate::math::Rect;
 use glam::Vec3;

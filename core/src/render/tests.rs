@@ -2,6 +2,10 @@
 //! reach the bucket's samples) samples exactly as the whole grid would there.
 
 use super::*;
+use super::routing::{forward_pieces, last_bucket};
+use crate::math::Rect;
+use crate::shaded::ShadedGrid;
+use glam::Vec3;
 use crate::hider::{BucketHider, BucketPixels};
 use crate::shaded::PrimKey;
 use proptest::prelude::*;

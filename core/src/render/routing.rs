@@ -1,0 +1,170 @@
+//! Where work goes: [`file_prims`] files each primitive in the bucket holding the top-left
+//! corner of its raster bound grown by the filter radius (swept over the shutter and widened
+//! by the circle of confusion when blurred); a bucket forwards the pieces of a shaded grid that
+//! reach later buckets to its [`BucketSink`].
+
+use super::{FrameSetup, RenderStats, WorkItem};
+use crate::geom::Prim;
+use crate::math::Rect;
+use crate::shaded::ShadedGrid;
+use reyes_sched::BucketId;
+
+/// Where a bucket sends what spills into later buckets.
+pub trait BucketSink {
+    /// Forwards `item` to bucket `dest` (right of and/or below the current bucket).
+    fn forward(&mut self, dest: BucketId, item: WorkItem);
+}
+
+/// The bucket whose pixel rectangle holds the top-left corner of a filter-grown raster rectangle,
+/// clamped into the crop window; `None` when the rectangle misses the crop window entirely.
+pub fn home_bucket(setup: &FrameSetup, grown: &Rect) -> Option<BucketId> {
+    let crop = setup.camera.crop_rect();
+    if grown.is_empty() || !grown.overlaps(&crop) {
+        return None;
+    }
+    let (nx, ny) = setup.bucket_counts();
+    let bs = setup.bucket_size.max(1) as f32;
+    let fx = ((grown.min.x - crop.min.x) / bs).floor();
+    let fy = ((grown.min.y - crop.min.y) / bs).floor();
+    // Clamp in float first: a huge or negative coordinate must not wrap an integer.
+    let i = fx.clamp(0.0, (nx - 1) as f32) as u32;
+    let j = fy.clamp(0.0, (ny - 1) as f32) as u32;
+    Some(BucketId::new(i, j))
+}
+
+/// Where a primitive goes: its home bucket, the first bucket (it straddles the eye plane and
+/// must be split before its raster bound is known), or nowhere (culled).
+pub(super) fn route(setup: &FrameSetup, prim: &Prim) -> Route {
+    let attrs = &setup.attrs[prim.attr as usize];
+    if attrs.lod.is_some_and(|w| w.is_hidden()) {
+        return Route::Cull;
+    }
+    let b = prim.bound_over(attrs, setup.motion.get(prim.key.id));
+    if b.is_empty() || !b.is_finite() || setup.camera.outside_depth_or_planes(&b) {
+        return Route::Cull;
+    }
+    match setup.camera.raster_bound(&b) {
+        // Straddling the eye plane: only its part in front of the near plane can be seen. When
+        // that part's raster bound misses the image the piece is invisible (a ground plane's
+        // pieces beside and behind the camera); otherwise it must be split.
+        None => {
+            let (rx, ry) = setup.hider.filter.radius();
+            match setup.camera.raster_bound_in_front(&b) {
+                Some(r) if !setup.camera.overlaps_crop(&r.grown(rx, ry)) => Route::Cull,
+                _ => Route::EyePlane,
+            }
+        }
+        // A raster bound that overflowed (extreme projections) cannot be filed or diced: treat
+        // it like the eye plane, so the piece is split a bounded number of times, then diced as
+        // it is (non-finite micropolygons dropped).
+        Some(r) if !(r.min.is_finite() && r.max.is_finite()) => Route::EyePlane,
+        Some(r) => {
+            // Depth of field: the circle of confusion over the bound's depths widens it.
+            let r = match setup.hider.blur.and_then(|b| b.lens) {
+                Some(lens) => {
+                    let (cx, cy) = lens.max_radius_over(b.min.z.max(crate::camera::EYE_EPSILON), b.max.z);
+                    r.grown(cx, cy)
+                }
+                None => r,
+            };
+            let (rx, ry) = setup.hider.filter.radius();
+            match home_bucket(setup, &r.grown(rx, ry)) {
+                // Its grids' depths come from dicing and transforming, which round: the cut is
+                // lowered by a ten-thousandth of the bound's largest coordinate.
+                Some(h) => Route::Home(h, r, b.min.z - 1e-4 * b.min.abs().max(b.max.abs()).max_element()),
+                None => Route::Cull,
+            }
+        }
+    }
+}
+
+pub(super) enum Route {
+    Cull,
+    EyePlane,
+    /// The bucket to file in, the raster bound (before the filter's growth) and a depth its
+    /// grids cannot be nearer than (occlusion culling).
+    Home(BucketId, Rect, f32),
+}
+
+/// Files primitives into the buckets holding the top-left corner of their filter-grown raster
+/// bound; calls `file(bucket, item)` for each kept primitive and returns how many were culled.
+/// Primitives reaching the eye plane go to the first bucket, which splits them.
+pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(BucketId, WorkItem)) -> u64 {
+    let mut culled = 0;
+    for p in prims {
+        match route(setup, &p) {
+            Route::Cull => culled += 1,
+            Route::EyePlane => file(BucketId::new(0, 0), WorkItem::Prim(p)),
+            Route::Home(b, ..) => file(b, WorkItem::Prim(p)),
+        }
+    }
+    culled
+}
+
+/// Forwards a shaded grid to every later bucket whose sample region it touches: to each, only
+/// the rectangle of micropolygons (in grid rows and columns) that can reach that region, so a
+/// grid that grazes a bucket costs that bucket, and the farm's junk, a few rows rather than the
+/// whole grid. Sampling a piece gives the same samples as sampling the whole grid there: the
+/// micropolygons left out cannot cover the region's samples, and the piece keeps its
+/// micropolygons' numbers for tie-breaks.
+pub(super) fn forward_pieces(setup: &FrameSetup, bucket: BucketId, sg: &ShadedGrid, mp_bounds: &mut Vec<Rect>, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+    let (rx, ry) = setup.hider.filter.radius();
+    let grown = sg.bound.grown(rx, ry);
+    let Some(first) = home_bucket(setup, &grown) else { return };
+    let last = last_bucket(setup, &grown);
+    let (i0, j0) = (first.i.max(bucket.i), first.j.max(bucket.j));
+    if (i0, j0) == (last.i, last.j) && (i0, j0) == (bucket.i, bucket.j) {
+        return;
+    }
+    // Each micropolygon's bound, once for all destinations; culled ones get an empty one.
+    let (nu, nv) = (sg.nu as usize, sg.nv as usize);
+    mp_bounds.clear();
+    mp_bounds.extend((0..nu * nv).map(|m| if sg.is_visible(m) { sg.micropolygon_bound(m % nu, m / nu) } else { Rect::EMPTY }));
+    // The hider samples the bucket grown by the filter's reach; an eighth of a pixel more
+    // absorbs rounding (the hider tests positions relative to the region's corner). Taking a
+    // micropolygon too many never changes a sample; taking one too few would.
+    let (mx, my) = crate::hider::reach_margin(&setup.hider.filter);
+    let (mx, my) = (mx + 0.125, my + 0.125);
+    for j in j0..=last.j {
+        for i in i0..=last.i {
+            let dest = BucketId::new(i, j);
+            if dest == bucket {
+                continue;
+            }
+            let (x0, y0, x1, y1) = setup.bucket_pixels(dest);
+            let (x0, y0, x1, y1) = (x0 as f32 - mx, y0 as f32 - my, x1 as f32 + mx, y1 as f32 + my);
+            let (mut u0, mut u1, mut v0, mut v1) = (usize::MAX, 0, usize::MAX, 0);
+            for (m, r) in mp_bounds.iter().enumerate() {
+                // Closed-interval overlap; false for an empty (culled) or non-finite bound.
+                if r.max.x >= x0 && r.min.x <= x1 && r.max.y >= y0 && r.min.y <= y1 {
+                    let (iu, iv) = (m % nu, m / nu);
+                    (u0, u1, v0, v1) = (u0.min(iu), u1.max(iu + 1), v0.min(iv), v1.max(iv + 1));
+                }
+            }
+            if u0 >= u1 || v0 >= v1 {
+                continue;
+            }
+            let piece = if (u0, u1, v0, v1) == (0, nu, 0, nv) {
+                sg.clone()
+            } else {
+                let mut p = ShadedGrid { pos: Vec::new(), ci: Vec::new(), oi: Vec::new(), visible: Vec::new(), blur: None, ..*sg };
+                sg.piece_into((u0 as u32, u1 as u32), (v0 as u32, v1 as u32), &mut p);
+                p
+            };
+            stats.grids_forwarded += 1;
+            stats.micropolygons_forwarded += u64::from(piece.nu) * u64::from(piece.nv);
+            sink.forward(dest, WorkItem::Grid(piece));
+        }
+    }
+}
+
+/// The bucket holding the bottom-right corner of a rectangle, clamped into the frame.
+pub(super) fn last_bucket(setup: &FrameSetup, r: &Rect) -> BucketId {
+    let crop = setup.camera.crop_rect();
+    let (nx, ny) = setup.bucket_counts();
+    let bs = setup.bucket_size.max(1) as f32;
+    // A rectangle ending exactly on a bucket edge does not reach the next bucket's pixels.
+    let fx = ((r.max.x - crop.min.x) / bs).ceil() - 1.0;
+    let fy = ((r.max.y - crop.min.y) / bs).ceil() - 1.0;
+    BucketId::new(fx.clamp(0.0, (nx - 1) as f32) as u32, fy.clamp(0.0, (ny - 1) as f32) as u32)
+}

@@ -1,0 +1,288 @@
+//! What a bucket needs from its frame besides its own work: [`FrameSetup`] (a farm sends it
+//! in INIT), the frame's [`Effects`] and [`RenderLimits`], the unit of bucket work
+//! ([`WorkItem`]), and the frame-level context compiled shaders and the imager run in.
+
+use crate::attrs::Attributes;
+use crate::camera::Camera;
+use crate::geom::Prim;
+use crate::hider::HiderConfig;
+use crate::output::{DisplaySpec, Exposure};
+use crate::shade::Light;
+use crate::shaded::ShadedGrid;
+use reyes_sched::BucketId;
+use serde::{Deserialize, Serialize};
+
+/// One unit of bucket work: a primitive (or split piece) or an already shaded grid.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum WorkItem {
+    /// A primitive to bound, split or dice.
+    Prim(Prim),
+    /// A grid shaded in an earlier bucket, to be sampled here.
+    Grid(ShadedGrid),
+}
+
+/// Which optional machinery a frame needs (computed once per frame from the scene).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Effects {
+    /// Some primitive is partly transparent: visible-point lists are kept.
+    pub transparency: bool,
+    /// Some primitive is Matte.
+    pub matte: bool,
+    /// Some primitive is in a level-of-detail transition (drawn at a share of the samples) or
+    /// hidden by its `DetailRange`.
+    pub level_of_detail: bool,
+    /// Some primitive is part of a solid (`SolidBegin`): every hit on a solid's surface is kept
+    /// and the solids are walked along each sample's ray.
+    pub solids: bool,
+    /// A display asks for depth.
+    pub z_output: bool,
+    /// Some light looks up a shadow map.
+    #[serde(default)]
+    pub shadows: bool,
+    /// Some primitive moves while the shutter is open.
+    #[serde(default)]
+    pub motion_blur: bool,
+    /// The camera has a lens (`DepthOfField`).
+    #[serde(default)]
+    pub depth_of_field: bool,
+}
+
+impl Effects {
+    /// Names of the effects in use (for `--stats`).
+    pub fn names(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if self.transparency {
+            v.push("opacity");
+        }
+        if self.matte {
+            v.push("matte");
+        }
+        if self.level_of_detail {
+            v.push("level-of-detail");
+        }
+        if self.solids {
+            v.push("solids");
+        }
+        if self.z_output {
+            v.push("z-output");
+        }
+        if self.shadows {
+            v.push("shadows");
+        }
+        if self.motion_blur {
+            v.push("motion-blur");
+        }
+        if self.depth_of_field {
+            v.push("depth-of-field");
+        }
+        v
+    }
+}
+
+/// Limits from `Option "limits"`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RenderLimits {
+    /// `"eyesplits"`: how often a primitive straddling the eye plane may be split (default 10).
+    pub eye_splits: u16,
+    /// `"gridsize"`: most micropolygons per grid (default 256).
+    pub grid_size: u32,
+    /// Hard cap on splits of any piece (guards against runaway splitting).
+    pub max_split_depth: u32,
+    /// Crack prevention: stitch grid boundaries to canonical edge polylines (see [`stitch`]).
+    pub stitch_edges: bool,
+    /// Skip sampling grids hidden behind nearer opaque surfaces (and primitives whose every
+    /// grid would be). The image is the same either way; off serves tests and measurements.
+    #[serde(default = "yes")]
+    pub occlusion_culling: bool,
+    /// `Option "reyes" "specularconvention"`: how `specular()` turns roughness into an exponent
+    /// (PRMan's 8/roughness by default).
+    #[serde(default)]
+    pub specular: crate::shade::SpecularConvention,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for RenderLimits {
+    fn default() -> Self {
+        RenderLimits {
+            eye_splits: 10,
+            grid_size: 256,
+            max_split_depth: 48,
+            stitch_edges: true,
+            occlusion_culling: true,
+            specular: crate::shade::SpecularConvention::default(),
+        }
+    }
+}
+
+/// Everything a bucket needs besides its own work: the INIT of a farm.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrameSetup {
+    /// Frame number (FrameBegin), 0 when none.
+    pub frame: i32,
+    /// Camera and raster mapping.
+    pub camera: Camera,
+    /// Sampling and hiding settings.
+    pub hider: HiderConfig,
+    /// Bucket edge in pixels.
+    pub bucket_size: u32,
+    /// Limits.
+    pub limits: RenderLimits,
+    /// Attribute table (primitives refer to it by index).
+    pub attrs: Vec<Attributes>,
+    /// Light table (attributes refer to it by index).
+    pub lights: Vec<Light>,
+    /// Exposure.
+    pub exposure: Exposure,
+    /// Imager "background" colour, if any.
+    pub background: Option<[f32; 3]>,
+    /// An Imager shader, if any (it replaces `background`).
+    pub imager: Option<Box<crate::shading::instance::ShaderRef>>,
+    /// The displays to write.
+    pub displays: Vec<DisplaySpec>,
+    /// Effects in use.
+    pub effects: Effects,
+    /// `Option "shadow" "bias"`: the depth bias of shadow lookups whose light gives none.
+    #[serde(default)]
+    pub shadow_bias: f32,
+    /// Where texture names are looked for, and the texture cache's bound.
+    #[serde(default)]
+    pub textures: crate::texture::FrameTextures,
+    /// The shadow maps the lights use, found and loaded just before the frame renders
+    /// ([`FrameSetup::resolve_shadows`]); shipped to farm workers with the setup.
+    #[serde(default)]
+    pub shadow_maps: Vec<crate::shadow::ShadowMap>,
+    /// Shadow-map names of `shadow()` calls in compiled shaders, with their index in
+    /// `shadow_maps` (filled with the maps).
+    #[serde(default)]
+    pub shadow_names: Vec<(String, crate::shadow::ShadowLookup)>,
+    /// The compiled shaders attributes and lights refer to (by index).
+    #[serde(default)]
+    pub shaders: Vec<std::sync::Arc<crate::shading::ir::Program>>,
+    /// Coordinate systems for compiled shaders.
+    #[serde(default)]
+    pub spaces: FrameSpaces,
+    /// The moving primitives' motion keys (empty without motion blur).
+    #[serde(default)]
+    pub motion: crate::geom::MotionTable,
+}
+
+/// The frame's coordinate systems, as compiled shaders name them.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameSpaces {
+    /// "world" to camera, column-major.
+    pub world_to_camera: [f32; 16],
+    /// `CoordinateSystem`s, each to camera, column-major.
+    pub named: Vec<(String, [f32; 16])>,
+}
+
+impl FrameSetup {
+    /// Finds and loads the shadow maps the frame's lights name, gives each light its lookup and
+    /// records the `shadows` effect when one was found. Returns located messages for maps that
+    /// could not be found or read (those lights are unshadowed).
+    pub fn resolve_shadows(&mut self, places: &dyn crate::shadow::FilePlaces) -> Vec<String> {
+        self.shadow_maps.clear();
+        let messages = crate::shadow::resolve_shadow_maps(&mut self.lights, &mut self.shadow_maps, self.shadow_bias, places);
+        // Maps compiled shaders name through their string parameters.
+        let mut names = Vec::new();
+        let shader_refs = self.lights.iter().filter_map(|l| l.program.as_deref()).chain(self.attrs.iter().flat_map(|a| [&a.surface_program, &a.displacement, &a.atmosphere].into_iter().flatten()));
+        for r in shader_refs {
+            let Some(program) = self.shaders.get(r.program as usize) else { continue };
+            for (index, value) in &r.overrides {
+                if let (Some(p), crate::shading::ir::Const::Strs(v)) = (program.params.get(*index as usize), value)
+                    && p.name.to_ascii_lowercase().contains("shadow")
+                {
+                    names.extend(v.iter().cloned());
+                }
+            }
+        }
+        let world = glam::Mat4::from_cols_array(&self.spaces.world_to_camera);
+        let camera_to_world = if world == glam::Mat4::ZERO { glam::Mat4::IDENTITY } else { world.inverse() };
+        let (lookups, more) = crate::shadow::resolve_program_shadow_maps(&names, &mut self.shadow_maps, camera_to_world, self.shadow_bias, places);
+        self.shadow_names = lookups;
+        let mut messages = messages;
+        messages.extend(more);
+        self.effects.shadows = !self.shadow_names.is_empty() || self.lights.iter().any(|l| l.shadow.as_ref().is_some_and(|s| s.lookup.is_some()));
+        messages
+    }
+
+    /// Buckets across and down for the crop window.
+    pub fn bucket_counts(&self) -> (u32, u32) {
+        let [x0, x1, y0, y1] = self.camera.crop;
+        let bs = self.bucket_size.max(1);
+        ((x1 - x0).div_ceil(bs).max(1), (y1 - y0).div_ceil(bs).max(1))
+    }
+    /// Pixel rectangle `x0, y0, x1, y1` of a bucket (clipped to the crop window).
+    pub fn bucket_pixels(&self, b: BucketId) -> (u32, u32, u32, u32) {
+        let [cx0, cx1, cy0, cy1] = self.camera.crop;
+        let bs = self.bucket_size.max(1);
+        let x0 = cx0 + b.i * bs;
+        let y0 = cy0 + b.j * bs;
+        (x0, y0, (x0 + bs).min(cx1), (y0 + bs).min(cy1))
+    }
+}
+
+/// What compiled shaders need from the frame ("object" space is the camera's until a
+/// primitive sets it).
+pub(super) fn frame_shading<'a>(setup: &'a FrameSetup, lookups: &'a crate::shadow::MapLookups<'a>, messages: &'a crate::shading::exec::MessageFn<'a>) -> crate::shading::run::FrameShading<'a> {
+    let camera = &setup.camera;
+    let world = glam::Mat4::from_cols_array(&setup.spaces.world_to_camera);
+    crate::shading::run::FrameShading {
+        messages,
+        programs: &setup.shaders,
+        spaces: crate::shading::exec::Spaces {
+            world: if world == glam::Mat4::ZERO { glam::Mat4::IDENTITY } else { world },
+            object: glam::Mat4::IDENTITY,
+            shader: glam::Mat4::IDENTITY,
+            screen_from_camera: camera.screen_from_camera(),
+            ndc_from_screen: camera.ndc_from_screen(),
+            raster_from_ndc: camera.raster_from_ndc(),
+            named: &setup.spaces.named,
+            clip: (camera.near, camera.far),
+        },
+        options: crate::shading::exec::ExecOptions { specular: setup.limits.specular, orthographic: !camera.is_perspective() },
+        lookups,
+        maps: &setup.shadow_maps,
+        reads: crate::shading::ir::MessageReads::of(setup.shaders.iter().map(|p| &**p)),
+    }
+}
+
+impl crate::output::PixelImager for FrameSetup {
+    /// Runs the frame's Imager shader; `origin` is in image (crop window) coordinates.
+    fn apply(&self, pixels: &mut [[f32; 4]], width: usize, origin: (u32, u32)) {
+        let Some(shader) = &self.imager else { return };
+        let lookups = crate::shadow::MapLookups { maps: &self.shadow_maps, names: &self.shadow_names, bias: self.shadow_bias, textures: crate::texture::Textures::global(&self.textures.dirs) };
+        let messages = |func: crate::shading::builtins::Builtin, name: &str| frame_query(self, None, func, name);
+        let frame = frame_shading(self, &lookups, &messages);
+        let raster = (origin.0 + self.camera.crop[0], origin.1 + self.camera.crop[2]);
+        crate::shading::run::shade_imager(pixels, width, raster, shader, &frame);
+    }
+}
+
+impl FrameSetup {
+    /// The frame's imager (Imager "background" or a shader) and Exposure.
+    pub fn pixel_transform(&self) -> crate::output::PixelTransform<'_> {
+        let imager = self.imager.is_some().then_some(self as &dyn crate::output::PixelImager);
+        crate::output::PixelTransform { exposure: self.exposure, background: self.background, imager }
+    }
+}
+
+/// `option()` and `attribute()` for compiled shaders: the numeric options and attributes
+/// RISpec names that this renderer keeps (no attributes for an imager).
+pub(super) fn frame_query(setup: &FrameSetup, attrs: Option<&Attributes>, func: crate::shading::builtins::Builtin, name: &str) -> Option<(Vec<f32>, bool)> {
+    use crate::shading::builtins::Builtin;
+    let camera = &setup.camera;
+    let values = match (func, name) {
+        (Builtin::OptionQuery, "Format") => vec![camera.xres as f32, camera.yres as f32, camera.pixel_aspect],
+        (Builtin::OptionQuery, "Clipping") => vec![camera.near, camera.far],
+        (Builtin::OptionQuery, "PixelSamples") => vec![setup.hider.samples_x as f32, setup.hider.samples_y as f32],
+        (Builtin::Attribute, "ShadingRate") => vec![attrs?.shading_rate],
+        (Builtin::Attribute, "Sides") => vec![f32::from(attrs?.sides)],
+        (Builtin::Attribute, "Matte") => vec![f32::from(u8::from(attrs?.matte))],
+        (Builtin::Attribute, "displacementbound:sphere") => vec![attrs?.displacement_bound],
+        _ => return None,
+    };
+    Some((values, false))
+}
