@@ -34,8 +34,20 @@ pub struct PointSet {
     pub perspective: bool,
 }
 
-/// Builds a `Points` request, or `None` without points.
+/// Builds a `Points` request, or `None` without points, its points ordered along the screen
+/// ([`PointSet::screen_order`]).
 pub fn build(params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Option<PointSet>, GeomError> {
+    Ok(build_in_scene_order(params, ctx)?.map(|mut set| {
+        let order = set.screen_order();
+        set.permute(&order);
+        set
+    }))
+}
+
+/// Builds a `Points` request keeping the scene's order of points: a moving set's later motion
+/// keys take the first key's screen order ([`PointSet::permute`]), so that point `i` is the
+/// same point at every key.
+pub fn build_in_scene_order(params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Option<PointSet>, GeomError> {
     let n = primvar::position_count(params)?;
     if n == 0 {
         return Ok(None);
@@ -55,9 +67,7 @@ pub fn build(params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Option<PointSet>,
     primvar::check_finite("width", &widths)?;
     vars.retain(|v| v.name != "width" && v.name != "constantwidth");
     let perspective = ctx.camera.is_none_or(Camera::is_perspective);
-    let mut set = PointSet { positions, widths, vars, perspective };
-    set.sort_by_screen_position();
-    Ok(Some(set))
+    Ok(Some(PointSet { positions, widths, vars, perspective }))
 }
 
 /// Interleaves the low 16 bits of `x` and `y` (a Morton code).
@@ -85,11 +95,11 @@ impl PointSet {
     fn width(&self, i: usize) -> f32 {
         if self.widths.len() == 1 { self.widths[0] } else { self.widths.get(i).copied().unwrap_or(0.0) }
     }
-    /// Reorders the points along a Morton curve of their screen position, so that a run of
-    /// consecutive points (one grid) is compact on screen: otherwise a run of scattered points
-    /// has a bound covering the frame, and its grid is sampled (or forwarded) everywhere. The
-    /// order is a deterministic function of the data (ties keep the scene's order).
-    fn sort_by_screen_position(&mut self) {
+    /// The order of the points along a Morton curve of their screen position (indices into
+    /// the set), so that a run of consecutive points (one grid) is compact on screen: otherwise
+    /// a run of scattered points has a bound covering the frame, and its grid is sampled (or
+    /// forwarded) everywhere. A deterministic function of the data (ties keep the scene's order).
+    pub fn screen_order(&self) -> Vec<usize> {
         let screen = |p: Vec3| if self.perspective && p.z > 0.0 { (p.x / p.z, p.y / p.z) } else { (p.x, p.y) };
         let pts: Vec<(f32, f32)> = self.positions.iter().map(|&p| screen(p)).collect();
         let finite = pts.iter().filter(|p| p.0.is_finite() && p.1.is_finite());
@@ -101,15 +111,23 @@ impl PointSet {
         let quant = |v: f32, a: f32, b: f32| if v.is_finite() && b > a { (((v - a) / (b - a)).clamp(0.0, 1.0) * 65535.0) as u32 } else { 0 };
         let mut order: Vec<(u64, u32)> = pts.iter().enumerate().map(|(i, p)| (morton(quant(p.0, lo.0, hi.0), quant(p.1, lo.1, hi.1)), i as u32)).collect();
         order.sort_unstable();
-        let perm: Vec<usize> = order.iter().map(|&(_, i)| i as usize).collect();
-        self.positions = perm.iter().map(|&i| self.positions[i]).collect();
+        order.iter().map(|&(_, i)| i as usize).collect()
+    }
+
+    /// Reorders the points: point `k` becomes the old point `perm[k]` (with its width and
+    /// per-point variables). `perm` is a permutation of `0..len()` (from
+    /// [`PointSet::screen_order`], of this set or of another motion key of it).
+    pub fn permute(&mut self, perm: &[usize]) {
+        // (Callers pass a permutation of this set's length; a stray index would give a NaN point,
+        // which dicing drops, rather than a panic.)
+        self.positions = perm.iter().map(|&i| self.positions.get(i).copied().unwrap_or(Vec3::NAN)).collect();
         if self.widths.len() > 1 {
             self.widths = perm.iter().map(|&i| self.widths.get(i).copied().unwrap_or(0.0)).collect();
         }
         for var in self.vars.iter_mut().filter(|v| !matches!(v.class, Class::Constant | Class::Uniform)) {
             let w = var.width as usize;
             let mut values = Vec::with_capacity(var.values.len());
-            for &i in &perm {
+            for &i in perm {
                 values.extend_from_slice(var.values.get(i * w..(i + 1) * w).unwrap_or(&[]));
             }
             var.values = values;

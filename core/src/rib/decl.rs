@@ -206,6 +206,7 @@ const NAMESPACED: &[(&str, &str)] = &[
     ("statistics:renderinfo", "uniform integer"),
     ("hider:jitter", "uniform integer"),
     ("hider:depthfilter", "uniform string"),
+    ("shutter:offset", "uniform float"),
     ("shadow:bias", "uniform float"),
     ("shadow:bias0", "uniform float"),
     ("shadow:bias1", "uniform float"),

@@ -64,9 +64,11 @@ struct Options {
     shadow_bias: f32,
     /// Texture searchpath and memory bound.
     textures: crate::texture::FrameTextures,
-    /// `Shutter open close` (RISpec's default 0 0: no motion blur), `Option "shutter" "offset"`
-    /// added.
+    /// `Shutter open close` (RISpec's default 0 0: no motion blur).
     shutter: [f32; 2],
+    /// `Option "shutter" "offset"`: added to both shutter times (PRMan's meaning), so that
+    /// motion blocks can carry absolute frame times while `Shutter` stays per-frame.
+    shutter_offset: f32,
     /// `DepthOfField fstop focallength focaldistance`, when the aperture is finite.
     depth_of_field: Option<[f32; 3]>,
 }
@@ -101,6 +103,7 @@ impl Default for Options {
             shadow_bias: 0.0,
             textures: crate::texture::FrameTextures::default(),
             shutter: [0.0, 0.0],
+            shutter_offset: 0.0,
             depth_of_field: None,
         }
     }
@@ -110,6 +113,10 @@ impl Options {
     /// The shutter is open for a while: motion blocks blur.
     fn shutter_open(&self) -> bool {
         self.shutter[1] > self.shutter[0]
+    }
+    /// Shutter open and close times on the motion blocks' time line (the offset added).
+    fn shutter_times(&self) -> [f32; 2] {
+        [self.shutter[0] + self.shutter_offset, self.shutter[1] + self.shutter_offset]
     }
 }
 
@@ -511,7 +518,7 @@ impl SceneBuilder {
         let moving = MovingTransform { times, mats };
         // Everything that does not move (attributes, coordinate systems, lights) sees the
         // transform at shutter open; a closed shutter keeps only that.
-        self.ctm = crate::motion::blend_matrices(&moving.times, &moving.mats, self.options.shutter[0]);
+        self.ctm = crate::motion::blend_matrices(&moving.times, &moving.mats, self.options.shutter_times()[0]);
         self.moving_ctm = self.options.shutter_open().then_some(moving);
     }
 
@@ -593,7 +600,7 @@ impl SceneBuilder {
     /// Geometry with motion keys: request and time per key. With the shutter closed, only the
     /// key nearest the shutter's time is drawn, where the transform is then.
     fn geometry_keyed(&mut self, keys: &[(&Request, f32)], loc: &SourceLoc) {
-        let open = self.options.shutter[0];
+        let open = self.options.shutter_times()[0];
         if !self.options.shutter_open() || keys.len() < 2 {
             let nearest = keys.iter().min_by(|a, b| (a.1 - open).abs().total_cmp(&(b.1 - open).abs()));
             if let Some(&(req, _)) = nearest {
@@ -669,6 +676,25 @@ impl SceneBuilder {
                 _ => {
                     self.error(loc, "motion", format!("{} motion keys differ in topology (vertex counts, sizes); drawn unmoving at its first key", req.name()));
                     return;
+                }
+            }
+        }
+        // Points are ordered along the screen per key; a moving set takes its first key's order at
+        // every key, so that point `i` is the same point (in the same grid) through the shutter.
+        if let Request::Points { params } = req {
+            let mut next_id = first_id;
+            let ctx = self.attr.build_ctx(object_to_camera, &attrs, attr_index, &mut next_id, self.world_camera.as_ref());
+            let order = match geom::points::build_in_scene_order(params, &ctx) {
+                Ok(Some(set)) => set.screen_order(),
+                _ => Vec::new(),
+            };
+            for (shape, &(key_req, key_matrix)) in shapes.iter_mut().zip(&keys[1..]) {
+                let Request::Points { params } = key_req else { continue };
+                let mut next_id = first_id;
+                let ctx = self.attr.build_ctx(key_matrix, &attrs, attr_index, &mut next_id, self.world_camera.as_ref());
+                if let (Ok(Some(mut set)), geom::Shape::Points { set: key_set, .. }) = (geom::points::build_in_scene_order(params, &ctx), &mut *shape) {
+                    set.permute(&order);
+                    *key_set = std::sync::Arc::new(set);
                 }
             }
         }
@@ -976,6 +1002,15 @@ impl SceneBuilder {
                     self.options.textures.set_searchpath(v);
                 }
             }
+            "shutter" => {
+                if let Some(offset) = params.floats("offset").and_then(|v| v.first().copied()) {
+                    if offset.is_finite() {
+                        self.options.shutter_offset = offset;
+                    } else {
+                        self.error(loc, "bad-option", "Option \"shutter\" \"offset\" must be a finite number; ignored");
+                    }
+                }
+            }
             "shadow" => {
                 if let Some(bias) = params.floats("bias").and_then(|v| v.first().copied()) {
                     if bias.is_finite() {
@@ -1216,7 +1251,7 @@ impl SceneBuilder {
         let lens = o.depth_of_field.filter(|_| !displays.iter().any(|d| d.format == ImageFormat::DepthMap)).and_then(|[fstop, length, distance]| crate::lens::Lens::new(fstop, length, distance, &camera));
         let mut effects = effects;
         effects.depth_of_field = lens.is_some();
-        let blur = (effects.motion_blur || lens.is_some()).then_some(crate::hider::BlurConfig { shutter: o.shutter, motion: effects.motion_blur, lens });
+        let blur = (effects.motion_blur || lens.is_some()).then_some(crate::hider::BlurConfig { shutter: o.shutter_times(), motion: effects.motion_blur, lens });
         let seed = (self.frame_number as u32).wrapping_mul(0x9E37_79B9) ^ 0x5EED;
         let hider = HiderConfig {
             samples_x: sx,
@@ -1978,6 +2013,40 @@ mod tests {
         // The bound covers every key.
         let b = f.prims[0].bound_over(&f.setup.attrs[0], Some(m));
         assert!(b.min.x <= -1.0 && b.max.x >= 4.0, "{b:?}");
+    }
+
+    #[test]
+    fn moving_points_keep_the_first_keys_screen_order_at_every_key() {
+        // The second key reverses the points along x: sorted on its own, point 0 of each key
+        // would be the leftmost point of that key, a different point; the keys must pair up.
+        let scene = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [0 1]\nPoints \"P\" [0 0 5  1 0.5 5  2 1 5  3 1.5 5]\nPoints \"P\" [3 0 5  2 0.5 5  1 1 5  0 1.5 5]\nMotionEnd\nWorldEnd\n");
+        assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
+        let f = &scene.frames[0];
+        let first = &f.prims[0];
+        let geom::Shape::Points { set: open, .. } = &first.shape else { panic!("a point set") };
+        let motion = f.setup.motion.get(first.key.id).expect("moving");
+        let geom::Shape::Points { set: close, .. } = &motion.shapes[0] else { panic!("a point set") };
+        for (a, b) in open.positions.iter().zip(&close.positions) {
+            // The same point: its y is the same at both keys, its x mirrored.
+            assert_eq!(a.y, b.y, "{:?} vs {:?}", open.positions, close.positions);
+            assert_eq!(a.x, 3.0 - b.x, "{:?} vs {:?}", open.positions, close.positions);
+        }
+    }
+
+    #[test]
+    fn shutter_offset_moves_the_shutter_along_the_motion_time_line() {
+        // Shutter 0 1 offset by 10 opens at the motion block's time 10: the sphere is drawn from
+        // its first key there, and samples take times in [10, 11].
+        let scene = load_rib("Option \"shutter\" \"offset\" [10]\nShutter 0 1\nWorldBegin\nMotionBegin [10 11]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
+        let f = &scene.frames[0];
+        assert_eq!(f.setup.hider.blur.map(|b| b.shutter), Some([10.0, 11.0]));
+        assert!(f.setup.effects.motion_blur);
+        // Without the offset the same block lies wholly after the shutter: held at its first key.
+        let late = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [10 11]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert_eq!(late.frames[0].setup.hider.blur.map(|b| b.shutter), Some([0.0, 1.0]));
+        let bad = load_rib("Option \"shutter\" \"offset\" [1e39]\nWorldBegin\nWorldEnd\n");
+        assert!(bad.diagnostics.iter().any(|d| d.message.contains("offset")), "{:?}", bad.diagnostics);
     }
 
     #[test]
