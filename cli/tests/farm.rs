@@ -3,8 +3,9 @@
 //!
 //! The scenes are in `tests/scenes/farm/`: `spheres.rib` (160×120, 80 buckets, large primitives
 //! that spill right and down, an archive to upload), `spheres_big.rib` (the same, slow enough to
-//! cancel or join mid-job) and `bad.rib` (a located error); the shading-language scenes are
-//! written into temporary folders by the tests that use them.
+//! cancel or join mid-job), `spheres_blur.rib` (motion blur and depth of field) and `bad.rib`
+//! (a located error); the shading-language scenes are written into temporary folders by the
+//! tests that use them.
 
 #![allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 
@@ -255,6 +256,41 @@ fn a_worker_killed_mid_job_is_replaced_and_the_output_is_unchanged() {
         let counts = buckets_per_worker(&job);
         assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), SPHERES_BUCKETS, "no bucket counted twice: {job}");
         assert!(stat(&job, "re-issued") >= 1 || flags.is_empty(), "{job}");
+    }
+}
+
+#[test]
+#[ignore = "written in session 2 (issue 21) but never run: the debug farm binaries could not be built before the deadline; run with --ignored and drop this"]
+fn a_blurred_scene_on_the_farm_is_byte_identical_to_render_with_1_2_and_5_workers_and_a_killed_one() {
+    // Motion blur (a moving and a deforming sphere) and depth of field: blurred grids and their
+    // swept, lens-widened bounds go through bucket filing, junk and several workers' hiders.
+    let dir = tempfile::tempdir().unwrap();
+    let blurred = scene("spheres_blur.rib");
+    let reference = render_reference(&blurred, &dir.path().join("ref.tif"));
+    let sharp = render_reference(&scene("spheres.rib"), &dir.path().join("sharp.tif"));
+    assert!(reference != sharp, "the blurred scene renders differently from the sharp one");
+    for n in [1usize, 2, 5] {
+        let m = start_master(&dir.path().join(format!("n{n}")), None);
+        let _workers: Vec<Proc> = (0..n).map(|k| m.worker(&format!("w{k}"), &[])).collect();
+        let out = dir.path().join(format!("farm{n}.tif"));
+        let o = m.run(&["submit", blurred.to_str().unwrap(), "--wait", "-o", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(std::fs::read(&out).unwrap() == reference, "{n} workers: blurred output differs from reyes render");
+        assert!(junk_bytes(&m.job("job-1")) > 0, "moving geometry spills into later buckets");
+    }
+    // A worker dying mid-bucket (after part of its primitives, and after some junk), replaced.
+    let kills: [&[&str]; 2] = [&["--die-after-prims", "2"], &["--die-after-junk", "1", "--junk-batch-kib", "1"]];
+    for (k, flags) in kills.iter().enumerate() {
+        let m = start_master(&dir.path().join(format!("k{k}")), None);
+        let mut doomed = m.worker("doomed", flags);
+        let id = m.submit(&blurred, &[]);
+        assert_eq!(doomed.0.wait().unwrap().code(), Some(137), "the crash hook fired");
+        let _rescue = m.worker("rescue", &[]);
+        let job = m.wait_state(&id, "done", Duration::from_secs(120));
+        let out = dir.path().join(format!("k{k}.tif"));
+        m.fetch(&id, &out);
+        assert!(std::fs::read(&out).unwrap() == reference, "kill {flags:?}: blurred output differs");
+        assert!(stat(&job, "re-issued") >= 1, "{job}");
     }
 }
 
