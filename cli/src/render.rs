@@ -100,6 +100,10 @@ pub struct RenderArgs {
     /// unknown shader, an unsupported request, an ignored shader parameter.
     #[arg(long)]
     pub strict: bool,
+    /// Allow `Procedural "RunProgram"` helpers to run, for scenes that also ask for it with
+    /// `Option "reyes" "runprogram" 1` (off by default: a scene must not run commands by itself).
+    #[arg(long)]
+    pub allow_run_program: bool,
     /// Test-only: hand out ready buckets in a shuffled order drawn from this seed.
     #[arg(long, hide = true)]
     pub shuffle_buckets: Option<u64>,
@@ -127,7 +131,7 @@ fn positive_number(s: &str) -> Result<f32, String> {
 impl RenderArgs {
     /// The scene overrides these flags ask for.
     pub fn overrides(&self) -> Result<Overrides> {
-        let mut o = Overrides { output: self.output.clone(), bucket_size: self.bucket_size, shading_rate: self.shading_rate, specular: self.specular.map(Into::into), shader_dirs: self.shader_path.clone(), builtin_shaders: self.compiled_standard_shaders.then_some(false), ..Default::default() };
+        let mut o = Overrides { output: self.output.clone(), bucket_size: self.bucket_size, shading_rate: self.shading_rate, specular: self.specular.map(Into::into), shader_dirs: self.shader_path.clone(), builtin_shaders: self.compiled_standard_shaders.then_some(false), allow_run_program: self.allow_run_program, ..Default::default() };
         match self.preset {
             Some(Preset::Preview) => {
                 o.pixel_samples = Some((2, 2));

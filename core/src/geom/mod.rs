@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 pub mod basis;
+pub mod blobby;
 pub mod curves;
 pub mod dice;
 pub mod nurbs;
@@ -38,6 +39,7 @@ pub mod polygon;
 pub mod primvar;
 pub mod quadric;
 pub mod subdiv;
+pub mod teapot;
 pub mod trim;
 pub mod wire;
 #[cfg(test)]
@@ -375,6 +377,9 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
         Request::NuPatch { nu, uorder, uknot, umin, umax, nv, vorder, vknot, vmin, vmax, params } => {
             nurbs::build(*nu, *uorder, uknot, *umin, *umax, *nv, *vorder, vknot, *vmin, *vmax, params, ctx)?.map(nurbs_shape)
         }
+        Request::Blobby { nleaf, code, floats, params, .. } => blobby::build(*nleaf, code, floats, params, ctx)?.map(mesh_shape),
+        Request::Geometry { kind, .. } if kind == "teapot" => Some(patch_shape(teapot::build(ctx)?)),
+        Request::Geometry { kind, .. } => return Err(GeomError::Unsupported(format!("Geometry \"{kind}\" (only \"teapot\" is known)"))),
         other => return Err(GeomError::Unsupported(other.name().to_string())),
     };
     if let Some(shape) = shape {

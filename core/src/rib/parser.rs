@@ -1368,7 +1368,8 @@ impl<'o, 't> Parser<'o, 't> {
                 }
             }
             Request::Procedural { kind, .. } if (kind == "RunProgram" || kind == "DynamicLoad") && !self.opts.allow_programs => {
-                self.error(loc.clone(), "program", format!("Procedural \"{kind}\" runs a program; refused (programs are not allowed)"));
+                let how = if kind == "RunProgram" { " (reyes render --allow-run-program, with Option \"reyes\" \"runprogram\" 1 in the scene, allows RunProgram)" } else { "" };
+                self.error(loc.clone(), "program", format!("Procedural \"{kind}\" runs a program; refused (programs are not allowed){how}"));
             }
             _ => {}
         }

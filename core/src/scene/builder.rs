@@ -208,6 +208,12 @@ pub struct SceneBuilder {
     world_to_camera: Mat4,
     /// The current world's camera (fixed at WorldBegin), for level-of-detail measures.
     world_camera: Option<Camera>,
+    /// `Procedural "RunProgram"` helpers started so far.
+    run_programs: super::run_program::RunPrograms,
+    /// The scene asked for RunProgram (`Option "reyes" "runprogram" 1`).
+    run_program_requested: bool,
+    /// How long one RunProgram answer may take (`Option "reyes" "runprogramtimeout" [s]`).
+    run_program_timeout: std::time::Duration,
     /// The world's solids (`SolidBegin`/`SolidEnd`).
     solids: SolidTable,
     /// Per open `SolidBegin` block: its node, or `None` when the block made none (an error, or
@@ -290,6 +296,9 @@ impl SceneBuilder {
             coord_systems: HashMap::new(),
             world_to_camera: Mat4::IDENTITY,
             world_camera: None,
+            run_programs: Default::default(),
+            run_program_requested: false,
+            run_program_timeout: super::run_program::DEFAULT_TIMEOUT,
             solids: SolidTable::default(),
             solid_stack: Vec::new(),
             objects: HashMap::new(),
@@ -361,6 +370,53 @@ impl SceneBuilder {
             self.error(loc, "archive", format!("DelayedReadArchive \"{file}\": {e}"));
         }
         self.pop(Block::Attribute, loc, "DelayedReadArchive");
+        self.delayed_depth -= 1;
+    }
+
+    /// `Procedural "RunProgram" [program data]`: asks the helper (RISpec's protocol, see
+    /// [`super::run_program`]) and reads its RIB here, in an attribute block, as an archive.
+    fn run_program(&mut self, args: &[String], bound: &[f32; 6], loc: &SourceLoc) {
+        let (Some(program), data) = (args.first(), args.get(1).map_or("", String::as_str)) else {
+            self.error(loc, "bad-procedural", "RunProgram needs a program name");
+            return;
+        };
+        if !(self.run_program_requested && self.overrides.allow_run_program) {
+            *self.unsupported.entry("Procedural \"RunProgram\"".into()).or_default() += 1;
+            // Without --allow-run-program the parser has already refused it, located.
+            if self.overrides.allow_run_program {
+                self.error(loc, "refused", format!("RunProgram \"{program}\" is off: the scene must ask for it with Option \"reyes\" \"runprogram\" 1 (before the procedural); skipped"));
+            }
+            return;
+        }
+        let b = crate::math::Bound3 { min: Vec3::new(bound[0], bound[2], bound[4]), max: Vec3::new(bound[1], bound[3], bound[5]) };
+        // RISpec's detail: the bound's raster area (infinite when it cannot be projected).
+        let detail = self
+            .world_camera
+            .as_ref()
+            .filter(|_| b.is_finite() && !b.is_empty())
+            .and_then(|cam| cam.raster_bound_in_front(&b.transformed(&self.ctm)))
+            .map_or(f32::INFINITY, |r| (r.max.x - r.min.x).max(0.0) * (r.max.y - r.min.y).max(0.0));
+        let Some(opts) = self.parse_opts.clone() else {
+            self.error(loc, "bad-procedural", format!("RunProgram \"{program}\": no scene folder to run it in"));
+            return;
+        };
+        let rib = match self.run_programs.request(program, &opts.root, detail, data, self.run_program_timeout) {
+            Ok(rib) => rib,
+            Err(e) => {
+                self.error(loc, "run-program", format!("RunProgram: {e}; skipped"));
+                return;
+            }
+        };
+        if self.delayed_depth >= 16 {
+            self.error(loc, "nesting", format!("RunProgram \"{program}\": nested too deeply"));
+            return;
+        }
+        self.delayed_depth += 1;
+        self.push(Block::Attribute);
+        if let Err(e) = crate::rib::parse_bytes(&format!("RunProgram \"{program}\""), &rib, &opts, self) {
+            self.error(loc, "run-program", format!("RunProgram \"{program}\": {e}"));
+        }
+        self.pop(Block::Attribute, loc, "RunProgram");
         self.delayed_depth -= 1;
     }
 
@@ -949,6 +1005,16 @@ impl SceneBuilder {
                         "stitch" => self.options.limits.stitch_edges = true,
                         "none" => self.options.limits.stitch_edges = false,
                         other => self.warn(loc, "bad-option", format!("crackprevention \"{other}\": expected \"stitch\" or \"none\"; kept {}", if self.options.limits.stitch_edges { "stitch" } else { "none" })),
+                    }
+                }
+                if let Some(v) = params.float("runprogram") {
+                    self.run_program_requested = v != 0.0;
+                }
+                if let Some(v) = params.float("runprogramtimeout") {
+                    if v.is_finite() && v > 0.0 {
+                        self.run_program_timeout = std::time::Duration::from_secs_f32(v);
+                    } else {
+                        self.warn(loc, "bad-option", format!("runprogramtimeout {v}: must be a positive number of seconds; kept {}", self.run_program_timeout.as_secs_f32()));
                     }
                 }
                 if let Some(v) = params.float("occlusionculling") {
@@ -1686,6 +1752,20 @@ impl SceneBuilder {
                     self.delayed_read_archive(&args, &bound, loc);
                 } else {
                     self.error(loc, "nesting", "Procedural outside WorldBegin/WorldEnd; ignored");
+                }
+            }
+            Request::Procedural { kind, args, bound } if kind == "RunProgram" => {
+                if self.in_world {
+                    self.run_program(&args, &bound, loc);
+                } else {
+                    self.error(loc, "nesting", "Procedural outside WorldBegin/WorldEnd; ignored");
+                }
+            }
+            Request::Procedural { kind, .. } if kind == "DynamicLoad" => {
+                *self.unsupported.entry("Procedural \"DynamicLoad\"".into()).or_default() += 1;
+                // Without --allow-run-program the parser has already refused it, located.
+                if self.overrides.allow_run_program {
+                    self.error(loc, "refused", "Procedural \"DynamicLoad\" would load native code into the renderer: refused (use \"RunProgram\" or \"DelayedReadArchive\"); skipped");
                 }
             }
             r @ (Request::Polygon { .. }

@@ -101,6 +101,9 @@ pub struct Overrides {
     pub shader_dirs: Vec<std::path::PathBuf>,
     /// Image resolution (replaces Format's; the crop window scales with it).
     pub resolution: Option<(u32, u32)>,
+    /// `Procedural "RunProgram"` may run helper programs (when the scene also asks, with
+    /// `Option "reyes" "runprogram" 1`).
+    pub allow_run_program: bool,
 }
 
 /// Fatal scene loading failures (per-request problems are diagnostics).
@@ -128,6 +131,7 @@ pub enum SceneError {
 /// exceeded, or a scene without any world block is an error.
 pub fn load(path: &std::path::Path, opts: &LoadOptions) -> Result<Scene, SceneError> {
     let mut popts = crate::rib::ParseOptions::for_scene(path);
+    popts.allow_programs = opts.overrides.allow_run_program;
     if let Some(root) = &opts.root {
         popts.root = root.clone();
     }
@@ -144,6 +148,7 @@ pub fn load(path: &std::path::Path, opts: &LoadOptions) -> Result<Scene, SceneEr
 /// Parses a scene held in memory (`name` is used in messages and to resolve archives).
 pub fn load_bytes(name: &str, bytes: &[u8], opts: &LoadOptions) -> Result<Scene, SceneError> {
     let mut popts = crate::rib::ParseOptions::for_scene(std::path::Path::new(name));
+    popts.allow_programs = opts.overrides.allow_run_program;
     if let Some(root) = &opts.root {
         popts.root = root.clone();
     }
@@ -173,3 +178,4 @@ fn finish(mut b: builder::SceneBuilder, name: &str) -> Result<Scene, SceneError>
 
 pub mod builder;
 pub mod memory;
+pub mod run_program;
