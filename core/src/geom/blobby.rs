@@ -445,9 +445,11 @@ fn emit_tet(
         let (x, y, z) = (d(ga), d(gb), d(gc));
         x[0] * (y[1] * z[2] - y[2] * z[1]) - x[1] * (y[0] * z[2] - y[2] * z[0]) + x[2] * (y[0] * z[1] - y[1] * z[0])
     };
+    // Stored the other way round: RenderMan's default orientation ("outside" = left-handed)
+    // takes the geometric normal of a polygon opposite to the right-hand rule used above.
     let mut push = |tri: [u32; 3]| {
         if tri[0] != tri[1] && tri[1] != tri[2] && tri[0] != tri[2] {
-            out.triangles.push(tri);
+            out.triangles.push([tri[0], tri[2], tri[1]]);
         }
     };
     match (ins.len(), outs.len()) {
