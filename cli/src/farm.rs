@@ -80,6 +80,11 @@ pub struct MasterArgs {
     /// Buckets of one job a worker may fail before it gets no more of that job's buckets.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
     pub worker_failure_limit: u32,
+    /// HTTP address for Prometheus metrics (`/metrics`) and the web page (`/`): jobs, workers
+    /// and a live mosaic of the running frame. Reading needs no token; cancel and priority
+    /// buttons need --token's value.
+    #[arg(long, visible_alias = "metrics-listen")]
+    pub http_listen: Option<SocketAddr>,
     /// Writes the bound address to this file once listening (for scripts using port 0).
     #[arg(long, hide = true)]
     pub addr_file: Option<PathBuf>,
@@ -272,6 +277,7 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             cfg.early_start_mib = a.early_start_mib;
             cfg.max_upload_bytes = a.max_upload_mib.saturating_mul(1 << 20);
             cfg.failure_limits = reyes_master::failures::FailureLimits { bucket_attempts: a.bucket_attempts, worker_failures: a.worker_failure_limit };
+            cfg.http_listen = a.http_listen;
             let master = reyes_master::bind(cfg).await?;
             let addr = master.local_addr();
             if let Some(f) = a.addr_file {

@@ -9,7 +9,9 @@
 
 pub mod error;
 pub mod failures;
+pub mod http;
 pub mod manager;
+pub mod metrics;
 pub mod service;
 pub mod store;
 
@@ -60,6 +62,8 @@ pub struct MasterConfig {
     pub loader: SceneLoader,
     /// When failed buckets end a frame or bar a worker from a job.
     pub failure_limits: crate::failures::FailureLimits,
+    /// The HTTP listener for `/metrics` and the web page ([`http`]), when set.
+    pub http_listen: Option<SocketAddr>,
 }
 
 impl std::fmt::Debug for MasterConfig {
@@ -74,6 +78,7 @@ impl std::fmt::Debug for MasterConfig {
             .field("prefetch", &self.prefetch)
             .field("early_start_mib", &self.early_start_mib)
             .field("failure_limits", &self.failure_limits)
+            .field("http_listen", &self.http_listen)
             .finish()
     }
 }
@@ -82,7 +87,7 @@ impl MasterConfig {
     /// Defaults: no token, no TLS, 10 s lease timeout, 300 s stall timeout, prefetch depth 1,
     /// 1 GiB uploads.
     pub fn new(listen: SocketAddr, data_dir: PathBuf) -> Self {
-        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), stall_timeout: Some(Duration::from_secs(300)), prefetch: 1, early_start_mib: 80, max_upload_bytes: 1 << 30, loader: core_loader(), failure_limits: Default::default() }
+        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), stall_timeout: Some(Duration::from_secs(300)), prefetch: 1, early_start_mib: 80, max_upload_bytes: 1 << 30, loader: core_loader(), failure_limits: Default::default(), http_listen: None }
     }
 }
 
@@ -90,6 +95,7 @@ impl MasterConfig {
 pub struct Master {
     listener: tokio::net::TcpListener,
     addr: SocketAddr,
+    http: Option<(tokio::net::TcpListener, SocketAddr)>,
     mgr: Shared,
     cfg: MasterConfig,
 }
@@ -106,7 +112,15 @@ pub async fn bind(cfg: MasterConfig) -> Result<Master, MasterError> {
     let mgr = tokio::task::spawn_blocking(move || manager::Manager::open(mcfg)).await.map_err(|e| MasterError::Store(e.to_string()))??;
     let listener = tokio::net::TcpListener::bind(cfg.listen).await.map_err(|e| MasterError::io(std::path::Path::new(&cfg.listen.to_string()), e))?;
     let addr = listener.local_addr().map_err(|e| MasterError::io(std::path::Path::new("listener"), e))?;
-    Ok(Master { listener, addr, mgr: Arc::new(Mutex::new(mgr)), cfg })
+    let http = match cfg.http_listen {
+        Some(a) => {
+            let l = tokio::net::TcpListener::bind(a).await.map_err(|e| MasterError::io(std::path::Path::new(&a.to_string()), e))?;
+            let bound = l.local_addr().map_err(|e| MasterError::io(std::path::Path::new("http listener"), e))?;
+            Some((l, bound))
+        }
+        None => None,
+    };
+    Ok(Master { listener, addr, http, mgr: Arc::new(Mutex::new(mgr)), cfg })
 }
 
 /// Binds and serves until `shutdown` resolves.
@@ -120,12 +134,24 @@ impl Master {
         self.addr
     }
 
+    /// The bound HTTP address (metrics and the web page), when one was asked for.
+    pub fn http_addr(&self) -> Option<SocketAddr> {
+        self.http.as_ref().map(|(_, a)| *a)
+    }
+
     /// Serves until `shutdown` resolves; worker streams are closed first so the server can stop.
     pub async fn serve(self, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), MasterError> {
         let stop = CancellationToken::new();
         let driver = tokio::spawn(run_driver(self.mgr.clone(), stop.clone()));
 
-        let auth = Auth::new(self.cfg.token.as_deref());
+        let auth = Auth::new(self.cfg.token.as_deref()).with_metrics(lock(&self.mgr).metrics());
+        let http = match self.http {
+            Some((listener, addr)) => {
+                tracing::info!(%addr, "HTTP listening (/metrics, web page)");
+                Some(tokio::spawn(http::serve(listener, self.mgr.clone(), auth.clone(), stop.clone())))
+            }
+            None => None,
+        };
         let max = reyes_proto::MAX_MESSAGE_BYTES;
         let worker = pb::worker_server::WorkerServer::new(WorkerService::new(self.mgr.clone(), stop.clone())).max_decoding_message_size(max).max_encoding_message_size(max);
         let client = pb::client_server::ClientServer::new(ClientService::new(self.mgr.clone(), self.cfg.max_upload_bytes, stop.clone())).max_decoding_message_size(max).max_encoding_message_size(max);
@@ -173,6 +199,11 @@ impl Master {
             .await;
         stop.cancel();
         let _ = driver.await;
+        if let Some(h) = http
+            && let Ok(Err(e)) = h.await
+        {
+            tracing::warn!(error = %e, "HTTP listener failed");
+        }
         result.map_err(|e| MasterError::Transport(e.to_string()))
     }
 

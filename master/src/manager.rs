@@ -10,6 +10,8 @@
 //! Buckets go to the least busy worker; a final bucket stuck behind its busy holder moves to a
 //! worker with a free slot (work stealing, [`Scheduler::steal`]; see `docs/farm.md`).
 
+pub mod obs;
+
 use crate::error::MasterError;
 use crate::failures::{FailureLimits, JobFailures};
 use crate::store::{JobRecord, Store, StoredState, StoredStats};
@@ -396,6 +398,8 @@ pub struct Manager {
     clock: std::time::Instant,
     /// Failed buckets and blocklisted workers, per job.
     failures: HashMap<String, JobFailures>,
+    /// Counters for `/metrics` ([`crate::metrics`]).
+    metrics: Arc<crate::metrics::Metrics>,
 }
 
 /// At most `max` bytes of `s` (a worker's message is not trusted to be short), cut at a char.
@@ -452,6 +456,7 @@ impl Manager {
             driver: Arc::new(Notify::new()),
             clock: std::time::Instant::now(),
             failures: HashMap::new(),
+            metrics: Arc::default(),
         })
     }
 
@@ -780,6 +785,8 @@ impl Manager {
         if expired.is_empty() {
             return;
         }
+        self.metrics.lease_expiries.inc_by(expired.len() as u64);
+        self.metrics.reissued_buckets.inc_by(expired.len() as u64);
         let mut failed = Vec::new();
         for (lease, bucket, stalled) in expired {
             let reason = if stalled {
@@ -843,6 +850,7 @@ impl Manager {
         let mut reissued = Vec::new();
         if let Some(a) = self.active.as_mut() {
             reissued = a.sched.revoke_worker(w);
+            self.metrics.reissued_buckets.inc_by(reissued.len() as u64);
             if !reissued.is_empty() {
                 tracing::warn!(worker = w.0, name = %slot.desc.name, ?reissued, "worker lost; its buckets are re-issued");
             }
@@ -960,6 +968,7 @@ impl Manager {
         let Some(a) = self.active.as_mut() else { return };
         let task = a.task;
         let Ok(bucket) = a.sched.revoke(lease) else { return };
+        self.metrics.reissued_buckets.inc();
         a.sent.remove(&lease);
         a.started.remove(&lease);
         if let Some(s) = self.workers.get_mut(&w) {
@@ -1113,6 +1122,7 @@ impl Manager {
             e.rec.stats.junk_grids += grids;
             e.rec.stats.junk_micropolygons += micropolygons;
             e.rec.stats.junk_bytes += bytes;
+            self.metrics.junk_bytes.inc_by(bytes);
         }
     }
 
@@ -1213,6 +1223,7 @@ impl Manager {
             *s.buckets_per_worker.entry(name.clone()).or_insert(0) += 1;
             s.buckets_done += 1;
             s.render_ms += res.render_ms;
+            self.metrics.bucket_seconds.observe(res.render_ms as f64 / 1000.0);
             s.worker_peak_rss_bytes = s.worker_peak_rss_bytes.max(rss);
             if let Some(rs) = render_stats {
                 s.micropolygons += rs.micropolygons;

@@ -35,12 +35,39 @@ pub fn lock(m: &Shared) -> MutexGuard<'_, Manager> {
 #[derive(Clone, Debug)]
 pub struct Auth {
     expected: Option<Arc<str>>,
+    metrics: Option<Arc<crate::metrics::Metrics>>,
 }
 
 impl Auth {
     /// An interceptor for `token` (`None`: every call is allowed).
     pub fn new(token: Option<&str>) -> Self {
-        Auth { expected: token.filter(|t| !t.is_empty()).map(Arc::from) }
+        Auth { expected: token.filter(|t| !t.is_empty()).map(Arc::from), metrics: None }
+    }
+
+    /// Counts refusals in `metrics`.
+    pub fn with_metrics(self, metrics: Arc<crate::metrics::Metrics>) -> Self {
+        Auth { metrics: Some(metrics), ..self }
+    }
+
+    /// True when `authorization` (the header's value) carries the expected token, or none is
+    /// required; a refusal is logged with `peer` (never the token) and counted.
+    pub fn check(&self, authorization: Option<&[u8]>, peer: &str, listener: &'static str) -> Result<(), &'static str> {
+        let Some(expected) = &self.expected else { return Ok(()) };
+        let refused = match authorization {
+            Some(v) if bearer_token(v).is_some_and(|t| same_bytes(t, expected.as_bytes())) => return Ok(()),
+            Some(_) => {
+                tracing::warn!(%peer, listener, "authentication failed: wrong token or not a Bearer token");
+                "wrong token"
+            }
+            None => {
+                tracing::warn!(%peer, listener, "authentication failed: no token");
+                "a token is required (--token or REYES_TOKEN)"
+            }
+        };
+        if let Some(m) = &self.metrics {
+            m.auth_failed(listener, authorization.is_none());
+        }
+        Err(refused)
     }
 }
 
@@ -61,19 +88,13 @@ fn same_bytes(a: &[u8], b: &[u8]) -> bool {
 
 impl tonic::service::Interceptor for Auth {
     fn call(&mut self, req: Request<()>) -> Result<Request<()>, Status> {
-        let Some(expected) = &self.expected else { return Ok(req) };
+        if self.expected.is_none() {
+            return Ok(req);
+        }
         let peer = req.remote_addr().map_or_else(|| "unknown".to_string(), |a| a.to_string());
-        match req.metadata().get("authorization") {
-            Some(v) if bearer_token(v.as_bytes()).is_some_and(|t| same_bytes(t, expected.as_bytes())) => Ok(req),
-            Some(_) => {
-                // The peer, never the token.
-                tracing::warn!(%peer, "authentication failed: wrong token or not a Bearer token");
-                Err(Status::unauthenticated("wrong token"))
-            }
-            None => {
-                tracing::warn!(%peer, "authentication failed: no token");
-                Err(Status::unauthenticated("a token is required (--token or REYES_TOKEN)"))
-            }
+        match self.check(req.metadata().get("authorization").map(|v| v.as_bytes()), &peer, "grpc") {
+            Ok(()) => Ok(req),
+            Err(why) => Err(Status::unauthenticated(why)),
         }
     }
 }
@@ -189,10 +210,10 @@ fn undecodable_junk(junk: &pb::Junk) -> Option<String> {
 }
 
 /// Counts a pixel-wanting watcher for as long as it lives.
-struct PixelWatch(Arc<std::sync::atomic::AtomicUsize>);
+pub(crate) struct PixelWatch(Arc<std::sync::atomic::AtomicUsize>);
 
 impl PixelWatch {
-    fn new(n: Arc<std::sync::atomic::AtomicUsize>) -> Self {
+    pub(crate) fn new(n: Arc<std::sync::atomic::AtomicUsize>) -> Self {
         n.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         PixelWatch(n)
     }
@@ -240,7 +261,7 @@ pub fn safe_relative(path: &str) -> Result<PathBuf, MasterError> {
 }
 
 /// Receives the chunks of an upload into `scene_dir`; returns the job spec.
-async fn receive_upload(stream: &mut Streaming<pb::SubmitChunk>, scene_dir: &Path, max_bytes: u64) -> Result<pb::JobSpec, Status> {
+async fn receive_upload(stream: &mut Streaming<pb::SubmitChunk>, scene_dir: &Path, max_bytes: u64, metrics: &crate::metrics::Metrics) -> Result<pb::JobSpec, Status> {
     let mut spec = None;
     let mut current: Option<(PathBuf, tokio::fs::File)> = None;
     let mut seen = std::collections::BTreeSet::new();
@@ -255,6 +276,7 @@ async fn receive_upload(stream: &mut Streaming<pb::SubmitChunk>, scene_dir: &Pat
             return Err(MasterError::InvalidRequest("the first chunk must carry the job spec".into()).into());
         }
         total += chunk.data.len() as u64;
+        metrics.upload_bytes.inc_by(chunk.data.len() as u64);
         if total > max_bytes {
             return Err(MasterError::TooLarge(format!("upload exceeds {max_bytes} bytes")).into());
         }
@@ -290,10 +312,10 @@ async fn receive_upload(stream: &mut Streaming<pb::SubmitChunk>, scene_dir: &Pat
 impl pb::client_server::Client for ClientService {
     async fn submit_job(&self, req: Request<Streaming<pb::SubmitChunk>>) -> Result<Response<pb::JobRef>, Status> {
         let mut stream = req.into_inner();
-        let (id, seq, job_dir, loader) = {
+        let (id, seq, job_dir, loader, metrics) = {
             let mut m = lock(&self.mgr);
             let (id, seq) = m.reserve_job();
-            (id.clone(), seq, m.job_dir(&id), m.config().loader.clone())
+            (id.clone(), seq, m.job_dir(&id), m.config().loader.clone(), m.metrics())
         };
         let scene_dir = job_dir.join("scene");
         let cleanup = |dir: PathBuf| async move {
@@ -302,7 +324,7 @@ impl pb::client_server::Client for ClientService {
         if let Err(e) = tokio::fs::create_dir_all(&scene_dir).await {
             return Err(MasterError::io(&scene_dir, e).into());
         }
-        let spec = match receive_upload(&mut stream, &scene_dir, self.max_upload_bytes).await {
+        let spec = match receive_upload(&mut stream, &scene_dir, self.max_upload_bytes, &metrics).await {
             Ok(s) => s,
             Err(e) => {
                 cleanup(job_dir).await;
