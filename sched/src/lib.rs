@@ -120,6 +120,10 @@ pub enum SchedError {
     /// Only a final bucket whose junk is not committed yet may move to another worker.
     #[error("{0} cannot be stolen: it is not final, or its junk is already forwarded")]
     NotStealable(BucketId),
+    /// A resumed frame's record is inconsistent at this bucket (done but not settled, settled
+    /// before its neighbours, junk flowing up or left) or the scheduler has already started.
+    #[error("cannot resume the frame at {0}: the journal does not describe a reachable state")]
+    Unresumable(BucketId),
 }
 
 #[derive(Debug)]
@@ -160,6 +164,9 @@ pub struct SchedStats {
     /// Final buckets moved from a busy holder to an idle worker ([`Scheduler::steal`]); not
     /// counted in `leases_revoked`.
     pub leases_stolen: u64,
+    /// Buckets done by an earlier run of the frame and restored ([`Scheduler::resume`]); also
+    /// counted in `done`.
+    pub restored: u32,
 }
 
 /// What a completed (or forwarded) lease changed.
@@ -387,6 +394,79 @@ impl<J> Scheduler<J> {
         }
         self.leases.get_mut(&lease).ok_or(SchedError::StaleLease(lease))?.staged.push((dest, item));
         Ok(())
+    }
+
+    /// The junk staged under a live lease so far: what [`Self::forward`] or [`Self::complete`]
+    /// would commit now (a master journals it before committing it).
+    pub fn staged(&self, lease: LeaseId) -> Option<&[(BucketId, J)]> {
+        self.leases.get(&lease).map(|l| l.staged.as_slice())
+    }
+
+    /// Resumes a frame that an earlier run left unfinished (a restarted master): each `settled`
+    /// bucket's junk is committed into its destinations as when it settled, the `done` buckets
+    /// are done, and every other bucket is ready or waiting as its neighbours say. Call it on a
+    /// fresh scheduler, with its initial work filed and before any lease. The record must be a
+    /// state the scheduler can reach: every done bucket settled, every settled bucket's left and
+    /// upper neighbours settled, junk flowing right or down; otherwise nothing changes. Returns
+    /// the number of restored (done) buckets.
+    pub fn resume(&mut self, settled: Vec<(BucketId, Vec<(BucketId, J)>)>, done: &[BucketId]) -> Result<u32, SchedError> {
+        let n = self.state.len();
+        if self.stats.leases_granted > 0 || self.stats.done > 0 {
+            return Err(SchedError::Unresumable(BucketId::new(0, 0)));
+        }
+        let mut is_settled = vec![false; n];
+        for (b, junk) in &settled {
+            let k = self.check(*b)?;
+            is_settled[k] = true;
+            for (dest, _) in junk {
+                self.check(*dest)?;
+                if dest.i < b.i || dest.j < b.j || dest == b {
+                    return Err(SchedError::BadDestination { from: *b, to: *dest });
+                }
+            }
+        }
+        for (b, _) in &settled {
+            let left = b.i == 0 || is_settled[self.idx(BucketId::new(b.i - 1, b.j))];
+            let up = b.j == 0 || is_settled[self.idx(BucketId::new(b.i, b.j - 1))];
+            if !(left && up) {
+                return Err(SchedError::Unresumable(*b));
+            }
+        }
+        let mut is_done = vec![false; n];
+        for b in done {
+            let k = self.check(*b)?;
+            if !is_settled[k] {
+                return Err(SchedError::Unresumable(*b));
+            }
+            is_done[k] = true;
+        }
+        for (b, junk) in settled {
+            let k = self.idx(b);
+            self.forwarded[k] = true;
+            self.stats.junk_committed += junk.len() as u64;
+            for (dest, item) in junk {
+                let d = self.idx(dest);
+                if !is_done[d] {
+                    self.inbox[d].push(item);
+                }
+            }
+        }
+        self.ready.clear();
+        self.first_waiting_diagonal = 0;
+        for k in 0..n {
+            let b = BucketId::new((k % self.nx as usize) as u32, (k / self.nx as usize) as u32);
+            if is_done[k] {
+                self.state[k] = BucketState::Done;
+                self.inbox[k] = Vec::new();
+                self.stats.done += 1;
+            } else if self.deps_done(b) {
+                self.make_ready(b);
+            } else {
+                self.state[k] = BucketState::Waiting;
+            }
+        }
+        self.stats.restored = self.stats.done;
+        Ok(self.stats.restored)
     }
 
     /// Number of items staged under a live lease.

@@ -496,3 +496,69 @@ fn a_bucket_passed_over_stays_ready_for_another_worker() {
     assert_eq!(s.ready_count(), 1);
     assert_eq!(s.lease(WorkerId(2), 0).map(|l| l.bucket), Some(BucketId::new(1, 0)), "another worker takes it");
 }
+
+/// Renders a 3×3 frame where every bucket sends one junk item (its index) right and down,
+/// journaling what settles, until `stop_after` buckets are done (plus one forwarded, not done);
+/// returns the inbox each bucket was rendered from and the journal.
+#[allow(clippy::type_complexity)]
+fn run_journaled(s: &mut Scheduler<u32>, stop_after: usize) -> (BTreeMap<BucketId, Vec<u32>>, Vec<(BucketId, Vec<(BucketId, u32)>)>, Vec<BucketId>) {
+    let (mut seen, mut settled, mut done) = (BTreeMap::new(), Vec::new(), Vec::new());
+    let mut forwarded_one = false;
+    while let Some(l) = s.lease(W, 0) {
+        let mut inbox = s.inbox(l.id).unwrap().to_vec();
+        inbox.sort_unstable();
+        seen.insert(l.bucket, inbox);
+        let me = l.bucket.j * 3 + l.bucket.i;
+        for dest in [BucketId::new(l.bucket.i + 1, l.bucket.j), BucketId::new(l.bucket.i, l.bucket.j + 1)] {
+            if dest.i < 3 && dest.j < 3 {
+                s.stage(l.id, dest, me).unwrap();
+            }
+        }
+        if !s.is_forwarded(l.id) {
+            settled.push((l.bucket, s.staged(l.id).unwrap().to_vec()));
+        }
+        if done.len() == stop_after && !forwarded_one {
+            s.forward(l.id).unwrap();
+            forwarded_one = true;
+            continue; // killed before its RESULT
+        }
+        if done.len() == stop_after {
+            break;
+        }
+        s.complete(l.id).unwrap();
+        done.push(l.bucket);
+    }
+    (seen, settled, done)
+}
+
+#[test]
+fn a_resumed_frame_renders_its_unfinished_buckets_from_the_same_work() {
+    let mut whole: Scheduler<u32> = Scheduler::new(3, 3, 1000);
+    let (reference, _, _) = run_journaled(&mut whole, usize::MAX);
+    assert!(whole.is_finished());
+    for stop_after in 0..9 {
+        let mut first: Scheduler<u32> = Scheduler::new(3, 3, 1000);
+        let (_, settled, done) = run_journaled(&mut first, stop_after);
+        let mut resumed: Scheduler<u32> = Scheduler::new(3, 3, 1000);
+        assert_eq!(resumed.resume(settled, &done).unwrap() as usize, done.len());
+        let (rest, _, _) = run_journaled(&mut resumed, usize::MAX);
+        assert!(resumed.is_finished(), "stop after {stop_after}");
+        assert_eq!(resumed.stats().restored as usize, done.len());
+        assert_eq!(rest.len(), 9 - done.len(), "only the unfinished buckets are issued again");
+        for (b, inbox) in rest {
+            assert_eq!(inbox, reference[&b], "{b} after stopping at {stop_after}");
+            assert!(!done.contains(&b));
+        }
+    }
+}
+
+#[test]
+fn a_journal_that_skips_a_neighbour_is_refused_and_changes_nothing() {
+    let mut s: Scheduler<u32> = Scheduler::new(2, 2, 1000);
+    let bad = vec![(BucketId::new(1, 0), vec![])];
+    assert_eq!(s.resume(bad, &[]), Err(SchedError::Unresumable(BucketId::new(1, 0))));
+    let unsettled_done = s.resume(vec![], &[BucketId::new(0, 0)]);
+    assert_eq!(unsettled_done, Err(SchedError::Unresumable(BucketId::new(0, 0))));
+    assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready));
+    assert_eq!(s.stats().done, 0);
+}
