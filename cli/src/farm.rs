@@ -73,6 +73,18 @@ pub struct MasterArgs {
     /// Largest accepted upload in MiB.
     #[arg(long, default_value_t = 1024)]
     pub max_upload_mib: u64,
+    /// Uploads received at once; a submission beyond that is refused with RESOURCE_EXHAUSTED
+    /// (retry later) rather than queued. 0: no limit.
+    #[arg(long, default_value_t = 4)]
+    pub max_concurrent_uploads: u32,
+    /// MiB the jobs of one token (uploads and images) may keep on the master; `reyes delete`
+    /// frees them. 0: no quota.
+    #[arg(long, default_value_t = 0)]
+    pub upload_quota_mib: u64,
+    /// Delete jobs this many days after they end (done, failed or cancelled); fractions are
+    /// fine. Default: keep them until `reyes delete`.
+    #[arg(long)]
+    pub keep_jobs_days: Option<f64>,
     /// Distinct workers a bucket may fail on (cannot decode or render its work, sends
     /// undecodable junk, dies or stalls holding it) before its frame and job fail.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
@@ -155,6 +167,18 @@ pub struct JobArgs {
     conn: ConnArgs,
 }
 
+/// `reyes delete`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct DeleteArgs {
+    /// Job id (`job-N`).
+    pub id: String,
+    /// Cancel the job first if it is queued or running (otherwise such a job is refused).
+    #[arg(long)]
+    pub cancel: bool,
+    #[command(flatten)]
+    conn: ConnArgs,
+}
+
 /// `reyes fetch`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct FetchArgs {
@@ -213,6 +237,9 @@ pub enum FarmCommand {
     Watch(JobArgs),
     /// Cancel a job.
     Cancel(JobArgs),
+    /// Delete an ended job and its files from the master (a queued or running one only with
+    /// --cancel).
+    Delete(DeleteArgs),
     /// Download a finished job's images.
     Fetch(FetchArgs),
     /// List connected workers.
@@ -270,7 +297,8 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             cfg.stall_timeout = (a.stall_timeout > 0.0).then(|| Duration::from_secs_f64(a.stall_timeout.max(0.05)));
             cfg.prefetch = a.prefetch;
             cfg.early_start_mib = a.early_start_mib;
-            cfg.max_upload_bytes = a.max_upload_mib.saturating_mul(1 << 20);
+            cfg.uploads = reyes_master::uploads::UploadLimits { max_bytes: a.max_upload_mib.saturating_mul(1 << 20), max_concurrent: a.max_concurrent_uploads, quota_bytes: a.upload_quota_mib.saturating_mul(1 << 20) };
+            cfg.keep_jobs = a.keep_jobs_days.filter(|d| d.is_finite() && *d >= 0.0).map(|d| Duration::from_secs_f64(d * 86_400.0));
             cfg.failure_limits = reyes_master::failures::FailureLimits { bucket_attempts: a.bucket_attempts, worker_failures: a.worker_failure_limit };
             let master = reyes_master::bind(cfg).await?;
             let addr = master.local_addr();
@@ -352,6 +380,12 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
                 // Finished or failed before the request: nothing was stopped.
                 writeln!(stdout, "{} already {}: nothing to cancel", info.id, client::state_name(info.state))?;
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        FarmCommand::Delete(a) => {
+            let mut c = client::connect(&a.conn.address()).await?;
+            let r = client::delete(&mut c, &a.id, a.cancel).await?;
+            writeln!(stdout, "{} deleted ({} freed)", r.id, client::human_bytes(r.freed_bytes))?;
             Ok(ExitCode::SUCCESS)
         }
         FarmCommand::Fetch(a) => {

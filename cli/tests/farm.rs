@@ -583,3 +583,63 @@ fn a_shader_with_a_compile_error_fails_submit_with_its_location() {
     let jobs = String::from_utf8_lossy(&m.run(&["jobs"]).stdout).into_owned();
     assert!(!jobs.contains("job-1"), "no job was queued: {jobs}");
 }
+
+/// Buckets done and in the frame of a running job, from `reyes job` ("buckets D/T (current frame)").
+fn current_buckets(job: &str) -> Option<(u64, u64)> {
+    let rest = job.split("  buckets ").nth(1)?;
+    let (done, rest) = rest.split_once('/')?;
+    let total = rest.split_whitespace().next()?;
+    rest.contains("(current frame)").then_some(())?;
+    Some((done.parse().ok()?, total.parse().ok()?))
+}
+
+/// "buckets restored N" from `reyes job` (absent: 0).
+fn buckets_restored(job: &str) -> u64 {
+    job.lines().find_map(|l| l.trim().strip_prefix("buckets restored ")).and_then(|r| r.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap_or(0)
+}
+
+#[test]
+fn a_master_killed_mid_frame_resumes_from_its_journal_rendering_only_the_unfinished_buckets() {
+    let dir = tempfile::tempdir().unwrap();
+    let big = scene("spheres_big.rib");
+    let reference = render_reference(&big, &dir.path().join("ref.tif"));
+    for fraction in [0.2, 0.5, 0.9] {
+        let data = dir.path().join(format!("at{}", (fraction * 100.0) as u32));
+        let m = start_master(&data, None);
+        let listen = m.url.trim_start_matches("http://").to_string();
+        // The same two workers serve both masters: they reconnect to the restarted one.
+        let _workers = [m.worker("a", &[]), m.worker("b", &[])];
+        let id = m.submit(&big, &[]);
+        let deadline = Instant::now() + Duration::from_secs(120);
+        let (seen_done, total) = loop {
+            if let Some((d, t)) = current_buckets(&m.job(&id))
+                && d as f64 >= fraction * t as f64
+            {
+                break (d, t);
+            }
+            assert!(Instant::now() < deadline, "the frame never reached {fraction}");
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        // The journal commits in batches behind the manager; a moment lets the batch holding
+        // the buckets seen done land (so they must all be restored), then SIGKILL.
+        std::thread::sleep(Duration::from_millis(300));
+        drop(m);
+        let m = start_master_at(&data, None, &listen);
+        let job = m.wait_state(&id, "done", Duration::from_secs(180));
+        let restored = buckets_restored(&job);
+        // The restarted master's per-worker counts are what it rendered itself: the record it
+        // resumed from was stored when the frame began.
+        let rerendered: u64 = buckets_per_worker(&job).iter().map(|c| c.1).sum();
+        println!(
+            "master SIGKILLed at {:.0}% ({seen_done}/{total} buckets seen done): {restored} restored from the journal, {rerendered} rendered again = {:.1}% of the frame (unfinished at the kill: {:.1}%)",
+            fraction * 100.0,
+            100.0 * rerendered as f64 / total as f64,
+            100.0 * (total - seen_done) as f64 / total as f64
+        );
+        assert!(restored >= seen_done, "every bucket seen done before the kill is restored: {restored} < {seen_done}\n{job}");
+        assert_eq!(restored + rerendered, total, "only the unfinished buckets are rendered again, each once\n{job}");
+        let out = data.join("resumed.tif");
+        m.fetch(&id, &out);
+        assert!(std::fs::read(&out).unwrap() == reference, "killed at {fraction}: the resumed image differs from reyes render");
+    }
+}

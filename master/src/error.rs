@@ -53,6 +53,26 @@ pub enum MasterError {
     /// A frame cannot finish: its buckets failed on too many workers, or no worker may take them.
     #[error("frame failed: {0}")]
     FrameFailed(String),
+    /// Every upload slot is taken (`--max-concurrent-uploads`).
+    #[error("too busy: {0}")]
+    Busy(String),
+    /// The submitter's token has used its disk quota.
+    #[error("quota exceeded: {0}")]
+    QuotaExceeded(String),
+    /// The master's disk (or its file system quota) is full; `path` is the client's file name.
+    #[error("the master's disk is full (while writing {path}); the submission was dropped")]
+    DiskFull {
+        /// The upload's file, as the client named it.
+        path: String,
+    },
+    /// Writing an uploaded file failed otherwise; `path` is the client's file name.
+    #[error("writing uploaded file {path}: {source}")]
+    Upload {
+        /// The upload's file, as the client named it.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
 }
 
 impl MasterError {
@@ -67,9 +87,9 @@ impl From<MasterError> for Status {
         let code = match &e {
             MasterError::BadScene(_) | MasterError::InvalidRequest(_) => Code::InvalidArgument,
             MasterError::UnknownJob(_) => Code::NotFound,
-            MasterError::TooLarge(_) => Code::ResourceExhausted,
+            MasterError::TooLarge(_) | MasterError::Busy(_) | MasterError::QuotaExceeded(_) | MasterError::DiskFull { .. } => Code::ResourceExhausted,
             MasterError::BuildMismatch(_) | MasterError::WrongState { .. } => Code::FailedPrecondition,
-            MasterError::Store(_) | MasterError::Io { .. } | MasterError::Codec(_) | MasterError::Transport(_) => Code::Internal,
+            MasterError::Store(_) | MasterError::Io { .. } | MasterError::Codec(_) | MasterError::Transport(_) | MasterError::Upload { .. } => Code::Internal,
             MasterError::ShuttingDown => Code::Unavailable,
             MasterError::FrameFailed(_) => Code::Aborted,
         };
@@ -107,6 +127,10 @@ mod tests {
             (MasterError::TooLarge("x".into()), Code::ResourceExhausted),
             (MasterError::BuildMismatch("0.1 vs 0.2".into()), Code::FailedPrecondition),
             (MasterError::Store("x".into()), Code::Internal),
+            (MasterError::Busy("x".into()), Code::ResourceExhausted),
+            (MasterError::QuotaExceeded("x".into()), Code::ResourceExhausted),
+            (MasterError::DiskFull { path: "a.tx".into() }, Code::ResourceExhausted),
+            (MasterError::Upload { path: "a.tx".into(), source: std::io::Error::other("x") }, Code::Internal),
         ];
         for (e, code) in cases {
             let s = Status::from(e);

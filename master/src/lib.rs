@@ -9,9 +9,11 @@
 
 pub mod error;
 pub mod failures;
+pub mod journal;
 pub mod manager;
 pub mod service;
 pub mod store;
+pub mod uploads;
 
 pub use error::MasterError;
 pub use manager::{SceneLoader, core_loader};
@@ -54,8 +56,10 @@ pub struct MasterConfig {
     /// Early start: MiB per worker thread slot for the samples of started buckets that are not
     /// ready yet (0: off).
     pub early_start_mib: u32,
-    /// Largest accepted upload (bytes).
-    pub max_upload_bytes: u64,
+    /// Upload size, concurrency and quota ([`uploads`]).
+    pub uploads: uploads::UploadLimits,
+    /// Ended jobs are deleted this long after their end (`--keep-jobs-days`); `None`: kept.
+    pub keep_jobs: Option<Duration>,
     /// The scene parser.
     pub loader: SceneLoader,
     /// When failed buckets end a frame or bar a worker from a job.
@@ -74,15 +78,17 @@ impl std::fmt::Debug for MasterConfig {
             .field("prefetch", &self.prefetch)
             .field("early_start_mib", &self.early_start_mib)
             .field("failure_limits", &self.failure_limits)
+            .field("uploads", &self.uploads)
+            .field("keep_jobs", &self.keep_jobs)
             .finish()
     }
 }
 
 impl MasterConfig {
     /// Defaults: no token, no TLS, 10 s lease timeout, 300 s stall timeout, prefetch depth 1,
-    /// 1 GiB uploads.
+    /// 1 GiB uploads four at a time without quota, jobs kept until deleted.
     pub fn new(listen: SocketAddr, data_dir: PathBuf) -> Self {
-        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), stall_timeout: Some(Duration::from_secs(300)), prefetch: 1, early_start_mib: 80, max_upload_bytes: 1 << 30, loader: core_loader(), failure_limits: Default::default() }
+        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), stall_timeout: Some(Duration::from_secs(300)), prefetch: 1, early_start_mib: 80, uploads: Default::default(), keep_jobs: None, loader: core_loader(), failure_limits: Default::default() }
     }
 }
 
@@ -124,11 +130,14 @@ impl Master {
     pub async fn serve(self, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), MasterError> {
         let stop = CancellationToken::new();
         let driver = tokio::spawn(run_driver(self.mgr.clone(), stop.clone()));
+        if let Some(keep) = self.cfg.keep_jobs {
+            tokio::spawn(service::run_retention(self.mgr.clone(), keep, stop.clone()));
+        }
 
         let auth = Auth::new(self.cfg.token.as_deref());
         let max = reyes_proto::MAX_MESSAGE_BYTES;
         let worker = pb::worker_server::WorkerServer::new(WorkerService::new(self.mgr.clone(), stop.clone())).max_decoding_message_size(max).max_encoding_message_size(max);
-        let client = pb::client_server::ClientServer::new(ClientService::new(self.mgr.clone(), self.cfg.max_upload_bytes, stop.clone())).max_decoding_message_size(max).max_encoding_message_size(max);
+        let client = pb::client_server::ClientServer::new(ClientService::new(self.mgr.clone(), uploads::Uploads::new(self.cfg.uploads), stop.clone())).max_decoding_message_size(max).max_encoding_message_size(max);
         let (health, health_svc) = tonic_health::server::health_reporter();
         health.set_service_status("reyes.v1.Worker", tonic_health::ServingStatus::Serving).await;
         health.set_service_status("reyes.v1.Client", tonic_health::ServingStatus::Serving).await;

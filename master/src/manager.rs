@@ -12,6 +12,7 @@
 
 use crate::error::MasterError;
 use crate::failures::{FailureLimits, JobFailures};
+use crate::journal::Journal;
 use crate::store::{JobRecord, Store, StoredState, StoredStats};
 use bytes::Bytes;
 use reyes_core::output::EncodedRegion;
@@ -234,6 +235,8 @@ pub struct PrepareTask {
     pub stall_ttl_ms: u64,
     /// Process CPU time when preparation started.
     pub cpu_start_ms: u64,
+    /// Where an earlier run of the frame left it (a restarted master resumes from there).
+    pub journal: Arc<Journal>,
 }
 
 /// A frame filed into its scheduler, ready to be installed.
@@ -247,8 +250,11 @@ pub struct PreparedFrame {
     pub setup: Arc<FrameSetup>,
     /// Its postcard encoding (sent in INIT).
     pub setup_bytes: Bytes,
-    /// The scheduler with every primitive filed (as encoded work items).
+    /// The scheduler with every primitive filed (as encoded work items), and the journaled
+    /// part of an earlier run of the frame restored.
     pub sched: Scheduler<Bytes>,
+    /// The frame's pixels, with the restored buckets in place.
+    pub assembly: FrameAssembly,
     /// The scene minus this frame's primitives, to prepare later frames without re-parsing.
     pub scene: Option<Scene>,
     /// Process CPU time when preparation started.
@@ -320,7 +326,9 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&setup).map_err(|e| MasterError::Codec(e.to_string()))?);
     job_span(&task.job).in_scope(|| tracing::info!(job = %task.job, frame = task.frame, buckets = nx * ny, culled, "frame filed"));
-    Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, sched, scene: Some(scene), cpu_start_ms: task.cpu_start_ms })
+    let mut assembly = FrameAssembly::new(&setup, Keep::Displays);
+    job_span(&task.job).in_scope(|| crate::journal::resume_frame(&task.journal, &task.job, task.frame, &setup, &mut sched, &mut assembly));
+    Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, sched, assembly, scene: Some(scene), cpu_start_ms: task.cpu_start_ms })
 }
 
 /// Parses a scene with the job's options; refuses fatal errors and error diagnostics with their
@@ -396,6 +404,10 @@ pub struct Manager {
     clock: std::time::Instant,
     /// Failed buckets and blocklisted workers, per job.
     failures: HashMap<String, JobFailures>,
+    /// The active frame's settled and finished buckets, for a restart to resume from.
+    journal: Arc<Journal>,
+    /// Bytes each job's files take (measured after its upload and after each written frame).
+    disk_usage: HashMap<String, u64>,
 }
 
 /// At most `max` bytes of `s` (a worker's message is not trusted to be short), cut at a char.
@@ -405,6 +417,11 @@ fn truncate(s: &str, max: usize) -> String {
         end -= 1;
     }
     s[..end].to_string()
+}
+
+/// The junk a lease is about to commit (for the journal), unless its bucket already settled.
+fn unsettled_junk(sched: &Scheduler<Bytes>, lease: LeaseId) -> Option<Vec<(BucketId, Bytes)>> {
+    if sched.is_forwarded(lease) { None } else { sched.staged(lease).map(<[_]>::to_vec) }
 }
 
 fn msg(m: pb::master_message::Msg) -> pb::MasterMessage {
@@ -422,15 +439,18 @@ impl Manager {
         let jobs_dir = cfg.data_dir.join("jobs");
         std::fs::create_dir_all(&jobs_dir).map_err(|e| MasterError::io(&jobs_dir, e))?;
         let store = Store::open(&cfg.data_dir.join("master.redb"))?;
+        let journal = Arc::new(Journal::open(&cfg.data_dir.join("journal.redb"))?);
         let mut jobs = BTreeMap::new();
-        let mut next_seq = 1;
+        let mut disk_usage = HashMap::new();
+        let mut next_seq = store.next_seq_floor()?;
         for mut rec in store.all()? {
             next_seq = next_seq.max(rec.seq + 1);
             if rec.state == StoredState::Running {
                 rec.state = StoredState::Queued;
                 store.put(&rec)?;
-                job_span(&rec.id).in_scope(|| tracing::info!(job = %rec.id, frame = rec.frames_done, "job was running at shutdown; its frame restarts"));
+                job_span(&rec.id).in_scope(|| tracing::info!(job = %rec.id, frame = rec.frames_done, "job was running at shutdown; its frame resumes from the journal"));
             }
+            disk_usage.insert(rec.id.clone(), lifecycle::dir_bytes(&jobs_dir.join(&rec.id)));
             jobs.insert(rec.id.clone(), JobEntry { rec, scene: None });
         }
         let (events, _) = broadcast::channel(1024);
@@ -452,6 +472,8 @@ impl Manager {
             driver: Arc::new(Notify::new()),
             clock: std::time::Instant::now(),
             failures: HashMap::new(),
+            journal,
+            disk_usage,
         })
     }
 
@@ -583,7 +605,9 @@ impl Manager {
                 micropolygons: stats.micropolygons,
                 render_ms: stats.render_ms,
                 worker_peak_rss_bytes: stats.worker_peak_rss_bytes,
+                buckets_restored: stats.buckets_restored,
             }),
+            disk_bytes: self.disk_usage.get(id).copied().unwrap_or(0),
         })
     }
 
@@ -622,6 +646,7 @@ impl Manager {
             if self.finished.as_ref().is_some_and(|f| f.job == id) {
                 self.finished = None;
             }
+            self.journal.forget_job(id);
             job_span(id).in_scope(|| tracing::info!(job = id, "job cancelled"));
             self.persist(id);
             self.emit_state(id);
@@ -688,6 +713,7 @@ impl Manager {
             lease_ttl_ms,
             stall_ttl_ms,
             cpu_start_ms: process_cpu_ms(),
+            journal: self.journal.clone(),
         };
         self.preparing = Some(id.clone());
         if was_queued {
@@ -708,10 +734,21 @@ impl Manager {
         let task = self.next_task;
         self.next_task += 1;
         self.task_jobs.insert(task, p.job.clone());
-        let assembly = FrameAssembly::new(&p.setup, Keep::Displays);
-        job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, "frame active"));
+        job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, restored = p.sched.stats().restored, "frame active"));
+        self.journal.frame(&p.job, p.frame, p.sched.nx(), p.sched.ny());
+        if let Some(e) = self.jobs.get_mut(&p.job) {
+            e.rec.stats.buckets_restored += u64::from(p.sched.stats().restored);
+        }
         let (early_per_slot, sampling_yields) = parking_room(&p.setup, self.cfg.early_start_mib);
-        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new() });
+        if p.sched.is_finished() {
+            // Every bucket was in the journal: the last run stopped before writing the images.
+            self.fold_sched_stats(&p.job, &p.sched, None);
+            self.finished = Some(FinishedFrame { job: p.job.clone(), frame: p.frame, setup: p.setup, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms });
+            self.emit_state(&p.job);
+            self.driver.notify_one();
+            return;
+        }
+        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new() });
         self.emit_state(&p.job);
         let now = self.now_ms();
         self.dispatch(now);
@@ -731,6 +768,7 @@ impl Manager {
             e.rec.error = err.to_string();
             e.rec.ended_ms = unix_ms();
             e.scene = None;
+            self.journal.forget_job(job);
         }
         self.persist(job);
         self.emit_state(job);
@@ -755,6 +793,9 @@ impl Manager {
             }
         }
         e.rec.frames_done = frame + 1;
+        // The frame is on disk: its journal has served (the next frame starts only now).
+        self.journal.forget_job(job);
+        self.disk_usage.insert(job.to_string(), lifecycle::dir_bytes(&self.cfg.data_dir.join("jobs").join(job)));
         if e.rec.frames_done >= e.rec.frames {
             e.rec.state = StoredState::Done;
             e.rec.ended_ms = unix_ms();
@@ -1125,6 +1166,7 @@ impl Manager {
             return;
         }
         let Some(a) = self.active.as_mut() else { return };
+        let to_journal = unsettled_junk(&a.sched, LeaseId(l.lease));
         let c = match a.sched.forward(LeaseId(l.lease)) {
             Ok(c) => c,
             Err(e) => {
@@ -1133,6 +1175,9 @@ impl Manager {
             }
         };
         tracing::debug!(worker = w.0, bucket = %c.bucket, lease = l.lease, committed = c.committed, "junk forwarded");
+        if let Some(junk) = to_journal {
+            self.journal.settled(&a.job, a.frame, c.bucket, junk);
+        }
         self.send_updates(&c, now_ms);
         self.dispatch(now_ms);
     }
@@ -1182,6 +1227,7 @@ impl Manager {
         }
         let Some(pixels) = pixels else { return };
         let Some(a) = self.active.as_mut() else { return };
+        let to_journal = unsettled_junk(&a.sched, LeaseId(l.lease));
         let done = match a.sched.complete(LeaseId(l.lease)) {
             Ok(c) => c,
             Err(e) => {
@@ -1191,6 +1237,10 @@ impl Manager {
         };
         a.sent.remove(&LeaseId(l.lease));
         a.started.remove(&LeaseId(l.lease));
+        if let Some(junk) = to_journal {
+            self.journal.settled(&a.job, a.frame, done.bucket, junk);
+        }
+        self.journal.done(&a.job, a.frame, done.bucket, res.pixels.clone());
         if let Err(e) = a.assembly.add_encoded(&pixels) {
             // Checked above, so this cannot happen; the frame would miss a bucket, so say so.
             tracing::error!(worker = w.0, error = %e, "RESULT pixels could not be placed");
@@ -1357,5 +1407,6 @@ impl Manager {
     }
 }
 
+pub mod lifecycle;
 #[cfg(test)]
 mod tests;

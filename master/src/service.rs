@@ -8,13 +8,13 @@
 use crate::error::MasterError;
 use crate::manager::{Manager, load_scene, unix_ms};
 use crate::store::{JobRecord, StoredState, StoredStats};
+use crate::uploads::{self, Uploads};
 use reyes_core::output::EncodedRegion;
 use reyes_core::scene::MAX_BUCKET_SIZE;
 use reyes_proto::v1 as pb;
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::sync::{Arc, Mutex, MutexGuard};
-use tokio::io::AsyncWriteExt;
 use tokio::sync::mpsc;
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
@@ -208,108 +208,74 @@ impl Drop for PixelWatch {
 #[derive(Clone)]
 pub struct ClientService {
     mgr: Shared,
-    max_upload_bytes: u64,
+    uploads: Uploads,
     stop: CancellationToken,
 }
 
 impl ClientService {
-    /// A service over `mgr` accepting uploads up to `max_upload_bytes`.
-    pub fn new(mgr: Shared, max_upload_bytes: u64, stop: CancellationToken) -> Self {
-        ClientService { mgr, max_upload_bytes, stop }
+    /// A service over `mgr` admitting uploads within `uploads`' limits.
+    pub fn new(mgr: Shared, uploads: Uploads, stop: CancellationToken) -> Self {
+        ClientService { mgr, uploads, stop }
     }
 }
 
-/// Checks an upload path: relative, only normal components (no `..`, no root, no prefix).
-pub fn safe_relative(path: &str) -> Result<PathBuf, MasterError> {
-    let p = Path::new(path);
-    if path.is_empty() || path.contains('\\') || path.chars().any(char::is_control) {
-        return Err(MasterError::InvalidRequest(format!("bad upload path {path:?}")));
-    }
-    let mut out = PathBuf::new();
-    for c in p.components() {
-        match c {
-            Component::Normal(n) => out.push(n),
-            Component::CurDir => {}
-            _ => return Err(MasterError::InvalidRequest(format!("upload path {path:?} must be relative and stay inside the scene folder"))),
-        }
-    }
-    if out.as_os_str().is_empty() {
-        return Err(MasterError::InvalidRequest(format!("bad upload path {path:?}")));
-    }
-    Ok(out)
-}
-
-/// Receives the chunks of an upload into `scene_dir`; returns the job spec.
-async fn receive_upload(stream: &mut Streaming<pb::SubmitChunk>, scene_dir: &Path, max_bytes: u64) -> Result<pb::JobSpec, Status> {
-    let mut spec = None;
-    let mut current: Option<(PathBuf, tokio::fs::File)> = None;
-    let mut seen = std::collections::BTreeSet::new();
-    let mut total = 0u64;
-    while let Some(chunk) = stream.message().await? {
-        if let Some(s) = chunk.spec {
-            if spec.is_some() {
-                return Err(MasterError::InvalidRequest("the job spec must come once, first".into()).into());
+/// Deletes ended jobs `keep` after their end (`--keep-jobs-days`), checking every tenth of
+/// `keep` (at least each second, at most each hour), until `stop`.
+pub async fn run_retention(mgr: Shared, keep: std::time::Duration, stop: CancellationToken) {
+    let every = (keep / 10).clamp(std::time::Duration::from_secs(1), std::time::Duration::from_secs(3600));
+    loop {
+        let expired = lock(&mgr).expired_jobs(keep.as_millis() as u64, unix_ms());
+        for id in expired {
+            let deleted = lock(&mgr).delete(&id, false);
+            match deleted {
+                Ok(d) => {
+                    tracing::info!(job = %d.id, bytes = d.bytes, "job deleted: older than --keep-jobs-days");
+                    if let Ok(Err(e)) = tokio::task::spawn_blocking(move || d.remove_files()).await {
+                        tracing::warn!(job = %id, error = %e, "cannot remove an expired job's files");
+                    }
+                }
+                Err(e) => tracing::warn!(job = %id, error = %e, "cannot delete an expired job"),
             }
-            spec = Some(s);
-        } else if spec.is_none() {
-            return Err(MasterError::InvalidRequest("the first chunk must carry the job spec".into()).into());
         }
-        total += chunk.data.len() as u64;
-        if total > max_bytes {
-            return Err(MasterError::TooLarge(format!("upload exceeds {max_bytes} bytes")).into());
-        }
-        if !chunk.path.is_empty() && current.as_ref().is_none_or(|(p, _)| p != Path::new(&chunk.path)) {
-            let rel = safe_relative(&chunk.path)?;
-            if !seen.insert(rel.clone()) {
-                return Err(MasterError::InvalidRequest(format!("file {:?} uploaded twice", chunk.path)).into());
-            }
-            if let Some((_, mut f)) = current.take() {
-                f.flush().await.map_err(|e| MasterError::io(scene_dir, e))?;
-            }
-            let full = scene_dir.join(&rel);
-            if let Some(parent) = full.parent() {
-                tokio::fs::create_dir_all(parent).await.map_err(|e| MasterError::io(parent, e))?;
-            }
-            let f = tokio::fs::File::create(&full).await.map_err(|e| MasterError::io(&full, e))?;
-            current = Some((PathBuf::from(&chunk.path), f));
-        }
-        if !chunk.data.is_empty() {
-            let Some((_, f)) = current.as_mut() else {
-                return Err(MasterError::InvalidRequest("file data before any file path".into()).into());
-            };
-            f.write_all(&chunk.data).await.map_err(|e| MasterError::io(scene_dir, e))?;
+        tokio::select! {
+            _ = tokio::time::sleep(every) => {}
+            _ = stop.cancelled() => return,
         }
     }
-    if let Some((_, mut f)) = current.take() {
-        f.flush().await.map_err(|e| MasterError::io(scene_dir, e))?;
-    }
-    spec.ok_or_else(|| MasterError::InvalidRequest("empty upload".into()).into())
 }
 
 #[tonic::async_trait]
 impl pb::client_server::Client for ClientService {
     async fn submit_job(&self, req: Request<Streaming<pb::SubmitChunk>>) -> Result<Response<pb::JobRef>, Status> {
+        let owner = uploads::owner_of(req.metadata());
+        let peer = req.remote_addr().map_or_else(|| "unknown".to_string(), |a| a.to_string());
+        let refused = |e: MasterError| {
+            tracing::warn!(%peer, error = %e, "submission refused");
+            Status::from(e)
+        };
+        let _slot = self.uploads.admit().map_err(refused)?;
         let mut stream = req.into_inner();
-        let (id, seq, job_dir, loader) = {
+        let (id, seq, job_dir, loader, used) = {
             let mut m = lock(&self.mgr);
             let (id, seq) = m.reserve_job();
-            (id.clone(), seq, m.job_dir(&id), m.config().loader.clone())
+            (id.clone(), seq, m.job_dir(&id), m.config().loader.clone(), m.owner_disk_usage(&owner))
         };
+        let budget = self.uploads.budget(used).map_err(refused)?;
         let scene_dir = job_dir.join("scene");
         let cleanup = |dir: PathBuf| async move {
             let _ = tokio::fs::remove_dir_all(dir).await;
         };
         if let Err(e) = tokio::fs::create_dir_all(&scene_dir).await {
-            return Err(MasterError::io(&scene_dir, e).into());
+            return Err(refused(uploads::upload_io(&id, e)));
         }
-        let spec = match receive_upload(&mut stream, &scene_dir, self.max_upload_bytes).await {
+        let (spec, uploaded) = match uploads::receive(&mut stream, &scene_dir, budget).await {
             Ok(s) => s,
             Err(e) => {
                 cleanup(job_dir).await;
-                return Err(e);
+                return Err(refused(e));
             }
         };
-        let scene_rel = match safe_relative(&spec.scene) {
+        let scene_rel = match uploads::safe_relative(&spec.scene) {
             Ok(p) if scene_dir.join(&p).is_file() => p,
             Ok(_) => {
                 cleanup(job_dir).await;
@@ -359,9 +325,14 @@ impl pb::client_server::Client for ClientService {
             started_ms: 0,
             ended_ms: 0,
             stats: StoredStats::default(),
+            owner,
         };
         let frames = rec.frames;
-        lock(&self.mgr).add_job(rec, Some(scene))?;
+        {
+            let mut m = lock(&self.mgr);
+            m.add_job(rec, Some(scene))?;
+            m.set_disk_usage(&id, uploaded);
+        }
         Ok(Response::new(pb::JobRef { id, frames, warnings }))
     }
 
@@ -464,6 +435,13 @@ impl pb::client_server::Client for ClientService {
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 
+    async fn delete_job(&self, req: Request<pb::DeleteJobRequest>) -> Result<Response<pb::DeleteJobReply>, Status> {
+        let r = req.into_inner();
+        let deleted = lock(&self.mgr).delete(&r.id, r.cancel)?;
+        let removed = tokio::task::spawn_blocking(move || deleted.remove_files().map(|()| deleted)).await.map_err(|e| Status::internal(e.to_string()))??;
+        Ok(Response::new(pb::DeleteJobReply { id: removed.id, freed_bytes: removed.bytes }))
+    }
+
     async fn list_workers(&self, _req: Request<pb::ListWorkersRequest>) -> Result<Response<pb::WorkerList>, Status> {
         let m = lock(&self.mgr);
         let now = m.now_ms();
@@ -476,15 +454,6 @@ impl pb::client_server::Client for ClientService {
 mod tests {
     use super::*;
     use tonic::service::Interceptor;
-
-    #[test]
-    fn upload_paths_must_stay_inside_the_scene_folder() {
-        assert_eq!(safe_relative("a/b.rib").unwrap(), PathBuf::from("a/b.rib"));
-        assert_eq!(safe_relative("./a.rib").unwrap(), PathBuf::from("a.rib"));
-        for bad in ["", "/etc/passwd", "../x.rib", "a/../../x", "a\\..\\b", ".", "a\0b.rib", "x\n.rib"] {
-            assert!(safe_relative(bad).is_err(), "{bad:?} accepted");
-        }
-    }
 
     #[test]
     fn the_interceptor_refuses_a_wrong_or_missing_token() {

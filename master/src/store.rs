@@ -7,6 +7,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 const JOBS: TableDefinition<&str, &[u8]> = TableDefinition::new("jobs");
+/// Counters that outlive records: `next_seq` (so a deleted job's id is never given again).
+const META: TableDefinition<&str, u64> = TableDefinition::new("meta");
 
 /// A job's life stage, as stored.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -82,6 +84,8 @@ pub struct StoredStats {
     pub render_ms: u64,
     /// Largest worker peak RSS seen while rendering this job (bytes).
     pub worker_peak_rss_bytes: u64,
+    /// Buckets a restarted master took from the journal instead of rendering them again.
+    pub buckets_restored: u64,
 }
 
 /// One job as stored.
@@ -120,6 +124,10 @@ pub struct JobRecord {
     pub ended_ms: u64,
     /// Counters.
     pub stats: StoredStats,
+    /// Whose quota the job's files count against (a digest of the submitter's token; empty
+    /// without one).
+    #[serde(default)]
+    pub owner: String,
 }
 
 /// The job database.
@@ -134,6 +142,7 @@ impl Store {
         let db = Database::create(path)?;
         let tx = db.begin_write()?;
         tx.open_table(JOBS)?;
+        tx.open_table(META)?;
         tx.commit()?;
         Ok(Store { db })
     }
@@ -148,6 +157,27 @@ impl Store {
         }
         tx.commit()?;
         Ok(())
+    }
+
+    /// Removes a record (absent is fine), remembering that its sequence number was used.
+    pub fn delete(&self, rec_id: &str, seq: u64) -> Result<(), MasterError> {
+        let tx = self.db.begin_write()?;
+        {
+            let mut t = tx.open_table(JOBS)?;
+            t.remove(rec_id)?;
+            let mut meta = tx.open_table(META)?;
+            let floor = meta.get("next_seq")?.map_or(0, |v| v.value());
+            meta.insert("next_seq", floor.max(seq + 1))?;
+        }
+        tx.commit()?;
+        Ok(())
+    }
+
+    /// The lowest sequence number a new job may take (past every deleted job's).
+    pub fn next_seq_floor(&self) -> Result<u64, MasterError> {
+        let tx = self.db.begin_read()?;
+        let meta = tx.open_table(META)?;
+        Ok(meta.get("next_seq")?.map_or(1, |v| v.value()))
     }
 
     /// Every record (unreadable ones are skipped with a warning).
@@ -189,6 +219,7 @@ mod tests {
             started_ms: 0,
             ended_ms: 0,
             stats: StoredStats::default(),
+            owner: String::new(),
         }
     }
 

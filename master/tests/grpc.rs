@@ -420,3 +420,55 @@ async fn watch_with_pixels_streams_every_finished_bucket_for_a_preview() {
     w1.await.unwrap().unwrap();
     farm.stop.cancel();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_disk_fails_the_submission_with_resource_exhausted_and_keeps_earlier_jobs() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let (s1, w1) = spawn_worker(&farm.url, None, "w1", None);
+    let first = submit(&mut c, "scene").await.unwrap();
+    wait_state(&mut c, &first.id, pb::JobState::Done).await;
+    // The next job's texture lands on /dev/full: every write fails with ENOSPC, as on a full disk.
+    let scene_dir = farm._dir.path().join("jobs/job-2/scene");
+    std::fs::create_dir_all(&scene_dir).unwrap();
+    std::os::unix::fs::symlink("/dev/full", scene_dir.join("big.tex")).unwrap();
+    let chunks = vec![
+        pb::SubmitChunk { spec: Some(pb::JobSpec { scene: "scene.rib".into(), ..Default::default() }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: b"scene".to_vec().into() },
+        pb::SubmitChunk { spec: None, path: "big.tex".into(), data: vec![7u8; 1 << 20].into() },
+    ];
+    let e = c.submit_job(tokio_stream::iter(chunks)).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
+    assert!(e.message().contains("big.tex") && e.message().contains("full"), "{}", e.message());
+    assert!(!e.message().contains(&farm._dir.path().display().to_string()), "master paths leak: {}", e.message());
+    assert!(!farm._dir.path().join("jobs/job-2").exists(), "the partial upload is removed");
+    let jobs = c.list_jobs(pb::ListJobsRequest {}).await.unwrap().into_inner().jobs;
+    assert_eq!(jobs.iter().map(|j| j.id.as_str()).collect::<Vec<_>>(), vec![first.id.as_str()]);
+    let mut images = c.fetch_image(pb::FetchImageRequest { id: first.id.clone(), name: String::new() }).await.unwrap().into_inner();
+    assert!(images.message().await.unwrap().is_some_and(|chunk| !chunk.data.is_empty()), "the earlier job's image is intact");
+    s1.cancel();
+    w1.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn delete_refuses_a_live_job_unless_cancelling_and_frees_its_files() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    // No worker: the job stays queued.
+    let job = submit(&mut c, "scene with some bytes").await.unwrap();
+    let info = c.get_job(pb::JobId { id: job.id.clone() }).await.unwrap().into_inner();
+    assert_eq!(info.disk_bytes, "scene with some bytes".len() as u64, "disk usage is the upload's");
+    let e = c.delete_job(pb::DeleteJobRequest { id: job.id.clone(), cancel: false }).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e:?}");
+    assert!(farm._dir.path().join("jobs").join(&job.id).exists());
+    let r = c.delete_job(pb::DeleteJobRequest { id: job.id.clone(), cancel: true }).await.unwrap().into_inner();
+    assert_eq!(r.freed_bytes, info.disk_bytes);
+    assert_eq!(c.get_job(pb::JobId { id: job.id.clone() }).await.unwrap_err().code(), tonic::Code::NotFound);
+    assert!(!farm._dir.path().join("jobs").join(&job.id).exists(), "its folder is gone");
+    assert_eq!(c.delete_job(pb::DeleteJobRequest { id: job.id.clone(), cancel: true }).await.unwrap_err().code(), tonic::Code::NotFound);
+    // A deleted job's id is not given again.
+    let next = submit(&mut c, "scene").await.unwrap();
+    assert_ne!(next.id, job.id);
+    farm.stop.cancel();
+}

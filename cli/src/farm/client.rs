@@ -45,7 +45,8 @@ fn code_name(c: tonic::Code) -> Option<&'static str> {
         tonic::Code::InvalidArgument => "invalid argument",
         tonic::Code::NotFound => "not found",
         tonic::Code::Unauthenticated => "unauthenticated",
-        tonic::Code::ResourceExhausted => "too large",
+        // Too large, too many uploads at once, a quota, or a full disk: the message says which.
+        tonic::Code::ResourceExhausted => "resource exhausted",
         tonic::Code::FailedPrecondition => "failed precondition",
         tonic::Code::Unavailable => "master unavailable",
         tonic::Code::DeadlineExceeded => "deadline exceeded",
@@ -326,6 +327,7 @@ pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
     if !info.outputs.is_empty() {
         writeln!(out, "  outputs: {}", info.outputs.join(", "))?;
     }
+    writeln!(out, "  disk {} ({} bytes)", human_bytes(info.disk_bytes), info.disk_bytes)?;
     if let Some(s) = &info.stats {
         writeln!(out, "  primitives sent {} ({} bytes)", s.prims_sent, s.prims_bytes)?;
         writeln!(
@@ -334,6 +336,9 @@ pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
             s.junk_prims, s.junk_grids, s.junk_micropolygons, s.junk_bytes, s.junk_committed, s.junk_discarded
         )?;
         writeln!(out, "  buckets re-issued {}  fenced messages {}  started early {}  junk forwarded early {}  stolen {}", s.buckets_reissued, s.fenced, s.early_leases, s.forwarded_early, s.buckets_stolen)?;
+        if s.buckets_restored > 0 {
+            writeln!(out, "  buckets restored {} (from the journal, after a master restart)", s.buckets_restored)?;
+        }
         writeln!(out, "  master cpu {} ms  wall {} ms  worker render {} ms  micropolygons {}", s.master_cpu_ms, s.wall_ms, s.render_ms, s.micropolygons)?;
         writeln!(out, "  worker peak rss {} MiB", s.worker_peak_rss_bytes / (1 << 20))?;
         for w in &s.buckets_per_worker {
@@ -346,6 +351,26 @@ pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
 /// Gets a job.
 pub async fn get_job(c: &mut Client, id: &str) -> Result<pb::JobInfo> {
     Ok(c.get_job(unary(pb::JobId { id: id.into() })).await.map_err(status_error)?.into_inner())
+}
+
+/// Deletes a job (`cancel`: cancel it first when it is still queued or running).
+pub async fn delete(c: &mut Client, id: &str, cancel: bool) -> Result<pb::DeleteJobReply> {
+    Ok(c.delete_job(unary(pb::DeleteJobRequest { id: id.into(), cancel })).await.map_err(status_error)?.into_inner())
+}
+
+/// Bytes for people: `512 B`, `3.4 MiB`.
+pub fn human_bytes(n: u64) -> String {
+    const UNITS: [&str; 4] = ["KiB", "MiB", "GiB", "TiB"];
+    if n < 1024 {
+        return format!("{n} B");
+    }
+    let mut v = n as f64 / 1024.0;
+    let mut unit = 0;
+    while v >= 1024.0 && unit + 1 < UNITS.len() {
+        v /= 1024.0;
+        unit += 1;
+    }
+    format!("{v:.1} {}", UNITS[unit])
 }
 
 /// Cancels a job.

@@ -63,6 +63,7 @@ fn record(m: &mut Manager, priority: i32) -> JobRecord {
         started_ms: 0,
         ended_ms: 0,
         stats: StoredStats::default(),
+        owner: String::new(),
     }
 }
 
