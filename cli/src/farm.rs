@@ -118,6 +118,32 @@ pub struct WorkerArgs {
     /// Test hook: sleep this many milliseconds before each bucket's last part (a slow worker).
     #[arg(long, hide = true)]
     pub slow_last_part_ms: Option<u64>,
+    /// Disk cache of the files jobs reference (textures), keyed by content hash and kept across
+    /// jobs and restarts (default: a temporary folder removed when the worker stops).
+    #[arg(long)]
+    pub cache_dir: Option<PathBuf>,
+    /// Size bound of that cache in bytes (suffixes K, M, G: powers of 1024); least recently used
+    /// files are evicted beyond it.
+    #[arg(long, value_parser = parse_bytes, default_value = "8G")]
+    pub cache_size: u64,
+}
+
+/// `1234`, `64K`, `512M`, `8G` (powers of 1024) as bytes.
+fn parse_bytes(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let (digits, unit) = match t.char_indices().last() {
+        Some((i, c)) if c.is_ascii_alphabetic() => (&t[..i], c.to_ascii_uppercase()),
+        _ => (t, 'B'),
+    };
+    let n: u64 = digits.trim().parse().map_err(|_| format!("{s:?} is not a size (bytes, or a number with K, M or G)"))?;
+    let shift = match unit {
+        'B' => 0,
+        'K' => 10,
+        'M' => 20,
+        'G' => 30,
+        _ => return Err(format!("{s:?}: unknown unit (K, M or G)")),
+    };
+    n.checked_mul(1 << shift).ok_or_else(|| format!("{s:?} is too large"))
 }
 
 /// `reyes submit`.
@@ -294,6 +320,8 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             cfg.reconnect = !a.no_reconnect;
             cfg.junk_batch_bytes = a.junk_batch_kib.max(1) * 1024;
             cfg.slow_last_part = a.slow_last_part_ms.map(std::time::Duration::from_millis);
+            cfg.cache_dir = a.cache_dir;
+            cfg.cache_bytes = a.cache_size;
             cfg.crash = if a.die_after_init {
                 Some(reyes_worker::CrashPoint::AfterInit)
             } else if let Some(n) = a.die_after_prims {
@@ -397,4 +425,16 @@ async fn finish_wait(c: &mut client::Client, info: &reyes_proto::v1::JobInfo, ou
 /// the process environment; it only keeps stray clients out of a loopback cluster).
 fn cluster_nonce() -> u128 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn cache_sizes_take_binary_suffixes() {
+        assert_eq!(super::parse_bytes("1234"), Ok(1234));
+        assert_eq!(super::parse_bytes("64K"), Ok(64 << 10));
+        assert_eq!(super::parse_bytes("8g"), Ok(8 << 30));
+        assert!(super::parse_bytes("12Q").is_err());
+        assert!(super::parse_bytes("lots").is_err());
+    }
 }

@@ -495,3 +495,52 @@ fn check_of_a_scene_reports_its_broken_shader_once_located_in_the_shader_source(
     assert_eq!(o.status.code(), Some(0), "{text}");
     assert!(text.contains("0 error(s), 0 warning(s)"), "{text}");
 }
+
+/// The RMSE `reyes compare --json` reports between two images.
+fn rmse(a: &Path, b: &Path) -> f64 {
+    let o = reyes().args(["compare", "--json"]).arg(a).arg(b).output().expect("run");
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("compare: {e}: {}", String::from_utf8_lossy(&o.stderr)));
+    v["rmse"].as_f64().expect("rmse")
+}
+
+/// A checkerboard plane to the horizon (a 512² checker of 16 squares a side, repeated 100
+/// times) through `Ci = texture(name, "width", w)`: at 4×4 samples the filtered lookup (width 1)
+/// stays within a measured RMSE of a 16×16-sample, rate-1/16 render with no minification filter
+/// (width 0, blur 0), while the unfiltered 4×4 render shows moiré and misses it by far more.
+#[test]
+fn a_checkerboard_to_the_horizon_at_4x4_samples_shows_no_moire() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut pixels = Vec::new();
+    for y in 0..512u32 {
+        for x in 0..512u32 {
+            let v = if (x / 32 + y / 32) % 2 == 0 { 255 } else { 0 };
+            pixels.extend_from_slice(&[v, v, v]);
+        }
+    }
+    image::RgbImage::from_raw(512, 512, pixels).expect("image").save(dir.path().join("checker.tif")).expect("write");
+    std::fs::write(dir.path().join("lookup.sl"), "surface lookup(string name = \"\"; float w = 1;) { Ci = texture(name, \"width\", w, \"blur\", 0); Oi = 1; }\n").expect("write");
+    let scene = |samples: u32, rate: f32, width: f32| {
+        format!(
+            "MakeTexture \"checker.tif\" \"checker.tx\" \"periodic\" \"periodic\" \"box\" 1 1\n\
+             Format 160 120 1\nPixelSamples {samples} {samples}\nShadingRate {rate}\nProjection \"perspective\" \"fov\" 60\n\
+             WorldBegin\nSurface \"lookup\" \"string name\" \"checker.tx\" \"float w\" {width}\n\
+             Patch \"bilinear\" \"P\" [-500 -1 1  500 -1 1  -500 -1 1000  500 -1 1000] \"st\" [0 0 100 0 0 100 100 100]\nWorldEnd\n"
+        )
+    };
+    let render = |name: &str, samples: u32, rate: f32, width: f32| {
+        let rib = dir.path().join(format!("{name}.rib"));
+        std::fs::write(&rib, scene(samples, rate, width)).expect("write");
+        let out = dir.path().join(format!("{name}.tif"));
+        let o = reyes().arg("render").arg(&rib).arg("-o").arg(&out).current_dir(dir.path()).output().expect("run");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    let reference = render("reference", 16, 0.0625, 0.0);
+    let filtered = render("filtered", 4, 1.0, 1.0);
+    let unfiltered = render("unfiltered", 4, 1.0, 0.0);
+    let (good, bad) = (rmse(&filtered, &reference), rmse(&unfiltered, &reference));
+    // Measured (docs/textures.md): filtered GOOD, unfiltered BAD.
+    const GOOD_BOUND: f64 = 0.05;
+    assert!(good < GOOD_BOUND, "filtered 4x4 RMSE {good:.4} against the 16x16 reference (unfiltered: {bad:.4})");
+    assert!(bad > 1.5 * good, "the unfiltered render should alias: {bad:.4} vs filtered {good:.4}");
+}

@@ -583,3 +583,63 @@ fn a_shader_with_a_compile_error_fails_submit_with_its_location() {
     let jobs = String::from_utf8_lossy(&m.run(&["jobs"]).stdout).into_owned();
     assert!(!jobs.contains("job-1"), "no job was queued: {jobs}");
 }
+
+/// A scene that makes a mipmapped texture (`MakeTexture`, run by the master on the farm) and
+/// reads it on a ground plane, and reads its plain TIFF input directly on a sphere (converted on
+/// first use).
+fn write_textured_scene(dir: &Path) -> PathBuf {
+    let mut pixels = Vec::new();
+    for y in 0..256u32 {
+        for x in 0..256u32 {
+            let on = (x / 16 + y / 16) % 2 == 0;
+            pixels.extend_from_slice(&[if on { 240 } else { 20 }, x as u8, y as u8]);
+        }
+    }
+    image::RgbImage::from_raw(256, 256, pixels).unwrap().save(dir.join("checker.tif")).unwrap();
+    let scene = "MakeTexture \"checker.tif\" \"checker.tx\" \"periodic\" \"periodic\" \"gaussian\" 2 2\n\
+        Format 160 120 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 60\nTranslate 0 -1 3\nRotate -70 1 0 0\n\
+        WorldBegin\nLightSource \"ambientlight\" 1 \"intensity\" 1\n\
+        AttributeBegin\nSurface \"paintedplastic\" \"texturename\" \"checker.tx\" \"Ka\" 1 \"Kd\" 0\n\
+        Patch \"bilinear\" \"P\" [-8 -8 0 8 -8 0 -8 8 0 8 8 0] \"st\" [0 0 8 0 0 8 8 8]\nAttributeEnd\n\
+        AttributeBegin\nTranslate 0 1 0.6\nSurface \"paintedplastic\" \"texturename\" \"checker.tif\" \"Ka\" 1 \"Kd\" 0\nSphere 0.6 -0.6 0.6 360\nAttributeEnd\n\
+        WorldEnd\n";
+    let path = dir.join("textured.rib");
+    std::fs::write(&path, scene).unwrap();
+    path
+}
+
+/// Files sent to workers for a job, from `reyes job` ("files sent N (B bytes)").
+fn files_sent(job: &str) -> (u64, u64) {
+    let line = job.lines().find_map(|l| l.trim().strip_prefix("files sent ")).unwrap_or_else(|| panic!("no files line in:\n{job}"));
+    let (n, rest) = line.split_once(" (").unwrap();
+    (n.parse().unwrap(), rest.split_whitespace().next().unwrap().parse().unwrap())
+}
+
+#[test]
+fn a_textured_scene_on_3_workers_is_byte_identical_to_render_and_its_texture_is_sent_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("src");
+    std::fs::create_dir_all(&src).unwrap();
+    let scene = write_textured_scene(&src);
+    let local = dir.path().join("local");
+    std::fs::create_dir_all(&local).unwrap();
+    let o = Command::new(REYES).arg("render").arg(&scene).arg("-o").arg(local.join("out.tif")).current_dir(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let reference = std::fs::read(local.join("out.tif")).unwrap();
+    let m = start_master(&dir.path().join("m"), None);
+    let caches: Vec<PathBuf> = (1..=3).map(|i| dir.path().join(format!("cache{i}"))).collect();
+    let _workers: Vec<Proc> = caches.iter().enumerate().map(|(i, c)| m.worker(&format!("w{}", i + 1), &["--cache-dir", c.to_str().unwrap(), "--cache-size", "64M"])).collect();
+    let mut sent = Vec::new();
+    for round in 0..2 {
+        let out = dir.path().join(format!("farm{round}.tif"));
+        let id = m.submit(&scene, &["--wait", "-o", out.to_str().unwrap()]);
+        let image = std::fs::read(&out).unwrap_or_else(|e| panic!("the farm wrote no image: {e}"));
+        assert!(image == reference, "round {round}: the farm's textured image differs from reyes render's");
+        sent.push(files_sent(&m.job(&id)));
+    }
+    // Each worker that rendered fetched each distinct file once (the made texture and its
+    // input: the scene itself is not shipped); the second job found them in the workers' caches.
+    let cached: Vec<usize> = caches.iter().map(|c| c.join("objects").read_dir().map_or(0, |d| d.count())).collect();
+    assert!(cached.iter().all(|&n| n == 0 || n == 2) && cached.iter().sum::<usize>() as u64 == sent[0].0 && sent[0].1 > 0, "{sent:?}, caches hold {cached:?}");
+    assert_eq!(sent[1], (0, 0), "the second job sent texture bytes: {sent:?}");
+}

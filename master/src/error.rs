@@ -14,6 +14,9 @@ pub enum MasterError {
     /// No job with that id.
     #[error("unknown job {0}")]
     UnknownJob(String),
+    /// No referenced file with that hash, or it is gone from the master's disk.
+    #[error("{0}")]
+    UnknownFile(String),
     /// The upload (or one message) exceeds the configured limit.
     #[error("too large: {0}")]
     TooLarge(String),
@@ -66,7 +69,7 @@ impl From<MasterError> for Status {
     fn from(e: MasterError) -> Status {
         let code = match &e {
             MasterError::BadScene(_) | MasterError::InvalidRequest(_) => Code::InvalidArgument,
-            MasterError::UnknownJob(_) => Code::NotFound,
+            MasterError::UnknownJob(_) | MasterError::UnknownFile(_) => Code::NotFound,
             MasterError::TooLarge(_) => Code::ResourceExhausted,
             MasterError::BuildMismatch(_) | MasterError::WrongState { .. } => Code::FailedPrecondition,
             MasterError::Store(_) | MasterError::Io { .. } | MasterError::Codec(_) | MasterError::Transport(_) => Code::Internal,

@@ -9,6 +9,7 @@
 
 pub mod error;
 pub mod failures;
+pub mod files;
 pub mod manager;
 pub mod service;
 pub mod store;

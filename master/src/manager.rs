@@ -141,6 +141,9 @@ struct ActiveFrame {
     sampling_yields: u32,
     /// Leases whose holder has begun the bucket's last part (`Started`): they are not moved.
     started: HashSet<LeaseId>,
+    /// The job folder the manifest's paths are relative to, and the manifest (INIT).
+    file_root: String,
+    files: Vec<pb::FileRef>,
 }
 
 /// The final buckets whose holders cannot start them soon, best priority first, as (priority,
@@ -247,6 +250,11 @@ pub struct PreparedFrame {
     pub setup: Arc<FrameSetup>,
     /// Its postcard encoding (sent in INIT).
     pub setup_bytes: Bytes,
+    /// The job folder and the files under it the frame's texture lookups may read
+    /// ([`crate::files::manifest`]).
+    pub file_root: PathBuf,
+    /// Those files.
+    pub files: Vec<crate::files::ManifestEntry>,
     /// The scheduler with every primitive filed (as encoded work items).
     pub sched: Scheduler<Bytes>,
     /// The scene minus this frame's primitives, to prepare later frames without re-parsing.
@@ -319,8 +327,10 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
         return Err(MasterError::Codec(e));
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&setup).map_err(|e| MasterError::Codec(e.to_string()))?);
+    let file_root = task.root.parent().map(Path::to_path_buf).unwrap_or_else(|| task.root.clone());
+    let files = crate::files::manifest(&file_root, &setup.textures.dirs)?;
     job_span(&task.job).in_scope(|| tracing::info!(job = %task.job, frame = task.frame, buckets = nx * ny, culled, "frame filed"));
-    Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, sched, scene: Some(scene), cpu_start_ms: task.cpu_start_ms })
+    Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, file_root, files, sched, scene: Some(scene), cpu_start_ms: task.cpu_start_ms })
 }
 
 /// Parses a scene with the job's options; refuses fatal errors and error diagnostics with their
@@ -396,6 +406,8 @@ pub struct Manager {
     clock: std::time::Instant,
     /// Failed buckets and blocklisted workers, per job.
     failures: HashMap<String, JobFailures>,
+    /// Files workers may fetch by hash (FetchFile).
+    files: crate::files::FileTable,
 }
 
 /// At most `max` bytes of `s` (a worker's message is not trusted to be short), cut at a char.
@@ -452,6 +464,7 @@ impl Manager {
             driver: Arc::new(Notify::new()),
             clock: std::time::Instant::now(),
             failures: HashMap::new(),
+            files: crate::files::FileTable::default(),
         })
     }
 
@@ -578,6 +591,7 @@ impl Manager {
                 forwarded_early: stats.forwarded_early,
                 buckets_stolen: stats.buckets_stolen,
                 buckets_per_worker: stats.buckets_per_worker.iter().map(|(w, n)| pb::WorkerBuckets { worker: w.clone(), buckets: *n }).collect(),
+                files_per_worker: stats.files_per_worker.iter().map(|(w, (files, bytes))| pb::WorkerFiles { worker: w.clone(), files: *files, bytes: *bytes }).collect(),
                 master_cpu_ms: stats.master_cpu_ms,
                 wall_ms,
                 micropolygons: stats.micropolygons,
@@ -711,7 +725,9 @@ impl Manager {
         let assembly = FrameAssembly::new(&p.setup, Keep::Displays);
         job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, "frame active"));
         let (early_per_slot, sampling_yields) = parking_room(&p.setup, self.cfg.early_start_mib);
-        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new() });
+        self.files.register(&p.files);
+        let (file_root, files) = (p.file_root.to_string_lossy().into_owned(), p.files.into_iter().map(|e| e.file).collect());
+        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files });
         self.emit_state(&p.job);
         let now = self.now_ms();
         self.dispatch(now);
@@ -1328,10 +1344,27 @@ impl Manager {
             s.leases.insert((a.task, lease.id));
             if s.inited_task != Some(a.task) {
                 s.inited_task = Some(a.task);
-                s.send(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone(), sampling_yields: a.sampling_yields })));
+                s.send(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone(), sampling_yields: a.sampling_yields, file_root: a.file_root.clone(), files: a.files.clone() })));
             }
             tracing::debug!(worker = w.0, bucket = %lease.bucket, lease = lease.id.0, "bucket leased");
             s.send(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j })));
+        }
+    }
+
+    /// The file FetchFile serves for `sha256`, its name in the job, and the asking worker's name.
+    pub fn file_to_send(&self, sha256: &str, worker: u64) -> Result<(PathBuf, String, String), MasterError> {
+        let (path, name) = self.files.lookup(sha256)?;
+        let worker = self.workers.get(&WorkerId(worker)).map(|s| s.desc.name.clone()).unwrap_or_else(|| format!("worker {worker}"));
+        Ok((path, name, worker))
+    }
+
+    /// Counts a file (or the part of it sent before the transfer broke) against a job's stats.
+    pub fn file_sent(&mut self, job: &str, worker: &str, bytes: u64, whole: bool) {
+        if let Some(e) = self.jobs.get_mut(job) {
+            let n = e.rec.stats.files_per_worker.entry(worker.to_string()).or_insert((0, 0));
+            n.0 += u64::from(whole);
+            n.1 += bytes;
+            self.persist(job);
         }
     }
 

@@ -97,6 +97,43 @@ type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send + 'stati
 #[tonic::async_trait]
 impl pb::worker_server::Worker for WorkerService {
     type WorkStream = BoxStream<pb::MasterMessage>;
+    type FetchFileStream = BoxStream<pb::FileData>;
+
+    async fn fetch_file(&self, req: Request<pb::FetchFileRequest>) -> Result<Response<Self::FetchFileStream>, Status> {
+        let r = req.into_inner();
+        let (path, name, worker) = lock(&self.mgr).file_to_send(&r.sha256, r.worker_id)?;
+        let file = tokio::fs::File::open(&path).await.map_err(|e| MasterError::UnknownFile(format!("{name} (SHA-256 {}): cannot open it on the master: {e}", r.sha256)))?;
+        let (tx, rx) = mpsc::channel(4);
+        let (mgr, stop) = (self.mgr.clone(), self.stop.clone());
+        tokio::spawn(async move {
+            use tokio::io::AsyncReadExt;
+            let mut file = file;
+            let mut sent = 0u64;
+            let whole = loop {
+                let mut buf = bytes::BytesMut::zeroed(reyes_proto::FILE_CHUNK_BYTES);
+                let n = match file.read(&mut buf).await {
+                    Ok(0) => break true,
+                    Ok(n) => n,
+                    Err(e) => {
+                        let _ = tx.send(Err(Status::from(MasterError::io(&path, e)))).await;
+                        break false;
+                    }
+                };
+                buf.truncate(n);
+                let gone = tokio::select! {
+                    r = tx.send(Ok(pb::FileData { data: buf.freeze() })) => r.is_err(),
+                    _ = stop.cancelled() => true,
+                };
+                if gone {
+                    break false;
+                }
+                sent += n as u64;
+            };
+            tracing::debug!(file = %name, bytes = sent, whole, %worker, "file sent");
+            lock(&mgr).file_sent(&r.job_id, &worker, sent, whole);
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
 
     async fn work(&self, req: Request<Streaming<pb::WorkerMessage>>) -> Result<Response<Self::WorkStream>, Status> {
         let address = req.remote_addr().map(|a| a.to_string()).unwrap_or_default();

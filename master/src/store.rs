@@ -74,6 +74,8 @@ pub struct StoredStats {
     pub buckets_per_worker: BTreeMap<String, u64>,
     /// Buckets accepted in the job (all frames).
     pub buckets_done: u64,
+    /// Referenced files sent over FetchFile per worker name: (files, bytes).
+    pub files_per_worker: BTreeMap<String, (u64, u64)>,
     /// Master CPU while active (ms).
     pub master_cpu_ms: u64,
     /// Micropolygons shaded by workers.

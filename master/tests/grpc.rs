@@ -420,3 +420,123 @@ async fn watch_with_pixels_streams_every_finished_bucket_for_a_preview() {
     w1.await.unwrap().unwrap();
     farm.stop.cancel();
 }
+
+/// Submits `scene.rib` and the texture-like file `maps/a.tif`.
+async fn submit_with_texture(c: &mut Client, texels: &[u8]) -> pb::JobRef {
+    let chunks = vec![
+        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0 }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: b"scene".to_vec().into() },
+        pb::SubmitChunk { spec: None, path: "maps/a.tif".into(), data: texels.to_vec().into() },
+    ];
+    c.submit_job(tokio_stream::iter(chunks)).await.unwrap().into_inner()
+}
+
+/// A TIFF-looking file of `n` bytes (the manifest takes files by their magic number), larger
+/// than one FetchFile chunk.
+fn texels(n: usize, seed: u8) -> Vec<u8> {
+    let mut v = b"II*\0".to_vec();
+    v.extend((0..n - 4).map(|i| (i as u8).wrapping_mul(31).wrapping_add(seed)));
+    v
+}
+
+async fn fetch(farm: &Farm, sha256: &str, job: &str) -> Result<Vec<u8>, tonic::Status> {
+    let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
+    let mut w = pb::worker_client::WorkerClient::new(ch).max_decoding_message_size(reyes_proto::MAX_MESSAGE_BYTES);
+    let mut s = w.fetch_file(pb::FetchFileRequest { sha256: sha256.into(), job_id: job.into(), worker_id: 0 }).await?.into_inner();
+    let mut data = Vec::new();
+    while let Some(chunk) = s.message().await? {
+        assert!(chunk.data.len() <= reyes_proto::FILE_CHUNK_BYTES);
+        data.extend_from_slice(&chunk.data);
+    }
+    Ok(data)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn init_lists_the_job_files_by_hash_and_fetch_file_sends_them_in_bounded_chunks() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let data = texels(2_500_000, 7);
+    let job = submit_with_texture(&mut c, &data).await;
+    let (_tx, mut inbound) = hand_worker(&farm, "hand").await;
+    let init = loop {
+        match inbound.message().await.unwrap().and_then(|m| m.msg) {
+            Some(pb::master_message::Msg::Init(i)) => break i,
+            Some(_) => continue,
+            None => panic!("stream ended before INIT"),
+        }
+    };
+    let sha = reyes_proto::sha256_hex(&data[..]).unwrap();
+    let file = init.files.iter().find(|f| f.path == "scene/maps/a.tif").unwrap_or_else(|| panic!("no texture in the manifest: {:?}", init.files));
+    assert_eq!((file.sha256.as_str(), file.size), (sha.as_str(), data.len() as u64));
+    assert!(!init.files.iter().any(|f| f.path.ends_with("scene.rib")), "the scene is not a texture: {:?}", init.files);
+    assert_eq!(fetch(&farm, &sha, &job.id).await.unwrap(), data);
+    let unknown = fetch(&farm, &"0".repeat(64), &job.id).await.unwrap_err();
+    assert_eq!(unknown.code(), tonic::Code::NotFound);
+    // A file gone from the master's disk is refused by name.
+    std::fs::remove_file(farm._dir.path().join("jobs").join(&job.id).join("scene/maps/a.tif")).unwrap();
+    let gone = fetch(&farm, &sha, &job.id).await.unwrap_err();
+    assert_eq!(gone.code(), tonic::Code::NotFound);
+    assert!(gone.message().contains("scene/maps/a.tif"), "{gone:?}");
+    let stats = c.get_job(pb::JobId { id: job.id.clone() }).await.unwrap().into_inner().stats.unwrap();
+    assert_eq!(stats.files_per_worker.iter().map(|w| w.bytes).sum::<u64>(), data.len() as u64, "{stats:?}");
+    farm.stop.cancel();
+}
+
+fn spawn_caching_worker(url: &str, name: &str, cache: &Path) -> (CancellationToken, tokio::task::JoinHandle<Result<(), reyes_worker::WorkerError>>) {
+    let mut cfg = WorkerConfig::new(addr(url, None));
+    cfg.name = name.into();
+    cfg.threads = 1;
+    cfg.cache_dir = Some(cache.to_path_buf());
+    let stop = CancellationToken::new();
+    let s = stop.clone();
+    (stop, tokio::spawn(reyes_worker::run(cfg, async move { s.cancelled().await })))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_worker_fetches_a_texture_once_and_the_second_job_sends_no_bytes() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let cache = tempfile::tempdir().unwrap();
+    let (s1, w1) = spawn_caching_worker(&farm.url, "w1", cache.path());
+    let data = texels(300_000, 1);
+    let first = submit_with_texture(&mut c, &data).await;
+    let st = wait_state(&mut c, &first.id, pb::JobState::Done).await.stats.unwrap();
+    assert_eq!(st.files_per_worker.iter().map(|w| (w.worker.as_str(), w.files, w.bytes)).collect::<Vec<_>>(), [("w1", 1, data.len() as u64)]);
+    let sha = reyes_proto::sha256_hex(&data[..]).unwrap();
+    assert_eq!(std::fs::read(cache.path().join("objects").join(&sha)).unwrap(), data);
+    let second = submit_with_texture(&mut c, &data).await;
+    let st = wait_state(&mut c, &second.id, pb::JobState::Done).await.stats.unwrap();
+    assert_eq!(st.files_per_worker.iter().map(|w| w.bytes).sum::<u64>(), 0, "{st:?}");
+    // A worker restarted on the same cache folder fetches nothing either.
+    s1.cancel();
+    w1.await.unwrap().unwrap();
+    let (s2, w2) = spawn_caching_worker(&farm.url, "w2", cache.path());
+    let third = submit_with_texture(&mut c, &data).await;
+    let st = wait_state(&mut c, &third.id, pb::JobState::Done).await.stats.unwrap();
+    assert_eq!(st.files_per_worker.iter().map(|w| w.bytes).sum::<u64>(), 0, "{st:?}");
+    s2.cancel();
+    w2.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_texture_missing_on_the_master_fails_the_job_naming_the_file() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let job = submit_with_texture(&mut c, &texels(1000, 3)).await;
+    // The frame is filed (its manifest made) before any worker comes; then the file goes.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while c.get_job(pb::JobId { id: job.id.clone() }).await.unwrap().into_inner().buckets_total == 0 {
+        assert!(tokio::time::Instant::now() < deadline, "the frame was never filed");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    std::fs::remove_file(farm._dir.path().join("jobs").join(&job.id).join("scene/maps/a.tif")).unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    let (s1, w1) = spawn_caching_worker(&farm.url, "w1", cache.path());
+    let info = wait_state(&mut c, &job.id, pb::JobState::Failed).await;
+    assert!(info.error.contains("scene/maps/a.tif"), "{}", info.error);
+    assert_eq!(std::fs::read_dir(cache.path().join("objects")).unwrap().count(), 0);
+    s1.cancel();
+    w1.await.unwrap().unwrap();
+    farm.stop.cancel();
+}

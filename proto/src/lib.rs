@@ -22,8 +22,9 @@ pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "
 /// solid leaf of attributes and shaded grids, the frame's solids in the hider settings, and the
 /// level-of-detail and solids effects; 6 the shadow lookups of lights, the frame's shadow maps
 /// and bias, depth-map displays and the shadows effect; 7 the worker's Failed message, compiled
-/// shaders in attributes and lights, and the frame's imager shader.
-pub const PROTOCOL_VERSION: u32 = 7;
+/// shaders in attributes and lights, and the frame's imager shader; 8 the file manifest of INIT
+/// and the FetchFile call (content-addressed textures).
+pub const PROTOCOL_VERSION: u32 = 8;
 
 /// Build id exchanged at registration: the crate version and a hash of the sources that define
 /// the protocol, the payloads and how they are rendered (proto/build.rs), so builds with the same
@@ -45,3 +46,64 @@ pub const STREAM_WINDOW_BYTES: u32 = 4 * 1024 * 1024;
 pub const CONNECTION_WINDOW_BYTES: u32 = 8 * 1024 * 1024;
 
 pub use bytes;
+
+/// Largest FetchFile chunk (bytes).
+pub const FILE_CHUNK_BYTES: usize = 1024 * 1024;
+
+/// The content address of a referenced file: SHA-256 of its bytes, lowercase hex.
+pub fn sha256_hex(mut reader: impl std::io::Read) -> std::io::Result<String> {
+    use sha2::Digest;
+    let mut hasher = sha2::Sha256::new();
+    let mut buf = vec![0u8; 256 * 1024];
+    loop {
+        let n = reader.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    Ok(hex(&hasher.finalize()))
+}
+
+/// An incremental [`sha256_hex`], for bytes that arrive in chunks.
+#[derive(Default)]
+pub struct Sha256Hex(sha2::Sha256);
+
+impl Sha256Hex {
+    /// Adds bytes.
+    pub fn update(&mut self, data: &[u8]) {
+        sha2::Digest::update(&mut self.0, data);
+    }
+    /// The hex digest of everything added.
+    pub fn finish(self) -> String {
+        hex(&sha2::Digest::finalize(self.0))
+    }
+}
+
+fn hex(bytes: &[u8]) -> String {
+    use std::fmt::Write;
+    bytes.iter().fold(String::with_capacity(bytes.len() * 2), |mut s, b| {
+        let _ = write!(s, "{b:02x}");
+        s
+    })
+}
+
+/// Whether `s` looks like a [`sha256_hex`] digest (so it can name a cache file safely).
+pub fn is_sha256_hex(s: &str) -> bool {
+    s.len() == 64 && s.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn sha256_of_abc_is_the_standard_digest() {
+        let d = super::sha256_hex(&b"abc"[..]).unwrap_or_default();
+        assert_eq!(d, "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+        let mut inc = super::Sha256Hex::default();
+        inc.update(b"a");
+        inc.update(b"bc");
+        assert_eq!(inc.finish(), d);
+        assert!(super::is_sha256_hex(&d));
+        assert!(!super::is_sha256_hex("../etc/passwd"));
+    }
+}

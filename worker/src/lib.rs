@@ -18,6 +18,7 @@
 #![forbid(unsafe_code)]
 
 pub mod connect;
+pub mod files;
 
 use bytes::Bytes;
 use connect::{MasterAddress, TokenInterceptor};
@@ -64,13 +65,21 @@ pub struct WorkerConfig {
     /// Test hook: sleep this long before each bucket's last part (a slow worker, whose queued
     /// buckets idle workers take).
     pub slow_last_part: Option<Duration>,
+    /// The disk cache of referenced files (textures), kept across jobs; `None`: a folder in the
+    /// temporary directory, removed when the worker stops.
+    pub cache_dir: Option<std::path::PathBuf>,
+    /// Its size bound in bytes.
+    pub cache_bytes: u64,
 }
+
+/// Default bound of the worker's file cache (bytes).
+pub const DEFAULT_CACHE_BYTES: u64 = 8 << 30;
 
 impl WorkerConfig {
     /// Defaults: `HOST-PID` as the name, one thread per core, reconnecting, 1 MiB junk batches.
     pub fn new(master: MasterAddress) -> Self {
         let threads = std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1);
-        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None, slow_last_part: None }
+        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None, slow_last_part: None, cache_dir: None, cache_bytes: DEFAULT_CACHE_BYTES }
     }
 }
 
@@ -114,6 +123,9 @@ pub enum WorkerError {
     /// A simulated crash ([`CrashPoint`]) happened.
     #[error("simulated crash")]
     SimulatedCrash,
+    /// The file cache could not be opened.
+    #[error(transparent)]
+    Files(#[from] files::FileError),
 }
 
 fn classify(status: tonic::Status) -> WorkerError {
@@ -132,11 +144,25 @@ pub async fn run(cfg: WorkerConfig, shutdown: impl Future<Output = ()> + Send + 
         shutdown.await;
         s2.cancel();
     });
+    // One cache for the process's life, across reconnects; a temporary one goes when we stop.
+    let (cache_dir, temporary) = match &cfg.cache_dir {
+        Some(d) => (d.clone(), false),
+        None => (std::env::temp_dir().join(format!("reyes-worker-cache-{}", std::process::id())), true),
+    };
+    let cache = Arc::new(tokio::sync::Mutex::new(files::FileCache::open(&cache_dir, cfg.cache_bytes)?));
+    let ended = sessions(&cfg, &stop, &cache).await;
+    if temporary {
+        let _ = std::fs::remove_dir_all(&cache_dir);
+    }
+    ended
+}
+
+async fn sessions(cfg: &WorkerConfig, stop: &CancellationToken, cache: &Arc<tokio::sync::Mutex<files::FileCache>>) -> Result<(), WorkerError> {
     const FIRST_BACKOFF: Duration = Duration::from_millis(100);
     let mut backoff = FIRST_BACKOFF;
     loop {
         let registered = std::sync::atomic::AtomicBool::new(false);
-        let ended = session(&cfg, &stop, &registered).await;
+        let ended = session(cfg, stop, &registered, cache).await;
         // A session that got as far as registering starts the next round of retries afresh.
         if registered.load(std::sync::atomic::Ordering::Relaxed) {
             backoff = FIRST_BACKOFF;
@@ -273,6 +299,8 @@ enum FromRender {
     Parked { key: Key, renderer: BucketRenderer, stats: RenderStats, rest: Vec<Bytes>, scratch: RenderScratch, sampling: bool },
     /// A render thread panicked.
     Panicked(Key),
+    /// An INIT's files are here (the view folder holding them), or why they are not.
+    FilesReady { task: u64, view: Result<std::path::PathBuf, String> },
 }
 
 /// Forwards spill to the master in byte-bounded JUNK batches.
@@ -459,7 +487,7 @@ fn wmsg(m: pb::worker_message::Msg) -> pb::WorkerMessage {
 }
 
 /// One connection: register, then serve buckets until drained or the stream ends.
-async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: &std::sync::atomic::AtomicBool) -> Result<Ended, WorkerError> {
+async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: &std::sync::atomic::AtomicBool, cache: &Arc<tokio::sync::Mutex<files::FileCache>>) -> Result<Ended, WorkerError> {
     let channel = connect::connect(&cfg.master).await?;
     let max = reyes_proto::MAX_MESSAGE_BYTES;
     let mut client = pb::worker_client::WorkerClient::with_interceptor(channel, TokenInterceptor::new(cfg.master.token.as_deref())?).max_decoding_message_size(max).max_encoding_message_size(max);
@@ -491,6 +519,12 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
 
     let (render_tx, mut render_rx) = mpsc::channel::<FromRender>(64);
     let mut setups: HashMap<u64, Arc<FrameSetup>> = HashMap::new();
+    // INITs whose files are being fetched (their buckets wait), and tasks whose files could not
+    // be had (their buckets fail at once, naming the file, and go to other workers).
+    let mut fetching: HashMap<u64, (FrameSetup, std::path::PathBuf)> = HashMap::new();
+    let mut unavailable: HashMap<u64, String> = HashMap::new();
+    // The view folder of each task's files, to drop those of finished frames.
+    let mut views: HashMap<u64, std::path::PathBuf> = HashMap::new();
     let mut held: HashMap<Key, Held> = HashMap::new();
     let mut renderers: Vec<BucketRenderer> = Vec::new();
     // Buffers handed out by parked buckets. Renderers and buffers are never dropped: moving them
@@ -510,7 +544,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
     loop {
         // Start every runnable bucket a slot is free for, in the order of the steps above.
         while running < threads {
-            let Some((_, _, _, _, key)) = held.iter().filter_map(|(k, h)| h.order(*k)).min() else { break };
+            let Some((_, _, _, _, key)) = held.iter().filter(|(_, h)| setups.contains_key(&h.task)).filter_map(|(k, h)| h.order(*k)).min() else { break };
             let Some(h) = held.get_mut(&key) else { break };
             let Some(step) = h.next_step() else { break };
             // Every BUCKET follows its INIT, so this cannot fail; stop rather than spin if it does.
@@ -583,7 +617,22 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                         let setup: FrameSetup = postcard::from_bytes(&init.setup).map_err(|e| WorkerError::Protocol(format!("bad INIT: {e}")))?;
                         // Keep only setups some held bucket still needs, plus the new one.
                         setups.retain(|t, _| held.values().any(|h| h.task == *t));
-                        setups.insert(init.task, Arc::new(setup));
+                        views.retain(|t, _| setups.contains_key(t));
+                        unavailable.retain(|t, _| held.values().any(|h| h.task == *t));
+                        if init.files.is_empty() {
+                            setups.insert(init.task, Arc::new(setup));
+                        } else {
+                            // Buckets of this task wait for its files; the stream goes on meanwhile
+                            // (heartbeats, other tasks' work).
+                            fetching.insert(init.task, (setup, std::path::PathBuf::from(&init.file_root)));
+                            let (cache, client, done, task) = (cache.clone(), client.clone(), render_tx.clone(), init.task);
+                            let worker_id = registered.worker_id;
+                            let init = init.clone();
+                            tokio::spawn(async move {
+                                let view = files::fetch_missing(&cache, client, &init, worker_id).await.map_err(|e| format!("the job's file {e}"));
+                                let _ = done.send(FromRender::FilesReady { task, view }).await;
+                            });
+                        }
                         sampling_yields = init.sampling_yields;
                         tracing::info!(job = %init.job_id, frame = init.frame, task = init.task, "INIT");
                         if cfg.crash == Some(CrashPoint::AfterInit) {
@@ -592,7 +641,14 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                     }
                     Msg::Bucket(b) => {
                         let l = b.lease.unwrap_or_default();
-                        if !setups.contains_key(&l.task) {
+                        if let Some(reason) = unavailable.get(&l.task) {
+                            send(Msg2::Failed(pb::Failed { lease: Some(l), reason: reason.clone() })).await?;
+                            if !draining {
+                                send(Msg2::AskBucket(pb::AskBucket {})).await?;
+                            }
+                            continue;
+                        }
+                        if !setups.contains_key(&l.task) && !fetching.contains_key(&l.task) {
                             return Err(WorkerError::Protocol(format!("BUCKET for task {} without INIT", l.task)));
                         }
                         held.insert((l.task, l.lease), Held::new(l.task, BucketId::new(b.i, b.j)));
@@ -623,6 +679,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                             renderers.extend(drop_lease(&mut held, k, draining, &send).await?);
                         }
                         setups.remove(&c.task);
+                        fetching.remove(&c.task);
                     }
                     Msg::Revoke(r) => {
                         let l = r.lease.unwrap_or_default();
@@ -631,6 +688,32 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                 }
             }
             Some(ev) = render_rx.recv() => match ev {
+                FromRender::FilesReady { task, view } => {
+                    let Some((mut setup, file_root)) = fetching.remove(&task) else { continue };
+                    match view {
+                        Ok(view) => {
+                            files::relocate_dirs(&mut setup.textures.dirs, &file_root, &view);
+                            views.insert(task, view);
+                            // Another fetch may be building its view: clean up only when none is.
+                            if fetching.is_empty() {
+                                cache.lock().await.drop_views_except(&views.values().cloned().collect::<Vec<_>>());
+                            }
+                            setups.insert(task, Arc::new(setup));
+                        }
+                        Err(reason) => {
+                            tracing::error!(task, "{reason}");
+                            let keys: Vec<Key> = held.keys().filter(|k| k.0 == task).copied().collect();
+                            for key in keys {
+                                held.remove(&key);
+                                send(Msg2::Failed(pb::Failed { lease: Some(pb::LeaseRef { task: key.0, lease: key.1 }), reason: reason.clone() })).await?;
+                                if !draining {
+                                    send(Msg2::AskBucket(pb::AskBucket {})).await?;
+                                }
+                            }
+                            unavailable.insert(task, reason);
+                        }
+                    }
+                }
                 FromRender::Panicked(key) => {
                     return Err(WorkerError::Stream(format!("rendering the bucket of lease {} failed (a bug: see the panic above); leaving so that the master re-issues it", key.1)));
                 }

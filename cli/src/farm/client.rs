@@ -339,6 +339,11 @@ pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
         for w in &s.buckets_per_worker {
             writeln!(out, "  worker {}: {} buckets", w.worker, w.buckets)?;
         }
+        let (files, bytes) = s.files_per_worker.iter().fold((0, 0), |(f, b), w| (f + w.files, b + w.bytes));
+        writeln!(out, "  files sent {files} ({bytes} bytes)")?;
+        for w in &s.files_per_worker {
+            writeln!(out, "  files to {}: {} ({} bytes)", w.worker, w.files, w.bytes)?;
+        }
     }
     Ok(())
 }
