@@ -11,6 +11,7 @@ pub mod error;
 pub mod failures;
 pub mod http;
 pub mod journal;
+pub mod files;
 pub mod manager;
 pub mod metrics;
 pub mod service;
