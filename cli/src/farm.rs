@@ -1,5 +1,5 @@
 //! The farm commands: `reyes master`, `reyes worker`, `reyes submit`, `reyes jobs`, `reyes job`,
-//! `reyes watch`, `reyes cancel`, `reyes fetch`, `reyes workers` and `reyes cluster`.
+//! `reyes watch`, `reyes logs`, `reyes cancel`, `reyes fetch`, `reyes workers` and `reyes cluster`.
 
 pub(crate) mod client;
 mod cluster;
@@ -99,6 +99,10 @@ pub struct WorkerArgs {
     /// Exit with an error instead of reconnecting when the master goes away.
     #[arg(long)]
     pub no_reconnect: bool,
+    /// Tags this worker offers (`big,linux`): jobs submitted with `--requires` go only to workers
+    /// that have every tag they require.
+    #[arg(long, value_delimiter = ',')]
+    pub tags: Vec<String>,
     /// Test hook: vanish (exit at once, as if killed) right after the first INIT.
     #[arg(long, hide = true)]
     pub die_after_init: bool,
@@ -144,6 +148,29 @@ pub struct SubmitArgs {
     /// suits it far better than 16. The size changes the image (REYES splits by bucket).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=i64::from(reyes_core::scene::MAX_BUCKET_SIZE)))]
     pub bucket_size: Option<u32>,
+    /// Render only these frames of a multi-frame RIB, by their FrameBegin numbers: `1-100`,
+    /// `1,3,5-9` (default: every frame).
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// Worker tags the job needs (`big,linux`: only workers started with all of them render it).
+    #[arg(long, value_delimiter = ',')]
+    pub requires: Vec<String>,
+    /// Start only after this job is done (repeat, or comma-separate, for several); the job fails
+    /// if one of them fails or is cancelled.
+    #[arg(long, value_delimiter = ',')]
+    pub after: Vec<String>,
+}
+
+/// `reyes logs`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct LogsArgs {
+    /// Job id (`job-N`).
+    pub id: String,
+    #[command(flatten)]
+    conn: ConnArgs,
+    /// Keep following: print new lines until the job ends.
+    #[arg(long, short)]
+    pub follow: bool,
 }
 
 /// A job id and the master.
@@ -211,6 +238,8 @@ pub enum FarmCommand {
     Job(JobArgs),
     /// Follow a job's events.
     Watch(JobArgs),
+    /// Print a job's log (its warnings, errors, frames); `--follow` keeps printing new lines.
+    Logs(LogsArgs),
     /// Cancel a job.
     Cancel(JobArgs),
     /// Download a finished job's images.
@@ -292,6 +321,7 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
                 cfg.name = n;
             }
             cfg.reconnect = !a.no_reconnect;
+            cfg.tags = a.tags;
             cfg.junk_batch_bytes = a.junk_batch_kib.max(1) * 1024;
             cfg.slow_last_part = a.slow_last_part_ms.map(std::time::Duration::from_millis);
             cfg.crash = if a.die_after_init {
@@ -315,7 +345,7 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
         }
         FarmCommand::Submit(a) => {
             let mut c = client::connect(&a.conn.address()).await?;
-            let opts = client::SubmitOptions { name: a.name, priority: a.priority, output: a.output.clone(), bucket_size: a.bucket_size };
+            let opts = client::SubmitOptions { name: a.name, priority: a.priority, output: a.output.clone(), bucket_size: a.bucket_size, frames: a.frames, requires: a.requires, after: a.after };
             let job = client::submit(&mut c, &a.scene, &opts).await?;
             for w in &job.warnings {
                 eprintln!("warning: {w}");
@@ -324,7 +354,8 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             if !a.wait {
                 return Ok(ExitCode::SUCCESS);
             }
-            let info = client::wait(&mut c, &job.id, !log_json).await?;
+            let show = if log_json { client::Show::Json } else { client::Show::Auto };
+            let info = client::wait(&mut c, &job.id, show).await?;
             finish_wait(&mut c, &info, a.output.as_deref()).await
         }
         FarmCommand::Jobs(conn) => {
@@ -342,6 +373,11 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             let mut c = client::connect(&a.conn.address()).await?;
             let info = client::watch(&mut c, &a.id, &mut stdout).await?;
             Ok(if info.state == reyes_proto::v1::JobState::Done as i32 { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
+        FarmCommand::Logs(a) => {
+            let mut c = client::connect(&a.conn.address()).await?;
+            client::logs(&mut c, &a.id, a.follow, log_json, &mut stdout).await?;
+            Ok(ExitCode::SUCCESS)
         }
         FarmCommand::Cancel(a) => {
             let mut c = client::connect(&a.conn.address()).await?;

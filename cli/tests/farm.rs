@@ -583,3 +583,87 @@ fn a_shader_with_a_compile_error_fails_submit_with_its_location() {
     let jobs = String::from_utf8_lossy(&m.run(&["jobs"]).stdout).into_owned();
     assert!(!jobs.contains("job-1"), "no job was queued: {jobs}");
 }
+
+/// Four frames, each with its own Display name (`f<N>.png`), and a surface the renderer lacks.
+fn write_four_frame_scene(dir: &Path) -> PathBuf {
+    let mut rib = String::from("Format 64 48 1\n");
+    for n in 1..=4 {
+        rib.push_str(&format!(
+            "FrameBegin {n}\nDisplay \"f{n}.png\" \"file\" \"rgba\"\nOption \"limits\" \"bucketsize\" [16 16]\nProjection \"perspective\" \"fov\" [40]\nWorldBegin\nSurface \"nosuchshader\"\nTranslate {} 0 5\nSphere 1 -1 1 360\nWorldEnd\nFrameEnd\n",
+            f64::from(n) * 0.2 - 0.5
+        ));
+    }
+    let scene = dir.join("four.rib");
+    std::fs::write(&scene, rib).unwrap();
+    scene
+}
+
+/// A farm manager's features with real processes: a frame range rendered only by the workers
+/// with the required tag, a job after it, its warnings in `reyes job` and `reyes logs`, and
+/// progress off a terminal as lines (and JSON).
+#[test]
+fn a_frame_range_on_tagged_workers_after_another_job_matches_render_frame_by_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write_four_frame_scene(dir.path());
+    let local = dir.path().join("local");
+    std::fs::create_dir_all(&local).unwrap();
+    let o = Command::new(REYES).arg("render").arg(&scene).current_dir(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = start_master(&dir.path().join("m"), None);
+    // The first job waits for a tagged worker; the second waits for the first.
+    let first = m.submit(&scene, &["--frames", "2-3", "--requires", "big"]);
+    let second = m.submit(&scene, &["--frames", "4", "--after", &first]);
+    let unknown = m.run(&["submit", scene.to_str().unwrap(), "--after", "job-77"]);
+    assert!(!unknown.status.success() && String::from_utf8_lossy(&unknown.stderr).contains("job-77"), "{}", String::from_utf8_lossy(&unknown.stderr));
+    let _plain = m.worker("plain", &[]);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !m.job(&first).contains("waiting for a worker tagged big") {
+        assert!(Instant::now() < deadline, "the tagged job never said why it waits:\n{}", m.job(&first));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(m.job(&second).contains(&format!("waiting for {first} to finish")), "{}", m.job(&second));
+    let _big1 = m.worker("big1", &["--tags", "big,linux"]);
+    let _big2 = m.worker("big2", &["--tags", "big"]);
+    // `submit --wait` off a terminal would print the same lines; `watch`-like following of the
+    // second job's log until it ends:
+    let logs = m.cmd(&["logs", &second, "--follow"]).current_dir(&m.data).output().unwrap();
+    assert!(logs.status.success(), "{}", String::from_utf8_lossy(&logs.stderr));
+    let logs = String::from_utf8_lossy(&logs.stdout).into_owned();
+    assert!(logs.contains("frame 4 done: f4.png"), "{logs}");
+    assert!(logs.contains("nosuchshader"), "the scene's warning is in the job's log:\n{logs}");
+    let job = m.wait_state(&first, "done", Duration::from_secs(60));
+    assert!(job.contains("frame 2 done") && job.contains("frame 3 done") && job.contains("f2.png") && job.contains("f3.png"), "{job}");
+    assert!(job.contains("requires tags big"), "{job}");
+    assert!(job.contains("warning:") && job.contains("nosuchshader"), "{job}");
+    let per_worker = buckets_per_worker(&job);
+    assert!(per_worker.iter().all(|(w, _)| w.starts_with("big")), "only tagged workers render it: {per_worker:?}");
+    assert_eq!(per_worker.iter().map(|(_, n)| n).sum::<u64>(), 2 * 12, "two frames of 4×3 buckets: {per_worker:?}");
+    m.wait_state(&second, "done", Duration::from_secs(60));
+    let workers = String::from_utf8_lossy(&m.run(&["workers"]).stdout).into_owned();
+    assert!(workers.contains("big,linux") && workers.contains("TAGS"), "{workers}");
+    for (id, frames) in [(&first, &["f2.png", "f3.png"][..]), (&second, &["f4.png"][..])] {
+        let out = dir.path().join(id);
+        std::fs::create_dir_all(&out).unwrap();
+        let o = m.cmd(&["fetch", id]).current_dir(&out).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for name in frames {
+            let a = std::fs::read(local.join(name)).unwrap();
+            let b = std::fs::read(out.join(name)).unwrap_or_else(|e| panic!("{id} wrote no {name}: {e}"));
+            assert!(a == b, "{name}: the farm's frame differs from reyes render's");
+        }
+        assert!(!out.join("f1.png").exists(), "frame 1 was not asked for");
+    }
+    // Progress off a terminal: a line per tenth, then as JSON objects.
+    let text = m.run(&["submit", scene.to_str().unwrap(), "--frames", "1", "--wait", "-o", dir.path().join("one.png").to_str().unwrap()]);
+    assert!(text.status.success(), "{}", String::from_utf8_lossy(&text.stderr));
+    let err = String::from_utf8_lossy(&text.stderr).into_owned();
+    let tenths: Vec<&str> = err.lines().filter(|l| l.contains("% (")).collect();
+    assert_eq!(tenths.len(), 10, "{err}");
+    assert!(tenths[9].contains("100% (12/12 buckets"), "{err}");
+    let json = m.run(&["--log-format", "json", "submit", scene.to_str().unwrap(), "--frames", "1", "--wait", "-o", dir.path().join("two.png").to_str().unwrap()]);
+    assert!(json.status.success(), "{}", String::from_utf8_lossy(&json.stderr));
+    let objects: Vec<serde_json::Value> = String::from_utf8_lossy(&json.stderr).lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
+    let percents: Vec<u64> = objects.iter().filter(|v| v["event"] == "progress").filter_map(|v| v["percent"].as_u64()).collect();
+    assert_eq!(percents, (1..=10).map(|k| k * 10).collect::<Vec<_>>(), "{objects:?}");
+    assert!(objects.iter().any(|v| v["event"] == "state" && v["state"] == "done"), "{objects:?}");
+}

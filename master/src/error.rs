@@ -53,6 +53,9 @@ pub enum MasterError {
     /// A frame cannot finish: its buckets failed on too many workers, or no worker may take them.
     #[error("frame failed: {0}")]
     FrameFailed(String),
+    /// A job it runs after failed, was cancelled or is gone (the message names it).
+    #[error("dependency failed: {0}")]
+    DependencyFailed(String),
 }
 
 impl MasterError {
@@ -71,7 +74,7 @@ impl From<MasterError> for Status {
             MasterError::BuildMismatch(_) | MasterError::WrongState { .. } => Code::FailedPrecondition,
             MasterError::Store(_) | MasterError::Io { .. } | MasterError::Codec(_) | MasterError::Transport(_) => Code::Internal,
             MasterError::ShuttingDown => Code::Unavailable,
-            MasterError::FrameFailed(_) => Code::Aborted,
+            MasterError::FrameFailed(_) | MasterError::DependencyFailed(_) => Code::Aborted,
         };
         Status::new(code, e.to_string())
     }

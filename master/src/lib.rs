@@ -9,7 +9,11 @@
 
 pub mod error;
 pub mod failures;
+pub mod frames;
+pub mod joblog;
 pub mod manager;
+pub mod placement;
+pub mod progress;
 pub mod service;
 pub mod store;
 

@@ -12,6 +12,8 @@
 
 use crate::error::MasterError;
 use crate::failures::{FailureLimits, JobFailures};
+use crate::joblog::Level;
+use crate::placement::{DependencyState, dependency_state, meets, no_worker_reason};
 use crate::store::{JobRecord, Store, StoredState, StoredStats};
 use bytes::Bytes;
 use reyes_core::output::EncodedRegion;
@@ -84,6 +86,8 @@ pub struct WorkerDesc {
     pub build_version: String,
     /// Remote address.
     pub address: String,
+    /// Tags it offers (normalised by [`crate::placement::clean_tags`]).
+    pub tags: Vec<String>,
 }
 
 #[derive(Debug)]
@@ -139,6 +143,8 @@ struct ActiveFrame {
     early_per_slot: u32,
     /// Buckets per slot that may park mid-sampling ([`parking_room`]).
     sampling_yields: u32,
+    /// Tags a worker needs to get its buckets.
+    requires: Vec<String>,
     /// Leases whose holder has begun the bucket's last part (`Started`): they are not moved.
     started: HashSet<LeaseId>,
 }
@@ -214,8 +220,10 @@ fn parking_room(setup: &FrameSetup, budget_mib: u32) -> (u32, u32) {
 pub struct PrepareTask {
     /// Job id.
     pub job: String,
-    /// Frame index.
+    /// Position of the frame among the job's frames.
     pub frame: u32,
+    /// Index of that frame in the scene (file order).
+    pub scene_frame: u32,
     /// The scene, when still cached from submission.
     pub scene: Option<Scene>,
     /// Scene file on disk.
@@ -253,6 +261,8 @@ pub struct PreparedFrame {
     pub scene: Option<Scene>,
     /// Process CPU time when preparation started.
     pub cpu_start_ms: u64,
+    /// Problems found preparing it (missing maps...), for the job's log.
+    pub messages: Vec<String>,
 }
 
 /// A frame whose buckets are all in, to be written outside the lock.
@@ -289,13 +299,16 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
         None => load_scene(loader, &task.scene_path, &task.root, task.output.as_deref(), task.bucket_size)?.0,
     };
     let n_frames = scene.frames.len();
-    let frame = scene.frames.get_mut(task.frame as usize).ok_or_else(|| MasterError::BadScene(format!("frame {} of {} missing", task.frame, n_frames)))?;
+    let frame = scene.frames.get_mut(task.scene_frame as usize).ok_or_else(|| MasterError::BadScene(format!("frame {} of {} missing", task.scene_frame, n_frames)))?;
     std::fs::create_dir_all(&task.out_dir).map_err(|e| MasterError::io(&task.out_dir, e))?;
     // Everything the scene writes goes into the job's output folder by file name (as its
     // Displays do); maps are read from there, then from the job's scene folder.
     let places = reyes_core::shadow::FolderPlaces { out_dir: task.out_dir.clone(), scene_dir: task.root.clone() };
+    let mut messages = Vec::new();
     for message in frame.prepare_files(&places) {
-        job_span(&task.job).in_scope(|| tracing::warn!(job = %task.job, frame = task.frame, "{}", relative_text(&message, &task.root)));
+        let text = relative_text(&message, &task.root);
+        job_span(&task.job).in_scope(|| tracing::warn!(job = %task.job, frame = task.frame, "{text}"));
+        messages.push(text);
     }
     let mut setup = frame.setup.clone();
     for d in &mut setup.displays {
@@ -320,7 +333,7 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&setup).map_err(|e| MasterError::Codec(e.to_string()))?);
     job_span(&task.job).in_scope(|| tracing::info!(job = %task.job, frame = task.frame, buckets = nx * ny, culled, "frame filed"));
-    Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, sched, scene: Some(scene), cpu_start_ms: task.cpu_start_ms })
+    Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, sched, scene: Some(scene), cpu_start_ms: task.cpu_start_ms, messages })
 }
 
 /// Parses a scene with the job's options; refuses fatal errors and error diagnostics with their
@@ -396,10 +409,12 @@ pub struct Manager {
     clock: std::time::Instant,
     /// Failed buckets and blocklisted workers, per job.
     failures: HashMap<String, JobFailures>,
+    /// The measured bucket rate of the job rendering now (for ETAs).
+    rate: crate::progress::BucketRate,
 }
 
 /// At most `max` bytes of `s` (a worker's message is not trusted to be short), cut at a char.
-fn truncate(s: &str, max: usize) -> String {
+pub(crate) fn truncate(s: &str, max: usize) -> String {
     let mut end = s.len().min(max);
     while !s.is_char_boundary(end) {
         end -= 1;
@@ -452,6 +467,7 @@ impl Manager {
             driver: Arc::new(Notify::new()),
             clock: std::time::Instant::now(),
             failures: HashMap::new(),
+            rate: Default::default(),
         })
     }
 
@@ -496,6 +512,57 @@ impl Manager {
         }
     }
 
+    /// Adds a line to a job's log and tells its watchers.
+    fn log(&mut self, job: &str, level: Level, text: &str) {
+        let Some(e) = self.jobs.get_mut(job) else { return };
+        let line = e.rec.log.push(level, text, unix_ms());
+        let ev = crate::joblog::to_proto(job, &line);
+        self.emit(job, pb::job_event::Event::Log(ev));
+    }
+
+    /// A job's log lines kept so far.
+    pub fn job_log(&self, id: &str) -> Result<Vec<pb::JobLogLine>, MasterError> {
+        let e = self.jobs.get(id).ok_or_else(|| MasterError::UnknownJob(id.to_string()))?;
+        Ok(e.rec.log.lines().map(|l| crate::joblog::to_proto(id, l)).collect())
+    }
+
+    /// Why a queued job does not run yet (`None` when it may).
+    fn waiting_reason(&self, rec: &JobRecord) -> Option<String> {
+        match dependency_state(rec.placement.after.iter().map(|d| (d.as_str(), self.jobs.get(d).map(|e| e.rec.state)))) {
+            DependencyState::Ready => {}
+            DependencyState::Waiting(ids) => return Some(format!("waiting for {} to finish", ids.join(", "))),
+            DependencyState::Broken(why) => return Some(why),
+        }
+        if rec.placement.requires.is_empty() {
+            return None;
+        }
+        no_worker_reason(&rec.placement.requires, self.workers.values().filter(|s| !s.draining).map(|s| s.desc.tags.as_slice()))
+    }
+
+    /// Fails queued jobs whose dependencies failed, were cancelled or are gone.
+    fn settle_dependents(&mut self) {
+        let broken: Vec<(String, String)> = self
+            .jobs
+            .values()
+            .filter(|e| e.rec.state == StoredState::Queued && !e.rec.placement.after.is_empty())
+            .filter_map(|e| match dependency_state(e.rec.placement.after.iter().map(|d| (d.as_str(), self.jobs.get(d).map(|x| x.rec.state)))) {
+                DependencyState::Broken(why) => Some((e.rec.id.clone(), why)),
+                _ => None,
+            })
+            .collect();
+        for (id, why) in broken {
+            self.fail(&id, &MasterError::DependencyFailed(why));
+        }
+    }
+
+    /// Refuses dependencies on jobs this master does not know.
+    pub fn check_dependencies(&self, after: &[String]) -> Result<(), MasterError> {
+        match after.iter().find(|d| !self.jobs.contains_key(*d)) {
+            Some(d) => Err(MasterError::InvalidRequest(format!("--after {d}: no such job"))),
+            None => Ok(()),
+        }
+    }
+
     fn persist(&self, job: &str) {
         if let Some(e) = self.jobs.get(job)
             && let Err(err) = self.store.put(&e.rec)
@@ -521,10 +588,12 @@ impl Manager {
 
     /// Adds a validated job to the queue.
     pub fn add_job(&mut self, rec: JobRecord, scene: Option<Scene>) -> Result<(), MasterError> {
+        self.check_dependencies(&rec.placement.after)?;
         self.store.put(&rec)?;
         let id = rec.id.clone();
         job_span(&id).in_scope(|| tracing::info!(job = %id, name = %rec.name, priority = rec.priority, frames = rec.frames, "job queued"));
         self.jobs.insert(id.clone(), JobEntry { rec, scene });
+        self.log(&id, Level::Info, "queued");
         self.emit_state(&id);
         self.driver.notify_one();
         Ok(())
@@ -536,8 +605,10 @@ impl Manager {
         let r = &e.rec;
         let mut stats = r.stats.clone();
         let (mut done, mut total) = (0, 0);
+        let mut live = None;
         if let Some(a) = self.active.as_ref().filter(|a| a.job == id) {
             let s = a.sched.stats();
+            live = Some((a.frame, s.done, s.total));
             (done, total) = (s.done, s.total);
             add_sched_stats(&mut stats, &s);
             stats.master_cpu_ms += process_cpu_ms().saturating_sub(a.cpu_start_ms);
@@ -563,6 +634,12 @@ impl Manager {
             outputs: r.outputs.clone(),
             error: r.error.clone(),
             submitted_ms: r.submitted_ms,
+            requires: r.placement.requires.clone(),
+            after: r.placement.after.clone(),
+            waiting: if r.state == StoredState::Queued || (r.state == StoredState::Running && self.active.as_ref().is_some_and(|a| a.job == id)) { self.waiting_reason(r).unwrap_or_default() } else { String::new() },
+            frame_states: r.plan.infos(r.state, r.frames_done, live),
+            warnings: r.log.warnings(),
+            log_lines: r.log.written(),
             stats: Some(pb::JobStats {
                 prims_sent: stats.prims_sent,
                 prims_bytes: stats.prims_bytes,
@@ -659,13 +736,15 @@ impl Manager {
 
     /// The next frame to prepare, when none is active, being prepared or being written.
     pub fn next_to_prepare(&mut self) -> Option<PrepareTask> {
+        self.settle_dependents();
         if self.active.is_some() || self.preparing.is_some() || self.finished.is_some() {
             return None;
         }
+        // A job waiting for a dependency or for a worker with its tags lets the next one run.
         let id = self
             .jobs
             .values()
-            .filter(|e| matches!(e.rec.state, StoredState::Queued | StoredState::Running))
+            .filter(|e| matches!(e.rec.state, StoredState::Queued | StoredState::Running) && self.waiting_reason(&e.rec).is_none())
             .min_by_key(|e| (std::cmp::Reverse(e.rec.priority), e.rec.seq))
             .map(|e| e.rec.id.clone())?;
         let job_dir = self.job_dir(&id);
@@ -679,6 +758,7 @@ impl Manager {
         let task = PrepareTask {
             job: id.clone(),
             frame: e.rec.frames_done,
+            scene_frame: e.rec.plan.scene_index(e.rec.frames_done),
             scene: e.scene.take(),
             scene_path: job_dir.join("scene").join(&e.rec.scene),
             root: job_dir.join("scene"),
@@ -705,13 +785,21 @@ impl Manager {
             return;
         }
         e.scene = p.scene;
+        let requires = e.rec.placement.requires.clone();
+        let total = p.sched.stats().total;
+        e.rec.plan.cut(p.frame, total);
+        let number = e.rec.plan.frames.get(p.frame as usize).map_or(i64::from(p.frame) + 1, |f| i64::from(f.number));
         let task = self.next_task;
         self.next_task += 1;
         self.task_jobs.insert(task, p.job.clone());
         let assembly = FrameAssembly::new(&p.setup, Keep::Displays);
         job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, "frame active"));
         let (early_per_slot, sampling_yields) = parking_room(&p.setup, self.cfg.early_start_mib);
-        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new() });
+        self.active = Some(ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), requires });
+        for m in &p.messages {
+            self.log(&p.job, Level::Warning, &format!("frame {number}: {m}"));
+        }
+        self.log(&p.job, Level::Info, &format!("frame {number} started: {total} buckets"));
         self.emit_state(&p.job);
         let now = self.now_ms();
         self.dispatch(now);
@@ -724,6 +812,9 @@ impl Manager {
         }
         if self.active.as_ref().is_some_and(|a| a.job == job) {
             self.drop_active();
+        }
+        if self.jobs.get(job).is_some_and(|e| !e.rec.state.is_terminal()) {
+            self.log(job, Level::Error, &err.to_string());
         }
         if let Some(e) = self.jobs.get_mut(job) {
             tracing::error!(job, error = %err, "job failed");
@@ -749,13 +840,20 @@ impl Manager {
             return;
         }
         e.rec.stats.master_cpu_ms += process_cpu_ms().saturating_sub(cpu_start_ms);
+        let outputs_now = outputs.clone();
         for o in outputs {
             if !e.rec.outputs.contains(&o) {
                 e.rec.outputs.push(o);
             }
         }
+        e.rec.plan.written(frame, &outputs_now);
+        let number = e.rec.plan.frames.get(frame as usize).map_or(i64::from(frame) + 1, |f| i64::from(f.number));
         e.rec.frames_done = frame + 1;
-        if e.rec.frames_done >= e.rec.frames {
+        let finished_job = e.rec.frames_done >= e.rec.frames;
+        let line = if outputs_now.is_empty() { format!("frame {number} done") } else { format!("frame {number} done: {}", outputs_now.join(", ")) };
+        self.log(job, Level::Info, &line);
+        let Some(e) = self.jobs.get_mut(job) else { return };
+        if finished_job {
             e.rec.state = StoredState::Done;
             e.rec.ended_ms = unix_ms();
             e.scene = None;
@@ -816,14 +914,17 @@ impl Manager {
                 reyes_proto::PROTOCOL_VERSION
             )));
         }
+        let tags = crate::placement::clean_tags(&reg.tags, "worker tag")?;
         let id = WorkerId(self.next_worker);
         self.next_worker += 1;
         let slots = reg.slots.clamp(1, 1024);
         let early = if self.cfg.early_start_mib > 0 { slots * MAX_EARLY_PER_SLOT } else { 0 };
         let max_leases = slots + self.cfg.prefetch + early;
         let notify = Arc::new(Notify::new());
-        let desc = WorkerDesc { name: reg.name.clone(), cores: reg.cores, memory_bytes: reg.memory_bytes, slots, build_version: reg.build_version.clone(), address };
-        tracing::info!(worker = id.0, name = %desc.name, slots, max_leases, "worker registered");
+        let desc = WorkerDesc { name: reg.name.clone(), cores: reg.cores, memory_bytes: reg.memory_bytes, slots, build_version: reg.build_version.clone(), address, tags };
+        tracing::info!(worker = id.0, name = %desc.name, slots, max_leases, tags = ?desc.tags, "worker registered");
+        // A job waiting for a worker with these tags may run now.
+        self.driver.notify_one();
         self.workers.insert(
             id,
             WorkerSlot { desc, max_leases, pending_asks: 0, leases: BTreeSet::new(), inited_task: None, outbox: VecDeque::new(), notify: notify.clone(), buckets_done: 0, last_seen_ms: now_ms, draining: false, peak_rss_bytes: 0 },
@@ -983,9 +1084,11 @@ impl Manager {
     fn record_failure(&mut self, w: WorkerId, name: &str, bucket: BucketId, reason: String) -> bool {
         let Some(a) = self.active.as_ref() else { return true };
         let (job, frame) = (a.job.clone(), a.frame);
+        self.log(&job, Level::Warning, &format!("bucket {bucket} failed on worker {name}: it {reason}; re-issued"));
         let out = self.failures.entry(job.clone()).or_default().record(self.cfg.failure_limits, frame, bucket, w, name, reason);
         if out.newly_blocklisted {
             job_span(&job).in_scope(|| tracing::warn!(job = %job, worker = w.0, name, "worker blocklisted for the job: it failed too many of its buckets"));
+            self.log(&job, Level::Warning, &format!("worker {name} blocklisted for the job: it failed too many of its buckets"));
         }
         match out.frame_fails {
             Some(message) => {
@@ -1217,11 +1320,10 @@ impl Manager {
             if let Some(rs) = render_stats {
                 s.micropolygons += rs.micropolygons;
             }
-            let elapsed_s = (unix_ms().saturating_sub(e.rec.started_ms)) as f64 / 1000.0;
-            let rate = if elapsed_s > 0.0 { s.buckets_done as f64 / elapsed_s } else { 0.0 };
+            // Later frames are guessed to have as many buckets as this one.
             let remaining = (st.total - st.done) as u64 + (e.rec.frames.saturating_sub(frame + 1) as u64) * st.total as u64;
-            let eta_ms = if rate > 0.0 { (remaining as f64 / rate * 1000.0) as u64 } else { 0 };
-            progress = Some(pb::Progress { frame, buckets_done: st.done, buckets_total: st.total, rate, eta_ms });
+            self.rate.record(&job, now_ms);
+            progress = Some(pb::Progress { frame, buckets_done: st.done, buckets_total: st.total, rate: self.rate.per_second(), eta_ms: self.rate.eta_ms(remaining) });
         }
         self.emit(
             &job,
@@ -1271,7 +1373,7 @@ impl Manager {
             let mut candidates: Vec<(u64, usize, WorkerId, u32, u32)> = self
                 .workers
                 .iter()
-                .filter(|(w, s)| s.pending_asks > 0 && !s.draining && !failures.is_some_and(|f| f.is_blocklisted(**w)))
+                .filter(|(w, s)| s.pending_asks > 0 && !s.draining && !failures.is_some_and(|f| f.is_blocklisted(**w)) && meets(&s.desc.tags, &a.requires))
                 .map(|(w, s)| {
                     let slots = s.desc.slots.max(1);
                     let parked = s.leases.iter().filter(|(t, l)| *t == a.task && !a.sched.is_final(*l)).count() as u32;
@@ -1352,6 +1454,7 @@ impl Manager {
                 idle_ms: now_ms.saturating_sub(s.last_seen_ms),
                 peak_rss_bytes: s.peak_rss_bytes,
                 blocklisted_jobs: self.failures.iter().filter(|(_, f)| f.is_blocklisted(*w)).map(|(j, _)| j.clone()).collect(),
+                tags: s.desc.tags.clone(),
             })
             .collect()
     }

@@ -188,6 +188,19 @@ fn undecodable_junk(junk: &pb::Junk) -> Option<String> {
     })
 }
 
+/// A submission's tags and dependencies, checked (dependencies are also checked against the
+/// master's jobs when the job is added).
+fn job_placement(spec: &pb::JobSpec) -> Result<crate::placement::Placement, MasterError> {
+    let requires = crate::placement::clean_tags(&spec.requires, "required tag")?;
+    let mut after: Vec<String> = spec.after.iter().flat_map(|a| a.split(',')).map(str::trim).filter(|a| !a.is_empty()).map(String::from).collect();
+    after.sort();
+    after.dedup();
+    if after.len() > crate::placement::MAX_DEPENDENCIES {
+        return Err(MasterError::InvalidRequest(format!("more than {} jobs after --after", crate::placement::MAX_DEPENDENCIES)));
+    }
+    Ok(crate::placement::Placement { requires, after })
+}
+
 /// Counts a pixel-wanting watcher for as long as it lives.
 struct PixelWatch(Arc<std::sync::atomic::AtomicUsize>);
 
@@ -341,6 +354,36 @@ impl pb::client_server::Client for ClientService {
                 return Err(e.into());
             }
         };
+        let placement = match job_placement(&spec) {
+            Ok(p) => p,
+            Err(e) => {
+                cleanup(job_dir).await;
+                return Err(e.into());
+            }
+        };
+        let numbers: Vec<i32> = scene.frames.iter().map(|f| f.setup.frame).collect();
+        let selected = match Some(spec.frames.trim()).filter(|f| !f.is_empty()).map(crate::frames::parse_frame_range).transpose() {
+            Ok(sel) => sel,
+            Err(e) => {
+                cleanup(job_dir).await;
+                return Err(e.into());
+            }
+        };
+        let plan = match crate::frames::FramePlan::select(&numbers, selected.as_ref()) {
+            Ok(p) => p,
+            Err(e) => {
+                cleanup(job_dir).await;
+                return Err(e.into());
+            }
+        };
+        let mut log = crate::joblog::JobLog::default();
+        for w in &warnings {
+            log.push(crate::joblog::Level::Warning, w, unix_ms());
+        }
+        if !scene.skipped.is_empty() {
+            let list: Vec<String> = scene.skipped.iter().map(|(what, n)| if *n > 1 { format!("{what} ({n}×)") } else { what.clone() }).collect();
+            log.push(crate::joblog::Level::Warning, &format!("unsupported, skipped: {}", list.join(", ")), unix_ms());
+        }
         let name = if spec.name.is_empty() { scene_rel.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default() } else { spec.name };
         let rec = JobRecord {
             id: id.clone(),
@@ -351,7 +394,7 @@ impl pb::client_server::Client for ClientService {
             output,
             bucket_size,
             state: StoredState::Queued,
-            frames: scene.frames.len() as u32,
+            frames: plan.frames.len() as u32,
             frames_done: 0,
             outputs: vec![],
             error: String::new(),
@@ -359,9 +402,16 @@ impl pb::client_server::Client for ClientService {
             started_ms: 0,
             ended_ms: 0,
             stats: StoredStats::default(),
+            plan,
+            placement,
+            log,
         };
         let frames = rec.frames;
-        lock(&self.mgr).add_job(rec, Some(scene))?;
+        let added = lock(&self.mgr).add_job(rec, Some(scene));
+        if let Err(e) = added {
+            cleanup(job_dir).await;
+            return Err(e.into());
+        }
         Ok(Response::new(pb::JobRef { id, frames, warnings }))
     }
 
@@ -458,6 +508,71 @@ impl pb::client_server::Client for ClientService {
                     if off >= data.len() {
                         break;
                     }
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    type JobLogsStream = BoxStream<pb::JobLogLine>;
+
+    async fn job_logs(&self, req: Request<pb::JobLogsRequest>) -> Result<Response<Self::JobLogsStream>, Status> {
+        let r = req.into_inner();
+        // Subscribed before the lines are read, so no line falls between them (repeats are
+        // skipped by number).
+        let (mut events, lines, ended) = {
+            let m = lock(&self.mgr);
+            let state = m.job_state(&r.id)?;
+            (m.subscribe(), m.job_log(&r.id)?, state.is_terminal())
+        };
+        let (tx, rx) = mpsc::channel(256);
+        let (mgr, stop) = (self.mgr.clone(), self.stop.clone());
+        tokio::spawn(async move {
+            let mut last = 0;
+            for l in lines {
+                last = l.seq;
+                if tx.send(Ok(l)).await.is_err() {
+                    return;
+                }
+            }
+            if !r.follow || ended {
+                return;
+            }
+            loop {
+                let ev = tokio::select! {
+                    ev = events.recv() => ev,
+                    _ = stop.cancelled() => return,
+                };
+                match ev {
+                    Ok(ev) if ev.0 == r.id => match &ev.1.event {
+                        Some(pb::job_event::Event::Log(l)) if l.seq > last => {
+                            last = l.seq;
+                            if tx.send(Ok(l.clone())).await.is_err() {
+                                return;
+                            }
+                        }
+                        Some(pb::job_event::Event::State(info)) if matches!(pb::JobState::try_from(info.state), Ok(pb::JobState::Done | pb::JobState::Failed | pb::JobState::Cancelled)) => return,
+                        _ => {}
+                    },
+                    Ok(_) => {}
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {
+                        // Missed events: catch up from the stored log.
+                        let (lines, ended) = {
+                            let m = lock(&mgr);
+                            (m.job_log(&r.id).unwrap_or_default(), m.job_state(&r.id).map_or(true, |s| s.is_terminal()))
+                        };
+                        let from = last;
+                        for l in lines.into_iter().filter(|l| l.seq > from) {
+                            last = l.seq;
+                            if tx.send(Ok(l)).await.is_err() {
+                                return;
+                            }
+                        }
+                        if ended {
+                            return;
+                        }
+                    }
+                    Err(_) => return,
                 }
             }
         });

@@ -120,6 +120,15 @@ pub struct JobRecord {
     pub ended_ms: u64,
     /// Counters.
     pub stats: StoredStats,
+    /// The frames it renders and their states (empty in older records: every frame).
+    #[serde(default)]
+    pub plan: crate::frames::FramePlan,
+    /// Worker tags it requires and jobs it runs after.
+    #[serde(default)]
+    pub placement: crate::placement::Placement,
+    /// Its own log (warnings, errors, frame starts and ends).
+    #[serde(default)]
+    pub log: crate::joblog::JobLog,
 }
 
 /// The job database.
@@ -189,6 +198,9 @@ mod tests {
             started_ms: 0,
             ended_ms: 0,
             stats: StoredStats::default(),
+            plan: Default::default(),
+            placement: Default::default(),
+            log: Default::default(),
         }
     }
 

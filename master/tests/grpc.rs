@@ -45,15 +45,27 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
     }
 }
 
-/// Two frames of 3×2 buckets; a file whose first line is `bad` fails with a location.
+/// Two frames of 3×2 buckets (`frames N`: N frames numbered 1..=N); a file whose first line is
+/// `bad` fails with a location; `skip` marks a skipped (unsupported) feature.
 fn synthetic_loader() -> SceneLoader {
     Arc::new(|path: &Path, _o: &LoadOptions| {
         let text = std::fs::read_to_string(path).map_err(|e| SceneError::Parse(e.to_string()))?;
         if text.starts_with("bad") {
             return Err(SceneError::Parse(format!("{}:1:1: error: unknown request \"bad\"", path.display())));
         }
-        let frame = Frame { setup: frame_setup(48, 32, 16), prims: vec![], make_shadows: vec![], make_textures: vec![] };
-        Ok(Scene { frames: vec![frame.clone(), frame], diagnostics: vec![], frames_before_syntax_error: 2, ..Default::default() })
+        let n: usize = text.strip_prefix("frames ").and_then(|t| t.trim().parse().ok()).unwrap_or(2);
+        let frames: Vec<Frame> = (1..=n)
+            .map(|k| {
+                let mut setup = frame_setup(48, 32, 16);
+                setup.frame = k as i32;
+                Frame { setup, prims: vec![], make_shadows: vec![], make_textures: vec![] }
+            })
+            .collect();
+        let mut skipped = std::collections::BTreeMap::new();
+        if text.contains("skip") {
+            skipped.insert("Hider \"photon\"".to_string(), 2);
+        }
+        Ok(Scene { frames, diagnostics: vec![], frames_before_syntax_error: n, skipped })
     })
 }
 
@@ -81,11 +93,18 @@ fn addr(url: &str, token: Option<&str>) -> MasterAddress {
     MasterAddress { url: url.into(), token: token.map(String::from), tls_ca: None }
 }
 
-fn spawn_worker(url: &str, token: Option<&str>, name: &str, crash: Option<CrashPoint>) -> (CancellationToken, tokio::task::JoinHandle<Result<(), reyes_worker::WorkerError>>) {
+type WorkerTask = (CancellationToken, tokio::task::JoinHandle<Result<(), reyes_worker::WorkerError>>);
+
+fn spawn_worker(url: &str, token: Option<&str>, name: &str, crash: Option<CrashPoint>) -> WorkerTask {
+    spawn_worker_with(url, token, name, |cfg| cfg.crash = crash)
+}
+
+/// A one-thread worker task, its configuration adjusted by `adjust`.
+fn spawn_worker_with(url: &str, token: Option<&str>, name: &str, adjust: impl FnOnce(&mut WorkerConfig)) -> WorkerTask {
     let mut cfg = WorkerConfig::new(addr(url, token));
     cfg.name = name.into();
     cfg.threads = 1;
-    cfg.crash = crash;
+    adjust(&mut cfg);
     let stop = CancellationToken::new();
     let s = stop.clone();
     (stop, tokio::spawn(reyes_worker::run(cfg, async move { s.cancelled().await })))
@@ -99,8 +118,13 @@ async fn client(url: &str, token: Option<&str>) -> Client {
 }
 
 async fn submit(c: &mut Client, text: &str) -> Result<pb::JobRef, tonic::Status> {
+    submit_spec(c, text, pb::JobSpec::default()).await
+}
+
+/// Submits `text` as `scene.rib` with `spec`'s options.
+async fn submit_spec(c: &mut Client, text: &str, spec: pb::JobSpec) -> Result<pb::JobRef, tonic::Status> {
     let chunks = vec![
-        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0 }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), ..spec }), path: String::new(), data: Default::default() },
         pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: text.as_bytes().to_vec().into() },
     ];
     c.submit_job(tokio_stream::iter(chunks)).await.map(|r| r.into_inner())
@@ -167,7 +191,7 @@ async fn hand_worker(farm: &Farm, name: &str) -> (tokio::sync::mpsc::Sender<pb::
     let mut w = pb::worker_client::WorkerClient::new(ch);
     let (tx, rx) = tokio::sync::mpsc::channel(8);
     let wmsg = |m| pb::WorkerMessage { msg: Some(m) };
-    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1 };
+    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1, ..Default::default() };
     tx.send(wmsg(pb::worker_message::Msg::Register(reg))).await.unwrap();
     tx.send(wmsg(pb::worker_message::Msg::AskBucket(pb::AskBucket {}))).await.unwrap();
     let inbound = w.work(tokio_stream::wrappers::ReceiverStream::new(rx)).await.unwrap().into_inner();
@@ -416,6 +440,138 @@ async fn watch_with_pixels_streams_every_finished_bucket_for_a_preview() {
     buckets.dedup();
     assert_eq!(buckets.len(), 12, "every bucket of both frames, once");
     assert!(progress_seen);
+    s1.cancel();
+    w1.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
+
+fn frame_numbers_and_states(info: &pb::JobInfo) -> Vec<(i32, i32, u32, u32)> {
+    info.frame_states.iter().map(|f| (f.number, f.state, f.buckets_done, f.buckets_total)).collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frame_range_renders_only_those_frames_each_spread_over_the_workers() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let (s1, w1) = spawn_worker(&farm.url, None, "w1", None);
+    let (s2, w2) = spawn_worker(&farm.url, None, "w2", None);
+    let job = submit_spec(&mut c, "frames 6", pb::JobSpec { frames: "2,4-5".into(), ..Default::default() }).await.unwrap();
+    assert_eq!(job.frames, 3);
+    let info = wait_state(&mut c, &job.id, pb::JobState::Done).await;
+    let done = pb::JobState::Done as i32;
+    assert_eq!(frame_numbers_and_states(&info), vec![(2, done, 6, 6), (4, done, 6, 6), (5, done, 6, 6)]);
+    let st = info.stats.unwrap();
+    assert_eq!(st.buckets_per_worker.iter().map(|w| w.buckets).sum::<u64>(), 18, "3 frames × 6 buckets: {st:?}");
+    assert!(info.log_lines >= 7, "queued, 3 × started and done: {}", info.log_lines);
+    // A frame the scene lacks is refused, naming it and the frames there are.
+    let e = submit_spec(&mut c, "frames 6", pb::JobSpec { frames: "5-9".into(), ..Default::default() }).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(e.message().contains("no frame 7-9") && e.message().contains("1-6"), "{}", e.message());
+    let e = submit_spec(&mut c, "frames 6", pb::JobSpec { frames: "3-1".into(), ..Default::default() }).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    s1.cancel();
+    s2.cancel();
+    w1.await.unwrap().unwrap();
+    w2.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_requiring_tags_stays_queued_saying_why_until_a_tagged_worker_comes() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let (s1, w1) = spawn_worker(&farm.url, None, "plain", None);
+    let tagged = submit_spec(&mut c, "scene", pb::JobSpec { requires: vec!["big".into()], ..Default::default() }).await.unwrap();
+    // A job behind it that any worker may render is not held up.
+    let plain = submit(&mut c, "scene").await.unwrap();
+    wait_state(&mut c, &plain.id, pb::JobState::Done).await;
+    let info = c.get_job(pb::JobId { id: tagged.id.clone() }).await.unwrap().into_inner();
+    assert_eq!(info.state, pb::JobState::Queued as i32);
+    assert!(info.waiting.contains("tagged big") && info.waiting.contains("connected worker"), "{:?}", info.waiting);
+    assert_eq!(info.requires, vec!["big".to_string()]);
+    let (s2, w2) = spawn_worker_with(&farm.url, None, "bigbox", |cfg| cfg.tags = vec!["linux".into(), "big".into()]);
+    let info = wait_state(&mut c, &tagged.id, pb::JobState::Done).await;
+    assert!(info.waiting.is_empty());
+    let per_worker: Vec<(String, u64)> = info.stats.unwrap().buckets_per_worker.into_iter().map(|w| (w.worker, w.buckets)).collect();
+    assert_eq!(per_worker, vec![("bigbox".to_string(), 12)], "only the tagged worker renders it");
+    let workers = c.list_workers(pb::ListWorkersRequest {}).await.unwrap().into_inner().workers;
+    let tags: Vec<(String, Vec<String>)> = workers.into_iter().map(|w| (w.name, w.tags)).collect();
+    assert!(tags.contains(&("bigbox".to_string(), vec!["big".to_string(), "linux".to_string()])), "{tags:?}");
+    // A malformed tag is refused at submission.
+    let e = submit_spec(&mut c, "scene", pb::JobSpec { requires: vec!["no spaces".into()], ..Default::default() }).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    for (s, w) in [(s1, w1), (s2, w2)] {
+        s.cancel();
+        w.await.unwrap().unwrap();
+    }
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_after_others_waits_for_them_and_fails_naming_the_one_cancelled() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    // No worker yet: nothing finishes.
+    let first = submit(&mut c, "scene").await.unwrap();
+    let second = submit(&mut c, "scene").await.unwrap();
+    let after_first = submit_spec(&mut c, "scene", pb::JobSpec { after: vec![first.id.clone()], ..Default::default() }).await.unwrap();
+    let after_both = submit_spec(&mut c, "scene", pb::JobSpec { after: vec![first.id.clone(), second.id.clone()], priority: 5, ..Default::default() }).await.unwrap();
+    let e = submit_spec(&mut c, "scene", pb::JobSpec { after: vec!["job-999".into()], ..Default::default() }).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(e.message().contains("job-999"), "{}", e.message());
+    let info = c.get_job(pb::JobId { id: after_both.id.clone() }).await.unwrap().into_inner();
+    assert_eq!(info.state, pb::JobState::Queued as i32);
+    assert!(info.waiting.contains(&first.id) && info.waiting.contains(&second.id), "{:?}", info.waiting);
+    c.cancel_job(pb::JobId { id: second.id.clone() }).await.unwrap();
+    let failed = wait_state(&mut c, &after_both.id, pb::JobState::Failed).await;
+    assert!(failed.error.contains(&second.id) && failed.error.contains("cancelled"), "{}", failed.error);
+    assert!(failed.warnings.iter().any(|w| w.starts_with("error:") && w.contains(&second.id)), "{:?}", failed.warnings);
+    let (s1, w1) = spawn_worker(&farm.url, None, "w1", None);
+    wait_state(&mut c, &after_first.id, pb::JobState::Done).await;
+    let f = c.get_job(pb::JobId { id: first.id.clone() }).await.unwrap().into_inner();
+    assert_eq!(f.state, pb::JobState::Done as i32, "the dependency ran first");
+    s1.cancel();
+    w1.await.unwrap().unwrap();
+    farm.stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_jobs_warnings_reach_get_watch_and_a_followed_log() {
+    let farm = start_master(None).await;
+    let mut c = client(&farm.url, None).await;
+    let job = submit(&mut c, "skip").await.unwrap();
+    let info = c.get_job(pb::JobId { id: job.id.clone() }).await.unwrap().into_inner();
+    assert!(info.warnings.iter().any(|w| w.contains("unsupported, skipped") && w.contains("photon")), "{:?}", info.warnings);
+    // Follow the log and watch the job while a worker renders it.
+    let mut follow = c.job_logs(pb::JobLogsRequest { id: job.id.clone(), follow: true }).await.unwrap().into_inner();
+    let mut watch = c.watch_job(pb::WatchJobRequest { id: job.id.clone(), with_pixels: false }).await.unwrap().into_inner();
+    let (s1, w1) = spawn_worker(&farm.url, None, "w1", None);
+    let mut followed = Vec::new();
+    while let Some(l) = tokio::time::timeout(Duration::from_secs(20), follow.message()).await.unwrap().unwrap() {
+        followed.push(l);
+    }
+    let texts: Vec<&str> = followed.iter().map(|l| l.text.as_str()).collect();
+    assert!(texts.first().is_some_and(|t| t.contains("unsupported")), "{texts:?}");
+    assert!(texts.iter().any(|t| t.starts_with("frame 2 done")), "{texts:?}");
+    assert!(followed.windows(2).all(|w| w[1].seq == w[0].seq + 1), "each line once, in order: {texts:?}");
+    let mut watched = Vec::new();
+    while let Some(ev) = tokio::time::timeout(Duration::from_secs(20), watch.message()).await.unwrap().unwrap() {
+        if let Some(pb::job_event::Event::Log(l)) = ev.event {
+            watched.push(l.text);
+        }
+    }
+    assert!(watched.iter().any(|t| t.starts_with("frame 1 started")), "{watched:?}");
+    // Without follow: the log so far, then the end.
+    let all: Vec<pb::JobLogLine> = {
+        let mut s = c.job_logs(pb::JobLogsRequest { id: job.id.clone(), follow: false }).await.unwrap().into_inner();
+        let mut v = Vec::new();
+        while let Some(l) = s.message().await.unwrap() {
+            v.push(l);
+        }
+        v
+    };
+    assert_eq!(all, followed, "the follower saw every line of the log");
+    assert_eq!(c.job_logs(pb::JobLogsRequest { id: "job-404".into(), follow: false }).await.unwrap_err().code(), tonic::Code::NotFound);
     s1.cancel();
     w1.await.unwrap().unwrap();
     farm.stop.cancel();

@@ -64,13 +64,16 @@ pub struct WorkerConfig {
     /// Test hook: sleep this long before each bucket's last part (a slow worker, whose queued
     /// buckets idle workers take).
     pub slow_last_part: Option<Duration>,
+    /// Tags offered to the master (`--tags big,linux`): jobs that require tags get only workers
+    /// that have them all.
+    pub tags: Vec<String>,
 }
 
 impl WorkerConfig {
     /// Defaults: `HOST-PID` as the name, one thread per core, reconnecting, 1 MiB junk batches.
     pub fn new(master: MasterAddress) -> Self {
         let threads = std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1);
-        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None, slow_last_part: None }
+        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None, slow_last_part: None, tags: Vec::new() }
     }
 }
 
@@ -472,6 +475,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
         build_version: reyes_proto::BUILD_VERSION.into(),
         protocol_version: reyes_proto::PROTOCOL_VERSION,
         slots: threads,
+        tags: cfg.tags.clone(),
     };
     out.send(wmsg(pb::worker_message::Msg::Register(register))).await.map_err(|_| WorkerError::Stream("closed".into()))?;
     let mut inbound = client.work(ReceiverStream::new(out_rx)).await.map_err(classify)?.into_inner();

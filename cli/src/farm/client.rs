@@ -65,6 +65,12 @@ pub struct SubmitOptions {
     pub output: Option<PathBuf>,
     /// Bucket size override.
     pub bucket_size: Option<u32>,
+    /// Frames to render (`1-100`, `1,3,5-9`); `None`: all.
+    pub frames: Option<String>,
+    /// Worker tags the job needs.
+    pub requires: Vec<String>,
+    /// Jobs it runs after.
+    pub after: Vec<String>,
 }
 
 /// Uploads `scene` and every file it references; returns the job.
@@ -76,7 +82,16 @@ pub async fn submit(c: &mut Client, scene: &Path, opts: &SubmitOptions) -> Resul
     let root = scene.parent().map(Path::to_path_buf).unwrap_or_default();
     let scene_name = files.first().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
     let output = opts.output.as_ref().and_then(|o| o.file_name()).map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let spec = pb::JobSpec { name: opts.name.clone().unwrap_or_default(), scene: scene_name, priority: opts.priority, output, bucket_size: opts.bucket_size.unwrap_or(0) };
+    let spec = pb::JobSpec {
+        name: opts.name.clone().unwrap_or_default(),
+        scene: scene_name,
+        priority: opts.priority,
+        output,
+        bucket_size: opts.bucket_size.unwrap_or(0),
+        frames: opts.frames.clone().unwrap_or_default(),
+        requires: opts.requires.clone(),
+        after: opts.after.clone(),
+    };
     // Files are read and chunked lazily by a task feeding a bounded channel, so a large upload
     // never sits in memory whole.
     let (tx, rx) = tokio::sync::mpsc::channel::<pb::SubmitChunk>(8);
@@ -183,12 +198,26 @@ async fn follow(c: &mut Client, id: &str, mut on_event: impl FnMut(&pb::job_even
     }
 }
 
-/// Follows a job until it ends. With `show` on a terminal: a progress bar (buckets done/total,
-/// rate, ETA), drawn once the frame is cut into buckets; with `show` off a terminal (a log, a
-/// CI job): a line on stderr per state change and per tenth of each frame's buckets.
-pub async fn wait(c: &mut Client, id: &str, show: bool) -> Result<pb::JobInfo> {
+/// How `wait` shows progress.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Show {
+    /// Nothing.
+    Off,
+    /// A bar on a terminal; off a terminal, a line per state change and per tenth of a frame.
+    Auto,
+    /// The same lines as JSON objects (`--log-format json`), terminal or not.
+    Json,
+}
+
+/// Follows a job until it ends. On a terminal (`Show::Auto`): a progress bar (buckets
+/// done/total, rate, ETA), drawn once the frame is cut into buckets; off a terminal (a log, a
+/// CI job): a line on stderr per state change and per tenth of each frame's buckets, as JSON
+/// objects with `Show::Json`. New warnings and errors of the job are printed as they come.
+pub async fn wait(c: &mut Client, id: &str, how: Show) -> Result<pb::JobInfo> {
     use std::io::IsTerminal;
-    let on_terminal = show && std::io::stderr().is_terminal();
+    let show = how != Show::Off;
+    let on_terminal = how == Show::Auto && std::io::stderr().is_terminal();
+    let json = how == Show::Json;
     // Hidden until the frame has buckets: a bar full at 0/0 says nothing.
     let pb_bar = indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::hidden());
     pb_bar.set_style(
@@ -207,7 +236,7 @@ pub async fn wait(c: &mut Client, id: &str, show: bool) -> Result<pb::JobInfo> {
                     pb_bar.set_length(info.buckets_total as u64);
                     pb_bar.set_position(info.buckets_done as u64);
                 }
-                if show && !on_terminal && let Some(line) = lines.state(info) {
+                if show && !on_terminal && let Some(line) = lines.state(info, json) {
                     eprintln!("{line}");
                 }
             }
@@ -217,8 +246,14 @@ pub async fn wait(c: &mut Client, id: &str, show: bool) -> Result<pb::JobInfo> {
                 }
                 pb_bar.set_length(p.buckets_total as u64);
                 pb_bar.set_position(p.buckets_done as u64);
-                if show && !on_terminal && let Some(line) = lines.progress(id, p) {
+                if show && !on_terminal && let Some(line) = lines.progress(id, p, json) {
                     eprintln!("{line}");
+                }
+            }
+            pb::job_event::Event::Log(l) => {
+                if show && l.level != pb::LogLevel::Info as i32 {
+                    let line = log_line(l, json);
+                    if on_terminal { pb_bar.println(line) } else { eprintln!("{line}") }
                 }
             }
             pb::job_event::Event::Bucket(_) => {}
@@ -241,17 +276,28 @@ struct ProgressLines {
 }
 
 impl ProgressLines {
-    fn state(&mut self, info: &pb::JobInfo) -> Option<String> {
+    fn state(&mut self, info: &pb::JobInfo, json: bool) -> Option<String> {
         let now = (info.state, info.frames_done);
         if self.told == Some(now) {
             return None;
         }
         self.told = Some(now);
         let frame = (info.frames_done + 1).min(info.frames);
-        Some(format!("{}: {} (frame {frame}/{})", info.id, state_name(info.state), info.frames))
+        if json {
+            let mut v = serde_json::json!({ "job": info.id, "event": "state", "state": state_name(info.state), "frame": frame, "frames": info.frames });
+            if !info.waiting.is_empty() {
+                v["waiting"] = info.waiting.clone().into();
+            }
+            if !info.error.is_empty() {
+                v["error"] = info.error.clone().into();
+            }
+            return Some(v.to_string());
+        }
+        let why = if !info.waiting.is_empty() { format!(": {}", info.waiting) } else if !info.error.is_empty() { format!(": {}", info.error) } else { String::new() };
+        Some(format!("{}: {} (frame {frame}/{}){why}", info.id, state_name(info.state), info.frames))
     }
 
-    fn progress(&mut self, id: &str, p: &pb::Progress) -> Option<String> {
+    fn progress(&mut self, id: &str, p: &pb::Progress, json: bool) -> Option<String> {
         if p.buckets_total == 0 {
             return None;
         }
@@ -264,7 +310,15 @@ impl ProgressLines {
             return None;
         }
         self.tenths = tenths;
-        let eta = if p.buckets_done < p.buckets_total { format!(", eta {:.0} s", p.eta_ms as f64 / 1000.0) } else { String::new() };
+        if json {
+            let mut v = serde_json::json!({ "job": id, "event": "progress", "percent": tenths * 10, "frame": p.frame, "buckets_done": p.buckets_done, "buckets_total": p.buckets_total, "rate": p.rate });
+            if p.eta_ms > 0 && p.buckets_done < p.buckets_total {
+                v["eta_s"] = (p.eta_ms as f64 / 1000.0).into();
+            }
+            return Some(v.to_string());
+        }
+        // No ETA until the rate is measured (a few buckets in).
+        let eta = if p.buckets_done < p.buckets_total && p.eta_ms > 0 { format!(", eta {:.0} s", p.eta_ms as f64 / 1000.0) } else { String::new() };
         Some(format!("{id}: {}% ({}/{} buckets, {:.1}/s{eta})", tenths * 10, p.buckets_done, p.buckets_total, p.rate))
     }
 }
@@ -323,6 +377,28 @@ pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
     if !info.error.is_empty() {
         writeln!(out, "  error: {}", info.error)?;
     }
+    if !info.waiting.is_empty() {
+        writeln!(out, "  {}", info.waiting)?;
+    }
+    if !info.requires.is_empty() {
+        writeln!(out, "  requires tags {}", info.requires.join(","))?;
+    }
+    if !info.after.is_empty() {
+        writeln!(out, "  after {}", info.after.join(", "))?;
+    }
+    if info.frame_states.len() > 1 || info.frame_states.first().is_some_and(|f| f.number != 1) {
+        for f in &info.frame_states {
+            let buckets = if f.buckets_total > 0 { format!("  {}/{} buckets", f.buckets_done, f.buckets_total) } else { String::new() };
+            let outputs = if f.outputs.is_empty() { String::new() } else { format!("  {}", f.outputs.join(", ")) };
+            writeln!(out, "  frame {} {}{buckets}{outputs}", f.number, state_name(f.state))?;
+        }
+    }
+    for w in &info.warnings {
+        writeln!(out, "  {w}")?;
+    }
+    if info.log_lines > 0 {
+        writeln!(out, "  log: {} lines (`reyes logs {}`)", info.log_lines, info.id)?;
+    }
     if !info.outputs.is_empty() {
         writeln!(out, "  outputs: {}", info.outputs.join(", "))?;
     }
@@ -363,6 +439,7 @@ pub async fn watch(c: &mut Client, id: &str, out: &mut impl Write) -> Result<pb:
         match ev {
             pb::job_event::Event::State(info) => writeln!(out, "state {} frames {}/{}", state_name(info.state), info.frames_done, info.frames)?,
             pb::job_event::Event::Bucket(_) => return Ok(()),
+            pb::job_event::Event::Log(l) => writeln!(out, "log {}", log_line(l, false))?,
             pb::job_event::Event::Progress(p) => {
                 let frame_done = p.buckets_total > 0 && p.buckets_done >= p.buckets_total;
                 if !frame_done && last_progress.is_some_and(|t| t.elapsed() < std::time::Duration::from_secs(1)) {
@@ -377,13 +454,79 @@ pub async fn watch(c: &mut Client, id: &str, out: &mut impl Write) -> Result<pb:
     .await
 }
 
+/// A job log line as text (`time level: text`) or a JSON object.
+fn log_line(l: &pb::JobLogLine, json: bool) -> String {
+    let level = match pb::LogLevel::try_from(l.level) {
+        Ok(pb::LogLevel::Warning) => "warning",
+        Ok(pb::LogLevel::Error) => "error",
+        _ => "info",
+    };
+    if json {
+        return serde_json::json!({ "job": l.job_id, "event": "log", "seq": l.seq, "time_ms": l.time_ms, "level": level, "text": l.text }).to_string();
+    }
+    let secs = l.time_ms / 1000;
+    let (h, m, s) = ((secs / 3600) % 24, (secs / 60) % 60, secs % 60);
+    format!("{h:02}:{m:02}:{s:02}.{:03} {} {level}: {}", l.time_ms % 1000, l.job_id, l.text)
+}
+
+/// Prints a job's log; with `follow`, new lines until the job ends (riding out a master
+/// restart as `watch` does).
+pub async fn logs(c: &mut Client, id: &str, follow: bool, json: bool, out: &mut impl Write) -> Result<()> {
+    let mut last = 0;
+    let mut lost_since: Option<std::time::Instant> = None;
+    let mut pause = RECONNECT_FIRST_PAUSE;
+    loop {
+        let lost = match c.job_logs(pb::JobLogsRequest { id: id.into(), follow }).await {
+            Ok(r) => {
+                let mut lines = r.into_inner();
+                loop {
+                    match lines.message().await {
+                        Ok(Some(l)) => {
+                            lost_since = None;
+                            pause = RECONNECT_FIRST_PAUSE;
+                            // After a reconnection the master sends the log again from its start.
+                            if l.seq > last {
+                                last = l.seq;
+                                writeln!(out, "{}", log_line(&l, json))?;
+                                out.flush()?;
+                            }
+                        }
+                        Ok(None) => break None,
+                        Err(s) => break Some(s),
+                    }
+                }
+            }
+            Err(s) => Some(s),
+        };
+        let Some(lost) = lost else {
+            // The stream ended: the whole log was sent, or the followed job ended. A master
+            // shutting down also ends it, so a follower asks whether the job did end.
+            if !follow || get_job(c, id).await.is_ok_and(|j| is_terminal(j.state)) {
+                return Ok(());
+            }
+            tokio::time::sleep(pause).await;
+            continue;
+        };
+        if !follow || !is_transient(&lost) {
+            return Err(status_error(lost));
+        }
+        let since = *lost_since.get_or_insert_with(std::time::Instant::now);
+        if since.elapsed() >= RECONNECT_FOR {
+            bail!("lost the master while following {id}'s log: no answer for {} s ({})", RECONNECT_FOR.as_secs(), lost.message());
+        }
+        tokio::time::sleep(pause).await;
+        pause = (pause * 2).min(RECONNECT_MAX_PAUSE);
+    }
+}
+
 /// One line per worker.
 pub async fn print_workers(c: &mut Client, out: &mut impl Write) -> Result<()> {
     let ws = c.list_workers(unary(pb::ListWorkersRequest {})).await.map_err(status_error)?.into_inner().workers;
-    writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  ADDRESS", "ID", "NAME", "CORES", "SLOTS", "LEASES", "BUCKETS", "PEAK_MB")?;
+    writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  {:<16} ADDRESS", "ID", "NAME", "CORES", "SLOTS", "LEASES", "BUCKETS", "PEAK_MB", "TAGS")?;
     for w in ws {
         let blocked = if w.blocklisted_jobs.is_empty() { String::new() } else { format!("  blocklisted for {}", w.blocklisted_jobs.join(", ")) };
-        writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  {}{blocked}", w.id, w.name, w.cores, w.slots, w.leases, w.buckets_done, w.peak_rss_bytes >> 20, w.address)?;
+        let tags = if w.tags.is_empty() { "-".to_string() } else { w.tags.join(",") };
+        writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  {tags:<16} {}{blocked}", w.id, w.name, w.cores, w.slots, w.leases, w.buckets_done, w.peak_rss_bytes >> 20, w.address)?;
     }
     Ok(())
 }
@@ -396,14 +539,34 @@ mod progress_tests {
     fn progress_off_a_terminal_is_a_line_per_tenth_of_each_frame() {
         let mut l = ProgressLines::default();
         let p = |frame, done| pb::Progress { frame, buckets_done: done, buckets_total: 100, rate: 2.0, eta_ms: 5000 };
-        let told: Vec<String> = (0..=100).filter_map(|d| l.progress("job-1", &p(0, d))).collect();
+        let told: Vec<String> = (0..=100).filter_map(|d| l.progress("job-1", &p(0, d), false)).collect();
         assert_eq!(told.len(), 10, "{told:?}");
         assert_eq!(told[0], "job-1: 10% (10/100 buckets, 2.0/s, eta 5 s)");
         assert_eq!(told[9], "job-1: 100% (100/100 buckets, 2.0/s)");
-        assert!(l.progress("job-1", &p(0, 100)).is_none(), "told once");
-        assert!(l.progress("job-1", &p(1, 15)).is_some_and(|s| s.contains("10%")), "a new frame starts again");
+        assert!(l.progress("job-1", &p(0, 100), false).is_none(), "told once");
+        assert!(l.progress("job-1", &p(1, 15), false).is_some_and(|s| s.contains("10%")), "a new frame starts again");
         let info = pb::JobInfo { id: "job-1".into(), state: pb::JobState::Running as i32, frames: 2, ..Default::default() };
-        assert_eq!(l.state(&info).as_deref(), Some("job-1: running (frame 1/2)"));
-        assert!(l.state(&info).is_none(), "the same state is told once");
+        assert_eq!(l.state(&info, false).as_deref(), Some("job-1: running (frame 1/2)"));
+        assert!(l.state(&info, false).is_none(), "the same state is told once");
+    }
+
+    #[test]
+    fn progress_as_json_is_one_object_per_tenth_with_no_eta_before_the_rate_is_known() {
+        let mut l = ProgressLines::default();
+        let p = |done, eta_ms| pb::Progress { frame: 0, buckets_done: done, buckets_total: 20, rate: 4.0, eta_ms };
+        assert!(l.progress("job-2", &p(0, 0), true).is_none());
+        let first: serde_json::Value = serde_json::from_str(&l.progress("job-2", &p(2, 0), true).unwrap()).unwrap();
+        assert_eq!(first["percent"], 10);
+        assert_eq!(first["event"], "progress");
+        assert!(first.get("eta_s").is_none(), "no ETA while the rate is unmeasured: {first}");
+        let later: serde_json::Value = serde_json::from_str(&l.progress("job-2", &p(10, 2500), true).unwrap()).unwrap();
+        assert_eq!(later["percent"], 50);
+        assert_eq!(later["eta_s"], 2.5);
+        let text = l.progress("job-2", &p(12, 0), false).unwrap();
+        assert!(!text.contains("eta"), "{text}");
+        let info = pb::JobInfo { id: "job-2".into(), state: pb::JobState::Queued as i32, frames: 1, waiting: "waiting for job-1 to finish".into(), ..Default::default() };
+        let st: serde_json::Value = serde_json::from_str(&l.state(&info, true).unwrap()).unwrap();
+        assert_eq!(st["state"], "queued");
+        assert_eq!(st["waiting"], "waiting for job-1 to finish");
     }
 }

@@ -76,12 +76,12 @@ pub async fn run(a: ClusterArgs, log_json: bool) -> Result<ExitCode> {
 
     let addr = reyes_worker::connect::MasterAddress { url, token: Some(token), tls_ca: None };
     let mut c = client::connect(&addr).await?;
-    let opts = client::SubmitOptions { name: None, priority: 0, output: a.output.clone(), bucket_size: a.bucket_size };
+    let opts = client::SubmitOptions { name: None, priority: 0, output: a.output.clone(), bucket_size: a.bucket_size, ..Default::default() };
     let job = client::submit(&mut c, &a.scene, &opts).await?;
     for w in &job.warnings {
         eprintln!("warning: {w}");
     }
-    let info = client::wait(&mut c, &job.id, !a.quiet && !log_json).await?;
+    let info = client::wait(&mut c, &job.id, if a.quiet { client::Show::Off } else if log_json { client::Show::Json } else { client::Show::Auto }).await?;
     let code = if info.state == reyes_proto::v1::JobState::Done as i32 {
         let files = client::fetch(&mut c, &job.id, None, a.output.as_deref(), Path::new(".")).await?;
         let st = info.stats.clone().unwrap_or_default();

@@ -173,7 +173,7 @@ pub async fn measure(c: &mut Client, rib: &Path, knobs: &Knobs, repeat: u32, wor
     for attempt in 0..repeat.max(1) {
         let opts = SubmitOptions { name: Some(format!("sweep {key}")), ..Default::default() };
         let job = client::submit(c, rib, &opts).await.with_context(|| format!("submitting {}", rib.display()))?;
-        let info = client::wait(c, &job.id, false).await?;
+        let info = client::wait(c, &job.id, client::Show::Off).await?;
         if client::state_name(info.state) != "done" {
             bail!("job {} for {key} ended {}: {}", job.id, client::state_name(info.state), info.error);
         }

@@ -63,6 +63,9 @@ fn record(m: &mut Manager, priority: i32) -> JobRecord {
         started_ms: 0,
         ended_ms: 0,
         stats: StoredStats::default(),
+        plan: Default::default(),
+        placement: Default::default(),
+        log: Default::default(),
     }
 }
 
@@ -77,7 +80,7 @@ fn install_frame(m: &mut Manager, job: &str, filed: &[(BucketId, &'static [u8])]
         sched.file(*b, Bytes::from_static(it)).unwrap();
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
-    m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, sched, scene: None, cpu_start_ms: 0 });
+    m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, sched, scene: None, cpu_start_ms: 0, messages: vec![] });
 }
 
 /// Adds a job of priority 0 and returns its id.
@@ -89,7 +92,7 @@ fn queued_job(m: &mut Manager) -> String {
 }
 
 fn register(m: &mut Manager, name: &str, slots: u32) -> WorkerId {
-    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots };
+    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots, ..Default::default() };
     m.register(&reg, "test".into(), 0).unwrap().0
 }
 
@@ -128,7 +131,7 @@ fn jobs_run_by_priority_then_submission_order() {
         order.push(t.job.clone());
         // Cancelling while preparing makes install drop the frame and frees the queue.
         m.cancel(&t.job).unwrap();
-        m.install(PreparedFrame { job: t.job, frame: 0, setup: Arc::new(setup(16, 16, 16)), setup_bytes: Bytes::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0 });
+        m.install(PreparedFrame { job: t.job, frame: 0, setup: Arc::new(setup(16, 16, 16)), setup_bytes: Bytes::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0, messages: vec![] });
     }
     assert_eq!(order, vec![idb, idc, ida]);
 }
@@ -597,4 +600,49 @@ fn undecodable_junk_discards_the_lease_and_re_renders_its_bucket_elsewhere() {
     assert_eq!((i, j), (0, 0));
     assert_ne!(l2.lease, l.lease);
     assert!(m.job_info(&id).unwrap().stats.map_or(0, |s| s.fenced) >= 1, "the old lease's FORWARDED was fenced");
+}
+
+#[test]
+fn buckets_of_a_job_requiring_tags_go_only_to_workers_that_have_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let plain = register(&mut m, "plain", 1);
+    let mut r = record(&mut m, 0);
+    r.placement.requires = vec!["big".into()];
+    let id = r.id.clone();
+    m.add_job(r, None).unwrap();
+    assert!(m.next_to_prepare().is_none(), "no worker has the tag: the job waits");
+    assert!(m.job_info(&id).unwrap().waiting.contains("tagged big"));
+    let reg = pb::Register { name: "big".into(), build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1, tags: vec!["big".into()], ..Default::default() };
+    let big = m.register(&reg, "test".into(), 0).unwrap().0;
+    install_frame(&mut m, &id, &[]);
+    for w in [plain, big] {
+        m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 0);
+    }
+    assert!(lease_of(&m.take_outbox(plain)).is_empty(), "the untagged worker gets nothing");
+    assert_eq!(lease_of(&m.take_outbox(big)).len(), 1);
+    let bad = pb::Register { name: "odd".into(), build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1, tags: vec!["a b".into()], ..Default::default() };
+    assert!(m.register(&bad, "test".into(), 0).is_err(), "a malformed tag is refused");
+}
+
+#[test]
+fn a_job_after_another_is_prepared_only_once_that_one_is_done() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let first = queued_job(&mut m);
+    let mut r = record(&mut m, 10);
+    r.placement.after = vec![first.clone()];
+    let second = r.id.clone();
+    m.add_job(r, None).unwrap();
+    let mut unknown = record(&mut m, 0);
+    unknown.placement.after = vec!["job-99".into()];
+    assert!(m.add_job(unknown, None).is_err(), "an unknown dependency is refused");
+    let t = m.next_to_prepare().unwrap();
+    assert_eq!(t.job, first, "the higher priority job waits for its dependency");
+    m.frame_written(&first, 0, 0, vec!["out.png".into()]);
+    m.preparing = None;
+    assert_eq!(m.next_to_prepare().unwrap().job, second);
+    let info = m.job_info(&first).unwrap();
+    assert_eq!(info.state, pb::JobState::Done as i32);
+    assert!(m.job_log(&first).unwrap().iter().any(|l| l.text == "frame 1 done: out.png"));
 }
