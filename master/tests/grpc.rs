@@ -560,7 +560,8 @@ async fn a_jobs_warnings_reach_get_watch_and_a_followed_log() {
             watched.push(l.text);
         }
     }
-    assert!(watched.iter().any(|t| t.starts_with("frame 1 started")), "{watched:?}");
+    // The first frame may be filed before the watch starts (no worker is needed for that).
+    assert!(watched.iter().any(|t| t.starts_with("frame 2 started")), "{watched:?}");
     // Without follow: the log so far, then the end.
     let all: Vec<pb::JobLogLine> = {
         let mut s = c.job_logs(pb::JobLogsRequest { id: job.id.clone(), follow: false }).await.unwrap().into_inner();
