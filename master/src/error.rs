@@ -76,6 +76,9 @@ pub enum MasterError {
         /// Cause.
         source: std::io::Error,
     },
+    /// A job it runs after failed, was cancelled or is gone (the message names it).
+    #[error("dependency failed: {0}")]
+    DependencyFailed(String),
 }
 
 impl MasterError {
@@ -94,7 +97,7 @@ impl From<MasterError> for Status {
             MasterError::BuildMismatch(_) | MasterError::WrongState { .. } => Code::FailedPrecondition,
             MasterError::Store(_) | MasterError::Io { .. } | MasterError::Codec(_) | MasterError::Transport(_) | MasterError::Upload { .. } => Code::Internal,
             MasterError::ShuttingDown => Code::Unavailable,
-            MasterError::FrameFailed(_) => Code::Aborted,
+            MasterError::FrameFailed(_) | MasterError::DependencyFailed(_) => Code::Aborted,
         };
         Status::new(code, e.to_string())
     }

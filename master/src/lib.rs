@@ -9,11 +9,15 @@
 
 pub mod error;
 pub mod failures;
-pub mod http;
-pub mod journal;
 pub mod files;
+pub mod frames;
+pub mod http;
+pub mod joblog;
+pub mod journal;
 pub mod manager;
 pub mod metrics;
+pub mod placement;
+pub mod progress;
 pub mod service;
 pub mod store;
 pub mod uploads;

@@ -130,6 +130,15 @@ pub struct JobRecord {
     /// without one).
     #[serde(default)]
     pub owner: String,
+    /// The frames it renders and their states (empty in older records: every frame).
+    #[serde(default)]
+    pub plan: crate::frames::FramePlan,
+    /// Worker tags it requires and jobs it runs after.
+    #[serde(default)]
+    pub placement: crate::placement::Placement,
+    /// Its own log (warnings, errors, frame starts and ends).
+    #[serde(default)]
+    pub log: crate::joblog::JobLog,
 }
 
 /// The job database.
@@ -222,6 +231,9 @@ mod tests {
             ended_ms: 0,
             stats: StoredStats::default(),
             owner: String::new(),
+            plan: Default::default(),
+            placement: Default::default(),
+            log: Default::default(),
         }
     }
 

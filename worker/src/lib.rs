@@ -70,6 +70,9 @@ pub struct WorkerConfig {
     pub cache_dir: Option<std::path::PathBuf>,
     /// Its size bound in bytes.
     pub cache_bytes: u64,
+    /// Tags offered to the master (`--tags big,linux`): jobs that require tags get only workers
+    /// that have them all.
+    pub tags: Vec<String>,
 }
 
 /// Default bound of the worker's file cache (bytes).
@@ -79,7 +82,7 @@ impl WorkerConfig {
     /// Defaults: `HOST-PID` as the name, one thread per core, reconnecting, 1 MiB junk batches.
     pub fn new(master: MasterAddress) -> Self {
         let threads = std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1);
-        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None, slow_last_part: None, cache_dir: None, cache_bytes: DEFAULT_CACHE_BYTES }
+        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None, slow_last_part: None, cache_dir: None, cache_bytes: DEFAULT_CACHE_BYTES, tags: Vec::new() }
     }
 }
 
@@ -500,6 +503,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
         build_version: reyes_proto::BUILD_VERSION.into(),
         protocol_version: reyes_proto::PROTOCOL_VERSION,
         slots: threads,
+        tags: cfg.tags.clone(),
     };
     out.send(wmsg(pb::worker_message::Msg::Register(register))).await.map_err(|_| WorkerError::Stream("closed".into()))?;
     let mut inbound = client.work(ReceiverStream::new(out_rx)).await.map_err(classify)?.into_inner();

@@ -173,6 +173,7 @@ fn event_json(mgr: &Shared, job: &str, ev: &pb::job_event::Event, fmt: &mut Opti
             }
             ("bucket", v)
         }
+        pb::job_event::Event::Log(l) => ("log", json!({ "seq": l.seq, "time_ms": l.time_ms, "level": l.level, "text": l.text })),
     }
 }
 
