@@ -126,7 +126,8 @@ fn buckets_per_worker(job: &str) -> Vec<(String, u64)> {
 }
 
 fn stat(job: &str, key: &str) -> u64 {
-    job.split_whitespace().collect::<Vec<_>>().windows(2).find(|w| w[0] == key).and_then(|w| w[1].parse().ok()).unwrap_or(0)
+    // The first `key N` (log lines quoted in the report may also hold the word).
+    job.split_whitespace().collect::<Vec<_>>().windows(2).filter(|w| w[0] == key).find_map(|w| w[1].parse().ok()).unwrap_or(0)
 }
 
 /// Junk bytes from `reyes job` ("junk: P primitives, G grids, B bytes; ...").
@@ -260,7 +261,6 @@ fn a_worker_killed_mid_job_is_replaced_and_the_output_is_unchanged() {
 }
 
 #[test]
-#[ignore = "written in session 2 (issue 21) but never run: the debug farm binaries could not be built before the deadline; run with --ignored and drop this"]
 fn a_blurred_scene_on_the_farm_is_byte_identical_to_render_with_1_2_and_5_workers_and_a_killed_one() {
     // Motion blur (a moving and a deforming sphere) and depth of field: blurred grids and their
     // swept, lens-widened bounds go through bucket filing, junk and several workers' hiders.
@@ -620,13 +620,15 @@ fn a_shader_with_a_compile_error_fails_submit_with_its_location() {
     assert!(!jobs.contains("job-1"), "no job was queued: {jobs}");
 }
 
-/// Buckets done and in the frame of a running job, from `reyes job` ("buckets D/T (current frame)").
+/// Buckets done and in the frame of a running job, from its `reyes job` frame line
+/// ("frame N running  D/T buckets").
 fn current_buckets(job: &str) -> Option<(u64, u64)> {
-    let rest = job.split("  buckets ").nth(1)?;
-    let (done, rest) = rest.split_once('/')?;
-    let total = rest.split_whitespace().next()?;
-    rest.contains("(current frame)").then_some(())?;
-    Some((done.parse().ok()?, total.parse().ok()?))
+    job.lines().map(str::trim).filter(|l| l.starts_with("frame ") && l.contains(" running ")).find_map(|l| {
+        let words: Vec<&str> = l.split_whitespace().collect();
+        let at = words.iter().position(|w| *w == "buckets")?;
+        let (done, total) = words.get(at.checked_sub(1)?)?.split_once('/')?;
+        Some((done.parse().ok()?, total.parse().ok()?))
+    })
 }
 
 /// "buckets restored N" from `reyes job` (absent: 0).
@@ -658,7 +660,9 @@ fn a_master_killed_mid_frame_resumes_from_its_journal_rendering_only_the_unfinis
         };
         // The journal commits in batches behind the manager; a moment lets the batch holding
         // the buckets seen done land (so they must all be restored), then SIGKILL.
-        std::thread::sleep(Duration::from_millis(300));
+        std::thread::sleep(Duration::from_millis(150));
+        // At 90 % the frame may finish within that moment: then there is nothing to resume.
+        let killed_mid_frame = current_buckets(&m.job(&id)).is_some();
         drop(m);
         let m = start_master_at(&data, None, &listen);
         let job = m.wait_state(&id, "done", Duration::from_secs(180));
@@ -672,8 +676,12 @@ fn a_master_killed_mid_frame_resumes_from_its_journal_rendering_only_the_unfinis
             100.0 * rerendered as f64 / total as f64,
             100.0 * (total - seen_done) as f64 / total as f64
         );
-        assert!(restored >= seen_done, "every bucket seen done before the kill is restored: {restored} < {seen_done}\n{job}");
-        assert_eq!(restored + rerendered, total, "only the unfinished buckets are rendered again, each once\n{job}");
+        if killed_mid_frame {
+            assert!(restored >= seen_done, "every bucket seen done before the kill is restored: {restored} < {seen_done}\n{job}");
+            assert_eq!(restored + rerendered, total, "only the unfinished buckets are rendered again, each once\n{job}");
+        } else {
+            println!("  (the frame was written before the kill landed: nothing to resume)");
+        }
         let out = data.join("resumed.tif");
         m.fetch(&id, &out);
         assert!(std::fs::read(&out).unwrap() == reference, "killed at {fraction}: the resumed image differs from reyes render");

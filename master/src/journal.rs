@@ -48,7 +48,20 @@ enum Op {
 /// The journal (see the module docs).
 pub struct Journal {
     db: Arc<Database>,
-    ops: Mutex<mpsc::Sender<Op>>,
+    /// To the writer thread; taken on drop so the thread ends.
+    ops: Mutex<Option<mpsc::Sender<Op>>>,
+    /// The writer thread, joined on drop: the database's lock is released when the journal
+    /// is, so the same process (a test, an embedding) can open it again at once.
+    writer: Mutex<Option<std::thread::JoinHandle<()>>>,
+}
+
+impl Drop for Journal {
+    fn drop(&mut self) {
+        drop(self.ops.lock().unwrap_or_else(|e| e.into_inner()).take());
+        if let Some(w) = self.writer.lock().unwrap_or_else(|e| e.into_inner()).take() {
+            let _ = w.join();
+        }
+    }
 }
 
 impl std::fmt::Debug for Journal {
@@ -100,13 +113,13 @@ impl Journal {
         tx.commit().map_err(store_err)?;
         let (ops, rx) = mpsc::channel();
         let writer_db = db.clone();
-        std::thread::Builder::new().name("journal".into()).spawn(move || write_loop(&writer_db, &rx)).map_err(|e| MasterError::io(path, e))?;
-        Ok(Journal { db, ops: Mutex::new(ops) })
+        let writer = std::thread::Builder::new().name("journal".into()).spawn(move || write_loop(&writer_db, &rx)).map_err(|e| MasterError::io(path, e))?;
+        Ok(Journal { db, ops: Mutex::new(Some(ops)), writer: Mutex::new(Some(writer)) })
     }
 
     fn send(&self, op: Op) {
         let ops = self.ops.lock().unwrap_or_else(|e| e.into_inner());
-        if ops.send(op).is_err() {
+        if ops.as_ref().is_none_or(|o| o.send(op).is_err()) {
             tracing::error!("the journal writer has stopped; a restart will render this frame again");
         }
     }

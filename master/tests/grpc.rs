@@ -478,7 +478,7 @@ async fn a_full_disk_fails_the_submission_with_resource_exhausted_and_keeps_earl
 /// Submits `scene.rib` and the texture-like file `maps/a.tif`.
 async fn submit_with_texture(c: &mut Client, texels: &[u8]) -> pb::JobRef {
     let chunks = vec![
-        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0 }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0, ..Default::default() }), path: String::new(), data: Default::default() },
         pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: b"scene".to_vec().into() },
         pb::SubmitChunk { spec: None, path: "maps/a.tif".into(), data: texels.to_vec().into() },
     ];
@@ -555,7 +555,10 @@ async fn a_worker_fetches_a_texture_once_and_the_second_job_sends_no_bytes() {
     let data = texels(300_000, 1);
     let first = submit_with_texture(&mut c, &data).await;
     let st = wait_state(&mut c, &first.id, pb::JobState::Done).await.stats.unwrap();
-    assert_eq!(st.files_per_worker.iter().map(|w| (w.worker.as_str(), w.files, w.bytes)).collect::<Vec<_>>(), [("w1", 1, data.len() as u64)]);
+    // The texture, and for the second frame the first frame's image too (an earlier frame's
+    // outputs, shadow maps among them, reach the workers like any referenced file).
+    let sent: Vec<_> = st.files_per_worker.iter().map(|w| (w.worker.as_str(), w.files, w.bytes)).collect();
+    assert!(matches!(sent[..], [("w1", 2, bytes)] if bytes > data.len() as u64 && bytes < data.len() as u64 + 4096), "{sent:?}");
     let sha = reyes_proto::sha256_hex(&data[..]).unwrap();
     assert_eq!(std::fs::read(cache.path().join("objects").join(&sha)).unwrap(), data);
     let second = submit_with_texture(&mut c, &data).await;

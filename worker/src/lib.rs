@@ -150,7 +150,13 @@ pub async fn run(cfg: WorkerConfig, shutdown: impl Future<Output = ()> + Send + 
     // One cache for the process's life, across reconnects; a temporary one goes when we stop.
     let (cache_dir, temporary) = match &cfg.cache_dir {
         Some(d) => (d.clone(), false),
-        None => (std::env::temp_dir().join(format!("reyes-worker-cache-{}", std::process::id())), true),
+        None => {
+            // Unique per worker, not only per process: several workers may run in one process
+            // (tests, an embedding), and each removes its own temporary cache.
+            static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+            let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            (std::env::temp_dir().join(format!("reyes-worker-cache-{}-{n}", std::process::id())), true)
+        }
     };
     let cache = Arc::new(tokio::sync::Mutex::new(files::FileCache::open(&cache_dir, cfg.cache_bytes)?));
     let ended = sessions(&cfg, &stop, &cache).await;

@@ -660,7 +660,7 @@ fn bad_numbers_and_unsupported_requests_are_typed_errors() {
     assert_eq!(r.expect_err("must fail"), GeomError::Missing("P".into()));
     let blobby = Request::Blobby { nleaf: 0, code: vec![], floats: vec![], strings: vec![], params: ParamList(vec![]) };
     let r = build_with(&blobby, Mat4::IDENTITY, "bezier", "bezier");
-    assert_eq!(r.expect_err("must fail"), GeomError::Unsupported("Blobby".into()));
+    assert_eq!(r.expect_err("must fail"), GeomError::Invalid("Blobby: no leaves".into()), "a Blobby without elements is invalid");
     // Overflow in camera space (1e38 scaled by 10) is invalid too.
     let big = [[0.0, 0.0, 1e38], [1.0, 0.0, 5.0], [0.0, 1.0, 5.0]];
     let r = build_with(&Request::Polygon { params: ParamList(vec![points(&big)]) }, Mat4::from_scale(Vec3::splat(10.0)), "bezier", "bezier");

@@ -81,7 +81,8 @@ fn install_frame(m: &mut Manager, job: &str, filed: &[(BucketId, &'static [u8])]
         sched.file(*b, Bytes::from_static(it)).unwrap();
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
-    m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![] });
+    let assembly = FrameAssembly::new(&s, Keep::Displays);
+    m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![] });
 }
 
 /// Adds a job of priority 0 and returns its id.
@@ -132,7 +133,9 @@ fn jobs_run_by_priority_then_submission_order() {
         order.push(t.job.clone());
         // Cancelling while preparing makes install drop the frame and frees the queue.
         m.cancel(&t.job).unwrap();
-        m.install(PreparedFrame { job: t.job, frame: 0, setup: Arc::new(setup(16, 16, 16)), setup_bytes: Bytes::new(), file_root: PathBuf::new(), files: Vec::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0, messages: vec![] });
+        let s = setup(16, 16, 16);
+        let assembly = FrameAssembly::new(&s, Keep::Displays);
+        m.install(PreparedFrame { job: t.job, frame: 0, setup: Arc::new(s), setup_bytes: Bytes::new(), assembly, file_root: PathBuf::new(), files: Vec::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0, messages: vec![] });
     }
     assert_eq!(order, vec![idb, idc, ida]);
 }

@@ -65,7 +65,7 @@ pub async fn client(url: &str) -> Client {
 
 pub async fn submit(c: &mut Client, rib: &str) -> pb::JobRef {
     let chunks = vec![
-        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "web".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0 }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "web".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0, ..Default::default() }), path: String::new(), data: Default::default() },
         pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: rib.as_bytes().to_vec().into() },
     ];
     c.submit_job(tokio_stream::iter(chunks)).await.expect("submits").into_inner()
