@@ -50,6 +50,18 @@ pub use bytes;
 /// Largest FetchFile chunk (bytes).
 pub const FILE_CHUNK_BYTES: usize = 1024 * 1024;
 
+/// A job state's name as the CLI, the logs and the web page print it.
+pub fn job_state_name(state: i32) -> &'static str {
+    match v1::JobState::try_from(state) {
+        Ok(v1::JobState::Queued) => "queued",
+        Ok(v1::JobState::Running) => "running",
+        Ok(v1::JobState::Done) => "done",
+        Ok(v1::JobState::Failed) => "failed",
+        Ok(v1::JobState::Cancelled) => "cancelled",
+        _ => "unknown",
+    }
+}
+
 /// The content address of a referenced file: SHA-256 of its bytes, lowercase hex.
 pub fn sha256_hex(mut reader: impl std::io::Read) -> std::io::Result<String> {
     use sha2::Digest;

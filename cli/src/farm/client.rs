@@ -125,14 +125,7 @@ pub async fn submit(c: &mut Client, scene: &Path, opts: &SubmitOptions) -> Resul
 
 /// The state name of a job.
 pub fn state_name(s: i32) -> &'static str {
-    match pb::JobState::try_from(s) {
-        Ok(pb::JobState::Queued) => "queued",
-        Ok(pb::JobState::Running) => "running",
-        Ok(pb::JobState::Done) => "done",
-        Ok(pb::JobState::Failed) => "failed",
-        Ok(pb::JobState::Cancelled) => "cancelled",
-        _ => "unknown",
-    }
+    reyes_proto::job_state_name(s)
 }
 
 fn is_terminal(s: i32) -> bool {
