@@ -7,7 +7,8 @@
 //!   read them. `MakeShadow` checks its input is such a file and writes the map.
 //! - **Lookup.** A shading point (render camera space) goes to the map's camera space for its
 //!   depth and to the map's NDC for its texel. The filter box is `blur` (a fraction of the map)
-//!   plus `width` texels wide; `samples` points on a fixed stratified pattern inside it each
+//!   plus `width` texels wide (an RSL `shadow()` call's box spreads as PRMan's Gaussian over the
+//!   shaded area: [`gaussian_matched_box`]); `samples` points on a fixed stratified pattern inside it each
 //!   compare the point's depth minus `bias` with their texel's depth. The result is the share
 //!   in shadow. The pattern is fixed, not random, so every bucket, thread and worker gives a
 //!   point the same answer. Points outside the map or behind its camera are lit.
@@ -304,6 +305,21 @@ pub struct ShadowLookup {
 /// reads stray over the whole map).
 pub const MAX_FILTER_TEXELS: f32 = 4096.0;
 
+/// The width (texels) of the box whose spread equals the Gaussian filter PRMan and Aqsis give
+/// `shadow()`: a footprint `footprint` texels wide (the shaded area's extent times `width`)
+/// and a `blur` of `blur` texels. Aqsis's elliptical Gaussian has, per axis, variance
+/// `k·footprint² + (blur/2)² + k` texels² with `k = 1.3/2π` (a prefilter over the footprint, the
+/// blur as an added Gaussian of half its width, and a reconstruction filter of its own); a box
+/// of width `b` has variance `b²/12`. So a `width` of 60 filters about 1.6 times wider than a
+/// box of the footprint scaled by 60 would, and even a sharp lookup spans 1.6 texels, as the
+/// suite's shadowpos_60 and shadowpos_1 images show.
+pub fn gaussian_matched_box(footprint: f32, blur: f32) -> f32 {
+    const K: f32 = 1.3 / (2.0 * std::f32::consts::PI);
+    let variance = K * footprint * footprint + 0.25 * blur * blur + K;
+    let b = (12.0 * variance).sqrt();
+    if b.is_finite() { b.min(MAX_FILTER_TEXELS) } else { MAX_FILTER_TEXELS }
+}
+
 /// The options of one RSL `shadow()` call.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ShadowOptions {
@@ -522,9 +538,9 @@ impl crate::shading::exec::Lookups for MapLookups<'_> {
         let blur = if options.blur.is_finite() { options.blur.max(0.0) } else { 0.0 };
         let lookup = ShadowLookup { blur, samples_per_side: samples.sqrt().round().max(1.0) as u32, bias: options.bias.unwrap_or(self.bias), ..*base };
         let area = map.footprint_texels(&lookup, p, dp);
-        // At least one texel (the built-in lights' filter), else the shaded area times width.
-        let width = |k: usize| if options.width[k].is_finite() { (options.width[k].max(0.0) * area[k]).clamp(1.0, MAX_FILTER_TEXELS) } else { 1.0 };
-        Some(map.occlusion_over(&lookup, p, [blur * map.width as f32 + width(0), blur * map.height as f32 + width(1)]))
+        let width = |k: usize| if options.width[k].is_finite() { options.width[k].max(0.0) * area[k] } else { 0.0 };
+        let (w, h) = (map.width as f32, map.height as f32);
+        Some(map.occlusion_over(&lookup, p, [gaussian_matched_box(width(0), blur * w), gaussian_matched_box(width(1), blur * h)]))
     }
     fn texture(&self, name: &str, options: &crate::texture::LookupOptions, footprints: &[crate::texture::Footprint], width: usize, out: &mut [f32]) -> Result<(), String> {
         self.textures.texture(name, options, footprints, width, out)

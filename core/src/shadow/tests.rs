@@ -194,3 +194,21 @@ fn the_shaded_area_sets_the_shadow_filter_through_width() {
     // Behind the map's camera there is no area.
     assert_eq!(map.footprint_texels(&l, Vec3::new(0.0, 0.0, -6.0), [Vec3::X, Vec3::Y]), [0.0, 0.0]);
 }
+
+#[test]
+fn shadow_filter_box_spreads_as_aqsis_gaussian() {
+    use crate::shadow::gaussian_matched_box;
+    // A sharp lookup still spans the reconstruction filter's 1.58 texels (σ = 0.455 texel).
+    let sharp = gaussian_matched_box(0.0, 0.0);
+    assert!((sharp - 1.576).abs() < 1e-3, "{sharp}");
+    // A wide footprint grows as √(1.3·12/2π) ≈ 1.576 times itself (shadowpos_60's width 60).
+    let wide = gaussian_matched_box(60.0, 0.0);
+    assert!((wide / 60.0 - 1.576).abs() < 1e-2, "{wide}");
+    // A blur alone is a Gaussian of half its width: a box √3 of it, about 1.73 times.
+    let blurred = gaussian_matched_box(0.0, 100.0);
+    assert!((blurred / 100.0 - 3f32.sqrt()).abs() < 1e-2, "{blurred}");
+    // Variances add, so the combined box is narrower than the sum of the two.
+    assert!(gaussian_matched_box(60.0, 100.0) < wide + blurred);
+    assert_eq!(gaussian_matched_box(f32::INFINITY, 0.0), crate::shadow::MAX_FILTER_TEXELS);
+    assert_eq!(gaussian_matched_box(f32::NAN, 0.0), crate::shadow::MAX_FILTER_TEXELS);
+}
