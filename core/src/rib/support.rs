@@ -25,8 +25,6 @@ pub fn renderer_support(req: &Request) -> Support {
     use Request as Q;
     use Support::*;
     match req {
-        Q::DepthOfField { fstop, .. } if fstop.is_finite() => Unsupported("depth of field is not implemented"),
-        Q::MotionBegin(_) | Q::MotionEnd => Unsupported("motion blur is not implemented"),
         Q::Displacement { .. } => Unsupported("displacement shaders need a .sl file: there are no built-in ones"),
         Q::Atmosphere { .. } => Unsupported("atmosphere shaders need a .sl file: there are no built-in ones"),
         Q::Interior { .. } => Unsupported("interior shaders are not implemented"),
@@ -60,7 +58,7 @@ mod tests {
         assert_eq!(renderer_support(&Request::Sphere { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: ParamList::default() }), Support::Supported);
         assert_eq!(renderer_support(&Request::Points { params: ParamList::default() }), Support::Supported);
         assert_eq!(renderer_support(&Request::DepthOfField { fstop: f32::INFINITY, focal_length: 1.0, focal_distance: 1.0 }), Support::Supported);
-        assert!(matches!(renderer_support(&Request::DepthOfField { fstop: 2.8, focal_length: 1.0, focal_distance: 1.0 }), Support::Unsupported(_)));
+        assert_eq!(renderer_support(&Request::DepthOfField { fstop: 2.8, focal_length: 1.0, focal_distance: 1.0 }), Support::Supported);
         assert_eq!(renderer_support(&Request::Surface { name: "plastic".into(), params: ParamList::default() }), Support::Supported);
         assert!(matches!(renderer_support(&Request::Surface { name: "wood".into(), params: ParamList::default() }), Support::Unsupported(_)));
         assert!(matches!(
@@ -71,6 +69,14 @@ mod tests {
         assert_eq!(renderer_support(&Request::Detail([0.0; 6])), Support::Supported);
         assert!(matches!(renderer_support(&Request::Perspective(45.0)), Support::Unsupported(_)), "reyes check lists it as render warns of it");
         assert_eq!(renderer_support(&Request::IfBegin("true".into())), Support::Ignored);
+    }
+
+    #[test]
+    fn check_does_not_call_motion_blur_or_depth_of_field_unsupported() {
+        // Both render since session 16: `reyes check` must not tell users otherwise.
+        assert_eq!(renderer_support(&Request::MotionBegin(vec![0.0, 1.0])), Support::Supported);
+        assert_eq!(renderer_support(&Request::MotionEnd), Support::Supported);
+        assert_eq!(renderer_support(&Request::DepthOfField { fstop: 2.8, focal_length: 0.1, focal_distance: 5.0 }), Support::Supported);
     }
 
     #[test]
