@@ -223,13 +223,67 @@ fn convert_on_first_use(path: &Path, identity: &(PathBuf, Option<std::time::Syst
     std::fs::create_dir_all(&dir).map_err(|e| TextureError::Write { path: dir.clone(), message: e.to_string() })?;
     let out = dir.join(format!("{hash:016x}.tx"));
     if out.is_file() && matches!(format::TextureHeader::open(&out), Ok(Some(_))) {
+        // Used again: the newest in the pruning order.
+        let _ = std::fs::File::options().write(true).open(&out).and_then(|f| f.set_modified(std::time::SystemTime::now()));
         return Ok(out);
     }
     tracing::warn!(texture = %path.display(), converted = %out.display(), "texture is not mipmapped: converted on first use (make it with MakeTexture or `reyes maketexture` to skip this)");
+    // Written under a name of this process's own, then renamed: a render running at the same
+    // time never opens a half-written file.
+    let partial = dir.join(format!("{hash:016x}.{}.partial", std::process::id()));
     // A file with no wrap modes of its own is black outside [0, 1], as in Aqsis (its default
     // wrap mode), whose images of such scenes show it.
-    make::make_texture_file(&[path.to_path_buf()], &out, &make::MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }, &make::MipFilter::default())?;
+    let made = make::make_texture_file(&[path.to_path_buf()], &partial, &make::MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }, &make::MipFilter::default())
+        .and_then(|()| std::fs::rename(&partial, &out).map_err(|e| TextureError::Write { path: out.clone(), message: e.to_string() }));
+    if let Err(e) = made {
+        let _ = std::fs::remove_file(&partial);
+        return Err(e);
+    }
+    prune_converted(&dir, CONVERTED_CAP_BYTES, CONVERTED_MAX_AGE);
     Ok(out)
+}
+
+/// Most bytes of converted textures kept in the temporary folder.
+const CONVERTED_CAP_BYTES: u64 = 1 << 30;
+
+/// Converted textures unused for this long are removed.
+const CONVERTED_MAX_AGE: std::time::Duration = std::time::Duration::from_secs(30 * 24 * 3600);
+
+/// Keeps the folder of converted textures bounded: removes those not used for `max_age`, then
+/// the least recently used until the rest fit in `cap_bytes` (the newest file always stays),
+/// and partial files a killed process left over a day ago. Errors are ignored: the folder is a
+/// cache, and a file another render removed first is already gone.
+fn prune_converted(dir: &Path, cap_bytes: u64, max_age: std::time::Duration) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let now = std::time::SystemTime::now();
+    let age = |t: std::time::SystemTime| now.duration_since(t).unwrap_or_default();
+    let mut kept: Vec<(std::time::SystemTime, u64, PathBuf)> = Vec::new();
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let Ok(meta) = entry.metadata() else { continue };
+        let Ok(modified) = meta.modified() else { continue };
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        if name.ends_with(".partial") {
+            if age(modified) > std::time::Duration::from_secs(24 * 3600) {
+                let _ = std::fs::remove_file(&path);
+            }
+        } else if name.ends_with(".tx") {
+            if age(modified) > max_age {
+                let _ = std::fs::remove_file(&path);
+            } else {
+                kept.push((modified, meta.len(), path));
+            }
+        }
+    }
+    // Newest first: the total grows from the most recently used.
+    kept.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| a.2.cmp(&b.2)));
+    let mut total = 0u64;
+    for (k, (_, len, path)) in kept.iter().enumerate() {
+        total += len;
+        if total > cap_bytes && k > 0 {
+            let _ = std::fs::remove_file(path);
+        }
+    }
 }
 
 /// What `textureinfo()` answers.

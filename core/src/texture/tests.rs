@@ -259,3 +259,32 @@ fn a_texture_missing_on_disk_is_fetched_once_from_the_source_in_search_order() {
     let v = lookup(&Textures::new(&cache, &dirs), "map.tx", &LookupOptions::default(), point(0.5, 0.5, 0.01));
     assert!(v.iter().all(|&c| c > 0.99), "now on disk in the first folder: {v:?}");
 }
+
+#[test]
+fn converted_texture_folder_keeps_the_newest_within_its_cap_and_drops_stale_files() {
+    use std::time::{Duration, SystemTime};
+    let dir = tempfile::tempdir().unwrap();
+    let now = SystemTime::now();
+    let file = |name: &str, bytes: usize, age_s: u64| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, vec![0u8; bytes]).unwrap();
+        std::fs::File::options().write(true).open(&path).unwrap().set_modified(now - Duration::from_secs(age_s)).unwrap();
+        path
+    };
+    let newest = file("a.tx", 600, 10);
+    let middle = file("b.tx", 300, 20);
+    let oldest = file("c.tx", 300, 30);
+    let stale = file("d.tx", 10, 40 * 24 * 3600);
+    let left_partial = file("e.tx.7.partial", 10, 2 * 24 * 3600);
+    let fresh_partial = file("f.tx.8.partial", 10, 5);
+    let other = file("notes.txt", 10, 40 * 24 * 3600);
+    super::prune_converted(dir.path(), 1000, Duration::from_secs(30 * 24 * 3600));
+    assert!(newest.exists() && middle.exists(), "the most recently used that fit in the cap stay");
+    assert!(!oldest.exists(), "the least recently used beyond the cap goes");
+    assert!(!stale.exists() && !left_partial.exists(), "unused for 30 days, or left half-written a day ago");
+    assert!(fresh_partial.exists(), "another render may be writing it now");
+    assert!(other.exists(), "only the folder's own files are touched");
+    // The newest file stays even when it alone is over the cap.
+    super::prune_converted(dir.path(), 100, Duration::from_secs(30 * 24 * 3600));
+    assert!(newest.exists() && !middle.exists());
+}
