@@ -207,25 +207,44 @@ fn lens_grid(cells: usize) -> (usize, usize) {
 }
 
 /// The groupings (time slices, lens grid) offered for `n` samples per pixel: pure time slices
-/// for motion, pure lens cells for depth of field, and with both, mixes in between.
+/// for motion, pure lens cells for depth of field, and with both, mixes in between; each with
+/// as many classes as the largest divisor of `n` up to [`MAX_CLASSES`], and at one sample per
+/// pixel with 4, 16 and 64 classes too. A class then holds no sample of most pixels (a
+/// sixteenth of the pixels have one in each sixteenth of the shutter), but a fast mover meets
+/// only the samples of its time slice: with one class, each of its micropolygons was tested
+/// against every sample its whole path covers, and one sample per pixel cost more than four
+/// (MotionBlur/mblur at 800×600: 474 million tests at 1×1 against 149 million at 2×2; now 9
+/// million). With two or more samples per pixel the sparser classes cost more than they save
+/// (callgrind: 4 % more instructions at 2×2, 8 % at 3×3), so they are not offered.
 pub(super) fn groupings(n: usize, blur: &BlurConfig) -> Vec<(usize, (usize, usize))> {
-    let classes = divisor_at_most(n, MAX_CLASSES);
-    match (blur.motion, blur.lens.is_some()) {
-        (true, false) => vec![(classes, (1, 1))],
-        (false, _) => vec![(1, lens_grid(classes))],
-        (true, true) => {
-            let mut v = vec![(classes, (1, 1))];
-            let mut lens = 4;
-            while lens < classes {
-                if classes.is_multiple_of(lens) {
-                    v.push((classes / lens, lens_grid(lens)));
+    let base = divisor_at_most(n, MAX_CLASSES);
+    let sparse: &[usize] = if n <= 1 { &[4, 16, 64] } else { &[] };
+    let totals = std::iter::once(base).chain(sparse.iter().copied().filter(|&t| t > base && t <= MAX_CLASSES));
+    let mut v = Vec::new();
+    for classes in totals {
+        match (blur.motion, blur.lens.is_some()) {
+            (true, false) => v.push((classes, (1, 1))),
+            (false, _) => v.push((1, lens_grid(classes))),
+            (true, true) => {
+                v.push((classes, (1, 1)));
+                let mut lens = 4;
+                while lens < classes {
+                    if classes.is_multiple_of(lens) {
+                        v.push((classes / lens, lens_grid(lens)));
+                    }
+                    lens *= 4;
                 }
-                lens *= 4;
+                v.push((1, lens_grid(classes)));
             }
-            v.push((1, lens_grid(classes)));
-            v
         }
     }
+    let mut seen = Vec::with_capacity(v.len());
+    v.retain(|g| {
+        let new = !seen.contains(g);
+        seen.push(*g);
+        new
+    });
+    v
 }
 
 /// A pixel's coordinates as the hashes take them (folded to 32 bits each).
@@ -779,7 +798,10 @@ mod tests {
         assert_eq!(groupings(16, &lens), vec![(1, (4, 4))]);
         assert_eq!(groupings(64, &both), vec![(64, (1, 1)), (16, (2, 2)), (4, (4, 4)), (1, (8, 8))]);
         assert_eq!(groupings(4096, &motion), vec![(64, (1, 1))]);
-        assert_eq!(groupings(1, &both), vec![(1, (1, 1)), (1, (1, 1))]);
+        // One sample per pixel: 4, 16 and 64 classes are offered too.
+        assert_eq!(groupings(1, &motion), vec![(1, (1, 1)), (4, (1, 1)), (16, (1, 1)), (64, (1, 1))]);
+        assert_eq!(groupings(9, &motion), vec![(9, (1, 1))]);
+        assert_eq!(groupings(1, &both)[..3], [(1, (1, 1)), (4, (1, 1)), (1, (2, 2))]);
         // A moving sharp grid takes pure time slices; a still blurred one pure lens cells.
         let g = |slices, lens| Grouping { slices, lens, ..Grouping::default() };
         let (time, lens_only) = (g(64, (1, 1)), g(1, (8, 8)));
