@@ -398,6 +398,8 @@ impl FrameReport {
             "micropolygons_forwarded": s.micropolygons_forwarded,
             "grids_occluded": s.grids_occluded,
             "primitives_occluded": s.prims_occluded,
+            "archives_expanded": s.archives_expanded,
+            "archive_primitives": s.archive_prims,
             "seconds": {
                 "split_bound": s.ns_split as f64 * 1e-9,
                 "dice": s.ns_dice as f64 * 1e-9,
@@ -430,7 +432,7 @@ impl FrameReport {
         let s = &self.stats;
         let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
         format!(
-            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  hidden by nearer surfaces: {} primitives not diced, {} grids not sampled in a bucket\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}{}",
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  hidden by nearer surfaces: {} primitives not diced, {} grids not sampled in a bucket\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}{}{}",
             self.frame,
             self.resolution.0,
             self.resolution.1,
@@ -461,6 +463,7 @@ impl FrameReport {
             self.occupancy.ns_filing as f64 * 1e-9,
             peak_rss_bytes().map(|b| format!("{:.1} MiB", b as f64 / 1048576.0)).unwrap_or_else(|| "unknown".into()),
             texture_line(&self.textures),
+            if s.archives_expanded > 0 { format!("\n  delayed archives: {} expanded by their buckets, {} primitives built from them", s.archives_expanded, s.archive_prims) } else { String::new() },
         )
     }
 }

@@ -45,6 +45,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         shaders: Vec::new(),
         spaces: Default::default(),
         motion: Default::default(),
+        deferred: Default::default(),
     }
 }
 

@@ -28,6 +28,7 @@ use glam::Mat4;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
+pub mod archive;
 pub mod basis;
 pub mod blobby;
 pub mod curves;
@@ -249,6 +250,12 @@ pub enum Shape {
         /// Sub-range of the segment.
         range: ParamRange,
     },
+    /// A `DelayedReadArchive` whose geometry is built when its bucket first needs it
+    /// ([`archive`]): its bound is the procedural's; splitting it builds its primitives.
+    Archive {
+        /// The deferred geometry and its bound.
+        archive: Arc<archive::Archive>,
+    },
 }
 
 impl Shape {
@@ -442,7 +449,7 @@ impl Prim {
             Shape::Quadric { quadric, range } => Some((Piece::Quadric(quadric), *range)),
             Shape::NurbsSpan { set, index, range } => Some((Piece::Nurbs(set, *index as usize), *range)),
             Shape::Curve { set, index, range } => Some((Piece::Curve(set, *index as usize), *range)),
-            Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } => None,
+            Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } => None,
         }
     }
 
@@ -556,7 +563,7 @@ impl Prim {
                         Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: half },
                         Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: half },
                         Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: half },
-                        Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } => return,
+                        Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } => return,
                     };
                     out.push(child(i as u32, 2, shape));
                 }
@@ -579,7 +586,7 @@ impl Prim {
                 Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: quarter },
                 Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: quarter },
                 Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: quarter },
-                Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } => return,
+                Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } => return,
             };
             out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, shape });
         }
@@ -633,6 +640,7 @@ fn shape_bound(shape: &Shape) -> Bound3 {
         Shape::Curves { set, first, count } => set.group_bound(*first as usize, *count as usize),
         Shape::Curve { set, index, range } => Piece::Curve(set, *index as usize).bound(range),
         Shape::Points { set, first, count } => set.bound(*first as usize, *count as usize),
+        Shape::Archive { archive } => archive.bound,
     }
 }
 

@@ -76,6 +76,12 @@ pub enum ShapeWire {
         /// Sub-range.
         range: ParamRange,
     },
+    /// A delayed archive: its deferred builds name requests of the frame's table, which
+    /// travels once with the frame setup.
+    Archive {
+        /// Bound and deferred builds.
+        archive: Arc<super::archive::Archive>,
+    },
 }
 
 /// Index remapping in first-use order.
@@ -193,6 +199,7 @@ impl From<Shape> for ShapeWire {
                 let set = if set.len() == 1 { set } else { Arc::new(set.extract(index, 1)) };
                 ShapeWire::Curve { set, range }
             }
+            Shape::Archive { archive } => ShapeWire::Archive { archive },
         }
     }
 }
@@ -225,6 +232,7 @@ impl From<ShapeWire> for Shape {
                 let count = set.len() as u32;
                 Shape::Points { set, first: 0, count }
             }
+            ShapeWire::Archive { archive } => Shape::Archive { archive },
         }
     }
 }

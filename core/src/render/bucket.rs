@@ -76,6 +76,12 @@ pub struct RenderStats {
     /// Most bytes of shaded grids held back at once for sampling after the junk was out
     /// (early forwarding; the largest over the buckets added together).
     pub peak_deferred_bytes: u64,
+    /// Delayed archives whose geometry was built here (their bucket first needed them).
+    #[serde(default)]
+    pub archives_expanded: u64,
+    /// Primitives built from those archives.
+    #[serde(default)]
+    pub archive_prims: u64,
 }
 
 impl RenderStats {
@@ -102,6 +108,8 @@ impl RenderStats {
         self.ns_sample_forwarded += o.ns_sample_forwarded;
         self.ns_filter += o.ns_filter;
         self.ns_until_forwarded += o.ns_until_forwarded;
+        self.archives_expanded += o.archives_expanded;
+        self.archive_prims += o.archive_prims;
     }
 }
 
@@ -426,6 +434,11 @@ impl BucketRenderer {
     fn process(&mut self, setup: &FrameSetup, bucket: BucketId, prim: Prim, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         let t = Instant::now();
         let route = route(setup, &prim);
+        if matches!(prim.shape, crate::geom::Shape::Archive { .. }) {
+            self.expand_archive(setup, bucket, prim, route, sink, stats);
+            stats.ns_split += t.elapsed().as_nanos() as u64;
+            return;
+        }
         let attrs = &setup.attrs[prim.attr as usize];
         // What to dice, if anything: the rate and whether the piece still reaches the eye plane.
         // One call site below, so the dicing, shading and sampling stay inlined here.
@@ -498,6 +511,38 @@ impl BucketRenderer {
         stats.ns_split += t.elapsed().as_nanos() as u64;
         if let Some((rate, at_eye)) = dice {
             self.dice_shade_sample(setup, bucket, &prim, rate, at_eye, sink, stats);
+        }
+    }
+
+    /// A delayed archive reached a bucket: culled or forwarded as its bound says, or its
+    /// primitives built here and pushed on the work stack as if they had been filed here (no
+    /// split counted, no eye split used up: they are the primitives eager expansion made).
+    fn expand_archive(&mut self, setup: &FrameSetup, bucket: BucketId, prim: Prim, route: Route, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
+        let crate::geom::Shape::Archive { archive } = &prim.shape else { return };
+        // Never up or left, as for any piece.
+        let home = match route {
+            Route::Home(home, ..) => BucketId::new(home.i.max(bucket.i), home.j.max(bucket.j)),
+            _ => bucket,
+        };
+        match route {
+            Route::Cull => stats.prims_culled += 1,
+            Route::Home(..) if home != bucket => {
+                stats.prims_forwarded += 1;
+                sink.forward(home, WorkItem::Prim(prim));
+            }
+            Route::Home(..) | Route::EyePlane => {
+                self.children.clear();
+                archive.expand(&setup.deferred, &setup.attrs, &setup.camera, &mut self.children);
+                stats.archives_expanded += 1;
+                stats.archive_prims += self.children.len() as u64;
+                let first = self.stack.len();
+                for c in self.children.drain(..) {
+                    self.stack.push((nearest_depth(setup, &c), c));
+                }
+                if let Some(pieces) = self.stack.get_mut(first..) {
+                    pieces.sort_by(|(za, a), (zb, b)| zb.total_cmp(za).then(b.key.cmp(&a.key)));
+                }
+            }
         }
     }
 

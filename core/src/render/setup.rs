@@ -171,6 +171,10 @@ pub struct FrameSetup {
     /// The moving primitives' motion keys (empty without motion blur).
     #[serde(default)]
     pub motion: crate::geom::MotionTable,
+    /// The geometry requests delayed archives build when their bucket is rendered (each once,
+    /// however many archive primitives name it).
+    #[serde(default)]
+    pub deferred: crate::geom::archive::DeferredRequests,
 }
 
 /// The frame's coordinate systems, as compiled shaders name them.

@@ -17,6 +17,7 @@ use glam::{Mat4, Vec3, Vec4};
 use std::collections::HashMap;
 use std::path::PathBuf;
 
+mod archive;
 mod autoshadow;
 
 /// Most samples per pixel side accepted; beyond this memory per bucket grows without bound.
@@ -254,6 +255,17 @@ pub struct SceneBuilder {
     /// How the scene is parsed, for archives read later (DelayedReadArchive).
     parse_opts: Option<crate::rib::ParseOptions>,
     delayed_depth: u32,
+    /// Each archive file named by a DelayedReadArchive, parsed once (by the name given).
+    archive_cache: HashMap<String, std::sync::Arc<archive::ParsedArchive>>,
+    /// The outermost delayed archive being played, collecting its deferred geometry.
+    collecting: Option<archive::Collecting>,
+    /// Per cached archive request (by address): building it succeeded when it was checked.
+    validated_requests: HashMap<usize, bool>,
+    /// The world's deferred geometry requests, and their indices by address.
+    deferred_requests: geom::archive::DeferredRequests,
+    deferred_known: HashMap<usize, u32>,
+    /// The current world's pixel filter radius, for culling archives off the image.
+    world_filter_radius: (f32, f32),
     /// `MakeShadow` requests since the last frame: they run before the next one renders.
     make_shadows: Vec<crate::shadow::MakeShadowJob>,
     /// `MakeTexture` and the environment-making requests since the last frame: they run before
@@ -334,6 +346,12 @@ impl SceneBuilder {
             motion_table: geom::MotionTable::default(),
             parse_opts: None,
             delayed_depth: 0,
+            archive_cache: HashMap::new(),
+            collecting: None,
+            validated_requests: HashMap::new(),
+            deferred_requests: Default::default(),
+            deferred_known: HashMap::new(),
+            world_filter_radius: (0.0, 0.0),
             make_shadows: Vec::new(),
             make_textures: Vec::new(),
             output_overridden: Vec::new(),
@@ -365,37 +383,6 @@ impl SceneBuilder {
         self.shaders.prefer_builtins = self.overrides.builtin_shaders.unwrap_or(prefer);
         self.shaders.extra_dirs.clone_from(&self.overrides.shader_dirs);
         self.parse_opts = Some(opts);
-    }
-
-    /// `Procedural "DelayedReadArchive" [file] [bound]`: the archive is read only when its bound
-    /// can be seen (not wholly behind the near plane or beyond the far plane).
-    fn delayed_read_archive(&mut self, args: &[String], bound: &[f32; 6], loc: &SourceLoc) {
-        let Some(file) = args.first() else {
-            self.error(loc, "bad-procedural", "DelayedReadArchive needs a file name");
-            return;
-        };
-        let b = crate::math::Bound3 { min: Vec3::new(bound[0], bound[2], bound[4]), max: Vec3::new(bound[1], bound[3], bound[5]) };
-        if b.is_finite() && !b.is_empty() {
-            let cb = b.transformed(&self.ctm);
-            if cb.max.z < self.options.near || cb.min.z > self.options.far {
-                return; // never needed: nothing of it can be seen
-            }
-        }
-        let Some(opts) = self.parse_opts.clone() else {
-            self.error(loc, "bad-procedural", format!("DelayedReadArchive \"{file}\": no scene folder to read it from"));
-            return;
-        };
-        if self.delayed_depth >= 16 {
-            self.error(loc, "nesting", format!("DelayedReadArchive \"{file}\": nested too deeply"));
-            return;
-        }
-        self.delayed_depth += 1;
-        self.push(Block::Attribute);
-        if let Err(e) = crate::rib::read_archive_into(std::path::Path::new(file), &opts, self) {
-            self.error(loc, "archive", format!("DelayedReadArchive \"{file}\": {e}"));
-        }
-        self.pop(Block::Attribute, loc, "DelayedReadArchive");
-        self.delayed_depth -= 1;
     }
 
     /// `Procedural "RunProgram" [program data]`: asks the helper (RISpec's protocol, see
@@ -1177,6 +1164,7 @@ impl SceneBuilder {
         self.autoshadow_world_begin();
         let o = self.effective_options();
         self.world_camera = Some(frame_camera(&o, [0, o.xres, 0, o.yres]));
+        self.world_filter_radius = o.filter.radius();
         self.coord_systems.insert("world".into(), self.ctm);
         self.coord_systems.insert("camera".into(), Mat4::IDENTITY);
         self.coord_systems.insert("screen".into(), Mat4::IDENTITY);
@@ -1188,6 +1176,8 @@ impl SceneBuilder {
         self.light_handles.retain(|_, &mut i| (i as usize) < kept);
         self.prims.clear();
         self.motion_table = geom::MotionTable::default();
+        self.deferred_requests = Default::default();
+        self.deferred_known.clear();
         self.next_prim_id = 0;
         self.solids = SolidTable::default();
         self.solid_stack.clear();
@@ -1399,6 +1389,7 @@ impl SceneBuilder {
             shaders: self.shaders.programs().to_vec(),
             spaces: self.frame_spaces(),
             motion: std::mem::take(&mut self.motion_table),
+            deferred: self.take_deferred_requests(),
         }
     }
 

@@ -34,6 +34,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         shaders: Vec::new(),
         spaces: Default::default(),
         motion: Default::default(),
+        deferred: Default::default(),
     }
 }
 
