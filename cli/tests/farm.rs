@@ -1051,3 +1051,35 @@ fn frames_of_a_range_render_side_by_side_across_workers_each_byte_identical_to_r
     assert_eq!(per_worker.iter().map(|(_, n)| n).sum::<u64>(), 4 * 80, "{report}");
     assert!(most_at_once >= 2, "no two frames were ever rendered at once:\n{report}");
 }
+
+/// Delayed archives travel to the workers unexpanded (their deferred builds, the requests once
+/// in the frame setup) and the worker rendering a bucket builds them: the image is `reyes
+/// render`'s, byte for byte, with one archive file shared by every call and one off the image.
+#[test]
+fn delayed_archives_expanded_by_two_workers_render_byte_identically_to_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let job = dir.path().join("job");
+    std::fs::create_dir_all(&job).unwrap();
+    std::fs::write(
+        job.join("piece.rib"),
+        "AttributeBegin\nColor [1 0.6 0.3]\nPointsPolygons [3 3 4] [0 1 2 2 1 3 1 4 5 3] \"P\" [-1 -1 0 1 -1 0 -1 1 0 1 1 0.4 1.6 -1 0.3 1.6 1 0.3]\nAttributeEnd\n\
+         Translate 0 0 -0.3\nSurface \"plastic\"\nSphere 0.5 -0.5 0.5 360\n",
+    )
+    .unwrap();
+    let mut rib = String::from("Format 96 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 45\nLightSource \"distantlight\" 1\nWorldBegin\n");
+    for k in 0..12 {
+        let (x, y, z) = (-3.0 + 0.55 * k as f32, 0.8 * ((k % 3) as f32 - 1.0), 7.0 + 0.5 * (k % 4) as f32);
+        rib.push_str(&format!("AttributeBegin\nTranslate {x} {y} {z}\nRotate {} 1 1 0\nProcedural \"DelayedReadArchive\" [\"piece.rib\"] [-1 1.6 -1 1 -0.8 0.5]\nAttributeEnd\n", 17 * k));
+    }
+    rib.push_str("AttributeBegin\nTranslate 60 0 7\nProcedural \"DelayedReadArchive\" [\"piece.rib\"] [-1 1.6 -1 1 -0.8 0.5]\nAttributeEnd\nWorldEnd\n");
+    let scene = job.join("archives.rib");
+    std::fs::write(&scene, rib).unwrap();
+    let reference = render_reference(&scene, &dir.path().join("ref.tif"));
+    let m = start_master(&dir.path().join("m"), None);
+    let _workers: Vec<Proc> = (0..2).map(|k| m.worker(&format!("w{k}"), &[])).collect();
+    let out = dir.path().join("farm.tif");
+    let id = m.submit(&scene, &["--wait", "-o", out.to_str().unwrap()]);
+    let report = m.job(&id);
+    assert!(junk_bytes(&report) > 0, "the archives' primitives spill into later buckets: {report}");
+    assert!(std::fs::read(&out).unwrap() == reference, "the farm's image differs from reyes render's");
+}

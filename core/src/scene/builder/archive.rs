@@ -225,3 +225,7 @@ impl SceneBuilder {
         std::mem::take(&mut self.deferred_requests)
     }
 }
+
+#[cfg(test)]
+#[path = "archive_tests.rs"]
+mod tests;
