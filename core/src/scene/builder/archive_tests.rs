@@ -18,13 +18,18 @@ const BOUND: &str = "[-1 1 -1 1 -0.5 1]";
 /// A scene calling the archive at `places` (x y z of each call), delayed or, with `eager`, read
 /// in an attribute block by `ReadArchive` (what eager expansion did), in a folder of its own.
 fn scene(dir: &Path, places: &[(f32, f32, f32)], eager: bool) -> Scene {
+    scene_with(dir, places, eager, "", "")
+}
+
+/// [`scene`] with `options` before the world and `before_call` before each call (in its block).
+fn scene_with(dir: &Path, places: &[(f32, f32, f32)], eager: bool, options: &str, before_call: &str) -> Scene {
     std::fs::write(dir.join("a.rib"), ARCHIVE).unwrap();
     std::fs::write(dir.join("inner.rib"), INNER.to_string()).unwrap();
     // The nested one is eager in the eager scene too.
     std::fs::write(dir.join("a_eager.rib"), ARCHIVE.replace("Procedural \"DelayedReadArchive\" [\"inner.rib\"] [-0.3 0.3 -0.3 0.3 -0.3 0.3]", "AttributeBegin\nReadArchive \"inner.rib\"\nAttributeEnd")).unwrap();
-    let mut rib = String::from("Format 96 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 40\nLightSource \"distantlight\" 1\nWorldBegin\nAttribute \"identifier\" \"name\" \"t\"\n");
+    let mut rib = format!("Format 96 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 40\n{options}LightSource \"distantlight\" 1\nWorldBegin\nAttribute \"identifier\" \"name\" \"t\"\n");
     for (k, (x, y, z)) in places.iter().enumerate() {
-        rib.push_str(&format!("AttributeBegin\nTranslate {x} {y} {z}\nRotate {} 0 1 0\n", 20 * k));
+        rib.push_str(&format!("AttributeBegin\nTranslate {x} {y} {z}\nRotate {} 0 1 0\n{before_call}", 20 * k));
         if eager {
             rib.push_str("AttributeBegin\nReadArchive \"a_eager.rib\"\nAttributeEnd\n");
         } else {
@@ -59,6 +64,29 @@ fn delayed_archives_render_the_image_eager_expansion_renders() {
     assert_eq!(stats.archives_expanded, 4);
     assert_eq!(stats.archive_prims, 4 * 3, "mesh, patch and the nested sphere per call");
     assert!(a == b, "the lazily expanded image differs from the eager one");
+}
+
+/// An archive reaching behind the eye (expanded by the first bucket, its children eye-split as
+/// their own) and archives under a moving transform (built at parse time, blurred): the eager
+/// image either way.
+#[test]
+fn archives_at_the_eye_plane_and_moving_render_as_eager_expansion_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let near = [(0.0, 0.0, 0.4), (0.8, -0.2, 5.0)];
+    let cases = [("", "", near.as_slice(), 2), ("Shutter 0 1\n", "MotionBegin [0 1]\nTranslate 0 0 0\nTranslate 0.4 0.1 0\nMotionEnd\n", &PLACES[..2], 0)];
+    for (options, before_call, places, archives) in cases {
+        let lazy = scene_with(dir.path(), places, false, options, before_call);
+        let eager = scene_with(dir.path(), places, true, options, before_call);
+        assert!(lazy.diagnostics.is_empty(), "{:?}", lazy.diagnostics);
+        let lazy = lazy.frames.into_iter().next().unwrap();
+        let deferred = lazy.prims.iter().filter(|p| matches!(p.shape, Shape::Archive { .. })).count();
+        assert_eq!(deferred, archives, "{before_call:?}: archive primitives");
+        let (a, stats) = render(lazy, 2);
+        assert_eq!(stats.archives_expanded, archives as u64, "{before_call:?}: archives expanded by buckets");
+        let (b, _) = render(eager.frames.into_iter().next().unwrap(), 2);
+        assert!(a.iter().any(|p| p[3] > 0.0), "{before_call:?}: something is drawn");
+        assert!(a == b, "{before_call:?}: the image differs from eager expansion's");
+    }
 }
 
 #[test]
