@@ -23,10 +23,10 @@ fn scene(dir: &Path, places: &[(f32, f32, f32)], eager: bool) -> Scene {
 
 /// [`scene`] with `options` before the world and `before_call` before each call (in its block).
 fn scene_with(dir: &Path, places: &[(f32, f32, f32)], eager: bool, options: &str, before_call: &str) -> Scene {
-    std::fs::write(dir.join("a.rib"), ARCHIVE).unwrap();
-    std::fs::write(dir.join("inner.rib"), INNER.to_string()).unwrap();
+    std::fs::write(dir.join("a.rib"), ARCHIVE).expect("the test folder is writable");
+    std::fs::write(dir.join("inner.rib"), INNER).expect("the test folder is writable");
     // The nested one is eager in the eager scene too.
-    std::fs::write(dir.join("a_eager.rib"), ARCHIVE.replace("Procedural \"DelayedReadArchive\" [\"inner.rib\"] [-0.3 0.3 -0.3 0.3 -0.3 0.3]", "AttributeBegin\nReadArchive \"inner.rib\"\nAttributeEnd")).unwrap();
+    std::fs::write(dir.join("a_eager.rib"), ARCHIVE.replace("Procedural \"DelayedReadArchive\" [\"inner.rib\"] [-0.3 0.3 -0.3 0.3 -0.3 0.3]", "AttributeBegin\nReadArchive \"inner.rib\"\nAttributeEnd")).expect("the test folder is writable");
     let mut rib = format!("Format 96 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 40\n{options}LightSource \"distantlight\" 1\nWorldBegin\nAttribute \"identifier\" \"name\" \"t\"\n");
     for (k, (x, y, z)) in places.iter().enumerate() {
         rib.push_str(&format!("AttributeBegin\nTranslate {x} {y} {z}\nRotate {} 0 1 0\n{before_call}", 20 * k));
@@ -39,7 +39,7 @@ fn scene_with(dir: &Path, places: &[(f32, f32, f32)], eager: bool, options: &str
     }
     rib.push_str("WorldEnd\n");
     let path = dir.join(if eager { "eager.rib" } else { "lazy.rib" });
-    std::fs::write(&path, rib).unwrap();
+    std::fs::write(&path, rib).expect("the test folder is writable");
     crate::scene::load(&path, &LoadOptions::default()).expect("the scene loads")
 }
 
@@ -53,11 +53,11 @@ const PLACES: [(f32, f32, f32); 4] = [(-1.2, 0.0, 6.0), (1.0, 0.3, 5.0), (0.0, -
 
 #[test]
 fn delayed_archives_render_the_image_eager_expansion_renders() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempfile::tempdir().expect("a temporary folder");
     let lazy = scene(dir.path(), &PLACES, false);
     let eager = scene(dir.path(), &PLACES, true);
     assert!(lazy.diagnostics.is_empty() && eager.diagnostics.is_empty(), "{:?} {:?}", lazy.diagnostics, eager.diagnostics);
-    let (lazy, eager) = (lazy.frames.into_iter().next().unwrap(), eager.frames.into_iter().next().unwrap());
+    let (lazy, eager) = (lazy.frames.into_iter().next().expect("one frame"), eager.frames.into_iter().next().expect("one frame"));
     assert_eq!(lazy.setup.attrs, eager.setup.attrs, "the attribute table is built at parse time either way");
     let (a, stats) = render(lazy, 2);
     let (b, _) = render(eager, 2);
@@ -71,19 +71,19 @@ fn delayed_archives_render_the_image_eager_expansion_renders() {
 /// image either way.
 #[test]
 fn archives_at_the_eye_plane_and_moving_render_as_eager_expansion_does() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempfile::tempdir().expect("a temporary folder");
     let near = [(0.0, 0.0, 0.4), (0.8, -0.2, 5.0)];
     let cases = [("", "", near.as_slice(), 2), ("Shutter 0 1\n", "MotionBegin [0 1]\nTranslate 0 0 0\nTranslate 0.4 0.1 0\nMotionEnd\n", &PLACES[..2], 0)];
     for (options, before_call, places, archives) in cases {
         let lazy = scene_with(dir.path(), places, false, options, before_call);
         let eager = scene_with(dir.path(), places, true, options, before_call);
         assert!(lazy.diagnostics.is_empty(), "{:?}", lazy.diagnostics);
-        let lazy = lazy.frames.into_iter().next().unwrap();
+        let lazy = lazy.frames.into_iter().next().expect("one frame");
         let deferred = lazy.prims.iter().filter(|p| matches!(p.shape, Shape::Archive { .. })).count();
         assert_eq!(deferred, archives, "{before_call:?}: archive primitives");
         let (a, stats) = render(lazy, 2);
         assert_eq!(stats.archives_expanded, archives as u64, "{before_call:?}: archives expanded by buckets");
-        let (b, _) = render(eager.frames.into_iter().next().unwrap(), 2);
+        let (b, _) = render(eager.frames.into_iter().next().expect("one frame"), 2);
         assert!(a.iter().any(|p| p[3] > 0.0), "{before_call:?}: something is drawn");
         assert!(a == b, "{before_call:?}: the image differs from eager expansion's");
     }
@@ -91,9 +91,9 @@ fn archives_at_the_eye_plane_and_moving_render_as_eager_expansion_does() {
 
 #[test]
 fn a_delayed_archive_is_parsed_once_and_built_only_by_its_bucket() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempfile::tempdir().expect("a temporary folder");
     let s = scene(dir.path(), &PLACES, false);
-    let frame = s.frames.into_iter().next().unwrap();
+    let frame = s.frames.into_iter().next().expect("one frame");
     // Nothing was built at parse time: one archive primitive per call, each holding its three
     // deferred builds, over two requests shared by every call (the file was read once).
     assert_eq!(frame.prims.len(), 4);
@@ -106,19 +106,19 @@ fn a_delayed_archive_is_parsed_once_and_built_only_by_its_bucket() {
 
 #[test]
 fn an_archive_off_the_image_is_never_read() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempfile::tempdir().expect("a temporary folder");
     // Beside the image (inside near/far), and behind the camera: the file does not even exist.
     let rib = "Format 64 64 1\nProjection \"perspective\" \"fov\" 40\nWorldBegin\n\
         AttributeBegin\nTranslate 40 0 5\nProcedural \"DelayedReadArchive\" [\"missing.rib\"] [-1 1 -1 1 -1 1]\nAttributeEnd\n\
         AttributeBegin\nTranslate 0 0 -5\nProcedural \"DelayedReadArchive\" [\"missing.rib\"] [-1 1 -1 1 -1 1]\nAttributeEnd\nWorldEnd\n";
     let path = dir.path().join("off.rib");
-    std::fs::write(&path, rib).unwrap();
+    std::fs::write(&path, rib).expect("the test folder is writable");
     let s = crate::scene::load(&path, &LoadOptions::default()).expect("the scene loads");
     assert!(s.diagnostics.is_empty(), "{:?}", s.diagnostics);
     assert!(s.frames[0].prims.is_empty());
     // In view, the same missing file is a located error naming it.
     let rib = rib.replace("Translate 40 0 5", "Translate 0 0 5");
-    std::fs::write(&path, rib).unwrap();
+    std::fs::write(&path, rib).expect("the test folder is writable");
     let s = crate::scene::load(&path, &LoadOptions::default()).expect("the scene loads");
     let d = s.diagnostics.iter().find(|d| d.code == "archive").expect("an archive error");
     assert!(d.message.contains("missing.rib") && d.loc.line == 6, "{d:?}");
@@ -126,12 +126,12 @@ fn an_archive_off_the_image_is_never_read() {
 
 #[test]
 fn a_broken_archive_is_reported_at_each_call_with_its_location() {
-    let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("bad.rib"), "PointsPolygons [3] [0 1 7] \"P\" [0 0 0 1 0 0 0 1 0]\n").unwrap();
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    std::fs::write(dir.path().join("bad.rib"), "PointsPolygons [3] [0 1 7] \"P\" [0 0 0 1 0 0 0 1 0]\n").expect("the test folder is writable");
     let rib = "Format 64 64 1\nProjection \"perspective\" \"fov\" 40\nWorldBegin\nTranslate 0 0 5\n\
         Procedural \"DelayedReadArchive\" [\"bad.rib\"] [-1 1 -1 1 -1 1]\nProcedural \"DelayedReadArchive\" [\"bad.rib\"] [-1 1 -1 1 -1 1]\nWorldEnd\n";
     let path = dir.path().join("bad_scene.rib");
-    std::fs::write(&path, rib).unwrap();
+    std::fs::write(&path, rib).expect("the test folder is writable");
     let s = crate::scene::load(&path, &LoadOptions::default()).expect("the scene loads");
     // Read once, reported at both calls, as reading it at each call did.
     let bad: Vec<_> = s.diagnostics.iter().filter(|d| d.severity == crate::rib::Severity::Error).collect();
@@ -142,11 +142,11 @@ fn a_broken_archive_is_reported_at_each_call_with_its_location() {
 
 #[test]
 fn an_archive_prim_survives_the_wire() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempfile::tempdir().expect("a temporary folder");
     let s = scene(dir.path(), &PLACES[..1], false);
     let p = &s.frames[0].prims[0];
-    let bytes = postcard::to_allocvec(p).unwrap();
-    let back: crate::geom::Prim = postcard::from_bytes(&bytes).unwrap();
+    let bytes = postcard::to_allocvec(p).expect("serializes");
+    let back: crate::geom::Prim = postcard::from_bytes(&bytes).expect("deserializes");
     assert_eq!(&back, p);
     assert!(bytes.len() < 1024, "an archive primitive carries its builds, not its geometry: {} bytes", bytes.len());
 }
