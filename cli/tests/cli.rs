@@ -1,4 +1,5 @@
 //! The `reyes` binary as a user runs it: render, check, exit codes.
+#![allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

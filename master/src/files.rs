@@ -31,10 +31,13 @@ fn first_bytes(path: &Path) -> std::io::Result<Vec<u8>> {
     Ok(head)
 }
 
+/// Each file's size, modification time and SHA-256, by path.
+type HashMemo = Mutex<HashMap<PathBuf, (u64, SystemTime, String)>>;
+
 /// Hashes already computed, by path, size and modification time: a frame after the first, and a
 /// job resubmitted with the same files, hash nothing again unless a file changed.
-fn hash_memo() -> &'static Mutex<HashMap<PathBuf, (u64, SystemTime, String)>> {
-    static MEMO: OnceLock<Mutex<HashMap<PathBuf, (u64, SystemTime, String)>>> = OnceLock::new();
+fn hash_memo() -> &'static HashMemo {
+    static MEMO: OnceLock<HashMemo> = OnceLock::new();
     MEMO.get_or_init(Default::default)
 }
 

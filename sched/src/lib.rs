@@ -702,4 +702,5 @@ impl<J> Scheduler<J> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 mod tests;

@@ -1,5 +1,6 @@
 //! Determinism: the same scene gives bit-identical pixels whatever the number of threads and
 //! whatever order the ready buckets are processed in.
+#![allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 
 use reyes_core::scene::Overrides;
 use reyes_tests::{project_scene, render, same_bits};

@@ -68,7 +68,10 @@ fn dense_mask(file: &str, to_camera: Mat4, fov_deg: f32, w: usize, h: usize) -> 
 
 /// Renders `scene` and compares it with the dense mask of `data`: returns (inner pixels not fully
 /// covered, covered pixels outside), after asserting the mask is substantial.
-fn check_silhouette(scene: &str, data: &str, to_world_camera: Mat4, fov: f32, erode: usize) -> (Vec<(usize, usize, f32)>, Vec<(usize, usize, f32)>) {
+/// Pixels (x, y) with their coverage.
+type PixelList = Vec<(usize, usize, f32)>;
+
+fn check_silhouette(scene: &str, data: &str, to_world_camera: Mat4, fov: f32, erode: usize) -> (PixelList, PixelList) {
     let r = render(&project_scene(scene), Overrides::default(), 2, None);
     let (w, h) = (r.image.width as usize, r.image.height as usize);
     let object = Mat4::from_rotation_x((-90f32).to_radians()) * Mat4::from_translation(Vec3::new(-0.2625, 0.0, -1.575));

@@ -556,6 +556,7 @@ pub async fn print_workers(c: &mut Client, out: &mut impl Write) -> Result<()> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 mod progress_tests {
     use super::*;
 

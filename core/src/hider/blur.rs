@@ -786,6 +786,7 @@ fn test_blurred(corners: &[[Vec3; 4]], blur: &GridBlur, lens: Option<&Lens>, s: 
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 mod tests {
     use super::*;
 

@@ -219,10 +219,10 @@ fn shuffled_and_split_grids_give_identical_bits() {
             }
             order.sort_by_key(|&i| mix64(perm * 7 + i as u64));
             let whole: Vec<&ShadedGrid> = order.iter().map(|&i| &grids[i]).collect();
-            assert_eq!(bits(&base), bits(&render(&c, (0, 0, 8, 8), &whole)), "perm {perm}");
+            assert_eq!(bits(base), bits(&render(c, (0, 0, 8, 8), &whole)), "perm {perm}");
             pieces.reverse();
             let split: Vec<&ShadedGrid> = pieces.iter().collect();
-            assert_eq!(bits(&base), bits(&render(&c, (0, 0, 8, 8), &split)), "split perm {perm}");
+            assert_eq!(bits(base), bits(&render(c, (0, 0, 8, 8), &split)), "split perm {perm}");
         }
     });
 }
@@ -618,14 +618,14 @@ fn renumbered_ties_give_identical_bits_in_any_order() {
             order.sort_by_key(|&i| mix64(perm * 31 + i as u64));
             let mut h = BucketHider::new();
             h.tie_space = space;
-            h.begin(&c, 0, 0, 8, 8);
+            h.begin(c, 0, 0, 8, 8);
             for &i in &order {
-                h.sample(&c, &grids[i]);
+                h.sample(c, &grids[i]);
             }
             assert!(requested > space && h.next_tie <= space, "renumbering happened");
             let mut out = BucketPixels::default();
-            h.resolve(&c, &mut out);
-            assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, perm {perm}");
+            h.resolve(c, &mut out);
+            assert_eq!(bits(base), bits(&out), "transparency {transparency}, {depth_filter:?}, perm {perm}");
         }
     });
 }
@@ -657,26 +657,26 @@ fn a_parked_bucket_resumes_with_identical_bits() {
             let mut h = BucketHider::new();
             let mut out = BucketPixels::default();
             // A used hider: its scratch is warm, as in a worker.
-            h.begin(&c, 8, 8, 16, 16);
-            refs.iter().for_each(|g| h.sample(&c, g));
-            h.resolve(&c, &mut out);
-            h.begin(&c, 0, 0, 8, 8);
-            refs[..split].iter().for_each(|g| h.sample(&c, g));
+            h.begin(c, 8, 8, 16, 16);
+            refs.iter().for_each(|g| h.sample(c, g));
+            h.resolve(c, &mut out);
+            h.begin(c, 0, 0, 8, 8);
+            refs[..split].iter().for_each(|g| h.sample(c, g));
             let own = h.park();
             assert!(h.xs.capacity() == 0 && h.ys.capacity() == 0 && h.salts.capacity() == 0 && h.scatter.acc.capacity() == 0);
             assert!(!h.holds_scratch());
             let mut other = BucketHider::new();
-            other.begin(&c, 3, 5, 20, 17);
-            refs.iter().for_each(|g| other.sample(&c, g));
-            other.resolve(&c, &mut out);
+            other.begin(c, 3, 5, 20, 17);
+            refs.iter().for_each(|g| other.sample(c, g));
+            other.resolve(c, &mut out);
             match how {
                 0 => h.resume(own),
                 1 => h.resume(other.park()),
                 _ => {}
             }
-            refs[split..].iter().for_each(|g| h.sample(&c, g));
-            h.resolve(&c, &mut out);
-            assert_eq!(bits(&base), bits(&out), "transparency {transparency}, {depth_filter:?}, split {split}, how {how}");
+            refs[split..].iter().for_each(|g| h.sample(c, g));
+            h.resolve(c, &mut out);
+            assert_eq!(bits(base), bits(&out), "transparency {transparency}, {depth_filter:?}, split {split}, how {how}");
         }
     });
 }

@@ -54,7 +54,7 @@ fn grid(key: PrimKey, s: Shape, seed: u64, opacity: f32) -> ShadedGrid {
     }
     let n = pos.len();
     // Some micropolygons culled (back-facing, say).
-    let visible = (0..s.nu * s.nv).map(|m| crate::hider::mix64(seed + u64::from(m)) % 7 != 0).collect();
+    let visible = (0..s.nu * s.nv).map(|m| !crate::hider::mix64(seed + u64::from(m)).is_multiple_of(7)).collect();
     let mut g = ShadedGrid {
         key,
         nu: s.nu,
@@ -64,7 +64,7 @@ fn grid(key: PrimKey, s: Shape, seed: u64, opacity: f32) -> ShadedGrid {
         oi: if opacity < 1.0 { vec![Vec3::splat(opacity); n] } else { Vec::new() },
         visible,
         matte: false,
-        smooth: seed % 2 == 0,
+        smooth: seed.is_multiple_of(2),
         bound: Rect::EMPTY,
         first_mp: 0,
         mp_stride: s.nu,

@@ -18,6 +18,9 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// A value a number type does not hold exactly, with its line and column.
+type InexactAt = (f64, u32, u32);
+
 /// Counters of one parse.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ParseStats {
@@ -221,7 +224,7 @@ impl Source<'_> {
 
     /// [`Self::numbers`], handing back the first value `T` does not hold exactly (with its line
     /// and column) instead of failing.
-    fn numbers_as<T: RibNumber>(&mut self, what: &str) -> R<(Vec<T>, Option<(f64, u32, u32)>)> {
+    fn numbers_as<T: RibNumber>(&mut self, what: &str) -> R<(Vec<T>, Option<InexactAt>)> {
         self.lx.inexact_int = None;
         let mut v = Vec::new();
         match self.lx.peek()? {

@@ -1010,15 +1010,14 @@ impl SceneBuilder {
     fn option(&mut self, name: &str, params: &ParamList, loc: &SourceLoc) {
         match name {
             "limits" => {
-                if let Some(v) = params.floats("bucketsize") {
-                    if let Some(&b) = v.first() {
+                if let Some(v) = params.floats("bucketsize")
+                    && let Some(&b) = v.first() {
                         if b >= 1.0 && b <= MAX_BUCKET_SIZE as f32 {
                             self.options.bucket_size = b as u32;
                         } else {
                             self.warn(loc, "bad-option", format!("bucketsize {b} out of range 1..{MAX_BUCKET_SIZE}; kept {}", self.options.bucket_size));
                         }
                     }
-                }
                 if let Some(v) = params.float("eyesplits") {
                     self.options.limits.eye_splits = v.clamp(0.0, 32.0) as u16;
                 }
@@ -1247,11 +1246,10 @@ impl SceneBuilder {
         sx = sx.clamp(1, MAX_PIXEL_SAMPLES);
         sy = sy.clamp(1, MAX_PIXEL_SAMPLES);
         let mut filter = o.filter;
-        if let Some((name, xw, yw)) = &ov.filter {
-            if let Some(k) = Filter::kind_from_name(name) {
+        if let Some((name, xw, yw)) = &ov.filter
+            && let Some(k) = Filter::kind_from_name(name) {
                 filter = Filter { kind: k, xwidth: *xw, ywidth: *yw };
             }
-        }
         filter.xwidth = filter.xwidth.clamp(MIN_FILTER_WIDTH, MAX_FILTER_WIDTH);
         filter.ywidth = filter.ywidth.clamp(MIN_FILTER_WIDTH, MAX_FILTER_WIDTH);
         let mut limits = o.limits;
@@ -1286,11 +1284,10 @@ impl SceneBuilder {
         for (k, (name, driver, mode, params, display_loc)) in raw.iter().enumerate() {
             let mut path = PathBuf::from(name);
             let overridden = Some(k) == overridden_index;
-            if overridden {
-                if let Some(p) = &ov.output {
+            if overridden
+                && let Some(p) = &ov.output {
                     path = p.clone();
                 }
-            }
             // There is no window to show a framebuffer display in: it writes nothing (unless -o
             // names it), and says so once per scene.
             if driver.eq_ignore_ascii_case("framebuffer") && !overridden {
@@ -1319,14 +1316,13 @@ impl SceneBuilder {
                 }
             };
             let mut quantize = if mode == DisplayMode::Z { o.quantize_z } else { o.quantize_rgba };
-            if let Some(q) = params.floats("quantize") {
-                if q.len() >= 4 {
+            if let Some(q) = params.floats("quantize")
+                && q.len() >= 4 {
                     quantize = Quantize { one: q[1] as i32, min: q[2] as i32, max: q[3] as i32, dither: quantize.dither };
                     quantize.one = q[1] as i32;
                     quantize.min = q[2] as i32;
                     quantize.max = q[3] as i32;
                 }
-            }
             if ov.float_output {
                 quantize = Quantize { one: 0, min: 0, max: 0, dither: 0.0 };
                 if format == ImageFormat::ExrHalf {

@@ -15,7 +15,7 @@ fn write_tiff(path: &Path, w: u32, h: u32, f: impl Fn(u32, u32) -> [u8; 3]) {
 }
 
 fn checker(x: u32, y: u32) -> [u8; 3] {
-    if (x / 8 + y / 8) % 2 == 0 { [255, 255, 255] } else { [0, 0, 0] }
+    if (x / 8 + y / 8).is_multiple_of(2) { [255, 255, 255] } else { [0, 0, 0] }
 }
 
 fn lookup(textures: &Textures, name: &str, options: &LookupOptions, fp: Footprint) -> [f32; 3] {
