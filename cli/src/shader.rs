@@ -177,7 +177,7 @@ pub fn describe(program: &Program) -> Result<ShaderDescription> {
     m.prepare(program, 1);
     let mut warnings = Vec::new();
     let no_messages = |_: reyes_core::shading::builtins::Builtin, _: &str| None;
-    let mut env = Env::detached(Topology { row: 1, rows: 1 }, &mut warnings, &no_messages);
+    let mut env = Env::detached(Topology { row: 1, rows: 1, block_rows: 0 }, &mut warnings, &no_messages);
     m.run_init(program, &mut env)?;
     for w in &warnings {
         tracing::warn!("{}: computing the defaults: {w}", program.file);

@@ -54,6 +54,13 @@ pub struct Grid {
     pub oi: Vec<Vec3>,
     /// User variables.
     pub vars: Vec<GridVar>,
+    /// Vertex rows per piece of a grid of joined pieces ([`crate::geom::joined`]), 0 for a
+    /// grid that is one surface. In a joined grid every block of `block_rows` rows is a piece
+    /// of its own: differences along v stay inside it, and the micropolygon row between two
+    /// blocks only joins them (it is never sampled).
+    pub block_rows: usize,
+    /// Buffers of user variables from earlier grids, reused by [`Grid::new_var`].
+    spare_vars: Vec<GridVar>,
 }
 
 impl Grid {
@@ -76,6 +83,7 @@ impl Grid {
     pub fn reset(&mut self, nu: usize, nv: usize) {
         self.nu = nu;
         self.nv = nv;
+        self.block_rows = 0;
         let n = (nu + 1) * (nv + 1);
         for a in [&mut self.p, &mut self.n, &mut self.ng, &mut self.dpdu, &mut self.dpdv, &mut self.cs, &mut self.os, &mut self.ci, &mut self.oi] {
             a.clear();
@@ -85,7 +93,25 @@ impl Grid {
             a.clear();
             a.resize(n, 0.0);
         }
-        self.vars.clear();
+        // Keep the variables' buffers for the next grid's (no allocation per grid).
+        self.spare_vars.append(&mut self.vars);
+    }
+    /// A variable named `name` of `width` scalars per vertex, its values zero, from a spare
+    /// buffer when there is one (push it onto [`Grid::vars`]).
+    pub fn new_var(&mut self, name: &str, width: usize) -> GridVar {
+        let mut var = self.spare_vars.pop().unwrap_or_default();
+        var.name.clear();
+        var.name.push_str(name);
+        var.width = width;
+        var.values.clear();
+        var.values.resize(self.len() * width, 0.0);
+        var
+    }
+    /// True when micropolygon row `iv` joins two pieces of a joined grid (see
+    /// [`Grid::block_rows`]) rather than being a surface.
+    #[inline]
+    pub fn is_join_row(&self, iv: usize) -> bool {
+        self.block_rows > 0 && (iv + 1).is_multiple_of(self.block_rows)
     }
     /// True when every position, normal and color is finite.
     pub fn is_finite(&self) -> bool {

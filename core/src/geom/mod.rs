@@ -32,6 +32,7 @@ pub mod basis;
 pub mod blobby;
 pub mod curves;
 pub mod dice;
+pub mod joined;
 pub mod nurbs;
 pub mod patch;
 pub mod points;
@@ -474,6 +475,10 @@ impl Prim {
         if let Shape::Points { count, .. } = &self.shape {
             return if *count <= PointSet::per_grid(max_grid) { Decision::Dice { nu: 1, nv: PointSet::grid_rows(*count) } } else { Decision::Split };
         }
+        if let Shape::Faces { mesh, first, count } = &self.shape {
+            // Pieces all smaller than a micropolygon: one grid for the lot (see `joined`).
+            return joined::decide(mesh, *first, *count, cam, attrs, max_grid);
+        }
         match self.piece() {
             Some((piece, range)) => dice::decide(&piece, &range, cam, attrs, max_grid),
             None => Decision::Split,
@@ -586,11 +591,19 @@ impl Prim {
     }
 
     /// Dices into `grid` (resized by [`Grid::reset`]): p, n, ng, dpdu, dpdv, u, v, s, t, cs, os
-    /// and user variables. A group (which [`Prim::decide`] never dices) leaves an empty grid.
+    /// and user variables. A group of faces diced at its joined rate gives a joined grid
+    /// ([`joined`]); other groups (which [`Prim::decide`] never dices) leave an empty grid.
     pub fn dice(&self, nu: u32, nv: u32, attrs: &Attributes, grid: &mut Grid) {
         if let Shape::Points { set, first, count } = &self.shape {
             // Points have their own layout whatever the rate asked.
             return set.dice(*first as usize, *count as usize, attrs, grid);
+        }
+        if let Shape::Faces { mesh, first, count } = &self.shape {
+            // Only at the rate `decide` gives a joined group (a group diced otherwise, at the
+            // end of its eye splits, is dropped as before).
+            if (nu, nv) == (1, joined::grid_rows(*count)) {
+                return joined::dice(mesh, *first, *count, attrs, grid);
+            }
         }
         match self.piece() {
             Some((piece, range)) => dice::dice(&piece, &range, nu, nv, attrs, grid),

@@ -3,7 +3,7 @@
 
 use super::GeomError;
 use crate::attrs::Attributes;
-use crate::grid::{Grid, GridVar};
+use crate::grid::Grid;
 use crate::rib::request::{Class, ParamList, ParamValue, Type};
 use glam::{Mat3, Mat4, Vec3};
 use serde::{Deserialize, Serialize};
@@ -23,7 +23,7 @@ pub enum VarRole {
     St,
     /// Shading normal → `grid.n`.
     N,
-    /// Any other declared variable → a [`GridVar`].
+    /// Any other declared variable → a [`crate::grid::GridVar`].
     User,
 }
 
@@ -325,14 +325,14 @@ pub fn fill_grid(vars: &[PrimVar], lookup: &dyn Fn(Class) -> Lookup, attrs: &Att
             }
             VarRole::User => {
                 let w = var.width as usize;
-                let mut values = vec![0.0; len * w];
+                let mut out = grid.new_var(&var.name, w);
                 for k in 0..len {
                     let (u, v) = (grid.u[k], grid.v[k]);
-                    for (c, out) in values[k * w..(k + 1) * w].iter_mut().enumerate() {
-                        *out = var.eval(look, c, u, v);
+                    for (c, o) in out.values[k * w..(k + 1) * w].iter_mut().enumerate() {
+                        *o = var.eval(look, c, u, v);
                     }
                 }
-                grid.vars.push(GridVar { name: var.name.clone(), width: w, values });
+                grid.vars.push(out);
             }
         }
     }

@@ -757,11 +757,17 @@ fn meshes_split_into_their_faces_first() {
     let root_bound = prims[0].bound(&Attributes::default());
     let cam = Camera::perspective(64, 64, 60.0);
     let all = leaves(prims, &cam, 256);
-    assert_eq!(all.len(), n * n);
+    // The faces are smaller than a micropolygon: runs of them dice as joined grids.
+    let pieces = |p: &Prim| match p.shape {
+        Shape::Faces { count, .. } => count as usize,
+        _ => 1,
+    };
+    assert_eq!(all.iter().map(|(p, _, _)| pieces(p)).sum::<usize>(), n * n, "every face is in one leaf");
+    assert!(all.len() < n * n / 16, "{} leaves for {} faces", all.len(), n * n);
     let mut keys: Vec<_> = all.iter().map(|(p, _, _)| p.key).collect();
     keys.sort();
     keys.dedup();
-    assert_eq!(keys.len(), n * n, "child keys are distinct");
+    assert_eq!(keys.len(), all.len(), "child keys are distinct");
     for (leaf, nu, nv) in &all {
         let g = diced(leaf, *nu, *nv);
         assert!(g.p.iter().all(|q| root_bound.contains_approx(*q, 1e-6)));

@@ -555,7 +555,7 @@ impl BucketRenderer {
         }
         stats.ns_dice += t.elapsed().as_nanos() as u64;
         stats.grids += 1;
-        stats.micropolygons += u64::from(nu) * u64::from(nv);
+        stats.micropolygons += if self.grid.block_rows > 0 { surface_micropolygons(&self.grid) } else { u64::from(nu) * u64::from(nv) };
         let t = Instant::now();
         let lights: smallvec::SmallVec<[&crate::shade::Light; 8]> = attrs.lights.iter().filter_map(|&i| setup.lights.get(i as usize)).collect();
         let builtin_maps = attrs.surface_program.is_none() && crate::texture::builtin::uses_maps(&attrs.surface);
@@ -622,6 +622,12 @@ impl BucketRenderer {
         }
         self.shaded = Some(sg);
     }
+}
+
+/// The micropolygons of a diced grid that are surface (a joined grid's join rows are not).
+fn surface_micropolygons(grid: &Grid) -> u64 {
+    let rows = (0..grid.nv).filter(|&iv| !grid.is_join_row(iv)).count();
+    (grid.nu * rows) as u64
 }
 
 /// Shades a grid whose primitive or lights use compiled shaders: displacement, surface (its
@@ -737,7 +743,8 @@ fn project_grid(grid: &Grid, keys: Option<(&[f32], &[Vec3])>, setup: &FrameSetup
             // A perspective micropolygon reaching to or behind the eye plane has no projection
             // (its corners' divisions flip or blow up): dropped.
             let in_front = ortho || zmin > crate::camera::EYE_EPSILON;
-            let mut vis = in_front && zmax >= near && zmin <= far && finite;
+            // A joined grid's join rows are no surface (`geom::joined`).
+            let mut vis = in_front && zmax >= near && zmin <= far && finite && !grid.is_join_row(iv);
             // Clipping planes cut at micropolygon resolution: a micropolygon whose centre is on
             // a plane's clipped side is dropped (bounds only cull whole pieces).
             if vis && !setup.camera.clip_planes.is_empty() {

@@ -204,6 +204,9 @@ pub struct Topology {
     pub row: usize,
     /// Rows.
     pub rows: usize,
+    /// Rows per piece of a joined grid ([`crate::grid::Grid::block_rows`]; 0: one surface):
+    /// differences along v never cross from one piece to the next.
+    pub block_rows: usize,
 }
 
 /// Everything a run needs besides the registers.
@@ -285,6 +288,10 @@ pub struct Machine {
     /// Light shaders: where `illuminate`/`solar` reached.
     reached: Vec<bool>,
     rng_state: u64,
+    /// A joined grid's `random()` streams, one per piece (empty otherwise), and the points of
+    /// each piece: every piece draws its own stream, as it would shaded alone.
+    rng_pieces: Vec<u64>,
+    rng_piece_points: usize,
     /// Where the lights were evaluated (positions, normals), kept for the next grid.
     light_points: (Vec<Vec3>, Vec<Vec3>),
     /// Scratch for the lighting functions' per-point arguments.
@@ -1138,19 +1145,35 @@ impl Machine {
     }
 
     fn rand(&mut self) -> f32 {
-        // splitmix64: the same sequence on every machine (seeded per grid by the caller).
-        self.rng_state = self.rng_state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.rng_state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        ((z >> 40) as f32) / ((1u64 << 24) as f32)
+        splitmix(&mut self.rng_state)
     }
 
     /// Seeds `random()` (the render layer uses the grid's key, so results do not depend on
     /// which thread or worker shades the grid).
     pub fn seed(&mut self, seed: u64) {
         self.rng_state = seed;
+        self.rng_pieces.clear();
+    }
+
+    /// Seeds `random()` per piece of a joined grid: piece `k` is points
+    /// `k * points..(k + 1) * points` and draws from `seeds[k]`'s stream.
+    pub fn seed_pieces(&mut self, seeds: impl Iterator<Item = u64>, points: usize) {
+        self.rng_pieces.clear();
+        self.rng_pieces.extend(seeds);
+        self.rng_piece_points = points;
+    }
+
+    /// `random()` values for `n` points of `w` values each into `out`: one stream over the
+    /// grid, or one per piece of a joined grid (whose points are consecutive).
+    pub(super) fn fill_random(&mut self, n: usize, w: usize, out: &mut [f32]) {
+        let pts = self.rng_piece_points;
+        if self.rng_pieces.is_empty() || pts == 0 || self.rng_pieces.len() * pts != n {
+            out.iter_mut().take(n * w).for_each(|o| *o = self.rand());
+            return;
+        }
+        for (state, values) in self.rng_pieces.iter_mut().zip(out.chunks_mut(pts * w)) {
+            values.iter_mut().for_each(|o| *o = splitmix(state));
+        }
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -1308,9 +1331,6 @@ impl Machine {
     pub(super) fn put_str(&mut self, dst: Reg, s: String) {
         self.put(dst, Slot::Str(vec![Arc::from(s.as_str())]));
     }
-    pub(super) fn next_random(&mut self) -> f32 {
-        self.rand()
-    }
     pub(super) fn light_cache(&mut self, pos: Reg, program: &Program, env: &mut Env) -> &LightCache {
         self.ensure_lights(pos, program, env);
         &self.lights
@@ -1365,4 +1385,14 @@ impl Machine {
             Slot::Num { .. } => None,
         }
     }
+}
+
+/// splitmix64's next value as a float in [0, 1): the same sequence on every machine.
+fn splitmix(state: &mut u64) -> f32 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    ((z >> 40) as f32) / ((1u64 << 24) as f32)
 }

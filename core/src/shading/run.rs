@@ -133,7 +133,7 @@ fn report(shader: &str, warnings: &mut Vec<String>) {
 }
 
 fn topology(grid: &Grid) -> Topology {
-    Topology { row: grid.row(), rows: grid.nv + 1 }
+    Topology { row: grid.row(), rows: grid.nv + 1, block_rows: grid.block_rows }
 }
 
 /// The grid's parameter steps (u and v are linear along rows and columns).
@@ -214,7 +214,7 @@ pub fn displace(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShading, prim:
     let ShadingScratch { surface: m, warnings, buf, displaced, .. } = scratch;
     let mut env = frame.env(frame.spaces_for(Some(object), shader), topology(grid), warnings, flip_normals);
     m.prepare(program, n);
-    m.seed(seed_of(grid));
+    seed(m, grid);
     bind_globals(m, program, grid, orthographic, buf);
     let mut moved = 0.0f32;
     if bind_params(m, program, shader, Some(grid), &mut env) {
@@ -278,7 +278,7 @@ fn run_light(shader: &ShaderRef, frame: &FrameShading, m: &mut Machine, (p, n): 
         return;
     };
     let mut local = Vec::new();
-    let mut env = frame.env(frame.spaces_for(None, shader), Topology { row: count, rows: 1 }, &mut local, false);
+    let mut env = frame.env(frame.spaces_for(None, shader), Topology { row: count, rows: 1, block_rows: 0 }, &mut local, false);
     env.passed.surface = Some(surface);
     m.prepare(program, count);
     for &(g, reg) in &program.globals {
@@ -341,7 +341,7 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
             env.lights = Some(&mut gl);
             env.passed.displacement = Some(displaced);
             m.prepare(program, n);
-            m.seed(seed_of(grid));
+            seed(m, grid);
             bind_globals(m, program, grid, orthographic, buf);
             if bind_params(m, program, shader, Some(grid), &mut env)
                 && let Err(e) = m.run(program, &mut env)
@@ -413,8 +413,19 @@ pub fn shade_atmosphere(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShadin
 
 /// A seed for `random()` from the grid's own data (its first position), so a grid shades the
 /// same whichever thread or worker dices it.
-fn seed_of(grid: &Grid) -> u64 {
-    grid.p.first().map_or(0, |p| (u64::from(p.x.to_bits()) << 32) ^ u64::from(p.y.to_bits()) ^ (u64::from(p.z.to_bits()) << 16))
+fn seed_of(p: Option<&Vec3>) -> u64 {
+    p.map_or(0, |p| (u64::from(p.x.to_bits()) << 32) ^ u64::from(p.y.to_bits()) ^ (u64::from(p.z.to_bits()) << 16))
+}
+
+/// Seeds the machine's `random()` from the grid ([`seed_of`]), or each piece of a joined grid
+/// from its own first position, as that piece's own grid would be.
+fn seed(m: &mut Machine, grid: &Grid) {
+    let piece_points = grid.block_rows * grid.row();
+    if piece_points == 0 {
+        m.seed(seed_of(grid.p.first()));
+    } else {
+        m.seed_pieces(grid.p.chunks(piece_points).map(|piece| seed_of(piece.first())), piece_points);
+    }
 }
 
 /// Runs an imager shader over a rectangle of filtered, premultiplied pixels, `width` wide,
@@ -432,7 +443,7 @@ pub fn shade_imager(pixels: &mut [[f32; 4]], width: usize, raster: (u32, u32), s
     }
     let mut m = Machine::default();
     let mut warnings = Vec::new();
-    let mut env = frame.env(frame.spaces_for(None, shader), Topology { row: width, rows: n.div_ceil(width) }, &mut warnings, false);
+    let mut env = frame.env(frame.spaces_for(None, shader), Topology { row: width, rows: n.div_ceil(width), block_rows: 0 }, &mut warnings, false);
     m.prepare(program, n);
     let at = |i: usize| ((raster.0 as usize + i % width) as f32, (raster.1 as usize + i / width) as f32);
     for &(g, reg) in &program.globals {

@@ -63,9 +63,7 @@ pub(super) fn call(m: &mut Machine, func: Builtin, dst: Option<Reg>, args: &[Reg
             let w = m.reg_width(d);
             let n = m.n();
             let mut out = m.out_buf(d, true);
-            for o in out.iter_mut().take(n * w) {
-                *o = m.next_random();
-            }
+            m.fill_random(n, w, &mut out);
             m.put_num(d, out, true);
         }
         Noise | PNoise | CellNoise => noise(m, func, d, args),
@@ -376,12 +374,16 @@ fn diff_into(m: &Machine, r: Reg, along_u: bool, env: &Env, w: usize, out: &mut 
     if row * rows != m.n() {
         return;
     }
-    let (count, stride) = if along_u { (row, 1) } else { (rows, row) };
+    // A joined grid's pieces (blocks of rows) are differenced each on its own, as alone.
+    let block = env.topology.block_rows;
+    let (blocks, block) = if !along_u && block > 0 && rows % block == 0 { (rows / block, block) } else { (1, rows) };
+    let (count, stride) = if along_u { (row, 1) } else { (block, row) };
     if count < 2 {
         return;
     }
-    for j in 0..(if along_u { rows } else { row }) {
-        let base = if along_u { j * row } else { j };
+    // Lines of points to difference: rows, or each block's columns.
+    for line in 0..(if along_u { rows } else { blocks * row }) {
+        let base = if along_u { line * row } else { (line / row) * block * row + line % row };
         for k in 0..count {
             let (lo, hi) = if k == 0 { (0, 1) } else if k + 1 == count { (k - 1, k) } else { (k - 1, k + 1) };
             let span = (hi - lo) as f32;

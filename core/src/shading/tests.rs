@@ -14,7 +14,7 @@ fn no_messages(_: super::builtins::Builtin, _: &str) -> Option<(Vec<f32>, bool)>
 
 /// A run's environment for `n` points in a row, with every space the identity and no files.
 fn test_env<'a>(n: usize, warnings: &'a mut Vec<String>, lights: Option<&'a mut dyn super::exec::LightSource>) -> Env<'a> {
-    let mut env = Env::detached(Topology { row: n, rows: 1 }, warnings, &no_messages);
+    let mut env = Env::detached(Topology { row: n, rows: 1, block_rows: 0 }, warnings, &no_messages);
     env.lights = lights;
     env
 }

@@ -17,8 +17,9 @@ pub fn uses_maps(surface: &SurfaceShader) -> bool {
 }
 
 /// Per-vertex change over one grid step along u (`du`) and v (`dv`): central inside, one-sided
-/// at the edges (as the shading language's derivatives).
-fn grid_steps<T: Copy + std::ops::Sub<Output = T> + std::ops::Mul<f32, Output = T>>(values: &[T], row: usize, rows: usize, zero: T, du: &mut Vec<T>, dv: &mut Vec<T>) {
+/// at the edges (as the shading language's derivatives); along v inside each piece of a joined
+/// grid (`block_rows` rows each, 0: one surface).
+fn grid_steps<T: Copy + std::ops::Sub<Output = T> + std::ops::Mul<f32, Output = T>>(values: &[T], (row, rows, block_rows): (usize, usize, usize), zero: T, du: &mut Vec<T>, dv: &mut Vec<T>) {
     let n = values.len();
     du.clear();
     dv.clear();
@@ -27,6 +28,7 @@ fn grid_steps<T: Copy + std::ops::Sub<Output = T> + std::ops::Mul<f32, Output = 
     if row * rows != n {
         return;
     }
+    let block = if block_rows > 0 && rows % block_rows == 0 { block_rows } else { rows };
     for j in 0..rows {
         for i in 0..row {
             let k = j * row + i;
@@ -34,8 +36,9 @@ fn grid_steps<T: Copy + std::ops::Sub<Output = T> + std::ops::Mul<f32, Output = 
                 let (lo, hi) = (i.saturating_sub(1), (i + 1).min(row - 1));
                 du[k] = (values[j * row + hi] - values[j * row + lo]) * (1.0 / (hi - lo) as f32);
             }
-            if rows > 1 {
-                let (lo, hi) = (j.saturating_sub(1), (j + 1).min(rows - 1));
+            if block > 1 {
+                let (start, jb) = (j - j % block, j % block);
+                let (lo, hi) = (start + jb.saturating_sub(1), start + (jb + 1).min(block - 1));
                 dv[k] = (values[hi * row + i] - values[lo * row + i]) * (1.0 / (hi - lo) as f32);
             }
         }
@@ -49,10 +52,10 @@ pub fn paint_surface_colour(grid: &mut Grid, surface: &SurfaceShader, textures: 
         return;
     }
     let n = grid.cs.len().min(grid.s.len()).min(grid.t.len());
-    let (row, rows) = (grid.nu + 1, grid.nv + 1);
+    let shape = (grid.nu + 1, grid.nv + 1, grid.block_rows);
     let (mut su, mut sv, mut tu, mut tv) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    grid_steps(&grid.s[..n], row, rows, 0.0, &mut su, &mut sv);
-    grid_steps(&grid.t[..n], row, rows, 0.0, &mut tu, &mut tv);
+    grid_steps(&grid.s[..n], shape, 0.0, &mut su, &mut sv);
+    grid_steps(&grid.t[..n], shape, 0.0, &mut tu, &mut tv);
     let footprints: Vec<Footprint> = (0..n).map(|i| Footprint { st: [grid.s[i], grid.t[i]], a: [su[i], tu[i]], b: [sv[i], tv[i]] }).collect();
     let mut texels = vec![0.0; 3 * n];
     if textures.texture(&surface.texture_name, &LookupOptions::default(), &footprints, 3, &mut texels).is_err() {
@@ -81,7 +84,7 @@ pub fn add_environment(grid: &mut Grid, surface: &SurfaceShader, textures: &Text
         })
         .collect();
     let (mut du, mut dv) = (Vec::new(), Vec::new());
-    grid_steps(&directions, grid.nu + 1, grid.nv + 1, Vec3::ZERO, &mut du, &mut dv);
+    grid_steps(&directions, (grid.nu + 1, grid.nv + 1, grid.block_rows), Vec3::ZERO, &mut du, &mut dv);
     let lookups: Vec<[Vec3; 3]> = (0..n).map(|i| [directions[i], du[i], dv[i]]).collect();
     let mut env = vec![0.0; 3 * n];
     if textures.environment(&surface.texture_name, &LookupOptions::default(), &lookups, 3, &mut env).is_err() {
