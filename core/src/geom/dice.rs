@@ -140,11 +140,19 @@ fn extent_n<const N: usize>(piece: &Piece<'_>, r: &ParamRange, cam: &Camera) -> 
     let proj = cam.projector();
     let mut behind = false;
     let last = (N - 1) as f32;
+    // A polygon piece's corners looked up once, not at every lattice point (the same sums).
+    let face = match *piece {
+        Piece::Face(m, i) => Some(m.piece_points(i)),
+        _ => None,
+    };
     for j in 0..N {
         let v = r.v0 + r.dv() * (j as f32 / last);
         for i in 0..N {
             let u = r.u0 + r.du() * (i as f32 / last);
-            let p = piece.eval_p(u, v);
+            let p = match face {
+                Some(corners) => super::polygon::bilinear_point(corners, u, v),
+                None => piece.eval_p(u, v),
+            };
             cam_pts[j][i] = p;
             let mut q = p;
             if persp && !q.z.gt(&EYE_EPSILON) {

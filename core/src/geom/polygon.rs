@@ -407,6 +407,12 @@ impl PolyMesh {
     }
 }
 
+/// The point at (u, v) of the bilinear piece with corners `[a, b, c, d]` (as [`PolyMesh::eval_p`]).
+#[inline]
+pub(crate) fn bilinear_point([a, b, c, d]: [Vec3; 4], u: f32, v: f32) -> Vec3 {
+    bilinear(a, b, c, d, u, v).0
+}
+
 #[inline]
 fn bilinear(a: Vec3, b: Vec3, c: Vec3, d: Vec3, u: f32, v: f32) -> (Vec3, Vec3, Vec3) {
     let bottom = a + u * (b - a);
