@@ -324,11 +324,29 @@ pub fn write_frame_plane(plane: &FramePlane, width: u32, height: u32, spec: &Dis
     if spec.mode == DisplayMode::Rgbaz && !matches!(spec.format, ImageFormat::ExrHalf | ImageFormat::ExrFloat | ImageFormat::DepthMap) {
         warn_depth_dropped(spec);
     }
-    match plane {
-        FramePlane::Whole(p) => write_plane(p, width, height, spec),
-        FramePlane::Tiles(t) => write_tiled_tiff(t, width, height, &spec.path),
+    // Written under a name of this process's own beside the file, then renamed over it: a
+    // reader (a compositor watching the folder, another render of the same scene) sees the old
+    // image or the new one, never half of one, and a failed write leaves the old one.
+    let partial = partial_path(&spec.path);
+    let staged = DisplaySpec { path: partial.clone(), ..spec.clone() };
+    let written = match plane {
+        FramePlane::Whole(p) => write_plane(p, width, height, &staged),
+        FramePlane::Tiles(t) => write_tiled_tiff(t, width, height, &partial),
     }
-    .map_err(fail)
+    .and_then(|()| std::fs::rename(&partial, &spec.path).map_err(|e| e.to_string()));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&partial);
+    }
+    written.map_err(fail)
+}
+
+/// The name a display's file is written under before it is renamed into place: hidden, in the
+/// same folder (so the rename is atomic), and this process's own.
+fn partial_path(path: &Path) -> PathBuf {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let name = path.file_name().map_or_else(|| "image".into(), |n| n.to_string_lossy().into_owned());
+    path.with_file_name(format!(".{name}.{}-{n}.partial", std::process::id()))
 }
 
 /// The parent directory of a display's file must exist (it is not created).
@@ -754,6 +772,26 @@ mod tests {
         let err = write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgb, NO_DITHER)).expect_err("fails");
         assert!(matches!(&err, OutputError::Write { path: p, .. } if *p == path));
         assert!(err.to_string().contains("out.png"));
+    }
+
+    #[test]
+    fn an_image_is_renamed_into_place_whole_and_a_failed_write_keeps_the_old_one() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("out.tif");
+        std::fs::write(&path, b"the previous image").expect("write");
+        write_display(&frame(), &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Rgb, NO_DITHER)).expect("writes");
+        let names: Vec<String> = std::fs::read_dir(dir.path()).expect("dir").map(|e| e.expect("entry").file_name().to_string_lossy().into_owned()).collect();
+        assert_eq!(names, ["out.tif"], "no partial file is left beside it");
+        let written = std::fs::read(&path).expect("read");
+        assert!(written.starts_with(b"II*\0") || written.starts_with(b"MM\0*"), "a whole TIFF replaced the old file");
+        // A write that fails at the end (the name is taken by a folder, so the rename fails)
+        // is an error naming the file and leaves no partial file behind.
+        let taken = dir.path().join("taken.tif");
+        std::fs::create_dir(&taken).expect("mkdir");
+        let err = write_display(&frame(), &spec(taken.clone(), ImageFormat::Tiff, DisplayMode::Rgb, NO_DITHER)).expect_err("fails");
+        assert!(matches!(&err, OutputError::Write { path: p, .. } if *p == taken));
+        assert_eq!(std::fs::read_dir(dir.path()).expect("dir").count(), 2, "out.tif and the folder only");
+        assert_eq!(std::fs::read(&path).expect("read"), written);
     }
 
     #[test]
