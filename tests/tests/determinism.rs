@@ -206,3 +206,26 @@ fn occlusion_culling_skips_hidden_surfaces_and_changes_no_pixel() {
         }
     }
 }
+
+#[test]
+fn random_in_light_and_atmosphere_shaders_is_the_same_for_any_thread_count_and_bucket_order() {
+    // A light and an atmosphere drawing random() behind a built-in surface: their streams
+    // were never seeded per grid, so they went on from whatever grid the thread shaded before.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("flicker.sl"), "light flicker(float intensity = 1) { solar(vector \"shader\" (0, 0, 1), 0) { Cl = intensity * color(random(), random(), random()); } }\n").unwrap();
+    std::fs::write(dir.path().join("speckle.sl"), "volume speckle() { Ci *= 0.5 + 0.5 * random(); }\n").unwrap();
+    let mut rib = String::from("Format 96 64 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [8 8]\nProjection \"perspective\" \"fov\" 45\nWorldBegin\nLightSource \"flicker\" 1\nAtmosphere \"speckle\"\nSurface \"matte\"\n");
+    for k in 0..6 {
+        rib.push_str(&format!("AttributeBegin\nTranslate {} {} 6\nSphere 0.8 -0.8 0.8 360\nAttributeEnd\n", (k % 3) as f32 * 1.8 - 1.8, (k / 3) as f32 * 1.6 - 0.8));
+    }
+    rib.push_str("WorldEnd\n");
+    let scene = dir.path().join("flicker.rib");
+    std::fs::write(&scene, rib).unwrap();
+    let base = render(&scene, Overrides::default(), 1, None);
+    assert!(reyes_tests::coverage(&base.image) > 0.2, "the scene renders something");
+    assert!(base.diagnostics.iter().all(|d| d.code != "shader-compile"), "{:?}", base.diagnostics);
+    for (threads, shuffle) in [(2, None), (3, Some(5)), (1, Some(77))] {
+        let other = render(&scene, Overrides::default(), threads, shuffle);
+        assert!(same_bits(&base.image, &other.image), "threads {threads}, shuffle {shuffle:?} changed the pixels");
+    }
+}

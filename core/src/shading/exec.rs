@@ -1161,6 +1161,9 @@ impl Machine {
         self.rng_pieces.clear();
         self.rng_pieces.extend(seeds);
         self.rng_piece_points = points;
+        // A run over another number of points draws one stream: from the first piece's seed,
+        // never from whatever the machine shaded before.
+        self.rng_state = self.rng_pieces.first().copied().unwrap_or(0);
     }
 
     /// `random()` values for `n` points of `w` values each into `out`: one stream over the

@@ -249,16 +249,23 @@ struct GridLights<'a, 'b> {
     frame: &'a FrameShading<'b>,
     machine: &'a mut Machine,
     warnings: &'a mut Vec<String>,
+    /// Points per piece of the grid (a joined grid's; 0: one piece), for `random()`'s seeds.
+    piece_points: usize,
 }
 
 impl LightSource for GridLights<'_, '_> {
     fn evaluate(&mut self, p: &[Vec3], n: &[Vec3], surface: &ParamValues, cache: &mut LightCache) {
         cache.lights.resize_with(self.lights.len(), LightSample::default);
-        for (light, out) in self.lights.iter().zip(cache.lights.iter_mut()) {
+        for (k, (light, out)) in self.lights.iter().zip(cache.lights.iter_mut()).enumerate() {
             out.params.clear();
             match &light.program {
                 None => crate::shade::builtin_light_sample(light, self.frame.maps, p, out),
-                Some(shader) => run_light(shader, self.frame, self.machine, (p, n), surface, out, self.warnings),
+                Some(shader) => {
+                    // A light's random() draws from the shaded points, not from whatever grid
+                    // the machine shaded before (which depends on the thread).
+                    seed_points(self.machine, p, self.piece_points, stream_salt(k));
+                    run_light(shader, self.frame, self.machine, (p, n), surface, out, self.warnings);
+                }
             }
         }
     }
@@ -327,7 +334,7 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
     let ShadingScratch { surface: m, light, lights: cache, warnings, buf, displaced, surfaced } = scratch;
     match surface {
         Surface::Builtin(s) => {
-            let mut gl = GridLights { lights, frame, machine: light, warnings };
+            let mut gl = GridLights { lights, frame, machine: light, warnings, piece_points: grid.block_rows * grid.row() };
             gl.evaluate(&grid.p[..n], &grid.n[..n], &ParamValues::default(), cache);
             let opts = crate::shade::ShadeOptions { specular: frame.options.specular };
             crate::shade::shade_builtin_from_lights(grid, s, &cache.lights, orthographic, &opts);
@@ -336,7 +343,7 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
         Surface::Program(shader) => {
             let Some(program) = frame.programs.get(shader.program as usize) else { return };
             let mut local = Vec::new();
-            let mut gl = GridLights { lights, frame, machine: light, warnings };
+            let mut gl = GridLights { lights, frame, machine: light, warnings, piece_points: grid.block_rows * grid.row() };
             let mut env = frame.env(frame.spaces_for(Some(object), shader), topology(grid), &mut local, flip_normals);
             env.lights = Some(&mut gl);
             env.passed.displacement = Some(displaced);
@@ -386,6 +393,7 @@ pub fn shade_atmosphere(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShadin
     let mut env = frame.env(frame.spaces_for(None, shader), topology(grid), warnings, false);
     env.passed = Passed { surface: Some(surfaced), displacement: Some(displaced) };
     m.prepare(program, n);
+    seed_points(m, &grid.p[..n], grid.block_rows * grid.row(), stream_salt(usize::MAX - 1));
     bind_globals(m, program, grid, orthographic, buf);
     // The surface's results are the volume's input.
     if let Some(r) = program.global(Global::Ci) {
@@ -420,12 +428,22 @@ fn seed_of(p: Option<&Vec3>) -> u64 {
 /// Seeds the machine's `random()` from the grid ([`seed_of`]), or each piece of a joined grid
 /// from its own first position, as that piece's own grid would be.
 fn seed(m: &mut Machine, grid: &Grid) {
-    let piece_points = grid.block_rows * grid.row();
-    if piece_points == 0 {
-        m.seed(seed_of(grid.p.first()));
+    seed_points(m, &grid.p, grid.block_rows * grid.row(), 0);
+}
+
+/// [`seed`] over points `p` whose pieces are `piece_points` long (0: one piece), each seed
+/// mixed with `salt` so that the lights and the atmosphere of a grid draw streams of their own.
+fn seed_points(m: &mut Machine, p: &[Vec3], piece_points: usize, salt: u64) {
+    if piece_points == 0 || p.len() % piece_points != 0 {
+        m.seed(seed_of(p.first()) ^ salt);
     } else {
-        m.seed_pieces(grid.p.chunks(piece_points).map(|piece| seed_of(piece.first())), piece_points);
+        m.seed_pieces(p.chunks(piece_points).map(|piece| seed_of(piece.first()) ^ salt), piece_points);
     }
+}
+
+/// The salt of light `index`'s `random()` streams, and of the atmosphere's.
+fn stream_salt(index: usize) -> u64 {
+    (index as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15)
 }
 
 /// Runs an imager shader over a rectangle of filtered, premultiplied pixels, `width` wide,
