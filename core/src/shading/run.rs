@@ -463,6 +463,8 @@ pub fn shade_imager(pixels: &mut [[f32; 4]], width: usize, raster: (u32, u32), s
     let mut warnings = Vec::new();
     let mut env = frame.env(frame.spaces_for(None, shader), Topology { row: width, rows: n.div_ceil(width), block_rows: 0 }, &mut warnings, false);
     m.prepare(program, n);
+    // From the rectangle's place: every bucket would otherwise draw the same random() values.
+    m.seed(seed_of(Some(&Vec3::new(raster.0 as f32, raster.1 as f32, 0.0))) ^ stream_salt(usize::MAX - 2));
     let at = |i: usize| ((raster.0 as usize + i % width) as f32, (raster.1 as usize + i / width) as f32);
     for &(g, reg) in &program.globals {
         let values: Vec<f32> = match g {
