@@ -434,7 +434,7 @@ fn seed(m: &mut Machine, grid: &Grid) {
 /// [`seed`] over points `p` whose pieces are `piece_points` long (0: one piece), each seed
 /// mixed with `salt` so that the lights and the atmosphere of a grid draw streams of their own.
 fn seed_points(m: &mut Machine, p: &[Vec3], piece_points: usize, salt: u64) {
-    if piece_points == 0 || p.len() % piece_points != 0 {
+    if piece_points == 0 || !p.len().is_multiple_of(piece_points) {
         m.seed(seed_of(p.first()) ^ salt);
     } else {
         m.seed_pieces(p.chunks(piece_points).map(|piece| seed_of(piece.first()) ^ salt), piece_points);

@@ -61,7 +61,7 @@ fn every_shared_shader_compiles() {
         files.sort();
         for f in files {
             count += 1;
-            let unit = match super::parser::parse_file(&f, &[dir.clone()]) {
+            let unit = match super::parser::parse_file(&f, std::slice::from_ref(&dir)) {
                 Ok(u) => u,
                 Err(e) => {
                     failures.push(format!("parse {e}"));
