@@ -29,4 +29,5 @@ pub mod shade;
 pub mod shading;
 pub mod shadow;
 pub mod shaded;
+pub mod staged;
 pub mod texture;

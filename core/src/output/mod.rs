@@ -324,29 +324,19 @@ pub fn write_frame_plane(plane: &FramePlane, width: u32, height: u32, spec: &Dis
     if spec.mode == DisplayMode::Rgbaz && !matches!(spec.format, ImageFormat::ExrHalf | ImageFormat::ExrFloat | ImageFormat::DepthMap) {
         warn_depth_dropped(spec);
     }
-    // Written under a name of this process's own beside the file, then renamed over it: a
-    // reader (a compositor watching the folder, another render of the same scene) sees the old
-    // image or the new one, never half of one, and a failed write leaves the old one.
-    let partial = partial_path(&spec.path);
-    let staged = DisplaySpec { path: partial.clone(), ..spec.clone() };
-    let written = match plane {
-        FramePlane::Whole(p) => write_plane(p, width, height, &staged),
-        FramePlane::Tiles(t) => write_tiled_tiff(t, width, height, &partial),
-    }
-    .and_then(|()| std::fs::rename(&partial, &spec.path).map_err(|e| e.to_string()));
-    if written.is_err() {
-        let _ = std::fs::remove_file(&partial);
-    }
-    written.map_err(fail)
-}
-
-/// The name a display's file is written under before it is renamed into place: hidden, in the
-/// same folder (so the rename is atomic), and this process's own.
-fn partial_path(path: &Path) -> PathBuf {
-    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let name = path.file_name().map_or_else(|| "image".into(), |n| n.to_string_lossy().into_owned());
-    path.with_file_name(format!(".{name}.{}-{n}.partial", std::process::id()))
+    // Renamed into place whole (`staged`): never half an image, a failed write keeps the old.
+    crate::staged::write_then_rename(
+        &spec.path,
+        |partial| {
+            let staged = DisplaySpec { path: partial.to_path_buf(), ..spec.clone() };
+            match plane {
+                FramePlane::Whole(p) => write_plane(p, width, height, &staged),
+                FramePlane::Tiles(t) => write_tiled_tiff(t, width, height, partial),
+            }
+        },
+        |e| e.to_string(),
+    )
+    .map_err(fail)
 }
 
 /// The parent directory of a display's file must exist (it is not created).

@@ -92,14 +92,18 @@ fn write_err(path: &Path, e: impl std::fmt::Display) -> TextureError {
 /// Writes faces (one, or six for a cube) with their levels as a texture file. The file is
 /// written beside its final name and renamed into place, so a reader never sees half a file.
 pub fn write_texture(path: &Path, spec: &WriteSpec, faces: &[FaceLevels]) -> Result<(), TextureError> {
-    use tiff::encoder::TiffEncoder;
-    use tiff::tags::Tag;
     let levels_per_face = faces.first().map_or(0, |f| f.levels.len());
     if levels_per_face == 0 || faces.iter().any(|f| f.levels.len() != levels_per_face) || spec.channels == 0 {
         return Err(write_err(path, "no levels to write"));
     }
-    let partial = path.with_extension(format!("{}.partial", path.extension().and_then(|e| e.to_str()).unwrap_or("tx")));
-    let file = std::fs::File::create(&partial).map_err(|e| write_err(&partial, e))?;
+    crate::staged::write_then_rename(path, |partial| write_levels(partial, path, spec, faces), |e| write_err(path, e))
+}
+
+/// [`write_texture`]'s file, written at `partial` (errors name `path`).
+fn write_levels(partial: &Path, path: &Path, spec: &WriteSpec, faces: &[FaceLevels]) -> Result<(), TextureError> {
+    use tiff::encoder::TiffEncoder;
+    use tiff::tags::Tag;
+    let file = std::fs::File::create(partial).map_err(|e| write_err(partial, e))?;
     let mut encoder = TiffEncoder::new(std::io::BufWriter::new(file)).map_err(|e| write_err(path, e))?;
     let description = format!(
         "{MAGIC} kind={} swrap={} twrap={} faces={} fov={}",
@@ -176,7 +180,7 @@ pub fn write_texture(path: &Path, spec: &WriteSpec, faces: &[FaceLevels]) -> Res
         }
     }
     drop(encoder);
-    std::fs::rename(&partial, path).map_err(|e| write_err(path, e))
+    Ok(())
 }
 
 /// The value of `key=` in our description.

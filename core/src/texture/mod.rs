@@ -228,17 +228,10 @@ fn convert_on_first_use(path: &Path, identity: &(PathBuf, Option<std::time::Syst
         return Ok(out);
     }
     tracing::warn!(texture = %path.display(), converted = %out.display(), "texture is not mipmapped: converted on first use (make it with MakeTexture or `reyes maketexture` to skip this)");
-    // Written under a name of this process's own, then renamed: a render running at the same
-    // time never opens a half-written file.
-    let partial = dir.join(format!("{hash:016x}.{}.partial", std::process::id()));
     // A file with no wrap modes of its own is black outside [0, 1], as in Aqsis (its default
-    // wrap mode), whose images of such scenes show it.
-    let made = make::make_texture_file(&[path.to_path_buf()], &partial, &make::MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }, &make::MipFilter::default())
-        .and_then(|()| std::fs::rename(&partial, &out).map_err(|e| TextureError::Write { path: out.clone(), message: e.to_string() }));
-    if let Err(e) = made {
-        let _ = std::fs::remove_file(&partial);
-        return Err(e);
-    }
+    // wrap mode), whose images of such scenes show it. Written whole, then renamed into place
+    // (`texture::format::write_texture`): a render running at the same time never opens half.
+    make::make_texture_file(&[path.to_path_buf()], &out, &make::MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }, &make::MipFilter::default())?;
     prune_converted(&dir, CONVERTED_CAP_BYTES, CONVERTED_MAX_AGE);
     Ok(out)
 }

@@ -275,8 +275,10 @@ fn converted_texture_folder_keeps_the_newest_within_its_cap_and_drops_stale_file
     let middle = file("b.tx", 300, 20);
     let oldest = file("c.tx", 300, 30);
     let stale = file("d.tx", 10, 40 * 24 * 3600);
-    let left_partial = file("e.tx.7.partial", 10, 2 * 24 * 3600);
-    let fresh_partial = file("f.tx.8.partial", 10, 5);
+    // Partial files as a conversion names them (`staged::partial_path`).
+    let partial_name = |name: &str| crate::staged::partial_path(&dir.path().join(name)).file_name().unwrap().to_string_lossy().into_owned();
+    let left_partial = file(&partial_name("e.tx"), 10, 2 * 24 * 3600);
+    let fresh_partial = file(&partial_name("f.tx"), 10, 5);
     let other = file("notes.txt", 10, 40 * 24 * 3600);
     super::prune_converted(dir.path(), 1000, Duration::from_secs(30 * 24 * 3600));
     assert!(newest.exists() && middle.exists(), "the most recently used that fit in the cap stay");
