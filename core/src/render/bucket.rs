@@ -7,7 +7,7 @@
 //! already sampled: a grid (or a primitive that cannot leave the bucket) behind opaque hits at
 //! every sample it can reach is skipped. The pixels do not depend on the order either way.
 
-use super::routing::{Route, forward_chained, forward_pieces, last_bucket, route};
+use super::routing::{Route, forward_chained, forward_pieces, last_bucket, not_earlier, route};
 use super::setup::{frame_query, frame_shading};
 use super::stitch;
 use super::{BucketSink, FrameSetup, WorkItem};
@@ -463,9 +463,7 @@ impl BucketRenderer {
                 return;
             }
             Route::Home(home, raster, cut) => {
-                // Never send anything up or left: a piece whose bound pokes (by rounding) into
-                // an earlier bucket stays here.
-                let home = BucketId::new(home.i.max(bucket.i), home.j.max(bucket.j));
+                let home = not_earlier(home, bucket);
                 if home != bucket {
                     stats.prims_forwarded += 1;
                     sink.forward(home, WorkItem::Prim(prim));
@@ -519,9 +517,8 @@ impl BucketRenderer {
     /// split counted, no eye split used up: they are the primitives eager expansion made).
     fn expand_archive(&mut self, setup: &FrameSetup, bucket: BucketId, prim: Prim, route: Route, sink: &mut dyn BucketSink, stats: &mut RenderStats) {
         let crate::geom::Shape::Archive { archive } = &prim.shape else { return };
-        // Never up or left, as for any piece.
         let home = match route {
-            Route::Home(home, ..) => BucketId::new(home.i.max(bucket.i), home.j.max(bucket.j)),
+            Route::Home(home, ..) => not_earlier(home, bucket),
             _ => bucket,
         };
         match route {
@@ -535,13 +532,7 @@ impl BucketRenderer {
                 archive.expand(&setup.deferred, &setup.attrs, &setup.camera, &mut self.children);
                 stats.archives_expanded += 1;
                 stats.archive_prims += self.children.len() as u64;
-                let first = self.stack.len();
-                for c in self.children.drain(..) {
-                    self.stack.push((nearest_depth(setup, &c), c));
-                }
-                if let Some(pieces) = self.stack.get_mut(first..) {
-                    pieces.sort_by(|(za, a), (zb, b)| zb.total_cmp(za).then(b.key.cmp(&a.key)));
-                }
+                self.push_children(setup, None);
             }
         }
     }
@@ -554,14 +545,19 @@ impl BucketRenderer {
         } else {
             prim.split(&setup.camera, &mut self.children);
         }
+        self.push_children(setup, eye.then_some(prim.eye_splits + 1));
+    }
+
+    /// Moves `children` onto the work stack, the nearest on top and equal depths in key order;
+    /// `eye_splits`: what to record on each (the splits at the eye plane made so far).
+    fn push_children(&mut self, setup: &FrameSetup, eye_splits: Option<u16>) {
         let first = self.stack.len();
         for mut c in self.children.drain(..) {
-            if eye {
-                c.eye_splits = prim.eye_splits + 1;
+            if let Some(e) = eye_splits {
+                c.eye_splits = e;
             }
             self.stack.push((nearest_depth(setup, &c), c));
         }
-        // The nearest piece on top; equal depths in key order.
         if let Some(pieces) = self.stack.get_mut(first..) {
             pieces.sort_by(|(za, a), (zb, b)| zb.total_cmp(za).then(b.key.cmp(&a.key)));
         }

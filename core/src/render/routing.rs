@@ -101,6 +101,12 @@ pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(Buc
     culled
 }
 
+/// Where a piece routed to `home` goes from `bucket`: never up or left, so a piece whose bound
+/// pokes (by rounding) into an earlier bucket stays here.
+pub(super) fn not_earlier(home: BucketId, bucket: BucketId) -> BucketId {
+    BucketId::new(home.i.max(bucket.i), home.j.max(bucket.j))
+}
+
 /// Forwards a shaded grid to every later bucket whose sample region it touches: to each, only
 /// the rectangle of micropolygons (in grid rows and columns) that can reach that region, so a
 /// grid that grazes a bucket costs that bucket, and the farm's junk, a few rows rather than the
@@ -112,7 +118,7 @@ pub(super) fn forward_pieces(setup: &FrameSetup, bucket: BucketId, sg: &ShadedGr
     let grown = sg.bound.grown(rx, ry);
     let Some(first) = home_bucket(setup, &grown) else { return };
     let last = last_bucket(setup, &grown);
-    let (i0, j0) = (first.i.max(bucket.i), first.j.max(bucket.j));
+    let BucketId { i: i0, j: j0 } = not_earlier(first, bucket);
     if (i0, j0) == (last.i, last.j) && (i0, j0) == (bucket.i, bucket.j) {
         return;
     }
