@@ -64,18 +64,7 @@ pub fn dice(mesh: &PolyMesh, first: u32, count: u32, attrs: &Attributes, grid: &
         for k in 0..count {
             dice::dice(&Piece::Face(mesh, first as usize + k), &ParamRange::UNIT, 1, 1, attrs, piece);
             let at = k * 4;
-            let span = at..at + 4;
-            grid.p[span.clone()].copy_from_slice(&piece.p);
-            grid.n[span.clone()].copy_from_slice(&piece.n);
-            grid.ng[span.clone()].copy_from_slice(&piece.ng);
-            grid.dpdu[span.clone()].copy_from_slice(&piece.dpdu);
-            grid.dpdv[span.clone()].copy_from_slice(&piece.dpdv);
-            grid.u[span.clone()].copy_from_slice(&piece.u);
-            grid.v[span.clone()].copy_from_slice(&piece.v);
-            grid.s[span.clone()].copy_from_slice(&piece.s);
-            grid.t[span.clone()].copy_from_slice(&piece.t);
-            grid.cs[span.clone()].copy_from_slice(&piece.cs);
-            grid.os[span].copy_from_slice(&piece.os);
+            grid.copy_diced_from(piece, at);
             if k == 0 {
                 for var in &piece.vars {
                     let joined = grid.new_var(&var.name, var.width);
