@@ -238,12 +238,9 @@ pub(super) fn groupings(n: usize, blur: &BlurConfig) -> Vec<(usize, (usize, usiz
             }
         }
     }
-    let mut seen = Vec::with_capacity(v.len());
-    v.retain(|g| {
-        let new = !seen.contains(g);
-        seen.push(*g);
-        new
-    });
+    // Only one total of one class repeats a grouping (time-only and lens-only are the same),
+    // and its two entries are next to each other.
+    v.dedup();
     v
 }
 
