@@ -387,7 +387,12 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
         }
         Request::Blobby { nleaf, code, floats, params, .. } => blobby::build(*nleaf, code, floats, params, ctx)?.map(mesh_shape),
         Request::Geometry { kind, .. } if kind == "teapot" => Some(patch_shape(teapot::build(ctx)?)),
-        Request::Geometry { kind, .. } => return Err(GeomError::Unsupported(format!("Geometry \"{kind}\" (only \"teapot\" is known)"))),
+        // Aqsis's second built-in: the unit sphere, with the request's primitive variables.
+        Request::Geometry { kind, params } if kind == "sphere" => {
+            let sphere = Request::Sphere { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: params.clone() };
+            quadric::build(&sphere, ctx)?.map(|q| Shape::Quadric { quadric: Arc::new(q), range: ParamRange::UNIT })
+        }
+        Request::Geometry { kind, .. } => return Err(GeomError::Unsupported(format!("Geometry \"{kind}\" (only \"teapot\" and \"sphere\" are known)"))),
         other => return Err(GeomError::Unsupported(other.name().to_string())),
     };
     if let Some(shape) = shape {

@@ -1121,3 +1121,20 @@ fn curves_without_normals_lie_across_the_view_direction() {
         }
     }
 }
+
+#[test]
+fn geometry_sphere_is_the_unit_sphere_with_the_requests_primitive_variables() {
+    let view = Mat4::from_translation(Vec3::new(0.3, -0.2, 6.0));
+    let cs = Param { name: "Cs".into(), decl: Some(Decl { class: Class::Constant, ty: Type::Color, array: 1 }), value: ParamValue::Float(vec![0.2, 0.4, 0.6]) };
+    let geometry = build_one(&Request::Geometry { kind: "sphere".into(), params: ParamList(vec![cs.clone()]) }, view);
+    let mut sphere = sphere(1.0, -1.0, 1.0, 360.0);
+    if let Some(params) = sphere.geometry_params_mut() {
+        params.0.push(cs);
+    }
+    let sphere = build_one(&sphere, view);
+    assert_eq!(geometry.len(), 1);
+    let (a, b) = (diced(&geometry[0], 6, 6), diced(&sphere[0], 6, 6));
+    assert_eq!(a.p, b.p);
+    assert_eq!(a.ng, b.ng);
+    assert_eq!(format!("{:?}", geometry[0].shape), format!("{:?}", sphere[0].shape), "the same quadric and primitive variables");
+}
