@@ -503,9 +503,18 @@ pub fn build(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: 
         }
     }
     let lat = lattice_for(lo, hi, ctx);
-    let mesh = polygonize(&prog, &lat, !blended.is_empty());
+    let mut mesh = polygonize(&prog, &lat, !blended.is_empty());
     if mesh.triangles.is_empty() {
         return Ok(None);
+    }
+    // An implicit surface has its own outside, so its normals point out of it whatever the
+    // Orientation (as Aqsis draws blobbies): the triangles are wound for a reversed orientation,
+    // and turned round when the current one is not, so that the mesh's flip undoes nothing.
+    let reversed = ctx.attrs.flip_normals != (ctx.object_to_camera.determinant() < 0.0);
+    if !reversed {
+        for t in &mut mesh.triangles {
+            t.swap(1, 2);
+        }
     }
     let flat = |v: &[Vec3]| v.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>();
     let mut out = vec![float_param("P", Class::Vertex, Type::Point, flat(&mesh.positions)), float_param("N", Class::Vertex, Type::Normal, flat(&mesh.normals))];

@@ -1138,3 +1138,34 @@ fn geometry_sphere_is_the_unit_sphere_with_the_requests_primitive_variables() {
     assert_eq!(a.ng, b.ng);
     assert_eq!(format!("{:?}", geometry[0].shape), format!("{:?}", sphere[0].shape), "the same quadric and primitive variables");
 }
+
+/// Whatever the Orientation and the handedness of the transform, a blobby's geometric normals
+/// point out of the implicit surface (as Aqsis draws them): the prman blobby examples render
+/// in the default orientation, where they used to face inward and shade black.
+#[test]
+fn blobby_normals_point_outward_in_every_orientation() {
+    let ellipsoid = Request::Blobby { nleaf: 1, code: vec![1001, 0], floats: vec![2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0], strings: vec![], params: ParamList::default() };
+    let centre = Vec3::new(0.0, 0.0, 8.0);
+    for mirror in [false, true] {
+        for reverse_orientation in [false, true] {
+            let m = Mat4::from_translation(centre) * Mat4::from_scale(Vec3::new(if mirror { -1.0 } else { 1.0 }, 1.0, 1.0));
+            // The builder's rule: the flip is the transform's handedness against Orientation.
+            let attrs = Attributes { flip_normals: (m.determinant() < 0.0) != reverse_orientation, ..Attributes::default() };
+            let mut id = 0;
+            let mut ctx = BuildCtx { object_to_camera: m, attrs: &attrs, attr_index: 0, ubasis: Mat4::IDENTITY, vbasis: Mat4::IDENTITY, ustep: 3, vstep: 3, next_id: &mut id, camera: None };
+            let mut prims = Vec::new();
+            build(&ellipsoid, &mut ctx, &mut prims).expect("builds");
+            assert!(!prims.is_empty());
+            let (mut outward, mut total) = (0, 0);
+            for (prim, nu, nv) in leaves(prims, &Camera::perspective(64, 64, 40.0), 64) {
+                let mut g = Grid::default();
+                prim.dice(nu, nv, &attrs, &mut g);
+                for k in 0..g.len() {
+                    total += 1;
+                    outward += usize::from(g.ng[k].dot(g.p[k] - centre) > 0.0);
+                }
+            }
+            assert_eq!(outward, total, "mirror {mirror}, reversed {reverse_orientation}: {outward} of {total} normals point out");
+        }
+    }
+}
