@@ -4,8 +4,8 @@
 //!
 //! The code array is read as RISpec gives it: leaves `1000` constant (float index), `1001`
 //! ellipsoid (index of a 16-float matrix taking the unit sphere to the blob), `1002` segment
-//! (index of 23 floats: start, end, radius, matrix), `1003` repelling plane (refused: it needs a
-//! depth map); operators `0` add, `1` multiply, `2` max, `3` min (each `count` then `count`
+//! (index of 23 floats: start, end, radius, matrix), `1003` repelling plane (string index of a
+//! depth map, float index of its A B C D); operators `0` add, `1` multiply, `2` max, `3` min (each `count` then `count`
 //! operands), `4` subtract, `5` divide (two operands), `6` negate, `7` identity (one operand).
 //! Every instruction, leaf or operator, is numbered in order and operands name earlier ones; the
 //! field is the last instruction's value (the sum of all leaves when there is no operator).
@@ -15,6 +15,16 @@
 //! outside. The surface is the level `THRESHOLD` = 0.421875 = (1 - 0.5²)³, where a lone blob's
 //! surface is its matrix's sphere of radius 0.5 — the level Aqsis draws, against whose images
 //! the suite is scored. Division by zero gives 0 (no infinite field).
+//!
+//! A repelling plane is the object-space plane z = 0 with the blobs on its z < 0 side: at
+//! height `h = -z` it adds `(D·bump(h/C) - B/h)·(1 - ease(h/A))` below `h = A` and nothing above,
+//! `bump` the degree-6 polynomial rising from 0 at 0 to 1 at 1 and back to 0 at 2 with two
+//! vanishing derivatives at both ends, `ease` the smoothstep from 0 to 1 over [0, 1], `h` clamped
+//! to 1e-6 (so the far side of the plane is strongly negative): blobs are flattened against it and
+//! cut off by it, as PRMan's app note describes and Aqsis draws it. The depth map it names (a
+//! height field over the plane) is not read: the plane is flat, which is also what Aqsis draws
+//! when the map is missing, and a scene that names one gets a warning. The plane only shapes
+//! the other leaves (it has no support of its own), so it is evaluated wherever they reach.
 //!
 //! Polygonization: marching tetrahedra (six per cube, split along the same diagonal everywhere
 //! so neighbouring cubes share their faces' triangulation: the mesh is closed) on a lattice
@@ -52,6 +62,10 @@ enum Op {
     Ellipsoid { to_blob: Mat4 },
     /// Object → blob space; the segment and radius are in blob space.
     Segment { to_blob: Mat4, start: Vec3, end: Vec3, radius: f32 },
+    /// A repelling plane's A B C D (see the module doc).
+    Plane { reach: f32, repel: f32, bump_height: f32, bump_scale: f32 },
+    /// A dynamic blob op (opcode 9000, a plug-in's field): never loaded, its value is 0.
+    Refused,
     Add(Vec<usize>),
     Multiply(Vec<usize>),
     Max(Vec<usize>),
@@ -76,6 +90,68 @@ struct Program {
 
 fn invalid(what: String) -> GeomError {
     GeomError::Invalid(format!("Blobby: {what}"))
+}
+
+/// True for the instructions that are leaves (take no operands).
+fn is_leaf(op: &Op) -> bool {
+    matches!(op, Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. } | Op::Plane { .. })
+}
+
+/// True for the leaves evaluated everywhere, not only within a support: constants and planes.
+fn is_global(op: &Op) -> bool {
+    matches!(op, Op::Constant(_) | Op::Plane { .. })
+}
+
+/// True for the instructions that combine earlier ones.
+fn is_operator(op: &Op) -> bool {
+    !is_leaf(op) && !matches!(op, Op::Refused)
+}
+
+
+/// A repelling plane's value at object-space `p` (see the module doc).
+fn repulsion(p: Vec3, reach: f32, repel: f32, bump_scale: f32, bump_height: f32) -> f32 {
+    let h = -p.z;
+    if h >= reach {
+        return 0.0;
+    }
+    let h = h.max(1e-6);
+    let bump = |r: f32| if r <= 0.0 || r >= 2.0 { 0.0 } else { (((6.0 - r) * r - 12.0) * r + 8.0) * r * r * r };
+    let ease = |r: f32| if r <= 0.0 { 0.0 } else if r >= 1.0 { 1.0 } else { r * r * (3.0 - 2.0 * r) };
+    (bump_height * bump(h / bump_scale) - repel / h) * (1.0 - ease(h / reach))
+}
+
+/// What of a Blobby the renderer draws otherwise than asked, one message each (the scene
+/// builder reports them at the request's location): depth maps of repelling planes, dynamic
+/// blob ops, mpoint variables.
+pub fn notes(code: &[i32], strings: &[String], params: &ParamList) -> Vec<String> {
+    let mut notes = Vec::new();
+    let string = |i: Option<&i32>| i.and_then(|&i| usize::try_from(i).ok()).and_then(|i| strings.get(i)).filter(|s| !s.is_empty());
+    let mut pc = 0;
+    // Walks the instructions as `decode` does (operands are not checked here: decode reports them).
+    while let Some(&op) = code.get(pc) {
+        let args = match op {
+            1000..=1002 => 1,
+            1003 => {
+                if let Some(map) = string(code.get(pc + 1)) {
+                    notes.push(format!("Blobby repelling plane: its depth map \"{map}\" is not read; the flat plane z = 0 is used"));
+                }
+                2
+            }
+            9000 => {
+                let name = string(code.get(pc + 2)).map_or("?", String::as_str);
+                notes.push(format!("Blobby dynamic blob op \"{name}\" (opcode 9000) would load native code: refused, its field is 0"));
+                1 + code.get(pc + 1).and_then(|&n| usize::try_from(n).ok()).unwrap_or(0)
+            }
+            0..=3 => 1 + code.get(pc + 1).and_then(|&n| usize::try_from(n).ok()).unwrap_or(0),
+            4 | 5 => 2,
+            _ => 1,
+        };
+        pc += 1 + args;
+    }
+    for p in params.0.iter().filter(|p| matches!(p.decl, Some(d) if d.ty == Type::MPoint)) {
+        notes.push(format!("Blobby: \"{}\" is an mpoint (per-blob reference frames are not implemented); ignored", p.name));
+    }
+    notes
 }
 
 fn decode(nleaf: i32, code: &[i32], floats: &[f32]) -> Result<Program, GeomError> {
@@ -126,7 +202,14 @@ fn decode(nleaf: i32, code: &[i32], floats: &[f32]) -> Result<Program, GeomError
                     radius: f[6],
                 }
             }
-            1003 => return Err(GeomError::Unsupported("Blobby repelling plane (opcode 1003, needs a depth map)".into())),
+            1003 => {
+                next(&mut pc, "repelling plane")?; // its depth map: not read (see the module doc)
+                let f = float_block(next(&mut pc, "repelling plane")?, 4, "repelling plane")?;
+                if f[0] <= 0.0 || f[2] <= 0.0 {
+                    return Err(invalid(format!("repelling plane: A ({}) and C ({}) must be positive", f[0], f[2])));
+                }
+                        Op::Plane { reach: f[0], repel: f[1], bump_scale: f[2], bump_height: f[3] }
+            }
             0..=3 => {
                 let count = next(&mut pc, "operand count")?;
                 if count < 0 {
@@ -147,9 +230,19 @@ fn decode(nleaf: i32, code: &[i32], floats: &[f32]) -> Result<Program, GeomError
             }
             6 => Op::Negate(operand(next(&mut pc, "operand")?)?),
             7 => Op::Identity(operand(next(&mut pc, "operand")?)?),
+            // A dynamic blob op names native code to load (AIR's DBOs): refused, as DynamicLoad is,
+            // and skipped by its operand count so the rest of the program still draws.
+            9000 => {
+                let count = next(&mut pc, "dynamic blob op")?;
+                let count = usize::try_from(count).map_err(|_| invalid(format!("instruction {here}: negative operand count {count}")))?;
+                for _ in 0..count {
+                    next(&mut pc, "dynamic blob op")?;
+                }
+                Op::Refused
+            }
             other => return Err(invalid(format!("instruction {here}: unknown opcode {other}"))),
         };
-        if matches!(op, Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. }) {
+        if is_leaf(&op) {
             leaves.push(here);
         }
         ops.push(op);
@@ -161,7 +254,7 @@ fn decode(nleaf: i32, code: &[i32], floats: &[f32]) -> Result<Program, GeomError
         return Err(invalid("no leaves".into()));
     }
     let supports = ops.iter().map(support).collect();
-    let has_operator = ops.iter().any(|o| !matches!(o, Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. }));
+    let has_operator = ops.iter().any(is_operator);
     let sum_only = !has_operator
         || matches!(ops.last(), Some(Op::Add(list)) if ops.len() == leaves.len() + 1 && {
             let mut sorted = list.clone();
@@ -219,6 +312,7 @@ impl Program {
                 let t = if len2 > 0.0 { ((q - *start).dot(d) / len2).clamp(0.0, 1.0) } else { 0.0 };
                 falloff((q - (*start + d * t)).length_squared() / (radius * radius))
             }
+            Op::Plane { reach, repel, bump_scale, bump_height } => repulsion(p, *reach, *repel, *bump_scale, *bump_height),
             _ => 0.0,
         }
     }
@@ -227,11 +321,11 @@ impl Program {
     /// non-zero there; `scratch` holds one value per instruction.
     fn field(&self, p: Vec3, active: &[usize], scratch: &mut [f32]) -> f32 {
         if self.sum_only {
-            let constants: f32 = self.ops.iter().map(|o| if let Op::Constant(c) = o { *c } else { 0.0 }).sum();
-            return constants + active.iter().map(|&i| self.leaf(i, p)).sum::<f32>();
+            let globals: f32 = self.ops.iter().enumerate().filter(|(_, o)| is_global(o)).map(|(k, _)| self.leaf(k, p)).sum();
+            return globals + active.iter().map(|&i| self.leaf(i, p)).sum::<f32>();
         }
         for (k, op) in self.ops.iter().enumerate() {
-            scratch[k] = if let Op::Constant(c) = op { *c } else { 0.0 };
+            scratch[k] = if is_global(op) { self.leaf(k, p) } else { 0.0 };
         }
         for &i in active {
             scratch[i] = self.leaf(i, p);
@@ -239,7 +333,7 @@ impl Program {
         for (k, op) in self.ops.iter().enumerate() {
             let v = |i: &usize| scratch[*i];
             let value = match op {
-                Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. } => continue,
+                Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. } | Op::Plane { .. } | Op::Refused => continue,
                 Op::Add(l) => l.iter().map(v).sum(),
                 Op::Multiply(l) => l.iter().map(v).product(),
                 Op::Max(l) => l.iter().map(v).fold(f32::NEG_INFINITY, f32::max),
@@ -255,7 +349,7 @@ impl Program {
             // An empty max/min has no value: none.
             scratch[k] = if value.is_finite() { value } else { 0.0 };
         }
-        match self.ops.iter().rposition(|o| !matches!(o, Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. })) {
+        match self.ops.iter().rposition(is_operator) {
             Some(last) => scratch[last],
             None => self.leaves.iter().map(|&i| scratch[i]).sum(),
         }
@@ -492,7 +586,9 @@ pub fn build(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: 
         return Ok(None);
     }
     let nleaf = prog.leaves.len();
-    let blended: Vec<&Param> = params.0.iter().filter(|p| matches!(p.decl, Some(d) if matches!(d.class, Class::Vertex | Class::Varying | Class::FaceVarying | Class::FaceVertex))).collect();
+    // PRMan's per-blob reference frames (`vertex mpoint Pref`) are not drawn, as Aqsis does not
+    // draw them: the variable is dropped, and the blobby kept.
+    let blended: Vec<&Param> = params.0.iter().filter(|p| matches!(p.decl, Some(d) if d.ty != Type::MPoint && matches!(d.class, Class::Vertex | Class::Varying | Class::FaceVarying | Class::FaceVertex))).collect();
     for p in &blended {
         let (Some(d), Some(v)) = (p.decl, p.value.as_floats()) else {
             return Err(invalid(format!("vertex variable \"{}\" must be numeric", p.name)));
@@ -538,6 +634,7 @@ pub fn build(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: 
     // Constant and uniform variables (one value for the whole blobby) pass through as constant.
     for p in &params.0 {
         if let Some(d) = p.decl
+            && d.ty != Type::MPoint
             && matches!(d.class, Class::Constant | Class::Uniform)
         {
             out.push(Param { name: p.name.clone(), decl: Some(Decl { class: Class::Constant, ..d }), value: p.value.clone() });
@@ -617,14 +714,45 @@ mod tests {
     }
 
     #[test]
+    fn a_repelling_plane_cuts_a_ball_at_z_zero_and_leaves_its_far_side() {
+        // A ball of radius 0.75 centred 0.1 below the plane (repel.rib's blob and plane).
+        let ball = sphere(0.0, 0.0, -0.1, 1.5);
+        let floats = [ball.as_slice(), &[0.4, 0.01, 0.3, 0.08]].concat();
+        let lat = Lattice { origin: Vec3::splat(-1.0), cell: 0.02, cells: [100; 3] };
+        let z_range = |prog: &Program| {
+            let mesh = polygonize(prog, &lat, false);
+            assert!(!mesh.triangles.is_empty() && mesh.positions.iter().all(|p| p.is_finite()));
+            mesh.positions.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)))
+        };
+        let (bottom, top) = z_range(&decode(2, &[1001, 0, 1003, 0, 16, 0, 2, 0, 1], &floats).unwrap());
+        let (alone_bottom, alone_top) = z_range(&decode(1, &[1001, 0], &ball).unwrap());
+        assert!((alone_top - 0.65).abs() < 0.03 && (alone_bottom + 0.85).abs() < 0.03, "the ball alone spans {alone_bottom}..{alone_top}");
+        assert!(top < 0.0, "the blob reaches z = {top}, across the plane");
+        assert!(top > -0.05, "the blob should reach up to the plane, reaches only {top}");
+        assert!((bottom - alone_bottom).abs() < 1e-4, "beyond A the plane changes nothing: {bottom} against {alone_bottom}");
+    }
+
+    #[test]
     fn bad_code_is_a_clear_error() {
         let m = sphere(0.0, 0.0, 0.0, 1.0);
         assert!(matches!(decode(1, &[1001, 0, 0, 2, 0, 5], &m), Err(GeomError::Invalid(e)) if e.contains("operand 5")));
         assert!(matches!(decode(2, &[1001, 0], &m), Err(GeomError::Invalid(e)) if e.contains("nleaf")));
         assert!(matches!(decode(1, &[1001, 4], &m), Err(GeomError::Invalid(e)) if e.contains("past")));
         assert!(matches!(decode(1, &[1001], &m), Err(GeomError::Invalid(_))));
-        assert!(matches!(decode(1, &[1003, 0, 0], &m), Err(GeomError::Unsupported(e)) if e.contains("repelling plane")));
+        assert!(matches!(decode(1, &[1003, 0, 0], &[0.0; 4]), Err(GeomError::Invalid(e)) if e.contains("must be positive")));
+        assert!(matches!(decode(1, &[1003, 0, 2], &[1.0; 4]), Err(GeomError::Invalid(e)) if e.contains("past")));
         assert!(matches!(decode(1, &[1001, 0, 99], &m), Err(GeomError::Invalid(e)) if e.contains("unknown opcode 99")));
+        // A dynamic blob op is skipped (its field is 0), the rest of the program kept.
+        let dbo = decode(1, &[1001, 0, 9000, 2, 0, 0, 0, 2, 0, 1], &m).unwrap();
+        let mut scratch = vec![0.0; dbo.ops.len()];
+        assert_eq!(dbo.field(Vec3::ZERO, &dbo.leaves.clone(), &mut scratch), 1.0);
+        assert!(matches!(decode(1, &[1001, 0, 9000, 3, 0], &m), Err(GeomError::Invalid(e)) if e.contains("ends inside")));
+        // What is drawn otherwise than asked is named, for the builder's located warnings.
+        let strings = ["flat.zfile".to_string(), "dbo_plane".to_string()];
+        let pref = Param { name: "Pref".into(), decl: Some(Decl { class: Class::Vertex, ty: Type::MPoint, array: 1 }), value: ParamValue::Float(vec![0.0; 16]) };
+        let notes = notes(&[1001, 0, 1003, 0, 16, 9000, 2, 1, 0, 0, 3, 0, 1, 2], &strings, &ParamList(vec![pref]));
+        assert_eq!(notes.len(), 3, "{notes:?}");
+        assert!(notes[0].contains("flat.zfile") && notes[1].contains("dbo_plane") && notes[2].contains("Pref"), "{notes:?}");
         assert!(matches!(decode(1, &[1001, 0], &[0.0; 16]), Err(GeomError::Invalid(e)) if e.contains("singular")));
     }
 

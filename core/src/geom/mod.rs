@@ -402,6 +402,15 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
     Ok(())
 }
 
+/// What of `req` is drawn otherwise than asked (parts the renderer does not implement but can
+/// draw around), one message each, for the scene builder to report at the request.
+pub fn notes(req: &Request) -> Vec<String> {
+    match req {
+        Request::Blobby { code, strings, params, .. } => blobby::notes(code, strings, params),
+        _ => Vec::new(),
+    }
+}
+
 fn patch_shape(set: PatchSet) -> Shape {
     let count = set.len() as u32;
     let set = Arc::new(set);

@@ -44,6 +44,7 @@ fn parse_type(word: &str) -> Option<Type> {
         "color" => Type::Color,
         "hpoint" => Type::HPoint,
         "matrix" => Type::Matrix,
+        "mpoint" => Type::MPoint,
         "bool" => Type::Bool,
         _ => return None,
     })
@@ -73,6 +74,7 @@ pub fn type_name(t: Type) -> &'static str {
         Type::Color => "color",
         Type::HPoint => "hpoint",
         Type::Matrix => "matrix",
+        Type::MPoint => "mpoint",
         Type::Bool => "bool",
     }
 }

@@ -8,7 +8,7 @@
 
 use super::cond;
 use super::counts::{check_param_counts, class_counts_with_steps};
-use super::decl::DeclTable;
+use super::decl::{DeclTable, type_name};
 use super::lexer::{LexError, LexErrorKind, Lexer, Token, TrailingGarbage, is_exact_i32, maybe_gunzip};
 use super::limits::{ParseOptions, absolute, is_within, normalize};
 use super::request::*;
@@ -1745,22 +1745,6 @@ impl<'o, 't> Parser<'o, 't> {
         for r in std::mem::take(&mut self.recording) {
             self.error(r.loc, TRUNCATED_CODE, ends_inside(format!("ArchiveBegin \"{}\"", r.name)));
         }
-    }
-}
-
-/// A declared type's RIB name, for messages.
-fn type_name(ty: Type) -> &'static str {
-    match ty {
-        Type::Float => "float",
-        Type::Integer => "integer",
-        Type::Bool => "bool",
-        Type::String => "string",
-        Type::Color => "color",
-        Type::Point => "point",
-        Type::Vector => "vector",
-        Type::Normal => "normal",
-        Type::HPoint => "hpoint",
-        Type::Matrix => "matrix",
     }
 }
 

@@ -73,6 +73,8 @@ pub enum Type {
     HPoint,
     /// `matrix` (16 floats)
     Matrix,
+    /// `mpoint` (16 floats: PRMan's per-blob coordinate frame, a Blobby vertex variable)
+    MPoint,
     /// `bool` (Aqsis extension, stored as integers)
     Bool,
 }
@@ -84,7 +86,7 @@ impl Type {
             Type::Float | Type::Integer | Type::String | Type::Bool => 1,
             Type::Point | Type::Vector | Type::Normal | Type::Color => 3,
             Type::HPoint => 4,
-            Type::Matrix => 16,
+            Type::Matrix | Type::MPoint => 16,
         }
     }
 }

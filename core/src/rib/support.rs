@@ -34,7 +34,6 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Perspective(_) => Unsupported("Perspective in the transform stack is not implemented (ignored)"),
         Q::MakeBrickMap { .. } => Unsupported("brick maps are not implemented"),
         Q::SubdivisionMesh { scheme, .. } if scheme != "catmull-clark" => Unsupported("only catmull-clark subdivision meshes are implemented"),
-        Q::Blobby { code, .. } if code.contains(&1003) => Unsupported("Blobby repelling planes (opcode 1003) are not implemented"),
         Q::Procedural { kind, .. } if kind == "RunProgram" => Unsupported("RunProgram runs only with Option \"reyes\" \"runprogram\" 1 and reyes render --allow-run-program"),
         Q::Procedural { kind, .. } if kind == "DynamicLoad" => Unsupported("DynamicLoad (native code in the renderer) is refused"),
         Q::Procedural { kind, .. } if kind != "DelayedReadArchive" => Unsupported("only DelayedReadArchive and RunProgram procedurals are expanded by the renderer"),

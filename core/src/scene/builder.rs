@@ -693,6 +693,9 @@ impl SceneBuilder {
         if req.geometry_params().and_then(|p| p.floats("Os")).is_some_and(|os| os.iter().any(|&o| o < 1.0)) {
             self.primvar_opacity = true;
         }
+        for note in geom::notes(req) {
+            self.warn(loc, "unsupported", note);
+        }
         let attr_index = self.current_attr_index();
         let attrs = self.attr_table[attr_index as usize].clone();
         let first_id = self.next_prim_id;
