@@ -11,6 +11,7 @@ pub mod decl;
 pub mod lexer;
 pub mod limits;
 pub mod parser;
+pub mod vocabulary;
 pub mod request;
 pub mod support;
 pub mod writer;

@@ -69,7 +69,7 @@ pub enum ParseError {
 }
 
 /// A per-request failure while reading arguments.
-enum Fail {
+pub(super) enum Fail {
     /// Reported as an error; the request is skipped.
     Bad { line: u32, col: u32, code: &'static str, msg: String },
     /// A lexer error (fatal ones end the parse).
@@ -82,10 +82,10 @@ impl From<LexError> for Fail {
     }
 }
 
-type R<T> = Result<T, Fail>;
+pub(super) type R<T> = Result<T, Fail>;
 
 /// One open source: a lexer and where it comes from.
-struct Source<'a> {
+pub(super) struct Source<'a> {
     lx: Lexer<'a>,
     file: Arc<str>,
     /// Folder relative archive names are resolved against.
@@ -171,7 +171,7 @@ impl Source<'_> {
     }
 
     /// Exactly `N` numbers, bare or in arrays (`Color 1 0 0` and `Color [1 0 0]`).
-    fn fixed<const N: usize>(&mut self, what: &str) -> R<[f32; N]> {
+    pub(super) fn fixed<const N: usize>(&mut self, what: &str) -> R<[f32; N]> {
         let mut out = [0f32; N];
         let mut n = 0;
         let mut tmp = Vec::new();
@@ -421,7 +421,7 @@ struct MotionState {
 }
 
 /// The parser state shared by all files of one parse.
-struct Parser<'o, 't> {
+pub(super) struct Parser<'o, 't> {
     opts: &'o ParseOptions,
     target: &'t mut dyn RiTarget,
     decls: DeclTable,
@@ -507,6 +507,116 @@ impl RibNumber for i32 {
     }
     fn scan(lx: &mut Lexer<'_>, out: &mut Vec<Self>) -> Result<usize, LexError> {
         lx.scan_ints(out)
+    }
+}
+
+/// A positional argument type of the vocabulary table: how a field of that type is read.
+pub(super) trait Positional: Sized {
+    /// Reads one argument; `what` names it in messages.
+    fn read(p: &mut Parser<'_, '_>, s: &mut Source<'_>, what: &str) -> R<Self>;
+}
+
+/// Implements [`Positional`] by one [`Source`] reader.
+macro_rules! positional {
+    ($($ty:ty => $read:ident),* $(,)?) => {
+        $(impl Positional for $ty {
+            fn read(_: &mut Parser<'_, '_>, s: &mut Source<'_>, what: &str) -> R<Self> {
+                s.$read(what)
+            }
+        })*
+    };
+}
+
+positional!(f32 => f, i32 => int, String => string, Vec<f32> => floats, Vec<i32> => ints, Vec<String> => strings, LightHandle => handle, BasisSpec => basis);
+
+/// An on/off flag, written as an integer.
+impl Positional for bool {
+    fn read(_: &mut Parser<'_, '_>, s: &mut Source<'_>, what: &str) -> R<Self> {
+        Ok(s.int(what)? != 0)
+    }
+}
+
+/// Exactly `N` numbers, bare or bracketed.
+impl<const N: usize> Positional for [f32; N] {
+    fn read(_: &mut Parser<'_, '_>, s: &mut Source<'_>, what: &str) -> R<Self> {
+        s.fixed::<N>(what)
+    }
+}
+
+/// The trailing parameter list, with nothing to type undeclared names by.
+impl Positional for ParamList {
+    fn read(p: &mut Parser<'_, '_>, s: &mut Source<'_>, _: &str) -> R<Self> {
+        p.params(s, None, None)
+    }
+}
+
+/// A value of each positional type that writes and reads back as itself (the vocabulary's
+/// round-trip test builds one request of every kind from them).
+#[cfg(test)]
+pub(super) trait Sample {
+    fn sample() -> Self;
+}
+
+#[cfg(test)]
+mod samples {
+    use super::*;
+    impl Sample for f32 {
+        fn sample() -> Self {
+            0.25
+        }
+    }
+    impl Sample for i32 {
+        fn sample() -> Self {
+            3
+        }
+    }
+    impl Sample for bool {
+        fn sample() -> Self {
+            true
+        }
+    }
+    impl Sample for String {
+        fn sample() -> Self {
+            "s".into()
+        }
+    }
+    impl Sample for Vec<f32> {
+        fn sample() -> Self {
+            vec![0.5, -1.5]
+        }
+    }
+    impl Sample for Vec<i32> {
+        fn sample() -> Self {
+            vec![1, 2]
+        }
+    }
+    /// Six, so that MakeCubeFaceEnvironment's faces are whole.
+    impl Sample for Vec<String> {
+        fn sample() -> Self {
+            ["a", "b", "c", "d", "e", "f"].map(String::from).to_vec()
+        }
+    }
+    impl<const N: usize> Sample for [f32; N] {
+        fn sample() -> Self {
+            std::array::from_fn(|i| i as f32 + 0.5)
+        }
+    }
+    impl Sample for LightHandle {
+        fn sample() -> Self {
+            LightHandle::Int(7)
+        }
+    }
+    impl Sample for BasisSpec {
+        fn sample() -> Self {
+            BasisSpec::Named("catmull-rom".into())
+        }
+    }
+    /// One declared float, so that the parameter list is written and read too.
+    impl Sample for ParamList {
+        fn sample() -> Self {
+            let decl = Some(Decl { class: Class::Uniform, ty: Type::Float, array: 1 });
+            ParamList(vec![Param { name: "Ka".into(), decl, value: ParamValue::Float(vec![0.5]) }])
+        }
     }
 }
 
@@ -898,331 +1008,129 @@ impl<'o, 't> Parser<'o, 't> {
         }
     }
 
-    fn parse_request(&mut self, s: &mut Source<'_>, name: &str, loc: &SourceLoc) -> R<Request> {
-        use Request as Q;
-        macro_rules! p {
-            () => {
-                self.params(s, None, None)?
-            };
-            ($cat:expr) => {
-                self.params(s, Some($cat), None)?
-            };
+    /// A parameter list whose undeclared names the Option/Attribute/Hider `category` types.
+    pub(super) fn category_params(&mut self, s: &mut Source<'_>, category: &str) -> R<ParamList> {
+        self.params(s, Some(category), None)
+    }
+
+    /// The parameter list of the shader named `shader`.
+    pub(super) fn shader_params_of(&mut self, s: &mut Source<'_>, shader: &str) -> R<ParamList> {
+        self.shader_params(s, shader, None)
+    }
+
+    /// A geometry request's primitive variables (checked against its class counts on delivery).
+    pub(super) fn primvars(&mut self, s: &mut Source<'_>) -> R<ParamList> {
+        self.params(s, None, None)
+    }
+
+    // ---- the requests the vocabulary table reads with a method of their own ----------------
+
+    /// `FrameBegin` with its number optional.
+    pub(super) fn frame_begin(&mut self, s: &mut Source<'_>) -> R<Request> {
+        Ok(Request::FrameBegin(if s.at_request_end()? { 0 } else { s.int("frame number")? }))
+    }
+
+    /// `MotionBegin` times, as one array or several.
+    pub(super) fn motion_begin(&mut self, s: &mut Source<'_>) -> R<Request> {
+        let mut times = Vec::new();
+        while !s.at_request_end()? {
+            times.extend(s.floats("times")?);
         }
-        let req = match name {
-            "version" => Q::Version(s.f("version")?),
-            "Declare" => Q::Declare { name: s.string("name")?, declaration: s.string("declaration")? },
-            "FrameBegin" => Q::FrameBegin(if s.at_request_end()? { 0 } else { s.int("frame number")? }),
-            "FrameEnd" => Q::FrameEnd,
-            "WorldBegin" => Q::WorldBegin,
-            "WorldEnd" => Q::WorldEnd,
-            "AttributeBegin" => Q::AttributeBegin,
-            "AttributeEnd" => Q::AttributeEnd,
-            "TransformBegin" => Q::TransformBegin,
-            "TransformEnd" => Q::TransformEnd,
-            "SolidBegin" => Q::SolidBegin(s.string("operation")?),
-            "SolidEnd" => Q::SolidEnd,
-            "ObjectBegin" => Q::ObjectBegin(s.handle("object handle")?),
-            "ObjectEnd" => Q::ObjectEnd,
-            "ObjectInstance" => Q::ObjectInstance(s.handle("object handle")?),
-            "MotionBegin" => {
-                let mut times = Vec::new();
-                while !s.at_request_end()? {
-                    times.extend(s.floats("times")?);
-                }
-                Q::MotionBegin(times)
-            }
-            "MotionEnd" => Q::MotionEnd,
-            "ArchiveBegin" => {
-                let n = s.string("archive name")?;
-                Q::ArchiveBegin { name: n, params: p!() }
-            }
-            "ArchiveEnd" => Q::ArchiveEnd,
-            "ReadArchive" => {
-                let n = s.string("archive name")?;
-                Q::ReadArchive { name: n, params: p!() }
-            }
-            "IfBegin" => Q::IfBegin(s.string("condition")?),
-            "ElseIf" => Q::ElseIf(s.string("condition")?),
-            "Else" => Q::Else,
-            "IfEnd" => Q::IfEnd,
-            "ErrorHandler" => Q::ErrorHandler(s.string("handler")?),
-            "Format" => Q::Format { xres: s.int("xresolution")?, yres: s.int("yresolution")?, pixel_aspect: s.f("pixel aspect ratio")? },
-            "FrameAspectRatio" => Q::FrameAspectRatio(s.f("frame aspect ratio")?),
-            "ScreenWindow" => {
-                let [left, right, bottom, top] = s.fixed::<4>("ScreenWindow")?;
-                Q::ScreenWindow { left, right, bottom, top }
-            }
-            "CropWindow" => {
-                let [xmin, xmax, ymin, ymax] = s.fixed::<4>("CropWindow")?;
-                Q::CropWindow { xmin, xmax, ymin, ymax }
-            }
-            "Projection" => {
-                let n = s.string("projection")?;
-                Q::Projection { name: n, params: p!() }
-            }
-            "Clipping" => Q::Clipping { near: s.f("near")?, far: s.f("far")? },
-            "ClippingPlane" => {
-                let [x, y, z, nx, ny, nz] = s.fixed::<6>("ClippingPlane")?;
-                Q::ClippingPlane { x, y, z, nx, ny, nz }
-            }
-            "DepthOfField" => {
-                if s.at_request_end()? {
-                    Q::DepthOfField { fstop: f32::INFINITY, focal_length: 0.0, focal_distance: 0.0 }
-                } else {
-                    let [fstop, focal_length, focal_distance] = s.fixed::<3>("DepthOfField")?;
-                    Q::DepthOfField { fstop, focal_length, focal_distance }
-                }
-            }
-            "Shutter" => Q::Shutter { open: s.f("open")?, close: s.f("close")? },
-            "PixelVariance" => Q::PixelVariance(s.f("variation")?),
-            "PixelSamples" => Q::PixelSamples { x: s.f("xsamples")?, y: s.f("ysamples")? },
-            "PixelFilter" => Q::PixelFilter { name: s.string("filter")?, xwidth: s.f("xwidth")?, ywidth: s.f("ywidth")? },
-            "Exposure" => Q::Exposure { gain: s.f("gain")?, gamma: s.f("gamma")? },
-            "Imager" => {
-                let n = s.string("imager")?;
-                Q::Imager { params: self.shader_params(s, &n, None)?, name: n }
-            }
-            "Quantize" => Q::Quantize { kind: s.string("type")?, one: s.int("one")?, min: s.int("min")?, max: s.int("max")?, dither: s.f("dither amplitude")? },
-            "Display" => {
-                let n = s.string("display name")?;
-                let driver = s.string("display type")?;
-                let mode = s.string("display mode")?;
-                Q::Display { name: n, driver, mode, params: p!() }
-            }
-            "Hider" => {
-                let n = s.string("hider")?;
-                Q::Hider { params: self.params(s, Some(&n), None)?, name: n }
-            }
-            "ColorSamples" => Q::ColorSamples { n_rgb: s.floats("nRGB")?, rgb_n: s.floats("RGBn")? },
-            "RelativeDetail" => Q::RelativeDetail(s.f("relative detail")?),
-            "Option" => {
-                let n = s.string("option name")?;
-                Q::Option { params: self.params(s, Some(&n), None)?, name: n }
-            }
-            "Camera" => {
-                let n = s.string("camera name")?;
-                Q::Camera { name: n, params: p!() }
-            }
-            "Attribute" => {
-                let n = s.string("attribute name")?;
-                Q::Attribute { params: self.params(s, Some(&n), None)?, name: n }
-            }
-            "Color" => Q::Color(s.fixed::<3>("Color")?),
-            "Opacity" => Q::Opacity(s.fixed::<3>("Opacity")?),
-            "TextureCoordinates" => Q::TextureCoordinates(s.fixed::<8>("TextureCoordinates")?),
-            "Surface" | "Displacement" | "Atmosphere" | "Interior" | "Exterior" => {
-                let n = s.string("shader name")?;
-                let params = self.shader_params(s, &n, None)?;
-                match name {
-                    "Surface" => Q::Surface { name: n, params },
-                    "Displacement" => Q::Displacement { name: n, params },
-                    "Atmosphere" => Q::Atmosphere { name: n, params },
-                    "Interior" => Q::Interior { name: n, params },
-                    _ => Q::Exterior { name: n, params },
-                }
-            }
-            "LightSource" => {
-                let (n, handle, params) = self.light_args(s)?;
-                Q::LightSource { name: n, handle, params }
-            }
-            "AreaLightSource" => {
-                let (n, handle, params) = self.light_args(s)?;
-                Q::AreaLightSource { name: n, handle, params }
-            }
-            "Illuminate" => Q::Illuminate { light: s.handle("light handle")?, on: s.int("onoff")? != 0 },
-            "ShadingRate" => Q::ShadingRate(s.f("shading rate")?),
-            "ShadingInterpolation" => Q::ShadingInterpolation(s.string("interpolation")?),
-            "Matte" => Q::Matte(s.int("onoff")? != 0),
-            "Bound" => Q::Bound(s.fixed::<6>("Bound")?),
-            "Detail" => Q::Detail(s.fixed::<6>("Detail")?),
-            "DetailRange" => Q::DetailRange(s.fixed::<4>("DetailRange")?),
-            "GeometricApproximation" => Q::GeometricApproximation { kind: s.string("type")?, value: s.f("value")? },
-            "Orientation" => Q::Orientation(s.string("orientation")?),
-            "ReverseOrientation" => Q::ReverseOrientation,
-            "Sides" => Q::Sides(s.int("sides")?),
-            "Basis" => Q::Basis { ubasis: s.basis("ubasis")?, ustep: s.int("ustep")?, vbasis: s.basis("vbasis")?, vstep: s.int("vstep")? },
-            "TrimCurve" => Q::TrimCurve {
-                ncurves: s.ints("ncurves")?,
-                order: s.ints("order")?,
-                knot: s.floats("knot")?,
-                min: s.floats("min")?,
-                max: s.floats("max")?,
-                n: s.ints("n")?,
-                u: s.floats("u")?,
-                v: s.floats("v")?,
-                w: s.floats("w")?,
-            },
-            "Identity" => Q::Identity,
-            "Transform" => Q::Transform(s.fixed::<16>("Transform")?),
-            "ConcatTransform" => Q::ConcatTransform(s.fixed::<16>("ConcatTransform")?),
-            "Perspective" => Q::Perspective(s.f("fov")?),
-            "Translate" => Q::Translate(s.fixed::<3>("Translate")?),
-            "Rotate" => {
-                let [angle, x, y, z] = s.fixed::<4>("Rotate")?;
-                Q::Rotate { angle, axis: [x, y, z] }
-            }
-            "Scale" => Q::Scale(s.fixed::<3>("Scale")?),
-            "Skew" => {
-                let [angle, a, b, c, d, e, f] = s.fixed::<7>("Skew")?;
-                Q::Skew { angle, d1: [a, b, c], d2: [d, e, f] }
-            }
-            "CoordinateSystem" => Q::CoordinateSystem(s.string("space name")?),
-            "ScopedCoordinateSystem" => Q::ScopedCoordinateSystem(s.string("space name")?),
-            "CoordSysTransform" => Q::CoordSysTransform(s.string("space name")?),
-            "Polygon" => Q::Polygon { params: p!() },
-            "GeneralPolygon" => {
-                let nverts = s.ints("nverts")?;
-                Q::GeneralPolygon { nverts, params: p!() }
-            }
-            "PointsPolygons" => {
-                let nverts = s.ints("nverts")?;
-                let verts = s.ints("vertices")?;
-                Q::PointsPolygons { nverts, verts, params: p!() }
-            }
-            "PointsGeneralPolygons" => {
-                let nloops = s.ints("nloops")?;
-                let nverts = s.ints("nverts")?;
-                let verts = s.ints("vertices")?;
-                Q::PointsGeneralPolygons { nloops, nverts, verts, params: p!() }
-            }
-            "Patch" => {
-                let kind = s.string("type")?;
-                Q::Patch { kind, params: p!() }
-            }
-            "PatchMesh" => {
-                let kind = s.string("type")?;
-                let nu = s.int("nu")?;
-                let uwrap = s.string("uwrap")?;
-                let nv = s.int("nv")?;
-                let vwrap = s.string("vwrap")?;
-                Q::PatchMesh { kind, nu, uwrap, nv, vwrap, params: p!() }
-            }
-            "NuPatch" => {
-                let nu = s.int("nu")?;
-                let uorder = s.int("uorder")?;
-                let uknot = s.floats("uknot")?;
-                let umin = s.f("umin")?;
-                let umax = s.f("umax")?;
-                let nv = s.int("nv")?;
-                let vorder = s.int("vorder")?;
-                let vknot = s.floats("vknot")?;
-                let vmin = s.f("vmin")?;
-                let vmax = s.f("vmax")?;
-                Q::NuPatch { nu, uorder, uknot, umin, umax, nv, vorder, vknot, vmin, vmax, params: p!() }
-            }
-            "SubdivisionMesh" => {
-                let scheme = s.string("scheme")?;
-                let nverts = s.ints("nvertices")?;
-                let verts = s.ints("vertices")?;
-                let (mut tags, mut nargs, mut intargs, mut floatargs) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-                if matches!(s.lx.peek()?, Token::ArrayOpen) {
-                    tags = s.strings("tags")?;
-                    nargs = s.ints("nargs")?;
-                    intargs = s.ints("intargs")?;
-                    floatargs = s.floats("floatargs")?;
-                }
-                Q::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params: p!() }
-            }
-            // The hierarchical form adds string arguments (three counts per tag); no tag the
-            // renderer knows takes strings, so it becomes the plain form with two counts per tag.
-            "HierarchicalSubdivisionMesh" => {
-                let scheme = s.string("scheme")?;
-                let nverts = s.ints("nvertices")?;
-                let verts = s.ints("vertices")?;
-                let tags = s.strings("tags")?;
-                let nargs3 = s.ints("nargs")?;
-                let intargs = s.ints("intargs")?;
-                let floatargs = s.floats("floatargs")?;
-                let _stringargs = s.strings("stringargs")?;
-                let nargs = nargs3.chunks(3).flat_map(|c| c.iter().take(2).copied()).collect();
-                Q::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params: p!() }
-            }
-            "Sphere" => {
-                let [radius, zmin, zmax, thetamax] = s.fixed::<4>("Sphere")?;
-                Q::Sphere { radius, zmin, zmax, thetamax, params: p!() }
-            }
-            "Cone" => {
-                let [height, radius, thetamax] = s.fixed::<3>("Cone")?;
-                Q::Cone { height, radius, thetamax, params: p!() }
-            }
-            "Cylinder" => {
-                let [radius, zmin, zmax, thetamax] = s.fixed::<4>("Cylinder")?;
-                Q::Cylinder { radius, zmin, zmax, thetamax, params: p!() }
-            }
-            "Hyperboloid" => {
-                let [a, b, c, d, e, f, thetamax] = s.fixed::<7>("Hyperboloid")?;
-                Q::Hyperboloid { p1: [a, b, c], p2: [d, e, f], thetamax, params: p!() }
-            }
-            "Paraboloid" => {
-                let [rmax, zmin, zmax, thetamax] = s.fixed::<4>("Paraboloid")?;
-                Q::Paraboloid { rmax, zmin, zmax, thetamax, params: p!() }
-            }
-            "Disk" => {
-                let [height, radius, thetamax] = s.fixed::<3>("Disk")?;
-                Q::Disk { height, radius, thetamax, params: p!() }
-            }
-            "Torus" => {
-                let [major_radius, minor_radius, phimin, phimax, thetamax] = s.fixed::<5>("Torus")?;
-                Q::Torus { major_radius, minor_radius, phimin, phimax, thetamax, params: p!() }
-            }
-            "Points" => Q::Points { params: p!() },
-            "Curves" => {
-                let kind = s.string("type")?;
-                let nvertices = s.ints("nvertices")?;
-                let wrap = s.string("wrap")?;
-                Q::Curves { kind, nvertices, wrap, params: p!() }
-            }
-            "Blobby" => {
-                let nleaf = s.int("nleaf")?;
-                let code = s.ints("code")?;
-                let floats = s.floats("floats")?;
-                let strings = s.strings("strings")?;
-                Q::Blobby { nleaf, code, floats, strings, params: p!() }
-            }
-            "Procedural" => Q::Procedural { kind: s.string("procedural")?, args: s.strings("arguments")?, bound: s.fixed::<6>("bound")? },
-            "Geometry" => {
-                let kind = s.string("type")?;
-                Q::Geometry { kind, params: p!() }
-            }
-            "MakeTexture" => {
-                let (picture, texture) = (s.string("picture")?, s.string("texture")?);
-                let (swrap, twrap, filter) = (s.string("swrap")?, s.string("twrap")?, s.string("filter")?);
-                let (swidth, twidth) = (s.f("swidth")?, s.f("twidth")?);
-                Q::MakeTexture { picture, texture, swrap, twrap, filter, swidth, twidth, params: p!() }
-            }
-            "MakeLatLongEnvironment" => {
-                let (picture, texture, filter) = (s.string("picture")?, s.string("texture")?, s.string("filter")?);
-                let (swidth, twidth) = (s.f("swidth")?, s.f("twidth")?);
-                Q::MakeLatLongEnvironment { picture, texture, filter, swidth, twidth, params: p!() }
-            }
-            "MakeCubeFaceEnvironment" => {
-                let mut faces = Vec::with_capacity(6);
-                for face in ["px", "nx", "py", "ny", "pz", "nz"] {
-                    faces.push(s.string(face)?);
-                }
-                let texture = s.string("texture")?;
-                let fov = s.f("fov")?;
-                let filter = s.string("filter")?;
-                let (swidth, twidth) = (s.f("swidth")?, s.f("twidth")?);
-                Q::MakeCubeFaceEnvironment { faces, texture, fov, filter, swidth, twidth, params: p!() }
-            }
-            "MakeShadow" => {
-                let (picture, texture) = (s.string("picture")?, s.string("texture")?);
-                Q::MakeShadow { picture, texture, params: p!() }
-            }
-            "MakeBrickMap" => {
-                let ptcs = s.strings("point clouds")?;
-                let brickmap = s.string("brick map")?;
-                Q::MakeBrickMap { ptcs, brickmap, params: p!() }
-            }
-            _ => {
+        Ok(Request::MotionBegin(times))
+    }
+
+    /// `DepthOfField` with no arguments turns depth of field off (an infinite f-stop).
+    pub(super) fn depth_of_field(&mut self, s: &mut Source<'_>) -> R<Request> {
+        if s.at_request_end()? {
+            return Ok(Request::DepthOfField { fstop: f32::INFINITY, focal_length: 0.0, focal_distance: 0.0 });
+        }
+        let [fstop, focal_length, focal_distance] = s.fixed::<3>("DepthOfField")?;
+        Ok(Request::DepthOfField { fstop, focal_length, focal_distance })
+    }
+
+    pub(super) fn light_source(&mut self, s: &mut Source<'_>) -> R<Request> {
+        let (name, handle, params) = self.light_args(s)?;
+        Ok(Request::LightSource { name, handle, params })
+    }
+
+    pub(super) fn area_light_source(&mut self, s: &mut Source<'_>) -> R<Request> {
+        let (name, handle, params) = self.light_args(s)?;
+        Ok(Request::AreaLightSource { name, handle, params })
+    }
+
+    /// `Rotate angle x y z`: four numbers, the last three the axis.
+    pub(super) fn rotate(&mut self, s: &mut Source<'_>) -> R<Request> {
+        let [angle, x, y, z] = s.fixed::<4>("Rotate")?;
+        Ok(Request::Rotate { angle, axis: [x, y, z] })
+    }
+
+    /// `Skew angle dx1 dy1 dz1 dx2 dy2 dz2`: seven numbers.
+    pub(super) fn skew(&mut self, s: &mut Source<'_>) -> R<Request> {
+        let [angle, a, b, c, d, e, f] = s.fixed::<7>("Skew")?;
+        Ok(Request::Skew { angle, d1: [a, b, c], d2: [d, e, f] })
+    }
+
+    /// `Hyperboloid x1 y1 z1 x2 y2 z2 thetamax`: seven numbers, then primitive variables.
+    pub(super) fn hyperboloid(&mut self, s: &mut Source<'_>) -> R<Request> {
+        let [a, b, c, d, e, f, thetamax] = s.fixed::<7>("Hyperboloid")?;
+        Ok(Request::Hyperboloid { p1: [a, b, c], p2: [d, e, f], thetamax, params: self.primvars(s)? })
+    }
+
+    /// `SubdivisionMesh` with its four tag arrays optional.
+    pub(super) fn subdivision_mesh(&mut self, s: &mut Source<'_>) -> R<Request> {
+        let scheme = s.string("scheme")?;
+        let nverts = s.ints("nvertices")?;
+        let verts = s.ints("vertices")?;
+        let (mut tags, mut nargs, mut intargs, mut floatargs) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        if matches!(s.lx.peek()?, Token::ArrayOpen) {
+            tags = s.strings("tags")?;
+            nargs = s.ints("nargs")?;
+            intargs = s.ints("intargs")?;
+            floatargs = s.floats("floatargs")?;
+        }
+        Ok(Request::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params: self.primvars(s)? })
+    }
+
+    /// The hierarchical form adds string arguments (three counts per tag); no tag the renderer
+    /// knows takes strings, so it becomes the plain form with two counts per tag.
+    fn hierarchical_subdivision_mesh(&mut self, s: &mut Source<'_>) -> R<Request> {
+        let scheme = s.string("scheme")?;
+        let nverts = s.ints("nvertices")?;
+        let verts = s.ints("vertices")?;
+        let tags = s.strings("tags")?;
+        let nargs3 = s.ints("nargs")?;
+        let intargs = s.ints("intargs")?;
+        let floatargs = s.floats("floatargs")?;
+        let _stringargs = s.strings("stringargs")?;
+        let nargs = nargs3.chunks(3).flat_map(|c| c.iter().take(2).copied()).collect();
+        Ok(Request::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params: self.primvars(s)? })
+    }
+
+    /// `MakeCubeFaceEnvironment`: six face pictures given one by one.
+    pub(super) fn cube_face_environment(&mut self, s: &mut Source<'_>) -> R<Request> {
+        let mut faces = Vec::with_capacity(6);
+        for face in ["px", "nx", "py", "ny", "pz", "nz"] {
+            faces.push(s.string(face)?);
+        }
+        let texture = s.string("texture")?;
+        let fov = s.f("fov")?;
+        let filter = s.string("filter")?;
+        let (swidth, twidth) = (s.f("swidth")?, s.f("twidth")?);
+        Ok(Request::MakeCubeFaceEnvironment { faces, texture, fov, filter, swidth, twidth, params: self.params(s, None, None)? })
+    }
+
+    fn parse_request(&mut self, s: &mut Source<'_>, name: &str, loc: &SourceLoc) -> R<Request> {
+        let req = match super::vocabulary::parse_known(self, s, name)? {
+            Some(req) => req,
+            None if name == "HierarchicalSubdivisionMesh" => self.hierarchical_subdivision_mesh(s)?,
+            None => {
                 self.pending.push(Diagnostic {
                     severity: Severity::Warning,
                     loc: loc.clone(),
                     message: format!("unknown request {name}"),
                     code: "unknown-request",
                 });
-                Q::Unknown { name: name.to_string(), args: self.unknown_args(s)? }
+                Request::Unknown { name: name.to_string(), args: self.unknown_args(s)? }
             }
         };
         // Whatever follows a complete request is reported by the main loop (it expects a request
@@ -1871,4 +1779,36 @@ pub fn read_archive_into(path: &Path, opts: &ParseOptions, target: &mut dyn RiTa
     }
     drop(parser);
     parse_file(&full, opts, target)
+}
+
+/// Reads the one request `bytes` hold (ASCII or binary) as the parser reads any request's
+/// arguments, without delivering it (no nesting or class-count checks); any diagnostic or
+/// anything left over is an error.
+#[cfg(test)]
+pub(super) fn parse_one(bytes: &[u8]) -> Result<Request, String> {
+    struct Nothing;
+    impl RiTarget for Nothing {
+        fn request(&mut self, _: Request, _: &SourceLoc) -> Result<(), TargetAbort> {
+            Ok(())
+        }
+    }
+    let opts = ParseOptions::for_scene(Path::new("t.rib"));
+    let mut target = Nothing;
+    let mut parser = Parser::new(&opts, &mut target);
+    let lim = &opts.limits;
+    let mut src = Source { lx: Lexer::new(Box::new(bytes), lim.max_string_len, lim.max_array_len), file: Arc::from("t.rib"), dir: PathBuf::new() };
+    let loc = src.loc(1, 1);
+    if src.lx.next_token().map_err(|e| e.kind.to_string())? != Token::Name {
+        return Err("no request name".into());
+    }
+    let name = src.lx.text.clone();
+    let req = parser.parse_request(&mut src, &name, &loc).map_err(|f| match f {
+        Fail::Bad { msg, .. } => msg,
+        Fail::Lex(e) => e.kind.to_string(),
+    })?;
+    match (src.lx.peek(), parser.pending.first()) {
+        (_, Some(d)) => Err(d.message.clone()),
+        (Ok(Token::Eof), None) => Ok(req),
+        (other, None) => Err(format!("left over after {name}: {other:?}")),
+    }
 }

@@ -1,9 +1,10 @@
 //! The typed RenderMan Interface calls that the parser produces and every [`RiTarget`] receives.
 //!
-//! One variant per RISpec 3.2 request (plus the 3.3/3.4 additions Aqsis and PRMan accept). Positional
-//! arguments are typed fields; the trailing parameter list is a [`ParamList`] whose entries already
-//! carry their resolved declaration (from `Declare`, an inline declaration or the predeclared
-//! standard names), so targets never re-parse type strings.
+//! One variant per RISpec 3.2 request (plus the 3.3/3.4 additions Aqsis and PRMan accept), each
+//! written once in the [vocabulary table](super::vocabulary). Positional arguments are typed
+//! fields; the trailing parameter list is a [`ParamList`] whose entries already carry their
+//! resolved declaration (from `Declare`, an inline declaration or the predeclared standard
+//! names), so targets never re-parse type strings.
 //!
 //! [`RiTarget`]: super::RiTarget
 
@@ -216,128 +217,7 @@ pub enum BasisSpec {
     Matrix(RibMatrix),
 }
 
-/// Every RenderMan Interface request, typed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)] // variant fields are the RISpec argument names
-pub enum Request {
-    // ---- structure -------------------------------------------------------------------------
-    Version(f32),
-    Declare { name: String, declaration: String },
-    FrameBegin(i32),
-    FrameEnd,
-    WorldBegin,
-    WorldEnd,
-    AttributeBegin,
-    AttributeEnd,
-    TransformBegin,
-    TransformEnd,
-    SolidBegin(String),
-    SolidEnd,
-    ObjectBegin(ObjectHandle),
-    ObjectEnd,
-    ObjectInstance(ObjectHandle),
-    MotionBegin(Vec<f32>),
-    MotionEnd,
-    ArchiveBegin { name: String, params: ParamList },
-    ArchiveEnd,
-    /// Emitted by the parser when it starts reading an archive (ReadArchive or inline), for
-    /// targets that report archives read; the archive's requests follow.
-    ReadArchive { name: String, params: ParamList },
-    IfBegin(String),
-    ElseIf(String),
-    Else,
-    IfEnd,
-    ErrorHandler(String),
-    // ---- options ---------------------------------------------------------------------------
-    Format { xres: i32, yres: i32, pixel_aspect: f32 },
-    FrameAspectRatio(f32),
-    ScreenWindow { left: f32, right: f32, bottom: f32, top: f32 },
-    CropWindow { xmin: f32, xmax: f32, ymin: f32, ymax: f32 },
-    Projection { name: String, params: ParamList },
-    Clipping { near: f32, far: f32 },
-    ClippingPlane { x: f32, y: f32, z: f32, nx: f32, ny: f32, nz: f32 },
-    DepthOfField { fstop: f32, focal_length: f32, focal_distance: f32 },
-    Shutter { open: f32, close: f32 },
-    PixelVariance(f32),
-    PixelSamples { x: f32, y: f32 },
-    PixelFilter { name: String, xwidth: f32, ywidth: f32 },
-    Exposure { gain: f32, gamma: f32 },
-    Imager { name: String, params: ParamList },
-    Quantize { kind: String, one: i32, min: i32, max: i32, dither: f32 },
-    Display { name: String, driver: String, mode: String, params: ParamList },
-    Hider { name: String, params: ParamList },
-    ColorSamples { n_rgb: Vec<f32>, rgb_n: Vec<f32> },
-    RelativeDetail(f32),
-    Option { name: String, params: ParamList },
-    Camera { name: String, params: ParamList },
-    // ---- attributes ------------------------------------------------------------------------
-    Attribute { name: String, params: ParamList },
-    Color([f32; 3]),
-    Opacity([f32; 3]),
-    TextureCoordinates([f32; 8]),
-    Surface { name: String, params: ParamList },
-    Displacement { name: String, params: ParamList },
-    Atmosphere { name: String, params: ParamList },
-    Interior { name: String, params: ParamList },
-    Exterior { name: String, params: ParamList },
-    LightSource { name: String, handle: LightHandle, params: ParamList },
-    AreaLightSource { name: String, handle: LightHandle, params: ParamList },
-    Illuminate { light: LightHandle, on: bool },
-    ShadingRate(f32),
-    ShadingInterpolation(String),
-    Matte(bool),
-    Bound([f32; 6]),
-    Detail([f32; 6]),
-    DetailRange([f32; 4]),
-    GeometricApproximation { kind: String, value: f32 },
-    Orientation(String),
-    ReverseOrientation,
-    Sides(i32),
-    Basis { ubasis: BasisSpec, ustep: i32, vbasis: BasisSpec, vstep: i32 },
-    TrimCurve { ncurves: Vec<i32>, order: Vec<i32>, knot: Vec<f32>, min: Vec<f32>, max: Vec<f32>, n: Vec<i32>, u: Vec<f32>, v: Vec<f32>, w: Vec<f32> },
-    // ---- transforms ------------------------------------------------------------------------
-    Identity,
-    Transform(RibMatrix),
-    ConcatTransform(RibMatrix),
-    Perspective(f32),
-    Translate([f32; 3]),
-    Rotate { angle: f32, axis: [f32; 3] },
-    Scale([f32; 3]),
-    Skew { angle: f32, d1: [f32; 3], d2: [f32; 3] },
-    CoordinateSystem(String),
-    ScopedCoordinateSystem(String),
-    CoordSysTransform(String),
-    // ---- geometry --------------------------------------------------------------------------
-    Polygon { params: ParamList },
-    GeneralPolygon { nverts: Vec<i32>, params: ParamList },
-    PointsPolygons { nverts: Vec<i32>, verts: Vec<i32>, params: ParamList },
-    PointsGeneralPolygons { nloops: Vec<i32>, nverts: Vec<i32>, verts: Vec<i32>, params: ParamList },
-    Patch { kind: String, params: ParamList },
-    PatchMesh { kind: String, nu: i32, uwrap: String, nv: i32, vwrap: String, params: ParamList },
-    NuPatch { nu: i32, uorder: i32, uknot: Vec<f32>, umin: f32, umax: f32, nv: i32, vorder: i32, vknot: Vec<f32>, vmin: f32, vmax: f32, params: ParamList },
-    SubdivisionMesh { scheme: String, nverts: Vec<i32>, verts: Vec<i32>, tags: Vec<String>, nargs: Vec<i32>, intargs: Vec<i32>, floatargs: Vec<f32>, params: ParamList },
-    Sphere { radius: f32, zmin: f32, zmax: f32, thetamax: f32, params: ParamList },
-    Cone { height: f32, radius: f32, thetamax: f32, params: ParamList },
-    Cylinder { radius: f32, zmin: f32, zmax: f32, thetamax: f32, params: ParamList },
-    Hyperboloid { p1: [f32; 3], p2: [f32; 3], thetamax: f32, params: ParamList },
-    Paraboloid { rmax: f32, zmin: f32, zmax: f32, thetamax: f32, params: ParamList },
-    Disk { height: f32, radius: f32, thetamax: f32, params: ParamList },
-    Torus { major_radius: f32, minor_radius: f32, phimin: f32, phimax: f32, thetamax: f32, params: ParamList },
-    Points { params: ParamList },
-    Curves { kind: String, nvertices: Vec<i32>, wrap: String, params: ParamList },
-    Blobby { nleaf: i32, code: Vec<i32>, floats: Vec<f32>, strings: Vec<String>, params: ParamList },
-    Procedural { kind: String, args: Vec<String>, bound: [f32; 6] },
-    Geometry { kind: String, params: ParamList },
-    // ---- textures --------------------------------------------------------------------------
-    MakeTexture { picture: String, texture: String, swrap: String, twrap: String, filter: String, swidth: f32, twidth: f32, params: ParamList },
-    MakeLatLongEnvironment { picture: String, texture: String, filter: String, swidth: f32, twidth: f32, params: ParamList },
-    MakeCubeFaceEnvironment { faces: Vec<String>, texture: String, fov: f32, filter: String, swidth: f32, twidth: f32, params: ParamList },
-    MakeShadow { picture: String, texture: String, params: ParamList },
-    MakeBrickMap { ptcs: Vec<String>, brickmap: String, params: ParamList },
-    // ---- catch-all ---------------------------------------------------------------------------
-    /// A request name the front end does not know (reported as a located warning).
-    Unknown { name: String, args: Vec<Arg> },
-}
+pub use super::vocabulary::{Request, RequestGroup};
 
 /// Handle of a light source: RIB allows integer or string handles.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -361,72 +241,7 @@ impl fmt::Display for LightHandle {
 /// Handle of a retained object (ObjectBegin/ObjectInstance).
 pub type ObjectHandle = LightHandle;
 
-/// The `params` of every geometry request, by reference of either kind: one list of variants
-/// for [`Request::geometry_params`] and [`Request::geometry_params_mut`].
-macro_rules! geometry_params {
-    ($req:expr) => {
-        match $req {
-            Request::Polygon { params }
-            | Request::GeneralPolygon { params, .. }
-            | Request::PointsPolygons { params, .. }
-            | Request::PointsGeneralPolygons { params, .. }
-            | Request::Patch { params, .. }
-            | Request::PatchMesh { params, .. }
-            | Request::NuPatch { params, .. }
-            | Request::SubdivisionMesh { params, .. }
-            | Request::Points { params }
-            | Request::Curves { params, .. }
-            | Request::Sphere { params, .. }
-            | Request::Cone { params, .. }
-            | Request::Cylinder { params, .. }
-            | Request::Hyperboloid { params, .. }
-            | Request::Paraboloid { params, .. }
-            | Request::Disk { params, .. }
-            | Request::Torus { params, .. }
-            | Request::Blobby { params, .. } => Some(params),
-            _ => None,
-        }
-    };
-}
-
 impl Request {
-    /// The parameter list of a geometry request (primitive variables), `None` for the others.
-    pub fn geometry_params(&self) -> Option<&ParamList> {
-        geometry_params!(self)
-    }
-
-    /// [`Request::geometry_params`], mutable.
-    pub fn geometry_params_mut(&mut self) -> Option<&mut ParamList> {
-        geometry_params!(self)
-    }
-
-    /// The RIB request name, as written in a file.
-    pub fn name(&self) -> &str {
-        // Derived from the Debug name of the variant, which matches RIB spelling.
-        macro_rules! names {
-            ($($v:ident),* $(,)?) => {
-                match self { $(Request::$v { .. } => stringify!($v),)* Request::Unknown { name, .. } => name.as_str() }
-            };
-        }
-        names!(
-            Version, Declare, FrameBegin, FrameEnd, WorldBegin, WorldEnd, AttributeBegin, AttributeEnd,
-            TransformBegin, TransformEnd, SolidBegin, SolidEnd, ObjectBegin, ObjectEnd, ObjectInstance,
-            MotionBegin, MotionEnd, ArchiveBegin, ArchiveEnd, ReadArchive, IfBegin, ElseIf, Else, IfEnd,
-            ErrorHandler, Format, FrameAspectRatio, ScreenWindow, CropWindow, Projection, Clipping,
-            ClippingPlane, DepthOfField, Shutter, PixelVariance, PixelSamples, PixelFilter, Exposure,
-            Imager, Quantize, Display, Hider, ColorSamples, RelativeDetail, Option, Camera, Attribute,
-            Color, Opacity, TextureCoordinates, Surface, Displacement, Atmosphere, Interior, Exterior,
-            LightSource, AreaLightSource, Illuminate, ShadingRate, ShadingInterpolation, Matte, Bound,
-            Detail, DetailRange, GeometricApproximation, Orientation, ReverseOrientation, Sides, Basis,
-            TrimCurve, Identity, Transform, ConcatTransform, Perspective, Translate, Rotate, Scale, Skew,
-            CoordinateSystem, ScopedCoordinateSystem, CoordSysTransform, Polygon, GeneralPolygon,
-            PointsPolygons, PointsGeneralPolygons, Patch, PatchMesh, NuPatch, SubdivisionMesh, Sphere,
-            Cone, Cylinder, Hyperboloid, Paraboloid, Disk, Torus, Points, Curves, Blobby, Procedural,
-            Geometry, MakeTexture, MakeLatLongEnvironment, MakeCubeFaceEnvironment, MakeShadow,
-            MakeBrickMap,
-        )
-    }
-
     /// True for the seven quadrics, which their arguments define (no positions).
     pub fn is_quadric(&self) -> bool {
         matches!(
@@ -441,17 +256,8 @@ impl Request {
         )
     }
 
-    /// True for requests that create geometry.
+    /// True for requests that create geometry (the geometry group, and object instances).
     pub fn is_geometry(&self) -> bool {
-        matches!(
-            self,
-            Request::Polygon { .. } | Request::GeneralPolygon { .. } | Request::PointsPolygons { .. }
-                | Request::PointsGeneralPolygons { .. } | Request::Patch { .. } | Request::PatchMesh { .. }
-                | Request::NuPatch { .. } | Request::SubdivisionMesh { .. } | Request::Sphere { .. }
-                | Request::Cone { .. } | Request::Cylinder { .. } | Request::Hyperboloid { .. }
-                | Request::Paraboloid { .. } | Request::Disk { .. } | Request::Torus { .. }
-                | Request::Points { .. } | Request::Curves { .. } | Request::Blobby { .. }
-                | Request::Procedural { .. } | Request::Geometry { .. } | Request::ObjectInstance(_)
-        )
+        self.group() == RequestGroup::Geometry || matches!(self, Request::ObjectInstance(_))
     }
 }

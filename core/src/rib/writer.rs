@@ -7,12 +7,13 @@
 
 use super::decl::decl_to_string;
 use super::request::*;
+use super::vocabulary::write_known;
 use super::{RiTarget, TargetAbort};
 use std::collections::HashMap;
 use std::io::Write;
 
 /// The encoding-specific half of a writer: how each kind of token is written.
-trait Emit {
+pub(super) trait Emit {
     fn request(&mut self, name: &str) -> std::io::Result<()>;
     fn float(&mut self, v: f32) -> std::io::Result<()>;
     fn int(&mut self, v: i32) -> std::io::Result<()>;
@@ -24,32 +25,84 @@ trait Emit {
     fn comment(&mut self, text: &str) -> std::io::Result<()>;
 }
 
-fn handle<E: Emit>(e: &mut E, h: &LightHandle) -> std::io::Result<()> {
-    match h {
-        LightHandle::Int(i) => e.int(*i),
-        LightHandle::Name(s) => e.string(s),
+/// A positional argument type of the vocabulary table: how a field of that type is written.
+pub(super) trait WriteArg {
+    fn write<E: Emit>(&self, e: &mut E) -> std::io::Result<()>;
+}
+
+/// Implements [`WriteArg`] by one [`Emit`] method (taking the value or a reference to it).
+macro_rules! write_arg {
+    ($($ty:ty => |$e:ident, $v:ident| $body:expr),* $(,)?) => {
+        $(impl WriteArg for $ty {
+            fn write<E: Emit>(&self, $e: &mut E) -> std::io::Result<()> {
+                let $v = self;
+                $body
+            }
+        })*
+    };
+}
+
+write_arg! {
+    f32 => |e, v| e.float(*v),
+    i32 => |e, v| e.int(*v),
+    bool => |e, v| e.int(i32::from(*v)),
+    String => |e, v| e.string(v),
+    Vec<f32> => |e, v| e.floats(v),
+    Vec<i32> => |e, v| e.ints(v),
+    Vec<String> => |e, v| e.strings(v),
+}
+
+/// Exactly `N` numbers, written as an array.
+impl<const N: usize> WriteArg for [f32; N] {
+    fn write<E: Emit>(&self, e: &mut E) -> std::io::Result<()> {
+        e.floats(self)
     }
 }
 
-fn params<E: Emit>(e: &mut E, list: &ParamList) -> std::io::Result<()> {
-    for p in &list.0 {
-        match &p.decl {
-            Some(d) => e.string(&format!("{} {}", decl_to_string(d), p.name))?,
-            None => e.string(&p.name)?,
-        }
-        match &p.value {
-            ParamValue::Float(v) => e.floats(v)?,
-            ParamValue::Int(v) => e.ints(v)?,
-            ParamValue::Str(v) => e.strings(v)?,
+impl WriteArg for LightHandle {
+    fn write<E: Emit>(&self, e: &mut E) -> std::io::Result<()> {
+        match self {
+            LightHandle::Int(i) => e.int(*i),
+            LightHandle::Name(s) => e.string(s),
         }
     }
-    Ok(())
 }
 
-fn basis<E: Emit>(e: &mut E, b: &BasisSpec) -> std::io::Result<()> {
-    match b {
-        BasisSpec::Named(n) => e.string(n),
-        BasisSpec::Matrix(m) => e.floats(m),
+impl WriteArg for BasisSpec {
+    fn write<E: Emit>(&self, e: &mut E) -> std::io::Result<()> {
+        match self {
+            BasisSpec::Named(n) => e.string(n),
+            BasisSpec::Matrix(m) => e.floats(m),
+        }
+    }
+}
+
+impl WriteArg for ParamList {
+    fn write<E: Emit>(&self, e: &mut E) -> std::io::Result<()> {
+        for p in &self.0 {
+            match &p.decl {
+                Some(d) => e.string(&format!("{} {}", decl_to_string(d), p.name))?,
+                None => e.string(&p.name)?,
+            }
+            match &p.value {
+                ParamValue::Float(v) => e.floats(v)?,
+                ParamValue::Int(v) => e.ints(v)?,
+                ParamValue::Str(v) => e.strings(v)?,
+            }
+        }
+        Ok(())
+    }
+}
+
+/// An unknown request's argument, as it was read.
+impl WriteArg for Arg {
+    fn write<E: Emit>(&self, e: &mut E) -> std::io::Result<()> {
+        match self {
+            Arg::Number(v) => e.float(*v as f32),
+            Arg::Str(s) => e.string(s),
+            Arg::Numbers(v) => e.floats(v),
+            Arg::Strings(v) => e.strings(v),
+        }
     }
 }
 
@@ -57,270 +110,51 @@ fn fl<E: Emit>(e: &mut E, vs: &[f32]) -> std::io::Result<()> {
     vs.iter().try_for_each(|&v| e.float(v))
 }
 
+// ---- the requests the vocabulary table writes with a function of their own ------------------
+
+/// Nothing for the "no depth of field" form (an infinite f-stop), as it is read.
+pub(super) fn depth_of_field<E: Emit>(e: &mut E, fstop: &f32, focal_length: &f32, focal_distance: &f32) -> std::io::Result<()> {
+    if fstop.is_finite() { fl(e, &[*fstop, *focal_length, *focal_distance]) } else { Ok(()) }
+}
+
+/// Bare numbers, as RISpec writes them (the axis is no array).
+pub(super) fn rotate<E: Emit>(e: &mut E, angle: &f32, axis: &[f32; 3]) -> std::io::Result<()> {
+    fl(e, &[*angle, axis[0], axis[1], axis[2]])
+}
+
+pub(super) fn skew<E: Emit>(e: &mut E, angle: &f32, d1: &[f32; 3], d2: &[f32; 3]) -> std::io::Result<()> {
+    fl(e, &[*angle, d1[0], d1[1], d1[2], d2[0], d2[1], d2[2]])
+}
+
+pub(super) fn hyperboloid<E: Emit>(e: &mut E, p1: &[f32; 3], p2: &[f32; 3], thetamax: &f32, params: &ParamList) -> std::io::Result<()> {
+    fl(e, &[p1[0], p1[1], p1[2], p2[0], p2[1], p2[2], *thetamax])?;
+    params.write(e)
+}
+
+/// The six faces one by one, as they are read.
+#[allow(clippy::too_many_arguments)] // one per field of the request
+pub(super) fn cube_face_environment<E: Emit>(e: &mut E, faces: &[String], texture: &str, fov: &f32, filter: &str, swidth: &f32, twidth: &f32, params: &ParamList) -> std::io::Result<()> {
+    for f in faces {
+        e.string(f)?;
+    }
+    e.string(texture)?;
+    e.float(*fov)?;
+    e.string(filter)?;
+    fl(e, &[*swidth, *twidth])?;
+    params.write(e)
+}
+
 /// Writes one request through an emitter.
 fn write_request<E: Emit>(e: &mut E, req: &Request) -> std::io::Result<()> {
-    use Request as Q;
     match req {
-        Q::ReadArchive { name, .. } => return e.comment(&format!("ReadArchive \"{name}\" (expanded below)")),
-        Q::ArchiveBegin { name, .. } => return e.comment(&format!("ArchiveBegin \"{name}\" (contents follow where read)")),
-        Q::ArchiveEnd => return e.comment("ArchiveEnd"),
-        Q::Version(_) => e.request("version")?,
-        Q::Unknown { name, .. } => e.request(name)?,
-        _ => e.request(req.name())?,
+        Request::ReadArchive { name, .. } => e.comment(&format!("ReadArchive \"{name}\" (expanded below)")),
+        Request::ArchiveBegin { name, .. } => e.comment(&format!("ArchiveBegin \"{name}\" (contents follow where read)")),
+        Request::ArchiveEnd => e.comment("ArchiveEnd"),
+        _ => {
+            write_known(e, req)?;
+            e.end()
+        }
     }
-    match req {
-        Q::Version(v) => e.float(*v)?,
-        Q::Declare { name, declaration } => {
-            e.string(name)?;
-            e.string(declaration)?;
-        }
-        Q::FrameBegin(n) => e.int(*n)?,
-        Q::SolidBegin(s) | Q::IfBegin(s) | Q::ElseIf(s) | Q::ErrorHandler(s) => e.string(s)?,
-        Q::ObjectBegin(h) | Q::ObjectInstance(h) => handle(e, h)?,
-        Q::MotionBegin(t) => e.floats(t)?,
-        Q::Format { xres, yres, pixel_aspect } => {
-            e.int(*xres)?;
-            e.int(*yres)?;
-            e.float(*pixel_aspect)?;
-        }
-        Q::FrameAspectRatio(v) | Q::PixelVariance(v) | Q::RelativeDetail(v) | Q::ShadingRate(v) | Q::Perspective(v) => e.float(*v)?,
-        Q::ScreenWindow { left, right, bottom, top } => fl(e, &[*left, *right, *bottom, *top])?,
-        Q::CropWindow { xmin, xmax, ymin, ymax } => fl(e, &[*xmin, *xmax, *ymin, *ymax])?,
-        Q::Clipping { near, far } => fl(e, &[*near, *far])?,
-        Q::ClippingPlane { x, y, z, nx, ny, nz } => fl(e, &[*x, *y, *z, *nx, *ny, *nz])?,
-        Q::DepthOfField { fstop, focal_length, focal_distance } => {
-            if fstop.is_finite() {
-                fl(e, &[*fstop, *focal_length, *focal_distance])?;
-            }
-        }
-        Q::Shutter { open, close } => fl(e, &[*open, *close])?,
-        Q::PixelSamples { x, y } => fl(e, &[*x, *y])?,
-        Q::PixelFilter { name, xwidth, ywidth } => {
-            e.string(name)?;
-            fl(e, &[*xwidth, *ywidth])?;
-        }
-        Q::Exposure { gain, gamma } => fl(e, &[*gain, *gamma])?,
-        Q::Quantize { kind, one, min, max, dither } => {
-            e.string(kind)?;
-            e.int(*one)?;
-            e.int(*min)?;
-            e.int(*max)?;
-            e.float(*dither)?;
-        }
-        Q::Display { name, driver, mode, params: p } => {
-            e.string(name)?;
-            e.string(driver)?;
-            e.string(mode)?;
-            params(e, p)?;
-        }
-        Q::ColorSamples { n_rgb, rgb_n } => {
-            e.floats(n_rgb)?;
-            e.floats(rgb_n)?;
-        }
-        Q::Projection { name, params: p }
-        | Q::Imager { name, params: p }
-        | Q::Hider { name, params: p }
-        | Q::Option { name, params: p }
-        | Q::Camera { name, params: p }
-        | Q::Attribute { name, params: p }
-        | Q::Surface { name, params: p }
-        | Q::Displacement { name, params: p }
-        | Q::Atmosphere { name, params: p }
-        | Q::Interior { name, params: p }
-        | Q::Exterior { name, params: p } => {
-            e.string(name)?;
-            params(e, p)?;
-        }
-        Q::Color(c) | Q::Opacity(c) | Q::Translate(c) | Q::Scale(c) => e.floats(c)?,
-        Q::TextureCoordinates(c) => e.floats(c)?,
-        Q::LightSource { name, handle: h, params: p } | Q::AreaLightSource { name, handle: h, params: p } => {
-            e.string(name)?;
-            handle(e, h)?;
-            params(e, p)?;
-        }
-        Q::Illuminate { light, on } => {
-            handle(e, light)?;
-            e.int(i32::from(*on))?;
-        }
-        Q::ShadingInterpolation(s) | Q::Orientation(s) | Q::CoordinateSystem(s) | Q::ScopedCoordinateSystem(s) | Q::CoordSysTransform(s) => e.string(s)?,
-        Q::Matte(b) => e.int(i32::from(*b))?,
-        Q::Bound(b) | Q::Detail(b) => e.floats(b)?,
-        Q::DetailRange(b) => e.floats(b)?,
-        Q::GeometricApproximation { kind, value } => {
-            e.string(kind)?;
-            e.float(*value)?;
-        }
-        Q::Sides(n) => e.int(*n)?,
-        Q::Basis { ubasis, ustep, vbasis, vstep } => {
-            basis(e, ubasis)?;
-            e.int(*ustep)?;
-            basis(e, vbasis)?;
-            e.int(*vstep)?;
-        }
-        Q::TrimCurve { ncurves, order, knot, min, max, n, u, v, w } => {
-            e.ints(ncurves)?;
-            e.ints(order)?;
-            e.floats(knot)?;
-            e.floats(min)?;
-            e.floats(max)?;
-            e.ints(n)?;
-            e.floats(u)?;
-            e.floats(v)?;
-            e.floats(w)?;
-        }
-        Q::Transform(m) | Q::ConcatTransform(m) => e.floats(m)?,
-        Q::Rotate { angle, axis } => fl(e, &[*angle, axis[0], axis[1], axis[2]])?,
-        Q::Skew { angle, d1, d2 } => fl(e, &[*angle, d1[0], d1[1], d1[2], d2[0], d2[1], d2[2]])?,
-        Q::Polygon { params: p } | Q::Points { params: p } => params(e, p)?,
-        Q::GeneralPolygon { nverts, params: p } => {
-            e.ints(nverts)?;
-            params(e, p)?;
-        }
-        Q::PointsPolygons { nverts, verts, params: p } => {
-            e.ints(nverts)?;
-            e.ints(verts)?;
-            params(e, p)?;
-        }
-        Q::PointsGeneralPolygons { nloops, nverts, verts, params: p } => {
-            e.ints(nloops)?;
-            e.ints(nverts)?;
-            e.ints(verts)?;
-            params(e, p)?;
-        }
-        Q::Patch { kind, params: p } | Q::Geometry { kind, params: p } => {
-            e.string(kind)?;
-            params(e, p)?;
-        }
-        Q::PatchMesh { kind, nu, uwrap, nv, vwrap, params: p } => {
-            e.string(kind)?;
-            e.int(*nu)?;
-            e.string(uwrap)?;
-            e.int(*nv)?;
-            e.string(vwrap)?;
-            params(e, p)?;
-        }
-        Q::NuPatch { nu, uorder, uknot, umin, umax, nv, vorder, vknot, vmin, vmax, params: p } => {
-            e.int(*nu)?;
-            e.int(*uorder)?;
-            e.floats(uknot)?;
-            fl(e, &[*umin, *umax])?;
-            e.int(*nv)?;
-            e.int(*vorder)?;
-            e.floats(vknot)?;
-            fl(e, &[*vmin, *vmax])?;
-            params(e, p)?;
-        }
-        Q::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params: p } => {
-            e.string(scheme)?;
-            e.ints(nverts)?;
-            e.ints(verts)?;
-            e.strings(tags)?;
-            e.ints(nargs)?;
-            e.ints(intargs)?;
-            e.floats(floatargs)?;
-            params(e, p)?;
-        }
-        Q::Sphere { radius, zmin, zmax, thetamax, params: p } | Q::Cylinder { radius, zmin, zmax, thetamax, params: p } => {
-            fl(e, &[*radius, *zmin, *zmax, *thetamax])?;
-            params(e, p)?;
-        }
-        Q::Cone { height, radius, thetamax, params: p } | Q::Disk { height, radius, thetamax, params: p } => {
-            fl(e, &[*height, *radius, *thetamax])?;
-            params(e, p)?;
-        }
-        Q::Hyperboloid { p1, p2, thetamax, params: p } => {
-            fl(e, &[p1[0], p1[1], p1[2], p2[0], p2[1], p2[2], *thetamax])?;
-            params(e, p)?;
-        }
-        Q::Paraboloid { rmax, zmin, zmax, thetamax, params: p } => {
-            fl(e, &[*rmax, *zmin, *zmax, *thetamax])?;
-            params(e, p)?;
-        }
-        Q::Torus { major_radius, minor_radius, phimin, phimax, thetamax, params: p } => {
-            fl(e, &[*major_radius, *minor_radius, *phimin, *phimax, *thetamax])?;
-            params(e, p)?;
-        }
-        Q::Curves { kind, nvertices, wrap, params: p } => {
-            e.string(kind)?;
-            e.ints(nvertices)?;
-            e.string(wrap)?;
-            params(e, p)?;
-        }
-        Q::Blobby { nleaf, code, floats, strings, params: p } => {
-            e.int(*nleaf)?;
-            e.ints(code)?;
-            e.floats(floats)?;
-            e.strings(strings)?;
-            params(e, p)?;
-        }
-        Q::Procedural { kind, args, bound } => {
-            e.string(kind)?;
-            e.strings(args)?;
-            e.floats(bound)?;
-        }
-        Q::MakeTexture { picture, texture, swrap, twrap, filter, swidth, twidth, params: p } => {
-            for s in [picture, texture, swrap, twrap, filter] {
-                e.string(s)?;
-            }
-            fl(e, &[*swidth, *twidth])?;
-            params(e, p)?;
-        }
-        Q::MakeLatLongEnvironment { picture, texture, filter, swidth, twidth, params: p } => {
-            for s in [picture, texture, filter] {
-                e.string(s)?;
-            }
-            fl(e, &[*swidth, *twidth])?;
-            params(e, p)?;
-        }
-        Q::MakeCubeFaceEnvironment { faces, texture, fov, filter, swidth, twidth, params: p } => {
-            for f in faces {
-                e.string(f)?;
-            }
-            e.string(texture)?;
-            e.float(*fov)?;
-            e.string(filter)?;
-            fl(e, &[*swidth, *twidth])?;
-            params(e, p)?;
-        }
-        Q::MakeShadow { picture, texture, params: p } => {
-            e.string(picture)?;
-            e.string(texture)?;
-            params(e, p)?;
-        }
-        Q::MakeBrickMap { ptcs, brickmap, params: p } => {
-            e.strings(ptcs)?;
-            e.string(brickmap)?;
-            params(e, p)?;
-        }
-        Q::Unknown { args, .. } => {
-            for a in args {
-                match a {
-                    Arg::Number(v) => e.float(*v as f32)?,
-                    Arg::Str(s) => e.string(s)?,
-                    Arg::Numbers(v) => e.floats(v)?,
-                    Arg::Strings(v) => e.strings(v)?,
-                }
-            }
-        }
-        Q::FrameEnd
-        | Q::WorldBegin
-        | Q::WorldEnd
-        | Q::AttributeBegin
-        | Q::AttributeEnd
-        | Q::TransformBegin
-        | Q::TransformEnd
-        | Q::SolidEnd
-        | Q::ObjectEnd
-        | Q::MotionEnd
-        | Q::Else
-        | Q::IfEnd
-        | Q::ReverseOrientation
-        | Q::Identity
-        | Q::ReadArchive { .. }
-        | Q::ArchiveBegin { .. }
-        | Q::ArchiveEnd => {}
-    }
-    e.end()
 }
 
 fn abort(loc: &SourceLoc, e: std::io::Error) -> TargetAbort {
