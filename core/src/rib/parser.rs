@@ -550,76 +550,6 @@ impl Positional for ParamList {
     }
 }
 
-/// A value of each positional type that writes and reads back as itself (the vocabulary's
-/// round-trip test builds one request of every kind from them).
-#[cfg(test)]
-pub(super) trait Sample {
-    fn sample() -> Self;
-}
-
-#[cfg(test)]
-mod samples {
-    use super::*;
-    impl Sample for f32 {
-        fn sample() -> Self {
-            0.25
-        }
-    }
-    impl Sample for i32 {
-        fn sample() -> Self {
-            3
-        }
-    }
-    impl Sample for bool {
-        fn sample() -> Self {
-            true
-        }
-    }
-    impl Sample for String {
-        fn sample() -> Self {
-            "s".into()
-        }
-    }
-    impl Sample for Vec<f32> {
-        fn sample() -> Self {
-            vec![0.5, -1.5]
-        }
-    }
-    impl Sample for Vec<i32> {
-        fn sample() -> Self {
-            vec![1, 2]
-        }
-    }
-    /// Six, so that MakeCubeFaceEnvironment's faces are whole.
-    impl Sample for Vec<String> {
-        fn sample() -> Self {
-            ["a", "b", "c", "d", "e", "f"].map(String::from).to_vec()
-        }
-    }
-    impl<const N: usize> Sample for [f32; N] {
-        fn sample() -> Self {
-            std::array::from_fn(|i| i as f32 + 0.5)
-        }
-    }
-    impl Sample for LightHandle {
-        fn sample() -> Self {
-            LightHandle::Int(7)
-        }
-    }
-    impl Sample for BasisSpec {
-        fn sample() -> Self {
-            BasisSpec::Named("catmull-rom".into())
-        }
-    }
-    /// One declared float, so that the parameter list is written and read too.
-    impl Sample for ParamList {
-        fn sample() -> Self {
-            let decl = Some(Decl { class: Class::Uniform, ty: Type::Float, array: 1 });
-            ParamList(vec![Param { name: "Ka".into(), decl, value: ParamValue::Float(vec![0.5]) }])
-        }
-    }
-}
-
 fn canonical_or_normal(p: &Path) -> PathBuf {
     std::fs::canonicalize(p).unwrap_or_else(|_| absolute(p))
 }
@@ -1120,28 +1050,30 @@ impl<'o, 't> Parser<'o, 't> {
     }
 
     fn parse_request(&mut self, s: &mut Source<'_>, name: &str, loc: &SourceLoc) -> R<Request> {
-        let req = match super::vocabulary::parse_known(self, s, name)? {
-            Some(req) => req,
-            None if name == "HierarchicalSubdivisionMesh" => self.hierarchical_subdivision_mesh(s)?,
-            None => {
-                self.pending.push(Diagnostic {
-                    severity: Severity::Warning,
-                    loc: loc.clone(),
-                    message: format!("unknown request {name}"),
-                    code: "unknown-request",
-                });
-                Request::Unknown { name: name.to_string(), args: self.unknown_args(s)? }
+        let req = super::vocabulary::parse_known(self, s, name, |p, s| {
+            if name == "HierarchicalSubdivisionMesh" {
+                return p.hierarchical_subdivision_mesh(s);
             }
-        };
+            p.pending.push(Diagnostic {
+                severity: Severity::Warning,
+                loc: loc.clone(),
+                message: format!("unknown request {name}"),
+                code: "unknown-request",
+            });
+            Ok(Request::Unknown { name: name.to_string(), args: p.unknown_args(s)? })
+        });
         // Whatever follows a complete request is reported by the main loop (it expects a request
-        // name there), so a stray token costs only itself, not the request before it.
-        if let Err(e) = s.lx.peek() {
+        // name there), so a stray token costs only itself, not the request before it. (The
+        // request is handed on as read, not unwrapped and wrapped again: that was a copy.)
+        if req.is_ok()
+            && let Err(e) = s.lx.peek()
+        {
             if e.is_fatal() {
                 return Err(Fail::Lex(e));
             }
             self.pending.push(Diagnostic { severity: Severity::Error, loc: s.loc(e.line, e.col), message: e.kind.to_string(), code: SYNTAX_CODE });
         }
-        Ok(req)
+        req
     }
 
     /// Validates a geometry request's parameters against its class counts; false to skip it.

@@ -196,16 +196,22 @@ macro_rules! requests {
         }
 
         /// Reads the positional arguments (and parameter list) of the request spelled `name`;
-        /// `None` when the table has no such request.
-        pub(super) fn parse_known(p: &mut Parser<'_, '_>, s: &mut Source<'_>, name: &str) -> R<Option<Request>> {
-            Ok(Some(match name {
+        /// `unlisted` reads a request the table does not have. (One `R<Request>` straight from
+        /// the row: wrapping it in an `Option` cost a copy of every request.)
+        pub(super) fn parse_known(
+            p: &mut Parser<'_, '_>,
+            s: &mut Source<'_>,
+            name: &str,
+            unlisted: impl FnOnce(&mut Parser<'_, '_>, &mut Source<'_>) -> R<Request>,
+        ) -> R<Request> {
+            match name {
                 $($(
-                    rib_spelling!([$($spelling)?] $name) => <R<Request>>::from(parse_row!(p s [$($parse_fn)?] $name
+                    rib_spelling!([$($spelling)?] $name) => parse_row!(p s [$($parse_fn)?] $name
                         $( ($tfield : $tty, field_label!([$($tlabel)?] $tfield)) )?
-                        $( { $([$($gfield),+] $glabel)?; $( $field : $fty, field_label!([$($label)?] $field), [$($reader $($rarg)?)?] );* } )?))?,
+                        $( { $([$($gfield),+] $glabel)?; $( $field : $fty, field_label!([$($label)?] $field), [$($reader $($rarg)?)?] );* } )?),
                 )*)*
-                _ => return Ok(None),
-            }))
+                _ => unlisted(p, s),
+            }
         }
 
         /// Writes a request's name and positional arguments (and parameter list), without the
@@ -229,7 +235,6 @@ macro_rules! requests {
         /// round-trip test that pins the table).
         #[cfg(test)]
         pub(super) fn samples() -> Vec<Request> {
-            use super::parser::Sample;
             vec![$($(
                 Request::$name $( (<$tty as Sample>::sample()) )? $( { $($($gfield: 0.5,)+)? $($field: <$fty as Sample>::sample()),* } )?,
             )*)*]
@@ -357,6 +362,77 @@ requests! {
         MakeCubeFaceEnvironment { faces: Vec<String>, texture: String, fov: f32, filter: String, swidth: f32, twidth: f32, params: ParamList } parse cube_face_environment write cube_face_environment;
         MakeShadow { picture: String, texture: String, params: ParamList };
         MakeBrickMap { ptcs: Vec<String> = "point clouds", brickmap: String = "brick map", params: ParamList };
+    }
+}
+
+/// A value of each positional type that writes and reads back as itself (the vocabulary's
+/// round-trip test builds one request of every kind from them).
+#[cfg(test)]
+trait Sample {
+    fn sample() -> Self;
+}
+
+#[cfg(test)]
+mod sample_values {
+    use super::*;
+    use crate::rib::request::{Class, Decl, Param, ParamValue, Type};
+    impl Sample for f32 {
+        fn sample() -> Self {
+            0.25
+        }
+    }
+    impl Sample for i32 {
+        fn sample() -> Self {
+            3
+        }
+    }
+    impl Sample for bool {
+        fn sample() -> Self {
+            true
+        }
+    }
+    impl Sample for String {
+        fn sample() -> Self {
+            "s".into()
+        }
+    }
+    impl Sample for Vec<f32> {
+        fn sample() -> Self {
+            vec![0.5, -1.5]
+        }
+    }
+    impl Sample for Vec<i32> {
+        fn sample() -> Self {
+            vec![1, 2]
+        }
+    }
+    /// Six, so that MakeCubeFaceEnvironment's faces are whole.
+    impl Sample for Vec<String> {
+        fn sample() -> Self {
+            ["a", "b", "c", "d", "e", "f"].map(String::from).to_vec()
+        }
+    }
+    impl<const N: usize> Sample for [f32; N] {
+        fn sample() -> Self {
+            std::array::from_fn(|i| i as f32 + 0.5)
+        }
+    }
+    impl Sample for LightHandle {
+        fn sample() -> Self {
+            LightHandle::Int(7)
+        }
+    }
+    impl Sample for BasisSpec {
+        fn sample() -> Self {
+            BasisSpec::Named("catmull-rom".into())
+        }
+    }
+    /// One declared float, so that the parameter list is written and read too.
+    impl Sample for ParamList {
+        fn sample() -> Self {
+            let decl = Some(Decl { class: Class::Uniform, ty: Type::Float, array: 1 });
+            ParamList(vec![Param { name: "Ka".into(), decl, value: ParamValue::Float(vec![0.5]) }])
+        }
     }
 }
 
