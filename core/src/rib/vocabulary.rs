@@ -79,6 +79,7 @@ macro_rules! read_field {
     };
 }
 
+/// Number of identifiers: a group's size.
 macro_rules! count {
     () => { 0 };
     ($head:ident $($tail:ident)*) => { 1 + count!($($tail)*) };
@@ -126,6 +127,7 @@ macro_rules! primvars_field {
     };
 }
 
+/// Generates the vocabulary from the table below (the module doc gives the row syntax).
 macro_rules! requests {
     ($(
         $group:ident {

@@ -28,27 +28,11 @@ impl SceneBuilder {
                     self.error(loc, "refused", "Procedural \"DynamicLoad\" would load native code into the renderer: refused (use \"RunProgram\" or \"DelayedReadArchive\"); skipped");
                 }
             }
-            r @ (Request::Polygon { .. }
-            | Request::GeneralPolygon { .. }
-            | Request::PointsPolygons { .. }
-            | Request::PointsGeneralPolygons { .. }
-            | Request::Patch { .. }
-            | Request::PatchMesh { .. }
-            | Request::NuPatch { .. }
-            | Request::SubdivisionMesh { .. }
-            | Request::Sphere { .. }
-            | Request::Cone { .. }
-            | Request::Cylinder { .. }
-            | Request::Hyperboloid { .. }
-            | Request::Paraboloid { .. }
-            | Request::Disk { .. }
-            | Request::Torus { .. }
-            | Request::Points { .. }
-            | Request::Curves { .. }
-            | Request::Blobby { .. }
-            | Request::Procedural { .. }
-            | Request::Geometry { .. }) => self.geometry(&r, loc),
-            other => debug_assert_ne!(other.group(), RequestGroup::Geometry, "{} has no arm in geometry.rs", other.name()),
+            // Every other primitive (the table's geometry section: only that reaches here).
+            primitive => {
+                debug_assert_eq!(primitive.group(), RequestGroup::Geometry, "{} is no primitive", primitive.name());
+                self.geometry(&primitive, loc);
+            }
         }
     }
 
