@@ -5,8 +5,10 @@
 //! of its pixel, sample index and the frame seed (as its position is), so that neighbouring
 //! buckets and farm workers agree bit for bit. A pixel's samples take distinct time strata and
 //! distinct lens cells (an `sx × sy` grid over the lens, mapped to the unit disk by Shirley and
-//! Chiu's concentric map), each dealt by its own per-pixel permutation, so time, lens and
-//! position are stratified and decorrelated. The samples are then grouped into *classes* in a
+//! Chiu's concentric map); with square sample grids these are an orthogonal array against the
+//! position strata ([`super::blur_pattern`]: every row and column of a pixel's strata covers the
+//! shutter and the lens evenly), otherwise dealt by independent per-pixel permutations. The
+//! samples are then grouped into *classes* in a
 //! few ways ([`groupings`]: time slices × lens cells), and each grid uses the grouping with the
 //! fewest expected tests for its motion and circle of confusion.
 //!
@@ -29,6 +31,7 @@
 //! hashes each sample's time and lens numbers from halves computed once per bucket.
 
 use super::raster::{Kernel, LANES, Triangle, lane_mask};
+use super::blur_pattern::{OrthogonalPattern, permutation_fast, pixel_bits, rem_magic};
 use super::{BlurConfig, BucketHider, Hit, Micropolygon, mix64, tie_key};
 use crate::lens::Lens;
 use crate::motion::{lerp3, segment};
@@ -38,6 +41,11 @@ use glam::Vec3;
 /// Most sample classes per pixel (time slices × lens cells): more would cost a micropolygon
 /// more sub-bounds than it saves tests.
 pub const MAX_CLASSES: usize = 64;
+
+/// At one sample per pixel, the orthogonal pattern spans tiles of this many pixels square, so
+/// that the pixels a filter blends cover the shutter and the lens evenly (`MotionBlur/mblur` at
+/// 1×1: RMSE against a 48×48 render 0.0436 per-pixel, 0.0386 over 2×2 tiles, 0.0404 over 4×4).
+const ONE_SAMPLE_TILE: i64 = 2;
 
 /// Hash streams of the time and lens numbers (apart from the position jitter's).
 const CLASS_STREAM: u64 = 0x4d42_434c_4153_5321;
@@ -149,6 +157,8 @@ pub(super) struct BlurSamples {
     salts: Vec<[u64; 3]>,
     /// [`rem_magic`] of `i + 1` for each element `i` of a pixel's permutations.
     rem_magic: Vec<u128>,
+    /// The orthogonal pattern of square sample grids.
+    pattern: OrthogonalPattern,
     /// Scratch for sorting a grouping: each sample's class, and the next free slot per
     /// (class, pixel).
     class_of_sample: Vec<u8>,
@@ -244,65 +254,6 @@ pub(super) fn groupings(n: usize, blur: &BlurConfig) -> Vec<(usize, (usize, usiz
     v
 }
 
-/// A pixel's coordinates as the hashes take them (folded to 32 bits each).
-#[inline]
-fn pixel_bits(px: i64, py: i64) -> u64 {
-    (px as u32 as u64) | ((py as u32 as u64) << 32)
-}
-
-/// A deterministic permutation of `0..out.len()` for one pixel and stream (Fisher-Yates driven
-/// by a hash chain).
-#[cfg(test)]
-fn permutation(px: i64, py: i64, seed: u32, stream: u64, out: &mut [u32]) {
-    permutation_salted(pixel_bits(px, py), mix64(stream ^ u64::from(seed)), out);
-}
-
-/// [`permutation`] from the pixel's bits and the stream's salt `mix64(stream ^ seed)`, which a
-/// bucket computes once.
-#[cfg(test)]
-fn permutation_salted(pixel: u64, salt: u64, out: &mut [u32]) {
-    for (i, v) in out.iter_mut().enumerate() {
-        *v = i as u32;
-    }
-    let mut h = mix64(pixel ^ salt);
-    for i in (1..out.len()).rev() {
-        h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15));
-        let j = (h % (i as u64 + 1)) as usize;
-        out.swap(i, j);
-    }
-}
-
-/// [`permutation_salted`] with each `h % (i + 1)` taken by [`fast_rem`] with `magic[i]`
-/// ([`rem_magic`] of `i + 1`): the same permutation, without a 64-bit division per element.
-#[inline]
-fn permutation_fast(pixel: u64, salt: u64, magic: &[u128], out: &mut [u32]) {
-    for (i, v) in out.iter_mut().enumerate() {
-        *v = i as u32;
-    }
-    let mut h = mix64(pixel ^ salt);
-    for i in (1..out.len()).rev() {
-        h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15));
-        let m = magic.get(i).copied().unwrap_or(1);
-        let j = fast_rem(h, m, i as u64 + 1) as usize;
-        out.swap(i, j.min(i));
-    }
-}
-
-/// The constant [`fast_rem`] needs for divisor `d` (≥ 1; for 1 it wraps to 0, which gives 0).
-fn rem_magic(d: u64) -> u128 {
-    (u128::MAX / u128::from(d.max(1))).wrapping_add(1)
-}
-
-/// `h % d` from `m = rem_magic(d)` by Lemire, Kaser and Kurz's direct remainder ("Faster
-/// Remainder by Direct Computation", 2019): exact for every 64-bit `h` and divisor, with three
-/// multiplications instead of a division (128 fraction bits cover 64-bit numerators).
-#[inline(always)]
-fn fast_rem(h: u64, m: u128, d: u64) -> u64 {
-    let low = m.wrapping_mul(u128::from(h));
-    let (lo, hi) = (u128::from(low as u64), low >> 64);
-    ((hi * u128::from(d) + ((lo * u128::from(d)) >> 64)) >> 64) as u64
-}
-
 /// The part of [`unit_salted`]'s hash that depends only on the sample index, seed and stream.
 #[inline]
 fn salt(sample: usize, seed: u32, stream: u64) -> u64 {
@@ -342,8 +293,8 @@ fn shift_range(scale: f32, f: [f32; 2], l: [f32; 2]) -> [f32; 2] {
 impl BucketHider {
     /// Lays out the current bucket's sample times, lens positions and groupings (blurred
     /// frames only; called with the positions). Each pixel's samples take distinct time strata
-    /// and distinct lens cells (an `sx × sy` grid over the lens), each by its own permutation,
-    /// so time, lens and position are stratified and decorrelated.
+    /// and distinct lens cells (an `sx × sy` grid over the lens): by the orthogonal pattern of
+    /// [`super::blur_pattern`] when `sx == sy`, else each by its own permutation.
     pub(super) fn lay_out_blur(&mut self, blur: &BlurConfig) {
         let n = self.sx * self.sy;
         let [open, close] = blur.shutter;
@@ -363,22 +314,51 @@ impl BucketHider {
             b.rem_magic.extend((0..n).map(|i| rem_magic(i as u64 + 1)));
         }
         let (time_salt, lens_salt) = (mix64(TIME_STREAM ^ u64::from(seed)), mix64(LENS_STREAM ^ u64::from(seed)));
+        // Square sample grids take the orthogonal pattern (one sample per pixel: over tiles of
+        // pixels); others deal time strata and lens cells by independent permutations.
+        let square = sx == sy;
+        let tile = if n == 1 { ONE_SAMPLE_TILE } else { 1 };
+        let m = if n == 1 { ONE_SAMPLE_TILE as usize } else { sx };
+        if square {
+            b.pattern.set_up(m, seed);
+        }
+        // Fine strata of time and of each lens axis.
+        let fine = if square { (m * m) as f32 } else { n as f32 };
         let mut time_range = [f32::INFINITY, f32::NEG_INFINITY];
         for prow in 0..self.region_h {
             for pcol in 0..self.region_w {
                 let (px, py) = (self.ox + pcol as i64, self.oy + prow as i64);
                 let bits = pixel_bits(px, py);
-                permutation_fast(bits, time_salt, &b.rem_magic, &mut b.time_rank);
-                permutation_fast(bits, lens_salt, &b.rem_magic, &mut b.lens_rank);
+                if square {
+                    b.pattern.deal(pixel_bits(px.div_euclid(tile), py.div_euclid(tile)));
+                } else {
+                    permutation_fast(bits, time_salt, &b.rem_magic, &mut b.time_rank);
+                    permutation_fast(bits, lens_salt, &b.rem_magic, &mut b.lens_rank);
+                }
                 let pixel = prow * self.region_w + pcol;
                 for s in 0..n {
                     let idx = (prow * sy + s / sx) * self.strata_w + pcol * sx + s % sx;
                     let [ts, lx, ly] = b.salts[s];
-                    let u = if blur.motion { ((b.time_rank[s] as f32 + unit_salted(bits, ts)) / n as f32).min(1.0f32.next_down()) } else { 0.0 };
+                    // The sample's column and row in the pattern: its position stratum's, or at
+                    // one sample per pixel its pixel's place in the tile.
+                    let (i, j) = if n == 1 { (px.rem_euclid(tile) as usize, py.rem_euclid(tile) as usize) } else { (s % sx, s / sx) };
+                    let strata = square.then(|| b.pattern.strata(i, j));
+                    let u = if blur.motion {
+                        let stratum = strata.map_or(b.time_rank[s], |st| st.time);
+                        ((stratum as f32 + unit_salted(bits, ts)) / fine).min(1.0f32.next_down())
+                    } else {
+                        0.0
+                    };
                     let l = if blur.lens.is_some() {
-                        let cell = b.lens_rank[s] as usize;
-                        let (cx, cy) = (cell % sx, cell / sx);
-                        concentric_disk((cx as f32 + unit_salted(bits, lx)) / sx as f32, (cy as f32 + unit_salted(bits, ly)) / sy as f32)
+                        let (jx, jy) = (unit_salted(bits, lx), unit_salted(bits, ly));
+                        match strata {
+                            Some(st) => concentric_disk((st.lens[0] as f32 + jx) / fine, (st.lens[1] as f32 + jy) / fine),
+                            None => {
+                                let cell = b.lens_rank[s] as usize;
+                                let (cx, cy) = (cell % sx, cell / sx);
+                                concentric_disk((cx as f32 + jx) / sx as f32, (cy as f32 + jy) / sy as f32)
+                            }
+                        }
                     } else {
                         [0.0, 0.0]
                     };
@@ -932,41 +912,6 @@ mod tests {
         assert_eq!(one_segment(&[0.0, 0.5, 1.0], [0.5, 0.9]), Some((1, 2)));
         assert_eq!(one_segment(&[0.4, 1.0], [0.1, 0.9]), None);
         assert_eq!(one_segment(&[0.3], [0.1, 0.9]), Some((0, 0)));
-    }
-
-    #[test]
-    fn permutations_are_permutations_and_differ_by_pixel() {
-        let mut a = vec![0; 16];
-        let mut b = vec![0; 16];
-        permutation(3, 4, 7, CLASS_STREAM, &mut a);
-        permutation(4, 3, 7, CLASS_STREAM, &mut b);
-        let mut sorted = a.clone();
-        sorted.sort_unstable();
-        assert_eq!(sorted, (0..16).collect::<Vec<_>>());
-        assert_ne!(a, b);
-    }
-
-    #[test]
-    fn the_fast_remainder_is_the_remainder() {
-        let mut h = 0x1234_5678_9abc_def0u64;
-        for d in (1..=4096u64).chain([u64::from(u32::MAX), u64::MAX / 3, u64::MAX]) {
-            let m = rem_magic(d);
-            for v in [0, 1, d - 1, d, d.wrapping_add(1), u64::MAX, u64::MAX - 1] {
-                assert_eq!(fast_rem(v, m, d), v % d, "{v} % {d}");
-            }
-            for _ in 0..64 {
-                h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15));
-                assert_eq!(fast_rem(h, m, d), h % d, "{h} % {d}");
-            }
-        }
-        // So the per-bucket permutations are the ones defined with `%`.
-        let magic: Vec<u128> = (0..64).map(|i| rem_magic(i + 1)).collect();
-        for pixel in [0u64, 7, 1 << 40, u64::MAX] {
-            let (mut a, mut b) = (vec![0; 64], vec![0; 64]);
-            permutation_salted(pixel, 99, &mut a);
-            permutation_fast(pixel, 99, &magic, &mut b);
-            assert_eq!(a, b);
-        }
     }
 
     #[test]

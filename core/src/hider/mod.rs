@@ -25,6 +25,7 @@
 //! order (then by their colour bits) before compositing; filtering sums samples in a fixed order.
 
 mod blur;
+mod blur_pattern;
 mod filtering;
 mod jitter;
 mod raster;

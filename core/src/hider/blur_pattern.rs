@@ -1,0 +1,272 @@
+//! The joint pattern of a pixel's sample times and lens positions against its sample positions.
+//!
+//! A pixel's `m × m` samples sit one per position stratum (column `i`, row `j`). Dealing each
+//! pixel's time strata and lens cells by independent permutations makes the joint (position,
+//! time, lens) pattern only a Latin hypercube: every 1D projection is stratified, but a column of
+//! position strata may take all its times from one half of the shutter, and a moving edge's
+//! coverage (a function of `x − v·t`) then converges at the rate of unstratified samples.
+//!
+//! Here the square case is an orthogonal array of strength 2 (as in Jarosz et al. 2019,
+//! "Orthogonal array sampling for Monte Carlo rendering"), built on the cyclic Latin square and
+//! refined to every coordinate's fine strata in the manner of correlated multi-jittering:
+//! - the time's coarse stratum (of `m`) is `a = πa((πc(i) + πr(j)) mod m)`: a Latin square, so
+//!   every row and every column of position strata covers each coarse time stratum once;
+//! - the time's fine stratum (of `m²`) is `a·m + πb(j)`: each coarse stratum holds one sample of
+//!   every row, so the pixel's times are also stratified `m²` ways;
+//! - the lens cell is `(πu(j), πv(i))` on the `m × m` lens grid: each column of position strata
+//!   covers every lens-x stratum (a defocused edge's coverage is a function of `x + k·lens_x`),
+//!   each row every lens-y stratum, and since `(a, j)` and `(a, i)` each determine the sample,
+//!   lens and time strata are orthogonal too; inside the cell, the sample takes sub-stratum
+//!   `πs(a)` across and `πt(a)` down, so lens-x and lens-y are each stratified `m²` ways.
+//!
+//! The permutations (the scramble) are a pixel's own, deterministic hashes of its coordinates
+//! and the frame seed, so neighbouring buckets and farm workers compute the same pattern.
+//! At one sample per pixel the same pattern spans a tile of pixels (each pixel one "stratum"),
+//! scrambled per tile. Sample grids that are not square keep the Latin-hypercube dealing
+//! (independent per-pixel permutations of time strata and lens cells).
+//!
+//! The scramble keeps every sample's time and lens position uniform on its own, whatever its
+//! position stratum, so the pixel's estimate stays unbiased. Tying time to the sample's place
+//! without one (time = the row-major sample index, as Aqsis 1.8's multi-jittered sampler does)
+//! converges faster towards its own denser renders but to a different image: every pixel then
+//! sees the shutter like a rolling shutter (docs/accuracy.md, session 19).
+
+use super::mix64;
+
+/// The per-pixel permutations' hash streams (apart from every other stream of the hider).
+const STREAMS: [u64; PERMUTATIONS] = [
+    0x4f41_5f43_4f4c_5331, // πc: columns
+    0x4f41_5f52_4f57_5331, // πr: rows
+    0x4f41_5f54_494d_4531, // πa: coarse time strata
+    0x4f41_5f46_494e_4531, // πb: fine time offsets
+    0x4f41_5f4c_454e_5531, // πu: lens-x cells
+    0x4f41_5f4c_454e_5631, // πv: lens-y cells
+    0x4f41_5f53_5542_5531, // πs: lens-x sub-strata
+    0x4f41_5f53_5542_5631, // πt: lens-y sub-strata
+];
+const PERMUTATIONS: usize = 8;
+/// Each permutation's place in [`OrthogonalPattern::perms`] (and [`STREAMS`]).
+const COLS: usize = 0;
+const ROWS: usize = 1;
+const COARSE: usize = 2;
+const FINE: usize = 3;
+const LENS_X: usize = 4;
+const LENS_Y: usize = 5;
+const SUB_X: usize = 6;
+const SUB_Y: usize = 7;
+
+/// One sample's strata: time among `n` fine strata, lens x and y each among `n` fine strata
+/// (`n` the samples per pixel), the lens grid's cell being `fine / m` on each axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) struct Strata {
+    pub time: u32,
+    pub lens: [u32; 2],
+}
+
+/// The permutations of one pixel's `m × m` pattern; [`OrthogonalPattern::deal`] fills them for a
+/// pixel, [`OrthogonalPattern::strata`] reads a sample's strata. Reused pixel after pixel (no
+/// allocation after the first pixel of a bucket).
+#[derive(Debug, Default)]
+pub(super) struct OrthogonalPattern {
+    m: usize,
+    /// The streams' salts for the frame's seed.
+    salts: [u64; PERMUTATIONS],
+    /// [`rem_magic`] of `k + 1` for `k` in `0..m`.
+    magic: Vec<u128>,
+    /// The permutations, `m` entries each, in [`STREAMS`] order.
+    perms: Vec<u32>,
+}
+
+impl OrthogonalPattern {
+    /// Sets the pattern up for `m × m` samples per pixel and the frame's `seed` (cheap when
+    /// unchanged).
+    pub(super) fn set_up(&mut self, m: usize, seed: u32) {
+        let salts = STREAMS.map(|s| mix64(s ^ u64::from(seed)));
+        if self.m == m && self.salts == salts && self.perms.len() == m * PERMUTATIONS {
+            return;
+        }
+        self.m = m;
+        self.salts = salts;
+        self.magic.clear();
+        self.magic.extend((0..m).map(|k| rem_magic(k as u64 + 1)));
+        self.perms.clear();
+        self.perms.resize(m * PERMUTATIONS, 0);
+    }
+    /// Deals the permutations of the pixel whose [`pixel_bits`] are `pixel`.
+    pub(super) fn deal(&mut self, pixel: u64) {
+        let m = self.m;
+        for (perm, &salt) in self.perms.chunks_exact_mut(m.max(1)).zip(&self.salts) {
+            permutation_fast(pixel, salt, &self.magic, perm);
+        }
+    }
+    #[inline(always)]
+    fn perm(&self, which: usize, k: usize) -> usize {
+        self.perms.get(which * self.m + k).map_or(0, |&v| v as usize)
+    }
+    /// The strata of the sample in position stratum column `i`, row `j` (both below `m`) of the
+    /// pixel last dealt.
+    #[inline]
+    pub(super) fn strata(&self, i: usize, j: usize) -> Strata {
+        let m = self.m.max(1);
+        let a = self.perm(COARSE, (self.perm(COLS, i) + self.perm(ROWS, j)) % m);
+        let time = a * m + self.perm(FINE, j);
+        let lens = [self.perm(LENS_X, j) * m + self.perm(SUB_X, a), self.perm(LENS_Y, i) * m + self.perm(SUB_Y, a)];
+        Strata { time: time as u32, lens: lens.map(|v| v as u32) }
+    }
+}
+
+/// A pixel's coordinates as the hashes take them (folded to 32 bits each).
+#[inline]
+pub(super) fn pixel_bits(px: i64, py: i64) -> u64 {
+    (px as u32 as u64) | ((py as u32 as u64) << 32)
+}
+
+/// A deterministic permutation of `0..out.len()` for one pixel and stream (Fisher-Yates driven
+/// by a hash chain from the pixel's bits and the stream's salt), without a 64-bit division per
+/// element: each `h % (i + 1)` is [`fast_rem`] with `magic[i]` ([`rem_magic`] of `i + 1`).
+#[inline]
+pub(super) fn permutation_fast(pixel: u64, salt: u64, magic: &[u128], out: &mut [u32]) {
+    for (i, v) in out.iter_mut().enumerate() {
+        *v = i as u32;
+    }
+    let mut h = mix64(pixel ^ salt);
+    for i in (1..out.len()).rev() {
+        h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15));
+        let m = magic.get(i).copied().unwrap_or(1);
+        let j = fast_rem(h, m, i as u64 + 1) as usize;
+        out.swap(i, j.min(i));
+    }
+}
+
+/// The constant [`fast_rem`] needs for divisor `d` (≥ 1; for 1 it wraps to 0, which gives 0).
+pub(super) fn rem_magic(d: u64) -> u128 {
+    (u128::MAX / u128::from(d.max(1))).wrapping_add(1)
+}
+
+/// `h % d` from `m = rem_magic(d)` by Lemire, Kaser and Kurz's direct remainder ("Faster
+/// Remainder by Direct Computation", 2019): exact for every 64-bit `h` and divisor, with three
+/// multiplications instead of a division (128 fraction bits cover 64-bit numerators).
+#[inline(always)]
+pub(super) fn fast_rem(h: u64, m: u128, d: u64) -> u64 {
+    let low = m.wrapping_mul(u128::from(h));
+    let (lo, hi) = (u128::from(low as u64), low >> 64);
+    ((hi * u128::from(d) + ((lo * u128::from(d)) >> 64)) >> 64) as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn pattern(m: usize, seed: u32, pixel: u64) -> OrthogonalPattern {
+        let mut p = OrthogonalPattern::default();
+        p.set_up(m, seed);
+        p.deal(pixel);
+        p
+    }
+
+    /// Every `(i, j)` of an `m × m` pixel, as `(i, j, strata)`.
+    fn all(p: &OrthogonalPattern, m: usize) -> Vec<(usize, usize, Strata)> {
+        (0..m * m).map(|s| (s % m, s / m, p.strata(s % m, s / m))).collect()
+    }
+
+    /// True when the values are `0..len` in some order.
+    fn is_permutation(mut v: Vec<u32>) -> bool {
+        v.sort_unstable();
+        v.iter().enumerate().all(|(k, &x)| x as usize == k)
+    }
+
+    proptest! {
+        /// Each row and each column of position strata covers each coarse time stratum, each
+        /// lens-x (column) or lens-y (row) cell once; times and both lens axes are stratified
+        /// `m²` ways; time and lens cells are orthogonal.
+        #[test]
+        fn rows_and_columns_cover_time_and_lens_strata_once(m in 1usize..=16, px in -5000i64..5000, py in -5000i64..5000, seed in any::<u32>()) {
+            let p = pattern(m, seed, pixel_bits(px, py));
+            let s = all(&p, m);
+            for k in 0..m {
+                let col: Vec<_> = s.iter().filter(|e| e.0 == k).map(|e| e.2).collect();
+                let row: Vec<_> = s.iter().filter(|e| e.1 == k).map(|e| e.2).collect();
+                prop_assert!(is_permutation(col.iter().map(|x| x.time / m as u32).collect()), "column {k} time");
+                prop_assert!(is_permutation(row.iter().map(|x| x.time / m as u32).collect()), "row {k} time");
+                prop_assert!(is_permutation(col.iter().map(|x| x.lens[0] / m as u32).collect()), "column {k} lens x");
+                prop_assert!(is_permutation(row.iter().map(|x| x.lens[1] / m as u32).collect()), "row {k} lens y");
+            }
+            prop_assert!(is_permutation(s.iter().map(|e| e.2.time).collect()));
+            prop_assert!(is_permutation(s.iter().map(|e| e.2.lens[0]).collect()));
+            prop_assert!(is_permutation(s.iter().map(|e| e.2.lens[1]).collect()));
+            let cell = |x: &Strata, axis: usize| x.lens[axis] / m as u32;
+            prop_assert!(is_permutation(s.iter().map(|e| cell(&e.2, 1) * m as u32 + cell(&e.2, 0)).collect()), "lens cells");
+            for axis in 0..2 {
+                prop_assert!(is_permutation(s.iter().map(|e| (e.2.time / m as u32) * m as u32 + cell(&e.2, axis)).collect()), "time × lens axis {axis}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_pattern_is_a_pure_function_of_pixel_and_seed() {
+        let (a, b) = (pattern(4, 7, 12345), pattern(4, 7, 12345));
+        assert_eq!(all(&a, 4), all(&b, 4));
+        assert_ne!(all(&a, 4), all(&pattern(4, 7, 12346), 4));
+        assert_ne!(all(&a, 4), all(&pattern(4, 8, 12345), 4));
+        // Dealing another pixel in between changes nothing.
+        let mut c = pattern(4, 7, 999);
+        c.deal(12345);
+        assert_eq!(all(&a, 4), all(&c, 4));
+    }
+
+    /// A deterministic permutation of `0..out.len()` for one pixel and stream (Fisher-Yates driven
+    /// by a hash chain).
+    fn permutation(px: i64, py: i64, seed: u32, stream: u64, out: &mut [u32]) {
+        permutation_salted(pixel_bits(px, py), mix64(stream ^ u64::from(seed)), out);
+    }
+
+    /// [`permutation`] from the pixel's bits and the stream's salt `mix64(stream ^ seed)`, which a
+    /// bucket computes once.
+    fn permutation_salted(pixel: u64, salt: u64, out: &mut [u32]) {
+        for (i, v) in out.iter_mut().enumerate() {
+            *v = i as u32;
+        }
+        let mut h = mix64(pixel ^ salt);
+        for i in (1..out.len()).rev() {
+            h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15));
+            let j = (h % (i as u64 + 1)) as usize;
+            out.swap(i, j);
+        }
+    }
+
+    #[test]
+    fn permutations_are_permutations_and_differ_by_pixel() {
+        let mut a = vec![0; 16];
+        let mut b = vec![0; 16];
+        permutation(3, 4, 7, STREAMS[0], &mut a);
+        permutation(4, 3, 7, STREAMS[0], &mut b);
+        let mut sorted = a.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..16).collect::<Vec<_>>());
+        assert_ne!(a, b);
+    }
+
+    #[test]
+    fn the_fast_remainder_is_the_remainder() {
+        let mut h = 0x1234_5678_9abc_def0u64;
+        for d in (1..=4096u64).chain([u64::from(u32::MAX), u64::MAX / 3, u64::MAX]) {
+            let m = rem_magic(d);
+            for v in [0, 1, d - 1, d, d.wrapping_add(1), u64::MAX, u64::MAX - 1] {
+                assert_eq!(fast_rem(v, m, d), v % d, "{v} % {d}");
+            }
+            for _ in 0..64 {
+                h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15));
+                assert_eq!(fast_rem(h, m, d), h % d, "{h} % {d}");
+            }
+        }
+        // So the per-bucket permutations are the ones defined with `%`.
+        let magic: Vec<u128> = (0..64).map(|i| rem_magic(i + 1)).collect();
+        for pixel in [0u64, 7, 1 << 40, u64::MAX] {
+            let (mut a, mut b) = (vec![0; 64], vec![0; 64]);
+            permutation_salted(pixel, 99, &mut a);
+            permutation_fast(pixel, 99, &magic, &mut b);
+            assert_eq!(a, b);
+        }
+    }
+}
