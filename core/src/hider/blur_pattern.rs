@@ -63,55 +63,76 @@ pub(super) struct Strata {
     pub lens: [u32; 2],
 }
 
+/// Largest pattern edge: the hider's most strata per pixel along one axis.
+const MAX_EDGE: usize = super::MAX_SAMPLES_PER_AXIS as usize;
+
 /// The permutations of one pixel's `m × m` pattern; [`OrthogonalPattern::deal`] fills them for a
 /// pixel, [`OrthogonalPattern::strata`] reads a sample's strata. Reused pixel after pixel (no
-/// allocation after the first pixel of a bucket).
-#[derive(Debug, Default)]
+/// allocation at all).
+#[derive(Debug)]
 pub(super) struct OrthogonalPattern {
     m: usize,
     /// The streams' salts for the frame's seed.
     salts: [u64; PERMUTATIONS],
-    /// [`rem_magic`] of `k + 1` for `k` in `0..m`.
-    magic: Vec<u128>,
-    /// The permutations, `m` entries each, in [`STREAMS`] order.
-    perms: Vec<u32>,
+    /// The permutations, in [`STREAMS`] order (the first `m` entries of each).
+    perms: [[u8; MAX_EDGE]; PERMUTATIONS],
+}
+
+impl Default for OrthogonalPattern {
+    fn default() -> OrthogonalPattern {
+        OrthogonalPattern { m: 1, salts: [0; PERMUTATIONS], perms: [[0; MAX_EDGE]; PERMUTATIONS] }
+    }
 }
 
 impl OrthogonalPattern {
-    /// Sets the pattern up for `m × m` samples per pixel and the frame's `seed` (cheap when
-    /// unchanged).
+    /// Sets the pattern up for `m × m` samples per pixel (clamped to `1..=`[`MAX_EDGE`]) and
+    /// the frame's `seed`.
     pub(super) fn set_up(&mut self, m: usize, seed: u32) {
-        let salts = STREAMS.map(|s| mix64(s ^ u64::from(seed)));
-        if self.m == m && self.salts == salts && self.perms.len() == m * PERMUTATIONS {
-            return;
-        }
-        self.m = m;
-        self.salts = salts;
-        self.magic.clear();
-        self.magic.extend((0..m).map(|k| rem_magic(k as u64 + 1)));
-        self.perms.clear();
-        self.perms.resize(m * PERMUTATIONS, 0);
+        self.m = m.clamp(1, MAX_EDGE);
+        self.salts = STREAMS.map(|s| mix64(s ^ u64::from(seed)));
     }
-    /// Deals the permutations of the pixel whose [`pixel_bits`] are `pixel`.
+    /// Deals the permutations of the pixel (or tile) whose [`pixel_bits`] are `pixel`.
     pub(super) fn deal(&mut self, pixel: u64) {
         let m = self.m;
-        for (perm, &salt) in self.perms.chunks_exact_mut(m.max(1)).zip(&self.salts) {
-            permutation_fast(pixel, salt, &self.magic, perm);
+        for (perm, &salt) in self.perms.iter_mut().zip(&self.salts) {
+            small_permutation(mix64(pixel ^ salt), &mut perm[..m]);
         }
-    }
-    #[inline(always)]
-    fn perm(&self, which: usize, k: usize) -> usize {
-        self.perms.get(which * self.m + k).map_or(0, |&v| v as usize)
     }
     /// The strata of the sample in position stratum column `i`, row `j` (both below `m`) of the
     /// pixel last dealt.
     #[inline]
     pub(super) fn strata(&self, i: usize, j: usize) -> Strata {
-        let m = self.m.max(1);
-        let a = self.perm(COARSE, (self.perm(COLS, i) + self.perm(ROWS, j)) % m);
-        let time = a * m + self.perm(FINE, j);
-        let lens = [self.perm(LENS_X, j) * m + self.perm(SUB_X, a), self.perm(LENS_Y, i) * m + self.perm(SUB_Y, a)];
+        let m = self.m;
+        let p = |which: usize, k: usize| usize::from(self.perms[which][k % MAX_EDGE]);
+        // The Latin square's sum mod m, without a division (both terms are below m).
+        let sum = p(COLS, i) + p(ROWS, j);
+        let a = p(COARSE, if sum >= m { sum - m } else { sum });
+        let time = a * m + p(FINE, j);
+        let lens = [p(LENS_X, j) * m + p(SUB_X, a), p(LENS_Y, i) * m + p(SUB_Y, a)];
         Strata { time: time as u32, lens: lens.map(|v| v as u32) }
+    }
+}
+
+/// A permutation of `0..out.len()` (at most 256 entries) by Fisher-Yates, each draw taken from
+/// the hash `h` as the integer part of `h · (i + 1)` read as a 64-bit fraction (Lemire's
+/// multiply-shift; the fraction left over drives the next draw), re-mixed once the draws have
+/// used 32 of its bits: a 4×4 pixel's permutations cost one hash each, not one per entry.
+#[inline]
+fn small_permutation(mut h: u64, out: &mut [u8]) {
+    for (i, v) in out.iter_mut().enumerate() {
+        *v = i as u8;
+    }
+    let mut used = 1u64;
+    for i in (1..out.len()).rev() {
+        let d = i as u64 + 1;
+        if used.saturating_mul(d) > 1 << 32 {
+            h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15));
+            used = 1;
+        }
+        used *= d;
+        let product = u128::from(h) * u128::from(d);
+        h = product as u64;
+        out.swap(i, ((product >> 64) as usize).min(i));
     }
 }
 
@@ -170,6 +191,20 @@ mod tests {
         (0..m * m).map(|s| (s % m, s / m, p.strata(s % m, s / m))).collect()
     }
 
+    #[test]
+    fn small_permutations_are_permutations_and_vary() {
+        let mut seen = std::collections::HashSet::new();
+        for h in 0..2000u64 {
+            let mut p = [0u8; 64];
+            small_permutation(mix64(h), &mut p);
+            assert!(is_permutation(p.iter().map(|&v| u32::from(v)).collect()));
+            let mut q = [0u8; 4];
+            small_permutation(mix64(h), &mut q);
+            seen.insert(q);
+        }
+        assert_eq!(seen.len(), 24, "every permutation of four turns up");
+    }
+
     /// True when the values are `0..len` in some order.
     fn is_permutation(mut v: Vec<u32>) -> bool {
         v.sort_unstable();
@@ -181,7 +216,7 @@ mod tests {
         /// lens-x (column) or lens-y (row) cell once; times and both lens axes are stratified
         /// `m²` ways; time and lens cells are orthogonal.
         #[test]
-        fn rows_and_columns_cover_time_and_lens_strata_once(m in 1usize..=16, px in -5000i64..5000, py in -5000i64..5000, seed in any::<u32>()) {
+        fn rows_and_columns_cover_time_and_lens_strata_once(m in 1usize..=64, px in -5000i64..5000, py in -5000i64..5000, seed in any::<u32>()) {
             let p = pattern(m, seed, pixel_bits(px, py));
             let s = all(&p, m);
             for k in 0..m {
