@@ -5,9 +5,10 @@
 //! of its pixel, sample index and the frame seed (as its position is), so that neighbouring
 //! buckets and farm workers agree bit for bit. A pixel's samples take distinct time strata and
 //! distinct lens cells (an `sx × sy` grid over the lens, mapped to the unit disk by Shirley and
-//! Chiu's concentric map); with square sample grids these are an orthogonal array against the
+//! Chiu's concentric map). With square sample grids the times are an orthogonal array against the
 //! position strata ([`super::blur_pattern`]: every row and column of a pixel's strata covers the
-//! shutter and the lens evenly), otherwise dealt by independent per-pixel permutations. The
+//! shutter evenly); otherwise they, and always the lens cells, are dealt by independent
+//! per-pixel permutations. The
 //! samples are then grouped into *classes* in a
 //! few ways ([`groupings`]: time slices × lens cells), and each grid uses the grouping with the
 //! fewest expected tests for its motion and circle of confusion.
@@ -43,7 +44,7 @@ use glam::Vec3;
 pub const MAX_CLASSES: usize = 64;
 
 /// At one sample per pixel, the orthogonal pattern spans tiles of this many pixels square, so
-/// that the pixels a filter blends cover the shutter and the lens evenly (`MotionBlur/mblur` at
+/// that the pixels a filter blends cover the shutter evenly (`MotionBlur/mblur` at
 /// 1×1: RMSE against a 48×48 render 0.0436 per-pixel, 0.0386 over 2×2 tiles, 0.0404 over 4×4).
 const ONE_SAMPLE_TILE: i64 = 2;
 
@@ -293,8 +294,8 @@ fn shift_range(scale: f32, f: [f32; 2], l: [f32; 2]) -> [f32; 2] {
 impl BucketHider {
     /// Lays out the current bucket's sample times, lens positions and groupings (blurred
     /// frames only; called with the positions). Each pixel's samples take distinct time strata
-    /// and distinct lens cells (an `sx × sy` grid over the lens): by the orthogonal pattern of
-    /// [`super::blur_pattern`] when `sx == sy`, else each by its own permutation.
+    /// and distinct lens cells (an `sx × sy` grid over the lens): the times by the orthogonal
+    /// pattern of [`super::blur_pattern`] when `sx == sy`, else each by its own permutation.
     pub(super) fn lay_out_blur(&mut self, blur: &BlurConfig) {
         let n = self.sx * self.sy;
         let [open, close] = blur.shutter;
@@ -322,7 +323,7 @@ impl BucketHider {
         if square {
             b.pattern.set_up(m, seed);
         }
-        // Fine strata of time and of each lens axis.
+        // Fine time strata.
         let fine = if square { (m * m) as f32 } else { n as f32 };
         let mut time_range = [f32::INFINITY, f32::NEG_INFINITY];
         for prow in 0..self.region_h {
@@ -333,6 +334,8 @@ impl BucketHider {
                     b.pattern.deal(pixel_bits(px.div_euclid(tile), py.div_euclid(tile)));
                 } else {
                     permutation_fast(bits, time_salt, &b.rem_magic, &mut b.time_rank);
+                }
+                if blur.lens.is_some() {
                     permutation_fast(bits, lens_salt, &b.rem_magic, &mut b.lens_rank);
                 }
                 let pixel = prow * self.region_w + pcol;
@@ -351,14 +354,9 @@ impl BucketHider {
                     };
                     let l = if blur.lens.is_some() {
                         let (jx, jy) = (unit_salted(bits, lx), unit_salted(bits, ly));
-                        match strata {
-                            Some(st) => concentric_disk((st.lens[0] as f32 + jx) / fine, (st.lens[1] as f32 + jy) / fine),
-                            None => {
-                                let cell = b.lens_rank[s] as usize;
-                                let (cx, cy) = (cell % sx, cell / sx);
-                                concentric_disk((cx as f32 + jx) / sx as f32, (cy as f32 + jy) / sy as f32)
-                            }
-                        }
+                        let cell = b.lens_rank[s] as usize;
+                        let (cx, cy) = (cell % sx, cell / sx);
+                        concentric_disk((cx as f32 + jx) / sx as f32, (cy as f32 + jy) / sy as f32)
                     } else {
                         [0.0, 0.0]
                     };

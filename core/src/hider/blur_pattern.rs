@@ -6,18 +6,18 @@
 //! position strata may take all its times from one half of the shutter, and a moving edge's
 //! coverage (a function of `x − v·t`) then converges at the rate of unstratified samples.
 //!
-//! Here the square case is an orthogonal array of strength 2 (as in Jarosz et al. 2019,
+//! Here the square case's times are an orthogonal array of strength 2 (as in Jarosz et al. 2019,
 //! "Orthogonal array sampling for Monte Carlo rendering"), built on the cyclic Latin square and
 //! refined to every coordinate's fine strata in the manner of correlated multi-jittering:
 //! - the time's coarse stratum (of `m`) is `a = πa((πc(i) + πr(j)) mod m)`: a Latin square, so
 //!   every row and every column of position strata covers each coarse time stratum once;
 //! - the time's fine stratum (of `m²`) is `a·m + πb(j)`: each coarse stratum holds one sample of
 //!   every row, so the pixel's times are also stratified `m²` ways;
-//! - the lens cell is `(πu(j), πv(i))` on the `m × m` lens grid: each column of position strata
-//!   covers every lens-x stratum (a defocused edge's coverage is a function of `x + k·lens_x`),
-//!   each row every lens-y stratum, and since `(a, j)` and `(a, i)` each determine the sample,
-//!   lens and time strata are orthogonal too; inside the cell, the sample takes sub-stratum
-//!   `πs(a)` across and `πt(a)` down, so lens-x and lens-y are each stratified `m²` ways.
+//!
+//! Lens positions keep their per-pixel dealing (a permutation of the `m × m` lens cells,
+//! independent of position and time): a lens pattern built the same way (lens-x cell from the
+//! row, lens-y from the column, sub-strata from the time) made `DepthOfField/dof` noisier
+//! (RMSE against its own 16×16 at 8×8: 0.0040 → 0.0062), so it was not kept.
 //!
 //! The permutations (the scramble) are a pixel's own, deterministic hashes of its coordinates
 //! and the frame seed, so neighbouring buckets and farm workers compute the same pattern.
@@ -39,28 +39,18 @@ const STREAMS: [u64; PERMUTATIONS] = [
     0x4f41_5f52_4f57_5331, // πr: rows
     0x4f41_5f54_494d_4531, // πa: coarse time strata
     0x4f41_5f46_494e_4531, // πb: fine time offsets
-    0x4f41_5f4c_454e_5531, // πu: lens-x cells
-    0x4f41_5f4c_454e_5631, // πv: lens-y cells
-    0x4f41_5f53_5542_5531, // πs: lens-x sub-strata
-    0x4f41_5f53_5542_5631, // πt: lens-y sub-strata
 ];
-const PERMUTATIONS: usize = 8;
+const PERMUTATIONS: usize = 4;
 /// Each permutation's place in [`OrthogonalPattern::perms`] (and [`STREAMS`]).
 const COLS: usize = 0;
 const ROWS: usize = 1;
 const COARSE: usize = 2;
 const FINE: usize = 3;
-const LENS_X: usize = 4;
-const LENS_Y: usize = 5;
-const SUB_X: usize = 6;
-const SUB_Y: usize = 7;
 
-/// One sample's strata: time among `n` fine strata, lens x and y each among `n` fine strata
-/// (`n` the samples per pixel), the lens grid's cell being `fine / m` on each axis.
+/// One sample's time stratum among the pattern's `m²` (its coarse stratum is `time / m`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) struct Strata {
     pub time: u32,
-    pub lens: [u32; 2],
 }
 
 /// Largest pattern edge: the hider's most strata per pixel along one axis.
@@ -107,9 +97,7 @@ impl OrthogonalPattern {
         // The Latin square's sum mod m, without a division (both terms are below m).
         let sum = p(COLS, i) + p(ROWS, j);
         let a = p(COARSE, if sum >= m { sum - m } else { sum });
-        let time = a * m + p(FINE, j);
-        let lens = [p(LENS_X, j) * m + p(SUB_X, a), p(LENS_Y, i) * m + p(SUB_Y, a)];
-        Strata { time: time as u32, lens: lens.map(|v| v as u32) }
+        Strata { time: (a * m + p(FINE, j)) as u32 }
     }
 }
 
@@ -212,29 +200,19 @@ mod tests {
     }
 
     proptest! {
-        /// Each row and each column of position strata covers each coarse time stratum, each
-        /// lens-x (column) or lens-y (row) cell once; times and both lens axes are stratified
-        /// `m²` ways; time and lens cells are orthogonal.
+        /// Each row and each column of position strata covers each coarse time stratum once,
+        /// and the pixel's times are stratified `m²` ways.
         #[test]
-        fn rows_and_columns_cover_time_and_lens_strata_once(m in 1usize..=64, px in -5000i64..5000, py in -5000i64..5000, seed in any::<u32>()) {
+        fn rows_and_columns_cover_each_coarse_time_stratum_once(m in 1usize..=64, px in -5000i64..5000, py in -5000i64..5000, seed in any::<u32>()) {
             let p = pattern(m, seed, pixel_bits(px, py));
             let s = all(&p, m);
             for k in 0..m {
-                let col: Vec<_> = s.iter().filter(|e| e.0 == k).map(|e| e.2).collect();
-                let row: Vec<_> = s.iter().filter(|e| e.1 == k).map(|e| e.2).collect();
-                prop_assert!(is_permutation(col.iter().map(|x| x.time / m as u32).collect()), "column {k} time");
-                prop_assert!(is_permutation(row.iter().map(|x| x.time / m as u32).collect()), "row {k} time");
-                prop_assert!(is_permutation(col.iter().map(|x| x.lens[0] / m as u32).collect()), "column {k} lens x");
-                prop_assert!(is_permutation(row.iter().map(|x| x.lens[1] / m as u32).collect()), "row {k} lens y");
+                let col: Vec<_> = s.iter().filter(|e| e.0 == k).map(|e| e.2.time / m as u32).collect();
+                let row: Vec<_> = s.iter().filter(|e| e.1 == k).map(|e| e.2.time / m as u32).collect();
+                prop_assert!(is_permutation(col), "column {k}");
+                prop_assert!(is_permutation(row), "row {k}");
             }
             prop_assert!(is_permutation(s.iter().map(|e| e.2.time).collect()));
-            prop_assert!(is_permutation(s.iter().map(|e| e.2.lens[0]).collect()));
-            prop_assert!(is_permutation(s.iter().map(|e| e.2.lens[1]).collect()));
-            let cell = |x: &Strata, axis: usize| x.lens[axis] / m as u32;
-            prop_assert!(is_permutation(s.iter().map(|e| cell(&e.2, 1) * m as u32 + cell(&e.2, 0)).collect()), "lens cells");
-            for axis in 0..2 {
-                prop_assert!(is_permutation(s.iter().map(|e| (e.2.time / m as u32) * m as u32 + cell(&e.2, axis)).collect()), "time × lens axis {axis}");
-            }
         }
     }
 
