@@ -196,6 +196,17 @@ impl SceneBuilder {
         }
     }
 
+    /// The first number of `Option "{option}" "{key}"`, when given and finite; a non-finite one
+    /// is a located error and ignored.
+    fn finite_option(&mut self, params: &ParamList, option: &str, key: &str, loc: &SourceLoc) -> Option<f32> {
+        let value = params.floats(key).and_then(|v| v.first().copied())?;
+        if value.is_finite() {
+            return Some(value);
+        }
+        self.error(loc, "bad-option", format!("Option \"{option}\" \"{key}\" must be a finite number; ignored"));
+        None
+    }
+
     fn option(&mut self, name: &str, params: &ParamList, loc: &SourceLoc) {
         match name {
             "limits" => {
@@ -279,21 +290,13 @@ impl SceneBuilder {
                 }
             }
             "shutter" => {
-                if let Some(offset) = params.floats("offset").and_then(|v| v.first().copied()) {
-                    if offset.is_finite() {
-                        self.options.shutter_offset = offset;
-                    } else {
-                        self.error(loc, "bad-option", "Option \"shutter\" \"offset\" must be a finite number; ignored");
-                    }
+                if let Some(offset) = self.finite_option(params, "shutter", "offset", loc) {
+                    self.options.shutter_offset = offset;
                 }
             }
             "shadow" => {
-                if let Some(bias) = params.floats("bias").and_then(|v| v.first().copied()) {
-                    if bias.is_finite() {
-                        self.options.shadow_bias = bias;
-                    } else {
-                        self.error(loc, "bad-option", "Option \"shadow\" \"bias\" must be a finite number; ignored");
-                    }
+                if let Some(bias) = self.finite_option(params, "shadow", "bias", loc) {
+                    self.options.shadow_bias = bias;
                 }
             }
             "render" | "Render" => {
