@@ -45,7 +45,9 @@ pub const MAX_CLASSES: usize = 64;
 
 /// At one sample per pixel, the orthogonal pattern spans tiles of this many pixels square, so
 /// that the pixels a filter blends cover the shutter evenly (`MotionBlur/mblur` at
-/// 1×1: RMSE against a 48×48 render 0.0436 per-pixel, 0.0386 over 2×2 tiles, 0.0404 over 4×4).
+/// 1×1: RMSE against a 48×48 render 0.0436 per-pixel, 0.0386 over 2×2 tiles, 0.0404 over 4×4,
+/// measured with the first version of the pattern's permutations; docs/accuracy.md has the final
+/// pattern's numbers).
 const ONE_SAMPLE_TILE: i64 = 2;
 
 /// Hash streams of the time and lens numbers (apart from the position jitter's).
