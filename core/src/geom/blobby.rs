@@ -83,6 +83,9 @@ struct Program {
     leaves: Vec<usize>,
     /// Object-space bound of each geometric leaf's support (`None` for constants).
     supports: Vec<Option<(Vec3, Vec3)>>,
+    /// Instruction indices of the leaves evaluated everywhere (constants, planes): listed once
+    /// so that a point's field costs what reaches it, not the length of the program.
+    globals: Vec<usize>,
     /// True when the field is the plain sum of the leaves (no operator, or one final add of
     /// every leaf once): evaluated by summing only the leaves that reach a point.
     sum_only: bool,
@@ -261,7 +264,8 @@ fn decode(nleaf: i32, code: &[i32], floats: &[f32]) -> Result<Program, GeomError
             sorted.sort_unstable();
             sorted == leaves
         });
-    Ok(Program { ops, leaves, supports, sum_only })
+    let globals = ops.iter().enumerate().filter(|(_, o)| is_global(o)).map(|(k, _)| k).collect();
+    Ok(Program { ops, leaves, supports, globals, sum_only })
 }
 
 /// Object-space bound of the unit ball of blob space (`to_blob` inverted), grown by `pad` blob
@@ -321,7 +325,7 @@ impl Program {
     /// non-zero there; `scratch` holds one value per instruction.
     fn field(&self, p: Vec3, active: &[usize], scratch: &mut [f32]) -> f32 {
         if self.sum_only {
-            let globals: f32 = self.ops.iter().enumerate().filter(|(_, o)| is_global(o)).map(|(k, _)| self.leaf(k, p)).sum();
+            let globals: f32 = self.globals.iter().map(|&k| self.leaf(k, p)).sum();
             return globals + active.iter().map(|&i| self.leaf(i, p)).sum::<f32>();
         }
         for (k, op) in self.ops.iter().enumerate() {
