@@ -62,10 +62,12 @@ enum Op {
     Ellipsoid { to_blob: Mat4 },
     /// Object → blob space; the segment and radius are in blob space.
     Segment { to_blob: Mat4, start: Vec3, end: Vec3, radius: f32 },
-    /// A repelling plane's A B C D (see the module doc).
-    Plane { reach: f32, repel: f32, bump_height: f32, bump_scale: f32 },
-    /// A dynamic blob op (opcode 9000, a plug-in's field): never loaded, its value is 0.
-    Refused,
+    /// A repelling plane's A B C D (see the module doc), and the string index of the depth map
+    /// it names (not read).
+    Plane { reach: f32, repel: f32, bump_height: f32, bump_scale: f32, depth_map: i32 },
+    /// A dynamic blob op (opcode 9000, a plug-in's field): never loaded, its value is 0. `name`
+    /// is the string index of the plug-in's name.
+    Refused { name: i32 },
     Add(Vec<usize>),
     Multiply(Vec<usize>),
     Max(Vec<usize>),
@@ -107,9 +109,8 @@ fn is_global(op: &Op) -> bool {
 
 /// True for the instructions that combine earlier ones.
 fn is_operator(op: &Op) -> bool {
-    !is_leaf(op) && !matches!(op, Op::Refused)
+    !is_leaf(op) && !matches!(op, Op::Refused { .. })
 }
-
 
 /// A repelling plane's value at object-space `p` (see the module doc).
 fn repulsion(p: Vec3, reach: f32, repel: f32, bump_scale: f32, bump_height: f32) -> f32 {
@@ -125,31 +126,23 @@ fn repulsion(p: Vec3, reach: f32, repel: f32, bump_scale: f32, bump_height: f32)
 
 /// What of a Blobby the renderer draws otherwise than asked, one message each (the scene
 /// builder reports them at the request's location): depth maps of repelling planes, dynamic
-/// blob ops, mpoint variables.
-pub fn notes(code: &[i32], strings: &[String], params: &ParamList) -> Vec<String> {
+/// blob ops, mpoint variables. A program that does not decode has none: `build` reports it.
+pub fn notes(nleaf: i32, code: &[i32], floats: &[f32], strings: &[String], params: &ParamList) -> Vec<String> {
+    let string = |i: i32| usize::try_from(i).ok().and_then(|i| strings.get(i)).filter(|s| !s.is_empty());
     let mut notes = Vec::new();
-    let string = |i: Option<&i32>| i.and_then(|&i| usize::try_from(i).ok()).and_then(|i| strings.get(i)).filter(|s| !s.is_empty());
-    let mut pc = 0;
-    // Walks the instructions as `decode` does (operands are not checked here: decode reports them).
-    while let Some(&op) = code.get(pc) {
-        let args = match op {
-            1000..=1002 => 1,
-            1003 => {
-                if let Some(map) = string(code.get(pc + 1)) {
+    for op in decode(nleaf, code, floats).map(|prog| prog.ops).unwrap_or_default() {
+        match op {
+            Op::Plane { depth_map, .. } => {
+                if let Some(map) = string(depth_map) {
                     notes.push(format!("Blobby repelling plane: its depth map \"{map}\" is not read; the flat plane z = 0 is used"));
                 }
-                2
             }
-            9000 => {
-                let name = string(code.get(pc + 2)).map_or("?", String::as_str);
+            Op::Refused { name } => {
+                let name = string(name).map_or("?", String::as_str);
                 notes.push(format!("Blobby dynamic blob op \"{name}\" (opcode 9000) would load native code: refused, its field is 0"));
-                1 + code.get(pc + 1).and_then(|&n| usize::try_from(n).ok()).unwrap_or(0)
             }
-            0..=3 => 1 + code.get(pc + 1).and_then(|&n| usize::try_from(n).ok()).unwrap_or(0),
-            4 | 5 => 2,
-            _ => 1,
-        };
-        pc += 1 + args;
+            _ => {}
+        }
     }
     for p in params.0.iter().filter(|p| matches!(p.decl, Some(d) if d.ty == Type::MPoint)) {
         notes.push(format!("Blobby: \"{}\" is an mpoint (per-blob reference frames are not implemented); ignored", p.name));
@@ -206,12 +199,12 @@ fn decode(nleaf: i32, code: &[i32], floats: &[f32]) -> Result<Program, GeomError
                 }
             }
             1003 => {
-                next(&mut pc, "repelling plane")?; // its depth map: not read (see the module doc)
+                let map = next(&mut pc, "repelling plane")?;
                 let f = float_block(next(&mut pc, "repelling plane")?, 4, "repelling plane")?;
                 if f[0] <= 0.0 || f[2] <= 0.0 {
                     return Err(invalid(format!("repelling plane: A ({}) and C ({}) must be positive", f[0], f[2])));
                 }
-                        Op::Plane { reach: f[0], repel: f[1], bump_scale: f[2], bump_height: f[3] }
+                Op::Plane { reach: f[0], repel: f[1], bump_scale: f[2], bump_height: f[3], depth_map: map }
             }
             0..=3 => {
                 let count = next(&mut pc, "operand count")?;
@@ -238,10 +231,8 @@ fn decode(nleaf: i32, code: &[i32], floats: &[f32]) -> Result<Program, GeomError
             9000 => {
                 let count = next(&mut pc, "dynamic blob op")?;
                 let count = usize::try_from(count).map_err(|_| invalid(format!("instruction {here}: negative operand count {count}")))?;
-                for _ in 0..count {
-                    next(&mut pc, "dynamic blob op")?;
-                }
-                Op::Refused
+                let args: Vec<i32> = (0..count).map(|_| next(&mut pc, "dynamic blob op")).collect::<Result<_, _>>()?;
+                Op::Refused { name: args.first().copied().unwrap_or(-1) }
             }
             other => return Err(invalid(format!("instruction {here}: unknown opcode {other}"))),
         };
@@ -316,7 +307,7 @@ impl Program {
                 let t = if len2 > 0.0 { ((q - *start).dot(d) / len2).clamp(0.0, 1.0) } else { 0.0 };
                 falloff((q - (*start + d * t)).length_squared() / (radius * radius))
             }
-            Op::Plane { reach, repel, bump_scale, bump_height } => repulsion(p, *reach, *repel, *bump_scale, *bump_height),
+            Op::Plane { reach, repel, bump_scale, bump_height, .. } => repulsion(p, *reach, *repel, *bump_scale, *bump_height),
             _ => 0.0,
         }
     }
@@ -337,7 +328,7 @@ impl Program {
         for (k, op) in self.ops.iter().enumerate() {
             let v = |i: &usize| scratch[*i];
             let value = match op {
-                Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. } | Op::Plane { .. } | Op::Refused => continue,
+                Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. } | Op::Plane { .. } | Op::Refused { .. } => continue,
                 Op::Add(l) => l.iter().map(v).sum(),
                 Op::Multiply(l) => l.iter().map(v).product(),
                 Op::Max(l) => l.iter().map(v).fold(f32::NEG_INFINITY, f32::max),
@@ -543,11 +534,10 @@ fn emit_tet(
         let (x, y, z) = (d(ga), d(gb), d(gc));
         x[0] * (y[1] * z[2] - y[2] * z[1]) - x[1] * (y[0] * z[2] - y[2] * z[0]) + x[2] * (y[0] * z[1] - y[1] * z[0])
     };
-    // Stored the other way round: RenderMan's default orientation ("outside" = left-handed)
-    // takes the geometric normal of a polygon opposite to the right-hand rule used above.
+    // Stored as wound: outward by the right-hand rule (`build` turns them for the orientation).
     let mut push = |tri: [u32; 3]| {
         if tri[0] != tri[1] && tri[1] != tri[2] && tri[0] != tri[2] {
-            out.triangles.push([tri[0], tri[2], tri[1]]);
+            out.triangles.push(tri);
         }
     };
     match (ins.len(), outs.len()) {
@@ -608,10 +598,12 @@ pub fn build(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: 
         return Ok(None);
     }
     // An implicit surface has its own outside, so its normals point out of it whatever the
-    // Orientation (as Aqsis draws blobbies): the triangles are wound for a reversed orientation,
-    // and turned round when the current one is not, so that the mesh's flip undoes nothing.
+    // Orientation (as Aqsis draws blobbies). The triangles are wound outward by the right-hand
+    // rule; RenderMan's default orientation ("outside" = left-handed) takes a polygon's normal
+    // the other way, so they are turned round when the orientation is reversed, and the mesh's
+    // flip for the transform's handedness then undoes nothing.
     let reversed = ctx.attrs.flip_normals != (ctx.object_to_camera.determinant() < 0.0);
-    if !reversed {
+    if reversed {
         for t in &mut mesh.triangles {
             t.swap(1, 2);
         }
@@ -754,7 +746,8 @@ mod tests {
         // What is drawn otherwise than asked is named, for the builder's located warnings.
         let strings = ["flat.zfile".to_string(), "dbo_plane".to_string()];
         let pref = Param { name: "Pref".into(), decl: Some(Decl { class: Class::Vertex, ty: Type::MPoint, array: 1 }), value: ParamValue::Float(vec![0.0; 16]) };
-        let notes = notes(&[1001, 0, 1003, 0, 16, 9000, 2, 1, 0, 0, 3, 0, 1, 2], &strings, &ParamList(vec![pref]));
+        let floats = [m.as_slice(), &[0.4, 0.01, 0.3, 0.08]].concat();
+        let notes = notes(2, &[1001, 0, 1003, 0, 16, 9000, 2, 1, 0, 0, 3, 0, 1, 2], &floats, &strings, &ParamList(vec![pref]));
         assert_eq!(notes.len(), 3, "{notes:?}");
         assert!(notes[0].contains("flat.zfile") && notes[1].contains("dbo_plane") && notes[2].contains("Pref"), "{notes:?}");
         assert!(matches!(decode(1, &[1001, 0], &[0.0; 16]), Err(GeomError::Invalid(e)) if e.contains("singular")));

@@ -406,7 +406,7 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
 /// draw around), one message each, for the scene builder to report at the request.
 pub fn notes(req: &Request) -> Vec<String> {
     match req {
-        Request::Blobby { code, strings, params, .. } => blobby::notes(code, strings, params),
+        Request::Blobby { nleaf, code, floats, strings, params } => blobby::notes(*nleaf, code, floats, strings, params),
         _ => Vec::new(),
     }
 }
