@@ -110,7 +110,7 @@ pub fn deferrable(req: &Request) -> bool {
                 | Request::SubdivisionMesh { .. }
                 | Request::NuPatch { .. }
         )
-        || matches!(req, Request::Geometry { kind, .. } if kind == "teapot" || kind == "sphere")
+        || matches!(req, Request::Geometry { kind, .. } if super::BUILTIN_GEOMETRY.contains(&kind.as_str()))
 }
 
 impl Archive {

@@ -392,7 +392,7 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
             let sphere = Request::Sphere { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: params.clone() };
             quadric::build(&sphere, ctx)?.map(|q| Shape::Quadric { quadric: Arc::new(q), range: ParamRange::UNIT })
         }
-        Request::Geometry { kind, .. } => return Err(GeomError::Unsupported(format!("Geometry \"{kind}\" (only \"teapot\" and \"sphere\" are known)"))),
+        Request::Geometry { kind, .. } => return Err(GeomError::Unsupported(format!("Geometry \"{kind}\" (only {} are known)", BUILTIN_GEOMETRY.map(|n| format!("\"{n}\"")).join(" and ")))),
         other => return Err(GeomError::Unsupported(other.name().to_string())),
     };
     if let Some(shape) = shape {
@@ -401,6 +401,9 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
     }
     Ok(())
 }
+
+/// The `Geometry` names the renderer draws: Aqsis's two built-ins.
+pub const BUILTIN_GEOMETRY: [&str; 2] = ["teapot", "sphere"];
 
 /// What of `req` is drawn otherwise than asked (parts the renderer does not implement but can
 /// draw around), one message each, for the scene builder to report at the request.

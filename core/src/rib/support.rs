@@ -37,7 +37,7 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Procedural { kind, .. } if kind == "RunProgram" => Unsupported("RunProgram runs only with Option \"reyes\" \"runprogram\" 1 and reyes render --allow-run-program"),
         Q::Procedural { kind, .. } if kind == "DynamicLoad" => Unsupported("DynamicLoad (native code in the renderer) is refused"),
         Q::Procedural { kind, .. } if kind != "DelayedReadArchive" => Unsupported("only DelayedReadArchive and RunProgram procedurals are expanded by the renderer"),
-        Q::Geometry { kind, .. } if kind != "teapot" && kind != "sphere" => Unsupported("the only Geometry the renderer knows are \"teapot\" and \"sphere\""),
+        Q::Geometry { kind, .. } if !crate::geom::BUILTIN_GEOMETRY.contains(&kind.as_str()) => Unsupported("the only Geometry the renderer knows are \"teapot\" and \"sphere\""),
         Q::Surface { name, .. } if !SURFACES.contains(&name.as_str()) => Unsupported("surface shader not implemented (falls back to defaultsurface)"),
         Q::LightSource { name, .. } if !LIGHTS.contains(&name.as_str()) => Unsupported("light shader not implemented (the light is skipped)"),
         Q::Unknown { .. } => Unsupported("unknown request"),
