@@ -322,7 +322,7 @@ impl BucketHider {
         let square = sx == sy;
         let tile = if n == 1 { ONE_SAMPLE_TILE } else { 1 };
         let m = if n == 1 { ONE_SAMPLE_TILE as usize } else { sx };
-        if square {
+        if square && blur.motion {
             b.pattern.set_up(m, seed);
         }
         // Fine time strata.
@@ -332,10 +332,13 @@ impl BucketHider {
             for pcol in 0..self.region_w {
                 let (px, py) = (self.ox + pcol as i64, self.oy + prow as i64);
                 let bits = pixel_bits(px, py);
-                if square {
-                    b.pattern.deal(pixel_bits(px.div_euclid(tile), py.div_euclid(tile)));
-                } else {
-                    permutation_fast(bits, time_salt, &b.rem_magic, &mut b.time_rank);
+                // Times are dealt only when something moves (a lens alone needs none).
+                if blur.motion {
+                    if square {
+                        b.pattern.deal(pixel_bits(px.div_euclid(tile), py.div_euclid(tile)));
+                    } else {
+                        permutation_fast(bits, time_salt, &b.rem_magic, &mut b.time_rank);
+                    }
                 }
                 if blur.lens.is_some() {
                     permutation_fast(bits, lens_salt, &b.rem_magic, &mut b.lens_rank);
@@ -346,10 +349,9 @@ impl BucketHider {
                     let [ts, lx, ly] = b.salts[s];
                     // The sample's column and row in the pattern: its position stratum's, or at
                     // one sample per pixel its pixel's place in the tile.
-                    let (i, j) = if n == 1 { (px.rem_euclid(tile) as usize, py.rem_euclid(tile) as usize) } else { (s % sx, s / sx) };
-                    let strata = square.then(|| b.pattern.strata(i, j));
                     let u = if blur.motion {
-                        let stratum = strata.map_or(b.time_rank[s], |st| st.time);
+                        let (i, j) = if n == 1 { (px.rem_euclid(tile) as usize, py.rem_euclid(tile) as usize) } else { (s % sx, s / sx) };
+                        let stratum = if square { b.pattern.strata(i, j).time } else { b.time_rank[s] };
                         ((stratum as f32 + unit_salted(bits, ts)) / fine).min(1.0f32.next_down())
                     } else {
                         0.0
