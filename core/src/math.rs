@@ -3,6 +3,50 @@
 use glam::{Mat4, Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
+/// True when `m` divides by w: a `Perspective` in the transform stack, or a `ConcatTransform` /
+/// `Transform` whose last row is not (0 0 0 1). Every other matrix is affine, and maps points
+/// exactly as it always did.
+pub fn is_projective(m: &Mat4) -> bool {
+    m.row(3) != glam::Vec4::W
+}
+
+/// Smallest w (of a point mapped by a projective matrix) that counts as in front of that
+/// projection's eye plane: a smaller one would divide to an unbounded or mirrored point.
+pub const MIN_PROJECTIVE_W: f32 = 1e-6;
+
+/// The homogeneous w of `p` under `m` (1 for an affine `m`).
+pub fn homogeneous_w(m: &Mat4, p: Vec3) -> f32 {
+    m.row(3).dot(p.extend(1.0))
+}
+
+/// `p` mapped by `m`, divided by w when `m` is projective (bit-identical to
+/// `transform_point3` for an affine `m`).
+pub fn map_point(m: &Mat4, p: Vec3) -> Vec3 {
+    if is_projective(m) { m.project_point3(p) } else { m.transform_point3(p) }
+}
+
+/// The tangent `v` at `p` mapped by `m`: the linear part for an affine `m`, the Jacobian of the
+/// division by w (d(h/w) = (dh·w − h·dw)/w²) for a projective one.
+pub fn map_tangent(m: &Mat4, p: Vec3, v: Vec3) -> Vec3 {
+    if !is_projective(m) {
+        return m.transform_vector3(v);
+    }
+    let h = *m * p.extend(1.0);
+    let dh = *m * v.extend(0.0);
+    (dh.truncate() * h.w - h.truncate() * dh.w) / (h.w * h.w)
+}
+
+/// The mean linear scale of `m` near `p` (the cube root of its Jacobian's determinant), by
+/// which widths of points and curves scale. Constant for an affine `m`; for a projective one
+/// the Jacobian's determinant is det(m)/w⁴.
+pub fn local_scale(m: &Mat4, p: Vec3) -> f32 {
+    if !is_projective(m) {
+        return glam::Mat3::from_mat4(*m).determinant().abs().cbrt();
+    }
+    let w = homogeneous_w(m, p);
+    (m.determinant().abs() / (w * w * w * w)).cbrt()
+}
+
 /// An axis-aligned box in 3-D (camera space unless said otherwise). Empty when `min > max`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Bound3 {
@@ -55,12 +99,21 @@ impl Bound3 {
             Vec3::new(b.x, b.y, b.z),
         ]
     }
-    /// The box of this box's corners under an affine transform (conservative).
+    /// The box of this box's corners under `m` (conservative). A projective `m` (a `Perspective`
+    /// in the transform stack) keeps the box's image convex only while w stays positive on it, so
+    /// a box reaching to or behind that projection's eye plane gives the unbounded box.
     pub fn transformed(&self, m: &Mat4) -> Bound3 {
         if self.is_empty() {
             return *self;
         }
-        Bound3::from_points(self.corners().into_iter().map(|c| m.transform_point3(c)))
+        if !is_projective(m) {
+            return Bound3::from_points(self.corners().into_iter().map(|c| m.transform_point3(c)));
+        }
+        // w is affine in the point, so positive at the eight corners means positive inside.
+        if self.corners().iter().any(|&c| homogeneous_w(m, c) <= MIN_PROJECTIVE_W) {
+            return Bound3 { min: Vec3::NEG_INFINITY, max: Vec3::INFINITY };
+        }
+        Bound3::from_points(self.corners().into_iter().map(|c| m.project_point3(c)))
     }
     /// Grown by `d` on every side.
     pub fn grown(&self, d: f32) -> Bound3 {
@@ -106,5 +159,49 @@ impl Rect {
     /// True when the two overlap (closed on min, open on max).
     pub fn overlaps(&self, o: &Rect) -> bool {
         self.min.x < o.max.x && o.min.x < self.max.x && self.min.y < o.max.y && o.min.y < self.max.y
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec4;
+
+    /// RISpec's Perspective 90 (t = 1): (x, y, z) lands at (x/z, y/z, (z − 1)/z).
+    fn perspective_90() -> Mat4 {
+        Mat4::from_cols(Vec4::X, Vec4::Y, Vec4::new(0.0, 0.0, 1.0, 1.0), Vec4::new(0.0, 0.0, -1.0, 0.0))
+    }
+
+    #[test]
+    fn affine_matrices_map_points_exactly_as_transform_point3() {
+        let m = Mat4::from_scale_rotation_translation(Vec3::new(2.0, 0.5, 3.0), glam::Quat::from_rotation_y(0.7), Vec3::new(1.0, -4.0, 9.0));
+        assert!(!is_projective(&m));
+        let p = Vec3::new(0.3, -1.7, 2.9);
+        assert_eq!(map_point(&m, p), m.transform_point3(p));
+        assert_eq!(map_tangent(&m, p, Vec3::X), m.transform_vector3(Vec3::X));
+        assert_eq!(local_scale(&m, p), glam::Mat3::from_mat4(m).determinant().abs().cbrt());
+    }
+
+    #[test]
+    fn projective_tangents_are_the_derivative_of_the_mapped_point() {
+        let m = perspective_90() * Mat4::from_rotation_x(0.4);
+        assert!(is_projective(&m));
+        let p = Vec3::new(0.3, -0.2, 3.0);
+        for v in [Vec3::X, Vec3::Y, Vec3::Z, Vec3::new(0.3, -0.8, 0.5)] {
+            let h = 1e-3;
+            let numeric = (map_point(&m, p + v * h) - map_point(&m, p - v * h)) / (2.0 * h);
+            let exact = map_tangent(&m, p, v);
+            assert!((numeric - exact).length() < 1e-3 * exact.length().max(1.0), "{v:?}: {numeric:?} vs {exact:?}");
+        }
+    }
+
+    #[test]
+    fn a_box_reaching_behind_a_projections_eye_has_an_unbounded_image() {
+        let m = perspective_90();
+        let front = Bound3 { min: Vec3::new(-1.0, -1.0, 2.0), max: Vec3::new(1.0, 1.0, 4.0) };
+        let b = front.transformed(&m);
+        assert!(b.is_finite() && (b.max.x - 0.5).abs() < 1e-6 && (b.min.x + 0.5).abs() < 1e-6, "{b:?}");
+        let crossing = Bound3 { min: Vec3::new(-1.0, -1.0, -1.0), max: Vec3::new(1.0, 1.0, 4.0) };
+        assert!(!crossing.transformed(&m).is_finite());
     }
 }

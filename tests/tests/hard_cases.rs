@@ -280,3 +280,53 @@ fn motion_keys_out_of_order_are_a_located_error_and_the_first_key_is_drawn() {
     assert!(!r.setup.effects.motion_blur);
     assert!(coverage(&r.image) > 0.05);
 }
+
+// ---- Perspective in the transform stack (issue 21)
+
+fn perspective(name: &str) -> std::path::PathBuf {
+    project_scene(&format!("tests/scenes/perspective/{name}.rib"))
+}
+
+/// Root-mean-square difference over every channel of two images of one size.
+fn rmse(a: &FrameImage, b: &FrameImage) -> f64 {
+    assert_eq!((a.width, a.height), (b.width, b.height));
+    let sum: f64 = a.rgba.iter().zip(&b.rgba).flat_map(|(p, q)| p.iter().zip(q).map(|(x, y)| f64::from(x - y).powi(2))).sum();
+    (sum / (a.rgba.len() * 4) as f64).sqrt()
+}
+
+#[test]
+fn perspective_in_the_camera_or_world_transform_draws_what_a_perspective_projection_draws() {
+    let reference = render(&perspective("by_projection"), Overrides::default(), 2, None);
+    for scene in ["camera_by_transform", "world_by_transform"] {
+        let r = render(&perspective(scene), Overrides::default(), 2, None);
+        assert!(r.diagnostics.iter().all(|d| d.severity < Severity::Warning), "{scene}: {:?}", r.diagnostics);
+        // The same silhouettes; only rounding along edges differs (measured 0.0015).
+        let e = rmse(&r.image, &reference.image);
+        assert!(e < 0.005, "{scene}: rmse {e}");
+        assert!((coverage(&r.image) - coverage(&reference.image)).abs() < 0.002, "{scene}");
+    }
+}
+
+#[test]
+fn a_primitive_behind_a_perspectives_eye_plane_is_a_located_warning_and_the_rest_draws() {
+    let r = render(&perspective("behind_eye"), Overrides::default(), 2, None);
+    for at in ["behind_eye.rib:16:3", "behind_eye.rib:21:3"] {
+        assert!(r.diagnostics.iter().any(|d| d.severity == Severity::Warning && d.to_string().contains(at) && d.message.contains("eye plane of a Perspective")), "{at}: {:?}", r.diagnostics);
+    }
+    // The sphere in front: about 0.8/(tan 30° · 3) of the half-height, a disc of ~20 % coverage.
+    let c = coverage(&r.image);
+    assert!(c > 0.1 && c < 0.35, "coverage {c}");
+}
+
+#[test]
+fn perspective_in_a_motion_block_blurs_the_rim_and_keeps_the_core() {
+    let r = render(&perspective("moving"), Overrides::default(), 2, None);
+    assert!(r.setup.effects.motion_blur);
+    let img = &r.image;
+    let (w, h) = (img.width as usize, img.height as usize);
+    let row: Vec<f32> = (0..w).map(|x| img.rgba[(h / 2) * w + x][3]).collect();
+    // The centre is covered at every time; between the radius at 80° and at 40° the sphere is
+    // covered part of the shutter only.
+    assert!(row[w / 2] > 0.99, "{row:?}");
+    assert!(row.iter().filter(|&&a| a > 0.05 && a < 0.95).count() >= 8, "a blurred rim: {row:?}");
+}

@@ -240,20 +240,23 @@ pub fn build(kind: &str, nvertices: &[i32], wrap: &str, params: &ParamList, ctx:
             vertex: [(vbase + s) as u32, (vbase + (s + 1) % n) as u32],
         });
     });
-    primvar::to_camera(&mut cps, &ctx.object_to_camera)?;
-
-    // Widths scale with the transformation's mean scale factor.
-    let m3 = glam::Mat3::from_mat4(ctx.object_to_camera);
-    let scale = m3.determinant().abs().cbrt();
+    // Widths scale with the transformation's mean scale factor (per segment, at its middle
+    // control points, under a Perspective in the transform stack).
+    let m = ctx.object_to_camera;
+    let projective = crate::math::is_projective(&m);
+    let segment_scales: Vec<f32> = if projective { cps.chunks_exact(4).map(|c| crate::math::local_scale(&m, (c[1] + c[2]) * 0.5)).collect() } else { Vec::new() };
+    let scale = crate::math::local_scale(&m, Vec3::ZERO);
+    primvar::to_camera(&mut cps, &m)?;
     let width_var = vars.iter().find(|v| v.name == "width" && v.width == 1).cloned();
     let constant_width = vars.iter().find(|v| v.name == "constantwidth" && v.width == 1).and_then(|v| v.values.first().copied());
     let mut widths = Vec::with_capacity(nsegs * 4);
-    for seg in &segments {
+    for (k, seg) in segments.iter().enumerate() {
         let coefs: [f32; 4] = match (&width_var, constant_width) {
             (Some(w), _) => class_bezier(w, 0, seg, &layout),
             (None, Some(w)) => [w; 4],
             (None, None) => [1.0; 4],
         };
+        let scale = segment_scales.get(k).copied().unwrap_or(scale);
         widths.extend(coefs.map(|w| (w * scale).max(0.0)));
     }
     primvar::check_finite("width", &widths)?;

@@ -100,6 +100,9 @@ pub enum GeomError {
     /// The request is geometry the renderer does not implement yet.
     #[error("{0} is not supported by the renderer yet")]
     Unsupported(String),
+    /// Well-formed geometry that cannot be drawn where it is (a warning, not an input error).
+    #[error("{0}")]
+    NotDrawable(String),
 }
 
 /// The dicing decision for a primitive.

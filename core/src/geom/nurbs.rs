@@ -178,6 +178,10 @@ pub fn build(
                 if !c.is_finite() {
                     return Err(GeomError::Invalid("NuPatch control point not finite in camera space".into()));
                 }
+                // Weights are positive, so only a Perspective in the transform can turn w.
+                if c.w <= f64::from(crate::math::MIN_PROJECTIVE_W) {
+                    return Err(primvar::behind_perspective_eye());
+                }
                 cps.push(c.as_vec4());
             }
             let vi = |a: usize, b: usize| ((segv + b) * (useg + 1) + segu + a) as u32;

@@ -56,16 +56,22 @@ pub fn build_in_scene_order(params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Op
     }
     let counts = ClassCounts { uniform: 1, varying: n, vertex: n, facevarying: n };
     let mut positions = primvar::positions(params, n, None)?;
-    primvar::to_camera(&mut positions, &ctx.object_to_camera)?;
-    let mut vars = primvar::collect(params, &counts, &ctx.object_to_camera)?;
-    let scale = glam::Mat3::from_mat4(ctx.object_to_camera).determinant().abs().cbrt();
+    let m = ctx.object_to_camera;
+    // Under a Perspective in the transform stack each point's width scales with its own depth.
+    let local_scales: Option<Vec<f32>> = crate::math::is_projective(&m).then(|| positions.iter().map(|&p| crate::math::local_scale(&m, p)).collect());
+    primvar::to_camera(&mut positions, &m)?;
+    let mut vars = primvar::collect(params, &counts, &m)?;
+    let scale = crate::math::local_scale(&m, Vec3::ZERO);
     let widths: Vec<f32> = match (vars.iter().find(|v| v.name == "width" && v.width == 1), vars.iter().find(|v| v.name == "constantwidth" && v.width == 1)) {
         (Some(w), _) if matches!(w.class, Class::Constant | Class::Uniform) => vec![w.values.first().copied().unwrap_or(1.0)],
         (Some(w), _) => w.values.clone(),
         (None, Some(c)) => vec![c.values.first().copied().unwrap_or(1.0)],
         (None, None) => vec![1.0],
     };
-    let widths: Vec<f32> = widths.into_iter().map(|w| (w * scale).max(0.0)).collect();
+    let widths: Vec<f32> = match local_scales {
+        Some(scales) => scales.iter().enumerate().map(|(i, k)| (widths[i.min(widths.len() - 1)] * k).max(0.0)).collect(),
+        None => widths.into_iter().map(|w| (w * scale).max(0.0)).collect(),
+    };
     primvar::check_finite("width", &widths)?;
     vars.retain(|v| v.name != "width" && v.name != "constantwidth");
     let perspective = ctx.camera.is_none_or(Camera::is_perspective);

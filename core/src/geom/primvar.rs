@@ -142,15 +142,29 @@ fn expect_len(name: &str, expected: usize, got: usize) -> Result<(), GeomError> 
     if expected == got { Ok(()) } else { Err(GeomError::ParamCount { name: name.into(), expected, got }) }
 }
 
-/// Transforms object-space points to camera space, rejecting results that overflowed.
+/// Transforms object-space points to camera space, rejecting results that overflowed. Under a
+/// projective transform (a `Perspective` in the stack) the points are divided by w, which maps
+/// lines to lines: exact for polygons, points and linear curves, the projected control points for
+/// curved patches (see docs/rib-support.md); a point at or behind that projection's eye plane
+/// refuses the primitive.
 pub fn to_camera(points: &mut [Vec3], m: &Mat4) -> Result<(), GeomError> {
+    let projective = crate::math::is_projective(m);
     for p in points.iter_mut() {
-        *p = m.transform_point3(*p);
+        if projective && crate::math::homogeneous_w(m, *p) <= crate::math::MIN_PROJECTIVE_W {
+            return Err(behind_perspective_eye());
+        }
+        *p = crate::math::map_point(m, *p);
         if !p.is_finite() {
             return Err(GeomError::Invalid("position not finite in camera space".into()));
         }
     }
     Ok(())
+}
+
+/// The refusal of a primitive reaching to or behind the eye plane of a `Perspective` in its
+/// transform (where the division by w would mirror it).
+pub fn behind_perspective_eye() -> GeomError {
+    GeomError::NotDrawable("reaches to or behind the eye plane of a Perspective in its transform, where dividing by w would mirror it".into())
 }
 
 /// Collects every primitive variable except the positions, checking counts against `counts` and
@@ -199,14 +213,20 @@ pub fn collect_in_object_space(params: &ParamList, counts: &ClassCounts) -> Resu
 /// [`collect_in_object_space`]) by `m` (object → camera); other types are left as they are.
 pub fn vars_to_camera(params: &ParamList, vars: &mut [PrimVar], m: &Mat4) -> Result<(), GeomError> {
     let normal_m = Mat3::from_mat4(*m).inverse().transpose();
+    let projective = crate::math::is_projective(m);
     for var in vars.iter_mut() {
         // The entry that won in `collect_in_object_space`: the last of that name.
         let Some(ty) = params.0.iter().rev().find(|p| p.name == var.name).and_then(|p| p.decl).map(|d| d.ty) else { continue };
+        // A projective map turns normals by its Jacobian, which differs from point to point;
+        // the surface's own normal (exact under the division by w) shades instead of a given N.
+        if projective && var.role == VarRole::N {
+            var.role = VarRole::User;
+        }
         if ty.components() == 3 {
             for c in var.values.chunks_exact_mut(3) {
                 let v = Vec3::new(c[0], c[1], c[2]);
                 let t = match ty {
-                    Type::Point => m.transform_point3(v),
+                    Type::Point => crate::math::map_point(m, v),
                     Type::Vector => m.transform_vector3(v),
                     Type::Normal => normal_m * v,
                     _ => v,

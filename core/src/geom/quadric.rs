@@ -231,7 +231,11 @@ pub fn build(req: &Request, ctx: &BuildCtx<'_>) -> Result<Option<Quadric>, GeomE
     if !ctx.object_to_camera.is_finite() {
         return Err(GeomError::Invalid("non-finite transform".into()));
     }
-    Ok(Some(Quadric { profile, thetamax, to_camera: ctx.object_to_camera, vars }))
+    let quadric = Quadric { profile, thetamax, to_camera: ctx.object_to_camera, vars };
+    if crate::math::is_projective(&quadric.to_camera) && !quadric.bound(&ParamRange::UNIT).is_finite() {
+        return Err(primvar::behind_perspective_eye());
+    }
+    Ok(Some(quadric))
 }
 
 impl Quadric {
@@ -283,7 +287,7 @@ impl Quadric {
         let pu = self.thetamax * Vec3::new(-a * s - b * c, a * c - b * s, 0.0);
         let pv = Vec3::new(da * c - db * s, da * s + db * c, dz);
         let m = &self.to_camera;
-        (m.transform_point3(p), m.transform_vector3(pu), m.transform_vector3(pv))
+        (crate::math::map_point(m, p), crate::math::map_tangent(m, p, pu), crate::math::map_tangent(m, p, pv))
     }
 
     /// Fills `p`, `dpdu`, `dpdv` of a grid whose `u`, `v` are set: one profile evaluation per
@@ -296,14 +300,25 @@ impl Quadric {
             grid.t[iu] = s;
         }
         let m = &self.to_camera;
+        // A Perspective in the transform stack divides by w (checked positive at build).
+        let projective = crate::math::is_projective(m);
         for iv in 0..=grid.nv {
             let ([a, b, z], [da, db, dz]) = self.profile(grid.v[iv * row]);
             for iu in 0..row {
                 let (c, s) = (grid.s[iu], grid.t[iu]);
                 let k = iv * row + iu;
-                grid.p[k] = m.transform_point3(Vec3::new(a * c - b * s, a * s + b * c, z));
-                grid.dpdu[k] = m.transform_vector3(self.thetamax * Vec3::new(-a * s - b * c, a * c - b * s, 0.0));
-                grid.dpdv[k] = m.transform_vector3(Vec3::new(da * c - db * s, da * s + db * c, dz));
+                let p = Vec3::new(a * c - b * s, a * s + b * c, z);
+                let pu = self.thetamax * Vec3::new(-a * s - b * c, a * c - b * s, 0.0);
+                let pv = Vec3::new(da * c - db * s, da * s + db * c, dz);
+                if projective {
+                    grid.p[k] = m.project_point3(p);
+                    grid.dpdu[k] = crate::math::map_tangent(m, p, pu);
+                    grid.dpdv[k] = crate::math::map_tangent(m, p, pv);
+                } else {
+                    grid.p[k] = m.transform_point3(p);
+                    grid.dpdu[k] = m.transform_vector3(pu);
+                    grid.dpdv[k] = m.transform_vector3(pv);
+                }
             }
         }
     }

@@ -31,7 +31,6 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Exterior { .. } => Unsupported("exterior shaders are not implemented"),
         Q::AreaLightSource { .. } => Unsupported("area lights are not implemented"),
         Q::Imager { name, .. } if !matches!(name.as_str(), "background" | "null" | "") => Unsupported("imager shaders other than \"background\" need a .sl file"),
-        Q::Perspective(_) => Unsupported("Perspective in the transform stack is not implemented (ignored)"),
         Q::MakeBrickMap { .. } => Unsupported("brick maps are not implemented"),
         Q::SubdivisionMesh { scheme, .. } if scheme != "catmull-clark" => Unsupported("only catmull-clark subdivision meshes are implemented"),
         Q::Procedural { kind, .. } if kind == "RunProgram" => Unsupported("RunProgram runs only with Option \"reyes\" \"runprogram\" 1 and reyes render --allow-run-program"),
@@ -66,7 +65,7 @@ mod tests {
         ));
         assert_eq!(renderer_support(&Request::Imager { name: "background".into(), params: ParamList::default() }), Support::Supported);
         assert_eq!(renderer_support(&Request::Detail([0.0; 6])), Support::Supported);
-        assert!(matches!(renderer_support(&Request::Perspective(45.0)), Support::Unsupported(_)), "reyes check lists it as render warns of it");
+        assert_eq!(renderer_support(&Request::Perspective(45.0)), Support::Supported, "drawn since session 20");
         assert_eq!(renderer_support(&Request::IfBegin("true".into())), Support::Ignored);
     }
 

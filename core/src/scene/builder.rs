@@ -442,6 +442,13 @@ impl SceneBuilder {
             Request::Translate(t) => Some(Mat4::from_translation(Vec3::from(*t))),
             Request::Scale(s) => Some(Mat4::from_scale(Vec3::from(*s))),
             Request::ConcatTransform(m) => Some(Mat4::from_cols_array(m)),
+            Request::Perspective(fov) => {
+                let m = perspective_matrix(*fov);
+                if m.is_none() {
+                    self.error(loc, "bad-number", format!("Perspective field of view {fov} must lie strictly between 0 and 180 degrees; ignored"));
+                }
+                m
+            }
             Request::Rotate { angle, axis } => {
                 let a = Vec3::from(*axis);
                 if a.length_squared() > 0.0 && a.is_finite() && angle.is_finite() {
@@ -492,7 +499,7 @@ impl SceneBuilder {
         let kind = &requests[0].0;
         let is_transform = matches!(
             kind,
-            Request::Translate(_) | Request::Rotate { .. } | Request::Scale(_) | Request::Skew { .. } | Request::ConcatTransform(_) | Request::Transform(_) | Request::Identity
+            Request::Translate(_) | Request::Rotate { .. } | Request::Scale(_) | Request::Skew { .. } | Request::ConcatTransform(_) | Request::Transform(_) | Request::Identity | Request::Perspective(_)
         );
         if is_transform {
             self.motion_transform(times, &requests);
@@ -647,6 +654,7 @@ impl SceneBuilder {
                     *self.unsupported.entry(req.name().to_string()).or_default() += 1;
                     self.warn(loc, "unsupported", format!("{e}; skipped"));
                 }
+                geom::GeomError::NotDrawable(_) => self.warn(loc, "not-drawn", format!("{}: {e}; skipped", req.name())),
                 _ => self.error(loc, "bad-geometry", format!("{}: {e}; skipped", req.name())),
             }
             return;
@@ -1035,6 +1043,17 @@ enum SkewConvention {
     Bmrt,
 }
 
+/// RISpec's `Perspective fov`: the projection with its eye at the origin looking down +z, as
+/// PRMan 3.9 and Aqsis build it (x and y kept, z' = t·(z − 1), w = t·z with t = tan(fov/2)),
+/// so that a point at depth z lands at (x, y)/(t·z). `None` outside 0 < fov < 180.
+fn perspective_matrix(fov: f32) -> Option<Mat4> {
+    if !(fov.is_finite() && fov > 0.0 && fov < 180.0) {
+        return None;
+    }
+    let t = (fov.to_radians() / 2.0).tan();
+    Some(Mat4::from_cols(glam::Vec4::X, glam::Vec4::Y, glam::Vec4::new(0.0, 0.0, t, t), glam::Vec4::new(0.0, 0.0, -t, 0.0)))
+}
+
 fn skew_matrix(angle: f32, d1: Vec3, d2: Vec3, convention: SkewConvention) -> Option<Mat4> {
     if !(angle.is_finite() && d1.is_finite() && d2.is_finite()) || d1.length_squared() == 0.0 || d2.length_squared() == 0.0 {
         return None;
@@ -1236,6 +1255,35 @@ mod tests {
 
     fn load_rib(rib: &str) -> super::super::Scene {
         super::super::load_bytes("t.rib", rib.as_bytes(), &super::super::LoadOptions::default()).expect("loads")
+    }
+
+    #[test]
+    fn perspective_maps_a_point_at_depth_z_to_xy_over_tan_half_fov_times_z() {
+        let m = super::perspective_matrix(60.0).expect("valid fov");
+        let t = 30f32.to_radians().tan();
+        let q = crate::math::map_point(&m, Vec3::new(1.0, -2.0, 4.0));
+        assert!((q.x - 1.0 / (t * 4.0)).abs() < 1e-6 && (q.y + 2.0 / (t * 4.0)).abs() < 1e-6, "{q:?}");
+        // Depth keeps its order in front of the eye.
+        assert!(crate::math::map_point(&m, Vec3::new(0.0, 0.0, 2.0)).z < crate::math::map_point(&m, Vec3::new(0.0, 0.0, 3.0)).z);
+        for bad in [0.0, 180.0, -5.0, f32::NAN] {
+            assert!(super::perspective_matrix(bad).is_none(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn perspective_with_a_bad_field_of_view_is_a_located_error_and_changes_nothing() {
+        let scene = load_rib("WorldBegin\nPerspective 180\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert!(scene.diagnostics.iter().any(|d| d.severity == crate::rib::Severity::Error && d.to_string().contains("t.rib:2:1") && d.message.contains("Perspective")), "{:?}", scene.diagnostics);
+        assert_eq!(scene.frames[0].prims.len(), 1);
+    }
+
+    #[test]
+    fn perspective_in_a_motion_block_makes_moving_keys() {
+        let scene = load_rib("Shutter 0 1\nProjection \"orthographic\"\nWorldBegin\nMotionBegin [0 1]\nPerspective 40\nPerspective 80\nMotionEnd\nTranslate 0 0 3\nSphere 1 -1 1 360\nWorldEnd\n");
+        assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
+        let f = &scene.frames[0];
+        assert!(f.setup.effects.motion_blur);
+        assert!(f.setup.motion.get(f.prims[0].key.id).is_some(), "the sphere moves");
     }
 
     #[test]

@@ -262,8 +262,8 @@ impl Light {
             reader.float("conedeltaangle", &mut cone_delta_angle);
             reader.float("beamdistribution", &mut beam_distribution);
         }
-        let from_camera = shader_to_camera.transform_point3(Vec3::from(from));
-        let to_camera = shader_to_camera.transform_point3(Vec3::from(to));
+        let from_camera = crate::math::map_point(shader_to_camera, Vec3::from(from));
+        let to_camera = crate::math::map_point(shader_to_camera, Vec3::from(to));
         if matches!(kind, LightKind::Distant | LightKind::Spot) && (to_camera - from_camera).length_squared() == 0.0 {
             reader.warn("from and to coincide: the light has no direction and lights nothing".to_string());
         }

@@ -91,7 +91,7 @@ fn numbers(v: &[f32], ty: Ty, count: usize, to_camera: &Mat4) -> Option<Const> {
     for c in values.chunks_mut(3).take(if w == 3 { count } else { 0 }) {
         let p = Vec3::new(c[0], c[1], c[2]);
         let q = match ty {
-            Ty::Point => to_camera.transform_point3(p),
+            Ty::Point => crate::math::map_point(to_camera, p),
             Ty::Vector => to_camera.transform_vector3(p),
             Ty::Normal => normal.transform_vector3(p),
             _ => p,

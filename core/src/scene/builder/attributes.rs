@@ -139,7 +139,7 @@ impl SceneBuilder {
             return;
         }
         let object_box = crate::math::Bound3 { min: Vec3::new(x0, y0, z0), max: Vec3::new(x1, y1, z1) };
-        self.attr.detail_box = Some(object_box.corners().map(|c| self.ctm.transform_point3(c)));
+        self.attr.detail_box = Some(object_box.corners().map(|c| crate::math::map_point(&self.ctm, c)));
     }
 
     /// `DetailRange`: how visible the geometry that follows is at the current detail.

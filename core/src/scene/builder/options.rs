@@ -73,7 +73,7 @@ impl SceneBuilder {
                 }
             }
             Request::ClippingPlane { x, y, z, nx, ny, nz } => {
-                let p = self.ctm.transform_point3(Vec3::new(x, y, z));
+                let p = crate::math::map_point(&self.ctm, Vec3::new(x, y, z));
                 // Normals transform by the inverse transpose.
                 let n = self.ctm.inverse().transpose().transform_vector3(Vec3::new(nx, ny, nz));
                 if p.is_finite() && n.is_finite() && n.length_squared() > 0.0 {

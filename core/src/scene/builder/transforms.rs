@@ -26,13 +26,7 @@ impl SceneBuilder {
                 }
             }
             Request::ConcatTransform(m) => self.concat(Mat4::from_cols_array(&m), loc),
-            Request::Perspective(fov) => {
-                if fov.is_finite() && fov > 0.0 && fov < 180.0 {
-                    *self.unsupported.entry("Perspective".into()).or_default() += 1;
-                    self.warn(loc, "unsupported", "Perspective in the transform stack is not supported; ignored");
-                }
-            }
-            r @ (Request::Translate(_) | Request::Rotate { .. } | Request::Scale(_) | Request::Skew { .. }) => {
+            r @ (Request::Perspective(_) | Request::Translate(_) | Request::Rotate { .. } | Request::Scale(_) | Request::Skew { .. }) => {
                 if let Some(m) = self.relative_matrix(&r, loc) {
                     self.concat(m, loc);
                 }
