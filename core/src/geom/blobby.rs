@@ -97,9 +97,11 @@ fn invalid(what: String) -> GeomError {
     GeomError::Invalid(format!("Blobby: {what}"))
 }
 
-/// True for the instructions that are leaves (take no operands).
+/// True for the instructions that are leaves (take no operands). A refused dynamic blob op is
+/// one too: it stands for a plug-in's field, and `nleaf` and the per-leaf variables count it
+/// (AIR's examples do); its field is 0.
 fn is_leaf(op: &Op) -> bool {
-    matches!(op, Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. } | Op::Plane { .. })
+    matches!(op, Op::Constant(_) | Op::Ellipsoid { .. } | Op::Segment { .. } | Op::Plane { .. } | Op::Refused { .. })
 }
 
 /// True for the leaves evaluated everywhere, not only within a support: constants and planes.
@@ -109,7 +111,7 @@ fn is_global(op: &Op) -> bool {
 
 /// True for the instructions that combine earlier ones.
 fn is_operator(op: &Op) -> bool {
-    !is_leaf(op) && !matches!(op, Op::Refused { .. })
+    !is_leaf(op)
 }
 
 /// A repelling plane's value at object-space `p` (see the module doc).
@@ -739,15 +741,16 @@ mod tests {
         assert!(matches!(decode(1, &[1003, 0, 2], &[1.0; 4]), Err(GeomError::Invalid(e)) if e.contains("past")));
         assert!(matches!(decode(1, &[1001, 0, 99], &m), Err(GeomError::Invalid(e)) if e.contains("unknown opcode 99")));
         // A dynamic blob op is skipped (its field is 0), the rest of the program kept.
-        let dbo = decode(1, &[1001, 0, 9000, 2, 0, 0, 0, 2, 0, 1], &m).unwrap();
+        let dbo = decode(2, &[1001, 0, 9000, 2, 0, 0, 0, 2, 0, 1], &m).unwrap();
         let mut scratch = vec![0.0; dbo.ops.len()];
         assert_eq!(dbo.field(Vec3::ZERO, &dbo.leaves.clone(), &mut scratch), 1.0);
+        assert!(matches!(decode(1, &[1001, 0, 9000, 2, 0, 0, 0, 2, 0, 1], &m), Err(GeomError::Invalid(e)) if e.contains("nleaf is 1 but the code array has 2 leaves")), "a dynamic blob op is a leaf");
         assert!(matches!(decode(1, &[1001, 0, 9000, 3, 0], &m), Err(GeomError::Invalid(e)) if e.contains("ends inside")));
         // What is drawn otherwise than asked is named, for the builder's located warnings.
         let strings = ["flat.zfile".to_string(), "dbo_plane".to_string()];
         let pref = Param { name: "Pref".into(), decl: Some(Decl { class: Class::Vertex, ty: Type::MPoint, array: 1 }), value: ParamValue::Float(vec![0.0; 16]) };
         let floats = [m.as_slice(), &[0.4, 0.01, 0.3, 0.08]].concat();
-        let notes = notes(2, &[1001, 0, 1003, 0, 16, 9000, 2, 1, 0, 0, 3, 0, 1, 2], &floats, &strings, &ParamList(vec![pref]));
+        let notes = notes(3, &[1001, 0, 1003, 0, 16, 9000, 2, 1, 0, 0, 3, 0, 1, 2], &floats, &strings, &ParamList(vec![pref]));
         assert_eq!(notes.len(), 3, "{notes:?}");
         assert!(notes[0].contains("flat.zfile") && notes[1].contains("dbo_plane") && notes[2].contains("Pref"), "{notes:?}");
         assert!(matches!(decode(1, &[1001, 0], &[0.0; 16]), Err(GeomError::Invalid(e)) if e.contains("singular")));

@@ -1,47 +1,45 @@
 //! The shading language's `noise`, `pnoise` and `cellnoise`, bit-for-bit the same on every
-//! machine.
+//! machine, with `noise` giving the values Aqsis gives.
 //!
 //! Everything here uses only IEEE `+ - * /`, comparisons, min/max, `f32`↔`i32` casts and
 //! wrapping 32-bit integer arithmetic, all of which are exactly specified, so a given input gives
 //! the same bits on every platform and optimisation level (Rust does not fuse `a * b + c` into an
-//! FMA on its own). There is no table to build at run time and no libm call (even `floor` is
-//! done with the truncating cast).
+//! FMA on its own). There is no table to build at run time (Perlin's permutation is a constant)
+//! and no libm call (even `floor` is done with the truncating cast).
 //!
 //! # Gradient noise (`noise`, `pnoise`)
 //!
-//! Perlin gradient noise with the quintic fade of Perlin's "Improving Noise" (2002),
-//! `fade(t) = t³(t(6t − 15) + 10)`, so the field is C2. For an input split into lattice cell
-//! `i = floor(x)` (per axis, as an `i32`) and offset `f = x − i`, each corner
-//! `c` of the cell gets a gradient `g_c` chosen by a hash of its lattice coordinates; the raw value
-//! is the multilinear interpolation, with weights `fade(f)`, of `g_c · (f − c)`. It is scaled by
-//! `S` so that its supremum over all gradient choices is 1, clamped to [−1, 1] (a guard against
-//! rounding only), and returned as `0.5 + 0.5·n`: **values lie in [0, 1], are exactly 0.5 at
-//! every lattice point, and average 0.5.** Most values fall in about [0.2, 0.8]; 0 and 1 are
-//! reached only by rare gradient configurations. Over 4 million random points the standard
-//! deviations about 0.5 are 0.151 (1-D), 0.152 (2-D), 0.130 (3-D) and 0.095 (4-D), and the
-//! extremes seen 0.000–0.969, 0.001–1.000, 0.025–0.980 and 0.132–0.858.
+//! Perlin's improved gradient noise ("Improving Noise", SIGGRAPH 2002), laid out as Stefan
+//! Gustavson's noise1234 lays it out for 1 to 4 dimensions: the values Aqsis 1.8 gives, so that
+//! noise-driven shaders (the suites' `dented`, `pinkGranite`, `DPBlueMarble`, …) draw the same
+//! patterns as the reference renderer. For an input split into lattice cell `i = floor(x)` (per
+//! axis) and offset `f = x − i`, each corner of the cell gets a gradient chosen by the hash
+//! `P[x + P[y + P[z + P[t]]]]` of its lattice coordinates (indices mod 256) in Perlin's
+//! permutation [`PERLIN_PERMUTATION`]; the raw value is the multilinear interpolation, with
+//! weights `fade(f) = f³(f(6f − 15) + 10)`, of each corner's gradient dotted with its offset. It
+//! is scaled by Gustavson's factor to about [−1, 1], clamped to [−1, 1] (a guard only), and
+//! returned as `0.5 + 0.5·n`: **values lie in [0, 1], are exactly 0.5 at every lattice point, and
+//! average 0.5.** The lattice repeats every 256 units along each axis.
 //!
-//! | dims | gradients (picked by hash bits)                                      | `S`          |
-//! |------|----------------------------------------------------------------------|--------------|
-//! | 1    | `±(1 + (h & 7))`, sign from bit 3 (Gustavson's `grad1`)              | 1/4          |
-//! | 2    | the 8 unit vectors at multiples of 45°, `h & 7` indexes [`GRAD2`]     | 1/0.7071068  |
-//! | 3    | Perlin's 2002 set: 12 cube edges, 16 entries, `h & 15` ([`GRAD3`])    | 1/1.036354   |
-//! | 4    | the 32 edges of the 4-cube, `h & 31` ([`GRAD4`])                      | 1/1.536583   |
+//! | dims | gradients (by the hash's low bits)                          | scale |
+//! |------|-------------------------------------------------------------|-------|
+//! | 1    | ±1 … ±8: size from bits 0–2, sign from bit 3                | 0.188 |
+//! | 2    | (±1, ±2) and (±2, ±1): bit 2 picks which, bits 0–1 the signs | 0.507 |
+//! | 3    | Perlin's 12 cube edges, 4 of them twice (`h & 15`)          | 0.936 |
+//! | 4    | the 32 edges of the 4-cube (`h & 31`)                       | 0.87  |
 //!
-//! The `S` bounds were found by maximising, over the cell, the sum of each corner's weight times
-//! its best-case gradient term.
+//! Triple-valued (point/vector/colour) noise reads the same field at three places: the input,
+//! and the input moved by (19.34, 7.66, 3.23, 2.77) and by (5.47, 17.85, 11.04, 13.19) (x, y, z,
+//! t), as Aqsis does, so its first channel equals the float-valued noise at the same input.
+//! `noise_matches_aqsis_at_measured_points` pins values measured with Aqsis 1.8.4's own library.
 //!
-//! # Hash
+//! # Hash of cellnoise
 //!
 //! [`mix`] is Chris Wellons' `lowbias32` avalanche (`x ^= x>>16; x *= 0x7feb352d; x ^= x>>15;
 //! x *= 0x846ca68b; x ^= x>>16`, wrapping). A lattice point `(i0, i1, …)` (the coordinates
-//! reinterpreted as `u32`) hashes to `mix(seed ^ (i0·K[0] + i1·K[1] + …))` in wrapping `u32`
-//! arithmetic, with the odd multipliers [`LATTICE_K`] and the seed [`NOISE_SEED`] for gradient
-//! noise or [`CELL_SEED`] for cellnoise. One avalanche per corner keeps the hash cheap.
-//!
-//! Triple-valued (point/vector/colour) gradient noise reads its three gradients from bits 0–7,
-//! 8–15 and 16–23 of the same corner hash, so its three channels are independent fields and the
-//! first channel equals the float-valued noise at the same input.
+//! reinterpreted as `u32`) hashes to `mix(CELL_SEED ^ (i0·K[0] + i1·K[1] + …))` in wrapping `u32`
+//! arithmetic, with the odd multipliers [`LATTICE_K`]. Aqsis's cellnoise reads a table of random
+//! numbers of its own, which is not reproduced: cellnoise patterns differ from its.
 //!
 //! # Periodic noise (`pnoise`)
 //!
@@ -64,77 +62,35 @@
 //! cellnoise constant out there, infinities included. NaN gives NaN from gradient noise and, since
 //! its cell is cell 0, a finite value from cellnoise.
 
-/// Seed of the gradient-noise lattice hash.
-pub const NOISE_SEED: u32 = 0x2545_F491;
 /// Seed of the cellnoise lattice hash.
 pub const CELL_SEED: u32 = 0x6A09_E667;
-/// The per-axis multipliers of the lattice hash (x, y, z, t).
+/// The per-axis multipliers of the cellnoise lattice hash (x, y, z, t).
 pub const LATTICE_K: [u32; 4] = [0x8DA6_B343, 0xD816_3841, 0xCB1A_B31F, 0x1656_67B1];
 
-/// The 2-D gradients: the 8 unit vectors at multiples of 45°.
-pub const GRAD2: [[f32; 2]; 8] = {
-    const S: f32 = std::f32::consts::FRAC_1_SQRT_2;
-    [
-        [1.0, 0.0],
-        [-1.0, 0.0],
-        [0.0, 1.0],
-        [0.0, -1.0],
-        [S, S],
-        [-S, S],
-        [S, -S],
-        [-S, -S],
-    ]
-};
-
-/// The 3-D gradients of Perlin's improved noise: the 12 cube-edge directions, with 4 repeated to
-/// make 16 so that `h & 15` picks one without bias worth mentioning.
-pub const GRAD3: [[f32; 3]; 16] = [
-    [1.0, 1.0, 0.0],
-    [-1.0, 1.0, 0.0],
-    [1.0, -1.0, 0.0],
-    [-1.0, -1.0, 0.0],
-    [1.0, 0.0, 1.0],
-    [-1.0, 0.0, 1.0],
-    [1.0, 0.0, -1.0],
-    [-1.0, 0.0, -1.0],
-    [0.0, 1.0, 1.0],
-    [0.0, -1.0, 1.0],
-    [0.0, 1.0, -1.0],
-    [0.0, -1.0, -1.0],
-    [1.0, 1.0, 0.0],
-    [0.0, -1.0, 1.0],
-    [-1.0, 1.0, 0.0],
-    [0.0, -1.0, -1.0],
+/// Ken Perlin's permutation of 0..=255 from the reference implementation of "Improving Noise"
+/// (SIGGRAPH 2002), which Aqsis's and many other renderers' noise index.
+pub const PERLIN_PERMUTATION: [u8; 256] = [
+    151, 160, 137, 91, 90, 15, 131, 13, 201, 95, 96, 53, 194, 233, 7, 225, 140, 36, 103, 30, 69, 142, 8, 99, 37, 240, 21, 10, 23, 190, 6, 148,
+    247, 120, 234, 75, 0, 26, 197, 62, 94, 252, 219, 203, 117, 35, 11, 32, 57, 177, 33, 88, 237, 149, 56, 87, 174, 20, 125, 136, 171, 168, 68, 175,
+    74, 165, 71, 134, 139, 48, 27, 166, 77, 146, 158, 231, 83, 111, 229, 122, 60, 211, 133, 230, 220, 105, 92, 41, 55, 46, 245, 40, 244, 102, 143, 54,
+    65, 25, 63, 161, 1, 216, 80, 73, 209, 76, 132, 187, 208, 89, 18, 169, 200, 196, 135, 130, 116, 188, 159, 86, 164, 100, 109, 198, 173, 186, 3, 64,
+    52, 217, 226, 250, 124, 123, 5, 202, 38, 147, 118, 126, 255, 82, 85, 212, 207, 206, 59, 227, 47, 16, 58, 17, 182, 189, 28, 42, 223, 183, 170, 213,
+    119, 248, 152, 2, 44, 154, 163, 70, 221, 153, 101, 155, 167, 43, 172, 9, 129, 22, 39, 253, 19, 98, 108, 110, 79, 113, 224, 232, 178, 185, 112, 104,
+    218, 246, 97, 228, 251, 34, 242, 193, 238, 210, 144, 12, 191, 179, 162, 241, 81, 51, 145, 235, 249, 14, 239, 107, 49, 192, 214, 31, 181, 199, 106, 157,
+    184, 84, 204, 176, 115, 121, 50, 45, 127, 4, 150, 254, 138, 236, 205, 93, 222, 114, 67, 29, 24, 72, 243, 141, 128, 195, 78, 66, 215, 61, 156, 180,
 ];
 
-/// The 4-D gradients: the 32 edge directions of the 4-cube (one coordinate 0, the others ±1).
-pub const GRAD4: [[f32; 4]; 32] = {
-    let mut g = [[0.0f32; 4]; 32];
-    let mut i = 0;
-    while i < 32 {
-        // Entry i: the zero goes in coordinate i / 8, the signs come from the low three bits.
-        let zero = i / 8;
-        let mut k = 0;
-        let mut bit = 0;
-        while k < 4 {
-            if k != zero {
-                g[i][k] = if (i >> bit) & 1 == 0 { 1.0 } else { -1.0 };
-                bit += 1;
-            }
-            k += 1;
-        }
-        i += 1;
-    }
-    g
-};
+/// Scale of the raw 1-D, 2-D, 3-D and 4-D sums into about [−1, 1] (Gustavson's factors).
+const SCALE1: f32 = 0.188;
+const SCALE2: f32 = 0.507;
+const SCALE3: f32 = 0.936;
+const SCALE4: f32 = 0.87;
 
-const SCALE1: f32 = 0.25;
-// 1 / 0.70710678 is sqrt 2.
-const SCALE2: f32 = std::f32::consts::SQRT_2;
-const SCALE3: f32 = 1.0 / 1.036_354;
-const SCALE4: f32 = 1.0 / 1.536_583;
+/// Where the second and third channels of triple-valued noise are read: the same field at these
+/// offsets (x, y, z, t), as Aqsis reads them.
+const CHANNEL_OFFSETS: [[f32; 4]; 3] = [[0.0; 4], [19.34, 7.66, 3.23, 2.77], [5.47, 17.85, 11.04, 13.19]];
 
-/// The 32-bit avalanche hash used for every lattice (Wellons' `lowbias32`).
+/// The 32-bit avalanche hash of the cellnoise lattice (Wellons' `lowbias32`).
 #[inline(always)]
 pub const fn mix(mut x: u32) -> u32 {
     x ^= x >> 16;
@@ -145,16 +101,22 @@ pub const fn mix(mut x: u32) -> u32 {
     x
 }
 
-/// A lattice coordinate's term in the hash sum.
+/// A lattice coordinate's term in the cellnoise hash sum.
 #[inline(always)]
 fn term(i: i32, axis: usize) -> u32 {
     (i as u32).wrapping_mul(LATTICE_K[axis])
 }
 
-/// The hash of a lattice point from its summed terms.
+/// The cellnoise hash of a lattice point from its summed terms.
 #[inline(always)]
 fn hash(seed: u32, sum: u32) -> u32 {
     mix(seed ^ sum)
+}
+
+/// The permutation at a lattice coordinate plus an earlier hash (the table repeats every 256).
+#[inline(always)]
+fn perm(i: i32, inner: u32) -> u32 {
+    u32::from(PERLIN_PERMUTATION[((i as u32).wrapping_add(inner) & 255) as usize])
 }
 
 #[inline(always)]
@@ -212,6 +174,7 @@ fn finish(n: f32, scale: f32) -> f32 {
     0.5 + 0.5 * (n * scale).clamp(-1.0, 1.0)
 }
 
+/// 1-D gradients ±1…±8: bits 0–2 the size, bit 3 the sign.
 #[inline(always)]
 fn grad1(h: u32, x: f32) -> f32 {
     let g = ((h & 7) + 1) as f32;
@@ -222,161 +185,141 @@ fn grad1(h: u32, x: f32) -> f32 {
     }
 }
 
+/// 2-D gradients (±1, ±2) and (±2, ±1): bit 2 swaps the axes, bits 0–1 the signs.
 #[inline(always)]
 fn grad2(h: u32, x: f32, y: f32) -> f32 {
-    let g = GRAD2[(h & 7) as usize];
-    g[0] * x + g[1] * y
+    let (u, v) = if h & 7 < 4 { (x, y) } else { (y, x) };
+    (if h & 1 == 0 { u } else { -u }) + (if h & 2 == 0 { 2.0 * v } else { -2.0 * v })
 }
 
+/// 3-D gradients: Perlin's 12 cube edges, 4 of them twice, by the low 4 bits.
 #[inline(always)]
 fn grad3(h: u32, x: f32, y: f32, z: f32) -> f32 {
-    let g = GRAD3[(h & 15) as usize];
-    g[0] * x + g[1] * y + g[2] * z
+    let h = h & 15;
+    let u = if h < 8 { x } else { y };
+    let v = if h < 4 {
+        y
+    } else if h == 12 || h == 14 {
+        x
+    } else {
+        z
+    };
+    (if h & 1 == 0 { u } else { -u }) + (if h & 2 == 0 { v } else { -v })
 }
 
+/// 4-D gradients: the 32 edges of the 4-cube (one coordinate 0, the others ±1), by the low 5 bits.
 #[inline(always)]
-fn grad4(h: u32, x: f32, y: f32, z: f32, w: f32) -> f32 {
-    let g = GRAD4[(h & 31) as usize];
-    g[0] * x + g[1] * y + g[2] * z + g[3] * w
+fn grad4(h: u32, x: f32, y: f32, z: f32, t: f32) -> f32 {
+    let h = h & 31;
+    let u = if h < 24 { x } else { y };
+    let v = if h < 16 { y } else { z };
+    let w = if h < 8 { z } else { t };
+    (if h & 1 == 0 { u } else { -u }) + (if h & 2 == 0 { v } else { -v }) + (if h & 4 == 0 { w } else { -w })
 }
 
+/// Signed 1-D noise (about [−1, 1]) with the lattice period `px` (0: none).
 #[inline(always)]
-fn perlin1<const C: usize>(x: f32, px: i32) -> [f32; C] {
+fn raw1(x: f32, px: i32) -> f32 {
     let (ix, fx) = split(x);
     let (x0, x1) = corners(ix, px);
-    let (h0, h1) = (hash(NOISE_SEED, term(x0, 0)), hash(NOISE_SEED, term(x1, 0)));
-    let u = fade(fx);
-    std::array::from_fn(|k| {
-        let s = 8 * k as u32;
-        let n = lerp(u, grad1(h0 >> s, fx), grad1(h1 >> s, fx - 1.0));
-        finish(n, SCALE1)
-    })
+    lerp(fade(fx), grad1(perm(x0, 0), fx), grad1(perm(x1, 0), fx - 1.0)) * SCALE1
 }
 
 #[inline(always)]
-fn perlin2<const C: usize>(x: f32, y: f32, px: i32, py: i32) -> [f32; C] {
+fn raw2(x: f32, y: f32, px: i32, py: i32) -> f32 {
     let (ix, fx) = split(x);
     let (iy, fy) = split(y);
     let (x0, x1) = corners(ix, px);
     let (y0, y1) = corners(iy, py);
-    let (tx0, tx1) = (term(x0, 0), term(x1, 0));
-    let (ty0, ty1) = (term(y0, 1), term(y1, 1));
-    let h00 = hash(NOISE_SEED, tx0.wrapping_add(ty0));
-    let h01 = hash(NOISE_SEED, tx0.wrapping_add(ty1));
-    let h10 = hash(NOISE_SEED, tx1.wrapping_add(ty0));
-    let h11 = hash(NOISE_SEED, tx1.wrapping_add(ty1));
-    let (u, v) = (fade(fx), fade(fy));
+    let (hy0, hy1) = (perm(y0, 0), perm(y1, 0));
     let (gx, gy) = (fx - 1.0, fy - 1.0);
-    std::array::from_fn(|k| {
-        let s = 8 * k as u32;
-        let a = lerp(u, grad2(h00 >> s, fx, fy), grad2(h10 >> s, gx, fy));
-        let b = lerp(u, grad2(h01 >> s, fx, gy), grad2(h11 >> s, gx, gy));
-        finish(lerp(v, a, b), SCALE2)
-    })
+    let (u, v) = (fade(fx), fade(fy));
+    let a = lerp(v, grad2(perm(x0, hy0), fx, fy), grad2(perm(x0, hy1), fx, gy));
+    let b = lerp(v, grad2(perm(x1, hy0), gx, fy), grad2(perm(x1, hy1), gx, gy));
+    lerp(u, a, b) * SCALE2
 }
 
 #[inline(always)]
-fn perlin3<const C: usize>(p: [f32; 3], per: [i32; 3]) -> [f32; C] {
+fn raw3(p: [f32; 3], per: [i32; 3]) -> f32 {
     let (ix, fx) = split(p[0]);
     let (iy, fy) = split(p[1]);
     let (iz, fz) = split(p[2]);
     let (x0, x1) = corners(ix, per[0]);
     let (y0, y1) = corners(iy, per[1]);
     let (z0, z1) = corners(iz, per[2]);
-    let (tx0, tx1) = (term(x0, 0), term(x1, 0));
-    let (ty0, ty1) = (term(y0, 1), term(y1, 1));
-    let (tz0, tz1) = (term(z0, 2), term(z1, 2));
-    let s00 = tx0.wrapping_add(ty0);
-    let s01 = tx0.wrapping_add(ty1);
-    let s10 = tx1.wrapping_add(ty0);
-    let s11 = tx1.wrapping_add(ty1);
-    // h[xyz] as a 3-bit index, x the high bit.
-    let h = [
-        hash(NOISE_SEED, s00.wrapping_add(tz0)),
-        hash(NOISE_SEED, s00.wrapping_add(tz1)),
-        hash(NOISE_SEED, s01.wrapping_add(tz0)),
-        hash(NOISE_SEED, s01.wrapping_add(tz1)),
-        hash(NOISE_SEED, s10.wrapping_add(tz0)),
-        hash(NOISE_SEED, s10.wrapping_add(tz1)),
-        hash(NOISE_SEED, s11.wrapping_add(tz0)),
-        hash(NOISE_SEED, s11.wrapping_add(tz1)),
-    ];
-    let (u, v, w) = (fade(fx), fade(fy), fade(fz));
+    let (hz0, hz1) = (perm(z0, 0), perm(z1, 0));
+    // The hash of the y-z edge (y_b, z_c), then of each corner with its x.
+    let yz = [[perm(y0, hz0), perm(y0, hz1)], [perm(y1, hz0), perm(y1, hz1)]];
     let (gx, gy, gz) = (fx - 1.0, fy - 1.0, fz - 1.0);
+    let (u, v, w) = (fade(fx), fade(fy), fade(fz));
+    let edge = |xi: i32, dx: f32| {
+        let c0 = lerp(w, grad3(perm(xi, yz[0][0]), dx, fy, fz), grad3(perm(xi, yz[0][1]), dx, fy, gz));
+        let c1 = lerp(w, grad3(perm(xi, yz[1][0]), dx, gy, fz), grad3(perm(xi, yz[1][1]), dx, gy, gz));
+        lerp(v, c0, c1)
+    };
+    lerp(u, edge(x0, fx), edge(x1, gx)) * SCALE3
+}
+
+#[inline(always)]
+fn raw4(p: [f32; 3], t: f32, per: [i32; 4]) -> f32 {
+    let q = [p[0], p[1], p[2], t];
+    let mut f = [0.0f32; 4];
+    let mut c = [[0i32; 2]; 4];
+    for a in 0..4 {
+        let (i, fa) = split(q[a]);
+        let (c0, c1) = corners(i, per[a]);
+        f[a] = fa;
+        c[a] = [c0, c1];
+    }
+    let d = [[f[0], f[0] - 1.0], [f[1], f[1] - 1.0], [f[2], f[2] - 1.0], [f[3], f[3] - 1.0]];
+    let fd = [fade(f[0]), fade(f[1]), fade(f[2]), fade(f[3])];
+    // Hashes nest from t outwards: perm[x + perm[y + perm[z + perm[t]]]].
+    let ht = [perm(c[3][0], 0), perm(c[3][1], 0)];
+    let mut xs = [0.0f32; 2];
+    for (bx, xv) in xs.iter_mut().enumerate() {
+        let mut ys = [0.0f32; 2];
+        for (by, yv) in ys.iter_mut().enumerate() {
+            let mut zs = [0.0f32; 2];
+            for (bz, zv) in zs.iter_mut().enumerate() {
+                let g = |bt: usize| {
+                    let h = perm(c[0][bx], perm(c[1][by], perm(c[2][bz], ht[bt])));
+                    grad4(h, d[0][bx], d[1][by], d[2][bz], d[3][bt])
+                };
+                *zv = lerp(fd[3], g(0), g(1));
+            }
+            *yv = lerp(fd[2], zs[0], zs[1]);
+        }
+        *xv = lerp(fd[1], ys[0], ys[1]);
+    }
+    lerp(fd[0], xs[0], xs[1]) * SCALE4
+}
+
+#[inline(always)]
+fn perlin1<const C: usize>(x: f32, px: i32) -> [f32; C] {
+    std::array::from_fn(|k| finish(raw1(x + CHANNEL_OFFSETS[k][0], px), 1.0))
+}
+
+#[inline(always)]
+fn perlin2<const C: usize>(x: f32, y: f32, px: i32, py: i32) -> [f32; C] {
     std::array::from_fn(|k| {
-        let s = 8 * k as u32;
-        let c00 = lerp(
-            w,
-            grad3(h[0] >> s, fx, fy, fz),
-            grad3(h[1] >> s, fx, fy, gz),
-        );
-        let c01 = lerp(
-            w,
-            grad3(h[2] >> s, fx, gy, fz),
-            grad3(h[3] >> s, fx, gy, gz),
-        );
-        let c10 = lerp(
-            w,
-            grad3(h[4] >> s, gx, fy, fz),
-            grad3(h[5] >> s, gx, fy, gz),
-        );
-        let c11 = lerp(
-            w,
-            grad3(h[6] >> s, gx, gy, fz),
-            grad3(h[7] >> s, gx, gy, gz),
-        );
-        let n = lerp(u, lerp(v, c00, c01), lerp(v, c10, c11));
-        finish(n, SCALE3)
+        let o = CHANNEL_OFFSETS[k];
+        finish(raw2(x + o[0], y + o[1], px, py), 1.0)
+    })
+}
+
+#[inline(always)]
+fn perlin3<const C: usize>(p: [f32; 3], per: [i32; 3]) -> [f32; C] {
+    std::array::from_fn(|k| {
+        let o = CHANNEL_OFFSETS[k];
+        finish(raw3([p[0] + o[0], p[1] + o[1], p[2] + o[2]], per), 1.0)
     })
 }
 
 #[inline(always)]
 fn perlin4<const C: usize>(p: [f32; 3], t: f32, per: [i32; 4]) -> [f32; C] {
-    let q = [p[0], p[1], p[2], t];
-    let mut f = [0.0f32; 4];
-    let mut lat = [[0u32; 2]; 4];
-    for a in 0..4 {
-        let (i, fa) = split(q[a]);
-        let (c0, c1) = corners(i, per[a]);
-        f[a] = fa;
-        lat[a] = [term(c0, a), term(c1, a)];
-    }
-    // Corner hashes indexed by the 4-bit corner number, x the high bit; partial sums are shared.
-    let mut h = [0u32; 16];
-    for cx in 0..2 {
-        for cy in 0..2 {
-            let sxy = lat[0][cx].wrapping_add(lat[1][cy]);
-            for cz in 0..2 {
-                let sxyz = sxy.wrapping_add(lat[2][cz]);
-                for cw in 0..2 {
-                    h[cx << 3 | cy << 2 | cz << 1 | cw] =
-                        hash(NOISE_SEED, sxyz.wrapping_add(lat[3][cw]));
-                }
-            }
-        }
-    }
-    let d = [
-        [f[0], f[0] - 1.0],
-        [f[1], f[1] - 1.0],
-        [f[2], f[2] - 1.0],
-        [f[3], f[3] - 1.0],
-    ];
-    let fd = [fade(f[0]), fade(f[1]), fade(f[2]), fade(f[3])];
     std::array::from_fn(|k| {
-        let s = 8 * k as u32;
-        let mut zs = [0.0f32; 8];
-        for (c, z) in zs.iter_mut().enumerate() {
-            let (cx, cy, cz) = (c >> 2, (c >> 1) & 1, c & 1);
-            let g0 = grad4(h[c << 1] >> s, d[0][cx], d[1][cy], d[2][cz], d[3][0]);
-            let g1 = grad4(h[c << 1 | 1] >> s, d[0][cx], d[1][cy], d[2][cz], d[3][1]);
-            *z = lerp(fd[3], g0, g1);
-        }
-        let y0 = lerp(fd[2], zs[0], zs[1]);
-        let y1 = lerp(fd[2], zs[2], zs[3]);
-        let y2 = lerp(fd[2], zs[4], zs[5]);
-        let y3 = lerp(fd[2], zs[6], zs[7]);
-        let n = lerp(fd[0], lerp(fd[1], y0, y1), lerp(fd[1], y2, y3));
-        finish(n, SCALE4)
+        let o = CHANNEL_OFFSETS[k];
+        finish(raw4([p[0] + o[0], p[1] + o[1], p[2] + o[2]], t + o[3], per), 1.0)
     })
 }
 
@@ -611,18 +554,30 @@ mod tests {
     }
 
     #[test]
-    fn gradient_tables_are_the_documented_sets() {
-        // 4-D: every entry has one zero and three ±1, and all 32 are distinct.
-        for (i, g) in GRAD4.iter().enumerate() {
-            assert_eq!(g.iter().filter(|&&c| c == 0.0).count(), 1, "{g:?}");
-            assert!(g.iter().all(|&c| c == 0.0 || c.abs() == 1.0));
-            assert!(GRAD4[..i].iter().all(|h| h != g));
+    fn perlins_table_is_a_permutation_of_0_to_255() {
+        let mut seen = [false; 256];
+        for &v in &PERLIN_PERMUTATION {
+            assert!(!seen[v as usize], "{v} twice");
+            seen[v as usize] = true;
         }
-        for g in GRAD3 {
-            assert_eq!(g.iter().filter(|&&c| c == 0.0).count(), 1);
-        }
-        for g in GRAD2 {
-            assert!((g[0] * g[0] + g[1] * g[1] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn noise_matches_aqsis_at_measured_points() {
+        // Aqsis 1.8.4's CqNoise1234::noise(x), (x, y), (x, y, z) and (x, y, z, t) at these
+        // points, signed (its SL noise is 0.5·(1 + n)), measured by calling its libaqsis_math.
+        let measured: [([f32; 4], [f32; 4]); 5] = [
+            ([0.3, 1.7, -2.2, 5.5], [0.356156945, 0.102135293, -0.178596437, -0.0149093345]),
+            ([3.14, 42.0, 7.0, 0.5], [-0.0922928378, 0.050233297, -0.128157169, 0.0]),
+            ([-10.25, 0.125, 100.75, -3.3], [-0.183134764, -0.297424138, 0.134449363, 0.0301928949]),
+            ([0.5, 0.5, 0.5, 0.5], [0.328999996, 0.0, 0.233999997, 0.326250017]),
+            ([123.456, -78.9, 0.001, 9.99], [0.605753422, -0.166430742, -0.436039776, 0.0656131133]),
+        ];
+        for ([x, y, z, t], want) in measured {
+            let got = [noise1(x), noise2(x, y), noise3([x, y, z]), noise4([x, y, z], t)];
+            for (d, (g, w)) in got.iter().zip(want).enumerate() {
+                assert!((g - 0.5 * (1.0 + w)).abs() < 2e-6, "{}-D at {x} {y} {z} {t}: {g} vs Aqsis {}", d + 1, 0.5 * (1.0 + w));
+            }
         }
     }
 
@@ -635,7 +590,7 @@ mod tests {
             assert_eq!(noise2(x, y), 0.5);
             assert_eq!(noise3([x, y, -x]), 0.5);
             assert_eq!(noise4([x, y, -x], y + 2.0), 0.5);
-            assert_eq!(vnoise3([x, y, 3.0]), [0.5; 3]);
+            assert_eq!(vnoise3([x, y, 3.0])[0], 0.5);
         }
     }
 
@@ -761,13 +716,13 @@ mod tests {
 
     // The bits of the calls above, in order (same at opt-level 0 and 3).
     const PINNED_NOISE: [u32; 7] = [
-        0x3eec_feef,
-        0x3ee3_333a,
-        0x3eae_91a0,
-        0x3efc_f00a,
-        0x3ef7_62b4,
-        0x3f19_d54a,
-        0x3ed3_c29f,
+        0x3f2d_968d,
+        0x3f0d_12c5,
+        0x3ed2_4781,
+        0x3efc_2ee7,
+        0x3f07_5d21,
+        0x3ea8_ad46,
+        0x3eb4_3c5c,
     ];
     const PINNED_CELL: [u32; 5] = [
         0x3f68_b2d9,
@@ -858,8 +813,10 @@ mod tests {
             prop_assert_eq!(pnoise2(x, y, pf[0], pf[1]), pnoise2(q[0], q[1], pf[0], pf[1]));
             prop_assert_eq!(pnoise3(p, pp), pnoise3(q, pp));
             prop_assert_eq!(pnoise4(p, t, pp, pf[3]), pnoise4(q, t + sh(3), pp, pf[3]));
-            prop_assert_eq!(vpnoise3(p, pp), vpnoise3(q, pp));
-            prop_assert_eq!(vpnoise4(p, t, pp, pf[3]), vpnoise4(q, t + sh(3), pp, pf[3]));
+            // The other channels read the field at an offset input, whose sum rounds.
+            for (a, b) in vpnoise3(p, pp).into_iter().zip(vpnoise3(q, pp)).chain(vpnoise4(p, t, pp, pf[3]).into_iter().zip(vpnoise4(q, t + sh(3), pp, pf[3]))) {
+                prop_assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+            }
         }
 
         #[test]
