@@ -463,7 +463,7 @@ impl<'u> Compiler<'u> {
                 // Must name a variable of an enclosing scope or a global.
                 if let Some(found) = self.lookup(&var.name) {
                     self.declare(&var.name, found);
-                } else if let Some(g) = Global::from_name(&var.name) {
+                } else if let Some(g) = self.global_named(&var.name) {
                     let v = self.global(g);
                     self.declare(&var.name, Var { reg: v.reg, ty: v.ty, array: None });
                 } else {
@@ -622,11 +622,17 @@ impl<'u> Compiler<'u> {
         }
     }
 
+    /// The global a name means in this kind of shader: light shaders also read the surface's
+    /// normal as `Ns` (Aqsis's name for it there, which its occlusion and environment lights use).
+    fn global_named(&self, name: &str) -> Option<Global> {
+        Global::from_name(name).or_else(|| (self.kind == ShaderKind::Light && name == "Ns").then_some(Global::N))
+    }
+
     fn ident(&mut self, name: &str, loc: Loc) -> Result<Val, SlError> {
         if let Some(v) = self.lookup(name) {
             return Ok(Val { reg: v.reg, ty: v.ty, array: v.array });
         }
-        if let Some(g) = Global::from_name(name) {
+        if let Some(g) = self.global_named(name) {
             return Ok(self.global(g));
         }
         if name == "PI" {
@@ -703,7 +709,7 @@ impl<'u> Compiler<'u> {
                 if let Some(v) = self.lookup(name) {
                     return Ok((v, None));
                 }
-                if let Some(g) = Global::from_name(name) {
+                if let Some(g) = self.global_named(name) {
                     let v = self.global(g);
                     return Ok((Var { reg: v.reg, ty: v.ty, array: None }, None));
                 }

@@ -368,3 +368,13 @@ fn bump_without_its_normal_and_tangents_is_a_located_compile_error() {
     assert_eq!((e.line, e.col), (1, 25), "{e}");
     assert!(e.message.contains("bump"), "{e}");
 }
+
+#[test]
+fn light_shaders_read_the_surface_normal_as_ns_and_surfaces_do_not() {
+    let light = parse("l.sl", "light l() { normal n = normalize(Ns); Cl = color(xcomp(n), ycomp(n), zcomp(n)); L = Ns; }", &NoIncludes).expect("parses");
+    let program = compile(&light, None).expect("Ns is the surface normal in a light shader");
+    assert!(program.global(Global::N).is_some(), "Ns reads the N global");
+    let surface = parse("s.sl", "surface s() { Ci = color(xcomp(Ns), 0, 0); }", &NoIncludes).expect("parses");
+    let e = compile(&surface, None).expect_err("no Ns in a surface shader");
+    assert!(e.message.contains("undeclared variable \"Ns\""), "{e}");
+}
