@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::scene::{self, LoadOptions, Overrides};
-use reyes_sched::simulate::{BucketCost, makespan, makespan_early_start};
+use reyes_sched::simulate::{BucketCost, makespan, makespan_early_start, schedule_shared};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -37,6 +37,10 @@ pub struct FarmSimArgs {
     /// Also print every bucket's cost and late part (ms).
     #[arg(long)]
     pub buckets: bool,
+    /// Sharing the tail (as `reyes master --share-parts`): buckets leased while fewer than N
+    /// are left are cut into this many bands of rows. 0 or 1: that table is not printed.
+    #[arg(long, default_value_t = 4)]
+    pub share_parts: u8,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -82,6 +86,19 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
         let eff = |t: u64| if t == 0 { 1.0 } else { total as f64 / (n as f64 * t as f64) };
         let cells: Vec<String> = runs.iter().map(|&t| format!("{:.3} | {:.3}", t as f64 * 1e-9, eff(t))).collect();
         outln!("| {n} | {} |", cells.join(" | "));
+    }
+    if args.share_parts > 1 {
+        let parts = args.share_parts;
+        outln!();
+        outln!("Early forwarding, sharing the tail: buckets leased while fewer than N are left are cut into {parts} bands of rows (part 0 does the geometry, each band its own sampling and filtering; utilization = work / (N · makespan), overhead = work / work at N = 1):");
+        outln!();
+        outln!("| workers | makespan s | efficiency | utilization | overhead |");
+        outln!("|---|---|---|---|---|");
+        for &n in &args.workers {
+            let r = schedule_shared(nx, ny, &costs, n, n, parts);
+            let per = |v: u64| if r.makespan == 0 { 1.0 } else { v as f64 / (n as f64 * r.makespan as f64) };
+            outln!("| {n} | {:.3} | {:.3} | {:.3} | {:.3} |", r.makespan as f64 * 1e-9, per(total), per(r.work), r.work as f64 / total.max(1) as f64);
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

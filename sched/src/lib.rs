@@ -30,6 +30,15 @@
 //! bucket after it, while other workers may be idle. [`Scheduler::steal`] moves it, under a new
 //! lease, to a worker that can start it now; the old lease is fenced like a revoked one.
 //!
+//! **Sharing a bucket** (the frame's tail): with few buckets left and many workers, the last
+//! heavy buckets would leave most workers idle. [`Scheduler::set_sharing`] lets a ready bucket
+//! leased in the tail be cut into [`Part`]s, bands of its pixel rows, each its own lease: part 0
+//! renders everything (it sends the bucket's junk, forwards it and settles the bucket for its
+//! neighbours) but samples only its rows; the other parts render the same work for their rows
+//! only and send no junk. The bucket is done once every part's result is in. Sampling and the
+//! pixel filter are most of a bucket's time and divide among the parts; each pixel is still
+//! computed from the same samples, so the image is unchanged.
+//!
 //! The state machine does no I/O and reads no clock: callers pass time in milliseconds.
 
 #![forbid(unsafe_code)]
@@ -76,6 +85,52 @@ pub struct Lease {
     pub id: LeaseId,
     /// The bucket to render.
     pub bucket: BucketId,
+    /// Which of its pixel rows ([`Part::WHOLE`] unless the bucket is shared).
+    pub part: Part,
+}
+
+/// Which pixel rows of its bucket a lease renders: band `index` of `of` equal bands of rows
+/// (`of` = 1: the whole bucket). Part 0 sends the bucket's junk; the others only sample.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+pub struct Part {
+    /// The band, from the top.
+    pub index: u8,
+    /// How many bands the bucket is cut into.
+    pub of: u8,
+}
+
+impl Part {
+    /// The whole bucket.
+    pub const WHOLE: Part = Part { index: 0, of: 1 };
+
+    /// True for the whole bucket.
+    pub fn is_whole(self) -> bool {
+        self.of <= 1
+    }
+
+    /// True for the part that renders the bucket's junk (part 0, or the whole bucket).
+    pub fn sends_junk(self) -> bool {
+        self.index == 0
+    }
+
+    /// The rows `[first, end)` of a bucket `height` pixels high that this part renders (relative
+    /// to the bucket's top row). Bands differ in height by one row at most; together they cover
+    /// every row once.
+    pub fn rows(self, height: u32) -> (u32, u32) {
+        let of = u64::from(self.of.max(1));
+        let at = |k: u64| (u64::from(height) * k / of) as u32;
+        (at(u64::from(self.index)), at(u64::from(self.index) + 1))
+    }
+}
+
+/// When a bucket is cut into parts ([`Scheduler::set_sharing`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Sharing {
+    /// Cut a bucket leased while fewer than this many buckets are left unleased (waiting or
+    /// ready), counting the bucket itself.
+    below: u32,
+    /// Into this many parts.
+    parts: u8,
 }
 
 /// Where a bucket is in its life.
@@ -120,6 +175,10 @@ pub enum SchedError {
     /// Only a final bucket whose junk is not committed yet may move to another worker.
     #[error("{0} cannot be stolen: it is not final, or its junk is already forwarded")]
     NotStealable(BucketId),
+    /// Junk or forwarding under a lease of a bucket's pixel part other than part 0: the
+    /// bucket's junk comes from part 0 only.
+    #[error("lease {0:?} renders only pixels of its bucket (not part 0): it sends no junk")]
+    PixelsOnly(LeaseId),
     /// A resumed frame's record is inconsistent at this bucket (done but not settled, settled
     /// before its neighbours, junk flowing up or left) or the scheduler has already started.
     #[error("cannot resume the frame at {0}: the journal does not describe a reachable state")]
@@ -129,6 +188,7 @@ pub enum SchedError {
 #[derive(Debug)]
 struct LeaseInfo<J> {
     bucket: BucketId,
+    part: Part,
     worker: WorkerId,
     deadline_ms: u64,
     /// When the holder last made progress on this bucket ([`Scheduler::progress`]).
@@ -167,6 +227,10 @@ pub struct SchedStats {
     /// Buckets done by an earlier run of the frame and restored ([`Scheduler::resume`]); also
     /// counted in `done`.
     pub restored: u32,
+    /// Buckets cut into parts shared among workers ([`Scheduler::set_sharing`]).
+    pub shared_buckets: u32,
+    /// Leases of parts other than part 0 granted (each renders some rows of a shared bucket).
+    pub part_leases: u64,
 }
 
 /// What a completed (or forwarded) lease changed.
@@ -182,12 +246,15 @@ pub struct Completion {
     pub grown: Vec<LeaseId>,
     /// Early leases whose buckets became final (send their last work, then EOB).
     pub finalized: Vec<LeaseId>,
+    /// The bucket is done: every part's result is in (always, for a bucket not shared). False
+    /// after [`Scheduler::forward`].
+    pub bucket_done: bool,
 }
 
 impl Completion {
     /// A completion that changed nothing but `bucket` (its junk was committed before).
-    fn nothing(bucket: BucketId) -> Self {
-        Completion { bucket, newly_ready: Vec::new(), committed: 0, grown: Vec::new(), finalized: Vec::new() }
+    fn nothing(bucket: BucketId, bucket_done: bool) -> Self {
+        Completion { bucket, newly_ready: Vec::new(), committed: 0, grown: Vec::new(), finalized: Vec::new(), bucket_done }
     }
 }
 
@@ -215,6 +282,15 @@ pub struct Scheduler<J> {
     stall_ttl_ms: u64,
     /// Per bucket: how many of its leases were revoked for stalling (each doubles its allowance).
     stalls: Vec<u8>,
+    /// Per bucket: how many parts it is cut into (0: not cut), and how many of them have no
+    /// result yet.
+    parts: Vec<u8>,
+    parts_left: Vec<u8>,
+    /// Parts other than part 0 of shared buckets, waiting for a lease: (i + j, j, i, index).
+    spare_parts: BinaryHeap<Reverse<(u32, u32, u32, u8)>>,
+    sharing: Option<Sharing>,
+    /// Buckets waiting or ready (not leased, not done).
+    unleased: u32,
     stats: SchedStats,
 }
 
@@ -238,6 +314,11 @@ impl<J> Scheduler<J> {
             lease_ttl_ms,
             stall_ttl_ms: u64::MAX,
             stalls: vec![0; n],
+            parts: vec![0; n],
+            parts_left: vec![0; n],
+            spare_parts: BinaryHeap::new(),
+            sharing: None,
+            unleased: n as u32,
             stats: SchedStats { total: n as u32, ..Default::default() },
         };
         s.make_ready(BucketId::new(0, 0));
@@ -293,6 +374,25 @@ impl<J> Scheduler<J> {
     /// [`Self::lease`], passing over ready buckets for which `avoid` is true (a bucket that
     /// failed on this worker before): they stay ready for another worker.
     pub fn lease_avoiding(&mut self, worker: WorkerId, now_ms: u64, avoid: impl Fn(BucketId) -> bool) -> Option<Lease> {
+        // Parts of shared buckets first: their buckets went out before any bucket ready now.
+        let mut passed_parts = Vec::new();
+        let mut part = None;
+        while let Some(Reverse(entry)) = self.spare_parts.pop() {
+            let (_, j, i, index) = entry;
+            let b = BucketId::new(i, j);
+            if avoid(b) {
+                passed_parts.push(entry);
+                continue;
+            }
+            part = Some((b, index));
+            break;
+        }
+        self.spare_parts.extend(passed_parts.into_iter().map(Reverse));
+        if let Some((b, index)) = part {
+            let of = self.parts[self.idx(b)];
+            self.stats.part_leases += 1;
+            return Some(self.grant_part(b, Part { index, of }, worker, now_ms));
+        }
         let mut passed = Vec::new();
         let mut found = None;
         while let Some(Reverse(entry)) = self.ready.pop() {
@@ -306,7 +406,8 @@ impl<J> Scheduler<J> {
                 passed.push(entry);
                 continue;
             }
-            found = Some(self.grant(b, worker, now_ms));
+            let part = self.part_zero(b);
+            found = Some(self.grant(b, part, worker, now_ms));
             break;
         }
         self.ready.extend(passed.into_iter().map(Reverse));
@@ -327,19 +428,77 @@ impl<J> Scheduler<J> {
             }
         }
         let b = found?;
-        let l = self.grant(b, worker, now_ms);
+        // An early bucket is not final, so it is never cut; a cut one re-issued keeps its parts.
+        let part = self.part_zero_of(b);
+        let l = self.grant(b, part, worker, now_ms);
         self.stats.early_leases += 1;
         Some(l)
     }
 
-    fn grant(&mut self, b: BucketId, worker: WorkerId, now_ms: u64) -> Lease {
+    /// Sharing the frame's tail: a ready bucket leased while fewer than `below` buckets are
+    /// left unleased (waiting or ready, this one included) is cut into `parts` bands of rows,
+    /// each leased on its own ([`Part`]). `parts` ≤ 1 or `below` = 0 turns it off (the default).
+    /// A farm passes its worker slots as `below`: once there are fewer buckets left than slots,
+    /// the idle slots take parts of the last buckets instead of waiting for the frame's end.
+    pub fn set_sharing(&mut self, below: u32, parts: u8) {
+        self.sharing = (parts > 1 && below > 0).then_some(Sharing { below, parts });
+    }
+
+    /// Part 0 of a bucket about to be leased from ready: cuts it now if sharing says so.
+    fn part_zero(&mut self, b: BucketId) -> Part {
         let k = self.idx(b);
+        if self.parts[k] == 0
+            && let Some(share) = self.sharing
+            && self.unleased < share.below
+            && !self.inbox_taken[k]
+        {
+            self.parts[k] = share.parts;
+            self.parts_left[k] = share.parts;
+            self.stats.shared_buckets += 1;
+            for index in 1..share.parts {
+                self.spare_parts.push(Reverse((b.i + b.j, b.j, b.i, index)));
+            }
+        }
+        self.part_zero_of(b)
+    }
+
+    /// Part 0 of a bucket as it is cut (whole when not).
+    fn part_zero_of(&self, b: BucketId) -> Part {
+        match self.parts[self.idx(b)] {
+            0 | 1 => Part::WHOLE,
+            of => Part { index: 0, of },
+        }
+    }
+
+    fn grant(&mut self, b: BucketId, part: Part, worker: WorkerId, now_ms: u64) -> Lease {
+        let k = self.idx(b);
+        if matches!(self.state[k], BucketState::Waiting | BucketState::Ready) {
+            self.unleased -= 1;
+        }
+        let lease = self.grant_part(b, part, worker, now_ms);
+        self.state[k] = BucketState::Leased(lease.id);
+        lease
+    }
+
+    /// A lease of `part` of `b` (the bucket's state is the caller's: a part other than 0
+    /// leaves it alone).
+    fn grant_part(&mut self, b: BucketId, part: Part, worker: WorkerId, now_ms: u64) -> Lease {
         let id = LeaseId(self.next_lease);
         self.next_lease += 1;
-        self.state[k] = BucketState::Leased(id);
-        self.leases.insert(id, LeaseInfo { bucket: b, worker, deadline_ms: now_ms.saturating_add(self.lease_ttl_ms), progress_ms: now_ms, staged: Vec::new() });
+        self.leases.insert(id, LeaseInfo { bucket: b, part, worker, deadline_ms: now_ms.saturating_add(self.lease_ttl_ms), progress_ms: now_ms, staged: Vec::new() });
         self.stats.leases_granted += 1;
-        Lease { id, bucket: b }
+        Lease { id, bucket: b, part }
+    }
+
+    /// The part of its bucket a live lease renders.
+    pub fn part_of(&self, lease: LeaseId) -> Option<Part> {
+        self.leases.get(&lease).map(|l| l.part)
+    }
+
+    /// True when the lease renders only pixels of a shared bucket (not part 0): it sends no
+    /// junk and nothing waits for it but its bucket's result.
+    fn pixels_only(&self, lease: LeaseId) -> bool {
+        self.leases.get(&lease).is_some_and(|l| !l.part.sends_junk())
     }
 
     /// True when a live lease's bucket can receive no more work (its neighbours are done).
@@ -384,6 +543,9 @@ impl<J> Scheduler<J> {
         self.check(dest)?;
         let info = self.live(lease)?;
         let from = info.bucket;
+        if !info.part.sends_junk() {
+            return Err(SchedError::PixelsOnly(lease));
+        }
         if dest.i < from.i || dest.j < from.j || dest == from {
             return Err(SchedError::BadDestination { from, to: dest });
         }
@@ -466,6 +628,7 @@ impl<J> Scheduler<J> {
             }
         }
         self.stats.restored = self.stats.done;
+        self.unleased = self.stats.total - self.stats.done;
         Ok(self.stats.restored)
     }
 
@@ -514,21 +677,31 @@ impl<J> Scheduler<J> {
     /// lease until the result. Forwarding a bucket again (a re-issued one) changes nothing.
     pub fn forward(&mut self, lease: LeaseId) -> Result<Completion, SchedError> {
         let b = self.live(lease)?.bucket;
+        if self.pixels_only(lease) {
+            return Err(SchedError::PixelsOnly(lease));
+        }
         if !self.deps_done(b) {
             return Err(SchedError::NotFinal(b));
         }
         let k = self.idx(b);
         if self.forwarded[k] {
-            return Ok(Completion::nothing(b));
+            return Ok(Completion::nothing(b, false));
         }
         let staged = std::mem::take(&mut self.leases.get_mut(&lease).ok_or(SchedError::StaleLease(lease))?.staged);
         self.stats.forwarded_early += 1;
-        Ok(self.settle(b, staged))
+        let mut c = self.settle(b, staged);
+        c.bucket_done = false;
+        Ok(c)
     }
 
     /// RESULT: completes a lease, commits its staged junk into the destination inboxes (unless
     /// [`Self::forward`] did), marks the bucket done and readies its right and lower neighbours
     /// when their other neighbour is settled too.
+    ///
+    /// For a shared bucket, each part's result completes that part; part 0's settles the bucket
+    /// for its neighbours (its junk), and the bucket is done ([`Completion::bucket_done`]) with
+    /// the last part's. Until then its state stays `Leased` (by part 0's lease, even once that
+    /// one's result is in).
     pub fn complete(&mut self, lease: LeaseId) -> Result<Completion, SchedError> {
         let b = self.live(lease)?.bucket;
         if !self.deps_done(b) {
@@ -537,15 +710,24 @@ impl<J> Scheduler<J> {
         let info = self.leases.remove(&lease).ok_or(SchedError::StaleLease(lease))?;
         let b = info.bucket;
         let k = self.idx(b);
-        let was_forwarded = self.forwarded[k];
-        self.state[k] = BucketState::Done;
-        self.inbox[k] = Vec::new(); // a finished bucket's work is freed at once
-        self.stats.done += 1;
-        if was_forwarded {
-            self.stats.junk_discarded += info.staged.len() as u64;
-            return Ok(Completion::nothing(b));
+        let bucket_done = if info.part.is_whole() {
+            true
+        } else {
+            self.parts_left[k] = self.parts_left[k].saturating_sub(1);
+            self.parts_left[k] == 0
+        };
+        if bucket_done {
+            self.state[k] = BucketState::Done;
+            self.inbox[k] = Vec::new(); // a finished bucket's work is freed at once
+            self.stats.done += 1;
         }
-        Ok(self.settle(b, info.staged))
+        if !info.part.sends_junk() || self.forwarded[k] {
+            self.stats.junk_discarded += info.staged.len() as u64;
+            return Ok(Completion::nothing(b, bucket_done));
+        }
+        let mut c = self.settle(b, info.staged);
+        c.bucket_done = bucket_done;
+        Ok(c)
     }
 
     /// Commits a bucket's junk and settles it: neighbours whose other neighbour is settled too
@@ -579,7 +761,7 @@ impl<J> Scheduler<J> {
                 }
             }
         }
-        Completion { bucket: b, newly_ready, committed, grown, finalized }
+        Completion { bucket: b, newly_ready, committed, grown, finalized, bucket_done: true }
     }
 
     /// True when nothing more can arrive for `b`: its left and upper neighbours are settled
@@ -593,7 +775,7 @@ impl<J> Scheduler<J> {
     /// True when a live lease's junk has been committed ([`Self::forward`]): anything it sends
     /// now is dropped.
     pub fn is_forwarded(&self, lease: LeaseId) -> bool {
-        self.leases.get(&lease).is_some_and(|l| self.forwarded[self.idx(l.bucket)])
+        self.leases.get(&lease).is_some_and(|l| !l.part.sends_junk() || self.forwarded[self.idx(l.bucket)])
     }
 
     /// Revokes a lease (worker lost): drops its staged junk and makes its bucket ready again.
@@ -603,11 +785,17 @@ impl<J> Scheduler<J> {
         self.stats.junk_discarded += info.staged.len() as u64;
         self.stats.leases_revoked += 1;
         let b = info.bucket;
+        if !info.part.sends_junk() {
+            // A pixel part goes back to the shared bucket's spare parts.
+            self.spare_parts.push(Reverse((b.i + b.j, b.j, b.i, info.part.index)));
+            return Ok(b);
+        }
         if self.inbox_taken[self.idx(b)] {
             // In-process leases never get here; keep the bucket leased-out forever rather than
             // hand out an empty inbox.
             return Err(SchedError::InboxTaken(b));
         }
+        self.unleased += 1;
         if self.deps_done(b) {
             self.make_ready(b);
         } else {
@@ -626,7 +814,7 @@ impl<J> Scheduler<J> {
     pub fn steal(&mut self, lease: LeaseId, worker: WorkerId, now_ms: u64) -> Result<Lease, SchedError> {
         let b = self.live(lease)?.bucket;
         let k = self.idx(b);
-        if !self.deps_done(b) || self.forwarded[k] {
+        if !self.deps_done(b) || self.forwarded[k] || self.pixels_only(lease) {
             return Err(SchedError::NotStealable(b));
         }
         if self.inbox_taken[k] {
@@ -635,7 +823,7 @@ impl<J> Scheduler<J> {
         let info = self.leases.remove(&lease).ok_or(SchedError::StaleLease(lease))?;
         self.stats.junk_discarded += info.staged.len() as u64;
         self.stats.leases_stolen += 1;
-        Ok(self.grant(b, worker, now_ms))
+        Ok(self.grant(b, info.part, worker, now_ms))
     }
 
     /// Revokes every lease of a worker (its stream closed). Returns the re-issued buckets.

@@ -15,6 +15,10 @@
 //!
 //! *Early forwarding* lets a bucket's neighbours go once its junk is out ([`BucketCost::forwarded`]),
 //! while it samples and filters; `cost` there gives the plain rule.
+//!
+//! *Sharing the tail* ([`schedule_shared`]) cuts each bucket leased while fewer buckets than
+//! workers are left into bands of rows ([`crate::Part`]): part 0 does the bucket's geometry
+//! (split, dice, shade) and forwards its junk, every part samples and filters its band.
 
 use crate::BucketId;
 use std::cmp::Reverse;
@@ -33,6 +37,87 @@ pub struct BucketCost {
     /// Early forwarding: how far into the bucket its junk was all out (its neighbours may start
     /// then); `cost` or more when it forwards at its end.
     pub forwarded: u64,
+    /// The part of `cost` spent sampling and filtering: what divides among the parts of a
+    /// shared bucket ([`schedule_shared`]).
+    pub sampling: u64,
+}
+
+/// What [`schedule_shared`] found: the frame's makespan and the work done (parts of shared
+/// buckets repeat some geometry), both in the unit of [`BucketCost::cost`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SharedSchedule {
+    /// When the last part ended.
+    pub makespan: u64,
+    /// Work done by all workers.
+    pub work: u64,
+}
+
+/// List scheduling with early forwarding (no early start), sharing the tail as
+/// [`crate::Scheduler::set_sharing`] does: a bucket leased from ready while fewer than `below`
+/// buckets are left unleased is cut into `parts` bands. Part 0 costs the bucket's geometry
+/// (`cost − sampling`) plus its band's share of `sampling`, and forwards where the whole bucket
+/// would; every other part costs its share of the geometry (a part skips the primitives that
+/// cannot reach its rows; taken as an even share) plus its band's sampling. Free workers take
+/// spare parts first, then ready buckets, each by priority.
+pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize, below: usize, parts: u8) -> SharedSchedule {
+    let (nx, ny) = (nx.max(1) as usize, ny.max(1) as usize);
+    let n = nx * ny;
+    let mut cost = vec![(0u64, 0u64, 0u64); n];
+    for b in buckets {
+        if (b.bucket.i as usize) < nx && (b.bucket.j as usize) < ny {
+            cost[b.bucket.j as usize * nx + b.bucket.i as usize] = (b.cost, b.forwarded.min(b.cost), b.sampling.min(b.cost));
+        }
+    }
+    let prio = |k: usize| Reverse(((k % nx + k / nx) as u64, (k / nx) as u64, (k % nx) as u64, k));
+    let mut waits: Vec<u32> = (0..n).map(|k| u32::from(k % nx > 0) + u32::from(k >= nx)).collect();
+    let mut ready: BinaryHeap<_> = BinaryHeap::from([prio(0)]);
+    let mut spare: BinaryHeap<Reverse<((u64, u64, u64, usize), u64)>> = BinaryHeap::new();
+    // (time, bucket, forwarding?): a part's end frees a worker; forwarding frees neighbours.
+    let mut events: BinaryHeap<Reverse<(u64, usize, bool)>> = BinaryHeap::new();
+    let (mut now, mut idle, mut unleased, mut work) = (0u64, workers.max(1), n, 0u64);
+    let parts = u64::from(parts.max(1));
+    loop {
+        while idle > 0 {
+            if let Some(Reverse((_, part_cost))) = spare.pop() {
+                events.push(Reverse((now + part_cost, usize::MAX, false)));
+                work += part_cost;
+            } else if let Some(Reverse(p)) = ready.pop() {
+                let k = p.3;
+                let (c, f, s) = cost[k];
+                let cut = unleased < below && parts > 1;
+                unleased -= 1;
+                let first = if cut {
+                    let geometry = c - s;
+                    for _ in 1..parts {
+                        spare.push(Reverse((p, geometry / parts + s / parts)));
+                    }
+                    geometry + s / parts
+                } else {
+                    c
+                };
+                events.push(Reverse((now + f.min(first), k, true)));
+                events.push(Reverse((now + first, k, false)));
+                work += first;
+            } else {
+                break;
+            }
+            idle -= 1;
+        }
+        let Some(Reverse((t, k, forwarding))) = events.pop() else { break };
+        now = t;
+        if !forwarding {
+            idle += 1;
+            continue;
+        }
+        let (i, j) = (k % nx, k / nx);
+        for d in [(i + 1 < nx).then_some(k + 1), (j + 1 < ny).then_some(k + nx)].into_iter().flatten() {
+            waits[d] -= 1;
+            if waits[d] == 0 {
+                ready.push(prio(d));
+            }
+        }
+    }
+    SharedSchedule { makespan: now, work }
 }
 
 /// The makespan of `buckets` (one entry per bucket of an `nx × ny` frame; missing buckets cost
@@ -164,7 +249,7 @@ mod tests {
 
     /// Buckets of cost 10 whose last 1 must follow their junk.
     fn uniform(nx: u32, ny: u32) -> Vec<BucketCost> {
-        (0..ny).flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j))).map(|b| BucketCost { bucket: b, cost: 10, late: 1, forwarded: 10 }).collect()
+        (0..ny).flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j))).map(|b| BucketCost { bucket: b, cost: 10, late: 1, forwarded: 10, sampling: 8 }).collect()
     }
 
     #[test]
@@ -196,7 +281,7 @@ mod tests {
 
     #[test]
     fn missing_buckets_cost_nothing_but_still_gate_their_neighbours() {
-        let b = vec![BucketCost { bucket: BucketId::new(1, 1), cost: 5, late: 5, forwarded: 5 }];
+        let b = vec![BucketCost { bucket: BucketId::new(1, 1), cost: 5, late: 5, forwarded: 5, sampling: 4 }];
         assert_eq!(makespan(2, 2, &b, 4), 5);
     }
 
@@ -213,5 +298,21 @@ mod tests {
         let eight = makespan(13, 10, &b, 8);
         assert!(eight < makespan(13, 10, &uniform(13, 10), 8), "{eight}");
         assert!(eight >= 1300 / 8, "{eight}");
+    }
+
+    #[test]
+    fn sharing_the_tail_spreads_the_last_buckets_over_idle_workers() {
+        // Junk out early, so the chain is short and the tail is the last buckets' own cost.
+        let mut b = uniform(4, 2);
+        for c in &mut b {
+            (c.cost, c.forwarded, c.sampling) = (100, 5, 80);
+        }
+        let plain = schedule_shared(4, 2, &b, 16, 0, 1);
+        assert_eq!(plain, SharedSchedule { makespan: makespan(4, 2, &b, 16), work: 800 }, "no sharing: the plain schedule");
+        let shared = schedule_shared(4, 2, &b, 16, 16, 4);
+        assert!(shared.makespan < plain.makespan, "{shared:?} against {plain:?}");
+        // Each cut bucket does its geometry (20) once in part 0 and a quarter of it in each other part.
+        assert_eq!(shared.work, 8 * (20 + 80 + 3 * 5));
+        assert_eq!(schedule_shared(4, 2, &b, 1, 16, 4).makespan, shared.work, "one worker does every part in turn");
     }
 }

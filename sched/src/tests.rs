@@ -204,7 +204,17 @@ fn step() -> impl Strategy<Value = Step> {
 /// junk item to the right and one down, each carrying a hash of everything the bucket received.
 /// The final per-bucket digests must not depend on the interleaving, on kills or on expiry.
 fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
+    run_sharing(nx, ny, steps, None)
+}
+
+/// [`run`] with the frame's tail shared ([`Scheduler::set_sharing`]): every part of a shared
+/// bucket must see the same work (the pixels of each band are a function of the whole inbox).
+fn run_sharing(nx: u32, ny: u32, steps: &[Step], sharing: Option<(u32, u8)>) -> Vec<u64> {
     let mut s: Scheduler<u64> = Scheduler::new(nx, ny, 50);
+    if let Some((below, parts)) = sharing {
+        s.set_sharing(below, parts);
+    }
+    let mut part_digests: Vec<(BucketId, Part, u64)> = Vec::new();
     for j in 0..ny {
         for i in 0..nx {
             s.file(BucketId::new(i, j), u64::from(i * 131 + j * 7 + 1)).unwrap();
@@ -219,6 +229,10 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
         items.sort_unstable(); // the renderer's stable order: by key, never by arrival
         let h = items.iter().fold(0xcbf29ce484222325u64, |h, x| (h ^ x).wrapping_mul(0x100000001b3));
         let b = l.bucket;
+        if !l.part.sends_junk() {
+            assert!(s.stage(l.id, BucketId::new(nx - 1, ny - 1), 0).is_err(), "a pixel part sends no junk");
+            return h;
+        }
         if b.i + 1 < nx {
             s.stage(l.id, BucketId::new(b.i + 1, b.j), h ^ 1).unwrap();
         }
@@ -228,11 +242,15 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
         h
     };
     // A whole bucket: junk (dropped by the scheduler when forwarded before), then RESULT.
-    let render = |s: &mut Scheduler<u64>, l: Lease, digest: &mut Vec<u64>| {
+    let render = |s: &mut Scheduler<u64>, l: Lease, digest: &mut Vec<u64>, parts: &mut Vec<(BucketId, Part, u64)>| {
         let h = send_junk(s, l);
-        s.complete(l.id).unwrap();
+        let c = s.complete(l.id).unwrap();
         let b = l.bucket;
-        digest[(b.j * nx + b.i) as usize] = h;
+        if l.part.sends_junk() {
+            digest[(b.j * nx + b.i) as usize] = h;
+        }
+        parts.push((b, l.part, h));
+        assert_eq!(c.bucket_done, s.state(b) == Ok(BucketState::Done));
     };
     for st in steps {
         now += 10;
@@ -260,7 +278,7 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
                 }
                 let (_, l) = held.remove(pick);
                 if s.lease_info(l.id).is_some() {
-                    render(&mut s, l, &mut digest);
+                    render(&mut s, l, &mut digest, &mut part_digests);
                 } else {
                     // Fenced: a result for a revoked lease changes nothing.
                     assert!(s.complete(l.id).is_err());
@@ -312,9 +330,9 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
     loop {
         if let Some(k) = held.iter().position(|(_, l)| s.is_final(l.id)) {
             let (_, l) = held.remove(k);
-            render(&mut s, l, &mut digest);
+            render(&mut s, l, &mut digest, &mut part_digests);
         } else if let Some(l) = s.lease(WorkerId(99), now) {
-            render(&mut s, l, &mut digest);
+            render(&mut s, l, &mut digest, &mut part_digests);
         } else {
             break;
         }
@@ -324,6 +342,9 @@ fn run(nx: u32, ny: u32, steps: &[Step]) -> Vec<u64> {
     assert_eq!(s.stats().done, nx * ny, "no bucket counted twice");
     let commits = u64::from((nx - 1) * ny + nx * (ny - 1));
     assert_eq!(s.stats().junk_committed, commits, "every junk item committed exactly once");
+    for (b, part, h) in part_digests {
+        assert_eq!(h, digest[(b.j * nx + b.i) as usize], "{b} part {part:?} rendered other work than its part 0");
+    }
     digest
 }
 
@@ -335,6 +356,94 @@ proptest! {
         let reference = run(nx, ny, &[]);
         prop_assert_eq!(run(nx, ny, &steps), reference);
     }
+
+    #[test]
+    fn sharing_the_tail_in_parts_gives_the_same_work_under_any_interleaving(
+        nx in 1u32..5, ny in 1u32..5, steps in proptest::collection::vec(step(), 0..120), below in 1u32..20, parts in 2u8..5
+    ) {
+        let reference = run(nx, ny, &[]);
+        prop_assert_eq!(run_sharing(nx, ny, &steps, Some((below, parts))), reference);
+    }
+}
+
+#[test]
+fn parts_cover_every_row_of_a_bucket_once() {
+    for of in 1u8..=8 {
+        for height in [1u32, 7, 64, 255, 256] {
+            let mut next = 0;
+            for index in 0..of {
+                let (a, b) = Part { index, of }.rows(height);
+                assert_eq!(a, next, "{index}/{of} of {height}");
+                assert!(b >= a && b - a <= height / u32::from(of) + 1);
+                next = b;
+            }
+            assert_eq!(next, height);
+        }
+    }
+}
+
+#[test]
+fn a_bucket_leased_in_the_tail_is_cut_into_parts_that_idle_workers_take() {
+    // Four buckets in a row; sharing once fewer than three are unleased.
+    let mut s: Scheduler<&str> = Scheduler::new(4, 1, 1000);
+    s.set_sharing(3, 3);
+    s.file(BucketId::new(3, 0), "own").unwrap();
+    let mut whole = Vec::new();
+    for _ in 0..2 {
+        let l = s.lease(W, 0).unwrap();
+        assert_eq!(l.part, Part::WHOLE, "{}: four and three buckets unleased, not the tail", l.bucket);
+        s.forward(l.id).unwrap();
+        whole.push(l);
+    }
+    let third = s.lease(W, 0).unwrap();
+    assert_eq!((third.bucket, third.part), (BucketId::new(2, 0), Part { index: 0, of: 3 }));
+    s.stage(third.id, BucketId::new(3, 0), "junk").unwrap();
+    // Its other parts go to the next workers that ask, before anything else is ready.
+    let p1 = s.lease(WorkerId(2), 0).unwrap();
+    let p2 = s.lease(WorkerId(3), 0).unwrap();
+    assert_eq!((p1.bucket, p1.part), (BucketId::new(2, 0), Part { index: 1, of: 3 }));
+    assert_eq!((p2.bucket, p2.part), (BucketId::new(2, 0), Part { index: 2, of: 3 }));
+    assert!(s.lease(WorkerId(4), 0).is_none(), "B(3,0) waits for part 0's junk, not for the other parts");
+    assert_eq!(s.stage(p1.id, BucketId::new(3, 0), "junk"), Err(SchedError::PixelsOnly(p1.id)));
+    assert_eq!(s.forward(p1.id), Err(SchedError::PixelsOnly(p1.id)));
+    assert!(s.is_forwarded(p1.id), "a pixel part is never stolen");
+    assert_eq!(s.steal(p1.id, WorkerId(9), 0), Err(SchedError::NotStealable(p1.bucket)));
+    // A lost part goes back to be leased again.
+    s.revoke(p2.id).unwrap();
+    let p2 = s.lease(WorkerId(5), 0).unwrap();
+    assert_eq!(p2.part, Part { index: 2, of: 3 });
+    let main_inbox = s.inbox(third.id).unwrap().to_vec();
+    assert_eq!(s.inbox(p2.id).unwrap(), main_inbox.as_slice(), "every part renders the whole inbox");
+    let c = s.forward(third.id).unwrap();
+    assert_eq!(c.newly_ready, vec![BucketId::new(3, 0)]);
+    let c = s.complete(third.id).unwrap();
+    assert!(!c.bucket_done, "two parts are still out");
+    assert_eq!(s.state(third.bucket), Ok(BucketState::Leased(third.id)));
+    assert!(!s.complete(p1.id).unwrap().bucket_done);
+    assert!(s.complete(p2.id).unwrap().bucket_done);
+    assert_eq!(s.state(third.bucket), Ok(BucketState::Done));
+    assert_eq!(s.stats().done, 1, "only completed buckets count; the first two await their RESULTs");
+    let last = s.lease(W, 0).unwrap();
+    assert_eq!(last.part, Part { index: 0, of: 3 }, "one bucket left, fewer than three");
+    assert_eq!(s.inbox(last.id).unwrap(), &["own", "junk"]);
+    assert_eq!(s.stats().shared_buckets, 2);
+    assert_eq!(s.stats().part_leases, 3);
+}
+
+#[test]
+fn a_shared_bucket_lost_before_its_result_keeps_its_parts_when_reissued() {
+    let mut s: Scheduler<u8> = Scheduler::new(1, 1, 1000);
+    s.set_sharing(2, 2);
+    let a = s.lease(W, 0).unwrap();
+    assert_eq!(a.part, Part { index: 0, of: 2 });
+    let side = s.lease(WorkerId(2), 0).unwrap();
+    assert!(!s.complete(side.id).unwrap().bucket_done);
+    s.revoke(a.id).unwrap();
+    let again = s.lease(WorkerId(3), 0).unwrap();
+    assert_eq!(again.part, Part { index: 0, of: 2 }, "not cut again");
+    assert!(s.lease(WorkerId(4), 0).is_none(), "its other part is in already");
+    assert!(s.complete(again.id).unwrap().bucket_done);
+    assert!(s.is_finished());
 }
 
 #[test]

@@ -229,3 +229,100 @@ fn random_in_light_and_atmosphere_shaders_is_the_same_for_any_thread_count_and_b
         assert!(same_bits(&base.image, &other.image), "threads {threads}, shuffle {shuffle:?} changed the pixels");
     }
 }
+
+/// Records what a bucket forwards, for the later buckets' inboxes.
+#[derive(Default)]
+struct Collect(Vec<(reyes_core::render::BucketId, reyes_core::render::WorkItem)>);
+impl reyes_core::render::BucketSink for Collect {
+    fn forward(&mut self, dest: reyes_core::render::BucketId, item: reyes_core::render::WorkItem) {
+        self.0.push((dest, item));
+    }
+}
+
+/// A farm may share a frame's last buckets among idle workers (`reyes_sched::Part`): each part
+/// renders the bucket's whole work but samples and filters one band of rows. Every band must
+/// be the whole bucket's rows bit for bit, whatever the filter (separable, radial, box), with
+/// transparency and matte, motion blur and depth of field; part 0 must send exactly the whole
+/// bucket's junk, and the others none.
+#[test]
+fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
+    use reyes_core::render::{BucketId, BucketRenderer, RenderStats, WorkItem};
+    use reyes_core::render::Part;
+    for (rel, bucket_size, filter) in [
+        ("tests/scenes/teapot_small.rib", 32, None),
+        ("tests/scenes/teapot_small.rib", 16, Some("\"catmull-rom\" 3 3")),
+        ("tests/scenes/teapot_small.rib", 32, Some("\"box\" 1 1")),
+        ("tests/scenes/farm/spheres_blur.rib", 32, None),
+        ("tests/scenes/hard/dof_fstop_1e-3.rib", 16, None),
+        ("tests/scenes/teapot_body_view.rib", 32, None),
+    ] {
+        let scene_text = std::fs::read_to_string(project_scene(rel)).unwrap();
+        let text = match filter {
+            Some(f) => format!("PixelFilter {f}\n{scene_text}").replacen("PixelFilter \"gaussian\" 2 2", "", 1),
+            None => scene_text,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let src = project_scene(rel);
+        for entry in std::fs::read_dir(src.parent().unwrap()).unwrap().flatten() {
+            if entry.path().is_file() {
+                std::fs::copy(entry.path(), dir.path().join(entry.file_name())).unwrap();
+            }
+        }
+        let path = dir.path().join("scene.rib");
+        std::fs::write(&path, text).unwrap();
+        let overrides = Overrides { bucket_size: Some(bucket_size), ..Default::default() };
+        let scene = reyes_core::scene::load(&path, &reyes_core::scene::LoadOptions { overrides, root: None }).unwrap();
+        let frame = scene.frames.into_iter().next_back().unwrap();
+        let setup = frame.setup;
+        let mut inbox: std::collections::BTreeMap<BucketId, Vec<WorkItem>> = Default::default();
+        reyes_core::render::file_prims(&setup, frame.prims, |b, item| inbox.entry(b).or_default().push(item));
+        let (nx, ny) = setup.bucket_counts();
+        let (mut whole, mut part) = (BucketRenderer::new(), BucketRenderer::new());
+        let mut bands = 0;
+        // Sample tests of the whole buckets and of all their quarters: a band samples its rows.
+        let (mut whole_samples, mut quarter_samples) = (0u64, 0u64);
+        for j in 0..ny {
+            for i in 0..nx {
+                let b = BucketId::new(i, j);
+                let work = inbox.remove(&b).unwrap_or_default();
+                let mut junk = Collect::default();
+                let mut whole_stats = RenderStats::default();
+                let px = whole.render_bucket(&setup, b, work.clone(), &mut junk, &mut whole_stats).clone();
+                whole_samples += whole_stats.samples;
+                let rows = |p: &reyes_core::hider::BucketPixels, a: u32, e: u32| {
+                    let (a, e) = ((a * p.width) as usize, (e * p.width) as usize);
+                    p.rgba[a..e].iter().flatten().chain(p.z[a..e].iter()).map(|v| v.to_bits()).collect::<Vec<u32>>()
+                };
+                for of in [2u8, 3, 4] {
+                    for index in 0..of {
+                        let p = Part { index, of };
+                        let mut sent = Collect::default();
+                        part.begin_part(&setup, b, p);
+                        let mut part_stats = RenderStats::default();
+                        part.add_work(&setup, work.clone(), &mut sent, &mut part_stats);
+                        let band = part.finish_bucket(&setup, &mut part_stats).clone();
+                        if of == 4 {
+                            quarter_samples += part_stats.samples;
+                        }
+                        let (a, e) = p.rows(px.height);
+                        assert_eq!((band.x0, band.y0, band.width, band.height), (px.x0, px.y0 + a, px.width, e - a), "{rel}: {b} part {index}/{of}");
+                        assert!(rows(&px, a, e) == bits(&band), "{rel} (bucket {bucket_size}, filter {filter:?}): {b} part {index}/{of} differs from the whole bucket's rows");
+                        if index == 0 {
+                            assert_eq!(sent.0, junk.0, "{rel}: {b} part 0 of {of} sends the whole bucket's junk");
+                        } else {
+                            assert!(sent.0.is_empty(), "{rel}: {b} part {index}/{of} sent junk");
+                        }
+                        bands += 1;
+                    }
+                }
+                for (dest, item) in junk.0 {
+                    inbox.entry(dest).or_default().push(item);
+                }
+            }
+        }
+        assert!(bands > 0);
+        // Without the restriction each band would test all of them (4×); small buckets here, so
+        // the bands' margins weigh.
+        assert!(quarter_samples < whole_samples * 5 / 2, "{rel}: four bands took {quarter_samples} sample tests, the whole buckets {whole_samples}");
+    }
+}

@@ -124,8 +124,12 @@ impl BucketHider {
         let reaching = |r: &StratumReach| *r != StratumReach::Nothing;
         let first = sc.cols.iter().position(reaching).unwrap_or(sc.cols.len());
         let last = sc.cols.iter().rposition(reaching).map_or(first, |k| k + 1);
-        for ((((row_x, row_y), row_smp), &row_reach), pr) in rows.zip(&sc.rows).zip(&sc.pair_rows) {
-            if row_reach == StratumReach::Nothing {
+        // A shared bucket's band: strata rows that reach none of its pixels are skipped (only
+        // rows that cannot: every band pixel gets exactly the updates, in the order, it gets in
+        // the whole bucket).
+        let band = self.band.map_or((0, usize::MAX), |b| b.strata);
+        for (r, ((((row_x, row_y), row_smp), &row_reach), pr)) in rows.zip(&sc.rows).zip(&sc.pair_rows).enumerate() {
+            if row_reach == StratumReach::Nothing || r < band.0 || r > band.1 {
                 continue;
             }
             let cols = sc.cols.get(first..last).unwrap_or_default().iter().zip(sc.pair_cols.get(first..last).unwrap_or_default());
@@ -198,7 +202,9 @@ impl BucketHider {
     ) {
         let (sxf, syf) = (self.sx as f32, self.sy as f32);
         let width = out.width as usize;
-        for by in 0..out.height as usize {
+        // A shared bucket's band: only its rows (the others are left as they are).
+        let (first, end) = self.band.map_or((0, out.height as usize), |b| b.rows);
+        for by in first..end.min(out.height as usize) {
             let ly = by + self.margin_y;
             let rows = strata_range(ly as f32 + 0.5 - ry, ly as f32 + 0.5 + ry, syf, self.strata_h);
             for bx in 0..width {

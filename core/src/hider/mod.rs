@@ -116,6 +116,15 @@ pub struct BucketPixels {
     pub z: Vec<f32>,
 }
 
+/// The rows of a shared bucket's band ([`BucketHider::restrict_rows`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Band {
+    /// Its pixel rows `[first, end)`, relative to the bucket's top row.
+    pub(crate) rows: (usize, usize),
+    /// The region's strata rows `[lo, hi]` whose samples can reach them (a superset).
+    pub(crate) strata: (usize, usize),
+}
+
 /// Counters accumulated by a hider since it was made (for `--stats`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct HiderStats {
@@ -277,6 +286,9 @@ pub struct BucketHider {
     /// ([`reach_margin`]): the only ones sampled.
     useful_cols: (usize, usize),
     useful_rows: (usize, usize),
+    /// A shared bucket's band ([`BucketHider::restrict_rows`]): its pixel rows (relative to the
+    /// bucket's top) and the strata rows that can reach them, one pixel to spare.
+    band: Option<Band>,
     region_w: usize,
     region_h: usize,
     /// Strata per pixel and per region row / column.
@@ -371,6 +383,7 @@ impl BucketHider {
         let useful = |m: usize, u: f32, len: f32, s: usize, n: usize| strata_range(m as f32 - u, m as f32 + len + u, s as f32, n).unwrap_or((1, 0));
         self.useful_cols = useful(self.margin_x, ux, bw, self.sx, self.strata_w);
         self.useful_rows = useful(self.margin_y, uy, bh, self.sy, self.strata_h);
+        self.band = None;
         self.transparency = cfg.transparency;
         self.track_second = cfg.depth_filter == DepthFilter::Midpoint;
         self.jitter = cfg.jitter;
@@ -385,6 +398,19 @@ impl BucketHider {
             self.table = Some(FilterTable::new(&cfg.filter));
         }
         self.points.clear();
+    }
+    /// Sharing a bucket among workers: only the pixel rows `y0..y1` (image rows inside the
+    /// bucket begun) will be used, so only the strata rows within their filter's reach (one
+    /// pixel to spare) are sampled and filtered. The region, the sample positions and every
+    /// sample's value stay the bucket's, so those rows' pixels are the whole bucket's, bit for
+    /// bit; [`BucketHider::resolve`] leaves the other rows' pixels unfinished.
+    pub fn restrict_rows(&mut self, cfg: &HiderConfig, y0: u32, y1: u32) {
+        let (first, end) = (y0.clamp(self.y0, self.y1) - self.y0, y1.clamp(self.y0, self.y1) - self.y0);
+        let (_, uy) = reach_margin(&cfg.filter);
+        let m = self.margin_y as f32;
+        let strata = strata_range(m + first as f32 - uy - 1.0, m + end as f32 + uy + 1.0, self.sy as f32, self.strata_h).unwrap_or((1, 0));
+        self.useful_rows = (self.useful_rows.0.max(strata.0), self.useful_rows.1.min(strata.1));
+        self.band = Some(Band { rows: (first as usize, end as usize), strata });
     }
     /// Lays out the bucket's sample positions and resets its buffers. Called when the first
     /// grid reaches the sample region: a bucket that no grid reaches (background) skips it,
@@ -579,6 +605,13 @@ impl BucketHider {
             let b = grid.bound;
             if b.max.x < ox || b.min.x > ox + rw || b.max.y < oy || b.min.y > oy + rh {
                 return;
+            }
+            // A shared bucket's band: a grid a pixel or more away from its strata rows.
+            if let Some(band) = self.band {
+                let sy = self.sy as f32;
+                if band.strata.0 > band.strata.1 || b.max.y - oy < band.strata.0 as f32 / sy - 1.0 || b.min.y - oy > (band.strata.1 + 1) as f32 / sy + 1.0 {
+                    return;
+                }
             }
         }
         if !self.prepared {

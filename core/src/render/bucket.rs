@@ -157,6 +157,11 @@ pub struct BucketRenderer {
     /// The bucket being rendered (between [`BucketRenderer::begin_bucket`] and
     /// [`BucketRenderer::finish_bucket`]) and the hider's counters at its start.
     current: Option<(BucketId, HiderStats)>,
+    /// A shared bucket's part ([`BucketRenderer::begin_part`]): its image rows `[first, end)`.
+    band: Option<(u32, u32)>,
+    /// False for a shared bucket's parts other than part 0: they send no junk, so nothing is
+    /// cut into pieces for later buckets.
+    sends_junk: bool,
     /// Early forwarding: shaded grids kept for sampling after the bucket's junk is out
     /// ([`BucketRenderer::defer_sampling`]), their bytes, and buffers of sampled ones for reuse.
     deferring: bool,
@@ -213,6 +218,8 @@ impl BucketRenderer {
     pub fn begin_bucket(&mut self, setup: &FrameSetup, bucket: BucketId) {
         debug_assert!(self.deferred.is_empty(), "the last bucket was finished, which samples what it held back");
         self.deferring = false;
+        self.band = None;
+        self.sends_junk = true;
         let (x0, y0, x1, y1) = setup.bucket_pixels(bucket);
         self.current = Some((bucket, self.hider.stats()));
         self.hider.set_occlusion_culling(setup.limits.occlusion_culling);
@@ -220,6 +227,23 @@ impl BucketRenderer {
         if let Some(kib) = setup.textures.memory_kib {
             crate::texture::cache::global().set_limit(kib.saturating_mul(1024));
         }
+    }
+
+    /// Starts one part of a bucket shared among workers ([`reyes_sched::Part`]): the whole
+    /// bucket's work is added as usual, but only the part's band of rows is sampled, filtered and
+    /// returned by [`Self::finish_bucket`], and pieces that cannot reach the band are skipped
+    /// (part 0 keeps every piece that sends junk; the other parts send none, and their sink
+    /// should drop anything). The band's pixels are the whole bucket's, bit for bit.
+    pub fn begin_part(&mut self, setup: &FrameSetup, bucket: BucketId, part: reyes_sched::Part) {
+        self.begin_bucket(setup, bucket);
+        if part.is_whole() {
+            return;
+        }
+        let (_, y0, _, y1) = setup.bucket_pixels(bucket);
+        let (first, end) = part.rows(y1 - y0);
+        self.hider.restrict_rows(&setup.hider, y0 + first, y0 + end);
+        self.band = Some((y0 + first, y0 + end));
+        self.sends_junk = part.sends_junk();
     }
 
     /// Splits, dices, shades and samples one part of the current bucket's work, forwarding what
@@ -234,6 +258,7 @@ impl BucketRenderer {
             // deferral: its junk must be out with the bucket's).
             if let WorkItem::Grid(g) = &item
                 && let Some(b) = &g.blur
+                && self.sends_junk
             {
                 forward_chained(setup, bucket, g, b.leads, &mut self.mp_bounds, sink, stats);
             }
@@ -424,6 +449,20 @@ impl BucketRenderer {
         let before = self.current.take().map_or(self.hider.stats(), |c| c.1);
         let t = Instant::now();
         self.hider.resolve(&setup.hider, &mut self.pixels);
+        if let Some((first, end)) = self.band.take() {
+            // A shared bucket's part: its band of rows only.
+            let px = &mut self.pixels;
+            let w = px.width as usize;
+            let (a, b) = ((first.saturating_sub(px.y0) as usize).min(px.height as usize), (end.saturating_sub(px.y0) as usize).min(px.height as usize));
+            px.rgba.truncate(b * w);
+            px.rgba.drain(..a * w);
+            if px.z.len() >= b * w {
+                px.z.truncate(b * w);
+                px.z.drain(..a * w);
+            }
+            px.y0 += a as u32;
+            px.height = (b - a) as u32;
+        }
         stats.ns_filter += t.elapsed().as_nanos() as u64;
         let after = self.hider.stats();
         stats.samples += after.sample_tests.saturating_sub(before.sample_tests);
@@ -465,15 +504,29 @@ impl BucketRenderer {
             Route::Home(home, raster, cut) => {
                 let home = not_earlier(home, bucket);
                 if home != bucket {
-                    stats.prims_forwarded += 1;
-                    sink.forward(home, WorkItem::Prim(prim));
+                    // (A shared bucket's other parts leave it to part 0.)
+                    if self.sends_junk {
+                        stats.prims_forwarded += 1;
+                        sink.forward(home, WorkItem::Prim(prim));
+                    }
                     stats.ns_split += t.elapsed().as_nanos() as u64;
                     return;
                 }
                 // A piece whose grids cannot reach another bucket's samples: its filter-grown
                 // bound, with a pixel to spare for rounding, ends in this bucket.
                 let (rx, ry) = setup.hider.filter.radius();
-                let stays_here = last_bucket(setup, &raster.grown(rx + 1.0, ry + 1.0)) == bucket;
+                let reach = raster.grown(rx + 1.0, ry + 1.0);
+                let stays_here = last_bucket(setup, &reach) == bucket;
+                // A shared bucket's band: a piece that cannot reach its rows adds nothing to its
+                // pixels; part 0 still renders every piece that sends junk.
+                if let Some((first, end)) = self.band
+                    && (stays_here || !self.sends_junk)
+                    && (reach.max.y < first as f32 || reach.min.y > end as f32)
+                {
+                    stats.prims_culled += 1;
+                    stats.ns_split += t.elapsed().as_nanos() as u64;
+                    return;
+                }
                 // Occlusion culling: such a piece hidden here is hidden everywhere, and need
                 // not be split, diced or shaded. The bound is widened by an eighth of a pixel,
                 // for the rounding of its grids.
@@ -524,8 +577,10 @@ impl BucketRenderer {
         match route {
             Route::Cull => stats.prims_culled += 1,
             Route::Home(..) if home != bucket => {
-                stats.prims_forwarded += 1;
-                sink.forward(home, WorkItem::Prim(prim));
+                if self.sends_junk {
+                    stats.prims_forwarded += 1;
+                    sink.forward(home, WorkItem::Prim(prim));
+                }
             }
             Route::Home(..) | Route::EyePlane => {
                 self.children.clear();
@@ -647,7 +702,9 @@ impl BucketRenderer {
         let any_visible = project_grid(&self.grid, keys, setup, attrs, prim, &mut sg);
         stats.ns_shade += t.elapsed().as_nanos() as u64;
         if any_visible {
-            if sg.blur.is_some() {
+            if !self.sends_junk {
+                // A shared bucket's other part: its part 0 sends the pieces.
+            } else if sg.blur.is_some() {
                 forward_chained(setup, bucket, &sg, true, &mut self.mp_bounds, sink, stats);
             } else {
                 forward_pieces(setup, bucket, &sg, &mut self.mp_bounds, sink, stats);

@@ -254,7 +254,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                         g.buckets += 1;
                         // Sampling the forwarded grids and filtering must follow the last junk;
                         // the rest could run early.
-                        g.bucket_costs.push(BucketCost { bucket: b, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded, forwarded: stats.ns_until_forwarded });
+                        g.bucket_costs.push(BucketCost { bucket: b, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded, forwarded: stats.ns_until_forwarded, sampling: stats.ns_sample + stats.ns_filter });
                     }
                     let done = g.sched.stats().done;
                     drop(g);

@@ -14,6 +14,6 @@ pub mod stitch;
 mod tests;
 
 pub use bucket::{BucketRenderer, DEFER_LIMIT_BYTES, RenderScratch, RenderStats};
-pub use reyes_sched::BucketId;
+pub use reyes_sched::{BucketId, Part};
 pub use routing::{BucketSink, file_prims, home_bucket};
 pub use setup::{Effects, FrameSetup, FrameSpaces, RenderLimits, WorkItem};
