@@ -71,6 +71,13 @@ pub struct MasterArgs {
     /// more than halved the CPU 32 workers could use (docs/scaling.md).
     #[arg(long, default_value_t = 0)]
     pub early_start_mib: u32,
+    /// Sharing the frame's tail: once fewer buckets than connected worker slots are left, each
+    /// bucket leased is cut into this many bands of rows, leased on their own, so that slots the
+    /// frame's end would leave idle render parts of the last buckets (part 0 does the bucket's
+    /// geometry and junk, every band its own sampling and filtering). The image is the same.
+    /// 0 or 1: off.
+    #[arg(long, default_value_t = reyes_master::DEFAULT_SHARE_PARTS)]
+    pub share_parts: u8,
     /// Largest accepted upload in MiB.
     #[arg(long, default_value_t = 1024)]
     pub max_upload_mib: u64,
@@ -370,6 +377,7 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             cfg.stall_timeout = (a.stall_timeout > 0.0).then(|| Duration::from_secs_f64(a.stall_timeout.max(0.05)));
             cfg.prefetch = a.prefetch;
             cfg.early_start_mib = a.early_start_mib;
+            cfg.share_parts = a.share_parts;
             cfg.uploads = reyes_master::uploads::UploadLimits { max_bytes: a.max_upload_mib.saturating_mul(1 << 20), max_concurrent: a.max_concurrent_uploads, quota_bytes: a.upload_quota_mib.saturating_mul(1 << 20) };
             cfg.keep_jobs = a.keep_jobs_days.filter(|d| d.is_finite() && *d >= 0.0).map(|d| Duration::from_secs_f64(d * 86_400.0));
             cfg.failure_limits = reyes_master::failures::FailureLimits { bucket_attempts: a.bucket_attempts, worker_failures: a.worker_failure_limit };

@@ -231,6 +231,36 @@ fn a_tiled_tiff_from_the_farm_is_byte_identical_to_render() {
     assert_eq!(d.dimensions().unwrap(), (160, 120));
 }
 
+/// Sharing the frame's tail (`--share-parts`, on by default): once fewer buckets than worker
+/// slots are left, each bucket leased is cut into bands of rows leased on their own. The bands'
+/// RESULTs, joined by the master (a tiled TIFF's tile compressed then), must give the bytes of
+/// `reyes render`, with blur and depth of field too, and each bucket must count once.
+#[test]
+fn buckets_of_the_tail_shared_in_bands_among_workers_give_the_bytes_of_render() {
+    let dir = tempfile::tempdir().unwrap();
+    // The tiled scene has 3×2 buckets of 64 pixels: with four slots all but the first two are
+    // shared. The blurred one has 80 buckets of 16.
+    for (name, workers, buckets, parts) in [("spheres_tiled.rib", 4, 6, "4"), ("spheres_blur.rib", 6, SPHERES_BUCKETS, "3")] {
+        let reference = render_reference(&scene(name), &dir.path().join(format!("ref-{name}.tif")));
+        let m = start_master_with(&dir.path().join(name), None, "127.0.0.1:0", &["--share-parts", parts]);
+        let _workers: Vec<Proc> = (0..workers).map(|k| m.worker(&format!("w{k}"), &[])).collect();
+        // Every worker registered first, so that the tail is judged against all their slots.
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while String::from_utf8_lossy(&m.run(&["workers"]).stdout).lines().filter(|l| l.contains(" w")).count() < workers {
+            assert!(Instant::now() < deadline, "workers did not register");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let out = dir.path().join(format!("farm-{name}.tif"));
+        let o = m.run(&["submit", scene(name).to_str().unwrap(), "--wait", "-o", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(std::fs::read(&out).unwrap() == reference, "{name}: output with shared buckets differs from reyes render");
+        let job = m.job("job-1");
+        assert!(stat(&job, "shared") >= 1, "{name}: no bucket was shared: {job}");
+        assert_eq!(buckets_per_worker(&job).iter().map(|c| c.1).sum::<u64>(), buckets, "{name}: a shared bucket counts once: {job}");
+        assert_eq!(stat(&job, "re-issued"), 0, "{job}");
+    }
+}
+
 #[test]
 fn a_worker_killed_mid_job_is_replaced_and_the_output_is_unchanged() {
     let dir = tempfile::tempdir().unwrap();

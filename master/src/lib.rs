@@ -80,6 +80,9 @@ pub struct MasterConfig {
     /// Frames filed into buckets at once (rendered side by side, or waiting to be written);
     /// each holds its encoded primitives in memory.
     pub max_active_frames: u32,
+    /// Sharing the frame's tail: once fewer buckets than connected worker slots are left, each
+    /// bucket leased is cut into this many bands of rows, each leased on its own (0 or 1: off).
+    pub share_parts: u8,
 }
 
 impl std::fmt::Debug for MasterConfig {
@@ -99,6 +102,7 @@ impl std::fmt::Debug for MasterConfig {
             .field("keep_jobs", &self.keep_jobs)
             .field("keepalive", &self.keepalive)
             .field("max_active_frames", &self.max_active_frames)
+            .field("share_parts", &self.share_parts)
             .finish()
     }
 }
@@ -107,7 +111,7 @@ impl MasterConfig {
     /// Defaults: no token, no TLS, 10 s lease timeout, 300 s stall timeout, prefetch depth 1,
     /// 1 GiB uploads four at a time without quota, jobs kept until deleted.
     pub fn new(listen: SocketAddr, data_dir: PathBuf) -> Self {
-        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), stall_timeout: Some(Duration::from_secs(300)), prefetch: 1, early_start_mib: 0, uploads: Default::default(), keep_jobs: None, loader: core_loader(), failure_limits: Default::default(), http_listen: None, keepalive: DEFAULT_KEEPALIVE, max_active_frames: DEFAULT_MAX_ACTIVE_FRAMES }
+        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), stall_timeout: Some(Duration::from_secs(300)), prefetch: 1, early_start_mib: 0, uploads: Default::default(), keep_jobs: None, loader: core_loader(), failure_limits: Default::default(), http_listen: None, keepalive: DEFAULT_KEEPALIVE, max_active_frames: DEFAULT_MAX_ACTIVE_FRAMES, share_parts: DEFAULT_SHARE_PARTS }
     }
 }
 
@@ -116,6 +120,10 @@ pub const DEFAULT_KEEPALIVE: Duration = Duration::from_secs(10);
 
 /// Frames a master keeps filed at once unless told otherwise.
 pub const DEFAULT_MAX_ACTIVE_FRAMES: u32 = 4;
+
+/// Bands a bucket of the frame's tail is cut into unless told otherwise (docs/scaling.md,
+/// "Session 20").
+pub const DEFAULT_SHARE_PARTS: u8 = 4;
 
 /// A bound master, not yet serving.
 pub struct Master {
@@ -134,7 +142,7 @@ impl std::fmt::Debug for Master {
 
 /// Opens the data directory and binds the listener.
 pub async fn bind(cfg: MasterConfig) -> Result<Master, MasterError> {
-    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, stall_ttl_ms: cfg.stall_timeout.map_or(u64::MAX, |d| d.as_millis() as u64), prefetch: cfg.prefetch, early_start_mib: cfg.early_start_mib, loader: cfg.loader.clone(), failure_limits: cfg.failure_limits, max_active_frames: cfg.max_active_frames.max(1) };
+    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, stall_ttl_ms: cfg.stall_timeout.map_or(u64::MAX, |d| d.as_millis() as u64), prefetch: cfg.prefetch, early_start_mib: cfg.early_start_mib, loader: cfg.loader.clone(), failure_limits: cfg.failure_limits, max_active_frames: cfg.max_active_frames.max(1), share_parts: cfg.share_parts };
     let mgr = tokio::task::spawn_blocking(move || manager::Manager::open(mcfg)).await.map_err(|e| MasterError::Store(e.to_string()))??;
     let listener = tokio::net::TcpListener::bind(cfg.listen).await.map_err(|e| MasterError::io(std::path::Path::new(&cfg.listen.to_string()), e))?;
     let addr = listener.local_addr().map_err(|e| MasterError::io(std::path::Path::new("listener"), e))?;

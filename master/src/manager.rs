@@ -27,7 +27,7 @@ use reyes_core::render::frame::{FrameAssembly, Keep};
 use reyes_core::render::{FrameSetup, file_prims};
 use reyes_core::scene::{LoadOptions, Scene, SceneError};
 use reyes_proto::v1 as pb;
-use reyes_sched::{BucketId, Completion, LeaseId, SchedStats, Scheduler, WorkerId};
+use reyes_sched::{BucketId, Completion, LeaseId, Part, SchedStats, Scheduler, WorkerId};
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -63,11 +63,14 @@ pub struct ManagerConfig {
     pub failure_limits: FailureLimits,
     /// Frames filed into schedulers at once (active, or finished and not yet written); at least 1.
     pub max_active_frames: u32,
+    /// Sharing the frame's tail: a bucket leased while fewer buckets than connected worker slots
+    /// are left unleased is cut into this many bands of rows, leased on their own (0 or 1: off).
+    pub share_parts: u8,
 }
 
 impl std::fmt::Debug for ManagerConfig {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ManagerConfig").field("data_dir", &self.data_dir).field("lease_ttl_ms", &self.lease_ttl_ms).field("stall_ttl_ms", &self.stall_ttl_ms).field("prefetch", &self.prefetch).field("early_start_mib", &self.early_start_mib).field("max_active_frames", &self.max_active_frames).finish()
+        f.debug_struct("ManagerConfig").field("data_dir", &self.data_dir).field("lease_ttl_ms", &self.lease_ttl_ms).field("stall_ttl_ms", &self.stall_ttl_ms).field("prefetch", &self.prefetch).field("early_start_mib", &self.early_start_mib).field("max_active_frames", &self.max_active_frames).field("share_parts", &self.share_parts).finish()
     }
 }
 
@@ -160,6 +163,8 @@ struct ActiveFrame {
     files: Vec<pb::FileRef>,
     /// Buckets restored from the journal, for watchers that subscribe later.
     restored: Vec<pb::BucketDone>,
+    /// Shared buckets: the bands whose RESULT is in, until the last one (then joined).
+    bands: HashMap<BucketId, Vec<reyes_core::output::EncodedRegion>>,
 }
 
 /// The final buckets whose holders cannot start them soon, best priority first, as (priority,
@@ -205,6 +210,8 @@ fn add_sched_stats(st: &mut StoredStats, s: &SchedStats) {
     st.early_leases += s.early_leases;
     st.forwarded_early += s.forwarded_early;
     st.buckets_stolen += s.leases_stolen;
+    st.buckets_shared += u64::from(s.shared_buckets);
+    st.band_leases += s.part_leases;
 }
 
 /// A root span for a job's own events: they are told in the job's name, not in the span of the
@@ -738,6 +745,8 @@ impl Manager {
                 early_leases: stats.early_leases,
                 forwarded_early: stats.forwarded_early,
                 buckets_stolen: stats.buckets_stolen,
+                buckets_shared: stats.buckets_shared,
+                band_leases: stats.band_leases,
                 buckets_per_worker: stats.buckets_per_worker.iter().map(|(w, n)| pb::WorkerBuckets { worker: w.clone(), buckets: *n }).collect(),
                 files_per_worker: stats.files_per_worker.iter().map(|(w, (files, bytes))| pb::WorkerFiles { worker: w.clone(), files: *files, bytes: *bytes }).collect(),
                 master_cpu_ms: stats.master_cpu_ms,
@@ -938,7 +947,7 @@ impl Manager {
             self.emit_state(&p.job);
             return;
         }
-        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new() });
+        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: HashMap::new() });
         for m in &p.messages {
             self.log(&p.job, Level::Warning, &format!("frame {number}: {m}"));
         }
@@ -1450,10 +1459,12 @@ impl Manager {
         }
         // The pixels must be the bucket's rectangle encoded for this frame's displays; anything
         // else is a broken worker: its lease is revoked and the bucket re-issued.
+        let part = self.active.get(&l.task).and_then(|a| a.sched.part_of(LeaseId(l.lease))).unwrap_or(Part::WHOLE);
         let problem = match (&pixels, self.active.get(&l.task)) {
             (None, _) => Some("RESULT without decodable pixels".to_string()),
             (Some(region), Some(a)) => match a.sched.lease_info(LeaseId(l.lease)) {
-                Some((bucket, _)) => a.assembly.check_encoded(&a.setup, bucket, region).err().map(|e| format!("RESULT pixels do not fit: {e}")),
+                Some((bucket, _)) if part.is_whole() => a.assembly.check_encoded(&a.setup, bucket, region).err().map(|e| format!("RESULT pixels do not fit: {e}")),
+                Some((bucket, _)) => a.assembly.check_band(&a.setup, bucket, part, region).err().map(|e| format!("RESULT pixels do not fit band {} of {}: {e}", part.index, part.of)),
                 None => None,
             },
             (Some(_), None) => None,
@@ -1477,6 +1488,41 @@ impl Manager {
         if let Some(junk) = to_journal {
             self.journal.settled(&a.job, a.frame, done.bucket, junk);
         }
+        let mut res = res;
+        let pixels = if part.is_whole() {
+            pixels
+        } else {
+            // A band of a shared bucket: kept until the bucket's last band is in, then joined
+            // into what a whole bucket's RESULT carries.
+            let bands = a.bands.entry(done.bucket).or_default();
+            bands.push(pixels);
+            if !done.bucket_done {
+                if let Some(s) = self.workers.get_mut(&w) {
+                    s.leases.remove(&(l.task, LeaseId(l.lease)));
+                    s.peak_rss_bytes = s.peak_rss_bytes.max(res.peak_rss_bytes);
+                }
+                if let Some(e) = self.jobs.get_mut(&a.job) {
+                    e.rec.stats.render_ms += res.render_ms;
+                }
+                tracing::debug!(worker = w.0, bucket = %done.bucket, part = part.index, parts = part.of, "band of a shared bucket in");
+                self.send_updates(l.task, &done, now_ms);
+                self.dispatch(now_ms);
+                return;
+            }
+            let bands = a.bands.remove(&done.bucket).unwrap_or_default();
+            match reyes_core::output::join_bands(&bands, &a.setup.displays) {
+                Ok(joined) => {
+                    res.pixels = postcard::to_allocvec(&joined).map(Bytes::from).unwrap_or_default();
+                    joined
+                }
+                Err(e) => {
+                    // Each band was checked on arrival, so this cannot happen; the frame would
+                    // miss a bucket, so say so.
+                    tracing::error!(bucket = %done.bucket, error = %e, "the bands of a shared bucket could not be joined");
+                    return;
+                }
+            }
+        };
         self.journal.done(&a.job, a.frame, done.bucket, res.pixels.clone());
         if let Err(e) = a.assembly.add_encoded(&pixels) {
             // Checked above, so this cannot happen; the frame would miss a bucket, so say so.
@@ -1559,6 +1605,12 @@ impl Manager {
         // the frame's position; a later job's frame takes only workers the earlier ones leave idle.
         let order: Vec<(FrameRank, u64)> =
             self.active.values().map(|a| (self.jobs.get(&a.job).map_or((std::cmp::Reverse(0), u64::MAX, a.frame), |e| (std::cmp::Reverse(e.rec.priority), e.rec.seq, a.frame)), a.task)).collect();
+        // Sharing the tail: once fewer buckets than the farm's slots are left, the last ones are
+        // cut into bands, so that the slots the frame's end would leave idle render parts of them.
+        let slots: u32 = self.workers.values().filter(|s| !s.draining).map(|s| s.desc.slots.max(1)).sum();
+        for a in self.active.values_mut() {
+            a.sched.set_sharing(slots, self.cfg.share_parts);
+        }
         loop {
             // Least busy first: a ready bucket goes to a worker that can start it now rather
             // than queue behind what a busy worker is rendering (ready buckets are on the chain
@@ -1609,8 +1661,11 @@ impl Manager {
                                 let frame = a.frame;
                                 let avoid = |b: BucketId| failures.is_some_and(|f| f.failed_on(frame, b, w) && workers.keys().any(|&o| o != w && !f.is_blocklisted(o) && !f.failed_on(frame, b, o)));
                                 let any_failed = failures.is_some_and(|f| f.any_in_frame(frame));
+                                // A shared bucket's band only to a worker with a free slot: queued
+                                // behind other work it would hold up its bucket.
+                                let take_parts = others < slots;
                                 let Some(a) = self.active.get_mut(&task) else { continue };
-                                if any_failed { a.sched.lease_avoiding(w, now_ms, avoid) } else { a.sched.lease(w, now_ms) }
+                                if any_failed { a.sched.lease_for(w, now_ms, avoid, take_parts) } else { a.sched.lease_for(w, now_ms, |_| false, take_parts) }
                             }
                             1 if others < slots => {
                                 let victims = stuck.entry(task).or_insert_with(|| stuck_leases(&self.active, task, &self.workers));
@@ -1654,8 +1709,9 @@ impl Manager {
                 s.inited_task = Some(a.task);
                 s.send(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone(), sampling_yields: a.sampling_yields, file_root: a.file_root.clone(), files: a.files.clone() })));
             }
-            tracing::debug!(worker = w.0, bucket = %lease.bucket, lease = lease.id.0, "bucket leased");
-            s.send(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j })));
+            tracing::debug!(worker = w.0, bucket = %lease.bucket, lease = lease.id.0, part = lease.part.index, parts = lease.part.of, "bucket leased");
+            let parts = if lease.part.is_whole() { 0 } else { u32::from(lease.part.of) };
+            s.send(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j, part: u32::from(lease.part.index), parts })));
         }
     }
 

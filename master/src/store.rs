@@ -72,6 +72,10 @@ pub struct StoredStats {
     pub forwarded_early: u64,
     /// Final buckets moved to an idle worker (work stealing).
     pub buckets_stolen: u64,
+    /// Buckets of the frames' tails cut into bands shared among workers.
+    pub buckets_shared: u64,
+    /// Leases of those buckets' bands other than part 0.
+    pub band_leases: u64,
     /// Buckets accepted per worker name.
     pub buckets_per_worker: BTreeMap<String, u64>,
     /// Buckets accepted in the job (all frames).

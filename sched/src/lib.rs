@@ -374,10 +374,16 @@ impl<J> Scheduler<J> {
     /// [`Self::lease`], passing over ready buckets for which `avoid` is true (a bucket that
     /// failed on this worker before): they stay ready for another worker.
     pub fn lease_avoiding(&mut self, worker: WorkerId, now_ms: u64, avoid: impl Fn(BucketId) -> bool) -> Option<Lease> {
+        self.lease_for(worker, now_ms, avoid, true)
+    }
+
+    /// [`Self::lease_avoiding`]; `take_parts` false leaves the spare parts of shared buckets to
+    /// others (a worker with no free slot, which would only queue a part behind its own work).
+    pub fn lease_for(&mut self, worker: WorkerId, now_ms: u64, avoid: impl Fn(BucketId) -> bool, take_parts: bool) -> Option<Lease> {
         // Parts of shared buckets first: their buckets went out before any bucket ready now.
         let mut passed_parts = Vec::new();
         let mut part = None;
-        while let Some(Reverse(entry)) = self.spare_parts.pop() {
+        while let Some(Reverse(entry)) = take_parts.then(|| self.spare_parts.pop()).flatten() {
             let (_, j, i, index) = entry;
             let b = BucketId::new(i, j);
             if avoid(b) {

@@ -71,7 +71,9 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
     let prio = |k: usize| Reverse(((k % nx + k / nx) as u64, (k / nx) as u64, (k % nx) as u64, k));
     let mut waits: Vec<u32> = (0..n).map(|k| u32::from(k % nx > 0) + u32::from(k >= nx)).collect();
     let mut ready: BinaryHeap<_> = BinaryHeap::from([prio(0)]);
-    let mut spare: BinaryHeap<Reverse<((u64, u64, u64, usize), u64)>> = BinaryHeap::new();
+    // Spare parts: (their bucket's priority, cost).
+    type Priority = (u64, u64, u64, usize);
+    let mut spare: BinaryHeap<Reverse<(Priority, u64)>> = BinaryHeap::new();
     // (time, bucket, forwarding?): a part's end frees a worker; forwarding frees neighbours.
     let mut events: BinaryHeap<Reverse<(u64, usize, bool)>> = BinaryHeap::new();
     let (mut now, mut idle, mut unleased, mut work) = (0u64, workers.max(1), n, 0u64);

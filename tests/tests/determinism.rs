@@ -250,6 +250,7 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
     use reyes_core::render::Part;
     for (rel, bucket_size, filter) in [
         ("tests/scenes/teapot_small.rib", 32, None),
+        ("tests/scenes/teapot_small.rib", 64, None),
         ("tests/scenes/teapot_small.rib", 16, Some("\"catmull-rom\" 3 3")),
         ("tests/scenes/teapot_small.rib", 32, Some("\"box\" 1 1")),
         ("tests/scenes/farm/spheres_blur.rib", 32, None),
@@ -294,6 +295,7 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
                     p.rgba[a..e].iter().flatten().chain(p.z[a..e].iter()).map(|v| v.to_bits()).collect::<Vec<u32>>()
                 };
                 for of in [2u8, 3, 4] {
+                    let mut encoded = Vec::new();
                     for index in 0..of {
                         let p = Part { index, of };
                         let mut sent = Collect::default();
@@ -304,6 +306,7 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
                         if of == 4 {
                             quarter_samples += part_stats.samples;
                         }
+                        encoded.push(reyes_core::render::frame::encode_bucket_band(&setup, &band));
                         let (a, e) = p.rows(px.height);
                         assert_eq!((band.x0, band.y0, band.width, band.height), (px.x0, px.y0 + a, px.width, e - a), "{rel}: {b} part {index}/{of}");
                         assert!(rows(&px, a, e) == bits(&band), "{rel} (bucket {bucket_size}, filter {filter:?}): {b} part {index}/{of} differs from the whole bucket's rows");
@@ -314,6 +317,11 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
                         }
                         bands += 1;
                     }
+                    // What the master writes: the bands joined (a tiled display's tile compressed
+                    // then) equal the whole bucket encoded by its worker.
+                    encoded.reverse();
+                    let joined = reyes_core::output::join_bands(&encoded, &setup.displays).unwrap();
+                    assert!(joined == reyes_core::render::frame::encode_bucket(&setup, &px), "{rel}: {b} in {of} bands encodes differently");
                 }
                 for (dest, item) in junk.0 {
                     inbox.entry(dest).or_default().push(item);
@@ -321,6 +329,9 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
             }
         }
         assert!(bands > 0);
+        if bucket_size == 64 {
+            assert!(setup.displays.iter().any(|d| d.tile > 0), "{rel}: the tiled case stores tiles");
+        }
         // Without the restriction each band would test all of them (4×); small buckets here, so
         // the bands' margins weigh.
         assert!(quarter_samples < whole_samples * 5 / 2, "{rel}: four bands took {quarter_samples} sample tests, the whole buckets {whole_samples}");

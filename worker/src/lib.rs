@@ -24,7 +24,7 @@ use bytes::Bytes;
 use connect::{MasterAddress, TokenInterceptor};
 use reyes_core::render::{BucketRenderer, BucketSink, FrameSetup, RenderScratch, RenderStats, WorkItem};
 use reyes_proto::v1 as pb;
-use reyes_sched::BucketId;
+use reyes_sched::{BucketId, Part};
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
@@ -230,6 +230,8 @@ type Key = (u64, u64);
 struct Held {
     task: u64,
     bucket: BucketId,
+    /// The band of rows of a shared bucket this lease renders ([`Part::WHOLE`] when not shared).
+    part: Part,
     /// Work received and not yet rendered.
     items: Vec<Bytes>,
     running: bool,
@@ -264,8 +266,8 @@ fn is_last_part(step: u8) -> bool {
 }
 
 impl Held {
-    fn new(task: u64, bucket: BucketId) -> Self {
-        Held { task, bucket, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None, sampling: false }
+    fn new(task: u64, bucket: BucketId, part: Part) -> Self {
+        Held { task, bucket, part, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None, sampling: false }
     }
 
     /// What a free thread slot should do with this bucket now (`None`: nothing yet), as one of
@@ -411,6 +413,7 @@ struct RenderJob {
     lease: pb::LeaseRef,
     setup: Arc<FrameSetup>,
     bucket: BucketId,
+    part: Part,
     items: Vec<Bytes>,
     renderer: BucketRenderer,
     sink: JunkSink,
@@ -427,7 +430,7 @@ struct RenderJob {
 
 /// Renders one bucket, or one part of it (on a blocking thread).
 fn render(job: RenderJob) {
-    let RenderJob { key, lease, setup, bucket, items, mut renderer, mut sink, resumed, early, sampling, scratch, slow_last_part } = job;
+    let RenderJob { key, lease, setup, bucket, part, items, mut renderer, mut sink, resumed, early, sampling, scratch, slow_last_part } = job;
     let span = tracing::info_span!("bucket", i = bucket.i, j = bucket.j, lease = lease.lease);
     let _g = span.enter();
     let t0 = Instant::now();
@@ -443,7 +446,7 @@ fn render(job: RenderJob) {
         renderer.resume(scratch);
     }
     if !resuming {
-        renderer.begin_bucket(&setup, bucket);
+        renderer.begin_part(&setup, bucket, part);
     }
     if early {
         // Item by item, so a parked bucket that became final (it is on the chain others wait
@@ -481,7 +484,10 @@ fn render(job: RenderJob) {
         }
     }
     drop(items);
-    if !sampling {
+    if !part.sends_junk() {
+        // A shared bucket's other band: no junk to put out first (part 0 sends it).
+        renderer.add_work(&setup, work, &mut sink, &mut stats);
+    } else if !sampling {
         if let Some(d) = slow_last_part {
             std::thread::sleep(d);
         }
@@ -517,7 +523,7 @@ fn render(job: RenderJob) {
     } else {
         // Exposure, quantize and the displays' channels are applied here, as the seed's slaves
         // do: the master only copies the samples into place.
-        let encoded = reyes_core::render::frame::encode_bucket(&setup, px);
+        let encoded = if part.is_whole() { reyes_core::render::frame::encode_bucket(&setup, px) } else { reyes_core::render::frame::encode_bucket_band(&setup, px) };
         match (postcard::to_allocvec(&encoded), postcard::to_allocvec(&stats)) {
             (Ok(p), Ok(s)) => Some(pb::Result { lease: Some(lease), pixels: Bytes::from(p), stats: Bytes::from(s), render_ms: t0.elapsed().as_millis() as u64, peak_rss_bytes: peak_rss_bytes() }),
             _ => None,
@@ -623,7 +629,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
             } else {
                 spare_scratch.pop().or_else(|| renderers.iter_mut().find(|r| r.holds_scratch()).map(BucketRenderer::park))
             };
-            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, sampling: step == SAMPLE, scratch, slow_last_part: cfg.slow_last_part };
+            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, part: h.part, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, sampling: step == SAMPLE, scratch, slow_last_part: cfg.slow_last_part };
             // A render that panics (a bug) sends nothing back: its slot would stay busy and its
             // lease alive forever. End the session instead; the master then re-issues every lease.
             let render_task = tokio::task::spawn_blocking(move || render(job));
@@ -705,7 +711,12 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                         if !setups.contains_key(&l.task) && !fetching.contains_key(&l.task) {
                             return Err(WorkerError::Protocol(format!("BUCKET for task {} without INIT", l.task)));
                         }
-                        held.insert((l.task, l.lease), Held::new(l.task, BucketId::new(b.i, b.j)));
+                        // Out of range: a master that has a bug; render the whole bucket, which it refuses.
+                        let part = match (u8::try_from(b.part), u8::try_from(b.parts)) {
+                            (Ok(index), Ok(of)) if of > 1 && index < of => Part { index, of },
+                            _ => Part::WHOLE,
+                        };
+                        held.insert((l.task, l.lease), Held::new(l.task, BucketId::new(b.i, b.j), part));
                         // Ask the work now, even when every slot is busy: that is the prefetch.
                         send(Msg2::AskPrims(pb::AskPrims { lease: Some(l) })).await?;
                     }

@@ -184,7 +184,12 @@ impl BucketHider {
     /// The z output of every bucket pixel.
     fn fill_depth(&self, mode: DepthFilter, out: &mut BucketPixels) {
         let w = out.width as usize;
+        // A shared bucket's band: its rows only.
+        let (first, end) = self.band.map_or((0, usize::MAX), |b| b.rows);
         for (o, z) in out.z.iter_mut().enumerate() {
+            if o / w.max(1) < first || o / w.max(1) >= end {
+                continue;
+            }
             let (lx, ly) = (self.margin_x + o % w, self.margin_y + o / w);
             *z = self.pixel_depth(mode, (ly * self.sy, (ly + 1) * self.sy - 1), (lx * self.sx, (lx + 1) * self.sx - 1));
         }

@@ -472,7 +472,13 @@ impl BucketHider {
     fn place_samples(&mut self, jitter: impl Fn(i64, i64, u64) -> (f32, f32), scale_x: impl Fn(f32) -> f32, scale_y: impl Fn(f32) -> f32) {
         let (sx, sy, strata_w, region_w) = (self.sx, self.sy, self.strata_w, self.region_w);
         let rows = self.xs.chunks_exact_mut(strata_w).zip(self.ys.chunks_exact_mut(strata_w)).take(self.strata_h);
+        // A shared bucket's band: only the strata rows it samples and filters (the others stay
+        // NaN, which no test hits, and are never read).
+        let band = self.band.map_or((0, usize::MAX), |b| b.strata);
         for (row, (row_x, row_y)) in rows.enumerate() {
+            if row < band.0 || row > band.1 {
+                continue;
+            }
             let (pixel_row, j) = (row / sy, row % sy);
             let py = self.oy + pixel_row as i64;
             let fy = row as u32 as f32;

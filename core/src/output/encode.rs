@@ -274,6 +274,60 @@ pub fn sub_rect(rgba: &[[f32; 4]], z: &[f32], stride: u32, at: (u32, u32), size:
 /// a tile wide and high), as a bucket is; otherwise that display's plane holds plain samples,
 /// which a tiled frame refuses.
 pub fn encode_region(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32), transform: &PixelTransform, displays: &[DisplaySpec]) -> EncodedRegion {
+    encode_region_as(rgba, z, width, origin, transform, displays, true)
+}
+
+/// [`encode_region`] with plain samples for every display, tiled or not: a band of a shared
+/// bucket, whose tile is compressed once the bands are joined ([`join_bands`]).
+pub fn encode_band(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32), transform: &PixelTransform, displays: &[DisplaySpec]) -> EncodedRegion {
+    encode_region_as(rgba, z, width, origin, transform, displays, false)
+}
+
+/// Joins the bands of a shared bucket ([`encode_band`], in any order) into the region the whole
+/// bucket encodes to ([`encode_region`]): their rows one below the other, then each tiled
+/// display's tile compressed. Bands that do not stack into one rectangle with the same planes
+/// are refused.
+pub fn join_bands(bands: &[EncodedRegion], displays: &[DisplaySpec]) -> Result<EncodedRegion, PlacementError> {
+    let mut order: Vec<&EncodedRegion> = bands.iter().collect();
+    order.sort_by_key(|b| b.y0);
+    let Some(first) = order.first() else {
+        return Err(PlacementError::Layout { index: 0, what: "no bands to join".into() });
+    };
+    let (x0, y0, width) = (first.x0, first.y0, first.width);
+    let mut planes: Vec<Plane> = first.planes.clone();
+    let mut height = first.height;
+    for b in order.iter().skip(1) {
+        if (b.x0, b.width, b.y0) != (x0, width, y0 + height) || b.planes.len() != planes.len() {
+            return Err(PlacementError::WrongRectangle { expected: [x0, y0 + height, width, b.height], got: [b.x0, b.y0, b.width, b.height] });
+        }
+        for (index, (p, q)) in planes.iter_mut().zip(&b.planes).enumerate() {
+            let joined = p.channels == q.channels
+                && match (&mut p.samples, &q.samples) {
+                    (Samples::U8(a), Samples::U8(b)) => {
+                        a.extend_from_slice(b);
+                        true
+                    }
+                    (Samples::U16(a), Samples::U16(b)) => {
+                        a.extend_from_slice(b);
+                        true
+                    }
+                    (Samples::F32(a), Samples::F32(b)) => {
+                        a.extend_from_slice(b);
+                        true
+                    }
+                    _ => false,
+                };
+            if !joined {
+                return Err(PlacementError::Layout { index, what: "bands of different layouts (or compressed) cannot be joined".into() });
+            }
+        }
+        height += b.height;
+    }
+    let planes = planes.into_iter().zip(displays).map(|(plane, d)| finish_plane(plane, (x0, y0), d, (width, height))).collect();
+    Ok(EncodedRegion { x0, y0, width, height, planes })
+}
+
+fn encode_region_as(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32), transform: &PixelTransform, displays: &[DisplaySpec], tiles: bool) -> EncodedRegion {
     let width_px = width.max(1) as usize;
     let height = (rgba.len() / width_px) as u32;
     let width = if rgba.is_empty() { 0 } else { width };
@@ -285,14 +339,22 @@ pub fn encode_region(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32
         super::transform_pixels(&mut copy, width_px, origin, transform);
         std::borrow::Cow::Owned(copy)
     };
-    let planes = displays.iter().map(|d| encode_plane(&exposed, z, width_px, origin, d, (width, height))).collect();
+    let planes = displays
+        .iter()
+        .map(|d| if tiles { encode_plane(&exposed, z, width_px, origin, d, (width, height)) } else { plain_samples(&exposed, z, width_px, origin, d) })
+        .collect();
     EncodedRegion { x0: origin.0, y0: origin.1, width, height, planes }
 }
 
 /// Encodes `rgba` (exposed) of a `size` rectangle at `origin` for one display: plain samples, or
 /// a compressed tile when the display is tiled and the rectangle is one tile.
 fn encode_plane(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32), spec: &DisplaySpec, size: (u32, u32)) -> Plane {
-    let plane = plain_samples(rgba, z, width, origin, spec);
+    finish_plane(plain_samples(rgba, z, width, origin, spec), origin, spec, size)
+}
+
+/// A `size` rectangle's plain samples at `origin` for one display as the display stores them:
+/// as they are, or a compressed tile when the display is tiled and the rectangle is one tile.
+fn finish_plane(plane: Plane, origin: (u32, u32), spec: &DisplaySpec, size: (u32, u32)) -> Plane {
     let tile = tile_of(spec);
     let is_one_tile = tile > 0 && origin.0.is_multiple_of(tile) && origin.1.is_multiple_of(tile) && size.0 <= tile && size.1 <= tile && size.0 > 0 && size.1 > 0;
     if !is_one_tile {
@@ -499,6 +561,38 @@ impl DisplayFrame {
                         return fail(format!("expected a compressed tile of {} channels", t.channels));
                     }
                 }
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks a band of a shared bucket ([`encode_band`]: plain samples of every display, tiled
+    /// or not) before it is kept to be joined ([`join_bands`]): inside the image, one plane per
+    /// display with the display's channels, sample type and count.
+    pub fn check_band(&self, r: &EncodedRegion) -> Result<(), PlacementError> {
+        let fits = r.x0.checked_add(r.width).is_some_and(|x1| x1 <= self.width) && r.y0.checked_add(r.height).is_some_and(|y1| y1 <= self.height);
+        if !fits {
+            return Err(PlacementError::OutOfBounds { x0: r.x0, y0: r.y0, width: r.width, height: r.height, image_w: self.width, image_h: self.height });
+        }
+        if r.planes.len() != self.planes.len() {
+            return Err(PlacementError::Layout { index: r.planes.len().min(self.planes.len()), what: format!("{} planes for {} displays", r.planes.len(), self.planes.len()) });
+        }
+        let pixels = r.width as usize * r.height as usize;
+        for (index, (dst, src)) in self.planes.iter().zip(&r.planes).enumerate() {
+            let (channels, same_type) = match dst {
+                FramePlane::Whole(dst) => (dst.channels, std::mem::discriminant(&dst.samples) == std::mem::discriminant(&src.samples)),
+                FramePlane::Tiles(t) => (
+                    t.channels,
+                    match &src.samples {
+                        Samples::U8(_) => t.bits == 8 && !t.float,
+                        Samples::U16(_) => t.bits == 16 && !t.float,
+                        Samples::F32(_) => t.float,
+                        Samples::Tile(_) => false,
+                    },
+                ),
+            };
+            if src.channels != channels || !same_type || src.samples.len() != pixels * usize::from(src.channels) {
+                return Err(PlacementError::Layout { index, what: format!("band of {} channels, {} samples; expected {channels} channels of plain samples of the display's type", src.channels, src.samples.len()) });
             }
         }
         Ok(())

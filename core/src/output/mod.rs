@@ -11,7 +11,7 @@
 
 pub mod encode;
 
-pub use encode::{DisplayFrame, EncodedRegion, FramePlane, PixelImager, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_region, sub_rect};
+pub use encode::{DisplayFrame, EncodedRegion, FramePlane, PixelImager, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_band, encode_region, join_bands, sub_rect};
 
 use crate::rib::ParamList;
 use serde::{Deserialize, Serialize};

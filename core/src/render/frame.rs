@@ -2,7 +2,7 @@
 
 use super::FrameSetup;
 use crate::hider::BucketPixels;
-use crate::output::{DisplayFrame, EncodedRegion, FrameImage, OutputError, PlacementError, encode_region, sub_rect};
+use crate::output::{DisplayFrame, EncodedRegion, FrameImage, OutputError, PlacementError, encode_band, encode_region, sub_rect};
 
 /// What a frame assembly keeps.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -32,6 +32,19 @@ pub struct FrameAssembly {
 /// that the farm's RESULT carries, computed where the bucket was rendered. Pixels outside the
 /// crop window are dropped; coordinates become image coordinates.
 pub fn encode_bucket(setup: &FrameSetup, px: &BucketPixels) -> EncodedRegion {
+    encode_pixels(setup, px, encode_region)
+}
+
+/// Encodes a band of a shared bucket's pixels ([`crate::render::BucketRenderer::begin_part`])
+/// in plain samples for every display; the master joins the bands
+/// ([`crate::output::join_bands`]) into what [`encode_bucket`] gives for the whole bucket.
+pub fn encode_bucket_band(setup: &FrameSetup, px: &BucketPixels) -> EncodedRegion {
+    encode_pixels(setup, px, encode_band)
+}
+
+type Encoder = fn(&[[f32; 4]], &[f32], u32, (u32, u32), &crate::output::PixelTransform, &[crate::output::DisplaySpec]) -> EncodedRegion;
+
+fn encode_pixels(setup: &FrameSetup, px: &BucketPixels, encode: Encoder) -> EncodedRegion {
     let [cx0, cx1, cy0, cy1] = setup.camera.crop;
     let (x0, x1) = (px.x0.max(cx0), (px.x0 + px.width).min(cx1));
     let (y0, y1) = (px.y0.max(cy0), (px.y0 + px.height).min(cy1));
@@ -40,12 +53,12 @@ pub fn encode_bucket(setup: &FrameSetup, px: &BucketPixels) -> EncodedRegion {
     let complete = px.rgba.len() == px.width as usize * px.height as usize && px.z.len() == px.rgba.len();
     if complete && (x0, y0, w, h) == (px.x0, px.y0, px.width, px.height) {
         // The usual case: the bucket lies inside the crop window, nothing to cut out.
-        return encode_region(&px.rgba, &px.z, w, origin, &setup.pixel_transform(), &setup.displays);
+        return encode(&px.rgba, &px.z, w, origin, &setup.pixel_transform(), &setup.displays);
     }
     // A malformed bucket (fewer pixels than its rectangle) encodes as nothing, which the
     // master refuses as the wrong rectangle.
     let (rgba, z) = sub_rect(&px.rgba, &px.z, px.width, (x0 - px.x0, y0 - px.y0), (w, h)).unwrap_or_default();
-    encode_region(&rgba, &z, w, origin, &setup.pixel_transform(), &setup.displays)
+    encode(&rgba, &z, w, origin, &setup.pixel_transform(), &setup.displays)
 }
 
 impl FrameAssembly {
@@ -70,6 +83,22 @@ impl FrameAssembly {
         }
         match &self.displays {
             Some(d) => d.check(region),
+            None => Ok(()),
+        }
+    }
+
+    /// Checks that `region` is exactly the band of rows `part` of bucket `b` renders, in plain
+    /// samples of this frame's displays ([`encode_bucket_band`]).
+    pub fn check_band(&self, setup: &FrameSetup, b: crate::render::BucketId, part: crate::render::Part, region: &EncodedRegion) -> Result<(), PlacementError> {
+        let (x0, y0, x1, y1) = setup.bucket_pixels(b);
+        let (first, end) = part.rows(y1 - y0);
+        let expected = [x0 - self.x0, y0 + first - self.y0, x1 - x0, end - first];
+        let got = [region.x0, region.y0, region.width, region.height];
+        if got != expected {
+            return Err(PlacementError::WrongRectangle { expected, got });
+        }
+        match &self.displays {
+            Some(d) => d.check_band(region),
             None => Ok(()),
         }
     }

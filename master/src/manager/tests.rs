@@ -43,7 +43,7 @@ fn manager(dir: &Path) -> Manager {
 }
 
 fn manager_with_early_start(dir: &Path, early_start_mib: u32) -> Manager {
-    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1 }).unwrap()
+    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 0 }).unwrap()
 }
 
 fn record(m: &mut Manager, priority: i32) -> JobRecord {
@@ -274,7 +274,7 @@ fn a_silent_lease_expires_and_its_worker_is_told() {
 #[test]
 fn a_worker_alive_but_not_rendering_loses_its_bucket_at_the_stall_timeout() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: 3000, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1 }).unwrap();
+    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: 3000, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 0 }).unwrap();
     let id = queued_job(&mut m);
     let zombie = register(&mut m, "zombie", 1);
     install_frame(&mut m, &id, &[]);
@@ -654,7 +654,7 @@ fn a_job_after_another_is_prepared_only_once_that_one_is_done() {
 }
 
 fn manager_with_frames(dir: &Path, max_active_frames: u32) -> Manager {
-    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames }).unwrap()
+    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames, share_parts: 0 }).unwrap()
 }
 
 /// Prepares the next frame as a one-bucket 16×16 frame and installs it; returns (job, position).
@@ -821,4 +821,54 @@ fn buckets_restored_after_a_restart_reach_watchers_then_and_later() {
     let later = m.restored_buckets(&id);
     assert_eq!(later.len(), 1, "and one subscribing later gets it");
     assert!(!later[0].pixels.is_empty(), "with its pixels, for the mosaic");
+}
+
+/// Rows `first..end` of bucket (x0/16, y0/16) of [`install_frame`]'s frame, as a worker sends a
+/// shared bucket's band.
+fn band_pixels(x0: u32, y0: u32, (first, end): (u32, u32)) -> EncodedRegion {
+    let n = (16 * (end - first)) as usize;
+    let px = reyes_core::hider::BucketPixels { x0, y0: y0 + first, width: 16, height: end - first, rgba: vec![[0.5; 4]; n], z: vec![1.0; n] };
+    reyes_core::render::frame::encode_bucket_band(&setup(32, 32, 16), &px)
+}
+
+#[test]
+fn the_tail_is_shared_in_bands_whose_results_make_one_bucket() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 2 }).unwrap();
+    let id = queued_job(&mut m);
+    let workers: Vec<WorkerId> = ["a", "b", "c", "d"].iter().map(|n| register(&mut m, n, 1)).collect();
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    for &w in &workers {
+        m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
+    }
+    let parts = |out: &[pb::MasterMessage]| -> Vec<(pb::LeaseRef, (u32, u32), (u32, u32))> {
+        out.iter()
+            .filter_map(|m| match &m.msg {
+                Some(Out::Bucket(b)) => Some((b.lease.unwrap(), (b.i, b.j), (b.part, b.parts))),
+                _ => None,
+            })
+            .collect()
+    };
+    // Four buckets left for four slots: B(0,0) goes whole.
+    let first = parts(&m.take_outbox(workers[0]));
+    assert_eq!(first.iter().map(|p| (p.1, p.2)).collect::<Vec<_>>(), vec![((0, 0), (0, 0))]);
+    m.on_message(workers[0], result(first[0].0), Some(pixels(0, 0)), 2);
+    // Then fewer buckets than slots: B(1,0) is cut in two, its second band goes to the next idle
+    // worker before B(0,1) (cut too).
+    let got: Vec<_> = workers[1..].iter().map(|&w| parts(&m.take_outbox(w))).collect();
+    let flat: Vec<_> = got.iter().flatten().map(|p| (p.1, p.2)).collect();
+    assert_eq!(flat, vec![((1, 0), (0, 2)), ((1, 0), (1, 2)), ((0, 1), (0, 2))], "{got:?}");
+    let (b0, b1) = (got[0][0].0, got[1][0].0);
+    // A band of the wrong rows is refused (its lease revoked, the band re-issued).
+    m.on_message(workers[2], result(b1), Some(band_pixels(16, 0, (0, 8))), 3);
+    assert!(revoked(&m.take_outbox(workers[2])).contains(&b1));
+    m.on_message(workers[0], In::AskBucket(pb::AskBucket {}), None, 4);
+    let again = parts(&m.take_outbox(workers[0]));
+    assert_eq!(again.iter().map(|p| (p.1, p.2)).collect::<Vec<_>>(), vec![((1, 0), (1, 2))], "the lost band is leased again, to another worker");
+    m.on_message(workers[1], result(b0), Some(band_pixels(16, 0, (0, 8))), 5);
+    assert_eq!(m.job_info(&id).unwrap().buckets_done, 1, "half a bucket is not a bucket");
+    m.on_message(workers[0], result(again[0].0), Some(band_pixels(16, 0, (8, 16))), 6);
+    let info = m.job_info(&id).unwrap();
+    assert_eq!(info.buckets_done, 2, "both bands in: B(1,0) is done, once");
+    assert_eq!(info.stats.unwrap().buckets_per_worker.iter().map(|w| w.buckets).sum::<u64>(), 2);
 }
