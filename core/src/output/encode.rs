@@ -535,13 +535,7 @@ impl DisplayFrame {
     /// Checks that a region fits the image and has one plane of the right layout per display
     /// (a whole tile for a tiled display).
     pub fn check(&self, r: &EncodedRegion) -> Result<(), PlacementError> {
-        let fits = r.x0.checked_add(r.width).is_some_and(|x1| x1 <= self.width) && r.y0.checked_add(r.height).is_some_and(|y1| y1 <= self.height);
-        if !fits {
-            return Err(PlacementError::OutOfBounds { x0: r.x0, y0: r.y0, width: r.width, height: r.height, image_w: self.width, image_h: self.height });
-        }
-        if r.planes.len() != self.planes.len() {
-            return Err(PlacementError::Layout { index: r.planes.len().min(self.planes.len()), what: format!("{} planes for {} displays", r.planes.len(), self.planes.len()) });
-        }
+        self.check_extent(r)?;
         let pixels = r.width as usize * r.height as usize;
         for (index, (dst, src)) in self.planes.iter().zip(&r.planes).enumerate() {
             let fail = |what: String| Err(PlacementError::Layout { index, what });
@@ -566,10 +560,8 @@ impl DisplayFrame {
         Ok(())
     }
 
-    /// Checks a band of a shared bucket ([`encode_band`]: plain samples of every display, tiled
-    /// or not) before it is kept to be joined ([`join_bands`]): inside the image, one plane per
-    /// display with the display's channels, sample type and count.
-    pub fn check_band(&self, r: &EncodedRegion) -> Result<(), PlacementError> {
+    /// The region lies inside the image and has one plane per display.
+    fn check_extent(&self, r: &EncodedRegion) -> Result<(), PlacementError> {
         let fits = r.x0.checked_add(r.width).is_some_and(|x1| x1 <= self.width) && r.y0.checked_add(r.height).is_some_and(|y1| y1 <= self.height);
         if !fits {
             return Err(PlacementError::OutOfBounds { x0: r.x0, y0: r.y0, width: r.width, height: r.height, image_w: self.width, image_h: self.height });
@@ -577,6 +569,14 @@ impl DisplayFrame {
         if r.planes.len() != self.planes.len() {
             return Err(PlacementError::Layout { index: r.planes.len().min(self.planes.len()), what: format!("{} planes for {} displays", r.planes.len(), self.planes.len()) });
         }
+        Ok(())
+    }
+
+    /// Checks a band of a shared bucket ([`encode_band`]: plain samples of every display, tiled
+    /// or not) before it is kept to be joined ([`join_bands`]): inside the image, one plane per
+    /// display with the display's channels, sample type and count.
+    pub fn check_band(&self, r: &EncodedRegion) -> Result<(), PlacementError> {
+        self.check_extent(r)?;
         let pixels = r.width as usize * r.height as usize;
         for (index, (dst, src)) in self.planes.iter().zip(&r.planes).enumerate() {
             let (channels, same_type) = match dst {

@@ -841,7 +841,9 @@ fn the_tail_is_shared_in_bands_whose_results_make_one_bucket() {
     for &w in &workers {
         m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
     }
-    let parts = |out: &[pb::MasterMessage]| -> Vec<(pb::LeaseRef, (u32, u32), (u32, u32))> {
+    // (lease, (i, j), (part, parts)) of each BUCKET sent.
+    type Leased = (pb::LeaseRef, (u32, u32), (u32, u32));
+    let parts = |out: &[pb::MasterMessage]| -> Vec<Leased> {
         out.iter()
             .filter_map(|m| match &m.msg {
                 Some(Out::Bucket(b)) => Some((b.lease.unwrap(), (b.i, b.j), (b.part, b.parts))),
