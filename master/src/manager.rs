@@ -194,6 +194,16 @@ fn stuck_leases(active: &BTreeMap<u64, ActiveFrame>, task: u64, workers: &BTreeM
     stuck
 }
 
+/// How many bands a frame's shared buckets are cut into: `wanted`, but never more than its
+/// lowest bucket has rows (the last row of buckets may be a few pixels high), so that every band
+/// has a row.
+fn bands_for(setup: &FrameSetup, wanted: u8) -> u8 {
+    let (_, ny) = setup.bucket_counts();
+    let (_, y0, _, y1) = setup.bucket_pixels(BucketId::new(0, ny - 1));
+    let rows = (y1 - y0).min(setup.bucket_size.max(1));
+    u8::try_from(rows).map_or(wanted, |r| wanted.min(r))
+}
+
 /// A final bucket stuck behind its busy holder: (priority i+j, row, column), holder, lease.
 type StuckLease = ((u32, u32, u32), WorkerId, LeaseId);
 
@@ -1609,7 +1619,7 @@ impl Manager {
         // cut into bands, so that the slots the frame's end would leave idle render parts of them.
         let slots: u32 = self.workers.values().filter(|s| !s.draining).map(|s| s.desc.slots.max(1)).sum();
         for a in self.active.values_mut() {
-            a.sched.set_sharing(slots, self.cfg.share_parts);
+            a.sched.set_sharing(slots, bands_for(&a.setup, self.cfg.share_parts));
         }
         loop {
             // Least busy first: a ready bucket goes to a worker that can start it now rather

@@ -874,3 +874,12 @@ fn the_tail_is_shared_in_bands_whose_results_make_one_bucket() {
     assert_eq!(info.buckets_done, 2, "both bands in: B(1,0) is done, once");
     assert_eq!(info.stats.unwrap().buckets_per_worker.iter().map(|w| w.buckets).sum::<u64>(), 2);
 }
+
+#[test]
+fn a_bucket_is_never_cut_into_more_bands_than_its_rows() {
+    // 32×33 pixels in 16-pixel buckets: the last row of buckets is one pixel high.
+    assert_eq!(super::bands_for(&setup(32, 33, 16), 4), 1);
+    assert_eq!(super::bands_for(&setup(32, 35, 16), 4), 3);
+    assert_eq!(super::bands_for(&setup(32, 32, 16), 4), 4);
+    assert_eq!(super::bands_for(&setup(32, 32, 16), 0), 0);
+}
