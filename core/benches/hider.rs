@@ -25,6 +25,7 @@ fn config(samples: u32, transparency: bool) -> HiderConfig {
         near: 0.01,
         far: 1.0e6,
         blur: None,
+        aov_stride: 0,
     }
 }
 
@@ -48,6 +49,7 @@ fn grid(id: u32, n: u32, x0: f32, size: f32, z: f32, opacity: f32) -> ShadedGrid
         pos,
         ci,
         oi: vec![Vec3::splat(opacity); nv],
+        aov: Vec::new(),
         visible: Vec::new(),
         matte: false,
         smooth: true,

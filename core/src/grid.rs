@@ -54,6 +54,9 @@ pub struct Grid {
     pub oi: Vec<Vec3>,
     /// User variables.
     pub vars: Vec<GridVar>,
+    /// The frame's output variables after shading, [`crate::aov::FrameAovs::stride`] floats per
+    /// vertex (empty in a frame without AOVs).
+    pub aov: Vec<f32>,
     /// Vertex rows per piece of a grid of joined pieces ([`crate::geom::joined`]), 0 for a
     /// grid that is one surface. In a joined grid every block of `block_rows` rows is a piece
     /// of its own: differences along v stay inside it, and the micropolygon row between two
@@ -93,6 +96,7 @@ impl Grid {
             a.clear();
             a.resize(n, 0.0);
         }
+        self.aov.clear();
         // Keep the variables' buffers for the next grid's (no allocation per grid).
         self.spare_vars.append(&mut self.vars);
     }

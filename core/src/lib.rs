@@ -9,6 +9,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod aov;
 pub mod attrs;
 pub mod camera;
 pub mod csg;

@@ -56,6 +56,10 @@ pub struct ShadedGrid {
     pub ci: Vec<Vec3>,
     /// Oi per vertex.
     pub oi: Vec<Vec3>,
+    /// The frame's output variables per vertex, `HiderConfig::aov_stride` floats each (empty in
+    /// a frame without AOVs; see [`crate::aov`]).
+    #[serde(default)]
+    pub aov: Vec<f32>,
     /// Per micropolygon: false when culled (back-facing with Sides 1, or clipped). Empty means
     /// all visible.
     pub visible: Vec<bool>,
@@ -225,6 +229,13 @@ impl ShadedGrid {
         });
         copy_rows(&self.ci, &mut out.ci);
         copy_rows(&self.oi, &mut out.oi);
+        out.aov.clear();
+        if !self.aov.is_empty() {
+            let stride = self.aov.len() / self.pos.len().max(1);
+            for v in v0..=v1 {
+                out.aov.extend_from_slice(&self.aov[(v * row + u0) * stride..(v * row + u1 + 1) * stride]);
+            }
+        }
         out.visible.clear();
         if !self.visible.is_empty() {
             let nu = self.nu as usize;
@@ -236,7 +247,7 @@ impl ShadedGrid {
     }
     /// Approximate heap size in bytes (for junk accounting).
     pub fn byte_size(&self) -> usize {
-        self.pos.len() * 36 + self.blur.as_ref().map_or(0, |b| b.keys.len() * 12) + self.visible.len() + 64
+        self.pos.len() * 36 + self.aov.len() * 4 + self.blur.as_ref().map_or(0, |b| b.keys.len() * 12) + self.visible.len() + 64
     }
 }
 

@@ -27,7 +27,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
     FrameSetup {
         frame: 0,
         camera: Camera::perspective(w, h, 45.0),
-        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, solids: Default::default(), depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0, blur: None },
+        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, solids: Default::default(), depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0, blur: None, aov_stride: 0 },
         bucket_size: bucket,
         limits: RenderLimits::default(),
         attrs: vec![],
@@ -46,6 +46,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         spaces: Default::default(),
         motion: Default::default(),
         deferred: Default::default(),
+        aovs: Default::default(),
     }
 }
 

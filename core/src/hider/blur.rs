@@ -808,6 +808,7 @@ mod tests {
             nv: nu,
             ci: vec![Vec3::ONE; n],
             oi: Vec::new(),
+            aov: Vec::new(),
             pos,
             visible: Vec::new(),
             matte: false,
@@ -841,6 +842,7 @@ mod tests {
             near: 0.01,
             far: 1.0e6,
             blur: Some(blur),
+            aov_stride: 0,
         };
         let grids = [
             // Fast, two keys, crossing the bucket (one linear box per micropolygon).

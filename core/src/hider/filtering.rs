@@ -26,6 +26,8 @@ impl BucketHider {
         out.rgba.resize(n, [0.0; 4]);
         out.z.clear();
         out.z.resize(n, f32::INFINITY);
+        out.aov.clear();
+        out.aov.resize(n * self.aov_stride, 0.0);
         // Nothing hit (or nothing reached the region): every sample is still empty, and every
         // path below would give exactly these zeros and infinite depths.
         if n == 0 || self.strata_w == 0 || !self.prepared || self.bucket_hits == 0 {
@@ -64,6 +66,55 @@ impl BucketHider {
             }
             _ => {
                 self.filter_pixels(samples, cfg.depth_filter, out, Some(&|dx, dy| filter.weight(dx, dy)), radius);
+            }
+        }
+        if self.aov_stride > 0 {
+            self.filter_aov(&filter, out);
+        }
+    }
+    /// Filters the output variables of every bucket pixel: the same weighted mean over the same
+    /// strata as colour (samples that hit nothing count as zeros, as they do for colour), with
+    /// the same fallback to the pixel's own samples. Weights come from the filter's formula, a
+    /// gather per pixel: simple, and run only in frames with AOVs.
+    fn filter_aov(&self, filter: &Filter, out: &mut BucketPixels) {
+        let stride = self.aov_stride;
+        let (sxf, syf) = (self.sx as f32, self.sy as f32);
+        let radius = if filter.is_point() { (0.0, 0.0) } else { filter.radius() };
+        let width = out.width as usize;
+        let mut acc = vec![0.0f32; stride];
+        for (o, pixel) in out.aov.chunks_exact_mut(stride).enumerate() {
+            let (lx, ly) = (o % width + self.margin_x, o / width + self.margin_y);
+            let (cx, cy) = (lx as f32 + 0.5, ly as f32 + 0.5);
+            acc.fill(0.0);
+            let (mut wsum, mut wabs) = (0.0f32, 0.0f32);
+            let cols = strata_range(cx - radius.0, cx + radius.0, sxf, self.strata_w);
+            let rows = strata_range(cy - radius.1, cy + radius.1, syf, self.strata_h);
+            if let (false, Some((clo, chi)), Some((rlo, rhi))) = (filter.is_point(), cols, rows) {
+                for r in rlo..=rhi {
+                    for idx in r * self.strata_w + clo..=r * self.strata_w + chi {
+                        let w = filter.weight(self.xs[idx] - cx, self.ys[idx] - cy);
+                        for (a, v) in acc.iter_mut().zip(&self.aov[idx * stride..(idx + 1) * stride]) {
+                            *a += w * v;
+                        }
+                        wsum += w;
+                        wabs += w.abs();
+                    }
+                }
+            }
+            if wsum.is_nan() || wsum <= 1e-12 || wsum < NEGATIVE_LOBE_GUARD * wabs {
+                acc.fill(0.0);
+                wsum = 0.0;
+                for r in ly * self.sy..(ly + 1) * self.sy {
+                    for idx in r * self.strata_w + lx * self.sx..r * self.strata_w + (lx + 1) * self.sx {
+                        for (a, v) in acc.iter_mut().zip(&self.aov[idx * stride..(idx + 1) * stride]) {
+                            *a += v;
+                        }
+                        wsum += 1.0;
+                    }
+                }
+            }
+            for (p, a) in pixel.iter_mut().zip(&acc) {
+                *p = a / wsum;
             }
         }
     }

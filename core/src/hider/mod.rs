@@ -86,6 +86,10 @@ pub struct HiderConfig {
     /// Motion blur and depth of field (`None`: neither, and the hider runs its sharp path).
     #[serde(default)]
     pub blur: Option<BlurConfig>,
+    /// Floats of output variables per sample ([`crate::aov::FrameAovs::stride`]; 0: none, and
+    /// nothing of them is kept).
+    #[serde(default)]
+    pub aov_stride: u32,
 }
 
 /// The frame's blur: what chooses the hider's blurred variant ([`blur`]).
@@ -114,6 +118,10 @@ pub struct BucketPixels {
     pub rgba: Vec<[f32; 4]>,
     /// Depth per pixel (f32::INFINITY where nothing was hit).
     pub z: Vec<f32>,
+    /// Output variables per pixel, `HiderConfig::aov_stride` floats each, filtered like colour
+    /// (empty in a frame without AOVs).
+    #[serde(default)]
+    pub aov: Vec<f32>,
 }
 
 /// Counters accumulated by a hider since it was made (for `--stats`).
@@ -333,6 +341,13 @@ pub struct BucketHider {
     /// The frame's blur (motion, lens) and the bucket's sample times and lens positions.
     blur: Option<BlurConfig>,
     blur_samples: blur::BlurSamples,
+    /// Floats of output variables per sample (0: the frame has none and these stay empty).
+    aov_stride: usize,
+    /// Per stratum: the output variables of its nearest hit, `aov_stride` floats each.
+    aov: Vec<f32>,
+    /// Per stratum, transparent frames only: depth and tie order of the hit `aov` holds (the
+    /// nearest of every layer, opaque or not).
+    aov_nearest: Vec<(f32, u128)>,
 }
 
 impl BucketHider {
@@ -376,6 +391,7 @@ impl BucketHider {
         self.jitter = cfg.jitter;
         self.seed = cfg.seed;
         self.blur = cfg.blur;
+        self.aov_stride = cfg.aov_stride as usize;
         self.prepared = false;
         self.positioned = false;
         self.bucket_hits = 0;
@@ -402,6 +418,8 @@ impl BucketHider {
         // Effects on demand: these stay empty (never allocated) unless the frame needs them.
         reset(&mut self.z2, if self.track_second { n } else { 0 }, f32::INFINITY);
         reset(&mut self.heads, if self.transparency { n } else { 0 }, NO_POINT);
+        reset(&mut self.aov, n * self.aov_stride, 0.0);
+        reset(&mut self.aov_nearest, if self.transparency && self.aov_stride > 0 { n } else { 0 }, (f32::INFINITY, NO_HIT_ORDER));
         self.points.clear();
         self.tie_runs.clear();
         self.next_tie = 0;
@@ -763,6 +781,10 @@ impl BucketHider {
         let z = hit.z;
         let c = mp.corners(hit.second);
         let w = [0.0, hit.w[0], hit.w[1]];
+        if self.aov_stride > 0 && self.aov_nearest.get(idx).is_some_and(|&(nz, order)| z < nz || (z == nz && mp.order < order)) {
+            self.aov_nearest[idx] = (z, mp.order);
+            self.record_aov(mp, idx, c, w);
+        }
         let grid = mp.grid;
         let interp = |attr: &[Vec3]| mp.colour(attr, c, w);
         let opacity = if self.transparency && !grid.oi.is_empty() {
@@ -824,8 +846,33 @@ impl BucketHider {
             self.z[idx] = z;
             self.tie[idx] = mp.tie;
             self.rgba[idx] = if mp.grid.matte { [0.0; 4] } else { mp.colour(&mp.grid.ci, mp.corners(hit.second), [0.0, hit.w[0], hit.w[1]]).extend(1.0).to_array() };
+            if self.aov_stride > 0 {
+                self.record_aov(mp, idx, mp.corners(hit.second), [0.0, hit.w[0], hit.w[1]]);
+            }
         } else if self.track_second && z < self.z2[idx] {
             self.z2[idx] = z;
+        }
+    }
+    /// Writes the output variables of micropolygon `mp` at barycentric `w` over corners `c` as
+    /// sample `idx`'s (interpolated as colour is: smooth, or the first corner's). Out of line:
+    /// only frames with AOVs call it.
+    #[inline(never)]
+    fn record_aov(&mut self, mp: &Micropolygon<'_>, idx: usize, c: [usize; 3], w: [f32; 3]) {
+        let stride = self.aov_stride;
+        let values = &mp.grid.aov;
+        let Some(out) = self.aov.get_mut(idx * stride..(idx + 1) * stride) else { return };
+        let vertex = |k: usize| values.get(mp.verts[k] * stride..(mp.verts[k] + 1) * stride);
+        match (mp.grid.smooth, vertex(c[0]), vertex(c[1]), vertex(c[2])) {
+            (true, Some(a0), Some(a1), Some(a2)) => {
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = a0[j] + w[1] * (a1[j] - a0[j]) + w[2] * (a2[j] - a0[j]);
+                }
+            }
+            _ => match vertex(0) {
+                Some(a) => out.copy_from_slice(a),
+                // A grid carrying no output variables (none shaded): zeros.
+                None => out.fill(0.0),
+            },
         }
     }
     /// Cumulative counters since [`BucketHider::new`].
@@ -847,6 +894,8 @@ impl BucketHider {
             + self.tie_runs.capacity() * size_of::<TieRun>()
             + self.rgba.capacity() * size_of::<[f32; 4]>()
             + self.z2.capacity() * size_of::<f32>()
+            + self.aov.capacity() * size_of::<f32>()
+            + self.aov_nearest.capacity() * size_of::<(f32, u128)>()
             + self.composite.capacity() * size_of::<[f32; 4]>()
             + self.scatter.acc.capacity() * size_of::<PixelSum>()
             + self.scatter.wx.capacity() * size_of::<f32>()

@@ -21,6 +21,7 @@ fn cfg(samples: u32, kind: FilterKind, width: f32) -> HiderConfig {
         near: 0.01,
         far: 1.0e6,
         blur: None,
+        aov_stride: 0,
     }
 }
 
@@ -45,6 +46,7 @@ fn from_positions(id: u32, nu: u32, nv: u32, pos: Vec<Vec3>, ci: Vec3, oi: Vec3)
         pos,
         ci: vec![ci; n],
         oi: vec![oi; n],
+        aov: Vec::new(),
         visible: Vec::new(),
         matte: false,
         smooth: true,

@@ -177,6 +177,7 @@ fn layout(spec: &DisplaySpec) -> (u8, Kind) {
                 DisplayMode::Rgba => 4,
                 DisplayMode::Z | DisplayMode::A => 1,
                 DisplayMode::Rgbaz => 5,
+                DisplayMode::Aov { width, .. } => width.min(4) as u8,
             },
             Kind::F32,
         ),
@@ -188,6 +189,7 @@ fn layout(spec: &DisplaySpec) -> (u8, Kind) {
             let channels = match spec.mode {
                 DisplayMode::A => 1,
                 DisplayMode::Rgb => 3,
+                DisplayMode::Aov { width, .. } => width.min(4) as u8,
                 _ => 4,
             };
             let q = stored_quantize(spec);
@@ -266,14 +268,53 @@ pub fn sub_rect(rgba: &[[f32; 4]], z: &[f32], stride: u32, at: (u32, u32), size:
     Some((out_rgba, out_z))
 }
 
+/// The output variables of a rectangle of pixels ([`crate::aov`]): `stride` floats per pixel,
+/// row-major like the colour. Empty: none (AOV displays then encode zeros, as for pixels no
+/// bucket covered).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct AovPixels<'a> {
+    /// `stride` floats per pixel.
+    pub values: &'a [f32],
+    /// Floats per pixel.
+    pub stride: usize,
+}
+
+impl AovPixels<'_> {
+    /// No output variables.
+    pub const NONE: AovPixels<'static> = AovPixels { values: &[], stride: 0 };
+
+    /// Value `k` of pixel `i` (0 when absent).
+    #[inline]
+    fn get(&self, i: usize, k: usize) -> f32 {
+        self.values.get(i * self.stride + k).copied().unwrap_or(0.0)
+    }
+}
+
+/// The output variables (`stride` per pixel) of the `size` rectangle at `at` of a block of pixels
+/// `width` wide, row by row; `None` when the block does not hold the whole rectangle.
+pub fn sub_rect_aov(values: &[f32], stride: usize, width: u32, at: (u32, u32), size: (u32, u32)) -> Option<Vec<f32>> {
+    let mut out = Vec::with_capacity(size.0 as usize * size.1 as usize * stride);
+    for y in at.1..at.1 + size.1 {
+        let start = ((y as usize) * width as usize + at.0 as usize) * stride;
+        out.extend_from_slice(values.get(start..start + size.0 as usize * stride)?);
+    }
+    Some(out)
+}
+
+/// [`encode_region_with`] for a frame without output variables.
+pub fn encode_region(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32), transform: &PixelTransform, displays: &[DisplaySpec]) -> EncodedRegion {
+    encode_region_with(rgba, z, AovPixels::NONE, width, origin, transform, displays)
+}
+
 /// Encodes the pixels of a `width`-wide rectangle whose top-left pixel is `origin` in image
 /// coordinates, for every display in `displays`. `rgba` holds filtered premultiplied linear
-/// pixels; `z` their depths (may be empty when no display stores depth).
+/// pixels; `z` their depths (may be empty when no display stores depth); `aov` their output
+/// variables (neither the imager nor Exposure changes them).
 ///
 /// For a tiled TIFF display the rectangle must be one tile (its origin on the tile grid, at most
 /// a tile wide and high), as a bucket is; otherwise that display's plane holds plain samples,
 /// which a tiled frame refuses.
-pub fn encode_region(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32), transform: &PixelTransform, displays: &[DisplaySpec]) -> EncodedRegion {
+pub fn encode_region_with(rgba: &[[f32; 4]], z: &[f32], aov: AovPixels<'_>, width: u32, origin: (u32, u32), transform: &PixelTransform, displays: &[DisplaySpec]) -> EncodedRegion {
     let width_px = width.max(1) as usize;
     let height = (rgba.len() / width_px) as u32;
     let width = if rgba.is_empty() { 0 } else { width };
@@ -285,14 +326,14 @@ pub fn encode_region(rgba: &[[f32; 4]], z: &[f32], width: u32, origin: (u32, u32
         super::transform_pixels(&mut copy, width_px, origin, transform);
         std::borrow::Cow::Owned(copy)
     };
-    let planes = displays.iter().map(|d| encode_plane(&exposed, z, width_px, origin, d, (width, height))).collect();
+    let planes = displays.iter().map(|d| encode_plane(&exposed, z, aov, width_px, origin, d, (width, height))).collect();
     EncodedRegion { x0: origin.0, y0: origin.1, width, height, planes }
 }
 
 /// Encodes `rgba` (exposed) of a `size` rectangle at `origin` for one display: plain samples, or
 /// a compressed tile when the display is tiled and the rectangle is one tile.
-fn encode_plane(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32), spec: &DisplaySpec, size: (u32, u32)) -> Plane {
-    let plane = plain_samples(rgba, z, width, origin, spec);
+fn encode_plane(rgba: &[[f32; 4]], z: &[f32], aov: AovPixels<'_>, width: usize, origin: (u32, u32), spec: &DisplaySpec, size: (u32, u32)) -> Plane {
+    let plane = plain_samples(rgba, z, aov, width, origin, spec);
     let tile = tile_of(spec);
     let is_one_tile = tile > 0 && origin.0.is_multiple_of(tile) && origin.1.is_multiple_of(tile) && size.0 <= tile && size.1 <= tile && size.0 > 0 && size.1 > 0;
     if !is_one_tile {
@@ -341,8 +382,11 @@ pub(super) fn tiff_lzw(raw: &[u8]) -> Vec<u8> {
 }
 
 /// The plain (uncompressed) samples of a rectangle for one display.
-fn plain_samples(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32), spec: &DisplaySpec) -> Plane {
+fn plain_samples(rgba: &[[f32; 4]], z: &[f32], aov: AovPixels<'_>, width: usize, origin: (u32, u32), spec: &DisplaySpec) -> Plane {
     let (channels, kind) = layout(spec);
+    if let DisplayMode::Aov { offset, .. } = spec.mode {
+        return aov_samples(rgba.len(), aov, offset as usize, width, origin, spec);
+    }
     let depth = |i: usize| z.get(i).copied().unwrap_or(f32::INFINITY);
     if kind == Kind::F32 {
         let mut out = Vec::with_capacity(rgba.len() * usize::from(channels));
@@ -373,6 +417,28 @@ fn plain_samples(rgba: &[[f32; 4]], z: &[f32], width: usize, origin: (u32, u32),
     let mut levels = Vec::with_capacity(n);
     quantize_into(rgba, width, origin, &q, channels, straight_alpha, |v| levels.push(v));
     Plane { channels, samples: Samples::U16(levels) }
+}
+
+/// The samples of an output variable's display for `pixels` pixels, `width` to a row, from
+/// `offset` of each pixel's output variables: floats, or quantized with the display's own
+/// quantization (dithered per channel like colour).
+fn aov_samples(pixels: usize, aov: AovPixels<'_>, offset: usize, width: usize, origin: (u32, u32), spec: &DisplaySpec) -> Plane {
+    let (channels, kind) = layout(spec);
+    let c = usize::from(channels);
+    let value = |i: usize, k: usize| aov.get(i, offset + k);
+    if kind == Kind::F32 {
+        let out = (0..pixels).flat_map(|i| (0..c).map(move |k| value(i, k))).collect();
+        return Plane { channels, samples: Samples::F32(out) };
+    }
+    let q = stored_quantize(spec);
+    let width = width.max(1);
+    let level = |i: usize, k: usize| {
+        let (x, y) = (origin.0 + (i % width) as u32, origin.1 + (i / width) as u32);
+        super::quantize_value(value(i, k), x, y, k as u32, &q).clamp(0, 65535) as u16
+    };
+    let levels = (0..pixels).flat_map(|i| (0..c).map(move |k| (i, k))).map(|(i, k)| level(i, k));
+    let samples = if kind == Kind::U8 { Samples::U8(levels.map(|v| v.min(255) as u8).collect()) } else { Samples::U16(levels.collect()) };
+    Plane { channels, samples }
 }
 
 /// Quantizes pixels to `channels` levels each (see [`plain_samples`]), handing them to `out`
@@ -570,7 +636,7 @@ impl DisplayFrame {
                                 x += 1;
                             }
                             let len = x - start;
-                            let run = plain_samples(&empty(len, len, (start as u32, y as u32)), &vec![f32::INFINITY; len], len, (start as u32, y as u32), spec);
+                            let run = plain_samples(&empty(len, len, (start as u32, y as u32)), &vec![f32::INFINITY; len], AovPixels::NONE, len, (start as u32, y as u32), spec);
                             let copied = dst.samples.copy_run((y * w + start) * c, &run.samples, 0, len * c);
                             debug_assert!(copied);
                         }
@@ -583,7 +649,7 @@ impl DisplayFrame {
                         }
                         let (at, size) = t.tile_rect(index, self.width, self.height);
                         let len = (size.0 * size.1) as usize;
-                        if let Samples::Tile(b) = encode_plane(&empty(len, size.0 as usize, at), &vec![f32::INFINITY; len], size.0 as usize, at, spec, size).samples {
+                        if let Samples::Tile(b) = encode_plane(&empty(len, size.0 as usize, at), &vec![f32::INFINITY; len], AovPixels::NONE, size.0 as usize, at, spec, size).samples {
                             t.tiles[index] = b;
                         }
                     }
@@ -600,13 +666,13 @@ impl DisplayFrame {
         let planes = displays
             .iter()
             .map(|d| match tile_of(d) {
-                0 => FramePlane::Whole(plain_samples(&img.rgba, &img.z, w.max(1) as usize, (0, 0), d)),
+                0 => FramePlane::Whole(plain_samples(&img.rgba, &img.z, AovPixels::NONE, w.max(1) as usize, (0, 0), d)),
                 tile => {
                     let mut t = TiledPlane::empty(d, tile, w, h);
                     for index in 0..t.tiles.len() {
                         let (at, size) = t.tile_rect(index, w, h);
                         let (rgba, z) = sub_rect(&img.rgba, &img.z, w, at, size).unwrap_or_default();
-                        if let Samples::Tile(b) = encode_plane(&rgba, &z, size.0 as usize, at, d, size).samples {
+                        if let Samples::Tile(b) = encode_plane(&rgba, &z, AovPixels::NONE, size.0 as usize, at, d, size).samples {
                             t.tiles[index] = b;
                         }
                     }
@@ -626,7 +692,7 @@ mod tests {
 
     /// A whole (exposed) image's plain samples for one display.
     fn encode_image(img: &FrameImage, spec: &DisplaySpec) -> Plane {
-        plain_samples(&img.rgba, &img.z, img.width.max(1) as usize, (0, 0), spec)
+        plain_samples(&img.rgba, &img.z, AovPixels::NONE, img.width.max(1) as usize, (0, 0), spec)
     }
 
     /// A frame with colours over and under 0..1, partial alpha, empty pixels and depths.
@@ -644,7 +710,7 @@ mod tests {
 
     fn displays() -> Vec<DisplaySpec> {
         let mut out = Vec::new();
-        let quantizes = [Quantize::default(), Quantize { one: 65535, min: 0, max: 65535, dither: 0.5 }, Quantize::FLOAT, Quantize { one: 255, min: 10, max: 240, dither: 0.0 }];
+        let quantizes = [Quantize::default(), Quantize { zero: 0, one: 65535, min: 0, max: 65535, dither: 0.5 }, Quantize::FLOAT, Quantize { zero: 0, one: 255, min: 10, max: 240, dither: 0.0 }];
         for format in [ImageFormat::Tiff, ImageFormat::Png, ImageFormat::ExrHalf, ImageFormat::ExrFloat] {
             for mode in [DisplayMode::Rgb, DisplayMode::Rgba, DisplayMode::Z, DisplayMode::A, DisplayMode::Rgbaz] {
                 for quantize in quantizes {
@@ -750,7 +816,7 @@ mod tests {
         let mut out = Vec::new();
         for (k, (mode, quantize)) in [
             (DisplayMode::Rgba, Quantize::default()),
-            (DisplayMode::Rgb, Quantize { one: 65535, min: 0, max: 65535, dither: 0.5 }),
+            (DisplayMode::Rgb, Quantize { zero: 0, one: 65535, min: 0, max: 65535, dither: 0.5 }),
             (DisplayMode::A, Quantize::default()),
             (DisplayMode::Rgba, Quantize::FLOAT),
             (DisplayMode::Z, Quantize::FLOAT),

@@ -11,7 +11,7 @@
 
 pub mod encode;
 
-pub use encode::{DisplayFrame, EncodedRegion, FramePlane, PixelImager, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_region, sub_rect};
+pub use encode::{AovPixels, DisplayFrame, EncodedRegion, FramePlane, PixelImager, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_region, encode_region_with, sub_rect, sub_rect_aov};
 
 use crate::rib::ParamList;
 use serde::{Deserialize, Serialize};
@@ -36,9 +36,13 @@ impl Default for Exposure {
     }
 }
 
-/// `Quantize "rgba" one min max dither`.
+/// `Quantize "rgba" one min max dither`, and a Display's `"quantize" [zero one min max]`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Quantize {
+    /// Value that 0.0 maps to (a Display's "quantize" sets it; 0 otherwise). Output variables
+    /// such as normals use it to centre signed values in an unsigned range.
+    #[serde(default)]
+    pub zero: i32,
     /// Value that 1.0 maps to (0 means float output, no quantization).
     pub one: i32,
     /// Clamp min.
@@ -51,7 +55,7 @@ pub struct Quantize {
 
 impl Default for Quantize {
     fn default() -> Self {
-        Quantize { one: 255, min: 0, max: 255, dither: 0.5 }
+        Quantize { zero: 0, one: 255, min: 0, max: 255, dither: 0.5 }
     }
 }
 
@@ -68,6 +72,14 @@ pub enum DisplayMode {
     A,
     /// rgbaz
     Rgbaz,
+    /// An output variable ([`crate::aov`]): `width` floats from `offset` of each pixel's
+    /// output variables.
+    Aov {
+        /// First float in the frame's per-pixel stride.
+        offset: u32,
+        /// 1 or 3.
+        width: u32,
+    },
 }
 
 /// The file format a display driver writes.
@@ -121,9 +133,9 @@ pub enum OutputError {
 
 impl Quantize {
     /// `Quantize "rgba" 0 0 0 0`: float output, no quantization.
-    pub const FLOAT: Quantize = Quantize { one: 0, min: 0, max: 0, dither: 0.0 };
+    pub const FLOAT: Quantize = Quantize { zero: 0, one: 0, min: 0, max: 0, dither: 0.0 };
     /// 16-bit quantization without dither: what integer-only formats (PNG) use for float output.
-    pub const SIXTEEN_BIT: Quantize = Quantize { one: 65535, min: 0, max: 65535, dither: 0.0 };
+    pub const SIXTEEN_BIT: Quantize = Quantize { zero: 0, one: 65535, min: 0, max: 65535, dither: 0.0 };
 
     /// True when `one == 0`: values are written as floats.
     pub fn is_float(&self) -> bool {
@@ -270,7 +282,9 @@ pub fn round_to_integer(x: f32) -> f32 {
 pub fn quantize_value(v: f32, x: u32, y: u32, channel: u32, q: &Quantize) -> i32 {
     let v = if v.is_nan() { 0.0 } else { v };
     let noise = if q.dither != 0.0 { q.dither * dither_noise(x, y, channel) } else { 0.0 };
-    let value = round_to_integer(q.one as f32 * v + noise);
+    // `zero + v · (one − zero)` (RISpec's Display "quantize"); with zero 0 exactly `one · v`.
+    let scaled = if q.zero == 0 { q.one as f32 * v } else { q.zero as f32 + (q.one - q.zero) as f32 * v };
+    let value = round_to_integer(scaled + noise);
     if q.is_float() {
         return value as i32;
     }
@@ -507,7 +521,15 @@ fn write_exr(plane: &Plane, w: u32, h: u32, spec: &DisplaySpec, full_float: bool
         DisplayMode::Rgbaz => (true, Some(3), Some(4)),
         DisplayMode::A => (false, Some(0), None),
         DisplayMode::Z => (false, None, Some(0)),
+        DisplayMode::Aov { .. } => (false, None, None),
     };
+    // An output variable: three values as R, G, B (so viewers show them), one as Y.
+    if let DisplayMode::Aov { width, .. } = spec.mode {
+        let names: &[&str] = if width == 1 { &["Y"] } else { &["R", "G", "B"] };
+        for (index, name) in names.iter().enumerate() {
+            channels.push(AnyChannel::new(*name, channel(index, full_float)));
+        }
+    }
     if colour {
         for (index, name) in ["R", "G", "B"].into_iter().enumerate() {
             channels.push(AnyChannel::new(name, channel(index, full_float)));
@@ -535,7 +557,7 @@ mod tests {
     use crate::rib::{Param, ParamValue};
     use proptest::prelude::*;
 
-    const NO_DITHER: Quantize = Quantize { one: 255, min: 0, max: 255, dither: 0.0 };
+    const NO_DITHER: Quantize = Quantize { zero: 0, one: 255, min: 0, max: 255, dither: 0.0 };
 
     /// Every value next to a half (k/2 and its neighbours one ulp either side, both signs) up
     /// to 2^17, the exact halves and integers around 2^23, and the specials round to the same
@@ -645,7 +667,7 @@ mod tests {
         assert_eq!(quantize_value(-0.1, 0, 0, 0, &NO_DITHER), 0);
         assert_eq!(quantize_value(f32::NAN, 0, 0, 0, &NO_DITHER), 0);
         assert_eq!(quantize_value(f32::INFINITY, 0, 0, 0, &NO_DITHER), 255);
-        let narrow = Quantize { one: 1000, min: 10, max: 900, dither: 0.0 };
+        let narrow = Quantize { zero: 0, one: 1000, min: 10, max: 900, dither: 0.0 };
         assert_eq!(quantize_value(0.5, 0, 0, 0, &narrow), 500);
         assert_eq!(quantize_value(0.0, 0, 0, 0, &narrow), 10);
         assert_eq!(quantize_value(1.0, 0, 0, 0, &narrow), 900);
@@ -671,7 +693,7 @@ mod tests {
     #[test]
     fn dither_averages_to_the_exact_value() {
         // one * v = 10.25: values are 10 or 11 and average close to 10.25 over many pixels.
-        let q = Quantize { one: 255, min: 0, max: 255, dither: 0.5 };
+        let q = Quantize { zero: 0, one: 255, min: 0, max: 255, dither: 0.5 };
         let v = 10.25 / 255.0;
         let mut sum = 0i64;
         for y in 0..100 {
@@ -729,7 +751,7 @@ mod tests {
 
         #[test]
         fn unpremultiply_rounds_as_floating_point_does(level in 0u16..=65535, alpha in 0u16..=65535, one in -5i32..70000, min in -10i32..300, max in -10i32..70000) {
-            let q = Quantize { one, min, max, dither: 0.0 };
+            let q = Quantize { zero: 0, one, min, max, dither: 0.0 };
             let low = f64::from(min.max(0));
             let expected = if alpha == 0 {
                 0
@@ -744,7 +766,7 @@ mod tests {
             v in -2.0f32..3.0, x in 0u32..4096, y in 0u32..4096, c in 0u32..4,
             one in 1i32..70000, min in -10i32..100, span in 0i32..70000, dither in 0.0f32..2.0,
         ) {
-            let q = Quantize { one, min, max: min + span, dither };
+            let q = Quantize { zero: 0, one, min, max: min + span, dither };
             let level = quantize_value(v, x, y, c, &q);
             prop_assert!(level >= q.min && level <= q.max);
             prop_assert_eq!(level, quantize_value(v, x, y, c, &q));
@@ -824,7 +846,7 @@ mod tests {
     #[test]
     fn png_16bit_and_float_fallback() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let q16 = Quantize { one: 65535, min: 0, max: 65535, dither: 0.0 };
+        let q16 = Quantize { zero: 0, one: 65535, min: 0, max: 65535, dither: 0.0 };
         for (name, q) in [("a.png", q16), ("b.png", Quantize::FLOAT)] {
             let path = dir.path().join(name);
             write_display(&frame(), &spec(path.clone(), ImageFormat::Png, DisplayMode::Rgb, q)).expect("written");
@@ -874,7 +896,7 @@ mod tests {
     #[test]
     fn tiff_16bit_rgb_and_gray_alpha() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let q = Quantize { one: 65535, min: 0, max: 65535, dither: 0.0 };
+        let q = Quantize { zero: 0, one: 65535, min: 0, max: 65535, dither: 0.0 };
         let path = dir.path().join("rgb.tif");
         write_display(&frame(), &spec(path.clone(), ImageFormat::Tiff, DisplayMode::Rgb, q)).expect("written");
         let (color, _, data) = read_tiff(&path);

@@ -603,7 +603,8 @@ impl BucketRenderer {
         if builtin_maps {
             crate::texture::builtin::paint_surface_colour(&mut self.grid, &attrs.surface, &crate::texture::Textures::global(&setup.textures));
         }
-        if attrs.has_programs() || lights.iter().any(|l| l.program.is_some()) {
+        let programs = attrs.has_programs() || lights.iter().any(|l| l.program.is_some());
+        if programs {
             shade_with_programs(setup, attrs, &lights, &mut self.grid, &mut self.shading);
         } else {
             let shade_options = crate::shade::ShadeOptions { specular: setup.limits.specular };
@@ -614,6 +615,13 @@ impl BucketRenderer {
             let camera_to_world = if world == glam::Mat4::ZERO { glam::Mat4::IDENTITY } else { world.inverse() };
             crate::texture::builtin::add_environment(&mut self.grid, &attrs.surface, &crate::texture::Textures::global(&setup.textures), camera_to_world, !setup.camera.is_perspective());
         }
+        if !setup.aovs.is_empty() {
+            // (Shading with programs captured the surface's values already.)
+            if !programs {
+                setup.aovs.capture_from_grid(&mut self.grid);
+            }
+            setup.aovs.refresh_colour(&mut self.grid);
+        }
         let mut sg = self.shaded.take().or_else(|| self.spare_grids.pop()).unwrap_or_else(|| ShadedGrid {
             key: prim.key,
             nu: 0,
@@ -621,6 +629,7 @@ impl BucketRenderer {
             pos: Vec::new(),
             ci: Vec::new(),
             oi: Vec::new(),
+            aov: Vec::new(),
             visible: Vec::new(),
             matte: false,
             smooth: true,
@@ -745,6 +754,8 @@ fn project_grid(grid: &Grid, keys: Option<(&[f32], &[Vec3])>, setup: &FrameSetup
     let later: &[Vec3] = keys.map_or(&[], |k| k.1);
     out.ci.clear();
     out.ci.extend_from_slice(&grid.ci);
+    out.aov.clear();
+    out.aov.extend_from_slice(&grid.aov);
     out.oi.clear();
     // An all-opaque frame never reads opacity (empty means opaque), so forwarded grids carry
     // none: a third less junk on the farm.

@@ -2,7 +2,7 @@
 
 use super::FrameSetup;
 use crate::hider::BucketPixels;
-use crate::output::{DisplayFrame, EncodedRegion, FrameImage, OutputError, PlacementError, encode_region, sub_rect};
+use crate::output::{AovPixels, DisplayFrame, DisplayMode, EncodedRegion, FrameImage, OutputError, PlacementError, encode_region_with, sub_rect, sub_rect_aov};
 
 /// What a frame assembly keeps.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -38,14 +38,18 @@ pub fn encode_bucket(setup: &FrameSetup, px: &BucketPixels) -> EncodedRegion {
     let (w, h) = (x1.saturating_sub(x0), y1.saturating_sub(y0));
     let origin = (x0 - cx0, y0 - cy0);
     let complete = px.rgba.len() == px.width as usize * px.height as usize && px.z.len() == px.rgba.len();
-    if complete && (x0, y0, w, h) == (px.x0, px.y0, px.width, px.height) {
+    let stride = setup.aovs.stride as usize;
+    let aov_complete = px.aov.len() == px.rgba.len() * stride;
+    if complete && aov_complete && (x0, y0, w, h) == (px.x0, px.y0, px.width, px.height) {
         // The usual case: the bucket lies inside the crop window, nothing to cut out.
-        return encode_region(&px.rgba, &px.z, w, origin, &setup.pixel_transform(), &setup.displays);
+        return encode_region_with(&px.rgba, &px.z, AovPixels { values: &px.aov, stride }, w, origin, &setup.pixel_transform(), &setup.displays);
     }
     // A malformed bucket (fewer pixels than its rectangle) encodes as nothing, which the
     // master refuses as the wrong rectangle.
-    let (rgba, z) = sub_rect(&px.rgba, &px.z, px.width, (x0 - px.x0, y0 - px.y0), (w, h)).unwrap_or_default();
-    encode_region(&rgba, &z, w, origin, &setup.pixel_transform(), &setup.displays)
+    let at = (x0 - px.x0, y0 - px.y0);
+    let (rgba, z) = sub_rect(&px.rgba, &px.z, px.width, at, (w, h)).unwrap_or_default();
+    let aov = if stride == 0 { Vec::new() } else { sub_rect_aov(&px.aov, stride, px.width, at, (w, h)).unwrap_or_default() };
+    encode_region_with(&rgba, &z, AovPixels { values: &aov, stride }, w, origin, &setup.pixel_transform(), &setup.displays)
 }
 
 impl FrameAssembly {
@@ -111,10 +115,17 @@ impl FrameAssembly {
                 // Only floats were kept: encode them whole.
                 let mut image = self.image.unwrap_or_default();
                 crate::output::apply_exposure_and_background(&mut image, &setup.pixel_transform());
+                let mut written = Vec::new();
                 for d in &setup.displays {
+                    // The float image holds no output variables (only the encoded displays do).
+                    if matches!(d.mode, DisplayMode::Aov { .. }) {
+                        tracing::warn!(path = %d.path.display(), "output variable display not written: only the float image was kept");
+                        continue;
+                    }
                     crate::output::write_display(&image, d)?;
+                    written.push(d.path.clone());
                 }
-                return Ok(setup.displays.iter().map(|d| d.path.clone()).collect());
+                return Ok(written);
             }
         };
         displays.fill_uncovered(&setup.pixel_transform(), &setup.displays);

@@ -172,7 +172,7 @@ fn cut_piece(sg: &ShadedGrid, mp_bounds: &[Rect], [x0, y0, x1, y1]: [f32; 4]) ->
     if (u0, u1, v0, v1) == (0, nu, 0, nv) {
         return Some(sg.clone());
     }
-    let mut p = ShadedGrid { pos: Vec::new(), ci: Vec::new(), oi: Vec::new(), visible: Vec::new(), blur: None, ..*sg };
+    let mut p = ShadedGrid { pos: Vec::new(), ci: Vec::new(), oi: Vec::new(), aov: Vec::new(), visible: Vec::new(), blur: None, ..*sg };
     sg.piece_into((u0 as u32, u1 as u32), (v0 as u32, v1 as u32), &mut p);
     Some(p)
 }

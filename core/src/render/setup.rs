@@ -175,6 +175,9 @@ pub struct FrameSetup {
     /// however many archive primitives name it).
     #[serde(default)]
     pub deferred: crate::geom::archive::DeferredRequests,
+    /// The output variables the frame's Displays ask for ([`crate::aov`]; empty: none).
+    #[serde(default)]
+    pub aovs: crate::aov::FrameAovs,
 }
 
 /// The frame's coordinate systems, as compiled shaders name them.
@@ -255,6 +258,7 @@ pub(super) fn frame_shading<'a>(setup: &'a FrameSetup, lookups: &'a crate::shado
         lookups,
         maps: &setup.shadow_maps,
         reads: crate::shading::ir::MessageReads::of(setup.shaders.iter().map(|p| &**p)),
+        aovs: &setup.aovs,
     }
 }
 

@@ -62,6 +62,7 @@ fn grid(key: PrimKey, s: Shape, seed: u64, opacity: f32) -> ShadedGrid {
         pos,
         ci,
         oi: if opacity < 1.0 { vec![Vec3::splat(opacity); n] } else { Vec::new() },
+        aov: Vec::new(),
         visible,
         matte: false,
         smooth: seed.is_multiple_of(2),
@@ -160,7 +161,7 @@ proptest! {
 fn a_piece_keeps_its_vertices_visibility_and_micropolygon_numbers() {
     let s = Shape { nu: 5, nv: 4, origin: (0.0, 0.0), size: (10.0, 8.0), angle: 0.0, tilt: 0.0 };
     let whole = grid(PrimKey::root(1), s, 9, 0.5);
-    let mut piece = ShadedGrid { pos: Vec::new(), ci: Vec::new(), oi: Vec::new(), visible: Vec::new(), blur: None, ..whole };
+    let mut piece = ShadedGrid { pos: Vec::new(), ci: Vec::new(), oi: Vec::new(), aov: Vec::new(), visible: Vec::new(), blur: None, ..whole };
     whole.piece_into((2, 5), (1, 3), &mut piece);
     assert_eq!((piece.nu, piece.nv, piece.first_mp, piece.mp_stride), (3, 2, 7, 5));
     // Vertex (u, v) of the piece is vertex (u + 2, v + 1) of the whole.

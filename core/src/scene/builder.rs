@@ -64,6 +64,8 @@ struct Options {
     imager: Option<crate::shading::instance::ShaderRef>,
     quantize_rgba: Quantize,
     quantize_z: Quantize,
+    /// `Quantize "name" ...` for output variables, by name.
+    quantize_named: Vec<(String, Quantize)>,
     /// Name, driver, mode, parameters and where the Display request is.
     displays: Vec<(String, String, String, ParamList, SourceLoc)>,
     jitter: bool,
@@ -107,7 +109,8 @@ impl Default for Options {
             background: None,
             imager: None,
             quantize_rgba: Quantize::default(),
-            quantize_z: Quantize { one: 0, min: 0, max: 0, dither: 0.0 },
+            quantize_z: Quantize { zero: 0, one: 0, min: 0, max: 0, dither: 0.0 },
+            quantize_named: Vec::new(),
             displays: Vec::new(),
             jitter: true,
             depth_filter: DepthFilter::Min,
@@ -805,6 +808,7 @@ impl SceneBuilder {
             limits.specular = c;
         }
         let mut displays = Vec::new();
+        let mut aovs = crate::aov::FrameAovs::default();
         // Without a Display, the image goes to "ri.pic" (a TIFF), as in PRMan and Aqsis: the
         // suites' scenes that have no Display line are compared against that file.
         let raw = if o.displays.is_empty() {
@@ -840,27 +844,36 @@ impl SceneBuilder {
                 self.warn(loc, "bad-display", format!("Display \"{name}\" \"{driver}\" writes depth for shadows: mode \"{mode}\" taken as \"z\""));
             }
             let mode = if depth_map { "z" } else { mode.as_str() };
+            let variable = crate::aov::parse_mode(mode).map(|request| request.name).ok();
             let mode = match mode {
                 "rgb" => DisplayMode::Rgb,
                 "rgba" => DisplayMode::Rgba,
                 "z" => DisplayMode::Z,
                 "a" => DisplayMode::A,
                 "rgbaz" | "rgbz" => DisplayMode::Rgbaz,
-                other => {
-                    self.warn(loc, "bad-display", format!("display mode \"{other}\" not supported; writing rgba"));
-                    DisplayMode::Rgba
-                }
+                other => match crate::aov::parse_mode(other).and_then(|request| aovs.add(&request)) {
+                    Ok((offset, width)) => DisplayMode::Aov { offset, width },
+                    // As Aqsis does: a mode that is not a variable makes no display.
+                    Err(e) => {
+                        self.warn(display_loc, "bad-display", format!("Display \"{name}\": {e}; nothing is written for it"));
+                        continue;
+                    }
+                },
             };
-            let mut quantize = if mode == DisplayMode::Z { o.quantize_z } else { o.quantize_rgba };
+            let mut quantize = match mode {
+                DisplayMode::Z => o.quantize_z,
+                // Output variables are floats unless `Quantize "name"` or the display says
+                // otherwise (as in Aqsis).
+                DisplayMode::Aov { .. } => o.quantize_named.iter().find(|(n, _)| Some(n) == variable.as_ref()).map_or(Quantize::FLOAT, |(_, q)| *q),
+                _ => o.quantize_rgba,
+            };
+            // RISpec's Display "quantize" [zero one min max]: the frame's dither is kept.
             if let Some(q) = params.floats("quantize")
                 && q.len() >= 4 {
-                    quantize = Quantize { one: q[1] as i32, min: q[2] as i32, max: q[3] as i32, dither: quantize.dither };
-                    quantize.one = q[1] as i32;
-                    quantize.min = q[2] as i32;
-                    quantize.max = q[3] as i32;
+                    quantize = Quantize { zero: q[0] as i32, one: q[1] as i32, min: q[2] as i32, max: q[3] as i32, dither: quantize.dither };
                 }
             if ov.float_output {
-                quantize = Quantize { one: 0, min: 0, max: 0, dither: 0.0 };
+                quantize = Quantize { zero: 0, one: 0, min: 0, max: 0, dither: 0.0 };
                 if format == ImageFormat::ExrHalf {
                     format = ImageFormat::ExrFloat;
                 }
@@ -869,6 +882,7 @@ impl SceneBuilder {
             let depth_camera = depth_map.then(|| crate::shadow::DepthCamera::for_frame(self.world_to_camera, &camera));
             displays.push(DisplaySpec { path, format, mode, quantize, tile, depth_camera });
         }
+        self.note_unshaded_aovs(&aovs, loc);
         let effects = Effects {
             transparency: self.primvar_opacity || self.attr_table.iter().any(|a| a.is_transparent()),
             matte: self.attr_table.iter().any(|a| a.matte),
@@ -899,6 +913,7 @@ impl SceneBuilder {
             near: o.near,
             far: o.far,
             blur,
+            aov_stride: aovs.stride,
         };
         FrameSetup {
             frame: self.frame_number,
@@ -922,6 +937,21 @@ impl SceneBuilder {
             spaces: self.frame_spaces(),
             motion: std::mem::take(&mut self.motion_table),
             deferred: self.take_deferred_requests(),
+            aovs,
+        }
+    }
+
+    /// Warns about each output variable that is a shader parameter no surface of the frame has:
+    /// its image is zeros (as in PRMan and Aqsis), which is more likely a typing mistake.
+    fn note_unshaded_aovs(&mut self, aovs: &crate::aov::FrameAovs, loc: &SourceLoc) {
+        for c in &aovs.channels {
+            let crate::aov::AovSource::Param(name) = &c.source else { continue };
+            let programs = self.shaders.programs();
+            let shaded = self.attr_table.iter().filter_map(|a| a.surface_program.as_ref()).filter_map(|r| programs.get(r.program as usize)).any(|p| p.param(name).is_some_and(|p| p.ty.width() == c.width as usize && p.array.is_none()));
+            if !shaded {
+                let message = format!("output variable \"{name}\": no surface shader of this frame has a parameter of that name and type, so its image is zeros");
+                self.warn(loc, "aov-unshaded", message);
+            }
         }
     }
 

@@ -53,6 +53,8 @@ pub struct FrameShading<'a> {
     /// Which shaders' parameters the frame's programs read by message passing (those shaders
     /// export their values; the others pay nothing).
     pub reads: MessageReads,
+    /// The frame's output variables, copied from the surface after it ran (none: nothing is).
+    pub aovs: &'a crate::aov::FrameAovs,
 }
 
 impl FrameShading<'_> {
@@ -338,6 +340,7 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
             gl.evaluate(&grid.p[..n], &grid.n[..n], &ParamValues::default(), cache);
             let opts = crate::shade::ShadeOptions { specular: frame.options.specular };
             crate::shade::shade_builtin_from_lights(grid, s, &cache.lights, orthographic, &opts);
+            frame.aovs.capture_from_grid(grid);
             report(s.kind.name(), warnings);
         }
         Surface::Program(shader) => {
@@ -377,6 +380,7 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
             if frame.reads.surface {
                 m.export_params(program, surfaced);
             }
+            frame.aovs.capture_from_program(grid, m, program);
             let _ = env;
             local.append(gl.warnings);
             report(&program.name, &mut local);

@@ -16,7 +16,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
     FrameSetup {
         frame: 0,
         camera: Camera::perspective(w, h, 45.0),
-        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, solids: Default::default(), depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0, blur: None },
+        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, solids: Default::default(), depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0, blur: None, aov_stride: 0 },
         bucket_size: bucket,
         limits: RenderLimits::default(),
         attrs: vec![],
@@ -35,6 +35,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         spaces: Default::default(),
         motion: Default::default(),
         deferred: Default::default(),
+        aovs: Default::default(),
     }
 }
 
@@ -111,7 +112,7 @@ fn lease_of(out: &[pb::MasterMessage]) -> Vec<(pb::LeaseRef, u32, u32)> {
 
 /// Bucket (x0/16, y0/16)'s pixels of [`install_frame`]'s frame, encoded as a worker sends them.
 fn pixels(x0: u32, y0: u32) -> EncodedRegion {
-    let px = reyes_core::hider::BucketPixels { x0, y0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256] };
+    let px = reyes_core::hider::BucketPixels { x0, y0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256], aov: Vec::new() };
     reyes_core::render::frame::encode_bucket(&setup(32, 32, 16), &px)
 }
 
@@ -706,7 +707,7 @@ fn frames_of_a_range_render_side_by_side_on_different_workers_within_the_bound()
     let running: Vec<i32> = info.frame_states.iter().map(|f| f.state).collect();
     assert_eq!(running, vec![pb::JobState::Running as i32, pb::JobState::Running as i32, pb::JobState::Queued as i32]);
     // The second frame ends first; both are written, out of order.
-    let px = reyes_core::render::frame::encode_bucket(&setup(16, 16, 16), &reyes_core::hider::BucketPixels { x0: 0, y0: 0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256] });
+    let px = reyes_core::render::frame::encode_bucket(&setup(16, 16, 16), &reyes_core::hider::BucketPixels { x0: 0, y0: 0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256], aov: Vec::new() });
     m.on_message(b, result(lb[0]), Some(px.clone()), 2);
     m.on_message(a, result(la[0]), Some(px), 3);
     let first = m.take_finished().unwrap();

@@ -136,7 +136,7 @@ impl SceneBuilder {
             }
             Request::Imager { name, params } => self.imager(&name, &params, loc),
             Request::Quantize { kind, one, min, max, dither } => {
-                let q = Quantize { one, min, max, dither: if dither.is_finite() { dither.max(0.0) } else { 0.0 } };
+                let q = Quantize { zero: 0, one, min, max, dither: if dither.is_finite() { dither.max(0.0) } else { 0.0 } };
                 if min > max {
                     self.error(loc, "bad-option", format!("Quantize min {min} > max {max}; ignored"));
                     return;
@@ -144,7 +144,14 @@ impl SceneBuilder {
                 match kind.as_str() {
                     "rgba" => self.options.quantize_rgba = q,
                     "z" => self.options.quantize_z = q,
-                    other => self.warn(loc, "bad-option", format!("Quantize \"{other}\" not understood; ignored")),
+                    // An output variable's, by its name (used by Displays of that variable).
+                    other => match crate::aov::parse_mode(other) {
+                        Ok(request) => {
+                            self.options.quantize_named.retain(|(n, _)| *n != request.name);
+                            self.options.quantize_named.push((request.name, q));
+                        }
+                        Err(_) => self.warn(loc, "bad-option", format!("Quantize \"{other}\" not understood; ignored")),
+                    },
                 }
             }
             Request::Display { name, driver, mode, params } => self.display(&name, &driver, &mode, &params, loc),
