@@ -1083,3 +1083,45 @@ fn delayed_archives_expanded_by_two_workers_render_byte_identically_to_render() 
     assert!(junk_bytes(&report) > 0, "the archives' primitives spill into later buckets: {report}");
     assert!(std::fs::read(&out).unwrap() == reference, "the farm's image differs from reyes render's");
 }
+
+/// Output variables travel in the workers' RESULTs beside the colour (a plane per display): a
+/// scene with a global's, a compiled shader's output parameter's and a quantized AOV display
+/// downloads every image byte-identical to `reyes render`'s, with 1, 2 and 3 workers.
+#[test]
+fn output_variable_displays_from_the_farm_are_byte_identical_to_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene_dir = dir.path().join("scene");
+    std::fs::create_dir_all(&scene_dir).unwrap();
+    let scene = scene_dir.join("scene.rib");
+    std::fs::write(
+        &scene,
+        "Declare \"height\" \"varying float\"\nFormat 80 48 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [16 16]\nProjection \"perspective\" \"fov\" 40\n\
+         Display \"beauty.tif\" \"file\" \"rgba\"\nDisplay \"+n.tif\" \"file\" \"N\" \"quantize\" [128 255 0 255]\nDisplay \"+height.tif\" \"file\" \"height\"\n\
+         Display \"+diff.exr\" \"exr\" \"color diff\"\nWorldBegin\nLightSource \"distantlight\" 1\nTranslate 0 0 5\nSurface \"outputs\"\n\
+         AttributeBegin\nTranslate -1 0 0\nSphere 1 -1 1 360\nAttributeEnd\nAttributeBegin\nTranslate 1.2 0 1\nOpacity 0.5 0.5 0.5\nSphere 1 -1 1 360\nAttributeEnd\nWorldEnd\n",
+    )
+    .unwrap();
+    std::fs::write(
+        scene_dir.join("outputs.sl"),
+        "surface outputs(output varying float height = 0; output varying color diff = 0;) {\n  height = ycomp(P);\n  diff = color(s, t, 0.5) * diffuse(normalize(N));\n  Oi = Os;\n  Ci = Os * Cs * diff;\n}\n",
+    )
+    .unwrap();
+    let names = ["beauty.tif", "n.tif", "height.tif", "diff.exr"];
+    let reference = dir.path().join("ref");
+    std::fs::create_dir_all(&reference).unwrap();
+    render_reference(&scene, &reference.join("beauty.tif"));
+    let m = start_master(&dir.path().join("m"), None);
+    let mut workers = Vec::new();
+    for n in 1..=3usize {
+        workers.push(m.worker(&format!("w{n}"), &[]));
+        let out = dir.path().join(format!("farm{n}"));
+        std::fs::create_dir_all(&out).unwrap();
+        let o = m.cmd(&["submit", scene.to_str().unwrap(), "--wait"]).current_dir(&out).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for name in names {
+            let a = std::fs::read(reference.join(name)).unwrap_or_else(|e| panic!("reyes render wrote no {name}: {e}"));
+            let b = std::fs::read(out.join(name)).unwrap_or_else(|e| panic!("the farm wrote no {name}: {e}"));
+            assert!(a == b, "{n} worker(s): {name} differs from reyes render's");
+        }
+    }
+}
