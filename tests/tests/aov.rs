@@ -62,8 +62,13 @@ fn an_n_output_of_a_sphere_facing_the_camera_is_the_unit_normal_towards_the_eye_
     assert!(centre[0].abs() < 0.05 && centre[1].abs() < 0.05 && (centre[2] + 1.0).abs() < 0.01, "centre N {centre:?}");
     // Towards the right limb N turns right (+x), towards the top it turns up (raster y is down,
     // camera y up: -y in the image is +y in camera space).
-    assert!(at(40, 32)[0] > 0.4 && at(24, 32)[0] < -0.4, "{:?} {:?}", at(40, 32), at(24, 32));
-    assert!(at(32, 24)[1] > 0.4, "{:?}", at(32, 24));
+    // (The sphere is about 17 pixels in radius: 12 pixels off centre N leans by about 0.65.)
+    assert!(at(44, 32)[0] > 0.5 && at(20, 32)[0] < -0.5, "{:?} {:?}", at(44, 32), at(20, 32));
+    assert!(at(32, 20)[1] > 0.5 && at(32, 44)[1] < -0.5, "{:?} {:?}", at(32, 20), at(32, 44));
+    for p in [at(44, 32), at(20, 32), at(32, 20), at(32, 44), centre] {
+        let length = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        assert!((length - 1.0).abs() < 0.01, "inside the silhouette N is unit length: {p:?}");
+    }
     // Nothing was hit in the corner: zeros.
     assert_eq!(at(1, 1), [0.0, 0.0, 0.0, 1.0]);
 }
