@@ -159,9 +159,10 @@ fn an_unknown_variable_is_a_located_warning_and_a_declared_one_no_shader_has_is_
     let unknown = diagnostics.iter().find(|d| d.message.contains("\"nosuch\"")).unwrap_or_else(|| panic!("no warning names nosuch: {diagnostics:?}"));
     assert_eq!(unknown.loc.line, 2, "the warning points at the Display: {unknown:?}");
     assert!(!dir.path().join("nosuch.tif").exists(), "an unknown variable makes no display");
-    assert!(diagnostics.iter().any(|d| d.message.contains("\"absent\"") && d.message.contains("zeros")), "{diagnostics:?}");
-    let (_, absent) = read(dir.path(), "absent.tif");
-    assert!(absent.iter().all(|p| p[0] == 0.0));
+    let absent = diagnostics.iter().find(|d| d.message.contains("\"absent\"") && d.message.contains("zeros")).unwrap_or_else(|| panic!("{diagnostics:?}"));
+    assert_eq!(absent.loc.line, 3, "the warning points at the Display: {absent:?}");
+    let (_, zeros) = read(dir.path(), "absent.tif");
+    assert!(zeros.iter().all(|p| p[0] == 0.0));
 }
 
 #[test]

@@ -384,7 +384,7 @@ impl BucketHider {
 
     /// Samples a blurred grid (see the module docs); `tie_base` as [`BucketHider::sample`]
     /// took it.
-    pub(super) fn sample_blurred(&mut self, cfg: &super::HiderConfig, grid: &ShadedGrid, blur: &GridBlur, tie_base: u32) {
+    pub(super) fn sample_blurred<const AOV: bool>(&mut self, cfg: &super::HiderConfig, grid: &ShadedGrid, blur: &GridBlur, tie_base: u32) {
         let n = grid.pos.len();
         let keys = blur.times.len().max(1);
         if blur.keys.len() != n * (keys - 1) {
@@ -486,7 +486,7 @@ impl BucketHider {
                         let ((lo0, hi0), (lo1, hi1)) = (linear.at(s0), linear.at(s1));
                         let (lo, hi) = (lo0.min(lo1), hi0.max(hi1));
                         let Some((shift, cols, rows)) = self.class_reach(&grouping, class, lens.as_ref(), lo, hi, near, far, useful) else { continue };
-                        hits += self.sample_class(&grouping, class, cols, rows, &mut mpoly, &test, |k| grouping.quick_linear(k, &linear, ta, &shift));
+                        hits += self.sample_class::<AOV>(&grouping, class, cols, rows, &mut mpoly, &test, |k| grouping.quick_linear(k, &linear, ta, &shift));
                     }
                 } else {
                     for class in 0..classes {
@@ -516,9 +516,9 @@ impl BucketHider {
                             Some((a, b)) => {
                                 let ta = blur.times[a];
                                 let linear = LinearBox::new(boxes[a], boxes[b], blur.times[b] - ta);
-                                self.sample_class(&grouping, class, cols, rows, &mut mpoly, &test, |k| grouping.quick_linear(k, &linear, ta, &shift))
+                                self.sample_class::<AOV>(&grouping, class, cols, rows, &mut mpoly, &test, |k| grouping.quick_linear(k, &linear, ta, &shift))
                             }
-                            None => self.sample_class(&grouping, class, cols, rows, &mut mpoly, &test, |k| {
+                            None => self.sample_class::<AOV>(&grouping, class, cols, rows, &mut mpoly, &test, |k| {
                                 let mut keep = 0u32;
                                 for lane in 0..LANES {
                                     let Some(s) = grouping.sample(k + lane) else { break };
@@ -576,7 +576,7 @@ impl BucketHider {
     /// micropolygon and records the hits; returns how many.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn sample_class(&mut self, grouping: &Grouping, class: usize, cols: (usize, usize), rows: (usize, usize), mpoly: &mut Micropolygon<'_>, test: &FullTest<'_>, quick: impl Fn(usize) -> u32) -> u64 {
+    fn sample_class<const AOV: bool>(&mut self, grouping: &Grouping, class: usize, cols: (usize, usize), rows: (usize, usize), mpoly: &mut Micropolygon<'_>, test: &FullTest<'_>, quick: impl Fn(usize) -> u32) -> u64 {
         let pixels = self.region_w * self.region_h;
         let mut hits = 0;
         for pr in rows.0..=rows.1 {
@@ -601,9 +601,9 @@ impl BucketHider {
                     mpoly.corners = tris;
                     hits += 1;
                     if self.transparency {
-                        self.record_transparent(mpoly, idx, &hit);
+                        self.record_transparent::<AOV>(mpoly, idx, &hit);
                     } else {
-                        self.record_opaque(mpoly, idx, &hit);
+                        self.record_opaque::<AOV>(mpoly, idx, &hit);
                     }
                 }
                 start += LANES;

@@ -610,16 +610,34 @@ impl BucketHider {
         }
         // Tie numbers follow the micropolygons' numbers in the grid as diced, so a piece of a grid
         // (forwarded to a later bucket) breaks ties exactly as the whole grid would.
-        let stride = grid.mp_stride as usize;
         let span = u64::from(grid.nv - 1) * u64::from(grid.mp_stride) + u64::from(grid.nu);
         let Some(tie_base) = self.tie_base(grid.key, grid.first_mp, span) else {
             tracing::warn!(key = ?grid.key, "too many micropolygons in one bucket to order ties; grid skipped");
             return;
         };
         if let Some(blur) = &grid.blur {
-            self.sample_blurred(cfg, grid, blur, tie_base);
+            if self.aov_stride > 0 {
+                self.sample_blurred::<true>(cfg, grid, blur, tie_base);
+            } else {
+                self.sample_blurred::<false>(cfg, grid, blur, tie_base);
+            }
             return;
         }
+        // Frames with output variables get their own copy of the loop: the one without them
+        // keeps its code exactly (a call left in it, even never taken, cost 3 % of a frame).
+        if self.aov_stride > 0 {
+            self.sample_sharp::<true>(cfg, grid, tie_base);
+        } else {
+            self.sample_sharp::<false>(cfg, grid, tie_base);
+        }
+    }
+    /// [`Self::sample`] of an unblurred grid, recording output variables when `AOV`.
+    #[inline(always)]
+    fn sample_sharp<const AOV: bool>(&mut self, cfg: &HiderConfig, grid: &ShadedGrid, tie_base: u32) {
+        let (nu, nv) = (grid.nu as usize, grid.nv as usize);
+        let stride = grid.mp_stride as usize;
+        let (ox, oy) = (self.ox as f32, self.oy as f32);
+        let (rw, rh) = (self.region_w as f32, self.region_h as f32);
         let (near, far) = (cfg.near, cfg.far);
         let (sxf, syf) = (self.sx as f32, self.sy as f32);
         let row = nu + 1;
@@ -695,9 +713,9 @@ impl BucketHider {
                             mask &= mask - 1;
                             let hit = Hit { z: chunk.z[lane], w: [chunk.w1[lane], chunk.w2[lane]], second: chunk.second & (1 << lane) != 0 };
                             if self.transparency {
-                                self.record_transparent(&mpoly, start + lane, &hit);
+                                self.record_transparent::<AOV>(&mpoly, start + lane, &hit);
                             } else {
-                                self.record_opaque(&mpoly, start + lane, &hit);
+                                self.record_opaque::<AOV>(&mpoly, start + lane, &hit);
                             }
                         }
                     }
@@ -777,11 +795,11 @@ impl BucketHider {
     /// Records a hit of sample `idx` in a transparent frame: a semi-transparent one goes on the
     /// sample's visible-point list, an opaque one into its z-buffer entry.
     #[inline]
-    fn record_transparent(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
+    fn record_transparent<const AOV: bool>(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
         let z = hit.z;
         let c = mp.corners(hit.second);
         let w = [0.0, hit.w[0], hit.w[1]];
-        if self.aov_stride > 0 && self.aov_nearest.get(idx).is_some_and(|&(nz, order)| z < nz || (z == nz && mp.order < order)) {
+        if AOV && self.aov_nearest.get(idx).is_some_and(|&(nz, order)| z < nz || (z == nz && mp.order < order)) {
             self.aov_nearest[idx] = (z, mp.order);
             self.record_aov(mp, idx, c, w);
         }
@@ -835,7 +853,7 @@ impl BucketHider {
     /// Records a hit of sample `idx` in an opaque frame: kept when nearer than the sample's
     /// current hit (depth, then key); colour is interpolated only then.
     #[inline(always)]
-    fn record_opaque(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
+    fn record_opaque<const AOV: bool>(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
         let z = hit.z;
         let (Some(&cur_z), Some(&cur_tie)) = (self.z.get(idx), self.tie.get(idx)) else { return };
         // Equal depths are rare: only they look the current tie up.
@@ -846,7 +864,7 @@ impl BucketHider {
             self.z[idx] = z;
             self.tie[idx] = mp.tie;
             self.rgba[idx] = if mp.grid.matte { [0.0; 4] } else { mp.colour(&mp.grid.ci, mp.corners(hit.second), [0.0, hit.w[0], hit.w[1]]).extend(1.0).to_array() };
-            if self.aov_stride > 0 {
+            if AOV {
                 self.record_aov(mp, idx, mp.corners(hit.second), [0.0, hit.w[0], hit.w[1]]);
             }
         } else if self.track_second && z < self.z2[idx] {

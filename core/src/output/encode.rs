@@ -443,13 +443,23 @@ fn aov_samples(pixels: usize, aov: AovPixels<'_>, offset: usize, width: usize, o
 
 /// Quantizes pixels to `channels` levels each (see [`plain_samples`]), handing them to `out`
 /// (generic, so the hand-off inlines: it runs for every channel of every pixel).
-fn quantize_into(rgba: &[[f32; 4]], width: usize, origin: (u32, u32), q: &Quantize, channels: u8, straight_alpha: bool, mut out: impl FnMut(u16)) {
+fn quantize_into(rgba: &[[f32; 4]], width: usize, origin: (u32, u32), q: &Quantize, channels: u8, straight_alpha: bool, out: impl FnMut(u16)) {
+    if q.zero == 0 {
+        quantize_rows::<false>(rgba, width, origin, q, channels, straight_alpha, out);
+    } else {
+        quantize_rows::<true>(rgba, width, origin, q, channels, straight_alpha, out);
+    }
+}
+
+/// [`quantize_into`] with the use of `q.zero` fixed (see [`super::quantize_level`]).
+#[inline(always)]
+fn quantize_rows<const ZERO: bool>(rgba: &[[f32; 4]], width: usize, origin: (u32, u32), q: &Quantize, channels: u8, straight_alpha: bool, mut out: impl FnMut(u16)) {
     // Rows, not `i / width`: no division per pixel.
     for (row, line) in rgba.chunks(width.max(1)).enumerate() {
         let y = origin.1 + row as u32;
         for (col, p) in line.iter().enumerate() {
             let x = origin.0 + col as u32;
-            let level = |c: usize| super::quantize_value(p[c], x, y, c as u32, q).clamp(0, 65535) as u16;
+            let level = |c: usize| super::quantize_level::<ZERO>(p[c], x, y, c as u32, q).clamp(0, 65535) as u16;
             match channels {
                 1 => out(level(3)),
                 3 => (0..3).for_each(|c| out(level(c))),

@@ -279,11 +279,19 @@ pub fn round_to_integer(x: f32) -> f32 {
 /// RISpec's quantization of one channel value of pixel `(x, y)`:
 /// `round(one * v + dither * random(-1..1))` clamped to `[min, max]`. NaN counts as 0.
 /// With `one == 0` (float output) the value is returned unchanged, rounded to an integer.
+/// A nonzero `zero` maps 0 there: `round(zero + v · (one − zero) + dither · random)`, as Aqsis
+/// computes it for a Display's `"quantize" [zero one min max]`.
 pub fn quantize_value(v: f32, x: u32, y: u32, channel: u32, q: &Quantize) -> i32 {
+    if q.zero == 0 { quantize_level::<false>(v, x, y, channel, q) } else { quantize_level::<true>(v, x, y, channel, q) }
+}
+
+/// [`quantize_value`] with `ZERO` telling whether `q.zero` is used: the per-channel loops pick
+/// one once, so the common case (zero 0) keeps its exact arithmetic and no test per channel.
+#[inline(always)]
+pub(crate) fn quantize_level<const ZERO: bool>(v: f32, x: u32, y: u32, channel: u32, q: &Quantize) -> i32 {
     let v = if v.is_nan() { 0.0 } else { v };
     let noise = if q.dither != 0.0 { q.dither * dither_noise(x, y, channel) } else { 0.0 };
-    // `zero + v · (one − zero)` (RISpec's Display "quantize"); with zero 0 exactly `one · v`.
-    let scaled = if q.zero == 0 { q.one as f32 * v } else { q.zero as f32 + (q.one - q.zero) as f32 * v };
+    let scaled = if ZERO { q.zero as f32 + (q.one - q.zero) as f32 * v } else { q.one as f32 * v };
     let value = round_to_integer(scaled + noise);
     if q.is_float() {
         return value as i32;
@@ -669,6 +677,9 @@ mod tests {
         assert_eq!(quantize_value(f32::INFINITY, 0, 0, 0, &NO_DITHER), 255);
         let narrow = Quantize { zero: 0, one: 1000, min: 10, max: 900, dither: 0.0 };
         assert_eq!(quantize_value(0.5, 0, 0, 0, &narrow), 500);
+        // A Display's "quantize" [128 255 0 255]: -1..1 onto 1..255, 0 at 128 (normals).
+        let centred = Quantize { zero: 128, ..NO_DITHER };
+        assert_eq!([-1.0, 0.0, 1.0].map(|v| quantize_value(v, 0, 0, 0, &centred)), [1, 128, 255]);
         assert_eq!(quantize_value(0.0, 0, 0, 0, &narrow), 10);
         assert_eq!(quantize_value(1.0, 0, 0, 0, &narrow), 900);
     }

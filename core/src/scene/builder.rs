@@ -817,6 +817,8 @@ impl SceneBuilder {
         }
         let mut displays = Vec::new();
         let mut aovs = crate::aov::FrameAovs::default();
+        // Where each output variable was first asked for (for the warnings about it).
+        let mut aov_locs: Vec<(String, SourceLoc)> = Vec::new();
         // Without a Display, the image goes to "ri.pic" (a TIFF), as in PRMan and Aqsis: the
         // suites' scenes that have no Display line are compared against that file.
         let raw = if o.displays.is_empty() {
@@ -860,7 +862,12 @@ impl SceneBuilder {
                 "a" => DisplayMode::A,
                 "rgbaz" | "rgbz" => DisplayMode::Rgbaz,
                 other => match crate::aov::parse_mode(other).and_then(|request| aovs.add(&request)) {
-                    Ok((offset, width)) => DisplayMode::Aov { offset, width },
+                    Ok((offset, width)) => {
+                        if let Some(v) = variable.as_ref().filter(|v| !aov_locs.iter().any(|(n, _)| n == *v)) {
+                            aov_locs.push((v.clone(), display_loc.clone()));
+                        }
+                        DisplayMode::Aov { offset, width }
+                    }
                     // As Aqsis does: a mode that is not a variable makes no display.
                     Err(e) => {
                         self.warn(display_loc, "bad-display", format!("Display \"{name}\": {e}; nothing is written for it"));
@@ -890,7 +897,7 @@ impl SceneBuilder {
             let depth_camera = depth_map.then(|| crate::shadow::DepthCamera::for_frame(self.world_to_camera, &camera));
             displays.push(DisplaySpec { path, format, mode, quantize, tile, depth_camera });
         }
-        self.note_unshaded_aovs(&aovs, loc);
+        self.note_unshaded_aovs(&aovs, &aov_locs, loc);
         let effects = Effects {
             transparency: self.primvar_opacity || self.attr_table.iter().any(|a| a.is_transparent()),
             matte: self.attr_table.iter().any(|a| a.matte),
@@ -951,13 +958,14 @@ impl SceneBuilder {
 
     /// Warns about each output variable that is a shader parameter no surface of the frame has:
     /// its image is zeros (as in PRMan and Aqsis), which is more likely a typing mistake.
-    fn note_unshaded_aovs(&mut self, aovs: &crate::aov::FrameAovs, loc: &SourceLoc) {
+    fn note_unshaded_aovs(&mut self, aovs: &crate::aov::FrameAovs, locs: &[(String, SourceLoc)], frame_loc: &SourceLoc) {
         for c in &aovs.channels {
             let crate::aov::AovSource::Param(name) = &c.source else { continue };
             let programs = self.shaders.programs();
             let shaded = self.attr_table.iter().filter_map(|a| a.surface_program.as_ref()).filter_map(|r| programs.get(r.program as usize)).any(|p| p.param(name).is_some_and(|p| p.ty.width() == c.width as usize && p.array.is_none()));
             if !shaded {
                 let message = format!("output variable \"{name}\": no surface shader of this frame has a parameter of that name and type, so its image is zeros");
+                let loc = locs.iter().find(|(n, _)| n == name).map_or(frame_loc, |(_, l)| l);
                 self.warn(loc, "aov-unshaded", message);
             }
         }
