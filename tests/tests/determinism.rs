@@ -58,7 +58,7 @@ fn filed_scene(rel: &str, bucket_size: u32) -> (reyes_core::render::FrameSetup, 
 
 /// A bucket's pixels as bits, for exact comparison.
 fn bits(p: &reyes_core::hider::BucketPixels) -> Vec<u32> {
-    p.rgba.iter().flatten().chain(p.z.iter()).map(|v| v.to_bits()).collect()
+    p.rgba.iter().flatten().chain(p.z.iter()).chain(p.aov.iter()).map(|v| v.to_bits()).collect()
 }
 
 /// Early start renders a bucket's work in parts (what is known, then the late junk): the pixels
@@ -248,20 +248,23 @@ impl reyes_core::render::BucketSink for Collect {
 fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
     use reyes_core::render::{BucketId, BucketRenderer, RenderStats, WorkItem};
     use reyes_core::render::Part;
-    for (rel, bucket_size, filter) in [
-        ("tests/scenes/teapot_small.rib", 32, None),
-        ("tests/scenes/teapot_small.rib", 64, None),
-        ("tests/scenes/teapot_small.rib", 16, Some("\"catmull-rom\" 3 3")),
-        ("tests/scenes/teapot_small.rib", 32, Some("\"box\" 1 1")),
-        ("tests/scenes/farm/spheres_blur.rib", 32, None),
-        ("tests/scenes/hard/dof_fstop_1e-3.rib", 16, None),
-        ("tests/scenes/teapot_body_view.rib", 32, None),
+    for (rel, bucket_size, filter, aovs) in [
+        ("tests/scenes/teapot_small.rib", 32, None, false),
+        ("tests/scenes/teapot_small.rib", 64, None, false),
+        ("tests/scenes/teapot_small.rib", 16, Some("\"catmull-rom\" 3 3"), false),
+        ("tests/scenes/teapot_small.rib", 32, Some("\"box\" 1 1"), false),
+        ("tests/scenes/farm/spheres_blur.rib", 32, None, false),
+        ("tests/scenes/hard/dof_fstop_1e-3.rib", 16, None, false),
+        ("tests/scenes/teapot_body_view.rib", 32, None, false),
+        // Output variables are cut into bands with the colour.
+        ("tests/scenes/teapot_small.rib", 32, None, true),
     ] {
         let scene_text = std::fs::read_to_string(project_scene(rel)).unwrap();
         let text = match filter {
             Some(f) => format!("PixelFilter {f}\n{scene_text}").replacen("PixelFilter \"gaussian\" 2 2", "", 1),
             None => scene_text,
         };
+        let text = if aovs { text.replacen("WorldBegin", "Display \"+n.tif\" \"file\" \"N\"\nDisplay \"+s.tif\" \"file\" \"float s\"\nWorldBegin", 1) } else { text };
         let dir = tempfile::tempdir().unwrap();
         let src = project_scene(rel);
         for entry in std::fs::read_dir(src.parent().unwrap()).unwrap().flatten() {
@@ -290,9 +293,11 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
                 let mut whole_stats = RenderStats::default();
                 let px = whole.render_bucket(&setup, b, work.clone(), &mut junk, &mut whole_stats).clone();
                 whole_samples += whole_stats.samples;
+                let stride = setup.aovs.stride as usize;
+                assert_eq!(stride > 0, aovs, "{rel}: the frame carries output variables");
                 let rows = |p: &reyes_core::hider::BucketPixels, a: u32, e: u32| {
                     let (a, e) = ((a * p.width) as usize, (e * p.width) as usize);
-                    p.rgba[a..e].iter().flatten().chain(p.z[a..e].iter()).map(|v| v.to_bits()).collect::<Vec<u32>>()
+                    p.rgba[a..e].iter().flatten().chain(p.z[a..e].iter()).chain(p.aov[a * stride..e * stride].iter()).map(|v| v.to_bits()).collect::<Vec<u32>>()
                 };
                 for of in [2u8, 3, 4] {
                     let mut encoded = Vec::new();
@@ -309,7 +314,7 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
                         encoded.push(reyes_core::render::frame::encode_bucket_band(&setup, &band));
                         let (a, e) = p.rows(px.height);
                         assert_eq!((band.x0, band.y0, band.width, band.height), (px.x0, px.y0 + a, px.width, e - a), "{rel}: {b} part {index}/{of}");
-                        assert!(rows(&px, a, e) == bits(&band), "{rel} (bucket {bucket_size}, filter {filter:?}): {b} part {index}/{of} differs from the whole bucket's rows");
+                        assert!(rows(&px, a, e) == bits(&band), "{rel} (bucket {bucket_size}, filter {filter:?}, output variables {aovs}): {b} part {index}/{of} differs from the whole bucket's rows");
                         if index == 0 {
                             assert_eq!(sent.0, junk.0, "{rel}: {b} part 0 of {of} sends the whole bucket's junk");
                         } else {

@@ -86,6 +86,10 @@ pub struct HiderConfig {
     /// Motion blur and depth of field (`None`: neither, and the hider runs its sharp path).
     #[serde(default)]
     pub blur: Option<BlurConfig>,
+    /// Floats of output variables per sample ([`crate::aov::FrameAovs::stride`]; 0: none, and
+    /// nothing of them is kept).
+    #[serde(default)]
+    pub aov_stride: u32,
 }
 
 /// The frame's blur: what chooses the hider's blurred variant ([`blur`]).
@@ -114,6 +118,10 @@ pub struct BucketPixels {
     pub rgba: Vec<[f32; 4]>,
     /// Depth per pixel (f32::INFINITY where nothing was hit).
     pub z: Vec<f32>,
+    /// Output variables per pixel, `HiderConfig::aov_stride` floats each, filtered like colour
+    /// (empty in a frame without AOVs).
+    #[serde(default)]
+    pub aov: Vec<f32>,
 }
 
 /// The rows of a shared bucket's band ([`BucketHider::restrict_rows`]).
@@ -345,6 +353,13 @@ pub struct BucketHider {
     /// The frame's blur (motion, lens) and the bucket's sample times and lens positions.
     blur: Option<BlurConfig>,
     blur_samples: blur::BlurSamples,
+    /// Floats of output variables per sample (0: the frame has none and these stay empty).
+    aov_stride: usize,
+    /// Per stratum: the output variables of its nearest hit, `aov_stride` floats each.
+    aov: Vec<f32>,
+    /// Per stratum, transparent frames only: depth and tie order of the hit `aov` holds (the
+    /// nearest of every layer, opaque or not).
+    aov_nearest: Vec<(f32, u128)>,
 }
 
 impl BucketHider {
@@ -389,6 +404,7 @@ impl BucketHider {
         self.jitter = cfg.jitter;
         self.seed = cfg.seed;
         self.blur = cfg.blur;
+        self.aov_stride = cfg.aov_stride as usize;
         self.prepared = false;
         self.positioned = false;
         self.bucket_hits = 0;
@@ -428,6 +444,8 @@ impl BucketHider {
         // Effects on demand: these stay empty (never allocated) unless the frame needs them.
         reset(&mut self.z2, if self.track_second { n } else { 0 }, f32::INFINITY);
         reset(&mut self.heads, if self.transparency { n } else { 0 }, NO_POINT);
+        reset(&mut self.aov, n * self.aov_stride, 0.0);
+        reset(&mut self.aov_nearest, if self.transparency && self.aov_stride > 0 { n } else { 0 }, (f32::INFINITY, NO_HIT_ORDER));
         self.points.clear();
         self.tie_runs.clear();
         self.next_tie = 0;
@@ -631,16 +649,34 @@ impl BucketHider {
         }
         // Tie numbers follow the micropolygons' numbers in the grid as diced, so a piece of a grid
         // (forwarded to a later bucket) breaks ties exactly as the whole grid would.
-        let stride = grid.mp_stride as usize;
         let span = u64::from(grid.nv - 1) * u64::from(grid.mp_stride) + u64::from(grid.nu);
         let Some(tie_base) = self.tie_base(grid.key, grid.first_mp, span) else {
             tracing::warn!(key = ?grid.key, "too many micropolygons in one bucket to order ties; grid skipped");
             return;
         };
         if let Some(blur) = &grid.blur {
-            self.sample_blurred(cfg, grid, blur, tie_base);
+            if self.aov_stride > 0 {
+                self.sample_blurred::<true>(cfg, grid, blur, tie_base);
+            } else {
+                self.sample_blurred::<false>(cfg, grid, blur, tie_base);
+            }
             return;
         }
+        // Frames with output variables get their own copy of the loop: the one without them
+        // keeps its code exactly (a call left in it, even never taken, cost 3 % of a frame).
+        if self.aov_stride > 0 {
+            self.sample_sharp::<true>(cfg, grid, tie_base);
+        } else {
+            self.sample_sharp::<false>(cfg, grid, tie_base);
+        }
+    }
+    /// [`Self::sample`] of an unblurred grid, recording output variables when `AOV`.
+    #[inline(always)]
+    fn sample_sharp<const AOV: bool>(&mut self, cfg: &HiderConfig, grid: &ShadedGrid, tie_base: u32) {
+        let (nu, nv) = (grid.nu as usize, grid.nv as usize);
+        let stride = grid.mp_stride as usize;
+        let (ox, oy) = (self.ox as f32, self.oy as f32);
+        let (rw, rh) = (self.region_w as f32, self.region_h as f32);
         let (near, far) = (cfg.near, cfg.far);
         let (sxf, syf) = (self.sx as f32, self.sy as f32);
         let row = nu + 1;
@@ -716,9 +752,9 @@ impl BucketHider {
                             mask &= mask - 1;
                             let hit = Hit { z: chunk.z[lane], w: [chunk.w1[lane], chunk.w2[lane]], second: chunk.second & (1 << lane) != 0 };
                             if self.transparency {
-                                self.record_transparent(&mpoly, start + lane, &hit);
+                                self.record_transparent::<AOV>(&mpoly, start + lane, &hit);
                             } else {
-                                self.record_opaque(&mpoly, start + lane, &hit);
+                                self.record_opaque::<AOV>(&mpoly, start + lane, &hit);
                             }
                         }
                     }
@@ -798,10 +834,14 @@ impl BucketHider {
     /// Records a hit of sample `idx` in a transparent frame: a semi-transparent one goes on the
     /// sample's visible-point list, an opaque one into its z-buffer entry.
     #[inline]
-    fn record_transparent(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
+    fn record_transparent<const AOV: bool>(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
         let z = hit.z;
         let c = mp.corners(hit.second);
         let w = [0.0, hit.w[0], hit.w[1]];
+        if AOV && self.aov_nearest.get(idx).is_some_and(|&(nz, order)| z < nz || (z == nz && mp.order < order)) {
+            self.aov_nearest[idx] = (z, mp.order);
+            self.record_aov(mp, idx, c, w);
+        }
         let grid = mp.grid;
         let interp = |attr: &[Vec3]| mp.colour(attr, c, w);
         let opacity = if self.transparency && !grid.oi.is_empty() {
@@ -852,7 +892,7 @@ impl BucketHider {
     /// Records a hit of sample `idx` in an opaque frame: kept when nearer than the sample's
     /// current hit (depth, then key); colour is interpolated only then.
     #[inline(always)]
-    fn record_opaque(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
+    fn record_opaque<const AOV: bool>(&mut self, mp: &Micropolygon<'_>, idx: usize, hit: &Hit) {
         let z = hit.z;
         let (Some(&cur_z), Some(&cur_tie)) = (self.z.get(idx), self.tie.get(idx)) else { return };
         // Equal depths are rare: only they look the current tie up.
@@ -863,8 +903,33 @@ impl BucketHider {
             self.z[idx] = z;
             self.tie[idx] = mp.tie;
             self.rgba[idx] = if mp.grid.matte { [0.0; 4] } else { mp.colour(&mp.grid.ci, mp.corners(hit.second), [0.0, hit.w[0], hit.w[1]]).extend(1.0).to_array() };
+            if AOV {
+                self.record_aov(mp, idx, mp.corners(hit.second), [0.0, hit.w[0], hit.w[1]]);
+            }
         } else if self.track_second && z < self.z2[idx] {
             self.z2[idx] = z;
+        }
+    }
+    /// Writes the output variables of micropolygon `mp` at barycentric `w` over corners `c` as
+    /// sample `idx`'s (interpolated as colour is: smooth, or the first corner's). Out of line:
+    /// only frames with AOVs call it.
+    #[inline(never)]
+    fn record_aov(&mut self, mp: &Micropolygon<'_>, idx: usize, c: [usize; 3], w: [f32; 3]) {
+        let stride = self.aov_stride;
+        let values = &mp.grid.aov;
+        let Some(out) = self.aov.get_mut(idx * stride..(idx + 1) * stride) else { return };
+        let vertex = |k: usize| values.get(mp.verts[k] * stride..(mp.verts[k] + 1) * stride);
+        match (mp.grid.smooth, vertex(c[0]), vertex(c[1]), vertex(c[2])) {
+            (true, Some(a0), Some(a1), Some(a2)) => {
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = a0[j] + w[1] * (a1[j] - a0[j]) + w[2] * (a2[j] - a0[j]);
+                }
+            }
+            _ => match vertex(0) {
+                Some(a) => out.copy_from_slice(a),
+                // A grid carrying no output variables (none shaded): zeros.
+                None => out.fill(0.0),
+            },
         }
     }
     /// Cumulative counters since [`BucketHider::new`].
@@ -886,6 +951,8 @@ impl BucketHider {
             + self.tie_runs.capacity() * size_of::<TieRun>()
             + self.rgba.capacity() * size_of::<[f32; 4]>()
             + self.z2.capacity() * size_of::<f32>()
+            + self.aov.capacity() * size_of::<f32>()
+            + self.aov_nearest.capacity() * size_of::<(f32, u128)>()
             + self.composite.capacity() * size_of::<[f32; 4]>()
             + self.scatter.acc.capacity() * size_of::<PixelSum>()
             + self.scatter.wx.capacity() * size_of::<f32>()
