@@ -134,16 +134,26 @@ fn farm_sim_prints_efficiencies_that_obey_the_bounds() {
     let out = reyes().args(["farm-sim"]).arg(repo("tests/scenes/teapot_small.rib")).args(["--bucket-size", "16", "--workers", "1,4"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
-    let rows: Vec<Vec<f64>> = text
-        .lines()
-        .filter(|l| l.starts_with("| ") && !l.starts_with("| workers"))
-        .map(|l| l.split('|').filter_map(|c| c.trim().parse().ok()).collect())
-        .collect();
+    let table = |part: &str| -> Vec<Vec<f64>> {
+        part.lines()
+            .filter(|l| l.starts_with("| ") && !l.starts_with("| workers"))
+            .map(|l| l.split('|').filter_map(|c| c.trim().parse().ok()).collect())
+            .collect()
+    };
+    // The readiness rules' table, then the one for sharing the tail in bands.
+    let (rules, shared) = text.split_once("sharing the tail").unwrap_or((&text, ""));
+    let rows = table(rules);
     assert_eq!(rows.len(), 2, "{text}");
     assert_eq!(rows[0][2], 1.0, "one worker: efficiency 1 ({text})");
     assert_eq!(rows[0][4], 1.0, "{text}");
     for r in &rows {
         assert!(r[2] > 0.0 && r[2] <= 1.0 && r[4] > 0.0 && r[4] <= 1.0, "{text}");
+    }
+    let shared = table(shared);
+    assert_eq!(shared.len(), 2, "{text}");
+    for r in &shared {
+        // workers, makespan, efficiency, utilization, overhead.
+        assert!(r[2] > 0.0 && r[2] <= 1.0 && r[3] > 0.0 && r[3] <= 1.0 && r[4] >= 1.0 - 1e-9, "{text}");
     }
     let bad = reyes().args(["farm-sim", "missing.rib"]).output().unwrap();
     assert_eq!(bad.status.code(), Some(1));

@@ -828,7 +828,7 @@ fn buckets_restored_after_a_restart_reach_watchers_then_and_later() {
 /// shared bucket's band.
 fn band_pixels(x0: u32, y0: u32, (first, end): (u32, u32)) -> EncodedRegion {
     let n = (16 * (end - first)) as usize;
-    let px = reyes_core::hider::BucketPixels { x0, y0: y0 + first, width: 16, height: end - first, rgba: vec![[0.5; 4]; n], z: vec![1.0; n] };
+    let px = reyes_core::hider::BucketPixels { x0, y0: y0 + first, width: 16, height: end - first, rgba: vec![[0.5; 4]; n], z: vec![1.0; n], aov: Vec::new() };
     reyes_core::render::frame::encode_bucket_band(&setup(32, 32, 16), &px)
 }
 
