@@ -563,10 +563,12 @@ mod tests {
     }
 
     #[test]
+    // 3.14 is a test point (Perlin's own example input), not π.
+    #[allow(clippy::approx_constant)]
     fn noise_matches_aqsis_at_measured_points() {
         // Aqsis 1.8.4's CqNoise1234::noise(x), (x, y), (x, y, z) and (x, y, z, t) at these
         // points, signed (its SL noise is 0.5·(1 + n)), measured by calling its libaqsis_math.
-        let measured: [([f32; 4], [f32; 4]); 5] = [
+        let measured: [([f32; 4], [f64; 4]); 5] = [
             ([0.3, 1.7, -2.2, 5.5], [0.356156945, 0.102135293, -0.178596437, -0.0149093345]),
             ([3.14, 42.0, 7.0, 0.5], [-0.0922928378, 0.050233297, -0.128157169, 0.0]),
             ([-10.25, 0.125, 100.75, -3.3], [-0.183134764, -0.297424138, 0.134449363, 0.0301928949]),
@@ -576,7 +578,8 @@ mod tests {
         for ([x, y, z, t], want) in measured {
             let got = [noise1(x), noise2(x, y), noise3([x, y, z]), noise4([x, y, z], t)];
             for (d, (g, w)) in got.iter().zip(want).enumerate() {
-                assert!((g - 0.5 * (1.0 + w)).abs() < 2e-6, "{}-D at {x} {y} {z} {t}: {g} vs Aqsis {}", d + 1, 0.5 * (1.0 + w));
+                let want = 0.5 * (1.0 + w);
+                assert!((f64::from(*g) - want).abs() < 2e-6, "{}-D at {x} {y} {z} {t}: {g} vs Aqsis {want}", d + 1);
             }
         }
     }
