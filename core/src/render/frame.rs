@@ -42,6 +42,15 @@ pub fn encode_bucket_band(setup: &FrameSetup, px: &BucketPixels) -> EncodedRegio
     encode_pixels(setup, px, encode_band)
 }
 
+/// Refuses a region that is not the `expected` rectangle (x, y, width, height in the image).
+fn check_rectangle(expected: [u32; 4], region: &EncodedRegion) -> Result<(), PlacementError> {
+    let got = [region.x0, region.y0, region.width, region.height];
+    if got != expected {
+        return Err(PlacementError::WrongRectangle { expected, got });
+    }
+    Ok(())
+}
+
 type Encoder = fn(&[[f32; 4]], &[f32], AovPixels<'_>, u32, (u32, u32), &crate::output::PixelTransform, &[crate::output::DisplaySpec]) -> EncodedRegion;
 
 fn encode_pixels(setup: &FrameSetup, px: &BucketPixels, encode: Encoder) -> EncodedRegion {
@@ -80,11 +89,7 @@ impl FrameAssembly {
     /// (a farm master checks a worker's RESULT before committing anything).
     pub fn check_encoded(&self, setup: &FrameSetup, b: crate::render::BucketId, region: &EncodedRegion) -> Result<(), PlacementError> {
         let (x0, y0, x1, y1) = setup.bucket_pixels(b);
-        let expected = [x0 - self.x0, y0 - self.y0, x1 - x0, y1 - y0];
-        let got = [region.x0, region.y0, region.width, region.height];
-        if got != expected {
-            return Err(PlacementError::WrongRectangle { expected, got });
-        }
+        check_rectangle([x0 - self.x0, y0 - self.y0, x1 - x0, y1 - y0], region)?;
         match &self.displays {
             Some(d) => d.check(region),
             None => Ok(()),
@@ -96,11 +101,7 @@ impl FrameAssembly {
     pub fn check_band(&self, setup: &FrameSetup, b: crate::render::BucketId, part: crate::render::Part, region: &EncodedRegion) -> Result<(), PlacementError> {
         let (x0, y0, x1, y1) = setup.bucket_pixels(b);
         let (first, end) = part.rows(y1 - y0);
-        let expected = [x0 - self.x0, y0 + first - self.y0, x1 - x0, end - first];
-        let got = [region.x0, region.y0, region.width, region.height];
-        if got != expected {
-            return Err(PlacementError::WrongRectangle { expected, got });
-        }
+        check_rectangle([x0 - self.x0, y0 + first - self.y0, x1 - x0, end - first], region)?;
         match &self.displays {
             Some(d) => d.check_band(region),
             None => Ok(()),
