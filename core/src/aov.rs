@@ -103,29 +103,34 @@ fn output_global(name: &str) -> Option<Global> {
 
 /// Floats per value of a global.
 fn global_width(g: Global) -> u32 {
-    if g.ty() == crate::shading::ir::Ty::Float { 1 } else { 3 }
+    g.ty().width() as u32
 }
 
-/// Reads a Display mode as a variable: `"N"`, `"myval"`, `"float myval"`,
-/// `"varying point Pw"` (class words are accepted and ignored).
+/// Reads a Display mode as a variable: `"N"`, `"myval"`, or a declaration with its name
+/// (`"float myval"`, `"varying point Pw"`; RIB's own declaration syntax, the class ignored).
 pub fn parse_mode(mode: &str) -> Result<AovRequest, AovError> {
+    use crate::rib::decl::{DeclError, parse_declaration, type_name};
+    use crate::rib::request::Type;
+    let malformed = || AovError::Malformed(mode.to_string());
     let words: Vec<&str> = mode.split_whitespace().collect();
-    let (ty, name) = match words.as_slice() {
+    let (width, name) = match words.as_slice() {
         [name] => (None, *name),
-        [ty, name] => (Some(*ty), *name),
-        [class, ty, name] if matches!(*class, "constant" | "uniform" | "varying" | "vertex" | "facevarying" | "facevertex") => (Some(*ty), *name),
-        _ => return Err(AovError::Malformed(mode.to_string())),
+        [_, _] | [_, _, _] => match parse_declaration(mode) {
+            Ok((decl, Some(name))) => match decl.ty {
+                _ if decl.array != 1 => return Err(AovError::BadType { name: name.to_string(), ty: format!("{}[{}]", type_name(decl.ty), decl.array) }),
+                Type::Float => (Some(1), name),
+                Type::Color | Type::Point | Type::Vector | Type::Normal => (Some(3), name),
+                other => return Err(AovError::BadType { name: name.to_string(), ty: type_name(other).to_string() }),
+            },
+            Err(DeclError::UnknownType(ty)) => return Err(AovError::BadType { name: words[words.len() - 1].to_string(), ty }),
+            Ok((_, None)) | Err(_) => return Err(malformed()),
+        },
+        _ => return Err(malformed()),
     };
     let valid_name = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == ':');
     if !valid_name {
-        return Err(AovError::Malformed(mode.to_string()));
+        return Err(malformed());
     }
-    let width = match ty {
-        None => None,
-        Some("float") => Some(1),
-        Some("color" | "point" | "vector" | "normal") => Some(3),
-        Some(other) => return Err(AovError::BadType { name: name.to_string(), ty: other.to_string() }),
-    };
     Ok(AovRequest { name: name.to_string(), width })
 }
 
