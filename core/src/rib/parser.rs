@@ -1131,18 +1131,6 @@ impl<'o, 't> Parser<'o, 't> {
         false
     }
 
-    /// `"class type name"` for a Display mode that is the bare name of a declared variable (not
-    /// one of the colour and depth modes); `None` otherwise.
-    fn typed_display_mode(&self, mode: &str) -> Option<String> {
-        let name = mode.trim();
-        if name.contains(char::is_whitespace) || matches!(name.to_ascii_lowercase().as_str(), "rgb" | "rgba" | "rgbz" | "rgbaz" | "a" | "z" | "az") {
-            return None;
-        }
-        let decl = self.decls.lookup(name, None)?;
-        let array = if decl.array > 1 { format!("[{}]", decl.array) } else { String::new() };
-        Some(format!("{} {}{array} {name}", super::decl::class_name(decl.class), type_name(decl.ty)))
-    }
-
     /// Handles one parsed (or replayed) request: declarations, recording, nesting, state, then
     /// forwarding to the target and expanding archives.
     fn deliver(&mut self, mut req: Request, loc: SourceLoc, dir: &Path) -> Result<(), ParseError> {
@@ -1185,13 +1173,6 @@ impl<'o, 't> Parser<'o, 't> {
         }
         if req.is_geometry() && !self.check_geometry(&mut req, &loc) {
             return Ok(());
-        }
-        // A Display mode naming a declared variable (an output variable) gets its declaration
-        // written in, as if inline: the scene builder keeps no declaration table.
-        if let Request::Display { mode, .. } = &mut req
-            && let Some(typed) = self.typed_display_mode(mode)
-        {
-            *mode = typed;
         }
         match &req {
             Request::Basis { ustep, vstep, .. } => self.steps = (*ustep, *vstep),

@@ -1283,3 +1283,12 @@ fn an_undeclared_parameter_of_a_shader_that_is_not_built_in_is_left_to_its_decla
     let c = parse("Surface \"myshader\" \"glow\" [1 2]\nLightSource \"mylight\" 1 \"beam\" 3\nImager \"vignette\" \"falloff\" 2\nSurface \"plastic\" \"glow\" 1\n");
     assert_eq!(c.codes(), vec![("unknown-param", 4, 19)], "{:#?}", c.diags);
 }
+
+#[test]
+fn a_display_naming_a_declared_variable_reaches_the_target_as_written() {
+    // The builder types it from its own declaration table; the request itself is left alone,
+    // so writing it back and parsing again gives the same request.
+    let reqs = parse_ok("Declare \"myval\" \"varying float\"\nDisplay \"a.tif\" \"file\" \"myval\"\nDisplay \"+b.tif\" \"file\" \"s\"\n");
+    let modes: Vec<&str> = reqs.iter().filter_map(|r| if let Request::Display { mode, .. } = r { Some(mode.as_str()) } else { None }).collect();
+    assert_eq!(modes, ["myval", "s"]);
+}

@@ -259,6 +259,8 @@ pub struct SceneBuilder {
     motion: Option<MotionBlock>,
     /// The current transform's motion keys, when a motion block moved it (or the camera).
     moving_ctm: Option<MovingTransform>,
+    /// The predeclared names and every `Declare` so far (RIB's table, which the parser keeps too).
+    decls: crate::rib::decl::DeclTable,
     /// The camera's motion keys (world to camera), fixed at WorldBegin.
     moving_world: Option<MovingTransform>,
     /// "Moving attributes are treated as constant" was said (once per scene).
@@ -354,6 +356,7 @@ impl SceneBuilder {
             instancing_depth: 0,
             motion: None,
             moving_ctm: None,
+            decls: crate::rib::decl::DeclTable::new(),
             moving_world: None,
             constant_motion_noted: false,
             motion_table: geom::MotionTable::default(),

@@ -5,6 +5,17 @@
 use super::*;
 
 impl SceneBuilder {
+    /// `"class type name"` for a Display mode that is the bare name of a declared variable (not
+    /// one of the colour and depth modes); `None` otherwise.
+    fn typed_display_mode(&self, mode: &str) -> Option<String> {
+        let name = mode.trim();
+        if name.contains(char::is_whitespace) || matches!(name.to_ascii_lowercase().as_str(), "rgb" | "rgba" | "rgbz" | "rgbaz" | "a" | "z" | "az") {
+            return None;
+        }
+        let decl = self.decls.lookup(name, None)?;
+        Some(format!("{} {name}", crate::rib::decl::decl_to_string(&decl)))
+    }
+
     /// Camera, image, sampling and hider options, checked (a bad value is a located error and
     /// changes nothing).
     pub(super) fn option_request(&mut self, req: Request, loc: &SourceLoc) {
@@ -154,7 +165,11 @@ impl SceneBuilder {
                     },
                 }
             }
-            Request::Display { name, driver, mode, params } => self.display(&name, &driver, &mode, &params, loc),
+            Request::Display { name, driver, mode, params } => {
+                // A bare name declared earlier is an output variable of that type, as if inline.
+                let mode = self.typed_display_mode(&mode).unwrap_or(mode);
+                self.display(&name, &driver, &mode, &params, loc)
+            }
             Request::Hider { name, params } => {
                 if name != "hidden" {
                     *self.unsupported.entry(format!("Hider \"{name}\"")).or_default() += 1;

@@ -8,7 +8,12 @@ impl SceneBuilder {
     /// Frame, world, attribute, transform, solid, object and motion blocks.
     pub(super) fn structure_request(&mut self, req: Request, loc: &SourceLoc) {
         match req {
-            Request::Version(_) | Request::Declare { .. } | Request::ErrorHandler(_) | Request::ReadArchive { .. } => {}
+            // The parser has reported a bad declaration where it is; the table keeps the good ones
+            // (output-variable Displays read it).
+            Request::Declare { name, declaration } => {
+                let _ = self.decls.declare(&name, &declaration);
+            }
+            Request::Version(_) | Request::ErrorHandler(_) | Request::ReadArchive { .. } => {}
             Request::ArchiveBegin { .. } | Request::ArchiveEnd => {}
             Request::IfBegin(_) | Request::ElseIf(_) | Request::Else | Request::IfEnd => {}
             Request::FrameBegin(n) => {
