@@ -574,7 +574,8 @@ fn a_shadow_map_made_on_the_farm_lights_the_beauty_pass_as_reyes_render_does() {
 }
 
 /// A scene with its own shaders: a surface (with an `#include`) and a light on the scene's
-/// searchpath, a displacement beside the scene.
+/// searchpath, a displacement beside the scene, and a layered surface (the own shader's `Ci`
+/// connected into a layer of the standard `constant`, which runs compiled from built-in source).
 fn write_rsl_scene(dir: &Path) -> PathBuf {
     std::fs::create_dir_all(dir.join("shaders")).unwrap();
     std::fs::write(
@@ -583,7 +584,9 @@ fn write_rsl_scene(dir: &Path) -> PathBuf {
          WorldBegin\nLightSource \"mylight\" 1 \"intensity\" 80 \"from\" [2 3 -4]\nLightSource \"ambientlight\" 2 \"intensity\" 0.1\n\
          AttributeBegin\nTranslate -0.7 0 5\nAttribute \"displacementbound\" \"sphere\" [0.1]\nDisplacement \"ripple\" \"Km\" 0.05\n\
          Color [1 0.8 0.6]\nSurface \"mytex\" \"float freq\" 6\nSphere 1 -1 1 360\nAttributeEnd\n\
-         AttributeBegin\nTranslate 1 0 6\nRotate 30 1 1 0\nSurface \"mytex\"\nPatch \"bilinear\" \"P\" [-1 -1 0 1 -1 0 -1 1 0 1 1 0]\nAttributeEnd\nWorldEnd\n",
+         AttributeBegin\nTranslate 1 0 6\nRotate 30 1 1 0\nSurface \"mytex\"\nPatch \"bilinear\" \"P\" [-1 -1 0 1 -1 0 -1 1 0 1 1 0]\nAttributeEnd\n\
+         AttributeBegin\nTranslate 0 1.2 5\nShaderLayer \"surface\" \"mytex\" \"base\" \"float freq\" 3\nShaderLayer \"surface\" \"constant\" \"top\"\n\
+         ConnectShaderLayers \"surface\" \"base\" \"Ci\" \"top\" \"Cs\"\nDisk 0 0.5 360\nAttributeEnd\nWorldEnd\n",
     )
     .unwrap();
     std::fs::write(dir.join("shaders/common.h"), "float ramp(float x) { return smoothstep(0, 1, x); }\n").unwrap();

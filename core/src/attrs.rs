@@ -41,9 +41,17 @@ pub struct Attributes {
     /// A compiled surface shader; when set it replaces `surface`.
     #[serde(default)]
     pub surface_program: Option<crate::shading::instance::ShaderRef>,
+    /// A layered surface shader (`ShaderLayer "surface"`); when set it replaces `surface` and
+    /// `surface_program`.
+    #[serde(default)]
+    pub surface_layers: Option<Box<crate::shading::layers::LayeredShader>>,
     /// A compiled displacement shader.
     #[serde(default)]
     pub displacement: Option<crate::shading::instance::ShaderRef>,
+    /// A layered displacement shader (`ShaderLayer "displacement"`); when set it replaces
+    /// `displacement`.
+    #[serde(default)]
+    pub displacement_layers: Option<Box<crate::shading::layers::LayeredShader>>,
     /// A compiled atmosphere shader.
     #[serde(default)]
     pub atmosphere: Option<crate::shading::instance::ShaderRef>,
@@ -79,7 +87,9 @@ impl Default for Attributes {
             matte: false,
             surface: SurfaceShader::default(),
             surface_program: None,
+            surface_layers: None,
             displacement: None,
+            displacement_layers: None,
             atmosphere: None,
             object_to_camera: None,
             lights: Vec::new(),
@@ -94,7 +104,19 @@ impl Default for Attributes {
 impl Attributes {
     /// True when shading runs compiled shaders for this primitive.
     pub fn has_programs(&self) -> bool {
-        self.surface_program.is_some() || self.displacement.is_some() || self.atmosphere.is_some()
+        self.surface_program.is_some() || self.surface_layers.is_some() || self.displacement.is_some() || self.displacement_layers.is_some() || self.atmosphere.is_some()
+    }
+
+    /// Every compiled shader instance of the primitive: its surface (or surface layers), its
+    /// displacement (or layers) and its atmosphere.
+    pub fn compiled_shaders(&self) -> impl Iterator<Item = &crate::shading::instance::ShaderRef> {
+        let layers = [&self.surface_layers, &self.displacement_layers].into_iter().flatten().flat_map(|l| l.shaders());
+        [&self.surface_program, &self.displacement, &self.atmosphere].into_iter().flatten().chain(layers)
+    }
+
+    /// The compiled surface shader instances (the one program, or every layer).
+    pub fn surface_shaders(&self) -> impl Iterator<Item = &crate::shading::instance::ShaderRef> {
+        self.surface_program.iter().chain(self.surface_layers.iter().flat_map(|l| l.shaders()))
     }
 
     /// True when the primitive is not fully opaque.

@@ -660,7 +660,7 @@ impl BucketRenderer {
         stats.micropolygons += if self.grid.block_rows > 0 { surface_micropolygons(&self.grid) } else { u64::from(nu) * u64::from(nv) };
         let t = Instant::now();
         let lights: smallvec::SmallVec<[&crate::shade::Light; 8]> = attrs.lights.iter().filter_map(|&i| setup.lights.get(i as usize)).collect();
-        let builtin_maps = attrs.surface_program.is_none() && crate::texture::builtin::uses_maps(&attrs.surface);
+        let builtin_maps = attrs.surface_program.is_none() && attrs.surface_layers.is_none() && crate::texture::builtin::uses_maps(&attrs.surface);
         if builtin_maps {
             crate::texture::builtin::paint_surface_colour(&mut self.grid, &attrs.surface, &crate::texture::Textures::global(&setup.textures));
         }
@@ -754,15 +754,20 @@ fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light]
     frame.spaces.object = object;
     scratch.begin_grid();
     let prim = run::PrimContext { object_to_camera: object, flip_normals: attrs.flip_normals };
-    if let Some(d) = &attrs.displacement {
-        let moved = run::displace(grid, d, &frame, &prim, scratch);
-        if moved > attrs.displacement_bound * 1.0001 + 1e-6 {
-            run::warn_once(&d.name, "displacementbound", format!("displaced points by {moved} (camera space), beyond its displacementbound of {}: parts may be cut off at bucket edges; raise Attribute \"displacementbound\" \"sphere\"", attrs.displacement_bound));
-        }
+    let displaced = match (&attrs.displacement_layers, &attrs.displacement) {
+        (Some(layers), _) => Some((run::displace_layered(grid, layers, &frame, &prim, scratch), layers.layers.first().map_or("", |l| l.shader.name.as_str()))),
+        (None, Some(d)) => Some((run::displace(grid, d, &frame, &prim, scratch), d.name.as_str())),
+        (None, None) => None,
+    };
+    if let Some((moved, name)) = displaced
+        && moved > attrs.displacement_bound * 1.0001 + 1e-6
+    {
+        run::warn_once(name, "displacementbound", format!("displaced points by {moved} (camera space), beyond its displacementbound of {}: parts may be cut off at bucket edges; raise Attribute \"displacementbound\" \"sphere\"", attrs.displacement_bound));
     }
-    let surface = match &attrs.surface_program {
-        Some(r) => run::Surface::Program(r),
-        None => run::Surface::Builtin(&attrs.surface),
+    let surface = match (&attrs.surface_layers, &attrs.surface_program) {
+        (Some(layers), _) => run::Surface::Layered(layers),
+        (None, Some(r)) => run::Surface::Program(r),
+        (None, None) => run::Surface::Builtin(&attrs.surface),
     };
     run::shade_surface(grid, surface, lights, &frame, &prim, scratch);
     if let Some(a) = &attrs.atmosphere {

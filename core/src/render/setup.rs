@@ -199,7 +199,7 @@ impl FrameSetup {
         let messages = crate::shadow::resolve_shadow_maps(&mut self.lights, &mut self.shadow_maps, &mut self.shadow_files, self.shadow_bias, places);
         // Maps compiled shaders name through their string parameters.
         let mut names = Vec::new();
-        let shader_refs = self.lights.iter().filter_map(|l| l.program.as_deref()).chain(self.attrs.iter().flat_map(|a| [&a.surface_program, &a.displacement, &a.atmosphere].into_iter().flatten()));
+        let shader_refs = self.lights.iter().filter_map(|l| l.program.as_deref()).chain(self.attrs.iter().flat_map(|a| a.compiled_shaders()));
         for r in shader_refs {
             let Some(program) = self.shaders.get(r.program as usize) else { continue };
             for (index, value) in &r.overrides {

@@ -145,6 +145,8 @@ fn shader_of(req: &Request) -> Option<(&str, ShaderKind)> {
         Request::Atmosphere { name, .. } => (name, ShaderKind::Volume),
         Request::LightSource { name, .. } | Request::AreaLightSource { name, .. } => (name, ShaderKind::Light),
         Request::Imager { name, .. } => (name, ShaderKind::Imager),
+        Request::ShaderLayer { kind, name, .. } if kind.eq_ignore_ascii_case("surface") => (name, ShaderKind::Surface),
+        Request::ShaderLayer { kind, name, .. } if kind.eq_ignore_ascii_case("displacement") => (name, ShaderKind::Displacement),
         _ => return None,
     };
     // "null" (or nothing) turns a displacement, atmosphere or imager off.
@@ -260,6 +262,9 @@ impl RiTarget for Checker<'_> {
             }
             Request::Imager { name, .. } => {
                 m.shaders.insert(format!("imager {name}"));
+            }
+            Request::ShaderLayer { kind, name, .. } => {
+                m.shaders.insert(format!("{} {name}", kind.to_ascii_lowercase()));
             }
             Request::ReadArchive { name, .. } => *m.archives.entry(name.clone()).or_default() += 1,
             _ => {}

@@ -39,6 +39,7 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Geometry { kind, .. } if !crate::geom::BUILTIN_GEOMETRY.contains(&kind.as_str()) => Unsupported("the only Geometry the renderer knows are \"teapot\" and \"sphere\""),
         Q::Surface { name, .. } if !SURFACES.contains(&name.as_str()) => Unsupported("surface shader not implemented (falls back to defaultsurface)"),
         Q::LightSource { name, .. } if !LIGHTS.contains(&name.as_str()) => Unsupported("light shader not implemented (the light is skipped)"),
+        Q::ShaderLayer { kind, .. } | Q::ConnectShaderLayers { kind, .. } if !kind.eq_ignore_ascii_case("surface") && !kind.eq_ignore_ascii_case("displacement") => Unsupported("only surface and displacement shaders are layered"),
         Q::Unknown { .. } => Unsupported("unknown request"),
         Q::IfBegin(_) | Q::ElseIf(_) | Q::Else | Q::IfEnd => Ignored,
         _ => Supported,

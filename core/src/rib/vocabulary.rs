@@ -307,6 +307,8 @@ requests! {
         Atmosphere { name: String = "shader name", params: ParamList => shader_params_of(name) };
         Interior { name: String = "shader name", params: ParamList => shader_params_of(name) };
         Exterior { name: String = "shader name", params: ParamList => shader_params_of(name) };
+        ShaderLayer { kind: String = "shader type", name: String = "shader name", layer: String = "layer name", params: ParamList => shader_params_of(name) };
+        ConnectShaderLayers { kind: String = "shader type", from_layer: String = "layer name", output: String = "variable name", to_layer: String = "layer name", input: String = "variable name" };
         LightSource { name: String, handle: LightHandle, params: ParamList } parse light_source;
         AreaLightSource { name: String, handle: LightHandle, params: ParamList } parse area_light_source;
         Illuminate { light: LightHandle = "light handle", on: bool = "onoff" };

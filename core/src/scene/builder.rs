@@ -965,7 +965,7 @@ impl SceneBuilder {
         for c in &aovs.channels {
             let crate::aov::AovSource::Param(name) = &c.source else { continue };
             let programs = self.shaders.programs();
-            let shaded = self.attr_table.iter().filter_map(|a| a.surface_program.as_ref()).filter_map(|r| programs.get(r.program as usize)).any(|p| p.param(name).is_some_and(|p| p.ty.width() == c.width as usize && p.array.is_none()));
+            let shaded = self.attr_table.iter().flat_map(|a| a.surface_shaders()).filter_map(|r| programs.get(r.program as usize)).any(|p| p.param(name).is_some_and(|p| p.ty.width() == c.width as usize && p.array.is_none()));
             if !shaded {
                 let message = format!("output variable \"{name}\": no surface shader of this frame has a parameter of that name and type, so its image is zeros");
                 let loc = locs.iter().find(|(n, _)| n == name).map_or(frame_loc, |(_, l)| l);

@@ -237,6 +237,41 @@ impl ShaderLibrary {
         }
     }
 
+    /// Resolves `name` to a compiled program even where [`ShaderLibrary::find`] would run a
+    /// built-in shader: a standard shader (found as a standard text, or not found at all) is
+    /// compiled from our own source of it ([`super::standard`]). Layers of a layered shader
+    /// need this, since they run as programs.
+    pub fn find_compiled(&mut self, name: &str) -> Found {
+        let key = format!("\0compiled {name}");
+        if let Some(f) = self.found.get(&key) {
+            return f.clone();
+        }
+        let found = match self.find(name) {
+            Found::Builtin(_) | Found::NotFound => match super::standard::surface_source(name) {
+                Some(source) => self.compile_text(name, source),
+                None => Found::NotFound,
+            },
+            other => other,
+        };
+        self.found.insert(key, found.clone());
+        found
+    }
+
+    /// Compiles shader text that is not read from a file.
+    fn compile_text(&mut self, name: &str, source: &str) -> Found {
+        let unit = match super::parser::parse(&format!("{name}.sl (built in)"), source, &super::preprocess::NoIncludes) {
+            Ok(u) => u,
+            Err(e) => return Found::Failed(e),
+        };
+        match super::compile::compile(&unit, Some(name)) {
+            Ok(p) => {
+                self.programs.push(Arc::new(p));
+                Found::Program((self.programs.len() - 1) as u32)
+            }
+            Err(e) => Found::Failed(e),
+        }
+    }
+
     /// The kind of program `index`.
     pub fn kind(&self, index: u32) -> Option<ShaderKind> {
         self.programs.get(index as usize).map(|p| p.kind)

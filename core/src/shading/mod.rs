@@ -5,6 +5,8 @@
 //! - [`lexer`], [`parser`]: source to the syntax tree of [`ast`], with located errors.
 //! - [`noise`], [`color`]: the fixed numeric library (noise that is the same on every machine,
 //!   colour spaces, splines) the standard functions use.
+//! - [`layers`]: layered shaders (`ShaderLayer`, `ConnectShaderLayers`); [`standard`]: the
+//!   standard surfaces as source, for layers.
 
 pub mod ast;
 pub mod builtins;
@@ -13,6 +15,7 @@ pub mod compile;
 pub mod exec;
 pub mod instance;
 pub mod ir;
+pub mod layers;
 pub mod lexer;
 pub mod library;
 pub mod noise;
@@ -20,6 +23,7 @@ pub mod parser;
 pub mod preprocess;
 pub mod run;
 pub mod spline;
+pub mod standard;
 mod stdlib;
 
 use serde::{Deserialize, Serialize};

@@ -7,6 +7,7 @@
 
 use super::exec::{Env, ExecOptions, LightCache, LightSample, LightSource, Lookups, Machine, ParamValues, Passed, Spaces, Topology};
 use super::instance::ShaderRef;
+use super::layers::{LayeredShader, Port};
 use super::ir::{Const, Global, MessageReads, Program};
 use crate::grid::Grid;
 use crate::shade::{Light, SurfaceShader};
@@ -95,13 +96,15 @@ pub struct PrimContext {
     pub flip_normals: bool,
 }
 
-/// The surface of a primitive: built in, or compiled.
+/// The surface of a primitive: built in, compiled, or layers of compiled shaders.
 #[derive(Clone, Copy, Debug)]
 pub enum Surface<'a> {
     /// A standard shader in Rust.
     Builtin(&'a SurfaceShader),
     /// A compiled one.
     Program(&'a ShaderRef),
+    /// Compiled layers run in turn ([`LayeredShader`]).
+    Layered(&'a LayeredShader),
 }
 
 /// Reports `message` about `shader` once per process and `topic` (later messages on the
@@ -210,6 +213,12 @@ fn bind_params(m: &mut Machine, program: &Program, shader: &ShaderRef, grid: Opt
 /// Runs a displacement shader over the grid: moves `grid.p`, sets `grid.n`. Returns the
 /// largest distance a point moved (to check against the displacement bound).
 pub fn displace(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShading, prim: &PrimContext, scratch: &mut ShadingScratch) -> f32 {
+    displace_with(grid, shader, frame, prim, scratch, |_| {})
+}
+
+/// [`displace`], with `bound` called on the machine after the parameters are bound (a layer's
+/// connected inputs).
+fn displace_with(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShading, prim: &PrimContext, scratch: &mut ShadingScratch, bound: impl FnOnce(&mut Machine)) -> f32 {
     let (object, flip_normals, orthographic) = (prim.object_to_camera, prim.flip_normals, frame.options.orthographic);
     let Some(program) = frame.programs.get(shader.program as usize) else { return 0.0 };
     let n = grid.len();
@@ -220,6 +229,7 @@ pub fn displace(grid: &mut Grid, shader: &ShaderRef, frame: &FrameShading, prim:
     bind_globals(m, program, grid, orthographic, buf);
     let mut moved = 0.0f32;
     if bind_params(m, program, shader, Some(grid), &mut env) {
+        bound(m);
         if let Err(e) = m.run(program, &mut env) {
             env.warnings.push(e.to_string());
         }
@@ -331,11 +341,11 @@ fn run_light(shader: &ShaderRef, frame: &FrameShading, m: &mut Machine, (p, n): 
 
 /// Shades the grid's surface: writes `grid.ci` and `grid.oi`.
 pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame: &FrameShading, prim: &PrimContext, scratch: &mut ShadingScratch) {
-    let (object, flip_normals, orthographic) = (prim.object_to_camera, prim.flip_normals, frame.options.orthographic);
     let n = grid.len();
-    let ShadingScratch { surface: m, light, lights: cache, warnings, buf, displaced, surfaced } = scratch;
     match surface {
         Surface::Builtin(s) => {
+            let ShadingScratch { light, lights: cache, warnings, .. } = scratch;
+            let orthographic = frame.options.orthographic;
             let mut gl = GridLights { lights, frame, machine: light, warnings, piece_points: grid.block_rows * grid.row() };
             gl.evaluate(&grid.p[..n], &grid.n[..n], &ParamValues::default(), cache);
             let opts = crate::shade::ShadeOptions { specular: frame.options.specular };
@@ -345,47 +355,243 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
         }
         Surface::Program(shader) => {
             let Some(program) = frame.programs.get(shader.program as usize) else { return };
-            let mut local = Vec::new();
-            let mut gl = GridLights { lights, frame, machine: light, warnings, piece_points: grid.block_rows * grid.row() };
-            let mut env = frame.env(frame.spaces_for(Some(object), shader), topology(grid), &mut local, flip_normals);
-            env.lights = Some(&mut gl);
-            env.passed.displacement = Some(displaced);
-            m.prepare(program, n);
-            seed(m, grid);
-            bind_globals(m, program, grid, orthographic, buf);
-            if bind_params(m, program, shader, Some(grid), &mut env)
-                && let Err(e) = m.run(program, &mut env)
-            {
-                env.warnings.push(e.to_string());
+            run_surface(grid, shader, program, lights, frame, prim, scratch, false, |_| {});
+            finish_surface(grid, program, frame, scratch);
+        }
+        Surface::Layered(layered) => {
+            let mut pending = PendingInputs::new();
+            let mut last = None;
+            for (k, layer) in layered.layers.iter().enumerate() {
+                let Some(program) = frame.programs.get(layer.shader.program as usize) else { continue };
+                hand_globals(&pending, k, program, grid);
+                run_surface(grid, &layer.shader, program, lights, frame, prim, scratch, last.is_some(), |m| hand_params(&pending, k, program, m, n));
+                carry_globals(grid, &scratch.surface, program);
+                collect_outputs(layered, k, &scratch.surface, program, grid, &mut pending);
+                last = Some(program);
             }
-            grid.ci.resize(n, Vec3::ZERO);
-            grid.oi.resize(n, Vec3::ZERO);
-            match program.global(Global::Ci) {
-                Some(r) => m.get_vec3(r, &mut grid.ci[..n]),
-                None => grid.ci[..n].fill(Vec3::ZERO),
+            match last {
+                Some(program) => finish_surface(grid, program, frame, scratch),
+                None => shade_surface(grid, Surface::Builtin(&SurfaceShader::default()), lights, frame, prim, scratch),
             }
-            match program.global(Global::Oi) {
-                Some(r) => m.get_vec3(r, &mut grid.oi[..n]),
-                None => {
-                    let (ci, os) = (&mut grid.oi, &grid.os);
-                    ci[..n].copy_from_slice(&os[..n]);
-                }
-            }
-            for c in &mut grid.ci[..n] {
-                *c = crate::shade::bounded_radiance(*c);
-            }
-            for o in &mut grid.oi[..n] {
-                *o = crate::shade::bounded_radiance(*o);
-            }
-            if frame.reads.surface {
-                m.export_params(program, surfaced);
-            }
-            frame.aovs.capture_from_program(grid, m, program);
-            let _ = env;
-            local.append(gl.warnings);
-            report(&program.name, &mut local);
         }
     }
+}
+
+/// Runs one compiled surface over the grid into `grid.ci` and `grid.oi`. `carried`: those hold
+/// a previous layer's results, which are this layer's starting `Ci` and `Oi` (and stay when it
+/// does not set them). `bound` is called on the machine after the parameters are bound.
+#[allow(clippy::too_many_arguments)]
+fn run_surface(grid: &mut Grid, shader: &ShaderRef, program: &Program, lights: &[&Light], frame: &FrameShading, prim: &PrimContext, scratch: &mut ShadingScratch, carried: bool, bound: impl FnOnce(&mut Machine)) {
+    let (object, flip_normals, orthographic) = (prim.object_to_camera, prim.flip_normals, frame.options.orthographic);
+    let n = grid.len();
+    let ShadingScratch { surface: m, light, warnings, buf, displaced, .. } = scratch;
+    let mut local = Vec::new();
+    let mut gl = GridLights { lights, frame, machine: light, warnings, piece_points: grid.block_rows * grid.row() };
+    let mut env = frame.env(frame.spaces_for(Some(object), shader), topology(grid), &mut local, flip_normals);
+    env.lights = Some(&mut gl);
+    env.passed.displacement = Some(displaced);
+    m.prepare(program, n);
+    seed(m, grid);
+    bind_globals(m, program, grid, orthographic, buf);
+    if carried {
+        for (g, values) in [(Global::Ci, &grid.ci), (Global::Oi, &grid.oi)] {
+            if let Some(r) = program.global(g) {
+                m.set_vec3(r, &values[..n]);
+            }
+        }
+    }
+    if bind_params(m, program, shader, Some(grid), &mut env) {
+        bound(m);
+        if let Err(e) = m.run(program, &mut env) {
+            env.warnings.push(e.to_string());
+        }
+    }
+    grid.ci.resize(n, Vec3::ZERO);
+    grid.oi.resize(n, Vec3::ZERO);
+    match program.global(Global::Ci) {
+        Some(r) => m.get_vec3(r, &mut grid.ci[..n]),
+        None if carried => {}
+        None => grid.ci[..n].fill(Vec3::ZERO),
+    }
+    match program.global(Global::Oi) {
+        Some(r) => m.get_vec3(r, &mut grid.oi[..n]),
+        None if carried => {}
+        None => {
+            let (ci, os) = (&mut grid.oi, &grid.os);
+            ci[..n].copy_from_slice(&os[..n]);
+        }
+    }
+    let _ = env;
+    local.append(gl.warnings);
+    report(&program.name, &mut local);
+}
+
+/// After a layer ran: the globals it may have changed that the next layer starts from.
+fn carry_globals(grid: &mut Grid, m: &Machine, program: &Program) {
+    let n = grid.len();
+    for g in [Global::Cs, Global::Os, Global::N] {
+        if let (Some(r), Some(v)) = (program.global(g), grid_triple(grid, g)) {
+            m.get_vec3(r, &mut v[..n]);
+        }
+    }
+}
+
+/// After the (last) surface program ran: bounds the colours, exports its parameters for the
+/// atmosphere's message passing and captures the output variables.
+fn finish_surface(grid: &mut Grid, program: &Program, frame: &FrameShading, scratch: &mut ShadingScratch) {
+    let n = grid.len();
+    for c in grid.ci[..n].iter_mut().chain(grid.oi[..n].iter_mut()) {
+        *c = crate::shade::bounded_radiance(*c);
+    }
+    if frame.reads.surface {
+        scratch.surface.export_params(program, &mut scratch.surfaced);
+    }
+    frame.aovs.capture_from_program(grid, &scratch.surface, program);
+}
+
+/// A value one layer hands a later one (`ConnectShaderLayers`).
+#[derive(Debug)]
+enum Handed {
+    /// Numbers: per point when `varying`, else one value.
+    Floats { data: Vec<f32>, width: usize, varying: bool },
+    /// Strings.
+    Strs(Vec<String>),
+}
+
+/// A connection's value waiting for its target layer: (layer, input, value).
+type PendingInputs = Vec<(u32, String, Handed)>;
+
+/// The grid's per-point triple for global `g`, where the grid keeps one.
+fn grid_triple(grid: &mut Grid, g: Global) -> Option<&mut Vec<Vec3>> {
+    Some(match g {
+        Global::P | Global::Ps => &mut grid.p,
+        Global::N => &mut grid.n,
+        Global::Ng => &mut grid.ng,
+        Global::Cs => &mut grid.cs,
+        Global::Os => &mut grid.os,
+        Global::Ci => &mut grid.ci,
+        Global::Oi => &mut grid.oi,
+        Global::dPdu => &mut grid.dpdu,
+        Global::dPdv => &mut grid.dpdv,
+        _ => return None,
+    })
+}
+
+/// The grid's per-point float for global `g`, where the grid keeps one.
+fn grid_scalar(grid: &mut Grid, g: Global) -> Option<&mut Vec<f32>> {
+    Some(match g {
+        Global::s => &mut grid.s,
+        Global::t => &mut grid.t,
+        Global::u => &mut grid.u,
+        Global::v => &mut grid.v,
+        _ => return None,
+    })
+}
+
+/// Spreads `data` (`from` floats per point, or one value when not `varying`) to `to` floats per
+/// point over `n` points: a float fills a triple.
+fn widen(data: &[f32], from: usize, to: usize, varying: bool, n: usize) -> Option<Vec<f32>> {
+    let count = if varying { n } else { 1 };
+    if data.len() < from * count || from == 0 {
+        return None;
+    }
+    match (from, to) {
+        _ if from == to => Some(data[..from * count].to_vec()),
+        (1, 3) => Some(data[..count].iter().flat_map(|&x| [x; 3]).collect()),
+        _ => None,
+    }
+}
+
+/// Reads connection output `name` of the layer that just ran on `m`.
+fn handed_value(m: &Machine, program: &Program, grid: &mut Grid, name: &str) -> Option<Handed> {
+    let n = grid.len();
+    match Port::find(program, name)? {
+        Port::Param(i) => {
+            let p = program.params.get(i)?;
+            if let Some(strs) = m.get_strings(p.reg) {
+                return Some(Handed::Strs(strs.into_iter().map(str::to_string).collect()));
+            }
+            let (data, varying) = m.get(p.reg)?;
+            Some(Handed::Floats { data: data.to_vec(), width: Port::Param(i).width(program), varying })
+        }
+        Port::Global(g) => {
+            if let Some(v) = grid_triple(grid, g) {
+                return Some(Handed::Floats { data: v.iter().take(n).flat_map(|x| x.to_array()).collect(), width: 3, varying: true });
+            }
+            let v = grid_scalar(grid, g)?;
+            Some(Handed::Floats { data: v[..n.min(v.len())].to_vec(), width: 1, varying: true })
+        }
+    }
+}
+
+/// Puts the values waiting for layer `k` in globals into the grid, before the layer binds them.
+fn hand_globals(pending: &PendingInputs, k: usize, program: &Program, grid: &mut Grid) {
+    let n = grid.len();
+    for (_, input, value) in pending.iter().filter(|(to, ..)| *to as usize == k) {
+        let (Some(Port::Global(g)), Handed::Floats { data, width, varying }) = (Port::find(program, input), value) else { continue };
+        if let Some(v) = grid_triple(grid, g) {
+            if let Some(w) = widen(data, *width, 3, *varying, n) {
+                v.clear();
+                if *varying {
+                    v.extend(w.chunks_exact(3).map(Vec3::from_slice));
+                } else {
+                    v.resize(n, Vec3::from_slice(&w));
+                }
+            }
+        } else if let Some(v) = grid_scalar(grid, g)
+            && let Some(w) = widen(data, *width, 1, *varying, n)
+        {
+            v.clear();
+            if *varying {
+                v.extend_from_slice(&w);
+            } else {
+                v.resize(n, w[0]);
+            }
+        }
+    }
+}
+
+/// Puts the values waiting for layer `k` in parameters into its registers, after its defaults
+/// and instance values were bound (`n` points).
+fn hand_params(pending: &PendingInputs, k: usize, program: &Program, m: &mut Machine, n: usize) {
+    for (_, input, value) in pending.iter().filter(|(to, ..)| *to as usize == k) {
+        let Some(Port::Param(i)) = Port::find(program, input) else { continue };
+        let Some(p) = program.params.get(i) else { continue };
+        match value {
+            Handed::Floats { data, width, varying } => {
+                if let Some(w) = widen(data, *width, Port::Param(i).width(program), *varying, n) {
+                    m.set(p.reg, &w);
+                }
+            }
+            Handed::Strs(s) => m.set_strings(p.reg, s),
+        }
+    }
+}
+
+/// After layer `k` ran: the values its connections hand to later layers.
+fn collect_outputs(layered: &LayeredShader, k: usize, m: &Machine, program: &Program, grid: &mut Grid, pending: &mut PendingInputs) {
+    for c in layered.connections.iter().filter(|c| c.from as usize == k) {
+        if let Some(v) = handed_value(m, program, grid, &c.output) {
+            // A later connection into the same input replaces an earlier one.
+            pending.retain(|(to, input, _)| !(*to == c.to && *input == c.input));
+            pending.push((c.to, c.input.clone(), v));
+        }
+    }
+}
+
+/// Runs a layered displacement: each layer moves `grid.p` and sets `grid.n` in turn. Returns
+/// the largest distance a point moved from where dicing put it.
+pub fn displace_layered(grid: &mut Grid, layered: &LayeredShader, frame: &FrameShading, prim: &PrimContext, scratch: &mut ShadingScratch) -> f32 {
+    let start: Vec<Vec3> = grid.p[..grid.len()].to_vec();
+    let mut pending = PendingInputs::new();
+    for (k, layer) in layered.layers.iter().enumerate() {
+        let Some(program) = frame.programs.get(layer.shader.program as usize) else { continue };
+        hand_globals(&pending, k, program, grid);
+        let n = grid.len();
+        displace_with(grid, &layer.shader, frame, prim, scratch, |m| hand_params(&pending, k, program, m, n));
+        collect_outputs(layered, k, &scratch.surface, program, grid, &mut pending);
+    }
+    grid.p.iter().zip(&start).map(|(p, q)| p.distance(*q)).fold(0.0, f32::max)
 }
 
 /// Runs an atmosphere (volume) shader on the grid's shaded colours.

@@ -31,29 +31,10 @@ impl SceneBuilder {
                     self.attr.attrs.texture_coords = tc;
                 }
             }
-            Request::Surface { name, params } => match self.program_shader(&name, &params, loc, ShaderKind::Surface) {
-                Some(Ok(r)) => {
-                    self.attr.attrs.surface_program = Some(r);
-                    self.attr.attrs.surface = SurfaceShader::default();
-                }
-                Some(Err(())) => {
-                    *self.unknown_shaders.entry(name.clone()).or_default() += 1;
-                    self.attr.attrs.surface_program = None;
-                    self.attr.attrs.surface = SurfaceShader::default();
-                }
-                None => {
-                    let (s, warning) = SurfaceShader::from_request(&name, &params);
-                    if let Some(w) = warning {
-                        if crate::shade::SurfaceKind::from_name(&name).is_some() {
-                            self.warn(loc, "shader-param", w);
-                        } else if self.count_unknown_shader(&name) {
-                            self.warn(loc, "unknown-shader", format!("{w} (later uses of it are not reported again)"));
-                        }
-                    }
-                    self.attr.attrs.surface_program = None;
-                    self.attr.attrs.surface = s;
-                }
-            },
+            Request::Surface { name, params } => {
+                self.attr.attrs.surface_layers = None;
+                self.surface(&name, &params, loc);
+            }
             Request::Displacement { name, params } => self.displacement_or_atmosphere(&name, &params, loc, true),
             Request::Atmosphere { name, params } => self.displacement_or_atmosphere(&name, &params, loc, false),
             Request::Interior { name, .. } | Request::Exterior { name, .. } => {
@@ -127,7 +108,94 @@ impl SceneBuilder {
                     Err(e) => self.error(loc, "bad-geometry", format!("TrimCurve: {e}; ignored")),
                 }
             }
+            Request::ShaderLayer { kind, name, layer, params } => self.shader_layer(&kind, &name, &layer, &params, loc),
+            Request::ConnectShaderLayers { kind, from_layer, output, to_layer, input } => match layered_slot(&mut self.attr.attrs, &kind) {
+                Some(Some(layered)) => {
+                    if let Err(e) = layered.connect(self.shaders.programs(), (&from_layer, &output), (&to_layer, &input)) {
+                        self.warn(loc, "bad-connection", format!("ConnectShaderLayers \"{kind}\" \"{from_layer}\" \"{output}\" \"{to_layer}\" \"{input}\": {e}; ignored"));
+                    }
+                }
+                Some(None) => self.warn(loc, "bad-connection", format!("ConnectShaderLayers \"{kind}\": the current {kind} shader has no layers (no ShaderLayer \"{kind}\" since it was set); ignored")),
+                None => self.warn(loc, "unsupported", format!("ConnectShaderLayers \"{kind}\": only surface and displacement shaders are layered; ignored")),
+            },
             other => debug_assert_ne!(other.group(), RequestGroup::Attributes, "{} has no arm in attributes.rs", other.name()),
+        }
+    }
+
+    /// `ShaderLayer kind name layer params`: adds a layer to the current layered shader of that
+    /// kind, or starts one (replacing the kind's plain shader), as Aqsis does. A standard surface
+    /// without a `.sl` file runs compiled from our own source of it. A layer whose shader cannot
+    /// be found or compiled is left out with a located message; the others still run.
+    fn shader_layer(&mut self, kind: &str, name: &str, layer: &str, params: &ParamList, loc: &SourceLoc) {
+        use crate::shading::library::Found;
+        let shader_kind = match kind.to_ascii_lowercase().as_str() {
+            "surface" => ShaderKind::Surface,
+            "displacement" => ShaderKind::Displacement,
+            _ => {
+                *self.unsupported.entry(format!("ShaderLayer \"{kind}\"")).or_default() += 1;
+                self.warn(loc, "unsupported", format!("ShaderLayer \"{kind}\": only surface and displacement shaders are layered; layer \"{layer}\" ignored"));
+                return;
+            }
+        };
+        let index = match self.shaders.find_compiled(name) {
+            Found::Program(index) => index,
+            Found::Failed(e) => {
+                if self.reported_shader_errors.insert(name.to_string()) {
+                    self.error(loc, "shader-compile", format!("shader \"{name}\" cannot be used: {e}; layer \"{layer}\" left out"));
+                }
+                return;
+            }
+            Found::NotFound | Found::Builtin(_) => {
+                if self.count_unknown_shader(name) {
+                    self.warn(loc, "unknown-shader", format!("unknown shader \"{name}\": layer \"{layer}\" left out (later uses of it are not reported again)"));
+                }
+                return;
+            }
+        };
+        let Some(program) = self.shaders.programs().get(index as usize).cloned() else { return };
+        if program.kind != shader_kind {
+            self.error(loc, "shader-kind", format!("shader \"{name}\" is a {} shader, not {}: layer \"{layer}\" left out", program.kind.keyword(), shader_kind.keyword()));
+            return;
+        }
+        let (r, warnings) = crate::shading::instance::bind(&program, index, params, self.ctm);
+        for w in warnings {
+            self.warn(loc, "shader-param", w);
+        }
+        let slot = if shader_kind == ShaderKind::Surface { &mut self.attr.attrs.surface_layers } else { &mut self.attr.attrs.displacement_layers };
+        slot.get_or_insert_with(Default::default).push(layer, r);
+        if shader_kind == ShaderKind::Surface {
+            self.attr.attrs.surface_program = None;
+            self.attr.attrs.surface = SurfaceShader::default();
+        } else {
+            self.attr.attrs.displacement = None;
+        }
+    }
+
+    /// `Surface name params`: a compiled shader when a file for it is found, else the built-in
+    /// of that name (defaultsurface for unknown names).
+    fn surface(&mut self, name: &str, params: &ParamList, loc: &SourceLoc) {
+        match self.program_shader(name, params, loc, ShaderKind::Surface) {
+            Some(Ok(r)) => {
+                self.attr.attrs.surface_program = Some(r);
+                self.attr.attrs.surface = SurfaceShader::default();
+            }
+            Some(Err(())) => {
+                *self.unknown_shaders.entry(name.to_string()).or_default() += 1;
+                self.attr.attrs.surface_program = None;
+                self.attr.attrs.surface = SurfaceShader::default();
+            }
+            None => {
+                let (s, warning) = SurfaceShader::from_request(name, params);
+                if let Some(w) = warning {
+                    if crate::shade::SurfaceKind::from_name(name).is_some() {
+                        self.warn(loc, "shader-param", w);
+                    } else if self.count_unknown_shader(name) {
+                        self.warn(loc, "unknown-shader", format!("{w} (later uses of it are not reported again)"));
+                    }
+                }
+                self.attr.attrs.surface_program = None;
+                self.attr.attrs.surface = s;
+            }
         }
     }
 
@@ -186,6 +254,7 @@ impl SceneBuilder {
         };
         if is_displacement {
             self.attr.attrs.displacement = slot;
+            self.attr.attrs.displacement_layers = None;
         } else {
             self.attr.attrs.atmosphere = slot;
         }
@@ -283,5 +352,15 @@ impl SceneBuilder {
             },
             BasisSpec::Matrix(m) => Some(Mat4::from_cols_array(m)),
         }
+    }
+}
+
+/// The layered shader of `kind` ("surface" or "displacement", any case) in `attrs`: `None` for
+/// other kinds, `Some(None)` when that shader is not layered.
+fn layered_slot<'a>(attrs: &'a mut crate::attrs::Attributes, kind: &str) -> Option<Option<&'a mut crate::shading::layers::LayeredShader>> {
+    match kind.to_ascii_lowercase().as_str() {
+        "surface" => Some(attrs.surface_layers.as_deref_mut()),
+        "displacement" => Some(attrs.displacement_layers.as_deref_mut()),
+        _ => None,
     }
 }
