@@ -577,7 +577,7 @@ fn reference_image(args: &SweepArgs, baseline: &Knobs, crop: Option<[u32; 4]>) -
     }
     let (frame, _) = load_frame(&args.scene, Overrides { float_output: true, ..knobs.overrides(crop) })?;
     let run = measure::render_once(&frame, args.threads)?;
-    let spec = DisplaySpec { path: path.clone(), format: ImageFormat::ExrFloat, mode: DisplayMode::Rgba, quantize: Quantize::FLOAT, tile: 0, depth_camera: None };
+    let spec = DisplaySpec { path: path.clone(), format: ImageFormat::ExrFloat, mode: DisplayMode::Rgba, quantize: Quantize::FLOAT, tile: 0, depth_camera: None, append: false };
     reyes_core::output::write_display(&run.image, &spec)?;
     if !args.quiet {
         eprintln!("sweep: wrote {} ({:.2} s)", path.display(), run.measurement_base.wall_seconds);

@@ -28,6 +28,7 @@ pub mod rib;
 pub mod scene;
 pub mod shade;
 pub mod shading;
+pub mod occlusion;
 pub mod shadow;
 pub mod shaded;
 pub mod staged;

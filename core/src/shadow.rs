@@ -125,10 +125,32 @@ impl ShadowMap {
     }
 
     /// Reads a depth file or shadow map written by [`ShadowMap::write`] (or any OpenEXR image
-    /// with a `Z` channel and `worldToCamera`/`worldToNDC` attributes).
+    /// with a `Z` channel and `worldToCamera`/`worldToNDC` attributes). Of a file of many views
+    /// ([`ShadowMap::read_views`]) this is the first.
     pub fn read(path: &Path) -> Result<ShadowMap, ShadowError> {
-        let not_depth = |message: &str| ShadowError::NotDepth { path: path.to_path_buf(), message: message.to_string() };
         let layer = crate::image_read::read_exr_layer(path).map_err(|e| ShadowError::Read { path: path.to_path_buf(), message: e.to_string() })?;
+        ShadowMap::from_layer(&layer, path)
+    }
+
+    /// Reads every view of a map file: one for a plain map, one more for each frame a
+    /// `Display "shadow" "z" "float append" [1]` added (each view an OpenEXR part with its own
+    /// camera).
+    pub fn read_views(path: &Path) -> Result<Vec<ShadowMap>, ShadowError> {
+        use exr::prelude::{ReadChannels, ReadLayers, read};
+        let image = read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .all_layers()
+            .all_attributes()
+            .from_file(path)
+            .map_err(|e| ShadowError::Read { path: path.to_path_buf(), message: e.to_string() })?;
+        image.layer_data.iter().map(|layer| ShadowMap::from_layer(layer, path)).collect()
+    }
+
+    /// The map one OpenEXR layer (part) holds.
+    fn from_layer(layer: &crate::image_read::ExrLayer, path: &Path) -> Result<ShadowMap, ShadowError> {
+        let not_depth = |message: &str| ShadowError::NotDepth { path: path.to_path_buf(), message: message.to_string() };
         let attributes = &layer.attributes;
         let (Some(world_to_camera), Some(world_to_ndc)) = (attributes.world_to_camera, attributes.world_to_normalized_device) else {
             return Err(not_depth("it has no worldToCamera and worldToNDC attributes (render it with Display \"zfile\" or \"shadow\")"));
@@ -242,22 +264,59 @@ impl ShadowMap {
 
 /// Writes depths as a float OpenEXR image with one `Z` channel and the camera attributes.
 pub(crate) fn write_depth_exr(path: &Path, width: u32, height: u32, depth: &[f32], camera: &DepthCamera) -> Result<(), String> {
-    use exr::prelude::{AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec, WritableImage};
-    if depth.len() != width as usize * height as usize {
-        return Err(format!("{} depths for a {width}x{height} image", depth.len()));
+    write_depth_views(path, &[DepthView { width, height, depth, camera }])
+}
+
+/// One view of a depth file, borrowed for writing.
+#[derive(Clone, Copy)]
+pub(crate) struct DepthView<'a> {
+    /// Width in texels.
+    pub width: u32,
+    /// Height in texels.
+    pub height: u32,
+    /// Depth per texel, row-major from the top-left.
+    pub depth: &'a [f32],
+    /// Where the depths were seen from.
+    pub camera: &'a DepthCamera,
+}
+
+impl<'a> DepthView<'a> {
+    /// The view `map` holds.
+    pub fn of(map: &'a ShadowMap) -> DepthView<'a> {
+        DepthView { width: map.width, height: map.height, depth: &map.depth, camera: &map.camera }
     }
-    let mut channels: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
-    channels.push(AnyChannel::new(DEPTH_CHANNEL, FlatSamples::F32(depth.to_vec())));
-    let attributes = LayerAttributes {
-        // Imath's row-vector matrices laid out row by row are glam's column-vector ones
-        // laid out column by column: the same sixteen numbers.
-        world_to_camera: Some(camera.world_to_camera.to_cols_array()),
-        world_to_normalized_device: Some(camera.world_to_ndc.to_cols_array()),
-        ..LayerAttributes::default()
-    };
-    let encoding = Encoding { line_order: exr::prelude::LineOrder::Increasing, ..Encoding::FAST_LOSSLESS };
-    let layer = Layer::new((width as usize, height as usize), attributes, encoding, AnyChannels::sort(channels));
-    Image::from_layer(layer).write().to_file(path).map_err(|e| e.to_string())
+}
+
+/// Writes views as float OpenEXR: one image as before for one view, else one part per view
+/// (named `view0`, `view1`, … in order, as OpenEXR requires names of a file's parts).
+pub(crate) fn write_depth_views(path: &Path, views: &[DepthView]) -> Result<(), String> {
+    use exr::prelude::{AnyChannel, AnyChannels, Encoding, FlatSamples, Image, ImageAttributes, IntegerBounds, Layer, LayerAttributes, SmallVec, WritableImage};
+    let mut layers = SmallVec::<[Layer<AnyChannels<FlatSamples>>; 2]>::new();
+    let (mut widest, mut tallest) = (0usize, 0usize);
+    for (k, view) in views.iter().enumerate() {
+        let (width, height) = (view.width as usize, view.height as usize);
+        if view.depth.len() != width * height {
+            return Err(format!("{} depths for a {width}x{height} image", view.depth.len()));
+        }
+        let mut channels: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
+        channels.push(AnyChannel::new(DEPTH_CHANNEL, FlatSamples::F32(view.depth.to_vec())));
+        let attributes = LayerAttributes {
+            layer_name: (views.len() > 1).then(|| format!("view{k}").as_str().into()),
+            // Imath's row-vector matrices laid out row by row are glam's column-vector ones
+            // laid out column by column: the same sixteen numbers.
+            world_to_camera: Some(view.camera.world_to_camera.to_cols_array()),
+            world_to_normalized_device: Some(view.camera.world_to_ndc.to_cols_array()),
+            ..LayerAttributes::default()
+        };
+        let encoding = Encoding { line_order: exr::prelude::LineOrder::Increasing, ..Encoding::FAST_LOSSLESS };
+        layers.push(Layer::new((width, height), attributes, encoding, AnyChannels::sort(channels)));
+        (widest, tallest) = (widest.max(width), tallest.max(height));
+    }
+    match layers.len() {
+        0 => Err("no views to write".into()),
+        1 => Image::from_layer(layers.remove(0)).write().to_file(path).map_err(|e| e.to_string()),
+        _ => Image::from_layers(ImageAttributes::new(IntegerBounds::from_dimensions((widest, tallest))), layers).write().to_file(path).map_err(|e| e.to_string()),
+    }
 }
 
 /// A light's `shadow()` call: its parameters as the scene gave them, and once the frame's maps
@@ -528,6 +587,10 @@ pub struct MapLookups<'a> {
     pub bias: f32,
     /// Textures and environments.
     pub textures: crate::texture::Textures<'a>,
+    /// Occlusion maps, read on first use.
+    pub occlusion: &'a crate::occlusion::OcclusionMaps,
+    /// Render camera space → world space (placing occlusion maps).
+    pub camera_to_world: Mat4,
 }
 
 impl crate::shading::exec::Lookups for MapLookups<'_> {
@@ -550,6 +613,14 @@ impl crate::shading::exec::Lookups for MapLookups<'_> {
     }
     fn texture_info(&self, name: &str) -> Option<crate::texture::TextureInfo> {
         self.textures.info(name)
+    }
+    fn occlusion(&self, name: &str, points: &[(Vec3, Vec3)], options: &crate::occlusion::OcclusionOptions, out: &mut [f32]) -> Result<(), String> {
+        let map = self.occlusion.get(name, &self.textures, self.camera_to_world)?;
+        let bias = options.bias.filter(|b| b.is_finite()).unwrap_or(self.bias);
+        for (&(p, n), o) in points.iter().zip(out.iter_mut()) {
+            *o = map.occlusion(p, n, options, bias);
+        }
+        Ok(())
     }
     fn texture_slopes(&self, name: &str, options: &crate::texture::LookupOptions, footprints: &[crate::texture::Footprint], out: &mut [[f32; 2]]) -> Result<(), String> {
         self.textures.slopes(name, options, footprints, out)

@@ -35,7 +35,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         exposure: Exposure::default(),
         background: None,
         imager: None,
-        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None }],
+        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None, append: false }],
         effects: Effects::default(),
         shadow_bias: 0.0,
         textures: Default::default(),
@@ -47,6 +47,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         motion: Default::default(),
         deferred: Default::default(),
         aovs: Default::default(),
+        occlusion_maps: Default::default(),
     }
 }
 

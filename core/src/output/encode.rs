@@ -819,7 +819,7 @@ mod tests {
         for format in [ImageFormat::Tiff, ImageFormat::Png, ImageFormat::ExrHalf, ImageFormat::ExrFloat] {
             for mode in [DisplayMode::Rgb, DisplayMode::Rgba, DisplayMode::Z, DisplayMode::A, DisplayMode::Rgbaz] {
                 for quantize in quantizes {
-                    out.push(DisplaySpec { path: PathBuf::from("unused"), format, mode, quantize, tile: 0, depth_camera: None });
+                    out.push(DisplaySpec { path: PathBuf::from("unused"), format, mode, quantize, tile: 0, depth_camera: None, append: false });
                 }
             }
         }
@@ -856,7 +856,7 @@ mod tests {
     #[test]
     fn layouts_match_what_each_format_stores() {
         let img = frame(2, 1);
-        let spec = |format, mode, quantize| DisplaySpec { path: PathBuf::from("x"), format, mode, quantize, tile: 0, depth_camera: None };
+        let spec = |format, mode, quantize| DisplaySpec { path: PathBuf::from("x"), format, mode, quantize, tile: 0, depth_camera: None, append: false };
         let p = encode_image(&img, &spec(ImageFormat::Tiff, DisplayMode::Rgba, Quantize::default()));
         assert!(matches!(&p.samples, Samples::U8(v) if v.len() == 8) && p.channels == 4);
         let p = encode_image(&img, &spec(ImageFormat::Png, DisplayMode::Rgb, Quantize::FLOAT));
@@ -929,7 +929,7 @@ mod tests {
         .into_iter()
         .enumerate()
         {
-            out.push(DisplaySpec { path: dir.join(format!("d{k}-{tile}.tif")), format: ImageFormat::Tiff, mode, quantize, tile, depth_camera: None });
+            out.push(DisplaySpec { path: dir.join(format!("d{k}-{tile}.tif")), format: ImageFormat::Tiff, mode, quantize, tile, depth_camera: None, append: false });
         }
         out
     }

@@ -116,6 +116,10 @@ pub struct DisplaySpec {
     /// Depth maps only: the camera the depths are seen from.
     #[serde(default)]
     pub depth_camera: Option<crate::shadow::DepthCamera>,
+    /// Depth maps only (`Display "shadow" "z" "float append" [1]`): the frame's depths are one
+    /// more view of the file's views (an occlusion map of many views) instead of replacing it.
+    #[serde(default)]
+    pub append: bool,
 }
 
 /// Output failures.
@@ -346,19 +350,35 @@ pub fn write_frame_plane(plane: &FramePlane, width: u32, height: u32, spec: &Dis
     if spec.mode == DisplayMode::Rgbaz && !matches!(spec.format, ImageFormat::ExrHalf | ImageFormat::ExrFloat | ImageFormat::DepthMap) {
         warn_depth_dropped(spec);
     }
+    let earlier_views = if spec.append && spec.format == ImageFormat::DepthMap { earlier_views(&spec.path) } else { Vec::new() };
     // Renamed into place whole (`staged`): never half an image, a failed write keeps the old.
     crate::staged::write_then_rename(
         &spec.path,
         |partial| {
             let staged = DisplaySpec { path: partial.to_path_buf(), ..spec.clone() };
             match plane {
-                FramePlane::Whole(p) => write_plane(p, width, height, &staged),
+                FramePlane::Whole(p) => write_plane(p, width, height, &staged, &earlier_views),
                 FramePlane::Tiles(t) => write_tiled_tiff(t, width, height, partial),
             }
         },
         |e| e.to_string(),
     )
     .map_err(fail)
+}
+
+/// The views an appending depth display adds to: the file's, or none when there is no file
+/// yet (the first frame of an occlusion map) or it is not a depth map (said, then replaced).
+fn earlier_views(path: &Path) -> Vec<crate::shadow::ShadowMap> {
+    if !path.is_file() {
+        return Vec::new();
+    }
+    match crate::shadow::ShadowMap::read_views(path) {
+        Ok(views) => views,
+        Err(e) => {
+            tracing::warn!(path = %path.display(), "Display \"append\": {e}; the file is replaced by this frame's view");
+            Vec::new()
+        }
+    }
 }
 
 /// The parent directory of a display's file must exist (it is not created).
@@ -412,7 +432,7 @@ fn write_tiled_tiff(t: &TiledPlane, width: u32, height: u32, path: &Path) -> Res
 }
 
 /// Writes one display from its samples for the whole image (checked by [`write_frame_plane`]).
-fn write_plane(plane: &Plane, width: u32, height: u32, spec: &DisplaySpec) -> Result<(), String> {
+fn write_plane(plane: &Plane, width: u32, height: u32, spec: &DisplaySpec, earlier_views: &[crate::shadow::ShadowMap]) -> Result<(), String> {
     if plane.samples.len() != width as usize * height as usize * usize::from(plane.channels) {
         return Err(format!("{} samples of {} channels for a {width}x{height} image", plane.samples.len(), plane.channels));
     }
@@ -424,7 +444,12 @@ fn write_plane(plane: &Plane, width: u32, height: u32, spec: &DisplaySpec) -> Re
         ImageFormat::DepthMap => {
             let Samples::F32(depth) = &plane.samples else { return Err("depth map plane is not float".into()) };
             let camera = spec.depth_camera.ok_or("a depth map needs its camera")?;
-            crate::shadow::write_depth_exr(&spec.path, width, height, depth, &camera)
+            if earlier_views.is_empty() {
+                return crate::shadow::write_depth_exr(&spec.path, width, height, depth, &camera);
+            }
+            let this_frame = crate::shadow::DepthView { width, height, depth, camera: &camera };
+            let views: Vec<crate::shadow::DepthView> = earlier_views.iter().map(crate::shadow::DepthView::of).chain([this_frame]).collect();
+            crate::shadow::write_depth_views(&spec.path, &views)
         }
     }
 }
@@ -612,7 +637,7 @@ mod tests {
     }
 
     fn spec(path: PathBuf, format: ImageFormat, mode: DisplayMode, quantize: Quantize) -> DisplaySpec {
-        DisplaySpec { path, format, mode, quantize, tile: 0, depth_camera: None }
+        DisplaySpec { path, format, mode, quantize, tile: 0, depth_camera: None, append: false }
     }
 
     fn level(v: f32) -> u16 {

@@ -748,7 +748,7 @@ fn surface_micropolygons(grid: &Grid) -> u64 {
 fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light], grid: &mut Grid, scratch: &mut crate::shading::run::ShadingScratch) {
     use crate::shading::run;
     let object = attrs.object_to_camera.map_or(glam::Mat4::IDENTITY, |m| glam::Mat4::from_cols_array(&m));
-    let lookups = crate::shadow::MapLookups { maps: &setup.shadow_maps, names: &setup.shadow_names, bias: setup.shadow_bias, textures: crate::texture::Textures::global(&setup.textures) };
+    let lookups = setup.map_lookups();
     let messages = |func: crate::shading::builtins::Builtin, name: &str| frame_query(setup, Some(attrs), func, name);
     let mut frame = frame_shading(setup, &lookups, &messages);
     frame.spaces.object = object;

@@ -178,6 +178,10 @@ pub struct FrameSetup {
     /// The output variables the frame's Displays ask for ([`crate::aov`]; empty: none).
     #[serde(default)]
     pub aovs: crate::aov::FrameAovs,
+    /// The occlusion maps compiled shaders name, read on their first lookup (each process
+    /// reads its own: they are files, not part of the frame's description).
+    #[serde(skip)]
+    pub occlusion_maps: crate::occlusion::OcclusionMaps,
 }
 
 /// The frame's coordinate systems, as compiled shaders name them.
@@ -210,14 +214,31 @@ impl FrameSetup {
                 }
             }
         }
-        let world = glam::Mat4::from_cols_array(&self.spaces.world_to_camera);
-        let camera_to_world = if world == glam::Mat4::ZERO { glam::Mat4::IDENTITY } else { world.inverse() };
+        let camera_to_world = self.camera_to_world();
         let (lookups, more) = crate::shadow::resolve_program_shadow_maps(&names, &mut self.shadow_maps, &mut self.shadow_files, camera_to_world, self.shadow_bias, places);
         self.shadow_names = lookups;
         let mut messages = messages;
         messages.extend(more);
         self.effects.shadows = !self.shadow_names.is_empty() || self.lights.iter().any(|l| l.shadow.as_ref().is_some_and(|s| s.lookup.is_some()));
         messages
+    }
+
+    /// The frame's file lookups for compiled shaders: shadow maps, textures, occlusion maps.
+    pub fn map_lookups(&self) -> crate::shadow::MapLookups<'_> {
+        crate::shadow::MapLookups {
+            maps: &self.shadow_maps,
+            names: &self.shadow_names,
+            bias: self.shadow_bias,
+            textures: crate::texture::Textures::global(&self.textures),
+            occlusion: &self.occlusion_maps,
+            camera_to_world: self.camera_to_world(),
+        }
+    }
+
+    /// Render camera space → world space.
+    fn camera_to_world(&self) -> glam::Mat4 {
+        let world = glam::Mat4::from_cols_array(&self.spaces.world_to_camera);
+        if world == glam::Mat4::ZERO { glam::Mat4::IDENTITY } else { world.inverse() }
     }
 
     /// Buckets across and down for the crop window.
@@ -266,7 +287,7 @@ impl crate::output::PixelImager for FrameSetup {
     /// Runs the frame's Imager shader; `origin` is in image (crop window) coordinates.
     fn apply(&self, pixels: &mut [[f32; 4]], width: usize, origin: (u32, u32)) {
         let Some(shader) = &self.imager else { return };
-        let lookups = crate::shadow::MapLookups { maps: &self.shadow_maps, names: &self.shadow_names, bias: self.shadow_bias, textures: crate::texture::Textures::global(&self.textures) };
+        let lookups = self.map_lookups();
         let messages = |func: crate::shading::builtins::Builtin, name: &str| frame_query(self, None, func, name);
         let frame = frame_shading(self, &lookups, &messages);
         let raster = (origin.0 + self.camera.crop[0], origin.1 + self.camera.crop[2]);

@@ -898,7 +898,9 @@ impl SceneBuilder {
             }
             let tile = if format == ImageFormat::Tiff { crate::output::encode::tiff_tile_for(ov.bucket_size.unwrap_or(o.bucket_size).clamp(1, MAX_BUCKET_SIZE)) } else { 0 };
             let depth_camera = depth_map.then(|| crate::shadow::DepthCamera::for_frame(self.world_to_camera, &camera));
-            displays.push(DisplaySpec { path, format, mode, quantize, tile, depth_camera });
+            // Aqsis's "append": the frame's depths join the file's views (an occlusion map).
+            let append = depth_map && params.float("append").is_some_and(|a| a != 0.0);
+            displays.push(DisplaySpec { path, format, mode, quantize, tile, depth_camera, append });
         }
         self.note_unshaded_aovs(&aovs, &aov_locs, loc);
         let effects = Effects {
@@ -956,6 +958,7 @@ impl SceneBuilder {
             motion: std::mem::take(&mut self.motion_table),
             deferred: self.take_deferred_requests(),
             aovs,
+            occlusion_maps: Default::default(),
         }
     }
 

@@ -121,6 +121,7 @@ pub enum Builtin {
     RendererInfo,
     IsNan,
     Bake,
+    Occlusion,
 }
 
 impl Builtin {
@@ -130,7 +131,7 @@ impl Builtin {
         use Builtin::*;
         matches!(
             self,
-            Du | Dv | Deriv | Random | Area | CalculateNormal | Ambient | Diffuse | Specular | Phong | Trace | Shadow | Texture | Environment | Bump
+            Du | Dv | Deriv | Random | Area | CalculateNormal | Ambient | Diffuse | Specular | Phong | Trace | Shadow | Texture | Environment | Bump | Occlusion
         )
     }
     /// True when the function needs the grid's topology (finite differences).
@@ -337,6 +338,7 @@ sigs! {
     "rendererinfo" b'f' "sX" RendererInfo;
     "isnan" b'f' "f" IsNan;
     "bake" b'_' "sffx" Bake;
+    "occlusion" b'f' "spnf*" Occlusion;
 }
 
 /// True when some overload of `name` exists.

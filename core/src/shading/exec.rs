@@ -105,6 +105,11 @@ pub trait Lookups {
     fn texture_slopes(&self, name: &str, _options: &crate::texture::LookupOptions, _footprints: &[crate::texture::Footprint], _out: &mut [[f32; 2]]) -> Result<(), String> {
         Err(format!("bump \"{name}\": no texture files here"))
     }
+    /// `occlusion(name, P, N, ...)` at each point (camera space) into `out`: the hidden share of
+    /// the sky ([`crate::occlusion`]). `Err` (why) when the map cannot be had.
+    fn occlusion(&self, name: &str, _points: &[(Vec3, Vec3)], _options: &crate::occlusion::OcclusionOptions, _out: &mut [f32]) -> Result<(), String> {
+        Err(format!("occlusion map \"{name}\": no map files here"))
+    }
 }
 
 /// A [`Lookups`] with no files: every lookup fails.

@@ -244,6 +244,7 @@ pub(super) fn call(m: &mut Machine, func: Builtin, dst: Option<Reg>, args: &[Reg
             m.put_num(d, out, false);
         }
         Shadow => shadow(m, d, args, env),
+        Occlusion => occlusion(m, d, args, program, env),
         Texture | Environment | Bump => lookup(m, func, d, args, program, env),
         TextureInfo => {
             let (name, what) = (m.arg_str(a(0)), m.arg_str(a(1)));
@@ -778,6 +779,34 @@ fn shadow(m: &mut Machine, dst: Reg, args: &[Reg], env: &mut Env) {
     }
     if missing {
         env.warnings.push(format!("shadow(\"{name}\"): no such shadow map: unshadowed"));
+    }
+    m.put_num(dst, out, true);
+}
+
+/// `occlusion(mapname, P, N, samples, "blur", b, "sblur", b, "tblur", b, "bias", b, "samples",
+/// n)`: the hidden share of the sky over an occlusion map of many depth views
+/// ([`crate::occlusion`]). A map that cannot be had gives 0 (unhidden) and a warning.
+fn occlusion(m: &mut Machine, dst: Reg, args: &[Reg], program: &Program, env: &mut Env) {
+    let name = m.arg_str(args[0]);
+    let (p, n_reg) = (args.get(1).copied().unwrap_or(0), args.get(2).copied().unwrap_or(0));
+    let positional = args.get(3).map_or(0.0, |&r| f(m, r, 0));
+    let opts = lookup_options(m, args.get(4..).unwrap_or(&[]));
+    let get = |k: &str| opts.iter().find(|(n, _, _)| n == k).map(|&(_, v, _)| v).filter(|v| v.is_finite());
+    // Aqsis reads only the "samples" option; a positive positional count stands in when the
+    // option is absent.
+    let samples = get("samples").or((positional > 0.0).then_some(positional)).unwrap_or(crate::occlusion::DEFAULT_SAMPLES);
+    let blur = get("blur").unwrap_or(0.0);
+    let options = crate::occlusion::OcclusionOptions { samples, blur: [get("sblur").unwrap_or(blur), get("tblur").unwrap_or(blur)], bias: get("bias") };
+    let points: Vec<(Vec3, Vec3)> = (0..m.n()).map(|i| (fv3(m, p, i), fv3(m, n_reg, i))).collect();
+    let mut values = vec![0.0f32; points.len()];
+    if let Err(e) = env.lookups.occlusion(&name, &points, &options, &mut values) {
+        values.fill(0.0);
+        env.warnings.push(format!("occlusion(\"{name}\") in {}: {e}; unoccluded", program.file));
+    }
+    let w = m.reg_width(dst);
+    let mut out = m.out_buf(dst, true);
+    for (o, v) in out.chunks_mut(w.max(1)).zip(values) {
+        o.fill(v);
     }
     m.put_num(dst, out, true);
 }

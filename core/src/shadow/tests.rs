@@ -110,6 +110,7 @@ fn reading_what_is_not_a_depth_map_names_the_file_and_the_reason() {
         quantize: crate::output::Quantize::FLOAT,
         tile: 0,
         depth_camera: None,
+        append: false,
     };
     let img = crate::output::FrameImage { width: 2, height: 1, rgba: vec![[0.0; 4]; 2], z: vec![1.0, 2.0] };
     crate::output::write_display(&img, &spec).unwrap();

@@ -24,7 +24,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         exposure: Exposure::default(),
         background: None,
         imager: None,
-        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None }],
+        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None, append: false }],
         effects: Effects::default(),
         shadow_bias: 0.0,
         textures: Default::default(),
@@ -36,6 +36,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         motion: Default::default(),
         deferred: Default::default(),
         aovs: Default::default(),
+        occlusion_maps: Default::default(),
     }
 }
 
