@@ -16,9 +16,10 @@
 //! - **Samples.** `samples` (the option, else the positional argument when positive, else 32 as
 //!   in Aqsis) is spread over the views as Aqsis spreads it: a view of weight `w` gets
 //!   `4·samples·w / views` texel tests. Aqsis rounds that count at random and picks the texels at
-//!   random; here the count is rounded up, each view weighs by `w` itself (the mean of Aqsis's
-//!   estimate) and the texels are a fixed low-discrepancy pattern, so every bucket, thread and
-//!   worker gives a point the same answer, without noise.
+//!   random; here each view weighs by `w` itself (the mean of Aqsis's estimate), a box of at most
+//!   256 texels is tested whole (the exact share), and a larger one by the count rounded up, on a
+//!   fixed low-discrepancy pattern, so every bucket, thread and worker gives a point the same
+//!   answer, without noise.
 //! - **Loading.** Each map a frame names is read once, on the first lookup, into the frame's
 //!   [`OcclusionMaps`] (looked for where textures are, fetched from a farm job's files like
 //!   them). A map that cannot be found or read makes its lookups unhidden (0), with a warning
@@ -34,6 +35,11 @@ pub const DEFAULT_SAMPLES: f32 = 32.0;
 
 /// Most texel tests one view makes for one point.
 const MAX_TESTS_PER_VIEW: u32 = 4096;
+
+/// A filter box of at most this many texels is tested whole, whatever the sample count: the
+/// exact share (what Aqsis's random picks average to) costs little, and a subset would jump as
+/// the box moves by whole texels, blotching smooth surfaces.
+const WHOLE_BOX_TEXELS: i64 = 256;
 
 /// The options of one `occlusion()` call.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -150,8 +156,8 @@ impl View {
             }
         };
         let (mut inside, mut nearer) = (0u32, 0u32);
-        if (nx * ny) as u64 <= u64::from(tests) {
-            // No more texels than tests: each once, the exact share.
+        if nx * ny <= WHOLE_BOX_TEXELS.max(i64::from(tests)) {
+            // A small box, or no more texels than tests: each once, the exact share.
             for y in y0..y0 + ny {
                 for x in x0..x0 + nx {
                     test(x, y, &mut inside, &mut nearer);

@@ -203,3 +203,23 @@ fn the_suites_imager_shaders_run_and_change_the_image() {
         assert!(rmse > 1e-3, "{name}: the imager changed nothing (RMSE {rmse})");
     }
 }
+
+/// As in Aqsis, a light's `Ns` is the normal of the surface's first lighting call: `diffuse(Nf)`
+/// gives `Nf`, `ambient()` (no normal) the surface's `N`; the built-in standard shaders light
+/// with `Nf`. Aqsis's occlusion light reads it, so a plane whose `N` points away from the camera
+/// is still lit from the side it is seen from.
+#[test]
+fn a_light_sees_the_normal_of_the_first_lighting_call() {
+    let light = "light nz() { normal n = normalize(ntransform(\"world\", Ns)); Cl = 0.5 + 0.5 * zcomp(n); }";
+    let ambient_first = "surface af() { normal Nf = faceforward(normalize(N), I); color a = ambient(); color d = diffuse(Nf); Ci = a + d; Oi = 1; }";
+    let diffuse_first = "surface df() { normal Nf = faceforward(normalize(N), I); color d = diffuse(Nf); color a = ambient(); Ci = a + d; Oi = 1; }";
+    // The camera at the origin looks down +z; the plane's N is +z (away from the camera).
+    let scene = |surface: &str| format!("Format 8 8 1\nScreenWindow -1 1 -1 1\nWorldBegin\nLightSource \"nz\" 1\nSurface \"{surface}\"\nPolygon \"P\" [-2 -2 5  2 -2 5  2 2 5  -2 2 5]\nWorldEnd\n");
+    let centre = |surface: &str| {
+        let (r, _d) = render_in_folder(&[("scene.rib", &scene(surface)), ("nz.sl", light), ("af.sl", ambient_first), ("df.sl", diffuse_first)]);
+        r.image.rgba[4 * 8 + 4][0]
+    };
+    assert!((centre("af") - 1.0).abs() < 1e-4, "ambient() first: the surface's N (+z), {}", centre("af"));
+    assert!(centre("df").abs() < 1e-4, "diffuse(Nf) first: Nf (-z, towards the camera), {}", centre("df"));
+    assert!(centre("matte").abs() < 1e-4, "built-in matte: Nf, {}", centre("matte"));
+}

@@ -56,11 +56,22 @@ fn blur_averages_the_texels_of_its_box() {
     let map = OcclusionMap::new(vec![half], Mat4::IDENTITY);
     let wide = OcclusionOptions { samples: 64.0, blur: [1.0; 2], bias: None };
     assert_eq!(map.occlusion(Vec3::ZERO, Vec3::Z, &wide, 0.01), 0.5);
-    // Fewer samples than texels: a fixed pattern, near the same share, the same every call.
-    let few = OcclusionOptions { samples: 8.0, ..wide };
-    let o = map.occlusion(Vec3::ZERO, Vec3::Z, &few, 0.01);
-    assert!((o - 0.5).abs() <= 0.2, "{o}");
-    assert_eq!(o, map.occlusion(Vec3::ZERO, Vec3::Z, &few, 0.01));
+    // A small box is tested whole however few the samples.
+    let few = OcclusionOptions { samples: 1.0, ..wide };
+    assert_eq!(map.occlusion(Vec3::ZERO, Vec3::Z, &few, 0.01), 0.5);
+    // A box of more texels than that and than the tests: a fixed pattern, near the same share,
+    // the same every call.
+    let mut big = view(Vec3::Z, 64, 10.0);
+    for y in 0..64 {
+        for x in 32..64 {
+            big.depth[y * 64 + x] = 5.0;
+        }
+    }
+    let map = OcclusionMap::new(vec![big], Mat4::IDENTITY);
+    let sparse = OcclusionOptions { samples: 16.0, blur: [1.0; 2], bias: None };
+    let o = map.occlusion(Vec3::ZERO, Vec3::Z, &sparse, 0.01);
+    assert!((o - 0.5).abs() <= 0.1, "{o}");
+    assert_eq!(o, map.occlusion(Vec3::ZERO, Vec3::Z, &sparse, 0.01));
     // Sharp lookups either side of the edge.
     assert_eq!(map.occlusion(Vec3::new(-1.0, 0.0, 0.0), Vec3::Z, &sharp(4.0), 0.01), 1.0);
     assert_eq!(map.occlusion(Vec3::new(1.0, 0.0, 0.0), Vec3::Z, &sharp(4.0), 0.01), 0.0);

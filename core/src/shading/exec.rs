@@ -968,7 +968,10 @@ impl Machine {
         result
     }
 
-    fn ensure_lights(&mut self, pos: Reg, program: &Program, env: &mut Env) {
+    /// Evaluates the lights once per grid, at the first lighting call. As in Aqsis, the lights
+    /// see (as `Ns`) that call's normal argument (`diffuse(Nf)`, `illuminance(P, Nf, …)`), or
+    /// the surface's `N` when it has none (`ambient()`).
+    fn ensure_lights(&mut self, pos: Reg, normal: Option<Reg>, program: &Program, env: &mut Env) {
         if self.lights.ready {
             return;
         }
@@ -979,7 +982,7 @@ impl Machine {
         self.get_vec3(pos, &mut p);
         nn.clear();
         nn.resize(n, Vec3::Z);
-        if let Some(r) = program.global(Global::N) {
+        if let Some(r) = normal.or_else(|| program.global(Global::N)) {
             self.get_vec3(r, &mut nn);
         }
         if let Some(lights) = env.lights.as_deref_mut() {
@@ -999,7 +1002,7 @@ impl Machine {
 
     #[allow(clippy::too_many_arguments)]
     fn illuminance(&mut self, category: Option<Reg>, pos: Reg, cone: Option<(Reg, Reg)>, body: &[Inst], l: Reg, cl: Reg, mask: &mut [bool], program: &Program, env: &mut Env) -> Result<(), ExecError> {
-        self.ensure_lights(pos, program, env);
+        self.ensure_lights(pos, cone.map(|(axis, _)| axis), program, env);
         let category = category.map(|c| self.string(c));
         let mut entry = self.empty_mask();
         entry.copy_from_slice(mask);
@@ -1339,8 +1342,8 @@ impl Machine {
     pub(super) fn put_str(&mut self, dst: Reg, s: String) {
         self.put(dst, Slot::Str(vec![Arc::from(s.as_str())]));
     }
-    pub(super) fn light_cache(&mut self, pos: Reg, program: &Program, env: &mut Env) -> &LightCache {
-        self.ensure_lights(pos, program, env);
+    pub(super) fn light_cache(&mut self, pos: Reg, normal: Option<Reg>, program: &Program, env: &mut Env) -> &LightCache {
+        self.ensure_lights(pos, normal, program, env);
         &self.lights
     }
     /// The current light's parameter `name` (inside `illuminance`), as numbers per point

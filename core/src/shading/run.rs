@@ -337,7 +337,20 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
     match surface {
         Surface::Builtin(s) => {
             let mut gl = GridLights { lights, frame, machine: light, warnings, piece_points: grid.block_rows * grid.row() };
-            gl.evaluate(&grid.p[..n], &grid.n[..n], &ParamValues::default(), cache);
+            // The standard shaders light with `Nf = faceforward(normalize(N), I)` (`diffuse(Nf)`),
+            // which is what Aqsis's lights then see as `Ns`; only compiled lights read it.
+            let reads_normal = lights.iter().any(|l| l.program.as_ref().is_some_and(|s| frame.programs.get(s.program as usize).is_some_and(|p| p.global(Global::N).is_some())));
+            if reads_normal {
+                buf.clear();
+                buf.extend(grid.p[..n].iter().zip(&grid.n[..n]).map(|(&p, &normal)| {
+                    let view = if orthographic { Vec3::Z } else { p };
+                    let unit = normal.normalize_or_zero();
+                    if unit.dot(view) > 0.0 { -unit } else { unit }
+                }));
+                gl.evaluate(&grid.p[..n], buf, &ParamValues::default(), cache);
+            } else {
+                gl.evaluate(&grid.p[..n], &grid.n[..n], &ParamValues::default(), cache);
+            }
             let opts = crate::shade::ShadeOptions { specular: frame.options.specular };
             crate::shade::shade_builtin_from_lights(grid, s, &cache.lights, orthographic, &opts);
             frame.aovs.capture_from_grid(grid);

@@ -668,7 +668,8 @@ fn lighting(m: &mut Machine, func: Builtin, dst: Reg, args: &[Reg], program: &Pr
         m.get_f32(r, &mut rough);
     }
     let mut out = m.out_buf(dst, true);
-    let cache = m.light_cache(pos, program, env);
+    let lights_normal = if func == Builtin::Ambient { None } else { args.first().copied() };
+    let cache = m.light_cache(pos, lights_normal, program, env);
     out.fill(0.0);
     for light in &cache.lights {
         if func == Builtin::Ambient {
