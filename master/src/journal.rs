@@ -22,6 +22,7 @@
 //! is one write of bytes the master already holds.
 
 use crate::error::MasterError;
+use crate::item::Item;
 use bytes::Bytes;
 use reyes_core::output::EncodedRegion;
 use reyes_core::render::FrameSetup;
@@ -35,7 +36,8 @@ use std::path::{Path, PathBuf};
 use std::sync::{Mutex, mpsc};
 
 /// A log starts with this, then the grid: buckets across and down (u32 little-endian each).
-const MAGIC: &[u8; 4] = b"RFJ2";
+/// (RFJ3: junk items carry the rows they reach.)
+const MAGIC: &[u8; 4] = b"RFJ3";
 const HEADER_LEN: usize = 12;
 /// Record kinds.
 const SETTLED: u8 = 1;
@@ -51,14 +53,14 @@ const RECORD_HEAD: usize = 17;
 #[derive(Debug, Default)]
 pub struct FrameRecord {
     /// Settled buckets with the junk they committed (destination, encoded work item).
-    pub settled: Vec<(BucketId, Vec<(BucketId, Bytes)>)>,
+    pub settled: Vec<(BucketId, Vec<(BucketId, Item)>)>,
     /// Finished buckets with their encoded pixels.
     pub done: Vec<(BucketId, Bytes)>,
 }
 
 enum Op {
     Frame { job: String, frame: u32, nx: u32, ny: u32 },
-    Settled { job: String, frame: u32, bucket: BucketId, junk: Vec<(BucketId, Bytes)> },
+    Settled { job: String, frame: u32, bucket: BucketId, junk: Vec<(BucketId, Item)> },
     Done { job: String, frame: u32, bucket: BucketId, pixels: Bytes },
     ForgetJob { job: String },
     ForgetFrame { job: String, frame: u32 },
@@ -94,20 +96,27 @@ impl std::fmt::Debug for Journal {
     }
 }
 
-/// Junk items as `i, j, length` (u32 little-endian each) then the bytes: the items are already
-/// encoded work items, so a serde layer would only copy them byte by byte.
-fn junk_parts(junk: &[(BucketId, Bytes)]) -> impl Iterator<Item = ([u8; 12], &Bytes)> {
+/// A junk item's head: `i, j, length` (u32 little-endian each) and the rows it reaches (`top,
+/// bottom`, f32 little-endian each; NaN for any row).
+const JUNK_HEAD: usize = 20;
+
+/// Junk items as their heads, then the bytes: the items are already encoded work items, so a
+/// serde layer would only copy them byte by byte.
+fn junk_parts(junk: &[(BucketId, Item)]) -> impl Iterator<Item = ([u8; JUNK_HEAD], &Bytes)> {
     junk.iter().map(|(dest, item)| {
-        let mut head = [0u8; 12];
+        let mut head = [0u8; JUNK_HEAD];
+        let (top, bottom) = item.reach.unwrap_or((f32::NAN, f32::NAN));
         head[..4].copy_from_slice(&dest.i.to_le_bytes());
         head[4..8].copy_from_slice(&dest.j.to_le_bytes());
-        head[8..].copy_from_slice(&(item.len() as u32).to_le_bytes());
-        (head, item)
+        head[8..12].copy_from_slice(&(item.bytes.len() as u32).to_le_bytes());
+        head[12..16].copy_from_slice(&top.to_le_bytes());
+        head[16..].copy_from_slice(&bottom.to_le_bytes());
+        (head, &item.bytes)
     })
 }
 
 #[cfg(test)]
-fn encode_junk(junk: &[(BucketId, Bytes)]) -> Vec<u8> {
+fn encode_junk(junk: &[(BucketId, Item)]) -> Vec<u8> {
     let mut out = Vec::new();
     for (head, item) in junk_parts(junk) {
         out.extend_from_slice(&head);
@@ -117,15 +126,17 @@ fn encode_junk(junk: &[(BucketId, Bytes)]) -> Vec<u8> {
 }
 
 /// The inverse of the junk encoding; `None` when the record is cut short.
-fn decode_junk(data: Bytes) -> Option<Vec<(BucketId, Bytes)>> {
+fn decode_junk(data: Bytes) -> Option<Vec<(BucketId, Item)>> {
     let mut out = Vec::new();
     let mut at = 0usize;
     let word = |at: usize| data.get(at..at + 4).and_then(|w| w.try_into().ok()).map(u32::from_le_bytes);
     while at < data.len() {
         let (i, j, len) = (word(at)?, word(at + 4)?, word(at + 8)? as usize);
-        at += 12;
+        let (top, bottom) = (f32::from_bits(word(at + 12)?), f32::from_bits(word(at + 16)?));
+        at += JUNK_HEAD;
         let end = at.checked_add(len).filter(|&e| e <= data.len())?;
-        out.push((BucketId::new(i, j), data.slice(at..end)));
+        let reach = (!top.is_nan() && !bottom.is_nan()).then_some((top, bottom));
+        out.push((BucketId::new(i, j), Item { bytes: data.slice(at..end), reach }));
         at = end;
     }
     Some(out)
@@ -220,7 +231,7 @@ impl Journal {
     }
 
     /// A bucket settled, committing `junk`.
-    pub fn settled(&self, job: &str, frame: u32, bucket: BucketId, junk: Vec<(BucketId, Bytes)>) {
+    pub fn settled(&self, job: &str, frame: u32, bucket: BucketId, junk: Vec<(BucketId, Item)>) {
         self.send(Op::Settled { job: job.into(), frame, bucket, junk });
     }
 
@@ -319,7 +330,7 @@ impl Journal {
 /// refuses (or cannot read) is dropped and the frame starts over, as it would without a journal.
 /// Returns the restored buckets as watchers see finished ones (`worker` "restored"), so that a
 /// mosaic drawn after a restart shows them too.
-pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup, sched: &mut Scheduler<Bytes>, assembly: &mut FrameAssembly) -> Vec<pb::BucketDone> {
+pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup, sched: &mut Scheduler<Item>, assembly: &mut FrameAssembly) -> Vec<pb::BucketDone> {
     let rec = match journal.load(job, frame, sched.nx(), sched.ny()) {
         Ok(Some(rec)) => rec,
         Ok(None) => return Vec::new(),
@@ -431,23 +442,26 @@ fn open_log(dir: &Path, job: &str, frame: u32, nx: u32, ny: u32) -> Result<File,
     Ok(f)
 }
 
+/// Appends one record in one write: a settled bucket's junk is thousands of small parts (a
+/// 12-byte head and an item each), and a write per part cost the master more than the bytes
+/// (perf on the seed set-up at 32 workers: the journal thread was a quarter of its CPU, most of
+/// it the file system's per-write work on partly written pages).
 fn append(file: &mut File, kind: u8, bucket: BucketId, parts: &[&[u8]]) -> std::io::Result<()> {
     let len: usize = parts.iter().map(|p| p.len()).sum();
     let mut crc = crc32fast::Hasher::new();
     for p in parts {
         crc.update(p);
     }
-    let mut head = [0u8; RECORD_HEAD];
-    head[0] = kind;
-    head[1..5].copy_from_slice(&bucket.i.to_le_bytes());
-    head[5..9].copy_from_slice(&bucket.j.to_le_bytes());
-    head[9..13].copy_from_slice(&(len as u32).to_le_bytes());
-    head[13..].copy_from_slice(&crc.finalize().to_le_bytes());
-    file.write_all(&head)?;
+    let mut record = Vec::with_capacity(RECORD_HEAD + len);
+    record.push(kind);
+    record.extend_from_slice(&bucket.i.to_le_bytes());
+    record.extend_from_slice(&bucket.j.to_le_bytes());
+    record.extend_from_slice(&(len as u32).to_le_bytes());
+    record.extend_from_slice(&crc.finalize().to_le_bytes());
     for p in parts {
-        file.write_all(p)?;
+        record.extend_from_slice(p);
     }
-    Ok(())
+    file.write_all(&record)
 }
 
 fn write_batch(dir: &Path, logs: &mut HashMap<(String, u32), File>, batch: Vec<Op>, touched: &mut Vec<(String, u32)>, barriers: &mut Vec<mpsc::Sender<()>>) -> Result<(), MasterError> {
@@ -463,7 +477,7 @@ fn write_batch(dir: &Path, logs: &mut HashMap<(String, u32), File>, batch: Vec<O
             }),
             Op::Settled { job, frame, bucket, junk } => match logs.get_mut(&(job, frame)) {
                 Some(f) => {
-                    let parts: Vec<([u8; 12], &Bytes)> = junk_parts(&junk).collect();
+                    let parts: Vec<([u8; JUNK_HEAD], &Bytes)> = junk_parts(&junk).collect();
                     let slices: Vec<&[u8]> = parts.iter().flat_map(|(h, b)| [&h[..], &b[..]]).collect();
                     append(f, SETTLED, bucket, &slices).map_err(|e| MasterError::Store(format!("journal: {e}")))
                 }
@@ -565,7 +579,7 @@ mod tests {
 
     #[test]
     fn junk_records_round_trip_and_a_cut_record_is_refused() {
-        let junk = vec![(BucketId::new(2, 1), Bytes::from_static(b"abc")), (BucketId::new(1, 3), Bytes::new())];
+        let junk = vec![(BucketId::new(2, 1), Item { bytes: Bytes::from_static(b"abc"), reach: Some((-3.5, 40.25)) }), (BucketId::new(1, 3), Item::from(Bytes::new()))];
         let enc = encode_junk(&junk);
         assert_eq!(decode_junk(Bytes::from(enc.clone())).unwrap(), junk);
         assert!(decode_junk(Bytes::from(enc[..enc.len() - 1].to_vec())).is_none());
@@ -578,7 +592,7 @@ mod tests {
         {
             let j = Journal::open(&path).unwrap();
             j.frame("job-1", 0, 4, 3);
-            j.settled("job-1", 0, BucketId::new(0, 0), vec![(BucketId::new(1, 0), Bytes::from_static(b"x"))]);
+            j.settled("job-1", 0, BucketId::new(0, 0), vec![(BucketId::new(1, 0), Bytes::from_static(b"x").into())]);
             j.done("job-1", 0, BucketId::new(0, 0), Bytes::from_static(b"pixels"));
             j.settled("job-1", 0, BucketId::new(1, 0), vec![]);
             j.frame("job-2", 1, 4, 3);
@@ -587,7 +601,7 @@ mod tests {
         let j = Journal::open(&path).unwrap();
         let r = j.load("job-1", 0, 4, 3).unwrap().unwrap();
         assert_eq!(r.settled.len(), 2);
-        assert_eq!(r.settled[0].1, vec![(BucketId::new(1, 0), Bytes::from_static(b"x"))]);
+        assert_eq!(r.settled[0].1, vec![(BucketId::new(1, 0), Bytes::from_static(b"x").into())]);
         assert_eq!(r.done, vec![(BucketId::new(0, 0), Bytes::from_static(b"pixels"))]);
         assert!(j.load("job-1", 1, 4, 3).unwrap().is_none(), "another frame");
         assert!(j.load("job-2", 1, 5, 3).unwrap().is_none(), "another grid");
@@ -605,7 +619,7 @@ mod tests {
         {
             let j = Journal::open(&path).unwrap();
             j.frame("job-7", 2, 2, 2);
-            j.settled("job-7", 2, BucketId::new(0, 0), vec![(BucketId::new(1, 0), Bytes::from_static(b"junk"))]);
+            j.settled("job-7", 2, BucketId::new(0, 0), vec![(BucketId::new(1, 0), Bytes::from_static(b"junk").into())]);
             j.done("job-7", 2, BucketId::new(0, 0), Bytes::from_static(b"first pixels"));
             j.done("job-7", 2, BucketId::new(1, 0), Bytes::from_static(b"second pixels"));
             j.flush();

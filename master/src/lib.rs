@@ -12,6 +12,7 @@ pub mod failures;
 pub mod files;
 pub mod frames;
 pub mod http;
+pub mod item;
 pub mod joblog;
 pub mod journal;
 pub mod manager;

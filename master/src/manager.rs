@@ -17,6 +17,7 @@ pub mod obs;
 
 use crate::error::MasterError;
 use crate::failures::{FailureLimits, JobFailures};
+use crate::item::Item;
 use crate::journal::Journal;
 use crate::joblog::Level;
 use crate::placement::{DependencyState, dependency_state, meets, no_worker_reason};
@@ -144,7 +145,7 @@ struct ActiveFrame {
     frame: u32,
     setup: Arc<FrameSetup>,
     setup_bytes: Bytes,
-    sched: Scheduler<Bytes>,
+    sched: Scheduler<Item>,
     assembly: FrameAssembly,
     cpu_start_ms: u64,
     /// Items already sent to the holder of each lease that asked for its work (early leases
@@ -303,7 +304,7 @@ pub struct PreparedFrame {
     pub files: Vec<crate::files::ManifestEntry>,
     /// The scheduler with every primitive filed (as encoded work items), and the journaled
     /// part of an earlier run of the frame restored.
-    pub sched: Scheduler<Bytes>,
+    pub sched: Scheduler<Item>,
     /// The frame's pixels, with the restored buckets in place.
     pub assembly: FrameAssembly,
     /// The scene minus this frame's primitives, to prepare later frames without re-parsing.
@@ -373,7 +374,8 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     let mut encode_error = None;
     let culled = file_prims(&setup, prims, |b, item| match postcard::to_allocvec(&item) {
         Ok(v) => {
-            if let Err(e) = sched.file(b, Bytes::from(v)) {
+            let reach = reyes_core::render::reach_rows(&setup, &item);
+            if let Err(e) = sched.file(b, Item { bytes: Bytes::from(v), reach }) {
                 tracing::warn!(error = %e, "primitive filed outside the frame; dropped");
             }
         }
@@ -499,7 +501,7 @@ pub(crate) fn truncate(s: &str, max: usize) -> String {
 }
 
 /// The junk a lease is about to commit (for the journal), unless its bucket already settled.
-fn unsettled_junk(sched: &Scheduler<Bytes>, lease: LeaseId) -> Option<Vec<(BucketId, Bytes)>> {
+fn unsettled_junk(sched: &Scheduler<Item>, lease: LeaseId) -> Option<Vec<(BucketId, Item)>> {
     if sched.is_forwarded(lease) { None } else { sched.staged(lease).map(<[_]>::to_vec) }
 }
 
@@ -862,7 +864,7 @@ impl Manager {
         }
     }
 
-    fn fold_sched_stats(&mut self, job: &str, sched: &Scheduler<Bytes>, cpu_start_ms: Option<u64>) {
+    fn fold_sched_stats(&mut self, job: &str, sched: &Scheduler<Item>, cpu_start_ms: Option<u64>) {
         let s = sched.stats();
         if let Some(e) = self.jobs.get_mut(job) {
             let st = &mut e.rec.stats;
@@ -1350,6 +1352,12 @@ impl Manager {
         let Some(a) = self.active.get_mut(&l.task) else { return };
         let lease = LeaseId(l.lease);
         let last = a.sched.is_final(lease);
+        // A band of a shared bucket other than part 0 sends no junk: it needs only the items
+        // that can change its rows (the others it would cull unrendered).
+        let band = match (a.sched.part_of(lease), a.sched.lease_info(lease)) {
+            (Some(part), Some((bucket, _))) if !part.sends_junk() => Some(a.setup.part_rows(bucket, part)),
+            _ => None,
+        };
         let Ok(all) = a.sched.inbox(lease) else { return };
         let from = a.sent.get(&lease).copied().unwrap_or(0).min(all.len());
         let items = &all[from..];
@@ -1358,15 +1366,16 @@ impl Manager {
         let mut batch: Vec<Bytes> = Vec::new();
         let mut batch_bytes = 0usize;
         let (mut sent, mut bytes) = (0u64, 0u64);
-        for it in items {
-            if !batch.is_empty() && batch_bytes + it.len() > reyes_proto::BATCH_BYTES {
+        for it in items.iter().filter(|it| band.is_none_or(|rows| it.reaches_band(rows))) {
+            let len = it.bytes.len();
+            if !batch.is_empty() && batch_bytes + len > reyes_proto::BATCH_BYTES {
                 batches.push(std::mem::take(&mut batch));
                 batch_bytes = 0;
             }
-            batch_bytes += it.len();
+            batch_bytes += len;
             sent += 1;
-            bytes += it.len() as u64;
-            batch.push(it.clone());
+            bytes += len as u64;
+            batch.push(it.bytes.clone());
         }
         if !batch.is_empty() {
             batches.push(batch);
@@ -1399,7 +1408,8 @@ impl Manager {
                 }
                 _ => prims += 1,
             }
-            if let Err(e) = a.sched.stage(LeaseId(l.lease), BucketId::new(it.i, it.j), it.item) {
+            let reach = it.reaches.then_some((it.reach_top, it.reach_bottom));
+            if let Err(e) = a.sched.stage(LeaseId(l.lease), BucketId::new(it.i, it.j), Item { bytes: it.item, reach }) {
                 tracing::warn!(worker = w.0, error = %e, "junk item refused");
             }
         }

@@ -243,7 +243,8 @@ impl reyes_core::render::BucketSink for Collect {
 /// renders the bucket's whole work but samples and filters one band of rows. Every band must
 /// be the whole bucket's rows bit for bit, whatever the filter (separable, radial, box), with
 /// transparency and matte, motion blur and depth of field; part 0 must send exactly the whole
-/// bucket's junk, and the others none.
+/// bucket's junk, and the others none. The other parts are given only the work items that reach
+/// their rows (`reach_rows`, as a master sends a band), and those must be fewer.
 #[test]
 fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
     use reyes_core::render::{BucketId, BucketRenderer, RenderStats, WorkItem};
@@ -285,6 +286,8 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
         let mut bands = 0;
         // Sample tests of the whole buckets and of all their quarters: a band samples its rows.
         let (mut whole_samples, mut quarter_samples) = (0u64, 0u64);
+        // Work items a band other than part 0 could be given, and those reaching its rows.
+        let (mut offered, mut given) = (0usize, 0usize);
         for j in 0..ny {
             for i in 0..nx {
                 let b = BucketId::new(i, j);
@@ -306,7 +309,16 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
                         let mut sent = Collect::default();
                         part.begin_part(&setup, b, p);
                         let mut part_stats = RenderStats::default();
-                        part.add_work(&setup, work.clone(), &mut sent, &mut part_stats);
+                        let band_work: Vec<WorkItem> = if p.sends_junk() {
+                            work.clone()
+                        } else {
+                            let rows = setup.part_rows(b, p);
+                            work.iter().filter(|it| reyes_core::render::reaches_band(reyes_core::render::reach_rows(&setup, it), rows)).cloned().collect()
+                        };
+                        if !p.sends_junk() {
+                            (offered, given) = (offered + work.len(), given + band_work.len());
+                        }
+                        part.add_work(&setup, band_work, &mut sent, &mut part_stats);
                         let band = part.finish_bucket(&setup, &mut part_stats).clone();
                         if of == 4 {
                             quarter_samples += part_stats.samples;
@@ -334,6 +346,8 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
             }
         }
         assert!(bands > 0);
+        assert!(given < offered, "{rel}: bands were given {given} of {offered} work items");
+        eprintln!("{rel} (bucket {bucket_size}): bands other than part 0 were given {given} of {offered} work items");
         if bucket_size == 64 {
             assert!(setup.displays.iter().any(|d| d.tile > 0), "{rel}: the tiled case stores tiles");
         }

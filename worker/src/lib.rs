@@ -353,6 +353,8 @@ struct JunkSink {
     crashed: bool,
     /// What waits for a slot while this part runs.
     waiting: Arc<Waiting>,
+    /// The frame (for the rows each item can reach).
+    setup: Arc<FrameSetup>,
     /// The frame's job files: once a fetch has failed, the junk shaded with a texture's fill
     /// value must not be committed, so FORWARDED is not sent (the bucket ends `Failed`, and the
     /// master drops what it staged).
@@ -395,10 +397,12 @@ impl BucketSink for JunkSink {
             WorkItem::Prim(_) => (pb::ItemKind::Prim, 0),
             WorkItem::Grid(g) => (pb::ItemKind::Grid, g.nu.saturating_mul(g.nv)),
         };
+        let reach = reyes_core::render::reach_rows(&self.setup, &item);
         match postcard::to_allocvec(&item) {
             Ok(v) => {
                 self.bytes += v.len();
-                self.batch.push(pb::JunkItem { i: dest.i, j: dest.j, kind: kind as i32, item: Bytes::from(v), micropolygons });
+                let (reach_top, reach_bottom) = reach.unwrap_or_default();
+                self.batch.push(pb::JunkItem { i: dest.i, j: dest.j, kind: kind as i32, item: Bytes::from(v), micropolygons, reaches: reach.is_some(), reach_top, reach_bottom });
             }
             Err(e) => tracing::error!(error = %e, "cannot encode a junk item"),
         }
@@ -618,6 +622,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                 crashed: false,
                 waiting: waiting.clone(),
                 files: setup.textures.source.clone(),
+                setup: setup.clone(),
             };
             let (renderer, resumed) = match h.parked.take() {
                 Some((r, s)) => (r, Some(s)),

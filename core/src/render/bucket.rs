@@ -7,7 +7,7 @@
 //! already sampled: a grid (or a primitive that cannot leave the bucket) behind opaque hits at
 //! every sample it can reach is skipped. The pixels do not depend on the order either way.
 
-use super::routing::{Route, forward_chained, forward_pieces, last_bucket, not_earlier, route};
+use super::routing::{Route, forward_chained, forward_pieces, last_bucket, not_earlier, reaches_band, route};
 use super::setup::{frame_query, frame_shading};
 use super::stitch;
 use super::{BucketSink, FrameSetup, WorkItem};
@@ -239,10 +239,9 @@ impl BucketRenderer {
         if part.is_whole() {
             return;
         }
-        let (_, y0, _, y1) = setup.bucket_pixels(bucket);
-        let (first, end) = part.rows(y1 - y0);
-        self.hider.restrict_rows(&setup.hider, y0 + first, y0 + end);
-        self.band = Some((y0 + first, y0 + end));
+        let (first, end) = setup.part_rows(bucket, part);
+        self.hider.restrict_rows(&setup.hider, first, end);
+        self.band = Some((first, end));
         self.sends_junk = part.sends_junk();
     }
 
@@ -525,9 +524,9 @@ impl BucketRenderer {
                 let stays_here = last_bucket(setup, &reach) == bucket;
                 // A shared bucket's band: a piece that cannot reach its rows adds nothing to its
                 // pixels; part 0 still renders every piece that sends junk.
-                if let Some((first, end)) = self.band
+                if let Some(band) = self.band
                     && (stays_here || !self.sends_junk)
-                    && (reach.max.y < first as f32 || reach.min.y > end as f32)
+                    && !reaches_band(Some((reach.min.y, reach.max.y)), band)
                 {
                     stats.prims_culled += 1;
                     stats.ns_split += t.elapsed().as_nanos() as u64;

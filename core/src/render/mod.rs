@@ -15,5 +15,5 @@ mod tests;
 
 pub use bucket::{BucketRenderer, DEFER_LIMIT_BYTES, RenderScratch, RenderStats};
 pub use reyes_sched::{BucketId, Part};
-pub use routing::{BucketSink, file_prims, home_bucket};
+pub use routing::{BucketSink, file_prims, home_bucket, reach_rows, reaches_band};
 pub use setup::{Effects, FrameSetup, FrameSpaces, RenderLimits, WorkItem};

@@ -101,6 +101,37 @@ pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(Buc
     culled
 }
 
+/// The raster rows `(top, bottom)` whose pixels a work item can change in the bucket it is
+/// filed in, or `None` when that is not known before rendering it (any row): a primitive's
+/// raster bound (over the shutter, widened by the circle of confusion) grown by the filter's
+/// radius and a pixel, as [`BucketRenderer`](super::BucketRenderer) culls a shared bucket's
+/// band by; a shaded grid's bound grown by the filter's radius and two pixels more (a band
+/// samples the strata a pixel beyond its filter's reach, and whole strata). Primitives at the
+/// eye plane, delayed archives (their contents may stray from their bound) and blurred grids
+/// (their bound is the first key's, unlensed) may reach any row. A master uses it to send a
+/// band of a shared bucket only what can change its rows ([`reaches_band`]).
+pub fn reach_rows(setup: &FrameSetup, item: &WorkItem) -> Option<(f32, f32)> {
+    let (rx, ry) = setup.hider.filter.radius();
+    match item {
+        WorkItem::Prim(p) if matches!(p.shape, crate::geom::Shape::Archive { .. }) => None,
+        WorkItem::Prim(p) => match route(setup, p) {
+            Route::Home(_, raster, _) => {
+                let reach = raster.grown(rx + 1.0, ry + 1.0);
+                Some((reach.min.y, reach.max.y))
+            }
+            Route::Cull | Route::EyePlane => None,
+        },
+        WorkItem::Grid(g) if g.blur.is_some() => None,
+        WorkItem::Grid(g) => Some((g.bound.min.y - ry - 3.0, g.bound.max.y + ry + 3.0)),
+    }
+}
+
+/// True when an item reaching rows `reach` ([`reach_rows`]) may change pixels of the rows
+/// `[first, end)` of a band.
+pub fn reaches_band(reach: Option<(f32, f32)>, (first, end): (u32, u32)) -> bool {
+    reach.is_none_or(|(top, bottom)| !(bottom < first as f32 || top > end as f32))
+}
+
 /// Where a piece routed to `home` goes from `bucket`: never up or left, so a piece whose bound
 /// pokes (by rounding) into an earlier bucket stays here.
 pub(super) fn not_earlier(home: BucketId, bucket: BucketId) -> BucketId {

@@ -234,6 +234,14 @@ impl FrameSetup {
         let y0 = cy0 + b.j * bs;
         (x0, y0, (x0 + bs).min(cx1), (y0 + bs).min(cy1))
     }
+
+    /// The image rows `[first, end)` of `part` of bucket `b` (all of its rows for the whole
+    /// bucket).
+    pub fn part_rows(&self, b: BucketId, part: reyes_sched::Part) -> (u32, u32) {
+        let (_, y0, _, y1) = self.bucket_pixels(b);
+        let (first, end) = part.rows(y1 - y0);
+        (y0 + first, y0 + end)
+    }
 }
 
 /// What compiled shaders need from the frame ("object" space is the camera's until a

@@ -75,13 +75,19 @@ fn record(m: &mut Manager, priority: i32) -> JobRecord {
 
 /// A 2×2-bucket frame with one item filed in B(0,0), installed for `job`.
 fn install_frame(m: &mut Manager, job: &str, filed: &[(BucketId, &'static [u8])]) {
+    let items: Vec<(BucketId, Item)> = filed.iter().map(|(b, it)| (*b, Bytes::from_static(it).into())).collect();
+    install_frame_items(m, job, &items);
+}
+
+/// [`install_frame`] with items that say which rows they reach.
+fn install_frame_items(m: &mut Manager, job: &str, filed: &[(BucketId, Item)]) {
     let task = m.next_to_prepare().expect("a job to prepare");
     assert_eq!(task.job, job);
     let s = setup(32, 32, 16);
     let mut sched = Scheduler::new(2, 2, 1000);
     sched.set_stall_ttl(m.config().stall_ttl_ms);
     for (b, it) in filed {
-        sched.file(*b, Bytes::from_static(it)).unwrap();
+        sched.file(*b, it.clone()).unwrap();
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
@@ -166,7 +172,7 @@ fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
         (Some(Out::Prims(p)), Some(Out::Eob(_))) => assert_eq!(p.items, vec![Bytes::from_static(b"prim-a")]),
         other => panic!("expected PRIMS then EOB, got {other:?}"),
     }
-    let junk = pb::Junk { lease: Some(l0), items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b"), micropolygons: 12 }] };
+    let junk = pb::Junk { lease: Some(l0), items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b"), micropolygons: 12, ..Default::default() }] };
     m.on_message(w, In::Junk(junk), None, 3);
     m.on_message(w, In::Result(pb::Result { lease: Some(l0), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 }), Some(pixels(0, 0)), 4);
 
@@ -198,7 +204,7 @@ fn a_lost_worker_loses_its_leases_and_late_messages_are_fenced() {
     install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
     m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
     let la = lease_of(&m.take_outbox(a))[0].0;
-    m.on_message(a, In::Junk(pb::Junk { lease: Some(la), items: vec![pb::JunkItem { i: 1, j: 1, kind: 1, item: Bytes::from_static(b"x"), micropolygons: 0 }] }), None, 2);
+    m.on_message(a, In::Junk(pb::Junk { lease: Some(la), items: vec![pb::JunkItem { i: 1, j: 1, kind: 1, item: Bytes::from_static(b"x"), micropolygons: 0, ..Default::default() }] }), None, 2);
     m.disconnect(a, 3);
     // B asks and gets the same bucket under a new lease.
     m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 4);
@@ -883,4 +889,40 @@ fn a_bucket_is_never_cut_into_more_bands_than_its_rows() {
     assert_eq!(super::bands_for(&setup(32, 35, 16), 4), 3);
     assert_eq!(super::bands_for(&setup(32, 32, 16), 4), 4);
     assert_eq!(super::bands_for(&setup(32, 32, 16), 0), 0);
+}
+
+#[test]
+fn a_band_is_sent_only_the_items_that_reach_its_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 2 }).unwrap();
+    let id = queued_job(&mut m);
+    let workers: Vec<WorkerId> = ["a", "b", "c", "d"].iter().map(|n| register(&mut m, n, 1)).collect();
+    // B(1,0) holds rows 0..16; cut in two, its bands are rows 0..8 and 8..16.
+    let item = |bytes: &'static [u8], reach| Item { bytes: Bytes::from_static(bytes), reach };
+    install_frame_items(
+        &mut m,
+        &id,
+        &[(BucketId::new(0, 0), item(b"prim-a", None)), (BucketId::new(1, 0), item(b"top", Some((-1.5, 6.0)))), (BucketId::new(1, 0), item(b"bottom", Some((9.0, 20.0)))), (BucketId::new(1, 0), item(b"anywhere", None)), (BucketId::new(1, 0), item(b"both", Some((7.0, 9.0))))],
+    );
+    for &w in &workers {
+        m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
+    }
+    let first = lease_of(&m.take_outbox(workers[0]));
+    m.on_message(workers[0], result(first[0].0), Some(pixels(0, 0)), 2);
+    let bands: Vec<pb::LeaseRef> = workers[1..3].iter().map(|&w| lease_of(&m.take_outbox(w))[0].0).collect();
+    let sent = |m: &mut Manager, w: WorkerId, l: pb::LeaseRef| -> Vec<Bytes> {
+        m.on_message(w, In::AskPrims(pb::AskPrims { lease: Some(l) }), None, 3);
+        m.take_outbox(w)
+            .into_iter()
+            .filter_map(|o| match o.msg {
+                Some(Out::Prims(p)) => Some(p.items),
+                _ => None,
+            })
+            .flatten()
+            .collect()
+    };
+    let part0 = sent(&mut m, workers[1], bands[0]);
+    assert_eq!(part0, ["top", "bottom", "anywhere", "both"].map(|s| Bytes::from_static(s.as_bytes())), "part 0 renders the bucket's junk: it gets everything");
+    let part1 = sent(&mut m, workers[2], bands[1]);
+    assert_eq!(part1, ["bottom", "anywhere", "both"].map(|s| Bytes::from_static(s.as_bytes())), "the lower band is spared the item that reaches only the upper rows");
 }
