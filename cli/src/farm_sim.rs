@@ -92,12 +92,16 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
         outln!();
         outln!("Early forwarding, sharing the tail: buckets leased while fewer than N are left are cut into {parts} bands of rows (part 0 does the geometry, each band its own sampling and filtering; utilization = work / (N · makespan), overhead = work / work at N = 1):");
         outln!();
-        outln!("| workers | makespan s | efficiency | utilization | overhead |");
-        outln!("|---|---|---|---|---|");
+        outln!("| workers | rule | makespan s | efficiency | utilization | overhead |");
+        outln!("|---|---|---|---|---|---|");
         for &n in &args.workers {
-            let r = schedule_shared(nx, ny, &costs, n, n, parts);
-            let per = |v: u64| if r.makespan == 0 { 1.0 } else { v as f64 / (n as f64 * r.makespan as f64) };
-            outln!("| {n} | {:.3} | {:.3} | {:.3} | {:.3} |", r.makespan as f64 * 1e-9, per(total), per(r.work), r.work as f64 / total.max(1) as f64);
+            // The tail only, then the start too (a bucket leased while fewer are ready than
+            // workers idle).
+            for (rule, start) in [("tail", false), ("tail and start", true)] {
+                let r = schedule_shared(nx, ny, &costs, n, n, parts, start);
+                let per = |v: u64| if r.makespan == 0 { 1.0 } else { v as f64 / (n as f64 * r.makespan as f64) };
+                outln!("| {n} | {rule} | {:.3} | {:.3} | {:.3} | {:.3} |", r.makespan as f64 * 1e-9, per(total), per(r.work), r.work as f64 / total.max(1) as f64);
+            }
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -58,8 +58,10 @@ pub struct SharedSchedule {
 /// (`cost − sampling`) plus its band's share of `sampling`, and forwards where the whole bucket
 /// would; every other part costs its share of the geometry (a part skips the primitives that
 /// cannot reach its rows; taken as an even share) plus its band's sampling. Free workers take
-/// spare parts first, then ready buckets, each by priority.
-pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize, below: usize, parts: u8) -> SharedSchedule {
+/// spare parts first, then ready buckets, each by priority. With `start`, a bucket is also cut
+/// when, leased whole, it would leave workers idle with nothing ready (the frame's start, where
+/// the diagonals are shorter than the farm is wide).
+pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize, below: usize, parts: u8, start: bool) -> SharedSchedule {
     let (nx, ny) = (nx.max(1) as usize, ny.max(1) as usize);
     let n = nx * ny;
     let mut cost = vec![(0u64, 0u64, 0u64); n];
@@ -86,7 +88,7 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
             } else if let Some(Reverse(p)) = ready.pop() {
                 let k = p.3;
                 let (c, f, s) = cost[k];
-                let cut = unleased < below && parts > 1;
+                let cut = (unleased < below || (start && ready.len() + 1 < idle)) && parts > 1;
                 unleased -= 1;
                 let first = if cut {
                     let geometry = c - s;
@@ -309,12 +311,12 @@ mod tests {
         for c in &mut b {
             (c.cost, c.forwarded, c.sampling) = (100, 5, 80);
         }
-        let plain = schedule_shared(4, 2, &b, 16, 0, 1);
+        let plain = schedule_shared(4, 2, &b, 16, 0, 1, false);
         assert_eq!(plain, SharedSchedule { makespan: makespan(4, 2, &b, 16), work: 800 }, "no sharing: the plain schedule");
-        let shared = schedule_shared(4, 2, &b, 16, 16, 4);
+        let shared = schedule_shared(4, 2, &b, 16, 16, 4, false);
         assert!(shared.makespan < plain.makespan, "{shared:?} against {plain:?}");
         // Each cut bucket does its geometry (20) once in part 0 and a quarter of it in each other part.
         assert_eq!(shared.work, 8 * (20 + 80 + 3 * 5));
-        assert_eq!(schedule_shared(4, 2, &b, 1, 16, 4).makespan, shared.work, "one worker does every part in turn");
+        assert_eq!(schedule_shared(4, 2, &b, 1, 16, 4, false).makespan, shared.work, "one worker does every part in turn");
     }
 }
