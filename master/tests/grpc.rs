@@ -265,7 +265,7 @@ async fn undecodable_junk_from_a_worker_is_discarded_and_the_job_still_finishes(
         }
     };
     let noise: Vec<u8> = (0..512u32).map(|k| (k.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
-    let junk = pb::Junk { lease, items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: noise.into(), micropolygons: 1 }] };
+    let junk = pb::Junk { lease, items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: noise.into(), micropolygons: 1, ..Default::default() }] };
     tx.send(wmsg(pb::worker_message::Msg::Junk(junk))).await.unwrap();
     tx.send(wmsg(pb::worker_message::Msg::Forwarded(pb::Forwarded { lease }))).await.unwrap();
     // The bad lease is revoked at once (no timeout needed).
