@@ -838,12 +838,18 @@ fn band_pixels(x0: u32, y0: u32, (first, end): (u32, u32)) -> EncodedRegion {
     reyes_core::render::frame::encode_bucket_band(&setup(32, 32, 16), &px)
 }
 
+/// A manager sharing the tail in two bands, a queued job and four one-slot workers.
+fn sharing_in_two(dir: &Path) -> (Manager, String, Vec<WorkerId>) {
+    let mut m = Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 2 }).unwrap();
+    let id = queued_job(&mut m);
+    let workers: Vec<WorkerId> = ["a", "b", "c", "d"].iter().map(|n| register(&mut m, n, 1)).collect();
+    (m, id, workers)
+}
+
 #[test]
 fn the_tail_is_shared_in_bands_whose_results_make_one_bucket() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 2 }).unwrap();
-    let id = queued_job(&mut m);
-    let workers: Vec<WorkerId> = ["a", "b", "c", "d"].iter().map(|n| register(&mut m, n, 1)).collect();
+    let (mut m, id, workers) = sharing_in_two(dir.path());
     install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
     for &w in &workers {
         m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
@@ -894,9 +900,7 @@ fn a_bucket_is_never_cut_into_more_bands_than_its_rows() {
 #[test]
 fn a_band_is_sent_only_the_items_that_reach_its_rows() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 2 }).unwrap();
-    let id = queued_job(&mut m);
-    let workers: Vec<WorkerId> = ["a", "b", "c", "d"].iter().map(|n| register(&mut m, n, 1)).collect();
+    let (mut m, id, workers) = sharing_in_two(dir.path());
     // B(1,0) holds rows 0..16; cut in two, its bands are rows 0..8 and 8..16.
     let item = |bytes: &'static [u8], reach| Item { bytes: Bytes::from_static(bytes), reach };
     install_frame_items(
