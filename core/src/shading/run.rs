@@ -344,7 +344,7 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
     let n = grid.len();
     match surface {
         Surface::Builtin(s) => {
-            let ShadingScratch { light, lights: cache, warnings, .. } = scratch;
+            let ShadingScratch { light, lights: cache, warnings, buf, .. } = scratch;
             let orthographic = frame.options.orthographic;
             let mut gl = GridLights { lights, frame, machine: light, warnings, piece_points: grid.block_rows * grid.row() };
             // The standard shaders light with `Nf = faceforward(normalize(N), I)` (`diffuse(Nf)`),
