@@ -16,6 +16,19 @@ pub enum Interpolation {
     Smooth,
 }
 
+/// How the segments of a linear curve meet at its interior vertices.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LinearJoin {
+    /// Each segment is its own strip, square to its own direction, as Aqsis draws them (and the
+    /// suites' images show): a sharp bend leaves a notch on its outer side and an overlap on its
+    /// inner side.
+    #[default]
+    Segments,
+    /// The strips meet on the bisector, lengthened by the miter factor: no notch or overlap at
+    /// any bend (`Attribute "reyes" "linearjoin" "miter"`).
+    Miter,
+}
+
 /// The attribute state a primitive was declared with.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Attributes {
@@ -72,6 +85,9 @@ pub struct Attributes {
     /// The solid leaf (`SolidBegin "primitive"`, an index into the frame's
     /// [`SolidTable`](crate::csg::SolidTable)) whose closed surface this primitive is part of.
     pub solid: Option<u32>,
+    /// `Attribute "reyes" "linearjoin"`: how linear curves' segments meet.
+    #[serde(default)]
+    pub linear_join: LinearJoin,
 }
 
 impl Default for Attributes {
@@ -97,6 +113,7 @@ impl Default for Attributes {
             name: None,
             lod: None,
             solid: None,
+            linear_join: LinearJoin::default(),
         }
     }
 }

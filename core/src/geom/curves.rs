@@ -5,9 +5,12 @@
 //! across `T × -z` (facing the image plane, as Aqsis's curves do); with "N" it lies across
 //! `T × N`, so its normal follows N.
 //!
-//! Linear curves take their side direction at each vertex from the bisector of the two segments
-//! meeting there, lengthened by the miter factor, so consecutive segments share their end edge
-//! exactly: joints have no cracks or overlaps whatever the bend.
+//! Linear curves: by default ([`LinearJoin::Segments`]) each segment is its own strip, square to
+//! its own direction at both ends, as Aqsis draws them (the suites' images show the notch this
+//! leaves on the outer side of a sharp bend). With `Attribute "reyes" "linearjoin" "miter"` the
+//! side direction at each vertex is the bisector of the two segments meeting there, lengthened
+//! by the miter factor, so consecutive segments share their end edge exactly: joints have no
+//! cracks or overlaps whatever the bend.
 //!
 //! Sub-pixel widths: a ribbon much thinner than a pixel covers samples by luck and aliases into
 //! dotted lines. A curve set any of whose segments can get thinner than [`MIN_RASTER_WIDTH`]
@@ -19,7 +22,7 @@ use super::basis::{self, Basis};
 use super::patch::restrict;
 use super::primvar::{self, ClassCounts, Lookup, PrimVar};
 use super::{BuildCtx, GeomError, ParamRange};
-use crate::attrs::Attributes;
+use crate::attrs::{Attributes, LinearJoin};
 use crate::camera::Camera;
 use crate::grid::Grid;
 use crate::math::Bound3;
@@ -297,7 +300,7 @@ pub fn build(kind: &str, nvertices: &[i32], wrap: &str, params: &ParamList, ctx:
     let perspective = ctx.camera.is_none_or(Camera::is_perspective);
     let mut set = CurveSet { cps, widths, normals, sides: Vec::new(), segments, vars, perspective, widen: None };
     if !cubic {
-        set.sides = set.linear_sides();
+        set.sides = set.linear_sides(ctx.attrs.linear_join);
     }
     if let Some(cam) = ctx.camera {
         let px = PixelSize::of(cam);
@@ -366,7 +369,9 @@ impl CurveSet {
     /// the vector `s` with `s·dₐ = s·d_b = 1` for both segments' unit side directions (the miter):
     /// each segment's edge keeps its distance from its centre line, and both end on the same
     /// edge, so the joint has neither crack nor overlap.
-    fn linear_sides(&self) -> Vec<[Vec3; 2]> {
+    ///
+    /// With [`LinearJoin::Segments`] every segment keeps its own side direction at both ends.
+    fn linear_sides(&self, join: LinearJoin) -> Vec<[Vec3; 2]> {
         let own = |i: usize, vertex: usize| {
             let c = self.seg_cps(i);
             let d = c[3] - c[0];
@@ -395,6 +400,10 @@ impl CurveSet {
             let prev = if seg.index > 0 { Some(i - 1) } else if closed { Some(last) } else { None };
             let next = if i < last { Some(i + 1) } else if closed { Some(first) } else { None };
             let (s0, s1) = (own(i, 0), own(i, 1));
+            if join == LinearJoin::Segments {
+                out.push([s0, s1]);
+                continue;
+            }
             out.push([prev.map_or(s0, |p| miter(s0, own(p, 1))), next.map_or(s1, |n| miter(s1, own(n, 0)))]);
         }
         out

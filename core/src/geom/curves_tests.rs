@@ -61,16 +61,23 @@ fn sub_pixel_hair_is_continuous_not_dotted() {
     assert!((total_alpha(&px) - area).abs() < 0.15 * area);
 }
 
-/// A zigzag polyline with right-angle bends: every pixel well inside the segments' rectangles
-/// or the round joins at interior vertices is fully covered, so the mitered joints leave no
-/// crack.
+const ZIGZAG: [(f32, f32); 5] = [(-24.0, -10.0), (-12.0, 10.0), (0.0, -10.0), (12.0, 10.0), (24.0, -10.0)];
+
+/// The zigzag as a linear curve 6 units wide, joined as `join` says, rendered 64² (3×3 samples).
+fn zigzag(join: &str) -> Vec<[f32; 4]> {
+    let p: Vec<String> = ZIGZAG.iter().map(|(x, y)| format!("{x} {y} 1")).collect();
+    let world = format!("Attribute \"reyes\" \"linearjoin\" \"{join}\"\nCurves \"linear\" [{}] \"nonperiodic\" \"P\" [{}] \"constantwidth\" [6]", ZIGZAG.len(), p.join(" "));
+    render_ortho(64, 3, "\"box\" 1 1", &world)
+}
+
+/// A zigzag polyline with right-angle bends: with mitered joints every pixel well inside the
+/// segments' rectangles or the round joins at interior vertices is fully covered, so the joints
+/// leave no crack.
 #[test]
-fn linear_joints_leave_no_crack() {
-    let pts = [(-24.0f32, -10.0f32), (-12.0, 10.0), (0.0, -10.0), (12.0, 10.0), (24.0, -10.0)];
+fn mitered_linear_joints_leave_no_crack() {
+    let pts = ZIGZAG;
     let width = 6.0;
-    let p: Vec<String> = pts.iter().map(|(x, y)| format!("{x} {y} 1")).collect();
-    let world = format!("Curves \"linear\" [{}] \"nonperiodic\" \"P\" [{}] \"constantwidth\" [{width}]", pts.len(), p.join(" "));
-    let px = render_ortho(64, 3, "\"box\" 1 1", &world);
+    let px = zigzag("miter");
     // Distance to a segment's rectangle axis (infinite beyond its square ends).
     let dist = |q: (f32, f32), a: (f32, f32), b: (f32, f32)| {
         let (ax, ay, bx, by) = (q.0 - a.0, q.1 - a.1, b.0 - a.0, b.1 - a.1);
@@ -96,6 +103,26 @@ fn linear_joints_leave_no_crack() {
     assert!(checked > 300, "{checked}");
 }
 
+/// By default (as Aqsis draws them) each segment of a linear curve is its own strip: the outer
+/// side of a bend is notched where the miter would fill it, and everything else is the same.
+#[test]
+fn linear_segments_by_default_are_strips_square_to_their_own_direction() {
+    let (segments, miter) = (zigzag("segments"), render_ortho(64, 3, "\"box\" 1 1", &{
+        let p: Vec<String> = ZIGZAG.iter().map(|(x, y)| format!("{x} {y} 1")).collect();
+        format!("Curves \"linear\" [5] \"nonperiodic\" \"P\" [{}] \"constantwidth\" [6]", p.join(" "))
+    }));
+    assert_eq!(segments, miter, "segments is the default");
+    let mitered = zigzag("miter");
+    // The second vertex (-12, 10) bends the curve down by 118°; its outer side is above it,
+    // where the miter's tip is 3 / cos 59° ≈ 5.8 units up, while straight above the vertex the
+    // square strips end at the vertex itself. The pixel [-12, -11] × [12, 13] lies between.
+    let at = |px: &[[f32; 4]], x: f32, y: f32| px[((32.0 - y) as usize) * 64 + (x + 32.0) as usize][3];
+    assert!(at(&mitered, -11.5, 12.5) > 0.99, "the miter fills the outer corner");
+    assert!(at(&segments, -11.5, 12.5) < 0.01, "square strips leave the outer notch");
+    // Away from the bends the two agree.
+    assert!((at(&mitered, -18.0, 0.0) - at(&segments, -18.0, 0.0)).abs() < 1e-6 && at(&segments, -18.0, 0.0) > 0.99);
+}
+
 /// The curve set of a perspective 64² scene whose world is `world` (its first primitive).
 fn build_set(world: &str) -> CurveSet {
     let rib = format!("Format 64 64 1\nProjection \"perspective\" \"fov\" 40\nWorldBegin\n{world}\nWorldEnd\n");
@@ -113,9 +140,9 @@ fn build_set(world: &str) -> CurveSet {
 #[test]
 fn joints_share_their_edge_exactly() {
     let oriented = build_set(
-        "Curves \"linear\" [5] \"nonperiodic\" \"P\" [0 0 5  1 0.3 6  1.5 1 9  0.2 1.2 12  -1 0 20] \"width\" [0.2 0.3 0.1 0.4 0.2] \"N\" [0 0 -1  0.1 1 -0.02  1 0 0.01  0 -1 0.001  0.3 0.3 -1]",
+        "Attribute \"reyes\" \"linearjoin\" \"miter\"\nCurves \"linear\" [5] \"nonperiodic\" \"P\" [0 0 5  1 0.3 6  1.5 1 9  0.2 1.2 12  -1 0 20] \"width\" [0.2 0.3 0.1 0.4 0.2] \"N\" [0 0 -1  0.1 1 -0.02  1 0 0.01  0 -1 0.001  0.3 0.3 -1]",
     );
-    let facing = build_set("Curves \"linear\" [4] \"periodic\" \"P\" [-1 -1 4  -1 1 30  1 1 4  1 -1 30] \"constantwidth\" [0.05]");
+    let facing = build_set("Attribute \"reyes\" \"linearjoin\" \"miter\"\nCurves \"linear\" [4] \"periodic\" \"P\" [-1 -1 4  -1 1 30  1 1 4  1 -1 30] \"constantwidth\" [0.05]");
     let cubic = build_set("Basis \"b-spline\" 1 \"b-spline\" 1\nCurves \"cubic\" [7] \"nonperiodic\" \"P\" [0 0 5  1 0 6  1 1 7  0 1 8  -1 1 9  -1 0 10  0 -1 11] \"constantwidth\" [0.01]");
     for (set, periodic) in [(&oriented, false), (&facing, true), (&cubic, false)] {
         for i in 0..set.len() {

@@ -202,6 +202,8 @@ const NAMESPACED: &[(&str, &str)] = &[
     // "prman" (the default: 8/roughness, as PRMan, BMRT and Aqsis) or "rispec" (1/roughness).
     ("reyes:specularconvention", "uniform string"),
     ("reyes:skewconvention", "uniform string"),
+    // Attribute: "segments" (the default, as Aqsis draws linear curves) or "miter".
+    ("reyes:linearjoin", "uniform string"),
     ("limits:zthreshold", "uniform color"),
     ("limits:othreshold", "uniform color"),
     ("statistics:endofframe", "uniform integer"),

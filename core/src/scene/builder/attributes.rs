@@ -337,6 +337,15 @@ impl SceneBuilder {
             // Attributes of features not rendered yet, or with no effect on this renderer.
             "dice" | "trimcurve" | "render" | "visibility" | "shadow" | "trace" | "irradiance" | "user" | "light" | "cull" | "stochastic" | "sides" | "displacement" => {}
             "autoshadows" => self.autoshadow_attribute(params, loc),
+            "reyes" => {
+                if let Some(join) = params.string("linearjoin") {
+                    match join {
+                        "segments" => self.attr.attrs.linear_join = crate::attrs::LinearJoin::Segments,
+                        "miter" => self.attr.attrs.linear_join = crate::attrs::LinearJoin::Miter,
+                        other => self.warn(loc, "bad-attribute", format!("Attribute \"reyes\" \"linearjoin\" \"{other}\" unknown (\"segments\" or \"miter\"); ignored")),
+                    }
+                }
+            }
             other => self.warn(loc, "unused-param", format!("Attribute \"{other}\" is not used by this renderer; ignored")),
         }
     }
