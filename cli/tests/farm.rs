@@ -233,8 +233,9 @@ fn a_tiled_tiff_from_the_farm_is_byte_identical_to_render() {
 
 /// Sharing the frame's tail (`--share-parts`, on by default): once fewer buckets than worker
 /// slots are left, each bucket leased is cut into bands of rows leased on their own. The bands'
-/// RESULTs, joined by the master (a tiled TIFF's tile compressed then), must give the bytes of
-/// `reyes render`, with blur and depth of field too, and each bucket must count once.
+/// RESULTs, joined by the master or, for a tiled TIFF, by part 0's worker once the master has
+/// sent it the other bands (the tile compressed there), must give the bytes of `reyes render`,
+/// with blur and depth of field too, and each bucket must count once.
 #[test]
 fn buckets_of_the_tail_shared_in_bands_among_workers_give_the_bytes_of_render() {
     let dir = tempfile::tempdir().unwrap();

@@ -186,6 +186,8 @@ def run_one(reyes, scene, n, share, scratch, master_args=(), log_dir=None, run_t
             "prims_bytes": job_field(info, r"primitives sent \d+ \((\d+) bytes\)"),
             "reissued": job_field(info, r"re-issued (\d+)"),
             "stolen": job_field(info, r"stolen (\d+)"),
+            "shared": job_field(info, r"shared (\d+)"),
+            "joined_on_workers": job_field(info, r"joined on workers (\d+)"),
             "worker_peak_rss_mib": job_field(info, r"worker peak rss (\d+) MiB"),
             "period_us": int(open(os.path.join(groups[0], "cpu.cfs_period_us")).read()) if groups else None,
         }

@@ -165,7 +165,7 @@ struct ActiveFrame {
     /// Buckets restored from the journal, for watchers that subscribe later.
     restored: Vec<pb::BucketDone>,
     /// Shared buckets: the bands whose RESULT is in, until the last one (then joined).
-    bands: HashMap<BucketId, Vec<reyes_core::output::EncodedRegion>>,
+    bands: HashMap<BucketId, Vec<(reyes_core::output::EncodedRegion, Bytes)>>,
 }
 
 /// The final buckets whose holders cannot start them soon, best priority first, as (priority,
@@ -211,6 +211,17 @@ type StuckLease = ((u32, u32, u32), WorkerId, LeaseId);
 /// Where a frame's buckets go in the order they are handed out: (higher priority first, job
 /// submission, frame position).
 type FrameRank = (std::cmp::Reverse<i32>, u64, u32);
+
+/// For a tiled TIFF's shared bucket with every band but `last`'s in: those bands as BAND
+/// messages for `last`, whose holder joins the bucket when its own band is done (see
+/// `Manager::result`). Nothing otherwise.
+fn bands_for_last(a: &ActiveFrame, bucket: BucketId, part: Part, last: LeaseId) -> Vec<pb::MasterMessage> {
+    let bands = match a.bands.get(&bucket) {
+        Some(bands) if !part.is_whole() && bands.len() + 1 == usize::from(part.of) && a.setup.displays.iter().any(|d| d.tile > 0) => bands,
+        _ => return Vec::new(),
+    };
+    bands.iter().map(|(_, bytes)| msg(pb::master_message::Msg::Band(pb::Band { lease: lease_ref(a.task, last), pixels: bytes.clone() }))).collect()
+}
 
 /// Adds a frame's scheduler counters to its job's.
 fn add_sched_stats(st: &mut StoredStats, s: &SchedStats) {
@@ -759,6 +770,7 @@ impl Manager {
                 buckets_stolen: stats.buckets_stolen,
                 buckets_shared: stats.buckets_shared,
                 band_leases: stats.band_leases,
+                buckets_joined_on_workers: stats.buckets_joined_on_workers,
                 buckets_per_worker: stats.buckets_per_worker.iter().map(|(w, n)| pb::WorkerBuckets { worker: w.clone(), buckets: *n }).collect(),
                 files_per_worker: stats.files_per_worker.iter().map(|(w, (files, bytes))| pb::WorkerFiles { worker: w.clone(), files: *files, bytes: *bytes }).collect(),
                 master_cpu_ms: stats.master_cpu_ms,
@@ -1480,10 +1492,14 @@ impl Manager {
         // The pixels must be the bucket's rectangle encoded for this frame's displays; anything
         // else is a broken worker: its lease is revoked and the bucket re-issued.
         let part = self.active.get(&l.task).and_then(|a| a.sched.part_of(LeaseId(l.lease))).unwrap_or(Part::WHOLE);
+        // The last band of a shared bucket, sent every other band (BAND), sends the bucket
+        // joined: the whole bucket's pixels, once every other band is in.
+        let joined_by_worker = !part.is_whole()
+            && matches!((&pixels, self.active.get(&l.task)), (Some(region), Some(a)) if a.sched.lease_info(LeaseId(l.lease)).is_some_and(|(bucket, _)| a.bands.get(&bucket).map_or(0, Vec::len) + 1 == usize::from(part.of) && a.assembly.check_encoded(&a.setup, bucket, region).is_ok()));
         let problem = match (&pixels, self.active.get(&l.task)) {
             (None, _) => Some("RESULT without decodable pixels".to_string()),
             (Some(region), Some(a)) => match a.sched.lease_info(LeaseId(l.lease)) {
-                Some((bucket, _)) if part.is_whole() => a.assembly.check_encoded(&a.setup, bucket, region).err().map(|e| format!("RESULT pixels do not fit: {e}")),
+                Some((bucket, _)) if part.is_whole() || joined_by_worker => a.assembly.check_encoded(&a.setup, bucket, region).err().map(|e| format!("RESULT pixels do not fit: {e}")),
                 Some((bucket, _)) => a.assembly.check_band(&a.setup, bucket, part, region).err().map(|e| format!("RESULT pixels do not fit band {} of {}: {e}", part.index, part.of)),
                 None => None,
             },
@@ -1511,11 +1527,32 @@ impl Manager {
         let mut res = res;
         let pixels = if part.is_whole() {
             pixels
+        } else if joined_by_worker {
+            // Every other band was in (checked above), so this completed the bucket.
+            a.bands.remove(&done.bucket);
+            if let Some(e) = self.jobs.get_mut(&a.job) {
+                e.rec.stats.buckets_joined_on_workers += 1;
+            }
+            pixels
         } else {
             // A band of a shared bucket: kept until the bucket's last band is in, then joined
             // into what a whole bucket's RESULT carries.
             let bands = a.bands.entry(done.bucket).or_default();
-            bands.push(pixels);
+            bands.push((pixels, res.pixels.clone()));
+            let bands_in = bands.len();
+            // A tiled TIFF's tile is LZW-compressed when its bands are joined, most of a join's
+            // cost: once all bands but one are in and that one is being rendered, its holder is
+            // sent the others (BAND, under its own lease) and joins the bucket itself when its
+            // band is done, unless they reach it too late (then the master joins).
+            // (A last band not leased yet is sent them with its BUCKET, in `dispatch`.)
+            if bands_in + 1 == usize::from(part.of)
+                && let [(last, _, holder)] = a.sched.part_leases(done.bucket)[..]
+                && let Some(slot) = self.workers.get_mut(&holder)
+            {
+                for m in bands_for_last(a, done.bucket, part, last) {
+                    slot.send(m);
+                }
+            }
             if !done.bucket_done {
                 if let Some(s) = self.workers.get_mut(&w) {
                     s.leases.remove(&(l.task, LeaseId(l.lease)));
@@ -1529,7 +1566,7 @@ impl Manager {
                 self.dispatch(now_ms);
                 return;
             }
-            let bands = a.bands.remove(&done.bucket).unwrap_or_default();
+            let bands: Vec<_> = a.bands.remove(&done.bucket).unwrap_or_default().into_iter().map(|(region, _)| region).collect();
             match reyes_core::output::join_bands(&bands, &a.setup.displays) {
                 Ok(joined) => {
                     res.pixels = postcard::to_allocvec(&joined).map(Bytes::from).unwrap_or_default();
@@ -1732,6 +1769,9 @@ impl Manager {
             tracing::debug!(worker = w.0, bucket = %lease.bucket, lease = lease.id.0, part = lease.part.index, parts = lease.part.of, "bucket leased");
             let parts = if lease.part.is_whole() { 0 } else { u32::from(lease.part.of) };
             s.send(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j, part: u32::from(lease.part.index), parts })));
+            for m in bands_for_last(a, lease.bucket, lease.part, lease.id) {
+                s.send(m);
+            }
         }
     }
 

@@ -76,6 +76,8 @@ pub struct StoredStats {
     pub buckets_shared: u64,
     /// Leases of those buckets' bands other than part 0.
     pub band_leases: u64,
+    /// Shared buckets joined by their last band's worker rather than the master.
+    pub buckets_joined_on_workers: u64,
     /// Buckets accepted per worker name.
     pub buckets_per_worker: BTreeMap<String, u64>,
     /// Buckets accepted in the job (all frames).

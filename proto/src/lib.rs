@@ -26,7 +26,8 @@ pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "
 /// and the FetchFile call (content-addressed textures); 9 the frame's shadow-map files, and
 /// INIT leaving out shadow maps the worker fetches by hash (textures fetched on first lookup);
 /// 10 the bucket part of BUCKET (a shared bucket's band of rows); 11 the rows a JUNK item can
-/// reach (bands are sent only what reaches their rows).
+/// reach (bands are sent only what reaches their rows) and BAND (the last band of a shared bucket
+/// joins it).
 pub const PROTOCOL_VERSION: u32 = 11;
 
 /// Build id exchanged at registration: the crate version and a hash of the sources that define

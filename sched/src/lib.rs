@@ -874,6 +874,12 @@ impl<J> Scheduler<J> {
         self.leases.get(&lease).map(|l| (l.bucket, l.worker))
     }
 
+    /// The live leases of `b`'s parts (a shared bucket's bands; the whole bucket's one lease
+    /// otherwise), with their part and holder, in lease order.
+    pub fn part_leases(&self, b: BucketId) -> Vec<(LeaseId, Part, WorkerId)> {
+        self.leases.iter().filter(|(_, l)| l.bucket == b).map(|(&id, l)| (id, l.part, l.worker)).collect()
+    }
+
     /// Number of live leases.
     pub fn live_leases(&self) -> usize {
         self.leases.len()

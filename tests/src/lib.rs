@@ -90,6 +90,17 @@ pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option
     Rendered { setup: frame.setup, image, stats, diagnostics }
 }
 
+/// Writes `files` (name, text) into a fresh folder and renders `scene.rib` there (2 threads),
+/// keeping the folder as long as the caller holds it.
+pub fn render_in_folder(files: &[(&str, &str)]) -> (Rendered, tempfile::TempDir) {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("tempdir: {e}"));
+    for (name, text) in files {
+        std::fs::write(dir.path().join(name), text).unwrap_or_else(|e| panic!("write {name}: {e}"));
+    }
+    let r = render(&dir.path().join("scene.rib"), Overrides::default(), 2, None);
+    (r, dir)
+}
+
 /// Panics naming the first pixel with a NaN or infinite colour or alpha (depth may be +inf where
 /// nothing was hit, but never NaN). Every float image the tests produce goes through this.
 pub fn assert_finite(img: &FrameImage, what: &str) {

@@ -3,20 +3,9 @@
 //! values to later layers, and bad connections are located warnings that lose nothing else.
 
 use reyes_core::metrics::compare;
-use reyes_core::scene::Overrides;
-use reyes_tests::render;
+use reyes_tests::render_in_folder;
 
 const CAMERA: &str = "Format 64 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 40\nTranslate 0 0 5\nWorldBegin\nLightSource \"distantlight\" 1 \"from\" [-1 1 -2] \"to\" [0 0 0]\nLightSource \"ambientlight\" 2 \"intensity\" .1\n";
-
-/// Writes `files` (name, text) into a fresh folder and renders `scene.rib` there.
-fn render_in_folder(files: &[(&str, &str)]) -> (reyes_tests::Rendered, tempfile::TempDir) {
-    let dir = tempfile::tempdir().expect("tempdir");
-    for (name, text) in files {
-        std::fs::write(dir.path().join(name), text).expect("write");
-    }
-    let r = render(&dir.path().join("scene.rib"), Overrides::default(), 2, None);
-    (r, dir)
-}
 
 fn scene(shading: &str) -> String {
     format!("{CAMERA}Color [.9 .6 .3]\n{shading}\nSphere 1 -1 1 360\nWorldEnd\n")

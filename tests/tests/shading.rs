@@ -3,7 +3,7 @@
 
 use reyes_core::metrics::compare;
 use reyes_core::scene::Overrides;
-use reyes_tests::{render, shared_scenes};
+use reyes_tests::{render, render_in_folder, shared_scenes};
 use std::path::Path;
 
 /// Renders `scene` with the standard shaders built in, then compiled from
@@ -40,16 +40,6 @@ fn compiled_standard_shaders_match_their_builtin_forms() {
         eprintln!("{scene}: built-in against compiled RMSE {rmse:.5}");
         assert!(rmse <= 0.002, "{scene}: RMSE {rmse} between the built-in and compiled standard shaders");
     }
-}
-
-/// Writes `files` (name, text) into a fresh folder and renders `scene.rib` there.
-fn render_in_folder(files: &[(&str, &str)]) -> (reyes_tests::Rendered, tempfile::TempDir) {
-    let dir = tempfile::tempdir().expect("tempdir");
-    for (name, text) in files {
-        std::fs::write(dir.path().join(name), text).expect("write");
-    }
-    let r = render(&dir.path().join("scene.rib"), Overrides::default(), 2, None);
-    (r, dir)
 }
 
 const CAMERA: &str = "Format 64 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 40\nTranslate 0 0 5\nWorldBegin\n";

@@ -246,6 +246,9 @@ struct Held {
     parked: Option<(BucketRenderer, RenderStats)>,
     /// The parked bucket has forwarded its junk; what is left is sampling and filtering.
     sampling: bool,
+    /// A band of a shared bucket: the other bands the master sent (BAND), to join with its own
+    /// into the whole bucket once all are here.
+    bands: Arc<std::sync::Mutex<Vec<reyes_core::output::EncodedRegion>>>,
 }
 
 /// Slot steps, most pressing first. A bucket's last part (finishing a parked bucket, or
@@ -267,7 +270,7 @@ fn is_last_part(step: u8) -> bool {
 
 impl Held {
     fn new(task: u64, bucket: BucketId, part: Part) -> Self {
-        Held { task, bucket, part, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None, sampling: false }
+        Held { task, bucket, part, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None, sampling: false, bands: Arc::default() }
     }
 
     /// What a free thread slot should do with this bucket now (`None`: nothing yet), as one of
@@ -430,11 +433,13 @@ struct RenderJob {
     scratch: Option<RenderScratch>,
     /// See [`WorkerConfig::slow_last_part`].
     slow_last_part: Option<Duration>,
+    /// [`Held::bands`].
+    bands: Arc<std::sync::Mutex<Vec<reyes_core::output::EncodedRegion>>>,
 }
 
 /// Renders one bucket, or one part of it (on a blocking thread).
 fn render(job: RenderJob) {
-    let RenderJob { key, lease, setup, bucket, part, items, mut renderer, mut sink, resumed, early, sampling, scratch, slow_last_part } = job;
+    let RenderJob { key, lease, setup, bucket, part, items, mut renderer, mut sink, resumed, early, sampling, scratch, slow_last_part, bands } = job;
     let span = tracing::info_span!("bucket", i = bucket.i, j = bucket.j, lease = lease.lease);
     let _g = span.enter();
     let t0 = Instant::now();
@@ -528,6 +533,7 @@ fn render(job: RenderJob) {
         // Exposure, quantize and the displays' channels are applied here, as the seed's slaves
         // do: the master only copies the samples into place.
         let encoded = if part.is_whole() { reyes_core::render::frame::encode_bucket(&setup, px) } else { reyes_core::render::frame::encode_bucket_band(&setup, px) };
+        let encoded = join_if_all_in(&setup, part, encoded, &bands);
         match (postcard::to_allocvec(&encoded), postcard::to_allocvec(&stats)) {
             (Ok(p), Ok(s)) => Some(pb::Result { lease: Some(lease), pixels: Bytes::from(p), stats: Bytes::from(s), render_ms: t0.elapsed().as_millis() as u64, peak_rss_bytes: peak_rss_bytes() }),
             _ => None,
@@ -535,6 +541,26 @@ fn render(job: RenderJob) {
     };
     tracing::debug!(ms = t0.elapsed().as_millis() as u64, grids = stats.grids, "bucket rendered");
     let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result, crash, failure: None });
+}
+
+/// A band of a shared bucket whose worker holds every other band (BAND): the whole bucket,
+/// joined (a tiled TIFF's tile compressed here rather than on the master). Otherwise its own
+/// band.
+fn join_if_all_in(setup: &FrameSetup, part: Part, own: reyes_core::output::EncodedRegion, bands: &std::sync::Mutex<Vec<reyes_core::output::EncodedRegion>>) -> reyes_core::output::EncodedRegion {
+    let others = bands.lock().unwrap_or_else(|e| e.into_inner());
+    if part.is_whole() || others.len() + 1 != usize::from(part.of) {
+        return own;
+    }
+    let mut all = others.clone();
+    all.push(own.clone());
+    match reyes_core::output::join_bands(&all, &setup.displays) {
+        Ok(joined) => joined,
+        Err(e) => {
+            // The master checked each band; should they not join, it joins them itself.
+            tracing::warn!(error = %e, "the bands of a shared bucket do not join; sending this band alone");
+            own
+        }
+    }
 }
 
 fn wmsg(m: pb::worker_message::Msg) -> pb::WorkerMessage {
@@ -634,7 +660,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
             } else {
                 spare_scratch.pop().or_else(|| renderers.iter_mut().find(|r| r.holds_scratch()).map(BucketRenderer::park))
             };
-            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, part: h.part, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, sampling: step == SAMPLE, scratch, slow_last_part: cfg.slow_last_part };
+            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, part: h.part, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, sampling: step == SAMPLE, scratch, slow_last_part: cfg.slow_last_part, bands: h.bands.clone() };
             // A render that panics (a bug) sends nothing back: its slot would stay busy and its
             // lease alive forever. End the session instead; the master then re-issues every lease.
             let render_task = tokio::task::spawn_blocking(move || render(job));
@@ -750,6 +776,14 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                         }
                         setups.remove(&c.task);
                         fetching.remove(&c.task);
+                    }
+                    Msg::Band(b) => {
+                        let l = b.lease.unwrap_or_default();
+                        if let Some(h) = held.get(&(l.task, l.lease))
+                            && let Ok(region) = postcard::from_bytes::<reyes_core::output::EncodedRegion>(&b.pixels)
+                        {
+                            h.bands.lock().unwrap_or_else(|e| e.into_inner()).push(region);
+                        }
                     }
                     Msg::Revoke(r) => {
                         let l = r.lease.unwrap_or_default();

@@ -82,9 +82,13 @@ fn install_frame(m: &mut Manager, job: &str, filed: &[(BucketId, &'static [u8])]
 
 /// [`install_frame`] with items that say which rows they reach.
 fn install_frame_items(m: &mut Manager, job: &str, filed: &[(BucketId, Item)]) {
+    install_frame_setup(m, job, filed, setup(32, 32, 16));
+}
+
+/// [`install_frame_items`] with the frame set up as `s` (32×32 pixels, 16-pixel buckets).
+fn install_frame_setup(m: &mut Manager, job: &str, filed: &[(BucketId, Item)], s: FrameSetup) {
     let task = m.next_to_prepare().expect("a job to prepare");
     assert_eq!(task.job, job);
-    let s = setup(32, 32, 16);
     let mut sched = Scheduler::new(2, 2, 1000);
     sched.set_stall_ttl(m.config().stall_ttl_ms);
     for (b, it) in filed {
@@ -847,6 +851,26 @@ fn sharing_in_two(dir: &Path) -> (Manager, String, Vec<WorkerId>) {
     (m, id, workers)
 }
 
+/// Every worker of [`sharing_in_two`] asks for work and the first finishes B(0,0) (leased whole)
+/// with `b00`: B(1,0) is then cut in two bands on the second and third workers, B(0,1)'s part 0
+/// is on the fourth and its part 1 waits for a free slot.
+fn cut_tail(m: &mut Manager, workers: &[WorkerId], b00: EncodedRegion) {
+    for &w in workers {
+        m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
+    }
+    let first = lease_of(&m.take_outbox(workers[0]));
+    m.on_message(workers[0], result(first[0].0), Some(b00), 2);
+}
+
+/// [`setup`] writing a TIFF tiled in its 16-pixel buckets.
+fn tiled_setup() -> FrameSetup {
+    let mut tiled = setup(32, 32, 16);
+    tiled.displays[0].path = "out.tif".into();
+    tiled.displays[0].format = ImageFormat::Tiff;
+    tiled.displays[0].tile = 16;
+    tiled
+}
+
 #[test]
 fn the_tail_is_shared_in_bands_whose_results_make_one_bucket() {
     let dir = tempfile::tempdir().unwrap();
@@ -909,11 +933,7 @@ fn a_band_is_sent_only_the_items_that_reach_its_rows() {
         &id,
         &[(BucketId::new(0, 0), item(b"prim-a", None)), (BucketId::new(1, 0), item(b"top", Some((-1.5, 6.0)))), (BucketId::new(1, 0), item(b"bottom", Some((9.0, 20.0)))), (BucketId::new(1, 0), item(b"anywhere", None)), (BucketId::new(1, 0), item(b"both", Some((7.0, 9.0))))],
     );
-    for &w in &workers {
-        m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
-    }
-    let first = lease_of(&m.take_outbox(workers[0]));
-    m.on_message(workers[0], result(first[0].0), Some(pixels(0, 0)), 2);
+    cut_tail(&mut m, &workers, pixels(0, 0));
     let bands: Vec<pb::LeaseRef> = workers[1..3].iter().map(|&w| lease_of(&m.take_outbox(w))[0].0).collect();
     let sent = |m: &mut Manager, w: WorkerId, l: pb::LeaseRef| -> Vec<Bytes> {
         m.on_message(w, In::AskPrims(pb::AskPrims { lease: Some(l) }), None, 3);
@@ -930,4 +950,112 @@ fn a_band_is_sent_only_the_items_that_reach_its_rows() {
     assert_eq!(part0, ["top", "bottom", "anywhere", "both"].map(|s| Bytes::from_static(s.as_bytes())), "part 0 renders the bucket's junk: it gets everything");
     let part1 = sent(&mut m, workers[2], bands[1]);
     assert_eq!(part1, ["bottom", "anywhere", "both"].map(|s| Bytes::from_static(s.as_bytes())), "the lower band is spared the item that reaches only the upper rows");
+}
+
+/// Once all bands of a tiled TIFF's shared bucket but one are in, the one still rendering is
+/// sent the others (BAND, under its own lease); holding them all, it sends the whole bucket,
+/// joined and compressed on the worker, and the master takes that as the bucket's RESULT
+/// instead of joining (LZW) the tile itself. Whichever band ends last.
+#[test]
+fn the_last_band_of_a_tiled_shared_bucket_is_sent_the_others_and_may_send_the_bucket_joined() {
+    let tiled = tiled_setup();
+    let band = |first, end| {
+        let n = (16 * (end - first)) as usize;
+        let px = reyes_core::hider::BucketPixels { x0: 16, y0: first, width: 16, height: end - first, rgba: vec![[0.25; 4]; n], z: vec![1.0; n], aov: Vec::new() };
+        reyes_core::render::frame::encode_bucket_band(&tiled, &px)
+    };
+    let joined = reyes_core::output::join_bands(&[band(0, 8), band(8, 16)], &tiled.displays).unwrap();
+    let whole = |x0| {
+        let px = reyes_core::hider::BucketPixels { x0, y0: 0, width: 16, height: 16, rgba: vec![[0.25; 4]; 256], z: vec![1.0; 256], aov: Vec::new() };
+        reyes_core::render::frame::encode_bucket(&tiled, &px)
+    };
+    assert_eq!(joined, whole(16), "joined bands are the whole bucket's encoding");
+    for first_in in [1usize, 0] {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut m, id, workers) = sharing_in_two(dir.path());
+        install_frame_setup(&mut m, &id, &[(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim-a"), reach: None })], tiled.clone());
+        cut_tail(&mut m, &workers, whole(0));
+        // B(1,0) is cut in two: part 0 on workers[1], part 1 on workers[2].
+        let holders = [workers[1], workers[2]];
+        let leases = [lease_of(&m.take_outbox(holders[0]))[0].0, lease_of(&m.take_outbox(holders[1]))[0].0];
+        let (early, late) = (first_in, 1 - first_in);
+        let early_band = band(if early == 0 { 0 } else { 8 }, if early == 0 { 8 } else { 16 });
+        let early_bytes = Bytes::from(postcard::to_allocvec(&early_band).unwrap());
+        m.on_message(holders[early], In::Result(pb::Result { lease: Some(leases[early]), pixels: early_bytes.clone(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 }), Some(early_band), 3);
+        let sent: Vec<pb::Band> = m
+            .take_outbox(holders[late])
+            .into_iter()
+            .filter_map(|o| match o.msg {
+                Some(Out::Band(b)) => Some(b),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(sent, vec![pb::Band { lease: Some(leases[late]), pixels: early_bytes }], "band {late}'s holder is sent band {early} under its own lease");
+        assert_eq!(m.job_info(&id).unwrap().buckets_done, 1, "half a bucket is not a bucket");
+        // The late band joins both into the whole bucket's tile: accepted as B(1,0)'s RESULT.
+        m.on_message(holders[late], result(leases[late]), Some(joined.clone()), 4);
+        assert!(revoked(&m.take_outbox(holders[late])).is_empty(), "the joined bucket fits");
+        assert_eq!(m.job_info(&id).unwrap().buckets_done, 2, "both bands in: B(1,0) is done");
+    }
+}
+
+/// A last band leased after every other band is in is sent them right after its BUCKET.
+#[test]
+fn a_last_band_leased_after_the_others_are_in_is_sent_them_with_its_bucket() {
+    let tiled = tiled_setup();
+    let dir = tempfile::tempdir().unwrap();
+    let (mut m, id, workers) = sharing_in_two(dir.path());
+    install_frame_setup(&mut m, &id, &[(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim-a"), reach: None })], tiled.clone());
+    let whole = reyes_core::hider::BucketPixels { x0: 0, y0: 0, width: 16, height: 16, rgba: vec![[0.25; 4]; 256], z: vec![1.0; 256], aov: Vec::new() };
+    cut_tail(&mut m, &workers, reyes_core::render::frame::encode_bucket(&tiled, &whole));
+    // B(1,0) in two bands on workers[1] and [2]; B(0,1)'s part 0 on workers[3], its part 1 not
+    // leased yet (no slot free).
+    let _ = (m.take_outbox(workers[1]), m.take_outbox(workers[2]));
+    let b01 = lease_of(&m.take_outbox(workers[3]))[0];
+    assert_eq!((b01.1, b01.2), (0, 1));
+    let px = reyes_core::hider::BucketPixels { x0: 0, y0: 16, width: 16, height: 8, rgba: vec![[0.25; 4]; 128], z: vec![1.0; 128], aov: Vec::new() };
+    let upper = reyes_core::render::frame::encode_bucket_band(&tiled, &px);
+    let upper_bytes = Bytes::from(postcard::to_allocvec(&upper).unwrap());
+    m.on_message(workers[3], In::Result(pb::Result { lease: Some(b01.0), pixels: upper_bytes.clone(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 }), Some(upper), 3);
+    // workers[0] asks again and gets B(0,1)'s lower band, and with it the upper one.
+    m.on_message(workers[0], In::AskBucket(pb::AskBucket {}), None, 4);
+    let out = m.take_outbox(workers[0]);
+    let lower = out.iter().find_map(|o| match &o.msg {
+        Some(Out::Bucket(b)) if (b.i, b.j, b.part, b.parts) == (0, 1, 1, 2) => b.lease,
+        _ => None,
+    });
+    let lower = lower.expect("B(0,1)'s lower band leased");
+    let bands: Vec<&pb::Band> = out.iter().filter_map(|o| match &o.msg {
+        Some(Out::Band(b)) => Some(b),
+        _ => None,
+    }).collect();
+    assert_eq!(bands, vec![&pb::Band { lease: Some(lower), pixels: upper_bytes }]);
+}
+
+/// A whole bucket's pixels from a band whose other bands are not all in is refused (its lease
+/// revoked), not taken as the bucket.
+#[test]
+fn a_joined_bucket_from_a_band_before_the_others_are_in_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut m, id, workers) = sharing_in_two(dir.path());
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    cut_tail(&mut m, &workers, pixels(0, 0));
+    let part0 = lease_of(&m.take_outbox(workers[1]))[0].0;
+    m.on_message(workers[1], result(part0), Some(pixels(16, 0)), 3);
+    assert!(revoked(&m.take_outbox(workers[1])).contains(&part0));
+    assert_eq!(m.job_info(&id).unwrap().buckets_done, 1);
+}
+
+/// Without a tiled display (a PNG), the master joins bands itself: nothing is sent to the last
+/// band (joining plain samples is a copy).
+#[test]
+fn bands_of_an_untiled_display_are_not_sent_to_the_last_band() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut m, id, workers) = sharing_in_two(dir.path());
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    cut_tail(&mut m, &workers, pixels(0, 0));
+    let part1 = lease_of(&m.take_outbox(workers[2]))[0].0;
+    let _ = m.take_outbox(workers[1]);
+    m.on_message(workers[2], result(part1), Some(band_pixels(16, 0, (8, 16))), 3);
+    assert!(!m.take_outbox(workers[1]).iter().any(|o| matches!(o.msg, Some(Out::Band(_)))));
 }
