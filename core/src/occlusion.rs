@@ -185,8 +185,11 @@ impl View {
 /// the maps. Not part of a frame's description sent to workers: each process reads its own.
 #[derive(Clone, Default)]
 pub struct OcclusionMaps {
-    loaded: Arc<Mutex<Vec<(String, Result<Arc<OcclusionMap>, String>)>>>,
+    loaded: Arc<Mutex<Vec<(String, MapLoad)>>>,
 }
+
+/// A map as its first lookup found it: read, or why it could not be.
+type MapLoad = Result<Arc<OcclusionMap>, String>;
 
 impl std::fmt::Debug for OcclusionMaps {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
