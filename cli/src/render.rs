@@ -353,7 +353,7 @@ fn texture_line(t: &reyes_core::texture::cache::CacheStats) -> String {
     }
     let mib = |b: u64| b as f64 / 1048576.0;
     format!(
-        "\n  textures: {} tile hits, {} misses ({:.2} % hits), {:.1} MiB read, {} evictions, peak {:.1} MiB of a {:.1} MiB bound, {} file opens",
+        "\n  textures: {} tile hits, {} misses ({:.2} % hits), {:.1} MiB read, {} evictions, peak {:.1} MiB of a {:.1} MiB bound, {} file opens, {} plain images converted",
         t.hits,
         t.misses,
         100.0 * t.hits as f64 / (t.hits + t.misses) as f64,
@@ -361,7 +361,8 @@ fn texture_line(t: &reyes_core::texture::cache::CacheStats) -> String {
         t.evictions,
         mib(t.peak_bytes),
         mib(t.limit_bytes),
-        t.opens
+        t.opens,
+        t.converted
     )
 }
 

@@ -71,6 +71,8 @@ pub struct CacheStats {
     pub limit_bytes: u64,
     /// Files opened (reopening after a close counts again).
     pub opens: u64,
+    /// Plain images converted to textures on first use (once each per process).
+    pub converted: u64,
 }
 
 /// A texture cache. Renders share [`global`]; tests may make their own.
@@ -78,6 +80,9 @@ pub struct TextureCache {
     tiles: Mutex<Tiles>,
     files: Mutex<Files>,
     handles: Mutex<Handles>,
+    /// Held while a file not open yet is opened, so that two threads' first lookups of a plain
+    /// image convert it once (and warn once), not once each.
+    opening: Mutex<()>,
     limit: AtomicU64,
     hits: AtomicU64,
     misses: AtomicU64,
@@ -85,6 +90,7 @@ pub struct TextureCache {
     evictions: AtomicU64,
     peak: AtomicU64,
     opens: AtomicU64,
+    converted: AtomicU64,
 }
 
 /// The process's cache.
@@ -106,6 +112,7 @@ impl TextureCache {
             tiles: Mutex::default(),
             files: Mutex::default(),
             handles: Mutex::default(),
+            opening: Mutex::default(),
             limit: AtomicU64::new(limit_bytes),
             hits: AtomicU64::new(0),
             misses: AtomicU64::new(0),
@@ -113,6 +120,7 @@ impl TextureCache {
             evictions: AtomicU64::new(0),
             peak: AtomicU64::new(0),
             opens: AtomicU64::new(0),
+            converted: AtomicU64::new(0),
         }
     }
 
@@ -133,6 +141,7 @@ impl TextureCache {
             resident_bytes,
             limit_bytes: self.limit.load(Ordering::Relaxed),
             opens: self.opens.load(Ordering::Relaxed),
+            converted: self.converted.load(Ordering::Relaxed),
         }
     }
 
@@ -177,22 +186,25 @@ impl TextureCache {
     pub fn open(&self, path: &Path) -> Result<(u32, Arc<TextureHeader>), TextureError> {
         let meta = std::fs::metadata(path).map_err(|e| TextureError::Read { path: path.to_path_buf(), message: e.to_string() })?;
         let identity = (path.to_path_buf(), meta.modified().ok(), meta.len());
-        if let Some(&id) = lock(&self.files).by_identity.get(&identity) {
-            let header = lock(&self.files).headers[id as usize].clone();
-            return Ok((id, header));
+        let known = |files: &Files| files.by_identity.get(&identity).map(|&id| (id, files.headers[id as usize].clone()));
+        if let Some(found) = known(&lock(&self.files)) {
+            return Ok(found);
+        }
+        let _opening = lock(&self.opening);
+        if let Some(found) = known(&lock(&self.files)) {
+            // Opened (or converted) by another thread while this one waited.
+            return Ok(found);
         }
         let header = match TextureHeader::open(path)? {
             Some(h) => h,
             None => {
                 let converted = super::convert_on_first_use(path, &identity)?;
+                self.converted.fetch_add(1, Ordering::Relaxed);
                 TextureHeader::open(&converted)?.ok_or_else(|| TextureError::Read { path: converted.clone(), message: "the converted texture does not read back".into() })?
             }
         };
         let header = Arc::new(header);
         let mut files = lock(&self.files);
-        if let Some(&id) = files.by_identity.get(&identity) {
-            return Ok((id, files.headers[id as usize].clone()));
-        }
         let id = files.headers.len() as u32;
         files.headers.push(header.clone());
         files.by_identity.insert(identity, id);

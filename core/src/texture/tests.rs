@@ -290,3 +290,27 @@ fn converted_texture_folder_keeps_the_newest_within_its_cap_and_drops_stale_file
     super::prune_converted(dir.path(), 100, Duration::from_secs(30 * 24 * 3600));
     assert!(newest.exists() && !middle.exists());
 }
+
+/// Threads whose first lookups of one plain image meet convert it once (one warning), and all
+/// get the same texture.
+#[test]
+fn a_plain_image_first_opened_by_many_threads_at_once_is_converted_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("plain.tif");
+    write_tiff(&path, 32, 32, checker);
+    let cache = TextureCache::new(1 << 20);
+    let barrier = std::sync::Barrier::new(4);
+    let ids: Vec<u32> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..4)
+            .map(|_| {
+                scope.spawn(|| {
+                    barrier.wait();
+                    cache.open(&path).unwrap().0
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert!(ids.iter().all(|&id| id == ids[0]), "{ids:?}");
+    assert_eq!(cache.stats().converted, 1);
+}
