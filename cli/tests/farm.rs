@@ -574,6 +574,37 @@ fn a_shadow_map_made_on_the_farm_lights_the_beauty_pass_as_reyes_render_does() {
     assert!(files >= 1 && bytes > 0, "the shadow map was not sent as a file: {files} files, {bytes} bytes");
 }
 
+/// An occlusion map gathered by the job's earlier frames (`Display "shadow" "z" "float append"`,
+/// each frame's view appended by the master as the frame is assembled) and read by
+/// `occlusion()` in its last frame gives `reyes render`'s bytes on the farm.
+#[test]
+fn an_occlusion_map_appended_by_earlier_frames_lights_the_last_as_reyes_render_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes/occlusion");
+    let (local, farm) = (dir.path().join("local"), dir.path().join("farm"));
+    for d in [&local, &farm] {
+        std::fs::create_dir_all(d).unwrap();
+        for name in ["occlusion.rib", "world.rib", "occlight.sl"] {
+            std::fs::copy(src.join(name), d.join(name)).unwrap();
+        }
+    }
+    let o = Command::new(REYES).arg("render").arg("occlusion.rib").current_dir(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = start_master(&dir.path().join("m"), None);
+    let _workers: Vec<Proc> = (0..2).map(|k| m.worker(&format!("w{k}"), &[])).collect();
+    let out = dir.path().join("farm-occlusion.tif");
+    m.submit(&farm.join("occlusion.rib"), &["--wait", "-o", out.to_str().unwrap()]);
+    let a = std::fs::read(local.join("occlusion.tif")).unwrap();
+    let b = std::fs::read(&out).unwrap_or_else(|e| panic!("the farm wrote no occlusion.tif: {e}"));
+    assert!(a == b, "the farm's occlusion-lit image differs from reyes render's");
+    // The map changed the image: without it (a map not found is unoccluded) the bytes differ.
+    let rib = std::fs::read_to_string(local.join("occlusion.rib")).unwrap();
+    std::fs::write(local.join("unoccluded.rib"), rib.replace("[\"occl.sm\"] \"samples\"", "[\"absent.sm\"] \"samples\"").replace("occlusion.tif", "unoccluded.tif")).unwrap();
+    let o = Command::new(REYES).arg("render").arg("unoccluded.rib").current_dir(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(local.join("unoccluded.tif")).unwrap() != a, "the occlusion map changed nothing");
+}
+
 /// A scene with its own shaders: a surface (with an `#include`) and a light on the scene's
 /// searchpath, a displacement beside the scene, and a layered surface (the own shader's `Ci`
 /// connected into a layer of the standard `constant`, which runs compiled from built-in source).
