@@ -1499,7 +1499,9 @@ impl Manager {
         let problem = match (&pixels, self.active.get(&l.task)) {
             (None, _) => Some("RESULT without decodable pixels".to_string()),
             (Some(region), Some(a)) => match a.sched.lease_info(LeaseId(l.lease)) {
-                Some((bucket, _)) if part.is_whole() || joined_by_worker => a.assembly.check_encoded(&a.setup, bucket, region).err().map(|e| format!("RESULT pixels do not fit: {e}")),
+                Some((bucket, _)) if part.is_whole() => a.assembly.check_encoded(&a.setup, bucket, region).err().map(|e| format!("RESULT pixels do not fit: {e}")),
+                // Its fit was checked in `joined_by_worker`.
+                Some(_) if joined_by_worker => None,
                 Some((bucket, _)) => a.assembly.check_band(&a.setup, bucket, part, region).err().map(|e| format!("RESULT pixels do not fit band {} of {}: {e}", part.index, part.of)),
                 None => None,
             },

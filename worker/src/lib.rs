@@ -547,18 +547,20 @@ fn render(job: RenderJob) {
 /// joined (a tiled TIFF's tile compressed here rather than on the master). Otherwise its own
 /// band.
 fn join_if_all_in(setup: &FrameSetup, part: Part, own: reyes_core::output::EncodedRegion, bands: &std::sync::Mutex<Vec<reyes_core::output::EncodedRegion>>) -> reyes_core::output::EncodedRegion {
-    let others = bands.lock().unwrap_or_else(|e| e.into_inner());
+    let mut others = bands.lock().unwrap_or_else(|e| e.into_inner());
     if part.is_whole() || others.len() + 1 != usize::from(part.of) {
         return own;
     }
-    let mut all = others.clone();
-    all.push(own.clone());
+    // The band is done: the others are needed only for this join.
+    let mut all = std::mem::take(&mut *others);
+    let own_at = all.len();
+    all.push(own);
     match reyes_core::output::join_bands(&all, &setup.displays) {
         Ok(joined) => joined,
         Err(e) => {
             // The master checked each band; should they not join, it joins them itself.
             tracing::warn!(error = %e, "the bands of a shared bucket do not join; sending this band alone");
-            own
+            all.swap_remove(own_at)
         }
     }
 }

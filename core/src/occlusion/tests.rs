@@ -42,18 +42,24 @@ fn views_weigh_by_their_cosine_and_those_below_the_surface_do_not_count() {
     assert_eq!(map.occlusion(Vec3::ZERO, Vec3::ZERO, &sharp(32.0), 0.01), 0.0);
 }
 
+/// A `size`² view from +z at depth 10 whose world x < 0 half is nearer (5): looking down -z with
+/// y up, the view's x is the world's -x, so that half is columns `size/2..size`.
+fn half_nearer(size: u32) -> ShadowMap {
+    let mut half = view(Vec3::Z, size, 10.0);
+    let size = size as usize;
+    for y in 0..size {
+        for x in size / 2..size {
+            half.depth[y * size + x] = 5.0;
+        }
+    }
+    half
+}
+
 /// Blur is the filter box as a share of the map: over the whole map, half of whose texels are
 /// nearer, the share is a half (every texel tested once when the samples cover them).
 #[test]
 fn blur_averages_the_texels_of_its_box() {
-    let mut half = view(Vec3::Z, 8, 10.0);
-    // Looking down -z with y up, the view's x is the world's -x: columns 4..8 are world x < 0.
-    for y in 0..8 {
-        for x in 4..8 {
-            half.depth[y * 8 + x] = 5.0;
-        }
-    }
-    let map = OcclusionMap::new(vec![half], Mat4::IDENTITY);
+    let map = OcclusionMap::new(vec![half_nearer(8)], Mat4::IDENTITY);
     let wide = OcclusionOptions { samples: 64.0, blur: [1.0; 2], bias: None };
     assert_eq!(map.occlusion(Vec3::ZERO, Vec3::Z, &wide, 0.01), 0.5);
     // A small box is tested whole however few the samples.
@@ -61,13 +67,7 @@ fn blur_averages_the_texels_of_its_box() {
     assert_eq!(map.occlusion(Vec3::ZERO, Vec3::Z, &few, 0.01), 0.5);
     // A box of more texels than that and than the tests: a fixed pattern, near the same share,
     // the same every call.
-    let mut big = view(Vec3::Z, 64, 10.0);
-    for y in 0..64 {
-        for x in 32..64 {
-            big.depth[y * 64 + x] = 5.0;
-        }
-    }
-    let map = OcclusionMap::new(vec![big], Mat4::IDENTITY);
+    let map = OcclusionMap::new(vec![half_nearer(64)], Mat4::IDENTITY);
     let sparse = OcclusionOptions { samples: 16.0, blur: [1.0; 2], bias: None };
     let o = map.occlusion(Vec3::ZERO, Vec3::Z, &sparse, 0.01);
     assert!((o - 0.5).abs() <= 0.1, "{o}");

@@ -862,6 +862,23 @@ fn cut_tail(m: &mut Manager, workers: &[WorkerId], b00: EncodedRegion) {
     m.on_message(workers[0], result(first[0].0), Some(b00), 2);
 }
 
+/// [`sharing_in_two`] with one item filed in B(0,0) of a frame set up as `s`, then [`cut_tail`]
+/// with B(0,0) done (its pixels a uniform grey).
+fn tail_in_two(dir: &Path, s: FrameSetup) -> (Manager, String, Vec<WorkerId>) {
+    let (mut m, id, workers) = sharing_in_two(dir);
+    let b00 = grey_bucket(&s, 0);
+    install_frame_setup(&mut m, &id, &[(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim-a"), reach: None })], s);
+    cut_tail(&mut m, &workers, b00);
+    (m, id, workers)
+}
+
+/// The top-row bucket at `x0` of a frame set up as `s` (16-pixel buckets), uniformly grey,
+/// encoded as a worker sends a whole bucket.
+fn grey_bucket(s: &FrameSetup, x0: u32) -> EncodedRegion {
+    let px = reyes_core::hider::BucketPixels { x0, y0: 0, width: 16, height: 16, rgba: vec![[0.25; 4]; 256], z: vec![1.0; 256], aov: Vec::new() };
+    reyes_core::render::frame::encode_bucket(s, &px)
+}
+
 /// [`setup`] writing a TIFF tiled in its 16-pixel buckets.
 fn tiled_setup() -> FrameSetup {
     let mut tiled = setup(32, 32, 16);
@@ -965,16 +982,10 @@ fn the_last_band_of_a_tiled_shared_bucket_is_sent_the_others_and_may_send_the_bu
         reyes_core::render::frame::encode_bucket_band(&tiled, &px)
     };
     let joined = reyes_core::output::join_bands(&[band(0, 8), band(8, 16)], &tiled.displays).unwrap();
-    let whole = |x0| {
-        let px = reyes_core::hider::BucketPixels { x0, y0: 0, width: 16, height: 16, rgba: vec![[0.25; 4]; 256], z: vec![1.0; 256], aov: Vec::new() };
-        reyes_core::render::frame::encode_bucket(&tiled, &px)
-    };
-    assert_eq!(joined, whole(16), "joined bands are the whole bucket's encoding");
+    assert_eq!(joined, grey_bucket(&tiled, 16), "joined bands are the whole bucket's encoding");
     for first_in in [1usize, 0] {
         let dir = tempfile::tempdir().unwrap();
-        let (mut m, id, workers) = sharing_in_two(dir.path());
-        install_frame_setup(&mut m, &id, &[(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim-a"), reach: None })], tiled.clone());
-        cut_tail(&mut m, &workers, whole(0));
+        let (mut m, id, workers) = tail_in_two(dir.path(), tiled.clone());
         // B(1,0) is cut in two: part 0 on workers[1], part 1 on workers[2].
         let holders = [workers[1], workers[2]];
         let leases = [lease_of(&m.take_outbox(holders[0]))[0].0, lease_of(&m.take_outbox(holders[1]))[0].0];
@@ -1004,10 +1015,7 @@ fn the_last_band_of_a_tiled_shared_bucket_is_sent_the_others_and_may_send_the_bu
 fn a_last_band_leased_after_the_others_are_in_is_sent_them_with_its_bucket() {
     let tiled = tiled_setup();
     let dir = tempfile::tempdir().unwrap();
-    let (mut m, id, workers) = sharing_in_two(dir.path());
-    install_frame_setup(&mut m, &id, &[(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim-a"), reach: None })], tiled.clone());
-    let whole = reyes_core::hider::BucketPixels { x0: 0, y0: 0, width: 16, height: 16, rgba: vec![[0.25; 4]; 256], z: vec![1.0; 256], aov: Vec::new() };
-    cut_tail(&mut m, &workers, reyes_core::render::frame::encode_bucket(&tiled, &whole));
+    let (mut m, _id, workers) = tail_in_two(dir.path(), tiled.clone());
     // B(1,0) in two bands on workers[1] and [2]; B(0,1)'s part 0 on workers[3], its part 1 not
     // leased yet (no slot free).
     let _ = (m.take_outbox(workers[1]), m.take_outbox(workers[2]));
@@ -1037,9 +1045,7 @@ fn a_last_band_leased_after_the_others_are_in_is_sent_them_with_its_bucket() {
 #[test]
 fn a_joined_bucket_from_a_band_before_the_others_are_in_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let (mut m, id, workers) = sharing_in_two(dir.path());
-    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
-    cut_tail(&mut m, &workers, pixels(0, 0));
+    let (mut m, id, workers) = tail_in_two(dir.path(), setup(32, 32, 16));
     let part0 = lease_of(&m.take_outbox(workers[1]))[0].0;
     m.on_message(workers[1], result(part0), Some(pixels(16, 0)), 3);
     assert!(revoked(&m.take_outbox(workers[1])).contains(&part0));
@@ -1051,9 +1057,7 @@ fn a_joined_bucket_from_a_band_before_the_others_are_in_is_refused() {
 #[test]
 fn bands_of_an_untiled_display_are_not_sent_to_the_last_band() {
     let dir = tempfile::tempdir().unwrap();
-    let (mut m, id, workers) = sharing_in_two(dir.path());
-    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
-    cut_tail(&mut m, &workers, pixels(0, 0));
+    let (mut m, _id, workers) = tail_in_two(dir.path(), setup(32, 32, 16));
     let part1 = lease_of(&m.take_outbox(workers[2]))[0].0;
     let _ = m.take_outbox(workers[1]);
     m.on_message(workers[2], result(part1), Some(band_pixels(16, 0, (8, 16))), 3);
