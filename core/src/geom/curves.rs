@@ -394,16 +394,16 @@ impl CurveSet {
         };
         let mut out = Vec::with_capacity(self.segments.len());
         for (i, seg) in self.segments.iter().enumerate() {
-            let first = i - seg.index as usize;
-            let last = first + seg.count as usize - 1;
-            let closed = self.is_closed(first, last);
-            let prev = if seg.index > 0 { Some(i - 1) } else if closed { Some(last) } else { None };
-            let next = if i < last { Some(i + 1) } else if closed { Some(first) } else { None };
             let (s0, s1) = (own(i, 0), own(i, 1));
             if join == LinearJoin::Segments {
                 out.push([s0, s1]);
                 continue;
             }
+            let first = i - seg.index as usize;
+            let last = first + seg.count as usize - 1;
+            let closed = self.is_closed(first, last);
+            let prev = if seg.index > 0 { Some(i - 1) } else if closed { Some(last) } else { None };
+            let next = if i < last { Some(i + 1) } else if closed { Some(first) } else { None };
             out.push([prev.map_or(s0, |p| miter(s0, own(p, 1))), next.map_or(s1, |n| miter(s1, own(n, 0)))]);
         }
         out
