@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use reyes_core::render::local::{LocalOptions, render_frame};
 use reyes_core::scene::{self, LoadOptions, Overrides};
-use reyes_sched::simulate::{BucketCost, makespan, makespan_early_start, schedule_shared};
+use reyes_sched::simulate::{BucketCost, SharedRules, makespan, makespan_early_start, schedule_shared};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -41,6 +41,10 @@ pub struct FarmSimArgs {
     /// are left are cut into this many bands of rows. 0 or 1: that table is not printed.
     #[arg(long, default_value_t = 4)]
     pub share_parts: u8,
+    /// What each lease costs before its work starts, in milliseconds (a farm's lease, PRIMS and
+    /// FORWARDED round trips, at the workers' speed): the sharing table's chain pays it per step.
+    #[arg(long, default_value_t = 0.0)]
+    pub latency_ms: f64,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -90,15 +94,16 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
     if args.share_parts > 1 {
         let parts = args.share_parts;
         outln!();
-        outln!("Early forwarding, sharing the tail: buckets leased while fewer than N are left are cut into {parts} bands of rows (part 0 does the geometry, each band its own sampling and filtering; utilization = work / (N · makespan), overhead = work / work at N = 1):");
+        outln!("Early forwarding, sharing the tail: buckets leased while fewer than N are left are cut into {parts} bands of rows (part 0 does the geometry, each band its own sampling and filtering; each lease costs {} ms before its work; quiet buckets: those no primitive reaches start at once and hold up nobody; utilization = work / (N · makespan), overhead = work / work at N = 1):", args.latency_ms);
         outln!();
         outln!("| workers | rule | makespan s | efficiency | utilization | overhead |");
         outln!("|---|---|---|---|---|---|");
         for &n in &args.workers {
             // The tail only, then the start too (a bucket leased while fewer are ready than
             // workers idle).
-            for (rule, start) in [("tail", false), ("tail and start", true)] {
-                let r = schedule_shared(nx, ny, &costs, n, n, parts, start);
+            let latency = (args.latency_ms.max(0.0) * 1e6) as u64;
+            for (rule, start, quiet) in [("tail", false, false), ("tail and start", true, false), ("tail, quiet buckets", false, true)] {
+                let r = schedule_shared(nx, ny, &costs, n, n, parts, SharedRules { start, quiet, latency });
                 let per = |v: u64| if r.makespan == 0 { 1.0 } else { v as f64 / (n as f64 * r.makespan as f64) };
                 outln!("| {n} | {rule} | {:.3} | {:.3} | {:.3} | {:.3} |", r.makespan as f64 * 1e-9, per(total), per(r.work), r.work as f64 / total.max(1) as f64);
             }

@@ -297,13 +297,14 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
         let buckets = result.buckets;
         let stats = result.stats.clone();
         let occupancy = result.occupancy;
+        let sched = result.sched;
         let written = result.assembly.finish(&setup).with_context(|| format!("frame {}", setup.frame))?;
         if !args.quiet {
             for w in &written {
                 eprintln!("wrote {} ({:.2} s)", w.display(), render_s);
             }
         }
-        all_stats.push(FrameReport { frame: setup.frame, parse_s, render_s, culled_at_filing: culled, buckets, effects: setup.effects.names(), stats, occupancy, files: written, resolution: (setup.camera.xres, setup.camera.yres), textures: reyes_core::texture::cache::global().stats() });
+        all_stats.push(FrameReport { frame: setup.frame, parse_s, render_s, culled_at_filing: culled, buckets, quiet_buckets: sched.quiet, junk_outside_bounds: sched.junk_outside_reach, effects: setup.effects.names(), stats, occupancy, files: written, resolution: (setup.camera.xres, setup.camera.yres), textures: reyes_core::texture::cache::global().stats() });
     }
     match args.stats.as_deref() {
         Some("json") => outln!("{}", serde_json::to_string_pretty(&all_stats.iter().map(FrameReport::to_json).collect::<Vec<_>>())?),
@@ -332,6 +333,10 @@ pub struct FrameReport {
     pub culled_at_filing: u64,
     /// Buckets rendered.
     pub buckets: u32,
+    /// Buckets no primitive reaches (ready from the start).
+    pub quiet_buckets: u32,
+    /// Junk dropped because it strayed outside its primitive's bound into a quiet bucket.
+    pub junk_outside_bounds: u64,
     /// Effects in use.
     pub effects: Vec<&'static str>,
     /// Counters.
@@ -383,6 +388,8 @@ impl FrameReport {
             "parse_seconds": self.parse_s,
             "render_seconds": self.render_s,
             "buckets": self.buckets,
+            "quiet_buckets": self.quiet_buckets,
+            "junk_outside_bounds": self.junk_outside_bounds,
             "effects": self.effects,
             "primitives_read": s.prims_in,
             // The same count under a name that says what it is (the old key stays for scripts).
@@ -433,7 +440,7 @@ impl FrameReport {
         let s = &self.stats;
         let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
         format!(
-            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  hidden by nearer surfaces: {} primitives not diced, {} grids not sampled in a bucket\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  peak memory: {}{}{}",
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  hidden by nearer surfaces: {} primitives not diced, {} grids not sampled in a bucket\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  buckets: {}, {} reached by no primitive (ready from the start){}\n  peak memory: {}{}{}",
             self.frame,
             self.resolution.0,
             self.resolution.1,
@@ -462,6 +469,9 @@ impl FrameReport {
             100.0 * self.occupancy.busy_fraction(),
             self.occupancy.ns_idle as f64 * 1e-9,
             self.occupancy.ns_filing as f64 * 1e-9,
+            self.buckets,
+            self.quiet_buckets,
+            if self.junk_outside_bounds > 0 { format!(", {} junk items dropped outside their primitives' bounds", self.junk_outside_bounds) } else { String::new() },
             peak_rss_bytes().map(|b| format!("{:.1} MiB", b as f64 / 1048576.0)).unwrap_or_else(|| "unknown".into()),
             texture_line(&self.textures),
             if s.archives_expanded > 0 { format!("\n  delayed archives: {} expanded by their buckets, {} primitives built from them", s.archives_expanded, s.archive_prims) } else { String::new() },

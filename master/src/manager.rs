@@ -383,7 +383,7 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     let mut sched = Scheduler::new(nx, ny, task.lease_ttl_ms);
     sched.set_stall_ttl(task.stall_ttl_ms);
     let mut encode_error = None;
-    let culled = file_prims(&setup, prims, |b, item| match postcard::to_allocvec(&item) {
+    let filing = file_prims(&setup, prims, |b, item| match postcard::to_allocvec(&item) {
         Ok(v) => {
             let reach = reyes_core::render::reach_rows(&setup, &item);
             if let Err(e) = sched.file(b, Item { bytes: Bytes::from(v), reach }) {
@@ -394,6 +394,12 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     });
     if let Some(e) = encode_error {
         return Err(MasterError::Codec(e));
+    }
+    let culled = filing.culled;
+    if let Err(e) = sched.set_quiet(&filing.quiet) {
+        // The map comes from the same filing, so this cannot happen; the frame is still right
+        // under the plain rule.
+        tracing::warn!(error = %e, "quiet buckets not used");
     }
     let file_root = task.root.parent().map(Path::to_path_buf).unwrap_or_else(|| task.root.clone());
     let mut files = crate::files::manifest(&file_root, &setup.textures.dirs)?;

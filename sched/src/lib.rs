@@ -12,6 +12,17 @@
 //! (worker lost, heartbeat timeout) drops its staged junk and its bucket is issued again under a new
 //! lease; anything arriving later under the old lease is refused (fencing). Nothing is applied twice.
 //!
+//! **Quiet buckets**: a bucket no primitive's reach touches ([`Scheduler::set_quiet`]: the
+//! filer knows every primitive's screen bound, and a primitive's pieces and grids stay inside
+//! it) can receive nothing, so it is ready from the start and holds up none of its neighbours.
+//! A bucket's junk can only come from primitives whose bound covers it, and such a bound covers
+//! the whole rectangle from the primitive's home bucket to it, none of it quiet: the bucket still
+//! waits, through its non-quiet left and upper neighbours, for every bucket that can send it
+//! anything. So the empty buckets above and left of an object no longer form a chain the object
+//! waits for. Junk staged across a quiet bucket (geometry straying out of its own bound, which
+//! the rule assumes cannot happen) is dropped whatever the timing, so the image stays the same
+//! whatever the order.
+//!
 //! **Early start** (the seed's second wish): when nothing is ready, a waiting bucket may be leased
 //! early ([`Scheduler::lease_early`]). Its holder renders the work known so far and keeps its
 //! samples; junk committed into it later is reported ([`Completion::grown`]), and once its
@@ -183,6 +194,10 @@ pub enum SchedError {
     /// before its neighbours, junk flowing up or left) or the scheduler has already started.
     #[error("cannot resume the frame at {0}: the journal does not describe a reachable state")]
     Unresumable(BucketId),
+    /// A map of quiet buckets that does not fit the frame (wrong size, a quiet bucket holding
+    /// filed work), or given once the frame has started.
+    #[error("the quiet-bucket map does not fit the frame: {0}")]
+    BadQuietMap(String),
 }
 
 #[derive(Debug)]
@@ -231,6 +246,11 @@ pub struct SchedStats {
     pub shared_buckets: u32,
     /// Leases of parts other than part 0 granted (each renders some rows of a shared bucket).
     pub part_leases: u64,
+    /// Buckets no primitive reaches ([`Scheduler::set_quiet`]): ready from the start.
+    pub quiet: u32,
+    /// Junk items dropped because their destination lies across a quiet bucket from their
+    /// sender (geometry outside its primitive's bound).
+    pub junk_outside_reach: u64,
 }
 
 /// What a completed (or forwarded) lease changed.
@@ -270,6 +290,10 @@ pub struct Scheduler<J> {
     /// The bucket's junk is committed (early forwarding, or its result): it no longer holds up
     /// its neighbours.
     forwarded: Vec<bool>,
+    /// Buckets no primitive reaches ([`Self::set_quiet`]), and their 2-D prefix counts
+    /// (`(nx + 1) × (ny + 1)`, empty when none is quiet) for testing a rectangle at once.
+    quiet: Vec<bool>,
+    quiet_prefix: Vec<u32>,
     ready: BinaryHeap<Reverse<(u32, u32, u32)>>,
     /// No bucket on a diagonal `i + j` below this one is Waiting: early start searches from here,
     /// so finding the next early bucket does not rescan the finished part of the frame (a
@@ -307,6 +331,8 @@ impl<J> Scheduler<J> {
             inbox: (0..n).map(|_| Vec::new()).collect(),
             inbox_taken: vec![false; n],
             forwarded: vec![false; n],
+            quiet: vec![false; n],
+            quiet_prefix: Vec::new(),
             ready: BinaryHeap::new(),
             first_waiting_diagonal: 0,
             leases: BTreeMap::new(),
@@ -363,6 +389,58 @@ impl<J> Scheduler<J> {
             }
             _ => Err(SchedError::Closed(b)),
         }
+    }
+
+    /// Marks the buckets no primitive reaches (`quiet[j·nx + i]`, from the filer: see the module
+    /// doc) and readies every bucket that nothing can reach any more. Call it after filing and
+    /// before any lease (and before [`Self::resume`]); a map of the wrong length, or a quiet
+    /// bucket holding filed work, is refused and nothing changes.
+    pub fn set_quiet(&mut self, quiet: &[bool]) -> Result<u32, SchedError> {
+        if self.stats.leases_granted > 0 || self.stats.done > 0 {
+            return Err(SchedError::BadQuietMap("the frame has started".into()));
+        }
+        if quiet.len() != self.state.len() {
+            return Err(SchedError::BadQuietMap(format!("{} entries for {} buckets", quiet.len(), self.state.len())));
+        }
+        if let Some(k) = (0..quiet.len()).find(|&k| quiet[k] && !self.inbox[k].is_empty()) {
+            return Err(SchedError::BadQuietMap(format!("{} holds filed work", self.bucket_at(k))));
+        }
+        self.quiet.copy_from_slice(quiet);
+        let count = quiet.iter().filter(|&&q| q).count() as u32;
+        self.stats.quiet = count;
+        self.quiet_prefix.clear();
+        if count > 0 {
+            let (nx, ny) = (self.nx as usize, self.ny as usize);
+            self.quiet_prefix = vec![0; (nx + 1) * (ny + 1)];
+            for j in 0..ny {
+                for i in 0..nx {
+                    let here = u32::from(quiet[j * nx + i]);
+                    self.quiet_prefix[(j + 1) * (nx + 1) + i + 1] = here + self.quiet_prefix[j * (nx + 1) + i + 1] + self.quiet_prefix[(j + 1) * (nx + 1) + i] - self.quiet_prefix[j * (nx + 1) + i];
+                }
+            }
+        }
+        for k in 0..self.state.len() {
+            let b = self.bucket_at(k);
+            if self.state[k] == BucketState::Waiting && self.deps_done(b) {
+                self.make_ready(b);
+            }
+        }
+        Ok(count)
+    }
+
+    /// True when some bucket of the rectangle from `a` to `b` (inclusive, `a` up and left of
+    /// `b`) is quiet.
+    fn quiet_between(&self, a: BucketId, b: BucketId) -> bool {
+        if self.quiet_prefix.is_empty() {
+            return false;
+        }
+        let w = self.nx as usize + 1;
+        let at = |i: u32, j: u32| self.quiet_prefix[j as usize * w + i as usize];
+        at(b.i + 1, b.j + 1) + at(a.i, a.j) > at(a.i, b.j + 1) + at(b.i + 1, a.j)
+    }
+
+    fn bucket_at(&self, k: usize) -> BucketId {
+        BucketId::new((k % self.nx as usize) as u32, (k / self.nx as usize) as u32)
     }
 
     /// ASK_BUCKET: leases the highest-priority ready bucket to `worker`, or `None` when no
@@ -555,6 +633,10 @@ impl<J> Scheduler<J> {
         if dest.i < from.i || dest.j < from.j || dest == from {
             return Err(SchedError::BadDestination { from, to: dest });
         }
+        if self.quiet_between(from, dest) {
+            self.stats.junk_outside_reach += 1;
+            return Ok(());
+        }
         let k = self.idx(from);
         if self.forwarded[k] {
             self.stats.junk_discarded += 1;
@@ -594,9 +676,10 @@ impl<J> Scheduler<J> {
             }
         }
         for (b, _) in &settled {
-            let left = b.i == 0 || is_settled[self.idx(BucketId::new(b.i - 1, b.j))];
-            let up = b.j == 0 || is_settled[self.idx(BucketId::new(b.i, b.j - 1))];
-            if !(left && up) {
+            let settled_or_quiet = |k: usize| is_settled[k] || self.quiet[k];
+            let left = b.i == 0 || settled_or_quiet(self.idx(BucketId::new(b.i - 1, b.j)));
+            let up = b.j == 0 || settled_or_quiet(self.idx(BucketId::new(b.i, b.j - 1)));
+            if !(self.quiet[self.idx(*b)] || (left && up)) {
                 return Err(SchedError::Unresumable(*b));
             }
         }
@@ -622,7 +705,7 @@ impl<J> Scheduler<J> {
         self.ready.clear();
         self.first_waiting_diagonal = 0;
         for k in 0..n {
-            let b = BucketId::new((k % self.nx as usize) as u32, (k / self.nx as usize) as u32);
+            let b = self.bucket_at(k);
             if is_done[k] {
                 self.state[k] = BucketState::Done;
                 self.inbox[k] = Vec::new();
@@ -771,11 +854,11 @@ impl<J> Scheduler<J> {
     }
 
     /// True when nothing more can arrive for `b`: its left and upper neighbours are settled
-    /// (their junk committed; by induction so is every bucket up and left of them).
+    /// (their junk committed; by induction so is every bucket up and left of them that can
+    /// send it anything). A quiet bucket is always final, and a quiet neighbour counts as settled (module doc).
     fn deps_done(&self, b: BucketId) -> bool {
-        let left = b.i == 0 || self.forwarded[self.idx(BucketId::new(b.i - 1, b.j))];
-        let up = b.j == 0 || self.forwarded[self.idx(BucketId::new(b.i, b.j - 1))];
-        left && up
+        let settled = |k: usize| self.forwarded[k] || self.quiet[k];
+        self.quiet[self.idx(b)] || ((b.i == 0 || settled(self.idx(BucketId::new(b.i - 1, b.j)))) && (b.j == 0 || settled(self.idx(BucketId::new(b.i, b.j - 1)))))
     }
 
     /// True when a live lease's junk has been committed ([`Self::forward`]): anything it sends

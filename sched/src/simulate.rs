@@ -40,6 +40,20 @@ pub struct BucketCost {
     /// The part of `cost` spent sampling and filtering: what divides among the parts of a
     /// shared bucket ([`schedule_shared`]).
     pub sampling: u64,
+    /// No primitive reaches the bucket ([`crate::Scheduler::set_quiet`]).
+    pub quiet: bool,
+}
+
+/// The rules [`schedule_shared`] follows besides sharing the tail.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SharedRules {
+    /// Also cut a bucket leased whole while fewer are ready than workers idle (the frame's start).
+    pub start: bool,
+    /// Quiet buckets ([`BucketCost::quiet`]) are ready at once and hold up nobody.
+    pub quiet: bool,
+    /// What each lease costs before its work starts, in the unit of the costs (a farm's lease,
+    /// PRIMS and the messages back): it delays the bucket's forwarding and its worker alike.
+    pub latency: u64,
 }
 
 /// What [`schedule_shared`] found: the frame's makespan and the work done (parts of shared
@@ -58,21 +72,26 @@ pub struct SharedSchedule {
 /// (`cost − sampling`) plus its band's share of `sampling`, and forwards where the whole bucket
 /// would; every other part costs its share of the geometry (a part skips the primitives that
 /// cannot reach its rows; taken as an even share) plus its band's sampling. Free workers take
-/// spare parts first, then ready buckets, each by priority. With `start`, a bucket is also cut
-/// when, leased whole, it would leave workers idle with nothing ready (the frame's start, where
-/// the diagonals are shorter than the farm is wide).
-pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize, below: usize, parts: u8, start: bool) -> SharedSchedule {
+/// spare parts first, then ready buckets, each by priority. With [`SharedRules::start`], a
+/// bucket is also cut when, leased whole, it would leave workers idle with nothing ready (the
+/// frame's start, where the diagonals are shorter than the farm is wide).
+pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize, below: usize, parts: u8, rules: SharedRules) -> SharedSchedule {
     let (nx, ny) = (nx.max(1) as usize, ny.max(1) as usize);
     let n = nx * ny;
     let mut cost = vec![(0u64, 0u64, 0u64); n];
+    let mut quiet = vec![false; n];
     for b in buckets {
         if (b.bucket.i as usize) < nx && (b.bucket.j as usize) < ny {
-            cost[b.bucket.j as usize * nx + b.bucket.i as usize] = (b.cost, b.forwarded.min(b.cost), b.sampling.min(b.cost));
+            let k = b.bucket.j as usize * nx + b.bucket.i as usize;
+            cost[k] = (b.cost, b.forwarded.min(b.cost), b.sampling.min(b.cost));
+            quiet[k] = rules.quiet && b.quiet;
         }
     }
     let prio = |k: usize| Reverse(((k % nx + k / nx) as u64, (k / nx) as u64, (k % nx) as u64, k));
-    let mut waits: Vec<u32> = (0..n).map(|k| u32::from(k % nx > 0) + u32::from(k >= nx)).collect();
-    let mut ready: BinaryHeap<_> = BinaryHeap::from([prio(0)]);
+    // What each bucket waits for: its left and upper neighbours, unless they (or it) are quiet.
+    let mut waits: Vec<u32> = (0..n).map(|k| if quiet[k] { 0 } else { u32::from(k % nx > 0 && !quiet[k - 1]) + u32::from(k >= nx && !quiet[k - nx]) }).collect();
+    let mut ready: BinaryHeap<_> = (0..n).filter(|&k| waits[k] == 0).map(prio).collect();
+    let (start, latency) = (rules.start, rules.latency);
     // Spare parts: (their bucket's priority, cost).
     type Priority = (u64, u64, u64, usize);
     let mut spare: BinaryHeap<Reverse<(Priority, u64)>> = BinaryHeap::new();
@@ -83,7 +102,7 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
     loop {
         while idle > 0 {
             if let Some(Reverse((_, part_cost))) = spare.pop() {
-                events.push(Reverse((now + part_cost, usize::MAX, false)));
+                events.push(Reverse((now + latency + part_cost, usize::MAX, false)));
                 work += part_cost;
             } else if let Some(Reverse(p)) = ready.pop() {
                 let k = p.3;
@@ -99,8 +118,8 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
                 } else {
                     c
                 };
-                events.push(Reverse((now + f.min(first), k, true)));
-                events.push(Reverse((now + first, k, false)));
+                events.push(Reverse((now + latency + f.min(first), k, true)));
+                events.push(Reverse((now + latency + first, k, false)));
                 work += first;
             } else {
                 break;
@@ -114,7 +133,13 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
             continue;
         }
         let (i, j) = (k % nx, k / nx);
+        if quiet[k] {
+            continue; // nobody waits for it
+        }
         for d in [(i + 1 < nx).then_some(k + 1), (j + 1 < ny).then_some(k + nx)].into_iter().flatten() {
+            if quiet[d] {
+                continue;
+            }
             waits[d] -= 1;
             if waits[d] == 0 {
                 ready.push(prio(d));
@@ -253,7 +278,7 @@ mod tests {
 
     /// Buckets of cost 10 whose last 1 must follow their junk.
     fn uniform(nx: u32, ny: u32) -> Vec<BucketCost> {
-        (0..ny).flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j))).map(|b| BucketCost { bucket: b, cost: 10, late: 1, forwarded: 10, sampling: 8 }).collect()
+        (0..ny).flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j))).map(|b| BucketCost { bucket: b, cost: 10, late: 1, forwarded: 10, sampling: 8, quiet: false }).collect()
     }
 
     #[test]
@@ -285,7 +310,7 @@ mod tests {
 
     #[test]
     fn missing_buckets_cost_nothing_but_still_gate_their_neighbours() {
-        let b = vec![BucketCost { bucket: BucketId::new(1, 1), cost: 5, late: 5, forwarded: 5, sampling: 4 }];
+        let b = vec![BucketCost { bucket: BucketId::new(1, 1), cost: 5, late: 5, forwarded: 5, sampling: 4, quiet: false }];
         assert_eq!(makespan(2, 2, &b, 4), 5);
     }
 
@@ -311,12 +336,30 @@ mod tests {
         for c in &mut b {
             (c.cost, c.forwarded, c.sampling) = (100, 5, 80);
         }
-        let plain = schedule_shared(4, 2, &b, 16, 0, 1, false);
+        let plain = schedule_shared(4, 2, &b, 16, 0, 1, SharedRules::default());
         assert_eq!(plain, SharedSchedule { makespan: makespan(4, 2, &b, 16), work: 800 }, "no sharing: the plain schedule");
-        let shared = schedule_shared(4, 2, &b, 16, 16, 4, false);
+        let shared = schedule_shared(4, 2, &b, 16, 16, 4, SharedRules::default());
         assert!(shared.makespan < plain.makespan, "{shared:?} against {plain:?}");
         // Each cut bucket does its geometry (20) once in part 0 and a quarter of it in each other part.
         assert_eq!(shared.work, 8 * (20 + 80 + 3 * 5));
-        assert_eq!(schedule_shared(4, 2, &b, 1, 16, 4, false).makespan, shared.work, "one worker does every part in turn");
+        assert_eq!(schedule_shared(4, 2, &b, 1, 16, 4, SharedRules::default()).makespan, shared.work, "one worker does every part in turn");
+    }
+
+    #[test]
+    fn quiet_buckets_take_their_chain_off_the_frame_s_start() {
+        // A 6 × 4 frame whose top two rows are empty and quiet: with latency per lease, the
+        // plain rule walks the quiet rows' diagonals before the work below can start.
+        let mut b = uniform(6, 4);
+        for c in &mut b {
+            (c.cost, c.forwarded, c.sampling) = if c.bucket.j < 2 { (1, 1, 1) } else { (100, 10, 80) };
+            c.quiet = c.bucket.j < 2;
+        }
+        let rules = SharedRules { latency: 20, ..SharedRules::default() };
+        let plain = schedule_shared(6, 4, &b, 24, 0, 1, rules);
+        let quiet = schedule_shared(6, 4, &b, 24, 0, 1, SharedRules { quiet: true, ..rules });
+        assert_eq!(quiet.work, plain.work, "the same work");
+        // The plain chain reaches the first working bucket after two quiet steps of 21 each.
+        assert_eq!(plain.makespan - quiet.makespan, 2 * 21, "{plain:?} against {quiet:?}");
+        assert_eq!(schedule_shared(6, 4, &b, 1, 0, 1, SharedRules { quiet: true, ..rules }).makespan, plain.work + 24 * 20, "one worker does it all");
     }
 }

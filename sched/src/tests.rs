@@ -671,3 +671,117 @@ fn a_journal_that_skips_a_neighbour_is_refused_and_changes_nothing() {
     assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready));
     assert_eq!(s.stats().done, 0);
 }
+
+/// A frame where each "primitive" covers a rectangle of buckets `(i0, j0, i1, j1)`, filed in
+/// its top-left bucket; rendering a bucket digests its inbox and passes, for each rectangle
+/// holding it, an item right and down inside the rectangle (junk stays inside its primitive's
+/// bound). Leases are completed in the order `picks` says. Returns each bucket's digest.
+fn run_rectangles(nx: u32, ny: u32, rects: &[(u32, u32, u32, u32)], quiet: bool, picks: &[u8]) -> Vec<u64> {
+    let mut s: Scheduler<u64> = Scheduler::new(nx, ny, u64::MAX);
+    let inside = |r: &(u32, u32, u32, u32), i: u32, j: u32| i >= r.0 && i <= r.2 && j >= r.1 && j <= r.3;
+    for (k, r) in rects.iter().enumerate() {
+        s.file(BucketId::new(r.0, r.1), k as u64 + 1).unwrap();
+    }
+    if quiet {
+        let map: Vec<bool> = (0..nx * ny).map(|k| !rects.iter().any(|r| inside(r, k % nx, k / nx))).collect();
+        s.set_quiet(&map).unwrap();
+    }
+    let mut digest = vec![0u64; (nx * ny) as usize];
+    let mut held: Vec<Lease> = Vec::new();
+    for p in picks.iter().cycle() {
+        if (p % 3 != 0 || held.is_empty())
+            && let Some(l) = s.lease(W, 0)
+        {
+            held.push(l);
+            continue;
+        }
+        if held.is_empty() {
+            break;
+        }
+        let l = held.remove(*p as usize % held.len());
+        let b = l.bucket;
+        let mut items = s.inbox(l.id).unwrap().to_vec();
+        items.sort_unstable();
+        let h = items.iter().fold(0xcbf29ce484222325u64 ^ u64::from(b.i * 131 + b.j), |h, x| (h ^ x).wrapping_mul(0x100000001b3));
+        for r in rects.iter().filter(|r| inside(r, b.i, b.j)) {
+            if inside(r, b.i + 1, b.j) {
+                s.stage(l.id, BucketId::new(b.i + 1, b.j), h ^ 1).unwrap();
+            }
+            if inside(r, b.i, b.j + 1) {
+                s.stage(l.id, BucketId::new(b.i, b.j + 1), h ^ 2).unwrap();
+            }
+        }
+        s.complete(l.id).unwrap();
+        digest[(b.j * nx + b.i) as usize] = h;
+    }
+    assert!(s.is_finished(), "every bucket completes");
+    assert_eq!(s.stats().junk_outside_reach, 0, "junk inside its rectangle is never dropped");
+    digest
+}
+
+fn rectangle(nx: u32, ny: u32) -> impl Strategy<Value = (u32, u32, u32, u32)> {
+    (0..nx, 0..ny, 0..nx, 0..ny).prop_map(|(a, b, c, d)| (a.min(c), b.min(d), a.max(c), b.max(d)))
+}
+
+proptest! {
+    #[test]
+    fn quiet_buckets_change_no_bucket_s_work_under_any_order(
+        (nx, ny, rects) in (1u32..7, 1u32..7).prop_flat_map(|(nx, ny)| (Just(nx), Just(ny), proptest::collection::vec(rectangle(nx, ny), 0..5))),
+        picks in proptest::collection::vec(any::<u8>(), 1..40)
+    ) {
+        let reference = run_rectangles(nx, ny, &rects, false, &[0]);
+        prop_assert_eq!(run_rectangles(nx, ny, &rects, true, &picks), reference);
+    }
+}
+
+#[test]
+fn a_quiet_bucket_is_ready_at_once_and_holds_up_no_neighbour() {
+    // 3×2; (1,0) is quiet: (2,0) waits only for... nothing to its left that can send it work.
+    let mut s: Scheduler<u32> = Scheduler::new(3, 2, 1000);
+    let mut quiet = vec![false; 6];
+    quiet[1] = true;
+    assert_eq!(s.set_quiet(&quiet), Ok(1));
+    assert_eq!(s.state(BucketId::new(1, 0)), Ok(BucketState::Ready));
+    assert_eq!(s.state(BucketId::new(2, 0)), Ok(BucketState::Ready), "its only left neighbour is quiet");
+    assert_eq!(s.state(BucketId::new(1, 1)), Ok(BucketState::Waiting), "(0,1) may still send it work");
+    assert_eq!(s.stats().quiet, 1);
+    let first = s.lease(W, 0).unwrap();
+    assert_eq!(first.bucket, BucketId::new(0, 0));
+    assert_eq!(s.set_quiet(&quiet), Err(SchedError::BadQuietMap("the frame has started".into())));
+}
+
+#[test]
+fn junk_across_a_quiet_bucket_is_dropped_and_counted() {
+    let mut s: Scheduler<u32> = Scheduler::new(3, 1, 1000);
+    s.set_quiet(&[false, true, false]).unwrap();
+    let mut leases = Vec::new();
+    while let Some(l) = s.lease(W, 0) {
+        leases.push(l);
+    }
+    let first = leases.iter().find(|l| l.bucket == BucketId::new(0, 0)).unwrap();
+    // (2,0) may already be rendered: junk reaching it across the quiet (1,0) must not count.
+    s.stage(first.id, BucketId::new(2, 0), 7).unwrap();
+    s.stage(first.id, BucketId::new(1, 0), 8).unwrap();
+    assert_eq!(s.stats().junk_outside_reach, 2);
+    s.complete(first.id).unwrap();
+    assert_eq!(s.stats().junk_committed, 0);
+}
+
+#[test]
+fn a_quiet_map_that_does_not_fit_is_refused() {
+    let mut s: Scheduler<u32> = Scheduler::new(2, 2, 1000);
+    assert!(matches!(s.set_quiet(&[true]), Err(SchedError::BadQuietMap(_))));
+    s.file(BucketId::new(1, 1), 1).unwrap();
+    assert_eq!(s.set_quiet(&[false, false, false, true]), Err(SchedError::BadQuietMap("B(1,1) holds filed work".into())));
+    assert_eq!(s.stats().quiet, 0);
+}
+
+#[test]
+fn a_resumed_frame_keeps_its_quiet_buckets() {
+    // (1,0) quiet; (2,0) settled in an earlier run although (1,0) was not.
+    let mut s: Scheduler<u32> = Scheduler::new(3, 1, 1000);
+    s.set_quiet(&[false, true, false]).unwrap();
+    assert_eq!(s.resume(vec![(BucketId::new(2, 0), Vec::new())], &[BucketId::new(2, 0)]), Ok(1));
+    assert_eq!(s.state(BucketId::new(1, 0)), Ok(BucketState::Ready));
+    assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready));
+}

@@ -52,6 +52,8 @@ pub struct Rendered {
     pub stats: RenderStats,
     /// Diagnostics from loading the scene.
     pub diagnostics: Vec<reyes_core::rib::Diagnostic>,
+    /// The scheduler's counters at the frame's end.
+    pub sched: reyes_core::render::SchedStats,
 }
 
 /// Renders the last frame of a scene (earlier frames of multi-frame scenes are usually shadow
@@ -87,7 +89,7 @@ pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option
     // Counted as `reyes render --stats` reports them: culls at filing time included.
     let mut stats = r.stats;
     stats.prims_culled += r.culled_at_filing;
-    Rendered { setup: frame.setup, image, stats, diagnostics }
+    Rendered { setup: frame.setup, image, stats, diagnostics, sched: r.sched }
 }
 
 /// Writes `files` (name, text) into a fresh folder and renders `scene.rib` there (2 threads),

@@ -356,3 +356,83 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
         assert!(quarter_samples < whole_samples * 5 / 2, "{rel}: four bands took {quarter_samples} sample tests, the whole buckets {whole_samples}");
     }
 }
+
+/// Quiet buckets (buckets no primitive reaches start at once and hold up nobody) and filing big
+/// primitives as pieces change the order buckets run in, never their work: no bit of any image
+/// may change, whatever the threads and bucket order, and nothing may be dropped as straying
+/// outside its primitive's bound. Scenes with a sky above the ground (the seed set-up's
+/// teapot), eye-plane and huge primitives, motion blur, depth of field, displacement, curves,
+/// points, delayed archives.
+#[test]
+fn quiet_buckets_and_filing_big_primitives_as_pieces_change_no_pixel() {
+    let plain_rule = Overrides { quiet_buckets: Some(false), ..Default::default() };
+    let mut scenes: Vec<(std::path::PathBuf, bool)> = [
+        ("tests/scenes/teapot_body_view.rib", false),
+        ("examples/teapot.rib", true),
+        ("examples/quadrics.rib", true),
+        ("tests/scenes/delayed_archive.rib", false),
+        ("tests/scenes/hard/eye_plane_crossing.rib", false),
+        ("tests/scenes/hard/ground_plane_under_camera.rib", false),
+        ("tests/scenes/hard/huge_primitive.rib", false),
+        ("tests/scenes/hard/motion_1000_pixels.rib", false),
+        ("tests/scenes/hard/dof_fstop_1e-3.rib", false),
+    ]
+    .into_iter()
+    .map(|(rel, quiet)| (project_scene(rel), quiet))
+    .collect();
+    if let Some(shared) = reyes_tests::shared_scenes("quiet_buckets_and_filing_big_primitives_as_pieces_change_no_pixel") {
+        let regression = shared.join("aqsis-regression/RIBs");
+        for rel in ["Subdivision/sds_displacement.rib", "Curves/bezier.rib", "Points/points1.rib", "DepthOfField/dofmb.rib", "MotionBlur/mblur2a.rib", "Procedurals/delayedproc.rib"] {
+            scenes.push((regression.join(rel), false));
+        }
+    }
+    for (scene, has_quiet) in scenes {
+        let name = scene.display().to_string();
+        let plain = render(&scene, plain_rule.clone(), 1, None);
+        assert_eq!(plain.sched.quiet, 0, "{name}: the plain rule has no quiet bucket");
+        for (threads, shuffle) in [(1, None), (2, Some(3))] {
+            let quiet = render(&scene, Overrides::default(), threads, shuffle);
+            assert!(same_bits(&plain.image, &quiet.image), "{name}: quiet buckets changed the pixels (threads {threads}, shuffle {shuffle:?})");
+            assert_eq!(quiet.sched.junk_outside_reach, 0, "{name}: junk strayed outside its primitive's bound");
+            if has_quiet {
+                assert!(quiet.sched.quiet > 0, "{name}: no bucket was quiet");
+            }
+        }
+    }
+}
+
+/// The same over every scene of the Aqsis suites (slow: run with `--ignored`; docs/farm.md
+/// records the last run). Scenes that fail to render are skipped.
+#[test]
+#[ignore]
+fn quiet_buckets_change_no_pixel_of_any_suite_scene() {
+    let Some(shared) = reyes_tests::shared_scenes("quiet_buckets_change_no_pixel_of_any_suite_scene") else { return };
+    let mut ribs = Vec::new();
+    let mut dirs = vec![shared.join("aqsis-regression/RIBs"), shared.join("aqsis-examples")];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|x| x == "rib") {
+                ribs.push(p);
+            }
+        }
+    }
+    ribs.sort();
+    let (mut same, mut with_quiet, mut skipped) = (0, 0, 0);
+    for scene in ribs {
+        let name = scene.display().to_string();
+        let plain = std::panic::catch_unwind(|| render(&scene, Overrides { quiet_buckets: Some(false), ..Default::default() }, 2, None));
+        let Ok(plain) = plain else {
+            skipped += 1;
+            continue;
+        };
+        let quiet = render(&scene, Overrides::default(), 2, Some(11));
+        assert!(same_bits(&plain.image, &quiet.image), "{name}: quiet buckets changed the pixels");
+        assert_eq!(quiet.sched.junk_outside_reach, 0, "{name}: junk strayed outside its primitive's bound");
+        same += 1;
+        with_quiet += usize::from(quiet.sched.quiet > 0);
+    }
+    eprintln!("{same} scenes identical ({with_quiet} with quiet buckets), {skipped} skipped");
+}

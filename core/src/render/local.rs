@@ -49,6 +49,8 @@ pub struct LocalResult {
     pub bucket_costs: Vec<BucketCost>,
     /// Where the threads' time went: what bounds the speed-up a second core can give.
     pub occupancy: Occupancy,
+    /// The scheduler's counters at the frame's end (quiet buckets, junk committed...).
+    pub sched: reyes_sched::SchedStats,
 }
 
 /// How busy the render threads were, measured inside the render: the structure's own limit on
@@ -113,7 +115,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
     let mut sched: Scheduler<WorkItem> = Scheduler::new(nx, ny, u64::MAX);
     let filing_started = std::time::Instant::now();
     let mut filing_error = None;
-    let culled = file_prims(setup, prims, |b, item| {
+    let filing = file_prims(setup, prims, |b, item| {
         if let Err(e) = sched.file(b, item) {
             filing_error.get_or_insert(e.to_string());
         }
@@ -121,13 +123,17 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
     if let Some(e) = filing_error {
         return Err(e);
     }
+    sched.set_quiet(&filing.quiet).map_err(|e| e.to_string())?;
+    let culled = filing.culled;
+    let quiet_map = &filing.quiet;
     let ns_filing = filing_started.elapsed().as_nanos() as u64;
     let threads = if opts.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.threads };
     let total = nx * ny;
     let shared = Mutex::new(Shared {
         sched,
         assembly: FrameAssembly::new(setup, opts.keep),
-        stats: RenderStats::default(),
+        // Splits made while filing count with the buckets' own.
+        stats: RenderStats { splits: filing.splits, ..RenderStats::default() },
         pool: Vec::new(),
         rng: opts.shuffle_seed.unwrap_or(0),
         buckets: 0,
@@ -254,7 +260,7 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                         g.buckets += 1;
                         // Sampling the forwarded grids and filtering must follow the last junk;
                         // the rest could run early.
-                        g.bucket_costs.push(BucketCost { bucket: b, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded, forwarded: stats.ns_until_forwarded, sampling: stats.ns_sample + stats.ns_filter });
+                        g.bucket_costs.push(BucketCost { bucket: b, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded, forwarded: stats.ns_until_forwarded, sampling: stats.ns_sample + stats.ns_filter, quiet: quiet_map.get(b.j as usize * nx as usize + b.i as usize).copied().unwrap_or(false) });
                     }
                     let done = g.sched.stats().done;
                     drop(g);
@@ -271,5 +277,6 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
         return Err(e);
     }
     let occupancy = Occupancy { ns_threads_wall, ..s.occupancy };
-    Ok(LocalResult { assembly: s.assembly, stats: s.stats, culled_at_filing: culled, buckets: s.buckets, bucket_costs: s.bucket_costs, occupancy })
+    let sched = s.sched.stats();
+    Ok(LocalResult { assembly: s.assembly, stats: s.stats, culled_at_filing: culled, buckets: s.buckets, bucket_costs: s.bucket_costs, occupancy, sched })
 }

@@ -14,6 +14,6 @@ pub mod stitch;
 mod tests;
 
 pub use bucket::{BucketRenderer, DEFER_LIMIT_BYTES, RenderScratch, RenderStats};
-pub use reyes_sched::{BucketId, Part};
-pub use routing::{BucketSink, file_prims, home_bucket, reach_rows, reaches_band};
+pub use reyes_sched::{BucketId, Part, SchedStats};
+pub use routing::{BucketSink, Filing, file_prims, home_bucket, reach_rows, reaches_band};
 pub use setup::{Effects, FrameSetup, FrameSpaces, RenderLimits, WorkItem};

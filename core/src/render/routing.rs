@@ -86,19 +86,124 @@ pub(super) enum Route {
     Home(BucketId, Rect, f32),
 }
 
+/// What filing a frame's primitives found.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Filing {
+    /// Primitives culled (outside the view, hidden by level of detail).
+    pub culled: u64,
+    /// Splits made while filing (of primitives whose bound covers many buckets).
+    pub splits: u64,
+    /// Per bucket (`j·nx + i`): true when no kept primitive can reach it, so nothing can ever be
+    /// forwarded to it ([`reyes_sched::Scheduler::set_quiet`]).
+    pub quiet: Vec<bool>,
+}
+
 /// Files primitives into the buckets holding the top-left corner of their filter-grown raster
-/// bound; calls `file(bucket, item)` for each kept primitive and returns how many were culled.
-/// Primitives reaching the eye plane go to the first bucket, which splits them.
-pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(BucketId, WorkItem)) -> u64 {
-    let mut culled = 0;
-    for p in prims {
+/// bound; calls `file(bucket, item)` for each kept primitive. Primitives reaching the eye plane
+/// go to the first bucket, which splits them.
+///
+/// Also maps the buckets no primitive reaches: a primitive's pieces and grids stay inside its
+/// raster bound, so the buckets its grids can be forwarded to lie in the rectangle of buckets
+/// that bound (grown by the filter's and the hider's reach, and a pixel for rounding) covers.
+/// Eye-plane primitives may go anywhere once split, and a delayed archive's contents anywhere
+/// right of and below its home bucket.
+///
+/// A primitive whose bound covers more than [`PRESPLIT_BUCKETS`] buckets is split here, as its
+/// home bucket would split it (the same decision, the same children), and its pieces filed
+/// instead: a ground plane's box covers the whole frame, but its pieces' bounds leave the sky
+/// quiet. The pieces made here are capped at [`PRESPLIT_PER_BUCKET`] per bucket, so memory
+/// stays what the buckets would hold.
+pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(BucketId, WorkItem)) -> Filing {
+    let (nx, ny) = setup.bucket_counts();
+    let mut reach = ReachMap::new(nx, ny);
+    let mut filing = Filing::default();
+    let mut budget = if setup.limits.quiet_buckets { u64::from(nx) * u64::from(ny) * PRESPLIT_PER_BUCKET } else { 0 };
+    // Pieces still to file, each with the bucket its parent was filed in (pieces never go up
+    // or left of it, as in a bucket); first in, first out, so the budget splits every big
+    // primitive a level at a time rather than the first one finely.
+    let mut queue: std::collections::VecDeque<(Prim, BucketId)> = prims.into_iter().map(|p| (p, BucketId::new(0, 0))).collect();
+    let mut children = Vec::new();
+    while let Some((p, floor)) = queue.pop_front() {
         match route(setup, &p) {
-            Route::Cull => culled += 1,
-            Route::EyePlane => file(BucketId::new(0, 0), WorkItem::Prim(p)),
-            Route::Home(b, ..) => file(b, WorkItem::Prim(p)),
+            Route::Cull => filing.culled += 1,
+            Route::EyePlane => {
+                reach.add(BucketId::new(0, 0), BucketId::new(nx - 1, ny - 1));
+                file(BucketId::new(0, 0), WorkItem::Prim(p));
+            }
+            Route::Home(home, raster, _) => {
+                let b = not_earlier(home, floor);
+                let archive = matches!(p.shape, crate::geom::Shape::Archive { .. });
+                let last = if archive { BucketId::new(nx - 1, ny - 1) } else { last_bucket(setup, &reach_rect(setup, &raster)) };
+                let last = not_earlier(last, b);
+                let covers = u64::from(last.i - b.i + 1) * u64::from(last.j - b.j + 1);
+                if !archive && covers > PRESPLIT_BUCKETS && budget > 0 && p.key.depth() < setup.limits.max_split_depth && p.decide(&setup.camera, &setup.attrs[p.attr as usize], setup.limits.grid_size) == crate::geom::Decision::Split {
+                    children.clear();
+                    p.split(&setup.camera, &mut children);
+                    filing.splits += 1;
+                    budget = budget.saturating_sub(children.len() as u64);
+                    queue.extend(children.drain(..).map(|c| (c, b)));
+                    continue;
+                }
+                reach.add(b, last);
+                file(b, WorkItem::Prim(p));
+            }
         }
     }
-    culled
+    filing.quiet = if setup.limits.quiet_buckets { reach.quiet() } else { vec![false; reach.nx * reach.ny] };
+    filing
+}
+
+/// Buckets a primitive's bound may cover before the filer splits it ([`file_prims`]).
+pub const PRESPLIT_BUCKETS: u64 = 4;
+
+/// Pieces the filer may make per bucket of the frame ([`file_prims`]).
+pub const PRESPLIT_PER_BUCKET: u64 = 4;
+
+/// A primitive's raster bound grown by everything that lets its grids reach further: the pixel
+/// filter, the hider's sample margin (as [`micropolygon_reach`] cuts pieces by) and a pixel.
+fn reach_rect(setup: &FrameSetup, raster: &Rect) -> Rect {
+    let (rx, ry) = setup.hider.filter.radius();
+    let (mx, my) = crate::hider::reach_margin(&setup.hider.filter);
+    raster.grown(rx.max(mx) + 1.0, ry.max(my) + 1.0)
+}
+
+/// Which buckets some primitive reaches: rectangles added as a 2-D difference array, so a
+/// primitive costs the same whatever the size of its bound.
+struct ReachMap {
+    nx: usize,
+    ny: usize,
+    diff: Vec<i64>,
+}
+
+impl ReachMap {
+    fn new(nx: u32, ny: u32) -> Self {
+        let (nx, ny) = (nx as usize, ny as usize);
+        ReachMap { nx, ny, diff: vec![0; (nx + 1) * (ny + 1)] }
+    }
+
+    /// Marks the buckets from `a` to `b` (inclusive; `a` up and left of `b`, both in the frame).
+    fn add(&mut self, a: BucketId, b: BucketId) {
+        let w = self.nx + 1;
+        let (i0, j0, i1, j1) = (a.i as usize, a.j as usize, b.i as usize + 1, b.j as usize + 1);
+        self.diff[j0 * w + i0] += 1;
+        self.diff[j0 * w + i1] -= 1;
+        self.diff[j1 * w + i0] -= 1;
+        self.diff[j1 * w + i1] += 1;
+    }
+
+    /// Per bucket, true when nothing reaches it.
+    fn quiet(mut self) -> Vec<bool> {
+        let w = self.nx + 1;
+        for j in 0..=self.ny {
+            for i in 0..=self.nx {
+                let left = if i > 0 { self.diff[j * w + i - 1] } else { 0 };
+                let up = if j > 0 { self.diff[(j - 1) * w + i] } else { 0 };
+                let diag = if i > 0 && j > 0 { self.diff[(j - 1) * w + i - 1] } else { 0 };
+                self.diff[j * w + i] += left + up - diag;
+            }
+        }
+        (0..self.nx * self.ny).map(|k| self.diff[(k / self.nx) * w + k % self.nx] == 0).collect()
+    }
 }
 
 /// The raster rows `(top, bottom)` whose pixels a work item can change in the bucket it is

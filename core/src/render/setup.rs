@@ -94,6 +94,11 @@ pub struct RenderLimits {
     /// grid would be). The image is the same either way; off serves tests and measurements.
     #[serde(default = "yes")]
     pub occlusion_culling: bool,
+    /// File big primitives as pieces and start the buckets no primitive reaches at once
+    /// ([`file_prims`](super::file_prims)). The image is the same either way; off serves tests
+    /// and measurements (`Option "reyes" "quietbuckets" [0]`).
+    #[serde(default = "yes")]
+    pub quiet_buckets: bool,
     /// `Option "reyes" "specularconvention"`: how `specular()` turns roughness into an exponent
     /// (PRMan's 8/roughness by default).
     #[serde(default)]
@@ -112,6 +117,7 @@ impl Default for RenderLimits {
             max_split_depth: 48,
             stitch_edges: true,
             occlusion_culling: true,
+            quiet_buckets: true,
             specular: crate::shade::SpecularConvention::default(),
         }
     }

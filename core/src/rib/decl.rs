@@ -199,6 +199,7 @@ const NAMESPACED: &[(&str, &str)] = &[
     // This renderer's own: "stitch" (the default) or "none".
     ("reyes:crackprevention", "uniform string"),
     ("reyes:occlusionculling", "uniform integer"),
+    ("reyes:quietbuckets", "uniform integer"),
     // "prman" (the default: 8/roughness, as PRMan, BMRT and Aqsis) or "rispec" (1/roughness).
     ("reyes:specularconvention", "uniform string"),
     ("reyes:skewconvention", "uniform string"),

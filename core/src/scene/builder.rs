@@ -815,6 +815,9 @@ impl SceneBuilder {
         if let Some(c) = ov.occlusion_culling {
             limits.occlusion_culling = c;
         }
+        if let Some(q) = ov.quiet_buckets {
+            limits.quiet_buckets = q;
+        }
         if let Some(c) = ov.specular {
             limits.specular = c;
         }

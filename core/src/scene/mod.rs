@@ -91,6 +91,8 @@ pub struct Overrides {
     pub stitch_edges: Option<bool>,
     /// Occlusion culling on or off (the image is the same; off costs time).
     pub occlusion_culling: Option<bool>,
+    /// Quiet buckets and filing big primitives as pieces on or off (the image is the same).
+    pub quiet_buckets: Option<bool>,
     /// One texture filter for every lookup (`--texture-filter`).
     pub texture_filter: Option<crate::texture::ForcedFilter>,
     /// `specular()`'s exponent convention (`reyes render --specular`).

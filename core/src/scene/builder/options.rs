@@ -290,6 +290,10 @@ impl SceneBuilder {
                     // Either way the image is the same; off only costs time (for measurements).
                     self.options.limits.occlusion_culling = v != 0.0;
                 }
+                if let Some(v) = params.float("quietbuckets") {
+                    // The image is the same either way; off only costs time (for measurements).
+                    self.options.limits.quiet_buckets = v != 0.0;
+                }
                 if let Some(v) = params.string("specularconvention") {
                     match crate::shade::SpecularConvention::from_name(v) {
                         Some(c) => self.options.limits.specular = c,
