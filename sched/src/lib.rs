@@ -231,6 +231,9 @@ pub struct SchedStats {
     pub shared_buckets: u32,
     /// Leases of parts other than part 0 granted (each renders some rows of a shared bucket).
     pub part_leases: u64,
+    /// Parts of shared buckets finished by an earlier run of the frame and restored
+    /// ([`Scheduler::resume_shared`]); their buckets are counted in `shared_buckets`.
+    pub restored_parts: u32,
 }
 
 /// What a completed (or forwarded) lease changed.
@@ -578,6 +581,16 @@ impl<J> Scheduler<J> {
     /// upper neighbours settled, junk flowing right or down; otherwise nothing changes. Returns
     /// the number of restored (done) buckets.
     pub fn resume(&mut self, settled: Vec<(BucketId, Vec<(BucketId, J)>)>, done: &[BucketId]) -> Result<u32, SchedError> {
+        self.resume_shared(settled, done, &[])
+    }
+
+    /// [`Self::resume`] with the finished `parts` of shared buckets that were not done (a
+    /// shared bucket's bands the earlier run had in): each such bucket stays cut as it was, and
+    /// only its other parts are leased again — part 0 from ready as usual when it is missing, or,
+    /// when part 0 is in, none (its junk is committed: the bucket must be settled) and the
+    /// missing bands as spare parts. A part's bucket must be final and not done, its parts
+    /// consistent (one count, each index once, one at least missing); otherwise nothing changes.
+    pub fn resume_shared(&mut self, settled: Vec<(BucketId, Vec<(BucketId, J)>)>, done: &[BucketId], parts: &[(BucketId, Part)]) -> Result<u32, SchedError> {
         let n = self.state.len();
         if self.stats.leases_granted > 0 || self.stats.done > 0 {
             return Err(SchedError::Unresumable(BucketId::new(0, 0)));
@@ -608,6 +621,24 @@ impl<J> Scheduler<J> {
             }
             is_done[k] = true;
         }
+        // Per shared bucket: its part count and which of its parts are in.
+        let mut cut: BTreeMap<BucketId, (u8, Vec<bool>)> = BTreeMap::new();
+        for &(b, part) in parts {
+            let k = self.check(b)?;
+            let left = b.i == 0 || is_settled[self.idx(BucketId::new(b.i - 1, b.j))];
+            let up = b.j == 0 || is_settled[self.idx(BucketId::new(b.i, b.j - 1))];
+            // A bucket is cut only once final; part 0's result settles it.
+            let reachable = part.of > 1 && part.index < part.of && !is_done[k] && left && up && (part.index > 0 || is_settled[k]);
+            let (of, seen) = cut.entry(b).or_insert_with(|| (part.of, vec![false; usize::from(part.of)]));
+            if !reachable || *of != part.of || seen[usize::from(part.index)] {
+                return Err(SchedError::Unresumable(b));
+            }
+            seen[usize::from(part.index)] = true;
+        }
+        if let Some((&b, _)) = cut.iter().find(|(_, (_, seen))| seen.iter().all(|&s| s)) {
+            // Every part in but the bucket not done: its last result was never accepted.
+            return Err(SchedError::Unresumable(b));
+        }
         for (b, junk) in settled {
             let k = self.idx(b);
             self.forwarded[k] = true;
@@ -635,6 +666,24 @@ impl<J> Scheduler<J> {
         }
         self.stats.restored = self.stats.done;
         self.unleased = self.stats.total - self.stats.done;
+        for (b, (of, seen)) in cut {
+            let k = self.idx(b);
+            let in_parts = seen.iter().filter(|&&s| s).count() as u8;
+            self.parts[k] = of;
+            self.parts_left[k] = of - in_parts;
+            self.stats.shared_buckets += 1;
+            self.stats.restored_parts += u32::from(in_parts);
+            for index in (1..of).filter(|&i| !seen[usize::from(i)]) {
+                self.spare_parts.push(Reverse((b.i + b.j, b.j, b.i, index)));
+            }
+            if seen[0] {
+                // As after part 0's result in this run: leased by part 0, whose lease is gone
+                // (a fresh id nothing was ever sent under, so anything under it is fenced).
+                self.state[k] = BucketState::Leased(LeaseId(self.next_lease));
+                self.next_lease += 1;
+                self.unleased -= 1;
+            }
+        }
         Ok(self.stats.restored)
     }
 

@@ -671,3 +671,74 @@ fn a_journal_that_skips_a_neighbour_is_refused_and_changes_nothing() {
     assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready));
     assert_eq!(s.stats().done, 0);
 }
+
+/// A shared bucket with some parts in when its frame stopped: resumed, it keeps its cut and
+/// only the missing parts are leased, part 0 from ready when it is missing (its junk not yet
+/// committed), else none; the bucket is done with its last missing part.
+#[test]
+fn a_resumed_shared_bucket_leases_only_its_missing_parts() {
+    // B(0,0) done and B(1,0) cut in four; B(1,0) sends "junk" to B(2,0).
+    let settled_00 = (BucketId::new(0, 0), vec![(BucketId::new(1, 0), "from 00")]);
+    let settled_10 = (BucketId::new(1, 0), vec![(BucketId::new(2, 0), "junk")]);
+    let b = BucketId::new(1, 0);
+    for (part0_in, settled) in [(true, vec![settled_00.clone(), settled_10.clone()]), (false, vec![settled_00.clone(), settled_10.clone()]), (false, vec![settled_00.clone()])] {
+        let case = format!("part 0 in: {part0_in}, B(1,0) settled: {}", settled.len() == 2);
+        let mut s: Scheduler<&str> = Scheduler::new(3, 1, 1000);
+        let bands: Vec<(BucketId, Part)> = [0u8, 2].into_iter().filter(|&i| i > 0 || part0_in).map(|index| (b, Part { index, of: 4 })).collect();
+        let was_settled = settled.len() == 2;
+        assert_eq!(s.resume_shared(settled, &[BucketId::new(0, 0)], &bands), Ok(1), "{case}");
+        assert_eq!(s.stats().restored_parts as usize, bands.len(), "{case}");
+        let (mut leased, mut next) = (Vec::new(), None);
+        let mut worker = 10;
+        while let Some(l) = s.lease(WorkerId(worker), 0) {
+            worker += 1;
+            if l.bucket != b {
+                assert!(was_settled, "{case}: B(2,0) is ready only once B(1,0)'s junk is committed");
+                next = Some(l);
+                continue;
+            }
+            assert_eq!(s.inbox(l.id).unwrap(), &["from 00"], "{case}: every part renders the restored inbox");
+            leased.push(l);
+        }
+        let mut parts: Vec<u8> = leased.iter().map(|l| l.part.index).collect();
+        parts.sort_unstable();
+        let missing: Vec<u8> = (0..4).filter(|i| !bands.iter().any(|(_, p)| p.index == *i)).collect();
+        assert_eq!(parts, missing, "{case}: only the missing parts are leased");
+        assert!(leased.iter().all(|l| l.part.of == 4), "{case}: the bucket keeps its cut");
+        let mut done = false;
+        for l in &leased {
+            if l.part.index == 0 {
+                // Rendered again, part 0 sends its junk again: kept only if it was not committed.
+                s.stage(l.id, BucketId::new(2, 0), "junk").unwrap();
+                let c = s.forward(l.id).unwrap();
+                assert_eq!(c.committed, usize::from(!was_settled), "{case}: junk committed once");
+            }
+            done = s.complete(l.id).unwrap().bucket_done;
+        }
+        assert!(done, "{case}: done with its last missing part");
+        let last = next.or_else(|| s.lease(WorkerId(99), 0)).unwrap();
+        assert_eq!(last.bucket, BucketId::new(2, 0), "{case}");
+        assert_eq!(s.inbox(last.id).unwrap(), &["junk"], "{case}: B(1,0)'s junk is in B(2,0) once");
+    }
+}
+
+#[test]
+fn a_journal_of_parts_the_scheduler_cannot_reach_is_refused() {
+    let b = BucketId::new(1, 0);
+    let settled = || vec![(BucketId::new(0, 0), vec![])];
+    let refused = |settled: Vec<(BucketId, Vec<(BucketId, u8)>)>, done: &[BucketId], parts: &[(BucketId, Part)]| {
+        let mut s: Scheduler<u8> = Scheduler::new(2, 1, 1000);
+        let r = s.resume_shared(settled, done, parts);
+        assert_eq!(s.state(BucketId::new(0, 0)), Ok(BucketState::Ready), "nothing changed");
+        r
+    };
+    let p = |index, of| (b, Part { index, of });
+    assert_eq!(refused(vec![], &[], &[p(1, 2)]), Err(SchedError::Unresumable(b)), "not final");
+    assert_eq!(refused(settled(), &[], &[p(0, 2)]), Err(SchedError::Unresumable(b)), "part 0 in, its bucket not settled");
+    assert_eq!(refused(settled(), &[], &[p(1, 2), p(1, 2)]), Err(SchedError::Unresumable(b)), "a part twice");
+    assert_eq!(refused(settled(), &[], &[p(1, 2), p(2, 3)]), Err(SchedError::Unresumable(b)), "two cuts");
+    assert_eq!(refused(settled(), &[], &[p(2, 2)]), Err(SchedError::Unresumable(b)), "no such part");
+    let all = [(BucketId::new(0, 0), vec![]), (b, vec![])];
+    assert_eq!(refused(all.to_vec(), &[], &[p(0, 2), p(1, 2)]), Err(SchedError::Unresumable(b)), "every part in, not done");
+    assert_eq!(refused(all.to_vec(), &[b], &[p(1, 2)]), Err(SchedError::Unresumable(b)), "done already");
+}
