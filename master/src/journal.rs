@@ -1,10 +1,10 @@
 //! The running frame's journal (`<data-dir>/journal/`, one append-only log per active frame):
-//! the junk each settled bucket committed and the pixels of each finished bucket, so that a
-//! restarted master resumes a frame where the last run left it and re-issues only the
-//! unfinished buckets.
+//! the junk each settled bucket committed, the pixels of each finished bucket and of each
+//! finished band of a shared bucket not yet joined, so that a restarted master resumes a frame
+//! where the last run left it and re-issues only the unfinished buckets and bands.
 //!
 //! The manager records events in the order the scheduler applies them ([`Journal::settled`],
-//! [`Journal::done`]); a writer thread appends them in batches and syncs the logs at most once
+//! [`Journal::band`], [`Journal::done`]); a writer thread appends them in batches and syncs the logs at most once
 //! a second, so the manager's lock never waits for a disk sync. Every record carries its length
 //! and a CRC-32 of its payload, and reading stops at the first record that is cut short or
 //! does not check: what survives a crash is always a prefix of the events, a state the
@@ -28,7 +28,7 @@ use reyes_core::output::EncodedRegion;
 use reyes_core::render::FrameSetup;
 use reyes_core::render::frame::FrameAssembly;
 use reyes_proto::v1 as pb;
-use reyes_sched::{BucketId, Scheduler};
+use reyes_sched::{BucketId, Part, Scheduler};
 use std::collections::{HashMap, HashSet};
 use std::fs::File;
 use std::io::Write;
@@ -36,12 +36,17 @@ use std::path::{Path, PathBuf};
 use std::sync::{Mutex, mpsc};
 
 /// A log starts with this, then the grid: buckets across and down (u32 little-endian each).
-/// (RFJ3: junk items carry the rows they reach.)
+/// (RFJ3: junk items carry the rows they reach. Band records came later under the same magic:
+/// an older master stops reading at one, as at any unknown record, and renders the rest again.)
 const MAGIC: &[u8; 4] = b"RFJ3";
 const HEADER_LEN: usize = 12;
 /// Record kinds.
 const SETTLED: u8 = 1;
 const DONE: u8 = 2;
+/// A finished band of a shared bucket: its part (index, count: a byte each), then its pixels as
+/// the worker encoded them. The bucket's DONE record, once joined, supersedes it.
+const BAND: u8 = 4;
+const BAND_HEAD: usize = 2;
 /// A job log line (in the job's `.job.log`, whose records carry the line's number in place of
 /// a bucket's column and row: low and high 32 bits).
 const LOG_LINE: u8 = 3;
@@ -56,12 +61,15 @@ pub struct FrameRecord {
     pub settled: Vec<(BucketId, Vec<(BucketId, Item)>)>,
     /// Finished buckets with their encoded pixels.
     pub done: Vec<(BucketId, Bytes)>,
+    /// Finished bands of shared buckets not done, with their encoded pixels.
+    pub bands: Vec<(BucketId, Part, Bytes)>,
 }
 
 enum Op {
     Frame { job: String, frame: u32, nx: u32, ny: u32 },
     Settled { job: String, frame: u32, bucket: BucketId, junk: Vec<(BucketId, Item)> },
     Done { job: String, frame: u32, bucket: BucketId, pixels: Bytes },
+    Band { job: String, frame: u32, bucket: BucketId, part: Part, pixels: Bytes },
     ForgetJob { job: String },
     ForgetFrame { job: String, frame: u32 },
     Log { job: String, seq: u64, line: Vec<u8> },
@@ -240,6 +248,12 @@ impl Journal {
         self.send(Op::Done { job: job.into(), frame, bucket, pixels });
     }
 
+    /// A band of a shared bucket was accepted, its bucket not yet done (the bucket's own
+    /// record, when its bands are joined, supersedes this one).
+    pub fn band(&self, job: &str, frame: u32, bucket: BucketId, part: Part, pixels: Bytes) {
+        self.send(Op::Band { job: job.into(), frame, bucket, part, pixels });
+    }
+
     /// Drops every record of a job (its frame was written, or it ended or was deleted).
     pub fn forget_job(&self, job: &str) {
         self.send(Op::ForgetJob { job: job.into() });
@@ -303,7 +317,7 @@ impl Journal {
             }
         }
         let mut rec = FrameRecord::default();
-        let (mut seen_settled, mut seen_done) = (HashSet::new(), HashSet::new());
+        let (mut seen_settled, mut seen_done, mut seen_band) = (HashSet::new(), HashSet::new(), HashSet::new());
         for (kind, i, j, payload) in records(&data, HEADER_LEN) {
             let bucket = BucketId::new(i, j);
             match kind {
@@ -314,6 +328,11 @@ impl Journal {
                     None => tracing::warn!(job, frame, %bucket, "unreadable journal record"),
                 },
                 DONE if seen_done.insert(bucket) => rec.done.push((bucket, payload)),
+                BAND => match payload.get(..BAND_HEAD) {
+                    Some(&[index, of]) if seen_band.insert((bucket, index)) => rec.bands.push((bucket, Part { index, of }, payload.slice(BAND_HEAD..))),
+                    Some(_) => {}
+                    None => tracing::warn!(job, frame, %bucket, "unreadable journal record of a band"),
+                },
                 SETTLED | DONE => {} // written twice (a replayed event): the first counts
                 _ => {
                     tracing::warn!(job, frame, kind, "unknown journal record; the records after it are not used");
@@ -321,23 +340,35 @@ impl Journal {
                 }
             }
         }
+        // A joined bucket's record supersedes its bands'.
+        rec.bands.retain(|(b, _, _)| !seen_done.contains(b));
         Ok(Some(rec))
     }
 }
 
+/// What [`resume_frame`] restored besides the scheduler's and the assembly's state.
+#[derive(Debug, Default)]
+pub struct Resumed {
+    /// The restored buckets as watchers see finished ones (`worker` "restored"), so that a
+    /// mosaic drawn after a restart shows them too.
+    pub shown: Vec<pb::BucketDone>,
+    /// The finished bands of shared buckets not done, as the manager keeps bands until their
+    /// bucket's last one is in: decoded, and as the worker encoded them (for `BAND`).
+    pub bands: HashMap<BucketId, Vec<(EncodedRegion, Bytes)>>,
+}
+
 /// Restores what the journal holds of a frame into its freshly filed scheduler and its empty
-/// pixel assembly. Buckets whose pixels do not fit are rendered again; a record the scheduler
-/// refuses (or cannot read) is dropped and the frame starts over, as it would without a journal.
-/// Returns the restored buckets as watchers see finished ones (`worker` "restored"), so that a
-/// mosaic drawn after a restart shows them too.
-pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup, sched: &mut Scheduler<Item>, assembly: &mut FrameAssembly) -> Vec<pb::BucketDone> {
+/// pixel assembly. Buckets and bands whose pixels do not fit are rendered again; a record the
+/// scheduler refuses (or cannot read) is dropped and the frame starts over, as it would without
+/// a journal.
+pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup, sched: &mut Scheduler<Item>, assembly: &mut FrameAssembly) -> Resumed {
     let rec = match journal.load(job, frame, sched.nx(), sched.ny()) {
         Ok(Some(rec)) => rec,
-        Ok(None) => return Vec::new(),
+        Ok(None) => return Resumed::default(),
         Err(e) => {
             tracing::warn!(job, frame, error = %e, "cannot read the journal; the frame starts over");
             journal.forget_frame(job, frame);
-            return Vec::new();
+            return Resumed::default();
         }
     };
     let mut done = Vec::with_capacity(rec.done.len());
@@ -353,8 +384,19 @@ pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup
             _ => tracing::warn!(job, frame, bucket = %b, "journaled pixels do not fit; the bucket renders again"),
         }
     }
+    let mut bands: HashMap<BucketId, Vec<(EncodedRegion, Bytes)>> = HashMap::new();
+    let mut parts = Vec::with_capacity(rec.bands.len());
+    for (b, part, bytes) in rec.bands {
+        match postcard::from_bytes::<EncodedRegion>(&bytes) {
+            Ok(r) if assembly.check_band(setup, b, part, &r).is_ok() => {
+                parts.push((b, part));
+                bands.entry(b).or_default().push((r, bytes));
+            }
+            _ => tracing::warn!(job, frame, bucket = %b, part = part.index, parts = part.of, "journaled band pixels do not fit; the band renders again"),
+        }
+    }
     let settled = rec.settled.len();
-    match sched.resume(rec.settled, &done) {
+    match sched.resume_shared(rec.settled, &done, &parts) {
         Ok(restored) => {
             for r in &regions {
                 if let Err(e) = assembly.add_encoded(r) {
@@ -363,13 +405,13 @@ pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup
                 }
             }
             let total = sched.stats().total;
-            tracing::info!(job, frame, restored, settled, total, rerender = total - restored, "frame resumed from the journal");
-            shown
+            tracing::info!(job, frame, restored, settled, total, rerender = total - restored, bands = parts.len(), "frame resumed from the journal");
+            Resumed { shown, bands }
         }
         Err(e) => {
             tracing::warn!(job, frame, error = %e, "the journal was refused; the frame starts over");
             journal.forget_frame(job, frame);
-            Vec::new()
+            Resumed::default()
         }
     }
 }
@@ -468,7 +510,7 @@ fn write_batch(dir: &Path, logs: &mut HashMap<(String, u32), File>, batch: Vec<O
     let mut failed = None;
     for op in batch {
         let key = match &op {
-            Op::Frame { job, frame, .. } | Op::Settled { job, frame, .. } | Op::Done { job, frame, .. } => Some((job.clone(), *frame)),
+            Op::Frame { job, frame, .. } | Op::Settled { job, frame, .. } | Op::Done { job, frame, .. } | Op::Band { job, frame, .. } => Some((job.clone(), *frame)),
             Op::ForgetJob { .. } | Op::ForgetFrame { .. } | Op::Log { .. } | Op::ForgetLog { .. } | Op::Barrier(_) => None,
         };
         let result = match op {
@@ -485,6 +527,10 @@ fn write_batch(dir: &Path, logs: &mut HashMap<(String, u32), File>, batch: Vec<O
             },
             Op::Done { job, frame, bucket, pixels } => match logs.get_mut(&(job, frame)) {
                 Some(f) => append(f, DONE, bucket, &[&pixels]).map_err(|e| MasterError::Store(format!("journal: {e}"))),
+                None => Ok(()),
+            },
+            Op::Band { job, frame, bucket, part, pixels } => match logs.get_mut(&(job, frame)) {
+                Some(f) => append(f, BAND, bucket, &[&[part.index, part.of], &pixels]).map_err(|e| MasterError::Store(format!("journal: {e}"))),
                 None => Ok(()),
             },
             Op::ForgetJob { job } => {
@@ -635,6 +681,28 @@ mod tests {
         std::fs::write(&log, &flipped).unwrap();
         let r = Journal::open(&path).unwrap().load("job-7", 2, 2, 2).unwrap().unwrap();
         assert_eq!(r.done, vec![(BucketId::new(0, 0), Bytes::from_static(b"first pixels"))], "the corrupt record is dropped");
+    }
+
+    /// A band is read back with its part until its bucket's own record is in, which supersedes
+    /// it; a band written twice (a replayed event) counts once.
+    #[test]
+    fn a_bands_record_is_read_back_until_its_bucket_is_done() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal");
+        let (b10, b01) = (BucketId::new(1, 0), BucketId::new(0, 1));
+        let j = Journal::open(&path).unwrap();
+        j.frame("job-1", 0, 2, 2);
+        j.band("job-1", 0, b10, Part { index: 1, of: 4 }, Bytes::from_static(b"band 1"));
+        j.band("job-1", 0, b10, Part { index: 1, of: 4 }, Bytes::from_static(b"again"));
+        j.band("job-1", 0, b01, Part { index: 0, of: 2 }, Bytes::from_static(b"band 0"));
+        j.band("job-1", 0, b10, Part { index: 3, of: 4 }, Bytes::new());
+        let r = j.load("job-1", 0, 2, 2).unwrap().unwrap();
+        let band = |b, index, of, bytes: &'static [u8]| (b, Part { index, of }, Bytes::from_static(bytes));
+        assert_eq!(r.bands, vec![band(b10, 1, 4, b"band 1"), band(b01, 0, 2, b"band 0"), band(b10, 3, 4, b"")]);
+        j.done("job-1", 0, b10, Bytes::from_static(b"joined"));
+        let r = j.load("job-1", 0, 2, 2).unwrap().unwrap();
+        assert_eq!(r.bands, vec![band(b01, 0, 2, b"band 0")], "the joined bucket's record supersedes its bands");
+        assert_eq!(r.done, vec![(b10, Bytes::from_static(b"joined"))]);
     }
 
     #[test]

@@ -324,8 +324,9 @@ pub struct PreparedFrame {
     pub cpu_start_ms: u64,
     /// Problems found preparing it (missing maps...), for the job's log.
     pub messages: Vec<String>,
-    /// Buckets restored from the journal, as watchers are told of finished buckets.
-    pub restored: Vec<pb::BucketDone>,
+    /// Buckets restored from the journal (as watchers are told of finished buckets), and the
+    /// finished bands of shared buckets not done.
+    pub restored: crate::journal::Resumed,
 }
 
 /// A frame whose buckets are all in, to be written outside the lock.
@@ -779,6 +780,7 @@ impl Manager {
                 render_ms: stats.render_ms,
                 worker_peak_rss_bytes: stats.worker_peak_rss_bytes,
                 buckets_restored: stats.buckets_restored,
+                bands_restored: stats.bands_restored,
             }),
             disk_bytes: self.disk_usage.get(id).copied().unwrap_or(0),
         })
@@ -960,6 +962,7 @@ impl Manager {
         self.journal.frame(&p.job, p.frame, p.sched.nx(), p.sched.ny());
         if let Some(e) = self.jobs.get_mut(&p.job) {
             e.rec.stats.buckets_restored += u64::from(p.sched.stats().restored);
+            e.rec.stats.bands_restored += u64::from(p.sched.stats().restored_parts);
         }
         let (early_per_slot, sampling_yields) = parking_room(&p.setup, self.cfg.early_start_mib);
         self.files.register(&p.files);
@@ -971,7 +974,7 @@ impl Manager {
             self.emit_state(&p.job);
             return;
         }
-        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: HashMap::new() });
+        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: p.restored.bands });
         for m in &p.messages {
             self.log(&p.job, Level::Warning, &format!("frame {number}: {m}"));
         }
@@ -979,12 +982,12 @@ impl Manager {
         self.emit_state(&p.job);
         // Watchers see the restored buckets as finished ones; later ones get them on subscribing.
         let with_pixels = self.pixel_watchers.load(std::sync::atomic::Ordering::Relaxed) > 0;
-        for b in &p.restored {
+        for b in &p.restored.shown {
             let pixels = if with_pixels { b.pixels.clone() } else { Bytes::new() };
             self.emit(&p.job, pb::job_event::Event::Bucket(pb::BucketDone { pixels, ..b.clone() }));
         }
         if let Some(a) = self.active.get_mut(&task) {
-            a.restored = p.restored;
+            a.restored = p.restored.shown;
         }
         let now = self.now_ms();
         self.dispatch(now);
@@ -1556,6 +1559,9 @@ impl Manager {
                 }
             }
             if !done.bucket_done {
+                // Journaled so that a restart renders only the bands not in (the bucket's own
+                // record supersedes it once joined): one append, like a bucket's pixels.
+                self.journal.band(&a.job, a.frame, done.bucket, part, res.pixels.clone());
                 if let Some(s) = self.workers.get_mut(&w) {
                     s.leases.remove(&(l.task, LeaseId(l.lease)));
                     s.peak_rss_bytes = s.peak_rss_bytes.max(res.peak_rss_bytes);

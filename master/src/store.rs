@@ -94,6 +94,8 @@ pub struct StoredStats {
     pub worker_peak_rss_bytes: u64,
     /// Buckets a restarted master took from the journal instead of rendering them again.
     pub buckets_restored: u64,
+    /// Bands of shared buckets (not done) a restarted master took from the journal.
+    pub bands_restored: u64,
 }
 
 /// One job as stored.

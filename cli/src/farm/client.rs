@@ -406,8 +406,8 @@ pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
             s.junk_prims, s.junk_grids, s.junk_micropolygons, s.junk_bytes, s.junk_committed, s.junk_discarded
         )?;
         writeln!(out, "  buckets re-issued {}  fenced messages {}  started early {}  junk forwarded early {}  stolen {}  shared {} (bands leased {}, joined on workers {})", s.buckets_reissued, s.fenced, s.early_leases, s.forwarded_early, s.buckets_stolen, s.buckets_shared, s.band_leases, s.buckets_joined_on_workers)?;
-        if s.buckets_restored > 0 {
-            writeln!(out, "  buckets restored {} (from the journal, after a master restart)", s.buckets_restored)?;
+        if s.buckets_restored > 0 || s.bands_restored > 0 {
+            writeln!(out, "  buckets restored {}  bands restored {} (from the journal, after a master restart)", s.buckets_restored, s.bands_restored)?;
         }
         writeln!(out, "  master cpu {} ms  wall {} ms  worker render {} ms  micropolygons {}", s.master_cpu_ms, s.wall_ms, s.render_ms, s.micropolygons)?;
         writeln!(out, "  worker peak rss {} MiB", s.worker_peak_rss_bytes / (1 << 20))?;

@@ -96,7 +96,7 @@ fn install_frame_setup(m: &mut Manager, job: &str, filed: &[(BucketId, Item)], s
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
-    m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored: vec![] });
+    m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
 }
 
 /// Adds a job of priority 0 and returns its id.
@@ -149,7 +149,7 @@ fn jobs_run_by_priority_then_submission_order() {
         m.cancel(&t.job).unwrap();
         let s = setup(16, 16, 16);
         let assembly = FrameAssembly::new(&s, Keep::Displays);
-        m.install(PreparedFrame { job: t.job, frame: 0, setup: Arc::new(s), setup_bytes: Bytes::new(), assembly, file_root: PathBuf::new(), files: Vec::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0, messages: vec![], restored: vec![] });
+        m.install(PreparedFrame { job: t.job, frame: 0, setup: Arc::new(s), setup_bytes: Bytes::new(), assembly, file_root: PathBuf::new(), files: Vec::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
     }
     assert_eq!(order, vec![idb, idc, ida]);
 }
@@ -676,7 +676,7 @@ fn install_next_one_bucket_frame(m: &mut Manager) -> Option<(String, u32)> {
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
     let (job, frame) = (t.job.clone(), t.frame);
-    m.install(PreparedFrame { job: t.job, frame: t.frame, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0, messages: vec![], restored: vec![] });
+    m.install(PreparedFrame { job: t.job, frame: t.frame, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
     Some((job, frame))
 }
 
@@ -819,7 +819,7 @@ fn buckets_restored_after_a_restart_reach_watchers_then_and_later() {
     let mut sched = Scheduler::new(2, 2, 1000);
     let mut assembly = FrameAssembly::new(&s, Keep::Displays);
     let restored = crate::journal::resume_frame(&t.journal, &id, 0, &s, &mut sched, &mut assembly);
-    assert_eq!(restored.len(), 1, "B(0,0) was finished before the restart");
+    assert_eq!(restored.shown.len(), 1, "B(0,0) was finished before the restart");
     let mut events = m.subscribe();
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     m.install(PreparedFrame { job: id.clone(), frame: 0, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored });
@@ -843,11 +843,21 @@ fn band_pixels(x0: u32, y0: u32, (first, end): (u32, u32)) -> EncodedRegion {
     reyes_core::render::frame::encode_bucket_band(&setup(32, 32, 16), &px)
 }
 
+/// A manager on `dir` sharing the tail in two bands.
+fn sharing_manager(dir: &Path) -> Manager {
+    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 2 }).unwrap()
+}
+
+/// Four one-slot workers registered.
+fn four_workers(m: &mut Manager) -> Vec<WorkerId> {
+    ["a", "b", "c", "d"].iter().map(|n| register(m, n, 1)).collect()
+}
+
 /// A manager sharing the tail in two bands, a queued job and four one-slot workers.
 fn sharing_in_two(dir: &Path) -> (Manager, String, Vec<WorkerId>) {
-    let mut m = Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 2 }).unwrap();
+    let mut m = sharing_manager(dir);
     let id = queued_job(&mut m);
-    let workers: Vec<WorkerId> = ["a", "b", "c", "d"].iter().map(|n| register(&mut m, n, 1)).collect();
+    let workers = four_workers(&mut m);
     (m, id, workers)
 }
 
@@ -859,7 +869,7 @@ fn cut_tail(m: &mut Manager, workers: &[WorkerId], b00: EncodedRegion) {
         m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
     }
     let first = lease_of(&m.take_outbox(workers[0]));
-    m.on_message(workers[0], result(first[0].0), Some(b00), 2);
+    m.on_message(workers[0], encoded_result(first[0].0, &b00), Some(b00), 2);
 }
 
 /// [`sharing_in_two`] with one item filed in B(0,0) of a frame set up as `s`, then [`cut_tail`]
@@ -1062,4 +1072,112 @@ fn bands_of_an_untiled_display_are_not_sent_to_the_last_band() {
     let _ = m.take_outbox(workers[1]);
     m.on_message(workers[2], result(part1), Some(band_pixels(16, 0, (8, 16))), 3);
     assert!(!m.take_outbox(workers[1]).iter().any(|o| matches!(o.msg, Some(Out::Band(_)))));
+}
+
+/// A RESULT as a worker sends it: the pixels encoded in the message too (what the journal
+/// keeps).
+fn encoded_result(l: pb::LeaseRef, band: &EncodedRegion) -> In {
+    In::Result(pb::Result { lease: Some(l), pixels: Bytes::from(postcard::to_allocvec(band).unwrap()), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 })
+}
+
+/// [`tail_in_two`]'s master restarted on `dir`: the job's frame (set up as `s`, B(0,0)'s item
+/// filed again) resumed from the journal, and four one-slot workers asking for work. Returns
+/// each worker's BUCKETs as (lease, (i, j), (part, parts)) and BANDs.
+#[allow(clippy::type_complexity)]
+fn restarted_in_two(dir: &Path, id: &str, s: FrameSetup) -> (Manager, Vec<WorkerId>, Vec<Vec<(pb::LeaseRef, (u32, u32), (u32, u32))>>, Vec<Vec<pb::Band>>) {
+    let mut m = sharing_manager(dir);
+    let t = m.next_to_prepare().expect("the running job is prepared again");
+    let mut sched = Scheduler::new(2, 2, 1000);
+    sched.file(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim-a"), reach: None }).unwrap();
+    let mut assembly = FrameAssembly::new(&s, Keep::Displays);
+    let restored = crate::journal::resume_frame(&t.journal, id, 0, &s, &mut sched, &mut assembly);
+    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
+    m.install(PreparedFrame { job: id.into(), frame: 0, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored });
+    let workers = four_workers(&mut m);
+    let (mut buckets, mut bands) = (Vec::new(), Vec::new());
+    for &w in &workers {
+        m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 10);
+    }
+    for &w in &workers {
+        let out = m.take_outbox(w);
+        buckets.push(out.iter().filter_map(|o| match &o.msg {
+            Some(Out::Bucket(b)) => Some((b.lease.unwrap(), (b.i, b.j), (b.part, b.parts))),
+            _ => None,
+        }).collect());
+        bands.push(out.into_iter().filter_map(|o| match o.msg {
+            Some(Out::Band(b)) => Some(b),
+            _ => None,
+        }).collect());
+    }
+    (m, workers, buckets, bands)
+}
+
+/// A shared bucket's band that was in when the master stopped is journaled: the restarted master
+/// leases only the missing band (here part 0, whose junk was never committed: from ready, as
+/// before), keeps the restored band, and joins both into the bucket when part 0 is in.
+#[test]
+fn a_restarted_master_leases_only_the_bands_missing_from_its_journal() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = setup(32, 32, 16);
+    let lower = band_pixels(16, 0, (8, 16));
+    let id = {
+        let (mut m, id, workers) = tail_in_two(dir.path(), s.clone());
+        let part1 = lease_of(&m.take_outbox(workers[2]))[0].0;
+        m.on_message(workers[2], encoded_result(part1, &lower), Some(lower.clone()), 3);
+        m.journal.flush();
+        id
+    };
+    let (mut m, workers, buckets, _) = restarted_in_two(dir.path(), &id, s);
+    let b10: Vec<_> = buckets.iter().enumerate().flat_map(|(k, got)| got.iter().filter(|b| b.1 == (1, 0)).map(move |b| (k, b.0, b.2))).collect();
+    assert_eq!(b10.iter().map(|b| b.2).collect::<Vec<_>>(), vec![(0, 2)], "B(1,0): only part 0 is leased again, still one of two");
+    let a = m.active.values().next().unwrap();
+    let kept: Vec<_> = a.bands[&BucketId::new(1, 0)].iter().map(|(r, _)| r.clone()).collect();
+    assert_eq!(kept, vec![lower], "the restored band is kept as an arriving one is");
+    let info = m.job_info(&id).unwrap();
+    let st = info.stats.unwrap();
+    assert_eq!((info.buckets_done, st.buckets_restored, st.bands_restored), (1, 1, 1));
+    let (k, part0, _) = b10[0];
+    m.on_message(workers[k], encoded_result(part0, &band_pixels(16, 0, (0, 8))), Some(band_pixels(16, 0, (0, 8))), 11);
+    assert!(revoked(&m.take_outbox(workers[k])).is_empty(), "part 0 fits");
+    assert_eq!(m.job_info(&id).unwrap().buckets_done, 2, "part 0 and the restored band make B(1,0)");
+    assert!(!m.active.values().next().unwrap().bands.contains_key(&BucketId::new(1, 0)), "joined: its bands are dropped");
+    m.journal.flush();
+    let rec = m.journal.load(&id, 0, 2, 2).unwrap().unwrap();
+    assert!(rec.bands.is_empty(), "the joined bucket's record supersedes its bands in the journal");
+}
+
+/// Part 0 of a tiled TIFF's shared bucket was in when the master stopped: the restarted master
+/// leases the other band alone (the bucket's junk is committed) and sends it the restored band
+/// (BAND, as journaled), so that its worker joins the tile as without the restart.
+#[test]
+fn a_restored_band_is_sent_to_the_last_bands_worker_to_join_the_tile() {
+    let dir = tempfile::tempdir().unwrap();
+    let tiled = tiled_setup();
+    let band = |first: u32, end: u32| {
+        let n = (16 * (end - first)) as usize;
+        let px = reyes_core::hider::BucketPixels { x0: 16, y0: first, width: 16, height: end - first, rgba: vec![[0.25; 4]; n], z: vec![1.0; n], aov: Vec::new() };
+        reyes_core::render::frame::encode_bucket_band(&tiled, &px)
+    };
+    let upper = band(0, 8);
+    let id = {
+        let (mut m, id, workers) = tail_in_two(dir.path(), tiled.clone());
+        let part0 = lease_of(&m.take_outbox(workers[1]))[0].0;
+        m.on_message(workers[1], forwarded(part0), None, 3);
+        m.on_message(workers[1], encoded_result(part0, &upper), Some(upper.clone()), 3);
+        m.journal.flush();
+        id
+    };
+    let (mut m, workers, buckets, bands) = restarted_in_two(dir.path(), &id, tiled.clone());
+    let b10: Vec<_> = buckets.iter().enumerate().flat_map(|(k, got)| got.iter().filter(|b| b.1 == (1, 0)).map(move |b| (k, b.0, b.2))).collect();
+    assert_eq!(b10.iter().map(|b| b.2).collect::<Vec<_>>(), vec![(1, 2)], "B(1,0): only part 1 is leased again");
+    let (k, part1, _) = b10[0];
+    let upper_bytes = Bytes::from(postcard::to_allocvec(&upper).unwrap());
+    assert_eq!(bands[k], vec![pb::Band { lease: Some(part1), pixels: upper_bytes }], "its worker is sent the restored part 0");
+    assert!(bands.iter().enumerate().all(|(o, b)| o == k || b.is_empty()));
+    let joined = reyes_core::output::join_bands(&[upper, band(8, 16)], &tiled.displays).unwrap();
+    m.on_message(workers[k], result(part1), Some(joined), 11);
+    assert!(revoked(&m.take_outbox(workers[k])).is_empty(), "the joined tile fits");
+    let info = m.job_info(&id).unwrap();
+    let st = info.stats.unwrap();
+    assert_eq!((info.buckets_done, st.bands_restored, st.buckets_joined_on_workers, st.band_leases), (2, 1, 1, 1 + 1), "B(1,0)'s part 1 and B(0,1)'s");
 }
