@@ -12,7 +12,7 @@ use reyes_master::{MasterConfig, SceneLoader};
 use reyes_proto::v1 as pb;
 use reyes_worker::connect::{MasterAddress, TokenInterceptor};
 use reyes_worker::{CrashPoint, WorkerConfig};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
@@ -202,13 +202,20 @@ async fn a_crashed_worker_is_replaced_and_the_job_completes() {
 /// A worker driven by hand: registered with one slot and one credit (AskBucket sent); returns
 /// its outgoing messages' sender and the master's stream.
 async fn hand_worker(farm: &Farm, name: &str) -> (tokio::sync::mpsc::Sender<pb::WorkerMessage>, tonic::Streaming<pb::MasterMessage>) {
-    let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
+    hand_worker_with_slots(&farm.url, name, 1).await
+}
+
+/// [`hand_worker`] with `slots` slots and as many credits.
+async fn hand_worker_with_slots(url: &str, name: &str, slots: u32) -> (tokio::sync::mpsc::Sender<pb::WorkerMessage>, tonic::Streaming<pb::MasterMessage>) {
+    let ch = reyes_worker::connect::connect(&addr(url, None)).await.unwrap();
     let mut w = pb::worker_client::WorkerClient::new(ch);
     let (tx, rx) = tokio::sync::mpsc::channel(8);
     let wmsg = |m| pb::WorkerMessage { msg: Some(m) };
-    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1, ..Default::default() };
+    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots, ..Default::default() };
     tx.send(wmsg(pb::worker_message::Msg::Register(reg))).await.unwrap();
-    tx.send(wmsg(pb::worker_message::Msg::AskBucket(pb::AskBucket {}))).await.unwrap();
+    for _ in 0..slots {
+        tx.send(wmsg(pb::worker_message::Msg::AskBucket(pb::AskBucket {}))).await.unwrap();
+    }
     let inbound = w.work(tokio_stream::wrappers::ReceiverStream::new(rx)).await.unwrap().into_inner();
     (tx, inbound)
 }
@@ -772,4 +779,136 @@ async fn a_jobs_warnings_reach_get_watch_and_a_followed_log() {
     s1.cancel();
     w1.await.unwrap().unwrap();
     farm.stop.cancel();
+}
+
+/// A RIB frame of one column of two 64-pixel buckets written as a tiled TIFF (a tile per
+/// bucket); the large sphere spans both, so the upper bucket sends junk to the lower one.
+const TWO_TILES_RIB: &str = "##RenderMan RIB\nDisplay \"bands.tif\" \"file\" \"rgba\"\nFormat 64 128 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [64 64]\n\
+Projection \"perspective\" \"fov\" [40]\nTranslate 0 0 6\nWorldBegin\nLightSource \"distantlight\" 1 \"from\" [-2 3 -4] \"to\" [0 0 0]\n\
+Surface \"plastic\"\nColor [0.9 0.4 0.2]\nSphere 1.6 -1.6 1.6 360\nTranslate 0.3 1.2 -1\nColor [0.2 0.5 0.9]\nSphere 0.8 -0.8 0.8 360\nWorldEnd\n";
+
+/// `reyes render`'s bytes of a scene's first display (rendered in this process as it does).
+fn render_locally(rib: &str, dir: &Path) -> Vec<u8> {
+    let path = dir.join("scene.rib");
+    std::fs::write(&path, rib).unwrap();
+    let scene = reyes_core::scene::load(&path, &LoadOptions::default()).unwrap();
+    let frame = scene.frames.into_iter().next().unwrap();
+    let mut setup = frame.setup;
+    let out = dir.join("reference.tif");
+    setup.displays[0].path = out.clone();
+    let opts = reyes_core::render::local::LocalOptions { threads: 1, keep: reyes_core::render::frame::Keep::Displays, ..Default::default() };
+    let result = reyes_core::render::local::render_frame(&setup, frame.prims, &opts, &|_, _| {}).unwrap();
+    result.assembly.finish(&setup).unwrap();
+    std::fs::read(&out).unwrap()
+}
+
+/// Copies a folder tree (a data dir as a killed master leaves it on disk).
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap().flatten() {
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_tree(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}
+
+/// Waits until `ok` holds of the job's state, or fails after a minute saying what it was.
+async fn wait_job(c: &mut Client, id: &str, what: &str, ok: impl Fn(&pb::JobInfo, &[pb::WorkerInfo]) -> bool) -> pb::JobInfo {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let info = c.get_job(pb::JobId { id: id.into() }).await.unwrap().into_inner();
+        let workers = c.list_workers(pb::ListWorkersRequest {}).await.unwrap().into_inner().workers;
+        if ok(&info, &workers) {
+            return info;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "never {what}: {info:?} {workers:?}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// A shared bucket with some bands in when its master stops: the master restarted from its data
+/// dir (a copy taken as a kill leaves it) renders only the bands its journal lacks — here part 0,
+/// which also sends the bucket's junk to the lower bucket, and one other band — joins them with
+/// the restored ones (a tiled TIFF: on the last band's worker or the master), and the image is
+/// `reyes render`'s byte for byte.
+///
+/// The first master's bucket B(0,0) is cut in four bands (four slots, two buckets left): a
+/// worker driven by hand, whose two credits are in before the job, takes part 0 and one other
+/// band and never renders them; a real worker renders the other two.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_master_renders_only_the_bands_its_journal_lacks_and_gives_the_bytes_of_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = render_locally(TWO_TILES_RIB, dir.path());
+    let (data_a, data_b) = (dir.path().join("a"), dir.path().join("b"));
+    let start = |data: PathBuf| async move {
+        let mut cfg = MasterConfig::new("127.0.0.1:0".parse().unwrap(), data);
+        cfg.loader = synthetic_loader();
+        // The held bands are never renewed: they must outlive the test.
+        cfg.lease_timeout = Duration::from_secs(600);
+        cfg.stall_timeout = None;
+        let master = reyes_master::bind(cfg).await.unwrap();
+        let url = format!("http://{}", master.local_addr());
+        let stop = CancellationToken::new();
+        let s = stop.clone();
+        tokio::spawn(master.serve(async move { s.cancelled().await }));
+        (url, stop)
+    };
+    let (url_a, stop_a) = start(data_a.clone()).await;
+    let mut c = client(&url_a, None).await;
+    let (holder, _held) = hand_worker_with_slots(&url_a, "holder", 2).await;
+    wait_workers(&mut c, 1).await;
+    let (sw, w) = spawn_worker_with(&url_a, None, "w", |cfg| cfg.threads = 2);
+    wait_workers(&mut c, 2).await;
+    let job = submit(&mut c, TWO_TILES_RIB).await.unwrap();
+    // The holder takes part 0 first (its credits came first), then one more band; the worker the
+    // two others, and then nothing is left for it (the lower bucket waits for part 0's junk).
+    let before = wait_job(&mut c, &job.id, "had the two bands rendered", |info, workers| {
+        info.stats.as_ref().is_some_and(|s| s.band_leases == 3) && workers.iter().any(|w| w.name == "w" && w.leases == 0)
+    })
+    .await;
+    assert_eq!(before.buckets_done, 0);
+    // A kill leaves the data dir as it is: the journal has the two bands (appended at once, synced
+    // later), and the job is recorded running.
+    copy_tree(&data_a, &data_b);
+    let journal = reyes_master::journal::Journal::open(&data_b.join("journal")).unwrap();
+    let rec = journal.load(&job.id, 0, 1, 2).unwrap().unwrap();
+    drop(journal);
+    let mut journaled: Vec<(u32, u32, u8, u8)> = rec.bands.iter().map(|(b, p, _)| (b.i, b.j, p.index, p.of)).collect();
+    journaled.sort_unstable();
+    assert_eq!(journaled.len(), 2, "{journaled:?}");
+    assert!(journaled.iter().all(|&(i, j, index, of)| (i, j, of) == (0, 0, 4) && index > 0), "two bands of B(0,0), not part 0: {journaled:?}");
+    sw.cancel();
+    w.await.unwrap().unwrap();
+    drop(holder);
+    stop_a.cancel();
+
+    let (url_b, stop_b) = start(data_b.clone()).await;
+    let mut c = client(&url_b, None).await;
+    // One slot: the lower bucket is not cut (fewer buckets left than slots never holds).
+    let (sw, w) = spawn_worker(&url_b, None, "w-b", None);
+    let info = wait_state(&mut c, &job.id, pb::JobState::Done).await;
+    let st = info.stats.unwrap();
+    println!("restarted: bands restored {}, bands leased again {} (+ part 0), of 4", st.bands_restored, st.band_leases);
+    assert_eq!(st.bands_restored, 2, "{st:?}");
+    assert_eq!(st.band_leases, 1, "only the missing band other than part 0 is leased again: {st:?}");
+    assert_eq!(st.buckets_shared, 1, "the restored bucket keeps its cut; the lower one is whole: {st:?}");
+    assert_eq!(st.buckets_per_worker.iter().map(|w| w.buckets).sum::<u64>(), 2, "{st:?}");
+    assert!(st.junk_committed > 0, "part 0, rendered again, sends the lower bucket its junk: {st:?}");
+    let out = data_b.join("jobs").join(&job.id).join("out").join(&info.outputs[0]);
+    assert!(std::fs::read(&out).unwrap() == reference, "the resumed image differs from reyes render");
+    sw.cancel();
+    w.await.unwrap().unwrap();
+    stop_b.cancel();
+}
+
+/// Waits until `n` workers are registered.
+async fn wait_workers(c: &mut Client, n: usize) {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while c.list_workers(pb::ListWorkersRequest {}).await.unwrap().into_inner().workers.len() < n {
+        assert!(tokio::time::Instant::now() < deadline, "{n} workers never registered");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 }
