@@ -710,6 +710,64 @@ fn buckets_restored(job: &str) -> u64 {
     job.lines().find_map(|l| l.trim().strip_prefix("buckets restored ")).and_then(|r| r.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap_or(0)
 }
 
+/// The number right after the first `prefix` in `reyes job`'s report (absent: 0).
+fn number_after(job: &str, prefix: &str) -> u64 {
+    job.split_once(prefix).map_or(0, |(_, rest)| rest.chars().take_while(char::is_ascii_digit).collect::<String>().parse().unwrap_or(0))
+}
+
+/// The kill test in the frame's tail, where buckets are shared in bands: the master is SIGKILLed
+/// once some bands are leased (every last part slowed, so that bands are in and out at the
+/// kill); the restarted master restores the journaled bands (`bands restored`), renders the
+/// rest, and the image is `reyes render`'s. The fraction of bands rendered again is printed.
+#[test]
+fn a_master_killed_while_buckets_are_shared_in_bands_resumes_with_the_journaled_bands() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = "spheres_tiled.rib";
+    let reference = render_reference(&scene(name), &dir.path().join("ref.tif"));
+    let data = dir.path().join("tail");
+    let m = start_master_with(&data, None, "127.0.0.1:0", &["--share-parts", "4"]);
+    let listen = m.url.trim_start_matches("http://").to_string();
+    // 3×2 buckets and four slots: all but the first two buckets are cut in four bands.
+    let workers = 4;
+    let _workers: Vec<Proc> = (0..workers).map(|k| m.worker(&format!("w{k}"), &["--slow-last-part-ms", "300"])).collect();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while String::from_utf8_lossy(&m.run(&["workers"]).stdout).lines().filter(|l| l.contains(" w")).count() < workers {
+        assert!(Instant::now() < deadline, "workers did not register");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let id = m.submit(&scene(name), &[]);
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let leased = loop {
+        let n = number_after(&m.job(&id), "bands leased ");
+        if n >= 6 {
+            break n;
+        }
+        assert!(Instant::now() < deadline, "bands were never leased:\n{}", m.job(&id));
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    // A moment for the journal's batch, as in the test above, then SIGKILL.
+    std::thread::sleep(Duration::from_millis(150));
+    let before = m.job(&id);
+    let killed_mid_frame = current_buckets(&before).is_some();
+    drop(m);
+    let m = start_master_at(&data, None, &listen);
+    let job = m.wait_state(&id, "done", Duration::from_secs(180));
+    let (restored, bands_restored) = (buckets_restored(&job), number_after(&job, "bands restored "));
+    let rerendered: u64 = buckets_per_worker(&job).iter().map(|c| c.1).sum();
+    let bands_again = number_after(&job, "bands leased ");
+    println!(
+        "master SIGKILLed with {leased} bands leased: {restored} buckets restored, {rerendered} rendered again; {bands_restored} bands restored, {bands_again} bands (other than part 0) leased again by the restarted master"
+    );
+    if killed_mid_frame {
+        assert_eq!(restored + rerendered, 6, "only the unfinished buckets are rendered again, each once\n{job}");
+    } else {
+        println!("  (the frame was written before the kill landed: nothing to resume)");
+    }
+    let out = data.join("resumed.tif");
+    m.fetch(&id, &out);
+    assert!(std::fs::read(&out).unwrap() == reference, "the resumed image differs from reyes render");
+}
+
 #[test]
 fn a_master_killed_mid_frame_resumes_from_its_journal_rendering_only_the_unfinished_buckets() {
     let dir = tempfile::tempdir().unwrap();
