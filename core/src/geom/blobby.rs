@@ -1,6 +1,5 @@
 //! `Blobby`: implicit surfaces of blended ellipsoids and segments (RISpec 3.2 / PRMan app
-//! note 31), polygonized at build time into a triangle mesh that then takes the polygon path
-//! (bound, split, dice, bucket filing, the wire) like any `PointsPolygons`.
+//! note 31), polygonized region by region as the renderer splits it (see below).
 //!
 //! The code array is read as RISpec gives it: leaves `1000` constant (float index), `1001`
 //! ellipsoid (index of a 16-float matrix taking the unit sphere to the blob), `1002` segment
@@ -26,27 +25,41 @@
 //! when the map is missing, and a scene that names one gets a warning. The plane only shapes
 //! the other leaves (it has no support of its own), so it is evaluated wherever they reach.
 //!
-//! Polygonization: marching tetrahedra (six per cube, split along the same diagonal everywhere
-//! so neighbouring cubes share their faces' triangulation: the mesh is closed) on a lattice
-//! whose cell is about `2·√ShadingRate` pixels on screen (the blob's projected bound decides,
-//! from 8 to [`MAX_CELLS_PER_AXIS`] cells along its longest side; 128 when the bound is not
-//! wholly in front of the camera). The lattice is walked in blocks of [`BLOCK`]³ cells and only
-//! blocks that some leaf's support reaches are evaluated, each with only those leaves, so memory
-//! is the output mesh plus one block, and 10,000 small blobs cost about what their area costs.
-//! Vertices sit on lattice edges (linear interpolation of the field), shared between the
-//! triangles around them; normals are the field's gradient (central differences), vertex
-//! variables (one value per leaf) are blended by the leaves' field values.
+//! Polygonization is lazy, REYES-style. The build decodes the program and fixes one lattice for
+//! the whole Blobby: its cell is about `2·√ShadingRate` pixels on screen (the blob's projected
+//! bound decides, from 8 to [`MAX_CELLS_PER_AXIS`] cells along its longest side; 128 when the
+//! bound is not wholly in front of the camera), walked in blocks of [`BLOCK`]³ cells. The
+//! primitive is a [`Region`] of blocks over the shared [`BlobbySet`] (`Shape::Blobby`), with the
+//! leaves whose support (plus a cell, for the gradient's reach) meets it. Its bound is those
+//! leaves' blocks within the region. Splitting halves the region along its longest side and
+//! drops halves no leaf reaches; a region of at most [`DICE_BLOCKS`] blocks splits into its own
+//! cells' triangles, a small temporary mesh that takes the polygon path (bound, split, dice,
+//! bucket filing) and is freed once its pieces are sampled. So memory is the regions in flight,
+//! not the whole surface, and 10,000 small blobs cost about what their area costs.
+//!
+//! Marching tetrahedra: six per cube, split along the same diagonal everywhere, on the one
+//! global lattice, each block evaluated with only the leaves listed in it: a cell's triangles
+//! are the same whichever region holds it, and neighbouring regions put the same vertices on
+//! their shared faces (no cracks). Vertices sit on lattice edges (linear interpolation of the
+//! field), shared between the triangles around them; normals are the field's gradient (central
+//! differences), vertex variables (one value per leaf) are blended by the leaves' field values.
+//!
+//! On the wire (farm junk) a region carries a copy of the set cut down to the leaves reaching
+//! it ([`BlobbySet::extract`]), not the whole program.
 
-use super::{BuildCtx, GeomError, polygon, polygon::PolyMesh};
+use super::{BuildCtx, GeomError, Shape, polygon, polygon::PolyMesh};
+use crate::math::Bound3;
 use crate::rib::request::{Class, Decl, Param, ParamList, ParamValue, Type};
 use glam::{Mat4, Vec3};
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
+use std::sync::Arc;
 
 /// The field level drawn as the surface (see the module doc).
 pub const THRESHOLD: f32 = 0.421875;
 
 /// Cells along a block's side: the unit of sparse evaluation.
-const BLOCK: usize = 8;
+pub const BLOCK: usize = 8;
 
 /// Most lattice cells along any side (bounds memory and time whatever the screen size).
 pub const MAX_CELLS_PER_AXIS: usize = 512;
@@ -55,7 +68,7 @@ pub const MAX_CELLS_PER_AXIS: usize = 512;
 const UNPROJECTED_CELLS: usize = 128;
 
 /// One instruction of the field program.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 enum Op {
     Constant(f32),
     /// Object → blob space.
@@ -79,6 +92,7 @@ enum Op {
 }
 
 /// A decoded Blobby: its program and, per geometric leaf, where it is and which instruction it is.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct Program {
     ops: Vec<Op>,
     /// Instruction index of each leaf, in leaf order (the order of vertex values).
@@ -353,7 +367,9 @@ impl Program {
     }
 }
 
-/// The lattice: origin, cell size and cell counts.
+/// The lattice: origin, cell size and cell counts. One lattice per Blobby, fixed at build time,
+/// so every region samples the same points whatever the splits.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 struct Lattice {
     origin: Vec3,
     cell: f32,
@@ -367,6 +383,29 @@ impl Lattice {
     fn index(&self, i: [usize; 3]) -> u64 {
         let [nx, ny, _] = self.cells.map(|c| c as u64 + 1);
         i[0] as u64 + nx * (i[1] as u64 + ny * i[2] as u64)
+    }
+    /// Blocks along each side.
+    fn blocks(&self) -> [usize; 3] {
+        self.cells.map(|c| c.div_ceil(BLOCK))
+    }
+    /// The blocks a support `lo..hi` reaches, grown by a cell (the gradient's reach): the rule
+    /// that lists a leaf in a block.
+    fn reach(&self, lo: Vec3, hi: Vec3) -> Region {
+        let blocks = self.blocks();
+        let to_block = |p: Vec3, round_up: bool| -> [u16; 3] {
+            let q = (p - self.origin) / (self.cell * BLOCK as f32);
+            [0, 1, 2].map(|a| {
+                let x = if round_up { q[a] + 1.0 / BLOCK as f32 } else { q[a] - 1.0 / BLOCK as f32 };
+                (x.floor().max(0.0) as usize).min(blocks[a] - 1) as u16
+            })
+        };
+        let (b0, b1) = (to_block(lo, false), to_block(hi, true));
+        Region { lo: b0, hi: [0, 1, 2].map(|a| b1[a] + 1) }
+    }
+    /// Object-space box of a region's cells (the lattice's last blocks may be partial).
+    fn region_box(&self, r: &Region) -> (Vec3, Vec3) {
+        let corner = |b: [u16; 3]| self.point([0, 1, 2].map(|a| (b[a] as usize * BLOCK).min(self.cells[a])));
+        (corner(r.lo), corner(r.hi))
     }
 }
 
@@ -395,6 +434,252 @@ fn lattice_for(lo: Vec3, hi: Vec3, ctx: &BuildCtx<'_>) -> Lattice {
     Lattice { origin: (lo + hi) * 0.5 - span * 0.5, cell, cells }
 }
 
+/// A box of lattice blocks, `lo` inclusive to `hi` exclusive along each axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Region {
+    /// First block along x, y, z.
+    pub lo: [u16; 3],
+    /// One past the last block.
+    pub hi: [u16; 3],
+}
+
+impl Region {
+    /// Number of blocks.
+    pub fn blocks(&self) -> usize {
+        (0..3).map(|a| usize::from(self.hi[a].saturating_sub(self.lo[a]))).product()
+    }
+    fn meets(&self, o: &Region) -> bool {
+        (0..3).all(|a| self.lo[a].max(o.lo[a]) < self.hi[a].min(o.hi[a]))
+    }
+    fn intersection(&self, o: &Region) -> Region {
+        Region { lo: [0, 1, 2].map(|a| self.lo[a].max(o.lo[a])), hi: [0, 1, 2].map(|a| self.hi[a].min(o.hi[a])) }
+    }
+    /// The two halves along `axis` (the first holds the odd block).
+    fn halves(&self, axis: usize) -> [Region; 2] {
+        let mid = self.lo[axis] + (self.hi[axis] - self.lo[axis]).div_ceil(2);
+        let (mut a, mut b) = (*self, *self);
+        a.hi[axis] = mid;
+        b.lo[axis] = mid;
+        [a, b]
+    }
+    /// Halves along the longest side (the first such axis on ties).
+    fn split(&self) -> Vec<Region> {
+        let extent = [0, 1, 2].map(|a| self.hi[a] - self.lo[a]);
+        let axis = (0..3).fold(0, |best, a| if extent[a] > extent[best] { a } else { best });
+        self.halves(axis).to_vec()
+    }
+    /// Halves along every side longer than a block (at most eight parts): at the eye plane,
+    /// where every split uses up one of the piece's eye splits.
+    fn octants(&self) -> Vec<Region> {
+        let mut parts = vec![*self];
+        for axis in 0..3 {
+            if self.hi[axis] - self.lo[axis] > 1 {
+                parts = parts.iter().flat_map(|p| p.halves(axis)).collect();
+            }
+        }
+        parts
+    }
+}
+
+/// Regions of at most this many blocks are polygonized (8³ cells each, about 16 pixels a side
+/// at ShadingRate 1): small enough that a region's temporary mesh is a few thousand triangles,
+/// big enough that the per-region cost (its leaf list, bound, mesh set-up) stays small.
+pub const DICE_BLOCKS: usize = 8;
+
+/// A vertex variable, one value per leaf, blended by the leaves' field values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Blended {
+    name: String,
+    decl: Decl,
+    /// `width` values per leaf, in leaf order.
+    values: Vec<f32>,
+    /// The first leaf's values, for a vertex no leaf reaches (field from constants alone).
+    fallback: Vec<f32>,
+}
+
+impl Blended {
+    fn width(&self) -> usize {
+        self.fallback.len()
+    }
+}
+
+/// A Blobby ready to be polygonized region by region: its decoded program, its lattice and what
+/// its vertices carry. Shared (`Arc`) by every region split from it; on the wire a region carries
+/// a copy cut down to the leaves that reach it ([`BlobbySet::extract`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BlobbySet {
+    prog: Program,
+    lattice: Lattice,
+    object_to_camera: Mat4,
+    /// Triangles are turned round for the orientation (see [`build`]).
+    reversed: bool,
+    /// Vertex variables.
+    blended: Vec<Blended>,
+    /// Constant and uniform variables, passed through as constant.
+    constants: Vec<Param>,
+    /// Per leaf (leaf order): the blocks it is listed in; empty for leaves without support.
+    reach: Vec<Region>,
+}
+
+/// Leaves (leaf numbers) whose blocks meet `region`, from `leaves`.
+fn leaves_meeting(set: &BlobbySet, leaves: &[u32], region: &Region) -> Vec<u32> {
+    leaves.iter().copied().filter(|&l| set.reach[l as usize].meets(region)).collect()
+}
+
+impl BlobbySet {
+    /// The whole lattice as one region.
+    pub fn whole(&self) -> Region {
+        Region { lo: [0; 3], hi: self.lattice.blocks().map(|b| b as u16) }
+    }
+
+    /// The leaves that reach some block (those with a support).
+    pub fn all_leaves(&self) -> Vec<u32> {
+        (0..self.reach.len() as u32).filter(|&l| self.reach[l as usize].blocks() > 0).collect()
+    }
+
+    /// Camera-space bound of what `region` dices to, given the leaves reaching it: the union of
+    /// those leaves' blocks within the region (the only cells polygonized) and, when the field
+    /// is a plain sum of blobs, of their supports grown by a cell (a vertex lies on an edge of a
+    /// cell with an inside corner, and an inside corner lies in some support).
+    pub fn bound(&self, region: &Region, leaves: &[u32]) -> Bound3 {
+        let lat = &self.lattice;
+        let tight = self.prog.sum_only && self.prog.globals.is_empty();
+        let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+        for &l in leaves {
+            let r = self.reach[l as usize].intersection(region);
+            if r.blocks() == 0 {
+                continue;
+            }
+            let (mut a, mut b) = lat.region_box(&r);
+            if tight && let Some((s0, s1)) = self.prog.supports[self.prog.leaves[l as usize]] {
+                a = a.max(s0 - Vec3::splat(lat.cell));
+                b = b.min(s1 + Vec3::splat(lat.cell));
+            }
+            lo = lo.min(a);
+            hi = hi.max(b);
+        }
+        if !(lo.cmple(hi).all()) {
+            return Bound3::EMPTY;
+        }
+        // Interpolated vertices may round past a cell's corner by an ulp.
+        let pad = Vec3::splat(lat.cell * 1e-3);
+        Bound3 { min: lo - pad, max: hi + pad }.transformed(&self.object_to_camera)
+    }
+
+    /// Polygonizes the cells of `region` (with `leaves`, the leaves reaching it) into the
+    /// triangles of those cells only, then into a mesh for the polygon path (`None` when the
+    /// surface does not cross the region).
+    pub fn dice_mesh(&self, region: &Region, leaves: &[u32]) -> Option<PolyMesh> {
+        let mesh = polygonize(self, region, leaves);
+        if mesh.triangles.is_empty() {
+            return None;
+        }
+        let mut triangles = mesh.triangles;
+        // An implicit surface has its own outside, so its normals point out of it whatever the
+        // Orientation (as Aqsis draws blobbies): see `build`.
+        if self.reversed {
+            for t in &mut triangles {
+                t.swap(1, 2);
+            }
+        }
+        let flat = |v: &[Vec3]| v.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>();
+        let mut params = vec![float_param("P", Class::Vertex, Type::Point, flat(&mesh.positions)), float_param("N", Class::Vertex, Type::Normal, flat(&mesh.normals))];
+        for (b, values) in self.blended.iter().zip(mesh.vars) {
+            params.push(Param { name: b.name.clone(), decl: Some(Decl { class: Class::Vertex, ..b.decl }), value: ParamValue::Float(values) });
+        }
+        params.extend(self.constants.iter().cloned());
+        let nverts = vec![3i32; triangles.len()];
+        let verts: Vec<i32> = triangles.iter().flatten().map(|&v| v as i32).collect();
+        match polygon::build_at(None, Some(&nverts), Some(&verts), &ParamList(params), &self.object_to_camera) {
+            Ok(mesh) => mesh,
+            Err(e) => {
+                // The inputs were checked at build time: this is a bug, not bad input.
+                tracing::error!("a Blobby region's mesh could not be built: {e}; skipped");
+                None
+            }
+        }
+    }
+
+    /// Splits `region`: at most [`DICE_BLOCKS`] blocks, into its polygonized mesh (one group of
+    /// faces, the polygon path from there); otherwise into halves along its longest side
+    /// (`eye`: into octants), each with the leaves reaching it, dropping halves none reach.
+    /// Calls `out(index, count, shape)` per child.
+    pub fn split(self: &Arc<Self>, region: &Region, leaves: &[u32], eye: bool, mut out: impl FnMut(u32, u32, Shape)) {
+        if region.blocks() <= DICE_BLOCKS {
+            if let Some(mesh) = self.dice_mesh(region, leaves) {
+                out(0, 1, super::mesh_shape(mesh));
+            }
+            return;
+        }
+        let parts = if eye { region.octants() } else { region.split() };
+        let n = parts.len() as u32;
+        for (i, part) in parts.into_iter().enumerate() {
+            let reaching = leaves_meeting(self, leaves, &part);
+            if !reaching.is_empty() {
+                out(i as u32, n, Shape::Blobby { set: self.clone(), region: part, leaves: reaching.into() });
+            }
+        }
+    }
+
+    /// A standalone copy holding only `leaves` (and what every point evaluates: constants and
+    /// planes), for the wire; with the leaves' new numbers. A plain sum keeps only those leaves;
+    /// a program with operators keeps its instructions (operands name them by position) with
+    /// the other geometric leaves emptied to a zero field.
+    pub fn extract(&self, leaves: &[u32]) -> (BlobbySet, Vec<u32>) {
+        let prog = &self.prog;
+        let mut wanted = vec![false; prog.leaves.len()];
+        for &l in leaves {
+            wanted[l as usize] = true;
+        }
+        if !prog.sum_only {
+            let mut set = self.clone();
+            for (l, &k) in prog.leaves.iter().enumerate() {
+                if !wanted[l] && prog.supports[k].is_some() {
+                    set.prog.ops[k] = Op::Refused { name: -1 };
+                    set.prog.supports[k] = None;
+                    set.reach[l] = Region { lo: [0; 3], hi: [0; 3] };
+                }
+            }
+            return (set, leaves.to_vec());
+        }
+        // A sum: the kept leaves in their order (the field adds the same terms in the same order).
+        let kept: Vec<usize> = (0..prog.leaves.len()).filter(|&l| wanted[l] || is_global(&prog.ops[prog.leaves[l]])).collect();
+        let ops: Vec<Op> = kept.iter().map(|&l| prog.ops[prog.leaves[l]].clone()).collect();
+        let supports = kept.iter().map(|&l| prog.supports[prog.leaves[l]]).collect();
+        let globals = ops.iter().enumerate().filter(|(_, o)| is_global(o)).map(|(k, _)| k).collect();
+        let new_prog = Program { leaves: (0..ops.len()).collect(), ops, supports, globals, sum_only: true };
+        let blended = self
+            .blended
+            .iter()
+            .map(|b| {
+                let w = b.width();
+                let values = kept.iter().flat_map(|&l| b.values[l * w..(l + 1) * w].iter().copied()).collect();
+                Blended { values, ..b.clone() }
+            })
+            .collect();
+        let renumbered = kept.iter().enumerate().filter(|&(_, &l)| wanted[l]).map(|(new, _)| new as u32).collect();
+        let reach = kept.iter().map(|&l| self.reach[l]).collect();
+        (BlobbySet { prog: new_prog, blended, reach, constants: self.constants.clone(), ..*self }, renumbered)
+    }
+
+    /// Geometric leaves (with a support) the set holds.
+    pub fn leaf_count(&self) -> usize {
+        self.reach.iter().filter(|r| r.blocks() > 0).count()
+    }
+
+    /// Heap bytes held (for the scene's memory account).
+    pub fn heap_bytes(&self) -> u64 {
+        let ops = self.prog.ops.capacity() * size_of::<Op>()
+            + self.prog.ops.iter().map(|o| match o {
+                Op::Add(l) | Op::Multiply(l) | Op::Max(l) | Op::Min(l) => l.capacity() * size_of::<usize>(),
+                _ => 0,
+            }).sum::<usize>();
+        let prog = ops + (self.prog.leaves.capacity() + self.prog.globals.capacity()) * size_of::<usize>() + self.prog.supports.capacity() * size_of::<Option<(Vec3, Vec3)>>();
+        let vars = self.blended.iter().map(|b| (b.values.capacity() + b.fallback.capacity()) * 4 + b.name.capacity()).sum::<usize>();
+        (prog + vars + self.reach.capacity() * size_of::<Region>()) as u64
+    }
+}
+
 /// The six tetrahedra of a cube (corner `c` = x + 2y + 4z), all around the 0–7 diagonal.
 const TETS: [[usize; 4]; 6] = [[0, 1, 3, 7], [0, 3, 2, 7], [0, 2, 6, 7], [0, 6, 4, 7], [0, 4, 5, 7], [0, 5, 1, 7]];
 
@@ -402,32 +687,41 @@ const TETS: [[usize; 4]; 6] = [[0, 1, 3, 7], [0, 3, 2, 7], [0, 2, 6, 7], [0, 6, 
 struct MeshOut {
     positions: Vec<Vec3>,
     normals: Vec<Vec3>,
-    weights_of: Vec<Vec<(u32, f32)>>,
+    /// Per vertex variable: its blended values, `width` per vertex.
+    vars: Vec<Vec<f32>>,
     triangles: Vec<[u32; 3]>,
     by_edge: HashMap<(u64, u64), u32>,
 }
 
-/// Polygonizes the program; `want_weights` keeps per-vertex leaf weights for vertex variables.
-fn polygonize(prog: &Program, lat: &Lattice, want_weights: bool) -> MeshOut {
-    let mut out = MeshOut { positions: Vec::new(), normals: Vec::new(), weights_of: Vec::new(), triangles: Vec::new(), by_edge: HashMap::new() };
-    let blocks = lat.cells.map(|c| c.div_ceil(BLOCK));
-    // Leaves per block: a leaf is listed in every block its support (plus one cell, for the
-    // gradient's reach) overlaps.
-    let mut per_block: HashMap<usize, Vec<usize>> = HashMap::new();
-    for (leaf_no, &op) in prog.leaves.iter().enumerate() {
-        let Some((lo, hi)) = prog.supports[op] else { continue };
-        let to_block = |p: Vec3, round_up: bool| -> [usize; 3] {
-            let q = (p - lat.origin) / (lat.cell * BLOCK as f32);
-            [0, 1, 2].map(|a| {
-                let x = if round_up { q[a] + 1.0 / BLOCK as f32 } else { q[a] - 1.0 / BLOCK as f32 };
-                (x.floor().max(0.0) as usize).min(blocks[a] - 1)
-            })
-        };
-        let (b0, b1) = (to_block(lo, false), to_block(hi, true));
-        for bz in b0[2]..=b1[2] {
-            for by in b0[1]..=b1[1] {
-                for bx in b0[0]..=b1[0] {
-                    per_block.entry(bx + blocks[0] * (by + blocks[1] * bz)).or_default().push(leaf_no);
+/// What one block's tetrahedra read: the set, the block's leaves and its corner values.
+struct BlockCtx<'a> {
+    set: &'a BlobbySet,
+    /// Instruction indices of the leaves listed in the block.
+    active: &'a [usize],
+    /// Their leaf numbers.
+    leaf_nos: &'a [u32],
+}
+
+/// Polygonizes the cells of `region` with `leaves` (leaf numbers reaching it). The triangles of a
+/// cell depend only on the global lattice and on the leaves listed in its block, so a region's
+/// triangles are exactly the whole lattice's triangles in its cells, and two regions put the
+/// same vertices on their shared face.
+fn polygonize(set: &BlobbySet, region: &Region, leaves: &[u32]) -> MeshOut {
+    let (prog, lat) = (&set.prog, &set.lattice);
+    let mut out = MeshOut { positions: Vec::new(), normals: Vec::new(), vars: vec![Vec::new(); set.blended.len()], triangles: Vec::new(), by_edge: HashMap::new() };
+    let ext = [0, 1, 2].map(|a| usize::from(region.hi[a].saturating_sub(region.lo[a])));
+    // Leaves per block of the region (local index), in leaf order.
+    let mut per_block: HashMap<usize, Vec<u32>> = HashMap::new();
+    for &l in leaves {
+        let r = set.reach[l as usize].intersection(region);
+        if r.blocks() == 0 {
+            continue;
+        }
+        let local = |a: usize, b: u16| usize::from(b - region.lo[a]);
+        for bz in r.lo[2]..r.hi[2] {
+            for by in r.lo[1]..r.hi[1] {
+                for bx in r.lo[0]..r.hi[0] {
+                    per_block.entry(local(0, bx) + ext[0] * (local(1, by) + ext[1] * local(2, bz))).or_default().push(l);
                 }
             }
         }
@@ -437,10 +731,13 @@ fn polygonize(prog: &Program, lat: &Lattice, want_weights: bool) -> MeshOut {
     let mut scratch = vec![0.0f32; prog.ops.len()];
     let side = BLOCK + 1;
     let mut values = vec![0.0f32; side * side * side];
+    let mut active = Vec::new();
     for b in order {
         let leaf_nos = &per_block[&b];
-        let active: Vec<usize> = leaf_nos.iter().map(|&l| prog.leaves[l]).collect();
-        let start = [b % blocks[0], (b / blocks[0]) % blocks[1], b / (blocks[0] * blocks[1])].map(|x| x * BLOCK);
+        active.clear();
+        active.extend(leaf_nos.iter().map(|&l| prog.leaves[l as usize]));
+        let block = [b % ext[0], (b / ext[0]) % ext[1], b / (ext[0] * ext[1])];
+        let start = [0, 1, 2].map(|a| (usize::from(region.lo[a]) + block[a]) * BLOCK);
         let counts = [0, 1, 2].map(|a| (lat.cells[a] - start[a]).min(BLOCK));
         let local = |i: usize, j: usize, k: usize| i + side * (j + side * k);
         for k in 0..=counts[2] {
@@ -451,6 +748,7 @@ fn polygonize(prog: &Program, lat: &Lattice, want_weights: bool) -> MeshOut {
                 }
             }
         }
+        let ctx = BlockCtx { set, active: &active, leaf_nos };
         for k in 0..counts[2] {
             for j in 0..counts[1] {
                 for i in 0..counts[0] {
@@ -463,12 +761,12 @@ fn polygonize(prog: &Program, lat: &Lattice, want_weights: bool) -> MeshOut {
                     if inside.iter().all(|&x| x) || inside.iter().all(|&x| !x) {
                         continue;
                     }
-                    let global = |c: usize| {
+                    let global: [[usize; 3]; 8] = std::array::from_fn(|c| {
                         let [a, b, d] = corner(c);
                         [start[0] + a, start[1] + b, start[2] + d]
-                    };
+                    });
                     for tet in TETS {
-                        emit_tet(prog, lat, &tet, &vals, &inside, &global, &active, leaf_nos, want_weights, &mut scratch, &mut out);
+                        emit_tet(&ctx, &tet, &vals, &inside, &global, &mut scratch, &mut out);
                     }
                 }
             }
@@ -477,31 +775,34 @@ fn polygonize(prog: &Program, lat: &Lattice, want_weights: bool) -> MeshOut {
     out
 }
 
-/// The triangles of one tetrahedron (corners `tet`, cube values `vals`).
-#[allow(clippy::too_many_arguments)]
-fn emit_tet(
-    prog: &Program,
-    lat: &Lattice,
-    tet: &[usize; 4],
-    vals: &[f32; 8],
-    inside: &[bool; 8],
-    global: &dyn Fn(usize) -> [usize; 3],
-    active: &[usize],
-    leaf_nos: &[usize],
-    want_weights: bool,
-    scratch: &mut [f32],
-    out: &mut MeshOut,
-) {
-    let ins: Vec<usize> = tet.iter().copied().filter(|&c| inside[c]).collect();
-    let outs: Vec<usize> = tet.iter().copied().filter(|&c| !inside[c]).collect();
-    if ins.is_empty() || outs.is_empty() {
+/// The corners of `tet` that are (`want` true) or are not inside, and how many.
+fn corners_where(tet: &[usize; 4], inside: &[bool; 8], want: bool) -> ([usize; 4], usize) {
+    let mut list = [0usize; 4];
+    let mut n = 0;
+    for &c in tet {
+        if inside[c] == want {
+            list[n] = c;
+            n += 1;
+        }
+    }
+    (list, n)
+}
+
+/// The triangles of one tetrahedron (corners `tet`, cube values `vals`, lattice coordinates of
+/// the cube's corners `global`).
+fn emit_tet(ctx: &BlockCtx<'_>, tet: &[usize; 4], vals: &[f32; 8], inside: &[bool; 8], global: &[[usize; 3]; 8], scratch: &mut [f32], out: &mut MeshOut) {
+    let (set, prog, lat) = (ctx.set, &ctx.set.prog, &ctx.set.lattice);
+    let (ins, n_in) = corners_where(tet, inside, true);
+    let (outs, n_out) = corners_where(tet, inside, false);
+    if n_in == 0 || n_out == 0 {
         return;
     }
+    let (ins, outs) = (&ins[..n_in], &outs[..n_out]);
     // Outward: from the inside corners' centre towards the outside corners' centre.
-    let centre = |cs: &[usize]| cs.iter().map(|&c| lat.point(global(c))).sum::<Vec3>() / cs.len() as f32;
-    let outward = centre(&outs) - centre(&ins);
+    let centre = |cs: &[usize]| cs.iter().map(|&c| lat.point(global[c])).sum::<Vec3>() / cs.len() as f32;
+    let outward = centre(outs) - centre(ins);
     let mut vertex = |a: usize, b: usize| -> u32 {
-        let (ga, gb) = (global(a), global(b));
+        let (ga, gb) = (global[a], global[b]);
         let (ka, kb) = (lat.index(ga), lat.index(gb));
         let key = if ka < kb { (ka, kb) } else { (kb, ka) };
         if let Some(&v) = out.by_edge.get(&key) {
@@ -512,16 +813,15 @@ fn emit_tet(
         let t = if fb != fa { ((THRESHOLD - fa) / (fb - fa)).clamp(0.0, 1.0) } else { 0.5 };
         let p = pa + (pb - pa) * t;
         let h = lat.cell * 0.25;
-        let mut d = |axis: Vec3| prog.field(p + axis * h, active, scratch) - prog.field(p - axis * h, active, scratch);
+        let mut d = |axis: Vec3| prog.field(p + axis * h, ctx.active, scratch) - prog.field(p - axis * h, ctx.active, scratch);
         let gradient = Vec3::new(d(Vec3::X), d(Vec3::Y), d(Vec3::Z));
         let n = -gradient;
         let n = if n.length_squared() > 0.0 && n.is_finite() { n.normalize() } else { outward.try_normalize().unwrap_or(Vec3::Z) };
         let id = out.positions.len() as u32;
         out.positions.push(p);
         out.normals.push(n);
-        if want_weights {
-            let w: Vec<(u32, f32)> = leaf_nos.iter().map(|&l| (l as u32, prog.leaf(prog.leaves[l], p))).filter(|&(_, f)| f > 0.0).collect();
-            out.weights_of.push(w);
+        if !set.blended.is_empty() {
+            blend_at(set, ctx.leaf_nos, p, &mut out.vars);
         }
         out.by_edge.insert(key, id);
         id
@@ -530,37 +830,67 @@ fn emit_tet(
     // the triangles' normals point from the inside corners to the outside ones and every edge
     // is met in opposite directions by its two triangles, however thin the triangles are.
     let det = |o: usize, a: usize, b: usize, c: usize| -> i64 {
-        let g = |k: usize| global(k).map(|x| x as i64);
+        let g = |k: usize| global[k].map(|x| x as i64);
         let (go, ga, gb, gc) = (g(o), g(a), g(b), g(c));
         let d = |p: [i64; 3]| [p[0] - go[0], p[1] - go[1], p[2] - go[2]];
         let (x, y, z) = (d(ga), d(gb), d(gc));
         x[0] * (y[1] * z[2] - y[2] * z[1]) - x[1] * (y[0] * z[2] - y[2] * z[0]) + x[2] * (y[0] * z[1] - y[1] * z[0])
     };
-    // Stored as wound: outward by the right-hand rule (`build` turns them for the orientation).
+    // Stored as wound: outward by the right-hand rule (`dice_mesh` turns them for the orientation).
     let mut push = |tri: [u32; 3]| {
         if tri[0] != tri[1] && tri[1] != tri[2] && tri[0] != tri[2] {
             out.triangles.push(tri);
         }
     };
-    match (ins.len(), outs.len()) {
-        (1, 3) | (3, 1) => {
-            let (lone, others) = if ins.len() == 1 { (ins[0], &outs) } else { (outs[0], &ins) };
-            let v: Vec<u32> = others.iter().map(|&o| vertex(lone, o)).collect();
-            // Positive: the triangle's normal points away from the lone corner.
-            let away = det(lone, others[0], others[1], others[2]) > 0;
-            let keep = away == (ins.len() == 1);
-            push(if keep { [v[0], v[1], v[2]] } else { [v[0], v[2], v[1]] });
+    if n_in == 2 {
+        // Two in, two out: a quad across the four crossing edges.
+        let (a, b, c, d) = (vertex(ins[0], outs[0]), vertex(ins[0], outs[1]), vertex(ins[1], outs[1]), vertex(ins[1], outs[0]));
+        if det(ins[0], outs[0], outs[1], ins[1]) > 0 {
+            push([a, b, c]);
+            push([a, c, d]);
+        } else {
+            push([a, c, b]);
+            push([a, d, c]);
         }
-        _ => {
-            // Two in, two out: a quad across the four crossing edges.
-            let (a, b, c, d) = (vertex(ins[0], outs[0]), vertex(ins[0], outs[1]), vertex(ins[1], outs[1]), vertex(ins[1], outs[0]));
-            if det(ins[0], outs[0], outs[1], ins[1]) > 0 {
-                push([a, b, c]);
-                push([a, c, d]);
-            } else {
-                push([a, c, b]);
-                push([a, d, c]);
+    } else {
+        let (lone, others) = if n_in == 1 { (ins[0], outs) } else { (outs[0], ins) };
+        let v = [vertex(lone, others[0]), vertex(lone, others[1]), vertex(lone, others[2])];
+        // Positive: the triangle's normal points away from the lone corner.
+        let away = det(lone, others[0], others[1], others[2]) > 0;
+        let keep = away == (n_in == 1);
+        push(if keep { v } else { [v[0], v[2], v[1]] });
+    }
+}
+
+/// Appends one vertex's blended values at `p` to `vars` (one list per vertex variable): the
+/// leaves' values weighted by their fields there (the first leaf's where none reaches).
+fn blend_at(set: &BlobbySet, leaf_nos: &[u32], p: Vec3, vars: &mut [Vec<f32>]) {
+    for (b, vals) in set.blended.iter().zip(vars.iter_mut()) {
+        vals.resize(vals.len() + b.width(), 0.0);
+    }
+    let mut total = 0.0f32;
+    for &l in leaf_nos {
+        let f = set.prog.leaf(set.prog.leaves[l as usize], p);
+        if f <= 0.0 {
+            continue;
+        }
+        total += f;
+        for (b, vals) in set.blended.iter().zip(vars.iter_mut()) {
+            let w = b.width();
+            let at = vals.len() - w;
+            for (acc, v) in vals[at..].iter_mut().zip(&b.values[l as usize * w..(l as usize + 1) * w]) {
+                *acc += f * v;
             }
+        }
+    }
+    for (b, vals) in set.blended.iter().zip(vars.iter_mut()) {
+        let at = vals.len() - b.width();
+        if total > 0.0 {
+            for acc in &mut vals[at..] {
+                *acc /= total;
+            }
+        } else {
+            vals[at..].copy_from_slice(&b.fallback);
         }
     }
 }
@@ -569,8 +899,16 @@ fn float_param(name: &str, class: Class, ty: Type, values: Vec<f32>) -> Param {
     Param { name: name.into(), decl: Some(Decl { class, ty, array: 1 }), value: ParamValue::Float(values) }
 }
 
-/// Builds a Blobby into a triangle mesh (`None` when the surface is empty).
-pub fn build(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Option<PolyMesh>, GeomError> {
+/// Builds a Blobby into one region primitive covering its whole lattice (`None` when no leaf
+/// has a support: a field of constants alone has no surface, or fills all space).
+pub fn build(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Option<Shape>, GeomError> {
+    let Some(set) = build_set(nleaf, code, floats, params, ctx)? else { return Ok(None) };
+    let (region, leaves) = (set.whole(), set.all_leaves());
+    Ok(Some(Shape::Blobby { set: Arc::new(set), region, leaves: leaves.into() }))
+}
+
+/// Decodes and checks a Blobby and fixes its lattice (see [`build`]).
+fn build_set(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Option<BlobbySet>, GeomError> {
     let prog = decode(nleaf, code, floats)?;
     let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
     for (l, h) in prog.supports.iter().flatten() {
@@ -584,217 +922,38 @@ pub fn build(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: 
     let nleaf = prog.leaves.len();
     // PRMan's per-blob reference frames (`vertex mpoint Pref`) are not drawn, as Aqsis does not
     // draw them: the variable is dropped, and the blobby kept.
-    let blended: Vec<&Param> = params.0.iter().filter(|p| matches!(p.decl, Some(d) if d.ty != Type::MPoint && matches!(d.class, Class::Vertex | Class::Varying | Class::FaceVarying | Class::FaceVertex))).collect();
-    for p in &blended {
+    let mut blended = Vec::new();
+    for p in params.0.iter().filter(|p| matches!(p.decl, Some(d) if d.ty != Type::MPoint && matches!(d.class, Class::Vertex | Class::Varying | Class::FaceVarying | Class::FaceVertex))) {
         let (Some(d), Some(v)) = (p.decl, p.value.as_floats()) else {
             return Err(invalid(format!("vertex variable \"{}\" must be numeric", p.name)));
         };
-        let expected = nleaf * d.scalars_per_value();
+        let w = d.scalars_per_value();
+        let expected = nleaf * w;
         if v.len() != expected {
             return Err(GeomError::ParamCount { name: p.name.clone(), expected, got: v.len() });
         }
+        blended.push(Blended { name: p.name.clone(), decl: d, values: v.to_vec(), fallback: v[..w].to_vec() });
     }
-    let lat = lattice_for(lo, hi, ctx);
-    let mut mesh = polygonize(&prog, &lat, !blended.is_empty());
-    if mesh.triangles.is_empty() {
-        return Ok(None);
-    }
+    // Constant and uniform variables (one value for the whole blobby) pass through as constant.
+    let constants = params
+        .0
+        .iter()
+        .filter_map(|p| {
+            let d = p.decl.filter(|d| d.ty != Type::MPoint && matches!(d.class, Class::Constant | Class::Uniform))?;
+            Some(Param { name: p.name.clone(), decl: Some(Decl { class: Class::Constant, ..d }), value: p.value.clone() })
+        })
+        .collect();
+    let lattice = lattice_for(lo, hi, ctx);
+    let reach = prog.leaves.iter().map(|&k| prog.supports[k].map_or(Region { lo: [0; 3], hi: [0; 3] }, |(l, h)| lattice.reach(l, h))).collect();
     // An implicit surface has its own outside, so its normals point out of it whatever the
     // Orientation (as Aqsis draws blobbies). The triangles are wound outward by the right-hand
     // rule; RenderMan's default orientation ("outside" = left-handed) takes a polygon's normal
     // the other way, so they are turned round when the orientation is reversed, and the mesh's
     // flip for the transform's handedness then undoes nothing.
     let reversed = ctx.attrs.flip_normals != (ctx.object_to_camera.determinant() < 0.0);
-    if reversed {
-        for t in &mut mesh.triangles {
-            t.swap(1, 2);
-        }
-    }
-    let flat = |v: &[Vec3]| v.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>();
-    let mut out = vec![float_param("P", Class::Vertex, Type::Point, flat(&mesh.positions)), float_param("N", Class::Vertex, Type::Normal, flat(&mesh.normals))];
-    for p in blended {
-        let (Some(d), Some(values)) = (p.decl, p.value.as_floats()) else { continue };
-        let w = d.scalars_per_value();
-        let mut blended_values = Vec::with_capacity(mesh.positions.len() * w);
-        for weights in &mesh.weights_of {
-            let total: f32 = weights.iter().map(|&(_, f)| f).sum();
-            for c in 0..w {
-                let v = if total > 0.0 {
-                    weights.iter().map(|&(l, f)| f * values[l as usize * w + c]).sum::<f32>() / total
-                } else {
-                    values[c]
-                };
-                blended_values.push(v);
-            }
-        }
-        out.push(Param { name: p.name.clone(), decl: Some(Decl { class: Class::Vertex, ..d }), value: ParamValue::Float(blended_values) });
-    }
-    // Constant and uniform variables (one value for the whole blobby) pass through as constant.
-    for p in &params.0 {
-        if let Some(d) = p.decl
-            && d.ty != Type::MPoint
-            && matches!(d.class, Class::Constant | Class::Uniform)
-        {
-            out.push(Param { name: p.name.clone(), decl: Some(Decl { class: Class::Constant, ..d }), value: p.value.clone() });
-        }
-    }
-    let nverts = vec![3i32; mesh.triangles.len()];
-    let verts: Vec<i32> = mesh.triangles.iter().flatten().map(|&v| v as i32).collect();
-    polygon::build(None, Some(&nverts), Some(&verts), &ParamList(out), ctx)
+    Ok(Some(BlobbySet { prog, lattice, object_to_camera: ctx.object_to_camera, reversed, blended, constants, reach }))
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
-mod tests {
-    use super::*;
-
-    fn ctx_build(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList) -> Result<Option<PolyMesh>, GeomError> {
-        let attrs = crate::attrs::Attributes::default();
-        let mut id = 0;
-        let ctx = BuildCtx {
-            object_to_camera: Mat4::from_translation(Vec3::new(0.0, 0.0, 10.0)),
-            attrs: &attrs,
-            attr_index: 0,
-            ubasis: Mat4::IDENTITY,
-            vbasis: Mat4::IDENTITY,
-            ustep: 3,
-            vstep: 3,
-            next_id: &mut id,
-            camera: None,
-        };
-        build(nleaf, code, floats, params, &ctx)
-    }
-
-    fn sphere(x: f32, y: f32, z: f32, s: f32) -> [f32; 16] {
-        [s, 0.0, 0.0, 0.0, 0.0, s, 0.0, 0.0, 0.0, 0.0, s, 0.0, x, y, z, 1.0]
-    }
-
-    #[test]
-    fn a_lone_ellipsoid_is_a_sphere_of_half_its_matrix_radius() {
-        let prog = decode(1, &[1001, 0], &sphere(0.0, 0.0, 0.0, 2.0)).unwrap();
-        let lat = Lattice { origin: Vec3::splat(-2.0), cell: 0.05, cells: [80; 3] };
-        let mesh = polygonize(&prog, &lat, false);
-        assert!(!mesh.triangles.is_empty());
-        for (p, n) in mesh.positions.iter().zip(&mesh.normals) {
-            assert!((p.length() - 1.0).abs() < 0.01, "vertex at radius {}", p.length());
-            assert!(n.dot(p.normalize()) > 0.99, "normal not outward");
-        }
-        // Closed: every edge is shared by exactly two triangles, in opposite directions.
-        let mut edges: HashMap<(u32, u32), i32> = HashMap::new();
-        for t in &mesh.triangles {
-            for k in 0..3 {
-                let (a, b) = (t[k], t[(k + 1) % 3]);
-                *edges.entry((a.min(b), a.max(b))).or_default() += if a < b { 1 } else { -1 };
-            }
-        }
-        assert!(edges.values().all(|&c| c == 0), "open or inconsistently wound mesh");
-    }
-
-    #[test]
-    fn operators_follow_rispec() {
-        let two = [sphere(-0.4, 0.0, 0.0, 1.0), sphere(0.4, 0.0, 0.0, 1.0)].concat();
-        let at = |code: &[i32], p: Vec3| {
-            let prog = decode(2, code, &two).unwrap();
-            let mut scratch = vec![0.0; prog.ops.len()];
-            prog.field(p, &prog.leaves.clone(), &mut scratch)
-        };
-        let (a, b) = (falloff(0.64), falloff(0.0));
-        let p = Vec3::new(0.4, 0.0, 0.0);
-        assert!((at(&[1001, 0, 1001, 16, 0, 2, 0, 1], p) - (a + b)).abs() < 1e-6);
-        assert!((at(&[1001, 0, 1001, 16, 1, 2, 0, 1], p) - a * b).abs() < 1e-6);
-        assert!((at(&[1001, 0, 1001, 16, 2, 2, 0, 1], p) - b).abs() < 1e-6);
-        assert!((at(&[1001, 0, 1001, 16, 3, 2, 0, 1], p) - a).abs() < 1e-6);
-        assert!((at(&[1001, 0, 1001, 16, 4, 0, 1], p) - (a - b)).abs() < 1e-6);
-        assert!((at(&[1001, 0, 1001, 16, 5, 0, 1], p) - a / b).abs() < 1e-6);
-        assert!((at(&[1001, 0, 1001, 16, 6, 0, 7, 2], p) + a).abs() < 1e-6, "negate, then identity of it");
-        // Without operators the leaves add up.
-        assert!((at(&[1001, 0, 1001, 16], p) - (a + b)).abs() < 1e-6);
-    }
-
-    #[test]
-    fn a_repelling_plane_cuts_a_ball_at_z_zero_and_leaves_its_far_side() {
-        // A ball of radius 0.75 centred 0.1 below the plane (repel.rib's blob and plane).
-        let ball = sphere(0.0, 0.0, -0.1, 1.5);
-        let floats = [ball.as_slice(), &[0.4, 0.01, 0.3, 0.08]].concat();
-        let lat = Lattice { origin: Vec3::splat(-1.0), cell: 0.02, cells: [100; 3] };
-        let z_range = |prog: &Program| {
-            let mesh = polygonize(prog, &lat, false);
-            assert!(!mesh.triangles.is_empty() && mesh.positions.iter().all(|p| p.is_finite()));
-            mesh.positions.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)))
-        };
-        let (bottom, top) = z_range(&decode(2, &[1001, 0, 1003, 0, 16, 0, 2, 0, 1], &floats).unwrap());
-        let (alone_bottom, alone_top) = z_range(&decode(1, &[1001, 0], &ball).unwrap());
-        assert!((alone_top - 0.65).abs() < 0.03 && (alone_bottom + 0.85).abs() < 0.03, "the ball alone spans {alone_bottom}..{alone_top}");
-        assert!(top < 0.0, "the blob reaches z = {top}, across the plane");
-        assert!(top > -0.05, "the blob should reach up to the plane, reaches only {top}");
-        assert!((bottom - alone_bottom).abs() < 1e-4, "beyond A the plane changes nothing: {bottom} against {alone_bottom}");
-    }
-
-    #[test]
-    fn bad_code_is_a_clear_error() {
-        let m = sphere(0.0, 0.0, 0.0, 1.0);
-        assert!(matches!(decode(1, &[1001, 0, 0, 2, 0, 5], &m), Err(GeomError::Invalid(e)) if e.contains("operand 5")));
-        assert!(matches!(decode(2, &[1001, 0], &m), Err(GeomError::Invalid(e)) if e.contains("nleaf")));
-        assert!(matches!(decode(1, &[1001, 4], &m), Err(GeomError::Invalid(e)) if e.contains("past")));
-        assert!(matches!(decode(1, &[1001], &m), Err(GeomError::Invalid(_))));
-        assert!(matches!(decode(1, &[1003, 0, 0], &[0.0; 4]), Err(GeomError::Invalid(e)) if e.contains("must be positive")));
-        assert!(matches!(decode(1, &[1003, 0, 2], &[1.0; 4]), Err(GeomError::Invalid(e)) if e.contains("past")));
-        assert!(matches!(decode(1, &[1001, 0, 99], &m), Err(GeomError::Invalid(e)) if e.contains("unknown opcode 99")));
-        // A dynamic blob op is skipped (its field is 0), the rest of the program kept.
-        let dbo = decode(2, &[1001, 0, 9000, 2, 0, 0, 0, 2, 0, 1], &m).unwrap();
-        let mut scratch = vec![0.0; dbo.ops.len()];
-        assert_eq!(dbo.field(Vec3::ZERO, &dbo.leaves.clone(), &mut scratch), 1.0);
-        assert!(matches!(decode(1, &[1001, 0, 9000, 2, 0, 0, 0, 2, 0, 1], &m), Err(GeomError::Invalid(e)) if e.contains("nleaf is 1 but the code array has 2 leaves")), "a dynamic blob op is a leaf");
-        assert!(matches!(decode(1, &[1001, 0, 9000, 3, 0], &m), Err(GeomError::Invalid(e)) if e.contains("ends inside")));
-        // What is drawn otherwise than asked is named, for the builder's located warnings.
-        let strings = ["flat.zfile".to_string(), "dbo_plane".to_string()];
-        let pref = Param { name: "Pref".into(), decl: Some(Decl { class: Class::Vertex, ty: Type::MPoint, array: 1 }), value: ParamValue::Float(vec![0.0; 16]) };
-        let floats = [m.as_slice(), &[0.4, 0.01, 0.3, 0.08]].concat();
-        let notes = notes(3, &[1001, 0, 1003, 0, 16, 9000, 2, 1, 0, 0, 3, 0, 1, 2], &floats, &strings, &ParamList(vec![pref]));
-        assert_eq!(notes.len(), 3, "{notes:?}");
-        assert!(notes[0].contains("flat.zfile") && notes[1].contains("dbo_plane") && notes[2].contains("Pref"), "{notes:?}");
-        assert!(matches!(decode(1, &[1001, 0], &[0.0; 16]), Err(GeomError::Invalid(e)) if e.contains("singular")));
-    }
-
-    #[test]
-    fn segment_blobs_are_capsules() {
-        let mut f = vec![-1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0];
-        f.extend(sphere(0.0, 0.0, 0.0, 1.0));
-        let prog = decode(1, &[1002, 0], &f).unwrap();
-        let mut s = vec![0.0; 1];
-        let lv = prog.leaves.clone();
-        // On the axis and beside the middle: the same falloff of the distance to the segment.
-        assert!((prog.field(Vec3::new(0.3, 0.5, 0.0), &lv, &mut s) - falloff(0.25)).abs() < 1e-6);
-        assert!((prog.field(Vec3::new(1.5, 0.0, 0.0), &lv, &mut s) - falloff(0.25)).abs() < 1e-6);
-    }
-
-    #[test]
-    fn vertex_colours_blend_by_field() {
-        let two = [sphere(-0.6, 0.0, 0.0, 1.0), sphere(0.6, 0.0, 0.0, 1.0)].concat();
-        let cs = ParamList(vec![float_param("Cs", Class::Vertex, Type::Color, vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0])]);
-        let mesh = ctx_build(2, &[1001, 0, 1001, 16, 0, 2, 0, 1], &two, &cs).unwrap().unwrap();
-        assert!(!mesh.pieces.is_empty());
-    }
-
-    /// docs/numerics.md: 10,000 elements, no NaN, bounded lattice, finishes.
-    #[test]
-    fn a_blobby_of_ten_thousand_elements_stays_finite_and_bounded() {
-        let n = 10_000usize;
-        let mut floats = Vec::with_capacity(n * 16);
-        let mut code = Vec::with_capacity(n * 2 + n + 2);
-        // Deterministic scatter (no randomness): a golden-ratio spiral in a unit cube.
-        for i in 0..n {
-            let t = i as f32 * 0.618_034;
-            let (x, y, z) = (t.fract(), (t * 1.618_034).fract(), i as f32 / n as f32);
-            floats.extend(sphere(x * 10.0, y * 10.0, z * 10.0, 0.3));
-            code.extend([1001, (i * 16) as i32]);
-        }
-        code.extend([0, n as i32]);
-        code.extend(0..n as i32);
-        let prog = decode(n as i32, &code, &floats).unwrap();
-        assert!(prog.sum_only);
-        let mesh = ctx_build(n as i32, &code, &floats, &ParamList::default()).unwrap().unwrap();
-        assert!(mesh.points.iter().all(|p| p.is_finite()));
-        assert!(mesh.pieces.len() < 4_000_000, "{} triangles", mesh.pieces.len());
-    }
-}
+#[path = "blobby_tests.rs"]
+mod tests;

@@ -260,6 +260,16 @@ pub enum Shape {
         /// The deferred geometry and its bound.
         archive: Arc<archive::Archive>,
     },
+    /// A region of a Blobby's lattice, polygonized when it is small enough ([`blobby`]): split
+    /// into halves, then into its own cells' triangles (a group of faces).
+    Blobby {
+        /// The decoded program, lattice and variables, shared by every region.
+        set: Arc<blobby::BlobbySet>,
+        /// The blocks of the lattice this piece covers.
+        region: blobby::Region,
+        /// Leaf numbers whose support reaches the region, ascending.
+        leaves: Arc<[u32]>,
+    },
 }
 
 impl Shape {
@@ -388,7 +398,7 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
         Request::NuPatch { nu, uorder, uknot, umin, umax, nv, vorder, vknot, vmin, vmax, params } => {
             nurbs::build(*nu, *uorder, uknot, *umin, *umax, *nv, *vorder, vknot, *vmin, *vmax, params, ctx)?.map(nurbs_shape)
         }
-        Request::Blobby { nleaf, code, floats, params, .. } => blobby::build(*nleaf, code, floats, params, ctx)?.map(mesh_shape),
+        Request::Blobby { nleaf, code, floats, params, .. } => blobby::build(*nleaf, code, floats, params, ctx)?,
         Request::Geometry { kind, .. } if kind == "teapot" => Some(patch_shape(teapot::build(ctx)?)),
         // Aqsis's second built-in: the unit sphere, with the request's primitive variables.
         Request::Geometry { kind, params } if kind == "sphere" => {
@@ -470,7 +480,7 @@ impl Prim {
             Shape::Quadric { quadric, range } => Some((Piece::Quadric(quadric), *range)),
             Shape::NurbsSpan { set, index, range } => Some((Piece::Nurbs(set, *index as usize), *range)),
             Shape::Curve { set, index, range } => Some((Piece::Curve(set, *index as usize), *range)),
-            Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } => None,
+            Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } | Shape::Blobby { .. } => None,
         }
     }
 
@@ -566,6 +576,7 @@ impl Prim {
                     out.push(child(i as u32, n, Shape::Points { set: set.clone(), first: f, count: c }));
                 }
             }
+            Shape::Blobby { set, region, leaves } => set.split(region, leaves, false, |i, n, shape| out.push(child(i, n, shape))),
             Shape::Curves { set, first, count } => {
                 let chunks = split_group(*first, *count);
                 let n = chunks.len() as u32;
@@ -588,7 +599,7 @@ impl Prim {
                         Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: half },
                         Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: half },
                         Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: half },
-                        Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } => return,
+                        Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } | Shape::Blobby { .. } => return,
                     };
                     out.push(child(i as u32, 2, shape));
                 }
@@ -599,6 +610,11 @@ impl Prim {
     /// Splits a piece that straddles the eye plane into quarters (halves in both directions),
     /// so each of the `eyesplits` allowed halves its size both ways; groups split as usual.
     pub fn split_at_eye(&self, cam: &Camera, out: &mut Vec<Prim>) {
+        if let Shape::Blobby { set, region, leaves } = &self.shape {
+            // Octants: a region's halvings would use up its eye splits before it is polygonized.
+            let child = |i: u32, n: u32, shape: Shape| Prim { key: self.key.child(i, n), attr: self.attr, eye_splits: self.eye_splits, shape };
+            return set.split(region, leaves, true, |i, n, shape| out.push(child(i, n, shape)));
+        }
         let Some((_, range)) = self.piece() else {
             self.split(cam, out);
             return;
@@ -611,7 +627,7 @@ impl Prim {
                 Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: quarter },
                 Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: quarter },
                 Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: quarter },
-                Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } => return,
+                Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } | Shape::Blobby { .. } => return,
             };
             out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, shape });
         }
@@ -674,6 +690,7 @@ fn shape_bound(shape: &Shape) -> Bound3 {
         Shape::Curve { set, index, range } => Piece::Curve(set, *index as usize).bound(range),
         Shape::Points { set, first, count } => set.bound(*first as usize, *count as usize),
         Shape::Archive { archive } => archive.bound,
+        Shape::Blobby { set, region, leaves } => set.bound(region, leaves),
     }
 }
 

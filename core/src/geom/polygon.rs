@@ -134,6 +134,18 @@ pub fn build(
     params: &ParamList,
     ctx: &BuildCtx<'_>,
 ) -> Result<Option<PolyMesh>, GeomError> {
+    build_at(nloops, nverts, verts, params, &ctx.object_to_camera)
+}
+
+/// [`build`] given only the object → camera matrix (all a polygon's build needs): what a
+/// blobby region polygonized at render time, outside the scene builder, uses.
+pub(super) fn build_at(
+    nloops: Option<&[i32]>,
+    nverts: Option<&[i32]>,
+    verts: Option<&[i32]>,
+    params: &ParamList,
+    object_to_camera: &glam::Mat4,
+) -> Result<Option<PolyMesh>, GeomError> {
     let npoints = primvar::position_count(params)?;
     let general_polygon = nloops.is_none() && verts.is_none() && nverts.is_some();
     let (nverts, corner_vertex): (Vec<usize>, Vec<u32>) = match (nverts, verts) {
@@ -171,8 +183,8 @@ pub fn build(
     let nfaces = nloops.len();
     let counts = ClassCounts { uniform: nfaces, varying: npoints, vertex: npoints, facevarying: corner_vertex.len() };
     let mut points = primvar::positions(params, npoints, None)?;
-    primvar::to_camera(&mut points, &ctx.object_to_camera)?;
-    let vars = primvar::collect(params, &counts, &ctx.object_to_camera)?;
+    primvar::to_camera(&mut points, object_to_camera)?;
+    let vars = primvar::collect(params, &counts, object_to_camera)?;
     let mut mesh = PolyMesh { points, corner_vertex, pieces: Pieces::default(), vars, face_normals: Vec::new() };
     mesh.cut_faces(&FaceLoops { nloops: &nloops, nverts: &nverts });
     if mesh.pieces.is_empty() {

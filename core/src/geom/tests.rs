@@ -82,7 +82,8 @@ fn leaves(prims: Vec<Prim>, cam: &Camera, max_grid: u32) -> Vec<(Prim, u32, u32)
             Decision::Split => {
                 let before = stack.len();
                 p.split(cam, &mut stack);
-                assert!(stack.len() > before, "split made nothing");
+                // A blobby region the surface does not cross polygonizes to nothing.
+                assert!(stack.len() > before || matches!(p.shape, Shape::Blobby { .. }), "split made nothing");
             }
         }
     }

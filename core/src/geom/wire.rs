@@ -82,6 +82,15 @@ pub enum ShapeWire {
         /// Bound and deferred builds.
         archive: Arc<super::archive::Archive>,
     },
+    /// A Blobby region over a set cut down to the leaves reaching it.
+    Blobby {
+        /// The set (only the region's leaves, when it is not the whole Blobby).
+        set: Arc<super::blobby::BlobbySet>,
+        /// The region.
+        region: super::blobby::Region,
+        /// Its leaves, numbered in `set`.
+        leaves: Vec<u32>,
+    },
 }
 
 /// Index remapping in first-use order.
@@ -200,6 +209,14 @@ impl From<Shape> for ShapeWire {
                 ShapeWire::Curve { set, range }
             }
             Shape::Archive { archive } => ShapeWire::Archive { archive },
+            Shape::Blobby { set, region, leaves } => {
+                if leaves.len() == set.leaf_count() {
+                    ShapeWire::Blobby { set, region, leaves: leaves.to_vec() }
+                } else {
+                    let (set, leaves) = set.extract(&leaves);
+                    ShapeWire::Blobby { set: Arc::new(set), region, leaves }
+                }
+            }
         }
     }
 }
@@ -233,6 +250,7 @@ impl From<ShapeWire> for Shape {
                 Shape::Points { set, first: 0, count }
             }
             ShapeWire::Archive { archive } => Shape::Archive { archive },
+            ShapeWire::Blobby { set, region, leaves } => Shape::Blobby { set, region, leaves: leaves.into() },
         }
     }
 }

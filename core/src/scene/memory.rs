@@ -168,6 +168,7 @@ pub fn scene_memory(scene: &Scene) -> SceneMemory {
                 Shape::Points { set, .. } => (std::sync::Arc::as_ptr(set) as usize, ARC_COUNTERS + size_of::<crate::geom::PointSet>() as u64 + vec_bytes(&set.positions) + vec_bytes(&set.widths) + vars_bytes(&set.vars)),
                 // Its requests are the frame's (shared by every call), not counted per archive.
                 Shape::Archive { archive } => (std::sync::Arc::as_ptr(archive) as usize, ARC_COUNTERS + size_of::<crate::geom::archive::Archive>() as u64 + vec_bytes(&archive.builds)),
+                Shape::Blobby { set, .. } => (std::sync::Arc::as_ptr(set) as usize, ARC_COUNTERS + size_of::<crate::geom::blobby::BlobbySet>() as u64 + set.heap_bytes()),
             };
             if seen.insert(ptr) {
                 m.shapes += bytes;
