@@ -18,6 +18,24 @@ fn output_is_identical_for_any_thread_count_and_shuffled_bucket_order() {
     }
 }
 
+/// Blobbies are split into lattice regions polygonized in whichever bucket they reach first:
+/// the pixels and the micropolygons must not depend on threads, bucket order or bucket size.
+#[test]
+fn blobby_regions_render_identically_for_any_thread_count_bucket_order_and_size() {
+    let scene = project_scene("tests/scenes/blobby_small.rib");
+    let base = render(&scene, Overrides::default(), 1, None);
+    assert!(reyes_tests::coverage(&base.image) > 0.2, "the scene renders something");
+    for (threads, shuffle) in [(2, None), (3, Some(7)), (2, Some(12345))] {
+        let other = render(&scene, Overrides::default(), threads, shuffle);
+        assert!(same_bits(&base.image, &other.image), "threads {threads}, shuffle {shuffle:?} changed the pixels");
+        assert_eq!(base.stats.micropolygons, other.stats.micropolygons, "dicing must not depend on bucket order");
+    }
+    // What occlusion culling skips depends on the buckets; without it every piece is diced.
+    let off = |bucket_size| Overrides { bucket_size: Some(bucket_size), occlusion_culling: Some(false), ..Default::default() };
+    let (a, b) = (render(&scene, off(8), 2, Some(3)), render(&scene, off(32), 2, None));
+    assert_eq!(a.stats.micropolygons, b.stats.micropolygons, "dicing must not depend on the bucket size");
+}
+
 #[test]
 fn small_buckets_forward_more_but_dice_the_same() {
     let scene = project_scene("tests/scenes/teapot_small.rib");
@@ -190,6 +208,7 @@ fn occlusion_culling_skips_hidden_surfaces_and_changes_no_pixel() {
         ("examples/quadrics.rib", false),
         ("tests/scenes/level_of_detail.rib", false),
         ("tests/scenes/clipping_plane.rib", false),
+        ("tests/scenes/blobby_small.rib", false),
         ("tests/scenes/hard/eye_plane_crossing.rib", false),
         ("tests/scenes/hard/ground_plane_under_camera.rib", false),
     ] {

@@ -316,3 +316,4 @@ fn a_blobby_of_ten_thousand_elements_stays_finite_and_bounded() {
     // A region of DICE_BLOCKS blocks of 8³ cells holds at most a few triangles a cell face.
     assert!(largest < DICE_BLOCKS * 6 * BLOCK * BLOCK * 4, "a region's mesh has {largest} pieces");
 }
+
