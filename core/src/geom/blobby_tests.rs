@@ -44,7 +44,9 @@ fn sphere(x: f32, y: f32, z: f32, s: f32) -> [f32; 16] {
 /// Every edge shared by exactly two triangles, met in opposite directions. Vertices are named by
 /// the lattice edge they lie on, so that it holds across regions, whose meshes are separate.
 fn assert_closed(meshes: &[MeshOut]) {
-    let mut edges: HashMap<((u64, u64), (u64, u64)), i32> = HashMap::new();
+    /// A mesh vertex: the lattice edge it lies on.
+    type EdgeKey = (u64, u64);
+    let mut edges: HashMap<(EdgeKey, EdgeKey), i32> = HashMap::new();
     for m in meshes {
         let mut edge_of = vec![(0, 0); m.positions.len()];
         for (&key, &v) in &m.by_edge {
