@@ -616,7 +616,7 @@ impl BlobbySet {
         for (i, part) in parts.into_iter().enumerate() {
             let reaching = leaves_meeting(self, leaves, &part);
             if !reaching.is_empty() {
-                out(i as u32, n, Shape::Blobby { set: self.clone(), region: part, leaves: reaching.into() });
+                out(i as u32, n, Shape::Blobby { set: self.clone(), region: part, leaves: Arc::new(reaching) });
             }
         }
     }
@@ -904,7 +904,7 @@ fn float_param(name: &str, class: Class, ty: Type, values: Vec<f32>) -> Param {
 pub fn build(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Option<Shape>, GeomError> {
     let Some(set) = build_set(nleaf, code, floats, params, ctx)? else { return Ok(None) };
     let (region, leaves) = (set.whole(), set.all_leaves());
-    Ok(Some(Shape::Blobby { set: Arc::new(set), region, leaves: leaves.into() }))
+    Ok(Some(Shape::Blobby { set: Arc::new(set), region, leaves: Arc::new(leaves) }))
 }
 
 /// Decodes and checks a Blobby and fixes its lattice (see [`build`]).

@@ -252,11 +252,11 @@ fn a_regions_bound_holds_its_mesh() {
 fn a_blobby_region_round_trips_the_wire_with_only_its_leaves() {
     for tail in [&[][..], OPERATORS] {
         let set = Arc::new(several_blobs(tail));
-        let whole = Prim { key: PrimKey::root(0), attr: 0, eye_splits: 0, shape: Shape::Blobby { set: set.clone(), region: set.whole(), leaves: set.all_leaves().into() } };
+        let whole = Prim { key: PrimKey::root(0), attr: 0, eye_splits: 0, shape: Shape::Blobby { set: set.clone(), region: set.whole(), leaves: Arc::new(set.all_leaves()) } };
         let whole_bytes = postcard::to_allocvec(&whole).unwrap().len();
         let mut smaller = 0;
         for (region, leaves) in dice_regions(&set) {
-            let piece = Prim { shape: Shape::Blobby { set: set.clone(), region, leaves: leaves.clone().into() }, ..whole.clone() };
+            let piece = Prim { shape: Shape::Blobby { set: set.clone(), region, leaves: Arc::new(leaves.clone()) }, ..whole.clone() };
             let bytes = postcard::to_allocvec(&piece).unwrap();
             smaller += usize::from(bytes.len() < whole_bytes);
             let back: Prim = postcard::from_bytes(&bytes).unwrap();
@@ -319,3 +319,10 @@ fn a_blobby_of_ten_thousand_elements_stays_finite_and_bounded() {
     assert!(largest < DICE_BLOCKS * 6 * BLOCK * BLOCK * 4, "a region's mesh has {largest} pieces");
 }
 
+
+/// Every primitive holds a `Shape`: a region must not make them all larger (the scene memory
+/// target of issue #2; a patch's piece is 28 bytes and a tag).
+#[test]
+fn a_blobby_region_makes_no_shape_larger() {
+    assert!(size_of::<Shape>() <= 32, "Shape is {} bytes", size_of::<Shape>());
+}

@@ -267,8 +267,9 @@ pub enum Shape {
         set: Arc<blobby::BlobbySet>,
         /// The blocks of the lattice this piece covers.
         region: blobby::Region,
-        /// Leaf numbers whose support reaches the region, ascending.
-        leaves: Arc<[u32]>,
+        /// Leaf numbers whose support reaches the region, ascending (a thin pointer: the
+        /// variant stays no larger than a patch's, and so every `Prim`).
+        leaves: Arc<Vec<u32>>,
     },
 }
 

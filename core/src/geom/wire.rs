@@ -250,7 +250,7 @@ impl From<ShapeWire> for Shape {
                 Shape::Points { set, first: 0, count }
             }
             ShapeWire::Archive { archive } => Shape::Archive { archive },
-            ShapeWire::Blobby { set, region, leaves } => Shape::Blobby { set, region, leaves: leaves.into() },
+            ShapeWire::Blobby { set, region, leaves } => Shape::Blobby { set, region, leaves: Arc::new(leaves) },
         }
     }
 }
