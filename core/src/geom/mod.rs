@@ -5,8 +5,10 @@
 //! time), bilinear pieces of polygons ([`polygon`]: convex faces as quad fans, concave faces and
 //! holes through `earcut`), and quadrics ([`quadric`]: analytic, with an object → camera matrix).
 //! Meshes and patch meshes share their data through `Arc`, and a split piece is that data plus a
-//! [`ParamRange`]. [`dice`] holds the shared decision and dicing code; [`primvar`] the primitive
-//! variables; [`wire`] the compact serialized form.
+//! [`ParamRange`]. Two shapes become pieces only as they are split: a delayed archive
+//! ([`archive`]) builds its primitives, a blobby region ([`blobby`]) halves until small and then
+//! polygonizes its own cells into a mesh of polygon pieces. [`dice`] holds the shared decision
+//! and dicing code; [`primvar`] the primitive variables; [`wire`] the compact serialized form.
 //!
 //! Normal convention: `ng = dPdu × dPdv` in camera space, negated when
 //! `Attributes::flip_normals`. Where that cross product vanishes (poles, collapsed edges) the
