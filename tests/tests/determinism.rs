@@ -381,7 +381,7 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
 /// may change, whatever the threads and bucket order, and nothing may be dropped as straying
 /// outside its primitive's bound. Scenes with a sky above the ground (the seed set-up's
 /// teapot), eye-plane and huge primitives, motion blur, depth of field, displacement, curves,
-/// points, delayed archives.
+/// points, delayed archives, blobby regions.
 #[test]
 fn quiet_buckets_and_filing_big_primitives_as_pieces_change_no_pixel() {
     let plain_rule = Overrides { quiet_buckets: Some(false), ..Default::default() };
@@ -395,6 +395,7 @@ fn quiet_buckets_and_filing_big_primitives_as_pieces_change_no_pixel() {
         ("tests/scenes/hard/huge_primitive.rib", false),
         ("tests/scenes/hard/motion_1000_pixels.rib", false),
         ("tests/scenes/hard/dof_fstop_1e-3.rib", false),
+        ("tests/scenes/blobby_small.rib", false),
     ]
     .into_iter()
     .map(|(rel, quiet)| (project_scene(rel), quiet))
