@@ -355,6 +355,9 @@ pub struct Resumed {
     /// The finished bands of shared buckets not done, as the manager keeps bands until their
     /// bucket's last one is in: decoded, and as the worker encoded them (for `BAND`).
     pub bands: HashMap<BucketId, Vec<(EncodedRegion, Bytes)>>,
+    /// Buckets joined here from their journaled bands (their join was pending), to journal as
+    /// done once the frame's log is open again.
+    pub joined: Vec<(BucketId, Bytes)>,
 }
 
 /// Restores what the journal holds of a frame into its freshly filed scheduler and its empty
@@ -378,7 +381,7 @@ pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup
         match postcard::from_bytes::<EncodedRegion>(&bytes) {
             Ok(r) if assembly.check_encoded(setup, b, &r).is_ok() => {
                 done.push(b);
-                shown.push(pb::BucketDone { frame, i: b.i, j: b.j, x0: r.x0, y0: r.y0, width: r.width, height: r.height, pixels: bytes, worker: "restored".into() });
+                shown.push(restored_bucket(frame, b, &r, bytes));
                 regions.push(r);
             }
             _ => tracing::warn!(job, frame, bucket = %b, "journaled pixels do not fit; the bucket renders again"),
@@ -395,6 +398,33 @@ pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup
             _ => tracing::warn!(job, frame, bucket = %b, part = part.index, parts = part.of, "journaled band pixels do not fit; the band renders again"),
         }
     }
+    // Every band of a bucket in but no record of its own: a worker was joining it (JOIN) when
+    // the master stopped. Joined here (and journaled as done on install, as JOINED would be).
+    let joinable: Vec<BucketId> = bands
+        .keys()
+        .copied()
+        .filter(|b| {
+            let of = parts.iter().find(|(pb, _)| pb == b).map_or(0, |(_, p)| usize::from(p.of));
+            parts.iter().filter(|(pb, _)| pb == b).map(|(_, p)| p.index).collect::<HashSet<u8>>().len() == of
+        })
+        .collect();
+    let mut joined = Vec::new();
+    for b in joinable {
+        let Some(these) = bands.remove(&b) else { continue };
+        parts.retain(|(pb, _)| *pb != b);
+        let these: Vec<EncodedRegion> = these.into_iter().map(|(r, _)| r).collect();
+        match reyes_core::output::join_bands(&these, &setup.displays) {
+            Ok(r) if assembly.check_encoded(setup, b, &r).is_ok() => {
+                let bytes = postcard::to_allocvec(&r).map(Bytes::from).unwrap_or_default();
+                joined.push((b, bytes.clone()));
+                done.push(b);
+                shown.push(restored_bucket(frame, b, &r, bytes));
+                regions.push(r);
+            }
+            // Its junk is committed (part 0 is in), so it renders again whole.
+            _ => tracing::warn!(job, frame, bucket = %b, "journaled bands do not join; the bucket renders again"),
+        }
+    }
     let settled = rec.settled.len();
     match sched.resume_shared(rec.settled, &done, &parts) {
         Ok(restored) => {
@@ -406,7 +436,7 @@ pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup
             }
             let total = sched.stats().total;
             tracing::info!(job, frame, restored, settled, total, rerender = total - restored, bands = parts.len(), "frame resumed from the journal");
-            Resumed { shown, bands }
+            Resumed { shown, bands, joined }
         }
         Err(e) => {
             tracing::warn!(job, frame, error = %e, "the journal was refused; the frame starts over");
@@ -414,6 +444,11 @@ pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup
             Resumed::default()
         }
     }
+}
+
+/// A restored bucket as watchers see a finished one.
+fn restored_bucket(frame: u32, b: BucketId, r: &EncodedRegion, pixels: Bytes) -> pb::BucketDone {
+    pb::BucketDone { frame, i: b.i, j: b.j, x0: r.x0, y0: r.y0, width: r.width, height: r.height, pixels, worker: "restored".into() }
 }
 
 /// How long an appended record may wait for its sync. A killed master loses nothing written

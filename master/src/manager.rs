@@ -166,6 +166,20 @@ struct ActiveFrame {
     restored: Vec<pb::BucketDone>,
     /// Shared buckets: the bands whose RESULT is in, until the last one (then joined).
     bands: HashMap<BucketId, Vec<(reyes_core::output::EncodedRegion, Bytes)>>,
+    /// Shared buckets whose bands are all in, being joined by a worker (JOIN): the frame is
+    /// not finished while any is pending.
+    joins: HashMap<BucketId, PendingJoin>,
+}
+
+/// A shared bucket sent to a worker to join (JOIN), with what the master needs to join it itself
+/// should that worker fail or leave.
+#[derive(Debug)]
+struct PendingJoin {
+    worker: WorkerId,
+    /// The last band's lease and RESULT (its stats are the bucket's).
+    lease: LeaseId,
+    res: pb::Result,
+    bands: Vec<EncodedRegion>,
 }
 
 /// The final buckets whose holders cannot start them soon, best priority first, as (priority,
@@ -212,12 +226,34 @@ type StuckLease = ((u32, u32, u32), WorkerId, LeaseId);
 /// submission, frame position).
 type FrameRank = (std::cmp::Reverse<i32>, u64, u32);
 
+/// Whether the frame writes a tiled TIFF, whose tiles are compressed when a shared bucket's
+/// bands are joined (the join's main cost, left to workers).
+fn tiled(setup: &FrameSetup) -> bool {
+    setup.displays.iter().any(|d| d.tile > 0)
+}
+
+/// Joins a shared bucket's bands on the master into what a whole bucket's RESULT carries (set
+/// into `res.pixels`). Each band was checked on arrival, so this cannot fail; should it, the
+/// frame would miss a bucket, so say so.
+fn join_here(setup: &FrameSetup, bucket: BucketId, bands: &[EncodedRegion], res: &mut pb::Result) -> Option<EncodedRegion> {
+    match reyes_core::output::join_bands(bands, &setup.displays) {
+        Ok(joined) => {
+            res.pixels = postcard::to_allocvec(&joined).map(Bytes::from).unwrap_or_default();
+            Some(joined)
+        }
+        Err(e) => {
+            tracing::error!(bucket = %bucket, error = %e, "the bands of a shared bucket could not be joined");
+            None
+        }
+    }
+}
+
 /// For a tiled TIFF's shared bucket with every band but `last`'s in: those bands as BAND
 /// messages for `last`, whose holder joins the bucket when its own band is done (see
 /// `Manager::result`). Nothing otherwise.
 fn bands_for_last(a: &ActiveFrame, bucket: BucketId, part: Part, last: LeaseId) -> Vec<pb::MasterMessage> {
     let bands = match a.bands.get(&bucket) {
-        Some(bands) if !part.is_whole() && bands.len() + 1 == usize::from(part.of) && a.setup.displays.iter().any(|d| d.tile > 0) => bands,
+        Some(bands) if !part.is_whole() && bands.len() + 1 == usize::from(part.of) && tiled(&a.setup) => bands,
         _ => return Vec::new(),
     };
     bands.iter().map(|(_, bytes)| msg(pb::master_message::Msg::Band(pb::Band { lease: lease_ref(a.task, last), pixels: bytes.clone() }))).collect()
@@ -946,7 +982,7 @@ impl Manager {
     }
 
     /// Installs a prepared frame (dropped if its job was cancelled meanwhile) and hands out work.
-    pub fn install(&mut self, p: PreparedFrame) {
+    pub fn install(&mut self, mut p: PreparedFrame) {
         if self.preparing.as_ref().is_some_and(|(j, f)| *j == p.job && *f == p.frame) {
             self.preparing = None;
         }
@@ -966,6 +1002,9 @@ impl Manager {
         self.task_jobs.insert(task, p.job.clone());
         job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, restored = p.sched.stats().restored, "frame active"));
         self.journal.frame(&p.job, p.frame, p.sched.nx(), p.sched.ny());
+        for (bucket, pixels) in std::mem::take(&mut p.restored.joined) {
+            self.journal.done(&p.job, p.frame, bucket, pixels);
+        }
         if let Some(e) = self.jobs.get_mut(&p.job) {
             e.rec.stats.buckets_restored += u64::from(p.sched.stats().restored);
             e.rec.stats.bands_restored += u64::from(p.sched.stats().restored_parts);
@@ -980,7 +1019,7 @@ impl Manager {
             self.emit_state(&p.job);
             return;
         }
-        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: p.restored.bands });
+        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: p.restored.bands, joins: HashMap::new() });
         for m in &p.messages {
             self.log(&p.job, Level::Warning, &format!("frame {number}: {m}"));
         }
@@ -1164,6 +1203,7 @@ impl Manager {
             reissued.extend(lost.into_iter().map(|b| (a.task, b)));
         }
         tracing::info!(worker = w.0, name = %slot.desc.name, "worker left");
+        self.join_abandoned(w, now_ms);
         // Counted against the buckets (a bucket that kills every worker must end), not the
         // worker, which is gone anyway.
         for (task, bucket) in reissued {
@@ -1244,6 +1284,7 @@ impl Manager {
             Msg::AskPrims(ask) => self.ask_prims(w, ask.lease.unwrap_or_default()),
             Msg::Junk(junk) => self.junk(w, junk),
             Msg::Result(res) => self.result(w, res, pixels, now_ms),
+            Msg::Joined(j) => self.joined(w, j, pixels, now_ms),
             Msg::Forwarded(f) => self.forwarded(w, f, now_ms),
             Msg::Failed(f) => {
                 let l = f.lease.unwrap_or_default();
@@ -1554,7 +1595,7 @@ impl Manager {
             // A tiled TIFF's tile is LZW-compressed when its bands are joined, most of a join's
             // cost: once all bands but one are in and that one is being rendered, its holder is
             // sent the others (BAND, under its own lease) and joins the bucket itself when its
-            // band is done, unless they reach it too late (then the master joins).
+            // band is done; should they reach it too late, it is sent them all to join (JOIN).
             // (A last band not leased yet is sent them with its BUCKET, in `dispatch`.)
             if bands_in + 1 == usize::from(part.of)
                 && let [(last, _, holder)] = a.sched.part_leases(done.bucket)[..]
@@ -1580,30 +1621,92 @@ impl Manager {
                 self.dispatch(now_ms);
                 return;
             }
-            let bands: Vec<_> = a.bands.remove(&done.bucket).unwrap_or_default().into_iter().map(|(region, _)| region).collect();
-            match reyes_core::output::join_bands(&bands, &a.setup.displays) {
-                Ok(joined) => {
-                    res.pixels = postcard::to_allocvec(&joined).map(Bytes::from).unwrap_or_default();
-                    joined
+            let (bands, encoded): (Vec<_>, Vec<_>) = a.bands.remove(&done.bucket).unwrap_or_default().into_iter().unzip();
+            // A tiled TIFF's tile: the worker that sent the last band (connected, and just done)
+            // joins and compresses it (JOIN), as it would have had the BANDs reached it first.
+            // The last band is journaled like the others, so that a restart before JOINED joins
+            // them from the journal (`journal::resume_frame`).
+            if tiled(&a.setup)
+                && let Some(slot) = self.workers.get_mut(&w)
+            {
+                self.journal.band(&a.job, a.frame, done.bucket, part, res.pixels.clone());
+                slot.leases.remove(&(l.task, LeaseId(l.lease)));
+                slot.peak_rss_bytes = slot.peak_rss_bytes.max(res.peak_rss_bytes);
+                slot.send(msg(pb::master_message::Msg::Join(pb::Join { task: l.task, i: done.bucket.i, j: done.bucket.j, bands: encoded })));
+                tracing::debug!(worker = w.0, bucket = %done.bucket, "bands of a shared bucket sent to join");
+                a.joins.insert(done.bucket, PendingJoin { worker: w, lease: LeaseId(l.lease), res, bands });
+                self.send_updates(l.task, &done, now_ms);
+                self.dispatch(now_ms);
+                return;
+            }
+            let Some(joined) = join_here(&a.setup, done.bucket, &bands, &mut res) else { return };
+            joined
+        };
+        self.bucket_in(w, l.task, LeaseId(l.lease), done.bucket, pixels, res, Some(&done), now_ms);
+    }
+
+    /// JOINED: a worker's join of a shared bucket's bands (JOIN). Pixels that do not fit the
+    /// bucket, an error, or no such pending join: the master joins the bands itself.
+    fn joined(&mut self, w: WorkerId, j: pb::Joined, pixels: Option<EncodedRegion>, now_ms: u64) {
+        let bucket = BucketId::new(j.i, j.j);
+        let Some(a) = self.active.get_mut(&j.task) else { return };
+        if a.joins.get(&bucket).is_none_or(|p| p.worker != w) {
+            tracing::warn!(worker = w.0, task = j.task, bucket = %bucket, "JOINED for no join pending on this worker ignored");
+            return;
+        }
+        let Some(mut p) = a.joins.remove(&bucket) else { return };
+        let fit = match pixels {
+            _ if !j.error.is_empty() => Err(truncate(&j.error, 2000)),
+            None => Err("JOINED without decodable pixels".to_string()),
+            Some(region) => a.assembly.check_encoded(&a.setup, bucket, &region).map(|()| region).map_err(|e| format!("JOINED pixels do not fit: {e}")),
+        };
+        let pixels = match fit {
+            Ok(region) => {
+                p.res.pixels = j.pixels;
+                if let Some(e) = self.jobs.get_mut(&a.job) {
+                    e.rec.stats.buckets_joined_on_workers += 1;
                 }
-                Err(e) => {
-                    // Each band was checked on arrival, so this cannot happen; the frame would
-                    // miss a bucket, so say so.
-                    tracing::error!(bucket = %done.bucket, error = %e, "the bands of a shared bucket could not be joined");
-                    return;
-                }
+                region
+            }
+            Err(why) => {
+                tracing::warn!(worker = w.0, bucket = %bucket, why, "the worker did not join a shared bucket; the master joins it");
+                let Some(joined) = join_here(&a.setup, bucket, &p.bands, &mut p.res) else { return };
+                joined
             }
         };
-        self.journal.done(&a.job, a.frame, done.bucket, res.pixels.clone());
+        self.bucket_in(p.worker, j.task, p.lease, bucket, pixels, p.res, None, now_ms);
+    }
+
+    /// The joins pending on a worker that left: the master joins their bands itself.
+    fn join_abandoned(&mut self, w: WorkerId, now_ms: u64) {
+        let mut abandoned = Vec::new();
+        for a in self.active.values_mut() {
+            let buckets: Vec<BucketId> = a.joins.iter().filter(|(_, p)| p.worker == w).map(|(b, _)| *b).collect();
+            abandoned.extend(buckets.into_iter().filter_map(|b| a.joins.remove(&b).map(|p| (a.task, b, p))));
+        }
+        for (task, bucket, mut p) in abandoned {
+            let Some(a) = self.active.get(&task) else { continue };
+            tracing::warn!(worker = w.0, bucket = %bucket, "worker left before joining a shared bucket; the master joins it");
+            let Some(joined) = join_here(&a.setup, bucket, &p.bands, &mut p.res) else { continue };
+            self.bucket_in(w, task, p.lease, bucket, joined, p.res, None, now_ms);
+        }
+    }
+
+    /// A bucket's pixels are in (a whole bucket's RESULT, or a shared bucket joined): journals
+    /// and places them, counts them, tells watchers, and finishes the frame when it was the last.
+    #[allow(clippy::too_many_arguments)]
+    fn bucket_in(&mut self, w: WorkerId, task: u64, lease: LeaseId, bucket: BucketId, pixels: EncodedRegion, res: pb::Result, done: Option<&Completion>, now_ms: u64) {
+        let Some(a) = self.active.get_mut(&task) else { return };
+        self.journal.done(&a.job, a.frame, bucket, res.pixels.clone());
         if let Err(e) = a.assembly.add_encoded(&pixels) {
             // Checked above, so this cannot happen; the frame would miss a bucket, so say so.
             tracing::error!(worker = w.0, error = %e, "RESULT pixels could not be placed");
         }
         let (job, frame, st) = (a.job.clone(), a.frame, a.sched.stats());
-        let finished = a.sched.is_finished();
+        let finished = a.sched.is_finished() && a.joins.is_empty();
         let (name, rss) = match self.workers.get_mut(&w) {
             Some(s) => {
-                s.leases.remove(&(l.task, LeaseId(l.lease)));
+                s.leases.remove(&(task, lease));
                 s.buckets_done += 1;
                 s.peak_rss_bytes = s.peak_rss_bytes.max(res.peak_rss_bytes);
                 (s.desc.name.clone(), s.peak_rss_bytes)
@@ -1635,8 +1738,8 @@ impl Manager {
             &job,
             pb::job_event::Event::Bucket(pb::BucketDone {
                 frame,
-                i: done.bucket.i,
-                j: done.bucket.j,
+                i: bucket.i,
+                j: bucket.j,
                 x0: pixels.x0,
                 y0: pixels.y0,
                 width: pixels.width,
@@ -1648,8 +1751,10 @@ impl Manager {
         if let Some(p) = progress {
             self.emit(&job, pb::job_event::Event::Progress(p));
         }
-        self.send_updates(l.task, &done, now_ms);
-        if finished && let Some(a) = self.active.remove(&l.task) {
+        if let Some(done) = done {
+            self.send_updates(task, done, now_ms);
+        }
+        if finished && let Some(a) = self.active.remove(&task) {
             // CPU time is counted in frame_written, once the images are written.
             self.fold_sched_stats(&a.job, &a.sched, None);
             job_span(&a.job).in_scope(|| tracing::info!(job = %a.job, frame = a.frame, "frame complete"));

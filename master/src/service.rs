@@ -208,6 +208,7 @@ impl pb::worker_server::Worker for WorkerService {
                         // JUNK item, so undecodable junk never reaches another worker.
                         let pixels = match &m {
                             pb::worker_message::Msg::Result(r) => postcard::from_bytes::<EncodedRegion>(&r.pixels).ok(),
+                            pb::worker_message::Msg::Joined(j) => postcard::from_bytes::<EncodedRegion>(&j.pixels).ok(),
                             _ => None,
                         };
                         let bad_junk = match &m {

@@ -565,6 +565,24 @@ fn join_if_all_in(setup: &FrameSetup, part: Part, own: reyes_core::output::Encod
     }
 }
 
+/// JOIN: the bands of a shared bucket joined into the whole bucket's pixels, or why not.
+fn join_for_master(setup: Option<&FrameSetup>, j: pb::Join) -> pb::Joined {
+    let mut joined = pb::Joined { task: j.task, i: j.i, j: j.j, ..Default::default() };
+    let pixels = setup.ok_or_else(|| format!("no setup for task {}", j.task)).and_then(|setup| {
+        let bands = j.bands.iter().map(|b| postcard::from_bytes::<reyes_core::output::EncodedRegion>(b)).collect::<Result<Vec<_>, _>>().map_err(|e| format!("a band does not decode: {e}"))?;
+        let region = reyes_core::output::join_bands(&bands, &setup.displays).map_err(|e| format!("the bands do not join: {e}"))?;
+        postcard::to_allocvec(&region).map_err(|e| format!("the joined bucket does not encode: {e}"))
+    });
+    match pixels {
+        Ok(p) => joined.pixels = Bytes::from(p),
+        Err(e) => {
+            tracing::warn!(task = j.task, i = j.i, j = j.j, error = %e, "cannot join a shared bucket; the master will");
+            joined.error = e;
+        }
+    }
+    joined
+}
+
 fn wmsg(m: pb::worker_message::Msg) -> pb::WorkerMessage {
     pb::WorkerMessage { msg: Some(m) }
 }
@@ -787,6 +805,19 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                             h.bands.lock().unwrap_or_else(|e| e.into_inner()).push(region);
                         }
                     }
+                    Msg::Join(j) => {
+                        // Joining compresses a tiled TIFF's tile: off the message loop, on the
+                        // blocking pool like renders. Without the task's setup the answer is an
+                        // error, and the master joins.
+                        let setup = setups.get(&j.task).cloned();
+                        let out = out.clone();
+                        tokio::spawn(async move {
+                            let joined = tokio::task::spawn_blocking(move || join_for_master(setup.as_deref(), j)).await;
+                            if let Ok(joined) = joined {
+                                let _ = out.send(wmsg(Msg2::Joined(joined))).await;
+                            }
+                        });
+                    }
                     Msg::Revoke(r) => {
                         let l = r.lease.unwrap_or_default();
                         renderers.extend(drop_lease(&mut held, (l.task, l.lease), draining, &send).await?);
@@ -929,6 +960,13 @@ where
 #[allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_join_without_the_tasks_setup_answers_an_error_for_the_master_to_join() {
+        let joined = super::join_for_master(None, pb::Join { task: 7, i: 1, j: 2, bands: vec![Bytes::from_static(b"x")] });
+        assert_eq!((joined.task, joined.i, joined.j), (7, 1, 2));
+        assert!(joined.pixels.is_empty() && joined.error.contains("no setup"), "{joined:?}");
+    }
 
     /// A killed worker's temporary cache goes when the next worker starts; a live process's,
     /// this one's, and other files stay.

@@ -1181,3 +1181,158 @@ fn a_restored_band_is_sent_to_the_last_bands_worker_to_join_the_tile() {
     let st = info.stats.unwrap();
     assert_eq!((info.buckets_done, st.bands_restored, st.buckets_joined_on_workers, st.band_leases), (2, 1, 1, 1 + 1), "B(1,0)'s part 1 and B(0,1)'s");
 }
+
+/// Bucket (i, j) of a frame set up as `s` (16-pixel buckets), uniformly grey, as its worker
+/// encodes it: whole when `parts` is 0, else band `part` of `parts`.
+fn grey_part(s: &FrameSetup, (i, j): (u32, u32), (part, parts): (u32, u32)) -> EncodedRegion {
+    let (first, end) = (16 * part).checked_div(parts).zip((16 * (part + 1)).checked_div(parts)).unwrap_or((0, 16));
+    let n = (16 * (end - first)) as usize;
+    let px = reyes_core::hider::BucketPixels { x0: 16 * i, y0: 16 * j + first, width: 16, height: end - first, rgba: vec![[0.25; 4]; n], z: vec![1.0; n], aov: Vec::new() };
+    if parts == 0 { reyes_core::render::frame::encode_bucket(s, &px) } else { reyes_core::render::frame::encode_bucket_band(s, &px) }
+}
+
+/// A worker's JOINED for `j`: its bands joined as the worker does.
+fn worker_joined(s: &FrameSetup, j: &pb::Join) -> (In, Option<EncodedRegion>) {
+    let bands: Vec<EncodedRegion> = j.bands.iter().map(|b| postcard::from_bytes(b).unwrap()).collect();
+    let region = reyes_core::output::join_bands(&bands, &s.displays).unwrap();
+    let pixels = Bytes::from(postcard::to_allocvec(&region).unwrap());
+    (In::Joined(pb::Joined { task: j.task, i: j.i, j: j.j, pixels, error: String::new() }), Some(region))
+}
+
+/// The JOINs in a worker's outbox.
+fn joins_of(out: &[pb::MasterMessage]) -> Vec<pb::Join> {
+    out.iter()
+        .filter_map(|o| match &o.msg {
+            Some(Out::Join(j)) => Some(j.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// [`tail_in_two`] on a tiled TIFF where B(1,0)'s part 0 is in first and part 1's RESULT (its
+/// band alone) reaches the master before the BAND reached part 1's worker. Returns the JOIN sent.
+fn last_band_before_its_band(dir: &Path) -> (Manager, String, Vec<WorkerId>, pb::Join) {
+    let tiled = tiled_setup();
+    let (mut m, id, workers) = tail_in_two(dir, tiled.clone());
+    let part0 = lease_of(&m.take_outbox(workers[1]))[0].0;
+    let part1 = lease_of(&m.take_outbox(workers[2]))[0].0;
+    let (upper, lower) = (grey_part(&tiled, (1, 0), (0, 2)), grey_part(&tiled, (1, 0), (1, 2)));
+    m.on_message(workers[1], encoded_result(part0, &upper), Some(upper), 3);
+    m.on_message(workers[2], encoded_result(part1, &lower), Some(lower), 4);
+    let out = m.take_outbox(workers[2]);
+    assert!(revoked(&out).is_empty(), "the band fits");
+    let joins = joins_of(&out);
+    assert_eq!(joins.len(), 1, "the last band's worker is sent the bands to join: {out:?}");
+    (m, id, workers, joins[0].clone())
+}
+
+/// What the master writes for B(1,0) of [`last_band_before_its_band`] joining it itself.
+fn master_join_of_b10() -> Bytes {
+    let tiled = tiled_setup();
+    let joined = reyes_core::output::join_bands(&[grey_part(&tiled, (1, 0), (0, 2)), grey_part(&tiled, (1, 0), (1, 2))], &tiled.displays).unwrap();
+    Bytes::from(postcard::to_allocvec(&joined).unwrap())
+}
+
+/// B(1,0)'s done record in the journal, if any.
+fn journaled_b10(m: &Manager, id: &str) -> Option<Bytes> {
+    m.journal.flush();
+    let rec = m.journal.load(id, 0, 2, 2).unwrap().unwrap();
+    rec.done.into_iter().find(|(b, _)| *b == BucketId::new(1, 0)).map(|(_, p)| p)
+}
+
+/// Every worker asks for work and renders whatever it is leased (grey), answering JOINs as a
+/// worker does, except JOINs of `held`, until nothing more is sent.
+fn render_the_rest(m: &mut Manager, workers: &[WorkerId], held: BucketId, mut now: u64) {
+    let s = tiled_setup();
+    loop {
+        let mut busy = false;
+        for &w in workers {
+            m.on_message(w, In::AskBucket(pb::AskBucket {}), None, now);
+            for o in m.take_outbox(w) {
+                match o.msg {
+                    Some(Out::Bucket(b)) => {
+                        let px = grey_part(&s, (b.i, b.j), (b.part, b.parts));
+                        m.on_message(w, encoded_result(b.lease.unwrap(), &px), Some(px), now);
+                        busy = true;
+                    }
+                    Some(Out::Join(j)) if BucketId::new(j.i, j.j) != held => {
+                        let (joined, region) = worker_joined(&s, &j);
+                        m.on_message(w, joined, region, now);
+                        busy = true;
+                    }
+                    _ => {}
+                }
+                now += 1;
+            }
+        }
+        if !busy {
+            return;
+        }
+    }
+}
+
+/// The last band of a tiled TIFF's shared bucket in before the BANDs reached its worker: the
+/// master does not join (LZW) the tile but sends that worker the bands (JOIN); the bucket is
+/// not done, nor the frame finished, until JOINED, whose pixels become the bucket's.
+#[test]
+fn a_last_band_in_before_its_bands_is_joined_by_its_worker_and_the_frame_waits_for_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut m, id, workers, join) = last_band_before_its_band(dir.path());
+    assert_eq!((join.i, join.j, join.bands.len()), (1, 0, 2));
+    let joined_on_workers = |m: &Manager| m.job_info(&id).unwrap().stats.unwrap().buckets_joined_on_workers;
+    assert!(m.active.values().all(|a| a.joins.contains_key(&BucketId::new(1, 0))), "B(1,0) waits for its join");
+    assert_eq!(joined_on_workers(&m), 0);
+    assert!(journaled_b10(&m, &id).is_none(), "no done record before JOINED");
+    render_the_rest(&mut m, &workers, BucketId::new(1, 0), 5);
+    let before = joined_on_workers(&m);
+    assert!(m.take_finished().is_none(), "the frame is not written while a join is pending");
+    assert!(m.active.values().all(|a| a.sched.is_finished()), "every other bucket is done");
+    let (joined, region) = worker_joined(&tiled_setup(), &join);
+    m.on_message(workers[2], joined, region, 100);
+    assert_eq!(joined_on_workers(&m), before + 1, "counted as joined on a worker");
+    assert_eq!(journaled_b10(&m, &id), Some(master_join_of_b10()), "the worker's join is journaled once, as the master's would be");
+    assert!(m.take_finished().is_some(), "JOINED finished the frame");
+}
+
+/// A join that does not come back — the worker leaves, answers an error, or sends pixels that
+/// do not fit the bucket — is done by the master from the bands it holds, with the same bytes.
+#[test]
+fn a_join_the_worker_does_not_deliver_is_done_by_the_master() {
+    for how in ["leaves", "error", "misfit"] {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut m, id, workers, join) = last_band_before_its_band(dir.path());
+        match how {
+            "leaves" => m.disconnect(workers[2], 5),
+            "error" => m.on_message(workers[2], In::Joined(pb::Joined { task: join.task, i: 1, j: 0, pixels: Bytes::new(), error: "no setup".into() }), None, 5),
+            _ => {
+                let band = grey_part(&tiled_setup(), (1, 0), (1, 2));
+                m.on_message(workers[2], In::Joined(pb::Joined { task: join.task, i: 1, j: 0, pixels: Bytes::from(postcard::to_allocvec(&band).unwrap()), error: String::new() }), Some(band), 5);
+            }
+        }
+        let info = m.job_info(&id).unwrap();
+        assert_eq!((info.buckets_done, info.stats.unwrap().buckets_joined_on_workers), (2, 0), "{how}: the master joined B(1,0)");
+        assert_eq!(journaled_b10(&m, &id), Some(master_join_of_b10()), "{how}");
+        assert!(m.active.values().all(|a| a.joins.is_empty()), "{how}");
+        // A late JOINED changes nothing.
+        let (joined, region) = worker_joined(&tiled_setup(), &join);
+        m.on_message(workers[3], joined, region, 6);
+        assert_eq!(m.job_info(&id).unwrap().buckets_done, 2, "{how}");
+    }
+}
+
+/// A master stopped while a worker joined a shared bucket has every band in its journal and no
+/// record of the bucket: the restarted master joins them itself instead of starting over.
+#[test]
+fn a_restarted_master_joins_the_bands_of_a_bucket_whose_join_was_pending() {
+    let dir = tempfile::tempdir().unwrap();
+    let id = {
+        let (m, id, _workers, _join) = last_band_before_its_band(dir.path());
+        m.journal.flush();
+        id
+    };
+    let (m, _workers, buckets, _) = restarted_in_two(dir.path(), &id, tiled_setup());
+    assert!(buckets.iter().flatten().all(|b| b.1 != (1, 0) && b.1 != (0, 0)), "B(0,0) and B(1,0) are not rendered again: {buckets:?}");
+    let info = m.job_info(&id).unwrap();
+    assert_eq!((info.buckets_done, info.stats.unwrap().buckets_restored), (2, 2));
+    assert_eq!(journaled_b10(&m, &id), Some(master_join_of_b10()), "joined at resume and journaled as done");
+}
