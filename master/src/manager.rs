@@ -180,6 +180,9 @@ struct PendingJoin {
     lease: LeaseId,
     res: pb::Result,
     bands: Vec<EncodedRegion>,
+    /// When the master stops waiting and joins it itself (a lease's time to live after JOIN): a
+    /// worker that is alive but never answers must not hold the frame back.
+    deadline_ms: u64,
 }
 
 /// The final buckets whose holders cannot start them soon, best priority first, as (priority,
@@ -1112,13 +1115,17 @@ impl Manager {
     /// When [`Manager::expire`] may next have a lease to expire (ms on [`Manager::now_ms`]'s
     /// clock); `None` without live leases.
     pub fn next_expiry_ms(&self) -> Option<u64> {
-        self.active.values().filter_map(|a| a.sched.next_deadline_ms()).min()
+        let joins = self.active.values().flat_map(|a| a.joins.values().map(|p| p.deadline_ms));
+        self.active.values().filter_map(|a| a.sched.next_deadline_ms()).chain(joins).min()
     }
 
-    /// Revokes leases whose worker went silent; their buckets are handed out again.
+    /// Revokes leases whose worker went silent; their buckets are handed out again. Joins a
+    /// worker was sent (JOIN) and did not answer within a lease's time to live are done here.
     pub fn expire(&mut self, now_ms: u64) {
+        let overdue = self.take_joins(|p| p.deadline_ms <= now_ms);
+        let mut any = !overdue.is_empty();
+        self.join_on_master(overdue, "worker did not answer JOIN in time; the master joins the shared bucket", now_ms);
         let mut failed = Vec::new();
-        let mut any = false;
         for a in self.active.values_mut() {
             let task = a.task;
             let expired = a.sched.expire(now_ms);
@@ -1634,7 +1641,7 @@ impl Manager {
                 slot.peak_rss_bytes = slot.peak_rss_bytes.max(res.peak_rss_bytes);
                 slot.send(msg(pb::master_message::Msg::Join(pb::Join { task: l.task, i: done.bucket.i, j: done.bucket.j, bands: encoded })));
                 tracing::debug!(worker = w.0, bucket = %done.bucket, "bands of a shared bucket sent to join");
-                a.joins.insert(done.bucket, PendingJoin { worker: w, lease: LeaseId(l.lease), res, bands });
+                a.joins.insert(done.bucket, PendingJoin { worker: w, lease: LeaseId(l.lease), res, bands, deadline_ms: now_ms.saturating_add(self.cfg.lease_ttl_ms) });
                 self.send_updates(l.task, &done, now_ms);
                 self.dispatch(now_ms);
                 return;
@@ -1679,16 +1686,27 @@ impl Manager {
 
     /// The joins pending on a worker that left: the master joins their bands itself.
     fn join_abandoned(&mut self, w: WorkerId, now_ms: u64) {
-        let mut abandoned = Vec::new();
+        let abandoned = self.take_joins(|p| p.worker == w);
+        self.join_on_master(abandoned, "worker left before joining a shared bucket; the master joins it", now_ms);
+    }
+
+    /// Removes the pending joins `which` selects, as (task, bucket, join).
+    fn take_joins(&mut self, which: impl Fn(&PendingJoin) -> bool) -> Vec<(u64, BucketId, PendingJoin)> {
+        let mut taken = Vec::new();
         for a in self.active.values_mut() {
-            let buckets: Vec<BucketId> = a.joins.iter().filter(|(_, p)| p.worker == w).map(|(b, _)| *b).collect();
-            abandoned.extend(buckets.into_iter().filter_map(|b| a.joins.remove(&b).map(|p| (a.task, b, p))));
+            let buckets: Vec<BucketId> = a.joins.iter().filter(|(_, p)| which(p)).map(|(b, _)| *b).collect();
+            taken.extend(buckets.into_iter().filter_map(|b| a.joins.remove(&b).map(|p| (a.task, b, p))));
         }
-        for (task, bucket, mut p) in abandoned {
+        taken
+    }
+
+    /// Joins taken from their workers, done here.
+    fn join_on_master(&mut self, joins: Vec<(u64, BucketId, PendingJoin)>, why: &str, now_ms: u64) {
+        for (task, bucket, mut p) in joins {
             let Some(a) = self.active.get(&task) else { continue };
-            tracing::warn!(worker = w.0, bucket = %bucket, "worker left before joining a shared bucket; the master joins it");
+            tracing::warn!(worker = p.worker.0, bucket = %bucket, "{why}");
             let Some(joined) = join_here(&a.setup, bucket, &p.bands, &mut p.res) else { continue };
-            self.bucket_in(w, task, p.lease, bucket, joined, p.res, None, now_ms);
+            self.bucket_in(p.worker, task, p.lease, bucket, joined, p.res, None, now_ms);
         }
     }
 

@@ -1294,15 +1294,24 @@ fn a_last_band_in_before_its_bands_is_joined_by_its_worker_and_the_frame_waits_f
     assert!(m.take_finished().is_some(), "JOINED finished the frame");
 }
 
-/// A join that does not come back — the worker leaves, answers an error, or sends pixels that
-/// do not fit the bucket — is done by the master from the bands it holds, with the same bytes.
+/// A join that does not come back — the worker leaves, answers an error, sends pixels that do
+/// not fit the bucket, or never answers within a lease's time to live — is done by the master
+/// from the bands it holds, with the same bytes.
 #[test]
 fn a_join_the_worker_does_not_deliver_is_done_by_the_master() {
-    for how in ["leaves", "error", "misfit"] {
+    for how in ["leaves", "error", "misfit", "silent"] {
         let dir = tempfile::tempdir().unwrap();
         let (mut m, id, workers, join) = last_band_before_its_band(dir.path());
         match how {
             "leaves" => m.disconnect(workers[2], 5),
+            "silent" => {
+                // Alive, but it never answers: the master waits a lease's time to live.
+                m.expire(5);
+                assert!(m.active.values().any(|a| !a.joins.is_empty()), "not yet");
+                let deadline = m.active.values().flat_map(|a| a.joins.values().map(|p| p.deadline_ms)).max().unwrap();
+                assert!(m.next_expiry_ms().is_some_and(|t| t <= deadline), "the driver wakes for it");
+                m.expire(deadline);
+            }
             "error" => m.on_message(workers[2], In::Joined(pb::Joined { task: join.task, i: 1, j: 0, pixels: Bytes::new(), error: "no setup".into() }), None, 5),
             _ => {
                 let band = grey_part(&tiled_setup(), (1, 0), (1, 2));
