@@ -281,6 +281,24 @@ impl Completion {
     }
 }
 
+/// The inclusive 2-D prefix sums of `value(i, j)` over an `nx × ny` grid, in an `(nx + 1) ×
+/// (ny + 1)` array whose entry `(j + 1)·(nx + 1) + i + 1` sums the rectangle from (0, 0) to
+/// (i, j) (row and column 0 are zero): any rectangle's sum in four lookups. The scheduler's
+/// quiet buckets and the filer's map of what primitives reach both use it.
+pub fn summed_area<T>(nx: usize, ny: usize, value: impl Fn(usize, usize) -> T) -> Vec<T>
+where
+    T: Copy + Default + std::ops::Add<Output = T> + std::ops::Sub<Output = T>,
+{
+    let w = nx + 1;
+    let mut sums = vec![T::default(); w * (ny + 1)];
+    for j in 0..ny {
+        for i in 0..nx {
+            sums[(j + 1) * w + i + 1] = value(i, j) + sums[j * w + i + 1] + sums[(j + 1) * w + i] - sums[j * w + i];
+        }
+    }
+    sums
+}
+
 /// The scheduler for one frame. `J` is the work item type (primitives, shaded grids, or their
 /// encoded bytes on a farm).
 #[derive(Debug)]
@@ -414,13 +432,7 @@ impl<J> Scheduler<J> {
         self.quiet_prefix.clear();
         if count > 0 {
             let (nx, ny) = (self.nx as usize, self.ny as usize);
-            self.quiet_prefix = vec![0; (nx + 1) * (ny + 1)];
-            for j in 0..ny {
-                for i in 0..nx {
-                    let here = u32::from(quiet[j * nx + i]);
-                    self.quiet_prefix[(j + 1) * (nx + 1) + i + 1] = here + self.quiet_prefix[j * (nx + 1) + i + 1] + self.quiet_prefix[(j + 1) * (nx + 1) + i] - self.quiet_prefix[j * (nx + 1) + i];
-                }
-            }
+            self.quiet_prefix = summed_area(nx, ny, |i, j| u32::from(quiet[j * nx + i]));
         }
         for k in 0..self.state.len() {
             let b = self.bucket_at(k);

@@ -192,17 +192,11 @@ impl ReachMap {
     }
 
     /// Per bucket, true when nothing reaches it.
-    fn quiet(mut self) -> Vec<bool> {
+    fn quiet(self) -> Vec<bool> {
         let w = self.nx + 1;
-        for j in 0..=self.ny {
-            for i in 0..=self.nx {
-                let left = if i > 0 { self.diff[j * w + i - 1] } else { 0 };
-                let up = if j > 0 { self.diff[(j - 1) * w + i] } else { 0 };
-                let diag = if i > 0 && j > 0 { self.diff[(j - 1) * w + i - 1] } else { 0 };
-                self.diff[j * w + i] += left + up - diag;
-            }
-        }
-        (0..self.nx * self.ny).map(|k| self.diff[(k / self.nx) * w + k % self.nx] == 0).collect()
+        // A bucket's count is the sum of the difference array up to it.
+        let counts = reyes_sched::summed_area(self.nx, self.ny, |i, j| self.diff[j * w + i]);
+        (0..self.nx * self.ny).map(|k| counts[(k / self.nx + 1) * w + k % self.nx + 1] == 0).collect()
     }
 }
 
