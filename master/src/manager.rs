@@ -176,6 +176,8 @@ struct ActiveFrame {
 #[derive(Debug)]
 struct PendingJoin {
     worker: WorkerId,
+    /// Its name, which the bucket is credited to even if the worker has left by then.
+    worker_name: String,
     /// The last band's lease and RESULT (its stats are the bucket's).
     lease: LeaseId,
     res: pb::Result,
@@ -1641,7 +1643,8 @@ impl Manager {
                 slot.peak_rss_bytes = slot.peak_rss_bytes.max(res.peak_rss_bytes);
                 slot.send(msg(pb::master_message::Msg::Join(pb::Join { task: l.task, i: done.bucket.i, j: done.bucket.j, bands: encoded })));
                 tracing::debug!(worker = w.0, bucket = %done.bucket, "bands of a shared bucket sent to join");
-                a.joins.insert(done.bucket, PendingJoin { worker: w, lease: LeaseId(l.lease), res, bands, deadline_ms: now_ms.saturating_add(self.cfg.lease_ttl_ms) });
+                let worker_name = slot.desc.name.clone();
+                a.joins.insert(done.bucket, PendingJoin { worker: w, worker_name, lease: LeaseId(l.lease), res, bands, deadline_ms: now_ms.saturating_add(self.cfg.lease_ttl_ms) });
                 self.send_updates(l.task, &done, now_ms);
                 self.dispatch(now_ms);
                 return;
@@ -1649,7 +1652,7 @@ impl Manager {
             let Some(joined) = join_here(&a.setup, done.bucket, &bands, &mut res) else { return };
             joined
         };
-        self.bucket_in(w, l.task, LeaseId(l.lease), done.bucket, pixels, res, Some(&done), now_ms);
+        self.bucket_in((w, ""), l.task, LeaseId(l.lease), done.bucket, pixels, res, Some(&done), now_ms);
     }
 
     /// JOINED: a worker's join of a shared bucket's bands (JOIN). Pixels that do not fit the
@@ -1681,7 +1684,7 @@ impl Manager {
                 joined
             }
         };
-        self.bucket_in(p.worker, j.task, p.lease, bucket, pixels, p.res, None, now_ms);
+        self.bucket_in((p.worker, &p.worker_name), j.task, p.lease, bucket, pixels, p.res, None, now_ms);
     }
 
     /// The joins pending on a worker that left: the master joins their bands itself.
@@ -1706,14 +1709,15 @@ impl Manager {
             let Some(a) = self.active.get(&task) else { continue };
             tracing::warn!(worker = p.worker.0, bucket = %bucket, "{why}");
             let Some(joined) = join_here(&a.setup, bucket, &p.bands, &mut p.res) else { continue };
-            self.bucket_in(p.worker, task, p.lease, bucket, joined, p.res, None, now_ms);
+            self.bucket_in((p.worker, &p.worker_name), task, p.lease, bucket, joined, p.res, None, now_ms);
         }
     }
 
     /// A bucket's pixels are in (a whole bucket's RESULT, or a shared bucket joined): journals
     /// and places them, counts them, tells watchers, and finishes the frame when it was the last.
+    /// `(w, name)`: the worker credited, and the name to credit if it has left meanwhile.
     #[allow(clippy::too_many_arguments)]
-    fn bucket_in(&mut self, w: WorkerId, task: u64, lease: LeaseId, bucket: BucketId, pixels: EncodedRegion, res: pb::Result, done: Option<&Completion>, now_ms: u64) {
+    fn bucket_in(&mut self, (w, gone_name): (WorkerId, &str), task: u64, lease: LeaseId, bucket: BucketId, pixels: EncodedRegion, res: pb::Result, done: Option<&Completion>, now_ms: u64) {
         let Some(a) = self.active.get_mut(&task) else { return };
         self.journal.done(&a.job, a.frame, bucket, res.pixels.clone());
         if let Err(e) = a.assembly.add_encoded(&pixels) {
@@ -1729,7 +1733,7 @@ impl Manager {
                 s.peak_rss_bytes = s.peak_rss_bytes.max(res.peak_rss_bytes);
                 (s.desc.name.clone(), s.peak_rss_bytes)
             }
-            None => (String::new(), 0),
+            None => (gone_name.to_string(), 0),
         };
         let render_stats: Option<reyes_core::render::RenderStats> = postcard::from_bytes(&res.stats).ok();
         let mut progress = None;

@@ -550,6 +550,10 @@ impl<J> Scheduler<J> {
             && let Some(share) = self.sharing
             && self.unleased < share.below
             && !self.inbox_taken[k]
+            // A bucket with no work (nothing filed or forwarded; leased from ready, so nothing
+            // more can come) renders only its background: cutting it would cost leases and a
+            // join for nothing.
+            && !self.inbox[k].is_empty()
         {
             self.parts[k] = share.parts;
             self.parts_left[k] = share.parts;

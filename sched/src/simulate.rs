@@ -42,6 +42,9 @@ pub struct BucketCost {
     pub sampling: u64,
     /// No primitive reaches the bucket ([`crate::Scheduler::set_quiet`]).
     pub quiet: bool,
+    /// It had no work when leased (nothing filed or forwarded): never cut into bands, as
+    /// [`crate::Scheduler::set_sharing`] leaves such a bucket whole.
+    pub empty: bool,
 }
 
 /// The rules [`schedule_shared`] follows besides sharing the tail.
@@ -80,11 +83,14 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
     let n = nx * ny;
     let mut cost = vec![(0u64, 0u64, 0u64); n];
     let mut quiet = vec![false; n];
+    // Missing buckets cost nothing and hold nothing: empty.
+    let mut empty = vec![true; n];
     for b in buckets {
         if (b.bucket.i as usize) < nx && (b.bucket.j as usize) < ny {
             let k = b.bucket.j as usize * nx + b.bucket.i as usize;
             cost[k] = (b.cost, b.forwarded.min(b.cost), b.sampling.min(b.cost));
             quiet[k] = rules.quiet && b.quiet;
+            empty[k] = b.empty;
         }
     }
     let prio = |k: usize| Reverse(((k % nx + k / nx) as u64, (k / nx) as u64, (k % nx) as u64, k));
@@ -107,7 +113,7 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
             } else if let Some(Reverse(p)) = ready.pop() {
                 let k = p.3;
                 let (c, f, s) = cost[k];
-                let cut = (unleased < below || (start && ready.len() + 1 < idle)) && parts > 1;
+                let cut = (unleased < below || (start && ready.len() + 1 < idle)) && parts > 1 && !empty[k];
                 unleased -= 1;
                 let first = if cut {
                     let geometry = c - s;
@@ -278,7 +284,7 @@ mod tests {
 
     /// Buckets of cost 10 whose last 1 must follow their junk.
     fn uniform(nx: u32, ny: u32) -> Vec<BucketCost> {
-        (0..ny).flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j))).map(|b| BucketCost { bucket: b, cost: 10, late: 1, forwarded: 10, sampling: 8, quiet: false }).collect()
+        (0..ny).flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j))).map(|b| BucketCost { bucket: b, cost: 10, late: 1, forwarded: 10, sampling: 8, quiet: false, empty: false }).collect()
     }
 
     #[test]
@@ -310,7 +316,7 @@ mod tests {
 
     #[test]
     fn missing_buckets_cost_nothing_but_still_gate_their_neighbours() {
-        let b = vec![BucketCost { bucket: BucketId::new(1, 1), cost: 5, late: 5, forwarded: 5, sampling: 4, quiet: false }];
+        let b = vec![BucketCost { bucket: BucketId::new(1, 1), cost: 5, late: 5, forwarded: 5, sampling: 4, quiet: false, empty: false }];
         assert_eq!(makespan(2, 2, &b, 4), 5);
     }
 
@@ -343,6 +349,11 @@ mod tests {
         // Each cut bucket does its geometry (20) once in part 0 and a quarter of it in each other part.
         assert_eq!(shared.work, 8 * (20 + 80 + 3 * 5));
         assert_eq!(schedule_shared(4, 2, &b, 1, 16, 4, SharedRules::default()).makespan, shared.work, "one worker does every part in turn");
+        // Buckets with no work are left whole, as the scheduler leaves them.
+        for c in b.iter_mut().filter(|c| c.bucket.i % 2 == 0) {
+            c.empty = true;
+        }
+        assert_eq!(schedule_shared(4, 2, &b, 16, 16, 4, SharedRules::default()).work, 4 * 100 + 4 * (20 + 80 + 3 * 5), "four cut, four whole");
     }
 
     #[test]

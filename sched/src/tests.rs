@@ -387,6 +387,7 @@ fn a_bucket_leased_in_the_tail_is_cut_into_parts_that_idle_workers_take() {
     // Four buckets in a row; sharing once fewer than three are unleased.
     let mut s: Scheduler<&str> = Scheduler::new(4, 1, 1000);
     s.set_sharing(3, 3);
+    s.file(BucketId::new(2, 0), "mid").unwrap();
     s.file(BucketId::new(3, 0), "own").unwrap();
     let mut whole = Vec::new();
     for _ in 0..2 {
@@ -434,6 +435,7 @@ fn a_bucket_leased_in_the_tail_is_cut_into_parts_that_idle_workers_take() {
 fn a_shared_bucket_lost_before_its_result_keeps_its_parts_when_reissued() {
     let mut s: Scheduler<u8> = Scheduler::new(1, 1, 1000);
     s.set_sharing(2, 2);
+    s.file(BucketId::new(0, 0), 7).unwrap();
     let a = s.lease(W, 0).unwrap();
     assert_eq!(a.part, Part { index: 0, of: 2 });
     let side = s.lease(WorkerId(2), 0).unwrap();
@@ -444,6 +446,27 @@ fn a_shared_bucket_lost_before_its_result_keeps_its_parts_when_reissued() {
     assert!(s.lease(WorkerId(4), 0).is_none(), "its other part is in already");
     assert!(s.complete(again.id).unwrap().bucket_done);
     assert!(s.is_finished());
+}
+
+#[test]
+fn a_bucket_with_no_work_is_leased_whole_in_the_tail() {
+    // Three buckets in a row, all in the tail; only the last is given work.
+    let mut s: Scheduler<&str> = Scheduler::new(3, 1, 1000);
+    s.set_sharing(4, 2);
+    s.file(BucketId::new(2, 0), "own").unwrap();
+    let empty = s.lease(W, 0).unwrap();
+    assert_eq!(empty.part, Part::WHOLE, "nothing filed: only its background to render");
+    s.stage(empty.id, BucketId::new(1, 0), "junk").unwrap();
+    s.complete(empty.id).unwrap();
+    let fed = s.lease(W, 0).unwrap();
+    assert_eq!((fed.bucket, fed.part), (BucketId::new(1, 0), Part { index: 0, of: 2 }), "forwarded work is work");
+    let side = s.lease(WorkerId(2), 0).unwrap();
+    assert_eq!(side.part, Part { index: 1, of: 2 });
+    s.complete(fed.id).unwrap();
+    s.complete(side.id).unwrap();
+    let own = s.lease(W, 0).unwrap();
+    assert_eq!(own.part, Part { index: 0, of: 2 }, "filed work is work");
+    assert_eq!(s.stats().shared_buckets, 2);
 }
 
 #[test]

@@ -872,12 +872,17 @@ fn cut_tail(m: &mut Manager, workers: &[WorkerId], b00: EncodedRegion) {
     m.on_message(workers[0], encoded_result(first[0].0, &b00), Some(b00), 2);
 }
 
-/// [`sharing_in_two`] with one item filed in B(0,0) of a frame set up as `s`, then [`cut_tail`]
-/// with B(0,0) done (its pixels a uniform grey).
+/// One item filed in each bucket of the 2×2 frame: a bucket with no work is never cut into bands.
+fn one_item_per_bucket() -> Vec<(BucketId, Item)> {
+    [(0, 0, b"prim-a"), (1, 0, b"prim-b"), (0, 1, b"prim-c"), (1, 1, b"prim-d")].map(|(i, j, bytes): (u32, u32, &'static [u8; 6])| (BucketId::new(i, j), Item { bytes: Bytes::from_static(bytes), reach: None })).to_vec()
+}
+
+/// [`sharing_in_two`] with one item filed in each bucket of a frame set up as `s`, then
+/// [`cut_tail`] with B(0,0) done (its pixels a uniform grey).
 fn tail_in_two(dir: &Path, s: FrameSetup) -> (Manager, String, Vec<WorkerId>) {
     let (mut m, id, workers) = sharing_in_two(dir);
     let b00 = grey_bucket(&s, 0);
-    install_frame_setup(&mut m, &id, &[(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim-a"), reach: None })], s);
+    install_frame_setup(&mut m, &id, &one_item_per_bucket(), s);
     cut_tail(&mut m, &workers, b00);
     (m, id, workers)
 }
@@ -902,7 +907,7 @@ fn tiled_setup() -> FrameSetup {
 fn the_tail_is_shared_in_bands_whose_results_make_one_bucket() {
     let dir = tempfile::tempdir().unwrap();
     let (mut m, id, workers) = sharing_in_two(dir.path());
-    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    install_frame_items(&mut m, &id, &one_item_per_bucket());
     for &w in &workers {
         m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
     }
@@ -1080,7 +1085,7 @@ fn encoded_result(l: pb::LeaseRef, band: &EncodedRegion) -> In {
     In::Result(pb::Result { lease: Some(l), pixels: Bytes::from(postcard::to_allocvec(band).unwrap()), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 })
 }
 
-/// [`tail_in_two`]'s master restarted on `dir`: the job's frame (set up as `s`, B(0,0)'s item
+/// [`tail_in_two`]'s master restarted on `dir`: the job's frame (set up as `s`, its items
 /// filed again) resumed from the journal, and four one-slot workers asking for work. Returns
 /// each worker's BUCKETs as (lease, (i, j), (part, parts)) and BANDs.
 #[allow(clippy::type_complexity)]
@@ -1088,7 +1093,9 @@ fn restarted_in_two(dir: &Path, id: &str, s: FrameSetup) -> (Manager, Vec<Worker
     let mut m = sharing_manager(dir);
     let t = m.next_to_prepare().expect("the running job is prepared again");
     let mut sched = Scheduler::new(2, 2, 1000);
-    sched.file(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim-a"), reach: None }).unwrap();
+    for (b, item) in one_item_per_bucket() {
+        sched.file(b, item).unwrap();
+    }
     let mut assembly = FrameAssembly::new(&s, Keep::Displays);
     let restored = crate::journal::resume_frame(&t.journal, id, 0, &s, &mut sched, &mut assembly);
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
@@ -1319,7 +1326,11 @@ fn a_join_the_worker_does_not_deliver_is_done_by_the_master() {
             }
         }
         let info = m.job_info(&id).unwrap();
-        assert_eq!((info.buckets_done, info.stats.unwrap().buckets_joined_on_workers), (2, 0), "{how}: the master joined B(1,0)");
+        let st = info.stats.unwrap();
+        assert_eq!((info.buckets_done, st.buckets_joined_on_workers), (2, 0), "{how}: the master joined B(1,0)");
+        // Credited to the last band's worker ("c"), named even when it has left.
+        let credited: Vec<(&str, u64)> = st.buckets_per_worker.iter().map(|w| (w.worker.as_str(), w.buckets)).collect();
+        assert!(credited.contains(&("c", 1)) && credited.iter().all(|w| !w.0.is_empty()), "{how}: {credited:?}");
         assert_eq!(journaled_b10(&m, &id), Some(master_join_of_b10()), "{how}");
         assert!(m.active.values().all(|a| a.joins.is_empty()), "{how}");
         // A late JOINED changes nothing.
