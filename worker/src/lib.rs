@@ -566,11 +566,31 @@ fn join_if_all_in(setup: &FrameSetup, part: Part, own: reyes_core::output::Encod
 }
 
 /// JOIN: the bands of a shared bucket joined into the whole bucket's pixels, or why not.
-fn join_for_master(setup: Option<&FrameSetup>, j: pb::Join) -> pb::Joined {
+/// The displays of the last [`RecentDisplays::KEPT`] frames set up, newest last.
+#[derive(Default)]
+struct RecentDisplays(std::collections::VecDeque<(u64, Arc<Vec<reyes_core::output::DisplaySpec>>)>);
+
+impl RecentDisplays {
+    const KEPT: usize = 4;
+
+    fn keep(&mut self, task: u64, displays: &[reyes_core::output::DisplaySpec]) {
+        self.0.retain(|(t, _)| *t != task);
+        if self.0.len() == Self::KEPT {
+            self.0.pop_front();
+        }
+        self.0.push_back((task, Arc::new(displays.to_vec())));
+    }
+
+    fn get(&self, task: u64) -> Option<Arc<Vec<reyes_core::output::DisplaySpec>>> {
+        self.0.iter().find(|(t, _)| *t == task).map(|(_, d)| d.clone())
+    }
+}
+
+fn join_for_master(displays: Option<&[reyes_core::output::DisplaySpec]>, j: pb::Join) -> pb::Joined {
     let mut joined = pb::Joined { task: j.task, i: j.i, j: j.j, ..Default::default() };
-    let pixels = setup.ok_or_else(|| format!("no setup for task {}", j.task)).and_then(|setup| {
+    let pixels = displays.ok_or_else(|| format!("no setup for task {}", j.task)).and_then(|displays| {
         let bands = j.bands.iter().map(|b| postcard::from_bytes::<reyes_core::output::EncodedRegion>(b)).collect::<Result<Vec<_>, _>>().map_err(|e| format!("a band does not decode: {e}"))?;
-        let region = reyes_core::output::join_bands(&bands, &setup.displays).map_err(|e| format!("the bands do not join: {e}"))?;
+        let region = reyes_core::output::join_bands(&bands, displays).map_err(|e| format!("the bands do not join: {e}"))?;
         postcard::to_allocvec(&region).map_err(|e| format!("the joined bucket does not encode: {e}"))
     });
     match pixels {
@@ -621,6 +641,10 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
 
     let (render_tx, mut render_rx) = mpsc::channel::<FromRender>(64);
     let mut setups: HashMap<u64, Arc<FrameSetup>> = HashMap::new();
+    // The displays of the last few frames set up: a JOIN of a shared bucket can arrive after
+    // the next INIT dropped its frame's setup (no bucket of it held any more), and joining
+    // needs only them.
+    let mut recent_displays = RecentDisplays::default();
     // INITs whose files are being fetched (their buckets wait), and tasks whose files could not
     // be had (their buckets fail at once, naming the file, and go to other workers).
     let mut fetching: HashMap<u64, (FrameSetup, std::path::PathBuf)> = HashMap::new();
@@ -723,6 +747,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                         setups.retain(|t, _| held.values().any(|h| h.task == *t));
                         views.retain(|t, _| setups.contains_key(t));
                         unavailable.retain(|t, _| held.values().any(|h| h.task == *t));
+                        recent_displays.keep(init.task, &setup.displays);
                         if init.files.is_empty() {
                             setups.insert(init.task, Arc::new(setup));
                         } else {
@@ -809,10 +834,10 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                         // Joining compresses a tiled TIFF's tile: off the message loop, on the
                         // blocking pool like renders. Without the task's setup the answer is an
                         // error, and the master joins.
-                        let setup = setups.get(&j.task).cloned();
+                        let displays = setups.get(&j.task).map(|s| Arc::new(s.displays.clone())).or_else(|| recent_displays.get(j.task));
                         let out = out.clone();
                         tokio::spawn(async move {
-                            let joined = tokio::task::spawn_blocking(move || join_for_master(setup.as_deref(), j)).await;
+                            let joined = tokio::task::spawn_blocking(move || join_for_master(displays.as_deref().map(Vec::as_slice), j)).await;
                             if let Ok(joined) = joined {
                                 let _ = out.send(wmsg(Msg2::Joined(joined))).await;
                             }
@@ -966,6 +991,21 @@ mod tests {
         let joined = super::join_for_master(None, pb::Join { task: 7, i: 1, j: 2, bands: vec![Bytes::from_static(b"x")] });
         assert_eq!((joined.task, joined.i, joined.j), (7, 1, 2));
         assert!(joined.pixels.is_empty() && joined.error.contains("no setup"), "{joined:?}");
+    }
+
+    #[test]
+    fn a_join_after_the_next_frames_init_still_finds_its_frames_displays() {
+        let mut recent = RecentDisplays::default();
+        for task in 1..=RecentDisplays::KEPT as u64 {
+            recent.keep(task, &[]);
+        }
+        assert!(recent.get(1).is_some(), "the oldest of the last few frames is kept");
+        // Task 1 set up again is the newest: the next one pushes task 2 out.
+        recent.keep(1, &[]);
+        recent.keep(9, &[]);
+        assert!(recent.get(2).is_none(), "beyond the last few frames set up, it is dropped");
+        assert!(recent.get(1).is_some() && recent.get(3).is_some() && recent.get(9).is_some());
+        assert_eq!(recent.0.len(), RecentDisplays::KEPT);
     }
 
     /// A killed worker's temporary cache goes when the next worker starts; a live process's,
