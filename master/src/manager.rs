@@ -1805,9 +1805,16 @@ impl Manager {
             self.active.values().map(|a| (self.jobs.get(&a.job).map_or((std::cmp::Reverse(0), u64::MAX, a.frame), |e| (std::cmp::Reverse(e.rec.priority), e.rec.seq, a.frame)), a.task)).collect();
         // Sharing the tail: once fewer buckets than the farm's slots are left, the last ones are
         // cut into bands, so that the slots the frame's end would leave idle render parts of them.
+        // Frames side by side: a frame's tail is judged against the slots the frames before it
+        // in the order (their buckets go out first) leave over, not against all of them.
         let slots: u32 = self.workers.values().filter(|s| !s.draining).map(|s| s.desc.slots.max(1)).sum();
-        for a in self.active.values_mut() {
-            a.sched.set_sharing(slots, bands_for(&a.setup, self.cfg.share_parts));
+        let mut by_rank = order.clone();
+        by_rank.sort_unstable();
+        let mut left_over = slots;
+        for &(_, task) in &by_rank {
+            let Some(a) = self.active.get_mut(&task) else { continue };
+            a.sched.set_sharing(left_over, bands_for(&a.setup, self.cfg.share_parts));
+            left_over = left_over.saturating_sub(a.sched.unleased());
         }
         loop {
             // Least busy first: a ready bucket goes to a worker that can start it now rather

@@ -543,6 +543,11 @@ impl<J> Scheduler<J> {
         self.sharing = (parts > 1 && below > 0).then_some(Sharing { below, parts });
     }
 
+    /// Buckets not leased yet (waiting or ready): what the frame still has to hand out.
+    pub fn unleased(&self) -> u32 {
+        self.unleased
+    }
+
     /// Part 0 of a bucket about to be leased from ready: cuts it now if sharing says so.
     fn part_zero(&mut self, b: BucketId) -> Part {
         let k = self.idx(b);

@@ -733,6 +733,46 @@ fn frames_of_a_range_render_side_by_side_on_different_workers_within_the_bound()
     assert_eq!((info.frames_done, info.state), (2, pb::JobState::Running as i32), "one frame is left");
 }
 
+/// Two frames side by side on two one-slot workers, sharing in two bands: the first frame's
+/// four buckets will take both slots, so the second frame's one bucket is not in a tail of its
+/// own and is leased whole (judged against all the farm's slots it would be cut in two).
+#[test]
+fn a_frame_behind_another_judges_its_tail_against_the_slots_left_over() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 2, share_parts: 2 }).unwrap();
+    let id = frame_range_job(&mut m, 2, true);
+    let (a, b) = (register(&mut m, "a", 1), register(&mut m, "b", 1));
+    let t = m.next_to_prepare().unwrap();
+    let mut sched = Scheduler::new(2, 2, 1000);
+    for (bucket, item) in one_item_per_bucket() {
+        sched.file(bucket, item).unwrap();
+    }
+    let s = setup(32, 32, 16);
+    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
+    let assembly = FrameAssembly::new(&s, Keep::Displays);
+    m.install(PreparedFrame { job: t.job, frame: t.frame, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
+    let t = m.next_to_prepare().unwrap();
+    let mut sched = Scheduler::new(1, 1, 1000);
+    sched.file(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim"), reach: None }).unwrap();
+    let s = setup(16, 16, 16);
+    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
+    let assembly = FrameAssembly::new(&s, Keep::Displays);
+    m.install(PreparedFrame { job: t.job, frame: t.frame, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
+    m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
+    m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 1);
+    let got: Vec<(u64, u32)> = [a, b]
+        .iter()
+        .flat_map(|&w| m.take_outbox(w))
+        .filter_map(|o| match o.msg {
+            Some(Out::Bucket(b)) => Some((b.lease.unwrap().task, b.parts)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(got.len(), 2, "{got:?}");
+    assert!(got.iter().all(|&(_, parts)| parts == 0), "both leased whole: {got:?}");
+    assert_eq!(m.job_info(&id).unwrap().stats.unwrap().buckets_shared, 0);
+}
+
 #[test]
 fn frames_that_depend_on_each_other_render_one_after_another() {
     let dir = tempfile::tempdir().unwrap();
