@@ -529,16 +529,27 @@ fn append(file: &mut File, kind: u8, bucket: BucketId, parts: &[&[u8]]) -> std::
     for p in parts {
         crc.update(p);
     }
-    let mut record = Vec::with_capacity(RECORD_HEAD + len);
-    record.push(kind);
-    record.extend_from_slice(&bucket.i.to_le_bytes());
-    record.extend_from_slice(&bucket.j.to_le_bytes());
-    record.extend_from_slice(&(len as u32).to_le_bytes());
-    record.extend_from_slice(&crc.finalize().to_le_bytes());
-    for p in parts {
-        record.extend_from_slice(p);
+    let mut head = [0u8; RECORD_HEAD];
+    head[0] = kind;
+    head[1..5].copy_from_slice(&bucket.i.to_le_bytes());
+    head[5..9].copy_from_slice(&bucket.j.to_le_bytes());
+    head[9..13].copy_from_slice(&(len as u32).to_le_bytes());
+    head[13..17].copy_from_slice(&crc.finalize().to_le_bytes());
+    // The head and the parts in place, one writev: copying a record of junk or pixels (tens of
+    // MB a frame) into one buffer first cost the master a memcpy and its page faults.
+    let mut slices: Vec<std::io::IoSlice<'_>> = std::iter::once(&head[..]).chain(parts.iter().copied()).map(std::io::IoSlice::new).collect();
+    let mut rest = &mut slices[..];
+    while !rest.is_empty() {
+        // A call takes at most IOV_MAX slices (std clamps), and a settled bucket may carry
+        // thousands: a short count moves on to the rest.
+        match file.write_vectored(rest) {
+            Ok(0) => return Err(std::io::Error::new(std::io::ErrorKind::WriteZero, "the journal took no bytes")),
+            Ok(n) => std::io::IoSlice::advance_slices(&mut rest, n),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
     }
-    file.write_all(&record)
+    Ok(())
 }
 
 fn write_batch(dir: &Path, logs: &mut HashMap<(String, u32), File>, batch: Vec<Op>, touched: &mut Vec<(String, u32)>, barriers: &mut Vec<mpsc::Sender<()>>) -> Result<(), MasterError> {
@@ -689,6 +700,25 @@ mod tests {
         assert!(j.load("job-2", 1, 4, 3).unwrap().is_none(), "dropped with its grid");
         j.forget_job("job-1");
         assert!(j.load("job-1", 0, 4, 3).unwrap().is_none());
+    }
+
+    /// A record is written in place from its parts (writev, at most IOV_MAX slices a call, so
+    /// several calls here): a settled bucket of 3,000 junk items (6,001 slices) reads back whole.
+    #[test]
+    fn a_settled_bucket_of_more_junk_items_than_one_writev_takes_reads_back_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal");
+        let junk: Vec<(BucketId, Item)> = (0..3000u32).map(|k| (BucketId::new(1 + k % 3, k % 2), Item { bytes: Bytes::from(k.to_le_bytes().repeat(1 + (k % 5) as usize)), reach: Some((k as f32, k as f32 + 2.0)) })).collect();
+        {
+            let j = Journal::open(&path).unwrap();
+            j.frame("job-1", 0, 4, 2);
+            j.settled("job-1", 0, BucketId::new(0, 0), junk.clone());
+            j.done("job-1", 0, BucketId::new(0, 0), Bytes::from(vec![7u8; 100_000]));
+            j.flush();
+        }
+        let r = Journal::open(&path).unwrap().load("job-1", 0, 4, 2).unwrap().unwrap();
+        assert_eq!(r.settled, vec![(BucketId::new(0, 0), junk)]);
+        assert_eq!(r.done, vec![(BucketId::new(0, 0), Bytes::from(vec![7u8; 100_000]))]);
     }
 
     /// A crash during an append leaves a record cut short, or (after a power loss) one whose
