@@ -47,6 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
     std::fs::write(out.join("reyes_descriptor.bin"), prost::Message::encode_to_vec(&fds))?;
     // Payload fields become `bytes::Bytes`, so routing work items and pixels never copies them.
-    tonic_prost_build::configure().bytes(".reyes.v1").compile_fds(fds)?;
+    // The codec reserves each message's length before encoding it (src/codec.rs).
+    tonic_prost_build::configure().bytes(".reyes.v1").codec_path("crate::codec::ReservingCodec").compile_fds(fds)?;
     Ok(())
 }

@@ -6,6 +6,8 @@
 
 #![forbid(unsafe_code)]
 
+pub mod codec;
+
 /// Generated messages and services of package `reyes.v1`.
 #[allow(missing_docs, clippy::all)]
 pub mod v1 {
