@@ -113,6 +113,10 @@ pub struct ShadowMap {
     pub camera: DepthCamera,
     /// Depth per texel, row-major from the top-left; infinite where nothing was seen.
     pub depth: Vec<f32>,
+    /// The other views of a file of many ([`ShadowMap::load`]), in the file's order, each with
+    /// none of its own; empty for a map of one view.
+    #[serde(default)]
+    pub more_views: Vec<ShadowMap>,
 }
 
 /// The `Z` channel name OpenEXR uses for depth.
@@ -127,9 +131,22 @@ impl ShadowMap {
     /// Reads a depth file or shadow map written by [`ShadowMap::write`] (or any OpenEXR image
     /// with a `Z` channel and `worldToCamera`/`worldToNDC` attributes). Of a file of many views
     /// ([`ShadowMap::read_views`]) this is the first.
+    /// A TIFF shadow map another tool made (its Pixar matrix tags) is read too.
     pub fn read(path: &Path) -> Result<ShadowMap, ShadowError> {
-        let layer = crate::image_read::read_exr_layer(path).map_err(|e| ShadowError::Read { path: path.to_path_buf(), message: e.to_string() })?;
-        ShadowMap::from_layer(&layer, path)
+        match crate::image_read::read_exr_layer(path) {
+            Ok(layer) => ShadowMap::from_layer(&layer, path),
+            Err(_) if is_tiff(path) => read_tiff_views(path, true).map(|mut views| views.swap_remove(0)),
+            Err(e) => Err(ShadowError::Read { path: path.to_path_buf(), message: e.to_string() }),
+        }
+    }
+
+    /// Reads every view of a map file into one map: the first view, the others in
+    /// [`ShadowMap::more_views`]. What lookups load.
+    pub fn load(path: &Path) -> Result<ShadowMap, ShadowError> {
+        let mut views = ShadowMap::read_views(path)?.into_iter();
+        let mut first = views.next().ok_or_else(|| ShadowError::NotDepth { path: path.to_path_buf(), message: "it has no views".into() })?;
+        first.more_views = views.collect();
+        Ok(first)
     }
 
     /// Reads every view of a map file: one for a plain map, one more for each frame a
@@ -143,9 +160,12 @@ impl ShadowMap {
             .all_channels()
             .all_layers()
             .all_attributes()
-            .from_file(path)
-            .map_err(|e| ShadowError::Read { path: path.to_path_buf(), message: e.to_string() })?;
-        image.layer_data.iter().map(|layer| ShadowMap::from_layer(layer, path)).collect()
+            .from_file(path);
+        match image {
+            Ok(image) => image.layer_data.iter().map(|layer| ShadowMap::from_layer(layer, path)).collect(),
+            Err(_) if is_tiff(path) => read_tiff_views(path, false),
+            Err(e) => Err(ShadowError::Read { path: path.to_path_buf(), message: e.to_string() }),
+        }
     }
 
     /// The map one OpenEXR layer (part) holds.
@@ -171,7 +191,7 @@ impl ShadowMap {
             return Err(not_depth("its camera matrices are not finite"));
         }
         let size = |v: usize| u32::try_from(v).map_err(|_| not_depth("it is too large"));
-        Ok(ShadowMap { width: size(width)?, height: size(height)?, camera, depth })
+        Ok(ShadowMap { width: size(width)?, height: size(height)?, camera, depth, more_views: Vec::new() })
     }
 
     /// Depth of texel `(x, y)`, clamped to the map.
@@ -184,9 +204,48 @@ impl ShadowMap {
 
     /// The share (0..1) of the filter box around `p` (render camera space) that is in shadow:
     /// the lookup's blur (a share of the map) plus its width in texels.
+    /// Of a map of many views, the view [`ShadowMap::view_for`] chooses answers.
     pub fn occlusion(&self, lookup: &ShadowLookup, p: Vec3) -> f32 {
-        let (w, ht) = (self.width as f32, self.height as f32);
-        self.occlusion_over(lookup, p, [lookup.blur * w + lookup.width, lookup.blur * ht + lookup.width])
+        let (view, lookup) = self.view_for(lookup, p);
+        let (w, ht) = (view.width as f32, view.height as f32);
+        view.occlusion_over(&lookup, p, [lookup.blur * w + lookup.width, lookup.blur * ht + lookup.width])
+    }
+
+    /// The view that answers for `p` (render camera space) and the lookup reaching it. A map of
+    /// one view: itself and `lookup` as they are. Of many views, as Aqsis's shadow sampler
+    /// chooses (the view in which `p` lies deepest along the view's axis: for views around one
+    /// light position, the one looking most nearly at `p`), but only among the views whose
+    /// frustum holds `p`, so a point another view sees is never lit for lack of a view that
+    /// does not; ties go to the earlier view. A point no view holds: the first view (which
+    /// answers unshadowed).
+    pub fn view_for(&self, lookup: &ShadowLookup, p: Vec3) -> (&ShadowMap, ShadowLookup) {
+        if self.more_views.is_empty() {
+            return (self, *lookup);
+        }
+        let mut best: Option<(f32, &ShadowMap, ShadowLookup)> = None;
+        for view in std::iter::once(self).chain(&self.more_views) {
+            let placed = ShadowLookup { to_map_camera: view.camera.world_to_camera * lookup.camera_to_world, to_map_ndc: view.camera.world_to_ndc * lookup.camera_to_world, ..*lookup };
+            if let Some((depth, _)) = view.project(&placed, p)
+                && best.as_ref().is_none_or(|(deepest, _, _)| depth > *deepest)
+            {
+                best = Some((depth, view, placed));
+            }
+        }
+        best.map_or((self, *lookup), |(_, view, placed)| (view, placed))
+    }
+
+    /// `p`'s depth in the map's camera and its NDC (u, v), when it lies in the map's frustum
+    /// (in front of its camera, inside the image).
+    #[inline]
+    fn project(&self, lookup: &ShadowLookup, p: Vec3) -> Option<(f32, [f32; 2])> {
+        let depth = lookup.to_map_camera.transform_point3(p).z;
+        let h = lookup.to_map_ndc * p.extend(1.0);
+        // Behind the map's camera (perspective w ≤ 0) or not a number: nothing to compare with.
+        if !(h.w > 0.0) || !depth.is_finite() {
+            return None;
+        }
+        let (u, v) = (h.x / h.w, h.y / h.w);
+        ((0.0..=1.0).contains(&u) && (0.0..=1.0).contains(&v)).then_some((depth, [u, v]))
     }
 
     /// The extent in texels (x, y) of the parallelogram `p`, `p + dp[0]`, `p + dp[1]` (render
@@ -203,17 +262,9 @@ impl ShadowMap {
     }
 
     /// The share (0..1) of a filter box `box_texels` wide around `p` that is in shadow.
+    /// This view alone (see [`ShadowMap::view_for`] for a map of many).
     pub fn occlusion_over(&self, lookup: &ShadowLookup, p: Vec3, box_texels: [f32; 2]) -> f32 {
-        let depth = lookup.to_map_camera.transform_point3(p).z;
-        let h = lookup.to_map_ndc * p.extend(1.0);
-        // Behind the map's camera (perspective w ≤ 0) or not a number: nothing to compare with.
-        if !(h.w > 0.0) || !depth.is_finite() {
-            return 0.0;
-        }
-        let (u, v) = (h.x / h.w, h.y / h.w);
-        if !(0.0..=1.0).contains(&u) || !(0.0..=1.0).contains(&v) {
-            return 0.0;
-        }
+        let Some((depth, [u, v])) = self.project(lookup, p) else { return 0.0 };
         let (w, ht) = (self.width as f32, self.height as f32);
         let [box_u, box_v] = box_texels;
         let side = lookup.samples_per_side.max(1);
@@ -260,6 +311,60 @@ impl ShadowMap {
         }
         shadowed / (side * side) as f32
     }
+}
+
+/// The file starts as a TIFF does (`II*\0` or `MM\0*`, or BigTIFF's 43).
+fn is_tiff(path: &Path) -> bool {
+    let mut head = [0u8; 4];
+    std::fs::File::open(path).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head)).is_ok() && matches!(head, [b'I', b'I', 42 | 43, 0] | [b'M', b'M', 0, 42 | 43])
+}
+
+/// The views of a TIFF shadow map another tool made (PRMan's, Aqsis's `MakeShadow` or display):
+/// each directory one float depth image with its Pixar `MatrixWorldToCamera` and
+/// `MatrixWorldToScreen` tags ([`crate::texture::pixar`] has their layout). `first_only`: stop
+/// after the first.
+fn read_tiff_views(path: &Path, first_only: bool) -> Result<Vec<ShadowMap>, ShadowError> {
+    use crate::texture::pixar;
+    use tiff::decoder::{Decoder, DecodingResult};
+    let read_err = |message: String| ShadowError::Read { path: path.to_path_buf(), message };
+    let not_depth = |k: usize, message: String| ShadowError::NotDepth { path: path.to_path_buf(), message: format!("directory {k}: {message}") };
+    let file = std::fs::File::open(path).map_err(|e| read_err(e.to_string()))?;
+    let mut decoder = Decoder::new(std::io::BufReader::new(file)).map_err(|e| read_err(e.to_string()))?;
+    // The screen window [-1, 1]² (y up) → NDC (0, 0) top-left; applied before the divide by w.
+    let screen_to_ndc = Mat4::from_cols(Vec4::new(0.5, 0.0, 0.0, 0.0), Vec4::new(0.0, -0.5, 0.0, 0.0), Vec4::new(0.0, 0.0, 1.0, 0.0), Vec4::new(0.5, 0.5, 0.0, 1.0));
+    let mut views = Vec::new();
+    loop {
+        let k = views.len();
+        match pixar::ascii(&mut decoder, pixar::TEXTURE_FORMAT) {
+            Ok(None) => {}
+            Ok(Some(format)) if format == "Shadow" || format == "Occlusion" => {}
+            Ok(Some(other)) => return Err(not_depth(k, format!("its Pixar texture format is \"{other}\", not \"Shadow\""))),
+            Err(held) => return Err(not_depth(k, format!("its Pixar texture format is not text: {held}"))),
+        }
+        let mut matrix = |tag: u16, name: &str| match pixar::float_values(&mut decoder, tag, 16) {
+            Ok(Some(v)) => Ok(Mat4::from_cols_slice(&v)),
+            Ok(None) => Err(not_depth(k, format!("it has no {name} tag ({tag}); render it as a shadow map"))),
+            Err(held) => Err(not_depth(k, format!("its {name} (tag {tag}) is not 16 finite numbers: {held}"))),
+        };
+        let world_to_camera = matrix(pixar::WORLD_TO_CAMERA, "MatrixWorldToCamera")?;
+        let world_to_screen = matrix(pixar::WORLD_TO_SCREEN, "MatrixWorldToScreen")?;
+        let (width, height) = decoder.dimensions().map_err(|e| read_err(e.to_string()))?;
+        let depth = match decoder.read_image() {
+            Ok(DecodingResult::F32(v)) => v,
+            Ok(_) => return Err(not_depth(k, "its samples are not 32-bit floats".into())),
+            Err(e) => return Err(read_err(format!("directory {k}: {e}"))),
+        };
+        if width == 0 || height == 0 || depth.len() != width as usize * height as usize {
+            return Err(not_depth(k, "it is not one depth channel covering the image".into()));
+        }
+        let camera = DepthCamera { world_to_camera, world_to_ndc: screen_to_ndc * world_to_screen };
+        views.push(ShadowMap { width, height, camera, depth, more_views: Vec::new() });
+        if first_only || !decoder.more_images() {
+            break;
+        }
+        decoder.next_image().map_err(|e| read_err(e.to_string()))?;
+    }
+    Ok(views)
 }
 
 /// Writes depths as a float OpenEXR image with one `Z` channel and the camera attributes.
@@ -358,6 +463,10 @@ pub struct ShadowLookup {
     pub samples_per_side: u32,
     /// Depth bias.
     pub bias: f32,
+    /// Render camera space → world space: places the other views of a map of many
+    /// ([`ShadowMap::view_for`]).
+    #[serde(default)]
+    pub camera_to_world: Mat4,
 }
 
 /// Widest shadow filter box accepted, in texels (a wider one costs no more samples, but its
@@ -512,7 +621,7 @@ pub fn resolve_shadow_maps(lights: &mut [crate::shade::Light], maps: &mut Vec<Sh
         };
         let index = match loaded.iter().find(|(p, _)| p == path) {
             Some(&(_, index)) => index,
-            None => match ShadowMap::read(path) {
+            None => match ShadowMap::load(path) {
                 Ok(map) => {
                     let index = maps.len() as u32;
                     maps.push(map);
@@ -536,6 +645,7 @@ pub fn resolve_shadow_maps(lights: &mut [crate::shade::Light], maps: &mut Vec<Sh
             width: shadow.width.max(0.0),
             samples_per_side: samples.sqrt().round().max(1.0) as u32,
             bias: shadow.bias.unwrap_or(default_bias),
+            camera_to_world: shadow.camera_to_world,
         });
     }
     messages
@@ -555,7 +665,7 @@ pub fn resolve_program_shadow_maps(names: &[String], maps: &mut Vec<ShadowMap>, 
             messages.push(format!("warning: shadow map \"{name}\" named by a shader was not found; its lookups are unshadowed"));
             continue;
         };
-        match ShadowMap::read(&path) {
+        match ShadowMap::load(&path) {
             Ok(map) => {
                 let index = maps.len() as u32;
                 let lookup = ShadowLookup {
@@ -566,6 +676,7 @@ pub fn resolve_program_shadow_maps(names: &[String], maps: &mut Vec<ShadowMap>, 
                     width: 1.0,
                     samples_per_side: 4,
                     bias: default_bias,
+                    camera_to_world,
                 };
                 maps.push(map);
                 files.push(path.clone());
@@ -600,6 +711,7 @@ impl crate::shading::exec::Lookups for MapLookups<'_> {
         let samples = if options.samples.is_finite() { options.samples.clamp(1.0, 1024.0) } else { 16.0 };
         let blur = if options.blur.is_finite() { options.blur.max(0.0) } else { 0.0 };
         let lookup = ShadowLookup { blur, samples_per_side: samples.sqrt().round().max(1.0) as u32, bias: options.bias.unwrap_or(self.bias), ..*base };
+        let (map, lookup) = map.view_for(&lookup, p);
         let area = map.footprint_texels(&lookup, p, dp);
         let width = |k: usize| if options.width[k].is_finite() { options.width[k].max(0.0) * area[k] } else { 0.0 };
         let (w, h) = (map.width as f32, map.height as f32);

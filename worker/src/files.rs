@@ -356,7 +356,7 @@ impl JobFiles {
                 Some(file) => self.materialize(file).await.map_err(|e| format!("the job's shadow map {e}"))?,
                 None => path.clone(),
             };
-            let map = tokio::task::spawn_blocking(move || reyes_core::shadow::ShadowMap::read(&local)).await.map_err(|e| e.to_string())?;
+            let map = tokio::task::spawn_blocking(move || reyes_core::shadow::ShadowMap::load(&local)).await.map_err(|e| e.to_string())?;
             maps.push(map.map_err(|e| format!("the job's shadow map: {e}"))?);
         }
         Ok(maps)

@@ -7,11 +7,11 @@ use proptest::prelude::*;
 fn map_with(width: u32, height: u32, depth: impl Fn(u32, u32) -> f32) -> ShadowMap {
     let camera = DepthCamera::for_frame(Mat4::IDENTITY, &Camera::perspective(width, height, 90.0));
     let depth = (0..height).flat_map(|y| (0..width).map(move |x| (x, y))).map(|(x, y)| depth(x, y)).collect();
-    ShadowMap { width, height, camera, depth }
+    ShadowMap { width, height, camera, depth, more_views: Vec::new() }
 }
 
 fn lookup(map: &ShadowMap, width: f32, samples_per_side: u32, bias: f32) -> ShadowLookup {
-    ShadowLookup { map: 0, to_map_camera: map.camera.world_to_camera, to_map_ndc: map.camera.world_to_ndc, blur: 0.0, width, samples_per_side, bias }
+    ShadowLookup { map: 0, to_map_camera: map.camera.world_to_camera, to_map_ndc: map.camera.world_to_ndc, blur: 0.0, width, samples_per_side, bias, camera_to_world: Mat4::IDENTITY }
 }
 
 proptest! {

@@ -179,21 +179,44 @@ fn read_input(path: &Path) -> Result<ChannelImage, TextureError> {
 
 /// Makes a texture file from images on disk.
 pub fn make_texture_file(inputs: &[PathBuf], output: &Path, kind: &MakeKind, filter: &MipFilter) -> Result<(), TextureError> {
-    let (map_kind, swrap, twrap, fov) = match *kind {
-        MakeKind::Texture { swrap, twrap } => (MapKind::Texture, swrap, twrap, 90.0),
-        // Longitude wraps around; latitude stops at the poles.
-        MakeKind::LatLong => (MapKind::LatLong, Wrap::Periodic, Wrap::Clamp, 90.0),
-        MakeKind::CubeFace { fov } => (MapKind::CubeFace, Wrap::Clamp, Wrap::Clamp, if fov.is_finite() && fov > 0.0 && fov < 180.0 { fov } else { 90.0 }),
-    };
+    let (map_kind, swrap, twrap, fov) = spec_of(kind);
     let wanted = if map_kind == MapKind::CubeFace { 6 } else { 1 };
     if inputs.len() != wanted {
         return Err(TextureError::Read { path: output.to_path_buf(), message: format!("{} inputs where {wanted} are needed", inputs.len()) });
     }
     let images = inputs.iter().map(|p| read_input(p)).collect::<Result<Vec<_>, _>>()?;
-    let first = &images[0];
-    if let Some((bad, _)) = images.iter().zip(inputs).find(|(i, _)| (i.width, i.height, i.channels) != (first.width, first.height, first.channels)).map(|(i, p)| (p, i)) {
+    if let Some((_, bad)) = images.iter().zip(inputs).find(|(i, _)| (i.width, i.height, i.channels) != (images[0].width, images[0].height, images[0].channels)) {
         return Err(TextureError::Read { path: bad.clone(), message: "the cube faces differ in size or channels".into() });
     }
+    write_images(&images, output, (map_kind, swrap, twrap, fov), filter)
+}
+
+/// Makes a texture file from images already read: one, or six cube faces of one size (the
+/// faces of another tool's cube map, [`super::pixar::cube_faces`]).
+pub fn make_texture_from_images(images: &[ChannelImage], output: &Path, kind: &MakeKind, filter: &MipFilter) -> Result<(), TextureError> {
+    let wanted = if matches!(kind, MakeKind::CubeFace { .. }) { 6 } else { 1 };
+    if images.len() != wanted {
+        return Err(TextureError::Read { path: output.to_path_buf(), message: format!("{} images where {wanted} are needed", images.len()) });
+    }
+    for image in images {
+        check_size(output, image)?;
+    }
+    write_images(images, output, spec_of(kind), filter)
+}
+
+/// The map kind, wraps and field of view `kind` makes.
+fn spec_of(kind: &MakeKind) -> (MapKind, Wrap, Wrap, f32) {
+    match *kind {
+        MakeKind::Texture { swrap, twrap } => (MapKind::Texture, swrap, twrap, 90.0),
+        // Longitude wraps around; latitude stops at the poles.
+        MakeKind::LatLong => (MapKind::LatLong, Wrap::Periodic, Wrap::Clamp, 90.0),
+        MakeKind::CubeFace { fov } => (MapKind::CubeFace, Wrap::Clamp, Wrap::Clamp, if fov.is_finite() && fov > 0.0 && fov < 180.0 { fov } else { 90.0 }),
+    }
+}
+
+/// Builds each image's levels and writes them.
+fn write_images(images: &[ChannelImage], output: &Path, (map_kind, swrap, twrap, fov): (MapKind, Wrap, Wrap, f32), filter: &MipFilter) -> Result<(), TextureError> {
+    let Some(first) = images.first() else { return Err(TextureError::Read { path: output.to_path_buf(), message: "no images".into() }) };
     let faces: Vec<FaceLevels> = images.iter().map(|i| mip_levels(i, filter, swrap, twrap)).collect();
     let spec = WriteSpec { kind: map_kind, swrap, twrap, fov, channels: first.channels, depth: first.depth };
     write_texture(output, &spec, &faces)

@@ -26,6 +26,7 @@ pub mod environment;
 pub mod filter;
 pub mod format;
 pub mod make;
+pub mod pixar;
 pub mod source;
 
 pub use filter::{FilterKind, Footprint, ForcedFilter, LookupOptions};
@@ -209,14 +210,25 @@ pub fn locate(name: &str, places: &dyn crate::shadow::FilePlaces, dirs: &[PathBu
     places.candidates(name).into_iter().find(|p| p.is_file()).or_else(|| find_in(name, dirs))
 }
 
-/// Converts a plain image to a texture in the temporary folder (once per path, time and size).
+/// Converts a plain image, or another tool's texture ([`pixar`]), to a texture in the temporary
+/// folder (once per path, time, size and what its tags made of it).
 fn convert_on_first_use(path: &Path, identity: &(PathBuf, Option<std::time::SystemTime>, u64)) -> Result<PathBuf, TextureError> {
+    let recognized = pixar::recognize(path);
+    for warning in &recognized.warnings {
+        tracing::warn!(texture = %path.display(), "{warning}");
+    }
+    // A file with no wrap modes of its own is black outside [0, 1], as in Aqsis (its default
+    // wrap mode), whose images of such scenes show it.
+    let plain = make::MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black };
+    let kind = recognized.kind.as_ref().and_then(pixar::PixarKind::make_kind).unwrap_or(plain);
     // FNV-1a: a stable name for the same input on every run.
     let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
     let stamp = identity.1.and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
-    // The salt names how the conversion is made: a change to it must not reuse old files.
-    const CONVERSION: &[u8] = b"wrap black v2";
-    for byte in CONVERSION.iter().copied().chain(path.display().to_string().bytes()).chain(stamp.to_le_bytes()).chain(identity.2.to_le_bytes()) {
+    // The salt names how the conversion is made, and the kind what it made of the file's tags:
+    // a change to either must not reuse old files (v2's were all black, whatever the tags said).
+    const CONVERSION: &[u8] = b"pixar tags v3";
+    let made = format!("{kind:?}");
+    for byte in CONVERSION.iter().copied().chain(made.bytes()).chain(path.display().to_string().bytes()).chain(stamp.to_le_bytes()).chain(identity.2.to_le_bytes()) {
         hash = (hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
     }
     let dir = std::env::temp_dir().join("reyes-textures");
@@ -227,13 +239,34 @@ fn convert_on_first_use(path: &Path, identity: &(PathBuf, Option<std::time::Syst
         let _ = std::fs::File::options().write(true).open(&out).and_then(|f| f.set_modified(std::time::SystemTime::now()));
         return Ok(out);
     }
-    tracing::warn!(texture = %path.display(), converted = %out.display(), "texture is not mipmapped: converted on first use (make it with MakeTexture or `reyes maketexture` to skip this)");
-    // A file with no wrap modes of its own is black outside [0, 1], as in Aqsis (its default
-    // wrap mode), whose images of such scenes show it. Written whole, then renamed into place
-    // (`texture::format::write_texture`): a render running at the same time never opens half.
-    make::make_texture_file(&[path.to_path_buf()], &out, &make::MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }, &make::MipFilter::default())?;
+    // Written whole, then renamed into place (`texture::format::write_texture`): a render
+    // running at the same time never opens half.
+    match recognized.kind.as_ref().filter(|k| **k != pixar::PixarKind::Shadow) {
+        Some(pixar_kind) => {
+            tracing::warn!(texture = %path.display(), converted = %out.display(), kind = ?pixar_kind, "texture made by another tool: its top level is filtered into our levels on first use (its own lower levels are not used)");
+            convert_foreign(path, &out, &kind)?;
+        }
+        None => {
+            tracing::warn!(texture = %path.display(), converted = %out.display(), "texture is not mipmapped: converted on first use (make it with MakeTexture or `reyes maketexture` to skip this)");
+            make::make_texture_file(&[path.to_path_buf()], &out, &kind, &make::MipFilter::default())?;
+        }
+    }
     prune_converted(&dir, CONVERTED_CAP_BYTES, CONVERTED_MAX_AGE);
     Ok(out)
+}
+
+/// Makes our texture of another tool's: its top level (directory 0), cut into six faces for a
+/// cube, through the same levels as `MakeTexture`.
+fn convert_foreign(path: &Path, out: &Path, kind: &make::MakeKind) -> Result<(), TextureError> {
+    let image = crate::image_read::read_image_channels(path).map_err(|e| TextureError::Read { path: path.to_path_buf(), message: e.to_string() })?;
+    let images = match kind {
+        make::MakeKind::CubeFace { .. } => pixar::cube_faces(&image).ok_or_else(|| TextureError::Read {
+            path: path.to_path_buf(),
+            message: format!("a cube-face environment {}x{} does not split into faces three wide and two high", image.width, image.height),
+        })?,
+        _ => vec![image],
+    };
+    make::make_texture_from_images(&images, out, kind, &make::MipFilter::default())
 }
 
 /// Most bytes of converted textures kept in the temporary folder.
