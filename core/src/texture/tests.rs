@@ -314,3 +314,241 @@ fn a_plain_image_first_opened_by_many_threads_at_once_is_converted_once() {
     assert!(ids.iter().all(|&id| id == ids[0]), "{ids:?}");
     assert_eq!(cache.stats().converted, 1);
 }
+
+/// A Pixar tag's value as another tool writes it.
+pub(crate) enum PixarValue<'a> {
+    /// An ASCII tag.
+    Text(&'a str),
+    /// Float tags (one, or sixteen for a matrix).
+    Floats(&'a [f32]),
+}
+
+/// Samples of a TIFF written in a test: 8-bit RGB or one float channel.
+pub(crate) enum Samples {
+    /// Interleaved RGB.
+    Rgb8(Vec<u8>),
+    /// One channel of floats.
+    GrayF32(Vec<f32>),
+}
+
+/// Writes a TIFF another tool might have made: `w`×`h`, tiled `tile`×`tile` (uncompressed, edge
+/// tiles padded) or in LZW strips (`None`), with `tags` (Pixar tag number and value).
+pub(crate) fn write_foreign_tiff(path: &Path, w: u32, h: u32, samples: &Samples, tile: Option<u32>, tags: &[(u16, PixarValue)]) {
+    use tiff::encoder::{Compression, TiffEncoder, colortype};
+    use tiff::tags::Tag;
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let put = |dir: &mut tiff::encoder::DirectoryEncoder<'_, _, _>| {
+        for (tag, value) in tags {
+            match value {
+                PixarValue::Text(s) => dir.write_tag(Tag::Unknown(*tag), *s).unwrap(),
+                PixarValue::Floats(f) => dir.write_tag(Tag::Unknown(*tag), *f).unwrap(),
+            }
+        }
+    };
+    let Some(tile) = tile else {
+        let mut encoder = TiffEncoder::new(file).unwrap().with_compression(Compression::Lzw);
+        match samples {
+            Samples::Rgb8(v) => {
+                let mut image = encoder.new_image::<colortype::RGB8>(w, h).unwrap();
+                put(image.encoder());
+                image.write_data(v).unwrap();
+            }
+            Samples::GrayF32(v) => {
+                let mut image = encoder.new_image::<colortype::Gray32Float>(w, h).unwrap();
+                put(image.encoder());
+                image.write_data(v).unwrap();
+            }
+        }
+        return;
+    };
+    let (channels, bytes, format) = match samples {
+        Samples::Rgb8(_) => (3usize, 1usize, 1u16),
+        Samples::GrayF32(_) => (1, 4, 3),
+    };
+    let texel = |x: u32, y: u32| -> Vec<u8> {
+        let at = (y.min(h - 1) * w + x.min(w - 1)) as usize * channels;
+        match samples {
+            Samples::Rgb8(v) => v[at..at + 3].to_vec(),
+            Samples::GrayF32(v) => v[at].to_ne_bytes().to_vec(),
+        }
+    };
+    let mut encoder = TiffEncoder::new(file).unwrap();
+    let mut dir = encoder.image_directory().unwrap();
+    let (mut offsets, mut counts) = (Vec::new(), Vec::new());
+    for ty in 0..h.div_ceil(tile) {
+        for tx in 0..w.div_ceil(tile) {
+            let raw: Vec<u8> = (ty * tile..(ty + 1) * tile).flat_map(|y| (tx * tile..(tx + 1) * tile).flat_map(move |x| texel(x, y))).collect();
+            offsets.push(dir.write_data(raw.as_slice()).unwrap() as u32);
+            counts.push(raw.len() as u32);
+        }
+    }
+    dir.write_tag(Tag::ImageWidth, w).unwrap();
+    dir.write_tag(Tag::ImageLength, h).unwrap();
+    dir.write_tag(Tag::BitsPerSample, &vec![(bytes * 8) as u16; channels][..]).unwrap();
+    dir.write_tag(Tag::Compression, 1u16).unwrap();
+    dir.write_tag(Tag::PhotometricInterpretation, if channels == 3 { 2u16 } else { 1u16 }).unwrap();
+    dir.write_tag(Tag::SamplesPerPixel, channels as u16).unwrap();
+    dir.write_tag(Tag::PlanarConfiguration, 1u16).unwrap();
+    dir.write_tag(Tag::TileWidth, tile).unwrap();
+    dir.write_tag(Tag::TileLength, tile).unwrap();
+    dir.write_tag(Tag::TileOffsets, &offsets[..]).unwrap();
+    dir.write_tag(Tag::TileByteCounts, &counts[..]).unwrap();
+    dir.write_tag(Tag::SampleFormat, &vec![format; channels][..]).unwrap();
+    put(&mut dir);
+    dir.finish().unwrap();
+}
+
+/// Red left half, blue right half.
+fn halves(w: u32, h: u32) -> Samples {
+    Samples::Rgb8((0..h).flat_map(|_| (0..w).flat_map(move |x| if x < w / 2 { [255, 0, 0] } else { [0, 0, 255] })).collect())
+}
+
+fn header_of(cache: &TextureCache, path: &Path) -> std::sync::Arc<format::TextureHeader> {
+    cache.open(path).unwrap().1
+}
+
+#[test]
+fn pixar_wrap_modes_of_a_tiled_8_bit_texture_are_kept_instead_of_black() {
+    let dir = tempfile::tempdir().unwrap();
+    // txmake and maketx write "swrap,twrap".
+    write_foreign_tiff(&dir.path().join("t.tex"), 32, 24, &halves(32, 24), Some(16), &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("periodic,clamp"))]);
+    let cache = TextureCache::new(1 << 20);
+    let header = header_of(&cache, &dir.path().join("t.tex"));
+    assert_eq!((header.kind, header.swrap, header.twrap, header.channels), (MapKind::Texture, Wrap::Periodic, Wrap::Clamp, 3));
+    let dirs = [dir.path().to_path_buf()];
+    let textures = Textures::new(&cache, &dirs);
+    let options = LookupOptions { filter: FilterKind::Box, ..LookupOptions::default() };
+    // Past s = 1 periodic: the left (red) half again; past t = 1 clamped: the last row (red).
+    let red = [1.0, 0.0, 0.0];
+    for (s, t) in [(1.2, 0.5), (0.2, 1.4), (-0.8, -0.3)] {
+        let got = lookup(&textures, "t.tex", &options, point(s, t, 1e-3));
+        assert!(got.iter().zip(red).all(|(g, w)| (g - w).abs() < 0.02), "({s}, {t}): {got:?}");
+    }
+}
+
+#[test]
+fn pixar_wrap_modes_of_a_stripped_float_texture_are_kept_teqser_and_old_aqsis_spellings() {
+    let dir = tempfile::tempdir().unwrap();
+    // A ramp 0..4 along s (floats keep values above 1).
+    let ramp = Samples::GrayF32((0..8).flat_map(|_| (0..16).map(|x| x as f32 * 4.0 / 15.0)).collect());
+    write_foreign_tiff(&dir.path().join("clamp.tif"), 16, 8, &ramp, None, &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("clamp periodic box 1.000000 1.000000"))]);
+    write_foreign_tiff(&dir.path().join("black.tif"), 16, 8, &ramp, None, &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("black black"))]);
+    let cache = TextureCache::new(1 << 20);
+    let clamp = header_of(&cache, &dir.path().join("clamp.tif"));
+    assert_eq!((clamp.swrap, clamp.twrap, clamp.depth, clamp.channels), (Wrap::Clamp, Wrap::Periodic, SampleDepth::F32, 1));
+    assert_eq!((header_of(&cache, &dir.path().join("black.tif")).swrap, header_of(&cache, &dir.path().join("black.tif")).twrap), (Wrap::Black, Wrap::Black));
+    let dirs = [dir.path().to_path_buf()];
+    let textures = Textures::new(&cache, &dirs);
+    let options = LookupOptions { filter: FilterKind::Box, ..LookupOptions::default() };
+    let one = |name: &str, s: f32, t: f32| {
+        let mut out = [0.0];
+        textures.texture(name, &options, &[point(s, t, 1e-3)], 1, &mut out).unwrap();
+        out[0]
+    };
+    // Past s = 1 clamped: the last column's 4; past t = 1 periodic: the same ramp.
+    assert!((one("clamp.tif", 1.5, 0.5) - 4.0).abs() < 0.05, "{}", one("clamp.tif", 1.5, 0.5));
+    assert!((one("clamp.tif", 0.5, 1.5) - one("clamp.tif", 0.5, 0.5)).abs() < 1e-4);
+    assert_eq!(one("black.tif", 1.5, 0.5), 0.0);
+}
+
+#[test]
+fn a_pixar_latlong_environment_loads_as_an_environment() {
+    let dir = tempfile::tempdir().unwrap();
+    // North (t = 0, +z) half green, south half blue.
+    let image = Samples::Rgb8((0..16).flat_map(|y| (0..32).flat_map(move |_| if y < 8 { [0, 255, 0] } else { [0, 0, 255] })).collect());
+    write_foreign_tiff(&dir.path().join("sky.tex"), 32, 16, &image, Some(16), &[(pixar::TEXTURE_FORMAT, PixarValue::Text("LatLong Environment")), (pixar::WRAP_MODES, PixarValue::Text("periodic,clamp"))]);
+    let cache = TextureCache::new(1 << 20);
+    let dirs = [dir.path().to_path_buf()];
+    let textures = Textures::new(&cache, &dirs);
+    assert_eq!(header_of(&cache, &dir.path().join("sky.tex")).kind, MapKind::LatLong);
+    assert_eq!(textures.info("sky.tex").unwrap().kind, "environment");
+    for (d, want) in [(glam::Vec3::Z, [0.0, 1.0, 0.0]), (glam::Vec3::NEG_Z, [0.0, 0.0, 1.0])] {
+        let mut out = [0.0; 3];
+        textures.environment("sky.tex", &LookupOptions::default(), &[[d, glam::Vec3::ZERO, glam::Vec3::ZERO]], 3, &mut out).unwrap();
+        assert!(out.iter().zip(want).all(|(o, w)| (o - w).abs() < 1e-3), "{d}: {out:?}");
+    }
+}
+
+#[test]
+fn a_pixar_cube_face_environment_splits_its_three_by_two_image_into_faces() {
+    let dir = tempfile::tempdir().unwrap();
+    // teqser's layout: +x +y +z on the top row, -x -y -z beneath.
+    let colours = [[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 0], [0, 255, 255], [255, 0, 255]];
+    let face_at = |x: u32, y: u32| {
+        let (col, row) = ((x / 8) as usize, (y / 8) as usize);
+        colours[col * 2 + row]
+    };
+    let image = Samples::Rgb8((0..16).flat_map(|y| (0..24).flat_map(move |x| face_at(x, y))).collect());
+    write_foreign_tiff(&dir.path().join("cube.env"), 24, 16, &image, None, &[(pixar::TEXTURE_FORMAT, PixarValue::Text("CubeFace Environment")), (pixar::FOV_COT, PixarValue::Floats(&[1.0]))]);
+    let cache = TextureCache::new(1 << 20);
+    let header = header_of(&cache, &dir.path().join("cube.env"));
+    assert_eq!((header.kind, header.faces(), header.fov), (MapKind::CubeFace, 6, 90.0));
+    let dirs = [dir.path().to_path_buf()];
+    let textures = Textures::new(&cache, &dirs);
+    let axes = [glam::Vec3::X, glam::Vec3::NEG_X, glam::Vec3::Y, glam::Vec3::NEG_Y, glam::Vec3::Z, glam::Vec3::NEG_Z];
+    for (axis, colour) in axes.iter().zip(colours) {
+        let mut out = [0.0; 3];
+        textures.environment("cube.env", &LookupOptions::default(), &[[*axis, glam::Vec3::ZERO, glam::Vec3::ZERO]], 3, &mut out).unwrap();
+        let want = colour.map(|c| f32::from(c) / 255.0);
+        assert!(out.iter().zip(want).all(|(o, w)| (o - w).abs() < 1e-3), "{axis}: {out:?} vs {want:?}");
+    }
+}
+
+#[test]
+fn malformed_pixar_tags_warn_naming_the_file_and_value_and_convert_as_before() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &[(u16, PixarValue)], &str); 5] = [
+        ("mirror.tif", &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("periodic,mirror"))], "\"periodic,mirror\""),
+        ("one.tif", &[(pixar::WRAP_MODES, PixarValue::Text("clamp"))], "\"clamp\""),
+        ("kind.tif", &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Volume Texture"))], "\"Volume Texture\""),
+        ("fov.tif", &[(pixar::TEXTURE_FORMAT, PixarValue::Text("CubeFace Environment")), (pixar::FOV_COT, PixarValue::Floats(&[-1.0]))], "-1"),
+        ("wrapnum.tif", &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Floats(&[2.5]))], "2.5"),
+    ];
+    let cache = TextureCache::new(1 << 20);
+    for (name, tags, value) in cases {
+        let path = dir.path().join(name);
+        write_foreign_tiff(&path, 24, 16, &halves(24, 16), Some(16), tags);
+        let found = pixar::recognize(&path);
+        assert_eq!(found.kind, None, "{name}");
+        assert_eq!(found.warnings.len(), 1, "{name}: {:?}", found.warnings);
+        assert!(found.warnings[0].contains(&path.display().to_string()) && found.warnings[0].contains(value), "{name}: {:?}", found.warnings);
+        // As before: a plain texture, black outside.
+        let header = header_of(&cache, &path);
+        assert_eq!((header.kind, header.swrap, header.twrap), (MapKind::Texture, Wrap::Black, Wrap::Black), "{name}");
+    }
+    // A cube whose image does not split three by two.
+    let odd = dir.path().join("odd.env");
+    write_foreign_tiff(&odd, 20, 16, &halves(20, 16), None, &[(pixar::TEXTURE_FORMAT, PixarValue::Text("CubeFace Environment"))]);
+    let found = pixar::recognize(&odd);
+    assert!(found.kind.is_none() && found.warnings.len() == 1 && found.warnings[0].contains("20x16"), "{found:?}");
+    // Files with no Pixar tags: nothing to say.
+    let plain = dir.path().join("plain.tif");
+    write_tiff(&plain, 8, 8, checker);
+    assert_eq!(pixar::recognize(&plain), pixar::Recognized::default());
+}
+
+/// The cache file name the conversion before Pixar tags (salt "wrap black v2") gave a file.
+fn v2_conversion_name(path: &Path) -> PathBuf {
+    let meta = std::fs::metadata(path).unwrap();
+    let stamp = meta.modified().unwrap().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    for byte in b"wrap black v2".iter().copied().chain(path.display().to_string().bytes()).chain(stamp.to_le_bytes()).chain(meta.len().to_le_bytes()) {
+        hash = (hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+    }
+    std::env::temp_dir().join("reyes-textures").join(format!("{hash:016x}.tx"))
+}
+
+#[test]
+fn a_black_conversion_left_by_the_old_cache_key_is_not_reused_for_a_tagged_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("old.tex");
+    write_foreign_tiff(&path, 32, 24, &halves(32, 24), Some(16), &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("periodic,periodic"))]);
+    // What the old conversion left for this very file: black wraps.
+    let stale = v2_conversion_name(&path);
+    std::fs::create_dir_all(stale.parent().unwrap()).unwrap();
+    make_texture_file(&[path.clone()], &stale, &MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }, &MipFilter::default()).unwrap();
+    let header = header_of(&TextureCache::new(1 << 20), &path);
+    assert_ne!(header.path, stale);
+    assert_eq!((header.swrap, header.twrap), (Wrap::Periodic, Wrap::Periodic));
+    let _ = std::fs::remove_file(stale);
+}
