@@ -213,3 +213,145 @@ fn shadow_filter_box_spreads_as_aqsis_gaussian() {
     assert_eq!(gaussian_matched_box(f32::INFINITY, 0.0), crate::shadow::MAX_FILTER_TEXELS);
     assert_eq!(gaussian_matched_box(f32::NAN, 0.0), crate::shadow::MAX_FILTER_TEXELS);
 }
+
+/// An orthographic view down +z of the window x ∈ [cx − 1, cx + 1], y ∈ [−1, 1], its camera at
+/// z = `cz` (world = render camera space), `size`² texels all at `depth`.
+fn ortho_view(cx: f32, cz: f32, size: u32, depth: f32) -> ShadowMap {
+    let world_to_camera = Mat4::from_translation(Vec3::new(-cx, 0.0, -cz));
+    let camera_to_ndc = Mat4::from_cols(Vec4::new(0.5, 0.0, 0.0, 0.0), Vec4::new(0.0, -0.5, 0.0, 0.0), Vec4::new(0.0, 0.0, 1.0, 0.0), Vec4::new(0.5, 0.5, 0.0, 1.0));
+    let camera = DepthCamera { world_to_camera, world_to_ndc: camera_to_ndc * world_to_camera };
+    ShadowMap { width: size, height: size, camera, depth: vec![depth; (size * size) as usize], more_views: Vec::new() }
+}
+
+/// Views in one map, as [`ShadowMap::load`] packs them.
+fn many(views: Vec<ShadowMap>) -> ShadowMap {
+    let mut views = views.into_iter();
+    let mut first = views.next().unwrap();
+    first.more_views = views.collect();
+    first
+}
+
+#[test]
+fn a_point_seen_only_by_the_second_view_is_shadowed_by_it_and_one_in_no_view_is_lit() {
+    // An occluder at depth 1 in both views: view 0 over x ∈ [-3, -1], view 1 over [1, 3].
+    let map = many(vec![ortho_view(-2.0, 0.0, 8, 1.0), ortho_view(2.0, 0.0, 8, 1.0)]);
+    let l = lookup(&map, 1.0, 2, 0.0);
+    assert_eq!(map.occlusion(&l, Vec3::new(2.0, 0.0, 5.0)), 1.0, "only view 1 sees it, behind the occluder");
+    assert_eq!(map.occlusion(&l, Vec3::new(2.0, 0.0, 0.5)), 0.0, "only view 1 sees it, in front");
+    assert_eq!(map.occlusion(&l, Vec3::new(-2.0, 0.0, 5.0)), 1.0, "view 0");
+    assert_eq!(map.occlusion(&l, Vec3::new(0.0, 0.0, 5.0)), 0.0, "between the views: in no frustum");
+    assert_eq!(map.occlusion(&l, Vec3::new(2.0, 0.0, -5.0)), 0.0, "behind every camera");
+    // View 0 alone (the one view `shadow()` used before) leaves the first point lit.
+    let first_only = ortho_view(-2.0, 0.0, 8, 1.0);
+    assert_eq!(first_only.occlusion(&l, Vec3::new(2.0, 0.0, 5.0)), 0.0);
+}
+
+#[test]
+fn of_views_holding_a_point_the_one_it_lies_deepest_in_answers_as_in_aqsis() {
+    // Both see x ∈ [-1, 1]; view 0 (camera at z = 0) saw nothing, view 1 (camera at z = -5)
+    // an occluder at depth 7. The point at z = 5 is 5 deep in view 0 and 10 in view 1.
+    let p = Vec3::new(0.0, 0.0, 5.0);
+    let lit_then_shadowed = many(vec![ortho_view(0.0, 0.0, 8, f32::INFINITY), ortho_view(0.0, -5.0, 8, 7.0)]);
+    assert_eq!(lit_then_shadowed.occlusion(&lookup(&lit_then_shadowed, 1.0, 2, 0.0), p), 1.0);
+    // The same views in the other order: the same answer, whichever comes first.
+    let shadowed_then_lit = many(vec![ortho_view(0.0, -5.0, 8, 7.0), ortho_view(0.0, 0.0, 8, f32::INFINITY)]);
+    assert_eq!(shadowed_then_lit.occlusion(&lookup(&shadowed_then_lit, 1.0, 2, 0.0), p), 1.0);
+    // The deeper view lit, the shallower shadowed: lit.
+    let deeper_lit = many(vec![ortho_view(0.0, 0.0, 8, 1.0), ortho_view(0.0, -5.0, 8, f32::INFINITY)]);
+    assert_eq!(deeper_lit.occlusion(&lookup(&deeper_lit, 1.0, 2, 0.0), p), 0.0);
+}
+
+#[test]
+fn shaders_shadow_calls_choose_among_the_views_of_a_multi_view_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let views = [ortho_view(-2.0, 0.0, 8, 1.0), ortho_view(2.0, 0.0, 8, 1.0)];
+    write_depth_views(&dir.path().join("many.shad"), &views.iter().map(DepthView::of).collect::<Vec<_>>()).unwrap();
+    views[0].write(&dir.path().join("one.shad")).unwrap();
+    // A file of one view loads as it reads, with no other views.
+    let one = ShadowMap::load(&dir.path().join("one.shad")).unwrap();
+    assert_eq!(one, ShadowMap::read(&dir.path().join("one.shad")).unwrap());
+    assert!(one.more_views.is_empty());
+    let (mut maps, mut files) = (Vec::new(), Vec::new());
+    let names = ["many.shad".to_string(), "one.shad".to_string()];
+    let (lookups, messages) = resolve_program_shadow_maps(&names, &mut maps, &mut files, Mat4::IDENTITY, 0.0, &InFolder(dir.path().to_path_buf()));
+    assert!(messages.is_empty(), "{messages:?}");
+    assert_eq!(maps[0].more_views.len(), 1);
+    let cache = crate::texture::cache::TextureCache::new(1 << 20);
+    let occlusion = crate::occlusion::OcclusionMaps::default();
+    let map_lookups = MapLookups { maps: &maps, names: &lookups, bias: 0.0, textures: crate::texture::Textures::new(&cache, &[]), occlusion: &occlusion, camera_to_world: Mat4::IDENTITY };
+    let options = ShadowOptions { blur: 0.0, samples: 4.0, bias: None, width: [1.0, 1.0] };
+    let shadow = |name: &str, p: Vec3| crate::shading::exec::Lookups::shadow(&map_lookups, name, p, [Vec3::ZERO; 2], &options);
+    assert_eq!(shadow("many.shad", Vec3::new(2.0, 0.0, 5.0)), Some(1.0), "seen by the second view only");
+    assert_eq!(shadow("many.shad", Vec3::new(0.0, 0.0, 5.0)), Some(0.0), "in no view");
+    assert_eq!(shadow("one.shad", Vec3::new(2.0, 0.0, 5.0)), Some(0.0), "outside the only view");
+    assert_eq!(shadow("one.shad", Vec3::new(-2.0, 0.0, 5.0)), Some(1.0));
+}
+
+/// Writes a TIFF shadow map as PRMan and Aqsis do: one float directory per view, with its Pixar
+/// matrices as sixteen floats (`None`: the tag left out) and texture format.
+fn write_pixar_shadow(path: &Path, views: &[(u32, u32, Vec<f32>, Option<&[f32]>, Option<&[f32]>)], format: &str) {
+    use crate::texture::pixar;
+    use tiff::encoder::{TiffEncoder, colortype::Gray32Float};
+    use tiff::tags::Tag;
+    let mut encoder = TiffEncoder::new(std::io::BufWriter::new(std::fs::File::create(path).unwrap())).unwrap();
+    for (w, h, depth, to_camera, to_screen) in views {
+        let mut image = encoder.new_image::<Gray32Float>(*w, *h).unwrap();
+        image.encoder().write_tag(Tag::Unknown(pixar::TEXTURE_FORMAT), format).unwrap();
+        if let Some(m) = to_camera {
+            image.encoder().write_tag(Tag::Unknown(pixar::WORLD_TO_CAMERA), *m).unwrap();
+        }
+        if let Some(m) = to_screen {
+            image.encoder().write_tag(Tag::Unknown(pixar::WORLD_TO_SCREEN), *m).unwrap();
+        }
+        image.write_data(depth).unwrap();
+    }
+}
+
+#[test]
+fn a_pixar_tiff_shadow_map_loads_with_its_matrices_row_vector_layout_and_screen_window() {
+    let dir = tempfile::tempdir().unwrap();
+    // Row-vector matrices row by row, as Aqsis's CqMatrix stores them: the translation is
+    // elements 12..14. The camera sits at z = -1; the screen is the camera's x, y halved
+    // (an orthographic window [-2, 2]²), z kept.
+    let to_camera = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0];
+    let to_screen = [0.5, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0];
+    // Left half of the image: an occluder at depth 3; right half: nothing.
+    let depth: Vec<f32> = (0..8).flat_map(|_| (0..8).map(|x| if x < 4 { 3.0 } else { f32::INFINITY })).collect();
+    let path = dir.path().join("aqsis.shd");
+    write_pixar_shadow(&path, &[(8, 8, depth.clone(), Some(&to_camera), Some(&to_screen)), (8, 8, vec![0.5; 64], Some(&to_camera), Some(&to_screen))], "Shadow");
+    let map = ShadowMap::load(&path).unwrap();
+    assert_eq!((map.width, map.height, map.more_views.len()), (8, 8, 1));
+    assert_eq!(map.depth, depth);
+    assert_eq!(map.camera.world_to_camera.transform_point3(Vec3::ZERO), Vec3::new(0.0, 0.0, 1.0));
+    // World (1, 1, 4): screen (0.5, 0.5), so NDC u = 0.75 and v = 0.25 (y down).
+    let h = map.camera.world_to_ndc * Vec4::new(1.0, 1.0, 4.0, 1.0);
+    assert!(((h.x / h.w) - 0.75).abs() < 1e-6 && ((h.y / h.w) - 0.25).abs() < 1e-6, "{h}");
+    assert_eq!(ShadowMap::read(&path).unwrap().more_views.len(), 0, "read gives the first view alone");
+    let l = lookup(&map, 1.0, 1, 0.0);
+    // Depth 5 behind the left half's occluder; the right half saw nothing; nearer than 3 lit.
+    let first = ShadowMap { more_views: Vec::new(), ..map.clone() };
+    assert_eq!(first.occlusion(&l, Vec3::new(-1.0, 0.0, 4.0)), 1.0);
+    assert_eq!(first.occlusion(&l, Vec3::new(1.0, 0.0, 4.0)), 0.0);
+    assert_eq!(first.occlusion(&l, Vec3::new(-1.0, 0.0, 1.0)), 0.0);
+}
+
+#[test]
+fn malformed_pixar_shadow_tiffs_are_errors_naming_the_file_and_the_tag() {
+    let dir = tempfile::tempdir().unwrap();
+    let m: [f32; 16] = Mat4::IDENTITY.to_cols_array();
+    let short = &m[..15];
+    let cases: [(&str, Option<&[f32]>, Option<&[f32]>, &str, &str); 4] = [
+        ("noscreen.shd", Some(&m), None, "Shadow", "MatrixWorldToScreen"),
+        ("nocamera.shd", None, Some(&m), "Shadow", "MatrixWorldToCamera"),
+        ("short.shd", Some(short), Some(&m), "Shadow", "33306"),
+        ("texture.shd", Some(&m), Some(&m), "Plain Texture", "\"Plain Texture\""),
+    ];
+    for (name, to_camera, to_screen, format, said) in cases {
+        let path = dir.path().join(name);
+        write_pixar_shadow(&path, &[(4, 4, vec![1.0; 16], to_camera, to_screen)], format);
+        let e = ShadowMap::load(&path).unwrap_err();
+        assert!(matches!(e, ShadowError::NotDepth { .. }), "{name}: {e}");
+        let e = e.to_string();
+        assert!(e.contains(name) && e.contains(said), "{name}: {e}");
+    }
+}
