@@ -4,7 +4,11 @@
 //!
 //! - **File format.** Depth files and shadow maps are both OpenEXR images with one float `Z`
 //!   channel and OpenEXR's standard `worldToCamera` and `worldToNDC` attributes, so other tools
-//!   read them. `MakeShadow` checks its input is such a file and writes the map.
+//!   read them. `MakeShadow` checks its input is such a file and writes the map. TIFF maps other
+//!   tools made (float directories with Pixar matrix tags, [`crate::texture::pixar`]) are read
+//!   too.
+//! - **Many views.** A file of many views answers each point from one view
+//!   ([`ShadowMap::view_for`]: the deepest holding the point, as Aqsis chooses).
 //! - **Lookup.** A shading point (render camera space) goes to the map's camera space for its
 //!   depth and to the map's NDC for its texel. The filter box is `blur` (a fraction of the map)
 //!   plus `width` texels wide (an RSL `shadow()` call's box spreads as PRMan's Gaussian over the

@@ -287,15 +287,25 @@ fn shaders_shadow_calls_choose_among_the_views_of_a_multi_view_file() {
     assert_eq!(shadow("one.shad", Vec3::new(-2.0, 0.0, 5.0)), Some(1.0));
 }
 
-/// Writes a TIFF shadow map as PRMan and Aqsis do: one float directory per view, with its Pixar
-/// matrices as sixteen floats (`None`: the tag left out) and texture format.
-fn write_pixar_shadow(path: &Path, views: &[(u32, u32, Vec<f32>, Option<&[f32]>, Option<&[f32]>)], format: &str) {
+/// One directory of a TIFF shadow map: size, depths, and its Pixar matrices as sixteen floats
+/// (`None`: the tag left out).
+struct PixarView<'a> {
+    width: u32,
+    height: u32,
+    depth: Vec<f32>,
+    to_camera: Option<&'a [f32]>,
+    to_screen: Option<&'a [f32]>,
+}
+
+/// Writes a TIFF shadow map as PRMan and Aqsis do: one float directory per view, with its
+/// texture format.
+fn write_pixar_shadow(path: &Path, views: &[PixarView], format: &str) {
     use crate::texture::pixar;
     use tiff::encoder::{TiffEncoder, colortype::Gray32Float};
     use tiff::tags::Tag;
     let mut encoder = TiffEncoder::new(std::io::BufWriter::new(std::fs::File::create(path).unwrap())).unwrap();
-    for (w, h, depth, to_camera, to_screen) in views {
-        let mut image = encoder.new_image::<Gray32Float>(*w, *h).unwrap();
+    for PixarView { width, height, depth, to_camera, to_screen } in views {
+        let mut image = encoder.new_image::<Gray32Float>(*width, *height).unwrap();
         image.encoder().write_tag(Tag::Unknown(pixar::TEXTURE_FORMAT), format).unwrap();
         if let Some(m) = to_camera {
             image.encoder().write_tag(Tag::Unknown(pixar::WORLD_TO_CAMERA), *m).unwrap();
@@ -318,7 +328,8 @@ fn a_pixar_tiff_shadow_map_loads_with_its_matrices_row_vector_layout_and_screen_
     // Left half of the image: an occluder at depth 3; right half: nothing.
     let depth: Vec<f32> = (0..8).flat_map(|_| (0..8).map(|x| if x < 4 { 3.0 } else { f32::INFINITY })).collect();
     let path = dir.path().join("aqsis.shd");
-    write_pixar_shadow(&path, &[(8, 8, depth.clone(), Some(&to_camera), Some(&to_screen)), (8, 8, vec![0.5; 64], Some(&to_camera), Some(&to_screen))], "Shadow");
+    let view = |depth: Vec<f32>| PixarView { width: 8, height: 8, depth, to_camera: Some(&to_camera), to_screen: Some(&to_screen) };
+    write_pixar_shadow(&path, &[view(depth.clone()), view(vec![0.5; 64])], "Shadow");
     let map = ShadowMap::load(&path).unwrap();
     assert_eq!((map.width, map.height, map.more_views.len()), (8, 8, 1));
     assert_eq!(map.depth, depth);
@@ -340,7 +351,9 @@ fn malformed_pixar_shadow_tiffs_are_errors_naming_the_file_and_the_tag() {
     let dir = tempfile::tempdir().unwrap();
     let m: [f32; 16] = Mat4::IDENTITY.to_cols_array();
     let short = &m[..15];
-    let cases: [(&str, Option<&[f32]>, Option<&[f32]>, &str, &str); 4] = [
+    // File, world-to-camera, world-to-screen, texture format, what the error must name.
+    type Case<'a> = (&'a str, Option<&'a [f32]>, Option<&'a [f32]>, &'a str, &'a str);
+    let cases: [Case; 4] = [
         ("noscreen.shd", Some(&m), None, "Shadow", "MatrixWorldToScreen"),
         ("nocamera.shd", None, Some(&m), "Shadow", "MatrixWorldToCamera"),
         ("short.shd", Some(short), Some(&m), "Shadow", "33306"),
@@ -348,7 +361,7 @@ fn malformed_pixar_shadow_tiffs_are_errors_naming_the_file_and_the_tag() {
     ];
     for (name, to_camera, to_screen, format, said) in cases {
         let path = dir.path().join(name);
-        write_pixar_shadow(&path, &[(4, 4, vec![1.0; 16], to_camera, to_screen)], format);
+        write_pixar_shadow(&path, &[PixarView { width: 4, height: 4, depth: vec![1.0; 16], to_camera, to_screen }], format);
         let e = ShadowMap::load(&path).unwrap_err();
         assert!(matches!(e, ShadowError::NotDepth { .. }), "{name}: {e}");
         let e = e.to_string();

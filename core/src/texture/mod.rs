@@ -10,7 +10,8 @@
 //! - **Making** ([`make`]): `MakeTexture`, `MakeLatLongEnvironment`, `MakeCubeFaceEnvironment`
 //!   and `reyes maketexture`; inputs TIFF (8/16-bit, float, any channel count, strips or tiles),
 //!   PNG, EXR. A plain image named by a lookup is converted on first use (with a warning) into
-//!   the temporary folder, keyed by its path, time and size.
+//!   the temporary folder, keyed by its path, time and size. Another tool's texture (Pixar TIFF
+//!   tags, [`pixar`]) is converted the same way, keeping its wraps and kind.
 //! - **Cache** ([`cache`]): one per process ([`cache::global`]), bounded by
 //!   `Option "limits" "texturememory"` (KiB) or `--texture-memory`; tiles on demand, least
 //!   recently used evicted; lazily opened files, a bound on open handles. Pixels never depend on

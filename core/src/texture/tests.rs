@@ -316,7 +316,7 @@ fn a_plain_image_first_opened_by_many_threads_at_once_is_converted_once() {
 }
 
 /// A Pixar tag's value as another tool writes it.
-pub(crate) enum PixarValue<'a> {
+enum PixarValue<'a> {
     /// An ASCII tag.
     Text(&'a str),
     /// Float tags (one, or sixteen for a matrix).
@@ -324,7 +324,7 @@ pub(crate) enum PixarValue<'a> {
 }
 
 /// Samples of a TIFF written in a test: 8-bit RGB or one float channel.
-pub(crate) enum Samples {
+enum Samples {
     /// Interleaved RGB.
     Rgb8(Vec<u8>),
     /// One channel of floats.
@@ -333,7 +333,7 @@ pub(crate) enum Samples {
 
 /// Writes a TIFF another tool might have made: `w`×`h`, tiled `tile`×`tile` (uncompressed, edge
 /// tiles padded) or in LZW strips (`None`), with `tags` (Pixar tag number and value).
-pub(crate) fn write_foreign_tiff(path: &Path, w: u32, h: u32, samples: &Samples, tile: Option<u32>, tags: &[(u16, PixarValue)]) {
+fn write_foreign_tiff(path: &Path, w: u32, h: u32, samples: &Samples, tile: Option<u32>, tags: &[(u16, PixarValue)]) {
     use tiff::encoder::{Compression, TiffEncoder, colortype};
     use tiff::tags::Tag;
     let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
@@ -497,7 +497,9 @@ fn a_pixar_cube_face_environment_splits_its_three_by_two_image_into_faces() {
 #[test]
 fn malformed_pixar_tags_warn_naming_the_file_and_value_and_convert_as_before() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, &[(u16, PixarValue)], &str); 5] = [
+    // File, tags, the value the warning must name.
+    type Case<'a> = (&'a str, &'a [(u16, PixarValue<'a>)], &'a str);
+    let cases: [Case; 5] = [
         ("mirror.tif", &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("periodic,mirror"))], "\"periodic,mirror\""),
         ("one.tif", &[(pixar::WRAP_MODES, PixarValue::Text("clamp"))], "\"clamp\""),
         ("kind.tif", &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Volume Texture"))], "\"Volume Texture\""),
@@ -546,7 +548,7 @@ fn a_black_conversion_left_by_the_old_cache_key_is_not_reused_for_a_tagged_file(
     // What the old conversion left for this very file: black wraps.
     let stale = v2_conversion_name(&path);
     std::fs::create_dir_all(stale.parent().unwrap()).unwrap();
-    make_texture_file(&[path.clone()], &stale, &MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }, &MipFilter::default()).unwrap();
+    make_texture_file(std::slice::from_ref(&path), &stale, &MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }, &MipFilter::default()).unwrap();
     let header = header_of(&TextureCache::new(1 << 20), &path);
     assert_ne!(header.path, stale);
     assert_eq!((header.swrap, header.twrap), (Wrap::Periodic, Wrap::Periodic));
