@@ -42,20 +42,10 @@ pub const WORLD_TO_CAMERA: u16 = 33306;
 /// What a file's Pixar tags say it is.
 #[derive(Clone, Debug, PartialEq)]
 pub enum PixarKind {
-    /// `Plain Texture` with its wrap modes.
-    Texture {
-        /// Along s.
-        swrap: Wrap,
-        /// Along t.
-        twrap: Wrap,
-    },
-    /// `LatLong Environment`.
-    LatLong,
-    /// `CubeFace Environment`, six faces in a 3×2 image, each `fov` degrees wide.
-    CubeFace {
-        /// Field of view of each face, degrees.
-        fov: f32,
-    },
+    /// A texture or environment, made as the `MakeTexture` request of that kind would make it:
+    /// `Plain Texture` with its wraps, `LatLong Environment`, `CubeFace Environment` (six faces
+    /// in a 3×2 image) with its field of view.
+    Map(MakeKind),
     /// `Shadow` or `Occlusion`: depth views with their cameras (read by [`crate::shadow`]).
     Shadow,
 }
@@ -64,10 +54,8 @@ impl PixarKind {
     /// How the conversion makes our texture of it; `None`: as a plain image (a shadow file
     /// looked up as a texture).
     pub fn make_kind(&self) -> Option<MakeKind> {
-        match *self {
-            PixarKind::Texture { swrap, twrap } => Some(MakeKind::Texture { swrap, twrap }),
-            PixarKind::LatLong => Some(MakeKind::LatLong),
-            PixarKind::CubeFace { fov } => Some(MakeKind::CubeFace { fov }),
+        match self {
+            PixarKind::Map(kind) => Some(kind.clone()),
             PixarKind::Shadow => None,
         }
     }
@@ -150,9 +138,9 @@ pub fn recognize(path: &Path) -> Recognized {
         None | Some("Plain Texture") => match wraps {
             Ok(None) if format.is_none() => None,
             // A plain texture naming no wraps is black outside, as before.
-            Ok(None) => Some(PixarKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black }),
+            Ok(None) => Some(PixarKind::Map(MakeKind::Texture { swrap: Wrap::Black, twrap: Wrap::Black })),
             Ok(Some(text)) => match parse_wraps(&text) {
-                Some((swrap, twrap)) => Some(PixarKind::Texture { swrap, twrap }),
+                Some((swrap, twrap)) => Some(PixarKind::Map(MakeKind::Texture { swrap, twrap })),
                 None => {
                     warn(format!("its Pixar wrap modes \"{text}\" (tag {WRAP_MODES}) are not two of periodic, clamp, black"));
                     None
@@ -163,14 +151,14 @@ pub fn recognize(path: &Path) -> Recognized {
                 None
             }
         },
-        Some("LatLong Environment") => Some(PixarKind::LatLong),
+        Some("LatLong Environment") => Some(PixarKind::Map(MakeKind::LatLong)),
         Some("CubeFace Environment") => match (float_values(&mut decoder, FOV_COT, 1), decoder.dimensions()) {
             (_, Ok((w, h))) if w % 3 != 0 || h % 2 != 0 || w == 0 || h == 0 => {
                 warn(format!("its cube faces do not tile its {w}x{h} image three wide and two high"));
                 None
             }
-            (Ok(None), _) => Some(PixarKind::CubeFace { fov: 90.0 }),
-            (Ok(Some(cot)), _) if cot[0] > 0.0 => Some(PixarKind::CubeFace { fov: 2.0 * (1.0 / cot[0]).atan().to_degrees() }),
+            (Ok(None), _) => Some(PixarKind::Map(MakeKind::CubeFace { fov: 90.0 })),
+            (Ok(Some(cot)), _) if cot[0] > 0.0 => Some(PixarKind::Map(MakeKind::CubeFace { fov: 2.0 * (1.0 / cot[0]).atan().to_degrees() })),
             (Ok(Some(cot)), _) => {
                 warn(format!("its Pixar field-of-view cotangent {} (tag {FOV_COT}) is not positive", cot[0]));
                 None

@@ -122,6 +122,17 @@ fn bad_files_are_errors_naming_them_never_panics() {
     assert_eq!(levels.levels.len(), 1);
 }
 
+/// Each axis's direction in cube environment `name` finds its face's colour (+x −x +y −y +z −z).
+fn assert_faces(textures: &Textures, name: &str, colours: [[u8; 3]; 6]) {
+    let axes = [glam::Vec3::X, glam::Vec3::NEG_X, glam::Vec3::Y, glam::Vec3::NEG_Y, glam::Vec3::Z, glam::Vec3::NEG_Z];
+    for (axis, colour) in axes.iter().zip(colours) {
+        let mut out = [0.0; 3];
+        textures.environment(name, &LookupOptions::default(), &[[*axis, glam::Vec3::ZERO, glam::Vec3::ZERO]], 3, &mut out).unwrap();
+        let want = colour.map(|c| f32::from(c) / 255.0);
+        assert!(out.iter().zip(want).all(|(o, w)| (o - w).abs() < 1e-3), "{axis}: {out:?} vs {want:?}");
+    }
+}
+
 #[test]
 fn a_cube_environment_answers_each_face_colour_by_direction() {
     let dir = tempfile::tempdir().unwrap();
@@ -140,13 +151,7 @@ fn a_cube_environment_answers_each_face_colour_by_direction() {
     let cache = TextureCache::new(1 << 20);
     let dirs = [dir.path().to_path_buf()];
     let textures = Textures::new(&cache, &dirs);
-    let axes = [glam::Vec3::X, glam::Vec3::NEG_X, glam::Vec3::Y, glam::Vec3::NEG_Y, glam::Vec3::Z, glam::Vec3::NEG_Z];
-    for (axis, colour) in axes.iter().zip(colours) {
-        let mut out = [0.0; 3];
-        textures.environment("e.env", &LookupOptions::default(), &[[*axis, glam::Vec3::ZERO, glam::Vec3::ZERO]], 3, &mut out).unwrap();
-        let want = colour.map(|c| f32::from(c) / 255.0);
-        assert!(out.iter().zip(want).all(|(o, w)| (o - w).abs() < 1e-3), "{axis}: {out:?} vs {want:?}");
-    }
+    assert_faces(&textures, "e.env", colours);
 }
 
 #[test]
@@ -485,13 +490,7 @@ fn a_pixar_cube_face_environment_splits_its_three_by_two_image_into_faces() {
     assert_eq!((header.kind, header.faces(), header.fov), (MapKind::CubeFace, 6, 90.0));
     let dirs = [dir.path().to_path_buf()];
     let textures = Textures::new(&cache, &dirs);
-    let axes = [glam::Vec3::X, glam::Vec3::NEG_X, glam::Vec3::Y, glam::Vec3::NEG_Y, glam::Vec3::Z, glam::Vec3::NEG_Z];
-    for (axis, colour) in axes.iter().zip(colours) {
-        let mut out = [0.0; 3];
-        textures.environment("cube.env", &LookupOptions::default(), &[[*axis, glam::Vec3::ZERO, glam::Vec3::ZERO]], 3, &mut out).unwrap();
-        let want = colour.map(|c| f32::from(c) / 255.0);
-        assert!(out.iter().zip(want).all(|(o, w)| (o - w).abs() < 1e-3), "{axis}: {out:?} vs {want:?}");
-    }
+    assert_faces(&textures, "cube.env", colours);
 }
 
 #[test]
