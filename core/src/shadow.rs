@@ -210,9 +210,17 @@ impl ShadowMap {
     /// the lookup's blur (a share of the map) plus its width in texels.
     /// Of a map of many views, the view [`ShadowMap::view_for`] chooses answers.
     pub fn occlusion(&self, lookup: &ShadowLookup, p: Vec3) -> f32 {
-        let (view, lookup) = self.view_for(lookup, p);
-        let (w, ht) = (view.width as f32, view.height as f32);
-        view.occlusion_over(&lookup, p, [lookup.blur * w + lookup.width, lookup.blur * ht + lookup.width])
+        if !self.more_views.is_empty() {
+            let (view, placed) = self.view_for(lookup, p);
+            return view.occlusion_of_view(&placed, p);
+        }
+        self.occlusion_of_view(lookup, p)
+    }
+
+    /// [`ShadowMap::occlusion`] of this view alone.
+    fn occlusion_of_view(&self, lookup: &ShadowLookup, p: Vec3) -> f32 {
+        let (w, ht) = (self.width as f32, self.height as f32);
+        self.occlusion_over(lookup, p, [lookup.blur * w + lookup.width, lookup.blur * ht + lookup.width])
     }
 
     /// The view that answers for `p` (render camera space) and the lookup reaching it. A map of
