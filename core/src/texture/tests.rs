@@ -432,12 +432,14 @@ fn pixar_wrap_modes_of_a_tiled_8_bit_texture_are_kept_instead_of_black() {
 }
 
 #[test]
-fn pixar_wrap_modes_of_a_stripped_float_texture_are_kept_teqser_and_old_aqsis_spellings() {
+fn pixar_wrap_modes_of_stripped_and_tiled_float_textures_are_kept_teqser_maketx_and_old_aqsis_spellings() {
     let dir = tempfile::tempdir().unwrap();
     // A ramp 0..4 along s (floats keep values above 1).
     let ramp = Samples::GrayF32((0..8).flat_map(|_| (0..16).map(|x| x as f32 * 4.0 / 15.0)).collect());
     write_foreign_tiff(&dir.path().join("clamp.tif"), 16, 8, &ramp, None, &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("clamp periodic box 1.000000 1.000000"))]);
     write_foreign_tiff(&dir.path().join("black.tif"), 16, 8, &ramp, None, &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("black black"))]);
+    // The same ramp in 16×16 tiles (a tile taller than the image), maketx's spelling.
+    write_foreign_tiff(&dir.path().join("tiled.tif"), 16, 8, &ramp, Some(16), &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("clamp,periodic"))]);
     let cache = TextureCache::new(1 << 20);
     let clamp = header_of(&cache, &dir.path().join("clamp.tif"));
     assert_eq!((clamp.swrap, clamp.twrap, clamp.depth, clamp.channels), (Wrap::Clamp, Wrap::Periodic, SampleDepth::F32, 1));
@@ -454,6 +456,9 @@ fn pixar_wrap_modes_of_a_stripped_float_texture_are_kept_teqser_and_old_aqsis_sp
     assert!((one("clamp.tif", 1.5, 0.5) - 4.0).abs() < 0.05, "{}", one("clamp.tif", 1.5, 0.5));
     assert!((one("clamp.tif", 0.5, 1.5) - one("clamp.tif", 0.5, 0.5)).abs() < 1e-4);
     assert_eq!(one("black.tif", 1.5, 0.5), 0.0);
+    for (s, t) in [(1.5, 0.5), (0.5, 1.5), (0.3, 0.7)] {
+        assert_eq!(one("tiled.tif", s, t), one("clamp.tif", s, t), "({s}, {t})");
+    }
 }
 
 #[test]
