@@ -298,7 +298,20 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
         let stats = result.stats.clone();
         let occupancy = result.occupancy;
         let sched = result.sched;
-        let written = result.assembly.finish(&setup).with_context(|| format!("frame {}", setup.frame))?;
+        let mut written = result.assembly.finish(&setup).with_context(|| format!("frame {}", setup.frame))?;
+        // Point clouds the frame's bake3d calls baked, once every bucket has shaded; a render of
+        // one bucket shaded only part of the frame and writes none (never a partial cloud).
+        let (baked, messages) = if only_bucket.is_some() && setup.point_clouds.is_baking() {
+            (Vec::new(), vec![format!("warning: frame {}: --bucket renders part of the frame: the point clouds its bake3d calls baked are not written", setup.frame)])
+        } else {
+            setup.write_baked(places.as_ref())
+        };
+        written.extend(baked);
+        for message in messages {
+            if !args.quiet {
+                eprintln!("{message}");
+            }
+        }
         if !args.quiet {
             for w in &written {
                 eprintln!("wrote {} ({:.2} s)", w.display(), render_s);

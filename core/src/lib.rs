@@ -23,6 +23,7 @@ pub mod math;
 pub mod metrics;
 pub mod motion;
 pub mod output;
+pub mod pointcloud;
 pub mod render;
 pub mod rib;
 pub mod scene;

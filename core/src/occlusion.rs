@@ -220,14 +220,7 @@ impl OcclusionMaps {
 }
 
 fn load(name: &str, textures: &crate::texture::Textures, camera_to_world: Mat4) -> Result<OcclusionMap, String> {
-    let path = match textures.source {
-        Some(source) => crate::texture::find_or_fetch(name, textures.dirs, source)?,
-        None => crate::texture::find_in(name, textures.dirs),
-    };
-    let Some(path) = path else {
-        let looked: Vec<String> = textures.dirs.iter().map(|d| d.join(name).display().to_string()).collect();
-        return Err(format!("occlusion map \"{name}\" not found (looked for {})", if looked.is_empty() { name.to_string() } else { looked.join(", ") }));
-    };
+    let path = crate::texture::find_file(name, textures, "occlusion map")?;
     let views = ShadowMap::read_views(&path).map_err(|e| e.to_string())?;
     tracing::info!(map = %path.display(), views = views.len(), "occlusion map");
     Ok(OcclusionMap::new(views, camera_to_world))

@@ -591,6 +591,8 @@ pub struct MapLookups<'a> {
     pub occlusion: &'a crate::occlusion::OcclusionMaps,
     /// Render camera space → world space (placing occlusion maps).
     pub camera_to_world: Mat4,
+    /// What `bake3d` bakes and the clouds `texture3d` reads.
+    pub point_clouds: &'a crate::pointcloud::PointClouds,
 }
 
 impl crate::shading::exec::Lookups for MapLookups<'_> {
@@ -624,6 +626,13 @@ impl crate::shading::exec::Lookups for MapLookups<'_> {
     }
     fn texture_slopes(&self, name: &str, options: &crate::texture::LookupOptions, footprints: &[crate::texture::Footprint], out: &mut [[f32; 2]]) -> Result<(), String> {
         self.textures.slopes(name, options, footprints, out)
+    }
+    fn bake3d(&self, file: &str, channels: Vec<crate::pointcloud::Channel>, data: Vec<f32>) -> Result<(), String> {
+        self.point_clouds.bake(file, channels, data);
+        Ok(())
+    }
+    fn point_cloud(&self, name: &str) -> Result<std::sync::Arc<crate::pointcloud::CloudIndex>, String> {
+        self.point_clouds.get(name, &self.textures)
     }
 }
 

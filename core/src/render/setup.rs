@@ -188,6 +188,10 @@ pub struct FrameSetup {
     /// reads its own: they are files, not part of the frame's description).
     #[serde(skip)]
     pub occlusion_maps: crate::occlusion::OcclusionMaps,
+    /// What the frame's `bake3d` calls bake (written at its end, [`FrameSetup::write_baked`])
+    /// and the point clouds its `texture3d` calls read (each process its own).
+    #[serde(skip)]
+    pub point_clouds: crate::pointcloud::PointClouds,
 }
 
 /// The frame's coordinate systems, as compiled shaders name them.
@@ -238,7 +242,14 @@ impl FrameSetup {
             textures: crate::texture::Textures::global(&self.textures),
             occlusion: &self.occlusion_maps,
             camera_to_world: self.camera_to_world(),
+            point_clouds: &self.point_clouds,
         }
+    }
+
+    /// Writes the point clouds the frame's `bake3d` calls baked (once the frame has rendered)
+    /// where `places` puts the scene's files. Returns the files written and located messages.
+    pub fn write_baked(&self, places: &dyn crate::shadow::FilePlaces) -> (Vec<std::path::PathBuf>, Vec<String>) {
+        self.point_clouds.write_baked(places)
     }
 
     /// Render camera space → world space.

@@ -962,6 +962,7 @@ impl SceneBuilder {
             deferred: self.take_deferred_requests(),
             aovs,
             occlusion_maps: Default::default(),
+            point_clouds: Default::default(),
         }
     }
 

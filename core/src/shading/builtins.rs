@@ -122,6 +122,8 @@ pub enum Builtin {
     IsNan,
     Bake,
     Occlusion,
+    Bake3d,
+    Texture3d,
 }
 
 impl Builtin {
@@ -131,13 +133,13 @@ impl Builtin {
         use Builtin::*;
         matches!(
             self,
-            Du | Dv | Deriv | Random | Area | CalculateNormal | Ambient | Diffuse | Specular | Phong | Trace | Shadow | Texture | Environment | Bump | Occlusion
+            Du | Dv | Deriv | Random | Area | CalculateNormal | Ambient | Diffuse | Specular | Phong | Trace | Shadow | Texture | Environment | Bump | Occlusion | Bake3d | Texture3d
         )
     }
     /// True when the function needs the grid's topology (finite differences).
     pub fn needs_topology(self) -> bool {
         use Builtin::*;
-        matches!(self, Du | Dv | Deriv | Area | CalculateNormal | Filterstep | Texture | Environment | Bump)
+        matches!(self, Du | Dv | Deriv | Area | CalculateNormal | Filterstep | Texture | Environment | Bump | Bake3d)
     }
 }
 
@@ -339,6 +341,8 @@ sigs! {
     "isnan" b'f' "f" IsNan;
     "bake" b'_' "sffx" Bake;
     "occlusion" b'f' "spnf*" Occlusion;
+    "bake3d" b'f' "sspn*" Bake3d;
+    "texture3d" b'f' "spn*" Texture3d;
 }
 
 /// True when some overload of `name` exists.

@@ -851,6 +851,25 @@ impl<'u> Compiler<'u> {
         let tri = first_triple(&vals, letters);
         for (i, v) in vals.iter().enumerate() {
             let letter = letter_at(letters, i);
+            // texture3d's pairs after P and N: each value is an output (one register per pair,
+            // in order), a variable's value stored back unless its name is a literal option.
+            if sig.func == Builtin::Texture3d && i >= 3 && (i - 3) % 2 == 1 {
+                let option = args.get(i - 1).is_some_and(|a| matches!(&a.kind, ExprKind::Str(k) if super::bake::is_texture3d_option(k)));
+                match args.get(i) {
+                    Some(arg) if !option && matches!(arg.kind, ExprKind::Ident(_)) => {
+                        let (var, _) = self.lvalue(arg)?;
+                        let out = self.reg(var.ty, var.array);
+                        outs.push(out);
+                        out_targets.push((var, out));
+                        regs.push(var.reg);
+                    }
+                    _ => {
+                        outs.push(self.reg(v.ty, v.array));
+                        regs.push(v.reg);
+                    }
+                }
+                continue;
+            }
             if letter.is_ascii_uppercase() {
                 let Some(arg) = args.get(i) else { continue };
                 let (var, index) = self.lvalue(arg)?;

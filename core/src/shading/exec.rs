@@ -110,6 +110,16 @@ pub trait Lookups {
     fn occlusion(&self, name: &str, _points: &[(Vec3, Vec3)], _options: &crate::occlusion::OcclusionOptions, _out: &mut [f32]) -> Result<(), String> {
         Err(format!("occlusion map \"{name}\": no map files here"))
     }
+    /// `bake3d`: adds one call's points to the frame's cloud `file` ([`crate::pointcloud`]).
+    /// `Err` (why) when this frame cannot bake.
+    fn bake3d(&self, file: &str, _channels: Vec<crate::pointcloud::Channel>, _data: Vec<f32>) -> Result<(), String> {
+        Err(format!("bake3d(\"{file}\"): no point clouds are baked here"))
+    }
+    /// `texture3d`: the cloud `name`, read on the frame's first lookup. `Err` (why) when it
+    /// cannot be had.
+    fn point_cloud(&self, name: &str) -> Result<Arc<crate::pointcloud::CloudIndex>, String> {
+        Err(format!("point cloud \"{name}\": no point cloud files here"))
+    }
 }
 
 /// A [`Lookups`] with no files: every lookup fails.

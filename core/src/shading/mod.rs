@@ -7,8 +7,10 @@
 //!   colour spaces, splines) the standard functions use.
 //! - [`layers`]: layered shaders (`ShaderLayer`, `ConnectShaderLayers`); [`standard`]: the
 //!   standard surfaces as source, for layers.
+//! - `bake`: `bake3d()` and `texture3d()` over point clouds ([`crate::pointcloud`]).
 
 pub mod ast;
+mod bake;
 pub mod builtins;
 pub mod color;
 pub mod compile;

@@ -24,6 +24,8 @@ pub(super) fn call(m: &mut Machine, func: Builtin, dst: Option<Reg>, args: &[Reg
     }
     let Some(d) = dst.or_else(|| outs.first().copied()) else { return };
     match func {
+        Bake3d => super::bake::bake3d(m, d, args, mask, program, env),
+        Texture3d => super::bake::texture3d(m, d, args, outs, mask, program, env),
         Radians => compwise(m, d, args, |v| v[0].to_radians()),
         Degrees => compwise(m, d, args, |v| v[0].to_degrees()),
         Sin => compwise(m, d, args, |v| v[0].sin()),
@@ -278,14 +280,14 @@ fn pow(x: f32, y: f32) -> f32 {
 
 /// The float of register `r` at point `i`.
 #[inline]
-fn f(m: &Machine, r: Reg, i: usize) -> f32 {
+pub(super) fn f(m: &Machine, r: Reg, i: usize) -> f32 {
     let (d, s) = m.arg(r);
     d.get(i * s.min(1)).copied().unwrap_or(0.0)
 }
 
 /// The triple of register `r` at point `i`.
 #[inline]
-fn fv3(m: &Machine, r: Reg, i: usize) -> Vec3 {
+pub(super) fn fv3(m: &Machine, r: Reg, i: usize) -> Vec3 {
     let (d, s) = m.arg(r);
     v3(d, i * s)
 }
@@ -400,7 +402,7 @@ fn diff_into(m: &Machine, r: Reg, along_u: bool, env: &Env, w: usize, out: &mut 
     }
 }
 
-fn diff_vec3(m: &Machine, r: Reg, along_u: bool, env: &Env, out: &mut [Vec3]) {
+pub(super) fn diff_vec3(m: &Machine, r: Reg, along_u: bool, env: &Env, out: &mut [Vec3]) {
     let mut flat = vec![0.0; 3 * m.n()];
     diff_into(m, r, along_u, env, 3, &mut flat);
     for (o, c) in out.iter_mut().zip(flat.chunks(3)) {

@@ -204,6 +204,20 @@ pub fn find_or_fetch(name: &str, dirs: &[PathBuf], source: &dyn source::FileSour
     Ok(None)
 }
 
+/// The file a lookup of `what` (an occlusion map, a point cloud) named `name` reads: the first
+/// of the frame's folders holding it, fetched from the frame's source when it has it. `Err`
+/// names the places looked in, or why a fetch failed.
+pub fn find_file(name: &str, textures: &Textures, what: &str) -> Result<PathBuf, String> {
+    let path = match textures.source {
+        Some(source) => find_or_fetch(name, textures.dirs, source)?,
+        None => find_in(name, textures.dirs),
+    };
+    path.ok_or_else(|| {
+        let looked: Vec<String> = textures.dirs.iter().map(|d| d.join(name).display().to_string()).collect();
+        format!("{what} \"{name}\" not found (looked for {})", if looked.is_empty() { name.to_string() } else { looked.join(", ") })
+    })
+}
+
 /// Where an input image named `name` is: among the frame's places first, then the dirs.
 pub fn locate(name: &str, places: &dyn crate::shadow::FilePlaces, dirs: &[PathBuf]) -> Option<PathBuf> {
     places.candidates(name).into_iter().find(|p| p.is_file()).or_else(|| find_in(name, dirs))

@@ -1,0 +1,281 @@
+//! The point-cloud file's round trip and refusals, merging baked batches, and lookups.
+
+use super::*;
+
+fn cloud() -> PointCloud {
+    let channels = vec![
+        Channel {
+            name: "Cl".into(),
+            width: 3,
+        },
+        Channel {
+            name: "o".into(),
+            width: 1,
+        },
+    ];
+    let mut data = Vec::new();
+    for (i, x) in [0.0f32, 1.0, 2.0, 3.0, 4.0].iter().enumerate() {
+        data.extend_from_slice(&[
+            *x,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+            0.5,
+            i as f32,
+            2.0 * i as f32,
+            3.0,
+            -(i as f32),
+        ]);
+    }
+    PointCloud { channels, data }
+}
+
+#[test]
+fn the_file_round_trips_to_the_bit() {
+    let c = cloud();
+    let bytes = c.to_bytes();
+    let back = PointCloud::from_bytes(&bytes, Path::new("t.ptc")).unwrap();
+    assert_eq!(back, c);
+    assert_eq!(back.len(), 5);
+    assert_eq!(back.channel("o"), Some((10, 1)));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("c.ptc");
+    c.write(&path).unwrap();
+    assert_eq!(PointCloud::read(&path).unwrap(), c);
+    // Only the file itself is left (the partial was renamed).
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+}
+
+#[test]
+fn corrupt_files_are_refused_with_the_file_named() {
+    let bytes = cloud().to_bytes();
+    let path = Path::new("bad.ptc");
+    let cases: Vec<(Vec<u8>, &str)> = vec![
+        (Vec::new(), "too short"),
+        (b"NOTAPTC!xxxxxxxx".to_vec(), "bad magic"),
+        (bytes[..bytes.len() - 3].to_vec(), "bytes of data"),
+        ([&bytes[..], &[0u8]].concat(), "bytes of data"),
+        (bytes[..14].to_vec(), "truncated header"),
+        (
+            {
+                let mut b = bytes.clone();
+                b[8] = 9;
+                b
+            },
+            "version 9",
+        ),
+        (
+            {
+                let mut b = bytes.clone();
+                b[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+                b
+            },
+            "channels",
+        ),
+        (
+            {
+                // The first channel's width (after its 2-byte name "Cl").
+                let mut b = bytes.clone();
+                b[22..26].copy_from_slice(&0u32.to_le_bytes());
+                b
+            },
+            "floats wide",
+        ),
+        (
+            {
+                let mut b = bytes.clone();
+                let at = b.len() - 5 * 11 * 4 - 8;
+                b[at..at + 8].copy_from_slice(&u64::MAX.to_le_bytes());
+                b
+            },
+            "bytes of data",
+        ),
+    ];
+    for (b, want) in cases {
+        let e = PointCloud::from_bytes(&b, path).unwrap_err().to_string();
+        assert!(
+            e.contains("bad.ptc") && e.contains(want),
+            "{e} (wanted {want})"
+        );
+    }
+    let missing = PointCloud::read(Path::new("/nonexistent/x.ptc"))
+        .unwrap_err()
+        .to_string();
+    assert!(missing.contains("/nonexistent/x.ptc"), "{missing}");
+}
+
+#[test]
+fn merged_batches_are_sorted_deduplicated_and_the_same_in_any_order() {
+    let a = Batch {
+        channels: vec![Channel {
+            name: "o".into(),
+            width: 1,
+        }],
+        data: vec![
+            1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.5,
+        ],
+    };
+    let b = Batch {
+        channels: vec![
+            Channel {
+                name: "Cl".into(),
+                width: 3,
+            },
+            Channel {
+                name: "o".into(),
+                width: 1,
+            },
+        ],
+        data: vec![2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 1.0, 2.0, 3.0, 0.75],
+    };
+    // The same point baked twice (a grid shaded twice).
+    let a2 = Batch {
+        channels: a.channels.clone(),
+        data: a.data.clone(),
+    };
+    let clouds = PointClouds::default();
+    let again = PointClouds::default();
+    for (c, batches) in [
+        (&clouds, [a, b, a2]),
+        (
+            &again,
+            [
+                Batch {
+                    channels: vec![
+                        Channel {
+                            name: "Cl".into(),
+                            width: 3,
+                        },
+                        Channel {
+                            name: "o".into(),
+                            width: 1,
+                        },
+                    ],
+                    data: vec![2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 1.0, 2.0, 3.0, 0.75],
+                },
+                Batch {
+                    channels: vec![Channel {
+                        name: "o".into(),
+                        width: 1,
+                    }],
+                    data: vec![
+                        0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.5, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1,
+                        0.25,
+                    ],
+                },
+                Batch {
+                    channels: vec![],
+                    data: vec![],
+                },
+            ],
+        ),
+    ] {
+        for batch in batches {
+            c.bake("f.ptc", batch.channels, batch.data);
+        }
+    }
+    assert!(clouds.is_baking());
+    let (name, merged, warnings) = clouds.take_baked().pop().unwrap();
+    assert!(!clouds.is_baking());
+    assert_eq!(name, "f.ptc");
+    assert!(warnings.is_empty());
+    assert_eq!(
+        merged
+            .channels
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect::<Vec<_>>(),
+        ["Cl", "o"]
+    );
+    assert_eq!(merged.len(), 3, "the repeated point is baked once");
+    // Sorted by position; the points baked without Cl have it at 0.
+    assert_eq!(
+        merged.point(0),
+        &[0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.0, 0.0, 0.0, 0.5]
+    );
+    assert_eq!(
+        merged.point(2),
+        &[2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 1.0, 2.0, 3.0, 0.75]
+    );
+    assert_eq!(
+        again.take_baked().pop().unwrap().1.to_bytes(),
+        merged.to_bytes()
+    );
+}
+
+#[test]
+fn a_channel_baked_at_two_widths_keeps_the_narrower_with_a_warning() {
+    let c = PointClouds::default();
+    c.bake(
+        "f.ptc",
+        vec![Channel {
+            name: "x".into(),
+            width: 3,
+        }],
+        vec![0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, 3.0],
+    );
+    c.bake(
+        "f.ptc",
+        vec![Channel {
+            name: "x".into(),
+            width: 1,
+        }],
+        vec![1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 7.0],
+    );
+    let (_, merged, warnings) = c.take_baked().pop().unwrap();
+    assert_eq!(
+        merged.channels,
+        vec![Channel {
+            name: "x".into(),
+            width: 1
+        }]
+    );
+    assert_eq!(merged.point(0)[7], 0.0);
+    assert_eq!(merged.point(1)[7], 7.0);
+    assert!(
+        warnings[0].contains("\"x\"") && warnings[0].contains("f.ptc"),
+        "{warnings:?}"
+    );
+}
+
+#[test]
+fn lookups_give_the_baked_value_at_a_point_a_blend_between_and_zero_far_away() {
+    let index = CloudIndex::new(cloud());
+    let mut out = [0.0; 4];
+    let layout = [(7, 3), (10, 1)];
+    // At a baked point its own weight dominates (the next lies 2 radii away: e^-5.2).
+    assert!(index.lookup(Vec3::new(2.0, 0.0, 0.0), Vec3::Z, &layout, &mut out));
+    assert!(
+        (out[0] - 2.0).abs() < 0.02 && (out[3] + 2.0).abs() < 0.02,
+        "{out:?}"
+    );
+    // Exactly midway between two points: their mean.
+    assert!(index.lookup(Vec3::new(2.5, 0.0, 0.0), Vec3::Z, &layout, &mut out));
+    assert!((out[0] - 2.5).abs() < 1e-3, "{out:?}");
+    // Facing away from every point: no weight, 0.
+    assert!(!index.lookup(Vec3::new(2.0, 0.0, 0.0), -Vec3::Z, &layout, &mut out));
+    assert_eq!(out, [0.0; 4]);
+    // Far from every point (the exponential underflows): 0.
+    assert!(!index.lookup(Vec3::new(2.0, 100.0, 0.0), Vec3::Z, &layout, &mut out));
+    assert_eq!(out, [0.0; 4]);
+    // Not a position: 0.
+    assert!(!index.lookup(Vec3::NAN, Vec3::Z, &layout, &mut out));
+    // An empty cloud gives 0.
+    let empty = CloudIndex::new(PointCloud {
+        channels: cloud().channels,
+        data: Vec::new(),
+    });
+    assert!(!empty.lookup(Vec3::ZERO, Vec3::Z, &layout, &mut out));
+}
+
+#[test]
+fn points_with_non_finite_positions_are_left_out_of_lookups() {
+    let mut c = cloud();
+    c.data[0] = f32::NAN;
+    let index = CloudIndex::new(c);
+    let mut out = [0.0; 1];
+    assert!(index.lookup(Vec3::new(0.0, 0.0, 0.0), Vec3::Z, &[(10, 1)], &mut out));
+    assert!(out[0].is_finite());
+}
