@@ -322,3 +322,7 @@ pub(super) fn texture3d(
     }
     m.put_num(dst, result, true);
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests;
