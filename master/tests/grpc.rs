@@ -48,6 +48,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         deferred: Default::default(),
         aovs: Default::default(),
         occlusion_maps: Default::default(),
+        point_clouds: Default::default(),
     }
 }
 

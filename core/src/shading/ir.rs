@@ -532,4 +532,17 @@ impl Program {
     pub fn param(&self, name: &str) -> Option<&ParamInfo> {
         self.params.iter().find(|p| p.name == name)
     }
+    /// True when the program calls `func` anywhere (its body or its parameters' defaults).
+    pub fn calls(&self, func: super::builtins::Builtin) -> bool {
+        fn any(code: &[Inst], func: super::builtins::Builtin) -> bool {
+            code.iter().any(|inst| match inst {
+                Inst::Call { func: f, .. } => *f == func,
+                Inst::If { then, otherwise, .. } => any(then, func) || any(otherwise, func),
+                Inst::Loop { cond_code, body, step, .. } => any(cond_code, func) || any(body, func) || any(step, func),
+                Inst::Function { body } | Inst::Illuminance { body, .. } | Inst::Illuminate { body, .. } | Inst::Solar { body, .. } => any(body, func),
+                _ => false,
+            })
+        }
+        any(&self.init, func) || any(&self.body, func)
+    }
 }

@@ -37,6 +37,7 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         deferred: Default::default(),
         aovs: Default::default(),
         occlusion_maps: Default::default(),
+        point_clouds: Default::default(),
     }
 }
 
@@ -1344,4 +1345,18 @@ fn a_restarted_master_joins_the_bands_of_a_bucket_whose_join_was_pending() {
     let info = m.job_info(&id).unwrap();
     assert_eq!((info.buckets_done, info.stats.unwrap().buckets_restored), (2, 2));
     assert_eq!(journaled_b10(&m, &id), Some(master_join_of_b10()), "joined at resume and journaled as done");
+}
+
+#[test]
+fn a_scene_whose_shader_bakes_a_point_cloud_is_refused_naming_the_scene_and_shader() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("baker.sl"), "light baker() { if (1 > 0) { bake3d(\"x.ptc\", \"\", Ps, Ns, \"Cl\", Cl); } }\n").unwrap();
+    let rib = "Format 8 8 1\nDisplay \"x.tif\" \"file\" \"rgba\"\nWorldBegin\nLightSource \"baker\" 1\nSphere 1 -1 1 360\nWorldEnd\n";
+    std::fs::write(dir.path().join("bake.rib"), rib).unwrap();
+    let e = load_scene(&core_loader(), &dir.path().join("bake.rib"), dir.path(), None, None).unwrap_err().to_string();
+    assert!(e.contains("bake.rib") && e.contains("\"baker\"") && e.contains("baker.sl") && e.contains("bake3d()") && e.contains("reyes render"), "{e}");
+    assert!(!e.contains(&dir.path().display().to_string()), "paths are the job's own: {e}");
+    // A scene that only reads a cloud back is accepted.
+    std::fs::write(dir.path().join("baker.sl"), "light baker() { texture3d(\"x.ptc\", Ps, Ns, \"Cl\", Cl); }\n").unwrap();
+    assert!(load_scene(&core_loader(), &dir.path().join("bake.rib"), dir.path(), None, None).is_ok());
 }
