@@ -1,10 +1,10 @@
 //! `reyes maketexture IN OUT`: makes a mipmapped, tiled texture file ahead of time (as txmake
-//! or teqser do), the same file `MakeTexture` writes.
+//! or teqser do), the same file `MakeTexture` writes; with `--bake N`, from a 2-D bake file.
 
 use anyhow::{Context, Result};
 use clap::Args;
 use reyes_core::texture::Wrap;
-use reyes_core::texture::make::{MakeKind, MipFilter, make_texture_file};
+use reyes_core::texture::make::{MakeKind, MipFilter, make_baked_texture, make_texture_file};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -41,6 +41,10 @@ pub struct MakeTextureArgs {
     /// A cube's faces' field of view in degrees.
     #[arg(long, default_value_t = 90.0)]
     pub fov: f32,
+    /// The input is a 2-D bake file (RSL `bake()`'s samples): make an N×N texture of it, as
+    /// teqser's `-bake=N` does.
+    #[arg(long, value_name = "N")]
+    pub bake: Option<u32>,
 }
 
 fn pair<T: Copy>(text: &str, parse: impl Fn(&str) -> Option<T>, what: &str) -> Result<(T, T)> {
@@ -61,6 +65,15 @@ pub fn run(args: MakeTextureArgs) -> Result<ExitCode> {
     let (swrap, twrap) = pair(&args.wrap, Wrap::from_name, "--wrap")?;
     let (sw, tw) = pair(&args.width, |p| p.parse::<f32>().ok().filter(|v| v.is_finite() && *v > 0.0), "--width")?;
     let Some((output, inputs)) = args.files.split_last() else { anyhow::bail!("give inputs and an output") };
+    if let Some(size) = args.bake {
+        let [input] = inputs else { anyhow::bail!("--bake takes one bake file and the texture to write") };
+        if args.map != MapArg::Texture {
+            anyhow::bail!("--bake makes a texture, not an environment");
+        }
+        make_baked_texture(input, size, output, swrap, twrap, &MipFilter::from_request(&args.filter, sw, tw))?;
+        tracing::info!(output = %output.display(), size, "baked texture made");
+        return Ok(ExitCode::SUCCESS);
+    }
     let kind = match args.map {
         MapArg::Texture => MakeKind::Texture { swrap, twrap },
         MapArg::Latlong => MakeKind::LatLong,

@@ -350,6 +350,8 @@ type CloudLoad = Result<Arc<CloudIndex>, String>;
 #[derive(Clone, Default)]
 pub struct PointClouds {
     baked: Arc<Mutex<BTreeMap<String, Vec<Batch>>>>,
+    /// RSL `bake()`'s 2-D samples per file: each call's value width and its samples.
+    flat: Arc<Mutex<BTreeMap<String, Vec<(usize, Vec<f32>)>>>>,
     loaded: Arc<Mutex<Vec<(String, CloudLoad)>>>,
 }
 
@@ -382,13 +384,37 @@ impl PointClouds {
             .push(Batch { channels, data });
     }
 
-    /// True when some call has baked a point this frame.
+    /// Adds one `bake()` call's samples (`s t` and `width` floats each) to the 2-D bake `file`
+    /// ([`crate::texture::bake`]).
+    pub fn bake_2d(&self, file: &str, width: usize, data: Vec<f32>) {
+        if data.is_empty() {
+            return;
+        }
+        let mut flat = self.flat.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        flat.entry(file.to_string()).or_default().push((width, data));
+    }
+
+    /// True when some call has baked a point (or a 2-D sample) this frame.
     pub fn is_baking(&self) -> bool {
-        !self
-            .baked
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .is_empty()
+        !self.baked.lock().unwrap_or_else(std::sync::PoisonError::into_inner).is_empty() || !self.flat.lock().unwrap_or_else(std::sync::PoisonError::into_inner).is_empty()
+    }
+
+    /// Takes the 2-D bakes: each file's samples sorted and without exact repeats, with warnings
+    /// about values baked at two widths (the narrowest kept, the others left out).
+    pub fn take_baked_2d(&self) -> Vec<(String, crate::texture::bake::Bake2d, Vec<String>)> {
+        let flat = std::mem::take(&mut *self.flat.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
+        flat.into_iter()
+            .map(|(name, calls)| {
+                let width = calls.iter().map(|(w, _)| *w).min().unwrap_or(1);
+                let mut warnings = Vec::new();
+                if let Some((other, _)) = calls.iter().find(|(w, _)| *w != width) {
+                    warnings.push(format!("bake(\"{name}\"): values were baked {width} and {other} floats wide: only the {width}-float ones are kept"));
+                }
+                let rows: Vec<f32> = calls.iter().filter(|(w, _)| *w == width).flat_map(|(_, d)| d.iter().copied()).collect();
+                let data = sorted_unique(&rows, 2 + width);
+                (name, crate::texture::bake::Bake2d { width, data }, warnings)
+            })
+            .collect()
     }
 
     /// Takes what was baked: each file's name and its points merged, sorted and without exact
@@ -423,6 +449,17 @@ impl PointClouds {
                     written.push(path);
                 }
                 Err(e) => messages.push(format!("error: bake3d: {e}")),
+            }
+        }
+        for (name, bake, warnings) in self.take_baked_2d() {
+            messages.extend(warnings.into_iter().map(|w| format!("warning: {w}")));
+            let path = places.written(Path::new(&name));
+            match bake.write(&path) {
+                Ok(()) => {
+                    tracing::info!(file = %path.display(), samples = bake.data.len() / (2 + bake.width), "baked 2-D samples");
+                    written.push(path);
+                }
+                Err(e) => messages.push(format!("error: bake: {e}")),
             }
         }
         (written, messages)
@@ -495,32 +532,23 @@ fn merge(name: &str, batches: Vec<Batch>) -> (PointCloud, Vec<String>) {
             }
         }
     }
+    (PointCloud { channels: layout.channels, data: sorted_unique(&rows, stride) }, warnings)
+}
+
+/// `rows` (`stride` floats each) sorted by their floats' bits, exact repeats dropped: the same
+/// rows in any order give the same result.
+fn sorted_unique(rows: &[f32], stride: usize) -> Vec<f32> {
     let count = rows.len() / stride;
     let key = |i: usize| &rows[i * stride..(i + 1) * stride];
+    let bits = |i: usize| key(i).iter().map(|v| v.to_bits());
     let mut order: Vec<usize> = (0..count).collect();
-    order.sort_unstable_by(|&a, &b| {
-        key(a)
-            .iter()
-            .map(|v| v.to_bits())
-            .cmp(key(b).iter().map(|v| v.to_bits()))
-    });
-    order.dedup_by(|a, b| {
-        key(*a)
-            .iter()
-            .map(|v| v.to_bits())
-            .eq(key(*b).iter().map(|v| v.to_bits()))
-    });
+    order.sort_unstable_by(|&a, &b| bits(a).cmp(bits(b)));
+    order.dedup_by(|a, b| bits(*a).eq(bits(*b)));
     let mut data = Vec::with_capacity(order.len() * stride);
     for i in order {
         data.extend_from_slice(key(i));
     }
-    (
-        PointCloud {
-            channels: layout.channels,
-            data,
-        },
-        warnings,
-    )
+    data
 }
 
 #[cfg(test)]

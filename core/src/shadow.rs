@@ -631,6 +631,10 @@ impl crate::shading::exec::Lookups for MapLookups<'_> {
         self.point_clouds.bake(file, channels, data);
         Ok(())
     }
+    fn bake_2d(&self, file: &str, width: usize, data: Vec<f32>) -> Result<(), String> {
+        self.point_clouds.bake_2d(file, width, data);
+        Ok(())
+    }
     fn point_cloud(&self, name: &str) -> Result<std::sync::Arc<crate::pointcloud::CloudIndex>, String> {
         self.point_clouds.get(name, &self.textures)
     }

@@ -481,14 +481,14 @@ pub fn load_scene(loader: &SceneLoader, path: &Path, root: &Path, output: Option
     Ok((scene, warnings))
 }
 
-/// Refuses a scene whose shaders bake files (`bake3d`): the points of a frame are shaded on
+/// Refuses a scene whose shaders bake files (`bake3d`, `bake`): the points of a frame are shaded on
 /// many workers and the farm does not gather them yet, so the file would be missing or partial
 /// (docs/farm.md). `reyes render` bakes them.
 fn refuse_baking(scene: &Scene, path: &Path, root: &Path) -> Result<(), MasterError> {
     use reyes_core::shading::builtins::Builtin;
     for frame in &scene.frames {
         for program in &frame.setup.shaders {
-            if let Some(func) = [(Builtin::Bake3d, "bake3d")].iter().find(|(f, _)| program.calls(*f)).map(|(_, name)| name) {
+            if let Some(func) = [(Builtin::Bake3d, "bake3d"), (Builtin::Bake, "bake")].iter().find(|(f, _)| program.calls(*f)).map(|(_, name)| name) {
                 let scene_name = relative_text(&path.display().to_string(), root);
                 let file = relative_text(&program.file, root);
                 return Err(MasterError::BadScene(format!(

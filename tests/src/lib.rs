@@ -92,6 +92,22 @@ pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option
     Rendered { setup: frame.setup, image, stats, diagnostics, sched: r.sched }
 }
 
+/// Renders the last frame of the project scene `rel` with its files in `out` (the files it bakes,
+/// `bake3d`'s clouds and `bake`'s samples, are written there once the frame is done; files it
+/// reads are looked for there first); returns the image and the files baked.
+pub fn render_baking(rel: &str, out: &Path, threads: usize, shuffle: Option<u64>) -> (FrameImage, Vec<PathBuf>) {
+    let path = project_scene(rel);
+    let mut s = scene::load(&path, &LoadOptions::default()).unwrap_or_else(|e| panic!("{rel}: {e}"));
+    let places = FolderPlaces { out_dir: out.to_path_buf(), scene_dir: path.parent().map(Path::to_path_buf).unwrap_or_default() };
+    let mut frame = s.frames.pop().unwrap_or_else(|| panic!("{rel}: no frame"));
+    frame.prepare_files(&places);
+    let opts = LocalOptions { threads, shuffle_seed: shuffle, keep: Keep::FloatImage, ..LocalOptions::default() };
+    let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).unwrap_or_else(|e| panic!("{rel}: {e}"));
+    let (written, messages) = frame.setup.write_baked(&places);
+    assert!(messages.is_empty(), "{rel}: {messages:?}");
+    (r.assembly.image.unwrap_or_default(), written)
+}
+
 /// Writes `files` (name, text) into a fresh folder and renders `scene.rib` there (2 threads),
 /// keeping the folder as long as the caller holds it.
 pub fn render_in_folder(files: &[(&str, &str)]) -> (Rendered, tempfile::TempDir) {

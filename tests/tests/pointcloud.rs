@@ -1,27 +1,11 @@
 //! Point clouds from a scene: `tests/scenes/pointcloud/bake.rib` bakes a light's colour with
 //! `bake3d`, `lookup.rib` lights the same view by reading it back with `texture3d`.
 
-use reyes_core::output::FrameImage;
-use reyes_core::render::frame::Keep;
-use reyes_core::render::local::{LocalOptions, render_frame};
-use reyes_core::scene::{self, LoadOptions};
-use reyes_core::shadow::{FilePlaces, FolderPlaces};
-use reyes_tests::{project_scene, same_bits};
+use reyes_tests::{render_baking, same_bits};
 use std::path::Path;
 
-/// Renders the scene `name` of the folder with its files in `out` (baked clouds written there,
-/// clouds read from there first); returns the image and the files the frame baked.
-fn render(name: &str, out: &Path, threads: usize, shuffle: Option<u64>) -> (FrameImage, Vec<std::path::PathBuf>) {
-    let path = project_scene(&format!("tests/scenes/pointcloud/{name}"));
-    let mut s = scene::load(&path, &LoadOptions::default()).expect("loads");
-    let places = FolderPlaces { out_dir: out.to_path_buf(), scene_dir: path.parent().expect("folder").to_path_buf() };
-    let mut frame = s.frames.pop().expect("a frame");
-    frame.prepare_files(&places);
-    let opts = LocalOptions { threads, shuffle_seed: shuffle, keep: Keep::FloatImage, ..LocalOptions::default() };
-    let r = render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).expect("renders");
-    let (written, messages) = frame.setup.write_baked(&places as &dyn FilePlaces);
-    assert!(messages.is_empty(), "{messages:?}");
-    (r.assembly.image.expect("a float image"), written)
+fn render(name: &str, out: &Path, threads: usize, shuffle: Option<u64>) -> (reyes_core::output::FrameImage, Vec<std::path::PathBuf>) {
+    render_baking(&format!("tests/scenes/pointcloud/{name}"), out, threads, shuffle)
 }
 
 #[test]

@@ -13,6 +13,8 @@
 //!   variables (output arguments) the blended values go into ([`crate::pointcloud::CloudIndex::lookup`]);
 //!   returns 1 where looked up. A cloud that cannot be had, a channel it lacks or one of another
 //!   width leaves the variable as it was, with a warning naming the shader and the file.
+//! - `bake(string file; float s, t; value)`: a 2-D sample (s, t and the float or triple value)
+//!   per running point into the frame's bake file `file` ([`crate::texture::bake`]).
 
 use super::exec::{Env, Machine};
 use super::ir::{Program, Reg};
@@ -189,6 +191,31 @@ pub(super) fn bake3d(
         result.fill(0.0);
     }
     m.put_num(dst, result, true);
+}
+
+/// `bake(file, s, t, value)`: one 2-D sample per running point ([`crate::texture::bake`]).
+pub(super) fn bake_2d(m: &mut Machine, args: &[Reg], mask: &[bool], program: &Program, env: &mut Env) {
+    let a = |i: usize| args.get(i).copied().unwrap_or(0);
+    let file = m.arg_str(a(0));
+    let (s, t, value) = (a(1), a(2), a(3));
+    if m.is_str(value) {
+        env.warnings.push(format!("bake(\"{file}\") in {}: the value is a string: nothing baked", program.file));
+        return;
+    }
+    let w = m.reg_width(value).max(1);
+    let mut data = Vec::new();
+    for i in (0..m.n()).filter(|&i| mask.get(i).copied().unwrap_or(false)) {
+        data.push(f(m, s, i));
+        data.push(f(m, t, i));
+        let start = data.len();
+        data.resize(start + w, 0.0);
+        for (o, v) in data[start..].iter_mut().zip(values(m, value, i, w)) {
+            *o = *v;
+        }
+    }
+    if let Err(e) = env.lookups.bake_2d(&file, w, data) {
+        env.warnings.push(format!("{e} (in {})", program.file));
+    }
 }
 
 /// `texture3d` (see the module docs). `outs` holds one register per name/value pair, in order:

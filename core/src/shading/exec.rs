@@ -115,6 +115,11 @@ pub trait Lookups {
     fn bake3d(&self, file: &str, _channels: Vec<crate::pointcloud::Channel>, _data: Vec<f32>) -> Result<(), String> {
         Err(format!("bake3d(\"{file}\"): no point clouds are baked here"))
     }
+    /// `bake`: adds one call's 2-D samples (`s t` and `width` floats each) to the frame's bake
+    /// `file` ([`crate::texture::bake`]). `Err` (why) when this frame cannot bake.
+    fn bake_2d(&self, file: &str, _width: usize, _data: Vec<f32>) -> Result<(), String> {
+        Err(format!("bake(\"{file}\"): nothing is baked here"))
+    }
     /// `texture3d`: the cloud `name`, read on the frame's first lookup. `Err` (why) when it
     /// cannot be had.
     fn point_cloud(&self, name: &str) -> Result<Arc<crate::pointcloud::CloudIndex>, String> {

@@ -18,8 +18,7 @@ pub(super) fn call(m: &mut Machine, func: Builtin, dst: Option<Reg>, args: &[Reg
     use Builtin::*;
     let a = |i: usize| args.get(i).copied().unwrap_or(0);
     if func == Bake {
-        let file = m.arg_str(a(0));
-        env.warnings.push(format!("bake(\"{file}\"): baking is not supported: nothing is written"));
+        super::bake::bake_2d(m, args, mask, program, env);
         return;
     }
     let Some(d) = dst.or_else(|| outs.first().copied()) else { return };

@@ -199,6 +199,16 @@ pub fn make_texture_file(inputs: &[PathBuf], output: &Path, kind: &MakeKind, fil
     write_texture(output, &spec, &faces)
 }
 
+/// Makes a `size`×`size` texture from a 2-D bake file ([`super::bake`]), as `teqser -bake=N`.
+pub fn make_baked_texture(input: &Path, size: u32, output: &Path, swrap: Wrap, twrap: Wrap, filter: &MipFilter) -> Result<(), TextureError> {
+    if size == 0 || size > MAX_EDGE {
+        return Err(TextureError::Read { path: input.to_path_buf(), message: format!("a baked texture of {size} texels a side (1 to {MAX_EDGE})") });
+    }
+    let image = super::bake::bake_to_image(&super::bake::Bake2d::read(input)?, size);
+    let spec = WriteSpec { kind: MapKind::Texture, swrap, twrap, fov: 90.0, channels: image.channels, depth: image.depth };
+    write_texture(output, &spec, &[mip_levels(&image, filter, swrap, twrap)])
+}
+
 /// Runs a frame's texture-making jobs: inputs are looked for where the frame's files are
 /// (`places`, then the texture searchpath `dirs`), outputs go where the frame writes. Returns
 /// located messages for the jobs that failed (the frame goes on; lookups of a map that was not

@@ -7,6 +7,7 @@
 //!   tile is one seek, one read and one inflate with no per-read parsing, 8- and 16-bit inputs
 //!   stay 8- and 16-bit (EXR would store them as half or float: 2-4× the bytes), and Aqsis's and
 //!   PRMan's `.tx` files are TIFF too (docs/textures.md has the measurement).
+//! - **2-D bakes** ([`bake`]): RSL `bake()`'s text files and `reyes maketexture --bake N`.
 //! - **Making** ([`make`]): `MakeTexture`, `MakeLatLongEnvironment`, `MakeCubeFaceEnvironment`
 //!   and `reyes maketexture`; inputs TIFF (8/16-bit, float, any channel count, strips or tiles),
 //!   PNG, EXR. A plain image named by a lookup is converted on first use (with a warning) into
@@ -20,6 +21,7 @@
 //!   cube-face environments by direction. [`Textures`] is what the shading language's
 //!   `Lookups` and the built-in `paintedplastic`/`shinymetal` call.
 
+pub mod bake;
 pub mod builtin;
 pub mod cache;
 pub mod environment;
