@@ -150,14 +150,14 @@ mod tests {
 
     #[test]
     fn texels_are_the_mean_of_the_samples_reaching_them_and_zero_elsewhere() {
-        // Two samples 2 texels apart on a 16×16 image: alone near each, their mean between.
-        let b = Bake2d { width: 1, data: vec![0.0, 0.0, 1.0, 2.0 / 15.0, 0.0, 3.0] };
+        // Two samples 5 texels apart on a 16×16 image: alone near each, their mean between.
+        let b = Bake2d { width: 1, data: vec![0.0, 0.0, 1.0, 5.5 / 15.0, 0.0, 3.0] };
         let img = bake_to_image(&b, 16);
         assert_eq!((img.width, img.height, img.channels), (16, 16, 1));
         let at = |x: usize, y: usize| img.data[y * 16 + x];
         assert_eq!(at(0, 3), 1.0, "only the first reaches (0, 3)");
-        assert_eq!(at(1, 0), 2.0, "both reach (1, 0)");
-        assert_eq!(at(5, 0), 3.0, "only the second reaches (5, 0)");
+        assert_eq!(at(2, 0), 2.0, "both reach (2, 0)");
+        assert_eq!(at(8, 0), 3.0, "only the second reaches (8, 0)");
         assert_eq!(at(12, 12), 0.0, "none reaches (12, 12)");
         // Out of [0, 1]: stretched onto it.
         let far = Bake2d { width: 1, data: vec![-10.0, 0.0, 1.0, 10.0, 20.0, 2.0] };
