@@ -341,6 +341,9 @@ struct Batch {
     data: Vec<f32>,
 }
 
+/// One `bake()` call's value width and its samples (`2 + width` floats each).
+type FlatCall = (usize, Vec<f32>);
+
 /// A read cloud, or why it could not be had (the same answer on every lookup of the frame).
 type CloudLoad = Result<Arc<CloudIndex>, String>;
 
@@ -351,7 +354,7 @@ type CloudLoad = Result<Arc<CloudIndex>, String>;
 pub struct PointClouds {
     baked: Arc<Mutex<BTreeMap<String, Vec<Batch>>>>,
     /// RSL `bake()`'s 2-D samples per file: each call's value width and its samples.
-    flat: Arc<Mutex<BTreeMap<String, Vec<(usize, Vec<f32>)>>>>,
+    flat: Arc<Mutex<BTreeMap<String, Vec<FlatCall>>>>,
     loaded: Arc<Mutex<Vec<(String, CloudLoad)>>>,
 }
 
