@@ -18,16 +18,17 @@ use std::time::SystemTime;
 const MAX_DEPTH: usize = 8;
 
 /// Whether a file's first bytes are an image the texture system reads (TIFF, which our mipmapped
-/// textures are too, PNG or OpenEXR): only those go into a manifest, so the scene, archives and
-/// shader sources in the job folder are not shipped to workers.
+/// textures are too, PNG or OpenEXR) or a point cloud `texture3d()` reads: only those go into a
+/// manifest, so the scene, archives and shader sources in the job folder are not shipped to
+/// workers.
 pub fn is_texture_like(head: &[u8]) -> bool {
-    head.starts_with(b"II*\0") || head.starts_with(b"MM\0*") || head.starts_with(b"II+\0") || head.starts_with(b"MM\0+") || head.starts_with(b"\x89PNG") || head.starts_with(&[0x76, 0x2f, 0x31, 0x01])
+    head.starts_with(b"II*\0") || head.starts_with(b"MM\0*") || head.starts_with(b"II+\0") || head.starts_with(b"MM\0+") || head.starts_with(b"\x89PNG") || head.starts_with(&[0x76, 0x2f, 0x31, 0x01]) || head.starts_with(reyes_core::pointcloud::MAGIC)
 }
 
 fn first_bytes(path: &Path) -> std::io::Result<Vec<u8>> {
     use std::io::Read;
-    let mut head = Vec::with_capacity(4);
-    std::fs::File::open(path)?.take(4).read_to_end(&mut head)?;
+    let mut head = Vec::with_capacity(8);
+    std::fs::File::open(path)?.take(8).read_to_end(&mut head)?;
     Ok(head)
 }
 
@@ -152,13 +153,16 @@ mod tests {
         std::fs::write(root.join("scene/scene.rib"), b"WorldBegin\nWorldEnd\n").unwrap();
         std::fs::write(root.join("scene/maps/a.tif"), b"II*\0rest").unwrap();
         std::fs::write(root.join("out/b.png"), b"\x89PNGrest").unwrap();
+        // A point cloud texture3d() reads travels too; a file starting like one does not.
+        std::fs::write(root.join("out/c.ptc"), reyes_core::pointcloud::PointCloud::default().to_bytes()).unwrap();
+        std::fs::write(root.join("out/d.ptc"), b"REYE").unwrap();
         std::fs::write(dir.path().join("outside.tif"), b"II*\0").unwrap();
         let dirs = vec![root.join("out"), root.join("scene"), root.join("scene/maps"), dir.path().to_path_buf()];
         let m = manifest(&root, &dirs).unwrap();
         let names: Vec<&str> = m.iter().map(|e| e.file.path.as_str()).collect();
-        assert_eq!(names, ["out/b.png", "scene/maps/a.tif"]);
-        assert_eq!(m[1].file.sha256, reyes_proto::sha256_hex(&b"II*\0rest"[..]).unwrap());
-        assert_eq!(m[1].file.size, 8);
+        assert_eq!(names, ["out/b.png", "out/c.ptc", "scene/maps/a.tif"]);
+        assert_eq!(m[2].file.sha256, reyes_proto::sha256_hex(&b"II*\0rest"[..]).unwrap());
+        assert_eq!(m[2].file.size, 8);
         let mut table = FileTable::default();
         table.register(&m);
         assert_eq!(table.lookup(&m[0].file.sha256).unwrap().1, "out/b.png");
