@@ -559,3 +559,30 @@ fn a_checkerboard_to_the_horizon_at_4x4_samples_shows_no_moire() {
     assert!(good < GOOD_BOUND, "filtered 4x4 RMSE {good:.4} against the 16x16 reference (unfiltered: {bad:.4})");
     assert!(bad > 1.5 * good, "the unfiltered render should alias: {bad:.4} vs filtered {good:.4}");
 }
+
+#[test]
+fn render_writes_what_a_frame_bakes_and_maketexture_bake_makes_a_texture_of_it() {
+    // bake3d: the cloud goes into -o's folder beside the image; a lookup render reads it there.
+    let out = tempfile::tempdir().expect("tempdir");
+    let scene_dir = repo("tests/scenes/pointcloud");
+    let o = reyes().args(["render", "--quiet", "-o"]).arg(out.path().join("bake.tif")).arg(scene_dir.join("bake.rib")).output().expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(files_in(out.path()), ["bake.tif", "glow.ptc"]);
+    let o = reyes().args(["render", "--quiet", "-o"]).arg(out.path().join("lookup.tif")).arg(scene_dir.join("lookup.rib")).output().expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // One bucket of a baking frame writes no (partial) cloud.
+    let one = tempfile::tempdir().expect("tempdir");
+    let o = reyes().args(["render", "--bucket", "0,0", "-o"]).arg(one.path().join("bake.tif")).arg(scene_dir.join("bake.rib")).output().expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!files_in(one.path()).contains(&"glow.ptc".to_string()));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not written"));
+    // bake: the samples file, then `maketexture --bake N`.
+    let o = reyes().args(["render", "--quiet", "-o"]).arg(out.path().join("b.tif")).arg(repo("tests/scenes/bake/bake.rib")).output().expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = reyes().args(["maketexture", "--bake", "64", "stripes.bake", "stripes.tex"]).current_dir(out.path()).output().expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let info = reyes_core::texture::format::TextureHeader::open(&out.path().join("stripes.tex")).expect("reads").expect("a texture");
+    assert_eq!((info.level(0, 0).map(|l| (l.width, l.height)), info.channels), (Some((64, 64)), 3));
+    let o = reyes().args(["maketexture", "--bake", "64", "--map", "cube", "stripes.bake", "x.tex"]).current_dir(out.path()).output().expect("run");
+    assert!(!o.status.success());
+}
