@@ -7,6 +7,7 @@
 //!   tile is one seek, one read and one inflate with no per-read parsing, 8- and 16-bit inputs
 //!   stay 8- and 16-bit (EXR would store them as half or float: 2-4× the bytes), and Aqsis's and
 //!   PRMan's `.tx` files are TIFF too (docs/textures.md has the measurement).
+//! - **2-D bakes** ([`bake`]): RSL `bake()`'s text files and `reyes maketexture --bake N`.
 //! - **Making** ([`make`]): `MakeTexture`, `MakeLatLongEnvironment`, `MakeCubeFaceEnvironment`
 //!   and `reyes maketexture`; inputs TIFF (8/16-bit, float, any channel count, strips or tiles),
 //!   PNG, EXR. A plain image named by a lookup is converted on first use (with a warning) into
@@ -21,6 +22,7 @@
 //!   cube-face environments by direction. [`Textures`] is what the shading language's
 //!   `Lookups` and the built-in `paintedplastic`/`shinymetal` call.
 
+pub mod bake;
 pub mod builtin;
 pub mod cache;
 pub mod environment;
@@ -204,6 +206,20 @@ pub fn find_or_fetch(name: &str, dirs: &[PathBuf], source: &dyn source::FileSour
         }
     }
     Ok(None)
+}
+
+/// The file a lookup of `what` (an occlusion map, a point cloud) named `name` reads: the first
+/// of the frame's folders holding it, fetched from the frame's source when it has it. `Err`
+/// names the places looked in, or why a fetch failed.
+pub fn find_file(name: &str, textures: &Textures, what: &str) -> Result<PathBuf, String> {
+    let path = match textures.source {
+        Some(source) => find_or_fetch(name, textures.dirs, source)?,
+        None => find_in(name, textures.dirs),
+    };
+    path.ok_or_else(|| {
+        let looked: Vec<String> = textures.dirs.iter().map(|d| d.join(name).display().to_string()).collect();
+        format!("{what} \"{name}\" not found (looked for {})", if looked.is_empty() { name.to_string() } else { looked.join(", ") })
+    })
 }
 
 /// Where an input image named `name` is: among the frame's places first, then the dirs.
