@@ -88,6 +88,41 @@ pub struct Attributes {
     /// `Attribute "reyes" "linearjoin"`: how linear curves' segments meet.
     #[serde(default)]
     pub linear_join: LinearJoin,
+    /// `Attribute "user"` values by name, for RSL `attribute("user:name", v)`.
+    #[serde(default)]
+    pub user: Vec<(String, UserValue)>,
+}
+
+/// The value of a user option or attribute (`Option "user"`, `Attribute "user"`), as RSL's
+/// `option()` and `attribute()` answer it: numbers (integers as floats) or a string.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum UserValue {
+    /// Floats (a float, a point or colour, a matrix...).
+    Num(Vec<f32>),
+    /// The first string of a string parameter.
+    Str(String),
+}
+
+impl UserValue {
+    /// A RIB parameter's value.
+    pub fn of(value: &crate::rib::ParamValue) -> UserValue {
+        match value {
+            crate::rib::ParamValue::Str(s) => UserValue::Str(s.first().cloned().unwrap_or_default()),
+            other => UserValue::Num(other.as_floats().map(|v| v.into_owned()).unwrap_or_default()),
+        }
+    }
+}
+
+/// Sets each parameter of a `user` Option or Attribute in `table` (a later value of a name
+/// replaces the earlier one, as RISpec's options do).
+pub fn set_user_values(table: &mut Vec<(String, UserValue)>, params: &crate::rib::ParamList) {
+    for p in &params.0 {
+        let value = UserValue::of(&p.value);
+        match table.iter_mut().find(|(name, _)| *name == p.name) {
+            Some(slot) => slot.1 = value,
+            None => table.push((p.name.clone(), value)),
+        }
+    }
 }
 
 impl Default for Attributes {
@@ -114,6 +149,7 @@ impl Default for Attributes {
             lod: None,
             solid: None,
             linear_join: LinearJoin::default(),
+            user: Vec::new(),
         }
     }
 }

@@ -29,8 +29,9 @@ pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "
 /// INIT leaving out shadow maps the worker fetches by hash (textures fetched on first lookup);
 /// 10 the bucket part of BUCKET (a shared bucket's band of rows); 11 the rows a JUNK item can
 /// reach (bands are sent only what reaches their rows) and BAND (the last band of a shared bucket
-/// joins it); 12 JOIN and JOINED (a worker joins the bands of a shared bucket the master would).
-pub const PROTOCOL_VERSION: u32 = 12;
+/// joins it); 12 JOIN and JOINED (a worker joins the bands of a shared bucket the master would);
+/// 13 user options of the frame setup and user attributes (RSL `option()`/`attribute()`).
+pub const PROTOCOL_VERSION: u32 = 13;
 
 /// Build id exchanged at registration: the crate version and a hash of the sources that define
 /// the protocol, the payloads and how they are rendered (proto/build.rs), so builds with the same

@@ -161,6 +161,21 @@ fn a_surface_reads_its_lights_and_displacement_parameters_by_message_passing() {
     assert_close(&centre[..3], &[1.0, 0.25, 0.75], "lightsource() found the light's output once, displacement() its tag");
 }
 
+/// RSL `option()` and `attribute()` read the scene's user options and attributes (numbers and
+/// strings), the object's name, and answer 0 (leaving the variable) for a name never set.
+#[test]
+fn shaders_read_user_options_and_attributes_and_the_objects_name() {
+    let surface = "surface asks() { string pass = \"\", name = \"\"; float id = -1, unset = 0.5;
+        float a = option(\"user:pass\", pass); float b = attribute(\"user:id\", id); float c = attribute(\"identifier:name\", name);
+        float d = attribute(\"user:nothing\", unset);
+        Ci = color(a * (pass == \"bake\" ? 1 : 0.5), b * id / 4, c * (name == \"ball\" ? 1 : 0.5) + d + unset); Oi = 1; }";
+    let scene = CAMERA.replace("WorldBegin", "Option \"user\" \"string pass\" \"bake\"\nWorldBegin");
+    let scene = format!("{scene}Attribute \"user\" \"float id\" [1]\nAttribute \"user\" \"float id\" [3]\nAttribute \"identifier\" \"name\" \"ball\"\nSurface \"asks\"\nSphere 1 -1 1 360\nWorldEnd\n");
+    let (r, _d) = render_in_folder(&[("scene.rib", &scene), ("asks.sl", surface)]);
+    let centre = r.image.rgba[32 * 64 + 32];
+    assert_close(&centre[..3], &[1.0, 0.75, 1.5], "the pass option, the last id attribute, the name; an unset one left at 0.5");
+}
+
 #[test]
 fn lights_and_the_atmosphere_read_the_surface_parameters_by_message_passing() {
     // The light shines with the surface's Kd; the atmosphere adds the surface's tint in blue.

@@ -153,6 +153,9 @@ pub struct FrameSetup {
     /// `Option "shadow" "bias"`: the depth bias of shadow lookups whose light gives none.
     #[serde(default)]
     pub shadow_bias: f32,
+    /// `Option "user"` values by name, for RSL `option("user:name", v)`.
+    #[serde(default)]
+    pub user_options: Vec<(String, crate::attrs::UserValue)>,
     /// Where texture names are looked for, and the texture cache's bound.
     #[serde(default)]
     pub textures: crate::texture::FrameTextures,
@@ -328,10 +331,27 @@ impl FrameSetup {
     }
 }
 
-/// `option()` and `attribute()` for compiled shaders: the numeric options and attributes
-/// RISpec names that this renderer keeps (no attributes for an imager).
-pub(super) fn frame_query(setup: &FrameSetup, attrs: Option<&Attributes>, func: crate::shading::builtins::Builtin, name: &str) -> Option<(Vec<f32>, bool)> {
+/// `option()` and `attribute()` for compiled shaders: the options and attributes RISpec names
+/// that this renderer keeps, `"identifier:name"`, and every `user:` one the scene set (no
+/// attributes for an imager).
+pub(super) fn frame_query(setup: &FrameSetup, attrs: Option<&Attributes>, func: crate::shading::builtins::Builtin, name: &str) -> Option<crate::shading::exec::PassedValue> {
+    use crate::attrs::UserValue;
     use crate::shading::builtins::Builtin;
+    use crate::shading::exec::PassedValue;
+    let user = |table: &[(String, UserValue)], key: &str| {
+        table.iter().find(|(n, _)| n == key).map(|(_, v)| match v {
+            UserValue::Num(v) => PassedValue::Num(v.clone(), false),
+            UserValue::Str(s) => PassedValue::Str(s.clone()),
+        })
+    };
+    match (func, name.strip_prefix("user:")) {
+        (Builtin::OptionQuery, Some(key)) => return user(&setup.user_options, key),
+        (Builtin::Attribute, Some(key)) => return user(&attrs?.user, key),
+        _ => {}
+    }
+    if func == Builtin::Attribute && name == "identifier:name" {
+        return attrs?.name.clone().map(PassedValue::Str);
+    }
     let camera = &setup.camera;
     let values = match (func, name) {
         (Builtin::OptionQuery, "Format") => vec![camera.xres as f32, camera.yres as f32, camera.pixel_aspect],
@@ -343,5 +363,5 @@ pub(super) fn frame_query(setup: &FrameSetup, attrs: Option<&Attributes>, func: 
         (Builtin::Attribute, "displacementbound:sphere") => vec![attrs?.displacement_bound],
         _ => return None,
     };
-    Some((values, false))
+    Some(PassedValue::Num(values, false))
 }

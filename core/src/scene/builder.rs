@@ -88,6 +88,8 @@ struct Options {
     depth_of_field: Option<[f32; 3]>,
     /// `Option "render" "multipass" 1`: automatic shadow passes (Aqsis), see [`autoshadow`].
     multipass: bool,
+    /// `Option "user"` values by name, for RSL `option("user:name", v)`.
+    user: Vec<(String, crate::attrs::UserValue)>,
 }
 
 impl Default for Options {
@@ -124,6 +126,7 @@ impl Default for Options {
             shutter_offset: 0.0,
             depth_of_field: None,
             multipass: false,
+            user: Vec::new(),
         }
     }
 }
@@ -952,6 +955,7 @@ impl SceneBuilder {
             displays,
             effects,
             shadow_bias: o.shadow_bias,
+            user_options: o.user.clone(),
             textures: crate::texture::FrameTextures { forced_filter: ov.texture_filter.or(o.textures.forced_filter), ..o.textures.clone() },
             shadow_maps: Vec::new(),
             shadow_files: Vec::new(),

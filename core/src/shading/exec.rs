@@ -274,7 +274,7 @@ impl<'a> Env<'a> {
 }
 
 /// Answers a query by kind and name: per-point floats (uniform when `false`), or `None`.
-pub type MessageFn<'a> = dyn Fn(Builtin, &str) -> Option<(Vec<f32>, bool)> + 'a;
+pub type MessageFn<'a> = dyn Fn(Builtin, &str) -> Option<PassedValue> + 'a;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum FrameKind {
@@ -1369,7 +1369,7 @@ impl Machine {
 }
 
 /// A passed parameter, copied out for the standard library.
-pub(super) enum PassedValue {
+pub enum PassedValue {
     /// Floats, per point when varying.
     Num(Vec<f32>, bool),
     /// The first string.

@@ -981,7 +981,7 @@ fn message(m: &mut Machine, func: Builtin, dst: Reg, name: Reg, out: Option<(Reg
             env.warnings.push(format!("{fname}(\"{key}\"): interior and exterior volume shaders are not run: returns 0"));
             (None, true)
         }
-        _ => ((env.messages)(func, &key).map(|(v, varying)| PassedValue::Num(v, varying)), false),
+        _ => ((env.messages)(func, &key), false),
     };
     answer(m, dst, found, exact, out.zip(variable));
 }

@@ -8,7 +8,7 @@ use super::parser::parse;
 use super::preprocess::NoIncludes;
 use std::path::PathBuf;
 
-fn no_messages(_: super::builtins::Builtin, _: &str) -> Option<(Vec<f32>, bool)> {
+fn no_messages(_: super::builtins::Builtin, _: &str) -> Option<super::exec::PassedValue> {
     None
 }
 

@@ -335,7 +335,8 @@ impl SceneBuilder {
                 }
             }
             // Attributes of features not rendered yet, or with no effect on this renderer.
-            "dice" | "trimcurve" | "render" | "visibility" | "shadow" | "trace" | "irradiance" | "user" | "light" | "cull" | "stochastic" | "sides" | "displacement" => {}
+            "user" => crate::attrs::set_user_values(&mut self.attr.attrs.user, params),
+            "dice" | "trimcurve" | "render" | "visibility" | "shadow" | "trace" | "irradiance" | "light" | "cull" | "stochastic" | "sides" | "displacement" => {}
             "autoshadows" => self.autoshadow_attribute(params, loc),
             "reyes" => {
                 if let Some(join) = params.string("linearjoin") {

@@ -331,7 +331,8 @@ impl SceneBuilder {
                 }
             }
             // Handled by the front end (searchpath) or meaningless for this renderer's output.
-            "statistics" | "trace" | "user" | "Ri" | "system" => {}
+            "user" => crate::attrs::set_user_values(&mut self.options.user, params),
+            "statistics" | "trace" | "Ri" | "system" => {}
             other => self.warn(loc, "unused-param", format!("Option \"{other}\" is not used by this renderer; ignored")),
         }
     }

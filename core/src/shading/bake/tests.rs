@@ -36,7 +36,7 @@ impl Lookups for TestLookups {
     }
 }
 
-fn no_messages(_: super::super::builtins::Builtin, _: &str) -> Option<(Vec<f32>, bool)> {
+fn no_messages(_: super::super::builtins::Builtin, _: &str) -> Option<super::super::exec::PassedValue> {
     None
 }
 
