@@ -38,6 +38,7 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None, append: false }],
         effects: Effects::default(),
         shadow_bias: 0.0,
+        user_options: Vec::new(),
         textures: Default::default(),
         shadow_maps: Vec::new(),
         shadow_files: Vec::new(),
