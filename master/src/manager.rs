@@ -231,6 +231,10 @@ type StuckLease = ((u32, u32, u32), WorkerId, LeaseId);
 /// submission, frame position).
 type FrameRank = (std::cmp::Reverse<i32>, u64, u32);
 
+/// A bucket leased from ready whose work weighs more than this many times the mean of those
+/// leased before is cut into bands like the tail's (`Scheduler::set_heavy_sharing`; docs/farm.md).
+const HEAVY_BUCKET_FACTOR: u32 = 4;
+
 /// Whether the frame writes a tiled TIFF, whose tiles are compressed when a shared bucket's
 /// bands are joined (the join's main cost, left to workers).
 fn tiled(setup: &FrameSetup) -> bool {
@@ -1028,6 +1032,9 @@ impl Manager {
         self.task_jobs.insert(task, p.job.clone());
         job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, restored = p.sched.stats().restored, "frame active"));
         self.journal.frame(&p.job, p.frame, p.sched.nx(), p.sched.ny());
+        // With the tail shared, a bucket holding far more work than those before it is cut too,
+        // wherever it is leased (its encoded bytes are its weight).
+        p.sched.set_heavy_sharing(HEAVY_BUCKET_FACTOR, |item| item.bytes.len() as u64);
         for (bucket, pixels) in std::mem::take(&mut p.restored.joined) {
             self.journal.done(&p.job, p.frame, bucket, pixels);
         }

@@ -144,6 +144,22 @@ struct Sharing {
     parts: u8,
 }
 
+/// Heavy buckets cut wherever they are leased ([`Scheduler::set_heavy_sharing`]).
+#[derive(Clone, Copy, Debug)]
+struct Heavy<J> {
+    /// Cut a bucket whose work weighs more than this many times the mean of those leased before.
+    factor: u64,
+    /// What an item of work weighs (its encoded bytes on a farm).
+    weigh: fn(&J) -> u64,
+    /// Buckets with work leased from ready so far, and their total weight.
+    seen: u64,
+    seen_weight: u64,
+}
+
+/// At least this many buckets with work are leased before a bucket is judged heavy against
+/// their mean (the first few are the frame's edge).
+const HEAVY_AFTER: u64 = 8;
+
 /// Where a bucket is in its life.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BucketState {
@@ -244,6 +260,8 @@ pub struct SchedStats {
     pub restored: u32,
     /// Buckets cut into parts shared among workers ([`Scheduler::set_sharing`]).
     pub shared_buckets: u32,
+    /// Of those, the ones cut outside the tail for their weight ([`Scheduler::set_heavy_sharing`]).
+    pub heavy_shared: u32,
     /// Leases of parts other than part 0 granted (each renders some rows of a shared bucket).
     pub part_leases: u64,
     /// Buckets no primitive reaches ([`Scheduler::set_quiet`]): ready from the start.
@@ -334,6 +352,7 @@ pub struct Scheduler<J> {
     /// Parts other than part 0 of shared buckets, waiting for a lease: (i + j, j, i, index).
     spare_parts: BinaryHeap<Reverse<(u32, u32, u32, u8)>>,
     sharing: Option<Sharing>,
+    heavy: Option<Heavy<J>>,
     /// Buckets waiting or ready (not leased, not done).
     unleased: u32,
     stats: SchedStats,
@@ -365,6 +384,7 @@ impl<J> Scheduler<J> {
             parts_left: vec![0; n],
             spare_parts: BinaryHeap::new(),
             sharing: None,
+            heavy: None,
             unleased: n as u32,
             stats: SchedStats { total: n as u32, ..Default::default() },
         };
@@ -548,18 +568,45 @@ impl<J> Scheduler<J> {
         self.unleased
     }
 
+    /// With sharing on ([`Self::set_sharing`]), also cut a bucket leased from ready anywhere in
+    /// the frame when its work weighs more than `factor` times the mean of the buckets with
+    /// work leased from ready before it (at least [`HEAVY_AFTER`] of them): a bucket holding
+    /// most of an object would otherwise sample alone while the farm's tail drains. `weigh`
+    /// gives an item's weight; `factor` 0 turns it off.
+    pub fn set_heavy_sharing(&mut self, factor: u32, weigh: fn(&J) -> u64) {
+        self.heavy = (factor > 0).then_some(Heavy { factor: u64::from(factor), weigh, seen: 0, seen_weight: 0 });
+    }
+
+    /// Whether the work of bucket `k`, about to be leased from ready, is heavy; counts it in
+    /// the mean.
+    fn weigh_heavy(&mut self, k: usize) -> bool {
+        let Some(h) = self.heavy.as_mut() else { return false };
+        if self.inbox[k].is_empty() {
+            return false;
+        }
+        let w: u64 = self.inbox[k].iter().map(h.weigh).sum();
+        let heavy = h.seen >= HEAVY_AFTER && w.saturating_mul(h.seen) > h.factor.saturating_mul(h.seen_weight);
+        h.seen += 1;
+        h.seen_weight = h.seen_weight.saturating_add(w);
+        heavy
+    }
+
     /// Part 0 of a bucket about to be leased from ready: cuts it now if sharing says so.
     fn part_zero(&mut self, b: BucketId) -> Part {
         let k = self.idx(b);
+        let heavy = self.parts[k] == 0 && self.weigh_heavy(k);
         if self.parts[k] == 0
             && let Some(share) = self.sharing
-            && self.unleased < share.below
+            && (self.unleased < share.below || heavy)
             && !self.inbox_taken[k]
             // A bucket with no work (nothing filed or forwarded; leased from ready, so nothing
             // more can come) renders only its background: cutting it would cost leases and a
             // join for nothing.
             && !self.inbox[k].is_empty()
         {
+            if heavy && self.unleased >= share.below {
+                self.stats.heavy_shared += 1;
+            }
             self.parts[k] = share.parts;
             self.parts_left[k] = share.parts;
             self.stats.shared_buckets += 1;

@@ -449,6 +449,43 @@ fn a_shared_bucket_lost_before_its_result_keeps_its_parts_when_reissued() {
 }
 
 #[test]
+fn a_bucket_far_heavier_than_those_before_it_is_cut_wherever_it_is_leased() {
+    // A row of 12 buckets, far from the tail (sharing only below 2 unleased): ten light
+    // buckets, then one of 100 times their weight, then a light one.
+    let mut s: Scheduler<u64> = Scheduler::new(12, 1, 1000);
+    s.set_sharing(2, 4);
+    s.set_heavy_sharing(4, |w| *w);
+    for i in 0..12 {
+        s.file(BucketId::new(i, 0), if i == 10 { 1000 } else { 10 }).unwrap();
+    }
+    for i in 0..12u32 {
+        let l = s.lease(W, 0).unwrap();
+        assert_eq!(l.bucket, BucketId::new(i, 0));
+        let want = if i == 10 { Part { index: 0, of: 4 } } else if i == 11 { Part { index: 0, of: 4 } } else { Part::WHOLE };
+        assert_eq!(l.part, want, "{}", l.bucket);
+        if i == 10 {
+            for index in 1..4 {
+                assert_eq!(s.lease(WorkerId(2), 0).unwrap().part, Part { index, of: 4 });
+            }
+        }
+        s.forward(l.id).unwrap();
+    }
+    assert_eq!((s.stats().shared_buckets, s.stats().heavy_shared), (2, 1), "B(10,0) for its weight, B(11,0) in the tail");
+    // Off, the same bucket goes whole.
+    let mut s: Scheduler<u64> = Scheduler::new(12, 1, 1000);
+    s.set_sharing(2, 4);
+    s.set_heavy_sharing(0, |w| *w);
+    for i in 0..12 {
+        s.file(BucketId::new(i, 0), if i == 10 { 1000 } else { 10 }).unwrap();
+    }
+    for _ in 0..11 {
+        let l = s.lease(W, 0).unwrap();
+        assert!(l.part.is_whole(), "{}", l.bucket);
+        s.forward(l.id).unwrap();
+    }
+}
+
+#[test]
 fn a_bucket_with_no_work_is_leased_whole_in_the_tail() {
     // Three buckets in a row, all in the tail; only the last is given work.
     let mut s: Scheduler<&str> = Scheduler::new(3, 1, 1000);
