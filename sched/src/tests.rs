@@ -461,7 +461,8 @@ fn a_bucket_far_heavier_than_those_before_it_is_cut_wherever_it_is_leased() {
     for i in 0..12u32 {
         let l = s.lease(W, 0).unwrap();
         assert_eq!(l.bucket, BucketId::new(i, 0));
-        let want = if i == 10 { Part { index: 0, of: 4 } } else if i == 11 { Part { index: 0, of: 4 } } else { Part::WHOLE };
+        // B(10,0) for its weight, B(11,0) because it is the tail.
+        let want = if i >= 10 { Part { index: 0, of: 4 } } else { Part::WHOLE };
         assert_eq!(l.part, want, "{}", l.bucket);
         if i == 10 {
             for index in 1..4 {
