@@ -981,7 +981,16 @@ fn message(m: &mut Machine, func: Builtin, dst: Reg, name: Reg, out: Option<(Reg
             env.warnings.push(format!("{fname}(\"{key}\"): interior and exterior volume shaders are not run: returns 0"));
             (None, true)
         }
-        _ => ((env.messages)(func, &key), false),
+        _ => {
+            let found = (env.messages)(func, &key);
+            // A `user:` name the scene did not set is the scene's own business (RISpec: 0);
+            // another name is a RISpec or renderer option this renderer does not keep: say so.
+            if found.is_none() && !key.starts_with("user:") {
+                let fname = if func == Builtin::OptionQuery { "option" } else { "attribute" };
+                env.warnings.push(format!("{fname}(\"{key}\"): not known to this renderer: returns 0"));
+            }
+            (found, false)
+        }
     };
     answer(m, dst, found, exact, out.zip(variable));
 }

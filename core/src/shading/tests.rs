@@ -296,6 +296,21 @@ fn message_passing_outside_illuminance_or_from_volumes_never_run_finds_nothing()
     assert!(warnings.iter().any(|w| w.contains("incident(\"x\")") && w.contains("not run")), "{warnings:?}");
 }
 
+#[test]
+fn an_option_or_attribute_name_this_renderer_does_not_keep_is_said_and_an_unset_user_one_is_not() {
+    let p = program("surface q() { float v = 7, w = 8; float a = option(\"Shutter\", v); float b = attribute(\"user:tag\", w); Ci = color(a, b, v + w); }");
+    let mut m = Machine::default();
+    m.prepare(&p, 1);
+    let mut warnings = Vec::new();
+    let mut env = test_env(1, &mut warnings, None);
+    m.run_init(&p, &mut env).expect("init");
+    m.run(&p, &mut env).expect("run");
+    let mut ci = [glam::Vec3::ZERO; 1];
+    m.get_vec3(p.global(Global::Ci).expect("Ci"), &mut ci);
+    assert_eq!(ci[0], glam::Vec3::new(0.0, 0.0, 15.0), "neither found: 0, the variables untouched");
+    assert_eq!(warnings, vec!["option(\"Shutter\"): not known to this renderer: returns 0".to_string()]);
+}
+
 /// A map whose slopes are (first channel + 1, swidth / 2) everywhere.
 struct SlopeMap;
 
