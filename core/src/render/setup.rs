@@ -357,6 +357,7 @@ pub(super) fn frame_query(setup: &FrameSetup, attrs: Option<&Attributes>, func: 
         (Builtin::OptionQuery, "Format") => vec![camera.xres as f32, camera.yres as f32, camera.pixel_aspect],
         (Builtin::OptionQuery, "Clipping") => vec![camera.near, camera.far],
         (Builtin::OptionQuery, "PixelSamples") => vec![setup.hider.samples_x as f32, setup.hider.samples_y as f32],
+        (Builtin::OptionQuery, "Exposure") => vec![setup.exposure.gain, setup.exposure.gamma],
         (Builtin::Attribute, "ShadingRate") => vec![attrs?.shading_rate],
         (Builtin::Attribute, "Sides") => vec![f32::from(attrs?.sides)],
         (Builtin::Attribute, "Matte") => vec![f32::from(u8::from(attrs?.matte))],
