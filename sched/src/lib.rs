@@ -147,7 +147,8 @@ struct Sharing {
 /// Heavy buckets cut wherever they are leased ([`Scheduler::set_heavy_sharing`]).
 #[derive(Clone, Copy, Debug)]
 struct Heavy<J> {
-    /// Cut a bucket whose work weighs more than this many times the mean of those leased before.
+    /// Cut a bucket whose work weighs more than this many times the mean of those leased before
+    /// (or more than the mean times the buckets left per slot, when that is less).
     factor: u64,
     /// What an item of work weighs (its encoded bytes on a farm).
     weigh: fn(&J) -> u64,
@@ -569,10 +570,13 @@ impl<J> Scheduler<J> {
     }
 
     /// With sharing on ([`Self::set_sharing`]), also cut a bucket leased from ready anywhere in
-    /// the frame when its work weighs more than `factor` times the mean of the buckets with
-    /// work leased from ready before it (at least [`HEAVY_AFTER`] of them): a bucket holding
-    /// most of an object would otherwise sample alone while the farm's tail drains. `weigh`
-    /// gives an item's weight; `factor` 0 turns it off.
+    /// the frame when its work weighs more than the mean of the buckets with work leased from
+    /// ready before it (at least [`HEAVY_AFTER`] of them) times `factor`, or times the buckets
+    /// left per slot (unleased over the sharing's `below`), whichever is less: a bucket that
+    /// alone would take longer than the work left for each slot ends the frame late (a bucket
+    /// holding most of an object early on; at 32 workers, any bucket of a dense object past the
+    /// frame's middle). At the tail's edge (as many left as slots) the bar is the mean itself.
+    /// `weigh` gives an item's weight; `factor` 0 turns it off.
     pub fn set_heavy_sharing(&mut self, factor: u32, weigh: fn(&J) -> u64) {
         self.heavy = (factor > 0).then_some(Heavy { factor: u64::from(factor), weigh, seen: 0, seen_weight: 0 });
     }
@@ -585,7 +589,12 @@ impl<J> Scheduler<J> {
             return false;
         }
         let w: u64 = self.inbox[k].iter().map(h.weigh).sum();
-        let heavy = h.seen >= HEAVY_AFTER && w.saturating_mul(h.seen) > h.factor.saturating_mul(h.seen_weight);
+        // Heavy: more than `factor` means, or more than the mean times the buckets left per
+        // slot (w / mean > min(factor, unleased / slots), kept in integers). A bucket that
+        // alone would outlast the work left for each slot is the one that ends the frame late.
+        let slots = u64::from(self.sharing.map_or(0, |s| s.below));
+        let bar = h.factor.saturating_mul(slots).min(u64::from(self.unleased));
+        let heavy = h.seen >= HEAVY_AFTER && w.saturating_mul(h.seen).saturating_mul(slots) > h.seen_weight.saturating_mul(bar);
         h.seen += 1;
         h.seen_weight = h.seen_weight.saturating_add(w);
         heavy

@@ -487,6 +487,33 @@ fn a_bucket_far_heavier_than_those_before_it_is_cut_wherever_it_is_leased() {
 }
 
 #[test]
+fn a_bucket_heavier_than_the_work_left_per_slot_is_cut_before_the_tail() {
+    // A row of 40 buckets, 4 slots (the tail: fewer than 4 left), every bucket of weight 10 but
+    // B(20,0) and B(34,0), of 25 (2.5 means, under the factor of 4).
+    let mut s: Scheduler<u64> = Scheduler::new(40, 1, 1000);
+    s.set_sharing(4, 2);
+    s.set_heavy_sharing(4, |w| *w);
+    for i in 0..40 {
+        s.file(BucketId::new(i, 0), if i == 20 || i == 34 { 25 } else { 10 }).unwrap();
+    }
+    let mut cut = Vec::new();
+    for i in 0..40u32 {
+        let l = s.lease(W, 0).unwrap();
+        assert_eq!(l.bucket, BucketId::new(i, 0));
+        if !l.part.is_whole() {
+            cut.push(i);
+            let other = s.lease(WorkerId(2), 0).unwrap();
+            s.complete(other.id).unwrap();
+        }
+        s.forward(l.id).unwrap();
+    }
+    // B(20,0): 20 left, 5 per slot, 2.5 means is not more. B(34,0): 6 left, 1.5 per slot.
+    // B(35,0) and B(36,0), one mean, are not more than 1.25 and 1. B(37,0) on: the tail.
+    assert_eq!(cut, vec![34, 37, 38, 39]);
+    assert_eq!((s.stats().shared_buckets, s.stats().heavy_shared), (4, 1));
+}
+
+#[test]
 fn a_bucket_with_no_work_is_leased_whole_in_the_tail() {
     // Three buckets in a row, all in the tail; only the last is given work.
     let mut s: Scheduler<&str> = Scheduler::new(3, 1, 1000);
