@@ -19,6 +19,12 @@
 //!   nearest points as Aqsis does: each weighs `max(0, N·Nᵢ) · exp(-1.3 d² / rᵢ²)`, the weights
 //!   normalised; where every weight is 0 (no point faces the same way, or all lie more than about
 //!   8 radii away, where the exponential underflows) the result is 0.
+//! - **Gathered elsewhere.** A farm worker bakes each bucket into a [`PointClouds`] of its own,
+//!   takes its batches unmerged ([`PointClouds::take_batches`], a [`Baked`], cut into bounded
+//!   pieces by [`Baked::split`]) and sends them to the master, which adds the batches of the
+//!   buckets it accepts ([`PointClouds::add_batches`], checked by [`Baked::check`]) and merges
+//!   them at the frame's end as `reyes render` does: the merge does not depend on how the points
+//!   were cut into batches or in which order they came.
 
 use crate::shadow::FilePlaces;
 use glam::Vec3;
@@ -68,7 +74,7 @@ pub enum PointCloudError {
 }
 
 /// A channel of data every point carries: its name and how many floats it takes.
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
 pub struct Channel {
     /// The name the shader gave (`"Cl"`).
     pub name: String,
@@ -344,6 +350,153 @@ struct Batch {
 /// One `bake()` call's value width and its samples (`2 + width` floats each).
 type FlatCall = (usize, Vec<f32>);
 
+/// One `bake3d` call's points, unmerged: the cloud's file name as the shader gave it, the call's
+/// channels and [`FIXED`] plus their widths' floats per point.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BakedCloud {
+    /// The file name the shader gave.
+    pub file: String,
+    /// The call's channels, in its order.
+    pub channels: Vec<Channel>,
+    /// The points' floats.
+    pub data: Vec<f32>,
+}
+
+/// One `bake()` call's 2-D samples, unmerged: the file name, the value's width and `2 + width`
+/// floats per sample.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BakedFlat {
+    /// The file name the shader gave.
+    pub file: String,
+    /// Floats per value.
+    pub width: u32,
+    /// The samples' floats.
+    pub data: Vec<f32>,
+}
+
+/// What part of a frame baked (a farm bucket), as its calls' batches, not merged: what a worker
+/// sends the master ([`PointClouds::take_batches`], [`PointClouds::add_batches`]).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Baked {
+    /// `bake3d` batches.
+    pub clouds: Vec<BakedCloud>,
+    /// `bake()` batches.
+    pub flat: Vec<BakedFlat>,
+}
+
+/// Why batches received from elsewhere cannot be added ([`Baked::check`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BakedError {
+    /// A batch names no file.
+    #[error("a baked batch names no file")]
+    NoFile,
+    /// A channel's width or the number of channels is out of range.
+    #[error("bake3d(\"{file}\"): {why}")]
+    BadChannels {
+        /// The file.
+        file: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// The floats are not a whole number of points (samples).
+    #[error("{call}(\"{file}\"): {floats} floats are not a whole number of {stride}-float points")]
+    Ragged {
+        /// `bake3d` or `bake`.
+        call: &'static str,
+        /// The file.
+        file: String,
+        /// Floats held.
+        floats: usize,
+        /// Floats per point.
+        stride: usize,
+    },
+}
+
+impl Baked {
+    /// True when nothing was baked.
+    pub fn is_empty(&self) -> bool {
+        self.clouds.is_empty() && self.flat.is_empty()
+    }
+
+    /// Floats held (points and samples), to bound the pieces sent.
+    pub fn floats(&self) -> usize {
+        self.clouds.iter().map(|c| c.data.len()).sum::<usize>() + self.flat.iter().map(|f| f.data.len()).sum::<usize>()
+    }
+
+    /// The file names baked into, each once, in order.
+    pub fn files(&self) -> BTreeSet<&str> {
+        self.clouds.iter().map(|c| c.file.as_str()).chain(self.flat.iter().map(|f| f.file.as_str())).collect()
+    }
+
+    /// Checks batches received from elsewhere: each names a file, has at most [`MAX_CHANNELS`]
+    /// channels of 1 to [`MAX_WIDTH`] floats (a 2-D value 1 to
+    /// [`crate::texture::bake::MAX_WIDTH`]) and whole points.
+    pub fn check(&self) -> Result<(), BakedError> {
+        for c in &self.clouds {
+            if c.file.is_empty() {
+                return Err(BakedError::NoFile);
+            }
+            if c.channels.len() > MAX_CHANNELS as usize {
+                return Err(BakedError::BadChannels { file: c.file.clone(), why: format!("{} channels, more than {MAX_CHANNELS}", c.channels.len()) });
+            }
+            if let Some(bad) = c.channels.iter().find(|ch| ch.width == 0 || ch.width > MAX_WIDTH) {
+                return Err(BakedError::BadChannels { file: c.file.clone(), why: format!("channel \"{}\" is {} floats wide, not 1 to {MAX_WIDTH}", bad.name, bad.width) });
+            }
+            let stride = stride_of(&c.channels);
+            if c.data.len() % stride != 0 {
+                return Err(BakedError::Ragged { call: "bake3d", file: c.file.clone(), floats: c.data.len(), stride });
+            }
+        }
+        for f in &self.flat {
+            if f.file.is_empty() {
+                return Err(BakedError::NoFile);
+            }
+            let stride = 2 + f.width as usize;
+            if f.width == 0 || f.width as usize > crate::texture::bake::MAX_WIDTH || f.data.len() % stride != 0 {
+                return Err(BakedError::Ragged { call: "bake", file: f.file.clone(), floats: f.data.len(), stride });
+            }
+        }
+        Ok(())
+    }
+
+    /// The batches cut into pieces of at most about `max_floats` floats each (a batch longer than
+    /// that is cut between its points), in order; none when nothing was baked. Adding the pieces
+    /// in any order merges to the same files as adding `self`.
+    pub fn split(self, max_floats: usize) -> Vec<Baked> {
+        let max = max_floats.max(1);
+        let mut pieces = Vec::new();
+        let mut piece = Baked::default();
+        let mut held = 0usize;
+        let room = |piece: &mut Baked, held: &mut usize, pieces: &mut Vec<Baked>, adding: usize| {
+            if *held > 0 && *held + adding > max {
+                pieces.push(std::mem::take(piece));
+                *held = 0;
+            }
+            *held += adding;
+        };
+        for c in self.clouds {
+            let stride = stride_of(&c.channels);
+            let per = (max / stride).max(1) * stride;
+            for rows in c.data.chunks(per) {
+                room(&mut piece, &mut held, &mut pieces, rows.len());
+                piece.clouds.push(BakedCloud { file: c.file.clone(), channels: c.channels.clone(), data: rows.to_vec() });
+            }
+        }
+        for f in self.flat {
+            let stride = 2 + f.width as usize;
+            let per = (max / stride).max(1) * stride;
+            for rows in f.data.chunks(per) {
+                room(&mut piece, &mut held, &mut pieces, rows.len());
+                piece.flat.push(BakedFlat { file: f.file.clone(), width: f.width, data: rows.to_vec() });
+            }
+        }
+        if !piece.is_empty() {
+            pieces.push(piece);
+        }
+        pieces
+    }
+}
+
 /// A read cloud, or why it could not be had (the same answer on every lookup of the frame).
 type CloudLoad = Result<Arc<CloudIndex>, String>;
 
@@ -395,6 +548,38 @@ impl PointClouds {
         }
         let mut flat = self.flat.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         flat.entry(file.to_string()).or_default().push((width, data));
+    }
+
+    /// Takes what was baked so far as its calls' batches, unmerged (a farm worker's bucket; see
+    /// the module docs).
+    pub fn take_batches(&self) -> Baked {
+        let baked = std::mem::take(&mut *self.baked.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
+        let flat = std::mem::take(&mut *self.flat.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
+        Baked {
+            clouds: baked.into_iter().flat_map(|(file, batches)| batches.into_iter().map(move |b| BakedCloud { file: file.clone(), channels: b.channels, data: b.data })).collect(),
+            flat: flat.into_iter().flat_map(|(file, calls)| calls.into_iter().map(move |(width, data)| BakedFlat { file: file.clone(), width: width as u32, data })).collect(),
+        }
+    }
+
+    /// Adds batches baked elsewhere ([`Self::take_batches`] of a farm worker's bucket), as if
+    /// this frame's calls had baked them. Refuses, adding nothing, batches that do not pass
+    /// [`Baked::check`].
+    pub fn add_batches(&self, baked: Baked) -> Result<(), BakedError> {
+        baked.check()?;
+        for c in baked.clouds {
+            self.bake(&c.file, c.channels, c.data);
+        }
+        for f in baked.flat {
+            self.bake_2d(&f.file, f.width as usize, f.data);
+        }
+        Ok(())
+    }
+
+    /// The files baked into so far (clouds and 2-D bakes), each once, in name order.
+    pub fn baked_files(&self) -> Vec<String> {
+        let baked = self.baked.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let flat = self.flat.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        baked.keys().chain(flat.keys()).cloned().collect::<BTreeSet<_>>().into_iter().collect()
     }
 
     /// True when some call has baked a point (or a 2-D sample) this frame.

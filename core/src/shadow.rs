@@ -714,8 +714,11 @@ pub struct MapLookups<'a> {
     pub occlusion: &'a crate::occlusion::OcclusionMaps,
     /// Render camera space → world space (placing occlusion maps).
     pub camera_to_world: Mat4,
-    /// What `bake3d` bakes and the clouds `texture3d` reads.
+    /// The clouds `texture3d` reads (and, unless `baked` says otherwise, what is baked).
     pub point_clouds: &'a crate::pointcloud::PointClouds,
+    /// Where `bake3d` and `bake` put their points: the frame's [`Self::point_clouds`], or the
+    /// bucket's own sink on a farm worker ([`crate::render::BucketRenderer::collect_bakes`]).
+    pub baked: &'a crate::pointcloud::PointClouds,
 }
 
 impl crate::shading::exec::Lookups for MapLookups<'_> {
@@ -752,11 +755,11 @@ impl crate::shading::exec::Lookups for MapLookups<'_> {
         self.textures.slopes(name, options, footprints, out)
     }
     fn bake3d(&self, file: &str, channels: Vec<crate::pointcloud::Channel>, data: Vec<f32>) -> Result<(), String> {
-        self.point_clouds.bake(file, channels, data);
+        self.baked.bake(file, channels, data);
         Ok(())
     }
     fn bake_2d(&self, file: &str, width: usize, data: Vec<f32>) -> Result<(), String> {
-        self.point_clouds.bake_2d(file, width, data);
+        self.baked.bake_2d(file, width, data);
         Ok(())
     }
     fn point_cloud(&self, name: &str) -> Result<std::sync::Arc<crate::pointcloud::CloudIndex>, String> {

@@ -279,3 +279,76 @@ fn points_with_non_finite_positions_are_left_out_of_lookups() {
     assert!(index.lookup(Vec3::new(0.0, 0.0, 0.0), Vec3::Z, &[(10, 1)], &mut out));
     assert!(out[0].is_finite());
 }
+
+/// A frame's bakes with repeats, two channel layouts, a channel at two widths and 2-D samples.
+fn bake_a_frame(c: &PointClouds) {
+    let cl = |w| vec![Channel { name: "Cl".into(), width: w }];
+    let mut points = Vec::new();
+    for k in 0..40 {
+        points.extend_from_slice(&[k as f32, (k % 7) as f32, 0.5, 0.0, 0.0, 1.0, 0.1, 1.0, 0.5, k as f32 * 0.25]);
+    }
+    c.bake("a.ptc", cl(3), points.clone());
+    // The same points again (a grid shaded twice) and some at another width.
+    c.bake("a.ptc", cl(3), points[..50].to_vec());
+    c.bake("a.ptc", cl(1), vec![9.0, 9.0, 9.0, 0.0, 1.0, 0.0, 0.2, 4.0]);
+    c.bake("b.ptc", vec![], vec![1.0, 2.0, 3.0, 0.0, 0.0, 1.0, 0.3]);
+    c.bake_2d("c.bake", 1, vec![0.5, 0.25, 1.0, 0.0, 0.0, 2.0, 0.5, 0.25, 1.0]);
+}
+
+/// Each merged file's bytes (clouds as `to_bytes`, 2-D bakes as their text) and the warnings.
+fn merged_bytes(c: &PointClouds) -> (Vec<(String, Vec<u8>)>, usize) {
+    let mut out = Vec::new();
+    let mut warnings = 0;
+    for (name, cloud, w) in c.take_baked() {
+        out.push((name, cloud.to_bytes()));
+        warnings += w.len();
+    }
+    for (name, bake, w) in c.take_baked_2d() {
+        out.push((name, bake.to_text().into_bytes()));
+        warnings += w.len();
+    }
+    (out, warnings)
+}
+
+#[test]
+fn batches_taken_cut_into_pieces_and_added_elsewhere_in_any_order_merge_to_the_same_bytes() {
+    let here = PointClouds::default();
+    bake_a_frame(&here);
+    let expected = merged_bytes(&here);
+    assert_eq!(expected.0.len(), 3);
+    assert_eq!(expected.1, 1, "the channel at two widths warns once");
+
+    let worker = PointClouds::default();
+    bake_a_frame(&worker);
+    let baked = worker.take_batches();
+    assert!(!worker.is_baking(), "taking the batches empties the sink");
+    assert_eq!(baked.files().into_iter().collect::<Vec<_>>(), ["a.ptc", "b.ptc", "c.bake"]);
+    let floats = baked.floats();
+    // Pieces of at most 33 floats: the 400-float batch is cut between its points.
+    let mut pieces = baked.split(33);
+    assert!(pieces.len() > 10, "{} pieces", pieces.len());
+    assert!(pieces.iter().all(|p| p.floats() <= 33 && !p.is_empty()));
+    assert_eq!(pieces.iter().map(Baked::floats).sum::<usize>(), floats);
+    pieces.reverse();
+    let master = PointClouds::default();
+    for p in pieces {
+        let bytes = postcard::to_allocvec(&p).unwrap();
+        master.add_batches(postcard::from_bytes(&bytes).unwrap()).unwrap();
+    }
+    assert_eq!(master.baked_files(), ["a.ptc", "b.ptc", "c.bake"]);
+    assert_eq!(merged_bytes(&master), expected);
+}
+
+#[test]
+fn batches_from_elsewhere_with_ragged_points_or_bad_widths_are_refused_whole() {
+    let ragged = Baked { clouds: vec![BakedCloud { file: "a.ptc".into(), channels: vec![], data: vec![0.0; 8] }], flat: vec![] };
+    let wide = Baked { clouds: vec![BakedCloud { file: "a.ptc".into(), channels: vec![Channel { name: "x".into(), width: MAX_WIDTH + 1 }], data: vec![] }], flat: vec![] };
+    let flat = Baked { clouds: vec![], flat: vec![BakedFlat { file: "c.bake".into(), width: 0, data: vec![0.0; 2] }] };
+    let unnamed = Baked { clouds: vec![BakedCloud { file: String::new(), channels: vec![], data: vec![0.0; 7] }], flat: vec![] };
+    let c = PointClouds::default();
+    for (bad, says) in [(ragged, "8 floats"), (wide, "17 floats wide"), (flat, "c.bake"), (unnamed, "no file")] {
+        let e = c.add_batches(bad).unwrap_err();
+        assert!(e.to_string().contains(says), "{e}");
+    }
+    assert!(!c.is_baking());
+}

@@ -176,6 +176,9 @@ pub struct BucketRenderer {
     mp_bounds: Vec<Rect>,
     /// The shading-language machines, for primitives with compiled shaders.
     shading: crate::shading::run::ShadingScratch,
+    /// Where this renderer's `bake3d`/`bake` calls put their points when not into the frame's
+    /// sink ([`BucketRenderer::collect_bakes`]).
+    bakes: Option<crate::pointcloud::PointClouds>,
     /// Motion blur: the dicing grid of a later motion key, the camera-space positions of every
     /// later key of the grid being shaded, and its first key's positions before shading.
     key_grid: Grid,
@@ -373,6 +376,21 @@ impl BucketRenderer {
         finished
     }
 
+    /// From now on, what this renderer's shaders bake (`bake3d()`, `bake()`) goes into a sink of
+    /// its own instead of the frame's ([`FrameSetup::point_clouds`]), until
+    /// [`Self::take_bakes`]: a farm worker sends each bucket's points with its result, and
+    /// buckets rendered at once on other threads keep theirs apart. Anything a previous bucket
+    /// left in it is dropped.
+    pub fn collect_bakes(&mut self) {
+        self.bakes = Some(crate::pointcloud::PointClouds::default());
+    }
+
+    /// What was baked since [`Self::collect_bakes`], as its calls' batches (empty without it);
+    /// the renderer bakes into the frame's sink again.
+    pub fn take_bakes(&mut self) -> crate::pointcloud::Baked {
+        self.bakes.take().map(|b| b.take_batches()).unwrap_or_default()
+    }
+
     /// Drops the current bucket and the work it held back (its lease was lost while it ran or
     /// was parked), so that the renderer can start another one: without this, a grid held back
     /// for one bucket would be sampled into the next.
@@ -387,6 +405,7 @@ impl BucketRenderer {
         self.deferred_bytes = 0;
         self.deferring = false;
         self.current = None;
+        self.bakes = None;
     }
 
     /// Keeps a sampled grid's buffers for the next deferred grid.
@@ -665,7 +684,7 @@ impl BucketRenderer {
         }
         let programs = attrs.has_programs() || lights.iter().any(|l| l.program.is_some());
         if programs {
-            shade_with_programs(setup, attrs, &lights, &mut self.grid, &mut self.shading);
+            shade_with_programs(setup, attrs, &lights, &mut self.grid, &mut self.shading, self.bakes.as_ref());
         } else {
             let shade_options = crate::shade::ShadeOptions { specular: setup.limits.specular };
             shade_grid_with(&mut self.grid, &attrs.surface, &lights, &setup.shadow_maps, !setup.camera.is_perspective(), &shade_options);
@@ -744,10 +763,13 @@ fn surface_micropolygons(grid: &Grid) -> u64 {
 
 /// Shades a grid whose primitive or lights use compiled shaders: displacement, surface (its
 /// lights evaluated once), atmosphere.
-fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light], grid: &mut Grid, scratch: &mut crate::shading::run::ShadingScratch) {
+fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light], grid: &mut Grid, scratch: &mut crate::shading::run::ShadingScratch, bakes: Option<&crate::pointcloud::PointClouds>) {
     use crate::shading::run;
     let object = attrs.object_to_camera.map_or(glam::Mat4::IDENTITY, |m| glam::Mat4::from_cols_array(&m));
-    let lookups = setup.map_lookups();
+    let mut lookups = setup.map_lookups();
+    if let Some(bakes) = bakes {
+        lookups.baked = bakes;
+    }
     let messages = |func: crate::shading::builtins::Builtin, name: &str| frame_query(setup, Some(attrs), func, name);
     let mut frame = frame_shading(setup, &lookups, &messages);
     frame.spaces.object = object;

@@ -246,7 +246,20 @@ impl FrameSetup {
             occlusion: &self.occlusion_maps,
             camera_to_world: self.camera_to_world(),
             point_clouds: &self.point_clouds,
+            baked: &self.point_clouds,
         }
+    }
+
+    /// The frame's compiled shaders that bake files (call `bake3d()` or `bake()` anywhere in
+    /// their code), each with the call's name.
+    pub fn baking_shaders(&self) -> Vec<(&crate::shading::ir::Program, &'static str)> {
+        use crate::shading::builtins::Builtin;
+        self.shaders.iter().filter_map(|p| [(Builtin::Bake3d, "bake3d"), (Builtin::Bake, "bake")].into_iter().find(|(f, _)| p.calls(*f)).map(|(_, name)| (&**p, name))).collect()
+    }
+
+    /// True when some compiled shader of the frame bakes files ([`Self::baking_shaders`]).
+    pub fn bakes(&self) -> bool {
+        !self.baking_shaders().is_empty()
     }
 
     /// Writes the point clouds the frame's `bake3d` calls baked (once the frame has rendered)
