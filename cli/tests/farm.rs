@@ -1248,3 +1248,70 @@ fn output_variable_displays_from_the_farm_are_byte_identical_to_render() {
         }
     }
 }
+
+/// A two-frame scene whose first frame bakes a light's colour into `glow.ptc` (`bake3d()`) and a
+/// surface's (s, t) pattern into `stripes.bake` (`bake()`), and whose second frame lights the same
+/// view by reading the cloud back with `texture3d()` (tests/scenes/pointcloud, tests/scenes/bake).
+fn write_baking_scene(dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes");
+    for (from, name) in [("pointcloud", "glow.sl"), ("pointcloud", "world.rib"), ("bake", "stripes.sl")] {
+        std::fs::copy(root.join(from).join(name), dir.join(name)).unwrap();
+    }
+    let view = "Format 64 48 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [16 16]\nProjection \"perspective\" \"fov\" [40]\nTranslate 0 0 9\nRotate -120 1 0 0\n";
+    let rib = format!(
+        "FrameBegin 1\n{view}Display \"bake.tif\" \"file\" \"rgba\"\nWorldBegin\n  LightSource \"glow\" 1 \"float bake\" [1]\n  Surface \"matte\"\n  ReadArchive \"world.rib\"\n\
+         \x20 AttributeBegin\n  Surface \"stripes\" \"float bake\" [1]\n  Translate 0 0 1.5\n  Patch \"bilinear\" \"P\" [-1 1 0  1 1 0  -1 -1 0  1 -1 0]\n  AttributeEnd\nWorldEnd\nFrameEnd\n\
+         FrameBegin 2\n{view}Display \"lookup.tif\" \"file\" \"rgba\"\nWorldBegin\n  LightSource \"glow\" 1 \"float bake\" [0]\n  Surface \"matte\"\n  ReadArchive \"world.rib\"\nWorldEnd\nFrameEnd\n"
+    );
+    std::fs::write(dir.join("bake.rib"), rib).unwrap();
+    dir.join("bake.rib")
+}
+
+/// The farm gathers what each bucket's shaders bake with its RESULT, merges it as `reyes render`
+/// does and writes the files into the job's output folder, where the next frame's `texture3d()`
+/// finds the cloud: every file, baked and rendered, is `reyes render`'s, byte for byte. Two
+/// workers, with tail sharing and early start asked for (a baking frame uses neither).
+#[test]
+fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_a_later_frame_reads_the_cloud() {
+    let dir = tempfile::tempdir().unwrap();
+    let local = dir.path().join("local");
+    let scene = write_baking_scene(&local);
+    let o = Command::new(REYES).arg("render").arg("bake.rib").current_dir(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = start_master_with(&dir.path().join("m"), None, "127.0.0.1:0", &["--share-parts", "4", "--early-start-mib", "80"]);
+    let _workers: Vec<Proc> = (0..2).map(|k| m.worker(&format!("w{k}"), &[])).collect();
+    // Both registered before the job comes, so that both render part of it.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while worker_rows(&m).len() < 2 {
+        assert!(Instant::now() < deadline, "the workers did not register");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let id = m.submit(&write_baking_scene(&dir.path().join("farm")), &[]);
+    let job = m.wait_state(&id, "done", Duration::from_secs(120));
+    let per_worker = buckets_per_worker(&job);
+    assert!(per_worker.len() == 2 && per_worker.iter().all(|(_, n)| *n > 0), "both workers rendered: {per_worker:?}\n{job}");
+    let fetched = dir.path().join("fetched");
+    std::fs::create_dir_all(&fetched).unwrap();
+    let o = m.cmd(&["fetch", &id]).current_dir(&fetched).output().unwrap();
+    assert!(o.status.success(), "fetch failed: {}", String::from_utf8_lossy(&o.stderr));
+    for name in ["glow.ptc", "stripes.bake", "bake.tif", "lookup.tif"] {
+        let a = std::fs::read(local.join(name)).unwrap_or_else(|e| panic!("reyes render wrote no {name}: {e}"));
+        let b = std::fs::read(fetched.join(name)).unwrap_or_else(|e| panic!("the farm wrote no {name}: {e}\n{job}"));
+        assert!(a == b, "{name}: the farm's bytes differ from reyes render's ({} and {} bytes)", a.len(), b.len());
+    }
+    let cloud = reyes_core::pointcloud::PointCloud::from_bytes(&std::fs::read(fetched.join("glow.ptc")).unwrap(), Path::new("glow.ptc")).unwrap();
+    assert!(cloud.len() > 1000, "{} points", cloud.len());
+    // The second frame read the cloud: without it (a lookup finds nothing) its image differs.
+    let bare = dir.path().join("bare");
+    std::fs::create_dir_all(&bare).unwrap();
+    let only_lookup = std::fs::read_to_string(&scene).unwrap();
+    let only_lookup = &only_lookup[only_lookup.find("FrameBegin 2").unwrap()..];
+    std::fs::write(bare.join("lookup.rib"), only_lookup).unwrap();
+    for name in ["glow.sl", "world.rib"] {
+        std::fs::copy(local.join(name), bare.join(name)).unwrap();
+    }
+    let o = Command::new(REYES).arg("render").arg("lookup.rib").current_dir(&bare).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(bare.join("lookup.tif")).unwrap() != std::fs::read(fetched.join("lookup.tif")).unwrap(), "the cloud changed nothing in the second frame");
+}

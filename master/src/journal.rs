@@ -10,7 +10,9 @@
 //! does not check: what survives a crash is always a prefix of the events, a state the
 //! scheduler really was in, which [`Scheduler::resume`](reyes_sched::Scheduler::resume)
 //! accepts. Losing the last batch only costs rendering its buckets again. A frame's log goes
-//! once its images are written, and a job's when it is cancelled, fails or is deleted.
+//! once its images are written, and a job's when it is cancelled, fails or is deleted. A frame
+//! whose shaders bake files is not resumed: the points its finished buckets baked are not
+//! journaled, so it renders again from its start ([`resume_frame`]).
 //!
 //! It also keeps, in `<job>.job.log`, the job log lines added since the job's record was last
 //! stored (the record, log included, is stored on state changes only), so that a restart loses
@@ -365,6 +367,15 @@ pub struct Resumed {
 /// scheduler refuses (or cannot read) is dropped and the frame starts over, as it would without
 /// a journal.
 pub fn resume_frame(journal: &Journal, job: &str, frame: u32, setup: &FrameSetup, sched: &mut Scheduler<Item>, assembly: &mut FrameAssembly) -> Resumed {
+    // What a frame's shaders bake is not journaled: the points of the buckets done before a
+    // restart are gone, so such a frame renders again from its start (docs/farm.md).
+    if setup.bakes() {
+        if journal.load(job, frame, sched.nx(), sched.ny()).is_ok_and(|rec| rec.is_some()) {
+            tracing::info!(job, frame, "the frame bakes files, whose points are not journaled: it starts over");
+        }
+        journal.forget_frame(job, frame);
+        return Resumed::default();
+    }
     let rec = match journal.load(job, frame, sched.nx(), sched.ny()) {
         Ok(Some(rec)) => rec,
         Ok(None) => return Resumed::default(),
@@ -826,5 +837,36 @@ mod tests {
         j.forget_job("job/odd name");
         j.flush();
         assert_eq!(std::fs::read_dir(&path).unwrap().count(), 0, "the job's logs are removed");
+    }
+    /// What a frame's shaders bake is not journaled, so a restarted master renders such a frame
+    /// from its start (its journal goes) rather than resume it without the points of the buckets
+    /// done before; a frame that does not bake resumes.
+    #[test]
+    fn a_frame_whose_shaders_bake_starts_over_after_a_restart_and_one_that_does_not_resumes() {
+        let dir = tempfile::tempdir().unwrap();
+        let j = Journal::open(&dir.path().join("journal")).unwrap();
+        let plain = crate::manager::tests::setup(32, 32, 16);
+        let px = reyes_core::hider::BucketPixels { x0: 0, y0: 0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256], aov: Vec::new() };
+        let pixels = Bytes::from(postcard::to_allocvec(&reyes_core::render::frame::encode_bucket(&plain, &px)).unwrap());
+        j.frame("job-1", 0, 2, 2);
+        j.settled("job-1", 0, BucketId::new(0, 0), vec![]);
+        j.done("job-1", 0, BucketId::new(0, 0), pixels);
+        j.flush();
+        let resume = |setup: &FrameSetup| {
+            let mut sched = Scheduler::new(2, 2, 1000);
+            let mut assembly = FrameAssembly::new(setup, reyes_core::render::frame::Keep::Displays);
+            resume_frame(&j, "job-1", 0, setup, &mut sched, &mut assembly);
+            sched.stats().restored
+        };
+        assert_eq!(resume(&plain), 1, "a frame that does not bake resumes");
+        let sl = dir.path().join("baker.sl");
+        std::fs::write(&sl, "light baker() { bake3d(\"x.ptc\", \"\", Ps, Ns, \"Cl\", Cl); }\n").unwrap();
+        let program = reyes_core::shading::compile::compile(&reyes_core::shading::parser::parse_file(&sl, &[]).unwrap(), None).unwrap();
+        let mut baking = plain.clone();
+        baking.shaders.push(std::sync::Arc::new(program));
+        assert!(baking.bakes());
+        assert_eq!(resume(&baking), 0, "a frame that bakes starts over");
+        j.flush();
+        assert!(j.load("job-1", 0, 2, 2).unwrap().is_none(), "and its old records are gone");
     }
 }

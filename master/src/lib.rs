@@ -7,6 +7,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod bakes;
 pub mod error;
 pub mod failures;
 pub mod files;
@@ -284,7 +285,11 @@ async fn run_driver(mgr: Shared, stop: CancellationToken) {
                 let written = tokio::task::spawn_blocking(move || f.write()).await;
                 tracing::info!(job = %job, frame, cpu_ms = manager::process_cpu_ms().saturating_sub(cpu_before), frame_cpu_ms = manager::process_cpu_ms().saturating_sub(cpu), "frame written");
                 match written {
-                    Ok(Ok(outputs)) => lock(&mgr).frame_written(&job, frame, cpu, outputs),
+                    Ok(Ok(written)) => {
+                        let mut m = lock(&mgr);
+                        m.frame_warnings(&job, frame, &written.warnings);
+                        m.frame_written(&job, frame, cpu, written.outputs);
+                    }
                     Ok(Err(e)) => lock(&mgr).fail(&job, &e),
                     Err(e) => lock(&mgr).fail(&job, &MasterError::Io { path: "display".into(), source: std::io::Error::other(e.to_string()) }),
                 }

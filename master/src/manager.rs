@@ -169,6 +169,11 @@ struct ActiveFrame {
     /// Shared buckets whose bands are all in, being joined by a worker (JOIN): the frame is
     /// not finished while any is pending.
     joins: HashMap<BucketId, PendingJoin>,
+    /// Some shader of the frame bakes files: its buckets are rendered whole and only once
+    /// final, as `reyes render` renders them (no bands, no early start; docs/farm.md).
+    bakes_files: bool,
+    /// What the frame's accepted leases baked, and what others have sent so far.
+    bakes: crate::bakes::FrameBakes,
 }
 
 /// A shared bucket sent to a worker to join (JOIN), with what the master needs to join it itself
@@ -384,6 +389,19 @@ pub struct FinishedFrame {
     setup: Arc<FrameSetup>,
     assembly: FrameAssembly,
     cpu_start_ms: u64,
+    /// What its shaders baked (merged and written with the displays), and where it goes.
+    bakes: reyes_core::pointcloud::PointClouds,
+    out_dir: PathBuf,
+}
+
+/// What writing a frame left: the files (relative to the job's output folder) and warnings for
+/// the job's log.
+#[derive(Debug, Default)]
+pub struct WrittenFrame {
+    /// Files written.
+    pub outputs: Vec<String>,
+    /// Warnings (a channel baked at two widths).
+    pub warnings: Vec<String>,
 }
 
 impl FinishedFrame {
@@ -392,11 +410,14 @@ impl FinishedFrame {
         self.cpu_start_ms
     }
 
-    /// Applies exposure and writes the displays (the same code as `reyes render`). Returns the
-    /// file names written.
-    pub fn write(self) -> Result<Vec<String>, MasterError> {
+    /// Applies exposure and writes the displays, then merges and writes what the frame's
+    /// shaders baked (the same code as `reyes render`). Returns the file names written.
+    pub fn write(self) -> Result<WrittenFrame, MasterError> {
         let written = self.assembly.finish(&self.setup).map_err(|e| MasterError::Io { path: "display".into(), source: std::io::Error::other(e.to_string()) })?;
-        Ok(written.iter().filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned())).collect())
+        let mut outputs: Vec<String> = written.iter().filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned())).collect();
+        let (baked, warnings) = crate::bakes::write(&self.bakes, &self.setup, &self.out_dir)?;
+        outputs.extend(baked);
+        Ok(WrittenFrame { outputs, warnings })
     }
 }
 
@@ -483,25 +504,25 @@ pub fn load_scene(loader: &SceneLoader, path: &Path, root: &Path, output: Option
     if scene.frames.is_empty() {
         return Err(MasterError::BadScene("the scene has no frame to render".into()));
     }
-    refuse_baking(&scene, path, root)?;
+    refuse_imager_baking(&scene, path, root)?;
     Ok((scene, warnings))
 }
 
-/// Refuses a scene whose shaders bake files (`bake3d`, `bake`): the points of a frame are shaded on
-/// many workers and the farm does not gather them yet, so the file would be missing or partial
+/// Refuses a scene whose Imager shader bakes files (`bake3d`, `bake`): workers gather what the
+/// shaders of each bucket's surfaces and lights bake and send it with the bucket's RESULT, but an
+/// imager runs where the pixels are encoded, outside that, so its points would be lost
 /// (docs/farm.md). `reyes render` bakes them.
-fn refuse_baking(scene: &Scene, path: &Path, root: &Path) -> Result<(), MasterError> {
+fn refuse_imager_baking(scene: &Scene, path: &Path, root: &Path) -> Result<(), MasterError> {
     use reyes_core::shading::builtins::Builtin;
     for frame in &scene.frames {
-        for program in &frame.setup.shaders {
-            if let Some(func) = [(Builtin::Bake3d, "bake3d"), (Builtin::Bake, "bake")].iter().find(|(f, _)| program.calls(*f)).map(|(_, name)| name) {
-                let scene_name = relative_text(&path.display().to_string(), root);
-                let file = relative_text(&program.file, root);
-                return Err(MasterError::BadScene(format!(
-                    "{scene_name}: frame {}: shader \"{}\" ({file}) calls {func}(): the farm does not gather baked files yet, so it would write none or part of one; render this frame with `reyes render`",
-                    frame.setup.frame, program.name
-                )));
-            }
+        let Some(program) = frame.setup.imager.as_ref().and_then(|r| frame.setup.shaders.get(r.program as usize)) else { continue };
+        if let Some(func) = [(Builtin::Bake3d, "bake3d"), (Builtin::Bake, "bake")].iter().find(|(f, _)| program.calls(*f)).map(|(_, name)| name) {
+            let scene_name = relative_text(&path.display().to_string(), root);
+            let file = relative_text(&program.file, root);
+            return Err(MasterError::BadScene(format!(
+                "{scene_name}: frame {}: Imager shader \"{}\" ({file}) calls {func}(): the farm gathers what surfaces and lights bake, not an imager; render this frame with `reyes render`",
+                frame.setup.frame, program.name
+            )));
         }
     }
     Ok(())
@@ -1032,9 +1053,15 @@ impl Manager {
         self.task_jobs.insert(task, p.job.clone());
         job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, restored = p.sched.stats().restored, "frame active"));
         self.journal.frame(&p.job, p.frame, p.sched.nx(), p.sched.ny());
+        // A frame that bakes renders each bucket whole and once final, as `reyes render` does
+        // (docs/farm.md, "Baked files"): what occlusion culling skips, and so what is shaded and
+        // baked, depends on what was sampled before.
+        let bakes_files = p.setup.bakes();
         // With the tail shared, a bucket holding far more work than those before it is cut too,
         // wherever it is leased (its encoded bytes are its weight).
-        p.sched.set_heavy_sharing(HEAVY_BUCKET_FACTOR, |item| item.bytes.len() as u64);
+        if !bakes_files {
+            p.sched.set_heavy_sharing(HEAVY_BUCKET_FACTOR, |item| item.bytes.len() as u64);
+        }
         for (bucket, pixels) in std::mem::take(&mut p.restored.joined) {
             self.journal.done(&p.job, p.frame, bucket, pixels);
         }
@@ -1042,17 +1069,18 @@ impl Manager {
             e.rec.stats.buckets_restored += u64::from(p.sched.stats().restored);
             e.rec.stats.bands_restored += u64::from(p.sched.stats().restored_parts);
         }
-        let (early_per_slot, sampling_yields) = parking_room(&p.setup, self.cfg.early_start_mib);
+        let (early_per_slot, sampling_yields) = if bakes_files { (0, 0) } else { parking_room(&p.setup, self.cfg.early_start_mib) };
         self.files.register(&p.files);
         let (file_root, files) = (p.file_root.to_string_lossy().into_owned(), p.files.into_iter().map(|e| e.file).collect());
         if p.sched.is_finished() {
             // Every bucket was in the journal: the last run stopped before writing the images.
             self.fold_sched_stats(&p.job, &p.sched, None);
-            self.finished.push_back(FinishedFrame { job: p.job.clone(), frame: p.frame, setup: p.setup, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms });
+            let out_dir = self.job_dir(&p.job).join("out");
+            self.finished.push_back(FinishedFrame { job: p.job.clone(), frame: p.frame, setup: p.setup, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, bakes: Default::default(), out_dir });
             self.emit_state(&p.job);
             return;
         }
-        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: p.restored.bands, joins: HashMap::new() });
+        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: p.restored.bands, joins: HashMap::new(), bakes_files, bakes: Default::default() });
         for m in &p.messages {
             self.log(&p.job, Level::Warning, &format!("frame {number}: {m}"));
         }
@@ -1101,6 +1129,14 @@ impl Manager {
         let f = self.finished.pop_front()?;
         self.writing.insert((f.job.clone(), f.frame));
         Some(f)
+    }
+
+    /// Logs what writing a frame warned about (a channel baked at two widths) in the job's log.
+    pub fn frame_warnings(&mut self, job: &str, frame: u32, warnings: &[String]) {
+        let number = self.jobs.get(job).and_then(|e| e.rec.plan.frames.get(frame as usize)).map_or(i64::from(frame) + 1, |f| i64::from(f.number));
+        for w in warnings {
+            self.log(job, Level::Warning, &format!("frame {number}: {w}"));
+        }
     }
 
     /// Records a written frame; the job is done after its last frame.
@@ -1166,6 +1202,7 @@ impl Manager {
             self.metrics.lease_expiries.inc_by(expired.len() as u64);
             self.metrics.reissued_buckets.inc_by(expired.len() as u64);
             for (lease, bucket, stalled) in expired {
+                a.bakes.drop_lease(lease);
                 let reason = if stalled {
                     tracing::warn!(task, lease = lease.0, %bucket, "lease made no progress (its worker is alive but not rendering it); bucket re-issued");
                     "made no progress on it"
@@ -1273,6 +1310,7 @@ impl Manager {
             Msg::Junk(x) => x.lease.as_ref(),
             Msg::Started(x) => x.lease.as_ref(),
             Msg::Forwarded(x) => x.lease.as_ref(),
+            Msg::Baked(x) => x.lease.as_ref(),
             _ => None,
         };
         if let Some(l) = progress
@@ -1323,6 +1361,10 @@ impl Manager {
             Msg::Result(res) => self.result(w, res, pixels, now_ms),
             Msg::Joined(j) => self.joined(w, j, pixels, now_ms),
             Msg::Forwarded(f) => self.forwarded(w, f, now_ms),
+            Msg::Baked(b) => {
+                let decoded = postcard::from_bytes::<reyes_core::pointcloud::Baked>(&b.data).map_err(|e| e.to_string());
+                self.baked(w, b.lease.unwrap_or_default(), decoded, now_ms);
+            }
             Msg::Failed(f) => {
                 let l = f.lease.unwrap_or_default();
                 if !self.live_lease(w, &l) {
@@ -1333,6 +1375,33 @@ impl Manager {
                 self.lease_failed(w, l.task, LeaseId(l.lease), reason, now_ms);
             }
         }
+    }
+
+    /// BAKED (decoded by the service, outside the lock): a piece of what a lease's shaders baked,
+    /// staged until its RESULT is accepted. Batches that do not decode or hold ragged points
+    /// fail the lease, as undecodable pixels do; a file name that would leave the job's folder
+    /// fails the job, naming it and the shaders that bake.
+    pub fn baked(&mut self, w: WorkerId, l: pb::LeaseRef, decoded: Result<reyes_core::pointcloud::Baked, String>, now_ms: u64) {
+        self.touch(w, now_ms);
+        if !self.live_lease(w, &l) {
+            self.fenced(w, &l, "baked");
+            return;
+        }
+        let Some(a) = self.active.get_mut(&l.task) else { return };
+        let baked = match decoded.and_then(|b| b.check().map(|()| b).map_err(|e| e.to_string())) {
+            Ok(b) => b,
+            Err(why) => {
+                tracing::warn!(worker = w.0, lease = l.lease, why, "undecodable baked points; lease revoked");
+                self.lease_failed(w, l.task, LeaseId(l.lease), format!("sent baked points that do not decode: {why}"), now_ms);
+                return;
+            }
+        };
+        if let Err(e) = baked.files().into_iter().try_for_each(|name| crate::bakes::check_name(name, &a.setup)) {
+            let job = a.job.clone();
+            self.fail(&job, &e);
+            return;
+        }
+        a.bakes.stage(LeaseId(l.lease), baked);
     }
 
     /// The worker sent JUNK that does not decode (checked by the service before it reaches
@@ -1354,6 +1423,7 @@ impl Manager {
         let Ok(bucket) = a.sched.revoke(lease) else { return };
         self.metrics.reissued_buckets.inc();
         a.sent.remove(&lease);
+        a.bakes.drop_lease(lease);
         a.started.remove(&lease);
         if let Some(s) = self.workers.get_mut(&w) {
             s.take_back(task, lease);
@@ -1610,6 +1680,8 @@ impl Manager {
         };
         a.sent.remove(&LeaseId(l.lease));
         a.started.remove(&LeaseId(l.lease));
+        // Its bakes count from now on (a band's too: each band shades what reaches its rows).
+        a.bakes.accept(LeaseId(l.lease));
         if let Some(junk) = to_journal {
             self.journal.settled(&a.job, a.frame, done.bucket, junk);
         }
@@ -1804,11 +1876,12 @@ impl Manager {
         if let Some(done) = done {
             self.send_updates(task, done, now_ms);
         }
-        if finished && let Some(a) = self.active.remove(&task) {
+        if finished && let Some(mut a) = self.active.remove(&task) {
             // CPU time is counted in frame_written, once the images are written.
             self.fold_sched_stats(&a.job, &a.sched, None);
-            job_span(&a.job).in_scope(|| tracing::info!(job = %a.job, frame = a.frame, "frame complete"));
-            self.finished.push_back(FinishedFrame { job: a.job, frame: a.frame, setup: a.setup, assembly: a.assembly, cpu_start_ms: a.cpu_start_ms });
+            job_span(&a.job).in_scope(|| tracing::info!(job = %a.job, frame = a.frame, baked = ?a.bakes.files(), "frame complete"));
+            let out_dir = self.job_dir(&a.job).join("out");
+            self.finished.push_back(FinishedFrame { job: a.job, frame: a.frame, setup: a.setup, assembly: a.assembly, cpu_start_ms: a.cpu_start_ms, bakes: a.bakes.take(), out_dir });
             self.driver.notify_one();
         }
         // The freed credit may go to another frame.
@@ -1841,7 +1914,8 @@ impl Manager {
         let mut left_over = slots;
         for &(_, task) in &by_rank {
             let Some(a) = self.active.get_mut(&task) else { continue };
-            a.sched.set_sharing(left_over, bands_for(&a.setup, self.cfg.share_parts));
+            let parts = if a.bakes_files { 1 } else { bands_for(&a.setup, self.cfg.share_parts) };
+            a.sched.set_sharing(left_over, parts);
             left_over = left_over.saturating_sub(a.sched.unleased());
         }
         loop {
@@ -1928,6 +2002,7 @@ impl Manager {
                 // The old holder drops the bucket (and whatever it kept of an early part); the
                 // scheduler fences anything it still sends.
                 a.sent.remove(&old);
+                a.bakes.drop_lease(old);
                 tracing::debug!(from = victim.0, to = w.0, bucket = %lease.bucket, old = old.0, lease = lease.id.0, "bucket stolen");
                 if let Some(v) = self.workers.get_mut(&victim) {
                     v.take_back(a.task, old);
@@ -1993,4 +2068,4 @@ impl Manager {
 
 pub mod lifecycle;
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -215,6 +215,14 @@ impl pb::worker_server::Worker for WorkerService {
                             pb::worker_message::Msg::Junk(j) => undecodable_junk(j).map(|reason| (j.lease.unwrap_or_default(), reason)),
                             _ => None,
                         };
+                        // BAKED too: a lease's baked points, staged until its RESULT.
+                        if let pb::worker_message::Msg::Baked(b) = &m {
+                            let decoded = postcard::from_bytes::<reyes_core::pointcloud::Baked>(&b.data).map_err(|e| e.to_string());
+                            let mut g = lock(&mgr);
+                            let now = g.now_ms();
+                            g.baked(w, b.lease.unwrap_or_default(), decoded, now);
+                            continue;
+                        }
                         let mut g = lock(&mgr);
                         let now = g.now_ms();
                         match bad_junk {
@@ -316,10 +324,10 @@ pub async fn run_retention(mgr: Shared, keep: std::time::Duration, stop: Cancell
     }
 }
 
-/// Whether a scene's frames may render side by side: none makes maps or textures or writes a
-/// depth map, so no frame reads a file another one writes (see [`crate::frames::FramePlan`]).
+/// Whether a scene's frames may render side by side: none makes maps or textures, writes a
+/// depth map or bakes (`bake3d()`, `bake()`), so no frame reads a file another one writes (see [`crate::frames::FramePlan`]).
 fn frames_side_by_side(scene: &reyes_core::scene::Scene) -> bool {
-    scene.frames.iter().all(|f| f.make_shadows.is_empty() && f.make_textures.is_empty() && f.setup.displays.iter().all(|d| d.format != reyes_core::output::ImageFormat::DepthMap))
+    scene.frames.iter().all(|f| f.make_shadows.is_empty() && f.make_textures.is_empty() && !f.setup.bakes() && f.setup.displays.iter().all(|d| d.format != reyes_core::output::ImageFormat::DepthMap))
 }
 
 #[tonic::async_trait]

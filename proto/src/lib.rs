@@ -30,8 +30,9 @@ pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "
 /// 10 the bucket part of BUCKET (a shared bucket's band of rows); 11 the rows a JUNK item can
 /// reach (bands are sent only what reaches their rows) and BAND (the last band of a shared bucket
 /// joins it); 12 JOIN and JOINED (a worker joins the bands of a shared bucket the master would);
-/// 13 user options of the frame setup and user attributes (RSL `option()`/`attribute()`).
-pub const PROTOCOL_VERSION: u32 = 13;
+/// 13 user options of the frame setup and user attributes (RSL `option()`/`attribute()`);
+/// 14 BAKED (a lease's `bake3d()`/`bake()` batches, gathered by the master).
+pub const PROTOCOL_VERSION: u32 = 14;
 
 /// Build id exchanged at registration: the crate version and a hash of the sources that define
 /// the protocol, the payloads and how they are rendered (proto/build.rs), so builds with the same
@@ -53,6 +54,10 @@ pub const STREAM_WINDOW_BYTES: u32 = 4 * 1024 * 1024;
 pub const CONNECTION_WINDOW_BYTES: u32 = 8 * 1024 * 1024;
 
 pub use bytes;
+
+/// Largest BAKED payload (bytes, about): a lease's baked points are cut into pieces of this
+/// size, well below [`MAX_MESSAGE_BYTES`] whatever a bucket bakes.
+pub const BAKED_CHUNK_BYTES: usize = 1024 * 1024;
 
 /// Largest FetchFile chunk (bytes).
 pub const FILE_CHUNK_BYTES: usize = 1024 * 1024;

@@ -330,7 +330,8 @@ enum FromRender {
     /// A final bucket's junk is all out (early forwarding); sampling and filtering follow.
     Forwarded(pb::Forwarded),
     /// `failure` says why the bucket could not be rendered (the master re-issues it elsewhere).
-    Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, crash: bool, failure: Option<String> },
+    /// `baked`: what its shaders baked, in pieces, sent before `result`.
+    Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, baked: Vec<pb::Baked>, crash: bool, failure: Option<String> },
     /// An early part is rendered; the bucket waits for its last junk. `rest` is early work left
     /// for later because a finished neighbour made another bucket urgent.
     /// `scratch` is the parked renderer's rebuildable buffers, for the next bucket to start.
@@ -454,8 +455,15 @@ fn render(job: RenderJob) {
     if let Some(scratch) = scratch {
         renderer.resume(scratch);
     }
+    // A frame whose shaders bake: each bucket's points go to the master with its RESULT, and
+    // the bucket renders as under `reyes render` (all its work at once, sampled as it is
+    // shaded), so that occlusion culling, and with it what is shaded and baked, is the same.
+    let bakes = setup.bakes();
     if !resuming {
         renderer.begin_part(&setup, bucket, part);
+        if bakes {
+            renderer.collect_bakes();
+        }
     }
     if early {
         // Item by item, so a parked bucket that became final (it is on the chain others wait
@@ -469,7 +477,7 @@ fn render(job: RenderJob) {
             let w = match decode(b) {
                 Ok(w) => w,
                 Err(failure) => {
-                    let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false, failure: Some(failure) });
+                    let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, baked: Vec::new(), crash: false, failure: Some(failure) });
                     return;
                 }
             };
@@ -487,7 +495,7 @@ fn render(job: RenderJob) {
         match decode(b) {
             Ok(w) => work.push(w),
             Err(failure) => {
-                let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false, failure: Some(failure) });
+                let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, baked: Vec::new(), crash: false, failure: Some(failure) });
                 return;
             }
         }
@@ -502,8 +510,11 @@ fn render(job: RenderJob) {
         }
         // The bucket is final: split, dice and shade all that is left, hand the junk over so
         // the master can start the neighbours, and only then sample and filter (early
-        // forwarding).
-        renderer.defer_sampling();
+        // forwarding). Not when the frame bakes: sampling later would cull fewer hidden pieces
+        // than `reyes render` does, and so bake points it does not.
+        if !bakes {
+            renderer.defer_sampling();
+        }
         renderer.add_work(&setup, work, &mut sink, &mut stats);
         sink.forwarded();
         stats.ns_until_forwarded += t0.elapsed().as_nanos() as u64;
@@ -523,7 +534,7 @@ fn render(job: RenderJob) {
     // A texture this worker could not fetch was shaded with its fill value: give the bucket
     // back rather than send those pixels.
     if let Some(failure) = setup.textures.source.as_ref().and_then(|s| s.0.failure()) {
-        let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, crash: false, failure: Some(failure) });
+        let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result: None, baked: Vec::new(), crash: false, failure: Some(failure) });
         return;
     }
     let crash = sink.crashed;
@@ -539,8 +550,28 @@ fn render(job: RenderJob) {
             _ => None,
         }
     };
+    let baked = renderer.take_bakes();
+    let baked = match result {
+        Some(_) => baked_pieces(lease, baked),
+        None => Ok(Vec::new()),
+    };
+    let (baked, failure) = match baked {
+        Ok(pieces) => (pieces, None),
+        Err(e) => (Vec::new(), Some(e)),
+    };
+    let result = result.filter(|_| failure.is_none());
     tracing::debug!(ms = t0.elapsed().as_millis() as u64, grids = stats.grids, "bucket rendered");
-    let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result, crash, failure: None });
+    let _ = sink.out.blocking_send(FromRender::Done { key, renderer, result, baked, crash, failure });
+}
+
+/// A lease's bakes as BAKED messages, each at most about [`reyes_proto::BAKED_CHUNK_BYTES`]
+/// (none when nothing was baked), or why they could not be encoded.
+fn baked_pieces(lease: pb::LeaseRef, baked: reyes_core::pointcloud::Baked) -> Result<Vec<pb::Baked>, String> {
+    if baked.is_empty() {
+        return Ok(Vec::new());
+    }
+    let floats = reyes_proto::BAKED_CHUNK_BYTES / std::mem::size_of::<f32>();
+    baked.split(floats).iter().map(|piece| postcard::to_allocvec(piece).map(|data| pb::Baked { lease: Some(lease), data: Bytes::from(data) }).map_err(|e| format!("the bucket's baked points do not encode: {e}"))).collect()
 }
 
 /// A band of a shared bucket whose worker holds every other band (BAND): the whole bucket,
@@ -917,7 +948,7 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                         }
                     }
                 }
-                FromRender::Done { key, renderer, result, crash, failure } => {
+                FromRender::Done { key, renderer, result, baked, crash, failure } => {
                     running -= 1;
                     renderers.push(renderer);
                     if crash {
@@ -927,6 +958,10 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                     }
                     let was_held = held.remove(&key).is_some();
                     if let Some(r) = result.filter(|_| was_held) {
+                        // Its bakes first: the master keeps them only once the RESULT is in.
+                        for b in baked {
+                            send(Msg2::Baked(b)).await?;
+                        }
                         send(Msg2::Result(r)).await?;
                     }
                     if let Some(reason) = failure.filter(|_| was_held) {

@@ -223,6 +223,7 @@ impl BucketRenderer {
         self.deferring = false;
         self.band = None;
         self.sends_junk = true;
+        self.bakes = None;
         let (x0, y0, x1, y1) = setup.bucket_pixels(bucket);
         self.current = Some((bucket, self.hider.stats()));
         self.hider.set_occlusion_culling(setup.limits.occlusion_culling);
@@ -379,8 +380,9 @@ impl BucketRenderer {
     /// From now on, what this renderer's shaders bake (`bake3d()`, `bake()`) goes into a sink of
     /// its own instead of the frame's ([`FrameSetup::point_clouds`]), until
     /// [`Self::take_bakes`]: a farm worker sends each bucket's points with its result, and
-    /// buckets rendered at once on other threads keep theirs apart. Anything a previous bucket
-    /// left in it is dropped.
+    /// buckets rendered at once on other threads keep theirs apart. Call it after
+    /// [`Self::begin_bucket`] (or [`Self::begin_part`]), which drops any sink a previous bucket
+    /// left.
     pub fn collect_bakes(&mut self) {
         self.bakes = Some(crate::pointcloud::PointClouds::default());
     }

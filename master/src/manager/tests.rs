@@ -1400,15 +1400,84 @@ fn a_restarted_master_joins_the_bands_of_a_bucket_whose_join_was_pending() {
 }
 
 #[test]
-fn a_scene_whose_shader_bakes_a_point_cloud_is_refused_naming_the_scene_and_shader() {
+fn a_scene_whose_shaders_bake_is_accepted_but_an_imager_that_bakes_is_refused_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("baker.sl"), "light baker() { if (1 > 0) { bake3d(\"x.ptc\", \"\", Ps, Ns, \"Cl\", Cl); } }\n").unwrap();
     let rib = "Format 8 8 1\nDisplay \"x.tif\" \"file\" \"rgba\"\nWorldBegin\nLightSource \"baker\" 1\nSphere 1 -1 1 360\nWorldEnd\n";
     std::fs::write(dir.path().join("bake.rib"), rib).unwrap();
-    let e = load_scene(&core_loader(), &dir.path().join("bake.rib"), dir.path(), None, None).unwrap_err().to_string();
-    assert!(e.contains("bake.rib") && e.contains("\"baker\"") && e.contains("baker.sl") && e.contains("bake3d()") && e.contains("reyes render"), "{e}");
+    let (scene, _) = load_scene(&core_loader(), &dir.path().join("bake.rib"), dir.path(), None, None).unwrap();
+    assert!(scene.frames[0].setup.bakes(), "the light's bake3d() is seen");
+    // What an imager bakes is not gathered: refused, naming the scene, the shader and its file.
+    std::fs::write(dir.path().join("flat.sl"), "imager flat() { bake(\"x.bake\", s, t, Ci); }\n").unwrap();
+    std::fs::write(dir.path().join("imager.rib"), rib.replace("WorldBegin", "Imager \"flat\"\nWorldBegin")).unwrap();
+    let e = load_scene(&core_loader(), &dir.path().join("imager.rib"), dir.path(), None, None).unwrap_err().to_string();
+    assert!(e.contains("imager.rib") && e.contains("Imager shader \"flat\"") && e.contains("flat.sl") && e.contains("bake()") && e.contains("reyes render"), "{e}");
     assert!(!e.contains(&dir.path().display().to_string()), "paths are the job's own: {e}");
-    // A scene that only reads a cloud back is accepted.
-    std::fs::write(dir.path().join("baker.sl"), "light baker() { texture3d(\"x.ptc\", Ps, Ns, \"Cl\", Cl); }\n").unwrap();
-    assert!(load_scene(&core_loader(), &dir.path().join("bake.rib"), dir.path(), None, None).is_ok());
+}
+
+/// BAKED carrying `points` points (7 floats each, no channel) into `file`, all of value `v`.
+fn baked(l: pb::LeaseRef, file: &str, v: f32, points: usize) -> In {
+    let b = reyes_core::pointcloud::Baked { clouds: vec![reyes_core::pointcloud::BakedCloud { file: file.into(), channels: vec![], data: (0..points * 7).map(|k| v + k as f32).collect() }], flat: vec![] };
+    In::Baked(pb::Baked { lease: Some(l), data: Bytes::from(postcard::to_allocvec(&b).unwrap()) })
+}
+
+/// The frame of `job` being rendered.
+fn active_of<'a>(m: &'a mut Manager, job: &str) -> &'a mut ActiveFrame {
+    m.active.values_mut().find(|a| a.job == job).unwrap()
+}
+
+#[test]
+fn baked_points_of_a_failed_or_fenced_lease_are_dropped_and_only_the_accepted_leases_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let id = queued_job(&mut m);
+    let a = register(&mut m, "a", 1);
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
+    let (l0, ..) = lease_of(&m.take_outbox(a))[0];
+    m.on_message(a, baked(l0, "x.ptc", 100.0, 3), None, 2);
+    assert_eq!(active_of(&mut m, &id).bakes.staged_leases(), 1, "staged under its lease");
+    // The lease fails: its points go with it; what it sends later is fenced.
+    m.on_message(a, In::Failed(pb::Failed { lease: Some(l0), reason: "boom".into() }), None, 3);
+    assert_eq!(active_of(&mut m, &id).bakes.staged_leases(), 0);
+    let fenced_before = m.job_info(&id).unwrap().stats.unwrap().fenced;
+    m.on_message(a, baked(l0, "x.ptc", 200.0, 3), None, 4);
+    m.on_message(a, result(l0), Some(pixels(0, 0)), 5);
+    assert_eq!(m.job_info(&id).unwrap().stats.unwrap().fenced, fenced_before + 2, "the late BAKED and RESULT are fenced");
+    assert_eq!(active_of(&mut m, &id).bakes.staged_leases(), 0);
+    assert!(active_of(&mut m, &id).bakes.files().is_empty(), "nothing of the dead lease is kept");
+    // Another worker renders the bucket again: its points are kept once its RESULT is in.
+    let b = register(&mut m, "b", 1);
+    m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 6);
+    let (l1, i, j) = lease_of(&m.take_outbox(b))[0];
+    assert_eq!((i, j), (0, 0));
+    m.on_message(b, baked(l1, "x.ptc", 300.0, 2), None, 7);
+    m.on_message(b, baked(l1, "x.ptc", 400.0, 1), None, 7);
+    assert!(active_of(&mut m, &id).bakes.files().is_empty(), "staged, not kept, before the RESULT");
+    m.on_message(b, result(l1), Some(pixels(0, 0)), 8);
+    let frame = active_of(&mut m, &id);
+    assert_eq!(frame.bakes.files(), ["x.ptc"]);
+    let (name, cloud, _) = frame.bakes.take().take_baked().pop().unwrap();
+    assert_eq!(name, "x.ptc");
+    assert_eq!(cloud.len(), 3, "the accepted lease's three points, none of the failed one's");
+    assert!(cloud.data.iter().all(|&v| v >= 300.0), "{:?}", cloud.data);
+}
+
+#[test]
+fn a_baked_file_named_outside_the_job_fails_the_job_naming_it_and_undecodable_points_fail_the_lease() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = manager(dir.path());
+    let id = queued_job(&mut m);
+    let w = register(&mut m, "w", 1);
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
+    let (l0, ..) = lease_of(&m.take_outbox(w))[0];
+    m.on_message(w, In::Baked(pb::Baked { lease: Some(l0), data: Bytes::from_static(b"\xff\xff\xff") }), None, 2);
+    assert!(m.active.values().any(|a| a.job == id && a.sched.lease_info(LeaseId(l0.lease)).is_none()), "the lease is revoked");
+    m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 3);
+    let (l1, ..) = lease_of(&m.take_outbox(w))[0];
+    m.on_message(w, baked(l1, "../../escape.ptc", 1.0, 1), None, 4);
+    let info = m.job_info(&id).unwrap();
+    assert_eq!(info.state, pb::JobState::Failed as i32);
+    assert!(info.error.contains("\"../../escape.ptc\"") && info.error.contains("output folder"), "{}", info.error);
 }
