@@ -1249,20 +1249,31 @@ fn output_variable_displays_from_the_farm_are_byte_identical_to_render() {
     }
 }
 
-/// A two-frame scene whose first frame bakes a light's colour into `glow.ptc` (`bake3d()`) and a
+/// A three-frame scene whose first frame bakes a light's colour into `glow.ptc` (`bake3d()`) and a
 /// surface's (s, t) pattern into `stripes.bake` (`bake()`), and whose second frame lights the same
-/// view by reading the cloud back with `texture3d()` (tests/scenes/pointcloud, tests/scenes/bake).
-fn write_baking_scene(dir: &Path) -> PathBuf {
+/// view by reading the cloud back with `texture3d()` (tests/scenes/pointcloud, tests/scenes/bake);
+/// the third is [`HIDDEN_FRAME`].
+/// A third frame for [`write_baking_scene`]: an opaque wall across the view and, behind it, a
+/// small sphere inside one bucket, which `reyes render` culls unshaded (the wall is sampled
+/// first) and so does not bake into `hidden.ptc`. Sampled later (a worker's early forwarding),
+/// the wall would not hide it yet, and the farm would bake points `reyes render` does not.
+const HIDDEN_FRAME: &str = "FrameBegin 3\nFormat 64 48 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [16 16]\nDisplay \"hidden.tif\" \"file\" \"rgba\"\n\
+     Projection \"perspective\" \"fov\" [40]\nWorldBegin\n  LightSource \"glow\" 1 \"float bake\" [1] \"string cloud\" [\"hidden.ptc\"]\n  Surface \"matte\"\n\
+     \x20 AttributeBegin\n  Translate 0 0 5\n  Polygon \"P\" [-10 -10 0  -10 10 0  10 10 0  10 -10 0]\n  AttributeEnd\n\
+     \x20 AttributeBegin\n  Translate 0.5 0 8\n  Sphere 0.05 -0.05 0.05 360\n  AttributeEnd\nWorldEnd\nFrameEnd\n";
+
+/// `size` is the image's width and height in pixels (16-pixel buckets).
+fn write_baking_scene(dir: &Path, size: (u32, u32)) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes");
     for (from, name) in [("pointcloud", "glow.sl"), ("pointcloud", "world.rib"), ("bake", "stripes.sl")] {
         std::fs::copy(root.join(from).join(name), dir.join(name)).unwrap();
     }
-    let view = "Format 64 48 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [16 16]\nProjection \"perspective\" \"fov\" [40]\nTranslate 0 0 9\nRotate -120 1 0 0\n";
+    let view = format!("Format {} {} 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [16 16]\nProjection \"perspective\" \"fov\" [40]\nTranslate 0 0 9\nRotate -120 1 0 0\n", size.0, size.1);
     let rib = format!(
         "FrameBegin 1\n{view}Display \"bake.tif\" \"file\" \"rgba\"\nWorldBegin\n  LightSource \"glow\" 1 \"float bake\" [1]\n  Surface \"matte\"\n  ReadArchive \"world.rib\"\n\
          \x20 AttributeBegin\n  Surface \"stripes\" \"float bake\" [1]\n  Translate 0 0 1.5\n  Patch \"bilinear\" \"P\" [-1 1 0  1 1 0  -1 -1 0  1 -1 0]\n  AttributeEnd\nWorldEnd\nFrameEnd\n\
-         FrameBegin 2\n{view}Display \"lookup.tif\" \"file\" \"rgba\"\nWorldBegin\n  LightSource \"glow\" 1 \"float bake\" [0]\n  Surface \"matte\"\n  ReadArchive \"world.rib\"\nWorldEnd\nFrameEnd\n"
+         FrameBegin 2\n{view}Display \"lookup.tif\" \"file\" \"rgba\"\nWorldBegin\n  LightSource \"glow\" 1 \"float bake\" [0]\n  Surface \"matte\"\n  ReadArchive \"world.rib\"\nWorldEnd\nFrameEnd\n{HIDDEN_FRAME}"
     );
     std::fs::write(dir.join("bake.rib"), rib).unwrap();
     dir.join("bake.rib")
@@ -1271,12 +1282,14 @@ fn write_baking_scene(dir: &Path) -> PathBuf {
 /// The farm gathers what each bucket's shaders bake with its RESULT, merges it as `reyes render`
 /// does and writes the files into the job's output folder, where the next frame's `texture3d()`
 /// finds the cloud: every file, baked and rendered, is `reyes render`'s, byte for byte. Two
-/// workers, with tail sharing and early start asked for (a baking frame uses neither).
+/// workers, with tail sharing and early start asked for: a baking frame uses neither, nor a
+/// worker's early forwarding (with them, the third frame's `hidden.ptc` gains the hidden
+/// sphere's points: checked by hand, 279,594 bytes against `reyes render`'s 277,434).
 #[test]
 fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_a_later_frame_reads_the_cloud() {
     let dir = tempfile::tempdir().unwrap();
     let local = dir.path().join("local");
-    let scene = write_baking_scene(&local);
+    let scene = write_baking_scene(&local, (64, 48));
     let o = Command::new(REYES).arg("render").arg("bake.rib").current_dir(&local).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let m = start_master_with(&dir.path().join("m"), None, "127.0.0.1:0", &["--share-parts", "4", "--early-start-mib", "80"]);
@@ -1287,15 +1300,20 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
         assert!(Instant::now() < deadline, "the workers did not register");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let id = m.submit(&write_baking_scene(&dir.path().join("farm")), &[]);
+    let id = m.submit(&write_baking_scene(&dir.path().join("farm"), (64, 48)), &[]);
     let job = m.wait_state(&id, "done", Duration::from_secs(120));
     let per_worker = buckets_per_worker(&job);
     assert!(per_worker.len() == 2 && per_worker.iter().all(|(_, n)| *n > 0), "both workers rendered: {per_worker:?}\n{job}");
+    // The baking frame's buckets were rendered whole and once final (so was the lookup frame's:
+    // its light calls bake3d() too, in a branch it does not take, and which calls run is not
+    // known before shading).
+    let logs = String::from_utf8_lossy(&m.run(&["logs", &id]).stdout).into_owned();
+    assert!(logs.contains("frame 1 started: 12 buckets (its shaders bake files"), "{logs}");
     let fetched = dir.path().join("fetched");
     std::fs::create_dir_all(&fetched).unwrap();
     let o = m.cmd(&["fetch", &id]).current_dir(&fetched).output().unwrap();
     assert!(o.status.success(), "fetch failed: {}", String::from_utf8_lossy(&o.stderr));
-    for name in ["glow.ptc", "stripes.bake", "bake.tif", "lookup.tif"] {
+    for name in ["glow.ptc", "stripes.bake", "bake.tif", "lookup.tif", "hidden.ptc", "hidden.tif"] {
         let a = std::fs::read(local.join(name)).unwrap_or_else(|e| panic!("reyes render wrote no {name}: {e}"));
         let b = std::fs::read(fetched.join(name)).unwrap_or_else(|e| panic!("the farm wrote no {name}: {e}\n{job}"));
         assert!(a == b, "{name}: the farm's bytes differ from reyes render's ({} and {} bytes)", a.len(), b.len());
@@ -1306,7 +1324,7 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
     let bare = dir.path().join("bare");
     std::fs::create_dir_all(&bare).unwrap();
     let only_lookup = std::fs::read_to_string(&scene).unwrap();
-    let only_lookup = &only_lookup[only_lookup.find("FrameBegin 2").unwrap()..];
+    let only_lookup = &only_lookup[only_lookup.find("FrameBegin 2").unwrap()..only_lookup.find("FrameBegin 3").unwrap()];
     std::fs::write(bare.join("lookup.rib"), only_lookup).unwrap();
     for name in ["glow.sl", "world.rib"] {
         std::fs::copy(local.join(name), bare.join(name)).unwrap();
@@ -1314,4 +1332,53 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
     let o = Command::new(REYES).arg("render").arg("lookup.rib").current_dir(&bare).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::read(bare.join("lookup.tif")).unwrap() != std::fs::read(fetched.join("lookup.tif")).unwrap(), "the cloud changed nothing in the second frame");
+}
+
+/// Fetches every output of job `id` into `into`.
+fn fetch_all(m: &Master, id: &str, into: &Path) {
+    std::fs::create_dir_all(into).unwrap();
+    let o = m.cmd(&["fetch", id]).current_dir(into).output().unwrap();
+    assert!(o.status.success(), "fetch failed: {}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Buckets given to another worker keep the baked files `reyes render`'s: re-issued when their
+/// worker dies after forwarding its junk, before its RESULT (its bucket is rendered again,
+/// baked again, and counted once), and stolen from a slow worker (the bucket's points come from
+/// the lease whose RESULT the master takes).
+#[test]
+fn baked_files_stay_reyes_renders_bytes_when_buckets_are_reissued_after_a_worker_dies_or_stolen_from_a_slow_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let local = dir.path().join("local");
+    write_baking_scene(&local, (160, 120));
+    let o = Command::new(REYES).arg("render").arg("bake.rib").current_dir(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let compare = |fetched: &Path, case: &str| {
+        for name in ["glow.ptc", "stripes.bake", "bake.tif", "lookup.tif", "hidden.ptc", "hidden.tif"] {
+            let a = std::fs::read(local.join(name)).unwrap();
+            let b = std::fs::read(fetched.join(name)).unwrap_or_else(|e| panic!("{case}: the farm wrote no {name}: {e}"));
+            assert!(a == b, "{case}: {name} differs from reyes render's");
+        }
+    };
+    // A worker that dies after its first FORWARDED, before that bucket's RESULT.
+    let m = start_master(&dir.path().join("died"), None);
+    let mut doomed = m.worker("doomed", &["--die-after-forwarded"]);
+    let id = m.submit(&write_baking_scene(&dir.path().join("died-scene"), (160, 120)), &[]);
+    assert_eq!(doomed.0.wait().unwrap().code(), Some(137), "the crash hook fired");
+    let _rescue = m.worker("rescue", &[]);
+    let job = m.wait_state(&id, "done", Duration::from_secs(60));
+    assert!(stat(&job, "re-issued") >= 1, "{job}");
+    assert_eq!(buckets_per_worker(&job).iter().map(|c| c.1).sum::<u64>(), 2 * 80 + 12, "no bucket counted twice: {job}");
+    fetch_all(&m, &id, &dir.path().join("died-out"));
+    compare(&dir.path().join("died-out"), "re-issued");
+    drop(m);
+    // A slow worker whose queued buckets the fast ones take.
+    let m = start_master(&dir.path().join("slow"), None);
+    let _slow = m.worker("slow", &["--slow-last-part-ms", "150"]);
+    let _fast: Vec<Proc> = (0..2).map(|k| m.worker(&format!("fast{k}"), &[])).collect();
+    let id = m.submit(&write_baking_scene(&dir.path().join("slow-scene"), (160, 120)), &[]);
+    let job = m.wait_state(&id, "done", Duration::from_secs(120));
+    assert!(stat(&job, "stolen") >= 1, "{job}");
+    assert_eq!(buckets_per_worker(&job).iter().map(|c| c.1).sum::<u64>(), 2 * 80 + 12, "no bucket counted twice: {job}");
+    fetch_all(&m, &id, &dir.path().join("slow-out"));
+    compare(&dir.path().join("slow-out"), "stolen");
 }

@@ -1084,7 +1084,8 @@ impl Manager {
         for m in &p.messages {
             self.log(&p.job, Level::Warning, &format!("frame {number}: {m}"));
         }
-        self.log(&p.job, Level::Info, &format!("frame {number} started: {total} buckets"));
+        let how = if bakes_files { " (its shaders bake files: each bucket is rendered whole once final, as `reyes render` renders it, and what it bakes is kept with its RESULT)" } else { "" };
+        self.log(&p.job, Level::Info, &format!("frame {number} started: {total} buckets{how}"));
         self.emit_state(&p.job);
         // Watchers see the restored buckets as finished ones; later ones get them on subscribing.
         let with_pixels = self.pixel_watchers.load(std::sync::atomic::Ordering::Relaxed) > 0;
