@@ -1382,3 +1382,48 @@ fn baked_files_stay_reyes_renders_bytes_when_buckets_are_reissued_after_a_worker
     fetch_all(&m, &id, &dir.path().join("slow-out"));
     compare(&dir.path().join("slow-out"), "stolen");
 }
+
+/// A master SIGKILLed while a frame bakes: the restarted master does not resume that frame from
+/// its journal (the points of the buckets done before are not journaled) but renders it again
+/// from its start, and every file is still `reyes render`'s.
+#[test]
+fn a_master_killed_while_a_frame_bakes_renders_that_frame_again_from_its_start_with_reyes_renders_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let local = dir.path().join("local");
+    write_baking_scene(&local, (320, 240));
+    let o = Command::new(REYES).arg("render").arg("bake.rib").current_dir(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let data = dir.path().join("m");
+    let m = start_master(&data, None);
+    let listen = m.url.trim_start_matches("http://").to_string();
+    // Slowed, so that the kill lands inside the first (baking) frame of 300 buckets.
+    let _workers = [m.worker("a", &["--slow-last-part-ms", "10"]), m.worker("b", &["--slow-last-part-ms", "10"])];
+    let id = m.submit(&write_baking_scene(&dir.path().join("farm"), (320, 240)), &[]);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let seen_done = loop {
+        let job = m.job(&id);
+        if let Some((d, t)) = current_buckets(&job)
+            && job.contains("frame 1 running")
+            && d * 3 >= t
+        {
+            break d;
+        }
+        assert!(Instant::now() < deadline, "the first frame never got a third done:\n{job}");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    // A moment for the journal's batch holding those buckets to land, then SIGKILL.
+    std::thread::sleep(Duration::from_millis(150));
+    assert!(m.job(&id).contains("frame 1 running"), "the kill must land in the baking frame");
+    drop(m);
+    let m = start_master_at(&data, None, &listen);
+    let job = m.wait_state(&id, "done", Duration::from_secs(120));
+    assert_eq!(buckets_restored(&job), 0, "{seen_done} buckets were done before the kill, none is restored:\n{job}");
+    assert_eq!(buckets_per_worker(&job).iter().map(|c| c.1).sum::<u64>(), 2 * 300 + 12, "the restarted master rendered every frame whole:\n{job}");
+    let fetched = dir.path().join("fetched");
+    fetch_all(&m, &id, &fetched);
+    for name in ["glow.ptc", "stripes.bake", "bake.tif", "lookup.tif", "hidden.ptc", "hidden.tif"] {
+        let a = std::fs::read(local.join(name)).unwrap();
+        let b = std::fs::read(fetched.join(name)).unwrap_or_else(|e| panic!("the farm wrote no {name}: {e}\n{job}"));
+        assert!(a == b, "{name} differs from reyes render's after the restart");
+    }
+}

@@ -1270,6 +1270,10 @@ impl Manager {
         let Some(slot) = self.workers.remove(&w) else { return };
         let mut reissued = Vec::new();
         for a in self.active.values_mut() {
+            // What its leases baked and staged will never be accepted.
+            for &(_, lease) in slot.leases.iter().filter(|(t, _)| *t == a.task) {
+                a.bakes.drop_lease(lease);
+            }
             let lost = a.sched.revoke_worker(w);
             self.metrics.reissued_buckets.inc_by(lost.len() as u64);
             if !lost.is_empty() {
