@@ -29,7 +29,7 @@ use std::path::{Component, Path, PathBuf};
 pub struct FrameBakes {
     staged: HashMap<LeaseId, Vec<Baked>>,
     kept: PointClouds,
-    /// Floats kept so far (for the log).
+    /// Floats kept so far (for the log: [`Self::kept_floats`]).
     floats: usize,
 }
 
@@ -53,6 +53,11 @@ impl FrameBakes {
     /// The lease will never be accepted (revoked, fenced, failed, stolen): its batches go.
     pub fn drop_lease(&mut self, lease: LeaseId) {
         self.staged.remove(&lease);
+    }
+
+    /// Floats (points and samples) the accepted leases baked so far.
+    pub fn kept_floats(&self) -> usize {
+        self.floats
     }
 
     /// Leases with staged batches (tests).
@@ -94,7 +99,8 @@ pub fn write(bakes: &PointClouds, setup: &FrameSetup, out_dir: &Path) -> Result<
         return Err(MasterError::FrameFailed(format!("frame {}: {error} (baked by {})", setup.frame, shaders_that_bake(setup))));
     }
     let files = written.iter().filter_map(|p| p.strip_prefix(out_dir).ok()).map(|p| p.components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>().join("/")).collect();
-    Ok((files, messages))
+    let warnings = messages.iter().map(|m| m.strip_prefix("warning: ").unwrap_or(m).to_string()).collect();
+    Ok((files, warnings))
 }
 
 /// Refuses a baked file name that would leave the job's output folder (`..`, an absolute path,
@@ -155,5 +161,29 @@ mod tests {
         for good in ["x.ptc", "clouds/x.ptc", "./x.ptc"] {
             assert!(check_name(good, &setup).is_ok(), "{good}");
         }
+    }
+
+    #[test]
+    fn a_frames_bakes_are_written_under_the_output_folder_keeping_their_folders_as_core_merges_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let setup = crate::manager::tests::setup(8, 8, 8);
+        let bake = |c: &PointClouds| {
+            c.bake("clouds/a.ptc", vec![], vec![2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.5]);
+            c.bake("clouds/a.ptc", vec![], vec![1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.5]);
+            c.bake_2d("b.bake", 1, vec![0.5, 0.5, 1.0]);
+        };
+        let bakes = PointClouds::default();
+        bake(&bakes);
+        let (files, warnings) = write(&bakes, &setup, dir.path()).unwrap();
+        assert_eq!(files, ["clouds/a.ptc", "b.bake"]);
+        assert!(warnings.is_empty(), "{warnings:?}");
+        let expected = PointClouds::default();
+        bake(&expected);
+        let (_, cloud, _) = expected.take_baked().pop().unwrap();
+        assert_eq!(cloud.len(), 2, "the repeated point is written once");
+        assert_eq!(std::fs::read(dir.path().join("clouds/a.ptc")).unwrap(), cloud.to_bytes());
+        assert_eq!(std::fs::read_to_string(dir.path().join("b.bake")).unwrap(), expected.take_baked_2d().pop().unwrap().1.to_text());
+        // Nothing baked: nothing written.
+        assert_eq!(write(&PointClouds::default(), &setup, dir.path()).unwrap(), (Vec::new(), Vec::new()));
     }
 }

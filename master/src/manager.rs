@@ -1884,7 +1884,7 @@ impl Manager {
         if finished && let Some(mut a) = self.active.remove(&task) {
             // CPU time is counted in frame_written, once the images are written.
             self.fold_sched_stats(&a.job, &a.sched, None);
-            job_span(&a.job).in_scope(|| tracing::info!(job = %a.job, frame = a.frame, baked = ?a.bakes.files(), "frame complete"));
+            job_span(&a.job).in_scope(|| tracing::info!(job = %a.job, frame = a.frame, baked = ?a.bakes.files(), baked_floats = a.bakes.kept_floats(), "frame complete"));
             let out_dir = self.job_dir(&a.job).join("out");
             self.finished.push_back(FinishedFrame { job: a.job, frame: a.frame, setup: a.setup, assembly: a.assembly, cpu_start_ms: a.cpu_start_ms, bakes: a.bakes.take(), out_dir });
             self.driver.notify_one();
