@@ -177,6 +177,20 @@ fn shaders_read_user_options_and_attributes_and_the_objects_name() {
 }
 
 #[test]
+fn shaders_read_the_frames_exposure_and_format_with_option() {
+    // Exposure 1.5 2 (gain, gamma) and Format 64 64 1: the surface writes what option() answers,
+    // scaled into [0, 1]; the pixels then pass through that gain and gamma.
+    let surface = "surface asks() { float ex[2]; float fmt[3]; float ok = option(\"Exposure\", ex) * option(\"Format\", fmt);
+        Ci = ok * color(ex[0] / 3, ex[1] / 4, fmt[0] / 256); Oi = 1; }";
+    let scene = CAMERA.replace("WorldBegin", "Exposure 1.5 2\nWorldBegin");
+    let scene = format!("{scene}Surface \"asks\"\nSphere 1 -1 1 360\nWorldEnd\n");
+    let (r, _d) = render_in_folder(&[("scene.rib", &scene), ("asks.sl", surface)]);
+    let centre = r.image.rgba[32 * 64 + 32];
+    let shown = |v: f32| (v * 1.5).powf(1.0 / 2.0);
+    assert_close(&centre[..3], &[shown(0.5), shown(0.5), shown(0.25)], "gain 1.5, gamma 2, 64 pixels across");
+}
+
+#[test]
 fn lights_and_the_atmosphere_read_the_surface_parameters_by_message_passing() {
     // The light shines with the surface's Kd; the atmosphere adds the surface's tint in blue.
     let light = "light askkd() { float kd = 0; float ok = surface(\"Kd\", kd); illuminate(point \"shader\" (0, 0, -4)) { Cl = kd * ok; } }";
