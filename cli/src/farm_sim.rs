@@ -102,8 +102,13 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
             // The tail only, then the start too (a bucket leased while fewer are ready than
             // workers idle).
             let latency = (args.latency_ms.max(0.0) * 1e6) as u64;
-            for (rule, start, quiet) in [("tail", false, false), ("tail and start", true, false), ("tail, quiet buckets", false, true)] {
-                let r = schedule_shared(nx, ny, &costs, n, n, parts, SharedRules { start, quiet, latency });
+            for (rule, start, quiet, heavy) in [
+                ("tail", false, false, 0),
+                ("tail and start", true, false, 0),
+                ("tail, quiet buckets", false, true, 0),
+                ("tail, quiet, heavy (the farm's rules, costs as weights)", false, true, u64::from(reyes_master::manager::HEAVY_BUCKET_FACTOR)),
+            ] {
+                let r = schedule_shared(nx, ny, &costs, n, n, parts, SharedRules { start, quiet, latency, heavy });
                 let per = |v: u64| if r.makespan == 0 { 1.0 } else { v as f64 / (n as f64 * r.makespan as f64) };
                 outln!("| {n} | {rule} | {:.3} | {:.3} | {:.3} | {:.3} |", r.makespan as f64 * 1e-9, per(total), per(r.work), r.work as f64 / total.max(1) as f64);
             }

@@ -239,7 +239,7 @@ type FrameRank = (std::cmp::Reverse<i32>, u64, u32);
 /// A bucket leased from ready whose work weighs more than this many times the mean of those
 /// leased before (or the mean times the buckets left per slot, when less) is cut into bands like
 /// the tail's (`Scheduler::set_heavy_sharing`; docs/farm.md).
-const HEAVY_BUCKET_FACTOR: u32 = 4;
+pub const HEAVY_BUCKET_FACTOR: u32 = 4;
 
 /// Whether the frame writes a tiled TIFF, whose tiles are compressed when a shared bucket's
 /// bands are joined (the join's main cost, left to workers).

@@ -57,6 +57,12 @@ pub struct SharedRules {
     /// What each lease costs before its work starts, in the unit of the costs (a farm's lease,
     /// PRIMS and the messages back): it delays the bucket's forwarding and its worker alike.
     pub latency: u64,
+    /// Heavy buckets ([`crate::Scheduler::set_heavy_sharing`]) with this factor, weighed by
+    /// their cost (a perfect weight: the farm weighs a bucket's inbox bytes): a bucket with work
+    /// is also cut when it costs more than the mean of those with work leased before it (after
+    /// 8) times the factor, or times the buckets left per slot (`below`), whichever is less.
+    /// 0: off.
+    pub heavy: u64,
 }
 
 /// What [`schedule_shared`] found: the frame's makespan and the work done (parts of shared
@@ -104,6 +110,8 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
     // (time, bucket, forwarding?): a part's end frees a worker; forwarding frees neighbours.
     let mut events: BinaryHeap<Reverse<(u64, usize, bool)>> = BinaryHeap::new();
     let (mut now, mut idle, mut unleased, mut work) = (0u64, workers.max(1), n, 0u64);
+    // Buckets with work leased so far and their cost, for the heavy rule's mean.
+    let (mut seen, mut seen_cost) = (0u64, 0u64);
     let parts = u64::from(parts.max(1));
     loop {
         while idle > 0 {
@@ -113,7 +121,13 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
             } else if let Some(Reverse(p)) = ready.pop() {
                 let k = p.3;
                 let (c, f, s) = cost[k];
-                let cut = (unleased < below || (start && ready.len() + 1 < idle)) && parts > 1 && !empty[k];
+                let slots = below as u64;
+                let heavy = rules.heavy > 0 && !empty[k] && seen >= 8 && c.saturating_mul(seen).saturating_mul(slots) > seen_cost.saturating_mul(rules.heavy.saturating_mul(slots).min(unleased as u64));
+                if !empty[k] {
+                    seen += 1;
+                    seen_cost += c;
+                }
+                let cut = (unleased < below || heavy || (start && ready.len() + 1 < idle)) && parts > 1 && !empty[k];
                 unleased -= 1;
                 let first = if cut {
                     let geometry = c - s;
@@ -354,6 +368,21 @@ mod tests {
             c.empty = true;
         }
         assert_eq!(schedule_shared(4, 2, &b, 16, 16, 4, SharedRules::default()).work, 4 * 100 + 4 * (20 + 80 + 3 * 5), "four cut, four whole");
+    }
+
+    #[test]
+    fn a_bucket_heavier_than_the_work_left_per_slot_is_cut_and_the_frame_ends_sooner() {
+        // A row of 20 buckets of cost 10 (junk out at 1), 4 workers, the tail below 4 left;
+        // B(14,0) costs 100, most of it sampling: leased whole it ends the frame alone.
+        let mut b = uniform(20, 1);
+        for c in &mut b {
+            (c.cost, c.forwarded, c.sampling) = if c.bucket.i == 14 { (100, 1, 88) } else { (10, 1, 8) };
+        }
+        let tail = schedule_shared(20, 1, &b, 4, 4, 4, SharedRules::default());
+        let heavy = schedule_shared(20, 1, &b, 4, 4, 4, SharedRules { heavy: 4, ..SharedRules::default() });
+        assert!(heavy.makespan < tail.makespan, "{heavy:?} against {tail:?}");
+        // B(14,0) cut too: its geometry (12) once in part 0 and a quarter of it in three more.
+        assert_eq!(heavy.work - tail.work, 3 * (12 / 4), "{heavy:?} against {tail:?}");
     }
 
     #[test]
