@@ -149,11 +149,12 @@ fn farm_sim_prints_efficiencies_that_obey_the_bounds() {
     for r in &rows {
         assert!(r[2] > 0.0 && r[2] <= 1.0 && r[4] > 0.0 && r[4] <= 1.0, "{text}");
     }
-    // Three rules (the tail; the tail and the start; the tail with quiet buckets) for each
-    // worker count.
+    // Four rules (the tail; the tail and the start; the tail with quiet buckets; and with heavy
+    // buckets cut too) for each worker count.
     let shared = table(shared);
-    assert_eq!(shared.len(), 6, "{text}");
+    assert_eq!(shared.len(), 8, "{text}");
     assert!(text.contains("| 4 | tail, quiet buckets |"), "{text}");
+    assert!(text.contains("| 4 | tail, quiet, heavy"), "{text}");
     for r in &shared {
         // workers, makespan, efficiency, utilization, overhead (the rule's name is not a number).
         assert!(r[2] > 0.0 && r[2] <= 1.0 && r[3] > 0.0 && r[3] <= 1.0 && r[4] >= 1.0 - 1e-9, "{text}");
