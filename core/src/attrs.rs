@@ -29,6 +29,24 @@ pub enum LinearJoin {
     Miter,
 }
 
+/// PRMan's `Attribute "cull"`: what the renderer may drop before shading. Dropping changes
+/// only the work done and what shaders' side effects (`bake3d`, `bake`) see, never the image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Cull {
+    /// `"hidden"` (default 1): a piece hidden behind nearer opaque surfaces may be dropped
+    /// undiced and unshaded (occlusion culling). 0: it is shaded, and still hidden.
+    pub hidden: bool,
+    /// `"backfacing"` (default 1): with `Sides 1`, a grid whose every micropolygon faces away
+    /// is not surface-shaded. 0: it is shaded, and its back faces still not drawn.
+    pub backfacing: bool,
+}
+
+impl Default for Cull {
+    fn default() -> Self {
+        Cull { hidden: true, backfacing: true }
+    }
+}
+
 /// The attribute state a primitive was declared with.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Attributes {
@@ -88,6 +106,9 @@ pub struct Attributes {
     /// `Attribute "reyes" "linearjoin"`: how linear curves' segments meet.
     #[serde(default)]
     pub linear_join: LinearJoin,
+    /// `Attribute "cull" "hidden"` and `"backfacing"`.
+    #[serde(default)]
+    pub cull: Cull,
     /// `Attribute "user"` values by name, for RSL `attribute("user:name", v)`.
     #[serde(default)]
     pub user: Vec<(String, UserValue)>,
@@ -149,6 +170,7 @@ impl Default for Attributes {
             lod: None,
             solid: None,
             linear_join: LinearJoin::default(),
+            cull: Cull::default(),
             user: Vec::new(),
         }
     }

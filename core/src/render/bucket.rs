@@ -38,7 +38,7 @@ pub struct RenderStats {
     /// Pieces still at the eye plane (and in view) when eye splits ran out: diced as they are,
     /// their micropolygons at or behind the eye dropped.
     pub eye_split_culled: u64,
-    /// Grids diced and shaded.
+    /// Grids diced (and shaded, but for those counted in `grids_backfacing`).
     pub grids: u64,
     /// Micropolygons shaded.
     pub micropolygons: u64,
@@ -58,6 +58,10 @@ pub struct RenderStats {
     /// were hidden there (occlusion culling).
     #[serde(default)]
     pub prims_occluded: u64,
+    /// Grids diced but not surface-shaded, sampled or forwarded: with `Sides 1`, every
+    /// micropolygon faced away (`Attribute "cull" "backfacing" 1`, the default).
+    #[serde(default)]
+    pub grids_backfacing: u64,
     /// Nanoseconds spent splitting/bounding, dicing, shading, sampling, filtering.
     pub ns_split: u64,
     /// Dicing time.
@@ -101,6 +105,7 @@ impl RenderStats {
         self.micropolygons_forwarded += o.micropolygons_forwarded;
         self.grids_occluded += o.grids_occluded;
         self.prims_occluded += o.prims_occluded;
+        self.grids_backfacing += o.grids_backfacing;
         self.ns_split += o.ns_split;
         self.ns_dice += o.ns_dice;
         self.ns_shade += o.ns_shade;
@@ -555,8 +560,9 @@ impl BucketRenderer {
                 }
                 // Occlusion culling: such a piece hidden here is hidden everywhere, and need
                 // not be split, diced or shaded. The bound is widened by an eighth of a pixel,
-                // for the rounding of its grids.
-                if stays_here && self.hider.hides(&setup.hider, &raster.grown(0.125, 0.125), cut) {
+                // for the rounding of its grids. `Attribute "cull" "hidden" 0` keeps it (shaded
+                // for its shaders' bakes; the z-buffer still hides it).
+                if stays_here && attrs.cull.hidden && self.hider.hides(&setup.hider, &raster.grown(0.125, 0.125), cut) {
                     stats.prims_occluded += 1;
                     stats.ns_split += t.elapsed().as_nanos() as u64;
                     return;
@@ -680,13 +686,27 @@ impl BucketRenderer {
         stats.micropolygons += if self.grid.block_rows > 0 { surface_micropolygons(&self.grid) } else { u64::from(nu) * u64::from(nv) };
         let t = Instant::now();
         let lights: smallvec::SmallVec<[&crate::shade::Light; 8]> = attrs.lights.iter().filter_map(|&i| setup.lights.get(i as usize)).collect();
+        let programs = attrs.has_programs() || lights.iter().any(|l| l.program.is_some());
+        // Sides 1: a grid whose every micropolygon faces away draws nothing, and is not shaded
+        // either unless `Attribute "cull" "backfacing" 0` asks for it (for its shaders' bakes);
+        // with programs, the test waits for the displacement. A layered surface's connections
+        // may hand the grid new positions: it is shaded as before.
+        let cull_back = attrs.cull.backfacing && attrs.sides == 1 && attrs.solid.is_none() && attrs.surface_layers.is_none();
+        if cull_back && !programs && all_back_facing(&self.grid, !setup.camera.is_perspective()) {
+            stats.grids_backfacing += 1;
+            stats.ns_shade += t.elapsed().as_nanos() as u64;
+            return;
+        }
         let builtin_maps = attrs.surface_program.is_none() && attrs.surface_layers.is_none() && crate::texture::builtin::uses_maps(&attrs.surface);
         if builtin_maps {
             crate::texture::builtin::paint_surface_colour(&mut self.grid, &attrs.surface, &crate::texture::Textures::global(&setup.textures));
         }
-        let programs = attrs.has_programs() || lights.iter().any(|l| l.program.is_some());
         if programs {
-            shade_with_programs(setup, attrs, &lights, &mut self.grid, &mut self.shading, self.bakes.as_ref());
+            if !shade_with_programs(setup, attrs, &lights, &mut self.grid, &mut self.shading, self.bakes.as_ref(), cull_back) {
+                stats.grids_backfacing += 1;
+                stats.ns_shade += t.elapsed().as_nanos() as u64;
+                return;
+            }
         } else {
             let shade_options = crate::shade::ShadeOptions { specular: setup.limits.specular };
             shade_grid_with(&mut self.grid, &attrs.surface, &lights, &setup.shadow_maps, !setup.camera.is_perspective(), &shade_options);
@@ -764,8 +784,9 @@ fn surface_micropolygons(grid: &Grid) -> u64 {
 }
 
 /// Shades a grid whose primitive or lights use compiled shaders: displacement, surface (its
-/// lights evaluated once), atmosphere.
-fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light], grid: &mut Grid, scratch: &mut crate::shading::run::ShadingScratch, bakes: Option<&crate::pointcloud::PointClouds>) {
+/// lights evaluated once), atmosphere. `cull_back`: after the displacement, a grid whose every
+/// micropolygon faces away ([`all_back_facing`]) is shaded no further, and false returned.
+fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light], grid: &mut Grid, scratch: &mut crate::shading::run::ShadingScratch, bakes: Option<&crate::pointcloud::PointClouds>, cull_back: bool) -> bool {
     use crate::shading::run;
     let object = attrs.object_to_camera.map_or(glam::Mat4::IDENTITY, |m| glam::Mat4::from_cols_array(&m));
     let mut lookups = setup.map_lookups();
@@ -787,6 +808,9 @@ fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light]
     {
         run::warn_once(name, "displacementbound", format!("displaced points by {moved} (camera space), beyond its displacementbound of {}: parts may be cut off at bucket edges; raise Attribute \"displacementbound\" \"sphere\"", attrs.displacement_bound));
     }
+    if cull_back && all_back_facing(grid, !setup.camera.is_perspective()) {
+        return false;
+    }
     let surface = match (&attrs.surface_layers, &attrs.surface_program) {
         (Some(layers), _) => run::Surface::Layered(layers),
         (None, Some(r)) => run::Surface::Program(r),
@@ -796,6 +820,28 @@ fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light]
     if let Some(a) = &attrs.atmosphere {
         run::shade_atmosphere(grid, a, &frame, scratch);
     }
+    true
+}
+
+/// True when micropolygon `k` (its first corner's index; `row` points a grid row) faces the
+/// eye by its geometric normals, as `Sides 1` draws it: seen from the first corner (along +z
+/// when `ortho`).
+#[inline]
+fn faces_eye(grid: &Grid, k: usize, row: usize, ortho: bool) -> bool {
+    let n: Vec3 = [k, k + 1, k + row, k + row + 1].iter().map(|&q| grid.ng[q]).sum();
+    let i = if ortho { Vec3::Z } else { grid.p[k] };
+    n.dot(i) <= 0.0
+}
+
+/// True when no micropolygon of `grid` (join rows aside, which are no surface) faces the eye:
+/// with `Sides 1`, [`project_grid`] would drop every one of them, so shading it changes no
+/// pixel. Stops at the first that faces the eye (most grids: the first one).
+fn all_back_facing(grid: &Grid, ortho: bool) -> bool {
+    let row = grid.nu + 1;
+    if grid.p.len() < row * (grid.nv + 1) || grid.ng.len() < grid.p.len() {
+        return false;
+    }
+    (0..grid.nv).filter(|&iv| !grid.is_join_row(iv)).all(|iv| (0..grid.nu).all(|iu| !faces_eye(grid, iv * row + iu, row, ortho)))
 }
 
 /// The nearest camera-space depth a primitive can reach (its bound's near face); minus
@@ -901,9 +947,7 @@ fn project_grid(grid: &Grid, keys: Option<(&[f32], &[Vec3])>, setup: &FrameSetup
                 vis = set.trim.as_ref().is_none_or(|t| t.keeps(u, v));
             }
             if vis && one_sided {
-                let n: Vec3 = quad.iter().map(|&q| grid.ng[q]).sum();
-                let i = if ortho { Vec3::Z } else { grid.p[k] };
-                vis = n.dot(i) <= 0.0;
+                vis = faces_eye(grid, k, row, ortho);
             }
             all &= vis;
             any |= vis;

@@ -249,3 +249,64 @@ fn opacity_above_one_behind_a_transparent_surface_composites_as_opaque() {
         assert!((p[0] - 0.75).abs() < 1e-6 && (p[3] - 1.0).abs() < 1e-6, "{p:?}");
     }
 }
+
+/// Renders a 64×64 perspective RIB world (2×2 samples, 16-pixel buckets, grids of at most 16
+/// micropolygons, one thread; a matte surface in an ambient light) and returns its float image
+/// and counters. Text before a line `WORLD` goes before the frame's options.
+fn render_counted(world: &str) -> (crate::output::FrameImage, RenderStats) {
+    let (options, world) = world.split_once("WORLD\n").unwrap_or(("", world));
+    let rib = format!("{options}Format 64 64 1\nOption \"limits\" \"bucketsize\" [16 16] \"gridsize\" [16]\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" [40]\nWorldBegin\nSurface \"matte\"\nLightSource \"ambientlight\" 1 \"intensity\" [1]\n{world}\nWorldEnd\n");
+    let scene = crate::scene::load_bytes("cull.rib", rib.as_bytes(), &crate::scene::LoadOptions::default()).expect("the test scene parses");
+    assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
+    let frame = scene.frames.into_iter().next().expect("one frame");
+    let opts = local::LocalOptions { threads: 1, keep: frame::Keep::FloatImage, ..Default::default() };
+    let r = local::render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).expect("renders");
+    (r.assembly.image.expect("a float image"), r.stats)
+}
+
+/// Bit-exact equality of two float images (colour, alpha and depth).
+fn same_image(a: &crate::output::FrameImage, b: &crate::output::FrameImage) -> bool {
+    let bits = |i: &crate::output::FrameImage| (i.rgba.iter().flatten().map(|c| c.to_bits()).collect::<Vec<_>>(), i.z.iter().map(|z| z.to_bits()).collect::<Vec<_>>());
+    bits(a) == bits(b)
+}
+
+/// An opaque wall at z 4 hiding a sphere at z 8 from the whole view.
+const HIDDEN_SPHERE: &str = "Polygon \"P\" [-4 -4 4  4 -4 4  4 4 4  -4 4 4]\nAttributeBegin\nTranslate 0 0 8\nSphere 2 -2 2 360\nAttributeEnd";
+
+#[test]
+fn cull_hidden_0_shades_the_pieces_occlusion_culling_drops_and_leaves_the_image_bit_identical() {
+    let (culled, culled_stats) = render_counted(HIDDEN_SPHERE);
+    let (kept, kept_stats) = render_counted(&format!("Attribute \"cull\" \"hidden\" 0\n{HIDDEN_SPHERE}"));
+    assert!(culled_stats.prims_occluded > 0, "the sphere's pieces are culled by default: {culled_stats:?}");
+    assert_eq!(kept_stats.prims_occluded, 0, "none is culled with \"hidden\" 0");
+    assert!(kept_stats.grids > culled_stats.grids, "the sphere is diced and shaded: {} grids against {}", kept_stats.grids, culled_stats.grids);
+    assert!(same_image(&culled, &kept), "the z-buffer still hides the sphere");
+    // Scoped like any attribute: set on the wall only, the sphere is culled again.
+    let (_, wall_only) = render_counted(&format!("AttributeBegin\nAttribute \"cull\" \"hidden\" 0\n{HIDDEN_SPHERE}\nAttributeEnd"));
+    assert_eq!(wall_only.prims_occluded, 0);
+    let (_, scoped) = render_counted(&format!("AttributeBegin\nAttribute \"cull\" \"hidden\" 0\nAttributeEnd\n{HIDDEN_SPHERE}"));
+    assert_eq!(scoped.prims_occluded, culled_stats.prims_occluded);
+}
+
+/// With `Sides 1`: a square at z 6 wound to face away from the eye, and a sphere at z 8 beside
+/// it (its far half faces away).
+const BACK_FACING: &str = "Option \"reyes\" \"occlusionculling\" [0]\nWORLD\nSides 1\nPolygon \"P\" [-2 -1 6  -0.2 -1 6  -0.2 1 6  -2 1 6]\nAttributeBegin\nTranslate 1.2 0 8\nSphere 1 -1 1 360\nAttributeEnd";
+
+#[test]
+fn cull_backfacing_0_shades_grids_sides_1_does_not_draw_and_leaves_the_image_bit_identical() {
+    let (culled, culled_stats) = render_counted(BACK_FACING);
+    let (kept, kept_stats) = render_counted(&BACK_FACING.replace("WORLD\n", "WORLD\nAttribute \"cull\" \"backfacing\" 0\n"));
+    assert!(culled_stats.grids_backfacing > 0, "wholly back-facing grids are not shaded by default: {culled_stats:?}");
+    assert_eq!(kept_stats.grids_backfacing, 0, "every grid is shaded with \"backfacing\" 0");
+    assert_eq!(kept_stats.grids, culled_stats.grids, "the same grids are diced either way");
+    assert!(same_image(&culled, &kept), "Sides 1 still draws no back face");
+    // The square draws nothing (it faces away); the sphere draws its near half.
+    let left: f32 = culled.rgba.chunks(64).flat_map(|row| &row[..16]).map(|p| p[3]).sum();
+    let all: f32 = culled.rgba.iter().map(|p| p[3]).sum();
+    assert_eq!(left, 0.0, "the back-facing square is not drawn");
+    assert!(all > 20.0, "the sphere is drawn: coverage {all}");
+    // Two-sided, nothing is culled and the square is drawn.
+    let (two, two_stats) = render_counted(&BACK_FACING.replace("Sides 1", "Sides 2"));
+    assert_eq!(two_stats.grids_backfacing, 0);
+    assert!(two.rgba.chunks(64).flat_map(|row| &row[..16]).map(|p| p[3]).sum::<f32>() > 10.0, "a two-sided square is drawn");
+}

@@ -1780,4 +1780,30 @@ mod tests {
         let single = load_rib(world);
         assert_eq!(single.frames.len(), 1);
     }
+
+    #[test]
+    fn cull_hidden_and_backfacing_are_read_per_primitive_and_default_to_culling() {
+        let world = "WorldBegin\nSphere 1 -1 1 360\nAttributeBegin\nAttribute \"cull\" \"hidden\" 0\nSphere 1 -1 1 360\nAttribute \"cull\" \"backfacing\" 0 \"hidden\" 1\nSphere 1 -1 1 360\nAttributeEnd\nSphere 1 -1 1 360\nWorldEnd\n";
+        let scene = load_rib(world);
+        assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
+        let frame = &scene.frames[0];
+        let cull: Vec<(bool, bool)> = frame.prims.iter().map(|p| frame.setup.attrs[p.attr as usize].cull).map(|c| (c.hidden, c.backfacing)).collect();
+        assert_eq!(cull, [(true, true), (false, true), (true, false), (true, true)]);
+    }
+
+    #[test]
+    fn a_cull_value_other_than_0_or_1_is_a_located_warning_and_keeps_the_setting() {
+        let world = "WorldBegin\nAttribute \"cull\" \"hidden\" 0\nAttribute \"cull\" \"hidden\" 2\nAttribute \"cull\" \"float backfacing\" [0.5]\nAttribute \"cull\" \"string backfacing\" \"off\"\nSphere 1 -1 1 360\nWorldEnd\n";
+        let scene = load_rib(world);
+        let bad: Vec<(u32, &str)> = scene.diagnostics.iter().filter(|d| d.code == "bad-attribute").map(|d| (d.loc.line, d.message.as_str())).collect();
+        assert_eq!(bad, [
+            (3, "Attribute \"cull\" \"hidden\" [2] must be 0 or 1; keeping 0"),
+            (4, "Attribute \"cull\" \"backfacing\" [0.5] must be 0 or 1; keeping 1"),
+            (5, "Attribute \"cull\" \"backfacing\" [\"off\"] must be 0 or 1; keeping 1"),
+        ]);
+        assert!(scene.diagnostics.iter().filter(|d| d.code == "bad-attribute").all(|d| d.severity == Severity::Warning));
+        let frame = &scene.frames[0];
+        let c = frame.setup.attrs[frame.prims[0].attr as usize].cull;
+        assert_eq!((c.hidden, c.backfacing), (false, true));
+    }
 }

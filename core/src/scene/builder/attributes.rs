@@ -336,8 +336,9 @@ impl SceneBuilder {
             }
             // Attributes of features not rendered yet, or with no effect on this renderer.
             "user" => crate::attrs::set_user_values(&mut self.attr.attrs.user, params),
-            "dice" | "trimcurve" | "render" | "visibility" | "shadow" | "trace" | "irradiance" | "light" | "cull" | "stochastic" | "sides" | "displacement" => {}
+            "dice" | "trimcurve" | "render" | "visibility" | "shadow" | "trace" | "irradiance" | "light" | "stochastic" | "sides" | "displacement" => {}
             "autoshadows" => self.autoshadow_attribute(params, loc),
+            "cull" => self.cull_attribute(params, loc),
             "reyes" => {
                 if let Some(join) = params.string("linearjoin") {
                     match join {
@@ -348,6 +349,33 @@ impl SceneBuilder {
                 }
             }
             other => self.warn(loc, "unused-param", format!("Attribute \"{other}\" is not used by this renderer; ignored")),
+        }
+    }
+
+    /// `Attribute "cull" "hidden"` / `"backfacing"`: each 1 (cull, the default) or 0. Any other
+    /// value is a located `bad-attribute` warning and keeps the current setting; other names
+    /// are left to the parser's declaration check.
+    fn cull_attribute(&mut self, params: &ParamList, loc: &SourceLoc) {
+        for p in &params.0 {
+            let hidden = match p.name.as_str() {
+                "hidden" => true,
+                "backfacing" => false,
+                _ => continue,
+            };
+            let on = match p.value.as_floats().as_deref() {
+                Some([v]) if *v == 0.0 => Some(false),
+                Some([v]) if *v == 1.0 => Some(true),
+                _ => None,
+            };
+            let cull = &mut self.attr.attrs.cull;
+            let slot = if hidden { &mut cull.hidden } else { &mut cull.backfacing };
+            match on {
+                Some(on) => *slot = on,
+                None => {
+                    let keep = u8::from(*slot);
+                    self.warn(loc, "bad-attribute", format!("Attribute \"cull\" \"{}\" {} must be 0 or 1; keeping {keep}", p.name, describe_value(&p.value)));
+                }
+            }
         }
     }
 
@@ -363,6 +391,16 @@ impl SceneBuilder {
             BasisSpec::Matrix(m) => Some(Mat4::from_cols_array(m)),
         }
     }
+}
+
+/// A parameter's values as a message shows them: `[2]`, `[0.5 1]`, `["on"]`.
+fn describe_value(value: &crate::rib::ParamValue) -> String {
+    let items: Vec<String> = match value {
+        crate::rib::ParamValue::Float(v) => v.iter().map(f32::to_string).collect(),
+        crate::rib::ParamValue::Int(v) => v.iter().map(i32::to_string).collect(),
+        crate::rib::ParamValue::Str(v) => v.iter().map(|s| format!("{s:?}")).collect(),
+    };
+    format!("[{}]", items.join(" "))
 }
 
 /// The layered shader of `kind` ("surface" or "displacement", any case) in `attrs`: `None` for
