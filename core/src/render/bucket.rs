@@ -40,7 +40,7 @@ pub struct RenderStats {
     pub eye_split_culled: u64,
     /// Grids diced (and shaded, but for those counted in `grids_backfacing`).
     pub grids: u64,
-    /// Micropolygons shaded.
+    /// Micropolygons diced (and shaded, but for those of `grids_backfacing`).
     pub micropolygons: u64,
     /// Samples taken (sample positions tested inside a micropolygon).
     pub samples: u64,

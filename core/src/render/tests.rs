@@ -270,22 +270,27 @@ fn same_image(a: &crate::output::FrameImage, b: &crate::output::FrameImage) -> b
     bits(a) == bits(b)
 }
 
-/// An opaque wall at z 4 hiding a sphere at z 8 from the whole view.
-const HIDDEN_SPHERE: &str = "Polygon \"P\" [-4 -4 4  4 -4 4  4 4 4  -4 4 4]\nAttributeBegin\nTranslate 0 0 8\nSphere 2 -2 2 360\nAttributeEnd";
+/// An opaque wall at z 4 filling the view.
+const WALL: &str = "Polygon \"P\" [-4 -4 4  4 -4 4  4 4 4  -4 4 4]";
+/// A sphere at z 8, behind [`WALL`]; `{cull}` stands for an attribute line of its own.
+const SPHERE: &str = "AttributeBegin\n{cull}\nTranslate 0 0 8\nSphere 2 -2 2 360\nAttributeEnd";
 
 #[test]
 fn cull_hidden_0_shades_the_pieces_occlusion_culling_drops_and_leaves_the_image_bit_identical() {
-    let (culled, culled_stats) = render_counted(HIDDEN_SPHERE);
-    let (kept, kept_stats) = render_counted(&format!("Attribute \"cull\" \"hidden\" 0\n{HIDDEN_SPHERE}"));
+    let hidden_sphere = |all: &str, sphere: &str| render_counted(&format!("{all}\n{WALL}\n{}", SPHERE.replace("{cull}", sphere)));
+    let keep = "Attribute \"cull\" \"hidden\" 0";
+    let (culled, culled_stats) = hidden_sphere("", "");
+    let (kept, kept_stats) = hidden_sphere(keep, "");
     assert!(culled_stats.prims_occluded > 0, "the sphere's pieces are culled by default: {culled_stats:?}");
     assert_eq!(kept_stats.prims_occluded, 0, "none is culled with \"hidden\" 0");
     assert!(kept_stats.grids > culled_stats.grids, "the sphere is diced and shaded: {} grids against {}", kept_stats.grids, culled_stats.grids);
     assert!(same_image(&culled, &kept), "the z-buffer still hides the sphere");
-    // Scoped like any attribute: set on the wall only, the sphere is culled again.
-    let (_, wall_only) = render_counted(&format!("AttributeBegin\nAttribute \"cull\" \"hidden\" 0\n{HIDDEN_SPHERE}\nAttributeEnd"));
-    assert_eq!(wall_only.prims_occluded, 0);
-    let (_, scoped) = render_counted(&format!("AttributeBegin\nAttribute \"cull\" \"hidden\" 0\nAttributeEnd\n{HIDDEN_SPHERE}"));
-    assert_eq!(scoped.prims_occluded, culled_stats.prims_occluded);
+    // Per primitive: set on the sphere alone it keeps the sphere; on the wall alone, nothing.
+    let (sphere_kept, sphere_stats) = hidden_sphere("", keep);
+    assert_eq!((sphere_stats.prims_occluded, sphere_stats.grids), (0, kept_stats.grids));
+    assert!(same_image(&culled, &sphere_kept));
+    let (_, wall_stats) = render_counted(&format!("AttributeBegin\n{keep}\n{WALL}\nAttributeEnd\n{}", SPHERE.replace("{cull}", "")));
+    assert_eq!((wall_stats.prims_occluded, wall_stats.grids), (culled_stats.prims_occluded, culled_stats.grids));
 }
 
 /// With `Sides 1`: a square at z 6 wound to face away from the eye, and a sphere at z 8 beside
