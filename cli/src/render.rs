@@ -419,6 +419,7 @@ impl FrameReport {
             "micropolygons_forwarded": s.micropolygons_forwarded,
             "grids_occluded": s.grids_occluded,
             "primitives_occluded": s.prims_occluded,
+            "grids_backfacing": s.grids_backfacing,
             "archives_expanded": s.archives_expanded,
             "archive_primitives": s.archive_prims,
             "seconds": {
@@ -453,7 +454,7 @@ impl FrameReport {
         let s = &self.stats;
         let eff = if self.effects.is_empty() { "none".to_string() } else { self.effects.join(", ") };
         format!(
-            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {}, micropolygons shaded: {}, samples: {}\n  hidden by nearer surfaces: {} primitives not diced, {} grids not sampled in a bucket\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  buckets: {}, {} reached by no primitive (ready from the start){}\n  peak memory: {}{}{}",
+            "frame {} ({}x{}): {:.3} s render, {:.3} s parse\n  effects in use: {}\n  primitives: {} received by buckets (filed or forwarded), {} culled, {} split, {} eye-splits ({} diced at the eye-split limit)\n  grids: {} ({} wholly back-facing, not shaded), micropolygons diced: {}, samples: {}\n  hidden by nearer surfaces: {} primitives not diced, {} grids not sampled in a bucket\n  forwarded between buckets: {} primitives, {} grids ({} micropolygons)\n  time per stage (thread-seconds): split/bound {:.3}, dice {:.3}, shade {:.3}, sample {:.3}, filter {:.3}\n  threads: {} busy {:.1} % of the time ({:.3} thread-s idle waiting for ready buckets, {:.3} s filing before they start)\n  buckets: {}, {} reached by no primitive (ready from the start){}\n  peak memory: {}{}{}",
             self.frame,
             self.resolution.0,
             self.resolution.1,
@@ -466,6 +467,7 @@ impl FrameReport {
             s.eye_splits,
             s.eye_split_culled,
             s.grids,
+            s.grids_backfacing,
             s.micropolygons,
             s.samples,
             s.prims_occluded,

@@ -1262,6 +1262,14 @@ const HIDDEN_FRAME: &str = "FrameBegin 3\nFormat 64 48 1\nPixelSamples 2 2\nOpti
      \x20 AttributeBegin\n  Translate 0 0 5\n  Polygon \"P\" [-10 -10 0  -10 10 0  10 10 0  10 -10 0]\n  AttributeEnd\n\
      \x20 AttributeBegin\n  Translate 0.5 0 8\n  Sphere 0.05 -0.05 0.05 360\n  AttributeEnd\nWorldEnd\nFrameEnd\n";
 
+/// A fourth frame for [`baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_a_later_frame_reads_the_cloud`]:
+/// [`HIDDEN_FRAME`] as frame 4 into `unhidden.*`, with `Attribute "cull" "hidden" 0` when
+/// `keep` (so that the hidden sphere is shaded and bakes, still hidden in the image).
+fn unhidden_frame(keep: bool) -> String {
+    let frame = HIDDEN_FRAME.replace("FrameBegin 3", "FrameBegin 4").replace("hidden.", "unhidden.");
+    if keep { frame.replace("  Surface \"matte\"\n", "  Surface \"matte\"\n  Attribute \"cull\" \"hidden\" 0\n") } else { frame }
+}
+
 /// `size` is the image's width and height in pixels (16-pixel buckets).
 fn write_baking_scene(dir: &Path, size: (u32, u32)) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
@@ -1284,12 +1292,21 @@ fn write_baking_scene(dir: &Path, size: (u32, u32)) -> PathBuf {
 /// finds the cloud: every file, baked and rendered, is `reyes render`'s, byte for byte. Two
 /// workers, with tail sharing and early start asked for: a baking frame uses neither, nor a
 /// worker's early forwarding (with them, the third frame's `hidden.ptc` gains the hidden
-/// sphere's points: checked by hand, 279,594 bytes against `reyes render`'s 277,434).
+/// sphere's points: checked by hand, 279,594 bytes against `reyes render`'s 277,434). A fourth
+/// frame ([`unhidden_frame`]) keeps that sphere with `Attribute "cull" "hidden" 0`: it bakes on
+/// the farm as in `reyes render`, and the image is the frame's without the attribute.
 #[test]
 fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_a_later_frame_reads_the_cloud() {
     let dir = tempfile::tempdir().unwrap();
     let local = dir.path().join("local");
-    let scene = write_baking_scene(&local, (64, 48));
+    // With a fourth frame: the third's with the hidden sphere kept for baking.
+    let with_unhidden = |dir: &Path| {
+        let scene = write_baking_scene(dir, (64, 48));
+        let rib = std::fs::read_to_string(&scene).unwrap() + &unhidden_frame(true);
+        std::fs::write(&scene, rib).unwrap();
+        scene
+    };
+    let scene = with_unhidden(&local);
     let o = Command::new(REYES).arg("render").arg("bake.rib").current_dir(&local).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let m = start_master_with(&dir.path().join("m"), None, "127.0.0.1:0", &["--share-parts", "4", "--early-start-mib", "80"]);
@@ -1300,7 +1317,7 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
         assert!(Instant::now() < deadline, "the workers did not register");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let id = m.submit(&write_baking_scene(&dir.path().join("farm"), (64, 48)), &[]);
+    let id = m.submit(&with_unhidden(&dir.path().join("farm")), &[]);
     let job = m.wait_state(&id, "done", Duration::from_secs(120));
     let per_worker = buckets_per_worker(&job);
     assert!(per_worker.len() == 2 && per_worker.iter().all(|(_, n)| *n > 0), "both workers rendered: {per_worker:?}\n{job}");
@@ -1313,11 +1330,28 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
     std::fs::create_dir_all(&fetched).unwrap();
     let o = m.cmd(&["fetch", &id]).current_dir(&fetched).output().unwrap();
     assert!(o.status.success(), "fetch failed: {}", String::from_utf8_lossy(&o.stderr));
-    for name in ["glow.ptc", "stripes.bake", "bake.tif", "lookup.tif", "hidden.ptc", "hidden.tif"] {
+    for name in ["glow.ptc", "stripes.bake", "bake.tif", "lookup.tif", "hidden.ptc", "hidden.tif", "unhidden.ptc", "unhidden.tif"] {
         let a = std::fs::read(local.join(name)).unwrap_or_else(|e| panic!("reyes render wrote no {name}: {e}"));
         let b = std::fs::read(fetched.join(name)).unwrap_or_else(|e| panic!("the farm wrote no {name}: {e}\n{job}"));
         assert!(a == b, "{name}: the farm's bytes differ from reyes render's ({} and {} bytes)", a.len(), b.len());
     }
+    // "cull" "hidden" 0: the hidden sphere (camera z about 8; the wall is at 5) bakes, and the
+    // image stays the culled frame's.
+    let read_cloud = |name: &str| reyes_core::pointcloud::PointCloud::from_bytes(&std::fs::read(fetched.join(name)).unwrap(), Path::new(name)).unwrap();
+    let sphere_points = |c: &reyes_core::pointcloud::PointCloud| (0..c.len()).filter(|&i| c.point(i)[2] > 7.0).count();
+    let (hidden, unhidden) = (read_cloud("hidden.ptc"), read_cloud("unhidden.ptc"));
+    assert_eq!(sphere_points(&hidden), 0, "culled, the hidden sphere bakes nothing");
+    assert!(sphere_points(&unhidden) > 10, "kept, it bakes ({} points)", sphere_points(&unhidden));
+    assert_eq!(unhidden.len() - sphere_points(&unhidden), hidden.len(), "the wall bakes the same points");
+    // The image is the frame's without the attribute (the same frame number: the dither is
+    // seeded by it).
+    let control = dir.path().join("control");
+    std::fs::create_dir_all(&control).unwrap();
+    std::fs::copy(local.join("glow.sl"), control.join("glow.sl")).unwrap();
+    std::fs::write(control.join("unhidden.rib"), unhidden_frame(false)).unwrap();
+    let o = Command::new(REYES).arg("render").arg("unhidden.rib").current_dir(&control).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(control.join("unhidden.tif")).unwrap() == std::fs::read(fetched.join("unhidden.tif")).unwrap(), "the sphere stays hidden: the same image bytes");
     let cloud = reyes_core::pointcloud::PointCloud::from_bytes(&std::fs::read(fetched.join("glow.ptc")).unwrap(), Path::new("glow.ptc")).unwrap();
     assert!(cloud.len() > 1000, "{} points", cloud.len());
     // The second frame read the cloud: without it (a lookup finds nothing) its image differs.
