@@ -109,6 +109,16 @@ fn queued_job(m: &mut Manager) -> String {
     id
 }
 
+/// A manager with one queued job whose frame files one primitive in B(0,0), and workers of one
+/// slot registered by `names` before the frame is installed.
+fn one_bucket_job(dir: &Path, names: &[&str]) -> (Manager, String, Vec<WorkerId>) {
+    let mut m = manager(dir);
+    let id = queued_job(&mut m);
+    let workers = names.iter().map(|n| register(&mut m, n, 1)).collect();
+    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    (m, id, workers)
+}
+
 fn register(m: &mut Manager, name: &str, slots: u32) -> WorkerId {
     let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots, ..Default::default() };
     m.register(&reg, "test".into(), 0).unwrap().0
@@ -159,10 +169,8 @@ fn jobs_run_by_priority_then_submission_order() {
 #[test]
 fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = manager(dir.path());
-    let id = queued_job(&mut m);
-    let w = register(&mut m, "w", 1);
-    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    let (mut m, id, w) = one_bucket_job(dir.path(), &["w"]);
+    let w = w[0];
     // Two credits (1 slot + prefetch 1) but only B(0,0) is ready.
     m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
     m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
@@ -576,10 +584,8 @@ fn a_bucket_failing_on_three_workers_fails_the_job_and_the_queue_moves_on() {
 #[test]
 fn a_failed_bucket_goes_to_another_worker_and_a_worker_failing_three_is_blocklisted() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = manager(dir.path());
-    let id = queued_job(&mut m);
-    let (bad, good) = (register(&mut m, "bad", 1), register(&mut m, "good", 1));
-    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    let (mut m, id, w) = one_bucket_job(dir.path(), &["bad", "good"]);
+    let (bad, good) = (w[0], w[1]);
     let (l, ..) = ask(&mut m, bad, 1).expect("a bucket");
     m.on_message(bad, failed(l, "boom"), None, 2);
     assert!(ask(&mut m, bad, 3).is_none(), "B(0,0) is kept for a worker that has not failed it");
@@ -607,10 +613,8 @@ fn a_failed_bucket_goes_to_another_worker_and_a_worker_failing_three_is_blocklis
 #[test]
 fn undecodable_junk_discards_the_lease_and_re_renders_its_bucket_elsewhere() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = manager(dir.path());
-    let id = queued_job(&mut m);
-    let (bad, good) = (register(&mut m, "bad", 1), register(&mut m, "good", 1));
-    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
+    let (mut m, id, w) = one_bucket_job(dir.path(), &["bad", "good"]);
+    let (bad, good) = (w[0], w[1]);
     let (l, ..) = ask(&mut m, bad, 1).expect("a bucket");
     m.on_message(bad, In::AskPrims(pb::AskPrims { lease: Some(l) }), None, 2);
     m.junk_undecodable(bad, l, "item 0: unexpected end of input", 3);
@@ -1429,12 +1433,9 @@ fn active_of<'a>(m: &'a mut Manager, job: &str) -> &'a mut ActiveFrame {
 #[test]
 fn baked_points_of_a_failed_or_fenced_lease_are_dropped_and_only_the_accepted_leases_kept() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = manager(dir.path());
-    let id = queued_job(&mut m);
-    let a = register(&mut m, "a", 1);
-    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
-    m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
-    let (l0, ..) = lease_of(&m.take_outbox(a))[0];
+    let (mut m, id, w) = one_bucket_job(dir.path(), &["a"]);
+    let a = w[0];
+    let (l0, ..) = ask(&mut m, a, 1).unwrap();
     m.on_message(a, baked(l0, "x.ptc", 100.0, 3), None, 2);
     assert_eq!(active_of(&mut m, &id).bakes.staged_leases(), 1, "staged under its lease");
     // The lease fails: its points go with it; what it sends later is fenced.
@@ -1466,12 +1467,9 @@ fn baked_points_of_a_failed_or_fenced_lease_are_dropped_and_only_the_accepted_le
 #[test]
 fn a_baked_file_named_outside_the_job_fails_the_job_naming_it_and_undecodable_points_fail_the_lease() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = manager(dir.path());
-    let id = queued_job(&mut m);
-    let w = register(&mut m, "w", 1);
-    install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"prim-a")]);
-    m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 1);
-    let (l0, ..) = lease_of(&m.take_outbox(w))[0];
+    let (mut m, id, w) = one_bucket_job(dir.path(), &["w"]);
+    let w = w[0];
+    let (l0, ..) = ask(&mut m, w, 1).unwrap();
     m.on_message(w, In::Baked(pb::Baked { lease: Some(l0), data: Bytes::from_static(b"\xff\xff\xff") }), None, 2);
     assert!(m.active.values().any(|a| a.job == id && a.sched.lease_info(LeaseId(l0.lease)).is_none()), "the lease is revoked");
     m.on_message(w, In::AskBucket(pb::AskBucket {}), None, 3);
