@@ -191,6 +191,17 @@ fn shaders_read_the_frames_exposure_and_format_with_option() {
 }
 
 #[test]
+fn shaders_read_the_cull_attributes() {
+    // "hidden" 0 and "backfacing" left at its default 1: the surface shows what attribute() answers.
+    let surface = "surface asks() { float h = -1, b = -1; float ok = attribute(\"cull:hidden\", h) * attribute(\"cull:backfacing\", b);
+        Ci = color(ok, h + 0.5, b * 0.25); Oi = 1; }";
+    let scene = format!("{CAMERA}Attribute \"cull\" \"hidden\" [0]\nSurface \"asks\"\nSphere 1 -1 1 360\nWorldEnd\n");
+    let (r, _d) = render_in_folder(&[("scene.rib", &scene), ("asks.sl", surface)]);
+    let centre = r.image.rgba[32 * 64 + 32];
+    assert_close(&centre[..3], &[1.0, 0.5, 0.25], "both answered; hidden 0, backfacing 1");
+}
+
+#[test]
 fn lights_and_the_atmosphere_read_the_surface_parameters_by_message_passing() {
     // The light shines with the surface's Kd; the atmosphere adds the surface's tint in blue.
     let light = "light askkd() { float kd = 0; float ok = surface(\"Kd\", kd); illuminate(point \"shader\" (0, 0, -4)) { Cl = kd * ok; } }";

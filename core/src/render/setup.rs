@@ -375,6 +375,8 @@ pub(super) fn frame_query(setup: &FrameSetup, attrs: Option<&Attributes>, func: 
         (Builtin::Attribute, "Sides") => vec![f32::from(attrs?.sides)],
         (Builtin::Attribute, "Matte") => vec![f32::from(u8::from(attrs?.matte))],
         (Builtin::Attribute, "displacementbound:sphere") => vec![attrs?.displacement_bound],
+        (Builtin::Attribute, "cull:hidden") => vec![f32::from(u8::from(attrs?.cull.hidden))],
+        (Builtin::Attribute, "cull:backfacing") => vec![f32::from(u8::from(attrs?.cull.backfacing))],
         _ => return None,
     };
     Some(PassedValue::Num(values, false))
