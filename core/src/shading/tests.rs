@@ -19,6 +19,22 @@ fn test_env<'a>(n: usize, warnings: &'a mut Vec<String>, lights: Option<&'a mut 
     env
 }
 
+/// Runs surface `src` at one point (its environment as `test_env` makes it, then `configure`d);
+/// returns its Ci and the warnings it gave.
+fn one_point_ci(src: &str, configure: impl FnOnce(&mut Env<'_>)) -> (glam::Vec3, Vec<String>) {
+    let p = program(src);
+    let mut m = Machine::default();
+    m.prepare(&p, 1);
+    let mut warnings = Vec::new();
+    let mut env = test_env(1, &mut warnings, None);
+    configure(&mut env);
+    m.run_init(&p, &mut env).expect("init");
+    m.run(&p, &mut env).expect("run");
+    let mut ci = [glam::Vec3::ZERO];
+    m.get_vec3(p.global(Global::Ci).expect("Ci"), &mut ci);
+    (ci[0], warnings)
+}
+
 fn shared(dir: &str) -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/scenes").join(dir);
     if p.is_dir() {
@@ -283,31 +299,15 @@ fn break_in_illuminance_ends_the_loop_over_lights_but_not_the_shader() {
 #[test]
 fn message_passing_outside_illuminance_or_from_volumes_never_run_finds_nothing() {
     // No light is current outside illuminance; interior shaders are never run: 0, and said.
-    let p = program("surface m() { float kd = 7; float a = lightsource(\"intensity\", kd); float b = incident(\"x\", kd); Ci = color(a, b, kd); }");
-    let mut m = Machine::default();
-    m.prepare(&p, 1);
-    let mut warnings = Vec::new();
-    let mut env = test_env(1, &mut warnings, None);
-    m.run_init(&p, &mut env).expect("init");
-    m.run(&p, &mut env).expect("run");
-    let mut ci = [glam::Vec3::ZERO; 1];
-    m.get_vec3(p.global(Global::Ci).expect("Ci"), &mut ci);
-    assert_eq!(ci[0], glam::Vec3::new(0.0, 0.0, 7.0), "not found: 0, and the variable untouched");
+    let (ci, warnings) = one_point_ci("surface m() { float kd = 7; float a = lightsource(\"intensity\", kd); float b = incident(\"x\", kd); Ci = color(a, b, kd); }", |_| {});
+    assert_eq!(ci, glam::Vec3::new(0.0, 0.0, 7.0), "not found: 0, and the variable untouched");
     assert!(warnings.iter().any(|w| w.contains("incident(\"x\")") && w.contains("not run")), "{warnings:?}");
 }
 
 #[test]
 fn an_option_or_attribute_name_this_renderer_does_not_keep_is_said_and_an_unset_user_one_is_not() {
-    let p = program("surface q() { float v = 7, w = 8; float a = option(\"Shutter\", v); float b = attribute(\"user:tag\", w); Ci = color(a, b, v + w); }");
-    let mut m = Machine::default();
-    m.prepare(&p, 1);
-    let mut warnings = Vec::new();
-    let mut env = test_env(1, &mut warnings, None);
-    m.run_init(&p, &mut env).expect("init");
-    m.run(&p, &mut env).expect("run");
-    let mut ci = [glam::Vec3::ZERO; 1];
-    m.get_vec3(p.global(Global::Ci).expect("Ci"), &mut ci);
-    assert_eq!(ci[0], glam::Vec3::new(0.0, 0.0, 15.0), "neither found: 0, the variables untouched");
+    let (ci, warnings) = one_point_ci("surface q() { float v = 7, w = 8; float a = option(\"Shutter\", v); float b = attribute(\"user:tag\", w); Ci = color(a, b, v + w); }", |_| {});
+    assert_eq!(ci, glam::Vec3::new(0.0, 0.0, 15.0), "neither found: 0, the variables untouched");
     assert_eq!(warnings, vec!["option(\"Shutter\"): not known to this renderer: returns 0".to_string()]);
 }
 
@@ -337,17 +337,7 @@ impl super::exec::Lookups for SlopeMap {
 }
 
 fn bump_result(src: &str) -> (glam::Vec3, Vec<String>) {
-    let p = program(src);
-    let mut m = Machine::default();
-    m.prepare(&p, 1);
-    let mut warnings = Vec::new();
-    let mut env = test_env(1, &mut warnings, None);
-    env.lookups = &SlopeMap;
-    m.run_init(&p, &mut env).expect("init");
-    m.run(&p, &mut env).expect("run");
-    let mut ci = [glam::Vec3::ZERO];
-    m.get_vec3(p.global(Global::Ci).expect("Ci"), &mut ci);
-    (ci[0], warnings)
+    one_point_ci(src, |env| env.lookups = &SlopeMap)
 }
 
 #[test]
