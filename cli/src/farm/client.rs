@@ -318,6 +318,23 @@ impl ProgressLines {
     }
 }
 
+/// Where an output named `name` (relative to the job's output folder: `maps/glow.ptc`) goes
+/// under the folder fetched into: the same relative path, so that outputs of one name in two
+/// folders stay apart and a later `reyes render` of the scene finds its baked files where the
+/// farm's frames found them. A name that would leave the folder (`..`, a root, a drive) is refused.
+fn output_path(name: &str) -> Result<PathBuf> {
+    let mut path = PathBuf::new();
+    for c in Path::new(name).components() {
+        match c {
+            std::path::Component::Normal(part) => path.push(part),
+            std::path::Component::CurDir => {}
+            _ => bail!("the master sent an output named {name:?}, which leaves the folder fetched into"),
+        }
+    }
+    anyhow::ensure!(!path.as_os_str().is_empty(), "the master sent a nameless file");
+    Ok(path)
+}
+
 /// Downloads a finished job's outputs: all into `dir`, or only the first (or `name`) into `file`.
 pub async fn fetch(c: &mut Client, id: &str, name: Option<&str>, file: Option<&Path>, dir: &Path) -> Result<Vec<PathBuf>> {
     let mut stream = c.fetch_image(pb::FetchImageRequest { id: id.into(), name: name.unwrap_or_default().into() }).await.map_err(status_error)?.into_inner();
@@ -328,10 +345,15 @@ pub async fn fetch(c: &mut Client, id: &str, name: Option<&str>, file: Option<&P
             if file.is_some() && !written.is_empty() {
                 break; // only one file asked for
             }
-            let base = Path::new(&chunk.name).file_name().map(PathBuf::from).context("the master sent a nameless file")?;
             let path = match file {
                 Some(f) => f.to_path_buf(),
-                None => dir.join(base),
+                None => {
+                    let path = dir.join(output_path(&chunk.name)?);
+                    if let Some(parent) = path.parent() {
+                        std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+                    }
+                    path
+                }
             };
             let f = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
             written.push(path);
@@ -559,6 +581,15 @@ pub async fn print_workers(c: &mut Client, out: &mut impl Write) -> Result<()> {
 #[allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 mod progress_tests {
     use super::*;
+
+    #[test]
+    fn fetched_outputs_keep_their_folders_inside_the_folder_fetched_into() {
+        assert_eq!(output_path("maps/glow.ptc").unwrap(), Path::new("maps").join("glow.ptc"));
+        assert_eq!(output_path("./teapot.png").unwrap(), Path::new("teapot.png"));
+        for bad in ["../up.ptc", "maps/../../up.ptc", "/etc/passwd", "", "."] {
+            assert!(output_path(bad).is_err(), "{bad:?} accepted");
+        }
+    }
 
     #[test]
     fn progress_off_a_terminal_is_a_line_per_tenth_of_each_frame() {
