@@ -1265,8 +1265,9 @@ const HIDDEN_FRAME: &str = "FrameBegin 3\nFormat 64 48 1\nPixelSamples 2 2\nOpti
 /// A fourth frame for [`baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_a_later_frame_reads_the_cloud`]:
 /// [`HIDDEN_FRAME`] as frame 4 into `unhidden.*`, with `Attribute "cull" "hidden" 0` when
 /// `keep` (so that the hidden sphere is shaded and bakes, still hidden in the image).
+/// Its cloud goes into a folder, `maps/unhidden.ptc`, which `reyes fetch` keeps.
 fn unhidden_frame(keep: bool) -> String {
-    let frame = HIDDEN_FRAME.replace("FrameBegin 3", "FrameBegin 4").replace("hidden.", "unhidden.");
+    let frame = HIDDEN_FRAME.replace("FrameBegin 3", "FrameBegin 4").replace("hidden.", "unhidden.").replace("\"unhidden.ptc\"", "\"maps/unhidden.ptc\"");
     if keep { frame.replace("  Surface \"matte\"\n", "  Surface \"matte\"\n  Attribute \"cull\" \"hidden\" 0\n") } else { frame }
 }
 
@@ -1307,6 +1308,7 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
         scene
     };
     let scene = with_unhidden(&local);
+    std::fs::create_dir_all(local.join("maps")).unwrap();
     let o = Command::new(REYES).arg("render").arg("bake.rib").current_dir(&local).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let m = start_master_with(&dir.path().join("m"), None, "127.0.0.1:0", &["--share-parts", "4", "--early-start-mib", "80"]);
@@ -1321,16 +1323,21 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
     let job = m.wait_state(&id, "done", Duration::from_secs(120));
     let per_worker = buckets_per_worker(&job);
     assert!(per_worker.len() == 2 && per_worker.iter().all(|(_, n)| *n > 0), "both workers rendered: {per_worker:?}\n{job}");
-    // The baking frame's buckets were rendered whole and once final (so was the lookup frame's:
-    // its light calls bake3d() too, in a branch it does not take, and which calls run is not
-    // known before shading).
+    // The baking frame's buckets were rendered whole and once final. The lookup frame's light
+    // calls bake3d() too, in a branch its "bake" 0 rules out: that frame renders as one that
+    // bakes nothing.
     let logs = String::from_utf8_lossy(&m.run(&["logs", &id]).stdout).into_owned();
-    assert!(logs.contains("frame 1 started: 12 buckets (its shaders bake files"), "{logs}");
+    assert!(logs.contains("frame 1 started: 12 buckets (its shaders bake files: each bucket is rendered whole once final"), "{logs}");
+    assert!(logs.contains("frame 2 started: 12 buckets\n"), "{logs}");
+    // The fourth frame keeps every piece out of occlusion culling, so what it bakes depends on
+    // no order: it keeps early start (and tail sharing: the next test), and its cloud below is
+    // still `reyes render`'s.
+    assert!(logs.contains("frame 4 started: 12 buckets (its shaders bake files, from pieces kept out of occlusion culling"), "{logs}");
     let fetched = dir.path().join("fetched");
     std::fs::create_dir_all(&fetched).unwrap();
     let o = m.cmd(&["fetch", &id]).current_dir(&fetched).output().unwrap();
     assert!(o.status.success(), "fetch failed: {}", String::from_utf8_lossy(&o.stderr));
-    for name in ["glow.ptc", "stripes.bake", "bake.tif", "lookup.tif", "hidden.ptc", "hidden.tif", "unhidden.ptc", "unhidden.tif"] {
+    for name in ["glow.ptc", "stripes.bake", "bake.tif", "lookup.tif", "hidden.ptc", "hidden.tif", "maps/unhidden.ptc", "unhidden.tif"] {
         let a = std::fs::read(local.join(name)).unwrap_or_else(|e| panic!("reyes render wrote no {name}: {e}"));
         let b = std::fs::read(fetched.join(name)).unwrap_or_else(|e| panic!("the farm wrote no {name}: {e}\n{job}"));
         assert!(a == b, "{name}: the farm's bytes differ from reyes render's ({} and {} bytes)", a.len(), b.len());
@@ -1339,14 +1346,14 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
     // image stays the culled frame's.
     let read_cloud = |name: &str| reyes_core::pointcloud::PointCloud::from_bytes(&std::fs::read(fetched.join(name)).unwrap(), Path::new(name)).unwrap();
     let sphere_points = |c: &reyes_core::pointcloud::PointCloud| (0..c.len()).filter(|&i| c.point(i)[2] > 7.0).count();
-    let (hidden, unhidden) = (read_cloud("hidden.ptc"), read_cloud("unhidden.ptc"));
+    let (hidden, unhidden) = (read_cloud("hidden.ptc"), read_cloud("maps/unhidden.ptc"));
     assert_eq!(sphere_points(&hidden), 0, "culled, the hidden sphere bakes nothing");
     assert!(sphere_points(&unhidden) > 10, "kept, it bakes ({} points)", sphere_points(&unhidden));
     assert_eq!(unhidden.len() - sphere_points(&unhidden), hidden.len(), "the wall bakes the same points");
     // The image is the frame's without the attribute (the same frame number: the dither is
     // seeded by it).
     let control = dir.path().join("control");
-    std::fs::create_dir_all(&control).unwrap();
+    std::fs::create_dir_all(control.join("maps")).unwrap();
     std::fs::copy(local.join("glow.sl"), control.join("glow.sl")).unwrap();
     std::fs::write(control.join("unhidden.rib"), unhidden_frame(false)).unwrap();
     let o = Command::new(REYES).arg("render").arg("unhidden.rib").current_dir(&control).output().unwrap();
@@ -1366,6 +1373,43 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
     let o = Command::new(REYES).arg("render").arg("lookup.rib").current_dir(&bare).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::read(bare.join("lookup.tif")).unwrap() != std::fs::read(fetched.join("lookup.tif")).unwrap(), "the cloud changed nothing in the second frame");
+}
+
+/// A frame whose baking pieces are all kept out of occlusion culling (`Attribute "cull"
+/// "hidden" 0`, here under a light that bakes) bakes the same points in any order and in any
+/// cut: the farm shares its tail in bands (early start off, so that the last buckets are leased
+/// last), each band shading and baking what reaches its rows, and the merged cloud and the
+/// image are still `reyes render`'s bytes.
+#[test]
+fn a_frame_baking_only_pieces_kept_out_of_occlusion_culling_shares_its_tail_and_bakes_reyes_renders_points() {
+    let dir = tempfile::tempdir().unwrap();
+    let glow = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/scenes/pointcloud/glow.sl");
+    let folder = |name: &str| {
+        let d = dir.path().join(name);
+        std::fs::create_dir_all(d.join("maps")).unwrap();
+        std::fs::copy(&glow, d.join("glow.sl")).unwrap();
+        std::fs::write(d.join("frame.rib"), unhidden_frame(true)).unwrap();
+        d
+    };
+    let local = folder("local");
+    let o = Command::new(REYES).arg("render").arg("frame.rib").current_dir(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = start_master_with(&dir.path().join("m"), None, "127.0.0.1:0", &["--share-parts", "4"]);
+    let _workers: Vec<Proc> = (0..2).map(|k| m.worker(&format!("w{k}"), &[])).collect();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while worker_rows(&m).len() < 2 {
+        assert!(Instant::now() < deadline, "the workers did not register");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let id = m.submit(&folder("farm").join("frame.rib"), &[]);
+    let job = m.wait_state(&id, "done", Duration::from_secs(120));
+    assert!(stat(&job, "shared") >= 1, "the tail was shared\n{job}");
+    let fetched = dir.path().join("fetched");
+    fetch_all(&m, &id, &fetched);
+    for name in ["maps/unhidden.ptc", "unhidden.tif"] {
+        let (a, b) = (std::fs::read(local.join(name)).unwrap(), std::fs::read(fetched.join(name)).unwrap());
+        assert!(a == b, "{name}: the farm's bytes differ from reyes render's ({} and {} bytes)\n{job}", a.len(), b.len());
+    }
 }
 
 /// Fetches every output of job `id` into `into`.

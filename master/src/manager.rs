@@ -169,9 +169,11 @@ struct ActiveFrame {
     /// Shared buckets whose bands are all in, being joined by a worker (JOIN): the frame is
     /// not finished while any is pending.
     joins: HashMap<BucketId, PendingJoin>,
-    /// Some shader of the frame bakes files: its buckets are rendered whole and only once
-    /// final, as `reyes render` renders them (no bands, no early start; docs/farm.md).
-    bakes_files: bool,
+    /// The frame bakes and what it bakes depends on the order its work is sampled in
+    /// ([`reyes_core::render::FrameSetup::bakes_in_any_order`]): each bucket is leased whole
+    /// and only once final, with no early start, as `reyes render` renders it (docs/farm.md,
+    /// "Baked files").
+    whole_once_final: bool,
     /// What the frame's accepted leases baked, and what others have sent so far.
     bakes: crate::bakes::FrameBakes,
 }
@@ -1052,15 +1054,17 @@ impl Manager {
         let task = self.next_task;
         self.next_task += 1;
         self.task_jobs.insert(task, p.job.clone());
-        job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, restored = p.sched.stats().restored, "frame active"));
+        job_span(&p.job).in_scope(|| tracing::info!(job = %p.job, frame = p.frame, task, buckets = p.sched.stats().total, restored = p.sched.stats().restored, bakes = p.setup.bakes(), bakes_in_any_order = p.setup.bakes_in_any_order(), "frame active"));
         self.journal.frame(&p.job, p.frame, p.sched.nx(), p.sched.ny());
         // A frame that bakes renders each bucket whole and once final, as `reyes render` does
         // (docs/farm.md, "Baked files"): what occlusion culling skips, and so what is shaded and
-        // baked, depends on what was sampled before.
+        // baked, depends on what was sampled before. Not when its baking pieces are kept out of
+        // occlusion culling: then what it bakes depends on no order.
         let bakes_files = p.setup.bakes();
+        let whole_once_final = bakes_files && !p.setup.bakes_in_any_order();
         // With the tail shared, a bucket holding far more work than those before it is cut too,
         // wherever it is leased (its encoded bytes are its weight).
-        if !bakes_files {
+        if !whole_once_final {
             p.sched.set_heavy_sharing(HEAVY_BUCKET_FACTOR, |item| item.bytes.len() as u64);
         }
         for (bucket, pixels) in std::mem::take(&mut p.restored.joined) {
@@ -1070,7 +1074,7 @@ impl Manager {
             e.rec.stats.buckets_restored += u64::from(p.sched.stats().restored);
             e.rec.stats.bands_restored += u64::from(p.sched.stats().restored_parts);
         }
-        let (early_per_slot, sampling_yields) = if bakes_files { (0, 0) } else { parking_room(&p.setup, self.cfg.early_start_mib) };
+        let (early_per_slot, sampling_yields) = if whole_once_final { (0, 0) } else { parking_room(&p.setup, self.cfg.early_start_mib) };
         self.files.register(&p.files);
         let (file_root, files) = (p.file_root.to_string_lossy().into_owned(), p.files.into_iter().map(|e| e.file).collect());
         if p.sched.is_finished() {
@@ -1081,11 +1085,11 @@ impl Manager {
             self.emit_state(&p.job);
             return;
         }
-        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: p.restored.bands, joins: HashMap::new(), bakes_files, bakes: Default::default() });
+        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: p.restored.bands, joins: HashMap::new(), whole_once_final, bakes: Default::default() });
         for m in &p.messages {
             self.log(&p.job, Level::Warning, &format!("frame {number}: {m}"));
         }
-        let how = if bakes_files { " (its shaders bake files: each bucket is rendered whole once final, as `reyes render` renders it, and what it bakes is kept with its RESULT)" } else { "" };
+        let how = if whole_once_final { " (its shaders bake files: each bucket is rendered whole once final, as `reyes render` renders it, and what it bakes is kept with its RESULT)" } else if bakes_files { " (its shaders bake files, from pieces kept out of occlusion culling: what it bakes is kept with each RESULT)" } else { "" };
         self.log(&p.job, Level::Info, &format!("frame {number} started: {total} buckets{how}"));
         self.emit_state(&p.job);
         // Watchers see the restored buckets as finished ones; later ones get them on subscribing.
@@ -1920,7 +1924,7 @@ impl Manager {
         let mut left_over = slots;
         for &(_, task) in &by_rank {
             let Some(a) = self.active.get_mut(&task) else { continue };
-            let parts = if a.bakes_files { 1 } else { bands_for(&a.setup, self.cfg.share_parts) };
+            let parts = if a.whole_once_final { 1 } else { bands_for(&a.setup, self.cfg.share_parts) };
             a.sched.set_sharing(left_over, parts);
             left_over = left_over.saturating_sub(a.sched.unleased());
         }

@@ -50,6 +50,8 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         aovs: Default::default(),
         occlusion_maps: Default::default(),
         point_clouds: Default::default(),
+        bake_calls_unreachable: false,
+        bake_order_free: false,
     }
 }
 

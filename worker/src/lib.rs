@@ -510,9 +510,10 @@ fn render(job: RenderJob) {
         }
         // The bucket is final: split, dice and shade all that is left, hand the junk over so
         // the master can start the neighbours, and only then sample and filter (early
-        // forwarding). Not when the frame bakes: sampling later would cull fewer hidden pieces
-        // than `reyes render` does, and so bake points it does not.
-        if !bakes {
+        // forwarding). Not when the frame bakes pieces occlusion culling may skip: sampling
+        // later would cull fewer hidden pieces than `reyes render` does, and so bake points it
+        // does not.
+        if !bakes || setup.bakes_in_any_order() {
             renderer.defer_sampling();
         }
         renderer.add_work(&setup, work, &mut sink, &mut stats);

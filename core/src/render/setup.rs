@@ -21,6 +21,16 @@ pub enum WorkItem {
     Grid(ShadedGrid),
 }
 
+/// What [`FrameSetup::bake_reach`] found of the frame's baking shader instances.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BakeReach {
+    /// Some instance may reach a `bake3d()` or `bake()` call.
+    pub any: bool,
+    /// Every attribute entry with such an instance (every entry, when a light or the imager
+    /// may bake) keeps its pieces out of occlusion culling.
+    pub order_free: bool,
+}
+
 /// Which optional machinery a frame needs (computed once per frame from the scene).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Effects {
@@ -150,6 +160,16 @@ pub struct FrameSetup {
     pub displays: Vec<DisplaySpec>,
     /// Effects in use.
     pub effects: Effects,
+    /// No shader instance of the frame can reach its program's `bake3d()` or `bake()` calls
+    /// (they sit under branches its parameters rule out: [`Self::bake_reach`]), so the
+    /// frame renders as one that bakes nothing ([`Self::bakes`]). False unless the scene
+    /// builder found it so.
+    #[serde(default)]
+    pub bake_calls_unreachable: bool,
+    /// Every piece whose shaders may bake is kept out of occlusion culling
+    /// ([`Self::bakes_in_any_order`]). False unless the scene builder found it so.
+    #[serde(default)]
+    pub bake_order_free: bool,
     /// `Option "shadow" "bias"`: the depth bias of shadow lookups whose light gives none.
     #[serde(default)]
     pub shadow_bias: f32,
@@ -257,9 +277,64 @@ impl FrameSetup {
         self.shaders.iter().filter_map(|p| [(Builtin::Bake3d, "bake3d"), (Builtin::Bake, "bake")].into_iter().find(|(f, _)| p.calls(*f)).map(|(_, name)| (&**p, name))).collect()
     }
 
-    /// True when some compiled shader of the frame bakes files ([`Self::baking_shaders`]).
+    /// True when the frame may bake files: some compiled shader calls `bake3d()` or `bake()`
+    /// ([`Self::baking_shaders`]) and an instance of it may reach the call (unless the scene
+    /// builder found none can: [`Self::bake_reach`]).
     pub fn bakes(&self) -> bool {
-        !self.baking_shaders().is_empty()
+        !self.bake_calls_unreachable && !self.baking_shaders().is_empty()
+    }
+
+    /// True when the frame bakes ([`Self::bakes`]) and what it bakes does not depend on the order
+    /// its buckets' work is split, shaded and sampled in, nor on how a bucket is cut into bands:
+    /// every piece whose shaders may bake is kept out of occlusion culling (`Attribute "cull"
+    /// "hidden" 0`, as PRMan's baking passes set it), so it is shaded wherever its bucket renders
+    /// it, whatever was sampled before; a band shades the pieces that reach its rows, the same
+    /// grids bit for bit, and the merge drops the repeats. The farm then keeps its tail sharing
+    /// and early start for the frame (docs/farm.md, "Baked files").
+    pub fn bakes_in_any_order(&self) -> bool {
+        self.bakes() && self.bake_order_free
+    }
+
+    /// Which of the frame's shader instances may reach a `bake3d()` or `bake()` call, given the
+    /// values their parameters are known to hold ([`crate::shading::reach`]); a parameter named
+    /// in `primvars` (the frame's primitive variables) may be set per primitive and counts as
+    /// unknown. Surface, displacement, atmosphere, light and imager instances are walked with
+    /// their values; a layered shader's layers (whose inputs connections may set) count as
+    /// baking when their programs call either. `used` are the attribute entries the frame's
+    /// primitives use (the table may hold other frames' entries too).
+    pub fn bake_reach(
+        &self,
+        primvars: &std::collections::BTreeSet<String>,
+        used: &std::collections::BTreeSet<u32>,
+    ) -> BakeReach {
+        use crate::shading::builtins::Builtin;
+        use crate::shading::reach::instance_may_call;
+        const BAKING: [Builtin; 2] = [Builtin::Bake3d, Builtin::Bake];
+        let fixed = |p: &crate::shading::ir::ParamInfo| !primvars.contains(&p.name);
+        let program = |r: &crate::shading::instance::ShaderRef| self.shaders.get(r.program as usize);
+        let instance_bakes = |r: &crate::shading::instance::ShaderRef| {
+            program(r).is_some_and(|p| BAKING.into_iter().any(|f| instance_may_call(p, &r.overrides, &fixed, f)))
+        };
+        let attrs_bake = |a: &crate::attrs::Attributes| {
+            [&a.surface_layers, &a.displacement_layers]
+                .into_iter()
+                .flatten()
+                .flat_map(|l| l.shaders())
+                .any(|r| program(r).is_some_and(|p| BAKING.into_iter().any(|f| p.calls(f))))
+                || [&a.surface_program, &a.displacement, &a.atmosphere]
+                    .into_iter()
+                    .flatten()
+                    .any(instance_bakes)
+        };
+        // A light's or the imager's code runs for every shaded point.
+        let everywhere = self.lights.iter().filter_map(|l| l.program.as_deref()).any(instance_bakes)
+            || self.imager.as_deref().is_some_and(instance_bakes);
+        let frame_attrs = || used.iter().filter_map(|&i| self.attrs.get(i as usize));
+        let any = everywhere || frame_attrs().any(attrs_bake);
+        BakeReach {
+            any,
+            order_free: frame_attrs().all(|a| !a.cull.hidden || !(everywhere || attrs_bake(a))),
+        }
     }
 
     /// Writes the point clouds the frame's `bake3d` calls baked (once the frame has rendered)

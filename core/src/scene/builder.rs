@@ -293,6 +293,12 @@ pub struct SceneBuilder {
     output_overridden: Vec<bool>,
     /// The world has geometry with an `Os` variable below 1.
     primvar_opacity: bool,
+    /// The names of the world's primitive variables: a shader parameter of one of these names
+    /// may be set per primitive, so its instance value does not decide which code runs
+    /// ([`crate::shading::reach`]).
+    primvar_names: std::collections::BTreeSet<String>,
+    /// The attribute entries the world's primitives use (the table itself lasts the scene).
+    world_attrs: std::collections::BTreeSet<u32>,
     /// A framebuffer display has been reported (once per scene: it writes nothing).
     framebuffer_noted: bool,
     /// How many of `lights` were declared outside any world (they come first).
@@ -375,6 +381,8 @@ impl SceneBuilder {
             make_textures: Vec::new(),
             output_overridden: Vec::new(),
             primvar_opacity: false,
+            primvar_names: Default::default(),
+            world_attrs: Default::default(),
             framebuffer_noted: false,
             lights_outside_world: 0,
             frame_marks: Vec::new(),
@@ -603,6 +611,26 @@ impl SceneBuilder {
         i
     }
 
+    /// What the frame must know of a geometry request's primitive variables: opacity given per
+    /// primitive (an `Os` below 1) needs the visible-point lists as much as an Opacity attribute
+    /// does, and every variable's name may set a shader parameter of that name.
+    pub(super) fn note_primvars(&mut self, req: &Request) {
+        let Some(params) = req.geometry_params() else {
+            return;
+        };
+        if params
+            .floats("Os")
+            .is_some_and(|os| os.iter().any(|&o| o < 1.0))
+        {
+            self.primvar_opacity = true;
+        }
+        for p in &params.0 {
+            if !self.primvar_names.contains(&p.name) {
+                self.primvar_names.insert(p.name.clone());
+            }
+        }
+    }
+
     /// Geometry with motion keys: request and time per key. With the shutter closed, only the
     /// key nearest the shutter's time is drawn, where the transform is then.
     fn geometry_keyed(&mut self, keys: &[(&Request, f32)], loc: &SourceLoc) {
@@ -630,15 +658,12 @@ impl SceneBuilder {
         if self.attr.attrs.solid.is_none() && self.solid_stack.iter().any(Option::is_some) {
             self.warn(loc, "bad-solid", format!("{} inside a SolidBegin block but outside any SolidBegin \"primitive\" is drawn as ordinary geometry", req.name()));
         }
-        // Opacity given per primitive (an `Os` variable below 1) needs the visible-point lists
-        // as much as an Opacity attribute does.
-        if req.geometry_params().and_then(|p| p.floats("Os")).is_some_and(|os| os.iter().any(|&o| o < 1.0)) {
-            self.primvar_opacity = true;
-        }
+        self.note_primvars(req);
         for note in geom::notes(req) {
             self.warn(loc, "unsupported", note);
         }
         let attr_index = self.current_attr_index();
+        self.world_attrs.insert(attr_index);
         let attrs = self.attr_table[attr_index as usize].clone();
         let first_id = self.next_prim_id;
         let mut ctx = self.attr.build_ctx(object_to_camera, &attrs, attr_index, &mut self.next_prim_id, self.world_camera.as_ref());
@@ -941,7 +966,7 @@ impl SceneBuilder {
             blur,
             aov_stride: aovs.stride,
         };
-        FrameSetup {
+        let mut setup = FrameSetup {
             frame: self.frame_number,
             camera,
             hider,
@@ -967,7 +992,15 @@ impl SceneBuilder {
             aovs,
             occlusion_maps: Default::default(),
             point_clouds: Default::default(),
+            bake_calls_unreachable: false,
+            bake_order_free: false,
+        };
+        if !setup.baking_shaders().is_empty() {
+            let reach = setup.bake_reach(&self.primvar_names, &self.world_attrs);
+            setup.bake_calls_unreachable = !reach.any;
+            setup.bake_order_free = reach.order_free;
         }
+        setup
     }
 
     /// Warns about each output variable that is a shader parameter no surface of the frame has:

@@ -7,6 +7,8 @@
 //!   colour spaces, splines) the standard functions use.
 //! - [`layers`]: layered shaders (`ShaderLayer`, `ConnectShaderLayers`); [`standard`]: the
 //!   standard surfaces as source, for layers.
+//! - [`reach`]: which standard functions a shader instance can reach given its parameters'
+//!   values (a frame whose instances cannot bake renders as one that does not).
 //! - `bake`: `bake3d()` and `texture3d()` over point clouds ([`crate::pointcloud`]).
 
 pub mod ast;
@@ -23,6 +25,7 @@ pub mod library;
 pub mod noise;
 pub mod parser;
 pub mod preprocess;
+pub mod reach;
 pub mod run;
 pub mod spline;
 pub mod standard;

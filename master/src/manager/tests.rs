@@ -39,6 +39,8 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         aovs: Default::default(),
         occlusion_maps: Default::default(),
         point_clouds: Default::default(),
+        bake_calls_unreachable: false,
+        bake_order_free: false,
     }
 }
 

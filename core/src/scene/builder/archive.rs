@@ -159,6 +159,7 @@ impl SceneBuilder {
             return false;
         }
         let attr_index = self.current_attr_index();
+        self.world_attrs.insert(attr_index);
         // Each request (one address per cached archive request) is built once here, so that
         // bad geometry is reported where it is, as eager expansion did; one that fails goes the
         // eager way at every call, which reports it each time as before.
@@ -177,9 +178,7 @@ impl SceneBuilder {
         if !valid {
             return false;
         }
-        if req.geometry_params().and_then(|p| p.floats("Os")).is_some_and(|os| os.iter().any(|&o| o < 1.0)) {
-            self.primvar_opacity = true;
-        }
+        self.note_primvars(req);
         let id = self.next_prim_id;
         self.next_prim_id += 1;
         let request = self.deferred_requests.index_of(req, &mut self.deferred_known);

@@ -137,6 +137,8 @@ impl SceneBuilder {
         self.solids = SolidTable::default();
         self.solid_stack.clear();
         self.primvar_opacity = false;
+        self.primvar_names.clear();
+        self.world_attrs.clear();
     }
 
     fn world_end(&mut self, loc: &SourceLoc) {
