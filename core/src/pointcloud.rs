@@ -726,15 +726,24 @@ fn merge(name: &str, batches: Vec<Batch>) -> (PointCloud, Vec<String>) {
 /// `rows` (`stride` floats each) sorted by their floats' bits, exact repeats dropped: the same
 /// rows in any order give the same result.
 fn sorted_unique(rows: &[f32], stride: usize) -> Vec<f32> {
+    if stride == 0 {
+        return Vec::new();
+    }
     let count = rows.len() / stride;
-    let key = |i: usize| &rows[i * stride..(i + 1) * stride];
-    let bits = |i: usize| key(i).iter().map(|v| v.to_bits());
-    let mut order: Vec<usize> = (0..count).collect();
-    order.sort_unstable_by(|&a, &b| bits(a).cmp(bits(b)));
-    order.dedup_by(|a, b| bits(*a).eq(bits(*b)));
+    let bits: Vec<u32> = rows[..count * stride].iter().map(|v| v.to_bits()).collect();
+    let row = |i: usize| &bits[i * stride..(i + 1) * stride];
+    // Lexicographic on the bits, with the first two floats (a point's x and y, which rarely
+    // tie) packed into one key, so that most comparisons are one integer's.
+    let lead = |i: usize| {
+        let r = row(i);
+        (u64::from(r[0]) << 32) | u64::from(r.get(1).copied().unwrap_or(0))
+    };
+    let mut order: Vec<(u64, usize)> = (0..count).map(|i| (lead(i), i)).collect();
+    order.sort_unstable_by(|a, b| a.0.cmp(&b.0).then_with(|| row(a.1).cmp(row(b.1))));
+    order.dedup_by(|a, b| a.0 == b.0 && row(a.1) == row(b.1));
     let mut data = Vec::with_capacity(order.len() * stride);
-    for i in order {
-        data.extend_from_slice(key(i));
+    for (_, i) in order {
+        data.extend_from_slice(&rows[i * stride..(i + 1) * stride]);
     }
     data
 }

@@ -352,3 +352,31 @@ fn batches_from_elsewhere_with_ragged_points_or_bad_widths_are_refused_whole() {
     }
     assert!(!c.is_baking());
 }
+
+/// The merge's order is its file's bytes: rows sorted by their floats' bits, lexicographically,
+/// whatever shortcut the sort takes (ties in the first two floats, negative zero, NaN, repeats).
+#[test]
+fn rows_are_sorted_by_their_floats_bits_lexicographically_with_exact_repeats_dropped() {
+    let reference = |rows: &[f32], stride: usize| {
+        let mut v: Vec<Vec<u32>> = rows.chunks_exact(stride).map(|r| r.iter().map(|x| x.to_bits()).collect()).collect();
+        v.sort();
+        v.dedup();
+        v.into_iter().flatten().map(f32::from_bits).collect::<Vec<f32>>()
+    };
+    let values = [0.0, -0.0, 1.0, -1.0, 0.5, f32::NAN, f32::INFINITY, 1e-38, 3.0];
+    let mut seed = 12345u32;
+    let mut next = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 17;
+        seed ^= seed << 5;
+        values[seed as usize % values.len()]
+    };
+    for stride in [1, 2, 3, 7, 10] {
+        let mut rows: Vec<f32> = (0..stride * 400).map(|_| next()).collect();
+        rows.extend_from_within(..stride * 100); // exact repeats, whatever the values
+        let got: Vec<u32> = sorted_unique(&rows, stride).iter().map(|x| x.to_bits()).collect();
+        let want: Vec<u32> = reference(&rows, stride).iter().map(|x| x.to_bits()).collect();
+        assert_eq!(got, want, "stride {stride}");
+        assert!(got.len() <= stride * 400, "repeats were dropped (stride {stride})");
+    }
+}
