@@ -457,7 +457,8 @@ fn render(job: RenderJob) {
     }
     // A frame whose shaders bake: each bucket's points go to the master with its RESULT, and
     // the bucket renders as under `reyes render` (all its work at once, sampled as it is
-    // shaded), so that occlusion culling, and with it what is shaded and baked, is the same.
+    // shaded), so that occlusion culling, and with it what is shaded and baked, is the same,
+    // unless its baking pieces are kept out of occlusion culling (below).
     let bakes = setup.bakes();
     if !resuming {
         renderer.begin_part(&setup, bucket, part);
@@ -512,8 +513,8 @@ fn render(job: RenderJob) {
         // the master can start the neighbours, and only then sample and filter (early
         // forwarding). Not when the frame bakes pieces occlusion culling may skip: sampling
         // later would cull fewer hidden pieces than `reyes render` does, and so bake points it
-        // does not.
-        if !bakes || setup.bakes_in_any_order() {
+        // does not (for a frame that bakes, `bake_order_free` is `bakes_in_any_order()`).
+        if !bakes || setup.bake_order_free {
             renderer.defer_sampling();
         }
         renderer.add_work(&setup, work, &mut sink, &mut stats);

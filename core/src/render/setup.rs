@@ -329,12 +329,14 @@ impl FrameSetup {
         // A light's or the imager's code runs for every shaded point.
         let everywhere = self.lights.iter().filter_map(|l| l.program.as_deref()).any(instance_bakes)
             || self.imager.as_deref().is_some_and(instance_bakes);
-        let frame_attrs = || used.iter().filter_map(|&i| self.attrs.get(i as usize));
-        let any = everywhere || frame_attrs().any(attrs_bake);
-        BakeReach {
-            any,
-            order_free: frame_attrs().all(|a| !a.cull.hidden || !(everywhere || attrs_bake(a))),
+        let mut reach = BakeReach { any: everywhere, order_free: true };
+        for a in used.iter().filter_map(|&i| self.attrs.get(i as usize)) {
+            if everywhere || attrs_bake(a) {
+                reach.any = true;
+                reach.order_free &= !a.cull.hidden;
+            }
         }
+        reach
     }
 
     /// Writes the point clouds the frame's `bake3d` calls baked (once the frame has rendered)

@@ -534,15 +534,25 @@ impl Program {
     }
     /// True when the program calls `func` anywhere (its body or its parameters' defaults).
     pub fn calls(&self, func: super::builtins::Builtin) -> bool {
-        fn any(code: &[Inst], func: super::builtins::Builtin) -> bool {
-            code.iter().any(|inst| match inst {
-                Inst::Call { func: f, .. } => *f == func,
-                Inst::If { then, otherwise, .. } => any(then, func) || any(otherwise, func),
-                Inst::Loop { cond_code, body, step, .. } => any(cond_code, func) || any(body, func) || any(step, func),
-                Inst::Function { body } | Inst::Illuminance { body, .. } | Inst::Illuminate { body, .. } | Inst::Solar { body, .. } => any(body, func),
-                _ => false,
-            })
-        }
-        any(&self.init, func) || any(&self.body, func)
+        let call = |inst: &Inst| matches!(inst, Inst::Call { func: f, .. } if *f == func);
+        any_inst(&self.init, &call) || any_inst(&self.body, &call)
     }
+}
+
+impl Inst {
+    /// The blocks nested in the instruction (an `if`'s sides, a loop's condition code, body and
+    /// step, a function's or lighting statement's body), empty ones for the rest.
+    pub fn blocks(&self) -> [&[Inst]; 3] {
+        match self {
+            Inst::If { then, otherwise, .. } => [then, otherwise, &[]],
+            Inst::Loop { cond_code, body, step, .. } => [cond_code, body, step],
+            Inst::Function { body } | Inst::Illuminance { body, .. } | Inst::Illuminate { body, .. } | Inst::Solar { body, .. } => [body, &[], &[]],
+            _ => [&[], &[], &[]],
+        }
+    }
+}
+
+/// True when some instruction of `code`, or of the blocks nested in it, satisfies `pred`.
+pub fn any_inst(code: &[Inst], pred: &impl Fn(&Inst) -> bool) -> bool {
+    code.iter().any(|inst| pred(inst) || inst.blocks().iter().any(|b| any_inst(b, pred)))
 }

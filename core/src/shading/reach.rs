@@ -14,7 +14,7 @@
 //! unknown.
 
 use super::builtins::Builtin;
-use super::ir::{BinaryOp, Const, Conversion, Inst, ParamInfo, Program, Reg, UnaryOp};
+use super::ir::{BinaryOp, Const, Conversion, Inst, ParamInfo, Program, Reg, UnaryOp, any_inst};
 
 /// True when `program`, bound to `overrides` (the instance's values: parameter index, value),
 /// may call `func`. `fixed` says which parameters keep their instance value at every point (no
@@ -229,26 +229,12 @@ impl Walk {
 
 /// True when `code` holds a `return`, `break` or `continue` (points may leave before its end).
 fn leaves_early(code: &[Inst]) -> bool {
-    code.iter().any(|inst| match inst {
-        Inst::Return | Inst::Break(_) | Inst::Continue(_) => true,
-        Inst::If {
-            then, otherwise, ..
-        } => leaves_early(then) || leaves_early(otherwise),
-        Inst::Loop {
-            cond_code,
-            body,
-            step,
-            ..
-        } => leaves_early(cond_code) || leaves_early(body) || leaves_early(step),
-        Inst::Function { body }
-        | Inst::Illuminance { body, .. }
-        | Inst::Illuminate { body, .. }
-        | Inst::Solar { body, .. } => leaves_early(body),
-        _ => false,
+    any_inst(code, &|inst| {
+        matches!(inst, Inst::Return | Inst::Break(_) | Inst::Continue(_))
     })
 }
 
-/// Every register `code` may write, into `out`.
+/// Every register `code` may write (in its nested blocks too), into `out`.
 fn writes(code: &[Inst], out: &mut Vec<Reg>) {
     for inst in code {
         match inst {
@@ -266,30 +252,12 @@ fn writes(code: &[Inst], out: &mut Vec<Reg>) {
                 out.extend(dst.iter().copied());
                 out.extend(outs.iter().copied());
             }
-            Inst::If {
-                then, otherwise, ..
-            } => {
-                writes(then, out);
-                writes(otherwise, out);
-            }
-            Inst::Loop {
-                cond_code,
-                body,
-                step,
-                ..
-            } => {
-                writes(cond_code, out);
-                writes(body, out);
-                writes(step, out);
-            }
-            Inst::Function { body } => writes(body, out),
-            Inst::Illuminance { body, l, cl, .. } => {
-                out.extend([*l, *cl]);
-                writes(body, out);
-            }
-            // They also set globals (`L`): [`Walk::forget_lighting`].
-            Inst::Illuminate { body, .. } | Inst::Solar { body, .. } => writes(body, out),
-            Inst::Break(_) | Inst::Continue(_) | Inst::Return => {}
+            // `illuminate` and `solar` also set globals (`L`): [`Walk::forget_lighting`].
+            Inst::Illuminance { l, cl, .. } => out.extend([*l, *cl]),
+            _ => {}
+        }
+        for block in inst.blocks() {
+            writes(block, out);
         }
     }
 }
