@@ -152,14 +152,35 @@ struct Heavy<J> {
     factor: u64,
     /// What an item of work weighs (its encoded bytes on a farm).
     weigh: fn(&J) -> u64,
-    /// Buckets with work leased from ready so far, and their total weight.
-    seen: u64,
-    seen_weight: u64,
+    mean: HeavyMean,
 }
 
 /// At least this many buckets with work are leased before a bucket is judged heavy against
 /// their mean (the first few are the frame's edge).
 const HEAVY_AFTER: u64 = 8;
+
+/// The heavy rule's running mean: the buckets with work leased from ready so far and their
+/// total weight (the scheduler's, and [`simulate`]'s with costs as weights).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct HeavyMean {
+    seen: u64,
+    seen_weight: u64,
+}
+
+impl HeavyMean {
+    /// Whether a bucket with work weighing `w`, leased with `unleased` buckets not yet leased
+    /// and `slots` slots below which the tail is shared, is heavy: more than `factor` means, or
+    /// more than the mean times the buckets left per slot (w / mean > min(factor, unleased /
+    /// slots), kept in integers). A bucket that alone would outlast the work left for each slot
+    /// is the one that ends the frame late. Counts it in the mean.
+    pub(crate) fn judge(&mut self, w: u64, factor: u64, slots: u64, unleased: u64) -> bool {
+        let bar = factor.saturating_mul(slots).min(unleased);
+        let heavy = self.seen >= HEAVY_AFTER && w.saturating_mul(self.seen).saturating_mul(slots) > self.seen_weight.saturating_mul(bar);
+        self.seen += 1;
+        self.seen_weight = self.seen_weight.saturating_add(w);
+        heavy
+    }
+}
 
 /// Where a bucket is in its life.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -571,14 +592,14 @@ impl<J> Scheduler<J> {
 
     /// With sharing on ([`Self::set_sharing`]), also cut a bucket leased from ready anywhere in
     /// the frame when its work weighs more than the mean of the buckets with work leased from
-    /// ready before it (at least [`HEAVY_AFTER`] of them) times `factor`, or times the buckets
+    /// ready before it (at least 8 of them, `HEAVY_AFTER`) times `factor`, or times the buckets
     /// left per slot (unleased over the sharing's `below`), whichever is less: a bucket that
     /// alone would take longer than the work left for each slot ends the frame late (a bucket
     /// holding most of an object early on; at 32 workers, any bucket of a dense object past the
     /// frame's middle). At the tail's edge (as many left as slots) the bar is the mean itself.
     /// `weigh` gives an item's weight; `factor` 0 turns it off.
     pub fn set_heavy_sharing(&mut self, factor: u32, weigh: fn(&J) -> u64) {
-        self.heavy = (factor > 0).then_some(Heavy { factor: u64::from(factor), weigh, seen: 0, seen_weight: 0 });
+        self.heavy = (factor > 0).then_some(Heavy { factor: u64::from(factor), weigh, mean: HeavyMean::default() });
     }
 
     /// Whether the work of bucket `k`, about to be leased from ready, is heavy; counts it in
@@ -589,15 +610,8 @@ impl<J> Scheduler<J> {
             return false;
         }
         let w: u64 = self.inbox[k].iter().map(h.weigh).sum();
-        // Heavy: more than `factor` means, or more than the mean times the buckets left per
-        // slot (w / mean > min(factor, unleased / slots), kept in integers). A bucket that
-        // alone would outlast the work left for each slot is the one that ends the frame late.
         let slots = u64::from(self.sharing.map_or(0, |s| s.below));
-        let bar = h.factor.saturating_mul(slots).min(u64::from(self.unleased));
-        let heavy = h.seen >= HEAVY_AFTER && w.saturating_mul(h.seen).saturating_mul(slots) > h.seen_weight.saturating_mul(bar);
-        h.seen += 1;
-        h.seen_weight = h.seen_weight.saturating_add(w);
-        heavy
+        h.mean.judge(w, h.factor, slots, u64::from(self.unleased))
     }
 
     /// Part 0 of a bucket about to be leased from ready: cuts it now if sharing says so.

@@ -111,7 +111,7 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
     let mut events: BinaryHeap<Reverse<(u64, usize, bool)>> = BinaryHeap::new();
     let (mut now, mut idle, mut unleased, mut work) = (0u64, workers.max(1), n, 0u64);
     // Buckets with work leased so far and their cost, for the heavy rule's mean.
-    let (mut seen, mut seen_cost) = (0u64, 0u64);
+    let mut mean = crate::HeavyMean::default();
     let parts = u64::from(parts.max(1));
     loop {
         while idle > 0 {
@@ -121,12 +121,7 @@ pub fn schedule_shared(nx: u32, ny: u32, buckets: &[BucketCost], workers: usize,
             } else if let Some(Reverse(p)) = ready.pop() {
                 let k = p.3;
                 let (c, f, s) = cost[k];
-                let slots = below as u64;
-                let heavy = rules.heavy > 0 && !empty[k] && seen >= 8 && c.saturating_mul(seen).saturating_mul(slots) > seen_cost.saturating_mul(rules.heavy.saturating_mul(slots).min(unleased as u64));
-                if !empty[k] {
-                    seen += 1;
-                    seen_cost += c;
-                }
+                let heavy = rules.heavy > 0 && !empty[k] && mean.judge(c, rules.heavy, below as u64, unleased as u64);
                 let cut = (unleased < below || heavy || (start && ready.len() + 1 < idle)) && parts > 1 && !empty[k];
                 unleased -= 1;
                 let first = if cut {
