@@ -92,6 +92,14 @@ impl Master {
         assert!(out.status.success(), "submit failed: {}", String::from_utf8_lossy(&out.stderr));
         String::from_utf8_lossy(&out.stdout).lines().next().unwrap_or_default().trim().to_string()
     }
+    /// Waits (20 s at most) until `n` workers are registered.
+    fn wait_workers(&self, n: usize) {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while worker_rows(self).len() < n {
+            assert!(Instant::now() < deadline, "the workers did not register");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
     fn job(&self, id: &str) -> String {
         String::from_utf8_lossy(&self.run(&["job", id]).stdout).into_owned()
     }
@@ -246,11 +254,7 @@ fn buckets_of_the_tail_shared_in_bands_among_workers_give_the_bytes_of_render() 
         let m = start_master_with(&dir.path().join(name), None, "127.0.0.1:0", &["--share-parts", parts]);
         let _workers: Vec<Proc> = (0..workers).map(|k| m.worker(&format!("w{k}"), &[])).collect();
         // Every worker registered first, so that the tail is judged against all their slots.
-        let deadline = Instant::now() + Duration::from_secs(20);
-        while String::from_utf8_lossy(&m.run(&["workers"]).stdout).lines().filter(|l| l.contains(" w")).count() < workers {
-            assert!(Instant::now() < deadline, "workers did not register");
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        m.wait_workers(workers);
         let out = dir.path().join(format!("farm-{name}.tif"));
         let o = m.run(&["submit", scene(name).to_str().unwrap(), "--wait", "-o", out.to_str().unwrap()]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -730,11 +734,7 @@ fn a_master_killed_while_buckets_are_shared_in_bands_resumes_with_the_journaled_
     // 3×2 buckets and four slots: all but the first two buckets are cut in four bands.
     let workers = 4;
     let _workers: Vec<Proc> = (0..workers).map(|k| m.worker(&format!("w{k}"), &["--slow-last-part-ms", "300"])).collect();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while String::from_utf8_lossy(&m.run(&["workers"]).stdout).lines().filter(|l| l.contains(" w")).count() < workers {
-        assert!(Instant::now() < deadline, "workers did not register");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    m.wait_workers(workers);
     let id = m.submit(&scene(name), &[]);
     let deadline = Instant::now() + Duration::from_secs(120);
     let leased = loop {
@@ -1314,11 +1314,7 @@ fn baked_point_clouds_and_2d_bakes_from_two_workers_are_reyes_renders_bytes_and_
     let m = start_master_with(&dir.path().join("m"), None, "127.0.0.1:0", &["--share-parts", "4", "--early-start-mib", "80"]);
     let _workers: Vec<Proc> = (0..2).map(|k| m.worker(&format!("w{k}"), &[])).collect();
     // Both registered before the job comes, so that both render part of it.
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while worker_rows(&m).len() < 2 {
-        assert!(Instant::now() < deadline, "the workers did not register");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    m.wait_workers(2);
     let id = m.submit(&with_unhidden(&dir.path().join("farm")), &[]);
     let job = m.wait_state(&id, "done", Duration::from_secs(120));
     let per_worker = buckets_per_worker(&job);
@@ -1396,11 +1392,7 @@ fn a_frame_baking_only_pieces_kept_out_of_occlusion_culling_shares_its_tail_and_
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let m = start_master_with(&dir.path().join("m"), None, "127.0.0.1:0", &["--share-parts", "4"]);
     let _workers: Vec<Proc> = (0..2).map(|k| m.worker(&format!("w{k}"), &[])).collect();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while worker_rows(&m).len() < 2 {
-        assert!(Instant::now() < deadline, "the workers did not register");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    m.wait_workers(2);
     let id = m.submit(&folder("farm").join("frame.rib"), &[]);
     let job = m.wait_state(&id, "done", Duration::from_secs(120));
     assert!(stat(&job, "shared") >= 1, "the tail was shared\n{job}");
