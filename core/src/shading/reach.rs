@@ -149,22 +149,13 @@ impl Walk {
                     }
                 }
             },
-            Inst::Loop {
-                cond_code,
-                body,
-                step,
-                ..
-            } => {
+            Inst::Loop { .. } => {
                 // Any pass may see what an earlier one wrote.
-                for code in [cond_code, body, step] {
-                    self.forget_written(code);
-                }
-                for code in [cond_code, body, step] {
+                self.forget_written(std::slice::from_ref(inst));
+                for code in inst.blocks() {
                     self.block(code);
                 }
-                for code in [cond_code, body, step] {
-                    self.forget_written(code);
-                }
+                self.forget_written(std::slice::from_ref(inst));
             }
             Inst::Illuminance { body, .. }
             | Inst::Illuminate { body, .. }
