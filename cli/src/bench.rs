@@ -165,7 +165,9 @@ pub fn run(args: BenchArgs) -> Result<ExitCode> {
         );
     }
     let aqsis = aqsis_times(&args.scenes);
-    outln!("| case | resolution | threads | best wall s | micropolygons | Mmp/s per core | speed-up vs 1 thread | machine ceiling | threads busy % | Aqsis 1 thread s | Aqsis / ours | peak RSS MiB |");
+    outln!(
+        "| case | resolution | threads | best wall s | micropolygons | Mmp/s per core | speed-up vs 1 thread | machine ceiling | threads busy % | Aqsis 1 thread s | Aqsis / ours | peak RSS MiB |"
+    );
     outln!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for case in CASES {
         if args.only.as_deref().is_some_and(|o| !case.name.contains(o)) {

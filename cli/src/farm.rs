@@ -378,7 +378,11 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
             cfg.prefetch = a.prefetch;
             cfg.early_start_mib = a.early_start_mib;
             cfg.share_parts = a.share_parts;
-            cfg.uploads = reyes_master::uploads::UploadLimits { max_bytes: a.max_upload_mib.saturating_mul(1 << 20), max_concurrent: a.max_concurrent_uploads, quota_bytes: a.upload_quota_mib.saturating_mul(1 << 20) };
+            cfg.uploads = reyes_master::uploads::UploadLimits {
+                max_bytes: a.max_upload_mib.saturating_mul(1 << 20),
+                max_concurrent: a.max_concurrent_uploads,
+                quota_bytes: a.upload_quota_mib.saturating_mul(1 << 20),
+            };
             cfg.keep_jobs = a.keep_jobs_days.filter(|d| d.is_finite() && *d >= 0.0).map(|d| Duration::from_secs_f64(d * 86_400.0));
             cfg.failure_limits = reyes_master::failures::FailureLimits { bucket_attempts: a.bucket_attempts, worker_failures: a.worker_failure_limit };
             cfg.http_listen = a.http_listen;
@@ -431,7 +435,15 @@ async fn run_async(cmd: FarmCommand, log_json: bool) -> Result<ExitCode> {
         }
         FarmCommand::Submit(a) => {
             let mut c = client::connect(&a.conn.address()).await?;
-            let opts = client::SubmitOptions { name: a.name, priority: a.priority, output: a.output.clone(), bucket_size: a.bucket_size, frames: a.frames, requires: a.requires, after: a.after };
+            let opts = client::SubmitOptions {
+                name: a.name,
+                priority: a.priority,
+                output: a.output.clone(),
+                bucket_size: a.bucket_size,
+                frames: a.frames,
+                requires: a.requires,
+                after: a.after,
+            };
             let job = client::submit(&mut c, &a.scene, &opts).await?;
             for w in &job.warnings {
                 eprintln!("warning: {w}");
@@ -512,9 +524,8 @@ async fn finish_wait(c: &mut client::Client, info: &reyes_proto::v1::JobInfo, ou
         Some(o) if info.frames > 1 => (None, o.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."))),
         _ => (output, std::path::Path::new(".")),
     };
-    let files = client::fetch(c, &info.id, None, file, dir)
-        .await
-        .with_context(|| format!("fetching {}'s images (they stay on the master: `reyes fetch {} -o FILE`)", info.id, info.id))?;
+    let files =
+        client::fetch(c, &info.id, None, file, dir).await.with_context(|| format!("fetching {}'s images (they stay on the master: `reyes fetch {} -o FILE`)", info.id, info.id))?;
     for f in files {
         eprintln!("wrote {}", f.display());
     }

@@ -86,7 +86,12 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
     outln!("| workers | seed rule: makespan s | efficiency | early start | efficiency | early forwarding | efficiency | both | efficiency |");
     outln!("|---|---|---|---|---|---|---|---|---|");
     for &n in &args.workers {
-        let runs = [makespan(nx, ny, &at_end, n), makespan_early_start(nx, ny, &at_end, n, args.parked), makespan(nx, ny, &costs, n), makespan_early_start(nx, ny, &costs, n, args.parked)];
+        let runs = [
+            makespan(nx, ny, &at_end, n),
+            makespan_early_start(nx, ny, &at_end, n, args.parked),
+            makespan(nx, ny, &costs, n),
+            makespan_early_start(nx, ny, &costs, n, args.parked),
+        ];
         let eff = |t: u64| if t == 0 { 1.0 } else { total as f64 / (n as f64 * t as f64) };
         let cells: Vec<String> = runs.iter().map(|&t| format!("{:.3} | {:.3}", t as f64 * 1e-9, eff(t))).collect();
         outln!("| {n} | {} |", cells.join(" | "));
@@ -94,7 +99,10 @@ pub fn run(args: FarmSimArgs) -> Result<ExitCode> {
     if args.share_parts > 1 {
         let parts = args.share_parts;
         outln!();
-        outln!("Early forwarding, sharing the tail: buckets leased while fewer than N are left are cut into {parts} bands of rows (part 0 does the geometry, each band its own sampling and filtering; each lease costs {} ms before its work; quiet buckets: those no primitive reaches start at once and hold up nobody; utilization = work / (N · makespan), overhead = work / work at N = 1):", args.latency_ms);
+        outln!(
+            "Early forwarding, sharing the tail: buckets leased while fewer than N are left are cut into {parts} bands of rows (part 0 does the geometry, each band its own sampling and filtering; each lease costs {} ms before its work; quiet buckets: those no primitive reaches start at once and hold up nobody; utilization = work / (N · makespan), overhead = work / work at N = 1):",
+            args.latency_ms
+        );
         outln!();
         outln!("| workers | rule | makespan s | efficiency | utilization | overhead |");
         outln!("|---|---|---|---|---|---|");

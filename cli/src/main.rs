@@ -160,11 +160,12 @@ pub fn write_out(text: &str) {
 /// A progress bar style for buckets whose `{rate}` is buckets per second with one decimal
 /// (indicatif's own `{per_sec}` prints four, with a thousands separator).
 pub fn bucket_bar_style(template: &str) -> indicatif::ProgressStyle {
-    indicatif::ProgressStyle::with_template(template)
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .with_key("rate", |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+    indicatif::ProgressStyle::with_template(template).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).with_key(
+        "rate",
+        |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
             let _ = write!(w, "{:.1}/s", state.per_sec());
-        })
+        },
+    )
 }
 
 /// An argument the command line parser accepted but the command cannot use (exit code 2).

@@ -1,6 +1,7 @@
 //! `reyes render`: the embedded default — parse, render every frame with local threads, write
 //! the displays, optionally print statistics.
 
+use crate::UsageError;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::ProgressBar;
@@ -9,7 +10,6 @@ use reyes_core::render::local::{LocalOptions, Occupancy, render_frame};
 use reyes_core::render::{BucketId, RenderStats};
 use reyes_core::rib::Severity;
 use reyes_core::scene::{self, LoadOptions, Overrides};
-use crate::UsageError;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -136,7 +136,17 @@ fn positive_number(s: &str) -> Result<f32, String> {
 impl RenderArgs {
     /// The scene overrides these flags ask for.
     pub fn overrides(&self) -> Result<Overrides> {
-        let mut o = Overrides { output: self.output.clone(), bucket_size: self.bucket_size, shading_rate: self.shading_rate, specular: self.specular.map(Into::into), shader_dirs: self.shader_path.clone(), builtin_shaders: self.compiled_standard_shaders.then_some(false), allow_run_program: self.allow_run_program, texture_filter: self.texture_filter, ..Default::default() };
+        let mut o = Overrides {
+            output: self.output.clone(),
+            bucket_size: self.bucket_size,
+            shading_rate: self.shading_rate,
+            specular: self.specular.map(Into::into),
+            shader_dirs: self.shader_path.clone(),
+            builtin_shaders: self.compiled_standard_shaders.then_some(false),
+            allow_run_program: self.allow_run_program,
+            texture_filter: self.texture_filter,
+            ..Default::default()
+        };
         match self.preset {
             Some(Preset::Preview) => {
                 o.pixel_samples = Some((2, 2));
@@ -317,7 +327,21 @@ pub fn run(args: RenderArgs) -> Result<ExitCode> {
                 eprintln!("wrote {} ({:.2} s)", w.display(), render_s);
             }
         }
-        all_stats.push(FrameReport { frame: setup.frame, parse_s, render_s, culled_at_filing: culled, buckets, quiet_buckets: sched.quiet, junk_outside_bounds: sched.junk_outside_reach, effects: setup.effects.names(), stats, occupancy, files: written, resolution: (setup.camera.xres, setup.camera.yres), textures: reyes_core::texture::cache::global().stats() });
+        all_stats.push(FrameReport {
+            frame: setup.frame,
+            parse_s,
+            render_s,
+            culled_at_filing: culled,
+            buckets,
+            quiet_buckets: sched.quiet,
+            junk_outside_bounds: sched.junk_outside_reach,
+            effects: setup.effects.names(),
+            stats,
+            occupancy,
+            files: written,
+            resolution: (setup.camera.xres, setup.camera.yres),
+            textures: reyes_core::texture::cache::global().stats(),
+        });
     }
     match args.stats.as_deref() {
         Some("json") => outln!("{}", serde_json::to_string_pretty(&all_stats.iter().map(FrameReport::to_json).collect::<Vec<_>>())?),
@@ -489,7 +513,11 @@ impl FrameReport {
             if self.junk_outside_bounds > 0 { format!(", {} junk items dropped outside their primitives' bounds", self.junk_outside_bounds) } else { String::new() },
             peak_rss_bytes().map(|b| format!("{:.1} MiB", b as f64 / 1048576.0)).unwrap_or_else(|| "unknown".into()),
             texture_line(&self.textures),
-            if s.archives_expanded > 0 { format!("\n  delayed archives: {} expanded by their buckets, {} primitives built from them", s.archives_expanded, s.archive_prims) } else { String::new() },
+            if s.archives_expanded > 0 {
+                format!("\n  delayed archives: {} expanded by their buckets, {} primitives built from them", s.archives_expanded, s.archive_prims)
+            } else {
+                String::new()
+            },
         )
     }
 }

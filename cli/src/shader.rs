@@ -101,12 +101,7 @@ fn check(args: CheckArgs) -> Result<ExitCode> {
     for file in &args.files {
         let name = file.display().to_string();
         entries.push(match compile_file(file, &args.include) {
-            Ok(programs) => CheckEntry {
-                file: name,
-                ok: true,
-                shaders: programs.iter().map(|p| ShaderId { kind: p.kind.keyword(), name: p.name.clone() }).collect(),
-                error: None,
-            },
+            Ok(programs) => CheckEntry { file: name, ok: true, shaders: programs.iter().map(|p| ShaderId { kind: p.kind.keyword(), name: p.name.clone() }).collect(), error: None },
             Err(e) => CheckEntry { file: name, ok: false, shaders: Vec::new(), error: Some(e) },
         });
     }

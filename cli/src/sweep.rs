@@ -331,12 +331,7 @@ pub fn plan(baseline: &Knobs, args: &SweepArgs) -> Result<Plan> {
 
 /// The knobs of the default reference: 16×16 samples, ShadingRate 0.25, gaussian 2.
 pub fn reference_knobs(baseline: &Knobs) -> Knobs {
-    Knobs {
-        shading_rate: Some(0.25),
-        samples: (16, 16),
-        filter: Filter { kind: FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 },
-        ..baseline.clone()
-    }
+    Knobs { shading_rate: Some(0.25), samples: (16, 16), filter: Filter { kind: FilterKind::Gaussian, xwidth: 2.0, ywidth: 2.0 }, ..baseline.clone() }
 }
 
 /// The CSV columns of earlier versions, still read for resuming: before the farm columns,
@@ -460,9 +455,7 @@ impl Row {
             self.runner().to_string(),
         ]);
         let f = self.farm.unwrap_or_default();
-        fields.extend(
-            [f.workers, f.junk_bytes, f.junk_prims, f.junk_grids, f.prims_sent, f.prims_bytes, f.buckets_done, f.buckets_reissued].map(|v| v.to_string()),
-        );
+        fields.extend([f.workers, f.junk_bytes, f.junk_prims, f.junk_grids, f.prims_sent, f.prims_bytes, f.buckets_done, f.buckets_reissued].map(|v| v.to_string()));
         fields.push(self.crack_prevention.clone());
         fields.push(self.texture_filter.clone());
         fields.join(",")
@@ -856,7 +849,8 @@ mod tests {
 
     #[test]
     fn texture_filter_settings_form_a_series_and_round_trip_through_the_csv() {
-        let w = Wrapper::parse_from(["x", "s.rib", "--out", "o", "--shading-rate", "1", "--pixel-samples", "4", "--filter", "none", "--texture-filter", "gaussian:1,box,gaussian:0"]);
+        let w =
+            Wrapper::parse_from(["x", "s.rib", "--out", "o", "--shading-rate", "1", "--pixel-samples", "4", "--filter", "none", "--texture-filter", "gaussian:1,box,gaussian:0"]);
         let p = plan(&baseline(), &w.args).expect("plan");
         let series: Vec<&Setting> = p.settings.iter().filter(|s| s.series == "texture_filter").collect();
         assert_eq!(series.iter().map(|s| texture_filter_label(s.knobs.texture_filter)).collect::<Vec<_>>(), ["gaussian:1", "box:1", "gaussian:0"]);

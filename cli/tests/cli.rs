@@ -98,7 +98,8 @@ fn check_exit_codes_are_0_1_and_2() {
 #[test]
 fn check_reports_the_warnings_render_would_print() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let (_, o) = check_scene(&dir, "warn.rib", "Format 16 16 1\nWorldBegin\nSolidBegin \"union\"\nSphere 1 -1 1 360\nSolidEnd\nDetailRange [0 0 10 20]\nSphere 1 -1 1 360\nWorldEnd\n");
+    let (_, o) =
+        check_scene(&dir, "warn.rib", "Format 16 16 1\nWorldBegin\nSolidBegin \"union\"\nSphere 1 -1 1 360\nSolidEnd\nDetailRange [0 0 10 20]\nSphere 1 -1 1 360\nWorldEnd\n");
     assert_eq!(o.status.code(), Some(0));
     let out = String::from_utf8_lossy(&o.stdout);
     assert_eq!(out.matches("warn.rib:4:1: warning:").count(), 1, "{out}");
@@ -135,10 +136,7 @@ fn farm_sim_prints_efficiencies_that_obey_the_bounds() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     let table = |part: &str| -> Vec<Vec<f64>> {
-        part.lines()
-            .filter(|l| l.starts_with("| ") && !l.starts_with("| workers"))
-            .map(|l| l.split('|').filter_map(|c| c.trim().parse().ok()).collect())
-            .collect()
+        part.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| workers")).map(|l| l.split('|').filter_map(|c| c.trim().parse().ok()).collect()).collect()
     };
     // The readiness rules' table, then the one for sharing the tail in bands.
     let (rules, shared) = text.split_once("sharing the tail").unwrap_or((&text, ""));
@@ -259,7 +257,8 @@ fn a_file_cut_between_requests_still_fails_and_keeps_its_finished_frames() {
     let dir = tempfile::tempdir().expect("tempdir");
     let scene = dir.path().join("cut.rib");
     let body = "Format 8 8 1\nWorldBegin\nTranslate 0 0 5\nSphere 1 -1 1 360\n";
-    std::fs::write(&scene, format!("FrameBegin 1\nDisplay \"f1.tif\" \"file\" \"rgba\"\n{body}WorldEnd\nFrameEnd\nFrameBegin 2\nDisplay \"f2.tif\" \"file\" \"rgba\"\n{body}")).expect("write");
+    std::fs::write(&scene, format!("FrameBegin 1\nDisplay \"f1.tif\" \"file\" \"rgba\"\n{body}WorldEnd\nFrameEnd\nFrameBegin 2\nDisplay \"f2.tif\" \"file\" \"rgba\"\n{body}"))
+        .expect("write");
     let o = reyes().args(["render", "--quiet"]).arg(&scene).current_dir(dir.path()).output().expect("run");
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "the scene is incomplete: {err}");
@@ -373,7 +372,11 @@ fn unknown_shaders_are_reported_once_each_summarised_under_quiet_and_refused_by_
 #[test]
 fn check_no_longer_lists_paintedplastic_texturename_as_unsupported() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let (_, o) = check_scene(&dir, "t.rib", "MakeTexture \"a.tif\" \"a.tx\" \"periodic\" \"clamp\" \"box\" 1 1\nWorldBegin\nSurface \"paintedplastic\" \"texturename\" \"grid.tex\"\nSphere 1 -1 1 360\nWorldEnd\n");
+    let (_, o) = check_scene(
+        &dir,
+        "t.rib",
+        "MakeTexture \"a.tif\" \"a.tx\" \"periodic\" \"clamp\" \"box\" 1 1\nWorldBegin\nSurface \"paintedplastic\" \"texturename\" \"grid.tex\"\nSphere 1 -1 1 360\nWorldEnd\n",
+    );
     assert_eq!(o.status.code(), Some(0));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(!out.contains("texturename") && !out.contains("MakeTexture"), "{out}");
@@ -473,10 +476,7 @@ fn shader_info_lists_each_parameter_with_detail_type_and_evaluated_default() {
     let o = reyes().args(["shader", "info"]).arg(&good).output().expect("run");
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout);
-    assert_eq!(
-        text,
-        format!("surface \"good\" ({})\n  uniform float Kd = 0.5\n  uniform color tint = (1, 0.5, 0.25)\n  uniform string map = \"\"\n", good.display())
-    );
+    assert_eq!(text, format!("surface \"good\" ({})\n  uniform float Kd = 0.5\n  uniform color tint = (1, 0.5, 0.25)\n  uniform string map = \"\"\n", good.display()));
     let o = reyes().args(["shader", "info", "--format", "json"]).arg(&good).output().expect("run");
     let json: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
     assert_eq!(json["kind"], "surface");

@@ -52,7 +52,14 @@ fn start_master_with(data: &Path, token: Option<&str>, listen: &str, extra: &[&s
     let addr_file = data.join("addr");
     let _ = std::fs::remove_file(&addr_file);
     let mut cmd = Command::new(REYES);
-    cmd.args(["master", "--listen", listen, "--lease-timeout", "2", "--addr-file"]).arg(&addr_file).arg("--data-dir").arg(data.join("master")).args(extra).env_remove("REYES_TOKEN").stdout(Stdio::null()).stderr(Stdio::null());
+    cmd.args(["master", "--listen", listen, "--lease-timeout", "2", "--addr-file"])
+        .arg(&addr_file)
+        .arg("--data-dir")
+        .arg(data.join("master"))
+        .args(extra)
+        .env_remove("REYES_TOKEN")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
     if let Some(t) = token {
         cmd.args(["--token", t]);
     }
@@ -161,7 +168,13 @@ fn a_wrong_token_is_refused_by_clients_and_workers() {
     let out = Command::new(REYES).args(["jobs", "--master", &m.url]).env_remove("REYES_TOKEN").output().unwrap();
     assert!(!out.status.success(), "a missing token must be refused too");
     // A worker with the wrong token gives up at once instead of retrying forever.
-    let mut w = Command::new(REYES).args(["worker", "--master", &m.url, "--token", "wrong", "--threads", "1"]).env_remove("REYES_TOKEN").stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut w = Command::new(REYES)
+        .args(["worker", "--master", &m.url, "--token", "wrong", "--threads", "1"])
+        .env_remove("REYES_TOKEN")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(10);
     let status = loop {
         if let Some(s) = w.try_wait().unwrap() {
@@ -467,7 +480,13 @@ fn a_submit_waiting_through_a_master_restart_gets_its_image() {
     let m = start_master(dir.path(), None);
     let out = dir.path().join("waited.tif");
     // No worker yet: the job stays queued while the master goes down and comes back.
-    let waiting = m.cmd(&["submit", scene("spheres.rib").to_str().unwrap(), "--wait", "-o", out.to_str().unwrap()]).current_dir(&m.data).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let waiting = m
+        .cmd(&["submit", scene("spheres.rib").to_str().unwrap(), "--wait", "-o", out.to_str().unwrap()])
+        .current_dir(&m.data)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(20);
     while !m.run(&["jobs"]).stdout.windows(5).any(|w| w == b"job-1") {
         assert!(Instant::now() < deadline, "the job was never submitted");
@@ -1192,7 +1211,10 @@ fn delayed_archives_expanded_by_two_workers_render_byte_identically_to_render() 
     let mut rib = String::from("Format 96 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 45\nLightSource \"distantlight\" 1\nWorldBegin\n");
     for k in 0..12 {
         let (x, y, z) = (-3.0 + 0.55 * k as f32, 0.8 * ((k % 3) as f32 - 1.0), 7.0 + 0.5 * (k % 4) as f32);
-        rib.push_str(&format!("AttributeBegin\nTranslate {x} {y} {z}\nRotate {} 1 1 0\nProcedural \"DelayedReadArchive\" [\"piece.rib\"] [-1 1.6 -1 1 -0.8 0.5]\nAttributeEnd\n", 17 * k));
+        rib.push_str(&format!(
+            "AttributeBegin\nTranslate {x} {y} {z}\nRotate {} 1 1 0\nProcedural \"DelayedReadArchive\" [\"piece.rib\"] [-1 1.6 -1 1 -0.8 0.5]\nAttributeEnd\n",
+            17 * k
+        ));
     }
     rib.push_str("AttributeBegin\nTranslate 60 0 7\nProcedural \"DelayedReadArchive\" [\"piece.rib\"] [-1 1.6 -1 1 -0.8 0.5]\nAttributeEnd\nWorldEnd\n");
     let scene = job.join("archives.rib");
@@ -1278,7 +1300,10 @@ fn write_baking_scene(dir: &Path, size: (u32, u32)) -> PathBuf {
     for (from, name) in [("pointcloud", "glow.sl"), ("pointcloud", "world.rib"), ("bake", "stripes.sl")] {
         std::fs::copy(root.join(from).join(name), dir.join(name)).unwrap();
     }
-    let view = format!("Format {} {} 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [16 16]\nProjection \"perspective\" \"fov\" [40]\nTranslate 0 0 9\nRotate -120 1 0 0\n", size.0, size.1);
+    let view = format!(
+        "Format {} {} 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [16 16]\nProjection \"perspective\" \"fov\" [40]\nTranslate 0 0 9\nRotate -120 1 0 0\n",
+        size.0, size.1
+    );
     let rib = format!(
         "FrameBegin 1\n{view}Display \"bake.tif\" \"file\" \"rgba\"\nWorldBegin\n  LightSource \"glow\" 1 \"float bake\" [1]\n  Surface \"matte\"\n  ReadArchive \"world.rib\"\n\
          \x20 AttributeBegin\n  Surface \"stripes\" \"float bake\" [1]\n  Translate 0 0 1.5\n  Patch \"bilinear\" \"P\" [-1 1 0  1 1 0  -1 -1 0  1 -1 0]\n  AttributeEnd\nWorldEnd\nFrameEnd\n\

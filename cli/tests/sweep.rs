@@ -63,7 +63,9 @@ fn sweep_csv_has_one_row_per_unique_setting_and_resuming_skips_done_rows() {
         assert!(out.join(&r["thumbnail"]).is_file());
     }
     // Samples taken follow PixelSamples: ps 1 takes about a quarter of ps 2 at the same shading rate.
-    let samples_of = |sr: &str, ps: &str| first.iter().find(|r| r["shading_rate"] == sr && r["pixel_samples_x"] == ps && r["filter"] == "gaussian:2" && r["jitter"] == "on").map(|r| num(r, "samples")).expect("row");
+    let samples_of = |sr: &str, ps: &str| {
+        first.iter().find(|r| r["shading_rate"] == sr && r["pixel_samples_x"] == ps && r["filter"] == "gaussian:2" && r["jitter"] == "on").map(|r| num(r, "samples")).expect("row")
+    };
     let ratio = samples_of("2", "2") / samples_of("2", "1");
     assert!((3.0..=5.0).contains(&ratio), "samples ratio {ratio}");
     for f in ["reference.exr", "error_vs_time.svg", "error_vs_time.png", "contact_sheet.svg", "contact_sheet.png"] {

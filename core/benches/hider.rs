@@ -81,13 +81,9 @@ fn bench_hider(c: &mut Criterion) {
         let tests = hider.stats().sample_tests;
         let mut group = c.benchmark_group("hider");
         group.throughput(Throughput::Elements(tests));
-        group.bench_function(format!("bucket 16x16 {name} (elements = sample tests)"), |b| {
-            b.iter(|| bucket(&mut hider, &mut out))
-        });
+        group.bench_function(format!("bucket 16x16 {name} (elements = sample tests)"), |b| b.iter(|| bucket(&mut hider, &mut out)));
         group.throughput(Throughput::Elements(16 * 16));
-        group.bench_function(format!("resolve 16x16 {name} (elements = pixels)"), |b| {
-            b.iter(|| hider.resolve(&cfg, &mut out))
-        });
+        group.bench_function(format!("resolve 16x16 {name} (elements = pixels)"), |b| b.iter(|| hider.resolve(&cfg, &mut out)));
         group.finish();
     }
 }

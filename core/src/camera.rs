@@ -123,13 +123,7 @@ impl Camera {
         let f = self.focal();
         let kx = f / (r - l) * self.xres as f32;
         let ky = -f / (t - b) * self.yres as f32;
-        Projector {
-            perspective: self.is_perspective(),
-            kx,
-            ky,
-            ox: -l / (r - l) * self.xres as f32,
-            oy: t / (t - b) * self.yres as f32,
-        }
+        Projector { perspective: self.is_perspective(), kx, ky, ox: -l / (r - l) * self.xres as f32, oy: t / (t - b) * self.yres as f32 }
     }
 
     /// Raster bound of a camera-space box, or `None` when it reaches to or behind the eye
@@ -181,10 +175,7 @@ impl Camera {
 
     /// The raster rectangle actually rendered (the crop window).
     pub fn crop_rect(&self) -> Rect {
-        Rect {
-            min: Vec2::new(self.crop[0] as f32, self.crop[2] as f32),
-            max: Vec2::new(self.crop[1] as f32, self.crop[3] as f32),
-        }
+        Rect { min: Vec2::new(self.crop[0] as f32, self.crop[2] as f32), max: Vec2::new(self.crop[1] as f32, self.crop[3] as f32) }
     }
 
     /// True when a camera-space box is wholly outside near/far or a clipping plane.

@@ -162,16 +162,7 @@ impl FilterTable {
         };
         let (tx, ty) = if profile(filter.kind, 0.0, xw).is_some() { (tabulate(rx, xw), tabulate(ry, yw)) } else { (Vec::new(), Vec::new()) };
         let nonnegative = tx.iter().chain(&ty).all(|&[a, d]| a >= 0.0 && a + d >= 0.0);
-        FilterTable {
-            nonnegative,
-            filter: *filter,
-            rx,
-            ry,
-            scale_x: TABLE_SIZE as f32 / rx,
-            scale_y: TABLE_SIZE as f32 / ry,
-            tx,
-            ty,
-        }
+        FilterTable { nonnegative, filter: *filter, rx, ry, scale_x: TABLE_SIZE as f32 / rx, scale_y: TABLE_SIZE as f32 / ry, tx, ty }
     }
     /// The filter this table was made from.
     pub fn filter(&self) -> &Filter {

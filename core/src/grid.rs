@@ -115,7 +115,15 @@ impl Grid {
     /// not the user variables or shading results) into this grid's vertices from `at` on.
     pub fn copy_diced_from(&mut self, from: &Grid, at: usize) {
         let span = at..at + from.p.len();
-        for (to, from) in [(&mut self.p, &from.p), (&mut self.n, &from.n), (&mut self.ng, &from.ng), (&mut self.dpdu, &from.dpdu), (&mut self.dpdv, &from.dpdv), (&mut self.cs, &from.cs), (&mut self.os, &from.os)] {
+        for (to, from) in [
+            (&mut self.p, &from.p),
+            (&mut self.n, &from.n),
+            (&mut self.ng, &from.ng),
+            (&mut self.dpdu, &from.dpdu),
+            (&mut self.dpdv, &from.dpdv),
+            (&mut self.cs, &from.cs),
+            (&mut self.os, &from.os),
+        ] {
             to[span.clone()].copy_from_slice(from);
         }
         for (to, from) in [(&mut self.u, &from.u), (&mut self.v, &from.v), (&mut self.s, &from.s), (&mut self.t, &from.t)] {

@@ -68,11 +68,7 @@ fn load_tiff(path: &Path) -> Result<FrameImage, String> {
     let (width, height) = decoder.dimensions().map_err(|e| e.to_string())?;
     let color = decoder.colortype().map_err(|e| e.to_string())?;
     // ExtraSamples 2 is unassociated alpha; 1 (associated) or absent is taken as premultiplied.
-    let unassociated = decoder
-        .find_tag_unsigned_vec::<u16>(tiff::tags::Tag::ExtraSamples)
-        .ok()
-        .flatten()
-        .is_some_and(|v| v.first() == Some(&2));
+    let unassociated = decoder.find_tag_unsigned_vec::<u16>(tiff::tags::Tag::ExtraSamples).ok().flatten().is_some_and(|v| v.first() == Some(&2));
     let channels = match color {
         ColorType::Gray(_) => 1,
         ColorType::GrayA(_) => 2,
@@ -237,13 +233,7 @@ fn load_exr(path: &Path) -> Result<FrameImage, String> {
     let (w, h) = (layer.size.width(), layer.size.height());
     let pixels = w * h;
     let channel = |name: &str| -> Option<Vec<f32>> {
-        layer
-            .channel_data
-            .list
-            .iter()
-            .find(|c| c.name.to_string() == name)
-            .map(|c| c.sample_data.values_as_f32().collect::<Vec<f32>>())
-            .filter(|v| v.len() == pixels)
+        layer.channel_data.list.iter().find(|c| c.name.to_string() == name).map(|c| c.sample_data.values_as_f32().collect::<Vec<f32>>()).filter(|v| v.len() == pixels)
     };
     let alpha = channel("A");
     let (r, g, b) = match (channel("R"), channel("G"), channel("B"), channel("Y")) {

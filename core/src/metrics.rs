@@ -65,12 +65,7 @@ fn check(a: &FrameImage, b: &FrameImage) -> Result<(), MetricsError> {
 /// Mean squared error over R, G, B.
 pub fn mse(a: &FrameImage, b: &FrameImage) -> Result<f64, MetricsError> {
     check(a, b)?;
-    let sum: f64 = a
-        .rgba
-        .iter()
-        .zip(&b.rgba)
-        .map(|(p, q)| (0..3).map(|c| (f64::from(p[c]) - f64::from(q[c])).powi(2)).sum::<f64>())
-        .sum();
+    let sum: f64 = a.rgba.iter().zip(&b.rgba).map(|(p, q)| (0..3).map(|c| (f64::from(p[c]) - f64::from(q[c])).powi(2)).sum::<f64>()).sum();
     Ok(sum / (a.rgba.len() * 3) as f64)
 }
 
@@ -88,11 +83,7 @@ pub fn psnr(a: &FrameImage, b: &FrameImage) -> Result<f64, MetricsError> {
 /// Largest absolute difference of any R, G or B value.
 pub fn max_error(a: &FrameImage, b: &FrameImage) -> Result<f64, MetricsError> {
     check(a, b)?;
-    Ok(a.rgba
-        .iter()
-        .zip(&b.rgba)
-        .flat_map(|(p, q)| (0..3).map(move |c| (f64::from(p[c]) - f64::from(q[c])).abs()))
-        .fold(0.0, f64::max))
+    Ok(a.rgba.iter().zip(&b.rgba).flat_map(|(p, q)| (0..3).map(move |c| (f64::from(p[c]) - f64::from(q[c])).abs())).fold(0.0, f64::max))
 }
 
 /// Rec. 709 luminance of a linear RGB triple.
@@ -109,8 +100,7 @@ pub const SSIM_C2: f64 = 0.0009;
 
 /// SSIM of one window from its means, (population) variances and covariance.
 pub fn ssim_from_stats(mean_a: f64, mean_b: f64, var_a: f64, var_b: f64, covariance: f64) -> f64 {
-    ((2.0 * mean_a * mean_b + SSIM_C1) * (2.0 * covariance + SSIM_C2))
-        / ((mean_a * mean_a + mean_b * mean_b + SSIM_C1) * (var_a + var_b + SSIM_C2))
+    ((2.0 * mean_a * mean_b + SSIM_C1) * (2.0 * covariance + SSIM_C2)) / ((mean_a * mean_a + mean_b * mean_b + SSIM_C1) * (var_a + var_b + SSIM_C2))
 }
 
 /// Summed-area table of `(w+1) × (h+1)` entries: `table[y][x]` sums values above-left of (x, y).
@@ -143,10 +133,8 @@ pub fn ssim(a: &FrameImage, b: &FrameImage) -> Result<f64, MetricsError> {
     let sum_bb = integral(lb.iter().map(|v| v * v), w, h);
     let sum_ab = integral(la.iter().zip(&lb).map(|(x, y)| x * y), w, h);
     let stride = w + 1;
-    let window_sum = |table: &[f64], x: usize, y: usize| {
-        table[(y + win_h) * stride + x + win_w] - table[y * stride + x + win_w] - table[(y + win_h) * stride + x]
-            + table[y * stride + x]
-    };
+    let window_sum =
+        |table: &[f64], x: usize, y: usize| table[(y + win_h) * stride + x + win_w] - table[y * stride + x + win_w] - table[(y + win_h) * stride + x] + table[y * stride + x];
     let n = (win_w * win_h) as f64;
     let mut total = 0.0;
     let mut count = 0usize;

@@ -144,23 +144,15 @@ impl PointCloud {
 
     /// Reads the bytes [`PointCloud::to_bytes`] writes; `path` names the file in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<PointCloud, PointCloudError> {
-        let bad = |message: String| PointCloudError::Read {
-            path: path.to_path_buf(),
-            message,
-        };
+        let bad = |message: String| PointCloudError::Read { path: path.to_path_buf(), message };
         let mut r = Reader { bytes, at: 0 };
-        if r.take(MAGIC.len())
-            .ok_or_else(|| bad("too short to be a point cloud".into()))?
-            != MAGIC
-        {
+        if r.take(MAGIC.len()).ok_or_else(|| bad("too short to be a point cloud".into()))? != MAGIC {
             return Err(bad("not a point cloud of ours (bad magic)".into()));
         }
         let truncated = || bad("truncated header".into());
         let version = r.u32().ok_or_else(truncated)?;
         if version != VERSION {
-            return Err(bad(format!(
-                "format version {version}; this renderer reads {VERSION}"
-            )));
+            return Err(bad(format!("format version {version}; this renderer reads {VERSION}")));
         }
         let count = r.u32().ok_or_else(truncated)?;
         if count > MAX_CHANNELS {
@@ -172,14 +164,10 @@ impl PointCloud {
             if len > MAX_NAME {
                 return Err(bad(format!("a channel name of {len} bytes")));
             }
-            let name = std::str::from_utf8(r.take(len as usize).ok_or_else(truncated)?)
-                .map_err(|_| bad("a channel name is not UTF-8".into()))?
-                .to_string();
+            let name = std::str::from_utf8(r.take(len as usize).ok_or_else(truncated)?).map_err(|_| bad("a channel name is not UTF-8".into()))?.to_string();
             let width = r.u32().ok_or_else(truncated)?;
             if width == 0 || width > MAX_WIDTH {
-                return Err(bad(format!(
-                    "channel \"{name}\" is {width} floats wide (1 to {MAX_WIDTH})"
-                )));
+                return Err(bad(format!("channel \"{name}\" is {width} floats wide (1 to {MAX_WIDTH})")));
             }
             channels.push(Channel { name, width });
         }
@@ -187,39 +175,23 @@ impl PointCloud {
         let floats = (points as u128) * stride_of(&channels) as u128;
         let rest = (bytes.len() - r.at) as u128;
         if floats * 4 != rest {
-            return Err(bad(format!(
-                "{points} points need {} bytes of data, the file has {rest}",
-                floats * 4
-            )));
+            return Err(bad(format!("{points} points need {} bytes of data, the file has {rest}", floats * 4)));
         }
-        let data = bytes[r.at..]
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
+        let data = bytes[r.at..].chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
         Ok(PointCloud { channels, data })
     }
 
     /// Reads a file.
     pub fn read(path: &Path) -> Result<PointCloud, PointCloudError> {
-        let bytes = std::fs::read(path).map_err(|e| PointCloudError::Read {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let bytes = std::fs::read(path).map_err(|e| PointCloudError::Read { path: path.to_path_buf(), message: e.to_string() })?;
         PointCloud::from_bytes(&bytes, path)
     }
 
     /// Writes a file atomically (beside its name, then renamed).
     pub fn write(&self, path: &Path) -> Result<(), PointCloudError> {
-        let err = |e: std::io::Error| PointCloudError::Write {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        };
+        let err = |e: std::io::Error| PointCloudError::Write { path: path.to_path_buf(), message: e.to_string() };
         let bytes = self.to_bytes();
-        crate::staged::write_then_rename(
-            path,
-            |partial| std::fs::write(partial, &bytes).map_err(err),
-            err,
-        )
+        crate::staged::write_then_rename(path, |partial| std::fs::write(partial, &bytes).map_err(err), err)
     }
 }
 
@@ -239,8 +211,7 @@ impl<'a> Reader<'a> {
         Some(s)
     }
     fn u32(&mut self) -> Option<u32> {
-        self.take(4)
-            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        self.take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
     fn u64(&mut self) -> Option<u64> {
         let b = self.take(8)?;
@@ -262,10 +233,7 @@ pub struct CloudIndex {
 
 impl std::fmt::Debug for CloudIndex {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CloudIndex")
-            .field("channels", &self.cloud.channels)
-            .field("points", &self.points.len())
-            .finish()
+        f.debug_struct("CloudIndex").field("channels", &self.cloud.channels).field("points", &self.points.len()).finish()
     }
 }
 
@@ -282,11 +250,7 @@ impl CloudIndex {
             }
         }
         let tree = ImmutableKdTree::new_from_slice(&positions);
-        CloudIndex {
-            cloud,
-            tree,
-            points,
-        }
+        CloudIndex { cloud, tree, points }
     }
 
     /// Blends the channels at `(offset, width)` of the [`NEAREST`] points to `p` facing `n`
@@ -530,14 +494,8 @@ impl PointClouds {
         if data.is_empty() {
             return;
         }
-        let mut baked = self
-            .baked
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        baked
-            .entry(file.to_string())
-            .or_default()
-            .push(Batch { channels, data });
+        let mut baked = self.baked.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        baked.entry(file.to_string()).or_default().push(Batch { channels, data });
     }
 
     /// Adds one `bake()` call's samples (`s t` and `width` floats each) to the 2-D bake `file`
@@ -608,12 +566,7 @@ impl PointClouds {
     /// Takes what was baked: each file's name and its points merged, sorted and without exact
     /// duplicates (see the module docs), with warnings about channels baked at two widths.
     pub fn take_baked(&self) -> Vec<(String, PointCloud, Vec<String>)> {
-        let baked = std::mem::take(
-            &mut *self
-                .baked
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner),
-        );
+        let baked = std::mem::take(&mut *self.baked.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
         baked
             .into_iter()
             .map(|(name, batches)| {
@@ -654,15 +607,8 @@ impl PointClouds {
     }
 
     /// The cloud `name` (looked for as textures are), read on the first call for that name.
-    pub fn get(
-        &self,
-        name: &str,
-        textures: &crate::texture::Textures,
-    ) -> Result<Arc<CloudIndex>, String> {
-        let mut loaded = self
-            .loaded
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
+    pub fn get(&self, name: &str, textures: &crate::texture::Textures) -> Result<Arc<CloudIndex>, String> {
+        let mut loaded = self.loaded.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         if let Some((_, found)) = loaded.iter().find(|(n, _)| n == name) {
             return found.clone();
         }
@@ -685,14 +631,13 @@ fn merge(name: &str, batches: Vec<Batch>) -> (PointCloud, Vec<String>) {
     let mut warnings = Vec::new();
     for c in all {
         match channels.last() {
-            Some(last) if last.name == c.name => warnings.push(format!("bake3d(\"{name}\"): channel \"{}\" was baked {} and {} floats wide: the {}-float values are kept", c.name, last.width, c.width, last.width)),
+            Some(last) if last.name == c.name => {
+                warnings.push(format!("bake3d(\"{name}\"): channel \"{}\" was baked {} and {} floats wide: the {}-float values are kept", c.name, last.width, c.width, last.width))
+            }
             _ => channels.push(c.clone()),
         }
     }
-    let layout = PointCloud {
-        channels,
-        data: Vec::new(),
-    };
+    let layout = PointCloud { channels, data: Vec::new() };
     let stride = layout.stride();
     let mut rows: Vec<f32> = Vec::new();
     for b in &batches {
@@ -701,10 +646,7 @@ fn merge(name: &str, batches: Vec<Batch>) -> (PointCloud, Vec<String>) {
         let mut moves = Vec::new();
         let mut offset = FIXED;
         for c in &b.channels {
-            let to = layout
-                .channel(&c.name)
-                .filter(|&(_, w)| w == c.width as usize)
-                .map(|(o, _)| o);
+            let to = layout.channel(&c.name).filter(|&(_, w)| w == c.width as usize).map(|(o, _)| o);
             moves.push((offset, to, c.width as usize));
             offset += c.width as usize;
         }

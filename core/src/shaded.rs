@@ -188,8 +188,7 @@ impl ShadedGrid {
     }
     /// True when the micropolygon numbering is consistent: rows no longer than the diced grid's.
     pub fn indexing_ok(&self) -> bool {
-        self.mp_stride >= self.nu
-            && u64::from(self.first_mp) + u64::from(self.nv.saturating_sub(1)) * u64::from(self.mp_stride) + u64::from(self.nu) <= u64::from(u32::MAX)
+        self.mp_stride >= self.nu && u64::from(self.first_mp) + u64::from(self.nv.saturating_sub(1)) * u64::from(self.mp_stride) + u64::from(self.nu) <= u64::from(u32::MAX)
     }
     /// Writes the micropolygons `iu0..iu1` × `iv0..iv1` (columns, rows) into `out` as a grid of
     /// their own: their vertices, colours and visibility copied, the bound recomputed, their

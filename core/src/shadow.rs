@@ -47,12 +47,7 @@ impl DepthCamera {
             ProjectionKind::Perspective { fov } => {
                 let f = 1.0 / (fov.to_radians() * 0.5).tan();
                 // x' = (x f / z - l) / (r - l), y' = (t - y f / z) / (t - b), w = z.
-                Mat4::from_cols(
-                    Vec4::new(f / (r - l), 0.0, 0.0, 0.0),
-                    Vec4::new(0.0, -f / (t - b), 0.0, 0.0),
-                    Vec4::new(-l / (r - l), t / (t - b), 1.0, 1.0),
-                    Vec4::ZERO,
-                )
+                Mat4::from_cols(Vec4::new(f / (r - l), 0.0, 0.0, 0.0), Vec4::new(0.0, -f / (t - b), 0.0, 0.0), Vec4::new(-l / (r - l), t / (t - b), 1.0, 1.0), Vec4::ZERO)
             }
             ProjectionKind::Orthographic => Mat4::from_cols(
                 Vec4::new(1.0 / (r - l), 0.0, 0.0, 0.0),
@@ -158,13 +153,7 @@ impl ShadowMap {
     /// camera).
     pub fn read_views(path: &Path) -> Result<Vec<ShadowMap>, ShadowError> {
         use exr::prelude::{ReadChannels, ReadLayers, read};
-        let image = read()
-            .no_deep_data()
-            .largest_resolution_level()
-            .all_channels()
-            .all_layers()
-            .all_attributes()
-            .from_file(path);
+        let image = read().no_deep_data().largest_resolution_level().all_channels().all_layers().all_attributes().from_file(path);
         match image {
             Ok(image) => image.layer_data.iter().map(|layer| ShadowMap::from_layer(layer, path)).collect(),
             Err(_) if is_tiff(path) => read_tiff_views(path, false),
@@ -236,7 +225,8 @@ impl ShadowMap {
         }
         let mut best: Option<(f32, &ShadowMap, ShadowLookup)> = None;
         for view in std::iter::once(self).chain(&self.more_views) {
-            let placed = ShadowLookup { to_map_camera: view.camera.world_to_camera * lookup.camera_to_world, to_map_ndc: view.camera.world_to_ndc * lookup.camera_to_world, ..*lookup };
+            let placed =
+                ShadowLookup { to_map_camera: view.camera.world_to_camera * lookup.camera_to_world, to_map_ndc: view.camera.world_to_ndc * lookup.camera_to_world, ..*lookup };
             if let Some((depth, _)) = view.project(&placed, p)
                 && best.as_ref().is_none_or(|(deepest, _, _)| depth > *deepest)
             {
@@ -666,7 +656,14 @@ pub fn resolve_shadow_maps(lights: &mut [crate::shade::Light], maps: &mut Vec<Sh
 /// Finds the shadow maps compiled shaders name through string parameters whose name holds
 /// "shadow" (`shadowname`, `shadowmap`, …): loads each once into `maps` (its file into `files`)
 /// and returns the lookup of each name. `camera_to_world` is the frame camera's.
-pub fn resolve_program_shadow_maps(names: &[String], maps: &mut Vec<ShadowMap>, files: &mut Vec<PathBuf>, camera_to_world: Mat4, default_bias: f32, places: &dyn FilePlaces) -> (Vec<(String, ShadowLookup)>, Vec<String>) {
+pub fn resolve_program_shadow_maps(
+    names: &[String],
+    maps: &mut Vec<ShadowMap>,
+    files: &mut Vec<PathBuf>,
+    camera_to_world: Mat4,
+    default_bias: f32,
+    places: &dyn FilePlaces,
+) -> (Vec<(String, ShadowLookup)>, Vec<String>) {
     let mut out = Vec::new();
     let mut messages = Vec::new();
     for name in names {

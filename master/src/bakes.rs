@@ -98,7 +98,8 @@ pub fn write(bakes: &PointClouds, setup: &FrameSetup, out_dir: &Path) -> Result<
     if let Some(error) = messages.iter().find(|m| m.starts_with("error:")) {
         return Err(MasterError::FrameFailed(format!("frame {}: {error} (baked by {})", setup.frame, shaders_that_bake(setup))));
     }
-    let files = written.iter().filter_map(|p| p.strip_prefix(out_dir).ok()).map(|p| p.components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>().join("/")).collect();
+    let files =
+        written.iter().filter_map(|p| p.strip_prefix(out_dir).ok()).map(|p| p.components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>().join("/")).collect();
     let warnings = messages.iter().map(|m| m.strip_prefix("warning: ").unwrap_or(m).to_string()).collect();
     Ok((files, warnings))
 }

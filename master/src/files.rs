@@ -22,7 +22,13 @@ const MAX_DEPTH: usize = 8;
 /// manifest, so the scene, archives and shader sources in the job folder are not shipped to
 /// workers.
 pub fn is_texture_like(head: &[u8]) -> bool {
-    head.starts_with(b"II*\0") || head.starts_with(b"MM\0*") || head.starts_with(b"II+\0") || head.starts_with(b"MM\0+") || head.starts_with(b"\x89PNG") || head.starts_with(&[0x76, 0x2f, 0x31, 0x01]) || head.starts_with(reyes_core::pointcloud::MAGIC)
+    head.starts_with(b"II*\0")
+        || head.starts_with(b"MM\0*")
+        || head.starts_with(b"II+\0")
+        || head.starts_with(b"MM\0+")
+        || head.starts_with(b"\x89PNG")
+        || head.starts_with(&[0x76, 0x2f, 0x31, 0x01])
+        || head.starts_with(reyes_core::pointcloud::MAGIC)
 }
 
 fn first_bytes(path: &Path) -> std::io::Result<Vec<u8>> {

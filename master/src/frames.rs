@@ -74,7 +74,10 @@ impl FramePlan {
     /// in `selected`, or all of them. Refuses a selection naming a frame the scene lacks.
     pub fn select(numbers: &[i32], selected: Option<&BTreeSet<i32>>) -> Result<FramePlan, MasterError> {
         let Some(selected) = selected else {
-            return Ok(FramePlan { frames: numbers.iter().enumerate().map(|(k, &n)| FrameRecord { number: n, scene_index: k as u32, ..Default::default() }).collect(), side_by_side: false });
+            return Ok(FramePlan {
+                frames: numbers.iter().enumerate().map(|(k, &n)| FrameRecord { number: n, scene_index: k as u32, ..Default::default() }).collect(),
+                side_by_side: false,
+            });
         };
         let present: BTreeSet<i32> = numbers.iter().copied().collect();
         let missing: Vec<i32> = selected.difference(&present).copied().collect();
@@ -85,7 +88,8 @@ impl FramePlan {
                 compact_numbers(&present.iter().copied().collect::<Vec<_>>())
             )));
         }
-        let frames = numbers.iter().enumerate().filter(|(_, n)| selected.contains(n)).map(|(k, &n)| FrameRecord { number: n, scene_index: k as u32, ..Default::default() }).collect();
+        let frames =
+            numbers.iter().enumerate().filter(|(_, n)| selected.contains(n)).map(|(k, &n)| FrameRecord { number: n, scene_index: k as u32, ..Default::default() }).collect();
         Ok(FramePlan { frames, side_by_side: false })
     }
 

@@ -86,7 +86,8 @@ impl JobLog {
 
     /// The most recent warnings and errors, oldest first, as `warning: …` / `error: …`.
     pub fn warnings(&self) -> Vec<String> {
-        let mut shown: Vec<String> = self.lines.iter().rev().filter(|l| l.level != Level::Info).take(MAX_SHOWN_WARNINGS).map(|l| format!("{}: {}", level_name(l.level), l.text)).collect();
+        let mut shown: Vec<String> =
+            self.lines.iter().rev().filter(|l| l.level != Level::Info).take(MAX_SHOWN_WARNINGS).map(|l| format!("{}: {}", level_name(l.level), l.text)).collect();
         shown.reverse();
         shown
     }

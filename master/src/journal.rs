@@ -68,15 +68,48 @@ pub struct FrameRecord {
 }
 
 enum Op {
-    Frame { job: String, frame: u32, nx: u32, ny: u32 },
-    Settled { job: String, frame: u32, bucket: BucketId, junk: Vec<(BucketId, Item)> },
-    Done { job: String, frame: u32, bucket: BucketId, pixels: Bytes },
-    Band { job: String, frame: u32, bucket: BucketId, part: Part, pixels: Bytes },
-    ForgetJob { job: String },
-    ForgetFrame { job: String, frame: u32 },
-    Log { job: String, seq: u64, line: Vec<u8> },
+    Frame {
+        job: String,
+        frame: u32,
+        nx: u32,
+        ny: u32,
+    },
+    Settled {
+        job: String,
+        frame: u32,
+        bucket: BucketId,
+        junk: Vec<(BucketId, Item)>,
+    },
+    Done {
+        job: String,
+        frame: u32,
+        bucket: BucketId,
+        pixels: Bytes,
+    },
+    Band {
+        job: String,
+        frame: u32,
+        bucket: BucketId,
+        part: Part,
+        pixels: Bytes,
+    },
+    ForgetJob {
+        job: String,
+    },
+    ForgetFrame {
+        job: String,
+        frame: u32,
+    },
+    Log {
+        job: String,
+        seq: u64,
+        line: Vec<u8>,
+    },
     /// Lines up to `upto` are in the job's stored record.
-    ForgetLog { job: String, upto: u64 },
+    ForgetLog {
+        job: String,
+        upto: u64,
+    },
     /// Answered once every earlier event is on disk.
     Barrier(mpsc::Sender<()>),
 }
@@ -563,7 +596,13 @@ fn append(file: &mut File, kind: u8, bucket: BucketId, parts: &[&[u8]]) -> std::
     Ok(())
 }
 
-fn write_batch(dir: &Path, logs: &mut HashMap<(String, u32), File>, batch: Vec<Op>, touched: &mut Vec<(String, u32)>, barriers: &mut Vec<mpsc::Sender<()>>) -> Result<(), MasterError> {
+fn write_batch(
+    dir: &Path,
+    logs: &mut HashMap<(String, u32), File>,
+    batch: Vec<Op>,
+    touched: &mut Vec<(String, u32)>,
+    barriers: &mut Vec<mpsc::Sender<()>>,
+) -> Result<(), MasterError> {
     let mut failed = None;
     for op in batch {
         let key = match &op {
@@ -606,10 +645,15 @@ fn write_batch(dir: &Path, logs: &mut HashMap<(String, u32), File>, batch: Vec<O
             // lines explaining a crash survive it.
             Op::Log { job, seq, line } => {
                 let path = job_log_path(dir, &job);
-                std::fs::OpenOptions::new().create(true).append(true).open(&path).and_then(|mut f| {
-                    append(&mut f, LOG_LINE, BucketId::new(seq as u32, (seq >> 32) as u32), &[&line])?;
-                    f.sync_data()
-                }).map_err(|e| MasterError::io(&path, e))
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(&path)
+                    .and_then(|mut f| {
+                        append(&mut f, LOG_LINE, BucketId::new(seq as u32, (seq >> 32) as u32), &[&line])?;
+                        f.sync_data()
+                    })
+                    .map_err(|e| MasterError::io(&path, e))
             }
             Op::ForgetLog { job, upto } => forget_log_lines(dir, &job, upto),
             Op::Barrier(b) => {
@@ -719,7 +763,9 @@ mod tests {
     fn a_settled_bucket_of_more_junk_items_than_one_writev_takes_reads_back_whole() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("journal");
-        let junk: Vec<(BucketId, Item)> = (0..3000u32).map(|k| (BucketId::new(1 + k % 3, k % 2), Item { bytes: Bytes::from(k.to_le_bytes().repeat(1 + (k % 5) as usize)), reach: Some((k as f32, k as f32 + 2.0)) })).collect();
+        let junk: Vec<(BucketId, Item)> = (0..3000u32)
+            .map(|k| (BucketId::new(1 + k % 3, k % 2), Item { bytes: Bytes::from(k.to_le_bytes().repeat(1 + (k % 5) as usize)), reach: Some((k as f32, k as f32 + 2.0)) }))
+            .collect();
         {
             let j = Journal::open(&path).unwrap();
             j.frame("job-1", 0, 4, 2);

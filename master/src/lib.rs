@@ -113,7 +113,24 @@ impl MasterConfig {
     /// Defaults: no token, no TLS, 10 s lease timeout, 300 s stall timeout, prefetch depth 1,
     /// 1 GiB uploads four at a time without quota, jobs kept until deleted.
     pub fn new(listen: SocketAddr, data_dir: PathBuf) -> Self {
-        MasterConfig { listen, data_dir, token: None, tls: None, lease_timeout: Duration::from_secs(10), stall_timeout: Some(Duration::from_secs(300)), prefetch: 1, early_start_mib: 0, uploads: Default::default(), keep_jobs: None, loader: core_loader(), failure_limits: Default::default(), http_listen: None, keepalive: DEFAULT_KEEPALIVE, max_active_frames: DEFAULT_MAX_ACTIVE_FRAMES, share_parts: DEFAULT_SHARE_PARTS }
+        MasterConfig {
+            listen,
+            data_dir,
+            token: None,
+            tls: None,
+            lease_timeout: Duration::from_secs(10),
+            stall_timeout: Some(Duration::from_secs(300)),
+            prefetch: 1,
+            early_start_mib: 0,
+            uploads: Default::default(),
+            keep_jobs: None,
+            loader: core_loader(),
+            failure_limits: Default::default(),
+            http_listen: None,
+            keepalive: DEFAULT_KEEPALIVE,
+            max_active_frames: DEFAULT_MAX_ACTIVE_FRAMES,
+            share_parts: DEFAULT_SHARE_PARTS,
+        }
     }
 }
 
@@ -144,7 +161,17 @@ impl std::fmt::Debug for Master {
 
 /// Opens the data directory and binds the listener.
 pub async fn bind(cfg: MasterConfig) -> Result<Master, MasterError> {
-    let mcfg = manager::ManagerConfig { data_dir: cfg.data_dir.clone(), lease_ttl_ms: cfg.lease_timeout.as_millis() as u64, stall_ttl_ms: cfg.stall_timeout.map_or(u64::MAX, |d| d.as_millis() as u64), prefetch: cfg.prefetch, early_start_mib: cfg.early_start_mib, loader: cfg.loader.clone(), failure_limits: cfg.failure_limits, max_active_frames: cfg.max_active_frames.max(1), share_parts: cfg.share_parts };
+    let mcfg = manager::ManagerConfig {
+        data_dir: cfg.data_dir.clone(),
+        lease_ttl_ms: cfg.lease_timeout.as_millis() as u64,
+        stall_ttl_ms: cfg.stall_timeout.map_or(u64::MAX, |d| d.as_millis() as u64),
+        prefetch: cfg.prefetch,
+        early_start_mib: cfg.early_start_mib,
+        loader: cfg.loader.clone(),
+        failure_limits: cfg.failure_limits,
+        max_active_frames: cfg.max_active_frames.max(1),
+        share_parts: cfg.share_parts,
+    };
     let mgr = tokio::task::spawn_blocking(move || manager::Manager::open(mcfg)).await.map_err(|e| MasterError::Store(e.to_string()))??;
     let listener = tokio::net::TcpListener::bind(cfg.listen).await.map_err(|e| MasterError::io(std::path::Path::new(&cfg.listen.to_string()), e))?;
     let addr = listener.local_addr().map_err(|e| MasterError::io(std::path::Path::new("listener"), e))?;
@@ -193,7 +220,9 @@ impl Master {
         };
         let max = reyes_proto::MAX_MESSAGE_BYTES;
         let worker = pb::worker_server::WorkerServer::new(WorkerService::new(self.mgr.clone(), stop.clone())).max_decoding_message_size(max).max_encoding_message_size(max);
-        let client = pb::client_server::ClientServer::new(ClientService::new(self.mgr.clone(), uploads::Uploads::new(self.cfg.uploads), stop.clone())).max_decoding_message_size(max).max_encoding_message_size(max);
+        let client = pb::client_server::ClientServer::new(ClientService::new(self.mgr.clone(), uploads::Uploads::new(self.cfg.uploads), stop.clone()))
+            .max_decoding_message_size(max)
+            .max_encoding_message_size(max);
         let (health, health_svc) = tonic_health::server::health_reporter();
         health.set_service_status("reyes.v1.Worker", tonic_health::ServingStatus::Serving).await;
         health.set_service_status("reyes.v1.Client", tonic_health::ServingStatus::Serving).await;

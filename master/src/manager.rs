@@ -18,8 +18,8 @@ pub mod obs;
 use crate::error::MasterError;
 use crate::failures::{FailureLimits, JobFailures};
 use crate::item::Item;
-use crate::journal::Journal;
 use crate::joblog::Level;
+use crate::journal::Journal;
 use crate::placement::{DependencyState, dependency_state, meets, no_worker_reason};
 use crate::store::{JobRecord, Store, StoredState, StoredStats};
 use bytes::Bytes;
@@ -71,7 +71,15 @@ pub struct ManagerConfig {
 
 impl std::fmt::Debug for ManagerConfig {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ManagerConfig").field("data_dir", &self.data_dir).field("lease_ttl_ms", &self.lease_ttl_ms).field("stall_ttl_ms", &self.stall_ttl_ms).field("prefetch", &self.prefetch).field("early_start_mib", &self.early_start_mib).field("max_active_frames", &self.max_active_frames).field("share_parts", &self.share_parts).finish()
+        f.debug_struct("ManagerConfig")
+            .field("data_dir", &self.data_dir)
+            .field("lease_ttl_ms", &self.lease_ttl_ms)
+            .field("stall_ttl_ms", &self.stall_ttl_ms)
+            .field("prefetch", &self.prefetch)
+            .field("early_start_mib", &self.early_start_mib)
+            .field("max_active_frames", &self.max_active_frames)
+            .field("share_parts", &self.share_parts)
+            .finish()
     }
 }
 
@@ -474,7 +482,8 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     let file_root = task.root.parent().map(Path::to_path_buf).unwrap_or_else(|| task.root.clone());
     let mut files = crate::files::manifest(&file_root, &setup.textures.dirs)?;
     // Shadow maps in the job's folder go by hash like textures: INIT leaves them out.
-    let maps = if crate::files::add_shadow_files(&file_root, &setup.shadow_files, setup.shadow_maps.len(), &mut files)? { std::mem::take(&mut setup.shadow_maps) } else { Vec::new() };
+    let maps =
+        if crate::files::add_shadow_files(&file_root, &setup.shadow_files, setup.shadow_maps.len(), &mut files)? { std::mem::take(&mut setup.shadow_maps) } else { Vec::new() };
     let setup_bytes = Bytes::from(postcard::to_allocvec(&setup).map_err(|e| MasterError::Codec(e.to_string()))?);
     if !maps.is_empty() {
         setup.shadow_maps = maps;
@@ -482,7 +491,20 @@ pub fn prepare_frame(task: PrepareTask, loader: &SceneLoader) -> Result<Prepared
     job_span(&task.job).in_scope(|| tracing::info!(job = %task.job, frame = task.frame, buckets = nx * ny, culled, "frame filed"));
     let mut assembly = FrameAssembly::new(&setup, Keep::Displays);
     let restored = job_span(&task.job).in_scope(|| crate::journal::resume_frame(&task.journal, &task.job, task.frame, &setup, &mut sched, &mut assembly));
-    Ok(PreparedFrame { job: task.job, frame: task.frame, setup: Arc::new(setup), setup_bytes, file_root, files, sched, assembly, scene: Some(scene), cpu_start_ms: task.cpu_start_ms, messages, restored })
+    Ok(PreparedFrame {
+        job: task.job,
+        frame: task.frame,
+        setup: Arc::new(setup),
+        setup_bytes,
+        file_root,
+        files,
+        sched,
+        assembly,
+        scene: Some(scene),
+        cpu_start_ms: task.cpu_start_ms,
+        messages,
+        restored,
+    })
 }
 
 /// Parses a scene with the job's options; refuses fatal errors and error diagnostics with their
@@ -847,7 +869,11 @@ impl Manager {
             submitted_ms: r.submitted_ms,
             requires: r.placement.requires.clone(),
             after: r.placement.after.clone(),
-            waiting: if r.state == StoredState::Queued || (r.state == StoredState::Running && self.active.values().any(|a| a.job == id)) { self.waiting_reason(r).unwrap_or_default() } else { String::new() },
+            waiting: if r.state == StoredState::Queued || (r.state == StoredState::Running && self.active.values().any(|a| a.job == id)) {
+                self.waiting_reason(r).unwrap_or_default()
+            } else {
+                String::new()
+            },
             frame_states: r.plan.infos(r.state, &live, &self.in_flight(id)),
             warnings: r.log.warnings(),
             log_lines: r.log.written(),
@@ -1081,15 +1107,53 @@ impl Manager {
             // Every bucket was in the journal: the last run stopped before writing the images.
             self.fold_sched_stats(&p.job, &p.sched, None);
             let out_dir = self.job_dir(&p.job).join("out");
-            self.finished.push_back(FinishedFrame { job: p.job.clone(), frame: p.frame, setup: p.setup, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, bakes: Default::default(), out_dir });
+            self.finished.push_back(FinishedFrame {
+                job: p.job.clone(),
+                frame: p.frame,
+                setup: p.setup,
+                assembly: p.assembly,
+                cpu_start_ms: p.cpu_start_ms,
+                bakes: Default::default(),
+                out_dir,
+            });
             self.emit_state(&p.job);
             return;
         }
-        self.active.insert(task, ActiveFrame { task, job: p.job.clone(), frame: p.frame, setup: p.setup, setup_bytes: p.setup_bytes, sched: p.sched, assembly: p.assembly, cpu_start_ms: p.cpu_start_ms, sent: HashMap::new(), early_per_slot, sampling_yields, started: HashSet::new(), file_root, files, requires, restored: Vec::new(), bands: p.restored.bands, joins: HashMap::new(), whole_once_final, bakes: Default::default() });
+        self.active.insert(
+            task,
+            ActiveFrame {
+                task,
+                job: p.job.clone(),
+                frame: p.frame,
+                setup: p.setup,
+                setup_bytes: p.setup_bytes,
+                sched: p.sched,
+                assembly: p.assembly,
+                cpu_start_ms: p.cpu_start_ms,
+                sent: HashMap::new(),
+                early_per_slot,
+                sampling_yields,
+                started: HashSet::new(),
+                file_root,
+                files,
+                requires,
+                restored: Vec::new(),
+                bands: p.restored.bands,
+                joins: HashMap::new(),
+                whole_once_final,
+                bakes: Default::default(),
+            },
+        );
         for m in &p.messages {
             self.log(&p.job, Level::Warning, &format!("frame {number}: {m}"));
         }
-        let how = if whole_once_final { " (its shaders bake files: each bucket is rendered whole once final, as `reyes render` renders it, and what it bakes is kept with its RESULT)" } else if bakes_files { " (its shaders bake files, from pieces kept out of occlusion culling: what it bakes is kept with each RESULT)" } else { "" };
+        let how = if whole_once_final {
+            " (its shaders bake files: each bucket is rendered whole once final, as `reyes render` renders it, and what it bakes is kept with its RESULT)"
+        } else if bakes_files {
+            " (its shaders bake files, from pieces kept out of occlusion culling: what it bakes is kept with each RESULT)"
+        } else {
+            ""
+        };
         self.log(&p.job, Level::Info, &format!("frame {number} started: {total} buckets{how}"));
         self.emit_state(&p.job);
         // Watchers see the restored buckets as finished ones; later ones get them on subscribing.
@@ -1259,7 +1323,19 @@ impl Manager {
         self.driver.notify_one();
         self.workers.insert(
             id,
-            WorkerSlot { desc, max_leases, pending_asks: 0, leases: BTreeSet::new(), inited_task: None, outbox: VecDeque::new(), notify: notify.clone(), buckets_done: 0, last_seen_ms: now_ms, draining: false, peak_rss_bytes: 0 },
+            WorkerSlot {
+                desc,
+                max_leases,
+                pending_asks: 0,
+                leases: BTreeSet::new(),
+                inited_task: None,
+                outbox: VecDeque::new(),
+                notify: notify.clone(),
+                buckets_done: 0,
+                last_seen_ms: now_ms,
+                draining: false,
+                peak_rss_bytes: 0,
+            },
         );
         let registered = pb::Registered { worker_id: id.0, heartbeat_interval_ms: (self.cfg.lease_ttl_ms / 4).clamp(50, 5000), max_leases };
         Ok((id, registered, notify))
@@ -1669,7 +1745,9 @@ impl Manager {
                 Some((bucket, _)) if part.is_whole() => a.assembly.check_encoded(&a.setup, bucket, region).err().map(|e| format!("RESULT pixels do not fit: {e}")),
                 // Its fit was checked in `joined_by_worker`.
                 Some(_) if joined_by_worker => None,
-                Some((bucket, _)) => a.assembly.check_band(&a.setup, bucket, part, region).err().map(|e| format!("RESULT pixels do not fit band {} of {}: {e}", part.index, part.of)),
+                Some((bucket, _)) => {
+                    a.assembly.check_band(&a.setup, bucket, part, region).err().map(|e| format!("RESULT pixels do not fit band {} of {}: {e}", part.index, part.of))
+                }
                 None => None,
             },
             (Some(_), None) => None,
@@ -1827,7 +1905,17 @@ impl Manager {
     /// and places them, counts them, tells watchers, and finishes the frame when it was the last.
     /// `(w, name)`: the worker credited, and the name to credit if it has left meanwhile.
     #[allow(clippy::too_many_arguments)]
-    fn bucket_in(&mut self, (w, gone_name): (WorkerId, &str), task: u64, lease: LeaseId, bucket: BucketId, pixels: EncodedRegion, res: pb::Result, done: Option<&Completion>, now_ms: u64) {
+    fn bucket_in(
+        &mut self,
+        (w, gone_name): (WorkerId, &str),
+        task: u64,
+        lease: LeaseId,
+        bucket: BucketId,
+        pixels: EncodedRegion,
+        res: pb::Result,
+        done: Option<&Completion>,
+        now_ms: u64,
+    ) {
         let Some(a) = self.active.get_mut(&task) else { return };
         self.journal.done(&a.job, a.frame, bucket, res.pixels.clone());
         if let Err(e) = a.assembly.add_encoded(&pixels) {
@@ -1891,7 +1979,15 @@ impl Manager {
             self.fold_sched_stats(&a.job, &a.sched, None);
             job_span(&a.job).in_scope(|| tracing::info!(job = %a.job, frame = a.frame, baked = ?a.bakes.files(), baked_floats = a.bakes.kept_floats(), "frame complete"));
             let out_dir = self.job_dir(&a.job).join("out");
-            self.finished.push_back(FinishedFrame { job: a.job, frame: a.frame, setup: a.setup, assembly: a.assembly, cpu_start_ms: a.cpu_start_ms, bakes: a.bakes.take(), out_dir });
+            self.finished.push_back(FinishedFrame {
+                job: a.job,
+                frame: a.frame,
+                setup: a.setup,
+                assembly: a.assembly,
+                cpu_start_ms: a.cpu_start_ms,
+                bakes: a.bakes.take(),
+                out_dir,
+            });
             self.driver.notify_one();
         }
         // The freed credit may go to another frame.
@@ -1912,8 +2008,11 @@ impl Manager {
         }
         // Frames in the order their buckets go out: the job's priority, then submission, then
         // the frame's position; a later job's frame takes only workers the earlier ones leave idle.
-        let order: Vec<(FrameRank, u64)> =
-            self.active.values().map(|a| (self.jobs.get(&a.job).map_or((std::cmp::Reverse(0), u64::MAX, a.frame), |e| (std::cmp::Reverse(e.rec.priority), e.rec.seq, a.frame)), a.task)).collect();
+        let order: Vec<(FrameRank, u64)> = self
+            .active
+            .values()
+            .map(|a| (self.jobs.get(&a.job).map_or((std::cmp::Reverse(0), u64::MAX, a.frame), |e| (std::cmp::Reverse(e.rec.priority), e.rec.seq, a.frame)), a.task))
+            .collect();
         // Sharing the tail: once fewer buckets than the farm's slots are left, the last ones are
         // cut into bands, so that the slots the frame's end would leave idle render parts of them.
         // Frames side by side: a frame's tail is judged against the slots the frames before it
@@ -1976,7 +2075,9 @@ impl Manager {
                                 // A bucket that failed on this worker goes to another one, when another may take it.
                                 let workers = &self.workers;
                                 let frame = a.frame;
-                                let avoid = |b: BucketId| failures.is_some_and(|f| f.failed_on(frame, b, w) && workers.keys().any(|&o| o != w && !f.is_blocklisted(o) && !f.failed_on(frame, b, o)));
+                                let avoid = |b: BucketId| {
+                                    failures.is_some_and(|f| f.failed_on(frame, b, w) && workers.keys().any(|&o| o != w && !f.is_blocklisted(o) && !f.failed_on(frame, b, o)))
+                                };
                                 let any_failed = failures.is_some_and(|f| f.any_in_frame(frame));
                                 // A shared bucket's band only to a worker with a free slot: queued
                                 // behind other work it would hold up its bucket.
@@ -2025,11 +2126,25 @@ impl Manager {
             // a bucket of another task than the latest INIT's gets its INIT again.
             if s.inited_task != Some(a.task) {
                 s.inited_task = Some(a.task);
-                s.send(msg(pb::master_message::Msg::Init(pb::Init { task: a.task, job_id: a.job.clone(), frame: a.frame, setup: a.setup_bytes.clone(), sampling_yields: a.sampling_yields, file_root: a.file_root.clone(), files: a.files.clone() })));
+                s.send(msg(pb::master_message::Msg::Init(pb::Init {
+                    task: a.task,
+                    job_id: a.job.clone(),
+                    frame: a.frame,
+                    setup: a.setup_bytes.clone(),
+                    sampling_yields: a.sampling_yields,
+                    file_root: a.file_root.clone(),
+                    files: a.files.clone(),
+                })));
             }
             tracing::debug!(worker = w.0, bucket = %lease.bucket, lease = lease.id.0, part = lease.part.index, parts = lease.part.of, "bucket leased");
             let parts = if lease.part.is_whole() { 0 } else { u32::from(lease.part.of) };
-            s.send(msg(pb::master_message::Msg::Bucket(pb::Bucket { lease: lease_ref(a.task, lease.id), i: lease.bucket.i, j: lease.bucket.j, part: u32::from(lease.part.index), parts })));
+            s.send(msg(pb::master_message::Msg::Bucket(pb::Bucket {
+                lease: lease_ref(a.task, lease.id),
+                i: lease.bucket.i,
+                j: lease.bucket.j,
+                part: u32::from(lease.part.index),
+                parts,
+            })));
             for m in bands_for_last(a, lease.bucket, lease.part, lease.id) {
                 s.send(m);
             }

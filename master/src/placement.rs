@@ -107,7 +107,7 @@ mod tests {
         assert_eq!(clean_tags(&v(&["linux", "big,gpu", " big "]), "tag").unwrap(), v(&["big", "gpu", "linux"]));
         assert!(clean_tags(&v(&["has space"]), "tag").is_err());
         assert!(clean_tags(&v(&["a/b"]), "tag").is_err());
-        assert!(clean_tags(&[ "x".repeat(65)], "tag").is_err());
+        assert!(clean_tags(&["x".repeat(65)], "tag").is_err());
         assert!(clean_tags(&v(&[""]), "tag").unwrap().is_empty());
     }
 

@@ -196,53 +196,56 @@ impl pb::worker_server::Worker for WorkerService {
         // would leave it entered on whatever runtime thread resumes and wrap other workers' and
         // jobs' events. Its field is `worker_name`: `name` is the span's own name in JSON logs.
         let span = tracing::info_span!("worker", id = w.0, worker_name = %reg.name);
-        tokio::spawn(tracing::Instrument::instrument(async move {
-            loop {
-                let next = tokio::select! {
-                    r = inbound.message() => r,
-                    _ = stop.cancelled() => break,
-                };
-                match next {
-                    Ok(Some(pb::WorkerMessage { msg: Some(m) })) => {
-                        // Payloads are decoded here, outside the lock: RESULT pixels, and every
-                        // JUNK item, so undecodable junk never reaches another worker.
-                        let pixels = match &m {
-                            pb::worker_message::Msg::Result(r) => postcard::from_bytes::<EncodedRegion>(&r.pixels).ok(),
-                            pb::worker_message::Msg::Joined(j) => postcard::from_bytes::<EncodedRegion>(&j.pixels).ok(),
-                            _ => None,
-                        };
-                        let bad_junk = match &m {
-                            pb::worker_message::Msg::Junk(j) => undecodable_junk(j).map(|reason| (j.lease.unwrap_or_default(), reason)),
-                            _ => None,
-                        };
-                        // BAKED too: a lease's baked points, staged until its RESULT.
-                        if let pb::worker_message::Msg::Baked(b) = &m {
-                            let decoded = postcard::from_bytes::<reyes_core::pointcloud::Baked>(&b.data).map_err(|e| e.to_string());
+        tokio::spawn(tracing::Instrument::instrument(
+            async move {
+                loop {
+                    let next = tokio::select! {
+                        r = inbound.message() => r,
+                        _ = stop.cancelled() => break,
+                    };
+                    match next {
+                        Ok(Some(pb::WorkerMessage { msg: Some(m) })) => {
+                            // Payloads are decoded here, outside the lock: RESULT pixels, and every
+                            // JUNK item, so undecodable junk never reaches another worker.
+                            let pixels = match &m {
+                                pb::worker_message::Msg::Result(r) => postcard::from_bytes::<EncodedRegion>(&r.pixels).ok(),
+                                pb::worker_message::Msg::Joined(j) => postcard::from_bytes::<EncodedRegion>(&j.pixels).ok(),
+                                _ => None,
+                            };
+                            let bad_junk = match &m {
+                                pb::worker_message::Msg::Junk(j) => undecodable_junk(j).map(|reason| (j.lease.unwrap_or_default(), reason)),
+                                _ => None,
+                            };
+                            // BAKED too: a lease's baked points, staged until its RESULT.
+                            if let pb::worker_message::Msg::Baked(b) = &m {
+                                let decoded = postcard::from_bytes::<reyes_core::pointcloud::Baked>(&b.data).map_err(|e| e.to_string());
+                                let mut g = lock(&mgr);
+                                let now = g.now_ms();
+                                g.baked(w, b.lease.unwrap_or_default(), decoded, now);
+                                continue;
+                            }
                             let mut g = lock(&mgr);
                             let now = g.now_ms();
-                            g.baked(w, b.lease.unwrap_or_default(), decoded, now);
-                            continue;
+                            match bad_junk {
+                                Some((lease, reason)) => g.junk_undecodable(w, lease, &reason, now),
+                                None => g.on_message(w, m, pixels, now),
+                            }
                         }
-                        let mut g = lock(&mgr);
-                        let now = g.now_ms();
-                        match bad_junk {
-                            Some((lease, reason)) => g.junk_undecodable(w, lease, &reason, now),
-                            None => g.on_message(w, m, pixels, now),
+                        Ok(Some(_)) => {}
+                        Ok(None) => break,
+                        Err(e) => {
+                            tracing::debug!(error = %e, "worker stream failed");
+                            break;
                         }
-                    }
-                    Ok(Some(_)) => {}
-                    Ok(None) => break,
-                    Err(e) => {
-                        tracing::debug!(error = %e, "worker stream failed");
-                        break;
                     }
                 }
-            }
-            stop.cancel();
-            let mut g = lock(&mgr);
-            let now = g.now_ms();
-            g.disconnect(w, now);
-        }, span));
+                stop.cancel();
+                let mut g = lock(&mgr);
+                let now = g.now_ms();
+                g.disconnect(w, now);
+            },
+            span,
+        ));
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 }
@@ -327,7 +330,9 @@ pub async fn run_retention(mgr: Shared, keep: std::time::Duration, stop: Cancell
 /// Whether a scene's frames may render side by side: none makes maps or textures, writes a
 /// depth map or bakes (`bake3d()`, `bake()`), so no frame reads a file another one writes (see [`crate::frames::FramePlan`]).
 fn frames_side_by_side(scene: &reyes_core::scene::Scene) -> bool {
-    scene.frames.iter().all(|f| f.make_shadows.is_empty() && f.make_textures.is_empty() && !f.setup.bakes() && f.setup.displays.iter().all(|d| d.format != reyes_core::output::ImageFormat::DepthMap))
+    scene.frames.iter().all(|f| {
+        f.make_shadows.is_empty() && f.make_textures.is_empty() && !f.setup.bakes() && f.setup.displays.iter().all(|d| d.format != reyes_core::output::ImageFormat::DepthMap)
+    })
 }
 
 #[tonic::async_trait]
@@ -621,7 +626,11 @@ impl pb::client_server::Client for ClientService {
                                 return;
                             }
                         }
-                        Some(pb::job_event::Event::State(info)) if matches!(pb::JobState::try_from(info.state), Ok(pb::JobState::Done | pb::JobState::Failed | pb::JobState::Cancelled)) => return,
+                        Some(pb::job_event::Event::State(info))
+                            if matches!(pb::JobState::try_from(info.state), Ok(pb::JobState::Done | pb::JobState::Failed | pb::JobState::Cancelled)) =>
+                        {
+                            return;
+                        }
                         _ => {}
                     },
                     Ok(_) => {}
@@ -674,7 +683,9 @@ mod tests {
         assert_eq!(auth.call(Request::new(())).unwrap_err().code(), tonic::Code::Unauthenticated);
         assert!(Auth::new(None).call(Request::new(())).is_ok());
         // RFC 7235: the scheme is case-insensitive; the token is not.
-        for (value, accepted) in [("bearer s3cret", true), ("BEARER s3cret", true), ("Bearer  s3cret", true), ("Basic s3cret", false), ("Bearer S3CRET", false), ("Bearers3cret", false)] {
+        for (value, accepted) in
+            [("bearer s3cret", true), ("BEARER s3cret", true), ("Bearer  s3cret", true), ("Basic s3cret", false), ("Bearer S3CRET", false), ("Bearers3cret", false)]
+        {
             let mut r = Request::new(());
             r.metadata_mut().insert("authorization", value.parse().unwrap());
             assert_eq!(auth.call(r).is_ok(), accepted, "{value:?}");

@@ -70,7 +70,11 @@ impl Uploads {
     pub fn admit(&self) -> Result<UploadSlot, MasterError> {
         match &self.slots {
             None => Ok(UploadSlot(None)),
-            Some(s) => s.clone().try_acquire_owned().map(|p| UploadSlot(Some(p))).map_err(|_| MasterError::Busy(format!("{} uploads are already being received (--max-concurrent-uploads); retry shortly", self.limits.max_concurrent))),
+            Some(s) => s
+                .clone()
+                .try_acquire_owned()
+                .map(|p| UploadSlot(Some(p)))
+                .map_err(|_| MasterError::Busy(format!("{} uploads are already being received (--max-concurrent-uploads); retry shortly", self.limits.max_concurrent))),
         }
     }
 
@@ -104,7 +108,9 @@ pub enum Budget {
 
 /// The error for a quota of which `used` bytes are taken (kept or being uploaded).
 pub(crate) fn quota_error(quota: u64, used: u64) -> MasterError {
-    MasterError::QuotaExceeded(format!("this token's jobs keep or are uploading {used} bytes on the master, and its quota is {quota} bytes (--upload-quota-mib); delete finished jobs with `reyes delete`"))
+    MasterError::QuotaExceeded(format!(
+        "this token's jobs keep or are uploading {used} bytes on the master, and its quota is {quota} bytes (--upload-quota-mib); delete finished jobs with `reyes delete`"
+    ))
 }
 
 /// Quota bytes an upload reserves at a time (fewer lock round trips than one per chunk).
@@ -208,17 +214,18 @@ pub fn upload_io(client_path: &str, e: std::io::Error) -> MasterError {
     const ENOSPC: i32 = 28;
     const EDQUOT: i32 = 122;
     let full = matches!(e.kind(), std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded) || matches!(e.raw_os_error(), Some(ENOSPC | EDQUOT));
-    if full {
-        MasterError::DiskFull { path: client_path.to_string() }
-    } else {
-        MasterError::Upload { path: client_path.to_string(), source: e }
-    }
+    if full { MasterError::DiskFull { path: client_path.to_string() } } else { MasterError::Upload { path: client_path.to_string(), source: e } }
 }
 
 /// Receives the chunks of an upload into `scene_dir`, at most `budget.0` bytes; returns the job
 /// spec and the bytes received. Each chunk is written before the next is read, so memory holds
 /// one chunk (and the transport's window) whatever the upload's size.
-pub async fn receive(stream: &mut Streaming<pb::SubmitChunk>, scene_dir: &Path, budget: (u64, Budget), reservation: &mut QuotaReservation) -> Result<(pb::JobSpec, u64), MasterError> {
+pub async fn receive(
+    stream: &mut Streaming<pb::SubmitChunk>,
+    scene_dir: &Path,
+    budget: (u64, Budget),
+    reservation: &mut QuotaReservation,
+) -> Result<(pb::JobSpec, u64), MasterError> {
     let (max_bytes, limit) = budget;
     let mut spec = None;
     let mut current: Option<(String, tokio::fs::File)> = None;

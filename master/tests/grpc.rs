@@ -17,7 +17,6 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
 
-
 fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
     use reyes_core::camera::Camera;
     use reyes_core::filter::Filter;
@@ -27,7 +26,20 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
     FrameSetup {
         frame: 0,
         camera: Camera::perspective(w, h, 45.0),
-        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, solids: Default::default(), depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0, blur: None, aov_stride: 0 },
+        hider: HiderConfig {
+            samples_x: 1,
+            samples_y: 1,
+            jitter: false,
+            seed: 0,
+            filter: Filter::default(),
+            transparency: false,
+            solids: Default::default(),
+            depth_filter: DepthFilter::Min,
+            near: 0.1,
+            far: 1000.0,
+            blur: None,
+            aov_stride: 0,
+        },
         bucket_size: bucket,
         limits: RenderLimits::default(),
         attrs: vec![],
@@ -35,7 +47,15 @@ fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
         exposure: Exposure::default(),
         background: None,
         imager: None,
-        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None, append: false }],
+        displays: vec![DisplaySpec {
+            path: "out.png".into(),
+            format: ImageFormat::Png,
+            mode: DisplayMode::Rgba,
+            quantize: Quantize::default(),
+            tile: 0,
+            depth_camera: None,
+            append: false,
+        }],
         effects: Effects::default(),
         shadow_bias: 0.0,
         user_options: Vec::new(),
@@ -215,7 +235,15 @@ async fn hand_worker_with_slots(url: &str, name: &str, slots: u32) -> (tokio::sy
     let mut w = pb::worker_client::WorkerClient::new(ch);
     let (tx, rx) = tokio::sync::mpsc::channel(8);
     let wmsg = |m| pb::WorkerMessage { msg: Some(m) };
-    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots, ..Default::default() };
+    let reg = pb::Register {
+        name: name.into(),
+        cores: 1,
+        memory_bytes: 1,
+        build_version: reyes_proto::BUILD_VERSION.into(),
+        protocol_version: reyes_proto::PROTOCOL_VERSION,
+        slots,
+        ..Default::default()
+    };
     tx.send(wmsg(pb::worker_message::Msg::Register(reg))).await.unwrap();
     for _ in 0..slots {
         tx.send(wmsg(pb::worker_message::Msg::AskBucket(pb::AskBucket {}))).await.unwrap();
@@ -375,7 +403,9 @@ async fn health_and_reflection_are_served() {
     let mut h = tonic_health::pb::health_client::HealthClient::new(ch.clone());
     let r = h.check(tonic_health::pb::HealthCheckRequest { service: "reyes.v1.Client".into() }).await.unwrap().into_inner();
     assert_eq!(r.status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
-    use tonic_reflection::pb::v1::{ServerReflectionRequest, server_reflection_client::ServerReflectionClient, server_reflection_request::MessageRequest, server_reflection_response::MessageResponse};
+    use tonic_reflection::pb::v1::{
+        ServerReflectionRequest, server_reflection_client::ServerReflectionClient, server_reflection_request::MessageRequest, server_reflection_response::MessageResponse,
+    };
     let mut r = ServerReflectionClient::new(ch);
     let req = ServerReflectionRequest { host: String::new(), message_request: Some(MessageRequest::ListServices(String::new())) };
     let mut resp = r.server_reflection_info(tokio_stream::iter(vec![req])).await.unwrap().into_inner();
@@ -388,7 +418,9 @@ async fn health_and_reflection_are_served() {
     }
     // The older v1alpha protocol too (Python's grpcio-reflection, older grpcurl).
     {
-        use tonic_reflection::pb::v1alpha::{ServerReflectionRequest, server_reflection_client::ServerReflectionClient, server_reflection_request::MessageRequest, server_reflection_response::MessageResponse};
+        use tonic_reflection::pb::v1alpha::{
+            ServerReflectionRequest, server_reflection_client::ServerReflectionClient, server_reflection_request::MessageRequest, server_reflection_response::MessageResponse,
+        };
         let ch = reyes_worker::connect::connect(&addr(&farm.url, None)).await.unwrap();
         let mut r = ServerReflectionClient::new(ch);
         let req = ServerReflectionRequest { host: String::new(), message_request: Some(MessageRequest::ListServices(String::new())) };
@@ -503,12 +535,17 @@ async fn a_full_disk_fails_the_submission_with_resource_exhausted_and_keeps_earl
 
 /// A square over the whole frame whose surface looks `maps/a.tif` up (the file is not a real
 /// TIFF: the lookup gives its fill, after the worker fetched it).
-const TEXTURED_SCENE: &str = "##RenderMan RIB\nFormat 48 32 1\nWorldBegin\nSurface \"paintedplastic\" \"texturename\" \"maps/a.tif\"\nPolygon \"P\" [-10 -10 5  10 -10 5  10 10 5  -10 10 5]\nWorldEnd\n";
+const TEXTURED_SCENE: &str =
+    "##RenderMan RIB\nFormat 48 32 1\nWorldBegin\nSurface \"paintedplastic\" \"texturename\" \"maps/a.tif\"\nPolygon \"P\" [-10 -10 5  10 -10 5  10 10 5  -10 10 5]\nWorldEnd\n";
 
 /// Submits `scene.rib` (TEXTURED_SCENE) and the texture-like file `maps/a.tif`.
 async fn submit_with_texture(c: &mut Client, texels: &[u8]) -> pb::JobRef {
     let chunks = vec![
-        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0, ..Default::default() }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk {
+            spec: Some(pb::JobSpec { name: "t".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0, ..Default::default() }),
+            path: String::new(),
+            data: Default::default(),
+        },
         pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: TEXTURED_SCENE.as_bytes().to_vec().into() },
         pb::SubmitChunk { spec: None, path: "maps/a.tif".into(), data: texels.to_vec().into() },
     ];

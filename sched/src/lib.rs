@@ -782,7 +782,8 @@ impl<J> Scheduler<J> {
         // Final in the recorded state: its left and upper neighbours settled (or quiet).
         let was_final = |b: BucketId| {
             let settled_or_quiet = |k: usize| is_settled[k] || self.quiet[k];
-            self.quiet[self.idx(b)] || ((b.i == 0 || settled_or_quiet(self.idx(BucketId::new(b.i - 1, b.j)))) && (b.j == 0 || settled_or_quiet(self.idx(BucketId::new(b.i, b.j - 1)))))
+            self.quiet[self.idx(b)]
+                || ((b.i == 0 || settled_or_quiet(self.idx(BucketId::new(b.i - 1, b.j)))) && (b.j == 0 || settled_or_quiet(self.idx(BucketId::new(b.i, b.j - 1)))))
         };
         for (b, _) in &settled {
             if !was_final(*b) {

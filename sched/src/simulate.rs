@@ -293,7 +293,10 @@ mod tests {
 
     /// Buckets of cost 10 whose last 1 must follow their junk.
     fn uniform(nx: u32, ny: u32) -> Vec<BucketCost> {
-        (0..ny).flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j))).map(|b| BucketCost { bucket: b, cost: 10, late: 1, forwarded: 10, sampling: 8, quiet: false, empty: false }).collect()
+        (0..ny)
+            .flat_map(|j| (0..nx).map(move |i| BucketId::new(i, j)))
+            .map(|b| BucketCost { bucket: b, cost: 10, late: 1, forwarded: 10, sampling: 8, quiet: false, empty: false })
+            .collect()
     }
 
     #[test]

@@ -64,7 +64,10 @@ pub struct Rendered {
 pub fn render(path: &Path, overrides: Overrides, threads: usize, shuffle: Option<u64>) -> Rendered {
     let scene = scene::load(path, &LoadOptions { overrides, root: None }).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let diagnostics = scene.diagnostics.clone();
-    let makes_maps = scene.frames.iter().any(|f| !f.make_shadows.is_empty() || !f.make_textures.is_empty() || f.setup.displays.iter().any(|d| d.format == reyes_core::output::ImageFormat::DepthMap));
+    let makes_maps = scene
+        .frames
+        .iter()
+        .any(|f| !f.make_shadows.is_empty() || !f.make_textures.is_empty() || f.setup.displays.iter().any(|d| d.format == reyes_core::output::ImageFormat::DepthMap));
     let files = tempfile::tempdir().unwrap_or_else(|e| panic!("tempdir: {e}"));
     let places = FolderPlaces { out_dir: files.path().to_path_buf(), scene_dir: path.parent().map(Path::to_path_buf).unwrap_or_default() };
     let mut frames = scene.frames;

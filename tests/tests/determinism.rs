@@ -231,9 +231,15 @@ fn random_in_light_and_atmosphere_shaders_is_the_same_for_any_thread_count_and_b
     // A light and an atmosphere drawing random() behind a built-in surface: their streams
     // were never seeded per grid, so they went on from whatever grid the thread shaded before.
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("flicker.sl"), "light flicker(float intensity = 1) { solar(vector \"shader\" (0, 0, 1), 0) { Cl = intensity * color(random(), random(), random()); } }\n").unwrap();
+    std::fs::write(
+        dir.path().join("flicker.sl"),
+        "light flicker(float intensity = 1) { solar(vector \"shader\" (0, 0, 1), 0) { Cl = intensity * color(random(), random(), random()); } }\n",
+    )
+    .unwrap();
     std::fs::write(dir.path().join("speckle.sl"), "volume speckle() { Ci *= 0.5 + 0.5 * random(); }\n").unwrap();
-    let mut rib = String::from("Format 96 64 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [8 8]\nProjection \"perspective\" \"fov\" 45\nWorldBegin\nLightSource \"flicker\" 1\nAtmosphere \"speckle\"\nSurface \"matte\"\n");
+    let mut rib = String::from(
+        "Format 96 64 1\nPixelSamples 2 2\nOption \"limits\" \"bucketsize\" [8 8]\nProjection \"perspective\" \"fov\" 45\nWorldBegin\nLightSource \"flicker\" 1\nAtmosphere \"speckle\"\nSurface \"matte\"\n",
+    );
     for k in 0..6 {
         rib.push_str(&format!("AttributeBegin\nTranslate {} {} 6\nSphere 0.8 -0.8 0.8 360\nAttributeEnd\n", (k % 3) as f32 * 1.8 - 1.8, (k / 3) as f32 * 1.6 - 0.8));
     }
@@ -266,8 +272,8 @@ impl reyes_core::render::BucketSink for Collect {
 /// their rows (`reach_rows`, as a master sends a band), and those must be fewer.
 #[test]
 fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
-    use reyes_core::render::{BucketId, BucketRenderer, RenderStats, WorkItem};
     use reyes_core::render::Part;
+    use reyes_core::render::{BucketId, BucketRenderer, RenderStats, WorkItem};
     for (rel, bucket_size, filter, aovs) in [
         ("tests/scenes/teapot_small.rib", 32, None, false),
         ("tests/scenes/teapot_small.rib", 64, None, false),
@@ -345,7 +351,10 @@ fn every_band_of_a_shared_bucket_is_the_whole_buckets_rows_bit_for_bit() {
                         encoded.push(reyes_core::render::frame::encode_bucket_band(&setup, &band));
                         let (a, e) = p.rows(px.height);
                         assert_eq!((band.x0, band.y0, band.width, band.height), (px.x0, px.y0 + a, px.width, e - a), "{rel}: {b} part {index}/{of}");
-                        assert!(rows(&px, a, e) == bits(&band), "{rel} (bucket {bucket_size}, filter {filter:?}, output variables {aovs}): {b} part {index}/{of} differs from the whole bucket's rows");
+                        assert!(
+                            rows(&px, a, e) == bits(&band),
+                            "{rel} (bucket {bucket_size}, filter {filter:?}, output variables {aovs}): {b} part {index}/{of} differs from the whole bucket's rows"
+                        );
                         if index == 0 {
                             assert_eq!(sent.0, junk.0, "{rel}: {b} part 0 of {of} sends the whole bucket's junk");
                         } else {
@@ -402,7 +411,9 @@ fn quiet_buckets_and_filing_big_primitives_as_pieces_change_no_pixel() {
     .collect();
     if let Some(shared) = reyes_tests::shared_scenes("quiet_buckets_and_filing_big_primitives_as_pieces_change_no_pixel") {
         let regression = shared.join("aqsis-regression/RIBs");
-        for rel in ["Subdivision/sds_displacement.rib", "Curves/bezier.rib", "Points/points1.rib", "DepthOfField/dofmb.rib", "MotionBlur/mblur2a.rib", "Procedurals/delayedproc.rib"] {
+        for rel in
+            ["Subdivision/sds_displacement.rib", "Curves/bezier.rib", "Points/points1.rib", "DepthOfField/dofmb.rib", "MotionBlur/mblur2a.rib", "Procedurals/delayedproc.rib"]
+        {
             scenes.push((regression.join(rel), false));
         }
     }

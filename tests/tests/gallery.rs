@@ -13,7 +13,6 @@ use reyes_core::scene::Overrides;
 use reyes_tests::{render, repo_root, shared_scenes};
 use std::path::{Path, PathBuf};
 
-
 /// True when the scene uses only implemented requests, and shaders that are built in or found
 /// as `.sl` files that compile (what the scene builder would skip, it reports in `skipped`).
 fn supported(scene: &Path) -> bool {
@@ -75,17 +74,20 @@ fn render_and_compare(scenes: &Path, rel: &str, reference: Option<PathBuf>, out:
     let name = rel.trim_end_matches(".rib").replace('/', "_");
     let mut row = Row { name: name.clone(), scene: rel.to_string(), reference: None, rmse: None, ssim: None, seconds };
     if let Some(refp) = reference.filter(|p| p.is_file())
-        && let Ok(ref_img) = load_image_linear(&refp) {
-            if ref_img.width == r.image.width && ref_img.height == r.image.height
-                && let Ok(e) = compare(&on_black(&r.image), &on_black(&ref_img)) {
-                    row.rmse = Some(e.rmse);
-                    row.ssim = Some(e.ssim);
-                }
-            if let Some(dir) = out {
-                thumbnail(&ref_img, &dir.join(format!("{name}.aqsis.png")));
-                row.reference = Some(format!("{name}.aqsis.png"));
-            }
+        && let Ok(ref_img) = load_image_linear(&refp)
+    {
+        if ref_img.width == r.image.width
+            && ref_img.height == r.image.height
+            && let Ok(e) = compare(&on_black(&r.image), &on_black(&ref_img))
+        {
+            row.rmse = Some(e.rmse);
+            row.ssim = Some(e.ssim);
         }
+        if let Some(dir) = out {
+            thumbnail(&ref_img, &dir.join(format!("{name}.aqsis.png")));
+            row.reference = Some(format!("{name}.aqsis.png"));
+        }
+    }
     if let Some(dir) = out {
         thumbnail(&r.image, &dir.join(format!("{name}.png")));
     }
@@ -216,10 +218,9 @@ fn gallery_against_aqsis() {
 fn shadow_maps_and_lights_before_the_world_match_aqsis_within_tolerance() {
     let Some(scenes) = shared_scenes("shadow_maps_and_lights_before_the_world_match_aqsis_within_tolerance") else { return };
     let anim = "aqsis-regression/RIBs/Misc/anim.rib";
-    for (rel, reference, max_rmse, min_ssim) in [
-        ("aqsis-examples/vase.rib", Some(scenes.join("../reference-aqsis/vase__vase.png")), 0.25, 0.85),
-        (anim, regression_reference(&scenes, &scenes.join(anim)), 0.01, 0.99),
-    ] {
+    for (rel, reference, max_rmse, min_ssim) in
+        [("aqsis-examples/vase.rib", Some(scenes.join("../reference-aqsis/vase__vase.png")), 0.25, 0.85), (anim, regression_reference(&scenes, &scenes.join(anim)), 0.01, 0.99)]
+    {
         let row = render_and_compare(&scenes, rel, reference, None);
         let (rmse, ssim) = (row.rmse.expect("comparable"), row.ssim.expect("comparable"));
         assert!(rmse < max_rmse && ssim > min_ssim, "{rel}: RMSE {rmse:.4}, SSIM {ssim:.4}");

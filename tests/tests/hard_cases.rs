@@ -240,7 +240,11 @@ fn depth_of_field_focused_at_the_eye_stays_finite_and_bounded() {
 fn depth_of_field_focused_at_distance_zero_is_a_located_error_and_renders_in_focus() {
     let r = render(&hard("dof_focus_zero"), Overrides::default(), 2, None);
     assert!(!r.setup.effects.depth_of_field);
-    assert!(r.diagnostics.iter().any(|d| d.severity == Severity::Error && d.to_string().contains("dof_focus_zero.rib:6:1") && d.message.contains("DepthOfField")), "{:?}", r.diagnostics);
+    assert!(
+        r.diagnostics.iter().any(|d| d.severity == Severity::Error && d.to_string().contains("dof_focus_zero.rib:6:1") && d.message.contains("DepthOfField")),
+        "{:?}",
+        r.diagnostics
+    );
     assert!(coverage(&r.image) > 0.05);
 }
 
@@ -276,7 +280,11 @@ fn a_zero_length_shutter_draws_the_motion_block_sharp_at_the_shutter_time() {
 #[test]
 fn motion_keys_out_of_order_are_a_located_error_and_the_first_key_is_drawn() {
     let r = render(&hard("motion_keys_out_of_order"), Overrides::default(), 2, None);
-    assert!(r.diagnostics.iter().any(|d| d.severity == Severity::Error && d.to_string().contains("motion_keys_out_of_order.rib:11:5") && d.message.contains("strictly increasing")), "{:?}", r.diagnostics);
+    assert!(
+        r.diagnostics.iter().any(|d| d.severity == Severity::Error && d.to_string().contains("motion_keys_out_of_order.rib:11:5") && d.message.contains("strictly increasing")),
+        "{:?}",
+        r.diagnostics
+    );
     assert!(!r.setup.effects.motion_blur);
     assert!(coverage(&r.image) > 0.05);
 }
@@ -311,7 +319,11 @@ fn perspective_in_the_camera_or_world_transform_draws_what_a_perspective_project
 fn a_primitive_behind_a_perspectives_eye_plane_is_a_located_warning_and_the_rest_draws() {
     let r = render(&perspective("behind_eye"), Overrides::default(), 2, None);
     for at in ["behind_eye.rib:16:3", "behind_eye.rib:21:3"] {
-        assert!(r.diagnostics.iter().any(|d| d.severity == Severity::Warning && d.to_string().contains(at) && d.message.contains("eye plane of a Perspective")), "{at}: {:?}", r.diagnostics);
+        assert!(
+            r.diagnostics.iter().any(|d| d.severity == Severity::Warning && d.to_string().contains(at) && d.message.contains("eye plane of a Perspective")),
+            "{at}: {:?}",
+            r.diagnostics
+        );
     }
     // The sphere in front: about 0.8/(tan 30° · 3) of the half-height, a disc of ~20 % coverage.
     let c = coverage(&r.image);

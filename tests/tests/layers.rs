@@ -22,7 +22,15 @@ fn messages(r: &reyes_tests::Rendered) -> Vec<String> {
 
 #[test]
 fn a_lone_standard_layer_draws_as_its_builtin_shader() {
-    for (name, params) in [("matte", "\"Kd\" .7"), ("plastic", "\"Ks\" .8 \"roughness\" .2 \"specularcolor\" [1 .5 .5]"), ("metal", "\"roughness\" .3"), ("shinymetal", ""), ("paintedplastic", ""), ("constant", ""), ("defaultsurface", "")] {
+    for (name, params) in [
+        ("matte", "\"Kd\" .7"),
+        ("plastic", "\"Ks\" .8 \"roughness\" .2 \"specularcolor\" [1 .5 .5]"),
+        ("metal", "\"roughness\" .3"),
+        ("shinymetal", ""),
+        ("paintedplastic", ""),
+        ("constant", ""),
+        ("defaultsurface", ""),
+    ] {
         let (plain, _a) = render_in_folder(&[("scene.rib", &scene(&format!("Surface \"{name}\" {params}")))]);
         let (layered, _b) = render_in_folder(&[("scene.rib", &scene(&format!("ShaderLayer \"surface\" \"{name}\" \"only\" {params}")))]);
         assert!(messages(&layered).is_empty(), "{name}: {:?}", messages(&layered));
@@ -38,7 +46,9 @@ const TINT: &str = "surface tint(float gain = 1; output varying float done = 0;)
 
 #[test]
 fn a_connected_output_becomes_a_later_layers_global() {
-    let connected = scene("ShaderLayer \"surface\" \"texmap\" \"pattern\"\nShaderLayer \"surface\" \"constant\" \"look\"\nConnectShaderLayers \"surface\" \"pattern\" \"Cout\" \"look\" \"Cs\"");
+    let connected = scene(
+        "ShaderLayer \"surface\" \"texmap\" \"pattern\"\nShaderLayer \"surface\" \"constant\" \"look\"\nConnectShaderLayers \"surface\" \"pattern\" \"Cout\" \"look\" \"Cs\"",
+    );
     let unconnected = scene("ShaderLayer \"surface\" \"texmap\" \"pattern\"\nShaderLayer \"surface\" \"constant\" \"look\"");
     let (a, _a) = render_in_folder(&[("scene.rib", &connected), ("texmap.sl", TEXMAP)]);
     let (b, _b) = render_in_folder(&[("scene.rib", &unconnected), ("texmap.sl", TEXMAP)]);
@@ -54,7 +64,8 @@ fn a_connected_output_becomes_a_later_layers_global() {
 fn layers_run_in_order_on_shared_globals_and_connect_to_parameters() {
     // Layer two starts from layer one's Ci, and its gain comes from layer one's parameter.
     let gain = "surface gainsource(output uniform float g = 0.5;) { Ci = Cs; Oi = Os; }";
-    let stacked = scene("ShaderLayer \"surface\" \"gainsource\" \"one\" \"g\" 0.5\nShaderLayer \"surface\" \"tint\" \"two\"\nConnectShaderLayers \"surface\" \"one\" \"g\" \"two\" \"gain\"");
+    let stacked =
+        scene("ShaderLayer \"surface\" \"gainsource\" \"one\" \"g\" 0.5\nShaderLayer \"surface\" \"tint\" \"two\"\nConnectShaderLayers \"surface\" \"one\" \"g\" \"two\" \"gain\"");
     let (r, _d) = render_in_folder(&[("scene.rib", &stacked), ("gainsource.sl", gain), ("tint.sl", TINT)]);
     assert!(messages(&r).is_empty(), "{:?}", messages(&r));
     let c = centre(&r);
@@ -66,10 +77,18 @@ fn layers_run_in_order_on_shared_globals_and_connect_to_parameters() {
 
 #[test]
 fn bad_layer_connections_are_located_warnings_and_the_layers_still_draw() {
-    let bad = scene("ShaderLayer \"surface\" \"texmap\" \"pattern\"\nShaderLayer \"surface\" \"constant\" \"look\"\nConnectShaderLayers \"surface\" \"look\" \"Ci\" \"pattern\" \"Cout\"\nConnectShaderLayers \"surface\" \"pattern\" \"Cout\" \"nowhere\" \"Cs\"\nConnectShaderLayers \"surface\" \"pattern\" \"nothing\" \"look\" \"Cs\"\nShaderLayer \"imager\" \"texmap\" \"x\"\nShaderLayer \"surface\" \"nosuchshader\" \"y\"");
+    let bad = scene(
+        "ShaderLayer \"surface\" \"texmap\" \"pattern\"\nShaderLayer \"surface\" \"constant\" \"look\"\nConnectShaderLayers \"surface\" \"look\" \"Ci\" \"pattern\" \"Cout\"\nConnectShaderLayers \"surface\" \"pattern\" \"Cout\" \"nowhere\" \"Cs\"\nConnectShaderLayers \"surface\" \"pattern\" \"nothing\" \"look\" \"Cs\"\nShaderLayer \"imager\" \"texmap\" \"x\"\nShaderLayer \"surface\" \"nosuchshader\" \"y\"",
+    );
     let (r, _d) = render_in_folder(&[("scene.rib", &bad), ("texmap.sl", TEXMAP)]);
     let m = messages(&r);
-    for (line, what) in [(11, "a value can only flow to a later layer"), (12, "no layer \"nowhere\""), (13, "no parameter or global \"nothing\""), (14, "only surface and displacement"), (15, "unknown shader \"nosuchshader\"")] {
+    for (line, what) in [
+        (11, "a value can only flow to a later layer"),
+        (12, "no layer \"nowhere\""),
+        (13, "no parameter or global \"nothing\""),
+        (14, "only surface and displacement"),
+        (15, "unknown shader \"nosuchshader\""),
+    ] {
         assert!(m.iter().any(|x| x.contains(&format!("scene.rib:{line}:")) && x.contains(what)), "no located message for line {line} ({what}): {m:?}");
     }
     // The two good layers still draw constant's Cs.
@@ -79,7 +98,9 @@ fn bad_layer_connections_are_located_warnings_and_the_layers_still_draw() {
 
 #[test]
 fn a_later_plain_surface_replaces_the_layers() {
-    let s = scene("ShaderLayer \"surface\" \"texmap\" \"pattern\"\nShaderLayer \"surface\" \"constant\" \"look\"\nConnectShaderLayers \"surface\" \"pattern\" \"Cout\" \"look\" \"Cs\"\nSurface \"constant\"");
+    let s = scene(
+        "ShaderLayer \"surface\" \"texmap\" \"pattern\"\nShaderLayer \"surface\" \"constant\" \"look\"\nConnectShaderLayers \"surface\" \"pattern\" \"Cout\" \"look\" \"Cs\"\nSurface \"constant\"",
+    );
     let (r, _d) = render_in_folder(&[("scene.rib", &s), ("texmap.sl", TEXMAP)]);
     let c = centre(&r);
     assert!((c[0] - 0.9).abs() < 1e-3 && (c[2] - 0.3).abs() < 1e-3, "centre {c:?}");
@@ -94,7 +115,9 @@ fn displacement_layers_add_up_and_take_connected_amounts() {
     let none = scene(bound);
     let one = scene(&format!("{bound}Displacement \"push\" \"amount\" 0.5"));
     // 0.25 given, then 0.25 handed from layer a's `next`: 0.5 in all.
-    let two = scene(&format!("{bound}ShaderLayer \"displacement\" \"push\" \"a\" \"amount\" 0.25\nShaderLayer \"displacement\" \"push\" \"b\"\nConnectShaderLayers \"displacement\" \"a\" \"next\" \"b\" \"amount\""));
+    let two = scene(&format!(
+        "{bound}ShaderLayer \"displacement\" \"push\" \"a\" \"amount\" 0.25\nShaderLayer \"displacement\" \"push\" \"b\"\nConnectShaderLayers \"displacement\" \"a\" \"next\" \"b\" \"amount\""
+    ));
     let (z, _z) = render_in_folder(&[("scene.rib", &none), ("push.sl", push)]);
     let (a, _a) = render_in_folder(&[("scene.rib", &one), ("push.sl", push)]);
     let (b, _b) = render_in_folder(&[("scene.rib", &two), ("push.sl", push)]);

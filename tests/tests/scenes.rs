@@ -86,7 +86,6 @@ fn solids_show_only_the_surfaces_of_their_set_operations() {
     assert!(reyes_tests::same_bits(img, &other.image), "solids render the same whatever the threads and bucket order");
 }
 
-
 #[test]
 fn clipping_planes_clip_the_side_their_normal_points_to_at_micropolygon_resolution() {
     let r = render(&project_scene("tests/scenes/clipping_plane.rib"), Overrides::default(), 2, None);

@@ -11,12 +11,7 @@ use std::path::Path;
 fn builtin_against_compiled(scenes: &Path, scene: &str) -> f64 {
     let path = scenes.join(scene);
     let builtin = render(&path, Overrides { builtin_shaders: Some(true), ..Default::default() }, 2, None);
-    let compiled = render(
-        &path,
-        Overrides { builtin_shaders: Some(false), shader_dirs: vec![scenes.join("aqsis-shaders-standard")], ..Default::default() },
-        2,
-        None,
-    );
+    let compiled = render(&path, Overrides { builtin_shaders: Some(false), shader_dirs: vec![scenes.join("aqsis-shaders-standard")], ..Default::default() }, 2, None);
     // The compiled render must really have run the shaders' source.
     assert!(!compiled.setup.shaders.is_empty(), "{scene}: no shader was compiled");
     compare(&builtin.image, &compiled.image).map(|m| m.rmse).unwrap_or(f64::INFINITY)
@@ -136,12 +131,7 @@ fn the_background_imager_compiled_from_its_source_matches_the_builtin() {
     let path = dir.path().join("scene.rib");
     std::fs::write(&path, scene).expect("write");
     let builtin = render(&path, Overrides { builtin_shaders: Some(true), ..Default::default() }, 2, None);
-    let compiled = render(
-        &path,
-        Overrides { builtin_shaders: Some(false), shader_dirs: vec![scenes.join("aqsis-shaders-standard")], ..Default::default() },
-        2,
-        None,
-    );
+    let compiled = render(&path, Overrides { builtin_shaders: Some(false), shader_dirs: vec![scenes.join("aqsis-shaders-standard")], ..Default::default() }, 2, None);
     assert!(compiled.setup.imager.is_some(), "background.sl ran as a compiled imager");
     assert!(builtin.setup.imager.is_none() && builtin.setup.background.is_some());
     let rmse = compare(&builtin.image, &compiled.image).map(|m| m.rmse).unwrap_or(f64::INFINITY);
@@ -170,7 +160,9 @@ fn shaders_read_user_options_and_attributes_and_the_objects_name() {
         float d = attribute(\"user:nothing\", unset);
         Ci = color(a * (pass == \"bake\" ? 1 : 0.5), b * id / 4, c * (name == \"ball\" ? 1 : 0.5) + d + unset); Oi = 1; }";
     let scene = CAMERA.replace("WorldBegin", "Option \"user\" \"string pass\" \"bake\"\nWorldBegin");
-    let scene = format!("{scene}Attribute \"user\" \"float id\" [1]\nAttribute \"user\" \"float id\" [3]\nAttribute \"identifier\" \"name\" \"ball\"\nSurface \"asks\"\nSphere 1 -1 1 360\nWorldEnd\n");
+    let scene = format!(
+        "{scene}Attribute \"user\" \"float id\" [1]\nAttribute \"user\" \"float id\" [3]\nAttribute \"identifier\" \"name\" \"ball\"\nSurface \"asks\"\nSphere 1 -1 1 360\nWorldEnd\n"
+    );
     let (r, _d) = render_in_folder(&[("scene.rib", &scene), ("asks.sl", surface)]);
     let centre = r.image.rgba[32 * 64 + 32];
     assert_close(&centre[..3], &[1.0, 0.75, 1.5], "the pass option, the last id attribute, the name; an unset one left at 0.5");
@@ -244,7 +236,9 @@ fn a_light_sees_the_normal_of_the_first_lighting_call() {
     let ambient_first = "surface af() { normal Nf = faceforward(normalize(N), I); color a = ambient(); color d = diffuse(Nf); Ci = a + d; Oi = 1; }";
     let diffuse_first = "surface df() { normal Nf = faceforward(normalize(N), I); color d = diffuse(Nf); color a = ambient(); Ci = a + d; Oi = 1; }";
     // The camera at the origin looks down +z; the plane's N is +z (away from the camera).
-    let scene = |surface: &str| format!("Format 8 8 1\nScreenWindow -1 1 -1 1\nWorldBegin\nLightSource \"nz\" 1\nSurface \"{surface}\"\nPolygon \"P\" [-2 -2 5  2 -2 5  2 2 5  -2 2 5]\nWorldEnd\n");
+    let scene = |surface: &str| {
+        format!("Format 8 8 1\nScreenWindow -1 1 -1 1\nWorldBegin\nLightSource \"nz\" 1\nSurface \"{surface}\"\nPolygon \"P\" [-2 -2 5  2 -2 5  2 2 5  -2 2 5]\nWorldEnd\n")
+    };
     let centre = |surface: &str| {
         let (r, _d) = render_in_folder(&[("scene.rib", &scene(surface)), ("nz.sl", light), ("af.sl", ambient_first), ("df.sl", diffuse_first)]);
         r.image.rgba[4 * 8 + 4][0]

@@ -84,7 +84,19 @@ impl WorkerConfig {
     /// Defaults: `HOST-PID` as the name, one thread per core, reconnecting, 1 MiB junk batches.
     pub fn new(master: MasterAddress) -> Self {
         let threads = std::thread::available_parallelism().map(|n| n.get() as u32).unwrap_or(1);
-        WorkerConfig { master, name: default_name(), threads, reconnect: true, junk_batch_bytes: reyes_proto::BATCH_BYTES, crash: None, slow_last_part: None, cache_dir: None, cache_bytes: DEFAULT_CACHE_BYTES, tags: Vec::new(), keepalive: connect::DEFAULT_KEEPALIVE }
+        WorkerConfig {
+            master,
+            name: default_name(),
+            threads,
+            reconnect: true,
+            junk_batch_bytes: reyes_proto::BATCH_BYTES,
+            crash: None,
+            slow_last_part: None,
+            cache_dir: None,
+            cache_bytes: DEFAULT_CACHE_BYTES,
+            tags: Vec::new(),
+            keepalive: connect::DEFAULT_KEEPALIVE,
+        }
     }
 }
 
@@ -135,7 +147,9 @@ pub enum WorkerError {
 
 fn classify(status: tonic::Status) -> WorkerError {
     match status.code() {
-        tonic::Code::Unauthenticated | tonic::Code::PermissionDenied | tonic::Code::FailedPrecondition | tonic::Code::InvalidArgument => WorkerError::Refused(format!("{}: {}", status.code(), status.message())),
+        tonic::Code::Unauthenticated | tonic::Code::PermissionDenied | tonic::Code::FailedPrecondition | tonic::Code::InvalidArgument => {
+            WorkerError::Refused(format!("{}: {}", status.code(), status.message()))
+        }
         _ => WorkerError::Stream(format!("{}: {}", status.code(), status.message())),
     }
 }
@@ -270,7 +284,19 @@ fn is_last_part(step: u8) -> bool {
 
 impl Held {
     fn new(task: u64, bucket: BucketId, part: Part) -> Self {
-        Held { task, bucket, part, items: Vec::new(), running: false, cancelled: Arc::new(AtomicBool::new(false)), eob: false, last: false, parked: None, sampling: false, bands: Arc::default() }
+        Held {
+            task,
+            bucket,
+            part,
+            items: Vec::new(),
+            running: false,
+            cancelled: Arc::new(AtomicBool::new(false)),
+            eob: false,
+            last: false,
+            parked: None,
+            sampling: false,
+            bands: Arc::default(),
+        }
     }
 
     /// What a free thread slot should do with this bucket now (`None`: nothing yet), as one of
@@ -331,17 +357,34 @@ enum FromRender {
     Forwarded(pb::Forwarded),
     /// `failure` says why the bucket could not be rendered (the master re-issues it elsewhere).
     /// `baked`: what its shaders baked, in pieces, sent before `result`.
-    Done { key: Key, renderer: BucketRenderer, result: Option<pb::Result>, baked: Vec<pb::Baked>, crash: bool, failure: Option<String> },
+    Done {
+        key: Key,
+        renderer: BucketRenderer,
+        result: Option<pb::Result>,
+        baked: Vec<pb::Baked>,
+        crash: bool,
+        failure: Option<String>,
+    },
     /// An early part is rendered; the bucket waits for its last junk. `rest` is early work left
     /// for later because a finished neighbour made another bucket urgent.
     /// `scratch` is the parked renderer's rebuildable buffers, for the next bucket to start.
     /// `sampling`: the bucket had forwarded its junk and yielded its slot mid-sampling.
-    Parked { key: Key, renderer: BucketRenderer, stats: RenderStats, rest: Vec<Bytes>, scratch: RenderScratch, sampling: bool },
+    Parked {
+        key: Key,
+        renderer: BucketRenderer,
+        stats: RenderStats,
+        rest: Vec<Bytes>,
+        scratch: RenderScratch,
+        sampling: bool,
+    },
     /// A render thread panicked.
     Panicked(Key),
     /// An INIT's files can be had (the task's files, fetched as lookups need them, and its
     /// shadow maps, fetched and loaded), or why not.
-    FilesReady { task: u64, ready: Result<(Arc<files::JobFiles>, Vec<reyes_core::shadow::ShadowMap>), String> },
+    FilesReady {
+        task: u64,
+        ready: Result<(Arc<files::JobFiles>, Vec<reyes_core::shadow::ShadowMap>), String>,
+    },
 }
 
 /// Forwards spill to the master in byte-bounded JUNK batches.
@@ -548,7 +591,9 @@ fn render(job: RenderJob) {
         let encoded = if part.is_whole() { reyes_core::render::frame::encode_bucket(&setup, px) } else { reyes_core::render::frame::encode_bucket_band(&setup, px) };
         let encoded = join_if_all_in(&setup, part, encoded, &bands);
         match (postcard::to_allocvec(&encoded), postcard::to_allocvec(&stats)) {
-            (Ok(p), Ok(s)) => Some(pb::Result { lease: Some(lease), pixels: Bytes::from(p), stats: Bytes::from(s), render_ms: t0.elapsed().as_millis() as u64, peak_rss_bytes: peak_rss_bytes() }),
+            (Ok(p), Ok(s)) => {
+                Some(pb::Result { lease: Some(lease), pixels: Bytes::from(p), stats: Bytes::from(s), render_ms: t0.elapsed().as_millis() as u64, peak_rss_bytes: peak_rss_bytes() })
+            }
             _ => None,
         }
     };
@@ -573,13 +618,24 @@ fn baked_pieces(lease: pb::LeaseRef, baked: reyes_core::pointcloud::Baked) -> Re
         return Ok(Vec::new());
     }
     let floats = reyes_proto::BAKED_CHUNK_BYTES / std::mem::size_of::<f32>();
-    baked.split(floats).iter().map(|piece| postcard::to_allocvec(piece).map(|data| pb::Baked { lease: Some(lease), data: Bytes::from(data) }).map_err(|e| format!("the bucket's baked points do not encode: {e}"))).collect()
+    baked
+        .split(floats)
+        .iter()
+        .map(|piece| {
+            postcard::to_allocvec(piece).map(|data| pb::Baked { lease: Some(lease), data: Bytes::from(data) }).map_err(|e| format!("the bucket's baked points do not encode: {e}"))
+        })
+        .collect()
 }
 
 /// A band of a shared bucket whose worker holds every other band (BAND): the whole bucket,
 /// joined (a tiled TIFF's tile compressed here rather than on the master). Otherwise its own
 /// band.
-fn join_if_all_in(setup: &FrameSetup, part: Part, own: reyes_core::output::EncodedRegion, bands: &std::sync::Mutex<Vec<reyes_core::output::EncodedRegion>>) -> reyes_core::output::EncodedRegion {
+fn join_if_all_in(
+    setup: &FrameSetup,
+    part: Part,
+    own: reyes_core::output::EncodedRegion,
+    bands: &std::sync::Mutex<Vec<reyes_core::output::EncodedRegion>>,
+) -> reyes_core::output::EncodedRegion {
     let mut others = bands.lock().unwrap_or_else(|e| e.into_inner());
     if part.is_whole() || others.len() + 1 != usize::from(part.of) {
         return own;
@@ -622,7 +678,12 @@ impl RecentDisplays {
 fn join_for_master(displays: Option<&[reyes_core::output::DisplaySpec]>, j: pb::Join) -> pb::Joined {
     let mut joined = pb::Joined { task: j.task, i: j.i, j: j.j, ..Default::default() };
     let pixels = displays.ok_or_else(|| format!("no setup for task {}", j.task)).and_then(|displays| {
-        let bands = j.bands.iter().map(|b| postcard::from_bytes::<reyes_core::output::EncodedRegion>(b)).collect::<Result<Vec<_>, _>>().map_err(|e| format!("a band does not decode: {e}"))?;
+        let bands = j
+            .bands
+            .iter()
+            .map(|b| postcard::from_bytes::<reyes_core::output::EncodedRegion>(b))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| format!("a band does not decode: {e}"))?;
         let region = reyes_core::output::join_bands(&bands, displays).map_err(|e| format!("the bands do not join: {e}"))?;
         postcard::to_allocvec(&region).map_err(|e| format!("the joined bucket does not encode: {e}"))
     });
@@ -641,10 +702,17 @@ fn wmsg(m: pb::worker_message::Msg) -> pb::WorkerMessage {
 }
 
 /// One connection: register, then serve buckets until drained or the stream ends.
-async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: &std::sync::atomic::AtomicBool, cache: &Arc<tokio::sync::Mutex<files::FileCache>>) -> Result<Ended, WorkerError> {
+async fn session(
+    cfg: &WorkerConfig,
+    stop: &CancellationToken,
+    registered_flag: &std::sync::atomic::AtomicBool,
+    cache: &Arc<tokio::sync::Mutex<files::FileCache>>,
+) -> Result<Ended, WorkerError> {
     let channel = connect::connect_with_keepalive(&cfg.master, cfg.keepalive).await?;
     let max = reyes_proto::MAX_MESSAGE_BYTES;
-    let mut client = pb::worker_client::WorkerClient::with_interceptor(channel, TokenInterceptor::new(cfg.master.token.as_deref())?).max_decoding_message_size(max).max_encoding_message_size(max);
+    let mut client = pb::worker_client::WorkerClient::with_interceptor(channel, TokenInterceptor::new(cfg.master.token.as_deref())?)
+        .max_decoding_message_size(max)
+        .max_encoding_message_size(max);
     let (out, out_rx) = mpsc::channel::<pb::WorkerMessage>(256);
     let threads = cfg.threads.max(1);
     let register = pb::Register {
@@ -732,12 +800,23 @@ async fn session(cfg: &WorkerConfig, stop: &CancellationToken, registered_flag: 
                 None => (renderers.pop().unwrap_or_default(), None),
             };
             // A parked or new renderer has no scratch: a parked bucket's, else an idle renderer's.
-            let scratch = if renderer.holds_scratch() {
-                None
-            } else {
-                spare_scratch.pop().or_else(|| renderers.iter_mut().find(|r| r.holds_scratch()).map(BucketRenderer::park))
+            let scratch = if renderer.holds_scratch() { None } else { spare_scratch.pop().or_else(|| renderers.iter_mut().find(|r| r.holds_scratch()).map(BucketRenderer::park)) };
+            let job = RenderJob {
+                key,
+                lease: sink.lease,
+                setup,
+                bucket: h.bucket,
+                part: h.part,
+                items: std::mem::take(&mut h.items),
+                renderer,
+                sink,
+                resumed,
+                early: step >= EARLY_AGAIN,
+                sampling: step == SAMPLE,
+                scratch,
+                slow_last_part: cfg.slow_last_part,
+                bands: h.bands.clone(),
             };
-            let job = RenderJob { key, lease: sink.lease, setup, bucket: h.bucket, part: h.part, items: std::mem::take(&mut h.items), renderer, sink, resumed, early: step >= EARLY_AGAIN, sampling: step == SAMPLE, scratch, slow_last_part: cfg.slow_last_part, bands: h.bands.clone() };
             // A render that panics (a bug) sends nothing back: its slot would stay busy and its
             // lease alive forever. End the session instead; the master then re-issues every lease.
             let render_task = tokio::task::spawn_blocking(move || render(job));

@@ -214,9 +214,7 @@ pub async fn wait(c: &mut Client, id: &str, how: Show) -> Result<pb::JobInfo> {
     let json = how == Show::Json;
     // Hidden until the frame has buckets: a bar full at 0/0 says nothing.
     let pb_bar = indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::hidden());
-    pb_bar.set_style(
-        crate::bucket_bar_style("{spinner} {msg} [{bar:40}] {pos}/{len} buckets  {rate}  eta {eta}").progress_chars("=> "),
-    );
+    pb_bar.set_style(crate::bucket_bar_style("{spinner} {msg} [{bar:40}] {pos}/{len} buckets  {rate}  eta {eta}").progress_chars("=> "));
     let mut lines = ProgressLines::default();
     // Frames of a range may render side by side: the bar follows the earliest unfinished one.
     let mut frames: std::collections::BTreeMap<u32, (u32, u32)> = std::collections::BTreeMap::new();
@@ -232,7 +230,10 @@ pub async fn wait(c: &mut Client, id: &str, how: Show) -> Result<pb::JobInfo> {
                     pb_bar.set_length(info.buckets_total as u64);
                     pb_bar.set_position(info.buckets_done as u64);
                 }
-                if show && !on_terminal && let Some(line) = lines.state(info, json) {
+                if show
+                    && !on_terminal
+                    && let Some(line) = lines.state(info, json)
+                {
                     eprintln!("{line}");
                 }
             }
@@ -244,7 +245,10 @@ pub async fn wait(c: &mut Client, id: &str, how: Show) -> Result<pb::JobInfo> {
                 let shown = frames.values().find(|(done, total)| done < total).or_else(|| frames.get(&p.frame)).copied().unwrap_or((p.buckets_done, p.buckets_total));
                 pb_bar.set_length(u64::from(shown.1));
                 pb_bar.set_position(u64::from(shown.0));
-                if show && !on_terminal && let Some(line) = lines.progress(id, p, json) {
+                if show
+                    && !on_terminal
+                    && let Some(line) = lines.progress(id, p, json)
+                {
                     eprintln!("{line}");
                 }
             }
@@ -291,7 +295,13 @@ impl ProgressLines {
             }
             return Some(v.to_string());
         }
-        let why = if !info.waiting.is_empty() { format!(": {}", info.waiting) } else if !info.error.is_empty() { format!(": {}", info.error) } else { String::new() };
+        let why = if !info.waiting.is_empty() {
+            format!(": {}", info.waiting)
+        } else if !info.error.is_empty() {
+            format!(": {}", info.error)
+        } else {
+            String::new()
+        };
         Some(format!("{}: {} (frame {frame}/{}){why}", info.id, state_name(info.state), info.frames))
     }
 
@@ -427,7 +437,11 @@ pub fn print_job(info: &pb::JobInfo, out: &mut impl Write) -> Result<()> {
             "  junk: {} primitives, {} grids ({} micropolygons), {} bytes; committed {}, discarded {}",
             s.junk_prims, s.junk_grids, s.junk_micropolygons, s.junk_bytes, s.junk_committed, s.junk_discarded
         )?;
-        writeln!(out, "  buckets re-issued {}  fenced messages {}  started early {}  junk forwarded early {}  stolen {}  shared {} (bands leased {}, joined on workers {})", s.buckets_reissued, s.fenced, s.early_leases, s.forwarded_early, s.buckets_stolen, s.buckets_shared, s.band_leases, s.buckets_joined_on_workers)?;
+        writeln!(
+            out,
+            "  buckets re-issued {}  fenced messages {}  started early {}  junk forwarded early {}  stolen {}  shared {} (bands leased {}, joined on workers {})",
+            s.buckets_reissued, s.fenced, s.early_leases, s.forwarded_early, s.buckets_stolen, s.buckets_shared, s.band_leases, s.buckets_joined_on_workers
+        )?;
         if s.buckets_restored > 0 || s.bands_restored > 0 {
             writeln!(out, "  buckets restored {}  bands restored {} (from the journal, after a master restart)", s.buckets_restored, s.bands_restored)?;
         }
@@ -572,7 +586,18 @@ pub async fn print_workers(c: &mut Client, out: &mut impl Write) -> Result<()> {
     for w in ws {
         let blocked = if w.blocklisted_jobs.is_empty() { String::new() } else { format!("  blocklisted for {}", w.blocklisted_jobs.join(", ")) };
         let tags = if w.tags.is_empty() { "-".to_string() } else { w.tags.join(",") };
-        writeln!(out, "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  {tags:<16} {}{blocked}", w.id, w.name, w.cores, w.slots, w.leases, w.buckets_done, w.peak_rss_bytes >> 20, w.address)?;
+        writeln!(
+            out,
+            "{:<4} {:<20} {:>5} {:>5} {:>6} {:>8} {:>8}  {tags:<16} {}{blocked}",
+            w.id,
+            w.name,
+            w.cores,
+            w.slots,
+            w.leases,
+            w.buckets_done,
+            w.peak_rss_bytes >> 20,
+            w.address
+        )?;
     }
     Ok(())
 }

@@ -67,7 +67,9 @@ pub async fn run(a: ClusterArgs, log_json: bool) -> Result<ExitCode> {
     let url = format!("http://{addr}");
     for k in 0..a.workers.max(1) {
         let mut w = Command::new(&exe);
-        w.args(["--log-format", log, "worker", "--master", &url, "--threads", &a.threads.max(1).to_string(), "--name", &format!("cluster-{k}")]).env("REYES_TOKEN", &token).kill_on_drop(true);
+        w.args(["--log-format", log, "worker", "--master", &url, "--threads", &a.threads.max(1).to_string(), "--name", &format!("cluster-{k}")])
+            .env("REYES_TOKEN", &token)
+            .kill_on_drop(true);
         if a.quiet {
             w.env("REYES_LOG", "warn");
         }
@@ -81,7 +83,18 @@ pub async fn run(a: ClusterArgs, log_json: bool) -> Result<ExitCode> {
     for w in &job.warnings {
         eprintln!("warning: {w}");
     }
-    let info = client::wait(&mut c, &job.id, if a.quiet { client::Show::Off } else if log_json { client::Show::Json } else { client::Show::Auto }).await?;
+    let info = client::wait(
+        &mut c,
+        &job.id,
+        if a.quiet {
+            client::Show::Off
+        } else if log_json {
+            client::Show::Json
+        } else {
+            client::Show::Auto
+        },
+    )
+    .await?;
     let code = if info.state == reyes_proto::v1::JobState::Done as i32 {
         let files = client::fetch(&mut c, &job.id, None, a.output.as_deref(), Path::new(".")).await?;
         let st = info.stats.clone().unwrap_or_default();

@@ -183,8 +183,7 @@ pub fn referenced_files(scene: &Path) -> Result<(Vec<PathBuf>, Vec<String>), rib
     let root = opts.root.canonicalize().map_err(|source| rib::ParseError::Io { path: opts.root.clone(), source })?;
     let opts = ParseOptions { root: root.clone(), ..opts };
     let shaders = ShaderLibrary::new(&root);
-    let mut refs =
-        References { root, files: Vec::new(), seen: BTreeSet::new(), delayed: Vec::new(), problems: Vec::new(), shaders, shader_files: BTreeSet::new() };
+    let mut refs = References { root, files: Vec::new(), seen: BTreeSet::new(), delayed: Vec::new(), problems: Vec::new(), shaders, shader_files: BTreeSet::new() };
     // The scene may be given relative to the working directory, not to its own folder.
     let scene_abs = scene.canonicalize().map_err(|source| rib::ParseError::Io { path: scene.to_path_buf(), source })?;
     refs.add(&scene_abs);
@@ -250,7 +249,11 @@ mod tests {
         .unwrap();
         // An include beside the includer, one on the searchpath, one only in a false #if
         // branch (uploaded too: a compile may read it), one that does not exist.
-        std::fs::write(root.join("shaders/mytex.sl"), "#include \"near.h\"\n#include <lib/far.h>\n#if 0\n#include \"cond.h\"\n#endif\n#include \"none.h\"\nsurface mytex() { Ci = 1; }\n").unwrap();
+        std::fs::write(
+            root.join("shaders/mytex.sl"),
+            "#include \"near.h\"\n#include <lib/far.h>\n#if 0\n#include \"cond.h\"\n#endif\n#include \"none.h\"\nsurface mytex() { Ci = 1; }\n",
+        )
+        .unwrap();
         for f in ["shaders/near.h", "shaders/cond.h", "lib/far.h"] {
             std::fs::write(root.join(f), "// header\n").unwrap();
         }
@@ -261,11 +264,7 @@ mod tests {
         std::fs::write(root.join("elsewhere/unused.sl"), "imager unused() { }\n").unwrap();
         let (files, problems) = referenced_files(&root.join("main.rib")).unwrap();
         let names: Vec<String> = files.iter().map(|p| p.to_string_lossy().into_owned()).collect();
-        assert_eq!(
-            names,
-            vec!["main.rib", "shaders/mytex.sl", "shaders/near.h", "lib/far.h", "shaders/cond.h", "bumps.sl", "lib/fog.sl", "elsewhere/x.h"],
-            "{problems:?}"
-        );
+        assert_eq!(names, vec!["main.rib", "shaders/mytex.sl", "shaders/near.h", "lib/far.h", "shaders/cond.h", "bumps.sl", "lib/fog.sl", "elsewhere/x.h"], "{problems:?}");
         assert!(problems.is_empty(), "{problems:?}");
     }
 

@@ -92,7 +92,9 @@ pub fn write_svg(path: &Path, thumbs: &[Thumb]) -> Result<()> {
     let label_h = LINE * cells.iter().map(|(_, t)| t.lines.len() as u32).max().unwrap_or(0) + 6;
     let rows = cells.len().div_ceil(COLUMNS) as u32;
     let (w, h) = (cw * COLUMNS.min(cells.len().max(1)) as u32, (ch + label_h) * rows.max(1));
-    let mut svg = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n");
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
+    );
     for (k, (img, t)) in cells.iter().enumerate() {
         let (x, y) = ((k % COLUMNS) as u32 * cw + 5, (k / COLUMNS) as u32 * (ch + label_h) + 5);
         let mut png = Vec::new();
@@ -125,10 +127,9 @@ pub fn write_png(path: &Path, thumbs: &[Thumb]) -> Result<()> {
     {
         let raw: &mut [u8] = &mut sheet;
         let root = BitMapBackend::with_buffer(raw, (w, h)).into_drawing_area();
-        let style = TextStyle::from((super::font::FAMILY, 11).into_font()).color(&BLACK).pos(plotters::style::text_anchor::Pos::new(
-            plotters::style::text_anchor::HPos::Left,
-            plotters::style::text_anchor::VPos::Bottom,
-        ));
+        let style = TextStyle::from((super::font::FAMILY, 11).into_font())
+            .color(&BLACK)
+            .pos(plotters::style::text_anchor::Pos::new(plotters::style::text_anchor::HPos::Left, plotters::style::text_anchor::VPos::Bottom));
         for (k, (img, t)) in cells.iter().enumerate() {
             let (x, y) = origin(k);
             for (n, line) in t.lines.iter().enumerate() {

@@ -72,15 +72,30 @@ const UNPROJECTED_CELLS: usize = 128;
 enum Op {
     Constant(f32),
     /// Object → blob space.
-    Ellipsoid { to_blob: Mat4 },
+    Ellipsoid {
+        to_blob: Mat4,
+    },
     /// Object → blob space; the segment and radius are in blob space.
-    Segment { to_blob: Mat4, start: Vec3, end: Vec3, radius: f32 },
+    Segment {
+        to_blob: Mat4,
+        start: Vec3,
+        end: Vec3,
+        radius: f32,
+    },
     /// A repelling plane's A B C D (see the module doc), and the string index of the depth map
     /// it names (not read).
-    Plane { reach: f32, repel: f32, bump_height: f32, bump_scale: f32, depth_map: i32 },
+    Plane {
+        reach: f32,
+        repel: f32,
+        bump_height: f32,
+        bump_scale: f32,
+        depth_map: i32,
+    },
     /// A dynamic blob op (opcode 9000, a plug-in's field): never loaded, its value is 0. `name`
     /// is the string index of the plug-in's name.
-    Refused { name: i32 },
+    Refused {
+        name: i32,
+    },
     Add(Vec<usize>),
     Multiply(Vec<usize>),
     Max(Vec<usize>),
@@ -136,7 +151,15 @@ fn repulsion(p: Vec3, reach: f32, repel: f32, bump_scale: f32, bump_height: f32)
     }
     let h = h.max(1e-6);
     let bump = |r: f32| if r <= 0.0 || r >= 2.0 { 0.0 } else { (((6.0 - r) * r - 12.0) * r + 8.0) * r * r * r };
-    let ease = |r: f32| if r <= 0.0 { 0.0 } else if r >= 1.0 { 1.0 } else { r * r * (3.0 - 2.0 * r) };
+    let ease = |r: f32| {
+        if r <= 0.0 {
+            0.0
+        } else if r >= 1.0 {
+            1.0
+        } else {
+            r * r * (3.0 - 2.0 * r)
+        }
+    };
     (bump_height * bump(h / bump_scale) - repel / h) * (1.0 - ease(h / reach))
 }
 
@@ -207,12 +230,7 @@ fn decode(nleaf: i32, code: &[i32], floats: &[f32]) -> Result<Program, GeomError
                 if f[6] <= 0.0 {
                     return Err(invalid(format!("segment blob radius {} must be positive", f[6])));
                 }
-                Op::Segment {
-                    to_blob: blob_matrix(&f[7..23], "segment blob")?,
-                    start: Vec3::new(f[0], f[1], f[2]),
-                    end: Vec3::new(f[3], f[4], f[5]),
-                    radius: f[6],
-                }
+                Op::Segment { to_blob: blob_matrix(&f[7..23], "segment blob")?, start: Vec3::new(f[0], f[1], f[2]), end: Vec3::new(f[3], f[4], f[5]), radius: f[6] }
             }
             1003 => {
                 let map = next(&mut pc, "repelling plane")?;
@@ -670,10 +688,15 @@ impl BlobbySet {
     /// Heap bytes held (for the scene's memory account).
     pub fn heap_bytes(&self) -> u64 {
         let ops = self.prog.ops.capacity() * size_of::<Op>()
-            + self.prog.ops.iter().map(|o| match o {
-                Op::Add(l) | Op::Multiply(l) | Op::Max(l) | Op::Min(l) => l.capacity() * size_of::<usize>(),
-                _ => 0,
-            }).sum::<usize>();
+            + self
+                .prog
+                .ops
+                .iter()
+                .map(|o| match o {
+                    Op::Add(l) | Op::Multiply(l) | Op::Max(l) | Op::Min(l) => l.capacity() * size_of::<usize>(),
+                    _ => 0,
+                })
+                .sum::<usize>();
         let prog = ops + (self.prog.leaves.capacity() + self.prog.globals.capacity()) * size_of::<usize>() + self.prog.supports.capacity() * size_of::<Option<(Vec3, Vec3)>>();
         let vars = self.blended.iter().map(|b| (b.values.capacity() + b.fallback.capacity()) * 4 + b.name.capacity()).sum::<usize>();
         (prog + vars + self.reach.capacity() * size_of::<Region>()) as u64
@@ -923,7 +946,9 @@ fn build_set(nleaf: i32, code: &[i32], floats: &[f32], params: &ParamList, ctx: 
     // PRMan's per-blob reference frames (`vertex mpoint Pref`) are not drawn, as Aqsis does not
     // draw them: the variable is dropped, and the blobby kept.
     let mut blended = Vec::new();
-    for p in params.0.iter().filter(|p| matches!(p.decl, Some(d) if d.ty != Type::MPoint && matches!(d.class, Class::Vertex | Class::Varying | Class::FaceVarying | Class::FaceVertex))) {
+    for p in
+        params.0.iter().filter(|p| matches!(p.decl, Some(d) if d.ty != Type::MPoint && matches!(d.class, Class::Vertex | Class::Varying | Class::FaceVarying | Class::FaceVertex)))
+    {
         let (Some(d), Some(v)) = (p.decl, p.value.as_floats()) else {
             return Err(invalid(format!("vertex variable \"{}\" must be numeric", p.name)));
         };

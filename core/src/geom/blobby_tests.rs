@@ -129,7 +129,10 @@ fn bad_code_is_a_clear_error() {
     let dbo = decode(2, &[1001, 0, 9000, 2, 0, 0, 0, 2, 0, 1], &m).unwrap();
     let mut scratch = vec![0.0; dbo.ops.len()];
     assert_eq!(dbo.field(Vec3::ZERO, &dbo.leaves.clone(), &mut scratch), 1.0);
-    assert!(matches!(decode(1, &[1001, 0, 9000, 2, 0, 0, 0, 2, 0, 1], &m), Err(GeomError::Invalid(e)) if e.contains("nleaf is 1 but the code array has 2 leaves")), "a dynamic blob op is a leaf");
+    assert!(
+        matches!(decode(1, &[1001, 0, 9000, 2, 0, 0, 0, 2, 0, 1], &m), Err(GeomError::Invalid(e)) if e.contains("nleaf is 1 but the code array has 2 leaves")),
+        "a dynamic blob op is a leaf"
+    );
     assert!(matches!(decode(1, &[1001, 0, 9000, 3, 0], &m), Err(GeomError::Invalid(e)) if e.contains("ends inside")));
     // What is drawn otherwise than asked is named, for the builder's located warnings.
     let strings = ["flat.zfile".to_string(), "dbo_plane".to_string()];
@@ -318,7 +321,6 @@ fn a_blobby_of_ten_thousand_elements_stays_finite_and_bounded() {
     // A region of DICE_BLOCKS blocks of 8³ cells holds at most a few triangles a cell face.
     assert!(largest < DICE_BLOCKS * 6 * BLOCK * BLOCK * 4, "a region's mesh has {largest} pieces");
 }
-
 
 /// Every primitive holds a `Shape`: a region must not make them all larger (the scene memory
 /// target of issue #2; a patch's piece is 28 bytes and a tag).

@@ -209,9 +209,8 @@ pub fn build(kind: &str, nvertices: &[i32], wrap: &str, params: &ParamList, ctx:
     let (mut vertex, mut varying, mut nsegs) = (0usize, 0usize, 0usize);
     for (c, &n) in nvertices.iter().enumerate() {
         let n = usize::try_from(n).map_err(|_| GeomError::Invalid(format!("curve {c}: negative vertex count {n}")))?;
-        let segs = segment_count(n, cubic, step, periodic).ok_or_else(|| {
-            GeomError::Invalid(format!("curve {c}: {n} vertices do not make whole {kind} {wrap} segments (step {step})"))
-        })?;
+        let segs =
+            segment_count(n, cubic, step, periodic).ok_or_else(|| GeomError::Invalid(format!("curve {c}: {n} vertices do not make whole {kind} {wrap} segments (step {step})")))?;
         counts.push(n);
         vertex += n;
         varying += if periodic { segs } else { segs + 1 };
@@ -358,11 +357,7 @@ impl CurveSet {
         // curve's near end then projects as Aqsis's images show it.
         let toward = n.unwrap_or(Vec3::NEG_Z);
         let s = t.cross(toward);
-        if s.length_squared() > 1e-30 * t.length_squared() * toward.length_squared() && s.is_finite() {
-            s.normalize()
-        } else {
-            any_perpendicular(t)
-        }
+        if s.length_squared() > 1e-30 * t.length_squared() * toward.length_squared() && s.is_finite() { s.normalize() } else { any_perpendicular(t) }
     }
 
     /// Side vectors at the ends of every linear segment. At a vertex where two segments meet,
@@ -402,8 +397,20 @@ impl CurveSet {
             let first = i - seg.index as usize;
             let last = first + seg.count as usize - 1;
             let closed = self.is_closed(first, last);
-            let prev = if seg.index > 0 { Some(i - 1) } else if closed { Some(last) } else { None };
-            let next = if i < last { Some(i + 1) } else if closed { Some(first) } else { None };
+            let prev = if seg.index > 0 {
+                Some(i - 1)
+            } else if closed {
+                Some(last)
+            } else {
+                None
+            };
+            let next = if i < last {
+                Some(i + 1)
+            } else if closed {
+                Some(first)
+            } else {
+                None
+            };
             out.push([prev.map_or(s0, |p| miter(s0, own(p, 1))), next.map_or(s1, |n| miter(s1, own(n, 0)))]);
         }
         out
@@ -564,13 +571,7 @@ impl CurveSet {
         let mut vertex = super::wire::Remap::default();
         let segments: Vec<Segment> = segs
             .iter()
-            .map(|s| Segment {
-                curve: uniform.get(s.curve),
-                index: s.index,
-                count: s.count,
-                varying: s.varying.map(|x| varying.get(x)),
-                vertex: s.vertex.map(|x| vertex.get(x)),
-            })
+            .map(|s| Segment { curve: uniform.get(s.curve), index: s.index, count: s.count, varying: s.varying.map(|x| varying.get(x)), vertex: s.vertex.map(|x| vertex.get(x)) })
             .collect();
         let linear = !self.sides.is_empty();
         let vars = self

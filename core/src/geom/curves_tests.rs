@@ -107,10 +107,13 @@ fn mitered_linear_joints_leave_no_crack() {
 /// side of a bend is notched where the miter would fill it, and everything else is the same.
 #[test]
 fn linear_segments_by_default_are_strips_square_to_their_own_direction() {
-    let (segments, miter) = (zigzag("segments"), render_ortho(64, 3, "\"box\" 1 1", &{
-        let p: Vec<String> = ZIGZAG.iter().map(|(x, y)| format!("{x} {y} 1")).collect();
-        format!("Curves \"linear\" [5] \"nonperiodic\" \"P\" [{}] \"constantwidth\" [6]", p.join(" "))
-    }));
+    let (segments, miter) = (
+        zigzag("segments"),
+        render_ortho(64, 3, "\"box\" 1 1", &{
+            let p: Vec<String> = ZIGZAG.iter().map(|(x, y)| format!("{x} {y} 1")).collect();
+            format!("Curves \"linear\" [5] \"nonperiodic\" \"P\" [{}] \"constantwidth\" [6]", p.join(" "))
+        }),
+    );
     assert_eq!(segments, miter, "segments is the default");
     let mitered = zigzag("miter");
     // The second vertex (-12, 10) bends the curve down by 118°; its outer side is above it,
@@ -143,7 +146,9 @@ fn joints_share_their_edge_exactly() {
         "Attribute \"reyes\" \"linearjoin\" \"miter\"\nCurves \"linear\" [5] \"nonperiodic\" \"P\" [0 0 5  1 0.3 6  1.5 1 9  0.2 1.2 12  -1 0 20] \"width\" [0.2 0.3 0.1 0.4 0.2] \"N\" [0 0 -1  0.1 1 -0.02  1 0 0.01  0 -1 0.001  0.3 0.3 -1]",
     );
     let facing = build_set("Attribute \"reyes\" \"linearjoin\" \"miter\"\nCurves \"linear\" [4] \"periodic\" \"P\" [-1 -1 4  -1 1 30  1 1 4  1 -1 30] \"constantwidth\" [0.05]");
-    let cubic = build_set("Basis \"b-spline\" 1 \"b-spline\" 1\nCurves \"cubic\" [7] \"nonperiodic\" \"P\" [0 0 5  1 0 6  1 1 7  0 1 8  -1 1 9  -1 0 10  0 -1 11] \"constantwidth\" [0.01]");
+    let cubic = build_set(
+        "Basis \"b-spline\" 1 \"b-spline\" 1\nCurves \"cubic\" [7] \"nonperiodic\" \"P\" [0 0 5  1 0 6  1 1 7  0 1 8  -1 1 9  -1 0 10  0 -1 11] \"constantwidth\" [0.01]",
+    );
     for (set, periodic) in [(&oriented, false), (&facing, true), (&cubic, false)] {
         for i in 0..set.len() {
             let seg = set.segments[i];

@@ -1,12 +1,12 @@
 //! The split/dice decision and dicing shared by every parametric piece: raster-size estimates,
 //! dice rates that cannot overflow, and normals that stay finite where derivatives vanish.
 
+use super::curves::CurveSet;
 use super::nurbs::NurbsSet;
 use super::patch::PatchSet;
 use super::polygon::PolyMesh;
 use super::primvar::{self, Lookup, PrimVar};
 use super::quadric::Quadric;
-use super::curves::CurveSet;
 use super::{Decision, ParamRange};
 use crate::attrs::Attributes;
 use crate::camera::{Camera, EYE_EPSILON};

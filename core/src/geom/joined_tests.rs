@@ -62,7 +62,13 @@ fn sphere_mesh(n: usize, radius: f32) -> String {
         for s in 0..segs {
             let quad = [vertex(r, s), vertex(r, s + 1), vertex(r + 1, s + 1), vertex(r + 1, s)];
             // Poles: one corner of the quad is the pole repeated; keep a triangle.
-            let corners: Vec<usize> = if r == 0 { vec![quad[0], quad[2], quad[3]] } else if r + 1 == rings { vec![quad[0], quad[1], quad[2]] } else { quad.to_vec() };
+            let corners: Vec<usize> = if r == 0 {
+                vec![quad[0], quad[2], quad[3]]
+            } else if r + 1 == rings {
+                vec![quad[0], quad[1], quad[2]]
+            } else {
+                quad.to_vec()
+            };
             nverts.push(corners.len());
             for (k, &c) in corners.iter().enumerate() {
                 verts.push(c);
@@ -73,14 +79,7 @@ fn sphere_mesh(n: usize, radius: f32) -> String {
     }
     let join = |v: &[Vec3]| v.iter().map(|x| format!("{} {} {}", x.x, x.y, x.z)).collect::<Vec<_>>().join(" ");
     let ints = |v: &[usize]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(" ");
-    format!(
-        "PointsPolygons [{}] [{}] \"P\" [{}] \"varying color Cs\" [{}] \"facevarying normal N\" [{}]",
-        ints(&nverts),
-        ints(&verts),
-        join(&p),
-        join(&cs),
-        join(&normals)
-    )
+    format!("PointsPolygons [{}] [{}] \"P\" [{}] \"varying color Cs\" [{}] \"facevarying normal N\" [{}]", ints(&nverts), ints(&verts), join(&p), join(&cs), join(&normals))
 }
 
 fn same_bits(a: &[[f32; 4]], b: &[[f32; 4]]) -> bool {
@@ -137,11 +136,15 @@ fn coarse_faces_are_not_joined() {
     let mesh = sphere_mesh(6, 1.5);
     let world = format!("ShadingRate 1\nSurface \"plastic\"\n{mesh}");
     let (_, _, stats) = render("", &world, 256);
-    let prims = crate::scene::load_bytes("coarse.rib", format!("Format 48 48 1\nProjection \"perspective\" \"fov\" 40\nWorldBegin\n{mesh}\nWorldEnd\n").as_bytes(), &crate::scene::LoadOptions::default())
-        .expect("parses")
-        .frames
-        .remove(0)
-        .prims;
+    let prims = crate::scene::load_bytes(
+        "coarse.rib",
+        format!("Format 48 48 1\nProjection \"perspective\" \"fov\" 40\nWorldBegin\n{mesh}\nWorldEnd\n").as_bytes(),
+        &crate::scene::LoadOptions::default(),
+    )
+    .expect("parses")
+    .frames
+    .remove(0)
+    .prims;
     let Shape::Faces { count, .. } = &prims[0].shape else { panic!("a mesh") };
     assert!(stats.grids >= u64::from(*count) / 2, "{} grids for {count} coarse pieces", stats.grids);
 }
@@ -163,7 +166,14 @@ fn a_joined_grid_holds_each_piece_as_diced_alone() {
         piece.dice(1, 1, &attrs, &mut alone);
         let at = 4 * k..4 * k + 4;
         let bits = |v: &[Vec3]| v.iter().flat_map(|x| x.to_array().map(f32::to_bits)).collect::<Vec<_>>();
-        for (name, joined, own) in [("P", &grid.p, &alone.p), ("N", &grid.n, &alone.n), ("Ng", &grid.ng, &alone.ng), ("dPdu", &grid.dpdu, &alone.dpdu), ("dPdv", &grid.dpdv, &alone.dpdv), ("Cs", &grid.cs, &alone.cs)] {
+        for (name, joined, own) in [
+            ("P", &grid.p, &alone.p),
+            ("N", &grid.n, &alone.n),
+            ("Ng", &grid.ng, &alone.ng),
+            ("dPdu", &grid.dpdu, &alone.dpdu),
+            ("dPdv", &grid.dpdv, &alone.dpdv),
+            ("Cs", &grid.cs, &alone.cs),
+        ] {
             assert_eq!(bits(&joined[at.clone()]), bits(own), "piece {k}: {name}");
         }
         for (name, joined, own) in [("u", &grid.u, &alone.u), ("v", &grid.v, &alone.v), ("s", &grid.s, &alone.s), ("t", &grid.t, &alone.t)] {

@@ -44,10 +44,10 @@ pub mod primvar;
 pub mod quadric;
 pub mod subdiv;
 pub mod teapot;
-pub mod trim;
-pub mod wire;
 #[cfg(test)]
 mod tests;
+pub mod trim;
+pub mod wire;
 
 pub use curves::CurveSet;
 pub use dice::Piece;
@@ -378,9 +378,7 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
             let n = if kind == "bilinear" { 2 } else { 4 };
             patch::build_mesh(kind, n, "nonperiodic", n, "nonperiodic", params, ctx, true)?.map(patch_shape)
         }
-        Request::PatchMesh { kind, nu, uwrap, nv, vwrap, params } => {
-            patch::build_mesh(kind, *nu, uwrap, *nv, vwrap, params, ctx, false)?.map(patch_shape)
-        }
+        Request::PatchMesh { kind, nu, uwrap, nv, vwrap, params } => patch::build_mesh(kind, *nu, uwrap, *nv, vwrap, params, ctx, false)?.map(patch_shape),
         Request::Curves { kind, nvertices, wrap, params } => curves::build(kind, nvertices, wrap, params, ctx)?.map(curve_shape),
         Request::Points { params } => points::build(params, ctx)?.map(|set| {
             let count = set.len() as u32;
@@ -388,12 +386,8 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
         }),
         Request::Polygon { params } => polygon::build(None, None, None, params, ctx)?.map(mesh_shape),
         Request::GeneralPolygon { nverts, params } => polygon::build(None, Some(nverts), None, params, ctx)?.map(mesh_shape),
-        Request::PointsPolygons { nverts, verts, params } => {
-            polygon::build(None, Some(nverts), Some(verts), params, ctx)?.map(mesh_shape)
-        }
-        Request::PointsGeneralPolygons { nloops, nverts, verts, params } => {
-            polygon::build(Some(nloops), Some(nverts), Some(verts), params, ctx)?.map(mesh_shape)
-        }
+        Request::PointsPolygons { nverts, verts, params } => polygon::build(None, Some(nverts), Some(verts), params, ctx)?.map(mesh_shape),
+        Request::PointsGeneralPolygons { nloops, nverts, verts, params } => polygon::build(Some(nloops), Some(nverts), Some(verts), params, ctx)?.map(mesh_shape),
         Request::SubdivisionMesh { scheme, nverts, verts, tags, nargs, intargs, floatargs, params } => {
             let tags = subdiv::split_tags(tags, nargs, 2, intargs, floatargs)?;
             subdiv::build(scheme, nverts, verts, &tags, params, ctx)?.map(patch_shape)
@@ -408,7 +402,9 @@ pub fn build(req: &Request, ctx: &mut BuildCtx<'_>, out: &mut Vec<Prim>) -> Resu
             let sphere = Request::Sphere { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: params.clone() };
             quadric::build(&sphere, ctx)?.map(|q| Shape::Quadric { quadric: Arc::new(q), range: ParamRange::UNIT })
         }
-        Request::Geometry { kind, .. } => return Err(GeomError::Unsupported(format!("Geometry \"{kind}\" (only {} are known)", BUILTIN_GEOMETRY.map(|n| format!("\"{n}\"")).join(" and ")))),
+        Request::Geometry { kind, .. } => {
+            return Err(GeomError::Unsupported(format!("Geometry \"{kind}\" (only {} are known)", BUILTIN_GEOMETRY.map(|n| format!("\"{n}\"")).join(" and "))));
+        }
         other => return Err(GeomError::Unsupported(other.name().to_string())),
     };
     if let Some(shape) = shape {
@@ -483,7 +479,9 @@ impl Prim {
             Shape::Quadric { quadric, range } => Some((Piece::Quadric(quadric), *range)),
             Shape::NurbsSpan { set, index, range } => Some((Piece::Nurbs(set, *index as usize), *range)),
             Shape::Curve { set, index, range } => Some((Piece::Curve(set, *index as usize), *range)),
-            Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } | Shape::Blobby { .. } => None,
+            Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } | Shape::Blobby { .. } => {
+                None
+            }
         }
     }
 
@@ -534,11 +532,7 @@ impl Prim {
                 let chunks = split_group(*first, *count);
                 let n = chunks.len() as u32;
                 for (i, (f, c)) in chunks.into_iter().enumerate() {
-                    let shape = if c == 1 {
-                        Shape::Patch { set: set.clone(), index: f, range: ParamRange::UNIT }
-                    } else {
-                        Shape::Patches { set: set.clone(), first: f, count: c }
-                    };
+                    let shape = if c == 1 { Shape::Patch { set: set.clone(), index: f, range: ParamRange::UNIT } } else { Shape::Patches { set: set.clone(), first: f, count: c } };
                     out.push(child(i as u32, n, shape));
                 }
             }
@@ -546,11 +540,8 @@ impl Prim {
                 let chunks = split_group(*first, *count);
                 let n = chunks.len() as u32;
                 for (i, (f, c)) in chunks.into_iter().enumerate() {
-                    let shape = if c == 1 {
-                        Shape::Face { mesh: mesh.clone(), index: f, range: ParamRange::UNIT }
-                    } else {
-                        Shape::Faces { mesh: mesh.clone(), first: f, count: c }
-                    };
+                    let shape =
+                        if c == 1 { Shape::Face { mesh: mesh.clone(), index: f, range: ParamRange::UNIT } } else { Shape::Faces { mesh: mesh.clone(), first: f, count: c } };
                     out.push(child(i as u32, n, shape));
                 }
             }
@@ -558,11 +549,8 @@ impl Prim {
                 let chunks = split_group(*first, *count);
                 let n = chunks.len() as u32;
                 for (i, (f, c)) in chunks.into_iter().enumerate() {
-                    let shape = if c == 1 {
-                        Shape::NurbsSpan { set: set.clone(), index: f, range: ParamRange::UNIT }
-                    } else {
-                        Shape::NurbsSpans { set: set.clone(), first: f, count: c }
-                    };
+                    let shape =
+                        if c == 1 { Shape::NurbsSpan { set: set.clone(), index: f, range: ParamRange::UNIT } } else { Shape::NurbsSpans { set: set.clone(), first: f, count: c } };
                     out.push(child(i as u32, n, shape));
                 }
             }
@@ -584,11 +572,7 @@ impl Prim {
                 let chunks = split_group(*first, *count);
                 let n = chunks.len() as u32;
                 for (i, (f, c)) in chunks.into_iter().enumerate() {
-                    let shape = if c == 1 {
-                        Shape::Curve { set: set.clone(), index: f, range: ParamRange::UNIT }
-                    } else {
-                        Shape::Curves { set: set.clone(), first: f, count: c }
-                    };
+                    let shape = if c == 1 { Shape::Curve { set: set.clone(), index: f, range: ParamRange::UNIT } } else { Shape::Curves { set: set.clone(), first: f, count: c } };
                     out.push(child(i as u32, n, shape));
                 }
             }
@@ -602,7 +586,13 @@ impl Prim {
                         Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: half },
                         Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: half },
                         Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: half },
-                        Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } | Shape::Blobby { .. } => return,
+                        Shape::Patches { .. }
+                        | Shape::Faces { .. }
+                        | Shape::NurbsSpans { .. }
+                        | Shape::Curves { .. }
+                        | Shape::Points { .. }
+                        | Shape::Archive { .. }
+                        | Shape::Blobby { .. } => return,
                     };
                     out.push(child(i as u32, 2, shape));
                 }
@@ -630,7 +620,13 @@ impl Prim {
                 Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: quarter },
                 Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: quarter },
                 Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: quarter },
-                Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } | Shape::Blobby { .. } => return,
+                Shape::Patches { .. }
+                | Shape::Faces { .. }
+                | Shape::NurbsSpans { .. }
+                | Shape::Curves { .. }
+                | Shape::Points { .. }
+                | Shape::Archive { .. }
+                | Shape::Blobby { .. } => return,
             };
             out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, shape });
         }
@@ -670,9 +666,13 @@ pub fn same_topology(a: &Shape, b: &Shape) -> bool {
         (Shape::Faces { mesh: x, first: f1, count: c1 }, Shape::Faces { mesh: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && meshes(x, y),
         (Shape::Face { mesh: x, index: i1, .. }, Shape::Face { mesh: y, index: i2, .. }) => i1 == i2 && meshes(x, y),
         (Shape::Quadric { .. }, Shape::Quadric { .. }) => true,
-        (Shape::NurbsSpans { set: x, first: f1, count: c1 }, Shape::NurbsSpans { set: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && x.len() == y.len() && x.cps.len() == y.cps.len(),
+        (Shape::NurbsSpans { set: x, first: f1, count: c1 }, Shape::NurbsSpans { set: y, first: f2, count: c2 }) => {
+            f1 == f2 && c1 == c2 && x.len() == y.len() && x.cps.len() == y.cps.len()
+        }
         (Shape::NurbsSpan { set: x, index: i1, .. }, Shape::NurbsSpan { set: y, index: i2, .. }) => i1 == i2 && x.len() == y.len() && x.cps.len() == y.cps.len(),
-        (Shape::Curves { set: x, first: f1, count: c1 }, Shape::Curves { set: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && x.len() == y.len() && x.cps.len() == y.cps.len(),
+        (Shape::Curves { set: x, first: f1, count: c1 }, Shape::Curves { set: y, first: f2, count: c2 }) => {
+            f1 == f2 && c1 == c2 && x.len() == y.len() && x.cps.len() == y.cps.len()
+        }
         (Shape::Curve { set: x, index: i1, .. }, Shape::Curve { set: y, index: i2, .. }) => i1 == i2 && x.len() == y.len() && x.cps.len() == y.cps.len(),
         (Shape::Points { set: x, first: f1, count: c1 }, Shape::Points { set: y, first: f2, count: c2 }) => f1 == f2 && c1 == c2 && x.positions.len() == y.positions.len(),
         _ => false,

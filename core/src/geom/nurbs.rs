@@ -91,10 +91,12 @@ fn blossom(t: &[f64], d: &[DVec4], p: usize, s: usize, x: &[f64]) -> DVec4 {
 
 /// Bezier control values of the span starting at knot `s` restricted to `[a, b]`.
 fn bezier_of_span(t: &[f64], d: &[DVec4], p: usize, s: usize, a: f64, b: f64) -> Vec<DVec4> {
-    (0..=p).map(|j| {
-        let x: Vec<f64> = (0..p).map(|k| if k < p - j { a } else { b }).collect();
-        blossom(t, d, p, s, &x)
-    }).collect()
+    (0..=p)
+        .map(|j| {
+            let x: Vec<f64> = (0..p).map(|k| if k < p - j { a } else { b }).collect();
+            blossom(t, d, p, s, &x)
+        })
+        .collect()
 }
 
 /// The parameter intervals `[a, b]` of the non-empty spans inside `[lo, hi]`, with their knot
@@ -398,16 +400,20 @@ impl NurbsSet {
             let w = v.width as usize;
             idx.iter().flat_map(|&i| v.values[i as usize * w..(i as usize + 1) * w].iter().copied()).collect()
         };
-        let vars = self.vars.iter().map(|v| {
-            let w = v.width as usize;
-            let values = match v.class {
-                Class::Constant => v.values.clone(),
-                Class::Uniform => pick(v, &uniform_map),
-                Class::Varying | Class::FaceVarying => pick(v, &corner_map),
-                Class::Vertex | Class::FaceVertex => v.values[f * 4 * w..(f + c) * 4 * w].to_vec(),
-            };
-            PrimVar { values, ..v.clone() }
-        }).collect();
+        let vars = self
+            .vars
+            .iter()
+            .map(|v| {
+                let w = v.width as usize;
+                let values = match v.class {
+                    Class::Constant => v.values.clone(),
+                    Class::Uniform => pick(v, &uniform_map),
+                    Class::Varying | Class::FaceVarying => pick(v, &corner_map),
+                    Class::Vertex | Class::FaceVertex => v.values[f * 4 * w..(f + c) * 4 * w].to_vec(),
+                };
+                PrimVar { values, ..v.clone() }
+            })
+            .collect();
         NurbsSet { ku: self.ku, kv: self.kv, cps, spans, vars, trim: self.trim.clone() }
     }
 }
@@ -424,10 +430,12 @@ fn restrict(c: &[DVec4], a: f64, b: f64) -> Vec<DVec4> {
         }
         w[0]
     };
-    (0..=p).map(|j| {
-        let x: Vec<f64> = (0..p).map(|k| if k < p - j { a } else { b }).collect();
-        blossom(&x)
-    }).collect()
+    (0..=p)
+        .map(|j| {
+            let x: Vec<f64> = (0..p).map(|k| if k < p - j { a } else { b }).collect();
+            blossom(&x)
+        })
+        .collect()
 }
 
 #[cfg(test)]

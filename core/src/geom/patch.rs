@@ -112,16 +112,7 @@ impl BezierConversion {
 
 /// Builds a `Patch` (`nu = nv = 4` or 2) or `PatchMesh` into one [`PatchSet`].
 #[allow(clippy::too_many_arguments)]
-pub fn build_mesh(
-    kind: &str,
-    nu: i32,
-    uwrap: &str,
-    nv: i32,
-    vwrap: &str,
-    params: &ParamList,
-    ctx: &BuildCtx<'_>,
-    single: bool,
-) -> Result<Option<PatchSet>, GeomError> {
+pub fn build_mesh(kind: &str, nu: i32, uwrap: &str, nv: i32, vwrap: &str, params: &ParamList, ctx: &BuildCtx<'_>, single: bool) -> Result<Option<PatchSet>, GeomError> {
     let cubic = match kind {
         "bicubic" => true,
         "bilinear" => false,

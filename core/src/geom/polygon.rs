@@ -127,13 +127,7 @@ fn non_negative(name: &str, v: &[i32]) -> Result<Vec<usize>, GeomError> {
 
 /// Builds any of the four polygon requests. `verts` is `None` for Polygon/GeneralPolygon (the
 /// corners are the points in order).
-pub fn build(
-    nloops: Option<&[i32]>,
-    nverts: Option<&[i32]>,
-    verts: Option<&[i32]>,
-    params: &ParamList,
-    ctx: &BuildCtx<'_>,
-) -> Result<Option<PolyMesh>, GeomError> {
+pub fn build(nloops: Option<&[i32]>, nverts: Option<&[i32]>, verts: Option<&[i32]>, params: &ParamList, ctx: &BuildCtx<'_>) -> Result<Option<PolyMesh>, GeomError> {
     build_at(nloops, nverts, verts, params, &ctx.object_to_camera)
 }
 
@@ -309,8 +303,7 @@ impl PolyMesh {
     /// Heap bytes of the mesh's own arrays (points, corner table, pieces; not the primitive
     /// variables), by capacity.
     pub fn heap_bytes(&self) -> u64 {
-        (self.points.capacity() * std::mem::size_of::<Vec3>() + self.corner_vertex.capacity() * std::mem::size_of::<u32>()) as u64
-            + self.pieces.heap_bytes()
+        (self.points.capacity() * std::mem::size_of::<Vec3>() + self.corner_vertex.capacity() * std::mem::size_of::<u32>()) as u64 + self.pieces.heap_bytes()
     }
 
     /// The four corner positions of piece `i`.

@@ -85,20 +85,12 @@ const POSITION_NAMES: [&str; 3] = ["P", "Pw", "Pz"];
 
 /// Checks that every value is finite.
 pub fn check_finite(name: &str, v: &[f32]) -> Result<(), GeomError> {
-    if v.iter().all(|x| x.is_finite()) {
-        Ok(())
-    } else {
-        Err(GeomError::Invalid(format!("non-finite value in \"{name}\"")))
-    }
+    if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(GeomError::Invalid(format!("non-finite value in \"{name}\""))) }
 }
 
 /// Reads the positions of a primitive from "P" (or "Pw", divided by w), in object space.
 /// `pz` allows "Pz" heightfields, whose x and y come from `pz_xy(i)`.
-pub fn positions(
-    params: &ParamList,
-    count: usize,
-    pz_xy: Option<&dyn Fn(usize) -> (f32, f32)>,
-) -> Result<Vec<Vec3>, GeomError> {
+pub fn positions(params: &ParamList, count: usize, pz_xy: Option<&dyn Fn(usize) -> (f32, f32)>) -> Result<Vec<Vec3>, GeomError> {
     if let Some(p) = params.floats("P") {
         expect_len("P", count * 3, p.len())?;
         check_finite("P", &p)?;
@@ -119,10 +111,14 @@ pub fn positions(
     if let (Some(p), Some(xy)) = (params.floats("Pz"), pz_xy) {
         expect_len("Pz", count, p.len())?;
         check_finite("Pz", &p)?;
-        return Ok(p.iter().enumerate().map(|(i, &z)| {
-            let (x, y) = xy(i);
-            Vec3::new(x, y, z)
-        }).collect());
+        return Ok(p
+            .iter()
+            .enumerate()
+            .map(|(i, &z)| {
+                let (x, y) = xy(i);
+                Vec3::new(x, y, z)
+            })
+            .collect());
     }
     Err(GeomError::Missing("P".into()))
 }
@@ -254,9 +250,7 @@ impl PrimVar {
         let at = |i: usize| self.values.get(i * w + c).copied().unwrap_or(0.0);
         match look {
             Lookup::Single(i) => at(i),
-            Lookup::Corners([a, b, d, e]) => {
-                (1.0 - v) * ((1.0 - u) * at(a) + u * at(b)) + v * ((1.0 - u) * at(d) + u * at(e))
-            }
+            Lookup::Corners([a, b, d, e]) => (1.0 - v) * ((1.0 - u) * at(a) + u * at(b)) + v * ((1.0 - u) * at(d) + u * at(e)),
             Lookup::Bezier(base) => {
                 let (wu, _) = super::basis::bernstein(u);
                 let (wv, _) = super::basis::bernstein(v);
@@ -377,10 +371,7 @@ mod tests {
 
     #[test]
     fn points_are_transformed_and_colors_are_not() {
-        let pl = ParamList(vec![
-            param("Cs", Class::Constant, Type::Color, vec![0.5, 0.25, 1.0]),
-            param("Pref", Class::Constant, Type::Point, vec![1.0, 2.0, 3.0]),
-        ]);
+        let pl = ParamList(vec![param("Cs", Class::Constant, Type::Color, vec![0.5, 0.25, 1.0]), param("Pref", Class::Constant, Type::Point, vec![1.0, 2.0, 3.0])]);
         let counts = ClassCounts { uniform: 1, varying: 4, vertex: 4, facevarying: 4 };
         let m = Mat4::from_translation(Vec3::new(0.0, 0.0, 10.0));
         let v = collect(&pl, &counts, &m).expect("valid");

@@ -362,10 +362,7 @@ impl Quadric {
         let (c, s) = (cos_range(t0, t1), sin_range(t0, t1));
         let x = a.mul(c).sub(b.mul(s));
         let y = a.mul(s).add(b.mul(c));
-        let obj = Bound3 {
-            min: Vec3::new(x.lo as f32, y.lo as f32, z.lo as f32),
-            max: Vec3::new(x.hi as f32, y.hi as f32, z.hi as f32),
-        };
+        let obj = Bound3 { min: Vec3::new(x.lo as f32, y.lo as f32, z.lo as f32), max: Vec3::new(x.hi as f32, y.hi as f32, z.hi as f32) };
         obj.transformed(&self.to_camera)
     }
 }

@@ -241,9 +241,7 @@ impl Mesh {
                     return Err(GeomError::Invalid(format!("face {f} repeats vertex {a}")));
                 }
                 if half.insert((a, b), (f as u32, k as u32)).is_some() {
-                    return Err(GeomError::Invalid(format!(
-                        "edge {a}-{b} is used twice in the same direction (non-manifold or inconsistently oriented faces)"
-                    )));
+                    return Err(GeomError::Invalid(format!("edge {a}-{b} is used twice in the same direction (non-manifold or inconsistently oriented faces)")));
                 }
                 nbrs[a as usize].push(b);
                 nbrs[b as usize].push(a);
@@ -465,11 +463,7 @@ impl Mesh {
             verts.extend(self.face(g as usize).iter().map(|v| remap[v]));
             starts.push(verts.len());
         }
-        let creases = self
-            .creases
-            .iter()
-            .filter_map(|(&(a, b), &s)| Some((key(*remap.get(&a)?, *remap.get(&b)?), s)))
-            .collect();
+        let creases = self.creases.iter().filter_map(|(&(a, b), &s)| Some((key(*remap.get(&a)?, *remap.get(&b)?), s))).collect();
         let corners = self.corners.iter().filter_map(|(v, &s)| Some((*remap.get(v)?, s))).collect();
         let hole = faces.iter().map(|&g| self.hole[g as usize]).collect();
         let origin = faces.iter().map(|&g| self.origin[g as usize]).collect();
@@ -666,12 +660,8 @@ struct Out {
 }
 
 /// B-spline → Bezier for one span of a uniform cubic B-spline.
-const BSPLINE_TO_BEZIER: [[f64; 4]; 4] = [
-    [1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0, 0.0],
-    [0.0, 4.0 / 6.0, 2.0 / 6.0, 0.0],
-    [0.0, 2.0 / 6.0, 4.0 / 6.0, 0.0],
-    [0.0, 1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0],
-];
+const BSPLINE_TO_BEZIER: [[f64; 4]; 4] =
+    [[1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0, 0.0], [0.0, 4.0 / 6.0, 2.0 / 6.0, 0.0], [0.0, 2.0 / 6.0, 4.0 / 6.0, 0.0], [0.0, 1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0]];
 
 /// The 4×4 control points (`g[j][i]`, u along i) of regular quad `f`, or `None`.
 fn regular_grid(m: &Mesh, t: &Topo, f: usize) -> Option<[[u32; 4]; 4]> {
@@ -888,10 +878,12 @@ pub fn build(scheme: &str, nverts: &[i32], verts: &[i32], tags: &[TagArgs<'_>], 
         return Err(GeomError::Invalid("subdivision produced non-finite points".into()));
     }
 
-    let mut cps: Vec<Vec3> = (0..npatch * 16).map(|k| {
-        let o = k * w;
-        Vec3::new(out.bez[o] as f32, out.bez[o + 1] as f32, out.bez[o + 2] as f32)
-    }).collect();
+    let mut cps: Vec<Vec3> = (0..npatch * 16)
+        .map(|k| {
+            let o = k * w;
+            Vec3::new(out.bez[o] as f32, out.bez[o + 1] as f32, out.bez[o + 2] as f32)
+        })
+        .collect();
     primvar::to_camera(&mut cps, &ctx.object_to_camera)?;
     let corners: Vec<[u32; 4]> = (0..npatch as u32).map(|p| [4 * p, 4 * p + 1, 4 * p + 2, 4 * p + 3]).collect();
     let mut column = 3;
@@ -1100,7 +1092,13 @@ mod tests {
     fn a_regular_grid_is_exactly_its_b_spline_patches() {
         // 5×5 points, 4×4 quads, boundary interpolated: the inner faces are exact.
         let pts: Vec<[f64; 3]> = (0..25).map(|i| [f64::from(i % 5), f64::from(i / 5), (f64::from(i) * 0.37).sin()]).collect();
-        let faces: Vec<Vec<u32>> = (0..16u32).map(|q| { let (x, y) = (q % 4, q / 4); let a = y * 5 + x; vec![a, a + 1, a + 6, a + 5] }).collect();
+        let faces: Vec<Vec<u32>> = (0..16u32)
+            .map(|q| {
+                let (x, y) = (q % 4, q / 4);
+                let a = y * 5 + x;
+                vec![a, a + 1, a + 6, a + 5]
+            })
+            .collect();
         let refs: Vec<&[u32]> = faces.iter().map(|f| f.as_slice()).collect();
         let (exact, all, _) = limit_error(&mesh(&pts, &refs), 4);
         assert!(exact < 1e-9, "exact patches off by {exact}");
@@ -1163,7 +1161,13 @@ mod tests {
         assert!(out.origin.len() < all && out.origin.iter().all(|o| o.face != 0));
         // An open grid without boundary interpolation: only faces away from the boundary.
         let pts: Vec<[f64; 3]> = (0..16).map(|i| [f64::from(i % 4), f64::from(i / 4), 0.0]).collect();
-        let faces: Vec<Vec<u32>> = (0..9u32).map(|q| { let (x, y) = (q % 3, q / 3); let a = y * 4 + x; vec![a, a + 1, a + 5, a + 4] }).collect();
+        let faces: Vec<Vec<u32>> = (0..9u32)
+            .map(|q| {
+                let (x, y) = (q % 3, q / 3);
+                let a = y * 4 + x;
+                vec![a, a + 1, a + 5, a + 4]
+            })
+            .collect();
         let refs: Vec<&[u32]> = faces.iter().map(|f| f.as_slice()).collect();
         let mut g = mesh(&pts, &refs);
         g.boundary = BoundaryMode::None;

@@ -272,10 +272,12 @@ fn direct(m: &basis::Basis, pts: &[[f32; 3]], u: f64, v: f64) -> Vec3 {
 }
 
 fn wavy_points() -> Vec<[f32; 3]> {
-    (0..16).map(|k| {
-        let (i, j) = ((k % 4) as f32, (k / 4) as f32);
-        [i, j, ((i * 1.3 + j * 0.7).sin() + 0.3 * i * j) * 0.5]
-    }).collect()
+    (0..16)
+        .map(|k| {
+            let (i, j) = ((k % 4) as f32, (k / 4) as f32);
+            [i, j, ((i * 1.3 + j * 0.7).sin() + 0.3 * i * j) * 0.5]
+        })
+        .collect()
 }
 
 #[test]
@@ -367,9 +369,7 @@ fn heightfield_patch_takes_z_from_pz() {
 #[test]
 fn patch_meshes_make_the_rispec_number_of_patches() {
     let cam = Camera::perspective(32, 32, 60.0);
-    let grid_pts = |nu: usize, nv: usize| -> Vec<[f32; 3]> {
-        (0..nu * nv).map(|k| [(k % nu) as f32, (k / nu) as f32, 20.0 + ((k * 7) % 3) as f32]).collect()
-    };
+    let grid_pts = |nu: usize, nv: usize| -> Vec<[f32; 3]> { (0..nu * nv).map(|k| [(k % nu) as f32, (k / nu) as f32, 20.0 + ((k * 7) % 3) as f32]).collect() };
     for (kind, nu, uwrap, nv, vwrap, basis_name, want) in [
         ("bicubic", 7, "nonperiodic", 4, "nonperiodic", "bezier", 2),
         ("bicubic", 6, "periodic", 5, "nonperiodic", "b-spline", 12),
@@ -383,12 +383,19 @@ fn patch_meshes_make_the_rispec_number_of_patches() {
         };
         assert_eq!(set.len(), want, "{kind} {nu}×{nv}");
         let all = leaves(prims, &cam, 256);
-        let mut seen: Vec<u32> = all.iter().filter_map(|(p, _, _)| match p.shape { Shape::Patch { index, .. } => Some(index), _ => None }).collect();
+        let mut seen: Vec<u32> = all
+            .iter()
+            .filter_map(|(p, _, _)| match p.shape {
+                Shape::Patch { index, .. } => Some(index),
+                _ => None,
+            })
+            .collect();
         seen.sort_unstable();
         seen.dedup();
         assert_eq!(seen.len(), want);
     }
-    let bad = Request::PatchMesh { kind: "bicubic".into(), nu: 5, uwrap: "nonperiodic".into(), nv: 4, vwrap: "nonperiodic".into(), params: ParamList(vec![points(&grid_pts(5, 4))]) };
+    let bad =
+        Request::PatchMesh { kind: "bicubic".into(), nu: 5, uwrap: "nonperiodic".into(), nv: 4, vwrap: "nonperiodic".into(), params: ParamList(vec![points(&grid_pts(5, 4))]) };
     assert!(matches!(build_with(&bad, Mat4::IDENTITY, "bezier", "bezier"), Err(GeomError::Invalid(_))));
 }
 
@@ -423,9 +430,17 @@ fn periodic_patch_meshes_close_up() {
 fn points_general_polygons_cut_holes_per_face() {
     // Two faces: a square with a square hole, and a plain triangle.
     let p = [
-        [0.0, 0.0, 5.0], [4.0, 0.0, 5.0], [4.0, 4.0, 5.0], [0.0, 4.0, 5.0],
-        [1.0, 1.0, 5.0], [1.0, 3.0, 5.0], [3.0, 3.0, 5.0], [3.0, 1.0, 5.0],
-        [5.0, 0.0, 5.0], [6.0, 0.0, 5.0], [5.0, 1.0, 5.0],
+        [0.0, 0.0, 5.0],
+        [4.0, 0.0, 5.0],
+        [4.0, 4.0, 5.0],
+        [0.0, 4.0, 5.0],
+        [1.0, 1.0, 5.0],
+        [1.0, 3.0, 5.0],
+        [3.0, 3.0, 5.0],
+        [3.0, 1.0, 5.0],
+        [5.0, 0.0, 5.0],
+        [6.0, 0.0, 5.0],
+        [5.0, 1.0, 5.0],
     ];
     let req = Request::PointsGeneralPolygons {
         nloops: vec![2, 1],
@@ -468,16 +483,40 @@ fn split_halves_share_their_edge_vertices_exactly() {
 
 /// Teapot patches 21 (lid knob: row 0 and row 2 collapsed) and 29 (bottom: row 0 collapsed).
 const KNOB: [[f32; 3]; 16] = [
-    [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15], [0.0, 0.0, 3.15],
-    [0.8, 0.0, 3.15], [0.8, -0.45, 3.15], [0.45, -0.8, 3.15], [0.0, -0.8, 3.15],
-    [0.0, 0.0, 2.85], [0.0, 0.0, 2.85], [0.0, 0.0, 2.85], [0.0, 0.0, 2.85],
-    [0.2, 0.0, 2.7], [0.2, -0.112, 2.7], [0.112, -0.2, 2.7], [0.0, -0.2, 2.7],
+    [0.0, 0.0, 3.15],
+    [0.0, 0.0, 3.15],
+    [0.0, 0.0, 3.15],
+    [0.0, 0.0, 3.15],
+    [0.8, 0.0, 3.15],
+    [0.8, -0.45, 3.15],
+    [0.45, -0.8, 3.15],
+    [0.0, -0.8, 3.15],
+    [0.0, 0.0, 2.85],
+    [0.0, 0.0, 2.85],
+    [0.0, 0.0, 2.85],
+    [0.0, 0.0, 2.85],
+    [0.2, 0.0, 2.7],
+    [0.2, -0.112, 2.7],
+    [0.112, -0.2, 2.7],
+    [0.0, -0.2, 2.7],
 ];
 const BOTTOM: [[f32; 3]; 16] = [
-    [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
-    [1.425, 0.0, 0.0], [1.425, 0.798, 0.0], [0.798, 1.425, 0.0], [0.0, 1.425, 0.0],
-    [1.5, 0.0, 0.075], [1.5, 0.84, 0.075], [0.84, 1.5, 0.075], [0.0, 1.5, 0.075],
-    [1.5, 0.0, 0.15], [1.5, 0.84, 0.15], [0.84, 1.5, 0.15], [0.0, 1.5, 0.15],
+    [0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.0],
+    [1.425, 0.0, 0.0],
+    [1.425, 0.798, 0.0],
+    [0.798, 1.425, 0.0],
+    [0.0, 1.425, 0.0],
+    [1.5, 0.0, 0.075],
+    [1.5, 0.84, 0.075],
+    [0.84, 1.5, 0.075],
+    [0.0, 1.5, 0.075],
+    [1.5, 0.0, 0.15],
+    [1.5, 0.84, 0.15],
+    [0.84, 1.5, 0.15],
+    [0.0, 1.5, 0.15],
 ];
 
 #[test]
@@ -571,10 +610,12 @@ fn mesh_area(prims: &[Prim]) -> f32 {
         Shape::Faces { mesh, .. } | Shape::Face { mesh, .. } => mesh.clone(),
         s => panic!("not a mesh: {s:?}"),
     };
-    (0..mesh.pieces.len()).map(|i| {
-        let [a, b, c, d] = mesh.piece_points(i);
-        0.5 * (d - a).cross(c - b).length()
-    }).sum()
+    (0..mesh.pieces.len())
+        .map(|i| {
+            let [a, b, c, d] = mesh.piece_points(i);
+            0.5 * (d - a).cross(c - b).length()
+        })
+        .sum()
 }
 
 #[test]
@@ -700,10 +741,13 @@ fn huge_raster_sizes_and_the_eye_plane_never_overflow_or_hang() {
     }
     assert!(matches!(p.decide(&cam, &Attributes::default(), 256), Decision::Dice { .. }));
     // A piece exhausted along u but huge along it: splitting v must stop once v fits.
-    let strip = Prim { shape: match &prims[0].shape {
-        Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: ParamRange { u0: 0.5, u1: 0.5 + MIN_WIDTH_FOR_TESTS, v0: 0.0, v1: 1.0 } },
-        s => panic!("{s:?}"),
-    }, ..prims[0].clone() };
+    let strip = Prim {
+        shape: match &prims[0].shape {
+            Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: ParamRange { u0: 0.5, u1: 0.5 + MIN_WIDTH_FOR_TESTS, v0: 0.0, v1: 1.0 } },
+            s => panic!("{s:?}"),
+        },
+        ..prims[0].clone()
+    };
     let all = leaves(vec![strip], &cam, 256);
     assert!(!all.is_empty() && all.len() < 4096, "{} pieces", all.len());
     // Crossing the eye plane: a split, never NaN; shading rate 0 or NaN is survivable.
@@ -841,7 +885,11 @@ fn serialized_pieces_carry_only_their_own_mesh_data() {
     // Patch meshes too.
     let pts: Vec<[f32; 3]> = (0..7 * 7).map(|k| [(k % 7) as f32, (k / 7) as f32, 30.0 + (k % 3) as f32]).collect();
     let req = Request::PatchMesh {
-        kind: "bicubic".into(), nu: 7, uwrap: "nonperiodic".into(), nv: 7, vwrap: "nonperiodic".into(),
+        kind: "bicubic".into(),
+        nu: 7,
+        uwrap: "nonperiodic".into(),
+        nv: 7,
+        vwrap: "nonperiodic".into(),
         params: ParamList(vec![points(&pts), param("Os", Class::Varying, Type::Color, (0..27).map(|k| k as f32 / 27.0).collect())]),
     };
     let prims = build_one(&req, Mat4::IDENTITY);
@@ -934,7 +982,6 @@ proptest! {
         }
     }
 }
-
 
 /// Found by `random_star_polygons_triangulate_to_their_area_and_stay_in_bound`: a star polygon
 /// far from the camera triangulates into sliver triangles whose derivative cross products, from
@@ -1145,7 +1192,13 @@ fn geometry_sphere_is_the_unit_sphere_with_the_requests_primitive_variables() {
 /// in the default orientation, where they used to face inward and shade black.
 #[test]
 fn blobby_normals_point_outward_in_every_orientation() {
-    let ellipsoid = Request::Blobby { nleaf: 1, code: vec![1001, 0], floats: vec![2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0], strings: vec![], params: ParamList::default() };
+    let ellipsoid = Request::Blobby {
+        nleaf: 1,
+        code: vec![1001, 0],
+        floats: vec![2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        strings: vec![],
+        params: ParamList::default(),
+    };
     let centre = Vec3::new(0.0, 0.0, 8.0);
     for mirror in [false, true] {
         for reverse_orientation in [false, true] {
@@ -1153,7 +1206,8 @@ fn blobby_normals_point_outward_in_every_orientation() {
             // The builder's rule: the flip is the transform's handedness against Orientation.
             let attrs = Attributes { flip_normals: (m.determinant() < 0.0) != reverse_orientation, ..Attributes::default() };
             let mut id = 0;
-            let mut ctx = BuildCtx { object_to_camera: m, attrs: &attrs, attr_index: 0, ubasis: Mat4::IDENTITY, vbasis: Mat4::IDENTITY, ustep: 3, vstep: 3, next_id: &mut id, camera: None };
+            let mut ctx =
+                BuildCtx { object_to_camera: m, attrs: &attrs, attr_index: 0, ubasis: Mat4::IDENTITY, vbasis: Mat4::IDENTITY, ustep: 3, vstep: 3, next_id: &mut id, camera: None };
             let mut prims = Vec::new();
             build(&ellipsoid, &mut ctx, &mut prims).expect("builds");
             assert!(!prims.is_empty());

@@ -119,11 +119,7 @@ impl TrimSet {
         }
         let boxes = loops
             .iter()
-            .map(|l| {
-                l.iter().fold([f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY], |b, p| {
-                    [b[0].min(p[0]), b[1].min(p[1]), b[2].max(p[0]), b[3].max(p[1])]
-                })
-            })
+            .map(|l| l.iter().fold([f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY], |b, p| [b[0].min(p[0]), b[1].min(p[1]), b[2].max(p[0]), b[3].max(p[1])]))
             .collect();
         Ok(TrimSet { loops, boxes })
     }

@@ -7,8 +7,8 @@ use super::patch::PatchSet;
 use super::polygon::{FacePiece, Pieces, PolyMesh};
 use super::primvar::PrimVar;
 use super::{CurveSet, ParamRange, PointSet, Quadric, Shape};
-use glam::Vec3;
 use crate::rib::request::Class;
+use glam::Vec3;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -131,15 +131,19 @@ impl PatchSet {
         let (f, n) = (first as usize, count as usize);
         let mut varying = Remap::default();
         let corners: Vec<[u32; 4]> = self.corners[f..f + n].iter().map(|c| c.map(|i| varying.get(i))).collect();
-        let vars = self.vars.iter().map(|v| {
-            let w = v.width as usize;
-            match v.class {
-                Class::Constant => v.clone(),
-                Class::Uniform => PrimVar { values: v.values[f * w..(f + n) * w].to_vec(), ..v.clone() },
-                Class::Varying | Class::FaceVarying => gather(v, &varying.old),
-                Class::Vertex | Class::FaceVertex => PrimVar { values: v.values[f * 16 * w..(f + n) * 16 * w].to_vec(), ..v.clone() },
-            }
-        }).collect();
+        let vars = self
+            .vars
+            .iter()
+            .map(|v| {
+                let w = v.width as usize;
+                match v.class {
+                    Class::Constant => v.clone(),
+                    Class::Uniform => PrimVar { values: v.values[f * w..(f + n) * w].to_vec(), ..v.clone() },
+                    Class::Varying | Class::FaceVarying => gather(v, &varying.old),
+                    Class::Vertex | Class::FaceVertex => PrimVar { values: v.values[f * 16 * w..(f + n) * 16 * w].to_vec(), ..v.clone() },
+                }
+            })
+            .collect();
         let mesh_uv = self.mesh_uv.get(f..f + n).map_or_else(Vec::new, <[[f32; 4]]>::to_vec);
         PatchSet { cps: self.cps[f * 16..(f + n) * 16].to_vec(), corners, vars, mesh_uv }
     }
@@ -157,12 +161,16 @@ impl PolyMesh {
             .collect();
         let corner_vertex: Vec<u32> = corner.old.iter().map(|&c| vertex.get(self.corner_vertex[c as usize])).collect();
         let points = vertex.old.iter().map(|&v| self.points[v as usize]).collect();
-        let vars = self.vars.iter().map(|v| match v.class {
-            Class::Constant => v.clone(),
-            Class::Uniform => gather(v, &face.old),
-            Class::Varying | Class::Vertex => gather(v, &vertex.old),
-            Class::FaceVarying | Class::FaceVertex => gather(v, &corner.old),
-        }).collect();
+        let vars = self
+            .vars
+            .iter()
+            .map(|v| match v.class {
+                Class::Constant => v.clone(),
+                Class::Uniform => gather(v, &face.old),
+                Class::Varying | Class::Vertex => gather(v, &vertex.old),
+                Class::FaceVarying | Class::FaceVertex => gather(v, &corner.old),
+            })
+            .collect();
         let face_normals = face.old.iter().map(|&f| self.face_normals.get(f as usize).copied().unwrap_or(Vec3::ZERO)).collect();
         PolyMesh { points, corner_vertex, pieces, vars, face_normals }
     }

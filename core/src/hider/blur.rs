@@ -31,8 +31,8 @@
 //! The per-bucket layout sorts samples into a grouping only when a grid first picks it, and
 //! hashes each sample's time and lens numbers from halves computed once per bucket.
 
-use super::raster::{Kernel, LANES, Triangle, lane_mask};
 use super::blur_pattern::{OrthogonalPattern, permutation_fast, pixel_bits, rem_magic};
+use super::raster::{Kernel, LANES, Triangle, lane_mask};
 use super::{BlurConfig, BucketHider, Hit, Micropolygon, mix64, tie_key};
 use crate::lens::Lens;
 use crate::motion::{lerp3, segment};
@@ -468,7 +468,8 @@ impl BucketHider {
                 }
                 self.stats.micropolygons += 1;
                 let local = (iv * stride + iu) as u32;
-                let mut mpoly = Micropolygon { grid, verts, tie: tie_base + local, order: tie_key(grid.key, grid.first_mp + local), corners: [[0, 1, 2], [0, 2, 3]], kernel: dummy_kernel };
+                let mut mpoly =
+                    Micropolygon { grid, verts, tie: tie_base + local, order: tie_key(grid.key, grid.first_mp + local), corners: [[0, 1, 2], [0, 2, 3]], kernel: dummy_kernel };
                 let test = FullTest { corners: &corners, blur, lens: lens.as_ref(), near, far };
                 let mut hits = 0u64;
                 if let Some((a, b)) = span {
@@ -576,7 +577,16 @@ impl BucketHider {
     /// micropolygon and records the hits; returns how many.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn sample_class<const AOV: bool>(&mut self, grouping: &Grouping, class: usize, cols: (usize, usize), rows: (usize, usize), mpoly: &mut Micropolygon<'_>, test: &FullTest<'_>, quick: impl Fn(usize) -> u32) -> u64 {
+    fn sample_class<const AOV: bool>(
+        &mut self,
+        grouping: &Grouping,
+        class: usize,
+        cols: (usize, usize),
+        rows: (usize, usize),
+        mpoly: &mut Micropolygon<'_>,
+        test: &FullTest<'_>,
+        quick: impl Fn(usize) -> u32,
+    ) -> u64 {
         let pixels = self.region_w * self.region_h;
         let mut hits = 0;
         for pr in rows.0..=rows.1 {

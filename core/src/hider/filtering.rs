@@ -248,14 +248,7 @@ impl BucketHider {
     /// Filters every bucket pixel from `samples`: weighted by `weight` over the strata within
     /// `radius` of its centre, or (no weight, or weights summing to nothing) the plain mean of
     /// the pixel's own samples. Samples are visited in one fixed order.
-    pub(super) fn filter_pixels<W: Fn(f32, f32) -> f32>(
-        &self,
-        samples: &[[f32; 4]],
-        depth_filter: DepthFilter,
-        out: &mut BucketPixels,
-        weight: Option<&W>,
-        (rx, ry): (f32, f32),
-    ) {
+    pub(super) fn filter_pixels<W: Fn(f32, f32) -> f32>(&self, samples: &[[f32; 4]], depth_filter: DepthFilter, out: &mut BucketPixels, weight: Option<&W>, (rx, ry): (f32, f32)) {
         let (sxf, syf) = (self.sx as f32, self.sy as f32);
         let width = out.width as usize;
         // A shared bucket's band: only its rows (the others are left as they are).

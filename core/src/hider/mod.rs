@@ -36,8 +36,8 @@ use crate::attrs::LodWindow;
 use crate::filter::{Filter, FilterKind, FilterTable};
 use crate::math::Rect;
 use crate::shaded::{PrimKey, ShadedGrid};
-use glam::{Vec3, Vec4};
 use filtering::{PixelSum, Scatter};
+use glam::{Vec3, Vec4};
 use raster::{Chunk, Kernel, LANES, Triangle, lane_mask, strata_range};
 use serde::{Deserialize, Serialize};
 
@@ -474,9 +474,11 @@ impl BucketHider {
         match (self.jitter, exact_inverse(sx), exact_inverse(sy)) {
             (true, Some(ix), Some(iy)) => self.place_samples(salted_jitter, |v| v * ix, |v| v * iy),
             (jitter, inv_x, inv_y) => {
-                let scale = |s: f32, inv: Option<f32>| move |v: f32| match inv {
-                    Some(i) => v * i,
-                    None => v / s,
+                let scale = |s: f32, inv: Option<f32>| {
+                    move |v: f32| match inv {
+                        Some(i) => v * i,
+                        None => v / s,
+                    }
                 };
                 let jitter = move |px, py, salt| if jitter { salted_jitter(px, py, salt) } else { (0.5, 0.5) };
                 self.place_samples(jitter, scale(sxf, inv_x), scale(syf, inv_y));
@@ -730,7 +732,14 @@ impl BucketHider {
                 self.stats.sample_tests += ((rhi - rlo + 1) * (chi - clo + 1)) as u64;
                 let z = [p[0].z, p[1].z, p[2].z, p[3].z];
                 let local = (iv * stride + iu) as u32;
-                let mpoly = Micropolygon { grid, verts, tie: tie_base + local, order: tie_key(grid.key, grid.first_mp + local), corners: [tris[0].corners, tris[1].corners], kernel: Kernel::new(&tris, z) };
+                let mpoly = Micropolygon {
+                    grid,
+                    verts,
+                    tie: tie_base + local,
+                    order: tie_key(grid.key, grid.first_mp + local),
+                    corners: [tris[0].corners, tris[1].corners],
+                    kernel: Kernel::new(&tris, z),
+                };
                 let mut hits = 0u64;
                 let mut chunk = Chunk::default();
                 for r in rlo..=rhi {
@@ -844,11 +853,7 @@ impl BucketHider {
         }
         let grid = mp.grid;
         let interp = |attr: &[Vec3]| mp.colour(attr, c, w);
-        let opacity = if self.transparency && !grid.oi.is_empty() {
-            Some(interp(&grid.oi).clamp(Vec3::ZERO, Vec3::ONE))
-        } else {
-            grid.solid.map(|_| Vec3::ONE)
-        };
+        let opacity = if self.transparency && !grid.oi.is_empty() { Some(interp(&grid.oi).clamp(Vec3::ZERO, Vec3::ONE)) } else { grid.solid.map(|_| Vec3::ONE) };
         let nearer = z < self.z[idx] || (z == self.z[idx] && mp.order < self.tie_order(self.tie[idx]));
         let solid = grid.solid.map_or(0, |leaf| leaf.saturating_add(1));
         match opacity {
@@ -863,15 +868,7 @@ impl BucketHider {
                     return;
                 }
                 let ci = if grid.matte { Vec3::ZERO } else { interp(&grid.ci) };
-                self.points.push(VisPoint {
-                    z,
-                    matte: grid.matte,
-                    next: self.heads[idx],
-                    solid,
-                    tie: mp.order,
-                    ci: ci.to_array(),
-                    oi: oi.to_array(),
-                });
+                self.points.push(VisPoint { z, matte: grid.matte, next: self.heads[idx], solid, tie: mp.order, ci: ci.to_array(), oi: oi.to_array() });
                 self.heads[idx] = index;
                 self.stats.visible_points += 1;
             }
@@ -964,7 +961,6 @@ impl BucketHider {
         self.heads.capacity() * size_of::<u32>() + (self.points.capacity() + self.sorted.capacity()) * size_of::<VisPoint>()
     }
 }
-
 
 /// One micropolygon's per-sample inputs, set up once.
 struct Micropolygon<'a> {

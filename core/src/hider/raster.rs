@@ -75,10 +75,7 @@ impl Triangle {
         Some(Triangle { edges: [Edge::new(b, cc), Edge::new(cc, a), Edge::new(a, b)], corners })
     }
     /// A triangle that holds no point (stands in for a degenerate one without branching).
-    pub(crate) const EMPTY: Triangle = Triangle {
-        edges: [Edge { ox: 0.0, oy: 0.0, dx: 0.0, dy: 0.0, inclusive: false }; 3],
-        corners: [0, 0, 0],
-    };
+    pub(crate) const EMPTY: Triangle = Triangle { edges: [Edge { ox: 0.0, oy: 0.0, dx: 0.0, dy: 0.0, inclusive: false }; 3], corners: [0, 0, 0] };
     /// The three edge functions at `(x, y)` and whether the point is inside, evaluated without
     /// early exits: inside/outside is unpredictable along a micropolygon's border, so one
     /// branch on the combined result beats three mispredicted ones.

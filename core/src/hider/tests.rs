@@ -1,8 +1,8 @@
 //! Hider tests: coverage, fill rule, tie-breaks, order independence, transparency, matte,
 //! degenerate micropolygons, depth filters and effects on demand.
 
-use super::*;
 use super::filtering::{PairReach, StratumReach, reach, stratum_reaches, stratum_start};
+use super::*;
 use crate::filter::{Filter, FilterKind};
 use crate::math::Rect;
 use glam::Vec3;
@@ -123,14 +123,8 @@ fn shared_micropolygon_edges_count_once() {
         let mut c = cfg(4, FilterKind::Box, 1.0);
         c.jitter = jitter;
         c.transparency = true;
-        let pos = vec![
-            Vec3::new(0.0, 0.0, 1.0),
-            Vec3::new(2.375, 0.0, 1.0),
-            Vec3::new(4.0, 0.0, 1.0),
-            Vec3::new(0.0, 4.0, 1.0),
-            Vec3::new(2.375, 4.0, 1.0),
-            Vec3::new(4.0, 4.0, 1.0),
-        ];
+        let pos =
+            vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(2.375, 0.0, 1.0), Vec3::new(4.0, 0.0, 1.0), Vec3::new(0.0, 4.0, 1.0), Vec3::new(2.375, 4.0, 1.0), Vec3::new(4.0, 4.0, 1.0)];
         let g = from_positions(1, 2, 1, pos, WHITE * 0.5, WHITE * 0.5);
         let out = render(&c, (0, 0, 4, 4), &[&g]);
         for (i, p) in out.rgba.iter().enumerate() {
@@ -161,15 +155,8 @@ fn scene() -> Vec<ShadedGrid> {
         let h = |s: u32| (mix64(u64::from(k * 16 + s)) >> 40) as f32 / (1u32 << 24) as f32;
         let (x0, y0) = (-3.0 + 10.0 * h(0), -3.0 + 10.0 * h(1));
         let (w, hgt) = (3.0 + 8.0 * h(2), 3.0 + 8.0 * h(3));
-        let mut g = rect_grid(
-            10 - k,
-            5,
-            4,
-            (x0, y0, x0 + w, y0 + hgt),
-            1.0 + h(4) * 3.0,
-            Vec3::new(h(5), h(6), h(7)),
-            Vec3::splat(if k % 3 == 0 { 1.0 } else { 0.3 + 0.5 * h(8) }),
-        );
+        let mut g =
+            rect_grid(10 - k, 5, 4, (x0, y0, x0 + w, y0 + hgt), 1.0 + h(4) * 3.0, Vec3::new(h(5), h(6), h(7)), Vec3::splat(if k % 3 == 0 { 1.0 } else { 0.3 + 0.5 * h(8) }));
         for (i, p) in g.pos.iter_mut().enumerate() {
             p.z += 0.05 * i as f32 * h(9); // tilt in depth so grids interpenetrate
         }
@@ -353,14 +340,7 @@ fn depth_filters() {
     c.samples_x = 4;
     c.samples_y = 1;
     c.jitter = false;
-    let tilted = from_positions(
-        4,
-        1,
-        1,
-        vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(1.0, 0.0, 3.0), Vec3::new(0.0, 1.0, 1.0), Vec3::new(1.0, 1.0, 3.0)],
-        WHITE,
-        WHITE,
-    );
+    let tilted = from_positions(4, 1, 1, vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(1.0, 0.0, 3.0), Vec3::new(0.0, 1.0, 1.0), Vec3::new(1.0, 1.0, 3.0)], WHITE, WHITE);
     let out = render(&c, (0, 0, 1, 1), &[&tilted]);
     assert!((out.z[0] - 2.0).abs() < 1e-6, "{}", out.z[0]);
 }
@@ -447,23 +427,9 @@ fn point_filter_uses_the_pixels_own_samples() {
 #[test]
 fn sixty_four_by_sixty_four_samples_work() {
     let c = cfg(64, FilterKind::Box, 1.0);
-    let g = from_positions(
-        1,
-        1,
-        1,
-        vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(2.0, 0.0, 1.0), Vec3::new(0.0, 2.0, 1.0), Vec3::new(2.0, 2.0, 1.0)],
-        WHITE,
-        WHITE,
-    );
+    let g = from_positions(1, 1, 1, vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(2.0, 0.0, 1.0), Vec3::new(0.0, 2.0, 1.0), Vec3::new(2.0, 2.0, 1.0)], WHITE, WHITE);
     // The diagonal x + y = 2 halves the 2×2 square: pixels (0,0) full, (1,1) empty, others half.
-    let tri = from_positions(
-        2,
-        1,
-        1,
-        vec![Vec3::new(0.0, 0.0, 0.5), Vec3::new(2.0, 0.0, 0.5), Vec3::new(0.0, 2.0, 0.5), Vec3::new(0.0, 2.0, 0.5)],
-        Vec3::ZERO,
-        WHITE,
-    );
+    let tri = from_positions(2, 1, 1, vec![Vec3::new(0.0, 0.0, 0.5), Vec3::new(2.0, 0.0, 0.5), Vec3::new(0.0, 2.0, 0.5), Vec3::new(0.0, 2.0, 0.5)], Vec3::ZERO, WHITE);
     let out = render(&c, (0, 0, 2, 2), &[&g, &tri]);
     assert!(out.rgba.iter().all(|p| p[3] == 1.0));
     assert_eq!(out.rgba[0][0], 0.0);
@@ -693,7 +659,8 @@ fn bytes_per_sample_match_the_buffers() {
         h.sample(&c, g);
     }
     let n = h.strata_w * h.strata_h;
-    let extras = |h: &BucketHider| h.tie_runs.capacity() * size_of::<TieRun>() + h.salts.capacity() * size_of::<u64>() + 2 * LANES * size_of::<f32>() * usize::from(h.xs.capacity() > 0);
+    let extras =
+        |h: &BucketHider| h.tie_runs.capacity() * size_of::<TieRun>() + h.salts.capacity() * size_of::<u64>() + 2 * LANES * size_of::<f32>() * usize::from(h.xs.capacity() > 0);
     assert_eq!(h.heap_bytes() - extras(&h), n * BYTES_PER_SAMPLE);
     let scratch = h.park();
     assert_eq!(h.heap_bytes() - extras(&h), n * PARKED_BYTES_PER_SAMPLE);

@@ -9,7 +9,13 @@ fn view(towards: Vec3, size: u32, depth: f32) -> ShadowMap {
     let world_to_camera = Mat4::look_at_lh(10.0 * towards, Vec3::ZERO, up);
     // Camera (x, y) in [-2, 2] → NDC (0, 0) top-left to (1, 1) bottom-right.
     let camera_to_ndc = Mat4::from_cols(Vec4::new(0.25, 0.0, 0.0, 0.0), Vec4::new(0.0, -0.25, 0.0, 0.0), Vec4::new(0.0, 0.0, 1.0, 0.0), Vec4::new(0.5, 0.5, 0.0, 1.0));
-    ShadowMap { width: size, height: size, camera: DepthCamera { world_to_camera, world_to_ndc: camera_to_ndc * world_to_camera }, depth: vec![depth; (size * size) as usize], more_views: Vec::new() }
+    ShadowMap {
+        width: size,
+        height: size,
+        camera: DepthCamera { world_to_camera, world_to_ndc: camera_to_ndc * world_to_camera },
+        depth: vec![depth; (size * size) as usize],
+        more_views: Vec::new(),
+    }
 }
 
 fn sharp(samples: f32) -> OcclusionOptions {

@@ -369,7 +369,16 @@ pub fn join_bands(bands: &[EncodedRegion], displays: &[DisplaySpec]) -> Result<E
 }
 
 #[allow(clippy::too_many_arguments)]
-fn encode_region_as(rgba: &[[f32; 4]], z: &[f32], aov: AovPixels<'_>, width: u32, origin: (u32, u32), transform: &PixelTransform, displays: &[DisplaySpec], tiles: bool) -> EncodedRegion {
+fn encode_region_as(
+    rgba: &[[f32; 4]],
+    z: &[f32],
+    aov: AovPixels<'_>,
+    width: u32,
+    origin: (u32, u32),
+    transform: &PixelTransform,
+    displays: &[DisplaySpec],
+    tiles: bool,
+) -> EncodedRegion {
     let width_px = width.max(1) as usize;
     let height = (rgba.len() / width_px) as u32;
     let width = if rgba.is_empty() { 0 } else { width };
@@ -624,7 +633,8 @@ impl DisplayFrame {
                     }
                 }
                 FramePlane::Tiles(t) => {
-                    let whole_tile = r.x0.is_multiple_of(t.tile) && r.y0.is_multiple_of(t.tile) && r.width == t.tile.min(self.width - r.x0) && r.height == t.tile.min(self.height - r.y0);
+                    let whole_tile =
+                        r.x0.is_multiple_of(t.tile) && r.y0.is_multiple_of(t.tile) && r.width == t.tile.min(self.width - r.x0) && r.height == t.tile.min(self.height - r.y0);
                     if !whole_tile {
                         return fail(format!("a {}x{} region at ({}, {}) is not one {}-pixel tile", r.width, r.height, r.x0, r.y0, t.tile));
                     }
@@ -669,7 +679,10 @@ impl DisplayFrame {
                 ),
             };
             if src.channels != channels || !same_type || src.samples.len() != pixels * usize::from(src.channels) {
-                return Err(PlacementError::Layout { index, what: format!("band of {} channels, {} samples; expected {channels} channels of plain samples of the display's type", src.channels, src.samples.len()) });
+                return Err(PlacementError::Layout {
+                    index,
+                    what: format!("band of {} channels, {} samples; expected {channels} channels of plain samples of the display's type", src.channels, src.samples.len()),
+                });
             }
         }
         Ok(())
@@ -754,7 +767,9 @@ impl DisplayFrame {
                         }
                         let (at, size) = t.tile_rect(index, self.width, self.height);
                         let len = (size.0 * size.1) as usize;
-                        if let Samples::Tile(b) = encode_plane(&empty(len, size.0 as usize, at), &vec![f32::INFINITY; len], AovPixels::NONE, size.0 as usize, at, spec, size).samples {
+                        if let Samples::Tile(b) =
+                            encode_plane(&empty(len, size.0 as usize, at), &vec![f32::INFINITY; len], AovPixels::NONE, size.0 as usize, at, spec, size).samples
+                        {
                             t.tiles[index] = b;
                         }
                     }
@@ -815,7 +830,12 @@ mod tests {
 
     fn displays() -> Vec<DisplaySpec> {
         let mut out = Vec::new();
-        let quantizes = [Quantize::default(), Quantize { zero: 0, one: 65535, min: 0, max: 65535, dither: 0.5 }, Quantize::FLOAT, Quantize { zero: 0, one: 255, min: 10, max: 240, dither: 0.0 }];
+        let quantizes = [
+            Quantize::default(),
+            Quantize { zero: 0, one: 65535, min: 0, max: 65535, dither: 0.5 },
+            Quantize::FLOAT,
+            Quantize { zero: 0, one: 255, min: 10, max: 240, dither: 0.0 },
+        ];
         for format in [ImageFormat::Tiff, ImageFormat::Png, ImageFormat::ExrHalf, ImageFormat::ExrFloat] {
             for mode in [DisplayMode::Rgb, DisplayMode::Rgba, DisplayMode::Z, DisplayMode::A, DisplayMode::Rgbaz] {
                 for quantize in quantizes {

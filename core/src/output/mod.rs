@@ -11,7 +11,10 @@
 
 pub mod encode;
 
-pub use encode::{AovPixels, DisplayFrame, EncodedRegion, FramePlane, PixelImager, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_band, encode_region, encode_region_with, join_bands, sub_rect, sub_rect_aov};
+pub use encode::{
+    AovPixels, DisplayFrame, EncodedRegion, FramePlane, PixelImager, PixelTransform, PlacementError, Plane, Samples, TiledPlane, encode_band, encode_region, encode_region_with,
+    join_bands, sub_rect, sub_rect_aov,
+};
 
 use crate::rib::ParamList;
 use serde::{Deserialize, Serialize};
@@ -180,11 +183,7 @@ pub fn format_for(driver: &str, path: &Path) -> ImageFormat {
 /// the name has no extension (framebuffer names are window titles, not file names).
 pub fn display_path(name: &str, driver: &str) -> PathBuf {
     let path = PathBuf::from(name);
-    if driver.eq_ignore_ascii_case("framebuffer") && path.extension().is_none() {
-        PathBuf::from(format!("{name}.png"))
-    } else {
-        path
-    }
+    if driver.eq_ignore_ascii_case("framebuffer") && path.extension().is_none() { PathBuf::from(format!("{name}.png")) } else { path }
 }
 
 /// [`format_for`], then EXR in full floats when the Display's parameters ask for it:
@@ -514,9 +513,7 @@ where
     [C::Inner]: tiff::encoder::TiffValue,
 {
     let file = File::create(path).map_err(|e| e.to_string())?;
-    let mut encoder = tiff::encoder::TiffEncoder::new(BufWriter::new(file))
-        .map_err(|e| e.to_string())?
-        .with_compression(tiff::encoder::Compression::Lzw);
+    let mut encoder = tiff::encoder::TiffEncoder::new(BufWriter::new(file)).map_err(|e| e.to_string())?.with_compression(tiff::encoder::Compression::Lzw);
     let mut image = encoder.new_image::<C>(w, h).map_err(|e| e.to_string())?;
     if alpha {
         image.extra_samples(&[tiff::tags::ExtraSamples::AssociatedAlpha]).map_err(|e| e.to_string())?;
@@ -624,14 +621,7 @@ mod tests {
         FrameImage {
             width: 3,
             height: 2,
-            rgba: vec![
-                [0.0, 0.25, 0.5, 1.0],
-                [1.0, 0.75, 0.125, 1.0],
-                [0.25, 0.25, 0.25, 0.5],
-                [0.0, 0.0, 0.0, 0.0],
-                [2.0, -1.0, 0.5, 1.0],
-                [0.0625, 0.375, 0.875, 0.75],
-            ],
+            rgba: vec![[0.0, 0.25, 0.5, 1.0], [1.0, 0.75, 0.125, 1.0], [0.25, 0.25, 0.25, 0.5], [0.0, 0.0, 0.0, 0.0], [2.0, -1.0, 0.5, 1.0], [0.0625, 0.375, 0.875, 0.75]],
             z: vec![1.0, 2.5, 4.0, f32::INFINITY, 1.5, 3.0],
         }
     }
@@ -748,7 +738,8 @@ mod tests {
         // Many 64-pixel blocks, so the parallel compressor finishes them in varying order.
         let (w, h) = (512u32, 384u32);
         let n = (w * h) as usize;
-        let img = FrameImage { width: w, height: h, rgba: (0..n).map(|i| [(i % 97) as f32 / 97.0, (i % 13) as f32 / 13.0, 0.5, 1.0]).collect(), z: (0..n).map(|i| i as f32).collect() };
+        let img =
+            FrameImage { width: w, height: h, rgba: (0..n).map(|i| [(i % 97) as f32 / 97.0, (i % 13) as f32 / 13.0, 0.5, 1.0]).collect(), z: (0..n).map(|i| i as f32).collect() };
         let dir = tempfile::tempdir().expect("tempdir");
         let bytes: Vec<Vec<u8>> = (0..4)
             .map(|k| {
@@ -763,19 +754,13 @@ mod tests {
     #[test]
     fn quantized_buckets_match_the_whole_image() {
         let q = Quantize::default();
-        let img = FrameImage {
-            width: 8,
-            height: 4,
-            rgba: (0..32).map(|i| [i as f32 / 32.0, 0.3, 0.7, 1.0]).collect(),
-            z: vec![],
-        };
+        let img = FrameImage { width: 8, height: 4, rgba: (0..32).map(|i| [i as f32 / 32.0, 0.3, 0.7, 1.0]).collect(), z: vec![] };
         let specs = [spec(PathBuf::from("x.tif"), ImageFormat::Tiff, DisplayMode::Rgba, q)];
         let Samples::U8(whole) = encode_region(&img.rgba, &[], 8, (0, 0), &PixelTransform::IDENTITY, &specs).planes.remove(0).samples else { panic!("8-bit") };
         // The 4×2 region at (4, 2) quantized alone.
         let region: Vec<[f32; 4]> = (2..4).flat_map(|y| (4..8).map(move |x| (x, y))).map(|(x, y)| img.rgba[y * 8 + x]).collect();
         let Samples::U8(part) = encode_region(&region, &[], 4, (4, 2), &PixelTransform::IDENTITY, &specs).planes.remove(0).samples else { panic!("8-bit") };
-        let expected: Vec<u8> =
-            (2..4).flat_map(|y| (4..8).map(move |x| (x, y))).flat_map(|(x, y)| whole[(y * 8 + x) * 4..(y * 8 + x) * 4 + 4].to_vec()).collect();
+        let expected: Vec<u8> = (2..4).flat_map(|y| (4..8).map(move |x| (x, y))).flat_map(|(x, y)| whole[(y * 8 + x) * 4..(y * 8 + x) * 4 + 4].to_vec()).collect();
         assert_eq!(part, expected);
     }
 

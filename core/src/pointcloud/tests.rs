@@ -3,31 +3,10 @@
 use super::*;
 
 fn cloud() -> PointCloud {
-    let channels = vec![
-        Channel {
-            name: "Cl".into(),
-            width: 3,
-        },
-        Channel {
-            name: "o".into(),
-            width: 1,
-        },
-    ];
+    let channels = vec![Channel { name: "Cl".into(), width: 3 }, Channel { name: "o".into(), width: 1 }];
     let mut data = Vec::new();
     for (i, x) in [0.0f32, 1.0, 2.0, 3.0, 4.0].iter().enumerate() {
-        data.extend_from_slice(&[
-            *x,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            1.0,
-            0.5,
-            i as f32,
-            2.0 * i as f32,
-            3.0,
-            -(i as f32),
-        ]);
+        data.extend_from_slice(&[*x, 0.0, 0.0, 0.0, 0.0, 1.0, 0.5, i as f32, 2.0 * i as f32, 3.0, -(i as f32)]);
     }
     PointCloud { channels, data }
 }
@@ -95,46 +74,21 @@ fn corrupt_files_are_refused_with_the_file_named() {
     ];
     for (b, want) in cases {
         let e = PointCloud::from_bytes(&b, path).unwrap_err().to_string();
-        assert!(
-            e.contains("bad.ptc") && e.contains(want),
-            "{e} (wanted {want})"
-        );
+        assert!(e.contains("bad.ptc") && e.contains(want), "{e} (wanted {want})");
     }
-    let missing = PointCloud::read(Path::new("/nonexistent/x.ptc"))
-        .unwrap_err()
-        .to_string();
+    let missing = PointCloud::read(Path::new("/nonexistent/x.ptc")).unwrap_err().to_string();
     assert!(missing.contains("/nonexistent/x.ptc"), "{missing}");
 }
 
 #[test]
 fn merged_batches_are_sorted_deduplicated_and_the_same_in_any_order() {
-    let a = Batch {
-        channels: vec![Channel {
-            name: "o".into(),
-            width: 1,
-        }],
-        data: vec![
-            1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.5,
-        ],
-    };
+    let a = Batch { channels: vec![Channel { name: "o".into(), width: 1 }], data: vec![1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.5] };
     let b = Batch {
-        channels: vec![
-            Channel {
-                name: "Cl".into(),
-                width: 3,
-            },
-            Channel {
-                name: "o".into(),
-                width: 1,
-            },
-        ],
+        channels: vec![Channel { name: "Cl".into(), width: 3 }, Channel { name: "o".into(), width: 1 }],
         data: vec![2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 1.0, 2.0, 3.0, 0.75],
     };
     // The same point baked twice (a grid shaded twice).
-    let a2 = Batch {
-        channels: a.channels.clone(),
-        data: a.data.clone(),
-    };
+    let a2 = Batch { channels: a.channels.clone(), data: a.data.clone() };
     let clouds = PointClouds::default();
     let again = PointClouds::default();
     for (c, batches) in [
@@ -143,32 +97,11 @@ fn merged_batches_are_sorted_deduplicated_and_the_same_in_any_order() {
             &again,
             [
                 Batch {
-                    channels: vec![
-                        Channel {
-                            name: "Cl".into(),
-                            width: 3,
-                        },
-                        Channel {
-                            name: "o".into(),
-                            width: 1,
-                        },
-                    ],
+                    channels: vec![Channel { name: "Cl".into(), width: 3 }, Channel { name: "o".into(), width: 1 }],
                     data: vec![2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 1.0, 2.0, 3.0, 0.75],
                 },
-                Batch {
-                    channels: vec![Channel {
-                        name: "o".into(),
-                        width: 1,
-                    }],
-                    data: vec![
-                        0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.5, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1,
-                        0.25,
-                    ],
-                },
-                Batch {
-                    channels: vec![],
-                    data: vec![],
-                },
+                Batch { channels: vec![Channel { name: "o".into(), width: 1 }], data: vec![0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.5, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.25] },
+                Batch { channels: vec![], data: vec![] },
             ],
         ),
     ] {
@@ -181,63 +114,24 @@ fn merged_batches_are_sorted_deduplicated_and_the_same_in_any_order() {
     assert!(!clouds.is_baking());
     assert_eq!(name, "f.ptc");
     assert!(warnings.is_empty());
-    assert_eq!(
-        merged
-            .channels
-            .iter()
-            .map(|c| c.name.as_str())
-            .collect::<Vec<_>>(),
-        ["Cl", "o"]
-    );
+    assert_eq!(merged.channels.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(), ["Cl", "o"]);
     assert_eq!(merged.len(), 3, "the repeated point is baked once");
     // Sorted by position; the points baked without Cl have it at 0.
-    assert_eq!(
-        merged.point(0),
-        &[0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.0, 0.0, 0.0, 0.5]
-    );
-    assert_eq!(
-        merged.point(2),
-        &[2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 1.0, 2.0, 3.0, 0.75]
-    );
-    assert_eq!(
-        again.take_baked().pop().unwrap().1.to_bytes(),
-        merged.to_bytes()
-    );
+    assert_eq!(merged.point(0), &[0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.0, 0.0, 0.0, 0.5]);
+    assert_eq!(merged.point(2), &[2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 1.0, 2.0, 3.0, 0.75]);
+    assert_eq!(again.take_baked().pop().unwrap().1.to_bytes(), merged.to_bytes());
 }
 
 #[test]
 fn a_channel_baked_at_two_widths_keeps_the_narrower_with_a_warning() {
     let c = PointClouds::default();
-    c.bake(
-        "f.ptc",
-        vec![Channel {
-            name: "x".into(),
-            width: 3,
-        }],
-        vec![0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, 3.0],
-    );
-    c.bake(
-        "f.ptc",
-        vec![Channel {
-            name: "x".into(),
-            width: 1,
-        }],
-        vec![1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 7.0],
-    );
+    c.bake("f.ptc", vec![Channel { name: "x".into(), width: 3 }], vec![0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 2.0, 3.0]);
+    c.bake("f.ptc", vec![Channel { name: "x".into(), width: 1 }], vec![1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 7.0]);
     let (_, merged, warnings) = c.take_baked().pop().unwrap();
-    assert_eq!(
-        merged.channels,
-        vec![Channel {
-            name: "x".into(),
-            width: 1
-        }]
-    );
+    assert_eq!(merged.channels, vec![Channel { name: "x".into(), width: 1 }]);
     assert_eq!(merged.point(0)[7], 0.0);
     assert_eq!(merged.point(1)[7], 7.0);
-    assert!(
-        warnings[0].contains("\"x\"") && warnings[0].contains("f.ptc"),
-        "{warnings:?}"
-    );
+    assert!(warnings[0].contains("\"x\"") && warnings[0].contains("f.ptc"), "{warnings:?}");
 }
 
 #[test]
@@ -247,10 +141,7 @@ fn lookups_give_the_baked_value_at_a_point_a_blend_between_and_zero_far_away() {
     let layout = [(7, 3), (10, 1)];
     // At a baked point its own weight dominates (the next lies 2 radii away: e^-5.2).
     assert!(index.lookup(Vec3::new(2.0, 0.0, 0.0), Vec3::Z, &layout, &mut out));
-    assert!(
-        (out[0] - 2.0).abs() < 0.02 && (out[3] + 2.0).abs() < 0.02,
-        "{out:?}"
-    );
+    assert!((out[0] - 2.0).abs() < 0.02 && (out[3] + 2.0).abs() < 0.02, "{out:?}");
     // Exactly midway between two points: their mean.
     assert!(index.lookup(Vec3::new(2.5, 0.0, 0.0), Vec3::Z, &layout, &mut out));
     assert!((out[0] - 2.5).abs() < 1e-3, "{out:?}");
@@ -263,10 +154,7 @@ fn lookups_give_the_baked_value_at_a_point_a_blend_between_and_zero_far_away() {
     // Not a position: 0.
     assert!(!index.lookup(Vec3::NAN, Vec3::Z, &layout, &mut out));
     // An empty cloud gives 0.
-    let empty = CloudIndex::new(PointCloud {
-        channels: cloud().channels,
-        data: Vec::new(),
-    });
+    let empty = CloudIndex::new(PointCloud { channels: cloud().channels, data: Vec::new() });
     assert!(!empty.lookup(Vec3::ZERO, Vec3::Z, &layout, &mut out));
 }
 

@@ -191,7 +191,6 @@ pub struct BucketRenderer {
     unshaded_p: Vec<Vec3>,
 }
 
-
 /// Shaded grids a renderer holds back for sampling after its junk is out, at most: past it,
 /// grids are sampled at once (the junk then simply goes out later).
 pub const DEFER_LIMIT_BYTES: usize = 24 << 20;
@@ -714,7 +713,13 @@ impl BucketRenderer {
         if builtin_maps {
             let world = glam::Mat4::from_cols_array(&setup.spaces.world_to_camera);
             let camera_to_world = if world == glam::Mat4::ZERO { glam::Mat4::IDENTITY } else { world.inverse() };
-            crate::texture::builtin::add_environment(&mut self.grid, &attrs.surface, &crate::texture::Textures::global(&setup.textures), camera_to_world, !setup.camera.is_perspective());
+            crate::texture::builtin::add_environment(
+                &mut self.grid,
+                &attrs.surface,
+                &crate::texture::Textures::global(&setup.textures),
+                camera_to_world,
+                !setup.camera.is_perspective(),
+            );
         }
         if !setup.aovs.is_empty() {
             // (Shading with programs captured the surface's values already.)
@@ -786,7 +791,15 @@ fn surface_micropolygons(grid: &Grid) -> u64 {
 /// Shades a grid whose primitive or lights use compiled shaders: displacement, surface (its
 /// lights evaluated once), atmosphere. `cull_back`: after the displacement, a grid whose every
 /// micropolygon faces away ([`all_back_facing`]) is shaded no further, and false returned.
-fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light], grid: &mut Grid, scratch: &mut crate::shading::run::ShadingScratch, bakes: Option<&crate::pointcloud::PointClouds>, cull_back: bool) -> bool {
+fn shade_with_programs(
+    setup: &FrameSetup,
+    attrs: &Attributes,
+    lights: &[&Light],
+    grid: &mut Grid,
+    scratch: &mut crate::shading::run::ShadingScratch,
+    bakes: Option<&crate::pointcloud::PointClouds>,
+    cull_back: bool,
+) -> bool {
     use crate::shading::run;
     let object = attrs.object_to_camera.map_or(glam::Mat4::IDENTITY, |m| glam::Mat4::from_cols_array(&m));
     let mut lookups = setup.map_lookups();
@@ -806,7 +819,14 @@ fn shade_with_programs(setup: &FrameSetup, attrs: &Attributes, lights: &[&Light]
     if let Some((moved, name)) = displaced
         && moved > attrs.displacement_bound * 1.0001 + 1e-6
     {
-        run::warn_once(name, "displacementbound", format!("displaced points by {moved} (camera space), beyond its displacementbound of {}: parts may be cut off at bucket edges; raise Attribute \"displacementbound\" \"sphere\"", attrs.displacement_bound));
+        run::warn_once(
+            name,
+            "displacementbound",
+            format!(
+                "displaced points by {moved} (camera space), beyond its displacementbound of {}: parts may be cut off at bucket edges; raise Attribute \"displacementbound\" \"sphere\"",
+                attrs.displacement_bound
+            ),
+        );
     }
     if cull_back && all_back_facing(grid, !setup.camera.is_perspective()) {
         return false;

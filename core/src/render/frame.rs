@@ -27,7 +27,6 @@ pub struct FrameAssembly {
     y0: u32,
 }
 
-
 /// Encodes a bucket's pixels for every display of the frame: the part of a bucket's result
 /// that the farm's RESULT carries, computed where the bucket was rendered. Pixels outside the
 /// crop window are dropped; coordinates become image coordinates.

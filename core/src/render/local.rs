@@ -261,7 +261,15 @@ pub fn render_frame(setup: &FrameSetup, prims: Vec<Prim>, opts: &LocalOptions, p
                         g.buckets += 1;
                         // Sampling the forwarded grids and filtering must follow the last junk;
                         // the rest could run early.
-                        g.bucket_costs.push(BucketCost { bucket: b, cost: started.elapsed().as_nanos() as u64, late: stats.ns_filter + stats.ns_sample_forwarded, forwarded: stats.ns_until_forwarded, sampling: stats.ns_sample + stats.ns_filter, quiet: quiet_map.get(b.j as usize * nx as usize + b.i as usize).copied().unwrap_or(false), empty });
+                        g.bucket_costs.push(BucketCost {
+                            bucket: b,
+                            cost: started.elapsed().as_nanos() as u64,
+                            late: stats.ns_filter + stats.ns_sample_forwarded,
+                            forwarded: stats.ns_until_forwarded,
+                            sampling: stats.ns_sample + stats.ns_filter,
+                            quiet: quiet_map.get(b.j as usize * nx as usize + b.i as usize).copied().unwrap_or(false),
+                            empty,
+                        });
                     }
                     let done = g.sched.stats().done;
                     drop(g);

@@ -136,7 +136,12 @@ pub fn file_prims(setup: &FrameSetup, prims: Vec<Prim>, mut file: impl FnMut(Buc
                 let last = if archive { BucketId::new(nx - 1, ny - 1) } else { last_bucket(setup, &reach_rect(setup, &raster)) };
                 let last = not_earlier(last, b);
                 let covers = u64::from(last.i - b.i + 1) * u64::from(last.j - b.j + 1);
-                if !archive && covers > PRESPLIT_BUCKETS && budget > 0 && p.key.depth() < setup.limits.max_split_depth && p.decide(&setup.camera, &setup.attrs[p.attr as usize], setup.limits.grid_size) == crate::geom::Decision::Split {
+                if !archive
+                    && covers > PRESPLIT_BUCKETS
+                    && budget > 0
+                    && p.key.depth() < setup.limits.max_split_depth
+                    && p.decide(&setup.camera, &setup.attrs[p.attr as usize], setup.limits.grid_size) == crate::geom::Decision::Split
+                {
                     children.clear();
                     p.split(&setup.camera, &mut children);
                     filing.splits += 1;

@@ -302,33 +302,19 @@ impl FrameSetup {
     /// their values; a layered shader's layers (whose inputs connections may set) count as
     /// baking when their programs call either. `used` are the attribute entries the frame's
     /// primitives use (the table may hold other frames' entries too).
-    pub fn bake_reach(
-        &self,
-        primvars: &std::collections::BTreeSet<String>,
-        used: &std::collections::BTreeSet<u32>,
-    ) -> BakeReach {
+    pub fn bake_reach(&self, primvars: &std::collections::BTreeSet<String>, used: &std::collections::BTreeSet<u32>) -> BakeReach {
         use crate::shading::builtins::Builtin;
         use crate::shading::reach::instance_may_call;
         const BAKING: [Builtin; 2] = [Builtin::Bake3d, Builtin::Bake];
         let fixed = |p: &crate::shading::ir::ParamInfo| !primvars.contains(&p.name);
         let program = |r: &crate::shading::instance::ShaderRef| self.shaders.get(r.program as usize);
-        let instance_bakes = |r: &crate::shading::instance::ShaderRef| {
-            program(r).is_some_and(|p| BAKING.into_iter().any(|f| instance_may_call(p, &r.overrides, &fixed, f)))
-        };
+        let instance_bakes = |r: &crate::shading::instance::ShaderRef| program(r).is_some_and(|p| BAKING.into_iter().any(|f| instance_may_call(p, &r.overrides, &fixed, f)));
         let attrs_bake = |a: &crate::attrs::Attributes| {
-            [&a.surface_layers, &a.displacement_layers]
-                .into_iter()
-                .flatten()
-                .flat_map(|l| l.shaders())
-                .any(|r| program(r).is_some_and(|p| BAKING.into_iter().any(|f| p.calls(f))))
-                || [&a.surface_program, &a.displacement, &a.atmosphere]
-                    .into_iter()
-                    .flatten()
-                    .any(instance_bakes)
+            [&a.surface_layers, &a.displacement_layers].into_iter().flatten().flat_map(|l| l.shaders()).any(|r| program(r).is_some_and(|p| BAKING.into_iter().any(|f| p.calls(f))))
+                || [&a.surface_program, &a.displacement, &a.atmosphere].into_iter().flatten().any(instance_bakes)
         };
         // A light's or the imager's code runs for every shaded point.
-        let everywhere = self.lights.iter().filter_map(|l| l.program.as_deref()).any(instance_bakes)
-            || self.imager.as_deref().is_some_and(instance_bakes);
+        let everywhere = self.lights.iter().filter_map(|l| l.program.as_deref()).any(instance_bakes) || self.imager.as_deref().is_some_and(instance_bakes);
         let mut reach = BakeReach { any: everywhere, order_free: true };
         for a in used.iter().filter_map(|&i| self.attrs.get(i as usize)) {
             if everywhere || attrs_bake(a) {
@@ -377,7 +363,11 @@ impl FrameSetup {
 
 /// What compiled shaders need from the frame ("object" space is the camera's until a
 /// primitive sets it).
-pub(super) fn frame_shading<'a>(setup: &'a FrameSetup, lookups: &'a crate::shadow::MapLookups<'a>, messages: &'a crate::shading::exec::MessageFn<'a>) -> crate::shading::run::FrameShading<'a> {
+pub(super) fn frame_shading<'a>(
+    setup: &'a FrameSetup,
+    lookups: &'a crate::shadow::MapLookups<'a>,
+    messages: &'a crate::shading::exec::MessageFn<'a>,
+) -> crate::shading::run::FrameShading<'a> {
     let camera = &setup.camera;
     let world = glam::Mat4::from_cols_array(&setup.spaces.world_to_camera);
     crate::shading::run::FrameShading {

@@ -35,7 +35,15 @@ const EDGES: [Edge; 4] = [Edge::Bottom, Edge::Top, Edge::Left, Edge::Right];
 
 /// Parameters of the point at fraction `f` along an edge of `r`.
 fn edge_param(r: &ParamRange, e: Edge, f: f32) -> (f32, f32) {
-    let along = |a: f32, b: f32| if f >= 1.0 { b } else if f <= 0.0 { a } else { a + (b - a) * f };
+    let along = |a: f32, b: f32| {
+        if f >= 1.0 {
+            b
+        } else if f <= 0.0 {
+            a
+        } else {
+            a + (b - a) * f
+        }
+    };
     match e {
         Edge::Bottom => (along(r.u0, r.u1), r.v0),
         Edge::Top => (along(r.u0, r.u1), r.v1),

@@ -1,13 +1,13 @@
 //! Forwarding tests: what a later bucket receives of a shaded grid (the piece of it that can
 //! reach the bucket's samples) samples exactly as the whole grid would there.
 
-use super::*;
 use super::routing::{forward_pieces, last_bucket};
+use super::*;
+use crate::hider::{BucketHider, BucketPixels};
 use crate::math::Rect;
+use crate::shaded::PrimKey;
 use crate::shaded::ShadedGrid;
 use glam::Vec3;
-use crate::hider::{BucketHider, BucketPixels};
-use crate::shaded::PrimKey;
 use proptest::prelude::*;
 
 /// A frame of 48×40 pixels with the given filter and bucket size, 3×3 samples.
@@ -208,9 +208,7 @@ fn a_grid_grazing_the_next_bucket_forwards_only_the_columns_that_reach_it() {
 /// Renders a 4×4 orthographic RIB world (a box filter one pixel wide, one sample per pixel) and
 /// returns its float pixels.
 fn render_world(world: &str) -> Vec<[f32; 4]> {
-    let rib = format!(
-        "Format 4 4 1\nProjection \"orthographic\"\nScreenWindow -1 1 -1 1\nPixelSamples 1 1\nPixelFilter \"box\" 1 1\nWorldBegin\n{world}\nWorldEnd\n"
-    );
+    let rib = format!("Format 4 4 1\nProjection \"orthographic\"\nScreenWindow -1 1 -1 1\nPixelSamples 1 1\nPixelFilter \"box\" 1 1\nWorldBegin\n{world}\nWorldEnd\n");
     let scene = crate::scene::load_bytes("clamp.rib", rib.as_bytes(), &crate::scene::LoadOptions::default()).expect("the test scene parses");
     assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
     let frame = scene.frames.into_iter().next().expect("one frame");
@@ -255,7 +253,9 @@ fn opacity_above_one_behind_a_transparent_surface_composites_as_opaque() {
 /// and counters. Text before a line `WORLD` goes before the frame's options.
 fn render_counted(world: &str) -> (crate::output::FrameImage, RenderStats) {
     let (options, world) = world.split_once("WORLD\n").unwrap_or(("", world));
-    let rib = format!("{options}Format 64 64 1\nOption \"limits\" \"bucketsize\" [16 16] \"gridsize\" [16]\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" [40]\nWorldBegin\nSurface \"matte\"\nLightSource \"ambientlight\" 1 \"intensity\" [1]\n{world}\nWorldEnd\n");
+    let rib = format!(
+        "{options}Format 64 64 1\nOption \"limits\" \"bucketsize\" [16 16] \"gridsize\" [16]\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" [40]\nWorldBegin\nSurface \"matte\"\nLightSource \"ambientlight\" 1 \"intensity\" [1]\n{world}\nWorldEnd\n"
+    );
     let scene = crate::scene::load_bytes("cull.rib", rib.as_bytes(), &crate::scene::LoadOptions::default()).expect("the test scene parses");
     assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
     let frame = scene.frames.into_iter().next().expect("one frame");

@@ -300,12 +300,7 @@ impl RiTarget for Checker<'_> {
             *self.report.summary.unsupported.entry(format!("{label}: {reason}")).or_default() += 1;
             // The parser has already warned of an unknown request, at the same place.
             if !matches!(req, Request::Unknown { .. }) && self.warned.insert((label.clone(), reason)) {
-                self.report.diagnostics.push(Diagnostic {
-                    severity: Severity::Warning,
-                    loc: loc.clone(),
-                    message: format!("{label}: {reason}"),
-                    code: "unsupported",
-                });
+                self.report.diagnostics.push(Diagnostic { severity: Severity::Warning, loc: loc.clone(), message: format!("{label}: {reason}"), code: "unsupported" });
             }
         }
         Ok(())
@@ -321,9 +316,7 @@ impl RiTarget for Checker<'_> {
 /// (those are `unsupported`).
 fn shader_param_warning(req: &Request) -> Option<String> {
     match req {
-        Request::Surface { name, params } if crate::shade::SurfaceKind::from_name(name).is_some() => {
-            crate::shade::SurfaceShader::from_request(name, params).1
-        }
+        Request::Surface { name, params } if crate::shade::SurfaceKind::from_name(name).is_some() => crate::shade::SurfaceShader::from_request(name, params).1,
         Request::LightSource { name, params, .. } | Request::AreaLightSource { name, params, .. } => {
             crate::shade::Light::from_request(name, params, &glam::Mat4::IDENTITY).ok().and_then(|(_, warning)| warning)
         }

@@ -138,7 +138,13 @@ pub fn class_counts_with_steps(req: &Request, ustep: i32, vstep: i32) -> Option<
                     .iter()
                     .map(|&n| {
                         let n = usize::try_from(n).unwrap_or(0);
-                        let segs = if periodic { n / step } else if n >= 4 { (n - 4) / step + 1 } else { 0 };
+                        let segs = if periodic {
+                            n / step
+                        } else if n >= 4 {
+                            (n - 4) / step + 1
+                        } else {
+                            0
+                        };
                         if periodic { segs } else { segs + 1 }
                     })
                     .sum()
@@ -176,10 +182,7 @@ pub fn check_param_counts(params: &ParamList, counts: &ClassCounts) -> Vec<Count
             let expected = counts.get(d.class) * d.scalars_per_value();
             let got = p.value.len();
             // A string-typed value carries one string per element.
-            let type_ok = matches!(
-                (&p.value, d.ty),
-                (ParamValue::Str(_), Type::String) | (ParamValue::Float(_) | ParamValue::Int(_), _)
-            );
+            let type_ok = matches!((&p.value, d.ty), (ParamValue::Str(_), Type::String) | (ParamValue::Float(_) | ParamValue::Int(_), _));
             (got != expected || !type_ok).then(|| CountMismatch { name: p.name.clone(), expected, got })
         })
         .collect()
@@ -192,11 +195,7 @@ mod tests {
     use crate::rib::request::{Decl, Param};
 
     fn p(n: usize) -> ParamList {
-        ParamList(vec![Param {
-            name: "P".into(),
-            decl: Some(Decl { class: Class::Vertex, ty: Type::Point, array: 1 }),
-            value: ParamValue::Float(vec![0.0; n * 3]),
-        }])
+        ParamList(vec![Param { name: "P".into(), decl: Some(Decl { class: Class::Vertex, ty: Type::Point, array: 1 }), value: ParamValue::Float(vec![0.0; n * 3]) }])
     }
 
     #[test]
@@ -207,14 +206,7 @@ mod tests {
 
     #[test]
     fn patch_mesh_counts_follow_steps_and_wrap() {
-        let mk = |kind: &str, nu, uw: &str, nv, vw: &str| Request::PatchMesh {
-            kind: kind.into(),
-            nu,
-            uwrap: uw.into(),
-            nv,
-            vwrap: vw.into(),
-            params: ParamList::default(),
-        };
+        let mk = |kind: &str, nu, uw: &str, nv, vw: &str| Request::PatchMesh { kind: kind.into(), nu, uwrap: uw.into(), nv, vwrap: vw.into(), params: ParamList::default() };
         // 7x4 bezier nonperiodic: 2x1 patches, varying 3x2.
         let c = class_counts(&mk("bicubic", 7, "nonperiodic", 4, "nonperiodic")).unwrap();
         assert_eq!((c.uniform, c.varying, c.vertex), (2, 6, 28));
@@ -235,11 +227,7 @@ mod tests {
     #[test]
     fn mismatch_reports_expected_and_got() {
         let mut params = p(4);
-        params.0.push(Param {
-            name: "Cs".into(),
-            decl: Some(Decl { class: Class::Varying, ty: Type::Color, array: 1 }),
-            value: ParamValue::Float(vec![1.0; 9]),
-        });
+        params.0.push(Param { name: "Cs".into(), decl: Some(Decl { class: Class::Varying, ty: Type::Color, array: 1 }), value: ParamValue::Float(vec![1.0; 9]) });
         let counts = class_counts(&Request::Polygon { params: params.clone() }).unwrap();
         assert_eq!(check_param_counts(&params, &counts), vec![CountMismatch { name: "Cs".into(), expected: 12, got: 9 }]);
     }

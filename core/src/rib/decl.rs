@@ -81,11 +81,7 @@ pub fn type_name(t: Type) -> &'static str {
 
 /// Writes a declaration as RIB text (`"uniform float[2]"`).
 pub fn decl_to_string(d: &Decl) -> String {
-    if d.array == 1 {
-        format!("{} {}", class_name(d.class), type_name(d.ty))
-    } else {
-        format!("{} {}[{}]", class_name(d.class), type_name(d.ty), d.array)
-    }
+    if d.array == 1 { format!("{} {}", class_name(d.class), type_name(d.ty)) } else { format!("{} {}[{}]", class_name(d.class), type_name(d.ty), d.array) }
 }
 
 /// Parses `[class] type[[n]] [name]`; returns the declaration and the name if one was given.
@@ -320,10 +316,7 @@ mod tests {
         assert_eq!(t.resolve("uniform float Kd", None).unwrap(), ("Kd", Some(Decl { class: Class::Uniform, ty: Type::Float, array: 1 })));
         assert_eq!(t.resolve("varying color Cs", None).unwrap().1, Some(Decl { class: Class::Varying, ty: Type::Color, array: 1 }));
         assert_eq!(t.resolve("float[2] foo", None).unwrap(), ("foo", Some(Decl { class: Class::Uniform, ty: Type::Float, array: 2 })));
-        assert_eq!(
-            t.resolve("constant string[3] names", None).unwrap(),
-            ("names", Some(Decl { class: Class::Constant, ty: Type::String, array: 3 }))
-        );
+        assert_eq!(t.resolve("constant string[3] names", None).unwrap(), ("names", Some(Decl { class: Class::Constant, ty: Type::String, array: 3 })));
         assert_eq!(t.resolve("float [2] bar", None).unwrap().1.map(|d| d.array), Some(2));
     }
 

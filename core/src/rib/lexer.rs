@@ -87,10 +87,7 @@ pub struct LexError {
 impl LexError {
     /// True for errors after which lexing cannot sensibly go on (I/O, limits).
     pub fn is_fatal(&self) -> bool {
-        matches!(
-            self.kind,
-            LexErrorKind::Io(_) | LexErrorKind::StringTooLong(_) | LexErrorKind::ArrayTooLong(_) | LexErrorKind::TotalTooLarge(_) | LexErrorKind::NotRib(_)
-        )
+        matches!(self.kind, LexErrorKind::Io(_) | LexErrorKind::StringTooLong(_) | LexErrorKind::ArrayTooLong(_) | LexErrorKind::TotalTooLarge(_) | LexErrorKind::NotRib(_))
     }
 }
 
@@ -932,8 +929,13 @@ mod tests {
 
     #[test]
     fn string_escapes_and_continuation() {
-        assert_eq!(tokens(r#""a\nb\t\\\"\101" "x\
-y""#), vec!["S:a\nb\t\\\"A", "S:xy"]);
+        assert_eq!(
+            tokens(
+                r#""a\nb\t\\\"\101" "x\
+y""#
+            ),
+            vec!["S:a\nb\t\\\"A", "S:xy"]
+        );
     }
 
     #[test]

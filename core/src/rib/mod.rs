@@ -11,9 +11,9 @@ pub mod decl;
 pub mod lexer;
 pub mod limits;
 pub mod parser;
-pub mod vocabulary;
 pub mod request;
 pub mod support;
+pub mod vocabulary;
 pub mod writer;
 
 #[cfg(test)]

@@ -788,12 +788,7 @@ impl<'o, 't> Parser<'o, 't> {
                 Err(e) => return Err(Fail::Bad { line: loc.line, col: loc.col, code: "bad-decl", msg: format!("parameter \"{token}\": {e}") }),
             };
             if decl.is_none() && !self.shader_declares {
-                self.pending.push(Diagnostic {
-                    severity: Severity::Warning,
-                    loc: loc.clone(),
-                    message: format!("parameter \"{name}\" is not declared"),
-                    code: "unknown-param",
-                });
+                self.pending.push(Diagnostic { severity: Severity::Warning, loc: loc.clone(), message: format!("parameter \"{name}\" is not declared"), code: "unknown-param" });
             }
             // A string where the declaration wants numbers is a well-formed value of the wrong
             // type: the parameter is dropped with a located error and the request kept, as
@@ -805,7 +800,11 @@ impl<'o, 't> Parser<'o, 't> {
                 self.pending.push(Diagnostic {
                     severity: Severity::Error,
                     loc,
-                    message: format!("parameter \"{name}\" is declared {} but given the string \"{}\": parameter ignored", ty.map_or("numeric", type_name), got.first().map(String::as_str).unwrap_or_default()),
+                    message: format!(
+                        "parameter \"{name}\" is declared {} but given the string \"{}\": parameter ignored",
+                        ty.map_or("numeric", type_name),
+                        got.first().map(String::as_str).unwrap_or_default()
+                    ),
                     code: "param-type",
                 });
                 continue;
@@ -1054,12 +1053,7 @@ impl<'o, 't> Parser<'o, 't> {
             if name == "HierarchicalSubdivisionMesh" {
                 return p.hierarchical_subdivision_mesh(s);
             }
-            p.pending.push(Diagnostic {
-                severity: Severity::Warning,
-                loc: loc.clone(),
-                message: format!("unknown request {name}"),
-                code: "unknown-request",
-            });
+            p.pending.push(Diagnostic { severity: Severity::Warning, loc: loc.clone(), message: format!("unknown request {name}"), code: "unknown-request" });
             Ok(Request::Unknown { name: name.to_string(), args: p.unknown_args(s)? })
         });
         // Whatever follows a complete request is reported by the main loop (it expects a request
@@ -1122,11 +1116,7 @@ impl<'o, 't> Parser<'o, 't> {
             return true;
         }
         for m in bad {
-            self.error(
-                loc.clone(),
-                "param-count",
-                format!("{}: parameter \"{}\" has {} values, expected {}", req.name(), m.name, m.got, m.expected),
-            );
+            self.error(loc.clone(), "param-count", format!("{}: parameter \"{}\" has {} values, expected {}", req.name(), m.name, m.got, m.expected));
         }
         false
     }

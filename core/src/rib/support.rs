@@ -39,7 +39,9 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Geometry { kind, .. } if !crate::geom::BUILTIN_GEOMETRY.contains(&kind.as_str()) => Unsupported("the only Geometry the renderer knows are \"teapot\" and \"sphere\""),
         Q::Surface { name, .. } if !SURFACES.contains(&name.as_str()) => Unsupported("surface shader not implemented (falls back to defaultsurface)"),
         Q::LightSource { name, .. } if !LIGHTS.contains(&name.as_str()) => Unsupported("light shader not implemented (the light is skipped)"),
-        Q::ShaderLayer { kind, .. } | Q::ConnectShaderLayers { kind, .. } if !kind.eq_ignore_ascii_case("surface") && !kind.eq_ignore_ascii_case("displacement") => Unsupported("only surface and displacement shaders are layered"),
+        Q::ShaderLayer { kind, .. } | Q::ConnectShaderLayers { kind, .. } if !kind.eq_ignore_ascii_case("surface") && !kind.eq_ignore_ascii_case("displacement") => {
+            Unsupported("only surface and displacement shaders are layered")
+        }
         Q::Unknown { .. } => Unsupported("unknown request"),
         Q::IfBegin(_) | Q::ElseIf(_) | Q::Else | Q::IfEnd => Ignored,
         _ => Supported,
@@ -60,10 +62,7 @@ mod tests {
         assert_eq!(renderer_support(&Request::DepthOfField { fstop: 2.8, focal_length: 1.0, focal_distance: 1.0 }), Support::Supported);
         assert_eq!(renderer_support(&Request::Surface { name: "plastic".into(), params: ParamList::default() }), Support::Supported);
         assert!(matches!(renderer_support(&Request::Surface { name: "wood".into(), params: ParamList::default() }), Support::Unsupported(_)));
-        assert!(matches!(
-            renderer_support(&Request::LightSource { name: "arealight".into(), handle: LightHandle::Int(1), params: ParamList::default() }),
-            Support::Unsupported(_)
-        ));
+        assert!(matches!(renderer_support(&Request::LightSource { name: "arealight".into(), handle: LightHandle::Int(1), params: ParamList::default() }), Support::Unsupported(_)));
         assert_eq!(renderer_support(&Request::Imager { name: "background".into(), params: ParamList::default() }), Support::Supported);
         assert_eq!(renderer_support(&Request::Detail([0.0; 6])), Support::Supported);
         assert_eq!(renderer_support(&Request::Perspective(45.0)), Support::Supported, "drawn since session 20");
@@ -86,7 +85,16 @@ mod tests {
         for shader in ["paintedplastic", "shinymetal"] {
             assert_eq!(renderer_support(&Request::Surface { name: shader.into(), params: texture.clone() }), Support::Supported);
         }
-        let make = Request::MakeTexture { picture: "a.tif".into(), texture: "a.tx".into(), swrap: "periodic".into(), twrap: "clamp".into(), filter: "box".into(), swidth: 1.0, twidth: 1.0, params: ParamList::default() };
+        let make = Request::MakeTexture {
+            picture: "a.tif".into(),
+            texture: "a.tx".into(),
+            swrap: "periodic".into(),
+            twrap: "clamp".into(),
+            filter: "box".into(),
+            swidth: 1.0,
+            twidth: 1.0,
+            params: ParamList::default(),
+        };
         assert_eq!(renderer_support(&make), Support::Supported);
     }
 }

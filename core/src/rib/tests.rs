@@ -155,7 +155,10 @@ fn options_set_in_a_frame_are_restored_at_frame_end() {
 
 #[test]
 fn requests_in_a_branch_not_taken_have_no_effect() {
-    let d = scene_dir(&[("s.rib", "IfBegin \"0\"\nDeclare \"foo\" \"uniform float\"\nReadArchive \"missing.rib\"\nOption \"user\" \"string pass\" \"x\"\nAttributeBegin\nIfEnd\nSurface \"plastic\" \"foo\" 1\nIfBegin \"$user:pass == 'x'\"\nTranslate 1 0 0\nIfEnd\n")]);
+    let d = scene_dir(&[(
+        "s.rib",
+        "IfBegin \"0\"\nDeclare \"foo\" \"uniform float\"\nReadArchive \"missing.rib\"\nOption \"user\" \"string pass\" \"x\"\nAttributeBegin\nIfEnd\nSurface \"plastic\" \"foo\" 1\nIfBegin \"$user:pass == 'x'\"\nTranslate 1 0 0\nIfEnd\n",
+    )]);
     let mut c = Collect::default();
     parse_file(&d.path().join("s.rib"), &ParseOptions::for_scene(&d.path().join("s.rib")), &mut c).expect("parse");
     // No archive error, no unclosed AttributeBegin; "foo" stays undeclared; the Option was not set.
@@ -172,23 +175,27 @@ fn malformed_conditions_are_located_errors_and_skip_the_block() {
     );
     assert_eq!(taken(&c), vec![7.0]);
     let errors: Vec<String> = c.errors().iter().map(|d| format!("{}:{}: {}", d.loc.line, d.loc.col, d.message)).collect();
-    assert_eq!(errors, vec![
-        "1:1: IfBegin \"$Frame = 1\": '=' is not an operator (use '==' or '=~') at offset 7 of the condition; the block is skipped".to_string(),
-        "10:1: ElseIf \"(1\": expected ')' at offset 2 of the condition; the block is skipped".to_string(),
-    ]);
+    assert_eq!(
+        errors,
+        vec![
+            "1:1: IfBegin \"$Frame = 1\": '=' is not an operator (use '==' or '=~') at offset 7 of the condition; the block is skipped".to_string(),
+            "10:1: ElseIf \"(1\": expected ')' at offset 2 of the condition; the block is skipped".to_string(),
+        ]
+    );
 }
 
 #[test]
 fn conditional_nesting_errors_are_located() {
-    let c = parse("Else\nIfEnd\nElseIf \"1\"\nIfBegin \"1\"\nElse\nElse\nTranslate 1 0 0\nIfEnd\nIfBegin \"1\"\nAttributeBegin\nIfEnd\nAttributeEnd\nIfBegin \"0\"\nIfBegin \"1\"\n");
+    let c =
+        parse("Else\nIfEnd\nElseIf \"1\"\nIfBegin \"1\"\nElse\nElse\nTranslate 1 0 0\nIfEnd\nIfBegin \"1\"\nAttributeBegin\nIfEnd\nAttributeEnd\nIfBegin \"0\"\nIfBegin \"1\"\n");
     assert_eq!(
         c.codes(),
         vec![
-            ("nesting", 1, 1),   // Else without IfBegin
-            ("nesting", 2, 1),   // IfEnd without IfBegin
-            ("nesting", 3, 1),   // ElseIf without IfBegin
-            ("nesting", 6, 1),   // second Else
-            ("nesting", 11, 1),  // IfEnd inside an open AttributeBegin
+            ("nesting", 1, 1),    // Else without IfBegin
+            ("nesting", 2, 1),    // IfEnd without IfBegin
+            ("nesting", 3, 1),    // ElseIf without IfBegin
+            ("nesting", 6, 1),    // second Else
+            ("nesting", 11, 1),   // IfEnd inside an open AttributeBegin
             ("truncated", 13, 1), // never closed (live IfBegin)
             ("truncated", 14, 1), // never closed (IfBegin in a branch not taken)
         ],
@@ -342,9 +349,30 @@ fn geometry_requests_parse() {
     assert_eq!(
         names,
         vec![
-            "Polygon", "GeneralPolygon", "PointsPolygons", "PointsGeneralPolygons", "Patch", "Patch", "Basis", "PatchMesh", "NuPatch",
-            "SubdivisionMesh", "SubdivisionMesh", "Sphere", "Sphere", "Cone", "Cylinder", "Hyperboloid", "Paraboloid", "Disk", "Torus",
-            "Points", "Curves", "Blobby", "Procedural", "Geometry"
+            "Polygon",
+            "GeneralPolygon",
+            "PointsPolygons",
+            "PointsGeneralPolygons",
+            "Patch",
+            "Patch",
+            "Basis",
+            "PatchMesh",
+            "NuPatch",
+            "SubdivisionMesh",
+            "SubdivisionMesh",
+            "Sphere",
+            "Sphere",
+            "Cone",
+            "Cylinder",
+            "Hyperboloid",
+            "Paraboloid",
+            "Disk",
+            "Torus",
+            "Points",
+            "Curves",
+            "Blobby",
+            "Procedural",
+            "Geometry"
         ]
     );
     match &r[2] {
@@ -355,7 +383,10 @@ fn geometry_requests_parse() {
         }
         other => panic!("{other:?}"),
     }
-    assert_eq!(r[12], Request::Sphere { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: ParamList(vec![fparam("Kd", decl(Class::Constant, Type::Float, 1), &[1.0])]) });
+    assert_eq!(
+        r[12],
+        Request::Sphere { radius: 1.0, zmin: -1.0, zmax: 1.0, thetamax: 360.0, params: ParamList(vec![fparam("Kd", decl(Class::Constant, Type::Float, 1), &[1.0])]) }
+    );
     match &r[9] {
         Request::SubdivisionMesh { tags, nargs, floatargs, .. } => {
             assert_eq!(tags, &vec!["crease".to_string()]);
@@ -369,9 +400,8 @@ fn geometry_requests_parse() {
 
 #[test]
 fn hierarchical_subdivision_mesh_reads_as_a_subdivision_mesh_without_string_arguments() {
-    let r = parse_ok(
-        "HierarchicalSubdivisionMesh \"catmull-clark\" [4] [0 1 2 3] [\"crease\" \"interpolateboundary\"] [2 1 0 0 0 0] [0 1] [3] [] \"P\" [0 0 0 1 0 0 1 1 0 0 1 0]\n",
-    );
+    let r =
+        parse_ok("HierarchicalSubdivisionMesh \"catmull-clark\" [4] [0 1 2 3] [\"crease\" \"interpolateboundary\"] [2 1 0 0 0 0] [0 1] [3] [] \"P\" [0 0 0 1 0 0 1 1 0 0 1 0]\n");
     match &r[0] {
         Request::SubdivisionMesh { scheme, tags, nargs, intargs, floatargs, .. } => {
             assert_eq!(scheme, "catmull-clark");
@@ -419,10 +449,7 @@ fn unknown_request_is_a_located_warning_and_parsing_goes_on() {
     let c = parse("WorldBegin\n  Frobnicate 1 \"a\" [2 3]\nWorldEnd\n");
     assert_eq!(c.codes(), vec![("unknown-request", 2, 3)]);
     assert_eq!(c.diags[0].severity, Severity::Warning);
-    assert_eq!(
-        c.reqs[1].0,
-        Request::Unknown { name: "Frobnicate".into(), args: vec![Arg::Number(1.0), Arg::Str("a".into()), Arg::Numbers(vec![2.0, 3.0])] }
-    );
+    assert_eq!(c.reqs[1].0, Request::Unknown { name: "Frobnicate".into(), args: vec![Arg::Number(1.0), Arg::Str("a".into()), Arg::Numbers(vec![2.0, 3.0])] });
     assert_eq!(c.reqs.len(), 3);
 }
 
@@ -705,10 +732,7 @@ fn read_archive_resolves_relative_to_the_including_file() {
 
 #[test]
 fn read_archive_uses_the_archive_search_path() {
-    let d = scene_dir(&[
-        ("main.rib", "Option \"searchpath\" \"archive\" [\"lib:&\"]\nReadArchive \"a.rib\"\n"),
-        ("lib/a.rib", "Identity\n"),
-    ]);
+    let d = scene_dir(&[("main.rib", "Option \"searchpath\" \"archive\" [\"lib:&\"]\nReadArchive \"a.rib\"\n"), ("lib/a.rib", "Identity\n")]);
     let (c, r) = parse_scene(d.path(), "main.rib");
     r.unwrap();
     assert!(c.diags.is_empty(), "{:?}", c.diags);
@@ -717,7 +741,10 @@ fn read_archive_uses_the_archive_search_path() {
 
 #[test]
 fn archive_outside_the_scene_folder_is_refused() {
-    let d = scene_dir(&[("scene/main.rib", "ReadArchive \"../../etc/passwd\"\nReadArchive \"/etc/passwd\"\nReadArchive \"../secret.rib\"\nIdentity\n"), ("secret.rib", "Sphere 1 -1 1 360\n")]);
+    let d = scene_dir(&[
+        ("scene/main.rib", "ReadArchive \"../../etc/passwd\"\nReadArchive \"/etc/passwd\"\nReadArchive \"../secret.rib\"\nIdentity\n"),
+        ("secret.rib", "Sphere 1 -1 1 360\n"),
+    ]);
     let (c, r) = parse_scene(&d.path().join("scene"), "main.rib");
     r.unwrap();
     assert_eq!(c.codes(), vec![("archive", 1, 1), ("archive", 2, 1), ("archive", 3, 1)]);
@@ -995,11 +1022,7 @@ mod roundtrip {
             (3usize..8).prop_flat_map(|n| vec(float(), n * 3)).prop_map(|p| Q::Polygon {
                 params: ParamList(vec![Param { name: "P".into(), decl: Some(Decl { class: Class::Vertex, ty: Type::Point, array: 1 }), value: ParamValue::Float(p) }])
             }),
-            (text(), vec(text(), 0..3), proptest::array::uniform6(float())).prop_map(|(kind, args, bound)| Q::Procedural {
-                kind: format!("p{kind}"),
-                args,
-                bound
-            }),
+            (text(), vec(text(), 0..3), proptest::array::uniform6(float())).prop_map(|(kind, args, bound)| Q::Procedural { kind: format!("p{kind}"), args, bound }),
             (vec(float(), 0..4), vec(float(), 0..4)).prop_map(|(n_rgb, rgb_n)| Q::ColorSamples { n_rgb, rgb_n }),
             Just(Q::Identity),
             Just(Q::ReverseOrientation),
@@ -1054,10 +1077,7 @@ mod roundtrip {
 /// Files of the shared collection that are expected to have errors, with why (mirrors
 /// docs/rib-support.md).
 const EXPECTED_ERRORS: &[(&str, &str)] = &[
-    (
-        "aqsis-regression/RIBs/Camera/objects/Plane-0000.rib",
-        "archive fragment: its ReadArchive names are relative to the including scene's folder (Camera/), which is not its own",
-    ),
+    ("aqsis-regression/RIBs/Camera/objects/Plane-0000.rib", "archive fragment: its ReadArchive names are relative to the including scene's folder (Camera/), which is not its own"),
     (
         "aqsis-regression/RIBs/Camera/wcscenes/Scene-0000_SceneBeauty.rib",
         "archive fragment: its ReadArchive names are relative to the including scene's folder (Camera/), which is not its own",
@@ -1103,7 +1123,10 @@ fn checker_passes_every_shared_scene() {
 
 #[test]
 fn check_report_text_and_json() {
-    let d = scene_dir(&[("s.rib", "WorldBegin\nLightSource \"pointlight\" 1\nSurface \"wood\"\nSphere 1 -1 1 360\nInterior \"water\"\nCurves \"linear\" [2] \"nonperiodic\" \"P\" [0 0 0 1 1 1]\nCurves \"linear\" [2] \"nonperiodic\" \"P\" [0 0 0 1 1 1]\nAttributeEnd\nWorldEnd\n")]);
+    let d = scene_dir(&[(
+        "s.rib",
+        "WorldBegin\nLightSource \"pointlight\" 1\nSurface \"wood\"\nSphere 1 -1 1 360\nInterior \"water\"\nCurves \"linear\" [2] \"nonperiodic\" \"P\" [0 0 0 1 1 1]\nCurves \"linear\" [2] \"nonperiodic\" \"P\" [0 0 0 1 1 1]\nAttributeEnd\nWorldEnd\n",
+    )]);
     let report = check_files(&[d.path().join("s.rib")], ParseOptions::for_scene);
     assert!(report.has_errors());
     let text = report.to_text();
@@ -1124,10 +1147,7 @@ fn check_reports_shader_parameters_the_built_in_shaders_ignore() {
     let d = scene_dir(&[("s.rib", "WorldBegin\nLightSource \"distantlight\" 1 \"Ks\" 1\nSurface \"matte\" \"Kd\" 1 \"roughness\" .1\nSurface \"wood\" \"Kd\" 1\nWorldEnd\n")]);
     let report = check_files(&[d.path().join("s.rib")], ParseOptions::for_scene);
     let found: Vec<String> = report.diagnostics.iter().filter(|d| d.code == "shader-param").map(|d| format!("{}:{} {}", d.loc.line, d.loc.col, d.message)).collect();
-    assert_eq!(found, vec![
-        "2:1 distantlight: unknown parameter \"Ks\": ignored".to_string(),
-        "3:1 matte: unknown parameter \"roughness\": ignored".to_string(),
-    ]);
+    assert_eq!(found, vec!["2:1 distantlight: unknown parameter \"Ks\": ignored".to_string(), "3:1 matte: unknown parameter \"roughness\": ignored".to_string(),]);
     assert!(!report.has_errors());
 }
 

@@ -133,7 +133,16 @@ pub(super) fn hyperboloid<E: Emit>(e: &mut E, p1: &[f32; 3], p2: &[f32; 3], thet
 
 /// The six faces one by one, as they are read.
 #[allow(clippy::too_many_arguments)] // one per field of the request
-pub(super) fn cube_face_environment<E: Emit>(e: &mut E, faces: &[String], texture: &str, fov: &f32, filter: &str, swidth: &f32, twidth: &f32, params: &ParamList) -> std::io::Result<()> {
+pub(super) fn cube_face_environment<E: Emit>(
+    e: &mut E,
+    faces: &[String],
+    texture: &str,
+    fov: &f32,
+    filter: &str,
+    swidth: &f32,
+    twidth: &f32,
+    params: &ParamList,
+) -> std::io::Result<()> {
     for f in faces {
         e.string(f)?;
     }
@@ -164,11 +173,7 @@ fn abort(loc: &SourceLoc, e: std::io::Error) -> TargetAbort {
 /// Writes a float so that it parses back to the same f32 (shortest round-trip form).
 fn write_f32<W: Write>(w: &mut W, v: f32) -> std::io::Result<()> {
     if v.is_finite() {
-        if v == v.trunc() && v.abs() < 1e15 {
-            write!(w, "{}", v as f64)
-        } else {
-            write!(w, "{v:?}")
-        }
+        if v == v.trunc() && v.abs() < 1e15 { write!(w, "{}", v as f64) } else { write!(w, "{v:?}") }
     } else if v.is_nan() {
         // RIB has no NaN; zero is the least harmful stand-in.
         w.write_all(b"0")
@@ -333,7 +338,15 @@ impl<W: Write> BinaryRibWriter<W> {
             self.out.write_all(&[0x90 + b.len() as u8])?;
         } else {
             let len = b.len() as u32;
-            let nbytes = if len < 1 << 8 { 1 } else if len < 1 << 16 { 2 } else if len < 1 << 24 { 3 } else { 4 };
+            let nbytes = if len < 1 << 8 {
+                1
+            } else if len < 1 << 16 {
+                2
+            } else if len < 1 << 24 {
+                3
+            } else {
+                4
+            };
             self.out.write_all(&[0xa0 + (nbytes - 1) as u8])?;
             self.out.write_all(&len.to_be_bytes()[4 - nbytes..])?;
         }
@@ -394,7 +407,15 @@ impl<W: Write> Emit for BinaryRibWriter<W> {
     }
     fn floats(&mut self, v: &[f32]) -> std::io::Result<()> {
         let len = v.len() as u32;
-        let nbytes = if len < 1 << 8 { 1 } else if len < 1 << 16 { 2 } else if len < 1 << 24 { 3 } else { 4 };
+        let nbytes = if len < 1 << 8 {
+            1
+        } else if len < 1 << 16 {
+            2
+        } else if len < 1 << 24 {
+            3
+        } else {
+            4
+        };
         self.out.write_all(&[0xc8 + (nbytes - 1) as u8])?;
         self.out.write_all(&len.to_be_bytes()[4 - nbytes..])?;
         for x in v {

@@ -516,7 +516,14 @@ impl SceneBuilder {
         let kind = &requests[0].0;
         let is_transform = matches!(
             kind,
-            Request::Translate(_) | Request::Rotate { .. } | Request::Scale(_) | Request::Skew { .. } | Request::ConcatTransform(_) | Request::Transform(_) | Request::Identity | Request::Perspective(_)
+            Request::Translate(_)
+                | Request::Rotate { .. }
+                | Request::Scale(_)
+                | Request::Skew { .. }
+                | Request::ConcatTransform(_)
+                | Request::Transform(_)
+                | Request::Identity
+                | Request::Perspective(_)
         );
         if is_transform {
             self.motion_transform(times, &requests);
@@ -618,10 +625,7 @@ impl SceneBuilder {
         let Some(params) = req.geometry_params() else {
             return;
         };
-        if params
-            .floats("Os")
-            .is_some_and(|os| os.iter().any(|&o| o < 1.0))
-        {
+        if params.floats("Os").is_some_and(|os| os.iter().any(|&o| o < 1.0)) {
             self.primvar_opacity = true;
         }
         for p in &params.0 {
@@ -812,7 +816,14 @@ impl SceneBuilder {
         if let Some(c) = ov.crop_pixels {
             crop = [c[0].min(o.xres), c[1].min(o.xres), c[2].min(o.yres), c[3].min(o.yres)];
             if crop != c {
-                self.warn(loc, "bad-option", format!("crop window {},{},{},{} reaches past the {}x{} image; rendering {},{},{},{}", c[0], c[1], c[2], c[3], o.xres, o.yres, crop[0], crop[1], crop[2], crop[3]));
+                self.warn(
+                    loc,
+                    "bad-option",
+                    format!(
+                        "crop window {},{},{},{} reaches past the {}x{} image; rendering {},{},{},{}",
+                        c[0], c[1], c[2], c[3], o.xres, o.yres, crop[0], crop[1], crop[2], crop[3]
+                    ),
+                );
             }
         }
         if crop[1] <= crop[0] || crop[3] <= crop[2] {
@@ -825,9 +836,10 @@ impl SceneBuilder {
         sy = sy.clamp(1, MAX_PIXEL_SAMPLES);
         let mut filter = o.filter;
         if let Some((name, xw, yw)) = &ov.filter
-            && let Some(k) = Filter::kind_from_name(name) {
-                filter = Filter { kind: k, xwidth: *xw, ywidth: *yw };
-            }
+            && let Some(k) = Filter::kind_from_name(name)
+        {
+            filter = Filter { kind: k, xwidth: *xw, ywidth: *yw };
+        }
         filter.xwidth = filter.xwidth.clamp(MIN_FILTER_WIDTH, MAX_FILTER_WIDTH);
         filter.ywidth = filter.ywidth.clamp(MIN_FILTER_WIDTH, MAX_FILTER_WIDTH);
         let mut limits = o.limits;
@@ -855,11 +867,7 @@ impl SceneBuilder {
         let mut aov_locs: Vec<(String, SourceLoc)> = Vec::new();
         // Without a Display, the image goes to "ri.pic" (a TIFF), as in PRMan and Aqsis: the
         // suites' scenes that have no Display line are compared against that file.
-        let raw = if o.displays.is_empty() {
-            vec![("ri.pic".to_string(), "file".to_string(), "rgba".to_string(), ParamList::default(), loc.clone())]
-        } else {
-            o.displays.clone()
-        };
+        let raw = if o.displays.is_empty() { vec![("ri.pic".to_string(), "file".to_string(), "rgba".to_string(), ParamList::default(), loc.clone())] } else { o.displays.clone() };
         // `-o FILE` names the first image display: depth maps for shadows keep their names,
         // since the frames that read them look them up by those names.
         let is_depth_map = |driver: &str| matches!(driver.to_ascii_lowercase().as_str(), "zfile" | "shadow");
@@ -868,16 +876,20 @@ impl SceneBuilder {
         for (k, (name, driver, mode, params, display_loc)) in raw.iter().enumerate() {
             let mut path = PathBuf::from(name);
             let overridden = Some(k) == overridden_index;
-            if overridden
-                && let Some(p) = &ov.output {
-                    path = p.clone();
-                }
+            if overridden && let Some(p) = &ov.output {
+                path = p.clone();
+            }
             // There is no window to show a framebuffer display in: it writes nothing (unless -o
             // names it), and says so once per scene.
             if driver.eq_ignore_ascii_case("framebuffer") && !overridden {
                 if !self.framebuffer_noted {
                     self.framebuffer_noted = true;
-                    self.diagnostics.push(diag(Severity::Note, display_loc, "framebuffer", format!("Display \"{name}\" \"framebuffer\": there is no window here, so nothing is shown or written for it (-o FILE writes the image)")));
+                    self.diagnostics.push(diag(
+                        Severity::Note,
+                        display_loc,
+                        "framebuffer",
+                        format!("Display \"{name}\" \"framebuffer\": there is no window here, so nothing is shown or written for it (-o FILE writes the image)"),
+                    ));
                 }
                 continue;
             }
@@ -918,9 +930,10 @@ impl SceneBuilder {
             };
             // RISpec's Display "quantize" [zero one min max]: the frame's dither is kept.
             if let Some(q) = params.floats("quantize")
-                && q.len() >= 4 {
-                    quantize = Quantize { zero: q[0] as i32, one: q[1] as i32, min: q[2] as i32, max: q[3] as i32, dither: quantize.dither };
-                }
+                && q.len() >= 4
+            {
+                quantize = Quantize { zero: q[0] as i32, one: q[1] as i32, min: q[2] as i32, max: q[3] as i32, dither: quantize.dither };
+            }
             if ov.float_output {
                 quantize = Quantize { zero: 0, one: 0, min: 0, max: 0, dither: 0.0 };
                 if format == ImageFormat::ExrHalf {
@@ -946,7 +959,10 @@ impl SceneBuilder {
             depth_of_field: false,
         };
         // A shadow pass (a depth map) renders through a pinhole.
-        let lens = o.depth_of_field.filter(|_| !displays.iter().any(|d| d.format == ImageFormat::DepthMap)).and_then(|[fstop, length, distance]| crate::lens::Lens::new(fstop, length, distance, &camera));
+        let lens = o
+            .depth_of_field
+            .filter(|_| !displays.iter().any(|d| d.format == ImageFormat::DepthMap))
+            .and_then(|[fstop, length, distance]| crate::lens::Lens::new(fstop, length, distance, &camera));
         let mut effects = effects;
         effects.depth_of_field = lens.is_some();
         let blur = (effects.motion_blur || lens.is_some()).then_some(crate::hider::BlurConfig { shutter: o.shutter_times(), motion: effects.motion_blur, lens });
@@ -1009,7 +1025,12 @@ impl SceneBuilder {
         for c in &aovs.channels {
             let crate::aov::AovSource::Param(name) = &c.source else { continue };
             let programs = self.shaders.programs();
-            let shaded = self.attr_table.iter().flat_map(|a| a.surface_shaders()).filter_map(|r| programs.get(r.program as usize)).any(|p| p.param(name).is_some_and(|p| p.ty.width() == c.width as usize && p.array.is_none()));
+            let shaded = self
+                .attr_table
+                .iter()
+                .flat_map(|a| a.surface_shaders())
+                .filter_map(|r| programs.get(r.program as usize))
+                .any(|p| p.param(name).is_some_and(|p| p.ty.width() == c.width as usize && p.array.is_none()));
             if !shaded {
                 let message = format!("output variable \"{name}\": no surface shader of this frame has a parameter of that name and type, so its image is zeros");
                 let loc = locs.iter().find(|(n, _)| n == name).map_or(frame_loc, |(_, l)| l);
@@ -1085,7 +1106,6 @@ impl SceneBuilder {
     }
 }
 
-
 /// RISpec `Skew`: shears so that vector `d1` rotates by `angle` degrees towards `d2`.
 /// Numbers as a RIB array, the way a scene writes them (`[0 0 100 50]`), for messages.
 fn rib_floats(v: &[f32]) -> String {
@@ -1096,17 +1116,7 @@ fn rib_floats(v: &[f32]) -> String {
 fn frame_camera(o: &Options, crop: [u32; 4]) -> Camera {
     let frame_aspect = o.frame_aspect.unwrap_or(o.xres as f32 * o.pixel_aspect / o.yres as f32);
     let screen = o.screen.unwrap_or_else(|| default_screen_window(frame_aspect));
-    Camera {
-        projection: o.projection,
-        screen,
-        xres: o.xres,
-        yres: o.yres,
-        pixel_aspect: o.pixel_aspect,
-        near: o.near,
-        far: o.far,
-        crop,
-        clip_planes: o.clip_planes.clone(),
-    }
+    Camera { projection: o.projection, screen, xres: o.xres, yres: o.yres, pixel_aspect: o.pixel_aspect, near: o.near, far: o.far, crop, clip_planes: o.clip_planes.clone() }
 }
 
 /// The level-of-detail measure of a camera-space box: the area in pixels of its raster bound
@@ -1202,7 +1212,6 @@ impl RiTarget for SceneBuilder {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1226,13 +1235,16 @@ mod tests {
     #[test]
     fn options_make_the_camera_and_outputs() {
         let mut b = SceneBuilder::new(Overrides { output: Some("x.exr".into()), ..Default::default() });
-        feed(&mut b, vec![
-            Request::Format { xres: 320, yres: 200, pixel_aspect: 1.0 },
-            Request::CropWindow { xmin: 0.25, xmax: 0.75, ymin: 0.0, ymax: 0.5 },
-            Request::Projection { name: "perspective".into(), params: ParamList::default() },
-            Request::Display { name: "a.tif".into(), driver: "file".into(), mode: "rgba".into(), params: ParamList::default() },
-            Request::Display { name: "+a_z.exr".into(), driver: "exr".into(), mode: "z".into(), params: ParamList::default() },
-        ]);
+        feed(
+            &mut b,
+            vec![
+                Request::Format { xres: 320, yres: 200, pixel_aspect: 1.0 },
+                Request::CropWindow { xmin: 0.25, xmax: 0.75, ymin: 0.0, ymax: 0.5 },
+                Request::Projection { name: "perspective".into(), params: ParamList::default() },
+                Request::Display { name: "a.tif".into(), driver: "file".into(), mode: "rgba".into(), params: ParamList::default() },
+                Request::Display { name: "+a_z.exr".into(), driver: "exr".into(), mode: "z".into(), params: ParamList::default() },
+            ],
+        );
         world(&mut b, vec![]);
         let f = &b.frames[0].setup;
         assert_eq!((f.camera.xres, f.camera.yres), (320, 200));
@@ -1329,7 +1341,18 @@ mod tests {
     #[test]
     fn illuminate_turns_lights_off_and_on_within_attribute_scope() {
         let mut b = SceneBuilder::new(Overrides::default());
-        b.lights.push(Light { kind: crate::shade::LightKind::Ambient, intensity: 1.0, color: [1.0; 3], from: [0.0; 3], to: [0.0, 0.0, 1.0], cone_angle: 0.5, cone_delta_angle: 0.1, beam_distribution: 2.0, shadow: None, program: None });
+        b.lights.push(Light {
+            kind: crate::shade::LightKind::Ambient,
+            intensity: 1.0,
+            color: [1.0; 3],
+            from: [0.0; 3],
+            to: [0.0, 0.0, 1.0],
+            cone_angle: 0.5,
+            cone_delta_angle: 0.1,
+            beam_distribution: 2.0,
+            shadow: None,
+            program: None,
+        });
         b.light_handles.insert(LightHandle::Int(1), 0);
         b.attr.attrs.lights.push(0);
         feed(&mut b, vec![Request::AttributeBegin, Request::Illuminate { light: LightHandle::Int(1), on: false }]);
@@ -1358,13 +1381,19 @@ mod tests {
     #[test]
     fn perspective_with_a_bad_field_of_view_is_a_located_error_and_changes_nothing() {
         let scene = load_rib("WorldBegin\nPerspective 180\nSphere 1 -1 1 360\nWorldEnd\n");
-        assert!(scene.diagnostics.iter().any(|d| d.severity == crate::rib::Severity::Error && d.to_string().contains("t.rib:2:1") && d.message.contains("Perspective")), "{:?}", scene.diagnostics);
+        assert!(
+            scene.diagnostics.iter().any(|d| d.severity == crate::rib::Severity::Error && d.to_string().contains("t.rib:2:1") && d.message.contains("Perspective")),
+            "{:?}",
+            scene.diagnostics
+        );
         assert_eq!(scene.frames[0].prims.len(), 1);
     }
 
     #[test]
     fn perspective_in_a_motion_block_makes_moving_keys() {
-        let scene = load_rib("Shutter 0 1\nProjection \"orthographic\"\nWorldBegin\nMotionBegin [0 1]\nPerspective 40\nPerspective 80\nMotionEnd\nTranslate 0 0 3\nSphere 1 -1 1 360\nWorldEnd\n");
+        let scene = load_rib(
+            "Shutter 0 1\nProjection \"orthographic\"\nWorldBegin\nMotionBegin [0 1]\nPerspective 40\nPerspective 80\nMotionEnd\nTranslate 0 0 3\nSphere 1 -1 1 360\nWorldEnd\n",
+        );
         assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
         let f = &scene.frames[0];
         assert!(f.setup.effects.motion_blur);
@@ -1389,7 +1418,9 @@ mod tests {
     fn moving_points_keep_the_first_keys_screen_order_at_every_key() {
         // The second key reverses the points along x: sorted on its own, point 0 of each key
         // would be the leftmost point of that key, a different point; the keys must pair up.
-        let scene = load_rib("Shutter 0 1\nWorldBegin\nMotionBegin [0 1]\nPoints \"P\" [0 0 5  1 0.5 5  2 1 5  3 1.5 5]\nPoints \"P\" [3 0 5  2 0.5 5  1 1 5  0 1.5 5]\nMotionEnd\nWorldEnd\n");
+        let scene = load_rib(
+            "Shutter 0 1\nWorldBegin\nMotionBegin [0 1]\nPoints \"P\" [0 0 5  1 0.5 5  2 1 5  3 1.5 5]\nPoints \"P\" [3 0 5  2 0.5 5  1 1 5  0 1.5 5]\nMotionEnd\nWorldEnd\n",
+        );
         assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
         let f = &scene.frames[0];
         let first = &f.prims[0];
@@ -1407,7 +1438,9 @@ mod tests {
     fn shutter_offset_moves_the_shutter_along_the_motion_time_line() {
         // Shutter 0 1 offset by 10 opens at the motion block's time 10: the sphere is drawn from
         // its first key there, and samples take times in [10, 11].
-        let scene = load_rib("Option \"shutter\" \"offset\" [10]\nShutter 0 1\nWorldBegin\nMotionBegin [10 11]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        let scene = load_rib(
+            "Option \"shutter\" \"offset\" [10]\nShutter 0 1\nWorldBegin\nMotionBegin [10 11]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nWorldEnd\n",
+        );
         assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
         let f = &scene.frames[0];
         assert_eq!(f.setup.hider.blur.map(|b| b.shutter), Some([10.0, 11.0]));
@@ -1452,10 +1485,13 @@ mod tests {
     fn camera_motion_and_motion_inside_objects_move_the_primitives() {
         let camera = load_rib("Shutter 0 1\nMotionBegin [0 1]\nTranslate 0 0 5\nTranslate 1 0 5\nMotionEnd\nWorldBegin\nSphere 1 -1 1 360\nWorldEnd\n");
         assert!(!camera.frames[0].setup.motion.is_empty(), "{:?}", camera.diagnostics);
-        let object = load_rib("Shutter 0 1\nWorldBegin\nObjectBegin 1\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nObjectEnd\nObjectInstance 1\nWorldEnd\n");
+        let object = load_rib(
+            "Shutter 0 1\nWorldBegin\nObjectBegin 1\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nSphere 1 -1 1 360\nObjectEnd\nObjectInstance 1\nWorldEnd\n",
+        );
         assert!(!object.frames[0].setup.motion.is_empty(), "{:?}", object.diagnostics);
         // A moving transform restored by AttributeEnd stops moving.
-        let scoped = load_rib("Shutter 0 1\nWorldBegin\nAttributeBegin\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nAttributeEnd\nSphere 1 -1 1 360\nWorldEnd\n");
+        let scoped =
+            load_rib("Shutter 0 1\nWorldBegin\nAttributeBegin\nMotionBegin [0 1]\nTranslate 0 0 0\nTranslate 1 0 0\nMotionEnd\nAttributeEnd\nSphere 1 -1 1 360\nWorldEnd\n");
         assert!(scoped.frames[0].setup.motion.is_empty());
     }
 
@@ -1533,7 +1569,11 @@ mod tests {
 
     #[test]
     fn framebuffer_displays_write_nothing_and_say_so_once() {
-        let frame = |n: u32| format!("FrameBegin {n}\nDisplay \"a{n}.tif\" \"file\" \"rgba\"\nDisplay \"+b{n}\" \"framebuffer\" \"rgb\"\nDisplay \"+c{n}.tif\" \"file\" \"rgb\"\nWorldBegin\nWorldEnd\nFrameEnd\n");
+        let frame = |n: u32| {
+            format!(
+                "FrameBegin {n}\nDisplay \"a{n}.tif\" \"file\" \"rgba\"\nDisplay \"+b{n}\" \"framebuffer\" \"rgb\"\nDisplay \"+c{n}.tif\" \"file\" \"rgb\"\nWorldBegin\nWorldEnd\nFrameEnd\n"
+            )
+        };
         let rib = format!("{}{}", frame(1), frame(2));
         let scene = super::super::load_bytes("t.rib", rib.as_bytes(), &super::super::LoadOptions::default()).expect("loads");
         for (k, f) in scene.frames.iter().enumerate() {
@@ -1560,10 +1600,7 @@ mod tests {
         assert_eq!(at, [2, 5, 8], "{found:#?}");
         assert!(found[0].contains("\"wood\"") && found[0].contains("defaultsurface"), "{found:?}");
         let skipped: Vec<(&str, u32)> = scene.skipped.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-        assert_eq!(
-            skipped,
-            [("shader \"arealight2\"", 2), ("shader \"marble\"", 1), ("shader \"wood\"", 2)]
-        );
+        assert_eq!(skipped, [("shader \"arealight2\"", 2), ("shader \"marble\"", 1), ("shader \"wood\"", 2)]);
         // A scene that skips nothing says so.
         let clean = super::super::load_bytes("t.rib", b"WorldBegin\nSurface \"plastic\"\nWorldEnd\n", &super::super::LoadOptions::default()).expect("loads");
         assert!(clean.skipped.is_empty(), "{:?}", clean.skipped);
@@ -1593,7 +1630,10 @@ mod tests {
 
     #[test]
     fn an_os_variable_below_one_keeps_visible_point_lists_like_an_opacity_attribute() {
-        let load = |os: &str| super::super::load_bytes("t.rib", format!("WorldBegin\nPolygon \"P\" [0 0 1 1 0 1 1 1 1] {os}\nWorldEnd\n").as_bytes(), &super::super::LoadOptions::default()).expect("loads");
+        let load = |os: &str| {
+            super::super::load_bytes("t.rib", format!("WorldBegin\nPolygon \"P\" [0 0 1 1 0 1 1 1 1] {os}\nWorldEnd\n").as_bytes(), &super::super::LoadOptions::default())
+                .expect("loads")
+        };
         assert!(load("\"constant color Os\" [0.5 0.5 0.5]").frames[0].setup.effects.transparency);
         assert!(load("\"varying color Os\" [1 1 1 1 1 1 1 0.25 1]").frames[0].setup.hider.transparency);
         assert!(!load("\"constant color Os\" [1 1 1]").frames[0].setup.effects.transparency, "opaque Os costs nothing");
@@ -1705,16 +1745,16 @@ mod tests {
     #[test]
     fn a_detail_box_reaching_the_eye_plane_is_infinitely_detailed() {
         use crate::attrs::LodWindow;
-        let rib = format!("Projection \"perspective\" \"fov\" 90\nWorldBegin\nDetail [-1 1 -1 1 -1 1]\nDetailRange [0 0 50 150]\n{SQUARE}DetailRange [50 150 1e38 1e38]\n{SQUARE}WorldEnd\n");
+        let rib = format!(
+            "Projection \"perspective\" \"fov\" 90\nWorldBegin\nDetail [-1 1 -1 1 -1 1]\nDetailRange [0 0 50 150]\n{SQUARE}DetailRange [50 150 1e38 1e38]\n{SQUARE}WorldEnd\n"
+        );
         let (lod, _) = lod_of(&rib);
         assert_eq!(lod, vec![Some(LodWindow::HIDDEN), None]);
     }
 
     #[test]
     fn bad_detail_requests_are_located_and_change_nothing() {
-        let rib = format!(
-            "{LOD_CAMERA}RelativeDetail -1\nWorldBegin\nDetail [1 -1 -1 1 -1 1]\nDetailRange [10 5 20 30]\n{SQUARE}DetailRange [0 0 50 150]\n{SQUARE}WorldEnd\n"
-        );
+        let rib = format!("{LOD_CAMERA}RelativeDetail -1\nWorldBegin\nDetail [1 -1 -1 1 -1 1]\nDetailRange [10 5 20 30]\n{SQUARE}DetailRange [0 0 50 150]\n{SQUARE}WorldEnd\n");
         let (lod, diags) = lod_of(&rib);
         let at = |line: u32, code: &str| diags.iter().any(|d| d.loc.line == line && d.code == code);
         assert!(at(4, "bad-number"), "RelativeDetail -1: {diags:?}");
@@ -1829,11 +1869,14 @@ mod tests {
         let world = "WorldBegin\nAttribute \"cull\" \"hidden\" 0\nAttribute \"cull\" \"hidden\" 2\nAttribute \"cull\" \"float backfacing\" [0.5]\nAttribute \"cull\" \"string backfacing\" \"off\"\nSphere 1 -1 1 360\nWorldEnd\n";
         let scene = load_rib(world);
         let bad: Vec<(u32, &str)> = scene.diagnostics.iter().filter(|d| d.code == "bad-attribute").map(|d| (d.loc.line, d.message.as_str())).collect();
-        assert_eq!(bad, [
-            (3, "Attribute \"cull\" \"hidden\" [2] must be 0 or 1; keeping 0"),
-            (4, "Attribute \"cull\" \"backfacing\" [0.5] must be 0 or 1; keeping 1"),
-            (5, "Attribute \"cull\" \"backfacing\" [\"off\"] must be 0 or 1; keeping 1"),
-        ]);
+        assert_eq!(
+            bad,
+            [
+                (3, "Attribute \"cull\" \"hidden\" [2] must be 0 or 1; keeping 0"),
+                (4, "Attribute \"cull\" \"backfacing\" [0.5] must be 0 or 1; keeping 1"),
+                (5, "Attribute \"cull\" \"backfacing\" [\"off\"] must be 0 or 1; keeping 1"),
+            ]
+        );
         assert!(scene.diagnostics.iter().filter(|d| d.code == "bad-attribute").all(|d| d.severity == Severity::Warning));
         let frame = &scene.frames[0];
         let c = frame.setup.attrs[frame.prims[0].attr as usize].cull;

@@ -142,7 +142,14 @@ fn nurbs_bytes(set: &crate::geom::NurbsSet) -> u64 {
 }
 
 fn curve_set_bytes(c: &crate::geom::CurveSet) -> u64 {
-    ARC_COUNTERS + size_of::<crate::geom::CurveSet>() as u64 + vec_bytes(&c.cps) + vec_bytes(&c.widths) + vec_bytes(&c.normals) + vec_bytes(&c.sides) + vec_bytes(&c.segments) + vars_bytes(&c.vars)
+    ARC_COUNTERS
+        + size_of::<crate::geom::CurveSet>() as u64
+        + vec_bytes(&c.cps)
+        + vec_bytes(&c.widths)
+        + vec_bytes(&c.normals)
+        + vec_bytes(&c.sides)
+        + vec_bytes(&c.segments)
+        + vars_bytes(&c.vars)
 }
 
 fn quadric_bytes(q: &Quadric) -> u64 {
@@ -158,16 +165,19 @@ pub fn scene_memory(scene: &Scene) -> SceneMemory {
         m.prim_count += frame.prims.len() as u64;
         for prim in &frame.prims {
             let (ptr, bytes) = match &prim.shape {
-                Shape::Patches { set, .. } | Shape::Patch { set, .. } => {
-                    (std::sync::Arc::as_ptr(set) as usize, patch_set_bytes(set))
-                }
+                Shape::Patches { set, .. } | Shape::Patch { set, .. } => (std::sync::Arc::as_ptr(set) as usize, patch_set_bytes(set)),
                 Shape::Faces { mesh, .. } | Shape::Face { mesh, .. } => (std::sync::Arc::as_ptr(mesh) as usize, mesh_bytes(mesh)),
                 Shape::Quadric { quadric, .. } => (std::sync::Arc::as_ptr(quadric) as usize, quadric_bytes(quadric)),
                 Shape::NurbsSpans { set, .. } | Shape::NurbsSpan { set, .. } => (std::sync::Arc::as_ptr(set) as usize, nurbs_bytes(set)),
                 Shape::Curves { set, .. } | Shape::Curve { set, .. } => (std::sync::Arc::as_ptr(set) as usize, curve_set_bytes(set)),
-                Shape::Points { set, .. } => (std::sync::Arc::as_ptr(set) as usize, ARC_COUNTERS + size_of::<crate::geom::PointSet>() as u64 + vec_bytes(&set.positions) + vec_bytes(&set.widths) + vars_bytes(&set.vars)),
+                Shape::Points { set, .. } => (
+                    std::sync::Arc::as_ptr(set) as usize,
+                    ARC_COUNTERS + size_of::<crate::geom::PointSet>() as u64 + vec_bytes(&set.positions) + vec_bytes(&set.widths) + vars_bytes(&set.vars),
+                ),
                 // Its requests are the frame's (shared by every call), not counted per archive.
-                Shape::Archive { archive } => (std::sync::Arc::as_ptr(archive) as usize, ARC_COUNTERS + size_of::<crate::geom::archive::Archive>() as u64 + vec_bytes(&archive.builds)),
+                Shape::Archive { archive } => {
+                    (std::sync::Arc::as_ptr(archive) as usize, ARC_COUNTERS + size_of::<crate::geom::archive::Archive>() as u64 + vec_bytes(&archive.builds))
+                }
                 Shape::Blobby { set, .. } => (std::sync::Arc::as_ptr(set) as usize, ARC_COUNTERS + size_of::<crate::geom::blobby::BlobbySet>() as u64 + set.heap_bytes()),
             };
             if seen.insert(ptr) {
@@ -177,11 +187,7 @@ pub fn scene_memory(scene: &Scene) -> SceneMemory {
         }
         let setup = &frame.setup;
         m.setup += vec_bytes(&setup.attrs)
-            + setup
-                .attrs
-                .iter()
-                .map(|a| vec_bytes(&a.lights) + a.name.as_ref().map_or(0, |n| n.capacity() as u64))
-                .sum::<u64>()
+            + setup.attrs.iter().map(|a| vec_bytes(&a.lights) + a.name.as_ref().map_or(0, |n| n.capacity() as u64)).sum::<u64>()
             + vec_bytes(&setup.lights)
             + vec_bytes(&setup.displays)
             + setup.displays.iter().map(|d| d.path.capacity() as u64).sum::<u64>();
@@ -208,8 +214,7 @@ impl MemoryRatio {
 /// Parses `path` once counting its numbers, then loads it as a scene and measures that.
 pub fn measure_file(path: &std::path::Path) -> Result<MemoryRatio, super::SceneError> {
     let mut count = NumberCount::default();
-    crate::rib::parse_file(path, &crate::rib::ParseOptions::for_scene(path), &mut count)
-        .map_err(|e| super::SceneError::Parse(e.to_string()))?;
+    crate::rib::parse_file(path, &crate::rib::ParseOptions::for_scene(path), &mut count).map_err(|e| super::SceneError::Parse(e.to_string()))?;
     let scene = super::load(path, &super::LoadOptions::default())?;
     Ok(MemoryRatio { numbers: count.numbers, memory: scene_memory(&scene) })
 }
@@ -248,7 +253,13 @@ mod tests {
             let p: Vec<String> = (0..16).map(|k| format!("{} {} {z}", k % 4, k / 4)).collect();
             format!("Patch \"bicubic\" \"P\" [{}]\n", p.join(" "))
         };
-        let rib = format!("WorldBegin\n{}{}Color 1 0 0\n{}Patch \"bicubic\" \"P\" [{}] \"Cs\" [1 0 0 0 1 0 0 0 1 1 1 1]\nWorldEnd\n", patch(5.0), patch(6.0), patch(7.0), (0..16).map(|k| format!("{} {} 8", k % 4, k / 4)).collect::<Vec<_>>().join(" "));
+        let rib = format!(
+            "WorldBegin\n{}{}Color 1 0 0\n{}Patch \"bicubic\" \"P\" [{}] \"Cs\" [1 0 0 0 1 0 0 0 1 1 1 1]\nWorldEnd\n",
+            patch(5.0),
+            patch(6.0),
+            patch(7.0),
+            (0..16).map(|k| format!("{} {} 8", k % 4, k / 4)).collect::<Vec<_>>().join(" ")
+        );
         let mut scene = load_bytes("t.rib", rib.as_bytes(), &LoadOptions::default()).expect("loads");
         let prims = &mut scene.frames[0].prims;
         assert_eq!(prims.len(), 4);

@@ -184,19 +184,8 @@ struct Overrides<'a> {
 
 impl<'a> Overrides<'a> {
     fn find(vars: &'a [GridVar], n: usize) -> Self {
-        let var = |name: &str, width: usize| {
-            vars
-                .iter()
-                .find(|v| v.name == name && v.width == width && v.values.len() >= n * width)
-                .map(|v| v.values.as_slice())
-        };
-        Overrides {
-            ka: var("Ka", 1),
-            kd: var("Kd", 1),
-            ks: var("Ks", 1),
-            roughness: var("roughness", 1),
-            specular_color: var("specularcolor", 3),
-        }
+        let var = |name: &str, width: usize| vars.iter().find(|v| v.name == name && v.width == width && v.values.len() >= n * width).map(|v| v.values.as_slice());
+        Overrides { ka: var("Ka", 1), kd: var("Kd", 1), ks: var("Ks", 1), roughness: var("roughness", 1), specular_color: var("specularcolor", 3) }
     }
 }
 
@@ -263,11 +252,7 @@ pub fn shade_grid_with(grid: &mut Grid, surface: &SurfaceShader, lights: &[&Ligh
         let mut diffuse = Vec3::ZERO;
         let mut specular = Vec3::ZERO;
         if !prepared.is_empty() {
-            let exponent = if wants_specular {
-                options.specular.exponent(pick(overrides.roughness, i, surface.roughness).max(super::MIN_ROUGHNESS))
-            } else {
-                0.0
-            };
+            let exponent = if wants_specular { options.specular.exponent(pick(overrides.roughness, i, surface.roughness).max(super::MIN_ROUGHNESS)) } else { 0.0 };
             for light in &prepared {
                 let Some((to_light, cl)) = light.emission.at(p) else { continue };
                 // illuminance(P, N, PI/2): lights behind the surface contribute nothing.

@@ -14,8 +14,8 @@
 mod eval;
 mod params;
 
-pub(crate) use eval::{pow_unit, smoothstep};
 pub use eval::{MAX_RADIANCE, ShadeOptions, SpecularConvention, bounded_radiance, builtin_light_sample, shade_builtin_from_lights, shade_grid_with};
+pub(crate) use eval::{pow_unit, smoothstep};
 
 use crate::grid::Grid;
 use crate::rib::ParamList;
@@ -169,10 +169,7 @@ impl SurfaceShader {
         let mut reader = ParamReader::new(name, params);
         let uses_ka = !matches!(kind, SurfaceKind::DefaultSurface | SurfaceKind::Constant);
         let uses_kd = matches!(kind, SurfaceKind::Matte | SurfaceKind::Plastic | SurfaceKind::PaintedPlastic);
-        let uses_ks = matches!(
-            kind,
-            SurfaceKind::Metal | SurfaceKind::ShinyMetal | SurfaceKind::Plastic | SurfaceKind::PaintedPlastic
-        );
+        let uses_ks = matches!(kind, SurfaceKind::Metal | SurfaceKind::ShinyMetal | SurfaceKind::Plastic | SurfaceKind::PaintedPlastic);
         let uses_specular_color = matches!(kind, SurfaceKind::Plastic | SurfaceKind::PaintedPlastic);
         let uses_texture = matches!(kind, SurfaceKind::ShinyMetal | SurfaceKind::PaintedPlastic);
         if uses_ka {
@@ -268,18 +265,8 @@ impl Light {
             reader.warn("from and to coincide: the light has no direction and lights nothing".to_string());
         }
         let warning = reader.finish();
-        let light = Light {
-            kind,
-            intensity,
-            color,
-            from: from_camera.to_array(),
-            to: to_camera.to_array(),
-            cone_angle,
-            cone_delta_angle,
-            beam_distribution,
-            shadow,
-            program: None,
-        };
+        let light =
+            Light { kind, intensity, color, from: from_camera.to_array(), to: to_camera.to_array(), cone_angle, cone_delta_angle, beam_distribution, shadow, program: None };
         Ok((light, warning))
     }
 }

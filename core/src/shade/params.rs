@@ -45,9 +45,7 @@ impl<'a> ParamReader<'a> {
             ParamValue::Str(_) => None,
         };
         match values {
-            Some(values) if type_ok && values.len() >= count && values[..count].iter().all(|v| v.is_finite()) => {
-                Some(values)
-            }
+            Some(values) if type_ok && values.len() >= count && values[..count].iter().all(|v| v.is_finite()) => Some(values),
             _ => {
                 let shader = self.shader;
                 self.warn(format!("{shader}: parameter \"{name}\" must be a {what}: ignored"));

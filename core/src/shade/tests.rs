@@ -78,14 +78,7 @@ fn surface_defaults_follow_rispec() {
 
 #[test]
 fn surface_parameters_override_defaults() {
-    let s = surface(
-        "plastic",
-        vec![
-            float_param("Kd", 0.8),
-            float_param("roughness", 0.25),
-            triple_param("specularcolor", Type::Color, [1.0, 0.5, 0.0]),
-        ],
-    );
+    let s = surface("plastic", vec![float_param("Kd", 0.8), float_param("roughness", 0.25), triple_param("specularcolor", Type::Color, [1.0, 0.5, 0.0])]);
     assert_eq!((s.kd, s.roughness, s.specular_color), (0.8, 0.25, [1.0, 0.5, 0.0]));
     // Integers are accepted for floats.
     let p = params(vec![Param { name: "Ka".into(), decl: decl(Type::Integer), value: ParamValue::Int(vec![2]) }]);
@@ -147,13 +140,7 @@ fn light_defaults_follow_rispec() {
 #[test]
 fn light_points_are_transformed_from_shader_to_camera_space() {
     let m = Mat4::from_translation(Vec3::new(1.0, 2.0, 3.0)) * Mat4::from_scale(Vec3::splat(2.0));
-    let l = Light::from_request(
-        "spotlight",
-        &params(vec![triple_param("to", Type::Point, [0.0, 1.0, 0.0])]),
-        &m,
-    )
-    .expect("spotlight")
-    .0;
+    let l = Light::from_request("spotlight", &params(vec![triple_param("to", Type::Point, [0.0, 1.0, 0.0])]), &m).expect("spotlight").0;
     assert_eq!(l.from, [1.0, 2.0, 3.0]);
     assert_eq!(l.to, [1.0, 4.0, 3.0]);
 }
@@ -264,10 +251,7 @@ fn non_integral_specular_exponent_uses_the_exact_power() {
 #[test]
 fn plastic_specularcolor_tints_only_the_highlight() {
     let mut g = vertex(Vec3::new(0.0, 0.0, 4.0), -Vec3::Z, Vec3::new(1.0, 0.5, 0.0), Vec3::ONE);
-    let s = surface(
-        "plastic",
-        vec![float_param("roughness", 4.0), triple_param("specularcolor", Type::Color, [1.0, 0.0, 0.5])],
-    );
+    let s = surface("plastic", vec![float_param("roughness", 4.0), triple_param("specularcolor", Type::Color, [1.0, 0.0, 0.5])]);
     let l = point_light([0.0, 4.0, 1.0], 25.0);
     assert_close(shade_one(&mut g, &s, &[&l]), Vec3::new(0.3 + 0.4, 0.15, 0.2));
 }

@@ -24,20 +24,12 @@ use glam::{Mat4, Vec3};
 
 /// Pair names of `texture3d` that are options, not channels (Aqsis ignores the brick-map ones).
 pub fn is_texture3d_option(name: &str) -> bool {
-    matches!(
-        name,
-        "coordsystem" | "filterradius" | "filterscale" | "maxdepth"
-    )
+    matches!(name, "coordsystem" | "filterradius" | "filterscale" | "maxdepth")
 }
 
 /// The matrix from camera space to `space` and the one for normals, or a warning.
 fn to_space(env: &Env, space: &str, call: &str, program: &Program) -> Result<(Mat4, Mat4), String> {
-    let to_camera = env.spaces.to_camera(space).ok_or_else(|| {
-        format!(
-            "{call} in {}: unknown coordinate system \"{space}\"",
-            program.file
-        )
-    })?;
+    let to_camera = env.spaces.to_camera(space).ok_or_else(|| format!("{call} in {}: unknown coordinate system \"{space}\"", program.file))?;
     // Normals go by the inverse transpose of camera → space, i.e. the transpose of its inverse.
     Ok((to_camera.inverse(), to_camera.transpose()))
 }
@@ -49,14 +41,7 @@ fn values(m: &Machine, r: Reg, i: usize, w: usize) -> &[f32] {
 }
 
 /// `bake3d` (see the module docs). `dst` gets 1 where a point was baked, 0 elsewhere.
-pub(super) fn bake3d(
-    m: &mut Machine,
-    dst: Reg,
-    args: &[Reg],
-    mask: &[bool],
-    program: &Program,
-    env: &mut Env,
-) {
+pub(super) fn bake3d(m: &mut Machine, dst: Reg, args: &[Reg], mask: &[bool], program: &Program, env: &mut Env) {
     let n = m.n();
     let mut result = m.out_buf(dst, true);
     let a = |i: usize| args.get(i).copied().unwrap_or(0);
@@ -69,17 +54,11 @@ pub(super) fn bake3d(
     let mut regs = Vec::new();
     for pair in args.get(4..).unwrap_or(&[]).chunks(2) {
         let [name, value] = *pair else {
-            env.warnings.push(format!(
-                "{call} in {}: a name without a value at the end is ignored",
-                program.file
-            ));
+            env.warnings.push(format!("{call} in {}: a name without a value at the end is ignored", program.file));
             break;
         };
         if !m.is_str(name) {
-            env.warnings.push(format!(
-                "{call} in {}: a parameter name is not a string; that pair is ignored",
-                program.file
-            ));
+            env.warnings.push(format!("{call} in {}: a parameter name is not a string; that pair is ignored", program.file));
             continue;
         }
         let key = m.arg_str(name);
@@ -88,15 +67,9 @@ pub(super) fn bake3d(
             ("radius", false) => radius = Some(value),
             ("radiusscale", false) => scale = Some(value),
             ("interpolate", false) => interpolate = f(m, value, 0) != 0.0,
-            (_, true) => env.warnings.push(format!(
-                "{call} in {}: \"{key}\" is a string: only numbers are baked",
-                program.file
-            )),
+            (_, true) => env.warnings.push(format!("{call} in {}: \"{key}\" is a string: only numbers are baked", program.file)),
             (_, false) => {
-                channels.push(Channel {
-                    name: key.to_string(),
-                    width: m.reg_width(value) as u32,
-                });
+                channels.push(Channel { name: key.to_string(), width: m.reg_width(value) as u32 });
                 regs.push(value);
             }
         }
@@ -111,24 +84,23 @@ pub(super) fn bake3d(
     };
     let stride = FIXED + channels.iter().map(|c| c.width as usize).sum::<usize>();
     let mut data = Vec::new();
-    let push =
-        |m: &Machine, data: &mut Vec<f32>, pos: Vec3, normal: Vec3, r: f32, corners: &[usize]| {
-            let pos = to_space.transform_point3(pos);
-            let normal = normal_to_space.transform_vector3(normal);
-            data.extend_from_slice(&pos.to_array());
-            data.extend_from_slice(&normal.to_array());
-            data.push(r);
-            for (c, &reg) in channels.iter().zip(&regs) {
-                let w = c.width as usize;
-                let start = data.len();
-                data.resize(start + w, 0.0);
-                for &i in corners {
-                    for (o, v) in data[start..].iter_mut().zip(values(m, reg, i, w)) {
-                        *o += v / corners.len() as f32;
-                    }
+    let push = |m: &Machine, data: &mut Vec<f32>, pos: Vec3, normal: Vec3, r: f32, corners: &[usize]| {
+        let pos = to_space.transform_point3(pos);
+        let normal = normal_to_space.transform_vector3(normal);
+        data.extend_from_slice(&pos.to_array());
+        data.extend_from_slice(&normal.to_array());
+        data.push(r);
+        for (c, &reg) in channels.iter().zip(&regs) {
+            let w = c.width as usize;
+            let start = data.len();
+            data.resize(start + w, 0.0);
+            for &i in corners {
+                for (o, v) in data[start..].iter_mut().zip(values(m, reg, i, w)) {
+                    *o += v / corners.len() as f32;
                 }
             }
-        };
+        }
+    };
     let scaled = |m: &Machine, r: f32, i: usize| scale.map_or(r, |s| r * f(m, s, i));
     if interpolate {
         // One point per micropolygon: the mean of its four corners (Aqsis's rule); differences
@@ -148,10 +120,7 @@ pub(super) fn bake3d(
                 let normal = corners.iter().map(|&c| fv3(m, nreg, c)).sum::<Vec3>() / 4.0;
                 let r = match radius {
                     Some(r) => f(m, r, i),
-                    None => corners
-                        .iter()
-                        .map(|&c| (fv3(m, p, c) - mean).length())
-                        .fold(0.0, f32::max),
+                    None => corners.iter().map(|&c| (fv3(m, p, c) - mean).length()).fold(0.0, f32::max),
                 };
                 push(m, &mut data, mean, normal, scaled(m, r, i), &corners);
                 result[i] = 1.0;
@@ -173,21 +142,13 @@ pub(super) fn bake3d(
                 Some(r) => f(m, r, i),
                 None => 0.5 * (du[i] + dv[i]).length().max((du[i] - dv[i]).length()),
             };
-            push(
-                m,
-                &mut data,
-                fv3(m, p, i),
-                fv3(m, nreg, i),
-                scaled(m, r, i),
-                &[i],
-            );
+            push(m, &mut data, fv3(m, p, i), fv3(m, nreg, i), scaled(m, r, i), &[i]);
             result[i] = 1.0;
         }
     }
     debug_assert_eq!(data.len() % stride, 0);
     if let Err(e) = env.lookups.bake3d(&file, channels, data) {
-        env.warnings
-            .push(format!("{e} (in {}); nothing baked", program.file));
+        env.warnings.push(format!("{e} (in {}); nothing baked", program.file));
         result.fill(0.0);
     }
     m.put_num(dst, result, true);
@@ -220,15 +181,7 @@ pub(super) fn bake_2d(m: &mut Machine, args: &[Reg], mask: &[bool], program: &Pr
 
 /// `texture3d` (see the module docs). `outs` holds one register per name/value pair, in order:
 /// the output a channel's values go into (stored back into the variable by the compiler).
-pub(super) fn texture3d(
-    m: &mut Machine,
-    dst: Reg,
-    args: &[Reg],
-    outs: &[Reg],
-    mask: &[bool],
-    program: &Program,
-    env: &mut Env,
-) {
+pub(super) fn texture3d(m: &mut Machine, dst: Reg, args: &[Reg], outs: &[Reg], mask: &[bool], program: &Program, env: &mut Env) {
     let n = m.n();
     let mut result = m.out_buf(dst, true);
     let a = |i: usize| args.get(i).copied().unwrap_or(0);
@@ -245,10 +198,7 @@ pub(super) fn texture3d(
         if !m.is_str(value) {
             let mut buf = vec![0.0; w * n];
             for i in 0..n {
-                for (o, v) in buf[i * w..(i + 1) * w]
-                    .iter_mut()
-                    .zip(values(m, value, i, w))
-                {
+                for (o, v) in buf[i * w..(i + 1) * w].iter_mut().zip(values(m, value, i, w)) {
                     *o = *v;
                 }
             }
@@ -257,10 +207,7 @@ pub(super) fn texture3d(
             m.copy_reg(out, value);
         }
         if !m.is_str(key) {
-            env.warnings.push(format!(
-                "{call} in {}: a parameter name is not a string; that pair is ignored",
-                program.file
-            ));
+            env.warnings.push(format!("{call} in {}: a parameter name is not a string; that pair is ignored", program.file));
             continue;
         }
         let key = m.arg_str(key);
@@ -271,10 +218,7 @@ pub(super) fn texture3d(
             continue;
         }
         if m.is_str(value) {
-            env.warnings.push(format!(
-                "{call} in {}: \"{key}\" is a string: only numbers are read",
-                program.file
-            ));
+            env.warnings.push(format!("{call} in {}: \"{key}\" is a string: only numbers are read", program.file));
             continue;
         }
         wanted.push((key, out, w));
@@ -286,10 +230,7 @@ pub(super) fn texture3d(
     let cloud = match env.lookups.point_cloud(&name) {
         Ok(c) => c,
         Err(e) => {
-            env.warnings.push(format!(
-                "{call} in {}: {e}; its outputs are left as they were",
-                program.file
-            ));
+            env.warnings.push(format!("{call} in {}: {e}; its outputs are left as they were", program.file));
             m.put_num(dst, result, true);
             return;
         }
@@ -297,8 +238,7 @@ pub(super) fn texture3d(
     let (to_space, normal_to_space) = match to_space(env, &space, &call, program) {
         Ok(t) => t,
         Err(e) => {
-            env.warnings
-                .push(format!("{e}; its outputs are left as they were"));
+            env.warnings.push(format!("{e}; its outputs are left as they were"));
             m.put_num(dst, result, true);
             return;
         }
@@ -328,12 +268,7 @@ pub(super) fn texture3d(
         }
         let pos = to_space.transform_point3(fv3(m, p, i));
         let normal = normal_to_space.transform_vector3(fv3(m, nreg, i));
-        cloud.lookup(
-            pos,
-            normal,
-            &layout,
-            &mut blended[i * total..(i + 1) * total],
-        );
+        cloud.lookup(pos, normal, &layout, &mut blended[i * total..(i + 1) * total]);
         result[i] = 1.0;
     }
     let mut at = 0;

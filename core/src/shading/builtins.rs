@@ -133,7 +133,23 @@ impl Builtin {
         use Builtin::*;
         matches!(
             self,
-            Du | Dv | Deriv | Random | Area | CalculateNormal | Ambient | Diffuse | Specular | Phong | Trace | Shadow | Texture | Environment | Bump | Occlusion | Bake3d | Texture3d
+            Du | Dv
+                | Deriv
+                | Random
+                | Area
+                | CalculateNormal
+                | Ambient
+                | Diffuse
+                | Specular
+                | Phong
+                | Trace
+                | Shadow
+                | Texture
+                | Environment
+                | Bump
+                | Occlusion
+                | Bake3d
+                | Texture3d
         )
     }
     /// True when the function needs the grid's topology (finite differences).

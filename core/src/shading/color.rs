@@ -44,18 +44,9 @@ impl ColorSpace {
     /// The space a shader names, matched case-insensitively (`"rgb"`, `"hsv"`, `"hsl"`, `"XYZ"`,
     /// `"xyY"`, `"YIQ"`); `None` for any other name.
     pub fn parse(name: &str) -> Option<ColorSpace> {
-        const NAMES: [(&str, ColorSpace); 6] = [
-            ("rgb", ColorSpace::Rgb),
-            ("hsv", ColorSpace::Hsv),
-            ("hsl", ColorSpace::Hsl),
-            ("xyz", ColorSpace::Xyz),
-            ("xyy", ColorSpace::XyY),
-            ("yiq", ColorSpace::Yiq),
-        ];
-        NAMES
-            .iter()
-            .find(|(n, _)| n.eq_ignore_ascii_case(name))
-            .map(|&(_, s)| s)
+        const NAMES: [(&str, ColorSpace); 6] =
+            [("rgb", ColorSpace::Rgb), ("hsv", ColorSpace::Hsv), ("hsl", ColorSpace::Hsl), ("xyz", ColorSpace::Xyz), ("xyy", ColorSpace::XyY), ("yiq", ColorSpace::Yiq)];
+        NAMES.iter().find(|(n, _)| n.eq_ignore_ascii_case(name)).map(|&(_, s)| s)
     }
 
     /// The space's conventional name, as RISpec spells it.
@@ -121,35 +112,19 @@ fn mat_mul(m: &[[f32; 3]; 3], c: [f32; 3]) -> [f32; 3] {
 }
 
 /// Linear RGB (sRGB primaries) to CIE XYZ, D65 white.
-pub const RGB_TO_XYZ: [[f32; 3]; 3] = [
-    [0.412_390_8, 0.357_584_33, 0.180_480_8],
-    [0.212_639, 0.715_168_7, 0.072_192_32],
-    [0.019_330_82, 0.119_194_78, 0.950_532_14],
-];
+pub const RGB_TO_XYZ: [[f32; 3]; 3] = [[0.412_390_8, 0.357_584_33, 0.180_480_8], [0.212_639, 0.715_168_7, 0.072_192_32], [0.019_330_82, 0.119_194_78, 0.950_532_14]];
 
 /// CIE XYZ to linear RGB, the inverse of [`RGB_TO_XYZ`].
-pub const XYZ_TO_RGB: [[f32; 3]; 3] = [
-    [3.240_97, -1.537_383_2, -0.498_610_76],
-    [-0.969_243_65, 1.875_967_5, 0.041_555_06],
-    [0.055_630_08, -0.203_976_96, 1.056_971_5],
-];
+pub const XYZ_TO_RGB: [[f32; 3]; 3] = [[3.240_97, -1.537_383_2, -0.498_610_76], [-0.969_243_65, 1.875_967_5, 0.041_555_06], [0.055_630_08, -0.203_976_96, 1.056_971_5]];
 
 /// The D65 white point's chromaticity (x, y).
 pub const D65_XY: [f32; 2] = [0.3127, 0.3290];
 
 /// RGB to NTSC YIQ (the matrix Aqsis uses).
-pub const RGB_TO_YIQ: [[f32; 3]; 3] = [
-    [0.299, 0.587, 0.114],
-    [0.596, -0.274, -0.322],
-    [0.212, -0.523, 0.311],
-];
+pub const RGB_TO_YIQ: [[f32; 3]; 3] = [[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.212, -0.523, 0.311]];
 
 /// NTSC YIQ to RGB, the exact inverse of [`RGB_TO_YIQ`].
-pub const YIQ_TO_RGB: [[f32; 3]; 3] = [
-    [1.0, 0.954_889_2, 0.622_103_9],
-    [1.0, -0.271_354_8, -0.647_512],
-    [1.0, -1.107_251, 1.702_460_4],
-];
+pub const YIQ_TO_RGB: [[f32; 3]; 3] = [[1.0, 0.954_889_2, 0.622_103_9], [1.0, -0.271_354_8, -0.647_512], [1.0, -1.107_251, 1.702_460_4]];
 
 /// The hue in [0, 1) of a colour with the given channel maximum and spread (`diff > 0`).
 #[inline(always)]
@@ -166,11 +141,7 @@ fn hue(c: [f32; 3], max: f32, diff: f32) -> f32 {
     let h = h / 6.0;
     let h = if h < 0.0 { h + 1.0 } else { h };
     // A tiny negative h rounds up to 1 above.
-    if h >= 1.0 {
-        0.0
-    } else {
-        h
-    }
+    if h >= 1.0 { 0.0 } else { h }
 }
 
 /// Reduces a hue to [0, 1) (NaN and infinities give NaN).
@@ -178,11 +149,7 @@ fn hue(c: [f32; 3], max: f32, diff: f32) -> f32 {
 fn wrap_hue(h: f32) -> f32 {
     let w = h - h.floor();
     // h - floor(h) can round up to 1 for tiny negative h.
-    if w >= 1.0 {
-        0.0
-    } else {
-        w
-    }
+    if w >= 1.0 { 0.0 } else { w }
 }
 
 /// RGB to hue, saturation, value.
@@ -191,11 +158,7 @@ pub fn rgb_to_hsv(c: [f32; 3]) -> [f32; 3] {
     let min = c[0].min(c[1]).min(c[2]);
     let diff = max - min;
     let s = if max != 0.0 { diff / max } else { 0.0 };
-    let h = if diff > 0.0 && s != 0.0 {
-        hue(c, max, diff)
-    } else {
-        0.0
-    };
+    let h = if diff > 0.0 && s != 0.0 { hue(c, max, diff) } else { 0.0 };
     [h, s, max]
 }
 
@@ -232,11 +195,7 @@ pub fn rgb_to_hsl(c: [f32; 3]) -> [f32; 3] {
         // Grey (or NaN): no hue, no saturation. (Aqsis sets L = 0 here, which is a bug.)
         return [0.0, 0.0, l];
     }
-    let s = if l <= 0.5 {
-        diff / (max + min)
-    } else {
-        diff / (2.0 - max - min)
-    };
+    let s = if l <= 0.5 { diff / (max + min) } else { diff / (2.0 - max - min) };
     [hue(c, max, diff), s, l]
 }
 
@@ -261,17 +220,9 @@ pub fn hsl_to_rgb(c: [f32; 3]) -> [f32; 3] {
     if s == 0.0 {
         return [l; 3];
     }
-    let m2 = if l <= 0.5 {
-        l * (1.0 + s)
-    } else {
-        l + s - l * s
-    };
+    let m2 = if l <= 0.5 { l * (1.0 + s) } else { l + s - l * s };
     let m1 = 2.0 * l - m2;
-    [
-        hsl_channel(m1, m2, h + 1.0 / 3.0),
-        hsl_channel(m1, m2, h),
-        hsl_channel(m1, m2, h - 1.0 / 3.0),
-    ]
+    [hsl_channel(m1, m2, h + 1.0 / 3.0), hsl_channel(m1, m2, h), hsl_channel(m1, m2, h - 1.0 / 3.0)]
 }
 
 /// Linear RGB to CIE XYZ ([`RGB_TO_XYZ`]).
@@ -336,14 +287,7 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    const ALL: [ColorSpace; 6] = [
-        ColorSpace::Rgb,
-        ColorSpace::Hsv,
-        ColorSpace::Hsl,
-        ColorSpace::Xyz,
-        ColorSpace::XyY,
-        ColorSpace::Yiq,
-    ];
+    const ALL: [ColorSpace; 6] = [ColorSpace::Rgb, ColorSpace::Hsv, ColorSpace::Hsl, ColorSpace::Xyz, ColorSpace::XyY, ColorSpace::Yiq];
 
     fn close(a: [f32; 3], b: [f32; 3], tol: f32) -> bool {
         a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= tol)
@@ -366,41 +310,21 @@ mod tests {
     #[test]
     fn hsv_known_values() {
         assert_eq!(rgb_to_hsv([1.0, 0.0, 0.0]), [0.0, 1.0, 1.0]);
-        assert!(close(
-            rgb_to_hsv([0.0, 1.0, 0.0]),
-            [1.0 / 3.0, 1.0, 1.0],
-            1e-6
-        ));
-        assert!(close(
-            rgb_to_hsv([0.0, 0.0, 1.0]),
-            [2.0 / 3.0, 1.0, 1.0],
-            1e-6
-        ));
-        assert!(close(
-            rgb_to_hsv([1.0, 0.0, 1.0]),
-            [5.0 / 6.0, 1.0, 1.0],
-            1e-6
-        ));
+        assert!(close(rgb_to_hsv([0.0, 1.0, 0.0]), [1.0 / 3.0, 1.0, 1.0], 1e-6));
+        assert!(close(rgb_to_hsv([0.0, 0.0, 1.0]), [2.0 / 3.0, 1.0, 1.0], 1e-6));
+        assert!(close(rgb_to_hsv([1.0, 0.0, 1.0]), [5.0 / 6.0, 1.0, 1.0], 1e-6));
         assert_eq!(rgb_to_hsv([0.5; 3]), [0.0, 0.0, 0.5]);
         assert_eq!(rgb_to_hsv([0.0; 3]), [0.0, 0.0, 0.0]);
         assert_eq!(hsv_to_rgb([0.0, 1.0, 1.0]), [1.0, 0.0, 0.0]);
         // Hue is periodic: 1 is red again, -1/3 is blue.
         assert!(close(hsv_to_rgb([1.0, 1.0, 1.0]), [1.0, 0.0, 0.0], 1e-6));
-        assert!(close(
-            hsv_to_rgb([-1.0 / 3.0, 1.0, 1.0]),
-            [0.0, 0.0, 1.0],
-            1e-6
-        ));
+        assert!(close(hsv_to_rgb([-1.0 / 3.0, 1.0, 1.0]), [0.0, 0.0, 1.0], 1e-6));
     }
 
     #[test]
     fn hsl_known_values() {
         assert_eq!(rgb_to_hsl([1.0, 0.0, 0.0]), [0.0, 1.0, 0.5]);
-        assert!(close(
-            rgb_to_hsl([0.0, 0.0, 1.0]),
-            [2.0 / 3.0, 1.0, 0.5],
-            1e-6
-        ));
+        assert!(close(rgb_to_hsl([0.0, 0.0, 1.0]), [2.0 / 3.0, 1.0, 0.5], 1e-6));
         // A grey keeps its lightness (Aqsis zeroes it).
         assert_eq!(rgb_to_hsl([0.7; 3]), [0.0, 0.0, 0.7]);
         assert!(close(hsl_to_rgb([0.0, 1.0, 0.5]), [1.0, 0.0, 0.0], 1e-6));
@@ -428,11 +352,7 @@ mod tests {
     #[test]
     fn yiq_of_white_and_primaries() {
         assert!(close(rgb_to_yiq([1.0; 3]), [1.0, 0.0, 0.0], 1e-6));
-        assert!(close(
-            rgb_to_yiq([1.0, 0.0, 0.0]),
-            [0.299, 0.596, 0.212],
-            1e-7
-        ));
+        assert!(close(rgb_to_yiq([1.0, 0.0, 0.0]), [0.299, 0.596, 0.212], 1e-7));
         assert!(close(yiq_to_rgb([1.0, 0.0, 0.0]), [1.0; 3], 0.0));
     }
 
@@ -446,14 +366,7 @@ mod tests {
 
     #[test]
     fn odd_inputs_do_not_panic() {
-        let odd = [
-            f32::NAN,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::MAX,
-            -1.0,
-            0.0,
-        ];
+        let odd = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -1.0, 0.0];
         for s in ALL {
             for &a in &odd {
                 for c in [[a, 0.5, 0.5], [0.5, a, 0.5], [0.2, 0.7, a], [a; 3]] {

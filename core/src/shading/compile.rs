@@ -219,14 +219,7 @@ impl<'u> Compiler<'u> {
                 self.init.extend(code);
                 self.init.push(Inst::Copy { dst: reg, src: value.reg });
             }
-            self.params.push(ParamInfo {
-                name: p.name.clone(),
-                ty,
-                array,
-                reg,
-                output: p.output,
-                varying: p.ty.detail == Some(ast::Detail::Varying),
-            });
+            self.params.push(ParamInfo { name: p.name.clone(), ty, array, reg, output: p.output, varying: p.ty.detail == Some(ast::Detail::Varying) });
             self.declare(&p.name, var);
         }
         self.scopes.push(Scope::default());
@@ -510,10 +503,9 @@ impl<'u> Compiler<'u> {
         match (target.array, v.array) {
             (None, _) => self.coerce(v, target.ty, loc),
             (Some(n), Some(m)) if n == m && (v.ty == target.ty || (v.ty.is_triple() && target.ty.is_triple())) => Ok(Val { ty: target.ty, ..v }),
-            (Some(n), _) => Err(self.err(
-                loc,
-                format!("cannot assign a {}{} to an array of {} {}", v.ty.name(), v.array.map_or(String::new(), |m| format!("[{m}]")), n, target.ty.name()),
-            )),
+            (Some(n), _) => {
+                Err(self.err(loc, format!("cannot assign a {}{} to an array of {} {}", v.ty.name(), v.array.map_or(String::new(), |m| format!("[{m}]")), n, target.ty.name())))
+            }
         }
     }
 
@@ -955,7 +947,14 @@ impl<'u> Compiler<'u> {
                 b't' => first_triple(vals, sig.args.as_bytes()),
                 r => letter_ty(r),
             };
-            let cost = cost * 4 + if expected.is_some_and(|e| e == ret || (e.is_triple() && ret.is_triple() && e != Ty::Color && ret != Ty::Color)) { 0 } else if expected.is_some() { 2 } else { 0 };
+            let cost = cost * 4
+                + if expected.is_some_and(|e| e == ret || (e.is_triple() && ret.is_triple() && e != Ty::Color && ret != Ty::Color)) {
+                    0
+                } else if expected.is_some() {
+                    2
+                } else {
+                    0
+                };
             if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
                 best = Some((cost, *sig, ret));
             }
@@ -1103,9 +1102,7 @@ fn assigns(stmts: &[Stmt], name: &str) -> bool {
             Stmt::While { cond, body } => expr(cond, name) || stmt(body, name),
             Stmt::For { init, cond, step, body } => [init, cond, step].iter().any(|x| x.as_ref().is_some_and(|e| expr(e, name))) || stmt(body, name),
             Stmt::Return(Some(e), _) => expr(e, name),
-            Stmt::Illuminance { args, body, .. } | Stmt::Illuminate { args, body, .. } | Stmt::Solar { args, body, .. } => {
-                args.iter().any(|a| expr(a, name)) || stmt(body, name)
-            }
+            Stmt::Illuminance { args, body, .. } | Stmt::Illuminate { args, body, .. } | Stmt::Solar { args, body, .. } => args.iter().any(|a| expr(a, name)) || stmt(body, name),
             // A nested function may assign it through `extern`: be safe.
             Stmt::Function(_) => true,
             Stmt::Return(None, _) | Stmt::Break(..) | Stmt::Continue(..) | Stmt::Gather(_) | Stmt::Empty => false,

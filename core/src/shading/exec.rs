@@ -809,8 +809,7 @@ impl Machine {
         let n = if uniform_write { 1 } else { self.n };
         let src_slot = self.take(src);
         let index_slot = self.take(index);
-        if let (Some(Slot::Num { data, .. }), Slot::Num { data: s, varying: sv }, Slot::Num { data: ix, varying: iv }) =
-            (self.slots.get_mut(dst as usize), &src_slot, &index_slot)
+        if let (Some(Slot::Num { data, .. }), Slot::Num { data: s, varying: sv }, Slot::Num { data: ix, varying: iv }) = (self.slots.get_mut(dst as usize), &src_slot, &index_slot)
         {
             for i in 0..n {
                 if uniform_write || mask[i] {
@@ -1016,7 +1015,18 @@ impl Machine {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn illuminance(&mut self, category: Option<Reg>, pos: Reg, cone: Option<(Reg, Reg)>, body: &[Inst], l: Reg, cl: Reg, mask: &mut [bool], program: &Program, env: &mut Env) -> Result<(), ExecError> {
+    fn illuminance(
+        &mut self,
+        category: Option<Reg>,
+        pos: Reg,
+        cone: Option<(Reg, Reg)>,
+        body: &[Inst],
+        l: Reg,
+        cl: Reg,
+        mask: &mut [bool],
+        program: &Program,
+        env: &mut Env,
+    ) -> Result<(), ExecError> {
         self.ensure_lights(pos, cone.map(|(axis, _)| axis), program, env);
         let category = category.map(|c| self.string(c));
         let mut entry = self.empty_mask();
@@ -1241,7 +1251,15 @@ fn set_uniform(slot: &mut Slot, values: &[f32]) {
 fn is_control(inst: &Inst) -> bool {
     matches!(
         inst,
-        Inst::If { .. } | Inst::Loop { .. } | Inst::Break(_) | Inst::Continue(_) | Inst::Function { .. } | Inst::Return | Inst::Illuminance { .. } | Inst::Illuminate { .. } | Inst::Solar { .. }
+        Inst::If { .. }
+            | Inst::Loop { .. }
+            | Inst::Break(_)
+            | Inst::Continue(_)
+            | Inst::Function { .. }
+            | Inst::Return
+            | Inst::Illuminance { .. }
+            | Inst::Illuminate { .. }
+            | Inst::Solar { .. }
     )
 }
 

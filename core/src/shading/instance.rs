@@ -63,13 +63,9 @@ pub fn bind(program: &Program, index: u32, params: &ParamList, shader_to_camera:
                 overrides.retain(|(i, _)| *i != pi as u32);
                 overrides.push((pi as u32, c));
             }
-            None => warnings.push(format!(
-                "{}: parameter \"{}\" must be {}{}: ignored",
-                program.name,
-                p.name,
-                info.ty.name(),
-                info.array.map_or(String::new(), |n| format!("[{n}]"))
-            )),
+            None => {
+                warnings.push(format!("{}: parameter \"{}\" must be {}{}: ignored", program.name, p.name, info.ty.name(), info.array.map_or(String::new(), |n| format!("[{n}]"))))
+            }
         }
     }
     let r = ShaderRef { program: index, name: program.name.clone(), overrides, shader_to_camera: shader_to_camera.to_cols_array(), category };

@@ -132,8 +132,15 @@ mod tests {
     }
 
     fn stack() -> (LayeredShader, Vec<Arc<Program>>) {
-        let programs = vec![program("surface tex(output varying color Cout = 0; float f = 1;) { Cout = color(s, t, 0); }"), program("surface lit(color tint = 1;) { Ci = Cs * tint; }")];
-        let shader = |i: u32| ShaderRef { program: i, name: programs[i as usize].name.clone(), overrides: Vec::new(), shader_to_camera: glam::Mat4::IDENTITY.to_cols_array(), category: String::new() };
+        let programs =
+            vec![program("surface tex(output varying color Cout = 0; float f = 1;) { Cout = color(s, t, 0); }"), program("surface lit(color tint = 1;) { Ci = Cs * tint; }")];
+        let shader = |i: u32| ShaderRef {
+            program: i,
+            name: programs[i as usize].name.clone(),
+            overrides: Vec::new(),
+            shader_to_camera: glam::Mat4::IDENTITY.to_cols_array(),
+            category: String::new(),
+        };
         let mut l = LayeredShader::default();
         l.push("a", shader(0));
         l.push("b", shader(1));

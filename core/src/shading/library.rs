@@ -145,7 +145,15 @@ pub fn standard_shader(source: &str) -> Option<&'static str> {
 impl ShaderLibrary {
     /// A library for a scene whose folder is `root`.
     pub fn new(root: &Path) -> ShaderLibrary {
-        ShaderLibrary { root: root.to_path_buf(), searchpath: Vec::new(), programs: Vec::new(), found: HashMap::new(), extra_dirs: Vec::new(), prefer_builtins: true, confine: None }
+        ShaderLibrary {
+            root: root.to_path_buf(),
+            searchpath: Vec::new(),
+            programs: Vec::new(),
+            found: HashMap::new(),
+            extra_dirs: Vec::new(),
+            prefer_builtins: true,
+            confine: None,
+        }
     }
 
     /// `Option "searchpath" "shader" value`.

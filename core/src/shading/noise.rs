@@ -70,14 +70,13 @@ pub const LATTICE_K: [u32; 4] = [0x8DA6_B343, 0xD816_3841, 0xCB1A_B31F, 0x1656_6
 /// Ken Perlin's permutation of 0..=255 from the reference implementation of "Improving Noise"
 /// (SIGGRAPH 2002), which Aqsis's and many other renderers' noise index.
 pub const PERLIN_PERMUTATION: [u8; 256] = [
-    151, 160, 137, 91, 90, 15, 131, 13, 201, 95, 96, 53, 194, 233, 7, 225, 140, 36, 103, 30, 69, 142, 8, 99, 37, 240, 21, 10, 23, 190, 6, 148,
-    247, 120, 234, 75, 0, 26, 197, 62, 94, 252, 219, 203, 117, 35, 11, 32, 57, 177, 33, 88, 237, 149, 56, 87, 174, 20, 125, 136, 171, 168, 68, 175,
-    74, 165, 71, 134, 139, 48, 27, 166, 77, 146, 158, 231, 83, 111, 229, 122, 60, 211, 133, 230, 220, 105, 92, 41, 55, 46, 245, 40, 244, 102, 143, 54,
-    65, 25, 63, 161, 1, 216, 80, 73, 209, 76, 132, 187, 208, 89, 18, 169, 200, 196, 135, 130, 116, 188, 159, 86, 164, 100, 109, 198, 173, 186, 3, 64,
-    52, 217, 226, 250, 124, 123, 5, 202, 38, 147, 118, 126, 255, 82, 85, 212, 207, 206, 59, 227, 47, 16, 58, 17, 182, 189, 28, 42, 223, 183, 170, 213,
-    119, 248, 152, 2, 44, 154, 163, 70, 221, 153, 101, 155, 167, 43, 172, 9, 129, 22, 39, 253, 19, 98, 108, 110, 79, 113, 224, 232, 178, 185, 112, 104,
-    218, 246, 97, 228, 251, 34, 242, 193, 238, 210, 144, 12, 191, 179, 162, 241, 81, 51, 145, 235, 249, 14, 239, 107, 49, 192, 214, 31, 181, 199, 106, 157,
-    184, 84, 204, 176, 115, 121, 50, 45, 127, 4, 150, 254, 138, 236, 205, 93, 222, 114, 67, 29, 24, 72, 243, 141, 128, 195, 78, 66, 215, 61, 156, 180,
+    151, 160, 137, 91, 90, 15, 131, 13, 201, 95, 96, 53, 194, 233, 7, 225, 140, 36, 103, 30, 69, 142, 8, 99, 37, 240, 21, 10, 23, 190, 6, 148, 247, 120, 234, 75, 0, 26, 197, 62,
+    94, 252, 219, 203, 117, 35, 11, 32, 57, 177, 33, 88, 237, 149, 56, 87, 174, 20, 125, 136, 171, 168, 68, 175, 74, 165, 71, 134, 139, 48, 27, 166, 77, 146, 158, 231, 83, 111,
+    229, 122, 60, 211, 133, 230, 220, 105, 92, 41, 55, 46, 245, 40, 244, 102, 143, 54, 65, 25, 63, 161, 1, 216, 80, 73, 209, 76, 132, 187, 208, 89, 18, 169, 200, 196, 135, 130,
+    116, 188, 159, 86, 164, 100, 109, 198, 173, 186, 3, 64, 52, 217, 226, 250, 124, 123, 5, 202, 38, 147, 118, 126, 255, 82, 85, 212, 207, 206, 59, 227, 47, 16, 58, 17, 182, 189,
+    28, 42, 223, 183, 170, 213, 119, 248, 152, 2, 44, 154, 163, 70, 221, 153, 101, 155, 167, 43, 172, 9, 129, 22, 39, 253, 19, 98, 108, 110, 79, 113, 224, 232, 178, 185, 112, 104,
+    218, 246, 97, 228, 251, 34, 242, 193, 238, 210, 144, 12, 191, 179, 162, 241, 81, 51, 145, 235, 249, 14, 239, 107, 49, 192, 214, 31, 181, 199, 106, 157, 184, 84, 204, 176, 115,
+    121, 50, 45, 127, 4, 150, 254, 138, 236, 205, 93, 222, 114, 67, 29, 24, 72, 243, 141, 128, 195, 78, 66, 215, 61, 156, 180,
 ];
 
 /// Scale of the raw 1-D, 2-D, 3-D and 4-D sums into about [−1, 1] (Gustavson's factors).
@@ -161,11 +160,7 @@ fn corners(i: i32, period: i32) -> (i32, i32) {
 #[inline(always)]
 fn int_period(p: f32) -> i32 {
     let r = split(p + 0.5).0;
-    if r >= 1 {
-        r
-    } else {
-        0
-    }
+    if r >= 1 { r } else { 0 }
 }
 
 #[inline(always)]
@@ -178,11 +173,7 @@ fn finish(n: f32, scale: f32) -> f32 {
 #[inline(always)]
 fn grad1(h: u32, x: f32) -> f32 {
     let g = ((h & 7) + 1) as f32;
-    if h & 8 == 0 {
-        g * x
-    } else {
-        -g * x
-    }
+    if h & 8 == 0 { g * x } else { -g * x }
 }
 
 /// 2-D gradients (±1, ±2) and (±2, ±1): bit 2 swaps the axes, bits 0–1 the signs.
@@ -393,12 +384,7 @@ pub fn pnoise3(p: [f32; 3], period: [f32; 3]) -> f32 {
 /// `float pnoise(point p, float t, point pperiod, float tperiod)`: periodic [`noise4`].
 #[inline]
 pub fn pnoise4(p: [f32; 3], t: f32, period: [f32; 3], tperiod: f32) -> f32 {
-    let per = [
-        int_period(period[0]),
-        int_period(period[1]),
-        int_period(period[2]),
-        int_period(tperiod),
-    ];
+    let per = [int_period(period[0]), int_period(period[1]), int_period(period[2]), int_period(tperiod)];
     perlin4::<1>(p, t, per)[0]
 }
 
@@ -423,12 +409,7 @@ pub fn vpnoise3(p: [f32; 3], period: [f32; 3]) -> [f32; 3] {
 /// Triple-valued [`pnoise4`]; channel 0 equals it.
 #[inline]
 pub fn vpnoise4(p: [f32; 3], t: f32, period: [f32; 3], tperiod: f32) -> [f32; 3] {
-    let per = [
-        int_period(period[0]),
-        int_period(period[1]),
-        int_period(period[2]),
-        int_period(tperiod),
-    ];
+    let per = [int_period(period[0]), int_period(period[1]), int_period(period[2]), int_period(tperiod)];
     perlin4::<3>(p, t, per)
 }
 
@@ -440,10 +421,7 @@ fn cell_value(h: u32, k: u32) -> f32 {
 
 #[inline(always)]
 fn cell_hash(q: &[f32]) -> u32 {
-    let sum = q
-        .iter()
-        .enumerate()
-        .fold(0u32, |s, (a, &x)| s.wrapping_add(term(split(x).0, a)));
+    let sum = q.iter().enumerate().fold(0u32, |s, (a, &x)| s.wrapping_add(term(split(x).0, a)));
     hash(CELL_SEED, sum)
 }
 
@@ -509,26 +487,8 @@ mod tests {
     fn all_at(x: f32, y: f32, z: f32, t: f32, per: f32) -> Vec<f32> {
         let p = [x, y, z];
         let pp = [per; 3];
-        let mut v = vec![
-            noise1(x),
-            noise2(x, y),
-            noise3(p),
-            noise4(p, t),
-            pnoise1(x, per),
-            pnoise2(x, y, per, per),
-            pnoise3(p, pp),
-            pnoise4(p, t, pp, per),
-        ];
-        for a in [
-            vnoise1(x),
-            vnoise2(x, y),
-            vnoise3(p),
-            vnoise4(p, t),
-            vpnoise1(x, per),
-            vpnoise2(x, y, per, per),
-            vpnoise3(p, pp),
-            vpnoise4(p, t, pp, per),
-        ] {
+        let mut v = vec![noise1(x), noise2(x, y), noise3(p), noise4(p, t), pnoise1(x, per), pnoise2(x, y, per, per), pnoise3(p, pp), pnoise4(p, t, pp, per)];
+        for a in [vnoise1(x), vnoise2(x, y), vnoise3(p), vnoise4(p, t), vpnoise1(x, per), vpnoise2(x, y, per, per), vpnoise3(p, pp), vpnoise4(p, t, pp, per)] {
             v.extend(a);
         }
         v
@@ -536,18 +496,8 @@ mod tests {
 
     fn cells_at(x: f32, y: f32, z: f32, t: f32) -> Vec<f32> {
         let p = [x, y, z];
-        let mut v = vec![
-            cellnoise1(x),
-            cellnoise2(x, y),
-            cellnoise3(p),
-            cellnoise4(p, t),
-        ];
-        for a in [
-            vcellnoise1(x),
-            vcellnoise2(x, y),
-            vcellnoise3(p),
-            vcellnoise4(p, t),
-        ] {
+        let mut v = vec![cellnoise1(x), cellnoise2(x, y), cellnoise3(p), cellnoise4(p, t)];
+        for a in [vcellnoise1(x), vcellnoise2(x, y), vcellnoise3(p), vcellnoise4(p, t)] {
             v.extend(a);
         }
         v
@@ -662,16 +612,7 @@ mod tests {
 
     #[test]
     fn odd_inputs_do_not_panic() {
-        let odd = [
-            f32::NAN,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::MAX,
-            f32::MIN,
-            3e9,
-            -3e9,
-            1e-40,
-        ];
+        let odd = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, f32::MIN, 3e9, -3e9, 1e-40];
         for &a in &odd {
             for &b in &[0.25f32, a] {
                 for &per in &[0.0f32, 1.0, 7.0, a, 1e10, -1e10] {
@@ -718,22 +659,8 @@ mod tests {
     }
 
     // The bits of the calls above, in order (same at opt-level 0 and 3).
-    const PINNED_NOISE: [u32; 7] = [
-        0x3f2d_968d,
-        0x3f0d_12c5,
-        0x3ed2_4781,
-        0x3efc_2ee7,
-        0x3f07_5d21,
-        0x3ea8_ad46,
-        0x3eb4_3c5c,
-    ];
-    const PINNED_CELL: [u32; 5] = [
-        0x3f68_b2d9,
-        0x3eb4_a512,
-        0x3f22_37d9,
-        0x3f3d_a6ac,
-        0x3ea2_c968,
-    ];
+    const PINNED_NOISE: [u32; 7] = [0x3f2d_968d, 0x3f0d_12c5, 0x3ed2_4781, 0x3efc_2ee7, 0x3f07_5d21, 0x3ea8_ad46, 0x3eb4_3c5c];
+    const PINNED_CELL: [u32; 5] = [0x3f68_b2d9, 0x3eb4_a512, 0x3f22_37d9, 0x3f3d_a6ac, 0x3ea2_c968];
 
     #[test]
     fn cellnoise_differs_between_neighbouring_cells() {

@@ -13,10 +13,7 @@
 use std::path::{Path, PathBuf};
 
 use super::SlError;
-use super::ast::{
-    ArrayLen, AssignOp, BaseType, BinOp, Detail, Expr, ExprKind, Function, Loc, Param, ShaderDef, ShaderKind, Stmt, TypeSpec, UnOp, Unit,
-    VarDecl,
-};
+use super::ast::{ArrayLen, AssignOp, BaseType, BinOp, Detail, Expr, ExprKind, Function, Loc, Param, ShaderDef, ShaderKind, Stmt, TypeSpec, UnOp, Unit, VarDecl};
 use super::lexer::{Kw, Punct, Tok, Token, lex};
 use super::preprocess::{DirResolver, IncludeResolver, Preprocessed, preprocess};
 
@@ -35,12 +32,7 @@ pub fn parse(main_name: &str, source: &str, resolver: &dyn IncludeResolver) -> R
 /// `include_dirs` in order.
 pub fn parse_file(path: &Path, include_dirs: &[PathBuf]) -> Result<Unit, SlError> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| SlError {
-        file: name.clone(),
-        line: 1,
-        col: 1,
-        message: format!("cannot read shader source: {e}"),
-    })?;
+    let bytes = std::fs::read(path).map_err(|e| SlError { file: name.clone(), line: 1, col: 1, message: format!("cannot read shader source: {e}") })?;
     // Lossy: old shaders carry Latin-1 in comments, which must not stop a parse.
     let source = String::from_utf8_lossy(&bytes);
     parse(&name, &source, &DirResolver { dirs: include_dirs.to_vec() })

@@ -77,8 +77,7 @@ impl IncludeResolver for MemResolver {
     fn resolve(&self, name: &str, includer: &str) -> Result<Option<(String, String)>, String> {
         let join = |dir: &str| if dir.is_empty() { name.to_string() } else { format!("{}/{name}", dir.trim_end_matches('/')) };
         let beside = includer.rfind('/').map_or("", |i| &includer[..i]);
-        let found =
-            std::iter::once(join(beside)).chain(self.dirs.iter().map(|d| join(d))).find_map(|n| self.files.get(&n).map(|t| (n, t.clone())));
+        let found = std::iter::once(join(beside)).chain(self.dirs.iter().map(|d| join(d))).find_map(|n| self.files.get(&n).map(|t| (n, t.clone())));
         Ok(found)
     }
 }
@@ -175,12 +174,7 @@ pub fn preprocess(main_name: &str, source: &str, resolver: &dyn IncludeResolver)
 }
 
 /// [`preprocess`] with macros defined first, as `NAME` → `body` pairs (like `-DNAME=body`).
-pub fn preprocess_with_defines(
-    main_name: &str,
-    source: &str,
-    resolver: &dyn IncludeResolver,
-    defines: &[(&str, &str)],
-) -> Result<Preprocessed, SlError> {
+pub fn preprocess_with_defines(main_name: &str, source: &str, resolver: &dyn IncludeResolver, defines: &[(&str, &str)]) -> Result<Preprocessed, SlError> {
     let mut pp = Pp {
         resolver,
         files: vec![main_name.to_string()],
@@ -461,12 +455,7 @@ struct Pp<'r> {
 
 impl Pp<'_> {
     fn err(&self, loc: Loc, message: impl Into<String>) -> SlError {
-        SlError {
-            file: self.files.get(loc.file as usize).cloned().unwrap_or_default(),
-            line: loc.line,
-            col: loc.col,
-            message: message.into(),
-        }
+        SlError { file: self.files.get(loc.file as usize).cloned().unwrap_or_default(), line: loc.line, col: loc.col, message: message.into() }
     }
 
     /// The innermost `#if` group, when the current file opened it.
@@ -561,12 +550,7 @@ impl Pp<'_> {
     /// When `toks[i]` (an identifier) starts a macro use that is not already being expanded:
     /// the macro, its arguments (function-like) and the index after the use.
     #[allow(clippy::type_complexity)]
-    fn invocation<'t>(
-        &self,
-        toks: &'t [PTok],
-        i: usize,
-        active: &[Rc<str>],
-    ) -> Result<Option<(Rc<Macro>, Option<Vec<&'t [PTok]>>, usize)>, SlError> {
+    fn invocation<'t>(&self, toks: &'t [PTok], i: usize, active: &[Rc<str>]) -> Result<Option<(Rc<Macro>, Option<Vec<&'t [PTok]>>, usize)>, SlError> {
         let Some(name) = toks.get(i) else { return Ok(None) };
         let Some(mac) = self.macros.get(&*name.text) else { return Ok(None) };
         if active.iter().any(|a| **a == *name.text) {
@@ -613,15 +597,7 @@ impl Pp<'_> {
     }
 
     /// The full expansion of one use of `mac` (named `name`).
-    fn expand_macro(
-        &mut self,
-        name: &str,
-        mac: &Macro,
-        args: Option<Vec<&[PTok]>>,
-        active: &mut Vec<Rc<str>>,
-        depth: usize,
-        loc: Loc,
-    ) -> Result<Vec<PTok>, SlError> {
+    fn expand_macro(&mut self, name: &str, mac: &Macro, args: Option<Vec<&[PTok]>>, active: &mut Vec<Rc<str>>, depth: usize, loc: Loc) -> Result<Vec<PTok>, SlError> {
         if depth > MAX_EXPANSION_DEPTH {
             return Err(self.err(loc, format!("macro expansion nested too deeply (in '{name}')")));
         }
@@ -936,18 +912,7 @@ impl IfEval<'_> {
 
     /// Binary operators by precedence level, lowest first.
     fn binary(&mut self, level: usize) -> Result<i64, String> {
-        const LEVELS: [&[&str]; 10] = [
-            &["||"],
-            &["&&"],
-            &["|"],
-            &["^"],
-            &["&"],
-            &["==", "!="],
-            &["<", "<=", ">", ">="],
-            &["<<", ">>"],
-            &["+", "-"],
-            &["*", "/", "%"],
-        ];
+        const LEVELS: [&[&str]; 10] = [&["||"], &["&&"], &["|"], &["^"], &["&"], &["==", "!="], &["<", "<=", ">", ">="], &["<<", ">>"], &["+", "-"], &["*", "/", "%"]];
         let Some(ops) = LEVELS.get(level) else { return self.unary() };
         let mut lhs = self.binary(level + 1)?;
         while let Some(op) = self.peek().filter(|p| ops.contains(p) && self.toks.get(self.pos).is_some_and(|t| t.kind == K::Punct)) {
@@ -1085,9 +1050,7 @@ mod tests {
 
     #[test]
     fn dprocedural_macros() {
-        let p = pp(
-            "#define boxstep(a,b,x) clamp(((x)-(a))/((b)-(a)),0,1)\n#define PULSE(a,b,x) (step((a),(x)) - step((b),(x)))\nv = PULSE(0, boxstep(1,2,s), t);\n",
-        );
+        let p = pp("#define boxstep(a,b,x) clamp(((x)-(a))/((b)-(a)),0,1)\n#define PULSE(a,b,x) (step((a),(x)) - step((b),(x)))\nv = PULSE(0, boxstep(1,2,s), t);\n");
         assert!(squash(&p.text).contains("step ( ( clamp ( ( ( s ) - ( 1 ) ) / ( ( 2 ) - ( 1 ) ) , 0 , 1 ) ) , ( t ) )"), "{}", p.text);
     }
 

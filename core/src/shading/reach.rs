@@ -19,12 +19,7 @@ use super::ir::{BinaryOp, Const, Conversion, Inst, ParamInfo, Program, Reg, Unar
 /// True when `program`, bound to `overrides` (the instance's values: parameter index, value),
 /// may call `func`. `fixed` says which parameters keep their instance value at every point (no
 /// primitive variable of the frame has their name); the others are unknown.
-pub fn instance_may_call(
-    program: &Program,
-    overrides: &[(u32, Const)],
-    fixed: &dyn Fn(&ParamInfo) -> bool,
-    func: Builtin,
-) -> bool {
+pub fn instance_may_call(program: &Program, overrides: &[(u32, Const)], fixed: &dyn Fn(&ParamInfo) -> bool, func: Builtin) -> bool {
     let mut walk = Walk {
         known: program.regs.iter().map(|r| r.init.clone()).collect(),
         widths: program.regs.iter().map(|r| r.width()).collect(),
@@ -118,22 +113,11 @@ impl Walk {
                 let v = self.binary(*op, *a, *b).filter(|_| self.width(*dst) == 1);
                 self.set(*dst, v.map(|v| Const::Floats(vec![v])));
             }
-            Inst::Convert {
-                conv: Conversion::Splat3,
-                dst,
-                src,
-            } => {
-                let v = self
-                    .floats(*src)
-                    .filter(|x| x.len() == 1 && self.width(*dst) == 3)
-                    .map(|x| Const::Floats(vec![x[0]; 3]));
+            Inst::Convert { conv: Conversion::Splat3, dst, src } => {
+                let v = self.floats(*src).filter(|x| x.len() == 1 && self.width(*dst) == 3).map(|x| Const::Floats(vec![x[0]; 3]));
                 self.set(*dst, v);
             }
-            Inst::If {
-                cond,
-                then,
-                otherwise,
-            } => match self.floats(*cond).map(|c| c[0] != 0.0) {
+            Inst::If { cond, then, otherwise } => match self.floats(*cond).map(|c| c[0] != 0.0) {
                 // A uniform condition runs one side, as the executor does.
                 Some(true) => self.block(then),
                 Some(false) => self.block(otherwise),
@@ -157,9 +141,7 @@ impl Walk {
                 }
                 self.forget_written(std::slice::from_ref(inst));
             }
-            Inst::Illuminance { body, .. }
-            | Inst::Illuminate { body, .. }
-            | Inst::Solar { body, .. } => {
+            Inst::Illuminance { body, .. } | Inst::Illuminate { body, .. } | Inst::Solar { body, .. } => {
                 // Once per light, or not at all: a loop, which sets globals too.
                 self.forget_lighting(inst);
                 self.block(body);
@@ -220,9 +202,7 @@ impl Walk {
 
 /// True when `code` holds a `return`, `break` or `continue` (points may leave before its end).
 fn leaves_early(code: &[Inst]) -> bool {
-    any_inst(code, &|inst| {
-        matches!(inst, Inst::Return | Inst::Break(_) | Inst::Continue(_))
-    })
+    any_inst(code, &|inst| matches!(inst, Inst::Return | Inst::Break(_) | Inst::Continue(_)))
 }
 
 /// Every register `code` may write (in its nested blocks too), into `out`.
@@ -265,21 +245,8 @@ mod tests {
     /// primitive, may reach `bake3d()`.
     fn bakes(src: &str, overrides: &[(&str, Const)], primvars: &[&str]) -> bool {
         let p = program(&src.replace("BAKE", BAKE));
-        let overrides: Vec<(u32, Const)> = overrides
-            .iter()
-            .map(|(n, v)| {
-                (
-                    p.params.iter().position(|q| q.name == *n).unwrap() as u32,
-                    v.clone(),
-                )
-            })
-            .collect();
-        instance_may_call(
-            &p,
-            &overrides,
-            &|q| !primvars.contains(&q.name.as_str()),
-            Builtin::Bake3d,
-        )
+        let overrides: Vec<(u32, Const)> = overrides.iter().map(|(n, v)| (p.params.iter().position(|q| q.name == *n).unwrap() as u32, v.clone())).collect();
+        instance_may_call(&p, &overrides, &|q| !primvars.contains(&q.name.as_str()), Builtin::Bake3d)
     }
 
     fn num(v: f32) -> Const {
@@ -290,65 +257,24 @@ mod tests {
     fn a_bake_call_under_a_branch_the_instances_values_rule_out_is_not_reached() {
         let toggle = "surface s(float bake = 0;) { Ci = 1; if (bake == 1) { BAKE } }";
         assert!(!bakes(toggle, &[], &[]), "the default, 0, rules it out");
-        assert!(
-            bakes(toggle, &[("bake", num(1.0))], &[]),
-            "the instance's 1 reaches it"
-        );
+        assert!(bakes(toggle, &[("bake", num(1.0))], &[]), "the instance's 1 reaches it");
         assert!(!bakes(toggle, &[("bake", num(2.0))], &[]));
-        assert!(
-            bakes(toggle, &[], &["bake"]),
-            "a primitive variable may set it per primitive"
-        );
-        assert!(
-            !bakes(toggle, &[], &["Kd"]),
-            "a primitive variable of another name does not"
-        );
+        assert!(bakes(toggle, &[], &["bake"]), "a primitive variable may set it per primitive");
+        assert!(!bakes(toggle, &[], &["Kd"]), "a primitive variable of another name does not");
         // Other ways of writing the switch.
-        assert!(!bakes(
-            "surface s(float bake = 0;) { if (bake != 0) { BAKE } }",
-            &[],
-            &[]
-        ));
-        assert!(!bakes(
-            "surface s(float bake = 0;) { if (bake) { BAKE } }",
-            &[],
-            &[]
-        ));
-        assert!(!bakes(
-            "surface s(float bake = 0;) { if (!(bake > 0.5) || bake < 0) { } else { BAKE } }",
-            &[],
-            &[]
-        ));
-        assert!(!bakes(
-            "surface s(float a = 1; float b = 0;) { if (a == 1 && b == 1) { BAKE } }",
-            &[],
-            &[]
-        ));
+        assert!(!bakes("surface s(float bake = 0;) { if (bake != 0) { BAKE } }", &[], &[]));
+        assert!(!bakes("surface s(float bake = 0;) { if (bake) { BAKE } }", &[], &[]));
+        assert!(!bakes("surface s(float bake = 0;) { if (!(bake > 0.5) || bake < 0) { } else { BAKE } }", &[], &[]));
+        assert!(!bakes("surface s(float a = 1; float b = 0;) { if (a == 1 && b == 1) { BAKE } }", &[], &[]));
         let named = "surface s(string cloud = \"\";) { if (cloud != \"\") { bake3d(cloud, \"\", P, N, \"Ci\", Ci); } }";
         assert!(!bakes(named, &[], &[]));
-        assert!(bakes(
-            named,
-            &[("cloud", Const::Strs(vec!["x.ptc".into()]))],
-            &[]
-        ));
+        assert!(bakes(named, &[("cloud", Const::Strs(vec!["x.ptc".into()]))], &[]));
         // A uniform local copied from the parameter, and the else side.
-        assert!(!bakes(
-            "surface s(float bake = 0;) { uniform float on = bake; if (on == 0) { Ci = 0; } else { BAKE } }",
-            &[],
-            &[]
-        ));
-        assert!(bakes(
-            "surface s(float bake = 0;) { if (bake == 0) { BAKE } }",
-            &[],
-            &[]
-        ));
+        assert!(!bakes("surface s(float bake = 0;) { uniform float on = bake; if (on == 0) { Ci = 0; } else { BAKE } }", &[], &[]));
+        assert!(bakes("surface s(float bake = 0;) { if (bake == 0) { BAKE } }", &[], &[]));
         // An unconditional call, and one in a loop or a lighting loop, are reached.
         assert!(bakes("surface s() { BAKE }", &[], &[]));
-        assert!(bakes(
-            "surface s() { float i; for (i = 0; i < 2; i += 1) { BAKE } }",
-            &[],
-            &[]
-        ));
+        assert!(bakes("surface s() { float i; for (i = 0; i < 2; i += 1) { BAKE } }", &[], &[]));
         assert!(bakes("surface s() { illuminance(P) { BAKE } }", &[], &[]));
     }
 
@@ -375,17 +301,9 @@ mod tests {
     #[test]
     fn a_frame_whose_instances_leave_their_bake_switch_off_does_not_bake() {
         let dir = tempfile::tempdir().unwrap();
-        std::fs::write(
-            dir.path().join("maybake.sl"),
-            format!(
-                "surface maybake(float bake = 0;) {{ Ci = Cs; if (bake == 1) {{ {BAKE} }} }}\n"
-            ),
-        )
-        .unwrap();
+        std::fs::write(dir.path().join("maybake.sl"), format!("surface maybake(float bake = 0;) {{ Ci = Cs; if (bake == 1) {{ {BAKE} }} }}\n")).unwrap();
         let frame = |surface: &str, sphere: &str| {
-            format!(
-                "FrameBegin 1\nFormat 8 8 1\nDisplay \"x.tif\" \"file\" \"rgba\"\nWorldBegin\n{surface}\nSphere 1 -1 1 360 {sphere}\nWorldEnd\nFrameEnd\n"
-            )
+            format!("FrameBegin 1\nFormat 8 8 1\nDisplay \"x.tif\" \"file\" \"rgba\"\nWorldBegin\n{surface}\nSphere 1 -1 1 360 {sphere}\nWorldEnd\nFrameEnd\n")
         };
         let rib = [
             frame("Surface \"maybake\"", ""),
@@ -399,17 +317,8 @@ mod tests {
         let scene = crate::scene::load(&path, &Default::default()).unwrap();
         let bakes: Vec<bool> = scene.frames.iter().map(|f| f.setup.bakes()).collect();
         assert_eq!(bakes, [false, true, true, false]);
-        assert!(
-            scene.frames.iter().all(|f| !f.setup.bakes_in_any_order()),
-            "occlusion culling is on"
-        );
-        assert!(
-            scene
-                .frames
-                .iter()
-                .all(|f| f.setup.baking_shaders().len() == 1),
-            "the program calls bake3d() in each"
-        );
+        assert!(scene.frames.iter().all(|f| !f.setup.bakes_in_any_order()), "occlusion culling is on");
+        assert!(scene.frames.iter().all(|f| f.setup.baking_shaders().len() == 1), "the program calls bake3d() in each");
     }
 
     /// With every baking piece kept out of occlusion culling, what a frame bakes depends on no
@@ -417,21 +326,9 @@ mod tests {
     #[test]
     fn a_frame_bakes_in_any_order_when_its_baking_pieces_are_kept_out_of_occlusion_culling() {
         let dir = tempfile::tempdir().unwrap();
-        std::fs::write(
-            dir.path().join("glowing.sl"),
-            "light glowing() { Cl = 1; bake3d(\"l.ptc\", \"\", Ps, Ns, \"Cl\", Cl); }\n",
-        )
-        .unwrap();
-        std::fs::write(
-            dir.path().join("baking.sl"),
-            format!("surface baking() {{ Ci = Cs; {BAKE} }}\n"),
-        )
-        .unwrap();
-        let frame = |world: &str| {
-            format!(
-                "FrameBegin 1\nFormat 8 8 1\nDisplay \"x.tif\" \"file\" \"rgba\"\nWorldBegin\n{world}\nWorldEnd\nFrameEnd\n"
-            )
-        };
+        std::fs::write(dir.path().join("glowing.sl"), "light glowing() { Cl = 1; bake3d(\"l.ptc\", \"\", Ps, Ns, \"Cl\", Cl); }\n").unwrap();
+        std::fs::write(dir.path().join("baking.sl"), format!("surface baking() {{ Ci = Cs; {BAKE} }}\n")).unwrap();
+        let frame = |world: &str| format!("FrameBegin 1\nFormat 8 8 1\nDisplay \"x.tif\" \"file\" \"rgba\"\nWorldBegin\n{world}\nWorldEnd\nFrameEnd\n");
         let keep = "Attribute \"cull\" \"hidden\" [0]";
         let sphere = "Sphere 1 -1 1 360";
         let rib = [
@@ -447,11 +344,7 @@ mod tests {
         let path = dir.path().join("frames.rib");
         std::fs::write(&path, rib).unwrap();
         let scene = crate::scene::load(&path, &Default::default()).unwrap();
-        let any_order: Vec<bool> = scene
-            .frames
-            .iter()
-            .map(|f| f.setup.bakes_in_any_order())
-            .collect();
+        let any_order: Vec<bool> = scene.frames.iter().map(|f| f.setup.bakes_in_any_order()).collect();
         assert!(scene.frames.iter().all(|f| f.setup.bakes()));
         assert_eq!(any_order, [true, false, true, false]);
     }

@@ -7,8 +7,8 @@
 
 use super::exec::{Env, ExecOptions, LightCache, LightSample, LightSource, Lookups, Machine, ParamValues, Passed, Spaces, Topology};
 use super::instance::ShaderRef;
-use super::layers::{LayeredShader, Port};
 use super::ir::{Const, Global, MessageReads, Program};
+use super::layers::{LayeredShader, Port};
 use crate::grid::Grid;
 use crate::shade::{Light, SurfaceShader};
 use crate::shadow::ShadowMap;
@@ -394,7 +394,17 @@ pub fn shade_surface(grid: &mut Grid, surface: Surface, lights: &[&Light], frame
 /// a previous layer's results, which are this layer's starting `Ci` and `Oi` (and stay when it
 /// does not set them). `bound` is called on the machine after the parameters are bound.
 #[allow(clippy::too_many_arguments)]
-fn run_surface(grid: &mut Grid, shader: &ShaderRef, program: &Program, lights: &[&Light], frame: &FrameShading, prim: &PrimContext, scratch: &mut ShadingScratch, carried: bool, bound: impl FnOnce(&mut Machine)) {
+fn run_surface(
+    grid: &mut Grid,
+    shader: &ShaderRef,
+    program: &Program,
+    lights: &[&Light],
+    frame: &FrameShading,
+    prim: &PrimContext,
+    scratch: &mut ShadingScratch,
+    carried: bool,
+    bound: impl FnOnce(&mut Machine),
+) {
     let (object, flip_normals, orthographic) = (prim.object_to_camera, prim.flip_normals, frame.options.orthographic);
     let n = grid.len();
     let ShadingScratch { surface: m, light, warnings, buf, displaced, .. } = scratch;

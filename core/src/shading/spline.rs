@@ -53,42 +53,12 @@ pub enum SplineBasis {
 }
 
 // Rows: coefficients of t^3, t^2, t, 1; columns: the four window values (RiBasis layout).
-const CATMULL_ROM: [[f32; 4]; 4] = [
-    [-0.5, 1.5, -1.5, 0.5],
-    [1.0, -2.5, 2.0, -0.5],
-    [-0.5, 0.0, 0.5, 0.0],
-    [0.0, 1.0, 0.0, 0.0],
-];
-const BEZIER: [[f32; 4]; 4] = [
-    [-1.0, 3.0, -3.0, 1.0],
-    [3.0, -6.0, 3.0, 0.0],
-    [-3.0, 3.0, 0.0, 0.0],
-    [1.0, 0.0, 0.0, 0.0],
-];
-const BSPLINE: [[f32; 4]; 4] = [
-    [-1.0 / 6.0, 0.5, -0.5, 1.0 / 6.0],
-    [0.5, -1.0, 0.5, 0.0],
-    [-0.5, 0.0, 0.5, 0.0],
-    [1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0, 0.0],
-];
-const HERMITE: [[f32; 4]; 4] = [
-    [2.0, 1.0, -2.0, 1.0],
-    [-3.0, -2.0, 3.0, -1.0],
-    [0.0, 1.0, 0.0, 0.0],
-    [1.0, 0.0, 0.0, 0.0],
-];
-const POWER: [[f32; 4]; 4] = [
-    [1.0, 0.0, 0.0, 0.0],
-    [0.0, 1.0, 0.0, 0.0],
-    [0.0, 0.0, 1.0, 0.0],
-    [0.0, 0.0, 0.0, 1.0],
-];
-const LINEAR: [[f32; 4]; 4] = [
-    [0.0, 0.0, 0.0, 0.0],
-    [0.0, 0.0, 0.0, 0.0],
-    [0.0, -1.0, 1.0, 0.0],
-    [0.0, 1.0, 0.0, 0.0],
-];
+const CATMULL_ROM: [[f32; 4]; 4] = [[-0.5, 1.5, -1.5, 0.5], [1.0, -2.5, 2.0, -0.5], [-0.5, 0.0, 0.5, 0.0], [0.0, 1.0, 0.0, 0.0]];
+const BEZIER: [[f32; 4]; 4] = [[-1.0, 3.0, -3.0, 1.0], [3.0, -6.0, 3.0, 0.0], [-3.0, 3.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]];
+const BSPLINE: [[f32; 4]; 4] = [[-1.0 / 6.0, 0.5, -0.5, 1.0 / 6.0], [0.5, -1.0, 0.5, 0.0], [-0.5, 0.0, 0.5, 0.0], [1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0, 0.0]];
+const HERMITE: [[f32; 4]; 4] = [[2.0, 1.0, -2.0, 1.0], [-3.0, -2.0, 3.0, -1.0], [0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]];
+const POWER: [[f32; 4]; 4] = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+const LINEAR: [[f32; 4]; 4] = [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, -1.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0]];
 
 impl SplineBasis {
     /// The basis a shader names (case-insensitive); `None` for an unknown name.
@@ -104,10 +74,7 @@ impl SplineBasis {
             ("linear", SplineBasis::Linear),
             ("constant", SplineBasis::Constant),
         ];
-        NAMES
-            .iter()
-            .find(|(n, _)| n.eq_ignore_ascii_case(name))
-            .map(|&(_, b)| b)
+        NAMES.iter().find(|(n, _)| n.eq_ignore_ascii_case(name)).map(|&(_, b)| b)
     }
 
     /// How many values one segment advances over the previous one.
@@ -124,11 +91,7 @@ impl SplineBasis {
     /// The number of segments `n` values make: `(n − 4) / step + 1`, and 1 for fewer than 4.
     #[inline]
     pub fn segments(self, n: usize) -> usize {
-        if n < 4 {
-            1
-        } else {
-            (n - 4) / self.step() + 1
-        }
+        if n < 4 { 1 } else { (n - 4) / self.step() + 1 }
     }
 
     /// The weights of the four window values at local parameter `f` in [0, 1].
@@ -143,13 +106,7 @@ impl SplineBasis {
             SplineBasis::Linear => &LINEAR,
             // Holds the window's second value; the segment end (only reached at t = 1) takes
             // the third so that t = 1 gives v[n-2] as for linear.
-            SplineBasis::Constant => {
-                return if f < 1.0 {
-                    [0.0, 1.0, 0.0, 0.0]
-                } else {
-                    [0.0, 0.0, 1.0, 0.0]
-                }
-            }
+            SplineBasis::Constant => return if f < 1.0 { [0.0, 1.0, 0.0, 0.0] } else { [0.0, 0.0, 1.0, 0.0] },
         };
         // Horner per column: at f = 0 and f = 1 this is exact for these matrices, so
         // interpolated values come back bit for bit.
@@ -193,10 +150,7 @@ pub fn spline(basis: SplineBasis, t: f32, values: &[f32], width: usize, out: &mu
     let idx = |j: usize| (first + j).min(n - 1) * width;
     let rows = [idx(0), idx(1), idx(2), idx(3)];
     for (c, o) in out[..w].iter_mut().enumerate() {
-        *o = wt[0] * values[rows[0] + c]
-            + wt[1] * values[rows[1] + c]
-            + wt[2] * values[rows[2] + c]
-            + wt[3] * values[rows[3] + c];
+        *o = wt[0] * values[rows[0] + c] + wt[1] * values[rows[1] + c] + wt[2] * values[rows[2] + c] + wt[3] * values[rows[3] + c];
     }
 }
 
@@ -221,22 +175,12 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    const ALL: [SplineBasis; 7] = [
-        SplineBasis::CatmullRom,
-        SplineBasis::Bezier,
-        SplineBasis::BSpline,
-        SplineBasis::Hermite,
-        SplineBasis::Power,
-        SplineBasis::Linear,
-        SplineBasis::Constant,
-    ];
+    const ALL: [SplineBasis; 7] =
+        [SplineBasis::CatmullRom, SplineBasis::Bezier, SplineBasis::BSpline, SplineBasis::Hermite, SplineBasis::Power, SplineBasis::Linear, SplineBasis::Constant];
 
     #[test]
     fn names_parse() {
-        assert_eq!(
-            SplineBasis::parse("catmull-rom"),
-            Some(SplineBasis::CatmullRom)
-        );
+        assert_eq!(SplineBasis::parse("catmull-rom"), Some(SplineBasis::CatmullRom));
         assert_eq!(SplineBasis::parse("Bezier"), Some(SplineBasis::Bezier));
         assert_eq!(SplineBasis::parse("b-spline"), Some(SplineBasis::BSpline));
         assert_eq!(SplineBasis::parse("BSPLINE"), Some(SplineBasis::BSpline));
@@ -273,10 +217,7 @@ mod tests {
         }
         // Between knots it is the usual Catmull-Rom midpoint (-v0 + 9v1 + 9v2 - v3) / 16.
         let mid = spline1(b, 0.125, &v);
-        assert!(
-            (mid - (-9.0 + 9.0 + 36.0 + 2.0) / 16.0).abs() < 1e-5,
-            "{mid}"
-        );
+        assert!((mid - (-9.0 + 9.0 + 36.0 + 2.0) / 16.0).abs() < 1e-5, "{mid}");
     }
 
     #[test]
@@ -331,25 +272,14 @@ mod tests {
         assert!((spline1(SplineBasis::BSpline, 0.0, &v) - 6.0).abs() < 1e-5);
         // Power: 1 t^3 + 2 t^2 + 3 t + 4 at t = 0.5.
         let p = [1.0, 2.0, 3.0, 4.0];
-        assert_eq!(
-            spline1(SplineBasis::Power, 0.5, &p),
-            0.125 + 0.5 + 1.5 + 4.0
-        );
+        assert_eq!(spline1(SplineBasis::Power, 0.5, &p), 0.125 + 0.5 + 1.5 + 4.0);
     }
 
     #[test]
     fn triples_are_splined_per_channel() {
-        let v = [
-            [0.0, 10.0, 5.0],
-            [1.0, 20.0, 5.0],
-            [2.0, 30.0, 5.0],
-            [3.0, 40.0, 5.0],
-        ];
+        let v = [[0.0, 10.0, 5.0], [1.0, 20.0, 5.0], [2.0, 30.0, 5.0], [3.0, 40.0, 5.0]];
         let r = spline3(SplineBasis::CatmullRom, 0.5, &v);
-        assert!(
-            (r[0] - 1.5).abs() < 1e-6 && (r[1] - 25.0).abs() < 1e-5 && r[2] == 5.0,
-            "{r:?}"
-        );
+        assert!((r[0] - 1.5).abs() < 1e-6 && (r[1] - 25.0).abs() < 1e-5 && r[2] == 5.0, "{r:?}");
         // Width 3 over a flat slice with a stray trailing float: the stray is ignored.
         let mut flat: Vec<f32> = v.as_flattened().to_vec();
         flat.push(99.0);
@@ -383,11 +313,7 @@ mod tests {
         for b in ALL {
             assert_eq!(spline1(b, f32::NAN, &v), spline1(b, 0.0, &v), "{b:?}");
             assert_eq!(spline1(b, f32::INFINITY, &v), spline1(b, 1.0, &v), "{b:?}");
-            assert_eq!(
-                spline1(b, f32::NEG_INFINITY, &v),
-                spline1(b, 0.0, &v),
-                "{b:?}"
-            );
+            assert_eq!(spline1(b, f32::NEG_INFINITY, &v), spline1(b, 0.0, &v), "{b:?}");
         }
     }
 

@@ -42,7 +42,15 @@ pub(super) fn call(m: &mut Machine, func: Builtin, dst: Option<Reg>, args: &[Reg
         LogBase => compwise(m, d, args, |v| v[0].ln() / v[1].ln()),
         Mod => compwise(m, d, args, |v| if v[1] == 0.0 { 0.0 } else { v[0] - v[1] * (v[0] / v[1]).floor() }),
         Abs => compwise(m, d, args, |v| v[0].abs()),
-        Sign => compwise(m, d, args, |v| if v[0] > 0.0 { 1.0 } else if v[0] < 0.0 { -1.0 } else { 0.0 }),
+        Sign => compwise(m, d, args, |v| {
+            if v[0] > 0.0 {
+                1.0
+            } else if v[0] < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        }),
         Floor => compwise(m, d, args, |v| v[0].floor()),
         Ceil => compwise(m, d, args, |v| v[0].ceil()),
         Round => compwise(m, d, args, |v| v[0].round()),
@@ -135,8 +143,9 @@ pub(super) fn call(m: &mut Machine, func: Builtin, dst: Option<Reg>, args: &[Reg
         }),
         Refract => per_point_v(m, d, args, false, |m, i| refract(fv3(m, a(0), i), fv3(m, a(1), i), f(m, a(2), i))),
         Fresnel | FresnelRT => fresnel(m, args, outs, func == FresnelRT),
-        Transform | VTransform | NTransform | Transform2 | VTransform2 | NTransform2 | TransformM | VTransformM | NTransformM | TransformSM | VTransformSM
-        | NTransformSM => transform(m, func, d, args, env),
+        Transform | VTransform | NTransform | Transform2 | VTransform2 | NTransform2 | TransformM | VTransformM | NTransformM | TransformSM | VTransformSM | NTransformSM => {
+            transform(m, func, d, args, env)
+        }
         Depth => {
             let (near, far) = env.spaces.clip;
             per_point_f(m, d, args, false, |m, i| (fv3(m, a(0), i).z - near) / (far - near))
@@ -387,7 +396,13 @@ fn diff_into(m: &Machine, r: Reg, along_u: bool, env: &Env, w: usize, out: &mut 
     for line in 0..(if along_u { rows } else { blocks * row }) {
         let base = if along_u { line * row } else { (line / row) * block * row + line % row };
         for k in 0..count {
-            let (lo, hi) = if k == 0 { (0, 1) } else if k + 1 == count { (k - 1, k) } else { (k - 1, k + 1) };
+            let (lo, hi) = if k == 0 {
+                (0, 1)
+            } else if k + 1 == count {
+                (k - 1, k)
+            } else {
+                (k - 1, k + 1)
+            };
             let span = (hi - lo) as f32;
             let i = base + k * stride;
             let (il, ih) = (base + lo * stride, base + hi * stride);
@@ -935,10 +950,12 @@ fn environment_directions(m: &Machine, coords: &[Reg], env: &Env) -> Vec<[Vec3; 
     let n = m.n();
     let Some(&r) = coords.first() else { return vec![[Vec3::ZERO; 3]; n] };
     if let [r1, r2, r3, _, ..] = *coords {
-        return (0..n).map(|i| {
-            let d = fv3(m, r1, i);
-            [d, fv3(m, r2, i) - d, fv3(m, r3, i) - d]
-        }).collect();
+        return (0..n)
+            .map(|i| {
+                let d = fv3(m, r1, i);
+                [d, fv3(m, r2, i) - d, fv3(m, r3, i) - d]
+            })
+            .collect();
     }
     let mut du = vec![Vec3::ZERO; n];
     let mut dv = vec![Vec3::ZERO; n];
@@ -946,7 +963,6 @@ fn environment_directions(m: &Machine, coords: &[Reg], env: &Env) -> Vec<[Vec3; 
     diff_vec3(m, r, false, env, &mut dv);
     (0..n).map(|i| [fv3(m, r, i), du[i], dv[i]]).collect()
 }
-
 
 /// Message passing and queries: writes the value into `out` and returns 1 when found.
 ///
@@ -1084,4 +1100,3 @@ fn format_rsl(m: &Machine, args: &[Reg], i: usize) -> String {
     }
     out
 }
-

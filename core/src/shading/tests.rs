@@ -306,7 +306,8 @@ fn message_passing_outside_illuminance_or_from_volumes_never_run_finds_nothing()
 
 #[test]
 fn an_option_or_attribute_name_this_renderer_does_not_keep_is_said_and_an_unset_user_one_is_not() {
-    let (ci, warnings) = one_point_ci("surface q() { float v = 7, w = 8; float a = option(\"Shutter\", v); float b = attribute(\"user:tag\", w); Ci = color(a, b, v + w); }", |_| {});
+    let (ci, warnings) =
+        one_point_ci("surface q() { float v = 7, w = 8; float a = option(\"Shutter\", v); float b = attribute(\"user:tag\", w); Ci = color(a, b, v + w); }", |_| {});
     assert_eq!(ci, glam::Vec3::new(0.0, 0.0, 15.0), "neither found: 0, the variables untouched");
     assert_eq!(warnings, vec!["option(\"Shutter\"): not known to this renderer: returns 0".to_string()]);
 }
@@ -346,9 +347,7 @@ fn bump_tilts_the_normal_away_from_where_the_map_rises_whatever_the_orientation(
     // ΔN = |N| (Fs (n × y) − Ft (n × x)) = 2 (−2x − y) for n = +z, and the same for n = −z
     // (the orientation sign undoes the flipped cross products).
     for normal in ["normal(0, 0, 2)", "normal(0, 0, -2)"] {
-        let src = format!(
-            "surface b() {{ point d = bump(\"ramp.tx\"[1], {normal}, vector(1, 0, 0), vector(0, 1, 0), \"width\", 2); Ci = color(xcomp(d), ycomp(d), zcomp(d)); }}"
-        );
+        let src = format!("surface b() {{ point d = bump(\"ramp.tx\"[1], {normal}, vector(1, 0, 0), vector(0, 1, 0), \"width\", 2); Ci = color(xcomp(d), ycomp(d), zcomp(d)); }}");
         let (d, warnings) = bump_result(&src);
         assert_eq!(d, glam::Vec3::new(-4.0, -2.0, 0.0), "{normal}");
         assert!(warnings.is_empty(), "{warnings:?}");

@@ -11,7 +11,16 @@ fn map_with(width: u32, height: u32, depth: impl Fn(u32, u32) -> f32) -> ShadowM
 }
 
 fn lookup(map: &ShadowMap, width: f32, samples_per_side: u32, bias: f32) -> ShadowLookup {
-    ShadowLookup { map: 0, to_map_camera: map.camera.world_to_camera, to_map_ndc: map.camera.world_to_ndc, blur: 0.0, width, samples_per_side, bias, camera_to_world: Mat4::IDENTITY }
+    ShadowLookup {
+        map: 0,
+        to_map_camera: map.camera.world_to_camera,
+        to_map_ndc: map.camera.world_to_ndc,
+        blur: 0.0,
+        width,
+        samples_per_side,
+        bias,
+        camera_to_world: Mat4::IDENTITY,
+    }
 }
 
 proptest! {
@@ -279,7 +288,16 @@ fn shaders_shadow_calls_choose_among_the_views_of_a_multi_view_file() {
     let cache = crate::texture::cache::TextureCache::new(1 << 20);
     let occlusion = crate::occlusion::OcclusionMaps::default();
     let point_clouds = crate::pointcloud::PointClouds::default();
-    let map_lookups = MapLookups { maps: &maps, names: &lookups, bias: 0.0, textures: crate::texture::Textures::new(&cache, &[]), occlusion: &occlusion, point_clouds: &point_clouds, baked: &point_clouds, camera_to_world: Mat4::IDENTITY };
+    let map_lookups = MapLookups {
+        maps: &maps,
+        names: &lookups,
+        bias: 0.0,
+        textures: crate::texture::Textures::new(&cache, &[]),
+        occlusion: &occlusion,
+        point_clouds: &point_clouds,
+        baked: &point_clouds,
+        camera_to_world: Mat4::IDENTITY,
+    };
     let options = ShadowOptions { blur: 0.0, samples: 4.0, bias: None, width: [1.0, 1.0] };
     let shadow = |name: &str, p: Vec3| crate::shading::exec::Lookups::shadow(&map_lookups, name, p, [Vec3::ZERO; 2], &options);
     assert_eq!(shadow("many.shad", Vec3::new(2.0, 0.0, 5.0)), Some(1.0), "seen by the second view only");

@@ -56,7 +56,11 @@ impl Bake2d {
         if lines.next().map(str::trim) != Some(HEADER) {
             return Err(bad(format!("not a bake file (its first line is not \"{HEADER}\")")));
         }
-        let width: usize = lines.next().and_then(|l| l.trim().parse().ok()).filter(|w| (1..=MAX_WIDTH).contains(w)).ok_or_else(|| bad(format!("line 2 is not a value width from 1 to {MAX_WIDTH}")))?;
+        let width: usize = lines
+            .next()
+            .and_then(|l| l.trim().parse().ok())
+            .filter(|w| (1..=MAX_WIDTH).contains(w))
+            .ok_or_else(|| bad(format!("line 2 is not a value width from 1 to {MAX_WIDTH}")))?;
         let mut data = Vec::new();
         for (k, line) in lines.enumerate() {
             if line.trim().is_empty() {
@@ -142,7 +146,12 @@ mod tests {
 
     #[test]
     fn bad_bake_files_are_refused_naming_the_file_and_line() {
-        for (text, want) in [("hello\n1\n", "not a bake file"), ("Aqsis bake file\n0\n", "line 2"), ("Aqsis bake file\n1\n0 0 1\n0 1\n", "line 4: 2 numbers"), ("Aqsis bake file\n1\n0 x 1\n", "line 3: \"x\"")] {
+        for (text, want) in [
+            ("hello\n1\n", "not a bake file"),
+            ("Aqsis bake file\n0\n", "line 2"),
+            ("Aqsis bake file\n1\n0 0 1\n0 1\n", "line 4: 2 numbers"),
+            ("Aqsis bake file\n1\n0 x 1\n", "line 3: \"x\""),
+        ] {
             let e = Bake2d::from_text(text, Path::new("in.bake")).unwrap_err().to_string();
             assert!(e.contains("in.bake") && e.contains(want), "{e} (wanted {want})");
         }

@@ -19,7 +19,13 @@ pub fn uses_maps(surface: &SurfaceShader) -> bool {
 /// Per-vertex change over one grid step along u (`du`) and v (`dv`): central inside, one-sided
 /// at the edges (as the shading language's derivatives); along v inside each piece of a joined
 /// grid (`block_rows` rows each, 0: one surface).
-fn grid_steps<T: Copy + std::ops::Sub<Output = T> + std::ops::Mul<f32, Output = T>>(values: &[T], (row, rows, block_rows): (usize, usize, usize), zero: T, du: &mut Vec<T>, dv: &mut Vec<T>) {
+fn grid_steps<T: Copy + std::ops::Sub<Output = T> + std::ops::Mul<f32, Output = T>>(
+    values: &[T],
+    (row, rows, block_rows): (usize, usize, usize),
+    zero: T,
+    du: &mut Vec<T>,
+    dv: &mut Vec<T>,
+) {
     let n = values.len();
     du.clear();
     dv.clear();

@@ -252,7 +252,18 @@ pub fn filter_face(reader: &mut TexelReader, face: usize, fp: &Footprint, option
 
 /// The elliptical gaussian at one level; returns the sum of weights.
 #[allow(clippy::too_many_arguments)]
-fn ewa(reader: &mut TexelReader, image: u32, (w, h, tiles_x): (u32, u32, u32), (swrap, twrap): (Wrap, Wrap), st: [f32; 2], a: [f32; 2], b: [f32; 2], (sblur, tblur): (f32, f32), first: usize, sum: &mut [f32]) -> Result<f32, TextureError> {
+fn ewa(
+    reader: &mut TexelReader,
+    image: u32,
+    (w, h, tiles_x): (u32, u32, u32),
+    (swrap, twrap): (Wrap, Wrap),
+    st: [f32; 2],
+    a: [f32; 2],
+    b: [f32; 2],
+    (sblur, tblur): (f32, f32),
+    first: usize,
+    sum: &mut [f32],
+) -> Result<f32, TextureError> {
     let (wf, hf) = (w as f32, h as f32);
     let (s, t) = (st[0] * wf - 0.5, st[1] * hf - 0.5);
     let (ax, ay, bx, by) = (a[0] * wf, a[1] * hf, b[0] * wf, b[1] * hf);
@@ -324,7 +335,16 @@ fn ewa(reader: &mut TexelReader, image: u32, (w, h, tiles_x): (u32, u32, u32), (
 
 /// The area-weighted box at one level; returns the sum of weights.
 #[allow(clippy::too_many_arguments)]
-fn area_box(reader: &mut TexelReader, image: u32, (w, h, tiles_x): (u32, u32, u32), (swrap, twrap): (Wrap, Wrap), st: [f32; 2], (hs, ht): (f32, f32), first: usize, sum: &mut [f32]) -> Result<f32, TextureError> {
+fn area_box(
+    reader: &mut TexelReader,
+    image: u32,
+    (w, h, tiles_x): (u32, u32, u32),
+    (swrap, twrap): (Wrap, Wrap),
+    st: [f32; 2],
+    (hs, ht): (f32, f32),
+    first: usize,
+    sum: &mut [f32],
+) -> Result<f32, TextureError> {
     let (wf, hf) = (w as f32, h as f32);
     // At least one texel wide (bilinear when magnified), at most the whole texture.
     let half_x = (hs * wf).clamp(0.5, wf * 0.5 + 0.5);

@@ -105,14 +105,7 @@ fn write_levels(partial: &Path, path: &Path, spec: &WriteSpec, faces: &[FaceLeve
     use tiff::tags::Tag;
     let file = std::fs::File::create(partial).map_err(|e| write_err(partial, e))?;
     let mut encoder = TiffEncoder::new(std::io::BufWriter::new(file)).map_err(|e| write_err(path, e))?;
-    let description = format!(
-        "{MAGIC} kind={} swrap={} twrap={} faces={} fov={}",
-        spec.kind.name(),
-        spec.swrap.name(),
-        spec.twrap.name(),
-        faces.len(),
-        spec.fov
-    );
+    let description = format!("{MAGIC} kind={} swrap={} twrap={} faces={} fov={}", spec.kind.name(), spec.swrap.name(), spec.twrap.name(), faces.len(), spec.fov);
     let (bits, format) = match spec.depth {
         SampleDepth::U8 => (8u16, 1u16),
         SampleDepth::U16 => (16, 1),
@@ -226,7 +219,13 @@ impl TextureHeader {
                     _ => SampleDepth::F32,
                 };
                 let tiles_x = width.div_ceil(TILE);
-                let ok = tile_w == TILE && tile_h == TILE && compression == 8 && width > 0 && height > 0 && offsets.len() == counts.len() && offsets.len() as u64 == u64::from(tiles_x) * u64::from(height.div_ceil(TILE));
+                let ok = tile_w == TILE
+                    && tile_h == TILE
+                    && compression == 8
+                    && width > 0
+                    && height > 0
+                    && offsets.len() == counts.len()
+                    && offsets.len() as u64 == u64::from(tiles_x) * u64::from(height.div_ceil(TILE));
                 if !ok {
                     return Err(tiff::TiffError::FormatError(tiff::TiffFormatError::InvalidTag));
                 }

@@ -416,7 +416,14 @@ fn header_of(cache: &TextureCache, path: &Path) -> std::sync::Arc<format::Textur
 fn pixar_wrap_modes_of_a_tiled_8_bit_texture_are_kept_instead_of_black() {
     let dir = tempfile::tempdir().unwrap();
     // txmake and maketx write "swrap,twrap".
-    write_foreign_tiff(&dir.path().join("t.tex"), 32, 24, &halves(32, 24), Some(16), &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("periodic,clamp"))]);
+    write_foreign_tiff(
+        &dir.path().join("t.tex"),
+        32,
+        24,
+        &halves(32, 24),
+        Some(16),
+        &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("periodic,clamp"))],
+    );
     let cache = TextureCache::new(1 << 20);
     let header = header_of(&cache, &dir.path().join("t.tex"));
     assert_eq!((header.kind, header.swrap, header.twrap, header.channels), (MapKind::Texture, Wrap::Periodic, Wrap::Clamp, 3));
@@ -436,10 +443,31 @@ fn pixar_wrap_modes_of_stripped_and_tiled_float_textures_are_kept_teqser_maketx_
     let dir = tempfile::tempdir().unwrap();
     // A ramp 0..4 along s (floats keep values above 1).
     let ramp = Samples::GrayF32((0..8).flat_map(|_| (0..16).map(|x| x as f32 * 4.0 / 15.0)).collect());
-    write_foreign_tiff(&dir.path().join("clamp.tif"), 16, 8, &ramp, None, &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("clamp periodic box 1.000000 1.000000"))]);
-    write_foreign_tiff(&dir.path().join("black.tif"), 16, 8, &ramp, None, &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("black black"))]);
+    write_foreign_tiff(
+        &dir.path().join("clamp.tif"),
+        16,
+        8,
+        &ramp,
+        None,
+        &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("clamp periodic box 1.000000 1.000000"))],
+    );
+    write_foreign_tiff(
+        &dir.path().join("black.tif"),
+        16,
+        8,
+        &ramp,
+        None,
+        &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("black black"))],
+    );
     // The same ramp in 16×16 tiles (a tile taller than the image), maketx's spelling.
-    write_foreign_tiff(&dir.path().join("tiled.tif"), 16, 8, &ramp, Some(16), &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("clamp,periodic"))]);
+    write_foreign_tiff(
+        &dir.path().join("tiled.tif"),
+        16,
+        8,
+        &ramp,
+        Some(16),
+        &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("clamp,periodic"))],
+    );
     let cache = TextureCache::new(1 << 20);
     let clamp = header_of(&cache, &dir.path().join("clamp.tif"));
     assert_eq!((clamp.swrap, clamp.twrap, clamp.depth, clamp.channels), (Wrap::Clamp, Wrap::Periodic, SampleDepth::F32, 1));
@@ -466,7 +494,14 @@ fn a_pixar_latlong_environment_loads_as_an_environment() {
     let dir = tempfile::tempdir().unwrap();
     // North (t = 0, +z) half green, south half blue.
     let image = Samples::Rgb8((0..16).flat_map(|y| (0..32).flat_map(move |_| if y < 8 { [0, 255, 0] } else { [0, 0, 255] })).collect());
-    write_foreign_tiff(&dir.path().join("sky.tex"), 32, 16, &image, Some(16), &[(pixar::TEXTURE_FORMAT, PixarValue::Text("LatLong Environment")), (pixar::WRAP_MODES, PixarValue::Text("periodic,clamp"))]);
+    write_foreign_tiff(
+        &dir.path().join("sky.tex"),
+        32,
+        16,
+        &image,
+        Some(16),
+        &[(pixar::TEXTURE_FORMAT, PixarValue::Text("LatLong Environment")), (pixar::WRAP_MODES, PixarValue::Text("periodic,clamp"))],
+    );
     let cache = TextureCache::new(1 << 20);
     let dirs = [dir.path().to_path_buf()];
     let textures = Textures::new(&cache, &dirs);
@@ -489,7 +524,14 @@ fn a_pixar_cube_face_environment_splits_its_three_by_two_image_into_faces() {
         colours[col * 2 + row]
     };
     let image = Samples::Rgb8((0..16).flat_map(|y| (0..24).flat_map(move |x| face_at(x, y))).collect());
-    write_foreign_tiff(&dir.path().join("cube.env"), 24, 16, &image, None, &[(pixar::TEXTURE_FORMAT, PixarValue::Text("CubeFace Environment")), (pixar::FOV_COT, PixarValue::Floats(&[1.0]))]);
+    write_foreign_tiff(
+        &dir.path().join("cube.env"),
+        24,
+        16,
+        &image,
+        None,
+        &[(pixar::TEXTURE_FORMAT, PixarValue::Text("CubeFace Environment")), (pixar::FOV_COT, PixarValue::Floats(&[1.0]))],
+    );
     let cache = TextureCache::new(1 << 20);
     let header = header_of(&cache, &dir.path().join("cube.env"));
     assert_eq!((header.kind, header.faces(), header.fov), (MapKind::CubeFace, 6, 90.0));
@@ -548,7 +590,14 @@ fn v2_conversion_name(path: &Path) -> PathBuf {
 fn a_black_conversion_left_by_the_old_cache_key_is_not_reused_for_a_tagged_file() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("old.tex");
-    write_foreign_tiff(&path, 32, 24, &halves(32, 24), Some(16), &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("periodic,periodic"))]);
+    write_foreign_tiff(
+        &path,
+        32,
+        24,
+        &halves(32, 24),
+        Some(16),
+        &[(pixar::TEXTURE_FORMAT, PixarValue::Text("Plain Texture")), (pixar::WRAP_MODES, PixarValue::Text("periodic,periodic"))],
+    );
     // What the old conversion left for this very file: black wraps.
     let stale = v2_conversion_name(&path);
     std::fs::create_dir_all(stale.parent().unwrap()).unwrap();

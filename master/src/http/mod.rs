@@ -130,7 +130,13 @@ struct PriorityBody {
     priority: i32,
 }
 
-async fn priority(State(s): State<AppState>, ConnectInfo(peer): ConnectInfo<SocketAddr>, Path(id): Path<String>, headers: HeaderMap, body: Result<Json<PriorityBody>, axum::extract::rejection::JsonRejection>) -> Response {
+async fn priority(
+    State(s): State<AppState>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    body: Result<Json<PriorityBody>, axum::extract::rejection::JsonRejection>,
+) -> Response {
     if let Err(r) = authorize(&s, &headers, peer) {
         return r;
     }

@@ -70,7 +70,12 @@ impl Manager {
     /// Ended jobs (done, failed or cancelled) whose end is more than `keep_ms` before `now_ms`
     /// (ms since the Unix epoch), oldest first.
     pub fn expired_jobs(&self, keep_ms: u64, now_ms: u64) -> Vec<String> {
-        let mut old: Vec<(u64, &String)> = self.jobs.values().filter(|e| e.rec.state.is_terminal() && e.rec.ended_ms > 0 && e.rec.ended_ms.saturating_add(keep_ms) < now_ms).map(|e| (e.rec.ended_ms, &e.rec.id)).collect();
+        let mut old: Vec<(u64, &String)> = self
+            .jobs
+            .values()
+            .filter(|e| e.rec.state.is_terminal() && e.rec.ended_ms > 0 && e.rec.ended_ms.saturating_add(keep_ms) < now_ms)
+            .map(|e| (e.rec.ended_ms, &e.rec.id))
+            .collect();
         old.sort();
         old.into_iter().map(|(_, id)| id.clone()).collect()
     }

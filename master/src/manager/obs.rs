@@ -77,7 +77,9 @@ impl Manager {
             s.jobs[k] += 1;
         }
         for e in self.jobs.values().filter(|e| matches!(e.rec.state, StoredState::Queued | StoredState::Running)) {
-            let cut = self.active.values().filter(|a| a.job == e.rec.id).count() + self.finished.iter().filter(|f| f.job == e.rec.id).count() + self.writing.iter().filter(|(j, _)| *j == e.rec.id).count();
+            let cut = self.active.values().filter(|a| a.job == e.rec.id).count()
+                + self.finished.iter().filter(|f| f.job == e.rec.id).count()
+                + self.writing.iter().filter(|(j, _)| *j == e.rec.id).count();
             s.pending_frames += u64::from(e.rec.frames.saturating_sub(e.rec.frames_done)).saturating_sub(cut as u64);
         }
         for a in self.active.values() {
@@ -136,7 +138,13 @@ impl Manager {
         };
         let tile = if d.format == reyes_core::output::ImageFormat::Tiff { d.tile } else { 0 };
         let c = setup.camera.crop;
-        Some(PreviewFormat { width: c[1].saturating_sub(c[0]), height: c[3].saturating_sub(c[2]), tile, tile_bytes_per_sample, quantize_max: (q.one != 0).then_some(q.max.max(1) as f32) })
+        Some(PreviewFormat {
+            width: c[1].saturating_sub(c[0]),
+            height: c[3].saturating_sub(c[2]),
+            tile,
+            tile_bytes_per_sample,
+            quantize_max: (q.one != 0).then_some(q.max.max(1) as f32),
+        })
     }
 
     /// Changes a job's priority; it takes effect when the next frame is chosen (a frame being

@@ -16,7 +16,20 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
     FrameSetup {
         frame: 0,
         camera: Camera::perspective(w, h, 45.0),
-        hider: HiderConfig { samples_x: 1, samples_y: 1, jitter: false, seed: 0, filter: Filter::default(), transparency: false, solids: Default::default(), depth_filter: DepthFilter::Min, near: 0.1, far: 1000.0, blur: None, aov_stride: 0 },
+        hider: HiderConfig {
+            samples_x: 1,
+            samples_y: 1,
+            jitter: false,
+            seed: 0,
+            filter: Filter::default(),
+            transparency: false,
+            solids: Default::default(),
+            depth_filter: DepthFilter::Min,
+            near: 0.1,
+            far: 1000.0,
+            blur: None,
+            aov_stride: 0,
+        },
         bucket_size: bucket,
         limits: RenderLimits::default(),
         attrs: vec![],
@@ -24,7 +37,15 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
         exposure: Exposure::default(),
         background: None,
         imager: None,
-        displays: vec![DisplaySpec { path: "out.png".into(), format: ImageFormat::Png, mode: DisplayMode::Rgba, quantize: Quantize::default(), tile: 0, depth_camera: None, append: false }],
+        displays: vec![DisplaySpec {
+            path: "out.png".into(),
+            format: ImageFormat::Png,
+            mode: DisplayMode::Rgba,
+            quantize: Quantize::default(),
+            tile: 0,
+            depth_camera: None,
+            append: false,
+        }],
         effects: Effects::default(),
         shadow_bias: 0.0,
         user_options: Vec::new(),
@@ -49,7 +70,18 @@ fn manager(dir: &Path) -> Manager {
 }
 
 fn manager_with_early_start(dir: &Path, early_start_mib: u32) -> Manager {
-    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 0 }).unwrap()
+    Manager::open(ManagerConfig {
+        data_dir: dir.to_path_buf(),
+        lease_ttl_ms: 1000,
+        stall_ttl_ms: u64::MAX,
+        prefetch: 1,
+        early_start_mib,
+        loader: core_loader(),
+        failure_limits: Default::default(),
+        max_active_frames: 1,
+        share_parts: 0,
+    })
+    .unwrap()
 }
 
 fn record(m: &mut Manager, priority: i32) -> JobRecord {
@@ -100,7 +132,20 @@ fn install_frame_setup(m: &mut Manager, job: &str, filed: &[(BucketId, Item)], s
     }
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
-    m.install(PreparedFrame { job: job.into(), frame: 0, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
+    m.install(PreparedFrame {
+        job: job.into(),
+        frame: 0,
+        setup: Arc::new(s),
+        setup_bytes,
+        assembly,
+        file_root: PathBuf::new(),
+        files: Vec::new(),
+        sched,
+        scene: None,
+        cpu_start_ms: 0,
+        messages: vec![],
+        restored: Default::default(),
+    });
 }
 
 /// Adds a job of priority 0 and returns its id.
@@ -122,7 +167,15 @@ fn one_bucket_job(dir: &Path, names: &[&str]) -> (Manager, String, Vec<WorkerId>
 }
 
 fn register(m: &mut Manager, name: &str, slots: u32) -> WorkerId {
-    let reg = pb::Register { name: name.into(), cores: 1, memory_bytes: 1, build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots, ..Default::default() };
+    let reg = pb::Register {
+        name: name.into(),
+        cores: 1,
+        memory_bytes: 1,
+        build_version: reyes_proto::BUILD_VERSION.into(),
+        protocol_version: reyes_proto::PROTOCOL_VERSION,
+        slots,
+        ..Default::default()
+    };
     m.register(&reg, "test".into(), 0).unwrap().0
 }
 
@@ -163,7 +216,20 @@ fn jobs_run_by_priority_then_submission_order() {
         m.cancel(&t.job).unwrap();
         let s = setup(16, 16, 16);
         let assembly = FrameAssembly::new(&s, Keep::Displays);
-        m.install(PreparedFrame { job: t.job, frame: 0, setup: Arc::new(s), setup_bytes: Bytes::new(), assembly, file_root: PathBuf::new(), files: Vec::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
+        m.install(PreparedFrame {
+            job: t.job,
+            frame: 0,
+            setup: Arc::new(s),
+            setup_bytes: Bytes::new(),
+            assembly,
+            file_root: PathBuf::new(),
+            files: Vec::new(),
+            sched: Scheduler::new(1, 1, 1000),
+            scene: None,
+            cpu_start_ms: 0,
+            messages: vec![],
+            restored: Default::default(),
+        });
     }
     assert_eq!(order, vec![idb, idc, ida]);
 }
@@ -189,7 +255,10 @@ fn a_frame_flows_init_bucket_prims_eob_junk_result_and_commits_junk() {
         (Some(Out::Prims(p)), Some(Out::Eob(_))) => assert_eq!(p.items, vec![Bytes::from_static(b"prim-a")]),
         other => panic!("expected PRIMS then EOB, got {other:?}"),
     }
-    let junk = pb::Junk { lease: Some(l0), items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b"), micropolygons: 12, ..Default::default() }] };
+    let junk = pb::Junk {
+        lease: Some(l0),
+        items: vec![pb::JunkItem { i: 1, j: 0, kind: pb::ItemKind::Grid as i32, item: Bytes::from_static(b"grid-b"), micropolygons: 12, ..Default::default() }],
+    };
     m.on_message(w, In::Junk(junk), None, 3);
     m.on_message(w, In::Result(pb::Result { lease: Some(l0), pixels: Bytes::new(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 }), Some(pixels(0, 0)), 4);
 
@@ -221,7 +290,12 @@ fn a_lost_worker_loses_its_leases_and_late_messages_are_fenced() {
     install_frame(&mut m, &id, &[(BucketId::new(0, 0), b"p")]);
     m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
     let la = lease_of(&m.take_outbox(a))[0].0;
-    m.on_message(a, In::Junk(pb::Junk { lease: Some(la), items: vec![pb::JunkItem { i: 1, j: 1, kind: 1, item: Bytes::from_static(b"x"), micropolygons: 0, ..Default::default() }] }), None, 2);
+    m.on_message(
+        a,
+        In::Junk(pb::Junk { lease: Some(la), items: vec![pb::JunkItem { i: 1, j: 1, kind: 1, item: Bytes::from_static(b"x"), micropolygons: 0, ..Default::default() }] }),
+        None,
+        2,
+    );
     m.disconnect(a, 3);
     // B asks and gets the same bucket under a new lease.
     m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 4);
@@ -298,7 +372,18 @@ fn a_silent_lease_expires_and_its_worker_is_told() {
 #[test]
 fn a_worker_alive_but_not_rendering_loses_its_bucket_at_the_stall_timeout() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: 3000, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 0 }).unwrap();
+    let mut m = Manager::open(ManagerConfig {
+        data_dir: dir.path().to_path_buf(),
+        lease_ttl_ms: 1000,
+        stall_ttl_ms: 3000,
+        prefetch: 1,
+        early_start_mib: 0,
+        loader: core_loader(),
+        failure_limits: Default::default(),
+        max_active_frames: 1,
+        share_parts: 0,
+    })
+    .unwrap();
     let id = queued_job(&mut m);
     let zombie = register(&mut m, "zombie", 1);
     install_frame(&mut m, &id, &[]);
@@ -639,7 +724,14 @@ fn buckets_of_a_job_requiring_tags_go_only_to_workers_that_have_them() {
     m.add_job(r, None).unwrap();
     assert!(m.next_to_prepare().is_none(), "no worker has the tag: the job waits");
     assert!(m.job_info(&id).unwrap().waiting.contains("tagged big"));
-    let reg = pb::Register { name: "big".into(), build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1, tags: vec!["big".into()], ..Default::default() };
+    let reg = pb::Register {
+        name: "big".into(),
+        build_version: reyes_proto::BUILD_VERSION.into(),
+        protocol_version: reyes_proto::PROTOCOL_VERSION,
+        slots: 1,
+        tags: vec!["big".into()],
+        ..Default::default()
+    };
     let big = m.register(&reg, "test".into(), 0).unwrap().0;
     install_frame(&mut m, &id, &[]);
     for w in [plain, big] {
@@ -647,7 +739,14 @@ fn buckets_of_a_job_requiring_tags_go_only_to_workers_that_have_them() {
     }
     assert!(lease_of(&m.take_outbox(plain)).is_empty(), "the untagged worker gets nothing");
     assert_eq!(lease_of(&m.take_outbox(big)).len(), 1);
-    let bad = pb::Register { name: "odd".into(), build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1, tags: vec!["a b".into()], ..Default::default() };
+    let bad = pb::Register {
+        name: "odd".into(),
+        build_version: reyes_proto::BUILD_VERSION.into(),
+        protocol_version: reyes_proto::PROTOCOL_VERSION,
+        slots: 1,
+        tags: vec!["a b".into()],
+        ..Default::default()
+    };
     assert!(m.register(&bad, "test".into(), 0).is_err(), "a malformed tag is refused");
 }
 
@@ -674,7 +773,18 @@ fn a_job_after_another_is_prepared_only_once_that_one_is_done() {
 }
 
 fn manager_with_frames(dir: &Path, max_active_frames: u32) -> Manager {
-    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames, share_parts: 0 }).unwrap()
+    Manager::open(ManagerConfig {
+        data_dir: dir.to_path_buf(),
+        lease_ttl_ms: 1000,
+        stall_ttl_ms: u64::MAX,
+        prefetch: 1,
+        early_start_mib: 0,
+        loader: core_loader(),
+        failure_limits: Default::default(),
+        max_active_frames,
+        share_parts: 0,
+    })
+    .unwrap()
 }
 
 /// Prepares the next frame as a one-bucket 16×16 frame and installs it; returns (job, position).
@@ -684,7 +794,20 @@ fn install_next_one_bucket_frame(m: &mut Manager) -> Option<(String, u32)> {
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
     let (job, frame) = (t.job.clone(), t.frame);
-    m.install(PreparedFrame { job: t.job, frame: t.frame, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched: Scheduler::new(1, 1, 1000), scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
+    m.install(PreparedFrame {
+        job: t.job,
+        frame: t.frame,
+        setup: Arc::new(s),
+        setup_bytes,
+        assembly,
+        file_root: PathBuf::new(),
+        files: Vec::new(),
+        sched: Scheduler::new(1, 1, 1000),
+        scene: None,
+        cpu_start_ms: 0,
+        messages: vec![],
+        restored: Default::default(),
+    });
     Some((job, frame))
 }
 
@@ -726,7 +849,10 @@ fn frames_of_a_range_render_side_by_side_on_different_workers_within_the_bound()
     let running: Vec<i32> = info.frame_states.iter().map(|f| f.state).collect();
     assert_eq!(running, vec![pb::JobState::Running as i32, pb::JobState::Running as i32, pb::JobState::Queued as i32]);
     // The second frame ends first; both are written, out of order.
-    let px = reyes_core::render::frame::encode_bucket(&setup(16, 16, 16), &reyes_core::hider::BucketPixels { x0: 0, y0: 0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256], aov: Vec::new() });
+    let px = reyes_core::render::frame::encode_bucket(
+        &setup(16, 16, 16),
+        &reyes_core::hider::BucketPixels { x0: 0, y0: 0, width: 16, height: 16, rgba: vec![[0.5; 4]; 256], z: vec![1.0; 256], aov: Vec::new() },
+    );
     m.on_message(b, result(lb[0]), Some(px.clone()), 2);
     m.on_message(a, result(la[0]), Some(px), 3);
     let first = m.take_finished().unwrap();
@@ -747,7 +873,18 @@ fn frames_of_a_range_render_side_by_side_on_different_workers_within_the_bound()
 #[test]
 fn a_frame_behind_another_judges_its_tail_against_the_slots_left_over() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = Manager::open(ManagerConfig { data_dir: dir.path().to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 2, share_parts: 2 }).unwrap();
+    let mut m = Manager::open(ManagerConfig {
+        data_dir: dir.path().to_path_buf(),
+        lease_ttl_ms: 1000,
+        stall_ttl_ms: u64::MAX,
+        prefetch: 1,
+        early_start_mib: 0,
+        loader: core_loader(),
+        failure_limits: Default::default(),
+        max_active_frames: 2,
+        share_parts: 2,
+    })
+    .unwrap();
     let id = frame_range_job(&mut m, 2, true);
     let (a, b) = (register(&mut m, "a", 1), register(&mut m, "b", 1));
     let t = m.next_to_prepare().unwrap();
@@ -758,14 +895,40 @@ fn a_frame_behind_another_judges_its_tail_against_the_slots_left_over() {
     let s = setup(32, 32, 16);
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
-    m.install(PreparedFrame { job: t.job, frame: t.frame, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
+    m.install(PreparedFrame {
+        job: t.job,
+        frame: t.frame,
+        setup: Arc::new(s),
+        setup_bytes,
+        assembly,
+        file_root: PathBuf::new(),
+        files: Vec::new(),
+        sched,
+        scene: None,
+        cpu_start_ms: 0,
+        messages: vec![],
+        restored: Default::default(),
+    });
     let t = m.next_to_prepare().unwrap();
     let mut sched = Scheduler::new(1, 1, 1000);
     sched.file(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim"), reach: None }).unwrap();
     let s = setup(16, 16, 16);
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
-    m.install(PreparedFrame { job: t.job, frame: t.frame, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored: Default::default() });
+    m.install(PreparedFrame {
+        job: t.job,
+        frame: t.frame,
+        setup: Arc::new(s),
+        setup_bytes,
+        assembly,
+        file_root: PathBuf::new(),
+        files: Vec::new(),
+        sched,
+        scene: None,
+        cpu_start_ms: 0,
+        messages: vec![],
+        restored: Default::default(),
+    });
     m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
     m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 1);
     let got: Vec<(u64, u32)> = [a, b]
@@ -795,7 +958,14 @@ fn a_tagged_job_and_another_job_render_at_once_each_on_its_workers() {
     let dir = tempfile::tempdir().unwrap();
     let mut m = manager_with_frames(dir.path(), 4);
     let plain = register(&mut m, "plain", 1);
-    let reg = pb::Register { name: "big".into(), build_version: reyes_proto::BUILD_VERSION.into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1, tags: vec!["big".into()], ..Default::default() };
+    let reg = pb::Register {
+        name: "big".into(),
+        build_version: reyes_proto::BUILD_VERSION.into(),
+        protocol_version: reyes_proto::PROTOCOL_VERSION,
+        slots: 1,
+        tags: vec!["big".into()],
+        ..Default::default()
+    };
     let big = m.register(&reg, "test".into(), 0).unwrap().0;
     let mut r = record(&mut m, 5);
     r.placement.requires = vec!["big".into()];
@@ -870,7 +1040,20 @@ fn buckets_restored_after_a_restart_reach_watchers_then_and_later() {
     assert_eq!(restored.shown.len(), 1, "B(0,0) was finished before the restart");
     let mut events = m.subscribe();
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
-    m.install(PreparedFrame { job: id.clone(), frame: 0, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored });
+    m.install(PreparedFrame {
+        job: id.clone(),
+        frame: 0,
+        setup: Arc::new(s),
+        setup_bytes,
+        assembly,
+        file_root: PathBuf::new(),
+        files: Vec::new(),
+        sched,
+        scene: None,
+        cpu_start_ms: 0,
+        messages: vec![],
+        restored,
+    });
     let mut seen = Vec::new();
     while let Ok(ev) = events.try_recv() {
         if let Some(pb::job_event::Event::Bucket(b)) = &ev.1.event {
@@ -893,7 +1076,18 @@ fn band_pixels(x0: u32, y0: u32, (first, end): (u32, u32)) -> EncodedRegion {
 
 /// A manager on `dir` sharing the tail in two bands.
 fn sharing_manager(dir: &Path) -> Manager {
-    Manager::open(ManagerConfig { data_dir: dir.to_path_buf(), lease_ttl_ms: 1000, stall_ttl_ms: u64::MAX, prefetch: 1, early_start_mib: 0, loader: core_loader(), failure_limits: Default::default(), max_active_frames: 1, share_parts: 2 }).unwrap()
+    Manager::open(ManagerConfig {
+        data_dir: dir.to_path_buf(),
+        lease_ttl_ms: 1000,
+        stall_ttl_ms: u64::MAX,
+        prefetch: 1,
+        early_start_mib: 0,
+        loader: core_loader(),
+        failure_limits: Default::default(),
+        max_active_frames: 1,
+        share_parts: 2,
+    })
+    .unwrap()
 }
 
 /// Four one-slot workers registered.
@@ -922,7 +1116,9 @@ fn cut_tail(m: &mut Manager, workers: &[WorkerId], b00: EncodedRegion) {
 
 /// One item filed in each bucket of the 2×2 frame: a bucket with no work is never cut into bands.
 fn one_item_per_bucket() -> Vec<(BucketId, Item)> {
-    [(0, 0, b"prim-a"), (1, 0, b"prim-b"), (0, 1, b"prim-c"), (1, 1, b"prim-d")].map(|(i, j, bytes): (u32, u32, &'static [u8; 6])| (BucketId::new(i, j), Item { bytes: Bytes::from_static(bytes), reach: None })).to_vec()
+    [(0, 0, b"prim-a"), (1, 0, b"prim-b"), (0, 1, b"prim-c"), (1, 1, b"prim-d")]
+        .map(|(i, j, bytes): (u32, u32, &'static [u8; 6])| (BucketId::new(i, j), Item { bytes: Bytes::from_static(bytes), reach: None }))
+        .to_vec()
 }
 
 /// [`sharing_in_two`] with one item filed in each bucket of a frame set up as `s`, then
@@ -1011,7 +1207,13 @@ fn a_band_is_sent_only_the_items_that_reach_its_rows() {
     install_frame_items(
         &mut m,
         &id,
-        &[(BucketId::new(0, 0), item(b"prim-a", None)), (BucketId::new(1, 0), item(b"top", Some((-1.5, 6.0)))), (BucketId::new(1, 0), item(b"bottom", Some((9.0, 20.0)))), (BucketId::new(1, 0), item(b"anywhere", None)), (BucketId::new(1, 0), item(b"both", Some((7.0, 9.0))))],
+        &[
+            (BucketId::new(0, 0), item(b"prim-a", None)),
+            (BucketId::new(1, 0), item(b"top", Some((-1.5, 6.0)))),
+            (BucketId::new(1, 0), item(b"bottom", Some((9.0, 20.0)))),
+            (BucketId::new(1, 0), item(b"anywhere", None)),
+            (BucketId::new(1, 0), item(b"both", Some((7.0, 9.0)))),
+        ],
     );
     cut_tail(&mut m, &workers, pixels(0, 0));
     let bands: Vec<pb::LeaseRef> = workers[1..3].iter().map(|&w| lease_of(&m.take_outbox(w))[0].0).collect();
@@ -1055,7 +1257,12 @@ fn the_last_band_of_a_tiled_shared_bucket_is_sent_the_others_and_may_send_the_bu
         let (early, late) = (first_in, 1 - first_in);
         let early_band = band(if early == 0 { 0 } else { 8 }, if early == 0 { 8 } else { 16 });
         let early_bytes = Bytes::from(postcard::to_allocvec(&early_band).unwrap());
-        m.on_message(holders[early], In::Result(pb::Result { lease: Some(leases[early]), pixels: early_bytes.clone(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 }), Some(early_band), 3);
+        m.on_message(
+            holders[early],
+            In::Result(pb::Result { lease: Some(leases[early]), pixels: early_bytes.clone(), stats: Bytes::new(), render_ms: 1, peak_rss_bytes: 0 }),
+            Some(early_band),
+            3,
+        );
         let sent: Vec<pb::Band> = m
             .take_outbox(holders[late])
             .into_iter()
@@ -1096,10 +1303,13 @@ fn a_last_band_leased_after_the_others_are_in_is_sent_them_with_its_bucket() {
         _ => None,
     });
     let lower = lower.expect("B(0,1)'s lower band leased");
-    let bands: Vec<&pb::Band> = out.iter().filter_map(|o| match &o.msg {
-        Some(Out::Band(b)) => Some(b),
-        _ => None,
-    }).collect();
+    let bands: Vec<&pb::Band> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            Some(Out::Band(b)) => Some(b),
+            _ => None,
+        })
+        .collect();
     assert_eq!(bands, vec![&pb::Band { lease: Some(lower), pixels: upper_bytes }]);
 }
 
@@ -1147,7 +1357,20 @@ fn restarted_in_two(dir: &Path, id: &str, s: FrameSetup) -> (Manager, Vec<Worker
     let mut assembly = FrameAssembly::new(&s, Keep::Displays);
     let restored = crate::journal::resume_frame(&t.journal, id, 0, &s, &mut sched, &mut assembly);
     let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
-    m.install(PreparedFrame { job: id.into(), frame: 0, setup: Arc::new(s), setup_bytes, assembly, file_root: PathBuf::new(), files: Vec::new(), sched, scene: None, cpu_start_ms: 0, messages: vec![], restored });
+    m.install(PreparedFrame {
+        job: id.into(),
+        frame: 0,
+        setup: Arc::new(s),
+        setup_bytes,
+        assembly,
+        file_root: PathBuf::new(),
+        files: Vec::new(),
+        sched,
+        scene: None,
+        cpu_start_ms: 0,
+        messages: vec![],
+        restored,
+    });
     let workers = four_workers(&mut m);
     let (mut buckets, mut bands) = (Vec::new(), Vec::new());
     for &w in &workers {
@@ -1155,14 +1378,22 @@ fn restarted_in_two(dir: &Path, id: &str, s: FrameSetup) -> (Manager, Vec<Worker
     }
     for &w in &workers {
         let out = m.take_outbox(w);
-        buckets.push(out.iter().filter_map(|o| match &o.msg {
-            Some(Out::Bucket(b)) => Some((b.lease.unwrap(), (b.i, b.j), (b.part, b.parts))),
-            _ => None,
-        }).collect());
-        bands.push(out.into_iter().filter_map(|o| match o.msg {
-            Some(Out::Band(b)) => Some(b),
-            _ => None,
-        }).collect());
+        buckets.push(
+            out.iter()
+                .filter_map(|o| match &o.msg {
+                    Some(Out::Bucket(b)) => Some((b.lease.unwrap(), (b.i, b.j), (b.part, b.parts))),
+                    _ => None,
+                })
+                .collect(),
+        );
+        bands.push(
+            out.into_iter()
+                .filter_map(|o| match o.msg {
+                    Some(Out::Band(b)) => Some(b),
+                    _ => None,
+                })
+                .collect(),
+        );
     }
     (m, workers, buckets, bands)
 }
@@ -1370,7 +1601,12 @@ fn a_join_the_worker_does_not_deliver_is_done_by_the_master() {
             "error" => m.on_message(workers[2], In::Joined(pb::Joined { task: join.task, i: 1, j: 0, pixels: Bytes::new(), error: "no setup".into() }), None, 5),
             _ => {
                 let band = grey_part(&tiled_setup(), (1, 0), (1, 2));
-                m.on_message(workers[2], In::Joined(pb::Joined { task: join.task, i: 1, j: 0, pixels: Bytes::from(postcard::to_allocvec(&band).unwrap()), error: String::new() }), Some(band), 5);
+                m.on_message(
+                    workers[2],
+                    In::Joined(pb::Joined { task: join.task, i: 1, j: 0, pixels: Bytes::from(postcard::to_allocvec(&band).unwrap()), error: String::new() }),
+                    Some(band),
+                    5,
+                );
             }
         }
         let info = m.job_info(&id).unwrap();
@@ -1423,7 +1659,10 @@ fn a_scene_whose_shaders_bake_is_accepted_but_an_imager_that_bakes_is_refused_na
 
 /// BAKED carrying `points` points (7 floats each, no channel) into `file`, all of value `v`.
 fn baked(l: pb::LeaseRef, file: &str, v: f32, points: usize) -> In {
-    let b = reyes_core::pointcloud::Baked { clouds: vec![reyes_core::pointcloud::BakedCloud { file: file.into(), channels: vec![], data: (0..points * 7).map(|k| v + k as f32).collect() }], flat: vec![] };
+    let b = reyes_core::pointcloud::Baked {
+        clouds: vec![reyes_core::pointcloud::BakedCloud { file: file.into(), channels: vec![], data: (0..points * 7).map(|k| v + k as f32).collect() }],
+        flat: vec![],
+    };
     In::Baked(pb::Baked { lease: Some(l), data: Bytes::from(postcard::to_allocvec(&b).unwrap()) })
 }
 

@@ -70,7 +70,19 @@ pub async fn submit(c: &mut Client, rib: &str) -> pb::JobRef {
 /// [`submit`] of a job that runs after the jobs `after`.
 pub async fn submit_after(c: &mut Client, rib: &str, after: &[&str]) -> pb::JobRef {
     let chunks = vec![
-        pb::SubmitChunk { spec: Some(pb::JobSpec { name: "web".into(), scene: "scene.rib".into(), priority: 0, output: String::new(), bucket_size: 0, after: after.iter().map(|a| a.to_string()).collect(), ..Default::default() }), path: String::new(), data: Default::default() },
+        pb::SubmitChunk {
+            spec: Some(pb::JobSpec {
+                name: "web".into(),
+                scene: "scene.rib".into(),
+                priority: 0,
+                output: String::new(),
+                bucket_size: 0,
+                after: after.iter().map(|a| a.to_string()).collect(),
+                ..Default::default()
+            }),
+            path: String::new(),
+            data: Default::default(),
+        },
         pb::SubmitChunk { spec: None, path: "scene.rib".into(), data: rib.as_bytes().to_vec().into() },
     ];
     c.submit_job(tokio_stream::iter(chunks)).await.expect("submits").into_inner()

@@ -182,8 +182,12 @@ impl SceneBuilder {
         let id = self.next_prim_id;
         self.next_prim_id += 1;
         let request = self.deferred_requests.index_of(req, &mut self.deferred_known);
-        let basis = matches!(**req, Request::Patch { .. } | Request::PatchMesh { .. })
-            .then_some(PatchBasis { ubasis: self.attr.ubasis, vbasis: self.attr.vbasis, ustep: self.attr.ustep, vstep: self.attr.vstep });
+        let basis = matches!(**req, Request::Patch { .. } | Request::PatchMesh { .. }).then_some(PatchBasis {
+            ubasis: self.attr.ubasis,
+            vbasis: self.attr.vbasis,
+            ustep: self.attr.ustep,
+            vstep: self.attr.vstep,
+        });
         let build = DeferredBuild { request, object_to_camera: self.ctm, attr: attr_index, id, basis };
         if let Some(c) = &mut self.collecting {
             c.builds.push(build);
@@ -206,11 +210,7 @@ impl SceneBuilder {
             }
             return;
         }
-        let disp = builds
-            .iter()
-            .filter_map(attrs_of)
-            .map(|a| if a.displacement_bound.is_finite() { a.displacement_bound.max(0.0) } else { 0.0 })
-            .fold(0.0f32, f32::max);
+        let disp = builds.iter().filter_map(attrs_of).map(|a| if a.displacement_bound.is_finite() { a.displacement_bound.max(0.0) } else { 0.0 }).fold(0.0f32, f32::max);
         if let Some(prim) = (Archive { bound: camera_bound.grown(disp), builds }).into_prim(attr) {
             self.prims.push(prim);
         }

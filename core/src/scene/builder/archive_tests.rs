@@ -26,8 +26,14 @@ fn scene_with(dir: &Path, places: &[(f32, f32, f32)], eager: bool, options: &str
     std::fs::write(dir.join("a.rib"), ARCHIVE).expect("the test folder is writable");
     std::fs::write(dir.join("inner.rib"), INNER).expect("the test folder is writable");
     // The nested one is eager in the eager scene too.
-    std::fs::write(dir.join("a_eager.rib"), ARCHIVE.replace("Procedural \"DelayedReadArchive\" [\"inner.rib\"] [-0.3 0.3 -0.3 0.3 -0.3 0.3]", "AttributeBegin\nReadArchive \"inner.rib\"\nAttributeEnd")).expect("the test folder is writable");
-    let mut rib = format!("Format 96 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 40\n{options}LightSource \"distantlight\" 1\nWorldBegin\nAttribute \"identifier\" \"name\" \"t\"\n");
+    std::fs::write(
+        dir.join("a_eager.rib"),
+        ARCHIVE.replace("Procedural \"DelayedReadArchive\" [\"inner.rib\"] [-0.3 0.3 -0.3 0.3 -0.3 0.3]", "AttributeBegin\nReadArchive \"inner.rib\"\nAttributeEnd"),
+    )
+    .expect("the test folder is writable");
+    let mut rib = format!(
+        "Format 96 64 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 40\n{options}LightSource \"distantlight\" 1\nWorldBegin\nAttribute \"identifier\" \"name\" \"t\"\n"
+    );
     for (k, (x, y, z)) in places.iter().enumerate() {
         rib.push_str(&format!("AttributeBegin\nTranslate {x} {y} {z}\nRotate {} 0 1 0\n{before_call}", 20 * k));
         if eager {

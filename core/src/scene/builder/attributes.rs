@@ -95,7 +95,15 @@ impl SceneBuilder {
                     self.attr.ubasis = u;
                     self.attr.vbasis = v;
                     if !(1..=4).contains(&ustep) || !(1..=4).contains(&vstep) {
-                        self.error(loc, "bad-basis", format!("Basis steps must be 1 to 4 (a patch mesh's next patch starts that many control points on); {ustep} and {vstep} taken as {} and {}", ustep.clamp(1, 4), vstep.clamp(1, 4)));
+                        self.error(
+                            loc,
+                            "bad-basis",
+                            format!(
+                                "Basis steps must be 1 to 4 (a patch mesh's next patch starts that many control points on); {ustep} and {vstep} taken as {} and {}",
+                                ustep.clamp(1, 4),
+                                vstep.clamp(1, 4)
+                            ),
+                        );
                     }
                     self.attr.ustep = ustep.clamp(1, 4) as u32;
                     self.attr.vstep = vstep.clamp(1, 4) as u32;
@@ -115,7 +123,11 @@ impl SceneBuilder {
                         self.warn(loc, "bad-connection", format!("ConnectShaderLayers \"{kind}\" \"{from_layer}\" \"{output}\" \"{to_layer}\" \"{input}\": {e}; ignored"));
                     }
                 }
-                Some(None) => self.warn(loc, "bad-connection", format!("ConnectShaderLayers \"{kind}\": the current {kind} shader has no layers (no ShaderLayer \"{kind}\" since it was set); ignored")),
+                Some(None) => self.warn(
+                    loc,
+                    "bad-connection",
+                    format!("ConnectShaderLayers \"{kind}\": the current {kind} shader has no layers (no ShaderLayer \"{kind}\" since it was set); ignored"),
+                ),
                 None => self.warn(loc, "unsupported", format!("ConnectShaderLayers \"{kind}\": only surface and displacement shaders are layered; ignored")),
             },
             other => debug_assert_ne!(other.group(), RequestGroup::Attributes, "{} has no arm in attributes.rs", other.name()),
@@ -213,7 +225,11 @@ impl SceneBuilder {
     /// `DetailRange`: how visible the geometry that follows is at the current detail.
     fn detail_range(&mut self, r: [f32; 4], loc: &SourceLoc) {
         if r.iter().any(|v| v.is_nan()) || !(r[0] <= r[1] && r[1] <= r[2] && r[2] <= r[3]) {
-            self.error(loc, "bad-detail-range", format!("DetailRange {} must be non-decreasing (minvisible ≤ lowertransition ≤ uppertransition ≤ maxvisible); ignored", rib_floats(&r)));
+            self.error(
+                loc,
+                "bad-detail-range",
+                format!("DetailRange {} must be non-decreasing (minvisible ≤ lowertransition ≤ uppertransition ≤ maxvisible); ignored", rib_floats(&r)),
+            );
             return;
         }
         let Some(camera) = self.world_camera.clone() else {

@@ -79,9 +79,11 @@ impl SceneBuilder {
     /// Every request inside a recorded world (called before it is handled).
     pub(super) fn autoshadow_record(&mut self, req: &Request, loc: &SourceLoc) {
         if let Some(log) = &mut self.world_log
-            && self.in_world && !matches!(req, Request::WorldEnd | Request::FrameEnd) {
-                log.requests.push((req.clone(), loc.clone()));
-            }
+            && self.in_world
+            && !matches!(req, Request::WorldEnd | Request::FrameEnd)
+        {
+            log.requests.push((req.clone(), loc.clone()));
+        }
     }
 
     /// A light was declared with `to_camera` as its space.

@@ -25,7 +25,11 @@ impl SceneBuilder {
                 *self.unsupported.entry("Procedural \"DynamicLoad\"".into()).or_default() += 1;
                 // Without --allow-run-program the parser has already refused it, located.
                 if self.overrides.allow_run_program {
-                    self.error(loc, "refused", "Procedural \"DynamicLoad\" would load native code into the renderer: refused (use \"RunProgram\" or \"DelayedReadArchive\"); skipped");
+                    self.error(
+                        loc,
+                        "refused",
+                        "Procedural \"DynamicLoad\" would load native code into the renderer: refused (use \"RunProgram\" or \"DelayedReadArchive\"); skipped",
+                    );
                 }
             }
             // Every other primitive (the table's geometry section: only that reaches here).
@@ -47,7 +51,11 @@ impl SceneBuilder {
             *self.unsupported.entry("Procedural \"RunProgram\"".into()).or_default() += 1;
             // Without --allow-run-program the parser has already refused it, located.
             if self.overrides.allow_run_program {
-                self.error(loc, "refused", format!("RunProgram \"{program}\" is off: the scene must ask for it with Option \"reyes\" \"runprogram\" 1 (before the procedural); skipped"));
+                self.error(
+                    loc,
+                    "refused",
+                    format!("RunProgram \"{program}\" is off: the scene must ask for it with Option \"reyes\" \"runprogram\" 1 (before the procedural); skipped"),
+                );
             }
             return;
         }

@@ -233,13 +233,14 @@ impl SceneBuilder {
         match name {
             "limits" => {
                 if let Some(v) = params.floats("bucketsize")
-                    && let Some(&b) = v.first() {
-                        if b >= 1.0 && b <= MAX_BUCKET_SIZE as f32 {
-                            self.options.bucket_size = b as u32;
-                        } else {
-                            self.warn(loc, "bad-option", format!("bucketsize {b} out of range 1..{MAX_BUCKET_SIZE}; kept {}", self.options.bucket_size));
-                        }
+                    && let Some(&b) = v.first()
+                {
+                    if b >= 1.0 && b <= MAX_BUCKET_SIZE as f32 {
+                        self.options.bucket_size = b as u32;
+                    } else {
+                        self.warn(loc, "bad-option", format!("bucketsize {b} out of range 1..{MAX_BUCKET_SIZE}; kept {}", self.options.bucket_size));
                     }
+                }
                 if let Some(v) = params.float("eyesplits") {
                     self.options.limits.eye_splits = v.clamp(0.0, 32.0) as u16;
                 }
@@ -260,7 +261,11 @@ impl SceneBuilder {
                     match v {
                         "stitch" => self.options.limits.stitch_edges = true,
                         "none" => self.options.limits.stitch_edges = false,
-                        other => self.warn(loc, "bad-option", format!("crackprevention \"{other}\": expected \"stitch\" or \"none\"; kept {}", if self.options.limits.stitch_edges { "stitch" } else { "none" })),
+                        other => self.warn(
+                            loc,
+                            "bad-option",
+                            format!("crackprevention \"{other}\": expected \"stitch\" or \"none\"; kept {}", if self.options.limits.stitch_edges { "stitch" } else { "none" }),
+                        ),
                     }
                 }
                 if let Some(v) = params.string("texturefilter") {
@@ -283,7 +288,11 @@ impl SceneBuilder {
                     match v {
                         "bmrt" | "aqsis" => self.skew_rispec = false,
                         "rispec" => self.skew_rispec = true,
-                        other => self.warn(loc, "bad-option", format!("skewconvention \"{other}\": expected \"bmrt\" or \"rispec\"; kept {}", if self.skew_rispec { "rispec" } else { "bmrt" })),
+                        other => self.warn(
+                            loc,
+                            "bad-option",
+                            format!("skewconvention \"{other}\": expected \"bmrt\" or \"rispec\"; kept {}", if self.skew_rispec { "rispec" } else { "bmrt" }),
+                        ),
                     }
                 }
                 if let Some(v) = params.float("occlusionculling") {

@@ -102,7 +102,8 @@ fn baked_cloud() -> Arc<CloudIndex> {
 
 #[test]
 fn texture3d_writes_its_output_arguments_and_returns_1() {
-    let p = program("surface t() { float k = -1; color c = 0; float ok = texture3d(\"a.ptc\", P, N, \"k\", k, \"c\", c, \"coordsystem\", \"world\"); Ci = color(k, ok, comp(c, 2)); }");
+    let p =
+        program("surface t() { float k = -1; color c = 0; float ok = texture3d(\"a.ptc\", P, N, \"k\", k, \"c\", c, \"coordsystem\", \"world\"); Ci = color(k, ok, comp(c, 2)); }");
     let lookups = TestLookups { clouds: PointClouds::default(), files: vec![("a.ptc".into(), Ok(baked_cloud()))] };
     let (m, warnings) = run(&p, &lookups);
     assert!(warnings.is_empty(), "{warnings:?}");

@@ -246,12 +246,7 @@ fn located_errors() {
 #[test]
 fn errors_in_includes_and_macros_are_located_there() {
     let r = MemResolver {
-        files: [
-            ("inc/lib.h".to_string(), "float f() {\n  return 1 1;\n}\n".to_string()),
-            ("inc/bad.h".to_string(), "#define BAD(x) (x +)\n".to_string()),
-        ]
-        .into_iter()
-        .collect(),
+        files: [("inc/lib.h".to_string(), "float f() {\n  return 1 1;\n}\n".to_string()), ("inc/bad.h".to_string(), "#define BAD(x) (x +)\n".to_string())].into_iter().collect(),
         dirs: vec!["inc".into()],
     };
     let e = parse("main.sl", "#include <lib.h>\nsurface s() {}\n", &r).err();
@@ -263,14 +258,7 @@ fn errors_in_includes_and_macros_are_located_there() {
 
 #[test]
 fn deep_nesting_is_an_error_not_a_crash() {
-    let run = |src: String| {
-        std::thread::Builder::new()
-            .stack_size(2 << 20)
-            .spawn(move || parse("t.sl", &src, &NoIncludes).map(|_| ()))
-            .map(|h| h.join().ok())
-            .ok()
-            .flatten()
-    };
+    let run = |src: String| std::thread::Builder::new().stack_size(2 << 20).spawn(move || parse("t.sl", &src, &NoIncludes).map(|_| ())).map(|h| h.join().ok()).ok().flatten();
     // Just within the limit parses (on a 2 MiB stack, like a test thread).
     let fine = format!("surface s() {{ x = {}1{}; }}", "(".repeat(MAX_DEPTH - 10), ")".repeat(MAX_DEPTH - 10));
     assert_eq!(run(fine), Some(Ok(())));
@@ -311,8 +299,7 @@ fn shared_shaders_parse() {
     let mut count = 0;
     let mut failures = Vec::new();
     for dir in &dirs {
-        let mut files: Vec<PathBuf> =
-            std::fs::read_dir(dir).map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).collect()).unwrap_or_default();
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir).map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).collect()).unwrap_or_default();
         files.sort();
         for f in files.iter().filter(|f| f.extension().is_some_and(|x| x == "sl")) {
             count += 1;
@@ -466,17 +453,12 @@ fn large_input() {
 #[test]
 fn fuzz_target_setup() {
     let mut resolver = MemResolver::default();
-    resolver
-        .files
-        .insert("inc/m.h".to_string(), "#define SQ(x) ((x)*(x))\n#define PULSE(a,b,x) (step((a),(x)) - step((b),(x)))\n".to_string());
+    resolver.files.insert("inc/m.h".to_string(), "#define SQ(x) ((x)*(x))\n#define PULSE(a,b,x) (step((a),(x)) - step((b),(x)))\n".to_string());
     resolver.files.insert("inc/f.h".to_string(), "#include \"m.h\"\nfloat f(float a) { return SQ(a); }\n".to_string());
     resolver.dirs.push("inc".to_string());
     let source = String::from_utf8_lossy(b"#include <f.h>\nsurface s() { Ci = f(PULSE(0, 1, s)); }\n");
     let u = parse("in.sl", &source, &resolver);
-    assert_eq!(
-        u.map(|u| (u.files, u.functions.len())).ok(),
-        Some((vec!["in.sl".to_string(), "inc/f.h".to_string(), "inc/m.h".to_string()], 1))
-    );
+    assert_eq!(u.map(|u| (u.files, u.functions.len())).ok(), Some((vec!["in.sl".to_string(), "inc/f.h".to_string(), "inc/m.h".to_string()], 1)));
 }
 
 #[test]
