@@ -92,7 +92,7 @@ pub struct RenderArgs {
     /// "texturememory"`; default 262144, 256 MiB). Images are the same whatever it is.
     #[arg(long, value_name = "KIB", value_parser = clap::value_parser!(u64).range(1..))]
     pub texture_memory: Option<u64>,
-    /// One texture filter for every lookup, kind[:width] (box or gaussian; width a factor on
+    /// One texture filter for every lookup, KIND or KIND:WIDTH (box or gaussian; width a factor on
     /// each lookup's footprint, 0 for none); replaces `Option "reyes" "texturefilter"` and what
     /// the shaders ask for.
     #[arg(long, value_name = "KIND[:WIDTH]", value_parser = reyes_core::texture::ForcedFilter::parse)]

@@ -56,7 +56,7 @@ pub struct SweepArgs {
     /// Crack-prevention methods: stitch (grid edges snapped to shared polylines), none.
     #[arg(long, value_delimiter = ',', value_parser = parse_crack_prevention)]
     pub crack_prevention: Vec<bool>,
-    /// Texture filters for every lookup, as kind[:width] (kind box or gaussian; width a factor
+    /// Texture filters for every lookup, as KIND or KIND:WIDTH (kind box or gaussian; width a factor
     /// on each lookup's footprint, 0 for no minification filter), e.g. gaussian:1,box:1,gaussian:0.
     #[arg(long, value_delimiter = ',', value_parser = parse_texture_filter)]
     pub texture_filter: Vec<ForcedFilter>,

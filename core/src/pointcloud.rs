@@ -392,7 +392,7 @@ impl Baked {
         self.clouds.iter().map(|c| c.file.as_str()).chain(self.flat.iter().map(|f| f.file.as_str())).collect()
     }
 
-    /// Checks batches received from elsewhere: each names a file, has at most [`MAX_CHANNELS`]
+    /// Checks batches received from elsewhere: each names a file, has at most `MAX_CHANNELS`
     /// channels of 1 to [`MAX_WIDTH`] floats (a 2-D value 1 to
     /// [`crate::texture::bake::MAX_WIDTH`]) and whole points.
     pub fn check(&self) -> Result<(), BakedError> {

@@ -11,7 +11,7 @@
 //!   [`reyes_core::pointcloud::PointClouds`], whose merge (channels in name order, points sorted
 //!   by their floats' bits, exact repeats dropped) does not depend on how the points were cut
 //!   into batches or the order they came in; the frame's files are written with core's
-//!   `write_baked` once every bucket is in ([`write`]).
+//!   `write_baked` once every bucket is in ([`write()`]).
 //! - **Inside the job.** A baked file's name is relative to the job's output folder (a name with
 //!   folders keeps them there, so that a later frame's `texture3d()` of the same name finds it
 //!   where its lookups look); a name with `..`, a root or a drive would leave the folder and is

@@ -4,7 +4,7 @@
 //! locks the manager, applies one event (a worker message, a client request, a tick), and the
 //! manager queues the resulting master messages in each worker's outbox and wakes that worker's
 //! writer. Slow work (parsing a scene, writing images) happens outside the lock in
-//! [`prepare_frame`] and [`FinishedFrame::write`], driven by [`crate::driver`].
+//! [`prepare_frame`] and [`FinishedFrame::write`], driven by the master's driver task (`run_driver` in lib.rs).
 //!
 //! Several frames may be active at once (at most [`ManagerConfig::max_active_frames`]): the
 //! frames of a `--frames` job side by side when they do not depend on each other's files, and

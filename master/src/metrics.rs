@@ -1,7 +1,7 @@
 //! The master's Prometheus metrics (served at `/metrics` by [`crate::http`]).
 //!
 //! Two kinds: gauges of the farm's current state (jobs, buckets and workers per state), set from
-//! a [`FarmSnapshot`](crate::manager::obs::FarmSnapshot) of the manager at each scrape, and
+//! a [`crate::manager::obs::FarmSnapshot`] of the manager at each scrape, and
 //! counters and a histogram that the manager and the gRPC layer bump as things happen. The
 //! scaling signals for KEDA/HPA are `reyes_buckets{state=~"ready|waiting"}` (buckets to hand
 //! out) and `reyes_pending_frames` (frames not cut into buckets yet: a job submitted to an empty

@@ -1,4 +1,4 @@
-//! The gRPC layer: a thin shell over [`Manager`](crate::manager::Manager).
+//! The gRPC layer: a thin shell over [`crate::manager::Manager`].
 //!
 //! Each worker stream gets a reader task (applies messages to the manager, never waits on the
 //! network while doing so) and a writer task (drains the worker's outbox into a bounded channel).

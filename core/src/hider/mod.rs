@@ -92,7 +92,7 @@ pub struct HiderConfig {
     pub aov_stride: u32,
 }
 
-/// The frame's blur: what chooses the hider's blurred variant ([`blur`]).
+/// The frame's blur: what chooses the hider's blurred variant (the private `blur` module).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BlurConfig {
     /// Shutter open and close times (equal: no motion).
@@ -788,7 +788,7 @@ impl BucketHider {
     }
     /// True when occlusion culling is on in this frame and anything with raster bound `b` and
     /// no depth nearer than `near` would change none of the current bucket's samples
-    /// ([`Self::occluded`]).
+    /// (the private `occluded` test).
     pub fn hides(&self, cfg: &HiderConfig, b: &Rect, near: f32) -> bool {
         self.bucket_hits > 0 && self.culls_occluded(cfg) && self.occluded(b, near)
     }

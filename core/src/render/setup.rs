@@ -98,7 +98,7 @@ pub struct RenderLimits {
     pub grid_size: u32,
     /// Hard cap on splits of any piece (guards against runaway splitting).
     pub max_split_depth: u32,
-    /// Crack prevention: stitch grid boundaries to canonical edge polylines (see [`stitch`]).
+    /// Crack prevention: stitch grid boundaries to canonical edge polylines (see [`crate::render::stitch`]).
     pub stitch_edges: bool,
     /// Skip sampling grids hidden behind nearer opaque surfaces (and primitives whose every
     /// grid would be). The image is the same either way; off serves tests and measurements.

@@ -464,7 +464,7 @@ pub(super) struct Parser<'o, 't> {
     last_suppressed: Option<SourceLoc>,
 }
 
-/// Diagnostics one parse hands on; later ones are counted (see [`Parser::diag`]).
+/// Diagnostics one parse hands on; later ones are counted (see the parser's `diag`).
 pub const MAX_DIAGNOSTICS: usize = 1000;
 
 /// The number types RIB arrays are read as (floats, and integers).

@@ -14,15 +14,13 @@
 //! - `Name(field: Type = "label");` — one argument, a tuple variant.
 //! - `Name { a: Type = "label", b: Type, params: ParamList => reader(arg) }` — fields in RIB
 //!   order; the label defaults to the field name; `=> reader(arg)` reads the parameter list
-//!   with a [`Parser`] method (`primvars()` marks a geometry request's primitive variables,
+//!   with a `Parser` method (`primvars()` marks a geometry request's primitive variables,
 //!   `category(name)` and `shader(name)` type undeclared names by the request's own name).
 //! - `{ [a, b, c] = "label"; ... }` — leading `f32` fields read as one group of numbers (so
 //!   `Sphere [1 -1 1] 360` reads as `Sphere 1 -1 1 360`, and a short group is one error).
 //! - `as "spelling"` — the RIB spelling when it is not the variant name (`version`).
-//! - `parse f` / `write f` — the irregular few: a [`Parser`] method reads the arguments, or a
+//! - `parse f` / `write f` — the irregular few: a `Parser` method reads the arguments, or a
 //!   function of the fields writes them.
-//!
-//! [`Parser`]: super::parser::Parser
 
 use super::parser::{Parser, Positional, R, Source};
 use super::request::{Arg, BasisSpec, LightHandle, ObjectHandle, ParamList, RibMatrix};

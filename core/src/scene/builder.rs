@@ -1,7 +1,7 @@
 //! The graphics state machine: options, attribute and transform stacks, lights, coordinate
 //! systems and retained objects, turned into [`Frame`]s at each `WorldEnd`.
 //!
-//! [`SceneBuilder::handle`] records object definitions and motion blocks, and hands every other
+//! `SceneBuilder::handle` records object definitions and motion blocks, and hands every other
 //! request to the file of its [`RequestGroup`]: `structure.rs`, `options.rs`, `attributes.rs`,
 //! `transforms.rs`, `geometry.rs`, `textures.rs`.
 

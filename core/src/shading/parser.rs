@@ -1,4 +1,4 @@
-//! Recursive-descent parsing of shading-language tokens into the [`ast`] syntax tree:
+//! Recursive-descent parsing of shading-language tokens into the [`super::ast`] syntax tree:
 //! file-scope functions and shaders, statements, and expressions with RISpec's precedence.
 //!
 //! Precedence, low to high (as RISpec 3.2 appendix B and Aqsis's `aqsl` grammar have it):

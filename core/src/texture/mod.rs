@@ -1,7 +1,7 @@
 //! Texture maps and environment maps: the file format, making them, the process's tile cache,
 //! and filtered lookups.
 //!
-//! - **Format** ([`format`]): a tiled TIFF, one directory per mip level (per cube face), 64×64
+//! - **Format** ([`mod@format`]): a tiled TIFF, one directory per mip level (per cube face), 64×64
 //!   deflate-compressed tiles, samples at the input's depth. TIFF rather than tiled OpenEXR
 //!   because the `tiff` crate gives direct access to each directory's tags (tile offsets), so a
 //!   tile is one seek, one read and one inflate with no per-read parsing, 8- and 16-bit inputs
