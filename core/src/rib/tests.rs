@@ -1195,6 +1195,20 @@ fn check_of_scene_shaders_that_compile_is_clean_and_unknown_names_list_the_built
 }
 
 #[test]
+fn prmans_stochastic_hider_is_the_hidden_hider_and_another_name_is_unsupported() {
+    let d = scene_dir(&[
+        ("s.rib", "Hider \"stochastic\" \"jitter\" [0] \"depthfilter\" \"max\"\nWorldBegin\nSphere 1 -1 1 360\nWorldEnd\n"),
+        ("z.rib", "Hider \"zbuffer\"\nWorldBegin\nSphere 1 -1 1 360\nWorldEnd\n"),
+    ]);
+    let scene = crate::scene::load(&d.path().join("s.rib"), &Default::default()).unwrap();
+    assert!(scene.diagnostics.is_empty(), "{:?}", scene.diagnostics);
+    let setup = &scene.frames[0].setup;
+    assert!(!setup.hider.jitter && setup.hider.depth_filter == crate::hider::DepthFilter::Max, "its parameters are read as the hidden hider's");
+    let scene = crate::scene::load(&d.path().join("z.rib"), &Default::default()).unwrap();
+    assert!(scene.diagnostics.iter().any(|d| d.code == "unsupported" && d.message.contains("hider \"zbuffer\"")), "{:?}", scene.diagnostics);
+}
+
+#[test]
 fn check_report_counts_archives_read() {
     let d = scene_dir(&[("s.rib", "ReadArchive \"a.rib\"\nReadArchive \"a.rib\"\nReadArchive \"b.rib\"\n"), ("a.rib", "Sphere 1 -1 1 360\n"), ("b.rib", "")]);
     let report = check_files(&[d.path().join("s.rib")], ParseOptions::for_scene);

@@ -171,7 +171,9 @@ impl SceneBuilder {
                 self.display(&name, &driver, &mode, &params, loc)
             }
             Request::Hider { name, params } => {
-                if name != "hidden" {
+                // "stochastic" is PRMan's later name for the same hider (its "jitter" and
+                // "depthfilter" mean what they mean for "hidden"): scenes exported for PRMan say it.
+                if name != "hidden" && name != "stochastic" {
                     *self.unsupported.entry(format!("Hider \"{name}\"")).or_default() += 1;
                     self.warn(loc, "unsupported", format!("hider \"{name}\" is not supported; using \"hidden\""));
                 }
