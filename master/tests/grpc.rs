@@ -18,61 +18,7 @@ use std::time::Duration;
 use tokio_util::sync::CancellationToken;
 
 fn frame_setup(w: u32, h: u32, bucket: u32) -> reyes_core::render::FrameSetup {
-    use reyes_core::camera::Camera;
-    use reyes_core::filter::Filter;
-    use reyes_core::hider::{DepthFilter, HiderConfig};
-    use reyes_core::output::{DisplayMode, DisplaySpec, Exposure, ImageFormat, Quantize};
-    use reyes_core::render::{Effects, FrameSetup, RenderLimits};
-    FrameSetup {
-        frame: 0,
-        camera: Camera::perspective(w, h, 45.0),
-        hider: HiderConfig {
-            samples_x: 1,
-            samples_y: 1,
-            jitter: false,
-            seed: 0,
-            filter: Filter::default(),
-            transparency: false,
-            solids: Default::default(),
-            depth_filter: DepthFilter::Min,
-            near: 0.1,
-            far: 1000.0,
-            blur: None,
-            aov_stride: 0,
-        },
-        bucket_size: bucket,
-        limits: RenderLimits::default(),
-        attrs: vec![],
-        lights: vec![],
-        exposure: Exposure::default(),
-        background: None,
-        imager: None,
-        displays: vec![DisplaySpec {
-            path: "out.png".into(),
-            format: ImageFormat::Png,
-            mode: DisplayMode::Rgba,
-            quantize: Quantize::default(),
-            tile: 0,
-            depth_camera: None,
-            append: false,
-        }],
-        effects: Effects::default(),
-        shadow_bias: 0.0,
-        user_options: Vec::new(),
-        textures: Default::default(),
-        shadow_maps: Vec::new(),
-        shadow_files: Vec::new(),
-        shadow_names: Vec::new(),
-        shaders: Vec::new(),
-        spaces: Default::default(),
-        motion: Default::default(),
-        deferred: Default::default(),
-        aovs: Default::default(),
-        occlusion_maps: Default::default(),
-        point_clouds: Default::default(),
-        bake_calls_unreachable: false,
-        bake_order_free: false,
-    }
+    reyes_core::render::FrameSetup::empty(w, h, bucket)
 }
 
 /// Two frames of 3×2 buckets (`frames N`: N frames numbered 1..=N); a file whose first line is

@@ -453,6 +453,21 @@ impl Shape {
             _ => false,
         }
     }
+
+    /// The same piece over `range` of its parameter space (a split's child); `None` for a group
+    /// or a shape with no range (points, archives, blobby regions).
+    fn over_range(&self, range: ParamRange) -> Option<Shape> {
+        Some(match self {
+            Shape::Patch { set, index, .. } => Shape::Patch { set: set.clone(), index: *index, range },
+            Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range },
+            Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range },
+            Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range },
+            Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range },
+            Shape::Patches { .. } | Shape::Faces { .. } | Shape::NurbsSpans { .. } | Shape::Curves { .. } | Shape::Points { .. } | Shape::Archive { .. } | Shape::Blobby { .. } => {
+                return None;
+            }
+        })
+    }
 }
 
 fn mesh_shape(mesh: PolyMesh) -> Shape {
@@ -580,20 +595,7 @@ impl Prim {
                 let Some((piece, range)) = self.piece() else { return };
                 let along_u = dice::split_along_u(&piece, &range, cam);
                 for (i, half) in range.halves(along_u).into_iter().enumerate() {
-                    let shape = match &self.shape {
-                        Shape::Patch { set, index, .. } => Shape::Patch { set: set.clone(), index: *index, range: half },
-                        Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: half },
-                        Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: half },
-                        Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: half },
-                        Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: half },
-                        Shape::Patches { .. }
-                        | Shape::Faces { .. }
-                        | Shape::NurbsSpans { .. }
-                        | Shape::Curves { .. }
-                        | Shape::Points { .. }
-                        | Shape::Archive { .. }
-                        | Shape::Blobby { .. } => return,
-                    };
+                    let Some(shape) = self.shape.over_range(half) else { return };
                     out.push(child(i as u32, 2, shape));
                 }
             }
@@ -614,20 +616,7 @@ impl Prim {
         };
         let quarters = range.halves(true).into_iter().flat_map(|h| h.halves(false));
         for (i, quarter) in quarters.enumerate() {
-            let shape = match &self.shape {
-                Shape::Patch { set, index, .. } => Shape::Patch { set: set.clone(), index: *index, range: quarter },
-                Shape::Face { mesh, index, .. } => Shape::Face { mesh: mesh.clone(), index: *index, range: quarter },
-                Shape::Quadric { quadric, .. } => Shape::Quadric { quadric: quadric.clone(), range: quarter },
-                Shape::NurbsSpan { set, index, .. } => Shape::NurbsSpan { set: set.clone(), index: *index, range: quarter },
-                Shape::Curve { set, index, .. } => Shape::Curve { set: set.clone(), index: *index, range: quarter },
-                Shape::Patches { .. }
-                | Shape::Faces { .. }
-                | Shape::NurbsSpans { .. }
-                | Shape::Curves { .. }
-                | Shape::Points { .. }
-                | Shape::Archive { .. }
-                | Shape::Blobby { .. } => return,
-            };
+            let Some(shape) = self.shape.over_range(quarter) else { return };
             out.push(Prim { key: self.key.child(i as u32, 4), attr: self.attr, eye_splits: self.eye_splits, shape });
         }
     }

@@ -227,6 +227,65 @@ pub struct FrameSpaces {
 }
 
 impl FrameSetup {
+    /// A frame of nothing but the defaults: a 45° perspective camera of `width × height`
+    /// pixels, one sample per pixel, `bucket_size` buckets, one RGBA PNG display `out.png`, no
+    /// attributes, lights or shaders. What code that files its own work items starts from (the
+    /// farm's tests); a scene's frames come from [`crate::scene::load`].
+    pub fn empty(width: u32, height: u32, bucket_size: u32) -> FrameSetup {
+        use crate::hider::DepthFilter;
+        use crate::output::{DisplayMode, ImageFormat, Quantize};
+        FrameSetup {
+            frame: 0,
+            camera: Camera::perspective(width, height, 45.0),
+            hider: HiderConfig {
+                samples_x: 1,
+                samples_y: 1,
+                jitter: false,
+                seed: 0,
+                filter: crate::filter::Filter::default(),
+                transparency: false,
+                solids: Default::default(),
+                depth_filter: DepthFilter::Min,
+                near: 0.1,
+                far: 1000.0,
+                blur: None,
+                aov_stride: 0,
+            },
+            bucket_size,
+            limits: RenderLimits::default(),
+            attrs: vec![],
+            lights: vec![],
+            exposure: Exposure::default(),
+            background: None,
+            imager: None,
+            displays: vec![DisplaySpec {
+                path: "out.png".into(),
+                format: ImageFormat::Png,
+                mode: DisplayMode::Rgba,
+                quantize: Quantize::default(),
+                tile: 0,
+                depth_camera: None,
+                append: false,
+            }],
+            effects: Effects::default(),
+            shadow_bias: 0.0,
+            user_options: Vec::new(),
+            textures: Default::default(),
+            shadow_maps: Vec::new(),
+            shadow_files: Vec::new(),
+            shadow_names: Vec::new(),
+            shaders: Vec::new(),
+            spaces: Default::default(),
+            motion: Default::default(),
+            deferred: Default::default(),
+            aovs: Default::default(),
+            occlusion_maps: Default::default(),
+            point_clouds: Default::default(),
+            bake_calls_unreachable: false,
+            bake_order_free: false,
+        }
+    }
+
     /// Finds and loads the shadow maps the frame's lights name, gives each light its lookup and
     /// records the `shadows` effect when one was found. Returns located messages for maps that
     /// could not be found or read (those lights are unshadowed).
