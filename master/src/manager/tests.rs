@@ -66,6 +66,26 @@ fn install_frame(m: &mut Manager, job: &str, filed: &[(BucketId, &'static [u8])]
 }
 
 /// [`install_frame`] with items that say which rows they reach.
+/// The prepared frame `install` takes: `job`'s `frame` set up as `s`, its buckets filed in
+/// `sched`, its image assembling in `assembly`, with what a journal `restored`.
+fn prepared(job: impl Into<String>, frame: u32, s: FrameSetup, sched: Scheduler<Item>, assembly: FrameAssembly, restored: crate::journal::Resumed) -> PreparedFrame {
+    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
+    PreparedFrame {
+        job: job.into(),
+        frame,
+        setup: Arc::new(s),
+        setup_bytes,
+        assembly,
+        file_root: PathBuf::new(),
+        files: Vec::new(),
+        sched,
+        scene: None,
+        cpu_start_ms: 0,
+        messages: vec![],
+        restored,
+    }
+}
+
 fn install_frame_items(m: &mut Manager, job: &str, filed: &[(BucketId, Item)]) {
     install_frame_setup(m, job, filed, setup(32, 32, 16));
 }
@@ -79,22 +99,8 @@ fn install_frame_setup(m: &mut Manager, job: &str, filed: &[(BucketId, Item)], s
     for (b, it) in filed {
         sched.file(*b, it.clone()).unwrap();
     }
-    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
-    m.install(PreparedFrame {
-        job: job.into(),
-        frame: 0,
-        setup: Arc::new(s),
-        setup_bytes,
-        assembly,
-        file_root: PathBuf::new(),
-        files: Vec::new(),
-        sched,
-        scene: None,
-        cpu_start_ms: 0,
-        messages: vec![],
-        restored: Default::default(),
-    });
+    m.install(prepared(job, 0, s, sched, assembly, Default::default()));
 }
 
 /// Adds a job of priority 0 and returns its id.
@@ -165,20 +171,7 @@ fn jobs_run_by_priority_then_submission_order() {
         m.cancel(&t.job).unwrap();
         let s = setup(16, 16, 16);
         let assembly = FrameAssembly::new(&s, Keep::Displays);
-        m.install(PreparedFrame {
-            job: t.job,
-            frame: 0,
-            setup: Arc::new(s),
-            setup_bytes: Bytes::new(),
-            assembly,
-            file_root: PathBuf::new(),
-            files: Vec::new(),
-            sched: Scheduler::new(1, 1, 1000),
-            scene: None,
-            cpu_start_ms: 0,
-            messages: vec![],
-            restored: Default::default(),
-        });
+        m.install(prepared(t.job, 0, s, Scheduler::new(1, 1, 1000), assembly, Default::default()));
     }
     assert_eq!(order, vec![idb, idc, ida]);
 }
@@ -740,23 +733,9 @@ fn manager_with_frames(dir: &Path, max_active_frames: u32) -> Manager {
 fn install_next_one_bucket_frame(m: &mut Manager) -> Option<(String, u32)> {
     let t = m.next_to_prepare()?;
     let s = setup(16, 16, 16);
-    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
     let (job, frame) = (t.job.clone(), t.frame);
-    m.install(PreparedFrame {
-        job: t.job,
-        frame: t.frame,
-        setup: Arc::new(s),
-        setup_bytes,
-        assembly,
-        file_root: PathBuf::new(),
-        files: Vec::new(),
-        sched: Scheduler::new(1, 1, 1000),
-        scene: None,
-        cpu_start_ms: 0,
-        messages: vec![],
-        restored: Default::default(),
-    });
+    m.install(prepared(t.job, t.frame, s, Scheduler::new(1, 1, 1000), assembly, Default::default()));
     Some((job, frame))
 }
 
@@ -842,42 +821,14 @@ fn a_frame_behind_another_judges_its_tail_against_the_slots_left_over() {
         sched.file(bucket, item).unwrap();
     }
     let s = setup(32, 32, 16);
-    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
-    m.install(PreparedFrame {
-        job: t.job,
-        frame: t.frame,
-        setup: Arc::new(s),
-        setup_bytes,
-        assembly,
-        file_root: PathBuf::new(),
-        files: Vec::new(),
-        sched,
-        scene: None,
-        cpu_start_ms: 0,
-        messages: vec![],
-        restored: Default::default(),
-    });
+    m.install(prepared(t.job, t.frame, s, sched, assembly, Default::default()));
     let t = m.next_to_prepare().unwrap();
     let mut sched = Scheduler::new(1, 1, 1000);
     sched.file(BucketId::new(0, 0), Item { bytes: Bytes::from_static(b"prim"), reach: None }).unwrap();
     let s = setup(16, 16, 16);
-    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
     let assembly = FrameAssembly::new(&s, Keep::Displays);
-    m.install(PreparedFrame {
-        job: t.job,
-        frame: t.frame,
-        setup: Arc::new(s),
-        setup_bytes,
-        assembly,
-        file_root: PathBuf::new(),
-        files: Vec::new(),
-        sched,
-        scene: None,
-        cpu_start_ms: 0,
-        messages: vec![],
-        restored: Default::default(),
-    });
+    m.install(prepared(t.job, t.frame, s, sched, assembly, Default::default()));
     m.on_message(a, In::AskBucket(pb::AskBucket {}), None, 1);
     m.on_message(b, In::AskBucket(pb::AskBucket {}), None, 1);
     let got: Vec<(u64, u32)> = [a, b]
@@ -988,21 +939,7 @@ fn buckets_restored_after_a_restart_reach_watchers_then_and_later() {
     let restored = crate::journal::resume_frame(&t.journal, &id, 0, &s, &mut sched, &mut assembly);
     assert_eq!(restored.shown.len(), 1, "B(0,0) was finished before the restart");
     let mut events = m.subscribe();
-    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
-    m.install(PreparedFrame {
-        job: id.clone(),
-        frame: 0,
-        setup: Arc::new(s),
-        setup_bytes,
-        assembly,
-        file_root: PathBuf::new(),
-        files: Vec::new(),
-        sched,
-        scene: None,
-        cpu_start_ms: 0,
-        messages: vec![],
-        restored,
-    });
+    m.install(prepared(id.clone(), 0, s, sched, assembly, restored));
     let mut seen = Vec::new();
     while let Ok(ev) = events.try_recv() {
         if let Some(pb::job_event::Event::Bucket(b)) = &ev.1.event {
@@ -1305,21 +1242,7 @@ fn restarted_in_two(dir: &Path, id: &str, s: FrameSetup) -> (Manager, Vec<Worker
     }
     let mut assembly = FrameAssembly::new(&s, Keep::Displays);
     let restored = crate::journal::resume_frame(&t.journal, id, 0, &s, &mut sched, &mut assembly);
-    let setup_bytes = Bytes::from(postcard::to_allocvec(&s).unwrap());
-    m.install(PreparedFrame {
-        job: id.into(),
-        frame: 0,
-        setup: Arc::new(s),
-        setup_bytes,
-        assembly,
-        file_root: PathBuf::new(),
-        files: Vec::new(),
-        sched,
-        scene: None,
-        cpu_start_ms: 0,
-        messages: vec![],
-        restored,
-    });
+    m.install(prepared(id, 0, s, sched, assembly, restored));
     let workers = four_workers(&mut m);
     let (mut buckets, mut bands) = (Vec::new(), Vec::new());
     for &w in &workers {
