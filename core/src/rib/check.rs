@@ -154,6 +154,11 @@ fn shader_of(req: &Request) -> Option<(&str, ShaderKind)> {
     (!off).then_some((name.as_str(), kind))
 }
 
+/// RISpec's null shader, which every class has: it does nothing (a null surface draws as
+/// defaultsurface, as Aqsis draws it; a null light lights nothing; null displacement,
+/// atmosphere and imager turn theirs off). A `.sl` of that name found on the path still wins.
+pub const NULL_SHADER: &str = "null";
+
 /// The built-in shaders of a kind (those that run without a `.sl` file).
 fn builtins_of(kind: ShaderKind) -> &'static [&'static str] {
     match kind {
@@ -217,7 +222,7 @@ impl Checker<'_> {
             }
             Found::NotFound => {
                 let builtins = builtins_of(kind);
-                if builtins.contains(&name) {
+                if builtins.contains(&name) || name == NULL_SHADER {
                     return false;
                 }
                 let consequence = match kind {

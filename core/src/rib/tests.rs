@@ -1209,6 +1209,14 @@ fn prmans_stochastic_hider_is_the_hidden_hider_and_another_name_is_unsupported()
 }
 
 #[test]
+fn check_knows_the_null_shader_of_every_class() {
+    let d =
+        scene_dir(&[("s.rib", "Imager \"null\"\nWorldBegin\nLightSource \"null\" 1\nAtmosphere \"null\"\nSurface \"null\"\nDisplacement \"null\"\nSphere 1 -1 1 360\nWorldEnd\n")]);
+    let report = check_files(&[d.path().join("s.rib")], ParseOptions::for_scene);
+    assert!(report.diagnostics.is_empty() && report.summary.unsupported.is_empty(), "{}", report.to_text());
+}
+
+#[test]
 fn check_report_counts_archives_read() {
     let d = scene_dir(&[("s.rib", "ReadArchive \"a.rib\"\nReadArchive \"a.rib\"\nReadArchive \"b.rib\"\n"), ("a.rib", "Sphere 1 -1 1 360\n"), ("b.rib", "")]);
     let report = check_files(&[d.path().join("s.rib")], ParseOptions::for_scene);

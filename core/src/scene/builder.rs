@@ -1365,6 +1365,32 @@ mod tests {
         super::super::load_bytes("t.rib", rib.as_bytes(), &super::super::LoadOptions::default()).expect("loads")
     }
 
+    /// RISpec's null shaders, one per class, do nothing: a null surface draws as defaultsurface
+    /// (as Aqsis draws it), a null light is an ambient light of `Cl` 0 whose handle still works,
+    /// and neither is reported as an unknown shader.
+    #[test]
+    fn null_surfaces_draw_as_defaultsurface_and_null_lights_add_nothing_without_warnings() {
+        let render = |world: &str| {
+            let rib = format!(
+                "Format 24 24 1\nPixelSamples 2 2\nProjection \"perspective\" \"fov\" 40\nWorldBegin\nLightSource \"distantlight\" 1\n{world}\nTranslate 0 0 4\nSphere 1 -1 1 360\nWorldEnd\n"
+            );
+            let scene = load_rib(&rib);
+            assert!(scene.diagnostics.is_empty(), "{world}: {:?}", scene.diagnostics);
+            let frame = scene.frames.into_iter().next().expect("one frame");
+            let lights = frame.setup.lights.len();
+            let opts = crate::render::local::LocalOptions { threads: 1, keep: crate::render::frame::Keep::FloatImage, ..Default::default() };
+            let px = crate::render::local::render_frame(&frame.setup, frame.prims, &opts, &|_, _| {}).expect("renders").assembly.image.expect("a float image").rgba;
+            (lights, px.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u32>>())
+        };
+        let (_, plain) = render("Surface \"defaultsurface\"");
+        let (_, null_surface) = render("Surface \"null\"");
+        assert_eq!(null_surface, plain, "a null surface draws as defaultsurface");
+        let (_, lit) = render("Surface \"matte\"");
+        let (lights, null_lit) = render("LightSource \"null\" 2\nIlluminate 2 0\nIlluminate 2 1\nSurface \"matte\"");
+        assert_eq!(lights, 2, "the null light is a light of the frame");
+        assert_eq!(null_lit, lit, "and adds nothing");
+    }
+
     #[test]
     fn perspective_maps_a_point_at_depth_z_to_xy_over_tan_half_fov_times_z() {
         let m = super::perspective_matrix(60.0).expect("valid fov");

@@ -196,6 +196,12 @@ impl SceneBuilder {
                 self.attr.attrs.surface_program = None;
                 self.attr.attrs.surface = SurfaceShader::default();
             }
+            // RISpec's null surface: no shading of its own, drawn as defaultsurface (Aqsis's
+            // practice) and not reported as unknown.
+            None if name == crate::rib::check::NULL_SHADER => {
+                self.attr.attrs.surface_program = None;
+                self.attr.attrs.surface = SurfaceShader::with_defaults(crate::shade::SurfaceKind::DefaultSurface);
+            }
             None => {
                 let (s, warning) = SurfaceShader::from_request(name, params);
                 if let Some(w) = warning {
@@ -278,26 +284,28 @@ impl SceneBuilder {
 
     fn light(&mut self, name: &str, handle: &LightHandle, params: &ParamList, loc: &SourceLoc) {
         let to_camera = self.ctm;
+        // A compiled light's own program decides what it emits; the fields are placeholders.
+        let bare = |intensity: f32, program| Light {
+            kind: crate::shade::LightKind::Ambient,
+            intensity,
+            color: [1.0; 3],
+            from: [0.0; 3],
+            to: [0.0, 0.0, 1.0],
+            cone_angle: 0.0,
+            cone_delta_angle: 0.0,
+            beam_distribution: 0.0,
+            shadow: None,
+            program,
+        };
         let found = match self.program_shader(name, params, loc, ShaderKind::Light) {
-            Some(Ok(r)) => Ok((
-                Light {
-                    kind: crate::shade::LightKind::Ambient,
-                    intensity: 1.0,
-                    color: [1.0; 3],
-                    from: [0.0; 3],
-                    to: [0.0, 0.0, 1.0],
-                    cone_angle: 0.0,
-                    cone_delta_angle: 0.0,
-                    beam_distribution: 0.0,
-                    shadow: None,
-                    program: Some(Box::new(r)),
-                },
-                None,
-            )),
+            Some(Ok(r)) => Ok((bare(1.0, Some(Box::new(r))), None)),
             Some(Err(())) => {
                 *self.unknown_shaders.entry(name.to_string()).or_default() += 1;
                 return;
             }
+            // RISpec's null light does nothing: a light without `illuminate` or `solar` is an
+            // ambient one, and its `Cl` is 0. Its handle still works with `Illuminate`.
+            None if name == crate::rib::check::NULL_SHADER => Ok((bare(0.0, None), None)),
             None => Light::from_request(name, params, &to_camera),
         };
         match found {
