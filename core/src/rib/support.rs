@@ -25,6 +25,12 @@ pub fn renderer_support(req: &Request) -> Support {
     use Request as Q;
     use Support::*;
     match req {
+        // RISpec's null shader of any class does nothing, which is what is drawn.
+        Q::Displacement { name, .. } | Q::Atmosphere { name, .. } | Q::Interior { name, .. } | Q::Exterior { name, .. } | Q::Surface { name, .. } | Q::LightSource { name, .. }
+            if name == super::check::NULL_SHADER =>
+        {
+            Supported
+        }
         Q::Displacement { .. } => Unsupported("displacement shaders need a .sl file: there are no built-in ones"),
         Q::Atmosphere { .. } => Unsupported("atmosphere shaders need a .sl file: there are no built-in ones"),
         Q::Interior { .. } => Unsupported("interior shaders are not implemented"),
@@ -64,6 +70,8 @@ mod tests {
         assert!(matches!(renderer_support(&Request::Surface { name: "wood".into(), params: ParamList::default() }), Support::Unsupported(_)));
         assert!(matches!(renderer_support(&Request::LightSource { name: "arealight".into(), handle: LightHandle::Int(1), params: ParamList::default() }), Support::Unsupported(_)));
         assert_eq!(renderer_support(&Request::Imager { name: "background".into(), params: ParamList::default() }), Support::Supported);
+        assert_eq!(renderer_support(&Request::Surface { name: "null".into(), params: ParamList::default() }), Support::Supported);
+        assert_eq!(renderer_support(&Request::LightSource { name: "null".into(), handle: LightHandle::Int(1), params: ParamList::default() }), Support::Supported);
         assert_eq!(renderer_support(&Request::Detail([0.0; 6])), Support::Supported);
         assert_eq!(renderer_support(&Request::Perspective(45.0)), Support::Supported, "drawn since session 20");
         assert_eq!(renderer_support(&Request::IfBegin("true".into())), Support::Ignored);
