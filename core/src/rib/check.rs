@@ -8,7 +8,7 @@
 //! is a warning listing the built-ins.
 
 use super::parser::parse_file;
-use super::support::{Support, renderer_support};
+use super::support::{NULL_SHADER, Support, renderer_support};
 use super::{Diagnostic, ParseOptions, Request, RiTarget, Severity, SourceLoc, TargetAbort};
 use crate::shading::ast::ShaderKind;
 use crate::shading::library::{Found, ShaderLibrary};
@@ -150,14 +150,9 @@ fn shader_of(req: &Request) -> Option<(&str, ShaderKind)> {
         _ => return None,
     };
     // "null" (or nothing) turns a displacement, atmosphere or imager off.
-    let off = matches!(kind, ShaderKind::Displacement | ShaderKind::Volume | ShaderKind::Imager) && (name.is_empty() || name == "null");
+    let off = matches!(kind, ShaderKind::Displacement | ShaderKind::Volume | ShaderKind::Imager) && (name.is_empty() || name == NULL_SHADER);
     (!off).then_some((name.as_str(), kind))
 }
-
-/// RISpec's null shader, which every class has: it does nothing (a null surface draws as
-/// defaultsurface, as Aqsis draws it; a null light lights nothing; null displacement,
-/// atmosphere and imager turn theirs off). A `.sl` of that name found on the path still wins.
-pub const NULL_SHADER: &str = "null";
 
 /// The built-in shaders of a kind (those that run without a `.sl` file).
 fn builtins_of(kind: ShaderKind) -> &'static [&'static str] {

@@ -17,6 +17,11 @@ pub enum Support {
 
 /// Surface shaders the renderer implements natively.
 pub const SURFACES: &[&str] = &["constant", "matte", "metal", "shinymetal", "plastic", "paintedplastic", "defaultsurface"];
+/// RISpec's null shader, which every class has, and which does nothing: a null surface draws
+/// as defaultsurface (as Aqsis draws it) and a null light is an ambient light of `Cl` 0, unless
+/// a `null.sl` is found on the shader path; a null displacement, atmosphere, interior,
+/// exterior or imager turns theirs off whatever the path holds.
+pub const NULL_SHADER: &str = "null";
 /// Light shaders the renderer implements natively.
 pub const LIGHTS: &[&str] = &["ambientlight", "distantlight", "pointlight", "spotlight", "shadowspot", "shadowdistant"];
 
@@ -27,7 +32,7 @@ pub fn renderer_support(req: &Request) -> Support {
     match req {
         // RISpec's null shader of any class does nothing, which is what is drawn.
         Q::Displacement { name, .. } | Q::Atmosphere { name, .. } | Q::Interior { name, .. } | Q::Exterior { name, .. } | Q::Surface { name, .. } | Q::LightSource { name, .. }
-            if name == super::check::NULL_SHADER =>
+            if name == NULL_SHADER =>
         {
             Supported
         }
@@ -36,7 +41,7 @@ pub fn renderer_support(req: &Request) -> Support {
         Q::Interior { .. } => Unsupported("interior shaders are not implemented"),
         Q::Exterior { .. } => Unsupported("exterior shaders are not implemented"),
         Q::AreaLightSource { .. } => Unsupported("area lights are not implemented"),
-        Q::Imager { name, .. } if !matches!(name.as_str(), "background" | "null" | "") => Unsupported("imager shaders other than \"background\" need a .sl file"),
+        Q::Imager { name, .. } if !matches!(name.as_str(), "background" | NULL_SHADER | "") => Unsupported("imager shaders other than \"background\" need a .sl file"),
         Q::MakeBrickMap { .. } => Unsupported("brick maps are not implemented"),
         Q::SubdivisionMesh { scheme, .. } if scheme != "catmull-clark" => Unsupported("only catmull-clark subdivision meshes are implemented"),
         Q::Procedural { kind, .. } if kind == "RunProgram" => Unsupported("RunProgram runs only with Option \"reyes\" \"runprogram\" 1 and reyes render --allow-run-program"),

@@ -38,7 +38,7 @@ impl SceneBuilder {
             Request::Displacement { name, params } => self.displacement_or_atmosphere(&name, &params, loc, true),
             Request::Atmosphere { name, params } => self.displacement_or_atmosphere(&name, &params, loc, false),
             Request::Interior { name, .. } | Request::Exterior { name, .. } => {
-                if name != "null" && !name.is_empty() && self.count_unknown_shader(&name) {
+                if name != crate::rib::support::NULL_SHADER && !name.is_empty() && self.count_unknown_shader(&name) {
                     self.warn(loc, "unsupported", format!("interior and exterior volume shaders (\"{name}\") need ray tracing, which this renderer does not do; ignored"));
                 }
             }
@@ -198,7 +198,7 @@ impl SceneBuilder {
             }
             // RISpec's null surface: no shading of its own, drawn as defaultsurface (Aqsis's
             // practice) and not reported as unknown.
-            None if name == crate::rib::check::NULL_SHADER => {
+            None if name == crate::rib::support::NULL_SHADER => {
                 self.attr.attrs.surface_program = None;
                 self.attr.attrs.surface = SurfaceShader::with_defaults(crate::shade::SurfaceKind::DefaultSurface);
             }
@@ -256,7 +256,7 @@ impl SceneBuilder {
     /// `Displacement` and `Atmosphere`: compiled shaders only ("null" turns them off).
     fn displacement_or_atmosphere(&mut self, name: &str, params: &ParamList, loc: &SourceLoc, is_displacement: bool) {
         let kind = if is_displacement { ShaderKind::Displacement } else { ShaderKind::Volume };
-        let slot = if name == "null" || name.is_empty() {
+        let slot = if name == crate::rib::support::NULL_SHADER || name.is_empty() {
             None
         } else {
             match self.program_shader(name, params, loc, kind) {
@@ -305,7 +305,7 @@ impl SceneBuilder {
             }
             // RISpec's null light does nothing: a light without `illuminate` or `solar` is an
             // ambient one, and its `Cl` is 0. Its handle still works with `Illuminate`.
-            None if name == crate::rib::check::NULL_SHADER => Ok((bare(0.0, None), None)),
+            None if name == crate::rib::support::NULL_SHADER => Ok((bare(0.0, None), None)),
             None => Light::from_request(name, params, &to_camera),
         };
         match found {

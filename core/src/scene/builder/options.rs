@@ -203,7 +203,7 @@ impl SceneBuilder {
     fn imager(&mut self, name: &str, params: &ParamList, loc: &SourceLoc) {
         self.options.background = None;
         self.options.imager = None;
-        if name == "null" || name.is_empty() {
+        if name == crate::rib::support::NULL_SHADER || name.is_empty() {
             return;
         }
         match self.program_shader(name, params, loc, ShaderKind::Imager) {
