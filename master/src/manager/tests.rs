@@ -14,23 +14,28 @@ pub(crate) fn setup(w: u32, h: u32, bucket: u32) -> FrameSetup {
     FrameSetup::empty(w, h, bucket)
 }
 
+/// The manager settings these tests start from (one-second leases, no stall timeout, prefetch
+/// 1, no early start or sharing, one active frame), on `dir`.
+fn test_config(dir: &Path) -> ManagerConfig {
+    ManagerConfig {
+        data_dir: dir.to_path_buf(),
+        lease_ttl_ms: 1000,
+        stall_ttl_ms: u64::MAX,
+        prefetch: 1,
+        early_start_mib: 0,
+        loader: core_loader(),
+        failure_limits: Default::default(),
+        max_active_frames: 1,
+        share_parts: 0,
+    }
+}
+
 fn manager(dir: &Path) -> Manager {
     manager_with_early_start(dir, 0)
 }
 
 fn manager_with_early_start(dir: &Path, early_start_mib: u32) -> Manager {
-    Manager::open(ManagerConfig {
-        data_dir: dir.to_path_buf(),
-        lease_ttl_ms: 1000,
-        stall_ttl_ms: u64::MAX,
-        prefetch: 1,
-        early_start_mib,
-        loader: core_loader(),
-        failure_limits: Default::default(),
-        max_active_frames: 1,
-        share_parts: 0,
-    })
-    .unwrap()
+    Manager::open(ManagerConfig { early_start_mib, ..test_config(dir) }).unwrap()
 }
 
 fn record(m: &mut Manager, priority: i32) -> JobRecord {
@@ -314,18 +319,7 @@ fn a_silent_lease_expires_and_its_worker_is_told() {
 #[test]
 fn a_worker_alive_but_not_rendering_loses_its_bucket_at_the_stall_timeout() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = Manager::open(ManagerConfig {
-        data_dir: dir.path().to_path_buf(),
-        lease_ttl_ms: 1000,
-        stall_ttl_ms: 3000,
-        prefetch: 1,
-        early_start_mib: 0,
-        loader: core_loader(),
-        failure_limits: Default::default(),
-        max_active_frames: 1,
-        share_parts: 0,
-    })
-    .unwrap();
+    let mut m = Manager::open(ManagerConfig { stall_ttl_ms: 3000, ..test_config(dir.path()) }).unwrap();
     let id = queued_job(&mut m);
     let zombie = register(&mut m, "zombie", 1);
     install_frame(&mut m, &id, &[]);
@@ -715,18 +709,7 @@ fn a_job_after_another_is_prepared_only_once_that_one_is_done() {
 }
 
 fn manager_with_frames(dir: &Path, max_active_frames: u32) -> Manager {
-    Manager::open(ManagerConfig {
-        data_dir: dir.to_path_buf(),
-        lease_ttl_ms: 1000,
-        stall_ttl_ms: u64::MAX,
-        prefetch: 1,
-        early_start_mib: 0,
-        loader: core_loader(),
-        failure_limits: Default::default(),
-        max_active_frames,
-        share_parts: 0,
-    })
-    .unwrap()
+    Manager::open(ManagerConfig { max_active_frames, ..test_config(dir) }).unwrap()
 }
 
 /// Prepares the next frame as a one-bucket 16×16 frame and installs it; returns (job, position).
@@ -801,18 +784,7 @@ fn frames_of_a_range_render_side_by_side_on_different_workers_within_the_bound()
 #[test]
 fn a_frame_behind_another_judges_its_tail_against_the_slots_left_over() {
     let dir = tempfile::tempdir().unwrap();
-    let mut m = Manager::open(ManagerConfig {
-        data_dir: dir.path().to_path_buf(),
-        lease_ttl_ms: 1000,
-        stall_ttl_ms: u64::MAX,
-        prefetch: 1,
-        early_start_mib: 0,
-        loader: core_loader(),
-        failure_limits: Default::default(),
-        max_active_frames: 2,
-        share_parts: 2,
-    })
-    .unwrap();
+    let mut m = Manager::open(ManagerConfig { max_active_frames: 2, share_parts: 2, ..test_config(dir.path()) }).unwrap();
     let id = frame_range_job(&mut m, 2, true);
     let (a, b) = (register(&mut m, "a", 1), register(&mut m, "b", 1));
     let t = m.next_to_prepare().unwrap();
@@ -962,18 +934,7 @@ fn band_pixels(x0: u32, y0: u32, (first, end): (u32, u32)) -> EncodedRegion {
 
 /// A manager on `dir` sharing the tail in two bands.
 fn sharing_manager(dir: &Path) -> Manager {
-    Manager::open(ManagerConfig {
-        data_dir: dir.to_path_buf(),
-        lease_ttl_ms: 1000,
-        stall_ttl_ms: u64::MAX,
-        prefetch: 1,
-        early_start_mib: 0,
-        loader: core_loader(),
-        failure_limits: Default::default(),
-        max_active_frames: 1,
-        share_parts: 2,
-    })
-    .unwrap()
+    Manager::open(ManagerConfig { share_parts: 2, ..test_config(dir) }).unwrap()
 }
 
 /// Four one-slot workers registered.
