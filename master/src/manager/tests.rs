@@ -126,8 +126,9 @@ fn one_bucket_job(dir: &Path, names: &[&str]) -> (Manager, String, Vec<WorkerId>
     (m, id, workers)
 }
 
-fn register(m: &mut Manager, name: &str, slots: u32) -> WorkerId {
-    let reg = pb::Register {
+/// A REGISTER of this build from a worker `name` with `slots` slots.
+fn registration(name: &str, slots: u32) -> pb::Register {
+    pb::Register {
         name: name.into(),
         cores: 1,
         memory_bytes: 1,
@@ -135,8 +136,11 @@ fn register(m: &mut Manager, name: &str, slots: u32) -> WorkerId {
         protocol_version: reyes_proto::PROTOCOL_VERSION,
         slots,
         ..Default::default()
-    };
-    m.register(&reg, "test".into(), 0).unwrap().0
+    }
+}
+
+fn register(m: &mut Manager, name: &str, slots: u32) -> WorkerId {
+    m.register(&registration(name, slots), "test".into(), 0).unwrap().0
 }
 
 fn lease_of(out: &[pb::MasterMessage]) -> Vec<(pb::LeaseRef, u32, u32)> {
@@ -381,7 +385,7 @@ fn a_running_job_is_queued_again_after_a_restart() {
 fn a_worker_with_another_build_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let mut m = manager(dir.path());
-    let reg = pb::Register { name: "old".into(), build_version: "0.0.1".into(), protocol_version: reyes_proto::PROTOCOL_VERSION, slots: 1, ..Default::default() };
+    let reg = pb::Register { build_version: "0.0.1".into(), ..registration("old", 1) };
     let err = m.register(&reg, String::new(), 0).unwrap_err();
     assert_eq!(tonic::Status::from(err).code(), tonic::Code::FailedPrecondition);
 }
@@ -660,14 +664,7 @@ fn buckets_of_a_job_requiring_tags_go_only_to_workers_that_have_them() {
     m.add_job(r, None).unwrap();
     assert!(m.next_to_prepare().is_none(), "no worker has the tag: the job waits");
     assert!(m.job_info(&id).unwrap().waiting.contains("tagged big"));
-    let reg = pb::Register {
-        name: "big".into(),
-        build_version: reyes_proto::BUILD_VERSION.into(),
-        protocol_version: reyes_proto::PROTOCOL_VERSION,
-        slots: 1,
-        tags: vec!["big".into()],
-        ..Default::default()
-    };
+    let reg = pb::Register { tags: vec!["big".into()], ..registration("big", 1) };
     let big = m.register(&reg, "test".into(), 0).unwrap().0;
     install_frame(&mut m, &id, &[]);
     for w in [plain, big] {
@@ -675,14 +672,7 @@ fn buckets_of_a_job_requiring_tags_go_only_to_workers_that_have_them() {
     }
     assert!(lease_of(&m.take_outbox(plain)).is_empty(), "the untagged worker gets nothing");
     assert_eq!(lease_of(&m.take_outbox(big)).len(), 1);
-    let bad = pb::Register {
-        name: "odd".into(),
-        build_version: reyes_proto::BUILD_VERSION.into(),
-        protocol_version: reyes_proto::PROTOCOL_VERSION,
-        slots: 1,
-        tags: vec!["a b".into()],
-        ..Default::default()
-    };
+    let bad = pb::Register { tags: vec!["a b".into()], ..registration("odd", 1) };
     assert!(m.register(&bad, "test".into(), 0).is_err(), "a malformed tag is refused");
 }
 
@@ -830,14 +820,7 @@ fn a_tagged_job_and_another_job_render_at_once_each_on_its_workers() {
     let dir = tempfile::tempdir().unwrap();
     let mut m = manager_with_frames(dir.path(), 4);
     let plain = register(&mut m, "plain", 1);
-    let reg = pb::Register {
-        name: "big".into(),
-        build_version: reyes_proto::BUILD_VERSION.into(),
-        protocol_version: reyes_proto::PROTOCOL_VERSION,
-        slots: 1,
-        tags: vec!["big".into()],
-        ..Default::default()
-    };
+    let reg = pb::Register { tags: vec!["big".into()], ..registration("big", 1) };
     let big = m.register(&reg, "test".into(), 0).unwrap().0;
     let mut r = record(&mut m, 5);
     r.placement.requires = vec!["big".into()];
